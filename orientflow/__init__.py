@@ -1,0 +1,15 @@
+"""orientflow: continuum models of grain orientation in steady hopper flows.
+
+Data flows one way: scene -> kinematics -> scheme(law) -> solution -> scores -> artifacts.
+"""
+
+from orientflow.laws import Law, LinearZeta, Nadler
+from orientflow.scenes import Scene, SceneError, kinematic_hopper
+from orientflow.schemes import SCHEMES, SolverError, solve
+from orientflow.solution import Solution
+from orientflow.tensors import check_realisable, rate, zeta
+
+__version__ = "0.1.0"
+
+__all__ = ["SCHEMES", "Law", "LinearZeta", "Nadler", "Scene", "SceneError", "Solution",
+           "SolverError", "check_realisable", "kinematic_hopper", "rate", "solve", "zeta"]

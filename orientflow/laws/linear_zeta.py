@@ -1,0 +1,34 @@
+"""The thesis's linear-zeta generalisation of the parameter law, eq. 3.21."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orientflow.laws.base import Law, Parameter
+from orientflow.tensors import zeta
+
+
+class LinearZeta(Law):
+    """``lam = (lam_a zeta + lam_b (1 - zeta)) r_g``,
+    ``psi = (psi_a zeta + psi_b (1 - zeta)) |r_g| + psi_c``, with ``zeta = zeta(A)`` per node.
+
+    Defaults are the fitted values of thesis Table 4.1.  Bounds are wide, only to keep an
+    optimiser in a region where the model is meaningful; the thesis's own expectation
+    (eq. 3.20: |lam| < 1, psi > 0) is not imposed here because Table 4.1 violates it.
+    """
+
+    parameters = {
+        "lam_a": Parameter(0.17609, -5.0, 5.0),
+        "lam_b": Parameter(2.1336, -5.0, 5.0),
+        "psi_a": Parameter(-1.1723, -5.0, 5.0),
+        "psi_b": Parameter(-1.4416, -5.0, 5.0),
+        "psi_c": Parameter(1.3951, -5.0, 5.0),
+    }
+    depends_on_A = True
+
+    def evaluate(self, r_g: float, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ordering = zeta(A)
+        v = self.values
+        lam = (v["lam_a"] * ordering + v["lam_b"] * (1.0 - ordering)) * r_g
+        psi = (v["psi_a"] * ordering + v["psi_b"] * (1.0 - ordering)) * abs(r_g) + v["psi_c"]
+        return lam, psi

@@ -1,0 +1,125 @@
+"""The kinematic model of hopper flow (science.md section 7) as an analytic scene."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orientflow.scenes.scene import THESIS_WINDOW, Scene
+
+RICE_R_G = (6.7 - 1.5) / (6.7 + 1.5)
+
+
+def _series_terms(width: float, outlet_width: float, B: float, z_min: float) -> np.ndarray:
+    """Mode numbers n >= 1 whose weight exp(-B k_n^2 z_min) still matters (> 1e-17)."""
+    k1_squared = (2.0 * np.pi / width) ** 2
+    n_max = int(np.ceil(np.sqrt(39.0 / (B * k1_squared * max(z_min, 1e-9)))))
+    return np.arange(1, min(max(n_max, 8), 20000) + 1)
+
+
+def hopper_velocity(
+    X: np.ndarray, z: np.ndarray, width: float, outlet_width: float, B: float,
+    mean_velocity: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Kinematic-model velocity and its exact gradient.
+
+    Args:
+        X: horizontal offset from the outlet centre, mm, any shape.
+        z: height above the outlet, mm (> 0), broadcasting with X.
+        width: hopper width W between the side walls, mm.
+        outlet_width: slot width W0, mm.
+        B: kinematic constant, mm.
+        mean_velocity: Q / W, the mean downward velocity, mm/s.
+
+    Returns:
+        ``(u, v, L)``: u (towards the centre) and v (downward) in mm/s, and
+        ``L[..., a, b] = d v_a / d x_b`` in 1/s with x to the right and y downward (z = -y).
+    """
+    X, z = np.broadcast_arrays(np.asarray(X, float), np.asarray(z, float))
+    n = _series_terms(width, outlet_width, B, float(z.min()))
+    k = 2.0 * np.pi * n / width
+    weight = 2.0 * mean_velocity * np.sinc(n * outlet_width / width)
+    decay = np.exp(-B * k**2 * z[..., None])
+    cos, sin = np.cos(k * X[..., None]), np.sin(k * X[..., None])
+    v = mean_velocity + np.sum(weight * cos * decay, axis=-1)
+    v_X = np.sum(-weight * k * sin * decay, axis=-1)
+    v_XX = np.sum(-weight * k**2 * cos * decay, axis=-1)
+    v_XXX = np.sum(weight * k**3 * sin * decay, axis=-1)
+    u = B * v_X
+    L = np.zeros((*X.shape, 3, 3))
+    L[..., 0, 0] = B * v_XX  # du/dx
+    L[..., 0, 1] = -B**2 * v_XXX  # du/dy = -B d(v_X)/dz
+    L[..., 1, 0] = v_X  # dv/dx
+    L[..., 1, 1] = -B * v_XX  # dv/dy = -dv/dz = -B v_XX
+    return u, v, L
+
+
+def inlet_orientation(X: np.ndarray, width: float, eigenvalues: tuple[float, float, float],
+                      tilt: float) -> np.ndarray:
+    """Smooth, realisable inlet tensors ``(nx, 3, 3)``: grains lying mostly horizontally.
+
+    The in-plane principal axis is tilted by ``tilt * sin(2 pi X / W)`` radians from the
+    horizontal; ``eigenvalues`` (in-plane major, in-plane minor, out-of-plane) sum to 1.
+    """
+    if not np.isclose(sum(eigenvalues), 1.0) or min(eigenvalues) < 0:
+        raise ValueError(f"inlet eigenvalues must be non-negative and sum to 1, got {eigenvalues}")
+    angle = tilt * np.sin(2.0 * np.pi * X / width)
+    major = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=-1)
+    minor = np.stack([-np.sin(angle), np.cos(angle), np.zeros_like(angle)], axis=-1)
+    A = (eigenvalues[0] * major[:, :, None] * major[:, None, :]
+         + eigenvalues[1] * minor[:, :, None] * minor[:, None, :])
+    A[:, 2, 2] = eigenvalues[2]
+    return A
+
+
+def kinematic_hopper(
+    *,
+    width: float = 130.0,
+    outlet_width: float = 10.0,
+    B: float = 2.0,
+    height_above_outlet: float = 1.712,
+    nx: int = 78,
+    ny: int = 119,
+    spacing: float = 1.712,
+    r_g: float = RICE_R_G,
+    mean_velocity: float = 10.0,
+    inlet_eigenvalues: tuple[float, float, float] = (0.6, 0.25, 0.15),
+    inlet_tilt: float = 0.15,
+    window: tuple[int, int, int, int] | None = THESIS_WINDOW,
+    name: str | None = None,
+) -> Scene:
+    """A flat-bottom hopper scene with the analytic kinematic-model velocity field.
+
+    The grid is ``nx`` by ``ny`` nodes at ``spacing`` mm, centred on the slot outlet; its last
+    row lies ``height_above_outlet`` mm above the outlet and row 0 is the inlet.  Nodes beyond
+    the side walls (the thesis grid spans 131.8 mm of the 130 mm hopper) see the series'
+    mirror image, which is smooth.  The scene carries its exact velocity gradient.
+
+    Args:
+        width, outlet_width, B, height_above_outlet, spacing: mm.
+        nx, ny: node counts in x and y.
+        r_g: grain shape ratio (default jasmine rice, +0.634).
+        mean_velocity: mean downward velocity far above the outlet, mm/s.
+        inlet_eigenvalues, inlet_tilt: see :func:`inlet_orientation`.
+        window: analysis window; defaults to the thesis window when the grid is the
+            thesis grid, else None.
+    """
+    x = np.arange(nx) * spacing
+    y = np.arange(ny) * spacing
+    X = x - x.mean()
+    z = height_above_outlet + (y[-1] - y)
+    u, v, L = hopper_velocity(X[None, :], z[:, None], width, outlet_width, B, mean_velocity)
+    if window == THESIS_WINDOW and (nx, ny) != (78, 119):
+        window = None
+    return Scene(
+        x=x, y=y, u=u, v=v, r_g=r_g,
+        A_inlet=inlet_orientation(X, width, inlet_eigenvalues, inlet_tilt),
+        name=name or f"kinematic_hopper_W0-{outlet_width:g}mm_B-{B:g}mm",
+        grad_exact=L, window=window,
+        provenance={
+            "generator": "orientflow.kinematic_hopper", "synthetic": True,
+            "width_mm": width, "outlet_width_mm": outlet_width, "B_mm": B,
+            "height_above_outlet_mm": height_above_outlet, "spacing_mm": spacing,
+            "mean_velocity_mm_s": mean_velocity, "inlet_eigenvalues": list(inlet_eigenvalues),
+            "inlet_tilt_rad": inlet_tilt,
+        },
+    )

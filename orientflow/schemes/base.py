@@ -1,0 +1,53 @@
+"""The step contract every marching scheme follows.
+
+A scheme advances the packed state of one row by a step ``h`` (mm) in y, from the
+coefficients of the row it starts on to those of the row it lands on.  It knows nothing of
+scenes, masks or failure policy: the driver (:mod:`orientflow.schemes.march`) owns those.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from orientflow.schemes.problem import RowProblem
+from orientflow.schemes.spaces import RowCoefficients
+
+
+@dataclass
+class StepResult:
+    """What one step returns.
+
+    Attributes:
+        s: new state ``(nx, m)``.
+        iterations: nonlinear iterations used (0 for explicit schemes).
+        converged: False if the nonlinear solve did not meet its tolerance.
+        message: why it did not converge, if it did not.
+    """
+
+    s: np.ndarray
+    iterations: int = 0
+    converged: bool = True
+    message: str = ""
+
+
+class Scheme:
+    """Base class: ``step(problem, s_old, old, new, h) -> StepResult``.
+
+    ``old`` and ``new`` are ``(RowCoefficients, prepared)`` pairs of the start and end rows.
+    """
+
+    name: ClassVar[str] = ""
+    order: ClassVar[int] = 1
+    implicit: ClassVar[bool] = False
+
+    def step(self, problem: RowProblem, s_old: np.ndarray,
+             old: tuple[RowCoefficients, object], new: tuple[RowCoefficients, object],
+             h: float) -> StepResult:
+        raise NotImplementedError
+
+    def options(self) -> dict:
+        """The scheme's settings, for artifacts."""
+        return {}

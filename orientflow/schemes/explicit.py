@@ -1,0 +1,34 @@
+"""Forward Euler in y with central differences in x (thesis eq. 3.8), and Heun's method."""
+
+from __future__ import annotations
+
+from orientflow.schemes.base import Scheme, StepResult
+
+
+class Explicit(Scheme):
+    """``s_new = s_old + h G(s_old)``: the thesis's explicit march (FTCS for the advection).
+
+    First order in y; unstable for advection-dominated rows unless the psi term damps enough.
+    """
+
+    name = "explicit"
+    order = 1
+
+    def step(self, problem, s_old, old, new, h):
+        return StepResult(s_old + h * problem.G(s_old, *old))
+
+
+class Heun(Scheme):
+    """Explicit trapezoidal rule (RK2): predictor Euler, corrector averages both slopes.
+
+    Second order in y; its stability region covers part of the imaginary axis, unlike
+    forward Euler, so it tolerates small Courant numbers without relying on psi's damping.
+    """
+
+    name = "heun"
+    order = 2
+
+    def step(self, problem, s_old, old, new, h):
+        slope_old = problem.G(s_old, *old)
+        predicted = s_old + h * slope_old
+        return StepResult(s_old + 0.5 * h * (slope_old + problem.G(predicted, *new)))

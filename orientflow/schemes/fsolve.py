@@ -1,0 +1,42 @@
+"""The thesis-faithful baseline: backward Euler with ``scipy.optimize.fsolve`` per row.
+
+It exists to be measured against (MATLAB's fsolve in the thesis): fsolve (MINPACK hybrd)
+builds a dense finite-difference Jacobian of the whole row, O((nx m)^2) work per row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import fsolve
+
+from orientflow.schemes.base import Scheme, StepResult
+
+
+class ImplicitFsolve(Scheme):
+    """Backward Euler in y, each row's system solved by ``fsolve`` with its defaults.
+
+    Args:
+        tol: fsolve's ``xtol`` (relative).
+    """
+
+    name = "implicit_fsolve"
+    order = 1
+    implicit = True
+
+    def __init__(self, tol: float = 1e-10) -> None:
+        self.tol = float(tol)
+
+    def options(self) -> dict:
+        return {"tol": self.tol}
+
+    def step(self, problem, s_old, old, new, h):
+        shape = s_old.shape
+
+        def residual(flat: np.ndarray) -> np.ndarray:
+            s = flat.reshape(shape)
+            return (s - s_old - h * problem.G(s, *new)).ravel()
+
+        solution, info, status, message = fsolve(residual, s_old.ravel(), xtol=self.tol,
+                                                 full_output=True)
+        return StepResult(solution.reshape(shape), int(info["nfev"]), status == 1,
+                          "" if status == 1 else f"fsolve: {message}")

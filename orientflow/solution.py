@@ -1,0 +1,74 @@
+"""The output of a solve: the orientation field, where it can be trusted, and diagnostics."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from orientflow.tensors import Realisability
+
+
+@dataclass
+class Diagnostics:
+    """How a solve went.
+
+    Attributes:
+        wall_time_s: time spent marching, s.
+        scheme, substeps, space: what was run ("planar" carries 4 components, "general" 6).
+        newton_iterations: nonlinear iterations summed over all steps (fsolve: evaluations).
+        newton_iterations_max: the most any one step needed.
+        newton_failures: steps whose nonlinear solve did not converge.
+        diverged_nodes: nodes that became non-finite or left the divergence bound.
+        failed_rows: grid rows where a step failed (newton or divergence).
+        max_courant: largest ``|u/v| h/dx`` over flowing nodes and steps.
+        n_stagnant: nodes with ``v <= v_min`` (held at the value above, invalid).
+        n_invalid: nodes with ``valid == False`` (stagnant or failed).
+        realisability: check of A over the valid nodes.
+    """
+
+    wall_time_s: float = 0.0
+    scheme: str = ""
+    substeps: int = 1
+    space: str = ""
+    newton_iterations: int = 0
+    newton_iterations_max: int = 0
+    newton_failures: int = 0
+    diverged_nodes: int = 0
+    failed_rows: list[int] = field(default_factory=list)
+    max_courant: float = 0.0
+    n_stagnant: int = 0
+    n_invalid: int = 0
+    realisability: Realisability | None = None
+
+    def scalars(self) -> dict[str, float | int | str]:
+        """Flat scalar summary for logs and artifacts."""
+        out = {k: v for k, v in asdict(self).items() if k not in ("realisability", "failed_rows")}
+        out["n_failed_rows"] = len(self.failed_rows)
+        if self.realisability is not None:
+            r = self.realisability
+            out.update(n_non_realisable=r.n_failing, min_eigenvalue=r.min_eigenvalue,
+                       max_eigenvalue=r.max_eigenvalue, max_trace_error=r.max_trace_error)
+        return out
+
+
+@dataclass
+class Solution:
+    """An orientation field on a scene's grid.
+
+    Attributes:
+        A: orientation tensors ``(ny, nx, 3, 3)``.
+        valid: ``(ny, nx)``; False at stagnant nodes (held, see ``stagnant``) and where the
+            scheme failed under ``on_failure="mask"``.  Scores use valid nodes only.
+        stagnant: ``(ny, nx)`` nodes with ``v <= v_min``.
+        diagnostics: see :class:`Diagnostics`.
+        scene_name, law, scheme: what produced it.
+    """
+
+    A: np.ndarray
+    valid: np.ndarray
+    stagnant: np.ndarray
+    diagnostics: Diagnostics
+    scene_name: str = ""
+    law: str = ""
+    scheme: str = ""

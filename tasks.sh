@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Set-up and everyday tasks; needs only python3.  Usage: bash tasks.sh {setup|run|test} [args]
+set -euo pipefail
+cd "$(dirname "$0")"
+VENV=.venv
+
+setup() {
+  if [ ! -x "$VENV/bin/python" ]; then python3 -m venv "$VENV"; fi
+  "$VENV/bin/python" -m pip install --quiet --upgrade pip
+  "$VENV/bin/python" -m pip install --quiet -e ".[test]"
+}
+
+case "${1:-}" in
+  setup) setup ;;
+  run) shift; setup; "$VENV/bin/python" -m orientflow "$@" ;;
+  test)
+    shift; setup
+    "$VENV/bin/ruff" check .
+    "$VENV/bin/python" -m pytest -q "$@" ;;
+  *) echo "usage: bash tasks.sh {setup|run|test} [args]" >&2; exit 2 ;;
+esac
