@@ -3,6 +3,7 @@
 Data flows one way: scene -> kinematics -> scheme(law) -> solution -> scores -> artifacts.
 """
 
+from orientflow.homogeneous import homogeneous, homogeneous_linearised, homogeneous_steady_state
 from orientflow.laws import Law, LinearZeta, Nadler
 from orientflow.scenes import Scene, SceneError, kinematic_hopper
 from orientflow.schemes import SCHEMES, SolverError, solve
@@ -12,4 +13,5 @@ from orientflow.tensors import check_realisable, rate, zeta
 __version__ = "0.1.0"
 
 __all__ = ["SCHEMES", "Law", "LinearZeta", "Nadler", "Scene", "SceneError", "Solution",
-           "SolverError", "check_realisable", "kinematic_hopper", "rate", "solve", "zeta"]
+           "SolverError", "check_realisable", "kinematic_hopper", "rate", "solve", "zeta",
+           "homogeneous", "homogeneous_linearised", "homogeneous_steady_state"]

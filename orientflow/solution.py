@@ -21,7 +21,7 @@ class Diagnostics:
         newton_failures: steps whose nonlinear solve did not converge.
         diverged_nodes: nodes that became non-finite or left the divergence bound.
         failed_rows: grid rows where a step failed (newton or divergence).
-        max_courant: largest ``|u/v| h/dx`` over flowing nodes and steps.
+        max_courant: largest ``|u/v| h/dx`` over the flowing grid nodes (h = dy / substeps).
         n_stagnant: nodes with ``v <= v_min`` (held at the value above, invalid).
         n_invalid: nodes with ``valid == False`` (stagnant or failed).
         realisability: check of A over the valid nodes.

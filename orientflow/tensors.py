@@ -103,6 +103,29 @@ class Realisability:
         )
 
 
+def _planar(A: np.ndarray) -> bool:
+    """True when no tensor of ``A`` ``(..., 3, 3)`` has out-of-plane shear (A13, A23)."""
+    return bool(A.size) and not (A[..., 0, 2].any() or A[..., 1, 2].any()
+                                 or A[..., 2, 0].any() or A[..., 2, 1].any())
+
+
+def extreme_eigenvalues(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest and largest eigenvalues, each ``(...)``, of the symmetric part of
+    ``(..., 3, 3)`` tensors.
+
+    Planar fields (no out-of-plane shear anywhere) get the closed form of the in-plane 2x2
+    block and A33, several times cheaper than LAPACK's batched eigvalsh; others use eigvalsh.
+    """
+    if _planar(A):
+        mean = 0.5 * (A[..., 0, 0] + A[..., 1, 1])
+        radius = np.hypot(0.5 * (A[..., 0, 0] - A[..., 1, 1]),
+                          0.5 * (A[..., 0, 1] + A[..., 1, 0]))
+        return (np.minimum(mean - radius, A[..., 2, 2]),
+                np.maximum(mean + radius, A[..., 2, 2]))
+    eigenvalues = np.linalg.eigvalsh(sym(A))
+    return eigenvalues[..., 0], eigenvalues[..., -1]
+
+
 def check_realisable(A: np.ndarray, tol: float = 1e-8) -> Realisability:
     """Check symmetry, unit trace and eigenvalues in [0, 1] of ``(..., 3, 3)`` tensors.
 
@@ -110,23 +133,26 @@ def check_realisable(A: np.ndarray, tol: float = 1e-8) -> Realisability:
     """
     A = np.asarray(A, dtype=float)
     finite = np.isfinite(A).all(axis=(-1, -2))
-    safe = np.where(finite[..., None, None], A, ISOTROPIC)
-    asymmetry = np.abs(safe - np.swapaxes(safe, -1, -2)).max(axis=(-1, -2))
+    safe = A if finite.all() else np.where(finite[..., None, None], A, ISOTROPIC)
+    if _planar(safe):
+        asymmetry = np.abs(safe[..., 0, 1] - safe[..., 1, 0])
+    else:
+        asymmetry = np.abs(safe - np.swapaxes(safe, -1, -2)).max(axis=(-1, -2))
     trace_error = np.abs(np.trace(safe, axis1=-2, axis2=-1) - 1.0)
-    eigenvalues = np.linalg.eigvalsh(sym(safe))
+    smallest, largest = extreme_eigenvalues(safe)
     failing = (
         ~finite
         | (asymmetry > tol)
         | (trace_error > tol)
-        | (eigenvalues[..., 0] < -tol)
-        | (eigenvalues[..., -1] > 1.0 + tol)
+        | (smallest < -tol)
+        | (largest > 1.0 + tol)
     )
     return Realisability(
         n_nodes=int(failing.size),
         n_failing=int(failing.sum()),
         max_asymmetry=float(asymmetry.max(initial=0.0)),
         max_trace_error=float(trace_error.max(initial=0.0)),
-        min_eigenvalue=float(eigenvalues[..., 0].min(initial=np.inf)),
-        max_eigenvalue=float(eigenvalues[..., -1].max(initial=-np.inf)),
+        min_eigenvalue=float(smallest.min(initial=np.inf)),
+        max_eigenvalue=float(largest.max(initial=-np.inf)),
         failing=failing,
     )

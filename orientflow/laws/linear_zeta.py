@@ -29,6 +29,9 @@ class LinearZeta(Law):
     def evaluate(self, r_g: float, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ordering = zeta(A)
         v = self.values
-        lam = (v["lam_a"] * ordering + v["lam_b"] * (1.0 - ordering)) * r_g
-        psi = (v["psi_a"] * ordering + v["psi_b"] * (1.0 - ordering)) * abs(r_g) + v["psi_c"]
+        # (a zeta + b (1 - zeta)) r = b r + (a - b) r zeta: two array operations, not five.
+        lam = (v["lam_a"] - v["lam_b"]) * r_g * ordering
+        lam += v["lam_b"] * r_g
+        psi = (v["psi_a"] - v["psi_b"]) * abs(r_g) * ordering
+        psi += v["psi_b"] * abs(r_g) + v["psi_c"]
         return lam, psi

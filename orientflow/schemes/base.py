@@ -25,12 +25,14 @@ class StepResult:
         iterations: nonlinear iterations used (0 for explicit schemes).
         converged: False if the nonlinear solve did not meet its tolerance.
         message: why it did not converge, if it did not.
+        column: the column where the failed solve was worst (-1 if unknown).
     """
 
     s: np.ndarray
     iterations: int = 0
     converged: bool = True
     message: str = ""
+    column: int = -1
 
 
 class Scheme:

@@ -7,7 +7,6 @@ builds a dense finite-difference Jacobian of the whole row, O((nx m)^2) work per
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import fsolve
 
 from orientflow.schemes.base import Scheme, StepResult
 
@@ -36,7 +35,10 @@ class ImplicitFsolve(Scheme):
             s = flat.reshape(shape)
             return (s - s_old - h * problem.G(s, *new)).ravel()
 
+        from scipy.optimize import fsolve  # lazily: scipy.optimize is slow to import
+
         solution, info, status, message = fsolve(residual, s_old.ravel(), xtol=self.tol,
                                                  full_output=True)
+        worst = int(np.argmax(np.abs(info["fvec"]).reshape(shape).max(axis=1)))
         return StepResult(solution.reshape(shape), int(info["nfev"]), status == 1,
-                          "" if status == 1 else f"fsolve: {message}")
+                          "" if status == 1 else f"fsolve: {message}", worst)

@@ -2,9 +2,12 @@
 
 ``s_new - s_old = h [theta G(s_new) + (1 - theta) G(s_old)]``: theta = 1 is backward Euler
 (the thesis's implicit scheme, eq. 3.9), theta = 1/2 is the trapezoidal rule
-(Crank-Nicolson, second order in y).  Each Newton iteration uses the exact Jacobian of the
-quadratic model (plus one-sided differences of the law where it depends on A) and one banded
-solve; iterations start from the forward-Euler predictor.
+(Crank-Nicolson, second order in y).  Each row's system is solved by a simplified Newton
+iteration: the Jacobian (exact for the quadratic model, plus one-sided differences of the
+law where it depends on A) is factorised once per step at the forward-Euler predictor and
+reused, and refreshed only if the iteration contracts slowly.  Iteration stops when the
+estimated remaining error ``rate / (1 - rate) |update|`` (rate = ratio of successive updates,
+the classical estimate for a linearly convergent iteration) is below ``tol``.
 """
 
 from __future__ import annotations
@@ -13,12 +16,21 @@ import numpy as np
 
 from orientflow.schemes.base import Scheme, StepResult
 
+# A contraction rate above this means the frozen Jacobian is too far from the current one.
+_REFRESH_RATE = 0.1
+
+
+def _worst_column(update: np.ndarray) -> int:
+    """Column of the largest (or first non-finite) Newton update of a row ``(nx, m)``."""
+    return int(np.argmax(np.nan_to_num(np.abs(update), nan=np.inf).max(axis=1)))
+
 
 class Theta(Scheme):
-    """Theta-method with Newton iterations; see the module docstring.
+    """Theta-method with simplified-Newton iterations; see the module docstring.
 
     Args:
-        tol: Newton stops when the largest update is below ``tol`` (A is O(1)).
+        tol: bound on the estimated error of the row's solution in each component of A
+            (A is O(1); the schemes' discretisation errors are ~1e-4 to 1e-6 on thesis grids).
         max_iterations: Newton iterations before the step is declared not converged.
     """
 
@@ -27,31 +39,87 @@ class Theta(Scheme):
 
     def __init__(self, tol: float = 1e-10, max_iterations: int = 20) -> None:
         self.tol, self.max_iterations = float(tol), int(max_iterations)
+        # (state, row, slope at that state or None, slope at the step's start) of the last
+        # converged step.  Backward Euler's slope at the state it returned is exactly
+        # (s_new - s_old) / h, free; the two slopes extrapolate the next step's predictor.
+        self._last_step: tuple | None = None
 
     def options(self) -> dict:
         return {"tol": self.tol, "max_iterations": self.max_iterations, "theta": self.theta}
 
     def step(self, problem, s_old, old, new, h):
-        slope_old = problem.G(s_old, *old)
-        explicit_part = s_old + (1.0 - self.theta) * h * slope_old
-        s = s_old + h * slope_old
+        result = self._newton(problem, s_old, old, new, h, predict=True)
+        if result.converged and np.abs(result.s).max() <= 1.0 + 1e-9:
+            return result
+        # Where h |G| is large (rows just above the outlet, extreme r_g) the extrapolated
+        # predictor can start Newton in the basin of a spurious root (|A| >> 1) or of
+        # divergence; the start row's state is a safe start (stress matrix, issue 6).
+        retry = self._newton(problem, s_old, old, new, h, predict=False)
+        retry.iterations += result.iterations
+        return retry if retry.converged else result
+
+    def _newton(self, problem, s_old, old, new, h, predict: bool):
+        theta_h = self.theta * h
+        slope_old = slope_before = None
+        if self._last_step is not None:
+            last_s, last_row, last_slope, last_start_slope = self._last_step
+            if s_old is last_s and old[0] is last_row:
+                slope_old, slope_before = last_slope, last_start_slope
+        if slope_old is None:
+            slope_old = problem.G(s_old, *old)
+        explicit_part = s_old + (h - theta_h) * slope_old if self.theta < 1.0 else s_old
+        # Predictor: the scheme with G(s_new) extrapolated linearly from the last two rows
+        # (third-order accurate locally), or forward Euler on the first step.
+        if not predict:
+            s = s_old.copy()
+        elif slope_before is None:
+            s = s_old + h * slope_old
+        else:
+            s = s_old + h * ((1.0 + self.theta) * slope_old - self.theta * slope_before)
         if not np.all(np.isfinite(s)):
             s = s_old.copy()
         row, _ = new
+        coupling = theta_h * row.u * row.inv_v
         identity = np.eye(problem.m)
-        coupling = self.theta * h * row.u * row.inv_v
+        factors = None
+        previous = np.inf
         for iteration in range(1, self.max_iterations + 1):
-            slope, jacobian = problem.G_and_jacobian(s, *new)
-            residual = s - explicit_part - self.theta * h * slope
-            update, info = problem.solve(identity - self.theta * h * jacobian, coupling, residual)
-            if info != 0 or not np.all(np.isfinite(update)):
-                return StepResult(s, iteration, False, f"singular Newton system (info {info})")
+            if factors is None:
+                slope, jacobian = problem.G_and_jacobian(s, *new)
+                residual = s - explicit_part - theta_h * slope
+                factors, update = problem.factorize_and_solve(
+                    identity - theta_h * jacobian, coupling, residual)
+                if factors[2] != 0:
+                    return StepResult(s, iteration, False,
+                                      f"singular Newton system (LAPACK info {factors[2]})",
+                                      max(int(factors[2]) - 1, -1) // problem.m)
+                previous = np.inf
+            else:
+                slope = problem.G(s, *new)
+                residual = s - explicit_part - theta_h * slope
+                update = problem.solve_factorized(factors, residual)
             s = s - update
-            if np.abs(update).max() <= self.tol:
-                return StepResult(s, iteration)
+            size = float(np.abs(update).max())
+            if not np.isfinite(size):
+                return StepResult(s, iteration, False, "non-finite Newton update",
+                                  _worst_column(update))
+            if size <= self.tol:
+                return self._converged(s, s_old, new, h, slope_old, iteration)
+            if np.isfinite(previous):
+                rate = size / previous
+                if rate < 1.0 and rate / (1.0 - rate) * size <= self.tol:
+                    return self._converged(s, s_old, new, h, slope_old, iteration)
+                if rate > _REFRESH_RATE:
+                    factors = None
+            previous = size
         return StepResult(s, self.max_iterations, False,
                           f"Newton did not converge in {self.max_iterations} iterations "
-                          f"(last update {np.abs(update).max():.2e})")
+                          f"(last update {size:.2e})", _worst_column(update))
+
+    def _converged(self, s, s_old, new, h, slope_old, iteration: int) -> StepResult:
+        slope_new = (s - s_old) / h if self.theta == 1.0 else None
+        self._last_step = (s, new[0], slope_new, slope_old)
+        return StepResult(s, iteration)
 
 
 class Implicit(Theta):

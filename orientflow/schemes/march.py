@@ -35,24 +35,70 @@ def make_scheme(scheme: str | Scheme, **options) -> Scheme:
     return SCHEMES[scheme](**options)
 
 
+def _take(batch, index):
+    """The entry ``index`` of a dataclass whose array fields share leading axes."""
+    # Filled through __dict__: a frozen dataclass's __init__ costs more than the views.
+    entry = object.__new__(type(batch))
+    entry.__dict__.update({name: value[index] if isinstance(value, np.ndarray) else value
+                           for name, value in batch.__dict__.items()})
+    return entry
+
+
+# Grid rows whose coefficients are prepared together (the thesis grid's 119 in one go).
+_CHUNK_ROWS = 128
+
+
 class _Rows:
-    """Row coefficients at fractional row positions, linearly interpolated in y."""
+    """Row coefficients at the grid rows and at fractional positions between them.
+
+    Coefficients are prepared vectorised: once for all grid rows, or, with substeps, once
+    per grid row for all of its fractional positions (L, u, v interpolated linearly in y).
+    """
 
     def __init__(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, v_threshold: float,
-                 space) -> None:
-        self.L, self.u, self.v, self.v_threshold, self.space = L, u, v, v_threshold, space
+                 problem: RowProblem, substeps: int) -> None:
+        self.L, self.u, self.v, self.v_threshold = L, u, v, v_threshold
+        self.problem, self.substeps = problem, substeps
+        self._last, self._last_index = None, -1
+        self._chunk, self._chunk_rows = None, range(0)
 
-    def at(self, i: int, fraction: float) -> tuple[RowCoefficients, object]:
-        if fraction == 0.0:
-            L, u, v = self.L[i], self.u[i], self.v[i]
-        else:
-            L = (1.0 - fraction) * self.L[i] + fraction * self.L[i + 1]
-            u = (1.0 - fraction) * self.u[i] + fraction * self.u[i + 1]
-            v = (1.0 - fraction) * self.v[i] + fraction * self.v[i + 1]
-        flowing = v > self.v_threshold
+    def _prepare(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, flowing: np.ndarray):
         inv_v = np.where(flowing, 1.0 / np.where(flowing, v, 1.0), 0.0)
         row = RowCoefficients(L=L, u=u, inv_v=inv_v, flowing=flowing)
-        return row, self.space.prepare(row)
+        return row, self.problem.prepare(row)
+
+    def _grid_row(self, i: int) -> tuple[RowCoefficients, object]:
+        # Grid rows are prepared in chunks: vectorised, with memory bounded on large grids.
+        if i not in self._chunk_rows:
+            self._chunk_rows = range(i, min(i + _CHUNK_ROWS, self.v.shape[0]))
+            rows = slice(self._chunk_rows.start, self._chunk_rows.stop)
+            self._chunk = self._prepare(self.L[rows], self.u[rows], self.v[rows],
+                                        self.v[rows] > self.v_threshold)
+        row, prepared = self._chunk
+        k = i - self._chunk_rows.start
+        return _take(row, k), _take(prepared, k)
+
+    def steps(self, i: int) -> list[tuple[RowCoefficients, object]]:
+        """``substeps + 1`` (row, prepared) pairs from grid row ``i`` to row ``i + 1``."""
+        if self.substeps == 1:
+            first = self._last if self._last_index == i else self._grid_row(i)
+            pairs = [first, self._grid_row(i + 1)]
+            self._last, self._last_index = pairs[-1], i + 1
+            return pairs
+        f = np.linspace(0.0, 1.0, self.substeps + 1)
+        L = (1.0 - f)[:, None, None, None] * self.L[i] + f[:, None, None, None] * self.L[i + 1]
+        u = (1.0 - f)[:, None] * self.u[i] + f[:, None] * self.u[i + 1]
+        v = (1.0 - f)[:, None] * self.v[i] + f[:, None] * self.v[i + 1]
+        # Exact end points, so a grid row's coefficients do not depend on the substep count.
+        L[0], L[-1], u[0], u[-1], v[0], v[-1] = (self.L[i], self.L[i + 1], self.u[i],
+                                                 self.u[i + 1], self.v[i], self.v[i + 1])
+        # A node stagnant at either end row is held through the whole interval, so it keeps
+        # exactly the value of the row above (never stepped with a tiny interpolated v).
+        flowing = v > self.v_threshold
+        flowing[1:-1] &= flowing[0] & flowing[-1]
+        row, prepared = self._prepare(L, u, v, flowing)
+        pairs = [(_take(row, k), _take(prepared, k)) for k in range(self.substeps + 1)]
+        return pairs
 
 
 def solve(
@@ -99,51 +145,60 @@ def solve(
     kinematics = scene.kinematics(exact=exact_gradient)
     state_space = choose_space(kinematics, scene.A_inlet, space)
     ny, nx = scene.shape
+    start = time.perf_counter()
     problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx)
     v_threshold = v_min * float(np.max(scene.v))
-    rows = _Rows(kinematics.L, scene.u, scene.v, v_threshold, state_space)
+    rows = _Rows(kinematics.L, scene.u, scene.v, v_threshold, problem, substeps)
     stagnant = scene.v <= v_threshold
     failed = np.zeros((ny, nx), dtype=bool)
     diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
                               space="planar" if state_space.m == 4 else "general")
     h = scene.dy / substeps
+    flowing_speed = np.abs(scene.u) / np.where(stagnant, np.inf, scene.v)
+    diagnostics.max_courant = float(flowing_speed.max(initial=0.0)) * h / scene.dx
 
     states = np.empty((ny, nx, state_space.m))
     s = state_space.pack(scene.A_inlet)
     states[0] = s
-    start = time.perf_counter()
     for i in range(ny - 1):
-        new = rows.at(i, 0.0)
+        steps = rows.steps(i)
         for k in range(substeps):
-            old, new = new, rows.at(i, (k + 1) / substeps)
+            old, new = steps[k], steps[k + 1]
             flowing = new[0].flowing
-            courant = np.abs(new[0].u * new[0].inv_v).max(initial=0.0) * h / scene.dx
-            diagnostics.max_courant = max(diagnostics.max_courant, float(courant))
             result = stepper.step(problem, s, old, new, h)
             diagnostics.newton_iterations += result.iterations
             diagnostics.newton_iterations_max = max(diagnostics.newton_iterations_max,
                                                     result.iterations)
             s_new = result.s
-            s_new[~flowing] = s[~flowing]
+            if not flowing.all():
+                np.copyto(s_new, s, where=~flowing[:, None])
+            largest = float(np.abs(s_new).max())
+            # NaN fails the comparison, so only a suspect row pays for the per-node check.
+            if result.converged and largest <= divergence_bound:
+                s = s_new
+                continue
             bad = ~np.all(np.isfinite(s_new), axis=1) | (
                 np.abs(np.nan_to_num(s_new, nan=np.inf)).max(axis=1) > divergence_bound)
-            if not result.converged or bad.any():
-                column = int(np.argmax(bad)) if bad.any() else -1
-                what = (result.message if not result.converged else
-                        f"values diverged (non-finite or beyond {divergence_bound:g}) at "
+            if bad.any():
+                column = int(np.argmax(bad))
+                what = (f"values diverged (non-finite or beyond {divergence_bound:g}) at "
                         f"{int(bad.sum())} node(s), first at column {column}")
-                if on_failure == "raise":
-                    raise SolverError(
-                        f"scheme {stepper.name!r} failed stepping from row {i} to row {i + 1} "
-                        f"(substep {k + 1} of {substeps}) of scene {scene.name!r}: {what}; "
-                        "try scheme=implicit, more substeps, or on_failure=mask")
-                diagnostics.newton_failures += int(not result.converged)
-                diagnostics.diverged_nodes += int(bad.sum())
-                if i + 1 not in diagnostics.failed_rows:
-                    diagnostics.failed_rows.append(i + 1)
-                hold = bad if result.converged else np.ones(nx, dtype=bool)
-                s_new[hold] = s[hold]
-                failed[i + 1] |= hold & flowing
+            else:
+                column = result.column
+                what = f"{result.message}, worst at column {column}"
+            if on_failure == "raise":
+                raise SolverError(
+                    f"scheme {stepper.name!r} failed stepping from row {i} to row {i + 1} "
+                    f"(substep {k + 1} of {substeps}) at column {column} of scene "
+                    f"{scene.name!r}: {what}; try scheme='implicit', more substeps, "
+                    "or on_failure='mask'")
+            diagnostics.newton_failures += int(not result.converged)
+            diagnostics.diverged_nodes += int(bad.sum())
+            if i + 1 not in diagnostics.failed_rows:
+                diagnostics.failed_rows.append(i + 1)
+            hold = bad if result.converged else np.ones(nx, dtype=bool)
+            s_new[hold] = s[hold]
+            failed[i + 1] |= hold & flowing
             s = s_new
         states[i + 1] = s
     diagnostics.wall_time_s = time.perf_counter() - start

@@ -11,11 +11,20 @@ solve is one LAPACK banded factorisation, O(nx).
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.lapack import dgbsv
+from scipy.linalg.lapack import dgbsv, dgbtrf, dgbtrs
 
 from orientflow.kinematics import derivative, derivative_matrix
 from orientflow.laws import Law
-from orientflow.schemes.spaces import RowCoefficients, Space, law_jacobian_term
+from orientflow.schemes.spaces import (
+    RowCoefficients,
+    Space,
+    law_parameters_and_gradient,
+    law_term_from_gradient,
+)
+
+# Up to this many nodes per row, dA/dx is one dense matrix product (a single BLAS call beats
+# half a dozen slicing operations); beyond it the O(nx^2) product would dominate.
+_DENSE_DERIVATIVE_MAX_NODES = 256
 
 
 class RowProblem:
@@ -36,20 +45,31 @@ class RowProblem:
         if not law.depends_on_A:
             lam, psi = law(r_g, space.unpack(space.isotropic))
             self._constant_parameters = (float(lam), float(psi))
+        self._dense_dx = (derivative_matrix(nx, dx).toarray()
+                          if nx <= _DENSE_DERIVATIVE_MAX_NODES else None)
         self._build_band_layout()
 
     # -- the model ---------------------------------------------------------------------
+    def prepare(self, row: RowCoefficients) -> object:
+        """The space's per-row coefficients (any leading axes), with a constant law folded in."""
+        return self.space.prepare(row, *(self._constant_parameters or ()))
+
     def parameters(self, s: np.ndarray) -> tuple[np.ndarray | float, np.ndarray | float]:
         """``(lam, psi)`` at the states ``s`` of shape ``(nx, m)``."""
         if self._constant_parameters is not None:
             return self._constant_parameters
         return self.law(self.r_g, self.space.unpack(s))
 
+    def dx_derivative(self, s: np.ndarray) -> np.ndarray:
+        """``ds/dx`` of a row's states ``(nx, m)`` with the kinematics' stencils, 1/mm."""
+        if self._dense_dx is not None:
+            return self._dense_dx @ s
+        return derivative(s, self.dx, axis=0)
+
     def G(self, s: np.ndarray, row: RowCoefficients, prepared: object) -> np.ndarray:
         """``dA/dy`` at the states ``s`` ``(nx, m)`` of a row; 0 at stagnant nodes. In 1/mm."""
         lam, psi = self.parameters(s)
-        _, F = self.space.stretch_and_rhs(s, prepared, lam, psi)
-        return row.inv_v[:, None] * (F - row.u[:, None] * derivative(s, self.dx, axis=0))
+        return self.space.slope(s, prepared, row, lam, psi, self.dx_derivative(s))
 
     def G_and_jacobian(self, s: np.ndarray, row: RowCoefficients, prepared: object
                        ) -> tuple[np.ndarray, np.ndarray]:
@@ -57,14 +77,18 @@ class RowProblem:
 
         The advection part of the Jacobian, ``-inv_v u Dx``, is applied by :meth:`solve`.
         """
-        lam, psi = self.parameters(s)
+        if self._constant_parameters is not None:
+            lam, psi = self._constant_parameters
+            G = self.space.slope(s, prepared, row, lam, psi, self.dx_derivative(s))
+            return G, self.space.slope_jacobian(s, prepared, row, lam, psi)
+        lam, psi, dlam, dpsi = law_parameters_and_gradient(self.space, self.law, self.r_g, s)
         stretch, F = self.space.stretch_and_rhs(s, prepared, lam, psi)
         J = self.space.jacobian(s, prepared, lam, psi)
-        if self._constant_parameters is None:
-            J = J + law_jacobian_term(self.space, self.law, self.r_g, s, stretch,
-                                      prepared.dev_norm, lam, psi)
-        G = row.inv_v[:, None] * (F - row.u[:, None] * derivative(s, self.dx, axis=0))
-        return G, row.inv_v[:, None, None] * J
+        J += law_term_from_gradient(self.space, s, stretch, prepared.dev_norm, dlam, dpsi)
+        F -= row.u[:, None] * self.dx_derivative(s)
+        F *= row.inv_v[:, None]
+        J *= row.inv_v[:, None, None]
+        return F, J
 
     # -- the linear algebra ------------------------------------------------------------
     def _build_band_layout(self) -> None:
@@ -86,7 +110,39 @@ class RowProblem:
         grow, gcol = (r[:, None] * m + k), (c[:, None] * m + k)
         self._off_flat = ((offset + grow - gcol) * n + gcol).ravel()
         self._off_rows, self._off_values = r, values
+        self._diagonal_flat = offset * n + np.arange(n)
         self._band_shape = (band_rows, n)
+
+    def band(self, blocks: np.ndarray, coupling: np.ndarray) -> np.ndarray:
+        """LAPACK band storage (``2 kl + ku + 1`` rows) of ``blockdiag(blocks) + diag(coupling)
+        Dx (x) I_m``; blocks ``(nx, m, m)``, coupling ``(nx,)``."""
+        ab = np.zeros(self._band_shape)
+        flat = ab.reshape(-1)
+        flat[self._block_flat] = blocks.reshape(-1)
+        flat[self._diagonal_flat] += np.repeat(coupling * self._dx_diagonal, self.m)
+        flat[self._off_flat] = np.repeat(self._off_values * coupling[self._off_rows], self.m)
+        return ab
+
+    def factorize(self, blocks: np.ndarray, coupling: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, int]:
+        """LU factors ``(lu, pivots, info)`` of the matrix of :meth:`solve`, for reuse."""
+        lu, pivots, info = dgbtrf(self.band(blocks, coupling), self.kl, self.ku,
+                                  overwrite_ab=True)
+        return lu, pivots, int(info)
+
+    def factorize_and_solve(self, blocks: np.ndarray, coupling: np.ndarray, rhs: np.ndarray
+                            ) -> tuple[tuple[np.ndarray, np.ndarray, int], np.ndarray]:
+        """:meth:`factorize` and :meth:`solve_factorized` in one LAPACK call (dgbsv)."""
+        lu, pivots, x, info = dgbsv(self.kl, self.ku, self.band(blocks, coupling),
+                                    rhs.reshape(-1), overwrite_ab=True)
+        return (lu, pivots, int(info)), x.reshape(self.nx, self.m)
+
+    def solve_factorized(self, factors: tuple[np.ndarray, np.ndarray, int], rhs: np.ndarray
+                         ) -> np.ndarray:
+        """Solve with the factors of :meth:`factorize`; rhs and result ``(nx, m)``."""
+        lu, pivots, _ = factors
+        x, _ = dgbtrs(lu, self.kl, self.ku, rhs.reshape(-1), pivots)
+        return x.reshape(self.nx, self.m)
 
     def solve(self, blocks: np.ndarray, coupling: np.ndarray, rhs: np.ndarray
               ) -> tuple[np.ndarray, int]:
@@ -100,13 +156,7 @@ class RowProblem:
         Returns:
             ``(x, info)``: the solution ``(nx, m)`` and LAPACK's info (0 on success).
         """
-        blocks = blocks.copy()
-        diagonal = np.arange(self.m)
-        blocks[:, diagonal, diagonal] += (coupling * self._dx_diagonal)[:, None]
-        ab = np.zeros(self._band_shape)
-        ab.flat[self._block_flat] = blocks.ravel()
-        off = self._off_values * coupling[self._off_rows]
-        ab.flat[self._off_flat] = np.repeat(off, self.m)
-        _, _, x, info = dgbsv(self.kl, self.ku, ab, rhs.reshape(-1), overwrite_ab=True,
-                              overwrite_b=False)
-        return x.reshape(self.nx, self.m), int(info)
+        factors = self.factorize(blocks, coupling)
+        if factors[2] != 0:
+            return np.full((self.nx, self.m), np.nan), factors[2]
+        return self.solve_factorized(factors, rhs), 0

@@ -49,9 +49,33 @@ class Space:
     def unpack(self, s: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def prepare(self, row: RowCoefficients) -> object:
-        """Per-row quantities reused by every rhs/Jacobian evaluation of that row."""
+    def prepare(self, row: RowCoefficients, lam: float | None = None,
+                psi: float | None = None) -> object:
+        """Per-row quantities reused by every rhs/Jacobian evaluation of that row.
+
+        Vectorised over any leading axes of the row's arrays (the driver prepares many rows
+        in one call).  ``lam, psi``: the constant parameters of an A-independent law, if any,
+        which a space may fold into its coefficients.
+        """
         raise NotImplementedError
+
+    def rhs(self, s, prepared, lam, psi) -> np.ndarray:
+        """The rate F packed, shape of ``s``."""
+        return self.stretch_and_rhs(s, prepared, lam, psi)[1]
+
+    def slope(self, s, prepared, row: RowCoefficients, lam, psi, ds_dx) -> np.ndarray:
+        """``dA/dy = inv_v (F - u ds/dx)`` packed, given ``ds_dx`` of shape ``s``; 1/mm."""
+        G = self.rhs(s, prepared, lam, psi)
+        G -= row.u[:, None] * ds_dx
+        G *= row.inv_v[:, None]
+        return G
+
+    def slope_jacobian(self, s, prepared, row: RowCoefficients, lam, psi) -> np.ndarray:
+        """``inv_v dF/ds`` at fixed (lam, psi), ``(nx, m, m)``: the node-local part of
+        ``dG/ds`` (the advection part is the banded coupling of the row solve)."""
+        J = self.jacobian(s, prepared, lam, psi)
+        J *= row.inv_v[:, None, None]
+        return J
 
     def stretch_and_rhs(self, s, prepared, lam, psi) -> tuple[np.ndarray, np.ndarray]:
         """``(stretch, F)``: the bracket ``D A + A D - 2 (A:D) A`` and the full rate, packed."""
@@ -64,15 +88,58 @@ class Space:
 
 @dataclass(frozen=True)
 class _PlanarRow:
+    """Per-node coefficients of the planar model, leading axes ``(...)`` = nodes (or rows).
+
+    ``dvec`` gives ``A:D = dvec . s``.  ``spin`` and ``stretch_linear`` are the 4x4 matrices of
+    ``W A - A W`` and of the linear part ``D A + A D`` of the stretch.  For the constant
+    ``(lam, psi)`` of an A-independent law, ``K = spin + lam stretch_linear - psi |D'| I`` and
+    ``k0 = psi |D'| iso`` hold the whole affine part instead (and the two matrices are None,
+    rebuilt on demand).
+    """
+
     d11: np.ndarray
     d12: np.ndarray
     d22: np.ndarray
     w: np.ndarray
     dev_norm: np.ndarray
+    dvec: np.ndarray
+    spin: np.ndarray | None = None
+    stretch_linear: np.ndarray | None = None
+    lam: float | None = None
+    psi: float | None = None
+    K: np.ndarray | None = None
+    k0: np.ndarray | None = None
+    # K, k0 and 2 lam divided by v, and u / v: the slope G without per-call scaling.
+    K_v: np.ndarray | None = None
+    k0_v: np.ndarray | None = None
+    lam2_v: np.ndarray | None = None
+    u_v: np.ndarray | None = None
+
+
+def _scalar(value) -> bool:
+    return np.ndim(value) == 0
+
+
+def _planar_matrices(p: _PlanarRow) -> tuple[np.ndarray, np.ndarray]:
+    """``(spin, stretch_linear)`` of :class:`_PlanarRow`, shape ``(..., 4, 4)`` each."""
+    shape = p.d11.shape
+    spin = np.zeros((*shape, 4, 4))
+    w, d11, d12, d22 = p.w, p.d11, p.d12, p.d22
+    spin[..., 0, 1], spin[..., 1, 0], spin[..., 1, 2], spin[..., 2, 1] = 2 * w, -w, w, -2 * w
+    stretch = np.zeros((*shape, 4, 4))
+    stretch[..., 0, 0], stretch[..., 0, 1] = 2 * d11, 2 * d12
+    stretch[..., 1, 0], stretch[..., 1, 1], stretch[..., 1, 2] = d12, d11 + d22, d12
+    stretch[..., 2, 1], stretch[..., 2, 2] = 2 * d12, 2 * d22
+    return spin, stretch
 
 
 class PlanarSpace(Space):
-    """``s = (A11, A12, A22, A33)``; L has in-plane components only."""
+    """``s = (A11, A12, A22, A33)``; L has in-plane components only.
+
+    In this space the model is ``F(s) = (spin + lam S - psi |D'| I) s + psi |D'| iso
+    - 2 lam (dvec . s) s`` with per-node 4x4 matrices, so a right-hand side is two small
+    batched products rather than dozens of component-wise operations.
+    """
 
     m = 4
     isotropic = np.array([1 / 3, 0.0, 1 / 3, 1 / 3])
@@ -80,57 +147,109 @@ class PlanarSpace(Space):
     def pack(self, A: np.ndarray) -> np.ndarray:
         return np.stack([A[..., 0, 0], A[..., 0, 1], A[..., 1, 1], A[..., 2, 2]], axis=-1)
 
-    def unpack(self, s: np.ndarray) -> np.ndarray:
-        A = np.zeros((*s.shape[:-1], 3, 3))
-        A[..., 0, 0], A[..., 1, 1], A[..., 2, 2] = s[..., 0], s[..., 2], s[..., 3]
-        A[..., 0, 1] = A[..., 1, 0] = s[..., 1]
-        return A
+    # Row-major entries of A as indices into (A11, A12, A22, A33, 0).
+    _UNPACK = np.array([0, 1, 4, 1, 2, 4, 4, 4, 3])
 
-    def prepare(self, row: RowCoefficients) -> _PlanarRow:
+    def unpack(self, s: np.ndarray) -> np.ndarray:
+        padded = np.concatenate([s, np.zeros((*s.shape[:-1], 1))], axis=-1)
+        return padded[..., self._UNPACK].reshape(*s.shape[:-1], 3, 3)
+
+    def prepare(self, row: RowCoefficients, lam: float | None = None,
+                psi: float | None = None) -> _PlanarRow:
+        """Coefficients of ``row`` (any leading axes); with scalar ``lam, psi`` also ``K``."""
         L = row.L
+        d11, d22 = L[..., 0, 0], L[..., 1, 1]
         d12 = 0.5 * (L[..., 0, 1] + L[..., 1, 0])
-        return _PlanarRow(L[..., 0, 0], d12, L[..., 1, 1], 0.5 * (L[..., 0, 1] - L[..., 1, 0]),
-                          deviatoric_norm(sym(L)))
+        w = 0.5 * (L[..., 0, 1] - L[..., 1, 0])
+        # |D'|^2 = D:D - tr(D)^2 / 3 with the in-plane D only.
+        dev_norm = np.sqrt(np.maximum(
+            d11**2 + d22**2 + 2.0 * d12**2 - (d11 + d22) ** 2 / 3.0, 0.0))
+        dvec = np.stack([d11, 2 * d12, d22, np.zeros_like(d11)], axis=-1)
+        if lam is None or psi is None:
+            spin, stretch = _planar_matrices(_PlanarRow(d11, d12, d22, w, dev_norm, dvec))
+            return _PlanarRow(d11, d12, d22, w, dev_norm, dvec, spin, stretch)
+        relax = psi * dev_norm
+        K = np.zeros((*d11.shape, 4, 4))
+        K[..., 0, 0] = 2 * lam * d11 - relax
+        K[..., 0, 1] = 2 * lam * d12 + 2 * w
+        K[..., 1, 0] = lam * d12 - w
+        K[..., 1, 1] = lam * (d11 + d22) - relax
+        K[..., 1, 2] = lam * d12 + w
+        K[..., 2, 1] = 2 * lam * d12 - 2 * w
+        K[..., 2, 2] = 2 * lam * d22 - relax
+        K[..., 3, 3] = -relax
+        k0 = relax[..., None] * self.isotropic
+        inv_v = row.inv_v
+        return _PlanarRow(d11, d12, d22, w, dev_norm, dvec, lam=lam, psi=psi, K=K, k0=k0,
+                          K_v=K * inv_v[..., None, None], k0_v=k0 * inv_v[..., None],
+                          lam2_v=2.0 * lam * inv_v, u_v=row.u * inv_v)
+
+    def _matrices(self, p: _PlanarRow) -> tuple[np.ndarray, np.ndarray]:
+        if p.spin is None:
+            return _planar_matrices(p)
+        return p.spin, p.stretch_linear
+
+    def _uses_K(self, p: _PlanarRow, lam, psi) -> bool:
+        if p.K is None:
+            return False
+        # The solver passes the very objects it prepared with; others are compared by value.
+        return (lam is p.lam and psi is p.psi) or (
+            _scalar(lam) and _scalar(psi) and lam == p.lam and psi == p.psi)
+
+    def rhs(self, s, p: _PlanarRow, lam, psi):
+        """The rate F packed, shape of ``s``."""
+        A_dot_D = np.einsum("...k,...k->...", p.dvec, s)
+        if self._uses_K(p, lam, psi):
+            F = np.einsum("...pq,...q->...p", p.K, s)
+            F += p.k0
+            F -= (2.0 * lam) * A_dot_D[..., None] * s
+            return F
+        return self.stretch_and_rhs(s, p, lam, psi)[1]
+
+    def slope(self, s, p: _PlanarRow, row, lam, psi, ds_dx):
+        if not self._uses_K(p, lam, psi):
+            return super().slope(s, p, row, lam, psi, ds_dx)
+        A_dot_D = np.einsum("...k,...k->...", p.dvec, s)
+        G = np.einsum("...pq,...q->...p", p.K_v, s)
+        G += p.k0_v
+        G -= (p.lam2_v * A_dot_D)[..., None] * s
+        G -= p.u_v[..., None] * ds_dx
+        return G
+
+    def slope_jacobian(self, s, p: _PlanarRow, row, lam, psi):
+        if not self._uses_K(p, lam, psi):
+            return super().slope_jacobian(s, p, row, lam, psi)
+        A_dot_D = np.einsum("...k,...k->...", p.dvec, s)
+        J = p.K_v - p.lam2_v[..., None, None] * (s[..., :, None] * p.dvec[..., None, :])
+        diagonal = np.arange(4)
+        J[..., diagonal, diagonal] -= (p.lam2_v * A_dot_D)[..., None]
+        return J
 
     def stretch_and_rhs(self, s, p: _PlanarRow, lam, psi):
-        a, b, c, e = s[..., 0], s[..., 1], s[..., 2], s[..., 3]
-        A_dot_D = a * p.d11 + 2.0 * b * p.d12 + c * p.d22
-        stretch = np.stack([
-            2.0 * (p.d11 * a + p.d12 * b - A_dot_D * a),
-            (p.d11 + p.d22 - 2.0 * A_dot_D) * b + p.d12 * (a + c),
-            2.0 * (p.d12 * b + p.d22 * c - A_dot_D * c),
-            -2.0 * A_dot_D * e,
-        ], axis=-1)
-        spin = np.stack([2.0 * p.w * b, p.w * (c - a), -2.0 * p.w * b, np.zeros_like(b)], axis=-1)
-        relax = p.dev_norm[..., None] * (s - self.isotropic)
-        lam = np.asarray(lam)[..., None] if np.ndim(lam) else lam
-        psi = np.asarray(psi)[..., None] if np.ndim(psi) else psi
-        return stretch, spin + lam * stretch - psi * relax
+        spin_matrix, stretch_matrix = self._matrices(p)
+        A_dot_D = np.einsum("...k,...k->...", p.dvec, s)
+        stretch = np.einsum("...pq,...q->...p", stretch_matrix, s)
+        stretch -= 2.0 * A_dot_D[..., None] * s
+        spin = np.einsum("...pq,...q->...p", spin_matrix, s)
+        lam = lam if _scalar(lam) else np.asarray(lam)[..., None]
+        psi = psi if _scalar(psi) else np.asarray(psi)[..., None]
+        relax = (psi * p.dev_norm[..., None]) * (s - self.isotropic)
+        return stretch, spin + lam * stretch - relax
 
     def jacobian(self, s, p: _PlanarRow, lam, psi):
-        a, b, c, e = s[..., 0], s[..., 1], s[..., 2], s[..., 3]
-        d11, d12, d22, w = p.d11, p.d12, p.d22, p.w
-        A_dot_D = a * d11 + 2.0 * b * d12 + c * d22
-        zero = np.zeros_like(a)
-        stretch = np.stack([
-            np.stack([2 * d11 - 2 * A_dot_D - 2 * a * d11, 2 * d12 - 4 * a * d12,
-                      -2 * a * d22, zero], axis=-1),
-            np.stack([d12 - 2 * b * d11, d11 + d22 - 2 * A_dot_D - 4 * b * d12,
-                      d12 - 2 * b * d22, zero], axis=-1),
-            np.stack([-2 * c * d11, 2 * d12 - 4 * c * d12,
-                      2 * d22 - 2 * A_dot_D - 2 * c * d22, zero], axis=-1),
-            np.stack([-2 * e * d11, -4 * e * d12, -2 * e * d22, -2 * A_dot_D], axis=-1),
-        ], axis=-2)
-        spin = np.stack([
-            np.stack([zero, 2 * w, zero, zero], axis=-1),
-            np.stack([-w, zero, w, zero], axis=-1),
-            np.stack([zero, -2 * w, zero, zero], axis=-1),
-            np.stack([zero, zero, zero, zero], axis=-1),
-        ], axis=-2)
-        lam = np.asarray(lam)[..., None, None] if np.ndim(lam) else lam
-        psi = np.asarray(psi)[..., None, None] if np.ndim(psi) else psi
-        relax = (psi * p.dev_norm[..., None, None]) * np.eye(4)
-        return spin + lam * stretch - relax
+        A_dot_D = np.einsum("...k,...k->...", p.dvec, s)
+        diagonal = np.arange(4)
+        if self._uses_K(p, lam, psi):
+            J = p.K - (2.0 * lam) * (s[..., :, None] * p.dvec[..., None, :])
+            J[..., diagonal, diagonal] -= (2.0 * lam) * A_dot_D[..., None]
+            return J
+        spin_matrix, stretch_matrix = self._matrices(p)
+        lam = lam if _scalar(lam) else np.asarray(lam)[..., None, None]
+        stretch = stretch_matrix - 2.0 * (s[..., :, None] * p.dvec[..., None, :])
+        stretch[..., diagonal, diagonal] -= 2.0 * A_dot_D[..., None]
+        J = spin_matrix + lam * stretch
+        J[..., diagonal, diagonal] -= (psi * p.dev_norm)[..., None]
+        return J
 
 
 # Symmetric basis of the general space: s = (A11, A22, A33, A12, A13, A23).
@@ -160,7 +279,8 @@ class GeneralSpace(Space):
     def unpack(self, s: np.ndarray) -> np.ndarray:
         return np.einsum("...k,kab->...ab", s, _GENERAL_BASIS)
 
-    def prepare(self, row: RowCoefficients) -> _GeneralRow:
+    def prepare(self, row: RowCoefficients, lam: float | None = None,
+                psi: float | None = None) -> _GeneralRow:
         D = sym(row.L)
         return _GeneralRow(row.L, D, skew(row.L), deviatoric_norm(D))
 
@@ -192,17 +312,39 @@ def law_jacobian_term(space: Space, law: Law, r_g: float, s: np.ndarray, stretch
 
     ``stretch (x) dlam/ds - |D'| (s - iso) (x) dpsi/ds``, with ``(x)`` the outer product.
 
-    The law's derivatives come from one-sided differences of the law alone (m evaluations),
-    so a plugin law needs no derivative code.  Shape ``(nx, m, m)``.
+    The law's derivatives come from one-sided differences of the law alone (one batched
+    evaluation of m shifted states), so a plugin law needs no derivative code.
+    Shape ``(nx, m, m)``.
     """
-    dlam = np.empty(s.shape)
-    dpsi = np.empty(s.shape)
-    for k in range(space.m):
-        shifted = s.copy()
-        shifted[..., k] += step
-        lam_k, psi_k = law(r_g, space.unpack(shifted))
-        dlam[..., k] = (lam_k - lam) / step
-        dpsi[..., k] = (psi_k - psi) / step
+    _, _, dlam, dpsi = law_parameters_and_gradient(space, law, r_g, s, step)
+    return law_term_from_gradient(space, s, stretch, dev_norm, dlam, dpsi)
+
+
+def law_parameters_and_gradient(space: Space, law: Law, r_g: float, s: np.ndarray,
+                                step: float = 1e-7
+                                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(lam, psi, dlam/ds, dpsi/ds)`` at states ``s`` ``(nx, m)`` in one law evaluation.
+
+    The law sees ``m + 1`` stacked copies of the row (unshifted, then each component shifted
+    by ``step``), so its cost is one vectorised call.  lam, psi ``(nx,)``; gradients
+    ``(nx, m)`` by one-sided differences.
+    """
+    shifted = np.broadcast_to(s, (space.m + 1, *s.shape)).copy()
+    components = np.arange(space.m)
+    shifted[components + 1, ..., components] += step
+    lam_all, psi_all = law(r_g, space.unpack(shifted))
+    lam_all = np.broadcast_to(lam_all, shifted.shape[:-1])
+    psi_all = np.broadcast_to(psi_all, shifted.shape[:-1])
+    lam, psi = lam_all[0], psi_all[0]
+    dlam = np.moveaxis((lam_all[1:] - lam) / step, 0, -1)
+    dpsi = np.moveaxis((psi_all[1:] - psi) / step, 0, -1)
+    return lam, psi, dlam, dpsi
+
+
+def law_term_from_gradient(space: Space, s: np.ndarray, stretch: np.ndarray,
+                           dev_norm: np.ndarray, dlam: np.ndarray, dpsi: np.ndarray
+                           ) -> np.ndarray:
+    """``stretch (x) dlam/ds - |D'| (s - iso) (x) dpsi/ds``, shape ``(nx, m, m)``."""
     relax = dev_norm[..., None] * (s - space.isotropic)
     return stretch[..., :, None] * dlam[..., None, :] - relax[..., :, None] * dpsi[..., None, :]
 
@@ -220,4 +362,4 @@ def choose_space(kinematics: Kinematics, A_inlet: np.ndarray, space: str = "auto
 
 
 __all__ = ["GeneralSpace", "ISOTROPIC", "PlanarSpace", "RowCoefficients", "Space",
-           "choose_space", "law_jacobian_term"]
+           "choose_space", "law_jacobian_term", "law_parameters_and_gradient"]

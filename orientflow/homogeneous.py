@@ -1,0 +1,149 @@
+"""Homogeneous flows: the model in time for a constant velocity gradient.
+
+:func:`homogeneous` integrates eq. 2.12 for any law.  For a law whose lam and psi do not
+depend on A, the substitution ``A = B / tr(B)`` makes the model linear (science.md section 6),
+
+    dB/dt = M B + B M^T + c tr(B) I,    M = W + lam D,    c = psi |D'| / 3,
+
+so :func:`homogeneous_linearised` gives the exact solution as a matrix exponential and
+:func:`homogeneous_steady_state` the steady state as the operator's dominant eigenvector.
+Times are in s and velocity gradients in 1/s (``L[a, b] = d v_a / d x_b``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orientflow.laws import Law
+from orientflow.tensors import deviatoric_norm, rate, skew, sym
+
+# Symmetric basis (A11, A22, A33, A12, A13, A23) of the steady-state operator.
+_SYMMETRIC_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+
+
+def _velocity_gradient(L: np.ndarray) -> np.ndarray:
+    L = np.asarray(L, dtype=float)
+    if L.shape != (3, 3) or not np.all(np.isfinite(L)):
+        raise ValueError(f"L must be a finite 3x3 velocity gradient, got shape {L.shape}")
+    return L
+
+
+def _times(t: np.ndarray) -> np.ndarray:
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    if t.ndim != 1 or t.size == 0 or np.any(t < 0) or np.any(np.diff(t) < 0):
+        raise ValueError("t must be a non-empty 1-D array of non-decreasing times >= 0 (s)")
+    return t
+
+
+def _orientation(A0: np.ndarray) -> np.ndarray:
+    A0 = np.asarray(A0, dtype=float)
+    if A0.shape[-2:] != (3, 3):
+        raise ValueError(f"A0 must have shape (..., 3, 3), got {A0.shape}")
+    return A0
+
+
+def homogeneous(A0: np.ndarray, L: np.ndarray, law: Law, r_g: float, t: np.ndarray, *,
+                rtol: float = 1e-12, atol: float = 1e-14) -> np.ndarray:
+    """Integrate ``dA/dt`` (eq. 2.12) for a constant velocity gradient.
+
+    Args:
+        A0: orientation tensors at time 0, shape ``(..., 3, 3)`` (a batch is integrated
+            together, each with the same L).
+        L: constant velocity gradient, shape ``(3, 3)``, 1/s; need not be traceless.
+        law: parameter law giving ``(lam, psi)``; A-dependent laws are evaluated as A evolves.
+        r_g: grain shape ratio.
+        t: output times, s, non-decreasing and >= 0.
+        rtol, atol: tolerances of the adaptive 8th-order Runge-Kutta integrator (DOP853).
+
+    Returns:
+        A at the times t, shape ``(len(t), ..., 3, 3)``.
+    """
+    A0, L, t = _orientation(A0), _velocity_gradient(L), _times(t)
+    batch = A0.shape[:-2]
+
+    def rhs(_time: float, flat: np.ndarray) -> np.ndarray:
+        A = flat.reshape(*batch, 3, 3)
+        lam, psi = law(r_g, A)
+        return rate(A, L, lam, psi).ravel()
+
+    from scipy.integrate import solve_ivp  # lazily: it costs 0.35 s of import time
+
+    result = solve_ivp(rhs, (0.0, float(t[-1])), A0.ravel(), method="DOP853", t_eval=t,
+                       rtol=rtol, atol=atol)
+    if not result.success:
+        raise RuntimeError(f"homogeneous: the time integration failed: {result.message}")
+    return np.moveaxis(result.y, -1, 0).reshape(t.size, *batch, 3, 3)
+
+
+def _linear_parts(L: np.ndarray, lam: float, psi: float) -> tuple[np.ndarray, float]:
+    D = sym(L)
+    return skew(L) + lam * D, float(psi * deviatoric_norm(D) / 3.0)
+
+
+def linearised_operator(L: np.ndarray, lam: float, psi: float) -> np.ndarray:
+    """The 9x9 matrix of ``B -> M B + B M^T + c tr(B) I`` on row-major ``vec(B)``, 1/s."""
+    M, c = _linear_parts(_velocity_gradient(L), float(lam), float(psi))
+    identity = np.eye(3)
+    return np.kron(M, identity) + np.kron(identity, M) + c * np.outer(identity.ravel(),
+                                                                      identity.ravel())
+
+
+def homogeneous_linearised(A0: np.ndarray, L: np.ndarray, lam: float, psi: float,
+                           t: np.ndarray) -> np.ndarray:
+    """Exact solution for constant ``(lam, psi)``: ``B(t) = exp(K t) B0``, ``A = B / tr B``.
+
+    Args:
+        A0: orientation tensors at time 0, shape ``(..., 3, 3)``.
+        L: constant velocity gradient ``(3, 3)``, 1/s.
+        lam, psi: the model's parameters (constants).
+        t: output times, s, non-decreasing and >= 0.
+
+    Returns:
+        A at the times t, shape ``(len(t), ..., 3, 3)``.
+    """
+    from scipy.linalg import expm
+
+    A0, t = _orientation(A0), _times(t)
+    K = linearised_operator(L, lam, psi)
+    B0 = A0.reshape(-1, 9).T
+    out = np.empty((t.size, *A0.shape))
+    for k, time in enumerate(t):
+        B = (expm(K * time) @ B0).T.reshape(A0.shape)
+        out[k] = B / np.trace(B, axis1=-2, axis2=-1)[..., None, None]
+    return out
+
+
+def homogeneous_steady_state(L: np.ndarray, lam: float, psi: float) -> np.ndarray:
+    """The steady orientation of a homogeneous flow with constant ``(lam, psi)``, ``(3, 3)``.
+
+    It is the dominant eigenvector of the linearised operator restricted to symmetric B,
+    normalised to unit trace; every realisable A0 tends to it when that eigenvalue is real
+    and simple.
+
+    Raises:
+        ValueError: if the dominant eigenvalue is complex (for example Jeffery orbits,
+            psi = 0 in shear), where A oscillates and there is no steady state.
+    """
+    M, c = _linear_parts(_velocity_gradient(L), float(lam), float(psi))
+    operator = np.empty((6, 6))
+    for k, (i, j) in enumerate(_SYMMETRIC_INDEX):
+        E = np.zeros((3, 3))
+        E[i, j] = E[j, i] = 1.0
+        image = M @ E + E @ M.T + c * np.trace(E) * np.eye(3)
+        operator[:, k] = [image[a, b] for a, b in _SYMMETRIC_INDEX]
+    eigenvalues, eigenvectors = np.linalg.eig(operator)
+    dominant = int(np.argmax(eigenvalues.real))
+    scale = max(1.0, float(np.abs(eigenvalues).max()))
+    if abs(eigenvalues[dominant].imag) > 1e-10 * scale:
+        raise ValueError(
+            f"this flow has no steady orientation for lam={lam:g}, psi={psi:g}: the dominant "
+            f"mode of the linearised operator oscillates (eigenvalue {eigenvalues[dominant]:.4g})")
+    vector = eigenvectors[:, dominant].real
+    B = np.zeros((3, 3))
+    for k, (i, j) in enumerate(_SYMMETRIC_INDEX):
+        B[i, j] = B[j, i] = vector[k]
+    return B / np.trace(B)
+
+
+__all__ = ["homogeneous", "homogeneous_linearised", "homogeneous_steady_state",
+           "linearised_operator"]

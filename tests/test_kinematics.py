@@ -1,0 +1,61 @@
+"""Finite-difference kinematics: exact stencils and second-order convergence."""
+
+import numpy as np
+import pytest
+
+from orientflow import kinematic_hopper
+from orientflow.kinematics import BACKWARD, FORWARD, Kinematics, derivative, derivative_matrix
+
+
+def test_edge_stencils_are_exact_on_quadratics():
+    x = 0.7 + 1.3 * np.arange(6)
+    f = 2.0 - 3.0 * x + 0.45 * x**2
+    np.testing.assert_allclose(derivative(f, 1.3), -3.0 + 0.9 * x, rtol=0, atol=1e-12)
+    # Each one-sided weight set differentiates 1, x and x^2 exactly at its end node.
+    for weights, nodes in ((FORWARD, np.array([0.0, 1.0, 2.0])),
+                           (BACKWARD, np.array([-2.0, -1.0, 0.0]))):
+        assert np.allclose([weights @ nodes**k for k in range(3)], [0.0, 1.0, 0.0])
+
+
+def test_printed_erratum_of_eq_3_11_would_fail_on_a_quadratic():
+    # Thesis eq. 3.11 as printed: (-3 f_j - 4 f_{j+1} + f_{j+2}) / (2 dx).
+    printed = np.array([-1.5, -2.0, 0.5])
+    f = np.array([1.0, 3.0, 7.0])  # 1 + x + x^2 at x = 0, 1, 2: f'(0) = 1
+    assert printed @ f == pytest.approx(-4.0)
+    assert FORWARD @ f == pytest.approx(1.0)
+
+
+def test_derivative_uses_the_spacing_of_the_axis_differentiated():
+    dx, dy = 0.5, 2.0
+    x, y = np.arange(7) * dx, np.arange(5) * dy
+    u = (x[None, :] ** 2) * (1 + y[:, None]) + y[:, None] ** 2
+    L = Kinematics.from_velocity(u, np.zeros_like(u), dx, dy).L
+    np.testing.assert_allclose(L[..., 0, 0], 2 * x[None, :] * (1 + y[:, None]), atol=1e-12)
+    np.testing.assert_allclose(L[..., 0, 1], x[None, :] ** 2 + 2 * y[:, None], atol=1e-12)
+
+
+def test_derivative_matrix_is_the_derivative():
+    f = np.random.default_rng(0).normal(size=(9, 3))
+    np.testing.assert_allclose(derivative_matrix(9, 0.3) @ f, derivative(f, 0.3, axis=0),
+                               atol=1e-13)
+
+
+def test_hopper_kinematics_converge_at_second_order_to_the_exact_gradient():
+    # The same physical window (40 mm wide, 24 mm tall, 16 mm above the outlet) refined.
+    errors = []
+    for h in (2.0, 1.0, 0.5):
+        scene = kinematic_hopper(width=40.0, outlet_width=8.0, nx=int(40 / h) + 1,
+                                 ny=int(24 / h) + 1, spacing=h, height_above_outlet=16.0)
+        difference = scene.kinematics().L - scene.kinematics(exact=True).L
+        errors.append(np.abs(difference).max())
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    print(f"velocity-gradient errors {errors}, orders {orders}")
+    assert errors[-1] < 2e-3
+    assert np.all((orders > 1.8) & (orders < 2.3))
+
+
+def test_kinematics_are_cached_per_scene():
+    scene = kinematic_hopper(nx=20, ny=30)
+    assert scene.kinematics() is scene.kinematics()
+    assert scene.kinematics(exact=True).L is scene.grad_exact
+    assert not np.shares_memory(scene.kinematics().L, scene.grad_exact)
