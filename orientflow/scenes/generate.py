@@ -1,0 +1,204 @@
+"""The packaged SYNTHETIC scenes: how they are made, and the script that regenerates them.
+
+Each packaged scene is the thesis geometry (130 mm wide hopper, slot outlet at the bottom
+centre, 78 x 119 grid at 1.712 mm, the thesis's analysis window) with the kinematic-model
+velocity of science.md section 7, a grain of thesis Table 2.1, an inlet row of grains lying
+mostly horizontally, and a synthetic measurement: the orientation field of a declared truth
+law solved on a twice finer grid with another scheme, projected to 2D (eq. 4.1), written as
+the experiment's Q in the long-axis convention, plus Gaussian noise of stated sigma and seed.
+No conclusion about real rice or lentils can be drawn from these scenes.
+
+Run ``python -m orientflow.scenes.generate`` to rewrite ``orientflow/data/*.h5``; the tests
+check that regenerating gives the shipped files.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from orientflow.laws import Law, LinearZeta
+from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
+from orientflow.scenes.hopper import inlet_orientation, kinematic_hopper
+from orientflow.scenes.scene import THESIS_WINDOW, Scene
+
+GENERATOR_VERSION = 1
+NOISE_SIGMA = 0.02
+TRUTH_SCHEME = "crank_nicolson"
+TRUTH_REFINEMENT = 2
+# The truth is a linear-zeta law with parameters other than Table 4.1, inside the thesis's
+# expectation |lam| < 1, psi > 0 (eq. 3.20), so neither the Nadler law nor the linear-zeta
+# law at Table 4.1 reproduces it by construction.
+TRUTH_PARAMETERS = {"lam_a": 1.2, "lam_b": 0.9, "psi_a": 0.05, "psi_b": 0.6, "psi_c": 0.08}
+
+
+@dataclass(frozen=True)
+class Grain:
+    """A grain of thesis Table 2.1 and the inlet state it starts in.
+
+    Attributes:
+        key: short name used in scene names.
+        material, shape: description.
+        axis_mm: length along the symmetry axis, mm.
+        diameter_mm: the other diameter, mm.
+        inlet_eigenvalues: (in-plane major, in-plane minor, out-of-plane) of the inlet A.
+        inlet_axis_angle: direction of the inlet's in-plane major axis of A, radians from x.
+    """
+
+    key: str
+    material: str
+    shape: str
+    axis_mm: float
+    diameter_mm: float
+    inlet_eigenvalues: tuple[float, float, float]
+    inlet_axis_angle: float
+
+    @property
+    def r_g(self) -> float:
+        """Shape ratio ``(l - d)/(l + d)`` (eq. 2.14), l along the symmetry axis."""
+        return (self.axis_mm - self.diameter_mm) / (self.axis_mm + self.diameter_mm)
+
+    @property
+    def equivalent_diameter_mm(self) -> float:
+        """Diameter of the sphere of equal volume, ``(l d^2)^(1/3)``, mm."""
+        return float((self.axis_mm * self.diameter_mm**2) ** (1.0 / 3.0))
+
+    @property
+    def B_mm(self) -> float:
+        """Kinematic constant B: one volume-equivalent grain diameter, rounded to 0.01 mm."""
+        return round(self.equivalent_diameter_mm, 2)
+
+    def metadata(self) -> dict:
+        minor, major = sorted((self.axis_mm, self.diameter_mm))
+        return {"material": self.material, "shape": self.shape, "minor_mm": minor,
+                "major_mm": major, "symmetry_axis_mm": self.axis_mm,
+                "equivalent_diameter_mm": round(self.equivalent_diameter_mm, 4)}
+
+
+# Grains lie mostly horizontally after filling: rice with its long (symmetry) axis
+# horizontal; lentils flat, so their symmetry axis (the thickness) is vertical.
+GRAINS = {
+    "rice": Grain("rice", "jasmine rice", "prolate", 6.7, 1.5, (0.55, 0.10, 0.35), 0.0),
+    "lentil": Grain("lentil", "red lentils", "oblate", 1.6, 4.5, (0.60, 0.20, 0.20),
+                    0.5 * np.pi),
+    "beads_3mm": Grain("beads_3mm", "3 mm glass beads", "near-spherical", 3.1, 2.9,
+                       (0.40, 0.28, 0.32), 0.0),
+}
+INLET_TILT = 0.15
+SCENE_SPECS = {
+    "rice_10mm": ("rice", 10.0, 101), "rice_12mm": ("rice", 12.0, 102),
+    "rice_15mm": ("rice", 15.0, 103), "lentil_10mm": ("lentil", 10.0, 201),
+    "lentil_12mm": ("lentil", 12.0, 202), "lentil_15mm": ("lentil", 15.0, 203),
+    "beads_3mm_10mm": ("beads_3mm", 10.0, 301),
+}
+
+
+def inlet(X: np.ndarray, width: float, grain: Grain) -> np.ndarray:
+    """Inlet tensors ``(nx, 3, 3)`` at offsets X (mm) for ``grain``: see :class:`Grain`."""
+    A = inlet_orientation(X, width, grain.inlet_eigenvalues, INLET_TILT)
+    c, s = np.cos(grain.inlet_axis_angle), np.sin(grain.inlet_axis_angle)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return R @ A @ R.T
+
+
+def hopper_scene(grain: Grain, outlet_width: float, refinement: int = 1,
+                 name: str | None = None) -> Scene:
+    """The thesis-geometry hopper for ``grain`` without measurement, on the thesis grid
+    refined ``refinement`` times (its nodes include every thesis-grid node)."""
+    spacing = 1.712 / refinement
+    scene = kinematic_hopper(
+        outlet_width=outlet_width, B=grain.B_mm, r_g=grain.r_g, spacing=spacing,
+        nx=77 * refinement + 1, ny=118 * refinement + 1, height_above_outlet=1.712, name=name,
+        window=THESIS_WINDOW if refinement == 1 else None)
+    scene.A_inlet = inlet(scene.x - scene.x.mean(), 130.0, grain)
+    return scene
+
+
+def synthesize(
+    grain: Grain,
+    outlet_width: float,
+    *,
+    truth: Law,
+    seed: int,
+    truth_scheme: str = TRUTH_SCHEME,
+    refinement: int = TRUTH_REFINEMENT,
+    noise_sigma: float = NOISE_SIGMA,
+    convention: str = "long_axis",
+    name: str | None = None,
+) -> Scene:
+    """A synthetic scene: the thesis-grid hopper with the measurement of a declared truth.
+
+    The truth law is solved with ``truth_scheme`` on the grid refined ``refinement`` times,
+    sampled at the thesis-grid nodes, projected to 2D (eq. 4.1), written as Q (traceless,
+    ``|Q|_F`` = 2D eigenvalue gap) in ``convention``, and independent Gaussian noise of
+    standard deviation ``noise_sigma`` is added to Q11 and Q12 (``Q22 = -Q11``) with
+    ``numpy.random.default_rng(seed)``.  The inlet row is the truth's (noise-free) inlet.
+    """
+    from orientflow import __version__
+    from orientflow.schemes import solve
+
+    name = name or f"{grain.key}_{outlet_width:g}mm"
+    scene = hopper_scene(grain, outlet_width, 1, name)
+    fine = hopper_scene(grain, outlet_width, refinement)
+    solution = solve(fine, truth, truth_scheme, exact_gradient=True)
+    A_truth = solution.A[::refinement, ::refinement]
+    Q = from_symmetry_axis(traceless_form(project_2d(A_truth)), grain.r_g, convention)
+    rng = np.random.default_rng(seed)
+    noise = noise_sigma * rng.standard_normal((*scene.shape, 2))
+    Q[..., 0, 0] += noise[..., 0]
+    Q[..., 1, 1] -= noise[..., 0]
+    Q[..., 0, 1] += noise[..., 1]
+    Q[..., 1, 0] += noise[..., 1]
+    held = solution.stagnant[::refinement, ::refinement]
+    provenance = {key: value for key, value in scene.provenance.items()
+                  if not key.startswith("inlet_")}
+    provenance.update({
+        "synthetic": True,
+        "notice": "SYNTHETIC scene: the measurement is generated by the declared truth model; "
+                  "no conclusion about real grains can be drawn from it",
+        "generator": "orientflow.scenes.generate.synthesize",
+        "generator_version": GENERATOR_VERSION, "orientflow_version": __version__,
+        "B_rule": "B = one volume-equivalent grain diameter (l d^2)^(1/3), rounded to 0.01 mm",
+        "truth": {"law": truth.name, "parameters": dict(truth.values), "scheme": truth_scheme,
+                  "refinement": refinement, "exact_gradient": True,
+                  "n_stagnant_nodes_held": int(held.sum())},
+        "noise": {"kind": "gaussian", "sigma": noise_sigma, "seed": seed,
+                  "components": "Q11 and Q12 independently (Q22 = -Q11)"},
+        "inlet": {"source": "truth inlet, noise-free", "eigenvalues":
+                  list(grain.inlet_eigenvalues), "axis_angle_rad": grain.inlet_axis_angle,
+                  "tilt_rad": INLET_TILT},
+        "measurement": "Q = sqrt(2) (A_2D - I/2) of the truth, A_2D by eq. 4.1, "
+                       f"{convention} convention",
+    })
+    return Scene(
+        x=scene.x, y=scene.y, u=scene.u, v=scene.v, r_g=grain.r_g, A_inlet=scene.A_inlet,
+        name=name, grad_exact=scene.grad_exact, measurement=Q, window=scene.window,
+        grain=grain.metadata(), provenance=provenance, measurement_convention=convention,
+    )
+
+
+def packaged(name: str) -> Scene:
+    """Regenerate the packaged scene ``name`` (a key of ``SCENE_SPECS``)."""
+    grain_key, outlet_width, seed = SCENE_SPECS[name]
+    return synthesize(GRAINS[grain_key], outlet_width, truth=LinearZeta(**TRUTH_PARAMETERS),
+                      seed=seed, name=name)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Rewrite the packaged scene files (default: into orientflow/data/)."""
+    from orientflow.scenes.io import save_scene
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path(__file__).parents[1] / "data")
+    parser.add_argument("names", nargs="*", default=list(SCENE_SPECS))
+    args = parser.parse_args(argv)
+    for name in args.names:
+        path = save_scene(packaged(name), args.out / f"{name}.h5")
+        print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,135 @@
+"""``orientflow-scenes``: list the packaged (SYNTHETIC) scenes, check or convert scene files.
+
+    orientflow-scenes                      # every packaged scene with its provenance
+    orientflow-scenes list rice_10mm       # one scene, with its full provenance
+    orientflow-scenes check my_scene.h5    # validate a file (.h5, .mat, .npz)
+    orientflow-scenes convert data.mat scene.h5 --convention long_axis --r-g 0.634 \\
+        --map u=U --map v=V --window-matlab 5 110 25 55
+
+User errors print one line on stderr and exit with status 2; nothing is written for a
+refused scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from orientflow.scenes.io import PACKAGED_SCENES, describe, load_scene, save_scene
+from orientflow.scenes.scene import Scene, SceneError
+
+
+def _summary(scene: Scene) -> str:
+    ny, nx = scene.shape
+    measurement = "none" if scene.measurement is None else scene.measurement_convention
+    lines = [f"{scene.name}: {nx} x {ny} nodes (x by y), dx = {scene.dx:g} mm, "
+             f"dy = {scene.dy:g} mm, r_g = {scene.r_g:+.4f}",
+             f"  measurement: {measurement}, window: {scene.window or 'whole grid'}, "
+             f"exact gradient: {'yes' if scene.grad_exact is not None else 'no'}"]
+    if scene.provenance.get("synthetic"):
+        lines.append("  SYNTHETIC scene: no conclusion about real grains can be drawn from it")
+    lift = scene.provenance.get("inlet_lift")
+    if lift:
+        lines.append(f"  inlet lifted from the measurement: {lift}")
+    return "\n".join(lines)
+
+
+def _import_options(args: argparse.Namespace) -> dict[str, Any]:
+    options: dict[str, Any] = {}
+    mapping: dict[str, str] = {}
+    if args.mapping:
+        from orientflow.scenes.importers import read_mapping
+
+        mapping.update(read_mapping(args.mapping))
+    for item in args.map or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key or not value:
+            raise SceneError(f"--map {item!r} must look like NAME=VARIABLE, e.g. --map Q11=qxx")
+        mapping[key] = value
+    if mapping:
+        options["mapping"] = mapping
+    for key in ("convention", "name", "lift_method", "out_of_plane", "missing", "layout",
+                "y_axis", "r_g"):
+        if getattr(args, key, None) is not None:
+            options[key] = getattr(args, key)
+    if args.window_matlab:
+        options["window_matlab"] = tuple(args.window_matlab)
+    if args.window:
+        options["window"] = tuple(args.window)
+    return options
+
+
+def _add_import_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("import options (.mat and .npz only)")
+    group.add_argument("--map", action="append", metavar="NAME=VARIABLE",
+                       help="file variable holding an orientflow variable (repeatable)")
+    group.add_argument("--mapping", metavar="YAML", help="YAML file of NAME: VARIABLE lines")
+    group.add_argument("--convention", choices=("symmetry_axis", "long_axis", "spectral"))
+    group.add_argument("--r-g", dest="r_g", type=float, help="grain shape ratio in (-1, 1)")
+    group.add_argument("--name")
+    group.add_argument("--window-matlab", type=int, nargs=4,
+                       metavar=("ROW_FIRST", "ROW_LAST", "COL_FIRST", "COL_LAST"),
+                       help="analysis window, 1-based inclusive")
+    group.add_argument("--window", type=int, nargs=4,
+                       metavar=("ROW_START", "ROW_STOP", "COL_START", "COL_STOP"),
+                       help="analysis window, 0-based half-open")
+    group.add_argument("--lift-method", choices=("fixed_share", "thesis"))
+    group.add_argument("--out-of-plane", type=float)
+    group.add_argument("--missing", choices=("refuse", "mask"))
+    group.add_argument("--layout", choices=("yx", "xy"))
+    group.add_argument("--y-axis", dest="y_axis", choices=("down", "up"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``orientflow-scenes``; returns the exit status."""
+    parser = argparse.ArgumentParser(
+        prog="orientflow-scenes",
+        description="List the packaged SYNTHETIC scenes, or check/convert a scene file.")
+    commands = parser.add_subparsers(dest="command")
+    listing = commands.add_parser("list", help="packaged scenes and their provenance")
+    listing.add_argument("names", nargs="*", metavar="NAME",
+                         help=f"one of {', '.join(PACKAGED_SCENES)} (default: all)")
+    check = commands.add_parser("check", help="load and validate a scene file")
+    check.add_argument("path")
+    _add_import_arguments(check)
+    convert = commands.add_parser("convert", help="import a .mat/.npz file, write a scene .h5")
+    convert.add_argument("source")
+    convert.add_argument("destination")
+    _add_import_arguments(convert)
+    args = parser.parse_args(argv)
+
+    try:
+        if args.command in (None, "list"):
+            names = getattr(args, "names", None) or list(PACKAGED_SCENES)
+            unknown = [name for name in names if name not in PACKAGED_SCENES]
+            if unknown:
+                raise SceneError(f"unknown packaged scene(s) {', '.join(unknown)}; choose from "
+                                 f"{', '.join(PACKAGED_SCENES)}")
+            print("Packaged scenes are SYNTHETIC: each measurement is generated by a declared "
+                  "truth model, not measured; no conclusion about real rice, lentils or beads "
+                  "can be drawn from them.\n")
+            for name in names:
+                print(describe(name))
+                if len(names) == 1:
+                    provenance = load_scene(name).provenance
+                    print("  provenance: " + json.dumps(provenance, indent=2)
+                          .replace("\n", "\n  "))
+                print()
+        elif args.command == "check":
+            print(_summary(load_scene(args.path, **_import_options(args))))
+            print("  ok")
+        elif args.command == "convert":
+            scene = load_scene(args.source, **_import_options(args))
+            path = save_scene(scene, args.destination)
+            print(_summary(scene))
+            print(f"  wrote {path}")
+    except (SceneError, ValueError) as error:
+        print(f"orientflow-scenes: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

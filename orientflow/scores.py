@@ -1,0 +1,182 @@
+"""How far a solution is from a scene's measurement: Err (thesis 3.3) and E_A (eq. 4.5).
+
+Both sides are compared in one representation, the 2D trace-1 tensor: the model through
+eq. 4.1 (``A[:2, :2] + A33 I / 2``), the measurement through eq. 4.2 (``Q / sqrt(2) + I/2``)
+after turning it into the symmetry-axis convention of the model (see
+:mod:`orientflow.projections`; for oblate grains measured by their long axis this is a
+90-degree turn).  The angle is the axial principal angle (eq. 4.3) and the ordering zeta is
+the 2D eigenvalue gap of each 2D tensor.
+
+At an isotropic 2D tensor (gap 0) the angle is undefined and :func:`principal_angle` gives 0,
+so Err's angle term is arbitrary at such nodes (as in the thesis's Err); E_A has no such
+discontinuity.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from orientflow.projections import (
+    ordering_2d,
+    principal_angle,
+    project_2d,
+    to_symmetry_axis,
+    visual_form,
+    wrap_axial,
+)
+from orientflow.scenes.scene import Scene
+from orientflow.solution import Solution
+
+REPRESENTATION = ("2D trace-1: model eq. 4.1, measurement eq. 4.2 in the symmetry-axis "
+                  "convention; theta = axial principal angle eq. 4.3 (radians), "
+                  "d_theta wrapped into [-pi/2, pi/2); zeta = 2D eigenvalue gap")
+
+
+@dataclass
+class Scores:
+    """Scores of one solution against one scene's measurement.
+
+    Attributes:
+        err: thesis 3.3, ``sum_nodes |d_theta| / (2 pi) + |d_zeta|`` (dimensionless).
+        e_a: eq. 4.5, ``mean_nodes |T_exp - T_model|_F / |T_exp|_F`` (a fraction; x100 for %).
+        n_nodes: nodes scored: inside the analysis window, valid in the solution and measured.
+        err_theta, err_zeta: the two parts of ``err`` (``err = err_theta + err_zeta``).
+        representation: what was compared (recorded in artifacts).
+        convention: the measurement's convention as stored in the scene.
+        err_map, e_a_map: per-node terms of err and e_a, ``(ny, nx)``, NaN off the scored nodes.
+        theta_model, theta_measured: principal angles, ``(ny, nx)`` radians, symmetry-axis
+            convention, every node.
+        zeta_model, zeta_measured: 2D orderings, ``(ny, nx)``, every node.
+        scored: boolean ``(ny, nx)`` mask of the scored nodes.
+        scene_name: the scene scored against.
+    """
+
+    err: float
+    e_a: float
+    n_nodes: int
+    err_theta: float
+    err_zeta: float
+    representation: str
+    convention: str
+    err_map: np.ndarray = field(repr=False)
+    e_a_map: np.ndarray = field(repr=False)
+    theta_model: np.ndarray = field(repr=False)
+    theta_measured: np.ndarray = field(repr=False)
+    zeta_model: np.ndarray = field(repr=False)
+    zeta_measured: np.ndarray = field(repr=False)
+    scored: np.ndarray = field(repr=False)
+    scene_name: str = ""
+
+    def scalars(self) -> dict[str, float | int | str]:
+        """Flat scalar summary for logs and artifacts."""
+        return {"err": self.err, "e_a": self.e_a, "e_a_percent": 100.0 * self.e_a,
+                "err_theta": self.err_theta, "err_zeta": self.err_zeta,
+                "n_nodes": self.n_nodes, "representation": self.representation,
+                "measurement_convention": self.convention}
+
+
+def score(solution: Solution, scene: Scene) -> Scores | None:
+    """Err and E_A of ``solution`` against ``scene.measurement`` over the analysis window.
+
+    Scored nodes are those inside ``scene.window`` where ``solution.valid`` is True and,
+    if the scene has a ``measurement_valid`` mask, the node was measured.
+
+    Args:
+        solution: a solution on the scene's grid, A of shape ``(ny, nx, 3, 3)``.
+        scene: the scene solved, with ``measurement`` Q of shape ``(ny, nx, 2, 2)``.
+
+    Returns:
+        :class:`Scores`, or None when the scene has no measurement.
+
+    Raises:
+        ValueError: the solution's grid differs from the scene's, or no node is left to score.
+    """
+    if scene.measurement is None:
+        return None
+    if solution.A.shape[:2] != scene.shape:
+        raise ValueError(f"solution of shape {solution.A.shape[:2]} does not fit scene "
+                         f"{scene.name!r} of shape {scene.shape}")
+    convention = scene.measurement_convention
+    T_measured = visual_form(to_symmetry_axis(scene.measurement, scene.r_g, convention))
+    T_model = project_2d(solution.A)
+    scored = scene.window_mask() & solution.valid
+    if scene.measurement_valid is not None:
+        scored &= scene.measurement_valid
+    scored &= np.isfinite(T_model).all(axis=(-1, -2))
+    if not scored.any():
+        raise ValueError(f"no node of scene {scene.name!r} is left to score: the analysis "
+                         "window holds no valid, measured node")
+
+    theta_model, theta_measured = principal_angle(T_model), principal_angle(T_measured)
+    zeta_model, zeta_measured = ordering_2d(T_model), ordering_2d(T_measured)
+    theta_term = np.abs(wrap_axial(theta_model - theta_measured)) / (2.0 * np.pi)
+    zeta_term = np.abs(zeta_model - zeta_measured)
+    # |T_exp|_F >= 1/sqrt(2) for any trace-1 2x2 tensor, so the ratio is always defined.
+    relative = (np.linalg.norm(T_measured - T_model, axis=(-2, -1))
+                / np.linalg.norm(T_measured, axis=(-2, -1)))
+    err_map = np.where(scored, theta_term + zeta_term, np.nan)
+    e_a_map = np.where(scored, relative, np.nan)
+    err_theta, err_zeta = float(theta_term[scored].sum()), float(zeta_term[scored].sum())
+    return Scores(
+        err=err_theta + err_zeta, e_a=float(relative[scored].mean()),
+        n_nodes=int(scored.sum()), err_theta=err_theta, err_zeta=err_zeta,
+        representation=REPRESENTATION, convention=convention,
+        err_map=err_map, e_a_map=e_a_map, theta_model=theta_model,
+        theta_measured=theta_measured, zeta_model=zeta_model, zeta_measured=zeta_measured,
+        scored=scored, scene_name=scene.name,
+    )
+
+
+@dataclass
+class ManyScores:
+    """Scores over several scenes.
+
+    Attributes:
+        per_scene: one entry per scene in input order; None for a scene without measurement.
+        names: the scenes' names, same order.
+        err_sum: sum of err over the scored scenes (the thesis's multi-scene objective).
+        err_mean: mean of err over the scored scenes.
+        e_a_mean: mean of e_a over the scored scenes (each scene weighs the same).
+        n_scored: scenes with a measurement.
+    """
+
+    per_scene: list[Scores | None]
+    names: list[str]
+    err_sum: float
+    err_mean: float
+    e_a_mean: float
+    n_scored: int
+
+    def scalars(self) -> dict[str, float | int]:
+        """Flat scalar summary: the aggregates and ``err/<scene>``, ``e_a/<scene>``."""
+        out: dict[str, float | int] = {"err_sum": self.err_sum, "err_mean": self.err_mean,
+                                       "e_a_mean": self.e_a_mean, "n_scored": self.n_scored}
+        for name, scores in zip(self.names, self.per_scene, strict=True):
+            if scores is not None:
+                out[f"err/{name}"] = scores.err
+                out[f"e_a/{name}"] = scores.e_a
+        return out
+
+
+def score_many(solutions: Sequence[Solution], scenes: Sequence[Scene]) -> ManyScores:
+    """:func:`score` each solution against its scene (paired in order) and aggregate.
+
+    Scenes without a measurement give None and are left out of the aggregates, which are
+    NaN when no scene is scored.
+    """
+    if len(solutions) != len(scenes):
+        raise ValueError(f"score_many needs one solution per scene, got {len(solutions)} "
+                         f"solutions for {len(scenes)} scenes")
+    per_scene = [score(sol, scene) for sol, scene in zip(solutions, scenes, strict=True)]
+    done = [s for s in per_scene if s is not None]
+    errs = np.array([s.err for s in done])
+    e_as = np.array([s.e_a for s in done])
+    return ManyScores(
+        per_scene=per_scene, names=[scene.name for scene in scenes],
+        err_sum=float(errs.sum()) if done else float("nan"),
+        err_mean=float(errs.mean()) if done else float("nan"),
+        e_a_mean=float(e_as.mean()) if done else float("nan"), n_scored=len(done),
+    )
