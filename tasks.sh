@@ -8,6 +8,8 @@ setup() {
   if [ ! -x "$VENV/bin/python" ]; then python3 -m venv "$VENV"; fi
   "$VENV/bin/python" -m pip install --quiet --upgrade pip
   "$VENV/bin/python" -m pip install --quiet -e ".[test]"
+  # The example law plugin (README "Add your own law"); the tests select it by name.
+  "$VENV/bin/python" -m pip install --quiet -e plugins/orientflow-saturating-law
 }
 
 case "${1:-}" in

@@ -1,0 +1,139 @@
+"""Fitting speed: seconds per objective evaluation and the wall time of the thesis preset.
+
+Measures, on the packaged (SYNTHETIC) thesis scenes with the default scheme (implicit) and
+the linear-zeta law from its Table 4.1 values:
+
+* seconds per evaluation on one scene (rice_10mm) and on the four-scene joint objective,
+  in-process and pinned to one core (the first ``--evaluations`` of a Nelder-Mead fit, so
+  the points are the ones a real fit visits);
+* the same four-scene objective with 2 worker processes, for Nelder-Mead (4 solves per
+  evaluation in parallel) and CMA (a generation of 8 candidates x 4 scenes per batch);
+* the wall time of ``orientflow +experiment=thesis`` (the preset, as a user runs it).
+
+Prints the Markdown for the "Fitting (issue 5)" section of docs/benchmarks.md.
+
+    .venv/bin/python benchmarks/fit_speed.py               # everything (a few minutes)
+    .venv/bin/python benchmarks/fit_speed.py --no-preset   # evaluation timings only
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import orientflow
+from orientflow.fitting import THESIS_SCENES, fit
+from orientflow.laws import LinearZeta
+from orientflow.optimisers import CMA, NelderMead
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def per_evaluation(scenes, make_optimizer, n: int, num_workers: int
+                   ) -> tuple[float, float, int, int]:
+    """``(marginal s per evaluation, fixed s, evaluations, failures)`` of a fit.
+
+    The marginal cost is ``(wall(n) - wall(1)) / (n - 1)`` of two fits with budgets n and 1
+    (same start), so one-time costs (pool start-up, imports, first evaluation's set-up) are
+    reported apart as ``fixed = wall(1) - marginal``.
+    """
+    walls = []
+    for budget in (1, n):
+        result = fit(scenes, LinearZeta(), make_optimizer(budget), num_workers=num_workers,
+                     progress_interval_s=None)
+        walls.append(result.wall_time_s)
+    marginal = (walls[1] - walls[0]) / (n - 1)
+    return marginal, walls[0] - marginal, result.n_evaluations, result.n_failures
+
+
+def preset_wall_time() -> tuple[float, str]:
+    """Wall time of ``orientflow +experiment=thesis`` and the tables it wrote."""
+    with tempfile.TemporaryDirectory() as directory:
+        command = [sys.executable, "-m", "orientflow", "+experiment=thesis",
+                   f"hydra.run.dir={directory}/run"]
+        start = time.perf_counter()
+        subprocess.run(command, check=True, cwd=directory, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+        elapsed = time.perf_counter() - start
+        tables = (Path(directory) / "run" / "thesis_tables.md").read_text()
+    return elapsed, tables
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--evaluations", type=int, default=24,
+                        help="evaluations per timing (default 24)")
+    parser.add_argument("--no-preset", action="store_true",
+                        help="skip the wall time of the thesis preset")
+    args = parser.parse_args()
+
+    import nevergrad  # noqa: F401  (imported once here, not inside a timing)
+
+    scenes = [orientflow.load_scene(name) for name in THESIS_SCENES]
+    for scene in scenes:
+        scene.kinematics()
+    n = args.evaluations
+    rows = []
+    # Pin the in-process timings to one core (Linux); the pool rows use the machine.
+    pin = hasattr(os, "sched_setaffinity")
+    affinity = os.sched_getaffinity(0) if pin else set()
+    if pin:
+        os.sched_setaffinity(0, {min(affinity)})
+    try:
+        for label, subset in (("1 scene (rice_10mm)", scenes[:1]),
+                              ("4 scenes (joint)", scenes)):
+            timing = per_evaluation(subset, lambda budget: NelderMead(budget=budget), n, 1)
+            rows.append((label, "nelder_mead", "1 (one core)" if pin else "1", *timing))
+            print(f"{label}: {timing[0]:.3f} s per evaluation", file=sys.stderr)
+    finally:
+        if pin:
+            os.sched_setaffinity(0, affinity)
+    for name, make in (("nelder_mead", lambda budget: NelderMead(budget=budget)),
+                       ("cma", lambda budget: CMA(budget=budget, seed=0))):
+        timing = per_evaluation(scenes, make, n, 2)
+        rows.append(("4 scenes (joint)", name, "2 processes", *timing))
+        print(f"4 scenes, {name}, 2 workers: {timing[0]:.3f} s", file=sys.stderr)
+
+    preset = None
+    if not args.no_preset:
+        print("running orientflow +experiment=thesis ...", file=sys.stderr)
+        preset = preset_wall_time()
+
+    print(f"Measured {datetime.date.today()} on {os.cpu_count()} cores ({cpu_model()}) with "
+          f"`.venv/bin/python benchmarks/fit_speed.py --evaluations {n}"
+          + (" --no-preset" if args.no_preset else "") + "`; default scheme (implicit), "
+          "linear-zeta law from Table 4.1, packaged SYNTHETIC thesis scenes (78 x 119).  "
+          "s / evaluation is the marginal fit wall time per evaluation (optimiser, solves, "
+          "scores, pool traffic); fixed is the one-time cost (imports, pool start-up).\n")
+    print("| objective | optimizer | workers | s / evaluation | fixed s | evaluations | "
+          "penalised |")
+    print("|---|---|---|---|---|---|---|")
+    for label, name, workers, seconds, fixed, count, failures in rows:
+        print(f"| {label} | {name} | {workers} | {seconds:.3f} | {fixed:.2f} | {count} | "
+              f"{failures} |")
+    if preset is not None:
+        elapsed, tables = preset
+        print(f"\nWall time of `orientflow +experiment=thesis` (Nelder-Mead, budget 300, 2 "
+              f"worker processes): {elapsed:.0f} s.  Its tables:\n")
+        print(tables)
+
+
+if __name__ == "__main__":
+    main()

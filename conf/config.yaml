@@ -1,0 +1,64 @@
+# The orientflow experiment: which scenes, law, scheme and optimiser, and what to write.
+# `orientflow --cfg job` prints it resolved; `orientflow --help` lists the groups.
+defaults:
+  - scene: rice_10mm
+  - law: nadler
+  - scheme: implicit
+  - optimizer: none
+  - output: standard
+  - override hydra/job_logging: orientflow
+  - _self_
+
+# "solve_and_score": fit (only when optimizer has a _target_), then solve and score every
+# scene.  Other workflows register themselves in orientflow.app.WORKFLOWS.
+workflow: solve_and_score
+
+# Options of orientflow.solve shared by every scheme (see its docstring).
+solve:
+  substeps: 1
+  v_min: 1.0e-3
+  # "mask" keeps going past a failed node (held, marked invalid, excluded from scores and
+  # counted in the diagnostics); "raise" fails the run at the first failed step.
+  on_failure: mask
+  exact_gradient: false
+  space: auto
+  divergence_bound: 10.0
+
+# Keyword arguments of orientflow.fitting.fit (used only when an optimiser is chosen).
+fit:
+  objective: err          # "err" (thesis 3.3) or "e_a" (eq. 4.5)
+  reduce: mean            # combine the scenes of a joint fit by "mean" or "sum"
+  num_workers: 1          # processes solving a batch's scenes in parallel
+  free: null              # parameters to fit (null: all), e.g. [lam_a, lam_b]
+  bounds: null            # narrower bounds, e.g. {lam_a: [0, 1]}
+  constraints: none       # thesis eq. 3.20: "none", "penalty" or "hard"
+  constraint_weight: 1.0
+  failure_penalty: null
+  progress_interval_s: 10.0   # s between progress lines in the log
+
+hydra:
+  job:
+    name: orientflow
+    chdir: false
+  # Relative to the directory orientflow is started in.  Microseconds keep runs started in
+  # the same second apart; each multirun job gets its own numbered subdirectory.
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}_${orientflow_label:${scene}}_${hydra:runtime.choices.law}_${hydra:runtime.choices.scheme}
+  sweep:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}_multirun
+    subdir: ${hydra.job.num}_${orientflow_label:${scene}}_${hydra:runtime.choices.law}_${hydra:runtime.choices.scheme}
+  help:
+    app_name: orientflow
+    header: |-
+      orientflow: march the grain-orientation model through a hopper scene, score it against
+      the measurement and (with an optimizer) fit the parameter law.  Choose with group=option
+      and key=value overrides; -m sweeps comma-separated values.  Results: docs/artifacts.md.
+    footer: |-
+      Examples:
+        orientflow law=linear_zeta scheme=crank_nicolson output=full
+        orientflow -m scene=rice_10mm,lentil_10mm law=nadler,linear_zeta
+        orientflow-compare outputs
+      Use --cfg job to print the resolved config without running.
+  callbacks:
+    output_directory_check:
+      _target_: orientflow.app.OutputDirectoryCheck

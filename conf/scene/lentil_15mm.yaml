@@ -1,0 +1,2 @@
+# Packaged scene lentil_15mm (see `orientflow-scenes` for what it holds).
+names: [lentil_15mm]

@@ -1,0 +1,2 @@
+# Packaged scene rice_10mm (see `orientflow-scenes` for what it holds).
+names: [rice_10mm]

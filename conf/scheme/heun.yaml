@@ -1,0 +1,2 @@
+# Explicit trapezoidal rule (RK2) in y; second order.
+_target_: orientflow.schemes.explicit.Heun

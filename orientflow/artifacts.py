@@ -1,0 +1,407 @@
+"""Run artifacts: the ``result.h5`` of one run, written atomically, and read back cheaply.
+
+The schema is documented in ``docs/artifacts.md``.  Everything a table needs (status, error,
+config, versions, provenance, scores, timings, diagnostics, fitted parameters) is stored as
+HDF5 attributes, so :func:`read_summary` never loads a dataset.  Fields and maps are datasets
+written only at the output level asked for (``scalars`` < ``maps`` < ``fields``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orientflow.projections import ordering_2d, principal_angle, project_2d
+
+SCHEMA = "orientflow.result"
+SCHEMA_VERSION = 1
+RESULT_NAME = "result.h5"
+OUTPUT_LEVELS = ("scalars", "maps", "fields")
+STATUS_COMPLETED, STATUS_FAILED = "completed", "failed"
+
+
+class ArtifactError(RuntimeError):
+    """A result file is missing, unreadable or not an orientflow result."""
+
+
+@dataclass
+class SceneRecord:
+    """What one scene of a run produced.
+
+    Attributes:
+        scene: the :class:`~orientflow.scenes.Scene` solved.
+        solution: its :class:`~orientflow.solution.Solution`, or None if the run failed
+            before solving it.
+        scores: its :class:`~orientflow.scores.Scores`, or None without a measurement.
+        timings: seconds spent per stage for this scene, e.g. ``{"solve_s": 0.11}``.
+        law_range: ``lam``/``psi`` minimum and maximum over the valid nodes, and whether the
+            thesis's expectation (eq. 3.20: ``|lam| < 1``, ``psi > 0``) is violated.
+    """
+
+    scene: Any
+    solution: Any = None
+    scores: Any = None
+    timings: dict[str, float] = field(default_factory=dict)
+    law_range: dict[str, float | bool] = field(default_factory=dict)
+
+
+@dataclass
+class RunRecord:
+    """Everything a run writes into ``result.h5``.
+
+    Attributes:
+        status: ``"completed"`` or ``"failed"``.
+        error: the failure's one-sentence message ("" when completed).
+        error_type: the exception's class name ("" when completed).
+        config_yaml: the resolved Hydra config of the run, YAML.
+        metadata: run-level strings and numbers (scene/law/scheme/optimizer choices,
+            overrides, workflow, ...), stored as root attributes.
+        scenes: one :class:`SceneRecord` per scene, in run order.
+        law: the law that was solved with (the fitted one after a fit), or None.
+        fit: a ``FitResult`` of :mod:`orientflow.fitting`, or None without fitting.
+        timings: run-level seconds (``load_s``, ``fit_s``, ``solve_s``, ``total_s``, ...).
+        output_level: one of ``OUTPUT_LEVELS``.
+        plots: file names of the figures written next to the result.
+        warnings: things a reader should know (e.g. masked nodes, failed plots).
+    """
+
+    status: str
+    error: str = ""
+    error_type: str = ""
+    config_yaml: str = ""
+    metadata: dict[str, Any] = field(default_factory=dict)
+    scenes: list[SceneRecord] = field(default_factory=list)
+    law: Any = None
+    fit: Any = None
+    timings: dict[str, float] = field(default_factory=dict)
+    output_level: str = "scalars"
+    plots: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def git_commit(root: str | Path | None = None) -> tuple[str, bool | None]:
+    """``(commit, dirty)`` of the git work tree whose top level is ``root`` (default: the
+    checkout this package was imported from).
+
+    Returns ``("unknown", None)`` without git, or when ``root`` is not the top of a work tree:
+    an installed package in a venv inside some other repository must not report that
+    repository's commit.
+    """
+    where = Path(root) if root is not None else Path(__file__).resolve().parent.parent
+    try:
+        top = subprocess.run(["git", "-C", str(where), "rev-parse", "--show-toplevel"],
+                             check=True, capture_output=True, text=True, timeout=5).stdout
+        if Path(top.strip()).resolve() != where.resolve():
+            return "unknown", None
+        commit = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"], check=True,
+                                capture_output=True, text=True, timeout=5).stdout.strip()
+        status = subprocess.run(["git", "-C", str(where), "status", "--porcelain",
+                                 "--untracked-files=no"], check=True, capture_output=True,
+                                text=True, timeout=10).stdout
+    except (OSError, subprocess.SubprocessError):
+        return "unknown", None
+    return commit, bool(status.strip())
+
+
+def environment() -> dict[str, str | bool]:
+    """Versions and host of this process: orientflow, git commit, python, numpy, host."""
+    import orientflow
+
+    commit, dirty = git_commit()
+    out: dict[str, str | bool] = {
+        "orientflow_version": orientflow.__version__, "git_commit": commit,
+        "python_version": platform.python_version(), "numpy_version": np.__version__,
+        "hostname": platform.node(), "platform": platform.platform(),
+    }
+    if dirty is not None:
+        out["git_dirty"] = dirty
+    return out
+
+
+def _attr_value(value: Any) -> Any:
+    """A value HDF5 can hold as an attribute: numbers, strings, bools; anything else as JSON."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, str):
+        return value
+    if value is None:
+        return "null"
+    return json.dumps(value, default=_json_default)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if dataclasses.is_dataclass(value):
+        return dataclasses.asdict(value)
+    return str(value)
+
+
+def _set_attrs(node: Any, values: Mapping[str, Any]) -> None:
+    for key, value in values.items():
+        node.attrs[str(key)] = _attr_value(value)
+
+
+def _dataset(group: Any, name: str, data: np.ndarray, unit: str = "",
+             description: str = "") -> None:
+    data = np.asarray(data)
+    options = {"compression": "gzip", "compression_opts": 4} if data.size > 256 else {}
+    dataset = group.create_dataset(name, data=data, **options)
+    if unit:
+        dataset.attrs["unit"] = unit
+    if description:
+        dataset.attrs["description"] = description
+
+
+def _law_attrs(law: Any) -> dict[str, Any]:
+    lower, upper = law.bounds()
+    return {"class": f"{type(law).__module__}.{type(law).__qualname__}", "repr": repr(law),
+            "depends_on_A": bool(law.depends_on_A), "parameter_names": list(law.parameters),
+            "lower_bounds": lower.tolist(), "upper_bounds": upper.tolist()}
+
+
+def _write_scene(group: Any, record: SceneRecord, level: str) -> None:
+    scene = record.scene
+    _set_attrs(group, {
+        "name": scene.name, "r_g": scene.r_g, "shape": list(scene.shape),
+        "spacing_mm": [scene.dx, scene.dy],
+        "window": list(scene.window) if scene.window is not None else "null",
+        "has_measurement": scene.measurement is not None,
+        "solved": record.solution is not None, "scored": record.scores is not None,
+        "synthetic": bool(scene.provenance.get("synthetic", False)),
+    })
+    provenance = group.create_group("provenance")
+    _set_attrs(provenance, scene.provenance)
+    provenance.attrs["json"] = json.dumps(scene.provenance, default=_json_default)
+    if scene.grain:
+        _set_attrs(group.create_group("grain"), scene.grain)
+    _set_attrs(group.create_group("timings"), record.timings)
+    if record.solution is None:
+        return
+    solution = record.solution
+    diagnostics = group.create_group("diagnostics")
+    _set_attrs(diagnostics, solution.diagnostics.scalars())
+    _set_attrs(diagnostics, {f"law_{k}": v for k, v in record.law_range.items()})
+    diagnostics.attrs["failed_rows"] = np.asarray(solution.diagnostics.failed_rows, dtype=int)
+    if record.scores is not None:
+        _set_attrs(group.create_group("scores"), record.scores.scalars())
+    if level == "scalars":
+        return
+    maps = group.create_group("maps")
+    T_model = project_2d(solution.A)
+    _dataset(maps, "theta_model", principal_angle(T_model), "rad",
+             "axial principal angle of the model's 2D tensor (eq. 4.1, 4.3)")
+    _dataset(maps, "zeta_model", ordering_2d(T_model), "1", "2D eigenvalue gap of the model")
+    _dataset(maps, "valid", solution.valid, "", "node solved and trusted")
+    if record.scores is not None:
+        scores = record.scores
+        _dataset(maps, "theta_measured", scores.theta_measured, "rad",
+                 "axial principal angle of the measurement (symmetry-axis convention)")
+        _dataset(maps, "zeta_measured", scores.zeta_measured, "1",
+                 "2D eigenvalue gap of the measurement")
+        _dataset(maps, "err_map", scores.err_map, "1",
+                 "|d_theta|/(2 pi) + |d_zeta| per scored node, NaN elsewhere")
+        _dataset(maps, "e_a_map", scores.e_a_map, "1",
+                 "|T_exp - T_model|_F / |T_exp|_F per scored node, NaN elsewhere")
+        _dataset(maps, "scored", scores.scored, "", "node entered the scores")
+    if level == "fields":
+        fields = group.create_group("fields")
+        _dataset(fields, "A", solution.A, "1", "orientation tensors (ny, nx, 3, 3)")
+        _dataset(fields, "valid", solution.valid)
+        _dataset(fields, "stagnant", solution.stagnant)
+        _dataset(fields, "x", scene.x, "mm")
+        _dataset(fields, "y", scene.y, "mm")
+        _dataset(fields, "u", scene.u, "mm/s")
+        _dataset(fields, "v", scene.v, "mm/s")
+        if scene.measurement is not None:
+            _dataset(fields, "measurement", scene.measurement, "1",
+                     "measured traceless 2D tensors Q as stored in the scene")
+
+
+def _write_fit(group: Any, fit: Any) -> None:
+    """Every scalar field of a ``FitResult`` as an attribute (lists and dicts as JSON), the
+    best law's parameters in ``best_parameters`` and the history as datasets."""
+    scalars = ({f.name: getattr(fit, f.name) for f in dataclasses.fields(fit)}
+               if dataclasses.is_dataclass(fit) else {})
+    scalars.update(best_value=fit.best_value, n_evaluations=fit.n_evaluations,
+                   n_failures=fit.n_failures, wall_time_s=fit.wall_time_s,
+                   parameter_names=list(fit.parameter_names),
+                   optimizer_name=getattr(fit, "optimizer_name", ""))
+    _set_attrs(group, {k: v for k, v in scalars.items() if k not in ("best_law", "history")})
+    group.attrs["best_law"] = repr(fit.best_law)
+    _set_attrs(group.create_group("best_parameters"), fit.best_law.values)
+    history = group.create_group("history")
+    for name, values in fit.history.items():
+        _dataset(history, name, np.asarray(values))
+
+
+def write_result(path: str | Path, record: RunRecord) -> Path:
+    """Write ``record`` to ``path`` atomically and return the path.
+
+    The file is written under a temporary name in the same directory and renamed over
+    ``path`` only when complete, so a crash never leaves a file that looks finished.
+
+    Args:
+        path: the result file (conventionally ``<run dir>/result.h5``).
+        record: what to write; ``record.output_level`` decides whether maps and fields go in.
+    """
+    import h5py
+
+    if record.output_level not in OUTPUT_LEVELS:
+        raise ValueError(f"output level must be one of {OUTPUT_LEVELS}, "
+                         f"got {record.output_level!r}")
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        with h5py.File(temporary, "w") as h5:
+            _set_attrs(h5, {
+                "schema": SCHEMA, "schema_version": SCHEMA_VERSION, "status": record.status,
+                "error": record.error, "error_type": record.error_type,
+                "written_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                "output_level": record.output_level, "config_yaml": record.config_yaml,
+                "argv": list(sys.argv), "plots": record.plots, "warnings": record.warnings,
+                "scene_names": [r.scene.name for r in record.scenes],
+            })
+            _set_attrs(h5, environment())
+            _set_attrs(h5, record.metadata)
+            _set_attrs(h5.create_group("timings"), record.timings)
+            if record.law is not None:
+                law = h5.create_group("law")
+                _set_attrs(law, _law_attrs(record.law))
+                _set_attrs(law.create_group("parameters"), record.law.values)
+            scenes = h5.create_group("scenes")
+            for index, scene_record in enumerate(record.scenes):
+                # "/" would nest groups; the exact name is the group's "name" attribute.
+                key = f"{index:02d}_{scene_record.scene.name}".replace("/", "_")
+                group = scenes.create_group(key)
+                _write_scene(group, scene_record, record.output_level)
+            if record.fit is not None:
+                _write_fit(h5.create_group("fit"), record.fit)
+        os.replace(temporary, path)
+    finally:
+        if temporary.exists():
+            temporary.unlink()
+    return path
+
+
+# Free text that may start with "[" or "{" and must not be parsed as JSON.
+_TEXT_ATTRS = ("config_yaml", "error", "repr", "description")
+
+
+def _read_attrs(node: Any) -> dict[str, Any]:
+    out = {}
+    for key, value in node.attrs.items():
+        if isinstance(value, bytes):
+            value = value.decode()
+        elif isinstance(value, np.generic):
+            value = value.item()
+        elif isinstance(value, np.ndarray):
+            value = value.tolist()
+        if isinstance(value, str) and value[:1] in "[{" and key not in _TEXT_ATTRS:
+            try:
+                value = json.loads(value)
+            except json.JSONDecodeError:
+                pass
+        elif value == "null":
+            value = None
+        out[key] = value
+    return out
+
+
+def read_summary(path: str | Path) -> dict[str, Any]:
+    """Every scalar of a result file, without loading any dataset.
+
+    Returns:
+        ``{"attrs": root attributes, "timings": {...}, "law": {... "parameters": {...}},
+        "fit": {... "best_parameters": {...}} or None, "scenes": [{attrs, "provenance",
+        "timings", "diagnostics", "scores" (None if not scored)}, ...]}``.
+
+    Raises:
+        ArtifactError: the file is missing, not HDF5, or not an orientflow result.
+    """
+    import h5py
+
+    path = Path(path)
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as error:
+        raise ArtifactError(f"result file {str(path)!r} cannot be read: {error}") from error
+    with h5:
+        attrs = _read_attrs(h5)
+        if attrs.get("schema") != SCHEMA:
+            raise ArtifactError(f"{str(path)!r} is not an orientflow result (no "
+                                f"schema={SCHEMA!r} attribute)")
+        summary: dict[str, Any] = {"attrs": attrs, "timings": _read_attrs(h5["timings"])}
+        summary["law"] = None
+        if "law" in h5:
+            summary["law"] = {**_read_attrs(h5["law"]),
+                              "parameters": _read_attrs(h5["law/parameters"])}
+        summary["fit"] = None
+        if "fit" in h5:
+            summary["fit"] = {**_read_attrs(h5["fit"]),
+                              "best_parameters": _read_attrs(h5["fit/best_parameters"])}
+        scenes = []
+        for key in sorted(h5["scenes"]):
+            group = h5["scenes"][key]
+            entry = _read_attrs(group)
+            for sub in ("provenance", "timings", "diagnostics", "scores", "grain"):
+                entry[sub] = _read_attrs(group[sub]) if sub in group else None
+            if entry["provenance"] is not None:
+                # The "json" attribute holds the whole provenance, nested values included.
+                full = entry["provenance"].get("json", {})
+                entry["provenance"] = json.loads(full) if isinstance(full, str) else full
+            entry["key"] = key
+            scenes.append(entry)
+        summary["scenes"] = scenes
+    return summary
+
+
+def read_arrays(path: str | Path, scene: str | int = 0,
+                names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """The maps and fields of one scene of a result file.
+
+    Args:
+        path: the result file.
+        scene: the scene's name or its index in the run.
+        names: datasets to load (e.g. ``["theta_model", "A"]``); None loads all.
+
+    Returns:
+        Dataset name -> array; maps are ``(ny, nx)``, ``A`` is ``(ny, nx, 3, 3)``.
+    """
+    import h5py
+
+    with h5py.File(path, "r") as h5:
+        groups = [h5["scenes"][key] for key in sorted(h5["scenes"])]
+        scene_names = [str(g.attrs["name"]) for g in groups]
+        if isinstance(scene, int):
+            index = scene
+        else:
+            index = scene_names.index(scene) if scene in scene_names else -1
+        if not 0 <= index < len(groups):
+            raise ArtifactError(f"result {str(path)!r} has no scene {scene!r}; it has "
+                                f"{scene_names}")
+        group = groups[index]
+        out = {}
+        for sub in ("maps", "fields"):
+            if sub in group:
+                for name, dataset in group[sub].items():
+                    if names is None or name in names:
+                        out.setdefault(name, dataset[()])
+    return out

@@ -1,0 +1,97 @@
+"""Convergence plot of fits: best objective so far against evaluations, one line per fit."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _curves(history: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(objective, status)`` of a FitResult, a history dict or a plain objective array."""
+    history = getattr(history, "history", history)
+    if isinstance(history, Mapping):
+        objective = np.asarray(history["objective"], dtype=float)
+        status = np.asarray(history.get("status", np.zeros(objective.size, dtype=int)))
+        return objective, status
+    objective = np.asarray(history, dtype=float)
+    return objective, np.zeros(objective.size, dtype=int)
+
+
+def plot_convergence(fits: Mapping[str, Any], path: str | Path | None = None, *,
+                     title: str = "Fit convergence", ylabel: str = "objective",
+                     log_scale: bool | None = None):
+    """Best objective so far against the number of evaluations, one line per fit.
+
+    Args:
+        fits: label (e.g. the optimiser's name) -> a ``FitResult``, its ``history`` dict, or
+            an array of objective values in evaluation order.
+        path: if given, the figure is saved there (PNG by extension) and closed.
+        title, ylabel: figure labels (say which objective and whether scenes are synthetic).
+        log_scale: logarithmic y axis; default when every value is positive.
+
+    Returns:
+        The matplotlib Figure (None when saved to ``path``).  Failed evaluations (non-zero
+        status) are marked by ticks along the bottom.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
+    all_positive = True
+    for label, fit in fits.items():
+        objective, status = _curves(fit)
+        if objective.size == 0:
+            continue
+        evaluations = np.arange(1, objective.size + 1)
+        best = np.minimum.accumulate(objective)
+        all_positive &= bool(np.all(best > 0))
+        line, = axes.step(evaluations, best, where="post", label=f"{label} (best {best[-1]:.4g})")
+        failed = status != 0
+        if failed.any():
+            # A rug along the bottom: the penalised values themselves would dwarf the curve.
+            axes.plot(evaluations[failed], np.full(failed.sum(), 0.02), "|",
+                      color=line.get_color(), markersize=8,
+                      transform=axes.get_xaxis_transform(),
+                      label=f"{label}: {int(failed.sum())} failed (penalised)")
+    if log_scale if log_scale is not None else all_positive:
+        axes.set_yscale("log")
+    axes.set_xlabel("objective evaluations")
+    axes.set_ylabel(f"best {ylabel} so far")
+    axes.set_title(title, fontsize="medium")
+    axes.grid(True, which="both", alpha=0.3)
+    axes.legend(fontsize="small")
+    if path is not None:
+        figure.savefig(path, dpi=120)
+        plt.close(figure)
+        return None
+    return figure
+
+
+def read_fit_history(path: str | Path) -> tuple[str, dict[str, np.ndarray]]:
+    """``(label, history)`` of the fit stored in a run's ``result.h5``.
+
+    The label is ``"<optimizer> (<run directory>)"``.  Raises ValueError naming the file
+    when it holds no fit.
+    """
+    import h5py
+
+    path = Path(path)
+    with h5py.File(path, "r") as h5:
+        if "fit/history" not in h5:
+            raise ValueError(f"result file {str(path)!r} holds no fit (run without optimizer)")
+        history = {name: h5["fit/history"][name][()] for name in h5["fit/history"]}
+        optimizer = h5["fit"].attrs.get("optimizer_name", "fit")
+    optimizer = optimizer.decode() if isinstance(optimizer, bytes) else str(optimizer)
+    return f"{optimizer} ({path.parent.name})", history
+
+
+def plot_convergence_files(results: list[str | Path], path: str | Path, **options: Any) -> None:
+    """:func:`plot_convergence` of the fits in several runs' ``result.h5`` files (e.g. a
+    multirun over ``optimizer=nelder_mead,cma``), one line per run, saved to ``path``."""
+    fits = dict(read_fit_history(result) for result in results)
+    plot_convergence(fits, path, **options)

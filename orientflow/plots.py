@@ -1,0 +1,257 @@
+"""Figures of a run, after thesis Figs. 4.2-4.7, written as PNG with matplotlib's Agg backend.
+
+* ``angles``: principal-angle maps of the measurement and the model side by side (4.2-4.3).
+* ``glyphs``: oval glyphs of the 2D tensors, measurement outlined over the model (4.4-4.5);
+  each oval's axes are the eigenvectors, its semi-axes proportional to the eigenvalues.
+* ``errors``: per-node maps of the two scores' terms, Err and E_A (4.6-4.7).
+
+Axes are in mm with y downward (the inlet row on top), the analysis window is drawn dashed
+and the outlet is marked on the bottom edge.  Titles of synthetic scenes say SYNTHETIC.
+Every function returns True when it wrote the file, False when the figure does not apply
+(e.g. error maps of a scene without a measurement).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orientflow.projections import (
+    ordering_2d,
+    principal_angle,
+    project_2d,
+    to_symmetry_axis,
+    visual_form,
+)
+
+# Figure width per map panel, inches; the height follows the grid's aspect ratio.
+PANEL_WIDTH_IN = 4.2
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _title(scene: Any, what: str) -> str:
+    tag = " (SYNTHETIC)" if scene.provenance.get("synthetic") else ""
+    return f"{scene.name}{tag}: {what}"
+
+
+def _extent(scene: Any) -> list[float]:
+    """imshow extent with node-centred cells and y increasing downward, mm."""
+    half_x, half_y = 0.5 * scene.dx, 0.5 * scene.dy
+    return [scene.x[0] - half_x, scene.x[-1] + half_x, scene.y[-1] + half_y,
+            scene.y[0] - half_y]
+
+
+def _outlet(scene: Any) -> tuple[float, float, float, bool]:
+    """``(x_left, x_right, y, known)`` of the outlet slot, mm.
+
+    The slot is centred in x; its width and its distance below the last row come from the
+    provenance when the scene records them (``outlet_width_mm``, ``height_above_outlet_mm``).
+    """
+    centre = float(0.5 * (scene.x[0] + scene.x[-1]))
+    width = scene.provenance.get("outlet_width_mm")
+    below = float(scene.provenance.get("height_above_outlet_mm", 0.0) or 0.0)
+    y = float(scene.y[-1]) + below
+    if width is None:
+        return centre, centre, y, False
+    return centre - 0.5 * float(width), centre + 0.5 * float(width), y, True
+
+
+def _decorate(ax: Any, scene: Any) -> None:
+    """Labels in mm, the analysis window dashed, the outlet in black on the bottom edge."""
+    from matplotlib.patches import Rectangle
+
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm, downward)")
+    ax.set_aspect("equal")
+    if scene.window is not None:
+        r0, r1, c0, c1 = scene.window
+        x0, y0 = scene.x[c0] - 0.5 * scene.dx, scene.y[r0] - 0.5 * scene.dy
+        ax.add_patch(Rectangle((x0, y0), (c1 - c0) * scene.dx, (r1 - r0) * scene.dy,
+                               fill=False, linestyle="--", linewidth=1.0, edgecolor="k",
+                               label="analysis window"))
+    left, right, y, known = _outlet(scene)
+    bottom = scene.y[-1] + 0.5 * scene.dy
+    ax.set_ylim(max(bottom, y) + scene.dy, scene.y[0] - 0.5 * scene.dy)
+    label = "outlet" if known else "outlet (centre assumed)"
+    if known:
+        ax.plot([left, right], [y, y], color="k", linewidth=5, solid_capstyle="butt",
+                clip_on=False)
+    else:
+        ax.plot([left], [y], marker="^", color="k", clip_on=False)
+    ax.annotate(label, ((left + right) / 2, y), xytext=(0, 5), textcoords="offset points",
+                ha="center", va="bottom", fontsize=8,
+                bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.8,
+                      "edgecolor": "none"})
+
+
+def _map_panel(ax: Any, scene: Any, values: np.ndarray, mask: np.ndarray, title: str,
+               cmap: str, vmin: float, vmax: float) -> Any:
+    """One map; masked nodes (stagnant, not solved, not scored) are light grey."""
+    import matplotlib
+
+    colours = matplotlib.colormaps[cmap].with_extremes(bad="0.85")
+    image = ax.imshow(np.ma.masked_where(~mask, values), extent=_extent(scene),
+                      cmap=colours, vmin=vmin, vmax=vmax, interpolation="nearest")
+    ax.set_title(title, fontsize=10)
+    _decorate(ax, scene)
+    return image
+
+
+def _figure(scene: Any, n_panels: int, what: str, bar: float = 1.3):
+    """A row of ``n_panels`` map axes sized to the grid, the scene and ``what`` on top."""
+    plt = _pyplot()
+    ny, nx = scene.shape
+    height = PANEL_WIDTH_IN * (ny * scene.dy) / (nx * scene.dx) + 1.0
+    fig, axes = plt.subplots(1, n_panels, figsize=(PANEL_WIDTH_IN * n_panels + bar, height),
+                             squeeze=False, constrained_layout=True)
+    fig.suptitle(_title(scene, what), fontsize=11)
+    return plt, fig, axes
+
+
+def _save(plt: Any, fig: Any, path: str | Path, dpi: int) -> bool:
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return True
+
+
+def measured_tensor(scene: Any) -> np.ndarray | None:
+    """The measurement as 2D trace-1 tensors in the model's symmetry-axis convention,
+    ``(ny, nx, 2, 2)``, or None without a measurement (eq. 4.2, science.md section 4)."""
+    if scene.measurement is None:
+        return None
+    convention = getattr(scene, "measurement_convention", "symmetry_axis")
+    return visual_form(to_symmetry_axis(scene.measurement, scene.r_g, convention))
+
+
+def _measured_mask(scene: Any) -> np.ndarray:
+    measured = getattr(scene, "measurement_valid", None)
+    return np.ones(scene.shape, dtype=bool) if measured is None else np.asarray(measured, bool)
+
+
+def plot_angles(scene: Any, solution: Any, scores: Any, path: str | Path, *,
+                dpi: int = 120) -> bool:
+    """Principal-angle maps, measurement (if any) and model side by side, in degrees.
+
+    Args:
+        scene, solution, scores: one scene of a run (scores may be None).
+        path: the PNG to write.
+        dpi: resolution of the PNG.
+    """
+    theta_model = np.degrees(principal_angle(project_2d(solution.A)))
+    panels = [("model", theta_model, solution.valid)]
+    T_measured = measured_tensor(scene)
+    if T_measured is not None:
+        panels.insert(0, ("measurement", np.degrees(principal_angle(T_measured)),
+                          _measured_mask(scene)))
+    plt, fig, axes = _figure(scene, len(panels), "principal angle (grey: not solved)")
+    for ax, (what, theta, mask) in zip(axes[0], panels, strict=True):
+        image = _map_panel(ax, scene, theta, mask, what, "twilight_shifted", -90.0, 90.0)
+    bar = fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8,
+                       label="principal angle theta (deg; + turns x towards y, down)")
+    bar.set_ticks(np.arange(-90, 91, 30))
+    return _save(plt, fig, path, dpi)
+
+
+def _ellipses(T: np.ndarray, centres: np.ndarray, scale: float,
+              n_vertices: int = 24) -> np.ndarray:
+    """Polygons ``(n, n_vertices, 2)`` of ovals of 2D tensors ``T`` ``(n, 2, 2)`` at
+    ``centres`` ``(n, 2)``: semi-axes ``scale * eigenvalue`` along the eigenvectors.
+
+    Drawn in data coordinates, so the ovals stay right with the y axis pointing down.
+    """
+    eigenvalues, eigenvectors = np.linalg.eigh(T)
+    phi = np.linspace(0.0, 2.0 * np.pi, n_vertices)
+    # (n, 2 axes) * (n_vertices, 2 axes) -> points = sum_k e_k * l_k * trig_k(phi)
+    trig = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    radii = scale * np.clip(eigenvalues, 0.0, None)
+    return centres[:, None, :] + np.einsum("nak,nk,pk->npa", eigenvectors, radii, trig)
+
+
+def plot_glyphs(scene: Any, solution: Any, scores: Any, path: str | Path, *,
+                dpi: int = 120, max_columns: int = 26) -> bool:
+    """Oval glyphs of the model's 2D tensors (filled) with the measurement's (outlined).
+
+    Every ``k``-th node is drawn so that at most ``max_columns`` ovals span the grid.
+    """
+    from matplotlib.collections import PolyCollection
+    from matplotlib.lines import Line2D
+
+    ny, nx = scene.shape
+    step = max(1, int(np.ceil(nx / max_columns)))
+    rows, cols = np.meshgrid(np.arange(0, ny, step), np.arange(0, nx, step), indexing="ij")
+    rows, cols = rows.ravel(), cols.ravel()
+    centres = np.stack([scene.x[cols], scene.y[rows]], axis=-1)
+    # An aligned tensor (eigenvalue 1) spans 0.9 of the glyph spacing.
+    scale = 0.45 * step * min(scene.dx, scene.dy)
+    plt, fig, axes = _figure(scene, 1, "2D tensor ovals\n(semi-axes along the eigenvectors,"
+                             " proportional to the eigenvalues)", bar=1.2)
+    ax = axes[0, 0]
+    valid = solution.valid[rows, cols]
+    model = _ellipses(project_2d(solution.A)[rows, cols][valid], centres[valid], scale)
+    ax.add_collection(PolyCollection(model, facecolors="tab:blue", edgecolors="none",
+                                     alpha=0.55))
+    handles = [Line2D([], [], color="tab:blue", linewidth=6, alpha=0.55, label="model")]
+    T_measured = measured_tensor(scene)
+    if T_measured is not None:
+        seen = _measured_mask(scene)[rows, cols]
+        measured = _ellipses(T_measured[rows, cols][seen], centres[seen], scale)
+        ax.add_collection(PolyCollection(measured, facecolors="none", edgecolors="tab:red",
+                                         linewidths=0.8))
+        handles.append(Line2D([], [], color="tab:red", linewidth=1, label="measurement"))
+    ax.set_xlim(scene.x[0] - scene.dx, scene.x[-1] + scene.dx)
+    fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=8)
+    _decorate(ax, scene)
+    return _save(plt, fig, path, dpi)
+
+
+def plot_errors(scene: Any, solution: Any, scores: Any, path: str | Path, *,
+                dpi: int = 120) -> bool:
+    """Per-node maps of Err's term ``|d_theta|/(2 pi) + |d_zeta|`` and of E_A's term (%).
+
+    Returns False (nothing written) for a scene without scores.
+    """
+    if scores is None:
+        return False
+    scored = np.asarray(scores.scored, dtype=bool)
+    err = np.nan_to_num(np.asarray(scores.err_map, dtype=float))
+    e_a = 100.0 * np.nan_to_num(np.asarray(scores.e_a_map, dtype=float))
+    plt, fig, axes = _figure(scene, 2, "errors per node (grey: not scored)", bar=2.4)
+    image = _map_panel(axes[0, 0], scene, err, scored, f"Err term (sum {scores.err:.4g})",
+                       "viridis", 0.0, float(max(err[scored].max(initial=0.0), 1e-12)))
+    fig.colorbar(image, ax=axes[0, 0], shrink=0.8,
+                 label="|dtheta|/(2 pi) + |dzeta| (dimensionless)")
+    image = _map_panel(axes[0, 1], scene, e_a, scored,
+                       f"E_A term (mean {100 * scores.e_a:.2f} %)", "magma", 0.0,
+                       float(max(e_a[scored].max(initial=0.0), 1e-12)))
+    fig.colorbar(image, ax=axes[0, 1], shrink=0.8, label="|T_exp - T_model|_F / |T_exp|_F (%)")
+    return _save(plt, fig, path, dpi)
+
+
+def plot_ordering(scene: Any, solution: Any, scores: Any, path: str | Path, *,
+                  dpi: int = 120) -> bool:
+    """2D ordering maps (eigenvalue gap, 0 isotropic .. 1 aligned), measurement and model."""
+    panels = [("model", ordering_2d(project_2d(solution.A)), solution.valid)]
+    T_measured = measured_tensor(scene)
+    if T_measured is not None:
+        panels.insert(0, ("measurement", ordering_2d(T_measured),
+                          _measured_mask(scene)))
+    plt, fig, axes = _figure(scene, len(panels), "2D ordering (grey: not solved)")
+    for ax, (what, values, mask) in zip(axes[0], panels, strict=True):
+        image = _map_panel(ax, scene, values, mask, what, "cividis", 0.0, 1.0)
+    fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8,
+                 label="2D ordering zeta (eigenvalue gap; 0 isotropic, 1 aligned)")
+    return _save(plt, fig, path, dpi)
+
+
+PLOTS = {"angles": plot_angles, "glyphs": plot_glyphs, "errors": plot_errors,
+         "ordering": plot_ordering}

@@ -1,0 +1,1 @@
+"""Hydra configs of the plugin (found through its search-path plugin)."""

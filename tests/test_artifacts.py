@@ -1,0 +1,154 @@
+"""result.h5: round trip at each output level, failed runs, atomic writes, foreign files."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import h5py
+import numpy as np
+import pytest
+
+import orientflow
+from orientflow import artifacts
+from orientflow.artifacts import ArtifactError, RunRecord, SceneRecord
+from orientflow.projections import project_2d, traceless_form
+
+
+@pytest.fixture(scope="module")
+def measured_scene_record():
+    """A small analytic hopper 'measured' with its own Nadler solution: scores are 0."""
+    scene = orientflow.kinematic_hopper(nx=30, ny=40, spacing=4.4, name="small_hopper")
+    truth = orientflow.solve(scene, orientflow.Nadler(), "implicit")
+    scene = dataclasses.replace(scene, measurement=traceless_form(project_2d(truth.A)),
+                                window=(2, 38, 5, 25))
+    solution = orientflow.solve(scene, orientflow.Nadler(), "implicit")
+    return SceneRecord(scene=scene, solution=solution,
+                       scores=orientflow.score(solution, scene), timings={"solve_s": 0.25})
+
+
+def _record(scene_record, level, **extra):
+    return RunRecord(status="completed", config_yaml="law:\n  _target_: x\n",
+                     metadata={"choice_law": "nadler", "workflow": "solve_and_score"},
+                     scenes=[scene_record], law=orientflow.Nadler(), output_level=level,
+                     timings={"total_s": 1.5}, **extra)
+
+
+@pytest.mark.parametrize("level", ["scalars", "maps", "fields"])
+def test_round_trip_at_each_output_level(tmp_path, measured_scene_record, level):
+    path = artifacts.write_result(tmp_path / "result.h5", _record(measured_scene_record, level))
+    summary = artifacts.read_summary(path)
+    attrs = summary["attrs"]
+    assert attrs["schema"] == "orientflow.result" and attrs["schema_version"] == 1
+    assert attrs["status"] == "completed" and attrs["output_level"] == level
+    assert attrs["orientflow_version"] == orientflow.__version__
+    assert re.fullmatch(r"[0-9a-f]{40}|unknown", attrs["git_commit"])
+    assert attrs["choice_law"] == "nadler"
+    assert summary["timings"] == {"total_s": 1.5}
+    (scene,) = summary["scenes"]
+    assert scene["name"] == "small_hopper" and scene["window"] == [2, 38, 5, 25]
+    assert scene["provenance"]["generator"] == "orientflow.kinematic_hopper"
+    assert scene["provenance"]["inlet_eigenvalues"] == [0.6, 0.25, 0.15]
+    # Scored against its own solution: both scores vanish.
+    assert scene["scores"]["err"] == pytest.approx(0.0, abs=1e-9)
+    assert scene["scores"]["e_a"] == pytest.approx(0.0, abs=1e-12)
+    assert scene["scores"]["n_nodes"] == measured_scene_record.scores.n_nodes > 500
+    assert scene["timings"] == {"solve_s": 0.25}
+    assert scene["diagnostics"]["newton_failures"] == 0
+    arrays = artifacts.read_arrays(path, "small_hopper")
+    if level == "scalars":
+        assert arrays == {}
+        return
+    expected_maps = {"theta_model", "zeta_model", "valid", "theta_measured", "zeta_measured",
+                     "err_map", "e_a_map", "scored"}
+    assert expected_maps <= set(arrays)
+    np.testing.assert_array_equal(arrays["scored"], measured_scene_record.scores.scored)
+    np.testing.assert_allclose(arrays["theta_model"], arrays["theta_measured"], atol=1e-9)
+    if level == "fields":
+        np.testing.assert_array_equal(arrays["A"], measured_scene_record.solution.A)
+        with h5py.File(path) as h5:
+            assert h5["scenes/00_small_hopper/fields/x"].attrs["unit"] == "mm"
+    else:
+        assert "A" not in arrays
+
+
+def test_failed_run_is_recorded_as_failed(tmp_path):
+    record = RunRecord(status="failed", error="scene 'x.h5' cannot be loaded: no such file",
+                       error_type="ConfigError")
+    summary = artifacts.read_summary(artifacts.write_result(tmp_path / "result.h5", record))
+    assert summary["attrs"]["status"] == "failed"
+    assert summary["attrs"]["error"] == "scene 'x.h5' cannot be loaded: no such file"
+    assert summary["scenes"] == [] and summary["law"] is None and summary["fit"] is None
+
+
+def test_a_crash_while_writing_leaves_no_result(tmp_path, measured_scene_record):
+    broken = dataclasses.replace(measured_scene_record, solution=object())
+    with pytest.raises(AttributeError):
+        artifacts.write_result(tmp_path / "result.h5", _record(broken, "maps"))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_previous_result_survives_a_crashed_rewrite(tmp_path, measured_scene_record):
+    path = artifacts.write_result(tmp_path / "result.h5",
+                                  _record(measured_scene_record, "scalars"))
+    broken = dataclasses.replace(measured_scene_record, solution=object())
+    with pytest.raises(AttributeError):
+        artifacts.write_result(path, _record(broken, "maps"))
+    assert artifacts.read_summary(path)["attrs"]["output_level"] == "scalars"
+    assert [p.name for p in tmp_path.iterdir()] == ["result.h5"]
+
+
+def test_foreign_and_broken_files_raise_artifact_error(tmp_path):
+    with h5py.File(tmp_path / "other.h5", "w") as h5:
+        h5.attrs["schema"] = "someone.else"
+    with pytest.raises(ArtifactError, match="is not an orientflow result"):
+        artifacts.read_summary(tmp_path / "other.h5")
+    (tmp_path / "junk.h5").write_bytes(b"\x00" * 64)
+    with pytest.raises(ArtifactError, match="cannot be read"):
+        artifacts.read_summary(tmp_path / "junk.h5")
+
+
+def test_unknown_output_level_is_refused(tmp_path, measured_scene_record):
+    with pytest.raises(ValueError, match="output level must be one of"):
+        artifacts.write_result(tmp_path / "r.h5", _record(measured_scene_record, "everything"))
+
+
+def test_git_commit_only_for_the_top_of_a_work_tree(tmp_path):
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), "-c", "user.name=t", "-c",
+                        "user.email=t@example.org", *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    assert artifacts.git_commit(tmp_path) == ("unknown", None)  # no commit yet
+    (tmp_path / "tracked.txt").write_text("a")
+    git("add", "tracked.txt")
+    git("commit", "-q", "-m", "first")
+    commit, dirty = artifacts.git_commit(tmp_path)
+    assert re.fullmatch(r"[0-9a-f]{40}", commit) and dirty is False
+    (tmp_path / "tracked.txt").write_text("b")
+    assert artifacts.git_commit(tmp_path) == (commit, True)
+    # A package installed somewhere inside another repository reports no commit.
+    (tmp_path / "venv" / "site-packages").mkdir(parents=True)
+    assert artifacts.git_commit(tmp_path / "venv" / "site-packages") == ("unknown", None)
+
+
+def test_read_arrays_finds_scenes_by_name_or_index(tmp_path, measured_scene_record):
+    odd = dataclasses.replace(measured_scene_record,
+                              scene=dataclasses.replace(measured_scene_record.scene,
+                                                        name="run/7"))
+    record = _record(measured_scene_record, "maps")
+    record.scenes.append(odd)
+    path = artifacts.write_result(tmp_path / "result.h5", record)
+    assert [s["name"] for s in artifacts.read_summary(path)["scenes"]] == ["small_hopper",
+                                                                           "run/7"]
+    by_name = artifacts.read_arrays(path, "run/7", ["zeta_model"])
+    by_index = artifacts.read_arrays(path, 1, ["zeta_model"])
+    np.testing.assert_array_equal(by_name["zeta_model"], by_index["zeta_model"])
+    with pytest.raises(ArtifactError, match="has no scene 'nope'"):
+        artifacts.read_arrays(path, "nope")

@@ -1,0 +1,131 @@
+"""The thesis workflow (Chapter 4 as one call and as the ``thesis`` preset)."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+import orientflow
+from orientflow.fitting import eq320_violation, thesis_comparison
+from orientflow.laws import LinearZeta
+from orientflow.optimisers import NelderMead
+from orientflow.projections import project_2d, traceless_form
+
+TRUTH = {"lam_a": 0.6, "lam_b": 1.2, "psi_a": -0.5, "psi_b": -1.0, "psi_c": 1.1}
+
+
+def synthetic_twin(r_g: float, name: str) -> orientflow.Scene:
+    scene = orientflow.kinematic_hopper(nx=16, ny=24, spacing=8.6, r_g=r_g, name=name)
+    scene.measurement = traceless_form(project_2d(orientflow.solve(scene,
+                                                                   LinearZeta(**TRUTH)).A))
+    scene.provenance["truth"] = {"law": "LinearZeta", "parameters": TRUTH}
+    return scene
+
+
+def test_thesis_comparison_tables_are_consistent():
+    scenes = [synthetic_twin(0.634, "rice_coarse"), synthetic_twin(-0.475, "lentil_coarse")]
+    comparison = thesis_comparison(scenes, LinearZeta(), NelderMead(budget=40),
+                                   progress_interval_s=None)
+    fit = comparison.fit
+    fitted_err = np.array([s.err for s in comparison.fitted])
+    start_err = np.array([s.err for s in comparison.start])
+    # The fitted law's per-scene scores are those the fit minimised (mean Err).
+    assert fitted_err.mean() == fit.best_value
+    assert start_err.mean() == fit.start_value
+    assert fit.best_value < 0.8 * fit.start_value
+    nadler = np.array([s.e_a for s in comparison.nadler])
+    fitted = np.array([s.e_a for s in comparison.fitted])
+    np.testing.assert_allclose(comparison.improvement_percent,
+                               100 * (nadler - fitted) / nadler)
+    assert comparison.eq320()["start"] == eq320_violation(LinearZeta(), [0.634, -0.475])
+    assert comparison.truth() == TRUTH
+
+    tables = comparison.markdown()
+    assert tables.count("SYNTHETIC") >= 4
+    for text in ("| | rice_coarse | lentil_coarse |", "| E_A Nadler |",
+                 "| E_A linear-zeta, fitted |", "| generating truth (scene provenance) | 0.6 |",
+                 "| start (thesis Table 4.1) | 0.17609 | 2.1336 |", "| improvement |",
+                 "40 evaluations"):
+        assert text in tables, text
+    first_improvement = f"{comparison.improvement_percent[0]:.2f} %"
+    assert first_improvement in tables
+    scalars = comparison.scalars()
+    assert scalars["e_a_fitted/rice_coarse"] == comparison.fitted[0].e_a
+    assert scalars["improvement_percent_mean"] == comparison.improvement_percent.mean()
+
+
+def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
+    from orientflow.app import compose_config, run
+
+    cfg, choices = compose_config(["+experiment=thesis", "optimizer.budget=3",
+                                   "fit.num_workers=1"])
+    assert cfg.workflow == "thesis" and list(cfg.scene.names) == [
+        "rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm"]
+    path = run(cfg, tmp_path, choices)
+    tables = (tmp_path / "thesis_tables.md").read_text()
+    assert "SYNTHETIC" in tables and "| | rice_10mm | rice_15mm | lentil_10mm | lentil_15mm |" \
+        in tables
+    assert (tmp_path / "convergence.png").stat().st_size > 5000
+    scalars = json.loads((tmp_path / "thesis_tables.json").read_text())
+    assert scalars["synthetic"] is True
+    assert f"{100 * scalars['e_a_nadler/rice_10mm']:.2f} %" in tables
+    with h5py.File(path, "r") as h5:
+        history = h5["fit/history"]
+        assert history["objective"].shape == (3,)
+        assert history["parameters"].shape == (3, 5)
+        assert history["per_scene"].shape == (3, 4)
+        # The start point (Table 4.1) is evaluated first.
+        np.testing.assert_allclose(history["parameters"][0], LinearZeta().vector())
+
+
+def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
+    from orientflow.app import compose_config, run
+    from orientflow.optimisers.plots import plot_convergence_files, read_fit_history
+
+    results = []
+    for name in ("nelder_mead", "cma"):
+        cfg, choices = compose_config([f"optimizer={name}", "optimizer.budget=3",
+                                       "law=linear_zeta", "scene=rice_10mm", "output=minimal"])
+        results.append(run(cfg, tmp_path / name, choices))
+        label, history = read_fit_history(results[-1])
+        assert label == f"{name} ({name})"
+        assert history["objective"].shape == (3,) and history["status"].shape == (3,)
+        np.testing.assert_allclose(history["parameters"][0], LinearZeta().vector())
+    # Both start from Table 4.1: the same first evaluation.
+    first = [read_fit_history(path)[1]["objective"][0] for path in results]
+    assert first[0] == first[1]
+    # output=minimal writes no figure; with plots the run adds its own convergence.png.
+    assert not (tmp_path / "nelder_mead" / "convergence.png").exists()
+    cfg, choices = compose_config(["optimizer=nelder_mead", "optimizer.budget=2",
+                                   "law=linear_zeta", "scene=rice_10mm", "output=standard"])
+    run(cfg, tmp_path / "with_plots", choices)
+    assert (tmp_path / "with_plots" / "convergence.png").stat().st_size > 5000
+    figure = tmp_path / "convergence.png"
+    plot_convergence_files(results, figure, title="rice_10mm (SYNTHETIC)")
+    assert figure.stat().st_size > 5000
+
+
+def test_fitting_scene_solves_the_kept_rows_exactly_as_the_full_scene():
+    from orientflow.fitting import fitting_scene
+
+    scene = orientflow.load_scene("rice_10mm")
+    law = LinearZeta()
+    cut, options = fitting_scene(scene, {"v_min": 1e-3})
+    rows = scene.window[1]
+    assert cut.shape == (rows, scene.shape[1]) and rows < scene.shape[0]
+    full = orientflow.solve(scene, law, v_min=1e-3)
+    part = orientflow.solve(cut, law, **options)
+    np.testing.assert_allclose(part.A, full.A[:rows], rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(part.valid, full.valid[:rows])
+    assert orientflow.score(part, cut).err == orientflow.score(full, scene).err
+
+
+def test_thesis_preset_without_optimizer_fails_with_one_sentence(tmp_path):
+    from orientflow.app import RunFailed, compose_config, run
+
+    cfg, choices = compose_config(["+experiment=thesis", "optimizer=none"])
+    with pytest.raises(RunFailed, match="the thesis workflow fits a law: choose an optimizer"):
+        run(cfg, tmp_path, choices)
