@@ -12,13 +12,15 @@ from orientflow.schemes.base import Scheme
 from orientflow.schemes.explicit import Explicit, Heun
 from orientflow.schemes.fsolve import ImplicitFsolve
 from orientflow.schemes.implicit import CrankNicolson, Implicit
+from orientflow.schemes.linearised import CrankNicolsonLinear, ImplicitLinear
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import RowCoefficients, choose_space
 from orientflow.solution import Diagnostics, Solution
 from orientflow.tensors import check_realisable
 
 SCHEMES: dict[str, type[Scheme]] = {
-    cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve)
+    cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
+                              ImplicitLinear, CrankNicolsonLinear)
 }
 
 

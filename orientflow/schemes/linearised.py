@@ -1,0 +1,327 @@
+"""Linearised theta-method marches: one banded linear solve per step, no Newton iterations.
+
+For a law whose (lam, psi) do not depend on A the model is exactly linearised by
+``A = B / tr(B)`` (science.md section 6): along streamlines
+
+    dB/dt = M B + B M^T + c tr(B) I,   M = W + lam D,   c = psi |D'| / 3,
+
+so in steady flow ``u dB/dx + v dB/dy = Op(B)`` is linear in B.  Starting each step from
+``B = A`` (any scaling of B that is constant along streamlines is allowed, and at the start of
+a step every scaling is), the theta-method step
+
+    (I - theta h G_new) B_new = (I + (1 - theta) h G_old) A_old,   G = inv_v (Op - u Dx)
+
+is one block-banded solve, and ``A_new = B_new / tr(B_new)``.  theta = 1 is backward Euler
+(first order in y), theta = 1/2 Crank-Nicolson (second order).  Both conserve trace by
+construction and need no nonlinear solve.  Backward Euler adds a per-node scalar to the
+operator (which leaves A unchanged) that keeps tr B near 1 and keeps the step away from its
+pole (see ``LinearisedTheta._shift``); Crank-Nicolson, which is not L-stable, redoes a step
+that produced a non-realisable tensor with that backward-Euler step (rows just above the
+outlet, where h times the decay rates is large).
+
+For a law that depends on A, (lam, psi) are frozen per node at a predicted state for the
+step: the start state for theta = 1 (first order, like backward Euler), the forward-Euler
+midpoint ``A_old + h/2 G(A_old)`` for theta = 1/2 (keeping second order).  This is a
+linearly implicit scheme, not the exact Newton solve of the implicit schemes; the
+work-precision benchmark measures what it costs in accuracy.
+
+``x_order = 4`` replaces the second-order central difference of ``dB/dx`` by the fourth-order
+one ``(f_{j-2} - 8 f_{j-1} + 8 f_{j+1} - f_{j+2}) / (12 dx)`` at interior nodes (the two
+nodes next to each edge keep the second-order stencils of :mod:`orientflow.kinematics`).
+The velocity gradient still comes from the scene's kinematics.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+from scipy.linalg.lapack import dgbsv
+
+from orientflow.kinematics import derivative_matrix
+from orientflow.schemes.base import Scheme, StepResult
+from orientflow.schemes.spaces import PlanarSpace
+from orientflow.tensors import deviatoric_norm, sym
+
+FOURTH_ORDER_CENTRAL = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
+
+
+def x_derivative_matrix(n: int, spacing: float, order: int) -> sparse.csr_matrix:
+    """``(n, n)`` matrix of d/dx on ``n`` nodes spaced ``spacing`` mm, order 2 or 4.
+
+    Order 4 uses the five-point central stencil where it fits (nodes 2 .. n-3) and the
+    second-order stencils of :func:`orientflow.kinematics.derivative_matrix` elsewhere.
+    """
+    second = derivative_matrix(n, spacing)
+    if order == 2:
+        return second
+    if order != 4:
+        raise ValueError(f"x_order must be 2 or 4, got {order!r}")
+    if n < 5:
+        raise ValueError(f"x_order=4 needs at least 5 nodes per row, got {n}")
+    interior = np.arange(2, n - 2)
+    offsets = np.array([-2, -1, 1, 2])
+    rows = np.repeat(interior, 4)
+    cols = (interior[:, None] + offsets).ravel()
+    values = np.tile(FOURTH_ORDER_CENTRAL[[0, 1, 3, 4]], interior.size) / spacing
+    fourth = sparse.coo_matrix((values, (rows, cols)), shape=(n, n)).tocsr()
+    keep = np.zeros(n)
+    keep[[0, 1, n - 2, n - 1]] = 1.0
+    return (sparse.diags(keep) @ second + fourth).tocsr()
+
+
+class _BandLayout:
+    """Where ``blockdiag(blocks) + diag(coupling) Dx (x) I_m`` goes in LAPACK band storage."""
+
+    def __init__(self, dx_matrix: sparse.csr_matrix, m: int) -> None:
+        coo = dx_matrix.tocoo()
+        nx = dx_matrix.shape[0]
+        reach = int(np.abs(coo.row - coo.col).max())
+        self.m, self.nx = m, nx
+        self.kl = self.ku = max(reach * m, m - 1)
+        n = nx * m
+        offset = self.kl + self.ku
+        self.shape = (2 * self.kl + self.ku + 1, n)
+        j, p, q = np.meshgrid(np.arange(nx), np.arange(m), np.arange(m), indexing="ij")
+        self.block_flat = ((offset + (j * m + p) - (j * m + q)) * n + j * m + q).ravel()
+        # Dx's own diagonal (nonzero at the one-sided edge stencils) shares slots with the
+        # blocks' diagonals, so it is added to the blocks; the rest is assigned.
+        on_diagonal = coo.row == coo.col
+        self.dx_diagonal = np.zeros(nx)
+        self.dx_diagonal[coo.row[on_diagonal]] = coo.data[on_diagonal]
+        k = np.arange(m)
+        rows = coo.row[~on_diagonal][:, None] * m + k
+        cols = coo.col[~on_diagonal][:, None] * m + k
+        self.coupling_flat = ((offset + rows - cols) * n + cols).ravel()
+        self.coupling_rows = coo.row[~on_diagonal]
+        self.coupling_values = coo.data[~on_diagonal]
+        self._diagonal = np.arange(m)
+
+    def solve(self, blocks: np.ndarray, coupling: np.ndarray, rhs: np.ndarray
+              ) -> tuple[np.ndarray, int]:
+        """Solve with node blocks ``(nx, m, m)`` (modified in place), coupling ``(nx,)``."""
+        blocks[:, self._diagonal, self._diagonal] += (coupling * self.dx_diagonal)[:, None]
+        ab = np.zeros(self.shape)
+        flat = ab.reshape(-1)
+        flat[self.block_flat] = blocks.reshape(-1)
+        flat[self.coupling_flat] = np.repeat(self.coupling_values
+                                             * coupling[self.coupling_rows], self.m)
+        _, _, x, info = dgbsv(self.kl, self.ku, ab, rhs.reshape(-1), overwrite_ab=True)
+        return x.reshape(self.nx, self.m), int(info)
+
+
+def planar_operator(L: np.ndarray, lam, psi) -> np.ndarray:
+    """``Op`` of the planar space ``(B11, B12, B22, B33)``, blocks ``(nx, 4, 4)``, 1/s.
+
+    The same operator as the generic construction of :meth:`LinearisedTheta._operator`
+    (tested against it), written out entry by entry because it is on the hot path.
+    """
+    d11, d22 = L[:, 0, 0], L[:, 1, 1]
+    d12 = 0.5 * (L[:, 0, 1] + L[:, 1, 0])
+    w = 0.5 * (L[:, 0, 1] - L[:, 1, 0])
+    # |D'|^2 = D:D - tr(D)^2/3 with the in-plane D (D33 = 0).
+    dev_norm = np.sqrt(np.maximum(d11**2 + d22**2 + 2 * d12**2 - (d11 + d22) ** 2 / 3, 0.0))
+    c = psi * dev_norm / 3.0
+    blocks = np.zeros((L.shape[0], 4, 4))
+    blocks[:, 0, 0] = 2 * lam * d11
+    blocks[:, 0, 1] = 2 * lam * d12 + 2 * w
+    blocks[:, 1, 0] = lam * d12 - w
+    blocks[:, 1, 1] = lam * (d11 + d22)
+    blocks[:, 1, 2] = lam * d12 + w
+    blocks[:, 2, 1] = 2 * lam * d12 - 2 * w
+    blocks[:, 2, 2] = 2 * lam * d22
+    trace_rows = np.array([0, 2, 3])
+    blocks[:, trace_rows[:, None], trace_rows[None, :]] += c[:, None, None]
+    return blocks
+
+
+def planar_growth_bound(L: np.ndarray, lam, psi) -> np.ndarray:
+    """Bound ``(nx,)``, 1/s, of the real parts of the eigenvalues of the planar ``Op``.
+
+    The logarithmic norm: ``2 lambda_max(lam D)`` (over the in-plane eigenvalues of D and
+    the out-of-plane 0) for ``B -> M B + B M^T``, plus ``max(3 c, 0)`` for the trace term.
+    """
+    d11, d22 = L[:, 0, 0], L[:, 1, 1]
+    d12 = 0.5 * (L[:, 0, 1] + L[:, 1, 0])
+    half_trace = 0.5 * (d11 + d22)
+    radius = np.sqrt((0.5 * (d11 - d22)) ** 2 + d12**2)
+    dev_norm = np.sqrt(np.maximum(d11**2 + d22**2 + 2 * d12**2 - (d11 + d22) ** 2 / 3, 0.0))
+    extreme = np.maximum(lam * (half_trace + radius), lam * (half_trace - radius))
+    return 2.0 * np.maximum(extreme, 0.0) + np.maximum(psi * dev_norm, 0.0)
+
+
+class LinearisedTheta(Scheme):
+    """Theta-method on the linearised variable ``B``; see the module docstring.
+
+    Args:
+        x_order: order of the x-derivative of the advection term, 2 or 4.
+    """
+
+    theta: float = 1.0
+    implicit = True
+
+    def __init__(self, x_order: int = 2) -> None:
+        if x_order not in (2, 4):
+            raise ValueError(f"x_order must be 2 or 4, got {x_order!r}")
+        self.x_order = int(x_order)
+        self._cache_key = None
+
+    def options(self) -> dict:
+        return {"theta": self.theta, "x_order": self.x_order}
+
+    def _setup(self, problem) -> None:
+        key = (problem.nx, problem.dx, problem.space.m, type(problem.space))
+        if key == self._cache_key:
+            return
+        space = problem.space
+        self._dx = x_derivative_matrix(problem.nx, problem.dx, self.x_order)
+        self._layout = _BandLayout(self._dx, space.m)
+        self._basis = space.unpack(np.eye(space.m))  # (m, 3, 3) tensors of the unit states
+        self._trace_weights = np.trace(self._basis, axis1=-2, axis2=-1)
+        self._identity = np.eye(space.m)
+        self._diagonal = np.arange(space.m)
+        self._planar = isinstance(space, PlanarSpace)
+        self._memo: list = []
+        self._cache_key = key
+
+    def _operator(self, problem, row, lam, psi) -> np.ndarray:
+        """``inv_v Op`` as node blocks ``(nx, m, m)`` (output, input component), 1/mm."""
+        constant = np.ndim(lam) == 0 and np.ndim(psi) == 0
+        if constant:
+            # A step's end row is the next step's start row: reuse its operator.
+            for memo_row, memo_key, memo_blocks in self._memo:
+                if memo_row is row and memo_key == (float(lam), float(psi)):
+                    return memo_blocks
+        if self._planar:
+            blocks = planar_operator(row.L, np.asarray(lam, float), np.asarray(psi, float))
+            blocks *= row.inv_v[:, None, None]
+        else:
+            blocks = self._generic_operator(problem, row, lam, psi)
+        if constant:
+            self._memo = [*self._memo[-3:], (row, (float(lam), float(psi)), blocks)]
+        return blocks
+
+    def _generic_operator(self, problem, row, lam, psi) -> np.ndarray:
+        """``inv_v Op`` for any space, from the images of the space's basis tensors."""
+        L = row.L
+        D = sym(L)
+        lam = np.asarray(lam, float)
+        psi = np.asarray(psi, float)
+        lam_nodes = lam[..., None, None] if lam.ndim else lam
+        M = L - D + lam_nodes * D  # W + lam D
+        c = psi * deviatoric_norm(D) / 3.0
+        ME = np.einsum("nab,kbc->nkac", M * row.inv_v[:, None, None], self._basis)
+        images = ME + np.swapaxes(ME, -1, -2)
+        diagonal = np.arange(3)
+        images[..., diagonal, diagonal] += ((c * row.inv_v)[:, None]
+                                            * self._trace_weights)[..., None]
+        return np.swapaxes(problem.space.pack(images), -1, -2)
+
+    def _advection(self, row, s: np.ndarray) -> np.ndarray:
+        return (row.u * row.inv_v)[:, None] * (self._dx @ s)
+
+    def _theta_step(self, problem, s_old, row_old, row_new, h, lam, psi, theta
+                    ) -> tuple[np.ndarray, int]:
+        """``(A_new, LAPACK info)`` of one unshifted theta step in B (see ``_normalised``)."""
+        slope = (np.einsum("npq,nq->np", self._operator(problem, row_old, lam, psi), s_old)
+                 - self._advection(row_old, s_old))
+        rhs = s_old + (1.0 - theta) * h * slope
+        blocks = self._identity - theta * h * self._operator(problem, row_new, lam, psi)
+        coupling = theta * h * row_new.u * row_new.inv_v
+        B, info = self._layout.solve(blocks, coupling, rhs)
+        return self._normalised(B), info
+
+    def _backward_euler_step(self, problem, s_old, row_new, h, lam, psi
+                             ) -> tuple[np.ndarray, int]:
+        """``(A_new, LAPACK info)`` of the shifted backward-Euler step (see ``_shift``)."""
+        operator = self._operator(problem, row_new, lam, psi)
+        sigma = self._shift(problem, operator, s_old, row_new, h, lam, psi)
+        blocks = self._identity - h * operator
+        blocks[:, self._diagonal, self._diagonal] -= h * sigma[:, None]
+        B, info = self._layout.solve(blocks, h * row_new.u * row_new.inv_v, s_old)
+        return self._normalised(B), info
+
+    def _shift(self, problem, operator, s_old, row, h, lam, psi) -> np.ndarray:
+        """Per-node scalar ``sigma`` (1/mm) added to the operator of a backward-Euler step.
+
+        A scalar field added to the operator rescales B along streamlines and leaves A
+        unchanged, so sigma is free.  It is ``-d tr(B)/dy`` at ``B = A_old`` (B's trace then
+        stays near 1, and the step matches backward Euler on A to leading order), capped so
+        that ``h`` times the bound of the shifted operator's growth rate stays at or below
+        1/2: backward Euler's amplification ``1 / (1 - h rate)`` then stays positive and
+        at most 2 (unshifted it flips the sign of B once ``h`` times the rate reaches 1, as
+        it did just above the outlet).
+        """
+        trace_rate = np.einsum("npq,nq->np", operator, s_old) @ self._trace_weights
+        bound = self._growth_bound(problem, row, lam, psi) * row.inv_v
+        return np.minimum(-trace_rate, 0.5 / h - bound)
+
+    def _growth_bound(self, problem, row, lam, psi) -> np.ndarray:
+        lam, psi = np.asarray(lam, float), np.asarray(psi, float)
+        if self._planar:
+            return planar_growth_bound(row.L, lam, psi)
+        D = sym(row.L)
+        lam_nodes = lam[..., None, None] if lam.ndim else lam
+        return (2.0 * np.maximum(np.linalg.eigvalsh(lam_nodes * D)[..., -1], 0.0)
+                + np.maximum(psi * deviatoric_norm(D), 0.0))
+
+    def _normalised(self, B: np.ndarray) -> np.ndarray:
+        """``A = B / tr B``; NaN rows where ``tr B <= 0``."""
+        trace = B @ self._trace_weights
+        # A non-positive trace means B left the cone of realisable tensors: report it as a
+        # non-finite state, which the driver treats as divergence.
+        scale = np.where(trace > 0.0, 1.0 / np.where(trace > 0.0, trace, 1.0), np.nan)
+        return B * scale[:, None]
+
+    def step(self, problem, s_old, old, new, h):
+        self._setup(problem)
+        row_old, row_new = old[0], new[0]
+        if problem.law.depends_on_A and self.theta != 1.0:
+            lam, psi = problem.parameters(s_old + 0.5 * h * problem.G(s_old, *old))
+        else:
+            lam, psi = problem.parameters(s_old)
+        solves = 1
+        if self.theta == 1.0:
+            s, info = self._backward_euler_step(problem, s_old, row_new, h, lam, psi)
+        else:
+            s, info = self._theta_step(problem, s_old, row_old, row_new, h, lam, psi,
+                                       self.theta)
+            if info != 0 or not self._realisable(problem, s):
+                # Crank-Nicolson is not L-stable: where h times a decay rate is large (rows
+                # just above the outlet) its amplification tends to -1 and can flip a
+                # component of B.  Such a step is redone with the shifted backward Euler.
+                s, info = self._backward_euler_step(problem, s_old, row_new, h, lam, psi)
+                solves = 2
+        if info != 0:
+            return StepResult(s_old.copy(), solves, False, f"singular linear system (info {info})")
+        return StepResult(s, solves)
+
+    def _realisable(self, problem, s: np.ndarray) -> bool:
+        """All of the row's tensors have non-negative eigenvalues (and are finite).
+
+        Any negative eigenvalue triggers the fallback, even where the start state already
+        had one (a law with psi < 0 drives the model itself out of the cone): the stress
+        matrix showed that exempting such nodes lets Crank-Nicolson diverge there.
+        """
+        if not np.all(np.isfinite(s)):
+            return False
+        if self._planar:
+            a, b, c, e = s.T
+            in_plane_min = 0.5 * (a + c) - np.sqrt((0.5 * (a - c)) ** 2 + b**2)
+            return bool(min(in_plane_min.min(), e.min()) >= -1e-12)
+        return bool(np.linalg.eigvalsh(problem.space.unpack(s))[:, 0].min() >= -1e-12)
+
+
+class ImplicitLinear(LinearisedTheta):
+    """Backward Euler on the linearised variable B: one banded solve per step."""
+
+    name = "implicit_linear"
+    order = 1
+    theta = 1.0
+
+
+class CrankNicolsonLinear(LinearisedTheta):
+    """Crank-Nicolson on the linearised variable B: one banded solve per step, second order."""
+
+    name = "crank_nicolson_linear"
+    order = 2
+    theta = 0.5
