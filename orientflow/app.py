@@ -165,6 +165,20 @@ def _check_number(value: Any, key: str) -> None:
         raise ConfigError(f"{key} must be a number, got {value!r}")
 
 
+def _build(group_cfg: DictConfig, group: str, base: type, example: str) -> Any:
+    """Instantiate ``cfg.<group>`` after checking that its parameters are numbers."""
+    if "_target_" not in group_cfg:
+        raise ConfigError(f"{group} has no _target_ (its class, e.g. {example})")
+    for key, value in group_cfg.items():
+        if not str(key).startswith("_"):
+            _check_number(value, f"{group}.{key}")
+    built = _instantiate(group_cfg, f"{group} {group_cfg._target_}")
+    if not isinstance(built, base):
+        raise ConfigError(f"{group} target {group_cfg._target_} is not a {base.__module__}."
+                          f"{base.__name__} subclass (got {type(built).__name__})")
+    return built
+
+
 def build_law(law_cfg: DictConfig) -> orientflow.Law:
     """The law of ``cfg.law``: ``_target_`` is its class, the other keys its parameters.
 
@@ -172,31 +186,14 @@ def build_law(law_cfg: DictConfig) -> orientflow.Law:
         ConfigError: a parameter is not a number, is unknown or is outside its bounds, or
             the target is not a :class:`~orientflow.laws.Law`.
     """
-    if "_target_" not in law_cfg:
-        raise ConfigError("law has no _target_ (the law's class, e.g. orientflow.laws.Nadler)")
-    for key, value in law_cfg.items():
-        if not str(key).startswith("_"):
-            _check_number(value, f"law.{key}")
-    law = _instantiate(law_cfg, f"law {law_cfg._target_}")
-    if not isinstance(law, orientflow.Law):
-        raise ConfigError(f"law target {law_cfg._target_} is not an orientflow.laws.Law "
-                          f"subclass (got {type(law).__name__})")
-    return law
+    return _build(law_cfg, "law", orientflow.Law, "orientflow.laws.Nadler")
 
 
 def build_scheme(scheme_cfg: DictConfig) -> Any:
     """The marching scheme of ``cfg.scheme`` (an :class:`~orientflow.schemes.Scheme`)."""
     from orientflow.schemes import Scheme
 
-    if "_target_" not in scheme_cfg:
-        raise ConfigError("scheme has no _target_ (e.g. orientflow.schemes.implicit.Implicit)")
-    for key, value in scheme_cfg.items():
-        if not str(key).startswith("_"):
-            _check_number(value, f"scheme.{key}")
-    scheme = _instantiate(scheme_cfg, f"scheme {scheme_cfg._target_}")
-    if not isinstance(scheme, Scheme):
-        raise ConfigError(f"scheme target {scheme_cfg._target_} is not an orientflow Scheme")
-    return scheme
+    return _build(scheme_cfg, "scheme", Scheme, "orientflow.schemes.implicit.Implicit")
 
 
 def solve_options(cfg: DictConfig, scheme: Any) -> dict[str, Any]:
