@@ -1,6 +1,7 @@
 """Fitting speed: seconds per objective evaluation and the wall time of the thesis preset.
 
-Measures, on the packaged (SYNTHETIC) thesis scenes with the default scheme (implicit) and
+Measures, on the packaged (SYNTHETIC) thesis scenes with the app's default scheme
+(crank_nicolson_linear, x_order 4; ``DEFAULT_SCHEME`` below) and
 the linear-zeta law from its Table 4.1 values:
 
 * seconds per evaluation on one scene (rice_10mm) and on the four-scene joint objective,
@@ -34,6 +35,8 @@ from orientflow.laws import LinearZeta
 from orientflow.optimisers import CMA, NelderMead
 
 ROOT = Path(__file__).resolve().parents[1]
+# The default of conf/config.yaml and conf/scheme/crank_nicolson_linear.yaml.
+DEFAULT_SCHEME = {"scheme": "crank_nicolson_linear", "x_order": 4}
 
 
 def cpu_model() -> str:
@@ -57,7 +60,7 @@ def per_evaluation(scenes, make_optimizer, n: int, num_workers: int
     walls = []
     for budget in (1, n):
         result = fit(scenes, LinearZeta(), make_optimizer(budget), num_workers=num_workers,
-                     progress_interval_s=None)
+                     solve_options=DEFAULT_SCHEME, progress_interval_s=None)
         walls.append(result.wall_time_s)
     marginal = (walls[1] - walls[0]) / (n - 1)
     return marginal, walls[0] - marginal, result.n_evaluations, result.n_failures
@@ -118,7 +121,8 @@ def main() -> None:
 
     print(f"Measured {datetime.date.today()} on {os.cpu_count()} cores ({cpu_model()}) with "
           f"`.venv/bin/python benchmarks/fit_speed.py --evaluations {n}"
-          + (" --no-preset" if args.no_preset else "") + "`; default scheme (implicit), "
+          + (" --no-preset" if args.no_preset else "")
+          + "`; default scheme (crank_nicolson_linear, x_order 4), "
           "linear-zeta law from Table 4.1, packaged SYNTHETIC thesis scenes (78 x 119).  "
           "s / evaluation is the marginal fit wall time per evaluation (optimiser, solves, "
           "scores, pool traffic); fixed is the one-time cost (imports, pool start-up).\n")

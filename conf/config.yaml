@@ -3,7 +3,7 @@
 defaults:
   - scene: rice_10mm
   - law: nadler
-  - scheme: implicit
+  - scheme: crank_nicolson_linear
   - optimizer: none
   - output: standard
   - override hydra/job_logging: orientflow

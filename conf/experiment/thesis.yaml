@@ -19,5 +19,10 @@ fit:
   objective: err
   reduce: mean
   num_workers: 2
-  constraints: none
+  # Thesis eq. 3.20 (0 < lam sign(r_g) < 1, psi > 0) as a penalty.  Measured on these scenes
+  # (docs/benchmarks.md, Fitting): without it Nelder-Mead from Table 4.1 wanders into psi < 0,
+  # where the march diverges, and stalls at mean Err ~112; with it it converges (tolerance)
+  # at the generating truth, Err ~87.  fit.constraints=none reproduces the thesis's
+  # unconstrained search.
+  constraints: penalty
   progress_interval_s: 10.0

@@ -1,3 +1,5 @@
 # Crank-Nicolson on the linearised variable B: one banded solve per step, second order in y.
 _target_: orientflow.schemes.linearised.CrankNicolsonLinear
-x_order: 2   # order of d/dx in the advection term: 2 or 4
+# The default scheme: on the work-precision Pareto front at the thesis grid for every
+# scene/law pair measured (docs/benchmarks.md, issue 6), with x_order 4.
+x_order: 4   # order of d/dx in the advection term: 2 or 4
