@@ -11,15 +11,22 @@ tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _dotted(folder: Path, root: Path, prefix: tuple[str, ...]) -> str:
+    return ".".join(prefix + folder.relative_to(root).parts)
+
+
 def test_pyproject_lists_every_package_and_maps_conf():
     setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    on_disk = {".".join(p.parent.relative_to(ROOT).parts)
-               for p in (ROOT / "orientflow").rglob("__init__.py")}
-    assert on_disk | {"orientflow.conf"} == set(setuptools["packages"]), (
-        "a subpackage of orientflow is missing from [tool.setuptools] packages in "
-        "pyproject.toml, so a non-editable install would not contain it")
+    on_disk = {_dotted(p.parent, ROOT, ()) for p in (ROOT / "orientflow").rglob("__init__.py")}
+    on_disk |= {_dotted(p.parent, ROOT, ()) for p in (ROOT / "orientflow").rglob("*.h5")}
+    on_disk |= {_dotted(p.parent, ROOT / "conf", ("orientflow", "conf"))
+                for pattern in ("*.yaml", "__init__.py") for p in (ROOT / "conf").rglob(pattern)}
+    on_disk |= {"orientflow.conf.hydra"}  # holds only the job_logging group
+    assert on_disk == set(setuptools["packages"]), (
+        "a folder of orientflow or conf/ is missing from (or stale in) [tool.setuptools] "
+        "packages in pyproject.toml, so a non-editable install would not carry it")
     assert setuptools["package-dir"] == {"orientflow.conf": "conf"}
-    assert setuptools["package-data"]["orientflow.conf"] == ["**/*.yaml"]
+    assert setuptools["package-data"]["*"] == ["*.yaml", "*.h5"]
 
 
 def test_config_tree_is_importable_as_orientflow_conf():
