@@ -23,6 +23,8 @@ solve:
   exact_gradient: false
   space: auto
   divergence_bound: 10.0
+  # A Courant number |u/v| dy/(substeps dx) above this is a failure (null: no limit).
+  max_courant: null
 
 # Keyword arguments of orientflow.fitting.fit (used only when an optimiser is chosen).
 fit:

@@ -204,6 +204,8 @@ def solve_options(cfg: DictConfig, scheme: Any) -> dict[str, Any]:
                           f"got {options.get('on_failure')!r}")
     for key in ("substeps", "v_min", "divergence_bound"):
         _check_number(options[key], f"solve.{key}")
+    if options.get("max_courant") is not None:
+        _check_number(options["max_courant"], "solve.max_courant")
     return {"scheme": scheme, **options}
 
 

@@ -297,3 +297,19 @@ def test_preparing_rows_in_chunks_changes_nothing(monkeypatch):
     chunked = solve(scene, LinearZeta(), "implicit")
     np.testing.assert_array_equal(whole.A, chunked.A)
     assert whole.diagnostics.newton_iterations == chunked.diagnostics.newton_iterations
+
+
+def test_courant_limit_is_a_failure_under_the_failure_policy():
+    scene = kinematic_hopper()
+    law = Nadler()
+    free = solve(scene, law, "explicit")
+    limit = 0.5 * free.diagnostics.max_courant
+    with pytest.raises(SolverError, match=r"Courant number .* at row \d+, column \d+ "):
+        solve(scene, law, "explicit", max_courant=limit)
+    masked = solve(scene, law, "explicit", max_courant=limit, on_failure="mask")
+    beyond = masked.valid != free.valid
+    assert beyond.any() and not masked.valid[beyond].any()
+    assert np.array_equal(masked.A, free.A)  # only flagged: the march itself is unchanged
+    # Substeps shrink the step and so the Courant number by the same factor.
+    halved = solve(scene, law, "explicit", substeps=2, max_courant=limit * 1.01)
+    assert halved.diagnostics.max_courant == pytest.approx(limit, rel=1e-12)

@@ -114,6 +114,7 @@ def solve(
     exact_gradient: bool = False,
     space: str = "auto",
     divergence_bound: float = 10.0,
+    max_courant: float | None = None,
     check: bool = True,
     **scheme_options,
 ) -> Solution:
@@ -132,6 +133,11 @@ def solve(
         exact_gradient: use the scene's exact velocity gradient instead of differences.
         space: ``"auto"`` (planar when possible), ``"planar"`` or ``"general"``.
         divergence_bound: a component of A beyond this magnitude counts as divergence.
+        max_courant: if set, a flowing node whose Courant number ``|u/v| h/dx`` (h the
+            step, ``dy / substeps``) exceeds it is a failure under ``on_failure``: raise
+            naming its row and column, or mark it invalid.  None (default) checks nothing:
+            the damping of the psi term keeps the explicit schemes stable beyond their
+            advective limit on many scenes, so the limit is the user's choice.
         check: compute the realisability check of the result (a few ms).
         **scheme_options: passed to the scheme (e.g. ``tol``, ``max_iterations``).
 
@@ -156,8 +162,18 @@ def solve(
     diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
                               space="planar" if state_space.m == 4 else "general")
     h = scene.dy / substeps
-    flowing_speed = np.abs(scene.u) / np.where(stagnant, np.inf, scene.v)
-    diagnostics.max_courant = float(flowing_speed.max(initial=0.0)) * h / scene.dx
+    courant = np.abs(scene.u) / np.where(stagnant, np.inf, scene.v) * h / scene.dx
+    diagnostics.max_courant = float(courant.max(initial=0.0))
+    if max_courant is not None and diagnostics.max_courant > max_courant:
+        beyond = courant > max_courant
+        row, column = (int(k) for k in np.argwhere(beyond)[0])
+        if on_failure == "raise":
+            raise SolverError(
+                f"scheme {stepper.name!r} on scene {scene.name!r}: the Courant number "
+                f"{courant[row, column]:.3g} at row {row}, column {column} exceeds "
+                f"max_courant={max_courant:g} ({int(beyond.sum())} node(s)); use more "
+                "substeps, an implicit scheme, or on_failure='mask'")
+        failed |= beyond
 
     states = np.empty((ny, nx, state_space.m))
     s = state_space.pack(scene.A_inlet)
