@@ -38,12 +38,22 @@ class StepResult:
 class Scheme:
     """Base class: ``step(problem, s_old, old, new, h) -> StepResult``.
 
-    ``old`` and ``new`` are ``(RowCoefficients, prepared)`` pairs of the start and end rows.
+    ``old`` and ``new`` are ``(RowCoefficients, prepared)`` pairs of the start and end rows,
+    ``prepared`` being what :meth:`prepare` returned for that row.
     """
 
     name: ClassVar[str] = ""
     order: ClassVar[int] = 1
     implicit: ClassVar[bool] = False
+
+    def prepare(self, problem: RowProblem, row: RowCoefficients, h: float) -> object:
+        """Per-row quantities that ``step`` receives as ``prepared``; default the problem's.
+
+        Vectorised over any leading axes of the row's arrays (the driver prepares many rows
+        in one call); ``h`` is the step in y, mm.  Every array attribute of the result must
+        have those leading axes (the driver slices them per row).
+        """
+        return problem.prepare(row)
 
     def step(self, problem: RowProblem, s_old: np.ndarray,
              old: tuple[RowCoefficients, object], new: tuple[RowCoefficients, object],

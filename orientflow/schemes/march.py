@@ -14,13 +14,14 @@ from orientflow.schemes.fsolve import ImplicitFsolve
 from orientflow.schemes.implicit import CrankNicolson, Implicit
 from orientflow.schemes.linearised import CrankNicolsonLinear, ImplicitLinear
 from orientflow.schemes.problem import RowProblem
+from orientflow.schemes.semi_lagrangian import SemiLagrangian
 from orientflow.schemes.spaces import RowCoefficients, choose_space
 from orientflow.solution import Diagnostics, Solution
 from orientflow.tensors import check_realisable
 
 SCHEMES: dict[str, type[Scheme]] = {
     cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
-                              ImplicitLinear, CrankNicolsonLinear)
+                              ImplicitLinear, CrankNicolsonLinear, SemiLagrangian)
 }
 
 
@@ -58,16 +59,18 @@ class _Rows:
     """
 
     def __init__(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, v_threshold: float,
-                 problem: RowProblem, substeps: int) -> None:
+                 problem: RowProblem, substeps: int, scheme: Scheme | None = None,
+                 h: float = 0.0) -> None:
         self.L, self.u, self.v, self.v_threshold = L, u, v, v_threshold
         self.problem, self.substeps = problem, substeps
+        self.scheme, self.h = scheme or Scheme(), h
         self._last, self._last_index = None, -1
         self._chunk, self._chunk_rows = None, range(0)
 
     def _prepare(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, flowing: np.ndarray):
         inv_v = np.where(flowing, 1.0 / np.where(flowing, v, 1.0), 0.0)
         row = RowCoefficients(L=L, u=u, inv_v=inv_v, flowing=flowing)
-        return row, self.problem.prepare(row)
+        return row, self.scheme.prepare(self.problem, row, self.h)
 
     def _grid_row(self, i: int) -> tuple[RowCoefficients, object]:
         # Grid rows are prepared in chunks: vectorised, with memory bounded on large grids.
@@ -156,7 +159,8 @@ def solve(
     start = time.perf_counter()
     problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx)
     v_threshold = v_min * float(np.max(scene.v))
-    rows = _Rows(kinematics.L, scene.u, scene.v, v_threshold, problem, substeps)
+    rows = _Rows(kinematics.L, scene.u, scene.v, v_threshold, problem, substeps, stepper,
+                 scene.dy / substeps)
     stagnant = scene.v <= v_threshold
     failed = np.zeros((ny, nx), dtype=bool)
     diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,

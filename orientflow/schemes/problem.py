@@ -50,6 +50,11 @@ class RowProblem:
         self._build_band_layout()
 
     # -- the model ---------------------------------------------------------------------
+    @property
+    def constant_parameters(self) -> tuple[float, float] | None:
+        """``(lam, psi)`` of a law that does not depend on A, else None."""
+        return self._constant_parameters
+
     def prepare(self, row: RowCoefficients) -> object:
         """The space's per-row coefficients (any leading axes), with a constant law folded in."""
         return self.space.prepare(row, *(self._constant_parameters or ()))
