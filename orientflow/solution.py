@@ -20,6 +20,11 @@ class Diagnostics:
         newton_iterations_max: the most any one step needed.
         newton_failures: steps whose nonlinear solve did not converge.
         diverged_nodes: nodes that became non-finite or left the divergence bound.
+        non_realisable_nodes: flowing nodes a step returned non-realisable (eigenvalue
+            outside [0, 1] or trace not 1, to 1e-8); under ``on_failure="mask"`` held at
+            the value above and invalid.
+        dependent_nodes: flowing nodes marked invalid because their characteristic comes
+            from an invalid node (see :func:`orientflow.schemes.march.solve`).
         failed_rows: grid rows where a step failed (newton or divergence).
         max_courant: largest ``|u/v| h/dx`` over the flowing grid nodes (h = dy / substeps).
         n_stagnant: nodes with ``v <= v_min`` (held at the value above, invalid).
@@ -35,6 +40,8 @@ class Diagnostics:
     newton_iterations_max: int = 0
     newton_failures: int = 0
     diverged_nodes: int = 0
+    non_realisable_nodes: int = 0
+    dependent_nodes: int = 0
     failed_rows: list[int] = field(default_factory=list)
     max_courant: float = 0.0
     n_stagnant: int = 0

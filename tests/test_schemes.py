@@ -145,21 +145,27 @@ def _advection_scene() -> Scene:
 
 
 def test_a_diverging_explicit_march_names_its_row_and_column():
+    # FTCS leaves the realisable set before it diverges: the first non-realisable tensor
+    # stops the march.
     with pytest.raises(SolverError, match=r"row (\d+) to row \d+ .* at column \d+ of scene "
                                           r"'ftcs_unstable'") as failure:
         solve(_advection_scene(), Nadler(), "explicit")
-    assert "diverged" in str(failure.value)
+    assert "non-realisable" in str(failure.value) and "eigenvalues in [-" in str(failure.value)
 
 
 def test_a_diverging_explicit_march_can_mask_instead():
     solution = solve(_advection_scene(), Nadler(), "explicit", on_failure="mask")
     assert np.all(np.isfinite(solution.A))
     diagnostics = solution.diagnostics
-    assert diagnostics.diverged_nodes > 0 and diagnostics.failed_rows
+    assert diagnostics.non_realisable_nodes + diagnostics.diverged_nodes > 0
+    assert diagnostics.failed_rows
     assert diagnostics.n_invalid == int((~solution.valid).sum()) > 0
     assert np.abs(solution.A).max() <= 10.0
     failed = ~solution.valid
     assert not failed[0].any() and failed[diagnostics.failed_rows[0]].any()
+    # What is left valid is realisable: the masked nodes are the non-realisable ones and
+    # those downstream of them.
+    assert diagnostics.realisability.ok
 
 
 def _row_problem(law, h=1.0):

@@ -4,6 +4,7 @@ pinned with a small scene.  See docs/benchmarks.md, "Stability stress matrix (is
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -61,36 +62,59 @@ def test_no_scheme_returns_non_finite_values_on_noisy_coarse_velocity(scheme):
     scene = _noisy(of.kinematic_hopper(nx=20, ny=31, spacing=4 * 1.712), 0.2)
     masked = of.solve(scene, of.Nadler(), scheme, on_failure="mask")
     assert np.isfinite(masked.A).all()
-    assert masked.diagnostics.realisability is not None
+    # Honest scores: whatever is left valid is realisable (failures are masked).
+    assert masked.diagnostics.realisability.ok
     try:
         of.solve(scene, of.Nadler(), scheme, on_failure="raise")
     except of.SolverError as error:
-        assert f"scheme {scheme!r} failed stepping from row" in str(error)
+        assert re.search(f"scheme {scheme!r} (failed stepping from row|returned a "
+                         "non-realisable tensor (stepping from row|the inlet row))",
+                         str(error))
 
 
-@pytest.mark.parametrize("scheme", ["implicit_linear", "crank_nicolson_linear"])
+@pytest.mark.parametrize("scheme", ["implicit_linear", "crank_nicolson_linear",
+                                    "semi_lagrangian"])
 def test_linearised_schemes_finish_on_twenty_percent_noise(scheme):
-    """Found: on the thesis grid with 20 % noise only the linearised schemes finish; they
-    do so with every node valid that is not stagnant."""
+    """Found: on the thesis grid with 20 % noise only the linearised schemes (and the
+    semi-Lagrangian one) finish; Crank-Nicolson returns a few non-realisable tensors, which
+    are masked; the others leave every node valid that is not stagnant."""
     scene = _noisy(of.kinematic_hopper(), 0.2)
-    solution = of.solve(scene, of.Nadler(), scheme, on_failure="raise")
-    assert solution.diagnostics.failed_rows == []
+    policy = "mask" if scheme == "crank_nicolson_linear" else "raise"
+    solution = of.solve(scene, of.Nadler(), scheme, on_failure=policy)
+    diagnostics = solution.diagnostics
+    if scheme == "crank_nicolson_linear":
+        assert 0 < diagnostics.non_realisable_nodes < 20
+        assert (~solution.valid & ~solution.stagnant).sum() < 0.02 * solution.valid.sum()
+    else:
+        # Nothing fails; the few invalid flowing nodes are those whose characteristic
+        # comes from a stagnant node (noise makes some edge nodes stagnant).
+        assert diagnostics.failed_rows == [] and diagnostics.non_realisable_nodes == 0
+        assert (~solution.valid & ~solution.stagnant).sum() == diagnostics.dependent_nodes
+        assert diagnostics.dependent_nodes < 0.01 * solution.valid.sum()
     assert np.isfinite(solution.A).all()
+    assert diagnostics.realisability.ok
     trace = np.trace(solution.A, axis1=-2, axis2=-1)[solution.valid]
     assert np.abs(trace - 1).max() < 1e-12
 
 
 def test_explicit_schemes_report_the_non_realisable_tensors_they_return():
     """Found: Heun (and forward Euler) return finite but non-realisable tensors without
-    tripping the divergence bound (B = 10 mm: min eigenvalue -6); the diagnostics must say
-    so, since the driver does not mask them."""
+    tripping the divergence bound (B = 10 mm: min eigenvalue -6).  They fall under the
+    failure policy: "raise" stops naming the row and column, "mask" holds them, counts them
+    and leaves only realisable tensors valid."""
     scene = of.kinematic_hopper(B=10.0)
-    heun = of.solve(scene, of.Nadler(), "heun")
-    check = heun.diagnostics.realisability
-    assert not check.ok and check.min_eigenvalue < -0.5
-    assert heun.diagnostics.scalars()["n_non_realisable"] == check.n_failing > 0
+    with pytest.raises(of.SolverError, match=r"'heun' returned a non-realisable tensor "
+                                             r"stepping from row 116 to row 117 .* at column"):
+        of.solve(scene, of.Nadler(), "heun", on_failure="raise")
+    heun = of.solve(scene, of.Nadler(), "heun", on_failure="mask")
+    diagnostics = heun.diagnostics
+    assert diagnostics.realisability.ok
+    assert diagnostics.non_realisable_nodes > 0 and 117 in diagnostics.failed_rows
+    assert diagnostics.scalars()["non_realisable_nodes"] == diagnostics.non_realisable_nodes
+    assert (~heun.valid & ~heun.stagnant).sum() >= diagnostics.non_realisable_nodes
     implicit = of.solve(scene, of.Nadler(), "implicit")
     assert implicit.diagnostics.realisability.ok
+    assert implicit.diagnostics.non_realisable_nodes == 0
 
 
 def test_negative_psi_at_the_law_bounds_is_the_model_not_the_solver():
@@ -114,8 +138,12 @@ def test_crank_nicolson_linear_falls_back_even_where_the_model_is_not_realisable
     on any negative eigenvalue it finishes."""
     law = of.LinearZeta(lam_a=5.0, lam_b=5.0, psi_a=-5.0, psi_b=-5.0, psi_c=-5.0)
     solution = of.solve(of.kinematic_hopper(), law, "crank_nicolson_linear", x_order=x_order,
-                        on_failure="raise")
-    assert solution.diagnostics.failed_rows == []
+                        on_failure="mask")
+    assert solution.diagnostics.diverged_nodes == 0
     assert np.isfinite(solution.A).all()
     # The fallback ran on most steps: more solves than steps.
     assert solution.diagnostics.newton_iterations > 1.5 * 118
+    # The model's own non-realisable tensors are masked, and named under "raise".
+    assert solution.diagnostics.non_realisable_nodes > 0 and solution.diagnostics.realisability.ok
+    with pytest.raises(of.SolverError, match=r"psi = -[\d.]+ < 0 there"):
+        of.solve(of.kinematic_hopper(), law, "crank_nicolson_linear", x_order=x_order)

@@ -14,7 +14,7 @@ from orientflow.schemes.fsolve import ImplicitFsolve
 from orientflow.schemes.implicit import CrankNicolson, Implicit
 from orientflow.schemes.linearised import CrankNicolsonLinear, ImplicitLinear
 from orientflow.schemes.problem import RowProblem
-from orientflow.schemes.semi_lagrangian import SemiLagrangian
+from orientflow.schemes.semi_lagrangian import SemiLagrangian, departure_points, midpoint_guess
 from orientflow.schemes.spaces import RowCoefficients, choose_space
 from orientflow.solution import Diagnostics, Solution
 from orientflow.tensors import check_realisable
@@ -27,6 +27,76 @@ SCHEMES: dict[str, type[Scheme]] = {
 
 class SolverError(RuntimeError):
     """A march failed; the message names the scheme, the row and the column."""
+
+
+# Tolerance of the per-step realisability test (as orientflow.tensors.check_realisable).
+REALISABILITY_TOLERANCE = 1e-8
+
+
+class _FailurePolicy:
+    """The two per-step tests of :func:`solve` beyond divergence, under ``on_failure``.
+
+    - A flowing node whose new state is not realisable (eigenvalue outside [0, 1], trace not
+      1, to ``REALISABILITY_TOLERANCE``) is a failure: ``"raise"`` stops naming the row and
+      column; ``"mask"`` holds it at the value above, marks it invalid and counts it.
+    - Dependence: a flowing node whose departure point ``x_j - h u_j / v_j`` on the row above
+      is nearest to an invalid node (failed, itself dependent, or stagnant) is marked
+      invalid and counted, under either policy (it is not a failure of the step: its value
+      is the march's, computed from data that cannot be trusted).  The nearest node is the
+      one the characteristic through the node comes from, so the mark follows the
+      characteristics downstream, as far as they carry the untrusted value, and does not
+      spread sideways with the width of a scheme's stencil.
+    """
+
+    def __init__(self, on_failure: str, scheme: str, scene: str, substeps: int,
+                 problem: RowProblem, diagnostics: Diagnostics) -> None:
+        self.raise_ = on_failure == "raise"
+        self.scheme, self.scene, self.substeps = scheme, scene, substeps
+        self.problem, self.diagnostics = problem, diagnostics
+        self.columns = np.arange(problem.nx)
+
+    def non_realisable(self, s_new: np.ndarray, s_old: np.ndarray, flowing: np.ndarray,
+                       row: int, substep: int = 0) -> np.ndarray:
+        """``(nx,)`` flowing nodes of ``s_new`` that are not realisable, held at ``s_old``."""
+        outside = self.problem.space.non_realisable(s_new, REALISABILITY_TOLERANCE) & flowing
+        if not outside.any():
+            return outside
+        column = int(np.argmax(outside))
+        smallest, largest = self.problem.space.eigenvalue_range(s_new[column:column + 1])
+        what = (f"{int(outside.sum())} node(s) not realisable, first at column {column} "
+                f"(eigenvalues in [{smallest[0]:.3g}, {largest[0]:.3g}])")
+        psi = np.broadcast_to(self.problem.parameters(s_old)[1], outside.shape)[column]
+        why = (f"; the law gives psi = {psi:.3g} < 0 there, which drives the model itself "
+               "out of the realisable set" if psi < 0 else "")
+        if self.raise_:
+            where = ("the inlet row" if row == 0 else
+                     f"stepping from row {row - 1} to row {row} (substep {substep + 1} of "
+                     f"{self.substeps})")
+            raise SolverError(
+                f"scheme {self.scheme!r} returned a non-realisable tensor {where} at column "
+                f"{column} of scene {self.scene!r}: {what}{why}; use "
+                "scheme='semi_lagrangian' (realisable by construction for psi >= 0) or "
+                "on_failure='mask'")
+        self.diagnostics.non_realisable_nodes += int(outside.sum())
+        if row not in self.diagnostics.failed_rows:
+            self.diagnostics.failed_rows.append(row)
+        if s_new is not s_old:
+            s_new[outside] = s_old[outside]
+        return outside
+
+    def dependent(self, invalid_old: np.ndarray, row_old: RowCoefficients,
+                  row_new: RowCoefficients, h: float, candidates: np.ndarray) -> np.ndarray:
+        """``(nx,)`` candidate nodes whose departure point is nearest an invalid old node."""
+        if not invalid_old.any():
+            return np.zeros_like(candidates)
+        courant = h / self.problem.dx
+        u_v_new = row_new.u * row_new.inv_v
+        foot = departure_points(row_old.u * row_old.inv_v, u_v_new,
+                                midpoint_guess(u_v_new, courant), courant)
+        nearest = np.rint(foot).astype(np.intp)
+        dependent = invalid_old[nearest] & candidates
+        self.diagnostics.dependent_nodes += int(dependent.sum())
+        return dependent
 
 
 def make_scheme(scheme: str | Scheme, **options) -> Scheme:
@@ -182,6 +252,12 @@ def solve(
     states = np.empty((ny, nx, state_space.m))
     s = state_space.pack(scene.A_inlet)
     states[0] = s
+    policy = _FailurePolicy(on_failure, stepper.name, scene.name, substeps, problem,
+                            diagnostics)
+    # Inlet nodes that are not realisable (e.g. the thesis lift's A33 < 0) fall under the
+    # policy like any other: raise naming the column, or mark them (and what they feed).
+    failed[0] |= policy.non_realisable(s, s, flowing=~stagnant[0], row=0)
+    invalid = failed[0] | stagnant[0]  # of the state s, which every step starts from
     for i in range(ny - 1):
         steps = rows.steps(i)
         for k in range(substeps):
@@ -196,32 +272,37 @@ def solve(
                 np.copyto(s_new, s, where=~flowing[:, None])
             largest = float(np.abs(s_new).max())
             # NaN fails the comparison, so only a suspect row pays for the per-node check.
-            if result.converged and largest <= divergence_bound:
-                s = s_new
-                continue
-            bad = ~np.all(np.isfinite(s_new), axis=1) | (
-                np.abs(np.nan_to_num(s_new, nan=np.inf)).max(axis=1) > divergence_bound)
-            if bad.any():
-                column = int(np.argmax(bad))
-                what = (f"values diverged (non-finite or beyond {divergence_bound:g}) at "
-                        f"{int(bad.sum())} node(s), first at column {column}")
-            else:
-                column = result.column
-                what = f"{result.message}, worst at column {column}"
-            if on_failure == "raise":
-                raise SolverError(
-                    f"scheme {stepper.name!r} failed stepping from row {i} to row {i + 1} "
-                    f"(substep {k + 1} of {substeps}) at column {column} of scene "
-                    f"{scene.name!r}: {what}; try scheme='implicit', more substeps, "
-                    "or on_failure='mask'")
-            diagnostics.newton_failures += int(not result.converged)
-            diagnostics.diverged_nodes += int(bad.sum())
-            if i + 1 not in diagnostics.failed_rows:
-                diagnostics.failed_rows.append(i + 1)
-            hold = bad if result.converged else np.ones(nx, dtype=bool)
-            s_new[hold] = s[hold]
-            failed[i + 1] |= hold & flowing
+            failed_here = np.zeros(nx, dtype=bool)
+            if not (result.converged and largest <= divergence_bound):
+                bad = ~np.all(np.isfinite(s_new), axis=1) | (
+                    np.abs(np.nan_to_num(s_new, nan=np.inf)).max(axis=1) > divergence_bound)
+                if bad.any():
+                    column = int(np.argmax(bad))
+                    what = (f"values diverged (non-finite or beyond {divergence_bound:g}) at "
+                            f"{int(bad.sum())} node(s), first at column {column}")
+                else:
+                    column = result.column
+                    what = f"{result.message}, worst at column {column}"
+                if on_failure == "raise":
+                    raise SolverError(
+                        f"scheme {stepper.name!r} failed stepping from row {i} to row "
+                        f"{i + 1} (substep {k + 1} of {substeps}) at column {column} of scene "
+                        f"{scene.name!r}: {what}; try scheme='semi_lagrangian', more "
+                        "substeps, or on_failure='mask'")
+                diagnostics.newton_failures += int(not result.converged)
+                diagnostics.diverged_nodes += int(bad.sum())
+                if i + 1 not in diagnostics.failed_rows:
+                    diagnostics.failed_rows.append(i + 1)
+                hold = bad if result.converged else np.ones(nx, dtype=bool)
+                s_new[hold] = s[hold]
+                failed_here = hold & flowing
+            failed_here |= policy.non_realisable(s_new, s, flowing & ~failed_here, row=i + 1,
+                                                 substep=k)
+            failed_here |= policy.dependent(invalid, old[0], new[0], h, flowing & ~failed_here)
             s = s_new
+            invalid = failed_here | ~flowing
+        failed[i + 1] |= invalid & ~stagnant[i + 1]
+        invalid |= failed[i + 1]  # nodes marked before the march (Courant limit) feed too
         states[i + 1] = s
     diagnostics.wall_time_s = time.perf_counter() - start
 

@@ -423,17 +423,28 @@ class SemiLagrangian(Scheme):
             s = react(s, new_row.scaled, new_row.offset, new_row.factor, new_row.shift,
                       trace_rows)
         else:
-            s = self._react_depending_on_A(problem, s, old_row, planar)
+            lam, psi = (np.broadcast_to(np.asarray(value, float), xi.shape)
+                        for value in problem.parameters(s_old))
+            s = self._react_depending_on_A(problem, s, old_row, planar, lam, psi)
             s = interpolate_limited(s, xi, planar)
-            s = self._react_depending_on_A(problem, s, new_row, planar)
+            # Second order: the two halves' parameters must average to their value at the
+            # step's midpoint state (the interpolated one), so the second half takes
+            # 2 lam_mid - lam_first, lam_first being the first half's value at the departure
+            # point; psi is kept >= 0 where both values are (never leaving the cone).
+            lam_mid, psi_mid = (np.broadcast_to(np.asarray(value, float), xi.shape)
+                                for value in problem.parameters(np.ascontiguousarray(s.T)))
+            psi_first = linear_at(psi, xi)
+            psi_second = 2.0 * psi_mid - psi_first
+            psi_second = np.where((psi_mid >= 0.0) & (psi_first >= 0.0),
+                                  np.maximum(psi_second, 0.0), psi_second)
+            s = self._react_depending_on_A(problem, s, new_row, planar,
+                                           2.0 * lam_mid - linear_at(lam, xi), psi_second)
         return StepResult(np.ascontiguousarray(s.T))
 
     @staticmethod
-    def _react_depending_on_A(problem, s: np.ndarray, row: CharacteristicRow, planar: bool
-                              ) -> np.ndarray:
-        """A reaction step with ``(lam, psi)`` of the law at the states ``s`` ``(m, nx)``."""
-        lam, psi = problem.parameters(np.ascontiguousarray(s.T))
-        lam = np.asarray(lam, float)
+    def _react_depending_on_A(problem, s: np.ndarray, row: CharacteristicRow, planar: bool,
+                              lam: np.ndarray, psi: np.ndarray) -> np.ndarray:
+        """A reaction step on states ``s`` ``(m, nx)`` with per-node ``lam, psi`` ``(nx,)``."""
         if planar:
             n11, g12, gw, p = row.gradient_t
             C = planar_congruence_matrix(*planar_exponential(lam * n11, lam * g12 + gw,

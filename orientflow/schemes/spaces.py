@@ -49,6 +49,25 @@ class Space:
     def unpack(self, s: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def eigenvalue_range(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest and largest eigenvalue of the tensors of packed states ``s`` ``(n, m)``."""
+        eigenvalues = np.linalg.eigvalsh(self.unpack(s))
+        return eigenvalues[:, 0], eigenvalues[:, -1]
+
+    def trace(self, s: np.ndarray) -> np.ndarray:
+        """``tr A`` of packed states ``s`` ``(n, m)``, shape ``(n,)``."""
+        return np.trace(self.unpack(s), axis1=-2, axis2=-1)
+
+    def non_realisable(self, s: np.ndarray, tol: float) -> np.ndarray:
+        """``(n,)`` True where a packed state is not realisable to ``tol``: not finite, or
+        ``|tr A - 1| > tol``, or an eigenvalue outside ``[-tol, 1 + tol]`` (as
+        :func:`orientflow.tensors.check_realisable`; symmetric by construction)."""
+        finite = np.isfinite(s).all(axis=1)
+        safe = s if finite.all() else np.where(finite[:, None], s, self.isotropic)
+        smallest, largest = self.eigenvalue_range(safe)
+        return ~(finite & (smallest >= -tol) & (largest <= 1.0 + tol)
+                 & (np.abs(self.trace(safe) - 1.0) <= tol))
+
     def prepare(self, row: RowCoefficients, lam: float | None = None,
                 psi: float | None = None) -> object:
         """Per-row quantities reused by every rhs/Jacobian evaluation of that row.
@@ -153,6 +172,16 @@ class PlanarSpace(Space):
     def unpack(self, s: np.ndarray) -> np.ndarray:
         padded = np.concatenate([s, np.zeros((*s.shape[:-1], 1))], axis=-1)
         return padded[..., self._UNPACK].reshape(*s.shape[:-1], 3, 3)
+
+    def eigenvalue_range(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closed form: the in-plane 2x2 block's eigenvalues and A33."""
+        a, b, c, e = s.T
+        mean = 0.5 * (a + c)
+        radius = np.hypot(0.5 * (a - c), b)
+        return np.minimum(mean - radius, e), np.maximum(mean + radius, e)
+
+    def trace(self, s: np.ndarray) -> np.ndarray:
+        return s[:, 0] + s[:, 2] + s[:, 3]
 
     def prepare(self, row: RowCoefficients, lam: float | None = None,
                 psi: float | None = None) -> _PlanarRow:
