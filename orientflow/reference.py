@@ -115,7 +115,7 @@ def _analytic_field(scene: Scene) -> _Field:
         raise ReferenceError(f"scene {scene.name!r} is not an analytic kinematic_hopper scene "
                              f"(provenance generator {p.get('generator')!r}); a reference "
                              "needs the exact velocity field")
-    if p.get("noise") or p.get("modified"):
+    if p.get("noise") or p.get("velocity_noise") or p.get("modified"):
         raise ReferenceError(f"scene {scene.name!r} was modified after generation "
                              "(noise or edits); its velocity is no longer the analytic field")
     return _Field(width=float(p["width_mm"]), outlet_width=float(p["outlet_width_mm"]),

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.gradients import estimate_noise
 from orientflow.kinematics import Kinematics
 from orientflow.projections import MEASUREMENT_CONVENTIONS
 
@@ -18,10 +19,14 @@ THESIS_WINDOW = (4, 110, 24, 55)
 # Tolerances of the tensor checks: absolute, loose enough for data stored in float32.
 SYMMETRY_TOLERANCE = 1e-6
 TRACE_TOLERANCE = 1e-6
-# Downward velocity below -UPWARD_FLOW_TOLERANCE * max(v) is upward flow, which a march from
-# the top row down cannot represent; smaller negative values are noise in a stagnant zone
-# and are handled by the solver's stagnation policy (held, marked invalid).
+# Downward velocity below -max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS *
+# noise level) is upward flow, which a march from the top row down cannot represent; smaller
+# negative values are noise in a stagnant zone and are handled by the solver's stagnation
+# policy (held, marked invalid).  Five standard deviations: white noise on the ~10^4-10^5
+# nodes of a PIV field reaches about 4-4.5 of them, so noise alone is never refused, while
+# coherent upward flow above the noise is.
 UPWARD_FLOW_TOLERANCE = 0.01
+UPWARD_FLOW_NOISE_SIGMAS = 5.0
 
 
 class SceneError(ValueError):
@@ -91,7 +96,13 @@ class Scene:
     Validation (raising :class:`SceneError` naming the input and what is wrong): shapes,
     finite values, strictly increasing uniform x and y, ``A_inlet`` symmetric with trace 1,
     ``measurement`` symmetric and traceless, some downward flow and no upward flow beyond
-    ``UPWARD_FLOW_TOLERANCE * max(v)``, window inside the grid, r_g in (-1, 1).
+    ``max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS * velocity_noise)``,
+    window inside the grid, r_g in (-1, 1).
+
+    Derived on construction:
+        dx, dy: the grid spacings, mm.
+        velocity_noise: the noise level of ``u, v`` estimated from their high-frequency
+            residual (:func:`orientflow.gradients.estimate_noise`), mm/s per component.
     """
 
     x: np.ndarray
@@ -118,6 +129,7 @@ class Scene:
         shape = (self.y.size, self.x.size)
         self.u = self._array("u", self.u, shape)
         self.v = self._array("v", self.v, shape)
+        self.velocity_noise = estimate_noise(self.u, self.v)
         self.A_inlet = self._array("A_inlet", self.A_inlet, (self.x.size, 3, 3))
         self._check_tensors("A_inlet", self.A_inlet, trace=1.0)
         self._check_flow()
@@ -202,12 +214,16 @@ class Scene:
         if v_max <= 0.0:
             raise _fail(where, "v", f"must be positive (downward) somewhere, but its largest "
                                     f"value is {v_max:.6g} mm/s: nothing flows")
-        upward = self.v < -UPWARD_FLOW_TOLERANCE * v_max
+        tolerance = max(UPWARD_FLOW_TOLERANCE * v_max,
+                        UPWARD_FLOW_NOISE_SIGMAS * self.velocity_noise)
+        upward = self.v < -tolerance
         if upward.any():
             node = np.unravel_index(int(np.argmax(upward)), upward.shape)
             raise _fail(where, "v", f"has {int(upward.sum())} nodes of upward flow (v below "
-                                    f"-{UPWARD_FLOW_TOLERANCE:g} max(v) = "
-                                    f"{-UPWARD_FLOW_TOLERANCE * v_max:.4g} mm/s), the first at "
+                                    f"-{tolerance:.4g} mm/s, the larger of "
+                                    f"{UPWARD_FLOW_TOLERANCE:g} max(v) and "
+                                    f"{UPWARD_FLOW_NOISE_SIGMAS:g} times the estimated noise "
+                                    f"level {self.velocity_noise:.3g} mm/s), the first at "
                                     f"(row, column) {tuple(int(k) for k in node)}, which a march "
                                     "from the top row down cannot represent; check the sign "
                                     "convention (v > 0 is downward)")
