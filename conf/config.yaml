@@ -4,6 +4,7 @@ defaults:
   - scene: rice_10mm
   - law: nadler
   - scheme: crank_nicolson_linear
+  - gradient: auto
   - optimizer: none
   - output: standard
   - override hydra/job_logging: orientflow
@@ -21,6 +22,9 @@ solve:
   # counted in the diagnostics); "raise" fails the run at the first failed step.
   on_failure: mask
   exact_gradient: false
+  # Nodes whose downward velocity is below this many times the estimated noise level of
+  # u, v are stagnant (held, marked invalid, not scored); 0 disables the rule.
+  stagnant_noise: 1.0
   space: auto
   divergence_bound: 10.0
   # A Courant number |u/v| dy/(substeps dx) above this is a failure (null: no limit).

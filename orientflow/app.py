@@ -196,14 +196,41 @@ def build_scheme(scheme_cfg: DictConfig) -> Any:
     return _build(scheme_cfg, "scheme", Scheme, "orientflow.schemes.implicit.Implicit")
 
 
+def build_gradient(gradient_cfg: DictConfig) -> Any:
+    """The velocity-gradient estimator of ``cfg.gradient`` (an
+    :class:`~orientflow.gradients.GradientEstimator`)."""
+    from orientflow.gradients import GradientEstimator
+
+    if "_target_" not in gradient_cfg:
+        raise ConfigError("gradient has no _target_ (its class, e.g. "
+                          "orientflow.gradients.Auto)")
+    for key, value in gradient_cfg.items():
+        if key == "divergence_free":
+            if not isinstance(value, bool):
+                raise ConfigError(f"gradient.divergence_free must be true or false, got "
+                                  f"{value!r}")
+        elif not str(key).startswith("_"):
+            _check_number(value, f"gradient.{key}")
+    built = _instantiate(gradient_cfg, f"gradient {gradient_cfg._target_}")
+    if not isinstance(built, GradientEstimator):
+        raise ConfigError(f"gradient target {gradient_cfg._target_} is not an "
+                          "orientflow.gradients.GradientEstimator")
+    return built
+
+
 def solve_options(cfg: DictConfig, scheme: Any) -> dict[str, Any]:
-    """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` plus the scheme."""
+    """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` plus the scheme and the
+    gradient estimator (``cfg.gradient``)."""
     options = OmegaConf.to_container(cfg.solve, resolve=True)
+    if cfg.get("gradient") is not None:
+        options["gradient"] = build_gradient(cfg.gradient)
     if options.get("on_failure") not in ("raise", "mask"):
         raise ConfigError(f"solve.on_failure must be 'raise' or 'mask', "
                           f"got {options.get('on_failure')!r}")
     for key in ("substeps", "v_min", "divergence_bound"):
         _check_number(options[key], f"solve.{key}")
+    if "stagnant_noise" in options:
+        _check_number(options["stagnant_noise"], "solve.stagnant_noise")
     if options.get("max_courant") is not None:
         _check_number(options["max_courant"], "solve.max_courant")
     return {"scheme": scheme, **options}
@@ -433,7 +460,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     return path
 
 
-CHOICE_GROUPS = ("scene", "law", "scheme", "optimizer", "output")
+CHOICE_GROUPS = ("scene", "law", "scheme", "gradient", "optimizer", "output")
 
 
 def _choices(choices: Any) -> dict[str, str]:

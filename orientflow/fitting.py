@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws import Law
 from orientflow.optimisers import OPTIMIZERS, Optimizer
 from orientflow.scenes.scene import Scene
@@ -173,22 +174,28 @@ def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
 
     The rows below the analysis window cannot reach it, so they are cut off once, here.  So
     that the kept rows solve exactly as in the full scene, the cut scene carries the full
-    scene's velocity gradient (finite-difference or exact, as ``solve_options`` asks) as its
-    ``grad_exact`` and is solved with ``exact_gradient=True``, and ``v_min`` is rescaled to
+    scene's velocity gradient and velocity (as the gradient estimator of ``solve_options``
+    makes them, or exact) as its ``grad_exact``, ``u`` and ``v`` and is solved with
+    ``exact_gradient=True`` and the full scene's noise level, and ``v_min`` is rescaled to
     the full scene's largest velocity.
     """
     rows = _influencing_rows(scene)
     if rows >= scene.shape[0]:
         return scene, dict(solve_options)
     exact = bool(solve_options.get("exact_gradient", False))
-    gradient = scene.kinematics(exact=exact).L[:rows]
-    crop = {name: getattr(scene, name)[:rows] for name in (
-        "u", "v", "measurement", "measurement_valid")
-        if getattr(scene, name, None) is not None}
-    cut = dataclasses.replace(scene, y=scene.y[:rows], grad_exact=gradient, **crop)
+    # The full scene's estimate (smoothing and noise level see all rows), cut afterwards.
+    kinematics = scene.kinematics(exact=exact,
+                                  gradient=solve_options.get("gradient", DEFAULT_GRADIENT))
+    u = scene.u if kinematics.u is None else kinematics.u
+    v = scene.v if kinematics.v is None else kinematics.v
+    crop = {name: getattr(scene, name)[:rows] for name in ("measurement", "measurement_valid")
+            if getattr(scene, name, None) is not None}
+    cut = dataclasses.replace(scene, y=scene.y[:rows], grad_exact=kinematics.L[:rows],
+                              u=u[:rows], v=v[:rows], **crop)
     options = dict(solve_options)
     options["exact_gradient"] = True
-    options["v_min"] = (float(solve_options.get("v_min", 1e-3)) * float(np.max(scene.v))
+    options["velocity_noise"] = kinematics.noise_level
+    options["v_min"] = (float(solve_options.get("v_min", 1e-3)) * float(np.max(v))
                         / float(np.max(cut.v)))
     return cut, options
 
@@ -511,7 +518,8 @@ def fit(
     prepared = [fitting_scene(scene, options) for scene in scenes]
     fit_scenes = [cut for cut, _ in prepared]
     for cut, scene_options in prepared:
-        cut.kinematics(exact=scene_options.get("exact_gradient", False))
+        cut.kinematics(exact=scene_options.get("exact_gradient", False),
+                       gradient=scene_options.get("gradient", DEFAULT_GRADIENT))
 
     start = time.perf_counter()
     with FitObjective(fit_scenes, law, free, objective=objective, reduce=reduce,

@@ -21,6 +21,8 @@ the largest speed ``sqrt(u^2 + v^2)`` of the field).
 from __future__ import annotations
 
 import dataclasses
+import math
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -127,3 +129,259 @@ def estimate_noise(u: np.ndarray, v: np.ndarray) -> float:
                                    mode="nearest")[1:-1, 1:-1] for f in (u, v)]
     return float(np.median(np.abs(np.concatenate([r.ravel() for r in residuals])))
                  * _MAD_TO_SIGMA / _MASK_NORM)
+
+
+# -- gradient estimators ------------------------------------------------------------------
+
+
+def _pad_odd(field: np.ndarray, width: int) -> np.ndarray:
+    """``field`` padded by ``width`` nodes with odd reflection about its edge nodes.
+
+    ``f(-k) = 2 f(0) - f(k)`` continues a linear trend through the edge, so a symmetric
+    smoother applied to the padded field leaves the edge derivative unbiased to first order
+    (an even reflection would force it towards zero).
+    """
+    width_y = min(width, field.shape[0] - 1)
+    width_x = min(width, field.shape[1] - 1)
+    return np.pad(field, ((width_y, width_y), (width_x, width_x)), mode="reflect",
+                  reflect_type="odd")
+
+
+@dataclass(frozen=True)
+class GradientEstimator:
+    """How the velocity field a march uses, and its gradient, are made from gridded data.
+
+    An estimator smooths ``u`` and ``v`` (:meth:`smooth`); the kinematics differentiate the
+    smoothed field with second-order finite differences, and the march advects with and
+    divides by the same smoothed field.  Subclasses set :attr:`name` and implement
+    :meth:`settings` (the smoothing chosen for a field) and :meth:`apply`.
+
+    Attributes:
+        divergence_free: after smoothing, project ``(u, v)`` onto the fields whose discrete
+            divergence ``du/dx + dv/dy`` (the finite differences of the kinematics) is zero,
+            the nearest such field in the least-squares sense.  Planar hopper flow is close
+            to incompressible (docs/model.md); the projection removes the compressible part
+            of the noise.
+    """
+
+    name = "estimator"
+    divergence_free: bool = field(default=False, kw_only=True)
+
+    def settings(self, u: np.ndarray, v: np.ndarray, dx: float, dy: float,
+                 noise: float) -> dict[str, float | str]:
+        """The smoothing this estimator uses on the field, e.g. ``{"sigma_nodes": 1.5}``.
+
+        Args:
+            u, v: the raw velocity components ``(ny, nx)``, mm/s.
+            dx, dy: spacings, mm.
+            noise: estimated noise level of ``u, v`` (:func:`estimate_noise`), mm/s.
+        """
+        return {}
+
+    def apply(self, field: np.ndarray, settings: dict[str, float | str]) -> np.ndarray:
+        """One velocity component ``(ny, nx)`` smoothed with ``settings``."""
+        return field
+
+    def smooth(self, u: np.ndarray, v: np.ndarray, dx: float, dy: float,
+               noise: float | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+        """The smoothed ``(u, v)`` (shape ``(ny, nx)``, mm/s) and the settings used.
+
+        ``settings["method"]`` names what was applied (``auto`` reports its choice).
+        """
+        u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+        if noise is None:
+            noise = estimate_noise(u, v)
+        settings = {"method": self.name, **self.settings(u, v, dx, dy, noise)}
+        u_s, v_s = self.apply(u, settings), self.apply(v, settings)
+        if self.divergence_free:
+            u_s, v_s = divergence_free_projection(u_s, v_s, dx, dy)
+            settings["divergence_free"] = "yes"
+        return u_s, v_s, settings
+
+
+@dataclass(frozen=True)
+class FiniteDifference(GradientEstimator):
+    """No smoothing: the raw field, differentiated by finite differences (the thesis's)."""
+
+    name = "finite_difference"
+
+
+@dataclass(frozen=True)
+class Gaussian(GradientEstimator):
+    """Gaussian smoothing of ``u`` and ``v`` over ``sigma_nodes`` grid nodes (each axis).
+
+    Edges are padded by odd reflection (:func:`_pad_odd`), so the smoothing does not bend a
+    field's slope at the border of the grid.  ``sigma_nodes = 0`` is no smoothing.
+    """
+
+    name = "gaussian"
+    sigma_nodes: float = 1.5
+
+    def __post_init__(self) -> None:
+        if not self.sigma_nodes >= 0:
+            raise ValueError(f"gradient sigma_nodes must be >= 0, got {self.sigma_nodes!r}")
+
+    def settings(self, u, v, dx, dy, noise):
+        return {"sigma_nodes": float(self.sigma_nodes)}
+
+    def apply(self, field, settings):
+        return gaussian_smooth(field, float(settings["sigma_nodes"]))
+
+
+def gaussian_smooth(field: np.ndarray, sigma_nodes: float) -> np.ndarray:
+    """``field`` ``(ny, nx)`` smoothed by a Gaussian of ``sigma_nodes`` nodes, odd-padded."""
+    if sigma_nodes <= 0:
+        return np.array(field, dtype=float)
+    width = int(math.ceil(4.0 * sigma_nodes))
+    padded = _pad_odd(np.asarray(field, dtype=float), width)
+    smoothed = ndimage.gaussian_filter(padded, sigma_nodes, mode="nearest", truncate=4.0)
+    pad_y = (padded.shape[0] - field.shape[0]) // 2
+    pad_x = (padded.shape[1] - field.shape[1]) // 2
+    return smoothed[pad_y:pad_y + field.shape[0], pad_x:pad_x + field.shape[1]]
+
+
+@dataclass(frozen=True)
+class SavitzkyGolay(GradientEstimator):
+    """Savitzky-Golay smoothing: a least-squares polynomial of degree ``order`` over
+    ``window`` nodes along x, then along y (the tensor-product local fit).  At the edges the
+    polynomial of the last full window is used (scipy's ``mode="interp"``)."""
+
+    name = "savitzky_golay"
+    window: int = 7
+    order: int = 3
+
+    def __post_init__(self) -> None:
+        if int(self.window) != self.window or self.window < 3 or self.window % 2 == 0:
+            raise ValueError(f"gradient window must be an odd integer >= 3, got {self.window!r}")
+        if int(self.order) != self.order or not 0 <= self.order < self.window:
+            raise ValueError(f"gradient order must be an integer in [0, window), "
+                             f"got {self.order!r}")
+
+    def settings(self, u, v, dx, dy, noise):
+        return {"window": int(self.window), "order": int(self.order)}
+
+    def apply(self, field, settings):
+        from scipy.signal import savgol_filter
+
+        window, order = int(settings["window"]), int(settings["order"])
+        out = np.asarray(field, dtype=float)
+        for axis in (1, 0):
+            n = out.shape[axis]
+            w = min(window, n if n % 2 else n - 1)
+            if w > order:
+                out = savgol_filter(out, w, order, axis=axis, mode="interp")
+        return out
+
+
+@dataclass(frozen=True)
+class SmoothingSpline(GradientEstimator):
+    """Cubic smoothing splines along x, then along y, each line's smoothing chosen by
+    generalised cross-validation (scipy's ``make_smoothing_spline`` with ``lam=None``).
+
+    Needs no noise estimate; slower than the filters (one spline fit per grid line).
+    """
+
+    name = "smoothing_spline"
+
+    def apply(self, field, settings):
+        from scipy.interpolate import make_smoothing_spline
+
+        out = np.asarray(field, dtype=float).copy()
+        for axis in (1, 0):
+            lines = np.moveaxis(out, axis, -1)
+            coords = np.arange(lines.shape[-1], dtype=float)
+            for index in np.ndindex(lines.shape[:-1]):
+                lines[index] = make_smoothing_spline(coords, lines[index])(coords)
+        return out
+
+
+# Auto: Gaussian smoothing whose width grows with the noise-to-signal ratio.  The smoothing
+# error of a derivative grows like sigma^2 and the noise in it falls like 1/sigma^2 in 2D, so
+# the best width grows like (noise)^(1/4); the constant is the best fixed width at 0.5 %
+# noise on the thesis-size analytic scene (benchmarks/noise_ladder.py, docs/benchmarks.md).
+# Below AUTO_MIN_NOISE (relative to the largest speed; the rule would give 0.75 nodes there)
+# the field is left as it is, so clean data keeps the finite differences' accuracy.
+AUTO_MIN_NOISE = 1e-4
+AUTO_SIGMA_AT_REFERENCE = 2.0
+AUTO_REFERENCE_NOISE = 0.005
+AUTO_MAX_SIGMA = 4.0
+
+
+@dataclass(frozen=True)
+class Auto(GradientEstimator):
+    """The default: chooses its smoothing from the estimated noise level.
+
+    With the noise ``n`` as a fraction of ``max |v|`` (:func:`estimate_noise`):
+    ``n < AUTO_MIN_NOISE`` (1e-4) leaves the field unsmoothed (finite differences); above it
+    a Gaussian (:class:`Gaussian`) of ``sigma = 2 (n / 0.005)^(1/4)`` nodes, at most 4.  The
+    choice is reported in the settings (``chosen``, ``sigma_nodes``, ``noise_fraction``).
+    """
+
+    name = "auto"
+
+    def settings(self, u, v, dx, dy, noise):
+        relative = noise / max(max_speed(u, v), np.finfo(float).tiny)
+        if relative < AUTO_MIN_NOISE:
+            return {"chosen": FiniteDifference.name, "sigma_nodes": 0.0,
+                    "noise_fraction": relative}
+        sigma = AUTO_SIGMA_AT_REFERENCE * (relative / AUTO_REFERENCE_NOISE) ** 0.25
+        return {"chosen": Gaussian.name, "sigma_nodes": float(min(sigma, AUTO_MAX_SIGMA)),
+                "noise_fraction": relative}
+
+    def apply(self, field, settings):
+        return gaussian_smooth(field, float(settings["sigma_nodes"]))
+
+
+def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float,
+                               dy: float) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest ``(u, v)`` (least squares over all nodes) with zero discrete divergence.
+
+    The divergence is ``G [u; v] = Dx u + Dy v`` with the finite differences of
+    :mod:`orientflow.kinematics`; the projection is ``w - G^T (G G^T)^+ G w``, solved with one
+    sparse factorisation (a tiny Tikhonov shift makes ``G G^T`` definite).
+
+    Args:
+        u, v: ``(ny, nx)``, mm/s; dx, dy: spacings, mm.
+
+    Returns:
+        The projected ``(u, v)``.
+    """
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    from orientflow.kinematics import derivative_matrix
+
+    ny, nx = u.shape
+    Dx = sparse.kron(sparse.identity(ny), derivative_matrix(nx, dx))
+    Dy = sparse.kron(derivative_matrix(ny, dy), sparse.identity(nx))
+    G = sparse.hstack([Dx, Dy]).tocsr()
+    w = np.concatenate([u.ravel(), v.ravel()])
+    normal = (G @ G.T).tocsc()
+    shift = 1e-12 * normal.diagonal().mean()
+    p = spsolve(normal + shift * sparse.identity(normal.shape[0], format="csc"), G @ w)
+    w = w - G.T @ p
+    return w[: ny * nx].reshape(ny, nx), w[ny * nx:].reshape(ny, nx)
+
+
+GRADIENT_ESTIMATORS: dict[str, type[GradientEstimator]] = {
+    cls.name: cls for cls in (Auto, FiniteDifference, Gaussian, SavitzkyGolay, SmoothingSpline)
+}
+
+
+# The estimator orientflow.solve uses unless told otherwise.
+DEFAULT_GRADIENT = "auto"
+
+
+def make_estimator(estimator: str | GradientEstimator | None) -> GradientEstimator:
+    """An estimator from its name (see :data:`GRADIENT_ESTIMATORS`) or the instance itself.
+
+    None means :class:`FiniteDifference`.
+    """
+    if estimator is None:
+        return FiniteDifference()
+    if isinstance(estimator, GradientEstimator):
+        return estimator
+    if estimator not in GRADIENT_ESTIMATORS:
+        raise ValueError(f"unknown gradient estimator {estimator!r}; choose one of "
+                         f"{sorted(GRADIENT_ESTIMATORS)}")
+    return GRADIENT_ESTIMATORS[estimator]()

@@ -1,21 +1,27 @@
-"""Velocity gradients of a gridded velocity field.
+"""Velocity gradients of a gridded velocity field, and the velocity the march uses.
 
 Derivatives are second-order finite differences: central inside, one-sided at the first and
 last node (thesis eqs. 3.10-3.12 with the erratum of science.md section 3: the forward
 formula is ``(-3 f_j + 4 f_{j+1} - f_{j+2}) / (2 dx)`` and the spacing is the spacing of the
 axis differentiated).  The same three stencils build the matrix the implicit schemes use, so
-the field and the march differentiate alike.
+the field and the march differentiate alike.  A gradient estimator
+(:mod:`orientflow.gradients`) may smooth ``u, v`` first; the kinematics then hold the smoothed
+field too, and the march advects with and divides by that same field.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import sparse
 
 from orientflow.tensors import deviatoric_norm, skew, sym
+
+if TYPE_CHECKING:
+    from orientflow.gradients import GradientEstimator
 
 # Weights of f_{j-1}, f_j, f_{j+1} (interior), f_j, f_{j+1}, f_{j+2} (first node) and
 # f_{j-2}, f_{j-1}, f_j (last node), all to be divided by the spacing.
@@ -60,27 +66,48 @@ def derivative_matrix(n: int, spacing: float) -> sparse.csr_matrix:
 
 @dataclass(frozen=True)
 class Kinematics:
-    """Velocity gradient field and the parts of it the model uses.
+    """Velocity gradient field, the velocity it belongs to, and the parts the model uses.
 
     Attributes:
         L: velocity gradients, shape ``(ny, nx, 3, 3)``, ``L[..., a, b] = d v_a / d x_b``, 1/s.
+        u, v: the velocity the march uses (advection and ``1/v``), ``(ny, nx)``, mm/s: the
+            scene's field after the gradient estimator's smoothing; None when only L is
+            known (the march then uses the scene's field).
+        noise_level: estimated noise of the scene's raw ``u, v`` (standard deviation per
+            component, mm/s; :func:`orientflow.gradients.estimate_noise`).
+        settings: what made L, e.g. ``{"method": "auto", "chosen": "gaussian",
+            "sigma_nodes": 1.8}`` or ``{"method": "exact"}``.
     """
 
     L: np.ndarray
+    u: np.ndarray | None = None
+    v: np.ndarray | None = None
+    noise_level: float = 0.0
+    settings: dict = field(default_factory=dict)
 
     @classmethod
-    def from_velocity(cls, u: np.ndarray, v: np.ndarray, dx: float, dy: float) -> Kinematics:
+    def from_velocity(cls, u: np.ndarray, v: np.ndarray, dx: float, dy: float,
+                      estimator: str | GradientEstimator | None = None,
+                      noise_level: float | None = None) -> Kinematics:
         """Planar kinematics of velocities ``u, v`` (mm/s, shape ``(ny, nx)``), spacings in mm.
 
-        Rows are y (downward), columns x; there is no z-derivative and w = 0.
+        Rows are y (downward), columns x; there is no z-derivative and w = 0.  ``estimator``
+        (a name in :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance; None is
+        plain finite differences) smooths ``u, v`` before they are differentiated;
+        ``noise_level`` (mm/s) is estimated from ``u, v`` when None.
         """
+        from orientflow.gradients import estimate_noise, make_estimator
+
+        if noise_level is None:
+            noise_level = estimate_noise(u, v)
+        u, v, settings = make_estimator(estimator).smooth(u, v, dx, dy, noise_level)
         ny, nx = u.shape
         L = np.zeros((ny, nx, 3, 3))
         L[..., 0, 0] = derivative(u, dx, axis=1)
         L[..., 0, 1] = derivative(u, dy, axis=0)
         L[..., 1, 0] = derivative(v, dx, axis=1)
         L[..., 1, 1] = derivative(v, dy, axis=0)
-        return cls(L)
+        return cls(L, u, v, float(noise_level), settings)
 
     @cached_property
     def D(self) -> np.ndarray:

@@ -22,7 +22,17 @@ class Diagnostics:
         diverged_nodes: nodes that became non-finite or left the divergence bound.
         failed_rows: grid rows where a step failed (newton or divergence).
         max_courant: largest ``|u/v| h/dx`` over the flowing grid nodes (h = dy / substeps).
-        n_stagnant: nodes with ``v <= v_min`` (held at the value above, invalid).
+        gradient: how the velocity and its gradient were estimated: ``method`` (the
+            estimator, or ``exact``) and its settings (``auto`` adds ``chosen``,
+            ``sigma_nodes``, ``noise_fraction``).
+        velocity_noise_mm_s: the noise level of the scene's ``u, v`` (standard deviation per
+            component, mm/s), estimated from the field (orientflow.gradients.estimate_noise).
+        velocity_noise_fraction: the same as a fraction of the largest speed.
+        stagnant_threshold_mm_s: nodes with ``v`` at or below it are stagnant:
+            ``max(v_min max(v), stagnant_noise * velocity_noise_mm_s)``.
+        n_stagnant: nodes with ``v <= stagnant_threshold_mm_s`` (held at the value above,
+            invalid).
+        n_stagnant_below_noise: of those, the ones stagnant only by the noise rule.
         n_invalid: nodes with ``valid == False`` (stagnant or failed).
         realisability: check of A over the valid nodes.
     """
@@ -37,14 +47,21 @@ class Diagnostics:
     diverged_nodes: int = 0
     failed_rows: list[int] = field(default_factory=list)
     max_courant: float = 0.0
+    gradient: dict[str, float | str] = field(default_factory=dict)
+    velocity_noise_mm_s: float = 0.0
+    velocity_noise_fraction: float = 0.0
+    stagnant_threshold_mm_s: float = 0.0
     n_stagnant: int = 0
+    n_stagnant_below_noise: int = 0
     n_invalid: int = 0
     realisability: Realisability | None = None
 
     def scalars(self) -> dict[str, float | int | str]:
         """Flat scalar summary for logs and artifacts."""
-        out = {k: v for k, v in asdict(self).items() if k not in ("realisability", "failed_rows")}
+        out = {k: v for k, v in asdict(self).items()
+               if k not in ("realisability", "failed_rows", "gradient")}
         out["n_failed_rows"] = len(self.failed_rows)
+        out.update({f"gradient_{k}": v for k, v in self.gradient.items()})
         if self.realisability is not None:
             r = self.realisability
             out.update(n_non_realisable=r.n_failing, min_eigenvalue=r.min_eigenvalue,
@@ -60,7 +77,8 @@ class Solution:
         A: orientation tensors ``(ny, nx, 3, 3)``.
         valid: ``(ny, nx)``; False at stagnant nodes (held, see ``stagnant``) and where the
             scheme failed under ``on_failure="mask"``.  Scores use valid nodes only.
-        stagnant: ``(ny, nx)`` nodes with ``v <= v_min``.
+        stagnant: ``(ny, nx)`` nodes with ``v`` at or below the stagnation threshold
+            (``v_min max(v)`` or the velocity noise level, whichever is larger).
         diagnostics: see :class:`Diagnostics`.
         scene_name, law, scheme: what produced it.
     """

@@ -25,7 +25,7 @@ from orientflow.app import (
 def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
     cfg, choices = compose_config()
     assert choices == {"scene": "rice_10mm", "law": "nadler", "scheme": "crank_nicolson_linear",
-                       "optimizer": "none", "output": "standard"}
+                       "gradient": "auto", "optimizer": "none", "output": "standard"}
     path = run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(path)
     assert summary["attrs"]["status"] == "completed"

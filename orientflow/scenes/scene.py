@@ -172,7 +172,7 @@ class Scene:
                                              f"0-based half-open) lies outside the "
                                              f"{shape[0]} x {shape[1]} grid")
             self.window = (r0, r1, c0, c1)
-        self._kinematics: dict[bool, Kinematics] = {}
+        self._kinematics: dict[tuple, Kinematics] = {}
 
     def _array(self, name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
         where = f"scene {self.name!r}: "
@@ -233,19 +233,30 @@ class Scene:
         """``(ny, nx)``."""
         return self.v.shape
 
-    def kinematics(self, exact: bool = False) -> Kinematics:
-        """Velocity gradients, computed once per scene and cached.
+    def kinematics(self, exact: bool = False, gradient: Any = None) -> Kinematics:
+        """Velocity gradients and the velocity the march uses, computed once per scene and
+        estimator, and cached.
 
-        ``exact=True`` uses ``grad_exact`` instead of finite differences of ``(u, v)``.
+        Args:
+            exact: use ``grad_exact`` (and the raw ``u, v``) instead of estimating.
+            gradient: the gradient estimator, a name in
+                :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance (None:
+                plain finite differences); ignored with ``exact``.
         """
-        if exact not in self._kinematics:
+        from orientflow.gradients import make_estimator
+
+        estimator = None if exact else make_estimator(gradient)
+        key = (bool(exact), estimator)
+        if key not in self._kinematics:
             if exact:
                 if self.grad_exact is None:
                     raise SceneError(f"scene {self.name!r} has no exact velocity gradient")
-                self._kinematics[exact] = Kinematics(self.grad_exact)
+                self._kinematics[key] = Kinematics(self.grad_exact, self.u, self.v,
+                                                   self.velocity_noise, {"method": "exact"})
             else:
-                self._kinematics[exact] = Kinematics.from_velocity(self.u, self.v, self.dx, self.dy)
-        return self._kinematics[exact]
+                self._kinematics[key] = Kinematics.from_velocity(
+                    self.u, self.v, self.dx, self.dy, estimator, self.velocity_noise)
+        return self._kinematics[key]
 
     def subgrid(self, rows: slice = slice(None), columns: slice = slice(None),
                 name: str | None = None) -> Scene:

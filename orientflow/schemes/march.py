@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator, max_speed
 from orientflow.laws import Law
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.base import Scheme
@@ -112,6 +113,9 @@ def solve(
     v_min: float = 1e-3,
     on_failure: str = "raise",
     exact_gradient: bool = False,
+    gradient: str | GradientEstimator | None = DEFAULT_GRADIENT,
+    stagnant_noise: float = 1.0,
+    velocity_noise: float | None = None,
     space: str = "auto",
     divergence_bound: float = 10.0,
     max_courant: float | None = None,
@@ -125,12 +129,24 @@ def solve(
         law: parameter law giving ``(lam, psi)``.
         scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance.
         substeps: steps per grid row; coefficients are interpolated linearly between rows.
-        v_min: nodes with ``v <= v_min * max(v)`` are stagnant: never divided by, held at
-            the value of the row above, and marked invalid (excluded from scores).
+        v_min: nodes with ``v <= max(v_min * max(v), stagnant_noise * noise level)`` are
+            stagnant: never divided by, held at the value of the row above, and marked
+            invalid (excluded from scores).  ``v`` is the velocity the march uses (after the
+            gradient estimator's smoothing).
         on_failure: ``"raise"`` stops with :class:`SolverError` naming the row and column;
             ``"mask"`` holds the failed nodes at the value above, marks them invalid and
             goes on.  Either way no non-finite value is returned.
-        exact_gradient: use the scene's exact velocity gradient instead of differences.
+        exact_gradient: use the scene's exact velocity gradient (and raw ``u, v``) instead
+            of estimating them.
+        gradient: the velocity-gradient estimator (a name in
+            :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance; None is plain
+            finite differences).  Its smoothed ``u, v`` are also the ones the march advects
+            with and divides by.  The default ``"auto"`` smooths only noisy fields.
+        stagnant_noise: nodes whose downward velocity is below this many times the noise
+            level of ``u, v`` are stagnant: there the speed, or its downward part, is not
+            known from the data.  0 disables the rule.
+        velocity_noise: the noise level of ``u, v`` (standard deviation per component,
+            mm/s); None uses the scene's estimate (``scene.velocity_noise``).
         space: ``"auto"`` (planar when possible), ``"planar"`` or ``"general"``.
         divergence_bound: a component of A beyond this magnitude counts as divergence.
         max_courant: if set, a flowing node whose Courant number ``|u/v| h/dx`` (h the
@@ -149,20 +165,34 @@ def solve(
     if int(substeps) < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
     substeps = int(substeps)
+    if not (isinstance(stagnant_noise, (int, float)) and stagnant_noise >= 0):
+        raise ValueError(f"stagnant_noise must be a number >= 0, got {stagnant_noise!r}")
     stepper = make_scheme(scheme, **scheme_options)
-    kinematics = scene.kinematics(exact=exact_gradient)
+    kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
+    # The velocity the march transports with: the estimator's smoothed field, so that the
+    # advection, the 1/v and the gradient describe one field.
+    u = scene.u if kinematics.u is None else kinematics.u
+    v = scene.v if kinematics.v is None else kinematics.v
+    noise = kinematics.noise_level if velocity_noise is None else float(velocity_noise)
     state_space = choose_space(kinematics, scene.A_inlet, space)
     ny, nx = scene.shape
     start = time.perf_counter()
     problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx)
-    v_threshold = v_min * float(np.max(scene.v))
-    rows = _Rows(kinematics.L, scene.u, scene.v, v_threshold, problem, substeps)
-    stagnant = scene.v <= v_threshold
+    v_threshold = max(v_min * float(np.max(v)), stagnant_noise * noise)
+    rows = _Rows(kinematics.L, u, v, v_threshold, problem, substeps)
+    stagnant = v <= v_threshold
     failed = np.zeros((ny, nx), dtype=bool)
     diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
                               space="planar" if state_space.m == 4 else "general")
+    diagnostics.gradient = dict(kinematics.settings)
+    diagnostics.velocity_noise_mm_s = noise
+    diagnostics.velocity_noise_fraction = noise / max(max_speed(scene.u, scene.v),
+                                                      np.finfo(float).tiny)
+    diagnostics.stagnant_threshold_mm_s = v_threshold
+    diagnostics.n_stagnant_below_noise = int(np.count_nonzero(
+        stagnant & (v > v_min * float(np.max(v)))))
     h = scene.dy / substeps
-    courant = np.abs(scene.u) / np.where(stagnant, np.inf, scene.v) * h / scene.dx
+    courant = np.abs(u) / np.where(stagnant, np.inf, v) * h / scene.dx
     diagnostics.max_courant = float(courant.max(initial=0.0))
     if max_courant is not None and diagnostics.max_courant > max_courant:
         beyond = courant > max_courant
