@@ -25,6 +25,8 @@ solve:
   # Nodes whose downward velocity is below this many times the estimated noise level of
   # u, v are stagnant (held, marked invalid, not scored); 0 disables the rule.
   stagnant_noise: 1.0
+  # The noise level of u, v in mm/s if you know it (null: estimated from the field).
+  velocity_noise: null
   space: auto
   divergence_bound: 10.0
   # A Courant number |u/v| dy/(substeps dx) above this is a failure (null: no limit).

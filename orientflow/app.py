@@ -231,6 +231,8 @@ def solve_options(cfg: DictConfig, scheme: Any) -> dict[str, Any]:
         _check_number(options[key], f"solve.{key}")
     if "stagnant_noise" in options:
         _check_number(options["stagnant_noise"], "solve.stagnant_noise")
+    if options.get("velocity_noise") is not None:
+        _check_number(options["velocity_noise"], "solve.velocity_noise")
     if options.get("max_courant") is not None:
         _check_number(options["max_courant"], "solve.max_courant")
     return {"scheme": scheme, **options}

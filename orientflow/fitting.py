@@ -17,7 +17,6 @@ jointly on the four cases, score the fitted law per case, and tabulate like Tabl
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import time
@@ -174,29 +173,23 @@ def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
 
     The rows below the analysis window cannot reach it, so they are cut off once, here.  So
     that the kept rows solve exactly as in the full scene, the cut scene carries the full
-    scene's velocity gradient and velocity (as the gradient estimator of ``solve_options``
-    makes them, or exact) as its ``grad_exact``, ``u`` and ``v`` and is solved with
-    ``exact_gradient=True`` and the full scene's noise level, and ``v_min`` is rescaled to
-    the full scene's largest velocity.
+    scene's kinematics (velocity gradient, smoothed velocity and noise level, as the gradient
+    estimator of ``solve_options`` makes them from all rows, or exact; see
+    :meth:`~orientflow.scenes.scene.Scene.top_rows`), and ``v_min`` is rescaled to the full
+    scene's largest velocity.
     """
     rows = _influencing_rows(scene)
     if rows >= scene.shape[0]:
         return scene, dict(solve_options)
     exact = bool(solve_options.get("exact_gradient", False))
-    # The full scene's estimate (smoothing and noise level see all rows), cut afterwards.
-    kinematics = scene.kinematics(exact=exact,
-                                  gradient=solve_options.get("gradient", DEFAULT_GRADIENT))
-    u = scene.u if kinematics.u is None else kinematics.u
-    v = scene.v if kinematics.v is None else kinematics.v
-    crop = {name: getattr(scene, name)[:rows] for name in ("measurement", "measurement_valid")
-            if getattr(scene, name, None) is not None}
-    cut = dataclasses.replace(scene, y=scene.y[:rows], grad_exact=kinematics.L[:rows],
-                              u=u[:rows], v=v[:rows], **crop)
+    gradient = solve_options.get("gradient", DEFAULT_GRADIENT)
+    cut = scene.top_rows(rows, exact=exact, gradient=gradient)
+    whole = scene.kinematics(exact=exact, gradient=gradient)
     options = dict(solve_options)
-    options["exact_gradient"] = True
-    options["velocity_noise"] = kinematics.noise_level
-    options["v_min"] = (float(solve_options.get("v_min", 1e-3)) * float(np.max(v))
-                        / float(np.max(cut.v)))
+    options["v_min"] = (float(solve_options.get("v_min", 1e-3))
+                        * float(np.max(scene.v if whole.v is None else whole.v))
+                        / float(np.max(cut.kinematics(exact=exact, gradient=gradient).v
+                                       if whole.v is not None else cut.v)))
     return cut, options
 
 

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from orientflow.gradients import estimate_noise
+from orientflow.gradients import DEFAULT_GRADIENT, estimate_noise, make_estimator
 from orientflow.kinematics import Kinematics
 from orientflow.projections import MEASUREMENT_CONVENTIONS
 
@@ -233,7 +234,7 @@ class Scene:
         """``(ny, nx)``."""
         return self.v.shape
 
-    def kinematics(self, exact: bool = False, gradient: Any = None) -> Kinematics:
+    def kinematics(self, exact: bool = False, gradient: Any = DEFAULT_GRADIENT) -> Kinematics:
         """Velocity gradients and the velocity the march uses, computed once per scene and
         estimator, and cached.
 
@@ -241,12 +242,10 @@ class Scene:
             exact: use ``grad_exact`` (and the raw ``u, v``) instead of estimating.
             gradient: the gradient estimator, a name in
                 :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance (None:
-                plain finite differences); ignored with ``exact``.
+                plain finite differences); ignored with ``exact``.  The default is
+                :func:`orientflow.solve`'s.
         """
-        from orientflow.gradients import make_estimator
-
-        estimator = None if exact else make_estimator(gradient)
-        key = (bool(exact), estimator)
+        key = self._kinematics_key(exact, gradient)
         if key not in self._kinematics:
             if exact:
                 if self.grad_exact is None:
@@ -255,8 +254,33 @@ class Scene:
                                                    self.velocity_noise, {"method": "exact"})
             else:
                 self._kinematics[key] = Kinematics.from_velocity(
-                    self.u, self.v, self.dx, self.dy, estimator, self.velocity_noise)
+                    self.u, self.v, self.dx, self.dy, key[1], self.velocity_noise)
         return self._kinematics[key]
+
+    @staticmethod
+    def _kinematics_key(exact: bool, gradient: Any) -> tuple:
+        return (bool(exact), None if exact else make_estimator(gradient))
+
+    def top_rows(self, rows: int, exact: bool = False,
+                 gradient: Any = DEFAULT_GRADIENT) -> Scene:
+        """The scene's rows ``0 .. rows - 1``, carrying the kinematics of the whole scene.
+
+        The velocity, its gradient and the noise level are estimated on the whole scene
+        (with ``exact`` and ``gradient`` as :meth:`kinematics` takes them) and cut, so a
+        march of the returned scene with the same options gives exactly the rows of the
+        march of the whole scene, provided ``v_min`` is rescaled to the whole field's
+        largest ``v`` (see :func:`orientflow.fitting.fitting_scene`).
+        """
+        whole = self.kinematics(exact=exact, gradient=gradient)
+        crop = {name: getattr(self, name)[:rows] for name in (
+            "u", "v", "grad_exact", "measurement", "measurement_valid")
+            if getattr(self, name, None) is not None}
+        cut = dataclasses.replace(self, y=self.y[:rows], **crop)
+        cut._kinematics[self._kinematics_key(exact, gradient)] = Kinematics(
+            whole.L[:rows], None if whole.u is None else whole.u[:rows],
+            None if whole.v is None else whole.v[:rows], whole.noise_level,
+            dict(whole.settings))
+        return cut
 
     def subgrid(self, rows: slice = slice(None), columns: slice = slice(None),
                 name: str | None = None) -> Scene:
