@@ -275,24 +275,63 @@ class SavitzkyGolay(GradientEstimator):
 
 @dataclass(frozen=True)
 class SmoothingSpline(GradientEstimator):
-    """Cubic smoothing splines along x, then along y, each line's smoothing chosen by
-    generalised cross-validation (scipy's ``make_smoothing_spline`` with ``lam=None``).
+    """Discrete smoothing splines along x, then along y, smoothing chosen by generalised
+    cross-validation (GCV).
 
-    Needs no noise estimate; slower than the filters (one spline fit per grid line).
+    Along each axis every grid line ``y`` is replaced by the minimiser of
+    ``|f - y|^2 + lam |D2 f|^2`` (``D2`` the second difference: the discrete analogue of the
+    cubic smoothing spline, natural at the ends, so linear trends pass unchanged).  One
+    ``lam`` per axis, shared by all its lines (the noise is the same everywhere), minimises
+    the pooled GCV score ``n RSS / (n - tr H)^2``; it needs no noise estimate.  Computed in
+    the eigenbasis of ``D2^T D2``, for all lines and all candidate ``lam`` at once.
     """
 
     name = "smoothing_spline"
 
-    def apply(self, field, settings):
-        from scipy.interpolate import make_smoothing_spline
+    def settings(self, u, v, dx, dy, noise):
+        lam_x = min(_gcv_lambda(u, 1), _gcv_lambda(v, 1))
+        lam_y = min(_gcv_lambda(u, 0), _gcv_lambda(v, 0))
+        return {"lam_x": lam_x, "lam_y": lam_y}
 
-        out = np.asarray(field, dtype=float).copy()
-        for axis in (1, 0):
-            lines = np.moveaxis(out, axis, -1)
-            coords = np.arange(lines.shape[-1], dtype=float)
-            for index in np.ndindex(lines.shape[:-1]):
-                lines[index] = make_smoothing_spline(coords, lines[index])(coords)
-        return out
+    def apply(self, field, settings):
+        out = _whittaker(np.asarray(field, dtype=float), 1, float(settings["lam_x"]))
+        return _whittaker(out, 0, float(settings["lam_y"]))
+
+
+# Candidate smoothing weights of the GCV search (GCV is undefined at 0, an interpolant);
+# 1e-3 changes a clean field by far less than its discretisation error.
+_GCV_LAMBDAS = np.logspace(-3, 5, 49)
+
+
+def _second_difference_basis(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues and eigenvectors ``(n,), (n, n)`` of ``D2^T D2`` for ``n`` nodes."""
+    D2 = np.diff(np.eye(n), 2, axis=0)
+    return np.linalg.eigh(D2.T @ D2)
+
+
+def _gcv_lambda(field: np.ndarray, axis: int) -> float:
+    """The GCV choice of ``lam`` for smoothing the lines of ``field`` along ``axis``."""
+    lines = np.moveaxis(np.asarray(field, dtype=float), axis, -1)
+    n = lines.shape[-1]
+    if n < 4:
+        return 0.0
+    eigenvalues, basis = _second_difference_basis(n)
+    c2 = (lines.reshape(-1, n) @ basis) ** 2  # (lines, n) squared coefficients
+    shrink = (_GCV_LAMBDAS[:, None] * eigenvalues) / (1.0 + _GCV_LAMBDAS[:, None] * eigenvalues)
+    rss = (shrink**2) @ c2.sum(axis=0)  # (candidates,)
+    trace = (1.0 / (1.0 + _GCV_LAMBDAS[:, None] * eigenvalues)).sum(axis=1)
+    gcv = n * rss / np.maximum(n - trace, 1e-12) ** 2
+    return float(_GCV_LAMBDAS[int(np.argmin(gcv))])
+
+
+def _whittaker(field: np.ndarray, axis: int, lam: float) -> np.ndarray:
+    """The lines of ``field`` along ``axis`` smoothed with weight ``lam`` (0: unchanged)."""
+    if lam <= 0.0 or field.shape[axis] < 4:
+        return field.copy()
+    lines = np.moveaxis(field, axis, -1)
+    eigenvalues, basis = _second_difference_basis(lines.shape[-1])
+    smoothed = ((lines @ basis) / (1.0 + lam * eigenvalues)) @ basis.T
+    return np.moveaxis(smoothed, -1, axis)
 
 
 # Auto: Gaussian smoothing whose width grows with the noise-to-signal ratio.  The smoothing

@@ -1,4 +1,4 @@
-# Cubic smoothing splines along x then y, each line's smoothing chosen by generalised
-# cross-validation; then finite differences.  Slower than the filters.
+# Discrete smoothing splines along x then y, each axis's smoothing chosen by generalised
+# cross-validation (no noise estimate needed); then finite differences.
 _target_: orientflow.gradients.SmoothingSpline
 divergence_free: false
