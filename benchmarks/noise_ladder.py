@@ -3,9 +3,9 @@
 For the analytic rice and lentil hoppers with a 10 mm outlet on the thesis grid, PIV-like
 noise (:func:`orientflow.gradients.piv_noise`) is added to ``u, v``: additive 0, 0.25, 0.5,
 1, 2, 5 % of max |v|, and multiplicative 1, 2, 5, 10 % (seed 1).  Every scheme of
-``orientflow.SCHEMES`` (with its options from ``conf/scheme/``; ``implicit_fsolve`` only
+``orientflow.SCHEMES`` (with its options from ``conf/scheme/`` where it has one; ``implicit_fsolve`` only
 once, on rice at 1 % additive noise, because it takes minutes) is solved with every
-gradient estimator (``conf/gradient/``, plus ``auto`` with the divergence-free projection)
+gradient estimator (``conf/gradient/``, plus ``auto`` without the divergence-free projection)
 under the app's solve options (``conf/config.yaml``, Nadler law), and compared with the
 streamline reference of the CLEAN field (:func:`orientflow.reference.reference_solution`)
 over the physical thesis window: mean and max ``|A - A_ref|_F`` over the window's valid
@@ -97,9 +97,10 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
 
     solve_options, default_scheme, default_gradient = app_solve_options()
-    schemes = load_group("scheme")
+    configured = load_group("scheme")
+    schemes = {name: configured.get(name) or cls() for name, cls in of.SCHEMES.items()}
     estimators = load_group("gradient")
-    estimators["auto+div_free"] = type(estimators["auto"])(divergence_free=True)
+    estimators["auto-no_div_free"] = type(estimators["auto"])(divergence_free=False)
     grains = ["rice", "lentil"]
     coarsening = 1.0
     if args.quick:

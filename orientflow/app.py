@@ -205,9 +205,9 @@ def build_gradient(gradient_cfg: DictConfig) -> Any:
         raise ConfigError("gradient has no _target_ (its class, e.g. "
                           "orientflow.gradients.Auto)")
     for key, value in gradient_cfg.items():
-        if key == "divergence_free":
+        if key in ("divergence_free", "twicing"):
             if not isinstance(value, bool):
-                raise ConfigError(f"gradient.divergence_free must be true or false, got "
+                raise ConfigError(f"gradient.{key} must be true or false, got "
                                   f"{value!r}")
         elif not str(key).startswith("_"):
             _check_number(value, f"gradient.{key}")

@@ -210,31 +210,44 @@ class FiniteDifference(GradientEstimator):
 class Gaussian(GradientEstimator):
     """Gaussian smoothing of ``u`` and ``v`` over ``sigma_nodes`` grid nodes (each axis).
 
+    ``twicing`` applies the bias-corrected kernel ``2 G - G * G`` (Tukey's twicing: the
+    smoothed field plus the smoothed residual), whose smoothing error is of fourth instead
+    of second order in ``sigma``, so a wider kernel removes more noise for the same bias.
     Edges are padded by odd reflection (:func:`_pad_odd`), so the smoothing does not bend a
     field's slope at the border of the grid.  ``sigma_nodes = 0`` is no smoothing.
     """
 
     name = "gaussian"
-    sigma_nodes: float = 1.5
+    sigma_nodes: float = 2.0
+    twicing: bool = False
 
     def __post_init__(self) -> None:
         if not self.sigma_nodes >= 0:
             raise ValueError(f"gradient sigma_nodes must be >= 0, got {self.sigma_nodes!r}")
 
     def settings(self, u, v, dx, dy, noise):
-        return {"sigma_nodes": float(self.sigma_nodes)}
+        return {"sigma_nodes": float(self.sigma_nodes), "twicing": "yes" if self.twicing
+                else "no"}
 
     def apply(self, field, settings):
-        return gaussian_smooth(field, float(settings["sigma_nodes"]))
+        return gaussian_smooth(field, float(settings["sigma_nodes"]),
+                               settings.get("twicing") == "yes")
 
 
-def gaussian_smooth(field: np.ndarray, sigma_nodes: float) -> np.ndarray:
-    """``field`` ``(ny, nx)`` smoothed by a Gaussian of ``sigma_nodes`` nodes, odd-padded."""
+def gaussian_smooth(field: np.ndarray, sigma_nodes: float, twicing: bool = False
+                    ) -> np.ndarray:
+    """``field`` ``(ny, nx)`` smoothed by a Gaussian of ``sigma_nodes`` nodes, odd-padded;
+    with ``twicing`` the bias-corrected ``2 G f - G G f``."""
     if sigma_nodes <= 0:
         return np.array(field, dtype=float)
-    width = int(math.ceil(4.0 * sigma_nodes))
-    padded = _pad_odd(np.asarray(field, dtype=float), width)
+    field = np.asarray(field, dtype=float)
+    # Twicing's second pass is a Gaussian of sqrt(2) sigma: pad for the wider one.
+    width = int(math.ceil(4.0 * sigma_nodes * (math.sqrt(2.0) if twicing else 1.0)))
+    padded = _pad_odd(field, width)
     smoothed = ndimage.gaussian_filter(padded, sigma_nodes, mode="nearest", truncate=4.0)
+    if twicing:
+        smoothed = 2.0 * smoothed - ndimage.gaussian_filter(smoothed, sigma_nodes,
+                                                            mode="nearest", truncate=4.0)
     pad_y = (padded.shape[0] - field.shape[0]) // 2
     pad_x = (padded.shape[1] - field.shape[1]) // 2
     return smoothed[pad_y:pad_y + field.shape[0], pad_x:pad_x + field.shape[1]]
@@ -334,16 +347,17 @@ def _whittaker(field: np.ndarray, axis: int, lam: float) -> np.ndarray:
     return np.moveaxis(smoothed, -1, axis)
 
 
-# Auto: Gaussian smoothing whose width grows with the noise-to-signal ratio.  The smoothing
-# error of a derivative grows like sigma^2 and the noise in it falls like 1/sigma^2 in 2D, so
-# the best width grows like (noise)^(1/4); the constant is the best fixed width at 0.5 %
-# noise on the thesis-size analytic scene (benchmarks/noise_ladder.py, docs/benchmarks.md).
-# Below AUTO_MIN_NOISE (relative to the largest speed; the rule would give 0.75 nodes there)
-# the field is left as it is, so clean data keeps the finite differences' accuracy.
+# Auto: bias-corrected Gaussian smoothing (twicing) whose width grows with the noise-to-signal
+# ratio.  The smoothing error of a derivative grows with sigma and the noise in it falls like
+# 1/sigma^2 in 2D, so the best width grows slowly with the noise, here like (noise)^(1/4);
+# the constant is the best fixed width at 0.5 % noise on the thesis-size analytic scenes
+# (benchmarks/noise_ladder.py, docs/benchmarks.md).  Below AUTO_MIN_NOISE (relative to the
+# largest speed) the field is left as it is, so clean data keeps the finite differences'
+# accuracy.
 AUTO_MIN_NOISE = 1e-4
-AUTO_SIGMA_AT_REFERENCE = 2.0
+AUTO_SIGMA_AT_REFERENCE = 3.0
 AUTO_REFERENCE_NOISE = 0.005
-AUTO_MAX_SIGMA = 4.0
+AUTO_MAX_SIGMA = 6.0
 
 
 @dataclass(frozen=True)
@@ -351,24 +365,38 @@ class Auto(GradientEstimator):
     """The default: chooses its smoothing from the estimated noise level.
 
     With the noise ``n`` as a fraction of ``max |v|`` (:func:`estimate_noise`):
-    ``n < AUTO_MIN_NOISE`` (1e-4) leaves the field unsmoothed (finite differences); above it
-    a Gaussian (:class:`Gaussian`) of ``sigma = 2 (n / 0.005)^(1/4)`` nodes, at most 4.  The
+    ``n < AUTO_MIN_NOISE`` (1e-4) leaves the field as it is (finite differences, no
+    projection); above it a bias-corrected Gaussian (:class:`Gaussian` with twicing) of
+    ``sigma = 3 (n / 0.005)^(1/4)`` nodes (at most 6), followed by the divergence-free
+    projection when ``divergence_free`` (the default here: planar granular flow is close to
+    incompressible, and the projection removes the compressible half of the noise).  The
     choice is reported in the settings (``chosen``, ``sigma_nodes``, ``noise_fraction``).
     """
 
     name = "auto"
+    divergence_free: bool = field(default=True, kw_only=True)
 
     def settings(self, u, v, dx, dy, noise):
         relative = noise / max(max_speed(u, v), np.finfo(float).tiny)
         if relative < AUTO_MIN_NOISE:
-            return {"chosen": FiniteDifference.name, "sigma_nodes": 0.0,
+            return {"chosen": FiniteDifference.name, "sigma_nodes": 0.0, "twicing": "no",
                     "noise_fraction": relative}
         sigma = AUTO_SIGMA_AT_REFERENCE * (relative / AUTO_REFERENCE_NOISE) ** 0.25
         return {"chosen": Gaussian.name, "sigma_nodes": float(min(sigma, AUTO_MAX_SIGMA)),
-                "noise_fraction": relative}
+                "twicing": "yes", "noise_fraction": relative}
 
     def apply(self, field, settings):
-        return gaussian_smooth(field, float(settings["sigma_nodes"]))
+        return gaussian_smooth(field, float(settings["sigma_nodes"]),
+                               settings["twicing"] == "yes")
+
+    def smooth(self, u, v, dx, dy, noise=None):
+        if noise is None:
+            noise = estimate_noise(u, v)
+        settings = self.settings(u, v, dx, dy, noise)
+        if settings["chosen"] == FiniteDifference.name:  # clean data: nothing to remove
+            u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+            return u, v, {"method": self.name, **settings}
+        return super().smooth(u, v, dx, dy, noise)
 
 
 def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float,

@@ -75,7 +75,7 @@ def test_auto_smooths_more_the_noisier_the_field(hopper):
               for a in (0.0025, 0.01, 0.05)]
     assert all(s["chosen"] == "gaussian" for s in sigmas)
     widths = [s["sigma_nodes"] for s in sigmas]
-    assert 0.75 < widths[0] < widths[1] < widths[2] <= 4.0
+    assert 2.0 < widths[0] < widths[1] < widths[2] <= 6.0
 
 
 @pytest.mark.parametrize("estimator", [Gaussian(2.0), SavitzkyGolay(13, 3), SmoothingSpline(),
