@@ -17,7 +17,6 @@ jointly on the four cases, score the fitted law per case, and tabulate like Tabl
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import time
@@ -28,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws import Law
 from orientflow.optimisers import OPTIMIZERS, Optimizer
 from orientflow.scenes.scene import Scene
@@ -173,23 +173,23 @@ def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
 
     The rows below the analysis window cannot reach it, so they are cut off once, here.  So
     that the kept rows solve exactly as in the full scene, the cut scene carries the full
-    scene's velocity gradient (finite-difference or exact, as ``solve_options`` asks) as its
-    ``grad_exact`` and is solved with ``exact_gradient=True``, and ``v_min`` is rescaled to
-    the full scene's largest velocity.
+    scene's kinematics (velocity gradient, smoothed velocity and noise level, as the gradient
+    estimator of ``solve_options`` makes them from all rows, or exact; see
+    :meth:`~orientflow.scenes.scene.Scene.top_rows`), and ``v_min`` is rescaled to the full
+    scene's largest velocity.
     """
     rows = _influencing_rows(scene)
     if rows >= scene.shape[0]:
         return scene, dict(solve_options)
     exact = bool(solve_options.get("exact_gradient", False))
-    gradient = scene.kinematics(exact=exact).L[:rows]
-    crop = {name: getattr(scene, name)[:rows] for name in (
-        "u", "v", "measurement", "measurement_valid")
-        if getattr(scene, name, None) is not None}
-    cut = dataclasses.replace(scene, y=scene.y[:rows], grad_exact=gradient, **crop)
+    gradient = solve_options.get("gradient", DEFAULT_GRADIENT)
+    cut = scene.top_rows(rows, exact=exact, gradient=gradient)
+    whole = scene.kinematics(exact=exact, gradient=gradient)
     options = dict(solve_options)
-    options["exact_gradient"] = True
-    options["v_min"] = (float(solve_options.get("v_min", 1e-3)) * float(np.max(scene.v))
-                        / float(np.max(cut.v)))
+    options["v_min"] = (float(solve_options.get("v_min", 1e-3))
+                        * float(np.max(scene.v if whole.v is None else whole.v))
+                        / float(np.max(cut.kinematics(exact=exact, gradient=gradient).v
+                                       if whole.v is not None else cut.v)))
     return cut, options
 
 
@@ -511,7 +511,8 @@ def fit(
     prepared = [fitting_scene(scene, options) for scene in scenes]
     fit_scenes = [cut for cut, _ in prepared]
     for cut, scene_options in prepared:
-        cut.kinematics(exact=scene_options.get("exact_gradient", False))
+        cut.kinematics(exact=scene_options.get("exact_gradient", False),
+                       gradient=scene_options.get("gradient", DEFAULT_GRADIENT))
 
     start = time.perf_counter()
     with FitObjective(fit_scenes, law, free, objective=objective, reduce=reduce,
