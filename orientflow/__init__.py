@@ -6,6 +6,7 @@ Data flows one way: scene -> kinematics -> scheme(law) -> solution -> scores -> 
 from orientflow.homogeneous import homogeneous, homogeneous_linearised, homogeneous_steady_state
 from orientflow.laws import Law, LinearZeta, Nadler
 from orientflow.scenes import Scene, SceneError, kinematic_hopper, load_scene, save_scene
+from orientflow.scenes.silo import conical_hopper, kinematic_silo
 from orientflow.schemes import SCHEMES, SolverError, solve
 from orientflow.scores import Scores, score, score_many
 from orientflow.solution import Solution
@@ -16,4 +17,5 @@ __version__ = "0.1.0"
 __all__ = ["SCHEMES", "Law", "LinearZeta", "Nadler", "Scene", "SceneError", "Scores", "Solution",
            "SolverError", "check_realisable", "kinematic_hopper", "load_scene", "rate",
            "save_scene", "score", "score_many", "solve", "zeta",
-           "homogeneous", "homogeneous_linearised", "homogeneous_steady_state"]
+           "homogeneous", "homogeneous_linearised", "homogeneous_steady_state", "conical_hopper",
+           "kinematic_silo"]

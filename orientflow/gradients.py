@@ -183,10 +183,13 @@ class GradientEstimator:
         return field
 
     def smooth(self, u: np.ndarray, v: np.ndarray, dx: float, dy: float,
-               noise: float | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+               noise: float | None = None, radius: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray, dict]:
         """The smoothed ``(u, v)`` (shape ``(ny, nx)``, mm/s) and the settings used.
 
         ``settings["method"]`` names what was applied (``auto`` reports its choice).
+        ``radius`` (signed distance of the columns from the axis, mm) makes the
+        divergence the axisymmetric one (:func:`divergence_free_projection`).
         """
         u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
         if noise is None:
@@ -194,7 +197,7 @@ class GradientEstimator:
         settings = {"method": self.name, **self.settings(u, v, dx, dy, noise)}
         u_s, v_s = self.apply(u, settings), self.apply(v, settings)
         if self.divergence_free:
-            u_s, v_s = divergence_free_projection(u_s, v_s, dx, dy)
+            u_s, v_s = divergence_free_projection(u_s, v_s, dx, dy, radius)
             settings["divergence_free"] = "yes"
         return u_s, v_s, settings
 
@@ -389,26 +392,30 @@ class Auto(GradientEstimator):
         return gaussian_smooth(field, float(settings["sigma_nodes"]),
                                settings["twicing"] == "yes")
 
-    def smooth(self, u, v, dx, dy, noise=None):
+    def smooth(self, u, v, dx, dy, noise=None, radius=None):
         if noise is None:
             noise = estimate_noise(u, v)
         settings = self.settings(u, v, dx, dy, noise)
         if settings["chosen"] == FiniteDifference.name:  # clean data: nothing to remove
             u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
             return u, v, {"method": self.name, **settings}
-        return super().smooth(u, v, dx, dy, noise)
+        return super().smooth(u, v, dx, dy, noise, radius)
 
 
-def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float,
-                               dy: float) -> tuple[np.ndarray, np.ndarray]:
+def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float, dy: float,
+                               radius: np.ndarray | None = None
+                               ) -> tuple[np.ndarray, np.ndarray]:
     """The nearest ``(u, v)`` (least squares over all nodes) with zero discrete divergence.
 
     The divergence is ``G [u; v] = Dx u + Dy v`` with the finite differences of
-    :mod:`orientflow.kinematics`; the projection is ``w - G^T (G G^T)^+ G w``, solved with one
+    :mod:`orientflow.kinematics`, plus the hoop term ``u / r`` (``Dx u`` on the axis) in
+    axisymmetric flow; the projection is ``w - G^T (G G^T)^+ G w``, solved with one
     sparse factorisation (a tiny Tikhonov shift makes ``G G^T`` definite).
 
     Args:
         u, v: ``(ny, nx)``, mm/s; dx, dy: spacings, mm.
+        radius: None (planar) or the signed distance of the columns from the axis
+            ``(nx,)``, mm (axisymmetric).
 
     Returns:
         The projected ``(u, v)``.
@@ -419,7 +426,13 @@ def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float,
     from orientflow.kinematics import derivative_matrix
 
     ny, nx = u.shape
-    Dx = sparse.kron(sparse.identity(ny), derivative_matrix(nx, dx))
+    Dx_row = derivative_matrix(nx, dx)
+    if radius is not None:
+        radius = np.asarray(radius, dtype=float)
+        axis = radius == 0.0
+        hoop = sparse.diags(np.where(axis, 0.0, 1.0 / np.where(axis, 1.0, radius)))
+        Dx_row = (Dx_row + hoop + sparse.diags(axis.astype(float)) @ Dx_row).tocsr()
+    Dx = sparse.kron(sparse.identity(ny), Dx_row)
     Dy = sparse.kron(derivative_matrix(ny, dy), sparse.identity(nx))
     G = sparse.hstack([Dx, Dy]).tocsr()
     w = np.concatenate([u.ravel(), v.ravel()])

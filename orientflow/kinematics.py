@@ -7,6 +7,14 @@ axis differentiated).  The same three stencils build the matrix the implicit sch
 the field and the march differentiate alike.  A gradient estimator
 (:mod:`orientflow.gradients`) may smooth ``u, v`` first; the kinematics then hold the smoothed
 field too, and the march advects with and divides by that same field.
+
+Axisymmetric (swirl-free) flow (docs/model.md, axisymmetric flow): x is the radius r >= 0, y
+is still downward, and the velocity gradient in the ordering (r, z, theta) gains the hoop
+strain rate ``L33 = u_r / r``, whose limit on the axis is ``du_r/dr``.  When the first column
+lies on the axis the field is mirrored across it before anything is smoothed or
+differentiated (``u_r`` odd, ``v`` even about ``r = 0``), so the axis column gets central
+differences with the symmetry condition (``du_r/dr = u_1 / dx``, ``dv/dr = 0``) instead of a
+one-sided stencil.
 """
 
 from __future__ import annotations
@@ -64,6 +72,37 @@ def derivative_matrix(n: int, spacing: float) -> sparse.csr_matrix:
     return matrix.tocsr()
 
 
+def hoop_rate(u: np.ndarray, du_dr: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """The hoop strain rate ``u_r / r`` (1/s) of axisymmetric flow, ``du_r/dr`` where r = 0.
+
+    Args:
+        u: radial velocity ``(..., nx)``, mm/s.
+        du_dr: its radial derivative, same shape, 1/s (the limit on the axis).
+        radius: signed distance from the axis ``(nx,)``, mm.
+    """
+    radius = np.asarray(radius, dtype=float)
+    axis = radius == 0.0
+    return np.where(axis, du_dr, u / np.where(axis, 1.0, radius))
+
+
+def velocity_gradient(u: np.ndarray, v: np.ndarray, dx: float, dy: float,
+                      radius: np.ndarray | None = None) -> np.ndarray:
+    """``L`` ``(ny, nx, 3, 3)`` (1/s) of the gridded ``u, v`` (mm/s) by finite differences.
+
+    ``radius`` None: planar (``L33 = 0``); else axisymmetric with the columns at signed
+    distances ``radius`` (mm) from the axis and ``L33 = u / r`` (:func:`hoop_rate`).
+    """
+    ny, nx = u.shape
+    L = np.zeros((ny, nx, 3, 3))
+    L[..., 0, 0] = derivative(u, dx, axis=1)
+    L[..., 0, 1] = derivative(u, dy, axis=0)
+    L[..., 1, 0] = derivative(v, dx, axis=1)
+    L[..., 1, 1] = derivative(v, dy, axis=0)
+    if radius is not None:
+        L[..., 2, 2] = hoop_rate(u, L[..., 0, 0], radius)
+    return L
+
+
 @dataclass(frozen=True)
 class Kinematics:
     """Velocity gradient field, the velocity it belongs to, and the parts the model uses.
@@ -88,25 +127,42 @@ class Kinematics:
     @classmethod
     def from_velocity(cls, u: np.ndarray, v: np.ndarray, dx: float, dy: float,
                       estimator: str | GradientEstimator | None = None,
-                      noise_level: float | None = None) -> Kinematics:
-        """Planar kinematics of velocities ``u, v`` (mm/s, shape ``(ny, nx)``), spacings in mm.
+                      noise_level: float | None = None,
+                      radius: np.ndarray | None = None) -> Kinematics:
+        """Kinematics of velocities ``u, v`` (mm/s, shape ``(ny, nx)``), spacings in mm.
 
-        Rows are y (downward), columns x; there is no z-derivative and w = 0.  ``estimator``
-        (a name in :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance; None is
-        plain finite differences) smooths ``u, v`` before they are differentiated;
+        Rows are y (downward), columns x; there is no derivative along the third direction
+        and no velocity along it.  ``estimator`` (a name in
+        :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance; None is plain
+        finite differences) smooths ``u, v`` before they are differentiated;
         ``noise_level`` (mm/s) is estimated from ``u, v`` when None.
+
+        ``radius`` None is planar flow.  Otherwise the flow is axisymmetric: ``radius``
+        ``(nx,)`` (mm, >= 0) is the column's distance from the axis, ``u`` the radial
+        velocity, and ``L[..., 2, 2] = u / r`` (``du/dr`` on the axis).  A first column at
+        ``radius == 0`` is the axis: the field is mirrored across it (``u`` odd, ``v``
+        even), smoothed and differentiated on the mirrored grid, and cut back.
         """
         from orientflow.gradients import estimate_noise, make_estimator
 
         if noise_level is None:
             noise_level = estimate_noise(u, v)
-        u, v, settings = make_estimator(estimator).smooth(u, v, dx, dy, noise_level)
-        ny, nx = u.shape
-        L = np.zeros((ny, nx, 3, 3))
-        L[..., 0, 0] = derivative(u, dx, axis=1)
-        L[..., 0, 1] = derivative(u, dy, axis=0)
-        L[..., 1, 0] = derivative(v, dx, axis=1)
-        L[..., 1, 1] = derivative(v, dy, axis=0)
+        u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+        nx = u.shape[1]
+        on_axis = radius is not None and bool(np.asarray(radius)[0] == 0.0)
+        if on_axis:
+            # The full diameter: columns -r_{nx-1} .. r_{nx-1}, the axis in the middle.
+            u = np.concatenate([-u[:, :0:-1], u], axis=1)
+            v = np.concatenate([v[:, :0:-1], v], axis=1)
+            signed_radius = np.concatenate([-np.asarray(radius)[:0:-1], radius])
+        else:
+            signed_radius = radius
+        u, v, settings = make_estimator(estimator).smooth(
+            u, v, dx, dy, noise_level, radius=signed_radius)
+        L = velocity_gradient(u, v, dx, dy, signed_radius)
+        if on_axis:
+            u, v, L = u[:, nx - 1:], v[:, nx - 1:], L[:, nx - 1:]
+            u[:, 0] = 0.0  # exactly odd: the smoothed mirror pair cancels to round-off
         return cls(L, u, v, float(noise_level), settings)
 
     @cached_property
@@ -126,6 +182,10 @@ class Kinematics:
 
     @cached_property
     def planar(self) -> bool:
-        """True when every out-of-plane component of L is exactly zero."""
-        out_of_plane = self.L[..., 2, :].any() or self.L[..., :, 2].any()
-        return not bool(out_of_plane)
+        """True when L has no out-of-plane shear (``L13 = L23 = L31 = L32 = 0``).
+
+        Then ``A13 = A23 = 0`` on the inlet stay 0 and the planar state space holds; the
+        out-of-plane stretching ``L33`` (the hoop rate of axisymmetric flow) may be nonzero.
+        """
+        shear = (self.L[..., 2, :2].any() or self.L[..., :2, 2].any())
+        return not bool(shear)

@@ -15,7 +15,8 @@ from orientflow.scenes.io import (
     save_scene,
 )
 from orientflow.scenes.scene import THESIS_WINDOW, Scene, SceneError
+from orientflow.scenes.silo import conical_hopper, kinematic_silo, silo_velocity
 
 __all__ = ["PACKAGED_SCENES", "SYNTHETIC_NOTICE", "THESIS_WINDOW", "Scene", "SceneError",
            "describe", "hopper_velocity", "inlet_orientation", "kinematic_hopper", "load_scene",
-           "read_scene", "save_scene"]
+           "read_scene", "save_scene", "conical_hopper", "kinematic_silo", "silo_velocity"]

@@ -19,7 +19,9 @@ import numpy as np
 from orientflow.scenes.scene import Scene, SceneError
 
 FORMAT = "orientflow-scene"
-FORMAT_VERSION = 1
+# 2: the attribute 'geometry' ("planar" or "axisymmetric"); files without it (version 1)
+# load as planar.
+FORMAT_VERSION = 2
 REQUIRED_DATASETS = ("x", "y", "u", "v", "A_inlet")
 OPTIONAL_DATASETS = ("grad_exact", "measurement", "measurement_valid", "window")
 UNITS = {"x": "mm", "y": "mm", "u": "mm/s", "v": "mm/s", "A_inlet": "1", "grad_exact": "1/s",
@@ -61,6 +63,7 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
             f.attrs["format_version"] = FORMAT_VERSION
             f.attrs["name"] = scene.name
             f.attrs["r_g"] = scene.r_g
+            f.attrs["geometry"] = scene.geometry
             f.attrs["measurement_convention"] = scene.measurement_convention
             f.attrs["grain"] = json.dumps(scene.grain, default=_jsonable)
             f.attrs["provenance"] = json.dumps(scene.provenance, default=_jsonable)
@@ -161,12 +164,14 @@ def read_scene(path: str | os.PathLike) -> Scene:
         return Scene(
             **arrays, r_g=float(r_g.ravel()[0]), window=window,
             name=_text(attributes.get("name", path.stem)),
+            geometry=_text(attributes.get("geometry", "planar")),
             measurement_convention=_text(attributes.get("measurement_convention",
                                                         "symmetry_axis")),
             grain=dicts["grain"], provenance=dicts["provenance"],
         )
     except SceneError as error:
-        kind = "attribute" if error.field in ("r_g", "measurement_convention") else "dataset"
+        kind = ("attribute" if error.field in ("r_g", "measurement_convention", "geometry")
+                else "dataset")
         name = error.field if kind == "attribute" else f"/{error.field}"
         raise SceneError(f"{where}: {kind} '{name}' {error.detail}", field=error.field,
                          detail=error.detail) from None

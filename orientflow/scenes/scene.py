@@ -28,6 +28,9 @@ TRACE_TOLERANCE = 1e-6
 # coherent upward flow above the noise is.
 UPWARD_FLOW_TOLERANCE = 0.01
 UPWARD_FLOW_NOISE_SIGMAS = 5.0
+# What x means: "planar" (x horizontal, no third direction) or "axisymmetric" (x is the radius
+# r >= 0 of a swirl-free flow about the vertical axis; docs/model.md, axisymmetric flow).
+GEOMETRIES = ("planar", "axisymmetric")
 
 
 class SceneError(ValueError):
@@ -79,6 +82,9 @@ class Scene:
         name: identifier used in run directories and tables.
 
     Optional:
+        geometry: ``"planar"`` (default) or ``"axisymmetric"``: x is then the radius r
+            (mm, all >= 0; a first column at exactly 0 is the axis), u the radial velocity,
+            and the kinematics carry the hoop rate ``u / r`` (:mod:`orientflow.kinematics`).
         grad_exact: exact velocity gradient ``(ny, nx, 3, 3)`` in 1/s, for testing.
         measurement: measured 2D traceless tensors Q ``(ny, nx, 2, 2)`` in the experiment's
             convention (science.md section 4); without it a run solves and does not score.
@@ -113,6 +119,7 @@ class Scene:
     r_g: float
     A_inlet: np.ndarray
     name: str = "scene"
+    geometry: str = "planar"
     grad_exact: np.ndarray | None = None
     measurement: np.ndarray | None = None
     window: tuple[int, int, int, int] | None = None
@@ -127,6 +134,7 @@ class Scene:
         self.y = np.asarray(self.y, dtype=float)
         self.dx = _uniform_spacing(self.x, "x", where)
         self.dy = _uniform_spacing(self.y, "y", where)
+        self._check_geometry(where)
         shape = (self.y.size, self.x.size)
         self.u = self._array("u", self.u, shape)
         self.v = self._array("v", self.v, shape)
@@ -174,6 +182,23 @@ class Scene:
                                              f"{shape[0]} x {shape[1]} grid")
             self.window = (r0, r1, c0, c1)
         self._kinematics: dict[tuple, Kinematics] = {}
+
+    def _check_geometry(self, where: str) -> None:
+        if self.geometry not in GEOMETRIES:
+            raise _fail(where, "geometry", f"must be one of {GEOMETRIES}, got "
+                                           f"{self.geometry!r}")
+        if self.geometry == "axisymmetric":
+            # A first node within round-off of the axis is the axis (float32 files).
+            if abs(self.x[0]) <= 1e-6 * self.dx:
+                self.x = self.x - self.x[0]
+            if self.x[0] < 0.0:
+                raise _fail(where, "x", f"is the radius in an axisymmetric scene and must be "
+                                        f">= 0, but starts at {self.x[0]:.6g} mm")
+
+    @property
+    def radius(self) -> np.ndarray | None:
+        """The columns' distance from the axis ``(nx,)``, mm; None in planar geometry."""
+        return self.x if self.geometry == "axisymmetric" else None
 
     def _array(self, name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
         where = f"scene {self.name!r}: "
@@ -254,7 +279,8 @@ class Scene:
                                                    self.velocity_noise, {"method": "exact"})
             else:
                 self._kinematics[key] = Kinematics.from_velocity(
-                    self.u, self.v, self.dx, self.dy, key[1], self.velocity_noise)
+                    self.u, self.v, self.dx, self.dy, key[1], self.velocity_noise,
+                    radius=self.radius)
         return self._kinematics[key]
 
     @staticmethod
@@ -315,6 +341,7 @@ class Scene:
         return Scene(
             x=self.x[col_index], y=self.y[row_index], u=self.u[grid], v=self.v[grid],
             r_g=self.r_g, A_inlet=self.A_inlet[col_index], name=name or f"{self.name}_subgrid",
+            geometry=self.geometry,
             grad_exact=pick(self.grad_exact), measurement=pick(self.measurement),
             window=window, grain=dict(self.grain),
             provenance={**self.provenance, "subgrid": {"rows": [int(k) for k in row_index],

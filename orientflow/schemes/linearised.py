@@ -115,11 +115,12 @@ def planar_operator(L: np.ndarray, lam, psi) -> np.ndarray:
     The same operator as the generic construction of :meth:`LinearisedTheta._operator`
     (tested against it), written out entry by entry because it is on the hot path.
     """
-    d11, d22 = L[:, 0, 0], L[:, 1, 1]
+    d11, d22, d33 = L[:, 0, 0], L[:, 1, 1], L[:, 2, 2]
     d12 = 0.5 * (L[:, 0, 1] + L[:, 1, 0])
     w = 0.5 * (L[:, 0, 1] - L[:, 1, 0])
-    # |D'|^2 = D:D - tr(D)^2/3 with the in-plane D (D33 = 0).
-    dev_norm = np.sqrt(np.maximum(d11**2 + d22**2 + 2 * d12**2 - (d11 + d22) ** 2 / 3, 0.0))
+    # |D'|^2 = D:D - tr(D)^2/3 with D33 the hoop rate (zero in planar flow).
+    dev_norm = np.sqrt(np.maximum(d11**2 + d22**2 + d33**2 + 2 * d12**2
+                                  - (d11 + d22 + d33) ** 2 / 3, 0.0))
     c = psi * dev_norm / 3.0
     blocks = np.zeros((L.shape[0], 4, 4))
     blocks[:, 0, 0] = 2 * lam * d11
@@ -129,6 +130,7 @@ def planar_operator(L: np.ndarray, lam, psi) -> np.ndarray:
     blocks[:, 1, 2] = lam * d12 + w
     blocks[:, 2, 1] = 2 * lam * d12 - 2 * w
     blocks[:, 2, 2] = 2 * lam * d22
+    blocks[:, 3, 3] = 2 * lam * d33
     trace_rows = np.array([0, 2, 3])
     blocks[:, trace_rows[:, None], trace_rows[None, :]] += c[:, None, None]
     return blocks
@@ -138,14 +140,16 @@ def planar_growth_bound(L: np.ndarray, lam, psi) -> np.ndarray:
     """Bound ``(nx,)``, 1/s, of the real parts of the eigenvalues of the planar ``Op``.
 
     The logarithmic norm: ``2 lambda_max(lam D)`` (over the in-plane eigenvalues of D and
-    the out-of-plane 0) for ``B -> M B + B M^T``, plus ``max(3 c, 0)`` for the trace term.
+    the out-of-plane D33) for ``B -> M B + B M^T``, plus ``max(3 c, 0)`` for the trace term.
     """
-    d11, d22 = L[:, 0, 0], L[:, 1, 1]
+    d11, d22, d33 = L[:, 0, 0], L[:, 1, 1], L[:, 2, 2]
     d12 = 0.5 * (L[:, 0, 1] + L[:, 1, 0])
     half_trace = 0.5 * (d11 + d22)
     radius = np.sqrt((0.5 * (d11 - d22)) ** 2 + d12**2)
-    dev_norm = np.sqrt(np.maximum(d11**2 + d22**2 + 2 * d12**2 - (d11 + d22) ** 2 / 3, 0.0))
-    extreme = np.maximum(lam * (half_trace + radius), lam * (half_trace - radius))
+    dev_norm = np.sqrt(np.maximum(d11**2 + d22**2 + d33**2 + 2 * d12**2
+                                  - (d11 + d22 + d33) ** 2 / 3, 0.0))
+    extreme = np.maximum(np.maximum(lam * (half_trace + radius), lam * (half_trace - radius)),
+                         lam * d33)
     return 2.0 * np.maximum(extreme, 0.0) + np.maximum(psi * dev_norm, 0.0)
 
 

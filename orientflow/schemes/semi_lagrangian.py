@@ -27,9 +27,11 @@ On packed states the congruence is a linear map ``C`` (``m x m`` per node), so a
 reaction step is ``s -> f (C' s + c0) / tr(C' s + c0) + (1 - f) iso`` with ``C' = f C`` and
 ``c0 = (1 - f) C iso``: for a law that does not depend on A these are computed once per row,
 vectorised over all rows (:meth:`SemiLagrangian.prepare`).  In the planar space ``E`` is the
-exponential of the 2x2 in-plane block of ``t M`` (``M33 = lam D33 = 0``) in closed form
-(:func:`planar_exponential`); the general space uses a batched scaling-and-squaring 3x3
-exponential (:func:`general_exponential`).
+exponential of the 2x2 in-plane block of ``t M`` in closed form and the scalar
+``exp(t lam D33)`` of its 33 entry (``D33`` the hoop rate of axisymmetric flow, 0 in planar
+flow), the two combined up to a common positive factor (:func:`planar_exponential`); the
+general space uses a batched scaling-and-squaring 3x3 exponential
+(:func:`general_exponential`).
 
 **Realisable by construction.**  Each piece maps realisable tensors (symmetric, trace 1,
 eigenvalues in [0, 1]) to realisable ones: the relaxation is a convex combination of A and I/3
@@ -220,9 +222,11 @@ def planar_exponential(n11, m12, m21, p) -> tuple[np.ndarray, ...]:
     """``exp(t M)`` of the planar ``M = W + lam D`` up to a positive scalar per node.
 
     Arguments are entries of ``t M``: ``n11 = t lam (d11 - d22)/2``, ``m12 = t (lam d12 + w)``,
-    ``m21 = t (lam d12 - w)``, ``p = t lam (d11 + d22)/2`` (``t M_2 = p I + N``, N traceless),
-    any shape ``(...)``.  With ``q = -det N = r^2`` (or ``-r^2``): ``exp(t M_2) = e^p (cosh r I +
-    sinh(r)/r N)`` (or ``cos``, ``sin``), and ``M33 = 0``.  The hyperbolic form is divided by
+    ``m21 = t (lam d12 - w)``, ``p = t lam ((d11 + d22)/2 - d33)`` (``t M_2 = (p + t lam d33) I
+    + N``, N traceless), any shape ``(...)``.  With ``q = -det N = r^2`` (or ``-r^2``):
+    ``exp(t M_2) = e^{p + t lam d33} (cosh r I + sinh(r)/r N)`` (or ``cos``, ``sin``), and
+    ``exp(t M33) = e^{t lam d33}``, so up to the common factor ``e^{t lam d33}`` the 33 entry
+    is 1 and the in-plane block carries ``e^p``.  The hyperbolic form is divided by
     ``cosh r`` and the remaining scalar ``e^p cosh r`` is split between the in-plane block and
     the 33 entry so that neither factor exceeds 1: nothing overflows for any t.
 
@@ -339,7 +343,8 @@ class CharacteristicRow:
             ``(..., nx)``, ``(..., m, nx)``; None for a law that depends on A.
         gradient_t: for a law that depends on A, what :meth:`SemiLagrangian._reaction`
             needs of ``t L``: planar ``(..., 4, nx)`` rows ``t (d11 - d22)/2``, ``t d12``,
-            ``t w``, ``t (d11 + d22)/2``; general ``t W`` and ``t D`` ``(..., nx, 3, 3)`` each.
+            ``t w``, ``t ((d11 + d22)/2 - d33)``; general ``t W`` and ``t D``
+            ``(..., nx, 3, 3)`` each.
     """
 
     u_v: np.ndarray
@@ -386,11 +391,13 @@ class SemiLagrangian(Scheme):
                   "dev_t": dev_t}
         constant = problem.constant_parameters
         if planar:
-            d11, d22 = L[..., 0, 0], L[..., 1, 1]
+            d11, d22, d33 = L[..., 0, 0], L[..., 1, 1], L[..., 2, 2]
             d12 = 0.5 * (L[..., 0, 1] + L[..., 1, 0])
             w = 0.5 * (L[..., 0, 1] - L[..., 1, 0])
+            # The in-plane scale relative to the 33 entry: exp(t lam D33) on A33 (docstring
+            # of planar_exponential).
             gradient_t = np.stack([0.5 * (d11 - d22) * t, d12 * t, w * t,
-                                   0.5 * (d11 + d22) * t], axis=-2)
+                                   (0.5 * (d11 + d22) - d33) * t], axis=-2)
             if constant is None:
                 return CharacteristicRow(**common, gradient_t=gradient_t)
             lam, psi = constant

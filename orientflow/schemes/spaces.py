@@ -149,11 +149,15 @@ def _planar_matrices(p: _PlanarRow) -> tuple[np.ndarray, np.ndarray]:
     stretch[..., 0, 0], stretch[..., 0, 1] = 2 * d11, 2 * d12
     stretch[..., 1, 0], stretch[..., 1, 1], stretch[..., 1, 2] = d12, d11 + d22, d12
     stretch[..., 2, 1], stretch[..., 2, 2] = 2 * d12, 2 * d22
+    stretch[..., 3, 3] = 2 * p.dvec[..., 3]  # 2 D33 A33 (the hoop rate of axisymmetric flow)
     return spin, stretch
 
 
 class PlanarSpace(Space):
-    """``s = (A11, A12, A22, A33)``; L has in-plane components only.
+    """``s = (A11, A12, A22, A33)``; L has no out-of-plane shear (L13 = L23 = L31 = L32 = 0).
+
+    L33 may be nonzero: the hoop strain rate ``u_r / r`` of axisymmetric flow, where the
+    third direction is the azimuth and ``A33 = A_theta_theta``.
 
     In this space the model is ``F(s) = (spin + lam S - psi |D'| I) s + psi |D'| iso
     - 2 lam (dvec . s) s`` with per-node 4x4 matrices, so a right-hand side is two small
@@ -187,13 +191,13 @@ class PlanarSpace(Space):
                 psi: float | None = None) -> _PlanarRow:
         """Coefficients of ``row`` (any leading axes); with scalar ``lam, psi`` also ``K``."""
         L = row.L
-        d11, d22 = L[..., 0, 0], L[..., 1, 1]
+        d11, d22, d33 = L[..., 0, 0], L[..., 1, 1], L[..., 2, 2]
         d12 = 0.5 * (L[..., 0, 1] + L[..., 1, 0])
         w = 0.5 * (L[..., 0, 1] - L[..., 1, 0])
-        # |D'|^2 = D:D - tr(D)^2 / 3 with the in-plane D only.
+        # |D'|^2 = D:D - tr(D)^2 / 3 with D11, D12, D22 and D33 (zero in planar flow).
         dev_norm = np.sqrt(np.maximum(
-            d11**2 + d22**2 + 2.0 * d12**2 - (d11 + d22) ** 2 / 3.0, 0.0))
-        dvec = np.stack([d11, 2 * d12, d22, np.zeros_like(d11)], axis=-1)
+            d11**2 + d22**2 + d33**2 + 2.0 * d12**2 - (d11 + d22 + d33) ** 2 / 3.0, 0.0))
+        dvec = np.stack([d11, 2 * d12, d22, d33], axis=-1)
         if lam is None or psi is None:
             spin, stretch = _planar_matrices(_PlanarRow(d11, d12, d22, w, dev_norm, dvec))
             return _PlanarRow(d11, d12, d22, w, dev_norm, dvec, spin, stretch)
@@ -206,7 +210,7 @@ class PlanarSpace(Space):
         K[..., 1, 2] = lam * d12 + w
         K[..., 2, 1] = 2 * lam * d12 - 2 * w
         K[..., 2, 2] = 2 * lam * d22 - relax
-        K[..., 3, 3] = -relax
+        K[..., 3, 3] = 2 * lam * d33 - relax
         k0 = relax[..., None] * self.isotropic
         inv_v = row.inv_v
         return _PlanarRow(d11, d12, d22, w, dev_norm, dvec, lam=lam, psi=psi, K=K, k0=k0,
