@@ -3,7 +3,7 @@
 defaults:
   - scene: rice_10mm
   - law: nadler
-  - scheme: crank_nicolson_linear
+  - scheme: semi_lagrangian
   - optimizer: none
   - output: standard
   - override hydra/job_logging: orientflow

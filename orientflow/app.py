@@ -270,11 +270,8 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
             "march_s": solution.diagnostics.wall_time_s})
         record.law_range = law_range(law, scene, solution)
         diagnostics = solution.diagnostics
-        masked = diagnostics.n_invalid - diagnostics.n_stagnant
-        if masked > 0:
-            context.warnings.append(f"{scene.name}: the scheme failed at {masked} node(s) in "
-                                    f"rows {diagnostics.failed_rows[:10]}; they were masked "
-                                    "and left out of the scores")
+        if diagnostics.masked_summary():
+            context.warnings.append(f"{scene.name}: {diagnostics.masked_summary()}")
         if record.law_range.get("expectation_violated"):
             context.warnings.append(
                 f"{scene.name}: the law gives lam in [{record.law_range['lam_min']:.3g}, "
@@ -282,6 +279,8 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
                 f", {record.law_range['psi_max']:.3g}], outside |lam| < 1, psi > 0 (eq. 3.20)")
         summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % over {scores.n_nodes} "
                    "nodes" if scores is not None else "no measurement, not scored")
+        summary += (f"; {diagnostics.non_realisable_nodes} non-realisable and "
+                    f"{diagnostics.n_masked} masked node(s)")
         log.info("%s: solved in %.2f s (%s), %s", scene.name, record.timings["solve_s"],
                  diagnostics.scheme, summary)
         records.append(record)

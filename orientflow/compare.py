@@ -23,12 +23,13 @@ from typing import Any
 from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary
 
 COLUMNS = ("run", "scene", "law", "scheme", "optimizer", "err", "e_a_percent", "solve_s",
-           "parameters", "status", "error")
+           "non_realisable", "masked", "parameters", "status", "error")
 HEADERS = {"run": "run", "scene": "scene", "law": "law", "scheme": "scheme",
            "optimizer": "optimizer", "err": "Err", "e_a_percent": "E_A (%)",
-           "solve_s": "solve (s)", "parameters": "fitted parameters", "status": "status",
+           "solve_s": "solve (s)", "non_realisable": "non-realisable", "masked": "masked",
+           "parameters": "fitted parameters", "status": "status",
            "error": "error"}
-NUMERIC = ("err", "e_a_percent", "solve_s")
+NUMERIC = ("err", "e_a_percent", "solve_s", "non_realisable", "masked")
 STATUSES = ("completed", "failed", "incomplete", "unreadable")
 
 
@@ -80,7 +81,8 @@ def _run_label(run: Path) -> str:
 
 def _blank_row(run: Path) -> dict[str, Any]:
     return {"run": _run_label(run), "scene": "", "law": "", "scheme": "", "optimizer": "",
-            "err": math.nan, "e_a_percent": math.nan, "solve_s": math.nan, "parameters": "",
+            "err": math.nan, "e_a_percent": math.nan, "solve_s": math.nan,
+            "non_realisable": math.nan, "masked": math.nan, "parameters": "",
             "status": "", "error": "", "synthetic": False}
 
 
@@ -114,6 +116,12 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
         row["err"] = float(scores.get("err", math.nan))
         row["e_a_percent"] = 100.0 * float(scores.get("e_a", math.nan))
         row["solve_s"] = float((scene.get("timings") or {}).get("solve_s", math.nan))
+        # Realisability next to the scores: nodes a step returned non-realisable, and all
+        # flowing nodes the failure policy masked (the scores leave both out).
+        diagnostics = scene.get("diagnostics") or {}
+        row["non_realisable"] = float(diagnostics.get("non_realisable_nodes", math.nan))
+        row["masked"] = float(diagnostics.get("n_invalid", math.nan)
+                              - diagnostics.get("n_stagnant", math.nan))
         if row["status"] == "completed" and not scores:
             row["error"] = "no measurement: solved, not scored"
         rows.append(row)

@@ -48,6 +48,27 @@ class Diagnostics:
     n_invalid: int = 0
     realisability: Realisability | None = None
 
+    @property
+    def n_masked(self) -> int:
+        """Flowing nodes the failure policy marked invalid (failed, or dependent on one)."""
+        return self.n_invalid - self.n_stagnant
+
+    def masked_summary(self) -> str:
+        """One sentence on the nodes masked by the failure policy, or "" if there are none."""
+        if self.n_masked <= 0:
+            return ""
+        causes = [f"{count} {what}" for count, what in (
+            (self.non_realisable_nodes, "non-realisable"),
+            (self.diverged_nodes, "diverged"),
+            (self.newton_failures, "in rows whose nonlinear solve failed"),
+            (self.dependent_nodes, "downstream of an invalid node")) if count]
+        rows = self.failed_rows[:10]
+        extra = len(self.failed_rows) - len(rows)
+        more = f" (and {extra} more rows)" if extra > 0 else ""
+        return (f"{self.n_masked} flowing node(s) masked and left out of the scores"
+                f"{' (' + ', '.join(causes) + ')' if causes else ''}; failures in rows "
+                f"{rows}{more}")
+
     def scalars(self) -> dict[str, float | int | str]:
         """Flat scalar summary for logs and artifacts."""
         out = {k: v for k, v in asdict(self).items() if k not in ("realisability", "failed_rows")}

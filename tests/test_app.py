@@ -24,7 +24,7 @@ from orientflow.app import (
 
 def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
     cfg, choices = compose_config()
-    assert choices == {"scene": "rice_10mm", "law": "nadler", "scheme": "crank_nicolson_linear",
+    assert choices == {"scene": "rice_10mm", "law": "nadler", "scheme": "semi_lagrangian",
                        "optimizer": "none", "output": "standard"}
     path = run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(path)
@@ -38,12 +38,13 @@ def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
 
     direct_scene = orientflow.load_scene("rice_10mm")
     direct = orientflow.score(orientflow.solve(direct_scene, orientflow.Nadler(),
-                                               "crank_nicolson_linear", x_order=4,
-                                               on_failure="mask"), direct_scene)
+                                               "semi_lagrangian", on_failure="mask"),
+                              direct_scene)
     assert scene["scores"]["err"] == pytest.approx(direct.err, rel=1e-12)
     assert scene["scores"]["e_a"] == pytest.approx(direct.e_a, rel=1e-12)
     assert scene["scores"]["n_nodes"] == direct.n_nodes == 3286
-    assert scene["diagnostics"]["scheme"] == "crank_nicolson_linear"
+    assert scene["diagnostics"]["scheme"] == "semi_lagrangian"
+    assert scene["diagnostics"]["non_realisable_nodes"] == 0
     assert scene["diagnostics"]["newton_failures"] == 0
     assert summary["timings"]["total_s"] >= summary["timings"]["solve_s"] > 0
     # Standard output: maps but no 3D fields, and the cheap principal-angle figure.

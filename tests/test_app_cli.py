@@ -15,7 +15,7 @@ import pytest
 
 BIN = Path(sys.executable).parent
 RUN_DIR = re.compile(r"^\d{2}-\d{2}-\d{2}\.\d{6}_(?P<scene>[^_]+_\d+mm)_(?P<law>.+)_"
-                     r"(?P<scheme>crank_nicolson_linear|crank_nicolson)$")
+                     r"(?P<scheme>semi_lagrangian|crank_nicolson)$")
 
 COMMANDS = {
     "default": [],
@@ -73,7 +73,7 @@ def test_default_run_writes_its_directory(workspace):
     assert result.returncode == 0, result.stderr
     match = RUN_DIR.match(path.parent.name)
     assert match and match["scene"] == "rice_10mm" and match["law"] == "nadler"
-    assert match["scheme"] == "crank_nicolson_linear"
+    assert match["scheme"] == "semi_lagrangian"
     assert path.parent.parent.parent == cwd / "outputs"
     assert {p.name for p in path.parent.iterdir()} >= {
         "result.h5", "orientflow.log", ".hydra", "rice_10mm_angles.png"}
@@ -98,7 +98,7 @@ def test_multirun_puts_four_jobs_in_one_sweep_directory(workspace):
     assert len({p.parent.parent for p in paths}) == 1
     assert paths[0].parent.parent.name.endswith("_multirun")
     assert sorted(p.parent.name for p in paths) == [
-        f"{k}_{scene}_{law}_crank_nicolson_linear" for k, (scene, law) in enumerate(
+        f"{k}_{scene}_{law}_semi_lagrangian" for k, (scene, law) in enumerate(
             [("rice_10mm", "nadler"), ("rice_10mm", "linear_zeta"),
              ("lentil_10mm", "nadler"), ("lentil_10mm", "linear_zeta")])]
     assert all(_status(p)[0] == "completed" for p in paths)
@@ -161,18 +161,18 @@ def test_compare_lists_every_run_with_its_status(workspace):
         rows = list(csv.DictReader(handle))
     table = sorted((r["scene"], r["law"], r["scheme"], r["status"]) for r in rows)
     assert table == sorted([
-        ("rice_10mm", "nadler", "crank_nicolson_linear", "completed"),
+        ("rice_10mm", "nadler", "semi_lagrangian", "completed"),
         ("rice_10mm", "linear_zeta", "crank_nicolson", "completed"),
-        ("rice_10mm", "nadler", "crank_nicolson_linear", "completed"),
-        ("rice_10mm", "linear_zeta", "crank_nicolson_linear", "completed"),
-        ("lentil_10mm", "nadler", "crank_nicolson_linear", "completed"),
-        ("lentil_10mm", "linear_zeta", "crank_nicolson_linear", "completed"),
-        ("rice_10mm", "saturating_zeta", "crank_nicolson_linear", "completed"),
-        ("rice_10mm", "linear_zeta", "crank_nicolson_linear", "failed"),
-        ("broken", "nadler", "crank_nicolson_linear", "failed"),
+        ("rice_10mm", "nadler", "semi_lagrangian", "completed"),
+        ("rice_10mm", "linear_zeta", "semi_lagrangian", "completed"),
+        ("lentil_10mm", "nadler", "semi_lagrangian", "completed"),
+        ("lentil_10mm", "linear_zeta", "semi_lagrangian", "completed"),
+        ("rice_10mm", "saturating_zeta", "semi_lagrangian", "completed"),
+        ("rice_10mm", "linear_zeta", "semi_lagrangian", "failed"),
+        ("broken", "nadler", "semi_lagrangian", "failed"),
         ("", "", "", "incomplete"),
-        ("kinematic_hopper_W0-10mm_B-2mm", "nadler", "crank_nicolson_linear", "completed"),
-        ("kinematic_hopper_W0-10mm_B-2mm", "nadler", "crank_nicolson_linear", "completed"),
+        ("kinematic_hopper_W0-10mm_B-2mm", "nadler", "semi_lagrangian", "completed"),
+        ("kinematic_hopper_W0-10mm_B-2mm", "nadler", "semi_lagrangian", "completed"),
     ])
     completed = [r for r in rows if r["status"] == "completed" and r["e_a_percent"]]
     assert len(completed) == 7
@@ -188,6 +188,6 @@ def test_compare_lists_every_run_with_its_status(workspace):
 def test_runs_started_together_get_their_own_directories(workspace):
     cwd, done = workspace
     assert done["together"] == [0, 0]
-    quick = sorted((cwd / "outputs").glob("*/*_synthetic_hopper_nadler_crank_nicolson_linear"))
+    quick = sorted((cwd / "outputs").glob("*/*_synthetic_hopper_nadler_semi_lagrangian"))
     assert len(quick) == 2
     assert all((d / "result.h5").exists() for d in quick)

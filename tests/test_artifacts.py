@@ -19,10 +19,10 @@ from orientflow.projections import project_2d, traceless_form
 def measured_scene_record():
     """A small analytic hopper 'measured' with its own Nadler solution: scores are 0."""
     scene = orientflow.kinematic_hopper(nx=30, ny=40, spacing=4.4, name="small_hopper")
-    truth = orientflow.solve(scene, orientflow.Nadler(), "implicit")
+    truth = orientflow.solve(scene, orientflow.Nadler(), "implicit", on_failure="mask")
     scene = dataclasses.replace(scene, measurement=traceless_form(project_2d(truth.A)),
                                 window=(2, 38, 5, 25))
-    solution = orientflow.solve(scene, orientflow.Nadler(), "implicit")
+    solution = orientflow.solve(scene, orientflow.Nadler(), "implicit", on_failure="mask")
     return SceneRecord(scene=scene, solution=solution,
                        scores=orientflow.score(solution, scene), timings={"solve_s": 0.25})
 

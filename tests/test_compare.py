@@ -30,7 +30,7 @@ class FakeFit:
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("outputs")
     scene = orientflow.kinematic_hopper(nx=30, ny=40, spacing=4.4, name="hopper_a")
-    truth = orientflow.solve(scene, orientflow.Nadler(), "implicit")
+    truth = orientflow.solve(scene, orientflow.Nadler(), "implicit", on_failure="mask")
     scene = dataclasses.replace(scene, measurement=traceless_form(project_2d(truth.A)))
     unmeasured = orientflow.kinematic_hopper(nx=30, ny=40, spacing=4.4, name="hopper_b")
 

@@ -18,7 +18,7 @@ def case():
     truth = orientflow.solve(scene, orientflow.LinearZeta(), "implicit", on_failure="mask")
     scene = dataclasses.replace(scene, measurement=traceless_form(project_2d(truth.A)),
                                 window=(2, 38, 5, 25))
-    solution = orientflow.solve(scene, orientflow.Nadler(), "implicit")
+    solution = orientflow.solve(scene, orientflow.Nadler(), "implicit", on_failure="mask")
     return scene, solution, orientflow.score(solution, scene)
 
 

@@ -179,7 +179,7 @@ class _Rows:
 def solve(
     scene: Scene,
     law: Law,
-    scheme: str | Scheme = "implicit",
+    scheme: str | Scheme = "semi_lagrangian",
     *,
     substeps: int = 1,
     v_min: float = 1e-3,
@@ -196,7 +196,8 @@ def solve(
     Args:
         scene: the input (grid, velocity, grain, inlet row).
         law: parameter law giving ``(lam, psi)``.
-        scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance.
+        scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance; the default
+            ``"semi_lagrangian"`` returns realisable tensors for any velocity field.
         substeps: steps per grid row; coefficients are interpolated linearly between rows.
         v_min: nodes with ``v <= v_min * max(v)`` are stagnant: never divided by, held at
             the value of the row above, and marked invalid (excluded from scores).
