@@ -3,14 +3,18 @@
 For the analytic rice and lentil hoppers with a 10 mm outlet on the thesis grid, PIV-like
 noise (:func:`orientflow.gradients.piv_noise`) is added to ``u, v``: additive 0, 0.25, 0.5,
 1, 2, 5 % of max |v|, and multiplicative 1, 2, 5, 10 % (seed 1).  Every scheme of
-``orientflow.SCHEMES`` (with its options from ``conf/scheme/`` where it has one; ``implicit_fsolve`` only
-once, on rice at 1 % additive noise, because it takes minutes) is solved with every
-gradient estimator (``conf/gradient/``, plus ``auto`` without the divergence-free projection)
+``orientflow.SCHEMES`` (with its options from ``conf/scheme/`` where it has one;
+``implicit_fsolve`` only once, on rice at 1 % additive noise, because it takes minutes) is
+solved with every gradient estimator (``conf/gradient/``, plus ``auto`` without the
+divergence-free projection)
 under the app's solve options (``conf/config.yaml``, Nadler law), and compared with the
 streamline reference of the CLEAN field (:func:`orientflow.reference.reference_solution`)
 over the physical thesis window: mean and max ``|A - A_ref|_F`` over the window's valid
 nodes, valid nodes with a non-realisable A (whole grid), the valid fraction of the window,
-and the time of the estimator (once per scene) and of the march.
+and the time of the estimator (once per scene) and of the march.  Then the thesis-size
+rice hopper is written as scene files (clean, 0.5, 1, 2 % additive noise, and 1 % with
+negative v in the dead corners) and solved by the ``orientflow`` command itself
+(``scene=file``).
 
 Usage (progress on stderr):
 
@@ -160,15 +164,117 @@ def main() -> None:
             print(f"[{time.perf_counter() - started:6.0f}s] {grain} {kind} {level:g}",
                   file=sys.stderr, flush=True)
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
+    demo = app_demo(out / "app", args.quick, started)
+    (out / "app_demo.json").write_text(json.dumps(demo, indent=1, default=float))
     figure = out / "noise_ladder.png"
     plot(results, figure, default_scheme, default_gradient)
     summary = summarise(results, args.quick, default_scheme, default_gradient)
+    summary += "\n" + summarise_demo(demo)
     (out / "summary.md").write_text(summary)
     if not args.quick:
         (DOCS / "figures").mkdir(parents=True, exist_ok=True)
         plot(results, DOCS / "figures" / "noise_ladder.png", default_scheme, default_gradient)
         write_docs(summary)
     print(summary)
+
+
+APP_SCHEME = "semi_lagrangian"
+APP_LEVELS = [0.0, 0.005, 0.01, 0.02]
+APP_TARGETS = {0.0: 1e-3, 0.005: 1e-2, 0.01: 2e-2, 0.02: 4e-2}
+
+
+def negative_corners(clean: of.Scene, level: float, seed: int) -> of.Scene:
+    """The noisy field with its dead corners (clean v below the noise) made negative:
+    ``v = -|noise|``, down to 3 standard deviations, as PIV gives around zero."""
+    noisy = add_velocity_noise(clean, absolute=level, seed=seed)
+    sigma = level * float(np.hypot(clean.u, clean.v).max())
+    v = noisy.v.copy()
+    corners = np.zeros(clean.shape, bool)
+    corners[-25:, :12] = corners[-25:, -12:] = True
+    dead = corners & (clean.v < sigma)
+    v[dead] = -np.minimum(np.abs(v[dead] - clean.v[dead]), 3 * sigma)
+    return of.Scene(x=noisy.x, y=noisy.y, u=noisy.u, v=v, r_g=noisy.r_g,
+                    A_inlet=noisy.A_inlet, name=f"{noisy.name}_negative_corners",
+                    window=noisy.window, provenance={**noisy.provenance,
+                                                     "negative_corners": True})
+
+
+def app_demo(directory: Path, quick: bool, started: float) -> list[dict]:
+    """The thesis-size rice hopper as scene files, solved by the ``orientflow`` command.
+
+    ``orientflow scene=file scene.names=[FILE] scheme=semi_lagrangian output=full`` (the
+    app's default gradient estimator), error against the clean streamline reference over
+    the thesis window, read back from ``result.h5``.
+    """
+    import subprocess
+
+    from orientflow import artifacts
+
+    directory.mkdir(parents=True, exist_ok=True)
+    clean = of.kinematic_hopper(name="hopper_clean")
+    window = physical_window(clean)
+    reference = reference_solution(clean, of.Nadler(), nodes=window,
+                                   cache_dir=OUT / "reference")
+    cases = [(f"additive {100 * a:g} %", a, clean if a == 0.0 else
+              add_velocity_noise(clean, absolute=a, seed=SEED, name=f"hopper_noise{a:g}"))
+             for a in (APP_LEVELS[:2] if quick else APP_LEVELS)]
+    cases.append(("additive 1 %, negative v in the corners", 0.01,
+                  negative_corners(clean, 0.01, SEED + 1)))
+    rows = []
+    for label, level, sc in cases:
+        path = directory / f"{sc.name}.h5"
+        of.save_scene(sc, path)
+        run_dir = directory / f"run_{sc.name}"
+        command = [sys.executable, "-m", "orientflow", "scene=file",
+                   f"scene.names=[{path}]", f"scheme={APP_SCHEME}", "output=full",
+                   "output.plots=[]", f"hydra.run.dir={run_dir}"]
+        start = time.perf_counter()
+        done = subprocess.run(command, capture_output=True, text=True)
+        row = {"case": label, "level": level, "command": " ".join(command[1:]),
+               "wall_s": time.perf_counter() - start, "exit": done.returncode}
+        if done.returncode == 0:
+            record = artifacts.read_summary(run_dir / artifacts.RESULT_NAME)["scenes"][0]
+            arrays = artifacts.read_arrays(run_dir / artifacts.RESULT_NAME, sc.name)
+            error = solution_error(arrays["A"], arrays["valid"], reference, window)
+            d = record["diagnostics"]
+            row.update(mean_error=error.mean_frobenius, max_error=error.max_frobenius,
+                       n_non_realisable=d["n_non_realisable"],
+                       valid_fraction=float((arrays["valid"] & window).sum() / window.sum()),
+                       noise_fraction=d["velocity_noise_fraction"],
+                       gradient=d.get("gradient_chosen"), sigma=d.get("gradient_sigma_nodes"),
+                       target=APP_TARGETS.get(level) if "negative" not in label else None,
+                       min_v=float(sc.v.min()))
+        else:
+            row["stderr"] = done.stderr.strip().splitlines()[-1:] if done.stderr else []
+        rows.append(row)
+        print(f"[{time.perf_counter() - started:6.0f}s] app: {label}", file=sys.stderr,
+              flush=True)
+    return rows
+
+
+def summarise_demo(rows: list[dict]) -> str:
+    lines = ["### Through the app: thesis-size rice hopper as scene files", "",
+             f"`orientflow scene=file scene.names=[FILE] scheme={APP_SCHEME} output=full` "
+             "(default gradient estimator), each FILE the clean analytic hopper (78 x 119, "
+             "1.712 mm, 10 mm outlet, B 2 mm) with additive PIV-like noise (seed "
+             f"{SEED}); error against the clean streamline reference over the thesis window "
+             "(3286 nodes).", ""]
+    table = []
+    for r in rows:
+        if r["exit"] != 0:
+            table.append([r["case"], f"exit {r['exit']}: {r.get('stderr')}", "", "", "", "",
+                          ""])
+            continue
+        target = r.get("target")
+        table.append([r["case"], f"{r['noise_fraction']:.2g}",
+                      f"{r['gradient']} {r['sigma']:.2f}" if r["sigma"] else r["gradient"],
+                      f"{r['mean_error']:.2e}" + (f" (target {target:g})" if target else ""),
+                      f"{r['max_error']:.2e}", r["n_non_realisable"],
+                      f"{r['valid_fraction']:.3f}"])
+    lines.append(markdown_table(["field", "estimated noise", "auto chose (sigma, nodes)",
+                                 "mean error", "max error", "non-realisable", "valid (window)"],
+                                table))
+    return "\n".join(lines) + "\n"
 
 
 def _fmt(value, spec: str = ".2e") -> str:
