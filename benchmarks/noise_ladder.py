@@ -180,6 +180,7 @@ def main() -> None:
 
 APP_SCHEME = "semi_lagrangian"
 APP_LEVELS = [0.0, 0.005, 0.01, 0.02]
+APP_SEEDS = [1, 2, 3]
 APP_TARGETS = {0.0: 1e-3, 0.005: 1e-2, 0.01: 2e-2, 0.02: 4e-2}
 
 
@@ -215,9 +216,11 @@ def app_demo(directory: Path, quick: bool, started: float) -> list[dict]:
     window = physical_window(clean)
     reference = reference_solution(clean, of.Nadler(), nodes=window,
                                    cache_dir=OUT / "reference")
-    cases = [(f"additive {100 * a:g} %", a, clean if a == 0.0 else
-              add_velocity_noise(clean, absolute=a, seed=SEED, name=f"hopper_noise{a:g}"))
-             for a in (APP_LEVELS[:2] if quick else APP_LEVELS)]
+    seeds = APP_SEEDS[:1] if quick else APP_SEEDS
+    cases = [("clean", 0.0, clean)]
+    cases += [(f"additive {100 * a:g} %, seed {seed}", a,
+               add_velocity_noise(clean, absolute=a, seed=seed, name=f"hopper_noise{a:g}_{seed}"))
+              for a in (APP_LEVELS[1:2] if quick else APP_LEVELS[1:]) for seed in seeds]
     cases.append(("additive 1 %, negative v in the corners", 0.01,
                   negative_corners(clean, 0.01, SEED + 1)))
     rows = []
@@ -256,8 +259,8 @@ def summarise_demo(rows: list[dict]) -> str:
     lines = ["### Through the app: thesis-size rice hopper as scene files", "",
              f"`orientflow scene=file scene.names=[FILE] scheme={APP_SCHEME} output=full` "
              "(default gradient estimator), each FILE the clean analytic hopper (78 x 119, "
-             "1.712 mm, 10 mm outlet, B 2 mm) with additive PIV-like noise (seed "
-             f"{SEED}); error against the clean streamline reference over the thesis window "
+             "1.712 mm, 10 mm outlet, B 2 mm) with additive PIV-like noise (three seeds "
+             "per level); error against the clean streamline reference over the thesis window "
              "(3286 nodes).", ""]
     table = []
     for r in rows:
@@ -274,6 +277,15 @@ def summarise_demo(rows: list[dict]) -> str:
     lines.append(markdown_table(["field", "estimated noise", "auto chose (sigma, nodes)",
                                  "mean error", "max error", "non-realisable", "valid (window)"],
                                 table))
+    per_level = []
+    for level in dict.fromkeys(r["level"] for r in rows if "seed" in r["case"]):
+        errors = [r["mean_error"] for r in rows if r["level"] == level and "seed" in r["case"]
+                  and r.get("mean_error") is not None]
+        if errors:
+            per_level.append(f"{100 * level:g} %: {np.mean(errors):.2e} (worst seed "
+                             f"{max(errors):.2e}, target {APP_TARGETS[level]:g})")
+    if per_level:
+        lines += ["", "Mean error averaged over the seeds: " + "; ".join(per_level) + "."]
     return "\n".join(lines) + "\n"
 
 
