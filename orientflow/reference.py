@@ -4,7 +4,11 @@ In steady flow the model (thesis eq. 2.12) is an ODE along each streamline (scie
 section 3): with y as the parameter, ``dx/dy = u/v`` and ``dA/dy = F(A, L)/v``.  For a scene
 made by :func:`orientflow.kinematic_hopper` the velocity and its gradient are known exactly
 at every point (:func:`orientflow.scenes.hopper.hopper_velocity`) and so is the inlet
-orientation as a function of X (:func:`orientflow.scenes.hopper.inlet_orientation`).  The
+orientation as a function of X (:func:`orientflow.scenes.hopper.inlet_orientation`); the same
+holds for the axisymmetric scenes of :func:`orientflow.kinematic_silo` and
+:func:`orientflow.conical_hopper` (:mod:`orientflow.scenes.silo`), whose streamlines lie in
+one meridional half-plane (no swirl), so that the model's components in (r, z, theta) obey the
+same ODE with the hoop rate ``u/r`` in ``L33``.  The
 reference value at a node is obtained by
 
 1. tracing the streamline through the node backward to the inlet row ``y = y[0]``, and
@@ -39,6 +43,7 @@ from scipy.integrate import solve_ivp
 from orientflow.laws import Law
 from orientflow.scenes.hopper import hopper_velocity, inlet_orientation
 from orientflow.scenes.scene import Scene
+from orientflow.scenes.silo import axisymmetric_inlet, cone_velocity, silo_velocity
 from orientflow.tensors import rate
 
 CACHE_ENV = "ORIENTFLOW_REFERENCE_CACHE"
@@ -109,15 +114,75 @@ class _Field:
                                  self.inlet_tilt)
 
 
-def _analytic_field(scene: Scene) -> _Field:
+@dataclass(frozen=True)
+class _SiloField:
+    """The analytic silo (:func:`orientflow.kinematic_silo`): x is the radius, y downward."""
+
+    radius: float
+    orifice_radius: float
+    B: float
+    mean_velocity: float
+    z_of_y0: float
+    inlet_eigenvalues: tuple[float, float, float]
+    inlet_tilt: float
+
+    def velocity(self, x: np.ndarray, y: np.ndarray):
+        return silo_velocity(x, self.z_of_y0 - y, self.radius, self.orifice_radius, self.B,
+                             self.mean_velocity)
+
+    def inlet(self, x: np.ndarray) -> np.ndarray:
+        return axisymmetric_inlet(x, self.radius, self.inlet_eigenvalues, self.inlet_tilt)
+
+
+@dataclass(frozen=True)
+class _ConeField:
+    """The analytic conical hopper (:func:`orientflow.conical_hopper`)."""
+
+    half_angle: float
+    profile_width: float
+    flux: float
+    z_of_y0: float
+    top_radius: float
+    inlet_eigenvalues: tuple[float, float, float]
+    inlet_tilt: float
+
+    def velocity(self, x: np.ndarray, y: np.ndarray):
+        return cone_velocity(x, self.z_of_y0 - y, self.half_angle, self.profile_width,
+                             self.flux)
+
+    def inlet(self, x: np.ndarray) -> np.ndarray:
+        return axisymmetric_inlet(x, self.top_radius, self.inlet_eigenvalues, self.inlet_tilt)
+
+
+ANALYTIC_GENERATORS = ("orientflow.kinematic_hopper", "orientflow.kinematic_silo",
+                       "orientflow.conical_hopper")
+
+
+def _analytic_field(scene: Scene) -> _Field | _SiloField | _ConeField:
     p = scene.provenance
-    if p.get("generator") != "orientflow.kinematic_hopper":
-        raise ReferenceError(f"scene {scene.name!r} is not an analytic kinematic_hopper scene "
-                             f"(provenance generator {p.get('generator')!r}); a reference "
-                             "needs the exact velocity field")
+    if p.get("generator") not in ANALYTIC_GENERATORS:
+        raise ReferenceError(f"scene {scene.name!r} is not an analytic scene of "
+                             f"{', '.join(ANALYTIC_GENERATORS)} (provenance generator "
+                             f"{p.get('generator')!r}); a reference needs the exact velocity "
+                             "field")
     if p.get("noise") or p.get("velocity_noise") or p.get("modified"):
         raise ReferenceError(f"scene {scene.name!r} was modified after generation "
                              "(noise or edits); its velocity is no longer the analytic field")
+    inlet = {"inlet_eigenvalues": tuple(float(e) for e in p["inlet_eigenvalues"]),
+             "inlet_tilt": float(p["inlet_tilt_rad"])}
+    if p["generator"] == "orientflow.kinematic_silo":
+        return _SiloField(radius=float(p["radius_mm"]),
+                          orifice_radius=float(p["orifice_radius_mm"]), B=float(p["B_mm"]),
+                          mean_velocity=float(p["mean_velocity_mm_s"]),
+                          z_of_y0=float(p["height_above_orifice_mm"]) + float(scene.y[-1]),
+                          **inlet)
+    if p["generator"] == "orientflow.conical_hopper":
+        z_outlet = float(p["z_of_last_row_mm"])
+        return _ConeField(half_angle=float(np.radians(p["half_angle_deg"])),
+                          profile_width=float(p["profile_width"]),
+                          flux=float(p["outlet_velocity_mm_s"]) * z_outlet**2,
+                          z_of_y0=z_outlet + float(scene.y[-1]),
+                          top_radius=float(p["top_radius_mm"]), **inlet)
     return _Field(width=float(p["width_mm"]), outlet_width=float(p["outlet_width_mm"]),
                   B=float(p["B_mm"]), mean_velocity=float(p["mean_velocity_mm_s"]),
                   x_centre=float(scene.x.mean()),
@@ -208,7 +273,9 @@ def reference_solution(
     """The streamline reference of an analytic scene (see the module docstring).
 
     Args:
-        scene: a scene made by :func:`orientflow.kinematic_hopper` (unmodified velocity).
+        scene: a scene made by :func:`orientflow.kinematic_hopper`,
+            :func:`orientflow.kinematic_silo` or :func:`orientflow.conical_hopper`
+            (unmodified velocity).
         law: parameter law; may depend on A (it is evaluated on the integrated A).
         nodes: boolean ``(ny, nx)`` mask of the nodes wanted; default the analysis window.
         rtol, atol: tolerances of both ODE solves (A and x are O(1) and O(100) mm).
