@@ -180,7 +180,8 @@ def _law_attrs(law: Any) -> dict[str, Any]:
 def _write_scene(group: Any, record: SceneRecord, level: str) -> None:
     scene = record.scene
     _set_attrs(group, {
-        "name": scene.name, "r_g": scene.r_g, "shape": list(scene.shape),
+        "name": scene.name, "geometry": scene.geometry, "r_g": scene.r_g,
+        "shape": list(scene.shape),
         "spacing_mm": [scene.dx, scene.dy],
         "window": list(scene.window) if scene.window is not None else "null",
         "has_measurement": scene.measurement is not None,

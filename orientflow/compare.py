@@ -1,6 +1,6 @@
 """``orientflow-compare PATH...``: one table of every run under the paths.
 
-Each scene of each run is one row: scene, law, scheme, optimiser, Err, E_A, solve time,
+Each scene of each run is one row: scene, geometry, law, scheme, optimiser, Err, E_A, solve time,
 fitted parameters and status.  A run directory is any directory holding ``result.h5`` or a
 Hydra ``.hydra/`` folder; one with ``.hydra/`` but no ``result.h5`` is listed as
 ``incomplete`` (still running, or killed), one whose result cannot be read as ``unreadable``,
@@ -22,9 +22,10 @@ from typing import Any
 
 from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary
 
-COLUMNS = ("run", "scene", "law", "scheme", "optimizer", "err", "e_a_percent", "solve_s",
-           "non_realisable", "masked", "parameters", "status", "error")
-HEADERS = {"run": "run", "scene": "scene", "law": "law", "scheme": "scheme",
+COLUMNS = ("run", "scene", "geometry", "law", "scheme", "optimizer", "err", "e_a_percent",
+           "solve_s", "non_realisable", "masked", "parameters", "status", "error")
+HEADERS = {"run": "run", "scene": "scene", "geometry": "geometry", "law": "law",
+           "scheme": "scheme",
            "optimizer": "optimizer", "err": "Err", "e_a_percent": "E_A (%)",
            "solve_s": "solve (s)", "non_realisable": "non-realisable", "masked": "masked",
            "parameters": "fitted parameters", "status": "status",
@@ -80,7 +81,8 @@ def _run_label(run: Path) -> str:
 
 
 def _blank_row(run: Path) -> dict[str, Any]:
-    return {"run": _run_label(run), "scene": "", "law": "", "scheme": "", "optimizer": "",
+    return {"run": _run_label(run), "scene": "", "geometry": "", "law": "", "scheme": "",
+            "optimizer": "",
             "err": math.nan, "e_a_percent": math.nan, "solve_s": math.nan,
             "non_realisable": math.nan, "masked": math.nan, "parameters": "",
             "status": "", "error": "", "synthetic": False}
@@ -111,6 +113,8 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
     rows = []
     for scene in summary["scenes"]:
         row = {**base, "scene": scene.get("name", ""),
+               # Results written before scenes had a geometry are planar.
+               "geometry": str(scene.get("geometry", "planar")),
                "synthetic": bool(scene.get("synthetic", False))}
         scores = scene.get("scores") or {}
         row["err"] = float(scores.get("err", math.nan))

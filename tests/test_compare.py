@@ -112,10 +112,10 @@ def test_formats(runs):
     assert csv_text.splitlines()[0] == ",".join(compare.COLUMNS)
     assert len(csv_text.splitlines()) == 4
     markdown = compare.to_markdown(rows).splitlines()
-    assert markdown[0].startswith("| run | scene | law |")
-    assert markdown[1].count("---:") == 3 and len(markdown) == 5
+    assert markdown[0].startswith("| run | scene | geometry | law |")
+    assert markdown[1].count("---:") == len(compare.NUMERIC) and len(markdown) == 5
     text = compare.to_text(rows).splitlines()
-    assert text[0].split()[:3] == ["run", "scene", "law"] and len(text) == 5
+    assert text[0].split()[:4] == ["run", "scene", "geometry", "law"] and len(text) == 5
 
 
 def test_main_writes_outputs_and_rejects_bad_arguments(runs, tmp_path, capsys):

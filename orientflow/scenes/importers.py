@@ -66,6 +66,7 @@ def from_arrays(
     grain: dict[str, Any] | None = None,
     provenance: dict[str, Any] | None = None,
     where: str = "imported arrays",
+    geometry: str = "planar",
 ) -> Scene:
     """A scene from gridded velocity and measured Q components.
 
@@ -97,6 +98,8 @@ def from_arrays(
             point upward; then y and v change sign and so does Q12 (a reflection).
         grain, provenance: metadata stored in the scene.
         where: how error messages name the source (importers pass the file name).
+        geometry: ``"planar"`` or ``"axisymmetric"`` (x is then the radius, >= 0; see
+            :class:`~orientflow.scenes.scene.Scene`).
 
     Raises:
         SceneError: one message naming the input and what is wrong.
@@ -181,7 +184,7 @@ def from_arrays(
         r_g_value = float(r_g.ravel()[0])
     return Scene(
         x=x_vector, y=y_vector, u=fields["u"], v=velocity_v, r_g=r_g_value, A_inlet=A_inlet,
-        name=name, measurement=Q, window=window, grain=dict(grain or {}),
+        name=name, geometry=geometry, measurement=Q, window=window, grain=dict(grain or {}),
         provenance=provenance, measurement_convention=convention,
         measurement_valid=None if measured.all() else measured,
     )

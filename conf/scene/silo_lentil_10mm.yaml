@@ -1,0 +1,2 @@
+# Packaged axisymmetric scene silo_lentil_10mm: a SYNTHETIC flat-bottomed silo, r-z half-plane (see `orientflow-scenes list silo_lentil_10mm`).
+names: [silo_lentil_10mm]
