@@ -1,0 +1,70 @@
+"""Axisymmetric scenes through the workflow: packaged silos, a multirun over both geometries,
+orientflow-compare's geometry column, and a fit on a silo."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import orientflow as of
+from orientflow import artifacts, compare
+from orientflow.app import compose_config, run
+from orientflow.scenes.generate_axisymmetric import AXISYMMETRIC_SPECS, packaged_silo
+from orientflow.scenes.io import AXISYMMETRIC_SCENES, describe
+from orientflow.scenes.silo import SILO_WINDOW
+
+
+@pytest.mark.parametrize("name", AXISYMMETRIC_SCENES)
+def test_packaged_silo_contents(name):
+    scene = of.load_scene(name)
+    assert scene.geometry == "axisymmetric" and scene.x[0] == 0.0
+    assert scene.shape == (119, 39) and scene.window == SILO_WINDOW
+    assert scene.measurement is not None and scene.grad_exact is None  # noisy velocity
+    assert scene.provenance["synthetic"] and "inlet_lift" in scene.provenance
+    grain, diameter, _ = AXISYMMETRIC_SPECS[name]
+    assert scene.provenance["orifice_diameter_mm"] == diameter and grain in scene.name
+    assert "axisymmetric: silo of radius 65.06 mm" in describe(name)
+    solution = of.solve(scene, of.Nadler(), "semi_lagrangian", on_failure="mask")
+    assert solution.diagnostics.space == "planar"
+    assert solution.diagnostics.non_realisable_nodes == 0
+    assert of.score(solution, scene).e_a < 0.3
+
+
+def test_regenerating_a_silo_gives_the_shipped_file():
+    name = "silo_lentil_15mm"
+    shipped, fresh = of.load_scene(name), packaged_silo(name)
+    for key in ("x", "y", "u", "v", "A_inlet", "measurement"):
+        np.testing.assert_array_equal(getattr(fresh, key), getattr(shipped, key), err_msg=key)
+    assert fresh.geometry == shipped.geometry and fresh.window == shipped.window
+
+
+def test_multirun_over_both_geometries_and_compare_lists_them(tmp_path):
+    result = subprocess.run(
+        [str(Path(sys.executable).parent / "orientflow"), "-m",
+         "scene=rice_10mm,silo_rice_10mm", "law=nadler,linear_zeta", "output=minimal"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    rows = compare.collect([tmp_path / "outputs"])
+    assert sorted((r["scene"], r["geometry"], r["law"]) for r in rows) == [
+        ("rice_10mm", "planar", "linear_zeta"), ("rice_10mm", "planar", "nadler"),
+        ("silo_rice_10mm", "axisymmetric", "linear_zeta"),
+        ("silo_rice_10mm", "axisymmetric", "nadler")]
+    assert all(r["status"] == "completed" and np.isfinite(r["e_a_percent"]) for r in rows)
+    assert "axisymmetric" in compare.to_text(rows)
+
+
+def test_fit_on_a_silo_runs_unchanged(tmp_path):
+    cfg, choices = compose_config(["scene=silo_rice_15mm", "law=linear_zeta",
+                                   "optimizer=nelder_mead", "optimizer.budget=12",
+                                   "fit.free=[lam_a,lam_b]", "output=minimal"])
+    path = run(cfg, tmp_path, choices)
+    summary = artifacts.read_summary(path)
+    assert summary["attrs"]["status"] == "completed"
+    assert summary["scenes"][0]["geometry"] == "axisymmetric"
+    assert summary["fit"]["n_evaluations"] >= 12
+    assert set(summary["fit"]["best_parameters"]) >= {"lam_a", "lam_b"}
+    assert np.isfinite(summary["scenes"][0]["scores"]["e_a"])
