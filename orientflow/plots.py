@@ -56,7 +56,12 @@ def _outlet(scene: Any) -> tuple[float, float, float, bool]:
 
     The slot is centred in x; its width and its distance below the last row come from the
     provenance when the scene records them (``outlet_width_mm``, ``height_above_outlet_mm``).
+    In an axisymmetric scene the orifice runs from the axis to ``orifice_radius_mm``.
     """
+    if getattr(scene, "geometry", "planar") == "axisymmetric":
+        radius = scene.provenance.get("orifice_radius_mm")
+        y = float(scene.y[-1]) + float(scene.provenance.get("height_above_orifice_mm", 0.0))
+        return 0.0, float(radius or 0.0), y, radius is not None
     centre = float(0.5 * (scene.x[0] + scene.x[-1]))
     width = scene.provenance.get("outlet_width_mm")
     below = float(scene.provenance.get("height_above_outlet_mm", 0.0) or 0.0)
@@ -73,6 +78,11 @@ def _decorate(ax: Any, scene: Any) -> None:
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm, downward)")
     ax.set_aspect("equal")
+    if getattr(scene, "geometry", "planar") == "axisymmetric":  # the r-z half-plane
+        ax.set_xlabel("r (mm, from the axis)")
+        ax.axvline(0.0, color="k", linestyle="-.", linewidth=1.0)
+        ax.annotate("axis", (0.0, scene.y[0]), xytext=(3, -3), textcoords="offset points",
+                    ha="left", va="top", fontsize=8, rotation=90)
     if scene.window is not None:
         r0, r1, c0, c1 = scene.window
         x0, y0 = scene.x[c0] - 0.5 * scene.dx, scene.y[r0] - 0.5 * scene.dy
