@@ -8,7 +8,7 @@ the field and the march differentiate alike.  A gradient estimator
 (:mod:`orientflow.gradients`) may smooth ``u, v`` first; the kinematics then hold the smoothed
 field too, and the march advects with and divides by that same field.
 
-Axisymmetric (swirl-free) flow (docs/model.md, axisymmetric flow): x is the radius r >= 0, y
+Axisymmetric (swirl-free) flow (docs/model.md section 10): x is the radius r >= 0, y
 is still downward, and the velocity gradient in the ordering (r, z, theta) gains the hoop
 strain rate ``L33 = u_r / r``, whose limit on the axis is ``du_r/dr``.  When the first column
 lies on the axis the field is mirrored across it before anything is smoothed or
