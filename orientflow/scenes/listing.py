@@ -51,7 +51,7 @@ def _import_options(args: argparse.Namespace) -> dict[str, Any]:
     if mapping:
         options["mapping"] = mapping
     for key in ("convention", "name", "lift_method", "out_of_plane", "missing", "layout",
-                "y_axis", "r_g"):
+                "y_axis", "r_g", "geometry"):
         if getattr(args, key, None) is not None:
             options[key] = getattr(args, key)
     if args.window_matlab:
@@ -80,6 +80,8 @@ def _add_import_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--missing", choices=("refuse", "mask"))
     group.add_argument("--layout", choices=("yx", "xy"))
     group.add_argument("--y-axis", dest="y_axis", choices=("down", "up"))
+    group.add_argument("--geometry", choices=("planar", "axisymmetric"),
+                       help="axisymmetric: x is the radius of a swirl-free silo or hopper")
 
 
 def main(argv: list[str] | None = None) -> int:
