@@ -4,6 +4,7 @@ the hoop term's effect on orientation near the orifice.
     taskset -c 1 nice .venv/bin/python benchmarks/axisymmetric.py convergence
     taskset -c 1 nice .venv/bin/python benchmarks/axisymmetric.py timing --repeats 21
     nice .venv/bin/python benchmarks/axisymmetric.py figure
+    nice .venv/bin/python benchmarks/axisymmetric.py packaged
     .venv/bin/python benchmarks/axisymmetric.py smoke        # tiny arguments, seconds
 
 ``convergence``: the default scheme (``semi_lagrangian``) on the analytic silo
@@ -17,6 +18,9 @@ differences of the gridded velocity (the axis stencils included).  Observed orde
 ``timing``: one solve of the thesis-size grid (78 x 119 nodes) with the default scheme, planar
 (:func:`orientflow.kinematic_hopper`) and axisymmetric (:func:`orientflow.kinematic_silo`
 with 78 columns from the axis), interleaved, medians of wall and CPU time.
+
+``packaged``: E_A of the truth law and of Nadler on the packaged silos, as shipped (noisy
+velocity, lifted inlet) and with the clean velocity and/or the truth's inlet instead.
 
 ``figure``: the silo's velocity field solved twice, with its hoop rate ``u/r`` (axisymmetric)
 and without it (the same r-z field taken as planar, mirrored across the axis), near the
@@ -231,9 +235,38 @@ def figure(path: Path, law: of.Law) -> None:
           f"{zeta(A_planar)[-1, 0]:.3f} (planar)")
 
 
+def packaged(out: list[str]) -> None:
+    from orientflow.scenes.generate import GRAINS
+    from orientflow.scenes.generate_axisymmetric import (
+        AXISYMMETRIC_SPECS,
+        silo_scene,
+        synthesize_silo,
+        truth_law,
+    )
+
+    truth = truth_law()
+    header = ["scene", "law", "as shipped", "clean velocity", "truth inlet",
+              "clean velocity + truth inlet"]
+    table = []
+    for name, (grain, diameter, seed) in AXISYMMETRIC_SPECS.items():
+        shipped = of.load_scene(name)
+        clean = synthesize_silo(GRAINS[grain], diameter, truth=truth, seed=seed, name=name,
+                                velocity_noise_mm_s=0.0)
+        inlet = silo_scene(GRAINS[grain], diameter).A_inlet
+        variants = (shipped, clean, dataclasses.replace(shipped, A_inlet=inlet),
+                    dataclasses.replace(clean, A_inlet=inlet))
+        for law in (truth, of.Nadler()):
+            e_a = [of.score(of.solve(scene, law, SCHEME, on_failure="mask"), scene).e_a
+                   for scene in variants]
+            table.append([name, law.name, *(f"{100 * e:.2f} %" for e in e_a)])
+            print("  ", table[-1], file=sys.stderr)
+    out.append(f"E_A (T form) over the window; scheme {SCHEME}, gradient auto.\n")
+    out.append(_common.markdown_table(header, table))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=("convergence", "timing", "figure", "smoke"))
+    parser.add_argument("what", choices=("convergence", "timing", "figure", "packaged", "smoke"))
     parser.add_argument("--levels", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=21)
     args = parser.parse_args(argv)
@@ -242,6 +275,8 @@ def main(argv: list[str] | None = None) -> None:
         convergence(args.levels, of.Nadler(), COARSE, 19, 59, out)
     elif args.what == "timing":
         timing(args.repeats, 78, 119, out)
+    elif args.what == "packaged":
+        packaged(out)
     elif args.what == "figure":
         figure(FIGURE, of.Nadler())
         return

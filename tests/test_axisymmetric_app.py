@@ -68,3 +68,18 @@ def test_fit_on_a_silo_runs_unchanged(tmp_path):
     assert summary["fit"]["n_evaluations"] >= 12
     assert set(summary["fit"]["best_parameters"]) >= {"lam_a", "lam_b"}
     assert np.isfinite(summary["scenes"][0]["scores"]["e_a"])
+
+
+def test_truth_law_with_the_truth_inlet_reaches_the_noise_floor_of_a_silo():
+    """The whole chain (noisy velocity smoothed on the mirrored grid, axisymmetric projection,
+    hoop rate, march) reproduces the generator's fine-grid truth to its measurement noise."""
+    import dataclasses
+
+    from orientflow.scenes.generate import GRAINS
+    from orientflow.scenes.generate_axisymmetric import silo_scene, truth_law
+
+    packaged = of.load_scene("silo_rice_10mm")
+    truth_inlet = dataclasses.replace(packaged, A_inlet=silo_scene(GRAINS["rice"], 10.0).A_inlet)
+    e_a = {law.name: of.score(of.solve(truth_inlet, law, "semi_lagrangian", on_failure="mask"),
+                              truth_inlet).e_a for law in (truth_law(), of.Nadler())}
+    assert e_a["LinearZeta"] < 0.035 and e_a["Nadler"] > 2 * e_a["LinearZeta"], e_a
