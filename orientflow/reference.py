@@ -161,10 +161,10 @@ ANALYTIC_GENERATORS = ("orientflow.kinematic_hopper", "orientflow.kinematic_silo
 def _analytic_field(scene: Scene) -> _Field | _SiloField | _ConeField:
     p = scene.provenance
     if p.get("generator") not in ANALYTIC_GENERATORS:
-        raise ReferenceError(f"scene {scene.name!r} is not an analytic scene of "
-                             f"{', '.join(ANALYTIC_GENERATORS)} (provenance generator "
-                             f"{p.get('generator')!r}); a reference needs the exact velocity "
-                             "field")
+        raise ReferenceError(f"scene {scene.name!r} is not an analytic kinematic_hopper scene "
+                             "nor an axisymmetric kinematic_silo or conical_hopper one "
+                             f"(provenance generator {p.get('generator')!r}); a reference "
+                             "needs the exact velocity field")
     if p.get("noise") or p.get("velocity_noise") or p.get("modified"):
         raise ReferenceError(f"scene {scene.name!r} was modified after generation "
                              "(noise or edits); its velocity is no longer the analytic field")
