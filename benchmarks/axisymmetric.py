@@ -126,16 +126,22 @@ def _cpu_and_wall(function) -> tuple[float, float]:
 
 
 def timing(repeats: int, nx: int, ny: int, out: list[str]) -> None:
-    planar = of.kinematic_hopper(nx=nx, ny=ny, window=None)
-    axisymmetric = of.kinematic_silo(nx=nx, ny=ny, window=None)
+    from orientflow.gradients import add_velocity_noise
+
+    clean = {"planar": of.kinematic_hopper(nx=nx, ny=ny, window=None),
+             "axisymmetric": of.kinematic_silo(nx=nx, ny=ny, window=None)}
+    noisy = {key: add_velocity_noise(scene, absolute=0.005, seed=1)
+             for key, scene in clean.items()}
     header = ["law", "what is timed", "planar wall ms", "axisymmetric wall ms", "ratio (wall)",
               "planar CPU ms", "axisymmetric CPU ms", "ratio (CPU)"]
     table = []
     for law in (of.Nadler(), of.LinearZeta()):
-        for what in ("march (kinematics cached)", "kinematics + march"):
+        for what in ("march (kinematics cached)", "kinematics + march",
+                     "kinematics + march, 0.5 % PIV noise"):
             samples = {"planar": [], "axisymmetric": []}
+            scenes = noisy if "noise" in what else clean
             for repeat in range(repeats + 1):
-                for key, scene in (("planar", planar), ("axisymmetric", axisymmetric)):
+                for key, scene in scenes.items():
                     if what.startswith("kinematics"):
                         scene = dataclasses.replace(scene)  # a fresh kinematics cache
                     else:
@@ -155,7 +161,8 @@ def timing(repeats: int, nx: int, ny: int, out: list[str]) -> None:
                           f"{med['axisymmetric'][1] / med['planar'][1]:.2f}"])
             print("  ", table[-1], file=sys.stderr)
     out.append(f"Grid {nx} x {ny} nodes; scheme {SCHEME}; gradient auto (finite differences "
-               f"on these clean fields); {repeats} interleaved repeats, medians.\n")
+               "on the clean fields; on the noisy ones a Gaussian of about 3 nodes and the "
+               f"divergence-free projection); {repeats} interleaved repeats, medians.\n")
     out.append(_common.markdown_table(header, table))
 
 

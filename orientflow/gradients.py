@@ -412,6 +412,12 @@ def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float, dy: floa
     axisymmetric flow; the projection is ``w - G^T (G G^T)^+ G w``, solved with one
     sparse factorisation (a tiny Tikhonov shift makes ``G G^T`` definite).
 
+    A field mirrored across the axis (``radius`` symmetric about a middle column at 0, as
+    :class:`orientflow.kinematics.Kinematics` builds it) is projected on its half from the
+    axis, with the symmetry (``u`` odd, ``v`` even) in the axis stencil and the mirrored
+    grid's node multiplicities as least-squares weights, and mirrored back: the same
+    projection at a quarter of the cost of the sparse solve.
+
     Args:
         u, v: ``(ny, nx)``, mm/s; dx, dy: spacings, mm.
         radius: None (planar) or the signed distance of the columns from the axis
@@ -421,25 +427,70 @@ def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float, dy: floa
         The projected ``(u, v)``.
     """
     from scipy import sparse
-    from scipy.sparse.linalg import spsolve
 
     from orientflow.kinematics import derivative_matrix
 
     ny, nx = u.shape
+    weights = None
     Dx_row = derivative_matrix(nx, dx)
     if radius is not None:
         radius = np.asarray(radius, dtype=float)
+        middle = nx // 2
+        if nx % 2 == 1 and radius[middle] == 0.0 and np.allclose(radius, -radius[::-1]):
+            u_half, v_half = _project_half(0.5 * (u[:, middle:] - u[:, middle::-1]),
+                                           0.5 * (v[:, middle:] + v[:, middle::-1]), dx, dy,
+                                           radius[middle:])
+            return (np.concatenate([-u_half[:, :0:-1], u_half], axis=1),
+                    np.concatenate([v_half[:, :0:-1], v_half], axis=1))
         axis = radius == 0.0
         hoop = sparse.diags(np.where(axis, 0.0, 1.0 / np.where(axis, 1.0, radius)))
         Dx_row = (Dx_row + hoop + sparse.diags(axis.astype(float)) @ Dx_row).tocsr()
+    return _project(u, v, Dx_row, derivative_matrix(ny, dy), weights)
+
+
+def _project_half(u: np.ndarray, v: np.ndarray, dx: float, dy: float, radius: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`divergence_free_projection` of a field mirrored across the axis, on the half
+    ``radius >= 0`` (``radius[0] == 0``) of an odd ``u`` and even ``v``."""
+    from scipy import sparse
+
+    from orientflow.kinematics import derivative_matrix
+
+    ny, nx = u.shape
+    Dx_row = derivative_matrix(nx, dx).tolil()
+    # On the axis: du/dr = (u_1 - u_{-1}) / (2 dx) = u_1 / dx for odd u, and u/r -> du/dr.
+    Dx_row[0, :] = 0.0
+    Dx_row[0, 1] = 2.0 / dx
+    hoop = np.zeros(nx)
+    hoop[1:] = 1.0 / radius[1:]
+    Dx_row = (Dx_row.tocsr() + sparse.diags(hoop)).tocsr()
+    # Each off-axis column stands for two columns of the mirrored field; u on the axis is 0
+    # by symmetry and is not moved (infinite weight).
+    on_axis = np.arange(nx) == 0
+    weights = np.concatenate([np.tile(np.where(on_axis, np.inf, 2.0), ny),
+                              np.tile(np.where(on_axis, 1.0, 2.0), ny)])
+    return _project(u, v, Dx_row, derivative_matrix(ny, dy), weights)
+
+
+def _project(u: np.ndarray, v: np.ndarray, Dx_row, Dy_column, weights: np.ndarray | None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted least-squares projection of ``(u, v)`` on ``G w = 0``: minimise
+    ``sum weights (w - w0)^2`` (an infinite weight holds a value); ``Dx_row`` ``(nx, nx)`` and
+    ``Dy_column`` ``(ny, ny)`` sparse."""
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    ny, nx = u.shape
     Dx = sparse.kron(sparse.identity(ny), Dx_row)
-    Dy = sparse.kron(derivative_matrix(ny, dy), sparse.identity(nx))
+    Dy = sparse.kron(Dy_column, sparse.identity(nx))
     G = sparse.hstack([Dx, Dy]).tocsr()
     w = np.concatenate([u.ravel(), v.ravel()])
-    normal = (G @ G.T).tocsc()
+    inverse = sparse.identity(2 * ny * nx) if weights is None else sparse.diags(1.0 / weights)
+    scaled = G @ inverse
+    normal = (scaled @ G.T).tocsc()
     shift = 1e-12 * normal.diagonal().mean()
     p = spsolve(normal + shift * sparse.identity(normal.shape[0], format="csc"), G @ w)
-    w = w - G.T @ p
+    w = w - scaled.T @ p
     return w[: ny * nx].reshape(ny, nx), w[ny * nx:].reshape(ny, nx)
 
 

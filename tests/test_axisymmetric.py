@@ -6,11 +6,12 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
+from scipy import sparse
 
 import orientflow as of
-from orientflow.gradients import add_velocity_noise, divergence_free_projection
+from orientflow.gradients import _project, add_velocity_noise, divergence_free_projection
 from orientflow.homogeneous import homogeneous_linearised
-from orientflow.kinematics import Kinematics, derivative
+from orientflow.kinematics import Kinematics, derivative, derivative_matrix
 from orientflow.reference import reference_solution, solution_error
 from orientflow.scenes import read_scene, save_scene
 from orientflow.scenes.scene import Scene, SceneError
@@ -210,7 +211,17 @@ def test_axisymmetric_divergence_free_projection():
     radius = np.concatenate([-silo.x[:0:-1], silo.x])
     u = np.concatenate([-noisy.u[:, :0:-1], noisy.u], axis=1)
     v = np.concatenate([noisy.v[:, :0:-1], noisy.v], axis=1)
+    u[:, silo.shape[1] - 1] = 0.0  # odd
     u_p, v_p = divergence_free_projection(u, v, silo.dx, silo.dy, radius)
+    # It solves on the half grid; the same projection on the whole mirrored grid:
+    axis = sparse.diags((radius == 0.0).astype(float))
+    hoop = sparse.diags(np.where(radius == 0.0, 0.0, 1.0 / np.where(radius == 0.0, 1.0,
+                                                                    radius)))
+    Dx = derivative_matrix(radius.size, silo.dx)
+    u_full, v_full = _project(u, v, (Dx + hoop + axis @ Dx).tocsr(),
+                              derivative_matrix(silo.shape[0], silo.dy), None)
+    np.testing.assert_allclose(u_p, u_full, atol=1e-10)
+    np.testing.assert_allclose(v_p, v_full, atol=1e-10)
     L = Kinematics.from_velocity(u_p, v_p, silo.dx, silo.dy, None, 0.0,
                                  radius=radius).L
     divergence = np.trace(L, axis1=-2, axis2=-1)
