@@ -36,8 +36,9 @@ if TYPE_CHECKING:  # the scene layer imports this module; only type hints go the
 # the noise; the sum of its squared weights is 36.
 _NOISE_MASK = np.outer([1.0, -2.0, 1.0], [1.0, -2.0, 1.0])
 _MASK_NORM = 6.0
-# Median of |N(0, 1)|: converts a median absolute value into a standard deviation.
-_MAD_TO_SIGMA = 1.0 / 0.6744897501960817
+# The 90th percentile of |N(0, 1)|: converts that percentile of |noise| into a standard
+# deviation.
+_P90_TO_SIGMA = 1.6448536269514722
 
 
 def max_speed(u: np.ndarray, v: np.ndarray) -> float:
@@ -109,14 +110,15 @@ def add_velocity_noise(scene: Scene, *, absolute: float = 0.005, multiplicative:
 
 
 def estimate_noise(u: np.ndarray, v: np.ndarray) -> float:
-    """Standard deviation of white noise in ``u`` and ``v`` (mm/s), from the residual.
+    """Standard deviation of the noise in ``u`` and ``v`` (mm/s), from the residual.
 
     The field is convolved with Immerkaer's 3x3 mask ``[1,-2,1] x [1,-2,1]`` (which removes
-    everything linear in x or y, so only fourth derivatives of the clean field remain) and
-    the median absolute response of both components, scaled to a Gaussian's standard
-    deviation, is the estimate.  The median ignores the few nodes where the clean field
-    itself curves sharply (the outlet).  For noise that varies over the field (e.g.
-    multiplicative) it is a typical value.
+    everything linear in x or y, so only fourth derivatives of the clean field remain), and
+    the 90th percentile of the absolute response of both components, scaled to a Gaussian's
+    standard deviation, is the estimate.  For noise of one level everywhere (PIV's absolute
+    noise) this is that level; a quantile ignores the few nodes where the clean field itself
+    curves sharply (the outlet).  For noise that grows with the speed (multiplicative) it is
+    the level of the faster tenth of the field, where the gradients that matter are.
 
     Args:
         u, v: velocity components, shape ``(ny, nx)`` with at least 3 nodes each way, mm/s.
@@ -127,8 +129,8 @@ def estimate_noise(u: np.ndarray, v: np.ndarray) -> float:
     """
     residuals = [ndimage.correlate(np.asarray(f, dtype=float), _NOISE_MASK,
                                    mode="nearest")[1:-1, 1:-1] for f in (u, v)]
-    return float(np.median(np.abs(np.concatenate([r.ravel() for r in residuals])))
-                 * _MAD_TO_SIGMA / _MASK_NORM)
+    absolute = np.abs(np.concatenate([r.ravel() for r in residuals]))
+    return float(np.percentile(absolute, 90.0) / _P90_TO_SIGMA / _MASK_NORM)
 
 
 # -- gradient estimators ------------------------------------------------------------------
