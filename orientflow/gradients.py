@@ -31,11 +31,12 @@ from scipy import ndimage
 if TYPE_CHECKING:  # the scene layer imports this module; only type hints go the other way
     from orientflow.scenes.scene import Scene
 
-# Immerkaer's mask, the tensor product of two second differences: it annihilates every field
-# that is linear in x or in y (and x*y), so on a smooth field it leaves only h^4 f_xxyy and
-# the noise; the sum of its squared weights is 36.
-_NOISE_MASK = np.outer([1.0, -2.0, 1.0], [1.0, -2.0, 1.0])
-_MASK_NORM = 6.0
+# The tensor product of two fourth differences: it annihilates every field that is cubic in
+# x or in y, so on a smooth field it leaves only h^8 f_xxxxyyyy and the noise (a coarse
+# grid's own resolution is not mistaken for noise); the root of the sum of its squared
+# weights is 70.  Grids under 5 nodes use Immerkaer's 3x3 mask of second differences.
+_NOISE_MASKS = ((np.outer([1.0, -4.0, 6.0, -4.0, 1.0], [1.0, -4.0, 6.0, -4.0, 1.0]), 70.0),
+                (np.outer([1.0, -2.0, 1.0], [1.0, -2.0, 1.0]), 6.0))
 # The 90th percentile of |N(0, 1)|: converts that percentile of |noise| into a standard
 # deviation.
 _P90_TO_SIGMA = 1.6448536269514722
@@ -112,10 +113,11 @@ def add_velocity_noise(scene: Scene, *, absolute: float = 0.005, multiplicative:
 def estimate_noise(u: np.ndarray, v: np.ndarray) -> float:
     """Standard deviation of the noise in ``u`` and ``v`` (mm/s), from the residual.
 
-    The field is convolved with Immerkaer's 3x3 mask ``[1,-2,1] x [1,-2,1]`` (which removes
-    everything linear in x or y, so only fourth derivatives of the clean field remain), and
-    the 90th percentile of the absolute response of both components, scaled to a Gaussian's
-    standard deviation, is the estimate.  For noise of one level everywhere (PIV's absolute
+    The field is convolved with the 5x5 mask ``[1,-4,6,-4,1] x [1,-4,6,-4,1]`` (which removes
+    everything cubic in x or y, so only eighth derivatives of the clean field remain; 3x3
+    ``[1,-2,1] x [1,-2,1]`` on grids under 5 nodes), and the 90th percentile of the absolute
+    response of both components, scaled to a Gaussian's standard deviation, is the
+    estimate.  For noise of one level everywhere (PIV's absolute
     noise) this is that level; a quantile ignores the few nodes where the clean field itself
     curves sharply (the outlet).  For noise that grows with the speed (multiplicative) it is
     the level of the faster tenth of the field, where the gradients that matter are.
@@ -127,10 +129,13 @@ def estimate_noise(u: np.ndarray, v: np.ndarray) -> float:
         The estimated noise standard deviation per component, mm/s (0 for a clean field up
         to its smoothness).
     """
-    residuals = [ndimage.correlate(np.asarray(f, dtype=float), _NOISE_MASK,
-                                   mode="nearest")[1:-1, 1:-1] for f in (u, v)]
+    u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+    mask, norm = _NOISE_MASKS[0] if min(u.shape) >= 5 else _NOISE_MASKS[1]
+    edge = mask.shape[0] // 2
+    inner = (slice(edge, -edge), slice(edge, -edge))
+    residuals = [ndimage.correlate(f, mask, mode="nearest")[inner] for f in (u, v)]
     absolute = np.abs(np.concatenate([r.ravel() for r in residuals]))
-    return float(np.percentile(absolute, 90.0) / _P90_TO_SIGMA / _MASK_NORM)
+    return float(np.percentile(absolute, 90.0) / _P90_TO_SIGMA / norm)
 
 
 # -- gradient estimators ------------------------------------------------------------------
