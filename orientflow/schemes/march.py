@@ -56,11 +56,21 @@ class _FailurePolicy:
         self.columns = np.arange(problem.nx)
 
     def non_realisable(self, s_new: np.ndarray, s_old: np.ndarray, flowing: np.ndarray,
-                       row: int, substep: int = 0) -> np.ndarray:
-        """``(nx,)`` flowing nodes of ``s_new`` that are not realisable, held at ``s_old``."""
+                       row: int, substep: int = 0, inherited: np.ndarray | None = None
+                       ) -> np.ndarray:
+        """``(nx,)`` flowing nodes of ``s_new`` that are not realisable, held at ``s_old``.
+
+        Nodes in ``inherited`` (already marked dependent) are held too but counted as
+        dependent: they carry a failure from upstream (e.g. a non-realisable inlet node).
+        """
         outside = self.problem.space.non_realisable(s_new, REALISABILITY_TOLERANCE) & flowing
         if not outside.any():
             return outside
+        if inherited is not None and not self.raise_:
+            s_new[outside & inherited] = s_old[outside & inherited]
+            outside &= ~inherited
+            if not outside.any():
+                return outside
         column = int(np.argmax(outside))
         smallest, largest = self.problem.space.eigenvalue_range(s_new[column:column + 1])
         what = (f"{int(outside.sum())} node(s) not realisable, first at column {column} "
@@ -297,9 +307,10 @@ def solve(
                 hold = bad if result.converged else np.ones(nx, dtype=bool)
                 s_new[hold] = s[hold]
                 failed_here = hold & flowing
+            dependent = policy.dependent(invalid, old[0], new[0], h, flowing & ~failed_here)
             failed_here |= policy.non_realisable(s_new, s, flowing & ~failed_here, row=i + 1,
-                                                 substep=k)
-            failed_here |= policy.dependent(invalid, old[0], new[0], h, flowing & ~failed_here)
+                                                 substep=k, inherited=dependent)
+            failed_here |= dependent
             s = s_new
             invalid = failed_here | ~flowing
         failed[i + 1] |= invalid & ~stagnant[i + 1]

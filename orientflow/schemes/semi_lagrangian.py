@@ -162,12 +162,20 @@ def planar_psd_fraction(low: np.ndarray, high: np.ndarray) -> np.ndarray:
     q1 = a * dc + c * da - 2.0 * b * db
     q2 = da * dc - db * db
     at_limit = q0 + theta * (q1 + theta * q2)
-    # The root 2 q0 / (-q1 + sqrt(q1^2 - 4 q2 q0)) is the crossing from >= 0 to < 0 whatever
-    # the sign of q2 (and the stable form of the quadratic formula).
-    denominator = np.sqrt(np.maximum(q1 * q1 - 4.0 * q2 * q0, 0.0)) - q1
+    # The crossing from >= 0 to < 0, in the form without cancellation: for q1 > 0 the
+    # determinant rises first, so q2 < 0 and the root is (q1 + sqrt(disc)) / (-2 q2); for
+    # q1 <= 0 it is 2 q0 / (sqrt(disc) - q1) (0 when the start is singular, q0 = 0).
+    root_of_discriminant = np.sqrt(np.maximum(q1 * q1 - 4.0 * q2 * q0, 0.0))
     with np.errstate(divide="ignore", invalid="ignore"):
-        root = np.where(denominator > 0.0, 2.0 * np.maximum(q0, 0.0) / denominator, 0.0)
-    return np.where(at_limit >= 0.0, theta, np.clip(root, 0.0, theta))
+        root = np.where(q1 > 0.0, (q1 + root_of_discriminant) / (-2.0 * q2),
+                        2.0 * np.maximum(q0, 0.0) / (root_of_discriminant - q1))
+    theta = np.where(at_limit >= 0.0, theta, np.clip(np.nan_to_num(root), 0.0, theta))
+    # Round-off at the cone's edge: a blend still outside by more than it falls back to the
+    # linear value (theta = 0), which is realisable.
+    blend = low + theta * (high - low)
+    ha, hb, hc, he = blend
+    outside = (0.5 * (ha + hc) - np.hypot(0.5 * (ha - hc), hb) < -1e-14) | (he < -1e-14)
+    return np.where(outside, 0.0, theta)
 
 
 def general_psd_fraction(low: np.ndarray, high: np.ndarray, iterations: int = 40
