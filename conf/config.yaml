@@ -3,7 +3,7 @@
 defaults:
   - scene: rice_10mm
   - law: nadler
-  - scheme: crank_nicolson_linear
+  - scheme: semi_lagrangian
   - gradient: auto
   - optimizer: none
   - output: standard
