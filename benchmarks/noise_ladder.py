@@ -178,7 +178,6 @@ def main() -> None:
     print(summary)
 
 
-APP_SCHEME = "semi_lagrangian"
 APP_LEVELS = [0.0, 0.005, 0.01, 0.02]
 APP_SEEDS = [1, 2, 3]
 APP_TARGETS = {0.0: 1e-3, 0.005: 1e-2, 0.01: 2e-2, 0.02: 4e-2}
@@ -203,8 +202,8 @@ def negative_corners(clean: of.Scene, level: float, seed: int) -> of.Scene:
 def app_demo(directory: Path, quick: bool, started: float) -> list[dict]:
     """The thesis-size rice hopper as scene files, solved by the ``orientflow`` command.
 
-    ``orientflow scene=file scene.names=[FILE] scheme=semi_lagrangian output=full`` (the
-    app's default gradient estimator), error against the clean streamline reference over
+    ``orientflow scene=file scene.names=[FILE] output=full`` (the app's defaults), error
+    against the clean streamline reference over
     the thesis window, read back from ``result.h5``.
     """
     import subprocess
@@ -229,7 +228,7 @@ def app_demo(directory: Path, quick: bool, started: float) -> list[dict]:
         of.save_scene(sc, path)
         run_dir = directory / f"run_{sc.name}"
         command = [sys.executable, "-m", "orientflow", "scene=file",
-                   f"scene.names=[{path}]", f"scheme={APP_SCHEME}", "output=full",
+                   f"scene.names=[{path}]", "output=full",
                    "output.plots=[]", f"hydra.run.dir={run_dir}"]
         start = time.perf_counter()
         done = subprocess.run(command, capture_output=True, text=True)
@@ -257,8 +256,8 @@ def app_demo(directory: Path, quick: bool, started: float) -> list[dict]:
 
 def summarise_demo(rows: list[dict]) -> str:
     lines = ["### Through the app: thesis-size rice hopper as scene files", "",
-             f"`orientflow scene=file scene.names=[FILE] scheme={APP_SCHEME} output=full` "
-             "(default gradient estimator), each FILE the clean analytic hopper (78 x 119, "
+             "`orientflow scene=file scene.names=[FILE] output=full` (the app's defaults: "
+             "scheme and gradient as above), each FILE the clean analytic hopper (78 x 119, "
              "1.712 mm, 10 mm outlet, B 2 mm) with additive PIV-like noise (three seeds "
              "per level); error against the clean streamline reference over the thesis window "
              "(3286 nodes).", ""]
@@ -389,7 +388,7 @@ def plot(results: list[dict], path: Path, default_scheme: str, default_gradient:
                 ax.grid(True, which="both", alpha=0.3)
                 ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=80)
     plt.close(fig)
 
 

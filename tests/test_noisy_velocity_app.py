@@ -1,9 +1,9 @@
 """Noisy velocity through the app (issue 9): a scene file with PIV-like noise, `scene=file`.
 
 The thesis-size analytic hopper (78 x 119 nodes at 1.712 mm, rice, 10 mm outlet) is written
-as a scene file with additive velocity noise, solved by the app with the default gradient
-estimator and the realisable scheme, and compared with the streamline reference of the
-CLEAN field.  benchmarks/noise_ladder.py runs the same at 0.5, 1 and 2 %.
+as a scene file with additive velocity noise, solved by the app with its defaults (the
+``auto`` gradient estimator and the realisable ``semi_lagrangian`` scheme), and compared
+with the streamline reference of the CLEAN field.  benchmarks/noise_ladder.py runs the same at 0.5, 1 and 2 %.
 """
 
 from __future__ import annotations
@@ -17,8 +17,6 @@ from orientflow.app import compose_config, run
 from orientflow.gradients import add_velocity_noise, max_speed
 from orientflow.reference import reference_solution, solution_error
 from orientflow.scenes.scene import THESIS_WINDOW
-
-SCHEME = "scheme=semi_lagrangian"
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +33,9 @@ def reference(clean, tmp_path_factory):
 def run_file(scene: of.Scene, directory) -> tuple[dict, dict]:
     path = directory / f"{scene.name}.h5"
     of.save_scene(scene, path)
-    cfg, choices = compose_config(["scene=file", f"scene.names=[{path}]", SCHEME,
-                                   "output=full", "output.plots=[]"])
+    cfg, choices = compose_config(["scene=file", f"scene.names=[{path}]", "output=full",
+                                   "output.plots=[]"])
+    assert choices["scheme"] == "semi_lagrangian" and choices["gradient"] == "auto"
     result = run(cfg, directory / "run", choices)
     summary = artifacts.read_summary(result)
     assert summary["attrs"]["status"] == "completed"
