@@ -3,7 +3,8 @@
 The thesis-size analytic hopper (78 x 119 nodes at 1.712 mm, rice, 10 mm outlet) is written
 as a scene file with additive velocity noise, solved by the app with its defaults (the
 ``auto`` gradient estimator and the realisable ``semi_lagrangian`` scheme), and compared
-with the streamline reference of the CLEAN field.  benchmarks/noise_ladder.py runs the same at 0.5, 1 and 2 %.
+with the streamline reference of the CLEAN field.  benchmarks/noise_ladder.py runs the same
+at 0.5, 1 and 2 %.
 """
 
 from __future__ import annotations
