@@ -202,7 +202,7 @@ class GradientEstimator:
         u_s, v_s = self.apply(u, settings), self.apply(v, settings)
         if self.divergence_free:
             u_s, v_s = divergence_free_projection(u_s, v_s, dx, dy)
-            settings["divergence_free"] = "yes"
+        settings["divergence_free"] = "yes" if self.divergence_free else "no"
         return u_s, v_s, settings
 
 
@@ -402,7 +402,7 @@ class Auto(GradientEstimator):
         settings = self.settings(u, v, dx, dy, noise)
         if settings["chosen"] == FiniteDifference.name:  # clean data: nothing to remove
             u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
-            return u, v, {"method": self.name, **settings}
+            return u, v, {"method": self.name, **settings, "divergence_free": "no"}
         return super().smooth(u, v, dx, dy, noise)
 
 
