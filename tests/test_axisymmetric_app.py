@@ -27,7 +27,7 @@ def test_packaged_silo_contents(name):
     assert scene.provenance["synthetic"] and "inlet_lift" in scene.provenance
     grain, diameter, _ = AXISYMMETRIC_SPECS[name]
     assert scene.provenance["orifice_diameter_mm"] == diameter and grain in scene.name
-    assert "axisymmetric: silo of radius 65.06 mm" in describe(name)
+    assert "geometry: axisymmetric silo of radius 65.06 mm" in describe(name)
     solution = of.solve(scene, of.Nadler(), "semi_lagrangian", on_failure="mask")
     assert solution.diagnostics.space == "planar"
     assert solution.diagnostics.non_realisable_nodes == 0

@@ -235,14 +235,15 @@ def describe(name: str) -> str:
         f"{name}: {SYNTHETIC_NOTICE}",
         f"  grain: {g.get('material', '?')} ({g.get('shape', '?')}), minor/major "
         f"{g.get('minor_mm', '?')}/{g.get('major_mm', '?')} mm, r_g = {scene.r_g:+.4f}",
-        f"  geometry: {p.get('width_mm', '?')} mm wide hopper, {p.get('outlet_width_mm', '?')} "
-        f"mm slot outlet, grid {scene.shape[1]} x {scene.shape[0]} (x by y) at "
-        f"{scene.dx:g} mm, window rows {scene.window[0]}:{scene.window[1]}, columns "
-        f"{scene.window[2]}:{scene.window[3]} (0-based half-open)"
-        if scene.window else "  geometry: whole grid scored",
-        *([f"  axisymmetric: silo of radius {p.get('radius_mm', 0):.4g} mm, orifice diameter "
-           f"{p.get('orifice_diameter_mm', '?')} mm; x is the radius (column 0 the axis)"]
-          if scene.geometry == "axisymmetric" else []),
+        (f"  geometry: axisymmetric silo of radius {p.get('radius_mm', 0):.4g} mm, orifice "
+         f"diameter {p.get('orifice_diameter_mm', '?')} mm, x is the radius (column 0 the axis)"
+         if scene.geometry == "axisymmetric" else
+         f"  geometry: {p.get('width_mm', '?')} mm wide hopper, "
+         f"{p.get('outlet_width_mm', '?')} mm slot outlet")
+        + f", grid {scene.shape[1]} x {scene.shape[0]} (x by y) at {scene.dx:g} mm"
+        + (f", window rows {scene.window[0]}:{scene.window[1]}, columns "
+           f"{scene.window[2]}:{scene.window[3]} (0-based half-open)"
+           if scene.window else ", whole grid scored"),
         f"  velocity: kinematic model, B = {p.get('B_mm', '?')} mm ({p.get('B_rule', '')})",
         f"  truth: {truth.get('law', '?')} {truth.get('parameters', {})}, scheme "
         f"{truth.get('scheme', '?')}, grid refined x{truth.get('refinement', '?')}",
