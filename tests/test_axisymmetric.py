@@ -231,3 +231,14 @@ def test_axisymmetric_divergence_free_projection():
     assert kinematics.settings.get("divergence_free") == "yes"
     assert np.all(kinematics.u[:, 0] == 0.0)
     np.testing.assert_array_equal(kinematics.L[:, 0, 2, 2], kinematics.L[:, 0, 0, 0])
+
+
+def test_a_window_off_the_axis_uses_one_sided_stencils_and_u_over_r():
+    silo = of.kinematic_silo(nx=20, ny=30, height_above_orifice=30.0, window=None)
+    annulus = silo.subgrid(columns=slice(3, None), name="annulus")
+    assert annulus.geometry == "axisymmetric" and annulus.x[0] > 0
+    L = annulus.kinematics(gradient=None).L
+    np.testing.assert_allclose(L[..., 2, 2], annulus.u / annulus.x)
+    np.testing.assert_allclose(L[..., 0, 0], derivative(annulus.u, annulus.dx, axis=1))
+    solution = of.solve(annulus, of.Nadler(), "semi_lagrangian", gradient=None)
+    assert solution.diagnostics.space == "planar" and solution.valid.any()
