@@ -4,17 +4,23 @@ Scenes are varied one factor at a time around a base case (rice, 10 mm outlet, B
 no noise, thesis grid, thesis window, Nadler law), plus a few corners of the matrix:
 outlet width 5..40 mm, B 0.5..10 mm, r_g -0.95..0.95, multiplicative noise on u and v
 0..20 %, grid coarsening x1, x2, x4, windows on a stagnant corner and on the rows just above
-the outlet, and the linear-zeta law with its parameters at their bounds.  Every scheme (and
+the outlet, the linear-zeta law with its parameters at their bounds, and PIV-like velocity
+noise (issue 9): additive Gaussian noise of 0.5, 1, 2 and 5 % of max |v| and multiplicative
+noise of 1, 2, 5 and 10 % on u and v, v clipped where a scene would refuse it (below
+``-UPWARD_FLOW_TOLERANCE max v``: noise-level upward flow).  Every scheme (and
 ``crank_nicolson_linear`` with the fourth-order x stencil, ``/x4``; ``implicit_fsolve`` only
 on the x4-coarsened grids, where it takes seconds rather than minutes) runs
 with ``on_failure="raise"`` and ``"mask"``; each run reports whether it finished or the error
 it raised, non-finite values (must be none), realisability (min eigenvalue, trace error) over
-the valid nodes, max Courant number, Newton iterations, and the error against the streamline
-reference where the scene is analytic (no noise).
+the valid nodes, the nodes the failure policy masked (non-realisable, downstream of a
+failure), max Courant number, Newton iterations, and the error against the streamline
+reference: of the scene itself where it is analytic, of the clean field where it is noisy.
 
 Usage:
 
-    taskset -c 0 .venv/bin/python benchmarks/stress_matrix.py
+    taskset -c 0 .venv/bin/python benchmarks/stress_matrix.py [--quick] [--schemes NAME ...]
+
+``--quick`` is the smoke mode: four cases on the x4-coarsened grid.
 
 Writes ``benchmarks/out/stress_matrix/{results.json, summary.md}`` and prints the summary.
 """
@@ -33,6 +39,7 @@ from _common import OUT, machine, markdown_table, scene, stamp
 
 import orientflow as of
 from orientflow.reference import ReferenceError, reference_solution, solution_error
+from orientflow.scenes.scene import UPWARD_FLOW_TOLERANCE
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +50,7 @@ class Case:
     outlet_width: float = 10.0
     B: float = 2.0
     noise: float = 0.0
+    additive: float = 0.0  # Gaussian noise on u and v, as a fraction of max |v|
     coarsening: float = 1.0
     window: str = "thesis"
     law: str = "nadler"
@@ -64,6 +72,12 @@ def cases() -> list[Case]:
     out += [Case(f"B {b:g} mm", B=b) for b in (0.5, 5.0, 10.0)]
     out += [Case(f"r_g {r:+g}", r_g=r) for r in (-0.95, -0.475, 0.0, 0.95)]
     out += [Case(f"noise {n:.0%}", noise=n) for n in (0.05, 0.2)]
+    out += [Case(f"additive noise {a:.1%}", additive=a) for a in (0.005, 0.01, 0.02, 0.05)]
+    out += [Case(f"multiplicative noise {n:.0%}", noise=n) for n in (0.01, 0.02, 0.1)]
+    out += [Case("corner: additive 2 %, lentil, lz_upper", grain="lentil", additive=0.02,
+                 law="lz_upper"),
+            Case("corner: additive 5 %, outlet 5 mm, x2", additive=0.05, outlet_width=5.0,
+                 coarsening=2.0)]
     out += [Case(f"coarsen x{c:g}", coarsening=c) for c in (2.0, 4.0)]
     out += [Case("window stagnant corner", window="corner"),
             Case("window outlet rows", window="outlet")]
@@ -76,19 +90,36 @@ def cases() -> list[Case]:
     return out
 
 
-def build(case: Case) -> tuple[of.Scene, np.ndarray]:
-    """The case's scene and its scoring window mask."""
+def noisy(sc: of.Scene, multiplicative: float = 0.0, additive: float = 0.0,
+          seed: int = 20261212) -> of.Scene:
+    """``sc`` with Gaussian velocity noise: ``u (1 + m e)`` (m multiplicative) and ``u + a
+    max|v| e`` (a additive), the same for v, then v clipped just above
+    ``-UPWARD_FLOW_TOLERANCE max v``, the noise-level upward flow a scene accepts."""
+    rng = np.random.default_rng(seed)
+    u, v = sc.u.copy(), sc.v.copy()
+    if multiplicative:
+        u = u * (1.0 + multiplicative * rng.standard_normal(sc.shape))
+        v = v * (1.0 + multiplicative * rng.standard_normal(sc.shape))
+    if additive:
+        scale = additive * np.abs(sc.v).max()
+        u = u + scale * rng.standard_normal(sc.shape)
+        v = v + scale * rng.standard_normal(sc.shape)
+    v = np.maximum(v, -0.999 * UPWARD_FLOW_TOLERANCE * v.max())
+    tag = (f"-noise{multiplicative:g}" if multiplicative else "") + (
+        f"-additive{additive:g}" if additive else "")
+    return dataclasses.replace(sc, u=u, v=v, grad_exact=None, name=sc.name + tag,
+                               provenance={**sc.provenance, "noise": multiplicative,
+                                           "additive_noise": additive})
+
+
+def build(case: Case) -> tuple[of.Scene, np.ndarray, of.Scene]:
+    """The case's scene, its scoring window mask, and the clean analytic scene."""
     options = {"B": case.B}
     if case.r_g is not None:
         options["r_g"] = case.r_g
-    sc = scene(case.grain, case.outlet_width, case.coarsening, **options)
-    if case.noise:
-        rng = np.random.default_rng(20261212)
-        factor_u = 1.0 + case.noise * rng.standard_normal(sc.shape)
-        factor_v = 1.0 + case.noise * rng.standard_normal(sc.shape)
-        sc = dataclasses.replace(sc, u=sc.u * factor_u, v=sc.v * factor_v, grad_exact=None,
-                                 name=sc.name + f"-noise{case.noise:g}",
-                                 provenance={**sc.provenance, "noise": case.noise})
+    clean = sc = scene(case.grain, case.outlet_width, case.coarsening, **options)
+    if case.noise or case.additive:
+        sc = noisy(sc, case.noise, case.additive)
     ny, nx = sc.shape
     mask = np.zeros((ny, nx), bool)
     if case.window == "thesis":
@@ -99,7 +130,7 @@ def build(case: Case) -> tuple[of.Scene, np.ndarray]:
         mask[-max(ny // 4, 3):, : max(nx // 4, 3)] = True  # bottom-left: slow, near stagnant
     elif case.window == "outlet":
         mask[-6:, :] = True
-    return sc, mask
+    return sc, mask, clean
 
 
 def law_of(case: Case) -> of.Law:
@@ -131,7 +162,10 @@ def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference) -> 
                n_non_realisable=d.realisability.n_failing if d.realisability else None,
                max_courant=d.max_courant, newton_iterations=d.newton_iterations,
                newton_iterations_max=d.newton_iterations_max, newton_failures=d.newton_failures,
-               failed_rows=len(d.failed_rows), n_invalid=d.n_invalid)
+               failed_rows=len(d.failed_rows), n_invalid=d.n_invalid,
+               non_realisable_nodes=d.non_realisable_nodes, dependent_nodes=d.dependent_nodes,
+               n_masked=d.n_masked,
+               window_valid=float((solution.valid & mask).sum() / max(mask.sum(), 1)))
     if reference is not None:
         try:
             error = solution_error(solution.A, solution.valid, reference, mask)
@@ -141,24 +175,34 @@ def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference) -> 
     return row
 
 
+QUICK = ("base", "additive noise 2.0%", "multiplicative noise 10%", "law lz_lower")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=str(OUT / "stress_matrix"))
+    parser.add_argument("--quick", action="store_true",
+                        help=f"smoke mode: cases {QUICK} on the x4-coarsened grid")
+    parser.add_argument("--schemes", nargs="+", help="only these schemes (labels)")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results = []
     started = time.perf_counter()
     all_cases = cases()
+    if args.quick:
+        all_cases = [dataclasses.replace(c, coarsening=4.0) for c in all_cases
+                     if c.name in QUICK]
     for k, case in enumerate(all_cases, 1):
-        sc, mask = build(case)
+        sc, mask, clean = build(case)
         law = law_of(case)
-        reference = None
-        if not case.noise:
-            reference = reference_solution(sc, law, nodes=mask, cache_dir=OUT / "reference")
+        # Noisy scenes are scored against the clean field's reference.
+        reference = reference_solution(clean, law, nodes=mask, cache_dir=OUT / "reference")
         schemes = [s for s in of.SCHEMES if s != "implicit_fsolve" or case.coarsening >= 4]
         if "crank_nicolson_linear" in of.SCHEMES:
             schemes.append("crank_nicolson_linear/x4")
+        if args.schemes:
+            schemes = [s for s in schemes if s in args.schemes]
         for scheme_name in schemes:
             for policy in ("raise", "mask"):
                 row = {"case": case.name, **run(sc, law, scheme_name, policy, mask, reference)}
@@ -172,7 +216,7 @@ def main() -> None:
         print(f"[{k:2d}/{len(all_cases)} {time.perf_counter() - started:5.0f}s] {case.name}",
               file=sys.stderr, flush=True)
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
-    summary = summarise(results)
+    summary = summarise(results, args)
     (out / "summary.md").write_text(summary)
     print(summary)
 
@@ -181,8 +225,11 @@ def _fmt(value, spec: str) -> str:
     return "" if value is None else format(value, spec)
 
 
-def summarise(results: list[dict]) -> str:
-    lines = ["Command: `taskset -c 0 .venv/bin/python benchmarks/stress_matrix.py`  ",
+def summarise(results: list[dict], args=None) -> str:
+    options = "".join([" --quick" if args is not None and args.quick else "",
+                       f" --schemes {' '.join(args.schemes)}" if args is not None
+                       and args.schemes else ""])
+    lines = [f"Command: `taskset -c 0 .venv/bin/python benchmarks/stress_matrix.py{options}`  ",
              f"Machine: {machine()}  ", f"Date: {stamp()}", ""]
     non_finite = sum(r.get("non_finite", 0) for r in results)
     unclear = [r for r in results if r["status"].startswith("UNCLEAR")]
@@ -196,19 +243,36 @@ def summarise(results: list[dict]) -> str:
         finished = [r for r in raised if r["status"] == "ok"]
         bad = [r for r in masked if (r.get("min_eigenvalue") or 0.0) < -1e-8]
         solved = [r for r in masked if "max_courant" in r]
+        flagged = [r for r in solved if r.get("non_realisable_nodes")]
         per_scheme.append([scheme_name, len(raised), len(finished), len(raised) - len(finished),
                            sum(r.get("non_finite", 0) for r in masked), len(bad),
-                           _fmt(min((r.get("min_eigenvalue") or 0.0) for r in masked), ".3g"),
+                           len(flagged),
+                           max((r.get("non_realisable_nodes") or 0) for r in solved),
+                           _fmt(min(r["window_valid"] for r in solved), ".3f"),
                            _fmt(max(r["max_trace_error"] for r in solved), ".1e"),
                            _fmt(max(r["max_courant"] for r in solved), ".3g"),
                            max(r["newton_iterations_max"] for r in solved)])
     lines.append(markdown_table(["scheme", "cases", "finished (raise)", "stopped (raise)",
-                                 "non-finite (mask)", "cases with min eig < 0 (mask)",
-                                 "lowest min eig", "max trace error", "max Courant",
+                                 "non-finite (mask)", "cases with a non-realisable valid node "
+                                 "(mask)", "cases with masked non-realisable nodes (mask)",
+                                 "most masked non-realisable nodes", "lowest valid share of "
+                                 "window (mask)", "max trace error", "max Courant",
                                  "most iterations in one step"], per_scheme))
+    default = [r for r in results if r["scheme"] == "semi_lagrangian"]
+    if default:
+        solved = [r for r in default if "max_courant" in r]
+        flagged = sorted({r["case"] for r in solved if r.get("non_realisable_nodes")})
+        lines += ["", f"Default scheme `semi_lagrangian`: {len(default)} runs, "
+                  f"{sum(r['status'] != 'ok' and r['on_failure'] == 'raise' for r in default)} "
+                  "stopped under raise, "
+                  f"{sum(r.get('non_finite', 0) for r in solved)} non-finite values, "
+                  f"{sum(r.get('n_non_realisable') or 0 for r in solved)} non-realisable valid "
+                  "nodes; it produced non-realisable tensors (masked or raised) only in: "
+                  f"{', '.join(flagged) or 'no case'}."]
     lines += ["", "Compact matrix: `ok` or `stop rN` (on_failure='raise' stopped stepping into "
-              "row N), then the mean error against the reference where one exists, and "
-              "`min eig` when the returned field (mask) has a negative eigenvalue:", ""]
+              "row N), then the mean error against the reference (of the clean field for the "
+              "noisy cases), `nr K` when the mask run masked K non-realisable nodes, and "
+              "`min eig` if a valid node of the returned field has a negative eigenvalue:", ""]
     labels = list(dict.fromkeys(r["scheme"] for r in results))
     compact = []
     for case in dict.fromkeys(r["case"] for r in results):
@@ -222,13 +286,16 @@ def summarise(results: list[dict]) -> str:
             cell = "ok" if raised["status"] == "ok" else _stop_row(raised)
             if masked is not None and masked.get("mean_error") is not None:
                 cell += f" {masked['mean_error']:.1e}"
+            if masked is not None and masked.get("non_realisable_nodes"):
+                cell += f", nr {masked['non_realisable_nodes']}"
             if masked is not None and (masked.get("min_eigenvalue") or 0.0) < -1e-8:
                 cell += f", min eig {masked['min_eigenvalue']:.2g}"
             cells.append(cell)
         compact.append([case, *cells])
     lines.append(markdown_table(["case", *labels], compact))
     lines += ["", "Full table:", ""]
-    header = ["case", "scheme", "raise", "mask: rows masked", "min eig", "max tr err",
+    header = ["case", "scheme", "raise", "mask: rows masked", "non-realisable (masked)",
+              "dependent (masked)", "window valid", "min eig", "max tr err",
               "max Courant", "Newton it (max)", "mean err", "max err"]
     table = []
     by_key = {(r["case"], r["scheme"], r["on_failure"]): r for r in results}
@@ -242,6 +309,9 @@ def summarise(results: list[dict]) -> str:
             mask_cell = (masked["status"] if "failed_rows" not in masked else
                          str(masked["failed_rows"]))
             table.append([case, scheme_name, raise_cell, mask_cell,
+                          masked.get("non_realisable_nodes", ""),
+                          masked.get("dependent_nodes", ""),
+                          _fmt(masked.get("window_valid"), ".3f"),
                           _fmt(masked.get("min_eigenvalue"), ".3g"),
                           _fmt(masked.get("max_trace_error"), ".1e"),
                           _fmt(masked.get("max_courant"), ".3g"),

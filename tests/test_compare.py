@@ -113,7 +113,7 @@ def test_formats(runs):
     assert len(csv_text.splitlines()) == 4
     markdown = compare.to_markdown(rows).splitlines()
     assert markdown[0].startswith("| run | scene | law |")
-    assert markdown[1].count("---:") == 3 and len(markdown) == 5
+    assert markdown[1].count("---:") == 5 and len(markdown) == 5
     text = compare.to_text(rows).splitlines()
     assert text[0].split()[:3] == ["run", "scene", "law"] and len(text) == 5
 

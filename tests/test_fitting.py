@@ -30,10 +30,11 @@ TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
 RICE_R_G, LENTIL_R_G = 0.634, -0.475
 
 
-def twin_scene(r_g: float, name: str, noise: float = 0.0, seed: int = 0) -> orientflow.Scene:
+def twin_scene(r_g: float, name: str, noise: float = 0.0, seed: int = 0,
+               scheme: str = "semi_lagrangian") -> orientflow.Scene:
     """A coarse hopper measured (as Q, symmetry-axis convention) from TRUTH's solution."""
     scene = orientflow.kinematic_hopper(nx=16, ny=24, spacing=8.6, r_g=r_g, name=name)
-    Q = traceless_form(project_2d(orientflow.solve(scene, TRUTH).A))
+    Q = traceless_form(project_2d(orientflow.solve(scene, TRUTH, scheme).A))
     if noise:
         rng = np.random.default_rng(seed)
         q11, q12 = (noise * rng.standard_normal(scene.shape) for _ in range(2))
@@ -87,11 +88,16 @@ class _Replay(NelderMead):
         return "replayed"
 
 
-def test_nelder_mead_joint_fit_recovers_all_five_parameters(rice, lentil):
+def test_nelder_mead_joint_fit_recovers_all_five_parameters():
     # Two shape ratios make psi_a, psi_b, psi_c identifiable (thesis Table 4.1 is one
-    # parameter set fitted jointly to rice and lentils).
+    # parameter set fitted jointly to rice and lentils).  Nelder-Mead's path depends on the
+    # scheme: with the implicit scheme (this twin's original) it reaches the truth within
+    # 300 evaluations; with semi_lagrangian it stops on its tolerance at Err 0.54 (the
+    # objective falls monotonically from there to 0 at the truth: a collapsed simplex).
+    rice, lentil = (twin_scene(r_g, name, scheme="implicit")
+                    for r_g, name in ((RICE_R_G, "rice"), (LENTIL_R_G, "lentil")))
     result = fit([rice, lentil], LinearZeta(), NelderMead(budget=300),
-                 progress_interval_s=None)
+                 solve_options={"scheme": "implicit"}, progress_interval_s=None)
     assert result.n_failures == 0 or result.best_value < 0.5
     np.testing.assert_allclose(result.best_law.vector(), TRUTH.vector(), atol=0.03)
     assert result.best_value < 0.01 * result.start_value

@@ -120,7 +120,10 @@ def test_fitting_scene_solves_the_kept_rows_exactly_as_the_full_scene():
     part = orientflow.solve(cut, law, **options)
     np.testing.assert_allclose(part.A, full.A[:rows], rtol=0, atol=1e-13)
     np.testing.assert_array_equal(part.valid, full.valid[:rows])
-    assert orientflow.score(part, cut).err == orientflow.score(full, scene).err
+    # The cut's y spacing, recomputed from its coordinates, differs from the full scene's in
+    # the last bit (1.712 vs 1.7120000000000002), which moves A by ~1e-15.
+    assert orientflow.score(part, cut).err == pytest.approx(orientflow.score(full, scene).err,
+                                                            rel=1e-12)
 
 
 def test_thesis_preset_without_optimizer_fails_with_one_sentence(tmp_path):

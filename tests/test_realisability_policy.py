@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import orientflow as of
-from orientflow.schemes.base import Scheme, StepResult
+from orientflow.schemes.base import Scheme
 from orientflow.schemes.semi_lagrangian import SemiLagrangian
 
 NX, NY = 12, 10
