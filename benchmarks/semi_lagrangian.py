@@ -27,6 +27,7 @@ progress on stderr.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -135,11 +136,14 @@ def noise(levels, started) -> list[dict]:
     ref = _reference(clean, "nadler", window)
     for level in levels:
         sc = noisy(clean, additive=level)
-        for label, (name, options) in SCHEMES.items():
-            solution = of.solve(sc, of.Nadler(), name, on_failure="mask", **options)
+        for (label, (name, options)), raw in itertools.product(SCHEMES.items(), (True, False)):
+            # raw: plain differences of the noisy velocity, no below-noise stagnation; else
+            # the defaults (gradient estimator "auto", stagnant below the noise level).
+            extra = {"gradient": None, "stagnant_noise": 0.0} if raw else {}
+            solution = of.solve(sc, of.Nadler(), name, on_failure="mask", **options, **extra)
             d = solution.diagnostics
             error = solution_error(solution.A, solution.valid, ref, window)
-            rows.append({"noise": level, "scheme": label,
+            rows.append({"noise": level, "scheme": label, "velocity": "raw" if raw else "auto",
                          "non_realisable": d.non_realisable_nodes,
                          "dependent": d.dependent_nodes, "masked": d.n_masked,
                          "window_valid": float((solution.valid & window).sum() / window.sum()),
@@ -207,13 +211,16 @@ def summarise(results: dict, args) -> str:
     substeps = sorted({r["substeps"] for r in sub_rows})
     lines.append(markdown_table(["law", "scheme", "gap at substeps "
                                  + " / ".join(map(str, substeps)), "orders"], table))
-    lines += ["", "Noisy velocity (rice 10 mm, Nadler, additive Gaussian noise on u and v, "
-              "finite-difference gradients; error against the clean field's reference over "
-              "the valid window nodes):", ""]
-    table = [[f"{r['noise']:.1%}", r["scheme"], r["non_realisable"], r["dependent"],
+    lines += ["", "Noisy velocity (rice 10 mm, Nadler, additive Gaussian noise on u and v; "
+              "velocity `raw`: finite differences of the noisy field, no below-noise "
+              "stagnation; `auto`: the defaults, gradient estimator auto and stagnant below "
+              "the noise level; error against the clean field's reference over the valid "
+              "window nodes):", ""]
+    table = [[f"{r['noise']:.1%}", r["scheme"], r["velocity"], r["non_realisable"],
+              r["dependent"],
               f"{r['window_valid']:.3f}", f"{r['mean_error']:.2e}", f"{r['max_courant']:.3g}"]
              for r in results["noise"]]
-    lines.append(markdown_table(["noise", "scheme", "non-realisable (masked)",
+    lines.append(markdown_table(["noise", "scheme", "velocity", "non-realisable (masked)",
                                  "dependent (masked)", "window valid", "mean err",
                                  "max Courant"], table))
     return "\n".join(lines) + "\n"

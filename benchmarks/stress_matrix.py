@@ -8,7 +8,9 @@ the outlet, the linear-zeta law with its parameters at their bounds, and PIV-lik
 noise (issue 9): additive Gaussian noise of 0.5, 1, 2 and 5 % of max |v| and multiplicative
 noise of 1, 2, 5 and 10 % on u and v, v clipped where a scene would refuse it (below
 ``-UPWARD_FLOW_TOLERANCE max v``: noise-level upward flow).  Every scheme (and
-``crank_nicolson_linear`` with the fourth-order x stencil, ``/x4``; ``implicit_fsolve`` only
+``crank_nicolson_linear`` with the fourth-order x stencil, ``/x4``, and the default scheme on
+the raw velocity, ``semi_lagrangian/raw``: no gradient smoothing, no below-noise stagnation;
+``implicit_fsolve`` only
 on the x4-coarsened grids, where it takes seconds rather than minutes) runs
 with ``on_failure="raise"`` and ``"mask"``; each run reports whether it finished or the error
 it raised, non-finite values (must be none), realisability (min eigenvalue, trace error) over
@@ -143,7 +145,9 @@ def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference) -> 
     """One solve of the scheme ``label`` (a SCHEMES name, or ``name/x4`` for x_order=4)."""
     row = {"scheme": label, "on_failure": policy}
     scheme, _, variant = label.partition("/")
-    options = {"x_order": 4} if variant == "x4" else {}
+    options = {"x4": {"x_order": 4},
+               # The raw velocity: no gradient smoothing, no below-noise stagnation.
+               "raw": {"gradient": None, "stagnant_noise": 0.0}}.get(variant, {})
     start = time.perf_counter()
     try:
         solution = of.solve(sc, law, scheme, on_failure=policy, **options)
@@ -201,6 +205,7 @@ def main() -> None:
         schemes = [s for s in of.SCHEMES if s != "implicit_fsolve" or case.coarsening >= 4]
         if "crank_nicolson_linear" in of.SCHEMES:
             schemes.append("crank_nicolson_linear/x4")
+        schemes.append("semi_lagrangian/raw")
         if args.schemes:
             schemes = [s for s in schemes if s in args.schemes]
         for scheme_name in schemes:
@@ -258,11 +263,13 @@ def summarise(results: list[dict], args=None) -> str:
                                  "most masked non-realisable nodes", "lowest valid share of "
                                  "window (mask)", "max trace error", "max Courant",
                                  "most iterations in one step"], per_scheme))
-    default = [r for r in results if r["scheme"] == "semi_lagrangian"]
-    if default:
+    for label in ("semi_lagrangian", "semi_lagrangian/raw"):
+        default = [r for r in results if r["scheme"] == label]
+        if not default:
+            continue
         solved = [r for r in default if "max_courant" in r]
         flagged = sorted({r["case"] for r in solved if r.get("non_realisable_nodes")})
-        lines += ["", f"Default scheme `semi_lagrangian`: {len(default)} runs, "
+        lines += ["", f"Default scheme `{label}`: {len(default)} runs, "
                   f"{sum(r['status'] != 'ok' and r['on_failure'] == 'raise' for r in default)} "
                   "stopped under raise, "
                   f"{sum(r.get('non_finite', 0) for r in solved)} non-finite values, "

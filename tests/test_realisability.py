@@ -217,7 +217,9 @@ LAWS = st.one_of(
 def test_semi_lagrangian_is_realisable_on_any_noisy_field(seed, nx, ny, noise, courant,
                                                           planar, substeps, law):
     scene = _noisy_scene(seed, nx, ny, noise, courant, planar)
-    solution = of.solve(scene, law, "semi_lagrangian", substeps=substeps, on_failure="raise")
+    # Raw velocities (no smoothing, no below-noise stagnation): the hardest input.
+    solution = of.solve(scene, law, "semi_lagrangian", substeps=substeps, on_failure="raise",
+                        gradient=None, stagnant_noise=0.0)
     d = solution.diagnostics
     assert d.space == ("planar" if planar else "general")
     assert np.isfinite(solution.A).all()
@@ -230,6 +232,7 @@ def test_semi_lagrangian_is_realisable_on_any_noisy_field(seed, nx, ny, noise, c
 @pytest.mark.parametrize("planar", [True, False])
 def test_large_courant_numbers_need_no_limit(planar):
     scene = _noisy_scene(7, 12, 10, 0.05, 200.0, planar)
-    solution = of.solve(scene, of.Nadler(), "semi_lagrangian")
+    solution = of.solve(scene, of.Nadler(), "semi_lagrangian", gradient=None,
+                        stagnant_noise=0.0)
     assert solution.diagnostics.max_courant > 100
     assert of.check_realisable(solution.A, tol=ROUND_OFF).ok

@@ -110,7 +110,8 @@ def test_stagnant_nodes_feed_dependence_only_through_the_characteristic():
     v[2:4, 3:6] = 0.0  # stagnant (held at the value above, invalid)
     scene = of.Scene(x=scene.x, y=scene.y, u=scene.u, v=v, r_g=0.5, A_inlet=scene.A_inlet,
                      name="stagnant_block")
-    solution = of.solve(scene, of.Nadler(), on_failure="raise")
+    solution = of.solve(scene, of.Nadler(), on_failure="raise", gradient=None,
+                        stagnant_noise=0.0)
     dependent = ~solution.valid & ~solution.stagnant
     assert solution.diagnostics.dependent_nodes == dependent.sum() > 0
     # The flow moves one column right per row: the mark starts where a characteristic

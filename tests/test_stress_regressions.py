@@ -80,7 +80,9 @@ def test_linearised_schemes_finish_on_twenty_percent_noise(scheme):
     are masked; the others leave every node valid that is not stagnant."""
     scene = _noisy(of.kinematic_hopper(), 0.2)
     policy = "mask" if scheme == "crank_nicolson_linear" else "raise"
-    solution = of.solve(scene, of.Nadler(), scheme, on_failure=policy)
+    # The raw noisy field of the original finding (the default estimator would smooth it).
+    solution = of.solve(scene, of.Nadler(), scheme, on_failure=policy, gradient=None,
+                        stagnant_noise=0.0)
     diagnostics = solution.diagnostics
     if scheme == "crank_nicolson_linear":
         assert 0 < diagnostics.non_realisable_nodes < 20
