@@ -268,6 +268,32 @@ def planar_congruence_matrix(e11, e12, e21, e22, in_plane, out_of_plane) -> np.n
     return C
 
 
+def planar_react(s: np.ndarray, e11, e12, e21, e22, in_plane, out_of_plane, factor
+                 ) -> np.ndarray:
+    """One reaction step on component-major planar states ``s`` ``(4, nx)``, applied directly.
+
+    The same map as :func:`react` with the matrix of :func:`planar_congruence_matrix` and
+    :func:`reaction_map`, written out per component (cheaper when the map is used once, as
+    for a law that depends on A): relaxation by ``factor``, ``B = E A E^T`` from the output
+    of :func:`planar_exponential`, ``A = B / tr B``, relaxation by ``factor``.
+    """
+    iso = PlanarSpace.isotropic[:, None]
+    a, b, c, e = iso + factor * (s - iso)
+    x, y = e11 * a + e12 * b, e11 * b + e12 * c  # first row of E A
+    z, w = e21 * a + e22 * b, e21 * b + e22 * c  # second row of E A
+    B = np.empty_like(s)
+    np.multiply(x * e11 + y * e12, in_plane, out=B[0])
+    np.multiply(x * e21 + y * e22, in_plane, out=B[1])
+    np.multiply(z * e21 + w * e22, in_plane, out=B[2])
+    np.multiply(e, out_of_plane, out=B[3])
+    trace = B[0] + B[2] + B[3]
+    if not trace.min() > 0.0:
+        trace = np.where(trace > 0.0, trace, np.nan)
+    B *= factor / trace
+    B += (1.0 - factor) * iso
+    return B
+
+
 def general_exponential(X: np.ndarray) -> np.ndarray:
     """``exp(X)`` of matrices ``(..., 3, 3)`` up to a positive scalar per matrix.
 
@@ -362,6 +388,12 @@ class CharacteristicRow:
     spin_t: np.ndarray | None = None
 
 
+def _per_node(value, shape: tuple[int, ...]) -> np.ndarray:
+    """A law's ``lam`` or ``psi`` (scalar or per node) as a float array of ``shape``."""
+    value = np.asarray(value, float)
+    return value if value.shape == shape else np.broadcast_to(value, shape)
+
+
 def _nodes_last(array: np.ndarray, node_axis: int) -> np.ndarray:
     """Move the node axis (``node_axis``, counted like numpy) to the end, contiguous."""
     return np.ascontiguousarray(np.moveaxis(array, node_axis, -1))
@@ -431,15 +463,14 @@ class SemiLagrangian(Scheme):
             s = react(s, new_row.scaled, new_row.offset, new_row.factor, new_row.shift,
                       trace_rows)
         else:
-            lam, psi = (np.broadcast_to(np.asarray(value, float), xi.shape)
-                        for value in problem.parameters(s_old))
+            lam, psi = (_per_node(value, xi.shape) for value in problem.parameters(s_old))
             s = self._react_depending_on_A(problem, s, old_row, planar, lam, psi)
             s = interpolate_limited(s, xi, planar)
             # Second order: the two halves' parameters must average to their value at the
             # step's midpoint state (the interpolated one), so the second half takes
             # 2 lam_mid - lam_first, lam_first being the first half's value at the departure
             # point; psi is kept >= 0 where both values are (never leaving the cone).
-            lam_mid, psi_mid = (np.broadcast_to(np.asarray(value, float), xi.shape)
+            lam_mid, psi_mid = (_per_node(value, xi.shape)
                                 for value in problem.parameters(np.ascontiguousarray(s.T)))
             psi_first = linear_at(psi, xi)
             psi_second = 2.0 * psi_mid - psi_first
@@ -453,16 +484,13 @@ class SemiLagrangian(Scheme):
     def _react_depending_on_A(problem, s: np.ndarray, row: CharacteristicRow, planar: bool,
                               lam: np.ndarray, psi: np.ndarray) -> np.ndarray:
         """A reaction step on states ``s`` ``(m, nx)`` with per-node ``lam, psi`` ``(nx,)``."""
+        factor = np.exp(-0.5 * psi * row.dev_t)
         if planar:
             n11, g12, gw, p = row.gradient_t
-            C = planar_congruence_matrix(*planar_exponential(lam * n11, lam * g12 + gw,
-                                                             lam * g12 - gw, lam * p))
-            trace_rows = PLANAR_TRACE
-        else:
-            lam_nodes = lam[..., None, None] if lam.ndim else lam
-            C = general_congruence_matrix(general_exponential(row.spin_t
-                                                              + lam_nodes * row.gradient_t))
-            trace_rows = GENERAL_TRACE
-        factor = np.exp(-0.5 * np.asarray(psi, float) * row.dev_t)
+            lam_g12 = lam * g12
+            return planar_react(s, *planar_exponential(lam * n11, lam_g12 + gw, lam_g12 - gw,
+                                                       lam * p), factor)
+        C = general_congruence_matrix(general_exponential(row.spin_t
+                                                          + lam[:, None, None] * row.gradient_t))
         scaled, offset, shift = reaction_map(C, factor, problem.space.isotropic)
-        return react(s, _nodes_last(scaled, -3), offset.T, factor, shift.T, trace_rows)
+        return react(s, _nodes_last(scaled, -3), offset.T, factor, shift.T, GENERAL_TRACE)
