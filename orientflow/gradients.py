@@ -37,9 +37,6 @@ if TYPE_CHECKING:  # the scene layer imports this module; only type hints go the
 # weights is 70.  Grids under 5 nodes use Immerkaer's 3x3 mask of second differences.
 _NOISE_MASKS = ((np.outer([1.0, -4.0, 6.0, -4.0, 1.0], [1.0, -4.0, 6.0, -4.0, 1.0]), 70.0),
                 (np.outer([1.0, -2.0, 1.0], [1.0, -2.0, 1.0]), 6.0))
-# The 90th percentile of |N(0, 1)|: converts that percentile of |noise| into a standard
-# deviation.
-_P90_TO_SIGMA = 1.6448536269514722
 
 
 def max_speed(u: np.ndarray, v: np.ndarray) -> float:
@@ -110,32 +107,41 @@ def add_velocity_noise(scene: Scene, *, absolute: float = 0.005, multiplicative:
                                provenance={**scene.provenance, "velocity_noise": record})
 
 
-def estimate_noise(u: np.ndarray, v: np.ndarray) -> float:
+def estimate_noise(u: np.ndarray, v: np.ndarray, quantile: float = 0.9) -> float:
     """Standard deviation of the noise in ``u`` and ``v`` (mm/s), from the residual.
 
     The field is convolved with the 5x5 mask ``[1,-4,6,-4,1] x [1,-4,6,-4,1]`` (which removes
     everything cubic in x or y, so only eighth derivatives of the clean field remain; 3x3
-    ``[1,-2,1] x [1,-2,1]`` on grids under 5 nodes), and the 90th percentile of the absolute
-    response of both components, scaled to a Gaussian's standard deviation, is the
-    estimate.  For noise of one level everywhere (PIV's absolute
+    ``[1,-2,1] x [1,-2,1]`` on grids under 5 nodes), and the ``quantile`` (default the 90th
+    percentile) of the absolute response of both components, scaled to a Gaussian's
+    standard deviation, is the estimate.  For noise of one level everywhere (PIV's absolute
     noise) this is that level; a quantile ignores the few nodes where the clean field itself
     curves sharply (the outlet).  For noise that grows with the speed (multiplicative) it is
     the level of the faster tenth of the field, where the gradients that matter are.
 
     Args:
         u, v: velocity components, shape ``(ny, nx)`` with at least 3 nodes each way, mm/s.
+        quantile: in (0, 1).  The median (0.5) is the most robust to local structure (a
+            patch of genuine upward flow cannot inflate it), at the price of sizing
+            multiplicative noise by the slow part of the field.
 
     Returns:
         The estimated noise standard deviation per component, mm/s (0 for a clean field up
         to its smoothness).
     """
+    from scipy.special import ndtri
+
+    if not 0.0 < quantile < 1.0:
+        raise ValueError(f"quantile must be in (0, 1), got {quantile!r}")
     u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
     mask, norm = _NOISE_MASKS[0] if min(u.shape) >= 5 else _NOISE_MASKS[1]
     edge = mask.shape[0] // 2
     inner = (slice(edge, -edge), slice(edge, -edge))
     residuals = [ndimage.correlate(f, mask, mode="nearest")[inner] for f in (u, v)]
     absolute = np.abs(np.concatenate([r.ravel() for r in residuals]))
-    return float(np.percentile(absolute, 90.0) / _P90_TO_SIGMA / norm)
+    # The quantile q of |N(0, 1)| converts that quantile of |noise| into a standard deviation.
+    to_sigma = float(ndtri(0.5 + 0.5 * quantile))
+    return float(np.quantile(absolute, quantile) / to_sigma / norm)
 
 
 # -- gradient estimators ------------------------------------------------------------------
@@ -360,8 +366,10 @@ def _whittaker(field: np.ndarray, axis: int, lam: float) -> np.ndarray:
 # the constant is the best fixed width at 0.5 % noise on the thesis-size analytic scenes
 # (benchmarks/noise_ladder.py, docs/benchmarks.md).  Below AUTO_MIN_NOISE (relative to the
 # largest speed) the field is left as it is, so clean data keeps the finite differences'
-# accuracy.
-AUTO_MIN_NOISE = 1e-4
+# accuracy: there finite differences cost at most 2.6e-3 in mean error on the thesis-size
+# rice hopper (smoothing: 1.4e-3), and a clean but barely resolved grid (16 x 24 nodes at
+# 8.6 mm: its residual reads as 1e-4) is not smoothed.
+AUTO_MIN_NOISE = 2.5e-4
 AUTO_SIGMA_AT_REFERENCE = 3.0
 AUTO_REFERENCE_NOISE = 0.005
 AUTO_MAX_SIGMA = 6.0
@@ -372,7 +380,7 @@ class Auto(GradientEstimator):
     """The default: chooses its smoothing from the estimated noise level.
 
     With the noise ``n`` as a fraction of ``max |v|`` (:func:`estimate_noise`):
-    ``n < AUTO_MIN_NOISE`` (1e-4) leaves the field as it is (finite differences, no
+    ``n < AUTO_MIN_NOISE`` (2.5e-4) leaves the field as it is (finite differences, no
     projection); above it a bias-corrected Gaussian (:class:`Gaussian` with twicing) of
     ``sigma = 3 (n / 0.005)^(1/4)`` nodes (at most 6), followed by the divergence-free
     projection when ``divergence_free`` (the default here: planar granular flow is close to

@@ -97,7 +97,8 @@ class Scene:
     Validation (raising :class:`SceneError` naming the input and what is wrong): shapes,
     finite values, strictly increasing uniform x and y, ``A_inlet`` symmetric with trace 1,
     ``measurement`` symmetric and traceless, some downward flow and no upward flow beyond
-    ``max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS * velocity_noise)``,
+    ``max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS * noise)`` (the median
+    estimate of the noise level, which local upward flow cannot inflate),
     window inside the grid, r_g in (-1, 1).
 
     Derived on construction:
@@ -215,8 +216,10 @@ class Scene:
         if v_max <= 0.0:
             raise _fail(where, "v", f"must be positive (downward) somewhere, but its largest "
                                     f"value is {v_max:.6g} mm/s: nothing flows")
-        tolerance = max(UPWARD_FLOW_TOLERANCE * v_max,
-                        UPWARD_FLOW_NOISE_SIGMAS * self.velocity_noise)
+        # The median estimate: a patch of upward flow must not inflate the level that would
+        # excuse it.
+        noise = estimate_noise(self.u, self.v, quantile=0.5)
+        tolerance = max(UPWARD_FLOW_TOLERANCE * v_max, UPWARD_FLOW_NOISE_SIGMAS * noise)
         upward = self.v < -tolerance
         if upward.any():
             node = np.unravel_index(int(np.argmax(upward)), upward.shape)
@@ -224,7 +227,7 @@ class Scene:
                                     f"-{tolerance:.4g} mm/s, the larger of "
                                     f"{UPWARD_FLOW_TOLERANCE:g} max(v) and "
                                     f"{UPWARD_FLOW_NOISE_SIGMAS:g} times the estimated noise "
-                                    f"level {self.velocity_noise:.3g} mm/s), the first at "
+                                    f"level {noise:.3g} mm/s), the first at "
                                     f"(row, column) {tuple(int(k) for k in node)}, which a march "
                                     "from the top row down cannot represent; check the sign "
                                     "convention (v > 0 is downward)")
