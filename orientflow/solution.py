@@ -80,9 +80,9 @@ class Diagnostics:
         rows = self.failed_rows[:10]
         extra = len(self.failed_rows) - len(rows)
         more = f" (and {extra} more rows)" if extra > 0 else ""
+        where = f"; failures in rows {rows}{more}" if rows else ""
         return (f"{self.n_masked} flowing node(s) masked and left out of the scores"
-                f"{' (' + ', '.join(causes) + ')' if causes else ''}; failures in rows "
-                f"{rows}{more}")
+                f"{' (' + ', '.join(causes) + ')' if causes else ''}{where}")
 
     def scalars(self) -> dict[str, float | int | str]:
         """Flat scalar summary for logs and artifacts."""
