@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.errors import ArtifactError
 from orientflow.projections import ordering_2d, principal_angle, project_2d
 
 SCHEMA = "orientflow.result"
@@ -29,10 +30,6 @@ SCHEMA_VERSION = 1
 RESULT_NAME = "result.h5"
 OUTPUT_LEVELS = ("scalars", "maps", "fields")
 STATUS_COMPLETED, STATUS_FAILED = "completed", "failed"
-
-
-class ArtifactError(RuntimeError):
-    """A result file is missing, unreadable or not an orientflow result."""
 
 
 @dataclass

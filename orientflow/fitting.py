@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.errors import ConfigError
 from orientflow.laws import Law
 from orientflow.optimisers import OPTIMIZERS, Optimizer
 from orientflow.scenes.scene import Scene
@@ -396,22 +397,22 @@ class FitObjective:
 def _check_options(scenes: list[Scene], law: Law, objective: str, reduce: str,
                    constraints: str, num_workers: int) -> None:
     if not scenes:
-        raise ValueError("fit needs at least one scene")
+        raise ConfigError("fit needs at least one scene")
     for scene in scenes:
         if not isinstance(scene, Scene):
             raise TypeError(f"fit: scenes must be Scene objects, got {type(scene).__name__}")
         if scene.measurement is None:
-            raise ValueError(f"scene {scene.name!r} has no measurement to fit against")
+            raise ConfigError(f"scene {scene.name!r} has no measurement to fit against")
     if not law.parameters:
-        raise ValueError(f"law {law.name} has no free parameters to fit")
+        raise ConfigError(f"law {law.name} has no free parameters to fit")
     if objective not in OBJECTIVES:
-        raise ValueError(f"fit objective must be one of {OBJECTIVES}, got {objective!r}")
+        raise ConfigError(f"fit objective must be one of {OBJECTIVES}, got {objective!r}")
     if reduce not in REDUCTIONS:
-        raise ValueError(f"fit reduce must be one of {REDUCTIONS}, got {reduce!r}")
+        raise ConfigError(f"fit reduce must be one of {REDUCTIONS}, got {reduce!r}")
     if constraints not in CONSTRAINTS:
-        raise ValueError(f"fit constraints must be one of {CONSTRAINTS}, got {constraints!r}")
+        raise ConfigError(f"fit constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if int(num_workers) < 1:
-        raise ValueError(f"fit num_workers must be a positive integer, got {num_workers!r}")
+        raise ConfigError(f"fit num_workers must be a positive integer, got {num_workers!r}")
 
 
 def _fit_box(law: Law, free: list[str], bounds: dict[str, Sequence[float]] | None
@@ -421,7 +422,7 @@ def _fit_box(law: Law, free: list[str], bounds: dict[str, Sequence[float]] | Non
     names = list(law.parameters)
     unknown = set(bounds or {}) - set(names)
     if unknown:
-        raise ValueError(f"fit bounds name unknown parameter(s) {sorted(unknown)} of law "
+        raise ConfigError(f"fit bounds name unknown parameter(s) {sorted(unknown)} of law "
                          f"{law.name}; its parameters are {names}")
     lower, upper = [], []
     for name in free:
@@ -429,10 +430,10 @@ def _fit_box(law: Law, free: list[str], bounds: dict[str, Sequence[float]] | Non
         lo, hi = (bounds or {}).get(name, (law_lower[i], law_upper[i]))
         lo, hi = float(lo), float(hi)
         if not (law_lower[i] <= lo < hi <= law_upper[i]):
-            raise ValueError(f"fit bounds for {name} must satisfy {law_lower[i]} <= lower < "
+            raise ConfigError(f"fit bounds for {name} must satisfy {law_lower[i]} <= lower < "
                              f"upper <= {law_upper[i]} (the law's bounds), got [{lo}, {hi}]")
         if not lo <= law.values[name] <= hi:
-            raise ValueError(f"start value {name}={law.values[name]} lies outside its fit "
+            raise ConfigError(f"start value {name}={law.values[name]} lies outside its fit "
                              f"bounds [{lo}, {hi}]")
         lower.append(lo)
         upper.append(hi)
@@ -498,13 +499,13 @@ def fit(
     _check_options(scenes, law, objective, reduce, constraints, num_workers)
     if isinstance(optimizer, str):
         if optimizer not in OPTIMIZERS:
-            raise ValueError(f"unknown optimizer {optimizer!r}; choose one of "
+            raise ConfigError(f"unknown optimizer {optimizer!r}; choose one of "
                              f"{sorted(OPTIMIZERS)}")
         optimizer = OPTIMIZERS[optimizer]()
     free = list(law.parameters) if free is None else list(free)
     unknown = set(free) - set(law.parameters)
     if unknown or not free:
-        raise ValueError(f"fit free must name some of law {law.name}'s parameters "
+        raise ConfigError(f"fit free must name some of law {law.name}'s parameters "
                          f"{list(law.parameters)}, got {free}")
     lower, upper = _fit_box(law, free, bounds)
     options = {**(solve_options or {}), "on_failure": "raise", "check": True}

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orientflow.errors import ConfigError
+
 MEASUREMENT_CONVENTIONS = ("symmetry_axis", "long_axis", "spectral")
 SQRT2 = np.sqrt(2.0)
 _I2 = np.eye(2)
@@ -111,7 +113,7 @@ def to_symmetry_axis(Q: np.ndarray, r_g: float, convention: str) -> np.ndarray:
         ``Q`` or ``-Q`` (a 90-degree turn in the plane), shape ``(..., 2, 2)``.
     """
     if convention not in MEASUREMENT_CONVENTIONS:
-        raise ValueError(f"measurement convention must be one of {MEASUREMENT_CONVENTIONS}, "
+        raise ConfigError(f"measurement convention must be one of {MEASUREMENT_CONVENTIONS}, "
                          f"got {convention!r}")
     Q = np.asarray(Q, dtype=float)
     flips = {"symmetry_axis": False, "long_axis": r_g < 0, "spectral": r_g >= 0}[convention]
@@ -190,7 +192,7 @@ def lift_fixed_share(Q: np.ndarray, out_of_plane: float = 1.0 / 3.0) -> Lift:
         out_of_plane: ``A33`` in [0, 1]; the default 1/3 is the isotropic share.
     """
     if not 0.0 <= out_of_plane <= 1.0:
-        raise ValueError(f"out_of_plane must be in [0, 1], got {out_of_plane!r}")
+        raise ConfigError(f"out_of_plane must be in [0, 1], got {out_of_plane!r}")
     Q = np.asarray(Q, dtype=float)
     norm = np.sqrt(np.einsum("...ab,...ab->...", Q, Q))
     clipped = norm > 1.0
@@ -205,5 +207,5 @@ LIFTS = {"thesis": lift_thesis, "fixed_share": lift_fixed_share}
 def lift(Q: np.ndarray, method: str = "fixed_share", **options: float) -> Lift:
     """Lift 2D measurements to 3D by ``method`` (a key of ``LIFTS``); see the lift functions."""
     if method not in LIFTS:
-        raise ValueError(f"lift method must be one of {sorted(LIFTS)}, got {method!r}")
+        raise ConfigError(f"lift method must be one of {sorted(LIFTS)}, got {method!r}")
     return LIFTS[method](Q, **options)

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from orientflow.errors import ReferenceError
 from orientflow.laws import Law
 from orientflow.scenes.hopper import hopper_velocity, inlet_orientation
 from orientflow.scenes.scene import Scene
@@ -43,10 +44,6 @@ from orientflow.tensors import rate
 
 CACHE_ENV = "ORIENTFLOW_REFERENCE_CACHE"
 _CACHE_VERSION = 1
-
-
-class ReferenceError(ValueError):
-    """A reference cannot be computed for this scene or these settings."""
 
 
 @dataclass

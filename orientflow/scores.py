@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from orientflow.errors import SceneError
 from orientflow.projections import (
     ordering_2d,
     principal_angle,
@@ -107,7 +108,7 @@ def score(solution: Solution, scene: Scene) -> Scores | None:
         scored &= scene.measurement_valid
     scored &= np.isfinite(T_model).all(axis=(-1, -2))
     if not scored.any():
-        raise ValueError(f"no node of scene {scene.name!r} is left to score: the analysis "
+        raise SceneError(f"no node of scene {scene.name!r} is left to score: the analysis "
                          "window holds no valid, measured node")
 
     theta_model, theta_measured = principal_angle(T_model), principal_angle(T_measured)

@@ -13,6 +13,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from orientflow.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class Parameter:
@@ -37,7 +39,7 @@ class Law:
     def __init__(self, **values: float) -> None:
         unknown = set(values) - set(self.parameters)
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"law {type(self).__name__} has no parameter(s) {sorted(unknown)}; "
                 f"its parameters are {list(self.parameters)}"
             )
@@ -45,7 +47,7 @@ class Law:
         for name, spec in self.parameters.items():
             value = float(values.get(name, spec.default))
             if not np.isfinite(value) or not spec.lower <= value <= spec.upper:
-                raise ValueError(
+                raise ConfigError(
                     f"law {type(self).__name__}: parameter {name}={value} is outside its "
                     f"bounds [{spec.lower}, {spec.upper}]"
                 )

@@ -22,6 +22,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from orientflow.errors import ConfigError
+
 
 @dataclass
 class OptimizationResult:
@@ -177,16 +179,16 @@ class Optimizer:
     def __init__(self, budget: int = 300, time_limit_s: float | None = None, tol: float = 1e-4,
                  xtol: float = 1e-4, seed: int = 0, name: str | None = None) -> None:
         if name is not None and name != self.name:
-            raise ValueError(f"optimizer name {name!r} does not match {type(self).__name__}, "
+            raise ConfigError(f"optimizer name {name!r} does not match {type(self).__name__}, "
                              f"whose name is {self.name!r}")
         if int(budget) < 1:
-            raise ValueError(f"optimizer budget must be a positive number of evaluations, "
+            raise ConfigError(f"optimizer budget must be a positive number of evaluations, "
                              f"got {budget!r}")
         if time_limit_s is not None and not float(time_limit_s) > 0:
-            raise ValueError(f"optimizer time_limit_s must be positive or None, got "
+            raise ConfigError(f"optimizer time_limit_s must be positive or None, got "
                              f"{time_limit_s!r}")
         if not (float(tol) >= 0 and float(xtol) >= 0):
-            raise ValueError(f"optimizer tol and xtol must be >= 0, got {tol!r} and {xtol!r}")
+            raise ConfigError(f"optimizer tol and xtol must be >= 0, got {tol!r} and {xtol!r}")
         self.budget = int(budget)
         self.time_limit_s = None if time_limit_s is None else float(time_limit_s)
         self.tol, self.xtol, self.seed = float(tol), float(xtol), int(seed)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from orientflow.errors import ConfigError
 from orientflow.optimisers.base import Box, Evaluations, Optimizer
 
 
@@ -31,9 +32,9 @@ class CMA(Optimizer):
                  **options) -> None:
         super().__init__(**options)
         if not float(scale) > 0:
-            raise ValueError(f"cma scale must be positive, got {scale!r}")
+            raise ConfigError(f"cma scale must be positive, got {scale!r}")
         if popsize is not None and int(popsize) < 2:
-            raise ValueError(f"cma popsize must be at least 2, got {popsize!r}")
+            raise ConfigError(f"cma popsize must be at least 2, got {popsize!r}")
         self.scale, self.elitist = float(scale), bool(elitist)
         self.popsize = None if popsize is None else int(popsize)
 
@@ -46,10 +47,10 @@ class CMA(Optimizer):
 
         if x0.size < 2:
             # nevergrad switches one-dimensional CMA to the optional fcmaes package.
-            raise ValueError("cma needs at least 2 free parameters; fit a single parameter "
+            raise ConfigError("cma needs at least 2 free parameters; fit a single parameter "
                              "with nelder_mead")
         if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
-            raise ValueError(f"cma needs finite bounds for every parameter, got lower={lower}, "
+            raise ConfigError(f"cma needs finite bounds for every parameter, got lower={lower}, "
                              f"upper={upper}; give finite bounds for the fit")
         popsize = self.popsize or 4 + int(3.0 * np.log(x0.size))
         parametrization = ng.p.Array(init=x0, lower=lower, upper=upper)

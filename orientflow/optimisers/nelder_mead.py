@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize
 
+from orientflow.errors import ConfigError
 from orientflow.optimisers.base import Box, Evaluations, Optimizer
 
 
@@ -29,7 +30,7 @@ class NelderMead(Optimizer):
     def __init__(self, initial_step: float = 0.05, adaptive: bool = False, **options) -> None:
         super().__init__(**options)
         if not 0 < float(initial_step) <= 1:
-            raise ValueError(f"nelder_mead initial_step must be in (0, 1] (a fraction of each "
+            raise ConfigError(f"nelder_mead initial_step must be in (0, 1] (a fraction of each "
                              f"parameter's range), got {initial_step!r}")
         self.initial_step, self.adaptive = float(initial_step), bool(adaptive)
 

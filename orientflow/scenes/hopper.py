@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from orientflow.errors import SceneError
 from orientflow.scenes.scene import THESIS_WINDOW, Scene
 
 RICE_R_G = (6.7 - 1.5) / (6.7 + 1.5)
@@ -61,7 +62,7 @@ def inlet_orientation(X: np.ndarray, width: float, eigenvalues: tuple[float, flo
     horizontal; ``eigenvalues`` (in-plane major, in-plane minor, out-of-plane) sum to 1.
     """
     if not np.isclose(sum(eigenvalues), 1.0) or min(eigenvalues) < 0:
-        raise ValueError(f"inlet eigenvalues must be non-negative and sum to 1, got {eigenvalues}")
+        raise SceneError(f"inlet eigenvalues must be non-negative and sum to 1, got {eigenvalues}")
     angle = tilt * np.sin(2.0 * np.pi * X / width)
     major = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=-1)
     minor = np.stack([-np.sin(angle), np.cos(angle), np.zeros_like(angle)], axis=-1)

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.errors import SceneError
 from orientflow.kinematics import Kinematics
 from orientflow.projections import MEASUREMENT_CONVENTIONS
 
@@ -22,19 +23,6 @@ TRACE_TOLERANCE = 1e-6
 # the top row down cannot represent; smaller negative values are noise in a stagnant zone
 # and are handled by the solver's stagnation policy (held, marked invalid).
 UPWARD_FLOW_TOLERANCE = 0.01
-
-
-class SceneError(ValueError):
-    """A scene's data is malformed; the message names the input and what is wrong.
-
-    ``field`` names the offending input (a Scene attribute, which is also its dataset name
-    in a scene file) and ``detail`` says what is wrong, so a file loader can name both.
-    """
-
-    def __init__(self, message: str, field: str = "", detail: str = "") -> None:
-        super().__init__(message)
-        self.field = field
-        self.detail = detail or message
 
 
 def _fail(where: str, name: str, detail: str) -> SceneError:

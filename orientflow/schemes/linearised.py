@@ -37,6 +37,7 @@ import numpy as np
 from scipy import sparse
 from scipy.linalg.lapack import dgbsv
 
+from orientflow.errors import ConfigError, SceneError
 from orientflow.kinematics import derivative_matrix
 from orientflow.schemes.base import Scheme, StepResult
 from orientflow.schemes.spaces import PlanarSpace
@@ -55,9 +56,11 @@ def x_derivative_matrix(n: int, spacing: float, order: int) -> sparse.csr_matrix
     if order == 2:
         return second
     if order != 4:
-        raise ValueError(f"x_order must be 2 or 4, got {order!r}")
+        raise ConfigError(f"x_order must be 2 or 4, got {order!r}")
     if n < 5:
-        raise ValueError(f"x_order=4 needs at least 5 nodes per row, got {n}")
+        raise SceneError(f"the scene is {n} nodes wide, too narrow for x_order=4 (needs at "
+                         "least 5 columns); use the second-order stencil (scheme.x_order=2)",
+                         field="x")
     interior = np.arange(2, n - 2)
     offsets = np.array([-2, -1, 1, 2])
     rows = np.repeat(interior, 4)
@@ -161,7 +164,7 @@ class LinearisedTheta(Scheme):
 
     def __init__(self, x_order: int = 2) -> None:
         if x_order not in (2, 4):
-            raise ValueError(f"x_order must be 2 or 4, got {x_order!r}")
+            raise ConfigError(f"x_order must be 2 or 4, got {x_order!r}")
         self.x_order = int(x_order)
         self._cache_key = None
 

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from orientflow.errors import ConfigError, SolverError
 from orientflow.laws import Law
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.base import Scheme
@@ -24,16 +25,12 @@ SCHEMES: dict[str, type[Scheme]] = {
 }
 
 
-class SolverError(RuntimeError):
-    """A march failed; the message names the scheme, the row and the column."""
-
-
 def make_scheme(scheme: str | Scheme, **options) -> Scheme:
     """A scheme instance from its name (see ``SCHEMES``) and options, or the instance itself."""
     if isinstance(scheme, Scheme):
         return scheme
     if scheme not in SCHEMES:
-        raise ValueError(f"unknown scheme {scheme!r}; choose one of {sorted(SCHEMES)}")
+        raise ConfigError(f"unknown scheme {scheme!r}; choose one of {sorted(SCHEMES)}")
     return SCHEMES[scheme](**options)
 
 
@@ -145,9 +142,9 @@ def solve(
         The :class:`Solution`, A of shape ``(ny, nx, 3, 3)``.
     """
     if on_failure not in ("raise", "mask"):
-        raise ValueError(f"on_failure must be 'raise' or 'mask', got {on_failure!r}")
+        raise ConfigError(f"on_failure must be 'raise' or 'mask', got {on_failure!r}")
     if int(substeps) < 1:
-        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+        raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
     substeps = int(substeps)
     stepper = make_scheme(scheme, **scheme_options)
     kinematics = scene.kinematics(exact=exact_gradient)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orientflow.errors import ConfigError
 from orientflow.kinematics import Kinematics
 from orientflow.laws import Law
 from orientflow.tensors import ISOTROPIC, deviatoric_norm, rate, skew, sym
@@ -356,7 +357,7 @@ def choose_space(kinematics: Kinematics, A_inlet: np.ndarray, space: str = "auto
     if space == "general":
         return GeneralSpace()
     if space != "auto":
-        raise ValueError(f"space must be 'auto', 'planar' or 'general', got {space!r}")
+        raise ConfigError(f"space must be 'auto', 'planar' or 'general', got {space!r}")
     inlet_planar = not (A_inlet[..., 0, 2].any() or A_inlet[..., 1, 2].any())
     return PlanarSpace() if kinematics.planar and inlet_planar else GeneralSpace()
 

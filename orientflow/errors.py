@@ -1,0 +1,64 @@
+"""The errors orientflow raises for things a user can fix, in one hierarchy.
+
+Every error a user can fix (a bad override, a malformed scene file, a march that fails, an
+unreadable result, a reference that cannot be computed) is an :class:`OrientflowError`: its
+message is one sentence naming the input and what is wrong, and the command-line tools print
+it as one line.  Anything else that escapes -- including a bare ``ValueError`` or ``OSError``
+from numpy, h5py or scipy -- is a bug, and the tools show its traceback.
+
+The subclasses keep their historical bases (``SceneError`` and ``ConfigError`` are
+``ValueError`` s, ``SolverError`` and ``ArtifactError`` ``RuntimeError`` s) so code that
+caught those keeps working.  This module imports nothing from orientflow: every layer may
+raise these.
+"""
+
+from __future__ import annotations
+
+
+class OrientflowError(Exception):
+    """A problem a user can fix; the message is one sentence naming the input."""
+
+
+class SceneError(OrientflowError, ValueError):
+    """A scene's data is malformed; the message names the input and what is wrong.
+
+    ``field`` names the offending input (a Scene attribute, which is also its dataset name
+    in a scene file) and ``detail`` says what is wrong, so a file loader can name both.
+    """
+
+    def __init__(self, message: str, field: str = "", detail: str = "") -> None:
+        super().__init__(message)
+        self.field = field
+        self.detail = detail or message
+
+
+class SolverError(OrientflowError, RuntimeError):
+    """A march failed; the message names the scheme, the row and the column."""
+
+
+class ConfigError(OrientflowError, ValueError):
+    """A config value a user chose is wrong; the message names the key and what is wrong."""
+
+
+class ArtifactError(OrientflowError, RuntimeError):
+    """A result file is missing, unreadable or not an orientflow result."""
+
+
+class ReferenceError(OrientflowError, ValueError):
+    """A reference cannot be computed for this scene or these settings."""
+
+
+class FitInterrupted(OrientflowError):
+    """A fit was stopped by the user (Ctrl-C); ``partial`` holds the fit so far.
+
+    ``partial`` is a :class:`~orientflow.fitting.FitResult` of the evaluations completed
+    before the interruption (``stop_reason == "interrupted"``), or None if none completed.
+    """
+
+    def __init__(self, message: str, partial: object = None) -> None:
+        super().__init__(message)
+        self.partial = partial
+
+
+__all__ = ["ArtifactError", "ConfigError", "FitInterrupted", "OrientflowError",
+           "ReferenceError", "SceneError", "SolverError"]
