@@ -1,6 +1,8 @@
 # The orientflow experiment: which scenes, law, scheme and optimiser, and what to write.
 # `orientflow --cfg job` prints it resolved; `orientflow --help` lists the groups.
 defaults:
+  # Typed schema of solve/fit/output (orientflow/config.py): keys and types checked on composing.
+  - orientflow_schema
   - scene: rice_10mm
   - law: nadler
   - scheme: crank_nicolson_linear

@@ -8,13 +8,20 @@ figures and a log into its own run directory.  What a run does is a *workflow*
 blocks (:func:`load_scenes`, :func:`build_law`, :func:`build_scheme`, :func:`fit_law`,
 :func:`solve_scenes`) are public so that a workflow is a few lines.
 
-Errors a user can fix (a bad override, an unreadable scene file, a parameter out of bounds)
-end the run with one sentence and a non-zero exit status, and leave a ``result.h5`` marked
-``failed`` with that sentence.
+Errors a user can fix (an :class:`~orientflow.errors.OrientflowError`: a bad override, an
+unreadable scene file, a parameter out of bounds) end the run with one sentence and a
+non-zero exit status, and leave a ``result.h5`` marked ``failed`` with that sentence; anything
+else is a bug and keeps its traceback.  Ctrl-C ends a run with a ``result.h5`` marked
+``interrupted`` (a fit keeps its history so far) and exit status 130.  A run never writes
+into a directory holding another run: the run (or sweep) directory is claimed exclusively
+before anything is written, and a claimed or used one is refused.  Every ``_target_`` is
+resolved and type-checked before it is called.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import logging
 import math
 import os
@@ -30,20 +37,18 @@ from typing import Any
 import hydra
 import numpy as np
 from hydra.core.hydra_config import HydraConfig
-from hydra.errors import CompactHydraException, InstantiationException
+from hydra.errors import CompactHydraException
 from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
 import orientflow
 from orientflow import artifacts
+from orientflow import config as schema
 from orientflow.artifacts import RunRecord, SceneRecord
+from orientflow.errors import ConfigError, FitInterrupted, OrientflowError
 
 log = logging.getLogger("orientflow")
-
-
-class ConfigError(ValueError):
-    """A config value a user chose is wrong; the message names the key and what is wrong."""
 
 
 class RunFailed(CompactHydraException):
@@ -54,10 +59,15 @@ class RunFailed(CompactHydraException):
     """
 
 
-# Errors whose message is the whole story for a user; anything else is a bug and keeps its
-# traceback (the run is still recorded as failed first).
-USER_ERRORS: tuple[type[BaseException], ...] = (ConfigError, orientflow.SceneError,
-                                                orientflow.SolverError, ValueError, OSError)
+class RunInterrupted(CompactHydraException):
+    """A run was stopped by Ctrl-C; raised after the ``interrupted`` result was written."""
+
+
+# Errors whose message is the whole story for a user; anything else (a bare ValueError or
+# OSError from a library included) is a bug and keeps its traceback (the run is still
+# recorded as failed first).
+USER_ERRORS: tuple[type[BaseException], ...] = (OrientflowError,)
+EXIT_INTERRUPTED = 130  # the shell's status for a process ended by SIGINT
 
 
 def _scene_label(scene_cfg: Any) -> str:
@@ -65,10 +75,10 @@ def _scene_label(scene_cfg: Any) -> str:
     if not isinstance(scene_cfg, DictConfig):
         return "scene"
     if scene_cfg.get("label"):
-        return str(scene_cfg.label)
+        return artifacts.safe_stem(str(scene_cfg.label))
     names = scene_cfg.get("names")
     if isinstance(names, ListConfig) and len(names) > 0:
-        stems = [Path(str(n)).stem for n in names]
+        stems = [artifacts.safe_stem(Path(str(n)).stem) for n in names]
         return stems[0] if len(stems) == 1 else f"{stems[0]}+{len(stems) - 1}"
     return "scene"
 
@@ -77,35 +87,68 @@ if not OmegaConf.has_resolver("orientflow_label"):
     OmegaConf.register_new_resolver("orientflow_label", _scene_label)
 
 
+# The file that claims a run (or sweep) directory for one run; created exclusively, so two
+# runs started together into one directory cannot both have it.
+CLAIM_NAME = ".orientflow-claim"
+# What a directory holding a run (or an older run without a claim) contains.
+_RUN_TRACES = (CLAIM_NAME, artifacts.RESULT_NAME, ".hydra", "orientflow.log", "multirun.yaml")
+
+
+def claim_directory(directory: str | Path, what: str = "run") -> Path:
+    """Create ``directory`` if needed and claim it for this process.
+
+    Raises:
+        ConfigError: the directory already holds a run's files (a result, Hydra's record, a
+            log, or another run's claim), or it cannot be written.
+    """
+    directory = Path(directory)
+    key = "hydra.run.dir" if what == "run" else "hydra.sweep.dir"
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        traces = [name for name in _RUN_TRACES if (directory / name).exists()]
+        if traces:
+            raise ConfigError(f"{what} directory {str(directory)!r} already holds another "
+                              f"run ({', '.join(traces)}); choose a new {key} or remove it")
+        handle = os.open(directory / CLAIM_NAME, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        raise ConfigError(f"{what} directory {str(directory)!r} was claimed by another run "
+                          f"started at the same time; choose a new {key}") from None
+    except OSError as error:
+        raise ConfigError(f"output directory {str(directory)!r} is not writable "
+                          f"({error.strerror or error}); set {key} to a writable place"
+                          ) from None
+    with os.fdopen(handle, "w") as claim:
+        claim.write(f"pid {os.getpid()} started "
+                    f"{datetime.now(timezone.utc).isoformat(timespec='seconds')}\n")
+    return directory
+
+
 class OutputDirectoryCheck(Callback):
-    """Stops before any job starts when the run (or sweep) directory cannot be written.
+    """Before any job starts: validates the config (``orientflow.config``) and claims the
+    run (or sweep) directory, refusing one that holds another run's files.
 
     Hydra turns exceptions of callbacks into warnings, so this one exits the process itself
-    (exit status 1, the reason on stderr); Hydra would otherwise fail later with a traceback.
+    (exit status 1, the reason on stderr, nothing written).
     """
 
     @staticmethod
-    def _check(directory: str) -> None:
+    def _check(config: DictConfig, directory: str, what: str) -> None:
         try:
-            Path(directory).mkdir(parents=True, exist_ok=True)
-            probe = Path(directory) / f".orientflow-write-test-{os.getpid()}"
-            probe.touch()
-            probe.unlink()
-        except OSError as error:
-            print(f"orientflow: output directory {directory!r} is not writable "
-                  f"({error.strerror or error}); set hydra.run.dir (or hydra.sweep.dir) to a "
-                  "writable place", file=sys.stderr)
+            schema.validate(config)
+            claim_directory(directory, what)
+        except ConfigError as error:
+            print(f"orientflow: {error}", file=sys.stderr)
             raise SystemExit(1) from None
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         # The run directory interpolates ${hydra:...}, which needs HydraConfig set; Hydra
         # sets the same config itself right after this callback.
         HydraConfig.instance().set_config(config)
-        self._check(str(config.hydra.run.dir))
+        self._check(config, str(config.hydra.run.dir), "run")
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         HydraConfig.instance().set_config(config)
-        self._check(str(config.hydra.sweep.dir))
+        self._check(config, str(config.hydra.sweep.dir), "sweep")
 
 
 @dataclass
@@ -147,17 +190,71 @@ def workflow(name: str) -> Callable[[Workflow], Workflow]:
     return register
 
 
-def _instantiate(node: DictConfig, what: str) -> Any:
-    """``hydra.utils.instantiate`` with the cause's message instead of Hydra's wrapper."""
+def _locate(target: Any, key: str) -> Any:
+    """The object a ``_target_`` string names, imported but not called."""
+    if not isinstance(target, str) or not target.strip():
+        raise ConfigError(f"{key} must be the import path of a class, got {target!r}")
     try:
-        return hydra.utils.instantiate(node, _convert_="all")
-    except InstantiationException as error:
-        cause = error.__cause__
-        if isinstance(cause, ValueError):  # orientflow's own messages name the input
-            raise ConfigError(str(cause)) from None
-        if isinstance(cause, TypeError):
-            raise ConfigError(f"{what}: {cause}") from None
-        raise ConfigError(f"{what}: {str(error).splitlines()[0]}") from None
+        return hydra.utils.get_object(target)
+    except Exception as error:  # an unknown module or name: the user's typo
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ConfigError(f"{key} {target!r} cannot be imported ({reason})") from None
+
+
+def _returns(function: Any, cls: type) -> bool:
+    """Whether ``function`` declares (by annotation) that it returns a ``cls``."""
+    try:
+        returned = inspect.signature(function, eval_str=True).return_annotation
+    except (TypeError, ValueError, NameError):
+        return False
+    return isinstance(returned, type) and issubclass(returned, cls)
+
+
+def _call_target(node: DictConfig, group: str, base: type, example: str, *,
+                 numbers_only: bool = False, factory: bool = False) -> Any:
+    """Build ``cfg.<group>`` from its ``_target_`` after checking what will be called.
+
+    The target is imported, then refused unless it is a subclass of ``base`` (or, with
+    ``factory``, a function annotated to return one); the other keys must bind to its
+    signature (and be numbers with ``numbers_only``).  Only then is it called, with plain
+    values: nested ``_target_`` nodes are never instantiated.
+
+    Raises:
+        ConfigError: no or a wrong ``_target_``, Hydra's ``_args_``/``_partial_`` keys,
+            unknown parameters, a value of the wrong kind; the message names the key.
+    """
+    if not isinstance(node, DictConfig) or "_target_" not in node:
+        raise ConfigError(f"{group} has no _target_ (its class, e.g. {example})")
+    target = node.get("_target_")
+    special = sorted(str(k) for k in node if str(k).startswith("_") and k != "_target_")
+    if special:
+        raise ConfigError(f"{group}: {', '.join(special)} are not supported; give the "
+                          "target's parameters as plain keys")
+    built_by = _locate(target, f"{group}._target_")
+    kind = f"{base.__module__}.{base.__name__}"
+    if isinstance(built_by, type):
+        if not issubclass(built_by, base):
+            raise ConfigError(f"{group}._target_ {target} is not a subclass of {kind}")
+    elif not (factory and callable(built_by) and _returns(built_by, base)):
+        raise ConfigError(f"{group}._target_ {target} is not a subclass of {kind}"
+                          + (f" nor a function annotated to return a {base.__name__}"
+                             if factory else ""))
+    parameters = {str(k): v for k, v in OmegaConf.to_container(node, resolve=True).items()
+                  if k != "_target_"}
+    if numbers_only:
+        for key, value in parameters.items():
+            _check_number(value, f"{group}.{key}")
+    try:
+        inspect.signature(built_by).bind(**parameters)
+    except TypeError as error:
+        raise ConfigError(f"{group} {target}: {error}") from None
+    except ValueError:  # no signature to inspect (a C type); the call itself will tell
+        pass
+    built = built_by(**parameters)
+    if not isinstance(built, base):  # a factory that lied about its return type
+        raise ConfigError(f"{group}._target_ {target} returned a {type(built).__name__}, "
+                          f"not a {kind}")
+    return built
 
 
 def _check_number(value: Any, key: str) -> None:
@@ -166,17 +263,8 @@ def _check_number(value: Any, key: str) -> None:
 
 
 def _build(group_cfg: DictConfig, group: str, base: type, example: str) -> Any:
-    """Instantiate ``cfg.<group>`` after checking that its parameters are numbers."""
-    if "_target_" not in group_cfg:
-        raise ConfigError(f"{group} has no _target_ (its class, e.g. {example})")
-    for key, value in group_cfg.items():
-        if not str(key).startswith("_"):
-            _check_number(value, f"{group}.{key}")
-    built = _instantiate(group_cfg, f"{group} {group_cfg._target_}")
-    if not isinstance(built, base):
-        raise ConfigError(f"{group} target {group_cfg._target_} is not a {base.__module__}."
-                          f"{base.__name__} subclass (got {type(built).__name__})")
-    return built
+    """Build ``cfg.<group>`` (law or scheme) after checking that its parameters are numbers."""
+    return _call_target(group_cfg, group, base, example, numbers_only=True)
 
 
 def build_law(law_cfg: DictConfig) -> orientflow.Law:
@@ -196,17 +284,18 @@ def build_scheme(scheme_cfg: DictConfig) -> Any:
     return _build(scheme_cfg, "scheme", Scheme, "orientflow.schemes.implicit.Implicit")
 
 
+def build_optimizer(optimizer_cfg: DictConfig) -> Any:
+    """The optimiser of ``cfg.optimizer`` (an :class:`~orientflow.optimisers.Optimizer`)."""
+    from orientflow.optimisers import Optimizer
+
+    return _call_target(optimizer_cfg, "optimizer", Optimizer, "orientflow.optimisers.CMA")
+
+
 def solve_options(cfg: DictConfig, scheme: Any) -> dict[str, Any]:
-    """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` plus the scheme."""
-    options = OmegaConf.to_container(cfg.solve, resolve=True)
-    if options.get("on_failure") not in ("raise", "mask"):
-        raise ConfigError(f"solve.on_failure must be 'raise' or 'mask', "
-                          f"got {options.get('on_failure')!r}")
-    for key in ("substeps", "v_min", "divergence_bound"):
-        _check_number(options[key], f"solve.{key}")
-    if options.get("max_courant") is not None:
-        _check_number(options["max_courant"], "solve.max_courant")
-    return {"scheme": scheme, **options}
+    """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` (checked by
+    :class:`orientflow.config.SolveConfig`) plus the scheme."""
+    checked = schema.validate(cfg)["solve"]
+    return {"scheme": scheme, **dataclasses.asdict(checked)}
 
 
 def load_scenes(scene_cfg: DictConfig) -> list[orientflow.Scene]:
@@ -217,11 +306,8 @@ def load_scenes(scene_cfg: DictConfig) -> list[orientflow.Scene]:
         ConfigError: neither is given, or a name is unknown or a file unreadable.
     """
     if "generator" in scene_cfg and scene_cfg.generator is not None:
-        target = scene_cfg.generator.get("_target_")
-        scene = _instantiate(scene_cfg.generator, f"scene generator {target}")
-        if not isinstance(scene, orientflow.Scene):
-            raise ConfigError("scene.generator must build an orientflow.Scene")
-        return [scene]
+        return [_call_target(scene_cfg.generator, "scene.generator", orientflow.Scene,
+                             "orientflow.kinematic_hopper", factory=True)]
     if OmegaConf.is_missing(scene_cfg, "names"):
         raise ConfigError("scene.names is not set: give packaged names or file paths, e.g. "
                           "scene.names=[rice_10mm] or scene=file scene.names=[/data/run.h5]")
@@ -303,10 +389,10 @@ def fit_law(cfg: DictConfig, scenes: list[orientflow.Scene], law: orientflow.Law
     if not law.parameters:
         raise ConfigError(f"law {law.name} has no free parameters to fit; choose another law "
                           "or optimizer=none")
-    optimizer = _instantiate(cfg.optimizer, f"optimizer {cfg.optimizer.get('_target_')}")
+    optimizer = build_optimizer(cfg.optimizer)
     log.info("fitting %s to %s with %s", law.name, [s.name for s in scenes],
              type(optimizer).__name__)
-    fit_options = OmegaConf.to_container(cfg.fit, resolve=True)
+    fit_options = dataclasses.asdict(schema.validate(cfg)["fit"])
     return fitting.fit(scenes, law, optimizer, solve_options=options, **fit_options)
 
 
@@ -345,19 +431,9 @@ def thesis(cfg: DictConfig, context: RunContext) -> RunOutcome:
     return thesis_workflow(cfg, context)
 
 
-def _validate_output(output_cfg: DictConfig) -> tuple[str, list[str]]:
-    from orientflow.plots import PLOTS
-
-    level = output_cfg.get("level", "scalars")
-    if level not in artifacts.OUTPUT_LEVELS:
-        raise ConfigError(f"output.level must be one of {list(artifacts.OUTPUT_LEVELS)}, "
-                          f"got {level!r}")
-    plots = list(output_cfg.get("plots") or [])
-    unknown = [p for p in plots if p not in PLOTS]
-    if unknown:
-        raise ConfigError(f"output.plots has unknown figure(s) {unknown}; choose from "
-                          f"{list(PLOTS)}")
-    return level, plots
+def _validate_output(cfg: DictConfig) -> tuple[str, list[str]]:
+    checked = schema.validate(cfg)["output"]
+    return checked.level, list(checked.plots)
 
 
 def _write_plots(records: list[SceneRecord], plots: list[str], output_dir: Path, dpi: int,
@@ -367,7 +443,8 @@ def _write_plots(records: list[SceneRecord], plots: list[str], output_dir: Path,
     written = []
     for record in records:
         for kind in plots:
-            path = output_dir / f"{record.scene.name}_{kind}.png"
+            # A scene's name comes from its file: never a path, only a sanitised stem.
+            path = output_dir / f"{artifacts.safe_stem(record.scene.name)}_{kind}.png"
             try:
                 if PLOTS[kind](record.scene, record.solution, record.scores, path, dpi=dpi):
                     written.append(path.name)
@@ -382,11 +459,17 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
 
     This is the app without Hydra's command line (tests and notebooks call it with a config
     from Hydra's compose API).  A failure is recorded in ``result.h5`` as ``failed`` with its
-    message, then re-raised: user errors as :class:`RunFailed`, bugs unchanged.
+    message, then re-raised: user errors as :class:`RunFailed`, bugs unchanged.  Ctrl-C is
+    recorded as ``interrupted`` (with the fit's history so far) and re-raised as
+    :class:`RunInterrupted`.  A directory that already holds a ``result.h5`` is refused
+    (:class:`RunFailed`, nothing written): it belongs to another run.
     """
     started = time.perf_counter()
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
+    if (output_dir / artifacts.RESULT_NAME).exists():
+        raise RunFailed(f"orientflow: {str(output_dir)!r} already holds another run's "
+                        f"{artifacts.RESULT_NAME}; choose a new directory") from None
     context = RunContext(output_dir=output_dir, choices=dict(choices or {}))
     record = RunRecord(status=artifacts.STATUS_FAILED, metadata={
         "workflow": str(cfg.get("workflow", "")), "run_dir": str(output_dir.resolve()),
@@ -397,7 +480,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     try:
         job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
         record.config_yaml = OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
-        level, plots = _validate_output(cfg.output)
+        level, plots = _validate_output(cfg)
         record.output_level = level
         name = str(cfg.get("workflow", "solve_and_score"))
         if name not in WORKFLOWS:
@@ -411,7 +494,14 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
             context.timings["plot_s"] = time.perf_counter() - start
         record.status = artifacts.STATUS_COMPLETED
     except BaseException as error:
-        record.error = str(error) or type(error).__name__
+        interrupted = isinstance(error, (KeyboardInterrupt, FitInterrupted))
+        if interrupted:
+            record.status = artifacts.STATUS_INTERRUPTED
+            partial = getattr(error, "partial", None)
+            record.fit = partial if partial is not None else record.fit
+            record.error = str(error) or "interrupted by the user (Ctrl-C)"
+        else:
+            record.error = str(error) or type(error).__name__
         record.error_type = type(error).__name__
         # The terminal shows a user error as one line; the artifact keeps where it came from.
         record.metadata["traceback"] = traceback.format_exc()
@@ -421,6 +511,8 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
             artifacts.write_result(output_dir / artifacts.RESULT_NAME, record)
         except OSError as write_error:  # keep the original error the one reported
             log.error("could not record the failure in result.h5: %s", write_error)
+        if interrupted:
+            raise RunInterrupted(f"orientflow: {record.error}") from None
         if isinstance(error, USER_ERRORS):
             raise RunFailed(f"orientflow: {record.error}") from None
         raise
@@ -446,16 +538,40 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
 
     Returns:
         ``(cfg, choices)``: the job config (without the ``hydra`` node) and the chosen
-        group options, ready for :func:`run`.  Config errors raise Hydra's exceptions.
+        group options, ready for :func:`run`.
+
+    Raises:
+        ConfigError: an unknown or invalid ``solve``/``fit``/``output`` key or value (the
+            message lists the valid keys).  Other config errors raise Hydra's exceptions.
     """
     from hydra import compose, initialize_config_module
 
+    check_override_keys(overrides)
     with initialize_config_module(config_module="orientflow.conf", version_base="1.3"):
         cfg = compose("config", overrides=list(overrides), return_hydra_config=True)
     choices = _choices(cfg.hydra.runtime.choices)
     with open_dict(cfg):
         del cfg["hydra"]
+    schema.validate(cfg)
     return cfg, choices
+
+
+def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
+    """Refuse command-line overrides of ``solve``/``fit``/``output`` keys that do not exist
+    (with or without ``+``), before Hydra would suggest adding them.
+
+    Raises:
+        ConfigError: naming the key and listing the section's valid keys.
+    """
+    for override in overrides:
+        if override.startswith("-") or ("=" not in override and not override.startswith("~")):
+            continue
+        key = override.split("=", 1)[0].lstrip("~+").split("@", 1)[0]
+        section, _, rest = key.partition(".")
+        if section in schema.SECTIONS and rest:
+            option = rest.split(".", 1)[0]
+            if option not in schema.valid_keys(section):
+                raise ConfigError(schema.unknown_key_message(section, option))
 
 
 @hydra.main(version_base="1.3", config_path="pkg://orientflow.conf", config_name="config")
@@ -463,6 +579,9 @@ def _hydra_app(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     try:
         path = run(cfg, hydra_cfg.runtime.output_dir, _choices(hydra_cfg.runtime.choices))
+    except RunInterrupted as error:
+        log.error("%s", str(error).removeprefix("orientflow: "))
+        raise SystemExit(EXIT_INTERRUPTED) from None  # Ctrl-C ends a sweep too
     except RunFailed as error:
         log.error("run failed: %s", str(error).removeprefix("orientflow: "))
         if hydra_cfg.mode == RunMode.RUN:
@@ -476,10 +595,28 @@ def _hydra_app(cfg: DictConfig) -> float:
     return float(np.mean(values)) if values else math.nan
 
 
+def _validate_printed_config(arguments: list[str]) -> None:
+    """After ``--cfg``/``-c`` printed the config: check it as a run would (ranges, choices),
+    so that ``--cfg job`` does not pass a config a run would refuse."""
+    overrides = [a for a in arguments if "=" in a and not a.startswith("-")]
+    compose_config(overrides)
+
+
 def main() -> None:
     """Console entry point ``orientflow`` (and ``python -m orientflow``)."""
+    arguments = sys.argv[1:]
+    try:
+        check_override_keys(arguments)
+    except ConfigError as error:
+        print(f"orientflow: {error}", file=sys.stderr)
+        raise SystemExit(1) from None
     try:
         _hydra_app()
+        if any(a in ("--cfg", "-c") or a.startswith("--cfg=") for a in arguments):
+            _validate_printed_config(arguments)
+    except ConfigError as error:
+        print(f"orientflow: {error}", file=sys.stderr)
+        raise SystemExit(1) from None
     except BrokenPipeError:  # output piped into a reader that stopped, e.g. `--help | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         raise SystemExit(1) from None

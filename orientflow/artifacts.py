@@ -30,6 +30,25 @@ SCHEMA_VERSION = 1
 RESULT_NAME = "result.h5"
 OUTPUT_LEVELS = ("scalars", "maps", "fields")
 STATUS_COMPLETED, STATUS_FAILED = "completed", "failed"
+# Stopped by the user (Ctrl-C): what was done so far (e.g. a fit's history) is kept.
+STATUS_INTERRUPTED = "interrupted"
+STATUSES = (STATUS_COMPLETED, STATUS_FAILED, STATUS_INTERRUPTED)
+# Longest file-name stem made from a name (most file systems allow 255 bytes per name).
+MAX_STEM = 80
+
+
+def safe_stem(name: str) -> str:
+    """A file-name stem made from ``name`` (e.g. a scene's name, which comes from a file):
+    letters, digits and ``._+-`` kept, anything else (``/``, ``..`` as a component, control
+    characters, spaces) replaced by ``_``, no leading dot, at most ``MAX_STEM`` characters.
+
+    A name therefore never selects a directory: ``"/abs/dir/evil"`` gives ``"_abs_dir_evil"``
+    and ``"../../x"`` gives ``"_.._x"``.
+    """
+    stem = "".join(c if (c.isascii() and (c.isalnum() or c in "._+-")) else "_"
+                   for c in str(name))[:MAX_STEM]
+    stem = stem.lstrip(".")
+    return stem or "unnamed"
 
 
 @dataclass
@@ -58,7 +77,8 @@ class RunRecord:
     """Everything a run writes into ``result.h5``.
 
     Attributes:
-        status: ``"completed"`` or ``"failed"``.
+        status: ``"completed"``, ``"failed"`` or ``"interrupted"`` (Ctrl-C; a fit's history
+            so far is kept in ``fit``).
         error: the failure's one-sentence message ("" when completed).
         error_type: the exception's class name ("" when completed).
         config_yaml: the resolved Hydra config of the run, YAML.
@@ -266,6 +286,7 @@ def write_result(path: str | Path, record: RunRecord) -> Path:
                          f"got {record.output_level!r}")
     path = Path(path)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    remove_partial_files(path)
     try:
         with h5py.File(temporary, "w") as h5:
             _set_attrs(h5, {
@@ -286,7 +307,7 @@ def write_result(path: str | Path, record: RunRecord) -> Path:
             scenes = h5.create_group("scenes")
             for index, scene_record in enumerate(record.scenes):
                 # "/" would nest groups; the exact name is the group's "name" attribute.
-                key = f"{index:02d}_{scene_record.scene.name}".replace("/", "_")
+                key = f"{index:02d}_{safe_stem(scene_record.scene.name)}"
                 group = scenes.create_group(key)
                 _write_scene(group, scene_record, record.output_level)
             if record.fit is not None:
@@ -296,6 +317,23 @@ def write_result(path: str | Path, record: RunRecord) -> Path:
         if temporary.exists():
             temporary.unlink()
     return path
+
+
+def remove_partial_files(path: str | Path) -> list[Path]:
+    """Delete the partial files a killed writer of ``path`` left behind
+    (``.<name>.<pid>.partial``, see :func:`write_result`), except this process's own.
+
+    A run directory belongs to one run (the app claims it), so any other writer's partial
+    file is stale.  Returns the paths removed.
+    """
+    path = Path(path)
+    own = f".{path.name}.{os.getpid()}.partial"
+    removed = []
+    for stale in path.parent.glob(f".{path.name}.*.partial"):
+        if stale.name != own:
+            stale.unlink(missing_ok=True)
+            removed.append(stale)
+    return removed
 
 
 # Free text that may start with "[" or "{" and must not be parsed as JSON.
@@ -340,33 +378,48 @@ def read_summary(path: str | Path) -> dict[str, Any]:
         h5 = h5py.File(path, "r")
     except OSError as error:
         raise ArtifactError(f"result file {str(path)!r} cannot be read: {error}") from error
-    with h5:
-        attrs = _read_attrs(h5)
-        if attrs.get("schema") != SCHEMA:
-            raise ArtifactError(f"{str(path)!r} is not an orientflow result (no "
-                                f"schema={SCHEMA!r} attribute)")
-        summary: dict[str, Any] = {"attrs": attrs, "timings": _read_attrs(h5["timings"])}
-        summary["law"] = None
-        if "law" in h5:
-            summary["law"] = {**_read_attrs(h5["law"]),
-                              "parameters": _read_attrs(h5["law/parameters"])}
-        summary["fit"] = None
-        if "fit" in h5:
-            summary["fit"] = {**_read_attrs(h5["fit"]),
-                              "best_parameters": _read_attrs(h5["fit/best_parameters"])}
-        scenes = []
-        for key in sorted(h5["scenes"]):
-            group = h5["scenes"][key]
-            entry = _read_attrs(group)
-            for sub in ("provenance", "timings", "diagnostics", "scores", "grain"):
-                entry[sub] = _read_attrs(group[sub]) if sub in group else None
-            if entry["provenance"] is not None:
-                # The "json" attribute holds the whole provenance, nested values included.
-                full = entry["provenance"].get("json", {})
-                entry["provenance"] = json.loads(full) if isinstance(full, str) else full
-            entry["key"] = key
-            scenes.append(entry)
-        summary["scenes"] = scenes
+    node = "/"
+    try:
+        with h5:
+            attrs = _read_attrs(h5)
+            if attrs.get("schema") != SCHEMA:
+                raise ArtifactError(f"{str(path)!r} is not an orientflow result (no "
+                                    f"schema={SCHEMA!r} attribute)")
+            node = "/timings"
+            summary: dict[str, Any] = {"attrs": attrs, "timings": _read_attrs(h5["timings"])}
+            summary["law"] = None
+            if "law" in h5:
+                node = "/law"
+                summary["law"] = {**_read_attrs(h5["law"]),
+                                  "parameters": _read_attrs(h5["law/parameters"])}
+            summary["fit"] = None
+            if "fit" in h5:
+                node = "/fit"
+                summary["fit"] = {**_read_attrs(h5["fit"]),
+                                  "best_parameters": _read_attrs(h5["fit/best_parameters"])}
+            scenes = []
+            node = "/scenes"
+            for key in sorted(h5["scenes"]):
+                node = f"/scenes/{key}"
+                group = h5["scenes"][key]
+                entry = _read_attrs(group)
+                for sub in ("provenance", "timings", "diagnostics", "scores", "grain"):
+                    entry[sub] = _read_attrs(group[sub]) if sub in group else None
+                if entry["provenance"] is not None:
+                    # The "json" attribute holds the whole provenance, nested values included.
+                    full = entry["provenance"].get("json", {})
+                    entry["provenance"] = json.loads(full) if isinstance(full, str) else full
+                entry["key"] = key
+                scenes.append(entry)
+            summary["scenes"] = scenes
+    except ArtifactError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, AttributeError, RuntimeError) as error:
+        # A damaged or hand-edited file: h5py and json raise these for missing nodes,
+        # corrupt metadata or undecodable values.
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ArtifactError(f"result file {str(path)!r} is damaged at {node} "
+                            f"({type(error).__name__}: {reason})") from None
     return summary
 
 

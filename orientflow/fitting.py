@@ -740,8 +740,6 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
     logs the tables; returns the app's ``RunOutcome`` for the fitted law (so
     ``result.h5`` holds its per-scene scores and the fit history).
     """
-    from omegaconf import OmegaConf
-
     from orientflow import app
 
     start_time = time.perf_counter()
@@ -751,9 +749,9 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
     if not cfg.optimizer.get("_target_"):
         raise app.ConfigError("the thesis workflow fits a law: choose an optimizer, e.g. "
                               "optimizer=nelder_mead")
-    optimizer = app._instantiate(cfg.optimizer, f"optimizer {cfg.optimizer.get('_target_')}")
+    optimizer = app.build_optimizer(cfg.optimizer)
     context.timings["load_s"] = time.perf_counter() - start_time
-    fit_options = OmegaConf.to_container(cfg.fit, resolve=True)
+    fit_options = dataclasses.asdict(app.schema.validate(cfg)["fit"])
     start_time = time.perf_counter()
     comparison = thesis_comparison(scenes, start, optimizer, solve_options=options,
                                    **fit_options)

@@ -186,7 +186,7 @@ def test_building_blocks_reject_bad_values():
     with pytest.raises(ConfigError, match="same scene twice"):
         load_scenes(cfg.scene)
     cfg, _ = compose_config(["law=nadler", "law._target_=orientflow.Scene"])
-    with pytest.raises(ConfigError, match="law orientflow.Scene"):
+    with pytest.raises(ConfigError, match=r"law._target_ orientflow.Scene is not a subclass"):
         build_law(cfg.law)
     assert "solve_and_score" in WORKFLOWS
 

@@ -1,0 +1,205 @@
+"""Typed schemas of the app's ``solve``, ``fit`` and ``output`` sections.
+
+The dataclasses below are registered in Hydra's ConfigStore as ``orientflow_schema`` and
+sit first in ``conf/config.yaml``'s defaults list, so everything merged on top of them (the
+YAML files, experiment presets and command-line overrides) is type-checked while Hydra
+composes the config: ``solve.v_min=abc`` or ``solve.substepz=2`` fails before anything runs.
+:func:`validate` then checks what types cannot express (ranges, choices) and refuses keys a
+``+`` override smuggled in; its messages list the valid keys.
+
+**Adding a key** to one of these sections is a one-line change: add a field with its type
+and default to the dataclass (and, if it has a range or a set of choices, one check in that
+dataclass's ``check``).  ``solve`` keys are passed to :func:`orientflow.solve` as keyword
+arguments, ``fit`` keys to :func:`orientflow.fitting.fit`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Optional
+
+from orientflow.errors import ConfigError
+
+# OmegaConf reads these annotations at run time; keep them in typing's spelling
+# (``Optional[...]``), which it understands on every supported Python.
+# ruff: noqa: UP007, UP045
+
+
+def _number(section: str, key: str, value: Any, *, low: float | None = None,
+            high: float | None = None, low_open: bool = False, high_open: bool = False,
+            integer: bool = False) -> None:
+    """Refuse ``value`` unless it is a finite number (an integer if asked) in the range."""
+    name = f"{section}.{key}"
+    kinds = (int,) if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kinds) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite {'integer' if integer else 'number'}, "
+                          f"got {value!r}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ConfigError(f"{name} must be {'>' if low_open else '>='} {low:g}, got {value!r}")
+    if high is not None and (value >= high if high_open else value > high):
+        raise ConfigError(f"{name} must be {'<' if high_open else '<='} {high:g}, "
+                          f"got {value!r}")
+
+
+def _choice(section: str, key: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ConfigError(f"{section}.{key} must be one of {list(choices)}, got {value!r}")
+
+
+@dataclass
+class SolveConfig:
+    """``solve.*``: options of :func:`orientflow.solve` shared by every scheme.
+
+    Add a key with one line here (type and default); :func:`orientflow.solve` receives it.
+    """
+
+    substeps: int = 1
+    v_min: float = 1.0e-3
+    on_failure: str = "mask"
+    exact_gradient: bool = False
+    space: str = "auto"
+    divergence_bound: float = 10.0
+    max_courant: Optional[float] = None
+
+    def check(self) -> None:
+        """Ranges and choices of the values (types were checked by the schema)."""
+        _number("solve", "substeps", self.substeps, low=1, integer=True)
+        # Stagnant below v_min * max(v): a fraction of the largest downward velocity.
+        _number("solve", "v_min", self.v_min, low=0.0, high=1.0, high_open=True)
+        _choice("solve", "on_failure", self.on_failure, ("raise", "mask"))
+        _choice("solve", "space", self.space, ("auto", "planar", "general"))
+        _number("solve", "divergence_bound", self.divergence_bound, low=0.0, low_open=True)
+        if self.max_courant is not None:
+            _number("solve", "max_courant", self.max_courant, low=0.0, low_open=True)
+
+
+@dataclass
+class FitConfig:
+    """``fit.*``: keyword arguments of :func:`orientflow.fitting.fit`.
+
+    Add a key with one line here (type and default); ``fit`` receives it.
+    """
+
+    objective: str = "err"
+    reduce: str = "mean"
+    num_workers: int = 1
+    free: Optional[list[str]] = None
+    # {name: [lower, upper]}; typed loosely because OmegaConf cannot assign a dict to an
+    # Optional[Dict] field that is None; check() validates it.
+    bounds: Any = None
+    constraints: str = "none"
+    constraint_weight: float = 1.0
+    failure_penalty: Optional[float] = None
+    progress_interval_s: Optional[float] = 10.0
+
+    def check(self) -> None:
+        """Ranges and choices of the values (types were checked by the schema)."""
+        _choice("fit", "objective", self.objective, ("err", "e_a"))
+        _choice("fit", "reduce", self.reduce, ("mean", "sum"))
+        _number("fit", "num_workers", self.num_workers, low=1, high=256, integer=True)
+        if self.free is not None and len(self.free) == 0:
+            raise ConfigError("fit.free must name at least one parameter, or be null (all)")
+        if self.bounds is not None:
+            if not isinstance(self.bounds, dict):
+                raise ConfigError(f"fit.bounds must map parameter names to [lower, upper], "
+                                  f"e.g. {{lam_a: [0, 1]}}, got {self.bounds!r}")
+            for name, pair in self.bounds.items():
+                if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+                    raise ConfigError(f"fit.bounds.{name} must be [lower, upper], got {pair!r}")
+                for value in pair:
+                    _number("fit", f"bounds.{name}", value)
+                if not pair[0] < pair[1]:
+                    raise ConfigError(f"fit.bounds.{name} must have lower < upper, got {pair}")
+        _choice("fit", "constraints", self.constraints, ("none", "penalty", "hard"))
+        _number("fit", "constraint_weight", self.constraint_weight, low=0.0)
+        if self.failure_penalty is not None:
+            _number("fit", "failure_penalty", self.failure_penalty, low=0.0, low_open=True)
+        if self.progress_interval_s is not None:
+            _number("fit", "progress_interval_s", self.progress_interval_s, low=0.0,
+                    low_open=True)
+
+
+@dataclass
+class OutputConfig:
+    """``output.*``: what a run writes (the ``output`` group's YAMLs fill it in).
+
+    Add a key with one line here (type and default).
+    """
+
+    level: str = "maps"
+    plots: list[str] = dataclasses.field(default_factory=lambda: ["angles"])
+    dpi: int = 120
+
+    def check(self) -> None:
+        """Ranges and choices of the values (types were checked by the schema)."""
+        from orientflow.artifacts import OUTPUT_LEVELS
+        from orientflow.plots import PLOTS
+
+        _choice("output", "level", self.level, OUTPUT_LEVELS)
+        unknown = [p for p in self.plots if p not in PLOTS]
+        if unknown:
+            raise ConfigError(f"output.plots has unknown figure(s) {unknown}; choose from "
+                              f"{list(PLOTS)}")
+        _number("output", "dpi", self.dpi, low=10, high=1200, integer=True)
+
+
+# The sections with a schema: name in the config -> dataclass.
+SECTIONS: dict[str, type] = {"solve": SolveConfig, "fit": FitConfig, "output": OutputConfig}
+
+
+def valid_keys(section: str) -> list[str]:
+    """The keys ``section`` (``"solve"``, ``"fit"`` or ``"output"``) accepts."""
+    return [f.name for f in dataclasses.fields(SECTIONS[section])]
+
+
+def unknown_key_message(section: str, key: str) -> str:
+    """One sentence refusing ``section.key``, listing the valid keys."""
+    return (f"{section}.{key} is not an option; {section} takes "
+            f"{', '.join(valid_keys(section))}")
+
+
+def validate(cfg: Any) -> dict[str, Any]:
+    """Check the ``solve``, ``fit`` and ``output`` sections of a composed config.
+
+    Args:
+        cfg: the composed job config (an OmegaConf ``DictConfig`` or a plain mapping).
+
+    Returns:
+        ``{section: dataclass instance}`` of the checked values.
+
+    Raises:
+        ConfigError: an unknown key (also one added with ``+``), a value of the wrong type,
+            out of range or not one of the choices; the message names the key.
+    """
+    from omegaconf import DictConfig, OmegaConf
+
+    checked: dict[str, Any] = {}
+    for section, schema in SECTIONS.items():
+        node = cfg.get(section) if hasattr(cfg, "get") else None
+        if node is None:
+            node = {}
+        if isinstance(node, DictConfig):
+            node = OmegaConf.to_container(node, resolve=True)
+        if not isinstance(node, dict):
+            raise ConfigError(f"{section} must be a mapping of options, got {node!r}")
+        names = set(valid_keys(section))
+        for key in node:
+            if key not in names:
+                raise ConfigError(unknown_key_message(section, str(key)))
+        values = schema(**node)
+        values.check()
+        checked[section] = values
+    return checked
+
+
+def register() -> None:
+    """Store the schema in Hydra's ConfigStore as ``orientflow_schema`` (idempotent)."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="orientflow_schema", node={
+        section: schema for section, schema in SECTIONS.items()})
+
+
+register()
