@@ -133,12 +133,18 @@ def test_mapping_dict_layout_and_y_axis_options(tmp_path):
 def test_inlet_lifts_and_missing_measurements():
     x, y, u, v, q11, q12 = field_arrays()
     assert (q11[0] < 0).any()
-    thesis = from_arrays(x, y, u, v, q11, q12, r_g=0.634, convention="long_axis",
+    # The thesis lift (eq. 3.16) is not realisable where Q11 < 0: such an inlet is refused.
+    n_negative = int((q11[0] < 0).sum())
+    assert n_negative > 0
+    with pytest.raises(SceneError, match=rf"A_inlet must hold realisable orientation tensors "
+                                         rf"\(eigenvalues in \[0, 1\]\), but {n_negative} do"):
+        from_arrays(x, y, u, v, q11, q12, r_g=0.634, convention="long_axis",
+                    lift_method="thesis")
+    positive = np.abs(q11)
+    thesis = from_arrays(x, y, u, v, positive, q12 * 0.1, r_g=0.634, convention="long_axis",
                          lift_method="thesis")
     lifted = thesis.provenance["inlet_lift"]
-    assert lifted["method"] == "thesis"
-    assert lifted["n_non_realisable"] == int((q11[0] < 0).sum()) > 0
-    assert of.check_realisable(thesis.A_inlet).n_failing == lifted["n_non_realisable"]
+    assert lifted["method"] == "thesis" and lifted["n_non_realisable"] == 0
     share = from_arrays(x, y, u, v, q11, q12, r_g=0.634, convention="long_axis",
                         out_of_plane=0.25)
     assert of.check_realisable(share.A_inlet).ok

@@ -11,12 +11,17 @@ of a small YAML file holding that dict.
 
 from __future__ import annotations
 
+import inspect
 import os
+import struct
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from orientflow.errors import OrientflowError
 from orientflow.projections import MEASUREMENT_CONVENTIONS, lift, to_symmetry_axis
 from orientflow.scenes.scene import Scene, SceneError
 
@@ -26,7 +31,7 @@ OPTIONAL_VARIABLES = ("r_g", "A_inlet", "measurement_valid", "window", "conventi
 
 def _grid_vector(values: np.ndarray, name: str, axis: int, where: str) -> np.ndarray:
     """A 1-D coordinate vector from a vector or a meshgrid array (constant along the other axis)."""
-    values = np.asarray(values, dtype=float)
+    values = _real_array(values, name, where)
     if values.ndim == 2 and 1 in values.shape:
         values = values.ravel()
     if values.ndim == 1:
@@ -41,6 +46,32 @@ def _grid_vector(values: np.ndarray, name: str, axis: int, where: str) -> np.nda
         return vector
     raise SceneError(f"{where}: {name} must be a 1-D vector or a 2-D meshgrid, got shape "
                      f"{values.shape}", field=name)
+
+
+# Errors the readers of third-party formats (zipfile, zlib, numpy's .npy reader, scipy's
+# MATLAB reader) raise on a damaged or hostile file; each becomes one SceneError.
+READER_ERRORS = (OSError, ValueError, TypeError, KeyError, IndexError, EOFError,
+                 AttributeError, NotImplementedError, OverflowError, MemoryError,
+                 UnicodeDecodeError, zipfile.BadZipFile, zlib.error, struct.error)
+# Largest uncompressed size of an .npz archive's members read, bytes (a zip bomb of a few
+# kilobytes would otherwise decompress to gigabytes).
+MAX_ARCHIVE_BYTES = 2 * 1024**3
+
+
+def _reason(error: BaseException) -> str:
+    text = str(error).splitlines()[0] if str(error).strip() else ""
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
+def _real_array(value: Any, name: str, where: str) -> np.ndarray:
+    """``value`` as a float array, or a SceneError naming the variable."""
+    array = np.asarray(value)
+    if array.dtype.kind == "c":
+        raise SceneError(f"{where}: {name} must be real, got complex values", field=name)
+    if array.dtype.kind not in "fiub":
+        raise SceneError(f"{where}: {name} must be a numeric array, got dtype {array.dtype}",
+                         field=name)
+    return array.astype(float)
 
 
 def from_arrays(
@@ -115,10 +146,7 @@ def from_arrays(
                        ("measurement_valid", measurement_valid)):
         if value is None:
             continue
-        try:
-            array = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise SceneError(f"{where}: {key} must be a numeric array", field=key) from None
+        array = _real_array(value, key, where)
         if array.ndim != 2:
             raise SceneError(f"{where}: {key} must be a 2-D array, got shape {array.shape}",
                              field=key)
@@ -151,13 +179,17 @@ def from_arrays(
     Q = np.stack([np.stack([Q11_values, Q12_values], axis=-1),
                   np.stack([Q12_values, -Q11_values], axis=-1)], axis=-2)
 
+    r_g_array = np.asarray(r_g)
+    if r_g_array.size != 1 or r_g_array.dtype.kind not in "fiu":
+        raise SceneError(f"{where}: r_g must be one real number, got {r_g!r:.80}", field="r_g")
     provenance = dict(provenance or {})
     if A_inlet is None:
         if not measured[0].all():
             raise SceneError(f"{where}: the inlet row (row 0) has {int((~measured[0]).sum())} "
                              "unmeasured nodes, so it cannot be lifted; give A_inlet",
                              field="A_inlet")
-        lifted = lift(to_symmetry_axis(Q[0], float(r_g), convention), lift_method,
+        lifted = lift(to_symmetry_axis(Q[0], float(r_g_array.ravel()[0]), convention),
+                      lift_method,
                       **({"out_of_plane": out_of_plane} if lift_method == "fixed_share" else {}))
         A_inlet = lifted.A
         provenance["inlet_lift"] = {"method": lifted.method, "n_non_realisable":
@@ -225,10 +257,18 @@ def _from_variables(variables: dict[str, Any], source: str, mapping: Any,
                              "'<variable name>'}", field=key)
     for key in ("convention", "name"):
         if key in found:
-            found[key] = str(np.asarray(found[key]).squeeze())
+            text = np.asarray(found[key]).squeeze()
+            if text.dtype.kind not in "US" or text.ndim != 0:
+                raise SceneError(f"{where}: variable {names[key]!r} ({key}) must be text, got "
+                                 f"{text.dtype} of shape {text.shape}", field=key)
+            found[key] = str(text)
     if "window" in found and "window" not in options and "window_matlab" not in options:
-        window = np.asarray(found.pop("window")).ravel()
-        options["window_matlab" if window_is_matlab else "window"] = tuple(window.tolist())
+        window = _real_array(found.pop("window"), names["window"], where).ravel()
+        if window.size != 4 or not np.isfinite(window).all() or np.any(window != np.round(window)):
+            raise SceneError(f"{where}: variable {names['window']!r} (window) must hold 4 "
+                             f"integers, got {window.tolist()[:8]}", field="window")
+        options["window_matlab" if window_is_matlab else "window"] = tuple(
+            int(k) for k in window)
     found.pop("window", None)
     arguments = found | options
     for key in ("r_g", "convention"):
@@ -239,10 +279,13 @@ def _from_variables(variables: dict[str, Any], source: str, mapping: Any,
     arguments.setdefault("name", Path(source).stem)
     provenance = dict(arguments.pop("provenance", {}) or {})
     provenance.setdefault("imported_from", source)
+    accepted = inspect.signature(from_arrays).parameters
+    unknown = sorted(set(arguments) - set(accepted) - {"where"})
+    if unknown or "where" in arguments:
+        raise SceneError(f"{where}: unknown import option(s) {unknown or ['where']}; the "
+                         f"options are {', '.join(k for k in accepted if k != 'where')}")
     try:
         return from_arrays(**arguments, provenance=provenance, where=where)
-    except TypeError as error:
-        raise SceneError(f"{where}: bad import option ({error})") from None
     except SceneError as error:
         if error.args[0].startswith(where):
             raise
@@ -250,6 +293,8 @@ def _from_variables(variables: dict[str, Any], source: str, mapping: Any,
             error.field, names.get(error.field, error.field or "scene"))
         raise SceneError(f"{where}: variable {variable!r} {error.detail}", field=error.field,
                          detail=error.detail) from None
+    except OrientflowError as error:  # an option's value refused further down (a lift, ...)
+        raise SceneError(f"{where}: {error}") from None
 
 
 def from_mat(path: str | os.PathLike, mapping: dict[str, str] | str | None = None,
@@ -269,8 +314,8 @@ def from_mat(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
         raise SceneError(f"{where} does not exist or is not a file")
     try:
         variables = loadmat(path, squeeze_me=True)
-    except (OSError, ValueError, NotImplementedError) as error:
-        raise SceneError(f"{where} cannot be read as a MATLAB file ({error})") from None
+    except READER_ERRORS as error:
+        raise SceneError(f"{where} cannot be read as a MATLAB file ({_reason(error)})") from None
     variables = {k: v for k, v in variables.items() if not k.startswith("__")}
     return _from_variables(variables, os.fspath(path), mapping, True, dict(options))
 
@@ -286,9 +331,22 @@ def from_npz(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
     where = f"scene file {os.fspath(path)!r}"
     if not Path(path).is_file():
         raise SceneError(f"{where} does not exist or is not a file")
+    variables = {}
+    key = ""
     try:
         with np.load(path, allow_pickle=False) as archive:
-            variables = {key: archive[key] for key in archive.files}
-    except (OSError, ValueError) as error:
-        raise SceneError(f"{where} cannot be read as a NumPy .npz file ({error})") from None
+            if not isinstance(archive, np.lib.npyio.NpzFile):
+                raise SceneError(f"{where} is a single NumPy array, not an .npz archive of "
+                                 "named variables")
+            total = sum(info.file_size for info in archive.zip.infolist())
+            if total > MAX_ARCHIVE_BYTES:
+                raise SceneError(f"{where}: the archive's variables add up to {total} bytes "
+                                 f"uncompressed, more than the {MAX_ARCHIVE_BYTES} read")
+            for key in archive.files:
+                variables[key] = archive[key]
+    except SceneError:
+        raise
+    except READER_ERRORS as error:
+        what = f"variable {key!r} cannot be read" if key else "cannot be read as a NumPy .npz file"
+        raise SceneError(f"{where}{':' if key else ''} {what} ({_reason(error)})") from None
     return _from_variables(variables, os.fspath(path), mapping, False, dict(options))

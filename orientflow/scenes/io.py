@@ -90,8 +90,113 @@ def _text(value: Any) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
 
+# Largest grid a scene file may declare (nodes, ny * nx), checked from the dataset shapes
+# before any data is read, so a small file cannot make the reader allocate gigabytes.
+MAX_NODES = 4_000_000
+# HDF5 filters a scene file may use (deflate, shuffle, fletcher32, szip, nbit, scale-offset,
+# lzf): all built into HDF5/h5py.  Any other filter would make HDF5 load a plugin library.
+SAFE_FILTERS = frozenset({1, 2, 3, 4, 5, 6, 32000})
+# Longest scene name accepted; names label tables and (sanitised) file names.
+MAX_NAME_LENGTH = 200
+
+
+def _expected_shapes(nx: int, ny: int) -> dict[str, tuple[int, ...]]:
+    return {"x": (nx,), "y": (ny,), "u": (ny, nx), "v": (ny, nx), "A_inlet": (nx, 3, 3),
+            "grad_exact": (ny, nx, 3, 3), "measurement": (ny, nx, 2, 2),
+            "measurement_valid": (ny, nx)}
+
+
+def _self_contained(f: Any, key: str, where: str) -> Any:
+    """The dataset ``/key`` of the open file ``f``, refused unless its data lives in the
+    file itself: no external link, no external raw storage, no virtual dataset, no filter
+    that would load a plugin."""
+    import h5py
+
+    link = f.get(key, getlink=True)
+    if isinstance(link, h5py.ExternalLink):
+        raise SceneError(f"{where}: '/{key}' is an external link to {link.filename!r}; a "
+                         "scene file must hold its data itself", field=key)
+    if not isinstance(link, (h5py.HardLink, h5py.SoftLink)):
+        raise SceneError(f"{where}: '/{key}' is a {type(link).__name__}; a scene file must "
+                         "hold its data itself", field=key)
+    item = f[key]
+    if not isinstance(item, h5py.Dataset):
+        raise SceneError(f"{where}: '/{key}' must be a dataset, found a "
+                         f"{'group' if isinstance(item, h5py.Group) else type(item).__name__}",
+                         field=key)
+    if item.external:
+        raise SceneError(f"{where}: dataset '/{key}' keeps its data in external file(s) "
+                         f"{[str(e[0]) for e in item.external]}; a scene file must hold its "
+                         "data itself", field=key)
+    if item.is_virtual:
+        raise SceneError(f"{where}: dataset '/{key}' is a virtual dataset mapping other "
+                         "files; a scene file must hold its data itself", field=key)
+    plist = item.id.get_create_plist()
+    filters = [plist.get_filter(k)[0] for k in range(plist.get_nfilters())]
+    unsafe = [code for code in filters if code not in SAFE_FILTERS]
+    if unsafe:
+        raise SceneError(f"{where}: dataset '/{key}' uses HDF5 filter(s) {unsafe}, which "
+                         "need plugin libraries; re-save it with gzip compression", field=key)
+    return item
+
+
+def _read_dataset(f: Any, key: str, where: str, shape: tuple[int, ...] | None) -> np.ndarray:
+    item = _self_contained(f, key, where)
+    units = item.attrs.get("units")
+    if units is not None and _text(units) != UNITS[key]:
+        raise SceneError(f"{where}: dataset '/{key}' has units {_text(units)!r}, "
+                         f"expected {UNITS[key]!r}", field=key)
+    if item.dtype.kind not in "fiub":
+        raise SceneError(f"{where}: dataset '/{key}' must be numeric, got dtype "
+                         f"{item.dtype}", field=key)
+    if shape is not None and item.shape != shape:
+        raise SceneError(f"{where}: dataset '/{key}' must have shape {shape}, got "
+                         f"{item.shape}", field=key)
+    if key == "window" and (item.size != 4 or len(item.shape) > 2):
+        raise SceneError(f"{where}: dataset '/window' must hold 4 integers (row_start, "
+                         f"row_stop, col_start, col_stop), got shape {item.shape}", field=key)
+    try:
+        return item[()]
+    except (OSError, ValueError, TypeError, RuntimeError, KeyError) as error:
+        # A corrupt chunk, a truncated file: h5py names neither file nor dataset.
+        raise SceneError(f"{where}: dataset '/{key}' cannot be read ({_reason(error)})",
+                         field=key) from None
+
+
+def _reason(error: BaseException) -> str:
+    text = str(error).splitlines()[0] if str(error).strip() else ""
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
+def _attribute(f: Any, key: str, where: str) -> Any:
+    try:
+        return f.attrs[key] if key in f.attrs else None
+    except (OSError, ValueError, TypeError, RuntimeError, KeyError) as error:
+        raise SceneError(f"{where}: attribute '{key}' cannot be read ({_reason(error)})",
+                         field=key) from None
+
+
+def _string_attribute(value: Any, key: str, where: str) -> str:
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value[()]
+    if isinstance(value, bytes):
+        try:
+            value = value.decode()
+        except UnicodeDecodeError:
+            raise SceneError(f"{where}: attribute '{key}' is not valid UTF-8 text",
+                             field=key) from None
+    if not isinstance(value, str):
+        raise SceneError(f"{where}: attribute '{key}' must be a string, got {value!r:.80}",
+                         field=key)
+    return value
+
+
 def read_scene(path: str | os.PathLike) -> Scene:
     """Load and validate an HDF5 scene file (docs/scene-format.md).
+
+    The file must hold its own data: external links, external raw storage, virtual datasets
+    and plugin filters are refused, and dataset shapes are checked (at most ``MAX_NODES``
+    grid nodes) before any data is read.
 
     Raises:
         SceneError: the file is unreadable or malformed; the message names the file, the
@@ -107,63 +212,97 @@ def read_scene(path: str | os.PathLike) -> Scene:
         f = h5py.File(path, "r")
     except OSError as error:
         raise SceneError(f"{where} cannot be read as HDF5 ({error})") from None
-    with f:
-        fmt = _text(f.attrs.get("format", FORMAT))
-        if fmt != FORMAT:
-            raise SceneError(f"{where}: attribute 'format' is {fmt!r}, expected {FORMAT!r}")
-        version = f.attrs.get("format_version", FORMAT_VERSION)
-        if int(version) > FORMAT_VERSION:
-            raise SceneError(f"{where}: format_version {int(version)} is newer than this "
-                             f"orientflow reads ({FORMAT_VERSION}); upgrade orientflow")
-        arrays: dict[str, np.ndarray | None] = {}
-        for key in REQUIRED_DATASETS + OPTIONAL_DATASETS:
-            if key not in f:
-                if key in REQUIRED_DATASETS:
-                    raise SceneError(f"{where}: required dataset '/{key}' is missing "
-                                     f"(required: {', '.join('/' + k for k in REQUIRED_DATASETS)})")
-                arrays[key] = None
-                continue
-            item = f[key]
-            if not isinstance(item, h5py.Dataset):
-                raise SceneError(f"{where}: '/{key}' must be a dataset, found a group")
-            units = item.attrs.get("units")
-            if units is not None and _text(units) != UNITS[key]:
-                raise SceneError(f"{where}: dataset '/{key}' has units {_text(units)!r}, "
-                                 f"expected {UNITS[key]!r}")
-            if item.dtype.kind not in "fiub":
-                raise SceneError(f"{where}: dataset '/{key}' must be numeric, got dtype "
-                                 f"{item.dtype}")
-            arrays[key] = item[()]
-        attributes = {key: f.attrs[key] for key in f.attrs}
+    try:
+        with f:
+            arrays, attributes = _read_contents(f, where)
+    except SceneError:
+        raise
+    except (OSError, ValueError, TypeError, RuntimeError, KeyError) as error:
+        # h5py's own errors on damaged metadata (a corrupt B-tree, a truncated object
+        # header) name neither the file nor the dataset.
+        raise SceneError(f"{where} is damaged ({_reason(error)})") from None
+    return _scene_from_contents(arrays, attributes, path, where)
 
-    if "r_g" not in attributes:
+
+def _read_contents(f: Any, where: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The datasets and attributes of an open scene file, checked as they are read."""
+    fmt = _attribute(f, "format", where)
+    if fmt is not None and _string_attribute(fmt, "format", where) != FORMAT:
+        raise SceneError(f"{where}: attribute 'format' is {_text(fmt)!r:.80}, expected "
+                         f"{FORMAT!r}")
+    version = _attribute(f, "format_version", where)
+    if version is not None:
+        number = np.asarray(version)
+        if (number.size != 1 or number.dtype.kind not in "iuf"
+                or not np.isfinite(number).all() or number.ravel()[0] != int(number.ravel()[0])
+                or number.ravel()[0] < 1):
+            raise SceneError(f"{where}: attribute 'format_version' must be a positive "
+                             f"integer, got {version!r:.80}", field="format_version")
+        if int(number.ravel()[0]) > FORMAT_VERSION:
+            raise SceneError(f"{where}: format_version {int(number.ravel()[0])} is newer than "
+                             f"this orientflow reads ({FORMAT_VERSION}); upgrade orientflow")
+    for key in REQUIRED_DATASETS:
+        if key not in f:
+            raise SceneError(f"{where}: required dataset '/{key}' is missing "
+                             f"(required: {', '.join('/' + k for k in REQUIRED_DATASETS)})")
+    x_item, y_item = (_self_contained(f, key, where) for key in ("x", "y"))
+    for key, item in (("x", x_item), ("y", y_item)):
+        if len(item.shape) != 1:
+            raise SceneError(f"{where}: dataset '/{key}' must be a 1-D array of node "
+                             f"coordinates, got shape {item.shape}", field=key)
+    nx, ny = x_item.shape[0], y_item.shape[0]
+    if nx * ny > MAX_NODES:
+        raise SceneError(f"{where}: the grid of {nx} x {ny} nodes is larger than the "
+                         f"{MAX_NODES} nodes orientflow reads")
+    shapes = _expected_shapes(nx, ny)
+    arrays: dict[str, np.ndarray | None] = {}
+    for key in REQUIRED_DATASETS + OPTIONAL_DATASETS:
+        arrays[key] = _read_dataset(f, key, where, shapes.get(key)) if key in f else None
+    attributes = {key: _attribute(f, key, where)
+                  for key in ("r_g", "name", "measurement_convention", "grain", "provenance")}
+    return arrays, attributes
+
+
+def _scene_from_contents(arrays: dict[str, Any], attributes: dict[str, Any], path: Path,
+                         where: str) -> Scene:
+    if attributes["r_g"] is None:
         raise SceneError(f"{where}: required attribute 'r_g' (grain shape ratio) is missing")
     r_g = np.asarray(attributes["r_g"])
     if r_g.size != 1 or r_g.dtype.kind not in "fi":
-        raise SceneError(f"{where}: attribute 'r_g' must be one number, got {r_g!r}")
+        raise SceneError(f"{where}: attribute 'r_g' must be one number, got {r_g!r:.80}")
     dicts = {}
     for key in ("grain", "provenance"):
+        text = attributes[key]
+        text = "{}" if text is None else _string_attribute(text, key, where)
         try:
-            dicts[key] = json.loads(_text(attributes.get(key, "{}")))
-        except json.JSONDecodeError as error:
-            raise SceneError(f"{where}: attribute '{key}' is not valid JSON ({error})") from None
+            dicts[key] = json.loads(text)
+        except (json.JSONDecodeError, RecursionError) as error:
+            raise SceneError(f"{where}: attribute '{key}' is not valid JSON "
+                             f"({_reason(error)})") from None
         if not isinstance(dicts[key], dict):
             raise SceneError(f"{where}: attribute '{key}' must be a JSON object")
+    name = attributes["name"]
+    name = path.stem if name is None else _string_attribute(name, "name", where)
+    if not name.isprintable() or not 0 < len(name) <= MAX_NAME_LENGTH:
+        raise SceneError(f"{where}: attribute 'name' must be printable text of 1 to "
+                         f"{MAX_NAME_LENGTH} characters, got {name!r:.80}", field="name")
+    convention = attributes["measurement_convention"]
+    convention = ("symmetry_axis" if convention is None
+                  else _string_attribute(convention, "measurement_convention", where))
     window = arrays.pop("window")
     if window is not None:
         # MATLAB and many tools write integers as doubles: accept whole numbers of any type.
         window = window.ravel()
-        if window.size != 4 or window.dtype.kind not in "iuf" or np.any(window != np.round(window)):
+        if (window.size != 4 or window.dtype.kind not in "iuf"
+                or not np.isfinite(window).all() or np.any(window != np.round(window))):
             raise SceneError(f"{where}: dataset '/window' must hold 4 integers (row_start, "
                              f"row_stop, col_start, col_stop), got {window.tolist()}")
         window = tuple(int(k) for k in window)
     try:
         return Scene(
-            **arrays, r_g=float(r_g.ravel()[0]), window=window,
-            name=_text(attributes.get("name", path.stem)),
-            measurement_convention=_text(attributes.get("measurement_convention",
-                                                        "symmetry_axis")),
-            grain=dicts["grain"], provenance=dicts["provenance"],
+            **arrays, r_g=float(r_g.ravel()[0]), window=window, name=name,
+            measurement_convention=convention, grain=dicts["grain"],
+            provenance=dicts["provenance"],
         )
     except SceneError as error:
         kind = "attribute" if error.field in ("r_g", "measurement_convention") else "dataset"

@@ -6,8 +6,9 @@
     orientflow-scenes convert data.mat scene.h5 --convention long_axis --r-g 0.634 \\
         --map u=U --map v=V --window-matlab 5 110 25 55
 
-User errors print one line on stderr and exit with status 2; nothing is written for a
-refused scene.
+User errors (an :class:`~orientflow.errors.OrientflowError`, e.g. a malformed file, and a
+destination that cannot be written) print one line on stderr and exit with status 2; nothing
+is written for a refused scene.  Anything else is a bug and shows its traceback.
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ import json
 import sys
 from typing import Any
 
+import numpy as np
+
+from orientflow.errors import OrientflowError
 from orientflow.scenes.io import PACKAGED_SCENES, describe, load_scene, save_scene
 from orientflow.scenes.scene import Scene, SceneError
 
@@ -28,6 +32,9 @@ def _summary(scene: Scene) -> str:
              f"dy = {scene.dy:g} mm, r_g = {scene.r_g:+.4f}",
              f"  measurement: {measurement}, window: {scene.window or 'whole grid'}, "
              f"exact gradient: {'yes' if scene.grad_exact is not None else 'no'}"]
+    eigenvalues = np.linalg.eigvalsh(scene.A_inlet)
+    lines.append(f"  inlet: {scene.shape[1]} realisable tensors (trace 1, eigenvalues in "
+                 f"[{eigenvalues.min():.4g}, {eigenvalues.max():.4g}])")
     if scene.provenance.get("synthetic"):
         lines.append("  SYNTHETIC scene: no conclusion about real grains can be drawn from it")
     lift = scene.provenance.get("inlet_lift")
@@ -122,10 +129,14 @@ def main(argv: list[str] | None = None) -> int:
             print("  ok")
         elif args.command == "convert":
             scene = load_scene(args.source, **_import_options(args))
-            path = save_scene(scene, args.destination)
+            try:
+                path = save_scene(scene, args.destination)
+            except OSError as error:
+                raise SceneError(f"cannot write {args.destination!r} "
+                                 f"({error.strerror or error})") from None
             print(_summary(scene))
             print(f"  wrote {path}")
-    except (SceneError, ValueError) as error:
+    except OrientflowError as error:
         print(f"orientflow-scenes: error: {error}", file=sys.stderr)
         return 2
     return 0

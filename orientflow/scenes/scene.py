@@ -19,6 +19,8 @@ THESIS_WINDOW = (4, 110, 24, 55)
 # Tolerances of the tensor checks: absolute, loose enough for data stored in float32.
 SYMMETRY_TOLERANCE = 1e-6
 TRACE_TOLERANCE = 1e-6
+# Eigenvalues of A_inlet must lie in [-tol, 1 + tol] (docs/scene-format.md: in [0, 1]).
+EIGENVALUE_TOLERANCE = 1e-6
 # Downward velocity below -UPWARD_FLOW_TOLERANCE * max(v) is upward flow, which a march from
 # the top row down cannot represent; smaller negative values are noise in a stagnant zone
 # and are handled by the solver's stagnation policy (held, marked invalid).
@@ -108,6 +110,7 @@ class Scene:
         self.v = self._array("v", self.v, shape)
         self.A_inlet = self._array("A_inlet", self.A_inlet, (self.x.size, 3, 3))
         self._check_tensors("A_inlet", self.A_inlet, trace=1.0)
+        self._check_realisable("A_inlet", self.A_inlet)
         self._check_flow()
         if self.grad_exact is not None:
             self.grad_exact = self._array("grad_exact", self.grad_exact, (*shape, 3, 3))
@@ -183,6 +186,18 @@ class Scene:
                                      f"{int((trace_error > TRACE_TOLERANCE).sum())} do not "
                                      f"(largest error {trace_error.max():.3g} at node "
                                      f"{tuple(int(k) for k in node)})")
+
+    def _check_realisable(self, name: str, tensors: np.ndarray) -> None:
+        """Eigenvalues of the (symmetric, trace-1) orientation tensors in [0, 1]."""
+        eigenvalues = np.linalg.eigvalsh(0.5 * (tensors + np.swapaxes(tensors, -1, -2)))
+        smallest, largest = eigenvalues[..., 0], eigenvalues[..., -1]
+        failing = (smallest < -EIGENVALUE_TOLERANCE) | (largest > 1.0 + EIGENVALUE_TOLERANCE)
+        if failing.any():
+            node = int(np.argmax(failing))
+            raise _fail(f"scene {self.name!r}: ", name,
+                        f"must hold realisable orientation tensors (eigenvalues in [0, 1]), "
+                        f"but {int(failing.sum())} do not (eigenvalues "
+                        f"{np.round(eigenvalues[node], 6).tolist()} at node {node})")
 
     def _check_flow(self) -> None:
         where = f"scene {self.name!r}: "
