@@ -29,7 +29,7 @@ HEADERS = {"run": "run", "scene": "scene", "law": "law", "scheme": "scheme",
            "solve_s": "solve (s)", "parameters": "fitted parameters", "status": "status",
            "error": "error"}
 NUMERIC = ("err", "e_a_percent", "solve_s")
-STATUSES = ("completed", "failed", "incomplete", "unreadable")
+STATUSES = ("completed", "failed", "interrupted", "incomplete", "unreadable")
 
 
 def find_runs(paths: Iterable[str | Path]) -> list[Path]:
@@ -94,9 +94,16 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
         return [{**base, **choices, "status": "incomplete",
                  "error": "no result.h5 (still running, or stopped before the end)"}]
     try:
-        summary = read_summary(result)
-    except (ArtifactError, OSError, KeyError, ValueError) as error:
-        return [{**base, "status": "unreadable", "error": str(error)}]
+        return _rows_of_summary(base, read_summary(result))
+    except (ArtifactError, OSError, KeyError, ValueError, TypeError, AttributeError) as error:
+        # One damaged or hand-edited file (e.g. a non-numeric score) costs its own row only.
+        reason = str(error) if isinstance(error, ArtifactError) else (
+            f"result file {str(result)!r} holds a malformed value ({type(error).__name__}: "
+            f"{str(error).splitlines()[0] if str(error) else ''})")
+        return [{**base, "status": "unreadable", "error": reason}]
+
+
+def _rows_of_summary(base: dict[str, Any], summary: dict[str, Any]) -> list[dict[str, Any]]:
     attrs = summary["attrs"]
     base.update(law=attrs.get("choice_law", ""), scheme=attrs.get("choice_scheme", ""),
                 optimizer=attrs.get("choice_optimizer", ""),

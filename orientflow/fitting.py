@@ -20,6 +20,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
+import signal
+import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -28,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from orientflow.errors import ConfigError
+from orientflow.errors import ConfigError, FitInterrupted
 from orientflow.laws import Law
 from orientflow.optimisers import OPTIMIZERS, Optimizer
 from orientflow.scenes.scene import Scene
@@ -155,11 +158,30 @@ class _SceneTask:
 
 
 _WORKER_TASK: _SceneTask | None = None
+# How often a worker checks that the process that started it is still alive, s.
+PARENT_POLL_S = 0.2
 
 
-def _init_worker(task: _SceneTask) -> None:
+def _exit_when_orphaned(parent_pid: int) -> None:
+    """Runs in a worker's daemon thread: end the worker as soon as its parent is gone.
+
+    A parent killed with SIGKILL cannot stop its workers, and they would otherwise wait for
+    work forever; the kernel re-parents an orphan, so ``getppid()`` changes.
+    """
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def _init_worker(task: _SceneTask, parent_pid: int | None = None) -> None:
     global _WORKER_TASK
     _WORKER_TASK = task
+    # Ctrl-C reaches the whole process group; the parent alone handles it (it stops the fit
+    # and ends the workers), so workers print no traceback of their own.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True,
+                         name="orientflow-parent-watch").start()
 
 
 def _influencing_rows(scene: Scene) -> int:
@@ -286,13 +308,28 @@ class FitObjective:
     def __enter__(self) -> FitObjective:
         if self.num_workers > 1:
             self.pool = ProcessPoolExecutor(self.num_workers, initializer=_init_worker,
-                                            initargs=(self.task,))
+                                            initargs=(self.task, os.getpid()))
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is not None:
+            self.abandon()
         if self.pool is not None:
             self.pool.shutdown(cancel_futures=True)
             self.pool = None
+
+    def abandon(self) -> None:
+        """End the worker processes now, without waiting for their current evaluations."""
+        if self.pool is None:
+            return
+        # ProcessPoolExecutor has no public way to stop running work; its _processes are
+        # the worker processes (stable since Python 3.2).
+        # Terminated workers break the pool; its manager thread then fails the pending
+        # futures (cancelling them as well would make it raise InvalidStateError).
+        for process in list(getattr(self.pool, "_processes", {}).values()):
+            process.terminate()
+        self.pool.shutdown(wait=True)
+        self.pool = None
 
     def __call__(self, z: np.ndarray) -> float:
         return float(self.evaluate_batch(np.asarray(z, dtype=float)[None, :])[0])
@@ -380,15 +417,17 @@ class FitObjective:
 
     def history(self) -> dict[str, np.ndarray]:
         n_par, n_scenes = len(self.names), len(self.scenes)
+        # Complete rows only: Ctrl-C may land between the appends of one row.
+        n = min(len(values) for values in self.rows.values())
+        rows = {key: values[:n] for key, values in self.rows.items()}
         history = {
-            "parameters": np.array(self.rows["parameters"], dtype=float).reshape(-1, n_par),
-            "objective": np.array(self.rows["objective"], dtype=float),
-            "per_scene": np.array(self.rows["per_scene"], dtype=float).reshape(-1, n_scenes),
-            "scene_status": np.array(self.rows["scene_status"], dtype=int).reshape(-1,
-                                                                                  n_scenes),
-            "status": np.array(self.rows["status"], dtype=int),
-            "time_s": np.array(self.rows["time_s"], dtype=float),
-            "constraint_violation": np.array(self.rows["constraint_violation"], dtype=float),
+            "parameters": np.array(rows["parameters"], dtype=float).reshape(-1, n_par),
+            "objective": np.array(rows["objective"], dtype=float),
+            "per_scene": np.array(rows["per_scene"], dtype=float).reshape(-1, n_scenes),
+            "scene_status": np.array(rows["scene_status"], dtype=int).reshape(-1, n_scenes),
+            "status": np.array(rows["status"], dtype=int),
+            "time_s": np.array(rows["time_s"], dtype=float),
+            "constraint_violation": np.array(rows["constraint_violation"], dtype=float),
         }
         history["best_objective"] = np.minimum.accumulate(history["objective"])
         return history
@@ -494,6 +533,11 @@ def fit(
 
     Returns:
         The :class:`FitResult`, with the full history.
+
+    Raises:
+        FitInterrupted: Ctrl-C; its ``partial`` is the FitResult of the evaluations made so
+            far (``stop_reason == "interrupted"``).  Worker processes end with the fit, and
+            also on their own if the fitting process dies (even by SIGKILL).
     """
     scenes = list(scenes)
     _check_options(scenes, law, objective, reduce, constraints, num_workers)
@@ -515,6 +559,8 @@ def fit(
         cut.kinematics(exact=scene_options.get("exact_gradient", False))
 
     start = time.perf_counter()
+    interrupted = False
+    result = None
     with FitObjective(fit_scenes, law, free, objective=objective, reduce=reduce,
                       solve_options=[scene_options for _, scene_options in prepared],
                       constraints=constraints,
@@ -522,21 +568,37 @@ def fit(
                       num_workers=num_workers,
                       progress_interval_s=progress_interval_s) as fit_objective:
         x0 = law.vector()[fit_objective.free_index]
-        result = optimizer.optimize(fit_objective, x0, lower, upper)
+        try:
+            result = optimizer.optimize(fit_objective, x0, lower, upper)
+        except KeyboardInterrupt:
+            # Ctrl-C: keep what was evaluated; the workers are ended, not waited for.
+            interrupted = True
+            fit_objective.abandon()
         fit_objective._progress(final=True)
     history = fit_objective.history()
+    n_evaluations = int(history["objective"].size)
+    if interrupted and n_evaluations == 0:
+        raise FitInterrupted("fit interrupted by the user (Ctrl-C) before any evaluation "
+                             "completed")
     best = int(np.argmin(history["objective"]))
-    return FitResult(
+    fit_result = FitResult(
         best_law=law.with_vector(history["parameters"][best]),
         best_value=float(history["objective"][best]), history=history,
         parameter_names=list(law.parameters), free_parameters=free,
-        n_evaluations=int(history["objective"].size), n_failures=fit_objective.n_failures,
+        n_evaluations=n_evaluations, n_failures=fit_objective.n_failures,
         wall_time_s=time.perf_counter() - start, optimizer_name=optimizer.name,
         optimizer_options=optimizer.options(), objective=objective, reduce=reduce,
         constraints=constraints, scene_names=[scene.name for scene in scenes],
-        start_value=float(history["objective"][0]), stop_reason=result.stop_reason,
+        start_value=float(history["objective"][0]),
+        stop_reason="interrupted" if interrupted else result.stop_reason,
         failures=fit_objective.failures,
     )
+    if interrupted:
+        raise FitInterrupted(f"fit interrupted by the user (Ctrl-C) after {n_evaluations} "
+                             f"evaluations (best {reduce} {objective} "
+                             f"{fit_result.best_value:.6g}); the history so far is kept",
+                             partial=fit_result)
+    return fit_result
 
 
 # -- the thesis's Chapter 4 as one call --------------------------------------------------
@@ -725,8 +787,9 @@ def write_convergence_plot(result: FitResult, output_dir: Any, scenes: Sequence[
                          + (" (SYNTHETIC scenes)" if synthetic else "")
                          + f"\n{', '.join(result.scene_names)}",
                          ylabel=f"{result.reduce} {result.objective}")
-    except Exception as error:
+    except Exception as error:  # a figure never costs a run its result; the log keeps why
         warnings.append(f"figure {path.name} failed: {error!r}")
+        log.exception("figure %s failed", path.name)
         return None
     return path.name
 
