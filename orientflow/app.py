@@ -317,9 +317,13 @@ def load_scenes(scene_cfg: DictConfig) -> list[orientflow.Scene]:
     if len(names) == 0:
         raise ConfigError("scene.names is empty: give at least one scene")
     scenes = []
+    from orientflow.scenes.io import load_scene_isolated
+
     for name in names:
         try:
-            scenes.append(orientflow.load_scene(str(name)))
+            # Files from elsewhere are read in a child process: a hostile one cannot hang
+            # or crash the run.
+            scenes.append(load_scene_isolated(str(name)))
         except orientflow.SceneError as error:
             raise ConfigError(f"scene {str(name)!r} cannot be loaded: {error}") from None
     seen = [s.name for s in scenes]

@@ -423,6 +423,26 @@ def read_summary(path: str | Path) -> dict[str, Any]:
     return summary
 
 
+# Seconds a summary may take to read before the file is declared damaged (reading only
+# attributes takes milliseconds; a hostile file can make HDF5 loop for ever).
+SUMMARY_TIMEOUT_S = 30.0
+
+
+def read_summary_isolated(path: str | Path, timeout_s: float | None = None
+                          ) -> dict[str, Any]:
+    """:func:`read_summary` in a child process with a time limit (default
+    ``SUMMARY_TIMEOUT_S``), for files that may be damaged (``orientflow-compare`` reads
+    every result under a directory this way).
+
+    Raises:
+        ArtifactError: as :func:`read_summary`, or the reader hung or crashed.
+    """
+    from orientflow.isolation import run_isolated
+
+    return run_isolated(read_summary, path, timeout_s=timeout_s or SUMMARY_TIMEOUT_S,
+                        what=f"result file {str(path)!r}", error=ArtifactError)
+
+
 def read_arrays(path: str | Path, scene: str | int = 0,
                 names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
     """The maps and fields of one scene of a result file.

@@ -20,7 +20,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary
+from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary_isolated
 
 COLUMNS = ("run", "scene", "law", "scheme", "optimizer", "err", "e_a_percent", "solve_s",
            "parameters", "status", "error")
@@ -94,7 +94,7 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
         return [{**base, **choices, "status": "incomplete",
                  "error": "no result.h5 (still running, or stopped before the end)"}]
     try:
-        return _rows_of_summary(base, read_summary(result))
+        return _rows_of_summary(base, read_summary_isolated(result))
     except (ArtifactError, OSError, KeyError, ValueError, TypeError, AttributeError) as error:
         # One damaged or hand-edited file (e.g. a non-numeric score) costs its own row only.
         reason = str(error) if isinstance(error, ArtifactError) else (
@@ -105,6 +105,8 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
 
 def _rows_of_summary(base: dict[str, Any], summary: dict[str, Any]) -> list[dict[str, Any]]:
     attrs = summary["attrs"]
+    if attrs.get("status") not in STATUSES:
+        raise ValueError(f"status {attrs.get('status')!r} is not one of {STATUSES}")
     base.update(law=attrs.get("choice_law", ""), scheme=attrs.get("choice_scheme", ""),
                 optimizer=attrs.get("choice_optimizer", ""),
                 status=attrs.get("status", "unreadable"), error=attrs.get("error", ""))

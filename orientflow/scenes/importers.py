@@ -307,6 +307,7 @@ def from_mat(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
     (``convention`` and ``r_g`` are required unless the file holds them).
     """
     from scipy.io import loadmat
+    from scipy.io.matlab import MatReadError
 
     mapping = read_mapping(mapping)
     where = f"scene file {os.fspath(path)!r}"
@@ -314,7 +315,7 @@ def from_mat(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
         raise SceneError(f"{where} does not exist or is not a file")
     try:
         variables = loadmat(path, squeeze_me=True)
-    except READER_ERRORS as error:
+    except (*READER_ERRORS, MatReadError) as error:
         raise SceneError(f"{where} cannot be read as a MATLAB file ({_reason(error)})") from None
     variables = {k: v for k, v in variables.items() if not k.startswith("__")}
     return _from_variables(variables, os.fspath(path), mapping, True, dict(options))

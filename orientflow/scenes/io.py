@@ -354,6 +354,26 @@ def load_scene(name_or_path: str | os.PathLike, **import_options: Any) -> Scene:
                      f"or a path ending in {', '.join(IMPORT_SUFFIXES)}")
 
 
+# Seconds a scene file may take to load in :func:`load_scene_isolated`.
+LOAD_TIMEOUT_S = 120.0
+
+
+def load_scene_isolated(name_or_path: str | os.PathLike, timeout_s: float | None = None,
+                        **import_options: Any) -> Scene:
+    """:func:`load_scene` in a child process with a time limit (default ``LOAD_TIMEOUT_S``
+    seconds), for files from elsewhere
+    (the app and ``orientflow-scenes`` read files this way): a hostile file that makes the
+    HDF5 or MATLAB reader hang or crash becomes a :class:`SceneError`.
+    """
+    from orientflow.isolation import run_isolated
+
+    if os.fspath(name_or_path) in PACKAGED_SCENES:
+        return load_scene(name_or_path, **import_options)
+    return run_isolated(load_scene, name_or_path, timeout_s=timeout_s or LOAD_TIMEOUT_S,
+                        what=f"scene file {os.fspath(name_or_path)!r}", error=SceneError,
+                        **import_options)
+
+
 def describe(name: str) -> str:
     """A few lines on a packaged scene: grain, geometry, truth, noise, and that it is synthetic."""
     scene = read_scene(packaged_path(name))

@@ -21,7 +21,13 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import OrientflowError
-from orientflow.scenes.io import PACKAGED_SCENES, describe, load_scene, save_scene
+from orientflow.scenes.io import (
+    PACKAGED_SCENES,
+    describe,
+    load_scene,
+    load_scene_isolated,
+    save_scene,
+)
 from orientflow.scenes.scene import Scene, SceneError
 
 
@@ -125,10 +131,10 @@ def main(argv: list[str] | None = None) -> int:
                           .replace("\n", "\n  "))
                 print()
         elif args.command == "check":
-            print(_summary(load_scene(args.path, **_import_options(args))))
+            print(_summary(load_scene_isolated(args.path, **_import_options(args))))
             print("  ok")
         elif args.command == "convert":
-            scene = load_scene(args.source, **_import_options(args))
+            scene = load_scene_isolated(args.source, **_import_options(args))
             try:
                 path = save_scene(scene, args.destination)
             except OSError as error:

@@ -1,0 +1,76 @@
+"""Read an untrusted file in a child process, so that a hostile file cannot hang or crash
+the caller.
+
+The HDF5 library can loop for ever, or crash, on deliberately damaged metadata (a
+variable-length string whose heap record is corrupt was found to hang h5py inside C, where
+no Python signal reaches it).  :func:`run_isolated` runs the reader in a forked child with a
+time limit: an answer comes back as usual, an exception of the reader is re-raised, and a
+child that hangs or dies becomes the caller's one-line error.  A fork costs about 10 ms.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+from orientflow.errors import OrientflowError
+
+
+class _ChildBug(Exception):
+    """An unexpected exception in the child; carries its traceback text."""
+
+
+def _child(connection: Any, function: Callable[..., Any], args: tuple,
+           kwargs: dict[str, Any]) -> None:
+    try:
+        connection.send((True, function(*args, **kwargs)))
+    except OrientflowError as error:
+        connection.send((False, error))
+    except BaseException:  # a bug: keep its traceback for the parent to show
+        connection.send((False, _ChildBug(traceback.format_exc())))
+    finally:
+        connection.close()
+
+
+def run_isolated(function: Callable[..., Any], *args: Any, timeout_s: float, what: str,
+                 error: type[OrientflowError], **kwargs: Any) -> Any:
+    """``function(*args, **kwargs)`` in a forked child process, with a time limit.
+
+    Args:
+        function: the reader (module-level or not: the child is a fork, nothing is pickled
+            but the result).
+        timeout_s: seconds to wait for the answer.
+        what: names the input in messages, e.g. ``"result file 'a/result.h5'"``.
+        error: the OrientflowError subclass raised when the child hangs or dies.
+
+    Raises:
+        error: the child did not answer within ``timeout_s`` (it is killed) or died.
+        OrientflowError: re-raised from the reader.
+        RuntimeError: the reader had a bug; the message holds the child's traceback.
+    """
+    context = multiprocessing.get_context("fork")
+    receiver, sender = context.Pipe(duplex=False)
+    process = context.Process(target=_child, args=(sender, function, args, kwargs))
+    process.start()
+    sender.close()
+    try:
+        if not receiver.poll(timeout_s):
+            process.kill()
+            raise error(f"{what} could not be read within {timeout_s:g} s (damaged or hostile "
+                        "file: the reader was stopped)")
+        try:
+            ok, value = receiver.recv()
+        except (EOFError, OSError):
+            process.join()
+            raise error(f"{what} could not be read: the reader died (exit code "
+                        f"{process.exitcode}); the file is damaged") from None
+    finally:
+        receiver.close()
+        process.join()
+    if ok:
+        return value
+    if isinstance(value, _ChildBug):
+        raise RuntimeError(f"reading {what} failed in a child process:\n{value.args[0]}")
+    raise value
