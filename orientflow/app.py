@@ -250,11 +250,37 @@ def _call_target(node: DictConfig, group: str, base: type, example: str, *,
         raise ConfigError(f"{group} {target}: {error}") from None
     except ValueError:  # no signature to inspect (a C type); the call itself will tell
         pass
+    accepted = _keywords(built_by) if isinstance(built_by, type) else None
+    unknown = sorted(set(parameters) - accepted) if accepted is not None else []
+    if unknown:
+        raise ConfigError(f"{group} {target}: unknown parameter(s) {unknown}; it takes "
+                          f"{', '.join(sorted(accepted))}")
     built = built_by(**parameters)
     if not isinstance(built, base):  # a factory that lied about its return type
         raise ConfigError(f"{group}._target_ {target} returned a {type(built).__name__}, "
                           f"not a {kind}")
     return built
+
+
+def _keywords(cls: type) -> set[str] | None:
+    """The keyword arguments ``cls(...)`` accepts, following ``**options`` passed up the
+    class hierarchy; None when some ``__init__`` accepts any keyword."""
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        if klass is object:
+            return None
+        try:
+            parameters = inspect.signature(init).parameters.values()
+        except (TypeError, ValueError):
+            return None
+        names |= {p.name for p in parameters if p.kind in (p.POSITIONAL_OR_KEYWORD,
+                                                           p.KEYWORD_ONLY)} - {"self"}
+        if not any(p.kind == p.VAR_KEYWORD for p in parameters):
+            return names
+    return None
 
 
 def _check_number(value: Any, key: str) -> None:
