@@ -1,0 +1,127 @@
+"""Issue 15 through the real command line: a SIGKILLed fit leaves no orphan and nothing that
+looks complete, Ctrl-C ends a fit cleanly, two sweeps into one directory lose nothing, a run
+writes nothing outside its run directory, and hostile overrides fail before anything runs."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+def _kill_module():
+    spec = importlib.util.spec_from_file_location("kill_fit", ROOT / "benchmarks" / "kill_fit.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _orientflow(args, cwd, env=None, timeout=300):
+    return subprocess.run([str(BIN / "orientflow"), *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=timeout, env=env)
+
+
+def test_sigkill_of_a_fit_with_two_workers_leaves_no_orphan_and_no_result(tmp_path):
+    row = _kill_module().kill_once(tmp_path, extra_delay_s=1.0)
+    assert row["workers"] == 2
+    assert row["orphans"] == 0
+    assert row["result_h5"] is False
+    assert row["compare_exit"] == 0 and row["compare_status"] == ["incomplete"]
+
+
+def test_two_identical_sweeps_into_one_directory_lose_no_result(tmp_path):
+    outcome = _kill_module().concurrent_sweeps(tmp_path)
+    assert sorted(outcome["exit_codes"]) == [0, 1]
+    assert outcome["lost"] == 0 and outcome["results_on_disk"] == 4
+    assert "already holds another run" in outcome["refusals"][0] or \
+        "claimed by another run" in outcome["refusals"][0]
+
+
+def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
+    run_dir = tmp_path / "run"
+    process = subprocess.Popen(
+        [str(BIN / "orientflow"), "scene=rice_10mm", "law=linear_zeta",
+         "optimizer=nelder_mead", "optimizer.budget=100000", "fit.num_workers=2",
+         "output=minimal", f"hydra.run.dir={run_dir}"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:  # wait for the first evaluations to be recorded
+        log = run_dir / "orientflow.log"
+        if log.exists() and "fitting LinearZeta" in log.read_text():
+            break
+        time.sleep(0.1)
+    time.sleep(4.0)
+    os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130
+    assert "Traceback" not in err
+    assert "fit interrupted by the user (Ctrl-C)" in err.strip().splitlines()[-1]
+    with h5py.File(run_dir / "result.h5") as h5:
+        assert h5.attrs["status"] == "interrupted"
+        n = h5["fit/history/objective"].shape[0]
+        assert n == h5["fit"].attrs["n_evaluations"]
+    assert n >= 1
+
+
+def _tree(root: Path) -> set[str]:
+    return {str(p.relative_to(root)) for p in root.rglob("*")}
+
+
+def test_a_run_writes_nothing_outside_its_run_directory(tmp_path):
+    cwd, home = tmp_path / "work", tmp_path / "home"
+    cwd.mkdir()
+    home.mkdir()
+    (cwd / "existing.txt").write_text("untouched")
+    env = {**os.environ, "HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache"),
+           "XDG_CONFIG_HOME": str(home / ".config"), "MPLCONFIGDIR": str(home / "mpl")}
+    before_cwd, before_home = _tree(cwd), _tree(home)
+    result = _orientflow(["output=full", "hydra.run.dir=outputs/run"], cwd, env)
+    assert result.returncode == 0, result.stderr
+    new = _tree(cwd) - before_cwd
+    outside = sorted(p for p in new if p not in ("outputs", "outputs/run")
+                     and not p.startswith("outputs/run/"))
+    assert outside == []
+    assert {"outputs/run/result.h5", "outputs/run/orientflow.log",
+            "outputs/run/rice_10mm_angles.png"} <= new
+    # Only matplotlib's font cache, in the cache directory it was given, may appear.
+    assert all(p.startswith("mpl") for p in _tree(home) - before_home)
+    assert (cwd / "existing.txt").read_text() == "untouched"
+
+
+def test_hostile_overrides_fail_before_anything_is_written(tmp_path):
+    victim = tmp_path / "victim"
+    cases = {
+        "solve.substep=2": "solve.substep is not an option; solve takes substeps, v_min",
+        "+solve.substep=2": "solve.substep is not an option",
+        "solve.v_min=-1": "solve.v_min must be >= 0, got -1.0",
+    }
+    for override, message in cases.items():
+        result = _orientflow([override, "hydra.run.dir=run"], tmp_path)
+        assert result.returncode == 1
+        assert result.stderr.strip().splitlines() == [f"orientflow: {message}"] or \
+            result.stderr.strip().splitlines()[-1].startswith(f"orientflow: {message}")
+        assert not (tmp_path / "run").exists()
+    result = _orientflow(["--cfg", "job", "solve.v_min=-1"], tmp_path)
+    assert result.returncode == 1 and "solve.v_min must be >= 0" in result.stderr
+    result = _orientflow(["law._target_=builtins.open", f"+law.file={victim}", "+law.mode=w",
+                          "output=minimal", "hydra.run.dir=run2"], tmp_path)
+    assert result.returncode == 1 and not victim.exists()
+    assert "is not a subclass of orientflow.laws.base.Law" in result.stderr
+    assert "Traceback" not in result.stderr
+    # A reused run directory is refused and its result is kept.
+    first = _orientflow(["+experiment=quick", "hydra.run.dir=again"], tmp_path)
+    assert first.returncode == 0
+    kept = (tmp_path / "again" / "result.h5").read_bytes()
+    second = _orientflow(["+experiment=quick", "hydra.run.dir=again"], tmp_path)
+    assert second.returncode == 1 and "already holds another run" in second.stderr
+    assert (tmp_path / "again" / "result.h5").read_bytes() == kept
