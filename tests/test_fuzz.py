@@ -109,6 +109,13 @@ def test_hostile_overrides_fail_at_composition_or_run_sanely(overrides):
     _sane(cfg)
 
 
+def test_the_override_fuzzing_tried_both_refusals_and_acceptances():
+    if ATTEMPTS["tried"] == 0:
+        pytest.skip("runs after test_hostile_overrides_fail_at_composition_or_run_sanely")
+    print(f"override fuzzing: {ATTEMPTS}")
+    assert ATTEMPTS["tried"] >= 50 and ATTEMPTS["refused"] > 0 and ATTEMPTS["accepted"] > 0
+
+
 def test_unknown_keys_are_refused_with_the_valid_keys_listed():
     for override in ("solve.substep=2", "+solve.substep=2", "++fit.num_worker=2",
                      "+output.plot=[angles]"):
