@@ -115,8 +115,8 @@ def claim_directory(directory: str | Path, what: str = "run") -> Path:
                           f"started at the same time; choose a new {key}") from None
     except OSError as error:
         raise ConfigError(f"output directory {str(directory)!r} is not writable "
-                          f"({error.strerror or error}); set {key} to a writable place"
-                          ) from None
+                          f"({error.strerror or error}); set hydra.run.dir (or "
+                          "hydra.sweep.dir) to a writable place") from None
     with os.fdopen(handle, "w") as claim:
         claim.write(f"pid {os.getpid()} started "
                     f"{datetime.now(timezone.utc).isoformat(timespec='seconds')}\n")
@@ -647,6 +647,9 @@ def main() -> None:
     except ConfigError as error:
         print(f"orientflow: {error}", file=sys.stderr)
         raise SystemExit(1) from None
+    except KeyboardInterrupt:  # Ctrl-C before a run started (a run records it itself)
+        print("orientflow: interrupted by the user (Ctrl-C)", file=sys.stderr)
+        raise SystemExit(EXIT_INTERRUPTED) from None
     except BrokenPipeError:  # output piped into a reader that stopped, e.g. `--help | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         raise SystemExit(1) from None

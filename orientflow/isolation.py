@@ -50,6 +50,10 @@ def run_isolated(function: Callable[..., Any], *args: Any, timeout_s: float, wha
         OrientflowError: re-raised from the reader.
         RuntimeError: the reader had a bug; the message holds the child's traceback.
     """
+    if multiprocessing.current_process().daemon:
+        # A daemonic worker (e.g. of a multiprocessing pool) may not start children: read
+        # in-process there; such workers only read files their parent already vetted.
+        return function(*args, **kwargs)
     context = multiprocessing.get_context("fork")
     receiver, sender = context.Pipe(duplex=False)
     process = context.Process(target=_child, args=(sender, function, args, kwargs))
