@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from orientflow.errors import ConfigError, SolverError
 from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator, max_speed
 from orientflow.laws import Law
 from orientflow.scenes.scene import Scene
@@ -24,10 +25,6 @@ SCHEMES: dict[str, type[Scheme]] = {
     cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
                               ImplicitLinear, CrankNicolsonLinear, SemiLagrangian)
 }
-
-
-class SolverError(RuntimeError):
-    """A march failed; the message names the scheme, the row and the column."""
 
 
 # Tolerance of the per-step realisability test (as orientflow.tensors.check_realisable).
@@ -115,7 +112,7 @@ def make_scheme(scheme: str | Scheme, **options) -> Scheme:
     if isinstance(scheme, Scheme):
         return scheme
     if scheme not in SCHEMES:
-        raise ValueError(f"unknown scheme {scheme!r}; choose one of {sorted(SCHEMES)}")
+        raise ConfigError(f"unknown scheme {scheme!r}; choose one of {sorted(SCHEMES)}")
     return SCHEMES[scheme](**options)
 
 
@@ -245,12 +242,12 @@ def solve(
         The :class:`Solution`, A of shape ``(ny, nx, 3, 3)``.
     """
     if on_failure not in ("raise", "mask"):
-        raise ValueError(f"on_failure must be 'raise' or 'mask', got {on_failure!r}")
+        raise ConfigError(f"on_failure must be 'raise' or 'mask', got {on_failure!r}")
     if int(substeps) < 1:
-        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+        raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
     substeps = int(substeps)
     if not (isinstance(stagnant_noise, (int, float)) and stagnant_noise >= 0):
-        raise ValueError(f"stagnant_noise must be a number >= 0, got {stagnant_noise!r}")
+        raise ConfigError(f"stagnant_noise must be a number >= 0, got {stagnant_noise!r}")
     stepper = make_scheme(scheme, **scheme_options)
     kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
     # The velocity the march transports with: the estimator's smoothed field, so that the
