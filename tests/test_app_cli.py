@@ -180,7 +180,7 @@ def test_compare_lists_every_run_with_its_status(workspace):
     # Sorted by E_A, failed and incomplete rows (no E_A) last.
     e_a = [float(r["e_a_percent"]) for r in completed]
     assert e_a == sorted(e_a) and rows[: len(completed)] == completed
-    assert "| rice_10mm | saturating_zeta |" in (cwd / "runs.md").read_text()
+    assert "| rice_10mm | planar | saturating_zeta |" in (cwd / "runs.md").read_text()
     assert (cwd / "runs.png").stat().st_size > 10_000
     assert "9 completed, 2 failed, 1 incomplete" in result.stderr
 
