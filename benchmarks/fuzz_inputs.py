@@ -450,7 +450,7 @@ def _valid_result(path: Path) -> None:
     from orientflow import artifacts
 
     scene = base_scene()
-    solution = of.solve(scene, of.Nadler(), "crank_nicolson_linear", x_order=4)
+    solution = of.solve(scene, of.Nadler())  # the default scheme: realisable by construction
     record = artifacts.RunRecord(status="completed", output_level="maps", scenes=[
         artifacts.SceneRecord(scene=scene, solution=solution, scores=of.score(solution, scene),
                               timings={"solve_s": 0.01})], law=of.Nadler())

@@ -227,7 +227,10 @@ def test_a_non_realisable_inlet_is_refused_and_check_says_so(tmp_path, capsys):
 def test_a_narrow_scene_is_refused_in_one_line_naming_the_fix(tmp_path):
     path = tmp_path / "narrow.h5"
     save_scene(small_scene(nx=3), path)
-    cfg, choices = compose_config(["scene=file", f"scene.names=[{path}]", "output=minimal"])
+    # The fourth-order stencil of crank_nicolson_linear needs 5 nodes (the default
+    # semi_lagrangian interpolates linearly on rows this narrow).
+    cfg, choices = compose_config(["scene=file", f"scene.names=[{path}]", "output=minimal",
+                                   "scheme=crank_nicolson_linear"])
     with pytest.raises(RunFailed, match=r"3 nodes wide, too narrow for x_order=4 .*"
                                         r"\(scheme.x_order=2\)"):
         run(cfg, tmp_path / "run", choices)
