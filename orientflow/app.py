@@ -315,13 +315,6 @@ def build_gradient(gradient_cfg: DictConfig) -> Any:
     :class:`~orientflow.gradients.GradientEstimator`)."""
     from orientflow.gradients import GradientEstimator
 
-    if isinstance(gradient_cfg, DictConfig):
-        for key, value in gradient_cfg.items():
-            if key in ("divergence_free", "twicing"):
-                if not isinstance(value, bool):
-                    raise ConfigError(f"gradient.{key} must be true or false, got {value!r}")
-            elif not str(key).startswith("_"):
-                _check_number(value, f"gradient.{key}")
     return _call_target(gradient_cfg, "gradient", GradientEstimator,
                         "orientflow.gradients.Auto")
 
