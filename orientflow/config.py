@@ -64,15 +64,10 @@ class SolveConfig:
     space: str = "auto"
     divergence_bound: float = 10.0
     max_courant: Optional[float] = None
-    stagnant_noise: float = 1.0
-    velocity_noise: Optional[float] = None
 
     def check(self) -> None:
         """Ranges and choices of the values (types were checked by the schema)."""
         _number("solve", "substeps", self.substeps, low=1, integer=True)
-        _number("solve", "stagnant_noise", self.stagnant_noise, low=0.0)
-        if self.velocity_noise is not None:
-            _number("solve", "velocity_noise", self.velocity_noise, low=0.0)
         # Stagnant below v_min * max(v): a fraction of the largest downward velocity.
         _number("solve", "v_min", self.v_min, low=0.0, high=1.0, high_open=True)
         _choice("solve", "on_failure", self.on_failure, ("raise", "mask"))
