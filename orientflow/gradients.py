@@ -21,6 +21,7 @@ the largest speed ``sqrt(u^2 + v^2)`` of the field).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -329,10 +330,15 @@ class SmoothingSpline(GradientEstimator):
 _GCV_LAMBDAS = np.logspace(-3, 5, 49)
 
 
+@functools.lru_cache(maxsize=8)
 def _second_difference_basis(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Eigenvalues and eigenvectors ``(n,), (n, n)`` of ``D2^T D2`` for ``n`` nodes."""
+    """Eigenvalues and eigenvectors ``(n,), (n, n)`` of ``D2^T D2`` for ``n`` nodes (cached:
+    a grid has two line lengths)."""
     D2 = np.diff(np.eye(n), 2, axis=0)
-    return np.linalg.eigh(D2.T @ D2)
+    eigenvalues, basis = np.linalg.eigh(D2.T @ D2)
+    eigenvalues.setflags(write=False)
+    basis.setflags(write=False)
+    return eigenvalues, basis
 
 
 def _gcv_lambda(field: np.ndarray, axis: int) -> float:
