@@ -312,9 +312,17 @@ def build_scheme(scheme_cfg: DictConfig) -> Any:
 
 def build_gradient(gradient_cfg: DictConfig) -> Any:
     """The velocity-gradient estimator of ``cfg.gradient`` (an
-    :class:`~orientflow.gradients.GradientEstimator`)."""
+    :class:`~orientflow.gradients.GradientEstimator`); its switches (``divergence_free``,
+    ``twicing``) must be booleans, its other parameters numbers."""
     from orientflow.gradients import GradientEstimator
 
+    if isinstance(gradient_cfg, DictConfig):
+        for key, value in gradient_cfg.items():
+            if key in ("divergence_free", "twicing"):
+                if not isinstance(value, bool):
+                    raise ConfigError(f"gradient.{key} must be true or false, got {value!r}")
+            elif not str(key).startswith("_"):
+                _check_number(value, f"gradient.{key}")
     return _call_target(gradient_cfg, "gradient", GradientEstimator,
                         "orientflow.gradients.Auto")
 
