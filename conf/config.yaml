@@ -43,12 +43,14 @@ hydra:
     name: orientflow
     chdir: false
   # Relative to the directory orientflow is started in.  Microseconds keep runs started in
-  # the same second apart; each multirun job gets its own numbered subdirectory.
+  # the same second apart.  A name says what differs: the scene, law and scheme, then the
+  # run's other overrides in short form (orientflow.naming), e.g. "..._lam_a=0.5+x_order=2";
+  # a sweep directory names what it sweeps and each job gets a numbered subdirectory.
   run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}_${orientflow_label:${scene}}_${hydra:runtime.choices.law}_${hydra:runtime.choices.scheme}
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}_${orientflow_label:${scene}}_${hydra:runtime.choices.law}_${hydra:runtime.choices.scheme}${orientflow_overrides:${hydra:overrides.task}}
   sweep:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}_multirun
-    subdir: ${hydra.job.num}_${orientflow_label:${scene}}_${hydra:runtime.choices.law}_${hydra:runtime.choices.scheme}
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}_multirun${orientflow_sweep:${hydra:overrides.task}}
+    subdir: ${hydra.job.num}_${orientflow_label:${scene}}_${hydra:runtime.choices.law}_${hydra:runtime.choices.scheme}${orientflow_overrides:${hydra:overrides.task}}
   help:
     app_name: orientflow
     header: |-

@@ -37,6 +37,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
 import orientflow
 from orientflow import artifacts
+from orientflow import naming  # noqa: F401  (registers the run-name resolvers of conf/config.yaml)
 from orientflow.artifacts import RunRecord, SceneRecord
 
 log = logging.getLogger("orientflow")
