@@ -36,8 +36,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
 import orientflow
-from orientflow import artifacts
-from orientflow import naming  # noqa: F401  (registers the run-name resolvers of conf/config.yaml)
+from orientflow import artifacts, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord, SceneRecord
 
 log = logging.getLogger("orientflow")

@@ -1,10 +1,22 @@
-"""``orientflow-compare PATH...``: one table of every run under the paths.
+"""``orientflow-compare PATH...``: one table of every run under the paths, and the runs as
+records for Python (:func:`load_runs`).
 
-Each scene of each run is one row: scene, law, scheme, optimiser, Err, E_A, solve time,
-fitted parameters and status.  A run directory is any directory holding ``result.h5`` or a
-Hydra ``.hydra/`` folder; one with ``.hydra/`` but no ``result.h5`` is listed as
-``incomplete`` (still running, or killed), one whose result cannot be read as ``unreadable``,
-and a failed run as ``failed`` with its error.  Nothing under the paths makes it crash.
+Each scene of each run is one row: scene, law, scheme, optimiser, one column per key that a
+run overrode on the command line (``law.lam_a``, ``scheme.x_order``, ...: what differs
+between the runs of a sweep), Err, E_A, solve time, fitted parameters and status.  A run
+directory is any directory holding ``result.h5`` or a Hydra ``.hydra/`` folder; one with
+``.hydra/`` but no ``result.h5`` is listed as ``incomplete`` (still running, or killed), one
+whose result cannot be read as ``unreadable``, and a failed run as ``failed`` with its error.
+Nothing under the paths makes it crash.
+
+A row is a plain dict.  Its table columns are :data:`COLUMNS` (headers :data:`HEADERS`) plus
+the swept keys (:func:`swept_keys`); per-scene numbers come from :data:`SCENE_VALUES`, so a
+new column is one entry there, one in :data:`COLUMNS` and one in :data:`HEADERS`.  Besides
+the columns a row carries ``synthetic``, ``run_path`` (absolute), ``overrides`` (the run's
+command-line overrides) and ``config`` (its resolved job config as a dict).
+
+Figures of the rows (E_A per scene, a metric against a swept key) and the HTML report are in
+:mod:`orientflow.report`.
 """
 
 from __future__ import annotations
@@ -15,12 +27,14 @@ import fnmatch
 import io
 import math
 import os
+import re
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary
+from orientflow.naming import parse_overrides, short_keys
 
 COLUMNS = ("run", "scene", "law", "scheme", "optimizer", "err", "e_a_percent", "solve_s",
            "parameters", "status", "error")
@@ -30,6 +44,24 @@ HEADERS = {"run": "run", "scene": "scene", "law": "law", "scheme": "scheme",
            "error": "error"}
 NUMERIC = ("err", "e_a_percent", "solve_s")
 STATUSES = ("completed", "failed", "incomplete", "unreadable")
+# Columns after which the swept keys are shown (what was run, then what was swept).
+SWEPT_AFTER = "optimizer"
+# Config groups whose option is a column of its own, never a swept-key column.
+CHOICE_COLUMNS = ("scene", "law", "scheme", "optimizer")
+
+
+def _score(name: str, factor: float = 1.0) -> Callable[[dict[str, Any]], float]:
+    def value(scene: dict[str, Any]) -> float:
+        return factor * float((scene.get("scores") or {}).get(name, math.nan))
+    return value
+
+
+# Per-scene numbers of a row: column -> function of the scene's entry in read_summary().
+SCENE_VALUES: dict[str, Callable[[dict[str, Any]], Any]] = {
+    "err": _score("err"),
+    "e_a_percent": _score("e_a", 100.0),
+    "solve_s": lambda scene: float((scene.get("timings") or {}).get("solve_s", math.nan)),
+}
 
 
 def find_runs(paths: Iterable[str | Path]) -> list[Path]:
@@ -52,18 +84,42 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
     return sorted(runs)
 
 
-def _hydra_choices(run: Path) -> dict[str, str]:
-    """Config-group choices of a run from its ``.hydra/hydra.yaml`` (for incomplete runs)."""
+def _read_yaml(path: Path) -> Any:
     import yaml
 
     try:
-        with open(run / ".hydra" / "hydra.yaml") as handle:
-            hydra_cfg = yaml.safe_load(handle) or {}
+        with open(path) as handle:
+            return yaml.safe_load(handle)
+    except (OSError, yaml.YAMLError):
+        return None
+
+
+def _hydra_choices(run: Path) -> dict[str, str]:
+    """Config-group choices of a run from its ``.hydra/hydra.yaml`` (for incomplete runs)."""
+    hydra_cfg = _read_yaml(run / ".hydra" / "hydra.yaml")
+    try:
         choices = hydra_cfg.get("hydra", {}).get("runtime", {}).get("choices", {}) or {}
-        return {k: str(v) for k, v in choices.items() if k in ("scene", "law", "scheme",
-                                                                "optimizer")}
-    except (OSError, yaml.YAMLError, AttributeError):
+    except AttributeError:
         return {}
+    return {k: str(v) for k, v in choices.items() if k in CHOICE_COLUMNS}
+
+
+def _overrides(run: Path) -> list[str]:
+    """The run's command-line overrides from Hydra's ``.hydra/overrides.yaml`` ([] if none)."""
+    overrides = _read_yaml(run / ".hydra" / "overrides.yaml")
+    return [str(o) for o in overrides] if isinstance(overrides, list) else []
+
+
+def _config(text: Any) -> dict[str, Any]:
+    import yaml
+
+    if not isinstance(text, str):
+        return {}
+    try:
+        config = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return {}
+    return config if isinstance(config, dict) else {}
 
 
 def _format_parameters(parameters: dict[str, float] | None) -> str:
@@ -79,19 +135,24 @@ def _run_label(run: Path) -> str:
 
 
 def _blank_row(run: Path) -> dict[str, Any]:
-    return {"run": _run_label(run), "scene": "", "law": "", "scheme": "", "optimizer": "",
-            "err": math.nan, "e_a_percent": math.nan, "solve_s": math.nan, "parameters": "",
-            "status": "", "error": "", "synthetic": False}
+    row: dict[str, Any] = {"run": _run_label(run), "scene": "", "law": "", "scheme": "",
+                           "optimizer": "", "parameters": "", "status": "", "error": "",
+                           "synthetic": False, "run_path": str(run.resolve()),
+                           "overrides": _overrides(run), "config": {}, "choices": {}}
+    row.update({column: math.nan for column in SCENE_VALUES})
+    return row
 
 
 def rows_of_run(run: Path) -> list[dict[str, Any]]:
-    """The table rows of one run directory: one per scene, or one for a run that failed
-    before its scenes were loaded, is incomplete or cannot be read."""
+    """The rows of one run directory: one per scene, or one for a run that failed before
+    its scenes were loaded, is incomplete or cannot be read."""
     base = _blank_row(run)
     result = run / RESULT_NAME
     if not result.exists():
         choices = _hydra_choices(run)
-        return [{**base, **choices, "status": "incomplete",
+        config = _read_yaml(run / ".hydra" / "config.yaml")
+        return [{**base, **choices, "config": config if isinstance(config, dict) else {},
+                 "status": "incomplete",
                  "error": "no result.h5 (still running, or stopped before the end)"}]
     try:
         summary = read_summary(result)
@@ -100,7 +161,10 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
     attrs = summary["attrs"]
     base.update(law=attrs.get("choice_law", ""), scheme=attrs.get("choice_scheme", ""),
                 optimizer=attrs.get("choice_optimizer", ""),
-                status=attrs.get("status", "unreadable"), error=attrs.get("error", ""))
+                status=attrs.get("status", "unreadable"), error=attrs.get("error", ""),
+                config=_config(attrs.get("config_yaml")),
+                choices={k[len("choice_"):]: v for k, v in attrs.items()
+                         if k.startswith("choice_")})
     if summary["fit"] is not None:
         base["parameters"] = _format_parameters(summary["fit"]["best_parameters"])
     if not summary["scenes"]:
@@ -110,43 +174,190 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
     for scene in summary["scenes"]:
         row = {**base, "scene": scene.get("name", ""),
                "synthetic": bool(scene.get("synthetic", False))}
-        scores = scene.get("scores") or {}
-        row["err"] = float(scores.get("err", math.nan))
-        row["e_a_percent"] = 100.0 * float(scores.get("e_a", math.nan))
-        row["solve_s"] = float((scene.get("timings") or {}).get("solve_s", math.nan))
-        if row["status"] == "completed" and not scores:
+        row.update({column: value(scene) for column, value in SCENE_VALUES.items()})
+        if row["status"] == "completed" and not scene.get("scores"):
             row["error"] = "no measurement: solved, not scored"
         rows.append(row)
     return rows
 
 
+def _lookup(config: dict[str, Any], key: str) -> Any:
+    node: Any = config
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def _setting(row: dict[str, Any], key: str) -> Any:
+    """The value of ``key`` in one run: its resolved config, else its config-group choice,
+    else the override as written, else None."""
+    value = _lookup(row["config"], key) if "." in key else None
+    if value is None and "." not in key:
+        value = row["choices"].get(key)
+    if value is None:
+        for item in parse_overrides(row["overrides"]):
+            if item.key == key:
+                value = item.value
+    return value
+
+
+def swept_keys(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Keys overridden on the command line by any of the runs (Hydra's own and those with a
+    column of their own excepted), in first-seen order: the columns of what differs."""
+    keys: dict[str, None] = {}
+    for row in rows:
+        for item in parse_overrides(row["overrides"]):
+            if item.key not in CHOICE_COLUMNS and not item.key.startswith("scene."):
+                keys.setdefault(item.key)
+    return list(keys)
+
+
+def _as_number(value: Any) -> float | None:
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, (int, float)):
+        return float(value)
+    try:
+        return float(str(value))
+    except ValueError:
+        return None
+
+
+def add_swept_columns(rows: list[dict[str, Any]]) -> list[str]:
+    """Put each swept key's value into every row (numbers as float, NaN where a run has no
+    value, when every value is a number; text otherwise) and return the keys."""
+    keys = swept_keys(rows)
+    for key in keys:
+        values = [_setting(row, key) for row in rows]
+        known = [v for v in values if v is not None]
+        numbers = [_as_number(v) for v in known]
+        numeric = bool(known) and all(n is not None for n in numbers)
+        for row, value in zip(rows, values, strict=True):
+            if numeric:
+                row[key] = math.nan if value is None else _as_number(value)
+            else:
+                row[key] = "" if value is None else _text(value)
+    return keys
+
+
+def columns_of(rows: Sequence[dict[str, Any]]) -> tuple[str, ...]:
+    """The table's columns for ``rows``: :data:`COLUMNS` with the swept keys after
+    ``optimizer`` (keys that rows hold but no base column names)."""
+    extra = [k for k in rows[0] if k not in COLUMNS and k not in _ROW_FIELDS] if rows else []
+    at = COLUMNS.index(SWEPT_AFTER) + 1
+    return (*COLUMNS[:at], *extra, *COLUMNS[at:])
+
+
+# Row entries that are not table columns.
+_ROW_FIELDS = ("synthetic", "run_path", "overrides", "config", "choices")
+
+
+def is_numeric(rows: Sequence[dict[str, Any]], column: str) -> bool:
+    """Whether ``column`` holds numbers (base numeric columns and numeric swept keys)."""
+    if column in NUMERIC:
+        return True
+    return bool(rows) and all(isinstance(r.get(column), float) for r in rows)
+
+
 def collect(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
-    """Rows of every run under ``paths``, each run once."""
-    return [row for run in find_runs(paths) for row in rows_of_run(run)]
+    """Rows of every run under ``paths``, each run once, with the swept-key columns."""
+    rows = [row for run in find_runs(paths) for row in rows_of_run(run)]
+    add_swept_columns(rows)
+    return rows
+
+
+def load_runs(paths: str | Path | Sequence[str | Path], *, as_frame: bool = False) -> Any:
+    """The runs under ``paths`` for analysis in Python: one record per scene and run.
+
+    Args:
+        paths: a run directory, a sweep directory, any parent (e.g. ``outputs``) or a list.
+        as_frame: return a ``pandas.DataFrame`` (needs the ``pandas`` extra:
+            ``pip install orientflow[pandas]``) with one column per table column (swept keys
+            included; ``err``, ``e_a_percent`` (%), ``solve_s`` (s) as floats) plus
+            ``synthetic`` and ``run_path``.
+
+    Returns:
+        A list of dicts (the rows of ``orientflow-compare``, see the module docstring), or
+        the DataFrame.
+
+    Raises:
+        FileNotFoundError: a path does not exist.
+        ImportError: ``as_frame=True`` without pandas installed.
+    """
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    rows = collect(paths)
+    if not as_frame:
+        return rows
+    try:
+        import pandas
+    except ImportError as error:
+        raise ImportError("load_runs(..., as_frame=True) needs pandas: pip install "
+                          "'orientflow[pandas]' (or pandas)") from error
+    columns = [*columns_of(rows), "synthetic", "run_path"]
+    return pandas.DataFrame([{c: row.get(c) for c in columns} for row in rows],
+                            columns=columns)
+
+
+def resolve_column(name: str, columns: Sequence[str]) -> str:
+    """The column a user means by ``name``: its key (``e_a_percent``), the header it prints
+    (``E_A (%)``, ``E_A``, ``Err``, ``solve (s)``), ``e_a``, or the last part of a swept key
+    (``lam_a`` for ``law.lam_a``) when unique; case-insensitive.
+
+    Raises:
+        ValueError: no column, or more than one, is meant; the message lists the names.
+    """
+    def simple(text: str) -> str:
+        return re.sub(r"\s*\(.*\)$", "", text).strip().lower()
+
+    if name in columns:
+        return name
+    wanted = simple(name)
+    short = short_keys([c for c in columns if c not in COLUMNS])
+    matches = []
+    for column in columns:
+        names = {column.lower(), simple(HEADERS.get(column, column)),
+                 HEADERS.get(column, column).lower(), short.get(column, column).lower()}
+        if column == "e_a_percent":
+            names.add("e_a")
+        if column == "solve_s":
+            names.add("solve")
+        if wanted in names:
+            matches.append(column)
+    if len(matches) != 1:
+        known = ", ".join(HEADERS.get(c, c) if c in HEADERS else c for c in columns)
+        what = "is ambiguous" if matches else "is not a column"
+        raise ValueError(f"column {name!r} {what}; choose one of: {known}")
+    return matches[0]
 
 
 def filter_rows(rows: list[dict[str, Any]], filters: Sequence[str]) -> list[dict[str, Any]]:
-    """Keep rows matching every ``COLUMN=GLOB`` filter (shell-style, case-sensitive)."""
+    """Keep rows matching every ``COLUMN=GLOB`` filter (shell-style, case-sensitive; numbers
+    as printed, e.g. ``law.lam_a=0.5`` or ``'E_A=3.*'``)."""
+    columns = columns_of(rows) if rows else COLUMNS
     for item in filters:
-        column, sep, pattern = item.partition("=")
-        if not sep or column not in COLUMNS:
+        name, sep, pattern = item.partition("=")
+        if not sep:
             raise ValueError(f"filter {item!r} must be COLUMN=PATTERN with COLUMN one of "
-                             f"{', '.join(COLUMNS)}")
-        rows = [r for r in rows if fnmatch.fnmatchcase(_text(r[column]), pattern)]
+                             f"{', '.join(columns)}")
+        column = resolve_column(name, columns)
+        rows = [r for r in rows if fnmatch.fnmatchcase(_text(r.get(column, "")), pattern)]
     return rows
 
 
 def sort_rows(rows: list[dict[str, Any]], key: str, descending: bool = False
               ) -> list[dict[str, Any]]:
-    """Sort by ``key``; NaN (not scored, failed) always goes last, ties by run and scene."""
-    if key not in COLUMNS:
-        raise ValueError(f"sort key {key!r} must be one of {', '.join(COLUMNS)}")
+    """Sort by ``key`` (any name :func:`resolve_column` accepts); NaN (not scored, failed)
+    always goes last, ties by run and scene."""
+    key = resolve_column(key, columns_of(rows) if rows else COLUMNS)
     rows = sorted(rows, key=lambda r: (r["run"], r["scene"]))
-    if key in NUMERIC:
+    if is_numeric(rows, key):
         known = [r for r in rows if not math.isnan(r[key])]
         unknown = [r for r in rows if math.isnan(r[key])]
         return sorted(known, key=lambda r: r[key], reverse=descending) + unknown
-    return sorted(rows, key=lambda r: _text(r[key]), reverse=descending)
+    return sorted(rows, key=lambda r: _text(r.get(key, "")), reverse=descending)
 
 
 def _text(value: Any) -> str:
@@ -155,114 +366,135 @@ def _text(value: Any) -> str:
     return str(value)
 
 
-def to_csv(rows: list[dict[str, Any]], columns: Sequence[str] = COLUMNS) -> str:
-    """CSV text with a header row; numbers at full precision, NaN as empty."""
+def to_csv(rows: list[dict[str, Any]], columns: Sequence[str] | None = None) -> str:
+    """CSV text with a header row of column keys; numbers at full precision, NaN empty."""
+    columns = columns or columns_of(rows)
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(columns)
     for row in rows:
-        writer.writerow(["" if isinstance(row[c], float) and math.isnan(row[c]) else row[c]
-                         for c in columns])
+        writer.writerow(["" if isinstance(row.get(c), float) and math.isnan(row[c])
+                         else row.get(c, "") for c in columns])
     return buffer.getvalue()
 
 
-def to_markdown(rows: list[dict[str, Any]], columns: Sequence[str] = COLUMNS) -> str:
+def to_markdown(rows: list[dict[str, Any]], columns: Sequence[str] | None = None) -> str:
     """A Markdown pipe table; numbers to 4 significant digits."""
+    columns = columns or columns_of(rows)
+
     def cell(value: Any) -> str:
         return _text(value).replace("|", "\\|").replace("\n", " ")
 
-    lines = ["| " + " | ".join(HEADERS[c] for c in columns) + " |",
-             "|" + "|".join("---:" if c in NUMERIC else "---" for c in columns) + "|"]
-    lines += ["| " + " | ".join(cell(r[c]) for c in columns) + " |" for r in rows]
+    lines = ["| " + " | ".join(HEADERS.get(c, c) for c in columns) + " |",
+             "|" + "|".join("---:" if is_numeric(rows, c) else "---" for c in columns) + "|"]
+    lines += ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
 
-def to_text(rows: list[dict[str, Any]], columns: Sequence[str] = COLUMNS,
-            max_width: int = 48) -> str:
-    """A fixed-width table for the terminal; long cells are cut to ``max_width``."""
-    def cell(value: Any, column: str) -> str:
-        text = _text(value).replace("\n", " ")
-        if len(text) <= max_width:
-            return text
-        # A run's path differs from its neighbours' at the end: keep the end.
-        return "..." + text[3 - max_width:] if column == "run" else text[: max_width - 3] + "..."
+_TIME = re.compile(r"^(\d\d-\d\d-\d\d(?:\.\d+)?)(_multirun)?")
+_JOB = re.compile(r"^(\d+)_")
 
-    table = [[HEADERS[c] for c in columns]] + [[cell(r[c], c) for c in columns] for r in rows]
-    widths = [max(len(line[i]) for line in table) for i in range(len(columns))]
+
+def short_run(run: str) -> str:
+    """A run's path with the descriptive part of Hydra's names dropped (the columns show it)
+    and the identifying part kept: ``2026-12-14/23-39-08.151358_multirun/0`` for
+    ``2026-12-14/23-39-08.151358_multirun_lam_a=0.1,0.5/0_rice_10mm_nadler_..._lam_a=0.1``.
+    Other names are kept whole."""
+    parts = Path(run).parts
     out = []
+    in_sweep = False
+    for part in parts:
+        time_match = _TIME.match(part)
+        job_match = _JOB.match(part)
+        if time_match:
+            out.append(time_match.group(0))
+            in_sweep = bool(time_match.group(2))
+        elif in_sweep and job_match:
+            out.append(job_match.group(1))
+            in_sweep = False
+        else:
+            out.append(part)
+    return str(Path(*out)) if out else run
+
+
+def common_root(rows: Sequence[dict[str, Any]]) -> str:
+    """The longest directory that every row's ``run`` path starts with ("" if none)."""
+    runs = [Path(r["run"]).parts for r in rows]
+    if not runs:
+        return ""
+    prefix = []
+    for parts in zip(*runs, strict=False):
+        if len(set(parts)) != 1:
+            break
+        prefix.append(parts[0])
+    # Keep at least the run's own directory name in every row.
+    prefix = prefix[: min(len(p) for p in runs) - 1]
+    return str(Path(*prefix)) if prefix else ""
+
+
+def display_runs(rows: Sequence[dict[str, Any]]) -> tuple[str, list[str]]:
+    """``(root, names)``: the directory all runs are under and each row's run below it in
+    :func:`short_run` form (the timestamp and job number always kept)."""
+    root = common_root(rows)
+    names = [short_run(os.path.relpath(r["run"], root) if root else r["run"]) for r in rows]
+    return root, names
+
+
+def to_text(rows: list[dict[str, Any]], columns: Sequence[str] | None = None) -> str:
+    """A fixed-width table for the terminal, nothing cut; runs are shown by
+    :func:`display_runs` under a first line naming their common directory."""
+    columns = columns or columns_of(rows)
+    root, names = display_runs(rows)
+    shown = [{**row, "run": name} for row, name in zip(rows, names, strict=True)]
+    numeric = {c: is_numeric(rows, c) for c in columns}
+    table = [[HEADERS.get(c, c) for c in columns]]
+    table += [[_text(r.get(c, "")).replace("\n", " ") for c in columns] for r in shown]
+    widths = [max(len(line[i]) for line in table) for i in range(len(columns))]
+    out = [f"runs under {root or '.'}/ (full paths: --format csv)"] if "run" in columns else []
     for n, line in enumerate(table):
-        out.append("  ".join(text.rjust(w) if columns[i] in NUMERIC and n else text.ljust(w)
+        out.append("  ".join(text.rjust(w) if numeric[columns[i]] and n else text.ljust(w)
                              for i, (text, w) in enumerate(zip(line, widths, strict=True))))
         if n == 0:
             out.append("  ".join("-" * w for w in widths))
     return "\n".join(line.rstrip() for line in out) + "\n"
 
 
-def plot_comparison(rows: list[dict[str, Any]], path: str | Path, dpi: int = 120) -> bool:
-    """Bar chart of E_A (%) per scene grouped by law (as thesis Table 4.2), one bar per
-    law (and optimiser, when fitted); the lowest E_A of each pair is drawn.
-
-    Returns False (nothing written) when no completed, scored row is left.
-    """
-    scored = [r for r in rows if r["status"] == "completed" and not math.isnan(r["e_a_percent"])]
-    if not scored:
-        return False
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    def group(row: dict[str, Any]) -> str:
-        fitted = row["optimizer"] not in ("", "none")
-        return f"{row['law']} (fit: {row['optimizer']})" if fitted else row["law"]
-
-    scenes = sorted({r["scene"] for r in scored})
-    groups = sorted({group(r) for r in scored})
-    best = {}
-    for row in scored:
-        key = (row["scene"], group(row))
-        best[key] = min(best.get(key, math.inf), row["e_a_percent"])
-    width = 0.8 / len(groups)
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(scenes) * len(groups) + 2.0), 4.0),
-                           constrained_layout=True)
-    positions = np.arange(len(scenes))
-    for k, name in enumerate(groups):
-        heights = [best.get((scene, name), np.nan) for scene in scenes]
-        bars = ax.bar(positions + (k - (len(groups) - 1) / 2) * width, heights, width,
-                      label=name)
-        ax.bar_label(bars, fmt="%.1f", fontsize=7, padding=1)
-    synthetic = {r["scene"] for r in scored if r["synthetic"]}
-    ax.set_xticks(positions, [f"{s}\n(SYNTHETIC)" if s in synthetic else s for s in scenes])
-    ax.set_ylabel("E_A (%), lower is better")
-    ax.set_title("E_A per scene and law (best run of each)", fontsize=10)
-    ax.legend(fontsize=8, title="law", title_fontsize=8)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return True
+def _plot_spec(text: str) -> tuple[str, str, str | None]:
+    metric, sep, rest = text.partition(":")
+    key, _, path = rest.partition(":")
+    if not sep or not metric or not key:
+        raise ValueError(f"--plot {text!r} must be METRIC:KEY[:FILE.png], e.g. e_a:law.lam_a")
+    return metric, key, path or None
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="orientflow-compare",
         description="Tabulate every orientflow run under the given paths (single runs and "
-                    "multiruns): scene, law, scheme, optimizer, Err, E_A, solve time, fitted "
-                    "parameters, status.")
+                    "multiruns): scene, law, scheme, optimizer, the keys the runs override "
+                    "(e.g. law.lam_a), Err, E_A, solve time, fitted parameters, status.")
     parser.add_argument("paths", nargs="+", metavar="PATH",
                         help="run directories, sweep directories or any parent (e.g. outputs)")
-    parser.add_argument("--sort", default="e_a_percent", choices=COLUMNS,
-                        help="column to sort by (default e_a_percent; NaN last)")
+    parser.add_argument("--sort", default="e_a_percent", metavar="COLUMN",
+                        help="column to sort by, as printed or as its key (E_A, Err, "
+                             "law.lam_a, ...; default E_A; NaN last)")
     parser.add_argument("--descending", action="store_true", help="sort descending")
     parser.add_argument("--filter", action="append", default=[], metavar="COLUMN=GLOB",
-                        help="keep rows whose COLUMN matches GLOB, e.g. law=nadler or "
-                             "scene='rice_*'; repeatable (all must match)")
+                        help="keep rows whose COLUMN matches GLOB, e.g. law=nadler, "
+                             "scene='rice_*' or lam_a=0.5; repeatable (all must match)")
     parser.add_argument("--status", choices=STATUSES, help="keep rows with this status")
     parser.add_argument("--format", choices=("text", "markdown", "csv"), default="text",
                         help="what to print (default: an aligned text table)")
     parser.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
     parser.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
     parser.add_argument("--figure", metavar="FILE.png",
-                        help="also draw E_A per scene grouped by law")
+                        help="also draw E_A per scene, one bar per configuration")
+    parser.add_argument("--plot", action="append", default=[], metavar="METRIC:KEY[:FILE]",
+                        help="draw METRIC (e_a, err, solve_s) against a swept KEY (e.g. "
+                             "law.lam_a, scheme), one line or bar group per value of the other "
+                             "keys; writes FILE or <metric>_vs_<key>.png; repeatable")
+    parser.add_argument("--html", metavar="FILE.html",
+                        help="also write a one-page report (tables and figures embedded)")
     return parser
 
 
@@ -270,6 +502,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point; returns the exit status (0, or 2 for bad arguments)."""
     args = build_parser().parse_args(argv)
     try:
+        plots = [_plot_spec(text) for text in args.plot]
         rows = collect(args.paths)
         rows = filter_rows(rows, args.filter)
         if args.status:
@@ -289,9 +522,25 @@ def main(argv: Sequence[str] | None = None) -> int:
             Path(args.csv).write_text(to_csv(rows))
         if args.markdown:
             Path(args.markdown).write_text(to_markdown(rows))
-        if args.figure and not plot_comparison(rows, args.figure):
-            print("orientflow-compare: no completed, scored run to draw; no figure written",
-                  file=sys.stderr)
+        if args.figure or plots or args.html:
+            from orientflow import report
+
+            if args.figure and not report.plot_comparison(rows, args.figure):
+                print("orientflow-compare: no completed, scored run to draw; no figure "
+                      "written", file=sys.stderr)
+            for metric, key, path in plots:
+                path = path or report.sweep_file_name(metric, key)
+                if report.plot_sweep(rows, metric, key, path):
+                    print(f"orientflow-compare: wrote {path}", file=sys.stderr)
+                else:
+                    print(f"orientflow-compare: no completed run with a {metric} to draw "
+                          f"against {key}; {path} not written", file=sys.stderr)
+            if args.html:
+                report.write_html(rows, args.html, paths=args.paths)
+                print(f"orientflow-compare: wrote {args.html}", file=sys.stderr)
+    except ValueError as error:
+        print(f"orientflow-compare: {error}", file=sys.stderr)
+        return 2
     except OSError as error:
         print(f"orientflow-compare: cannot write output: {error}", file=sys.stderr)
         return 2

@@ -1,18 +1,24 @@
 """Figures of a run, after thesis Figs. 4.2-4.7, written as PNG with matplotlib's Agg backend.
 
 * ``angles``: principal-angle maps of the measurement and the model side by side (4.2-4.3).
-* ``glyphs``: oval glyphs of the 2D tensors, measurement outlined over the model (4.4-4.5);
-  each oval's axes are the eigenvectors, its semi-axes proportional to the eigenvalues.
+* ``glyphs``: oval glyphs of the 2D tensors (4.4-4.5), measurement and model side by side and
+  both outlined in one overlay panel, so that neither hides the other; each oval's axes are
+  the eigenvectors, its semi-axes proportional to the eigenvalues; the subsampling is stated.
 * ``errors``: per-node maps of the two scores' terms, Err and E_A (4.6-4.7).
 
 Axes are in mm with y downward (the inlet row on top), the analysis window is drawn dashed
-and the outlet is marked on the bottom edge.  Titles of synthetic scenes say SYNTHETIC.
+(in the legend) and the outlet is marked on the bottom edge.  Every title names the scene
+(SYNTHETIC when it is), the law with its parameters and the scheme; the angle convention
+(which grain axis the angle is of: the symmetry axis, for lentils the disc normal) is stated
+under the maps.  Colours are colour-blind safe (Okabe-Ito, viridis-like maps).
 Every function returns True when it wrote the file, False when the figure does not apply
 (e.g. error maps of a scene without a measurement).
 """
 
 from __future__ import annotations
 
+import textwrap
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,19 +35,54 @@ from orientflow.projections import (
 # Figure width per map panel, inches; the height follows the grid's aspect ratio.
 PANEL_WIDTH_IN = 4.2
 
+# Okabe & Ito's colour-blind-safe palette (blue, vermillion, bluish green, orange, reddish
+# purple, sky blue, yellow, black), for lines and bars of every orientflow figure.
+OKABE_ITO = ("#0072B2", "#D55E00", "#009E73", "#E69F00", "#CC79A7", "#56B4E9", "#F0E442",
+             "#000000")
+MODEL_COLOUR, MEASUREMENT_COLOUR = OKABE_ITO[0], OKABE_ITO[1]
 
-def _pyplot():
+
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend with the Okabe-Ito colour cycle."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from cycler import cycler
 
+    plt.rcParams["axes.prop_cycle"] = cycler(color=list(OKABE_ITO))
     return plt
 
 
-def _title(scene: Any, what: str) -> str:
+_pyplot = pyplot
+
+
+def _title(scene: Any, what: str, solution: Any = None, width: int = 0) -> str:
+    """``scene (SYNTHETIC): what`` and, given the solution, a line naming the law with its
+    parameters and the scheme (wrapped to ``width`` characters when positive)."""
     tag = " (SYNTHETIC)" if scene.provenance.get("synthetic") else ""
-    return f"{scene.name}{tag}: {what}"
+    title = f"{scene.name}{tag}: {what}"
+    law, scheme = getattr(solution, "law", ""), getattr(solution, "scheme", "")
+    if law or scheme:
+        context = ", ".join(p for p in (f"law {law}" if law else "",
+                                         f"scheme {scheme}" if scheme else "") if p)
+        if width > 0:
+            context = "\n".join(textwrap.wrap(context, width))
+        title += "\n" + context
+    return title
+
+
+def convention(scene: Any) -> str:
+    """Which grain axis the angles and ovals describe, for a caption."""
+    if scene.r_g < 0:
+        grain = ("oblate grains (r_g < 0, e.g. lentils): the symmetry axis is the disc "
+                 "normal (short axis); the measurement is converted to it (eq. 4.2)")
+    elif scene.r_g > 0:
+        grain = "prolate grains (r_g > 0, e.g. rice): the symmetry axis is the long axis"
+    else:
+        grain = "spheres (r_g = 0): no preferred axis"
+    return (f"Angles of the grain symmetry axis from +x towards +y (down), axial in "
+            f"(-90, 90] deg; {grain}.")
 
 
 def _extent(scene: Any) -> list[float]:
@@ -94,6 +135,21 @@ def _decorate(ax: Any, scene: Any) -> None:
                       "edgecolor": "none"})
 
 
+def _legend_handles(scene: Any) -> list[Any]:
+    """Legend entries of what :func:`_decorate` draws (window, outlet)."""
+    from matplotlib.lines import Line2D
+
+    handles = []
+    if scene.window is not None:
+        handles.append(Line2D([], [], color="k", linestyle="--", linewidth=1.0,
+                              label="analysis window (scored nodes)"))
+    known = _outlet(scene)[3]
+    handles.append(Line2D([], [], color="k", linewidth=5 if known else 0,
+                          marker="" if known else "^",
+                          label="outlet" if known else "outlet (centre assumed)"))
+    return handles
+
+
 def _map_panel(ax: Any, scene: Any, values: np.ndarray, mask: np.ndarray, title: str,
                cmap: str, vmin: float, vmax: float) -> Any:
     """One map; masked nodes (stagnant, not solved, not scored) are light grey."""
@@ -107,14 +163,24 @@ def _map_panel(ax: Any, scene: Any, values: np.ndarray, mask: np.ndarray, title:
     return image
 
 
-def _figure(scene: Any, n_panels: int, what: str, bar: float = 1.3):
-    """A row of ``n_panels`` map axes sized to the grid, the scene and ``what`` on top."""
-    plt = _pyplot()
+def _figure(scene: Any, n_panels: int, what: str, bar: float = 1.3, solution: Any = None,
+            caption: str = "", extra_handles: Sequence[Any] = ()):
+    """A row of ``n_panels`` map axes sized to the grid; on top the scene, ``what``, the law
+    and the scheme; below the legend (window, outlet, ``extra_handles``) and ``caption``."""
+    plt = pyplot()
     ny, nx = scene.shape
-    height = PANEL_WIDTH_IN * (ny * scene.dy) / (nx * scene.dx) + 1.0
-    fig, axes = plt.subplots(1, n_panels, figsize=(PANEL_WIDTH_IN * n_panels + bar, height),
-                             squeeze=False, constrained_layout=True)
-    fig.suptitle(_title(scene, what), fontsize=11)
+    height = PANEL_WIDTH_IN * (ny * scene.dy) / (nx * scene.dx) + 1.3
+    width = PANEL_WIDTH_IN * n_panels + bar
+    fig, axes = plt.subplots(1, n_panels, figsize=(width, height), squeeze=False,
+                             constrained_layout=True)
+    characters = int(width * 11)
+    fig.suptitle(_title(scene, what, solution, width=characters), fontsize=10)
+    handles = [*extra_handles, *_legend_handles(scene)]
+    # The caption is the legend's title: one block under the maps, nothing over the data.
+    title = "\n".join(textwrap.wrap(caption, characters + 10)) if caption else None
+    legend = fig.legend(handles=handles, loc="outside lower center", ncols=len(handles),
+                        fontsize=8, frameon=False, title=title, title_fontsize=8)
+    legend.get_title().set_color("0.25")
     return plt, fig, axes
 
 
@@ -153,11 +219,13 @@ def plot_angles(scene: Any, solution: Any, scores: Any, path: str | Path, *,
     if T_measured is not None:
         panels.insert(0, ("measurement", np.degrees(principal_angle(T_measured)),
                           _measured_mask(scene)))
-    plt, fig, axes = _figure(scene, len(panels), "principal angle (grey: not solved)")
+    plt, fig, axes = _figure(scene, len(panels), "principal angle of the symmetry axis "
+                             "(grey: not solved)", solution=solution,
+                             caption=convention(scene))
     for ax, (what, theta, mask) in zip(axes[0], panels, strict=True):
         image = _map_panel(ax, scene, theta, mask, what, "twilight_shifted", -90.0, 90.0)
     bar = fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8,
-                       label="principal angle theta (deg; + turns x towards y, down)")
+                       label="symmetry-axis angle theta (deg; + turns x towards y, down)")
     bar.set_ticks(np.arange(-90, 91, 30))
     return _save(plt, fig, path, dpi)
 
@@ -177,40 +245,72 @@ def _ellipses(T: np.ndarray, centres: np.ndarray, scale: float,
     return centres[:, None, :] + np.einsum("nak,nk,pk->npa", eigenvectors, radii, trig)
 
 
+def glyph_nodes(shape: tuple[int, int], max_columns: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(rows, cols, step)``: every ``step``-th node in x and y, ``step`` the smallest that
+    leaves at most ``max_columns`` glyphs across; rows and cols are flat index arrays."""
+    ny, nx = shape
+    step = max(1, int(np.ceil(nx / max_columns)))
+    rows, cols = np.meshgrid(np.arange(0, ny, step), np.arange(0, nx, step), indexing="ij")
+    return rows.ravel(), cols.ravel(), step
+
+
+def _ordinal(n: int) -> str:
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
 def plot_glyphs(scene: Any, solution: Any, scores: Any, path: str | Path, *,
                 dpi: int = 120, max_columns: int = 26) -> bool:
-    """Oval glyphs of the model's 2D tensors (filled) with the measurement's (outlined).
+    """Oval glyphs of the 2D tensors: measurement and model side by side (filled), and an
+    overlay at half the density (model filled, measurement outlined) so that differences in
+    angle and ordering show node by node.
 
-    Every ``k``-th node is drawn so that at most ``max_columns`` ovals span the grid.
+    Every ``step``-th node in x and y is drawn so that at most ``max_columns`` ovals span
+    the grid (``max_columns / 2`` in the overlay); the titles say which.
     """
     from matplotlib.collections import PolyCollection
     from matplotlib.lines import Line2D
 
-    ny, nx = scene.shape
-    step = max(1, int(np.ceil(nx / max_columns)))
-    rows, cols = np.meshgrid(np.arange(0, ny, step), np.arange(0, nx, step), indexing="ij")
-    rows, cols = rows.ravel(), cols.ravel()
-    centres = np.stack([scene.x[cols], scene.y[rows]], axis=-1)
-    # An aligned tensor (eigenvalue 1) spans 0.9 of the glyph spacing.
-    scale = 0.45 * step * min(scene.dx, scene.dy)
-    plt, fig, axes = _figure(scene, 1, "2D tensor ovals\n(semi-axes along the eigenvectors,"
-                             " proportional to the eigenvalues)", bar=1.2)
-    ax = axes[0, 0]
-    valid = solution.valid[rows, cols]
-    model = _ellipses(project_2d(solution.A)[rows, cols][valid], centres[valid], scale)
-    ax.add_collection(PolyCollection(model, facecolors="tab:blue", edgecolors="none",
-                                     alpha=0.55))
-    handles = [Line2D([], [], color="tab:blue", linewidth=6, alpha=0.55, label="model")]
+    T_model = project_2d(solution.A)
     T_measured = measured_tensor(scene)
+    n_nodes = scene.shape[0] * scene.shape[1]
+
+    def ovals(T: np.ndarray, mask: np.ndarray, columns: int) -> tuple[np.ndarray, str]:
+        rows, cols, step = glyph_nodes(scene.shape, columns)
+        keep = mask[rows, cols]
+        centres = np.stack([scene.x[cols], scene.y[rows]], axis=-1)[keep]
+        # An aligned tensor (eigenvalue 1) spans 0.9 of the glyph spacing.
+        scale = 0.45 * step * min(scene.dx, scene.dy)
+        every = "every node" if step == 1 else f"every {_ordinal(step)} node in x and y"
+        return _ellipses(T[rows, cols][keep], centres, scale), f"{every}, {keep.sum()} ovals"
+
+    panels = [("model", [(ovals(T_model, solution.valid, max_columns), MODEL_COLOUR, True)])]
+    handles = [Line2D([], [], color=MODEL_COLOUR, linewidth=6, alpha=0.6, label="model")]
     if T_measured is not None:
-        seen = _measured_mask(scene)[rows, cols]
-        measured = _ellipses(T_measured[rows, cols][seen], centres[seen], scale)
-        ax.add_collection(PolyCollection(measured, facecolors="none", edgecolors="tab:red",
-                                         linewidths=0.8))
-        handles.append(Line2D([], [], color="tab:red", linewidth=1, label="measurement"))
-    ax.set_xlim(scene.x[0] - scene.dx, scene.x[-1] + scene.dx)
-    fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=8)
-    _decorate(ax, scene)
+        seen = _measured_mask(scene)
+        panels.insert(0, ("measurement", [(ovals(T_measured, seen, max_columns),
+                                           MEASUREMENT_COLOUR, True)]))
+        sparse = max(2, max_columns // 2)
+        panels.append(("overlay", [(ovals(T_model, solution.valid, sparse), MODEL_COLOUR, True),
+                                   (ovals(T_measured, seen, sparse), MEASUREMENT_COLOUR,
+                                    False)]))
+        handles.append(Line2D([], [], color=MEASUREMENT_COLOUR, linewidth=1.5,
+                              label="measurement (filled alone, outlined in the overlay)"))
+    plt, fig, axes = _figure(
+        scene, len(panels), f"2D tensor ovals of {n_nodes} nodes: semi-axes along the "
+        "eigenvectors, proportional to the eigenvalues", bar=0.3, solution=solution,
+        caption=convention(scene), extra_handles=handles)
+    for ax, (what, layers) in zip(axes[0], panels, strict=True):
+        for (polygons, _), colour, filled in layers:
+            if filled:
+                ax.add_collection(PolyCollection(polygons, facecolors=colour,
+                                                 edgecolors="none", alpha=0.6))
+            else:
+                ax.add_collection(PolyCollection(polygons, facecolors="none",
+                                                 edgecolors=colour, linewidths=1.1))
+        ax.set_xlim(scene.x[0] - scene.dx, scene.x[-1] + scene.dx)
+        ax.set_title(f"{what}\n({layers[0][0][1]})", fontsize=9)
+        _decorate(ax, scene)
     return _save(plt, fig, path, dpi)
 
 
@@ -225,7 +325,11 @@ def plot_errors(scene: Any, solution: Any, scores: Any, path: str | Path, *,
     scored = np.asarray(scores.scored, dtype=bool)
     err = np.nan_to_num(np.asarray(scores.err_map, dtype=float))
     e_a = 100.0 * np.nan_to_num(np.asarray(scores.e_a_map, dtype=float))
-    plt, fig, axes = _figure(scene, 2, "errors per node (grey: not scored)", bar=2.4)
+    plt, fig, axes = _figure(scene, 2, "model against measurement per node (grey: not "
+                             "scored)", bar=2.4, solution=solution,
+                             caption="Err (thesis eq. 3.3) sums its term over the scored "
+                             "nodes; E_A (eq. 4.5) is the mean of its term. "
+                             + convention(scene))
     image = _map_panel(axes[0, 0], scene, err, scored, f"Err term (sum {scores.err:.4g})",
                        "viridis", 0.0, float(max(err[scored].max(initial=0.0), 1e-12)))
     fig.colorbar(image, ax=axes[0, 0], shrink=0.8,
@@ -245,7 +349,8 @@ def plot_ordering(scene: Any, solution: Any, scores: Any, path: str | Path, *,
     if T_measured is not None:
         panels.insert(0, ("measurement", ordering_2d(T_measured),
                           _measured_mask(scene)))
-    plt, fig, axes = _figure(scene, len(panels), "2D ordering (grey: not solved)")
+    plt, fig, axes = _figure(scene, len(panels), "2D ordering (grey: not solved)",
+                             solution=solution, caption=convention(scene))
     for ax, (what, values, mask) in zip(axes[0], panels, strict=True):
         image = _map_panel(ax, scene, values, mask, what, "cividis", 0.0, 1.0)
     fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8,

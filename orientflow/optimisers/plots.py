@@ -8,6 +8,14 @@ from typing import Any
 
 import numpy as np
 
+# What the objective names in a fit's config mean, for the y axis.
+OBJECTIVE_NAMES = {"err": "Err (thesis eq. 3.3)", "e_a": "E_A (eq. 4.5, fraction)"}
+
+
+def objective_label(ylabel: str) -> str:
+    """``"mean err"`` -> ``"mean Err (thesis eq. 3.3)"``: objective names spelled out."""
+    return " ".join(OBJECTIVE_NAMES.get(word, word) for word in ylabel.split(" "))
+
 
 def _curves(history: Any) -> tuple[np.ndarray, np.ndarray]:
     """``(objective, status)`` of a FitResult, a history dict or a plain objective array."""
@@ -36,12 +44,10 @@ def plot_convergence(fits: Mapping[str, Any], path: str | Path | None = None, *,
         The matplotlib Figure (None when saved to ``path``).  Failed evaluations (non-zero
         status) are marked by ticks along the bottom.
     """
-    import matplotlib
+    from orientflow.plots import pyplot
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
+    plt = pyplot()
+    figure, axes = plt.subplots(figsize=(8.4, 4.2), constrained_layout=True)
     all_positive = True
     for label, fit in fits.items():
         objective, status = _curves(fit)
@@ -61,10 +67,12 @@ def plot_convergence(fits: Mapping[str, Any], path: str | Path | None = None, *,
     if log_scale if log_scale is not None else all_positive:
         axes.set_yscale("log")
     axes.set_xlabel("objective evaluations")
-    axes.set_ylabel(f"best {ylabel} so far")
+    axes.set_ylabel(f"best {objective_label(ylabel)} so far")
     axes.set_title(title, fontsize="medium")
     axes.grid(True, which="both", alpha=0.3)
-    axes.legend(fontsize="small")
+    # Outside the axes: the curves fill the plot from corner to corner.
+    axes.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                borderaxespad=0.0)
     if path is not None:
         figure.savefig(path, dpi=120)
         plt.close(figure)
