@@ -329,7 +329,7 @@ def resolve_column(name: str, columns: Sequence[str]) -> str:
     if len(matches) != 1:
         known = ", ".join(HEADERS.get(c, c) if c in HEADERS else c for c in columns)
         what = "is ambiguous" if matches else "is not a column"
-        raise ValueError(f"column {name!r} {what}; choose one of: {known}")
+        raise ValueError(f"{name!r} {what}; choose one of: {known}")
     return matches[0]
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,8 +102,10 @@ def test_sort_puts_missing_values_last_and_filter_matches_globs(runs):
     assert {r["scene"] for r in compare.filter_rows(rows, ["scene=hopper_*"])} == {
         "hopper_a", "hopper_b"}
     assert len(compare.filter_rows(rows, ["law=nadler", "status=completed"])) == 2
-    with pytest.raises(ValueError, match="COLUMN=PATTERN"):
+    with pytest.raises(ValueError, match="'colour' is not a column"):
         compare.filter_rows(rows, ["colour=red"])
+    with pytest.raises(ValueError, match="COLUMN=PATTERN"):
+        compare.filter_rows(rows, ["colour"])
 
 
 def test_formats(runs):
@@ -115,7 +118,36 @@ def test_formats(runs):
     assert markdown[0].startswith("| run | scene | law |")
     assert markdown[1].count("---:") == 3 and len(markdown) == 5
     text = compare.to_text(rows).splitlines()
-    assert text[0].split()[:3] == ["run", "scene", "law"] and len(text) == 5
+    assert text[0].startswith("runs under ") and text[0].split()[2].endswith("d/")
+    assert text[1].split()[:3] == ["run", "scene", "law"] and len(text) == 6
+    assert text[3].split()[0] == "01_nadler"
+
+
+def test_sort_and_filter_take_the_names_the_table_prints(runs):
+    rows = compare.collect([runs])
+    for name in ("E_A", "E_A (%)", "e_a", "e_a_percent"):
+        assert compare.sort_rows(rows, name)[0]["law"] == "nadler"
+    assert compare.sort_rows(rows, "Err")[0]["err"] == pytest.approx(0.0, abs=1e-9)
+    assert compare.sort_rows(rows, "solve (s)")[0]["solve_s"] == 0.5
+    assert len(compare.filter_rows(rows, ["fitted parameters=lam_a=0.5 *"])) == 1
+    assert len(compare.filter_rows(rows, ["E_A=?*"])) == 2  # the scored rows
+    with pytest.raises(ValueError, match="is not a column; choose one of: run, scene"):
+        compare.sort_rows(rows, "colour")
+
+
+def test_long_parameters_and_errors_are_never_cut(runs):
+    text = compare.to_text(compare.collect([runs]))
+    assert "lam_a=0.5 lam_b=2.1336 psi_a=-1.1723 psi_b=-1.4416 psi_c=1.3951" in text
+    assert "law LinearZeta: parameter lam_a=99.0 is outside its bounds" in text
+
+
+def test_run_paths_keep_the_timestamp_and_job_number():
+    long = ("2026-12-14/23-39-08.151358_multirun_law=linear_zeta+lam_a=0.1,0.5/"
+            "1_lentil_10mm_linear_zeta_crank_nicolson_linear_lam_a=0.5")
+    assert compare.short_run(long) == "2026-12-14/23-39-08.151358_multirun/1"
+    assert compare.short_run("2026-12-14/09-30-13.358798_rice_10mm_nadler_implicit") == (
+        "2026-12-14/09-30-13.358798")
+    assert compare.short_run("d/01_nadler") == "d/01_nadler"  # not Hydra's names: whole
 
 
 def test_main_writes_outputs_and_rejects_bad_arguments(runs, tmp_path, capsys):
@@ -128,4 +160,72 @@ def test_main_writes_outputs_and_rejects_bad_arguments(runs, tmp_path, capsys):
     assert compare.main([str(tmp_path / "nowhere")]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert compare.main([str(runs), "--filter", "oops"]) == 2
-    assert compare.plot_comparison([], tmp_path / "none.png") is False
+    assert compare.main([str(runs), "--plot", "e_a"]) == 2
+    assert "METRIC:KEY" in capsys.readouterr().err
+    from orientflow import report
+
+    assert report.plot_comparison([], tmp_path / "none.png") is None
+
+
+def _row(**values):
+    """A completed, scored row of a synthetic scene with the given values."""
+    row = compare._blank_row(Path("outputs/x"))
+    row.update(status="completed", scene="rice_10mm", law="nadler", scheme="implicit",
+               optimizer="none", synthetic=True, e_a_percent=10.0, err=5.0, solve_s=1.0)
+    row.update(values)
+    return row
+
+
+def test_comparison_never_merges_runs_that_differ_in_more_than_the_scene(tmp_path):
+    from orientflow import report
+
+    rows = [_row(run="a/1", scheme="implicit", e_a_percent=9.0),
+            _row(run="a/2", scheme="heun", e_a_percent=12.0),
+            _row(run="a/3", scheme="heun", scene="lentil_10mm", e_a_percent=14.0)]
+    labels = report.plot_comparison(rows, tmp_path / "c.png")
+    assert labels == ["heun", "implicit"]  # one bar per scheme, not the best of both
+    rows.append(_row(run="a/4", law="linear_zeta", scheme="heun"))
+    assert report.plot_comparison(rows, tmp_path / "c.png") == [
+        "linear_zeta, heun", "nadler, heun", "nadler, implicit"]
+
+
+def test_sweep_plot_draws_one_line_per_other_key(tmp_path):
+    from orientflow import report
+
+    rows = [_row(run=f"s/{n}", scene=scene, e_a_percent=e_a, **{"law.lam_a": lam})
+            for n, (scene, lam, e_a) in enumerate([
+                ("rice_10mm", 0.1, 9.0), ("rice_10mm", 0.5, 8.0), ("rice_10mm", 1.0, 7.0),
+                ("lentil_10mm", 0.1, 12.0), ("lentil_10mm", 0.5, 11.0)])]
+    drawn = report.plot_sweep(rows, "E_A", "lam_a", tmp_path / "s.png")
+    assert (drawn.metric, drawn.key, drawn.x) == ("e_a_percent", "law.lam_a", [0.1, 0.5, 1.0])
+    assert drawn.series == {"rice_10mm": [(0.1, 9.0), (0.5, 8.0), (1.0, 7.0)],
+                            "lentil_10mm": [(0.1, 12.0), (0.5, 11.0)]}
+    assert (tmp_path / "s.png").stat().st_size > 5_000
+    bars = report.plot_sweep([_row(run="b/1", scheme="heun", solve_s=2.0),
+                              _row(run="b/2", scheme="implicit", solve_s=3.0)],
+                             "solve_s", "scheme", tmp_path / "b.png")
+    assert bars.x == ["heun", "implicit"] and bars.series == {
+        "all runs": [("heun", 2.0), ("implicit", 3.0)]}
+    with pytest.raises(ValueError, match="not a number column"):
+        report.plot_sweep(rows, "scheme", "lam_a", tmp_path / "x.png")
+
+
+def test_load_runs_gives_records_and_a_data_frame(runs):
+    records = compare.load_runs(runs)
+    assert len(records) == 6 and {"run", "e_a_percent", "run_path"} <= set(records[0])
+    pandas = pytest.importorskip("pandas", reason="the pandas extra is not installed")
+    frame = compare.load_runs([runs], as_frame=True)
+    assert isinstance(frame, pandas.DataFrame) and len(frame) == 6
+    assert frame["e_a_percent"].dtype == float
+    assert list(frame.columns[:3]) == ["run", "scene", "law"]
+
+
+def test_html_report_is_one_self_contained_page(runs, tmp_path):
+    from orientflow import report
+
+    page = report.write_html(compare.collect([runs]), tmp_path / "r.html", paths=[runs])
+    text = page.read_text()
+    assert text.startswith("<!DOCTYPE html>") and "</html>" in text
+    assert text.count("data:image/png;base64,") >= 1
+    assert "http://" not in text and "https://" not in text  # nothing fetched
+    assert "outside its bounds" in text and "hopper_a" in text

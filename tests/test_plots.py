@@ -67,3 +67,65 @@ def test_error_maps_need_scores(tmp_path, case):
     scene, solution, _ = case
     assert plots.plot_errors(scene, solution, None, tmp_path / "e.png") is False
     assert not (tmp_path / "e.png").exists()
+
+
+def _drawn(monkeypatch, kind, scene, solution, scores, tmp_path):
+    """The figure ``kind`` draws, before it is closed (and the PNG it writes)."""
+    figures = []
+    original = plots._save
+
+    def keep(plt, fig, path, dpi):
+        figures.append(fig)
+        fig.savefig(path, dpi=dpi)
+        return True
+
+    monkeypatch.setattr(plots, "_save", keep)
+    assert plots.PLOTS[kind](scene, solution, scores, tmp_path / f"{kind}.png", dpi=50)
+    monkeypatch.setattr(plots, "_save", original)
+    return figures[0]
+
+
+@pytest.mark.parametrize("kind", sorted(plots.PLOTS))
+def test_titles_name_law_and_scheme_and_legends_stay_off_the_data(monkeypatch, tmp_path,
+                                                                  case, kind):
+    scene, solution, scores = case
+    fig = _drawn(monkeypatch, kind, scene, solution, scores, tmp_path)
+    title = fig._suptitle.get_text()
+    assert title.startswith("small_hopper (SYNTHETIC)")
+    assert "law Nadler(" in title and "scheme implicit" in title.replace("\n", " ")
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    legends = fig.legends + [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    assert legends, "the window and outlet need a legend"
+    labels = [t.get_text() for legend in legends for t in legend.get_texts()]
+    assert any("analysis window" in label for label in labels)
+    for legend in legends:
+        box = legend.get_window_extent(renderer)
+        for ax in fig.axes:
+            if ax.get_label() != "<colorbar>":
+                assert not box.overlaps(ax.get_window_extent(renderer)), labels
+    assert "symmetry axis" in (legends[0].get_title().get_text() + title)
+
+
+def test_glyphs_show_both_fields_and_say_how_they_are_subsampled(monkeypatch, tmp_path, case):
+    from matplotlib.colors import to_hex
+
+    scene, solution, scores = case
+    fig = _drawn(monkeypatch, "glyphs", scene, solution, scores, tmp_path)
+    panels = [ax for ax in fig.axes]
+    assert [ax.get_title().split("\n")[0] for ax in panels] == [
+        "measurement", "model", "overlay"]
+    # 30 columns, at most 26 across: every 2nd node; the overlay at most 13: every 3rd.
+    assert "every 2nd node in x and y" in panels[0].get_title()
+    assert "every 3rd node in x and y" in panels[2].get_title()
+    colours = [{to_hex(c) for c in (coll.get_facecolor().tolist() or [])
+                + coll.get_edgecolor().tolist()} for coll in panels[2].collections]
+    assert plots.MODEL_COLOUR.lower() in colours[0]
+    assert plots.MEASUREMENT_COLOUR.lower() in colours[1]
+
+
+def test_lentil_angles_state_the_symmetry_axis_convention(case):
+    scene, _, _ = case
+    oblate = dataclasses.replace(scene, r_g=-0.48)
+    assert "disc normal (short axis)" in plots.convention(oblate)
+    assert "long axis" in plots.convention(scene)
