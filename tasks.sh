@@ -1,15 +1,38 @@
 #!/usr/bin/env bash
-# Set-up and everyday tasks; needs only python3.  Usage: bash tasks.sh {setup|run|test} [args]
+# Set-up and everyday tasks; needs only python3.
+# Usage: bash tasks.sh {setup|run|test|figures|readme} [args]
 set -euo pipefail
 cd "$(dirname "$0")"
 VENV=.venv
+# Optional extras the tests use: the submitit launcher (README "On a cluster") and pandas
+# (orientflow.compare.load_runs(..., as_frame=True)).
+EXTRAS="test,submitit,pandas"
+PLUGIN=plugins/orientflow-saturating-law
+STAMP="$VENV/.orientflow-installed"
+
+install_key() {
+  # What the installation depends on: both pyproject files and the extras.
+  python3 -c 'import hashlib, sys
+digest = hashlib.sha256()
+for name in sys.argv[2:]:
+    with open(name, "rb") as handle:
+        digest.update(handle.read())
+print(digest.hexdigest(), sys.argv[1])' "$EXTRAS" pyproject.toml "$PLUGIN/pyproject.toml"
+}
 
 setup() {
   if [ ! -x "$VENV/bin/python" ]; then python3 -m venv "$VENV"; fi
+  local key
+  key="$(install_key)"
+  # Reinstall only when a pyproject.toml changed (the install is editable: code changes
+  # need none); delete the stamp, or the .venv, to force one.
+  if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$key" ]; then return 0; fi
+  rm -f "$STAMP"
   "$VENV/bin/python" -m pip install --quiet --upgrade pip
-  "$VENV/bin/python" -m pip install --quiet -e ".[test]"
+  "$VENV/bin/python" -m pip install --quiet -e ".[$EXTRAS]"
   # The example law plugin (README "Add your own law"); the tests select it by name.
-  "$VENV/bin/python" -m pip install --quiet -e plugins/orientflow-saturating-law
+  "$VENV/bin/python" -m pip install --quiet -e "$PLUGIN"
+  echo "$key" > "$STAMP"
 }
 
 case "${1:-}" in
@@ -19,5 +42,9 @@ case "${1:-}" in
     shift; setup
     "$VENV/bin/ruff" check .
     "$VENV/bin/python" -m pytest -q "$@" ;;
-  *) echo "usage: bash tasks.sh {setup|run|test} [args]" >&2; exit 2 ;;
+  # The screenshots in docs/figures/ (docs/make_figures.py; chromium renders the report).
+  figures) shift; setup; "$VENV/bin/python" docs/make_figures.py "$@" ;;
+  # Every command of the README, with tiny budgets (docs/readme_commands.py --help).
+  readme) shift; setup; "$VENV/bin/python" docs/readme_commands.py "$@" ;;
+  *) echo "usage: bash tasks.sh {setup|run|test|figures|readme} [args]" >&2; exit 2 ;;
 esac

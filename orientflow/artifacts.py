@@ -164,8 +164,8 @@ def _dataset(group: Any, name: str, data: np.ndarray, unit: str = "",
     data = np.asarray(data)
     options = {"compression": "gzip", "compression_opts": 4} if data.size > 256 else {}
     dataset = group.create_dataset(name, data=data, **options)
-    if unit:
-        dataset.attrs["unit"] = unit
+    # Every dataset says its unit (docs/artifacts.md); masks are "bool", pure numbers "1".
+    dataset.attrs["unit"] = unit or ("bool" if data.dtype == bool else "1")
     if description:
         dataset.attrs["description"] = description
 

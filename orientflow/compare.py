@@ -205,7 +205,7 @@ def _setting(row: dict[str, Any], key: str) -> Any:
 
 def swept_keys(rows: Sequence[dict[str, Any]]) -> list[str]:
     """Keys overridden on the command line by any of the runs (Hydra's own and those with a
-    column of their own excepted), in first-seen order: the columns of what differs."""
+    column of their own excepted), in first-seen order."""
     keys: dict[str, None] = {}
     for row in rows:
         for item in parse_overrides(row["overrides"]):
@@ -226,11 +226,16 @@ def _as_number(value: Any) -> float | None:
 
 
 def add_swept_columns(rows: list[dict[str, Any]]) -> list[str]:
-    """Put each swept key's value into every row (numbers as float, NaN where a run has no
-    value, when every value is a number; text otherwise) and return the keys."""
-    keys = swept_keys(rows)
-    for key in keys:
+    """Put the value of each swept key that differs between the rows into every row
+    (numbers as float, NaN where a run has no value, when every value is a number; text
+    otherwise) and return those keys.  A key every run set alike is no column: it does not
+    tell the runs apart (titles of the figures state it)."""
+    keys = []
+    for key in swept_keys(rows):
         values = [_setting(row, key) for row in rows]
+        if len({_text(v) for v in values}) < 2:
+            continue
+        keys.append(key)
         known = [v for v in values if v is not None]
         numbers = [_as_number(v) for v in known]
         numeric = bool(known) and all(n is not None for n in numbers)
@@ -417,27 +422,27 @@ def short_run(run: str) -> str:
     return str(Path(*out)) if out else run
 
 
-def common_root(rows: Sequence[dict[str, Any]]) -> str:
-    """The longest directory that every row's ``run`` path starts with ("" if none)."""
-    runs = [Path(r["run"]).parts for r in rows]
-    if not runs:
+def common_root(runs: Sequence[str]) -> str:
+    """The longest directory that every path of ``runs`` starts with ("" if none), never a
+    run itself (each keeps at least its own last component)."""
+    split = [Path(run).parts for run in runs]
+    if not split:
         return ""
     prefix = []
-    for parts in zip(*runs, strict=False):
+    for parts in zip(*split, strict=False):
         if len(set(parts)) != 1:
             break
         prefix.append(parts[0])
-    # Keep at least the run's own directory name in every row.
-    prefix = prefix[: min(len(p) for p in runs) - 1]
+    prefix = prefix[: min(len(p) for p in split) - 1]
     return str(Path(*prefix)) if prefix else ""
 
 
 def display_runs(rows: Sequence[dict[str, Any]]) -> tuple[str, list[str]]:
-    """``(root, names)``: the directory all runs are under and each row's run below it in
-    :func:`short_run` form (the timestamp and job number always kept)."""
-    root = common_root(rows)
-    names = [short_run(os.path.relpath(r["run"], root) if root else r["run"]) for r in rows]
-    return root, names
+    """``(root, names)``: the directory all runs are under and each row's run below it, both
+    in :func:`short_run` form (the timestamp and job number always kept)."""
+    shorts = [short_run(r["run"]) for r in rows]
+    root = common_root(shorts)
+    return root, [os.path.relpath(s, root) if root else s for s in shorts]
 
 
 def to_text(rows: list[dict[str, Any]], columns: Sequence[str] | None = None) -> str:

@@ -275,7 +275,7 @@ tabular-nums}th{background:#f3f3f3}.status.failed{color:#D55E00;font-weight:bold
 .status.incomplete,.status.unreadable{color:#E69F00}img{max-width:100%;margin:0.5em 0}
 .note{background:#fff4d6;padding:0.4em 0.8em;border-left:4px solid #E69F00}
 .figures{display:flex;flex-wrap:wrap;gap:1em}.figures figure{margin:0;max-width:48%}
-figcaption{font-size:0.8em;color:#555}
+figcaption{font-size:0.8em;color:#555}.wide{overflow-x:auto}
 """
 
 
@@ -313,12 +313,16 @@ def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
     varying = _varying(scored, ["scene", *_dimensions(scored)]) if scored else []
     if varying:
         summary.append("what differs: " + ", ".join(html.escape(v) for v in varying))
+    fixed = _context(scored, [d for d in ["scene", *_dimensions(scored)] if d not in varying])
+    if fixed:
+        summary.append("common to all: " + html.escape(fixed))
     if rows and all(r["synthetic"] for r in rows if r["scene"]):
         summary.append('<span class="note">The scenes are SYNTHETIC: their measurements come '
                        "from a declared truth model with noise; nothing here is a statement "
                        "about real grains.</span>")
-    sections.append("<p>" + "<br>".join(summary) + "</p>")
-    sections.append("<h2>Runs</h2>" + (_table(rows) if rows else "<p>no runs found</p>"))
+    sections.append("".join(f"<p>{line}</p>" for line in summary))
+    sections.append("<h2>Runs</h2>" + (f"<div class=wide>{_table(rows)}</div>" if rows
+                                       else "<p>no runs found</p>"))
     figures = []
     comparison = _png(plot_comparison, rows)
     if comparison:

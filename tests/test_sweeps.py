@@ -82,7 +82,7 @@ def test_swept_optimizers_take_the_common_keys(tmp_path):
     rows = compare.sort_rows(compare.collect([tmp_path]), "optimizer")
     assert [(r["optimizer"], r["status"]) for r in rows] == [("cma", "completed"),
                                                              ("nelder_mead", "completed")]
-    assert [r["optimizer.budget"] for r in rows] == [4.0, 4.0]
+    assert "optimizer.budget" not in rows[0]  # set alike in both: not what differs
 
 
 def _readme_commands(section: str) -> list[str]:

@@ -1,4 +1,4 @@
 # Everything: the 3D tensor fields A, valid and stagnant masks, all maps, all figures.
 level: fields
-plots: [angles, glyphs, errors]
+plots: [angles, glyphs, errors, ordering]
 dpi: 120

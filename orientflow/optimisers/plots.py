@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -83,7 +84,8 @@ def plot_convergence(fits: Mapping[str, Any], path: str | Path | None = None, *,
 def read_fit_history(path: str | Path) -> tuple[str, dict[str, np.ndarray]]:
     """``(label, history)`` of the fit stored in a run's ``result.h5``.
 
-    The label is ``"<optimizer> (<run directory>)"``.  Raises ValueError naming the file
+    The label is ``"<optimizer> (<run>)"``, the run by its job number (``#0``) or time
+    (Hydra's directory names) or its directory name.  Raises ValueError naming the file
     when it holds no fit.
     """
     import h5py
@@ -95,11 +97,19 @@ def read_fit_history(path: str | Path) -> tuple[str, dict[str, np.ndarray]]:
         history = {name: h5["fit/history"][name][()] for name in h5["fit/history"]}
         optimizer = h5["fit"].attrs.get("optimizer_name", "fit")
     optimizer = optimizer.decode() if isinstance(optimizer, bytes) else str(optimizer)
-    return f"{optimizer} ({path.parent.name})", history
+    name = path.parent.name
+    job, time = re.match(r"(\d+)_", name), re.match(r"\d\d-\d\d-\d\d(\.\d+)?", name)
+    run = f"#{job.group(1)}" if job else time.group(0) if time else name[:40]
+    return f"{optimizer} ({run})", history
 
 
 def plot_convergence_files(results: list[str | Path], path: str | Path, **options: Any) -> None:
     """:func:`plot_convergence` of the fits in several runs' ``result.h5`` files (e.g. a
     multirun over ``optimizer=nelder_mead,cma``), one line per run, saved to ``path``."""
-    fits = dict(read_fit_history(result) for result in results)
+    fits: dict[str, Any] = {}
+    for result in results:
+        label, history = read_fit_history(result)
+        while label in fits:  # two runs of one name: keep both lines
+            label += "'"
+        fits[label] = history
     plot_convergence(fits, path, **options)
