@@ -86,7 +86,8 @@ def test_override_run_lands_in_its_own_directory(workspace):
     _, done = workspace
     result, (path,) = done["override"]
     assert result.returncode == 0, result.stderr
-    assert path.parent.name.endswith("_rice_10mm_linear_zeta_crank_nicolson")
+    # Named by what differs: the choices, then the other overrides in short form.
+    assert path.parent.name.endswith("_rice_10mm_linear_zeta_crank_nicolson_output=minimal")
     assert path.parent != done["default"][1][0].parent
 
 
@@ -96,9 +97,10 @@ def test_multirun_puts_four_jobs_in_one_sweep_directory(workspace):
     assert result.returncode == 0, result.stderr
     assert "Joblib" in result.stdout + result.stderr
     assert len({p.parent.parent for p in paths}) == 1
-    assert paths[0].parent.parent.name.endswith("_multirun")
+    assert paths[0].parent.parent.name.endswith(
+        "_multirun_scene=rice_10mm,lentil_10mm+law=nadler,linear_zeta+output=minimal")
     assert sorted(p.parent.name for p in paths) == [
-        f"{k}_{scene}_{law}_crank_nicolson_linear" for k, (scene, law) in enumerate(
+        f"{k}_{scene}_{law}_crank_nicolson_linear_output=minimal" for k, (scene, law) in enumerate(
             [("rice_10mm", "nadler"), ("rice_10mm", "linear_zeta"),
              ("lentil_10mm", "nadler"), ("lentil_10mm", "linear_zeta")])]
     assert all(_status(p)[0] == "completed" for p in paths)
@@ -188,6 +190,7 @@ def test_compare_lists_every_run_with_its_status(workspace):
 def test_runs_started_together_get_their_own_directories(workspace):
     cwd, done = workspace
     assert done["together"] == [0, 0]
-    quick = sorted((cwd / "outputs").glob("*/*_synthetic_hopper_nadler_crank_nicolson_linear"))
+    quick = sorted((cwd / "outputs").glob(
+        "*/*_synthetic_hopper_nadler_crank_nicolson_linear_experiment=quick"))
     assert len(quick) == 2
     assert all((d / "result.h5").exists() for d in quick)
