@@ -114,3 +114,14 @@ def test_readme_cluster_section_runs_with_submitit_local(tmp_path):
                   if a != "-m" and not re.fullmatch(r"[\w.]+=[^=]*,[^=]*", a)]
     done = _orientflow([*slurm_args, "--cfg", "hydra"], tmp_path)
     assert "partition: debug" in done.stdout and "timeout_min: 30" in done.stdout
+
+
+def test_readme_tab_completion_completes_law_names():
+    (install,) = [line.strip() for line in (ROOT / "README.md").read_text().splitlines()
+                  if line.startswith("    eval") and "-sc install=bash" in line]
+    script = (f'PATH={shlex.quote(str(Path(sys.executable).parent))}:$PATH; {install}; '
+              "COMP_LINE='orientflow law=lin'; COMP_POINT=${#COMP_LINE}; COMP_CWORD=1; "
+              'hydra_bash_completion; echo "${COMPREPLY[@]}"')
+    done = subprocess.run(["bash", "-c", script], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert done.stdout.split() == ["law=linear_zeta"], done.stderr

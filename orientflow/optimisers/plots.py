@@ -66,7 +66,13 @@ def plot_convergence(fits: Mapping[str, Any], path: str | Path | None = None, *,
                       transform=axes.get_xaxis_transform(),
                       label=f"{label}: {int(failed.sum())} failed (penalised)")
     if log_scale if log_scale is not None else all_positive:
+        from matplotlib.ticker import FuncFormatter
+
         axes.set_yscale("log")
+        # Plain numbers ("200", not "2 x 10^2"): fits often span less than a decade.
+        plain = FuncFormatter(lambda value, _: f"{value:.4g}")
+        axes.yaxis.set_major_formatter(plain)
+        axes.yaxis.set_minor_formatter(plain)
     axes.set_xlabel("objective evaluations")
     axes.set_ylabel(f"best {objective_label(ylabel)} so far")
     axes.set_title(title, fontsize="medium")
