@@ -22,7 +22,7 @@ from omegaconf import OmegaConf
 NAMED_BY_CHOICE = ("scene", "scene.names", "scene.label", "law", "scheme")
 # Longest suffix of overrides in a directory name, characters; more items become "+N_more".
 MAX_SUFFIX = 100
-MAX_VALUE = 32
+MAX_VALUE = 48
 ITEM_SEPARATOR = "+"
 
 

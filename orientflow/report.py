@@ -49,8 +49,8 @@ def _varying(rows: Sequence[dict[str, Any]], dimensions: Sequence[str]) -> list[
 
 def _part(dimension: str, value: Any, names: dict[str, str]) -> str:
     text = compare._text(value)
-    if dimension in ("law", "scheme", "scene"):
-        return text
+    if dimension in ("law", "scheme", "scene") or not text:
+        return text  # a run without a value of a swept key: nothing to say
     if dimension == "optimizer":
         return "no fit" if text in ("", "none") else f"fit: {text}"
     return f"{names.get(dimension, dimension)}={text}"
@@ -59,7 +59,8 @@ def _part(dimension: str, value: Any, names: dict[str, str]) -> str:
 def describe(row: dict[str, Any], dimensions: Sequence[str]) -> str:
     """``"linear_zeta, lam_a=0.5"``: the row's values of ``dimensions``, short keys."""
     names = short_keys([d for d in dimensions if d not in (*CHOICE_DIMENSIONS, "scene")])
-    return ", ".join(_part(d, row.get(d, ""), names) for d in dimensions) or "all runs"
+    parts = [_part(d, row.get(d, ""), names) for d in dimensions]
+    return ", ".join(p for p in parts if p) or "all runs"
 
 
 def _context(rows: Sequence[dict[str, Any]], fixed: Sequence[str]) -> str:
@@ -186,7 +187,8 @@ def plot_sweep(rows: Sequence[dict[str, Any]], metric: str, key: str,
     if not compare.is_numeric(rows, metric):
         raise ValueError(f"--plot metric {metric!r} is not a number column; choose one of "
                          f"{', '.join(c for c in columns if compare.is_numeric(rows, c))}")
-    used = _scored(rows, metric)
+    scored = _scored(rows, metric)
+    used = [r for r in scored if compare._text(r.get(key, ""))]
     if not used:
         return None
     numeric_x = compare.is_numeric(used, key)
@@ -228,6 +230,8 @@ def plot_sweep(rows: Sequence[dict[str, Any]], metric: str, key: str,
     notes = [n for n in (_context(used, fixed),) if n]
     if repeats:
         notes.append(f"{repeats} repeated run(s): latest drawn")
+    if len(scored) > len(used):
+        notes.append(f"{len(scored) - len(used)} run(s) without a {key} left out")
     ax.set_title(f"{compare.HEADERS.get(metric, metric)} against {key}"
                  + ("\n" + "; ".join(notes) if notes else ""), fontsize=9)
     if len(drawn.series) > 1 or others:
