@@ -167,7 +167,10 @@ def figure(results: list[dict], path) -> None:
     fig, axes = plt.subplots(len(laws), len(scenes_), figsize=(4.2 * len(scenes_),
                              3.8 * len(laws)), squeeze=False, sharex=True, sharey=True)
     labels = [v[0] for v in variants()]
-    colours = plt.cm.tab10(np.linspace(0, 1, 10))
+    from orientflow.plots import OKABE_ITO
+
+    # Colour-blind-safe colours; past eight schemes the line style tells them apart.
+    colours, styles = OKABE_ITO, ("-", "--", ":")
     for a, law in enumerate(laws):
         for b, scene_name in enumerate(scenes_):
             ax = axes[a][b]
@@ -181,9 +184,10 @@ def figure(results: list[dict], path) -> None:
                 # The line is the scheme's lower envelope: the least error it reached in at
                 # most that time over all grids and substeps; dots are the single runs.
                 envelope = np.minimum.accumulate(e)
-                ax.step(t, envelope, where="post", color=colours[c % 10], lw=1.4, label=label)
+                ax.step(t, envelope, where="post", color=colours[c % len(colours)], lw=1.4,
+                        ls=styles[c // len(colours) % len(styles)], label=label)
                 ax.scatter(t, e, s=[6 + 8 * (4 - min(gg, 4)) for gg in g],
-                           color=colours[c % 10], alpha=0.35, lw=0)
+                           color=colours[c % len(colours)], alpha=0.35, lw=0)
             ax.axhline(1e-3, color="grey", ls=":", lw=0.8)
             ax.axvline(0.1, color="grey", ls=":", lw=0.8)
             ax.set_xscale("log")
@@ -193,12 +197,15 @@ def figure(results: list[dict], path) -> None:
                 ax.set_xlabel("median solve time, s (one core)")
             if b == 0:
                 ax.set_ylabel("mean |A - A_ref|_F, window")
-    axes[0][0].legend(fontsize=6, loc="lower left")
+    # One legend for all panels, right of them, so it covers no data.
+    handles, names = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, names, fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 0.93),
+               title="scheme", title_fontsize=7)
     fig.suptitle("Work-precision on the analytic scenes: lines = each scheme's best error "
                  "within a time budget over grids x4 .. x0.5 and substeps 1, 2, 4; dots = runs "
                  "(larger = finer grid)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 
