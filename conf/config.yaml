@@ -61,7 +61,8 @@ hydra:
       Examples:
         orientflow law=linear_zeta scheme=crank_nicolson output=full
         orientflow -m scene=rice_10mm,lentil_10mm law=nadler,linear_zeta
-        orientflow-compare outputs
+        orientflow -m law=linear_zeta law.lam_a=0.1,0.5,1.0
+        orientflow-compare outputs --plot e_a:law.lam_a --html report.html
       Use --cfg job to print the resolved config without running.
   callbacks:
     output_directory_check:
