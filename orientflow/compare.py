@@ -10,10 +10,11 @@ whose result cannot be read as ``unreadable``, and a failed run as ``failed`` wi
 Nothing under the paths makes it crash.
 
 A row is a plain dict.  Its table columns are :data:`COLUMNS` (headers :data:`HEADERS`) plus
-the swept keys (:func:`swept_keys`); per-scene numbers come from :data:`SCENE_VALUES`, so a
-new column is one entry there, one in :data:`COLUMNS` and one in :data:`HEADERS`.  Besides
-the columns a row carries ``synthetic``, ``run_path`` (absolute), ``overrides`` (the run's
-command-line overrides) and ``config`` (its resolved job config as a dict).
+the swept keys (:func:`add_swept_columns`); per-scene numbers come from :data:`SCENE_VALUES`,
+so a new column is one entry there, one in :data:`COLUMNS` (and :data:`NUMERIC`) and one in
+:data:`HEADERS`.  Besides the columns a row carries ``synthetic``, ``run_path`` (absolute),
+``overrides`` (the run's command-line overrides), ``config`` (its resolved job config as a
+dict), ``choices`` (config-group options) and ``swept`` (the swept keys of its table).
 
 Figures of the rows (E_A per scene, a metric against a swept key) and the HTML report are in
 :mod:`orientflow.report`.
@@ -138,7 +139,8 @@ def _blank_row(run: Path) -> dict[str, Any]:
     row: dict[str, Any] = {"run": _run_label(run), "scene": "", "law": "", "scheme": "",
                            "optimizer": "", "parameters": "", "status": "", "error": "",
                            "synthetic": False, "run_path": str(run.resolve()),
-                           "overrides": _overrides(run), "config": {}, "choices": {}}
+                           "overrides": _overrides(run), "config": {}, "choices": {},
+                           "swept": ()}
     row.update({column: math.nan for column in SCENE_VALUES})
     return row
 
@@ -244,19 +246,19 @@ def add_swept_columns(rows: list[dict[str, Any]]) -> list[str]:
                 row[key] = math.nan if value is None else _as_number(value)
             else:
                 row[key] = "" if value is None else _text(value)
+    for row in rows:
+        row["swept"] = tuple(keys)
     return keys
 
 
 def columns_of(rows: Sequence[dict[str, Any]]) -> tuple[str, ...]:
-    """The table's columns for ``rows``: :data:`COLUMNS` with the swept keys after
-    ``optimizer`` (keys that rows hold but no base column names)."""
-    extra = [k for k in rows[0] if k not in COLUMNS and k not in _ROW_FIELDS] if rows else []
+    """The table's columns for ``rows``: :data:`COLUMNS` with the swept keys (each row's
+    ``swept``, set by :func:`add_swept_columns`) after ``optimizer``."""
+    swept: dict[str, None] = {}
+    for row in rows:
+        swept.update(dict.fromkeys(row.get("swept", ())))
     at = COLUMNS.index(SWEPT_AFTER) + 1
-    return (*COLUMNS[:at], *extra, *COLUMNS[at:])
-
-
-# Row entries that are not table columns.
-_ROW_FIELDS = ("synthetic", "run_path", "overrides", "config", "choices")
+    return (*COLUMNS[:at], *swept, *COLUMNS[at:])
 
 
 def is_numeric(rows: Sequence[dict[str, Any]], column: str) -> bool:

@@ -173,6 +173,7 @@ def _row(**values):
     row.update(status="completed", scene="rice_10mm", law="nadler", scheme="implicit",
                optimizer="none", synthetic=True, e_a_percent=10.0, err=5.0, solve_s=1.0)
     row.update(values)
+    row["swept"] = tuple(k for k in values if "." in k)  # as add_swept_columns would
     return row
 
 
