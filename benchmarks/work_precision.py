@@ -167,10 +167,10 @@ def figure(results: list[dict], path) -> None:
     fig, axes = plt.subplots(len(laws), len(scenes_), figsize=(4.2 * len(scenes_),
                              3.8 * len(laws)), squeeze=False, sharex=True, sharey=True)
     labels = [v[0] for v in variants()]
-    from orientflow.plots import OKABE_ITO
+    from orientflow.plots import LINE_COLOURS
 
-    # Colour-blind-safe colours; past eight schemes the line style tells them apart.
-    colours, styles = OKABE_ITO, ("-", "--", ":")
+    # Colour-blind-safe colours; past seven schemes the line style tells them apart.
+    colours, styles = LINE_COLOURS, ("-", "--", ":")
     for a, law in enumerate(laws):
         for b, scene_name in enumerate(scenes_):
             ax = axes[a][b]

@@ -39,18 +39,20 @@ PANEL_WIDTH_IN = 4.2
 # purple, sky blue, yellow, black), for lines and bars of every orientflow figure.
 OKABE_ITO = ("#0072B2", "#D55E00", "#009E73", "#E69F00", "#CC79A7", "#56B4E9", "#F0E442",
              "#000000")
+# Lines: the palette without its yellow, which is too light on white for a thin line.
+LINE_COLOURS = tuple(c for c in OKABE_ITO if c != "#F0E442")
 MODEL_COLOUR, MEASUREMENT_COLOUR = OKABE_ITO[0], OKABE_ITO[1]
 
 
 def pyplot():
-    """``matplotlib.pyplot`` on the Agg backend with the Okabe-Ito colour cycle."""
+    """``matplotlib.pyplot`` on the Agg backend with the Okabe-Ito colour cycle (lines)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
     from cycler import cycler
 
-    plt.rcParams["axes.prop_cycle"] = cycler(color=list(OKABE_ITO))
+    plt.rcParams["axes.prop_cycle"] = cycler(color=list(LINE_COLOURS))
     return plt
 
 

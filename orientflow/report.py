@@ -25,7 +25,7 @@ from typing import Any
 
 from orientflow import compare
 from orientflow.naming import short_keys
-from orientflow.plots import OKABE_ITO, pyplot
+from orientflow.plots import LINE_COLOURS, OKABE_ITO, pyplot
 
 # Dimensions that tell runs apart besides the swept keys, in label order.
 CHOICE_DIMENSIONS = ("law", "scheme", "optimizer")
@@ -212,7 +212,8 @@ def plot_sweep(rows: Sequence[dict[str, Any]], metric: str, key: str,
         for k, (label, points) in enumerate(sorted(drawn.series.items())):
             points.sort()
             ax.plot([p[0] for p in points], [p[1] for p in points], marker=markers[k % 8],
-                    color=OKABE_ITO[k % len(OKABE_ITO)], label=label)
+                    color=LINE_COLOURS[k % len(LINE_COLOURS)], label=label,
+                    linestyle=("-", "--", ":")[k // len(LINE_COLOURS) % 3])
         ax.set_xticks(xs, [compare._text(x) for x in xs])
     else:
         width = 0.8 / max(1, len(drawn.series))
