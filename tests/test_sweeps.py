@@ -39,7 +39,7 @@ def test_a_three_value_sweep_names_each_value_in_dirs_rows_and_labels(lam_a_swee
     (sweep,) = (lam_a_sweep / "outputs").glob("*/*")
     assert sweep.name.endswith("_multirun_law=linear_zeta+lam_a=0.1,0.5,1.0+output=minimal")
     jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
-    assert jobs == [f"{n}_rice_10mm_linear_zeta_crank_nicolson_linear_lam_a={v}+output=minimal"
+    assert jobs == [f"{n}_rice_10mm_linear_zeta_semi_lagrangian_lam_a={v}+output=minimal"
                     for n, v in enumerate(["0.1", "0.5", "1.0"])]
 
     rows = compare.sort_rows(compare.collect([lam_a_sweep]), "law.lam_a")
@@ -48,10 +48,11 @@ def test_a_three_value_sweep_names_each_value_in_dirs_rows_and_labels(lam_a_swee
     assert len({r["e_a_percent"] for r in rows}) == 3  # three different runs, not one
     for row, value in zip(rows, ["0.1", "0.5", "1.0"], strict=True):
         assert f"lam_a={value}" in row["run"]
-    assert compare.columns_of(rows)[5] == "law.lam_a"
+    assert compare.columns_of(rows)[6] == "law.lam_a"
     text = compare.to_text(rows).splitlines()
-    assert text[1].split()[:6] == ["run", "scene", "law", "scheme", "optimizer", "law.lam_a"]
-    assert [line.split()[5] for line in text[3:]] == ["0.1", "0.5", "1"]
+    assert text[1].split()[:7] == ["run", "scene", "geometry", "law", "scheme", "optimizer",
+                                   "law.lam_a"]
+    assert [line.split()[6] for line in text[3:]] == ["0.1", "0.5", "1"]
     assert [len(compare.filter_rows(rows, [f"lam_a={v}"])) for v in ("0.1", "0.5", "1")] == [
         1, 1, 1]
 
