@@ -310,6 +310,23 @@ def build_scheme(scheme_cfg: DictConfig) -> Any:
     return _build(scheme_cfg, "scheme", Scheme, "orientflow.schemes.implicit.Implicit")
 
 
+def build_gradient(gradient_cfg: DictConfig) -> Any:
+    """The velocity-gradient estimator of ``cfg.gradient`` (an
+    :class:`~orientflow.gradients.GradientEstimator`); its switches (``divergence_free``,
+    ``twicing``) must be booleans, its other parameters numbers."""
+    from orientflow.gradients import GradientEstimator
+
+    if isinstance(gradient_cfg, DictConfig):
+        for key, value in gradient_cfg.items():
+            if key in ("divergence_free", "twicing"):
+                if not isinstance(value, bool):
+                    raise ConfigError(f"gradient.{key} must be true or false, got {value!r}")
+            elif not str(key).startswith("_"):
+                _check_number(value, f"gradient.{key}")
+    return _call_target(gradient_cfg, "gradient", GradientEstimator,
+                        "orientflow.gradients.Auto")
+
+
 def build_optimizer(optimizer_cfg: DictConfig) -> Any:
     """The optimiser of ``cfg.optimizer`` (an :class:`~orientflow.optimisers.Optimizer`)."""
     from orientflow.optimisers import Optimizer
@@ -319,9 +336,13 @@ def build_optimizer(optimizer_cfg: DictConfig) -> Any:
 
 def solve_options(cfg: DictConfig, scheme: Any) -> dict[str, Any]:
     """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` (checked by
-    :class:`orientflow.config.SolveConfig`) plus the scheme."""
+    :class:`orientflow.config.SolveConfig`) plus the scheme and the gradient estimator
+    (``cfg.gradient``)."""
     checked = schema.validate(cfg)["solve"]
-    return {"scheme": scheme, **dataclasses.asdict(checked)}
+    options = {"scheme": scheme, **dataclasses.asdict(checked)}
+    if cfg.get("gradient") is not None:
+        options["gradient"] = build_gradient(cfg.gradient)
+    return options
 
 
 def load_scenes(scene_cfg: DictConfig) -> list[orientflow.Scene]:
@@ -386,11 +407,8 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
             "march_s": solution.diagnostics.wall_time_s})
         record.law_range = law_range(law, scene, solution)
         diagnostics = solution.diagnostics
-        masked = diagnostics.n_invalid - diagnostics.n_stagnant
-        if masked > 0:
-            context.warnings.append(f"{scene.name}: the scheme failed at {masked} node(s) in "
-                                    f"rows {diagnostics.failed_rows[:10]}; they were masked "
-                                    "and left out of the scores")
+        if diagnostics.masked_summary():
+            context.warnings.append(f"{scene.name}: {diagnostics.masked_summary()}")
         if record.law_range.get("expectation_violated"):
             context.warnings.append(
                 f"{scene.name}: the law gives lam in [{record.law_range['lam_min']:.3g}, "
@@ -398,6 +416,8 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
                 f", {record.law_range['psi_max']:.3g}], outside |lam| < 1, psi > 0 (eq. 3.20)")
         summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % over {scores.n_nodes} "
                    "nodes" if scores is not None else "no measurement, not scored")
+        summary += (f"; {diagnostics.non_realisable_nodes} non-realisable and "
+                    f"{diagnostics.n_masked} masked node(s)")
         log.info("%s: solved in %.2f s (%s), %s", scene.name, record.timings["solve_s"],
                  diagnostics.scheme, summary)
         records.append(record)
@@ -555,7 +575,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     return path
 
 
-CHOICE_GROUPS = ("scene", "law", "scheme", "optimizer", "output")
+CHOICE_GROUPS = ("scene", "law", "scheme", "gradient", "optimizer", "output")
 
 
 def _choices(choices: Any) -> dict[str, str]:

@@ -38,12 +38,13 @@ from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary_isolat
 from orientflow.naming import parse_overrides, short_keys
 
 COLUMNS = ("run", "scene", "law", "scheme", "optimizer", "err", "e_a_percent", "solve_s",
-           "parameters", "status", "error")
+           "non_realisable", "masked", "parameters", "status", "error")
 HEADERS = {"run": "run", "scene": "scene", "law": "law", "scheme": "scheme",
            "optimizer": "optimizer", "err": "Err", "e_a_percent": "E_A (%)",
-           "solve_s": "solve (s)", "parameters": "fitted parameters", "status": "status",
+           "solve_s": "solve (s)", "non_realisable": "non-realisable", "masked": "masked",
+           "parameters": "fitted parameters", "status": "status",
            "error": "error"}
-NUMERIC = ("err", "e_a_percent", "solve_s")
+NUMERIC = ("err", "e_a_percent", "solve_s", "non_realisable", "masked")
 STATUSES = ("completed", "failed", "interrupted", "incomplete", "unreadable")
 # Columns after which the swept keys are shown (what was run, then what was swept).
 SWEPT_AFTER = "optimizer"
@@ -62,6 +63,13 @@ SCENE_VALUES: dict[str, Callable[[dict[str, Any]], Any]] = {
     "err": _score("err"),
     "e_a_percent": _score("e_a", 100.0),
     "solve_s": lambda scene: float((scene.get("timings") or {}).get("solve_s", math.nan)),
+    # Realisability next to the scores: nodes a step returned non-realisable, and all
+    # flowing nodes the failure policy masked (the scores leave both out).
+    "non_realisable": lambda scene: float(
+        (scene.get("diagnostics") or {}).get("non_realisable_nodes", math.nan)),
+    "masked": lambda scene: float(
+        (scene.get("diagnostics") or {}).get("n_invalid", math.nan)
+        - (scene.get("diagnostics") or {}).get("n_stagnant", math.nan)),
 }
 
 

@@ -59,6 +59,8 @@ class SolveConfig:
     v_min: float = 1.0e-3
     on_failure: str = "mask"
     exact_gradient: bool = False
+    stagnant_noise: float = 1.0
+    velocity_noise: Optional[float] = None
     space: str = "auto"
     divergence_bound: float = 10.0
     max_courant: Optional[float] = None
@@ -69,6 +71,10 @@ class SolveConfig:
         # Stagnant below v_min * max(v): a fraction of the largest downward velocity.
         _number("solve", "v_min", self.v_min, low=0.0, high=1.0, high_open=True)
         _choice("solve", "on_failure", self.on_failure, ("raise", "mask"))
+        # Stagnant below stagnant_noise times the velocity noise level (mm/s, or estimated).
+        _number("solve", "stagnant_noise", self.stagnant_noise, low=0.0)
+        if self.velocity_noise is not None:
+            _number("solve", "velocity_noise", self.velocity_noise, low=0.0)
         _choice("solve", "space", self.space, ("auto", "planar", "general"))
         _number("solve", "divergence_bound", self.divergence_bound, low=0.0, low_open=True)
         if self.max_courant is not None:

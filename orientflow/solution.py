@@ -20,9 +20,24 @@ class Diagnostics:
         newton_iterations_max: the most any one step needed.
         newton_failures: steps whose nonlinear solve did not converge.
         diverged_nodes: nodes that became non-finite or left the divergence bound.
+        non_realisable_nodes: flowing nodes a step returned non-realisable (eigenvalue
+            outside [0, 1] or trace not 1, to 1e-8); under ``on_failure="mask"`` held at
+            the value above and invalid.
+        dependent_nodes: flowing nodes marked invalid because their characteristic comes
+            from an invalid node (see :func:`orientflow.schemes.march.solve`).
         failed_rows: grid rows where a step failed (newton or divergence).
         max_courant: largest ``|u/v| h/dx`` over the flowing grid nodes (h = dy / substeps).
-        n_stagnant: nodes with ``v <= v_min`` (held at the value above, invalid).
+        gradient: how the velocity and its gradient were estimated: ``method`` (the
+            estimator, or ``exact``) and its settings (``auto`` adds ``chosen``,
+            ``sigma_nodes``, ``noise_fraction``).
+        velocity_noise_mm_s: the noise level of the scene's ``u, v`` (standard deviation per
+            component, mm/s), estimated from the field (orientflow.gradients.estimate_noise).
+        velocity_noise_fraction: the same as a fraction of the largest speed.
+        stagnant_threshold_mm_s: nodes with ``v`` at or below it are stagnant:
+            ``max(v_min max(v), stagnant_noise * velocity_noise_mm_s)``.
+        n_stagnant: nodes with ``v <= stagnant_threshold_mm_s`` (held at the value above,
+            invalid).
+        n_stagnant_below_noise: of those, the ones stagnant only by the noise rule.
         n_invalid: nodes with ``valid == False`` (stagnant or failed).
         realisability: check of A over the valid nodes.
     """
@@ -35,16 +50,46 @@ class Diagnostics:
     newton_iterations_max: int = 0
     newton_failures: int = 0
     diverged_nodes: int = 0
+    non_realisable_nodes: int = 0
+    dependent_nodes: int = 0
     failed_rows: list[int] = field(default_factory=list)
     max_courant: float = 0.0
+    gradient: dict[str, float | str] = field(default_factory=dict)
+    velocity_noise_mm_s: float = 0.0
+    velocity_noise_fraction: float = 0.0
+    stagnant_threshold_mm_s: float = 0.0
     n_stagnant: int = 0
+    n_stagnant_below_noise: int = 0
     n_invalid: int = 0
     realisability: Realisability | None = None
 
+    @property
+    def n_masked(self) -> int:
+        """Flowing nodes the failure policy marked invalid (failed, or dependent on one)."""
+        return self.n_invalid - self.n_stagnant
+
+    def masked_summary(self) -> str:
+        """One sentence on the nodes masked by the failure policy, or "" if there are none."""
+        if self.n_masked <= 0:
+            return ""
+        causes = [f"{count} {what}" for count, what in (
+            (self.non_realisable_nodes, "non-realisable"),
+            (self.diverged_nodes, "diverged"),
+            (self.newton_failures, "in rows whose nonlinear solve failed"),
+            (self.dependent_nodes, "downstream of an invalid node")) if count]
+        rows = self.failed_rows[:10]
+        extra = len(self.failed_rows) - len(rows)
+        more = f" (and {extra} more rows)" if extra > 0 else ""
+        where = f"; failures in rows {rows}{more}" if rows else ""
+        return (f"{self.n_masked} flowing node(s) masked and left out of the scores"
+                f"{' (' + ', '.join(causes) + ')' if causes else ''}{where}")
+
     def scalars(self) -> dict[str, float | int | str]:
         """Flat scalar summary for logs and artifacts."""
-        out = {k: v for k, v in asdict(self).items() if k not in ("realisability", "failed_rows")}
+        out = {k: v for k, v in asdict(self).items()
+               if k not in ("realisability", "failed_rows", "gradient")}
         out["n_failed_rows"] = len(self.failed_rows)
+        out.update({f"gradient_{k}": v for k, v in self.gradient.items()})
         if self.realisability is not None:
             r = self.realisability
             out.update(n_non_realisable=r.n_failing, min_eigenvalue=r.min_eigenvalue,
@@ -60,7 +105,8 @@ class Solution:
         A: orientation tensors ``(ny, nx, 3, 3)``.
         valid: ``(ny, nx)``; False at stagnant nodes (held, see ``stagnant``) and where the
             scheme failed under ``on_failure="mask"``.  Scores use valid nodes only.
-        stagnant: ``(ny, nx)`` nodes with ``v <= v_min``.
+        stagnant: ``(ny, nx)`` nodes with ``v`` at or below the stagnation threshold
+            (``v_min max(v)`` or the velocity noise level, whichever is larger).
         diagnostics: see :class:`Diagnostics`.
         scene_name, law, scheme: what produced it.
     """

@@ -31,7 +31,7 @@ class FakeFit:
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("outputs")
     scene = orientflow.kinematic_hopper(nx=30, ny=40, spacing=4.4, name="hopper_a")
-    truth = orientflow.solve(scene, orientflow.Nadler(), "implicit")
+    truth = orientflow.solve(scene, orientflow.Nadler(), "implicit", on_failure="mask")
     scene = dataclasses.replace(scene, measurement=traceless_form(project_2d(truth.A)))
     unmeasured = orientflow.kinematic_hopper(nx=30, ny=40, spacing=4.4, name="hopper_b")
 
@@ -116,7 +116,7 @@ def test_formats(runs):
     assert len(csv_text.splitlines()) == 4
     markdown = compare.to_markdown(rows).splitlines()
     assert markdown[0].startswith("| run | scene | law |")
-    assert markdown[1].count("---:") == 3 and len(markdown) == 5
+    assert markdown[1].count("---:") == 5 and len(markdown) == 5
     text = compare.to_text(rows).splitlines()
     assert text[0].startswith("runs under ") and text[0].split()[2].endswith("d/")
     assert text[1].split()[:3] == ["run", "scene", "law"] and len(text) == 6
