@@ -24,7 +24,7 @@ A measurement states which axis its Q describes (``MEASUREMENT_CONVENTIONS``):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -125,24 +125,38 @@ def from_symmetry_axis(Q: np.ndarray, r_g: float, convention: str) -> np.ndarray
 
 @dataclass(frozen=True)
 class Lift:
-    """3D tensors lifted from 2D measurements, and how many came out non-realisable.
+    """3D tensors lifted from 2D measurements, and what the lift had to report.
 
     Attributes:
         A: shape ``(..., 3, 3)``, symmetric, trace 1, ``A13 = A23 = 0``.
-        non_realisable: boolean ``(...)``, nodes with an eigenvalue outside [0, 1].
-        clipped: boolean ``(...)``, nodes whose ``|Q|_F > 1`` was scaled down to 1 first
-            (always False for the thesis lift, which does not clip).
-        method: ``"thesis"`` or ``"fixed_share"``.
+        non_realisable: boolean ``(...)``, lifted nodes with an eigenvalue outside [0, 1].
+        clipped: boolean ``(...)``, measured nodes that are not realisable themselves
+            (``|Q|_F > 1``: a 2D eigenvalue below 0, possible with noise) and were scaled
+            to ``|Q|_F = 1`` before lifting (always False for the thesis lift, which does
+            not clip).  They are reported, never changed silently.
+        method: ``"round_trip"``, ``"thesis"`` or ``"fixed_share"``.
+        options: the method's options as used (e.g. ``{"fraction": 1/3}``).
     """
 
     A: np.ndarray
     non_realisable: np.ndarray
     clipped: np.ndarray
     method: str
+    options: dict = field(default_factory=dict)
 
     @property
     def n_non_realisable(self) -> int:
         return int(self.non_realisable.sum())
+
+    @property
+    def n_clipped(self) -> int:
+        return int(self.clipped.sum())
+
+    def report(self) -> dict:
+        """What a scene's provenance records about the lift (JSON-ready)."""
+        return {"method": self.method, **{k: float(v) for k, v in self.options.items()},
+                "n_nodes": int(self.clipped.size), "n_clipped": self.n_clipped,
+                "n_non_realisable": self.n_non_realisable}
 
 
 def _embed(in_plane: np.ndarray, A33: np.ndarray) -> np.ndarray:
@@ -157,12 +171,60 @@ def _non_realisable(A: np.ndarray, tol: float = 1e-12) -> np.ndarray:
     return (eigenvalues[..., 0] < -tol) | (eigenvalues[..., -1] > 1.0 + tol)
 
 
+def _clip_to_realisable(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``Q`` with every ``|Q|_F > 1`` scaled to 1 (a 2D eigenvalue of 0), and the mask."""
+    norm = np.sqrt(np.einsum("...ab,...ab->...", Q, Q))
+    clipped = norm > 1.0
+    return Q / np.where(clipped, norm, 1.0)[..., None, None], clipped
+
+
+# The round-trip lift's default out-of-plane fraction f, a = f * 2 lambda_min(T): f = 1/3
+# makes the lifted A uniaxial about the measured in-plane axis (its two minor eigenvalues
+# equal, ``lambda_min - a/2 = a``), the assumption that needs no knowledge of the flow.
+# Twin experiments (docs/lifts.md) put the best f per scene between about 0.2 and 0.6.
+UNIAXIAL_FRACTION = 1.0 / 3.0
+
+
+def lift_round_trip(Q: np.ndarray, fraction: float = UNIAXIAL_FRACTION) -> Lift:
+    """The lift that inverts the projection (eq. 4.1) exactly: the default.
+
+    With ``T = visual_form(Q)`` and ``lambda_min`` its smaller eigenvalue, the out-of-plane
+    share is ``A33 = a = fraction * 2 lambda_min`` and the in-plane part ``T - (a/2) I``, so
+    ``project_2d(lift(T)) == T`` (to round-off) for every realisable measured T, and the
+    lifted eigenvalues ``lambda_max - a/2``, ``lambda_min - a/2 = (1 - fraction) lambda_min``
+    and ``a`` are all in [0, 1].  ``fraction`` in [0, 1] spans every realisable A that
+    projects to T with no out-of-plane tilt; it is not measured (a per-scene nuisance:
+    choose it by a rule or fit it, :mod:`orientflow.inlet`).  ``fraction = 1/3`` (default)
+    gives the uniaxial tensor about the measured in-plane axis.
+
+    Measured nodes that are not realisable (``|Q|_F > 1``, a negative 2D eigenvalue, which
+    noise can produce) cannot round-trip into a realisable A: they are scaled to
+    ``|Q|_F = 1`` first and flagged in ``clipped``.
+
+    Args:
+        Q: traceless tensors, shape ``(..., 2, 2)``, symmetry-axis convention.
+        fraction: ``f`` in [0, 1].
+    """
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"the round-trip lift's fraction must be in [0, 1], got {fraction!r}")
+    Q, clipped = _clip_to_realisable(np.asarray(Q, dtype=float))
+    T = visual_form(Q)
+    # Eigenvalues of T are (1 +- |Q|_F) / 2.
+    lambda_min = 0.5 * (1.0 - np.sqrt(np.einsum("...ab,...ab->...", Q, Q)))
+    a = 2.0 * fraction * np.maximum(lambda_min, 0.0)
+    A = _embed(T - 0.5 * a[..., None, None] * _I2, a)
+    return Lift(A=A, non_realisable=_non_realisable(A), clipped=clipped, method="round_trip",
+                options={"fraction": float(fraction)})
+
+
 def lift_thesis(Q: np.ndarray) -> Lift:
     """The thesis's 2D-to-3D lift (eq. 3.16), kept for faithfulness; flags what it breaks.
 
     ``A33 = Q11 - Q22``, ``A'11 = Q11 + 1/2 - A33/2``, ``A'22 = Q22 + 1/2 - A33/2``,
     ``A'12 = Q12``.  Trace is 1, but ``A33 < 0`` (not positive semi-definite) wherever
-    ``Q11 < 0``; those nodes are reported in ``non_realisable``.
+    ``Q11 < 0``; those nodes are reported in ``non_realisable``.  Defects: besides that, it
+    does not round-trip (its projection is ``[[1/2, Q12], [Q12, 1/2 - Q11]] + ...`` rather
+    than T) and ties the out-of-plane share to the in-plane angle.
 
     Args:
         Q: traceless tensors, shape ``(..., 2, 2)``.
@@ -176,14 +238,16 @@ def lift_thesis(Q: np.ndarray) -> Lift:
 
 
 def lift_fixed_share(Q: np.ndarray, out_of_plane: float = 1.0 / 3.0) -> Lift:
-    """An always-realisable lift: a fixed out-of-plane share ``A33 = out_of_plane``.
+    """An always-realisable lift with a fixed out-of-plane share ``A33 = out_of_plane``.
 
     The in-plane part is ``(1 - A33) T`` with ``T = visual_form(Q)``, so the in-plane principal
     axes and the 2D ordering are those of the measurement and the eigenvalues are
     ``(1 - A33)(1 +- |Q|_F)/2`` and ``A33``, all in [0, 1].  Nodes with ``|Q|_F > 1``
     (possible with noise) are first scaled to ``|Q|_F = 1`` and flagged in ``clipped``.
-    Projecting the result with :func:`project_2d` does not give back T exactly unless
-    ``out_of_plane = 0``; it gives ``T`` with its gap scaled by ``1 - A33``.
+    Defect: it does not round-trip.  Projecting the result with :func:`project_2d` gives
+    ``T`` with its eigenvalue gap scaled by ``1 - A33`` (2/3 at the default), so the march
+    starts from a less ordered state than measured, and a fit absorbs that bias into the
+    law's parameters.  Exact only for ``out_of_plane = 0``.
 
     Args:
         Q: traceless tensors, shape ``(..., 2, 2)``.
@@ -191,19 +255,23 @@ def lift_fixed_share(Q: np.ndarray, out_of_plane: float = 1.0 / 3.0) -> Lift:
     """
     if not 0.0 <= out_of_plane <= 1.0:
         raise ValueError(f"out_of_plane must be in [0, 1], got {out_of_plane!r}")
-    Q = np.asarray(Q, dtype=float)
-    norm = np.sqrt(np.einsum("...ab,...ab->...", Q, Q))
-    clipped = norm > 1.0
-    Q = Q / np.where(clipped, norm, 1.0)[..., None, None]
-    A = _embed((1.0 - out_of_plane) * visual_form(Q), np.full(norm.shape, float(out_of_plane)))
-    return Lift(A=A, non_realisable=_non_realisable(A), clipped=clipped, method="fixed_share")
+    Q, clipped = _clip_to_realisable(np.asarray(Q, dtype=float))
+    A = _embed((1.0 - out_of_plane) * visual_form(Q),
+               np.full(clipped.shape, float(out_of_plane)))
+    return Lift(A=A, non_realisable=_non_realisable(A), clipped=clipped, method="fixed_share",
+                options={"out_of_plane": float(out_of_plane)})
 
 
-LIFTS = {"thesis": lift_thesis, "fixed_share": lift_fixed_share}
+LIFTS = {"round_trip": lift_round_trip, "thesis": lift_thesis, "fixed_share": lift_fixed_share}
+DEFAULT_LIFT = "round_trip"
 
 
-def lift(Q: np.ndarray, method: str = "fixed_share", **options: float) -> Lift:
-    """Lift 2D measurements to 3D by ``method`` (a key of ``LIFTS``); see the lift functions."""
+def lift(Q: np.ndarray, method: str = DEFAULT_LIFT, **options: float) -> Lift:
+    """Lift 2D measurements ``(..., 2, 2)`` to 3D by ``method`` (a key of ``LIFTS``).
+
+    ``"round_trip"`` (default; option ``fraction``), ``"thesis"`` (eq. 3.16, no options) and
+    ``"fixed_share"`` (option ``out_of_plane``); see the lift functions for their defects.
+    """
     if method not in LIFTS:
         raise ValueError(f"lift method must be one of {sorted(LIFTS)}, got {method!r}")
     return LIFTS[method](Q, **options)

@@ -7,6 +7,19 @@ after turning it into the symmetry-axis convention of the model (see
 90-degree turn).  The angle is the axial principal angle (eq. 4.3) and the ordering zeta is
 the 2D eigenvalue gap of each 2D tensor.
 
+E_A depends on which 2D form of the tensors it compares (``representation``):
+
+* ``"T"`` (default): the trace-1 forms above, ``E_A = mean |T_exp - T_model|_F / |T_exp|_F``.
+  ``|T_exp|_F >= 1/sqrt(2)`` for every trace-1 2x2 tensor, so every node weighs about the
+  same and the score is bounded (at most 2 per node).
+* ``"Q"``: the traceless forms ``Q = sqrt(2) (T - I/2)``, ``E_A = mean |Q_exp - Q_model|_F /
+  |Q_exp|_F``.  The numerator is ``sqrt(2)`` times T's, but the denominator ``|Q_exp|_F`` is
+  the measured ordering, which goes to 0 at nearly isotropic nodes: there the ratio explodes
+  (thousands of percent at a single noisy node), so a few nodes decide the score and a fit.
+
+Err is the same in both (angles and orderings do not depend on the form).  The choice is
+recorded as ``Scores.representation`` in every result.
+
 At an isotropic 2D tensor (gap 0) the angle is undefined and :func:`principal_angle` gives 0,
 so Err's angle term is arbitrary at such nodes (as in the thesis's Err); E_A has no such
 discontinuity.
@@ -30,9 +43,17 @@ from orientflow.projections import (
 from orientflow.scenes.scene import Scene
 from orientflow.solution import Solution
 
-REPRESENTATION = ("2D trace-1: model eq. 4.1, measurement eq. 4.2 in the symmetry-axis "
-                  "convention; theta = axial principal angle eq. 4.3 (radians), "
-                  "d_theta wrapped into [-pi/2, pi/2); zeta = 2D eigenvalue gap")
+REPRESENTATIONS = {
+    "T": ("2D trace-1 T: model eq. 4.1, measurement eq. 4.2 in the symmetry-axis convention, "
+          "E_A = mean |T_exp - T_model|_F / |T_exp|_F; theta = axial principal angle eq. 4.3 "
+          "(radians), d_theta wrapped into [-pi/2, pi/2); zeta = 2D eigenvalue gap"),
+    "Q": ("2D traceless Q = sqrt(2) (T - I/2) of model eq. 4.1 and measurement (symmetry-axis "
+          "convention), E_A = mean |Q_exp - Q_model|_F / |Q_exp|_F; theta = axial principal "
+          "angle eq. 4.3 (radians), d_theta wrapped into [-pi/2, pi/2); zeta = 2D eigenvalue "
+          "gap"),
+}
+DEFAULT_REPRESENTATION = "T"
+REPRESENTATION = REPRESENTATIONS[DEFAULT_REPRESENTATION]
 
 
 @dataclass
@@ -44,7 +65,8 @@ class Scores:
         e_a: eq. 4.5, ``mean_nodes |T_exp - T_model|_F / |T_exp|_F`` (a fraction; x100 for %).
         n_nodes: nodes scored: inside the analysis window, valid in the solution and measured.
         err_theta, err_zeta: the two parts of ``err`` (``err = err_theta + err_zeta``).
-        representation: what was compared (recorded in artifacts).
+        representation: the 2D form E_A compared, ``"T"`` (trace-1, default) or ``"Q"``
+            (traceless); recorded in artifacts with its description.
         convention: the measurement's convention as stored in the scene.
         err_map, e_a_map: per-node terms of err and e_a, ``(ny, nx)``, NaN off the scored nodes.
         theta_model, theta_measured: principal angles, ``(ny, nx)`` radians, symmetry-axis
@@ -70,15 +92,21 @@ class Scores:
     scored: np.ndarray = field(repr=False)
     scene_name: str = ""
 
+    @property
+    def representation_description(self) -> str:
+        return REPRESENTATIONS[self.representation]
+
     def scalars(self) -> dict[str, float | int | str]:
         """Flat scalar summary for logs and artifacts."""
         return {"err": self.err, "e_a": self.e_a, "e_a_percent": 100.0 * self.e_a,
                 "err_theta": self.err_theta, "err_zeta": self.err_zeta,
                 "n_nodes": self.n_nodes, "representation": self.representation,
+                "representation_description": self.representation_description,
                 "measurement_convention": self.convention}
 
 
-def score(solution: Solution, scene: Scene) -> Scores | None:
+def score(solution: Solution, scene: Scene,
+          representation: str = DEFAULT_REPRESENTATION) -> Scores | None:
     """Err and E_A of ``solution`` against ``scene.measurement`` over the analysis window.
 
     Scored nodes are those inside ``scene.window`` where ``solution.valid`` is True and,
@@ -87,6 +115,8 @@ def score(solution: Solution, scene: Scene) -> Scores | None:
     Args:
         solution: a solution on the scene's grid, A of shape ``(ny, nx, 3, 3)``.
         scene: the scene solved, with ``measurement`` Q of shape ``(ny, nx, 2, 2)``.
+        representation: the 2D form E_A compares, ``"T"`` (trace-1, default) or ``"Q"``
+            (traceless); see the module docstring for why T is the default.
 
     Returns:
         :class:`Scores`, or None when the scene has no measurement.
@@ -94,6 +124,9 @@ def score(solution: Solution, scene: Scene) -> Scores | None:
     Raises:
         ValueError: the solution's grid differs from the scene's, or no node is left to score.
     """
+    if representation not in REPRESENTATIONS:
+        raise ValueError(f"score representation must be one of {sorted(REPRESENTATIONS)}, "
+                         f"got {representation!r}")
     if scene.measurement is None:
         return None
     if solution.A.shape[:2] != scene.shape:
@@ -114,16 +147,23 @@ def score(solution: Solution, scene: Scene) -> Scores | None:
     zeta_model, zeta_measured = ordering_2d(T_model), ordering_2d(T_measured)
     theta_term = np.abs(wrap_axial(theta_model - theta_measured)) / (2.0 * np.pi)
     zeta_term = np.abs(zeta_model - zeta_measured)
-    # |T_exp|_F >= 1/sqrt(2) for any trace-1 2x2 tensor, so the ratio is always defined.
-    relative = (np.linalg.norm(T_measured - T_model, axis=(-2, -1))
-                / np.linalg.norm(T_measured, axis=(-2, -1)))
+    difference = np.linalg.norm(T_measured - T_model, axis=(-2, -1))
+    if representation == "T":
+        # |T_exp|_F >= 1/sqrt(2) for any trace-1 2x2 tensor, so the ratio is always defined.
+        relative = difference / np.linalg.norm(T_measured, axis=(-2, -1))
+    else:
+        # |Q_exp - Q_model| = sqrt(2) |T_exp - T_model| and |Q_exp|_F = the measured ordering;
+        # an exactly isotropic measured node has no relative error (inf, left in: it is the
+        # defect of this form, visible in the score).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            relative = np.sqrt(2.0) * difference / zeta_measured
     err_map = np.where(scored, theta_term + zeta_term, np.nan)
     e_a_map = np.where(scored, relative, np.nan)
     err_theta, err_zeta = float(theta_term[scored].sum()), float(zeta_term[scored].sum())
     return Scores(
         err=err_theta + err_zeta, e_a=float(relative[scored].mean()),
         n_nodes=int(scored.sum()), err_theta=err_theta, err_zeta=err_zeta,
-        representation=REPRESENTATION, convention=convention,
+        representation=representation, convention=convention,
         err_map=err_map, e_a_map=e_a_map, theta_model=theta_model,
         theta_measured=theta_measured, zeta_model=zeta_model, zeta_measured=zeta_measured,
         scored=scored, scene_name=scene.name,
@@ -161,7 +201,8 @@ class ManyScores:
         return out
 
 
-def score_many(solutions: Sequence[Solution], scenes: Sequence[Scene]) -> ManyScores:
+def score_many(solutions: Sequence[Solution], scenes: Sequence[Scene],
+               representation: str = DEFAULT_REPRESENTATION) -> ManyScores:
     """:func:`score` each solution against its scene (paired in order) and aggregate.
 
     Scenes without a measurement give None and are left out of the aggregates, which are
@@ -170,7 +211,8 @@ def score_many(solutions: Sequence[Solution], scenes: Sequence[Scene]) -> ManySc
     if len(solutions) != len(scenes):
         raise ValueError(f"score_many needs one solution per scene, got {len(solutions)} "
                          f"solutions for {len(scenes)} scenes")
-    per_scene = [score(sol, scene) for sol, scene in zip(solutions, scenes, strict=True)]
+    per_scene = [score(sol, scene, representation)
+                 for sol, scene in zip(solutions, scenes, strict=True)]
     done = [s for s in per_scene if s is not None]
     errs = np.array([s.err for s in done])
     e_as = np.array([s.e_a for s in done])

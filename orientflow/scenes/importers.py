@@ -11,14 +11,23 @@ of a small YAML file holding that dict.
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from orientflow.projections import MEASUREMENT_CONVENTIONS, lift, to_symmetry_axis
+from orientflow.projections import (
+    DEFAULT_LIFT,
+    MEASUREMENT_CONVENTIONS,
+    UNIAXIAL_FRACTION,
+    lift,
+    to_symmetry_axis,
+)
 from orientflow.scenes.scene import Scene, SceneError
+
+log = logging.getLogger(__name__)
 
 VARIABLES = ("x", "y", "u", "v", "Q11", "Q12")
 OPTIONAL_VARIABLES = ("r_g", "A_inlet", "measurement_valid", "window", "convention", "name")
@@ -57,7 +66,8 @@ def from_arrays(
     window: tuple[int, int, int, int] | None = None,
     window_matlab: tuple[int, int, int, int] | None = None,
     A_inlet: np.ndarray | None = None,
-    lift_method: str = "fixed_share",
+    lift_method: str = DEFAULT_LIFT,
+    lift_fraction: float = UNIAXIAL_FRACTION,
     out_of_plane: float = 1.0 / 3.0,
     measurement_valid: np.ndarray | None = None,
     missing: str = "refuse",
@@ -84,9 +94,14 @@ def from_arrays(
             col_stop)``; or ``window_matlab``: 1-based inclusive ``(row_first, row_last,
             col_first, col_last)`` as in MATLAB (thesis: ``(5, 110, 25, 55)``).
         A_inlet: inlet tensors ``(nx, 3, 3)``; by default the lift of the first measured row.
-        lift_method, out_of_plane: the lift of the inlet row: ``"fixed_share"`` (always
-            realisable, ``A33 = out_of_plane``) or ``"thesis"`` (eq. 3.16; may give
-            non-realisable tensors, counted in ``provenance["inlet_lift"]``).
+        lift_method, lift_fraction, out_of_plane: the lift of the inlet row (see
+            :mod:`orientflow.projections` and docs/lifts.md): ``"round_trip"`` (default;
+            realisable and projecting back to the measured row exactly, out-of-plane share
+            ``A33 = lift_fraction * 2 lambda_min(T)``), ``"fixed_share"`` (``A33 =
+            out_of_plane``, in-plane part scaled, does not round-trip) or ``"thesis"``
+            (eq. 3.16; non-realisable wherever Q11 < 0).  What the lift reports (method,
+            options, nodes clipped because ``|Q|_F > 1``, non-realisable nodes) is stored in
+            ``provenance["inlet_lift"]`` and logged when not zero.
         measurement_valid: boolean ``(ny, nx)``, False where nothing was measured.
         missing: what NaN in Q means: ``"refuse"`` (an error) or ``"mask"`` (not measured:
             stored as 0 and marked False in ``measurement_valid``; not allowed in row 0
@@ -157,14 +172,19 @@ def from_arrays(
             raise SceneError(f"{where}: the inlet row (row 0) has {int((~measured[0]).sum())} "
                              "unmeasured nodes, so it cannot be lifted; give A_inlet",
                              field="A_inlet")
-        lifted = lift(to_symmetry_axis(Q[0], float(r_g), convention), lift_method,
-                      **({"out_of_plane": out_of_plane} if lift_method == "fixed_share" else {}))
+        options = {"round_trip": {"fraction": lift_fraction},
+                   "fixed_share": {"out_of_plane": out_of_plane}}.get(lift_method, {})
+        try:
+            lifted = lift(to_symmetry_axis(Q[0], float(r_g), convention), lift_method,
+                          **options)
+        except ValueError as error:
+            raise SceneError(f"{where}: {error}", field="lift_method") from None
         A_inlet = lifted.A
-        provenance["inlet_lift"] = {"method": lifted.method, "n_non_realisable":
-                                    lifted.n_non_realisable,
-                                    "n_clipped": int(lifted.clipped.sum()),
-                                    **({"out_of_plane": out_of_plane}
-                                       if lift_method == "fixed_share" else {})}
+        provenance["inlet_lift"] = lifted.report()
+        if lifted.n_clipped or lifted.n_non_realisable:
+            log.warning("%s: lifting the inlet row (%s): %d measured node(s) with |Q|_F > 1 "
+                        "scaled to 1, %d lifted node(s) not realisable", where, lifted.method,
+                        lifted.n_clipped, lifted.n_non_realisable)
     if window_matlab is not None:
         if window is not None:
             raise SceneError(f"{where}: give window or window_matlab, not both", field="window")

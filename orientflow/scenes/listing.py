@@ -50,8 +50,8 @@ def _import_options(args: argparse.Namespace) -> dict[str, Any]:
         mapping[key] = value
     if mapping:
         options["mapping"] = mapping
-    for key in ("convention", "name", "lift_method", "out_of_plane", "missing", "layout",
-                "y_axis", "r_g"):
+    for key in ("convention", "name", "lift_method", "lift_fraction", "out_of_plane",
+                "missing", "layout", "y_axis", "r_g"):
         if getattr(args, key, None) is not None:
             options[key] = getattr(args, key)
     if args.window_matlab:
@@ -75,7 +75,10 @@ def _add_import_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--window", type=int, nargs=4,
                        metavar=("ROW_START", "ROW_STOP", "COL_START", "COL_STOP"),
                        help="analysis window, 0-based half-open")
-    group.add_argument("--lift-method", choices=("fixed_share", "thesis"))
+    group.add_argument("--lift-method", choices=("round_trip", "fixed_share", "thesis"),
+                       help="inlet lift (default round_trip; docs/lifts.md)")
+    group.add_argument("--lift-fraction", type=float,
+                       help="round_trip: out-of-plane fraction f in [0, 1] (default 1/3)")
     group.add_argument("--out-of-plane", type=float)
     group.add_argument("--missing", choices=("refuse", "mask"))
     group.add_argument("--layout", choices=("yx", "xy"))

@@ -1,0 +1,185 @@
+"""The inlet row of a measured scene: its out-of-plane share, a per-scene nuisance.
+
+A measurement gives 2D tensors; the march needs 3D ones on the inlet row.  The default lift
+(:func:`orientflow.projections.lift_round_trip`) inverts the projection exactly, and leaves
+one thing unmeasured: the out-of-plane share ``A33 = f * 2 lambda_min(T)``, with one scalar
+``f`` in [0, 1] per scene.  It matters downstream (on analytic twins the true law's E_A goes
+from well under 1 % at the right f to 5-13 % at f = 0 or 1, docs/lifts.md), so it is estimated
+like a parameter: :func:`estimate_fraction` picks the f that makes a law fit the scene's
+measurement best, the app does that per scene by default (``inlet.fraction=fit``), and a fit
+can re-estimate it for the fitted law.
+
+Only scenes whose inlet was lifted with the round-trip lift (``provenance["inlet_lift"]``
+says so) have an f to estimate; a scene with a given 3D inlet keeps it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from typing import Any
+
+import numpy as np
+
+from orientflow.laws import Law
+from orientflow.projections import lift_round_trip, to_symmetry_axis
+from orientflow.scenes.scene import Scene
+
+log = logging.getLogger(__name__)
+
+# Tolerance of the bounded scalar search on f (absolute, in units of f).
+FRACTION_TOLERANCE = 2e-3
+
+
+def has_lifted_inlet(scene: Scene) -> bool:
+    """True when ``scene``'s inlet was lifted from its measured first row by the round-trip
+    lift, so that its out-of-plane fraction can be re-chosen."""
+    lift = scene.provenance.get("inlet_lift") or {}
+    return lift.get("method") == "round_trip" and scene.measurement is not None
+
+
+def relift(scene: Scene, fraction: float) -> Scene:
+    """``scene`` with its inlet lifted again from its measured first row with ``fraction``.
+
+    Args:
+        scene: a scene with a measurement (row 0 must be measured).
+        fraction: the round-trip lift's out-of-plane fraction f in [0, 1].
+
+    Returns:
+        A new scene sharing every array but ``A_inlet``; ``provenance["inlet_lift"]`` holds
+        the new lift's report.
+    """
+    Q0 = to_symmetry_axis(scene.measurement[0], scene.r_g, scene.measurement_convention)
+    lifted = lift_round_trip(Q0, fraction)
+    provenance = dict(scene.provenance)
+    provenance["inlet_lift"] = {**(scene.provenance.get("inlet_lift") or {}), **lifted.report()}
+    new = dataclasses.replace(scene, A_inlet=lifted.A, provenance=provenance)
+    # The kinematics do not depend on the inlet: share the cache.
+    new._kinematics = scene._kinematics
+    return new
+
+
+@dataclasses.dataclass
+class FractionEstimate:
+    """The outcome of :func:`estimate_fraction`.
+
+    Attributes:
+        fraction: the best f in [0, 1].
+        value: the objective there.
+        n_solves: solves spent.
+        objective: ``"e_a"`` or ``"err"``; ``representation``: the 2D form of E_A.
+    """
+
+    fraction: float
+    value: float
+    n_solves: int
+    objective: str
+    representation: str
+
+    def report(self) -> dict[str, Any]:
+        return {"fraction_estimated_by": f"{self.objective} ({self.representation}) of the "
+                                         "run's law, bounded scalar search on [0, 1]",
+                "objective_value": self.value, "n_solves": self.n_solves}
+
+
+def estimate_fraction(scene: Scene, law: Law, solve_options: dict[str, Any] | None = None, *,
+                      objective: str = "e_a", representation: str = "T",
+                      tolerance: float = FRACTION_TOLERANCE) -> FractionEstimate:
+    """The out-of-plane fraction f of the inlet lift that fits ``scene`` best under ``law``.
+
+    Minimises ``objective`` of the solution against the measurement over f in [0, 1] by a
+    bounded scalar search (Brent), on the rows that can reach the analysis window only.  A
+    solve that fails costs the worst value, so the search moves away from it.
+
+    Args:
+        scene: a scene with a round-trip-lifted inlet (:func:`has_lifted_inlet`).
+        law: the law to solve with.
+        solve_options: keyword arguments of :func:`orientflow.solve`.
+        objective: ``"e_a"`` (eq. 4.5) or ``"err"`` (thesis 3.3).
+        representation: the 2D form of E_A (``"T"`` or ``"Q"``).
+        tolerance: absolute tolerance on f.
+
+    Returns:
+        The :class:`FractionEstimate`.
+    """
+    from scipy.optimize import minimize_scalar
+
+    from orientflow.fitting import fitting_scene
+    from orientflow.schemes.march import SolverError, solve
+    from orientflow.scores import score
+
+    if not has_lifted_inlet(scene):
+        raise ValueError(f"scene {scene.name!r} has no round-trip-lifted inlet whose "
+                         "out-of-plane fraction could be estimated")
+    if objective not in ("e_a", "err"):
+        raise ValueError(f"objective must be 'e_a' or 'err', got {objective!r}")
+    cut, options = fitting_scene(scene, {**(solve_options or {}), "on_failure": "mask"})
+    cut.kinematics(exact=options.get("exact_gradient", False))
+    values: dict[float, float] = {}
+
+    def value(fraction: float) -> float:
+        fraction = float(np.clip(fraction, 0.0, 1.0))
+        try:
+            with np.errstate(all="ignore"):
+                trial = relift(cut, fraction)
+                result = getattr(score(solve(trial, law, **options), trial, representation),
+                                 objective)
+        except (SolverError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+            result = np.inf
+        values[fraction] = float(result) if np.isfinite(result) else 1e300
+        return values[fraction]
+
+    found = minimize_scalar(value, bounds=(0.0, 1.0), method="bounded",
+                            options={"xatol": tolerance})
+    # The bounded search never evaluates the end points; they are the physical extremes
+    # (no out-of-plane share, or a minor in-plane eigenvalue of 0), so try them too.
+    for end in (0.0, 1.0):
+        value(end)
+    best = min(values, key=values.get)
+    del found
+    return FractionEstimate(fraction=best, value=values[best], n_solves=len(values),
+                            objective=objective, representation=representation)
+
+
+def prepare_inlets(scenes: list[Scene], law: Law, solve_options: dict[str, Any],
+                   fraction: float | str, *, objective: str = "e_a",
+                   representation: str = "T") -> list[Scene]:
+    """The run's scenes with the inlet fraction chosen as ``fraction`` says.
+
+    Args:
+        scenes: the run's scenes; those without a round-trip-lifted inlet are returned as
+            they are.
+        law: the law the run solves with (used by ``"fit"``).
+        solve_options: keyword arguments of :func:`orientflow.solve`.
+        fraction: ``"fit"`` (estimate f per scene for ``law``, :func:`estimate_fraction`),
+            ``"keep"`` (the scene's own lift, e.g. the file's), or a number in [0, 1].
+        objective, representation: of the estimate.
+
+    Returns:
+        The scenes, in order; estimated ones carry the estimate in
+        ``provenance["inlet_lift"]`` and it is logged.
+    """
+    if fraction == "keep":
+        return list(scenes)
+    out = []
+    for scene in scenes:
+        if not has_lifted_inlet(scene):
+            out.append(scene)
+            continue
+        if fraction == "fit":
+            estimate = estimate_fraction(scene, law, solve_options, objective=objective,
+                                         representation=representation)
+            new = relift(scene, estimate.fraction)
+            new.provenance["inlet_lift"].update(estimate.report())
+            log.info("%s: inlet out-of-plane fraction f = %.3f estimated for %s (%s %.4g, "
+                     "%d solves)", scene.name, estimate.fraction, law.name, objective,
+                     estimate.value, estimate.n_solves)
+        else:
+            try:
+                value = float(fraction)
+            except (TypeError, ValueError):
+                raise ValueError(f"inlet.fraction must be 'fit', 'keep' or a number in [0, 1], "
+                                 f"got {fraction!r}") from None
+            new = relift(scene, value)
+        out.append(new)
+    return out
