@@ -26,6 +26,18 @@ solve:
   # A Courant number |u/v| dy/(substeps dx) above this is a failure (null: no limit).
   max_courant: null
 
+# Scores: E_A compares the 2D trace-1 forms "T" (default; bounded, every node weighs about
+# the same) or the traceless forms "Q" (outliers near isotropic nodes); docs/lifts.md.
+score:
+  representation: T
+
+# The inlet row of a scene lifted from its 2D measurement (round-trip lift, docs/lifts.md):
+# its out-of-plane fraction f is not measured.  "fit": estimate f per scene for the run's law
+# (and again for a fitted law); "keep": the scene file's own; or a number in [0, 1].
+inlet:
+  fraction: fit
+  objective: e_a          # what the estimate of f minimises: "e_a" or "err"
+
 # Keyword arguments of orientflow.fitting.fit (used only when an optimiser is chosen).
 fit:
   objective: err          # "err" (thesis 3.3) or "e_a" (eq. 4.5)
@@ -36,6 +48,10 @@ fit:
   constraints: none       # thesis eq. 3.20: "none", "penalty" or "hard"
   constraint_weight: 1.0
   failure_penalty: null
+  # "fixed": the inlets chosen before the fit (inlet.fraction, for the start law), f
+  # re-estimated for the fitted law after it; "profile": f re-estimated per scene for every
+  # candidate law (a joint fit of f and the law; ~12x the solves)
+  inlet_fraction: fixed
   progress_interval_s: 10.0   # s between progress lines in the log
 
 hydra:

@@ -123,6 +123,7 @@ class RunContext:
     choices: dict[str, str] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    representation: str = "T"
 
 
 @dataclass
@@ -264,7 +265,7 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
         start = time.perf_counter()
         solution = orientflow.solve(scene, law, **options)
         solved = time.perf_counter()
-        scores = orientflow.score(solution, scene)
+        scores = orientflow.score(solution, scene, context.representation)
         record = SceneRecord(scene=scene, solution=solution, scores=scores, timings={
             "solve_s": solved - start, "score_s": time.perf_counter() - solved,
             "march_s": solution.diagnostics.wall_time_s})
@@ -280,8 +281,9 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
                 f"{scene.name}: the law gives lam in [{record.law_range['lam_min']:.3g}, "
                 f"{record.law_range['lam_max']:.3g}], psi in [{record.law_range['psi_min']:.3g}"
                 f", {record.law_range['psi_max']:.3g}], outside |lam| < 1, psi > 0 (eq. 3.20)")
-        summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % over {scores.n_nodes} "
-                   "nodes" if scores is not None else "no measurement, not scored")
+        summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % ({scores.representation}"
+                   f" form) over {scores.n_nodes} nodes" if scores is not None
+                   else "no measurement, not scored")
         log.info("%s: solved in %.2f s (%s), %s", scene.name, record.timings["solve_s"],
                  diagnostics.scheme, summary)
         records.append(record)
@@ -307,6 +309,7 @@ def fit_law(cfg: DictConfig, scenes: list[orientflow.Scene], law: orientflow.Law
     log.info("fitting %s to %s with %s", law.name, [s.name for s in scenes],
              type(optimizer).__name__)
     fit_options = OmegaConf.to_container(cfg.fit, resolve=True)
+    fit_options.setdefault("representation", str(cfg.get("score", {}).get("representation", "T")))
     return fitting.fit(scenes, law, optimizer, solve_options=options, **fit_options)
 
 
@@ -318,6 +321,11 @@ def solve_and_score(cfg: DictConfig, context: RunContext) -> RunOutcome:
     law = build_law(cfg.law)
     options = solve_options(cfg, build_scheme(cfg.scheme))
     context.timings["load_s"] = time.perf_counter() - start
+    from orientflow.inlet import prepare_from_config
+
+    start = time.perf_counter()
+    scenes = prepare_from_config(cfg, scenes, law, options)
+    context.timings["inlet_s"] = time.perf_counter() - start
     fit = None
     if cfg.optimizer.get("_target_"):
         start = time.perf_counter()
@@ -326,6 +334,7 @@ def solve_and_score(cfg: DictConfig, context: RunContext) -> RunOutcome:
         law = fit.best_law
         log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
                  fit.best_value, fit.n_evaluations, law)
+        scenes = prepare_from_config(cfg, scenes, law, options)
         if cfg.output.get("plots"):
             from orientflow.fitting import write_convergence_plot
 
@@ -387,7 +396,8 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     started = time.perf_counter()
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    context = RunContext(output_dir=output_dir, choices=dict(choices or {}))
+    context = RunContext(output_dir=output_dir, choices=dict(choices or {}),
+                         representation=str(cfg.get("score", {}).get("representation", "T")))
     record = RunRecord(status=artifacts.STATUS_FAILED, metadata={
         "workflow": str(cfg.get("workflow", "")), "run_dir": str(output_dir.resolve()),
         "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),

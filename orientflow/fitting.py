@@ -151,6 +151,10 @@ class _SceneTask:
     scenes: list[Scene]
     solve_options: list[dict[str, Any]]
     objective: str
+    representation: str = "T"
+    # "profile": every evaluation re-estimates each lifted scene's inlet fraction for the
+    # candidate law (orientflow.inlet), so f is fitted jointly with the law.
+    inlet_fraction: str = "fixed"
 
 
 _WORKER_TASK: _SceneTask | None = None
@@ -206,6 +210,14 @@ def _evaluate_scene(task: _SceneTask, law: Law, index: int
 
     scene = task.scenes[index]
     start = time.perf_counter()
+    if task.inlet_fraction == "profile":
+        from orientflow.inlet import estimate_fraction, has_lifted_inlet, relift
+
+        if has_lifted_inlet(scene):
+            estimate = estimate_fraction(scene, law, task.solve_options[index],
+                                         objective=task.objective,
+                                         representation=task.representation)
+            scene = relift(scene, estimate.fraction)
     try:
         with np.errstate(all="ignore"):
             solution = solve(scene, law, **task.solve_options[index])
@@ -217,7 +229,7 @@ def _evaluate_scene(task: _SceneTask, law: Law, index: int
                 realisability.n_failing / max(realisability.n_nodes, 1),
                 time.perf_counter() - start)
     with np.errstate(all="ignore"):
-        value = getattr(score(solution, scene), task.objective)
+        value = getattr(score(solution, scene, task.representation), task.objective)
     if not np.isfinite(value):
         return (np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0,
                 time.perf_counter() - start)
@@ -238,13 +250,15 @@ class FitObjective:
     def __init__(self, scenes: list[Scene], law: Law, free: list[str], *, objective: str,
                  reduce: str, solve_options: list[dict[str, Any]], constraints: str,
                  constraint_weight: float, failure_penalty: float | None,
-                 num_workers: int, progress_interval_s: float | None) -> None:
+                 num_workers: int, progress_interval_s: float | None,
+                 representation: str = "T", inlet_fraction: str = "fixed") -> None:
         self.scenes, self.law, self.objective, self.reduce = scenes, law, objective, reduce
         self.names = list(law.parameters)
         self.free_index = np.array([self.names.index(name) for name in free], dtype=int)
         self.base = law.vector()
         self.constraints, self.constraint_weight = constraints, float(constraint_weight)
-        self.task = _SceneTask(scenes, solve_options, objective)
+        self.task = _SceneTask(scenes, solve_options, objective, representation,
+                               inlet_fraction)
         self.r_g_values = sorted({scene.r_g for scene in scenes})
         self.worst = np.array([self._worst_value(scene, options)
                                for scene, options in zip(scenes, solve_options, strict=True)])
@@ -394,7 +408,8 @@ class FitObjective:
 
 
 def _check_options(scenes: list[Scene], law: Law, objective: str, reduce: str,
-                   constraints: str, num_workers: int) -> None:
+                   constraints: str, num_workers: int, representation: str = "T",
+                   inlet_fraction: str = "fixed") -> None:
     if not scenes:
         raise ValueError("fit needs at least one scene")
     for scene in scenes:
@@ -412,6 +427,14 @@ def _check_options(scenes: list[Scene], law: Law, objective: str, reduce: str,
         raise ValueError(f"fit constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if int(num_workers) < 1:
         raise ValueError(f"fit num_workers must be a positive integer, got {num_workers!r}")
+    from orientflow.scores import REPRESENTATIONS
+
+    if representation not in REPRESENTATIONS:
+        raise ValueError(f"fit representation must be one of {sorted(REPRESENTATIONS)}, got "
+                         f"{representation!r}")
+    if inlet_fraction not in ("fixed", "profile"):
+        raise ValueError(f"fit inlet_fraction must be 'fixed' or 'profile', got "
+                         f"{inlet_fraction!r}")
 
 
 def _fit_box(law: Law, free: list[str], bounds: dict[str, Sequence[float]] | None
@@ -454,6 +477,8 @@ def fit(
     constraint_weight: float = 1.0,
     failure_penalty: float | None = None,
     progress_interval_s: float | None = 10.0,
+    representation: str = "T",
+    inlet_fraction: str = "fixed",
 ) -> FitResult:
     """Fit ``law``'s parameters to the measurements of ``scenes``, starting from ``law``.
 
@@ -490,12 +515,18 @@ def fit(
             more than any fit.
         progress_interval_s: log a progress line (evaluations, best value, failures, elapsed)
             at most this often; None: only at the end.
+        representation: the 2D form E_A compares, ``"T"`` (trace-1) or ``"Q"`` (traceless).
+        inlet_fraction: ``"fixed"`` (each scene's inlet as given) or ``"profile"`` (the
+            out-of-plane fraction of every round-trip-lifted inlet is re-estimated for each
+            candidate law, :func:`orientflow.inlet.estimate_fraction`: a joint fit of f and
+            the law, about 12 solves per scene and evaluation).
 
     Returns:
         The :class:`FitResult`, with the full history.
     """
     scenes = list(scenes)
-    _check_options(scenes, law, objective, reduce, constraints, num_workers)
+    _check_options(scenes, law, objective, reduce, constraints, num_workers, representation,
+                   inlet_fraction)
     if isinstance(optimizer, str):
         if optimizer not in OPTIMIZERS:
             raise ValueError(f"unknown optimizer {optimizer!r}; choose one of "
@@ -519,7 +550,9 @@ def fit(
                       constraints=constraints,
                       constraint_weight=constraint_weight, failure_penalty=failure_penalty,
                       num_workers=num_workers,
-                      progress_interval_s=progress_interval_s) as fit_objective:
+                      progress_interval_s=progress_interval_s,
+                      representation=representation,
+                      inlet_fraction=inlet_fraction) as fit_objective:
         x0 = law.vector()[fit_objective.free_index]
         result = optimizer.optimize(fit_objective, x0, lower, upper)
         fit_objective._progress(final=True)
@@ -638,7 +671,9 @@ class ThesisComparison:
             *self._truth_row(names),
             "",
             f"**E_A per case on {label}** (like thesis Table 4.2; eq. 4.5 over the analysis "
-            "window, 2D trace-1 representation)",
+            f"window, representation {self.fitted[0].representation}: "
+            f"{'2D trace-1 T' if self.fitted[0].representation == 'T' else '2D traceless Q'}"
+            "; each law with its own inlet out-of-plane fraction)",
             "",
             head, rule,
             row("E_A Nadler", [f"{100 * s.e_a:.2f} %" for s in self.nadler]),
@@ -661,10 +696,17 @@ class ThesisComparison:
         return "\n".join(lines) + "\n"
 
 
-def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any]) -> list:
+def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any],
+               representation: str = "T", inlet_fraction: float | str = "keep") -> list:
+    """Scores of ``law`` on every scene, the inlets chosen for ``law`` first
+    (:func:`orientflow.inlet.prepare_inlets` with ``inlet_fraction``)."""
+    from orientflow.inlet import prepare_inlets
     from orientflow.scores import score
 
-    return [score(solve(scene, law, **solve_options), scene) for scene in scenes]
+    scenes = prepare_inlets(list(scenes), law, solve_options, inlet_fraction,
+                            representation=representation)
+    return [score(solve(scene, law, **solve_options), scene, representation)
+            for scene in scenes]
 
 
 def thesis_comparison(
@@ -673,6 +715,7 @@ def thesis_comparison(
     optimizer: Optimizer | str = "nelder_mead",
     *,
     solve_options: dict[str, Any] | None = None,
+    inlet_fraction: float | str = "fit",
     **fit_options: Any,
 ) -> ThesisComparison:
     """Thesis Chapter 4 in one call: score Nadler, fit the linear-zeta law jointly to all
@@ -683,21 +726,30 @@ def thesis_comparison(
         start: the law to fit, at its start values (default ``LinearZeta()``: Table 4.1).
         optimizer: see :func:`fit`.
         solve_options: keyword arguments of :func:`orientflow.solve` for scoring and fit.
-        **fit_options: passed to :func:`fit` (objective, reduce, num_workers, ...).
+        inlet_fraction: the out-of-plane fraction of round-trip-lifted inlets
+            (:func:`orientflow.inlet.prepare_inlets`): ``"fit"`` (default: estimated per
+            scene for each law scored, and for the start law before the fit), ``"keep"`` or
+            a number.
+        **fit_options: passed to :func:`fit` (objective, reduce, num_workers,
+            representation, ...).
 
     Returns:
         The :class:`ThesisComparison`; ``.markdown()`` gives the tables.
     """
+    from orientflow.inlet import prepare_inlets
     from orientflow.laws import LinearZeta, Nadler
     from orientflow.scenes import load_scene
 
     scenes = [load_scene(name) for name in THESIS_SCENES] if scenes is None else list(scenes)
     start = LinearZeta() if start is None else start
     options = dict(solve_options or {})
-    nadler = _score_all(scenes, Nadler(), options)
-    start_scores = _score_all(scenes, start, options)
-    result = fit(scenes, start, optimizer, solve_options=options, **fit_options)
-    fitted = _score_all(scenes, result.best_law, options)
+    representation = fit_options.get("representation", "T")
+    nadler = _score_all(scenes, Nadler(), options, representation, inlet_fraction)
+    start_scores = _score_all(scenes, start, options, representation, inlet_fraction)
+    fit_scenes = prepare_inlets(scenes, start, options, inlet_fraction,
+                                representation=representation)
+    result = fit(fit_scenes, start, optimizer, solve_options=options, **fit_options)
+    fitted = _score_all(scenes, result.best_law, options, representation, inlet_fraction)
     return ThesisComparison(
         scene_names=[scene.name for scene in scenes],
         synthetic=all(bool(scene.provenance.get("synthetic")) for scene in scenes),
@@ -753,9 +805,12 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
     optimizer = app._instantiate(cfg.optimizer, f"optimizer {cfg.optimizer.get('_target_')}")
     context.timings["load_s"] = time.perf_counter() - start_time
     fit_options = OmegaConf.to_container(cfg.fit, resolve=True)
+    fit_options.setdefault("representation", str(cfg.get("score", {}).get("representation",
+                                                                          "T")))
+    inlet_fraction = (cfg.get("inlet") or {}).get("fraction", "keep")
     start_time = time.perf_counter()
     comparison = thesis_comparison(scenes, start, optimizer, solve_options=options,
-                                   **fit_options)
+                                   inlet_fraction=inlet_fraction, **fit_options)
     context.timings["fit_s"] = time.perf_counter() - start_time
     tables = comparison.markdown()
     (context.output_dir / "thesis_tables.md").write_text(tables)
@@ -769,6 +824,10 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
                                     f"sign of r_g, psi > 0) by {value:.3g} on these scenes")
     log.info("thesis tables:\n%s", tables)
     start_time = time.perf_counter()
+    from orientflow.inlet import prepare_inlets
+
+    scenes = prepare_inlets(scenes, comparison.fit.best_law, options, inlet_fraction,
+                            representation=fit_options["representation"])
     records = app.solve_scenes(scenes, comparison.fit.best_law, options, context)
     context.timings["solve_s"] = time.perf_counter() - start_time
     return app.RunOutcome(scenes=records, law=comparison.fit.best_law, fit=comparison.fit)

@@ -183,3 +183,30 @@ def prepare_inlets(scenes: list[Scene], law: Law, solve_options: dict[str, Any],
             new = relift(scene, value)
         out.append(new)
     return out
+
+
+def prepare_from_config(cfg: Any, scenes: list[Scene], law: Law,
+                        solve_options: dict[str, Any]) -> list[Scene]:
+    """:func:`prepare_inlets` with the app's ``cfg.inlet`` (``fraction``, ``objective``) and
+    ``cfg.score.representation``; a config without an ``inlet`` node keeps the scenes'.
+
+    Raises:
+        ValueError: a bad ``inlet.fraction`` or ``inlet.objective``, naming the key.
+    """
+    inlet_cfg = cfg.get("inlet") if hasattr(cfg, "get") else None
+    if not inlet_cfg:
+        return list(scenes)
+    fraction = inlet_cfg.get("fraction", "fit")
+    if isinstance(fraction, str) and fraction not in ("fit", "keep"):
+        raise ValueError(f"inlet.fraction must be 'fit', 'keep' or a number in [0, 1], got "
+                         f"{fraction!r}")
+    if not isinstance(fraction, str) and (isinstance(fraction, bool)
+                                          or not 0.0 <= float(fraction) <= 1.0):
+        raise ValueError(f"inlet.fraction must be 'fit', 'keep' or a number in [0, 1], got "
+                         f"{fraction!r}")
+    objective = str(inlet_cfg.get("objective", "e_a"))
+    if objective not in ("e_a", "err"):
+        raise ValueError(f"inlet.objective must be 'e_a' or 'err', got {objective!r}")
+    score_cfg = cfg.get("score") or {}
+    return prepare_inlets(scenes, law, solve_options, fraction, objective=objective,
+                          representation=str(score_cfg.get("representation", "T")))

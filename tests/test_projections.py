@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from orientflow.projections import (
     lift,
     lift_fixed_share,
+    lift_round_trip,
     lift_thesis,
     ordering_2d,
     principal_angle,
@@ -125,3 +126,42 @@ def test_fixed_share_lift_without_out_of_plane_share_inverts_the_projection():
     assert result.n_non_realisable == 0
     with pytest.raises(ValueError, match="lift method must be one of"):
         lift(Q, "magic")
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.0, 1.0), st.floats(-np.pi, np.pi), st.floats(0.0, 1.0))
+def test_round_trip_lift_inverts_the_projection_and_is_realisable(gap, theta, fraction):
+    """For every realisable measured T (any gap in [0, 1], any angle) and any fraction:
+    project_2d(lift(T)) == T to round-off, the lift is realisable, A33 = f * 2 lambda_min."""
+    T = oriented_2d(theta, gap)
+    result = lift_round_trip(traceless_form(T), fraction)
+    np.testing.assert_allclose(project_2d(result.A), T, rtol=0, atol=1e-14)
+    assert check_realisable(result.A, tol=1e-12).ok and result.n_non_realisable == 0
+    assert result.A[2, 2] == pytest.approx(fraction * (1.0 - gap), abs=1e-14)
+    assert not result.clipped
+
+
+def test_round_trip_lift_defaults_to_the_uniaxial_tensor_and_reports_clipped_nodes():
+    T = oriented_2d(0.3, 0.5)
+    A = lift(traceless_form(T)).A  # default: round_trip, f = 1/3
+    eigenvalues = np.linalg.eigvalsh(A)
+    # Uniaxial about the measured in-plane axis: the two minor eigenvalues are equal.
+    assert eigenvalues[0] == pytest.approx(eigenvalues[1], abs=1e-14)
+    assert eigenvalues[2] == pytest.approx(0.75 - 0.25 / 3, abs=1e-14)
+    # A noisy node with |Q|_F > 1 is not realisable: clipped to |Q|_F = 1 and reported.
+    Q = np.stack([traceless(0.8, 0.0), traceless(0.1, 0.2)])
+    result = lift_round_trip(Q, 0.5)
+    np.testing.assert_array_equal(result.clipped, [True, False])
+    assert result.report() == {"method": "round_trip", "fraction": 0.5, "n_nodes": 2,
+                               "n_clipped": 1, "n_non_realisable": 0}
+    np.testing.assert_allclose(ordering_2d(project_2d(result.A[0])), 1.0, atol=1e-14)
+    np.testing.assert_allclose(project_2d(result.A[1]), visual_form(Q[1]), atol=1e-15)
+    with pytest.raises(ValueError, match="fraction must be in"):
+        lift_round_trip(Q, 1.5)
+
+
+def test_fixed_share_lift_does_not_round_trip():
+    """Its defect, stated in its docstring: the projection's gap is (1 - A33) times T's."""
+    T = oriented_2d(0.2, 0.6)
+    result = lift_fixed_share(traceless_form(T), out_of_plane=1 / 3)
+    assert ordering_2d(project_2d(result.A)) == pytest.approx(0.6 * 2 / 3, abs=1e-14)

@@ -140,9 +140,18 @@ def test_inlet_lifts_and_missing_measurements():
     assert lifted["n_non_realisable"] == int((q11[0] < 0).sum()) > 0
     assert of.check_realisable(thesis.A_inlet).n_failing == lifted["n_non_realisable"]
     share = from_arrays(x, y, u, v, q11, q12, r_g=0.634, convention="long_axis",
-                        out_of_plane=0.25)
+                        lift_method="fixed_share", out_of_plane=0.25)
     assert of.check_realisable(share.A_inlet).ok
     np.testing.assert_allclose(share.A_inlet[:, 2, 2], 0.25)
+    assert share.provenance["inlet_lift"]["out_of_plane"] == 0.25
+    # The default lift round-trips: the lifted inlet projects back to the measured row.
+    default = from_arrays(x, y, u, v, q11, q12, r_g=0.634, convention="long_axis")
+    assert default.provenance["inlet_lift"] == {
+        "method": "round_trip", "fraction": 1 / 3, "n_nodes": NX, "n_clipped": 0,
+        "n_non_realisable": 0}
+    assert of.check_realisable(default.A_inlet).ok
+    np.testing.assert_allclose(project_2d(default.A_inlet), visual_form(default.measurement[0]),
+                               rtol=0, atol=1e-15)
     holes = q11.copy()
     holes[5, 3] = np.nan
     with pytest.raises(SceneError, match=r"Q11/Q12 have 1 non-finite values, the first at "

@@ -22,7 +22,7 @@ import numpy as np
 
 from orientflow.laws import Law, LinearZeta
 from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
-from orientflow.scenes.hopper import inlet_orientation, kinematic_hopper
+from orientflow.scenes.hopper import RICE_R_G, inlet_orientation, kinematic_hopper
 from orientflow.scenes.scene import THESIS_WINDOW, Scene
 
 GENERATOR_VERSION = 1
@@ -178,6 +178,49 @@ def synthesize(
         name=name, grad_exact=scene.grad_exact, measurement=Q, window=scene.window,
         grain=grain.metadata(), provenance=provenance, measurement_convention=convention,
     )
+
+
+def analytic_twin(truth: Law, r_g: float = RICE_R_G, *, refinement: int = TRUTH_REFINEMENT,
+                  truth_scheme: str = TRUTH_SCHEME, **hopper_options) -> dict[str, np.ndarray]:
+    """The arrays of an analytic twin as a user would bring them: a plain ``.npz`` content.
+
+    The exact 3D field of ``truth`` on :func:`~orientflow.scenes.hopper.kinematic_hopper`
+    (thesis grid by default) is solved with ``truth_scheme`` and the exact velocity gradient
+    on a grid ``refinement`` times finer, sampled at the coarse nodes, projected to 2D
+    (eq. 4.1) and written as ``Q11, Q12`` in the symmetry-axis convention, noise-free.  No 3D
+    inlet and no exact gradient are included: an importer must lift the inlet from row 0
+    and the solver differentiate u and v, as for a measurement.
+
+    Args:
+        truth: the generating law.
+        r_g: shape ratio.
+        refinement, truth_scheme: how the truth is solved.
+        **hopper_options: passed to ``kinematic_hopper`` (``nx``, ``ny`` and ``spacing``
+            give the coarse grid; the fine grid refines it).
+
+    Returns:
+        ``{"x", "y", "u", "v", "Q11", "Q12", "r_g", "convention", "window", "A_truth"}``;
+        ``A_truth`` ``(ny, nx, 3, 3)`` is for validation only (drop it before saving to
+        mimic a measurement).
+    """
+    from orientflow.schemes import solve
+
+    coarse = kinematic_hopper(r_g=r_g, **hopper_options)
+    nx, ny = coarse.shape[1], coarse.shape[0]
+    spacing = coarse.dx
+    options = {k: v for k, v in hopper_options.items() if k not in ("nx", "ny", "spacing",
+                                                                    "window")}
+    fine = kinematic_hopper(r_g=r_g, nx=(nx - 1) * refinement + 1,
+                            ny=(ny - 1) * refinement + 1, spacing=spacing / refinement,
+                            window=None, **options)
+    A = solve(fine, truth, truth_scheme, exact_gradient=True).A[::refinement, ::refinement]
+    Q = traceless_form(project_2d(A))
+    arrays = {"x": coarse.x, "y": coarse.y, "u": coarse.u, "v": coarse.v,
+              "Q11": Q[..., 0, 0], "Q12": Q[..., 0, 1], "r_g": np.array(r_g),
+              "convention": np.array("symmetry_axis"), "A_truth": A}
+    if coarse.window is not None:
+        arrays["window"] = np.array(coarse.window)
+    return arrays
 
 
 def packaged(name: str) -> Scene:
