@@ -189,7 +189,8 @@ def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
     crop = {name: getattr(scene, name)[:rows] for name in (
         "u", "v", "measurement", "measurement_valid")
         if getattr(scene, name, None) is not None}
-    cut = dataclasses.replace(scene, y=scene.y[:rows], grad_exact=gradient, **crop)
+    cut = dataclasses.replace(scene, y=scene.y[:rows], grad_exact=gradient, validation={},
+                              **crop)
     options = dict(solve_options)
     options["exact_gradient"] = True
     options["v_min"] = (float(solve_options.get("v_min", 1e-3)) * float(np.max(scene.v))

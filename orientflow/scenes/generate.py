@@ -1,11 +1,23 @@
 """The packaged SYNTHETIC scenes: how they are made, and the script that regenerates them.
 
-Each packaged scene is the thesis geometry (130 mm wide hopper, slot outlet at the bottom
-centre, 78 x 119 grid at 1.712 mm, the thesis's analysis window) with the kinematic-model
-velocity of science.md section 7, a grain of thesis Table 2.1, an inlet row of grains lying
-mostly horizontally, and a synthetic measurement: the orientation field of a declared truth
-law solved on a twice finer grid with another scheme, projected to 2D (eq. 4.1), written as
-the experiment's Q in the long-axis convention, plus Gaussian noise of stated sigma and seed.
+Each packaged scene is built the way a measurement arrives (docs/scene-format.md, "The
+packaged scenes are SYNTHETIC"):
+
+* geometry: the thesis's (130 mm wide hopper, slot outlet at the bottom centre, 78 x 119 grid
+  at 1.712 mm, the thesis's analysis window);
+* velocity: the kinematic model with **wall friction** (:func:`hopper_velocity`: a boundary
+  layer of two grain diameters, 30 % slip), then **PIV-like noise**
+  (:func:`orientflow.gradients.piv_noise`, additive, 0.5 % of max |v|, seeded); the clean
+  field and its exact gradient are stored apart, in ``validation``;
+* truth: the orientation field of :class:`~orientflow.scenes.truth.SceneTruth`, a nonlinear
+  law of its own (none of the shipped laws), solved from a known 3D inlet of grains lying
+  mostly horizontally, on a twice finer grid with another scheme and the exact gradient of
+  the clean field; stored in ``validation`` (``A_truth``, ``A_inlet_truth``);
+* measurement: **2D only**, the truth projected (eq. 4.1), written as Q in the long-axis
+  convention, plus Gaussian noise of sigma 0.02 on Q11 and Q12 (seeded);
+* inlet: **lifted from the measured (noisy) first row** by the default round-trip lift,
+  exactly as an importer does for a user's data.
+
 No conclusion about real rice or lentils can be drawn from these scenes.
 
 Run ``python -m orientflow.scenes.generate`` to rewrite ``orientflow/data/*.h5``; the tests
@@ -20,19 +32,26 @@ from pathlib import Path
 
 import numpy as np
 
-from orientflow.laws import Law, LinearZeta
+from orientflow.laws import Law
 from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
 from orientflow.scenes.hopper import RICE_R_G, inlet_orientation, kinematic_hopper
 from orientflow.scenes.scene import THESIS_WINDOW, Scene
+from orientflow.scenes.truth import SceneTruth
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 NOISE_SIGMA = 0.02
+# PIV-like velocity noise: additive, a fraction of max |v| (a fraction of a pixel per frame,
+# the same everywhere, so it dominates where grains are slow).
+VELOCITY_NOISE = 0.005
+# Wall friction: a boundary layer this many volume-equivalent grain diameters thick, with
+# this share of the frictionless velocity kept at the wall.
+WALL_LAYER_GRAINS = 2.0
+WALL_SLIP = 0.3
 TRUTH_SCHEME = "crank_nicolson"
 TRUTH_REFINEMENT = 2
-# The truth is a linear-zeta law with parameters other than Table 4.1, inside the thesis's
-# expectation |lam| < 1, psi > 0 (eq. 3.20), so neither the Nadler law nor the linear-zeta
-# law at Table 4.1 reproduces it by construction.
-TRUTH_PARAMETERS = {"lam_a": 1.2, "lam_b": 0.9, "psi_a": 0.05, "psi_b": 0.6, "psi_c": 0.08}
+# The truth is a nonlinear law of its own (orientflow.scenes.truth), none of the shipped
+# laws, inside the thesis's expectation |lam| < 1, psi > 0 (eq. 3.20).
+TRUTH_PARAMETERS = dict(SceneTruth().values)
 
 
 @dataclass(frozen=True)
@@ -105,14 +124,17 @@ def inlet(X: np.ndarray, width: float, grain: Grain) -> np.ndarray:
 
 
 def hopper_scene(grain: Grain, outlet_width: float, refinement: int = 1,
-                 name: str | None = None) -> Scene:
+                 name: str | None = None, wall_friction: bool = True) -> Scene:
     """The thesis-geometry hopper for ``grain`` without measurement, on the thesis grid
-    refined ``refinement`` times (its nodes include every thesis-grid node)."""
+    refined ``refinement`` times (its nodes include every thesis-grid node), clean velocity
+    with its exact gradient, wall friction unless ``wall_friction=False``, truth inlet."""
     spacing = 1.712 / refinement
+    friction = ({"wall_layer": round(WALL_LAYER_GRAINS * grain.equivalent_diameter_mm, 2),
+                 "wall_slip": WALL_SLIP} if wall_friction else {})
     scene = kinematic_hopper(
         outlet_width=outlet_width, B=grain.B_mm, r_g=grain.r_g, spacing=spacing,
         nx=77 * refinement + 1, ny=118 * refinement + 1, height_above_outlet=1.712, name=name,
-        window=THESIS_WINDOW if refinement == 1 else None)
+        window=THESIS_WINDOW if refinement == 1 else None, **friction)
     scene.A_inlet = inlet(scene.x - scene.x.mean(), 130.0, grain)
     return scene
 
@@ -126,58 +148,124 @@ def synthesize(
     truth_scheme: str = TRUTH_SCHEME,
     refinement: int = TRUTH_REFINEMENT,
     noise_sigma: float = NOISE_SIGMA,
+    velocity_noise: float = VELOCITY_NOISE,
+    wall_friction: bool = True,
+    inlet_from: str = "measurement",
     convention: str = "long_axis",
     name: str | None = None,
 ) -> Scene:
-    """A synthetic scene: the thesis-grid hopper with the measurement of a declared truth.
+    """A synthetic scene built like a measurement of a declared truth.
 
-    The truth law is solved with ``truth_scheme`` on the grid refined ``refinement`` times,
-    sampled at the thesis-grid nodes, projected to 2D (eq. 4.1), written as Q (traceless,
-    ``|Q|_F`` = 2D eigenvalue gap) in ``convention``, and independent Gaussian noise of
-    standard deviation ``noise_sigma`` is added to Q11 and Q12 (``Q22 = -Q11``) with
-    ``numpy.random.default_rng(seed)``.  The inlet row is the truth's (noise-free) inlet.
+    The truth law is solved from the grain's 3D inlet with ``truth_scheme`` and the exact
+    gradient of the clean velocity on the grid refined ``refinement`` times, sampled at the
+    thesis-grid nodes, projected to 2D (eq. 4.1), written as Q (traceless, ``|Q|_F`` = 2D
+    eigenvalue gap) in ``convention``, and independent Gaussian noise of standard deviation
+    ``noise_sigma`` is added to Q11 and Q12 (``Q22 = -Q11``) with
+    ``numpy.random.default_rng(seed)``.  The velocity gets PIV-like noise
+    (:func:`orientflow.gradients.piv_noise`, additive ``velocity_noise`` times max |v|,
+    generator ``numpy.random.default_rng([seed, 1])``).  The inlet is lifted from the
+    measured first row by the default lift (``inlet_from="measurement"``), or is the truth's
+    own (``"truth"``, for noise-free checks).  The clean velocity, its exact gradient and
+    the 3D truth are kept in ``validation``; ``grad_exact`` is set only when the velocity is
+    clean (an exact gradient of a noisy field does not exist).
     """
     from orientflow import __version__
+    from orientflow.gradients import piv_noise
+    from orientflow.scenes.importers import from_arrays
     from orientflow.schemes import solve
 
+    if inlet_from not in ("measurement", "truth"):
+        raise ValueError(f"inlet_from must be 'measurement' or 'truth', got {inlet_from!r}")
     name = name or f"{grain.key}_{outlet_width:g}mm"
-    scene = hopper_scene(grain, outlet_width, 1, name)
-    fine = hopper_scene(grain, outlet_width, refinement)
+    clean = hopper_scene(grain, outlet_width, 1, name, wall_friction)
+    fine = hopper_scene(grain, outlet_width, refinement, None, wall_friction)
     solution = solve(fine, truth, truth_scheme, exact_gradient=True)
     A_truth = solution.A[::refinement, ::refinement]
     Q = from_symmetry_axis(traceless_form(project_2d(A_truth)), grain.r_g, convention)
     rng = np.random.default_rng(seed)
-    noise = noise_sigma * rng.standard_normal((*scene.shape, 2))
-    Q[..., 0, 0] += noise[..., 0]
-    Q[..., 1, 1] -= noise[..., 0]
-    Q[..., 0, 1] += noise[..., 1]
-    Q[..., 1, 0] += noise[..., 1]
+    noise = noise_sigma * rng.standard_normal((*clean.shape, 2))
+    q11, q12 = Q[..., 0, 0] + noise[..., 0], Q[..., 0, 1] + noise[..., 1]
+    if velocity_noise > 0:
+        u, v = piv_noise(clean.u, clean.v, absolute=velocity_noise,
+                         seed=np.random.default_rng([seed, 1]))
+    else:
+        u, v = clean.u, clean.v
     held = solution.stagnant[::refinement, ::refinement]
-    provenance = {key: value for key, value in scene.provenance.items()
+    provenance = {key: value for key, value in clean.provenance.items()
                   if not key.startswith("inlet_")}
     provenance.update({
         "synthetic": True,
         "notice": "SYNTHETIC scene: the measurement is generated by the declared truth model; "
                   "no conclusion about real grains can be drawn from it",
         "generator": "orientflow.scenes.generate.synthesize",
+        "command": "python -m orientflow.scenes.generate",
         "generator_version": GENERATOR_VERSION, "orientflow_version": __version__,
         "B_rule": "B = one volume-equivalent grain diameter (l d^2)^(1/3), rounded to 0.01 mm",
-        "truth": {"law": truth.name, "parameters": dict(truth.values), "scheme": truth_scheme,
+        "velocity": {
+            "model": "kinematic model (Mullins; Nedderman and Tuzun), cosine series, "
+                     + ("with wall friction: boundary layer v0 (1 - phi) + c(z), phi = "
+                        "(1 - slip) cosh(X/layer)/cosh(W/(2 layer)), flux kept, u = 0 on the "
+                        "walls (orientflow.scenes.hopper.hopper_velocity)"
+                        if wall_friction else "shear-free walls"),
+            **({"wall_layer_rule": f"{WALL_LAYER_GRAINS:g} volume-equivalent grain diameters, "
+                                   "rounded to 0.01 mm",
+                "wall_layer_mm": provenance.get("wall_layer_mm"), "wall_slip": WALL_SLIP}
+               if wall_friction else {}),
+            "clean_field": "validation/u_clean, validation/v_clean, exact gradient "
+                           "validation/grad_clean",
+        },
+        "velocity_noise": ({"model": "PIV-like, orientflow.gradients.piv_noise: additive "
+                                     "Gaussian on u and v, independent per node and component",
+                            "absolute_fraction_of_max_speed": velocity_noise,
+                            "multiplicative": 0.0, "seed": [seed, 1]}
+                           if velocity_noise > 0 else {"model": "none (clean velocity)"}),
+        "truth": {"law": truth.name, "module": type(truth).__module__,
+                  "parameters": dict(truth.values), "scheme": truth_scheme,
                   "refinement": refinement, "exact_gradient": True,
-                  "n_stagnant_nodes_held": int(held.sum())},
+                  "velocity": "clean field", "n_stagnant_nodes_held": int(held.sum()),
+                  "stored": "validation/A_truth (ny, nx, 3, 3), validation/A_inlet_truth"},
         "noise": {"kind": "gaussian", "sigma": noise_sigma, "seed": seed,
                   "components": "Q11 and Q12 independently (Q22 = -Q11)"},
-        "inlet": {"source": "truth inlet, noise-free", "eigenvalues":
-                  list(grain.inlet_eigenvalues), "axis_angle_rad": grain.inlet_axis_angle,
-                  "tilt_rad": INLET_TILT},
+        "inlet": {"source": ("lifted from the measured (noisy) first row by the default "
+                             "round-trip lift, as an importer does; see inlet_lift"
+                             if inlet_from == "measurement" else "truth inlet, noise-free"),
+                  "truth_inlet": {"eigenvalues": list(grain.inlet_eigenvalues),
+                                  "axis_angle_rad": grain.inlet_axis_angle,
+                                  "tilt_rad": INLET_TILT}},
         "measurement": "Q = sqrt(2) (A_2D - I/2) of the truth, A_2D by eq. 4.1, "
-                       f"{convention} convention",
+                       f"{convention} convention, 2D only",
     })
-    return Scene(
-        x=scene.x, y=scene.y, u=scene.u, v=scene.v, r_g=grain.r_g, A_inlet=scene.A_inlet,
-        name=name, grad_exact=scene.grad_exact, measurement=Q, window=scene.window,
-        grain=grain.metadata(), provenance=provenance, measurement_convention=convention,
-    )
+    validation = {"u_clean": clean.u, "v_clean": clean.v, "grad_clean": clean.grad_exact,
+                  "A_truth": A_truth, "A_inlet_truth": clean.A_inlet}
+    scene = from_arrays(clean.x, clean.y, u, v, q11, q12, grain.r_g, convention=convention,
+                        name=name, window=clean.window,
+                        A_inlet=clean.A_inlet if inlet_from == "truth" else None,
+                        grain=grain.metadata(), provenance=provenance,
+                        where=f"synthetic scene {name!r}")
+    scene.validation = validation
+    if velocity_noise == 0:
+        scene.grad_exact = clean.grad_exact
+    return scene
+
+
+def validation_scene(scene: Scene) -> Scene:
+    """The noise-free twin of a packaged scene: clean velocity with its exact gradient, the
+    truth's 3D inlet and the truth's projected field as measurement, for validation."""
+    import dataclasses
+
+    needed = ("u_clean", "v_clean", "grad_clean", "A_truth", "A_inlet_truth")
+    missing = [key for key in needed if key not in scene.validation]
+    if missing:
+        raise ValueError(f"scene {scene.name!r} has no validation data {missing}")
+    data = scene.validation
+    Q = from_symmetry_axis(traceless_form(project_2d(data["A_truth"])), scene.r_g,
+                           scene.measurement_convention)
+    provenance = {**scene.provenance, "validation_twin": "clean velocity, truth inlet, "
+                                                        "noise-free truth as measurement"}
+    return dataclasses.replace(scene, u=data["u_clean"], v=data["v_clean"],
+                               grad_exact=data["grad_clean"], A_inlet=data["A_inlet_truth"],
+                               measurement=Q, name=f"{scene.name}_validation",
+                               provenance=provenance)
 
 
 def analytic_twin(truth: Law, r_g: float = RICE_R_G, *, refinement: int = TRUTH_REFINEMENT,
@@ -226,7 +314,7 @@ def analytic_twin(truth: Law, r_g: float = RICE_R_G, *, refinement: int = TRUTH_
 def packaged(name: str) -> Scene:
     """Regenerate the packaged scene ``name`` (a key of ``SCENE_SPECS``)."""
     grain_key, outlet_width, seed = SCENE_SPECS[name]
-    return synthesize(GRAINS[grain_key], outlet_width, truth=LinearZeta(**TRUTH_PARAMETERS),
+    return synthesize(GRAINS[grain_key], outlet_width, truth=SceneTruth(**TRUTH_PARAMETERS),
                       seed=seed, name=name)
 
 

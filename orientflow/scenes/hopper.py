@@ -18,9 +18,23 @@ def _series_terms(width: float, outlet_width: float, B: float, z_min: float) -> 
 
 def hopper_velocity(
     X: np.ndarray, z: np.ndarray, width: float, outlet_width: float, B: float,
-    mean_velocity: float,
+    mean_velocity: float, wall_layer: float | None = None, wall_slip: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Kinematic-model velocity and its exact gradient.
+    """Kinematic-model velocity and its exact gradient, optionally with wall friction.
+
+    Without friction (``wall_layer=None``) this is the kinematic model's cosine series
+    ``v0``, ``u0 = B dv0/dX``: the side walls carry ``u = 0`` and are shear-free
+    (``dv/dX = 0``).  With friction, a boundary layer of thickness ``wall_layer`` slows the
+    flow next to the walls and the flux it removes is spread evenly over the width, keeping
+    the field incompressible and ``u = 0`` on the walls:
+
+        phi(X) = (1 - wall_slip) cosh(X / wall_layer) / cosh(W / (2 wall_layer))
+        v = v0 (1 - phi) + c(z),     c(z) = (2/W) int_0^{W/2} v0 phi dX
+        u = u0 - int_0^X (dv0/dz) phi dX' + c'(z) X
+
+    so ``v`` at the wall is ``wall_slip`` times the frictionless value plus ``c(z)``, and the
+    wall shear ``dv/dX = -v0 phi'`` is non-zero.  Every integral is in closed form, so u, v
+    and L stay analytic.
 
     Args:
         X: horizontal offset from the outlet centre, mm, any shape.
@@ -29,6 +43,8 @@ def hopper_velocity(
         outlet_width: slot width W0, mm.
         B: kinematic constant, mm.
         mean_velocity: Q / W, the mean downward velocity, mm/s.
+        wall_layer: thickness of the wall boundary layer, mm (None: shear-free walls).
+        wall_slip: in (0, 1]: the share of the frictionless velocity kept at the wall.
 
     Returns:
         ``(u, v, L)``: u (towards the centre) and v (downward) in mm/s, and
@@ -50,7 +66,37 @@ def hopper_velocity(
     L[..., 0, 1] = -B**2 * v_XXX  # du/dy = -B d(v_X)/dz
     L[..., 1, 0] = v_X  # dv/dx
     L[..., 1, 1] = -B * v_XX  # dv/dy = -dv/dz = -B v_XX
-    return u, v, L
+    if wall_layer is None:
+        return u, v, L
+    if not (wall_layer > 0 and 0.0 < wall_slip <= 1.0):
+        raise ValueError(f"wall_layer must be > 0 mm and wall_slip in (0, 1], got "
+                         f"{wall_layer!r} and {wall_slip!r}")
+    a = 1.0 / wall_layer
+    half = 0.5 * width
+    strength = (1.0 - wall_slip) / np.cosh(a * half)
+    phi = strength * np.cosh(a * X)
+    phi_X = strength * a * np.sinh(a * X)
+    # d^j v0 / dz^j of the series: each z-derivative brings a factor -B k^2.
+    rate = -B * k**2
+    v_z = np.sum(weight * rate * cos * decay, axis=-1)
+    # int_0^X cos(k X') cosh(a X') dX', per mode, and its value at the wall (k W/2 = n pi).
+    modes = (a * np.sinh(a * X[..., None]) * cos + k * np.cosh(a * X[..., None]) * sin) / (
+        a**2 + k**2)
+    at_wall = a * np.sinh(a * half) * (-1.0) ** n / (a**2 + k**2)
+    scale = 2.0 / width * strength
+    c_z = scale * np.sum(weight * rate * decay * at_wall, axis=-1)
+    c_zz = scale * np.sum(weight * rate**2 * decay * at_wall, axis=-1)
+    c = scale * (mean_velocity * np.sinh(a * half) / a
+                 + np.sum(weight * decay * at_wall, axis=-1))
+    J = strength * np.sum(weight * rate * decay * modes, axis=-1)
+    J_z = strength * np.sum(weight * rate**2 * decay * modes, axis=-1)
+    u_wall = u - J + c_z * X
+    v_wall = v * (1.0 - phi) + c
+    L[..., 0, 0] = B * v_XX - v_z * phi + c_z  # du/dx
+    L[..., 0, 1] = -(B**2 * v_XXX - J_z + c_zz * X)  # du/dy = -du/dz
+    L[..., 1, 0] = v_X * (1.0 - phi) - v * phi_X  # dv/dx
+    L[..., 1, 1] = -(v_z * (1.0 - phi) + c_z)  # dv/dy = -dv/dz
+    return u_wall, v_wall, L
 
 
 def inlet_orientation(X: np.ndarray, width: float, eigenvalues: tuple[float, float, float],
@@ -86,6 +132,8 @@ def kinematic_hopper(
     inlet_tilt: float = 0.15,
     window: tuple[int, int, int, int] | None = THESIS_WINDOW,
     name: str | None = None,
+    wall_layer: float | None = None,
+    wall_slip: float = 1.0,
 ) -> Scene:
     """A flat-bottom hopper scene with the analytic kinematic-model velocity field.
 
@@ -102,12 +150,15 @@ def kinematic_hopper(
         inlet_eigenvalues, inlet_tilt: see :func:`inlet_orientation`.
         window: analysis window; defaults to the thesis window when the grid is the
             thesis grid, else None.
+        wall_layer, wall_slip: wall friction (see :func:`hopper_velocity`); None: shear-free
+            walls.
     """
     x = np.arange(nx) * spacing
     y = np.arange(ny) * spacing
     X = x - x.mean()
     z = height_above_outlet + (y[-1] - y)
-    u, v, L = hopper_velocity(X[None, :], z[:, None], width, outlet_width, B, mean_velocity)
+    u, v, L = hopper_velocity(X[None, :], z[:, None], width, outlet_width, B, mean_velocity,
+                              wall_layer, wall_slip)
     if window == THESIS_WINDOW and (nx, ny) != (78, 119):
         window = None
     return Scene(
@@ -121,5 +172,7 @@ def kinematic_hopper(
             "height_above_outlet_mm": height_above_outlet, "spacing_mm": spacing,
             "mean_velocity_mm_s": mean_velocity, "inlet_eigenvalues": list(inlet_eigenvalues),
             "inlet_tilt_rad": inlet_tilt,
+            **({} if wall_layer is None else {"wall_layer_mm": wall_layer,
+                                               "wall_slip": wall_slip}),
         },
     )

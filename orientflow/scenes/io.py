@@ -19,7 +19,8 @@ import numpy as np
 from orientflow.scenes.scene import Scene, SceneError
 
 FORMAT = "orientflow-scene"
-FORMAT_VERSION = 1
+# 2: the optional group /validation (arrays for validation only).  Version 1 files load.
+FORMAT_VERSION = 2
 REQUIRED_DATASETS = ("x", "y", "u", "v", "A_inlet")
 OPTIONAL_DATASETS = ("grad_exact", "measurement", "measurement_valid", "window")
 UNITS = {"x": "mm", "y": "mm", "u": "mm/s", "v": "mm/s", "A_inlet": "1", "grad_exact": "1/s",
@@ -75,6 +76,12 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
                 compress = {"compression": "gzip", "shuffle": True} if array.size > 64 else {}
                 dataset = f.create_dataset(key, data=array, **compress)
                 dataset.attrs["units"] = UNITS[key]
+            if scene.validation:
+                group = f.create_group("validation")
+                group.attrs["notice"] = ("for validation only: never used by a solve or a "
+                                         "score")
+                for key, array in scene.validation.items():
+                    group.create_dataset(key, data=array, compression="gzip", shuffle=True)
         # mkstemp creates the file private (0600); give it the permissions of a normal file.
         umask = os.umask(0)
         os.umask(umask)
@@ -135,6 +142,14 @@ def read_scene(path: str | os.PathLike) -> Scene:
                                  f"{item.dtype}")
             arrays[key] = item[()]
         attributes = {key: f.attrs[key] for key in f.attrs}
+        validation = {}
+        if "validation" in f:
+            if not isinstance(f["validation"], h5py.Group):
+                raise SceneError(f"{where}: '/validation' must be a group of datasets")
+            for key, item in f["validation"].items():
+                if not isinstance(item, h5py.Dataset) or item.dtype.kind not in "fiub":
+                    raise SceneError(f"{where}: '/validation/{key}' must be a numeric dataset")
+                validation[key] = item[()]
 
     if "r_g" not in attributes:
         raise SceneError(f"{where}: required attribute 'r_g' (grain shape ratio) is missing")
@@ -163,7 +178,7 @@ def read_scene(path: str | os.PathLike) -> Scene:
             name=_text(attributes.get("name", path.stem)),
             measurement_convention=_text(attributes.get("measurement_convention",
                                                         "symmetry_axis")),
-            grain=dicts["grain"], provenance=dicts["provenance"],
+            grain=dicts["grain"], provenance=dicts["provenance"], validation=validation,
         )
     except SceneError as error:
         kind = "attribute" if error.field in ("r_g", "measurement_convention") else "dataset"

@@ -92,6 +92,9 @@ class Scene:
             :mod:`orientflow.projections`.
         measurement_valid: boolean ``(ny, nx)``, False where nothing was measured (those
             nodes are not scored; their Q must still be finite, e.g. 0); None means all.
+        validation: arrays kept apart for validation only, never used by a solve or a
+            score, e.g. a synthetic scene's clean velocity and 3D truth (name -> array,
+            each with leading shape ``(ny, nx)`` or ``(nx,)``; see docs/scene-format.md).
 
     Validation (raising :class:`SceneError` naming the input and what is wrong): shapes,
     finite values, strictly increasing uniform x and y, ``A_inlet`` symmetric with trace 1,
@@ -119,6 +122,7 @@ class Scene:
     provenance: dict[str, Any] = field(default_factory=dict)
     measurement_convention: str = "symmetry_axis"
     measurement_valid: np.ndarray | None = None
+    validation: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"scene {self.name!r}: "
@@ -172,6 +176,8 @@ class Scene:
                                              f"0-based half-open) lies outside the "
                                              f"{shape[0]} x {shape[1]} grid")
             self.window = (r0, r1, c0, c1)
+        self.validation = {str(k): self._array(f"validation/{k}", v, np.shape(v))
+                           for k, v in (self.validation or {}).items()}
         self._kinematics: dict[bool, Kinematics] = {}
 
     def _array(self, name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -277,6 +283,13 @@ class Scene:
         def pick(array: np.ndarray | None) -> np.ndarray | None:
             return None if array is None else array[grid]
 
+        validation = {}
+        for key, array in self.validation.items():
+            if array.shape[:2] == self.shape:
+                validation[key] = array[grid]
+            elif array.shape[:1] == (self.shape[1],):
+                validation[key] = array[col_index]
+
         return Scene(
             x=self.x[col_index], y=self.y[row_index], u=self.u[grid], v=self.v[grid],
             r_g=self.r_g, A_inlet=self.A_inlet[col_index], name=name or f"{self.name}_subgrid",
@@ -285,7 +298,7 @@ class Scene:
             provenance={**self.provenance, "subgrid": {"rows": [int(k) for k in row_index],
                                                        "columns": [int(k) for k in col_index]}},
             measurement_convention=self.measurement_convention,
-            measurement_valid=pick(self.measurement_valid),
+            measurement_valid=pick(self.measurement_valid), validation=validation,
         )
 
     def window_mask(self) -> np.ndarray:
