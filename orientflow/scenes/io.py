@@ -236,6 +236,9 @@ def describe(name: str) -> str:
     p, g = scene.provenance, scene.grain
     truth = p.get("truth", {})
     noise = p.get("noise", {})
+    velocity = p.get("velocity", {})
+    velocity_noise = p.get("velocity_noise", {})
+    lift = p.get("inlet_lift", {})
     lines = [
         f"{name}: {SYNTHETIC_NOTICE}",
         f"  grain: {g.get('material', '?')} ({g.get('shape', '?')}), minor/major "
@@ -245,12 +248,22 @@ def describe(name: str) -> str:
         f"{scene.dx:g} mm, window rows {scene.window[0]}:{scene.window[1]}, columns "
         f"{scene.window[2]}:{scene.window[3]} (0-based half-open)"
         if scene.window else "  geometry: whole grid scored",
-        f"  velocity: kinematic model, B = {p.get('B_mm', '?')} mm ({p.get('B_rule', '')})",
+        f"  velocity: kinematic model, B = {p.get('B_mm', '?')} mm ({p.get('B_rule', '')})"
+        + (f", wall layer {velocity['wall_layer_mm']} mm, slip {velocity['wall_slip']}"
+           if velocity.get("wall_layer_mm") else ""),
+        f"  velocity noise: {velocity_noise.get('model', 'none')}"
+        + (f", {100 * velocity_noise['absolute_fraction_of_max_speed']:g} % of max |v|, seed "
+           f"{velocity_noise.get('seed')}" if "absolute_fraction_of_max_speed"
+           in velocity_noise else ""),
         f"  truth: {truth.get('law', '?')} {truth.get('parameters', {})}, scheme "
         f"{truth.get('scheme', '?')}, grid refined x{truth.get('refinement', '?')}",
         f"  noise: {noise.get('kind', '?')} sigma = {noise.get('sigma', '?')} on Q11 and Q12, "
         f"seed {noise.get('seed', '?')}; measurement convention "
         f"{scene.measurement_convention}",
+        f"  inlet: {lift.get('method', 'given')} lift of the measured first row"
+        + (f" (f = {lift['fraction']:.4g}; {lift.get('n_clipped', 0)} clipped, "
+           f"{lift.get('n_non_realisable', 0)} non-realisable)" if "fraction" in lift else ""),
+        f"  validation only: {', '.join(sorted(scene.validation)) or 'none'}",
         f"  generator: {p.get('generator', '?')} (orientflow {p.get('orientflow_version', '?')})",
     ]
     return "\n".join(lines)
