@@ -114,7 +114,6 @@ def estimate_fraction(scene: Scene, law: Law, solve_options: dict[str, Any] | No
     if objective not in ("e_a", "err"):
         raise ValueError(f"objective must be 'e_a' or 'err', got {objective!r}")
     cut, options = fitting_scene(scene, {**(solve_options or {}), "on_failure": "mask"})
-    cut.kinematics(exact=options.get("exact_gradient", False))
     values: dict[float, float] = {}
 
     def value(fraction: float) -> float:
