@@ -383,6 +383,15 @@ def thesis(cfg: DictConfig, context: RunContext) -> RunOutcome:
     return thesis_workflow(cfg, context)
 
 
+@workflow("homogeneous_start")
+def homogeneous_start(cfg: DictConfig, context: RunContext) -> RunOutcome:
+    """The thesis's optimisation start: linear-zeta fitted to homogeneous steady states
+    (``+experiment=homogeneous_start``; see :mod:`orientflow.homogeneous_start`)."""
+    from orientflow.homogeneous_start import homogeneous_start_workflow
+
+    return homogeneous_start_workflow(cfg, context)
+
+
 def _validate_output(output_cfg: DictConfig) -> tuple[str, list[str]]:
     from orientflow.plots import PLOTS
 
