@@ -2,11 +2,13 @@
 
 For every packaged scene: the time to load it, the time to regenerate it, the E_A that the
 measurement noise alone causes (noisy against noise-free truth measurement), and E_A / Err of
-the Nadler law, the linear-zeta law at Table 4.1 and the truth law itself solved on the
-thesis grid with the implicit scheme (the truth's own E_A is the noise plus the discretisation
-difference of grid and scheme).  Prints a markdown table for docs/benchmarks.md.
+the Nadler law, the linear-zeta law at Table 4.1 and the truth law itself
+(orientflow.scenes.truth.SceneTruth), each solved as the app does by default: the app's
+default scheme and gradient estimator on the noisy velocity, the inlet's out-of-plane
+fraction estimated for that law.  The truth law's own E_A is the noise floor (measurement
+noise, velocity noise, lift, grid and scheme).  Prints a markdown table for docs.
 
-    taskset -c 0 .venv/bin/python benchmarks/packaged_scenes.py
+    taskset -c 0 .venv/bin/python benchmarks/packaged_scenes.py [--scheme NAME]
 """
 
 from __future__ import annotations
@@ -31,10 +33,7 @@ def best_of(function, repeats: int = 5) -> tuple[float, object]:
 
 
 def noise_only_e_a(name: str, scene: of.Scene) -> float:
-    grain_key, outlet_width, seed = generate.SCENE_SPECS[name]
-    clean = generate.synthesize(generate.GRAINS[grain_key], outlet_width,
-                                truth=of.LinearZeta(**generate.TRUTH_PARAMETERS), seed=seed,
-                                noise_sigma=0.0, name=name)
+    clean = generate.validation_scene(scene)
     window = scene.window_mask()
 
     def as_T(s: of.Scene) -> np.ndarray:
@@ -46,30 +45,49 @@ def noise_only_e_a(name: str, scene: of.Scene) -> float:
                          / np.linalg.norm(T_noisy, axis=(1, 2))))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    from orientflow.app import build_scheme, compose_config, solve_options
+    from orientflow.inlet import prepare_inlets
+    from orientflow.scenes.truth import SceneTruth
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scheme", default=None, help="default: the app's")
+    parser.add_argument("names", nargs="*", default=list(PACKAGED_SCENES))
+    args = parser.parse_args(argv)
+    cfg, choices = compose_config([])
+    options = solve_options(cfg, build_scheme(cfg.scheme))
+    if args.scheme:
+        options["scheme"] = of.schemes.make_scheme(args.scheme)
     laws = {"Nadler": of.Nadler(), "linear-zeta T4.1": of.LinearZeta(),
-            "truth law": of.LinearZeta(**generate.TRUTH_PARAMETERS)}
+            "truth law": SceneTruth(**generate.TRUTH_PARAMETERS)}
     print(f"machine: {platform.processor() or platform.machine()}, python "
-          f"{platform.python_version()}, numpy {np.__version__}\n")
+          f"{platform.python_version()}, numpy {np.__version__}; scheme "
+          f"{args.scheme or choices.get('scheme')}, gradient {cfg.gradient._target_}\n")
     header = ["scene", "load ms", "generate s", "E_A noise only"]
-    header += [f"E_A {law}" for law in laws] + [f"Err {law}" for law in laws]
+    header += [f"E_A {law} (f)" for law in laws] + [f"Err {law}" for law in laws]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
-    for name in PACKAGED_SCENES:
+    for name in args.names:
         load_time, scene = best_of(lambda name=name: of.load_scene(name))
         generate_time, _ = best_of(lambda name=name: generate.packaged(name), repeats=1)
         e_a, err = [], []
         for law in laws.values():
-            scores = of.score(of.solve(scene, law, "implicit"), scene)
-            e_a.append(f"{100 * scores.e_a:.2f} %")
+            prepared = prepare_inlets([scene], law, options, "fit")[0]
+            scores = of.score(of.solve(prepared, law, **options), prepared)
+            fraction = prepared.provenance["inlet_lift"]["fraction"]
+            e_a.append(f"{100 * scores.e_a:.2f} % ({fraction:.2f})")
             err.append(f"{scores.err:.1f}")
         row = [name, f"{1000 * load_time:.1f}", f"{generate_time:.2f}",
                f"{100 * noise_only_e_a(name, scene):.2f} %", *e_a, *err]
-        print("| " + " | ".join(row) + " |")
-    print("\nSYNTHETIC scenes: the truth is the linear-zeta law with "
-          f"{generate.TRUTH_PARAMETERS}, Crank-Nicolson on a grid refined x2, noise sigma "
-          f"{generate.NOISE_SIGMA}; E_A and Err over the thesis window (3286 nodes), implicit "
-          "scheme on the thesis grid. No conclusion about real grains follows.")
+        print("| " + " | ".join(row) + " |", flush=True)
+    print(f"\nSYNTHETIC scenes (generator version {generate.GENERATOR_VERSION}): truth "
+          f"SceneTruth {generate.TRUTH_PARAMETERS}, Crank-Nicolson on a grid refined x2 with "
+          f"the clean velocity; measurement noise sigma {generate.NOISE_SIGMA} on Q11, Q12; "
+          f"PIV-like velocity noise {100 * generate.VELOCITY_NOISE:g} % of max |v|; inlet "
+          "lifted from the measured first row, f estimated per law (in brackets). E_A and "
+          "Err over the thesis window. No conclusion about real grains follows.")
 
 
 if __name__ == "__main__":

@@ -36,10 +36,17 @@ def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
     assert scene["name"] == "rice_10mm"
     assert scene["provenance"]["synthetic"] is True
 
-    direct_scene = orientflow.load_scene("rice_10mm")
-    direct = orientflow.score(orientflow.solve(direct_scene, orientflow.Nadler(),
-                                               "crank_nicolson_linear", x_order=4,
-                                               on_failure="mask"), direct_scene)
+    # The app estimates the inlet's out-of-plane fraction for the law first (inlet.fraction).
+    from orientflow.app import build_scheme, solve_options
+    from orientflow.inlet import prepare_inlets
+
+    options = solve_options(cfg, build_scheme(cfg.scheme))
+    direct_scene = prepare_inlets([orientflow.load_scene("rice_10mm")], orientflow.Nadler(),
+                                  options, "fit")[0]
+    assert scene["provenance"]["inlet_lift"]["fraction"] == direct_scene.provenance[
+        "inlet_lift"]["fraction"]
+    direct = orientflow.score(orientflow.solve(direct_scene, orientflow.Nadler(), **options),
+                              direct_scene)
     assert scene["scores"]["err"] == pytest.approx(direct.err, rel=1e-12)
     assert scene["scores"]["e_a"] == pytest.approx(direct.e_a, rel=1e-12)
     assert scene["scores"]["n_nodes"] == direct.n_nodes == 3286
