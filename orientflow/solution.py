@@ -20,6 +20,11 @@ class Diagnostics:
         newton_iterations_max: the most any one step needed.
         newton_failures: steps whose nonlinear solve did not converge.
         diverged_nodes: nodes that became non-finite or left the divergence bound.
+        non_realisable_nodes: flowing nodes a step returned non-realisable (eigenvalue
+            outside [0, 1] or trace not 1, to 1e-8); under ``on_failure="mask"`` held at
+            the value above and invalid.
+        dependent_nodes: flowing nodes marked invalid because their characteristic comes
+            from an invalid node (see :func:`orientflow.schemes.march.solve`).
         failed_rows: grid rows where a step failed (newton or divergence).
         max_courant: largest ``|u/v| h/dx`` over the flowing grid nodes (h = dy / substeps).
         gradient: how the velocity and its gradient were estimated: ``method`` (the
@@ -45,6 +50,8 @@ class Diagnostics:
     newton_iterations_max: int = 0
     newton_failures: int = 0
     diverged_nodes: int = 0
+    non_realisable_nodes: int = 0
+    dependent_nodes: int = 0
     failed_rows: list[int] = field(default_factory=list)
     max_courant: float = 0.0
     gradient: dict[str, float | str] = field(default_factory=dict)
@@ -55,6 +62,27 @@ class Diagnostics:
     n_stagnant_below_noise: int = 0
     n_invalid: int = 0
     realisability: Realisability | None = None
+
+    @property
+    def n_masked(self) -> int:
+        """Flowing nodes the failure policy marked invalid (failed, or dependent on one)."""
+        return self.n_invalid - self.n_stagnant
+
+    def masked_summary(self) -> str:
+        """One sentence on the nodes masked by the failure policy, or "" if there are none."""
+        if self.n_masked <= 0:
+            return ""
+        causes = [f"{count} {what}" for count, what in (
+            (self.non_realisable_nodes, "non-realisable"),
+            (self.diverged_nodes, "diverged"),
+            (self.newton_failures, "in rows whose nonlinear solve failed"),
+            (self.dependent_nodes, "downstream of an invalid node")) if count]
+        rows = self.failed_rows[:10]
+        extra = len(self.failed_rows) - len(rows)
+        more = f" (and {extra} more rows)" if extra > 0 else ""
+        return (f"{self.n_masked} flowing node(s) masked and left out of the scores"
+                f"{' (' + ', '.join(causes) + ')' if causes else ''}; failures in rows "
+                f"{rows}{more}")
 
     def scalars(self) -> dict[str, float | int | str]:
         """Flat scalar summary for logs and artifacts."""

@@ -162,12 +162,20 @@ def planar_psd_fraction(low: np.ndarray, high: np.ndarray) -> np.ndarray:
     q1 = a * dc + c * da - 2.0 * b * db
     q2 = da * dc - db * db
     at_limit = q0 + theta * (q1 + theta * q2)
-    # The root 2 q0 / (-q1 + sqrt(q1^2 - 4 q2 q0)) is the crossing from >= 0 to < 0 whatever
-    # the sign of q2 (and the stable form of the quadratic formula).
-    denominator = np.sqrt(np.maximum(q1 * q1 - 4.0 * q2 * q0, 0.0)) - q1
+    # The crossing from >= 0 to < 0, in the form without cancellation: for q1 > 0 the
+    # determinant rises first, so q2 < 0 and the root is (q1 + sqrt(disc)) / (-2 q2); for
+    # q1 <= 0 it is 2 q0 / (sqrt(disc) - q1) (0 when the start is singular, q0 = 0).
+    root_of_discriminant = np.sqrt(np.maximum(q1 * q1 - 4.0 * q2 * q0, 0.0))
     with np.errstate(divide="ignore", invalid="ignore"):
-        root = np.where(denominator > 0.0, 2.0 * np.maximum(q0, 0.0) / denominator, 0.0)
-    return np.where(at_limit >= 0.0, theta, np.clip(root, 0.0, theta))
+        root = np.where(q1 > 0.0, (q1 + root_of_discriminant) / (-2.0 * q2),
+                        2.0 * np.maximum(q0, 0.0) / (root_of_discriminant - q1))
+    theta = np.where(at_limit >= 0.0, theta, np.clip(np.nan_to_num(root), 0.0, theta))
+    # Round-off at the cone's edge: a blend still outside by more than it falls back to the
+    # linear value (theta = 0), which is realisable.
+    blend = low + theta * (high - low)
+    ha, hb, hc, he = blend
+    outside = (0.5 * (ha + hc) - np.hypot(0.5 * (ha - hc), hb) < -1e-14) | (he < -1e-14)
+    return np.where(outside, 0.0, theta)
 
 
 def general_psd_fraction(low: np.ndarray, high: np.ndarray, iterations: int = 40
@@ -423,17 +431,28 @@ class SemiLagrangian(Scheme):
             s = react(s, new_row.scaled, new_row.offset, new_row.factor, new_row.shift,
                       trace_rows)
         else:
-            s = self._react_depending_on_A(problem, s, old_row, planar)
+            lam, psi = (np.broadcast_to(np.asarray(value, float), xi.shape)
+                        for value in problem.parameters(s_old))
+            s = self._react_depending_on_A(problem, s, old_row, planar, lam, psi)
             s = interpolate_limited(s, xi, planar)
-            s = self._react_depending_on_A(problem, s, new_row, planar)
+            # Second order: the two halves' parameters must average to their value at the
+            # step's midpoint state (the interpolated one), so the second half takes
+            # 2 lam_mid - lam_first, lam_first being the first half's value at the departure
+            # point; psi is kept >= 0 where both values are (never leaving the cone).
+            lam_mid, psi_mid = (np.broadcast_to(np.asarray(value, float), xi.shape)
+                                for value in problem.parameters(np.ascontiguousarray(s.T)))
+            psi_first = linear_at(psi, xi)
+            psi_second = 2.0 * psi_mid - psi_first
+            psi_second = np.where((psi_mid >= 0.0) & (psi_first >= 0.0),
+                                  np.maximum(psi_second, 0.0), psi_second)
+            s = self._react_depending_on_A(problem, s, new_row, planar,
+                                           2.0 * lam_mid - linear_at(lam, xi), psi_second)
         return StepResult(np.ascontiguousarray(s.T))
 
     @staticmethod
-    def _react_depending_on_A(problem, s: np.ndarray, row: CharacteristicRow, planar: bool
-                              ) -> np.ndarray:
-        """A reaction step with ``(lam, psi)`` of the law at the states ``s`` ``(m, nx)``."""
-        lam, psi = problem.parameters(np.ascontiguousarray(s.T))
-        lam = np.asarray(lam, float)
+    def _react_depending_on_A(problem, s: np.ndarray, row: CharacteristicRow, planar: bool,
+                              lam: np.ndarray, psi: np.ndarray) -> np.ndarray:
+        """A reaction step on states ``s`` ``(m, nx)`` with per-node ``lam, psi`` ``(nx,)``."""
         if planar:
             n11, g12, gw, p = row.gradient_t
             C = planar_congruence_matrix(*planar_exponential(lam * n11, lam * g12 + gw,
