@@ -36,8 +36,9 @@ if TYPE_CHECKING:  # the scene layer imports this module; only type hints go the
 # the noise; the sum of its squared weights is 36.
 _NOISE_MASK = np.outer([1.0, -2.0, 1.0], [1.0, -2.0, 1.0])
 _MASK_NORM = 6.0
-# Median of |N(0, 1)|: converts a median absolute value into a standard deviation.
-_MAD_TO_SIGMA = 1.0 / 0.6744897501960817
+# The 90th percentile of |N(0, 1)|: converts that percentile of |noise| into a standard
+# deviation.
+_P90_TO_SIGMA = 1.6448536269514722
 
 
 def max_speed(u: np.ndarray, v: np.ndarray) -> float:
@@ -109,14 +110,15 @@ def add_velocity_noise(scene: Scene, *, absolute: float = 0.005, multiplicative:
 
 
 def estimate_noise(u: np.ndarray, v: np.ndarray) -> float:
-    """Standard deviation of white noise in ``u`` and ``v`` (mm/s), from the residual.
+    """Standard deviation of the noise in ``u`` and ``v`` (mm/s), from the residual.
 
     The field is convolved with Immerkaer's 3x3 mask ``[1,-2,1] x [1,-2,1]`` (which removes
-    everything linear in x or y, so only fourth derivatives of the clean field remain) and
-    the median absolute response of both components, scaled to a Gaussian's standard
-    deviation, is the estimate.  The median ignores the few nodes where the clean field
-    itself curves sharply (the outlet).  For noise that varies over the field (e.g.
-    multiplicative) it is a typical value.
+    everything linear in x or y, so only fourth derivatives of the clean field remain), and
+    the 90th percentile of the absolute response of both components, scaled to a Gaussian's
+    standard deviation, is the estimate.  For noise of one level everywhere (PIV's absolute
+    noise) this is that level; a quantile ignores the few nodes where the clean field itself
+    curves sharply (the outlet).  For noise that grows with the speed (multiplicative) it is
+    the level of the faster tenth of the field, where the gradients that matter are.
 
     Args:
         u, v: velocity components, shape ``(ny, nx)`` with at least 3 nodes each way, mm/s.
@@ -127,8 +129,8 @@ def estimate_noise(u: np.ndarray, v: np.ndarray) -> float:
     """
     residuals = [ndimage.correlate(np.asarray(f, dtype=float), _NOISE_MASK,
                                    mode="nearest")[1:-1, 1:-1] for f in (u, v)]
-    return float(np.median(np.abs(np.concatenate([r.ravel() for r in residuals])))
-                 * _MAD_TO_SIGMA / _MASK_NORM)
+    absolute = np.abs(np.concatenate([r.ravel() for r in residuals]))
+    return float(np.percentile(absolute, 90.0) / _P90_TO_SIGMA / _MASK_NORM)
 
 
 # -- gradient estimators ------------------------------------------------------------------
@@ -210,31 +212,44 @@ class FiniteDifference(GradientEstimator):
 class Gaussian(GradientEstimator):
     """Gaussian smoothing of ``u`` and ``v`` over ``sigma_nodes`` grid nodes (each axis).
 
+    ``twicing`` applies the bias-corrected kernel ``2 G - G * G`` (Tukey's twicing: the
+    smoothed field plus the smoothed residual), whose smoothing error is of fourth instead
+    of second order in ``sigma``, so a wider kernel removes more noise for the same bias.
     Edges are padded by odd reflection (:func:`_pad_odd`), so the smoothing does not bend a
     field's slope at the border of the grid.  ``sigma_nodes = 0`` is no smoothing.
     """
 
     name = "gaussian"
-    sigma_nodes: float = 1.5
+    sigma_nodes: float = 2.0
+    twicing: bool = False
 
     def __post_init__(self) -> None:
         if not self.sigma_nodes >= 0:
             raise ValueError(f"gradient sigma_nodes must be >= 0, got {self.sigma_nodes!r}")
 
     def settings(self, u, v, dx, dy, noise):
-        return {"sigma_nodes": float(self.sigma_nodes)}
+        return {"sigma_nodes": float(self.sigma_nodes), "twicing": "yes" if self.twicing
+                else "no"}
 
     def apply(self, field, settings):
-        return gaussian_smooth(field, float(settings["sigma_nodes"]))
+        return gaussian_smooth(field, float(settings["sigma_nodes"]),
+                               settings.get("twicing") == "yes")
 
 
-def gaussian_smooth(field: np.ndarray, sigma_nodes: float) -> np.ndarray:
-    """``field`` ``(ny, nx)`` smoothed by a Gaussian of ``sigma_nodes`` nodes, odd-padded."""
+def gaussian_smooth(field: np.ndarray, sigma_nodes: float, twicing: bool = False
+                    ) -> np.ndarray:
+    """``field`` ``(ny, nx)`` smoothed by a Gaussian of ``sigma_nodes`` nodes, odd-padded;
+    with ``twicing`` the bias-corrected ``2 G f - G G f``."""
     if sigma_nodes <= 0:
         return np.array(field, dtype=float)
-    width = int(math.ceil(4.0 * sigma_nodes))
-    padded = _pad_odd(np.asarray(field, dtype=float), width)
+    field = np.asarray(field, dtype=float)
+    # Twicing's second pass is a Gaussian of sqrt(2) sigma: pad for the wider one.
+    width = int(math.ceil(4.0 * sigma_nodes * (math.sqrt(2.0) if twicing else 1.0)))
+    padded = _pad_odd(field, width)
     smoothed = ndimage.gaussian_filter(padded, sigma_nodes, mode="nearest", truncate=4.0)
+    if twicing:
+        smoothed = 2.0 * smoothed - ndimage.gaussian_filter(smoothed, sigma_nodes,
+                                                            mode="nearest", truncate=4.0)
     pad_y = (padded.shape[0] - field.shape[0]) // 2
     pad_x = (padded.shape[1] - field.shape[1]) // 2
     return smoothed[pad_y:pad_y + field.shape[0], pad_x:pad_x + field.shape[1]]
@@ -334,16 +349,17 @@ def _whittaker(field: np.ndarray, axis: int, lam: float) -> np.ndarray:
     return np.moveaxis(smoothed, -1, axis)
 
 
-# Auto: Gaussian smoothing whose width grows with the noise-to-signal ratio.  The smoothing
-# error of a derivative grows like sigma^2 and the noise in it falls like 1/sigma^2 in 2D, so
-# the best width grows like (noise)^(1/4); the constant is the best fixed width at 0.5 %
-# noise on the thesis-size analytic scene (benchmarks/noise_ladder.py, docs/benchmarks.md).
-# Below AUTO_MIN_NOISE (relative to the largest speed; the rule would give 0.75 nodes there)
-# the field is left as it is, so clean data keeps the finite differences' accuracy.
+# Auto: bias-corrected Gaussian smoothing (twicing) whose width grows with the noise-to-signal
+# ratio.  The smoothing error of a derivative grows with sigma and the noise in it falls like
+# 1/sigma^2 in 2D, so the best width grows slowly with the noise, here like (noise)^(1/4);
+# the constant is the best fixed width at 0.5 % noise on the thesis-size analytic scenes
+# (benchmarks/noise_ladder.py, docs/benchmarks.md).  Below AUTO_MIN_NOISE (relative to the
+# largest speed) the field is left as it is, so clean data keeps the finite differences'
+# accuracy.
 AUTO_MIN_NOISE = 1e-4
-AUTO_SIGMA_AT_REFERENCE = 2.0
+AUTO_SIGMA_AT_REFERENCE = 3.0
 AUTO_REFERENCE_NOISE = 0.005
-AUTO_MAX_SIGMA = 4.0
+AUTO_MAX_SIGMA = 6.0
 
 
 @dataclass(frozen=True)
@@ -351,24 +367,38 @@ class Auto(GradientEstimator):
     """The default: chooses its smoothing from the estimated noise level.
 
     With the noise ``n`` as a fraction of ``max |v|`` (:func:`estimate_noise`):
-    ``n < AUTO_MIN_NOISE`` (1e-4) leaves the field unsmoothed (finite differences); above it
-    a Gaussian (:class:`Gaussian`) of ``sigma = 2 (n / 0.005)^(1/4)`` nodes, at most 4.  The
+    ``n < AUTO_MIN_NOISE`` (1e-4) leaves the field as it is (finite differences, no
+    projection); above it a bias-corrected Gaussian (:class:`Gaussian` with twicing) of
+    ``sigma = 3 (n / 0.005)^(1/4)`` nodes (at most 6), followed by the divergence-free
+    projection when ``divergence_free`` (the default here: planar granular flow is close to
+    incompressible, and the projection removes the compressible half of the noise).  The
     choice is reported in the settings (``chosen``, ``sigma_nodes``, ``noise_fraction``).
     """
 
     name = "auto"
+    divergence_free: bool = field(default=True, kw_only=True)
 
     def settings(self, u, v, dx, dy, noise):
         relative = noise / max(max_speed(u, v), np.finfo(float).tiny)
         if relative < AUTO_MIN_NOISE:
-            return {"chosen": FiniteDifference.name, "sigma_nodes": 0.0,
+            return {"chosen": FiniteDifference.name, "sigma_nodes": 0.0, "twicing": "no",
                     "noise_fraction": relative}
         sigma = AUTO_SIGMA_AT_REFERENCE * (relative / AUTO_REFERENCE_NOISE) ** 0.25
         return {"chosen": Gaussian.name, "sigma_nodes": float(min(sigma, AUTO_MAX_SIGMA)),
-                "noise_fraction": relative}
+                "twicing": "yes", "noise_fraction": relative}
 
     def apply(self, field, settings):
-        return gaussian_smooth(field, float(settings["sigma_nodes"]))
+        return gaussian_smooth(field, float(settings["sigma_nodes"]),
+                               settings["twicing"] == "yes")
+
+    def smooth(self, u, v, dx, dy, noise=None):
+        if noise is None:
+            noise = estimate_noise(u, v)
+        settings = self.settings(u, v, dx, dy, noise)
+        if settings["chosen"] == FiniteDifference.name:  # clean data: nothing to remove
+            u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+            return u, v, {"method": self.name, **settings}
+        return super().smooth(u, v, dx, dy, noise)
 
 
 def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float,
