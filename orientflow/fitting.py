@@ -716,7 +716,7 @@ def thesis_comparison(
     optimizer: Optimizer | str = "nelder_mead",
     *,
     solve_options: dict[str, Any] | None = None,
-    inlet_fraction: float | str = "fit",
+    inlet: float | str = "fit",
     **fit_options: Any,
 ) -> ThesisComparison:
     """Thesis Chapter 4 in one call: score Nadler, fit the linear-zeta law jointly to all
@@ -727,7 +727,7 @@ def thesis_comparison(
         start: the law to fit, at its start values (default ``LinearZeta()``: Table 4.1).
         optimizer: see :func:`fit`.
         solve_options: keyword arguments of :func:`orientflow.solve` for scoring and fit.
-        inlet_fraction: the out-of-plane fraction of round-trip-lifted inlets
+        inlet: the out-of-plane fraction of round-trip-lifted inlets
             (:func:`orientflow.inlet.prepare_inlets`): ``"fit"`` (default: estimated per
             scene for each law scored, and for the start law before the fit), ``"keep"`` or
             a number.
@@ -745,12 +745,12 @@ def thesis_comparison(
     start = LinearZeta() if start is None else start
     options = dict(solve_options or {})
     representation = fit_options.get("representation", "T")
-    nadler = _score_all(scenes, Nadler(), options, representation, inlet_fraction)
-    start_scores = _score_all(scenes, start, options, representation, inlet_fraction)
-    fit_scenes = prepare_inlets(scenes, start, options, inlet_fraction,
+    nadler = _score_all(scenes, Nadler(), options, representation, inlet)
+    start_scores = _score_all(scenes, start, options, representation, inlet)
+    fit_scenes = prepare_inlets(scenes, start, options, inlet,
                                 representation=representation)
     result = fit(fit_scenes, start, optimizer, solve_options=options, **fit_options)
-    fitted = _score_all(scenes, result.best_law, options, representation, inlet_fraction)
+    fitted = _score_all(scenes, result.best_law, options, representation, inlet)
     return ThesisComparison(
         scene_names=[scene.name for scene in scenes],
         synthetic=all(bool(scene.provenance.get("synthetic")) for scene in scenes),
@@ -811,7 +811,7 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
     inlet_fraction = (cfg.get("inlet") or {}).get("fraction", "keep")
     start_time = time.perf_counter()
     comparison = thesis_comparison(scenes, start, optimizer, solve_options=options,
-                                   inlet_fraction=inlet_fraction, **fit_options)
+                                   inlet=inlet_fraction, **fit_options)
     context.timings["fit_s"] = time.perf_counter() - start_time
     tables = comparison.markdown()
     (context.output_dir / "thesis_tables.md").write_text(tables)
