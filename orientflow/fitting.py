@@ -717,6 +717,7 @@ def thesis_comparison(
     *,
     solve_options: dict[str, Any] | None = None,
     inlet: float | str = "fit",
+    inlet_rounds: int = 1,
     **fit_options: Any,
 ) -> ThesisComparison:
     """Thesis Chapter 4 in one call: score Nadler, fit the linear-zeta law jointly to all
@@ -731,6 +732,9 @@ def thesis_comparison(
             (:func:`orientflow.inlet.prepare_inlets`): ``"fit"`` (default: estimated per
             scene for each law scored, and for the start law before the fit), ``"keep"`` or
             a number.
+        inlet_rounds: fits in a row, each from the previous best law with the inlets' f
+            re-estimated for it (1: one fit with the start law's f).  The start point of
+            every round is counted in its own history; the returned fit is the last round's.
         **fit_options: passed to :func:`fit` (objective, reduce, num_workers,
             representation, ...).
 
@@ -750,6 +754,12 @@ def thesis_comparison(
     fit_scenes = prepare_inlets(scenes, start, options, inlet,
                                 representation=representation)
     result = fit(fit_scenes, start, optimizer, solve_options=options, **fit_options)
+    for _ in range(int(inlet_rounds) - 1):
+        # Alternate: the inlets' f for the law found so far, then fit again from it.
+        fit_scenes = prepare_inlets(scenes, result.best_law, options, inlet,
+                                    representation=representation)
+        result = fit(fit_scenes, result.best_law, optimizer, solve_options=options,
+                     **fit_options)
     fitted = _score_all(scenes, result.best_law, options, representation, inlet)
     return ThesisComparison(
         scene_names=[scene.name for scene in scenes],
@@ -809,9 +819,11 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
     fit_options.setdefault("representation", str(cfg.get("score", {}).get("representation",
                                                                           "T")))
     inlet_fraction = (cfg.get("inlet") or {}).get("fraction", "keep")
+    inlet_rounds = int((cfg.get("inlet") or {}).get("rounds", 1))
     start_time = time.perf_counter()
     comparison = thesis_comparison(scenes, start, optimizer, solve_options=options,
-                                   inlet=inlet_fraction, **fit_options)
+                                   inlet=inlet_fraction, inlet_rounds=inlet_rounds,
+                                   **fit_options)
     context.timings["fit_s"] = time.perf_counter() - start_time
     tables = comparison.markdown()
     (context.output_dir / "thesis_tables.md").write_text(tables)

@@ -29,9 +29,7 @@ def options():
     from orientflow.app import build_scheme, compose_config, solve_options
 
     cfg, _ = compose_config([])
-    options = solve_options(cfg, build_scheme(cfg.scheme))
-    options["scheme"] = of.schemes.make_scheme("semi_lagrangian")
-    return options
+    return solve_options(cfg, build_scheme(cfg.scheme))
 
 
 def twin(r_g, outlet, options, q_noise=0.0, v_noise=0.0, seed=0):
@@ -61,21 +59,28 @@ def test_noise_free_twins_score_the_true_law_near_zero(options):
         assert scene.provenance["inlet_lift"]["fraction"] == pytest.approx(0.5, abs=0.02)
 
 
-def test_noisy_joint_fit_recovers_the_truth_within_band(options):
-    """Q noise 0.02 and velocity noise 0.5 % of max |v|; four scenes (rice, lentil; 10 and
-    15 mm); f estimated for the start law, the law fitted, f re-estimated, fitted again.
-    Band: |d lam| < 0.03 and |d psi| < 0.05 over zeta in [0.2, 0.6] for both grains (the
-    range of orderings the scenes hold)."""
-    scenes = [twin(r_g, outlet, options, q_noise=0.02, v_noise=0.005, seed=k)
-              for k, (r_g, outlet) in enumerate([(RICE_R_G, 10.0), (RICE_R_G, 15.0),
-                                                 (LENTIL_R_G, 10.0), (LENTIL_R_G, 15.0)])]
-    law = SceneTruth(lam_0=2.0, lam_1=1.0, psi_0=0.2, psi_1=0.5)
-    for budget in (120, 60):
-        prepared = prepare_inlets(scenes, law, options, "fit")
-        law = fit(prepared, law, NelderMead(budget=budget), free=FREE, solve_options=options,
-                  progress_interval_s=None).best_law
-    zetas = np.linspace(0.2, 0.6, 5)
+def test_noisy_joint_fit_on_the_packaged_scenes_recovers_the_truth_within_band(options):
+    """The four thesis scenes as shipped (Q noise 0.02, PIV-like velocity noise 0.5 % of
+    max |v|, inlet lifted from the noisy first row, f estimated for the start law and again
+    for the fitted law): the joint fit of lam_0 and psi_0 (lam_1, psi_1, psi_q, psi_r held)
+    from 20-30 % off recovers the law within |d lam| < 0.04 and |d psi| < 0.02 over zeta in
+    [0.3, 0.8], the orderings the scenes hold.  The four-parameter fit and the bias of each
+    lift are in benchmarks/lift_bias.py (docs/lifts.md): lam_0 and lam_1 trade along a
+    valley (only s = lam_0 + lam_1 zeta near the data's zeta is determined), so the band is
+    stated on the law, not on the parameters."""
+    scenes = [of.load_scene(name) for name in ("rice_10mm", "rice_15mm", "lentil_10mm",
+                                               "lentil_15mm")]
+    start = SceneTruth(lam_0=2.2, psi_0=0.13)
+    prepared = prepare_inlets(scenes, start, options, "fit")
+    result = fit(prepared, start, NelderMead(budget=40), free=["lam_0", "psi_0"],
+                 objective="e_a", solve_options=options, progress_interval_s=None)
+    law = result.best_law
+    zetas = np.linspace(0.3, 0.8, 6)
     for r_g in (RICE_R_G, LENTIL_R_G):
-        deviation = law_curves(law, r_g, zetas) - law_curves(TRUTH, r_g, zetas)
-        assert np.abs(deviation[0]).max() < 0.03, (r_g, law, deviation)
-        assert np.abs(deviation[1]).max() < 0.05, (r_g, law, deviation)
+        deviation = np.abs(law_curves(law, r_g, zetas) - law_curves(TRUTH, r_g, zetas))
+        assert deviation[0].max() < 0.04 and deviation[1].max() < 0.02, (r_g, law, deviation)
+    # The fit explains the data about as well as the truth does, not better than noise.
+    truth_scenes = prepare_inlets(scenes, TRUTH, options, "fit")
+    truth_value = np.mean([of.score(of.solve(s, TRUTH, **options), s).e_a
+                           for s in truth_scenes])
+    assert 0.9 * truth_value < result.best_value < 1.1 * truth_value

@@ -13,7 +13,14 @@ defaults:
 workflow: thesis
 
 optimizer:
-  budget: 300
+  budget: 150
+
+# The inlets' out-of-plane fraction f is estimated per scene for the start law, the law is
+# fitted, f is estimated again for the fitted law and the fit goes on from there (two rounds
+# of 150 evaluations); docs/lifts.md.
+inlet:
+  fraction: fit
+  rounds: 2
 
 fit:
   objective: err
