@@ -49,6 +49,18 @@ FREE = ["lam_0", "lam_1", "psi_0", "psi_1"]
 START = {"lam_0": 2.0, "lam_1": 1.0, "psi_0": 0.2, "psi_1": 0.5}
 
 
+def curve_deviation(law, truth) -> tuple[float, float]:
+    """Largest |d lam| and |d psi| between two laws on uniaxial tensors of ordering zeta in
+    [0.3, 0.8] (the range the scenes hold), over rice and lentils."""
+    zetas = np.linspace(0.3, 0.8, 11)
+    A = np.array([np.diag([1 / 3 + 2 * t / 3, 1 / 3 - t / 3, 1 / 3 - t / 3]) for t in zetas])
+    worst = np.zeros(2)
+    for r_g in (0.634, -0.475):
+        worst = np.maximum(worst, np.abs(np.array(law(r_g, A)) - np.array(truth(r_g, A)))
+                           .max(axis=1))
+    return float(worst[0]), float(worst[1])
+
+
 def progress(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
@@ -128,16 +140,18 @@ def part_b(solve_options: dict, smoke: bool, budget: int, workers: int) -> str:
                             for s in final])
         floor = np.mean([of.score(of.solve(s, truth, **masked), s).e_a for s in truth_scenes])
         law = result.best_law.values
+        d_lam, d_psi = curve_deviation(result.best_law, truth)
         rows.append(f"| {label} | " + " | ".join(f"{law[k]:.3f}" for k in FREE)
-                    + f" | {max(abs(law[k] - truth.values[k]) for k in FREE):.3f} | "
+                    + f" | {d_lam:.3f} | {d_psi:.3f} | "
                     f"{100 * mean_e_a:.2f} % | {100 * floor:.2f} % | {result.n_evaluations} |")
         progress(f"B {label}: {result.best_law!r}, mean E_A {100 * mean_e_a:.2f} %, truth "
                  f"{100 * floor:.2f} % ({time.perf_counter() - began:.0f} s)")
-    head = ("| lift | " + " | ".join(FREE) + " | max abs error | mean E_A fitted | mean E_A "
-            "truth (floor) | evaluations |\n" + "|---" * (len(FREE) + 5) + "|\n")
+    head = ("| lift | " + " | ".join(FREE) + " | max d lam | max d psi | mean E_A fitted | "
+            "mean E_A truth (floor) | evaluations |\n" + "|---" * (len(FREE) + 6) + "|\n")
     truth_row = ("| truth | " + " | ".join(f"{truth.values[k]:.3f}" for k in FREE)
-                 + " | | | | |\n")
-    start_row = ("| start | " + " | ".join(f"{START[k]:.3f}" for k in FREE) + " | | | | |\n")
+                 + " | | | | | |\n")
+    start_row = ("| start | " + " | ".join(f"{START[k]:.3f}" for k in FREE)
+                 + " | | | | | |\n")
     return ("**Part B: joint fit of SceneTruth's identifiable parameters to the four noisy "
             "thesis scenes, per inlet lift**\n\n" + head + truth_row + start_row
             + "\n".join(rows) + "\n")

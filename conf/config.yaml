@@ -43,6 +43,7 @@ score:
 inlet:
   fraction: fit
   objective: e_a          # what the estimate of f minimises: "e_a" or "err"
+  rounds: 1               # thesis workflow: fits in a row, f re-estimated before each
 
 # Keyword arguments of orientflow.fitting.fit (used only when an optimiser is chosen).
 fit:
