@@ -600,6 +600,8 @@ class ThesisComparison:
     fit: FitResult
     r_g: list[float]
     truths: list[Any] = field(default_factory=list)
+    # Fits before the last when the inlets' f and the fit were alternated (inlet_rounds).
+    earlier_rounds: list[FitResult] = field(default_factory=list)
 
     @property
     def improvement_percent(self) -> np.ndarray:
@@ -658,8 +660,13 @@ class ThesisComparison:
         lines = [
             f"**Fitted parameters on {label}** (like thesis Table 4.1; one parameter set for "
             f"all cases, {fit.reduce} {fit.objective} over {len(self.scene_names)} scenes, "
-            f"{fit.optimizer_name}, {fit.n_evaluations} evaluations, {fit.n_failures} "
-            f"penalised, stopped by {fit.stop_reason or 'budget'}, {fit.wall_time_s:.0f} s)",
+            f"{fit.optimizer_name}, "
+            + (f"{len(self.earlier_rounds) + 1} rounds with the inlets' f re-estimated "
+               f"before each, {sum(r.n_evaluations for r in self.earlier_rounds)} + "
+               if self.earlier_rounds else "")
+            + f"{fit.n_evaluations} evaluations, {fit.n_failures} "
+            f"penalised, stopped by {fit.stop_reason or 'budget'}, "
+            f"{fit.wall_time_s + sum(r.wall_time_s for r in self.earlier_rounds):.0f} s)",
             "",
             "| | " + " | ".join(names) + " | eq. 3.20 violation |",
             "|---" * (len(names) + 2) + "|",
@@ -754,7 +761,9 @@ def thesis_comparison(
     fit_scenes = prepare_inlets(scenes, start, options, inlet,
                                 representation=representation)
     result = fit(fit_scenes, start, optimizer, solve_options=options, **fit_options)
+    earlier = []
     for _ in range(int(inlet_rounds) - 1):
+        earlier.append(result)
         # Alternate: the inlets' f for the law found so far, then fit again from it.
         fit_scenes = prepare_inlets(scenes, result.best_law, options, inlet,
                                     representation=representation)
@@ -766,7 +775,7 @@ def thesis_comparison(
         synthetic=all(bool(scene.provenance.get("synthetic")) for scene in scenes),
         nadler=nadler, start=start_scores, fitted=fitted, start_law=start, fit=result,
         r_g=[scene.r_g for scene in scenes],
-        truths=[scene.provenance.get("truth") for scene in scenes],
+        truths=[scene.provenance.get("truth") for scene in scenes], earlier_rounds=earlier,
     )
 
 

@@ -60,9 +60,10 @@ def test_thesis_comparison_tables_are_consistent():
 def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
     from orientflow.app import compose_config, run
 
+    # One round of the preset's two (inlet.rounds): the first evaluation is then the start.
     cfg, choices = compose_config(["+experiment=thesis", "optimizer.budget=3",
-                                   "fit.num_workers=1"])
-    assert cfg.workflow == "thesis" and list(cfg.scene.names) == [
+                                   "fit.num_workers=1", "inlet.rounds=1"])
+    assert cfg.workflow == "thesis" and cfg.inlet.fraction == "fit" and list(cfg.scene.names) == [
         "rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm"]
     path = run(cfg, tmp_path, choices)
     tables = (tmp_path / "thesis_tables.md").read_text()
