@@ -26,10 +26,9 @@ fit:
   objective: err
   reduce: mean
   num_workers: 2
-  # Thesis eq. 3.20 (0 < lam sign(r_g) < 1, psi > 0) as a penalty.  Measured on these scenes
-  # (docs/benchmarks.md, Fitting): without it Nelder-Mead from Table 4.1 wanders into psi < 0,
-  # where the march diverges, and stalls at mean Err ~112; with it it converges (tolerance)
-  # at the generating truth, Err ~87.  fit.constraints=none reproduces the thesis's
-  # unconstrained search.
+  # Thesis eq. 3.20 (0 < lam sign(r_g) < 1, psi > 0) as a penalty, which keeps Nelder-Mead
+  # from Table 4.1 out of psi < 0, where the march fails (measured on the generator-1
+  # scenes, docs/benchmarks.md, Fitting).  fit.constraints=none reproduces the thesis's
+  # unconstrained search.  Results on the current scenes: README, "Fitting a law".
   constraints: penalty
   progress_interval_s: 10.0
