@@ -89,3 +89,27 @@ def test_q_representation_is_named_and_larger(twin_file, tmp_path):
         "representation_description"]
     assert scenes["Q"]["e_a"] > scenes["T"]["e_a"]
     assert scenes["Q"]["err"] == pytest.approx(scenes["T"]["err"], rel=1e-12)
+
+
+def test_validation_group_round_trips_and_version_1_files_still_load(tmp_path):
+    import h5py
+
+    scene = of.kinematic_hopper(nx=8, ny=10, spacing=8.0)
+    scene.validation = {"u_clean": scene.u.copy(), "A_inlet_truth": scene.A_inlet.copy()}
+    path = of.save_scene(scene, tmp_path / "v2.h5")
+    with h5py.File(path) as h5:
+        assert h5.attrs["format_version"] == 2 and "validation" in h5
+    loaded = of.load_scene(path)
+    np.testing.assert_array_equal(loaded.validation["u_clean"], scene.u)
+    np.testing.assert_array_equal(loaded.validation["A_inlet_truth"], scene.A_inlet)
+    # A file as version 1 wrote it (no /validation) loads as before.
+    with h5py.File(path, "r+") as h5:
+        del h5["validation"]
+        h5.attrs["format_version"] = 1
+    old = of.load_scene(path)
+    assert old.validation == {}
+    np.testing.assert_array_equal(old.A_inlet, scene.A_inlet)
+    # A subgrid keeps the validation arrays on its nodes.
+    part = loaded.subgrid(slice(0, None, 2), slice(0, None, 2))
+    np.testing.assert_array_equal(part.validation["u_clean"], scene.u[::2, ::2])
+    np.testing.assert_array_equal(part.validation["A_inlet_truth"], scene.A_inlet[::2])
