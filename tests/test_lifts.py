@@ -40,7 +40,7 @@ def run_app(overrides, directory):
 
 def test_true_law_scores_the_npz_twin_near_zero_through_the_app(twin_file, tmp_path):
     """`orientflow scene=file scene.names=[twin.npz] law=<true law>`: E_A <= 1.5 % (measured
-    0.06-0.08 %; with the fixed-share lift of before 5.7 % and 7.7 %)."""
+    0.08-0.10 % with the default scheme; with the fixed-share lift of before 5.7 % and 7.8 %)."""
     name, path, overrides, _ = twin_file
     scene = run_app(["scene=file", f"scene.names=[{path}]", "output=minimal", *overrides],
                     tmp_path / "fit")
