@@ -60,10 +60,13 @@ def test_thesis_comparison_tables_are_consistent():
 def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
     from orientflow.app import compose_config, run
 
-    # One round of the preset's two (inlet.rounds): the first evaluation is then the start.
+    # One round of the preset's two (inlet.rounds), so the first evaluation is the start,
+    # and the files' inlets (inlet.fraction=keep) to keep the test fast; the estimate of
+    # the inlets' f is tested in tests/test_lifts.py and tests/test_twins.py.
     cfg, choices = compose_config(["+experiment=thesis", "optimizer.budget=3",
-                                   "fit.num_workers=1", "inlet.rounds=1"])
-    assert cfg.workflow == "thesis" and cfg.inlet.fraction == "fit" and list(cfg.scene.names) == [
+                                   "fit.num_workers=1", "inlet.rounds=1",
+                                   "inlet.fraction=keep"])
+    assert cfg.workflow == "thesis" and cfg.inlet.rounds == 1 and list(cfg.scene.names) == [
         "rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm"]
     path = run(cfg, tmp_path, choices)
     tables = (tmp_path / "thesis_tables.md").read_text()
