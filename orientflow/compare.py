@@ -20,7 +20,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary
+from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary_isolated
 
 COLUMNS = ("run", "scene", "law", "scheme", "optimizer", "err", "e_a_percent", "solve_s",
            "non_realisable", "masked", "parameters", "status", "error")
@@ -30,7 +30,7 @@ HEADERS = {"run": "run", "scene": "scene", "law": "law", "scheme": "scheme",
            "parameters": "fitted parameters", "status": "status",
            "error": "error"}
 NUMERIC = ("err", "e_a_percent", "solve_s", "non_realisable", "masked")
-STATUSES = ("completed", "failed", "incomplete", "unreadable")
+STATUSES = ("completed", "failed", "interrupted", "incomplete", "unreadable")
 
 
 def find_runs(paths: Iterable[str | Path]) -> list[Path]:
@@ -96,10 +96,19 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
         return [{**base, **choices, "status": "incomplete",
                  "error": "no result.h5 (still running, or stopped before the end)"}]
     try:
-        summary = read_summary(result)
-    except (ArtifactError, OSError, KeyError, ValueError) as error:
-        return [{**base, "status": "unreadable", "error": str(error)}]
+        return _rows_of_summary(base, read_summary_isolated(result))
+    except (ArtifactError, OSError, KeyError, ValueError, TypeError, AttributeError) as error:
+        # One damaged or hand-edited file (e.g. a non-numeric score) costs its own row only.
+        reason = str(error) if isinstance(error, ArtifactError) else (
+            f"result file {str(result)!r} holds a malformed value ({type(error).__name__}: "
+            f"{str(error).splitlines()[0] if str(error) else ''})")
+        return [{**base, "status": "unreadable", "error": reason}]
+
+
+def _rows_of_summary(base: dict[str, Any], summary: dict[str, Any]) -> list[dict[str, Any]]:
     attrs = summary["attrs"]
+    if attrs.get("status") not in STATUSES:
+        raise ValueError(f"status {attrs.get('status')!r} is not one of {STATUSES}")
     base.update(law=attrs.get("choice_law", ""), scheme=attrs.get("choice_scheme", ""),
                 optimizer=attrs.get("choice_optimizer", ""),
                 status=attrs.get("status", "unreadable"), error=attrs.get("error", ""))

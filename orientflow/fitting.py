@@ -17,8 +17,12 @@ jointly on the four cases, score the fitted law per case, and tabulate like Tabl
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
+import os
+import signal
+import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -27,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.errors import ConfigError, FitInterrupted
 from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws import Law
 from orientflow.optimisers import OPTIMIZERS, Optimizer
@@ -158,11 +163,30 @@ class _SceneTask:
 
 
 _WORKER_TASK: _SceneTask | None = None
+# How often a worker checks that the process that started it is still alive, s.
+PARENT_POLL_S = 0.2
 
 
-def _init_worker(task: _SceneTask) -> None:
+def _exit_when_orphaned(parent_pid: int) -> None:
+    """Runs in a worker's daemon thread: end the worker as soon as its parent is gone.
+
+    A parent killed with SIGKILL cannot stop its workers, and they would otherwise wait for
+    work forever; the kernel re-parents an orphan, so ``getppid()`` changes.
+    """
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def _init_worker(task: _SceneTask, parent_pid: int | None = None) -> None:
     global _WORKER_TASK
     _WORKER_TASK = task
+    # Ctrl-C reaches the whole process group; the parent alone handles it (it stops the fit
+    # and ends the workers), so workers print no traceback of their own.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True,
+                         name="orientflow-parent-watch").start()
 
 
 def _influencing_rows(scene: Scene) -> int:
@@ -299,13 +323,28 @@ class FitObjective:
     def __enter__(self) -> FitObjective:
         if self.num_workers > 1:
             self.pool = ProcessPoolExecutor(self.num_workers, initializer=_init_worker,
-                                            initargs=(self.task,))
+                                            initargs=(self.task, os.getpid()))
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is not None:
+            self.abandon()
         if self.pool is not None:
             self.pool.shutdown(cancel_futures=True)
             self.pool = None
+
+    def abandon(self) -> None:
+        """End the worker processes now, without waiting for their current evaluations."""
+        if self.pool is None:
+            return
+        # ProcessPoolExecutor has no public way to stop running work; its _processes are
+        # the worker processes (stable since Python 3.2).
+        # Terminated workers break the pool; its manager thread then fails the pending
+        # futures (cancelling them as well would make it raise InvalidStateError).
+        for process in list(getattr(self.pool, "_processes", {}).values()):
+            process.terminate()
+        self.pool.shutdown(wait=True)
+        self.pool = None
 
     def __call__(self, z: np.ndarray) -> float:
         return float(self.evaluate_batch(np.asarray(z, dtype=float)[None, :])[0])
@@ -393,15 +432,17 @@ class FitObjective:
 
     def history(self) -> dict[str, np.ndarray]:
         n_par, n_scenes = len(self.names), len(self.scenes)
+        # Complete rows only: Ctrl-C may land between the appends of one row.
+        n = min(len(values) for values in self.rows.values())
+        rows = {key: values[:n] for key, values in self.rows.items()}
         history = {
-            "parameters": np.array(self.rows["parameters"], dtype=float).reshape(-1, n_par),
-            "objective": np.array(self.rows["objective"], dtype=float),
-            "per_scene": np.array(self.rows["per_scene"], dtype=float).reshape(-1, n_scenes),
-            "scene_status": np.array(self.rows["scene_status"], dtype=int).reshape(-1,
-                                                                                  n_scenes),
-            "status": np.array(self.rows["status"], dtype=int),
-            "time_s": np.array(self.rows["time_s"], dtype=float),
-            "constraint_violation": np.array(self.rows["constraint_violation"], dtype=float),
+            "parameters": np.array(rows["parameters"], dtype=float).reshape(-1, n_par),
+            "objective": np.array(rows["objective"], dtype=float),
+            "per_scene": np.array(rows["per_scene"], dtype=float).reshape(-1, n_scenes),
+            "scene_status": np.array(rows["scene_status"], dtype=int).reshape(-1, n_scenes),
+            "status": np.array(rows["status"], dtype=int),
+            "time_s": np.array(rows["time_s"], dtype=float),
+            "constraint_violation": np.array(rows["constraint_violation"], dtype=float),
         }
         history["best_objective"] = np.minimum.accumulate(history["objective"])
         return history
@@ -411,29 +452,29 @@ def _check_options(scenes: list[Scene], law: Law, objective: str, reduce: str,
                    constraints: str, num_workers: int, representation: str = "T",
                    inlet_fraction: str = "fixed") -> None:
     if not scenes:
-        raise ValueError("fit needs at least one scene")
+        raise ConfigError("fit needs at least one scene")
     for scene in scenes:
         if not isinstance(scene, Scene):
             raise TypeError(f"fit: scenes must be Scene objects, got {type(scene).__name__}")
         if scene.measurement is None:
-            raise ValueError(f"scene {scene.name!r} has no measurement to fit against")
+            raise ConfigError(f"scene {scene.name!r} has no measurement to fit against")
     if not law.parameters:
-        raise ValueError(f"law {law.name} has no free parameters to fit")
+        raise ConfigError(f"law {law.name} has no free parameters to fit")
     if objective not in OBJECTIVES:
-        raise ValueError(f"fit objective must be one of {OBJECTIVES}, got {objective!r}")
+        raise ConfigError(f"fit objective must be one of {OBJECTIVES}, got {objective!r}")
     if reduce not in REDUCTIONS:
-        raise ValueError(f"fit reduce must be one of {REDUCTIONS}, got {reduce!r}")
+        raise ConfigError(f"fit reduce must be one of {REDUCTIONS}, got {reduce!r}")
     if constraints not in CONSTRAINTS:
-        raise ValueError(f"fit constraints must be one of {CONSTRAINTS}, got {constraints!r}")
+        raise ConfigError(f"fit constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if int(num_workers) < 1:
-        raise ValueError(f"fit num_workers must be a positive integer, got {num_workers!r}")
+        raise ConfigError(f"fit num_workers must be a positive integer, got {num_workers!r}")
     from orientflow.scores import REPRESENTATIONS
 
     if representation not in REPRESENTATIONS:
-        raise ValueError(f"fit representation must be one of {sorted(REPRESENTATIONS)}, got "
+        raise ConfigError(f"fit representation must be one of {sorted(REPRESENTATIONS)}, got "
                          f"{representation!r}")
     if inlet_fraction not in ("fixed", "profile"):
-        raise ValueError(f"fit inlet_fraction must be 'fixed' or 'profile', got "
+        raise ConfigError(f"fit inlet_fraction must be 'fixed' or 'profile', got "
                          f"{inlet_fraction!r}")
 
 
@@ -444,7 +485,7 @@ def _fit_box(law: Law, free: list[str], bounds: dict[str, Sequence[float]] | Non
     names = list(law.parameters)
     unknown = set(bounds or {}) - set(names)
     if unknown:
-        raise ValueError(f"fit bounds name unknown parameter(s) {sorted(unknown)} of law "
+        raise ConfigError(f"fit bounds name unknown parameter(s) {sorted(unknown)} of law "
                          f"{law.name}; its parameters are {names}")
     lower, upper = [], []
     for name in free:
@@ -452,10 +493,10 @@ def _fit_box(law: Law, free: list[str], bounds: dict[str, Sequence[float]] | Non
         lo, hi = (bounds or {}).get(name, (law_lower[i], law_upper[i]))
         lo, hi = float(lo), float(hi)
         if not (law_lower[i] <= lo < hi <= law_upper[i]):
-            raise ValueError(f"fit bounds for {name} must satisfy {law_lower[i]} <= lower < "
+            raise ConfigError(f"fit bounds for {name} must satisfy {law_lower[i]} <= lower < "
                              f"upper <= {law_upper[i]} (the law's bounds), got [{lo}, {hi}]")
         if not lo <= law.values[name] <= hi:
-            raise ValueError(f"start value {name}={law.values[name]} lies outside its fit "
+            raise ConfigError(f"start value {name}={law.values[name]} lies outside its fit "
                              f"bounds [{lo}, {hi}]")
         lower.append(lo)
         upper.append(hi)
@@ -523,19 +564,24 @@ def fit(
 
     Returns:
         The :class:`FitResult`, with the full history.
+
+    Raises:
+        FitInterrupted: Ctrl-C; its ``partial`` is the FitResult of the evaluations made so
+            far (``stop_reason == "interrupted"``).  Worker processes end with the fit, and
+            also on their own if the fitting process dies (even by SIGKILL).
     """
     scenes = list(scenes)
     _check_options(scenes, law, objective, reduce, constraints, num_workers, representation,
                    inlet_fraction)
     if isinstance(optimizer, str):
         if optimizer not in OPTIMIZERS:
-            raise ValueError(f"unknown optimizer {optimizer!r}; choose one of "
+            raise ConfigError(f"unknown optimizer {optimizer!r}; choose one of "
                              f"{sorted(OPTIMIZERS)}")
         optimizer = OPTIMIZERS[optimizer]()
     free = list(law.parameters) if free is None else list(free)
     unknown = set(free) - set(law.parameters)
     if unknown or not free:
-        raise ValueError(f"fit free must name some of law {law.name}'s parameters "
+        raise ConfigError(f"fit free must name some of law {law.name}'s parameters "
                          f"{list(law.parameters)}, got {free}")
     lower, upper = _fit_box(law, free, bounds)
     options = {**(solve_options or {}), "on_failure": "raise", "check": True}
@@ -546,6 +592,8 @@ def fit(
                        gradient=scene_options.get("gradient", DEFAULT_GRADIENT))
 
     start = time.perf_counter()
+    interrupted = False
+    result = None
     with FitObjective(fit_scenes, law, free, objective=objective, reduce=reduce,
                       solve_options=[scene_options for _, scene_options in prepared],
                       constraints=constraints,
@@ -555,21 +603,37 @@ def fit(
                       representation=representation,
                       inlet_fraction=inlet_fraction) as fit_objective:
         x0 = law.vector()[fit_objective.free_index]
-        result = optimizer.optimize(fit_objective, x0, lower, upper)
+        try:
+            result = optimizer.optimize(fit_objective, x0, lower, upper)
+        except KeyboardInterrupt:
+            # Ctrl-C: keep what was evaluated; the workers are ended, not waited for.
+            interrupted = True
+            fit_objective.abandon()
         fit_objective._progress(final=True)
     history = fit_objective.history()
+    n_evaluations = int(history["objective"].size)
+    if interrupted and n_evaluations == 0:
+        raise FitInterrupted("fit interrupted by the user (Ctrl-C) before any evaluation "
+                             "completed")
     best = int(np.argmin(history["objective"]))
-    return FitResult(
+    fit_result = FitResult(
         best_law=law.with_vector(history["parameters"][best]),
         best_value=float(history["objective"][best]), history=history,
         parameter_names=list(law.parameters), free_parameters=free,
-        n_evaluations=int(history["objective"].size), n_failures=fit_objective.n_failures,
+        n_evaluations=n_evaluations, n_failures=fit_objective.n_failures,
         wall_time_s=time.perf_counter() - start, optimizer_name=optimizer.name,
         optimizer_options=optimizer.options(), objective=objective, reduce=reduce,
         constraints=constraints, scene_names=[scene.name for scene in scenes],
-        start_value=float(history["objective"][0]), stop_reason=result.stop_reason,
+        start_value=float(history["objective"][0]),
+        stop_reason="interrupted" if interrupted else result.stop_reason,
         failures=fit_objective.failures,
     )
+    if interrupted:
+        raise FitInterrupted(f"fit interrupted by the user (Ctrl-C) after {n_evaluations} "
+                             f"evaluations (best {reduce} {objective} "
+                             f"{fit_result.best_value:.6g}); the history so far is kept",
+                             partial=fit_result)
+    return fit_result
 
 
 # -- the thesis's Chapter 4 as one call --------------------------------------------------
@@ -796,8 +860,9 @@ def write_convergence_plot(result: FitResult, output_dir: Any, scenes: Sequence[
                          + (" (SYNTHETIC scenes)" if synthetic else "")
                          + f"\n{', '.join(result.scene_names)}",
                          ylabel=f"{result.reduce} {result.objective}")
-    except Exception as error:
+    except Exception as error:  # a figure never costs a run its result; the log keeps why
         warnings.append(f"figure {path.name} failed: {error!r}")
+        log.exception("figure %s failed", path.name)
         return None
     return path.name
 
@@ -811,8 +876,6 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
     logs the tables; returns the app's ``RunOutcome`` for the fitted law (so
     ``result.h5`` holds its per-scene scores and the fit history).
     """
-    from omegaconf import OmegaConf
-
     from orientflow import app
 
     start_time = time.perf_counter()
@@ -822,9 +885,9 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
     if not cfg.optimizer.get("_target_"):
         raise app.ConfigError("the thesis workflow fits a law: choose an optimizer, e.g. "
                               "optimizer=nelder_mead")
-    optimizer = app._instantiate(cfg.optimizer, f"optimizer {cfg.optimizer.get('_target_')}")
+    optimizer = app.build_optimizer(cfg.optimizer)
     context.timings["load_s"] = time.perf_counter() - start_time
-    fit_options = OmegaConf.to_container(cfg.fit, resolve=True)
+    fit_options = dataclasses.asdict(app.schema.validate(cfg)["fit"])
     fit_options.setdefault("representation", str(cfg.get("score", {}).get("representation",
                                                                           "T")))
     inlet_fraction = (cfg.get("inlet") or {}).get("fraction", "keep")

@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from orientflow.errors import ConfigError
+
 MEASUREMENT_CONVENTIONS = ("symmetry_axis", "long_axis", "spectral")
 SQRT2 = np.sqrt(2.0)
 _I2 = np.eye(2)
@@ -111,7 +113,7 @@ def to_symmetry_axis(Q: np.ndarray, r_g: float, convention: str) -> np.ndarray:
         ``Q`` or ``-Q`` (a 90-degree turn in the plane), shape ``(..., 2, 2)``.
     """
     if convention not in MEASUREMENT_CONVENTIONS:
-        raise ValueError(f"measurement convention must be one of {MEASUREMENT_CONVENTIONS}, "
+        raise ConfigError(f"measurement convention must be one of {MEASUREMENT_CONVENTIONS}, "
                          f"got {convention!r}")
     Q = np.asarray(Q, dtype=float)
     flips = {"symmetry_axis": False, "long_axis": r_g < 0, "spectral": r_g >= 0}[convention]
@@ -206,7 +208,8 @@ def lift_round_trip(Q: np.ndarray, fraction: float = UNIAXIAL_FRACTION) -> Lift:
         fraction: ``f`` in [0, 1].
     """
     if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"the round-trip lift's fraction must be in [0, 1], got {fraction!r}")
+        raise ConfigError(f"the round-trip lift's fraction must be in [0, 1], got "
+                          f"{fraction!r}")
     Q, clipped = _clip_to_realisable(np.asarray(Q, dtype=float))
     T = visual_form(Q)
     # Eigenvalues of T are (1 +- |Q|_F) / 2.
@@ -254,7 +257,7 @@ def lift_fixed_share(Q: np.ndarray, out_of_plane: float = 1.0 / 3.0) -> Lift:
         out_of_plane: ``A33`` in [0, 1]; the default 1/3 is the isotropic share.
     """
     if not 0.0 <= out_of_plane <= 1.0:
-        raise ValueError(f"out_of_plane must be in [0, 1], got {out_of_plane!r}")
+        raise ConfigError(f"out_of_plane must be in [0, 1], got {out_of_plane!r}")
     Q, clipped = _clip_to_realisable(np.asarray(Q, dtype=float))
     A = _embed((1.0 - out_of_plane) * visual_form(Q),
                np.full(clipped.shape, float(out_of_plane)))
@@ -273,5 +276,5 @@ def lift(Q: np.ndarray, method: str = DEFAULT_LIFT, **options: float) -> Lift:
     ``"fixed_share"`` (option ``out_of_plane``); see the lift functions for their defects.
     """
     if method not in LIFTS:
-        raise ValueError(f"lift method must be one of {sorted(LIFTS)}, got {method!r}")
+        raise ConfigError(f"lift method must be one of {sorted(LIFTS)}, got {method!r}")
     return LIFTS[method](Q, **options)

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.errors import SceneError
 from orientflow.gradients import DEFAULT_GRADIENT, estimate_noise, make_estimator
 from orientflow.kinematics import Kinematics
 from orientflow.projections import MEASUREMENT_CONVENTIONS
@@ -20,6 +21,8 @@ THESIS_WINDOW = (4, 110, 24, 55)
 # Tolerances of the tensor checks: absolute, loose enough for data stored in float32.
 SYMMETRY_TOLERANCE = 1e-6
 TRACE_TOLERANCE = 1e-6
+# Eigenvalues of A_inlet must lie in [-tol, 1 + tol] (docs/scene-format.md: in [0, 1]).
+EIGENVALUE_TOLERANCE = 1e-6
 # Downward velocity below -max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS *
 # noise level) is upward flow, which a march from the top row down cannot represent; smaller
 # negative values are noise in a stagnant zone and are handled by the solver's stagnation
@@ -28,19 +31,6 @@ TRACE_TOLERANCE = 1e-6
 # coherent upward flow above the noise is.
 UPWARD_FLOW_TOLERANCE = 0.01
 UPWARD_FLOW_NOISE_SIGMAS = 5.0
-
-
-class SceneError(ValueError):
-    """A scene's data is malformed; the message names the input and what is wrong.
-
-    ``field`` names the offending input (a Scene attribute, which is also its dataset name
-    in a scene file) and ``detail`` says what is wrong, so a file loader can name both.
-    """
-
-    def __init__(self, message: str, field: str = "", detail: str = "") -> None:
-        super().__init__(message)
-        self.field = field
-        self.detail = detail or message
 
 
 def _fail(where: str, name: str, detail: str) -> SceneError:
@@ -138,6 +128,7 @@ class Scene:
         self.velocity_noise = estimate_noise(self.u, self.v)
         self.A_inlet = self._array("A_inlet", self.A_inlet, (self.x.size, 3, 3))
         self._check_tensors("A_inlet", self.A_inlet, trace=1.0)
+        self._check_realisable("A_inlet", self.A_inlet)
         self._check_flow()
         if self.grad_exact is not None:
             self.grad_exact = self._array("grad_exact", self.grad_exact, (*shape, 3, 3))
@@ -215,6 +206,18 @@ class Scene:
                                      f"{int((trace_error > TRACE_TOLERANCE).sum())} do not "
                                      f"(largest error {trace_error.max():.3g} at node "
                                      f"{tuple(int(k) for k in node)})")
+
+    def _check_realisable(self, name: str, tensors: np.ndarray) -> None:
+        """Eigenvalues of the (symmetric, trace-1) orientation tensors in [0, 1]."""
+        eigenvalues = np.linalg.eigvalsh(0.5 * (tensors + np.swapaxes(tensors, -1, -2)))
+        smallest, largest = eigenvalues[..., 0], eigenvalues[..., -1]
+        failing = (smallest < -EIGENVALUE_TOLERANCE) | (largest > 1.0 + EIGENVALUE_TOLERANCE)
+        if failing.any():
+            node = int(np.argmax(failing))
+            raise _fail(f"scene {self.name!r}: ", name,
+                        f"must hold realisable orientation tensors (eigenvalues in [0, 1]), "
+                        f"but {int(failing.sum())} do not (eigenvalues "
+                        f"{np.round(eigenvalues[node], 6).tolist()} at node {node})")
 
     def _check_flow(self) -> None:
         where = f"scene {self.name!r}: "
