@@ -95,7 +95,11 @@ def part_a(solve_options: dict, smoke: bool) -> str:
                     estimate = estimate_fraction(base, law, solve_options)
                     scene = relift(base, estimate.fraction)
                 else:
-                    scene = with_lift(base, method, options)
+                    try:
+                        scene = with_lift(base, method, options)
+                    except of.SceneError:
+                        values.append("refused (non-realisable inlet)")
+                        continue
                 solution = of.solve(scene, law, **{**solve_options, "on_failure": "mask"})
                 scores = of.score(solution, scene)
                 note = "" if solution.diagnostics.realisability.ok else " (non-realisable)"
@@ -132,7 +136,13 @@ def part_b(solve_options: dict, smoke: bool, budget: int, workers: int) -> str:
             truth_scenes = prepare_inlets(scenes, truth, solve_options, "fit")
             final = prepare_inlets(scenes, result.best_law, solve_options, "fit")
         else:
-            fitted = [with_lift(scene, method, options) for scene in scenes]
+            try:
+                fitted = [with_lift(scene, method, options) for scene in scenes]
+            except of.SceneError as error:
+                # Scenes with a non-realisable inlet are refused on construction.
+                rows.append(f"| {label} | refused: {str(error)[:120]} |" + " |" * (len(FREE) + 4))
+                progress(f"B {label}: refused ({error})")
+                continue
             result = fit(fitted, start_law, NelderMead(budget=budget), **fit_options)
             truth_scenes = final = fitted
         masked = {**solve_options, "on_failure": "mask"}
