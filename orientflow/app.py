@@ -166,6 +166,7 @@ class RunContext:
     choices: dict[str, str] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    representation: str = "T"
 
 
 @dataclass
@@ -401,7 +402,7 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
         start = time.perf_counter()
         solution = orientflow.solve(scene, law, **options)
         solved = time.perf_counter()
-        scores = orientflow.score(solution, scene)
+        scores = orientflow.score(solution, scene, context.representation)
         record = SceneRecord(scene=scene, solution=solution, scores=scores, timings={
             "solve_s": solved - start, "score_s": time.perf_counter() - solved,
             "march_s": solution.diagnostics.wall_time_s})
@@ -414,8 +415,9 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
                 f"{scene.name}: the law gives lam in [{record.law_range['lam_min']:.3g}, "
                 f"{record.law_range['lam_max']:.3g}], psi in [{record.law_range['psi_min']:.3g}"
                 f", {record.law_range['psi_max']:.3g}], outside |lam| < 1, psi > 0 (eq. 3.20)")
-        summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % over {scores.n_nodes} "
-                   "nodes" if scores is not None else "no measurement, not scored")
+        summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % ({scores.representation}"
+                   f" form) over {scores.n_nodes} nodes" if scores is not None
+                   else "no measurement, not scored")
         summary += (f"; {diagnostics.non_realisable_nodes} non-realisable and "
                     f"{diagnostics.n_masked} masked node(s)")
         log.info("%s: solved in %.2f s (%s), %s", scene.name, record.timings["solve_s"],
@@ -443,6 +445,7 @@ def fit_law(cfg: DictConfig, scenes: list[orientflow.Scene], law: orientflow.Law
     log.info("fitting %s to %s with %s", law.name, [s.name for s in scenes],
              type(optimizer).__name__)
     fit_options = dataclasses.asdict(schema.validate(cfg)["fit"])
+    fit_options.setdefault("representation", str(cfg.get("score", {}).get("representation", "T")))
     return fitting.fit(scenes, law, optimizer, solve_options=options, **fit_options)
 
 
@@ -454,6 +457,11 @@ def solve_and_score(cfg: DictConfig, context: RunContext) -> RunOutcome:
     law = build_law(cfg.law)
     options = solve_options(cfg, build_scheme(cfg.scheme))
     context.timings["load_s"] = time.perf_counter() - start
+    from orientflow.inlet import prepare_from_config
+
+    start = time.perf_counter()
+    scenes = prepare_from_config(cfg, scenes, law, options)
+    context.timings["inlet_s"] = time.perf_counter() - start
     fit = None
     if cfg.optimizer.get("_target_"):
         start = time.perf_counter()
@@ -462,6 +470,7 @@ def solve_and_score(cfg: DictConfig, context: RunContext) -> RunOutcome:
         law = fit.best_law
         log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
                  fit.best_value, fit.n_evaluations, law)
+        scenes = prepare_from_config(cfg, scenes, law, options)
         if cfg.output.get("plots"):
             from orientflow.fitting import write_convergence_plot
 
@@ -479,6 +488,15 @@ def thesis(cfg: DictConfig, context: RunContext) -> RunOutcome:
     from orientflow.fitting import thesis_workflow
 
     return thesis_workflow(cfg, context)
+
+
+@workflow("homogeneous_start")
+def homogeneous_start(cfg: DictConfig, context: RunContext) -> RunOutcome:
+    """The thesis's optimisation start: linear-zeta fitted to homogeneous steady states
+    (``+experiment=homogeneous_start``; see :mod:`orientflow.homogeneous_start`)."""
+    from orientflow.homogeneous_start import homogeneous_start_workflow
+
+    return homogeneous_start_workflow(cfg, context)
 
 
 def _validate_output(cfg: DictConfig) -> tuple[str, list[str]]:
@@ -520,7 +538,8 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     if (output_dir / artifacts.RESULT_NAME).exists():
         raise RunFailed(f"orientflow: {str(output_dir)!r} already holds another run's "
                         f"{artifacts.RESULT_NAME}; choose a new directory") from None
-    context = RunContext(output_dir=output_dir, choices=dict(choices or {}))
+    context = RunContext(output_dir=output_dir, choices=dict(choices or {}),
+                         representation=str(cfg.get("score", {}).get("representation", "T")))
     record = RunRecord(status=artifacts.STATUS_FAILED, metadata={
         "workflow": str(cfg.get("workflow", "")), "run_dir": str(output_dir.resolve()),
         "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),

@@ -59,11 +59,13 @@ class SolveConfig:
     v_min: float = 1.0e-3
     on_failure: str = "mask"
     exact_gradient: bool = False
-    stagnant_noise: float = 1.0
-    velocity_noise: Optional[float] = None
     space: str = "auto"
     divergence_bound: float = 10.0
     max_courant: Optional[float] = None
+    # Stagnant below this many times the estimated velocity noise (0: off); a known noise
+    # level of u, v in mm/s (None: estimated).
+    stagnant_noise: float = 1.0
+    velocity_noise: Optional[float] = None
 
     def check(self) -> None:
         """Ranges and choices of the values (types were checked by the schema)."""
@@ -99,6 +101,8 @@ class FitConfig:
     constraint_weight: float = 1.0
     failure_penalty: Optional[float] = None
     progress_interval_s: Optional[float] = 10.0
+    # "fixed" or "profile": the inlets' out-of-plane fraction per candidate law (docs/lifts.md)
+    inlet_fraction: str = "fixed"
 
     def check(self) -> None:
         """Ranges and choices of the values (types were checked by the schema)."""
@@ -119,6 +123,7 @@ class FitConfig:
                 if not pair[0] < pair[1]:
                     raise ConfigError(f"fit.bounds.{name} must have lower < upper, got {pair}")
         _choice("fit", "constraints", self.constraints, ("none", "penalty", "hard"))
+        _choice("fit", "inlet_fraction", self.inlet_fraction, ("fixed", "profile"))
         _number("fit", "constraint_weight", self.constraint_weight, low=0.0)
         if self.failure_penalty is not None:
             _number("fit", "failure_penalty", self.failure_penalty, low=0.0, low_open=True)
