@@ -43,7 +43,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
 import orientflow
-from orientflow import artifacts
+from orientflow import artifacts, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow import config as schema
 from orientflow.artifacts import RunRecord, SceneRecord
 from orientflow.errors import ConfigError, FitInterrupted, OrientflowError
