@@ -39,7 +39,7 @@ def test_a_three_value_sweep_names_each_value_in_dirs_rows_and_labels(lam_a_swee
     (sweep,) = (lam_a_sweep / "outputs").glob("*/*")
     assert sweep.name.endswith("_multirun_law=linear_zeta+lam_a=0.1,0.5,1.0+output=minimal")
     jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
-    assert jobs == [f"{n}_rice_10mm_linear_zeta_crank_nicolson_linear_lam_a={v}+output=minimal"
+    assert jobs == [f"{n}_rice_10mm_linear_zeta_semi_lagrangian_lam_a={v}+output=minimal"
                     for n, v in enumerate(["0.1", "0.5", "1.0"])]
 
     rows = compare.sort_rows(compare.collect([lam_a_sweep]), "law.lam_a")
