@@ -66,11 +66,11 @@ SCENE_VALUES: dict[str, Callable[[dict[str, Any]], Any]] = {
     "solve_s": lambda scene: float((scene.get("timings") or {}).get("solve_s", math.nan)),
     # Realisability next to the scores: nodes a step returned non-realisable, and all
     # flowing nodes the failure policy masked (the scores leave both out).
-    "non_realisable": lambda scene: float((scene.get("diagnostics") or {}).get(
-        "non_realisable_nodes", math.nan)),
-    "masked": lambda scene: float((scene.get("diagnostics") or {}).get("n_invalid", math.nan)
-                                  - (scene.get("diagnostics") or {}).get("n_stagnant",
-                                                                         math.nan)),
+    "non_realisable": lambda scene: float(
+        (scene.get("diagnostics") or {}).get("non_realisable_nodes", math.nan)),
+    "masked": lambda scene: float(
+        (scene.get("diagnostics") or {}).get("n_invalid", math.nan)
+        - (scene.get("diagnostics") or {}).get("n_stagnant", math.nan)),
 }
 
 

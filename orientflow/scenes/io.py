@@ -19,9 +19,9 @@ import numpy as np
 from orientflow.scenes.scene import Scene, SceneError
 
 FORMAT = "orientflow-scene"
-# 2: the attribute 'geometry' ("planar" or "axisymmetric"); files without it (version 1)
-# load as planar.
-FORMAT_VERSION = 2
+# 2: the optional group /validation (arrays for validation only); 3: the attribute
+# 'geometry' ("planar" or "axisymmetric").  Older files load (as planar).
+FORMAT_VERSION = 3
 REQUIRED_DATASETS = ("x", "y", "u", "v", "A_inlet")
 OPTIONAL_DATASETS = ("grad_exact", "measurement", "measurement_valid", "window")
 UNITS = {"x": "mm", "y": "mm", "u": "mm/s", "v": "mm/s", "A_inlet": "1", "grad_exact": "1/s",
@@ -82,6 +82,12 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
                 compress = {"compression": "gzip", "shuffle": True} if array.size > 64 else {}
                 dataset = f.create_dataset(key, data=array, **compress)
                 dataset.attrs["units"] = UNITS[key]
+            if scene.validation:
+                group = f.create_group("validation")
+                group.attrs["notice"] = ("for validation only: never used by a solve or a "
+                                         "score")
+                for key, array in scene.validation.items():
+                    group.create_dataset(key, data=array, compression="gzip", shuffle=True)
         # mkstemp creates the file private (0600); give it the permissions of a normal file.
         umask = os.umask(0)
         os.umask(umask)
@@ -268,11 +274,22 @@ def _read_contents(f: Any, where: str) -> tuple[dict[str, Any], dict[str, Any]]:
     attributes = {key: _attribute(f, key, where)
                   for key in ("r_g", "name", "measurement_convention", "grain", "provenance",
                               "geometry")}
+    # Format version 2: arrays kept for validation only.
+    import h5py
+
+    validation = {}
+    if "validation" in f:
+        if not isinstance(f["validation"], h5py.Group):
+            raise SceneError(f"{where}: '/validation' must be a group of datasets")
+        for key in f["validation"]:
+            validation[key] = _read_dataset(f, f"validation/{key}", where, None)
+    attributes["validation"] = validation
     return arrays, attributes
 
 
 def _scene_from_contents(arrays: dict[str, Any], attributes: dict[str, Any], path: Path,
                          where: str) -> Scene:
+    validation = attributes.pop("validation", {})
     if attributes["r_g"] is None:
         raise SceneError(f"{where}: required attribute 'r_g' (grain shape ratio) is missing")
     r_g = np.asarray(attributes["r_g"])
@@ -312,7 +329,7 @@ def _scene_from_contents(arrays: dict[str, Any], attributes: dict[str, Any], pat
         return Scene(
             **arrays, r_g=float(r_g.ravel()[0]), window=window, name=name,
             geometry=geometry, measurement_convention=convention, grain=dicts["grain"],
-            provenance=dicts["provenance"],
+            provenance=dicts["provenance"], validation=validation,
         )
     except SceneError as error:
         kind = ("attribute" if error.field in ("r_g", "measurement_convention", "geometry")
@@ -392,6 +409,9 @@ def describe(name: str) -> str:
     p, g = scene.provenance, scene.grain
     truth = p.get("truth", {})
     noise = p.get("noise", {})
+    velocity = p.get("velocity", {})
+    velocity_noise = p.get("velocity_noise", {})
+    lift = p.get("inlet_lift", {})
     lines = [
         f"{name}: {SYNTHETIC_NOTICE}",
         f"  grain: {g.get('material', '?')} ({g.get('shape', '?')}), minor/major "
@@ -405,12 +425,22 @@ def describe(name: str) -> str:
         + (f", window rows {scene.window[0]}:{scene.window[1]}, columns "
            f"{scene.window[2]}:{scene.window[3]} (0-based half-open)"
            if scene.window else ", whole grid scored"),
-        f"  velocity: kinematic model, B = {p.get('B_mm', '?')} mm ({p.get('B_rule', '')})",
+        f"  velocity: kinematic model, B = {p.get('B_mm', '?')} mm ({p.get('B_rule', '')})"
+        + (f", wall layer {velocity['wall_layer_mm']} mm, slip {velocity['wall_slip']}"
+           if velocity.get("wall_layer_mm") else ""),
+        f"  velocity noise: {velocity_noise.get('model', 'none')}"
+        + (f", {100 * velocity_noise['absolute_fraction_of_max_speed']:g} % of max |v|, seed "
+           f"{velocity_noise.get('seed')}" if "absolute_fraction_of_max_speed"
+           in velocity_noise else ""),
         f"  truth: {truth.get('law', '?')} {truth.get('parameters', {})}, scheme "
         f"{truth.get('scheme', '?')}, grid refined x{truth.get('refinement', '?')}",
         f"  noise: {noise.get('kind', '?')} sigma = {noise.get('sigma', '?')} on Q11 and Q12, "
         f"seed {noise.get('seed', '?')}; measurement convention "
         f"{scene.measurement_convention}",
+        f"  inlet: {lift.get('method', 'given')} lift of the measured first row"
+        + (f" (f = {lift['fraction']:.4g}; {lift.get('n_clipped', 0)} clipped, "
+           f"{lift.get('n_non_realisable', 0)} non-realisable)" if "fraction" in lift else ""),
+        f"  validation only: {', '.join(sorted(scene.validation)) or 'none'}",
         f"  generator: {p.get('generator', '?')} (orientflow {p.get('orientflow_version', '?')})",
     ]
     return "\n".join(lines)

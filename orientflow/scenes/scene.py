@@ -89,6 +89,9 @@ class Scene:
             :mod:`orientflow.projections`.
         measurement_valid: boolean ``(ny, nx)``, False where nothing was measured (those
             nodes are not scored; their Q must still be finite, e.g. 0); None means all.
+        validation: arrays kept apart for validation only, never used by a solve or a
+            score, e.g. a synthetic scene's clean velocity and 3D truth (name -> array,
+            each with leading shape ``(ny, nx)`` or ``(nx,)``; see docs/scene-format.md).
 
     Validation (raising :class:`SceneError` naming the input and what is wrong): shapes,
     finite values, strictly increasing uniform x and y, ``A_inlet`` symmetric with trace 1,
@@ -118,6 +121,7 @@ class Scene:
     provenance: dict[str, Any] = field(default_factory=dict)
     measurement_convention: str = "symmetry_axis"
     measurement_valid: np.ndarray | None = None
+    validation: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"scene {self.name!r}: "
@@ -173,6 +177,8 @@ class Scene:
                                              f"0-based half-open) lies outside the "
                                              f"{shape[0]} x {shape[1]} grid")
             self.window = (r0, r1, c0, c1)
+        self.validation = {str(k): self._array(f"validation/{k}", v, np.shape(v))
+                           for k, v in (self.validation or {}).items()}
         self._kinematics: dict[tuple, Kinematics] = {}
 
     def _check_geometry(self, where: str) -> None:
@@ -307,7 +313,8 @@ class Scene:
         crop = {name: getattr(self, name)[:rows] for name in (
             "u", "v", "grad_exact", "measurement", "measurement_valid")
             if getattr(self, name, None) is not None}
-        cut = dataclasses.replace(self, y=self.y[:rows], **crop)
+        # Validation arrays are the whole scene's: a cut scene carries none.
+        cut = dataclasses.replace(self, y=self.y[:rows], validation={}, **crop)
         cut._kinematics[self._kinematics_key(exact, gradient)] = Kinematics(
             whole.L[:rows], None if whole.u is None else whole.u[:rows],
             None if whole.v is None else whole.v[:rows], whole.noise_level,
@@ -344,6 +351,13 @@ class Scene:
         def pick(array: np.ndarray | None) -> np.ndarray | None:
             return None if array is None else array[grid]
 
+        validation = {}
+        for key, array in self.validation.items():
+            if array.shape[:2] == self.shape:
+                validation[key] = array[grid]
+            elif array.shape[:1] == (self.shape[1],):
+                validation[key] = array[col_index]
+
         return Scene(
             x=self.x[col_index], y=self.y[row_index], u=self.u[grid], v=self.v[grid],
             r_g=self.r_g, A_inlet=self.A_inlet[col_index], name=name or f"{self.name}_subgrid",
@@ -353,7 +367,7 @@ class Scene:
             provenance={**self.provenance, "subgrid": {"rows": [int(k) for k in row_index],
                                                        "columns": [int(k) for k in col_index]}},
             measurement_convention=self.measurement_convention,
-            measurement_valid=pick(self.measurement_valid),
+            measurement_valid=pick(self.measurement_valid), validation=validation,
         )
 
     def window_mask(self) -> np.ndarray:
