@@ -80,6 +80,7 @@ def test_truth_law_with_the_truth_inlet_reaches_the_noise_floor_of_a_silo():
 
     packaged = of.load_scene("silo_rice_10mm")
     truth_inlet = dataclasses.replace(packaged, A_inlet=silo_scene(GRAINS["rice"], 10.0).A_inlet)
-    e_a = {law.name: of.score(of.solve(truth_inlet, law, "semi_lagrangian", on_failure="mask"),
-                              truth_inlet).e_a for law in (truth_law(), of.Nadler())}
-    assert e_a["LinearZeta"] < 0.035 and e_a["Nadler"] > 2 * e_a["LinearZeta"], e_a
+    e_a = {type(law).__name__: of.score(of.solve(truth_inlet, law, "semi_lagrangian",
+                                                 on_failure="mask"), truth_inlet).e_a
+           for law in (truth_law(), of.Nadler())}
+    assert e_a["SceneTruth"] < 0.035 and e_a["Nadler"] > 2 * e_a["SceneTruth"], e_a

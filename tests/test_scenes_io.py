@@ -299,8 +299,10 @@ def test_cli_lists_packaged_scenes_as_synthetic(capsys):
     out = capsys.readouterr().out
     for name in of.scenes.PACKAGED_SCENES:
         assert f"{name}: SYNTHETIC" in out
-    assert out.count("truth: SceneTruth") == 7 and "seed 201" in out
-    assert out.count("round_trip lift of the measured first row") == 7
+    assert out.count("truth: SceneTruth") == len(of.scenes.io.ALL_PACKAGED_SCENES)
+    assert "seed 201" in out
+    assert out.count("round_trip lift of the measured first row") == len(
+        of.scenes.io.ALL_PACKAGED_SCENES)
     assert scenes_cli(["list", "beads_3mm_10mm"]) == 0
     detail = capsys.readouterr().out
     assert '"truth"' in detail and "r_g = +0.0333" in detail

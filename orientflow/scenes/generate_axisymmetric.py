@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orientflow.laws import Law, LinearZeta
+from orientflow.laws import Law
 from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
 from orientflow.scenes.generate import GRAINS, NOISE_SIGMA, TRUTH_PARAMETERS, Grain
 from orientflow.scenes.scene import Scene
@@ -144,7 +144,9 @@ def synthesize_silo(grain: Grain, orifice_diameter: float, *, truth: Law, seed: 
 
 def truth_law() -> Law:
     """The truth law of the packaged scenes (:mod:`orientflow.scenes.generate`)."""
-    return LinearZeta(**TRUTH_PARAMETERS)
+    from orientflow.scenes.truth import SceneTruth
+
+    return SceneTruth(**TRUTH_PARAMETERS)
 
 
 def packaged_silo(name: str) -> Scene:
