@@ -127,6 +127,8 @@ class FitResult:
     stop_reason: str = ""
     failures: list[str] = field(default_factory=list)
     status_names: dict[int, str] = field(default_factory=lambda: dict(STATUS_NAMES))
+    uncertainty: Any = None  # orientflow.uncertainty.LocalUncertainty, or None
+    checks: dict[str, Any] = field(default_factory=dict)  # "profiles", "bootstrap"
 
     @property
     def best_parameters(self) -> dict[str, float]:
@@ -228,6 +230,11 @@ def _worker_evaluate(args: tuple[Law, int]) -> tuple[float, int, str, float, flo
     return _evaluate_scene(_WORKER_TASK, *args)
 
 
+def _worker_call(args: tuple[Any, Law, int]) -> Any:
+    function, law, index = args
+    return function(_WORKER_TASK, law, index)
+
+
 class FitObjective:
     """The objective of a fit as a function of the free parameters, with its history.
 
@@ -295,6 +302,21 @@ class FitObjective:
 
     def __call__(self, z: np.ndarray) -> float:
         return float(self.evaluate_batch(np.asarray(z, dtype=float)[None, :])[0])
+
+    def map_scenes(self, function: Any, Z: np.ndarray) -> list[list[Any]]:
+        """``function(task, law, index)`` for every scene of every free-parameter vector in
+        ``Z`` ``(k, n_free)``, through the worker pool when there is one; ``[k][scene]`` in
+        order.  Not recorded in the history (for diagnostics such as the Jacobian of
+        :mod:`orientflow.uncertainty`); ``function`` must be a module-level function."""
+        n_scenes = len(self.scenes)
+        tasks = [(function, self.law.with_vector(self.full_vector(z)), index)
+                 for z in np.atleast_2d(Z) for index in range(n_scenes)]
+        if self.pool is not None:
+            outcomes = list(self.pool.map(_worker_call, tasks, chunksize=max(
+                1, len(tasks) // (4 * self.num_workers))))
+        else:
+            outcomes = [function(self.task, law, index) for _, law, index in tasks]
+        return [outcomes[k:k + n_scenes] for k in range(0, len(outcomes), n_scenes)]
 
     def evaluate_batch(self, Z: np.ndarray) -> np.ndarray:
         """Objective values ``(k,)`` of the free-parameter vectors ``Z`` ``(k, n_free)``."""
@@ -454,6 +476,7 @@ def fit(
     constraint_weight: float = 1.0,
     failure_penalty: float | None = None,
     progress_interval_s: float | None = 10.0,
+    uncertainty: bool = True,
 ) -> FitResult:
     """Fit ``law``'s parameters to the measurements of ``scenes``, starting from ``law``.
 
@@ -490,6 +513,9 @@ def fit(
             more than any fit.
         progress_interval_s: log a progress line (evaluations, best value, failures, elapsed)
             at most this often; None: only at the end.
+        uncertainty: after the fit, compute the local uncertainty at the best point
+            (:func:`orientflow.uncertainty.local_uncertainty`: Jacobian of the residuals,
+            covariance, standard errors, flat directions); logged, in ``result.uncertainty``.
 
     Returns:
         The :class:`FitResult`, with the full history.
@@ -523,8 +549,14 @@ def fit(
         x0 = law.vector()[fit_objective.free_index]
         result = optimizer.optimize(fit_objective, x0, lower, upper)
         fit_objective._progress(final=True)
-    history = fit_objective.history()
-    best = int(np.argmin(history["objective"]))
+        history = fit_objective.history()
+        best = int(np.argmin(history["objective"]))
+        local = None
+        if uncertainty:
+            from orientflow.uncertainty import local_uncertainty
+
+            local = local_uncertainty(fit_objective, history["parameters"][best][
+                fit_objective.free_index], lower, upper)
     return FitResult(
         best_law=law.with_vector(history["parameters"][best]),
         best_value=float(history["objective"][best]), history=history,
@@ -534,7 +566,7 @@ def fit(
         optimizer_options=optimizer.options(), objective=objective, reduce=reduce,
         constraints=constraints, scene_names=[scene.name for scene in scenes],
         start_value=float(history["objective"][0]), stop_reason=result.stop_reason,
-        failures=fit_objective.failures,
+        failures=fit_objective.failures, uncertainty=local,
     )
 
 

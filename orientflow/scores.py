@@ -52,6 +52,9 @@ class Scores:
         zeta_model, zeta_measured: 2D orderings, ``(ny, nx)``, every node.
         scored: boolean ``(ny, nx)`` mask of the scored nodes.
         scene_name: the scene scored against.
+        e_a_residual: ``(ny, nx, 2)`` the signed difference behind ``e_a_map``:
+            ``((D11 - D22) / sqrt(2), sqrt(2) D12) / |T_exp|_F`` with ``D = T_exp - T_model``,
+            whose norm is ``e_a_map`` at every node (both tensors have trace 1).
     """
 
     err: float
@@ -69,6 +72,24 @@ class Scores:
     zeta_measured: np.ndarray = field(repr=False)
     scored: np.ndarray = field(repr=False)
     scene_name: str = ""
+    e_a_residual: np.ndarray | None = field(default=None, repr=False)
+
+    def residuals(self, objective: str) -> np.ndarray:
+        """The signed per-node differences behind ``objective``, ``(n_nodes, 2)``, scored
+        nodes in row-major order.
+
+        ``"err"``: ``(wrap(theta_model - theta_measured) / (2 pi), zeta_model -
+        zeta_measured)``, whose absolute values sum to ``err``; ``"e_a"``: the rows of
+        :attr:`e_a_residual`, whose norms average to ``e_a``.  The objectives are not
+        changed: these are the terms they are made of, with their signs.
+        """
+        if objective == "err":
+            theta = wrap_axial(self.theta_model - self.theta_measured) / (2.0 * np.pi)
+            return np.stack([theta[self.scored], (self.zeta_model - self.zeta_measured)[
+                self.scored]], axis=-1)
+        if objective == "e_a":
+            return self.e_a_residual[self.scored]
+        raise ValueError(f"residuals: objective must be 'err' or 'e_a', got {objective!r}")
 
     def scalars(self) -> dict[str, float | int | str]:
         """Flat scalar summary for logs and artifacts."""
@@ -115,8 +136,12 @@ def score(solution: Solution, scene: Scene) -> Scores | None:
     theta_term = np.abs(wrap_axial(theta_model - theta_measured)) / (2.0 * np.pi)
     zeta_term = np.abs(zeta_model - zeta_measured)
     # |T_exp|_F >= 1/sqrt(2) for any trace-1 2x2 tensor, so the ratio is always defined.
-    relative = (np.linalg.norm(T_measured - T_model, axis=(-2, -1))
-                / np.linalg.norm(T_measured, axis=(-2, -1)))
+    difference = T_measured - T_model
+    norm_measured = np.linalg.norm(T_measured, axis=(-2, -1))
+    relative = np.linalg.norm(difference, axis=(-2, -1)) / norm_measured
+    e_a_residual = np.stack([(difference[..., 0, 0] - difference[..., 1, 1]) / np.sqrt(2.0),
+                             np.sqrt(2.0) * difference[..., 0, 1]], axis=-1) / norm_measured[
+                                 ..., None]
     err_map = np.where(scored, theta_term + zeta_term, np.nan)
     e_a_map = np.where(scored, relative, np.nan)
     err_theta, err_zeta = float(theta_term[scored].sum()), float(zeta_term[scored].sum())
@@ -126,7 +151,7 @@ def score(solution: Solution, scene: Scene) -> Scores | None:
         representation=REPRESENTATION, convention=convention,
         err_map=err_map, e_a_map=e_a_map, theta_model=theta_model,
         theta_measured=theta_measured, zeta_model=zeta_model, zeta_measured=zeta_measured,
-        scored=scored, scene_name=scene.name,
+        scored=scored, scene_name=scene.name, e_a_residual=e_a_residual,
     )
 
 
