@@ -37,6 +37,20 @@ fit:
   constraint_weight: 1.0
   failure_penalty: null
   progress_interval_s: 10.0   # s between progress lines in the log
+  uncertainty: true       # local uncertainty at the optimum (docs/fitting.md)
+
+# Global checks after a fit (docs/fitting.md): profiles and a parametric bootstrap, run as
+# independent refits by an executor ("processes", "serial" or "dask").
+checks:
+  profile: []             # parameters to profile, e.g. [lam_a, psi_c]
+  profile_points: 9
+  profile_width: 3.0      # grid half-width in standard errors
+  bootstrap: 0            # replicates (0: none)
+  bootstrap_standard_errors: true   # each refit's local s.e. (for coverage)
+  seed: 0
+  executor: processes
+  num_workers: 1
+  address: null           # dask scheduler address; null: a local cluster
 
 hydra:
   job:

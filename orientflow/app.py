@@ -326,6 +326,9 @@ def solve_and_score(cfg: DictConfig, context: RunContext) -> RunOutcome:
         law = fit.best_law
         log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
                  fit.best_value, fit.n_evaluations, law)
+        from orientflow.uncertainty import report_fit
+
+        report_fit(cfg, fit, scenes, options, context)
         if cfg.output.get("plots"):
             from orientflow.fitting import write_convergence_plot
 

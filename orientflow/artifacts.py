@@ -244,12 +244,17 @@ def _write_fit(group: Any, fit: Any) -> None:
                    n_failures=fit.n_failures, wall_time_s=fit.wall_time_s,
                    parameter_names=list(fit.parameter_names),
                    optimizer_name=getattr(fit, "optimizer_name", ""))
-    _set_attrs(group, {k: v for k, v in scalars.items() if k not in ("best_law", "history")})
+    _set_attrs(group, {k: v for k, v in scalars.items()
+                       if k not in ("best_law", "history", "uncertainty", "checks")})
     group.attrs["best_law"] = repr(fit.best_law)
     _set_attrs(group.create_group("best_parameters"), fit.best_law.values)
     history = group.create_group("history")
     for name, values in fit.history.items():
         _dataset(history, name, np.asarray(values))
+    if getattr(fit, "uncertainty", None) is not None or getattr(fit, "checks", None):
+        from orientflow.uncertainty import write_h5
+
+        write_h5(group, fit)
 
 
 def write_result(path: str | Path, record: RunRecord) -> Path:
@@ -357,6 +362,8 @@ def read_summary(path: str | Path) -> dict[str, Any]:
         if "fit" in h5:
             summary["fit"] = {**_read_attrs(h5["fit"]),
                               "best_parameters": _read_attrs(h5["fit/best_parameters"])}
+            if "fit/uncertainty" in h5:
+                summary["fit"]["uncertainty"] = _read_attrs(h5["fit/uncertainty"])
         scenes = []
         for key in sorted(h5["scenes"]):
             group = h5["scenes"][key]

@@ -795,6 +795,9 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
         json.dumps({"synthetic": comparison.synthetic, "scenes": comparison.scene_names,
                     **comparison.scalars()}, indent=1))
     write_convergence_plot(comparison.fit, context.output_dir, scenes, context.warnings)
+    from orientflow.uncertainty import report_fit
+
+    report_fit(cfg, comparison.fit, scenes, options, context)
     for name, value in comparison.eq320().items():
         if value > 0:
             context.warnings.append(f"the {name} law violates eq. 3.20 (|lam| < 1 with the "

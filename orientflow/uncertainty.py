@@ -749,3 +749,412 @@ def profile(fit_result: Any, scenes: Sequence[Any], parameter: str, *,
                 result.interval = (float(inside.min()), float(inside.max()))
     result.wall_time_s = time.perf_counter() - start
     return result
+
+
+def model_Q(scenes: Sequence[Any], law: Law, solve_options: dict[str, Any] | None = None
+            ) -> list[np.ndarray]:
+    """The measurement ``law`` predicts on each scene: Q ``(ny, nx, 2, 2)`` in the scene's
+    stored convention (what a noise-free measurement would have held)."""
+    from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
+    from orientflow.schemes.march import solve
+
+    options = {**(solve_options or {}), "on_failure": "mask"}
+    out = []
+    for scene in scenes:
+        A = solve(scene, law, **options).A
+        out.append(from_symmetry_axis(traceless_form(project_2d(A)), scene.r_g,
+                                      scene.measurement_convention))
+    return out
+
+
+def noise_sigma(scenes: Sequence[Any], predicted: Sequence[np.ndarray]) -> list[float]:
+    """Per scene, the sd of the measurement noise on Q11 and Q12: the declared one
+    (``provenance["noise"]`` of kind ``"gaussian"``) or else the root mean square of
+    ``measurement - predicted`` over the window's measured nodes (which includes any model
+    error, so replicates are then noisier than the measurement noise alone)."""
+    out = []
+    for scene, Q in zip(scenes, predicted, strict=True):
+        declared = (scene.provenance or {}).get("noise") or {}
+        if declared.get("kind") == "gaussian" and declared.get("sigma") is not None:
+            out.append(float(declared["sigma"]))
+            continue
+        mask = scene.window_mask()
+        if scene.measurement_valid is not None:
+            mask &= scene.measurement_valid
+        d = (scene.measurement - Q)[mask]
+        d = d[np.isfinite(d).all(axis=(-1, -2))]
+        out.append(float(np.sqrt(np.mean(d[:, 0, 0] ** 2 + d[:, 0, 1] ** 2) / 2.0)))
+    return out
+
+
+@dataclass
+class Bootstrap:
+    """A seeded parametric bootstrap: refits on replicates ``model(generating law) + noise``.
+
+    Attributes:
+        parameter_names: the free parameters; ``generating`` ``(p,)`` their values in the
+            law that generated the replicates (the fit's estimate by default).
+        estimates: ``(B, p)`` refitted values; ``objective`` ``(B,)``; ``standard_errors``
+            ``(B, p)`` each refit's local s.e. (NaN when not computed).
+        sigma: noise sd per scene; ``seed``: replicate k uses ``default_rng([seed, k])``.
+        level: of the intervals; ``coverage`` ``(p,)``: share of refits whose
+            ``estimate -+ z se`` interval holds the generating value (NaN without s.e.).
+        n_evaluations, wall_time_s, executor: cost and where it ran.
+    """
+
+    parameter_names: list[str]
+    generating: np.ndarray
+    estimates: np.ndarray
+    objective: np.ndarray
+    standard_errors: np.ndarray
+    sigma: list[float]
+    seed: int
+    level: float = 0.95
+    n_evaluations: int = 0
+    wall_time_s: float = 0.0
+    executor: str = ""
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.estimates.mean(axis=0)
+
+    @property
+    def sd(self) -> np.ndarray:
+        return self.estimates.std(axis=0, ddof=1)
+
+    @property
+    def percentile_interval(self) -> np.ndarray:
+        """``(p, 2)`` the central ``level`` interval of the refitted values."""
+        tail = 50.0 * (1.0 - self.level)
+        return np.percentile(self.estimates, [tail, 100.0 - tail], axis=0).T
+
+    @property
+    def coverage(self) -> np.ndarray:
+        z = _z(self.level)
+        with np.errstate(invalid="ignore"):
+            inside = np.abs(self.estimates - self.generating) <= z * self.standard_errors
+        known = np.isfinite(self.standard_errors)
+        return np.where(known.any(axis=0), (inside & known).sum(0) / np.maximum(
+            known.sum(0), 1), np.nan)
+
+    def table_markdown(self, local: LocalUncertainty | None = None) -> str:
+        """Bootstrap summary per parameter, beside the local s.e. when given."""
+        lines = [f"| parameter | generating | bootstrap mean | bias | bootstrap sd | median "
+                 f"local s.e. | local s.e. of the fit | {100 * self.level:.0f} % percentile "
+                 f"interval | coverage of local {100 * self.level:.0f} % intervals |",
+                 "|---|---|---|---|---|---|---|---|---|"]
+        median_se = np.nanmedian(self.standard_errors, axis=0) if np.isfinite(
+            self.standard_errors).any() else np.full(len(self.parameter_names), np.nan)
+        interval, coverage = self.percentile_interval, self.coverage
+        for j, name in enumerate(self.parameter_names):
+            own = local.standard_errors[j] if local is not None and local.ok else math.nan
+            lines.append(f"| {name} | {self.generating[j]:.5g} | {self.mean[j]:.5g} | "
+                         f"{self.mean[j] - self.generating[j]:.2g} | {self.sd[j]:.3g} | "
+                         f"{median_se[j]:.3g} | {own:.3g} | [{interval[j, 0]:.4g}, "
+                         f"{interval[j, 1]:.4g}] | {coverage[j]:.2f} |")
+        return "\n".join(lines) + "\n"
+
+
+def parametric_bootstrap(fit_result: Any, scenes: Sequence[Any], *, optimizer: Any,
+                         n_replicates: int = 50, seed: int = 0,
+                         generating: Law | None = None,
+                         sigma: Sequence[float] | None = None,
+                         standard_errors: bool = True, executor: Any = None,
+                         fit_options: dict[str, Any] | None = None,
+                         level: float = 0.95) -> Bootstrap:
+    """Refit on ``n_replicates`` replicates of the measurement noise (seeded).
+
+    Replicate k's measurement on every scene is the prediction of ``generating`` (default:
+    the fitted law) plus Gaussian noise of sd ``sigma`` (default :func:`noise_sigma`) from
+    ``numpy.random.default_rng([seed, k])``; each is refitted from ``generating`` with
+    ``optimizer`` and the fit's objective and free parameters.  The refits are independent
+    jobs of ``executor``, so the numbers do not depend on where they run.
+
+    Args:
+        fit_result, scenes: the fit and its scenes.
+        optimizer: refits with this (e.g. the fit's own optimiser).
+        standard_errors: compute each refit's local s.e. too (for coverage).
+        fit_options: extra keyword arguments of :func:`orientflow.fitting.fit`
+            (``solve_options``, ``bounds``, ...).
+    """
+    from orientflow.executors import SerialExecutor
+
+    start = time.perf_counter()
+    law = generating or fit_result.best_law
+    options = _fit_options(fit_result, fit_options)
+    predicted = model_Q(scenes, law, options.get("solve_options"))
+    sigma = list(sigma) if sigma is not None else noise_sigma(scenes, predicted)
+    free = list(fit_result.free_parameters)
+    specs = [RefitSpec(list(scenes), law, optimizer, free, options, standard_errors,
+                       {"seed": [int(seed), k], "sigma": sigma, "model_Q": predicted})
+             for k in range(int(n_replicates))]
+    executor = executor or SerialExecutor()
+    outcomes = executor.map(refit, specs)
+    names = list(law.parameters)
+    index = [names.index(n) for n in free]
+    return Bootstrap(
+        parameter_names=free, generating=law.vector()[index],
+        estimates=np.array([o["parameters"][index] for o in outcomes]),
+        objective=np.array([o["objective"] for o in outcomes]),
+        standard_errors=np.array([o.get("standard_errors", np.full(len(free), np.nan))
+                                  for o in outcomes]),
+        sigma=sigma, seed=int(seed), level=level,
+        n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)),
+        wall_time_s=time.perf_counter() - start, executor=executor.describe())
+
+
+# -- figures ----------------------------------------------------------------------------
+def plot_profiles(profiles: Sequence[Profile], path: Any, title: str = "",
+                  dpi: int = 120) -> None:
+    """One panel per profile: objective rise against the parameter, the threshold of the
+    profile interval, and the local quadratic ``(t - t_hat)^2 / (2 (H^-1)_jj)``."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    n = len(profiles)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 0.6, 3.2), squeeze=False,
+                             constrained_layout=True)
+    for ax, prof in zip(axes[0], profiles, strict=True):
+        rise = prof.objective - prof.best_value
+        ax.plot(prof.values, rise, "o-", ms=3, label="profile")
+        if np.isfinite(prof.threshold):
+            ax.axhline(prof.threshold, color="grey", ls="--", lw=0.8,
+                       label=f"{100 * prof.level:.0f} % threshold")
+        ax.set_xlabel(prof.parameter)
+        ax.set_ylabel("objective - best")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
+def plot_bootstrap_pairs(boot: Bootstrap, path: Any, local: LocalUncertainty | None = None,
+                         truth: np.ndarray | None = None, title: str = "",
+                         dpi: int = 120) -> None:
+    """Pairs plot of the refitted values: histograms on the diagonal, scatter below it,
+    with the fit's local ``level`` ellipse (when given) and the generating / true values."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from scipy.stats import chi2
+
+    p = len(boot.parameter_names)
+    fig, axes = plt.subplots(p, p, figsize=(1.9 * p + 0.8, 1.9 * p + 0.6), squeeze=False,
+                             constrained_layout=True)
+    X = boot.estimates
+    radius = math.sqrt(chi2.ppf(boot.level, 2))
+    circle = np.stack([np.cos(np.linspace(0, 2 * np.pi, 100)),
+                       np.sin(np.linspace(0, 2 * np.pi, 100))])
+    for i in range(p):
+        for j in range(p):
+            ax = axes[i][j]
+            if j > i:
+                ax.axis("off")
+                continue
+            if i == j:
+                ax.hist(X[:, i], bins=max(5, len(X) // 5), color="tab:blue", alpha=0.7)
+                ax.axvline(boot.generating[i], color="k", lw=0.8)
+            else:
+                ax.plot(X[:, j], X[:, i], ".", ms=3, alpha=0.7)
+                ax.plot(boot.generating[j], boot.generating[i], "k+", ms=8)
+                if truth is not None:
+                    ax.plot(truth[j], truth[i], "rx", ms=6)
+                if local is not None and local.ok and np.isfinite(
+                        local.standard_errors[[i, j]]).all():
+                    cov = local.covariance[np.ix_([j, i], [j, i])]
+                    w, v = np.linalg.eigh(cov)
+                    ellipse = v @ (np.sqrt(np.clip(w, 0, None))[:, None] * circle) * radius
+                    ax.plot(local.estimate[j] + ellipse[0], local.estimate[i] + ellipse[1],
+                            "r-", lw=0.8)
+            if i == p - 1:
+                ax.set_xlabel(boot.parameter_names[j], fontsize=8)
+            if j == 0 and i > 0:
+                ax.set_ylabel(boot.parameter_names[i], fontsize=8)
+            ax.tick_params(labelsize=6)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
+# -- model comparison ---------------------------------------------------------------------
+MODEL_COLUMNS = ("law", "scenes", "objective", "value", "n_free", "rank", "n_residuals",
+                 "n_effective", "log_likelihood", "aic", "bic", "delta_aic", "delta_bic")
+
+
+def model_rows(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows of the model comparison from ``{"law", "scenes", "objective", "value",
+    "n_free", **LocalUncertainty.scalars()}`` dicts; ``delta_aic``/``delta_bic`` against
+    the best law among those fitted to the same scenes with the same objective."""
+    rows = []
+    for entry in entries:
+        rows.append({key: entry.get(key, math.nan) for key in MODEL_COLUMNS})
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault((row["scenes"], row["objective"]), []).append(row)
+    for group in groups.values():
+        for criterion in ("aic", "bic"):
+            known = [r[criterion] for r in group if np.isfinite(r[criterion])]
+            best = min(known) if known else math.nan
+            for r in group:
+                r[f"delta_{criterion}"] = r[criterion] - best
+    return sorted(rows, key=lambda r: (r["scenes"], r["objective"], r["aic"]))
+
+
+def model_entry(fit_result: Any) -> dict[str, Any]:
+    """The model-comparison entry of a :class:`~orientflow.fitting.FitResult`."""
+    u = fit_result.uncertainty
+    return {"law": fit_result.best_law.name, "scenes": ",".join(fit_result.scene_names),
+            "objective": f"{fit_result.reduce} {fit_result.objective}",
+            "value": fit_result.best_value, "n_free": len(fit_result.free_parameters),
+            **(u.scalars() if u is not None else {})}
+
+
+def models_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """The model-comparison table as Markdown (numbers to 4 significant digits)."""
+    head = ("| law | scenes | objective | value | free | determined | residuals | "
+            "effective | log-lik. | AIC | BIC | dAIC | dBIC |")
+    lines = [head, "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+
+    def cell(value: Any) -> str:
+        if isinstance(value, float):
+            return "" if not np.isfinite(value) else f"{value:.4g}"
+        return str(value)
+
+    for row in rows:
+        lines.append("| " + " | ".join(cell(row[c]) for c in MODEL_COLUMNS) + " |")
+    return "\n".join(lines) + "\n"
+
+
+MODEL_NOTE = (
+    "Log-likelihood: Gaussian residuals with one maximum-likelihood variance per residual "
+    "kind, at the fitted parameters (which minimise the objective, not the squared "
+    "residuals), multiplied by n_effective / n_residuals because neighbouring nodes are "
+    "correlated (n_effective divides the residual count by the variance inflation of their "
+    "spatial correlation, summed with a Bartlett kernel over the estimated bandwidth). "
+    "AIC = -2 logL + 2 k, BIC = -2 logL + k ln(n_effective), k = determined combinations + "
+    "2 variances; flat directions cost nothing because they fit nothing.  Compare only rows "
+    "of the same scenes and objective; dAIC > 10 is strong evidence against a law.")
+
+
+# -- result.h5 -------------------------------------------------------------------------------
+def write_h5(group: Any, fit_result: Any) -> None:
+    """``/fit/uncertainty`` (local), ``/fit/profiles/<parameter>``, ``/fit/bootstrap``."""
+    from orientflow.artifacts import _dataset, _set_attrs
+
+    u = fit_result.uncertainty
+    if u is not None:
+        node = group.create_group("uncertainty")
+        _set_attrs(node, u.scalars())
+        for name, values in u.arrays().items():
+            _dataset(node, name, np.asarray(values, dtype=float))
+    checks = getattr(fit_result, "checks", None) or {}
+    if checks.get("profiles"):
+        node = group.create_group("profiles")
+        for prof in checks["profiles"]:
+            sub = node.create_group(prof.parameter)
+            _set_attrs(sub, {"best_value": prof.best_value, "threshold": prof.threshold,
+                             "interval": list(prof.interval), "level": prof.level,
+                             "n_evaluations": prof.n_evaluations,
+                             "wall_time_s": prof.wall_time_s})
+            for name in ("values", "objective", "others"):
+                _dataset(sub, name, getattr(prof, name))
+    boot = checks.get("bootstrap")
+    if boot is not None:
+        node = group.create_group("bootstrap")
+        _set_attrs(node, {"parameter_names": boot.parameter_names, "sigma": boot.sigma,
+                          "seed": boot.seed, "level": boot.level,
+                          "n_replicates": int(len(boot.estimates)),
+                          "n_evaluations": boot.n_evaluations,
+                          "wall_time_s": boot.wall_time_s, "executor": boot.executor})
+        for name, values in (("generating", boot.generating), ("estimates", boot.estimates),
+                             ("objective", boot.objective),
+                             ("standard_errors", boot.standard_errors), ("mean", boot.mean),
+                             ("sd", boot.sd), ("percentile_interval",
+                                               boot.percentile_interval),
+                             ("coverage", boot.coverage)):
+            _dataset(node, name, np.asarray(values, dtype=float))
+
+
+# -- the app: after a fit ----------------------------------------------------------------------
+def report_fit(cfg: Any, fit_result: Any, scenes: Sequence[Any], solve_options: dict[str, Any],
+               context: Any) -> None:
+    """What the app does after a fit: log the local uncertainty and its warnings (which go
+    into ``result.h5``), run the global checks ``cfg.checks`` asks for (profiles of
+    ``checks.profile``, a bootstrap of ``checks.bootstrap`` replicates) through the executor
+    ``checks.executor``, and write ``uncertainty.md`` and the figures."""
+    from omegaconf import OmegaConf
+
+    from orientflow import app
+    from orientflow.executors import make_executor
+
+    u = fit_result.uncertainty
+    if u is not None:
+        log.info("%s", u.summary())
+        context.warnings.extend(u.warnings())
+    checks = OmegaConf.to_container(cfg.checks, resolve=True) if cfg.get("checks") else {}
+    profiled = list(checks.get("profile") or [])
+    replicates = int(checks.get("bootstrap") or 0)
+    figures = bool(cfg.output.get("plots"))
+    synthetic = bool(scenes) and all(s.provenance.get("synthetic") for s in scenes)
+    label = f"{fit_result.best_law.name} on {', '.join(fit_result.scene_names)}" + (
+        " (SYNTHETIC scenes)" if synthetic else "")
+    parts = [f"# Uncertainty of the fit of {label}\n"]
+    if u is not None and u.ok:
+        parts += [f"Local ({u.objective}; {u.n_nodes} nodes, {u.n_residuals} residuals, "
+                  f"{u.n_effective:.0f} effective; correlation bandwidth {u.bandwidth_nodes} "
+                  f"nodes; {u.n_evaluations} law evaluations, {u.wall_time_s:.1f} s):\n",
+                  u.table_markdown(), "Singular directions (strongest first):\n",
+                  *[f"- {line}" for line in u.direction_names()], ""]
+        parts += [f"**{w}**\n" for w in u.warnings()]
+    if profiled or replicates:
+        unknown = [name for name in profiled if name not in fit_result.free_parameters]
+        if unknown:
+            raise app.ConfigError(f"checks.profile names {unknown}, which are not free "
+                                  f"parameters of the fit ({fit_result.free_parameters})")
+        optimizer = app._instantiate(cfg.optimizer, "optimizer")
+        fit_options = {"solve_options": solve_options,
+                       "bounds": OmegaConf.to_container(cfg.fit, resolve=True).get("bounds")}
+        start = time.perf_counter()
+        with make_executor(checks.get("executor", "processes"),
+                           int(checks.get("num_workers", 1)),
+                           checks.get("address")) as executor:
+            log.info("global checks on %s", executor.describe())
+            if profiled:
+                profiles = [profile(fit_result, scenes, name, optimizer=optimizer,
+                                    points=int(checks.get("profile_points", 9)),
+                                    width=float(checks.get("profile_width", 3.0)),
+                                    executor=executor, fit_options=fit_options)
+                            for name in profiled]
+                fit_result.checks["profiles"] = profiles
+                parts += ["## Profiles\n", "| parameter | profile interval | threshold | "
+                          "evaluations | wall s |", "|---|---|---|---|---|"]
+                parts += [f"| {p.parameter} | [{p.interval[0]:.4g}, {p.interval[1]:.4g}] | "
+                          f"{p.threshold:.3g} | {p.n_evaluations} | {p.wall_time_s:.1f} |"
+                          for p in profiles] + [""]
+                if figures:
+                    plot_profiles(profiles, context.output_dir / "profiles.png", label)
+            if replicates:
+                boot = parametric_bootstrap(
+                    fit_result, scenes, optimizer=optimizer, n_replicates=replicates,
+                    seed=int(checks.get("seed", 0)), executor=executor,
+                    fit_options=fit_options,
+                    standard_errors=bool(checks.get("bootstrap_standard_errors", True)))
+                fit_result.checks["bootstrap"] = boot
+                parts += [f"## Parametric bootstrap ({replicates} replicates, seed "
+                          f"{boot.seed}, noise sd {', '.join(f'{s:.3g}' for s in boot.sigma)}"
+                          f"; {boot.n_evaluations} evaluations, {boot.wall_time_s:.0f} s on "
+                          f"{boot.executor})\n", boot.table_markdown(u)]
+                if figures:
+                    plot_bootstrap_pairs(boot, context.output_dir / "bootstrap_pairs.png", u,
+                                         title=label)
+        context.timings["checks_s"] = time.perf_counter() - start
+    if u is not None:
+        parts += ["## Model comparison entry\n", models_markdown(model_rows(
+            [model_entry(fit_result)])), MODEL_NOTE, ""]
+        (context.output_dir / "uncertainty.md").write_text("\n".join(parts) + "\n")
