@@ -242,6 +242,30 @@ def plot_comparison(rows: list[dict[str, Any]], path: str | Path, dpi: int = 120
     return True
 
 
+def model_comparison(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
+    """Model-comparison rows (:func:`orientflow.uncertainty.model_rows`) of every completed
+    fit under ``paths`` that recorded its local uncertainty: one row per run, grouped by the
+    scenes fitted and the objective."""
+    from orientflow.uncertainty import model_rows
+
+    entries = []
+    for run in find_runs(paths):
+        try:
+            summary = read_summary(run / RESULT_NAME)
+        except (ArtifactError, OSError, KeyError, ValueError):
+            continue
+        fit = summary.get("fit") or {}
+        local = fit.get("uncertainty")
+        if summary["attrs"].get("status") != "completed" or not local or not local.get("ok"):
+            continue
+        entries.append({**local, "law": str(fit.get("best_law", "")).split("(")[0],
+                        "scenes": ",".join(fit.get("scene_names") or []),
+                        "objective": f"{fit.get('reduce', '')} {fit.get('objective', '')}",
+                        "value": float(fit.get("best_value", math.nan)),
+                        "n_free": len(fit.get("free_parameters") or [])})
+    return model_rows(entries)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="orientflow-compare",
@@ -263,12 +287,27 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
     parser.add_argument("--figure", metavar="FILE.png",
                         help="also draw E_A per scene grouped by law")
+    parser.add_argument("--models", action="store_true",
+                        help="print the model comparison of the fits instead (objective, "
+                             "free and determined parameters, AIC/BIC on the residuals; "
+                             "docs/fitting.md)")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point; returns the exit status (0, or 2 for bad arguments)."""
     args = build_parser().parse_args(argv)
+    if args.models:
+        from orientflow.uncertainty import MODEL_NOTE, models_markdown
+
+        try:
+            models = model_comparison(args.paths)
+        except FileNotFoundError as error:
+            print(f"orientflow-compare: {error}", file=sys.stderr)
+            return 2
+        sys.stdout.write(models_markdown(models) + "\n" + MODEL_NOTE + "\n" if models else
+                         "no fit with a local uncertainty found\n")
+        return 0
     try:
         rows = collect(args.paths)
         rows = filter_rows(rows, args.filter)

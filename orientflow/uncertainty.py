@@ -177,8 +177,9 @@ class LocalUncertainty:
         at_bound: names of parameters within one step of a bound (the local analysis does
             not hold for them).
         log_likelihood: Gaussian residual log-likelihood (MLE variance per kind) scaled by
-            ``n_effective / n_residuals``; ``aic``, ``bic`` from it with ``rank + 2``
-            parameters (the determined combinations and the two variances).
+            ``n_effective / n_residuals`` (``log_likelihood_independent``: unscaled);
+            ``aic``, ``bic`` from it with ``rank + 2`` parameters (the determined
+            combinations and the two variances).
     """
 
     parameter_names: list[str]
@@ -214,6 +215,7 @@ class LocalUncertainty:
     interval: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     at_bound: list[str] = field(default_factory=list)
     log_likelihood: float = float("nan")
+    log_likelihood_independent: float = float("nan")
     aic: float = float("nan")
     bic: float = float("nan")
 
@@ -303,6 +305,7 @@ class LocalUncertainty:
             "level": self.level, "at_bound": self.at_bound,
             "condition_number": self.condition_number,
             "log_likelihood": self.log_likelihood, "aic": self.aic, "bic": self.bic,
+            "log_likelihood_independent": self.log_likelihood_independent,
             "direction_names": self.direction_names() if self.ok else [],
             "warnings": self.warnings(),
         }
@@ -578,6 +581,7 @@ def _statistics(result: LocalUncertainty, fit_objective: Any, center: list[np.nd
     mle = np.sum(r_all ** 2, axis=0) / m_nodes
     mle = np.where(mle > 0, mle, np.finfo(float).tiny)
     log_likelihood = -0.5 * m_nodes * float(np.sum(np.log(2 * math.pi * mle) + 1.0))
+    result.log_likelihood_independent = log_likelihood
     log_likelihood *= result.n_effective / m
     k = result.rank + 2
     result.log_likelihood = log_likelihood
@@ -993,11 +997,22 @@ def model_rows(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     the best law among those fitted to the same scenes with the same objective."""
     rows = []
     for entry in entries:
-        rows.append({key: entry.get(key, math.nan) for key in MODEL_COLUMNS})
+        row = {key: entry.get(key, math.nan) for key in MODEL_COLUMNS}
+        row["_raw"] = entry.get("log_likelihood_independent", math.nan)
+        rows.append(row)
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for row in rows:
         groups.setdefault((row["scenes"], row["objective"]), []).append(row)
     for group in groups.values():
+        # One effective sample for the whole group (its most correlated member's), so that
+        # every law is judged on the same footing.
+        ratio = min(r["n_effective"] / r["n_residuals"] for r in group)
+        for r in group:
+            k = r["rank"] + 2
+            r["n_effective"] = ratio * r["n_residuals"]
+            r["log_likelihood"] = ratio * r.pop("_raw")
+            r["aic"] = -2.0 * r["log_likelihood"] + 2.0 * k
+            r["bic"] = -2.0 * r["log_likelihood"] + k * math.log(r["n_effective"])
         for criterion in ("aic", "bic"):
             known = [r[criterion] for r in group if np.isfinite(r[criterion])]
             best = min(known) if known else math.nan
@@ -1009,10 +1024,10 @@ def model_rows(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 def model_entry(fit_result: Any) -> dict[str, Any]:
     """The model-comparison entry of a :class:`~orientflow.fitting.FitResult`."""
     u = fit_result.uncertainty
-    return {"law": fit_result.best_law.name, "scenes": ",".join(fit_result.scene_names),
+    return {**(u.scalars() if u is not None else {}),
+            "law": fit_result.best_law.name, "scenes": ",".join(fit_result.scene_names),
             "objective": f"{fit_result.reduce} {fit_result.objective}",
-            "value": fit_result.best_value, "n_free": len(fit_result.free_parameters),
-            **(u.scalars() if u is not None else {})}
+            "value": fit_result.best_value, "n_free": len(fit_result.free_parameters)}
 
 
 def models_markdown(rows: Sequence[dict[str, Any]]) -> str:
@@ -1038,8 +1053,11 @@ MODEL_NOTE = (
     "correlated (n_effective divides the residual count by the variance inflation of their "
     "spatial correlation, summed with a Bartlett kernel over the estimated bandwidth). "
     "AIC = -2 logL + 2 k, BIC = -2 logL + k ln(n_effective), k = determined combinations + "
-    "2 variances; flat directions cost nothing because they fit nothing.  Compare only rows "
-    "of the same scenes and objective; dAIC > 10 is strong evidence against a law.")
+    "2 variances; flat directions cost nothing because they fit nothing.  Rows of the same "
+    "scenes and objective share one effective sample (the smallest n_effective / n_residuals "
+    "among them); compare only within such a group.  dAIC > 10 is strong evidence against a "
+    "law; with model error far above the noise (lift, closure) prefer the bootstrap and "
+    "held-out scenes to any criterion.")
 
 
 # -- result.h5 -------------------------------------------------------------------------------
@@ -1158,3 +1176,34 @@ def report_fit(cfg: Any, fit_result: Any, scenes: Sequence[Any], solve_options: 
         parts += ["## Model comparison entry\n", models_markdown(model_rows(
             [model_entry(fit_result)])), MODEL_NOTE, ""]
         (context.output_dir / "uncertainty.md").write_text("\n".join(parts) + "\n")
+
+
+# -- twin experiments ----------------------------------------------------------------------
+def twin_scenes(truth: Law, cases: Sequence[tuple[str, float, float]], *, noise: float = 0.02,
+                seed: int = 0, nx: int = 16, ny: int = 24, spacing: float = 8.6,
+                solve_options: dict[str, Any] | None = None) -> list[Any]:
+    """Coarse analytic hoppers measured from ``truth`` plus declared Gaussian noise: scenes
+    whose generating parameters are known, for checking what a fit recovers.
+
+    Args:
+        truth: the law that makes the measurement (solved with ``solve_options``, default
+            the ``solve`` default scheme, on the same grid: no discretisation mismatch).
+        cases: ``(name, r_g, outlet_width_mm)`` per scene.
+        noise: sd of the noise on Q11 and Q12 (Q22 = -Q11), as the packaged scenes'.
+        seed: the noise is :func:`replicate_scenes` with ``seed = [seed, 0]``.
+        nx, ny, spacing: the grid (nodes, mm); the whole grid is scored.
+
+    Returns:
+        One scene per case, its provenance holding ``truth`` and ``noise``.
+    """
+    from orientflow.scenes.hopper import kinematic_hopper
+
+    scenes = [kinematic_hopper(nx=nx, ny=ny, spacing=spacing, r_g=r_g, outlet_width=width,
+                               name=name) for name, r_g, width in cases]
+    predicted = model_Q(scenes, truth, solve_options)
+    noisy = replicate_scenes(scenes, predicted, [noise] * len(scenes), [seed, 0])
+    for scene in noisy:
+        scene.provenance = {**scene.provenance, "synthetic": True,
+                            "truth": {"law": truth.name, "parameters": dict(truth.values)},
+                            "noise": {"kind": "gaussian", "sigma": noise, "seed": seed}}
+    return noisy

@@ -1,0 +1,233 @@
+"""Uncertainty of fits on twins: residuals, flat directions, profiles, bootstrap, executors.
+
+Twins are coarse analytic hoppers (16 x 24 nodes at 8.6 mm, the whole grid scored) measured
+from the linear-zeta law ``TRUTH`` with declared Gaussian noise
+(:func:`orientflow.uncertainty.twin_scenes`); the flat direction's coefficient comes from the
+scene's own r_g, not from a number written here.  The >= 50-replicate coverage check of the
+four-scene joint fit is ``benchmarks/fit_uncertainty.py`` (docs/fitting.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import orientflow
+from orientflow import uncertainty
+from orientflow.compare import main as compare_main
+from orientflow.executors import DaskExecutor, ProcessExecutor, SerialExecutor, make_executor
+from orientflow.fitting import fit
+from orientflow.laws import LinearZeta
+from orientflow.optimisers import NelderMead
+
+TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
+RICE, LENTIL = ("rice", 0.634, 10.0), ("lentil", -0.475, 10.0)
+
+
+class Replay(NelderMead):
+    """Evaluates given points in order: a fit whose 'optimum' is chosen by the test."""
+
+    name = "nelder_mead"
+
+    def __init__(self, points) -> None:
+        super().__init__(budget=len(points))
+        self.points = np.atleast_2d(points)
+
+    def _run(self, evaluations, x0, lower, upper):
+        evaluations.batch(self.points)
+        return "replayed"
+
+
+@pytest.fixture(scope="module")
+def rice():
+    return uncertainty.twin_scenes(TRUTH, [RICE], noise=0.02, seed=1)
+
+
+@pytest.fixture(scope="module")
+def rice_lentil():
+    return uncertainty.twin_scenes(TRUTH, [RICE, LENTIL], noise=0.02, seed=2)
+
+
+def at_truth(scenes, **options):
+    return fit(scenes, TRUTH, Replay(TRUTH.vector()), progress_interval_s=None, **options)
+
+
+def test_residuals_are_the_terms_of_err_and_e_a(rice):
+    (scene,) = rice
+    scores = orientflow.score(orientflow.solve(scene, LinearZeta()), scene)
+    err = scores.residuals("err")
+    assert err.shape == (scores.n_nodes, 2)
+    assert np.abs(err).sum() == pytest.approx(scores.err, rel=1e-12)
+    assert np.linalg.norm(scores.residuals("e_a"), axis=1).mean() == pytest.approx(
+        scores.e_a, rel=1e-12)
+    with pytest.raises(ValueError, match="objective must be"):
+        scores.residuals("rmse")
+
+
+@pytest.mark.parametrize("objective", ["err", "e_a"])
+def test_one_grain_flat_direction_is_found_named_and_fixed(rice, objective, caplog):
+    result = at_truth(rice, objective=objective)
+    local = result.uncertainty
+    assert local.ok and local.rank == 4
+    (flat,) = local.flat_directions
+    r_g = abs(rice[0].r_g)
+    np.testing.assert_allclose(flat["vector"], [0, 0, 1, 1, -r_g], atol=1e-6)
+    assert flat["name"] == f"psi_a + psi_b - {r_g:.3g} psi_c"
+    assert flat["singular_value"] < 1e-6
+    assert local.suggest_fix == ["psi_a"] and local.alternatives == [["psi_a", "psi_b",
+                                                                      "psi_c"]]
+    (warning,) = local.warnings()
+    assert "psi_a + psi_b - 0.634 psi_c is flat" in warning
+    assert "fit.free=[lam_a,lam_b,psi_b,psi_c]" in warning
+    assert np.isinf(local.standard_errors[2:]).all()
+    assert np.isfinite(local.standard_errors[:2]).all()
+    # Holding the suggested parameter removes the flat direction.
+    held = fit(rice, TRUTH, Replay(TRUTH.vector()[[0, 1, 3, 4]]), objective=objective,
+               free=["lam_a", "lam_b", "psi_b", "psi_c"], progress_interval_s=None)
+    assert held.uncertainty.rank == 4 and not held.uncertainty.flat
+
+
+def test_two_grains_determine_all_five(rice_lentil):
+    local = at_truth(rice_lentil).uncertainty
+    assert local.rank == 5 and not local.flat and local.warnings() == []
+    assert local.condition_number < 1e3
+    assert np.all(np.isfinite(local.standard_errors))
+    np.testing.assert_allclose(np.diag(local.correlation), 1.0)
+    # Independent noise on the twins: no spatial correlation to account for.
+    assert local.bandwidth_nodes == 0 and local.n_effective == local.n_residuals
+    # Err is an L1 fit: its variance exceeds the least-squares (Gauss-Newton) one.
+    assert np.all(local.standard_errors > np.sqrt(np.diag(local.covariance_gauss_newton)))
+
+
+def test_correlated_noise_is_seen_and_shrinks_the_effective_sample():
+    (scene,) = uncertainty.twin_scenes(TRUTH, [RICE], noise=0.0)
+    rng = np.random.default_rng(5)
+    # Noise constant over 3 x 3 blocks of nodes: neighbours are correlated.
+    blocks = rng.standard_normal((8, 6, 2)).repeat(3, axis=0).repeat(3, axis=1)[:24, :16]
+    scene.measurement = scene.measurement.copy()
+    scene.measurement[..., 0, 0] += 0.02 * blocks[..., 0]
+    scene.measurement[..., 1, 1] -= 0.02 * blocks[..., 0]
+    scene.measurement[..., 0, 1] += 0.02 * blocks[..., 1]
+    scene.measurement[..., 1, 0] += 0.02 * blocks[..., 1]
+    local = fit([scene], TRUTH, Replay(TRUTH.vector()[:2]), free=["lam_a", "lam_b"],
+                objective="e_a", progress_interval_s=None).uncertainty
+    assert local.correlation_lag1 > 0.3
+    assert local.bandwidth_nodes >= 2
+    assert local.n_effective < 0.5 * local.n_residuals
+
+
+def test_profile_is_flat_exactly_along_the_flat_direction():
+    # Noise-free twin: the truth is the global minimum (objective 0), so the profile of a
+    # parameter in the flat direction must stay at 0 while another parameter's rises.
+    scenes = uncertainty.twin_scenes(TRUTH, [RICE], noise=0.0)
+    result = at_truth(scenes, objective="e_a")
+    optimizer = NelderMead(budget=12, initial_step=0.02)
+    flat = uncertainty.profile(result, scenes, "psi_c", optimizer=optimizer,
+                               values=TRUTH.psi_c + np.array([-0.2, 0.1, 0.3]))
+    # Flat to rounding (the law's psi is the same number computed in another order).
+    assert np.abs(flat.objective - result.best_value).max() < 1e-10
+    # ... along the named direction: psi_a and psi_b move by -d psi_c / |r_g|.
+    shift = (flat.values - TRUTH.psi_c) / -abs(scenes[0].r_g)
+    np.testing.assert_allclose(flat.others[:, 2] - TRUTH.psi_a, shift, atol=1e-9)
+    np.testing.assert_allclose(flat.others[:, 3] - TRUTH.psi_b, shift, atol=1e-9)
+    steep = uncertainty.profile(result, scenes, "lam_a", optimizer=optimizer,
+                                values=TRUTH.lam_a + np.array([-0.2, 0.2]))
+    assert steep.objective.min() - result.best_value > 1e-3
+    assert np.abs(flat.objective - result.best_value).max() < 1e-7 * (
+        steep.objective.min() - result.best_value)
+    with pytest.raises(ValueError, match="not a free parameter"):
+        uncertainty.profile(result, scenes, "nope", optimizer=optimizer)
+
+
+def bootstrap(scenes, executor, replicates=3):
+    base = fit(scenes, TRUTH, Replay(TRUTH.vector()[:2]), free=["lam_a", "lam_b"],
+               objective="e_a", progress_interval_s=None)
+    return uncertainty.parametric_bootstrap(
+        base, scenes, optimizer=NelderMead(budget=20, initial_step=0.005),
+        n_replicates=replicates, seed=3, executor=executor)
+
+
+@pytest.fixture(scope="module")
+def serial_bootstrap(rice):
+    return bootstrap(rice, SerialExecutor())
+
+
+def test_bootstrap_is_the_same_bit_for_bit_on_every_executor(rice, serial_bootstrap):
+    serial = serial_bootstrap
+    with ProcessExecutor(2) as executor:
+        processes = bootstrap(rice, executor)
+    for other in (processes,):
+        np.testing.assert_array_equal(other.estimates, serial.estimates)
+        np.testing.assert_array_equal(other.standard_errors, serial.standard_errors)
+        np.testing.assert_array_equal(other.objective, serial.objective)
+    assert serial.sigma == [0.02]  # the declared noise of the twin's provenance
+    assert len(np.unique(serial.estimates[:, 0])) == 3  # replicates differ
+
+
+def test_bootstrap_on_a_dask_local_cluster_is_identical(rice, serial_bootstrap):
+    pytest.importorskip("distributed")
+    serial = serial_bootstrap
+    with DaskExecutor(num_workers=2) as executor:
+        dask = bootstrap(rice, executor)
+    np.testing.assert_array_equal(dask.estimates, serial.estimates)
+    np.testing.assert_array_equal(dask.standard_errors, serial.standard_errors)
+    assert dask.executor.startswith("dask (local cluster, 2 workers")
+
+
+def test_small_bootstrap_spread_matches_the_local_standard_errors(rice):
+    # The four-scene, five-parameter, 50-replicate version is benchmarks/fit_uncertainty.py.
+    base = fit(rice, TRUTH, Replay(TRUTH.vector()[:2]), free=["lam_a", "lam_b"],
+               progress_interval_s=None)
+    boot = uncertainty.parametric_bootstrap(
+        base, rice, optimizer=NelderMead(budget=30, initial_step=0.01), n_replicates=8,
+        seed=11)
+    ratio = boot.sd / np.median(boot.standard_errors, axis=0)
+    assert np.all((ratio > 0.6) & (ratio < 1.6)), ratio
+    assert np.all(boot.coverage >= 0.8)
+    assert np.all(np.abs(boot.mean - boot.generating) < 2 * boot.sd)
+
+
+def test_model_table_prefers_the_generating_law(rice_lentil):
+    truth = at_truth(rice_lentil)
+    wrong = LinearZeta(**{**TRUTH.values, "psi_c": TRUTH.psi_c + 0.3})
+    held = fit(rice_lentil, wrong, Replay(wrong.vector()[:2]), free=["lam_a", "lam_b"],
+               progress_interval_s=None)
+    rows = uncertainty.model_rows([uncertainty.model_entry(truth),
+                                   uncertainty.model_entry(held)])
+    assert [r["n_free"] for r in rows] == [5, 2]
+    assert rows[0]["delta_aic"] == 0 and rows[1]["delta_aic"] > 10
+    assert rows[0]["rank"] == 5
+    assert "| LinearZeta | rice,lentil | mean err |" in uncertainty.models_markdown(rows)
+
+
+def test_make_executor_names():
+    assert isinstance(make_executor("processes", 1), SerialExecutor)
+    assert isinstance(make_executor("processes", 2), ProcessExecutor)
+    with pytest.raises(ValueError, match="executor must be one of"):
+        make_executor("slurm")
+
+
+def test_app_fit_records_uncertainty_checks_and_compare_models(tmp_path, capsys):
+    from orientflow import artifacts
+    from orientflow.app import compose_config, run
+
+    cfg, choices = compose_config([
+        "law=linear_zeta", "optimizer=nelder_mead", "optimizer.budget=6",
+        "fit.free=[psi_a,psi_b,psi_c]", "checks.profile=[psi_a]", "checks.profile_points=2",
+        "checks.bootstrap=2", "checks.bootstrap_standard_errors=false"])
+    path = run(cfg, tmp_path / "run", choices)
+    summary = artifacts.read_summary(path)
+    local = summary["fit"]["uncertainty"]
+    assert local["ok"] and local["flat_directions"] == ["psi_a + psi_b - 0.634 psi_c"]
+    assert any("psi_a + psi_b - 0.634 psi_c is flat" in w for w in summary["attrs"]["warnings"])
+    import h5py
+
+    with h5py.File(path) as h5:
+        assert h5["fit/uncertainty/covariance"].shape == (3, 3)
+        assert h5["fit/profiles/psi_a/objective"].shape == (2,)
+        assert h5["fit/bootstrap/estimates"].shape == (2, 3)
+    for name in ("uncertainty.md", "profiles.png", "bootstrap_pairs.png"):
+        assert (tmp_path / "run" / name).exists()
+    assert compare_main(["--models", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| LinearZeta | rice_10mm | mean err |" in out and "AIC" in out
