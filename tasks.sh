@@ -7,7 +7,8 @@ VENV=.venv
 setup() {
   if [ ! -x "$VENV/bin/python" ]; then python3 -m venv "$VENV"; fi
   "$VENV/bin/python" -m pip install --quiet --upgrade pip
-  "$VENV/bin/python" -m pip install --quiet -e ".[test]"
+  # The dask extra lets the tests run the uncertainty checks on a Dask local cluster.
+  "$VENV/bin/python" -m pip install --quiet -e ".[test,dask]"
   # The example law plugin (README "Add your own law"); the tests select it by name.
   "$VENV/bin/python" -m pip install --quiet -e plugins/orientflow-saturating-law
 }

@@ -51,6 +51,7 @@ checks:
   executor: processes
   num_workers: 1
   address: null           # dask scheduler address; null: a local cluster
+  figures: true           # profiles.png, bootstrap_pairs.png of the checks run
 
 hydra:
   job:

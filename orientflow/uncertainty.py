@@ -1105,7 +1105,8 @@ def report_fit(cfg: Any, fit_result: Any, scenes: Sequence[Any], solve_options: 
     """What the app does after a fit: log the local uncertainty and its warnings (which go
     into ``result.h5``), run the global checks ``cfg.checks`` asks for (profiles of
     ``checks.profile``, a bootstrap of ``checks.bootstrap`` replicates) through the executor
-    ``checks.executor``, and write ``uncertainty.md`` and the figures."""
+    ``checks.executor``, and write ``uncertainty.md`` and (unless ``checks.figures`` is
+    false) their figures ``profiles.png`` and ``bootstrap_pairs.png``."""
     from omegaconf import OmegaConf
 
     from orientflow import app
@@ -1118,7 +1119,7 @@ def report_fit(cfg: Any, fit_result: Any, scenes: Sequence[Any], solve_options: 
     checks = OmegaConf.to_container(cfg.checks, resolve=True) if cfg.get("checks") else {}
     profiled = list(checks.get("profile") or [])
     replicates = int(checks.get("bootstrap") or 0)
-    figures = bool(cfg.output.get("plots"))
+    figures = bool(checks.get("figures", True))
     synthetic = bool(scenes) and all(s.provenance.get("synthetic") for s in scenes)
     label = f"{fit_result.best_law.name} on {', '.join(fit_result.scene_names)}" + (
         " (SYNTHETIC scenes)" if synthetic else "")

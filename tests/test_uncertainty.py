@@ -22,6 +22,7 @@ from orientflow.optimisers import NelderMead
 
 TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
 RICE, LENTIL = ("rice", 0.634, 10.0), ("lentil", -0.475, 10.0)
+SOLVE = {"scheme": "crank_nicolson_linear"}  # twins made and fitted with the same scheme
 
 
 class Replay(NelderMead):
@@ -40,21 +41,22 @@ class Replay(NelderMead):
 
 @pytest.fixture(scope="module")
 def rice():
-    return uncertainty.twin_scenes(TRUTH, [RICE], noise=0.02, seed=1)
+    return uncertainty.twin_scenes(TRUTH, [RICE], noise=0.02, seed=1, solve_options=SOLVE)
 
 
 @pytest.fixture(scope="module")
 def rice_lentil():
-    return uncertainty.twin_scenes(TRUTH, [RICE, LENTIL], noise=0.02, seed=2)
+    return uncertainty.twin_scenes(TRUTH, [RICE, LENTIL], noise=0.02, seed=2, solve_options=SOLVE)
 
 
 def at_truth(scenes, **options):
-    return fit(scenes, TRUTH, Replay(TRUTH.vector()), progress_interval_s=None, **options)
+    return fit(scenes, TRUTH, Replay(TRUTH.vector()), progress_interval_s=None,
+               solve_options=SOLVE, **options)
 
 
 def test_residuals_are_the_terms_of_err_and_e_a(rice):
     (scene,) = rice
-    scores = orientflow.score(orientflow.solve(scene, LinearZeta()), scene)
+    scores = orientflow.score(orientflow.solve(scene, LinearZeta(), **SOLVE), scene)
     err = scores.residuals("err")
     assert err.shape == (scores.n_nodes, 2)
     assert np.abs(err).sum() == pytest.approx(scores.err, rel=1e-12)
@@ -83,7 +85,8 @@ def test_one_grain_flat_direction_is_found_named_and_fixed(rice, objective, capl
     assert np.isfinite(local.standard_errors[:2]).all()
     # Holding the suggested parameter removes the flat direction.
     held = fit(rice, TRUTH, Replay(TRUTH.vector()[[0, 1, 3, 4]]), objective=objective,
-               free=["lam_a", "lam_b", "psi_b", "psi_c"], progress_interval_s=None)
+               free=["lam_a", "lam_b", "psi_b", "psi_c"], solve_options=SOLVE,
+               progress_interval_s=None)
     assert held.uncertainty.rank == 4 and not held.uncertainty.flat
 
 
@@ -100,7 +103,7 @@ def test_two_grains_determine_all_five(rice_lentil):
 
 
 def test_correlated_noise_is_seen_and_shrinks_the_effective_sample():
-    (scene,) = uncertainty.twin_scenes(TRUTH, [RICE], noise=0.0)
+    (scene,) = uncertainty.twin_scenes(TRUTH, [RICE], noise=0.0, solve_options=SOLVE)
     rng = np.random.default_rng(5)
     # Noise constant over 3 x 3 blocks of nodes: neighbours are correlated.
     blocks = rng.standard_normal((8, 6, 2)).repeat(3, axis=0).repeat(3, axis=1)[:24, :16]
@@ -110,7 +113,7 @@ def test_correlated_noise_is_seen_and_shrinks_the_effective_sample():
     scene.measurement[..., 0, 1] += 0.02 * blocks[..., 1]
     scene.measurement[..., 1, 0] += 0.02 * blocks[..., 1]
     local = fit([scene], TRUTH, Replay(TRUTH.vector()[:2]), free=["lam_a", "lam_b"],
-                objective="e_a", progress_interval_s=None).uncertainty
+                objective="e_a", solve_options=SOLVE, progress_interval_s=None).uncertainty
     assert local.correlation_lag1 > 0.3
     assert local.bandwidth_nodes >= 2
     assert local.n_effective < 0.5 * local.n_residuals
@@ -119,11 +122,12 @@ def test_correlated_noise_is_seen_and_shrinks_the_effective_sample():
 def test_profile_is_flat_exactly_along_the_flat_direction():
     # Noise-free twin: the truth is the global minimum (objective 0), so the profile of a
     # parameter in the flat direction must stay at 0 while another parameter's rises.
-    scenes = uncertainty.twin_scenes(TRUTH, [RICE], noise=0.0)
+    scenes = uncertainty.twin_scenes(TRUTH, [RICE], noise=0.0, solve_options=SOLVE)
     result = at_truth(scenes, objective="e_a")
     optimizer = NelderMead(budget=12, initial_step=0.02)
     flat = uncertainty.profile(result, scenes, "psi_c", optimizer=optimizer,
-                               values=TRUTH.psi_c + np.array([-0.2, 0.1, 0.3]))
+                               values=TRUTH.psi_c + np.array([-0.2, 0.1, 0.3]),
+                               fit_options={"solve_options": SOLVE})
     # Flat to rounding (the law's psi is the same number computed in another order).
     assert np.abs(flat.objective - result.best_value).max() < 1e-10
     # ... along the named direction: psi_a and psi_b move by -d psi_c / |r_g|.
@@ -131,7 +135,8 @@ def test_profile_is_flat_exactly_along_the_flat_direction():
     np.testing.assert_allclose(flat.others[:, 2] - TRUTH.psi_a, shift, atol=1e-9)
     np.testing.assert_allclose(flat.others[:, 3] - TRUTH.psi_b, shift, atol=1e-9)
     steep = uncertainty.profile(result, scenes, "lam_a", optimizer=optimizer,
-                                values=TRUTH.lam_a + np.array([-0.2, 0.2]))
+                                values=TRUTH.lam_a + np.array([-0.2, 0.2]),
+                                fit_options={"solve_options": SOLVE})
     assert steep.objective.min() - result.best_value > 1e-3
     assert np.abs(flat.objective - result.best_value).max() < 1e-7 * (
         steep.objective.min() - result.best_value)
@@ -141,10 +146,11 @@ def test_profile_is_flat_exactly_along_the_flat_direction():
 
 def bootstrap(scenes, executor, replicates=3):
     base = fit(scenes, TRUTH, Replay(TRUTH.vector()[:2]), free=["lam_a", "lam_b"],
-               objective="e_a", progress_interval_s=None)
+               objective="e_a", solve_options=SOLVE, progress_interval_s=None)
     return uncertainty.parametric_bootstrap(
         base, scenes, optimizer=NelderMead(budget=20, initial_step=0.005),
-        n_replicates=replicates, seed=3, executor=executor)
+        n_replicates=replicates, seed=3, executor=executor,
+        fit_options={"solve_options": SOLVE})
 
 
 @pytest.fixture(scope="module")
@@ -177,10 +183,10 @@ def test_bootstrap_on_a_dask_local_cluster_is_identical(rice, serial_bootstrap):
 def test_small_bootstrap_spread_matches_the_local_standard_errors(rice):
     # The four-scene, five-parameter, 50-replicate version is benchmarks/fit_uncertainty.py.
     base = fit(rice, TRUTH, Replay(TRUTH.vector()[:2]), free=["lam_a", "lam_b"],
-               progress_interval_s=None)
+               solve_options=SOLVE, progress_interval_s=None)
     boot = uncertainty.parametric_bootstrap(
         base, rice, optimizer=NelderMead(budget=30, initial_step=0.01), n_replicates=8,
-        seed=11)
+        seed=11, fit_options={"solve_options": SOLVE})
     ratio = boot.sd / np.median(boot.standard_errors, axis=0)
     assert np.all((ratio > 0.6) & (ratio < 1.6)), ratio
     assert np.all(boot.coverage >= 0.8)
@@ -191,7 +197,7 @@ def test_model_table_prefers_the_generating_law(rice_lentil):
     truth = at_truth(rice_lentil)
     wrong = LinearZeta(**{**TRUTH.values, "psi_c": TRUTH.psi_c + 0.3})
     held = fit(rice_lentil, wrong, Replay(wrong.vector()[:2]), free=["lam_a", "lam_b"],
-               progress_interval_s=None)
+               solve_options=SOLVE, progress_interval_s=None)
     rows = uncertainty.model_rows([uncertainty.model_entry(truth),
                                    uncertainty.model_entry(held)])
     assert [r["n_free"] for r in rows] == [5, 2]

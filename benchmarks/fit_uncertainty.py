@@ -1,0 +1,143 @@
+"""Do the local standard errors of a fit mean what they say?  A coverage check on twins.
+
+Four twin scenes like thesis Table 4.2's (rice and lentil r_g, 10 and 15 mm outlets; coarse
+16 x 24 analytic hoppers at 8.6 mm measured from a linear-zeta truth plus Gaussian noise of
+sd 0.02 on Q11 and Q12, orientflow.uncertainty.twin_scenes) are fitted jointly (all five
+parameters, mean Err, Nelder-Mead from thesis Table 4.1).  Then a seeded parametric
+bootstrap from the truth: ``--replicates`` replicates of the noise, each refitted from the
+truth with its own local uncertainty, and the share of replicates whose
+``estimate -+ z se`` interval holds the truth, per parameter, at 68 % and 95 %; the spread
+of the refits against the median local s.e. (sandwich and Gauss-Newton).
+
+``--identical`` instead runs a small bootstrap with local processes and with a Dask local
+cluster (and in this process) and says whether the numbers agree bit for bit.
+
+    nice .venv/bin/python benchmarks/fit_uncertainty.py --replicates 50 --workers 1
+    nice .venv/bin/python benchmarks/fit_uncertainty.py --identical
+    .venv/bin/python benchmarks/fit_uncertainty.py --replicates 2 --budget 20   # smoke
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import machine, stamp  # noqa: E402
+
+from orientflow import uncertainty  # noqa: E402
+from orientflow.executors import DaskExecutor, ProcessExecutor, SerialExecutor  # noqa: E402
+from orientflow.fitting import fit  # noqa: E402
+from orientflow.laws import LinearZeta  # noqa: E402
+from orientflow.optimisers import NelderMead  # noqa: E402
+
+TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
+CASES = [("rice_10mm_twin", 0.634, 10.0), ("rice_15mm_twin", 0.634, 15.0),
+         ("lentil_10mm_twin", -0.475, 10.0), ("lentil_15mm_twin", -0.475, 15.0)]
+OUT = Path(__file__).resolve().parent / "out"
+# The app's default scheme family without Newton iterations: the cheapest exact-twin set-up.
+SOLVE = {"scheme": "crank_nicolson_linear"}
+
+
+def coverage(args: argparse.Namespace) -> None:
+    scenes = uncertainty.twin_scenes(TRUTH, CASES, noise=0.02, seed=1, solve_options=SOLVE)
+    start = time.perf_counter()
+    result = fit(scenes, LinearZeta(), NelderMead(budget=args.budget), solve_options=SOLVE,
+                 progress_interval_s=None)
+    fit_s = time.perf_counter() - start
+    local = result.uncertainty
+    print(f"{stamp()}; {machine()}\n")
+    print(f"Joint fit from Table 4.1: {result.n_evaluations} evaluations, {fit_s:.0f} s, "
+          f"objective {result.best_value:.4g}; local uncertainty {local.n_evaluations} "
+          f"law evaluations, {local.wall_time_s:.1f} s.\n")
+    print(local.table_markdown())
+    print("\n".join(f"- {d}" for d in local.direction_names()) + "\n")
+    executor = (ProcessExecutor(args.workers) if args.workers > 1 else SerialExecutor())
+    with executor:
+        boot = uncertainty.parametric_bootstrap(
+            result, scenes, optimizer=NelderMead(budget=args.budget, initial_step=0.02),
+            n_replicates=args.replicates, seed=args.seed, generating=TRUTH,
+            executor=executor, fit_options={"solve_options": SOLVE})
+    z68 = 1.0
+    se = boot.standard_errors
+    inside68 = (np.abs(boot.estimates - boot.generating) <= z68 * se).mean(axis=0)
+    gn = []
+    print(f"Bootstrap from the truth: {args.replicates} replicates (seed {args.seed}), "
+          f"{boot.n_evaluations} evaluations, {boot.wall_time_s:.0f} s on {boot.executor}.\n")
+    print(boot.table_markdown(local))
+    print("| parameter | coverage 68 % (nominal 0.68) | coverage 95 % (nominal 0.95) | "
+          "bootstrap sd / median s.e. |")
+    print("|---|---|---|---|")
+    for j, name in enumerate(boot.parameter_names):
+        ratio = boot.sd[j] / np.median(se[:, j])
+        gn.append(ratio)
+        print(f"| {name} | {inside68[j]:.2f} | {boot.coverage[j]:.2f} | {ratio:.2f} |")
+    n = args.replicates
+    print(f"\nWith {n} replicates a true coverage of 0.95 is seen as {0.95:.2f} +- "
+          f"{np.sqrt(0.95 * 0.05 / n):.2f} (binomial sd), 0.68 as +- "
+          f"{np.sqrt(0.68 * 0.32 / n):.2f}.")
+    gauss_newton = np.sqrt(np.diag(local.covariance_gauss_newton))
+    print("Gauss-Newton (least-squares) s.e. of the fit: " + ", ".join(
+        f"{name} {s:.3g}" for name, s in zip(local.parameter_names, gauss_newton, strict=True))
+        + "; bootstrap sd: " + ", ".join(f"{s:.3g}" for s in boot.sd))
+    OUT.mkdir(exist_ok=True)
+    uncertainty.plot_bootstrap_pairs(boot, OUT / "coverage_pairs.png", local, TRUTH.vector(),
+                                     title=f"{n} refits of the four twins (truth +, local "
+                                           f"95 % ellipse of the fit red)")
+    print(f"\nPairs plot: {OUT / 'coverage_pairs.png'}")
+
+
+def identical(args: argparse.Namespace) -> None:
+    scenes = uncertainty.twin_scenes(TRUTH, CASES[:2], noise=0.02, seed=1, solve_options=SOLVE)
+    base = fit(scenes, TRUTH, NelderMead(budget=30, initial_step=0.02), solve_options=SOLVE,
+               free=["lam_a", "lam_b", "psi_c"], progress_interval_s=None)
+
+    def run(executor):
+        with executor:
+            return uncertainty.parametric_bootstrap(
+                base, scenes, optimizer=NelderMead(budget=args.budget, initial_step=0.02),
+                n_replicates=args.replicates, seed=args.seed, executor=executor,
+                fit_options={"solve_options": SOLVE})
+
+    results = {"serial": run(SerialExecutor()), "processes (2)": run(ProcessExecutor(2))}
+    try:
+        results["dask local cluster (2)"] = run(DaskExecutor(num_workers=2))
+    except ImportError as error:
+        print(f"dask: {error}")
+    reference = results["serial"]
+    print(f"{stamp()}; {machine()}\n")
+    print("| executor | wall s | estimates identical to serial | s.e. identical |")
+    print("|---|---|---|---|")
+    for name, boot in results.items():
+        print(f"| {name} | {boot.wall_time_s:.1f} | "
+              f"{np.array_equal(boot.estimates, reference.estimates)} | "
+              f"{np.array_equal(boot.standard_errors, reference.standard_errors)} |")
+    print(f"\nfirst replicate: {reference.estimates[0].tolist()}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--replicates", type=int, default=50)
+    parser.add_argument("--budget", type=int, default=400,
+                        help="Nelder-Mead evaluations per fit (default 400)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="local processes for the refits (default 1)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--identical", action="store_true",
+                        help="compare executors on a small bootstrap instead")
+    args = parser.parse_args()
+    if args.identical:
+        args.replicates = min(args.replicates, 6)
+        args.budget = min(args.budget, 60)
+        identical(args)
+    else:
+        coverage(args)
+
+
+if __name__ == "__main__":
+    main()
