@@ -52,6 +52,7 @@ checks:
   num_workers: 1
   address: null           # dask scheduler address; null: a local cluster
   figures: true           # profiles.png, bootstrap_pairs.png of the checks run
+  budget: null            # evaluations per refit (null: the optimizer's budget)
 
 hydra:
   job:

@@ -176,6 +176,10 @@ class LocalUncertainty:
         level, interval: confidence level and ``(p, 2)`` intervals ``estimate -+ z se``.
         at_bound: names of parameters within one step of a bound (the local analysis does
             not hold for them).
+        newton_step: ``(p,)`` the step ``-H^-1 g`` (g: the objective's gradient from the
+            same Jacobian) to the minimum of the local model; ``distance_to_minimum`` its
+            length in standard errors (Mahalanobis, ``covariance``): about 0 at a minimum,
+            above 1 when the optimiser stopped short (warned).
         log_likelihood: Gaussian residual log-likelihood (MLE variance per kind) scaled by
             ``n_effective / n_residuals`` (``log_likelihood_independent``: unscaled);
             ``aic``, ``bic`` from it with ``rank + 2`` parameters (the determined
@@ -214,6 +218,8 @@ class LocalUncertainty:
     level: float = 0.95
     interval: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     at_bound: list[str] = field(default_factory=list)
+    newton_step: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    distance_to_minimum: float = float("nan")
     log_likelihood: float = float("nan")
     log_likelihood_independent: float = float("nan")
     aic: float = float("nan")
@@ -245,6 +251,12 @@ class LocalUncertainty:
                        f"{direction['singular_value']:.2g} of the largest); hold one of "
                        f"{', '.join(others)}, e.g. fit.free=[{','.join(free)}], or fit "
                        "scenes that tell them apart")
+        if self.distance_to_minimum > 1.0:
+            step = ", ".join(f"{n} {d:+.3g}" for n, d in zip(self.parameter_names,
+                                                               self.newton_step, strict=True))
+            out.append(f"the fit stopped {self.distance_to_minimum:.1f} standard errors from "
+                       f"the minimum of its local model (Newton step {step}): the optimiser "
+                       "probably stopped short; refit from there or with a smaller optimizer.tol")
         if self.at_bound:
             out.append(f"parameters {self.at_bound} ended at a fit bound: their standard "
                        "errors assume an interior optimum and do not hold there")
@@ -303,6 +315,7 @@ class LocalUncertainty:
             "flat_directions": [d["name"] for d in self.flat_directions],
             "suggest_fix": self.suggest_fix, "alternatives": self.alternatives,
             "level": self.level, "at_bound": self.at_bound,
+            "distance_to_minimum": self.distance_to_minimum,
             "condition_number": self.condition_number,
             "log_likelihood": self.log_likelihood, "aic": self.aic, "bic": self.bic,
             "log_likelihood_independent": self.log_likelihood_independent,
@@ -319,6 +332,7 @@ class LocalUncertainty:
                     -1, len(self.parameter_names)),
                 "covariance_gauss_newton": self.covariance_gauss_newton,
                 "covariance": self.covariance, "hessian_inverse": self.hessian_inverse,
+                "newton_step": self.newton_step,
                 "standard_errors": self.standard_errors,
                 "correlation": self.correlation, "interval": self.interval}
 
@@ -564,6 +578,12 @@ def _statistics(result: LocalUncertainty, fit_objective: Any, center: list[np.nd
     result.hessian_inverse = H_inv
     covariance = H_inv @ B @ H_inv
     result.covariance = 0.5 * (covariance + covariance.T)
+
+    gradient = sum(g_map.sum(axis=(0, 1)) for g_map in g_maps)
+    result.newton_step = -H_inv @ gradient
+    precision = restricted_inverse(result.covariance) if result.rank else np.zeros((p, p))
+    result.distance_to_minimum = float(np.sqrt(max(
+        result.newton_step @ precision @ result.newton_step, 0.0)))
 
     se = np.sqrt(np.clip(np.diag(result.covariance), 0.0, None))
     involved = (np.abs(Vf) > COMPONENT_TOL).any(axis=1) if Vf.shape[1] else np.zeros(p, bool)
@@ -1136,7 +1156,10 @@ def report_fit(cfg: Any, fit_result: Any, scenes: Sequence[Any], solve_options: 
         if unknown:
             raise app.ConfigError(f"checks.profile names {unknown}, which are not free "
                                   f"parameters of the fit ({fit_result.free_parameters})")
-        optimizer = app._instantiate(cfg.optimizer, "optimizer")
+        optimizer_cfg = cfg.optimizer.copy()
+        if checks.get("budget") is not None:
+            optimizer_cfg.budget = int(checks["budget"])
+        optimizer = app._instantiate(optimizer_cfg, "optimizer")
         fit_options = {"solve_options": solve_options,
                        "bounds": OmegaConf.to_container(cfg.fit, resolve=True).get("bounds")}
         start = time.perf_counter()
