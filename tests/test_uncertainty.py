@@ -102,6 +102,24 @@ def test_two_grains_determine_all_five(rice_lentil):
     assert np.all(local.standard_errors > np.sqrt(np.diag(local.covariance_gauss_newton)))
 
 
+def test_newton_step_points_from_the_truth_to_the_minimum(rice):
+    # E_A over two parameters: the noisy data's minimum is near, not at, the truth.
+    free = ["lam_a", "lam_b"]
+    minimum = fit(rice, TRUTH, NelderMead(budget=150, initial_step=0.01, tol=1e-8, xtol=1e-7),
+                  free=free, objective="e_a", solve_options=SOLVE, progress_interval_s=None)
+    assert minimum.uncertainty.distance_to_minimum < 0.1
+    local = fit(rice, TRUTH, Replay(TRUTH.vector()[:2]), free=free, objective="e_a",
+                solve_options=SOLVE, progress_interval_s=None).uncertainty
+    moved = minimum.best_law.vector()[:2] - TRUTH.vector()[:2]
+    assert np.all(np.abs(local.newton_step - moved) < 0.2 * local.standard_errors)
+    # Three standard errors off the minimum: warned.
+    off = minimum.best_law.vector()[:2] + [3 * local.standard_errors[0], 0.0]
+    far = fit(rice, TRUTH, Replay(off), free=free, objective="e_a", solve_options=SOLVE,
+              progress_interval_s=None).uncertainty
+    assert far.distance_to_minimum > 2.0
+    assert any("standard errors from the minimum" in w for w in far.warnings())
+
+
 def test_correlated_noise_is_seen_and_shrinks_the_effective_sample():
     (scene,) = uncertainty.twin_scenes(TRUTH, [RICE], noise=0.0, solve_options=SOLVE)
     rng = np.random.default_rng(5)
