@@ -1160,8 +1160,10 @@ def report_fit(cfg: Any, fit_result: Any, scenes: Sequence[Any], solve_options: 
         if checks.get("budget") is not None:
             optimizer_cfg.budget = int(checks["budget"])
         optimizer = app._instantiate(optimizer_cfg, "optimizer")
-        fit_options = {"solve_options": solve_options,
-                       "bounds": OmegaConf.to_container(cfg.fit, resolve=True).get("bounds")}
+        fit_cfg = OmegaConf.to_container(cfg.fit, resolve=True)
+        fit_options = {"solve_options": solve_options, **{
+            key: fit_cfg[key] for key in ("bounds", "constraint_weight", "failure_penalty")
+            if key in fit_cfg}}
         start = time.perf_counter()
         with make_executor(checks.get("executor", "processes"),
                            int(checks.get("num_workers", 1)),
