@@ -725,6 +725,9 @@ def profile(fit_result: Any, scenes: Sequence[Any], parameter: str, *,
     if parameter not in free:
         raise ValueError(f"profile parameter {parameter!r} is not a free parameter of the fit "
                          f"({free})")
+    if len(free) < 2:
+        raise ValueError("a profile minimises over the other free parameters, and this fit "
+                         f"has only {free}: its profile is the objective itself")
     law = fit_result.best_law
     names = list(law.parameters)
     j_free = free.index(parameter)
