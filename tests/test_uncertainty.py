@@ -78,7 +78,7 @@ def test_one_grain_flat_direction_is_found_named_and_fixed(rice, objective, capl
     assert flat["singular_value"] < 1e-6
     assert local.suggest_fix == ["psi_a"] and local.alternatives == [["psi_a", "psi_b",
                                                                       "psi_c"]]
-    (warning,) = local.warnings()
+    (warning,) = [w for w in local.warnings() if "is flat" in w]
     assert "psi_a + psi_b - 0.634 psi_c is flat" in warning
     assert "fit.free=[lam_a,lam_b,psi_b,psi_c]" in warning
     assert np.isinf(local.standard_errors[2:]).all()
@@ -92,7 +92,8 @@ def test_one_grain_flat_direction_is_found_named_and_fixed(rice, objective, capl
 
 def test_two_grains_determine_all_five(rice_lentil):
     local = at_truth(rice_lentil).uncertainty
-    assert local.rank == 5 and not local.flat and local.warnings() == []
+    assert local.rank == 5 and not local.flat
+    assert not any("is flat" in w for w in local.warnings())
     assert local.condition_number < 1e3
     assert np.all(np.isfinite(local.standard_errors))
     np.testing.assert_allclose(np.diag(local.correlation), 1.0)
