@@ -1162,7 +1162,7 @@ def report_fit(cfg: Any, fit_result: Any, scenes: Sequence[Any], solve_options: 
         optimizer_cfg = cfg.optimizer.copy()
         if checks.get("budget") is not None:
             optimizer_cfg.budget = int(checks["budget"])
-        optimizer = app._instantiate(optimizer_cfg, "optimizer")
+        optimizer = app.build_optimizer(optimizer_cfg)
         fit_cfg = OmegaConf.to_container(cfg.fit, resolve=True)
         fit_options = {"solve_options": solve_options, **{
             key: fit_cfg[key] for key in ("bounds", "constraint_weight", "failure_penalty")
