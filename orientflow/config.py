@@ -103,6 +103,7 @@ class FitConfig:
     progress_interval_s: Optional[float] = 10.0
     # "fixed" or "profile": the inlets' out-of-plane fraction per candidate law (docs/lifts.md)
     inlet_fraction: str = "fixed"
+    uncertainty: bool = True
 
     def check(self) -> None:
         """Ranges and choices of the values (types were checked by the schema)."""
@@ -156,8 +157,37 @@ class OutputConfig:
         _number("output", "dpi", self.dpi, low=10, high=1200, integer=True)
 
 
+@dataclass
+class ChecksConfig:
+    """``checks.*``: the global checks after a fit (:func:`orientflow.uncertainty.report_fit`,
+    docs/fitting.md)."""
+
+    profile: list[str] = dataclasses.field(default_factory=list)
+    profile_points: int = 9
+    profile_width: float = 3.0
+    bootstrap: int = 0
+    bootstrap_standard_errors: bool = True
+    seed: int = 0
+    executor: str = "processes"
+    num_workers: int = 1
+    address: Optional[str] = None
+    figures: bool = True
+    budget: Optional[int] = None
+
+    def check(self) -> None:
+        """Ranges and choices of the values (types were checked by the schema)."""
+        _number("checks", "profile_points", self.profile_points, low=2, integer=True)
+        _number("checks", "profile_width", self.profile_width, low=0.0, low_open=True)
+        _number("checks", "bootstrap", self.bootstrap, low=0, integer=True)
+        _choice("checks", "executor", self.executor, ("processes", "serial", "dask"))
+        _number("checks", "num_workers", self.num_workers, low=1, high=4096, integer=True)
+        if self.budget is not None:
+            _number("checks", "budget", self.budget, low=1, integer=True)
+
+
 # The sections with a schema: name in the config -> dataclass.
-SECTIONS: dict[str, type] = {"solve": SolveConfig, "fit": FitConfig, "output": OutputConfig}
+SECTIONS: dict[str, type] = {"solve": SolveConfig, "fit": FitConfig, "output": OutputConfig,
+                             "checks": ChecksConfig}
 
 
 def valid_keys(section: str) -> list[str]:

@@ -132,6 +132,8 @@ class FitResult:
     stop_reason: str = ""
     failures: list[str] = field(default_factory=list)
     status_names: dict[int, str] = field(default_factory=lambda: dict(STATUS_NAMES))
+    uncertainty: Any = None  # orientflow.uncertainty.LocalUncertainty, or None
+    checks: dict[str, Any] = field(default_factory=dict)  # "profiles", "bootstrap"
 
     @property
     def best_parameters(self) -> dict[str, float]:
@@ -264,6 +266,11 @@ def _worker_evaluate(args: tuple[Law, int]) -> tuple[float, int, str, float, flo
     return _evaluate_scene(_WORKER_TASK, *args)
 
 
+def _worker_call(args: tuple[Any, Law, int]) -> Any:
+    function, law, index = args
+    return function(_WORKER_TASK, law, index)
+
+
 class FitObjective:
     """The objective of a fit as a function of the free parameters, with its history.
 
@@ -348,6 +355,21 @@ class FitObjective:
 
     def __call__(self, z: np.ndarray) -> float:
         return float(self.evaluate_batch(np.asarray(z, dtype=float)[None, :])[0])
+
+    def map_scenes(self, function: Any, Z: np.ndarray) -> list[list[Any]]:
+        """``function(task, law, index)`` for every scene of every free-parameter vector in
+        ``Z`` ``(k, n_free)``, through the worker pool when there is one; ``[k][scene]`` in
+        order.  Not recorded in the history (for diagnostics such as the Jacobian of
+        :mod:`orientflow.uncertainty`); ``function`` must be a module-level function."""
+        n_scenes = len(self.scenes)
+        tasks = [(function, self.law.with_vector(self.full_vector(z)), index)
+                 for z in np.atleast_2d(Z) for index in range(n_scenes)]
+        if self.pool is not None:
+            outcomes = list(self.pool.map(_worker_call, tasks, chunksize=max(
+                1, len(tasks) // (4 * self.num_workers))))
+        else:
+            outcomes = [function(self.task, law, index) for _, law, index in tasks]
+        return [outcomes[k:k + n_scenes] for k in range(0, len(outcomes), n_scenes)]
 
     def evaluate_batch(self, Z: np.ndarray) -> np.ndarray:
         """Objective values ``(k,)`` of the free-parameter vectors ``Z`` ``(k, n_free)``."""
@@ -520,6 +542,7 @@ def fit(
     progress_interval_s: float | None = 10.0,
     representation: str = "T",
     inlet_fraction: str = "fixed",
+    uncertainty: bool = True,
 ) -> FitResult:
     """Fit ``law``'s parameters to the measurements of ``scenes``, starting from ``law``.
 
@@ -561,6 +584,9 @@ def fit(
             out-of-plane fraction of every round-trip-lifted inlet is re-estimated for each
             candidate law, :func:`orientflow.inlet.estimate_fraction`: a joint fit of f and
             the law, about 12 solves per scene and evaluation).
+        uncertainty: after the fit, compute the local uncertainty at the best point
+            (:func:`orientflow.uncertainty.local_uncertainty`: Jacobian of the residuals,
+            covariance, standard errors, flat directions); logged, in ``result.uncertainty``.
 
     Returns:
         The :class:`FitResult`, with the full history.
@@ -610,8 +636,18 @@ def fit(
             interrupted = True
             fit_objective.abandon()
         fit_objective._progress(final=True)
-    history = fit_objective.history()
-    n_evaluations = int(history["objective"].size)
+        history = fit_objective.history()
+        n_evaluations = int(history["objective"].size)
+        local = None
+        if uncertainty and not interrupted and n_evaluations:
+            from orientflow.uncertainty import local_uncertainty
+
+            try:
+                local = local_uncertainty(fit_objective, history["parameters"][int(np.argmin(
+                    history["objective"]))][fit_objective.free_index], lower, upper)
+            except KeyboardInterrupt:
+                interrupted = True
+                fit_objective.abandon()
     if interrupted and n_evaluations == 0:
         raise FitInterrupted("fit interrupted by the user (Ctrl-C) before any evaluation "
                              "completed")
@@ -626,7 +662,7 @@ def fit(
         constraints=constraints, scene_names=[scene.name for scene in scenes],
         start_value=float(history["objective"][0]),
         stop_reason="interrupted" if interrupted else result.stop_reason,
-        failures=fit_objective.failures,
+        failures=fit_objective.failures, uncertainty=local,
     )
     if interrupted:
         raise FitInterrupted(f"fit interrupted by the user (Ctrl-C) after {n_evaluations} "
@@ -903,6 +939,9 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
         json.dumps({"synthetic": comparison.synthetic, "scenes": comparison.scene_names,
                     **comparison.scalars()}, indent=1))
     write_convergence_plot(comparison.fit, context.output_dir, scenes, context.warnings)
+    from orientflow.uncertainty import report_fit
+
+    report_fit(cfg, comparison.fit, scenes, options, context)
     for name, value in comparison.eq320().items():
         if value > 0:
             context.warnings.append(f"the {name} law violates eq. 3.20 (|lam| < 1 with the "
