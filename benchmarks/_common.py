@@ -1,10 +1,16 @@
-"""Shared pieces of the issue-6 benchmarks: scenes, the physical analysis window, timing."""
+"""Shared pieces of the benchmarks: scenes, the physical analysis window, timing that holds
+under noise (CPU and wall time, interleaved repeats, medians, ratios within one run)."""
 
 from __future__ import annotations
 
+import os
 import platform
+import statistics
 import subprocess
 import time
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -98,3 +104,82 @@ def markdown_table(header: list[str], rows: list[list]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
     return "\n".join(lines)
+
+
+@dataclass
+class Timing:
+    """Repeated timings of one callable: wall (``perf_counter``) and CPU (``process_time``)
+    seconds per call, in the order measured."""
+
+    wall: list[float] = field(default_factory=list)
+    cpu: list[float] = field(default_factory=list)
+    result: object = None
+
+    @property
+    def wall_median(self) -> float:
+        return statistics.median(self.wall)
+
+    @property
+    def cpu_median(self) -> float:
+        return statistics.median(self.cpu)
+
+    @property
+    def wall_min(self) -> float:
+        return min(self.wall)
+
+    @property
+    def repeats(self) -> int:
+        return len(self.wall)
+
+
+def measure(function: Callable[[], object], timing: Timing) -> None:
+    """Call ``function`` once and append its wall and CPU seconds to ``timing``."""
+    start_cpu, start = time.process_time(), time.perf_counter()
+    timing.result = function()
+    timing.wall.append(time.perf_counter() - start)
+    timing.cpu.append(time.process_time() - start_cpu)
+
+
+def interleaved(functions: dict[str, Callable[[], object]], repeats: int | dict[str, int],
+                warm_up: bool = True) -> dict[str, Timing]:
+    """Time every function ``repeats`` times, round-robin (one call of each per round), so
+    that a slow phase of the machine hits all of them alike; ratios of the medians are then
+    meaningful within one run.  ``repeats`` may differ per function (a slow baseline gets
+    fewer rounds; it still runs inside the same rounds as the others).  One untimed call of
+    each first (imports, compilation, caches) when ``warm_up``."""
+    counts = repeats if isinstance(repeats, dict) else dict.fromkeys(functions, repeats)
+    timings = {name: Timing() for name in functions}
+    if warm_up:
+        for function in functions.values():
+            function()
+    for round_ in range(max(counts.values())):
+        for name, function in functions.items():
+            if round_ < counts[name]:
+                measure(function, timings[name])
+    return timings
+
+
+def ratio(slow: Timing, fast: Timing) -> tuple[float, float]:
+    """``(CPU-time ratio, wall-time ratio)`` of the medians, slow over fast."""
+    return slow.cpu_median / fast.cpu_median, slow.wall_median / fast.wall_median
+
+
+@contextmanager
+def one_core():
+    """Pin this process to one core (its lowest allowed one) inside the block, on Linux."""
+    if not hasattr(os, "sched_setaffinity"):
+        yield
+        return
+    affinity = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {max(affinity)})
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, affinity)
+
+
+def quick_argument(parser) -> None:
+    """Add ``--quick``: tiny arguments, for the smoke test that keeps every benchmark
+    running (numbers from it mean nothing)."""
+    parser.add_argument("--quick", action="store_true",
+                        help="tiny arguments: a smoke run (the numbers mean nothing)")

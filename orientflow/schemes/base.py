@@ -53,3 +53,8 @@ class Scheme:
     def options(self) -> dict:
         """The scheme's settings, for artifacts."""
         return {}
+
+    def compiled_step(self):
+        """The compiled batch step of this scheme on the planar space (see
+        :mod:`orientflow.schemes.kernels`), or None: then the driver marches with ``step``."""
+        return None

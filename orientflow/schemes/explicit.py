@@ -17,6 +17,15 @@ class Explicit(Scheme):
     def step(self, problem, s_old, old, new, h):
         return StepResult(s_old + h * problem.G(s_old, *old))
 
+    def compiled_step(self):
+        from orientflow.schemes import kernels
+
+        if not kernels.enabled():
+            return None
+        from orientflow.schemes.kernels_explicit import explicit_step
+
+        return explicit_step
+
 
 class Heun(Scheme):
     """Explicit trapezoidal rule (RK2): predictor Euler, corrector averages both slopes.

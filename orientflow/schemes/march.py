@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -16,7 +17,7 @@ from orientflow.schemes.linearised import CrankNicolsonLinear, ImplicitLinear
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import RowCoefficients, choose_space
 from orientflow.solution import Diagnostics, Solution
-from orientflow.tensors import check_realisable
+from orientflow.tensors import Realisability, check_realisable
 
 SCHEMES: dict[str, type[Scheme]] = {
     cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
@@ -150,31 +151,28 @@ def solve(
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
     substeps = int(substeps)
     stepper = make_scheme(scheme, **scheme_options)
-    kinematics = scene.kinematics(exact=exact_gradient)
-    state_space = choose_space(kinematics, scene.A_inlet, space)
-    ny, nx = scene.shape
-    start = time.perf_counter()
-    problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx)
-    v_threshold = v_min * float(np.max(scene.v))
-    rows = _Rows(kinematics.L, scene.u, scene.v, v_threshold, problem, substeps)
-    stagnant = scene.v <= v_threshold
-    failed = np.zeros((ny, nx), dtype=bool)
-    diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
-                              space="planar" if state_space.m == 4 else "general")
-    h = scene.dy / substeps
-    courant = np.abs(scene.u) / np.where(stagnant, np.inf, scene.v) * h / scene.dx
-    diagnostics.max_courant = float(courant.max(initial=0.0))
-    if max_courant is not None and diagnostics.max_courant > max_courant:
-        beyond = courant > max_courant
-        row, column = (int(k) for k in np.argwhere(beyond)[0])
-        if on_failure == "raise":
-            raise SolverError(
-                f"scheme {stepper.name!r} on scene {scene.name!r}: the Courant number "
-                f"{courant[row, column]:.3g} at row {row}, column {column} exceeds "
-                f"max_courant={max_courant:g} ({int(beyond.sum())} node(s)); use more "
-                "substeps, an implicit scheme, or on_failure='mask'")
-        failed |= beyond
+    options = dict(substeps=substeps, v_min=v_min, on_failure=on_failure,
+                   exact_gradient=exact_gradient, space=space,
+                   divergence_bound=divergence_bound, max_courant=max_courant, check=check)
+    from orientflow.schemes import batch
 
+    if batch.compiled(stepper, space) is not None:
+        (outcome,) = batch.solve_batch([(scene, law)], stepper, **options)
+        if isinstance(outcome, SolverError):
+            raise outcome
+        return outcome
+    return march_numpy(set_up(scene, law, stepper, **options))
+
+
+def march_numpy(setup: Setup) -> Solution:
+    """March one prepared solve row by row with the scheme's numpy ``step``."""
+    scene, stepper, substeps = setup.scene, setup.stepper, setup.substeps
+    divergence_bound = setup.divergence_bound
+    start = time.perf_counter()
+    state_space, diagnostics, h = setup.space, setup.diagnostics, setup.h
+    ny, nx = scene.shape
+    problem = RowProblem(state_space, setup.law, scene.r_g, nx, scene.dx)
+    rows = _Rows(setup.kinematics.L, scene.u, scene.v, setup.v_threshold, problem, substeps)
     states = np.empty((ny, nx, state_space.m))
     s = state_space.pack(scene.A_inlet)
     states[0] = s
@@ -195,37 +193,150 @@ def solve(
             if result.converged and largest <= divergence_bound:
                 s = s_new
                 continue
-            bad = ~np.all(np.isfinite(s_new), axis=1) | (
-                np.abs(np.nan_to_num(s_new, nan=np.inf)).max(axis=1) > divergence_bound)
-            if bad.any():
-                column = int(np.argmax(bad))
-                what = (f"values diverged (non-finite or beyond {divergence_bound:g}) at "
-                        f"{int(bad.sum())} node(s), first at column {column}")
-            else:
-                column = result.column
-                what = f"{result.message}, worst at column {column}"
-            if on_failure == "raise":
-                raise SolverError(
-                    f"scheme {stepper.name!r} failed stepping from row {i} to row {i + 1} "
-                    f"(substep {k + 1} of {substeps}) at column {column} of scene "
-                    f"{scene.name!r}: {what}; try scheme='implicit', more substeps, "
-                    "or on_failure='mask'")
-            diagnostics.newton_failures += int(not result.converged)
-            diagnostics.diverged_nodes += int(bad.sum())
-            if i + 1 not in diagnostics.failed_rows:
-                diagnostics.failed_rows.append(i + 1)
-            hold = bad if result.converged else np.ones(nx, dtype=bool)
-            s_new[hold] = s[hold]
-            failed[i + 1] |= hold & flowing
-            s = s_new
+            s = apply_failure_policy(setup, i, k, s, s_new, flowing, result.converged,
+                                     result.message, result.column)
         states[i + 1] = s
-    diagnostics.wall_time_s = time.perf_counter() - start
+    return finish(setup, states, time.perf_counter() - start)
 
-    A = state_space.unpack(states)
-    valid = ~stagnant & ~failed
-    diagnostics.n_stagnant = int(stagnant.sum())
+
+@dataclass
+class Setup:
+    """What a solve prepares before marching (shared by the numpy and compiled paths).
+
+    Attributes:
+        scene, law, stepper: the inputs.
+        kinematics: the scene's velocity gradients.
+        space: the state space.
+        constant_parameters: ``(lam, psi)`` of a law that does not depend on A, else None.
+        v_threshold: speed (mm/s) at or below which a node is stagnant.
+        stagnant, failed: ``(ny, nx)`` masks (failed: nodes beyond ``max_courant`` so far).
+        diagnostics: filled while marching.
+        h: step in y, mm; substeps, on_failure, divergence_bound, check: the options.
+    """
+
+    scene: Scene
+    law: Law
+    stepper: Scheme
+    kinematics: object
+    space: object
+    constant_parameters: tuple[float, float] | None
+    v_threshold: float
+    stagnant: np.ndarray
+    failed: np.ndarray
+    diagnostics: Diagnostics
+    h: float
+    substeps: int
+    on_failure: str
+    divergence_bound: float
+    check: bool
+
+
+def set_up(scene: Scene, law: Law, stepper: Scheme, *, substeps: int = 1, v_min: float = 1e-3,
+           on_failure: str = "raise", exact_gradient: bool = False, space: str = "auto",
+           divergence_bound: float = 10.0, max_courant: float | None = None,
+           check: bool = True) -> Setup:
+    """Validate the options and prepare one solve (see :func:`solve` for the arguments).
+
+    Raises:
+        SolverError: ``on_failure="raise"`` and a node exceeds ``max_courant``.
+    """
+    if on_failure not in ("raise", "mask"):
+        raise ValueError(f"on_failure must be 'raise' or 'mask', got {on_failure!r}")
+    if int(substeps) < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+    substeps = int(substeps)
+    kinematics = scene.kinematics(exact=exact_gradient)
+    state_space = choose_space(kinematics, scene.A_inlet, space)
+    ny, nx = scene.shape
+    constant_parameters = None
+    if not law.depends_on_A:  # as RowProblem does: one evaluation, at the isotropic state
+        lam, psi = law(scene.r_g, state_space.unpack(state_space.isotropic))
+        constant_parameters = (float(lam), float(psi))
+    v_threshold = v_min * float(np.max(scene.v))
+    stagnant = scene.v <= v_threshold
+    failed = np.zeros((ny, nx), dtype=bool)
+    diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
+                              space="planar" if state_space.m == 4 else "general")
+    h = scene.dy / substeps
+    courant = np.abs(scene.u) / np.where(stagnant, np.inf, scene.v) * h / scene.dx
+    diagnostics.max_courant = float(courant.max(initial=0.0))
+    if max_courant is not None and diagnostics.max_courant > max_courant:
+        beyond = courant > max_courant
+        row, column = (int(k) for k in np.argwhere(beyond)[0])
+        if on_failure == "raise":
+            raise SolverError(
+                f"scheme {stepper.name!r} on scene {scene.name!r}: the Courant number "
+                f"{courant[row, column]:.3g} at row {row}, column {column} exceeds "
+                f"max_courant={max_courant:g} ({int(beyond.sum())} node(s)); use more "
+                "substeps, an implicit scheme, or on_failure='mask'")
+        failed |= beyond
+    return Setup(scene, law, stepper, kinematics, state_space, constant_parameters,
+                 v_threshold, stagnant, failed, diagnostics, h, substeps, on_failure,
+                 float(divergence_bound), bool(check))
+
+
+def finish(setup: Setup, states: np.ndarray, march_seconds: float,
+           compiled: bool = False) -> Solution:
+    """The :class:`Solution` of a march: A from the packed ``states`` ``(ny, nx, m)``, masks,
+    counts and (with ``check``) the realisability of the valid nodes.
+
+    ``compiled``: unpack and check planar states with the compiled kernels (same checks).
+    """
+    diagnostics = setup.diagnostics
+    diagnostics.wall_time_s = march_seconds
+    valid = ~setup.stagnant & ~setup.failed
+    diagnostics.n_stagnant = int(setup.stagnant.sum())
     diagnostics.n_invalid = int((~valid).sum())
-    if check:
-        diagnostics.realisability = check_realisable(A[valid])
-    return Solution(A=A, valid=valid, stagnant=stagnant, diagnostics=diagnostics,
-                    scene_name=scene.name, law=repr(law), scheme=stepper.name)
+    if compiled:
+        from orientflow.schemes import kernels
+
+        A = np.empty((*states.shape[:-1], 3, 3))
+        kernels.planar_unpack(states.reshape(-1, 4), A.reshape(-1, 3, 3))
+        if setup.check:
+            failing, trace_error, smallest, largest = kernels.planar_realisability(
+                states[valid], 1e-8)
+            diagnostics.realisability = Realisability(
+                n_nodes=int(failing.size), n_failing=int(failing.sum()), max_asymmetry=0.0,
+                max_trace_error=float(trace_error), min_eigenvalue=float(smallest),
+                max_eigenvalue=float(largest), failing=failing)
+    else:
+        A = setup.space.unpack(states)
+        if setup.check:
+            diagnostics.realisability = check_realisable(A[valid])
+    return Solution(A=A, valid=valid, stagnant=setup.stagnant, diagnostics=diagnostics,
+                    scene_name=setup.scene.name, law=repr(setup.law), scheme=setup.stepper.name)
+
+
+def apply_failure_policy(setup: Setup, i: int, k: int, s: np.ndarray, s_new: np.ndarray,
+                         flowing: np.ndarray, converged: bool, message: str = "",
+                         column: int = -1) -> np.ndarray:
+    """The row after a suspect step from grid row ``i`` (substep ``k``): ``s_new`` ``(nx, m)``
+    with its diverged nodes (non-finite or beyond the bound; all nodes if the solve did not
+    converge) held at ``s`` and marked failed, recorded in the diagnostics.
+
+    Raises:
+        SolverError: with ``on_failure="raise"``, naming the row and column.
+    """
+    bound, diagnostics = setup.divergence_bound, setup.diagnostics
+    bad = ~np.all(np.isfinite(s_new), axis=1) | (
+        np.abs(np.nan_to_num(s_new, nan=np.inf)).max(axis=1) > bound)
+    if bad.any():
+        column = int(np.argmax(bad))
+        what = (f"values diverged (non-finite or beyond {bound:g}) at "
+                f"{int(bad.sum())} node(s), first at column {column}")
+    else:
+        what = f"{message}, worst at column {column}"
+    if setup.on_failure == "raise":
+        raise SolverError(
+            f"scheme {setup.stepper.name!r} failed stepping from row {i} to row {i + 1} "
+            f"(substep {k + 1} of {setup.substeps}) at column {column} of scene "
+            f"{setup.scene.name!r}: {what}; try scheme='implicit', more substeps, "
+            "or on_failure='mask'")
+    diagnostics.newton_failures += int(not converged)
+    diagnostics.diverged_nodes += int(bad.sum())
+    if i + 1 not in diagnostics.failed_rows:
+        diagnostics.failed_rows.append(i + 1)
+    hold = bad if converged else np.ones(s_new.shape[0], dtype=bool)
+    s_new[hold] = s[hold]
+    setup.failed[i + 1] |= hold & flowing
+    return s_new

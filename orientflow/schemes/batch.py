@@ -1,0 +1,203 @@
+"""Batched marches: many (scene, law) problems of one grid shape marched together.
+
+:func:`solve_batch` solves a list of problems with one scheme.  Problems whose scheme has a
+compiled step (:mod:`orientflow.schemes.kernels`) on the planar space and that share
+``(ny, nx, substeps)`` are stacked along a leading batch axis and marched in one row loop:
+one kernel call per step for all of them, and one law call per step for each group of
+problems that share a law object (a fit evaluation's scenes; their ``r_g`` is passed as a
+column).  Everything else is solved one problem at a time with the numpy path.  Either way
+each problem's nodes see exactly the arithmetic of a separate :func:`~orientflow.solve`, so
+the results are bit-identical to separate solves (tested).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from orientflow.laws import Law
+from orientflow.scenes.scene import Scene
+from orientflow.schemes import kernels
+from orientflow.schemes.base import Scheme
+from orientflow.schemes.march import (
+    Setup,
+    SolverError,
+    apply_failure_policy,
+    finish,
+    make_scheme,
+    march_numpy,
+    set_up,
+)
+from orientflow.schemes.spaces import PlanarSpace
+from orientflow.solution import Solution
+
+Problem = tuple[Scene, Law] | tuple[Scene, Law, dict[str, Any]]
+
+
+def compiled(stepper: Scheme, space: str = "auto") -> Callable | None:
+    """The compiled batch step of ``stepper`` if the compiled path can be used, else None."""
+    if space == "general":
+        return None
+    return stepper.compiled_step()
+
+
+def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit",
+                **options: Any) -> list[Solution | SolverError]:
+    """Solve every ``(scene, law[, options])`` problem with ``scheme``.
+
+    Args:
+        problems: the problems; a problem's own options (keyword arguments of
+            :func:`orientflow.solve` other than the scheme) override ``options``.
+        scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all.
+        **options: keyword arguments of :func:`orientflow.solve` for every problem.
+
+    Returns:
+        One entry per problem, in order: its :class:`Solution`, or the :class:`SolverError`
+        that stopped it (``on_failure="raise"``); a failing problem never stops the others.
+    """
+    scheme_keys = {"substeps", "v_min", "on_failure", "exact_gradient", "space",
+                   "divergence_bound", "max_courant", "check"}
+    scheme_options = {k: v for k, v in options.items() if k not in scheme_keys}
+    shared = {k: v for k, v in options.items() if k in scheme_keys}
+    stepper = make_scheme(scheme, **scheme_options)
+    results: list[Solution | SolverError | None] = [None] * len(problems)
+    groups: dict[tuple, list[tuple[int, Setup]]] = {}
+    for index, problem in enumerate(problems):
+        scene, law = problem[0], problem[1]
+        own = {**shared, **(problem[2] if len(problem) > 2 else {})}
+        try:
+            setup = set_up(scene, law, stepper, **own)
+        except SolverError as error:
+            results[index] = error
+            continue
+        kernel = compiled(stepper, own.get("space", "auto"))
+        if kernel is None or not isinstance(setup.space, PlanarSpace):
+            results[index] = _solve_one(setup)
+            continue
+        groups.setdefault((scene.shape, setup.substeps), []).append((index, setup))
+    for members in groups.values():
+        outcomes = march_compiled([setup for _, setup in members], stepper.compiled_step())
+        for (index, _), outcome in zip(members, outcomes, strict=True):
+            results[index] = outcome
+    return results
+
+
+def _solve_one(setup: Setup) -> Solution | SolverError:
+    try:
+        return march_numpy(setup)
+    except SolverError as error:
+        return error
+
+
+def _law_groups(setups: list[Setup]) -> list[tuple[Law, np.ndarray, Any]]:
+    """Problems whose law depends on A, grouped by law object: ``(law, indices, r_g)`` with
+    ``r_g`` a float when the group shares it, else a ``(G, 1)`` column."""
+    groups: dict[int, list[int]] = {}
+    for p, setup in enumerate(setups):
+        if setup.constant_parameters is None:
+            groups.setdefault(id(setup.law), []).append(p)
+    out = []
+    for members in groups.values():
+        r_g = np.array([setups[p].scene.r_g for p in members], dtype=float)
+        shared_r_g = float(r_g[0]) if np.all(r_g == r_g[0]) else r_g[:, None]
+        out.append((setups[members[0]].law, np.array(members), shared_r_g))
+    return out
+
+
+def _evaluate(law: Law, r_g: Any, A: np.ndarray, shape: tuple[int, int]
+              ) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(lam, psi)`` of shape ``shape`` for the states ``A`` ``(G, nx, 3, 3)``, or None when
+    the law does not broadcast over a column of r_g."""
+    try:
+        lam, psi = law(r_g, A)
+        if np.shape(lam) != shape:
+            lam = np.broadcast_to(lam, shape)
+        if np.shape(psi) != shape:
+            psi = np.broadcast_to(psi, shape)
+        return lam, psi
+    except (TypeError, ValueError):
+        if np.ndim(r_g) == 0:
+            raise
+        return None
+
+
+def march_compiled(setups: list[Setup], kernel: Callable) -> list[Solution | SolverError]:
+    """March prepared problems of one grid shape and substep count together with ``kernel``
+    (the signature of :func:`orientflow.schemes.kernels_explicit.explicit_step`)."""
+    start = time.perf_counter()
+    n_problems = len(setups)
+    ny, nx = setups[0].scene.shape
+    substeps = setups[0].substeps
+    space = setups[0].space
+    fields = np.empty((n_problems, 6, ny, nx))
+    scalars = np.empty((n_problems, 4))
+    states = np.empty((n_problems, ny, nx, 4))
+    lam = np.empty((n_problems, nx))
+    psi = np.empty((n_problems, nx))
+    for p, setup in enumerate(setups):
+        L, scene = setup.kinematics.L, setup.scene
+        fields[p, 0], fields[p, 1] = L[..., 0, 0], L[..., 0, 1]
+        fields[p, 2], fields[p, 3] = L[..., 1, 0], L[..., 1, 1]
+        fields[p, 4], fields[p, 5] = scene.u, scene.v
+        scalars[p] = (setup.v_threshold, scene.dx, setup.h, setup.divergence_bound)
+        states[p, 0] = space.pack(scene.A_inlet)
+        if setup.constant_parameters is not None:
+            lam[p], psi[p] = setup.constant_parameters
+    dependent = _law_groups(setups)
+    fractions = np.linspace(0.0, 1.0, substeps + 1)
+    active = np.ones(n_problems, dtype=bool)
+    errors: list[SolverError | None] = [None] * n_problems
+    old, new = states[:, 0].copy(), np.empty((n_problems, nx, 4))
+    tensors = np.empty((n_problems, nx, 3, 3))
+    for i in range(ny - 1):
+        for k in range(substeps):
+            for law, members, r_g in dependent:
+                _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx)
+            bad = kernel(old, new, i, fractions[k], fractions[k + 1], fields, scalars, lam,
+                         psi, active)
+            if bad:
+                _failures(setups, i, k, old, new, fields, scalars, fractions[k + 1], active,
+                          errors)
+            old, new = new, old
+        states[:, i + 1] = old
+    seconds = (time.perf_counter() - start) / n_problems
+    return [errors[p] if errors[p] is not None else finish(setup, states[p], seconds, compiled=True)
+            for p, setup in enumerate(setups)]
+
+
+def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx) -> None:
+    """Fill ``lam, psi`` rows of ``members`` from the law at their states ``old``
+    (``tensors``: a ``(P, nx, 3, 3)`` buffer)."""
+    kernels.planar_unpack(old.reshape(-1, 4), tensors.reshape(-1, 3, 3))
+    A = tensors if members.size == len(setups) else tensors[members]
+    values = _evaluate(law, r_g, A, (members.size, nx))
+    if values is None:  # a law written for a scalar r_g: one call per problem
+        for p in members:
+            lam[p], psi[p] = (np.broadcast_to(x, (nx,)) for x in law(
+                setups[p].scene.r_g, tensors[p]))
+        return
+    lam[members], psi[members] = values
+
+
+def _failures(setups, i, k, old, new, fields, scalars, fraction, active, errors) -> None:
+    """Apply the failure policy to every active problem whose new row diverged."""
+    for p, setup in enumerate(setups):
+        if not active[p]:
+            continue
+        row = new[p]
+        if np.all(np.isfinite(row)) and np.abs(row).max() <= setup.divergence_bound:
+            continue
+        v = fields[p, 5]
+        v_new = v[i + 1] if fraction == 1.0 else (1.0 - fraction) * v[i] + fraction * v[i + 1]
+        flowing = v_new > scalars[p, 0]
+        if 0.0 < fraction < 1.0:
+            flowing &= (v[i] > scalars[p, 0]) & (v[i + 1] > scalars[p, 0])
+        try:
+            new[p] = apply_failure_policy(setup, i, k, old[p], row.copy(), flowing, True)
+        except SolverError as error:
+            errors[p] = error
+            active[p] = False
+            new[p] = old[p]

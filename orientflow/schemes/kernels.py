@@ -1,0 +1,194 @@
+"""Optional compiled (numba) row kernels of the march, with the numpy schemes as fallback.
+
+A scheme that has a compiled kernel offers it through ``Scheme.compiled(problems)``; the
+driver (:mod:`orientflow.schemes.march`) then marches with it and otherwise with the scheme's
+numpy ``step``, which stays the reference the kernels are tested against (agreement to 1e-12).
+Laws stay numpy: the driver evaluates a law and hands its ``(lam, psi)`` per node to the
+kernel, so plugin laws work unchanged.
+
+Kernels are compiled with ``numba.njit(cache=True)`` on first use and cached on disk (in the
+package's ``__pycache__``, or numba's user cache directory where that is not writable), so
+only the first run on a machine pays the compile time.  ``ORIENTFLOW_DISABLE_NUMBA=1`` (any
+value but ``""`` and ``"0"``) forces the numpy path, as does numba being absent.
+
+Kernels work on a *batch*: ``P`` problems of the same grid shape stacked along a leading
+axis (each with its own velocity field, spacing, threshold and ``(lam, psi)``), so a fit
+evaluation marches all of its scenes, and a CMA generation all of its candidates, in one
+march.  Every node's arithmetic is the same whatever the batch, so a batched solve is
+bit-identical to the separate solves.
+
+Planar state ``s = (A11, A12, A22, A33)``; per-node velocity gradient components
+``L11, L12, L21, L22`` (1/s) with ``L[a, b] = d v_a / d x_b``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import numpy as np
+
+DISABLE_VARIABLE = "ORIENTFLOW_DISABLE_NUMBA"
+
+_numba = None
+_checked = False
+
+
+def _load_numba():
+    global _numba, _checked
+    if not _checked:
+        _checked = True
+        _numba = None
+        if os.environ.get(DISABLE_VARIABLE, "") in ("", "0"):
+            try:
+                import numba
+            except ImportError:
+                numba = None
+            _numba = numba
+    return _numba
+
+
+_override: bool | None = None
+
+
+def enabled() -> bool:
+    """True when compiled kernels are used: numba importable and not disabled by
+    ``ORIENTFLOW_DISABLE_NUMBA`` (or by :func:`forced`)."""
+    if _override is not None:
+        return _override and _load_numba() is not None
+    return _load_numba() is not None
+
+
+@contextmanager
+def forced(use_kernels: bool) -> Iterator[None]:
+    """Within the block, use the compiled kernels (if numba is there) or the numpy path
+    only; for benchmarks and tests that compare the two in one process."""
+    global _override
+    previous, _override = _override, bool(use_kernels)
+    try:
+        yield
+    finally:
+        _override = previous
+
+
+def jit(function: Callable) -> Callable:
+    """``numba.njit(cache=True)`` of ``function`` when kernels are enabled, else ``function``.
+
+    Compilation happens lazily, at the first call, so importing orientflow costs nothing; the
+    plain-Python function is kept as ``.py_func`` either way.
+    """
+    numba = _load_numba()
+    if numba is None:
+        function.py_func = function
+        return function
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(function)
+
+
+# -- planar model pieces shared by the kernels (inlined by numba) ---------------------------
+ISO = 1.0 / 3.0
+
+
+@jit
+def planar_rate(s0, s1, s2, s3, d11, d12, d22, w, dev_norm, lam, psi):
+    """The rate ``F`` (eq. 2.12, planar) of one node's state, 1/s: returns 4 floats."""
+    a_dot_d = d11 * s0 + 2.0 * d12 * s1 + d22 * s2
+    st0 = 2.0 * d11 * s0 + 2.0 * d12 * s1 - 2.0 * a_dot_d * s0
+    st1 = d12 * s0 + (d11 + d22) * s1 + d12 * s2 - 2.0 * a_dot_d * s1
+    st2 = 2.0 * d12 * s1 + 2.0 * d22 * s2 - 2.0 * a_dot_d * s2
+    st3 = -2.0 * a_dot_d * s3
+    relax = psi * dev_norm
+    f0 = 2.0 * w * s1 + lam * st0 - relax * (s0 - ISO)
+    f1 = -w * s0 + w * s2 + lam * st1 - relax * s1
+    f2 = -2.0 * w * s1 + lam * st2 - relax * (s2 - ISO)
+    f3 = lam * st3 - relax * (s3 - ISO)
+    return f0, f1, f2, f3
+
+
+@jit
+def planar_gradient(L11, L12, L21, L22):
+    """``(d11, d12, d22, w, |D'|)`` of an in-plane velocity gradient (D33 = 0)."""
+    d12 = 0.5 * (L12 + L21)
+    w = 0.5 * (L12 - L21)
+    dev2 = L11 * L11 + L22 * L22 + 2.0 * d12 * d12 - (L11 + L22) * (L11 + L22) / 3.0
+    return L11, d12, L22, w, math.sqrt(max(dev2, 0.0))
+
+
+@jit
+def x_derivative(f, j, nx, dx):
+    """Second-order ``df/dx`` at column ``j`` of a row ``f`` (nx,): central inside, the
+    one-sided stencils of :func:`orientflow.kinematics.derivative` at the edges."""
+    if j == 0:
+        return (-1.5 * f[0] + 2.0 * f[1] - 0.5 * f[2]) / dx
+    if j == nx - 1:
+        return (0.5 * f[nx - 3] - 2.0 * f[nx - 2] + 1.5 * f[nx - 1]) / dx
+    return (-0.5 * f[j - 1] + 0.5 * f[j + 1]) / dx
+
+
+@jit
+def interpolated(field, p, i, j, f):
+    """``field[p, i, j]`` interpolated linearly toward row ``i + 1`` by the fraction ``f``;
+    exact at ``f = 0`` and ``f = 1`` (so a grid row does not depend on the substep count)."""
+    if f == 0.0:
+        return field[p, i, j]
+    if f == 1.0:
+        return field[p, i + 1, j]
+    return (1.0 - f) * field[p, i, j] + f * field[p, i + 1, j]
+
+
+@jit
+def flowing_at(v, threshold, p, i, j, f):
+    """Whether node ``j`` flows at fraction ``f`` between rows ``i`` and ``i + 1``: its
+    interpolated v exceeds the threshold, and inside an interval both end rows flow."""
+    if f == 0.0:
+        return v[p, i, j] > threshold[p]
+    if f == 1.0:
+        return v[p, i + 1, j] > threshold[p]
+    return (v[p, i, j] > threshold[p] and v[p, i + 1, j] > threshold[p]
+            and (1.0 - f) * v[p, i, j] + f * v[p, i + 1, j] > threshold[p])
+
+
+def warm_up(kernels: list[tuple[Callable, tuple]]) -> float:
+    """Call each compiled kernel once on tiny arguments; returns the seconds it took (the
+    compile time on a cold cache, the cache load time otherwise)."""
+    start = time.perf_counter()
+    for kernel, arguments in kernels:
+        kernel(*arguments)
+    return time.perf_counter() - start
+
+
+@jit
+def planar_unpack(states, out):
+    """Write the ``(..., 3, 3)`` tensors of planar states ``(..., 4)`` into ``out``, flattened
+    to ``(n, 4)`` and ``(n, 3, 3)``."""
+    for n in range(states.shape[0]):
+        s0, s1, s2, s3 = states[n, 0], states[n, 1], states[n, 2], states[n, 3]
+        out[n, 0, 0], out[n, 0, 1], out[n, 0, 2] = s0, s1, 0.0
+        out[n, 1, 0], out[n, 1, 1], out[n, 1, 2] = s1, s2, 0.0
+        out[n, 2, 0], out[n, 2, 1], out[n, 2, 2] = 0.0, 0.0, s3
+
+
+@jit
+def planar_realisability(states, tol):
+    """The checks of :func:`orientflow.tensors.check_realisable` on planar states ``(n, 4)``
+    (symmetric by construction): ``(failing (n,), max |tr - 1|, min and max eigenvalue)``.
+    Non-finite states fail and count as isotropic in the extremes, as there."""
+    n = states.shape[0]
+    failing = np.zeros(n, dtype=np.bool_)
+    max_trace_error, smallest, largest = 0.0, np.inf, -np.inf
+    for k in range(n):
+        s0, s1, s2, s3 = states[k, 0], states[k, 1], states[k, 2], states[k, 3]
+        if not (np.isfinite(s0) and np.isfinite(s1) and np.isfinite(s2) and np.isfinite(s3)):
+            failing[k] = True
+            s0, s1, s2, s3 = ISO, 0.0, ISO, ISO
+        trace_error = abs(s0 + s2 + s3 - 1.0)
+        mean = 0.5 * (s0 + s2)
+        radius = math.hypot(0.5 * (s0 - s2), s1)
+        low, high = min(mean - radius, s3), max(mean + radius, s3)
+        if trace_error > tol or low < -tol or high > 1.0 + tol:
+            failing[k] = True
+        max_trace_error = max(max_trace_error, trace_error)
+        smallest, largest = min(smallest, low), max(largest, high)
+    return failing, max_trace_error, smallest, largest

@@ -1,0 +1,87 @@
+"""Compiled step of the explicit scheme (forward Euler in y, thesis eq. 3.8), planar space.
+
+The same update as :class:`orientflow.schemes.explicit.Explicit` with
+:class:`~orientflow.schemes.spaces.PlanarSpace` (its numpy path is the oracle):
+``s_new = s_old + h inv_v (F(s_old) - u ds/dx)`` with the start position's coefficients, and
+nodes that do not flow at the landing position held.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orientflow.schemes.kernels import (
+    flowing_at,
+    interpolated,
+    jit,
+    planar_gradient,
+    planar_rate,
+    x_derivative,
+)
+
+# Rows of the stacked per-problem fields (see orientflow.schemes.batch.Stack).
+L11, L12, L21, L22, U, V = range(6)
+# Columns of the per-problem scalars.
+THRESHOLD, DX, H, BOUND = range(4)
+
+
+@jit
+def explicit_step(old, new, i, f_old, f_new, fields, scalars, lam, psi, active):
+    """One forward-Euler step of every active problem of a batch.
+
+    Args:
+        old: states ``(P, nx, 4)`` at fraction ``f_old`` between grid rows ``i`` and ``i + 1``.
+        new: out, states ``(P, nx, 4)`` at fraction ``f_new``.
+        i: grid row the step starts from (the interval ``i .. i + 1``).
+        f_old, f_new: fractions of the interval at the step's start and end.
+        fields: ``(P, 6, ny, nx)``: L11, L12, L21, L22 (1/s), u, v (mm/s) of each problem.
+        scalars: ``(P, 4)``: v threshold (mm/s), dx (mm), step h (mm), divergence bound.
+        lam, psi: ``(P, nx)`` law parameters at the start states.
+        active: ``(P,)`` problems still marching (the others are copied).
+
+    Returns:
+        The number of active problems whose new row is non-finite or beyond their bound.
+    """
+    n_problems, nx = old.shape[0], old.shape[1]
+    v = fields[:, V]
+    bad = 0
+    for p in range(n_problems):
+        if not active[p]:
+            new[p] = old[p]
+            continue
+        dx, h, bound = scalars[p, DX], scalars[p, H], scalars[p, BOUND]
+        largest = 0.0
+        finite = True
+        for j in range(nx):
+            if not flowing_at(v, scalars[:, THRESHOLD], p, i, j, f_new) or not flowing_at(
+                    v, scalars[:, THRESHOLD], p, i, j, f_old):
+                for c in range(4):
+                    new[p, j, c] = old[p, j, c]
+            else:
+                d11, d12, d22, w, dev_norm = planar_gradient(
+                    interpolated(fields[:, L11], p, i, j, f_old),
+                    interpolated(fields[:, L12], p, i, j, f_old),
+                    interpolated(fields[:, L21], p, i, j, f_old),
+                    interpolated(fields[:, L22], p, i, j, f_old))
+                inv_v = 1.0 / interpolated(v, p, i, j, f_old)
+                u = interpolated(fields[:, U], p, i, j, f_old)
+                s0, s1, s2, s3 = old[p, j, 0], old[p, j, 1], old[p, j, 2], old[p, j, 3]
+                f0, f1, f2, f3 = planar_rate(s0, s1, s2, s3, d11, d12, d22, w, dev_norm,
+                                             lam[p, j], psi[p, j])
+                new[p, j, 0] = s0 + h * (inv_v * (f0 - u * x_derivative(old[p, :, 0], j, nx,
+                                                                          dx)))
+                new[p, j, 1] = s1 + h * (inv_v * (f1 - u * x_derivative(old[p, :, 1], j, nx,
+                                                                          dx)))
+                new[p, j, 2] = s2 + h * (inv_v * (f2 - u * x_derivative(old[p, :, 2], j, nx,
+                                                                          dx)))
+                new[p, j, 3] = s3 + h * (inv_v * (f3 - u * x_derivative(old[p, :, 3], j, nx,
+                                                                          dx)))
+            for c in range(4):
+                value = new[p, j, c]
+                if not np.isfinite(value):
+                    finite = False
+                elif abs(value) > largest:
+                    largest = abs(value)
+        if not finite or largest > bound:
+            bad += 1
+    return bad
