@@ -202,30 +202,63 @@ def _evaluate_scene(task: _SceneTask, law: Law, index: int
     failing region.  Never raises for a failure of the model; a programming error still
     raises.
     """
-    from orientflow.scores import score
-
     scene = task.scenes[index]
     start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
             solution = solve(scene, law, **task.solve_options[index])
     except (SolverError, FloatingPointError, np.linalg.LinAlgError) as error:
-        return np.nan, SOLVER_FAILED, str(error), 1.0, time.perf_counter() - start
+        solution = error
+    return _outcome(task, index, solution, time.perf_counter() - start)
+
+
+def _outcome(task: _SceneTask, index: int, solution: Solution | Exception, seconds: float
+             ) -> tuple[float, int, str, float, float]:
+    """The :func:`_evaluate_scene` tuple of a solve's result (or the error that stopped it)
+    that took ``seconds``; scores it."""
+    from orientflow.scores import score
+
+    scene = task.scenes[index]
+    if isinstance(solution, Exception):
+        return np.nan, SOLVER_FAILED, str(solution), 1.0, seconds
     realisability = solution.diagnostics.realisability
     if not realisability.ok:
         return (np.nan, NON_REALISABLE, str(realisability),
-                realisability.n_failing / max(realisability.n_nodes, 1),
-                time.perf_counter() - start)
+                realisability.n_failing / max(realisability.n_nodes, 1), seconds)
+    start = time.perf_counter()
     with np.errstate(all="ignore"):
         value = getattr(score(solution, scene), task.objective)
+    seconds += time.perf_counter() - start
     if not np.isfinite(value):
-        return (np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0,
-                time.perf_counter() - start)
-    return float(value), OK, "", 0.0, time.perf_counter() - start
+        return np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0, seconds
+    return float(value), OK, "", 0.0, seconds
 
 
-def _worker_evaluate(args: tuple[Law, int]) -> tuple[float, int, str, float, float]:
-    return _evaluate_scene(_WORKER_TASK, *args)
+def _evaluate_tasks(task: _SceneTask, pairs: list[tuple[Law, int]]
+                    ) -> list[tuple[float, int, str, float, float]]:
+    """:func:`_evaluate_scene` of every ``(law, scene index)`` pair, the solves marched
+    together by :func:`~orientflow.schemes.batch.solve_batch` (bit-identical to separate
+    solves; it batches what its scheme and grids allow and solves the rest one by one)."""
+    from orientflow.schemes.batch import solve_batch
+
+    if len(pairs) <= 1:
+        return [_evaluate_scene(task, law, index) for law, index in pairs]
+    start = time.perf_counter()
+    try:
+        with np.errstate(all="ignore"):
+            solutions = solve_batch([(task.scenes[index], law, task.solve_options[index])
+                                     for law, index in pairs])
+    except (FloatingPointError, np.linalg.LinAlgError):
+        return [_evaluate_scene(task, law, index) for law, index in pairs]
+    # Solve time is shared out evenly: the batch marched its problems together.
+    seconds = (time.perf_counter() - start) / len(pairs)
+    return [_outcome(task, index, solution, seconds)
+            for (_, index), solution in zip(pairs, solutions, strict=True)]
+
+
+def _worker_evaluate_tasks(pairs: list[tuple[Law, int]]
+                           ) -> list[tuple[float, int, str, float, float]]:
+    return _evaluate_tasks(_WORKER_TASK, pairs)
 
 
 class FitObjective:
@@ -315,10 +348,13 @@ class FitObjective:
             laws.append(None if self.constraints == "hard" and violations[k] > 0 else law)
         tasks = [(law, index) for law in laws if law is not None for index in range(n_scenes)]
         if self.pool is not None:
-            outcomes = list(self.pool.map(_worker_evaluate, tasks,
-                                          chunksize=max(1, len(tasks) // (4 * self.num_workers))))
+            # One batched march per chunk; a few chunks per worker balance the load.
+            size = max(1, -(-len(tasks) // (2 * self.num_workers)))
+            chunks = [tasks[k:k + size] for k in range(0, len(tasks), size)]
+            outcomes = [outcome for chunk in self.pool.map(_worker_evaluate_tasks, chunks)
+                        for outcome in chunk]
         else:
-            outcomes = [_evaluate_scene(self.task, law, index) for law, index in tasks]
+            outcomes = _evaluate_tasks(self.task, tasks)
         outcomes.reverse()
         values = np.empty(len(Z))
         for k, law in enumerate(laws):

@@ -156,3 +156,24 @@ def test_compiled_realisability_check_agrees_with_the_numpy_check(random_A):
     assert trace_error == pytest.approx(reference.max_trace_error, abs=1e-15)
     assert smallest == pytest.approx(reference.min_eigenvalue, abs=1e-15)
     assert largest == pytest.approx(reference.max_eigenvalue, abs=1e-15)
+
+
+def test_a_fit_evaluation_batch_equals_one_evaluation_at_a_time():
+    from orientflow.fitting import FitObjective, fitting_scene
+
+    options = {"scheme": "explicit", "on_failure": "raise", "check": True}
+    scenes = [of.load_scene("rice_10mm"), of.load_scene("lentil_10mm")]
+    prepared = [fitting_scene(scene, options) for scene in scenes]
+    law = of.LinearZeta()
+
+    def objective():
+        return FitObjective([cut for cut, _ in prepared], law, list(law.parameters),
+                            objective="err", reduce="mean",
+                            solve_options=[o for _, o in prepared], constraints="none",
+                            constraint_weight=1.0, failure_penalty=None, num_workers=1,
+                            progress_interval_s=None)
+
+    Z = law.vector()[None, :] + np.random.default_rng(2).normal(scale=0.2, size=(5, 5))
+    together = objective().evaluate_batch(Z)
+    one_by_one = [objective()(z) for z in Z]
+    assert together.tolist() == one_by_one

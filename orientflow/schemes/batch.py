@@ -35,6 +35,9 @@ from orientflow.schemes.spaces import PlanarSpace
 from orientflow.solution import Solution
 
 Problem = tuple[Scene, Law] | tuple[Scene, Law, dict[str, Any]]
+# Keyword arguments of orientflow.solve that are not the scheme's.
+_SOLVE_KEYS = ("substeps", "v_min", "on_failure", "exact_gradient", "space", "divergence_bound",
+               "max_courant", "check")
 
 
 def compiled(stepper: Scheme, space: str = "auto") -> Callable | None:
@@ -50,7 +53,8 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit",
 
     Args:
         problems: the problems; a problem's own options (keyword arguments of
-            :func:`orientflow.solve` other than the scheme) override ``options``.
+            :func:`orientflow.solve`, ``scheme`` and its options included) override
+            ``options``.
         scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all.
         **options: keyword arguments of :func:`orientflow.solve` for every problem.
 
@@ -58,28 +62,31 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit",
         One entry per problem, in order: its :class:`Solution`, or the :class:`SolverError`
         that stopped it (``on_failure="raise"``); a failing problem never stops the others.
     """
-    scheme_keys = {"substeps", "v_min", "on_failure", "exact_gradient", "space",
-                   "divergence_bound", "max_courant", "check"}
-    scheme_options = {k: v for k, v in options.items() if k not in scheme_keys}
-    shared = {k: v for k, v in options.items() if k in scheme_keys}
-    stepper = make_scheme(scheme, **scheme_options)
     results: list[Solution | SolverError | None] = [None] * len(problems)
     groups: dict[tuple, list[tuple[int, Setup]]] = {}
+    steppers: dict[tuple, Scheme] = {}
     for index, problem in enumerate(problems):
         scene, law = problem[0], problem[1]
-        own = {**shared, **(problem[2] if len(problem) > 2 else {})}
+        own = {**options, **(problem[2] if len(problem) > 2 else {})}
+        name = own.pop("scheme", scheme)
+        solve_options = {k: own.pop(k) for k in _SOLVE_KEYS if k in own}
+        stepper = make_scheme(name, **own)
+        # Steppers of one class and settings are interchangeable: march them together.
+        key = (type(stepper), repr(sorted(stepper.options().items())))
+        stepper = steppers.setdefault(key, stepper)
         try:
-            setup = set_up(scene, law, stepper, **own)
+            setup = set_up(scene, law, stepper, **solve_options)
         except SolverError as error:
             results[index] = error
             continue
-        kernel = compiled(stepper, own.get("space", "auto"))
+        kernel = compiled(stepper, solve_options.get("space", "auto"))
         if kernel is None or not isinstance(setup.space, PlanarSpace):
             results[index] = _solve_one(setup)
             continue
-        groups.setdefault((scene.shape, setup.substeps), []).append((index, setup))
+        groups.setdefault((key, scene.shape, setup.substeps), []).append((index, setup))
     for members in groups.values():
-        outcomes = march_compiled([setup for _, setup in members], stepper.compiled_step())
+        kernel = members[0][1].stepper.compiled_step()
+        outcomes = march_compiled([setup for _, setup in members], kernel)
         for (index, _), outcome in zip(members, outcomes, strict=True):
             results[index] = outcome
     return results
