@@ -15,13 +15,14 @@ from orientflow.schemes.fsolve import ImplicitFsolve
 from orientflow.schemes.implicit import CrankNicolson, Implicit
 from orientflow.schemes.linearised import CrankNicolsonLinear, ImplicitLinear
 from orientflow.schemes.problem import RowProblem
+from orientflow.schemes.semi_lagrangian import SemiLagrangian
 from orientflow.schemes.spaces import RowCoefficients, choose_space
 from orientflow.solution import Diagnostics, Solution
 from orientflow.tensors import Realisability, check_realisable
 
 SCHEMES: dict[str, type[Scheme]] = {
     cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
-                              ImplicitLinear, CrankNicolsonLinear)
+                              ImplicitLinear, CrankNicolsonLinear, SemiLagrangian)
 }
 
 
@@ -59,16 +60,18 @@ class _Rows:
     """
 
     def __init__(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, v_threshold: float,
-                 problem: RowProblem, substeps: int) -> None:
+                 problem: RowProblem, substeps: int, scheme: Scheme | None = None,
+                 h: float = 0.0) -> None:
         self.L, self.u, self.v, self.v_threshold = L, u, v, v_threshold
         self.problem, self.substeps = problem, substeps
+        self.scheme, self.h = scheme or Scheme(), h
         self._last, self._last_index = None, -1
         self._chunk, self._chunk_rows = None, range(0)
 
     def _prepare(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, flowing: np.ndarray):
         inv_v = np.where(flowing, 1.0 / np.where(flowing, v, 1.0), 0.0)
         row = RowCoefficients(L=L, u=u, inv_v=inv_v, flowing=flowing)
-        return row, self.problem.prepare(row)
+        return row, self.scheme.prepare(self.problem, row, self.h)
 
     def _grid_row(self, i: int) -> tuple[RowCoefficients, object]:
         # Grid rows are prepared in chunks: vectorised, with memory bounded on large grids.
@@ -172,7 +175,8 @@ def march_numpy(setup: Setup) -> Solution:
     state_space, diagnostics, h = setup.space, setup.diagnostics, setup.h
     ny, nx = scene.shape
     problem = RowProblem(state_space, setup.law, scene.r_g, nx, scene.dx)
-    rows = _Rows(setup.kinematics.L, scene.u, scene.v, setup.v_threshold, problem, substeps)
+    rows = _Rows(setup.kinematics.L, scene.u, scene.v, setup.v_threshold, problem, substeps,
+                 stepper, h)
     states = np.empty((ny, nx, state_space.m))
     s = state_space.pack(scene.A_inlet)
     states[0] = s
