@@ -18,7 +18,7 @@ from orientflow.schemes.batch import solve_batch
 needs_numba = pytest.mark.skipif(not kernels.enabled(), reason="numba absent or disabled")
 
 # Schemes with a compiled step, with the options they are tested under.
-COMPILED = [("explicit", {})]
+COMPILED = [("explicit", {}), ("semi_lagrangian", {})]
 
 
 def _laws():

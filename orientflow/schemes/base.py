@@ -64,7 +64,14 @@ class Scheme:
         """The scheme's settings, for artifacts."""
         return {}
 
-    def compiled_step(self):
-        """The compiled batch step of this scheme on the planar space (see
-        :mod:`orientflow.schemes.kernels`), or None: then the driver marches with ``step``."""
+    def compiled_step(self) -> tuple | None:
+        """The compiled batch step of this scheme on the planar space, or None: then the
+        driver marches with ``step``.
+
+        A tuple of stage kernels with the signature of
+        :func:`orientflow.schemes.kernels_explicit.explicit_step` (the last stage returns the
+        count of diverged problems, the others 0); the driver evaluates a law that depends on
+        A before each stage at that stage's input states.  See
+        :mod:`orientflow.schemes.kernels`.
+        """
         return None

@@ -131,9 +131,10 @@ def _evaluate(law: Law, r_g: Any, A: np.ndarray, shape: tuple[int, int]
         return None
 
 
-def march_compiled(setups: list[Setup], kernel: Callable) -> list[Solution | SolverError]:
-    """March prepared problems of one grid shape and substep count together with ``kernel``
-    (the signature of :func:`orientflow.schemes.kernels_explicit.explicit_step`)."""
+def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
+                   ) -> list[Solution | SolverError]:
+    """March prepared problems of one grid shape and substep count together with the stage
+    kernels ``kernel`` (see :meth:`orientflow.schemes.base.Scheme.compiled_step`)."""
     start = time.perf_counter()
     n_problems = len(setups)
     ny, nx = setups[0].scene.shape
@@ -157,18 +158,28 @@ def march_compiled(setups: list[Setup], kernel: Callable) -> list[Solution | Sol
     fractions = np.linspace(0.0, 1.0, substeps + 1)
     active = np.ones(n_problems, dtype=bool)
     errors: list[SolverError | None] = [None] * n_problems
-    old, new = states[:, 0].copy(), np.empty((n_problems, nx, 4))
+    old = states[:, 0].copy()
+    stage_in, stage_out = np.empty((n_problems, nx, 4)), np.empty((n_problems, nx, 4))
     tensors = np.empty((n_problems, nx, 3, 3))
+    last = len(kernel) - 1
     for i in range(ny - 1):
         for k in range(substeps):
-            for law, members, r_g in dependent:
-                _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx)
-            bad = kernel(old, new, i, fractions[k], fractions[k + 1], fields, scalars, lam,
-                         psi, active)
-            if bad:
-                _failures(setups, i, k, old, new, fields, scalars, fractions[k + 1], active,
-                          errors)
-            old, new = new, old
+            state = old
+            for stage, step in enumerate(kernel):
+                for law, members, r_g in dependent:
+                    _parameters(law, members, r_g, setups, state, tensors, lam, psi, nx)
+                out = stage_out if state is stage_in else stage_in
+                bad = step(old, state, out, i, fractions[k], fractions[k + 1], fields,
+                           scalars, lam, psi, active)
+                state = out
+                if stage == last and bad:
+                    _failures(setups, i, k, old, state, fields, scalars, fractions[k + 1],
+                              active, errors)
+            # The landed row becomes the next start; its buffer is swapped with old's.
+            if state is stage_in:
+                old, stage_in = stage_in, old
+            else:
+                old, stage_out = stage_out, old
         states[:, i + 1] = old
     seconds = (time.perf_counter() - start) / n_problems
     return [errors[p] if errors[p] is not None else finish(setup, states[p], seconds, compiled=True)

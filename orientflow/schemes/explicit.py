@@ -24,7 +24,7 @@ class Explicit(Scheme):
             return None
         from orientflow.schemes.kernels_explicit import explicit_step
 
-        return explicit_step
+        return (explicit_step,)
 
 
 class Heun(Scheme):

@@ -26,10 +26,11 @@ THRESHOLD, DX, H, BOUND = range(4)
 
 
 @jit
-def explicit_step(old, new, i, f_old, f_new, fields, scalars, lam, psi, active):
+def explicit_step(start, old, new, i, f_old, f_new, fields, scalars, lam, psi, active):
     """One forward-Euler step of every active problem of a batch.
 
     Args:
+        start: states ``(P, nx, 4)`` at the step's start (here the same as ``old``).
         old: states ``(P, nx, 4)`` at fraction ``f_old`` between grid rows ``i`` and ``i + 1``.
         new: out, states ``(P, nx, 4)`` at fraction ``f_new``.
         i: grid row the step starts from (the interval ``i .. i + 1``).

@@ -410,6 +410,15 @@ class SemiLagrangian(Scheme):
                                  offset=_nodes_last(offset, -2), factor=factor,
                                  shift=_nodes_last(shift, -2))
 
+    def compiled_step(self):
+        from orientflow.schemes import kernels
+
+        if not kernels.enabled():
+            return None
+        from orientflow.schemes.kernels_semi_lagrangian import react_and_advect, react_and_land
+
+        return (react_and_advect, react_and_land)
+
     def step(self, problem, s_old, old, new, h):
         old_row, new_row = old[1], new[1]
         planar = isinstance(problem.space, PlanarSpace)
