@@ -20,7 +20,7 @@ import numpy as np
 
 from orientflow.laws import Law
 from orientflow.scenes.scene import Scene
-from orientflow.schemes import kernels
+from orientflow.schemes import kernels, kernels_march
 from orientflow.schemes.base import Scheme
 from orientflow.schemes.march import (
     Setup,
@@ -160,6 +160,35 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
     errors: list[SolverError | None] = [None] * n_problems
     old = states[:, 0].copy()
     stage_in, stage_out = np.empty((n_problems, nx, 4)), np.empty((n_problems, nx, 4))
+    scheme_code = kernels_march.fused(kernel)
+    if not dependent and scheme_code is not None:
+        i, k = 0, 0
+        while i < ny - 1:
+            i, k, landed = kernels_march.march_rows(
+                scheme_code, states, old, stage_in, stage_out, i, k, substeps, fractions,
+                fields, scalars, lam, psi, active)
+            if landed < 0:
+                break
+            candidate = stage_in if landed == 0 else stage_out
+            _failures(setups, i, k, old, candidate, fields, scalars, fractions[k + 1], active,
+                      errors)
+            old[:] = candidate
+            i, k = (i + 1, 0) if k == substeps - 1 else (i, k + 1)
+            if k == 0:
+                states[:, i] = old
+    else:
+        _march_stepwise(setups, kernel, dependent, states, old, stage_in, stage_out,
+                        fractions, fields, scalars, lam, psi, active, errors)
+    seconds = (time.perf_counter() - start) / n_problems
+    return [errors[p] if errors[p] is not None else finish(setup, states[p], seconds, compiled=True)
+            for p, setup in enumerate(setups)]
+
+
+def _march_stepwise(setups, kernel, dependent, states, old, stage_in, stage_out, fractions,
+                    fields, scalars, lam, psi, active, errors) -> None:
+    """The row loop in Python: a law that depends on A is evaluated before every stage."""
+    n_problems, ny, nx = states.shape[:3]
+    substeps = fractions.size - 1
     tensors = np.empty((n_problems, nx, 3, 3))
     last = len(kernel) - 1
     for i in range(ny - 1):
@@ -175,15 +204,8 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
                 if stage == last and bad:
                     _failures(setups, i, k, old, state, fields, scalars, fractions[k + 1],
                               active, errors)
-            # The landed row becomes the next start; its buffer is swapped with old's.
-            if state is stage_in:
-                old, stage_in = stage_in, old
-            else:
-                old, stage_out = stage_out, old
+            old[:] = state
         states[:, i + 1] = old
-    seconds = (time.perf_counter() - start) / n_problems
-    return [errors[p] if errors[p] is not None else finish(setup, states[p], seconds, compiled=True)
-            for p, setup in enumerate(setups)]
 
 
 def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx) -> None:

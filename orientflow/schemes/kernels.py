@@ -128,26 +128,27 @@ def x_derivative(f, j, nx, dx):
 
 
 @jit
-def interpolated(field, p, i, j, f):
-    """``field[p, i, j]`` interpolated linearly toward row ``i + 1`` by the fraction ``f``;
+def interpolated(fields, c, p, i, j, f):
+    """``fields[p, c, i, j]`` interpolated linearly toward row ``i + 1`` by the fraction ``f``;
     exact at ``f = 0`` and ``f = 1`` (so a grid row does not depend on the substep count)."""
     if f == 0.0:
-        return field[p, i, j]
+        return fields[p, c, i, j]
     if f == 1.0:
-        return field[p, i + 1, j]
-    return (1.0 - f) * field[p, i, j] + f * field[p, i + 1, j]
+        return fields[p, c, i + 1, j]
+    return (1.0 - f) * fields[p, c, i, j] + f * fields[p, c, i + 1, j]
 
 
 @jit
-def flowing_at(v, threshold, p, i, j, f):
+def flowing_at(fields, v, threshold, p, i, j, f):
     """Whether node ``j`` flows at fraction ``f`` between rows ``i`` and ``i + 1``: its
-    interpolated v exceeds the threshold, and inside an interval both end rows flow."""
+    interpolated v (``fields[p, v]``) exceeds ``threshold``, and inside an interval both end
+    rows flow."""
     if f == 0.0:
-        return v[p, i, j] > threshold[p]
+        return fields[p, v, i, j] > threshold
     if f == 1.0:
-        return v[p, i + 1, j] > threshold[p]
-    return (v[p, i, j] > threshold[p] and v[p, i + 1, j] > threshold[p]
-            and (1.0 - f) * v[p, i, j] + f * v[p, i + 1, j] > threshold[p])
+        return fields[p, v, i + 1, j] > threshold
+    return (fields[p, v, i, j] > threshold and fields[p, v, i + 1, j] > threshold
+            and (1.0 - f) * fields[p, v, i, j] + f * fields[p, v, i + 1, j] > threshold)
 
 
 def warm_up(kernels: list[tuple[Callable, tuple]]) -> float:

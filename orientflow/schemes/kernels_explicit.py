@@ -44,7 +44,6 @@ def explicit_step(start, old, new, i, f_old, f_new, fields, scalars, lam, psi, a
         The number of active problems whose new row is non-finite or beyond their bound.
     """
     n_problems, nx = old.shape[0], old.shape[1]
-    v = fields[:, V]
     bad = 0
     for p in range(n_problems):
         if not active[p]:
@@ -54,18 +53,19 @@ def explicit_step(start, old, new, i, f_old, f_new, fields, scalars, lam, psi, a
         largest = 0.0
         finite = True
         for j in range(nx):
-            if not flowing_at(v, scalars[:, THRESHOLD], p, i, j, f_new) or not flowing_at(
-                    v, scalars[:, THRESHOLD], p, i, j, f_old):
+            threshold = scalars[p, THRESHOLD]
+            if not flowing_at(fields, V, threshold, p, i, j, f_new) or not flowing_at(
+                    fields, V, threshold, p, i, j, f_old):
                 for c in range(4):
                     new[p, j, c] = old[p, j, c]
             else:
                 d11, d12, d22, w, dev_norm = planar_gradient(
-                    interpolated(fields[:, L11], p, i, j, f_old),
-                    interpolated(fields[:, L12], p, i, j, f_old),
-                    interpolated(fields[:, L21], p, i, j, f_old),
-                    interpolated(fields[:, L22], p, i, j, f_old))
-                inv_v = 1.0 / interpolated(v, p, i, j, f_old)
-                u = interpolated(fields[:, U], p, i, j, f_old)
+                    interpolated(fields, L11, p, i, j, f_old),
+                    interpolated(fields, L12, p, i, j, f_old),
+                    interpolated(fields, L21, p, i, j, f_old),
+                    interpolated(fields, L22, p, i, j, f_old))
+                inv_v = 1.0 / interpolated(fields, V, p, i, j, f_old)
+                u = interpolated(fields, U, p, i, j, f_old)
                 s0, s1, s2, s3 = old[p, j, 0], old[p, j, 1], old[p, j, 2], old[p, j, 3]
                 f0, f1, f2, f3 = planar_rate(s0, s1, s2, s3, d11, d12, d22, w, dev_norm,
                                              lam[p, j], psi[p, j])

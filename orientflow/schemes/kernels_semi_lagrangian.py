@@ -32,15 +32,14 @@ LOG_2 = math.log(2.0)
 def row_coefficients(fields, scalars, p, i, j, f):
     """``(flowing, u/v, t, t (d11 - d22)/2, t d12, t w, t (d11 + d22)/2, |D'| t)`` of node
     ``j`` at fraction ``f`` of interval ``i`` (``t = h / (2 v)``; zeros where stagnant)."""
-    v = fields[:, V]
-    flowing = flowing_at(v, scalars[:, THRESHOLD], p, i, j, f)
-    inv_v = 1.0 / interpolated(v, p, i, j, f) if flowing else 0.0
-    u_v = interpolated(fields[:, U], p, i, j, f) * inv_v
+    flowing = flowing_at(fields, V, scalars[p, THRESHOLD], p, i, j, f)
+    inv_v = 1.0 / interpolated(fields, V, p, i, j, f) if flowing else 0.0
+    u_v = interpolated(fields, U, p, i, j, f) * inv_v
     t = (0.5 * scalars[p, H]) * inv_v
-    d11 = interpolated(fields[:, L11], p, i, j, f)
-    d22 = interpolated(fields[:, L22], p, i, j, f)
-    l12 = interpolated(fields[:, L12], p, i, j, f)
-    l21 = interpolated(fields[:, L21], p, i, j, f)
+    d11 = interpolated(fields, L11, p, i, j, f)
+    d22 = interpolated(fields, L22, p, i, j, f)
+    l12 = interpolated(fields, L12, p, i, j, f)
+    l21 = interpolated(fields, L21, p, i, j, f)
     d12 = 0.5 * (l12 + l21)
     w = 0.5 * (l12 - l21)
     trace = d11 + d22
@@ -48,6 +47,14 @@ def row_coefficients(fields, scalars, p, i, j, f):
     dev_t = math.sqrt(max(squared, 0.0)) * t
     return (flowing, u_v, t, 0.5 * (d11 - d22) * t, d12 * t, w * t, 0.5 * (d11 + d22) * t,
             dev_t)
+
+
+@jit
+def u_over_v(fields, scalars, p, i, j, f):
+    """``u / v`` of node ``j`` at fraction ``f`` of interval ``i``; 0 where stagnant."""
+    if not flowing_at(fields, V, scalars[p, THRESHOLD], p, i, j, f):
+        return 0.0
+    return interpolated(fields, U, p, i, j, f) * (1.0 / interpolated(fields, V, p, i, j, f))
 
 
 @jit
@@ -125,6 +132,7 @@ def react_and_advect(start, old, new, i, f_old, f_new, fields, scalars, lam, psi
     n_problems, nx = old.shape[0], old.shape[1]
     reacted = np.empty((4, nx))
     u_v_sum = np.empty(nx)
+    u_v_new = np.empty(nx)
     for p in range(n_problems):
         if not active[p]:
             new[p] = old[p]
@@ -138,10 +146,10 @@ def react_and_advect(start, old, new, i, f_old, f_new, fields, scalars, lam, psi
             reacted[0, j], reacted[1, j], reacted[2, j], reacted[3, j] = r0, r1, r2, r3
             u_v_sum[j] = u_v
         for j in range(nx):
-            u_v_sum[j] += row_coefficients(fields, scalars, p, i, j, f_new)[1]
+            u_v_new[j] = u_over_v(fields, scalars, p, i, j, f_new)
+            u_v_sum[j] += u_v_new[j]
         for j in range(nx):
-            u_v_new = row_coefficients(fields, scalars, p, i, j, f_new)[1]
-            guess = min(max(j - (0.5 * courant) * u_v_new, 0.0), nx - 1.0)
+            guess = min(max(j - (0.5 * courant) * u_v_new[j], 0.0), nx - 1.0)
             left = min(int(guess), nx - 2)
             low = u_v_sum[left]
             u_v_mid = low + (guess - left) * (u_v_sum[left + 1] - low)
@@ -169,23 +177,24 @@ def _interpolate(s, xi, nx, out, p, j):
     w1 = t * t2_t3 * 0.5
     w2 = t_t1 * t3 * -0.5
     w3 = t_t1 * t2 * (1.0 / 6.0)
-    cubic = np.empty(4)
-    for c in range(4):
-        cubic[c] = (w0 * s[c, first] + w1 * s[c, first + 1] + w2 * s[c, first + 2]
-                    + w3 * s[c, first + 3])
-    if not _outside_cone(cubic[0], cubic[1], cubic[2], cubic[3]):
-        for c in range(4):
-            out[p, j, c] = cubic[c]
+    c0 = w0 * s[0, first] + w1 * s[0, first + 1] + w2 * s[0, first + 2] + w3 * s[0, first + 3]
+    c1 = w0 * s[1, first] + w1 * s[1, first + 1] + w2 * s[1, first + 2] + w3 * s[1, first + 3]
+    c2 = w0 * s[2, first] + w1 * s[2, first + 1] + w2 * s[2, first + 2] + w3 * s[2, first + 3]
+    c3 = w0 * s[3, first] + w1 * s[3, first + 1] + w2 * s[3, first + 2] + w3 * s[3, first + 3]
+    if not _outside_cone(c0, c1, c2, c3):
+        out[p, j, 0], out[p, j, 1], out[p, j, 2], out[p, j, 3] = c0, c1, c2, c3
         return
     left = min(int(xi), nx - 2)
     alpha = xi - left
-    linear = np.empty(4)
-    for c in range(4):
-        linear[c] = s[c, left] + alpha * (s[c, left + 1] - s[c, left])
-    theta = _psd_fraction(linear[0], linear[1], linear[2], linear[3],
-                          cubic[0], cubic[1], cubic[2], cubic[3])
-    for c in range(4):
-        out[p, j, c] = linear[c] + theta * (cubic[c] - linear[c])
+    l0 = s[0, left] + alpha * (s[0, left + 1] - s[0, left])
+    l1 = s[1, left] + alpha * (s[1, left + 1] - s[1, left])
+    l2 = s[2, left] + alpha * (s[2, left + 1] - s[2, left])
+    l3 = s[3, left] + alpha * (s[3, left + 1] - s[3, left])
+    theta = _psd_fraction(l0, l1, l2, l3, c0, c1, c2, c3)
+    out[p, j, 0] = l0 + theta * (c0 - l0)
+    out[p, j, 1] = l1 + theta * (c1 - l1)
+    out[p, j, 2] = l2 + theta * (c2 - l2)
+    out[p, j, 3] = l3 + theta * (c3 - l3)
 
 
 @jit

@@ -1,0 +1,61 @@
+"""The whole march in one compiled call, for batches whose laws do not depend on A.
+
+With constant ``(lam, psi)`` nothing needs Python between steps, so the row loop runs
+compiled too (:func:`march_rows`); it stops at the first step where a problem diverged and
+hands that step back to the driver's failure policy
+(:func:`orientflow.schemes.batch.march_compiled`), which then resumes it.
+"""
+
+from __future__ import annotations
+
+from orientflow.schemes.kernels import jit
+from orientflow.schemes.kernels_explicit import explicit_step
+from orientflow.schemes.kernels_semi_lagrangian import react_and_advect, react_and_land
+
+EXPLICIT, SEMI_LAGRANGIAN = 0, 1
+_SCHEMES = {(explicit_step,): EXPLICIT, (react_and_advect, react_and_land): SEMI_LAGRANGIAN}
+
+
+def fused(kernel: tuple) -> int | None:
+    """The :func:`march_rows` scheme code of a compiled step's stages, or None."""
+    return _SCHEMES.get(tuple(kernel))
+
+
+@jit
+def march_rows(scheme, states, old, first, second, i0, k0, substeps, fractions, fields,
+               scalars, lam, psi, active):
+    """March steps from (grid row ``i0``, substep ``k0``) to the last row.
+
+    Args:
+        scheme: ``EXPLICIT`` or ``SEMI_LAGRANGIAN``.
+        states: ``(P, ny, nx, 4)``, out: each grid row as it is reached.
+        old: ``(P, nx, 4)`` the current state, updated in place.
+        first, second: ``(P, nx, 4)`` work rows.
+        i0, k0: the step to start from.
+        substeps, fractions: substeps per row and their ``substeps + 1`` fractions.
+        fields, scalars, lam, psi, active: as for the stage kernels.
+
+    Returns:
+        ``(i, k, candidate)``: the step where a problem diverged (its candidate new row is
+        work row ``candidate``, 0 = first, 1 = second; ``old`` is the step's start), or
+        ``(ny - 1, 0, -1)`` when the march reached the last row.
+    """
+    ny = states.shape[1]
+    for i in range(i0, ny - 1):
+        for k in range(k0 if i == i0 else 0, substeps):
+            f_old, f_new = fractions[k], fractions[k + 1]
+            if scheme == EXPLICIT:
+                bad = explicit_step(old, old, first, i, f_old, f_new, fields, scalars, lam,
+                                    psi, active)
+                landed = 0
+            else:
+                react_and_advect(old, old, first, i, f_old, f_new, fields, scalars, lam, psi,
+                                 active)
+                bad = react_and_land(old, first, second, i, f_old, f_new, fields, scalars,
+                                     lam, psi, active)
+                landed = 1
+            if bad:
+                return i, k, landed
+            old[:] = first if landed == 0 else second
+        states[:, i + 1] = old
+    return ny - 1, 0, -1
