@@ -1,106 +1,155 @@
-"""Core speed (issue 2): wall time of one solve on the 78 x 119 thesis grid, planar.
+"""Core speed: one solve on the 78 x 119 thesis grid, compiled kernels against the numpy path.
 
-Regenerates the table of docs/benchmarks.md, section "Core speed (issue 2)":
+Regenerates the "Core speed" table of docs/benchmarks.md:
 
-    taskset -c 0 .venv/bin/python benchmarks/core_speed.py [--repeats 30] [--fsolve-repeats 2]
+    taskset -c 1 .venv/bin/python benchmarks/core_speed.py [--repeats 30] [--fsolve-repeats 3]
+    .venv/bin/python benchmarks/core_speed.py --quick      # smoke run, tiny grid
 
-Each figure is the median (and minimum) over repeats of ``orientflow.solve`` on
-``orientflow.kinematic_hopper()`` with its defaults (check=True included, so the realisability
-check is timed too).  ``implicit_fsolve`` is timed in the same run, fewer times (it is slow),
-so the ratio to ``implicit`` compares like with like.  Targets: explicit < 15 ms median,
-implicit <= 1/100 of implicit_fsolve (Nadler); the default scheme <= 30 ms (Nadler) and
-<= 60 ms (linear-zeta).
+Every row is one ``orientflow.solve`` on ``orientflow.kinematic_hopper()`` (planar,
+check=True, so the realisability check is timed too) for the app's default scheme (read from
+``conf/``, so the benchmark follows the default) and every other fast scheme, Nadler and
+linear-zeta.  Schemes with a compiled step are timed twice, compiled and with the numpy path
+(``orientflow.schemes.kernels.forced(False)``), in the same rounds.  Within a law every
+variant runs round-robin (one call of each per round, ``_common.interleaved``), so a slow
+phase of the machine hits all alike; the tables give CPU-time (``process_time``) and
+wall-time medians, and the ratios are of medians measured in this one run.
+``implicit_fsolve`` runs in the same rounds, fewer times.  The compile cost is measured in
+fresh processes: with an empty numba cache (compile) and again with the cache it wrote
+(load).
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
+import json
 import os
-import platform
-import statistics
-import time
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
+from _common import interleaved, machine, markdown_table, quick_argument, ratio, stamp
 
 import orientflow as of
+from orientflow.schemes import kernels
 
-FAST_SCHEMES = ("explicit", "heun", "implicit", "crank_nicolson")
-
-
-def time_solve(scene, law, scheme: str, repeats: int, warm_up: bool = True
-               ) -> tuple[list[float], list[float], of.Solution]:
-    """Wall and process CPU times (s) of ``repeats`` solves (after one warm-up solve), and
-    the last solution.  CPU time is less sensitive than wall time to other processes."""
-    solution = of.solve(scene, law, scheme) if warm_up else None
-    wall, cpu = [], []
-    for _ in range(repeats):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        solution = of.solve(scene, law, scheme)
-        wall.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
-    return wall, cpu, solution
+FAST_SCHEMES = ("explicit", "heun", "implicit", "crank_nicolson", "implicit_linear",
+                "crank_nicolson_linear", "semi_lagrangian")
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as cpuinfo:
-            for line in cpuinfo:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+def default_scheme() -> tuple[str, object]:
+    """The app's default scheme: ``(label, Scheme instance)`` as ``conf/`` builds it."""
+    from orientflow.app import build_scheme, compose_config
+
+    cfg, choices = compose_config([])
+    scheme = build_scheme(cfg.scheme)
+    options = ", ".join(f"{k}={v}" for k, v in cfg.scheme.items() if not k.startswith("_"))
+    return f"{choices['scheme']}" + (f" ({options})" if options else ""), scheme
+
+
+def numpy_path(function):
+    def call():
+        with kernels.forced(False):
+            return function()
+    return call
+
+
+def compile_cost() -> dict[str, float]:
+    """Seconds of the first compiled solves (Nadler, then linear-zeta: the fused and the
+    stepwise march) per compiled scheme in a fresh process: with an empty cache
+    (``compile``) and with the cache the first process wrote (``load``)."""
+    script = (
+        "import json, time, orientflow as of\n"
+        "scene = of.kinematic_hopper(nx=20, ny=25, spacing=6.9)\n"
+        "out = {}\n"
+        "for name in ('explicit', 'semi_lagrangian'):\n"
+        "    start = time.perf_counter()\n"
+        "    of.solve(scene, of.Nadler(), name)\n"
+        "    of.solve(scene, of.LinearZeta(), name)\n"
+        "    out[name] = time.perf_counter() - start\n"
+        "print(json.dumps(out))\n")
+    result = {}
+    with tempfile.TemporaryDirectory() as cache:
+        environment = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for phase in ("compile", "load"):
+            done = subprocess.run([sys.executable, "-c", script], env=environment,
+                                  capture_output=True, text=True, check=True)
+            for name, seconds in json.loads(done.stdout).items():
+                result[f"{name} {phase}"] = seconds
+    return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=30, help="timed solves per fast scheme")
-    parser.add_argument("--fsolve-repeats", type=int, default=2, help="timed fsolve solves")
+    parser.add_argument("--repeats", type=int, default=30, help="timed solves per variant")
+    parser.add_argument("--fsolve-repeats", type=int, default=3, help="timed fsolve solves")
+    quick_argument(parser)
     args = parser.parse_args()
-
-    scene = of.kinematic_hopper()
+    if args.quick:
+        args.repeats, args.fsolve_repeats = 2, 1
+    scene = (of.kinematic_hopper(nx=20, ny=25, spacing=6.9) if args.quick
+             else of.kinematic_hopper())
     ny, nx = scene.shape
-    rows = []
-    ratios = {}
+    default_label, default = default_scheme()
+    rows, summary = [], []
+    compiled_available = kernels.enabled()
     for law in (of.Nadler(), of.LinearZeta()):
-        medians, cpu_medians = {}, {}
-        for scheme in (*FAST_SCHEMES, "implicit_fsolve"):
-            repeats = args.fsolve_repeats if scheme == "implicit_fsolve" else args.repeats
-            times, cpu, solution = time_solve(scene, law, scheme, repeats,
-                                              warm_up=scheme != "implicit_fsolve")
-            medians[scheme] = statistics.median(times)
-            cpu_medians[scheme] = statistics.median(cpu)
-            d = solution.diagnostics
+        variants = {f"default: {default_label}": lambda law=law: of.solve(scene, law, default)}
+        for name in FAST_SCHEMES:
+            variants[name] = lambda law=law, name=name: of.solve(scene, law, name)
+        variants["implicit_fsolve"] = lambda law=law: of.solve(scene, law, "implicit_fsolve")
+        for label in list(variants):
+            scheme = default if label.startswith("default") else of.SCHEMES[label]()
+            if compiled_available and scheme.compiled_step() is not None:
+                variants[f"{label} [numpy]"] = numpy_path(variants[label])
+        repeats = {label: args.fsolve_repeats if label == "implicit_fsolve" else args.repeats
+                   for label in variants}
+        timings = interleaved(variants, repeats)
+        for label, timing in timings.items():
+            d = timing.result.diagnostics
             per_row = d.newton_iterations / (ny - 1) if d.newton_iterations else 0.0
-            rows.append((law.name, scheme, 1e3 * medians[scheme], 1e3 * min(times),
-                         1e3 * statistics.median(cpu), repeats, per_row, d.n_invalid,
-                         d.realisability.n_failing))
-        ratios[law.name] = (medians["implicit_fsolve"] / medians["implicit"],
-                            cpu_medians["implicit_fsolve"] / cpu_medians["implicit"])
+            rows.append([law.name, label, f"{1e3 * timing.cpu_median:.2f}",
+                         f"{1e3 * timing.wall_median:.2f}", f"{1e3 * timing.wall_min:.2f}",
+                         timing.repeats, f"{per_row:.2f}", d.n_invalid,
+                         d.realisability.n_failing])
+        for label in timings:
+            if label.endswith(" [numpy]"):
+                fast = label.removesuffix(" [numpy]")
+                cpu, wall = ratio(timings[label], timings[fast])
+                difference = np.abs(timings[label].result.A - timings[fast].result.A).max()
+                summary.append(f"- {law.name}, {fast}: numpy path / compiled = {cpu:.2f} "
+                               f"(CPU-time medians), {wall:.2f} (wall); max |A difference| "
+                               f"{difference:.1e}")
+        cpu, wall = ratio(timings["implicit_fsolve"], timings["implicit"])
+        summary.append(f"- {law.name}: implicit_fsolve / implicit = {cpu:.0f} (CPU), "
+                       f"{wall:.0f} (wall)")
+    costs = compile_cost() if compiled_available else {}
 
     affinity = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-    print("## Core speed (issue 2)\n")
-    print(f"Machine: {os.cpu_count()} CPUs ({cpu_model()}), process pinned to CPUs {affinity}; "
-          f"numpy {np.__version__}, Python {platform.python_version()}; "
-          f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC.\n")
     pinning = f"taskset -c {','.join(map(str, affinity))} " if len(affinity) == 1 else ""
     print(f"Command: `{pinning}.venv/bin/python benchmarks/core_speed.py "
-          f"--repeats {args.repeats} --fsolve-repeats {args.fsolve_repeats}`\n")
+          + ("--quick" if args.quick else f"--repeats {args.repeats} --fsolve-repeats "
+             f"{args.fsolve_repeats}") + "`  ")
+    print(f"Machine: {machine()}  ")
+    print(f"Date: {stamp()}; numba "
+          + (f"{sys.modules['numba'].__version__}" if compiled_available else "not used")
+          + "\n")
     print(f"One `orientflow.solve` on `kinematic_hopper()` ({nx} x {ny} nodes, planar, "
-          "check=True), wall time in ms. Iterations: Newton (fsolve: function evaluations) "
-          "per grid row.\n")
-    print("| law | scheme | median ms | min ms | CPU median ms | repeats | iterations/row "
-          "| invalid nodes | non-realisable |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
-    for law, scheme, median, best, cpu, repeats, per_row, invalid, failing in rows:
-        print(f"| {law} | {scheme} | {median:.2f} | {best:.2f} | {cpu:.2f} | {repeats} "
-              f"| {per_row:.2f} | {invalid} | {failing} |")
+          "check=True), ms per solve; `[numpy]` is the same scheme with the compiled kernels "
+          "off. Iterations: Newton (fsolve: function evaluations; linearised: solves) per "
+          "row.\n")
+    print(markdown_table(["law", "scheme", "CPU median ms", "wall median ms", "wall min ms",
+                          "repeats", "iterations/row", "invalid nodes", "non-realisable"],
+                         rows))
     print()
-    for law, (wall, cpu) in ratios.items():
-        target = " (target >= 100)" if law == "Nadler" else ""
-        print(f"- {law}: implicit_fsolve / implicit = {wall:.0f} by wall-time median, "
-              f"{cpu:.0f} by CPU-time median{target}.")
+    print("\n".join(summary))
+    if costs:
+        print("\nFirst compiled solves in a fresh process (20 x 25 grid, Nadler then "
+              "linear-zeta), s: "
+              + ", ".join(f"{name} {seconds:.2f}" for name, seconds in costs.items())
+              + " (compile: empty numba cache; load: the cache the first process wrote).")
 
 
 if __name__ == "__main__":

@@ -65,15 +65,20 @@ def react(s0, s1, s2, s3, lam, psi, n11, g12, gw, gp, dev_t):
     r = math.sqrt(abs(q))
     safe_r = max(r, 1e-300)
     if q >= 0.0:
+        # tanh r and log cosh r from one expm1: e^{-2r} - 1 (accurate for small r too).
+        decay = math.expm1(-2.0 * safe_r)
         diagonal = 1.0
-        slope = math.tanh(safe_r) / safe_r
-        log_ratio = 2.0 * (pp + (r + math.log1p(math.exp(-2.0 * r)) - LOG_2))
+        slope = -decay / (2.0 + decay) / safe_r
+        log_ratio = 2.0 * (pp + (r + math.log1p(1.0 + decay) - LOG_2))
     else:
         diagonal = math.cos(r)
         slope = math.sin(safe_r) / safe_r
         log_ratio = 2.0 * (pp + 0.0)
-    in_plane = math.exp(min(log_ratio, 0.0))
-    out_of_plane = math.exp(min(-log_ratio, 0.0))
+    # exp(min(x, 0)) is exactly 1 for x >= 0: only one of the two factors needs an exp.
+    if log_ratio <= 0.0:
+        in_plane, out_of_plane = math.exp(log_ratio), 1.0
+    else:
+        in_plane, out_of_plane = 1.0, math.exp(-log_ratio)
     e11, e12 = diagonal + slope * a, slope * m12
     e21, e22 = slope * m21, diagonal - slope * a
     c00, c01, c02 = e11 * e11 * in_plane, 2.0 * e11 * e12 * in_plane, e12 * e12 * in_plane
@@ -97,7 +102,8 @@ def react(s0, s1, s2, s3, lam, psi, n11, g12, gw, gp, dev_t):
 
 @jit
 def _outside_cone(a, b, c, e):
-    return 0.5 * (a + c) < math.hypot(0.5 * (a - c), b) or e < 0.0
+    half = 0.5 * (a - c)
+    return 0.5 * (a + c) < math.sqrt(half * half + b * b) or e < 0.0
 
 
 @jit

@@ -1,0 +1,113 @@
+"""The thesis preset, this checkout against an older one, in the same run.
+
+    .venv/bin/python benchmarks/preset_speed.py --baseline /work/wt/speed-base [--repeats 3]
+    .venv/bin/python benchmarks/preset_speed.py --quick   # smoke: budget 4, this checkout only
+
+Runs ``orientflow +experiment=thesis`` (Nelder-Mead, budget 300, 2 workers, as a user runs
+it) from this checkout and from ``--baseline`` (a git worktree of the older commit; its
+package is put first on ``PYTHONPATH``, with this venv's interpreter), alternating, and
+reports wall and CPU time (``RUSAGE_CHILDREN``: the process and its workers) medians and
+their ratios.  Both run on the *same* scene files: the baseline's packaged thesis scenes are
+copied to a temporary directory and given as ``scene=file`` (with the preset's label), so a
+regenerated scene set cannot change the comparison.  Extra Hydra overrides for this
+checkout's runs (e.g. a scheme not yet the default) go after ``--``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _common import machine, markdown_table, quick_argument, stamp
+
+ROOT = Path(__file__).resolve().parents[1]
+THESIS_SCENES = ("rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm")
+
+
+def run_preset(checkout: Path, scenes: list[Path], out: Path, overrides: list[str]
+               ) -> tuple[float, float, str]:
+    """``(wall s, CPU s, tables)`` of one preset run of ``checkout`` into ``out``."""
+    names = "[" + ",".join(str(p) for p in scenes) + "]"
+    command = [sys.executable, "-m", "orientflow", "+experiment=thesis", "scene=file",
+               f"scene.names={names}", "+scene.label=thesis", f"hydra.run.dir={out}",
+               *overrides]
+    environment = {"PYTHONPATH": str(checkout)}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    done = subprocess.run(command, cwd=out.parent, env={**_environ(), **environment},
+                          capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        raise RuntimeError(f"{checkout}: preset failed:\n{done.stderr[-3000:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    tables = (out / "thesis_tables.md").read_text()
+    return wall, cpu, tables
+
+
+def _environ() -> dict[str, str]:
+    import os
+
+    return dict(os.environ)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", type=Path, help="checkout of the older commit")
+    parser.add_argument("--repeats", type=int, default=3)
+    quick_argument(parser)
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides for this checkout")
+    args = parser.parse_args()
+    checkouts = {"this checkout": (ROOT, list(args.overrides))}
+    if args.baseline is not None and not args.quick:
+        checkouts["baseline"] = (args.baseline.resolve(), [])
+    scene_source = (args.baseline or ROOT).resolve() / "orientflow" / "data"
+    extra = ["optimizer.budget=4", "fit.num_workers=1"] if args.quick else []
+    repeats = 1 if args.quick else args.repeats
+    timings: dict[str, list[tuple[float, float]]] = {name: [] for name in checkouts}
+    tables = {}
+    with tempfile.TemporaryDirectory() as directory:
+        root = Path(directory)
+        scenes = []
+        for name in THESIS_SCENES:
+            scenes.append(root / f"{name}.h5")
+            shutil.copy(scene_source / f"{name}.h5", scenes[-1])
+        for round_ in range(repeats):
+            for name, (checkout, overrides) in checkouts.items():
+                out = root / f"{name.replace(' ', '_')}_{round_}"
+                wall, cpu, tables[name] = run_preset(checkout, scenes, out,
+                                                     [*overrides, *extra])
+                timings[name].append((wall, cpu))
+                print(f"{name} round {round_}: wall {wall:.1f} s, CPU {cpu:.1f} s",
+                      file=sys.stderr, flush=True)
+    medians = {name: (statistics.median(w for w, _ in values),
+                      statistics.median(c for _, c in values))
+               for name, values in timings.items()}
+    command = " ".join(sys.argv[1:])
+    print(f"Command: `.venv/bin/python benchmarks/preset_speed.py {command}`  ")
+    print(f"Machine: {machine()}  ")
+    print(f"Date: {stamp()}; scenes: the thesis scenes of {scene_source}\n")
+    rows = [[name, f"{wall:.1f}", f"{cpu:.1f}", len(timings[name]),
+             " ".join(f"{w:.1f}/{c:.1f}" for w, c in timings[name])]
+            for name, (wall, cpu) in medians.items()]
+    print(markdown_table(["code", "wall median s", "CPU median s", "runs",
+                          "each run wall/CPU s"], rows))
+    if "baseline" in medians:
+        wall = medians["baseline"][0] / medians["this checkout"][0]
+        cpu = medians["baseline"][1] / medians["this checkout"][1]
+        print(f"\nbaseline / this checkout: {wall:.2f} (wall), {cpu:.2f} (CPU, process and "
+              "workers)")
+    for name, text in tables.items():
+        print(f"\n{name}: first table lines\n")
+        print("\n".join(text.splitlines()[:8]))
+
+
+if __name__ == "__main__":
+    main()
