@@ -183,3 +183,15 @@ def quick_argument(parser) -> None:
     running (numbers from it mean nothing)."""
     parser.add_argument("--quick", action="store_true",
                         help="tiny arguments: a smoke run (the numbers mean nothing)")
+
+
+def default_scheme() -> tuple[str, dict]:
+    """The app's default scheme as ``conf/`` sets it: ``(label, solve options)`` with the
+    options ``{"scheme": name, **scheme options}`` (benchmarks follow the default)."""
+    from orientflow.app import build_scheme, compose_config
+
+    cfg, _ = compose_config([])
+    scheme = build_scheme(cfg.scheme)
+    options = {k: v for k, v in cfg.scheme.items() if not str(k).startswith("_")}
+    label = scheme.name + "".join(f"/{k}={v}" for k, v in options.items())
+    return label, {"scheme": scheme.name, **options}

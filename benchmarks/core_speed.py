@@ -29,24 +29,22 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _common import interleaved, machine, markdown_table, quick_argument, ratio, stamp
+from _common import (
+    default_scheme,
+    interleaved,
+    machine,
+    markdown_table,
+    quick_argument,
+    ratio,
+    stamp,
+)
 
 import orientflow as of
-from orientflow.schemes import kernels
+from orientflow.schemes import kernels, make_scheme
 
 FAST_SCHEMES = ("explicit", "heun", "implicit", "crank_nicolson", "implicit_linear",
                 "crank_nicolson_linear", "semi_lagrangian")
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def default_scheme() -> tuple[str, object]:
-    """The app's default scheme: ``(label, Scheme instance)`` as ``conf/`` builds it."""
-    from orientflow.app import build_scheme, compose_config
-
-    cfg, choices = compose_config([])
-    scheme = build_scheme(cfg.scheme)
-    options = ", ".join(f"{k}={v}" for k, v in cfg.scheme.items() if not k.startswith("_"))
-    return f"{choices['scheme']}" + (f" ({options})" if options else ""), scheme
 
 
 def numpy_path(function):
@@ -92,7 +90,9 @@ def main() -> None:
     scene = (of.kinematic_hopper(nx=20, ny=25, spacing=6.9) if args.quick
              else of.kinematic_hopper())
     ny, nx = scene.shape
-    default_label, default = default_scheme()
+    default_label, default_options = default_scheme()
+    default_options = dict(default_options)
+    default = make_scheme(default_options.pop("scheme"), **default_options)
     rows, summary = [], []
     compiled_available = kernels.enabled()
     for law in (of.Nadler(), of.LinearZeta()):
@@ -125,7 +125,8 @@ def main() -> None:
         cpu, wall = ratio(timings["implicit_fsolve"], timings["implicit"])
         summary.append(f"- {law.name}: implicit_fsolve / implicit = {cpu:.0f} (CPU), "
                        f"{wall:.0f} (wall)")
-    costs = compile_cost() if compiled_available else {}
+    # (Not in --quick: compiling every kernel from an empty cache takes a while.)
+    costs = compile_cost() if compiled_available and not args.quick else {}
 
     affinity = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     pinning = f"taskset -c {','.join(map(str, affinity))} " if len(affinity) == 1 else ""

@@ -16,8 +16,10 @@ cached under benchmarks/out/reference (the x0.25 one takes about half a minute).
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
-from _common import OUT, machine, markdown_table, physical_window, scene, stamp
+from _common import OUT, machine, markdown_table, physical_window, quick_argument, scene, stamp
 
 import orientflow as of
 from orientflow.reference import reference_solution, solution_error
@@ -31,13 +33,17 @@ RUNS = [
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    quick_argument(parser)
+    args = parser.parse_args()
     law = of.Nadler()
     rows = []
-    for grid in (1.0, 0.5, 0.25):
+    # --quick: the x4 grid and two runs; nothing written.
+    for grid in (4.0,) if args.quick else (1.0, 0.5, 0.25):
         sc = scene("rice", 10.0, grid)
         window = physical_window(sc)
         reference = reference_solution(sc, law, nodes=window, cache_dir=OUT / "reference")
-        for name, substeps, options in RUNS:
+        for name, substeps, options in RUNS[:2] if args.quick else RUNS:
             solution = of.solve(sc, law, name, substeps=substeps, **options)
             error = solution_error(solution.A, solution.valid, reference, window)
             frobenius = np.linalg.norm(solution.A - reference.A, axis=(-2, -1))
@@ -55,8 +61,9 @@ def main() -> None:
         markdown_table(["grid", "scheme", "substeps", "options", "mean err", "max err",
                         "max err at (height above outlet, X)"], rows),
     ]) + "\n"
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "error_budget.md").write_text(text)
+    if not args.quick:
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / "error_budget.md").write_text(text)
     print(text)
 
 

@@ -1,7 +1,7 @@
 """Fitting speed: seconds per objective evaluation and the wall time of the thesis preset.
 
 Measures, on the packaged (SYNTHETIC) thesis scenes with the app's default scheme
-(crank_nicolson_linear, x_order 4; ``DEFAULT_SCHEME`` below) and
+(read from ``conf/``; ``DEFAULT_SCHEME`` below) and
 the linear-zeta law from its Table 4.1 values:
 
 * seconds per evaluation on one scene (rice_10mm) and on the four-scene joint objective,
@@ -15,6 +15,11 @@ Prints the Markdown for the "Fitting (issue 5)" section of docs/benchmarks.md.
 
     .venv/bin/python benchmarks/fit_speed.py               # everything (a few minutes)
     .venv/bin/python benchmarks/fit_speed.py --no-preset   # evaluation timings only
+    .venv/bin/python benchmarks/fit_speed.py --quick       # smoke run (3 evaluations)
+
+Beside the wall time, the in-process rows give the CPU time (``process_time``) per
+evaluation, which other processes on the machine disturb less.  The preset against the code
+of an older commit is ``benchmarks/preset_speed.py``.
 """
 
 from __future__ import annotations
@@ -29,14 +34,16 @@ import tempfile
 import time
 from pathlib import Path
 
+from _common import default_scheme, quick_argument
+
 import orientflow
 from orientflow.fitting import THESIS_SCENES, fit
 from orientflow.laws import LinearZeta
 from orientflow.optimisers import CMA, NelderMead
 
 ROOT = Path(__file__).resolve().parents[1]
-# The default of conf/config.yaml and conf/scheme/crank_nicolson_linear.yaml.
-DEFAULT_SCHEME = {"scheme": "crank_nicolson_linear", "x_order": 4}
+# The app's default scheme, as conf/ sets it.
+DEFAULT_LABEL, DEFAULT_SCHEME = default_scheme()
 
 
 def cpu_model() -> str:
@@ -50,20 +57,24 @@ def cpu_model() -> str:
 
 
 def per_evaluation(scenes, make_optimizer, n: int, num_workers: int
-                   ) -> tuple[float, float, int, int]:
-    """``(marginal s per evaluation, fixed s, evaluations, failures)`` of a fit.
+                   ) -> tuple[float, float, float, int, int]:
+    """``(marginal s per evaluation, fixed s, marginal CPU s per evaluation, evaluations,
+    failures)`` of a fit (the CPU time is this process's: meaningful for one worker).
 
     The marginal cost is ``(wall(n) - wall(1)) / (n - 1)`` of two fits with budgets n and 1
     (same start), so one-time costs (pool start-up, imports, first evaluation's set-up) are
     reported apart as ``fixed = wall(1) - marginal``.
     """
-    walls = []
+    walls, cpus = [], []
     for budget in (1, n):
+        start_cpu = time.process_time()
         result = fit(scenes, LinearZeta(), make_optimizer(budget), num_workers=num_workers,
                      solve_options=DEFAULT_SCHEME, progress_interval_s=None)
+        cpus.append(time.process_time() - start_cpu)
         walls.append(result.wall_time_s)
     marginal = (walls[1] - walls[0]) / (n - 1)
-    return marginal, walls[0] - marginal, result.n_evaluations, result.n_failures
+    return (marginal, walls[0] - marginal, (cpus[1] - cpus[0]) / (n - 1),
+            result.n_evaluations, result.n_failures)
 
 
 def preset_wall_time() -> tuple[float, str]:
@@ -85,7 +96,10 @@ def main() -> None:
                         help="evaluations per timing (default 24)")
     parser.add_argument("--no-preset", action="store_true",
                         help="skip the wall time of the thesis preset")
+    quick_argument(parser)
     args = parser.parse_args()
+    if args.quick:
+        args.evaluations, args.no_preset = 3, True
 
     import nevergrad  # noqa: F401  (imported once here, not inside a timing)
 
@@ -121,17 +135,18 @@ def main() -> None:
 
     print(f"Measured {datetime.date.today()} on {os.cpu_count()} cores ({cpu_model()}) with "
           f"`.venv/bin/python benchmarks/fit_speed.py --evaluations {n}"
-          + (" --no-preset" if args.no_preset else "")
-          + "`; default scheme (crank_nicolson_linear, x_order 4), "
+          + (" --no-preset" if args.no_preset else "") + (" --quick" if args.quick else "")
+          + f"`; default scheme ({DEFAULT_LABEL}), "
           "linear-zeta law from Table 4.1, packaged SYNTHETIC thesis scenes (78 x 119).  "
           "s / evaluation is the marginal fit wall time per evaluation (optimiser, solves, "
           "scores, pool traffic); fixed is the one-time cost (imports, pool start-up).\n")
-    print("| objective | optimizer | workers | s / evaluation | fixed s | evaluations | "
-          "penalised |")
-    print("|---|---|---|---|---|---|---|")
-    for label, name, workers, seconds, fixed, count, failures in rows:
-        print(f"| {label} | {name} | {workers} | {seconds:.3f} | {fixed:.2f} | {count} | "
-              f"{failures} |")
+    print("| objective | optimizer | workers | s / evaluation | CPU s / evaluation (in-process) "
+          "| fixed s | evaluations | penalised |")
+    print("|---|---|---|---|---|---|---|---|")
+    for label, name, workers, seconds, fixed, cpu, count, failures in rows:
+        cpu_text = f"{cpu:.3f}" if workers.startswith("1") else ""
+        print(f"| {label} | {name} | {workers} | {seconds:.3f} | {cpu_text} | {fixed:.2f} | "
+              f"{count} | {failures} |")
     if preset is not None:
         elapsed, tables = preset
         print(f"\nWall time of `orientflow +experiment=thesis` (Nelder-Mead, budget 300, 2 "

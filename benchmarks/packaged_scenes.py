@@ -11,6 +11,7 @@ difference of grid and scheme).  Prints a markdown table for docs/benchmarks.md.
 
 from __future__ import annotations
 
+import argparse
 import platform
 import time
 
@@ -47,6 +48,10 @@ def noise_only_e_a(name: str, scene: of.Scene) -> float:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke run: the first scene only (the numbers mean nothing)")
+    args = parser.parse_args()
     laws = {"Nadler": of.Nadler(), "linear-zeta T4.1": of.LinearZeta(),
             "truth law": of.LinearZeta(**generate.TRUTH_PARAMETERS)}
     print(f"machine: {platform.processor() or platform.machine()}, python "
@@ -55,7 +60,7 @@ def main() -> None:
     header += [f"E_A {law}" for law in laws] + [f"Err {law}" for law in laws]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
-    for name in PACKAGED_SCENES:
+    for name in PACKAGED_SCENES[:1] if args.quick else PACKAGED_SCENES:
         load_time, scene = best_of(lambda name=name: of.load_scene(name))
         generate_time, _ = best_of(lambda name=name: generate.packaged(name), repeats=1)
         e_a, err = [], []

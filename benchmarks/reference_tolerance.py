@@ -14,10 +14,11 @@ is cached: every reference is computed afresh.
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
-from _common import OUT, machine, markdown_table, physical_window, scene, stamp
+from _common import OUT, machine, markdown_table, physical_window, quick_argument, scene, stamp
 
 import orientflow as of
 from orientflow.reference import reference_solution
@@ -27,14 +28,21 @@ FINEST = 1e-13
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    quick_argument(parser)
+    args = parser.parse_args()
+    # --quick: rice, Nadler, the x4 grid and two tolerances; nothing written.
+    grains, laws = (("rice",), (of.Nadler(),)) if args.quick else (("rice", "lentil"), (
+        of.Nadler(), of.LinearZeta()))
+    finest_rtol, tolerances = (1e-8, TOLERANCES[:1]) if args.quick else (FINEST, TOLERANCES)
     rows = []
-    for grain in ("rice", "lentil"):
-        sc = scene(grain, 10.0)
+    for grain in grains:
+        sc = scene(grain, 10.0, 4.0 if args.quick else 1.0)
         window = physical_window(sc)
-        for law in (of.Nadler(), of.LinearZeta()):
-            finest = reference_solution(sc, law, nodes=window, rtol=FINEST, atol=FINEST * 1e-2,
-                                        cache_dir=False)
-            for rtol in TOLERANCES:
+        for law in laws:
+            finest = reference_solution(sc, law, nodes=window, rtol=finest_rtol,
+                                        atol=finest_rtol * 1e-2, cache_dir=False)
+            for rtol in tolerances:
                 start = time.perf_counter()
                 ref = reference_solution(sc, law, nodes=window, rtol=rtol, atol=rtol * 1e-2,
                                          cache_dir=False)
@@ -52,8 +60,9 @@ def main() -> None:
         "Command: `taskset -c 0 .venv/bin/python benchmarks/reference_tolerance.py`  ",
         f"Machine: {machine()}  ", f"Date: {stamp()}", "",
         markdown_table(header, rows)]) + "\n"
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "reference_tolerance.md").write_text(text)
+    if not args.quick:
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / "reference_tolerance.md").write_text(text)
     print(text)
 
 

@@ -144,12 +144,14 @@ def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference) -> 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=str(OUT / "stress_matrix"))
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke run: the x4-coarsened cases only (give --out elsewhere)")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results = []
     started = time.perf_counter()
-    all_cases = cases()
+    all_cases = [c for c in cases() if c.coarsening >= 4 or not args.quick]
     for k, case in enumerate(all_cases, 1):
         sc, mask = build(case)
         law = law_of(case)

@@ -3,14 +3,21 @@
 For each analytic scene (rice and lentil, 10 and 15 mm outlets), law (Nadler, linear-zeta),
 scheme of ``orientflow.SCHEMES`` (plus ``crank_nicolson_linear`` with the fourth-order x
 stencil), grid (the thesis grid coarsened x4, x2, x1 and refined x0.5) and substeps (1, 2, 4):
-the median solve time over repeats and the error against
+the median solve CPU time over repeats and the error against
 :func:`orientflow.reference.reference_solution` over the flowing nodes of the (physical)
 thesis analysis window.  ``implicit_fsolve`` runs on the coarse rungs and, once, on the
 thesis grid (it is the thesis baseline the speed-up is measured against).
 
 Usage (single-core timings, as in docs/benchmarks.md):
 
-    taskset -c 0 .venv/bin/python benchmarks/work_precision.py [--quick] [--repeats 3]
+    taskset -c 0 .venv/bin/python benchmarks/work_precision.py [--quick] [--repeats 5]
+
+Within each (scene, law, grid) every scheme variant and substep count is timed round-robin
+(``_common.interleaved``: one call of each per round, so machine noise hits all alike);
+times are CPU-time (``process_time``) medians, with the wall-time median and fastest repeat
+beside them.  ``implicit_fsolve`` gets ``--fsolve-repeats`` rounds.  The app's default scheme
+(read from ``conf/``) is always among the variants and in the targets.  ``--quick`` is a smoke
+run (one scene, the x4 grid, substeps 1; the numbers mean nothing).
 
 Writes ``benchmarks/out/work_precision/{results.json, results.csv, summary.md,
 work_precision.png}`` and prints the markdown summary.  References are cached under
@@ -28,7 +35,16 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from _common import OUT, machine, markdown_table, physical_window, scene, stamp, timed
+from _common import (
+    OUT,
+    default_scheme,
+    interleaved,
+    machine,
+    markdown_table,
+    physical_window,
+    scene,
+    stamp,
+)
 
 import orientflow as of
 from orientflow.reference import reference_solution, solution_error
@@ -38,22 +54,40 @@ LAWS = {"nadler": of.Nadler, "linear_zeta": of.LinearZeta}
 GRIDS = [4.0, 2.0, 1.0, 0.5]
 SUBSTEPS = [1, 2, 4]
 FSOLVE_GRIDS = [4.0, 2.0]  # plus one thesis-grid run with substeps=1
-# Compared with the targets: conf/config.yaml's default scheme, and the proposed default.
-DEFAULTS = [("implicit", 1), ("crank_nicolson_linear/x4", 1)]
+
+
+def default_variant() -> tuple[str, str, dict]:
+    """``(label, scheme name, options)`` of the app's default scheme, as ``conf/`` sets it."""
+    label, options = default_scheme()
+    options = dict(options)
+    return label, options.pop("scheme"), options
 
 
 def variants() -> list[tuple[str, str, dict]]:
-    """``(label, scheme name, options)`` of every line of the figure."""
+    """``(label, scheme name, options)`` of every line of the figure, the default included."""
     out = [(name, name, {}) for name in of.SCHEMES]
     if "crank_nicolson_linear" in of.SCHEMES:
         out.append(("crank_nicolson_linear/x4", "crank_nicolson_linear", {"x_order": 4}))
+    label, name, options = default_variant()
+    if not any((n, o) == (name, options) for _, n, o in out):
+        out.append((label, name, options))
     return out
+
+
+def default_label() -> str:
+    """The label :func:`variants` gives the app's default scheme."""
+    _, name, options = default_variant()
+    return next(label for label, n, o in variants() if (n, o) == (name, options))
+
+
+# Compared with the targets: the thesis's backward Euler, and the app's default scheme.
+DEFAULTS = [("implicit", 1), (default_label(), 1)]
 
 
 def runs(quick: bool, grids: list[float] | None = None, substeps: list[int] | None = None
          ) -> list[tuple]:
-    grids = grids or ([2.0, 1.0] if quick else GRIDS)
-    substeps = substeps or ([1, 2] if quick else SUBSTEPS)
+    grids = grids or ([4.0] if quick else GRIDS)
+    substeps = substeps or ([1] if quick else SUBSTEPS)
     scenes = SCENES[:1] if quick else SCENES
     plan = []
     for grain, width in scenes:
@@ -80,8 +114,10 @@ def pareto(points: list[tuple[float, float, str]]) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="rice 10 mm, two grids only")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke run: rice 10 mm, x4 grid, substeps 1")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--fsolve-repeats", type=int, default=3)
     parser.add_argument("--out", default=str(OUT / "work_precision"))
     parser.add_argument("--grids", type=float, nargs="+",
                         help=f"coarsening factors of the thesis grid (default {GRIDS})")
@@ -102,43 +138,55 @@ def main() -> None:
         return
 
     plan = runs(args.quick, args.grids, args.substeps)
-    scenes, references, results = {}, {}, []
-    started = time.perf_counter()
-    for k, (grain, width, law_name, grid, label, name, options, sub) in enumerate(plan, 1):
-        key = (grain, width, grid)
-        if key not in scenes:
-            scenes[key] = scene(grain, width, grid)
-        sc = scenes[key]
+    groups: dict[tuple, list[tuple]] = {}
+    for entry in plan:
+        groups.setdefault(entry[:4], []).append(entry)
+    references, results = {}, []
+    started, done_runs = time.perf_counter(), 0
+    for (grain, width, law_name, grid), entries in groups.items():
+        sc = scene(grain, width, grid)
         law = LAWS[law_name]()
         window = physical_window(sc)
-        if (key, law_name) not in references:
-            references[key, law_name] = reference_solution(
+        if (grain, width, grid, law_name) not in references:
+            references[grain, width, grid, law_name] = reference_solution(
                 sc, law, nodes=window, cache_dir=OUT / "reference", progress=True)
-        ref = references[key, law_name]
-        repeats = 1 if name == "implicit_fsolve" else args.repeats
-        row = {"scene": f"{grain} {width:g} mm", "law": law_name, "grid": grid,
-               "nx": sc.shape[1], "ny": sc.shape[0], "scheme": label, "substeps": sub}
-        try:
-            seconds, fastest, solution = timed(partial(of.solve, sc, law, name, substeps=sub,
-                                              on_failure="raise", **options), repeats)
-        except of.SolverError as error:
-            row.update(status="failed", message=str(error))
-        else:
-            error = solution_error(solution.A, solution.valid, ref, window)
-            d = solution.diagnostics
-            row.update(status="ok", seconds=seconds, min_seconds=fastest,
-                       mean_error=error.mean_frobenius, max_error=error.max_frobenius,
-                       mean_theta=error.mean_theta,
-                       max_theta=error.max_theta, mean_zeta=error.mean_zeta,
-                       max_zeta=error.max_zeta, n_nodes=error.n_nodes,
-                       newton_iterations=d.newton_iterations, max_courant=d.max_courant,
-                       min_eigenvalue=d.realisability.min_eigenvalue)
-        results.append(row)
-        done = (f"{row['seconds'] * 1e3:8.1f} ms  err {row['mean_error']:.2e}"
-                if row["status"] == "ok" else "FAILED")
-        print(f"[{k:4d}/{len(plan)} {time.perf_counter() - started:6.0f}s] {row['scene']:14s} "
-              f"{law_name:11s} x{grid:<4g} {label:26s} sub {sub}: {done}", file=sys.stderr,
-              flush=True)
+        ref = references[grain, width, grid, law_name]
+        functions, rows = {}, {}
+        for _, _, _, _, label, name, options, sub in entries:
+            row = {"scene": f"{grain} {width:g} mm", "law": law_name, "grid": grid,
+                   "nx": sc.shape[1], "ny": sc.shape[0], "scheme": label, "substeps": sub}
+            rows[label, sub] = row
+            run = partial(of.solve, sc, law, name, substeps=sub, on_failure="raise", **options)
+            try:  # the warm-up call; a scheme that stops is reported, not timed
+                run()
+            except of.SolverError as error:
+                row.update(status="failed", message=str(error))
+                continue
+            functions[label, sub] = run
+        repeats = {key: args.fsolve_repeats if rows[key]["scheme"] == "implicit_fsolve"
+                   else args.repeats for key in functions}
+        timings = interleaved(functions, repeats, warm_up=False) if functions else {}
+        for key, row in rows.items():
+            if key in timings:
+                timing = timings[key]
+                solution = timing.result
+                error = solution_error(solution.A, solution.valid, ref, window)
+                d = solution.diagnostics
+                row.update(status="ok", seconds=timing.cpu_median,
+                           wall_seconds=timing.wall_median, min_seconds=timing.wall_min,
+                           repeats=timing.repeats, mean_error=error.mean_frobenius,
+                           max_error=error.max_frobenius, mean_theta=error.mean_theta,
+                           max_theta=error.max_theta, mean_zeta=error.mean_zeta,
+                           max_zeta=error.max_zeta, n_nodes=error.n_nodes,
+                           newton_iterations=d.newton_iterations, max_courant=d.max_courant,
+                           min_eigenvalue=d.realisability.min_eigenvalue)
+            results.append(row)
+            done_runs += 1
+            done = (f"{row['seconds'] * 1e3:8.1f} ms  err {row['mean_error']:.2e}"
+                    if row["status"] == "ok" else "FAILED")
+            print(f"[{done_runs:4d}/{len(plan)} {time.perf_counter() - started:6.0f}s] "
+                  f"{row['scene']:14s} {law_name:11s} x{grid:<4g} {row['scheme']:26s} "
+                  f"sub {row['substeps']}: {done}", file=sys.stderr, flush=True)
 
     meta = {"machine": machine(), "date": stamp()}
     (out / "results.json").write_text(json.dumps(results, indent=1))
@@ -190,7 +238,7 @@ def figure(results: list[dict], path) -> None:
             ax.set_yscale("log")
             ax.set_title(f"{scene_name}, {law}", fontsize=9)
             if a == len(laws) - 1:
-                ax.set_xlabel("median solve time, s (one core)")
+                ax.set_xlabel("median solve CPU time, s (one core)")
             if b == 0:
                 ax.set_ylabel("mean |A - A_ref|_F, window")
     axes[0][0].legend(fontsize=6, loc="lower left")
@@ -206,14 +254,15 @@ def summarise(results: list[dict], args, meta: dict) -> str:
     ok = [r for r in results if r["status"] == "ok"]
     thesis = [r for r in ok if r["grid"] == 1.0]
     options = "".join([" --quick" if args.quick else "", f" --repeats {args.repeats}",
+                       f" --fsolve-repeats {args.fsolve_repeats}",
                        f" --grids {' '.join(f'{g:g}' for g in args.grids)}" if args.grids else "",
                        f" --substeps {' '.join(map(str, args.substeps))}" if args.substeps
                        else "", f" --out {args.out}" if args.out != str(OUT / "work_precision")
                        else ""])
     lines = [f"Command: `taskset -c 0 .venv/bin/python benchmarks/work_precision.py{options}`  ",
              f"Machine: {meta['machine']}  ", f"Date: {meta['date']}", ""]
-    lines.append("Thesis grid (78 x 119): median solve time / mean |A - A_ref|_F over the "
-                 "flowing nodes of the analysis window:")
+    lines.append("Thesis grid (78 x 119): median solve CPU time / mean |A - A_ref|_F over "
+                 "the flowing nodes of the analysis window:")
     lines.append("")
     columns = [(law, name) for law in LAWS for name in
                dict.fromkeys(f"{g} {w:g} mm" for g, w in SCENES)]
@@ -232,10 +281,12 @@ def summarise(results: list[dict], args, meta: dict) -> str:
     lines.append(markdown_table(["scheme@substeps", *(f"{law}, {name}" for law, name in columns)],
                                 pivot))
     lines += ["", "The same runs in full (ms, errors in A, theta in radians, zeta):", ""]
-    header = ["law", "scene", "scheme", "substeps", "median ms", "min ms", "mean err",
+    header = ["law", "scene", "scheme", "substeps", "CPU median ms", "wall median ms",
+              "wall min ms", "repeats", "mean err",
               "max err", "mean theta err (rad)", "mean zeta err"]
     table = [[r["law"], r["scene"], r["scheme"], r["substeps"], f"{r['seconds'] * 1e3:.1f}",
-              f"{r.get('min_seconds', np.nan) * 1e3:.1f}",
+              f"{r.get('wall_seconds', np.nan) * 1e3:.1f}",
+              f"{r.get('min_seconds', np.nan) * 1e3:.1f}", r.get("repeats", ""),
               f"{r['mean_error']:.2e}", f"{r['max_error']:.2e}", f"{r['mean_theta']:.2e}",
               f"{r['mean_zeta']:.2e}"] for r in thesis]
     lines.append(markdown_table(header, table))
