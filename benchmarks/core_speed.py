@@ -9,7 +9,8 @@ Every row is one ``orientflow.solve`` on ``orientflow.kinematic_hopper()`` (plan
 check=True, so the realisability check is timed too) for the app's default scheme (read from
 ``conf/``, so the benchmark follows the default) and every other fast scheme, Nadler and
 linear-zeta.  Schemes with a compiled step are timed twice, compiled and with the numpy path
-(``orientflow.schemes.kernels.forced(False)``), in the same rounds.  Within a law every
+(``orientflow.schemes.kernels.forced``), in the same rounds; the others run as a single
+solve does by default.  Within a law every
 variant runs round-robin (one call of each per round, ``_common.interleaved``), so a slow
 phase of the machine hits all alike; the tables give CPU-time (``process_time``) and
 wall-time medians, and the ratios are of medians measured in this one run.
@@ -47,9 +48,10 @@ FAST_SCHEMES = ("explicit", "heun", "implicit", "crank_nicolson", "implicit_line
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def numpy_path(function):
+def path(function, use_kernels: bool):
+    """``function`` run with the compiled kernels on (every march) or off."""
     def call():
-        with kernels.forced(False):
+        with kernels.forced(use_kernels):
             return function()
     return call
 
@@ -103,7 +105,8 @@ def main() -> None:
         for label in list(variants):
             scheme = default if label.startswith("default") else of.SCHEMES[label]()
             if compiled_available and scheme.compiled_step() is not None:
-                variants[f"{label} [numpy]"] = numpy_path(variants[label])
+                variants[f"{label} [numpy]"] = path(variants[label], False)
+                variants[label] = path(variants[label], True)
         repeats = {label: args.fsolve_repeats if label == "implicit_fsolve" else args.repeats
                    for label in variants}
         timings = interleaved(variants, repeats)

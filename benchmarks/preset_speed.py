@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import machine, markdown_table, quick_argument, stamp
+from _common import OUT, machine, markdown_table, quick_argument, stamp
 
 ROOT = Path(__file__).resolve().parents[1]
 THESIS_SCENES = ("rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm")
@@ -73,7 +73,9 @@ def main() -> None:
     repeats = 1 if args.quick else args.repeats
     timings: dict[str, list[tuple[float, float]]] = {name: [] for name in checkouts}
     tables = {}
-    with tempfile.TemporaryDirectory() as directory:
+    # Under benchmarks/out (git-ignored), not /tmp: a long run must not lose its directory.
+    OUT.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=OUT, prefix="preset_speed_") as directory:
         root = Path(directory)
         scenes = []
         for name in THESIS_SCENES:

@@ -238,16 +238,17 @@ def _evaluate_tasks(task: _SceneTask, pairs: list[tuple[Law, int]]
                     ) -> list[tuple[float, int, str, float, float]]:
     """:func:`_evaluate_scene` of every ``(law, scene index)`` pair, the solves marched
     together by :func:`~orientflow.schemes.batch.solve_batch` (bit-identical to separate
-    solves; it batches what its scheme and grids allow and solves the rest one by one)."""
+    solves; it batches what its scheme and grids allow and solves the rest one by one), with
+    the compiled kernels where the scheme has them: a fit's many solves repay loading them."""
     from orientflow.schemes.batch import solve_batch
 
-    if len(pairs) <= 1:
-        return [_evaluate_scene(task, law, index) for law, index in pairs]
+    if not pairs:
+        return []
     start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
             solutions = solve_batch([(task.scenes[index], law, task.solve_options[index])
-                                     for law, index in pairs])
+                                     for law, index in pairs], compiled=True)
     except (FloatingPointError, np.linalg.LinAlgError):
         return [_evaluate_scene(task, law, index) for law, index in pairs]
     # Solve time is shared out evenly: the batch marched its problems together.

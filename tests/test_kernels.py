@@ -40,13 +40,18 @@ def _numpy_solve(*args, **options):
         return of.solve(*args, **options)
 
 
+def _compiled_solve(*args, **options):
+    with kernels.forced(True):
+        return of.solve(*args, **options)
+
+
 @needs_numba
 @pytest.mark.parametrize("name, options", COMPILED)
 @pytest.mark.parametrize("substeps", [1, 3])
 def test_compiled_step_agrees_with_the_numpy_path(name, options, substeps):
     scene = _scene()
     for law in _laws():
-        compiled = of.solve(scene, law, name, substeps=substeps, **options)
+        compiled = _compiled_solve(scene, law, name, substeps=substeps, **options)
         reference = _numpy_solve(scene, law, name, substeps=substeps, **options)
         assert np.abs(compiled.A - reference.A).max() <= 1e-12, law
         assert np.array_equal(compiled.valid, reference.valid)
@@ -63,11 +68,11 @@ def test_compiled_failure_policy_matches_the_numpy_path():
 
     scene = _advection_scene()
     with pytest.raises(of.SolverError) as compiled_error:
-        of.solve(scene, of.Nadler(), "explicit")
+        _compiled_solve(scene, of.Nadler(), "explicit")
     with pytest.raises(of.SolverError) as numpy_error:
         _numpy_solve(scene, of.Nadler(), "explicit")
     assert str(compiled_error.value) == str(numpy_error.value)
-    compiled = of.solve(scene, of.Nadler(), "explicit", on_failure="mask")
+    compiled = _compiled_solve(scene, of.Nadler(), "explicit", on_failure="mask")
     reference = _numpy_solve(scene, of.Nadler(), "explicit", on_failure="mask")
     assert np.array_equal(compiled.valid, reference.valid)
     assert compiled.diagnostics.failed_rows == reference.diagnostics.failed_rows
@@ -106,10 +111,25 @@ def test_a_failing_problem_does_not_stop_the_batch():
 
     problems = [(_scene(), of.Nadler()), (_advection_scene(), of.Nadler()),
                 (_scene(), of.LinearZeta())]
-    outcomes = solve_batch(problems, "explicit", on_failure="raise")
-    assert isinstance(outcomes[1], of.SolverError)
-    for index in (0, 2):
-        _assert_identical(outcomes[index], of.solve(*problems[index], "explicit"))
+    with kernels.forced(True):
+        outcomes = solve_batch(problems, "explicit", on_failure="raise")
+        assert isinstance(outcomes[1], of.SolverError)
+        for index in (0, 2):
+            _assert_identical(outcomes[index], of.solve(*problems[index], "explicit"))
+
+
+def test_the_auto_mode_compiles_only_marches_that_repay_it(monkeypatch):
+    monkeypatch.setattr(kernels, "_override", None)
+    monkeypatch.setenv(kernels.MODE_VARIABLE, "auto")
+    monkeypatch.delenv(kernels.DISABLE_VARIABLE, raising=False)
+    assert not kernels.wanted(78 * 119)
+    assert kernels.wanted(78 * 119, requested=True) == kernels.enabled()
+    assert kernels.wanted(kernels.AUTO_MIN_WORK) == kernels.enabled()
+    monkeypatch.setenv(kernels.MODE_VARIABLE, "never")
+    assert not kernels.wanted(10**9, requested=True)
+    monkeypatch.setenv(kernels.MODE_VARIABLE, "sometimes")
+    with pytest.raises(ValueError, match="ORIENTFLOW_NUMBA"):
+        kernels.mode()
 
 
 def test_with_numba_disabled_everything_runs_on_the_numpy_path(tmp_path):
@@ -125,7 +145,8 @@ def test_with_numba_disabled_everything_runs_on_the_numpy_path(tmp_path):
             if name != "implicit_fsolve":
                 assert of.SCHEMES[name]().compiled_step() is None, name
                 of.solve(scene, of.LinearZeta(), name)
-        outcomes = solve_batch([(scene, of.Nadler()), (scene, of.LinearZeta())], "explicit")
+        outcomes = solve_batch([(scene, of.Nadler()), (scene, of.LinearZeta())], "explicit",
+                               compiled=True)
         assert all(isinstance(o, of.Solution) for o in outcomes)
         assert "numba" not in sys.modules, "numba was imported although disabled"
         print("ok")

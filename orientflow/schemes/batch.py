@@ -5,7 +5,8 @@ compiled step (:mod:`orientflow.schemes.kernels`) on the planar space and that s
 ``(ny, nx, substeps)`` are stacked along a leading batch axis and marched in one row loop:
 one kernel call per step for all of them, and one law call per step for each group of
 problems that share a law object (a fit evaluation's scenes; their ``r_g`` is passed as a
-column).  Everything else is solved one problem at a time with the numpy path.  Either way
+column); problems whose law does not depend on A march in one compiled call altogether.
+Everything else is solved one problem at a time with the numpy path.  Either way
 each problem's nodes see exactly the arithmetic of a separate :func:`~orientflow.solve`, so
 the results are bit-identical to separate solves (tested).
 """
@@ -20,7 +21,7 @@ import numpy as np
 
 from orientflow.laws import Law
 from orientflow.scenes.scene import Scene
-from orientflow.schemes import kernels, kernels_march
+from orientflow.schemes import kernels
 from orientflow.schemes.base import Scheme
 from orientflow.schemes.march import (
     Setup,
@@ -40,15 +41,21 @@ _SOLVE_KEYS = ("substeps", "v_min", "on_failure", "exact_gradient", "space", "di
                "max_courant", "check")
 
 
-def compiled(stepper: Scheme, space: str = "auto") -> Callable | None:
-    """The compiled batch step of ``stepper`` if the compiled path can be used, else None."""
-    if space == "general":
-        return None
-    return stepper.compiled_step()
+def has_compiled_step(stepper: Scheme) -> bool:
+    """Whether ``stepper``'s class offers a compiled step (asking imports nothing)."""
+    return type(stepper).compiled_step is not Scheme.compiled_step
 
 
-def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit",
-                **options: Any) -> list[Solution | SolverError]:
+def use_compiled(stepper: Scheme, work: int, space: str = "auto",
+                 compiled: bool | None = None) -> bool:
+    """Whether a march of ``work`` node-steps with ``stepper`` takes the compiled path
+    (:func:`orientflow.schemes.kernels.wanted`; planar space only)."""
+    return (space != "general" and has_compiled_step(stepper)
+            and kernels.wanted(work, compiled))
+
+
+def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit", *,
+                compiled: bool | None = None, **options: Any) -> list[Solution | SolverError]:
     """Solve every ``(scene, law[, options])`` problem with ``scheme``.
 
     Args:
@@ -56,6 +63,8 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit",
             :func:`orientflow.solve`, ``scheme`` and its options included) override
             ``options``.
         scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all.
+        compiled: True or False: use the compiled kernels (where the scheme has them) or
+            not; None: by :func:`orientflow.schemes.kernels.wanted` on each group's size.
         **options: keyword arguments of :func:`orientflow.solve` for every problem.
 
     Returns:
@@ -69,6 +78,7 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit",
         scene, law = problem[0], problem[1]
         own = {**options, **(problem[2] if len(problem) > 2 else {})}
         name = own.pop("scheme", scheme)
+        own.pop("compiled", None)
         solve_options = {k: own.pop(k) for k in _SOLVE_KEYS if k in own}
         stepper = make_scheme(name, **own)
         # Steppers of one class and settings are interchangeable: march them together.
@@ -79,13 +89,22 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit",
         except SolverError as error:
             results[index] = error
             continue
-        kernel = compiled(stepper, solve_options.get("space", "auto"))
-        if kernel is None or not isinstance(setup.space, PlanarSpace):
+        if not has_compiled_step(stepper) or not isinstance(setup.space, PlanarSpace):
             results[index] = _solve_one(setup)
             continue
-        groups.setdefault((key, scene.shape, setup.substeps), []).append((index, setup))
-    for members in groups.values():
-        kernel = members[0][1].stepper.compiled_step()
+        # Laws that do not depend on A march apart, in the fused compiled loop: the same
+        # kernels inlined there round differently in the last bit than called stepwise.
+        constant = setup.constant_parameters is not None
+        groups.setdefault((key, scene.shape, setup.substeps, constant), []).append(
+            (index, setup))
+    for (_, shape, substeps, _), members in groups.items():
+        stepper = members[0][1].stepper
+        work = len(members) * shape[0] * shape[1] * substeps
+        kernel = stepper.compiled_step() if kernels.wanted(work, compiled) else None
+        if kernel is None:
+            for index, setup in members:
+                results[index] = _solve_one(setup)
+            continue
         outcomes = march_compiled([setup for _, setup in members], kernel)
         for (index, _), outcome in zip(members, outcomes, strict=True):
             results[index] = outcome
@@ -160,6 +179,8 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
     errors: list[SolverError | None] = [None] * n_problems
     old = states[:, 0].copy()
     stage_in, stage_out = np.empty((n_problems, nx, 4)), np.empty((n_problems, nx, 4))
+    from orientflow.schemes import kernels_march
+
     scheme_code = kernels_march.fused(kernel)
     if not dependent and scheme_code is not None:
         i, k = 0, 0

@@ -1,6 +1,6 @@
 """Optional compiled (numba) row kernels of the march, with the numpy schemes as fallback.
 
-A scheme that has a compiled kernel offers it through ``Scheme.compiled(problems)``; the
+A scheme that has a compiled kernel offers it through ``Scheme.compiled_step()``; the
 driver (:mod:`orientflow.schemes.march`) then marches with it and otherwise with the scheme's
 numpy ``step``, which stays the reference the kernels are tested against (agreement to 1e-12).
 Laws stay numpy: the driver evaluates a law and hands its ``(lam, psi)`` per node to the
@@ -8,8 +8,13 @@ kernel, so plugin laws work unchanged.
 
 Kernels are compiled with ``numba.njit(cache=True)`` on first use and cached on disk (in the
 package's ``__pycache__``, or numba's user cache directory where that is not writable), so
-only the first run on a machine pays the compile time.  ``ORIENTFLOW_DISABLE_NUMBA=1`` (any
-value but ``""`` and ``"0"``) forces the numpy path, as does numba being absent.
+only the first run on a machine pays the compile time; a later process still pays about
+0.5 s of CPU to import numba and load them.  Which path a march takes
+(:func:`wanted`): ``ORIENTFLOW_NUMBA=auto`` (default) compiles marches big enough to repay
+that (``AUTO_MIN_WORK``; a fit asks for the kernels, a single thesis-grid solve does not),
+``always`` or ``never``; ``solve(..., compiled=True/False)`` decides per call.
+``ORIENTFLOW_DISABLE_NUMBA=1`` (any value but ``""`` and ``"0"``) forces the numpy path, as
+does numba being absent.
 
 Kernels work on a *batch*: ``P`` problems of the same grid shape stacked along a leading
 axis (each with its own velocity field, spacing, threshold and ``(lam, psi)``), so a fit
@@ -32,42 +37,73 @@ from contextlib import contextmanager
 import numpy as np
 
 DISABLE_VARIABLE = "ORIENTFLOW_DISABLE_NUMBA"
+MODE_VARIABLE = "ORIENTFLOW_NUMBA"
+MODES = ("auto", "always", "never")
+# In "auto" mode a march uses the kernels when it has at least this many node-steps (nodes
+# per row x steps x problems): loading numba and the cached kernels costs about 0.5 s of CPU
+# once per process, which a march repays at about 2.6 us per node-step (measured on the
+# semi-Lagrangian scheme, docs/benchmarks.md), i.e. from about 20 thesis-grid solves on.
+AUTO_MIN_WORK = 200_000
 
 _numba = None
 _checked = False
+_override: str | None = None
+_plain = False  # set when the kernels were defined as plain Python (numba absent or off)
 
 
 def _load_numba():
     global _numba, _checked
     if not _checked:
         _checked = True
-        _numba = None
-        if os.environ.get(DISABLE_VARIABLE, "") in ("", "0"):
-            try:
-                import numba
-            except ImportError:
-                numba = None
-            _numba = numba
+        try:
+            import numba
+        except ImportError:
+            numba = None
+        _numba = numba
     return _numba
 
 
-_override: bool | None = None
+def mode() -> str:
+    """``"auto"`` (default), ``"always"`` or ``"never"``: ``ORIENTFLOW_NUMBA``, with
+    ``ORIENTFLOW_DISABLE_NUMBA`` (any value but ``""`` and ``"0"``) meaning never, and
+    :func:`forced` above both."""
+    if _override is not None:
+        return _override
+    if os.environ.get(DISABLE_VARIABLE, "") not in ("", "0"):
+        return "never"
+    value = os.environ.get(MODE_VARIABLE, "auto").strip().lower() or "auto"
+    aliases = {"1": "always", "true": "always", "on": "always", "0": "never",
+               "false": "never", "off": "never"}
+    value = aliases.get(value, value)
+    if value not in MODES:
+        raise ValueError(f"{MODE_VARIABLE} must be one of {MODES} (or 1/0), got {value!r}")
+    return value
 
 
 def enabled() -> bool:
-    """True when compiled kernels are used: numba importable and not disabled by
-    ``ORIENTFLOW_DISABLE_NUMBA`` (or by :func:`forced`)."""
-    if _override is not None:
-        return _override and _load_numba() is not None
-    return _load_numba() is not None
+    """True when compiled kernels can be used: numba importable and the mode not never
+    (imports numba)."""
+    return mode() != "never" and not _plain and _load_numba() is not None
+
+
+def wanted(work: int, requested: bool | None = None) -> bool:
+    """Whether a march of ``work`` node-steps uses the kernels: ``requested`` True or False
+    decides (unless the mode is never), None leaves it to the mode (``auto``: from
+    ``AUTO_MIN_WORK`` node-steps on).  Imports numba only when the answer may be yes."""
+    chosen = mode()
+    if chosen == "never" or requested is False:
+        return False
+    if requested or chosen == "always" or work >= AUTO_MIN_WORK:
+        return enabled()
+    return False
 
 
 @contextmanager
 def forced(use_kernels: bool) -> Iterator[None]:
-    """Within the block, use the compiled kernels (if numba is there) or the numpy path
-    only; for benchmarks and tests that compare the two in one process."""
+    """Within the block, use the compiled kernels for every march (if numba is there) or the
+    numpy path only; for benchmarks and tests that compare the two in one process."""
     global _override
-    previous, _override = _override, bool(use_kernels)
+    previous, _override = _override, "always" if use_kernels else "never"
     try:
         yield
     finally:
@@ -75,13 +111,15 @@ def forced(use_kernels: bool) -> Iterator[None]:
 
 
 def jit(function: Callable) -> Callable:
-    """``numba.njit(cache=True)`` of ``function`` when kernels are enabled, else ``function``.
+    """``numba.njit(cache=True)`` of ``function`` when numba is there, else ``function``.
 
     Compilation happens lazily, at the first call, so importing orientflow costs nothing; the
     plain-Python function is kept as ``.py_func`` either way.
     """
-    numba = _load_numba()
-    if numba is None:
+    global _plain
+    numba = None if mode() == "never" else _load_numba()
+    if numba is None:  # kernels defined without numba stay unused in this process
+        _plain = True
         function.py_func = function
         return function
     return numba.njit(cache=True, nogil=True, error_model="numpy")(function)

@@ -120,6 +120,7 @@ def solve(
     divergence_bound: float = 10.0,
     max_courant: float | None = None,
     check: bool = True,
+    compiled: bool | None = None,
     **scheme_options,
 ) -> Solution:
     """March the steady orientation field of ``scene`` under ``law`` from the inlet row down.
@@ -143,6 +144,10 @@ def solve(
             the damping of the psi term keeps the explicit schemes stable beyond their
             advective limit on many scenes, so the limit is the user's choice.
         check: compute the realisability check of the result (a few ms).
+        compiled: march with the scheme's compiled kernels (True), with its numpy ``step``
+            (False), or as ``ORIENTFLOW_NUMBA`` says (None; default ``auto``: compiled for
+            marches big enough to repay loading them, see
+            :mod:`orientflow.schemes.kernels`).  Both agree to round-off.
         **scheme_options: passed to the scheme (e.g. ``tol``, ``max_iterations``).
 
     Returns:
@@ -159,8 +164,9 @@ def solve(
                    divergence_bound=divergence_bound, max_courant=max_courant, check=check)
     from orientflow.schemes import batch
 
-    if batch.compiled(stepper, space) is not None:
-        (outcome,) = batch.solve_batch([(scene, law)], stepper, **options)
+    work = scene.shape[0] * scene.shape[1] * substeps
+    if batch.use_compiled(stepper, work, space, compiled):
+        (outcome,) = batch.solve_batch([(scene, law)], stepper, compiled=True, **options)
         if isinstance(outcome, SolverError):
             raise outcome
         return outcome
