@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from orientflow.gradients import DEFAULT_GRADIENT, estimate_noise, make_estimator
 from orientflow.kinematics import Kinematics
 from orientflow.projections import MEASUREMENT_CONVENTIONS
 
@@ -18,10 +20,14 @@ THESIS_WINDOW = (4, 110, 24, 55)
 # Tolerances of the tensor checks: absolute, loose enough for data stored in float32.
 SYMMETRY_TOLERANCE = 1e-6
 TRACE_TOLERANCE = 1e-6
-# Downward velocity below -UPWARD_FLOW_TOLERANCE * max(v) is upward flow, which a march from
-# the top row down cannot represent; smaller negative values are noise in a stagnant zone
-# and are handled by the solver's stagnation policy (held, marked invalid).
+# Downward velocity below -max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS *
+# noise level) is upward flow, which a march from the top row down cannot represent; smaller
+# negative values are noise in a stagnant zone and are handled by the solver's stagnation
+# policy (held, marked invalid).  Five standard deviations: white noise on the ~10^4-10^5
+# nodes of a PIV field reaches about 4-4.5 of them, so noise alone is never refused, while
+# coherent upward flow above the noise is.
 UPWARD_FLOW_TOLERANCE = 0.01
+UPWARD_FLOW_NOISE_SIGMAS = 5.0
 
 
 class SceneError(ValueError):
@@ -91,7 +97,13 @@ class Scene:
     Validation (raising :class:`SceneError` naming the input and what is wrong): shapes,
     finite values, strictly increasing uniform x and y, ``A_inlet`` symmetric with trace 1,
     ``measurement`` symmetric and traceless, some downward flow and no upward flow beyond
-    ``UPWARD_FLOW_TOLERANCE * max(v)``, window inside the grid, r_g in (-1, 1).
+    ``max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS * velocity_noise)``,
+    window inside the grid, r_g in (-1, 1).
+
+    Derived on construction:
+        dx, dy: the grid spacings, mm.
+        velocity_noise: the noise level of ``u, v`` estimated from their high-frequency
+            residual (:func:`orientflow.gradients.estimate_noise`), mm/s per component.
     """
 
     x: np.ndarray
@@ -118,6 +130,7 @@ class Scene:
         shape = (self.y.size, self.x.size)
         self.u = self._array("u", self.u, shape)
         self.v = self._array("v", self.v, shape)
+        self.velocity_noise = estimate_noise(self.u, self.v)
         self.A_inlet = self._array("A_inlet", self.A_inlet, (self.x.size, 3, 3))
         self._check_tensors("A_inlet", self.A_inlet, trace=1.0)
         self._check_flow()
@@ -160,7 +173,7 @@ class Scene:
                                              f"0-based half-open) lies outside the "
                                              f"{shape[0]} x {shape[1]} grid")
             self.window = (r0, r1, c0, c1)
-        self._kinematics: dict[bool, Kinematics] = {}
+        self._kinematics: dict[tuple, Kinematics] = {}
 
     def _array(self, name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
         where = f"scene {self.name!r}: "
@@ -202,12 +215,16 @@ class Scene:
         if v_max <= 0.0:
             raise _fail(where, "v", f"must be positive (downward) somewhere, but its largest "
                                     f"value is {v_max:.6g} mm/s: nothing flows")
-        upward = self.v < -UPWARD_FLOW_TOLERANCE * v_max
+        tolerance = max(UPWARD_FLOW_TOLERANCE * v_max,
+                        UPWARD_FLOW_NOISE_SIGMAS * self.velocity_noise)
+        upward = self.v < -tolerance
         if upward.any():
             node = np.unravel_index(int(np.argmax(upward)), upward.shape)
             raise _fail(where, "v", f"has {int(upward.sum())} nodes of upward flow (v below "
-                                    f"-{UPWARD_FLOW_TOLERANCE:g} max(v) = "
-                                    f"{-UPWARD_FLOW_TOLERANCE * v_max:.4g} mm/s), the first at "
+                                    f"-{tolerance:.4g} mm/s, the larger of "
+                                    f"{UPWARD_FLOW_TOLERANCE:g} max(v) and "
+                                    f"{UPWARD_FLOW_NOISE_SIGMAS:g} times the estimated noise "
+                                    f"level {self.velocity_noise:.3g} mm/s), the first at "
                                     f"(row, column) {tuple(int(k) for k in node)}, which a march "
                                     "from the top row down cannot represent; check the sign "
                                     "convention (v > 0 is downward)")
@@ -217,19 +234,53 @@ class Scene:
         """``(ny, nx)``."""
         return self.v.shape
 
-    def kinematics(self, exact: bool = False) -> Kinematics:
-        """Velocity gradients, computed once per scene and cached.
+    def kinematics(self, exact: bool = False, gradient: Any = DEFAULT_GRADIENT) -> Kinematics:
+        """Velocity gradients and the velocity the march uses, computed once per scene and
+        estimator, and cached.
 
-        ``exact=True`` uses ``grad_exact`` instead of finite differences of ``(u, v)``.
+        Args:
+            exact: use ``grad_exact`` (and the raw ``u, v``) instead of estimating.
+            gradient: the gradient estimator, a name in
+                :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance (None:
+                plain finite differences); ignored with ``exact``.  The default is
+                :func:`orientflow.solve`'s.
         """
-        if exact not in self._kinematics:
+        key = self._kinematics_key(exact, gradient)
+        if key not in self._kinematics:
             if exact:
                 if self.grad_exact is None:
                     raise SceneError(f"scene {self.name!r} has no exact velocity gradient")
-                self._kinematics[exact] = Kinematics(self.grad_exact)
+                self._kinematics[key] = Kinematics(self.grad_exact, self.u, self.v,
+                                                   self.velocity_noise, {"method": "exact"})
             else:
-                self._kinematics[exact] = Kinematics.from_velocity(self.u, self.v, self.dx, self.dy)
-        return self._kinematics[exact]
+                self._kinematics[key] = Kinematics.from_velocity(
+                    self.u, self.v, self.dx, self.dy, key[1], self.velocity_noise)
+        return self._kinematics[key]
+
+    @staticmethod
+    def _kinematics_key(exact: bool, gradient: Any) -> tuple:
+        return (bool(exact), None if exact else make_estimator(gradient))
+
+    def top_rows(self, rows: int, exact: bool = False,
+                 gradient: Any = DEFAULT_GRADIENT) -> Scene:
+        """The scene's rows ``0 .. rows - 1``, carrying the kinematics of the whole scene.
+
+        The velocity, its gradient and the noise level are estimated on the whole scene
+        (with ``exact`` and ``gradient`` as :meth:`kinematics` takes them) and cut, so a
+        march of the returned scene with the same options gives exactly the rows of the
+        march of the whole scene, provided ``v_min`` is rescaled to the whole field's
+        largest ``v`` (see :func:`orientflow.fitting.fitting_scene`).
+        """
+        whole = self.kinematics(exact=exact, gradient=gradient)
+        crop = {name: getattr(self, name)[:rows] for name in (
+            "u", "v", "grad_exact", "measurement", "measurement_valid")
+            if getattr(self, name, None) is not None}
+        cut = dataclasses.replace(self, y=self.y[:rows], **crop)
+        cut._kinematics[self._kinematics_key(exact, gradient)] = Kinematics(
+            whole.L[:rows], None if whole.u is None else whole.u[:rows],
+            None if whole.v is None else whole.v[:rows], whole.noise_level,
+            dict(whole.settings))
+        return cut
 
     def subgrid(self, rows: slice = slice(None), columns: slice = slice(None),
                 name: str | None = None) -> Scene:

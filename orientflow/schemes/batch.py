@@ -26,19 +26,21 @@ from orientflow.schemes.base import Scheme
 from orientflow.schemes.march import (
     Setup,
     SolverError,
-    apply_failure_policy,
     finish,
+    inlet_policy,
     make_scheme,
     march_numpy,
+    row_policy,
     set_up,
+    step_policy,
 )
-from orientflow.schemes.spaces import PlanarSpace
+from orientflow.schemes.spaces import PlanarSpace, RowCoefficients
 from orientflow.solution import Solution
 
 Problem = tuple[Scene, Law] | tuple[Scene, Law, dict[str, Any]]
 # Keyword arguments of orientflow.solve that are not the scheme's.
-_SOLVE_KEYS = ("substeps", "v_min", "on_failure", "exact_gradient", "space", "divergence_bound",
-               "max_courant", "check")
+_SOLVE_KEYS = ("substeps", "v_min", "on_failure", "exact_gradient", "gradient", "stagnant_noise",
+               "velocity_noise", "space", "divergence_bound", "max_courant", "check")
 
 
 def has_compiled_step(stepper: Scheme) -> bool:
@@ -164,69 +166,70 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
     states = np.empty((n_problems, ny, nx, 4))
     lam = np.empty((n_problems, nx))
     psi = np.empty((n_problems, nx))
-    for p, setup in enumerate(setups):
-        L, scene = setup.kinematics.L, setup.scene
-        fields[p, 0], fields[p, 1] = L[..., 0, 0], L[..., 0, 1]
-        fields[p, 2], fields[p, 3] = L[..., 1, 0], L[..., 1, 1]
-        fields[p, 4], fields[p, 5] = scene.u, scene.v
-        scalars[p] = (setup.v_threshold, scene.dx, setup.h, setup.divergence_bound)
-        states[p, 0] = space.pack(scene.A_inlet)
-        if setup.constant_parameters is not None:
-            lam[p], psi[p] = setup.constant_parameters
-    dependent = _law_groups(setups)
-    fractions = np.linspace(0.0, 1.0, substeps + 1)
+    invalid = np.zeros((n_problems, nx), dtype=bool)
+    # The problems' failed masks live in one stack the kernels mark (the setups see views).
+    failed = np.stack([setup.failed for setup in setups])
+    counts = np.zeros((n_problems, 2), dtype=np.int64)  # dependent nodes, handed back
     active = np.ones(n_problems, dtype=bool)
     errors: list[SolverError | None] = [None] * n_problems
+    for p, setup in enumerate(setups):
+        L = setup.kinematics.L
+        fields[p, 0], fields[p, 1] = L[..., 0, 0], L[..., 0, 1]
+        fields[p, 2], fields[p, 3] = L[..., 1, 0], L[..., 1, 1]
+        fields[p, 4], fields[p, 5] = setup.u, setup.v
+        scalars[p] = (setup.v_threshold, setup.scene.dx, setup.h, setup.divergence_bound)
+        states[p, 0] = space.pack(setup.scene.A_inlet)
+        setup.failed = failed[p]
+        if setup.constant_parameters is not None:
+            lam[p], psi[p] = setup.constant_parameters
+        try:
+            invalid[p] = inlet_policy(setup, states[p, 0])
+        except SolverError as error:
+            errors[p], active[p] = error, False
+    dependent = _law_groups(setups)
+    fractions = np.linspace(0.0, 1.0, substeps + 1)
     old = states[:, 0].copy()
     stage_in, stage_out = np.empty((n_problems, nx, 4)), np.empty((n_problems, nx, 4))
     from orientflow.schemes import kernels_march
 
     scheme_code = kernels_march.fused(kernel)
+    policy = (fractions, active, invalid, counts, errors)
     if not dependent and scheme_code is not None:
         i, k = 0, 0
         while i < ny - 1:
             i, k, landed = kernels_march.march_rows(
                 scheme_code, states, old, stage_in, stage_out, i, k, substeps, fractions,
-                fields, scalars, lam, psi, active)
+                fields, scalars, lam, psi, active, invalid, failed, counts)
             if landed < 0:
                 break
             candidate = stage_in if landed == 0 else stage_out
-            _failures(setups, i, k, old, candidate, fields, scalars, fractions[k + 1], active,
-                      errors)
+            _failures(setups, i, k, old, candidate, *policy)
             old[:] = candidate
             i, k = (i + 1, 0) if k == substeps - 1 else (i, k + 1)
             if k == 0:
                 states[:, i] = old
     else:
-        _march_stepwise(setups, kernel, dependent, states, old, stage_in, stage_out,
-                        fractions, fields, scalars, lam, psi, active, errors)
+        tensors = np.empty((n_problems, nx, 3, 3))
+        for i in range(ny - 1):
+            for k in range(substeps):
+                state = old
+                for stage, step in enumerate(kernel):
+                    for law, members, r_g in dependent:
+                        _parameters(law, members, r_g, setups, state, tensors, lam, psi, nx)
+                    out = stage_out if state is stage_in else stage_in
+                    bad = step(old, state, out, i, fractions[k], fractions[k + 1],
+                               k == substeps - 1, fields, scalars, lam, psi, active, invalid,
+                               failed, counts)
+                    state = out
+                    if stage == len(kernel) - 1 and bad:
+                        _failures(setups, i, k, old, state, *policy)
+                old[:] = state
+            states[:, i + 1] = old
+    for p, setup in enumerate(setups):
+        setup.diagnostics.dependent_nodes += int(counts[p, 0])
     seconds = (time.perf_counter() - start) / n_problems
     return [errors[p] if errors[p] is not None else finish(setup, states[p], seconds, compiled=True)
             for p, setup in enumerate(setups)]
-
-
-def _march_stepwise(setups, kernel, dependent, states, old, stage_in, stage_out, fractions,
-                    fields, scalars, lam, psi, active, errors) -> None:
-    """The row loop in Python: a law that depends on A is evaluated before every stage."""
-    n_problems, ny, nx = states.shape[:3]
-    substeps = fractions.size - 1
-    tensors = np.empty((n_problems, nx, 3, 3))
-    last = len(kernel) - 1
-    for i in range(ny - 1):
-        for k in range(substeps):
-            state = old
-            for stage, step in enumerate(kernel):
-                for law, members, r_g in dependent:
-                    _parameters(law, members, r_g, setups, state, tensors, lam, psi, nx)
-                out = stage_out if state is stage_in else stage_in
-                bad = step(old, state, out, i, fractions[k], fractions[k + 1], fields,
-                           scalars, lam, psi, active)
-                state = out
-                if stage == last and bad:
-                    _failures(setups, i, k, old, state, fields, scalars, fractions[k + 1],
-                              active, errors)
-            old[:] = state
-        states[:, i + 1] = old
 
 
 def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx) -> None:
@@ -243,21 +246,39 @@ def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx) -> None:
     lam[members], psi[members] = values
 
 
-def _failures(setups, i, k, old, new, fields, scalars, fraction, active, errors) -> None:
-    """Apply the failure policy to every active problem whose new row diverged."""
-    for p, setup in enumerate(setups):
-        if not active[p]:
-            continue
-        row = new[p]
-        if np.all(np.isfinite(row)) and np.abs(row).max() <= setup.divergence_bound:
-            continue
-        v = fields[p, 5]
-        v_new = v[i + 1] if fraction == 1.0 else (1.0 - fraction) * v[i] + fraction * v[i + 1]
-        flowing = v_new > scalars[p, 0]
-        if 0.0 < fraction < 1.0:
-            flowing &= (v[i] > scalars[p, 0]) & (v[i + 1] > scalars[p, 0])
+def _row(u: np.ndarray, v: np.ndarray, threshold: float, i: int, f: float
+         ) -> RowCoefficients:
+    """The (interpolated) row at fraction ``f`` of interval ``i`` as the numpy path has it
+    (``u``, ``inv_v``, ``flowing``; L is not needed by the failure policy)."""
+    if f == 0.0:
+        u_f, v_f = u[i], v[i]
+    elif f == 1.0:
+        u_f, v_f = u[i + 1], v[i + 1]
+    else:
+        u_f, v_f = (1.0 - f) * u[i] + f * u[i + 1], (1.0 - f) * v[i] + f * v[i + 1]
+    flowing = v_f > threshold
+    if 0.0 < f < 1.0:
+        flowing &= (v[i] > threshold) & (v[i + 1] > threshold)
+    inv_v = np.where(flowing, 1.0 / np.where(flowing, v_f, 1.0), 0.0)
+    return RowCoefficients(L=None, u=u_f, inv_v=inv_v, flowing=flowing)
+
+
+def _failures(setups, i, k, old, new, fractions, active, invalid, counts, errors) -> None:
+    """The Python failure policy (:func:`orientflow.schemes.march.step_policy`) for every
+    problem whose new row the kernels handed back (``counts[:, 1]``: diverged or not
+    realisable)."""
+    substeps = fractions.size - 1
+    for p in np.flatnonzero(counts[:, 1]):
+        counts[p, 1] = 0
+        setup = setups[p]
+        row_old = _row(setup.u, setup.v, setup.v_threshold, i, fractions[k])
+        row_new = _row(setup.u, setup.v, setup.v_threshold, i, fractions[k + 1])
         try:
-            new[p] = apply_failure_policy(setup, i, k, old[p], row.copy(), flowing, True)
+            new[p], invalid[p] = step_policy(setup, i, k, old[p], new[p].copy(),
+                                             row_new.flowing, invalid[p].copy(), row_old,
+                                             row_new)
+            if k == substeps - 1:
+                invalid[p] = row_policy(setup, i, invalid[p])
         except SolverError as error:
             errors[p] = error
             active[p] = False

@@ -189,6 +189,94 @@ def flowing_at(fields, v, threshold, p, i, j, f):
             and (1.0 - f) * fields[p, v, i, j] + f * fields[p, v, i + 1, j] > threshold)
 
 
+@jit
+def u_over_v(fields, threshold, p, i, j, f):
+    """``u / v`` (fields rows 4 and 5) of node ``j`` at fraction ``f`` of interval ``i``; 0
+    where stagnant."""
+    if not flowing_at(fields, 5, threshold, p, i, j, f):
+        return 0.0
+    return interpolated(fields, 4, p, i, j, f) * (1.0 / interpolated(fields, 5, p, i, j, f))
+
+
+@jit
+def departure_feet(fields, threshold, courant, p, i, f_old, f_new, feet, u_v_sum):
+    """Fill ``feet`` ``(nx,)`` with the departure points (fractional node indices) of the
+    landing row's nodes on the start row: ``semi_lagrangian.departure_points`` (midpoint
+    rule, one correction, clamped).  ``u_v_sum`` ``(nx,)`` is work space."""
+    nx = feet.shape[0]
+    for j in range(nx):
+        u_v_sum[j] = u_over_v(fields, threshold, p, i, j, f_old)
+    for j in range(nx):
+        u_v_new = u_over_v(fields, threshold, p, i, j, f_new)
+        u_v_sum[j] += u_v_new
+        feet[j] = min(max(j - (0.5 * courant) * u_v_new, 0.0), nx - 1.0)  # the guess
+    for j in range(nx):
+        guess = feet[j]
+        left = min(int(guess), nx - 2)
+        low = u_v_sum[left]
+        u_v_mid = low + (guess - left) * (u_v_sum[left + 1] - low)
+        feet[j] = min(max(j - (0.5 * courant) * u_v_mid, 0.0), nx - 1.0)
+
+
+@jit
+def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed, counts,
+         feet, u_v_sum):
+    """The driver's per-step tests for problem ``p`` after its new row ``new[p]`` was
+    computed (nodes not flowing at ``f_new`` already hold ``start``).
+
+    Returns True when the row needs the Python failure policy (a value non-finite or beyond
+    the divergence bound, or a flowing node not realisable to 1e-8): then nothing is marked
+    and ``counts[p, 1]`` is set to 1 (the driver resets it).  Otherwise marks the flowing
+    nodes whose departure point is nearest an invalid node of ``invalid[p]`` (the start
+    state's), counts them in ``counts[p, 0]``, updates ``invalid[p]``
+    to the new state's and, on the last substep (``last``), marks the row's invalid flowing
+    nodes in ``failed[p, i + 1]`` (:func:`orientflow.schemes.march.step_policy` and
+    ``row_policy``).
+    """
+    nx = new.shape[1]
+    threshold, bound = scalars[p, 0], scalars[p, 3]
+    for j in range(nx):
+        for c in range(4):
+            value = new[p, j, c]
+            if not np.isfinite(value) or abs(value) > bound:
+                counts[p, 1] = 1
+                return True
+        if flowing_at(fields, 5, threshold, p, i, j, f_new):
+            a, b, c_, e = new[p, j, 0], new[p, j, 1], new[p, j, 2], new[p, j, 3]
+            mean = 0.5 * (a + c_)
+            radius = math.hypot(0.5 * (a - c_), b)
+            tol = 1e-8
+            if (min(mean - radius, e) < -tol or max(mean + radius, e) > 1.0 + tol
+                    or abs(a + c_ + e - 1.0) > tol):
+                counts[p, 1] = 1
+                return True
+    any_invalid = False
+    for j in range(nx):
+        if invalid[p, j]:
+            any_invalid = True
+            break
+    if any_invalid:
+        departure_feet(fields, threshold, scalars[p, 2] / scalars[p, 1], p, i, f_old, f_new,
+                       feet, u_v_sum)
+    marked = np.empty(nx, dtype=np.bool_)
+    for j in range(nx):
+        flowing = flowing_at(fields, 5, threshold, p, i, j, f_new)
+        dependent = False
+        if any_invalid and flowing:
+            dependent = invalid[p, int(np.rint(feet[j]))]
+        if dependent:
+            counts[p, 0] += 1
+        marked[j] = dependent or not flowing
+    for j in range(nx):
+        invalid[p, j] = marked[j]
+        if last:
+            stagnant = not flowing_at(fields, 5, threshold, p, i, j, 1.0)
+            if invalid[p, j] and not stagnant:
+                failed[p, i + 1, j] = True
+            invalid[p, j] = invalid[p, j] or failed[p, i + 1, j]
+    return False
+
+
 def warm_up(kernels: list[tuple[Callable, tuple]]) -> float:
     """Call each compiled kernel once on tiny arguments; returns the seconds it took (the
     compile time on a cold cache, the cache load time otherwise)."""

@@ -14,6 +14,7 @@ from orientflow.schemes.kernels import (
     flowing_at,
     interpolated,
     jit,
+    land,
     planar_gradient,
     planar_rate,
     x_derivative,
@@ -26,7 +27,8 @@ THRESHOLD, DX, H, BOUND = range(4)
 
 
 @jit
-def explicit_step(start, old, new, i, f_old, f_new, fields, scalars, lam, psi, active):
+def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, psi, active,
+                  invalid, failed, counts):
     """One forward-Euler step of every active problem of a batch.
 
     Args:
@@ -39,19 +41,19 @@ def explicit_step(start, old, new, i, f_old, f_new, fields, scalars, lam, psi, a
         scalars: ``(P, 4)``: v threshold (mm/s), dx (mm), step h (mm), divergence bound.
         lam, psi: ``(P, nx)`` law parameters at the start states.
         active: ``(P,)`` problems still marching (the others are copied).
+        last, invalid, failed, counts: for the driver's tests (:func:`kernels.land`).
 
     Returns:
-        The number of active problems whose new row is non-finite or beyond their bound.
+        The number of active problems whose row needs the Python failure policy.
     """
     n_problems, nx = old.shape[0], old.shape[1]
+    feet, u_v_sum = np.empty(nx), np.empty(nx)
     bad = 0
     for p in range(n_problems):
         if not active[p]:
             new[p] = old[p]
             continue
-        dx, h, bound = scalars[p, DX], scalars[p, H], scalars[p, BOUND]
-        largest = 0.0
-        finite = True
+        dx, h = scalars[p, DX], scalars[p, H]
         for j in range(nx):
             threshold = scalars[p, THRESHOLD]
             if not flowing_at(fields, V, threshold, p, i, j, f_new) or not flowing_at(
@@ -77,12 +79,7 @@ def explicit_step(start, old, new, i, f_old, f_new, fields, scalars, lam, psi, a
                                                                           dx)))
                 new[p, j, 3] = s3 + h * (inv_v * (f3 - u * x_derivative(old[p, :, 3], j, nx,
                                                                           dx)))
-            for c in range(4):
-                value = new[p, j, c]
-                if not np.isfinite(value):
-                    finite = False
-                elif abs(value) > largest:
-                    largest = abs(value)
-        if not finite or largest > bound:
+        if land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
+                counts, feet, u_v_sum):
             bad += 1
     return bad

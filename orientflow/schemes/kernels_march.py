@@ -23,7 +23,7 @@ def fused(kernel: tuple) -> int | None:
 
 @jit
 def march_rows(scheme, states, old, first, second, i0, k0, substeps, fractions, fields,
-               scalars, lam, psi, active):
+               scalars, lam, psi, active, invalid, failed, counts):
     """March steps from (grid row ``i0``, substep ``k0``) to the last row.
 
     Args:
@@ -33,26 +33,29 @@ def march_rows(scheme, states, old, first, second, i0, k0, substeps, fractions, 
         first, second: ``(P, nx, 4)`` work rows.
         i0, k0: the step to start from.
         substeps, fractions: substeps per row and their ``substeps + 1`` fractions.
-        fields, scalars, lam, psi, active: as for the stage kernels.
+        fields, scalars, lam, psi, active, invalid, failed, counts: as for the stage
+            kernels.
 
     Returns:
-        ``(i, k, candidate)``: the step where a problem diverged (its candidate new row is
-        work row ``candidate``, 0 = first, 1 = second; ``old`` is the step's start), or
+        ``(i, k, candidate)``: the step where a problem's row needs the Python failure
+        policy (its candidate new row is work row ``candidate``, 0 = first, 1 = second;
+        ``old`` is the step's start; the other problems' rows are done), or
         ``(ny - 1, 0, -1)`` when the march reached the last row.
     """
     ny = states.shape[1]
     for i in range(i0, ny - 1):
         for k in range(k0 if i == i0 else 0, substeps):
             f_old, f_new = fractions[k], fractions[k + 1]
+            last = k == substeps - 1
             if scheme == EXPLICIT:
-                bad = explicit_step(old, old, first, i, f_old, f_new, fields, scalars, lam,
-                                    psi, active)
+                bad = explicit_step(old, old, first, i, f_old, f_new, last, fields, scalars,
+                                    lam, psi, active, invalid, failed, counts)
                 landed = 0
             else:
-                react_and_advect(old, old, first, i, f_old, f_new, fields, scalars, lam, psi,
-                                 active)
-                bad = react_and_land(old, first, second, i, f_old, f_new, fields, scalars,
-                                     lam, psi, active)
+                react_and_advect(old, old, first, i, f_old, f_new, last, fields, scalars, lam,
+                                 psi, active, invalid, failed, counts)
+                bad = react_and_land(old, first, second, i, f_old, f_new, last, fields,
+                                     scalars, lam, psi, active, invalid, failed, counts)
                 landed = 1
             if bad:
                 return i, k, landed

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from orientflow.schemes.kernels import flowing_at, interpolated, jit
+from orientflow.schemes.kernels import departure_feet, flowing_at, interpolated, jit, land
 
 L11, L12, L21, L22, U, V = range(6)
 THRESHOLD, DX, H, BOUND = range(4)
@@ -47,14 +47,6 @@ def row_coefficients(fields, scalars, p, i, j, f):
     dev_t = math.sqrt(max(squared, 0.0)) * t
     return (flowing, u_v, t, 0.5 * (d11 - d22) * t, d12 * t, w * t, 0.5 * (d11 + d22) * t,
             dev_t)
-
-
-@jit
-def u_over_v(fields, scalars, p, i, j, f):
-    """``u / v`` of node ``j`` at fraction ``f`` of interval ``i``; 0 where stagnant."""
-    if not flowing_at(fields, V, scalars[p, THRESHOLD], p, i, j, f):
-        return 0.0
-    return interpolated(fields, U, p, i, j, f) * (1.0 / interpolated(fields, V, p, i, j, f))
 
 
 @jit
@@ -131,36 +123,28 @@ def _psd_fraction(a, b, c, e, ha, hb, hc, he):
 
 
 @jit
-def react_and_advect(start, old, new, i, f_old, f_new, fields, scalars, lam, psi, active):
+def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, lam, psi, active,
+                     invalid, failed, counts):
     """Stage 1: react the start row ``old`` ``(P, nx, 4)`` for half a step with its own
     coefficients (``lam, psi`` ``(P, nx)`` at ``old``), then write into ``new`` the limited
     cubic values at the departure points of the landing row's nodes.  Returns 0."""
     n_problems, nx = old.shape[0], old.shape[1]
     reacted = np.empty((4, nx))
-    u_v_sum = np.empty(nx)
-    u_v_new = np.empty(nx)
+    u_v_sum, feet = np.empty(nx), np.empty(nx)
     for p in range(n_problems):
         if not active[p]:
             new[p] = old[p]
             continue
-        courant = scalars[p, H] / scalars[p, DX]
         for j in range(nx):
-            _, u_v, _, n11, g12, gw, gp, dev_t = row_coefficients(fields, scalars, p, i, j,
-                                                                   f_old)
+            _, _, _, n11, g12, gw, gp, dev_t = row_coefficients(fields, scalars, p, i, j,
+                                                                f_old)
             r0, r1, r2, r3 = react(old[p, j, 0], old[p, j, 1], old[p, j, 2], old[p, j, 3],
                                    lam[p, j], psi[p, j], n11, g12, gw, gp, dev_t)
             reacted[0, j], reacted[1, j], reacted[2, j], reacted[3, j] = r0, r1, r2, r3
-            u_v_sum[j] = u_v
+        departure_feet(fields, scalars[p, THRESHOLD], scalars[p, H] / scalars[p, DX], p, i,
+                       f_old, f_new, feet, u_v_sum)
         for j in range(nx):
-            u_v_new[j] = u_over_v(fields, scalars, p, i, j, f_new)
-            u_v_sum[j] += u_v_new[j]
-        for j in range(nx):
-            guess = min(max(j - (0.5 * courant) * u_v_new[j], 0.0), nx - 1.0)
-            left = min(int(guess), nx - 2)
-            low = u_v_sum[left]
-            u_v_mid = low + (guess - left) * (u_v_sum[left + 1] - low)
-            xi = min(max(j - (0.5 * courant) * u_v_mid, 0.0), nx - 1.0)
-            _interpolate(reacted, xi, nx, new, p, j)
+            _interpolate(reacted, feet[j], nx, new, p, j)
     return 0
 
 
@@ -204,19 +188,19 @@ def _interpolate(s, xi, nx, out, p, j):
 
 
 @jit
-def react_and_land(start, old, new, i, f_old, f_new, fields, scalars, lam, psi, active):
+def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam, psi, active,
+                   invalid, failed, counts):
     """Stage 2: react the interpolated row ``old`` for half a step with the landing row's
     coefficients (``lam, psi`` at ``old``) into ``new``; nodes that do not flow on the
-    landing row keep ``start``.  Returns the number of active problems whose new row is
-    non-finite or beyond their divergence bound."""
+    landing row keep ``start``; then the driver's tests (:func:`kernels.land`).  Returns the
+    number of active problems whose row needs the Python failure policy."""
     n_problems, nx = old.shape[0], old.shape[1]
+    feet, u_v_sum = np.empty(nx), np.empty(nx)
     bad = 0
     for p in range(n_problems):
         if not active[p]:
             new[p] = start[p]
             continue
-        largest = 0.0
-        finite = True
         for j in range(nx):
             flowing, _, _, n11, g12, gw, gp, dev_t = row_coefficients(fields, scalars, p, i,
                                                                        j, f_new)
@@ -228,12 +212,7 @@ def react_and_land(start, old, new, i, f_old, f_new, fields, scalars, lam, psi, 
             else:
                 for c in range(4):
                     new[p, j, c] = start[p, j, c]
-            for c in range(4):
-                value = new[p, j, c]
-                if not np.isfinite(value):
-                    finite = False
-                elif abs(value) > largest:
-                    largest = abs(value)
-        if not finite or largest > scalars[p, BOUND]:
+        if land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
+                counts, feet, u_v_sum):
             bad += 1
     return bad
