@@ -57,6 +57,9 @@ def test_compiled_step_agrees_with_the_numpy_path(name, options, substeps):
         assert np.array_equal(compiled.valid, reference.valid)
         ours, theirs = compiled.diagnostics, reference.diagnostics
         assert ours.n_invalid == theirs.n_invalid and ours.n_stagnant == theirs.n_stagnant
+        assert ours.dependent_nodes == theirs.dependent_nodes
+        assert ours.non_realisable_nodes == theirs.non_realisable_nodes
+        assert ours.failed_rows == theirs.failed_rows
         assert ours.realisability.n_failing == theirs.realisability.n_failing
         assert ours.realisability.min_eigenvalue == pytest.approx(
             theirs.realisability.min_eigenvalue, abs=1e-12)
@@ -144,8 +147,9 @@ def test_with_numba_disabled_everything_runs_on_the_numpy_path(tmp_path):
         for name in of.SCHEMES:
             if name != "implicit_fsolve":
                 assert of.SCHEMES[name]().compiled_step() is None, name
-                of.solve(scene, of.LinearZeta(), name)
+                of.solve(scene, of.LinearZeta(), name, on_failure="mask")
         outcomes = solve_batch([(scene, of.Nadler()), (scene, of.LinearZeta())], "explicit",
+                               on_failure="mask",
                                compiled=True)
         assert all(isinstance(o, of.Solution) for o in outcomes)
         assert "numba" not in sys.modules, "numba was imported although disabled"

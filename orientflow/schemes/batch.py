@@ -166,6 +166,7 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
     states = np.empty((n_problems, ny, nx, 4))
     lam = np.empty((n_problems, nx))
     psi = np.empty((n_problems, nx))
+    carry = np.zeros((n_problems, 2, nx))  # what a stage hands the next (the kernels say)
     invalid = np.zeros((n_problems, nx), dtype=bool)
     # The problems' failed masks live in one stack the kernels mark (the setups see views).
     failed = np.stack([setup.failed for setup in setups])
@@ -199,7 +200,7 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
         while i < ny - 1:
             i, k, landed = kernels_march.march_rows(
                 scheme_code, states, old, stage_in, stage_out, i, k, substeps, fractions,
-                fields, scalars, lam, psi, active, invalid, failed, counts)
+                fields, scalars, lam, psi, carry, active, invalid, failed, counts)
             if landed < 0:
                 break
             candidate = stage_in if landed == 0 else stage_out
@@ -218,8 +219,8 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
                         _parameters(law, members, r_g, setups, state, tensors, lam, psi, nx)
                     out = stage_out if state is stage_in else stage_in
                     bad = step(old, state, out, i, fractions[k], fractions[k + 1],
-                               k == substeps - 1, fields, scalars, lam, psi, active, invalid,
-                               failed, counts)
+                               k == substeps - 1, fields, scalars, lam, psi, carry, active,
+                               invalid, failed, counts)
                     state = out
                     if stage == len(kernel) - 1 and bad:
                         _failures(setups, i, k, old, state, *policy)

@@ -27,8 +27,8 @@ THRESHOLD, DX, H, BOUND = range(4)
 
 
 @jit
-def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, psi, active,
-                  invalid, failed, counts):
+def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, psi, carry,
+                  active, invalid, failed, counts):
     """One forward-Euler step of every active problem of a batch.
 
     Args:
@@ -42,6 +42,7 @@ def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, 
         lam, psi: ``(P, nx)`` law parameters at the start states.
         active: ``(P,)`` problems still marching (the others are copied).
         last, invalid, failed, counts: for the driver's tests (:func:`kernels.land`).
+        carry: ``(P, 2, nx)`` what one stage hands the next (unused: one stage).
 
     Returns:
         The number of active problems whose row needs the Python failure policy.

@@ -23,7 +23,7 @@ def fused(kernel: tuple) -> int | None:
 
 @jit
 def march_rows(scheme, states, old, first, second, i0, k0, substeps, fractions, fields,
-               scalars, lam, psi, active, invalid, failed, counts):
+               scalars, lam, psi, carry, active, invalid, failed, counts):
     """March steps from (grid row ``i0``, substep ``k0``) to the last row.
 
     Args:
@@ -33,8 +33,8 @@ def march_rows(scheme, states, old, first, second, i0, k0, substeps, fractions, 
         first, second: ``(P, nx, 4)`` work rows.
         i0, k0: the step to start from.
         substeps, fractions: substeps per row and their ``substeps + 1`` fractions.
-        fields, scalars, lam, psi, active, invalid, failed, counts: as for the stage
-            kernels.
+        fields, scalars, lam, psi, carry, active, invalid, failed, counts: as for the
+            stage kernels.
 
     Returns:
         ``(i, k, candidate)``: the step where a problem's row needs the Python failure
@@ -49,13 +49,13 @@ def march_rows(scheme, states, old, first, second, i0, k0, substeps, fractions, 
             last = k == substeps - 1
             if scheme == EXPLICIT:
                 bad = explicit_step(old, old, first, i, f_old, f_new, last, fields, scalars,
-                                    lam, psi, active, invalid, failed, counts)
+                                    lam, psi, carry, active, invalid, failed, counts)
                 landed = 0
             else:
                 react_and_advect(old, old, first, i, f_old, f_new, last, fields, scalars, lam,
-                                 psi, active, invalid, failed, counts)
+                                 psi, carry, active, invalid, failed, counts)
                 bad = react_and_land(old, first, second, i, f_old, f_new, last, fields,
-                                     scalars, lam, psi, active, invalid, failed, counts)
+                                     scalars, lam, psi, carry, active, invalid, failed, counts)
                 landed = 1
             if bad:
                 return i, k, landed

@@ -115,19 +115,30 @@ def _psd_fraction(a, b, c, e, ha, hb, hc, he):
     q1 = a * dc + c * da - 2.0 * b * db
     q2 = da * dc - db * db
     at_limit = q0 + theta * (q1 + theta * q2)
-    if at_limit >= 0.0:
-        return theta
-    denominator = math.sqrt(max(q1 * q1 - 4.0 * q2 * q0, 0.0)) - q1
-    root = 2.0 * max(q0, 0.0) / denominator if denominator > 0.0 else 0.0
-    return min(max(root, 0.0), theta)
+    if at_limit < 0.0:
+        root_of_discriminant = math.sqrt(max(q1 * q1 - 4.0 * q2 * q0, 0.0))
+        if q1 > 0.0:
+            root = (q1 + root_of_discriminant) / (-2.0 * q2)
+        else:
+            root = 2.0 * max(q0, 0.0) / (root_of_discriminant - q1)
+        if np.isnan(root):
+            root = 0.0
+        theta = min(max(root, 0.0), theta)
+    # Round-off at the cone's edge: a blend still outside falls back to linear (theta 0).
+    ba, bb, bc, be = a + theta * (ha - a), b + theta * (hb - b), c + theta * (hc - c), \
+        e + theta * (he - e)
+    if 0.5 * (ba + bc) - math.hypot(0.5 * (ba - bc), bb) < -1e-14 or be < -1e-14:
+        return 0.0
+    return theta
 
 
 @jit
-def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, lam, psi, active,
-                     invalid, failed, counts):
+def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, lam, psi, carry,
+                     active, invalid, failed, counts):
     """Stage 1: react the start row ``old`` ``(P, nx, 4)`` for half a step with its own
     coefficients (``lam, psi`` ``(P, nx)`` at ``old``), then write into ``new`` the limited
-    cubic values at the departure points of the landing row's nodes.  Returns 0."""
+    cubic values at the departure points of the landing row's nodes, and into ``carry``
+    ``(P, 2, nx)`` lam and psi interpolated linearly there.  Returns 0."""
     n_problems, nx = old.shape[0], old.shape[1]
     reacted = np.empty((4, nx))
     u_v_sum, feet = np.empty(nx), np.empty(nx)
@@ -145,6 +156,11 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
                        f_old, f_new, feet, u_v_sum)
         for j in range(nx):
             _interpolate(reacted, feet[j], nx, new, p, j)
+            # The first half's (lam, psi) at the departure point, for the second half.
+            left = min(int(feet[j]), nx - 2)
+            alpha = feet[j] - left
+            carry[p, 0, j] = lam[p, left] + alpha * (lam[p, left + 1] - lam[p, left])
+            carry[p, 1, j] = psi[p, left] + alpha * (psi[p, left + 1] - psi[p, left])
     return 0
 
 
@@ -188,12 +204,17 @@ def _interpolate(s, xi, nx, out, p, j):
 
 
 @jit
-def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam, psi, active,
-                   invalid, failed, counts):
+def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam, psi, carry,
+                   active, invalid, failed, counts):
     """Stage 2: react the interpolated row ``old`` for half a step with the landing row's
-    coefficients (``lam, psi`` at ``old``) into ``new``; nodes that do not flow on the
-    landing row keep ``start``; then the driver's tests (:func:`kernels.land`).  Returns the
-    number of active problems whose row needs the Python failure policy."""
+    coefficients into ``new``; nodes that do not flow on the landing row keep ``start``;
+    then the driver's tests (:func:`kernels.land`).  Returns the number of active problems
+    whose row needs the Python failure policy.
+
+    Second order for a law that depends on A: with ``lam, psi`` the law at ``old`` (the
+    step's midpoint state) and ``carry`` the first half's values at the departure point,
+    this half takes ``2 lam - carry``, and ``2 psi - carry`` kept >= 0 where both are (as
+    ``SemiLagrangian.step``; for a constant law these are the constants exactly)."""
     n_problems, nx = old.shape[0], old.shape[1]
     feet, u_v_sum = np.empty(nx), np.empty(nx)
     bad = 0
@@ -205,9 +226,13 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
             flowing, _, _, n11, g12, gw, gp, dev_t = row_coefficients(fields, scalars, p, i,
                                                                        j, f_new)
             if flowing:
+                psi_first = carry[p, 1, j]
+                psi_second = 2.0 * psi[p, j] - psi_first
+                if psi[p, j] >= 0.0 and psi_first >= 0.0:
+                    psi_second = max(psi_second, 0.0)
                 r0, r1, r2, r3 = react(old[p, j, 0], old[p, j, 1], old[p, j, 2],
-                                       old[p, j, 3], lam[p, j], psi[p, j], n11, g12, gw, gp,
-                                       dev_t)
+                                       old[p, j, 3], 2.0 * lam[p, j] - carry[p, 0, j],
+                                       psi_second, n11, g12, gw, gp, dev_t)
                 new[p, j, 0], new[p, j, 1], new[p, j, 2], new[p, j, 3] = r0, r1, r2, r3
             else:
                 for c in range(4):
