@@ -166,7 +166,7 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
     states = np.empty((n_problems, ny, nx, 4))
     lam = np.empty((n_problems, nx))
     psi = np.empty((n_problems, nx))
-    carry = np.zeros((n_problems, 2, nx))  # what a stage hands the next (the kernels say)
+    carry = np.zeros((n_problems, 3, nx))  # what a stage hands the next (the kernels say)
     invalid = np.zeros((n_problems, nx), dtype=bool)
     # The problems' failed masks live in one stack the kernels mark (the setups see views).
     failed = np.stack([setup.failed for setup in setups])

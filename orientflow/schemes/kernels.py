@@ -220,7 +220,7 @@ def departure_feet(fields, threshold, courant, p, i, f_old, f_new, feet, u_v_sum
 
 @jit
 def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed, counts,
-         feet, u_v_sum):
+         feet, u_v_sum, have_feet):
     """The driver's per-step tests for problem ``p`` after its new row ``new[p]`` was
     computed (nodes not flowing at ``f_new`` already hold ``start``).
 
@@ -231,21 +231,24 @@ def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
     state's), counts them in ``counts[p, 0]``, updates ``invalid[p]``
     to the new state's and, on the last substep (``last``), marks the row's invalid flowing
     nodes in ``failed[p, i + 1]`` (:func:`orientflow.schemes.march.step_policy` and
-    ``row_policy``).
+    ``row_policy``).  ``feet`` ``(nx,)``: the departure points if ``have_feet`` (a
+    semi-Lagrangian step has them), else work space for them, as ``u_v_sum``.
     """
     nx = new.shape[1]
     threshold, bound = scalars[p, 0], scalars[p, 3]
+    tol = 1e-8
+    flowing = np.empty(nx, dtype=np.bool_)
     for j in range(nx):
-        for c in range(4):
-            value = new[p, j, c]
-            if not np.isfinite(value) or abs(value) > bound:
-                counts[p, 1] = 1
-                return True
-        if flowing_at(fields, 5, threshold, p, i, j, f_new):
-            a, b, c_, e = new[p, j, 0], new[p, j, 1], new[p, j, 2], new[p, j, 3]
+        flowing[j] = flowing_at(fields, 5, threshold, p, i, j, f_new)
+        a, b, c_, e = new[p, j, 0], new[p, j, 1], new[p, j, 2], new[p, j, 3]
+        if not (abs(a) <= bound and abs(b) <= bound and abs(c_) <= bound
+                and abs(e) <= bound):  # NaN fails too
+            counts[p, 1] = 1
+            return True
+        if flowing[j]:
             mean = 0.5 * (a + c_)
-            radius = math.hypot(0.5 * (a - c_), b)
-            tol = 1e-8
+            half = 0.5 * (a - c_)
+            radius = math.sqrt(half * half + b * b)
             if (min(mean - radius, e) < -tol or max(mean + radius, e) > 1.0 + tol
                     or abs(a + c_ + e - 1.0) > tol):
                 counts[p, 1] = 1
@@ -255,23 +258,22 @@ def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
         if invalid[p, j]:
             any_invalid = True
             break
-    if any_invalid:
+    if any_invalid and not have_feet:
         departure_feet(fields, threshold, scalars[p, 2] / scalars[p, 1], p, i, f_old, f_new,
                        feet, u_v_sum)
     marked = np.empty(nx, dtype=np.bool_)
     for j in range(nx):
-        flowing = flowing_at(fields, 5, threshold, p, i, j, f_new)
         dependent = False
-        if any_invalid and flowing:
+        if any_invalid and flowing[j]:
             dependent = invalid[p, int(np.rint(feet[j]))]
         if dependent:
             counts[p, 0] += 1
-        marked[j] = dependent or not flowing
+        marked[j] = dependent or not flowing[j]
+    # On the last substep f_new is 1: the landing row's flowing nodes are the grid row's.
     for j in range(nx):
         invalid[p, j] = marked[j]
         if last:
-            stagnant = not flowing_at(fields, 5, threshold, p, i, j, 1.0)
-            if invalid[p, j] and not stagnant:
+            if invalid[p, j] and flowing[j]:
                 failed[p, i + 1, j] = True
             invalid[p, j] = invalid[p, j] or failed[p, i + 1, j]
     return False

@@ -42,7 +42,7 @@ def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, 
         lam, psi: ``(P, nx)`` law parameters at the start states.
         active: ``(P,)`` problems still marching (the others are copied).
         last, invalid, failed, counts: for the driver's tests (:func:`kernels.land`).
-        carry: ``(P, 2, nx)`` what one stage hands the next (unused: one stage).
+        carry: ``(P, 3, nx)`` what one stage hands the next (unused: one stage).
 
     Returns:
         The number of active problems whose row needs the Python failure policy.
@@ -81,6 +81,6 @@ def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, 
                 new[p, j, 3] = s3 + h * (inv_v * (f3 - u * x_derivative(old[p, :, 3], j, nx,
                                                                           dx)))
         if land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
-                counts, feet, u_v_sum):
+                counts, feet, u_v_sum, False):
             bad += 1
     return bad

@@ -138,10 +138,11 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
     """Stage 1: react the start row ``old`` ``(P, nx, 4)`` for half a step with its own
     coefficients (``lam, psi`` ``(P, nx)`` at ``old``), then write into ``new`` the limited
     cubic values at the departure points of the landing row's nodes, and into ``carry``
-    ``(P, 2, nx)`` lam and psi interpolated linearly there.  Returns 0."""
+    ``(P, 3, nx)`` lam and psi interpolated linearly there and the departure points.
+    Returns 0."""
     n_problems, nx = old.shape[0], old.shape[1]
     reacted = np.empty((4, nx))
-    u_v_sum, feet = np.empty(nx), np.empty(nx)
+    u_v_sum = np.empty(nx)
     for p in range(n_problems):
         if not active[p]:
             new[p] = old[p]
@@ -152,6 +153,7 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
             r0, r1, r2, r3 = react(old[p, j, 0], old[p, j, 1], old[p, j, 2], old[p, j, 3],
                                    lam[p, j], psi[p, j], n11, g12, gw, gp, dev_t)
             reacted[0, j], reacted[1, j], reacted[2, j], reacted[3, j] = r0, r1, r2, r3
+        feet = carry[p, 2]  # kept for the landing stage's dependence test
         departure_feet(fields, scalars[p, THRESHOLD], scalars[p, H] / scalars[p, DX], p, i,
                        f_old, f_new, feet, u_v_sum)
         for j in range(nx):
@@ -216,7 +218,7 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
     this half takes ``2 lam - carry``, and ``2 psi - carry`` kept >= 0 where both are (as
     ``SemiLagrangian.step``; for a constant law these are the constants exactly)."""
     n_problems, nx = old.shape[0], old.shape[1]
-    feet, u_v_sum = np.empty(nx), np.empty(nx)
+    u_v_sum = np.empty(nx)
     bad = 0
     for p in range(n_problems):
         if not active[p]:
@@ -238,6 +240,6 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
                 for c in range(4):
                     new[p, j, c] = start[p, j, c]
         if land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
-                counts, feet, u_v_sum):
+                counts, carry[p, 2], u_v_sum, True):
             bad += 1
     return bad
