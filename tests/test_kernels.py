@@ -175,7 +175,9 @@ def test_compiled_realisability_check_agrees_with_the_numpy_check(random_A):
     A[:50] = 0.5 * (A[:50] + np.swapaxes(A[:50], -1, -2))
     A[7, 0, 0] = np.nan
     states = PlanarSpace().pack(A)
-    failing, trace_error, smallest, largest = kernels.planar_realisability(states, 1e-8)
+    from orientflow.schemes.kernels_shared import planar_realisability
+
+    failing, trace_error, smallest, largest = planar_realisability(states, 1e-8)
     reference = check_realisable(PlanarSpace().unpack(states))
     assert np.array_equal(failing, reference.failing)
     assert trace_error == pytest.approx(reference.max_trace_error, abs=1e-15)

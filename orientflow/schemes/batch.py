@@ -236,7 +236,9 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
 def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx) -> None:
     """Fill ``lam, psi`` rows of ``members`` from the law at their states ``old``
     (``tensors``: a ``(P, nx, 3, 3)`` buffer)."""
-    kernels.planar_unpack(old.reshape(-1, 4), tensors.reshape(-1, 3, 3))
+    from orientflow.schemes.kernels_shared import planar_unpack
+
+    planar_unpack(old.reshape(-1, 4), tensors.reshape(-1, 3, 3))
     A = tensors if members.size == len(setups) else tensors[members]
     values = _evaluate(law, r_g, A, (members.size, nx))
     if values is None:  # a law written for a scalar r_g: one call per problem

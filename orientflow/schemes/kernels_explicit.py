@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from orientflow.schemes.kernels import (
+from orientflow.schemes.kernels import jit
+from orientflow.schemes.kernels_shared import (
     flowing_at,
     interpolated,
-    jit,
     land,
     planar_gradient,
     planar_rate,

@@ -20,7 +20,8 @@ import math
 
 import numpy as np
 
-from orientflow.schemes.kernels import departure_feet, flowing_at, interpolated, jit, land
+from orientflow.schemes.kernels import jit
+from orientflow.schemes.kernels_shared import departure_feet, flowing_at, interpolated, land
 
 L11, L12, L21, L22, U, V = range(6)
 THRESHOLD, DX, H, BOUND = range(4)

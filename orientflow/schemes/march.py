@@ -464,7 +464,7 @@ def finish(setup: Setup, states: np.ndarray, march_seconds: float,
     diagnostics.n_stagnant = int(setup.stagnant.sum())
     diagnostics.n_invalid = int((~valid).sum())
     if compiled:
-        from orientflow.schemes import kernels
+        from orientflow.schemes import kernels_shared as kernels
 
         A = np.empty((*states.shape[:-1], 3, 3))
         kernels.planar_unpack(states.reshape(-1, 4), A.reshape(-1, 3, 3))

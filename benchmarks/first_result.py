@@ -1,0 +1,92 @@
+"""Time to a first result: wall and CPU time of whole ``orientflow`` runs, as a user starts them.
+
+    .venv/bin/python benchmarks/first_result.py [--repeats 5] [--baseline /work/wt/speed-base]
+    .venv/bin/python benchmarks/first_result.py --quick     # smoke: one round
+
+Runs ``orientflow output=minimal`` (solve and score, scalars only) and ``orientflow`` (the
+default run: also the maps and the angle figure) in fresh processes, round-robin, and reports
+the medians of wall time and of CPU time (``RUSAGE_CHILDREN``: interpreter start, imports,
+solve, scoring, figure, writing).  ``--baseline`` adds the same runs of an older checkout
+(its package first on ``PYTHONPATH``, this venv's interpreter).  Also lists which heavy
+packages a minimal run imports.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from _common import OUT, machine, markdown_table, quick_argument, stamp
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = {"orientflow output=minimal": ["output=minimal"], "orientflow (default run)": []}
+HEAVY = ("matplotlib.pyplot", "nevergrad", "numba", "scipy.sparse", "scipy.linalg",
+         "scipy.optimize", "h5py", "hydra")
+
+
+def run(checkout: Path, overrides: list[str], out: Path) -> tuple[float, float]:
+    """``(wall s, CPU s)`` of one ``python -m orientflow`` run of ``checkout``."""
+    command = [sys.executable, "-m", "orientflow", *overrides, f"hydra.run.dir={out}"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run(command, cwd=out.parent, check=True, capture_output=True,
+                   env={**os.environ, "PYTHONPATH": str(checkout)})
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def imported_by_minimal_run(out: Path) -> list[str]:
+    """Which of ``HEAVY`` a minimal run imports (run in-process through the app's API)."""
+    script = (
+        "import sys\n"
+        "from orientflow.app import compose_config, run\n"
+        "cfg, choices = compose_config(['output=minimal'])\n"
+        f"run(cfg, {str(out)!r}, choices)\n"
+        f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=True, cwd=out.parent, env={**os.environ,
+                                                           "PYTHONPATH": str(ROOT)})
+    return done.stdout.split()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--baseline", type=Path, help="checkout of an older commit")
+    quick_argument(parser)
+    args = parser.parse_args()
+    repeats = 1 if args.quick else args.repeats
+    checkouts = {"this checkout": ROOT}
+    if args.baseline is not None and not args.quick:
+        checkouts["baseline"] = args.baseline.resolve()
+    OUT.mkdir(parents=True, exist_ok=True)
+    out = OUT / "first_result"
+    out.mkdir(exist_ok=True)
+    timings: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    for round_ in range(repeats):
+        for code, checkout in checkouts.items():
+            for label, overrides in RUNS.items():
+                directory = out / f"{code.replace(' ', '_')}_{len(overrides)}_{round_}"
+                timings.setdefault((code, label), []).append(run(checkout, overrides,
+                                                                 directory))
+    rows = [[code, label, f"{statistics.median(w for w, _ in values):.2f}",
+             f"{statistics.median(c for _, c in values):.2f}", len(values)]
+            for (code, label), values in timings.items()]
+    heavy = imported_by_minimal_run(out / "imports")
+    print(f"Command: `.venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}`  ")
+    print(f"Machine: {machine()}  ")
+    print(f"Date: {stamp()}\n")
+    print(markdown_table(["code", "run", "wall median s", "CPU median s", "runs"], rows))
+    print(f"\nHeavy packages a minimal run imports: {', '.join(heavy) or 'none'} "
+          f"(of {', '.join(HEAVY)}).")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,201 @@
+"""Jitted pieces shared by the compiled kernels: the planar model, interpolation in y, the
+departure points, the driver's per-step tests, unpacking and the realisability check.
+
+Importing this module imports numba (see :mod:`orientflow.schemes.kernels`, which does not).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from orientflow.schemes.kernels import jit
+
+# -- planar model pieces shared by the kernels (inlined by numba) ---------------------------
+ISO = 1.0 / 3.0
+
+
+@jit
+def planar_rate(s0, s1, s2, s3, d11, d12, d22, w, dev_norm, lam, psi):
+    """The rate ``F`` (eq. 2.12, planar) of one node's state, 1/s: returns 4 floats."""
+    a_dot_d = d11 * s0 + 2.0 * d12 * s1 + d22 * s2
+    st0 = 2.0 * d11 * s0 + 2.0 * d12 * s1 - 2.0 * a_dot_d * s0
+    st1 = d12 * s0 + (d11 + d22) * s1 + d12 * s2 - 2.0 * a_dot_d * s1
+    st2 = 2.0 * d12 * s1 + 2.0 * d22 * s2 - 2.0 * a_dot_d * s2
+    st3 = -2.0 * a_dot_d * s3
+    relax = psi * dev_norm
+    f0 = 2.0 * w * s1 + lam * st0 - relax * (s0 - ISO)
+    f1 = -w * s0 + w * s2 + lam * st1 - relax * s1
+    f2 = -2.0 * w * s1 + lam * st2 - relax * (s2 - ISO)
+    f3 = lam * st3 - relax * (s3 - ISO)
+    return f0, f1, f2, f3
+
+
+@jit
+def planar_gradient(L11, L12, L21, L22):
+    """``(d11, d12, d22, w, |D'|)`` of an in-plane velocity gradient (D33 = 0)."""
+    d12 = 0.5 * (L12 + L21)
+    w = 0.5 * (L12 - L21)
+    dev2 = L11 * L11 + L22 * L22 + 2.0 * d12 * d12 - (L11 + L22) * (L11 + L22) / 3.0
+    return L11, d12, L22, w, math.sqrt(max(dev2, 0.0))
+
+
+@jit
+def x_derivative(f, j, nx, dx):
+    """Second-order ``df/dx`` at column ``j`` of a row ``f`` (nx,): central inside, the
+    one-sided stencils of :func:`orientflow.kinematics.derivative` at the edges."""
+    if j == 0:
+        return (-1.5 * f[0] + 2.0 * f[1] - 0.5 * f[2]) / dx
+    if j == nx - 1:
+        return (0.5 * f[nx - 3] - 2.0 * f[nx - 2] + 1.5 * f[nx - 1]) / dx
+    return (-0.5 * f[j - 1] + 0.5 * f[j + 1]) / dx
+
+
+@jit
+def interpolated(fields, c, p, i, j, f):
+    """``fields[p, c, i, j]`` interpolated linearly toward row ``i + 1`` by the fraction ``f``;
+    exact at ``f = 0`` and ``f = 1`` (so a grid row does not depend on the substep count)."""
+    if f == 0.0:
+        return fields[p, c, i, j]
+    if f == 1.0:
+        return fields[p, c, i + 1, j]
+    return (1.0 - f) * fields[p, c, i, j] + f * fields[p, c, i + 1, j]
+
+
+@jit
+def flowing_at(fields, v, threshold, p, i, j, f):
+    """Whether node ``j`` flows at fraction ``f`` between rows ``i`` and ``i + 1``: its
+    interpolated v (``fields[p, v]``) exceeds ``threshold``, and inside an interval both end
+    rows flow."""
+    if f == 0.0:
+        return fields[p, v, i, j] > threshold
+    if f == 1.0:
+        return fields[p, v, i + 1, j] > threshold
+    return (fields[p, v, i, j] > threshold and fields[p, v, i + 1, j] > threshold
+            and (1.0 - f) * fields[p, v, i, j] + f * fields[p, v, i + 1, j] > threshold)
+
+
+@jit
+def u_over_v(fields, threshold, p, i, j, f):
+    """``u / v`` (fields rows 4 and 5) of node ``j`` at fraction ``f`` of interval ``i``; 0
+    where stagnant."""
+    if not flowing_at(fields, 5, threshold, p, i, j, f):
+        return 0.0
+    return interpolated(fields, 4, p, i, j, f) * (1.0 / interpolated(fields, 5, p, i, j, f))
+
+
+@jit
+def departure_feet(fields, threshold, courant, p, i, f_old, f_new, feet, u_v_sum):
+    """Fill ``feet`` ``(nx,)`` with the departure points (fractional node indices) of the
+    landing row's nodes on the start row: ``semi_lagrangian.departure_points`` (midpoint
+    rule, one correction, clamped).  ``u_v_sum`` ``(nx,)`` is work space."""
+    nx = feet.shape[0]
+    for j in range(nx):
+        u_v_sum[j] = u_over_v(fields, threshold, p, i, j, f_old)
+    for j in range(nx):
+        u_v_new = u_over_v(fields, threshold, p, i, j, f_new)
+        u_v_sum[j] += u_v_new
+        feet[j] = min(max(j - (0.5 * courant) * u_v_new, 0.0), nx - 1.0)  # the guess
+    for j in range(nx):
+        guess = feet[j]
+        left = min(int(guess), nx - 2)
+        low = u_v_sum[left]
+        u_v_mid = low + (guess - left) * (u_v_sum[left + 1] - low)
+        feet[j] = min(max(j - (0.5 * courant) * u_v_mid, 0.0), nx - 1.0)
+
+
+@jit
+def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed, counts,
+         feet, u_v_sum, have_feet):
+    """The driver's per-step tests for problem ``p`` after its new row ``new[p]`` was
+    computed (nodes not flowing at ``f_new`` already hold ``start``).
+
+    Returns True when the row needs the Python failure policy (a value non-finite or beyond
+    the divergence bound, or a flowing node not realisable to 1e-8): then nothing is marked
+    and ``counts[p, 1]`` is set to 1 (the driver resets it).  Otherwise marks the flowing
+    nodes whose departure point is nearest an invalid node of ``invalid[p]`` (the start
+    state's), counts them in ``counts[p, 0]``, updates ``invalid[p]``
+    to the new state's and, on the last substep (``last``), marks the row's invalid flowing
+    nodes in ``failed[p, i + 1]`` (:func:`orientflow.schemes.march.step_policy` and
+    ``row_policy``).  ``feet`` ``(nx,)``: the departure points if ``have_feet`` (a
+    semi-Lagrangian step has them), else work space for them, as ``u_v_sum``.
+    """
+    nx = new.shape[1]
+    threshold, bound = scalars[p, 0], scalars[p, 3]
+    tol = 1e-8
+    flowing = np.empty(nx, dtype=np.bool_)
+    for j in range(nx):
+        flowing[j] = flowing_at(fields, 5, threshold, p, i, j, f_new)
+        a, b, c_, e = new[p, j, 0], new[p, j, 1], new[p, j, 2], new[p, j, 3]
+        if not (abs(a) <= bound and abs(b) <= bound and abs(c_) <= bound
+                and abs(e) <= bound):  # NaN fails too
+            counts[p, 1] = 1
+            return True
+        if flowing[j]:
+            mean = 0.5 * (a + c_)
+            half = 0.5 * (a - c_)
+            radius = math.sqrt(half * half + b * b)
+            if (min(mean - radius, e) < -tol or max(mean + radius, e) > 1.0 + tol
+                    or abs(a + c_ + e - 1.0) > tol):
+                counts[p, 1] = 1
+                return True
+    any_invalid = False
+    for j in range(nx):
+        if invalid[p, j]:
+            any_invalid = True
+            break
+    if any_invalid and not have_feet:
+        departure_feet(fields, threshold, scalars[p, 2] / scalars[p, 1], p, i, f_old, f_new,
+                       feet, u_v_sum)
+    marked = np.empty(nx, dtype=np.bool_)
+    for j in range(nx):
+        dependent = False
+        if any_invalid and flowing[j]:
+            dependent = invalid[p, int(np.rint(feet[j]))]
+        if dependent:
+            counts[p, 0] += 1
+        marked[j] = dependent or not flowing[j]
+    # On the last substep f_new is 1: the landing row's flowing nodes are the grid row's.
+    for j in range(nx):
+        invalid[p, j] = marked[j]
+        if last:
+            if invalid[p, j] and flowing[j]:
+                failed[p, i + 1, j] = True
+            invalid[p, j] = invalid[p, j] or failed[p, i + 1, j]
+    return False
+
+
+@jit
+def planar_unpack(states, out):
+    """Write the ``(..., 3, 3)`` tensors of planar states ``(..., 4)`` into ``out``, flattened
+    to ``(n, 4)`` and ``(n, 3, 3)``."""
+    for n in range(states.shape[0]):
+        s0, s1, s2, s3 = states[n, 0], states[n, 1], states[n, 2], states[n, 3]
+        out[n, 0, 0], out[n, 0, 1], out[n, 0, 2] = s0, s1, 0.0
+        out[n, 1, 0], out[n, 1, 1], out[n, 1, 2] = s1, s2, 0.0
+        out[n, 2, 0], out[n, 2, 1], out[n, 2, 2] = 0.0, 0.0, s3
+
+
+@jit
+def planar_realisability(states, tol):
+    """The checks of :func:`orientflow.tensors.check_realisable` on planar states ``(n, 4)``
+    (symmetric by construction): ``(failing (n,), max |tr - 1|, min and max eigenvalue)``.
+    Non-finite states fail and count as isotropic in the extremes, as there."""
+    n = states.shape[0]
+    failing = np.zeros(n, dtype=np.bool_)
+    max_trace_error, smallest, largest = 0.0, np.inf, -np.inf
+    for k in range(n):
+        s0, s1, s2, s3 = states[k, 0], states[k, 1], states[k, 2], states[k, 3]
+        if not (np.isfinite(s0) and np.isfinite(s1) and np.isfinite(s2) and np.isfinite(s3)):
+            failing[k] = True
+            s0, s1, s2, s3 = ISO, 0.0, ISO, ISO
+        trace_error = abs(s0 + s2 + s3 - 1.0)
+        mean = 0.5 * (s0 + s2)
+        radius = math.hypot(0.5 * (s0 - s2), s1)
+        low, high = min(mean - radius, s3), max(mean + radius, s3)
+        if trace_error > tol or low < -tol or high > 1.0 + tol:
+            failing[k] = True
+        max_trace_error = max(max_trace_error, trace_error)
+        smallest, largest = min(smallest, low), max(largest, high)
+    return failing, max_trace_error, smallest, largest
