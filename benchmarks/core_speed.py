@@ -66,8 +66,8 @@ def compile_cost() -> dict[str, float]:
         "out = {}\n"
         "for name in ('explicit', 'semi_lagrangian'):\n"
         "    start = time.perf_counter()\n"
-        "    of.solve(scene, of.Nadler(), name)\n"
-        "    of.solve(scene, of.LinearZeta(), name)\n"
+        "    of.solve(scene, of.Nadler(), name, on_failure='mask', compiled=True)\n"
+        "    of.solve(scene, of.LinearZeta(), name, on_failure='mask', compiled=True)\n"
         "    out[name] = time.perf_counter() - start\n"
         "print(json.dumps(out))\n")
     result = {}
@@ -98,10 +98,15 @@ def main() -> None:
     rows, summary = [], []
     compiled_available = kernels.enabled()
     for law in (of.Nadler(), of.LinearZeta()):
-        variants = {f"default: {default_label}": lambda law=law: of.solve(scene, law, default)}
+        # on_failure="mask": the explicit schemes return non-realisable nodes on this scene,
+        # which the driver masks (and times) instead of stopping.
+        variants = {f"default: {default_label}": lambda law=law: of.solve(
+            scene, law, default, on_failure="mask")}
         for name in FAST_SCHEMES:
-            variants[name] = lambda law=law, name=name: of.solve(scene, law, name)
-        variants["implicit_fsolve"] = lambda law=law: of.solve(scene, law, "implicit_fsolve")
+            variants[name] = lambda law=law, name=name: of.solve(scene, law, name,
+                                                                 on_failure="mask")
+        variants["implicit_fsolve"] = lambda law=law: of.solve(scene, law, "implicit_fsolve",
+                                                               on_failure="mask")
         for label in list(variants):
             scheme = default if label.startswith("default") else of.SCHEMES[label]()
             if compiled_available and scheme.compiled_step() is not None:
@@ -141,9 +146,9 @@ def main() -> None:
           + (f"{sys.modules['numba'].__version__}" if compiled_available else "not used")
           + "\n")
     print(f"One `orientflow.solve` on `kinematic_hopper()` ({nx} x {ny} nodes, planar, "
-          "check=True), ms per solve; `[numpy]` is the same scheme with the compiled kernels "
-          "off. Iterations: Newton (fsolve: function evaluations; linearised: solves) per "
-          "row.\n")
+          "check=True, on_failure='mask'), ms per solve; `[numpy]` is the same scheme "
+          "with the compiled kernels off. Iterations: Newton (fsolve: function "
+          "evaluations; linearised: solves) per row.\n")
     print(markdown_table(["law", "scheme", "CPU median ms", "wall median ms", "wall min ms",
                           "repeats", "iterations/row", "invalid nodes", "non-realisable"],
                          rows))

@@ -7,7 +7,8 @@ Runs ``orientflow output=minimal`` (solve and score, scalars only) and ``orientf
 default run: also the maps and the angle figure) in fresh processes, round-robin, and reports
 the medians of wall time and of CPU time (``RUSAGE_CHILDREN``: interpreter start, imports,
 solve, scoring, figure, writing).  ``--baseline`` adds the same runs of an older checkout
-(its package first on ``PYTHONPATH``, this venv's interpreter).  Also lists which heavy
+(its package first on ``PYTHONPATH``, this venv's interpreter, and its ``orientflow/conf``
+linked to its ``conf/``, as for ``preset_speed.py``).  Also lists which heavy
 packages a minimal run imports.
 """
 

@@ -5,7 +5,9 @@
 
 Runs ``orientflow +experiment=thesis`` (Nelder-Mead, budget 300, 2 workers, as a user runs
 it) from this checkout and from ``--baseline`` (a git worktree of the older commit; its
-package is put first on ``PYTHONPATH``, with this venv's interpreter), alternating, and
+package is put first on ``PYTHONPATH``, with this venv's interpreter; give it
+``orientflow/conf`` as a link to its ``conf/``, or the editable install serves this
+checkout's configs to it: ``ln -s ../conf BASELINE/orientflow/conf``), alternating, and
 reports wall and CPU time (``RUSAGE_CHILDREN``: the process and its workers) medians and
 their ratios.  Both run on the *same* scene files: the baseline's packaged thesis scenes are
 copied to a temporary directory and given as ``scene=file`` (with the preset's label), so a
@@ -66,6 +68,9 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for this checkout")
     args = parser.parse_args()
     checkouts = {"this checkout": (ROOT, list(args.overrides))}
+    if args.baseline is not None and not (args.baseline / "orientflow" / "conf").exists():
+        parser.error(f"{args.baseline}/orientflow/conf is missing: link it to its conf/ "
+                     "(ln -s ../conf orientflow/conf) so the baseline runs its own configs")
     if args.baseline is not None and not args.quick:
         checkouts["baseline"] = (args.baseline.resolve(), [])
     scene_source = (args.baseline or ROOT).resolve() / "orientflow" / "data"
