@@ -57,18 +57,19 @@ def path(function, use_kernels: bool):
 
 
 def compile_cost() -> dict[str, float]:
-    """Seconds of the first compiled solves (Nadler, then linear-zeta: the fused and the
+    """CPU seconds of the first compiled solves (Nadler, then linear-zeta: the fused and the
     stepwise march) per compiled scheme in a fresh process: with an empty cache
-    (``compile``) and with the cache the first process wrote (``load``)."""
+    (``compile``) and with the cache the first process wrote (``load``).  The first scheme's
+    figure includes importing numba and the kernels both schemes share."""
     script = (
         "import json, time, orientflow as of\n"
         "scene = of.kinematic_hopper(nx=20, ny=25, spacing=6.9)\n"
         "out = {}\n"
         "for name in ('explicit', 'semi_lagrangian'):\n"
-        "    start = time.perf_counter()\n"
+        "    start = time.process_time()\n"
         "    of.solve(scene, of.Nadler(), name, on_failure='mask', compiled=True)\n"
         "    of.solve(scene, of.LinearZeta(), name, on_failure='mask', compiled=True)\n"
-        "    out[name] = time.perf_counter() - start\n"
+        "    out[name] = time.process_time() - start\n"
         "print(json.dumps(out))\n")
     result = {}
     with tempfile.TemporaryDirectory() as cache:
@@ -156,9 +157,10 @@ def main() -> None:
     print("\n".join(summary))
     if costs:
         print("\nFirst compiled solves in a fresh process (20 x 25 grid, Nadler then "
-              "linear-zeta), s: "
+              "linear-zeta), CPU s: "
               + ", ".join(f"{name} {seconds:.2f}" for name, seconds in costs.items())
-              + " (compile: empty numba cache; load: the cache the first process wrote).")
+              + " (compile: empty numba cache; load: the cache the first process wrote; the first "
+              "scheme's figure includes importing numba and the shared kernels).")
 
 
 if __name__ == "__main__":
