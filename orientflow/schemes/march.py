@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orientflow.errors import ConfigError, SolverError
 from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator, max_speed
 from orientflow.laws import Law
 from orientflow.scenes.scene import Scene
@@ -25,10 +26,6 @@ SCHEMES: dict[str, type[Scheme]] = {
     cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
                               ImplicitLinear, CrankNicolsonLinear, SemiLagrangian)
 }
-
-
-class SolverError(RuntimeError):
-    """A march failed; the message names the scheme, the row and the column."""
 
 
 # Tolerance of the per-step realisability test (as orientflow.tensors.check_realisable).
@@ -116,7 +113,7 @@ def make_scheme(scheme: str | Scheme, **options) -> Scheme:
     if isinstance(scheme, Scheme):
         return scheme
     if scheme not in SCHEMES:
-        raise ValueError(f"unknown scheme {scheme!r}; choose one of {sorted(SCHEMES)}")
+        raise ConfigError(f"unknown scheme {scheme!r}; choose one of {sorted(SCHEMES)}")
     return SCHEMES[scheme](**options)
 
 
@@ -251,9 +248,9 @@ def solve(
         The :class:`Solution`, A of shape ``(ny, nx, 3, 3)``.
     """
     if on_failure not in ("raise", "mask"):
-        raise ValueError(f"on_failure must be 'raise' or 'mask', got {on_failure!r}")
+        raise ConfigError(f"on_failure must be 'raise' or 'mask', got {on_failure!r}")
     if int(substeps) < 1:
-        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+        raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
     substeps = int(substeps)
     if not (isinstance(stagnant_noise, (int, float)) and stagnant_noise >= 0):
         raise ValueError(f"stagnant_noise must be a number >= 0, got {stagnant_noise!r}")
