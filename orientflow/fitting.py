@@ -766,7 +766,10 @@ class ThesisComparison:
 def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any]) -> list:
     from orientflow.scores import score
 
-    return [score(solve(scene, law, **solve_options), scene) for scene in scenes]
+    # The same (compiled where available) path as the fit's evaluations, so a scene's score
+    # here is exactly the one the fit saw.
+    return [score(solve(scene, law, **{"compiled": True, **solve_options}), scene)
+            for scene in scenes]
 
 
 def thesis_comparison(

@@ -13,6 +13,7 @@ the results are bit-identical to separate solves (tested).
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -32,6 +33,7 @@ from orientflow.schemes.march import (
     march_numpy,
     row_policy,
     set_up,
+    solve,
     step_policy,
 )
 from orientflow.schemes.spaces import PlanarSpace, RowCoefficients
@@ -56,7 +58,7 @@ def use_compiled(stepper: Scheme, work: int, space: str = "auto",
             and kernels.wanted(work, compiled))
 
 
-def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit", *,
+def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None, *,
                 compiled: bool | None = None, **options: Any) -> list[Solution | SolverError]:
     """Solve every ``(scene, law[, options])`` problem with ``scheme``.
 
@@ -64,7 +66,8 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit", 
         problems: the problems; a problem's own options (keyword arguments of
             :func:`orientflow.solve`, ``scheme`` and its options included) override
             ``options``.
-        scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all.
+        scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all (None:
+            the default of :func:`orientflow.solve`).
         compiled: True or False: use the compiled kernels (where the scheme has them) or
             not; None: by :func:`orientflow.schemes.kernels.wanted` on each group's size.
         **options: keyword arguments of :func:`orientflow.solve` for every problem.
@@ -73,6 +76,8 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme = "implicit", 
         One entry per problem, in order: its :class:`Solution`, or the :class:`SolverError`
         that stopped it (``on_failure="raise"``); a failing problem never stops the others.
     """
+    if scheme is None:
+        scheme = inspect.signature(solve).parameters["scheme"].default
     results: list[Solution | SolverError | None] = [None] * len(problems)
     groups: dict[tuple, list[tuple[int, Setup]]] = {}
     steppers: dict[tuple, Scheme] = {}
