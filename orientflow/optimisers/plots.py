@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+# What the objective names in a fit's config mean, for the y axis.
+OBJECTIVE_NAMES = {"err": "Err (thesis eq. 3.3)", "e_a": "E_A (eq. 4.5, fraction)"}
+
+
+def objective_label(ylabel: str) -> str:
+    """``"mean err"`` -> ``"mean Err (thesis eq. 3.3)"``: objective names spelled out."""
+    return " ".join(OBJECTIVE_NAMES.get(word, word) for word in ylabel.split(" "))
 
 
 def _curves(history: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -36,12 +45,10 @@ def plot_convergence(fits: Mapping[str, Any], path: str | Path | None = None, *,
         The matplotlib Figure (None when saved to ``path``).  Failed evaluations (non-zero
         status) are marked by ticks along the bottom.
     """
-    import matplotlib
+    from orientflow.plots import pyplot
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
+    plt = pyplot()
+    figure, axes = plt.subplots(figsize=(8.4, 4.2), constrained_layout=True)
     all_positive = True
     for label, fit in fits.items():
         objective, status = _curves(fit)
@@ -59,12 +66,20 @@ def plot_convergence(fits: Mapping[str, Any], path: str | Path | None = None, *,
                       transform=axes.get_xaxis_transform(),
                       label=f"{label}: {int(failed.sum())} failed (penalised)")
     if log_scale if log_scale is not None else all_positive:
+        from matplotlib.ticker import FuncFormatter
+
         axes.set_yscale("log")
+        # Plain numbers ("200", not "2 x 10^2"): fits often span less than a decade.
+        plain = FuncFormatter(lambda value, _: f"{value:.4g}")
+        axes.yaxis.set_major_formatter(plain)
+        axes.yaxis.set_minor_formatter(plain)
     axes.set_xlabel("objective evaluations")
-    axes.set_ylabel(f"best {ylabel} so far")
+    axes.set_ylabel(f"best {objective_label(ylabel)} so far")
     axes.set_title(title, fontsize="medium")
     axes.grid(True, which="both", alpha=0.3)
-    axes.legend(fontsize="small")
+    # Outside the axes: the curves fill the plot from corner to corner.
+    axes.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                borderaxespad=0.0)
     if path is not None:
         figure.savefig(path, dpi=120)
         plt.close(figure)
@@ -75,7 +90,8 @@ def plot_convergence(fits: Mapping[str, Any], path: str | Path | None = None, *,
 def read_fit_history(path: str | Path) -> tuple[str, dict[str, np.ndarray]]:
     """``(label, history)`` of the fit stored in a run's ``result.h5``.
 
-    The label is ``"<optimizer> (<run directory>)"``.  Raises ValueError naming the file
+    The label is ``"<optimizer> (<run>)"``, the run by its job number (``#0``) or time
+    (Hydra's directory names) or its directory name.  Raises ValueError naming the file
     when it holds no fit.
     """
     import h5py
@@ -87,11 +103,19 @@ def read_fit_history(path: str | Path) -> tuple[str, dict[str, np.ndarray]]:
         history = {name: h5["fit/history"][name][()] for name in h5["fit/history"]}
         optimizer = h5["fit"].attrs.get("optimizer_name", "fit")
     optimizer = optimizer.decode() if isinstance(optimizer, bytes) else str(optimizer)
-    return f"{optimizer} ({path.parent.name})", history
+    name = path.parent.name
+    job, time = re.match(r"(\d+)_", name), re.match(r"\d\d-\d\d-\d\d(\.\d+)?", name)
+    run = f"#{job.group(1)}" if job else time.group(0) if time else name[:40]
+    return f"{optimizer} ({run})", history
 
 
 def plot_convergence_files(results: list[str | Path], path: str | Path, **options: Any) -> None:
     """:func:`plot_convergence` of the fits in several runs' ``result.h5`` files (e.g. a
     multirun over ``optimizer=nelder_mead,cma``), one line per run, saved to ``path``."""
-    fits = dict(read_fit_history(result) for result in results)
+    fits: dict[str, Any] = {}
+    for result in results:
+        label, history = read_fit_history(result)
+        while label in fits:  # two runs of one name: keep both lines
+            label += "'"
+        fits[label] = history
     plot_convergence(fits, path, **options)
