@@ -20,6 +20,7 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -68,8 +69,8 @@ def main() -> None:
     if args.baseline is not None and not args.quick:
         checkouts["baseline"] = args.baseline.resolve()
     OUT.mkdir(parents=True, exist_ok=True)
-    out = OUT / "first_result"
-    out.mkdir(exist_ok=True)
+    # A fresh directory per invocation: the app will not write into an existing run.
+    out = Path(tempfile.mkdtemp(prefix="first_result_", dir=OUT))
     timings: dict[tuple[str, str], list[tuple[float, float]]] = {}
     for round_ in range(repeats):
         for code, checkout in checkouts.items():

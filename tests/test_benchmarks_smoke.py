@@ -18,12 +18,15 @@ SCRIPTS = sorted(p.name for p in BENCHMARKS.glob("*.py") if not p.name.startswit
 # Arguments besides --quick; "{tmp}" becomes the test's temporary directory.
 EXTRA = {"work_precision.py": ["--out", "{tmp}/wp"], "stress_matrix.py": ["--out", "{tmp}/sm"],
          "noise_ladder.py": ["--out", "{tmp}/nl"]}
+# Benchmarks whose tiny mode has another name.
+SMOKE_FLAG = {"fuzz_inputs.py": "--smoke", "kill_fit.py": "--smoke"}
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_benchmark_runs_with_tiny_arguments(script, tmp_path):
     extra = [a.replace("{tmp}", str(tmp_path)) for a in EXTRA.get(script, [])]
-    done = subprocess.run([sys.executable, str(BENCHMARKS / script), "--quick", *extra],
+    flag = SMOKE_FLAG.get(script, "--quick")
+    done = subprocess.run([sys.executable, str(BENCHMARKS / script), flag, *extra],
                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, f"{script} --quick failed:\n{done.stderr[-4000:]}"
-    assert done.stdout.strip(), f"{script} --quick printed nothing"
+    assert done.returncode == 0, f"{script} {flag} failed:\n{done.stderr[-4000:]}"
+    assert done.stdout.strip(), f"{script} {flag} printed nothing"
