@@ -13,6 +13,7 @@ noise, velocity noise, lift, grid and scheme).  Prints a markdown table for docs
 
 from __future__ import annotations
 
+import argparse
 import platform
 import time
 
@@ -46,16 +47,18 @@ def noise_only_e_a(name: str, scene: of.Scene) -> float:
 
 
 def main(argv: list[str] | None = None) -> None:
-    import argparse
-
     from orientflow.app import build_scheme, compose_config, solve_options
     from orientflow.inlet import prepare_inlets
     from orientflow.scenes.truth import SceneTruth
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scheme", default=None, help="default: the app's")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke run: the first scene only (the numbers mean nothing)")
     parser.add_argument("names", nargs="*", default=list(PACKAGED_SCENES))
     args = parser.parse_args(argv)
+    if args.quick:
+        args.names = args.names[:1]
     cfg, choices = compose_config([])
     options = solve_options(cfg, build_scheme(cfg.scheme))
     if args.scheme:
@@ -69,7 +72,6 @@ def main(argv: list[str] | None = None) -> None:
     header += [f"E_A {law} (f)" for law in laws] + [f"Err {law}" for law in laws]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
-    for name in args.names:
         load_time, scene = best_of(lambda name=name: of.load_scene(name))
         generate_time, _ = best_of(lambda name=name: generate.packaged(name), repeats=1)
         e_a, err = [], []

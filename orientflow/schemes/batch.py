@@ -1,0 +1,293 @@
+"""Batched marches: many (scene, law) problems of one grid shape marched together.
+
+:func:`solve_batch` solves a list of problems with one scheme.  Problems whose scheme has a
+compiled step (:mod:`orientflow.schemes.kernels`) on the planar space and that share
+``(ny, nx, substeps)`` are stacked along a leading batch axis and marched in one row loop:
+one kernel call per step for all of them, and one law call per step for each group of
+problems that share a law object (a fit evaluation's scenes; their ``r_g`` is passed as a
+column); problems whose law does not depend on A march in one compiled call altogether.
+Everything else is solved one problem at a time with the numpy path.  Either way
+each problem's nodes see exactly the arithmetic of a separate :func:`~orientflow.solve`, so
+the results are bit-identical to separate solves (tested).
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from orientflow.laws import Law
+from orientflow.scenes.scene import Scene
+from orientflow.schemes import kernels
+from orientflow.schemes.base import Scheme
+from orientflow.schemes.march import (
+    Setup,
+    SolverError,
+    finish,
+    inlet_policy,
+    make_scheme,
+    march_numpy,
+    row_policy,
+    set_up,
+    solve,
+    step_policy,
+)
+from orientflow.schemes.spaces import PlanarSpace, RowCoefficients
+from orientflow.solution import Solution
+
+Problem = tuple[Scene, Law] | tuple[Scene, Law, dict[str, Any]]
+# Keyword arguments of orientflow.solve that are not the scheme's.
+_SOLVE_KEYS = ("substeps", "v_min", "on_failure", "exact_gradient", "gradient", "stagnant_noise",
+               "velocity_noise", "space", "divergence_bound", "max_courant", "check")
+
+
+def has_compiled_step(stepper: Scheme) -> bool:
+    """Whether ``stepper``'s class offers a compiled step (asking imports nothing)."""
+    return type(stepper).compiled_step is not Scheme.compiled_step
+
+
+def use_compiled(stepper: Scheme, work: int, space: str = "auto",
+                 compiled: bool | None = None) -> bool:
+    """Whether a march of ``work`` node-steps with ``stepper`` takes the compiled path
+    (:func:`orientflow.schemes.kernels.wanted`; planar space only)."""
+    return (space != "general" and has_compiled_step(stepper)
+            and kernels.wanted(work, compiled))
+
+
+def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None, *,
+                compiled: bool | None = None, **options: Any) -> list[Solution | SolverError]:
+    """Solve every ``(scene, law[, options])`` problem with ``scheme``.
+
+    Args:
+        problems: the problems; a problem's own options (keyword arguments of
+            :func:`orientflow.solve`, ``scheme`` and its options included) override
+            ``options``.
+        scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all (None:
+            the default of :func:`orientflow.solve`).
+        compiled: True or False: use the compiled kernels (where the scheme has them) or
+            not; None: by :func:`orientflow.schemes.kernels.wanted` on each group's size.
+        **options: keyword arguments of :func:`orientflow.solve` for every problem.
+
+    Returns:
+        One entry per problem, in order: its :class:`Solution`, or the :class:`SolverError`
+        that stopped it (``on_failure="raise"``); a failing problem never stops the others.
+    """
+    if scheme is None:
+        scheme = inspect.signature(solve).parameters["scheme"].default
+    results: list[Solution | SolverError | None] = [None] * len(problems)
+    groups: dict[tuple, list[tuple[int, Setup]]] = {}
+    steppers: dict[tuple, Scheme] = {}
+    for index, problem in enumerate(problems):
+        scene, law = problem[0], problem[1]
+        own = {**options, **(problem[2] if len(problem) > 2 else {})}
+        name = own.pop("scheme", scheme)
+        own.pop("compiled", None)
+        solve_options = {k: own.pop(k) for k in _SOLVE_KEYS if k in own}
+        stepper = make_scheme(name, **own)
+        # Steppers of one class and settings are interchangeable: march them together.
+        key = (type(stepper), repr(sorted(stepper.options().items())))
+        stepper = steppers.setdefault(key, stepper)
+        try:
+            setup = set_up(scene, law, stepper, **solve_options)
+        except SolverError as error:
+            results[index] = error
+            continue
+        if not has_compiled_step(stepper) or not isinstance(setup.space, PlanarSpace):
+            results[index] = _solve_one(setup)
+            continue
+        # Laws that do not depend on A march apart, in the fused compiled loop: the same
+        # kernels inlined there round differently in the last bit than called stepwise.
+        constant = setup.constant_parameters is not None
+        groups.setdefault((key, scene.shape, setup.substeps, constant), []).append(
+            (index, setup))
+    for (_, shape, substeps, _), members in groups.items():
+        stepper = members[0][1].stepper
+        work = len(members) * shape[0] * shape[1] * substeps
+        kernel = stepper.compiled_step() if kernels.wanted(work, compiled) else None
+        if kernel is None:
+            for index, setup in members:
+                results[index] = _solve_one(setup)
+            continue
+        outcomes = march_compiled([setup for _, setup in members], kernel)
+        for (index, _), outcome in zip(members, outcomes, strict=True):
+            results[index] = outcome
+    return results
+
+
+def _solve_one(setup: Setup) -> Solution | SolverError:
+    try:
+        return march_numpy(setup)
+    except SolverError as error:
+        return error
+
+
+def _law_groups(setups: list[Setup]) -> list[tuple[Law, np.ndarray, Any]]:
+    """Problems whose law depends on A, grouped by law object: ``(law, indices, r_g)`` with
+    ``r_g`` a float when the group shares it, else a ``(G, 1)`` column."""
+    groups: dict[int, list[int]] = {}
+    for p, setup in enumerate(setups):
+        if setup.constant_parameters is None:
+            groups.setdefault(id(setup.law), []).append(p)
+    out = []
+    for members in groups.values():
+        r_g = np.array([setups[p].scene.r_g for p in members], dtype=float)
+        shared_r_g = float(r_g[0]) if np.all(r_g == r_g[0]) else r_g[:, None]
+        out.append((setups[members[0]].law, np.array(members), shared_r_g))
+    return out
+
+
+def _evaluate(law: Law, r_g: Any, A: np.ndarray, shape: tuple[int, int]
+              ) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(lam, psi)`` of shape ``shape`` for the states ``A`` ``(G, nx, 3, 3)``, or None when
+    the law does not broadcast over a column of r_g."""
+    try:
+        lam, psi = law(r_g, A)
+        if np.shape(lam) != shape:
+            lam = np.broadcast_to(lam, shape)
+        if np.shape(psi) != shape:
+            psi = np.broadcast_to(psi, shape)
+        return lam, psi
+    except (TypeError, ValueError):
+        if np.ndim(r_g) == 0:
+            raise
+        return None
+
+
+def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
+                   ) -> list[Solution | SolverError]:
+    """March prepared problems of one grid shape and substep count together with the stage
+    kernels ``kernel`` (see :meth:`orientflow.schemes.base.Scheme.compiled_step`)."""
+    start = time.perf_counter()
+    n_problems = len(setups)
+    ny, nx = setups[0].scene.shape
+    substeps = setups[0].substeps
+    space = setups[0].space
+    fields = np.empty((n_problems, 6, ny, nx))
+    scalars = np.empty((n_problems, 4))
+    states = np.empty((n_problems, ny, nx, 4))
+    lam = np.empty((n_problems, nx))
+    psi = np.empty((n_problems, nx))
+    carry = np.zeros((n_problems, 3, nx))  # what a stage hands the next (the kernels say)
+    invalid = np.zeros((n_problems, nx), dtype=bool)
+    # The problems' failed masks live in one stack the kernels mark (the setups see views).
+    failed = np.stack([setup.failed for setup in setups])
+    counts = np.zeros((n_problems, 2), dtype=np.int64)  # dependent nodes, handed back
+    active = np.ones(n_problems, dtype=bool)
+    errors: list[SolverError | None] = [None] * n_problems
+    for p, setup in enumerate(setups):
+        L = setup.kinematics.L
+        fields[p, 0], fields[p, 1] = L[..., 0, 0], L[..., 0, 1]
+        fields[p, 2], fields[p, 3] = L[..., 1, 0], L[..., 1, 1]
+        fields[p, 4], fields[p, 5] = setup.u, setup.v
+        scalars[p] = (setup.v_threshold, setup.scene.dx, setup.h, setup.divergence_bound)
+        states[p, 0] = space.pack(setup.scene.A_inlet)
+        setup.failed = failed[p]
+        if setup.constant_parameters is not None:
+            lam[p], psi[p] = setup.constant_parameters
+        try:
+            invalid[p] = inlet_policy(setup, states[p, 0])
+        except SolverError as error:
+            errors[p], active[p] = error, False
+    dependent = _law_groups(setups)
+    fractions = np.linspace(0.0, 1.0, substeps + 1)
+    old = states[:, 0].copy()
+    stage_in, stage_out = np.empty((n_problems, nx, 4)), np.empty((n_problems, nx, 4))
+    from orientflow.schemes import kernels_march
+
+    scheme_code = kernels_march.fused(kernel)
+    policy = (fractions, active, invalid, counts, errors)
+    if not dependent and scheme_code is not None:
+        i, k = 0, 0
+        while i < ny - 1:
+            i, k, landed = kernels_march.march_rows(
+                scheme_code, states, old, stage_in, stage_out, i, k, substeps, fractions,
+                fields, scalars, lam, psi, carry, active, invalid, failed, counts)
+            if landed < 0:
+                break
+            candidate = stage_in if landed == 0 else stage_out
+            _failures(setups, i, k, old, candidate, *policy)
+            old[:] = candidate
+            i, k = (i + 1, 0) if k == substeps - 1 else (i, k + 1)
+            if k == 0:
+                states[:, i] = old
+    else:
+        tensors = np.empty((n_problems, nx, 3, 3))
+        for i in range(ny - 1):
+            for k in range(substeps):
+                state = old
+                for stage, step in enumerate(kernel):
+                    for law, members, r_g in dependent:
+                        _parameters(law, members, r_g, setups, state, tensors, lam, psi, nx)
+                    out = stage_out if state is stage_in else stage_in
+                    bad = step(old, state, out, i, fractions[k], fractions[k + 1],
+                               k == substeps - 1, fields, scalars, lam, psi, carry, active,
+                               invalid, failed, counts)
+                    state = out
+                    if stage == len(kernel) - 1 and bad:
+                        _failures(setups, i, k, old, state, *policy)
+                old[:] = state
+            states[:, i + 1] = old
+    for p, setup in enumerate(setups):
+        setup.diagnostics.dependent_nodes += int(counts[p, 0])
+    seconds = (time.perf_counter() - start) / n_problems
+    return [errors[p] if errors[p] is not None else finish(setup, states[p], seconds, compiled=True)
+            for p, setup in enumerate(setups)]
+
+
+def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx) -> None:
+    """Fill ``lam, psi`` rows of ``members`` from the law at their states ``old``
+    (``tensors``: a ``(P, nx, 3, 3)`` buffer)."""
+    from orientflow.schemes.kernels_shared import planar_unpack
+
+    planar_unpack(old.reshape(-1, 4), tensors.reshape(-1, 3, 3))
+    A = tensors if members.size == len(setups) else tensors[members]
+    values = _evaluate(law, r_g, A, (members.size, nx))
+    if values is None:  # a law written for a scalar r_g: one call per problem
+        for p in members:
+            lam[p], psi[p] = (np.broadcast_to(x, (nx,)) for x in law(
+                setups[p].scene.r_g, tensors[p]))
+        return
+    lam[members], psi[members] = values
+
+
+def _row(u: np.ndarray, v: np.ndarray, threshold: float, i: int, f: float
+         ) -> RowCoefficients:
+    """The (interpolated) row at fraction ``f`` of interval ``i`` as the numpy path has it
+    (``u``, ``inv_v``, ``flowing``; L is not needed by the failure policy)."""
+    if f == 0.0:
+        u_f, v_f = u[i], v[i]
+    elif f == 1.0:
+        u_f, v_f = u[i + 1], v[i + 1]
+    else:
+        u_f, v_f = (1.0 - f) * u[i] + f * u[i + 1], (1.0 - f) * v[i] + f * v[i + 1]
+    flowing = v_f > threshold
+    if 0.0 < f < 1.0:
+        flowing &= (v[i] > threshold) & (v[i + 1] > threshold)
+    inv_v = np.where(flowing, 1.0 / np.where(flowing, v_f, 1.0), 0.0)
+    return RowCoefficients(L=None, u=u_f, inv_v=inv_v, flowing=flowing)
+
+
+def _failures(setups, i, k, old, new, fractions, active, invalid, counts, errors) -> None:
+    """The Python failure policy (:func:`orientflow.schemes.march.step_policy`) for every
+    problem whose new row the kernels handed back (``counts[:, 1]``: diverged or not
+    realisable)."""
+    substeps = fractions.size - 1
+    for p in np.flatnonzero(counts[:, 1]):
+        counts[p, 1] = 0
+        setup = setups[p]
+        row_old = _row(setup.u, setup.v, setup.v_threshold, i, fractions[k])
+        row_new = _row(setup.u, setup.v, setup.v_threshold, i, fractions[k + 1])
+        try:
+            new[p], invalid[p] = step_policy(setup, i, k, old[p], new[p].copy(),
+                                             row_new.flowing, invalid[p].copy(), row_old,
+                                             row_new)
+            if k == substeps - 1:
+                invalid[p] = row_policy(setup, i, invalid[p])
+        except SolverError as error:
+            errors[p] = error
+            active[p] = False
+            new[p] = old[p]
