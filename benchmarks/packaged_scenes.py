@@ -72,6 +72,7 @@ def main(argv: list[str] | None = None) -> None:
     header += [f"E_A {law} (f)" for law in laws] + [f"Err {law}" for law in laws]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
+    for name in args.names:
         load_time, scene = best_of(lambda name=name: of.load_scene(name))
         generate_time, _ = best_of(lambda name=name: generate.packaged(name), repeats=1)
         e_a, err = [], []
