@@ -6,7 +6,8 @@ cd "$(dirname "$0")"
 VENV=.venv
 # Optional extras the tests use: the submitit launcher (README "On a cluster") and pandas
 # (orientflow.compare.load_runs(..., as_frame=True)).
-EXTRAS="test,submitit,pandas"
+# dask: the tests run the uncertainty checks on a Dask local cluster (docs/fitting.md).
+EXTRAS="test,submitit,pandas,dask"
 PLUGIN=plugins/orientflow-saturating-law
 STAMP="$VENV/.orientflow-installed"
 

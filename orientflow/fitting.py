@@ -132,6 +132,8 @@ class FitResult:
     stop_reason: str = ""
     failures: list[str] = field(default_factory=list)
     status_names: dict[int, str] = field(default_factory=lambda: dict(STATUS_NAMES))
+    uncertainty: Any = None  # orientflow.uncertainty.LocalUncertainty, or None
+    checks: dict[str, Any] = field(default_factory=dict)  # "profiles", "bootstrap"
 
     @property
     def best_parameters(self) -> dict[str, float]:
@@ -230,8 +232,6 @@ def _evaluate_scene(task: _SceneTask, law: Law, index: int
     failing region.  Never raises for a failure of the model; a programming error still
     raises.
     """
-    from orientflow.scores import score
-
     scene = task.scenes[index]
     start = time.perf_counter()
     if task.inlet_fraction == "profile":
@@ -246,22 +246,66 @@ def _evaluate_scene(task: _SceneTask, law: Law, index: int
         with np.errstate(all="ignore"):
             solution = solve(scene, law, **task.solve_options[index])
     except (SolverError, FloatingPointError, np.linalg.LinAlgError) as error:
-        return np.nan, SOLVER_FAILED, str(error), 1.0, time.perf_counter() - start
+        solution = error
+    return _outcome(task, index, solution, time.perf_counter() - start)
+
+
+def _outcome(task: _SceneTask, index: int, solution: Solution | Exception, seconds: float
+             ) -> tuple[float, int, str, float, float]:
+    """The :func:`_evaluate_scene` tuple of a solve's result (or the error that stopped it)
+    that took ``seconds``; scores it."""
+    from orientflow.scores import score
+
+    scene = task.scenes[index]
+    if isinstance(solution, Exception):
+        return np.nan, SOLVER_FAILED, str(solution), 1.0, seconds
     realisability = solution.diagnostics.realisability
     if not realisability.ok:
         return (np.nan, NON_REALISABLE, str(realisability),
-                realisability.n_failing / max(realisability.n_nodes, 1),
-                time.perf_counter() - start)
+                realisability.n_failing / max(realisability.n_nodes, 1), seconds)
+    start = time.perf_counter()
     with np.errstate(all="ignore"):
         value = getattr(score(solution, scene, task.representation), task.objective)
+    seconds += time.perf_counter() - start
     if not np.isfinite(value):
-        return (np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0,
-                time.perf_counter() - start)
-    return float(value), OK, "", 0.0, time.perf_counter() - start
+        return np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0, seconds
+    return float(value), OK, "", 0.0, seconds
 
 
-def _worker_evaluate(args: tuple[Law, int]) -> tuple[float, int, str, float, float]:
-    return _evaluate_scene(_WORKER_TASK, *args)
+def _evaluate_tasks(task: _SceneTask, pairs: list[tuple[Law, int]]
+                    ) -> list[tuple[float, int, str, float, float]]:
+    """:func:`_evaluate_scene` of every ``(law, scene index)`` pair, the solves marched
+    together by :func:`~orientflow.schemes.batch.solve_batch` (bit-identical to separate
+    solves; it batches what its scheme and grids allow and solves the rest one by one), with
+    the compiled kernels where the scheme has them: a fit's many solves repay loading them."""
+    from orientflow.schemes.batch import solve_batch
+
+    if not pairs:
+        return []
+    if task.inlet_fraction == "profile":
+        # Each candidate law re-lifts its scenes' inlets first: nothing to march together.
+        return [_evaluate_scene(task, law, index) for law, index in pairs]
+    start = time.perf_counter()
+    try:
+        with np.errstate(all="ignore"):
+            solutions = solve_batch([(task.scenes[index], law, task.solve_options[index])
+                                     for law, index in pairs], compiled=True)
+    except (FloatingPointError, np.linalg.LinAlgError):
+        return [_evaluate_scene(task, law, index) for law, index in pairs]
+    # Solve time is shared out evenly: the batch marched its problems together.
+    seconds = (time.perf_counter() - start) / len(pairs)
+    return [_outcome(task, index, solution, seconds)
+            for (_, index), solution in zip(pairs, solutions, strict=True)]
+
+
+def _worker_evaluate_tasks(pairs: list[tuple[Law, int]]
+                           ) -> list[tuple[float, int, str, float, float]]:
+    return _evaluate_tasks(_WORKER_TASK, pairs)
+
+
+def _worker_call(args: tuple[Any, Law, int]) -> Any:
+    function, law, index = args
+    return function(_WORKER_TASK, law, index)
 
 
 class FitObjective:
@@ -349,6 +393,21 @@ class FitObjective:
     def __call__(self, z: np.ndarray) -> float:
         return float(self.evaluate_batch(np.asarray(z, dtype=float)[None, :])[0])
 
+    def map_scenes(self, function: Any, Z: np.ndarray) -> list[list[Any]]:
+        """``function(task, law, index)`` for every scene of every free-parameter vector in
+        ``Z`` ``(k, n_free)``, through the worker pool when there is one; ``[k][scene]`` in
+        order.  Not recorded in the history (for diagnostics such as the Jacobian of
+        :mod:`orientflow.uncertainty`); ``function`` must be a module-level function."""
+        n_scenes = len(self.scenes)
+        tasks = [(function, self.law.with_vector(self.full_vector(z)), index)
+                 for z in np.atleast_2d(Z) for index in range(n_scenes)]
+        if self.pool is not None:
+            outcomes = list(self.pool.map(_worker_call, tasks, chunksize=max(
+                1, len(tasks) // (4 * self.num_workers))))
+        else:
+            outcomes = [function(self.task, law, index) for _, law, index in tasks]
+        return [outcomes[k:k + n_scenes] for k in range(0, len(outcomes), n_scenes)]
+
     def evaluate_batch(self, Z: np.ndarray) -> np.ndarray:
         """Objective values ``(k,)`` of the free-parameter vectors ``Z`` ``(k, n_free)``."""
         n_scenes = len(self.scenes)
@@ -368,10 +427,13 @@ class FitObjective:
             laws.append(None if self.constraints == "hard" and violations[k] > 0 else law)
         tasks = [(law, index) for law in laws if law is not None for index in range(n_scenes)]
         if self.pool is not None:
-            outcomes = list(self.pool.map(_worker_evaluate, tasks,
-                                          chunksize=max(1, len(tasks) // (4 * self.num_workers))))
+            # One batched march per chunk; a few chunks per worker balance the load.
+            size = max(1, -(-len(tasks) // (2 * self.num_workers)))
+            chunks = [tasks[k:k + size] for k in range(0, len(tasks), size)]
+            outcomes = [outcome for chunk in self.pool.map(_worker_evaluate_tasks, chunks)
+                        for outcome in chunk]
         else:
-            outcomes = [_evaluate_scene(self.task, law, index) for law, index in tasks]
+            outcomes = _evaluate_tasks(self.task, tasks)
         outcomes.reverse()
         values = np.empty(len(Z))
         for k, law in enumerate(laws):
@@ -520,6 +582,7 @@ def fit(
     progress_interval_s: float | None = 10.0,
     representation: str = "T",
     inlet_fraction: str = "fixed",
+    uncertainty: bool = True,
 ) -> FitResult:
     """Fit ``law``'s parameters to the measurements of ``scenes``, starting from ``law``.
 
@@ -561,6 +624,9 @@ def fit(
             out-of-plane fraction of every round-trip-lifted inlet is re-estimated for each
             candidate law, :func:`orientflow.inlet.estimate_fraction`: a joint fit of f and
             the law, about 12 solves per scene and evaluation).
+        uncertainty: after the fit, compute the local uncertainty at the best point
+            (:func:`orientflow.uncertainty.local_uncertainty`: Jacobian of the residuals,
+            covariance, standard errors, flat directions); logged, in ``result.uncertainty``.
 
     Returns:
         The :class:`FitResult`, with the full history.
@@ -610,8 +676,18 @@ def fit(
             interrupted = True
             fit_objective.abandon()
         fit_objective._progress(final=True)
-    history = fit_objective.history()
-    n_evaluations = int(history["objective"].size)
+        history = fit_objective.history()
+        n_evaluations = int(history["objective"].size)
+        local = None
+        if uncertainty and not interrupted and n_evaluations:
+            from orientflow.uncertainty import local_uncertainty
+
+            try:
+                local = local_uncertainty(fit_objective, history["parameters"][int(np.argmin(
+                    history["objective"]))][fit_objective.free_index], lower, upper)
+            except KeyboardInterrupt:
+                interrupted = True
+                fit_objective.abandon()
     if interrupted and n_evaluations == 0:
         raise FitInterrupted("fit interrupted by the user (Ctrl-C) before any evaluation "
                              "completed")
@@ -626,7 +702,7 @@ def fit(
         constraints=constraints, scene_names=[scene.name for scene in scenes],
         start_value=float(history["objective"][0]),
         stop_reason="interrupted" if interrupted else result.stop_reason,
-        failures=fit_objective.failures,
+        failures=fit_objective.failures, uncertainty=local,
     )
     if interrupted:
         raise FitInterrupted(f"fit interrupted by the user (Ctrl-C) after {n_evaluations} "
@@ -777,7 +853,10 @@ def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any],
 
     scenes = prepare_inlets(list(scenes), law, solve_options, inlet_fraction,
                             representation=representation)
-    return [score(solve(scene, law, **solve_options), scene, representation)
+    # The same (compiled where available) path as the fit's evaluations, so a scene's score
+    # here is exactly the one the fit saw.
+    return [score(solve(scene, law, **{"compiled": True, **solve_options}), scene,
+                  representation)
             for scene in scenes]
 
 
@@ -903,6 +982,9 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
         json.dumps({"synthetic": comparison.synthetic, "scenes": comparison.scene_names,
                     **comparison.scalars()}, indent=1))
     write_convergence_plot(comparison.fit, context.output_dir, scenes, context.warnings)
+    from orientflow.uncertainty import report_fit
+
+    report_fit(cfg, comparison.fit, scenes, options, context)
     for name, value in comparison.eq320().items():
         if value > 0:
             context.warnings.append(f"the {name} law violates eq. 3.20 (|lam| < 1 with the "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.semi_lagrangian import SemiLagrangian, departure_points, midpoint_guess
 from orientflow.schemes.spaces import RowCoefficients, choose_space
 from orientflow.solution import Diagnostics, Solution
-from orientflow.tensors import check_realisable
+from orientflow.tensors import Realisability, check_realisable
 
 SCHEMES: dict[str, type[Scheme]] = {
     cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
@@ -200,6 +201,7 @@ def solve(
     divergence_bound: float = 10.0,
     max_courant: float | None = None,
     check: bool = True,
+    compiled: bool | None = None,
     **scheme_options,
 ) -> Solution:
     """March the steady orientation field of ``scene`` under ``law`` from the inlet row down.
@@ -236,6 +238,10 @@ def solve(
             the damping of the psi term keeps the explicit schemes stable beyond their
             advective limit on many scenes, so the limit is the user's choice.
         check: compute the realisability check of the result (a few ms).
+        compiled: march with the scheme's compiled kernels (True), with its numpy ``step``
+            (False), or as ``ORIENTFLOW_NUMBA`` says (None; default ``auto``: compiled for
+            marches big enough to repay loading them, see
+            :mod:`orientflow.schemes.kernels`).  Both agree to round-off.
         **scheme_options: passed to the scheme (e.g. ``tol``, ``max_iterations``).
 
     Returns:
@@ -249,6 +255,69 @@ def solve(
     if not (isinstance(stagnant_noise, (int, float)) and stagnant_noise >= 0):
         raise ConfigError(f"stagnant_noise must be a number >= 0, got {stagnant_noise!r}")
     stepper = make_scheme(scheme, **scheme_options)
+    options = dict(substeps=substeps, v_min=v_min, on_failure=on_failure,
+                   exact_gradient=exact_gradient, gradient=gradient,
+                   stagnant_noise=stagnant_noise, velocity_noise=velocity_noise, space=space,
+                   divergence_bound=divergence_bound, max_courant=max_courant, check=check)
+    from orientflow.schemes import batch
+
+    work = scene.shape[0] * scene.shape[1] * substeps
+    if batch.use_compiled(stepper, work, space, compiled):
+        (outcome,) = batch.solve_batch([(scene, law)], stepper, compiled=True, **options)
+        if isinstance(outcome, SolverError):
+            raise outcome
+        return outcome
+    return march_numpy(set_up(scene, law, stepper, **options))
+
+
+@dataclass
+class Setup:
+    """What a solve prepares before marching (shared by the numpy and compiled paths).
+
+    Attributes:
+        scene, law, stepper: the inputs.
+        kinematics: the velocity gradients; u, v: the velocity the march uses ``(ny, nx)``
+            (the gradient estimator's smoothed field), mm/s.
+        space: the state space; problem: the row equations.
+        constant_parameters: ``(lam, psi)`` of a law that does not depend on A, else None.
+        v_threshold: speed (mm/s) at or below which a node is stagnant.
+        stagnant, failed: ``(ny, nx)`` masks (failed: marked so far).
+        diagnostics: filled while marching; policy: the per-step failure tests.
+        h: step in y, mm; substeps, on_failure, divergence_bound, check: the options.
+    """
+
+    scene: Scene
+    law: Law
+    stepper: Scheme
+    kinematics: object
+    u: np.ndarray
+    v: np.ndarray
+    space: object
+    problem: RowProblem
+    constant_parameters: tuple[float, float] | None
+    v_threshold: float
+    stagnant: np.ndarray
+    failed: np.ndarray
+    diagnostics: Diagnostics
+    policy: _FailurePolicy
+    h: float
+    substeps: int
+    on_failure: str
+    divergence_bound: float
+    check: bool
+
+
+def set_up(scene: Scene, law: Law, stepper: Scheme, *, substeps: int = 1, v_min: float = 1e-3,
+           on_failure: str = "raise", exact_gradient: bool = False,
+           gradient: str | GradientEstimator | None = DEFAULT_GRADIENT,
+           stagnant_noise: float = 1.0, velocity_noise: float | None = None,
+           space: str = "auto", divergence_bound: float = 10.0,
+           max_courant: float | None = None, check: bool = True) -> Setup:
+    """Prepare one solve (see :func:`solve` for the arguments, validated there).
+
+    Raises:
+        SolverError: ``on_failure="raise"`` and a node exceeds ``max_courant``.
+    """
     kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
     # The velocity the march transports with: the estimator's smoothed field, so that the
     # advection, the 1/v and the gradient describe one field.
@@ -257,11 +326,8 @@ def solve(
     noise = kinematics.noise_level if velocity_noise is None else float(velocity_noise)
     state_space = choose_space(kinematics, scene.A_inlet, space)
     ny, nx = scene.shape
-    start = time.perf_counter()
     problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx)
     v_threshold = max(v_min * float(np.max(v)), stagnant_noise * noise)
-    rows = _Rows(kinematics.L, u, v, v_threshold, problem, substeps, stepper,
-                 scene.dy / substeps)
     stagnant = v <= v_threshold
     failed = np.zeros((ny, nx), dtype=bool)
     diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
@@ -286,16 +352,25 @@ def solve(
                 f"max_courant={max_courant:g} ({int(beyond.sum())} node(s)); use more "
                 "substeps, an implicit scheme, or on_failure='mask'")
         failed |= beyond
+    policy = _FailurePolicy(on_failure, stepper.name, scene.name, substeps, problem,
+                            diagnostics)
+    return Setup(scene, law, stepper, kinematics, u, v, state_space, problem,
+                 problem.constant_parameters, v_threshold, stagnant, failed, diagnostics,
+                 policy, h, substeps, on_failure, float(divergence_bound), bool(check))
 
+
+def march_numpy(setup: Setup) -> Solution:
+    """March one prepared solve row by row with the scheme's numpy ``step``."""
+    scene, stepper, substeps = setup.scene, setup.stepper, setup.substeps
+    state_space, problem, diagnostics, h = setup.space, setup.problem, setup.diagnostics, setup.h
+    ny, nx = scene.shape
+    start = time.perf_counter()
+    rows = _Rows(setup.kinematics.L, setup.u, setup.v, setup.v_threshold, problem, substeps,
+                 stepper, h)
     states = np.empty((ny, nx, state_space.m))
     s = state_space.pack(scene.A_inlet)
     states[0] = s
-    policy = _FailurePolicy(on_failure, stepper.name, scene.name, substeps, problem,
-                            diagnostics)
-    # Inlet nodes that are not realisable (e.g. the thesis lift's A33 < 0) fall under the
-    # policy like any other: raise naming the column, or mark them (and what they feed).
-    failed[0] |= policy.non_realisable(s, s, flowing=~stagnant[0], row=0)
-    invalid = failed[0] | stagnant[0]  # of the state s, which every step starts from
+    invalid = inlet_policy(setup, s)
     for i in range(ny - 1):
         steps = rows.steps(i)
         for k in range(substeps):
@@ -308,48 +383,98 @@ def solve(
             s_new = result.s
             if not flowing.all():
                 np.copyto(s_new, s, where=~flowing[:, None])
-            largest = float(np.abs(s_new).max())
-            # NaN fails the comparison, so only a suspect row pays for the per-node check.
-            failed_here = np.zeros(nx, dtype=bool)
-            if not (result.converged and largest <= divergence_bound):
-                bad = ~np.all(np.isfinite(s_new), axis=1) | (
-                    np.abs(np.nan_to_num(s_new, nan=np.inf)).max(axis=1) > divergence_bound)
-                if bad.any():
-                    column = int(np.argmax(bad))
-                    what = (f"values diverged (non-finite or beyond {divergence_bound:g}) at "
-                            f"{int(bad.sum())} node(s), first at column {column}")
-                else:
-                    column = result.column
-                    what = f"{result.message}, worst at column {column}"
-                if on_failure == "raise":
-                    raise SolverError(
-                        f"scheme {stepper.name!r} failed stepping from row {i} to row "
-                        f"{i + 1} (substep {k + 1} of {substeps}) at column {column} of scene "
-                        f"{scene.name!r}: {what}; try scheme='semi_lagrangian', more "
-                        "substeps, or on_failure='mask'")
-                diagnostics.newton_failures += int(not result.converged)
-                diagnostics.diverged_nodes += int(bad.sum())
-                if i + 1 not in diagnostics.failed_rows:
-                    diagnostics.failed_rows.append(i + 1)
-                hold = bad if result.converged else np.ones(nx, dtype=bool)
-                s_new[hold] = s[hold]
-                failed_here = hold & flowing
-            dependent = policy.dependent(invalid, old[0], new[0], h, flowing & ~failed_here)
-            failed_here |= policy.non_realisable(s_new, s, flowing & ~failed_here, row=i + 1,
-                                                 substep=k, inherited=dependent)
-            failed_here |= dependent
-            s = s_new
-            invalid = failed_here | ~flowing
-        failed[i + 1] |= invalid & ~stagnant[i + 1]
-        invalid |= failed[i + 1]  # nodes marked before the march (Courant limit) feed too
+            s, invalid = step_policy(setup, i, k, s, s_new, flowing, invalid, old[0], new[0],
+                                     result.converged, result.message, result.column)
+        invalid = row_policy(setup, i, invalid)
         states[i + 1] = s
-    diagnostics.wall_time_s = time.perf_counter() - start
+    return finish(setup, states, time.perf_counter() - start)
 
-    A = state_space.unpack(states)
-    valid = ~stagnant & ~failed
-    diagnostics.n_stagnant = int(stagnant.sum())
+
+def inlet_policy(setup: Setup, s: np.ndarray) -> np.ndarray:
+    """Inlet nodes that are not realisable (e.g. the thesis lift's A33 < 0) fall under the
+    policy like any other (raise naming the column, or marked with what they feed); returns
+    the invalid nodes ``(nx,)`` of the inlet state, which the first step starts from."""
+    setup.failed[0] |= setup.policy.non_realisable(s, s, flowing=~setup.stagnant[0], row=0)
+    return setup.failed[0] | setup.stagnant[0]
+
+
+def step_policy(setup: Setup, i: int, k: int, s: np.ndarray, s_new: np.ndarray,
+                flowing: np.ndarray, invalid: np.ndarray, row_old: RowCoefficients,
+                row_new: RowCoefficients, converged: bool = True, message: str = "",
+                column: int = -1) -> tuple[np.ndarray, np.ndarray]:
+    """The failure policy after one step from grid row ``i`` (substep ``k``): ``(s_new,
+    invalid)`` with diverged nodes held (or raised), non-realisable nodes held (or raised),
+    and the invalid nodes of the new state: failed, dependent (their characteristic comes
+    from an invalid node of ``invalid``) or not flowing."""
+    diagnostics, policy, h = setup.diagnostics, setup.policy, setup.h
+    divergence_bound, nx = setup.divergence_bound, s.shape[0]
+    largest = float(np.abs(s_new).max())
+    # NaN fails the comparison, so only a suspect row pays for the per-node check.
+    failed_here = np.zeros(nx, dtype=bool)
+    if not (converged and largest <= divergence_bound):
+        bad = ~np.all(np.isfinite(s_new), axis=1) | (
+            np.abs(np.nan_to_num(s_new, nan=np.inf)).max(axis=1) > divergence_bound)
+        if bad.any():
+            column = int(np.argmax(bad))
+            what = (f"values diverged (non-finite or beyond {divergence_bound:g}) at "
+                    f"{int(bad.sum())} node(s), first at column {column}")
+        else:
+            what = f"{message}, worst at column {column}"
+        if setup.on_failure == "raise":
+            raise SolverError(
+                f"scheme {setup.stepper.name!r} failed stepping from row {i} to row "
+                f"{i + 1} (substep {k + 1} of {setup.substeps}) at column {column} of scene "
+                f"{setup.scene.name!r}: {what}; try scheme='semi_lagrangian', more "
+                "substeps, or on_failure='mask'")
+        diagnostics.newton_failures += int(not converged)
+        diagnostics.diverged_nodes += int(bad.sum())
+        if i + 1 not in diagnostics.failed_rows:
+            diagnostics.failed_rows.append(i + 1)
+        hold = bad if converged else np.ones(nx, dtype=bool)
+        s_new[hold] = s[hold]
+        failed_here = hold & flowing
+    dependent = policy.dependent(invalid, row_old, row_new, h, flowing & ~failed_here)
+    failed_here |= policy.non_realisable(s_new, s, flowing & ~failed_here, row=i + 1,
+                                         substep=k, inherited=dependent)
+    failed_here |= dependent
+    return s_new, failed_here | ~flowing
+
+
+def row_policy(setup: Setup, i: int, invalid: np.ndarray) -> np.ndarray:
+    """Mark the invalid flowing nodes of grid row ``i + 1`` failed; returns the invalid
+    nodes the next step starts from (those marked before the march feed too)."""
+    failed = setup.failed
+    failed[i + 1] |= invalid & ~setup.stagnant[i + 1]
+    return invalid | failed[i + 1]
+
+
+def finish(setup: Setup, states: np.ndarray, march_seconds: float,
+           compiled: bool = False) -> Solution:
+    """The :class:`Solution` of a march: A from the packed ``states`` ``(ny, nx, m)``, masks,
+    counts and (with ``check``) the realisability of the valid nodes.
+
+    ``compiled``: unpack and check planar states with the compiled kernels (same checks).
+    """
+    diagnostics = setup.diagnostics
+    diagnostics.wall_time_s = march_seconds
+    valid = ~setup.stagnant & ~setup.failed
+    diagnostics.n_stagnant = int(setup.stagnant.sum())
     diagnostics.n_invalid = int((~valid).sum())
-    if check:
-        diagnostics.realisability = check_realisable(A[valid])
-    return Solution(A=A, valid=valid, stagnant=stagnant, diagnostics=diagnostics,
-                    scene_name=scene.name, law=repr(law), scheme=stepper.name)
+    if compiled:
+        from orientflow.schemes import kernels_shared as kernels
+
+        A = np.empty((*states.shape[:-1], 3, 3))
+        kernels.planar_unpack(states.reshape(-1, 4), A.reshape(-1, 3, 3))
+        if setup.check:
+            failing, trace_error, smallest, largest = kernels.planar_realisability(
+                states[valid], 1e-8)
+            diagnostics.realisability = Realisability(
+                n_nodes=int(failing.size), n_failing=int(failing.sum()), max_asymmetry=0.0,
+                max_trace_error=float(trace_error), min_eigenvalue=float(smallest),
+                max_eigenvalue=float(largest), failing=failing)
+    else:
+        A = setup.space.unpack(states)
+        if setup.check:
+            diagnostics.realisability = check_realisable(A[valid])
+    return Solution(A=A, valid=valid, stagnant=setup.stagnant, diagnostics=diagnostics,
+                    scene_name=setup.scene.name, law=repr(setup.law), scheme=setup.stepper.name)

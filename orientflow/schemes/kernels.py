@@ -1,0 +1,121 @@
+"""Optional compiled (numba) row kernels of the march, with the numpy schemes as fallback.
+
+A scheme that has a compiled kernel offers it through ``Scheme.compiled_step()``; the
+driver (:mod:`orientflow.schemes.march`) then marches with it and otherwise with the scheme's
+numpy ``step``, which stays the reference the kernels are tested against (agreement to 1e-12).
+Laws stay numpy: the driver evaluates a law and hands its ``(lam, psi)`` per node to the
+kernel, so plugin laws work unchanged.
+
+Kernels are compiled with ``numba.njit(cache=True)`` on first use and cached on disk (in the
+package's ``__pycache__``, or numba's user cache directory where that is not writable), so
+only the first run on a machine pays the compile time; a later process still pays about
+0.5 s of CPU to import numba and load them.  Which path a march takes
+(:func:`wanted`): ``ORIENTFLOW_NUMBA=auto`` (default) compiles marches big enough to repay
+that (``AUTO_MIN_WORK``; a fit asks for the kernels, a single thesis-grid solve does not),
+``always`` or ``never``; ``solve(..., compiled=True/False)`` decides per call.
+``ORIENTFLOW_DISABLE_NUMBA=1`` (any value but ``""`` and ``"0"``) forces the numpy path, as
+does numba being absent.
+
+Kernels work on a *batch*: ``P`` problems of the same grid shape stacked along a leading
+axis (each with its own velocity field, spacing, threshold and ``(lam, psi)``), so a fit
+evaluation marches all of its scenes, and a CMA generation all of its candidates, in one
+march.  Every node's arithmetic is the same whatever the batch, so a batched solve is
+bit-identical to the separate solves.
+
+Planar state ``s = (A11, A12, A22, A33)``; per-node velocity gradient components
+``L11, L12, L21, L22`` (1/s) with ``L[a, b] = d v_a / d x_b``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+DISABLE_VARIABLE = "ORIENTFLOW_DISABLE_NUMBA"
+MODE_VARIABLE = "ORIENTFLOW_NUMBA"
+MODES = ("auto", "always", "never")
+# In "auto" mode a march uses the kernels when it has at least this many node-steps (nodes
+# per row x steps x problems): loading numba and the cached kernels costs about 0.5 s of CPU
+# once per process, which a march repays at about 2.6 us per node-step (measured on the
+# semi-Lagrangian scheme, docs/benchmarks.md), i.e. from about 20 thesis-grid solves on.
+AUTO_MIN_WORK = 200_000
+
+_numba = None
+_checked = False
+_override: str | None = None
+_plain = False  # set when the kernels were defined as plain Python (numba absent or off)
+
+
+def _load_numba():
+    global _numba, _checked
+    if not _checked:
+        _checked = True
+        try:
+            import numba
+        except ImportError:
+            numba = None
+        _numba = numba
+    return _numba
+
+
+def mode() -> str:
+    """``"auto"`` (default), ``"always"`` or ``"never"``: ``ORIENTFLOW_NUMBA``, with
+    ``ORIENTFLOW_DISABLE_NUMBA`` (any value but ``""`` and ``"0"``) meaning never, and
+    :func:`forced` above both."""
+    if _override is not None:
+        return _override
+    if os.environ.get(DISABLE_VARIABLE, "") not in ("", "0"):
+        return "never"
+    value = os.environ.get(MODE_VARIABLE, "auto").strip().lower() or "auto"
+    aliases = {"1": "always", "true": "always", "on": "always", "0": "never",
+               "false": "never", "off": "never"}
+    value = aliases.get(value, value)
+    if value not in MODES:
+        raise ValueError(f"{MODE_VARIABLE} must be one of {MODES} (or 1/0), got {value!r}")
+    return value
+
+
+def enabled() -> bool:
+    """True when compiled kernels can be used: numba importable and the mode not never
+    (imports numba)."""
+    return mode() != "never" and not _plain and _load_numba() is not None
+
+
+def wanted(work: int, requested: bool | None = None) -> bool:
+    """Whether a march of ``work`` node-steps uses the kernels: ``requested`` True or False
+    decides (unless the mode is never), None leaves it to the mode (``auto``: from
+    ``AUTO_MIN_WORK`` node-steps on).  Imports numba only when the answer may be yes."""
+    chosen = mode()
+    if chosen == "never" or requested is False:
+        return False
+    if requested or chosen == "always" or work >= AUTO_MIN_WORK:
+        return enabled()
+    return False
+
+
+@contextmanager
+def forced(use_kernels: bool) -> Iterator[None]:
+    """Within the block, use the compiled kernels for every march (if numba is there) or the
+    numpy path only; for benchmarks and tests that compare the two in one process."""
+    global _override
+    previous, _override = _override, "always" if use_kernels else "never"
+    try:
+        yield
+    finally:
+        _override = previous
+
+
+def jit(function: Callable) -> Callable:
+    """``numba.njit(cache=True)`` of ``function`` when numba is there, else ``function``.
+
+    Compilation happens lazily, at the first call, so importing orientflow costs nothing; the
+    plain-Python function is kept as ``.py_func`` either way.
+    """
+    global _plain
+    numba = None if mode() == "never" else _load_numba()
+    if numba is None:  # kernels defined without numba stay unused in this process
+        _plain = True
+        function.py_func = function
+        return function
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(function)
