@@ -242,3 +242,23 @@ def test_a_window_off_the_axis_uses_one_sided_stencils_and_u_over_r():
     np.testing.assert_allclose(L[..., 0, 0], derivative(annulus.u, annulus.dx, axis=1))
     solution = of.solve(annulus, of.Nadler(), "semi_lagrangian", gradient=None)
     assert solution.diagnostics.space == "planar" and solution.valid.any()
+
+
+def test_compiled_kernels_carry_the_hoop_rate():
+    """The numba kernels (when numba is installed) march the silo as the numpy path does."""
+    from orientflow.schemes import kernels
+
+    if not kernels.enabled():
+        pytest.skip("numba is not installed: only the numpy path exists")
+    silo = of.kinematic_silo(nx=16, ny=40, height_above_orifice=40.0, window=None)
+    for scheme, substeps in (("semi_lagrangian", 1), ("explicit", 4)):
+        with kernels.forced(False):
+            numpy_path = of.solve(silo, of.Nadler(), scheme, exact_gradient=True,
+                                  substeps=substeps)
+        with kernels.forced(True):
+            compiled = of.solve(silo, of.Nadler(), scheme, exact_gradient=True,
+                                substeps=substeps)
+        general = of.solve(silo, of.Nadler(), scheme, exact_gradient=True, substeps=substeps,
+                           space="general")
+        np.testing.assert_allclose(compiled.A, numpy_path.A, atol=1e-12, err_msg=scheme)
+        np.testing.assert_allclose(compiled.A, general.A, atol=1e-12, err_msg=scheme)

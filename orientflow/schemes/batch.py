@@ -166,7 +166,7 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
     ny, nx = setups[0].scene.shape
     substeps = setups[0].substeps
     space = setups[0].space
-    fields = np.empty((n_problems, 6, ny, nx))
+    fields = np.empty((n_problems, 7, ny, nx))
     scalars = np.empty((n_problems, 4))
     states = np.empty((n_problems, ny, nx, 4))
     lam = np.empty((n_problems, nx))
@@ -183,6 +183,7 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
         fields[p, 0], fields[p, 1] = L[..., 0, 0], L[..., 0, 1]
         fields[p, 2], fields[p, 3] = L[..., 1, 0], L[..., 1, 1]
         fields[p, 4], fields[p, 5] = setup.u, setup.v
+        fields[p, 6] = L[..., 2, 2]  # the hoop rate of axisymmetric flow (0 in planar)
         scalars[p] = (setup.v_threshold, setup.scene.dx, setup.h, setup.divergence_bound)
         states[p, 0] = space.pack(setup.scene.A_inlet)
         setup.failed = failed[p]

@@ -21,7 +21,7 @@ from orientflow.schemes.kernels_shared import (
 )
 
 # Rows of the stacked per-problem fields (see orientflow.schemes.batch.Stack).
-L11, L12, L21, L22, U, V = range(6)
+L11, L12, L21, L22, U, V, L33 = range(7)
 # Columns of the per-problem scalars.
 THRESHOLD, DX, H, BOUND = range(4)
 
@@ -37,7 +37,8 @@ def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, 
         new: out, states ``(P, nx, 4)`` at fraction ``f_new``.
         i: grid row the step starts from (the interval ``i .. i + 1``).
         f_old, f_new: fractions of the interval at the step's start and end.
-        fields: ``(P, 6, ny, nx)``: L11, L12, L21, L22 (1/s), u, v (mm/s) of each problem.
+        fields: ``(P, 7, ny, nx)``: L11, L12, L21, L22 (1/s), u, v (mm/s), L33 (1/s) of each
+            problem.
         scalars: ``(P, 4)``: v threshold (mm/s), dx (mm), step h (mm), divergence bound.
         lam, psi: ``(P, nx)`` law parameters at the start states.
         active: ``(P,)`` problems still marching (the others are copied).
@@ -62,15 +63,16 @@ def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, 
                 for c in range(4):
                     new[p, j, c] = old[p, j, c]
             else:
-                d11, d12, d22, w, dev_norm = planar_gradient(
+                d11, d12, d22, d33, w, dev_norm = planar_gradient(
                     interpolated(fields, L11, p, i, j, f_old),
                     interpolated(fields, L12, p, i, j, f_old),
                     interpolated(fields, L21, p, i, j, f_old),
-                    interpolated(fields, L22, p, i, j, f_old))
+                    interpolated(fields, L22, p, i, j, f_old),
+                    interpolated(fields, L33, p, i, j, f_old))
                 inv_v = 1.0 / interpolated(fields, V, p, i, j, f_old)
                 u = interpolated(fields, U, p, i, j, f_old)
                 s0, s1, s2, s3 = old[p, j, 0], old[p, j, 1], old[p, j, 2], old[p, j, 3]
-                f0, f1, f2, f3 = planar_rate(s0, s1, s2, s3, d11, d12, d22, w, dev_norm,
+                f0, f1, f2, f3 = planar_rate(s0, s1, s2, s3, d11, d12, d22, d33, w, dev_norm,
                                              lam[p, j], psi[p, j])
                 new[p, j, 0] = s0 + h * (inv_v * (f0 - u * x_derivative(old[p, :, 0], j, nx,
                                                                           dx)))

@@ -23,7 +23,7 @@ import numpy as np
 from orientflow.schemes.kernels import jit
 from orientflow.schemes.kernels_shared import departure_feet, flowing_at, interpolated, land
 
-L11, L12, L21, L22, U, V = range(6)
+L11, L12, L21, L22, U, V, L33 = range(7)
 THRESHOLD, DX, H, BOUND = range(4)
 ISO = 1.0 / 3.0
 LOG_2 = math.log(2.0)
@@ -31,8 +31,9 @@ LOG_2 = math.log(2.0)
 
 @jit
 def row_coefficients(fields, scalars, p, i, j, f):
-    """``(flowing, u/v, t, t (d11 - d22)/2, t d12, t w, t (d11 + d22)/2, |D'| t)`` of node
-    ``j`` at fraction ``f`` of interval ``i`` (``t = h / (2 v)``; zeros where stagnant)."""
+    """``(flowing, u/v, t, t (d11 - d22)/2, t d12, t w, t ((d11 + d22)/2 - d33), |D'| t)`` of
+    node ``j`` at fraction ``f`` of interval ``i`` (``t = h / (2 v)``; zeros where stagnant;
+    ``d33`` the hoop rate of axisymmetric flow, see ``semi_lagrangian.planar_exponential``)."""
     flowing = flowing_at(fields, V, scalars[p, THRESHOLD], p, i, j, f)
     inv_v = 1.0 / interpolated(fields, V, p, i, j, f) if flowing else 0.0
     u_v = interpolated(fields, U, p, i, j, f) * inv_v
@@ -41,13 +42,15 @@ def row_coefficients(fields, scalars, p, i, j, f):
     d22 = interpolated(fields, L22, p, i, j, f)
     l12 = interpolated(fields, L12, p, i, j, f)
     l21 = interpolated(fields, L21, p, i, j, f)
+    d33 = interpolated(fields, L33, p, i, j, f)
     d12 = 0.5 * (l12 + l21)
     w = 0.5 * (l12 - l21)
-    trace = d11 + d22
-    squared = d11 * d11 + d12 * d12 + d12 * d12 + d22 * d22 - trace * trace / 3.0
+    trace = d11 + d22 + d33
+    squared = (d11 * d11 + d12 * d12 + d12 * d12 + d22 * d22 + d33 * d33
+               - trace * trace / 3.0)
     dev_t = math.sqrt(max(squared, 0.0)) * t
-    return (flowing, u_v, t, 0.5 * (d11 - d22) * t, d12 * t, w * t, 0.5 * (d11 + d22) * t,
-            dev_t)
+    return (flowing, u_v, t, 0.5 * (d11 - d22) * t, d12 * t, w * t,
+            (0.5 * (d11 + d22) - d33) * t, dev_t)
 
 
 @jit

@@ -17,13 +17,15 @@ ISO = 1.0 / 3.0
 
 
 @jit
-def planar_rate(s0, s1, s2, s3, d11, d12, d22, w, dev_norm, lam, psi):
-    """The rate ``F`` (eq. 2.12, planar) of one node's state, 1/s: returns 4 floats."""
-    a_dot_d = d11 * s0 + 2.0 * d12 * s1 + d22 * s2
+def planar_rate(s0, s1, s2, s3, d11, d12, d22, d33, w, dev_norm, lam, psi):
+    """The rate ``F`` (eq. 2.12, planar space) of one node's state, 1/s: returns 4 floats.
+
+    ``d33`` is the hoop rate of axisymmetric flow (0 in planar flow)."""
+    a_dot_d = d11 * s0 + 2.0 * d12 * s1 + d22 * s2 + d33 * s3
     st0 = 2.0 * d11 * s0 + 2.0 * d12 * s1 - 2.0 * a_dot_d * s0
     st1 = d12 * s0 + (d11 + d22) * s1 + d12 * s2 - 2.0 * a_dot_d * s1
     st2 = 2.0 * d12 * s1 + 2.0 * d22 * s2 - 2.0 * a_dot_d * s2
-    st3 = -2.0 * a_dot_d * s3
+    st3 = 2.0 * d33 * s3 - 2.0 * a_dot_d * s3
     relax = psi * dev_norm
     f0 = 2.0 * w * s1 + lam * st0 - relax * (s0 - ISO)
     f1 = -w * s0 + w * s2 + lam * st1 - relax * s1
@@ -33,12 +35,14 @@ def planar_rate(s0, s1, s2, s3, d11, d12, d22, w, dev_norm, lam, psi):
 
 
 @jit
-def planar_gradient(L11, L12, L21, L22):
-    """``(d11, d12, d22, w, |D'|)`` of an in-plane velocity gradient (D33 = 0)."""
+def planar_gradient(L11, L12, L21, L22, L33):
+    """``(d11, d12, d22, d33, w, |D'|)`` of a velocity gradient without out-of-plane shear
+    (``L33`` the hoop rate of axisymmetric flow, 0 in planar flow)."""
     d12 = 0.5 * (L12 + L21)
     w = 0.5 * (L12 - L21)
-    dev2 = L11 * L11 + L22 * L22 + 2.0 * d12 * d12 - (L11 + L22) * (L11 + L22) / 3.0
-    return L11, d12, L22, w, math.sqrt(max(dev2, 0.0))
+    trace = L11 + L22 + L33
+    dev2 = L11 * L11 + L22 * L22 + L33 * L33 + 2.0 * d12 * d12 - trace * trace / 3.0
+    return L11, d12, L22, L33, w, math.sqrt(max(dev2, 0.0))
 
 
 @jit
