@@ -1,7 +1,7 @@
 """Homogeneous flows: the model in time for a constant velocity gradient.
 
 :func:`homogeneous` integrates eq. 2.12 for any law.  For a law whose lam and psi do not
-depend on A, the substitution ``A = B / tr(B)`` makes the model linear (science.md section 6),
+depend on A, the substitution ``A = B / tr(B)`` makes the model linear (docs/model.md section 6),
 
     dB/dt = M B + B M^T + c tr(B) I,    M = W + lam D,    c = psi |D'| / 3,
 

@@ -1,7 +1,7 @@
 """Velocity gradients of a gridded velocity field, and the velocity the march uses.
 
 Derivatives are second-order finite differences: central inside, one-sided at the first and
-last node (thesis eqs. 3.10-3.12 with the erratum of science.md section 3: the forward
+last node (thesis eqs. 3.10-3.12 with the erratum in docs/model.md section 9: the forward
 formula is ``(-3 f_j + 4 f_{j+1} - f_{j+2}) / (2 dx)`` and the spacing is the spacing of the
 axis differentiated).  The same three stencils build the matrix the implicit schemes use, so
 the field and the march differentiate alike.  A gradient estimator

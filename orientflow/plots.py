@@ -204,7 +204,7 @@ def _save(plt: Any, fig: Any, path: str | Path, dpi: int) -> bool:
 
 def measured_tensor(scene: Any) -> np.ndarray | None:
     """The measurement as 2D trace-1 tensors in the model's symmetry-axis convention,
-    ``(ny, nx, 2, 2)``, or None without a measurement (eq. 4.2, science.md section 4)."""
+    ``(ny, nx, 2, 2)``, or None without a measurement (eq. 4.2, docs/model.md section 4)."""
     if scene.measurement is None:
         return None
     convention = getattr(scene, "measurement_convention", "symmetry_axis")

@@ -1,6 +1,6 @@
 """Between the model's 3D orientation tensor and the experiment's 2D measurement.
 
-Conventions (science.md section 4; thesis eqs. 3.16, 4.1-4.3):
+Conventions (docs/model.md section 4; thesis eqs. 3.16, 4.1-4.3):
 
 * ``Q`` is the measured 2D traceless tensor, shape ``(..., 2, 2)``, ``Q11 = -Q22``.  Its
   norm ``|Q|_F`` is in [0, 1] and equals the eigenvalue gap of the trace-1 tensor

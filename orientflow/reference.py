@@ -1,6 +1,6 @@
 """Reference solutions of analytic scenes, independent of the marching discretisation.
 
-In steady flow the model (thesis eq. 2.12) is an ODE along each streamline (science.md
+In steady flow the model (thesis eq. 2.12) is an ODE along each streamline (docs/model.md
 section 3): with y as the parameter, ``dx/dy = u/v`` and ``dA/dy = F(A, L)/v``.  For a scene
 made by :func:`orientflow.kinematic_hopper` the velocity and its gradient are known exactly
 at every point (:func:`orientflow.scenes.hopper.hopper_velocity`) and so is the inlet

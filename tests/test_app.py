@@ -74,7 +74,7 @@ def test_override_run_writes_fields_and_reports_the_eq_3_20_violation(tmp_path):
                                             "psi_c": 1.3951}
     diagnostics = summary["scenes"][0]["diagnostics"]
     assert diagnostics["scheme"] == "crank_nicolson"
-    # Table 4.1's law gives |lam| > 1 for rice at low ordering (science.md section 2).
+    # Table 4.1's law gives |lam| > 1 for rice at low ordering (docs/model.md section 2).
     assert diagnostics["law_lam_max"] > 1.0
     assert diagnostics["law_expectation_violated"] is True
     assert any("eq. 3.20" in w for w in summary["attrs"]["warnings"])

@@ -32,7 +32,7 @@ def _scheme_for(space) -> LinearisedTheta:
 
 
 def test_operator_is_the_linearised_model():
-    """For tr B = 1, Op(B) - tr(Op(B)) B is the model's rate F(B) (science.md section 6)."""
+    """For tr B = 1, Op(B) - tr(Op(B)) B is the model's rate F(B) (docs/model.md section 6)."""
     rng = np.random.default_rng(3)
     n = 6
     L = np.zeros((n, 3, 3))

@@ -148,7 +148,7 @@ def test_solution_error_wraps_angles_axially():
 
 def test_reference_matches_the_linearised_model_integrated_independently():
     """For the A-independent Nadler law, A = B / tr B with dB/dt = M B + B M^T + c tr(B) I
-    (science.md section 6): integrating B along the same streamlines, with no use of
+    (docs/model.md section 6): integrating B along the same streamlines, with no use of
     orientflow.tensors.rate, gives the reference's A."""
     from scipy.integrate import solve_ivp
 

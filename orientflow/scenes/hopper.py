@@ -1,4 +1,4 @@
-"""The kinematic model of hopper flow (science.md section 7) as an analytic scene."""
+"""The kinematic model of hopper flow (docs/model.md section 7) as an analytic scene."""
 
 from __future__ import annotations
 

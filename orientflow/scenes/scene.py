@@ -77,7 +77,7 @@ class Scene:
             and the kinematics carry the hoop rate ``u / r`` (:mod:`orientflow.kinematics`).
         grad_exact: exact velocity gradient ``(ny, nx, 3, 3)`` in 1/s, for testing.
         measurement: measured 2D traceless tensors Q ``(ny, nx, 2, 2)`` in the experiment's
-            convention (science.md section 4); without it a run solves and does not score.
+            convention (docs/model.md section 4); without it a run solves and does not score.
         window: analysis window ``(row_start, row_stop, col_start, col_stop)``, 0-based,
             half-open; None means the whole grid.
         grain: metadata, e.g. ``{"material": "jasmine rice", "minor_mm": 1.5, ...}``.

@@ -1,7 +1,7 @@
 """Linearised theta-method marches: one banded linear solve per step, no Newton iterations.
 
 For a law whose (lam, psi) do not depend on A the model is exactly linearised by
-``A = B / tr(B)`` (science.md section 6): along streamlines
+``A = B / tr(B)`` (docs/model.md section 6): along streamlines
 
     dB/dt = M B + B M^T + c tr(B) I,   M = W + lam D,   c = psi |D'| / 3,
 

@@ -1,6 +1,6 @@
 """The equations of one marching step, separate from the schemes that step them.
 
-In steady planar flow the model reads ``dA/dy = G(A) = (F(A, L) - u dA/dx) / v`` (science.md
+In steady planar flow the model reads ``dA/dy = G(A) = (F(A, L) - u dA/dx) / v`` (docs/model.md
 section 3): y plays the role of time and x of space.  :class:`RowProblem` evaluates G on a
 row, its Jacobian, and solves the row's linear systems.  A row's unknowns couple only
 neighbouring columns (through ``dA/dx``), so its Jacobian is banded with ``2 m`` sub- and
