@@ -17,7 +17,6 @@ jointly on the four cases, score the fitted law per case, and tabulate like Tabl
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import os
@@ -32,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import ConfigError, FitInterrupted
+from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws import Law
 from orientflow.optimisers import OPTIMIZERS, Optimizer
 from orientflow.scenes.scene import Scene
@@ -196,23 +196,23 @@ def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
 
     The rows below the analysis window cannot reach it, so they are cut off once, here.  So
     that the kept rows solve exactly as in the full scene, the cut scene carries the full
-    scene's velocity gradient (finite-difference or exact, as ``solve_options`` asks) as its
-    ``grad_exact`` and is solved with ``exact_gradient=True``, and ``v_min`` is rescaled to
-    the full scene's largest velocity.
+    scene's kinematics (velocity gradient, smoothed velocity and noise level, as the gradient
+    estimator of ``solve_options`` makes them from all rows, or exact; see
+    :meth:`~orientflow.scenes.scene.Scene.top_rows`), and ``v_min`` is rescaled to the full
+    scene's largest velocity.
     """
     rows = _influencing_rows(scene)
     if rows >= scene.shape[0]:
         return scene, dict(solve_options)
     exact = bool(solve_options.get("exact_gradient", False))
-    gradient = scene.kinematics(exact=exact).L[:rows]
-    crop = {name: getattr(scene, name)[:rows] for name in (
-        "u", "v", "measurement", "measurement_valid")
-        if getattr(scene, name, None) is not None}
-    cut = dataclasses.replace(scene, y=scene.y[:rows], grad_exact=gradient, **crop)
+    gradient = solve_options.get("gradient", DEFAULT_GRADIENT)
+    cut = scene.top_rows(rows, exact=exact, gradient=gradient)
+    whole = scene.kinematics(exact=exact, gradient=gradient)
     options = dict(solve_options)
-    options["exact_gradient"] = True
-    options["v_min"] = (float(solve_options.get("v_min", 1e-3)) * float(np.max(scene.v))
-                        / float(np.max(cut.v)))
+    options["v_min"] = (float(solve_options.get("v_min", 1e-3))
+                        * float(np.max(scene.v if whole.v is None else whole.v))
+                        / float(np.max(cut.kinematics(exact=exact, gradient=gradient).v
+                                       if whole.v is not None else cut.v)))
     return cut, options
 
 
@@ -225,30 +225,64 @@ def _evaluate_scene(task: _SceneTask, law: Law, index: int
     failing region.  Never raises for a failure of the model; a programming error still
     raises.
     """
-    from orientflow.scores import score
-
     scene = task.scenes[index]
     start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
             solution = solve(scene, law, **task.solve_options[index])
     except (SolverError, FloatingPointError, np.linalg.LinAlgError) as error:
-        return np.nan, SOLVER_FAILED, str(error), 1.0, time.perf_counter() - start
+        solution = error
+    return _outcome(task, index, solution, time.perf_counter() - start)
+
+
+def _outcome(task: _SceneTask, index: int, solution: Solution | Exception, seconds: float
+             ) -> tuple[float, int, str, float, float]:
+    """The :func:`_evaluate_scene` tuple of a solve's result (or the error that stopped it)
+    that took ``seconds``; scores it."""
+    from orientflow.scores import score
+
+    scene = task.scenes[index]
+    if isinstance(solution, Exception):
+        return np.nan, SOLVER_FAILED, str(solution), 1.0, seconds
     realisability = solution.diagnostics.realisability
     if not realisability.ok:
         return (np.nan, NON_REALISABLE, str(realisability),
-                realisability.n_failing / max(realisability.n_nodes, 1),
-                time.perf_counter() - start)
+                realisability.n_failing / max(realisability.n_nodes, 1), seconds)
+    start = time.perf_counter()
     with np.errstate(all="ignore"):
         value = getattr(score(solution, scene), task.objective)
+    seconds += time.perf_counter() - start
     if not np.isfinite(value):
-        return (np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0,
-                time.perf_counter() - start)
-    return float(value), OK, "", 0.0, time.perf_counter() - start
+        return np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0, seconds
+    return float(value), OK, "", 0.0, seconds
 
 
-def _worker_evaluate(args: tuple[Law, int]) -> tuple[float, int, str, float, float]:
-    return _evaluate_scene(_WORKER_TASK, *args)
+def _evaluate_tasks(task: _SceneTask, pairs: list[tuple[Law, int]]
+                    ) -> list[tuple[float, int, str, float, float]]:
+    """:func:`_evaluate_scene` of every ``(law, scene index)`` pair, the solves marched
+    together by :func:`~orientflow.schemes.batch.solve_batch` (bit-identical to separate
+    solves; it batches what its scheme and grids allow and solves the rest one by one), with
+    the compiled kernels where the scheme has them: a fit's many solves repay loading them."""
+    from orientflow.schemes.batch import solve_batch
+
+    if not pairs:
+        return []
+    start = time.perf_counter()
+    try:
+        with np.errstate(all="ignore"):
+            solutions = solve_batch([(task.scenes[index], law, task.solve_options[index])
+                                     for law, index in pairs], compiled=True)
+    except (FloatingPointError, np.linalg.LinAlgError):
+        return [_evaluate_scene(task, law, index) for law, index in pairs]
+    # Solve time is shared out evenly: the batch marched its problems together.
+    seconds = (time.perf_counter() - start) / len(pairs)
+    return [_outcome(task, index, solution, seconds)
+            for (_, index), solution in zip(pairs, solutions, strict=True)]
+
+
+def _worker_evaluate_tasks(pairs: list[tuple[Law, int]]
+                           ) -> list[tuple[float, int, str, float, float]]:
+    return _evaluate_tasks(_WORKER_TASK, pairs)
 
 
 class FitObjective:
@@ -353,10 +387,13 @@ class FitObjective:
             laws.append(None if self.constraints == "hard" and violations[k] > 0 else law)
         tasks = [(law, index) for law in laws if law is not None for index in range(n_scenes)]
         if self.pool is not None:
-            outcomes = list(self.pool.map(_worker_evaluate, tasks,
-                                          chunksize=max(1, len(tasks) // (4 * self.num_workers))))
+            # One batched march per chunk; a few chunks per worker balance the load.
+            size = max(1, -(-len(tasks) // (2 * self.num_workers)))
+            chunks = [tasks[k:k + size] for k in range(0, len(tasks), size)]
+            outcomes = [outcome for chunk in self.pool.map(_worker_evaluate_tasks, chunks)
+                        for outcome in chunk]
         else:
-            outcomes = [_evaluate_scene(self.task, law, index) for law, index in tasks]
+            outcomes = _evaluate_tasks(self.task, tasks)
         outcomes.reverse()
         values = np.empty(len(Z))
         for k, law in enumerate(laws):
@@ -556,7 +593,8 @@ def fit(
     prepared = [fitting_scene(scene, options) for scene in scenes]
     fit_scenes = [cut for cut, _ in prepared]
     for cut, scene_options in prepared:
-        cut.kinematics(exact=scene_options.get("exact_gradient", False))
+        cut.kinematics(exact=scene_options.get("exact_gradient", False),
+                       gradient=scene_options.get("gradient", DEFAULT_GRADIENT))
 
     start = time.perf_counter()
     interrupted = False
