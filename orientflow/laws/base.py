@@ -1,40 +1,95 @@
 """The contract every parameter law follows.
 
-A law maps the grain's shape ratio ``r_g`` and the local orientation ``A`` to the model's
-parameters ``(lam, psi)``.  It names its free parameters with defaults and bounds so that an
-optimiser can fit any law without knowing it, and says whether it looks at ``A`` at all (a law
-that does not lets the solver evaluate it once per scene instead of once per node and step).
+A law maps what it declares to read -- the grain's shape ratio ``r_g``, the local
+orientation ``A`` or its invariants, the local kinematics (docs/model.md sections 1-2; the
+full list is :data:`orientflow.laws.inputs.INPUTS`) -- to the model's parameters
+``(lam, psi)``.  It names its free parameters with defaults and bounds so that an optimiser
+can fit any law without knowing it.  What it declares decides how often the solver
+evaluates it: a law of ``r_g`` alone once per scene, a law of the orientation or the flow
+once per step and row.
 """
 
 from __future__ import annotations
 
+from abc import ABCMeta
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from orientflow.errors import ConfigError
+from orientflow.laws.inputs import (
+    FLOW_INPUTS,
+    ORIENTATION_INPUTS,
+    FlowRow,
+    LawInputs,
+    check_declared,
+    guarded_tensor,
+)
 
 
 @dataclass(frozen=True)
 class Parameter:
-    """One free parameter of a law: its default value and closed bounds."""
+    """One free parameter of a law: its default value and closed bounds ``[lower, upper]``.
+
+    The default is the value a run uses unless the config or an optimiser sets it; the
+    bounds are the box an optimiser searches (and the constructor refuses values outside).
+    """
 
     default: float
     lower: float = -np.inf
     upper: float = np.inf
 
 
-class Law:
-    """Base class of a parameter law.
+class Law(metaclass=ABCMeta):
+    """Abstract base class of a parameter law.
 
-    Subclasses declare ``parameters`` (name -> :class:`Parameter`), set ``depends_on_A`` and
-    implement :meth:`evaluate`.  The constructor takes the parameters as keyword arguments,
-    so ``MyLaw(alpha=0.3)`` and a Hydra config ``{_target_: ..., alpha: 0.3}`` both work.
+    To write a law, subclass it and set or implement:
+
+    - ``parameters``: ``{name: Parameter(default, lower, upper)}``, the free parameters in
+      the order of :meth:`vector`; an empty dict for a law without any.
+    - ``inputs``: the names it reads, from :data:`orientflow.laws.inputs.INPUTS`:
+      ``"r_g"``; ``"A"``, ``"zeta"``, ``"ordering_2d"``, ``"eigenvalues"`` (the
+      orientation); ``"strain_rate"`` (|D'|), ``"vorticity"`` (|W|), ``"flow_type"``.
+    - :meth:`compute` ``(self, x)``: ``(lam, psi)`` from ``x``, a
+      :class:`~orientflow.laws.inputs.LawInputs` whose attributes are the declared inputs
+      (``x.zeta``, ``x.r_g``, ...), each an array over the nodes being evaluated.  Use only
+      numpy operations that broadcast: the solver passes a row, a row with shifted copies,
+      or several scenes at once.  Reading an undeclared input raises
+      :class:`~orientflow.laws.inputs.UndeclaredInputError` naming it.
+
+    The constructor takes the parameters as keyword arguments, so ``MyLaw(alpha=0.3)`` and
+    a Hydra config ``{_target_: ..., alpha: 0.3}`` both work; read them as
+    ``self.values["alpha"]`` or ``self.alpha``.
+
+    The old contract (``depends_on_A`` and ``evaluate(r_g, A)``, no ``inputs``) still
+    works: ``depends_on_A = True`` reads ``("r_g", "A")``; ``depends_on_A = False`` reads
+    ``r_g`` only, and such a law that touches ``A`` fails at its first evaluation with a
+    message saying what to declare (it used to see the isotropic tensor without a word).
     """
 
     parameters: ClassVar[dict[str, Parameter]] = {}
+    inputs: ClassVar[tuple[str, ...] | None] = None
+    # Derived from ``inputs`` for laws of the current contract (do not set both).
     depends_on_A: ClassVar[bool] = False
+    depends_on_flow: ClassVar[bool] = False
+    declared_inputs: ClassVar[frozenset[str]] = frozenset({"r_g"})
+    _legacy: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.inputs is not None:
+            if "depends_on_A" in cls.__dict__:
+                raise TypeError(f"law {cls.__name__} sets both inputs and depends_on_A; "
+                                "declare inputs only (depends_on_A follows from them)")
+            cls.declared_inputs = check_declared(cls.__name__, cls.inputs)
+            cls.depends_on_A = bool(cls.declared_inputs & ORIENTATION_INPUTS)
+            cls.depends_on_flow = bool(cls.declared_inputs & FLOW_INPUTS)
+            cls._legacy = False
+        elif cls.evaluate is not Law.evaluate:
+            cls._legacy = True
+            cls.declared_inputs = frozenset({"r_g", "A"} if cls.depends_on_A else {"r_g"})
+            cls.depends_on_flow = False
 
     def __init__(self, **values: float) -> None:
         unknown = set(values) - set(self.parameters)
@@ -77,15 +132,32 @@ class Law:
         specs = cls.parameters.values()
         return np.array([s.lower for s in specs]), np.array([s.upper for s in specs])
 
-    def evaluate(self, r_g: float, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(lam, psi)`` for shape ratio ``r_g`` and tensors ``A`` of shape ``(..., 3, 3)``.
+    def compute(self, x: LawInputs) -> tuple[np.ndarray, np.ndarray]:
+        """``(lam, psi)`` from the declared inputs ``x``; each broadcasts over the nodes
+        (shape ``x.A.shape[:-2]``, or the kinematics' shape), scalars for a law of r_g alone.
 
-        Both outputs broadcast over A's leading axes; an A-independent law may return scalars.
+        Implement this in a law (see the class docstring)."""
+        raise NotImplementedError(f"law {self.name} implements neither compute(x) nor the "
+                                  "old evaluate(r_g, A)")
+
+    def evaluate(self, r_g: float, A: np.ndarray | None, flow: FlowRow | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """``(lam, psi)`` for shape ratio ``r_g``, tensors ``A`` ``(..., 3, 3)`` (or None
+        for a law that reads no orientation) and the row's kinematics ``flow``.
+
+        Both outputs broadcast over A's leading axes; a law of r_g alone may return scalars.
+        Laws of the current contract implement :meth:`compute` instead of this.
         """
-        raise NotImplementedError
+        return self.compute(LawInputs(self.name, self.declared_inputs, r_g, A, flow))
 
-    def __call__(self, r_g: float, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self.evaluate(r_g, A)
+    def __call__(self, r_g: float, A: np.ndarray | None, flow: FlowRow | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        if self._legacy:
+            if not self.depends_on_A:
+                shape = () if A is None else np.shape(A)[:-2]
+                A = guarded_tensor(self.name, shape)
+            return self.evaluate(r_g, A)
+        return self.evaluate(r_g, A, flow)
 
     def __repr__(self) -> str:
         inner = ", ".join(f"{k}={v:.6g}" for k, v in self.values.items())

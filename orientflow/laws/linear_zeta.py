@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from orientflow.laws.base import Law, Parameter
-from orientflow.tensors import zeta
+from orientflow.laws.inputs import LawInputs
 
 
 class LinearZeta(Law):
@@ -24,10 +24,10 @@ class LinearZeta(Law):
         "psi_b": Parameter(-1.4416, -5.0, 5.0),
         "psi_c": Parameter(1.3951, -5.0, 5.0),
     }
-    depends_on_A = True
+    inputs = ("r_g", "zeta")
 
-    def evaluate(self, r_g: float, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ordering = zeta(A)
+    def compute(self, x: LawInputs) -> tuple[np.ndarray, np.ndarray]:
+        r_g, ordering = x.r_g, x.zeta
         v = self.values
         # (a zeta + b (1 - zeta)) r = b r + (a - b) r zeta: two array operations, not five.
         lam = (v["lam_a"] - v["lam_b"]) * r_g * ordering

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from orientflow.laws.base import Law
+from orientflow.laws.inputs import LawInputs
 
 
 class Nadler(Law):
@@ -14,9 +15,10 @@ class Nadler(Law):
     """
 
     parameters = {}
-    depends_on_A = False
+    inputs = ("r_g",)
 
-    def evaluate(self, r_g: float, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def compute(self, x: LawInputs) -> tuple[np.ndarray, np.ndarray]:
+        r_g = x.r_g
         lam = 2.0 / np.pi * np.arctan(5.5 * r_g)
         psi = 0.85 * np.exp(-4.0 * r_g**2)
         return np.asarray(lam), np.asarray(psi)

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from orientflow.laws import Law
+from orientflow.laws.inputs import FlowRow
 from orientflow.scenes.scene import Scene
 from orientflow.schemes import kernels
 from orientflow.schemes.base import Scheme
@@ -34,6 +35,7 @@ from orientflow.schemes.march import (
     set_up,
     step_policy,
 )
+from orientflow.schemes.problem import flow_row
 from orientflow.schemes.spaces import PlanarSpace, RowCoefficients
 from orientflow.solution import Solution
 
@@ -135,12 +137,13 @@ def _law_groups(setups: list[Setup]) -> list[tuple[Law, np.ndarray, Any]]:
     return out
 
 
-def _evaluate(law: Law, r_g: Any, A: np.ndarray, shape: tuple[int, int]
-              ) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(lam, psi)`` of shape ``shape`` for the states ``A`` ``(G, nx, 3, 3)``, or None when
-    the law does not broadcast over a column of r_g."""
+def _evaluate(law: Law, r_g: Any, A: np.ndarray, shape: tuple[int, int],
+              flow: FlowRow | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(lam, psi)`` of shape ``shape`` for the states ``A`` ``(G, nx, 3, 3)`` (and the
+    kinematic inputs ``flow`` of ``(G, nx)`` arrays), or None when the law does not broadcast
+    over a column of r_g."""
     try:
-        lam, psi = law(r_g, A)
+        lam, psi = law(r_g, A, flow)
         if np.shape(lam) != shape:
             lam = np.broadcast_to(lam, shape)
         if np.shape(psi) != shape:
@@ -216,7 +219,8 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
                 state = old
                 for stage, step in enumerate(kernel):
                     for law, members, r_g in dependent:
-                        _parameters(law, members, r_g, setups, state, tensors, lam, psi, nx)
+                        _parameters(law, members, r_g, setups, state, tensors, lam, psi, nx,
+                                    i, fractions[k])
                     out = stage_out if state is stage_in else stage_in
                     bad = step(old, state, out, i, fractions[k], fractions[k + 1],
                                k == substeps - 1, fields, scalars, lam, psi, carry, active,
@@ -233,18 +237,24 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
             for p, setup in enumerate(setups)]
 
 
-def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx) -> None:
+def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx, i: int = 0,
+                fraction: float = 0.0) -> None:
     """Fill ``lam, psi`` rows of ``members`` from the law at their states ``old``
-    (``tensors``: a ``(P, nx, 3, 3)`` buffer)."""
+    (``tensors``: a ``(P, nx, 3, 3)`` buffer) and, for a law that reads the kinematics, at
+    fraction ``fraction`` of the interval below grid row ``i``."""
     from orientflow.schemes.kernels_shared import planar_unpack
 
     planar_unpack(old.reshape(-1, 4), tensors.reshape(-1, 3, 3))
     A = tensors if members.size == len(setups) else tensors[members]
-    values = _evaluate(law, r_g, A, (members.size, nx))
+    rows = ([flow_row(setups[p].problem.flow, i, fraction) for p in members]
+            if law.depends_on_flow else None)
+    flow = (FlowRow(*(np.stack([getattr(row, name) for row in rows]) for name in
+                      ("strain_rate", "vorticity", "flow_type"))) if rows else None)
+    values = _evaluate(law, r_g, A, (members.size, nx), flow)
     if values is None:  # a law written for a scalar r_g: one call per problem
-        for p in members:
+        for n, p in enumerate(members):
             lam[p], psi[p] = (np.broadcast_to(x, (nx,)) for x in law(
-                setups[p].scene.r_g, tensors[p]))
+                setups[p].scene.r_g, tensors[p], rows[n] if rows else None))
         return
     lam[members], psi[members] = values
 

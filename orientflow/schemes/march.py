@@ -326,7 +326,7 @@ def set_up(scene: Scene, law: Law, stepper: Scheme, *, substeps: int = 1, v_min:
     noise = kinematics.noise_level if velocity_noise is None else float(velocity_noise)
     state_space = choose_space(kinematics, scene.A_inlet, space)
     ny, nx = scene.shape
-    problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx)
+    problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx, L=kinematics.L)
     v_threshold = max(v_min * float(np.max(v)), stagnant_noise * noise)
     stagnant = v <= v_threshold
     failed = np.zeros((ny, nx), dtype=bool)
@@ -376,6 +376,7 @@ def march_numpy(setup: Setup) -> Solution:
         for k in range(substeps):
             old, new = steps[k], steps[k + 1]
             flowing = new[0].flowing
+            problem.set_row(i, k / substeps)
             result = stepper.step(problem, s, old, new, h)
             diagnostics.newton_iterations += result.iterations
             diagnostics.newton_iterations_max = max(diagnostics.newton_iterations_max,

@@ -15,6 +15,7 @@ from scipy.linalg.lapack import dgbsv, dgbtrf, dgbtrs
 
 from orientflow.kinematics import derivative, derivative_matrix
 from orientflow.laws import Law
+from orientflow.laws.inputs import FlowRow
 from orientflow.schemes.spaces import (
     RowCoefficients,
     Space,
@@ -36,20 +37,40 @@ class RowProblem:
         r_g: grain shape ratio.
         nx: nodes per row.
         dx: node spacing in x, mm.
+        L: the velocity gradients ``(ny, nx, 3, 3)`` (1/s) the march uses; needed only by a
+            law that reads the kinematics (``law.depends_on_flow``).
     """
 
-    def __init__(self, space: Space, law: Law, r_g: float, nx: int, dx: float) -> None:
+    def __init__(self, space: Space, law: Law, r_g: float, nx: int, dx: float,
+                 L: np.ndarray | None = None) -> None:
         self.space, self.law, self.r_g, self.nx, self.dx = space, law, r_g, nx, dx
         self.m = space.m
         self._constant_parameters = None
-        if not law.depends_on_A:
-            lam, psi = law(r_g, space.unpack(space.isotropic))
+        # The law's kinematic inputs on every grid row (computed once per solve, only for a
+        # law that declared them) and at the row the current step starts from.
+        self.flow: FlowRow | None = None
+        self._flow_row: FlowRow | None = None
+        if law.depends_on_flow:
+            if L is None:
+                raise ValueError(f"law {law.name} reads the kinematics; RowProblem needs L")
+            self.flow = FlowRow.from_gradient(L)
+            self.set_row(0, 0.0)
+        elif not law.depends_on_A:
+            lam, psi = law(r_g, None if not law._legacy else space.unpack(space.isotropic))
             self._constant_parameters = (float(lam), float(psi))
         self._dense_dx = (derivative_matrix(nx, dx).toarray()
                           if nx <= _DENSE_DERIVATIVE_MAX_NODES else None)
         self._build_band_layout()
 
     # -- the model ---------------------------------------------------------------------
+    def set_row(self, i: int, fraction: float = 0.0) -> None:
+        """Take the law's kinematic inputs at fraction ``fraction`` of the interval from grid
+        row ``i`` to ``i + 1`` (linear in y, as the march's coefficients): the march calls it
+        before each step with the position the step starts from."""
+        if self.flow is None:
+            return
+        self._flow_row = flow_row(self.flow, i, fraction)
+
     @property
     def constant_parameters(self) -> tuple[float, float] | None:
         """``(lam, psi)`` of a law that does not depend on A, else None."""
@@ -63,7 +84,7 @@ class RowProblem:
         """``(lam, psi)`` at the states ``s`` of shape ``(nx, m)``."""
         if self._constant_parameters is not None:
             return self._constant_parameters
-        return self.law(self.r_g, self.space.unpack(s))
+        return self.law(self.r_g, self.space.unpack(s), self._flow_row)
 
     def dx_derivative(self, s: np.ndarray) -> np.ndarray:
         """``ds/dx`` of a row's states ``(nx, m)`` with the kinematics' stencils, 1/mm."""
@@ -86,7 +107,8 @@ class RowProblem:
             lam, psi = self._constant_parameters
             G = self.space.slope(s, prepared, row, lam, psi, self.dx_derivative(s))
             return G, self.space.slope_jacobian(s, prepared, row, lam, psi)
-        lam, psi, dlam, dpsi = law_parameters_and_gradient(self.space, self.law, self.r_g, s)
+        lam, psi, dlam, dpsi = law_parameters_and_gradient(self.space, self.law, self.r_g, s,
+                                                                flow=self._flow_row)
         stretch, F = self.space.stretch_and_rhs(s, prepared, lam, psi)
         J = self.space.jacobian(s, prepared, lam, psi)
         J += law_term_from_gradient(self.space, s, stretch, prepared.dev_norm, dlam, dpsi)
@@ -165,3 +187,13 @@ class RowProblem:
         if factors[2] != 0:
             return np.full((self.nx, self.m), np.nan), factors[2]
         return self.solve_factorized(factors, rhs), 0
+
+
+def flow_row(flow: FlowRow, i: int, fraction: float) -> FlowRow:
+    """The kinematic inputs ``(nx,)`` of fields ``flow`` ``(ny, nx)`` at fraction
+    ``fraction`` of the interval from grid row ``i`` to ``i + 1``."""
+    at = FlowRow(flow.strain_rate[i], flow.vorticity[i], flow.flow_type[i])
+    if fraction == 0.0 or i + 1 >= flow.strain_rate.shape[0]:
+        return at
+    below = FlowRow(flow.strain_rate[i + 1], flow.vorticity[i + 1], flow.flow_type[i + 1])
+    return at.interpolate(below, fraction)

@@ -351,18 +351,19 @@ def law_jacobian_term(space: Space, law: Law, r_g: float, s: np.ndarray, stretch
 
 
 def law_parameters_and_gradient(space: Space, law: Law, r_g: float, s: np.ndarray,
-                                step: float = 1e-7
+                                step: float = 1e-7, flow: object | None = None
                                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(lam, psi, dlam/ds, dpsi/ds)`` at states ``s`` ``(nx, m)`` in one law evaluation.
 
     The law sees ``m + 1`` stacked copies of the row (unshifted, then each component shifted
     by ``step``), so its cost is one vectorised call.  lam, psi ``(nx,)``; gradients
-    ``(nx, m)`` by one-sided differences.
+    ``(nx, m)`` by one-sided differences.  ``flow``: the row's kinematic inputs (a
+    :class:`orientflow.laws.inputs.FlowRow` of ``(nx,)`` arrays) for a law that reads them.
     """
     shifted = np.broadcast_to(s, (space.m + 1, *s.shape)).copy()
     components = np.arange(space.m)
     shifted[components + 1, ..., components] += step
-    lam_all, psi_all = law(r_g, space.unpack(shifted))
+    lam_all, psi_all = law(r_g, space.unpack(shifted), flow)
     lam_all = np.broadcast_to(lam_all, shifted.shape[:-1])
     psi_all = np.broadcast_to(psi_all, shifted.shape[:-1])
     lam, psi = lam_all[0], psi_all[0]
