@@ -242,7 +242,12 @@ def _call_target(node: DictConfig, group: str, base: type, example: str, *,
     parameters = {str(k): v for k, v in OmegaConf.to_container(node, resolve=True).items()
                   if k != "_target_"}
     if numbers_only:
+        # A law's free parameters are numbers; its other options (e.g. Spline's shape) may
+        # be words, which the law's constructor checks.
+        declared = getattr(built_by, "parameters", None)
         for key, value in parameters.items():
+            if isinstance(declared, dict) and key not in declared and isinstance(value, str):
+                continue
             _check_number(value, f"{group}.{key}")
     try:
         inspect.signature(built_by).bind(**parameters)
@@ -332,11 +337,8 @@ def build_gradient(gradient_cfg: DictConfig) -> Any:
                                   f"{value!r}")
         elif not str(key).startswith("_"):
             _check_number(value, f"gradient.{key}")
-    built = _instantiate(gradient_cfg, f"gradient {gradient_cfg._target_}")
-    if not isinstance(built, GradientEstimator):
-        raise ConfigError(f"gradient target {gradient_cfg._target_} is not an "
-                          "orientflow.gradients.GradientEstimator")
-    return built
+    return _call_target(gradient_cfg, "gradient", GradientEstimator,
+                        "orientflow.gradients.Auto")
 
 
 def solve_options(cfg: DictConfig, scheme: Any) -> dict[str, Any]:

@@ -190,7 +190,8 @@ def _dataset(group: Any, name: str, data: np.ndarray, unit: str = "",
 def _law_attrs(law: Any) -> dict[str, Any]:
     lower, upper = law.bounds()
     return {"class": f"{type(law).__module__}.{type(law).__qualname__}", "repr": repr(law),
-            "depends_on_A": bool(law.depends_on_A), "parameter_names": list(law.parameters),
+            "depends_on_A": bool(law.depends_on_A), "inputs": sorted(law.declared_inputs),
+            "parameter_names": list(law.parameters),
             "lower_bounds": lower.tolist(), "upper_bounds": upper.tolist()}
 
 

@@ -17,6 +17,7 @@ jointly on the four cases, score the fitted law per case, and tabulate like Tabl
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -32,7 +33,7 @@ import numpy as np
 
 from orientflow.errors import ConfigError, FitInterrupted
 from orientflow.gradients import DEFAULT_GRADIENT
-from orientflow.laws import Law
+from orientflow.laws import FlowRow, Law
 from orientflow.optimisers import OPTIMIZERS, Optimizer
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import SolverError, solve
@@ -62,6 +63,14 @@ _oblate = [np.diag([1 / 3 - t / 3, 1 / 3 + t / 6, 1 / 3 + t / 6]) for t in _t]
 _planar = [np.diag([0.5 + t / 2, 0.5 - t / 2, 0.0]) for t in _t]
 EQ320_SAMPLES = np.array(_prolate + _oblate + _planar)
 del _t, _prolate, _oblate, _planar
+# Kinematic samples for a law that reads them: |D'| and |W| each in {0, 0.1, 1, 10, 100} 1/s.
+_rates = np.array([0.0, 0.1, 1.0, 10.0, 100.0])
+_strain, _spin = (a.ravel() for a in np.meshgrid(_rates, _rates))
+_total = _strain + _spin
+EQ320_FLOW = FlowRow(_strain, _spin, np.where(_total > 0, (_strain - _spin) / np.where(
+    _total > 0, _total, 1.0), 0.0))
+EQ320_FLOW_SIZE = _strain.size
+del _rates, _strain, _spin, _total
 
 
 def eq320_violation(law: Law, r_g_values: Sequence[float]) -> float:
@@ -73,10 +82,14 @@ def eq320_violation(law: Law, r_g_values: Sequence[float]) -> float:
     and psi.
     """
     worst = 0.0
+    # A law of the kinematics is checked on every pair of orientation and flow samples.
+    samples, flow = ((EQ320_SAMPLES[:, None], EQ320_FLOW) if law.depends_on_flow
+                     else (EQ320_SAMPLES, None))
+    shape = samples.shape[:-2] if flow is None else (len(EQ320_SAMPLES), EQ320_FLOW_SIZE)
     for r_g in r_g_values:
-        lam, psi = law(float(r_g), EQ320_SAMPLES)
-        lam = np.broadcast_to(np.asarray(lam, dtype=float), EQ320_SAMPLES.shape[:1])
-        psi = np.broadcast_to(np.asarray(psi, dtype=float), EQ320_SAMPLES.shape[:1])
+        lam, psi = law(float(r_g), samples, flow)
+        lam = np.broadcast_to(np.asarray(lam, dtype=float), shape)
+        psi = np.broadcast_to(np.asarray(psi, dtype=float), shape)
         signed = lam * np.sign(r_g) if r_g != 0 else np.abs(lam)
         excess = np.maximum(signed - 1.0, 0.0) + np.maximum(-psi, 0.0)
         if r_g != 0:
@@ -418,6 +431,8 @@ class FitObjective:
             values[k] = self._aggregate(charged)
             if self.constraints != "none":
                 values[k] += self.constraint_weight * violations[k] * self._aggregate(self.worst)
+            if law is not None:
+                values[k] += law.penalty()  # a law's own term, e.g. a spline's smoothness
             self._record(self.full_vector(Z[k]), values[k], per_scene, scene_status, seconds,
                          violations[k], messages)
         self._progress()

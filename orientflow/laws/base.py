@@ -11,7 +11,7 @@ once per step and row.
 
 from __future__ import annotations
 
-from abc import ABCMeta
+from abc import ABCMeta, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -88,6 +88,7 @@ class Law(metaclass=ABCMeta):
             cls._legacy = False
         elif cls.evaluate is not Law.evaluate:
             cls._legacy = True
+            cls.compute = _legacy_compute  # concrete: the old contract implements evaluate
             cls.declared_inputs = frozenset({"r_g", "A"} if cls.depends_on_A else {"r_g"})
             cls.depends_on_flow = False
 
@@ -132,13 +133,17 @@ class Law(metaclass=ABCMeta):
         specs = cls.parameters.values()
         return np.array([s.lower for s in specs]), np.array([s.upper for s in specs])
 
+    def penalty(self) -> float:
+        """A term a fit adds to its objective at these parameters (0 here; e.g. the
+        smoothness penalty of :class:`~orientflow.laws.Spline`), in the objective's units."""
+        return 0.0
+
+    @abstractmethod
     def compute(self, x: LawInputs) -> tuple[np.ndarray, np.ndarray]:
         """``(lam, psi)`` from the declared inputs ``x``; each broadcasts over the nodes
         (shape ``x.A.shape[:-2]``, or the kinematics' shape), scalars for a law of r_g alone.
 
         Implement this in a law (see the class docstring)."""
-        raise NotImplementedError(f"law {self.name} implements neither compute(x) nor the "
-                                  "old evaluate(r_g, A)")
 
     def evaluate(self, r_g: float, A: np.ndarray | None, flow: FlowRow | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -162,3 +167,8 @@ class Law(metaclass=ABCMeta):
     def __repr__(self) -> str:
         inner = ", ".join(f"{k}={v:.6g}" for k, v in self.values.items())
         return f"{self.name}({inner})"
+
+
+def _legacy_compute(self: Law, x: LawInputs) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`Law.compute` of a law of the old contract: its ``evaluate(r_g, A)``."""
+    return self.evaluate(x.r_g, x.A if self.depends_on_A else None)

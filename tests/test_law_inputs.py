@@ -1,0 +1,201 @@
+"""Law inputs: what a law declares reaches it with the right value (checked on the analytic
+kinematic hopper against its exact gradient), an undeclared read fails naming the input,
+the old contract still works or fails loudly, and the shipped laws give the results they
+gave on the old contract, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import orientflow
+from orientflow.errors import ConfigError
+from orientflow.laws import INPUTS, FlowRow, Law, LinearZeta, Nadler, Parameter
+from orientflow.laws.inputs import UndeclaredInputError
+from orientflow.scenes.hopper import kinematic_hopper
+from orientflow.tensors import zeta
+
+SCHEMES = [("semi_lagrangian", False), ("semi_lagrangian", True), ("implicit", False),
+           ("crank_nicolson", False)]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return kinematic_hopper(ny=30)
+
+
+def _exact_flow(L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """|D'|, |W| and the flow type from L (..., 3, 3), written out independently."""
+    D = 0.5 * (L + np.swapaxes(L, -1, -2))
+    D_dev = D - np.trace(D, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) / 3.0
+    strain = np.linalg.norm(D_dev, axis=(-2, -1))
+    spin = np.linalg.norm(0.5 * (L - np.swapaxes(L, -1, -2)), axis=(-2, -1))
+    return strain, spin, (strain - spin) / (strain + spin)
+
+
+class Recorder(Law):
+    """Declares every input and records what it was given (lam, psi constant)."""
+
+    parameters = {}
+    inputs = tuple(INPUTS)
+    calls: list = []
+
+    def compute(self, x):
+        self.calls.append({name: np.array(getattr(x, name)) for name in INPUTS})
+        shape = np.shape(x.zeta)
+        return np.full(shape, 0.5), np.full(shape, 0.2)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_every_declared_input_reaches_the_law_with_its_value(scene, compiled):
+    Recorder.calls = []
+    orientflow.solve(scene, Recorder(), exact_gradient=True, on_failure="mask",
+                     compiled=compiled)
+    assert Recorder.calls
+    strain, spin, flow_type = _exact_flow(scene.grad_exact)
+    for call in Recorder.calls:
+        A = call["A"]
+        assert np.all(call["r_g"] == scene.r_g)
+        np.testing.assert_allclose(call["zeta"], np.sqrt(1.5) * np.linalg.norm(
+            A - np.eye(3) / 3.0, axis=(-2, -1)), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(call["eigenvalues"], np.linalg.eigvalsh(A), atol=1e-14)
+        in_plane = np.linalg.eigvalsh(A[..., :2, :2])
+        np.testing.assert_allclose(call["ordering_2d"], (in_plane[..., 1] - in_plane[..., 0])
+                                   / in_plane.sum(axis=-1), rtol=1e-10, atol=1e-13)
+        # The kinematics are those of one grid row (substeps=1: the row a step starts
+        # from), the same at every stacked copy of the row.
+        nodes = np.broadcast_to(call["strain_rate"], A.shape[:-2])[..., -scene.shape[1]:]
+        row = np.argmin(np.abs(strain - nodes.reshape(-1, scene.shape[1])[0]).max(axis=1))
+        for name, exact in (("strain_rate", strain), ("vorticity", spin),
+                            ("flow_type", flow_type)):
+            given = np.broadcast_to(call[name], A.shape[:-2])
+            np.testing.assert_allclose(given, np.broadcast_to(exact[row], given.shape),
+                                       rtol=1e-12, atol=1e-15)
+    rows_seen = {int(np.argmin(np.abs(strain - np.broadcast_to(
+        c["strain_rate"], c["A"].shape[:-2]).reshape(-1, scene.shape[1])[0]).max(axis=1)))
+        for c in Recorder.calls}
+    assert rows_seen == set(range(scene.shape[0] - 1))
+
+
+def test_flow_type_of_the_elementary_flows():
+    g = 2.0
+    shear = np.array([[0.0, g, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    extension = np.diag([g, -g, 0.0])
+    rotation = np.array([[0.0, g, 0.0], [-g, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    flow = FlowRow.from_gradient(np.stack([shear, extension, rotation, np.zeros((3, 3))]))
+    np.testing.assert_allclose(flow.flow_type, [0.0, 1.0, -1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(flow.strain_rate, [g / np.sqrt(2), g * np.sqrt(2), 0.0, 0.0])
+    np.testing.assert_allclose(flow.vorticity, [g / np.sqrt(2), 0.0, g * np.sqrt(2), 0.0])
+
+
+def test_an_undeclared_read_fails_at_the_first_evaluation_naming_the_input(scene):
+    class ForgotZeta(Law):
+        inputs = ("r_g",)
+
+        def compute(self, x):
+            return x.r_g * x.zeta, 0.1
+
+    with pytest.raises(UndeclaredInputError, match="read the input 'zeta' without "
+                                                   "declaring it"):
+        orientflow.solve(scene, ForgotZeta(), exact_gradient=True)
+
+    class ForgotFlow(Law):
+        inputs = ("r_g", "zeta")
+
+        def compute(self, x):
+            return x.r_g * x.zeta * x.flow_type, 0.1
+
+    with pytest.raises(UndeclaredInputError, match="'flow_type' without declaring"):
+        orientflow.solve(scene, ForgotFlow(), exact_gradient=True)
+
+
+def test_unknown_or_contradictory_declarations_are_refused():
+    with pytest.raises(ConfigError, match=r"unknown input\(s\) \['shear'\]"):
+        type("Typo", (Law,), {"inputs": ("r_g", "shear"), "compute": lambda s, x: (0, 0)})
+    with pytest.raises(TypeError, match="sets both inputs and depends_on_A"):
+        type("Both", (Law,), {"inputs": ("zeta",), "depends_on_A": True,
+                              "compute": lambda s, x: (0, 0)})
+    with pytest.raises(TypeError, match="abstract"):
+        type("Nothing", (Law,), {})()
+
+
+def test_a_flow_law_evaluated_without_kinematics_says_so():
+    from orientflow.laws import FlowType
+
+    with pytest.raises(UndeclaredInputError, match="'flow_type' but this evaluation has no "
+                                                   "kinematics"):
+        FlowType()(0.6, np.eye(3) / 3)
+
+
+# -- the old contract --------------------------------------------------------------------
+class OldNadler(Law):
+    """Nadler as the old code wrote it (depends_on_A = False, evaluate(r_g, A))."""
+
+    parameters = {}
+    depends_on_A = False
+
+    def evaluate(self, r_g, A):
+        lam = 2.0 / np.pi * np.arctan(5.5 * r_g)
+        psi = 0.85 * np.exp(-4.0 * r_g**2)
+        return np.asarray(lam), np.asarray(psi)
+
+
+class OldLinearZeta(Law):
+    """LinearZeta as the old code wrote it."""
+
+    parameters = LinearZeta.parameters
+    depends_on_A = True
+
+    def evaluate(self, r_g, A):
+        ordering = zeta(A)
+        v = self.values
+        lam = (v["lam_a"] - v["lam_b"]) * r_g * ordering
+        lam += v["lam_b"] * r_g
+        psi = (v["psi_a"] - v["psi_b"]) * abs(r_g) * ordering
+        psi += v["psi_b"] * abs(r_g) + v["psi_c"]
+        return lam, psi
+
+
+class OldSaturatingZeta(Law):
+    """The example plugin's law as the old code wrote it."""
+
+    parameters = {"lam_a": Parameter(1.83, 0.0, 10.0), "lam_b": Parameter(0.0, -5.0, 5.0),
+                  "psi_a": Parameter(0.85, 1e-3, 5.0), "psi_r": Parameter(4.0, 0.0, 20.0),
+                  "psi_b": Parameter(0.0, -0.99, 5.0)}
+    depends_on_A = True
+
+    def evaluate(self, r_g, A):
+        v = self.values
+        disorder = (1.0 - zeta(A)) ** 2
+        lam = np.tanh(r_g * (v["lam_a"] + v["lam_b"] * disorder))
+        psi = v["psi_a"] * np.exp(-v["psi_r"] * r_g**2) * (1.0 + v["psi_b"] * disorder)
+        return lam, psi
+
+
+def _pairs():
+    pairs = [(Nadler(), OldNadler()), (LinearZeta(), OldLinearZeta())]
+    try:
+        from orientflow_saturating_law import SaturatingZeta
+    except ImportError:  # the plugin is installed by tasks.sh setup
+        return pairs
+    return pairs + [(SaturatingZeta(lam_b=0.5, psi_b=0.3),
+                     OldSaturatingZeta(lam_b=0.5, psi_b=0.3))]
+
+
+@pytest.mark.parametrize("scheme, compiled", SCHEMES)
+def test_shipped_laws_are_bit_identical_to_the_old_contract(scene, scheme, compiled):
+    for new, old in _pairs():
+        assert new.depends_on_A == old.depends_on_A
+        a = orientflow.solve(scene, new, scheme, exact_gradient=True, on_failure="mask",
+                             compiled=compiled).A
+        b = orientflow.solve(scene, old, scheme, exact_gradient=True, on_failure="mask",
+                             compiled=compiled).A
+        assert np.array_equal(a, b, equal_nan=True), (new.name, scheme, compiled)
+
+
+def test_old_contract_reading_A_without_saying_so_fails_loudly(scene):
+    class Forgot(OldLinearZeta):
+        depends_on_A = False
+
+    with pytest.raises(UndeclaredInputError, match="reads A but says depends_on_A = False"):
+        orientflow.solve(scene, Forgot(), exact_gradient=True)
