@@ -17,8 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from orientflow.laws import Law, Parameter
-from orientflow.tensors import zeta
+from orientflow.laws import Law, LawInputs, Parameter
 
 
 class SaturatingZeta(Law):
@@ -35,12 +34,13 @@ class SaturatingZeta(Law):
         "psi_r": Parameter(4.0, 0.0, 20.0),
         "psi_b": Parameter(0.0, -0.99, 5.0),
     }
-    depends_on_A = True
+    # What compute() reads (orientflow.laws.INPUTS); reading anything else fails naming it.
+    inputs = ("r_g", "zeta")
 
-    def evaluate(self, r_g: float, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(lam, psi)``, each of shape ``A.shape[:-2]``, for tensors ``A`` ``(..., 3, 3)``."""
-        v = self.values
-        disorder = (1.0 - zeta(A)) ** 2
+    def compute(self, x: LawInputs) -> tuple[np.ndarray, np.ndarray]:
+        """``(lam, psi)`` over the nodes of ``x`` (zeta's shape)."""
+        v, r_g = self.values, x.r_g
+        disorder = (1.0 - x.zeta) ** 2
         lam = np.tanh(r_g * (v["lam_a"] + v["lam_b"] * disorder))
         psi = v["psi_a"] * np.exp(-v["psi_r"] * r_g**2) * (1.0 + v["psi_b"] * disorder)
         return lam, psi
