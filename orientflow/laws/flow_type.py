@@ -26,7 +26,9 @@ class FlowType(Law):
 
     The defaults are Nadler's law at every flow type to within 0.3 % for rice (r_g = 0.634:
     ``tanh(1.83 r_g) = 0.821`` vs ``(2/pi) atan(5.5 r_g) = 0.823``; psi is Nadler's).
-    The bounds keep ``|lam| < 1`` and ``psi > 0`` (thesis eq. 3.20) for every value inside.
+    The bounds keep ``|lam| < 1`` and ``psi > 0`` for every value inside; the sign part of
+    thesis eq. 3.20 (``lam r_g > 0``) holds where ``lam_a + lam_b (1 - zeta) + lam_f xi > 0``
+    (always at the defaults; a fit with ``fit.constraints=penalty`` keeps it).
     """
 
     parameters = {
