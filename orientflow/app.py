@@ -387,13 +387,25 @@ def load_scenes(scene_cfg: DictConfig) -> list[orientflow.Scene]:
 
 
 def law_range(law: orientflow.Law, scene: orientflow.Scene,
-              solution: orientflow.Solution) -> dict[str, float | bool]:
+              solution: orientflow.Solution, options: dict[str, Any] | None = None
+              ) -> dict[str, float | bool]:
     """``lam``/``psi`` extremes over the valid nodes and whether they break eq. 3.20's
-    expectation (``|lam| < 1``, ``psi > 0``), which the thesis's own fit violates."""
+    expectation (``|lam| < 1``, ``psi > 0``), which the thesis's own fit violates.
+    ``options``: the solve's options (for a law that reads the kinematics, which are the
+    scene's cached ones of the solve's gradient)."""
     A = solution.A[solution.valid]
     if A.shape[0] == 0:
         return {}
-    lam, psi = (np.broadcast_to(v, A.shape[:1]) for v in law.evaluate(scene.r_g, A))
+    flow = None
+    if law.depends_on_flow:
+        from orientflow.gradients import DEFAULT_GRADIENT
+        from orientflow.laws import FlowRow
+
+        options = options or {}
+        kinematics = scene.kinematics(exact=options.get("exact_gradient", False),
+                                      gradient=options.get("gradient", DEFAULT_GRADIENT))
+        flow = FlowRow.from_gradient(kinematics.L[solution.valid])
+    lam, psi = (np.broadcast_to(v, A.shape[:1]) for v in law(scene.r_g, A, flow))
     out = {"lam_min": float(lam.min()), "lam_max": float(lam.max()),
            "psi_min": float(psi.min()), "psi_max": float(psi.max())}
     out["expectation_violated"] = bool(np.abs(lam).max() >= 1.0 or psi.min() <= 0.0)
@@ -412,7 +424,7 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
         record = SceneRecord(scene=scene, solution=solution, scores=scores, timings={
             "solve_s": solved - start, "score_s": time.perf_counter() - solved,
             "march_s": solution.diagnostics.wall_time_s})
-        record.law_range = law_range(law, scene, solution)
+        record.law_range = law_range(law, scene, solution, options)
         diagnostics = solution.diagnostics
         if diagnostics.masked_summary():
             context.warnings.append(f"{scene.name}: {diagnostics.masked_summary()}")

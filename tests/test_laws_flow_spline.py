@@ -110,3 +110,15 @@ def test_short_fit_on_a_packaged_scene_improves_on_the_start(law, free):
     result = fit([scene], law, NelderMead(budget=12), free=free, progress_interval_s=None)
     start = result.history["objective"][0]
     assert result.best_value < start
+
+
+def test_the_run_reports_a_flow_law_range_from_the_solve_kinematics():
+    from orientflow.app import law_range
+
+    scene = orientflow.kinematic_hopper(ny=25)
+    law = FlowType(psi_f=0.5)
+    solution = orientflow.solve(scene, law, exact_gradient=True)
+    extremes = law_range(law, scene, solution, {"exact_gradient": True})
+    # psi = 0.85 exp(-4 r_g^2) (1 + 0.5 xi) spans the flow types of the hopper's nodes
+    base = 0.85 * np.exp(-4 * scene.r_g**2)
+    assert base * 0.5 <= extremes["psi_min"] < extremes["psi_max"] <= base * 1.5
