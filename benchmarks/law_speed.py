@@ -1,7 +1,8 @@
 """Cost of a law that reads the orientation and the flow, against linear-zeta.
 
 Solves one packaged scene (the app's default scheme, exact solver options of a run) with
-Nadler (constant), LinearZeta (A-dependent, the baseline), FlowType (A- and flow-dependent:
+Nadler (constant), LinearZeta (A-dependent, the baseline; also on the old contract),
+FlowType (A- and flow-dependent:
 zeta and the flow type) and Spline (A-dependent through a PCHIP curve), interleaved, and
 prints medians of CPU and wall time and their ratios to linear-zeta within the same run.
 
@@ -20,6 +21,24 @@ import _common  # noqa: E402
 
 import orientflow as of  # noqa: E402
 from orientflow.laws import FlowType, LinearZeta, Nadler, Spline  # noqa: E402
+from orientflow.tensors import zeta  # noqa: E402
+
+
+class OldLinearZeta(LinearZeta):
+    """LinearZeta on the old contract (depends_on_A, evaluate(r_g, A)): the code path before
+    declared inputs, so the table shows what LawInputs costs."""
+
+    inputs = None
+    depends_on_A = True
+
+    def evaluate(self, r_g, A):
+        ordering = zeta(A)
+        v = self.values
+        lam = (v["lam_a"] - v["lam_b"]) * r_g * ordering
+        lam += v["lam_b"] * r_g
+        psi = (v["psi_a"] - v["psi_b"]) * abs(r_g) * ordering
+        psi += v["psi_b"] * abs(r_g) + v["psi_c"]
+        return lam, psi
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -37,6 +56,7 @@ def main(argv: list[str] | None = None) -> None:
     label, options = _common.default_scheme()
     compiled = {"auto": None, "on": True, "off": False}[args.compiled]
     laws = {"nadler": Nadler(), "linear_zeta": LinearZeta(),
+            "linear_zeta (old contract)": OldLinearZeta(),
             "flow_type": FlowType(lam_b=0.5, lam_f=0.3, psi_f=0.2),
             "spline": Spline(lam0=2.0, psi3=0.3)}
     functions = {name: (lambda law=law: of.solve(scene, law, on_failure="mask",
