@@ -166,6 +166,7 @@ class RunContext:
     choices: dict[str, str] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    representation: str = "T"
 
 
 @dataclass
@@ -315,6 +316,23 @@ def build_scheme(scheme_cfg: DictConfig) -> Any:
     return _build(scheme_cfg, "scheme", Scheme, "orientflow.schemes.implicit.Implicit")
 
 
+def build_gradient(gradient_cfg: DictConfig) -> Any:
+    """The velocity-gradient estimator of ``cfg.gradient`` (an
+    :class:`~orientflow.gradients.GradientEstimator`); its switches (``divergence_free``,
+    ``twicing``) must be booleans, its other parameters numbers."""
+    from orientflow.gradients import GradientEstimator
+
+    if isinstance(gradient_cfg, DictConfig):
+        for key, value in gradient_cfg.items():
+            if key in ("divergence_free", "twicing"):
+                if not isinstance(value, bool):
+                    raise ConfigError(f"gradient.{key} must be true or false, got {value!r}")
+            elif not str(key).startswith("_"):
+                _check_number(value, f"gradient.{key}")
+    return _call_target(gradient_cfg, "gradient", GradientEstimator,
+                        "orientflow.gradients.Auto")
+
+
 def build_optimizer(optimizer_cfg: DictConfig) -> Any:
     """The optimiser of ``cfg.optimizer`` (an :class:`~orientflow.optimisers.Optimizer`)."""
     from orientflow.optimisers import Optimizer
@@ -322,34 +340,15 @@ def build_optimizer(optimizer_cfg: DictConfig) -> Any:
     return _call_target(optimizer_cfg, "optimizer", Optimizer, "orientflow.optimisers.CMA")
 
 
-def build_gradient(gradient_cfg: DictConfig) -> Any:
-    """The velocity-gradient estimator of ``cfg.gradient`` (an
-    :class:`~orientflow.gradients.GradientEstimator`)."""
-    from orientflow.gradients import GradientEstimator
-
-    if "_target_" not in gradient_cfg:
-        raise ConfigError("gradient has no _target_ (its class, e.g. "
-                          "orientflow.gradients.Auto)")
-    for key, value in gradient_cfg.items():
-        if key in ("divergence_free", "twicing"):
-            if not isinstance(value, bool):
-                raise ConfigError(f"gradient.{key} must be true or false, got "
-                                  f"{value!r}")
-        elif not str(key).startswith("_"):
-            _check_number(value, f"gradient.{key}")
-    return _call_target(gradient_cfg, "gradient", GradientEstimator,
-                        "orientflow.gradients.Auto")
-
-
 def solve_options(cfg: DictConfig, scheme: Any) -> dict[str, Any]:
     """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` (checked by
     :class:`orientflow.config.SolveConfig`) plus the scheme and the gradient estimator
     (``cfg.gradient``)."""
     checked = schema.validate(cfg)["solve"]
-    options = dataclasses.asdict(checked)
+    options = {"scheme": scheme, **dataclasses.asdict(checked)}
     if cfg.get("gradient") is not None:
         options["gradient"] = build_gradient(cfg.gradient)
-    return {"scheme": scheme, **options}
+    return options
 
 
 def load_scenes(scene_cfg: DictConfig) -> list[orientflow.Scene]:
@@ -420,7 +419,7 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
         start = time.perf_counter()
         solution = orientflow.solve(scene, law, **options)
         solved = time.perf_counter()
-        scores = orientflow.score(solution, scene)
+        scores = orientflow.score(solution, scene, context.representation)
         record = SceneRecord(scene=scene, solution=solution, scores=scores, timings={
             "solve_s": solved - start, "score_s": time.perf_counter() - solved,
             "march_s": solution.diagnostics.wall_time_s})
@@ -433,8 +432,9 @@ def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
                 f"{scene.name}: the law gives lam in [{record.law_range['lam_min']:.3g}, "
                 f"{record.law_range['lam_max']:.3g}], psi in [{record.law_range['psi_min']:.3g}"
                 f", {record.law_range['psi_max']:.3g}], outside |lam| < 1, psi > 0 (eq. 3.20)")
-        summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % over {scores.n_nodes} "
-                   "nodes" if scores is not None else "no measurement, not scored")
+        summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % ({scores.representation}"
+                   f" form) over {scores.n_nodes} nodes" if scores is not None
+                   else "no measurement, not scored")
         summary += (f"; {diagnostics.non_realisable_nodes} non-realisable and "
                     f"{diagnostics.n_masked} masked node(s)")
         log.info("%s: solved in %.2f s (%s), %s", scene.name, record.timings["solve_s"],
@@ -462,6 +462,7 @@ def fit_law(cfg: DictConfig, scenes: list[orientflow.Scene], law: orientflow.Law
     log.info("fitting %s to %s with %s", law.name, [s.name for s in scenes],
              type(optimizer).__name__)
     fit_options = dataclasses.asdict(schema.validate(cfg)["fit"])
+    fit_options.setdefault("representation", str(cfg.get("score", {}).get("representation", "T")))
     return fitting.fit(scenes, law, optimizer, solve_options=options, **fit_options)
 
 
@@ -473,6 +474,11 @@ def solve_and_score(cfg: DictConfig, context: RunContext) -> RunOutcome:
     law = build_law(cfg.law)
     options = solve_options(cfg, build_scheme(cfg.scheme))
     context.timings["load_s"] = time.perf_counter() - start
+    from orientflow.inlet import prepare_from_config
+
+    start = time.perf_counter()
+    scenes = prepare_from_config(cfg, scenes, law, options)
+    context.timings["inlet_s"] = time.perf_counter() - start
     fit = None
     if cfg.optimizer.get("_target_"):
         start = time.perf_counter()
@@ -481,6 +487,7 @@ def solve_and_score(cfg: DictConfig, context: RunContext) -> RunOutcome:
         law = fit.best_law
         log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
                  fit.best_value, fit.n_evaluations, law)
+        scenes = prepare_from_config(cfg, scenes, law, options)
         if cfg.output.get("plots"):
             from orientflow.fitting import write_convergence_plot
 
@@ -498,6 +505,15 @@ def thesis(cfg: DictConfig, context: RunContext) -> RunOutcome:
     from orientflow.fitting import thesis_workflow
 
     return thesis_workflow(cfg, context)
+
+
+@workflow("homogeneous_start")
+def homogeneous_start(cfg: DictConfig, context: RunContext) -> RunOutcome:
+    """The thesis's optimisation start: linear-zeta fitted to homogeneous steady states
+    (``+experiment=homogeneous_start``; see :mod:`orientflow.homogeneous_start`)."""
+    from orientflow.homogeneous_start import homogeneous_start_workflow
+
+    return homogeneous_start_workflow(cfg, context)
 
 
 def _validate_output(cfg: DictConfig) -> tuple[str, list[str]]:
@@ -539,7 +555,8 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     if (output_dir / artifacts.RESULT_NAME).exists():
         raise RunFailed(f"orientflow: {str(output_dir)!r} already holds another run's "
                         f"{artifacts.RESULT_NAME}; choose a new directory") from None
-    context = RunContext(output_dir=output_dir, choices=dict(choices or {}))
+    context = RunContext(output_dir=output_dir, choices=dict(choices or {}),
+                         representation=str(cfg.get("score", {}).get("representation", "T")))
     record = RunRecord(status=artifacts.STATUS_FAILED, metadata={
         "workflow": str(cfg.get("workflow", "")), "run_dir": str(output_dir.resolve()),
         "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),

@@ -64,6 +64,10 @@ class SolveConfig:
     space: str = "auto"
     divergence_bound: float = 10.0
     max_courant: Optional[float] = None
+    # Stagnant below this many times the estimated velocity noise (0: off); a known noise
+    # level of u, v in mm/s (None: estimated).
+    stagnant_noise: float = 1.0
+    velocity_noise: Optional[float] = None
 
     def check(self) -> None:
         """Ranges and choices of the values (types were checked by the schema)."""
@@ -71,6 +75,10 @@ class SolveConfig:
         # Stagnant below v_min * max(v): a fraction of the largest downward velocity.
         _number("solve", "v_min", self.v_min, low=0.0, high=1.0, high_open=True)
         _choice("solve", "on_failure", self.on_failure, ("raise", "mask"))
+        # Stagnant below stagnant_noise times the velocity noise level (mm/s, or estimated).
+        _number("solve", "stagnant_noise", self.stagnant_noise, low=0.0)
+        if self.velocity_noise is not None:
+            _number("solve", "velocity_noise", self.velocity_noise, low=0.0)
         _choice("solve", "space", self.space, ("auto", "planar", "general"))
         _number("solve", "stagnant_noise", self.stagnant_noise, low=0.0)
         if self.velocity_noise is not None:
@@ -98,6 +106,8 @@ class FitConfig:
     constraint_weight: float = 1.0
     failure_penalty: Optional[float] = None
     progress_interval_s: Optional[float] = 10.0
+    # "fixed" or "profile": the inlets' out-of-plane fraction per candidate law (docs/lifts.md)
+    inlet_fraction: str = "fixed"
 
     def check(self) -> None:
         """Ranges and choices of the values (types were checked by the schema)."""
@@ -118,6 +128,7 @@ class FitConfig:
                 if not pair[0] < pair[1]:
                     raise ConfigError(f"fit.bounds.{name} must have lower < upper, got {pair}")
         _choice("fit", "constraints", self.constraints, ("none", "penalty", "hard"))
+        _choice("fit", "inlet_fraction", self.inlet_fraction, ("fixed", "profile"))
         _number("fit", "constraint_weight", self.constraint_weight, low=0.0)
         if self.failure_penalty is not None:
             _number("fit", "failure_penalty", self.failure_penalty, low=0.0, low_open=True)

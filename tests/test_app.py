@@ -36,9 +36,16 @@ def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
     assert scene["name"] == "rice_10mm"
     assert scene["provenance"]["synthetic"] is True
 
-    direct_scene = orientflow.load_scene("rice_10mm")
-    direct = orientflow.score(orientflow.solve(direct_scene, orientflow.Nadler(),
-                                               "semi_lagrangian", on_failure="mask"),
+    # The app estimates the inlet's out-of-plane fraction for the law first (inlet.fraction).
+    from orientflow.app import build_scheme, solve_options
+    from orientflow.inlet import prepare_inlets
+
+    options = solve_options(cfg, build_scheme(cfg.scheme))
+    direct_scene = prepare_inlets([orientflow.load_scene("rice_10mm")], orientflow.Nadler(),
+                                  options, "fit")[0]
+    assert scene["provenance"]["inlet_lift"]["fraction"] == direct_scene.provenance[
+        "inlet_lift"]["fraction"]
+    direct = orientflow.score(orientflow.solve(direct_scene, orientflow.Nadler(), **options),
                               direct_scene)
     assert scene["scores"]["err"] == pytest.approx(direct.err, rel=1e-12)
     assert scene["scores"]["e_a"] == pytest.approx(direct.e_a, rel=1e-12)
@@ -98,9 +105,11 @@ def test_scene_without_measurement_is_solved_not_scored(tmp_path):
 
 
 def test_fit_writes_history_and_solves_with_the_best_law(tmp_path):
+    # inlet.fraction=keep: the default would re-estimate the inlet's f for the fitted law
+    # before the final solve, and that solve's Err would no longer be the fit's value.
     cfg, choices = compose_config(["law=linear_zeta", "optimizer=nelder_mead",
                                    "optimizer.budget=6", "fit.free=[lam_a]",
-                                   "output=minimal"])
+                                   "output=minimal", "inlet.fraction=keep"])
     path = run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(path)
     fit = summary["fit"]

@@ -83,11 +83,15 @@ class Scene:
             :mod:`orientflow.projections`.
         measurement_valid: boolean ``(ny, nx)``, False where nothing was measured (those
             nodes are not scored; their Q must still be finite, e.g. 0); None means all.
+        validation: arrays kept apart for validation only, never used by a solve or a
+            score, e.g. a synthetic scene's clean velocity and 3D truth (name -> array,
+            each with leading shape ``(ny, nx)`` or ``(nx,)``; see docs/scene-format.md).
 
     Validation (raising :class:`SceneError` naming the input and what is wrong): shapes,
     finite values, strictly increasing uniform x and y, ``A_inlet`` symmetric with trace 1,
     ``measurement`` symmetric and traceless, some downward flow and no upward flow beyond
-    ``max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS * velocity_noise)``,
+    ``max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS * noise)`` (the median
+    estimate of the noise level, which local upward flow cannot inflate),
     window inside the grid, r_g in (-1, 1).
 
     Derived on construction:
@@ -110,6 +114,7 @@ class Scene:
     provenance: dict[str, Any] = field(default_factory=dict)
     measurement_convention: str = "symmetry_axis"
     measurement_valid: np.ndarray | None = None
+    validation: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"scene {self.name!r}: "
@@ -164,6 +169,8 @@ class Scene:
                                              f"0-based half-open) lies outside the "
                                              f"{shape[0]} x {shape[1]} grid")
             self.window = (r0, r1, c0, c1)
+        self.validation = {str(k): self._array(f"validation/{k}", v, np.shape(v))
+                           for k, v in (self.validation or {}).items()}
         self._kinematics: dict[tuple, Kinematics] = {}
 
     def _array(self, name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -218,8 +225,10 @@ class Scene:
         if v_max <= 0.0:
             raise _fail(where, "v", f"must be positive (downward) somewhere, but its largest "
                                     f"value is {v_max:.6g} mm/s: nothing flows")
-        tolerance = max(UPWARD_FLOW_TOLERANCE * v_max,
-                        UPWARD_FLOW_NOISE_SIGMAS * self.velocity_noise)
+        # The median estimate: a patch of upward flow must not inflate the level that would
+        # excuse it.
+        noise = estimate_noise(self.u, self.v, quantile=0.5)
+        tolerance = max(UPWARD_FLOW_TOLERANCE * v_max, UPWARD_FLOW_NOISE_SIGMAS * noise)
         upward = self.v < -tolerance
         if upward.any():
             node = np.unravel_index(int(np.argmax(upward)), upward.shape)
@@ -227,7 +236,7 @@ class Scene:
                                     f"-{tolerance:.4g} mm/s, the larger of "
                                     f"{UPWARD_FLOW_TOLERANCE:g} max(v) and "
                                     f"{UPWARD_FLOW_NOISE_SIGMAS:g} times the estimated noise "
-                                    f"level {self.velocity_noise:.3g} mm/s), the first at "
+                                    f"level {noise:.3g} mm/s), the first at "
                                     f"(row, column) {tuple(int(k) for k in node)}, which a march "
                                     "from the top row down cannot represent; check the sign "
                                     "convention (v > 0 is downward)")
@@ -278,7 +287,8 @@ class Scene:
         crop = {name: getattr(self, name)[:rows] for name in (
             "u", "v", "grad_exact", "measurement", "measurement_valid")
             if getattr(self, name, None) is not None}
-        cut = dataclasses.replace(self, y=self.y[:rows], **crop)
+        # Validation arrays are the whole scene's: a cut scene carries none.
+        cut = dataclasses.replace(self, y=self.y[:rows], validation={}, **crop)
         cut._kinematics[self._kinematics_key(exact, gradient)] = Kinematics(
             whole.L[:rows], None if whole.u is None else whole.u[:rows],
             None if whole.v is None else whole.v[:rows], whole.noise_level,
@@ -315,6 +325,13 @@ class Scene:
         def pick(array: np.ndarray | None) -> np.ndarray | None:
             return None if array is None else array[grid]
 
+        validation = {}
+        for key, array in self.validation.items():
+            if array.shape[:2] == self.shape:
+                validation[key] = array[grid]
+            elif array.shape[:1] == (self.shape[1],):
+                validation[key] = array[col_index]
+
         return Scene(
             x=self.x[col_index], y=self.y[row_index], u=self.u[grid], v=self.v[grid],
             r_g=self.r_g, A_inlet=self.A_inlet[col_index], name=name or f"{self.name}_subgrid",
@@ -323,7 +340,7 @@ class Scene:
             provenance={**self.provenance, "subgrid": {"rows": [int(k) for k in row_index],
                                                        "columns": [int(k) for k in col_index]}},
             measurement_convention=self.measurement_convention,
-            measurement_valid=pick(self.measurement_valid),
+            measurement_valid=pick(self.measurement_valid), validation=validation,
         )
 
     def window_mask(self) -> np.ndarray:
