@@ -59,6 +59,8 @@ class SolveConfig:
     v_min: float = 1.0e-3
     on_failure: str = "mask"
     exact_gradient: bool = False
+    stagnant_noise: float = 1.0
+    velocity_noise: Optional[float] = None
     space: str = "auto"
     divergence_bound: float = 10.0
     max_courant: Optional[float] = None
@@ -78,6 +80,9 @@ class SolveConfig:
         if self.velocity_noise is not None:
             _number("solve", "velocity_noise", self.velocity_noise, low=0.0)
         _choice("solve", "space", self.space, ("auto", "planar", "general"))
+        _number("solve", "stagnant_noise", self.stagnant_noise, low=0.0)
+        if self.velocity_noise is not None:
+            _number("solve", "velocity_noise", self.velocity_noise, low=0.0)
         _number("solve", "divergence_bound", self.divergence_bound, low=0.0, low_open=True)
         if self.max_courant is not None:
             _number("solve", "max_courant", self.max_courant, low=0.0, low_open=True)
