@@ -201,7 +201,11 @@ def main() -> None:
     parser.add_argument("--spacing", type=float, default=8.6, help="mm")
     parser.add_argument("--initial-step", type=float, default=0.02,
                         help="Nelder-Mead initial step of the refits (fraction of range)")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke run: 2 replicates of 20 evaluations (numbers mean nothing)")
     args = parser.parse_args()
+    if args.quick:
+        args.replicates, args.budget = 2, 20
     if args.packaged:
         packaged(args)
     elif args.identical:

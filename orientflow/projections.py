@@ -174,10 +174,13 @@ def _non_realisable(A: np.ndarray, tol: float = 1e-12) -> np.ndarray:
 
 
 def _clip_to_realisable(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``Q`` with every ``|Q|_F > 1`` scaled to 1 (a 2D eigenvalue of 0), and the mask."""
+    """``Q`` with every ``|Q|_F > 1`` scaled to 1 (a 2D eigenvalue of 0), and the mask of the
+    nodes that were beyond round-off of 1 (a perfectly aligned measurement, ``|Q|_F = 1`` up
+    to the last bit, is scaled but not reported as clipped)."""
     norm = np.sqrt(np.einsum("...ab,...ab->...", Q, Q))
-    clipped = norm > 1.0
-    return Q / np.where(clipped, norm, 1.0)[..., None, None], clipped
+    beyond = norm > 1.0
+    clipped = norm > 1.0 + 1e-12
+    return Q / np.where(beyond, norm, 1.0)[..., None, None], clipped
 
 
 # The round-trip lift's default out-of-plane fraction f, a = f * 2 lambda_min(T): f = 1/3

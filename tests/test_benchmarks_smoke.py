@@ -19,7 +19,8 @@ SCRIPTS = sorted(p.name for p in BENCHMARKS.glob("*.py") if not p.name.startswit
 EXTRA = {"work_precision.py": ["--out", "{tmp}/wp"], "stress_matrix.py": ["--out", "{tmp}/sm"],
          "noise_ladder.py": ["--out", "{tmp}/nl"]}
 # Benchmarks whose tiny mode has another name.
-SMOKE_FLAG = {"fuzz_inputs.py": "--smoke", "kill_fit.py": "--smoke"}
+SMOKE_FLAG = {"fuzz_inputs.py": "--smoke", "kill_fit.py": "--smoke", "lift_bias.py": "--smoke",
+              "axisymmetric.py": "smoke"}
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
