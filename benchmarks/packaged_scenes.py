@@ -13,6 +13,7 @@ noise, velocity noise, lift, grid and scheme).  Prints a markdown table for docs
 
 from __future__ import annotations
 
+import argparse
 import platform
 import time
 
