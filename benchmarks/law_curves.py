@@ -25,6 +25,7 @@ import _common  # noqa: E402
 
 import orientflow as of  # noqa: E402
 from orientflow.laws import FlowRow, FlowType, Law, LinearZeta, Nadler, Spline  # noqa: E402
+from orientflow.scenes.truth import SceneTruth  # noqa: E402
 
 LAWS: dict[str, type[Law]] = {"spline": Spline, "linear_zeta": LinearZeta,
                               "flow_type": FlowType}
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> None:
         args.out = "law_curves.png"
     laws: dict[str, Law] = {"Nadler": Nadler()}
     truth = of.load_scene("rice_10mm").provenance["truth"]
-    laws["truth of the synthetic scenes (linear-zeta)"] = LinearZeta(**truth["parameters"])
+    laws["truth of the synthetic scenes (SceneTruth)"] = SceneTruth(**truth["parameters"])
     for item in args.run:
         name, _, tables = item.partition("=")
         parameters = fitted_parameters(Path(tables))
