@@ -96,9 +96,12 @@ def test_validation_group_round_trips_and_version_1_files_still_load(tmp_path):
 
     scene = of.kinematic_hopper(nx=8, ny=10, spacing=8.0)
     scene.validation = {"u_clean": scene.u.copy(), "A_inlet_truth": scene.A_inlet.copy()}
+    from orientflow.scenes.io import FORMAT_VERSION
+
     path = of.save_scene(scene, tmp_path / "v2.h5")
     with h5py.File(path) as h5:
-        assert h5.attrs["format_version"] == 2 and "validation" in h5
+        # Written at the current version (3 added the geometry), which keeps /validation.
+        assert h5.attrs["format_version"] == FORMAT_VERSION >= 2 and "validation" in h5
     loaded = of.load_scene(path)
     np.testing.assert_array_equal(loaded.validation["u_clean"], scene.u)
     np.testing.assert_array_equal(loaded.validation["A_inlet_truth"], scene.A_inlet)
