@@ -204,3 +204,30 @@ def test_a_fit_evaluation_batch_equals_one_evaluation_at_a_time():
     together = objective().evaluate_batch(Z)
     one_by_one = [objective()(z) for z in Z]
     assert together.tolist() == one_by_one
+
+
+def test_kernel_cache_is_keyed_on_every_kernel_source(tmp_path, monkeypatch):
+    """numba revalidates a cached kernel only against its own file, so a kernel calling an
+    edited helper of another kernel module must not load: the cache folder is named after a
+    hash of all kernel sources, and the user's NUMBA_CACHE_DIR is its base."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "cache"))
+    copies = []
+    for source in kernels._kernel_sources():
+        copies.append(tmp_path / source.name)
+        copies[-1].write_bytes(source.read_bytes())
+    assert any(copy.name == "kernels_shared.py" for copy in copies)
+    monkeypatch.setattr(kernels, "_kernel_sources", lambda: copies)
+    folder = kernels.cache_directory()
+    assert os.path.dirname(folder) == str(tmp_path / "cache")
+    assert os.path.basename(folder).startswith("orientflow-")
+    helper = tmp_path / "kernels_shared.py"
+    helper.write_bytes(helper.read_bytes() + b"\n# an edited helper\n")
+    assert kernels.cache_directory() != folder
+
+
+def test_numba_caches_into_the_keyed_folder():
+    if not kernels.enabled():
+        pytest.skip("numba is not installed")
+    import numba
+
+    assert numba.config.CACHE_DIR == kernels.cache_directory()

@@ -6,10 +6,12 @@ numpy ``step``, which stays the reference the kernels are tested against (agreem
 Laws stay numpy: the driver evaluates a law and hands its ``(lam, psi)`` per node to the
 kernel, so plugin laws work unchanged.
 
-Kernels are compiled with ``numba.njit(cache=True)`` on first use and cached on disk (in the
-package's ``__pycache__``, or numba's user cache directory where that is not writable), so
+Kernels are compiled with ``numba.njit(cache=True)`` on first use and cached on disk, so
 only the first run on a machine pays the compile time; a later process still pays about
-0.5 s of CPU to import numba and load them.  Which path a march takes
+0.5 s of CPU to import numba and load them.  The cache lives in a folder named after a hash
+of the kernel sources (:func:`cache_directory`): numba checks only the timestamp of the file
+that defines a kernel, so a kernel calling a changed helper in another kernel module would
+otherwise load stale machine code.  Which path a march takes
 (:func:`wanted`): ``ORIENTFLOW_NUMBA=auto`` (default) compiles marches big enough to repay
 that (``AUTO_MIN_WORK``; a fit asks for the kernels, a single thesis-grid solve does not),
 ``always`` or ``never``; ``solve(..., compiled=True/False)`` decides per call.
@@ -28,11 +30,14 @@ Planar state ``s = (A11, A12, A22, A33)``; per-node velocity gradient components
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 DISABLE_VARIABLE = "ORIENTFLOW_DISABLE_NUMBA"
+CACHE_VARIABLE = "NUMBA_CACHE_DIR"
 MODE_VARIABLE = "ORIENTFLOW_NUMBA"
 MODES = ("auto", "always", "never")
 # In "auto" mode a march uses the kernels when it has at least this many node-steps (nodes
@@ -47,6 +52,20 @@ _override: str | None = None
 _plain = False  # set when the kernels were defined as plain Python (numba absent or off)
 
 
+def _kernel_sources() -> list[Path]:
+    return sorted(Path(__file__).parent.glob("kernels*.py"))
+
+
+def cache_directory() -> str:
+    """Where the compiled kernels are cached: ``<base>/orientflow-<hash of the kernel
+    sources>``, with ``<base>`` the user's ``NUMBA_CACHE_DIR`` or ``~/.cache/numba``
+    (``$XDG_CACHE_HOME/numba``).  Any edit of any kernel module starts a new folder."""
+    digest = hashlib.sha256(b"".join(path.read_bytes() for path in _kernel_sources())).hexdigest()
+    base = os.environ.get(CACHE_VARIABLE) or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "numba")
+    return os.path.join(base, f"orientflow-{digest[:16]}")
+
+
 def _load_numba():
     global _numba, _checked
     if not _checked:
@@ -55,6 +74,10 @@ def _load_numba():
             import numba
         except ImportError:
             numba = None
+        else:
+            # Read by numba when a cached kernel is first defined (below, in jit); set once,
+            # before any orientflow kernel exists.
+            numba.config.CACHE_DIR = cache_directory()
         _numba = numba
     return _numba
 
