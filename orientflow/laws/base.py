@@ -12,6 +12,7 @@ once per step and row.
 from __future__ import annotations
 
 from abc import ABCMeta, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -164,6 +165,34 @@ class Law(metaclass=ABCMeta):
             return self.evaluate(r_g, A)
         return self.evaluate(r_g, A, flow)
 
+    def eq320_violation(self, r_g_values: Sequence[float]) -> float:
+        """How far the law is from thesis eq. 3.20 on the shape ratios ``r_g_values``.
+
+        The law is evaluated on realisable tensors covering zeta in [0, 1] (uniaxial prolate
+        and oblate, planar biaxial; 21 of each) and, if it reads the kinematics, on every
+        pair of them with ``|D'|, |W|`` each in {0, 0.1, 1, 10, 100} 1/s; the result is the
+        largest :func:`eq320_excess` (0 when the law satisfies eq. 3.20 everywhere), in units
+        of lam and psi.
+        """
+        t = np.linspace(0.0, 1.0, 21)
+        samples = np.array([np.diag([1 / 3 + 2 * s / 3, 1 / 3 - s / 3, 1 / 3 - s / 3]) for s in t]
+                           + [np.diag([1 / 3 - s / 3, 1 / 3 + s / 6, 1 / 3 + s / 6]) for s in t]
+                           + [np.diag([0.5 + s / 2, 0.5 - s / 2, 0.0]) for s in t])
+        rates = np.array([0.0, 0.1, 1.0, 10.0, 100.0])  # |D'| and |W|, 1/s
+        strain, spin = (a.ravel() for a in np.meshgrid(rates, rates))
+        total = strain + spin
+        flow = (FlowRow(strain, spin, np.where(total > 0, (strain - spin) / np.where(
+            total > 0, total, 1.0), 0.0)) if self.depends_on_flow else None)
+        # A law of the kinematics is checked on every pair of orientation and flow samples.
+        shape = (len(samples),) if flow is None else (len(samples), strain.size)
+        worst = 0.0
+        for r_g in r_g_values:
+            lam, psi = self(float(r_g), samples if flow is None else samples[:, None], flow)
+            excess = eq320_excess(np.broadcast_to(np.asarray(lam, dtype=float), shape),
+                                  np.broadcast_to(np.asarray(psi, dtype=float), shape), r_g)
+            worst = max(worst, float(np.nan_to_num(excess, nan=np.inf).max()))
+        return worst
+
     def __repr__(self) -> str:
         inner = ", ".join(f"{k}={v:.6g}" for k, v in self.values.items())
         return f"{self.name}({inner})"
@@ -172,3 +201,14 @@ class Law(metaclass=ABCMeta):
 def _legacy_compute(self: Law, x: LawInputs) -> tuple[np.ndarray, np.ndarray]:
     """:meth:`Law.compute` of a law of the old contract: its ``evaluate(r_g, A)``."""
     return self.evaluate(x.r_g, x.A if self.depends_on_A else None)
+
+
+def eq320_excess(lam: np.ndarray, psi: np.ndarray, r_g: float) -> np.ndarray:
+    """Thesis eq. 3.20 elementwise: how far ``lam``, ``psi`` (arrays of one shape) of a grain
+    of shape ratio ``r_g`` lie beyond ``0 < lam sign(r_g) < 1`` and ``psi > 0`` (0 where they
+    satisfy it; for r_g = 0 only ``|lam| <= 1`` and ``psi >= 0``), in units of lam and psi."""
+    signed = lam * np.sign(r_g) if r_g != 0 else np.abs(lam)
+    excess = np.maximum(signed - 1.0, 0.0) + np.maximum(-psi, 0.0)
+    if r_g != 0:
+        excess = excess + np.maximum(-signed, 0.0)
+    return np.asarray(excess)

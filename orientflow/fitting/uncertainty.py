@@ -23,7 +23,7 @@ perturbed laws solved as one batch through the fit's worker pool), and from it
 
 Global (:func:`profile`, :func:`parametric_bootstrap`): the objective minimised over the
 other parameters on a grid of one, and refits on replicates of the measurement noise; both
-are independent jobs run by an :mod:`orientflow.executors` executor.  :func:`model_table`
+are independent jobs run by an :mod:`orientflow.fitting.executors` executor.  :func:`model_table`
 compares laws fitted to the same scenes by an information criterion on the residuals.
 """
 
@@ -35,12 +35,19 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from orientflow.laws import Law
+from orientflow.laws.base import Law
 from orientflow.projections import wrap_axial
+from orientflow.scenes.scene import Scene
+
+if TYPE_CHECKING:
+    from orientflow.fitting.executors import Executor
+    from orientflow.fitting.objective import FitObjective, _SceneTask
+    from orientflow.fitting.results import FitResult
+    from orientflow.optimizers.base import Optimizer
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +63,7 @@ NOISE_PROBE_STEP = 1e-4   # relative step of the noise probe (ECnoise-style diff
 
 
 # -- residuals of one (law, scene); module level so the fit's worker processes can run it --
-def scene_residual_map(task: Any, law: Law, index: int) -> np.ndarray | None:
+def scene_residual_map(task: _SceneTask, law: Law, index: int) -> np.ndarray | None:
     """Residual map ``(ny, nx, 2)`` of ``law`` on scene ``index`` of a fit's task (NaN off
     the scored nodes), or None when the solve fails or leaves the realisable set."""
     from orientflow.schemes.march import SolverError, solve
@@ -68,10 +75,13 @@ def scene_residual_map(task: Any, law: Law, index: int) -> np.ndarray | None:
             solution = solve(scene, law, **task.solve_options[index])
     except (SolverError, FloatingPointError, np.linalg.LinAlgError):
         return None
-    if not solution.diagnostics.realisability.ok:
+    realisability = solution.diagnostics.realisability
+    if realisability is not None and not realisability.ok:
         return None
     with np.errstate(all="ignore"):
         scores = score(solution, scene)
+    if scores is None:  # a fit's scenes have measurements
+        return None
     out = np.full((*scene.shape, 2), np.nan)
     out[scores.scored] = scores.residuals(task.objective)
     return out
@@ -179,7 +189,7 @@ class LocalUncertainty:
         newton_step: ``(p,)`` the step ``-H^-1 g`` (g: the objective's gradient from the
             same Jacobian) to the minimum of the local model; ``distance_to_minimum`` its
             length in standard errors (Mahalanobis, ``covariance``): about 0 at a minimum,
-            above 1 when the optimiser stopped short (warned).
+            above 1 when the optimizer stopped short (warned).
         log_likelihood: Gaussian residual log-likelihood (MLE variance per kind) scaled by
             ``n_effective / n_residuals`` (``log_likelihood_independent``: unscaled);
             ``aic``, ``bic`` from it with ``rank + 2`` parameters (the determined
@@ -255,7 +265,7 @@ class LocalUncertainty:
             step = ", ".join(f"{n} {d:+.3g}" for n, d in zip(self.parameter_names,
                                                                self.newton_step, strict=True))
             out.append(f"the fit stopped {self.distance_to_minimum:.1f} standard errors from "
-                       f"the minimum of its local model (Newton step {step}): the optimiser "
+                       f"the minimum of its local model (Newton step {step}): the optimizer "
                        "probably stopped short; refit from there or with a smaller optimizer.tol")
         if self.at_bound:
             out.append(f"parameters {self.at_bound} ended at a fit bound: their standard "
@@ -381,7 +391,7 @@ def _hac_sum(g_map: np.ndarray, bandwidth: int) -> np.ndarray:
     return 0.5 * (total + total.T)
 
 
-def local_uncertainty(fit_objective: Any, z: np.ndarray, lower: np.ndarray,
+def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndarray,
                       upper: np.ndarray, *, flat_rtol: float = FLAT_RTOL,
                       bandwidth: int | None = None, level: float = 0.95
                       ) -> LocalUncertainty:
@@ -482,7 +492,7 @@ def local_uncertainty(fit_objective: Any, z: np.ndarray, lower: np.ndarray,
     return result
 
 
-def _statistics(result: LocalUncertainty, fit_objective: Any, center: list[np.ndarray],
+def _statistics(result: LocalUncertainty, fit_objective: FitObjective, center: list[np.ndarray],
                 masks: list[np.ndarray], residuals: list[np.ndarray], jac: list[np.ndarray],
                 bandwidth: int | None) -> None:
     """Fill the statistics of ``result`` from residuals ``(n_s, 2)`` and Jacobians
@@ -503,10 +513,10 @@ def _statistics(result: LocalUncertainty, fit_objective: Any, center: list[np.nd
 
     # Identifiability: SVD of the whitened Jacobian.
     Jw = (J_all / np.sqrt(variance)[None, :, None]).reshape(m, p)
-    _, s, Vt = np.linalg.svd(Jw, full_matrices=False)
+    _, sv, Vt = np.linalg.svd(Jw, full_matrices=False)
     V = Vt.T
-    result.singular_values, result.singular_vectors = s, V
-    determined = s > result.flat_rtol * s[0] if s[0] > 0 else np.zeros(p, bool)
+    result.singular_values, result.singular_vectors = sv, V
+    determined = sv > result.flat_rtol * sv[0] if sv[0] > 0 else np.zeros(p, bool)
     result.rank = int(determined.sum())
     Vd, Vf = V[:, determined], V[:, ~determined]
     if Vf.shape[1]:
@@ -514,7 +524,7 @@ def _statistics(result: LocalUncertainty, fit_objective: Any, center: list[np.nd
         canonical[np.abs(canonical) < COMPONENT_TOL] = 0.0
         for k, row in enumerate(canonical):
             # The singular value of this canonical direction, relative to the largest.
-            value = float(np.linalg.norm(Jw @ (row / np.linalg.norm(row))) / s[0])
+            value = float(np.linalg.norm(Jw @ (row / np.linalg.norm(row))) / sv[0])
             result.flat_directions.append({"name": name_direction(row, names),
                                            "vector": row, "singular_value": value})
             result.suggest_fix.append(names[pivots[k]])
@@ -533,6 +543,7 @@ def _statistics(result: LocalUncertainty, fit_objective: Any, center: list[np.nd
         weights = weights / np.array([len(r) for r in residuals])
     H = np.zeros((p, p))
     g_maps = []
+    g: np.ndarray
     for s in range(n_scenes):
         r, J = residuals[s], jac[s]
         if objective == "err":
@@ -614,17 +625,17 @@ def _statistics(result: LocalUncertainty, fit_objective: Any, center: list[np.nd
 class RefitSpec:
     """One independent refit: what :func:`refit` needs (picklable for any executor)."""
 
-    scenes: list[Any]
+    scenes: list[Scene]
     law: Law
-    optimizer: Any
+    optimizer: Optimizer
     free: list[str]
     fit_options: dict[str, Any]
     uncertainty: bool = False
     replicate: dict[str, Any] | None = None  # {"seed": [..], "sigma": [..], "model_Q": [..]}
 
 
-def replicate_scenes(scenes: Sequence[Any], model_Q: Sequence[np.ndarray],
-                     sigma: Sequence[float], seed: Sequence[int]) -> list[Any]:
+def replicate_scenes(scenes: Sequence[Scene], model_Q: Sequence[np.ndarray],
+                     sigma: Sequence[float], seed: Sequence[int]) -> list[Scene]:
     """The scenes with measurement ``model_Q + noise``: independent Gaussian noise of sd
     ``sigma[s]`` on Q11 and Q12 (Q22 = -Q11), from ``numpy.random.default_rng(seed)``, as the
     packaged scenes' generator adds it."""
@@ -644,7 +655,7 @@ def replicate_scenes(scenes: Sequence[Any], model_Q: Sequence[np.ndarray],
 def refit(spec: RefitSpec) -> dict[str, Any]:
     """Run one refit; returns plain arrays (the full parameter vector, objective, counts,
     and with ``spec.uncertainty`` the free parameters' standard errors)."""
-    from orientflow.fitting import fit
+    from orientflow.fitting.driver import fit
 
     scenes = spec.scenes
     if spec.replicate is not None:
@@ -663,7 +674,7 @@ def refit(spec: RefitSpec) -> dict[str, Any]:
     return out
 
 
-def _fit_options(fit: Any, extra: dict[str, Any] | None) -> dict[str, Any]:
+def _fit_options(fit: FitResult, extra: dict[str, Any] | None) -> dict[str, Any]:
     """The options that define a fit's objective (so refits minimise the same thing)."""
     options = {"objective": fit.objective, "reduce": fit.reduce,
                "constraints": fit.constraints}
@@ -698,9 +709,9 @@ class Profile:
     wall_time_s: float = 0.0
 
 
-def profile(fit_result: Any, scenes: Sequence[Any], parameter: str, *,
-            optimizer: Any, values: np.ndarray | None = None, points: int = 9,
-            width: float = 3.0, executor: Any = None,
+def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
+            optimizer: Optimizer, values: np.ndarray | None = None, points: int = 9,
+            width: float = 3.0, executor: Executor | None = None,
             fit_options: dict[str, Any] | None = None) -> Profile:
     """Profile likelihood of ``parameter``: on a grid of its values, the objective minimised
     over the fit's other free parameters (each point an independent refit, warm-started at
@@ -714,11 +725,11 @@ def profile(fit_result: Any, scenes: Sequence[Any], parameter: str, *,
         optimizer: minimises the others at each point (e.g. ``NelderMead(budget=200)``).
         values: the grid; default ``points`` values over ``estimate -+ width * s.e.``
             (``-+ width * 0.1 * max(|estimate|, 1)`` when the s.e. is unbounded or missing).
-        executor: an :mod:`orientflow.executors` executor (default: in this process).
+        executor: an :mod:`orientflow.fitting.executors` executor (default: in this process).
         fit_options: extra keyword arguments of :func:`orientflow.fitting.fit`
             (``solve_options``, ``bounds``, ...).
     """
-    from orientflow.executors import SerialExecutor
+    from orientflow.fitting.executors import SerialExecutor
 
     start = time.perf_counter()
     free = list(fit_result.free_parameters)
@@ -778,7 +789,7 @@ def profile(fit_result: Any, scenes: Sequence[Any], parameter: str, *,
     return result
 
 
-def model_Q(scenes: Sequence[Any], law: Law, solve_options: dict[str, Any] | None = None
+def model_Q(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any] | None = None
             ) -> list[np.ndarray]:
     """The measurement ``law`` predicts on each scene: Q ``(ny, nx, 2, 2)`` in the scene's
     stored convention (what a noise-free measurement would have held)."""
@@ -794,7 +805,7 @@ def model_Q(scenes: Sequence[Any], law: Law, solve_options: dict[str, Any] | Non
     return out
 
 
-def noise_sigma(scenes: Sequence[Any], predicted: Sequence[np.ndarray]) -> list[float]:
+def noise_sigma(scenes: Sequence[Scene], predicted: Sequence[np.ndarray]) -> list[float]:
     """Per scene, the sd of the measurement noise on Q11 and Q12: the declared one
     (``provenance["noise"]`` of kind ``"gaussian"``) or else the root mean square of
     ``measurement - predicted`` over the window's measured nodes (which includes any model
@@ -882,11 +893,12 @@ class Bootstrap:
         return "\n".join(lines) + "\n"
 
 
-def parametric_bootstrap(fit_result: Any, scenes: Sequence[Any], *, optimizer: Any,
+def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
+                         optimizer: Optimizer,
                          n_replicates: int = 50, seed: int = 0,
                          generating: Law | None = None,
                          sigma: Sequence[float] | None = None,
-                         standard_errors: bool = True, executor: Any = None,
+                         standard_errors: bool = True, executor: Executor | None = None,
                          fit_options: dict[str, Any] | None = None,
                          level: float = 0.95) -> Bootstrap:
     """Refit on ``n_replicates`` replicates of the measurement noise (seeded).
@@ -899,12 +911,12 @@ def parametric_bootstrap(fit_result: Any, scenes: Sequence[Any], *, optimizer: A
 
     Args:
         fit_result, scenes: the fit and its scenes.
-        optimizer: refits with this (e.g. the fit's own optimiser).
+        optimizer: refits with this (e.g. the fit's own optimizer).
         standard_errors: compute each refit's local s.e. too (for coverage).
         fit_options: extra keyword arguments of :func:`orientflow.fitting.fit`
             (``solve_options``, ``bounds``, ...).
     """
-    from orientflow.executors import SerialExecutor
+    from orientflow.fitting.executors import SerialExecutor
 
     start = time.perf_counter()
     law = generating or fit_result.best_law
@@ -928,85 +940,6 @@ def parametric_bootstrap(fit_result: Any, scenes: Sequence[Any], *, optimizer: A
         sigma=sigma, seed=int(seed), level=level,
         n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)),
         wall_time_s=time.perf_counter() - start, executor=executor.describe())
-
-
-# -- figures ----------------------------------------------------------------------------
-def plot_profiles(profiles: Sequence[Profile], path: Any, title: str = "",
-                  dpi: int = 120) -> None:
-    """One panel per profile: objective rise against the parameter, the threshold of the
-    profile interval, and the local quadratic ``(t - t_hat)^2 / (2 (H^-1)_jj)``."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    n = len(profiles)
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 0.6, 3.2), squeeze=False,
-                             constrained_layout=True)
-    for ax, prof in zip(axes[0], profiles, strict=True):
-        rise = prof.objective - prof.best_value
-        ax.plot(prof.values, rise, "o-", ms=3, label="profile")
-        if np.isfinite(prof.threshold):
-            ax.axhline(prof.threshold, color="grey", ls="--", lw=0.8,
-                       label=f"{100 * prof.level:.0f} % threshold")
-        ax.set_xlabel(prof.parameter)
-        ax.set_ylabel("objective - best")
-        ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-
-
-def plot_bootstrap_pairs(boot: Bootstrap, path: Any, local: LocalUncertainty | None = None,
-                         truth: np.ndarray | None = None, title: str = "",
-                         dpi: int = 120) -> None:
-    """Pairs plot of the refitted values: histograms on the diagonal, scatter below it,
-    with the fit's local ``level`` ellipse (when given) and the generating / true values."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from scipy.stats import chi2
-
-    p = len(boot.parameter_names)
-    fig, axes = plt.subplots(p, p, figsize=(1.9 * p + 0.8, 1.9 * p + 0.6), squeeze=False,
-                             constrained_layout=True)
-    X = boot.estimates
-    radius = math.sqrt(chi2.ppf(boot.level, 2))
-    circle = np.stack([np.cos(np.linspace(0, 2 * np.pi, 100)),
-                       np.sin(np.linspace(0, 2 * np.pi, 100))])
-    for i in range(p):
-        for j in range(p):
-            ax = axes[i][j]
-            if j > i:
-                ax.axis("off")
-                continue
-            if i == j:
-                ax.hist(X[:, i], bins=max(5, len(X) // 5), color="tab:blue", alpha=0.7)
-                ax.axvline(boot.generating[i], color="k", lw=0.8)
-            else:
-                ax.plot(X[:, j], X[:, i], ".", ms=3, alpha=0.7)
-                ax.plot(boot.generating[j], boot.generating[i], "k+", ms=8)
-                if truth is not None:
-                    ax.plot(truth[j], truth[i], "rx", ms=6)
-                if local is not None and local.ok and np.isfinite(
-                        local.standard_errors[[i, j]]).all():
-                    cov = local.covariance[np.ix_([j, i], [j, i])]
-                    w, v = np.linalg.eigh(cov)
-                    ellipse = v @ (np.sqrt(np.clip(w, 0, None))[:, None] * circle) * radius
-                    ax.plot(local.estimate[j] + ellipse[0], local.estimate[i] + ellipse[1],
-                            "r-", lw=0.8)
-            if i == p - 1:
-                ax.set_xlabel(boot.parameter_names[j], fontsize=8)
-            if j == 0 and i > 0:
-                ax.set_ylabel(boot.parameter_names[i], fontsize=8)
-            ax.tick_params(labelsize=6)
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
 
 
 # -- model comparison ---------------------------------------------------------------------
@@ -1044,7 +977,7 @@ def model_rows(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return sorted(rows, key=lambda r: (r["scenes"], r["objective"], r["aic"]))
 
 
-def model_entry(fit_result: Any) -> dict[str, Any]:
+def model_entry(fit_result: FitResult) -> dict[str, Any]:
     """The model-comparison entry of a :class:`~orientflow.fitting.FitResult`."""
     u = fit_result.uncertainty
     return {**(u.scalars() if u is not None else {}),
@@ -1083,134 +1016,10 @@ MODEL_NOTE = (
     "held-out scenes to any criterion.")
 
 
-# -- result.h5 -------------------------------------------------------------------------------
-def write_h5(group: Any, fit_result: Any) -> None:
-    """``/fit/uncertainty`` (local), ``/fit/profiles/<parameter>``, ``/fit/bootstrap``."""
-    from orientflow.artifacts import _dataset, _set_attrs
-
-    u = fit_result.uncertainty
-    if u is not None:
-        node = group.create_group("uncertainty")
-        _set_attrs(node, u.scalars())
-        for name, values in u.arrays().items():
-            _dataset(node, name, np.asarray(values, dtype=float))
-    checks = getattr(fit_result, "checks", None) or {}
-    if checks.get("profiles"):
-        node = group.create_group("profiles")
-        for prof in checks["profiles"]:
-            sub = node.create_group(prof.parameter)
-            _set_attrs(sub, {"best_value": prof.best_value, "threshold": prof.threshold,
-                             "interval": list(prof.interval), "level": prof.level,
-                             "n_evaluations": prof.n_evaluations,
-                             "wall_time_s": prof.wall_time_s})
-            for name in ("values", "objective", "others"):
-                _dataset(sub, name, getattr(prof, name))
-    boot = checks.get("bootstrap")
-    if boot is not None:
-        node = group.create_group("bootstrap")
-        _set_attrs(node, {"parameter_names": boot.parameter_names, "sigma": boot.sigma,
-                          "seed": boot.seed, "level": boot.level,
-                          "n_replicates": int(len(boot.estimates)),
-                          "n_evaluations": boot.n_evaluations,
-                          "wall_time_s": boot.wall_time_s, "executor": boot.executor})
-        for name, values in (("generating", boot.generating), ("estimates", boot.estimates),
-                             ("objective", boot.objective),
-                             ("standard_errors", boot.standard_errors), ("mean", boot.mean),
-                             ("sd", boot.sd), ("percentile_interval",
-                                               boot.percentile_interval),
-                             ("coverage", boot.coverage)):
-            _dataset(node, name, np.asarray(values, dtype=float))
-
-
-# -- the app: after a fit ----------------------------------------------------------------------
-def report_fit(cfg: Any, fit_result: Any, scenes: Sequence[Any], solve_options: dict[str, Any],
-               context: Any) -> None:
-    """What the app does after a fit: log the local uncertainty and its warnings (which go
-    into ``result.h5``), run the global checks ``cfg.checks`` asks for (profiles of
-    ``checks.profile``, a bootstrap of ``checks.bootstrap`` replicates) through the executor
-    ``checks.executor``, and write ``uncertainty.md`` and (unless ``checks.figures`` is
-    false) their figures ``profiles.png`` and ``bootstrap_pairs.png``."""
-    from omegaconf import OmegaConf
-
-    from orientflow import app
-    from orientflow.executors import make_executor
-
-    u = fit_result.uncertainty
-    if u is not None:
-        log.info("%s", u.summary())
-        context.warnings.extend(u.warnings())
-    checks = OmegaConf.to_container(cfg.checks, resolve=True) if cfg.get("checks") else {}
-    profiled = list(checks.get("profile") or [])
-    replicates = int(checks.get("bootstrap") or 0)
-    figures = bool(checks.get("figures", True))
-    synthetic = bool(scenes) and all(s.provenance.get("synthetic") for s in scenes)
-    label = f"{fit_result.best_law.name} on {', '.join(fit_result.scene_names)}" + (
-        " (SYNTHETIC scenes)" if synthetic else "")
-    parts = [f"# Uncertainty of the fit of {label}\n"]
-    if u is not None and u.ok:
-        parts += [f"Local ({u.objective}; {u.n_nodes} nodes, {u.n_residuals} residuals, "
-                  f"{u.n_effective:.0f} effective; correlation bandwidth {u.bandwidth_nodes} "
-                  f"nodes; {u.n_evaluations} law evaluations, {u.wall_time_s:.1f} s):\n",
-                  u.table_markdown(), "Singular directions (strongest first):\n",
-                  *[f"- {line}" for line in u.direction_names()], ""]
-        parts += [f"**{w}**\n" for w in u.warnings()]
-    if profiled or replicates:
-        unknown = [name for name in profiled if name not in fit_result.free_parameters]
-        if unknown:
-            raise app.ConfigError(f"checks.profile names {unknown}, which are not free "
-                                  f"parameters of the fit ({fit_result.free_parameters})")
-        optimizer_cfg = cfg.optimizer.copy()
-        if checks.get("budget") is not None:
-            optimizer_cfg.budget = int(checks["budget"])
-        optimizer = app.build_optimizer(optimizer_cfg)
-        fit_cfg = OmegaConf.to_container(cfg.fit, resolve=True)
-        fit_options = {"solve_options": solve_options, **{
-            key: fit_cfg[key] for key in ("bounds", "constraint_weight", "failure_penalty")
-            if key in fit_cfg}}
-        start = time.perf_counter()
-        with make_executor(checks.get("executor", "processes"),
-                           int(checks.get("num_workers", 1)),
-                           checks.get("address")) as executor:
-            log.info("global checks on %s", executor.describe())
-            if profiled:
-                profiles = [profile(fit_result, scenes, name, optimizer=optimizer,
-                                    points=int(checks.get("profile_points", 9)),
-                                    width=float(checks.get("profile_width", 3.0)),
-                                    executor=executor, fit_options=fit_options)
-                            for name in profiled]
-                fit_result.checks["profiles"] = profiles
-                parts += ["## Profiles\n", "| parameter | profile interval | threshold | "
-                          "evaluations | wall s |", "|---|---|---|---|---|"]
-                parts += [f"| {p.parameter} | [{p.interval[0]:.4g}, {p.interval[1]:.4g}] | "
-                          f"{p.threshold:.3g} | {p.n_evaluations} | {p.wall_time_s:.1f} |"
-                          for p in profiles] + [""]
-                if figures:
-                    plot_profiles(profiles, context.output_dir / "profiles.png", label)
-            if replicates:
-                boot = parametric_bootstrap(
-                    fit_result, scenes, optimizer=optimizer, n_replicates=replicates,
-                    seed=int(checks.get("seed", 0)), executor=executor,
-                    fit_options=fit_options,
-                    standard_errors=bool(checks.get("bootstrap_standard_errors", True)))
-                fit_result.checks["bootstrap"] = boot
-                parts += [f"## Parametric bootstrap ({replicates} replicates, seed "
-                          f"{boot.seed}, noise sd {', '.join(f'{s:.3g}' for s in boot.sigma)}"
-                          f"; {boot.n_evaluations} evaluations, {boot.wall_time_s:.0f} s on "
-                          f"{boot.executor})\n", boot.table_markdown(u)]
-                if figures:
-                    plot_bootstrap_pairs(boot, context.output_dir / "bootstrap_pairs.png", u,
-                                         title=label)
-        context.timings["checks_s"] = time.perf_counter() - start
-    if u is not None:
-        parts += ["## Model comparison entry\n", models_markdown(model_rows(
-            [model_entry(fit_result)])), MODEL_NOTE, ""]
-        (context.output_dir / "uncertainty.md").write_text("\n".join(parts) + "\n")
-
-
 # -- twin experiments ----------------------------------------------------------------------
 def twin_scenes(truth: Law, cases: Sequence[tuple[str, float, float]], *, noise: float = 0.02,
                 seed: int = 0, nx: int = 16, ny: int = 24, spacing: float = 8.6,
-                solve_options: dict[str, Any] | None = None) -> list[Any]:
+                solve_options: dict[str, Any] | None = None) -> list[Scene]:
     """Coarse analytic hoppers measured from ``truth`` plus declared Gaussian noise: scenes
     whose generating parameters are known, for checking what a fit recovers.
 

@@ -1,8 +1,8 @@
-"""The thesis's own optimisation start: linear-zeta fitted to homogeneous steady states.
+"""The thesis's own optimization start: linear-zeta fitted to homogeneous steady states.
 
 Before fitting the hopper, the thesis fits the linear-zeta law (eq. 3.21) to the homogeneous
 data of Nadler et al. -- ``(r_g, lam, psi, zeta)`` of a few grain shapes sheared to a
-homogeneous steady state -- and uses the result as the start of the optimisation (its
+homogeneous steady state -- and uses the result as the start of the optimization (its
 Figs. 3.3 and 3.4).  Those DEM values are not reproduced in the thesis; what is published is
 their fit, eq. 2.15 (``lam(r_g)``, ``psi(r_g)`` on r_g in [-0.6, -0.2] and [0.2, 0.7]).  So the
 data are rebuilt from it: for each shape ratio, ``lam`` and ``psi`` from eq. 2.15, and ``zeta``
@@ -12,26 +12,24 @@ model is rate-independent).  Eq. 3.21 is linear in its parameters at fixed zeta,
 is two linear least-squares problems: ``lam / r_g = lam_a zeta + lam_b (1 - zeta)`` and
 ``psi = psi_a zeta |r_g| + psi_b (1 - zeta) |r_g| + psi_c``.
 
-:func:`homogeneous_start` returns the fitted law and the data; the app's workflow
-``homogeneous_start`` (``orientflow +experiment=homogeneous_start``) writes the table, the
-two figures and scores the start law on the run's scenes.
+:func:`homogeneous_start` returns the fitted law and the data; the workflow
+``homogeneous_start`` (``orientflow +experiment=homogeneous_start``,
+:mod:`orientflow.experiment.workflows.homogeneous_start`) tabulates it, scores the start law
+on the run's scenes, and the app draws the two figures
+(:func:`orientflow.figures.plot_homogeneous_start`).
 """
 
 from __future__ import annotations
 
-import json
-import logging
-import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
+from orientflow.fitting.results import markdown_row, parameter_cells
 from orientflow.homogeneous import homogeneous_steady_state
-from orientflow.laws import LinearZeta, Nadler
+from orientflow.laws.linear_zeta import LinearZeta
+from orientflow.laws.nadler import Nadler
 from orientflow.tensors import zeta
-
-log = logging.getLogger(__name__)
 
 # Shape ratios of the homogeneous data: the ranges eq. 2.15 was fitted on, in steps of 0.1.
 NADLER_R_G = (-0.6, -0.5, -0.4, -0.3, -0.2, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
@@ -74,11 +72,11 @@ class HomogeneousStart:
             "",
             "| | " + " | ".join(names) + " | rms lam | rms psi |",
             "|---" * (len(names) + 3) + "|",
-            "| homogeneous start (this fit) | " + " | ".join(
-                f"{self.law.values[n]:.5g}" for n in names)
-            + f" | {self.rms_lam:.3g} | {self.rms_psi:.3g} |",
-            "| thesis Table 4.1 (hopper fit) | " + " | ".join(
-                f"{table1[n]:.5g}" for n in names) + " | | |",
+            markdown_row("homogeneous start (this fit)", [
+                *parameter_cells(self.law.values, names), f"{self.rms_lam:.3g}",
+                f"{self.rms_psi:.3g}"]),
+            markdown_row("thesis Table 4.1 (hopper fit)", parameter_cells(table1, names))
+            + " | |",
             "",
             "| r_g | zeta (steady shear) | lam (eq. 2.15) | lam fitted | psi (eq. 2.15) | "
             "psi fitted |",
@@ -137,70 +135,3 @@ def homogeneous_start(r_g_values: tuple[float, ...] = NADLER_R_G,
     return HomogeneousStart(law=law, r_g=r_g, lam=lam, psi=psi, zeta=ordering,
                             lam_fit=lam_design @ [lam_a, lam_b],
                             psi_fit=psi_design @ [psi_a, psi_b, psi_c])
-
-
-def plot_start(start: HomogeneousStart, path: Any, dpi: int = 120) -> None:
-    """Figures like thesis Figs. 3.3 and 3.4: the fitted lam(r_g, zeta) and psi(r_g, zeta)
-    as curves over r_g at a few orderings, with the homogeneous data, into ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    r = np.linspace(-0.7, 0.8, 151)
-    figure, axes = plt.subplots(1, 2, figsize=(10, 4))
-    v = start.law.values
-    for level in (0.2, 0.4, 0.6, 0.8):
-        lam = (v["lam_a"] * level + v["lam_b"] * (1 - level)) * r
-        psi = (v["psi_a"] * level + v["psi_b"] * (1 - level)) * np.abs(r) + v["psi_c"]
-        axes[0].plot(r, lam, lw=1, label=f"fit, zeta = {level:g}")
-        axes[1].plot(r, psi, lw=1, label=f"fit, zeta = {level:g}")
-    for axis, data, fitted, name in ((axes[0], start.lam, start.lam_fit, "lam"),
-                                     (axes[1], start.psi, start.psi_fit, "psi")):
-        points = axis.scatter(start.r_g, data, c=start.zeta, cmap="viridis", zorder=3,
-                              label="Nadler et al. (eq. 2.15)")
-        axis.plot(start.r_g, fitted, "kx", label="fit at the data's zeta")
-        axis.set_xlabel("r_g")
-        axis.set_ylabel(name)
-        axis.legend(fontsize=7)
-    figure.colorbar(points, ax=axes[1], label="zeta of the steady state")
-    axes[0].set_title("lam(r_g, zeta) (like thesis Fig. 3.3)")
-    axes[1].set_title("psi(r_g, zeta) (like thesis Fig. 3.4)")
-    figure.tight_layout()
-    figure.savefig(path, dpi=dpi)
-    plt.close(figure)
-
-
-def homogeneous_start_workflow(cfg: Any, context: Any) -> Any:
-    """The app's ``homogeneous_start`` workflow (``orientflow +experiment=homogeneous_start``).
-
-    Fits the start law, writes ``homogeneous_start.md`` (tables), ``homogeneous_start.json``
-    and ``homogeneous_start.png`` (like Figs. 3.3, 3.4) into the run directory, logs the
-    table, then solves and scores the run's scenes with the start law (inlets prepared as
-    ``cfg.inlet`` says), so ``result.h5`` records it like any run.
-    """
-    from orientflow import app
-    from orientflow.inlet import prepare_from_config
-
-    start_time = time.perf_counter()
-    start = homogeneous_start()
-    context.timings["fit_s"] = time.perf_counter() - start_time
-    tables = start.markdown()
-    (context.output_dir / "homogeneous_start.md").write_text(tables)
-    (context.output_dir / "homogeneous_start.json").write_text(json.dumps(
-        {**start.scalars(), "r_g": start.r_g.tolist(), "zeta": start.zeta.tolist(),
-         "lam": start.lam.tolist(), "psi": start.psi.tolist()}, indent=1))
-    try:
-        plot_start(start, context.output_dir / "homogeneous_start.png")
-    except Exception as error:  # a figure never costs a run its result
-        context.warnings.append(f"figure homogeneous_start.png failed: {error!r}")
-    log.info("homogeneous start:\n%s", tables)
-    start_time = time.perf_counter()
-    scenes = app.load_scenes(cfg.scene)
-    options = app.solve_options(cfg, app.build_scheme(cfg.scheme))
-    context.timings["load_s"] = time.perf_counter() - start_time
-    scenes = prepare_from_config(cfg, scenes, start.law, options)
-    start_time = time.perf_counter()
-    records = app.solve_scenes(scenes, start.law, options, context)
-    context.timings["solve_s"] = time.perf_counter() - start_time
-    return app.RunOutcome(scenes=records, law=start.law)

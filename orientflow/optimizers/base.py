@@ -1,9 +1,9 @@
-"""The contract every optimiser follows, and the bookkeeping they share.
+"""The contract every optimizer follows, and the bookkeeping they share.
 
-An optimiser minimises ``objective(x) -> float`` over the box ``lower <= x <= upper`` from a
+An optimizer minimises ``objective(x) -> float`` over the box ``lower <= x <= upper`` from a
 start point ``x0``.  It never calls the objective directly: it goes through an
 :class:`Evaluations` record, which enforces the evaluation budget and the time limit, keeps
-every evaluated point and value in order, and tracks the best one.  So every optimiser returns
+every evaluated point and value in order, and tracks the best one.  So every optimizer returns
 the best point it *evaluated* (never an unevaluated mean or simplex centre), and its history is
 complete.
 
@@ -16,9 +16,10 @@ sized by the number of workers, so results do not depend on how many processes e
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -27,14 +28,14 @@ from orientflow.errors import ConfigError
 
 @dataclass
 class OptimizationResult:
-    """What an optimiser returns.
+    """What an optimizer returns.
 
     Attributes:
         best_x: the best evaluated point, shape ``(n,)``.
         best_value: the objective there.
         history: ``"x"`` ``(n_eval, n)`` every evaluated point in evaluation order, and
             ``"value"`` ``(n_eval,)`` its objective.
-        stop_reason: why the optimiser stopped ("budget", "time limit", "tolerance", or the
+        stop_reason: why the optimizer stopped ("budget", "time limit", "tolerance", or the
             underlying library's message).
     """
 
@@ -53,7 +54,7 @@ class StopOptimization(Exception):
 
 
 class Evaluations:
-    """The record of one optimisation: budget, time limit, history and best point.
+    """The record of one optimization: budget, time limit, history and best point.
 
     Args:
         objective: ``f(x) -> float``, optionally with ``evaluate_batch(X) -> values``.
@@ -160,8 +161,22 @@ def check_problem(x0: np.ndarray, lower: np.ndarray, upper: np.ndarray
     return x0, lower, upper
 
 
-class Optimizer:
+class Optimizer(ABC):
     """Base class: ``optimize(objective, x0, lower, upper) -> OptimizationResult``.
+
+    To add an optimizer, subclass it and implement:
+
+    * ``name``: a class attribute, the name of its config (``conf/optimizer/<name>.yaml``,
+      whose ``_target_`` is the class) and of ``OPTIMIZERS``;
+    * :meth:`_run`: the search.  It asks for objective values only through the
+      :class:`Evaluations` it is given (``evaluations.batch(X)`` for a ``(k, n)`` batch,
+      which may raise :class:`StopOptimization` when the budget or time limit is used up:
+      let it escape), and returns why it stopped;
+    * optionally ``__init__`` with its own keyword options (passing the common ones to
+      ``super().__init__``) and :meth:`options` returning them too, for the artifacts.
+
+    :meth:`optimize` checks the problem, keeps the history and returns the best evaluated
+    point; a subclass does not override it.
 
     Args:
         budget: maximum number of objective evaluations (the start point counts).
@@ -169,7 +184,7 @@ class Optimizer:
         tol: stop when the objective values of the current simplex or population differ by
             at most this much (objective units) ...
         xtol: ... and their points by at most this fraction of each parameter's range.
-        seed: random seed (stochastic optimisers only).
+        seed: random seed (stochastic optimizers only).
         name: accepted so that a config's ``name`` key can be passed through; must be the
             class's own name.
     """
@@ -201,7 +216,7 @@ class Optimizer:
             objective: ``f(x) -> float`` for x of shape ``(n,)``; may also provide
                 ``evaluate_batch(X) -> values`` for ``X`` of shape ``(k, n)``.
             x0, lower, upper: start point and bounds, shape ``(n,)``; bounds may be infinite
-                where the optimiser allows it.
+                where the optimizer allows it.
 
         Returns:
             The :class:`OptimizationResult` with the best evaluated point.
@@ -214,13 +229,14 @@ class Optimizer:
             reason = evaluations.stop_reason
         return evaluations.result(reason)
 
+    @abstractmethod
     def _run(self, evaluations: Evaluations, x0: np.ndarray, lower: np.ndarray,
              upper: np.ndarray) -> str:
-        """Drive ``evaluations``; return the stop reason (or let StopOptimization escape)."""
-        raise NotImplementedError
+        """Drive ``evaluations`` from ``x0`` within ``lower <= x <= upper`` (each ``(n,)``);
+        return the stop reason (or let :class:`StopOptimization` escape)."""
 
-    def options(self) -> dict:
-        """The optimiser's settings, for artifacts."""
+    def options(self) -> dict[str, Any]:
+        """The optimizer's settings, for artifacts."""
         return {"name": self.name, "budget": self.budget, "time_limit_s": self.time_limit_s,
                 "tol": self.tol, "xtol": self.xtol, "seed": self.seed}
 

@@ -49,6 +49,8 @@ def relift(scene: Scene, fraction: float) -> Scene:
         A new scene sharing every array but ``A_inlet``; ``provenance["inlet_lift"]`` holds
         the new lift's report.
     """
+    if scene.measurement is None:
+        raise ValueError(f"scene {scene.name!r} has no measurement to lift its inlet from")
     Q0 = to_symmetry_axis(scene.measurement[0], scene.r_g, scene.measurement_convention)
     lifted = lift_round_trip(Q0, fraction)
     provenance = dict(scene.provenance)
@@ -104,7 +106,7 @@ def estimate_fraction(scene: Scene, law: Law, solve_options: dict[str, Any] | No
     """
     from scipy.optimize import minimize_scalar
 
-    from orientflow.fitting import fitting_scene
+    from orientflow.fitting.objective import fitting_scene
     from orientflow.schemes.march import SolverError, solve
     from orientflow.scores import score
 
@@ -134,7 +136,7 @@ def estimate_fraction(scene: Scene, law: Law, solve_options: dict[str, Any] | No
     # (no out-of-plane share, or a minor in-plane eigenvalue of 0), so try them too.
     for end in (0.0, 1.0):
         value(end)
-    best = min(values, key=values.get)
+    best = min(values, key=values.__getitem__)
     del found
     return FractionEstimate(fraction=best, value=values[best], n_solves=len(values),
                             objective=objective, representation=representation)
@@ -182,30 +184,3 @@ def prepare_inlets(scenes: list[Scene], law: Law, solve_options: dict[str, Any],
             new = relift(scene, value)
         out.append(new)
     return out
-
-
-def prepare_from_config(cfg: Any, scenes: list[Scene], law: Law,
-                        solve_options: dict[str, Any]) -> list[Scene]:
-    """:func:`prepare_inlets` with the app's ``cfg.inlet`` (``fraction``, ``objective``) and
-    ``cfg.score.representation``; a config without an ``inlet`` node keeps the scenes'.
-
-    Raises:
-        ValueError: a bad ``inlet.fraction`` or ``inlet.objective``, naming the key.
-    """
-    inlet_cfg = cfg.get("inlet") if hasattr(cfg, "get") else None
-    if not inlet_cfg:
-        return list(scenes)
-    fraction = inlet_cfg.get("fraction", "fit")
-    if isinstance(fraction, str) and fraction not in ("fit", "keep"):
-        raise ValueError(f"inlet.fraction must be 'fit', 'keep' or a number in [0, 1], got "
-                         f"{fraction!r}")
-    if not isinstance(fraction, str) and (isinstance(fraction, bool)
-                                          or not 0.0 <= float(fraction) <= 1.0):
-        raise ValueError(f"inlet.fraction must be 'fit', 'keep' or a number in [0, 1], got "
-                         f"{fraction!r}")
-    objective = str(inlet_cfg.get("objective", "e_a"))
-    if objective not in ("e_a", "err"):
-        raise ValueError(f"inlet.objective must be 'e_a' or 'err', got {objective!r}")
-    score_cfg = cfg.get("score") or {}
-    return prepare_inlets(scenes, law, solve_options, fraction, objective=objective,
-                          representation=str(score_cfg.get("representation", "T")))

@@ -1,11 +1,11 @@
-"""CMA-ES through nevergrad's ``ParametrizedCMA`` (plain CMA-ES, not a meta-optimiser)."""
+"""CMA-ES through nevergrad's ``ParametrizedCMA`` (plain CMA-ES, not a meta-optimizer)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from orientflow.errors import ConfigError
-from orientflow.optimisers.base import Box, Evaluations, Optimizer
+from orientflow.optimizers.base import Box, Evaluations, Optimizer
 
 
 class CMA(Optimizer):

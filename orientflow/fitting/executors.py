@@ -1,6 +1,6 @@
 """Where independent jobs run: in this process, in local processes, or on a Dask cluster.
 
-The global checks of a fit (profile points, bootstrap refits; :mod:`orientflow.uncertainty`)
+The global checks of a fit (profile points, bootstrap refits; :mod:`orientflow.fitting.uncertainty`)
 are many independent jobs.  Each is a pure function of its inputs (a replicate's noise comes
 from its own seed, never from a shared generator), and every executor returns the results in
 the order of the inputs, so the numbers are the same bit for bit whatever runs them and on
@@ -78,7 +78,12 @@ class ProcessExecutor(Executor):
     def map(self, function: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
         if self.pool is None:
             with self:
-                return list(self.pool.map(function, items))
+                return self._map(function, items)
+        return self._map(function, items)
+
+    def _map(self, function: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+        if self.pool is None:
+            raise RuntimeError("the process pool was not started")
         return list(self.pool.map(function, items))
 
 

@@ -6,14 +6,14 @@ import numpy as np
 from scipy.optimize import minimize
 
 from orientflow.errors import ConfigError
-from orientflow.optimisers.base import Box, Evaluations, Optimizer
+from orientflow.optimizers.base import Box, Evaluations, Optimizer
 
 
 class NelderMead(Optimizer):
     """Derivative-free simplex search, ``scipy.optimize.minimize(method="Nelder-Mead")``.
 
     The search runs in coordinates scaled by each parameter's range (see
-    :class:`~orientflow.optimisers.base.Box`), so the simplex is not distorted by parameters
+    :class:`~orientflow.optimizers.base.Box`), so the simplex is not distorted by parameters
     of different magnitude; scipy keeps every vertex inside the bounds.  It is sequential:
     with several workers only the scenes of one evaluation are solved in parallel.
 

@@ -1,0 +1,227 @@
+"""The fit driver: :func:`fit` minimises Err (thesis 3.3, the thesis's objective) or E_A
+(eq. 4.5), averaged or summed over scenes, with any :class:`~orientflow.optimizers.Optimizer`
+(the objective and its worker pool: :mod:`orientflow.fitting.objective`)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from orientflow.errors import ConfigError, FitInterrupted
+from orientflow.fitting.objective import FitObjective, fitting_scene
+from orientflow.fitting.results import FitResult
+from orientflow.gradients import DEFAULT_GRADIENT
+from orientflow.laws.base import Law
+from orientflow.optimizers import OPTIMIZERS
+from orientflow.optimizers.base import Optimizer
+from orientflow.scenes.scene import Scene
+
+OBJECTIVES = ("err", "e_a")
+REDUCTIONS = ("mean", "sum")
+CONSTRAINTS = ("none", "penalty", "hard")
+
+
+def _check_options(scenes: list[Scene], law: Law, objective: str, reduce: str,
+                   constraints: str, num_workers: int, representation: str = "T",
+                   inlet_fraction: str = "fixed") -> None:
+    if not scenes:
+        raise ConfigError("fit needs at least one scene")
+    for scene in scenes:
+        if not isinstance(scene, Scene):
+            raise TypeError(f"fit: scenes must be Scene objects, got {type(scene).__name__}")
+        if scene.measurement is None:
+            raise ConfigError(f"scene {scene.name!r} has no measurement to fit against")
+    if not law.parameters:
+        raise ConfigError(f"law {law.name} has no free parameters to fit")
+    if objective not in OBJECTIVES:
+        raise ConfigError(f"fit objective must be one of {OBJECTIVES}, got {objective!r}")
+    if reduce not in REDUCTIONS:
+        raise ConfigError(f"fit reduce must be one of {REDUCTIONS}, got {reduce!r}")
+    if constraints not in CONSTRAINTS:
+        raise ConfigError(f"fit constraints must be one of {CONSTRAINTS}, got {constraints!r}")
+    if int(num_workers) < 1:
+        raise ConfigError(f"fit num_workers must be a positive integer, got {num_workers!r}")
+    from orientflow.scores import REPRESENTATIONS
+
+    if representation not in REPRESENTATIONS:
+        raise ConfigError(f"fit representation must be one of {sorted(REPRESENTATIONS)}, got "
+                         f"{representation!r}")
+    if inlet_fraction not in ("fixed", "profile"):
+        raise ConfigError(f"fit inlet_fraction must be 'fixed' or 'profile', got "
+                         f"{inlet_fraction!r}")
+
+
+def _fit_box(law: Law, free: list[str], bounds: dict[str, Sequence[float]] | None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the free parameters: the law's, narrowed by ``bounds``."""
+    law_lower, law_upper = law.bounds()
+    names = list(law.parameters)
+    unknown = set(bounds or {}) - set(names)
+    if unknown:
+        raise ConfigError(f"fit bounds name unknown parameter(s) {sorted(unknown)} of law "
+                         f"{law.name}; its parameters are {names}")
+    lower, upper = [], []
+    for name in free:
+        i = names.index(name)
+        lo, hi = (bounds or {}).get(name, (law_lower[i], law_upper[i]))
+        lo, hi = float(lo), float(hi)
+        if not (law_lower[i] <= lo < hi <= law_upper[i]):
+            raise ConfigError(f"fit bounds for {name} must satisfy {law_lower[i]} <= lower < "
+                             f"upper <= {law_upper[i]} (the law's bounds), got [{lo}, {hi}]")
+        if not lo <= law.values[name] <= hi:
+            raise ConfigError(f"start value {name}={law.values[name]} lies outside its fit "
+                             f"bounds [{lo}, {hi}]")
+        lower.append(lo)
+        upper.append(hi)
+    return np.array(lower), np.array(upper)
+
+
+def fit(
+    scenes: Sequence[Scene],
+    law: Law,
+    optimizer: Optimizer | str,
+    *,
+    objective: str = "err",
+    reduce: str = "mean",
+    solve_options: dict[str, Any] | None = None,
+    num_workers: int = 1,
+    free: Sequence[str] | None = None,
+    bounds: dict[str, Sequence[float]] | None = None,
+    constraints: str = "none",
+    constraint_weight: float = 1.0,
+    failure_penalty: float | None = None,
+    progress_interval_s: float | None = 10.0,
+    representation: str = "T",
+    inlet_fraction: str = "fixed",
+    uncertainty: bool = True,
+) -> FitResult:
+    """Fit ``law``'s parameters to the measurements of ``scenes``, starting from ``law``.
+
+    Args:
+        scenes: scenes with measurements; one parameter set is fitted to all of them.
+        law: the law to fit; its current values are the start point.
+        optimizer: an :class:`~orientflow.optimizers.Optimizer`, or a name in ``OPTIMIZERS``
+            (default settings).
+        objective: ``"err"`` (thesis 3.3, summed over a scene's scored nodes) or ``"e_a"``
+            (eq. 4.5, a fraction).
+        reduce: combine the scenes' values by ``"mean"`` or ``"sum"``.
+        solve_options: keyword arguments of :func:`orientflow.solve` (scheme, substeps, ...).
+            The fit solves only the rows that can influence the scores (the analysis
+            window's rows and all above it; see :func:`fitting_scene`) with
+            ``on_failure="raise"`` and ``check=True``: a failed step or a non-realisable
+            node there fails the evaluation (a masked node would drop out of the score and
+            so lower it); what happens below the window cannot reach it and is not solved.
+        num_workers: processes solving the scenes of a batch in parallel (1: in-process).
+        free: the parameters to fit (default all); the others are held at ``law``'s values.
+        bounds: ``{name: (lower, upper)}`` narrowing the law's bounds for the fit.
+        constraints: thesis eq. 3.20 (``0 < lam sign(r_g) < 1``, ``psi > 0``, checked on the
+            scenes' r_g over zeta in [0, 1]): ``"none"``; ``"penalty"`` adds
+            ``constraint_weight * violation * W`` to the objective (W: the worst possible
+            objective value, so a weight of 1 charges a violation of 0.1 in lam a tenth of
+            the worst fit); ``"hard"`` makes eq. 3.20 a bound: a violating candidate is not
+            solved and costs the failure penalty plus the graded penalty, so the search can
+            find its way back.
+        constraint_weight: see ``constraints``.
+        failure_penalty: P, the objective value charged per failed scene, times
+            ``1 + severity`` (severity: the share of non-realisable nodes, or 1 for a solver
+            failure or a non-finite score), so the penalty still points out of a failing
+            region.  Default: twice the worst value a realisable solution can score on that
+            scene (``2 * 1.25 * n_nodes`` for Err, ``2 * 2`` for E_A), so any failure costs
+            more than any fit.
+        progress_interval_s: log a progress line (evaluations, best value, failures, elapsed)
+            at most this often; None: only at the end.
+        representation: the 2D form E_A compares, ``"T"`` (trace-1) or ``"Q"`` (traceless).
+        inlet_fraction: ``"fixed"`` (each scene's inlet as given) or ``"profile"`` (the
+            out-of-plane fraction of every round-trip-lifted inlet is re-estimated for each
+            candidate law, :func:`orientflow.fitting.inlet.estimate_fraction`: a joint fit of f and
+            the law, about 12 solves per scene and evaluation).
+        uncertainty: after the fit, compute the local uncertainty at the best point
+            (:func:`orientflow.fitting.uncertainty.local_uncertainty`: Jacobian of the residuals,
+            covariance, standard errors, flat directions); logged, in ``result.uncertainty``.
+
+    Returns:
+        The :class:`FitResult`, with the full history.
+
+    Raises:
+        FitInterrupted: Ctrl-C; its ``partial`` is the FitResult of the evaluations made so
+            far (``stop_reason == "interrupted"``).  Worker processes end with the fit, and
+            also on their own if the fitting process dies (even by SIGKILL).
+    """
+    scenes = list(scenes)
+    _check_options(scenes, law, objective, reduce, constraints, num_workers, representation,
+                   inlet_fraction)
+    if isinstance(optimizer, str):
+        if optimizer not in OPTIMIZERS:
+            raise ConfigError(f"unknown optimizer {optimizer!r}; choose one of "
+                             f"{sorted(OPTIMIZERS)}")
+        optimizer = OPTIMIZERS[optimizer]()
+    free = list(law.parameters) if free is None else list(free)
+    unknown = set(free) - set(law.parameters)
+    if unknown or not free:
+        raise ConfigError(f"fit free must name some of law {law.name}'s parameters "
+                         f"{list(law.parameters)}, got {free}")
+    lower, upper = _fit_box(law, free, bounds)
+    options = {**(solve_options or {}), "on_failure": "raise", "check": True}
+    prepared = [fitting_scene(scene, options) for scene in scenes]
+    fit_scenes = [cut for cut, _ in prepared]
+    for cut, scene_options in prepared:
+        cut.kinematics(exact=scene_options.get("exact_gradient", False),
+                       gradient=scene_options.get("gradient", DEFAULT_GRADIENT))
+
+    start = time.perf_counter()
+    interrupted = False
+    result = None
+    with FitObjective(fit_scenes, law, free, objective=objective, reduce=reduce,
+                      solve_options=[scene_options for _, scene_options in prepared],
+                      constraints=constraints,
+                      constraint_weight=constraint_weight, failure_penalty=failure_penalty,
+                      num_workers=num_workers,
+                      progress_interval_s=progress_interval_s,
+                      representation=representation,
+                      inlet_fraction=inlet_fraction) as fit_objective:
+        x0 = law.vector()[fit_objective.free_index]
+        try:
+            result = optimizer.optimize(fit_objective, x0, lower, upper)
+        except KeyboardInterrupt:
+            # Ctrl-C: keep what was evaluated; the workers are ended, not waited for.
+            interrupted = True
+            fit_objective.abandon()
+        fit_objective._progress(final=True)
+        history = fit_objective.history()
+        n_evaluations = int(history["objective"].size)
+        local = None
+        if uncertainty and not interrupted and n_evaluations:
+            from orientflow.fitting.uncertainty import local_uncertainty
+
+            try:
+                local = local_uncertainty(fit_objective, history["parameters"][int(np.argmin(
+                    history["objective"]))][fit_objective.free_index], lower, upper)
+            except KeyboardInterrupt:
+                interrupted = True
+                fit_objective.abandon()
+    if interrupted and n_evaluations == 0:
+        raise FitInterrupted("fit interrupted by the user (Ctrl-C) before any evaluation "
+                             "completed")
+    best = int(np.argmin(history["objective"]))
+    fit_result = FitResult(
+        best_law=law.with_vector(history["parameters"][best]),
+        best_value=float(history["objective"][best]), history=history,
+        parameter_names=list(law.parameters), free_parameters=free,
+        n_evaluations=n_evaluations, n_failures=fit_objective.n_failures,
+        wall_time_s=time.perf_counter() - start, optimizer_name=optimizer.name,
+        optimizer_options=optimizer.options(), objective=objective, reduce=reduce,
+        constraints=constraints, scene_names=[scene.name for scene in scenes],
+        start_value=float(history["objective"][0]),
+        stop_reason="interrupted" if interrupted or result is None else result.stop_reason,
+        failures=fit_objective.failures, uncertainty=local,
+    )
+    if interrupted:
+        raise FitInterrupted(f"fit interrupted by the user (Ctrl-C) after {n_evaluations} "
+                             f"evaluations (best {reduce} {objective} "
+                             f"{fit_result.best_value:.6g}); the history so far is kept",
+                             partial=fit_result)
+    return fit_result
+

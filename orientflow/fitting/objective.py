@@ -1,0 +1,422 @@
+"""The objective of a fit (:class:`FitObjective`) and the worker pool that evaluates it.
+
+Everything that does not depend on the parameters is prepared once per scene: the cut to the
+rows that can reach the analysis window (:func:`fitting_scene`), the kinematics (cached on the
+scene), the scored-node count and the failure penalty.  An evaluation that fails on a scene
+(solver failure, non-finite score, non-realisable A, a law that rejects the parameters) gets a
+finite penalty for that scene, is counted, logged and recorded in the history, and never stops
+the fit.  ``num_workers > 1`` solves the (candidate, scene) pairs of a batch in parallel
+processes; results are collected in order, so histories do not depend on the worker count.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from orientflow.fitting.results import (
+    CONSTRAINT_VIOLATED,
+    LAW_REJECTED,
+    NON_FINITE,
+    NON_REALISABLE,
+    OK,
+    SOLVER_FAILED,
+    STATUS_NAMES,
+)
+from orientflow.gradients import DEFAULT_GRADIENT
+from orientflow.laws.base import Law
+from orientflow.scenes.scene import Scene
+from orientflow.schemes.march import SolverError, solve
+from orientflow.solution import Diagnostics, Solution
+
+log = logging.getLogger(__name__)
+
+# Largest possible value per scored node: Err adds |d_theta|/(2 pi) <= 1/4 (axial wrap) and
+# |d_zeta| <= 1; E_A of realisable 2D trace-1 tensors is <= sqrt(2) / (1/sqrt(2)) = 2.
+WORST_PER_NODE = {"err": 1.25, "e_a": 2.0}
+
+
+# -- evaluating one (law, scene) pair; module level so worker processes can run it ----------
+@dataclass
+class _SceneTask:
+    scenes: list[Scene]
+    solve_options: list[dict[str, Any]]
+    objective: str
+    representation: str = "T"
+    # "profile": every evaluation re-estimates each lifted scene's inlet fraction for the
+    # candidate law (orientflow.fitting.inlet), so f is fitted jointly with the law.
+    inlet_fraction: str = "fixed"
+
+
+_WORKER_TASK: _SceneTask | None = None
+# How often a worker checks that the process that started it is still alive, s.
+PARENT_POLL_S = 0.2
+
+
+def _exit_when_orphaned(parent_pid: int) -> None:
+    """Runs in a worker's daemon thread: end the worker as soon as its parent is gone.
+
+    A parent killed with SIGKILL cannot stop its workers, and they would otherwise wait for
+    work forever; the kernel re-parents an orphan, so ``getppid()`` changes.
+    """
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def _init_worker(task: _SceneTask, parent_pid: int | None = None) -> None:
+    global _WORKER_TASK
+    _WORKER_TASK = task
+    # Ctrl-C reaches the whole process group; the parent alone handles it (it stops the fit
+    # and ends the workers), so workers print no traceback of their own.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True,
+                         name="orientflow-parent-watch").start()
+
+
+def _influencing_rows(scene: Scene) -> int:
+    """Rows ``0 .. r1 - 1`` can change the scores: the window's rows and all above it (the
+    march goes downward, so nothing below the window reaches it)."""
+    return scene.window[1] if scene.window is not None else scene.shape[0]
+
+
+def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
+                                                                        dict[str, Any]]:
+    """The part of ``scene`` a fit needs, and the solve options that solve it identically.
+
+    The rows below the analysis window cannot reach it, so they are cut off once, here.  So
+    that the kept rows solve exactly as in the full scene, the cut scene carries the full
+    scene's kinematics (velocity gradient, smoothed velocity and noise level, as the gradient
+    estimator of ``solve_options`` makes them from all rows, or exact; see
+    :meth:`~orientflow.scenes.scene.Scene.top_rows`), and ``v_min`` is rescaled to the full
+    scene's largest velocity.
+    """
+    rows = _influencing_rows(scene)
+    if rows >= scene.shape[0]:
+        return scene, dict(solve_options)
+    exact = bool(solve_options.get("exact_gradient", False))
+    gradient = solve_options.get("gradient", DEFAULT_GRADIENT)
+    cut = scene.top_rows(rows, exact=exact, gradient=gradient)
+    whole = scene.kinematics(exact=exact, gradient=gradient)
+    options = dict(solve_options)
+    cut_v = cut.kinematics(exact=exact, gradient=gradient).v
+    options["v_min"] = (float(solve_options.get("v_min", 1e-3))
+                        * float(np.max(scene.v if whole.v is None else whole.v))
+                        / float(np.max(cut_v if whole.v is not None and cut_v is not None
+                                       else cut.v)))
+    return cut, options
+
+
+def _evaluate_scene(task: _SceneTask, law: Law, index: int
+                    ) -> tuple[float, int, str, float, float]:
+    """``(value, status, message, severity, seconds)`` of ``law`` on scene ``index``.
+
+    ``severity`` in [0, 1] grades a failure (the share of non-realisable nodes; 1 for a
+    failed march or a non-finite score) so that the penalty leads an optimizer out of a
+    failing region.  Never raises for a failure of the model; a programming error still
+    raises.
+    """
+    scene = task.scenes[index]
+    start = time.perf_counter()
+    if task.inlet_fraction == "profile":
+        from orientflow.fitting.inlet import estimate_fraction, has_lifted_inlet, relift
+
+        if has_lifted_inlet(scene):
+            estimate = estimate_fraction(scene, law, task.solve_options[index],
+                                         objective=task.objective,
+                                         representation=task.representation)
+            scene = relift(scene, estimate.fraction)
+    solution: Solution | Exception
+    try:
+        with np.errstate(all="ignore"):
+            solution = solve(scene, law, **task.solve_options[index])
+    except (SolverError, FloatingPointError, np.linalg.LinAlgError) as error:
+        solution = error
+    return _outcome(task, index, solution, time.perf_counter() - start)
+
+
+def _outcome(task: _SceneTask, index: int, solution: Solution | Exception, seconds: float
+             ) -> tuple[float, int, str, float, float]:
+    """The :func:`_evaluate_scene` tuple of a solve's result (or the error that stopped it)
+    that took ``seconds``; scores it."""
+    from orientflow.scores import score
+
+    scene = task.scenes[index]
+    if isinstance(solution, Exception):
+        return np.nan, SOLVER_FAILED, str(solution), 1.0, seconds
+    realisability = solution.diagnostics.realisability
+    if realisability is None:
+        raise ValueError("a fit solves with check=True: the solution has no realisability "
+                         "check")
+    if not realisability.ok:
+        return (np.nan, NON_REALISABLE, str(realisability),
+                realisability.n_failing / max(realisability.n_nodes, 1), seconds)
+    start = time.perf_counter()
+    with np.errstate(all="ignore"):
+        value = getattr(score(solution, scene, task.representation), task.objective)
+    seconds += time.perf_counter() - start
+    if not np.isfinite(value):
+        return np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0, seconds
+    return float(value), OK, "", 0.0, seconds
+
+
+def _evaluate_tasks(task: _SceneTask, pairs: list[tuple[Law, int]]
+                    ) -> list[tuple[float, int, str, float, float]]:
+    """:func:`_evaluate_scene` of every ``(law, scene index)`` pair, the solves marched
+    together by :func:`~orientflow.schemes.batch.solve_batch` (bit-identical to separate
+    solves; it batches what its scheme and grids allow and solves the rest one by one), with
+    the compiled kernels where the scheme has them: a fit's many solves repay loading them."""
+    from orientflow.schemes.batch import solve_batch
+
+    if not pairs:
+        return []
+    if task.inlet_fraction == "profile":
+        # Each candidate law re-lifts its scenes' inlets first: nothing to march together.
+        return [_evaluate_scene(task, law, index) for law, index in pairs]
+    start = time.perf_counter()
+    try:
+        with np.errstate(all="ignore"):
+            solutions = solve_batch([(task.scenes[index], law, task.solve_options[index])
+                                     for law, index in pairs], compiled=True)
+    except (FloatingPointError, np.linalg.LinAlgError):
+        return [_evaluate_scene(task, law, index) for law, index in pairs]
+    # Solve time is shared out evenly: the batch marched its problems together.
+    seconds = (time.perf_counter() - start) / len(pairs)
+    return [_outcome(task, index, solution, seconds)
+            for (_, index), solution in zip(pairs, solutions, strict=True)]
+
+
+def _worker_task() -> _SceneTask:
+    """The task of this worker process (set by :func:`_init_worker`)."""
+    if _WORKER_TASK is None:
+        raise RuntimeError("not a fit's worker process: _init_worker did not run")
+    return _WORKER_TASK
+
+
+def _worker_evaluate_tasks(pairs: list[tuple[Law, int]]
+                           ) -> list[tuple[float, int, str, float, float]]:
+    return _evaluate_tasks(_worker_task(), pairs)
+
+
+def _worker_call(args: tuple[Any, Law, int]) -> Any:
+    function, law, index = args
+    return function(_worker_task(), law, index)
+
+
+class FitObjective:
+    """The objective of a fit as a function of the free parameters, with its history.
+
+    Built by :func:`~orientflow.fitting.driver.fit`; callable as ``f(z) -> float`` and
+    ``evaluate_batch(Z) -> values`` for ``Z`` of shape ``(k, n_free)``.  Use as a context
+    manager to own the worker pool.
+    """
+
+    def __init__(self, scenes: list[Scene], law: Law, free: list[str], *, objective: str,
+                 reduce: str, solve_options: list[dict[str, Any]], constraints: str,
+                 constraint_weight: float, failure_penalty: float | None,
+                 num_workers: int, progress_interval_s: float | None,
+                 representation: str = "T", inlet_fraction: str = "fixed") -> None:
+        self.scenes, self.law, self.objective, self.reduce = scenes, law, objective, reduce
+        self.names = list(law.parameters)
+        self.free_index = np.array([self.names.index(name) for name in free], dtype=int)
+        self.base = law.vector()
+        self.constraints, self.constraint_weight = constraints, float(constraint_weight)
+        self.task = _SceneTask(scenes, solve_options, objective, representation,
+                               inlet_fraction)
+        self.r_g_values = sorted({scene.r_g for scene in scenes})
+        self.worst = np.array([self._worst_value(scene, options)
+                               for scene, options in zip(scenes, solve_options, strict=True)])
+        self.failure_values = (self.worst * 2.0 if failure_penalty is None
+                               else np.full(len(scenes), float(failure_penalty)))
+        self.num_workers = int(num_workers)
+        self.progress_interval_s = progress_interval_s
+        self.pool: ProcessPoolExecutor | None = None
+        self.rows: dict[str, list] = {key: [] for key in (
+            "parameters", "objective", "per_scene", "scene_status", "status", "time_s",
+            "constraint_violation")}
+        self.failures: list[str] = []
+        self.n_failures = 0
+        self.start = time.perf_counter()
+        self._last_progress = self.start
+
+    def _worst_value(self, scene: Scene, solve_options: dict[str, Any]) -> float:
+        """The largest value the objective can take on ``scene`` (a realisable solution)."""
+        if self.objective == "e_a":
+            return WORST_PER_NODE["e_a"]
+        from orientflow.scores import score
+
+        # Score an isotropic field to let the scores module count the nodes it would score.
+        v_min = float(solve_options.get("v_min", 1e-3))
+        flowing = scene.v > v_min * float(np.max(scene.v))
+        A = np.broadcast_to(np.eye(3) / 3.0, (*scene.shape, 3, 3)).copy()
+        solution = Solution(A=A, valid=flowing, stagnant=~flowing, diagnostics=Diagnostics())
+        scores = score(solution, scene)
+        if scores is None:  # _check_options refuses a scene without a measurement
+            raise ValueError(f"scene {scene.name!r} has no measurement to fit against")
+        return WORST_PER_NODE["err"] * scores.n_nodes
+
+    def _aggregate(self, values: np.ndarray) -> float:
+        return float(values.mean() if self.reduce == "mean" else values.sum())
+
+    def full_vector(self, z: np.ndarray) -> np.ndarray:
+        x = self.base.copy()
+        x[self.free_index] = z
+        return x
+
+    def __enter__(self) -> FitObjective:
+        if self.num_workers > 1:
+            self.pool = ProcessPoolExecutor(self.num_workers, initializer=_init_worker,
+                                            initargs=(self.task, os.getpid()))
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is not None:
+            self.abandon()
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+            self.pool = None
+
+    def abandon(self) -> None:
+        """End the worker processes now, without waiting for their current evaluations."""
+        if self.pool is None:
+            return
+        # ProcessPoolExecutor has no public way to stop running work; its _processes are
+        # the worker processes (stable since Python 3.2).
+        # Terminated workers break the pool; its manager thread then fails the pending
+        # futures (cancelling them as well would make it raise InvalidStateError).
+        for process in list(getattr(self.pool, "_processes", {}).values()):
+            process.terminate()
+        self.pool.shutdown(wait=True)
+        self.pool = None
+
+    def __call__(self, z: np.ndarray) -> float:
+        return float(self.evaluate_batch(np.asarray(z, dtype=float)[None, :])[0])
+
+    def map_scenes(self, function: Any, Z: np.ndarray) -> list[list[Any]]:
+        """``function(task, law, index)`` for every scene of every free-parameter vector in
+        ``Z`` ``(k, n_free)``, through the worker pool when there is one; ``[k][scene]`` in
+        order.  Not recorded in the history (for diagnostics such as the Jacobian of
+        :mod:`orientflow.fitting.uncertainty`); ``function`` must be a module-level function."""
+        n_scenes = len(self.scenes)
+        tasks = [(function, self.law.with_vector(self.full_vector(z)), index)
+                 for z in np.atleast_2d(Z) for index in range(n_scenes)]
+        if self.pool is not None:
+            outcomes = list(self.pool.map(_worker_call, tasks, chunksize=max(
+                1, len(tasks) // (4 * self.num_workers))))
+        else:
+            outcomes = [function(self.task, law, index) for _, law, index in tasks]
+        return [outcomes[k:k + n_scenes] for k in range(0, len(outcomes), n_scenes)]
+
+    def evaluate_batch(self, Z: np.ndarray) -> np.ndarray:
+        """Objective values ``(k,)`` of the free-parameter vectors ``Z`` ``(k, n_free)``."""
+        n_scenes = len(self.scenes)
+        laws: list[Law | None] = []
+        violations = np.zeros(len(Z))
+        rejected: list[str] = []
+        for k, z in enumerate(Z):
+            try:
+                law = self.law.with_vector(self.full_vector(z))
+            except ValueError as error:
+                laws.append(None)
+                rejected.append(str(error))
+                continue
+            rejected.append("")
+            if self.constraints != "none":
+                violations[k] = law.eq320_violation(self.r_g_values)
+            laws.append(None if self.constraints == "hard" and violations[k] > 0 else law)
+        tasks = [(law, index) for law in laws if law is not None for index in range(n_scenes)]
+        if self.pool is not None:
+            # One batched march per chunk; a few chunks per worker balance the load.
+            size = max(1, -(-len(tasks) // (2 * self.num_workers)))
+            chunks = [tasks[k:k + size] for k in range(0, len(tasks), size)]
+            outcomes = [outcome for chunk in self.pool.map(_worker_evaluate_tasks, chunks)
+                        for outcome in chunk]
+        else:
+            outcomes = _evaluate_tasks(self.task, tasks)
+        outcomes.reverse()
+        values = np.empty(len(Z))
+        for k, candidate in enumerate(laws):
+            per_scene = np.full(n_scenes, np.nan)
+            scene_status = np.zeros(n_scenes, dtype=int)
+            severity = np.zeros(n_scenes)
+            seconds = 0.0
+            messages = []
+            if candidate is None:
+                scene_status[:] = LAW_REJECTED if rejected[k] else CONSTRAINT_VIOLATED
+                messages.append(rejected[k] or f"eq. 3.20 violated by {violations[k]:.3g}")
+            else:
+                for index in range(n_scenes):
+                    value, status, message, severity[index], elapsed = outcomes.pop()
+                    per_scene[index], scene_status[index] = value, status
+                    seconds += elapsed
+                    if status != OK:
+                        messages.append(f"scene {self.scenes[index].name!r}: "
+                                        f"{STATUS_NAMES[status]}: {message}")
+            failed = scene_status != OK
+            charged = np.where(failed, self.failure_values * (1.0 + severity), per_scene)
+            values[k] = self._aggregate(charged)
+            if self.constraints != "none":
+                values[k] += self.constraint_weight * violations[k] * self._aggregate(self.worst)
+            if candidate is not None:
+                values[k] += candidate.penalty()  # the law's own term, e.g. a spline's smoothness
+            self._record(self.full_vector(Z[k]), values[k], per_scene, scene_status, seconds,
+                         violations[k], messages)
+        self._progress()
+        return values
+
+    def _record(self, x, value, per_scene, scene_status, seconds, violation, messages) -> None:
+        status = int(scene_status[scene_status != OK][0]) if (scene_status != OK).any() else OK
+        for key, item in (("parameters", x), ("objective", value), ("per_scene", per_scene),
+                          ("scene_status", scene_status), ("status", status),
+                          ("time_s", seconds), ("constraint_violation", violation)):
+            self.rows[key].append(item)
+        if status != OK:
+            self.n_failures += 1
+            line = (f"evaluation {len(self.rows['status']) - 1} at "
+                    f"{self.law.with_vector(x) if status != LAW_REJECTED else x}: "
+                    + "; ".join(messages))
+            if len(self.failures) < 100:
+                self.failures.append(line)
+            # The first failures are shown in full, then only every hundredth.
+            if self.n_failures <= 5 or self.n_failures % 100 == 0:
+                log.warning("fit: failure %d (penalised): %s", self.n_failures, line[:500])
+
+    def _progress(self, final: bool = False) -> None:
+        now = time.perf_counter()
+        if self.progress_interval_s is None and not final:
+            return
+        if final or (self.progress_interval_s is not None
+                     and now - self._last_progress >= self.progress_interval_s):
+            self._last_progress = now
+            objective = np.array(self.rows["objective"])
+            best = objective.min() if objective.size else np.nan
+            log.info("fit: %d evaluations, best %s %s %.6g, %d failures, %.1f s elapsed",
+                     objective.size, self.reduce, self.objective, best, self.n_failures,
+                     now - self.start)
+
+    def history(self) -> dict[str, np.ndarray]:
+        n_par, n_scenes = len(self.names), len(self.scenes)
+        # Complete rows only: Ctrl-C may land between the appends of one row.
+        n = min(len(values) for values in self.rows.values())
+        rows = {key: values[:n] for key, values in self.rows.items()}
+        history = {
+            "parameters": np.array(rows["parameters"], dtype=float).reshape(-1, n_par),
+            "objective": np.array(rows["objective"], dtype=float),
+            "per_scene": np.array(rows["per_scene"], dtype=float).reshape(-1, n_scenes),
+            "scene_status": np.array(rows["scene_status"], dtype=int).reshape(-1, n_scenes),
+            "status": np.array(rows["status"], dtype=int),
+            "time_s": np.array(rows["time_s"], dtype=float),
+            "constraint_violation": np.array(rows["constraint_violation"], dtype=float),
+        }
+        history["best_objective"] = np.minimum.accumulate(history["objective"])
+        return history
+

@@ -1,0 +1,103 @@
+"""What a fit returns (:class:`FitResult`), the status codes of its evaluations, and the
+Markdown cells the fitting layer's tables share."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from orientflow.laws.base import Law
+
+if TYPE_CHECKING:
+    from orientflow.fitting.uncertainty import Bootstrap, LocalUncertainty, Profile
+
+
+# Per-scene evaluation status, stored in the history ("status" holds the first non-zero one).
+OK, SOLVER_FAILED, NON_FINITE, NON_REALISABLE, CONSTRAINT_VIOLATED, LAW_REJECTED = range(6)
+STATUS_NAMES = {OK: "ok", SOLVER_FAILED: "solver failed", NON_FINITE: "non-finite score",
+                NON_REALISABLE: "non-realisable A", CONSTRAINT_VIOLATED: "eq. 3.20 violated",
+                LAW_REJECTED: "law rejected the parameters"}
+
+
+@dataclass
+class FitResult:
+    """The outcome of :func:`fit`.
+
+    Attributes:
+        best_law: the law at the best evaluated parameters.
+        best_value: its objective.
+        history: one row per evaluation, in evaluation order: ``"parameters"``
+            ``(n_eval, n_par)`` (all of the law's parameters, ``parameter_names`` order),
+            ``"objective"`` ``(n_eval,)`` (penalties included), ``"per_scene"``
+            ``(n_eval, n_scenes)`` the objective per scene (NaN where that scene failed),
+            ``"scene_status"`` ``(n_eval, n_scenes)``, ``"status"`` ``(n_eval,)`` int (0 ok,
+            else the first failing scene's code, see ``STATUS_NAMES``), ``"time_s"``
+            ``(n_eval,)`` solve + score time summed over scenes (s), ``"best_objective"``
+            ``(n_eval,)`` running minimum, ``"constraint_violation"`` ``(n_eval,)``.
+        parameter_names: the law's parameter names.
+        free_parameters: the names that were fitted (the others were held).
+        n_evaluations, n_failures: evaluations made and how many had a non-zero status.
+        wall_time_s: fit wall time, s.
+        optimizer_name, optimizer_options: what minimised.
+        objective, reduce, constraints: the objective's definition.
+        scene_names: the scenes fitted, ``per_scene`` column order.
+        start_value: objective at the start point.
+        stop_reason: why the optimizer stopped.
+        failures: log lines of failed evaluations (the first 100).
+        status_names: meaning of the status codes in the history.
+        uncertainty: the local uncertainty at the best point (None: not computed).
+        profiles, bootstrap: the global checks run after the fit, if any.
+    """
+
+    best_law: Law
+    best_value: float
+    history: dict[str, np.ndarray]
+    parameter_names: list[str]
+    free_parameters: list[str]
+    n_evaluations: int
+    n_failures: int
+    wall_time_s: float
+    optimizer_name: str
+    optimizer_options: dict[str, Any] = field(default_factory=dict)
+    objective: str = "err"
+    reduce: str = "mean"
+    constraints: str = "none"
+    scene_names: list[str] = field(default_factory=list)
+    start_value: float = float("nan")
+    stop_reason: str = ""
+    failures: list[str] = field(default_factory=list)
+    status_names: dict[int, str] = field(default_factory=lambda: dict(STATUS_NAMES))
+    uncertainty: LocalUncertainty | None = None
+    # The global checks run after the fit (orientflow.fitting.uncertainty): profiles, bootstrap.
+    profiles: list[Profile] = field(default_factory=list)
+    bootstrap: Bootstrap | None = None
+
+    @property
+    def best_parameters(self) -> dict[str, float]:
+        return dict(self.best_law.values)
+
+    def scalars(self) -> dict[str, float | int | str]:
+        """Flat summary for the run's scalars: ``fit_<name>`` for every fitted parameter."""
+        out: dict[str, float | int | str] = {
+            "fit_best_value": self.best_value, "fit_start_value": self.start_value,
+            "fit_n_evaluations": self.n_evaluations, "fit_n_failures": self.n_failures,
+            "fit_wall_time_s": self.wall_time_s, "fit_optimizer": self.optimizer_name,
+            "fit_objective": f"{self.reduce} {self.objective}", "fit_stop_reason":
+            self.stop_reason,
+        }
+        out.update({f"fit_{name}": value for name, value in self.best_law.values.items()})
+        return out
+
+
+
+def markdown_row(title: str, cells: Sequence[str]) -> str:
+    """One row of a Markdown table: ``| title | cell | ... |``."""
+    return f"| {title} | " + " | ".join(cells) + " |"
+
+
+def parameter_cells(values: Mapping[str, float], names: Sequence[str]) -> list[str]:
+    """A law's parameter values in ``names`` order, to 5 significant digits (table cells)."""
+    return [f"{values[name]:.5g}" for name in names]
