@@ -1,4 +1,5 @@
-"""Typed schemas of the app's ``solve``, ``fit`` and ``output`` sections.
+"""The typed config: schemas of the app's ``solve``, ``fit``, ``output`` and ``checks``
+sections, the config groups and the output levels.
 
 The dataclasses below are registered in Hydra's ConfigStore as ``orientflow_schema`` and
 sit first in ``conf/config.yaml``'s defaults list, so everything merged on top of them (the
@@ -10,7 +11,7 @@ composes the config: ``solve.v_min=abc`` or ``solve.substepz=2`` fails before an
 **Adding a key** to one of these sections is a one-line change: add a field with its type
 and default to the dataclass (and, if it has a range or a set of choices, one check in that
 dataclass's ``check``).  ``solve`` keys are passed to :func:`orientflow.solve` as keyword
-arguments, ``fit`` keys to :func:`orientflow.fitting.fit`.
+arguments, ``fit`` keys to :func:`orientflow.fitting.driver.fit`.
 """
 
 from __future__ import annotations
@@ -21,6 +22,13 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 from orientflow.errors import ConfigError
+
+# The config groups a run chooses an option of (``orientflow law=linear_zeta ...``), in the
+# order of conf/config.yaml's defaults; the app records the choices, orientflow-compare
+# tabulates them.
+CHOICE_GROUPS = ("scene", "law", "scheme", "gradient", "optimizer", "output")
+# What result.h5 holds (docs/artifacts.md): scalars only, + 2D maps, + 3D fields.
+OUTPUT_LEVELS = ("scalars", "maps", "fields")
 
 # OmegaConf reads these annotations at run time; keep them in typing's spelling
 # (``Optional[...]``), which it understands on every supported Python.
@@ -59,15 +67,13 @@ class SolveConfig:
     v_min: float = 1.0e-3
     on_failure: str = "mask"
     exact_gradient: bool = False
+    # Stagnant below this many times the estimated velocity noise (0: off); a known noise
+    # level of u, v in mm/s (None: estimated).
     stagnant_noise: float = 1.0
     velocity_noise: Optional[float] = None
     space: str = "auto"
     divergence_bound: float = 10.0
     max_courant: Optional[float] = None
-    # Stagnant below this many times the estimated velocity noise (0: off); a known noise
-    # level of u, v in mm/s (None: estimated).
-    stagnant_noise: float = 1.0
-    velocity_noise: Optional[float] = None
 
     def check(self) -> None:
         """Ranges and choices of the values (types were checked by the schema)."""
@@ -153,21 +159,16 @@ class OutputConfig:
     dpi: int = 120
 
     def check(self) -> None:
-        """Ranges and choices of the values (types were checked by the schema)."""
-        from orientflow.artifacts import OUTPUT_LEVELS
-        from orientflow.plots import PLOTS
-
+        """Ranges and choices of the values (types were checked by the schema; the figure
+        names of ``plots`` are checked by the app, which draws them:
+        :func:`orientflow.figures.check_plot_names`)."""
         _choice("output", "level", self.level, OUTPUT_LEVELS)
-        unknown = [p for p in self.plots if p not in PLOTS]
-        if unknown:
-            raise ConfigError(f"output.plots has unknown figure(s) {unknown}; choose from "
-                              f"{list(PLOTS)}")
         _number("output", "dpi", self.dpi, low=10, high=1200, integer=True)
 
 
 @dataclass
 class ChecksConfig:
-    """``checks.*``: the global checks after a fit (:func:`orientflow.uncertainty.report_fit`,
+    """``checks.*``: the global checks after a fit (:func:`orientflow.experiment.run.run_checks`,
     docs/fitting.md)."""
 
     profile: list[str] = dataclasses.field(default_factory=list)

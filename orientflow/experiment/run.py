@@ -1,0 +1,363 @@
+"""Running a workflow: what it may use (:class:`RunContext`), what it returns
+(:class:`RunOutcome`: records and data, never files), and the steps workflows share.
+
+A workflow is a module of :mod:`orientflow.experiment.workflows` with a function
+``run(cfg, context) -> RunOutcome``; the config's ``workflow`` key names the module
+(:func:`run_workflow`).  A workflow computes; the app (:mod:`orientflow.app`) writes what it
+returns: ``result.h5``, the text files of :attr:`RunOutcome.files` and the figures of
+:attr:`RunOutcome.figures`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import pkgutil
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from orientflow.errors import ConfigError
+from orientflow.experiment.build import build_optimizer, fit_options
+from orientflow.fitting.driver import fit
+from orientflow.fitting.executors import make_executor
+from orientflow.fitting.homogeneous_start import HomogeneousStart
+from orientflow.fitting.results import FitResult
+from orientflow.fitting.uncertainty import (
+    MODEL_NOTE,
+    Bootstrap,
+    LocalUncertainty,
+    Profile,
+    model_entry,
+    model_rows,
+    models_markdown,
+    parametric_bootstrap,
+    profile,
+)
+from orientflow.gradients import DEFAULT_GRADIENT
+from orientflow.laws.base import Law, eq320_excess
+from orientflow.laws.inputs import FlowRow
+from orientflow.scenes.scene import Scene
+from orientflow.schemes.march import solve
+from orientflow.scores import Scores, score
+from orientflow.solution import Solution
+
+log = logging.getLogger("orientflow")
+
+WORKFLOW_PACKAGE = "orientflow.experiment.workflows"
+
+
+@dataclass
+class SceneRecord:
+    """What one scene of a run produced.
+
+    Attributes:
+        scene: the scene solved.
+        solution: its solution, or None if the run failed before solving it.
+        scores: its scores, or None without a measurement.
+        timings: seconds spent per stage for this scene, e.g. ``{"solve_s": 0.11}``.
+        law_range: ``lam``/``psi`` minimum and maximum over the valid nodes, and whether
+            they break thesis eq. 3.20 (:func:`law_range`).
+    """
+
+    scene: Scene
+    solution: Solution | None = None
+    scores: Scores | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    law_range: dict[str, float | bool] = field(default_factory=dict)
+
+
+# -- figures a workflow asks the app to draw (orientflow.figures draws each kind) ------------
+@dataclass
+class ConvergenceFigure:
+    """Best objective against evaluations of ``fit``, titled ``title``."""
+
+    fit: FitResult
+    title: str
+    file_name: str = "convergence.png"
+
+
+@dataclass
+class ProfilesFigure:
+    """One panel per profile likelihood."""
+
+    profiles: list[Profile]
+    title: str
+    file_name: str = "profiles.png"
+
+
+@dataclass
+class BootstrapFigure:
+    """Pairs plot of the bootstrap refits, with the local ellipse of ``local``."""
+
+    bootstrap: Bootstrap
+    local: LocalUncertainty | None
+    title: str
+    file_name: str = "bootstrap_pairs.png"
+
+
+@dataclass
+class HomogeneousStartFigure:
+    """The start law fitted to homogeneous steady states (like thesis Figs. 3.3, 3.4)."""
+
+    start: HomogeneousStart
+    file_name: str = "homogeneous_start.png"
+
+
+RunFigure = ConvergenceFigure | ProfilesFigure | BootstrapFigure | HomogeneousStartFigure
+
+
+@dataclass
+class RunContext:
+    """What a workflow may use besides the config.
+
+    Attributes:
+        output_dir: the run directory (the app writes there; a workflow does not).
+        choices: the config-group options chosen, e.g. ``{"law": "nadler", ...}``.
+        timings: run-level seconds; workflows add ``load_s``, ``fit_s``, ``solve_s``.
+        warnings: messages recorded in the result and logged.
+        representation: the 2D form E_A compares (``cfg.score.representation``).
+    """
+
+    output_dir: Path
+    choices: dict[str, str] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    representation: str = "T"
+
+
+@dataclass
+class RunOutcome:
+    """What a workflow returns.
+
+    Attributes:
+        scenes: the scenes with their solutions and scores.
+        law: the law solved with (the fitted one after a fit).
+        fit: the fit result, if the workflow fitted.
+        files: text files for the run directory, ``{file name: content}``.
+        figures: run-level figures for the app to draw (the per-scene ones are chosen by
+            ``output.plots``).
+    """
+
+    scenes: list[SceneRecord]
+    law: Law
+    fit: FitResult | None = None
+    files: dict[str, str] = field(default_factory=dict)
+    figures: list[RunFigure] = field(default_factory=list)
+
+
+class WorkflowModule(Protocol):
+    """What a module of :mod:`orientflow.experiment.workflows` provides."""
+
+    def run(self, cfg: DictConfig, context: RunContext) -> RunOutcome: ...
+
+
+def workflow_names() -> list[str]:
+    """The workflows there are: the modules of :mod:`orientflow.experiment.workflows`."""
+    package = importlib.import_module(WORKFLOW_PACKAGE)
+    return sorted(module.name for module in pkgutil.iter_modules(package.__path__)
+                  if not module.name.startswith("_"))
+
+
+def run_workflow(cfg: DictConfig, context: RunContext) -> RunOutcome:
+    """Run the workflow ``cfg.workflow`` names (default ``solve_and_score``): the function
+    ``run`` of the module ``orientflow.experiment.workflows.<name>``.
+
+    Raises:
+        ConfigError: no such module.
+    """
+    name = str(cfg.get("workflow", "solve_and_score"))
+    module_name = f"{WORKFLOW_PACKAGE}.{name}"
+    module: WorkflowModule | None = None
+    if re.fullmatch(r"[a-z][a-z0-9_]*", name):
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as error:
+            if error.name != module_name:
+                raise
+    if module is None:
+        raise ConfigError(f"workflow {name!r} is unknown: {WORKFLOW_PACKAGE} has no module of "
+                          f"that name; choose one of {workflow_names()}")
+    return module.run(cfg, context)
+
+
+def synthetic_label(scenes: list[Scene]) -> str:
+    """`` (SYNTHETIC scenes)`` when every scene says so in its provenance, else ``""``."""
+    synthetic = bool(scenes) and all(scene.provenance.get("synthetic") for scene in scenes)
+    return " (SYNTHETIC scenes)" if synthetic else ""
+
+
+def convergence_figure(fit_result: FitResult, scenes: list[Scene]) -> ConvergenceFigure:
+    """The convergence figure of a fit to ``scenes``."""
+    return ConvergenceFigure(fit_result, f"Fit of {fit_result.best_law.name}"
+                             + synthetic_label(scenes)
+                             + f"\n{', '.join(fit_result.scene_names)}")
+
+
+def law_range(law: Law, scene: Scene, solution: Solution,
+              options: dict[str, Any] | None = None) -> dict[str, float | bool]:
+    """``lam``/``psi`` extremes over the valid nodes and whether they break thesis eq. 3.20
+    (:func:`orientflow.laws.base.eq320_excess`: ``0 < lam sign(r_g) < 1``, ``psi > 0``),
+    which the thesis's own fit violates.  ``options``: the solve's options (for a law that
+    reads the kinematics, which are the scene's cached ones of the solve's gradient)."""
+    A = solution.A[solution.valid]
+    if A.shape[0] == 0:
+        return {}
+    flow = None
+    if law.depends_on_flow:
+        options = options or {}
+        kinematics = scene.kinematics(exact=options.get("exact_gradient", False),
+                                      gradient=options.get("gradient", DEFAULT_GRADIENT))
+        flow = FlowRow.from_gradient(kinematics.L[solution.valid])
+    lam, psi = (np.broadcast_to(v, A.shape[:1]) for v in law(scene.r_g, A, flow))
+    out: dict[str, float | bool] = {
+        "lam_min": float(lam.min()), "lam_max": float(lam.max()),
+        "psi_min": float(psi.min()), "psi_max": float(psi.max())}
+    out["expectation_violated"] = bool((eq320_excess(lam, psi, scene.r_g) > 0).any())
+    return out
+
+
+def solve_scenes(scenes: list[Scene], law: Law, options: dict[str, Any],
+                 context: RunContext) -> list[SceneRecord]:
+    """Solve and score every scene with ``law``; per-scene timings in each record."""
+    records = []
+    for scene in scenes:
+        start = time.perf_counter()
+        solution = solve(scene, law, **options)
+        solved = time.perf_counter()
+        scores = score(solution, scene, context.representation)
+        record = SceneRecord(scene=scene, solution=solution, scores=scores, timings={
+            "solve_s": solved - start, "score_s": time.perf_counter() - solved,
+            "march_s": solution.diagnostics.wall_time_s})
+        record.law_range = law_range(law, scene, solution, options)
+        diagnostics = solution.diagnostics
+        if diagnostics.masked_summary():
+            context.warnings.append(f"{scene.name}: {diagnostics.masked_summary()}")
+        if record.law_range.get("expectation_violated"):
+            context.warnings.append(
+                f"{scene.name}: the law gives lam in [{record.law_range['lam_min']:.3g}, "
+                f"{record.law_range['lam_max']:.3g}], psi in [{record.law_range['psi_min']:.3g}"
+                f", {record.law_range['psi_max']:.3g}], outside 0 < lam sign(r_g) < 1, "
+                "psi > 0 (eq. 3.20)")
+        summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % ({scores.representation}"
+                   f" form) over {scores.n_nodes} nodes" if scores is not None
+                   else "no measurement, not scored")
+        summary += (f"; {diagnostics.non_realisable_nodes} non-realisable and "
+                    f"{diagnostics.n_masked} masked node(s)")
+        log.info("%s: solved in %.2f s (%s), %s", scene.name, record.timings["solve_s"],
+                 diagnostics.scheme, summary)
+        records.append(record)
+    return records
+
+
+def fit_law(cfg: DictConfig, scenes: list[Scene], law: Law,
+            options: dict[str, Any]) -> FitResult:
+    """Fit ``law`` jointly to ``scenes`` with the optimizer of ``cfg.optimizer``
+    (:func:`orientflow.fitting.driver.fit` with ``cfg.fit``)."""
+    if not any(s.measurement is not None for s in scenes):
+        raise ConfigError("optimizer is set but no scene of the run has a measurement to "
+                          "fit against")
+    if not law.parameters:
+        raise ConfigError(f"law {law.name} has no free parameters to fit; choose another law "
+                          "or optimizer=none")
+    optimizer = build_optimizer(cfg.optimizer)
+    log.info("fitting %s to %s with %s", law.name, [s.name for s in scenes],
+             type(optimizer).__name__)
+    return fit(scenes, law, optimizer, solve_options=options, **fit_options(cfg))
+
+
+def run_checks(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
+               solve_options: dict[str, Any], context: RunContext
+               ) -> tuple[dict[str, str], list[RunFigure]]:
+    """What a run does after a fit: log the local uncertainty and its warnings (which go
+    into ``result.h5``), run the global checks ``cfg.checks`` asks for (profiles of
+    ``checks.profile``, a bootstrap of ``checks.bootstrap`` replicates; stored on
+    ``fit_result``) through the executor ``checks.executor``.
+
+    Returns:
+        ``({"uncertainty.md": text}, figures)``: the report (none without a local
+        uncertainty) and, unless ``checks.figures`` is false, the figures of the checks run.
+
+    Raises:
+        ConfigError: ``checks.profile`` names a parameter the fit did not free.
+    """
+    u = fit_result.uncertainty
+    if u is not None:
+        log.info("%s", u.summary())
+        context.warnings.extend(u.warnings())
+    checks: dict[str, Any] = {}
+    if cfg.get("checks"):
+        container = OmegaConf.to_container(cfg.checks, resolve=True)
+        checks = {str(key): value for key, value in dict(container).items()}  # type: ignore[arg-type]
+    profiled = list(checks.get("profile") or [])
+    replicates = int(checks.get("bootstrap") or 0)
+    draw = bool(checks.get("figures", True))
+    figures: list[RunFigure] = []
+    label = (f"{fit_result.best_law.name} on {', '.join(fit_result.scene_names)}"
+             + synthetic_label(scenes))
+    parts = [f"# Uncertainty of the fit of {label}\n"]
+    if u is not None and u.ok:
+        parts += [f"Local ({u.objective}; {u.n_nodes} nodes, {u.n_residuals} residuals, "
+                  f"{u.n_effective:.0f} effective; correlation bandwidth {u.bandwidth_nodes} "
+                  f"nodes; {u.n_evaluations} law evaluations, {u.wall_time_s:.1f} s):\n",
+                  u.table_markdown(), "Singular directions (strongest first):\n",
+                  *[f"- {line}" for line in u.direction_names()], ""]
+        parts += [f"**{w}**\n" for w in u.warnings()]
+    if profiled or replicates:
+        unknown = [name for name in profiled if name not in fit_result.free_parameters]
+        if unknown:
+            raise ConfigError(f"checks.profile names {unknown}, which are not free "
+                              f"parameters of the fit ({fit_result.free_parameters})")
+        optimizer_cfg = cfg.optimizer.copy()
+        if checks.get("budget") is not None:
+            optimizer_cfg.budget = int(checks["budget"])
+        optimizer = build_optimizer(optimizer_cfg)
+        fit_cfg = OmegaConf.to_container(cfg.fit, resolve=True)
+        assert isinstance(fit_cfg, dict)
+        refit_options = {"solve_options": solve_options, **{
+            key: fit_cfg[key] for key in ("bounds", "constraint_weight", "failure_penalty")
+            if key in fit_cfg}}
+        start = time.perf_counter()
+        with make_executor(checks.get("executor", "processes"),
+                           int(checks.get("num_workers", 1)),
+                           checks.get("address")) as executor:
+            log.info("global checks on %s", executor.describe())
+            if profiled:
+                profiles = [profile(fit_result, scenes, name, optimizer=optimizer,
+                                    points=int(checks.get("profile_points", 9)),
+                                    width=float(checks.get("profile_width", 3.0)),
+                                    executor=executor, fit_options=refit_options)
+                            for name in profiled]
+                fit_result.profiles = profiles
+                parts += ["## Profiles\n", "| parameter | profile interval | threshold | "
+                          "evaluations | wall s |", "|---|---|---|---|---|"]
+                parts += [f"| {p.parameter} | [{p.interval[0]:.4g}, {p.interval[1]:.4g}] | "
+                          f"{p.threshold:.3g} | {p.n_evaluations} | {p.wall_time_s:.1f} |"
+                          for p in profiles] + [""]
+                if draw:
+                    figures.append(ProfilesFigure(profiles, label))
+            if replicates:
+                boot = parametric_bootstrap(
+                    fit_result, scenes, optimizer=optimizer, n_replicates=replicates,
+                    seed=int(checks.get("seed", 0)), executor=executor,
+                    fit_options=refit_options,
+                    standard_errors=bool(checks.get("bootstrap_standard_errors", True)))
+                fit_result.bootstrap = boot
+                parts += [f"## Parametric bootstrap ({replicates} replicates, seed "
+                          f"{boot.seed}, noise sd {', '.join(f'{s:.3g}' for s in boot.sigma)}"
+                          f"; {boot.n_evaluations} evaluations, {boot.wall_time_s:.0f} s on "
+                          f"{boot.executor})\n", boot.table_markdown(u)]
+                if draw:
+                    figures.append(BootstrapFigure(boot, u, label))
+        context.timings["checks_s"] = time.perf_counter() - start
+    files: dict[str, str] = {}
+    if u is not None:
+        parts += ["## Model comparison entry\n", models_markdown(model_rows(
+            [model_entry(fit_result)])), MODEL_NOTE, ""]
+        files["uncertainty.md"] = "\n".join(parts) + "\n"
+    return files, figures

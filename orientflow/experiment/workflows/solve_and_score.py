@@ -1,0 +1,59 @@
+"""The default workflow: load the scenes, fit the law if an optimizer is chosen, then solve
+and score every scene (``workflow=solve_and_score``)."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from omegaconf import DictConfig
+
+from orientflow.experiment.build import (
+    build_law,
+    build_scheme,
+    load_scenes,
+    prepare_from_config,
+    solve_options,
+)
+from orientflow.experiment.run import (
+    RunContext,
+    RunOutcome,
+    convergence_figure,
+    fit_law,
+    run_checks,
+    solve_scenes,
+)
+
+log = logging.getLogger("orientflow")
+
+
+def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
+    """Load the scenes, fit the law if an optimizer is chosen, then solve and score all.
+
+    With a fit, the outcome holds its uncertainty report (``uncertainty.md``) and, when
+    ``output.plots`` asks for any figure, its convergence figure."""
+    start = time.perf_counter()
+    scenes = load_scenes(cfg.scene)
+    law = build_law(cfg.law)
+    options = solve_options(cfg, build_scheme(cfg.scheme))
+    context.timings["load_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    scenes = prepare_from_config(cfg, scenes, law, options)
+    context.timings["inlet_s"] = time.perf_counter() - start
+    outcome = RunOutcome(scenes=[], law=law)
+    if cfg.optimizer.get("_target_"):
+        start = time.perf_counter()
+        fit = fit_law(cfg, scenes, law, options)
+        context.timings["fit_s"] = time.perf_counter() - start
+        law = fit.best_law
+        log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
+                 fit.best_value, fit.n_evaluations, law)
+        outcome.files, outcome.figures = run_checks(cfg, fit, scenes, options, context)
+        scenes = prepare_from_config(cfg, scenes, law, options)
+        if cfg.output.get("plots"):
+            outcome.figures.insert(0, convergence_figure(fit, scenes))
+        outcome.law, outcome.fit = law, fit
+    start = time.perf_counter()
+    outcome.scenes = solve_scenes(scenes, law, options, context)
+    context.timings["solve_s"] = time.perf_counter() - start
+    return outcome
