@@ -1,7 +1,7 @@
-# The orientflow experiment: which scenes, law, scheme and optimiser, and what to write.
+# The orientflow experiment: which scenes, law, scheme and optimizer, and what to write.
 # `orientflow --cfg job` prints it resolved; `orientflow --help` lists the groups.
 defaults:
-  # Typed schema of solve/fit/output (orientflow/config.py): keys and types checked on composing.
+  # Typed schema of solve/fit/output (orientflow/experiment/config.py): keys and types checked on composing.
   - orientflow_schema
   - scene: rice_10mm
   - law: nadler
@@ -13,7 +13,7 @@ defaults:
   - _self_
 
 # "solve_and_score": fit (only when optimizer has a _target_), then solve and score every
-# scene.  Other workflows register themselves in orientflow.app.WORKFLOWS.
+# scene.  Another workflow is a module of orientflow.experiment.workflows, picked by its name.
 workflow: solve_and_score
 
 # Options of orientflow.solve shared by every scheme (see its docstring).
@@ -47,7 +47,7 @@ inlet:
   objective: e_a          # what the estimate of f minimises: "e_a" or "err"
   rounds: 1               # thesis workflow: fits in a row, f re-estimated before each
 
-# Keyword arguments of orientflow.fitting.fit (used only when an optimiser is chosen).
+# Keyword arguments of orientflow.fitting.driver.fit (used only when an optimizer is chosen).
 fit:
   objective: err          # "err" (thesis 3.3) or "e_a" (eq. 4.5)
   reduce: mean            # combine the scenes of a joint fit by "mean" or "sum"

@@ -1,12 +1,10 @@
 """The ``orientflow`` command: a Hydra app over the config tree in ``conf/``.
 
-A run loads its scenes, builds the law and the scheme from their ``_target_``, optionally fits
-the law, solves and scores every scene, and writes ``result.h5`` (see ``docs/artifacts.md``),
-figures and a log into its own run directory.  What a run does is a *workflow*
-(``cfg.workflow``): a function ``(cfg, context) -> RunOutcome`` registered in
-:data:`WORKFLOWS` with :func:`workflow`; the default is ``solve_and_score``.  The building
-blocks (:func:`load_scenes`, :func:`build_law`, :func:`build_scheme`, :func:`fit_law`,
-:func:`solve_scenes`) are public so that a workflow is a few lines.
+A run validates its config, claims its run directory, runs the workflow the config names
+(:func:`orientflow.experiment.run.run_workflow`: load the scenes, build the law and the
+scheme, optionally fit, solve and score), then writes what the workflow returned:
+``result.h5`` (see ``docs/artifacts.md``), its text files and figures, and a log, into its own
+run directory.  This module is the interface: it computes nothing itself.
 
 Errors a user can fix (an :class:`~orientflow.errors.OrientflowError`: a bad override, an
 unreadable scene file, a parameter out of bounds) end the run with one sentence and a
@@ -14,22 +12,18 @@ non-zero exit status, and leave a ``result.h5`` marked ``failed`` with that sent
 else is a bug and keeps its traceback.  Ctrl-C ends a run with a ``result.h5`` marked
 ``interrupted`` (a fit keeps its history so far) and exit status 130.  A run never writes
 into a directory holding another run: the run (or sweep) directory is claimed exclusively
-before anything is written, and a claimed or used one is refused.  Every ``_target_`` is
-resolved and type-checked before it is called.
+before anything is written, and a claimed or used one is refused.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import inspect
 import logging
 import math
 import os
 import sys
 import time
 import traceback
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -42,11 +36,12 @@ from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
-import orientflow
-from orientflow import artifacts, naming  # noqa: F401  (naming: the run-name resolvers)
-from orientflow import config as schema
-from orientflow.artifacts import RunRecord, SceneRecord
+from orientflow import artifacts, figures, naming  # noqa: F401  (naming: the run-name resolvers)
+from orientflow.artifacts import RunRecord
 from orientflow.errors import ConfigError, FitInterrupted, OrientflowError
+from orientflow.experiment import config as schema
+from orientflow.experiment.config import CHOICE_GROUPS
+from orientflow.experiment.run import RunContext, RunFigure, SceneRecord, run_workflow
 
 log = logging.getLogger("orientflow")
 
@@ -134,7 +129,7 @@ class OutputDirectoryCheck(Callback):
     @staticmethod
     def _check(config: DictConfig, directory: str, what: str) -> None:
         try:
-            schema.validate(config)
+            validate(config)
             claim_directory(directory, what)
         except ConfigError as error:
             print(f"orientflow: {error}", file=sys.stderr)
@@ -151,390 +146,41 @@ class OutputDirectoryCheck(Callback):
         self._check(config, str(config.hydra.sweep.dir), "sweep")
 
 
-@dataclass
-class RunContext:
-    """What a workflow may use besides the config.
-
-    Attributes:
-        output_dir: the run directory (the only place a run writes to).
-        choices: the config-group options chosen, e.g. ``{"law": "nadler", ...}``.
-        timings: run-level seconds; workflows add ``load_s``, ``fit_s``, ``solve_s``.
-        warnings: messages recorded in the result and logged.
-    """
-
-    output_dir: Path
-    choices: dict[str, str] = field(default_factory=dict)
-    timings: dict[str, float] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-    representation: str = "T"
-
-
-@dataclass
-class RunOutcome:
-    """What a workflow returns: the scenes with their solutions and scores, the law solved
-    with (the fitted one after a fit) and the fit result, if any."""
-
-    scenes: list[SceneRecord]
-    law: orientflow.Law
-    fit: Any = None
-
-
-Workflow = Callable[[DictConfig, RunContext], RunOutcome]
-WORKFLOWS: dict[str, Workflow] = {}
-
-
-def workflow(name: str) -> Callable[[Workflow], Workflow]:
-    """Register a workflow under ``name`` (selected with ``workflow=<name>``)."""
-    def register(function: Workflow) -> Workflow:
-        WORKFLOWS[name] = function
-        return function
-    return register
-
-
-def _locate(target: Any, key: str) -> Any:
-    """The object a ``_target_`` string names, imported but not called."""
-    if not isinstance(target, str) or not target.strip():
-        raise ConfigError(f"{key} must be the import path of a class, got {target!r}")
-    try:
-        return hydra.utils.get_object(target)
-    except Exception as error:  # an unknown module or name: the user's typo
-        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
-        raise ConfigError(f"{key} {target!r} cannot be imported ({reason})") from None
-
-
-def _returns(function: Any, cls: type) -> bool:
-    """Whether ``function`` declares (by annotation) that it returns a ``cls``."""
-    try:
-        returned = inspect.signature(function, eval_str=True).return_annotation
-    except (TypeError, ValueError, NameError):
-        return False
-    return isinstance(returned, type) and issubclass(returned, cls)
-
-
-def _call_target(node: DictConfig, group: str, base: type, example: str, *,
-                 numbers_only: bool = False, factory: bool = False) -> Any:
-    """Build ``cfg.<group>`` from its ``_target_`` after checking what will be called.
-
-    The target is imported, then refused unless it is a subclass of ``base`` (or, with
-    ``factory``, a function annotated to return one); the other keys must bind to its
-    signature (and be numbers with ``numbers_only``).  Only then is it called, with plain
-    values: nested ``_target_`` nodes are never instantiated.
+def validate(cfg: DictConfig) -> tuple[str, list[str]]:
+    """Check a composed config as a run will use it (:func:`orientflow.experiment.config.validate`,
+    and the figure names of ``output.plots``); returns the output level and the figures.
 
     Raises:
-        ConfigError: no or a wrong ``_target_``, Hydra's ``_args_``/``_partial_`` keys,
-            unknown parameters, a value of the wrong kind; the message names the key.
+        ConfigError: naming the key.
     """
-    if not isinstance(node, DictConfig) or "_target_" not in node:
-        raise ConfigError(f"{group} has no _target_ (its class, e.g. {example})")
-    target = node.get("_target_")
-    special = sorted(str(k) for k in node if str(k).startswith("_") and k != "_target_")
-    if special:
-        raise ConfigError(f"{group}: {', '.join(special)} are not supported; give the "
-                          "target's parameters as plain keys")
-    built_by = _locate(target, f"{group}._target_")
-    kind = f"{base.__module__}.{base.__name__}"
-    if isinstance(built_by, type):
-        if not issubclass(built_by, base):
-            raise ConfigError(f"{group}._target_ {target} is not a subclass of {kind}")
-    elif not (factory and callable(built_by) and _returns(built_by, base)):
-        raise ConfigError(f"{group}._target_ {target} is not a subclass of {kind}"
-                          + (f" nor a function annotated to return a {base.__name__}"
-                             if factory else ""))
-    parameters = {str(k): v for k, v in OmegaConf.to_container(node, resolve=True).items()
-                  if k != "_target_"}
-    if numbers_only:
-        # A law's free parameters are numbers; its other options (e.g. Spline's shape) may
-        # be words, which the law's constructor checks.
-        declared = getattr(built_by, "parameters", None)
-        for key, value in parameters.items():
-            if isinstance(declared, dict) and key not in declared and isinstance(value, str):
-                continue
-            _check_number(value, f"{group}.{key}")
-    try:
-        inspect.signature(built_by).bind(**parameters)
-    except TypeError as error:
-        raise ConfigError(f"{group} {target}: {error}") from None
-    except ValueError:  # no signature to inspect (a C type); the call itself will tell
-        pass
-    accepted = _keywords(built_by) if isinstance(built_by, type) else None
-    unknown = sorted(set(parameters) - accepted) if accepted is not None else []
-    if unknown:
-        raise ConfigError(f"{group} {target}: unknown parameter(s) {unknown}; it takes "
-                          f"{', '.join(sorted(accepted))}")
-    built = built_by(**parameters)
-    if not isinstance(built, base):  # a factory that lied about its return type
-        raise ConfigError(f"{group}._target_ {target} returned a {type(built).__name__}, "
-                          f"not a {kind}")
-    return built
-
-
-def _keywords(cls: type) -> set[str] | None:
-    """The keyword arguments ``cls(...)`` accepts, following ``**options`` passed up the
-    class hierarchy; None when some ``__init__`` accepts any keyword."""
-    names: set[str] = set()
-    for klass in cls.__mro__:
-        init = klass.__dict__.get("__init__")
-        if init is None:
-            continue
-        if klass is object:
-            return None
-        try:
-            parameters = inspect.signature(init).parameters.values()
-        except (TypeError, ValueError):
-            return None
-        names |= {p.name for p in parameters if p.kind in (p.POSITIONAL_OR_KEYWORD,
-                                                           p.KEYWORD_ONLY)} - {"self"}
-        if not any(p.kind == p.VAR_KEYWORD for p in parameters):
-            return names
-    return None
-
-
-def _check_number(value: Any, key: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{key} must be a number, got {value!r}")
-
-
-def _build(group_cfg: DictConfig, group: str, base: type, example: str) -> Any:
-    """Build ``cfg.<group>`` (law or scheme) after checking that its parameters are numbers."""
-    return _call_target(group_cfg, group, base, example, numbers_only=True)
-
-
-def build_law(law_cfg: DictConfig) -> orientflow.Law:
-    """The law of ``cfg.law``: ``_target_`` is its class, the other keys its parameters.
-
-    Raises:
-        ConfigError: a parameter is not a number, is unknown or is outside its bounds, or
-            the target is not a :class:`~orientflow.laws.Law`.
-    """
-    return _build(law_cfg, "law", orientflow.Law, "orientflow.laws.Nadler")
-
-
-def build_scheme(scheme_cfg: DictConfig) -> Any:
-    """The marching scheme of ``cfg.scheme`` (an :class:`~orientflow.schemes.Scheme`)."""
-    from orientflow.schemes import Scheme
-
-    return _build(scheme_cfg, "scheme", Scheme, "orientflow.schemes.implicit.Implicit")
-
-
-def build_gradient(gradient_cfg: DictConfig) -> Any:
-    """The velocity-gradient estimator of ``cfg.gradient`` (an
-    :class:`~orientflow.gradients.GradientEstimator`); its switches (``divergence_free``,
-    ``twicing``) must be booleans, its other parameters numbers."""
-    from orientflow.gradients import GradientEstimator
-
-    if isinstance(gradient_cfg, DictConfig):
-        for key, value in gradient_cfg.items():
-            if key in ("divergence_free", "twicing"):
-                if not isinstance(value, bool):
-                    raise ConfigError(f"gradient.{key} must be true or false, got {value!r}")
-            elif not str(key).startswith("_"):
-                _check_number(value, f"gradient.{key}")
-    return _call_target(gradient_cfg, "gradient", GradientEstimator,
-                        "orientflow.gradients.Auto")
-
-
-def build_optimizer(optimizer_cfg: DictConfig) -> Any:
-    """The optimiser of ``cfg.optimizer`` (an :class:`~orientflow.optimisers.Optimizer`)."""
-    from orientflow.optimisers import Optimizer
-
-    return _call_target(optimizer_cfg, "optimizer", Optimizer, "orientflow.optimisers.CMA")
-
-
-def solve_options(cfg: DictConfig, scheme: Any) -> dict[str, Any]:
-    """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` (checked by
-    :class:`orientflow.config.SolveConfig`) plus the scheme and the gradient estimator
-    (``cfg.gradient``)."""
-    checked = schema.validate(cfg)["solve"]
-    options = {"scheme": scheme, **dataclasses.asdict(checked)}
-    if cfg.get("gradient") is not None:
-        options["gradient"] = build_gradient(cfg.gradient)
-    return options
-
-
-def load_scenes(scene_cfg: DictConfig) -> list[orientflow.Scene]:
-    """The run's scenes: ``generator`` (a ``_target_`` returning a Scene) or ``names``
-    (packaged scene names or file paths, read with :func:`orientflow.load_scene`).
-
-    Raises:
-        ConfigError: neither is given, or a name is unknown or a file unreadable.
-    """
-    if "generator" in scene_cfg and scene_cfg.generator is not None:
-        return [_call_target(scene_cfg.generator, "scene.generator", orientflow.Scene,
-                             "orientflow.kinematic_hopper", factory=True)]
-    if OmegaConf.is_missing(scene_cfg, "names"):
-        raise ConfigError("scene.names is not set: give packaged names or file paths, e.g. "
-                          "scene.names=[rice_10mm] or scene=file scene.names=[/data/run.h5]")
-    names = scene_cfg.names
-    if isinstance(names, str):
-        names = [names]
-    if len(names) == 0:
-        raise ConfigError("scene.names is empty: give at least one scene")
-    scenes = []
-    from orientflow.scenes.io import load_scene_isolated
-
-    for name in names:
-        try:
-            # Files from elsewhere are read in a child process: a hostile one cannot hang
-            # or crash the run.
-            scenes.append(load_scene_isolated(str(name)))
-        except orientflow.SceneError as error:
-            raise ConfigError(f"scene {str(name)!r} cannot be loaded: {error}") from None
-    seen = [s.name for s in scenes]
-    if len(set(seen)) != len(seen):
-        raise ConfigError(f"scene.names loads the same scene twice ({seen}); give each once")
-    return scenes
-
-
-def law_range(law: orientflow.Law, scene: orientflow.Scene,
-              solution: orientflow.Solution, options: dict[str, Any] | None = None
-              ) -> dict[str, float | bool]:
-    """``lam``/``psi`` extremes over the valid nodes and whether they break eq. 3.20's
-    expectation (``|lam| < 1``, ``psi > 0``), which the thesis's own fit violates.
-    ``options``: the solve's options (for a law that reads the kinematics, which are the
-    scene's cached ones of the solve's gradient)."""
-    A = solution.A[solution.valid]
-    if A.shape[0] == 0:
-        return {}
-    flow = None
-    if law.depends_on_flow:
-        from orientflow.gradients import DEFAULT_GRADIENT
-        from orientflow.laws import FlowRow
-
-        options = options or {}
-        kinematics = scene.kinematics(exact=options.get("exact_gradient", False),
-                                      gradient=options.get("gradient", DEFAULT_GRADIENT))
-        flow = FlowRow.from_gradient(kinematics.L[solution.valid])
-    lam, psi = (np.broadcast_to(v, A.shape[:1]) for v in law(scene.r_g, A, flow))
-    out = {"lam_min": float(lam.min()), "lam_max": float(lam.max()),
-           "psi_min": float(psi.min()), "psi_max": float(psi.max())}
-    out["expectation_violated"] = bool(np.abs(lam).max() >= 1.0 or psi.min() <= 0.0)
-    return out
-
-
-def solve_scenes(scenes: list[orientflow.Scene], law: orientflow.Law,
-                 options: dict[str, Any], context: RunContext) -> list[SceneRecord]:
-    """Solve and score every scene with ``law``; per-scene timings in each record."""
-    records = []
-    for scene in scenes:
-        start = time.perf_counter()
-        solution = orientflow.solve(scene, law, **options)
-        solved = time.perf_counter()
-        scores = orientflow.score(solution, scene, context.representation)
-        record = SceneRecord(scene=scene, solution=solution, scores=scores, timings={
-            "solve_s": solved - start, "score_s": time.perf_counter() - solved,
-            "march_s": solution.diagnostics.wall_time_s})
-        record.law_range = law_range(law, scene, solution, options)
-        diagnostics = solution.diagnostics
-        if diagnostics.masked_summary():
-            context.warnings.append(f"{scene.name}: {diagnostics.masked_summary()}")
-        if record.law_range.get("expectation_violated"):
-            context.warnings.append(
-                f"{scene.name}: the law gives lam in [{record.law_range['lam_min']:.3g}, "
-                f"{record.law_range['lam_max']:.3g}], psi in [{record.law_range['psi_min']:.3g}"
-                f", {record.law_range['psi_max']:.3g}], outside |lam| < 1, psi > 0 (eq. 3.20)")
-        summary = (f"err {scores.err:.4g}, E_A {100 * scores.e_a:.2f} % ({scores.representation}"
-                   f" form) over {scores.n_nodes} nodes" if scores is not None
-                   else "no measurement, not scored")
-        summary += (f"; {diagnostics.non_realisable_nodes} non-realisable and "
-                    f"{diagnostics.n_masked} masked node(s)")
-        log.info("%s: solved in %.2f s (%s), %s", scene.name, record.timings["solve_s"],
-                 diagnostics.scheme, summary)
-        records.append(record)
-    return records
-
-
-def fit_law(cfg: DictConfig, scenes: list[orientflow.Scene], law: orientflow.Law,
-            options: dict[str, Any]) -> Any:
-    """Fit ``law`` jointly to ``scenes`` with the optimiser of ``cfg.optimizer``.
-
-    Returns:
-        The ``FitResult`` of :func:`orientflow.fitting.fit` (``best_law``, ``history``, ...).
-    """
-    from orientflow import fitting
-
-    if not any(s.measurement is not None for s in scenes):
-        raise ConfigError("optimizer is set but no scene of the run has a measurement to "
-                          "fit against")
-    if not law.parameters:
-        raise ConfigError(f"law {law.name} has no free parameters to fit; choose another law "
-                          "or optimizer=none")
-    optimizer = build_optimizer(cfg.optimizer)
-    log.info("fitting %s to %s with %s", law.name, [s.name for s in scenes],
-             type(optimizer).__name__)
-    fit_options = dataclasses.asdict(schema.validate(cfg)["fit"])
-    fit_options.setdefault("representation", str(cfg.get("score", {}).get("representation", "T")))
-    return fitting.fit(scenes, law, optimizer, solve_options=options, **fit_options)
-
-
-@workflow("solve_and_score")
-def solve_and_score(cfg: DictConfig, context: RunContext) -> RunOutcome:
-    """Load the scenes, fit the law if an optimiser is chosen, then solve and score all."""
-    start = time.perf_counter()
-    scenes = load_scenes(cfg.scene)
-    law = build_law(cfg.law)
-    options = solve_options(cfg, build_scheme(cfg.scheme))
-    context.timings["load_s"] = time.perf_counter() - start
-    from orientflow.inlet import prepare_from_config
-
-    start = time.perf_counter()
-    scenes = prepare_from_config(cfg, scenes, law, options)
-    context.timings["inlet_s"] = time.perf_counter() - start
-    fit = None
-    if cfg.optimizer.get("_target_"):
-        start = time.perf_counter()
-        fit = fit_law(cfg, scenes, law, options)
-        context.timings["fit_s"] = time.perf_counter() - start
-        law = fit.best_law
-        log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
-                 fit.best_value, fit.n_evaluations, law)
-        from orientflow.uncertainty import report_fit
-
-        report_fit(cfg, fit, scenes, options, context)
-        scenes = prepare_from_config(cfg, scenes, law, options)
-        if cfg.output.get("plots"):
-            from orientflow.fitting import write_convergence_plot
-
-            write_convergence_plot(fit, context.output_dir, scenes, context.warnings)
-    start = time.perf_counter()
-    records = solve_scenes(scenes, law, options, context)
-    context.timings["solve_s"] = time.perf_counter() - start
-    return RunOutcome(scenes=records, law=law, fit=fit)
-
-
-@workflow("thesis")
-def thesis(cfg: DictConfig, context: RunContext) -> RunOutcome:
-    """Thesis Chapter 4 in one run: score Nadler, fit the law, tabulate (``+experiment=thesis``;
-    see :func:`orientflow.fitting.thesis_workflow`)."""
-    from orientflow.fitting import thesis_workflow
-
-    return thesis_workflow(cfg, context)
-
-
-@workflow("homogeneous_start")
-def homogeneous_start(cfg: DictConfig, context: RunContext) -> RunOutcome:
-    """The thesis's optimisation start: linear-zeta fitted to homogeneous steady states
-    (``+experiment=homogeneous_start``; see :mod:`orientflow.homogeneous_start`)."""
-    from orientflow.homogeneous_start import homogeneous_start_workflow
-
-    return homogeneous_start_workflow(cfg, context)
-
-
-def _validate_output(cfg: DictConfig) -> tuple[str, list[str]]:
     checked = schema.validate(cfg)["output"]
+    figures.check_plot_names(checked.plots)
     return checked.level, list(checked.plots)
+
+
+def _draw_run_figure(figure: RunFigure, output_dir: Path, dpi: int,
+                     context: RunContext) -> None:
+    """Draw a workflow's run-level figure; a failure is a warning, never the run's end."""
+    path = output_dir / figure.file_name
+    try:
+        figures.draw_run_figure(figure, path, dpi)
+    except Exception as error:  # a figure never costs the run its result; the log keeps why
+        context.warnings.append(f"figure {path.name} failed: {error!r}")
+        log.exception("figure %s failed", path.name)
 
 
 def _write_plots(records: list[SceneRecord], plots: list[str], output_dir: Path, dpi: int,
                  context: RunContext) -> list[str]:
-    from orientflow.plots import PLOTS
-
     written = []
     for record in records:
+        if record.solution is None:  # nothing solved: nothing to draw
+            continue
         for kind in plots:
             # A scene's name comes from its file: never a path, only a sanitised stem.
             path = output_dir / f"{artifacts.safe_stem(record.scene.name)}_{kind}.png"
             try:
-                if PLOTS[kind](record.scene, record.solution, record.scores, path, dpi=dpi):
+                if figures.PLOTS[kind](record.scene, record.solution, record.scores, path,
+                                       dpi=dpi):
                     written.append(path.name)
             except Exception as error:  # a figure never costs the run its result
                 context.warnings.append(f"figure {path.name} failed: {error!r}")
@@ -569,17 +215,18 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     try:
         job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
         record.config_yaml = OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
-        level, plots = _validate_output(cfg)
+        level, plots = validate(cfg)
         record.output_level = level
-        name = str(cfg.get("workflow", "solve_and_score"))
-        if name not in WORKFLOWS:
-            raise ConfigError(f"workflow {name!r} is unknown; choose one of {sorted(WORKFLOWS)}")
-        outcome = WORKFLOWS[name](cfg, context)
+        outcome = run_workflow(cfg, context)
         record.scenes, record.law, record.fit = outcome.scenes, outcome.law, outcome.fit
-        if plots:
+        for file_name, text in outcome.files.items():
+            (output_dir / file_name).write_text(text)
+        dpi = int(cfg.output.get("dpi", 120))
+        if plots or outcome.figures:
             start = time.perf_counter()
-            record.plots = _write_plots(outcome.scenes, plots, output_dir,
-                                        int(cfg.output.get("dpi", 120)), context)
+            for figure in outcome.figures:
+                _draw_run_figure(figure, output_dir, dpi, context)
+            record.plots = _write_plots(outcome.scenes, plots, output_dir, dpi, context)
             context.timings["plot_s"] = time.perf_counter() - start
         record.status = artifacts.STATUS_COMPLETED
     except BaseException as error:
@@ -614,10 +261,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     return path
 
 
-CHOICE_GROUPS = ("scene", "law", "scheme", "gradient", "optimizer", "output")
-
-
-def _choices(choices: Any) -> dict[str, str]:
+def _choices(choices: Mapping[str, Any]) -> dict[str, str]:
     return {group: str(choices[group]) for group in CHOICE_GROUPS if group in choices}
 
 
@@ -641,7 +285,7 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
     choices = _choices(cfg.hydra.runtime.choices)
     with open_dict(cfg):
         del cfg["hydra"]
-    schema.validate(cfg)
+    validate(cfg)
     return cfg, choices
 
 

@@ -12,23 +12,29 @@ import dataclasses
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from orientflow.errors import ArtifactError
+from orientflow.experiment.config import OUTPUT_LEVELS
+
+if TYPE_CHECKING:
+    from orientflow.experiment.run import SceneRecord
+    from orientflow.fitting.results import FitResult
+    from orientflow.laws.base import Law
 from orientflow.projections import ordering_2d, principal_angle, project_2d
 
 SCHEMA = "orientflow.result"
 SCHEMA_VERSION = 1
 RESULT_NAME = "result.h5"
-OUTPUT_LEVELS = ("scalars", "maps", "fields")
 STATUS_COMPLETED, STATUS_FAILED = "completed", "failed"
 # Stopped by the user (Ctrl-C): what was done so far (e.g. a fit's history) is kept.
 STATUS_INTERRUPTED = "interrupted"
@@ -52,27 +58,6 @@ def safe_stem(name: str) -> str:
 
 
 @dataclass
-class SceneRecord:
-    """What one scene of a run produced.
-
-    Attributes:
-        scene: the :class:`~orientflow.scenes.Scene` solved.
-        solution: its :class:`~orientflow.solution.Solution`, or None if the run failed
-            before solving it.
-        scores: its :class:`~orientflow.scores.Scores`, or None without a measurement.
-        timings: seconds spent per stage for this scene, e.g. ``{"solve_s": 0.11}``.
-        law_range: ``lam``/``psi`` minimum and maximum over the valid nodes, and whether the
-            thesis's expectation (eq. 3.20: ``|lam| < 1``, ``psi > 0``) is violated.
-    """
-
-    scene: Any
-    solution: Any = None
-    scores: Any = None
-    timings: dict[str, float] = field(default_factory=dict)
-    law_range: dict[str, float | bool] = field(default_factory=dict)
-
-
-@dataclass
 class RunRecord:
     """Everything a run writes into ``result.h5``.
 
@@ -86,7 +71,7 @@ class RunRecord:
             overrides, workflow, ...), stored as root attributes.
         scenes: one :class:`SceneRecord` per scene, in run order.
         law: the law that was solved with (the fitted one after a fit), or None.
-        fit: a ``FitResult`` of :mod:`orientflow.fitting`, or None without fitting.
+        fit: the :class:`~orientflow.fitting.results.FitResult`, or None without fitting.
         timings: run-level seconds (``load_s``, ``fit_s``, ``solve_s``, ``total_s``, ...).
         output_level: one of ``OUTPUT_LEVELS``.
         plots: file names of the figures written next to the result.
@@ -99,8 +84,8 @@ class RunRecord:
     config_yaml: str = ""
     metadata: dict[str, Any] = field(default_factory=dict)
     scenes: list[SceneRecord] = field(default_factory=list)
-    law: Any = None
-    fit: Any = None
+    law: Law | None = None
+    fit: FitResult | None = None
     timings: dict[str, float] = field(default_factory=dict)
     output_level: str = "scalars"
     plots: list[str] = field(default_factory=list)
@@ -166,7 +151,7 @@ def _json_default(value: Any) -> Any:
         return value.tolist()
     if isinstance(value, np.generic):
         return value.item()
-    if dataclasses.is_dataclass(value):
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return dataclasses.asdict(value)
     return str(value)
 
@@ -187,7 +172,7 @@ def _dataset(group: Any, name: str, data: np.ndarray, unit: str = "",
         dataset.attrs["description"] = description
 
 
-def _law_attrs(law: Any) -> dict[str, Any]:
+def _law_attrs(law: Law) -> dict[str, Any]:
     lower, upper = law.bounds()
     return {"class": f"{type(law).__module__}.{type(law).__qualname__}", "repr": repr(law),
             "depends_on_A": bool(law.depends_on_A), "inputs": sorted(law.declared_inputs),
@@ -254,26 +239,58 @@ def _write_scene(group: Any, record: SceneRecord, level: str) -> None:
                      "measured traceless 2D tensors Q as stored in the scene")
 
 
-def _write_fit(group: Any, fit: Any) -> None:
+def _write_fit(group: Any, fit: FitResult) -> None:
     """Every scalar field of a ``FitResult`` as an attribute (lists and dicts as JSON), the
     best law's parameters in ``best_parameters`` and the history as datasets."""
-    scalars = ({f.name: getattr(fit, f.name) for f in dataclasses.fields(fit)}
-               if dataclasses.is_dataclass(fit) else {})
+    scalars: dict[str, Any] = {f.name: getattr(fit, f.name) for f in dataclasses.fields(fit)}
     scalars.update(best_value=fit.best_value, n_evaluations=fit.n_evaluations,
                    n_failures=fit.n_failures, wall_time_s=fit.wall_time_s,
                    parameter_names=list(fit.parameter_names),
                    optimizer_name=getattr(fit, "optimizer_name", ""))
     _set_attrs(group, {k: v for k, v in scalars.items()
-                       if k not in ("best_law", "history", "uncertainty", "checks")})
+                       if k not in ("best_law", "history", "uncertainty", "profiles",
+                                    "bootstrap")})
     group.attrs["best_law"] = repr(fit.best_law)
     _set_attrs(group.create_group("best_parameters"), fit.best_law.values)
     history = group.create_group("history")
     for name, values in fit.history.items():
         _dataset(history, name, np.asarray(values))
-    if getattr(fit, "uncertainty", None) is not None or getattr(fit, "checks", None):
-        from orientflow.uncertainty import write_h5
+    _write_fit_checks(group, fit)
 
-        write_h5(group, fit)
+
+def _write_fit_checks(group: Any, fit_result: FitResult) -> None:
+    """``/fit/uncertainty`` (local), ``/fit/profiles/<parameter>``, ``/fit/bootstrap``."""
+    u = fit_result.uncertainty
+    if u is not None:
+        node = group.create_group("uncertainty")
+        _set_attrs(node, u.scalars())
+        for name, values in u.arrays().items():
+            _dataset(node, name, np.asarray(values, dtype=float))
+    if fit_result.profiles:
+        node = group.create_group("profiles")
+        for prof in fit_result.profiles:
+            sub = node.create_group(prof.parameter)
+            _set_attrs(sub, {"best_value": prof.best_value, "threshold": prof.threshold,
+                             "interval": list(prof.interval), "level": prof.level,
+                             "n_evaluations": prof.n_evaluations,
+                             "wall_time_s": prof.wall_time_s})
+            for name in ("values", "objective", "others"):
+                _dataset(sub, name, getattr(prof, name))
+    boot = fit_result.bootstrap
+    if boot is not None:
+        node = group.create_group("bootstrap")
+        _set_attrs(node, {"parameter_names": boot.parameter_names, "sigma": boot.sigma,
+                          "seed": boot.seed, "level": boot.level,
+                          "n_replicates": int(len(boot.estimates)),
+                          "n_evaluations": boot.n_evaluations,
+                          "wall_time_s": boot.wall_time_s, "executor": boot.executor})
+        for name, values in (("generating", boot.generating), ("estimates", boot.estimates),
+                             ("objective", boot.objective),
+                             ("standard_errors", boot.standard_errors), ("mean", boot.mean),
+                             ("sd", boot.sd), ("percentile_interval",
+                                               boot.percentile_interval),
+                             ("coverage", boot.coverage)):
+            _dataset(node, name, np.asarray(values, dtype=float))
 
 
 def write_result(path: str | Path, record: RunRecord) -> Path:
@@ -478,10 +495,32 @@ def read_arrays(path: str | Path, scene: str | int = 0,
             raise ArtifactError(f"result {str(path)!r} has no scene {scene!r}; it has "
                                 f"{scene_names}")
         group = groups[index]
-        out = {}
+        out: dict[str, np.ndarray] = {}
         for sub in ("maps", "fields"):
             if sub in group:
                 for name, dataset in group[sub].items():
                     if names is None or name in names:
                         out.setdefault(name, dataset[()])
     return out
+
+
+def read_fit_history(path: str | Path) -> tuple[str, dict[str, np.ndarray]]:
+    """``(label, history)`` of the fit stored in a run's ``result.h5``.
+
+    The label is ``"<optimizer> (<run>)"``, the run by its job number (``#0``) or time
+    (Hydra's directory names) or its directory name.  Raises ValueError naming the file
+    when it holds no fit.
+    """
+    import h5py
+
+    path = Path(path)
+    with h5py.File(path, "r") as h5:
+        if "fit/history" not in h5:
+            raise ValueError(f"result file {str(path)!r} holds no fit (run without optimizer)")
+        history = {name: h5["fit/history"][name][()] for name in h5["fit/history"]}
+        optimizer = h5["fit"].attrs.get("optimizer_name", "fit")
+    optimizer = optimizer.decode() if isinstance(optimizer, bytes) else str(optimizer)
+    name = path.parent.name
+    job, time = re.match(r"(\d+)_", name), re.match(r"\d\d-\d\d-\d\d(\.\d+)?", name)
+    run = f"#{job.group(1)}" if job else time.group(0) if time else name[:40]
+    return f"{optimizer} ({run})", history

@@ -1,7 +1,7 @@
 """``orientflow-compare PATH...``: one table of every run under the paths, and the runs as
 records for Python (:func:`load_runs`).
 
-Each scene of each run is one row: scene, law, scheme, optimiser, one column per key that a
+Each scene of each run is one row: scene, law, scheme, optimizer, one column per key that a
 run overrode on the command line (``law.lam_a``, ``scheme.x_order``, ...: what differs
 between the runs of a sweep), Err, E_A, solve time, fitted parameters and status.  A run
 directory is any directory holding ``result.h5`` or a Hydra ``.hydra/`` folder; one with
@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary_isolated
+from orientflow.experiment.config import CHOICE_GROUPS
 from orientflow.naming import parse_overrides, short_keys
 
 COLUMNS = ("run", "scene", "geometry", "law", "scheme", "optimizer", "err", "e_a_percent",
@@ -50,7 +51,9 @@ STATUSES = ("completed", "failed", "interrupted", "incomplete", "unreadable")
 # Columns after which the swept keys are shown (what was run, then what was swept).
 SWEPT_AFTER = "optimizer"
 # Config groups whose option is a column of its own, never a swept-key column.
-CHOICE_COLUMNS = ("scene", "law", "scheme", "optimizer")
+# The config groups (orientflow.experiment.config.CHOICE_GROUPS) that have a column of
+# their own; the others (gradient, output) show as swept keys when overridden.
+CHOICE_COLUMNS = tuple(group for group in CHOICE_GROUPS if group in COLUMNS)
 
 
 def _score(name: str, factor: float = 1.0) -> Callable[[dict[str, Any]], float]:
@@ -487,6 +490,69 @@ def to_text(rows: list[dict[str, Any]], columns: Sequence[str] | None = None) ->
     return "\n".join(line.rstrip() for line in out) + "\n"
 
 
+# -- describing rows: what tells runs apart (labels of orientflow.figures and the report) ---
+# The choices that tell runs apart besides the swept keys, in label order.
+CHOICE_DIMENSIONS = tuple(group for group in CHOICE_COLUMNS if group != "scene")
+
+
+def scored_rows(rows: Sequence[dict[str, Any]], metric: str) -> list[dict[str, Any]]:
+    return [r for r in rows if r["status"] == "completed"
+            and isinstance(r.get(metric), float) and not math.isnan(r[metric])]
+
+
+def dimensions(rows: Sequence[dict[str, Any]], exclude: Sequence[str] = ()) -> list[str]:
+    """Law, scheme, optimizer and swept keys, minus ``exclude``."""
+    columns = columns_of(rows) if rows else COLUMNS
+    swept = [c for c in columns if c not in COLUMNS]
+    return [d for d in (*CHOICE_DIMENSIONS, *swept) if d not in exclude]
+
+
+def varying_dimensions(rows: Sequence[dict[str, Any]], dimensions: Sequence[str]) -> list[str]:
+    return [d for d in dimensions if len({_text(r.get(d, "")) for r in rows}) > 1]
+
+
+def _describe_part(dimension: str, value: Any, names: dict[str, str]) -> str:
+    text = _text(value)
+    if dimension in ("law", "scheme", "scene") or not text:
+        return text  # a run without a value of a swept key: nothing to say
+    if dimension == "optimizer":
+        return "no fit" if text in ("", "none") else f"fit: {text}"
+    return f"{names.get(dimension, dimension)}={text}"
+
+
+def describe(row: dict[str, Any], dimensions: Sequence[str]) -> str:
+    """``"linear_zeta, lam_a=0.5"``: the row's values of ``dimensions``, short keys."""
+    names = short_keys([d for d in dimensions if d not in (*CHOICE_DIMENSIONS, "scene")])
+    parts = [_describe_part(d, row.get(d, ""), names) for d in dimensions]
+    return ", ".join(p for p in parts if p) or "all runs"
+
+
+def shared_context(rows: Sequence[dict[str, Any]], fixed: Sequence[str]) -> str:
+    """What all ``rows`` share, for a title: ``law linear_zeta, scheme implicit``."""
+    if not rows:
+        return ""
+    names = short_keys([d for d in fixed if d not in (*CHOICE_DIMENSIONS, "scene")])
+    parts = []
+    for d in fixed:
+        value = _text(rows[0].get(d, ""))
+        if not value or (d == "optimizer" and value == "none"):
+            continue
+        parts.append(f"{d} {value}" if d in (*CHOICE_DIMENSIONS, "scene")
+                     else f"{names.get(d, d)}={value}")
+    if all(r["synthetic"] for r in rows):
+        parts.append("SYNTHETIC scenes")
+    return ", ".join(parts)
+
+
+def latest_rows(rows: Sequence[dict[str, Any]], key: Any) -> tuple[dict[Any, dict], int]:
+    """One row per ``key(row)``: the latest run (Hydra's names sort by time); and how many
+    repeated runs of one configuration were left out."""
+    chosen: dict[Any, dict] = {}
+    for row in sorted(rows, key=lambda r: r["run"]):
+        chosen[key(row)] = row
+    return chosen, len(rows) - len(chosen)
+
+
 def _plot_spec(text: str) -> tuple[str, str, str | None]:
     metric, sep, rest = text.partition(":")
     key, _, path = rest.partition(":")
@@ -499,7 +565,7 @@ def model_comparison(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
     """Model-comparison rows (:func:`orientflow.uncertainty.model_rows`) of every completed
     fit under ``paths`` that recorded its local uncertainty: one row per run, grouped by the
     scenes fitted and the objective."""
-    from orientflow.uncertainty import model_rows
+    from orientflow.fitting.uncertainty import model_rows
 
     entries = []
     for run in find_runs(paths):
@@ -558,7 +624,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point; returns the exit status (0, or 2 for bad arguments)."""
     args = build_parser().parse_args(argv)
     if args.models:
-        from orientflow.uncertainty import MODEL_NOTE, models_markdown
+        from orientflow.fitting.uncertainty import MODEL_NOTE, models_markdown
 
         try:
             models = model_comparison(args.paths)
@@ -590,14 +656,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.markdown:
             Path(args.markdown).write_text(to_markdown(rows))
         if args.figure or plots or args.html:
-            from orientflow import report
+            from orientflow import figures, report
 
-            if args.figure and not report.plot_comparison(rows, args.figure):
+            if args.figure and not figures.plot_comparison(rows, args.figure):
                 print("orientflow-compare: no completed, scored run to draw; no figure "
                       "written", file=sys.stderr)
             for metric, key, path in plots:
-                path = path or report.sweep_file_name(metric, key)
-                if report.plot_sweep(rows, metric, key, path):
+                path = path or figures.sweep_file_name(metric, key)
+                if figures.plot_sweep(rows, metric, key, path):
                     print(f"orientflow-compare: wrote {path}", file=sys.stderr)
                 else:
                     print(f"orientflow-compare: no completed run with a {metric} to draw "

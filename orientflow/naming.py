@@ -110,7 +110,9 @@ def _as_list(overrides: object) -> list[str]:
         overrides = OmegaConf.to_container(overrides, resolve=True)
     if isinstance(overrides, str):
         return [overrides]
-    return [str(o) for o in overrides]  # type: ignore[union-attr]
+    if not isinstance(overrides, Iterable):
+        raise TypeError(f"overrides must be a list of strings, got {overrides!r}")
+    return [str(o) for o in overrides]
 
 
 def job_suffix(overrides: object) -> str:

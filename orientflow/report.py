@@ -1,14 +1,7 @@
-"""Figures and a one-page HTML report of many runs (the rows of :mod:`orientflow.compare`).
-
-* :func:`plot_comparison`: E_A per scene, one bar per configuration (every combination of
-  law, scheme, optimiser and swept keys that occurs), so no two runs that differ in anything
-  but the scene are merged.
-* :func:`plot_sweep`: a metric against a swept key, one line (numeric key) or one bar group
-  (other keys) per combination of the other keys that vary.
-* :func:`write_html`: one self-contained HTML file (tables, figures as embedded PNG) to share
-  a sweep; no server, no network.
-
-``orientflow-compare ... --figure/--plot/--html`` call these.
+"""A one-page HTML report of many runs (the rows of :mod:`orientflow.compare`):
+:func:`write_html` writes one self-contained file (tables, the figures of
+:mod:`orientflow.figures` as embedded PNG) to share a sweep; no server, no network.
+``orientflow-compare ... --html`` calls it.
 """
 
 from __future__ import annotations
@@ -16,230 +9,13 @@ from __future__ import annotations
 import base64
 import html
 import io
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 from orientflow import compare
-from orientflow.naming import short_keys
-from orientflow.plots import LINE_COLOURS, OKABE_ITO, pyplot
-
-# Dimensions that tell runs apart besides the swept keys, in label order.
-CHOICE_DIMENSIONS = ("law", "scheme", "optimizer")
-
-
-def _scored(rows: Sequence[dict[str, Any]], metric: str) -> list[dict[str, Any]]:
-    return [r for r in rows if r["status"] == "completed"
-            and isinstance(r.get(metric), float) and not math.isnan(r[metric])]
-
-
-def _dimensions(rows: Sequence[dict[str, Any]], exclude: Sequence[str] = ()) -> list[str]:
-    """Law, scheme, optimiser and swept keys, minus ``exclude``."""
-    columns = compare.columns_of(rows) if rows else compare.COLUMNS
-    swept = [c for c in columns if c not in compare.COLUMNS]
-    return [d for d in (*CHOICE_DIMENSIONS, *swept) if d not in exclude]
-
-
-def _varying(rows: Sequence[dict[str, Any]], dimensions: Sequence[str]) -> list[str]:
-    return [d for d in dimensions if len({compare._text(r.get(d, "")) for r in rows}) > 1]
-
-
-def _part(dimension: str, value: Any, names: dict[str, str]) -> str:
-    text = compare._text(value)
-    if dimension in ("law", "scheme", "scene") or not text:
-        return text  # a run without a value of a swept key: nothing to say
-    if dimension == "optimizer":
-        return "no fit" if text in ("", "none") else f"fit: {text}"
-    return f"{names.get(dimension, dimension)}={text}"
-
-
-def describe(row: dict[str, Any], dimensions: Sequence[str]) -> str:
-    """``"linear_zeta, lam_a=0.5"``: the row's values of ``dimensions``, short keys."""
-    names = short_keys([d for d in dimensions if d not in (*CHOICE_DIMENSIONS, "scene")])
-    parts = [_part(d, row.get(d, ""), names) for d in dimensions]
-    return ", ".join(p for p in parts if p) or "all runs"
-
-
-def _context(rows: Sequence[dict[str, Any]], fixed: Sequence[str]) -> str:
-    """What all ``rows`` share, for a title: ``law linear_zeta, scheme implicit``."""
-    if not rows:
-        return ""
-    names = short_keys([d for d in fixed if d not in (*CHOICE_DIMENSIONS, "scene")])
-    parts = []
-    for d in fixed:
-        value = compare._text(rows[0].get(d, ""))
-        if not value or (d == "optimizer" and value == "none"):
-            continue
-        parts.append(f"{d} {value}" if d in (*CHOICE_DIMENSIONS, "scene")
-                     else f"{names.get(d, d)}={value}")
-    if all(r["synthetic"] for r in rows):
-        parts.append("SYNTHETIC scenes")
-    return ", ".join(parts)
-
-
-def _latest(rows: Sequence[dict[str, Any]], key: Any) -> tuple[dict[Any, dict], int]:
-    """One row per ``key(row)``: the latest run (Hydra's names sort by time); and how many
-    repeated runs of one configuration were left out."""
-    chosen: dict[Any, dict] = {}
-    for row in sorted(rows, key=lambda r: r["run"]):
-        chosen[key(row)] = row
-    return chosen, len(rows) - len(chosen)
-
-
-def _save(plt: Any, fig: Any, path: str | Path | io.BytesIO, dpi: int) -> None:
-    fig.savefig(path, dpi=dpi, format="png")
-    plt.close(fig)
-
-
-def plot_comparison(rows: Sequence[dict[str, Any]], path: str | Path | io.BytesIO,
-                    dpi: int = 120) -> list[str] | None:
-    """Bar chart of E_A (%) per scene (as thesis Table 4.2), one bar per configuration.
-
-    A configuration is the combination of law, scheme, optimiser and swept keys; only the
-    parts that vary between the runs label the bars, the rest is in the title.  Repeated
-    runs of one configuration and scene draw the latest (said in the title).
-
-    Returns:
-        The bar labels, or None (nothing written) when no completed, scored row is left.
-    """
-    scored = _scored(rows, "e_a_percent")
-    if not scored:
-        return None
-    import numpy as np
-
-    dimensions = _dimensions(scored)
-    varying = _varying(scored, dimensions)
-    fixed = [d for d in dimensions if d not in varying]
-    chosen, repeats = _latest(scored, lambda r: (r["scene"], describe(r, varying)))
-    scenes = sorted({r["scene"] for r in scored})
-    groups = sorted({describe(r, varying) for r in scored})
-    plt = pyplot()
-    width = 0.8 / len(groups)
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.7 * len(scenes) * len(groups) + 4.0), 4.2),
-                           constrained_layout=True)
-    positions = np.arange(len(scenes))
-    for k, name in enumerate(groups):
-        heights = [chosen[(s, name)]["e_a_percent"] if (s, name) in chosen else np.nan
-                   for s in scenes]
-        bars = ax.bar(positions + (k - (len(groups) - 1) / 2) * width, heights, width,
-                      label=name, color=OKABE_ITO[k % len(OKABE_ITO)],
-                      hatch=_HATCHES[(k // len(OKABE_ITO)) % len(_HATCHES)])
-        ax.bar_label(bars, fmt="%.1f", fontsize=7, padding=1)
-    synthetic = {r["scene"] for r in scored if r["synthetic"]}
-    ax.set_xticks(positions, [f"{s}\n(SYNTHETIC)" if s in synthetic else s for s in scenes])
-    ax.set_xlabel("scene")
-    ax.set_ylabel("E_A (%, eq. 4.5), lower is better")
-    title = "E_A per scene, one bar per configuration"
-    context = _context(scored, fixed)
-    notes = [context] if context else []
-    if repeats:
-        notes.append(f"{repeats} repeated run(s) of a configuration: latest drawn")
-    ax.set_title(title + ("\n" + "; ".join(notes) if notes else ""), fontsize=9)
-    ax.legend(title=", ".join(varying) if varying else None, fontsize=8, title_fontsize=8,
-              loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-    _save(plt, fig, path, dpi)
-    return groups
-
-
-_HATCHES = ("", "//", "..", "xx")
-
-
-@dataclass
-class SweepPlot:
-    """What :func:`plot_sweep` drew: ``metric`` and ``key`` (resolved column names), the x
-    values in order, and per series label its ``(x, y)`` points."""
-
-    metric: str
-    key: str
-    x: list[Any]
-    series: dict[str, list[tuple[Any, float]]] = field(default_factory=dict)
-
-
-def sweep_file_name(metric: str, key: str) -> str:
-    """Default file of ``--plot METRIC:KEY``: ``<metric>_vs_<key>.png``."""
-    return f"{metric}_vs_{key}.png".replace("/", "_")
-
-
-def plot_sweep(rows: Sequence[dict[str, Any]], metric: str, key: str,
-               path: str | Path | io.BytesIO, dpi: int = 120) -> SweepPlot | None:
-    """``metric`` against the swept ``key``: a line per combination of the other varying
-    keys (scene included) for a numeric key, grouped bars for any other key.
-
-    Args:
-        rows: rows of :func:`orientflow.compare.collect`.
-        metric, key: column names as :func:`orientflow.compare.resolve_column` accepts,
-            e.g. ``e_a`` and ``law.lam_a``, or ``solve_s`` and ``scheme``.
-        path: the PNG to write (or a binary buffer).
-
-    Returns:
-        The :class:`SweepPlot` drawn, or None (nothing written) without a completed row
-        with a value of ``metric``.
-
-    Raises:
-        ValueError: ``metric`` or ``key`` is not a column, or ``metric`` not a number.
-    """
-    columns = compare.columns_of(rows) if rows else compare.COLUMNS
-    metric = compare.resolve_column(metric, columns)
-    key = compare.resolve_column(key, columns)
-    if not compare.is_numeric(rows, metric):
-        raise ValueError(f"--plot metric {metric!r} is not a number column; choose one of "
-                         f"{', '.join(c for c in columns if compare.is_numeric(rows, c))}")
-    scored = _scored(rows, metric)
-    used = [r for r in scored if compare._text(r.get(key, ""))]
-    if not used:
-        return None
-    numeric_x = compare.is_numeric(used, key)
-    others = _varying(used, ["scene", *_dimensions(used, exclude=(key,))])
-    fixed = [d for d in ["scene", *_dimensions(used, exclude=(key,))] if d not in others]
-    chosen, repeats = _latest(used, lambda r: (describe(r, others), compare._text(r[key])))
-    if numeric_x:
-        xs = sorted({r[key] for r in used if not math.isnan(r[key])})
-    else:
-        xs = sorted({compare._text(r[key]) for r in used})
-    drawn = SweepPlot(metric=metric, key=key, x=list(xs))
-    for row in sorted(chosen.values(), key=lambda r: (describe(r, others), r["run"])):
-        x = row[key] if numeric_x else compare._text(row[key])
-        drawn.series.setdefault(describe(row, others), []).append((x, row[metric]))
-    import numpy as np
-
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
-    markers = "osD^vP*X"
-    if numeric_x:
-        for k, (label, points) in enumerate(sorted(drawn.series.items())):
-            points.sort()
-            ax.plot([p[0] for p in points], [p[1] for p in points], marker=markers[k % 8],
-                    color=LINE_COLOURS[k % len(LINE_COLOURS)], label=label,
-                    linestyle=("-", "--", ":")[k // len(LINE_COLOURS) % 3])
-        ax.set_xticks(xs, [compare._text(x) for x in xs])
-    else:
-        width = 0.8 / max(1, len(drawn.series))
-        positions = np.arange(len(xs))
-        for k, (label, points) in enumerate(sorted(drawn.series.items())):
-            heights = dict(points)
-            bars = ax.bar(positions + (k - (len(drawn.series) - 1) / 2) * width,
-                          [heights.get(x, np.nan) for x in xs], width, label=label,
-                          color=OKABE_ITO[k % len(OKABE_ITO)])
-            ax.bar_label(bars, fmt="%.3g", fontsize=7, padding=1)
-        ax.set_xticks(positions, xs)
-    ax.set_xlabel(key)
-    ax.set_ylabel(compare.HEADERS.get(metric, metric))
-    ax.grid(True, alpha=0.3)
-    notes = [n for n in (_context(used, fixed),) if n]
-    if repeats:
-        notes.append(f"{repeats} repeated run(s): latest drawn")
-    if len(scored) > len(used):
-        notes.append(f"{len(scored) - len(used)} run(s) without a {key} left out")
-    ax.set_title(f"{compare.HEADERS.get(metric, metric)} against {key}"
-                 + ("\n" + "; ".join(notes) if notes else ""), fontsize=9)
-    if len(drawn.series) > 1 or others:
-        ax.legend(title=", ".join(others) if others else None, fontsize=8, title_fontsize=8,
-                  loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-    _save(plt, fig, path, dpi)
-    return drawn
+from orientflow.figures import plot_comparison, plot_convergence_files, plot_sweep
 
 
 def _png(draw: Any, *args: Any) -> str | None:
@@ -312,13 +88,15 @@ def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
     sections = []
     counts = {s: sum(r["status"] == s for r in rows) for s in compare.STATUSES}
     swept = [c for c in (compare.columns_of(rows) if rows else ()) if c not in compare.COLUMNS]
-    scored = _scored(rows, "e_a_percent")
+    scored = compare.scored_rows(rows, "e_a_percent")
     summary = [f"{len(rows)} rows from {len({r['run_path'] for r in rows})} runs: "
                + ", ".join(f"{n} {s}" for s, n in counts.items() if n)]
-    varying = _varying(scored, ["scene", *_dimensions(scored)]) if scored else []
+    varying = (compare.varying_dimensions(scored, ["scene", *compare.dimensions(scored)])
+               if scored else [])
     if varying:
         summary.append("what differs: " + ", ".join(html.escape(v) for v in varying))
-    fixed = _context(scored, [d for d in ["scene", *_dimensions(scored)] if d not in varying])
+    fixed = compare.shared_context(scored, [d for d in ["scene", *compare.dimensions(scored)]
+                                            if d not in varying])
     if fixed:
         summary.append("common to all: " + html.escape(fixed))
     if rows and all(r["synthetic"] for r in rows if r["scene"]):
@@ -332,7 +110,7 @@ def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
     comparison = _png(plot_comparison, rows)
     if comparison:
         figures.append(("E_A per scene and configuration", comparison))
-    keys = [k for k in (*CHOICE_DIMENSIONS, *swept) if k in varying]
+    keys = [k for k in (*compare.CHOICE_DIMENSIONS, *swept) if k in varying]
     for key in keys:
         data = _png(lambda buffer, k=key: plot_sweep(rows, "e_a_percent", k, buffer))
         if data:
@@ -344,8 +122,6 @@ def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
     fits = sorted({r["run_path"] for r in rows if r["optimizer"] not in ("", "none")
                    and r["status"] == "completed"})
     if fits:
-        from orientflow.optimisers.plots import plot_convergence_files
-
         buffer = io.BytesIO()
         try:
             plot_convergence_files([Path(f) / compare.RESULT_NAME for f in fits], buffer,

@@ -1,7 +1,7 @@
-# CMA-ES (nevergrad ParametrizedCMA: plain CMA-ES, not the NGOpt meta-optimiser), seeded,
+# CMA-ES (nevergrad ParametrizedCMA: plain CMA-ES, not the NGOpt meta-optimizer), seeded,
 # bounds on the parametrisation.  A generation is one batch: fit.num_workers processes
 # evaluate it and the history does not depend on their number.
-_target_: orientflow.optimisers.CMA
+_target_: orientflow.optimizers.CMA
 name: cma
 budget: 600          # objective evaluations, the start point included
 time_limit_s: null   # s; no new generation starts after it

@@ -1,6 +1,6 @@
 # Nelder-Mead simplex (scipy), bounded, in range-scaled coordinates; deterministic.
 # Sequential: with fit.num_workers > 1 only the scenes of one evaluation run in parallel.
-_target_: orientflow.optimisers.NelderMead
+_target_: orientflow.optimizers.NelderMead
 name: nelder_mead
 budget: 300          # objective evaluations, the start point included
 time_limit_s: null   # s; no new evaluation starts after it

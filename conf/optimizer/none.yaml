@@ -1,6 +1,6 @@
-# Solve and score only: no fitting.  Optimisers (nelder_mead, cma, ...) set a _target_.
+# Solve and score only: no fitting.  Optimizers (nelder_mead, cma, ...) set a _target_.
 name: none
-# The keys every optimizer config has (orientflow.optimisers.Optimizer's arguments), unused
+# The keys every optimizer config has (orientflow.optimizers.Optimizer's arguments), unused
 # here: a sweep such as `-m optimizer=nelder_mead,cma optimizer.budget=60` applies its plain
 # overrides to this default config first, so each key must exist in every option.
 budget: 300          # objective evaluations, the start point included

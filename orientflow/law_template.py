@@ -77,7 +77,7 @@ class {cls}(Law):
     fails naming it.  Each input is an array over the nodes; use broadcasting numpy only.
     """
 
-    # name -> Parameter(default, lower, upper): what an optimiser fits, in this order.
+    # name -> Parameter(default, lower, upper): what an optimizer fits, in this order.
     parameters = {{
         "lam_a": Parameter(1.3, 0.0, 5.0),
         "lam_b": Parameter(0.0, -5.0, 5.0),
