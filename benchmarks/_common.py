@@ -188,7 +188,8 @@ def quick_argument(parser) -> None:
 def default_scheme() -> tuple[str, dict]:
     """The app's default scheme as ``conf/`` sets it: ``(label, solve options)`` with the
     options ``{"scheme": name, **scheme options}`` (benchmarks follow the default)."""
-    from orientflow.app import build_scheme, compose_config
+    from orientflow.app import compose_config
+    from orientflow.experiment.build import build_scheme
 
     cfg, _ = compose_config([])
     scheme = build_scheme(cfg.scheme)

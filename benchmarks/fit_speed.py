@@ -37,9 +37,10 @@ from pathlib import Path
 from _common import default_scheme, quick_argument
 
 import orientflow
-from orientflow.fitting import THESIS_SCENES, fit
+from orientflow.fitting.driver import fit
+from orientflow.fitting.thesis import THESIS_SCENES
 from orientflow.laws import LinearZeta
-from orientflow.optimisers import CMA, NelderMead
+from orientflow.optimizers import CMA, NelderMead
 
 ROOT = Path(__file__).resolve().parents[1]
 # The app's default scheme, as conf/ sets it.

@@ -2,7 +2,7 @@
 
 Four twin scenes like thesis Table 4.2's (rice and lentil r_g, 10 and 15 mm outlets; coarse
 16 x 24 analytic hoppers at 8.6 mm measured from a linear-zeta truth plus Gaussian noise of
-sd 0.02 on Q11 and Q12, orientflow.uncertainty.twin_scenes) are fitted jointly (all five
+sd 0.02 on Q11 and Q12, orientflow.fitting.uncertainty.twin_scenes) are fitted jointly (all five
 parameters, mean Err, Nelder-Mead from thesis Table 4.1).  Then a seeded parametric
 bootstrap from the truth: ``--replicates`` replicates of the noise, each refitted from the
 truth with its own local uncertainty, and the share of replicates whose
@@ -30,11 +30,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import machine, stamp  # noqa: E402
 
-from orientflow import uncertainty  # noqa: E402
-from orientflow.executors import DaskExecutor, ProcessExecutor, SerialExecutor  # noqa: E402
-from orientflow.fitting import fit  # noqa: E402
+from orientflow import figures  # noqa: E402
+from orientflow.fitting import uncertainty  # noqa: E402
+from orientflow.fitting.driver import fit  # noqa: E402
+from orientflow.fitting.executors import DaskExecutor, ProcessExecutor, SerialExecutor  # noqa: E402
 from orientflow.laws import LinearZeta  # noqa: E402
-from orientflow.optimisers import NelderMead  # noqa: E402
+from orientflow.optimizers import NelderMead  # noqa: E402
 
 TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
 CASES = [("rice_10mm_twin", 0.634, 10.0), ("rice_15mm_twin", 0.634, 15.0),
@@ -89,7 +90,7 @@ def coverage(args: argparse.Namespace) -> None:
         f"{name} {s:.3g}" for name, s in zip(local.parameter_names, gauss_newton, strict=True))
         + "; bootstrap sd: " + ", ".join(f"{s:.3g}" for s in boot.sd))
     OUT.mkdir(exist_ok=True)
-    uncertainty.plot_bootstrap_pairs(boot, OUT / "coverage_pairs.png", local, TRUTH.vector(),
+    figures.plot_bootstrap_pairs(boot, OUT / "coverage_pairs.png", local, TRUTH.vector(),
                                      title=f"{n} refits of the four twins (truth +, local "
                                            f"95 % ellipse of the fit red)")
     print(f"\nPairs plot: {OUT / 'coverage_pairs.png'}")
@@ -127,7 +128,7 @@ def packaged(args: argparse.Namespace) -> None:
     """The example of docs/fitting.md: the four packaged thesis scenes (every ``--every``-th
     node), the thesis preset's fit, its local uncertainty, a profile and a bootstrap."""
     import orientflow
-    from orientflow.fitting import THESIS_SCENES
+    from orientflow.fitting.thesis import THESIS_SCENES
 
     scenes = [orientflow.load_scene(name) for name in THESIS_SCENES]
     step = slice(None, None, args.every)
@@ -171,10 +172,10 @@ def packaged(args: argparse.Namespace) -> None:
           f"{boot.wall_time_s:.0f} s on {boot.executor}; noise sd {boot.sigma}\n")
     print(boot.table_markdown(local))
     OUT.mkdir(exist_ok=True)
-    uncertainty.plot_profiles([prof], OUT / "packaged_profile.png",
+    figures.plot_profiles([prof], OUT / "packaged_profile.png",
                               "profile on the packaged thesis scenes (SYNTHETIC)")
     names = list(LinearZeta.parameters)
-    uncertainty.plot_bootstrap_pairs(
+    figures.plot_bootstrap_pairs(
         boot, OUT / "packaged_pairs.png", local,
         np.array([truth[n] for n in names]) if truth else None,
         title="bootstrap on the packaged thesis scenes (SYNTHETIC)")

@@ -448,12 +448,13 @@ def import_cases(fmt: str) -> list[Case]:
 def _valid_result(path: Path) -> None:
     import orientflow as of
     from orientflow import artifacts
+    from orientflow.experiment.run import SceneRecord
 
     scene = base_scene()
     solution = of.solve(scene, of.Nadler())  # the default scheme: realisable by construction
     record = artifacts.RunRecord(status="completed", output_level="maps", scenes=[
-        artifacts.SceneRecord(scene=scene, solution=solution, scores=of.score(solution, scene),
-                              timings={"solve_s": 0.01})], law=of.Nadler())
+        SceneRecord(scene=scene, solution=solution, scores=of.score(solution, scene),
+                    timings={"solve_s": 0.01})], law=of.Nadler())
     artifacts.write_result(path, record)
 
 

@@ -29,10 +29,10 @@ import time
 import numpy as np
 
 import orientflow as of
-from orientflow.fitting import fit
-from orientflow.inlet import estimate_fraction, prepare_inlets, relift
+from orientflow.fitting.driver import fit
+from orientflow.fitting.inlet import estimate_fraction, prepare_inlets, relift
 from orientflow.laws import LinearZeta, Nadler
-from orientflow.optimisers import NelderMead
+from orientflow.optimizers import NelderMead
 from orientflow.projections import to_symmetry_axis
 from orientflow.scenes.generate import analytic_twin
 from orientflow.scenes.importers import from_arrays
@@ -176,7 +176,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--budget", type=int, default=None)
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
-    from orientflow.app import build_scheme, compose_config, solve_options
+    from orientflow.app import compose_config
+    from orientflow.experiment.build import build_scheme, solve_options
 
     cfg, choices = compose_config([])
     options = solve_options(cfg, build_scheme(cfg.scheme))

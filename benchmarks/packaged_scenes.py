@@ -47,8 +47,9 @@ def noise_only_e_a(name: str, scene: of.Scene) -> float:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from orientflow.app import build_scheme, compose_config, solve_options
-    from orientflow.inlet import prepare_inlets
+    from orientflow.app import compose_config
+    from orientflow.experiment.build import build_scheme, solve_options
+    from orientflow.fitting.inlet import prepare_inlets
     from orientflow.scenes.truth import SceneTruth
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from orientflow import uncertainty
-from orientflow.fitting import fit
+from orientflow.fitting import uncertainty
+from orientflow.fitting.driver import fit
 from orientflow.laws import LinearZeta
-from orientflow.optimisers import NelderMead
+from orientflow.optimizers import NelderMead
 
 TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
 SOLVE = {"scheme": "crank_nicolson_linear"}

@@ -215,7 +215,7 @@ def figure(results: list[dict], path) -> None:
     fig, axes = plt.subplots(len(laws), len(scenes_), figsize=(4.2 * len(scenes_),
                              3.8 * len(laws)), squeeze=False, sharex=True, sharey=True)
     labels = [v[0] for v in variants()]
-    from orientflow.plots import LINE_COLOURS
+    from orientflow.figures import LINE_COLOURS
 
     # Colour-blind-safe colours; past seven schemes the line style tells them apart.
     colours, styles = LINE_COLOURS, ("-", "--", ":")

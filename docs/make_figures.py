@@ -101,7 +101,7 @@ def main() -> int:
         orientflow(["-m", "optimizer=nelder_mead,cma", "optimizer.budget=40",
                     "law=linear_zeta", "fit.free=[lam_a,lam_b]", "output=minimal",
                     "hydra.sweep.dir=fits"], work)
-        from orientflow.optimisers.plots import plot_convergence_files
+        from orientflow.figures import plot_convergence_files
 
         plot_convergence_files(sorted((work / "fits").glob("*/result.h5")),
                                args.out / "convergence.png",

@@ -10,16 +10,9 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 
 import orientflow
 from orientflow import artifacts
-from orientflow.app import (
-    WORKFLOWS,
-    ConfigError,
-    RunFailed,
-    build_law,
-    build_scheme,
-    compose_config,
-    load_scenes,
-    run,
-)
+from orientflow.app import ConfigError, RunFailed, compose_config, run
+from orientflow.experiment.build import build_law, build_scheme, load_scenes
+from orientflow.experiment.run import workflow_names
 
 
 def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
@@ -37,8 +30,8 @@ def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
     assert scene["provenance"]["synthetic"] is True
 
     # The app estimates the inlet's out-of-plane fraction for the law first (inlet.fraction).
-    from orientflow.app import build_scheme, solve_options
-    from orientflow.inlet import prepare_inlets
+    from orientflow.experiment.build import build_scheme, solve_options
+    from orientflow.fitting.inlet import prepare_inlets
 
     options = solve_options(cfg, build_scheme(cfg.scheme))
     direct_scene = prepare_inlets([orientflow.load_scene("rice_10mm")], orientflow.Nadler(),
@@ -198,7 +191,7 @@ def test_building_blocks_reject_bad_values():
     cfg, _ = compose_config(["law=nadler", "law._target_=orientflow.Scene"])
     with pytest.raises(ConfigError, match=r"law._target_ orientflow.Scene is not a subclass"):
         build_law(cfg.law)
-    assert "solve_and_score" in WORKFLOWS
+    assert {"solve_and_score", "thesis", "homogeneous_start"} <= set(workflow_names())
 
 
 def _readme_commands(program):

@@ -11,7 +11,8 @@ import pytest
 
 import orientflow
 from orientflow import artifacts
-from orientflow.artifacts import ArtifactError, RunRecord, SceneRecord
+from orientflow.artifacts import ArtifactError, RunRecord
+from orientflow.experiment.run import SceneRecord
 from orientflow.projections import project_2d, traceless_form
 
 

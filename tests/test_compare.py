@@ -11,20 +11,10 @@ import pytest
 
 import orientflow
 from orientflow import artifacts, compare
-from orientflow.artifacts import RunRecord, SceneRecord
+from orientflow.artifacts import RunRecord
+from orientflow.experiment.run import SceneRecord
+from orientflow.fitting.results import FitResult
 from orientflow.projections import project_2d, traceless_form
-
-
-@dataclasses.dataclass
-class FakeFit:
-    best_law: orientflow.Law
-    best_value: float
-    history: dict
-    parameter_names: list
-    n_evaluations: int
-    n_failures: int
-    wall_time_s: float
-    optimizer_name: str
 
 
 @pytest.fixture(scope="module")
@@ -50,10 +40,10 @@ def runs(tmp_path_factory):
 
     write("d/01_nadler", orientflow.Nadler(), "nadler", scenes=(scene, unmeasured))
     fitted = orientflow.LinearZeta(lam_a=0.5)
-    write("d/02_fit", fitted, "linear_zeta", "nelder_mead", FakeFit(
+    write("d/02_fit", fitted, "linear_zeta", "nelder_mead", FitResult(
         best_law=fitted, best_value=12.5, history={"objective": np.array([13.0, 12.5])},
-        parameter_names=list(fitted.parameters), n_evaluations=2, n_failures=0,
-        wall_time_s=1.0, optimizer_name="nelder_mead"))
+        parameter_names=list(fitted.parameters), free_parameters=list(fitted.parameters),
+        n_evaluations=2, n_failures=0, wall_time_s=1.0, optimizer_name="nelder_mead"))
     (root / "d/03_failed").mkdir()
     artifacts.write_result(root / "d/03_failed/result.h5", RunRecord(
         status="failed", error="law LinearZeta: parameter lam_a=99.0 is outside its bounds",

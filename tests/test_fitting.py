@@ -13,17 +13,12 @@ import numpy as np
 import pytest
 
 import orientflow
-from orientflow.fitting import (
-    LAW_REJECTED,
-    NON_REALISABLE,
-    OK,
-    SOLVER_FAILED,
-    FitResult,
-    eq320_violation,
-    fit,
-)
+from orientflow.experiment.run import law_range
+from orientflow.fitting.driver import fit
+from orientflow.fitting.results import LAW_REJECTED, NON_REALISABLE, OK, SOLVER_FAILED, FitResult
 from orientflow.laws import LinearZeta, Nadler
-from orientflow.optimisers import CMA, NelderMead
+from orientflow.laws.base import eq320_excess
+from orientflow.optimizers import CMA, NelderMead
 from orientflow.projections import project_2d, traceless_form
 
 TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
@@ -175,9 +170,9 @@ def test_failing_region_is_penalised_logged_and_not_fatal(rice, caplog):
 
 def test_eq320_constraint_as_penalty_and_as_bound(rice):
     # Table 4.1 itself violates eq. 3.20 for rice: lam_b r_g = 2.1336 * 0.634 > 1.
-    assert eq320_violation(LinearZeta(), [RICE_R_G]) == pytest.approx(2.1336 * RICE_R_G - 1)
-    assert eq320_violation(TRUTH, [RICE_R_G, LENTIL_R_G]) == 0.0
-    assert eq320_violation(Nadler(), [RICE_R_G, LENTIL_R_G]) == 0.0
+    assert LinearZeta().eq320_violation([RICE_R_G]) == pytest.approx(2.1336 * RICE_R_G - 1)
+    assert TRUTH.eq320_violation([RICE_R_G, LENTIL_R_G]) == 0.0
+    assert Nadler().eq320_violation([RICE_R_G, LENTIL_R_G]) == 0.0
 
     points = np.array([LinearZeta().vector(), TRUTH.vector()])
     free = fit([rice], LinearZeta(), _Replay(points), progress_interval_s=None)
@@ -193,6 +188,24 @@ def test_eq320_constraint_as_penalty_and_as_bound(rice):
     assert hard.history["status"][0] != OK and hard.history["status"][1] == OK
     assert hard.history["objective"][0] == pytest.approx((2 + violation) * worst)
     np.testing.assert_allclose(hard.history["constraint_violation"], [violation, 0.0])
+
+
+def test_eq320_is_one_rule_for_the_fit_and_the_run(rice):
+    # lam of the wrong sign for rice (0 < lam sign(r_g) < 1 fails) though |lam| < 1, psi > 0.
+    wrong_sign = LinearZeta(lam_a=-0.5, lam_b=0.0, psi_a=0.5, psi_b=0.5, psi_c=0.1)
+    assert wrong_sign.eq320_violation([RICE_R_G]) > 0.0
+    extremes = law_range(wrong_sign, rice, orientflow.solve(rice, wrong_sign), {})
+    assert extremes["lam_min"] < 0.0 and abs(extremes["lam_min"]) < 1.0
+    assert extremes["psi_min"] > 0.0
+    assert extremes["expectation_violated"] is True
+    # lam is proportional to r_g: the sign is wrong for an oblate grain too.
+    assert wrong_sign.eq320_violation([LENTIL_R_G]) > 0.0
+    elementwise = eq320_excess(np.array([0.3, -0.3, 1.2, 0.3]), np.array([1.0, 1.0, 1.0, -0.2]),
+                               RICE_R_G)
+    np.testing.assert_allclose(elementwise, [0.0, 0.3, 0.2, 0.2])
+    # TRUTH satisfies eq. 3.20 on rice: the run's check agrees.
+    assert law_range(TRUTH, rice, orientflow.solve(rice, TRUTH), {})[
+        "expectation_violated"] is False
 
 
 def test_free_subset_and_bounds(rice):

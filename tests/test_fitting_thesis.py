@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import orientflow
-from orientflow.fitting import eq320_violation, thesis_comparison
+from orientflow.fitting.thesis import thesis_comparison
 from orientflow.laws import LinearZeta
-from orientflow.optimisers import NelderMead
+from orientflow.optimizers import NelderMead
 from orientflow.projections import project_2d, traceless_form
 
 TRUTH = {"lam_a": 0.6, "lam_b": 1.2, "psi_a": -0.5, "psi_b": -1.0, "psi_c": 1.1}
@@ -40,7 +40,7 @@ def test_thesis_comparison_tables_are_consistent():
     fitted = np.array([s.e_a for s in comparison.fitted])
     np.testing.assert_allclose(comparison.improvement_percent,
                                100 * (nadler - fitted) / nadler)
-    assert comparison.eq320()["start"] == eq320_violation(LinearZeta(), [0.634, -0.475])
+    assert comparison.eq320()["start"] == LinearZeta().eq320_violation([0.634, -0.475])
     assert comparison.truth() == TRUTH
 
     tables = comparison.markdown()
@@ -87,7 +87,8 @@ def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
 
 def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
     from orientflow.app import compose_config, run
-    from orientflow.optimisers.plots import plot_convergence_files, read_fit_history
+    from orientflow.artifacts import read_fit_history
+    from orientflow.figures import plot_convergence_files
 
     results = []
     for name in ("nelder_mead", "cma"):
@@ -113,7 +114,7 @@ def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
 
 
 def test_fitting_scene_solves_the_kept_rows_exactly_as_the_full_scene():
-    from orientflow.fitting import fitting_scene
+    from orientflow.fitting.objective import fitting_scene
 
     scene = orientflow.load_scene("rice_10mm")
     law = LinearZeta()

@@ -17,8 +17,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import orientflow as of
-from orientflow import app, config
+from orientflow import app
 from orientflow.errors import ConfigError, OrientflowError
+from orientflow.experiment import build, config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,7 +78,7 @@ def _sane(cfg) -> None:
     solve = checked["solve"]
     assert solve.substeps >= 1 and 0.0 <= solve.v_min < 1.0
     assert checked["fit"].num_workers >= 1 and checked["output"].dpi >= 10
-    options = app.solve_options(cfg, app.build_scheme(cfg.scheme))
+    options = build.solve_options(cfg, build.build_scheme(cfg.scheme))
     scene = of.kinematic_hopper(nx=9, ny=12, spacing=3.0, outlet_width=6.0)
     try:
         solution = of.solve(scene, of.Nadler(), **options)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import orientflow as of
-from orientflow.homogeneous_start import homogeneous_data, homogeneous_start
+from orientflow.fitting.homogeneous_start import homogeneous_data, homogeneous_start
 from orientflow.laws import LinearZeta
 
 

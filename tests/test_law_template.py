@@ -11,8 +11,8 @@ import pytest
 from omegaconf import OmegaConf
 
 import orientflow
-from orientflow.app import build_law
-from orientflow.laws import template
+from orientflow import law_template as template
+from orientflow.experiment.build import build_law
 
 
 def test_writes_a_package_whose_law_builds_and_solves(tmp_path, monkeypatch):

@@ -9,9 +9,10 @@ import pytest
 
 import orientflow
 from orientflow.errors import ConfigError
-from orientflow.fitting import FitObjective, eq320_violation, fit
+from orientflow.fitting.driver import fit
+from orientflow.fitting.objective import FitObjective
 from orientflow.laws import FlowRow, FlowType, Nadler, Spline
-from orientflow.optimisers import NelderMead
+from orientflow.optimizers import NelderMead
 
 ISOTROPIC = np.eye(3) / 3.0
 ALIGNED = np.diag([1.0, 0.0, 0.0])
@@ -47,8 +48,8 @@ def test_flow_type_keeps_lam_and_psi_in_range_inside_its_bounds():
         for r_g in (-0.475, 0.634):
             lam, psi = FlowType().with_vector(vector)(r_g, A, xi)
             assert np.all(np.abs(lam) < 1.0) and np.all(psi > 0.0)
-    assert eq320_violation(FlowType(lam_b=1.0, lam_f=1.0, psi_f=0.9), [0.634, -0.475]) == 0.0
-    assert eq320_violation(FlowType(lam_f=-5.0), [0.634]) > 0.0  # sign flips at xi = 1
+    assert FlowType(lam_b=1.0, lam_f=1.0, psi_f=0.9).eq320_violation([0.634, -0.475]) == 0.0
+    assert FlowType(lam_f=-5.0).eq320_violation([0.634]) > 0.0  # sign flips at xi = 1
 
 
 def test_flow_type_changes_the_solution_where_the_flow_is_not_shear():
@@ -113,7 +114,7 @@ def test_short_fit_on_a_packaged_scene_improves_on_the_start(law, free):
 
 
 def test_the_run_reports_a_flow_law_range_from_the_solve_kinematics():
-    from orientflow.app import law_range
+    from orientflow.experiment.run import law_range
 
     scene = orientflow.kinematic_hopper(ny=25)
     law = FlowType(psi_f=0.5)

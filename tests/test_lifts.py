@@ -8,7 +8,7 @@ import pytest
 
 import orientflow as of
 from orientflow import artifacts
-from orientflow.inlet import estimate_fraction, has_lifted_inlet, relift
+from orientflow.fitting.inlet import estimate_fraction, has_lifted_inlet, relift
 from orientflow.laws import LinearZeta, Nadler
 from orientflow.projections import project_2d, visual_form
 from orientflow.scenes.generate import analytic_twin

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import orientflow
-from orientflow import plots
+from orientflow import figures as plots
 from orientflow.projections import project_2d, traceless_form
 
 

@@ -8,7 +8,8 @@ import pytest
 
 import orientflow
 from orientflow import artifacts
-from orientflow.app import build_law, compose_config, run
+from orientflow.app import compose_config, run
+from orientflow.experiment.build import build_law
 
 
 def test_plugin_is_installed():

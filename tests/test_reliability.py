@@ -5,6 +5,8 @@ from __future__ import annotations
 import logging
 import os
 import re
+import sys
+import types
 import zipfile
 
 import h5py
@@ -15,6 +17,7 @@ import orientflow as of
 from orientflow import app, artifacts, compare, errors
 from orientflow.app import RunFailed, RunInterrupted, compose_config, run
 from orientflow.errors import ConfigError, OrientflowError, SceneError
+from orientflow.experiment import build
 from orientflow.scenes import listing, save_scene
 from orientflow.scenes.importers import from_arrays
 
@@ -42,7 +45,10 @@ def test_every_user_error_is_an_orientflow_error_and_keeps_its_old_base():
 def test_a_bare_library_error_is_a_bug_with_its_traceback(tmp_path, monkeypatch):
     def broken(cfg, context):
         raise ValueError("numpy says something")
-    monkeypatch.setitem(app.WORKFLOWS, "broken", broken)
+    # A workflow is a module of orientflow.experiment.workflows with a run function.
+    module = types.ModuleType("orientflow.experiment.workflows.broken")
+    module.run = broken
+    monkeypatch.setitem(sys.modules, module.__name__, module)
     cfg, choices = compose_config(["workflow=broken", "output=minimal"])
     with pytest.raises(ValueError, match="numpy says something"):  # not a one-line RunFailed
         run(cfg, tmp_path, choices)
@@ -50,7 +56,7 @@ def test_a_bare_library_error_is_a_bug_with_its_traceback(tmp_path, monkeypatch)
 
 
 def test_a_failed_figure_keeps_its_traceback_in_the_log(tmp_path, monkeypatch, caplog):
-    from orientflow import plots
+    from orientflow import figures as plots
 
     def broken(*args, **kwargs):
         raise RuntimeError("no ink")
@@ -134,19 +140,19 @@ def test_a_target_is_type_checked_before_it_is_called(tmp_path):
     cfg, _ = compose_config(["scene=synthetic_hopper", "scene.generator._target_=os.remove",
                              f"scene.generator.outlet_width={victim}"])
     with pytest.raises(ConfigError, match="nor a function annotated to return a Scene"):
-        app.load_scenes(cfg.scene)
+        build.load_scenes(cfg.scene)
     cfg, _ = compose_config(["optimizer=cma", "optimizer._target_=os.system"])
     with pytest.raises(ConfigError, match="os.system is not a subclass of .*Optimizer"):
-        app.build_optimizer(cfg.optimizer)
+        build.build_optimizer(cfg.optimizer)
     cfg, _ = compose_config(["scheme._target_=orientflow.laws.Nadler"])
     with pytest.raises(ConfigError, match="not a subclass of orientflow.schemes.base.Scheme"):
-        app.build_scheme(cfg.scheme)
+        build.build_scheme(cfg.scheme)
     cfg, _ = compose_config(["optimizer=cma", "+optimizer.colour=red"])
     with pytest.raises(ConfigError, match=r"unknown parameter\(s\) \['colour'\]; it takes "):
-        app.build_optimizer(cfg.optimizer)
+        build.build_optimizer(cfg.optimizer)
     cfg, _ = compose_config(["law=linear_zeta", "+law.lam_q={_target_: os.system}"])
     with pytest.raises(ConfigError, match="law.lam_q must be a number"):
-        app.build_law(cfg.law)
+        build.build_law(cfg.law)
 
 
 # -- reader errors become one line naming the file and dataset -------------------------------
@@ -264,7 +270,7 @@ def test_partial_files_are_removed_at_the_next_write_and_ignored_by_compare(tmp_
 
 
 def test_ctrl_c_in_a_fit_keeps_the_history_so_far(tmp_path, monkeypatch):
-    from orientflow.fitting import FitObjective
+    from orientflow.fitting.objective import FitObjective
 
     original = FitObjective.evaluate_batch
     calls = []
@@ -306,7 +312,7 @@ def test_worker_processes_end_when_their_parent_dies():
     import multiprocessing
     import time
 
-    from orientflow import fitting
+    from orientflow.fitting import objective as fitting
 
     def grandchild_pids(connection):
         from concurrent.futures import ProcessPoolExecutor

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import orientflow as of
-from orientflow.fitting import fit
+from orientflow.fitting.driver import fit
+from orientflow.fitting.inlet import prepare_inlets
 from orientflow.gradients import piv_noise
-from orientflow.inlet import prepare_inlets
-from orientflow.optimisers import NelderMead
+from orientflow.optimizers import NelderMead
 from orientflow.projections import project_2d, traceless_form
 from orientflow.scenes.importers import from_arrays
 from orientflow.scenes.truth import SceneTruth
@@ -26,7 +26,8 @@ FREE = ["lam_0", "lam_1", "psi_0", "psi_1"]
 
 @pytest.fixture(scope="module")
 def options():
-    from orientflow.app import build_scheme, compose_config, solve_options
+    from orientflow.app import compose_config
+    from orientflow.experiment.build import build_scheme, solve_options
 
     cfg, _ = compose_config([])
     return solve_options(cfg, build_scheme(cfg.scheme))

@@ -2,8 +2,8 @@
 
 Twins are coarse analytic hoppers (16 x 24 nodes at 8.6 mm, the whole grid scored) measured
 from the linear-zeta law ``TRUTH`` with declared Gaussian noise
-(:func:`orientflow.uncertainty.twin_scenes`); the flat direction's coefficient comes from the
-scene's own r_g, not from a number written here.  The >= 50-replicate coverage check of the
+(:func:`orientflow.fitting.uncertainty.twin_scenes`); the flat direction's coefficient comes
+from the scene's own r_g, not from a number written here.  The >= 50-replicate coverage check of the
 four-scene joint fit is ``benchmarks/fit_uncertainty.py`` (docs/fitting.md).
 """
 
@@ -13,12 +13,17 @@ import numpy as np
 import pytest
 
 import orientflow
-from orientflow import uncertainty
 from orientflow.compare import main as compare_main
-from orientflow.executors import DaskExecutor, ProcessExecutor, SerialExecutor, make_executor
-from orientflow.fitting import fit
+from orientflow.fitting import uncertainty
+from orientflow.fitting.driver import fit
+from orientflow.fitting.executors import (
+    DaskExecutor,
+    ProcessExecutor,
+    SerialExecutor,
+    make_executor,
+)
 from orientflow.laws import LinearZeta
-from orientflow.optimisers import NelderMead
+from orientflow.optimizers import NelderMead
 
 TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
 RICE, LENTIL = ("rice", 0.634, 10.0), ("lentil", -0.475, 10.0)
