@@ -1,6 +1,13 @@
 """orientflow: continuum models of grain orientation in steady hopper flows.
 
 Data flows one way: scene -> kinematics -> scheme(law) -> solution -> scores -> artifacts.
+The code is in four layers, each importing only its own and those below it
+(``tests/test_layers.py`` checks it): numerics (tensors, projections, gradients, kinematics,
+laws, schemes, scenes, scores, reference, homogeneous), fitting (``orientflow.optimizers``,
+``orientflow.fitting``), experiment (``orientflow.experiment``: config, building, workflows)
+and interfaces (``orientflow.app``, ``compare``, ``artifacts``, ``figures``, ``report``,
+``naming``, ``law_template``).  This facade re-exports the numerical core; no module below
+the interfaces imports it.
 """
 
 from orientflow.homogeneous import homogeneous, homogeneous_linearised, homogeneous_steady_state
@@ -11,8 +18,7 @@ from orientflow.schemes import SCHEMES, SolverError, solve
 from orientflow.scores import Scores, score, score_many
 from orientflow.solution import Solution
 from orientflow.tensors import check_realisable, rate, zeta
-
-__version__ = "0.1.0"
+from orientflow.version import __version__  # noqa: F401  (orientflow.__version__)
 
 __all__ = ["SCHEMES", "Law", "LinearZeta", "Nadler", "Scene", "SceneError", "Scores", "Solution",
            "SolverError", "check_realisable", "kinematic_hopper", "load_scene", "rate",

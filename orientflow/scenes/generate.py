@@ -169,10 +169,10 @@ def synthesize(
     the 3D truth are kept in ``validation``; ``grad_exact`` is set only when the velocity is
     clean (an exact gradient of a noisy field does not exist).
     """
-    from orientflow import __version__
     from orientflow.gradients import piv_noise
     from orientflow.scenes.importers import from_arrays
     from orientflow.schemes import solve
+    from orientflow.version import __version__
 
     if inlet_from not in ("measurement", "truth"):
         raise ValueError(f"inlet_from must be 'measurement' or 'truth', got {inlet_from!r}")

@@ -86,10 +86,10 @@ def synthesize_silo(grain: Grain, orifice_diameter: float, *, truth: Law, seed: 
     ``numpy.random.default_rng([seed, 1])``; ``velocity_noise_mm_s = 0`` keeps the clean
     velocity and its exact gradient.
     """
-    from orientflow import __version__
     from orientflow.gradients import max_speed, piv_noise
     from orientflow.scenes.importers import from_arrays
     from orientflow.schemes import solve
+    from orientflow.version import __version__
 
     name = name or f"silo_{grain.key}_{orifice_diameter:g}mm"
     clean = silo_scene(grain, orifice_diameter, 1, name)

@@ -1,0 +1,165 @@
+"""The package's layers: every module imports only from its own layer or below.
+
+numerics (1) <- fitting (2) <- experiment (3) <- interfaces (4).  Imports are read with
+``ast`` from the source, all of them: at module level, inside functions and classes, and
+under ``if TYPE_CHECKING:``.  The package facade ``orientflow`` (``orientflow/__init__.py``)
+re-exports from the layers, so it counts as the top layer: no module below the interfaces
+may import it (``import orientflow``, or ``from orientflow import X`` where X is not a
+submodule).  There is no allow-list.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "orientflow"
+FACADE = "orientflow"
+NUMERICS, FITTING, EXPERIMENT, INTERFACES = 1, 2, 3, 4
+LAYER_NAMES = {NUMERICS: "numerics", FITTING: "fitting", EXPERIMENT: "experiment",
+               INTERFACES: "interfaces"}
+# Module (or package) -> layer; a module belongs to the longest prefix that names it.
+LAYERS = {
+    **{f"orientflow.{name}": NUMERICS for name in (
+        "errors", "isolation", "version", "tensors", "projections", "gradients", "kinematics",
+        "solution", "scores", "reference", "homogeneous", "laws", "schemes", "scenes")},
+    "orientflow.optimizers": FITTING,
+    "orientflow.fitting": FITTING,
+    "orientflow.experiment": EXPERIMENT,
+    **{f"orientflow.{name}": INTERFACES for name in (
+        "app", "__main__", "compare", "artifacts", "figures", "report", "naming",
+        "law_template")},
+    FACADE: INTERFACES,
+}
+
+
+def module_name(path: Path, root: Path = PACKAGE) -> str:
+    """``orientflow.fitting.driver`` of ``<root>/fitting/driver.py``."""
+    parts = list(path.relative_to(root.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def layer_of(module: str) -> int | None:
+    """The layer of ``module`` (None: a module no layer claims)."""
+    if module == FACADE:
+        return LAYERS[FACADE]
+    best = max((prefix for prefix in LAYERS if prefix != FACADE
+                and (module == prefix or module.startswith(prefix + "."))),
+               key=len, default=None)
+    return None if best is None else LAYERS[best]
+
+
+def _is_module(name: str, root: Path) -> bool:
+    """Whether ``name`` (dotted, under the package) is a module or package in ``root``."""
+    path = root.parent.joinpath(*name.split("."))
+    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
+
+
+def imported_modules(source: str, module: str, *, is_package: bool = False,
+                     root: Path = PACKAGE) -> list[tuple[int, str]]:
+    """``(line, module)`` of every orientflow module ``source`` (of ``module``) imports,
+    wherever the import statement is.  ``from P import X`` counts as an import of ``P.X``
+    when that is a module, else of ``P`` (the facade, for ``P = orientflow``)."""
+    out = []
+    package = module if is_package else module.rpartition(".")[0]
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, alias.name) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")
+                anchor = anchor[:len(anchor) - (node.level - 1)]
+                base = ".".join([*anchor, *([base] if base else [])])
+            for alias in node.names:
+                full = f"{base}.{alias.name}"
+                out.append((node.lineno, full if _is_module(full, root) else base))
+    return [(line, name) for line, name in out
+            if name == FACADE or name.startswith(FACADE + ".")]
+
+
+@dataclass
+class Violation:
+    module: str
+    line: int
+    imported: str
+    reason: str
+
+    def __str__(self) -> str:
+        return f"{self.module}:{self.line} imports {self.imported}: {self.reason}"
+
+
+def check_module(source: str, module: str, *, is_package: bool = False,
+                 root: Path = PACKAGE) -> list[Violation]:
+    """Every import of ``source`` that breaks the layering."""
+    own = layer_of(module)
+    if own is None:
+        return [Violation(module, 0, "", "no layer claims this module; add it to LAYERS")]
+    found = []
+    for line, target in imported_modules(source, module, is_package=is_package, root=root):
+        if target == FACADE and own <= FITTING:
+            found.append(Violation(module, line, target, f"a {LAYER_NAMES[own]} module imports "
+                                   "the package facade; import the defining module"))
+            continue
+        theirs = layer_of(target)
+        if theirs is None:
+            found.append(Violation(module, line, target, "no layer claims the imported module"))
+        elif theirs > own:
+            found.append(Violation(module, line, target, f"{LAYER_NAMES[own]} imports "
+                                   f"{LAYER_NAMES[theirs]}, a higher layer"))
+    return found
+
+
+def _modules() -> list[Path]:
+    return sorted(p for p in PACKAGE.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def test_every_module_imports_only_its_own_layer_or_below():
+    violations = []
+    for path in _modules():
+        violations += check_module(path.read_text(), module_name(path),
+                                   is_package=path.name == "__init__.py")
+    assert not violations, "imports against the layers:\n" + "\n".join(map(str, violations))
+
+
+def test_every_layer_has_modules_and_every_module_a_layer():
+    names = [module_name(path) for path in _modules()]
+    assert all(layer_of(name) is not None for name in names)
+    assert {layer_of(name) for name in names} == set(LAYER_NAMES)
+
+
+# -- the checker itself catches what it is for ----------------------------------------------
+@pytest.mark.parametrize(("module", "source", "imported"), [
+    # a numerics module reaching up, at module level, in a function, under TYPE_CHECKING
+    ("orientflow.scores", "from orientflow.fitting.driver import fit\n",
+     "orientflow.fitting.driver"),
+    ("orientflow.schemes.march", "def f():\n    import orientflow.app\n", "orientflow.app"),
+    ("orientflow.laws.base", "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+     "    from orientflow.experiment.run import RunOutcome\n", "orientflow.experiment.run"),
+    # a submodule named through its package, and a relative import
+    ("orientflow.fitting.driver", "from orientflow import figures\n", "orientflow.figures"),
+    ("orientflow.fitting.driver", "from ..experiment import build\n",
+     "orientflow.experiment.build"),
+    ("orientflow.experiment.run", "from orientflow.app import run\n", "orientflow.app"),
+    # the facade, from numerics and from fitting
+    ("orientflow.scenes.generate", "def f():\n    from orientflow import __version__\n",
+     "orientflow"),
+    ("orientflow.fitting.objective", "import orientflow\n", "orientflow"),
+])
+def test_the_checker_catches_a_synthetic_back_edge(module, source, imported):
+    (violation,) = check_module(source, module)
+    assert violation.imported == imported
+
+
+def test_the_checker_accepts_downward_and_same_layer_imports():
+    source = ("import numpy as np\nfrom orientflow.laws.base import Law\n"
+              "from orientflow.fitting.results import FitResult\nfrom . import config\n")
+    assert check_module(source, "orientflow.experiment.run") == []
+    assert check_module("import orientflow\nfrom orientflow import solve\n",
+                        "orientflow.compare") == []
+    assert check_module("", "orientflow.unclaimed")[0].reason.startswith("no layer")
