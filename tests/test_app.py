@@ -194,6 +194,19 @@ def test_building_blocks_reject_bad_values():
     assert {"solve_and_score", "thesis", "homogeneous_start"} <= set(workflow_names())
 
 
+@pytest.mark.parametrize("name", ["no_such_workflow", "../app", "Thesis"])
+def test_an_unknown_workflow_is_one_sentence_listing_the_modules(tmp_path, name):
+    cfg, choices = compose_config(["output=minimal"])
+    cfg.workflow = name
+    with pytest.raises(RunFailed) as caught:
+        run(cfg, tmp_path / "run", choices)
+    message = str(caught.value)
+    assert f"workflow {name!r} is unknown" in message and "\n" not in message
+    assert all(module in message for module in ("solve_and_score", "thesis",
+                                                 "homogeneous_start"))
+    assert artifacts.read_summary(tmp_path / "run" / "result.h5")["attrs"]["status"] == "failed"
+
+
 def _readme_commands(program):
     """Argument lists of the README's indented ``.venv/bin/<program>`` command lines."""
     from pathlib import Path

@@ -1,4 +1,4 @@
-"""The thesis's optimisation start: linear-zeta fitted to homogeneous steady states."""
+"""The thesis's optimization start: linear-zeta fitted to homogeneous steady states."""
 
 import json
 

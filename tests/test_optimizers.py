@@ -1,4 +1,4 @@
-"""The optimiser plug-ins on analytic objectives: minima, bounds, budget, seeds, batches."""
+"""The optimizer plug-ins on analytic objectives: minima, bounds, budget, seeds, batches."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Sweeps through the real command line: run names, compare rows and figure labels say what
-differs; swept optimisers take common overrides; the README's cluster section runs (the
+differs; swept optimizers take common overrides; the README's cluster section runs (the
 submitit launcher's local flavour) and its SLURM command composes."""
 
 from __future__ import annotations

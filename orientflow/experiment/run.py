@@ -293,7 +293,8 @@ def run_checks(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
     checks: dict[str, Any] = {}
     if cfg.get("checks"):
         container = OmegaConf.to_container(cfg.checks, resolve=True)
-        checks = {str(key): value for key, value in dict(container).items()}  # type: ignore[arg-type]
+        assert isinstance(container, dict)  # cfg.checks is a mapping (ChecksConfig)
+        checks = {str(key): value for key, value in container.items()}
     profiled = list(checks.get("profile") or [])
     replicates = int(checks.get("bootstrap") or 0)
     draw = bool(checks.get("figures", True))
