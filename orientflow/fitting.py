@@ -756,6 +756,9 @@ class ThesisComparison:
     truths: list[Any] = field(default_factory=list)
     # Fits before the last when the inlets' f and the fit were alternated (inlet_rounds).
     earlier_rounds: list[FitResult] = field(default_factory=list)
+    # The scenes the last round fitted, with the inlets it fitted with (the global checks
+    # of the fit refit on these).
+    fit_scenes: list[Scene] = field(default_factory=list)
 
     @property
     def improvement_percent(self) -> np.ndarray:
@@ -933,6 +936,7 @@ def thesis_comparison(
         nadler=nadler, start=start_scores, fitted=fitted, start_law=start, fit=result,
         r_g=[scene.r_g for scene in scenes],
         truths=[scene.provenance.get("truth") for scene in scenes], earlier_rounds=earlier,
+        fit_scenes=list(fit_scenes),
     )
 
 
@@ -998,7 +1002,8 @@ def thesis_workflow(cfg: Any, context: Any) -> Any:
     write_convergence_plot(comparison.fit, context.output_dir, scenes, context.warnings)
     from orientflow.uncertainty import report_fit
 
-    report_fit(cfg, comparison.fit, scenes, options, context)
+    # The checks refit on the scenes (and inlets) of the fit's last round.
+    report_fit(cfg, comparison.fit, comparison.fit_scenes, options, context)
     for name, value in comparison.eq320().items():
         if value > 0:
             context.warnings.append(f"the {name} law violates eq. 3.20 (|lam| < 1 with the "
