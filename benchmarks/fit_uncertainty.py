@@ -15,6 +15,11 @@ cluster (and in this process) and says whether the numbers agree bit for bit.
     nice .venv/bin/python benchmarks/fit_uncertainty.py --replicates 50 --workers 1
     nice .venv/bin/python benchmarks/fit_uncertainty.py --identical
     .venv/bin/python benchmarks/fit_uncertainty.py --replicates 2 --budget 20   # smoke
+
+The example on the packaged thesis scenes (docs/fitting.md) is the app's own command,
+``orientflow +experiment=thesis 'checks.profile=[...]' checks.bootstrap=50``: it fits with
+the preset's scheme, gradient and per-scene inlet fractions, which a script here would have
+to copy.
 """
 
 from __future__ import annotations
@@ -123,64 +128,6 @@ def identical(args: argparse.Namespace) -> None:
     print(f"\nfirst replicate: {reference.estimates[0].tolist()}")
 
 
-def packaged(args: argparse.Namespace) -> None:
-    """The example of docs/fitting.md: the four packaged thesis scenes (every ``--every``-th
-    node), the thesis preset's fit, its local uncertainty, a profile and a bootstrap."""
-    import orientflow
-    from orientflow.fitting import THESIS_SCENES
-
-    scenes = [orientflow.load_scene(name) for name in THESIS_SCENES]
-    step = slice(None, None, args.every)
-    scenes = [scene.subgrid(step, step, name=scene.name) for scene in scenes]
-    options = {"scheme": "crank_nicolson_linear", "x_order": 4}
-    start = time.perf_counter()
-    result = fit(scenes, LinearZeta(), NelderMead(budget=300), solve_options=options,
-                 constraints="penalty", progress_interval_s=None)
-    fit_s = time.perf_counter() - start
-    local = result.uncertainty
-    truth = scenes[0].provenance.get("truth", {}).get("parameters")
-    print(f"{stamp()}; {machine()}\n")
-    print(f"Packaged scenes {', '.join(THESIS_SCENES)} on every {args.every}. node "
-          f"({scenes[0].shape[0]} x {scenes[0].shape[1]}); thesis preset fit (Nelder-Mead "
-          f"300, mean Err, eq. 3.20 penalty): {result.n_evaluations} evaluations, "
-          f"{fit_s:.0f} s, objective {result.best_value:.5g}, stop: {result.stop_reason}; "
-          f"local uncertainty {local.n_evaluations} law evaluations, "
-          f"{local.wall_time_s:.1f} s.  Generating truth (provenance): {truth}\n")
-    print(local.table_markdown())
-    print("\n".join(f"- {d}" for d in local.direction_names()))
-    print("\n".join(f"- **{w}**" for w in local.warnings()) + "\n")
-    print(uncertainty.models_markdown(uncertainty.model_rows([uncertainty.model_entry(
-        result)])))
-    refit = NelderMead(budget=args.budget, initial_step=args.initial_step)
-    fit_options = {"solve_options": options}
-    with (ProcessExecutor(args.workers) if args.workers > 1 else SerialExecutor()) as executor:
-        prof = uncertainty.profile(result, scenes, args.profile, optimizer=refit, points=5,
-                                   executor=executor, fit_options=fit_options)
-        boot = uncertainty.parametric_bootstrap(result, scenes, optimizer=refit,
-                                                n_replicates=args.replicates, seed=args.seed,
-                                                executor=executor, fit_options=fit_options)
-    print(f"Profile of {prof.parameter}: {prof.n_evaluations} evaluations, "
-          f"{prof.wall_time_s:.0f} s; interval [{prof.interval[0]:.4g}, {prof.interval[1]:.4g}]"
-          f" (local: [{local.interval[local.parameter_names.index(prof.parameter), 0]:.4g}, "
-          f"{local.interval[local.parameter_names.index(prof.parameter), 1]:.4g}])\n")
-    print("| " + prof.parameter + " | " + " | ".join(f"{v:.4g}" for v in prof.values) + " |")
-    print("|---" * (len(prof.values) + 1) + "|")
-    print("| objective - best | " + " | ".join(
-        f"{v - prof.best_value:.3g}" for v in prof.objective) + " |\n")
-    print(f"Bootstrap: {args.replicates} replicates, {boot.n_evaluations} evaluations, "
-          f"{boot.wall_time_s:.0f} s on {boot.executor}; noise sd {boot.sigma}\n")
-    print(boot.table_markdown(local))
-    OUT.mkdir(exist_ok=True)
-    uncertainty.plot_profiles([prof], OUT / "packaged_profile.png",
-                              "profile on the packaged thesis scenes (SYNTHETIC)")
-    names = list(LinearZeta.parameters)
-    uncertainty.plot_bootstrap_pairs(
-        boot, OUT / "packaged_pairs.png", local,
-        np.array([truth[n] for n in names]) if truth else None,
-        title="bootstrap on the packaged thesis scenes (SYNTHETIC)")
-    print(f"Figures: {OUT / 'packaged_profile.png'}, {OUT / 'packaged_pairs.png'}")
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--replicates", type=int, default=50)
@@ -191,11 +138,6 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--identical", action="store_true",
                         help="compare executors on a small bootstrap instead")
-    parser.add_argument("--packaged", action="store_true",
-                        help="the docs example on the packaged thesis scenes instead")
-    parser.add_argument("--every", type=int, default=2,
-                        help="--packaged: keep every n-th node (default 2)")
-    parser.add_argument("--profile", default="psi_c", help="--packaged: parameter profiled")
     parser.add_argument("--nx", type=int, default=16)
     parser.add_argument("--ny", type=int, default=24)
     parser.add_argument("--spacing", type=float, default=8.6, help="mm")
@@ -206,9 +148,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.quick:
         args.replicates, args.budget = 2, 20
-    if args.packaged:
-        packaged(args)
-    elif args.identical:
+    if args.identical:
         args.replicates = min(args.replicates, 6)
         args.budget = min(args.budget, 60)
         identical(args)
