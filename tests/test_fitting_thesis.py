@@ -136,3 +136,23 @@ def test_thesis_preset_without_optimizer_fails_with_one_sentence(tmp_path):
     cfg, choices = compose_config(["+experiment=thesis", "optimizer=none"])
     with pytest.raises(RunFailed, match="the thesis workflow fits a law: choose an optimizer"):
         run(cfg, tmp_path, choices)
+
+
+def test_the_checks_refit_on_the_scenes_and_inlets_of_the_last_round():
+    # With inlet fractions estimated per round, the last round fits scenes whose inlets
+    # differ from the loaded ones; the global checks (profiles, bootstrap) must refit those.
+    step = slice(None, None, 6)
+    scenes = [orientflow.load_scene(n).subgrid(step, step, name=n)
+              for n in ("rice_10mm", "lentil_10mm")]
+    comparison = thesis_comparison(scenes, LinearZeta(), NelderMead(budget=8), inlet="fit",
+                                   inlet_rounds=2, progress_interval_s=None,
+                                   uncertainty=False)
+    law = comparison.fit.best_law
+
+    def mean_err(on):
+        return np.mean([orientflow.score(orientflow.solve(s, law), s).err for s in on])
+
+    assert [s.name for s in comparison.fit_scenes] == comparison.scene_names
+    np.testing.assert_allclose(mean_err(comparison.fit_scenes), comparison.fit.best_value,
+                               rtol=1e-12)
+    assert abs(mean_err(scenes) - comparison.fit.best_value) > 1e-3 * comparison.fit.best_value
