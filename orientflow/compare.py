@@ -562,7 +562,7 @@ def _plot_spec(text: str) -> tuple[str, str, str | None]:
 
 
 def model_comparison(paths: Sequence[str | Path]) -> list[dict[str, Any]]:
-    """Model-comparison rows (:func:`orientflow.uncertainty.model_rows`) of every completed
+    """Model-comparison rows (:func:`orientflow.fitting.uncertainty.model_rows`) of every completed
     fit under ``paths`` that recorded its local uncertainty: one row per run, grouped by the
     scenes fitted and the objective."""
     from orientflow.fitting.uncertainty import model_rows

@@ -50,6 +50,9 @@ class ThesisComparison:
     truths: list[dict[str, Any] | None] = field(default_factory=list)
     # Fits before the last when the inlets' f and the fit were alternated (inlet_rounds).
     earlier_rounds: list[FitResult] = field(default_factory=list)
+    # The scenes the last round fitted, with the inlets it fitted with (the global checks
+    # of the fit refit on these).
+    fit_scenes: list[Scene] = field(default_factory=list)
 
     @property
     def improvement_percent(self) -> np.ndarray:
@@ -225,5 +228,6 @@ def thesis_comparison(
         nadler=nadler, start=start_scores, fitted=fitted, start_law=start, fit=result,
         r_g=[scene.r_g for scene in scenes],
         truths=[scene.provenance.get("truth") for scene in scenes], earlier_rounds=earlier,
+        fit_scenes=list(fit_scenes),
     )
 

@@ -63,7 +63,9 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
         {"synthetic": comparison.synthetic, "scenes": comparison.scene_names,
          **comparison.scalars()}, indent=1)}
     figures: list[RunFigure] = [convergence_figure(comparison.fit, scenes)]
-    checked_files, checked_figures = run_checks(cfg, comparison.fit, scenes, options, context)
+    # The checks refit on the scenes (and inlets) of the fit's last round.
+    checked_files, checked_figures = run_checks(cfg, comparison.fit, comparison.fit_scenes,
+                                                options, context)
     files.update(checked_files)
     figures += checked_figures
     for name, value in comparison.eq320().items():
