@@ -35,10 +35,10 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import sparse
-from scipy.linalg.lapack import dgbsv
 
 from orientflow.errors import ConfigError, SceneError
 from orientflow.kinematics import derivative_matrix
+from orientflow.schemes.banded import BandedRowSolver
 from orientflow.schemes.base import Scheme, StepResult
 from orientflow.schemes.spaces import PlanarSpace
 from orientflow.tensors import deviatoric_norm, sym
@@ -70,46 +70,6 @@ def x_derivative_matrix(n: int, spacing: float, order: int) -> sparse.csr_matrix
     keep = np.zeros(n)
     keep[[0, 1, n - 2, n - 1]] = 1.0
     return (sparse.diags(keep) @ second + fourth).tocsr()
-
-
-class _BandLayout:
-    """Where ``blockdiag(blocks) + diag(coupling) Dx (x) I_m`` goes in LAPACK band storage."""
-
-    def __init__(self, dx_matrix: sparse.csr_matrix, m: int) -> None:
-        coo = dx_matrix.tocoo()
-        nx = dx_matrix.shape[0]
-        reach = int(np.abs(coo.row - coo.col).max())
-        self.m, self.nx = m, nx
-        self.kl = self.ku = max(reach * m, m - 1)
-        n = nx * m
-        offset = self.kl + self.ku
-        self.shape = (2 * self.kl + self.ku + 1, n)
-        j, p, q = np.meshgrid(np.arange(nx), np.arange(m), np.arange(m), indexing="ij")
-        self.block_flat = ((offset + (j * m + p) - (j * m + q)) * n + j * m + q).ravel()
-        # Dx's own diagonal (nonzero at the one-sided edge stencils) shares slots with the
-        # blocks' diagonals, so it is added to the blocks; the rest is assigned.
-        on_diagonal = coo.row == coo.col
-        self.dx_diagonal = np.zeros(nx)
-        self.dx_diagonal[coo.row[on_diagonal]] = coo.data[on_diagonal]
-        k = np.arange(m)
-        rows = coo.row[~on_diagonal][:, None] * m + k
-        cols = coo.col[~on_diagonal][:, None] * m + k
-        self.coupling_flat = ((offset + rows - cols) * n + cols).ravel()
-        self.coupling_rows = coo.row[~on_diagonal]
-        self.coupling_values = coo.data[~on_diagonal]
-        self._diagonal = np.arange(m)
-
-    def solve(self, blocks: np.ndarray, coupling: np.ndarray, rhs: np.ndarray
-              ) -> tuple[np.ndarray, int]:
-        """Solve with node blocks ``(nx, m, m)`` (modified in place), coupling ``(nx,)``."""
-        blocks[:, self._diagonal, self._diagonal] += (coupling * self.dx_diagonal)[:, None]
-        ab = np.zeros(self.shape)
-        flat = ab.reshape(-1)
-        flat[self.block_flat] = blocks.reshape(-1)
-        flat[self.coupling_flat] = np.repeat(self.coupling_values
-                                             * coupling[self.coupling_rows], self.m)
-        _, _, x, info = dgbsv(self.kl, self.ku, ab, rhs.reshape(-1), overwrite_ab=True)
-        return x.reshape(self.nx, self.m), int(info)
 
 
 def planar_operator(L: np.ndarray, lam, psi) -> np.ndarray:
@@ -181,7 +141,7 @@ class LinearisedTheta(Scheme):
             return
         space = problem.space
         self._dx = x_derivative_matrix(problem.nx, problem.dx, self.x_order)
-        self._layout = _BandLayout(self._dx, space.m)
+        self._layout = BandedRowSolver(self._dx, space.m)
         self._basis = space.unpack(np.eye(space.m))  # (m, 3, 3) tensors of the unit states
         self._trace_weights = np.trace(self._basis, axis1=-2, axis2=-1)
         self._identity = np.eye(space.m)

@@ -5,17 +5,17 @@ section 3): y plays the role of time and x of space.  :class:`RowProblem` evalua
 row, its Jacobian, and solves the row's linear systems.  A row's unknowns couple only
 neighbouring columns (through ``dA/dx``), so its Jacobian is banded with ``2 m`` sub- and
 super-diagonals (m components per node, one-sided edge stencils reaching two nodes) and each
-solve is one LAPACK banded factorisation, O(nx).
+solve is one LAPACK banded factorisation, O(nx) (:mod:`orientflow.schemes.banded`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.lapack import dgbsv, dgbtrf, dgbtrs
 
 from orientflow.kinematics import derivative, derivative_matrix
 from orientflow.laws import Law
 from orientflow.laws.inputs import FlowRow
+from orientflow.schemes.banded import BandedRowSolver, Factors
 from orientflow.schemes.spaces import (
     RowCoefficients,
     Space,
@@ -58,9 +58,10 @@ class RowProblem:
         elif not law.depends_on_A:
             lam, psi = law(r_g, None if not law._legacy else space.unpack(space.isotropic))
             self._constant_parameters = (float(lam), float(psi))
-        self._dense_dx = (derivative_matrix(nx, dx).toarray()
-                          if nx <= _DENSE_DERIVATIVE_MAX_NODES else None)
-        self._build_band_layout()
+        dx_matrix = derivative_matrix(nx, dx)
+        self._dense_dx = dx_matrix.toarray() if nx <= _DENSE_DERIVATIVE_MAX_NODES else None
+        # The row systems of the implicit schemes: m unknowns per node, coupled through Dx.
+        self.banded = BandedRowSolver(dx_matrix, self.m)
 
     # -- the model ---------------------------------------------------------------------
     def set_row(self, i: int, fraction: float = 0.0) -> None:
@@ -117,59 +118,34 @@ class RowProblem:
         J *= row.inv_v[:, None, None]
         return F, J
 
-    # -- the linear algebra ------------------------------------------------------------
-    def _build_band_layout(self) -> None:
-        m, nx = self.m, self.nx
-        self.kl = self.ku = 2 * m
-        self.n_unknowns = n = nx * m
-        band_rows = 2 * self.kl + self.ku + 1
-        offset = self.kl + self.ku
-        j, p, q = np.meshgrid(np.arange(nx), np.arange(m), np.arange(m), indexing="ij")
-        row, col = j * m + p, j * m + q
-        self._block_flat = ((offset + row - col) * n + col).ravel()
-        dx_matrix = derivative_matrix(nx, self.dx).tocoo()
-        diagonal = dx_matrix.row == dx_matrix.col
-        self._dx_diagonal = np.zeros(nx)
-        self._dx_diagonal[dx_matrix.row[diagonal]] = dx_matrix.data[diagonal]
-        r, c, values = (dx_matrix.row[~diagonal], dx_matrix.col[~diagonal],
-                        dx_matrix.data[~diagonal])
-        k = np.arange(m)
-        grow, gcol = (r[:, None] * m + k), (c[:, None] * m + k)
-        self._off_flat = ((offset + grow - gcol) * n + gcol).ravel()
-        self._off_rows, self._off_values = r, values
-        self._diagonal_flat = offset * n + np.arange(n)
-        self._band_shape = (band_rows, n)
+    # -- the linear algebra (orientflow.schemes.banded) -----------------------------------
+    @property
+    def kl(self) -> int:
+        """Sub-diagonals of the row matrix's band."""
+        return self.banded.kl
+
+    @property
+    def ku(self) -> int:
+        """Super-diagonals of the row matrix's band."""
+        return self.banded.ku
 
     def band(self, blocks: np.ndarray, coupling: np.ndarray) -> np.ndarray:
-        """LAPACK band storage (``2 kl + ku + 1`` rows) of ``blockdiag(blocks) + diag(coupling)
-        Dx (x) I_m``; blocks ``(nx, m, m)``, coupling ``(nx,)``."""
-        ab = np.zeros(self._band_shape)
-        flat = ab.reshape(-1)
-        flat[self._block_flat] = blocks.reshape(-1)
-        flat[self._diagonal_flat] += np.repeat(coupling * self._dx_diagonal, self.m)
-        flat[self._off_flat] = np.repeat(self._off_values * coupling[self._off_rows], self.m)
-        return ab
+        """LAPACK band storage of ``blockdiag(blocks) + diag(coupling) Dx (x) I_m``; blocks
+        ``(nx, m, m)``, coupling ``(nx,)``."""
+        return self.banded.band(blocks, coupling)
 
-    def factorize(self, blocks: np.ndarray, coupling: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, int]:
+    def factorize(self, blocks: np.ndarray, coupling: np.ndarray) -> Factors:
         """LU factors ``(lu, pivots, info)`` of the matrix of :meth:`solve`, for reuse."""
-        lu, pivots, info = dgbtrf(self.band(blocks, coupling), self.kl, self.ku,
-                                  overwrite_ab=True)
-        return lu, pivots, int(info)
+        return self.banded.factorize(blocks, coupling)
 
     def factorize_and_solve(self, blocks: np.ndarray, coupling: np.ndarray, rhs: np.ndarray
-                            ) -> tuple[tuple[np.ndarray, np.ndarray, int], np.ndarray]:
+                            ) -> tuple[Factors, np.ndarray]:
         """:meth:`factorize` and :meth:`solve_factorized` in one LAPACK call (dgbsv)."""
-        lu, pivots, x, info = dgbsv(self.kl, self.ku, self.band(blocks, coupling),
-                                    rhs.reshape(-1), overwrite_ab=True)
-        return (lu, pivots, int(info)), x.reshape(self.nx, self.m)
+        return self.banded.factorize_and_solve(blocks, coupling, rhs)
 
-    def solve_factorized(self, factors: tuple[np.ndarray, np.ndarray, int], rhs: np.ndarray
-                         ) -> np.ndarray:
+    def solve_factorized(self, factors: Factors, rhs: np.ndarray) -> np.ndarray:
         """Solve with the factors of :meth:`factorize`; rhs and result ``(nx, m)``."""
-        lu, pivots, _ = factors
-        x, _ = dgbtrs(lu, self.kl, self.ku, rhs.reshape(-1), pivots)
-        return x.reshape(self.nx, self.m)
+        return self.banded.solve_factorized(factors, rhs)
 
     def solve(self, blocks: np.ndarray, coupling: np.ndarray, rhs: np.ndarray
               ) -> tuple[np.ndarray, int]:
@@ -181,7 +157,8 @@ class RowProblem:
             rhs: right-hand side ``(nx, m)``.
 
         Returns:
-            ``(x, info)``: the solution ``(nx, m)`` and LAPACK's info (0 on success).
+            ``(x, info)``: the solution ``(nx, m)`` (NaN when the matrix is singular) and
+            LAPACK's info (0 on success).
         """
         factors = self.factorize(blocks, coupling)
         if factors[2] != 0:
