@@ -11,8 +11,7 @@ from orientflow.schemes import SCHEMES, SolverError, solve
 from orientflow.scores import Scores, score, score_many
 from orientflow.solution import Solution
 from orientflow.tensors import check_realisable, rate, zeta
-
-__version__ = "0.1.0"
+from orientflow.version import __version__ as __version__
 
 __all__ = ["SCHEMES", "Law", "LinearZeta", "Nadler", "Scene", "SceneError", "Scores", "Solution",
            "SolverError", "check_realisable", "kinematic_hopper", "load_scene", "rate",

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from orientflow.laws import Law
+from orientflow.laws.base import Law
 from orientflow.tensors import deviatoric_norm, rate, skew, sym
 
 # Symmetric basis (A11, A22, A33, A12, A13, A23) of the steady-state operator.

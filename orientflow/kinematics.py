@@ -104,6 +104,37 @@ def velocity_gradient(u: np.ndarray, v: np.ndarray, dx: float, dy: float,
 
 
 @dataclass(frozen=True)
+class PlanarRates:
+    """The parts of velocity gradients without out-of-plane shear that the planar model uses.
+
+    For ``L`` ``(..., 3, 3)`` with ``L13 = L23 = L31 = L32 = 0`` (planar flow, or the
+    meridional plane of axisymmetric flow with the hoop rate in ``L33``), ``D = sym(L)`` has
+    the entries ``d11, d12, d22, d33`` and ``W = skew(L)`` the one entry ``w = W12``; each
+    is an array of shape ``(...)`` in 1/s.  The one place the planar schemes take them from.
+    """
+
+    d11: np.ndarray
+    d12: np.ndarray
+    d22: np.ndarray
+    d33: np.ndarray
+    w: np.ndarray
+
+    @classmethod
+    def of(cls, L: np.ndarray) -> PlanarRates:
+        """The planar parts of ``L`` ``(..., 3, 3)`` (its out-of-plane shear is ignored)."""
+        return cls(d11=L[..., 0, 0], d12=0.5 * (L[..., 0, 1] + L[..., 1, 0]),
+                   d22=L[..., 1, 1], d33=L[..., 2, 2], w=0.5 * (L[..., 0, 1] - L[..., 1, 0]))
+
+    @property
+    def dev_norm(self) -> np.ndarray:
+        """``|D'|`` ``(...)``, 1/s: ``D:D - tr(D)^2 / 3`` in closed form (``D33`` is zero in
+        planar flow), as :func:`orientflow.tensors.deviatoric_norm` to round-off."""
+        d11, d12, d22, d33 = self.d11, self.d12, self.d22, self.d33
+        return np.sqrt(np.maximum(
+            d11**2 + d22**2 + d33**2 + 2.0 * d12**2 - (d11 + d22 + d33) ** 2 / 3.0, 0.0))
+
+
+@dataclass(frozen=True)
 class Kinematics:
     """Velocity gradient field, the velocity it belongs to, and the parts the model uses.
 

@@ -41,11 +41,12 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from orientflow.errors import ReferenceError
-from orientflow.laws import Law
+from orientflow.laws.base import Law
+from orientflow.projections import principal_angle, wrap_axial
 from orientflow.scenes.hopper import hopper_velocity, inlet_orientation
 from orientflow.scenes.scene import Scene
 from orientflow.scenes.silo import axisymmetric_inlet, cone_velocity, silo_velocity
-from orientflow.tensors import rate
+from orientflow.tensors import rate, zeta
 
 CACHE_ENV = "ORIENTFLOW_REFERENCE_CACHE"
 _CACHE_VERSION = 1
@@ -405,11 +406,6 @@ class ErrorReport:
     n_nodes: int
 
 
-def _in_plane_angle(A: np.ndarray) -> np.ndarray:
-    """Angle of the major in-plane principal axis of ``A[..., :2, :2]``, radians."""
-    return 0.5 * np.arctan2(2.0 * A[..., 0, 1], A[..., 0, 0] - A[..., 1, 1])
-
-
 def solution_error(A: np.ndarray, valid: np.ndarray, reference: Reference,
                    nodes: np.ndarray | None = None) -> ErrorReport:
     """Compare ``A`` ``(ny, nx, 3, 3)`` with ``reference`` where both are trusted.
@@ -423,8 +419,6 @@ def solution_error(A: np.ndarray, valid: np.ndarray, reference: Reference,
     Raises:
         ReferenceError: no node is shared.
     """
-    from orientflow.tensors import zeta
-
     mask = reference.computed & np.asarray(valid, bool)
     if nodes is not None:
         mask &= np.asarray(nodes, bool)
@@ -432,8 +426,9 @@ def solution_error(A: np.ndarray, valid: np.ndarray, reference: Reference,
         raise ReferenceError("the solution and the reference share no trusted node")
     model, exact = A[mask], reference.A[mask]
     frobenius = np.linalg.norm(model - exact, axis=(-2, -1))
-    d_theta = _in_plane_angle(model) - _in_plane_angle(exact)
-    d_theta = np.abs((d_theta + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
+    # The major in-plane principal axes (eq. 4.3 on the in-plane blocks), compared axially.
+    d_theta = np.abs(wrap_axial(principal_angle(model[..., :2, :2])
+                                - principal_angle(exact[..., :2, :2])))
     d_zeta = np.abs(zeta(model) - zeta(exact))
     return ErrorReport(float(frobenius.mean()), float(frobenius.max()), float(d_theta.mean()),
                        float(d_theta.max()), float(d_zeta.mean()), float(d_zeta.max()),

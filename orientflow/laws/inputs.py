@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orientflow.errors import ConfigError
-from orientflow.tensors import ISOTROPIC, deviatoric_norm, zeta
+from orientflow.tensors import ISOTROPIC, deviatoric_norm, skew, sym, zeta
 
 # name -> what it is (shown in error messages and in docs/laws.md).
 INPUTS: dict[str, str] = {
@@ -65,8 +65,7 @@ class FlowRow:
     @classmethod
     def from_gradient(cls, L: np.ndarray) -> FlowRow:
         """From velocity gradients ``L`` ``(..., 3, 3)`` in 1/s (docs/model.md section 1)."""
-        D = 0.5 * (L + np.swapaxes(L, -1, -2))
-        W = 0.5 * (L - np.swapaxes(L, -1, -2))
+        D, W = sym(L), skew(L)
         strain = deviatoric_norm(D)
         spin = np.sqrt(np.einsum("...ab,...ab->...", W, W))
         total = strain + spin

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orientflow.laws import Law
+from orientflow.laws.base import Law
 from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
 from orientflow.scenes.hopper import RICE_R_G, inlet_orientation, kinematic_hopper
 from orientflow.scenes.scene import THESIS_WINDOW, Scene
@@ -169,10 +169,10 @@ def synthesize(
     the 3D truth are kept in ``validation``; ``grad_exact`` is set only when the velocity is
     clean (an exact gradient of a noisy field does not exist).
     """
-    from orientflow import __version__
     from orientflow.gradients import piv_noise
     from orientflow.scenes.importers import from_arrays
-    from orientflow.schemes import solve
+    from orientflow.schemes.march import solve
+    from orientflow.version import __version__
 
     if inlet_from not in ("measurement", "truth"):
         raise ValueError(f"inlet_from must be 'measurement' or 'truth', got {inlet_from!r}")
@@ -291,7 +291,7 @@ def analytic_twin(truth: Law, r_g: float = RICE_R_G, *, refinement: int = TRUTH_
         ``A_truth`` ``(ny, nx, 3, 3)`` is for validation only (drop it before saving to
         mimic a measurement).
     """
-    from orientflow.schemes import solve
+    from orientflow.schemes.march import solve
 
     coarse = kinematic_hopper(r_g=r_g, **hopper_options)
     nx, ny = coarse.shape[1], coarse.shape[0]

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orientflow.laws import Law
+from orientflow.laws.base import Law
 from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
 from orientflow.scenes.generate import GRAINS, NOISE_SIGMA, TRUTH_PARAMETERS, Grain
 from orientflow.scenes.scene import Scene
@@ -86,10 +86,10 @@ def synthesize_silo(grain: Grain, orifice_diameter: float, *, truth: Law, seed: 
     ``numpy.random.default_rng([seed, 1])``; ``velocity_noise_mm_s = 0`` keeps the clean
     velocity and its exact gradient.
     """
-    from orientflow import __version__
     from orientflow.gradients import max_speed, piv_noise
     from orientflow.scenes.importers import from_arrays
-    from orientflow.schemes import solve
+    from orientflow.schemes.march import solve
+    from orientflow.version import __version__
 
     name = name or f"silo_{grain.key}_{orifice_diameter:g}mm"
     clean = silo_scene(grain, orifice_diameter, 1, name)

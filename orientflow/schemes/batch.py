@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from orientflow.laws import Law
+from orientflow.laws.base import Law
 from orientflow.laws.inputs import FlowRow
 from orientflow.scenes.scene import Scene
 from orientflow.schemes import kernels

@@ -37,7 +37,7 @@ import numpy as np
 from scipy import sparse
 
 from orientflow.errors import ConfigError, SceneError
-from orientflow.kinematics import derivative_matrix
+from orientflow.kinematics import PlanarRates, derivative_matrix
 from orientflow.schemes.banded import BandedRowSolver
 from orientflow.schemes.base import Scheme, StepResult
 from orientflow.schemes.spaces import PlanarSpace
@@ -78,13 +78,9 @@ def planar_operator(L: np.ndarray, lam, psi) -> np.ndarray:
     The same operator as the generic construction of :meth:`LinearisedTheta._operator`
     (tested against it), written out entry by entry because it is on the hot path.
     """
-    d11, d22, d33 = L[:, 0, 0], L[:, 1, 1], L[:, 2, 2]
-    d12 = 0.5 * (L[:, 0, 1] + L[:, 1, 0])
-    w = 0.5 * (L[:, 0, 1] - L[:, 1, 0])
-    # |D'|^2 = D:D - tr(D)^2/3 with D33 the hoop rate (zero in planar flow).
-    dev_norm = np.sqrt(np.maximum(d11**2 + d22**2 + d33**2 + 2 * d12**2
-                                  - (d11 + d22 + d33) ** 2 / 3, 0.0))
-    c = psi * dev_norm / 3.0
+    rates = PlanarRates.of(L)  # D33: the hoop rate (zero in planar flow)
+    d11, d12, d22, d33, w = rates.d11, rates.d12, rates.d22, rates.d33, rates.w
+    c = psi * rates.dev_norm / 3.0
     blocks = np.zeros((L.shape[0], 4, 4))
     blocks[:, 0, 0] = 2 * lam * d11
     blocks[:, 0, 1] = 2 * lam * d12 + 2 * w
@@ -105,12 +101,11 @@ def planar_growth_bound(L: np.ndarray, lam, psi) -> np.ndarray:
     The logarithmic norm: ``2 lambda_max(lam D)`` (over the in-plane eigenvalues of D and
     the out-of-plane D33) for ``B -> M B + B M^T``, plus ``max(3 c, 0)`` for the trace term.
     """
-    d11, d22, d33 = L[:, 0, 0], L[:, 1, 1], L[:, 2, 2]
-    d12 = 0.5 * (L[:, 0, 1] + L[:, 1, 0])
+    rates = PlanarRates.of(L)
+    d11, d12, d22, d33 = rates.d11, rates.d12, rates.d22, rates.d33
     half_trace = 0.5 * (d11 + d22)
     radius = np.sqrt((0.5 * (d11 - d22)) ** 2 + d12**2)
-    dev_norm = np.sqrt(np.maximum(d11**2 + d22**2 + d33**2 + 2 * d12**2
-                                  - (d11 + d22 + d33) ** 2 / 3, 0.0))
+    dev_norm = rates.dev_norm
     extreme = np.maximum(np.maximum(lam * (half_trace + radius), lam * (half_trace - radius)),
                          lam * d33)
     return 2.0 * np.maximum(extreme, 0.0) + np.maximum(psi * dev_norm, 0.0)

@@ -9,7 +9,7 @@ import numpy as np
 
 from orientflow.errors import ConfigError, SolverError
 from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator, max_speed
-from orientflow.laws import Law
+from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.base import Scheme
 from orientflow.schemes.explicit import Explicit, Heun

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from orientflow.kinematics import derivative, derivative_matrix
-from orientflow.laws import Law
+from orientflow.laws.base import Law
 from orientflow.laws.inputs import FlowRow
 from orientflow.schemes.banded import BandedRowSolver, Factors
 from orientflow.schemes.spaces import (

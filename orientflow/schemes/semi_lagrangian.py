@@ -62,6 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orientflow.kinematics import PlanarRates
 from orientflow.schemes.base import Scheme, StepResult
 from orientflow.schemes.spaces import GeneralSpace, PlanarSpace, RowCoefficients
 from orientflow.tensors import deviatoric_norm, sym
@@ -431,9 +432,8 @@ class SemiLagrangian(Scheme):
                   "dev_t": dev_t}
         constant = problem.constant_parameters
         if planar:
-            d11, d22, d33 = L[..., 0, 0], L[..., 1, 1], L[..., 2, 2]
-            d12 = 0.5 * (L[..., 0, 1] + L[..., 1, 0])
-            w = 0.5 * (L[..., 0, 1] - L[..., 1, 0])
+            rates = PlanarRates.of(L)
+            d11, d12, d22, d33, w = rates.d11, rates.d12, rates.d22, rates.d33, rates.w
             # The in-plane scale relative to the 33 entry: exp(t lam D33) on A33 (docstring
             # of planar_exponential).
             gradient_t = np.stack([0.5 * (d11 - d22) * t, d12 * t, w * t,

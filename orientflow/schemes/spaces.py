@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from orientflow.errors import ConfigError
-from orientflow.kinematics import Kinematics
-from orientflow.laws import Law
+from orientflow.kinematics import Kinematics, PlanarRates
+from orientflow.laws.base import Law
 from orientflow.tensors import ISOTROPIC, deviatoric_norm, rate, skew, sym
 
 
@@ -191,13 +191,9 @@ class PlanarSpace(Space):
     def prepare(self, row: RowCoefficients, lam: float | None = None,
                 psi: float | None = None) -> _PlanarRow:
         """Coefficients of ``row`` (any leading axes); with scalar ``lam, psi`` also ``K``."""
-        L = row.L
-        d11, d22, d33 = L[..., 0, 0], L[..., 1, 1], L[..., 2, 2]
-        d12 = 0.5 * (L[..., 0, 1] + L[..., 1, 0])
-        w = 0.5 * (L[..., 0, 1] - L[..., 1, 0])
-        # |D'|^2 = D:D - tr(D)^2 / 3 with D11, D12, D22 and D33 (zero in planar flow).
-        dev_norm = np.sqrt(np.maximum(
-            d11**2 + d22**2 + d33**2 + 2.0 * d12**2 - (d11 + d22 + d33) ** 2 / 3.0, 0.0))
+        rates = PlanarRates.of(row.L)
+        d11, d12, d22, d33, w = rates.d11, rates.d12, rates.d22, rates.d33, rates.w
+        dev_norm = rates.dev_norm
         dvec = np.stack([d11, 2 * d12, d22, d33], axis=-1)
         if lam is None or psi is None:
             spin, stretch = _planar_matrices(_PlanarRow(d11, d12, d22, w, dev_norm, dvec))
