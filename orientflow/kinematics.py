@@ -24,6 +24,7 @@ from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import sparse
 
 from orientflow.tensors import deviatoric_norm, skew, sym
@@ -61,10 +62,10 @@ def derivative(values: np.ndarray, spacing: float, axis: int = -1) -> np.ndarray
 
 def derivative_matrix(n: int, spacing: float) -> sparse.csr_matrix:
     """The ``(n, n)`` sparse matrix of :func:`derivative` along one axis of ``n`` nodes."""
-    rows = [np.repeat(np.arange(1, n - 1), 2), [0, 0, 0], [n - 1, n - 1, n - 1]]
-    cols = [np.column_stack([np.arange(0, n - 2), np.arange(2, n)]).ravel(), [0, 1, 2],
-            [n - 3, n - 2, n - 1]]
-    vals = [np.tile(CENTRAL[[0, 2]], n - 2), FORWARD, BACKWARD]
+    rows: list[ArrayLike] = [np.repeat(np.arange(1, n - 1), 2), [0, 0, 0], [n - 1, n - 1, n - 1]]
+    cols: list[ArrayLike] = [np.column_stack([np.arange(0, n - 2), np.arange(2, n)]).ravel(),
+                             [0, 1, 2], [n - 3, n - 2, n - 1]]
+    vals: list[ArrayLike] = [np.tile(CENTRAL[[0, 2]], n - 2), FORWARD, BACKWARD]
     matrix = sparse.coo_matrix(
         (np.concatenate(vals) / spacing, (np.concatenate(rows), np.concatenate(cols))),
         shape=(n, n),
@@ -181,6 +182,7 @@ class Kinematics:
         u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
         nx = u.shape[1]
         on_axis = radius is not None and bool(np.asarray(radius)[0] == 0.0)
+        signed_radius: np.ndarray | None
         if on_axis:
             # The full diameter: columns -r_{nx-1} .. r_{nx-1}, the axis in the middle.
             u = np.concatenate([-u[:, :0:-1], u], axis=1)

@@ -34,6 +34,7 @@ import json
 import os
 import sys
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -90,20 +91,39 @@ class Reference:
                 f"{int(self.excluded_failed.sum())} failed")
 
 
+Velocity = tuple[np.ndarray, np.ndarray, np.ndarray]  # u, v (mm/s) and L (1/s) at points
+
+
 @dataclass(frozen=True)
-class _Field:
-    """The analytic scene in the frame of its grid: x (mm, grid frame), y (mm, downward)."""
+class _Field(ABC):
+    """An analytic scene in the frame of its grid, x (mm; the radius of an axisymmetric
+    scene) and y (mm, downward), with the inlet of its generator (``inlet_eigenvalues``,
+    ``inlet_tilt`` in radians)."""
+
+    inlet_eigenvalues: tuple[float, float, float]
+    inlet_tilt: float
+    z_of_y0: float  # height above the outlet (or the cone's apex) of y = 0, mm
+
+    @abstractmethod
+    def velocity(self, x: np.ndarray, y: np.ndarray) -> Velocity:
+        """``(u, v, L)`` at the points ``(x, y)`` (any broadcasting shapes)."""
+
+    @abstractmethod
+    def inlet(self, x: np.ndarray) -> np.ndarray:
+        """The inlet tensors ``(n, 3, 3)`` at ``x`` ``(n,)``."""
+
+
+@dataclass(frozen=True)
+class _HopperField(_Field):
+    """The analytic planar hopper (:func:`orientflow.kinematic_hopper`)."""
 
     width: float
     outlet_width: float
     B: float
     mean_velocity: float
     x_centre: float
-    z_of_y0: float  # height above the outlet of y = 0
-    inlet_eigenvalues: tuple[float, float, float]
-    inlet_tilt: float
 
-    def velocity(self, x: np.ndarray, y: np.ndarray):
+    def velocity(self, x: np.ndarray, y: np.ndarray) -> Velocity:
         return hopper_velocity(x - self.x_centre, self.z_of_y0 - y, self.width,
                                self.outlet_width, self.B, self.mean_velocity)
 
@@ -113,50 +133,61 @@ class _Field:
 
 
 @dataclass(frozen=True)
-class _SiloField:
-    """The analytic silo (:func:`orientflow.kinematic_silo`): x is the radius, y downward."""
+class _AxisymmetricField(_Field):
+    """An analytic axisymmetric scene: its inlet is :func:`axisymmetric_inlet` with the
+    wall radius :attr:`inlet_radius` (mm) of the top row."""
+
+    @property
+    @abstractmethod
+    def inlet_radius(self) -> float:
+        """The wall radius of the top row, mm."""
+
+    def inlet(self, x: np.ndarray) -> np.ndarray:
+        return axisymmetric_inlet(x, self.inlet_radius, self.inlet_eigenvalues,
+                                  self.inlet_tilt)
+
+
+@dataclass(frozen=True)
+class _SiloField(_AxisymmetricField):
+    """The analytic silo (:func:`orientflow.kinematic_silo`)."""
 
     radius: float
     orifice_radius: float
     B: float
     mean_velocity: float
-    z_of_y0: float
-    inlet_eigenvalues: tuple[float, float, float]
-    inlet_tilt: float
 
-    def velocity(self, x: np.ndarray, y: np.ndarray):
+    @property
+    def inlet_radius(self) -> float:
+        return self.radius
+
+    def velocity(self, x: np.ndarray, y: np.ndarray) -> Velocity:
         return silo_velocity(x, self.z_of_y0 - y, self.radius, self.orifice_radius, self.B,
                              self.mean_velocity)
 
-    def inlet(self, x: np.ndarray) -> np.ndarray:
-        return axisymmetric_inlet(x, self.radius, self.inlet_eigenvalues, self.inlet_tilt)
-
 
 @dataclass(frozen=True)
-class _ConeField:
+class _ConeField(_AxisymmetricField):
     """The analytic conical hopper (:func:`orientflow.conical_hopper`)."""
 
     half_angle: float
     profile_width: float
     flux: float
-    z_of_y0: float
     top_radius: float
-    inlet_eigenvalues: tuple[float, float, float]
-    inlet_tilt: float
 
-    def velocity(self, x: np.ndarray, y: np.ndarray):
+    @property
+    def inlet_radius(self) -> float:
+        return self.top_radius
+
+    def velocity(self, x: np.ndarray, y: np.ndarray) -> Velocity:
         return cone_velocity(x, self.z_of_y0 - y, self.half_angle, self.profile_width,
                              self.flux)
-
-    def inlet(self, x: np.ndarray) -> np.ndarray:
-        return axisymmetric_inlet(x, self.top_radius, self.inlet_eigenvalues, self.inlet_tilt)
 
 
 ANALYTIC_GENERATORS = ("orientflow.kinematic_hopper", "orientflow.kinematic_silo",
                        "orientflow.conical_hopper")
 
 
-def _analytic_field(scene: Scene) -> _Field | _SiloField | _ConeField:
+def _analytic_field(scene: Scene) -> _Field:
     p = scene.provenance
     if p.get("generator") not in ANALYTIC_GENERATORS:
         raise ReferenceError(f"scene {scene.name!r} is not an analytic kinematic_hopper scene "
@@ -166,27 +197,27 @@ def _analytic_field(scene: Scene) -> _Field | _SiloField | _ConeField:
     if p.get("noise") or p.get("velocity_noise") or p.get("modified"):
         raise ReferenceError(f"scene {scene.name!r} was modified after generation "
                              "(noise or edits); its velocity is no longer the analytic field")
-    inlet = {"inlet_eigenvalues": tuple(float(e) for e in p["inlet_eigenvalues"]),
-             "inlet_tilt": float(p["inlet_tilt_rad"])}
+    first, second, third = (float(e) for e in p["inlet_eigenvalues"])
+    eigenvalues, tilt = (first, second, third), float(p["inlet_tilt_rad"])
     if p["generator"] == "orientflow.kinematic_silo":
-        return _SiloField(radius=float(p["radius_mm"]),
-                          orifice_radius=float(p["orifice_radius_mm"]), B=float(p["B_mm"]),
-                          mean_velocity=float(p["mean_velocity_mm_s"]),
+        return _SiloField(inlet_eigenvalues=eigenvalues, inlet_tilt=tilt,
                           z_of_y0=float(p["height_above_orifice_mm"]) + float(scene.y[-1]),
-                          **inlet)
+                          radius=float(p["radius_mm"]),
+                          orifice_radius=float(p["orifice_radius_mm"]), B=float(p["B_mm"]),
+                          mean_velocity=float(p["mean_velocity_mm_s"]))
     if p["generator"] == "orientflow.conical_hopper":
         z_outlet = float(p["z_of_last_row_mm"])
-        return _ConeField(half_angle=float(np.radians(p["half_angle_deg"])),
+        return _ConeField(inlet_eigenvalues=eigenvalues, inlet_tilt=tilt,
+                          z_of_y0=z_outlet + float(scene.y[-1]),
+                          half_angle=float(np.radians(p["half_angle_deg"])),
                           profile_width=float(p["profile_width"]),
                           flux=float(p["outlet_velocity_mm_s"]) * z_outlet**2,
-                          z_of_y0=z_outlet + float(scene.y[-1]),
-                          top_radius=float(p["top_radius_mm"]), **inlet)
-    return _Field(width=float(p["width_mm"]), outlet_width=float(p["outlet_width_mm"]),
-                  B=float(p["B_mm"]), mean_velocity=float(p["mean_velocity_mm_s"]),
-                  x_centre=float(scene.x.mean()),
-                  z_of_y0=float(p["height_above_outlet_mm"]) + float(scene.y[-1]),
-                  inlet_eigenvalues=tuple(float(e) for e in p["inlet_eigenvalues"]),
-                  inlet_tilt=float(p["inlet_tilt_rad"]))
+                          top_radius=float(p["top_radius_mm"]))
+    return _HopperField(inlet_eigenvalues=eigenvalues, inlet_tilt=tilt,
+                        z_of_y0=float(p["height_above_outlet_mm"]) + float(scene.y[-1]),
+                        width=float(p["width_mm"]), outlet_width=float(p["outlet_width_mm"]),
+                        B=float(p["B_mm"]), mean_velocity=float(p["mean_velocity_mm_s"]),
+                        x_centre=float(scene.x.mean()))
 
 
 def default_cache_dir() -> Path:
@@ -299,7 +330,8 @@ def reference_solution(
     rtol, atol = float(rtol), float(atol)
     path = None
     if cache_dir is not False:
-        directory = default_cache_dir() if cache_dir is None else Path(cache_dir)
+        directory = (default_cache_dir() if cache_dir is None or cache_dir is True
+                     else Path(cache_dir))
         key = _cache_key(scene, field_, law, requested, rtol, atol, v_min)
         path = directory / f"{scene.name}-{key}.npz"
         if path.exists():

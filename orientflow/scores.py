@@ -111,6 +111,8 @@ class Scores:
             return np.stack([theta[self.scored], (self.zeta_model - self.zeta_measured)[
                 self.scored]], axis=-1)
         if objective == "e_a":
+            if self.e_a_residual is None:
+                raise ValueError("residuals: these scores were made without the E_A residual")
             return self.e_a_residual[self.scored]
         raise ValueError(f"residuals: objective must be 'err' or 'e_a', got {objective!r}")
 

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 import orientflow as of
 from orientflow.reference import reference_solution, solution_error
 from orientflow.schemes.linearised import (
+    LinearisedState,
     LinearisedTheta,
     planar_growth_bound,
     planar_operator,
@@ -19,16 +22,12 @@ from orientflow.tensors import rate
 
 class _Problem:
     def __init__(self, space):
-        self.space = space
+        self.space, self.nx, self.dx = space, 5, 1.0
 
 
-def _scheme_for(space) -> LinearisedTheta:
-    scheme = LinearisedTheta()
-    scheme._basis = space.unpack(np.eye(space.m))
-    scheme._trace_weights = np.trace(scheme._basis, axis1=-2, axis2=-1)
-    scheme._identity = np.eye(space.m)
-    scheme._planar = False
-    return scheme
+def _state_for(space, planar: bool = False) -> LinearisedState:
+    """The scheme's state on ``space``, with the generic operators unless ``planar``."""
+    return replace(LinearisedTheta().init(_Problem(space), 1.0), planar=planar)
 
 
 def test_operator_is_the_linearised_model():
@@ -49,9 +48,9 @@ def test_operator_is_the_linearised_model():
                                space.pack(rate(A, L, lam, psi)), atol=1e-13)
     # The explicit planar blocks equal the generic construction.
     row = RowCoefficients(L=L, u=np.zeros(n), inv_v=np.ones(n), flowing=np.ones(n, bool))
-    scheme = _scheme_for(space)
     np.testing.assert_allclose(planar_operator(L, lam, psi),
-                               scheme._generic_operator(_Problem(space), row, lam, psi),
+                               LinearisedTheta._generic_operator(_state_for(space),
+                                                                 _Problem(space), row, lam, psi),
                                atol=1e-13)
 
 
@@ -63,22 +62,22 @@ def test_growth_bound_bounds_every_mode_and_the_shift_keeps_backward_euler_off_i
     lam, psi = rng.uniform(-1, 1, n), rng.uniform(-0.5, 1.5, n)
     row = RowCoefficients(L=L, u=np.zeros(n), inv_v=np.full(n, 0.7), flowing=np.ones(n, bool))
     for space in (PlanarSpace(), GeneralSpace()):
-        scheme = _scheme_for(space)
-        scheme._planar = isinstance(space, PlanarSpace)
+        scheme = LinearisedTheta()
+        state = _state_for(space, planar=isinstance(space, PlanarSpace))
         problem = _Problem(space)
-        operator = scheme._generic_operator(problem, row, lam, psi)
-        bound = scheme._growth_bound(problem, row, lam, psi) * row.inv_v
+        operator = scheme._generic_operator(state, problem, row, lam, psi)
+        bound = scheme._growth_bound(state, row, lam, psi) * row.inv_v
         rates = np.linalg.eigvals(operator).real.max(axis=-1)
         assert np.all(rates <= bound + 1e-12)
         assert rates.max() > 1.0  # unshifted, h = 1 mm would pass backward Euler's pole
         s = space.pack(np.broadcast_to(np.diag([0.6, 0.3, 0.1]), (n, 3, 3)))
         for h in (0.1, 1.0, 10.0):
-            sigma = scheme._shift(problem, operator, s, row, h, lam, psi)
+            sigma = scheme._shift(state, operator, s, row, h, lam, psi)
             shifted = operator + sigma[:, None, None] * np.eye(space.m)
             assert h * np.linalg.eigvals(shifted).real.max() <= 0.5 + 1e-9
     np.testing.assert_allclose(planar_growth_bound(L, lam, psi),
-                               _scheme_for(GeneralSpace())._growth_bound(
-                                   _Problem(GeneralSpace()), row, lam, psi), atol=1e-12)
+                               LinearisedTheta._growth_bound(
+                                   _state_for(GeneralSpace()), row, lam, psi), atol=1e-12)
 
 
 @pytest.mark.parametrize("order, degree", [(2, 2), (4, 4)])

@@ -14,23 +14,26 @@ NX, NY = 12, 10
 BROKEN_ROW, BROKEN_COLUMN = 3, 4
 
 
-class _BreaksOneNode(Scheme):
-    """The semi-Lagrangian step, with one node of one row made non-realisable."""
+class _BreaksOneNode(Scheme[int]):
+    """The semi-Lagrangian step, with one node of one row made non-realisable; its state is
+    the number of the row the last step landed on."""
 
     name = "breaks_one_node"
 
     def __init__(self) -> None:
-        self.inner, self.row = SemiLagrangian(), 0
+        self.inner = SemiLagrangian()
 
     def prepare(self, problem, row, h):
         return self.inner.prepare(problem, row, h)
 
-    def step(self, problem, s_old, old, new, h):
-        self.row += 1
-        result = self.inner.step(problem, s_old, old, new, h)
-        if self.row == BROKEN_ROW:
+    def init(self, problem, h):
+        return 0
+
+    def step(self, problem, s_old, old, new, h, state):
+        result, _ = self.inner.step(problem, s_old, old, new, h, None)
+        if state + 1 == BROKEN_ROW:
             result.s[BROKEN_COLUMN] = [0.7, 0.6, 0.4, -0.1]  # A33 < 0 and det < 0
-        return result
+        return result, state + 1
 
 
 def _uniform_flow(u_over_v: float, nx: int = NX, ny: int = NY) -> of.Scene:

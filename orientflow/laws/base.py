@@ -11,7 +11,7 @@ once per step and row.
 
 from __future__ import annotations
 
-from abc import ABCMeta, abstractmethod
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -41,7 +41,7 @@ class Parameter:
     upper: float = np.inf
 
 
-class Law(metaclass=ABCMeta):
+class Law(ABC):
     """Abstract base class of a parameter law.
 
     To write a law, subclass it and set or implement:
@@ -88,7 +88,9 @@ class Law(metaclass=ABCMeta):
             cls._legacy = False
         elif cls.evaluate is not Law.evaluate:
             cls._legacy = True
-            cls.compute = _legacy_compute  # concrete: the old contract implements evaluate
+            # Concrete: the old contract implements evaluate (assigned before ABC counts the
+            # abstract methods, so such a law can be instantiated).
+            cls.compute = _legacy_compute  # type: ignore[method-assign]
             cls.declared_inputs = frozenset({"r_g", "A"} if cls.depends_on_A else {"r_g"})
             cls.depends_on_flow = False
 

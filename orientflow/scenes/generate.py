@@ -35,7 +35,7 @@ import numpy as np
 from orientflow.laws.base import Law
 from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
 from orientflow.scenes.hopper import RICE_R_G, inlet_orientation, kinematic_hopper
-from orientflow.scenes.scene import THESIS_WINDOW, Scene
+from orientflow.scenes.scene import THESIS_WINDOW, Scene, SceneError
 from orientflow.scenes.truth import SceneTruth
 
 GENERATOR_VERSION = 2
@@ -129,12 +129,13 @@ def hopper_scene(grain: Grain, outlet_width: float, refinement: int = 1,
     refined ``refinement`` times (its nodes include every thesis-grid node), clean velocity
     with its exact gradient, wall friction unless ``wall_friction=False``, truth inlet."""
     spacing = 1.712 / refinement
-    friction = ({"wall_layer": round(WALL_LAYER_GRAINS * grain.equivalent_diameter_mm, 2),
-                 "wall_slip": WALL_SLIP} if wall_friction else {})
+    wall_layer = (round(WALL_LAYER_GRAINS * grain.equivalent_diameter_mm, 2) if wall_friction
+                  else None)
     scene = kinematic_hopper(
         outlet_width=outlet_width, B=grain.B_mm, r_g=grain.r_g, spacing=spacing,
         nx=77 * refinement + 1, ny=118 * refinement + 1, height_above_outlet=1.712, name=name,
-        window=THESIS_WINDOW if refinement == 1 else None, **friction)
+        window=THESIS_WINDOW if refinement == 1 else None, wall_layer=wall_layer,
+        wall_slip=WALL_SLIP if wall_friction else 1.0)
     scene.A_inlet = inlet(scene.x - scene.x.mean(), 130.0, grain)
     return scene
 
@@ -235,6 +236,8 @@ def synthesize(
         "measurement": "Q = sqrt(2) (A_2D - I/2) of the truth, A_2D by eq. 4.1, "
                        f"{convention} convention, 2D only",
     })
+    if clean.grad_exact is None:
+        raise SceneError(f"synthetic scene {name!r}: the clean scene has no exact gradient")
     validation = {"u_clean": clean.u, "v_clean": clean.v, "grad_clean": clean.grad_exact,
                   "A_truth": A_truth, "A_inlet_truth": clean.A_inlet}
     scene = from_arrays(clean.x, clean.y, u, v, q11, q12, grain.r_g, convention=convention,

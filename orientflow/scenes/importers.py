@@ -159,12 +159,13 @@ def from_arrays(
         if value not in allowed:
             raise SceneError(f"{where}: {option} must be one of {allowed}, got {value!r}",
                              field=option)
-    fields = {}
-    for key, value in (("u", u), ("v", v), ("Q11", Q11), ("Q12", Q12),
-                       ("measurement_valid", measurement_valid)):
-        if value is None:
+    fields: dict[str, np.ndarray] = {}
+    given: dict[str, np.ndarray | None] = {"u": u, "v": v, "Q11": Q11, "Q12": Q12,
+                                           "measurement_valid": measurement_valid}
+    for key, data in given.items():
+        if data is None:
             continue
-        array = _real_array(value, key, where)
+        array = _real_array(data, key, where)
         if array.ndim != 2:
             raise SceneError(f"{where}: {key} must be a 2-D array, got shape {array.shape}",
                              field=key)
@@ -361,7 +362,10 @@ def from_npz(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
             if not isinstance(archive, np.lib.npyio.NpzFile):
                 raise SceneError(f"{where} is a single NumPy array, not an .npz archive of "
                                  "named variables")
-            total = sum(info.file_size for info in archive.zip.infolist())
+            zipped = archive.zip
+            if zipped is None:
+                raise SceneError(f"{where} is not an open .npz archive")
+            total = sum(int(info.file_size) for info in zipped.infolist())
             if total > MAX_ARCHIVE_BYTES:
                 raise SceneError(f"{where}: the archive's variables add up to {total} bytes "
                                  f"uncompressed, more than the {MAX_ARCHIVE_BYTES} read")

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from orientflow.laws.base import Law, Parameter
-from orientflow.tensors import zeta
+from orientflow.laws.inputs import LawInputs
 
 
 class SceneTruth(Law):
@@ -39,12 +39,12 @@ class SceneTruth(Law):
         "psi_q": Parameter(1.5, 0.5, 4.0),
         "psi_r": Parameter(4.0, 0.0, 20.0),
     }
-    depends_on_A = True
+    inputs = ("r_g", "zeta")
 
-    def evaluate(self, r_g: float, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(lam, psi)``, each of shape ``A.shape[:-2]``, for tensors ``A`` ``(..., 3, 3)``."""
-        v = self.values
-        ordering = np.clip(zeta(A), 0.0, 1.0)
+    def compute(self, x: LawInputs) -> tuple[np.ndarray, np.ndarray]:
+        """``(lam, psi)``, each of the nodes' shape, from ``r_g`` and the ordering zeta."""
+        v, r_g = self.values, x.r_g
+        ordering = np.clip(x.zeta, 0.0, 1.0)
         stretch = r_g * (v["lam_0"] + v["lam_1"] * ordering)
         lam = stretch / np.sqrt(1.0 + stretch**2)
         psi = v["psi_0"] + v["psi_1"] * (1.0 - ordering) ** v["psi_q"] / (1.0 + v["psi_r"]

@@ -3,17 +3,26 @@
 A scheme advances the packed state of one row by a step ``h`` (mm) in y, from the
 coefficients of the row it starts on to those of the row it lands on.  It knows nothing of
 scenes, masks or failure policy: the driver (:mod:`orientflow.schemes.march`) owns those.
+
+What a scheme carries from one step to the next is passed explicitly, as in diffrax: the
+driver calls ``state = scheme.init(problem, h)`` when a march starts and then
+``result, state = scheme.step(problem, s_old, old, new, h, state)`` for every step, so a
+scheme instance holds only its settings and can serve any number of solves (a fit shares
+one).
 """
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar, Generic, TypeVar
 
 import numpy as np
 
 from orientflow.schemes.problem import RowProblem
-from orientflow.schemes.spaces import RowCoefficients
+from orientflow.schemes.spaces import PreparedRow, RowCoefficients, RowData
+
+StateT = TypeVar("StateT")
 
 
 @dataclass
@@ -35,19 +44,40 @@ class StepResult:
     column: int = -1
 
 
-class Scheme:
-    """Base class: ``step(problem, s_old, old, new, h) -> StepResult``.
+class Scheme(ABC, Generic[StateT]):
+    """Abstract base class of a marching scheme; ``StateT`` is what it carries between steps.
 
-    ``old`` and ``new`` are ``(RowCoefficients, prepared)`` pairs of the start and end rows,
-    ``prepared`` being what :meth:`prepare` returned for that row.
+    To write a scheme, subclass :class:`StatelessScheme` (nothing carried from step to step)
+    or ``Scheme[YourState]`` and set or implement:
+
+    - ``name``: the name ``scheme=...`` selects it by (add the class to
+      :data:`orientflow.schemes.march.SCHEMES`); ``order`` (in y) and ``implicit``.
+    - :meth:`step` ``(problem, s_old, old, new, h, state) -> (StepResult, state)``: the new
+      state ``(nx, m)`` of the row ``new`` from ``s_old`` on the row ``old``, ``h`` mm above.
+      ``old`` and ``new`` are :class:`~orientflow.schemes.spaces.PreparedRow` pairs
+      ``(coefficients, data)``, ``data`` what :meth:`prepare` returned for that row;
+      ``problem`` (:class:`~orientflow.schemes.problem.RowProblem`) evaluates the model
+      (``problem.G(s, *row)``, its Jacobian, the law's parameters) and solves banded row
+      systems.  Return a :class:`StepResult` with ``converged=False`` (and a message)
+      rather than raising when a nonlinear solve fails: the driver applies the failure policy.
+    - :meth:`init` ``(problem, h) -> state`` (not for a :class:`StatelessScheme`): the state
+      the first step of a march receives, e.g. the row matrices' layout or what a predictor
+      remembers.  The driver passes each step's returned state to the next step that starts
+      on the row the last one landed on, and a fresh ``init`` state otherwise (with
+      ``substeps > 1``, at each grid row).
+    - optionally :meth:`prepare` (per-row data other than the state space's), :meth:`options`
+      (settings recorded in artifacts) and :meth:`compiled_step` (compiled kernels).
+
+    The constructor takes the scheme's options as keyword arguments (``scheme.<option>=...``).
     """
 
     name: ClassVar[str] = ""
     order: ClassVar[int] = 1
     implicit: ClassVar[bool] = False
 
-    def prepare(self, problem: RowProblem, row: RowCoefficients, h: float) -> object:
-        """Per-row quantities that ``step`` receives as ``prepared``; default the problem's.
+    def prepare(self, problem: RowProblem, row: RowCoefficients, h: float) -> RowData:
+        """Per-row data that ``step`` receives in ``old.data`` and ``new.data``; default the
+        state space's (:meth:`RowProblem.prepare`).
 
         Vectorised over any leading axes of the row's arrays (the driver prepares many rows
         in one call); ``h`` is the step in y, mm.  Every array attribute of the result must
@@ -55,16 +85,21 @@ class Scheme:
         """
         return problem.prepare(row)
 
-    def step(self, problem: RowProblem, s_old: np.ndarray,
-             old: tuple[RowCoefficients, object], new: tuple[RowCoefficients, object],
-             h: float) -> StepResult:
-        raise NotImplementedError
+    @abstractmethod
+    def init(self, problem: RowProblem, h: float) -> StateT:
+        """The state the first step of a march on ``problem`` with steps ``h`` (mm) gets."""
 
-    def options(self) -> dict:
+    @abstractmethod
+    def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
+             new: PreparedRow, h: float, state: StateT) -> tuple[StepResult, StateT]:
+        """One step from ``s_old`` ``(nx, m)`` on row ``old`` to row ``new``, ``h`` mm below:
+        the :class:`StepResult` and the state the next step receives."""
+
+    def options(self) -> dict[str, Any]:
         """The scheme's settings, for artifacts."""
         return {}
 
-    def compiled_step(self) -> tuple | None:
+    def compiled_step(self) -> tuple[Any, ...] | None:
         """The compiled batch step of this scheme on the planar space, or None: then the
         driver marches with ``step``.
 
@@ -74,4 +109,12 @@ class Scheme:
         A before each stage at that stage's input states.  See
         :mod:`orientflow.schemes.kernels`.
         """
+        return None
+
+
+class StatelessScheme(Scheme[None]):
+    """A scheme that carries nothing from one step to the next: implement :meth:`step`
+    (its ``state`` is None, and it returns None as the next one)."""
+
+    def init(self, problem: RowProblem, h: float) -> None:
         return None

@@ -117,7 +117,12 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,
         outcomes = march_compiled([setup for _, setup in members], kernel)
         for (index, _), outcome in zip(members, outcomes, strict=True):
             results[index] = outcome
-    return results
+    solved: list[Solution | SolverError] = []
+    for index, result in enumerate(results):
+        if result is None:
+            raise RuntimeError(f"solve_batch: problem {index} was not solved")
+        solved.append(result)
+    return solved
 
 
 def _solve_one(setup: Setup) -> Solution | SolverError:
@@ -239,7 +244,8 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
     for p, setup in enumerate(setups):
         setup.diagnostics.dependent_nodes += int(counts[p, 0])
     seconds = (time.perf_counter() - start) / n_problems
-    return [errors[p] if errors[p] is not None else finish(setup, states[p], seconds, compiled=True)
+    return [failure if (failure := errors[p]) is not None
+            else finish(setup, states[p], seconds, compiled=True)
             for p, setup in enumerate(setups)]
 
 
@@ -265,21 +271,22 @@ def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx, i: int = 
     lam[members], psi[members] = values
 
 
-def _row(u: np.ndarray, v: np.ndarray, threshold: float, i: int, f: float
-         ) -> RowCoefficients:
-    """The (interpolated) row at fraction ``f`` of interval ``i`` as the numpy path has it
-    (``u``, ``inv_v``, ``flowing``; L is not needed by the failure policy)."""
+def _row(setup: Setup, i: int, f: float) -> RowCoefficients:
+    """The (interpolated) row at fraction ``f`` of interval ``i`` of ``setup``'s march as the
+    numpy path has it (the failure policy reads ``u``, ``inv_v`` and ``flowing``)."""
+    u, v, L, threshold = setup.u, setup.v, setup.kinematics.L, setup.v_threshold
     if f == 0.0:
-        u_f, v_f = u[i], v[i]
+        u_f, v_f, L_f = u[i], v[i], L[i]
     elif f == 1.0:
-        u_f, v_f = u[i + 1], v[i + 1]
+        u_f, v_f, L_f = u[i + 1], v[i + 1], L[i + 1]
     else:
         u_f, v_f = (1.0 - f) * u[i] + f * u[i + 1], (1.0 - f) * v[i] + f * v[i + 1]
+        L_f = (1.0 - f) * L[i] + f * L[i + 1]
     flowing = v_f > threshold
     if 0.0 < f < 1.0:
         flowing &= (v[i] > threshold) & (v[i + 1] > threshold)
     inv_v = np.where(flowing, 1.0 / np.where(flowing, v_f, 1.0), 0.0)
-    return RowCoefficients(L=None, u=u_f, inv_v=inv_v, flowing=flowing)
+    return RowCoefficients(L=L_f, u=u_f, inv_v=inv_v, flowing=flowing)
 
 
 def _failures(setups, i, k, old, new, fractions, active, invalid, counts, errors) -> None:
@@ -290,8 +297,8 @@ def _failures(setups, i, k, old, new, fractions, active, invalid, counts, errors
     for p in np.flatnonzero(counts[:, 1]):
         counts[p, 1] = 0
         setup = setups[p]
-        row_old = _row(setup.u, setup.v, setup.v_threshold, i, fractions[k])
-        row_new = _row(setup.u, setup.v, setup.v_threshold, i, fractions[k + 1])
+        row_old = _row(setup, i, fractions[k])
+        row_new = _row(setup, i, fractions[k + 1])
         try:
             new[p], invalid[p] = step_policy(setup, i, k, old[p], new[p].copy(),
                                              row_new.flowing, invalid[p].copy(), row_old,

@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
-from orientflow.schemes.base import Scheme, StepResult
+from typing import Any
+
+import numpy as np
+
+from orientflow.schemes.base import StatelessScheme, StepResult
+from orientflow.schemes.problem import RowProblem
+from orientflow.schemes.spaces import PreparedRow
 
 
-class Explicit(Scheme):
+class Explicit(StatelessScheme):
     """``s_new = s_old + h G(s_old)``: the thesis's explicit march (FTCS for the advection).
 
     First order in y; unstable for advection-dominated rows unless the psi term damps enough.
@@ -14,10 +20,11 @@ class Explicit(Scheme):
     name = "explicit"
     order = 1
 
-    def step(self, problem, s_old, old, new, h):
-        return StepResult(s_old + h * problem.G(s_old, *old))
+    def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
+             new: PreparedRow, h: float, state: None) -> tuple[StepResult, None]:
+        return StepResult(s_old + h * problem.G(s_old, *old)), None
 
-    def compiled_step(self):
+    def compiled_step(self) -> tuple[Any, ...] | None:
         from orientflow.schemes import kernels
 
         if not kernels.enabled():
@@ -27,7 +34,7 @@ class Explicit(Scheme):
         return (explicit_step,)
 
 
-class Heun(Scheme):
+class Heun(StatelessScheme):
     """Explicit trapezoidal rule (RK2): predictor Euler, corrector averages both slopes.
 
     Second order in y; its stability region covers part of the imaginary axis, unlike
@@ -37,7 +44,8 @@ class Heun(Scheme):
     name = "heun"
     order = 2
 
-    def step(self, problem, s_old, old, new, h):
+    def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
+             new: PreparedRow, h: float, state: None) -> tuple[StepResult, None]:
         slope_old = problem.G(s_old, *old)
         predicted = s_old + h * slope_old
-        return StepResult(s_old + 0.5 * h * (slope_old + problem.G(predicted, *new)))
+        return StepResult(s_old + 0.5 * h * (slope_old + problem.G(predicted, *new))), None

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from orientflow.schemes.base import Scheme, StepResult
+from orientflow.schemes.base import StatelessScheme, StepResult
+from orientflow.schemes.problem import RowProblem
+from orientflow.schemes.spaces import PreparedRow
 
 
-class ImplicitFsolve(Scheme):
+class ImplicitFsolve(StatelessScheme):
     """Backward Euler in y, each row's system solved by ``fsolve`` with its defaults.
 
     Args:
@@ -25,10 +27,11 @@ class ImplicitFsolve(Scheme):
     def __init__(self, tol: float = 1e-10) -> None:
         self.tol = float(tol)
 
-    def options(self) -> dict:
+    def options(self) -> dict[str, float]:
         return {"tol": self.tol}
 
-    def step(self, problem, s_old, old, new, h):
+    def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
+             new: PreparedRow, h: float, state: None) -> tuple[StepResult, None]:
         shape = s_old.shape
 
         def residual(flat: np.ndarray) -> np.ndarray:
@@ -41,4 +44,4 @@ class ImplicitFsolve(Scheme):
                                                  full_output=True)
         worst = int(np.argmax(np.abs(info["fvec"]).reshape(shape).max(axis=1)))
         return StepResult(solution.reshape(shape), int(info["nfev"]), status == 1,
-                          "" if status == 1 else f"fsolve: {message}", worst)
+                          "" if status == 1 else f"fsolve: {message}", worst), None

@@ -12,9 +12,15 @@ the classical estimate for a linearly convergent iteration) is below ``tol``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import numpy as np
 
+from orientflow.schemes.banded import Factors
 from orientflow.schemes.base import Scheme, StepResult
+from orientflow.schemes.problem import RowProblem
+from orientflow.schemes.spaces import PreparedRow
 
 # A contraction rate above this means the frozen Jacobian is too far from the current one.
 _REFRESH_RATE = 0.1
@@ -25,8 +31,25 @@ def _worst_column(update: np.ndarray) -> int:
     return int(np.argmax(np.nan_to_num(np.abs(update), nan=np.inf).max(axis=1)))
 
 
-class Theta(Scheme):
+@dataclass(frozen=True)
+class NewtonMemory:
+    """What a converged theta step leaves the next one, for its predictor (1/mm each).
+
+    Attributes:
+        slope: ``G`` at the state the step returned, ``(nx, m)``: for backward Euler exactly
+            ``(s_new - s_old) / h``, free; None for other theta (computed when needed).
+        start_slope: ``G`` at the step's start state, ``(nx, m)``.
+    """
+
+    slope: np.ndarray | None
+    start_slope: np.ndarray
+
+
+class Theta(Scheme[NewtonMemory | None]):
     """Theta-method with simplified-Newton iterations; see the module docstring.
+
+    Its state is the :class:`NewtonMemory` of the last step when that step converged, else
+    None: the two slopes extrapolate the next step's predictor.
 
     Args:
         tol: bound on the estimated error of the row's solution in each component of A
@@ -34,37 +57,40 @@ class Theta(Scheme):
         max_iterations: Newton iterations before the step is declared not converged.
     """
 
-    theta: float = 1.0
+    theta: ClassVar[float] = 1.0
     implicit = True
 
     def __init__(self, tol: float = 1e-10, max_iterations: int = 20) -> None:
         self.tol, self.max_iterations = float(tol), int(max_iterations)
-        # (state, row, slope at that state or None, slope at the step's start) of the last
-        # converged step.  Backward Euler's slope at the state it returned is exactly
-        # (s_new - s_old) / h, free; the two slopes extrapolate the next step's predictor.
-        self._last_step: tuple | None = None
 
-    def options(self) -> dict:
+    def options(self) -> dict[str, float]:
         return {"tol": self.tol, "max_iterations": self.max_iterations, "theta": self.theta}
 
-    def step(self, problem, s_old, old, new, h):
-        result = self._newton(problem, s_old, old, new, h, predict=True)
+    def init(self, problem: RowProblem, h: float) -> NewtonMemory | None:
+        return None
+
+    def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
+             new: PreparedRow, h: float, state: NewtonMemory | None
+             ) -> tuple[StepResult, NewtonMemory | None]:
+        result, memory = self._newton(problem, s_old, old, new, h, state, predict=True)
         if result.converged and np.abs(result.s).max() <= 1.0 + 1e-9:
-            return result
+            return result, memory
         # Where h |G| is large (rows just above the outlet, extreme r_g) the extrapolated
         # predictor can start Newton in the basin of a spurious root (|A| >> 1) or of
-        # divergence; the start row's state is a safe start (stress matrix, issue 6).
-        retry = self._newton(problem, s_old, old, new, h, predict=False)
+        # divergence; the start row's state is a safe start (stress matrix, issue 6).  It
+        # reuses the memory of the step before only if the first attempt left none.
+        retry, retry_memory = self._newton(problem, s_old, old, new, h,
+                                           None if result.converged else state, predict=False)
         retry.iterations += result.iterations
-        return retry if retry.converged else result
+        return (retry, retry_memory) if retry.converged else (result, memory)
 
-    def _newton(self, problem, s_old, old, new, h, predict: bool):
+    def _newton(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
+                new: PreparedRow, h: float, memory: NewtonMemory | None, predict: bool
+                ) -> tuple[StepResult, NewtonMemory | None]:
+        """One Newton solve of the step, and the memory it leaves (None unless converged)."""
         theta_h = self.theta * h
-        slope_old = slope_before = None
-        if self._last_step is not None:
-            last_s, last_row, last_slope, last_start_slope = self._last_step
-            if s_old is last_s and old[0] is last_row:
-                slope_old, slope_before = last_slope, last_start_slope
+        slope_old = memory.slope if memory is not None else None
+        slope_before = memory.start_slope if memory is not None else None
         if slope_old is None:
             slope_old = problem.G(s_old, *old)
         explicit_part = s_old + (h - theta_h) * slope_old if self.theta < 1.0 else s_old
@@ -78,11 +104,13 @@ class Theta(Scheme):
             s = s_old + h * ((1.0 + self.theta) * slope_old - self.theta * slope_before)
         if not np.all(np.isfinite(s)):
             s = s_old.copy()
-        row, _ = new
+        row = new.coefficients
         coupling = theta_h * row.u * row.inv_v
         identity = np.eye(problem.m)
-        factors = None
+        factors: Factors | None = None
         previous = np.inf
+        size = np.inf
+        update = np.zeros_like(s)
         for iteration in range(1, self.max_iterations + 1):
             if factors is None:
                 slope, jacobian = problem.G_and_jacobian(s, *new)
@@ -92,7 +120,7 @@ class Theta(Scheme):
                 if factors[2] != 0:
                     return StepResult(s, iteration, False,
                                       f"singular Newton system (LAPACK info {factors[2]})",
-                                      max(int(factors[2]) - 1, -1) // problem.m)
+                                      max(int(factors[2]) - 1, -1) // problem.m), None
                 previous = np.inf
             else:
                 slope = problem.G(s, *new)
@@ -102,24 +130,24 @@ class Theta(Scheme):
             size = float(np.abs(update).max())
             if not np.isfinite(size):
                 return StepResult(s, iteration, False, "non-finite Newton update",
-                                  _worst_column(update))
+                                  _worst_column(update)), None
             if size <= self.tol:
-                return self._converged(s, s_old, new, h, slope_old, iteration)
+                return self._converged(s, s_old, h, slope_old, iteration)
             if np.isfinite(previous):
                 rate = size / previous
                 if rate < 1.0 and rate / (1.0 - rate) * size <= self.tol:
-                    return self._converged(s, s_old, new, h, slope_old, iteration)
+                    return self._converged(s, s_old, h, slope_old, iteration)
                 if rate > _REFRESH_RATE:
                     factors = None
             previous = size
         return StepResult(s, self.max_iterations, False,
                           f"Newton did not converge in {self.max_iterations} iterations "
-                          f"(last update {size:.2e})", _worst_column(update))
+                          f"(last update {size:.2e})", _worst_column(update)), None
 
-    def _converged(self, s, s_old, new, h, slope_old, iteration: int) -> StepResult:
+    def _converged(self, s: np.ndarray, s_old: np.ndarray, h: float, slope_old: np.ndarray,
+                   iteration: int) -> tuple[StepResult, NewtonMemory]:
         slope_new = (s - s_old) / h if self.theta == 1.0 else None
-        self._last_step = (s, new[0], slope_new, slope_old)
-        return StepResult(s, iteration)
+        return StepResult(s, iteration), NewtonMemory(slope_new, slope_old)
 
 
 class Implicit(Theta):

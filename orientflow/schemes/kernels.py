@@ -139,6 +139,6 @@ def jit(function: Callable) -> Callable:
     numba = None if mode() == "never" else _load_numba()
     if numba is None:  # kernels defined without numba stay unused in this process
         _plain = True
-        function.py_func = function
+        function.py_func = function  # type: ignore[attr-defined]
         return function
     return numba.njit(cache=True, nogil=True, error_model="numpy")(function)

@@ -33,6 +33,9 @@ The velocity gradient still comes from the scene's kinematics.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+from typing import ClassVar
+
 import numpy as np
 from scipy import sparse
 
@@ -40,7 +43,8 @@ from orientflow.errors import ConfigError, SceneError
 from orientflow.kinematics import PlanarRates, derivative_matrix
 from orientflow.schemes.banded import BandedRowSolver
 from orientflow.schemes.base import Scheme, StepResult
-from orientflow.schemes.spaces import PlanarSpace
+from orientflow.schemes.problem import Parameters, RowProblem
+from orientflow.schemes.spaces import PlanarSpace, PreparedRow, RowCoefficients
 from orientflow.tensors import deviatoric_norm, sym
 
 FOURTH_ORDER_CENTRAL = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
@@ -111,58 +115,67 @@ def planar_growth_bound(L: np.ndarray, lam, psi) -> np.ndarray:
     return 2.0 * np.maximum(extreme, 0.0) + np.maximum(psi * dev_norm, 0.0)
 
 
-class LinearisedTheta(Scheme):
+@dataclass(frozen=True)
+class LinearisedState:
+    """What a linearised march keeps from step to step (:meth:`LinearisedTheta.init`).
+
+    Attributes:
+        dx: ``(nx, nx)`` matrix of the advection's d/dx, 1/mm (order ``x_order``).
+        solver: the row systems' banded solver.
+        basis: ``(m, 3, 3)`` tensors of the space's unit states; trace_weights: ``(m,)``
+            their traces (``tr A = s . trace_weights``).
+        planar: the planar space (closed-form operators).
+        end_operator: for a law that does not depend on A, ``((lam, psi), blocks)`` with the
+            operator ``inv_v Op`` ``(nx, m, m)`` of the row the last step landed on, which is
+            the next step's start row; None otherwise.
+    """
+
+    dx: sparse.csr_matrix
+    solver: BandedRowSolver
+    basis: np.ndarray
+    trace_weights: np.ndarray
+    planar: bool
+    end_operator: tuple[tuple[float, float], np.ndarray] | None = None
+
+
+class LinearisedTheta(Scheme[LinearisedState]):
     """Theta-method on the linearised variable ``B``; see the module docstring.
 
     Args:
         x_order: order of the x-derivative of the advection term, 2 or 4.
     """
 
-    theta: float = 1.0
+    theta: ClassVar[float] = 1.0
     implicit = True
 
     def __init__(self, x_order: int = 2) -> None:
         if x_order not in (2, 4):
             raise ConfigError(f"x_order must be 2 or 4, got {x_order!r}")
         self.x_order = int(x_order)
-        self._cache_key = None
 
-    def options(self) -> dict:
+    def options(self) -> dict[str, float]:
         return {"theta": self.theta, "x_order": self.x_order}
 
-    def _setup(self, problem) -> None:
-        key = (problem.nx, problem.dx, problem.space.m, type(problem.space))
-        if key == self._cache_key:
-            return
+    def init(self, problem: RowProblem, h: float) -> LinearisedState:
         space = problem.space
-        self._dx = x_derivative_matrix(problem.nx, problem.dx, self.x_order)
-        self._layout = BandedRowSolver(self._dx, space.m)
-        self._basis = space.unpack(np.eye(space.m))  # (m, 3, 3) tensors of the unit states
-        self._trace_weights = np.trace(self._basis, axis1=-2, axis2=-1)
-        self._identity = np.eye(space.m)
-        self._diagonal = np.arange(space.m)
-        self._planar = isinstance(space, PlanarSpace)
-        self._memo: list = []
-        self._cache_key = key
+        dx = x_derivative_matrix(problem.nx, problem.dx, self.x_order)
+        basis = space.unpack(np.eye(space.m))
+        return LinearisedState(dx=dx, solver=BandedRowSolver(dx, space.m), basis=basis,
+                               trace_weights=np.trace(basis, axis1=-2, axis2=-1),
+                               planar=isinstance(space, PlanarSpace))
 
-    def _operator(self, problem, row, lam, psi) -> np.ndarray:
+    def _operator(self, state: LinearisedState, problem: RowProblem, row: RowCoefficients,
+                  lam: Parameters, psi: Parameters) -> np.ndarray:
         """``inv_v Op`` as node blocks ``(nx, m, m)`` (output, input component), 1/mm."""
-        constant = np.ndim(lam) == 0 and np.ndim(psi) == 0
-        if constant:
-            # A step's end row is the next step's start row: reuse its operator.
-            for memo_row, memo_key, memo_blocks in self._memo:
-                if memo_row is row and memo_key == (float(lam), float(psi)):
-                    return memo_blocks
-        if self._planar:
+        if state.planar:
             blocks = planar_operator(row.L, np.asarray(lam, float), np.asarray(psi, float))
             blocks *= row.inv_v[:, None, None]
-        else:
-            blocks = self._generic_operator(problem, row, lam, psi)
-        if constant:
-            self._memo = [*self._memo[-3:], (row, (float(lam), float(psi)), blocks)]
-        return blocks
+            return blocks
+        return self._generic_operator(state, problem, row, lam, psi)
 
-    def _generic_operator(self, problem, row, lam, psi) -> np.ndarray:
+    @staticmethod
+    def _generic_operator(state: LinearisedState, problem: RowProblem, row: RowCoefficients,
+                          lam: Parameters, psi: Parameters) -> np.ndarray:
         """``inv_v Op`` for any space, from the images of the space's basis tensors."""
         L = row.L
         D = sym(L)
@@ -171,38 +184,41 @@ class LinearisedTheta(Scheme):
         lam_nodes = lam[..., None, None] if lam.ndim else lam
         M = L - D + lam_nodes * D  # W + lam D
         c = psi * deviatoric_norm(D) / 3.0
-        ME = np.einsum("nab,kbc->nkac", M * row.inv_v[:, None, None], self._basis)
+        ME = np.einsum("nab,kbc->nkac", M * row.inv_v[:, None, None], state.basis)
         images = ME + np.swapaxes(ME, -1, -2)
         diagonal = np.arange(3)
         images[..., diagonal, diagonal] += ((c * row.inv_v)[:, None]
-                                            * self._trace_weights)[..., None]
+                                            * state.trace_weights)[..., None]
         return np.swapaxes(problem.space.pack(images), -1, -2)
 
-    def _advection(self, row, s: np.ndarray) -> np.ndarray:
-        return (row.u * row.inv_v)[:, None] * (self._dx @ s)
-
-    def _theta_step(self, problem, s_old, row_old, row_new, h, lam, psi, theta
-                    ) -> tuple[np.ndarray, int]:
+    def _theta_step(self, state: LinearisedState, s_old: np.ndarray, row_old: RowCoefficients,
+                    row_new: RowCoefficients, h: float, operator_old: np.ndarray,
+                    operator_new: np.ndarray) -> tuple[np.ndarray, int]:
         """``(A_new, LAPACK info)`` of one unshifted theta step in B (see ``_normalised``)."""
-        slope = (np.einsum("npq,nq->np", self._operator(problem, row_old, lam, psi), s_old)
-                 - self._advection(row_old, s_old))
+        theta = self.theta
+        advection = (row_old.u * row_old.inv_v)[:, None] * (state.dx @ s_old)
+        slope = np.einsum("npq,nq->np", operator_old, s_old) - advection
         rhs = s_old + (1.0 - theta) * h * slope
-        blocks = self._identity - theta * h * self._operator(problem, row_new, lam, psi)
+        blocks = np.eye(s_old.shape[1]) - theta * h * operator_new
         coupling = theta * h * row_new.u * row_new.inv_v
-        B, info = self._layout.solve(blocks, coupling, rhs)
-        return self._normalised(B), info
+        B, info = state.solver.solve(blocks, coupling, rhs)
+        return self._normalised(state, B), info
 
-    def _backward_euler_step(self, problem, s_old, row_new, h, lam, psi
-                             ) -> tuple[np.ndarray, int]:
+    def _backward_euler_step(self, state: LinearisedState, s_old: np.ndarray,
+                             row_new: RowCoefficients, h: float, operator: np.ndarray,
+                             lam: Parameters, psi: Parameters) -> tuple[np.ndarray, int]:
         """``(A_new, LAPACK info)`` of the shifted backward-Euler step (see ``_shift``)."""
-        operator = self._operator(problem, row_new, lam, psi)
-        sigma = self._shift(problem, operator, s_old, row_new, h, lam, psi)
-        blocks = self._identity - h * operator
-        blocks[:, self._diagonal, self._diagonal] -= h * sigma[:, None]
-        B, info = self._layout.solve(blocks, h * row_new.u * row_new.inv_v, s_old)
-        return self._normalised(B), info
+        sigma = self._shift(state, operator, s_old, row_new, h, lam, psi)
+        m = s_old.shape[1]
+        blocks = np.eye(m) - h * operator
+        diagonal = np.arange(m)
+        blocks[:, diagonal, diagonal] -= h * sigma[:, None]
+        B, info = state.solver.solve(blocks, h * row_new.u * row_new.inv_v, s_old)
+        return self._normalised(state, B), info
 
-    def _shift(self, problem, operator, s_old, row, h, lam, psi) -> np.ndarray:
+    def _shift(self, state: LinearisedState, operator: np.ndarray, s_old: np.ndarray,
+               row: RowCoefficients, h: float, lam: Parameters, psi: Parameters
+               ) -> np.ndarray:
         """Per-node scalar ``sigma`` (1/mm) added to the operator of a backward-Euler step.
 
         A scalar field added to the operator rescales B along streamlines and leaves A
@@ -213,51 +229,67 @@ class LinearisedTheta(Scheme):
         at most 2 (unshifted it flips the sign of B once ``h`` times the rate reaches 1, as
         it did just above the outlet).
         """
-        trace_rate = np.einsum("npq,nq->np", operator, s_old) @ self._trace_weights
-        bound = self._growth_bound(problem, row, lam, psi) * row.inv_v
+        trace_rate = np.einsum("npq,nq->np", operator, s_old) @ state.trace_weights
+        bound = self._growth_bound(state, row, lam, psi) * row.inv_v
         return np.minimum(-trace_rate, 0.5 / h - bound)
 
-    def _growth_bound(self, problem, row, lam, psi) -> np.ndarray:
+    @staticmethod
+    def _growth_bound(state: LinearisedState, row: RowCoefficients, lam: Parameters,
+                      psi: Parameters) -> np.ndarray:
         lam, psi = np.asarray(lam, float), np.asarray(psi, float)
-        if self._planar:
+        if state.planar:
             return planar_growth_bound(row.L, lam, psi)
         D = sym(row.L)
         lam_nodes = lam[..., None, None] if lam.ndim else lam
         return (2.0 * np.maximum(np.linalg.eigvalsh(lam_nodes * D)[..., -1], 0.0)
                 + np.maximum(psi * deviatoric_norm(D), 0.0))
 
-    def _normalised(self, B: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _normalised(state: LinearisedState, B: np.ndarray) -> np.ndarray:
         """``A = B / tr B``; NaN rows where ``tr B <= 0``."""
-        trace = B @ self._trace_weights
+        trace = B @ state.trace_weights
         # A non-positive trace means B left the cone of realisable tensors: report it as a
         # non-finite state, which the driver treats as divergence.
         scale = np.where(trace > 0.0, 1.0 / np.where(trace > 0.0, trace, 1.0), np.nan)
         return B * scale[:, None]
 
-    def step(self, problem, s_old, old, new, h):
-        self._setup(problem)
-        row_old, row_new = old[0], new[0]
+    def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
+             new: PreparedRow, h: float, state: LinearisedState
+             ) -> tuple[StepResult, LinearisedState]:
+        row_old, row_new = old.coefficients, new.coefficients
         if problem.law.depends_on_A and self.theta != 1.0:
             lam, psi = problem.parameters(s_old + 0.5 * h * problem.G(s_old, *old))
         else:
             lam, psi = problem.parameters(s_old)
+        constant = np.ndim(lam) == 0 and np.ndim(psi) == 0
+        key = (float(lam), float(psi)) if constant else None
+        operator_new = self._operator(state, problem, row_new, lam, psi)
         solves = 1
         if self.theta == 1.0:
-            s, info = self._backward_euler_step(problem, s_old, row_new, h, lam, psi)
+            s, info = self._backward_euler_step(state, s_old, row_new, h, operator_new, lam,
+                                                psi)
         else:
-            s, info = self._theta_step(problem, s_old, row_old, row_new, h, lam, psi,
-                                       self.theta)
-            if info != 0 or not self._realisable(problem, s):
+            # The start row is the row the last step landed on: reuse its operator.
+            remembered = state.end_operator
+            operator_old = (remembered[1] if remembered is not None and remembered[0] == key
+                            else self._operator(state, problem, row_old, lam, psi))
+            s, info = self._theta_step(state, s_old, row_old, row_new, h, operator_old,
+                                       operator_new)
+            if info != 0 or not self._realisable(state, problem, s):
                 # Crank-Nicolson is not L-stable: where h times a decay rate is large (rows
                 # just above the outlet) its amplification tends to -1 and can flip a
                 # component of B.  Such a step is redone with the shifted backward Euler.
-                s, info = self._backward_euler_step(problem, s_old, row_new, h, lam, psi)
+                s, info = self._backward_euler_step(state, s_old, row_new, h, operator_new,
+                                                    lam, psi)
                 solves = 2
+        state = replace(state, end_operator=(key, operator_new) if key is not None else None)
         if info != 0:
-            return StepResult(s_old.copy(), solves, False, f"singular linear system (info {info})")
-        return StepResult(s, solves)
+            return (StepResult(s_old.copy(), solves, False,
+                               f"singular linear system (info {info})"), state)
+        return StepResult(s, solves), state
 
-    def _realisable(self, problem, s: np.ndarray) -> bool:
+    @staticmethod
+    def _realisable(state: LinearisedState, problem: RowProblem, s: np.ndarray) -> bool:
         """All of the row's tensors have non-negative eigenvalues (and are finite).
 
         Any negative eigenvalue triggers the fallback, even where the start state already
@@ -266,7 +298,7 @@ class LinearisedTheta(Scheme):
         """
         if not np.all(np.isfinite(s)):
             return False
-        if self._planar:
+        if state.planar:
             a, b, c, e = s.T
             in_plane_min = 0.5 * (a + c) - np.sqrt((0.5 * (a - c)) ** 2 + b**2)
             return bool(min(in_plane_min.min(), e.min()) >= -1e-12)

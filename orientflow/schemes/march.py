@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 
 from orientflow.errors import ConfigError, SolverError
 from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator, max_speed
+from orientflow.kinematics import Kinematics
 from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.base import Scheme
@@ -18,11 +20,11 @@ from orientflow.schemes.implicit import CrankNicolson, Implicit
 from orientflow.schemes.linearised import CrankNicolsonLinear, ImplicitLinear
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.semi_lagrangian import SemiLagrangian, departure_points, midpoint_guess
-from orientflow.schemes.spaces import RowCoefficients, choose_space
+from orientflow.schemes.spaces import PreparedRow, RowCoefficients, Space, choose_space
 from orientflow.solution import Diagnostics, Solution
 from orientflow.tensors import Realisability, check_realisable
 
-SCHEMES: dict[str, type[Scheme]] = {
+SCHEMES: dict[str, type[Scheme[Any]]] = {
     cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
                               ImplicitLinear, CrankNicolsonLinear, SemiLagrangian)
 }
@@ -108,7 +110,7 @@ class _FailurePolicy:
         return dependent
 
 
-def make_scheme(scheme: str | Scheme, **options) -> Scheme:
+def make_scheme(scheme: str | Scheme[Any], **options: Any) -> Scheme[Any]:
     """A scheme instance from its name (see ``SCHEMES``) and options, or the instance itself."""
     if isinstance(scheme, Scheme):
         return scheme
@@ -117,7 +119,10 @@ def make_scheme(scheme: str | Scheme, **options) -> Scheme:
     return SCHEMES[scheme](**options)
 
 
-def _take(batch, index):
+_Batch = TypeVar("_Batch")
+
+
+def _take(batch: _Batch, index: int) -> _Batch:
     """The entry ``index`` of a dataclass whose array fields share leading axes."""
     # Filled through __dict__: a frozen dataclass's __init__ costs more than the views.
     entry = object.__new__(type(batch))
@@ -138,34 +143,41 @@ class _Rows:
     """
 
     def __init__(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, v_threshold: float,
-                 problem: RowProblem, substeps: int, scheme: Scheme | None = None,
+                 problem: RowProblem, substeps: int, scheme: Scheme[Any] | None = None,
                  h: float = 0.0) -> None:
         self.L, self.u, self.v, self.v_threshold = L, u, v, v_threshold
         self.problem, self.substeps = problem, substeps
-        self.scheme, self.h = scheme or Scheme(), h
-        self._last, self._last_index = None, -1
-        self._chunk, self._chunk_rows = None, range(0)
+        self.scheme, self.h = scheme, h
+        self._last: PreparedRow | None = None
+        self._last_index = -1
+        self._chunk: PreparedRow | None = None
+        self._chunk_rows = range(0)
 
-    def _prepare(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, flowing: np.ndarray):
+    def _prepare(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, flowing: np.ndarray
+                 ) -> PreparedRow:
         inv_v = np.where(flowing, 1.0 / np.where(flowing, v, 1.0), 0.0)
         row = RowCoefficients(L=L, u=u, inv_v=inv_v, flowing=flowing)
-        return row, self.scheme.prepare(self.problem, row, self.h)
+        data = (self.problem.prepare(row) if self.scheme is None
+                else self.scheme.prepare(self.problem, row, self.h))
+        return PreparedRow(row, data)
 
-    def _grid_row(self, i: int) -> tuple[RowCoefficients, object]:
+    def _grid_row(self, i: int) -> PreparedRow:
         # Grid rows are prepared in chunks: vectorised, with memory bounded on large grids.
         if i not in self._chunk_rows:
             self._chunk_rows = range(i, min(i + _CHUNK_ROWS, self.v.shape[0]))
             rows = slice(self._chunk_rows.start, self._chunk_rows.stop)
             self._chunk = self._prepare(self.L[rows], self.u[rows], self.v[rows],
                                         self.v[rows] > self.v_threshold)
+        assert self._chunk is not None
         row, prepared = self._chunk
         k = i - self._chunk_rows.start
-        return _take(row, k), _take(prepared, k)
+        return PreparedRow(_take(row, k), _take(prepared, k))
 
-    def steps(self, i: int) -> list[tuple[RowCoefficients, object]]:
-        """``substeps + 1`` (row, prepared) pairs from grid row ``i`` to row ``i + 1``."""
+    def steps(self, i: int) -> list[PreparedRow]:
+        """``substeps + 1`` prepared rows from grid row ``i`` to row ``i + 1``."""
         if self.substeps == 1:
-            first = self._last if self._last_index == i else self._grid_row(i)
+            first = (self._last if self._last is not None and self._last_index == i
+                     else self._grid_row(i))
             pairs = [first, self._grid_row(i + 1)]
             self._last, self._last_index = pairs[-1], i + 1
             return pairs
@@ -181,14 +193,14 @@ class _Rows:
         flowing = v > self.v_threshold
         flowing[1:-1] &= flowing[0] & flowing[-1]
         row, prepared = self._prepare(L, u, v, flowing)
-        pairs = [(_take(row, k), _take(prepared, k)) for k in range(self.substeps + 1)]
-        return pairs
+        return [PreparedRow(_take(row, k), _take(prepared, k))
+                for k in range(self.substeps + 1)]
 
 
 def solve(
     scene: Scene,
     law: Law,
-    scheme: str | Scheme = "semi_lagrangian",
+    scheme: str | Scheme[Any] = "semi_lagrangian",
     *,
     substeps: int = 1,
     v_min: float = 1e-3,
@@ -202,7 +214,7 @@ def solve(
     max_courant: float | None = None,
     check: bool = True,
     compiled: bool | None = None,
-    **scheme_options,
+    **scheme_options: Any,
 ) -> Solution:
     """March the steady orientation field of ``scene`` under ``law`` from the inlet row down.
 
@@ -255,10 +267,10 @@ def solve(
     if not (isinstance(stagnant_noise, (int, float)) and stagnant_noise >= 0):
         raise ConfigError(f"stagnant_noise must be a number >= 0, got {stagnant_noise!r}")
     stepper = make_scheme(scheme, **scheme_options)
-    options = dict(substeps=substeps, v_min=v_min, on_failure=on_failure,
-                   exact_gradient=exact_gradient, gradient=gradient,
-                   stagnant_noise=stagnant_noise, velocity_noise=velocity_noise, space=space,
-                   divergence_bound=divergence_bound, max_courant=max_courant, check=check)
+    options: dict[str, Any] = dict(
+        substeps=substeps, v_min=v_min, on_failure=on_failure, exact_gradient=exact_gradient,
+        gradient=gradient, stagnant_noise=stagnant_noise, velocity_noise=velocity_noise,
+        space=space, divergence_bound=divergence_bound, max_courant=max_courant, check=check)
     from orientflow.schemes import batch
 
     work = scene.shape[0] * scene.shape[1] * substeps
@@ -288,11 +300,11 @@ class Setup:
 
     scene: Scene
     law: Law
-    stepper: Scheme
-    kinematics: object
+    stepper: Scheme[Any]
+    kinematics: Kinematics
     u: np.ndarray
     v: np.ndarray
-    space: object
+    space: Space
     problem: RowProblem
     constant_parameters: tuple[float, float] | None
     v_threshold: float
@@ -307,7 +319,7 @@ class Setup:
     check: bool
 
 
-def set_up(scene: Scene, law: Law, stepper: Scheme, *, substeps: int = 1, v_min: float = 1e-3,
+def set_up(scene: Scene, law: Law, stepper: Scheme[Any], *, substeps: int = 1, v_min: float = 1e-3,
            on_failure: str = "raise", exact_gradient: bool = False,
            gradient: str | GradientEstimator | None = DEFAULT_GRADIENT,
            stagnant_noise: float = 1.0, velocity_noise: float | None = None,
@@ -371,21 +383,28 @@ def march_numpy(setup: Setup) -> Solution:
     s = state_space.pack(scene.A_inlet)
     states[0] = s
     invalid = inlet_policy(setup, s)
+    state = stepper.init(problem, h)
     for i in range(ny - 1):
         steps = rows.steps(i)
+        if substeps > 1 and i > 0:
+            # The interval's rows are prepared afresh: what the scheme carried over from the
+            # last step of the interval above starts over (one substep: the next step
+            # starts on the very row the last one landed on, and carries on).
+            state = stepper.init(problem, h)
         for k in range(substeps):
             old, new = steps[k], steps[k + 1]
-            flowing = new[0].flowing
+            flowing = new.coefficients.flowing
             problem.set_row(i, k / substeps)
-            result = stepper.step(problem, s, old, new, h)
+            result, state = stepper.step(problem, s, old, new, h, state)
             diagnostics.newton_iterations += result.iterations
             diagnostics.newton_iterations_max = max(diagnostics.newton_iterations_max,
                                                     result.iterations)
             s_new = result.s
             if not flowing.all():
                 np.copyto(s_new, s, where=~flowing[:, None])
-            s, invalid = step_policy(setup, i, k, s, s_new, flowing, invalid, old[0], new[0],
-                                     result.converged, result.message, result.column)
+            s, invalid = step_policy(setup, i, k, s, s_new, flowing, invalid,
+                                     old.coefficients, new.coefficients, result.converged,
+                                     result.message, result.column)
         invalid = row_policy(setup, i, invalid)
         states[i + 1] = s
     return finish(setup, states, time.perf_counter() - start)

@@ -18,10 +18,15 @@ from orientflow.laws.inputs import FlowRow
 from orientflow.schemes.banded import BandedRowSolver, Factors
 from orientflow.schemes.spaces import (
     RowCoefficients,
+    RowData,
     Space,
+    SpaceRow,
     law_parameters_and_gradient,
     law_term_from_gradient,
 )
+
+# A law's lam or psi: a scalar (a law of r_g alone) or one value per node ``(nx,)``.
+Parameters = np.ndarray | float
 
 # Up to this many nodes per row, dA/dx is one dense matrix product (a single BLAS call beats
 # half a dozen slicing operations); beyond it the O(nx^2) product would dominate.
@@ -45,7 +50,7 @@ class RowProblem:
                  L: np.ndarray | None = None) -> None:
         self.space, self.law, self.r_g, self.nx, self.dx = space, law, r_g, nx, dx
         self.m = space.m
-        self._constant_parameters = None
+        self._constant_parameters: tuple[float, float] | None = None
         # The law's kinematic inputs on every grid row (computed once per solve, only for a
         # law that declared them) and at the row the current step starts from.
         self.flow: FlowRow | None = None
@@ -77,11 +82,11 @@ class RowProblem:
         """``(lam, psi)`` of a law that does not depend on A, else None."""
         return self._constant_parameters
 
-    def prepare(self, row: RowCoefficients) -> object:
+    def prepare(self, row: RowCoefficients) -> SpaceRow:
         """The space's per-row coefficients (any leading axes), with a constant law folded in."""
         return self.space.prepare(row, *(self._constant_parameters or ()))
 
-    def parameters(self, s: np.ndarray) -> tuple[np.ndarray | float, np.ndarray | float]:
+    def parameters(self, s: np.ndarray) -> tuple[Parameters, Parameters]:
         """``(lam, psi)`` at the states ``s`` of shape ``(nx, m)``."""
         if self._constant_parameters is not None:
             return self._constant_parameters
@@ -93,23 +98,27 @@ class RowProblem:
             return self._dense_dx @ s
         return derivative(s, self.dx, axis=0)
 
-    def G(self, s: np.ndarray, row: RowCoefficients, prepared: object) -> np.ndarray:
+    def G(self, s: np.ndarray, row: RowCoefficients, prepared: RowData) -> np.ndarray:
         """``dA/dy`` at the states ``s`` ``(nx, m)`` of a row; 0 at stagnant nodes. In 1/mm."""
         lam, psi = self.parameters(s)
         return self.space.slope(s, prepared, row, lam, psi, self.dx_derivative(s))
 
-    def G_and_jacobian(self, s: np.ndarray, row: RowCoefficients, prepared: object
+    def G_and_jacobian(self, s: np.ndarray, row: RowCoefficients, prepared: RowData
                        ) -> tuple[np.ndarray, np.ndarray]:
-        """``G(s)`` and the node-local part of ``dG/ds``, shape ``(nx, m, m)``.
+        """``G(s)`` and the node-local part of ``dG/ds``, shape ``(nx, m, m)``, at a row
+        whose data the state space prepared (:meth:`prepare`).
 
         The advection part of the Jacobian, ``-inv_v u Dx``, is applied by :meth:`solve`.
         """
         if self._constant_parameters is not None:
-            lam, psi = self._constant_parameters
-            G = self.space.slope(s, prepared, row, lam, psi, self.dx_derivative(s))
-            return G, self.space.slope_jacobian(s, prepared, row, lam, psi)
+            lam0, psi0 = self._constant_parameters
+            G = self.space.slope(s, prepared, row, lam0, psi0, self.dx_derivative(s))
+            return G, self.space.slope_jacobian(s, prepared, row, lam0, psi0)
+        if not isinstance(prepared, SpaceRow):
+            raise TypeError(f"G_and_jacobian needs the state space's row data, got "
+                            f"{type(prepared).__name__}")
         lam, psi, dlam, dpsi = law_parameters_and_gradient(self.space, self.law, self.r_g, s,
-                                                                flow=self._flow_row)
+                                                           flow=self._flow_row)
         stretch, F = self.space.stretch_and_rhs(s, prepared, lam, psi)
         J = self.space.jacobian(s, prepared, lam, psi)
         J += law_term_from_gradient(self.space, s, stretch, prepared.dev_norm, dlam, dpsi)

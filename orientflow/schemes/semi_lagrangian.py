@@ -59,12 +59,20 @@ operation is one numpy call over a row.  Every function below is a pure function
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 
 from orientflow.kinematics import PlanarRates
-from orientflow.schemes.base import Scheme, StepResult
-from orientflow.schemes.spaces import GeneralSpace, PlanarSpace, RowCoefficients
+from orientflow.schemes.base import StatelessScheme, StepResult
+from orientflow.schemes.problem import RowProblem
+from orientflow.schemes.spaces import (
+    GeneralSpace,
+    PlanarSpace,
+    PreparedRow,
+    RowCoefficients,
+    RowData,
+)
 from orientflow.tensors import deviatoric_norm, sym
 
 # Packed components whose sum is tr A: (A11, A12, A22, A33) and (A11, A22, A33, ...).
@@ -227,7 +235,9 @@ def interpolate_limited(s: np.ndarray, xi: np.ndarray, planar: bool) -> np.ndarr
 
 
 # -- reaction -------------------------------------------------------------------------------
-def planar_exponential(n11, m12, m21, p) -> tuple[np.ndarray, ...]:
+def planar_exponential(n11, m12, m21, p
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                  np.ndarray]:
     """``exp(t M)`` of the planar ``M = W + lam D`` up to a positive scalar per node.
 
     Arguments are entries of ``t M``: ``n11 = t lam (d11 - d22)/2``, ``m12 = t (lam d12 + w)``,
@@ -365,7 +375,7 @@ def react(s: np.ndarray, scaled: np.ndarray, offset: np.ndarray, factor: np.ndar
 
 # -- per-row coefficients -------------------------------------------------------------------
 @dataclass(frozen=True)
-class CharacteristicRow:
+class CharacteristicRow(RowData):
     """Per-row coefficients of the semi-Lagrangian step; leading axes ``(...)`` = rows.
 
     Attributes:
@@ -393,6 +403,15 @@ class CharacteristicRow:
     gradient_t: np.ndarray | None = None
     spin_t: np.ndarray | None = None
 
+    def reaction(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(scaled, offset, factor, shift)`` of an A-independent law's half-step reaction
+        (the arguments of :func:`react`), or None for a law that depends on A."""
+        if self.scaled is None or self.offset is None or self.factor is None:
+            return None
+        if self.shift is None:
+            return None
+        return self.scaled, self.offset, self.factor, self.shift
+
 
 def _per_node(value, shape: tuple[int, ...]) -> np.ndarray:
     """A law's ``lam`` or ``psi`` (scalar or per node) as a float array of ``shape``."""
@@ -406,7 +425,7 @@ def _nodes_last(array: np.ndarray, node_axis: int) -> np.ndarray:
 
 
 # -- the scheme -----------------------------------------------------------------------------
-class SemiLagrangian(Scheme):
+class SemiLagrangian(StatelessScheme):
     """Semi-Lagrangian march with exact local B-form steps; see the module docstring.
 
     Realisable at every node for any velocity field and step when ``psi >= 0``; second order
@@ -416,11 +435,12 @@ class SemiLagrangian(Scheme):
     name = "semi_lagrangian"
     order = 2
 
-    def options(self) -> dict:
+    def options(self) -> dict[str, str]:
         return {"interpolation": "cubic Lagrange limited towards linear (positive "
                                  "semi-definite)", "departure": "midpoint rule"}
 
-    def prepare(self, problem, row: RowCoefficients, h: float) -> CharacteristicRow:
+    def prepare(self, problem: RowProblem, row: RowCoefficients, h: float
+                ) -> CharacteristicRow:
         """The per-row coefficients (:class:`CharacteristicRow`), vectorised over rows."""
         planar = isinstance(problem.space, PlanarSpace)
         L = row.L
@@ -457,7 +477,7 @@ class SemiLagrangian(Scheme):
                                  offset=_nodes_last(offset, -2), factor=factor,
                                  shift=_nodes_last(shift, -2))
 
-    def compiled_step(self):
+    def compiled_step(self) -> tuple[Any, ...] | None:
         from orientflow.schemes import kernels
 
         if not kernels.enabled():
@@ -466,18 +486,19 @@ class SemiLagrangian(Scheme):
 
         return (react_and_advect, react_and_land)
 
-    def step(self, problem, s_old, old, new, h):
-        old_row, new_row = old[1], new[1]
+    def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
+             new: PreparedRow, h: float, state: None) -> tuple[StepResult, None]:
+        # The driver hands each step what prepare returned for its rows.
+        old_row, new_row = cast(CharacteristicRow, old.data), cast(CharacteristicRow, new.data)
         planar = isinstance(problem.space, PlanarSpace)
         xi = departure_points(old_row.u_v, new_row.u_v, new_row.midpoint, h / problem.dx)
         s = np.ascontiguousarray(s_old.T)
-        if old_row.scaled is not None:
+        old_reaction, new_reaction = old_row.reaction(), new_row.reaction()
+        if old_reaction is not None and new_reaction is not None:
             trace_rows = PLANAR_TRACE if planar else GENERAL_TRACE
-            s = react(s, old_row.scaled, old_row.offset, old_row.factor, old_row.shift,
-                      trace_rows)
+            s = react(s, *old_reaction, trace_rows)
             s = interpolate_limited(s, xi, planar)
-            s = react(s, new_row.scaled, new_row.offset, new_row.factor, new_row.shift,
-                      trace_rows)
+            s = react(s, *new_reaction, trace_rows)
         else:
             lam, psi = (_per_node(value, xi.shape) for value in problem.parameters(s_old))
             s = self._react_depending_on_A(problem, s, old_row, planar, lam, psi)
@@ -494,13 +515,15 @@ class SemiLagrangian(Scheme):
                                   np.maximum(psi_second, 0.0), psi_second)
             s = self._react_depending_on_A(problem, s, new_row, planar,
                                            2.0 * lam_mid - linear_at(lam, xi), psi_second)
-        return StepResult(np.ascontiguousarray(s.T))
+        return StepResult(np.ascontiguousarray(s.T)), None
 
     @staticmethod
-    def _react_depending_on_A(problem, s: np.ndarray, row: CharacteristicRow, planar: bool,
-                              lam: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    def _react_depending_on_A(problem: RowProblem, s: np.ndarray, row: CharacteristicRow,
+                              planar: bool, lam: np.ndarray, psi: np.ndarray) -> np.ndarray:
         """A reaction step on states ``s`` ``(m, nx)`` with per-node ``lam, psi`` ``(nx,)``."""
         factor = np.exp(-0.5 * psi * row.dev_t)
+        if row.gradient_t is None:
+            raise ValueError("the row was prepared for a law that does not depend on A")
         if planar:
             n11, g12, gw, p = row.gradient_t
             lam_g12 = lam * g12

@@ -11,13 +11,16 @@ the law alone.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from orientflow.errors import ConfigError
 from orientflow.kinematics import Kinematics, PlanarRates
 from orientflow.laws.base import Law
+from orientflow.laws.inputs import FlowRow
 from orientflow.tensors import ISOTROPIC, deviatoric_norm, rate, skew, sym
 
 
@@ -38,17 +41,47 @@ class RowCoefficients:
     flowing: np.ndarray
 
 
-class Space:
-    """Interface of a state space (see module docstring)."""
+class RowData:
+    """Base class of what a scheme prepares per row (:meth:`Scheme.prepare`).
+
+    A subclass is a frozen dataclass whose array attributes share the leading axes of the
+    rows they were prepared for: the driver prepares many rows in one call and hands each
+    step the slices of its start and end rows.
+    """
+
+
+class SpaceRow(RowData):
+    """What a state space prepares per row (:meth:`Space.prepare`): the coefficients its
+    right-hand side and Jacobian reuse, ``|D'|`` (1/s, ``(...)``) among them."""
+
+    dev_norm: np.ndarray
+
+
+class PreparedRow(NamedTuple):
+    """A row as a step receives it: its coefficients and what the scheme prepared for it."""
+
+    coefficients: RowCoefficients
+    data: RowData
+
+
+class Space(ABC):
+    """Abstract base class of a state space (see the module docstring).
+
+    A space sets ``m`` (components carried per node) and ``isotropic`` (the packed ``I/3``)
+    and implements :meth:`pack`, :meth:`unpack`, :meth:`prepare`, :meth:`stretch_and_rhs` and
+    :meth:`jacobian`; the rest has defaults built on those.
+    """
 
     m: int
     isotropic: np.ndarray
 
+    @abstractmethod
     def pack(self, A: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        """Packed states ``(..., m)`` of tensors ``A`` ``(..., 3, 3)``."""
 
+    @abstractmethod
     def unpack(self, s: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        """Tensors ``(..., 3, 3)`` of packed states ``s`` ``(..., m)``."""
 
     def eigenvalue_range(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Smallest and largest eigenvalue of the tensors of packed states ``s`` ``(n, m)``."""
@@ -69,15 +102,15 @@ class Space:
         return ~(finite & (smallest >= -tol) & (largest <= 1.0 + tol)
                  & (np.abs(self.trace(safe) - 1.0) <= tol))
 
+    @abstractmethod
     def prepare(self, row: RowCoefficients, lam: float | None = None,
-                psi: float | None = None) -> object:
+                psi: float | None = None) -> SpaceRow:
         """Per-row quantities reused by every rhs/Jacobian evaluation of that row.
 
         Vectorised over any leading axes of the row's arrays (the driver prepares many rows
         in one call).  ``lam, psi``: the constant parameters of an A-independent law, if any,
         which a space may fold into its coefficients.
         """
-        raise NotImplementedError
 
     def rhs(self, s, prepared, lam, psi) -> np.ndarray:
         """The rate F packed, shape of ``s``."""
@@ -97,17 +130,17 @@ class Space:
         J *= row.inv_v[:, None, None]
         return J
 
+    @abstractmethod
     def stretch_and_rhs(self, s, prepared, lam, psi) -> tuple[np.ndarray, np.ndarray]:
         """``(stretch, F)``: the bracket ``D A + A D - 2 (A:D) A`` and the full rate, packed."""
-        raise NotImplementedError
 
+    @abstractmethod
     def jacobian(self, s, prepared, lam, psi) -> np.ndarray:
         """``dF/ds`` at fixed (lam, psi), shape ``(nx, m, m)`` (output, input)."""
-        raise NotImplementedError
 
 
 @dataclass(frozen=True)
-class _PlanarRow:
+class _PlanarRow(SpaceRow):
     """Per-node coefficients of the planar model, leading axes ``(...)`` = nodes (or rows).
 
     ``dvec`` gives ``A:D = dvec . s``.  ``spin`` and ``stretch_linear`` are the 4x4 matrices of
@@ -215,7 +248,7 @@ class PlanarSpace(Space):
                           lam2_v=2.0 * lam * inv_v, u_v=row.u * inv_v)
 
     def _matrices(self, p: _PlanarRow) -> tuple[np.ndarray, np.ndarray]:
-        if p.spin is None:
+        if p.spin is None or p.stretch_linear is None:
             return _planar_matrices(p)
         return p.spin, p.stretch_linear
 
@@ -230,6 +263,7 @@ class PlanarSpace(Space):
         """The rate F packed, shape of ``s``."""
         A_dot_D = np.einsum("...k,...k->...", p.dvec, s)
         if self._uses_K(p, lam, psi):
+            assert p.K is not None and p.k0 is not None  # prepared with (lam, psi)
             F = np.einsum("...pq,...q->...p", p.K, s)
             F += p.k0
             F -= (2.0 * lam) * A_dot_D[..., None] * s
@@ -239,6 +273,8 @@ class PlanarSpace(Space):
     def slope(self, s, p: _PlanarRow, row, lam, psi, ds_dx):
         if not self._uses_K(p, lam, psi):
             return super().slope(s, p, row, lam, psi, ds_dx)
+        assert (p.K_v is not None and p.k0_v is not None and p.lam2_v is not None
+                and p.u_v is not None)  # prepared with (lam, psi)
         A_dot_D = np.einsum("...k,...k->...", p.dvec, s)
         G = np.einsum("...pq,...q->...p", p.K_v, s)
         G += p.k0_v
@@ -249,6 +285,7 @@ class PlanarSpace(Space):
     def slope_jacobian(self, s, p: _PlanarRow, row, lam, psi):
         if not self._uses_K(p, lam, psi):
             return super().slope_jacobian(s, p, row, lam, psi)
+        assert p.K_v is not None and p.lam2_v is not None  # prepared with (lam, psi)
         A_dot_D = np.einsum("...k,...k->...", p.dvec, s)
         J = p.K_v - p.lam2_v[..., None, None] * (s[..., :, None] * p.dvec[..., None, :])
         diagonal = np.arange(4)
@@ -270,6 +307,7 @@ class PlanarSpace(Space):
         A_dot_D = np.einsum("...k,...k->...", p.dvec, s)
         diagonal = np.arange(4)
         if self._uses_K(p, lam, psi):
+            assert p.K is not None  # prepared with (lam, psi)
             J = p.K - (2.0 * lam) * (s[..., :, None] * p.dvec[..., None, :])
             J[..., diagonal, diagonal] -= (2.0 * lam) * A_dot_D[..., None]
             return J
@@ -290,7 +328,7 @@ for _k, (_i, _j) in enumerate(_GENERAL_INDEX):
 
 
 @dataclass(frozen=True)
-class _GeneralRow:
+class _GeneralRow(SpaceRow):
     L: np.ndarray
     D: np.ndarray
     W: np.ndarray
@@ -351,7 +389,7 @@ def law_jacobian_term(space: Space, law: Law, r_g: float, s: np.ndarray, stretch
 
 
 def law_parameters_and_gradient(space: Space, law: Law, r_g: float, s: np.ndarray,
-                                step: float = 1e-7, flow: object | None = None
+                                step: float = 1e-7, flow: FlowRow | None = None
                                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(lam, psi, dlam/ds, dpsi/ds)`` at states ``s`` ``(nx, m)`` in one law evaluation.
 
@@ -392,5 +430,6 @@ def choose_space(kinematics: Kinematics, A_inlet: np.ndarray, space: str = "auto
     return PlanarSpace() if kinematics.planar and inlet_planar else GeneralSpace()
 
 
-__all__ = ["GeneralSpace", "ISOTROPIC", "PlanarSpace", "RowCoefficients", "Space",
+__all__ = ["GeneralSpace", "ISOTROPIC", "PlanarSpace", "PreparedRow", "RowCoefficients",
+           "RowData", "Space", "SpaceRow",
            "choose_space", "law_jacobian_term", "law_parameters_and_gradient"]
