@@ -34,7 +34,7 @@ import json
 import os
 import sys
 import time
-from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,7 +50,7 @@ from orientflow.scenes.silo import axisymmetric_inlet, cone_velocity, silo_veloc
 from orientflow.tensors import rate, zeta
 
 CACHE_ENV = "ORIENTFLOW_REFERENCE_CACHE"
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2  # 2: the field is described by its generator functions
 
 
 @dataclass
@@ -95,92 +95,45 @@ Velocity = tuple[np.ndarray, np.ndarray, np.ndarray]  # u, v (mm/s) and L (1/s) 
 
 
 @dataclass(frozen=True)
-class _Field(ABC):
+class _Field:
     """An analytic scene in the frame of its grid, x (mm; the radius of an axisymmetric
-    scene) and y (mm, downward), with the inlet of its generator (``inlet_eigenvalues``,
-    ``inlet_tilt`` in radians)."""
+    scene) and y (mm, downward): its generator's exact velocity and inlet.
 
+    Attributes:
+        flow: the generator's velocity function ``flow(X, z, *flow_parameters) -> (u, v, L)``
+            (:func:`hopper_velocity`, :func:`silo_velocity`, :func:`cone_velocity`), with
+            ``X = x - x_centre`` and z the height above the outlet (or apex).
+        flow_parameters: its parameters after ``(X, z)``.
+        x_centre: x of the hopper's centre, mm (0: the axis of an axisymmetric scene).
+        z_of_y0: z of ``y = 0``, mm.
+        inlet_of: the generator's inlet ``inlet_of(X, size, eigenvalues, tilt)``
+            (:func:`inlet_orientation`, :func:`axisymmetric_inlet`); ``inlet_size`` its
+            width (hopper) or wall radius at the top row (axisymmetric), mm.
+        inlet_eigenvalues, inlet_tilt: the inlet's eigenvalues and tilt (radians).
+    """
+
+    flow: Callable[..., Velocity]
+    flow_parameters: tuple[float, ...]
+    x_centre: float
+    z_of_y0: float
+    inlet_of: Callable[..., np.ndarray]
+    inlet_size: float
     inlet_eigenvalues: tuple[float, float, float]
     inlet_tilt: float
-    z_of_y0: float  # height above the outlet (or the cone's apex) of y = 0, mm
 
-    @abstractmethod
     def velocity(self, x: np.ndarray, y: np.ndarray) -> Velocity:
         """``(u, v, L)`` at the points ``(x, y)`` (any broadcasting shapes)."""
+        return self.flow(x - self.x_centre, self.z_of_y0 - y, *self.flow_parameters)
 
-    @abstractmethod
     def inlet(self, x: np.ndarray) -> np.ndarray:
         """The inlet tensors ``(n, 3, 3)`` at ``x`` ``(n,)``."""
+        return self.inlet_of(x - self.x_centre, self.inlet_size, self.inlet_eigenvalues,
+                             self.inlet_tilt)
 
-
-@dataclass(frozen=True)
-class _HopperField(_Field):
-    """The analytic planar hopper (:func:`orientflow.kinematic_hopper`)."""
-
-    width: float
-    outlet_width: float
-    B: float
-    mean_velocity: float
-    x_centre: float
-
-    def velocity(self, x: np.ndarray, y: np.ndarray) -> Velocity:
-        return hopper_velocity(x - self.x_centre, self.z_of_y0 - y, self.width,
-                               self.outlet_width, self.B, self.mean_velocity)
-
-    def inlet(self, x: np.ndarray) -> np.ndarray:
-        return inlet_orientation(x - self.x_centre, self.width, self.inlet_eigenvalues,
-                                 self.inlet_tilt)
-
-
-@dataclass(frozen=True)
-class _AxisymmetricField(_Field):
-    """An analytic axisymmetric scene: its inlet is :func:`axisymmetric_inlet` with the
-    wall radius :attr:`inlet_radius` (mm) of the top row."""
-
-    @property
-    @abstractmethod
-    def inlet_radius(self) -> float:
-        """The wall radius of the top row, mm."""
-
-    def inlet(self, x: np.ndarray) -> np.ndarray:
-        return axisymmetric_inlet(x, self.inlet_radius, self.inlet_eigenvalues,
-                                  self.inlet_tilt)
-
-
-@dataclass(frozen=True)
-class _SiloField(_AxisymmetricField):
-    """The analytic silo (:func:`orientflow.kinematic_silo`)."""
-
-    radius: float
-    orifice_radius: float
-    B: float
-    mean_velocity: float
-
-    @property
-    def inlet_radius(self) -> float:
-        return self.radius
-
-    def velocity(self, x: np.ndarray, y: np.ndarray) -> Velocity:
-        return silo_velocity(x, self.z_of_y0 - y, self.radius, self.orifice_radius, self.B,
-                             self.mean_velocity)
-
-
-@dataclass(frozen=True)
-class _ConeField(_AxisymmetricField):
-    """The analytic conical hopper (:func:`orientflow.conical_hopper`)."""
-
-    half_angle: float
-    profile_width: float
-    flux: float
-    top_radius: float
-
-    @property
-    def inlet_radius(self) -> float:
-        return self.top_radius
-
-    def velocity(self, x: np.ndarray, y: np.ndarray) -> Velocity:
-        return cone_velocity(x, self.z_of_y0 - y, self.half_angle, self.profile_width,
-                             self.flux)
+    def description(self) -> dict[str, object]:
+        """What identifies the field, JSON-ready (for the cache key)."""
+        return {name: getattr(value, "__name__", value)
+                for name, value in self.__dict__.items()}
 
 
 ANALYTIC_GENERATORS = ("orientflow.kinematic_hopper", "orientflow.kinematic_silo",
@@ -199,25 +152,25 @@ def _analytic_field(scene: Scene) -> _Field:
                              "(noise or edits); its velocity is no longer the analytic field")
     first, second, third = (float(e) for e in p["inlet_eigenvalues"])
     eigenvalues, tilt = (first, second, third), float(p["inlet_tilt_rad"])
+    last_row = float(scene.y[-1])
     if p["generator"] == "orientflow.kinematic_silo":
-        return _SiloField(inlet_eigenvalues=eigenvalues, inlet_tilt=tilt,
-                          z_of_y0=float(p["height_above_orifice_mm"]) + float(scene.y[-1]),
-                          radius=float(p["radius_mm"]),
-                          orifice_radius=float(p["orifice_radius_mm"]), B=float(p["B_mm"]),
-                          mean_velocity=float(p["mean_velocity_mm_s"]))
+        radius = float(p["radius_mm"])
+        return _Field(silo_velocity, (radius, float(p["orifice_radius_mm"]), float(p["B_mm"]),
+                                      float(p["mean_velocity_mm_s"])),
+                      0.0, float(p["height_above_orifice_mm"]) + last_row,
+                      axisymmetric_inlet, radius, eigenvalues, tilt)
     if p["generator"] == "orientflow.conical_hopper":
         z_outlet = float(p["z_of_last_row_mm"])
-        return _ConeField(inlet_eigenvalues=eigenvalues, inlet_tilt=tilt,
-                          z_of_y0=z_outlet + float(scene.y[-1]),
-                          half_angle=float(np.radians(p["half_angle_deg"])),
-                          profile_width=float(p["profile_width"]),
-                          flux=float(p["outlet_velocity_mm_s"]) * z_outlet**2,
-                          top_radius=float(p["top_radius_mm"]))
-    return _HopperField(inlet_eigenvalues=eigenvalues, inlet_tilt=tilt,
-                        z_of_y0=float(p["height_above_outlet_mm"]) + float(scene.y[-1]),
-                        width=float(p["width_mm"]), outlet_width=float(p["outlet_width_mm"]),
-                        B=float(p["B_mm"]), mean_velocity=float(p["mean_velocity_mm_s"]),
-                        x_centre=float(scene.x.mean()))
+        return _Field(cone_velocity, (float(np.radians(p["half_angle_deg"])),
+                                      float(p["profile_width"]),
+                                      float(p["outlet_velocity_mm_s"]) * z_outlet**2),
+                      0.0, z_outlet + last_row, axisymmetric_inlet, float(p["top_radius_mm"]),
+                      eigenvalues, tilt)
+    width = float(p["width_mm"])
+    return _Field(hopper_velocity, (width, float(p["outlet_width_mm"]), float(p["B_mm"]),
+                                    float(p["mean_velocity_mm_s"])),
+                  float(scene.x.mean()), float(p["height_above_outlet_mm"]) + last_row,
+                  inlet_orientation, width, eigenvalues, tilt)
 
 
 def default_cache_dir() -> Path:
@@ -229,7 +182,7 @@ def default_cache_dir() -> Path:
 def _cache_key(scene: Scene, field_: _Field, law: Law, nodes: np.ndarray, rtol: float,
                atol: float, v_min: float) -> str:
     description = {
-        "version": _CACHE_VERSION, "field": field_.__dict__, "x": [scene.x[0], scene.dx,
+        "version": _CACHE_VERSION, "field": field_.description(), "x": [scene.x[0], scene.dx,
         scene.x.size], "y": [scene.y[0], scene.dy, scene.y.size], "r_g": scene.r_g,
         "law": [type(law).__module__, type(law).__qualname__, law.values],
         "rtol": rtol, "atol": atol, "v_min": v_min,

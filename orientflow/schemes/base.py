@@ -75,6 +75,16 @@ class Scheme(ABC, Generic[StateT]):
     order: ClassVar[int] = 1
     implicit: ClassVar[bool] = False
 
+    def __init_subclass__(cls, **class_attributes: Any) -> None:
+        """``class Implicit(Theta, name="implicit", order=1, theta=1.0)`` sets those class
+        attributes, each one the bases declare (a variant of a scheme in one line)."""
+        unknown = sorted(key for key in class_attributes if not hasattr(cls, key))
+        if unknown:
+            raise TypeError(f"scheme {cls.__name__}: its bases declare no {unknown}")
+        super().__init_subclass__()
+        for key, value in class_attributes.items():
+            setattr(cls, key, value)
+
     def prepare(self, problem: RowProblem, row: RowCoefficients, h: float) -> RowData:
         """Per-row data that ``step`` receives in ``old.data`` and ``new.data``; default the
         state space's (:meth:`RowProblem.prepare`).

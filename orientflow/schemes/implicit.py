@@ -150,17 +150,9 @@ class Theta(Scheme[NewtonMemory | None]):
         return StepResult(s, iteration), NewtonMemory(slope_new, slope_old)
 
 
-class Implicit(Theta):
+class Implicit(Theta, name="implicit", order=1, theta=1.0):
     """Backward Euler in y (thesis eq. 3.9), first order, L-stable."""
 
-    name = "implicit"
-    order = 1
-    theta = 1.0
 
-
-class CrankNicolson(Theta):
+class CrankNicolson(Theta, name="crank_nicolson", order=2, theta=0.5):
     """Trapezoidal rule in y (Crank-Nicolson), second order, A-stable."""
-
-    name = "crank_nicolson"
-    order = 2
-    theta = 0.5

@@ -305,17 +305,9 @@ class LinearisedTheta(Scheme[LinearisedState]):
         return bool(np.linalg.eigvalsh(problem.space.unpack(s))[:, 0].min() >= -1e-12)
 
 
-class ImplicitLinear(LinearisedTheta):
+class ImplicitLinear(LinearisedTheta, name="implicit_linear", order=1, theta=1.0):
     """Backward Euler on the linearised variable B: one banded solve per step."""
 
-    name = "implicit_linear"
-    order = 1
-    theta = 1.0
 
-
-class CrankNicolsonLinear(LinearisedTheta):
+class CrankNicolsonLinear(LinearisedTheta, name="crank_nicolson_linear", order=2, theta=0.5):
     """Crank-Nicolson on the linearised variable B: one banded solve per step, second order."""
-
-    name = "crank_nicolson_linear"
-    order = 2
-    theta = 0.5
