@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from orientflow.errors import SceneError
@@ -118,23 +120,43 @@ def inlet_orientation(X: np.ndarray, width: float, eigenvalues: tuple[float, flo
     return A
 
 
+def analytic_scene(generator: str, nx: int, ny: int, spacing: float,
+                   velocity: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
+                   inlet: np.ndarray, *, r_g: float, name: str,
+                   window: tuple[int, int, int, int] | None, geometry: str = "planar",
+                   **parameters: object) -> Scene:
+    """A scene of one of the analytic generators, with the provenance a reference reads.
+
+    Args:
+        generator: ``kinematic_hopper``, ``kinematic_silo`` or ``conical_hopper``.
+        nx, ny, spacing: the grid, ``nx`` by ``ny`` nodes ``spacing`` mm apart from (0, 0).
+        velocity: ``(u, v, L)`` of the generator at the heights ``z`` ``(ny, 1)`` (mm) of the
+            rows above the outlet: ``z = velocity_height + (y_last - y)``; see ``parameters``.
+        inlet: the inlet tensors ``(nx, 3, 3)``.
+        r_g, name, window, geometry: as :class:`~orientflow.scenes.scene.Scene`.
+        **parameters: the generator's parameters as recorded in the provenance (mm, mm/s,
+            degrees, radians as their names say), in the order given: ``spacing_mm``,
+            ``inlet_eigenvalues`` and ``inlet_tilt_rad`` among them; None is not recorded.
+    """
+    x, y = np.arange(nx) * spacing, np.arange(ny) * spacing
+    u, v, L = velocity(y)
+    provenance: dict[str, object] = {"generator": f"orientflow.{generator}", "synthetic": True}
+    if geometry != "planar":
+        provenance["geometry"] = geometry
+    provenance.update((key, value) for key, value in parameters.items() if value is not None)
+    return Scene(x=x, y=y, u=u, v=v, r_g=r_g, geometry=geometry, A_inlet=inlet, name=name,
+                 grad_exact=L, window=window, provenance=provenance)
+
+
 def kinematic_hopper(
     *,
-    width: float = 130.0,
-    outlet_width: float = 10.0,
-    B: float = 2.0,
+    width: float = 130.0, outlet_width: float = 10.0, B: float = 2.0,
     height_above_outlet: float = 1.712,
-    nx: int = 78,
-    ny: int = 119,
-    spacing: float = 1.712,
-    r_g: float = RICE_R_G,
-    mean_velocity: float = 10.0,
-    inlet_eigenvalues: tuple[float, float, float] = (0.6, 0.25, 0.15),
-    inlet_tilt: float = 0.15,
-    window: tuple[int, int, int, int] | None = THESIS_WINDOW,
-    name: str | None = None,
-    wall_layer: float | None = None,
-    wall_slip: float = 1.0,
+    nx: int = 78, ny: int = 119, spacing: float = 1.712,
+    r_g: float = RICE_R_G, mean_velocity: float = 10.0,
+    inlet_eigenvalues: tuple[float, float, float] = (0.6, 0.25, 0.15), inlet_tilt: float = 0.15,
+    window: tuple[int, int, int, int] | None = THESIS_WINDOW, name: str | None = None,
+    wall_layer: float | None = None, wall_slip: float = 1.0,
 ) -> Scene:
     """A flat-bottom hopper scene with the analytic kinematic-model velocity field.
 
@@ -154,26 +176,22 @@ def kinematic_hopper(
         wall_layer, wall_slip: wall friction (see :func:`hopper_velocity`); None: shear-free
             walls.
     """
-    x = np.arange(nx) * spacing
-    y = np.arange(ny) * spacing
-    X = x - x.mean()
-    z = height_above_outlet + (y[-1] - y)
-    u, v, L = hopper_velocity(X[None, :], z[:, None], width, outlet_width, B, mean_velocity,
-                              wall_layer, wall_slip)
+    X = np.arange(nx) * spacing
+    X = X - X.mean()
     if window == THESIS_WINDOW and (nx, ny) != (78, 119):
         window = None
-    return Scene(
-        x=x, y=y, u=u, v=v, r_g=r_g,
-        A_inlet=inlet_orientation(X, width, inlet_eigenvalues, inlet_tilt),
-        name=name or f"kinematic_hopper_W0-{outlet_width:g}mm_B-{B:g}mm",
-        grad_exact=L, window=window,
-        provenance={
-            "generator": "orientflow.kinematic_hopper", "synthetic": True,
-            "width_mm": width, "outlet_width_mm": outlet_width, "B_mm": B,
-            "height_above_outlet_mm": height_above_outlet, "spacing_mm": spacing,
-            "mean_velocity_mm_s": mean_velocity, "inlet_eigenvalues": list(inlet_eigenvalues),
-            "inlet_tilt_rad": inlet_tilt,
-            **({} if wall_layer is None else {"wall_layer_mm": wall_layer,
-                                               "wall_slip": wall_slip}),
-        },
-    )
+
+    def velocity(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        z = height_above_outlet + (y[-1] - y)
+        return hopper_velocity(X[None, :], z[:, None], width, outlet_width, B, mean_velocity,
+                               wall_layer, wall_slip)
+
+    return analytic_scene(
+        "kinematic_hopper", nx, ny, spacing, velocity,
+        inlet_orientation(X, width, inlet_eigenvalues, inlet_tilt), r_g=r_g,
+        name=name or f"kinematic_hopper_W0-{outlet_width:g}mm_B-{B:g}mm", window=window,
+        width_mm=width, outlet_width_mm=outlet_width, B_mm=B,
+        height_above_outlet_mm=height_above_outlet, spacing_mm=spacing,
+        mean_velocity_mm_s=mean_velocity, inlet_eigenvalues=list(inlet_eigenvalues),
+        inlet_tilt_rad=inlet_tilt, wall_layer_mm=wall_layer,
+        wall_slip=None if wall_layer is None else wall_slip)

@@ -17,12 +17,15 @@ from __future__ import annotations
 import numpy as np
 from scipy import special
 
-from orientflow.scenes.hopper import RICE_R_G
+from orientflow.scenes.hopper import RICE_R_G, analytic_scene
 from orientflow.scenes.scene import Scene
 
 # Rows 5..110 as the thesis window, and the columns within 27.4 mm of the axis (16 nodes at
 # 1.712 mm, the half-width of the thesis window's 31 columns about the outlet).
 SILO_WINDOW = (4, 110, 0, 17)
+# The default inlet's eigenvalues (r-z major, r-z minor, hoop): A_rr = A_theta_theta on the
+# axis, where the major axis is horizontal (see axisymmetric_inlet).
+AXISYMMETRIC_INLET = (0.45, 0.10, 0.45)
 
 
 def _silo_modes(radius: float, B: float, z_min: float) -> np.ndarray:
@@ -151,25 +154,14 @@ def axisymmetric_inlet(r: np.ndarray, radius: float, eigenvalues: tuple[float, f
     return A
 
 
-def _grid(nx: int, ny: int, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    return np.arange(nx) * spacing, np.arange(ny) * spacing
-
-
 def kinematic_silo(
     *,
-    radius: float | None = None,
-    orifice_radius: float = 5.0,
-    B: float = 2.0,
+    radius: float | None = None, orifice_radius: float = 5.0, B: float = 2.0,
     height_above_orifice: float = 1.712,
-    nx: int = 39,
-    ny: int = 119,
-    spacing: float = 1.712,
-    r_g: float = RICE_R_G,
-    mean_velocity: float = 10.0,
-    inlet_eigenvalues: tuple[float, float, float] = (0.45, 0.10, 0.45),
-    inlet_tilt: float = 0.15,
-    window: tuple[int, int, int, int] | None = SILO_WINDOW,
-    name: str | None = None,
+    nx: int = 39, ny: int = 119, spacing: float = 1.712,
+    r_g: float = RICE_R_G, mean_velocity: float = 10.0,
+    inlet_eigenvalues: tuple[float, float, float] = AXISYMMETRIC_INLET, inlet_tilt: float = 0.15,
+    window: tuple[int, int, int, int] | None = SILO_WINDOW, name: str | None = None,
 ) -> Scene:
     """A flat-bottomed cylindrical silo with a central orifice, axisymmetric.
 
@@ -189,42 +181,32 @@ def kinematic_silo(
         window: analysis window; the default :data:`SILO_WINDOW` is kept only on a grid
             that contains it.
     """
-    x, y = _grid(nx, ny, spacing)
-    radius = float(x[-1]) if radius is None else float(radius)
-    z = height_above_orifice + (y[-1] - y)
-    u, v, L = silo_velocity(x[None, :], z[:, None], radius, orifice_radius, B, mean_velocity)
+    r = np.arange(nx) * spacing
+    R = float(r[-1]) if radius is None else float(radius)
     if window is not None and (window[1] > ny or window[3] > nx):
         window = None
-    return Scene(
-        x=x, y=y, u=u, v=v, r_g=r_g, geometry="axisymmetric",
-        A_inlet=axisymmetric_inlet(x, radius, inlet_eigenvalues, inlet_tilt),
-        name=name or f"kinematic_silo_R0-{orifice_radius:g}mm_B-{B:g}mm",
-        grad_exact=L, window=window,
-        provenance={
-            "generator": "orientflow.kinematic_silo", "synthetic": True,
-            "geometry": "axisymmetric", "radius_mm": radius,
-            "orifice_radius_mm": orifice_radius, "B_mm": B,
-            "height_above_orifice_mm": height_above_orifice, "spacing_mm": spacing,
-            "mean_velocity_mm_s": mean_velocity, "inlet_eigenvalues": list(inlet_eigenvalues),
-            "inlet_tilt_rad": inlet_tilt,
-        },
-    )
+
+    def velocity(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        z = height_above_orifice + (y[-1] - y)
+        return silo_velocity(r[None, :], z[:, None], R, orifice_radius, B, mean_velocity)
+
+    return analytic_scene(
+        "kinematic_silo", nx, ny, spacing, velocity,
+        axisymmetric_inlet(r, R, inlet_eigenvalues, inlet_tilt), r_g=r_g,
+        name=name or f"kinematic_silo_R0-{orifice_radius:g}mm_B-{B:g}mm", window=window,
+        geometry="axisymmetric", radius_mm=R, orifice_radius_mm=orifice_radius, B_mm=B,
+        height_above_orifice_mm=height_above_orifice, spacing_mm=spacing,
+        mean_velocity_mm_s=mean_velocity, inlet_eigenvalues=list(inlet_eigenvalues),
+        inlet_tilt_rad=inlet_tilt)
 
 
 def conical_hopper(
     *,
-    half_angle_deg: float = 30.0,
-    outlet_radius: float = 5.0,
-    profile_width: float = 1.0,
-    nx: int = 39,
-    ny: int = 119,
-    spacing: float = 1.712,
-    r_g: float = RICE_R_G,
-    outlet_velocity: float = 100.0,
-    inlet_eigenvalues: tuple[float, float, float] = (0.45, 0.10, 0.45),
-    inlet_tilt: float = 0.15,
-    window: tuple[int, int, int, int] | None = None,
-    name: str | None = None,
+    half_angle_deg: float = 30.0, outlet_radius: float = 5.0, profile_width: float = 1.0,
+    nx: int = 39, ny: int = 119, spacing: float = 1.712,
+    r_g: float = RICE_R_G, outlet_velocity: float = 100.0,
+    inlet_eigenvalues: tuple[float, float, float] = AXISYMMETRIC_INLET, inlet_tilt: float = 0.15,
+    window: tuple[int, int, int, int] | None = None, name: str | None = None,
 ) -> Scene:
     """A conical hopper with radial flow into its apex, axisymmetric.
 
@@ -241,26 +223,24 @@ def conical_hopper(
         Others as :func:`kinematic_silo` (the inlet's R is the wall radius of the top row).
     """
     half_angle = np.radians(half_angle_deg)
-    x, y = _grid(nx, ny, spacing)
+    r = np.arange(nx) * spacing
     z_outlet = outlet_radius / np.tan(half_angle)
-    z = z_outlet + (y[-1] - y)
     flux = outlet_velocity * z_outlet**2
-    u, v, L = cone_velocity(x[None, :], z[:, None], half_angle, profile_width, flux)
-    top_radius = float(z[0] * np.tan(half_angle))
-    return Scene(
-        x=x, y=y, u=u, v=v, r_g=r_g, geometry="axisymmetric",
-        A_inlet=axisymmetric_inlet(x, top_radius, inlet_eigenvalues, inlet_tilt),
+    top_radius = float((z_outlet + (ny - 1) * spacing) * np.tan(half_angle))
+
+    def velocity(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        z = z_outlet + (y[-1] - y)
+        return cone_velocity(r[None, :], z[:, None], half_angle, profile_width, flux)
+
+    return analytic_scene(
+        "conical_hopper", nx, ny, spacing, velocity,
+        axisymmetric_inlet(r, top_radius, inlet_eigenvalues, inlet_tilt), r_g=r_g,
         name=name or f"conical_hopper_{half_angle_deg:g}deg_R0-{outlet_radius:g}mm",
-        grad_exact=L, window=window,
-        provenance={
-            "generator": "orientflow.conical_hopper", "synthetic": True,
-            "geometry": "axisymmetric", "half_angle_deg": half_angle_deg,
-            "outlet_radius_mm": outlet_radius, "profile_width": profile_width,
-            "spacing_mm": spacing, "z_of_last_row_mm": float(z_outlet),
-            "outlet_velocity_mm_s": outlet_velocity, "top_radius_mm": top_radius,
-            "inlet_eigenvalues": list(inlet_eigenvalues), "inlet_tilt_rad": inlet_tilt,
-        },
-    )
+        window=window, geometry="axisymmetric", half_angle_deg=half_angle_deg,
+        outlet_radius_mm=outlet_radius, profile_width=profile_width, spacing_mm=spacing,
+        z_of_last_row_mm=float(z_outlet), outlet_velocity_mm_s=outlet_velocity,
+        top_radius_mm=top_radius, inlet_eigenvalues=list(inlet_eigenvalues),
+        inlet_tilt_rad=inlet_tilt)
 
 
 __all__ = ["SILO_WINDOW", "axisymmetric_inlet", "cone_velocity", "conical_hopper",
