@@ -62,10 +62,9 @@ class Scheme(ABC, Generic[StateT]):
       rather than raising when a nonlinear solve fails: the driver applies the failure policy.
     - :meth:`init` ``(problem, h) -> state`` (not for a :class:`StatelessScheme`): the state
       the first step of a march receives, e.g. the row matrices' layout or what a predictor
-      remembers.  The driver passes each step's returned state to the next step that starts
-      on the row the last one landed on, and a fresh ``init`` state otherwise (with
-      ``substeps > 1``, at each grid row).
-    - optionally :meth:`prepare` (per-row data other than the state space's), :meth:`options`
+      remembers.  The driver passes each step's returned state to the next step.
+    - optionally :meth:`restart` (what to keep when the next step starts on re-prepared row
+      data), :meth:`prepare` (per-row data other than the state space's), :meth:`options`
       (settings recorded in artifacts) and :meth:`compiled_step` (compiled kernels).
 
     The constructor takes the scheme's options as keyword arguments (``scheme.<option>=...``).
@@ -104,6 +103,12 @@ class Scheme(ABC, Generic[StateT]):
              new: PreparedRow, h: float, state: StateT) -> tuple[StepResult, StateT]:
         """One step from ``s_old`` ``(nx, m)`` on row ``old`` to row ``new``, ``h`` mm below:
         the :class:`StepResult` and the state the next step receives."""
+
+    def restart(self, problem: RowProblem, h: float, state: StateT) -> StateT:
+        """The state for a step whose start row is the row the last step landed on, with its
+        data prepared afresh (with ``substeps > 1`` the driver prepares each grid interval's
+        rows together, so this happens at every grid row); default ``state`` unchanged."""
+        return state
 
     def options(self) -> dict[str, Any]:
         """The scheme's settings, for artifacts."""

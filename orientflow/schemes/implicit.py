@@ -69,6 +69,13 @@ class Theta(Scheme[NewtonMemory | None]):
     def init(self, problem: RowProblem, h: float) -> NewtonMemory | None:
         return None
 
+    def restart(self, problem: RowProblem, h: float, state: NewtonMemory | None
+                ) -> NewtonMemory | None:
+        """None: the predictor starts again from forward Euler (as it always has at the
+        grid rows of a march with substeps; carrying the memory over would be as valid, and
+        would change results in their last digits)."""
+        return None
+
     def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
              new: PreparedRow, h: float, state: NewtonMemory | None
              ) -> tuple[StepResult, NewtonMemory | None]:

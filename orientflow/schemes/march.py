@@ -387,10 +387,7 @@ def march_numpy(setup: Setup) -> Solution:
     for i in range(ny - 1):
         steps = rows.steps(i)
         if substeps > 1 and i > 0:
-            # The interval's rows are prepared afresh: what the scheme carried over from the
-            # last step of the interval above starts over (one substep: the next step
-            # starts on the very row the last one landed on, and carries on).
-            state = stepper.init(problem, h)
+            state = stepper.restart(problem, h, state)  # the interval's rows are new data
         for k in range(substeps):
             old, new = steps[k], steps[k + 1]
             flowing = new.coefficients.flowing
