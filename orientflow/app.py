@@ -119,7 +119,7 @@ def claim_directory(directory: str | Path, what: str = "run") -> Path:
 
 
 class OutputDirectoryCheck(Callback):
-    """Before any job starts: validates the config (``orientflow.config``) and claims the
+    """Before any job starts: validates the config (``orientflow.experiment.config``) and claims the
     run (or sweep) directory, refusing one that holds another run's files.
 
     Hydra turns exceptions of callbacks into warnings, so this one exits the process itself

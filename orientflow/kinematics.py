@@ -24,6 +24,7 @@ from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import sparse
 
 from orientflow.tensors import deviatoric_norm, skew, sym
@@ -61,10 +62,10 @@ def derivative(values: np.ndarray, spacing: float, axis: int = -1) -> np.ndarray
 
 def derivative_matrix(n: int, spacing: float) -> sparse.csr_matrix:
     """The ``(n, n)`` sparse matrix of :func:`derivative` along one axis of ``n`` nodes."""
-    rows = [np.repeat(np.arange(1, n - 1), 2), [0, 0, 0], [n - 1, n - 1, n - 1]]
-    cols = [np.column_stack([np.arange(0, n - 2), np.arange(2, n)]).ravel(), [0, 1, 2],
-            [n - 3, n - 2, n - 1]]
-    vals = [np.tile(CENTRAL[[0, 2]], n - 2), FORWARD, BACKWARD]
+    rows: list[ArrayLike] = [np.repeat(np.arange(1, n - 1), 2), [0, 0, 0], [n - 1, n - 1, n - 1]]
+    cols: list[ArrayLike] = [np.column_stack([np.arange(0, n - 2), np.arange(2, n)]).ravel(),
+                             [0, 1, 2], [n - 3, n - 2, n - 1]]
+    vals: list[ArrayLike] = [np.tile(CENTRAL[[0, 2]], n - 2), FORWARD, BACKWARD]
     matrix = sparse.coo_matrix(
         (np.concatenate(vals) / spacing, (np.concatenate(rows), np.concatenate(cols))),
         shape=(n, n),
@@ -101,6 +102,37 @@ def velocity_gradient(u: np.ndarray, v: np.ndarray, dx: float, dy: float,
     if radius is not None:
         L[..., 2, 2] = hoop_rate(u, L[..., 0, 0], radius)
     return L
+
+
+@dataclass(frozen=True)
+class PlanarRates:
+    """The parts of velocity gradients without out-of-plane shear that the planar model uses.
+
+    For ``L`` ``(..., 3, 3)`` with ``L13 = L23 = L31 = L32 = 0`` (planar flow, or the
+    meridional plane of axisymmetric flow with the hoop rate in ``L33``), ``D = sym(L)`` has
+    the entries ``d11, d12, d22, d33`` and ``W = skew(L)`` the one entry ``w = W12``; each
+    is an array of shape ``(...)`` in 1/s.  The one place the planar schemes take them from.
+    """
+
+    d11: np.ndarray
+    d12: np.ndarray
+    d22: np.ndarray
+    d33: np.ndarray
+    w: np.ndarray
+
+    @classmethod
+    def of(cls, L: np.ndarray) -> PlanarRates:
+        """The planar parts of ``L`` ``(..., 3, 3)`` (its out-of-plane shear is ignored)."""
+        return cls(d11=L[..., 0, 0], d12=0.5 * (L[..., 0, 1] + L[..., 1, 0]),
+                   d22=L[..., 1, 1], d33=L[..., 2, 2], w=0.5 * (L[..., 0, 1] - L[..., 1, 0]))
+
+    @property
+    def dev_norm(self) -> np.ndarray:
+        """``|D'|`` ``(...)``, 1/s: ``D:D - tr(D)^2 / 3`` in closed form (``D33`` is zero in
+        planar flow), as :func:`orientflow.tensors.deviatoric_norm` to round-off."""
+        d11, d12, d22, d33 = self.d11, self.d12, self.d22, self.d33
+        return np.sqrt(np.maximum(
+            d11**2 + d22**2 + d33**2 + 2.0 * d12**2 - (d11 + d22 + d33) ** 2 / 3.0, 0.0))
 
 
 @dataclass(frozen=True)
@@ -150,6 +182,7 @@ class Kinematics:
         u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
         nx = u.shape[1]
         on_axis = radius is not None and bool(np.asarray(radius)[0] == 0.0)
+        signed_radius: np.ndarray | None
         if on_axis:
             # The full diameter: columns -r_{nx-1} .. r_{nx-1}, the axis in the middle.
             u = np.concatenate([-u[:, :0:-1], u], axis=1)

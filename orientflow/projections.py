@@ -199,7 +199,7 @@ def lift_round_trip(Q: np.ndarray, fraction: float = UNIAXIAL_FRACTION) -> Lift:
     lifted eigenvalues ``lambda_max - a/2``, ``lambda_min - a/2 = (1 - fraction) lambda_min``
     and ``a`` are all in [0, 1].  ``fraction`` in [0, 1] spans every realisable A that
     projects to T with no out-of-plane tilt; it is not measured (a per-scene nuisance:
-    choose it by a rule or fit it, :mod:`orientflow.inlet`).  ``fraction = 1/3`` (default)
+    choose it by a rule or fit it, :mod:`orientflow.fitting.inlet`).  ``fraction = 1/3`` (default)
     gives the uniaxial tensor about the measured in-plane axis.
 
     Measured nodes that are not realisable (``|Q|_F > 1``, a negative 2D eigenvalue, which

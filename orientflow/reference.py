@@ -34,6 +34,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,14 +42,15 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from orientflow.errors import ReferenceError
-from orientflow.laws import Law
+from orientflow.laws.base import Law
+from orientflow.projections import principal_angle, wrap_axial
 from orientflow.scenes.hopper import hopper_velocity, inlet_orientation
 from orientflow.scenes.scene import Scene
 from orientflow.scenes.silo import axisymmetric_inlet, cone_velocity, silo_velocity
-from orientflow.tensors import rate
+from orientflow.tensors import rate, zeta
 
 CACHE_ENV = "ORIENTFLOW_REFERENCE_CACHE"
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2  # 2: the field is described by its generator functions
 
 
 @dataclass
@@ -89,73 +91,56 @@ class Reference:
                 f"{int(self.excluded_failed.sum())} failed")
 
 
+Velocity = tuple[np.ndarray, np.ndarray, np.ndarray]  # u, v (mm/s) and L (1/s) at points
+
+
 @dataclass(frozen=True)
 class _Field:
-    """The analytic scene in the frame of its grid: x (mm, grid frame), y (mm, downward)."""
+    """An analytic scene in the frame of its grid, x (mm; the radius of an axisymmetric
+    scene) and y (mm, downward): its generator's exact velocity and inlet.
 
-    width: float
-    outlet_width: float
-    B: float
-    mean_velocity: float
+    Attributes:
+        flow: the generator's velocity function ``flow(X, z, *flow_parameters) -> (u, v, L)``
+            (:func:`hopper_velocity`, :func:`silo_velocity`, :func:`cone_velocity`), with
+            ``X = x - x_centre`` and z the height above the outlet (or apex).
+        flow_parameters: its parameters after ``(X, z)``.
+        x_centre: x of the hopper's centre, mm (0: the axis of an axisymmetric scene).
+        z_of_y0: z of ``y = 0``, mm.
+        inlet_of: the generator's inlet ``inlet_of(X, size, eigenvalues, tilt)``
+            (:func:`inlet_orientation`, :func:`axisymmetric_inlet`); ``inlet_size`` its
+            width (hopper) or wall radius at the top row (axisymmetric), mm.
+        inlet_eigenvalues, inlet_tilt: the inlet's eigenvalues and tilt (radians).
+    """
+
+    flow: Callable[..., Velocity]
+    flow_parameters: tuple[float, ...]
     x_centre: float
-    z_of_y0: float  # height above the outlet of y = 0
-    inlet_eigenvalues: tuple[float, float, float]
-    inlet_tilt: float
-
-    def velocity(self, x: np.ndarray, y: np.ndarray):
-        return hopper_velocity(x - self.x_centre, self.z_of_y0 - y, self.width,
-                               self.outlet_width, self.B, self.mean_velocity)
-
-    def inlet(self, x: np.ndarray) -> np.ndarray:
-        return inlet_orientation(x - self.x_centre, self.width, self.inlet_eigenvalues,
-                                 self.inlet_tilt)
-
-
-@dataclass(frozen=True)
-class _SiloField:
-    """The analytic silo (:func:`orientflow.kinematic_silo`): x is the radius, y downward."""
-
-    radius: float
-    orifice_radius: float
-    B: float
-    mean_velocity: float
     z_of_y0: float
+    inlet_of: Callable[..., np.ndarray]
+    inlet_size: float
     inlet_eigenvalues: tuple[float, float, float]
     inlet_tilt: float
 
-    def velocity(self, x: np.ndarray, y: np.ndarray):
-        return silo_velocity(x, self.z_of_y0 - y, self.radius, self.orifice_radius, self.B,
-                             self.mean_velocity)
+    def velocity(self, x: np.ndarray, y: np.ndarray) -> Velocity:
+        """``(u, v, L)`` at the points ``(x, y)`` (any broadcasting shapes)."""
+        return self.flow(x - self.x_centre, self.z_of_y0 - y, *self.flow_parameters)
 
     def inlet(self, x: np.ndarray) -> np.ndarray:
-        return axisymmetric_inlet(x, self.radius, self.inlet_eigenvalues, self.inlet_tilt)
+        """The inlet tensors ``(n, 3, 3)`` at ``x`` ``(n,)``."""
+        return self.inlet_of(x - self.x_centre, self.inlet_size, self.inlet_eigenvalues,
+                             self.inlet_tilt)
 
-
-@dataclass(frozen=True)
-class _ConeField:
-    """The analytic conical hopper (:func:`orientflow.conical_hopper`)."""
-
-    half_angle: float
-    profile_width: float
-    flux: float
-    z_of_y0: float
-    top_radius: float
-    inlet_eigenvalues: tuple[float, float, float]
-    inlet_tilt: float
-
-    def velocity(self, x: np.ndarray, y: np.ndarray):
-        return cone_velocity(x, self.z_of_y0 - y, self.half_angle, self.profile_width,
-                             self.flux)
-
-    def inlet(self, x: np.ndarray) -> np.ndarray:
-        return axisymmetric_inlet(x, self.top_radius, self.inlet_eigenvalues, self.inlet_tilt)
+    def description(self) -> dict[str, object]:
+        """What identifies the field, JSON-ready (for the cache key)."""
+        return {name: getattr(value, "__name__", value)
+                for name, value in self.__dict__.items()}
 
 
 ANALYTIC_GENERATORS = ("orientflow.kinematic_hopper", "orientflow.kinematic_silo",
                        "orientflow.conical_hopper")
 
 
-def _analytic_field(scene: Scene) -> _Field | _SiloField | _ConeField:
+def _analytic_field(scene: Scene) -> _Field:
     p = scene.provenance
     if p.get("generator") not in ANALYTIC_GENERATORS:
         raise ReferenceError(f"scene {scene.name!r} is not an analytic kinematic_hopper scene "
@@ -165,27 +150,27 @@ def _analytic_field(scene: Scene) -> _Field | _SiloField | _ConeField:
     if p.get("noise") or p.get("velocity_noise") or p.get("modified"):
         raise ReferenceError(f"scene {scene.name!r} was modified after generation "
                              "(noise or edits); its velocity is no longer the analytic field")
-    inlet = {"inlet_eigenvalues": tuple(float(e) for e in p["inlet_eigenvalues"]),
-             "inlet_tilt": float(p["inlet_tilt_rad"])}
+    first, second, third = (float(e) for e in p["inlet_eigenvalues"])
+    eigenvalues, tilt = (first, second, third), float(p["inlet_tilt_rad"])
+    last_row = float(scene.y[-1])
     if p["generator"] == "orientflow.kinematic_silo":
-        return _SiloField(radius=float(p["radius_mm"]),
-                          orifice_radius=float(p["orifice_radius_mm"]), B=float(p["B_mm"]),
-                          mean_velocity=float(p["mean_velocity_mm_s"]),
-                          z_of_y0=float(p["height_above_orifice_mm"]) + float(scene.y[-1]),
-                          **inlet)
+        radius = float(p["radius_mm"])
+        return _Field(silo_velocity, (radius, float(p["orifice_radius_mm"]), float(p["B_mm"]),
+                                      float(p["mean_velocity_mm_s"])),
+                      0.0, float(p["height_above_orifice_mm"]) + last_row,
+                      axisymmetric_inlet, radius, eigenvalues, tilt)
     if p["generator"] == "orientflow.conical_hopper":
         z_outlet = float(p["z_of_last_row_mm"])
-        return _ConeField(half_angle=float(np.radians(p["half_angle_deg"])),
-                          profile_width=float(p["profile_width"]),
-                          flux=float(p["outlet_velocity_mm_s"]) * z_outlet**2,
-                          z_of_y0=z_outlet + float(scene.y[-1]),
-                          top_radius=float(p["top_radius_mm"]), **inlet)
-    return _Field(width=float(p["width_mm"]), outlet_width=float(p["outlet_width_mm"]),
-                  B=float(p["B_mm"]), mean_velocity=float(p["mean_velocity_mm_s"]),
-                  x_centre=float(scene.x.mean()),
-                  z_of_y0=float(p["height_above_outlet_mm"]) + float(scene.y[-1]),
-                  inlet_eigenvalues=tuple(float(e) for e in p["inlet_eigenvalues"]),
-                  inlet_tilt=float(p["inlet_tilt_rad"]))
+        return _Field(cone_velocity, (float(np.radians(p["half_angle_deg"])),
+                                      float(p["profile_width"]),
+                                      float(p["outlet_velocity_mm_s"]) * z_outlet**2),
+                      0.0, z_outlet + last_row, axisymmetric_inlet, float(p["top_radius_mm"]),
+                      eigenvalues, tilt)
+    width = float(p["width_mm"])
+    return _Field(hopper_velocity, (width, float(p["outlet_width_mm"]), float(p["B_mm"]),
+                                    float(p["mean_velocity_mm_s"])),
+                  float(scene.x.mean()), float(p["height_above_outlet_mm"]) + last_row,
+                  inlet_orientation, width, eigenvalues, tilt)
 
 
 def default_cache_dir() -> Path:
@@ -197,7 +182,7 @@ def default_cache_dir() -> Path:
 def _cache_key(scene: Scene, field_: _Field, law: Law, nodes: np.ndarray, rtol: float,
                atol: float, v_min: float) -> str:
     description = {
-        "version": _CACHE_VERSION, "field": field_.__dict__, "x": [scene.x[0], scene.dx,
+        "version": _CACHE_VERSION, "field": field_.description(), "x": [scene.x[0], scene.dx,
         scene.x.size], "y": [scene.y[0], scene.dy, scene.y.size], "r_g": scene.r_g,
         "law": [type(law).__module__, type(law).__qualname__, law.values],
         "rtol": rtol, "atol": atol, "v_min": v_min,
@@ -298,7 +283,8 @@ def reference_solution(
     rtol, atol = float(rtol), float(atol)
     path = None
     if cache_dir is not False:
-        directory = default_cache_dir() if cache_dir is None else Path(cache_dir)
+        directory = (default_cache_dir() if cache_dir is None or cache_dir is True
+                     else Path(cache_dir))
         key = _cache_key(scene, field_, law, requested, rtol, atol, v_min)
         path = directory / f"{scene.name}-{key}.npz"
         if path.exists():
@@ -405,11 +391,6 @@ class ErrorReport:
     n_nodes: int
 
 
-def _in_plane_angle(A: np.ndarray) -> np.ndarray:
-    """Angle of the major in-plane principal axis of ``A[..., :2, :2]``, radians."""
-    return 0.5 * np.arctan2(2.0 * A[..., 0, 1], A[..., 0, 0] - A[..., 1, 1])
-
-
 def solution_error(A: np.ndarray, valid: np.ndarray, reference: Reference,
                    nodes: np.ndarray | None = None) -> ErrorReport:
     """Compare ``A`` ``(ny, nx, 3, 3)`` with ``reference`` where both are trusted.
@@ -423,8 +404,6 @@ def solution_error(A: np.ndarray, valid: np.ndarray, reference: Reference,
     Raises:
         ReferenceError: no node is shared.
     """
-    from orientflow.tensors import zeta
-
     mask = reference.computed & np.asarray(valid, bool)
     if nodes is not None:
         mask &= np.asarray(nodes, bool)
@@ -432,8 +411,9 @@ def solution_error(A: np.ndarray, valid: np.ndarray, reference: Reference,
         raise ReferenceError("the solution and the reference share no trusted node")
     model, exact = A[mask], reference.A[mask]
     frobenius = np.linalg.norm(model - exact, axis=(-2, -1))
-    d_theta = _in_plane_angle(model) - _in_plane_angle(exact)
-    d_theta = np.abs((d_theta + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
+    # The major in-plane principal axes (eq. 4.3 on the in-plane blocks), compared axially.
+    d_theta = np.abs(wrap_axial(principal_angle(model[..., :2, :2])
+                                - principal_angle(exact[..., :2, :2])))
     d_zeta = np.abs(zeta(model) - zeta(exact))
     return ErrorReport(float(frobenius.mean()), float(frobenius.max()), float(d_theta.mean()),
                        float(d_theta.max()), float(d_zeta.mean()), float(d_zeta.max()),

@@ -178,7 +178,7 @@ def build_optimizer(optimizer_cfg: DictConfig) -> Optimizer:
 
 def solve_options(cfg: DictConfig, scheme: Scheme) -> dict[str, Any]:
     """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` (checked by
-    :class:`orientflow.config.SolveConfig`) plus the scheme and the gradient estimator
+    :class:`orientflow.experiment.config.SolveConfig`) plus the scheme and the gradient estimator
     (``cfg.gradient``)."""
     checked = schema.validate(cfg)["solve"]
     options = {"scheme": scheme, **dataclasses.asdict(checked)}

@@ -5,23 +5,28 @@ section 3): y plays the role of time and x of space.  :class:`RowProblem` evalua
 row, its Jacobian, and solves the row's linear systems.  A row's unknowns couple only
 neighbouring columns (through ``dA/dx``), so its Jacobian is banded with ``2 m`` sub- and
 super-diagonals (m components per node, one-sided edge stencils reaching two nodes) and each
-solve is one LAPACK banded factorisation, O(nx).
+solve is one LAPACK banded factorisation, O(nx) (:mod:`orientflow.schemes.banded`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.lapack import dgbsv, dgbtrf, dgbtrs
 
 from orientflow.kinematics import derivative, derivative_matrix
-from orientflow.laws import Law
+from orientflow.laws.base import Law
 from orientflow.laws.inputs import FlowRow
+from orientflow.schemes.banded import BandedRowSolver, Factors
 from orientflow.schemes.spaces import (
     RowCoefficients,
+    RowData,
     Space,
+    SpaceRow,
     law_parameters_and_gradient,
     law_term_from_gradient,
 )
+
+# A law's lam or psi: a scalar (a law of r_g alone) or one value per node ``(nx,)``.
+Parameters = np.ndarray | float
 
 # Up to this many nodes per row, dA/dx is one dense matrix product (a single BLAS call beats
 # half a dozen slicing operations); beyond it the O(nx^2) product would dominate.
@@ -45,7 +50,7 @@ class RowProblem:
                  L: np.ndarray | None = None) -> None:
         self.space, self.law, self.r_g, self.nx, self.dx = space, law, r_g, nx, dx
         self.m = space.m
-        self._constant_parameters = None
+        self._constant_parameters: tuple[float, float] | None = None
         # The law's kinematic inputs on every grid row (computed once per solve, only for a
         # law that declared them) and at the row the current step starts from.
         self.flow: FlowRow | None = None
@@ -58,9 +63,10 @@ class RowProblem:
         elif not law.depends_on_A:
             lam, psi = law(r_g, None if not law._legacy else space.unpack(space.isotropic))
             self._constant_parameters = (float(lam), float(psi))
-        self._dense_dx = (derivative_matrix(nx, dx).toarray()
-                          if nx <= _DENSE_DERIVATIVE_MAX_NODES else None)
-        self._build_band_layout()
+        dx_matrix = derivative_matrix(nx, dx)
+        self._dense_dx = dx_matrix.toarray() if nx <= _DENSE_DERIVATIVE_MAX_NODES else None
+        # The row systems of the implicit schemes: m unknowns per node, coupled through Dx.
+        self.banded = BandedRowSolver(dx_matrix, self.m)
 
     # -- the model ---------------------------------------------------------------------
     def set_row(self, i: int, fraction: float = 0.0) -> None:
@@ -76,11 +82,11 @@ class RowProblem:
         """``(lam, psi)`` of a law that does not depend on A, else None."""
         return self._constant_parameters
 
-    def prepare(self, row: RowCoefficients) -> object:
+    def prepare(self, row: RowCoefficients) -> SpaceRow:
         """The space's per-row coefficients (any leading axes), with a constant law folded in."""
         return self.space.prepare(row, *(self._constant_parameters or ()))
 
-    def parameters(self, s: np.ndarray) -> tuple[np.ndarray | float, np.ndarray | float]:
+    def parameters(self, s: np.ndarray) -> tuple[Parameters, Parameters]:
         """``(lam, psi)`` at the states ``s`` of shape ``(nx, m)``."""
         if self._constant_parameters is not None:
             return self._constant_parameters
@@ -92,23 +98,27 @@ class RowProblem:
             return self._dense_dx @ s
         return derivative(s, self.dx, axis=0)
 
-    def G(self, s: np.ndarray, row: RowCoefficients, prepared: object) -> np.ndarray:
+    def G(self, s: np.ndarray, row: RowCoefficients, prepared: RowData) -> np.ndarray:
         """``dA/dy`` at the states ``s`` ``(nx, m)`` of a row; 0 at stagnant nodes. In 1/mm."""
         lam, psi = self.parameters(s)
         return self.space.slope(s, prepared, row, lam, psi, self.dx_derivative(s))
 
-    def G_and_jacobian(self, s: np.ndarray, row: RowCoefficients, prepared: object
+    def G_and_jacobian(self, s: np.ndarray, row: RowCoefficients, prepared: RowData
                        ) -> tuple[np.ndarray, np.ndarray]:
-        """``G(s)`` and the node-local part of ``dG/ds``, shape ``(nx, m, m)``.
+        """``G(s)`` and the node-local part of ``dG/ds``, shape ``(nx, m, m)``, at a row
+        whose data the state space prepared (:meth:`prepare`).
 
         The advection part of the Jacobian, ``-inv_v u Dx``, is applied by :meth:`solve`.
         """
         if self._constant_parameters is not None:
-            lam, psi = self._constant_parameters
-            G = self.space.slope(s, prepared, row, lam, psi, self.dx_derivative(s))
-            return G, self.space.slope_jacobian(s, prepared, row, lam, psi)
+            lam0, psi0 = self._constant_parameters
+            G = self.space.slope(s, prepared, row, lam0, psi0, self.dx_derivative(s))
+            return G, self.space.slope_jacobian(s, prepared, row, lam0, psi0)
+        if not isinstance(prepared, SpaceRow):
+            raise TypeError(f"G_and_jacobian needs the state space's row data, got "
+                            f"{type(prepared).__name__}")
         lam, psi, dlam, dpsi = law_parameters_and_gradient(self.space, self.law, self.r_g, s,
-                                                                flow=self._flow_row)
+                                                           flow=self._flow_row)
         stretch, F = self.space.stretch_and_rhs(s, prepared, lam, psi)
         J = self.space.jacobian(s, prepared, lam, psi)
         J += law_term_from_gradient(self.space, s, stretch, prepared.dev_norm, dlam, dpsi)
@@ -117,59 +127,34 @@ class RowProblem:
         J *= row.inv_v[:, None, None]
         return F, J
 
-    # -- the linear algebra ------------------------------------------------------------
-    def _build_band_layout(self) -> None:
-        m, nx = self.m, self.nx
-        self.kl = self.ku = 2 * m
-        self.n_unknowns = n = nx * m
-        band_rows = 2 * self.kl + self.ku + 1
-        offset = self.kl + self.ku
-        j, p, q = np.meshgrid(np.arange(nx), np.arange(m), np.arange(m), indexing="ij")
-        row, col = j * m + p, j * m + q
-        self._block_flat = ((offset + row - col) * n + col).ravel()
-        dx_matrix = derivative_matrix(nx, self.dx).tocoo()
-        diagonal = dx_matrix.row == dx_matrix.col
-        self._dx_diagonal = np.zeros(nx)
-        self._dx_diagonal[dx_matrix.row[diagonal]] = dx_matrix.data[diagonal]
-        r, c, values = (dx_matrix.row[~diagonal], dx_matrix.col[~diagonal],
-                        dx_matrix.data[~diagonal])
-        k = np.arange(m)
-        grow, gcol = (r[:, None] * m + k), (c[:, None] * m + k)
-        self._off_flat = ((offset + grow - gcol) * n + gcol).ravel()
-        self._off_rows, self._off_values = r, values
-        self._diagonal_flat = offset * n + np.arange(n)
-        self._band_shape = (band_rows, n)
+    # -- the linear algebra (orientflow.schemes.banded) -----------------------------------
+    @property
+    def kl(self) -> int:
+        """Sub-diagonals of the row matrix's band."""
+        return self.banded.kl
+
+    @property
+    def ku(self) -> int:
+        """Super-diagonals of the row matrix's band."""
+        return self.banded.ku
 
     def band(self, blocks: np.ndarray, coupling: np.ndarray) -> np.ndarray:
-        """LAPACK band storage (``2 kl + ku + 1`` rows) of ``blockdiag(blocks) + diag(coupling)
-        Dx (x) I_m``; blocks ``(nx, m, m)``, coupling ``(nx,)``."""
-        ab = np.zeros(self._band_shape)
-        flat = ab.reshape(-1)
-        flat[self._block_flat] = blocks.reshape(-1)
-        flat[self._diagonal_flat] += np.repeat(coupling * self._dx_diagonal, self.m)
-        flat[self._off_flat] = np.repeat(self._off_values * coupling[self._off_rows], self.m)
-        return ab
+        """LAPACK band storage of ``blockdiag(blocks) + diag(coupling) Dx (x) I_m``; blocks
+        ``(nx, m, m)``, coupling ``(nx,)``."""
+        return self.banded.band(blocks, coupling)
 
-    def factorize(self, blocks: np.ndarray, coupling: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, int]:
+    def factorize(self, blocks: np.ndarray, coupling: np.ndarray) -> Factors:
         """LU factors ``(lu, pivots, info)`` of the matrix of :meth:`solve`, for reuse."""
-        lu, pivots, info = dgbtrf(self.band(blocks, coupling), self.kl, self.ku,
-                                  overwrite_ab=True)
-        return lu, pivots, int(info)
+        return self.banded.factorize(blocks, coupling)
 
     def factorize_and_solve(self, blocks: np.ndarray, coupling: np.ndarray, rhs: np.ndarray
-                            ) -> tuple[tuple[np.ndarray, np.ndarray, int], np.ndarray]:
+                            ) -> tuple[Factors, np.ndarray]:
         """:meth:`factorize` and :meth:`solve_factorized` in one LAPACK call (dgbsv)."""
-        lu, pivots, x, info = dgbsv(self.kl, self.ku, self.band(blocks, coupling),
-                                    rhs.reshape(-1), overwrite_ab=True)
-        return (lu, pivots, int(info)), x.reshape(self.nx, self.m)
+        return self.banded.factorize_and_solve(blocks, coupling, rhs)
 
-    def solve_factorized(self, factors: tuple[np.ndarray, np.ndarray, int], rhs: np.ndarray
-                         ) -> np.ndarray:
+    def solve_factorized(self, factors: Factors, rhs: np.ndarray) -> np.ndarray:
         """Solve with the factors of :meth:`factorize`; rhs and result ``(nx, m)``."""
-        lu, pivots, _ = factors
-        x, _ = dgbtrs(lu, self.kl, self.ku, rhs.reshape(-1), pivots)
-        return x.reshape(self.nx, self.m)
+        return self.banded.solve_factorized(factors, rhs)
 
     def solve(self, blocks: np.ndarray, coupling: np.ndarray, rhs: np.ndarray
               ) -> tuple[np.ndarray, int]:
@@ -181,7 +166,8 @@ class RowProblem:
             rhs: right-hand side ``(nx, m)``.
 
         Returns:
-            ``(x, info)``: the solution ``(nx, m)`` and LAPACK's info (0 on success).
+            ``(x, info)``: the solution ``(nx, m)`` (NaN when the matrix is singular) and
+            LAPACK's info (0 on success).
         """
         factors = self.factorize(blocks, coupling)
         if factors[2] != 0:
