@@ -206,7 +206,10 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
                         f"{artifacts.RESULT_NAME}; choose a new directory") from None
     context = RunContext(output_dir=output_dir, choices=dict(choices or {}),
                          representation=str(cfg.get("score", {}).get("representation", "T")))
+    # The code and host as the run starts: a long run must not record a commit made while it
+    # ran (the writer's own environment() is for results written outside a run).
     record = RunRecord(status=artifacts.STATUS_FAILED, metadata={
+        **artifacts.environment(),
         "workflow": str(cfg.get("workflow", "")), "run_dir": str(output_dir.resolve()),
         "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "scene_label": _scene_label(cfg.get("scene")),

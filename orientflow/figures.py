@@ -525,8 +525,8 @@ def plot_convergence_files(results: Sequence[str | Path], path: str | Path | io.
 # -- the uncertainty checks of a fit (orientflow.fitting.uncertainty) ----------------------
 def plot_profiles(profiles: Sequence[Profile], path: str | Path, title: str = "",
                   dpi: int = 120) -> None:
-    """One panel per profile: objective rise against the parameter, the threshold of the
-    profile interval, and the local quadratic ``(t - t_hat)^2 / (2 (H^-1)_jj)``."""
+    """One panel per profile: the objective's rise over the fit's value against the
+    parameter, and the threshold of the profile interval (dashed)."""
     plt = _plain_pyplot()
 
     n = len(profiles)

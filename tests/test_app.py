@@ -247,3 +247,20 @@ def test_fitting_what_cannot_be_fitted_fails_clearly(tmp_path):
             "law Nadler has no free parameters to fit")
     _failed(tmp_path / "b", ["+experiment=quick", "law=linear_zeta", "optimizer=nelder_mead"],
             "no scene of the run has a measurement to fit against")
+
+
+def test_result_records_the_commit_the_run_started_from(tmp_path, monkeypatch):
+    """A commit made while a long run works must not be recorded as the run's code."""
+    current = {"commit": ("a" * 40, False)}
+    monkeypatch.setattr(artifacts, "git_commit", lambda root=None: current["commit"])
+    write_result = artifacts.write_result
+
+    def commit_then_write(*args, **kwargs):
+        current["commit"] = ("b" * 40, True)  # someone commits before the run finishes
+        return write_result(*args, **kwargs)
+
+    monkeypatch.setattr(artifacts, "write_result", commit_then_write)
+    cfg, choices = compose_config(["output=minimal", "inlet.fraction=0.3333333333333333"])
+    summary = artifacts.read_summary(run(cfg, tmp_path, choices))
+    assert summary["attrs"]["git_commit"] == "a" * 40
+    assert summary["attrs"]["git_dirty"] is False
