@@ -3,7 +3,7 @@
 A law maps what it declares to read -- the grain's shape ratio ``r_g``, the local
 orientation ``A`` or its invariants, the local kinematics (docs/model.md sections 1-2; the
 full list is :data:`orientflow.laws.inputs.INPUTS`) -- to the model's parameters
-``(lam, psi)``.  It names its free parameters with defaults and bounds so that an optimiser
+``(lam, psi)``.  It names its free parameters with defaults and bounds so that an optimizer
 can fit any law without knowing it.  What it declares decides how often the solver
 evaluates it: a law of ``r_g`` alone once per scene, a law of the orientation or the flow
 once per step and row.
@@ -33,8 +33,8 @@ from orientflow.laws.inputs import (
 class Parameter:
     """One free parameter of a law: its default value and closed bounds ``[lower, upper]``.
 
-    The default is the value a run uses unless the config or an optimiser sets it; the
-    bounds are the box an optimiser searches (and the constructor refuses values outside).
+    The default is the value a run uses unless the config or an optimizer sets it; the
+    bounds are the box an optimizer searches (and the constructor refuses values outside).
     """
 
     default: float

@@ -5,7 +5,7 @@ simulations of simple shear, a single flow type, yet a hopper flow ranges from n
 extension on the axis above the outlet to shear near the stagnant zones.  The thesis's
 future work (section 5.2, "Orientation of rod-like grains in hopper flows", the MSc thesis
 orientflow implements) asks for parameters that depend on "the rate of deformation".  This
-law keeps a Nadler-shaped law at simple shear (flow type 0) and lets an optimiser ask the
+law keeps a Nadler-shaped law at simple shear (flow type 0) and lets an optimizer ask the
 data whether grains align faster (``lam_f``) or are knocked out of alignment more or less
 (``psi_f``) where the flow is extensional (flow type -> 1) or rotational (-> -1).
 """

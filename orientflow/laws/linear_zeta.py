@@ -13,7 +13,7 @@ class LinearZeta(Law):
     ``psi = (psi_a zeta + psi_b (1 - zeta)) |r_g| + psi_c``, with ``zeta = zeta(A)`` per node.
 
     Defaults are the fitted values of thesis Table 4.1.  Bounds are wide, only to keep an
-    optimiser in a region where the model is meaningful; the thesis's own expectation
+    optimizer in a region where the model is meaningful; the thesis's own expectation
     (eq. 3.20: |lam| < 1, psi > 0) is not imposed here because Table 4.1 violates it.
     """
 
