@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import time
@@ -21,7 +22,10 @@ from orientflow.scenes.hopper import RICE_R_G
 
 LENTIL_R_G = (4.5 - 1.6) / (4.5 + 1.6)  # oblate: minus this
 THESIS_SPACING = 1.712
-OUT = Path(__file__).resolve().parent / "out"
+# Where benchmarks write results and caches: the git-ignored benchmarks/out/, or the folder
+# named by ORIENTFLOW_BENCHMARK_OUT (the smoke test's temporary one, so that a --quick run
+# never overwrites real results).
+OUT = Path(os.environ.get("ORIENTFLOW_BENCHMARK_OUT") or Path(__file__).resolve().parent / "out")
 
 # The thesis window (rows 5..110, columns 25..55, 1-based) as a physical region, so that
 # every grid of a resolution ladder scores the same part of the hopper: X is the offset from
@@ -30,6 +34,10 @@ WINDOW_X = (-14.5 * THESIS_SPACING, 15.5 * THESIS_SPACING)
 WINDOW_ABOVE_LAST_ROW = ((118 - 109) * THESIS_SPACING, (118 - 4) * THESIS_SPACING)
 
 GRAINS = {"rice": RICE_R_G, "lentil": -LENTIL_R_G}
+# The thesis's four hopper scenes as (grain, outlet width mm) for :func:`scene`, and the two
+# shipped laws of its Chapter 4 by name.
+SCENES = [("rice", 10.0), ("rice", 15.0), ("lentil", 10.0), ("lentil", 15.0)]
+LAWS = {"nadler": of.Nadler, "linear_zeta": of.LinearZeta}
 
 
 def scene(grain: str, outlet_width: float, coarsening: float = 1.0, **options) -> of.Scene:
@@ -77,8 +85,6 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    import os
-
     try:
         affinity = sorted(os.sched_getaffinity(0))
     except AttributeError:
@@ -97,6 +103,21 @@ def stamp() -> str:
     except (OSError, subprocess.CalledProcessError):
         pass
     return f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, commit {commit}"
+
+
+def header(command: str, date_note: str = "") -> list[str]:
+    """The lines a summary starts with: the command (markdown code), the machine, the date and
+    commit (followed by ``date_note``), and an empty line."""
+    return [f"Command: `{command}`  ", f"Machine: {machine()}  ", f"Date: {stamp()}{date_note}",
+            ""]
+
+
+def publish(text: str, name: str | None = None) -> None:
+    """Print ``text``; with ``name``, also write it to ``OUT / name``."""
+    if name is not None:
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / name).write_text(text)
+    print(text)
 
 
 def markdown_table(header: list[str], rows: list[list]) -> str:
@@ -126,6 +147,10 @@ class Timing:
     @property
     def wall_min(self) -> float:
         return min(self.wall)
+
+    @property
+    def cpu_min(self) -> float:
+        return min(self.cpu)
 
     @property
     def repeats(self) -> int:
@@ -159,6 +184,19 @@ def interleaved(functions: dict[str, Callable[[], object]], repeats: int | dict[
     return timings
 
 
+def run_child(command: list[str], **options) -> tuple[float, float,
+                                                   subprocess.CompletedProcess]:
+    """``(wall s, CPU s, completed process)`` of ``subprocess.run(command, **options)``; the
+    CPU time is the child's and its own children's (``RUSAGE_CHILDREN``: interpreter start,
+    imports, workers), user plus system."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    done = subprocess.run(command, **options)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), done
+
+
 def ratio(slow: Timing, fast: Timing) -> tuple[float, float]:
     """``(CPU-time ratio, wall-time ratio)`` of the medians, slow over fast."""
     return slow.cpu_median / fast.cpu_median, slow.wall_median / fast.wall_median
@@ -166,7 +204,7 @@ def ratio(slow: Timing, fast: Timing) -> tuple[float, float]:
 
 @contextmanager
 def one_core():
-    """Pin this process to one core (its lowest allowed one) inside the block, on Linux."""
+    """Pin this process to one core (its highest allowed one) inside the block, on Linux."""
     if not hasattr(os, "sched_setaffinity"):
         yield
         return
@@ -179,9 +217,9 @@ def one_core():
 
 
 def quick_argument(parser) -> None:
-    """Add ``--quick``: tiny arguments, for the smoke test that keeps every benchmark
-    running (numbers from it mean nothing)."""
-    parser.add_argument("--quick", action="store_true",
+    """Add ``--quick`` (also spelt ``--smoke``): tiny arguments, for the smoke test that keeps
+    every benchmark running (tests/test_benchmarks_smoke.py; numbers from it mean nothing)."""
+    parser.add_argument("--quick", "--smoke", dest="quick", action="store_true",
                         help="tiny arguments: a smoke run (the numbers mean nothing)")
 
 

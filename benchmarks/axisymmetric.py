@@ -33,6 +33,7 @@ import argparse
 import dataclasses
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -119,12 +120,6 @@ def convergence(levels: int, law: of.Law, coarse: float, columns: int, rows: int
     out.append(_common.markdown_table(header, table))
 
 
-def _cpu_and_wall(function) -> tuple[float, float]:
-    wall, cpu = time.perf_counter(), time.process_time()
-    function()
-    return time.perf_counter() - wall, time.process_time() - cpu
-
-
 def timing(repeats: int, nx: int, ny: int, out: list[str]) -> None:
     from orientflow.gradients import add_velocity_noise
 
@@ -138,22 +133,20 @@ def timing(repeats: int, nx: int, ny: int, out: list[str]) -> None:
     for law in (of.Nadler(), of.LinearZeta()):
         for what in ("march (kinematics cached)", "kinematics + march",
                      "kinematics + march, 0.5 % PIV noise"):
-            samples = {"planar": [], "axisymmetric": []}
             scenes = noisy if "noise" in what else clean
-            for repeat in range(repeats + 1):
-                for key, scene in scenes.items():
-                    if what.startswith("kinematics"):
-                        scene = dataclasses.replace(scene)  # a fresh kinematics cache
-                    else:
-                        scene.kinematics(gradient="auto")
+            # One scene per call (warm-up included): either the same one, whose kinematics
+            # the warm-up call caches, or fresh copies made here, outside the timing.
+            calls = repeats + 1
+            queues = {key: [dataclasses.replace(scene) for _ in range(calls)]
+                      if what.startswith("kinematics") else [scene] * calls
+                      for key, scene in scenes.items()}
 
-                    def call(scene=scene, law=law):
-                        of.solve(scene, law, SCHEME, gradient="auto")
+            def call(queue, law=law):
+                of.solve(queue.pop(), law, SCHEME, gradient="auto")
 
-                    wall, cpu = _cpu_and_wall(call)
-                    if repeat:  # the first round warms caches and imports
-                        samples[key].append((wall, cpu))
-            med = {key: np.median(np.array(values), axis=0) for key, values in samples.items()}
+            timings = _common.interleaved({key: partial(call, queue)
+                                           for key, queue in queues.items()}, repeats)
+            med = {key: (t.wall_median, t.cpu_median) for key, t in timings.items()}
             table.append([law.name, what, f"{1e3 * med['planar'][0]:.1f}",
                           f"{1e3 * med['axisymmetric'][0]:.1f}",
                           f"{med['axisymmetric'][0] / med['planar'][0]:.2f}",

@@ -19,7 +19,15 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from _common import OUT, machine, markdown_table, physical_window, quick_argument, scene, stamp
+from _common import (
+    OUT,
+    header,
+    markdown_table,
+    physical_window,
+    publish,
+    quick_argument,
+    scene,
+)
 
 import orientflow as of
 from orientflow.reference import reference_solution, solution_error
@@ -55,16 +63,11 @@ def main() -> None:
                          ", ".join(f"{k}={v}" for k, v in options.items()) or "-",
                          f"{error.mean_frobenius:.2e}", f"{error.max_frobenius:.2e}",
                          f"{height:.1f} mm, X {sc.x[j] - sc.x.mean():+.1f} mm"])
-    text = "\n".join([
-        "Command: `taskset -c 0 .venv/bin/python benchmarks/error_budget.py`  ",
-        f"Machine: {machine()}  ", f"Date: {stamp()}", "",
-        markdown_table(["grid", "scheme", "substeps", "options", "mean err", "max err",
-                        "max err at (height above outlet, X)"], rows),
-    ]) + "\n"
-    if not args.quick:
-        OUT.mkdir(parents=True, exist_ok=True)
-        (OUT / "error_budget.md").write_text(text)
-    print(text)
+    table = markdown_table(["grid", "scheme", "substeps", "options", "mean err", "max err",
+                            "max err at (height above outlet, X)"], rows)
+    text = "\n".join([*header("taskset -c 0 .venv/bin/python benchmarks/error_budget.py"),
+                      table]) + "\n"
+    publish(text, None if args.quick else "error_budget.md")
 
 
 if __name__ == "__main__":

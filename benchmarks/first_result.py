@@ -16,15 +16,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-from _common import OUT, machine, markdown_table, quick_argument, stamp
+from _common import OUT, header, markdown_table, quick_argument, run_child
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = {"orientflow output=minimal": ["output=minimal"], "orientflow (default run)": []}
@@ -35,13 +33,9 @@ HEAVY = ("matplotlib.pyplot", "nevergrad", "numba", "scipy.sparse", "scipy.linal
 def run(checkout: Path, overrides: list[str], out: Path) -> tuple[float, float]:
     """``(wall s, CPU s)`` of one ``python -m orientflow`` run of ``checkout``."""
     command = [sys.executable, "-m", "orientflow", *overrides, f"hydra.run.dir={out}"]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    start = time.perf_counter()
-    subprocess.run(command, cwd=out.parent, check=True, capture_output=True,
-                   env={**os.environ, "PYTHONPATH": str(checkout)})
-    wall = time.perf_counter() - start
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    wall, cpu, _ = run_child(command, cwd=out.parent, check=True, capture_output=True,
+                             env={**os.environ, "PYTHONPATH": str(checkout)})
+    return wall, cpu
 
 
 def imported_by_minimal_run(out: Path) -> list[str]:
@@ -82,9 +76,8 @@ def main() -> None:
              f"{statistics.median(c for _, c in values):.2f}", len(values)]
             for (code, label), values in timings.items()]
     heavy = imported_by_minimal_run(out / "imports")
-    print(f"Command: `.venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}`  ")
-    print(f"Machine: {machine()}  ")
-    print(f"Date: {stamp()}\n")
+    command = f".venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}"
+    print("\n".join(header(command)))
     print(markdown_table(["code", "run", "wall median s", "CPU median s", "runs"], rows))
     print(f"\nHeavy packages a minimal run imports: {', '.join(heavy) or 'none'} "
           f"(of {', '.join(HEAVY)}).")

@@ -15,7 +15,7 @@ Prints the Markdown for the "Fitting (issue 5)" section of docs/benchmarks.md.
 
     .venv/bin/python benchmarks/fit_speed.py               # everything (a few minutes)
     .venv/bin/python benchmarks/fit_speed.py --no-preset   # evaluation timings only
-    .venv/bin/python benchmarks/fit_speed.py --quick       # smoke run (3 evaluations)
+    .venv/bin/python benchmarks/fit_speed.py --quick       # smoke run (2 scenes, 2 evaluations)
 
 Beside the wall time, the in-process rows give the CPU time (``process_time``) per
 evaluation, which other processes on the machine disturb less.  The preset against the code
@@ -27,14 +27,13 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from _common import default_scheme, quick_argument
+from _common import Timing, default_scheme, machine, measure, one_core, quick_argument
 
 import orientflow
 from orientflow.fitting import THESIS_SCENES, fit
@@ -46,16 +45,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_LABEL, DEFAULT_SCHEME = default_scheme()
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
 def per_evaluation(scenes, make_optimizer, n: int, num_workers: int
                    ) -> tuple[float, float, float, int, int]:
     """``(marginal s per evaluation, fixed s, marginal CPU s per evaluation, evaluations,
@@ -65,16 +54,15 @@ def per_evaluation(scenes, make_optimizer, n: int, num_workers: int
     (same start), so one-time costs (pool start-up, imports, first evaluation's set-up) are
     reported apart as ``fixed = wall(1) - marginal``.
     """
-    walls, cpus = [], []
+    walls, timing = [], Timing()
     for budget in (1, n):
-        start_cpu = time.process_time()
-        result = fit(scenes, LinearZeta(), make_optimizer(budget), num_workers=num_workers,
-                     solve_options=DEFAULT_SCHEME, progress_interval_s=None)
-        cpus.append(time.process_time() - start_cpu)
-        walls.append(result.wall_time_s)
+        measure(lambda budget=budget: fit(
+            scenes, LinearZeta(), make_optimizer(budget), num_workers=num_workers,
+            solve_options=DEFAULT_SCHEME, progress_interval_s=None), timing)
+        walls.append(timing.result.wall_time_s)
     marginal = (walls[1] - walls[0]) / (n - 1)
-    return (marginal, walls[0] - marginal, (cpus[1] - cpus[0]) / (n - 1),
-            result.n_evaluations, result.n_failures)
+    return (marginal, walls[0] - marginal, (timing.cpu[1] - timing.cpu[0]) / (n - 1),
+            timing.result.n_evaluations, timing.result.n_failures)
 
 
 def preset_wall_time() -> tuple[float, str]:
@@ -99,41 +87,37 @@ def main() -> None:
     quick_argument(parser)
     args = parser.parse_args()
     if args.quick:
-        args.evaluations, args.no_preset = 3, True
+        args.evaluations, args.no_preset = 2, True
 
     import nevergrad  # noqa: F401  (imported once here, not inside a timing)
 
-    scenes = [orientflow.load_scene(name) for name in THESIS_SCENES]
+    # --quick: two of the scenes (one per grain), enough to run every row.
+    names = THESIS_SCENES[::2] if args.quick else THESIS_SCENES
+    scenes = [orientflow.load_scene(name) for name in names]
     for scene in scenes:
         scene.kinematics()
     n = args.evaluations
     rows = []
     # Pin the in-process timings to one core (Linux); the pool rows use the machine.
     pin = hasattr(os, "sched_setaffinity")
-    affinity = os.sched_getaffinity(0) if pin else set()
-    if pin:
-        os.sched_setaffinity(0, {min(affinity)})
-    try:
+    with one_core():
         for label, subset in (("1 scene (rice_10mm)", scenes[:1]),
-                              ("4 scenes (joint)", scenes)):
+                              (f"{len(scenes)} scenes (joint)", scenes)):
             timing = per_evaluation(subset, lambda budget: NelderMead(budget=budget), n, 1)
             rows.append((label, "nelder_mead", "1 (one core)" if pin else "1", *timing))
             print(f"{label}: {timing[0]:.3f} s per evaluation", file=sys.stderr)
-    finally:
-        if pin:
-            os.sched_setaffinity(0, affinity)
     for name, make in (("nelder_mead", lambda budget: NelderMead(budget=budget)),
                        ("cma", lambda budget: CMA(budget=budget, seed=0))):
         timing = per_evaluation(scenes, make, n, 2)
-        rows.append(("4 scenes (joint)", name, "2 processes", *timing))
-        print(f"4 scenes, {name}, 2 workers: {timing[0]:.3f} s", file=sys.stderr)
+        rows.append((f"{len(scenes)} scenes (joint)", name, "2 processes", *timing))
+        print(f"{len(scenes)} scenes, {name}, 2 workers: {timing[0]:.3f} s", file=sys.stderr)
 
     preset = None
     if not args.no_preset:
         print("running orientflow +experiment=thesis ...", file=sys.stderr)
         preset = preset_wall_time()
 
-    print(f"Measured {datetime.date.today()} on {os.cpu_count()} cores ({cpu_model()}) with "
+    print(f"Measured {datetime.date.today()} on {machine()} with "
           f"`.venv/bin/python benchmarks/fit_speed.py --evaluations {n}"
           + (" --no-preset" if args.no_preset else "") + (" --quick" if args.quick else "")
           + f"`; default scheme ({DEFAULT_LABEL}), "

@@ -23,7 +23,7 @@ requires zero bad outcomes; this script runs bigger ones and prints the table of
 docs/reliability.md:
 
     .venv/bin/python benchmarks/fuzz_inputs.py --seed 0 --byte-cases 40   # ~1 min
-    .venv/bin/python benchmarks/fuzz_inputs.py --smoke                     # a few seconds
+    .venv/bin/python benchmarks/fuzz_inputs.py --quick                     # a few seconds
 """
 
 from __future__ import annotations
@@ -355,27 +355,37 @@ def _import_variables() -> dict[str, Any]:
             "Q12": a["Q12"]}
 
 
-def _npz_writer(change: Callable[[dict[str, Any]], dict[str, Any]] | None = None
-                ) -> Callable[[Path], None]:
+def _save_npz(path: Path, variables: dict[str, Any]) -> None:
+    with open(path, "wb") as handle:
+        np.savez_compressed(handle, **variables)
+
+
+def _save_mat(path: Path, variables: dict[str, Any]) -> None:
+    from scipy.io import savemat
+
+    savemat(path, variables, do_compression=True)
+
+
+def _import_writer(save: Callable[[Path, dict[str, Any]], None],
+                   change: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+                   ) -> Callable[[Path], None]:
+    """A writer of the import variables (changed by ``change``) in ``save``'s format."""
     def write(path: Path) -> None:
         variables = _import_variables()
         if change is not None:
             variables = change(variables)
-        with open(path, "wb") as handle:
-            np.savez_compressed(handle, **variables)
+        save(path, variables)
     return write
+
+
+def _npz_writer(change: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+                ) -> Callable[[Path], None]:
+    return _import_writer(_save_npz, change)
 
 
 def _mat_writer(change: Callable[[dict[str, Any]], dict[str, Any]] | None = None
                 ) -> Callable[[Path], None]:
-    def write(path: Path) -> None:
-        from scipy.io import savemat
-
-        variables = _import_variables()
-        if change is not None:
-            variables = change(variables)
-        savemat(path, variables, do_compression=True)
-    return write
+    return _import_writer(_save_mat, change)
 
 
 def _with(**values: Any) -> Callable[[dict[str, Any]], dict[str, Any]]:
@@ -662,15 +672,18 @@ def table(outcomes: list[Outcome]) -> str:
 
 
 def main() -> None:
+    # Imported here, not at the top: the tests import this module by its path.
+    from _common import quick_argument
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--byte-cases", type=int, default=40,
                         help="byte-level corruptions per format (default 40)")
-    parser.add_argument("--smoke", action="store_true", help="tiny run (2 byte cases)")
+    quick_argument(parser)  # tiny run (2 byte cases)
     parser.add_argument("--json", metavar="FILE", help="also write every outcome as JSON")
     args = parser.parse_args()
     start = time.perf_counter()
-    outcomes = campaign(args.seed, 2 if args.smoke else args.byte_cases)
+    outcomes = campaign(args.seed, 2 if args.quick else args.byte_cases)
     print(table(outcomes))
     stopped = sum("could not be read within" in o.detail for o in outcomes)
     print(f"\n{len(outcomes)} inputs in {time.perf_counter() - start:.1f} s (seed {args.seed}); "

@@ -17,7 +17,7 @@ what is on disk: one must be refused before it writes anything (its directory is
 the other keeps all of its results.
 
     nice .venv/bin/python benchmarks/kill_fit.py --kills 10 --seed 0    # ~2-4 min
-    nice .venv/bin/python benchmarks/kill_fit.py --smoke                 # 1 kill, 1 sweep pair
+    nice .venv/bin/python benchmarks/kill_fit.py --quick                 # 1 kill, 1 sweep pair
 """
 
 from __future__ import annotations
@@ -40,27 +40,27 @@ FIT = ["scene=rice_10mm", "law=linear_zeta", "optimizer=cma", "optimizer.budget=
        "fit.num_workers=2", "output=minimal"]
 
 
+def _state_and_parent(pid: int | str) -> tuple[str, int] | None:
+    """``(state letter, parent pid)`` of a process from Linux ``/proc``; None if gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            fields = handle.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return fields[0], int(fields[1])
+
+
 def children(pid: int) -> list[int]:
-    """Live (non-zombie) processes whose parent is ``pid`` (Linux /proc)."""
-    found = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as handle:
-                    fields = handle.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid and fields[0] != "Z":
-                found.append(int(entry))
-    return found
+    """Live (non-zombie) processes whose parent is ``pid``."""
+    return [int(entry) for entry in os.listdir("/proc") if entry.isdigit()
+            and (status := _state_and_parent(entry)) is not None
+            and status[1] == pid and status[0] != "Z"]
 
 
 def alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as handle:
-            return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
+    """Whether ``pid`` runs (exists and is not a zombie)."""
+    status = _state_and_parent(pid)
+    return status is not None and status[0] != "Z"
 
 
 def kill_once(workdir: Path, extra_delay_s: float, startup_timeout_s: float = 120.0
@@ -111,15 +111,18 @@ def concurrent_sweeps(workdir: Path) -> dict[str, object]:
 
 
 def main() -> None:
+    # Imported here, not at the top: the tests import this module by its path.
+    from _common import quick_argument
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--kills", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-delay", type=float, default=6.0,
                         help="largest random delay after the workers appear, s")
-    parser.add_argument("--smoke", action="store_true", help="1 kill and 1 sweep pair")
+    quick_argument(parser)  # 1 kill and 1 sweep pair
     args = parser.parse_args()
     rng = random.Random(args.seed)
-    kills = 1 if args.smoke else args.kills
+    kills = 1 if args.quick else args.kills
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
         for k in range(kills):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -32,13 +33,8 @@ class OldLinearZeta(LinearZeta):
     depends_on_A = True
 
     def evaluate(self, r_g, A):
-        ordering = zeta(A)
-        v = self.values
-        lam = (v["lam_a"] - v["lam_b"]) * r_g * ordering
-        lam += v["lam_b"] * r_g
-        psi = (v["psi_a"] - v["psi_b"]) * abs(r_g) * ordering
-        psi += v["psi_b"] * abs(r_g) + v["psi_c"]
-        return lam, psi
+        # LinearZeta's own formula, given the two inputs it reads as plain attributes.
+        return LinearZeta.compute(self, SimpleNamespace(r_g=r_g, zeta=zeta(A)))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -16,7 +16,7 @@ fit, f for the fitted law, fit again from there).  Reports the recovered paramet
 mean E_A of the fitted law and of the truth (the noise floor) under that lift.
 
     nice .venv/bin/python benchmarks/lift_bias.py            # both parts (~10 min, 2 cores)
-    .venv/bin/python benchmarks/lift_bias.py --smoke          # seconds: tiny grids, budgets
+    .venv/bin/python benchmarks/lift_bias.py --quick          # seconds: tiny grids, budgets
 Progress goes to stderr, Markdown tables to stdout (docs/lifts.md).
 """
 
@@ -27,6 +27,7 @@ import sys
 import time
 
 import numpy as np
+from _common import quick_argument
 
 import orientflow as of
 from orientflow.fitting import fit
@@ -115,6 +116,8 @@ def part_a(solve_options: dict, smoke: bool) -> str:
 
 def part_b(solve_options: dict, smoke: bool, budget: int, workers: int) -> str:
     names = ("rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm")
+    if smoke:  # one scene per grain, every third node
+        names = names[::2]
     scenes = [of.load_scene(name) for name in names]
     if smoke:
         scenes = [scene.subgrid(slice(0, None, 3), slice(0, None, 3)) for scene in scenes]
@@ -169,7 +172,7 @@ def part_b(solve_options: dict, smoke: bool, budget: int, workers: int) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--smoke", action="store_true", help="tiny grids and budgets")
+    quick_argument(parser)  # tiny grids and budgets
     parser.add_argument("--part", choices=("a", "b", "both"), default="both")
     parser.add_argument("--scheme", default=None,
                         help="scheme name (default: the app's default scheme)")
@@ -185,12 +188,12 @@ def main(argv: list[str] | None = None) -> None:
         options["scheme"] = of.schemes.make_scheme(args.scheme)
         choices["scheme"] = args.scheme
     progress(f"scheme {choices.get('scheme')}, gradient {cfg.get('gradient', {})}")
-    budget = args.budget or (6 if args.smoke else 160)
+    budget = args.budget or (3 if args.quick else 160)
     out = [f"Scheme: `{choices.get('scheme')}` (the app's default unless --scheme).\n"]
     if args.part in ("a", "both"):
-        out.append(part_a(options, args.smoke))
+        out.append(part_a(options, args.quick))
     if args.part in ("b", "both"):
-        out.append(part_b(options, args.smoke, budget, 1 if args.smoke else args.workers))
+        out.append(part_b(options, args.quick, budget, 1 if args.quick else args.workers))
     print("\n".join(out))
 
 

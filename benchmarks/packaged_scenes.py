@@ -15,22 +15,13 @@ from __future__ import annotations
 
 import argparse
 import platform
-import time
 
 import numpy as np
+from _common import quick_argument, timed
 
 import orientflow as of
 from orientflow.projections import to_symmetry_axis, visual_form
 from orientflow.scenes import PACKAGED_SCENES, generate
-
-
-def best_of(function, repeats: int = 5) -> tuple[float, object]:
-    times, result = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return min(times), result
 
 
 def noise_only_e_a(name: str, scene: of.Scene) -> float:
@@ -53,8 +44,7 @@ def main(argv: list[str] | None = None) -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scheme", default=None, help="default: the app's")
-    parser.add_argument("--quick", action="store_true",
-                        help="smoke run: the first scene only (the numbers mean nothing)")
+    quick_argument(parser)  # the first scene only
     parser.add_argument("names", nargs="*", default=list(PACKAGED_SCENES))
     args = parser.parse_args(argv)
     if args.quick:
@@ -73,8 +63,8 @@ def main(argv: list[str] | None = None) -> None:
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for name in args.names:
-        load_time, scene = best_of(lambda name=name: of.load_scene(name))
-        generate_time, _ = best_of(lambda name=name: generate.packaged(name), repeats=1)
+        _, load_time, scene = timed(lambda name=name: of.load_scene(name), repeats=5)
+        _, generate_time, _ = timed(lambda name=name: generate.packaged(name), repeats=1)
         e_a, err = [], []
         for law in laws.values():
             prepared = prepare_inlets([scene], law, options, "fit")[0]

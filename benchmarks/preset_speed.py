@@ -1,7 +1,7 @@
 """The thesis preset, this checkout against an older one, in the same run.
 
     .venv/bin/python benchmarks/preset_speed.py --baseline /work/wt/speed-base [--repeats 3]
-    .venv/bin/python benchmarks/preset_speed.py --quick   # smoke: budget 4, this checkout only
+    .venv/bin/python benchmarks/preset_speed.py --quick   # smoke: budget 3, this checkout only
 
 Runs ``orientflow +experiment=thesis`` (Nelder-Mead, budget 300, 2 workers, as a user runs
 it) from this checkout and from ``--baseline`` (a git worktree of the older commit; its
@@ -18,16 +18,14 @@ checkout's runs (e.g. a scheme not yet the default) go after ``--``.
 from __future__ import annotations
 
 import argparse
-import resource
+import os
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-from _common import OUT, machine, markdown_table, quick_argument, stamp
+from _common import OUT, header, markdown_table, quick_argument, run_child
 
 ROOT = Path(__file__).resolve().parents[1]
 THESIS_SCENES = ("rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm")
@@ -40,24 +38,12 @@ def run_preset(checkout: Path, scenes: list[Path], out: Path, overrides: list[st
     command = [sys.executable, "-m", "orientflow", "+experiment=thesis", "scene=file",
                f"scene.names={names}", "+scene.label=thesis", f"hydra.run.dir={out}",
                *overrides]
-    environment = {"PYTHONPATH": str(checkout)}
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    start = time.perf_counter()
-    done = subprocess.run(command, cwd=out.parent, env={**_environ(), **environment},
-                          capture_output=True, text=True)
-    wall = time.perf_counter() - start
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall, cpu, done = run_child(command, cwd=out.parent, capture_output=True, text=True,
+                                env={**os.environ, "PYTHONPATH": str(checkout)})
     if done.returncode != 0:
         raise RuntimeError(f"{checkout}: preset failed:\n{done.stderr[-3000:]}")
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     tables = (out / "thesis_tables.md").read_text()
     return wall, cpu, tables
-
-
-def _environ() -> dict[str, str]:
-    import os
-
-    return dict(os.environ)
 
 
 def main() -> None:
@@ -74,7 +60,9 @@ def main() -> None:
     if args.baseline is not None and not args.quick:
         checkouts["baseline"] = (args.baseline.resolve(), [])
     scene_source = (args.baseline or ROOT).resolve() / "orientflow" / "data"
-    extra = ["optimizer.budget=4", "fit.num_workers=1"] if args.quick else []
+    # --quick: the smallest preset run that still fits (as tests/test_fitting_thesis.py).
+    extra = (["optimizer.budget=3", "fit.num_workers=1", "inlet.rounds=1",
+              "inlet.fraction=keep", "fit.uncertainty=false"] if args.quick else [])
     repeats = 1 if args.quick else args.repeats
     timings: dict[str, list[tuple[float, float]]] = {name: [] for name in checkouts}
     tables = {}
@@ -98,9 +86,8 @@ def main() -> None:
                       statistics.median(c for _, c in values))
                for name, values in timings.items()}
     command = " ".join(sys.argv[1:])
-    print(f"Command: `.venv/bin/python benchmarks/preset_speed.py {command}`  ")
-    print(f"Machine: {machine()}  ")
-    print(f"Date: {stamp()}; scenes: the thesis scenes of {scene_source}\n")
+    print("\n".join(header(f".venv/bin/python benchmarks/preset_speed.py {command}",
+                           f"; scenes: the thesis scenes of {scene_source}")))
     rows = [[name, f"{wall:.1f}", f"{cpu:.1f}", len(timings[name]),
              " ".join(f"{w:.1f}/{c:.1f}" for w, c in timings[name])]
             for name, (wall, cpu) in medians.items()]

@@ -18,7 +18,7 @@ import argparse
 import time
 
 import numpy as np
-from _common import OUT, machine, markdown_table, physical_window, quick_argument, scene, stamp
+from _common import header, markdown_table, physical_window, publish, quick_argument, scene
 
 import orientflow as of
 from orientflow.reference import reference_solution
@@ -54,16 +54,11 @@ def main() -> None:
                              f"{seconds:.2f}", f"{int(ref.computed.sum())}/"
                              f"{int(ref.requested.sum())}"])
             print(f"{grain} {law.name}: {finest.summary()}", flush=True)
-    header = ["scene", "law", "rtol", "max gap to rtol 1e-13", "mean gap", "landing error (mm)",
-              "time (s)", "nodes computed"]
-    text = "\n".join([
-        "Command: `taskset -c 0 .venv/bin/python benchmarks/reference_tolerance.py`  ",
-        f"Machine: {machine()}  ", f"Date: {stamp()}", "",
-        markdown_table(header, rows)]) + "\n"
-    if not args.quick:
-        OUT.mkdir(parents=True, exist_ok=True)
-        (OUT / "reference_tolerance.md").write_text(text)
-    print(text)
+    table = markdown_table(["scene", "law", "rtol", "max gap to rtol 1e-13", "mean gap",
+                            "landing error (mm)", "time (s)", "nodes computed"], rows)
+    text = "\n".join([*header("taskset -c 0 .venv/bin/python benchmarks/reference_tolerance.py"),
+                      table]) + "\n"
+    publish(text, None if args.quick else "reference_tolerance.md")
 
 
 if __name__ == "__main__":

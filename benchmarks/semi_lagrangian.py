@@ -31,17 +31,27 @@ import itertools
 import json
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
-from _common import OUT, machine, markdown_table, physical_window, scene, stamp
+from _common import (
+    LAWS,
+    OUT,
+    SCENES,
+    interleaved,
+    machine,
+    markdown_table,
+    physical_window,
+    quick_argument,
+    scene,
+    stamp,
+)
 from stress_matrix import noisy
 
 import orientflow as of
 from orientflow.reference import reference_solution, solution_error
 
-SCENES = [("rice", 10.0), ("rice", 15.0), ("lentil", 10.0), ("lentil", 15.0)]
-LAWS = {"nadler": of.Nadler, "linear_zeta": of.LinearZeta}
 SCHEMES = {"semi_lagrangian": ("semi_lagrangian", {}),
            "crank_nicolson_linear/x4": ("crank_nicolson_linear", {"x_order": 4})}
 GRIDS = [4.0, 2.0, 1.0, 0.5]
@@ -79,20 +89,14 @@ def speed(laws, repeats, started) -> list[dict]:
     rows = []
     for law_name in laws:
         law = LAWS[law_name]()
-        times = {label: [] for label in SCHEMES}
-        for name, options in SCHEMES.values():  # warm-up
-            of.solve(sc, law, name, on_failure="mask", **options)
-        for _ in range(repeats):
-            for label, (name, options) in SCHEMES.items():
-                wall, cpu = time.perf_counter(), time.process_time()
-                of.solve(sc, law, name, on_failure="mask", **options)
-                times[label].append((time.perf_counter() - wall, time.process_time() - cpu))
-        for label, samples in times.items():
-            samples = np.array(samples)
-            rows.append({"law": law_name, "scheme": label, "repeats": repeats,
-                         "wall_median_ms": 1e3 * float(np.median(samples[:, 0])),
-                         "cpu_median_ms": 1e3 * float(np.median(samples[:, 1])),
-                         "cpu_min_ms": 1e3 * float(samples[:, 1].min())})
+        timings = interleaved({label: partial(of.solve, sc, law, name, on_failure="mask",
+                                              **options)
+                               for label, (name, options) in SCHEMES.items()}, repeats)
+        for label, timing in timings.items():
+            rows.append({"law": law_name, "scheme": label, "repeats": timing.repeats,
+                         "wall_median_ms": 1e3 * timing.wall_median,
+                         "cpu_median_ms": 1e3 * timing.cpu_median,
+                         "cpu_min_ms": 1e3 * timing.cpu_min})
         _progress(f"speed {law_name}", started)
     return rows
 
@@ -157,6 +161,25 @@ def orders(errors: list[float]) -> str:
     return ", ".join(f"{o:.2f}" for o in np.log2(e[:-1] / e[1:]))
 
 
+def ladder_table(rows: list[dict], step: str, by_gradient: bool) -> list[list[str]]:
+    """Table rows ``[law, scheme, (velocity gradient,) errors along the ladder, orders]`` of
+    the convergence ``rows``, coarsest ``step`` first (grid: largest coarsening factor;
+    substeps: fewest), one row per law, scheme and (``by_gradient``) gradient kind."""
+    coarsest_first = -1 if step == "grid" else 1
+    table = []
+    for law_name in dict.fromkeys(r["law"] for r in rows):
+        for label in SCHEMES:
+            for exact in (False, True) if by_gradient else (None,):
+                chosen = sorted((r for r in rows if r["law"] == law_name and r["scheme"] == label
+                                 and (exact is None or r["exact_gradient"] == exact)),
+                                key=lambda r: coarsest_first * r[step])
+                errors = [r["mean_error"] for r in chosen]
+                gradient = [] if exact is None else ["exact" if exact else "differences"]
+                table.append([law_name, label, *gradient,
+                              " / ".join(f"{e:.2e}" for e in errors), orders(errors)])
+    return table
+
+
 def summarise(results: dict, args) -> str:
     options = "".join([" --quick" if args.quick else "", f" --repeats {args.repeats}"])
     lines = [f"Command: `taskset -c 1 .venv/bin/python benchmarks/semi_lagrangian.py{options}`  ",
@@ -182,32 +205,16 @@ def summarise(results: dict, args) -> str:
                                 table))
     lines += ["", "Convergence under grid refinement (rice 10 mm, one substep; mean error "
               "against the reference; observed orders between successive grids):", ""]
-    table = []
     grid_rows = [r for r in results["convergence"] if r["kind"] == "grid"]
-    for law_name in dict.fromkeys(r["law"] for r in grid_rows):
-        for label in SCHEMES:
-            for exact in (False, True):
-                chosen = sorted((r for r in grid_rows if r["law"] == law_name
-                                 and r["scheme"] == label and r["exact_gradient"] == exact),
-                                key=lambda r: -r["grid"])
-                errors = [r["mean_error"] for r in chosen]
-                table.append([law_name, label, "exact" if exact else "differences",
-                              " / ".join(f"{e:.2e}" for e in errors), orders(errors)])
+    table = ladder_table(grid_rows, "grid", True)
     grids = sorted({r["grid"] for r in grid_rows}, reverse=True)
     lines.append(markdown_table(["law", "scheme", "velocity gradient",
                                  "mean err at x" + " / x".join(f"{g:g}" for g in grids),
                                  "orders"], table))
     lines += ["", "Convergence in y alone (substeps; mean gap to the same scheme at 64 "
               "substeps over the window):", ""]
-    table = []
     sub_rows = [r for r in results["convergence"] if r["kind"] == "substeps"]
-    for law_name in dict.fromkeys(r["law"] for r in sub_rows):
-        for label in SCHEMES:
-            chosen = sorted((r for r in sub_rows if r["law"] == law_name
-                             and r["scheme"] == label), key=lambda r: r["substeps"])
-            errors = [r["mean_error"] for r in chosen]
-            table.append([law_name, label, " / ".join(f"{e:.2e}" for e in errors),
-                          orders(errors)])
+    table = ladder_table(sub_rows, "substeps", False)
     substeps = sorted({r["substeps"] for r in sub_rows})
     lines.append(markdown_table(["law", "scheme", "gap at substeps "
                                  + " / ".join(map(str, substeps)), "orders"], table))
@@ -229,7 +236,7 @@ def summarise(results: dict, args) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=21)
-    parser.add_argument("--quick", action="store_true", help="smoke mode")
+    quick_argument(parser)
     parser.add_argument("--out", default=str(OUT / "semi_lagrangian"))
     args = parser.parse_args()
     if args.quick:

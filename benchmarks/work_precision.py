@@ -36,7 +36,9 @@ from pathlib import Path
 
 import numpy as np
 from _common import (
+    LAWS,
     OUT,
+    SCENES,
     default_scheme,
     interleaved,
     machine,
@@ -49,8 +51,6 @@ from _common import (
 import orientflow as of
 from orientflow.reference import reference_solution, solution_error
 
-SCENES = [("rice", 10.0), ("rice", 15.0), ("lentil", 10.0), ("lentil", 15.0)]
-LAWS = {"nadler": of.Nadler, "linear_zeta": of.LinearZeta}
 GRIDS = [4.0, 2.0, 1.0, 0.5]
 SUBSTEPS = [1, 2, 4]
 FSOLVE_GRIDS = [4.0, 2.0]  # plus one thesis-grid run with substeps=1
