@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set-up and everyday tasks; needs only python3.
-# Usage: bash tasks.sh {setup|run|test|figures|readme} [args]
+# Usage: bash tasks.sh {setup|run|test|fast|figures|readme} [args]
 set -euo pipefail
 cd "$(dirname "$0")"
 VENV=.venv
@@ -39,7 +39,13 @@ setup() {
 case "${1:-}" in
   setup) setup ;;
   run) shift; setup; "$VENV/bin/python" -m orientflow "$@" ;;
+  # Everything CI runs: ruff, then every test, the ones marked slow included.
   test)
+    shift; setup
+    "$VENV/bin/ruff" check .
+    "$VENV/bin/python" -m pytest -q -m "slow or not slow" "$@" ;;
+  # The quick loop while developing: ruff, then the tests not marked slow (docs/testing.md).
+  fast)
     shift; setup
     "$VENV/bin/ruff" check .
     "$VENV/bin/python" -m pytest -q "$@" ;;
@@ -47,5 +53,5 @@ case "${1:-}" in
   figures) shift; setup; "$VENV/bin/python" docs/make_figures.py "$@" ;;
   # Every command of the README, with tiny budgets (docs/readme_commands.py --help).
   readme) shift; setup; "$VENV/bin/python" docs/readme_commands.py "$@" ;;
-  *) echo "usage: bash tasks.sh {setup|run|test|figures|readme} [args]" >&2; exit 2 ;;
+  *) echo "usage: bash tasks.sh {setup|run|test|fast|figures|readme} [args]" >&2; exit 2 ;;
 esac

@@ -64,6 +64,7 @@ def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
     assert "law:\n  _target_: orientflow.laws.Nadler" in summary["attrs"]["config_yaml"]
 
 
+@pytest.mark.slow
 def test_override_run_writes_fields_and_reports_the_eq_3_20_violation(tmp_path):
     cfg, choices = compose_config(["law=linear_zeta", "scheme=crank_nicolson",
                                    "output=full", "output.plots=[]"])
@@ -83,6 +84,7 @@ def test_override_run_writes_fields_and_reports_the_eq_3_20_violation(tmp_path):
     np.testing.assert_allclose(np.trace(A, axis1=-2, axis2=-1), 1.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_multi_scene_run_records_every_scene(tmp_path):
     cfg, choices = compose_config(["scene=thesis", "output=minimal"])
     path = run(cfg, tmp_path, choices)
@@ -104,6 +106,7 @@ def test_scene_without_measurement_is_solved_not_scored(tmp_path):
     assert scene["shape"] == [60, 40]
 
 
+@pytest.mark.slow
 def test_fit_writes_history_and_solves_with_the_best_law(tmp_path):
     # inlet.fraction=keep: the default would re-estimate the inlet's f for the fitted law
     # before the final solve, and that solve's Err would no longer be the fit's value.
@@ -212,6 +215,7 @@ def _readme_commands(program):
             or line.strip() == f".venv/bin/{program}"]
 
 
+@pytest.mark.slow
 def test_readme_orientflow_commands_compose():
     commands = _readme_commands("orientflow")
     assert len(commands) >= 6

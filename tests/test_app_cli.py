@@ -67,6 +67,7 @@ def _status(path):
         return h5.attrs["status"], h5.attrs["error"]
 
 
+@pytest.mark.slow
 def test_default_run_writes_its_directory(workspace):
     cwd, done = workspace
     result, (path,) = done["default"]
@@ -152,6 +153,7 @@ def test_unwritable_output_directory_fails_clearly(workspace):
     assert paths == []
 
 
+@pytest.mark.slow
 def test_compare_lists_every_run_with_its_status(workspace):
     cwd, _ = workspace
     (cwd / "outputs" / "killed" / ".hydra").mkdir(parents=True)

@@ -37,6 +37,7 @@ def run_dir(tmp_path_factory):
     return directory
 
 
+@pytest.mark.slow
 def test_every_file_of_a_run_is_documented(run_dir):
     words, text = _documented()
     files = sorted(p.name for p in run_dir.iterdir())

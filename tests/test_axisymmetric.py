@@ -141,6 +141,7 @@ def test_planar_space_accepts_L33_and_every_scheme_agrees_with_the_general_space
             assert np.abs(planar.A[..., 2, 2] - silo.A_inlet[None, :, 2, 2]).max() > 1e-2
 
 
+@pytest.mark.slow
 def test_uniaxial_extension_on_the_axis_matches_the_exact_solution():
     rate, v0 = 0.2, 5.0
     law = of.Nadler()
@@ -244,6 +245,7 @@ def test_a_window_off_the_axis_uses_one_sided_stencils_and_u_over_r():
     assert solution.diagnostics.space == "planar" and solution.valid.any()
 
 
+@pytest.mark.slow
 def test_compiled_kernels_carry_the_hoop_rate():
     """The numba kernels (when numba is installed) march the silo as the numpy path does."""
     from orientflow.schemes import kernels

@@ -42,6 +42,7 @@ def test_regenerating_a_silo_gives_the_shipped_file():
     assert fresh.geometry == shipped.geometry and fresh.window == shipped.window
 
 
+@pytest.mark.slow
 def test_multirun_over_both_geometries_and_compare_lists_them(tmp_path):
     result = subprocess.run(
         [str(Path(sys.executable).parent / "orientflow"), "-m",
@@ -57,6 +58,7 @@ def test_multirun_over_both_geometries_and_compare_lists_them(tmp_path):
     assert "axisymmetric" in compare.to_text(rows)
 
 
+@pytest.mark.slow
 def test_fit_on_a_silo_runs_unchanged(tmp_path):
     cfg, choices = compose_config(["scene=silo_rice_15mm", "law=linear_zeta",
                                    "optimizer=nelder_mead", "optimizer.budget=12",

@@ -1,12 +1,15 @@
 """Every benchmark runs with its tiny ``--quick`` arguments, so none rots unnoticed.
 
-The numbers of a quick run mean nothing; benchmarks that write results get an output
-directory under pytest's ``tmp_path``.  A new benchmark needs a ``--quick`` mode (and an
-entry in ``EXTRA`` if it needs more arguments).
+The numbers of a quick run mean nothing.  Each run gets its own temporary output folder
+(``ORIENTFLOW_BENCHMARK_OUT``, read by ``benchmarks/_common.py``), so a smoke run never
+overwrites results in ``benchmarks/out/``.  A new benchmark needs a ``--quick`` mode
+(``_common.quick_argument``; an entry in ``EXTRA`` if it needs more arguments) and, if its
+quick run takes more than about 2 s of CPU, an entry in ``SLOW``.
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -19,15 +22,27 @@ SCRIPTS = sorted(p.name for p in BENCHMARKS.glob("*.py") if not p.name.startswit
 EXTRA = {"work_precision.py": ["--out", "{tmp}/wp"], "stress_matrix.py": ["--out", "{tmp}/sm"],
          "noise_ladder.py": ["--out", "{tmp}/nl"]}
 # Benchmarks whose tiny mode has another name.
-SMOKE_FLAG = {"fuzz_inputs.py": "--smoke", "kill_fit.py": "--smoke", "lift_bias.py": "--smoke",
-              "axisymmetric.py": "smoke"}
+SMOKE_FLAG = {"axisymmetric.py": "smoke"}
+# Quick runs of more than about 2 s of CPU (measured, docs/testing.md): marked slow, so only
+# `bash tasks.sh test` runs them.
+SLOW = {"core_speed.py", "first_result.py", "fit_speed.py", "fit_uncertainty.py",
+        "fuzz_inputs.py", "kill_fit.py", "law_curves.py", "lift_bias.py", "noise_ladder.py",
+        "packaged_scenes.py", "preset_speed.py", "semi_lagrangian.py", "stress_matrix.py",
+        "uncertainty_example.py", "work_precision.py"}
 
 
-@pytest.mark.parametrize("script", SCRIPTS)
+def test_slow_list_names_only_benchmarks():
+    assert SLOW <= set(SCRIPTS) and set(EXTRA) | set(SMOKE_FLAG) <= set(SCRIPTS)
+
+
+@pytest.mark.parametrize("script", [pytest.param(s, marks=pytest.mark.slow) if s in SLOW
+                                    else s for s in SCRIPTS])
 def test_benchmark_runs_with_tiny_arguments(script, tmp_path):
     extra = [a.replace("{tmp}", str(tmp_path)) for a in EXTRA.get(script, [])]
     flag = SMOKE_FLAG.get(script, "--quick")
+    environment = {**os.environ, "ORIENTFLOW_BENCHMARK_OUT": str(tmp_path / "out")}
     done = subprocess.run([sys.executable, str(BENCHMARKS / script), flag, *extra],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                          env=environment)
     assert done.returncode == 0, f"{script} {flag} failed:\n{done.stderr[-4000:]}"
     assert done.stdout.strip(), f"{script} {flag} printed nothing"

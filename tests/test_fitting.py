@@ -88,6 +88,7 @@ class _Replay(NelderMead):
         return "replayed"
 
 
+@pytest.mark.slow
 def test_nelder_mead_joint_fit_recovers_all_five_parameters():
     # Two shape ratios make psi_a, psi_b, psi_c identifiable (thesis Table 4.1 is one
     # parameter set fitted jointly to rice and lentils).  Nelder-Mead's path depends on the
@@ -105,6 +106,7 @@ def test_nelder_mead_joint_fit_recovers_all_five_parameters():
     assert result.scene_names == ["rice", "lentil"]
 
 
+@pytest.mark.slow
 def test_cma_single_scene_recovers_what_is_identifiable(rice):
     # Exploratory runs (seeds 0-3) were within 0.022 of the truth after 640 evaluations
     # and within 3e-4 after 800; 0.05 leaves room for other seeds and platforms.
@@ -120,6 +122,7 @@ def law_curves(law: LinearZeta, r_g: float, zetas: np.ndarray) -> np.ndarray:
     return np.array(law(r_g, A))
 
 
+@pytest.mark.slow
 def test_noisy_measurement_recovers_the_law_within_band():
     # Noise of 0.02 on each of Q11 and Q12 (|Q| of the scene is about 0.3-0.6), seed 1.
     # The scene's orderings span zeta of about 0.3-0.6, so what the data determine is the
@@ -142,6 +145,7 @@ def test_noisy_measurement_recovers_the_law_within_band():
     assert 0.9 * truth_value < result.best_value <= truth_value
 
 
+@pytest.mark.slow
 def test_cma_with_two_workers_is_reproducible(rice, lentil):
     def run(num_workers):
         return fit([rice, lentil], LinearZeta(), CMA(budget=24, seed=7),

@@ -57,6 +57,7 @@ def test_thesis_comparison_tables_are_consistent():
     assert scalars["improvement_percent_mean"] == comparison.improvement_percent.mean()
 
 
+@pytest.mark.slow
 def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
     from orientflow.app import compose_config, run
 
@@ -85,6 +86,7 @@ def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
         np.testing.assert_allclose(history["parameters"][0], LinearZeta().vector())
 
 
+@pytest.mark.slow
 def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
     from orientflow.app import compose_config, run
     from orientflow.optimisers.plots import plot_convergence_files, read_fit_history

@@ -32,6 +32,7 @@ def _fuzz_module():
     return module
 
 
+@pytest.mark.slow
 def test_corrupt_and_hostile_files_are_refused_clearly_or_accepted_sane(tmp_path):
     fuzz = _fuzz_module()
     outcomes = fuzz.campaign(seed=0, byte_count=12, directory=tmp_path)
@@ -92,6 +93,7 @@ ATTEMPTS = {"tried": 0, "refused": 0, "accepted": 0}
 @settings(max_examples=60, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(PREFIX, KEYS, VALUES), min_size=1, max_size=3))
+@pytest.mark.slow
 def test_hostile_overrides_fail_at_composition_or_run_sanely(overrides):
     texts = [f"{prefix}{key}={_value_text(value)}" for prefix, key, value in overrides]
     ATTEMPTS["tried"] += 1

@@ -36,6 +36,7 @@ def test_homogeneous_start_fits_the_data_and_reports_its_values():
     assert "law.lam_b=3.519" in start.markdown()
 
 
+@pytest.mark.slow
 def test_homogeneous_start_workflow_through_the_app(tmp_path):
     from orientflow.app import compose_config, run
 

@@ -15,6 +15,7 @@ from orientflow.app import build_law
 from orientflow.laws import template
 
 
+@pytest.mark.slow
 def test_writes_a_package_whose_law_builds_and_solves(tmp_path, monkeypatch):
     root = tmp_path / "pkg"
     assert template.main(["new", "grain_shape", str(root)]) == 0

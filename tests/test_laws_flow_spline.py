@@ -105,6 +105,7 @@ def test_the_penalty_is_added_to_the_fit_objective():
 
 @pytest.mark.parametrize("law, free", [(FlowType(), ["lam_f", "psi_f"]),
                                        (Spline(), ["lam0", "lam3"])])
+@pytest.mark.slow
 def test_short_fit_on_a_packaged_scene_improves_on_the_start(law, free):
     scene = orientflow.load_scene("rice_10mm")
     result = fit([scene], law, NelderMead(budget=12), free=free, progress_interval_s=None)

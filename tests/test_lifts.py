@@ -38,6 +38,7 @@ def run_app(overrides, directory):
     return artifacts.read_summary(run(cfg, directory, choices))["scenes"][0]
 
 
+@pytest.mark.slow
 def test_true_law_scores_the_npz_twin_near_zero_through_the_app(twin_file, tmp_path):
     """`orientflow scene=file scene.names=[twin.npz] law=<true law>`: E_A <= 1.5 % (measured
     0.08-0.10 % with the default scheme; with the fixed-share lift of before 5.7 % and 7.8 %)."""

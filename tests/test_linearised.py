@@ -149,6 +149,7 @@ def _solved(scene, order):
     return solution.A, solution.valid
 
 
+@pytest.mark.slow
 def test_linearised_schemes_stay_realisable_above_the_outlet():
     """Regression: unshifted backward Euler in B flipped the sign of B on the rows just above
     the 10 mm outlet (min eigenvalue -0.33 at row 118) and Crank-Nicolson in B did so with

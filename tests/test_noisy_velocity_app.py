@@ -50,6 +50,7 @@ def window_mask(shape) -> np.ndarray:
     return mask
 
 
+@pytest.mark.slow
 def test_clean_field_keeps_its_accuracy_through_the_app(clean, reference, tmp_path):
     record, arrays = run_file(clean, tmp_path)
     d = record["diagnostics"]

@@ -123,6 +123,7 @@ def test_stagnant_nodes_feed_dependence_only_through_the_characteristic():
     assert solution.valid[:, :3].all()
 
 
+@pytest.mark.slow
 def test_app_logs_and_records_the_masked_nodes(tmp_path, caplog):
     """The warning and the counts reach the log, result.h5 and orientflow-compare."""
     from orientflow import artifacts, compare

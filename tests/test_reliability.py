@@ -65,6 +65,7 @@ def test_a_failed_figure_keeps_its_traceback_in_the_log(tmp_path, monkeypatch, c
 
 # -- names never used as paths ---------------------------------------------------------------
 @pytest.mark.parametrize("name", ["/abs/dir/evil", "../../x", "a/../../b"])
+@pytest.mark.slow
 def test_a_scene_name_never_chooses_where_files_go(tmp_path, name):
     scene_file = tmp_path / "input" / "scene.h5"
     save_scene(small_scene(name), scene_file)
@@ -263,6 +264,7 @@ def test_partial_files_are_removed_at_the_next_write_and_ignored_by_compare(tmp_
     assert sorted(p.name for p in tmp_path.iterdir()) == [".hydra", "result.h5"]
 
 
+@pytest.mark.slow
 def test_ctrl_c_in_a_fit_keeps_the_history_so_far(tmp_path, monkeypatch):
     from orientflow.fitting import FitObjective
 
@@ -289,6 +291,7 @@ def test_ctrl_c_in_a_fit_keeps_the_history_so_far(tmp_path, monkeypatch):
     assert row["status"] == "interrupted"
 
 
+@pytest.mark.slow
 def test_one_bad_result_costs_its_own_row_only(tmp_path, capsys):
     for name in ("good", "bad"):
         cfg, choices = compose_config(["output=minimal"])

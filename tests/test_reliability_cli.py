@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import h5py
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -30,6 +31,7 @@ def _orientflow(args, cwd, env=None, timeout=300):
                           text=True, timeout=timeout, env=env)
 
 
+@pytest.mark.slow
 def test_sigkill_of_a_fit_with_two_workers_leaves_no_orphan_and_no_result(tmp_path):
     row = _kill_module().kill_once(tmp_path, extra_delay_s=1.0)
     assert row["workers"] == 2
@@ -38,6 +40,7 @@ def test_sigkill_of_a_fit_with_two_workers_leaves_no_orphan_and_no_result(tmp_pa
     assert row["compare_exit"] == 0 and row["compare_status"] == ["incomplete"]
 
 
+@pytest.mark.slow
 def test_two_identical_sweeps_into_one_directory_lose_no_result(tmp_path):
     outcome = _kill_module().concurrent_sweeps(tmp_path)
     assert sorted(outcome["exit_codes"]) == [0, 1]
@@ -46,6 +49,7 @@ def test_two_identical_sweeps_into_one_directory_lose_no_result(tmp_path):
         "claimed by another run" in outcome["refusals"][0]
 
 
+@pytest.mark.slow
 def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
     run_dir = tmp_path / "run"
     process = subprocess.Popen(
@@ -77,6 +81,7 @@ def _tree(root: Path) -> set[str]:
     return {str(p.relative_to(root)) for p in root.rglob("*")}
 
 
+@pytest.mark.slow
 def test_a_run_writes_nothing_outside_its_run_directory(tmp_path):
     cwd, home = tmp_path / "work", tmp_path / "home"
     cwd.mkdir()
@@ -98,6 +103,7 @@ def test_a_run_writes_nothing_outside_its_run_directory(tmp_path):
     assert (cwd / "existing.txt").read_text() == "untouched"
 
 
+@pytest.mark.slow
 def test_hostile_overrides_fail_before_anything_is_written(tmp_path):
     victim = tmp_path / "victim"
     cases = {

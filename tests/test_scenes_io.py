@@ -321,6 +321,7 @@ def test_cli_convert_writes_nothing_for_a_refused_scene(tmp_path, capsys):
     assert not out.exists() and list(tmp_path.iterdir()) == [tmp_path / "bad.npz"]
 
 
+@pytest.mark.slow
 def test_cli_convert_of_a_mat_file_as_documented(tmp_path):
     """The command of docs/scene-format.md, through the installed console script."""
     x, y, u, v, q11, q12 = field_arrays()

@@ -94,6 +94,7 @@ def test_packaged_inlet_is_lifted_realisable_and_projects_back_to_the_measured_r
 
 
 @pytest.mark.parametrize("name", PACKAGED_SCENES)
+@pytest.mark.slow
 def test_packaged_scene_solves_with_every_scheme(scenes, name):
     """The clean validation twin (clean velocity, truth inlet) solves with every scheme;
     the noisy scene, as shipped, solves with every scheme under on_failure="mask" with
@@ -141,6 +142,7 @@ TRUTH_OVERRIDES = ["law=nadler", "law._target_=orientflow.scenes.truth.SceneTrut
 
 
 @pytest.mark.parametrize("name", ["rice_10mm", "lentil_10mm"])
+@pytest.mark.slow
 def test_every_shipped_law_scores_clearly_above_the_noise_floor(tmp_path, name):
     """Through the app with its defaults (scheme, gradients, inlet fraction estimated per
     law): the truth law's E_A is the noise floor; the shipped laws at their defaults

@@ -35,6 +35,7 @@ def lam_a_sweep(tmp_path_factory):
     return cwd
 
 
+@pytest.mark.slow
 def test_a_three_value_sweep_names_each_value_in_dirs_rows_and_labels(lam_a_sweep, tmp_path):
     (sweep,) = (lam_a_sweep / "outputs").glob("*/*")
     assert sweep.name.endswith("_multirun_law=linear_zeta+lam_a=0.1,0.5,1.0+output=minimal")
@@ -66,6 +67,7 @@ def test_a_three_value_sweep_names_each_value_in_dirs_rows_and_labels(lam_a_swee
     assert all(f">{v}</td>" in page for v in ("0.1", "0.5", "1"))
 
 
+@pytest.mark.slow
 def test_compare_command_line_draws_a_sweep_and_writes_the_report(lam_a_sweep, tmp_path):
     out = tmp_path / "e_a.png"
     done = subprocess.run([sys.executable, "-m", "orientflow.compare", str(lam_a_sweep),
@@ -77,6 +79,7 @@ def test_compare_command_line_draws_a_sweep_and_writes_the_report(lam_a_sweep, t
     assert "3 completed" in done.stderr
 
 
+@pytest.mark.slow
 def test_swept_optimizers_take_the_common_keys(tmp_path):
     _orientflow(["-m", "optimizer=nelder_mead,cma", "optimizer.budget=4", "law=linear_zeta",
                  "fit.free=[lam_a,lam_b]", "output=minimal"], tmp_path)
@@ -96,6 +99,7 @@ def _readme_commands(section: str) -> list[str]:
             if line.startswith("    .venv/bin/orientflow")]
 
 
+@pytest.mark.slow
 def test_readme_cluster_section_runs_with_submitit_local(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher",
                         reason="the submitit extra is not installed (bash tasks.sh test "

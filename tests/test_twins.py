@@ -59,6 +59,7 @@ def test_noise_free_twins_score_the_true_law_near_zero(options):
         assert scene.provenance["inlet_lift"]["fraction"] == pytest.approx(0.5, abs=0.02)
 
 
+@pytest.mark.slow
 def test_noisy_joint_fit_on_the_packaged_scenes_recovers_the_truth_within_band(options):
     """The four thesis scenes as shipped (Q noise 0.02, PIV-like velocity noise 0.5 % of
     max |v|, inlet lifted from the noisy first row, f estimated for the start law and again

@@ -103,6 +103,7 @@ def test_two_grains_determine_all_five(rice_lentil):
     assert np.all(local.standard_errors > np.sqrt(np.diag(local.covariance_gauss_newton)))
 
 
+@pytest.mark.slow
 def test_newton_step_points_from_the_truth_to_the_minimum(rice):
     # E_A over two parameters: the noisy data's minimum is near, not at, the truth.
     free = ["lam_a", "lam_b"]
@@ -138,6 +139,7 @@ def test_correlated_noise_is_seen_and_shrinks_the_effective_sample():
     assert local.n_effective < 0.5 * local.n_residuals
 
 
+@pytest.mark.slow
 def test_profile_is_flat_exactly_along_the_flat_direction():
     # Noise-free twin: the truth is the global minimum (objective 0), so the profile of a
     # parameter in the flat direction must stay at 0 while another parameter's rises.
@@ -177,6 +179,7 @@ def serial_bootstrap(rice):
     return bootstrap(rice, SerialExecutor())
 
 
+@pytest.mark.slow
 def test_bootstrap_is_the_same_bit_for_bit_on_every_executor(rice, serial_bootstrap):
     serial = serial_bootstrap
     with ProcessExecutor(2) as executor:
@@ -189,6 +192,7 @@ def test_bootstrap_is_the_same_bit_for_bit_on_every_executor(rice, serial_bootst
     assert len(np.unique(serial.estimates[:, 0])) == 3  # replicates differ
 
 
+@pytest.mark.slow
 def test_bootstrap_on_a_dask_local_cluster_is_identical(rice, serial_bootstrap):
     pytest.importorskip("distributed")
     serial = serial_bootstrap
@@ -199,6 +203,7 @@ def test_bootstrap_on_a_dask_local_cluster_is_identical(rice, serial_bootstrap):
     assert dask.executor.startswith("dask (local cluster, 2 workers")
 
 
+@pytest.mark.slow
 def test_small_bootstrap_spread_matches_the_local_standard_errors(rice):
     # The four-scene, five-parameter, 50-replicate version is benchmarks/fit_uncertainty.py.
     base = fit(rice, TRUTH, Replay(TRUTH.vector()[:2]), free=["lam_a", "lam_b"],
@@ -232,6 +237,7 @@ def test_make_executor_names():
         make_executor("slurm")
 
 
+@pytest.mark.slow
 def test_app_fit_records_uncertainty_checks_and_compare_models(tmp_path, capsys):
     from orientflow import artifacts
     from orientflow.app import compose_config, run
