@@ -106,13 +106,13 @@ def test_scene_without_measurement_is_solved_not_scored(tmp_path):
     assert scene["shape"] == [60, 40]
 
 
-@pytest.mark.slow
 def test_fit_writes_history_and_solves_with_the_best_law(tmp_path):
     # inlet.fraction=keep: the default would re-estimate the inlet's f for the fitted law
     # before the final solve, and that solve's Err would no longer be the fit's value.
     cfg, choices = compose_config(["law=linear_zeta", "optimizer=nelder_mead",
                                    "optimizer.budget=6", "fit.free=[lam_a]",
-                                   "output=minimal", "inlet.fraction=keep"])
+                                   "output=minimal", "inlet.fraction=keep",
+                                   "fit.uncertainty=false"])  # tested in test_uncertainty.py
     path = run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(path)
     fit = summary["fit"]

@@ -94,7 +94,8 @@ def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
     results = []
     for name in ("nelder_mead", "cma"):
         cfg, choices = compose_config([f"optimizer={name}", "optimizer.budget=3",
-                                       "law=linear_zeta", "scene=rice_10mm", "output=minimal"])
+                                       "law=linear_zeta", "scene=rice_10mm", "output=minimal",
+                                       "fit.uncertainty=false"])
         results.append(run(cfg, tmp_path / name, choices))
         label, history = read_fit_history(results[-1])
         assert label == f"{name} ({name})"
@@ -106,7 +107,8 @@ def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
     # output=minimal writes no figure; with plots the run adds its own convergence.png.
     assert not (tmp_path / "nelder_mead" / "convergence.png").exists()
     cfg, choices = compose_config(["optimizer=nelder_mead", "optimizer.budget=2",
-                                   "law=linear_zeta", "scene=rice_10mm", "output=standard"])
+                                   "law=linear_zeta", "scene=rice_10mm", "output=standard",
+                                   "fit.uncertainty=false"])
     run(cfg, tmp_path / "with_plots", choices)
     assert (tmp_path / "with_plots" / "convergence.png").stat().st_size > 5000
     figure = tmp_path / "convergence.png"

@@ -82,7 +82,8 @@ def test_compare_command_line_draws_a_sweep_and_writes_the_report(lam_a_sweep, t
 @pytest.mark.slow
 def test_swept_optimizers_take_the_common_keys(tmp_path):
     _orientflow(["-m", "optimizer=nelder_mead,cma", "optimizer.budget=4", "law=linear_zeta",
-                 "fit.free=[lam_a,lam_b]", "output=minimal"], tmp_path)
+                 "fit.free=[lam_a,lam_b]", "output=minimal", "inlet.fraction=keep",
+                 "fit.uncertainty=false"], tmp_path)  # the keys are the claim, not the fit
     rows = compare.sort_rows(compare.collect([tmp_path]), "optimizer")
     assert [(r["optimizer"], r["status"]) for r in rows] == [("cma", "completed"),
                                                              ("nelder_mead", "completed")]
