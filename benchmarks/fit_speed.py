@@ -106,8 +106,11 @@ def main() -> None:
             timing = per_evaluation(subset, lambda budget: NelderMead(budget=budget), n, 1)
             rows.append((label, "nelder_mead", "1 (one core)" if pin else "1", *timing))
             print(f"{label}: {timing[0]:.3f} s per evaluation", file=sys.stderr)
-    for name, make in (("nelder_mead", lambda budget: NelderMead(budget=budget)),
-                       ("cma", lambda budget: CMA(budget=budget, seed=0))):
+    pooled = {"nelder_mead": lambda budget: NelderMead(budget=budget),
+              "cma": lambda budget: CMA(budget=budget, seed=0)}
+    if args.quick:  # one pool row: starting worker processes is most of a quick run
+        pooled.pop("cma")
+    for name, make in pooled.items():
         timing = per_evaluation(scenes, make, n, 2)
         rows.append((f"{len(scenes)} scenes (joint)", name, "2 processes", *timing))
         print(f"{len(scenes)} scenes, {name}, 2 workers: {timing[0]:.3f} s", file=sys.stderr)
