@@ -13,6 +13,9 @@ from pathlib import Path
 import h5py
 import pytest
 
+# Every test reads the outputs of ten orientflow processes (about 30 s of CPU).
+pytestmark = pytest.mark.slow
+
 BIN = Path(sys.executable).parent
 RUN_DIR = re.compile(r"^\d{2}-\d{2}-\d{2}\.\d{6}_(?P<scene>[^_]+_\d+mm)_(?P<law>.+)_"
                      r"(?P<scheme>semi_lagrangian|crank_nicolson)$")
@@ -67,7 +70,6 @@ def _status(path):
         return h5.attrs["status"], h5.attrs["error"]
 
 
-@pytest.mark.slow
 def test_default_run_writes_its_directory(workspace):
     cwd, done = workspace
     result, (path,) = done["default"]
@@ -153,7 +155,6 @@ def test_unwritable_output_directory_fails_clearly(workspace):
     assert paths == []
 
 
-@pytest.mark.slow
 def test_compare_lists_every_run_with_its_status(workspace):
     cwd, _ = workspace
     (cwd / "outputs" / "killed" / ".hydra").mkdir(parents=True)

@@ -47,6 +47,7 @@ def test_every_file_of_a_run_is_documented(run_dir):
         assert f"`{generic}`" in text, f"{name} is not in docs/artifacts.md"
 
 
+@pytest.mark.slow
 def test_every_attribute_group_and_dataset_is_documented(run_dir):
     words, text = _documented()
     missing = []
@@ -67,6 +68,7 @@ def test_every_attribute_group_and_dataset_is_documented(run_dir):
     assert missing == []
 
 
+@pytest.mark.slow
 def test_every_documented_root_attribute_is_written(run_dir):
     _, text = _documented()
     table = text[text.index("### Root attributes"):text.index("### Groups")]

@@ -4,7 +4,7 @@ The numbers of a quick run mean nothing.  Each run gets its own temporary output
 (``ORIENTFLOW_BENCHMARK_OUT``, read by ``benchmarks/_common.py``), so a smoke run never
 overwrites results in ``benchmarks/out/``.  A new benchmark needs a ``--quick`` mode
 (``_common.quick_argument``; an entry in ``EXTRA`` if it needs more arguments) and, if its
-quick run takes more than about 2 s of CPU, an entry in ``SLOW``.
+quick run takes more than about 1.5 s of CPU, an entry in ``SLOW``.
 """
 
 from __future__ import annotations
@@ -23,12 +23,12 @@ EXTRA = {"work_precision.py": ["--out", "{tmp}/wp"], "stress_matrix.py": ["--out
          "noise_ladder.py": ["--out", "{tmp}/nl"]}
 # Benchmarks whose tiny mode has another name.
 SMOKE_FLAG = {"axisymmetric.py": "smoke"}
-# Quick runs of more than about 2 s of CPU (measured, docs/testing.md): marked slow, so only
+# Quick runs of more than about 1.5 s of CPU (measured, docs/testing.md): marked slow, so only
 # `bash tasks.sh test` runs them.
-SLOW = {"core_speed.py", "first_result.py", "fit_speed.py", "fit_uncertainty.py",
-        "fuzz_inputs.py", "kill_fit.py", "law_curves.py", "lift_bias.py", "noise_ladder.py",
-        "packaged_scenes.py", "preset_speed.py", "semi_lagrangian.py", "stress_matrix.py",
-        "uncertainty_example.py", "work_precision.py"}
+SLOW = {"axisymmetric.py", "core_speed.py", "first_result.py", "fit_speed.py",
+        "fit_uncertainty.py", "fuzz_inputs.py", "kill_fit.py", "law_curves.py", "law_speed.py",
+        "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
+        "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py", "work_precision.py"}
 
 
 def test_slow_list_names_only_benchmarks():

@@ -61,6 +61,7 @@ def test_clean_field_keeps_its_accuracy_through_the_app(clean, reference, tmp_pa
     assert error.mean_frobenius <= 1e-3
 
 
+@pytest.mark.slow
 def test_one_percent_noise_is_realisable_valid_and_close_to_the_clean_reference(
         clean, reference, tmp_path):
     noisy = add_velocity_noise(clean, absolute=0.01, seed=1, name="hopper_noise1")

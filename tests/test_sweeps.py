@@ -122,6 +122,7 @@ def test_readme_cluster_section_runs_with_submitit_local(tmp_path):
     assert "partition: debug" in done.stdout and "timeout_min: 30" in done.stdout
 
 
+@pytest.mark.slow
 def test_readme_tab_completion_completes_law_names():
     (install,) = [line.strip() for line in (ROOT / "README.md").read_text().splitlines()
                   if line.startswith("    eval") and "-sc install=bash" in line]
