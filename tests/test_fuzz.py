@@ -111,6 +111,7 @@ def test_hostile_overrides_fail_at_composition_or_run_sanely(overrides):
     _sane(cfg)
 
 
+@pytest.mark.slow  # reads what the slow test above counted
 def test_the_override_fuzzing_tried_both_refusals_and_acceptances():
     if ATTEMPTS["tried"] == 0:
         pytest.skip("runs after test_hostile_overrides_fail_at_composition_or_run_sanely")
