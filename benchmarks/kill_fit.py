@@ -17,7 +17,7 @@ what is on disk: one must be refused before it writes anything (its directory is
 the other keeps all of its results.
 
     nice .venv/bin/python benchmarks/kill_fit.py --kills 10 --seed 0    # ~2-4 min
-    nice .venv/bin/python benchmarks/kill_fit.py --quick                 # 1 kill, 1 sweep pair
+    nice .venv/bin/python benchmarks/kill_fit.py --quick    # 1 kill (delay <= 1 s), 1 sweep pair
 """
 
 from __future__ import annotations
@@ -123,12 +123,13 @@ def main() -> None:
     args = parser.parse_args()
     rng = random.Random(args.seed)
     kills = 1 if args.quick else args.kills
+    max_delay = min(args.max_delay, 1.0) if args.quick else args.max_delay
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
         for k in range(kills):
             workdir = Path(scratch) / f"kill{k}"
             workdir.mkdir()
-            row = kill_once(workdir, rng.uniform(0.0, args.max_delay))
+            row = kill_once(workdir, rng.uniform(0.0, max_delay))
             rows.append(row)
             print(f"kill {k}: {row}", flush=True)
         sweeps = concurrent_sweeps(Path(scratch))
