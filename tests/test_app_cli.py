@@ -13,6 +13,9 @@ from pathlib import Path
 import h5py
 import pytest
 
+# Every test reads the outputs of ten orientflow processes (about 30 s of CPU).
+pytestmark = pytest.mark.slow
+
 BIN = Path(sys.executable).parent
 RUN_DIR = re.compile(r"^\d{2}-\d{2}-\d{2}\.\d{6}_(?P<scene>[^_]+_\d+mm)_(?P<law>.+)_"
                      r"(?P<scheme>semi_lagrangian|crank_nicolson)$")
