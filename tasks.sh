@@ -39,11 +39,14 @@ setup() {
 case "${1:-}" in
   setup) setup ;;
   run) shift; setup; "$VENV/bin/python" -m orientflow "$@" ;;
-  # Everything CI runs: ruff, then every test, the ones marked slow included.
+  # Everything CI runs: ruff, mypy on orientflow/, then every test, the slow ones included.
   test)
     shift; setup
     "$VENV/bin/ruff" check .
-    "$VENV/bin/python" -m pytest -q -m "slow or not slow" "$@" ;;
+    "$VENV/bin/mypy"
+    # Two workers (the CI machine's two cores); a test file stays on one worker, so its
+    # module fixtures are built once (docs/testing.md, measured times).
+    "$VENV/bin/python" -m pytest -q -m "slow or not slow" -n 2 --dist loadfile "$@" ;;
   # The quick loop while developing: ruff, then the tests not marked slow (docs/testing.md).
   fast)
     shift; setup

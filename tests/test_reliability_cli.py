@@ -54,7 +54,10 @@ def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
     run_dir = tmp_path / "run"
     process = subprocess.Popen(
         [str(BIN / "orientflow"), "scene=rice_10mm", "law=linear_zeta",
-         "optimizer=nelder_mead", "optimizer.budget=100000", "fit.num_workers=2",
+         # tol = xtol = 0: the simplex never converges, so only Ctrl-C ends the fit (with
+         # the compiled kernels a one-scene fit can otherwise converge in under 4 s).
+         "optimizer=nelder_mead", "optimizer.budget=100000", "optimizer.tol=0",
+         "optimizer.xtol=0", "fit.num_workers=2",
          "output=minimal", f"hydra.run.dir={run_dir}"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)

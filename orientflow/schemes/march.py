@@ -83,10 +83,14 @@ class _FailurePolicy:
             where = ("the inlet row" if row == 0 else
                      f"stepping from row {row - 1} to row {row} (substep {substep + 1} of "
                      f"{self.substeps})")
+            # The realisable scheme helps only where the law keeps psi >= 0; below that the
+            # law itself leaves the realisable set.
+            remedy = ("a law with psi >= 0 (thesis eq. 3.20) or " if psi < 0 else
+                      "scheme='semi_lagrangian' (realisable by construction for psi >= 0) or "
+                      if self.scheme != "semi_lagrangian" else "")
             raise SolverError(
                 f"scheme {self.scheme!r} returned a non-realisable tensor {where} at column "
-                f"{column} of scene {self.scene!r}: {what}{why}; use "
-                "scheme='semi_lagrangian' (realisable by construction for psi >= 0) or "
+                f"{column} of scene {self.scene!r}: {what}{why}; use {remedy}"
                 "on_failure='mask'")
         self.diagnostics.non_realisable_nodes += int(outside.sum())
         if row not in self.diagnostics.failed_rows:
