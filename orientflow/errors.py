@@ -62,3 +62,10 @@ class FitInterrupted(OrientflowError):
 
 __all__ = ["ArtifactError", "ConfigError", "FitInterrupted", "OrientflowError",
            "ReferenceError", "SceneError", "SolverError"]
+
+
+def reason(error: BaseException) -> str:
+    """A library error in a few words for a user's message: its type and the first line of
+    its text (``"OSError: Unable to open file"``)."""
+    text = str(error).splitlines()[0] if str(error).strip() else ""
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__

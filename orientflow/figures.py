@@ -76,29 +76,19 @@ MODEL_COLOUR, MEASUREMENT_COLOUR = OKABE_ITO[0], OKABE_ITO[1]
 log = logging.getLogger("orientflow")
 
 
-def pyplot() -> Any:
-    """``matplotlib.pyplot`` on the Agg backend with the Okabe-Ito colour cycle (lines)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from cycler import cycler
-
-    plt.rcParams["axes.prop_cycle"] = cycler(color=list(LINE_COLOURS))
-    return plt
-
-
-_pyplot = pyplot
-
-
-def _plain_pyplot() -> Any:
-    """``matplotlib.pyplot`` on the Agg backend, the colour cycle left as it is (the figures
-    of the uncertainty checks and the homogeneous start)."""
+def pyplot(line_colours: bool = True) -> Any:
+    """``matplotlib.pyplot`` on the Agg backend; with ``line_colours`` the Okabe-Ito colour
+    cycle for lines, else the cycle left as it is (the figures of the uncertainty checks and
+    the homogeneous start)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    if line_colours:
+        from cycler import cycler
+
+        plt.rcParams["axes.prop_cycle"] = cycler(color=list(LINE_COLOURS))
     return plt
 
 
@@ -527,7 +517,7 @@ def plot_profiles(profiles: Sequence[Profile], path: str | Path, title: str = ""
                   dpi: int = 120) -> None:
     """One panel per profile: the objective's rise over the fit's value against the
     parameter, and the threshold of the profile interval (dashed)."""
-    plt = _plain_pyplot()
+    plt = pyplot(line_colours=False)
 
     n = len(profiles)
     fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 0.6, 3.2), squeeze=False,
@@ -553,7 +543,7 @@ def plot_bootstrap_pairs(boot: Bootstrap, path: str | Path, local: LocalUncertai
                          dpi: int = 120) -> None:
     """Pairs plot of the refitted values: histograms on the diagonal, scatter below it,
     with the fit's local ``level`` ellipse (when given) and the generating / true values."""
-    plt = _plain_pyplot()
+    plt = pyplot(line_colours=False)
     from scipy.stats import chi2
 
     p = len(boot.parameter_names)
@@ -599,7 +589,7 @@ def plot_bootstrap_pairs(boot: Bootstrap, path: str | Path, local: LocalUncertai
 def plot_homogeneous_start(start: HomogeneousStart, path: str | Path, dpi: int = 120) -> None:
     """Figures like thesis Figs. 3.3 and 3.4: the fitted lam(r_g, zeta) and psi(r_g, zeta)
     as curves over r_g at a few orderings, with the homogeneous data, into ``path``."""
-    plt = _plain_pyplot()
+    plt = pyplot(line_colours=False)
 
     r = np.linspace(-0.7, 0.8, 151)
     figure, axes = plt.subplots(1, 2, figsize=(10, 4))

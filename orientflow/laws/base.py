@@ -42,6 +42,21 @@ class Parameter:
     upper: float = np.inf
 
 
+# The samples of Law.eq320_violation, built once (a fit with the eq. 3.20 penalty checks
+# every evaluation): realisable tensors covering zeta in [0, 1] (uniaxial prolate and oblate,
+# planar biaxial; 21 of each) and every pair of |D'|, |W| in {0, 0.1, 1, 10, 100} 1/s.
+_t = np.linspace(0.0, 1.0, 21)
+_EQ320_SAMPLES = np.array([np.diag([1 / 3 + 2 * s / 3, 1 / 3 - s / 3, 1 / 3 - s / 3]) for s in _t]
+                          + [np.diag([1 / 3 - s / 3, 1 / 3 + s / 6, 1 / 3 + s / 6]) for s in _t]
+                          + [np.diag([0.5 + s / 2, 0.5 - s / 2, 0.0]) for s in _t])
+_rates = np.array([0.0, 0.1, 1.0, 10.0, 100.0])
+_strain, _spin = (a.ravel() for a in np.meshgrid(_rates, _rates))
+_total = _strain + _spin
+_EQ320_FLOW = FlowRow(_strain, _spin, np.where(_total > 0, (_strain - _spin) / np.where(
+    _total > 0, _total, 1.0), 0.0))
+del _t, _rates, _strain, _spin, _total
+
+
 class Law(ABC):
     """Abstract base class of a parameter law.
 
@@ -176,17 +191,10 @@ class Law(ABC):
         largest :func:`eq320_excess` (0 when the law satisfies eq. 3.20 everywhere), in units
         of lam and psi.
         """
-        t = np.linspace(0.0, 1.0, 21)
-        samples = np.array([np.diag([1 / 3 + 2 * s / 3, 1 / 3 - s / 3, 1 / 3 - s / 3]) for s in t]
-                           + [np.diag([1 / 3 - s / 3, 1 / 3 + s / 6, 1 / 3 + s / 6]) for s in t]
-                           + [np.diag([0.5 + s / 2, 0.5 - s / 2, 0.0]) for s in t])
-        rates = np.array([0.0, 0.1, 1.0, 10.0, 100.0])  # |D'| and |W|, 1/s
-        strain, spin = (a.ravel() for a in np.meshgrid(rates, rates))
-        total = strain + spin
-        flow = (FlowRow(strain, spin, np.where(total > 0, (strain - spin) / np.where(
-            total > 0, total, 1.0), 0.0)) if self.depends_on_flow else None)
+        samples = _EQ320_SAMPLES
+        flow = _EQ320_FLOW if self.depends_on_flow else None
         # A law of the kinematics is checked on every pair of orientation and flow samples.
-        shape = (len(samples),) if flow is None else (len(samples), strain.size)
+        shape = (len(samples),) if flow is None else (len(samples), _EQ320_FLOW.strain_rate.size)
         worst = 0.0
         for r_g in r_g_values:
             lam, psi = self(float(r_g), samples if flow is None else samples[:, None], flow)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from orientflow.errors import OrientflowError
+from orientflow.errors import OrientflowError, reason
 from orientflow.projections import (
     DEFAULT_LIFT,
     MEASUREMENT_CONVENTIONS,
@@ -65,11 +65,6 @@ READER_ERRORS = (OSError, ValueError, TypeError, KeyError, IndexError, EOFError,
 # Largest uncompressed size of an .npz archive's members read, bytes (a zip bomb of a few
 # kilobytes would otherwise decompress to gigabytes).
 MAX_ARCHIVE_BYTES = 2 * 1024**3
-
-
-def _reason(error: BaseException) -> str:
-    text = str(error).splitlines()[0] if str(error).strip() else ""
-    return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
 def _real_array(value: Any, name: str, where: str) -> np.ndarray:
@@ -339,7 +334,7 @@ def from_mat(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
     try:
         variables = loadmat(path, squeeze_me=True)
     except (*READER_ERRORS, MatReadError) as error:
-        raise SceneError(f"{where} cannot be read as a MATLAB file ({_reason(error)})") from None
+        raise SceneError(f"{where} cannot be read as a MATLAB file ({reason(error)})") from None
     variables = {k: v for k, v in variables.items() if not k.startswith("__")}
     return _from_variables(variables, os.fspath(path), mapping, True, dict(options))
 
@@ -375,5 +370,5 @@ def from_npz(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
         raise
     except READER_ERRORS as error:
         what = f"variable {key!r} cannot be read" if key else "cannot be read as a NumPy .npz file"
-        raise SceneError(f"{where}{':' if key else ''} {what} ({_reason(error)})") from None
+        raise SceneError(f"{where}{':' if key else ''} {what} ({reason(error)})") from None
     return _from_variables(variables, os.fspath(path), mapping, False, dict(options))

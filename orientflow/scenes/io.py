@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.errors import reason
 from orientflow.scenes.scene import Scene, SceneError
 
 FORMAT = "orientflow-scene"
@@ -172,20 +173,15 @@ def _read_dataset(f: Any, key: str, where: str, shape: tuple[int, ...] | None) -
         return item[()]
     except (OSError, ValueError, TypeError, RuntimeError, KeyError) as error:
         # A corrupt chunk, a truncated file: h5py names neither file nor dataset.
-        raise SceneError(f"{where}: dataset '/{key}' cannot be read ({_reason(error)})",
+        raise SceneError(f"{where}: dataset '/{key}' cannot be read ({reason(error)})",
                          field=key) from None
-
-
-def _reason(error: BaseException) -> str:
-    text = str(error).splitlines()[0] if str(error).strip() else ""
-    return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
 def _attribute(f: Any, key: str, where: str) -> Any:
     try:
         return f.attrs[key] if key in f.attrs else None
     except (OSError, ValueError, TypeError, RuntimeError, KeyError) as error:
-        raise SceneError(f"{where}: attribute '{key}' cannot be read ({_reason(error)})",
+        raise SceneError(f"{where}: attribute '{key}' cannot be read ({reason(error)})",
                          field=key) from None
 
 
@@ -233,7 +229,7 @@ def read_scene(path: str | os.PathLike) -> Scene:
     except (OSError, ValueError, TypeError, RuntimeError, KeyError) as error:
         # h5py's own errors on damaged metadata (a corrupt B-tree, a truncated object
         # header) name neither the file nor the dataset.
-        raise SceneError(f"{where} is damaged ({_reason(error)})") from None
+        raise SceneError(f"{where} is damaged ({reason(error)})") from None
     return _scene_from_contents(arrays, attributes, path, where)
 
 
@@ -303,7 +299,7 @@ def _scene_from_contents(arrays: dict[str, Any], attributes: dict[str, Any], pat
             dicts[key] = json.loads(text)
         except (json.JSONDecodeError, RecursionError) as error:
             raise SceneError(f"{where}: attribute '{key}' is not valid JSON "
-                             f"({_reason(error)})") from None
+                             f"({reason(error)})") from None
         if not isinstance(dicts[key], dict):
             raise SceneError(f"{where}: attribute '{key}' must be a JSON object")
     name = attributes["name"]
