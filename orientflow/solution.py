@@ -68,21 +68,45 @@ class Diagnostics:
         """Flowing nodes the failure policy marked invalid (failed, or dependent on one)."""
         return self.n_invalid - self.n_stagnant
 
-    def masked_summary(self) -> str:
-        """One sentence on the nodes masked by the failure policy, or "" if there are none."""
+    @property
+    def had_failures(self) -> bool:
+        """Whether a step failed anywhere (non-realisable, diverged, or a nonlinear solve
+        that did not converge); without one, every dependent node descends from a stagnant
+        node, the only other source of invalid nodes."""
+        return bool(self.non_realisable_nodes or self.diverged_nodes or self.newton_failures)
+
+    def masked_summary(self, in_window: int | None = None) -> str:
+        """One sentence on the nodes masked by the failure policy, naming the rule that made
+        each invalid, or "" if there are none.
+
+        Args:
+            in_window: how many of them lie inside the scene's analysis window (None:
+                unknown); the others would not have been scored anyway.
+        """
         if self.n_masked <= 0:
             return ""
+        source = ("a failed or stagnant node" if self.had_failures else
+                  f"a stagnant node, where v <= {self.stagnant_threshold_mm_s:.3g} mm/s")
         causes = [f"{count} {what}" for count, what in (
-            (self.non_realisable_nodes, "non-realisable"),
-            (self.diverged_nodes, "diverged"),
+            (self.non_realisable_nodes, "non-realisable (an eigenvalue outside [0, 1])"),
+            (self.diverged_nodes, "diverged (non-finite or beyond the divergence bound)"),
             (self.newton_failures, "in rows whose nonlinear solve failed"),
-            (self.dependent_nodes, "downstream of an invalid node")) if count]
+            (self.dependent_nodes, f"on a characteristic from {source}")) if count]
         rows = self.failed_rows[:10]
         extra = len(self.failed_rows) - len(rows)
         more = f" (and {extra} more rows)" if extra > 0 else ""
         where = f"; failures in rows {rows}{more}" if rows else ""
-        return (f"{self.n_masked} flowing node(s) masked and left out of the scores"
-                f"{' (' + ', '.join(causes) + ')' if causes else ''}{where}")
+        detail = f"{self.n_masked} flowing node(s) masked" + (
+            f" ({'; '.join(causes)})" if causes else "")
+        if in_window == 0:
+            return f"{detail}, all outside the analysis window, so the scores are unchanged{where}"
+        scored = ("left out of the scores" if in_window is None else
+                  f"{in_window} of them inside the analysis window and left out of the scores")
+        remedy = ("; on_failure='raise' stops at the first failed step and names it"
+                  if self.had_failures else
+                  "; a lower stagnant_noise or v_min (solve options) counts fewer nodes "
+                  "stagnant")
+        return f"{detail}, {scored}{where}{remedy}"
 
     def scalars(self) -> dict[str, float | int | str]:
         """Flat scalar summary for logs and artifacts."""

@@ -236,8 +236,14 @@ def solve_scenes(scenes: list[Scene], law: Law, options: dict[str, Any],
             "march_s": solution.diagnostics.wall_time_s})
         record.law_range = law_range(law, scene, solution, options)
         diagnostics = solution.diagnostics
-        if diagnostics.masked_summary():
-            context.warnings.append(f"{scene.name}: {diagnostics.masked_summary()}")
+        # Masked nodes outside the analysis window that only follow a stagnant node (the
+        # walls of a measured field) are expected and change no score: logged, not warned.
+        in_window = int((~solution.valid & ~solution.stagnant & scene.window_mask()).sum())
+        masked = diagnostics.masked_summary(in_window)
+        if masked and (in_window or diagnostics.had_failures):
+            context.warnings.append(f"{scene.name}: {masked}")
+        elif masked:
+            log.info("%s: %s", scene.name, masked)
         if record.law_range.get("expectation_violated"):
             context.warnings.append(
                 f"{scene.name}: the law gives lam in [{record.law_range['lam_min']:.3g}, "
