@@ -14,7 +14,10 @@ the swept keys (:func:`add_swept_columns`); per-scene numbers come from :data:`S
 so a new column is one entry there, one in :data:`COLUMNS` (and :data:`NUMERIC`) and one in
 :data:`HEADERS`.  Besides the columns a row carries ``synthetic``, ``run_path`` (absolute),
 ``overrides`` (the run's command-line overrides), ``config`` (its resolved job config as a
-dict), ``choices`` (config-group options) and ``swept`` (the swept keys of its table).
+dict), ``choices`` (config-group options), ``fitted`` (the parameters a fit moved, with their
+fitted values) and ``swept`` (the swept keys of its table).  A swept key's value is the one
+that acted: a fitted parameter's fitted value, and no value (NaN or "") where a key did not
+act (``optimizer.budget`` of a run without a fit, ``law.lam_a`` of a Nadler run).
 
 Figures of the rows (E_A per scene, a metric against a swept key) and the HTML report are in
 :mod:`orientflow.report`.
@@ -153,7 +156,7 @@ def _blank_row(run: Path) -> dict[str, Any]:
                            "optimizer": "", "parameters": "", "status": "", "error": "",
                            "synthetic": False, "run_path": str(run.resolve()),
                            "overrides": _overrides(run), "config": {}, "choices": {},
-                           "swept": ()}
+                           "fitted": {}, "swept": ()}
     row.update({column: math.nan for column in SCENE_VALUES})
     return row
 
@@ -190,7 +193,10 @@ def _rows_of_summary(base: dict[str, Any], summary: dict[str, Any]) -> list[dict
                 choices={k[len("choice_"):]: v for k, v in attrs.items()
                          if k.startswith("choice_")})
     if summary["fit"] is not None:
-        base["parameters"] = _format_parameters(summary["fit"]["best_parameters"])
+        best = summary["fit"]["best_parameters"]
+        base["parameters"] = _format_parameters(best)
+        free = summary["fit"].get("free_parameters") or list(best)
+        base["fitted"] = {name: best[name] for name in free if name in best}
     if not summary["scenes"]:
         names = attrs.get("scene_names") or [attrs.get("scene_label", "")]
         return [{**base, "scene": ", ".join(map(str, names)) or attrs.get("scene_label", "")}]
@@ -216,12 +222,36 @@ def _lookup(config: dict[str, Any], key: str) -> Any:
     return node
 
 
+# Keys that act only in a fit: a run without an optimizer has no value of them.
+FIT_KEYS = ("optimizer.", "fit.", "checks.")
+# Keys that change what a run writes or how fast, never its numbers: they do not make a
+# configuration of their own in the figures (the table still shows them).
+WRITE_ONLY_KEYS = ("output", "fit.num_workers", "hydra")
+
+
+def _fitted(row: dict[str, Any], key: str) -> float | None:
+    """The fitted value of ``key`` (``law.<parameter>``) when the run fitted that parameter."""
+    name = key[len("law."):] if key.startswith("law.") else ""
+    fitted = row.get("fitted") or {}
+    return float(fitted[name]) if name and name in fitted else None
+
+
 def _setting(row: dict[str, Any], key: str) -> Any:
-    """The value of ``key`` in one run: its resolved config, else its config-group choice,
-    else the override as written, else None."""
-    value = _lookup(row["config"], key) if "." in key else None
-    if value is None and "." not in key:
-        value = row["choices"].get(key)
+    """The value ``key`` had in one run, or None where it did not act.
+
+    A parameter the run fitted gives its fitted value (the start value is not what the
+    run's scores are of); ``optimizer.*`` and ``fit.*`` give None in a run that did not fit;
+    a dotted key absent from a run's resolved config (``law.lam_a`` of a Nadler run) gives
+    None.  Runs whose config cannot be read fall back to the config-group choice, then to
+    the override as written."""
+    if key.startswith(FIT_KEYS) and row["optimizer"] in ("", "none") and row["config"]:
+        return None
+    fitted = _fitted(row, key)
+    if fitted is not None:
+        return fitted
+    if "." in key and row["config"]:
+        return _lookup(row["config"], key)
+    value = row["choices"].get(key) if "." not in key else None
     if value is None:
         for item in parse_overrides(row["overrides"]):
             if item.key == key:
@@ -254,12 +284,13 @@ def _as_number(value: Any) -> float | None:
 def add_swept_columns(rows: list[dict[str, Any]]) -> list[str]:
     """Put the value of each swept key that differs between the rows into every row
     (numbers as float, NaN where a run has no value, when every value is a number; text
-    otherwise) and return those keys.  A key every run set alike is no column: it does not
-    tell the runs apart (titles of the figures state it)."""
+    otherwise) and return those keys.  Values are those that acted (:func:`_setting`).  A
+    key every run set alike, or that acted alike wherever it acted, is no column: it does
+    not tell the runs apart (titles of the figures state it)."""
     keys = []
     for key in swept_keys(rows):
         values = [_setting(row, key) for row in rows]
-        if len({_text(v) for v in values}) < 2:
+        if len({_text(v) for v in values if v is not None}) < 2:
             continue
         keys.append(key)
         known = [v for v in values if v is not None]
@@ -500,10 +531,17 @@ def scored_rows(rows: Sequence[dict[str, Any]], metric: str) -> list[dict[str, A
             and isinstance(r.get(metric), float) and not math.isnan(r[metric])]
 
 
+def writes_only(key: str) -> bool:
+    """Whether ``key`` (``output``, ``output.level``, ``fit.num_workers``) changes only what
+    a run writes or how fast it runs (:data:`WRITE_ONLY_KEYS`)."""
+    return any(key == k or key.startswith(k + ".") for k in WRITE_ONLY_KEYS)
+
+
 def dimensions(rows: Sequence[dict[str, Any]], exclude: Sequence[str] = ()) -> list[str]:
-    """Law, scheme, optimizer and swept keys, minus ``exclude``."""
+    """Law, scheme, optimizer and the swept keys that change results, minus ``exclude``:
+    what makes a configuration (the output level, say, does not)."""
     columns = columns_of(rows) if rows else COLUMNS
-    swept = [c for c in columns if c not in COLUMNS]
+    swept = [c for c in columns if c not in COLUMNS and not writes_only(c)]
     return [d for d in (*CHOICE_DIMENSIONS, *swept) if d not in exclude]
 
 

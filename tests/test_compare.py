@@ -220,3 +220,33 @@ def test_html_report_is_one_self_contained_page(runs, tmp_path):
     assert text.count("data:image/png;base64,") >= 1
     assert "http://" not in text and "https://" not in text  # nothing fetched
     assert "outside its bounds" in text and "hopper_a" in text
+
+
+def _configured(optimizer="none", fitted=None, law="linear_zeta", **config):
+    """A row as rows_of_run reads it: resolved config, overrides, the fit's free values."""
+    overrides = ["law.lam_a=0.5", f"optimizer={optimizer}", "optimizer.budget=300",
+                 "output=minimal" if config.pop("minimal", False) else "output=standard"]
+    return _row(law=law, optimizer=optimizer, overrides=overrides, fitted=fitted or {},
+                config={"law": config, "optimizer": {"budget": 300}}, swept=())
+
+
+def test_columns_show_what_acted_a_fitted_value_and_nothing_for_keys_that_did_not_act():
+    rows = [_configured(lam_a=0.5), _configured(lam_a=0.5, minimal=True),
+            _configured("nelder_mead", fitted={"lam_a": 1.25}, lam_a=0.5),
+            _configured(law="nadler")]
+    keys = compare.add_swept_columns(rows)
+    # optimizer.budget acted in one run only (300): no column. lam_a: the fitted run shows
+    # the value it was scored with, not its start; Nadler has no lam_a.
+    assert "optimizer.budget" not in keys and "law.lam_a" in keys and "output" in keys
+    assert [r["law.lam_a"] for r in rows[:3]] == [0.5, 0.5, 1.25]
+    assert math.isnan(rows[3]["law.lam_a"])
+    # The output level is in the table, but configurations differ only in what acts.
+    assert "output" not in compare.dimensions(rows)
+    labels = {compare.describe(r, compare.varying_dimensions(rows, compare.dimensions(rows)))
+              for r in rows}
+    assert labels == {"linear_zeta, no fit, lam_a=0.5", "linear_zeta, fit: nelder_mead, "
+                      "lam_a=1.25", "nadler, no fit"}
+    for row in rows:
+        row.update(status="failed")
+    rows[0]["config"] = {}  # unreadable config: the override as written
+    assert compare._setting(rows[0], "optimizer.budget") == "300"
