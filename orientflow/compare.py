@@ -707,7 +707,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     print(f"orientflow-compare: no completed run with a {metric} to draw "
                           f"against {key}; {path} not written", file=sys.stderr)
             if args.html:
-                report.write_html(rows, args.html, paths=args.paths)
+                report.write_html(rows, args.html, paths=args.paths,
+                                  plots=[(metric, key) for metric, key, _ in plots])
                 print(f"orientflow-compare: wrote {args.html}", file=sys.stderr)
     except ValueError as error:
         print(f"orientflow-compare: {error}", file=sys.stderr)

@@ -75,14 +75,20 @@ def _run_figures(rows: Sequence[dict[str, Any]], limit: int) -> list[tuple[str, 
 
 
 def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
-               paths: Sequence[str | Path] = (), run_figures: int = 4) -> Path:
+               paths: Sequence[str | Path] = (), run_figures: int = 4,
+               plots: Sequence[tuple[str, str]] = ()) -> Path:
     """Write a one-page, self-contained HTML report of ``rows`` (no server, no network).
 
     It holds: what the runs are (paths, counts by status, what is swept), the table of
     :func:`orientflow.compare.to_text`'s columns, E_A per scene per configuration
     (:func:`plot_comparison`), E_A against each swept key (and solve time against the
-    scheme when schemes differ; :func:`plot_sweep`), the fits' convergence when runs fitted,
-    and the figures of the first ``run_figures`` runs.  Every figure is an embedded PNG.
+    scheme when schemes differ; :func:`plot_sweep`), every ``(metric, key)`` of ``plots``
+    (``orientflow-compare --plot``, names as :func:`orientflow.compare.resolve_column`
+    takes them), the fits' convergence when runs fitted, and the figures of the first
+    ``run_figures`` runs.  Every figure is an embedded PNG.
+
+    Raises:
+        ValueError: a metric or key of ``plots`` is not a column.
     """
     rows = list(rows)
     sections = []
@@ -111,14 +117,18 @@ def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
     if comparison:
         figures.append(("E_A per scene and configuration", comparison))
     keys = [k for k in (*compare.CHOICE_DIMENSIONS, *swept) if k in varying]
-    for key in keys:
-        data = _png(lambda buffer, k=key: plot_sweep(rows, "e_a_percent", k, buffer))
-        if data:
-            figures.append((f"E_A against {key}", data))
+    wanted = [("e_a_percent", key) for key in keys]
     if "scheme" in varying:
-        data = _png(lambda buffer: plot_sweep(rows, "solve_s", "scheme", buffer))
+        wanted.append(("solve_s", "scheme"))
+    columns = compare.columns_of(rows) if rows else compare.COLUMNS
+    for metric, key in plots:  # those asked for (--plot), each once
+        spec = (compare.resolve_column(metric, columns), compare.resolve_column(key, columns))
+        if spec not in wanted:
+            wanted.append(spec)
+    for metric, key in wanted:
+        data = _png(lambda buffer, m=metric, k=key: plot_sweep(rows, m, k, buffer))
         if data:
-            figures.append(("solve time against the scheme", data))
+            figures.append((f"{compare.HEADERS.get(metric, metric)} against {key}", data))
     fits = sorted({r["run_path"] for r in rows if r["optimizer"] not in ("", "none")
                    and r["status"] == "completed"})
     if fits:

@@ -250,3 +250,15 @@ def test_columns_show_what_acted_a_fitted_value_and_nothing_for_keys_that_did_no
         row.update(status="failed")
     rows[0]["config"] = {}  # unreadable config: the override as written
     assert compare._setting(rows[0], "optimizer.budget") == "300"
+
+
+def test_html_holds_every_figure_asked_for_on_the_command(runs, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    page = tmp_path / "sweep.html"
+    assert compare.main([str(runs), "--plot", "solve_s:scene", "--plot", "e_a:law",
+                         "--html", str(page)]) == 0
+    text = page.read_text()
+    assert (tmp_path / "solve_s_vs_scene.png").exists()
+    # The --plot figures, each once (e_a:law is also one the report draws of itself).
+    assert text.count("<figcaption>solve (s) against scene</figcaption>") == 1
+    assert text.count("<figcaption>E_A (%) against law</figcaption>") == 1
