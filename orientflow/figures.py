@@ -195,12 +195,24 @@ def _legend_handles(scene: Scene) -> list[Any]:
     return handles
 
 
+# Colour of masked nodes (stagnant, not solved, not scored) on each colour map, and its
+# name for the titles: light grey, but white on cividis, whose mid-tones are greys.
+NOT_SOLVED_COLOURS = {"cividis": ("white", "white")}
+NOT_SOLVED_DEFAULT = ("0.85", "grey")
+
+
+def not_solved_colour(cmap: str) -> tuple[str, str]:
+    """``(matplotlib colour, name)`` of the masked nodes on the map ``cmap``."""
+    return NOT_SOLVED_COLOURS.get(cmap, NOT_SOLVED_DEFAULT)
+
+
 def _map_panel(ax: Any, scene: Scene, values: np.ndarray, mask: np.ndarray, title: str,
                cmap: str, vmin: float, vmax: float) -> Any:
-    """One map; masked nodes (stagnant, not solved, not scored) are light grey."""
+    """One map; masked nodes (stagnant, not solved, not scored) in
+    :func:`not_solved_colour`."""
     import matplotlib
 
-    colours = matplotlib.colormaps[cmap].with_extremes(bad="0.85")
+    colours = matplotlib.colormaps[cmap].with_extremes(bad=not_solved_colour(cmap)[0])
     image = ax.imshow(np.ma.masked_where(~mask, values), extent=_extent(scene),
                       cmap=colours, vmin=vmin, vmax=vmax, interpolation="nearest")
     ax.set_title(title, fontsize=10)
@@ -395,7 +407,8 @@ def plot_ordering(scene: Scene, solution: Solution, scores: Scores | None, path:
     if T_measured is not None:
         panels.insert(0, ("measurement", ordering_2d(T_measured),
                           _measured_mask(scene)))
-    plt, fig, axes = _figure(scene, len(panels), "2D ordering (grey: not solved)",
+    plt, fig, axes = _figure(scene, len(panels), f"2D ordering "
+                             f"({not_solved_colour('cividis')[1]}: not solved)",
                              solution=solution, caption=convention(scene))
     for ax, (what, values, mask) in zip(axes[0], panels, strict=True):
         image = _map_panel(ax, scene, values, mask, what, "cividis", 0.0, 1.0)
@@ -562,6 +575,8 @@ def plot_bootstrap_pairs(boot: Bootstrap, path: str | Path, local: LocalUncertai
             if i == j:
                 ax.hist(X[:, i], bins=max(5, len(X) // 5), color="tab:blue", alpha=0.7)
                 ax.axvline(boot.generating[i], color="k", lw=0.8)
+                ax.set_ylabel("refits", fontsize=7)
+                ax.set_xlabel(boot.parameter_names[i], fontsize=8)
             else:
                 ax.plot(X[:, j], X[:, i], ".", ms=3, alpha=0.7)
                 ax.plot(boot.generating[j], boot.generating[i], "k+", ms=8)
@@ -574,11 +589,26 @@ def plot_bootstrap_pairs(boot: Bootstrap, path: str | Path, local: LocalUncertai
                     ellipse = v @ (np.sqrt(np.clip(w, 0, None))[:, None] * circle) * radius
                     ax.plot(local.estimate[j] + ellipse[0], local.estimate[i] + ellipse[1],
                             "r-", lw=0.8)
-            if i == p - 1:
-                ax.set_xlabel(boot.parameter_names[j], fontsize=8)
-            if j == 0 and i > 0:
-                ax.set_ylabel(boot.parameter_names[i], fontsize=8)
+                if i == p - 1:
+                    ax.set_xlabel(boot.parameter_names[j], fontsize=8)
+                if j == 0:
+                    ax.set_ylabel(boot.parameter_names[i], fontsize=8)
             ax.tick_params(labelsize=6)
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color="tab:blue", alpha=0.7, label="refits (bars, dots)"),
+               Line2D([], [], color="k", marker="+", ms=8, linestyle="-", lw=0.8,
+                      label="generating values (the fit)")]
+    if truth is not None:
+        handles.append(Line2D([], [], color="r", marker="x", ms=6, linestyle="",
+                              label="true values"))
+    if local is not None and local.ok:
+        handles.append(Line2D([], [], color="r", lw=0.8,
+                              label=f"local {100 * boot.level:.0f} % ellipse"))
+    # Into the empty upper-right triangle (a figure legend: the layout keeps the grid).
+    fig.legend(handles=handles, loc="upper right" if p > 1 else "outside lower center",
+               fontsize=7, frameon=False)
     if title:
         fig.suptitle(title, fontsize=9)
     fig.savefig(path, dpi=dpi)
@@ -591,26 +621,40 @@ def plot_homogeneous_start(start: HomogeneousStart, path: str | Path, dpi: int =
     as curves over r_g at a few orderings, with the homogeneous data, into ``path``."""
     plt = pyplot(line_colours=False)
 
+    from matplotlib.colors import Normalize
+    from matplotlib.lines import Line2D
+
     r = np.linspace(-0.7, 0.8, 151)
-    figure, axes = plt.subplots(1, 2, figsize=(10, 4))
+    figure, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     v = start.law.values
-    for level in (0.2, 0.4, 0.6, 0.8):
+    levels = (0.2, 0.4, 0.6, 0.8)
+    # zeta has one encoding, colour on one scale: the fitted curves at a few orderings and
+    # the homogeneous data share the colour bar.
+    zeta = np.asarray(start.zeta, dtype=float)
+    norm = Normalize(min(levels[0], float(zeta.min())), max(levels[-1], float(zeta.max())))
+    colours = plt.get_cmap("viridis")
+    for level in levels:
         lam = (v["lam_a"] * level + v["lam_b"] * (1 - level)) * r
         psi = (v["psi_a"] * level + v["psi_b"] * (1 - level)) * np.abs(r) + v["psi_c"]
-        axes[0].plot(r, lam, lw=1, label=f"fit, zeta = {level:g}")
-        axes[1].plot(r, psi, lw=1, label=f"fit, zeta = {level:g}")
+        axes[0].plot(r, lam, lw=1.2, color=colours(norm(level)))
+        axes[1].plot(r, psi, lw=1.2, color=colours(norm(level)))
+    handles = [Line2D([], [], color="0.4", lw=1.2,
+                      label=f"fit at zeta = {', '.join(f'{z:g}' for z in levels)}"),
+               Line2D([], [], color="0.4", marker="o", linestyle="",
+                      label="Nadler et al. (eq. 2.15), homogeneous steady states"),
+               Line2D([], [], color="k", marker="x", linestyle="",
+                      label="fit at the data's zeta")]
     for axis, data, fitted, name in ((axes[0], start.lam, start.lam_fit, "lam"),
                                      (axes[1], start.psi, start.psi_fit, "psi")):
-        points = axis.scatter(start.r_g, data, c=start.zeta, cmap="viridis", zorder=3,
-                              label="Nadler et al. (eq. 2.15)")
-        axis.plot(start.r_g, fitted, "kx", label="fit at the data's zeta")
+        points = axis.scatter(start.r_g, data, c=zeta, cmap=colours, norm=norm, zorder=3)
+        axis.plot(start.r_g, fitted, "kx", zorder=4)
         axis.set_xlabel("r_g")
         axis.set_ylabel(name)
-        axis.legend(fontsize=7)
-    figure.colorbar(points, ax=axes[1], label="zeta of the steady state")
+        axis.legend(handles=handles, fontsize=7)
+    figure.colorbar(points, ax=axes.tolist(),
+                    label="zeta (colour of the curves and of the steady states)")
     axes[0].set_title("lam(r_g, zeta) (like thesis Fig. 3.3)")
     axes[1].set_title("psi(r_g, zeta) (like thesis Fig. 3.4)")
-    figure.tight_layout()
     figure.savefig(path, dpi=dpi)
     plt.close(figure)
 
