@@ -1,18 +1,22 @@
-"""Run every command of the README on a fresh clone, with tiny budgets: ``bash tasks.sh readme``.
+"""Run every command of the README and docs/running.md in a fresh clone: ``bash tasks.sh readme``.
 
-Commands are the README's indented shell lines that start with ``bash tasks.sh``,
-``.venv/bin/``, ``orientflow-scenes``, ``orientflow-compare`` or ``eval`` (continuation
-lines joined). They run in order in a fresh ``git clone`` of this checkout's HEAD (so the
-two set-up commands, ``bash tasks.sh run`` and ``bash tasks.sh test``, start from nothing),
-each changed only as :func:`adapt` says and prints:
+Commands are the indented shell lines that start with ``bash tasks.sh``, ``.venv/bin/``,
+``orientflow-scenes``, ``orientflow-compare`` or ``eval`` (continuation lines joined), first
+the README's, then those of docs/running.md that the README does not have. They run in order
+in a fresh ``git clone`` of this checkout's HEAD (so the two set-up commands, ``bash tasks.sh
+run`` and ``bash tasks.sh test``, start from nothing), as written, but for what
+:func:`adapt` changes and prints:
 
-* fits get ``optimizer.budget=4`` (the thesis preset ``optimizer.budget=8``);
+* fits run as written, to the end of the fit and of what follows it (local uncertainty,
+  tables, figures): their budgets are the documents' own, so a crash after the last
+  evaluation shows here;
 * the SLURM command composes its launcher config (``--cfg hydra``) instead of submitting;
-* ``my_law`` / ``plugins/my-package`` (the README's placeholders for your own law) become
-  the shipped example plugin and its law, ``saturating_zeta``;
 * ``run42.mat`` is written first from a packaged scene (the README's "your file");
 * ``eval "$(orientflow -sc install=bash)"`` is checked by asking the completion for
   ``law=lin``.
+
+Then the README's Python examples run (fenced ``python`` blocks and indented blocks that
+start with an import), last, so that they read the runs the commands made.
 
 ``--list`` prints the commands as run, without running; ``--here`` runs them in this
 checkout instead of a clone (its ``outputs/``); ``--skip TEXT`` leaves out commands
@@ -31,6 +35,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+DOCUMENTS = (ROOT / "README.md", ROOT / "docs" / "running.md")
 STARTS = ("bash tasks.sh", ".venv/bin/", "orientflow-scenes", "orientflow-compare", "eval ")
 
 
@@ -90,16 +95,6 @@ def adapt(command: str) -> tuple[str, str]:
         command = shlex.join([w.replace("<partition>", "debug") for w in words]
                              + ["--cfg", "hydra"])
         notes.append("no SLURM here: composes the launcher config (--cfg hydra)")
-    if "my_law" in command or "my-package" in command:
-        command = (command.replace("plugins/my-package", "plugins/orientflow-saturating-law")
-                   .replace("law.a=2", "law.lam_a=1.5").replace("my_law", "saturating_zeta"))
-        notes.append("the README's placeholder law -> the shipped example plugin")
-    if "optimizer=" in command and "optimizer=none" not in command and "--cfg" not in command:
-        command = re.sub(r" optimizer\.budget=\d+", "", command) + " optimizer.budget=4"
-        notes.append("optimizer.budget=4")
-    if "+experiment=thesis" in command:
-        command += " optimizer.budget=8"
-        notes.append("optimizer.budget=8")
     if command.startswith("eval "):
         command = (f"PATH=$PWD/.venv/bin:$PATH; {command}; COMP_LINE='orientflow law=lin'; "
                    "COMP_POINT=${#COMP_LINE}; COMP_CWORD=1; hydra_bash_completion; "
@@ -130,10 +125,11 @@ def main() -> int:
     parser.add_argument("--skip", action="append", default=[], metavar="TEXT",
                         help="leave out commands containing TEXT (repeatable)")
     args = parser.parse_args()
-    planned = [(c, *adapt(c)) for c in readme_commands()
-               if not any(text in c for text in args.skip)]
+    commands = list(dict.fromkeys(c for document in DOCUMENTS
+                                  for c in readme_commands(document)))
+    planned = [(c, *adapt(c)) for c in commands if not any(text in c for text in args.skip)]
     # The Python examples last: the load_runs one reads the runs the commands made.
-    for block in readme_python():
+    for block in (b for document in DOCUMENTS for b in readme_python(document)):
         first = block.strip().splitlines()[0]
         planned.append((f"python: {first} ...",
                         ".venv/bin/python - <<'PYTHON'\n" + block + "\nPYTHON", ""))
