@@ -644,7 +644,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
     parser.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
     parser.add_argument("--figure", metavar="FILE.png",
-                        help="also draw E_A per scene, one bar per configuration")
+                        help="also draw E_A per configuration (a group of bars) and scene")
     parser.add_argument("--plot", action="append", default=[], metavar="METRIC:KEY[:FILE]",
                         help="draw METRIC (e_a, err, solve_s) against a swept KEY (e.g. "
                              "law.lam_a, scheme), one line or bar group per value of the other "

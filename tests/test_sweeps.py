@@ -1,5 +1,5 @@
 """Sweeps through the real command line: run names, compare rows and figure labels say what
-differs; swept optimizers take common overrides; the README's cluster section runs (the
+differs; swept optimizers take common overrides; docs/running.md's cluster section runs (the
 submitit launcher's local flavour) and its SLURM command composes."""
 
 from __future__ import annotations
@@ -91,8 +91,9 @@ def test_swept_optimizers_take_the_common_keys(tmp_path):
 
 
 def _readme_commands(section: str) -> list[str]:
-    """The indented command lines of a README section, continuation lines joined."""
-    text = (ROOT / "README.md").read_text()
+    """The indented command lines of a section of docs/running.md (where the README points
+    for sweeps), continuation lines joined."""
+    text = (ROOT / "docs" / "running.md").read_text()
     start = text.index(section)
     end = text.find("\n## ", start + 1)
     body = text[start:end if end > 0 else None].replace("\\\n", " ")
@@ -124,7 +125,7 @@ def test_readme_cluster_section_runs_with_submitit_local(tmp_path):
 
 @pytest.mark.slow
 def test_readme_tab_completion_completes_law_names():
-    (install,) = [line.strip() for line in (ROOT / "README.md").read_text().splitlines()
+    (install,) = [line.strip() for line in (ROOT / "docs" / "running.md").read_text().splitlines()
                   if line.startswith("    eval") and "-sc install=bash" in line]
     script = (f'PATH={shlex.quote(str(Path(sys.executable).parent))}:$PATH; {install}; '
               "COMP_LINE='orientflow law=lin'; COMP_POINT=${#COMP_LINE}; COMP_CWORD=1; "
