@@ -54,7 +54,7 @@ case "${1:-}" in
     "$VENV/bin/python" -m pytest -q "$@" ;;
   # The screenshots in docs/figures/ (docs/make_figures.py; chromium renders the report).
   figures) shift; setup; "$VENV/bin/python" docs/make_figures.py "$@" ;;
-  # Every command of the README, with tiny budgets (docs/readme_commands.py --help).
+  # Every command of the README and docs/running.md, fits to the end (docs/readme_commands.py --help).
   readme) shift; setup; "$VENV/bin/python" docs/readme_commands.py "$@" ;;
   *) echo "usage: bash tasks.sh {setup|run|test|fast|figures|readme} [args]" >&2; exit 2 ;;
 esac
