@@ -196,8 +196,9 @@ def _legend_handles(scene: Scene) -> list[Any]:
 
 
 # Colour of masked nodes (stagnant, not solved, not scored) on each colour map, and its
-# name for the titles: light grey, but white on cividis, whose mid-tones are greys.
-NOT_SOLVED_COLOURS = {"cividis": ("white", "white")}
+# name for the titles: light grey, but white on cividis, whose mid-tones are greys, and
+# Okabe-Ito's bluish green on twilight_shifted, which is near-white at 0 deg.
+NOT_SOLVED_COLOURS = {"cividis": ("white", "white"), "twilight_shifted": ("#009E73", "green")}
 NOT_SOLVED_DEFAULT = ("0.85", "grey")
 
 
@@ -278,7 +279,8 @@ def plot_angles(scene: Scene, solution: Solution, scores: Scores | None, path: s
         panels.insert(0, ("measurement", np.degrees(principal_angle(T_measured)),
                           _measured_mask(scene)))
     plt, fig, axes = _figure(scene, len(panels), "principal angle of the symmetry axis "
-                             "(grey: not solved)", solution=solution,
+                             f"({not_solved_colour('twilight_shifted')[1]}: not solved)",
+                             solution=solution,
                              caption=convention(scene))
     for ax, (what, theta, mask) in zip(axes[0], panels, strict=True):
         image = _map_panel(ax, scene, theta, mask, what, "twilight_shifted", -90.0, 90.0)

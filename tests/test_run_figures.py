@@ -30,15 +30,17 @@ def drawn(monkeypatch):
         figures.pyplot().close(fig)
 
 
-def test_not_solved_on_the_ordering_map_is_far_from_every_cividis_colour():
+@pytest.mark.parametrize(("cmap", "distance"), [("cividis", 0.6), ("twilight_shifted", 0.45),
+                                               ("viridis", 0.6)])
+def test_not_solved_is_far_from_every_colour_of_its_map(cmap, distance):
     import matplotlib
 
-    bad = np.array(to_rgb(figures.not_solved_colour("cividis")[0]))
-    colours = matplotlib.colormaps["cividis"](np.linspace(0, 1, 256))[:, :3]
-    # cividis runs through neutral greys (0.5 at its middle), so no grey is "clearly
-    # distinct"; white is 0.69 away in RGB from its nearest colour, light grey 0.85 was 0.47.
-    assert np.linalg.norm(colours - bad, axis=1).min() > 0.6
-    assert figures.not_solved_colour("cividis")[1] == "white"
+    bad = np.array(to_rgb(figures.not_solved_colour(cmap)[0]))
+    colours = matplotlib.colormaps[cmap](np.linspace(0, 1, 256))[:, :3]
+    # cividis runs through neutral greys (0.5 at its middle), twilight_shifted is near-white
+    # at 0 deg: light grey 0.85 was 0.47 and 0.02 away from them in RGB; white and green
+    # are 0.69 and 0.50 away.
+    assert np.linalg.norm(colours - bad, axis=1).min() > distance, cmap
 
 
 def test_bootstrap_pairs_explain_their_marks_and_label_every_axis(drawn, tmp_path):
