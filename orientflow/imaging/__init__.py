@@ -1,0 +1,1 @@
+"""Radiograph imaging: orientation and velocity from X-ray images, and synthetic radiographs."""
