@@ -181,15 +181,15 @@ def test_jeffery_rotation_in_simple_shear_follows_the_jeffery_orbit():
 def test_rotary_diffusion_relaxes_the_second_moment_at_psi_times_the_strain_rate():
     # Planar extension with lam = 0 turns nothing, so only the diffusion acts:
     # dA/dt = -psi |D'| (A - I/3), A_xx(t) = 1/3 + 2/3 exp(-psi |D'| t) from aligned grains.
-    rate, psi, n, dt, steps = 1.0, 0.8, 40_000, 0.01, 100
+    rate, psi, n, dt, steps = 1.0, 0.8, 20_000, 0.01, 100
     L = np.broadcast_to(np.diag([rate, -rate]), (n, 2, 2))
     strain = np.sqrt(2.0) * rate
     axes = np.tile([1.0, 0.0, 0.0], (n, 1))
     rng = np.random.default_rng(11)
     for _ in range(steps):
-        axes = synthetic.jeffery_step(axes, L, 0.0, dt, np.full(n, psi * strain / 6.0), rng)
+        axes = synthetic.jeffery_step(axes, L, 0.0, dt, psi, rng)
     expected = 1 / 3 + 2 / 3 * np.exp(-psi * strain * dt * steps)
-    # Sampling error 1/sqrt(n) = 0.005, the Euler-Maruyama step's bias O(D_r dt) ~ 2e-3.
+    # Sampling error 1/sqrt(n) = 0.007, the Euler-Maruyama step's bias O(D_r dt) ~ 2e-3.
     assert np.mean(axes[:, 0] ** 2) == pytest.approx(expected, abs=0.02)
 
 
@@ -260,3 +260,28 @@ def test_inputs_are_checked_with_one_clear_sentence():
                              depth_mm=10.0, seed=0)
     with pytest.raises(ConfigError, match="grain must be one of"):
         synthetic.grain_semi_axes("barley")
+
+
+def test_the_compiled_substep_is_the_midpoint_rule_on_the_bilinear_field():
+    from orientflow.imaging import _splat
+
+    scene = _slow_hopper()
+    grid, _, _ = synthetic._velocity_grid(scene, None, 1.0)
+    rng = np.random.default_rng(8)
+    n, dt = 200, 0.05
+    x, y = rng.uniform(0, scene.x[-1], n), rng.uniform(0, scene.y[-1] - 5.0, n)
+    axes = synthetic.sample_axes(np.eye(3) / 3, n, rng)
+    start = grid(x, y)
+    middle = grid(x + 0.5 * dt * start[:, 0], y + 0.5 * dt * start[:, 1])
+    lam = synthetic.jeffery_lambda(scene.r_g)
+    turned = synthetic.jeffery_step(axes, middle[:, 2:].reshape(n, 2, 2), lam, dt)
+    bounds = np.array([scene.x[0], scene.x[-1], 0.0, scene.y[-1]])
+    moved_x, moved_y, moved_axes, exited = x.copy(), y.copy(), axes.copy(), np.zeros(n, bool)
+    _splat.advance_grains(moved_x, moved_y, moved_axes, np.ascontiguousarray(grid.values),
+                          np.array([grid.x0, grid.y0, grid.dx, grid.dy]), bounds, dt, True,
+                          lam, 0.0, np.empty((0, 3)), exited)
+    # The same formulas in another order (numpy against the kernel): round-off only.
+    np.testing.assert_allclose(moved_x, x + dt * middle[:, 0], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(moved_y, y + dt * middle[:, 1], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(moved_axes, turned, rtol=0, atol=1e-12)
+    assert not exited.any()

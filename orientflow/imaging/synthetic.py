@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -257,57 +258,47 @@ def sample_axes(A: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def jeffery_step(axes: np.ndarray, gradient: np.ndarray, lam: float, dt: float,
-                 rotary_diffusion: np.ndarray | None = None,
+                 rotary_diffusion_psi: float = 0.0,
                  rng: np.random.Generator | None = None) -> np.ndarray:
     """Turn unit axes by Jeffery's equation over ``dt`` with a frozen in-plane gradient.
 
     ``dp/dt = M p - (p.M p) p``, ``M = W + lam D``, has the exact solution
     ``exp(M t) p0 / |exp(M t) p0|``; in planar flow M acts on (x, y) only, and the 2x2
-    exponential is closed-form (``N = M - tr(M)/2 I`` has ``N^2 = -det(N) I``).
+    exponential is closed-form (:func:`orientflow.imaging._splat.turn_axis`, the kernel the
+    sequences use).
 
     Args:
         axes: ``(n, 3)`` unit axes.
         gradient: ``(n, 2, 2)`` in-plane ``L[a, b] = d v_a / d x_b``, 1/s.
         lam: the tumbling parameter (Jeffery's for an ellipsoid: :func:`jeffery_lambda`).
         dt: time step, s.
-        rotary_diffusion: optional ``(n,)`` rotary diffusivities ``D_r`` (1/s): after the
-            deterministic turn, ``p <- (p + sqrt(2 D_r dt) (I - p p^T) xi) / |...|``
-            (``xi`` standard normal), so ``<p p^T>`` relaxes to ``I/3`` at rate ``6 D_r``.
-        rng: the generator for ``xi`` (required with ``rotary_diffusion``).
+        rotary_diffusion_psi: psi of an isotropic rotary diffusion ``D_r = psi |D'| / 6``:
+            after the deterministic turn, ``p <- (p + sqrt(2 D_r dt) (I - p p^T) xi) / |...|``
+            (``xi`` standard normal), so ``<p p^T>`` relaxes to ``I/3`` at rate
+            ``psi |D'|``, the psi term of the continuum model.
+        rng: the generator for ``xi`` (required when ``rotary_diffusion_psi > 0``).
 
     Returns:
         ``(n, 3)`` the new unit axes.
     """
-    D = 0.5 * (gradient + np.swapaxes(gradient, 1, 2))
-    M = 0.5 * (gradient - np.swapaxes(gradient, 1, 2)) + lam * D
-    M = M * dt
-    half_trace = 0.5 * (M[:, 0, 0] + M[:, 1, 1])
-    N = M.copy()
-    N[:, 0, 0] -= half_trace
-    N[:, 1, 1] -= half_trace
-    q = -(N[:, 0, 0] * N[:, 1, 1] - N[:, 0, 1] * N[:, 1, 0])
-    root = np.sqrt(np.abs(q))
-    small = root < 1e-4
-    safe = np.where(small, 1.0, root)
-    # cosh/sinh for q > 0 (strain-dominated), cos/sin for q < 0 (rotation-dominated); the
-    # series 1 + q/2 and 1 + q/6 below 1e-4 (error ~ q^2 / 24 < 1e-17).
-    even = np.where(small, 1.0 + 0.5 * q, np.where(q > 0, np.cosh(safe), np.cos(safe)))
-    odd = np.where(small, 1.0 + q / 6.0,
-                   np.where(q > 0, np.sinh(safe), np.sin(safe)) / safe)
-    growth = np.exp(half_trace)
-    x, y = axes[:, 0], axes[:, 1]
-    turned = np.empty_like(axes)
-    turned[:, 0] = growth * (even * x + odd * (N[:, 0, 0] * x + N[:, 0, 1] * y))
-    turned[:, 1] = growth * (even * y + odd * (N[:, 1, 0] * x + N[:, 1, 1] * y))
-    turned[:, 2] = axes[:, 2]
-    turned = _unit(turned)
-    if rotary_diffusion is not None:
-        if rng is None:
-            raise ValueError("jeffery_step: rotary_diffusion needs an rng")
-        kick = rng.standard_normal(turned.shape) * np.sqrt(2.0 * rotary_diffusion * dt)[:, None]
-        kick -= np.sum(kick * turned, axis=1, keepdims=True) * turned
-        turned = _unit(turned + kick)
+    from orientflow.imaging import _splat
+
+    turned = np.array(axes, dtype=float, order="C")
+    kicks = _kicks(turned.shape[0], rotary_diffusion_psi, rng)
+    _splat.turn_axes(turned, np.ascontiguousarray(np.reshape(gradient, (-1, 4)), float),
+                     float(lam), float(dt), float(rotary_diffusion_psi), kicks)
     return turned
+
+
+def _kicks(n: int, psi: float, rng: np.random.Generator | None) -> np.ndarray:
+    """Standard normals ``(n, 3)`` for the rotary diffusion, or an empty array without it."""
+    if psi < 0:
+        raise ConfigError(f"rotary_diffusion_psi must be >= 0, got {psi!r}")
+    if psi == 0:
+        return np.empty((0, 3))
+    if rng is None:
+        raise ValueError("jeffery_step: rotary diffusion needs an rng")
+    return rng.standard_normal((n, 3))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -427,6 +418,20 @@ def _open_beam(incident_counts: float | np.ndarray, shape: tuple[int, int]) -> n
     return beam
 
 
+class _Clock:
+    """CPU seconds (``time.process_time``) per phase, added into ``totals`` if given."""
+
+    def __init__(self, totals: dict[str, float] | None) -> None:
+        self.totals = totals
+        self.last = time.process_time()
+
+    def lap(self, phase: str) -> None:
+        now = time.process_time()
+        if self.totals is not None:
+            self.totals[phase] = self.totals.get(phase, 0.0) + now - self.last
+        self.last = now
+
+
 @dataclass
 class _Renderer:
     """Turns grain centres (pixels) and axes into expected counts and Poisson frames."""
@@ -469,8 +474,18 @@ class _Renderer:
         return self.open_beam * self._transmitted
 
     def frame(self, col: np.ndarray, row: np.ndarray, axes: np.ndarray,
-              rng: np.random.Generator) -> np.ndarray:
-        return rng.poisson(self.expected(col, row, axes)).astype(np.float32)
+              rng: np.random.Generator, clock: _Clock | None = None) -> np.ndarray:
+        """Poisson counts ``(rows, cols)`` float32; ``clock`` times the splat, the
+        transmission and the counts."""
+        clock = clock or _Clock(None)
+        attenuation = self.attenuation(col, row, axes)
+        clock.lap("splat")
+        self._splat.transmit(attenuation, self.supersample, self._transmitted)
+        expected = self.open_beam * self._transmitted
+        clock.lap("transmit")
+        counts = rng.poisson(expected).astype(np.float32)
+        clock.lap("counts")
+        return counts
 
 
 def _check_shape(shape: tuple[int, int]) -> tuple[int, int]:
@@ -616,7 +631,7 @@ def synthesize(
     domain_mm: tuple[float, float, float, float] | None = None,
     entry_orientation: str | np.ndarray = "inlet",
     lam: float | None = None, rotary_diffusion_psi: float = 0.0,
-    warmup_s: float | None = None,
+    warmup_s: float | None = None, cpu_seconds: dict[str, float] | None = None,
 ) -> RadiographSequence:
     """A radiograph sequence of grains flowing through ``velocity``, with its truth.
 
@@ -657,10 +672,14 @@ def synthesize(
             added to Jeffery's equation (0: none).
         warmup_s: flow time before the first frame, s; default the time the inflow takes at
             its mean speed to cross the domain's height.
+        cpu_seconds: if given, a dict to which the CPU seconds of each phase are added
+            (``setup``, ``warmup``, ``advance``, ``splat``, ``transmit``, ``counts``,
+            ``truth``), for benchmarks.
 
     Returns:
         :class:`RadiographSequence`.
     """
+    clock = _Clock(cpu_seconds)
     shape = _check_shape(shape)
     pixel = _positive("pixel_size_mm", pixel_size_mm)
     fps = _positive("fps_hz", fps_hz)
@@ -714,29 +733,22 @@ def synthesize(
 
     axes = (_unit(np.einsum("nij,nj->ni", entry_roots(x), normals)) if jeffery
             else axes_from_field(x, y, normals))
-    if rotary_diffusion_psi < 0:
-        raise ConfigError(f"rotary_diffusion_psi must be >= 0, got {rotary_diffusion_psi!r}")
+    _kicks(0, rotary_diffusion_psi, rng_axes)  # checks psi
+
+    from orientflow.imaging import _splat
+
+    values = np.ascontiguousarray(grid.values)
+    grid_geometry = np.array([grid.x0, grid.y0, grid.dx, grid.dy])
+    bounds = np.array([*flow.x_range, flow.y_enter, flow.y_exit])
+    exited = np.zeros(n_grains, bool)
 
     def advance(x, y, axes, normals, dt, steps):
         entered = 0
         for _ in range(steps):
-            start = flow.velocity(x, y)
-            xm, ym = x + 0.5 * dt * start[:, 0], y + 0.5 * dt * start[:, 1]
-            middle = flow.velocity(xm, ym)
-            x = np.clip(x + dt * middle[:, 0], *flow.x_range)
-            y = np.maximum(y + dt * middle[:, 1], flow.y_enter)
-            if jeffery:
-                L = middle[:, 2:].reshape(-1, 2, 2)
-                diffusion = None
-                if rotary_diffusion_psi > 0:
-                    D = 0.5 * (L + np.swapaxes(L, 1, 2))
-                    trace = (D[:, 0, 0] + D[:, 1, 1]) / 3.0
-                    deviator = np.sqrt((D[:, 0, 0] - trace) ** 2 + (D[:, 1, 1] - trace) ** 2
-                                       + trace**2 + 2.0 * D[:, 0, 1] ** 2)
-                    diffusion = rotary_diffusion_psi * deviator / 6.0
-                axes = jeffery_step(axes, L, lam, dt, diffusion, rng_axes)
-            out = np.flatnonzero(y > flow.y_exit)
-            if out.size:
+            kicks = _kicks(n_grains, rotary_diffusion_psi if jeffery else 0.0, rng_axes)
+            if _splat.advance_grains(x, y, axes, values, grid_geometry, bounds, dt, jeffery,
+                                     lam, float(rotary_diffusion_psi), kicks, exited):
+                out = np.flatnonzero(exited)
                 entered += out.size
                 x[out] = flow.entry_positions(out.size, rng_enter)
                 inflow = np.clip(flow.velocity(x[out], np.full(out.size, flow.y_enter))[:, 1],
@@ -745,8 +757,8 @@ def synthesize(
                 normals[out] = rng_enter.standard_normal((out.size, 3))
                 if jeffery:
                     axes[out] = _unit(np.einsum("nij,nj->ni", entry_roots(x[out]), normals[out]))
-            if not jeffery:
-                axes = axes_from_field(x, y, normals)
+        if not jeffery:
+            axes[:] = axes_from_field(x, y, normals)
         return x, y, axes, entered
 
     strain_rate = float(np.max(np.linalg.norm(grid.values[..., 2:], axis=-1)))
@@ -755,8 +767,10 @@ def synthesize(
     if warmup_s is None:
         warmup_s = (flow.y_exit - flow.y_enter) / max(inflow_speed, 1e-12)
     warmup_steps = max(1, int(math.ceil(warmup_s * strain_rate / WARMUP_STEP_STRAIN)))
+    clock.lap("setup")
     if warmup_s > 0:
         x, y, axes, _ = advance(x, y, axes, normals, warmup_s / warmup_steps, warmup_steps)
+    clock.lap("warmup")
     frame_steps = max(1, int(math.ceil(strain_rate / fps / MAX_STEP_STRAIN)))
 
     renderer = _Renderer(shape, pixel, a, b, _positive("attenuation_per_mm", attenuation_per_mm),
@@ -772,8 +786,9 @@ def synthesize(
             x, y, axes, entered = advance(x, y, axes, normals, 1.0 / fps / frame_steps,
                                           frame_steps)
             re_entered += entered
+            clock.lap("advance")
         col, row = (x - origin_x) / pixel, (y - origin_y) / pixel
-        frames[k] = renderer.frame(col, row, axes, rng_counts)
+        frames[k] = renderer.frame(col, row, axes, rng_counts, clock)
         cell_col = np.floor((col + 0.5) / cell_px).astype(np.intp)
         cell_row = np.floor((row + 0.5) / cell_px).astype(np.intp)
         inside = (cell_col >= 0) & (cell_col < nx_cells) & (cell_row >= 0) & (cell_row < ny_cells)
@@ -785,7 +800,9 @@ def synthesize(
         for c, (i, j) in enumerate(_PAIRS):
             sums[:, c] += np.bincount(index, weights=p[:, i] * p[:, j], minlength=counts.size)
 
+        clock.lap("truth")
     truth = _truth(sums, counts, ny_cells, nx_cells, cell_px, pixel, origin_x, origin_y, flow)
+    clock.lap("truth")
     provenance = {
         "generator": "orientflow.imaging.synthetic", "generator_version": GENERATOR_VERSION,
         "orientflow_version": __version__, "seed": int(seed), "velocity": field_name,
