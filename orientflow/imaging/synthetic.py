@@ -226,6 +226,9 @@ def acg_roots(A: np.ndarray, tolerance: float = 1e-10, max_iterations: int = 500
         ``(..., 3, 3)``.
     """
     A = np.asarray(A, float)
+    if not np.all(np.isfinite(A)):
+        raise ConfigError(f"orientation tensors A must be finite, got "
+                          f"{np.count_nonzero(~np.isfinite(A))} non-finite entries")
     eigenvalues, vectors = np.linalg.eigh(A)
     if np.any(eigenvalues < -1e-6) or np.any(np.abs(eigenvalues.sum(-1) - 1.0) > 1e-6):
         raise ConfigError("orientation tensors A must be positive semi-definite with trace 1 "
@@ -817,6 +820,7 @@ def synthesize(
         "pixel_size_mm": pixel, "fps_hz": fps, "depth_mm": float(depth_mm),
         "origin_mm": [origin_x, origin_y], "domain_mm": [x0, x1, y0, y1],
         "entry_y_mm": flow.y_enter, "exit_y_mm": flow.y_exit,
+        "grains_per_mm2": n_grains / ((x1 - x0) * (flow.y_exit - flow.y_enter)),
         "attenuation_per_mm": float(attenuation_per_mm),
         "incident_counts": (float(incident_counts) if np.ndim(incident_counts) == 0
                             else "array"),
