@@ -78,9 +78,10 @@ def main() -> None:
                    + (" --quick" if args.quick else ""))
     lines += [
         f"{n_frames} frames of {size} x {size}, {n_grains} rice grains, thesis rice hopper "
-        f"(10 mm outlet), 0.25 mm pixels, 50 frames/s; {provenance['substeps_per_frame']} "
-        f"substeps per frame, warm-up {provenance['warmup_s']:.1f} s of flow in "
-        f"{provenance['warmup_steps']} steps; {repeats} interleaved rounds, medians; "
+        f"(10 mm outlet), 0.25 mm pixels, 50 frames/s; "
+        f"{provenance['steps_per_grain_frame']:.2f} steps per grain and frame, warm-up "
+        f"{provenance['warmup_s']:.1f} s of flow in {provenance['warmup_steps_per_grain']:.0f} "
+        f"steps per grain; {repeats} interleaved rounds, medians; "
         "phases are CPU seconds.", "",
         markdown_table(["variant", "CPU s", "wall s", *PHASES, "splat / total CPU"], rows), "",
         f"CPU-time ratio supersample 2 / 1: {base.cpu_median / plain.cpu_median:.2f} "
@@ -92,8 +93,8 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(
         {"options": {**options, "shape": [size, size]}, "repeats": repeats, "results": results,
-         "substeps_per_frame": provenance["substeps_per_frame"],
-         "warmup_steps": provenance["warmup_steps"]}, indent=1))
+         "steps_per_grain_frame": provenance["steps_per_grain_frame"],
+         "warmup_steps_per_grain": provenance["warmup_steps_per_grain"]}, indent=1))
     publish("\n".join(lines) + "\n", "imaging_synthetic/summary.md")
 
 

@@ -277,11 +277,45 @@ def test_the_compiled_substep_is_the_midpoint_rule_on_the_bilinear_field():
     turned = synthetic.jeffery_step(axes, middle[:, 2:].reshape(n, 2, 2), lam, dt)
     bounds = np.array([scene.x[0], scene.x[-1], 0.0, scene.y[-1]])
     moved_x, moved_y, moved_axes, exited = x.copy(), y.copy(), axes.copy(), np.zeros(n, bool)
-    _splat.advance_grains(moved_x, moved_y, moved_axes, np.ascontiguousarray(grid.values),
-                          np.array([grid.x0, grid.y0, grid.dx, grid.dy]), bounds, dt, True,
-                          lam, 0.0, np.empty((0, 3)), exited)
+    # One step each: step limits above every grain's |L| dt and |u| dt.
+    durations, tally = np.full(n, dt), np.zeros(1, np.int64)
+    _splat.advance_grains(moved_x, moved_y, np.zeros(n), moved_axes,
+                          np.ascontiguousarray(grid.values),
+                          np.array([grid.x0, grid.y0, grid.dx, grid.dy]), bounds, False,
+                          durations, 1e9, 1e9, True, lam, 0.0, 0, exited, tally)
+    assert tally[0] == n and np.all(durations == 0)
     # The same formulas in another order (numpy against the kernel): round-off only.
     np.testing.assert_allclose(moved_x, x + dt * middle[:, 0], rtol=0, atol=1e-10)
     np.testing.assert_allclose(moved_y, y + dt * middle[:, 1], rtol=0, atol=1e-10)
     np.testing.assert_allclose(moved_axes, turned, rtol=0, atol=1e-12)
     assert not exited.any()
+
+
+def test_a_silo_fills_its_cylinder_and_its_shadow_density_follows_the_chord():
+    from orientflow.scenes.silo import kinematic_silo
+
+    scene = kinematic_silo(nx=20, ny=30, spacing=1.712, window=None)
+    radius = scene.x[-1]
+    pixel, size = 2 * radius / 64, 64
+    sequence = synthetic.synthesize(
+        scene, grain="rice", n_grains=4000, n_frames=4, shape=(48, size), pixel_size_mm=pixel,
+        fps_hz=10.0, depth_mm=2 * radius, seed=5, cell_px=8, warmup_s=1.0)
+    truth = sequence.truth
+    X = truth.x_mm + sequence.provenance["origin_mm"][0]
+    assert np.allclose(X, -X[::-1])  # the image is centred on the axis
+    # Grains fill the cylinder uniformly, so a column of cells holds grains in proportion to
+    # the integral of the chord 2 sqrt(R^2 - X^2) over its width.
+    edges = np.linspace(-radius, radius, 9)
+    area = 0.5 * (edges * np.sqrt(radius**2 - edges**2) + radius**2 * np.arcsin(edges / radius))
+    chord_share = np.diff(area) / (area[-1] - area[0])
+    share = truth.grains_per_cell.sum(axis=0) / truth.grains_per_cell.sum()
+    # The frames repeat most grains, so the distinct grains in the image, N, set the
+    # scatter of a column's share s: sqrt(s (1 - s) / N); 4 sigma.
+    seen = np.mean(sequence.provenance["grains_in_image"])
+    sigma = np.sqrt(chord_share * (1 - chord_share) / seen)
+    assert np.all(np.abs(share - chord_share) < 4 * sigma), (share, chord_share, sigma)
+    # The mid-plane velocity is mirror-symmetric about the axis: u odd, v even.
+    np.testing.assert_allclose(truth.u_mm_s, -truth.u_mm_s[:, ::-1], atol=1e-12)
+    np.testing.assert_allclose(truth.v_mm_s, truth.v_mm_s[:, ::-1], atol=1e-12)
+    assert sequence.provenance["geometry"] == "axisymmetric"
+    np.testing.assert_allclose(np.trace(truth.A, axis1=-2, axis2=-1), 1.0, atol=1e-12)

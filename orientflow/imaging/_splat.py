@@ -2,9 +2,10 @@
 and splatting their shadows into an image.
 
 :func:`advance_grains` moves every grain one substep through a velocity field on a grid
-(midpoint rule, bilinear interpolation) and turns its axis by Jeffery's equation with
-optional rotary diffusion (:func:`turn_axis`, the one implementation; the public
-:func:`orientflow.imaging.synthetic.jeffery_step` calls it through :func:`turn_axes`).
+(midpoint rule, bilinear interpolation; :func:`advance_grains_axisymmetric` in a cylinder)
+and turns its axis by Jeffery's equation with optional rotary diffusion (:func:`turn_axis`,
+the one implementation; the public :func:`orientflow.imaging.synthetic.jeffery_step` calls
+it through :func:`turn_axes`).
 :func:`splat_shadows` adds each grain's attenuation ``mu * t(d)`` to the pixels
 its shadow covers, ``t(d) = t_max sqrt(1 - d^T S^-1 d)`` (the closed-form thickness of an
 ellipsoid along the beam, derived in :func:`orientflow.imaging.synthetic.shadow_ellipses`).
@@ -95,43 +96,47 @@ def _sample(values: np.ndarray, x0: float, y0: float, dx: float, dy: float, x: f
 
 
 @jit
-def turn_axis(axes: np.ndarray, g: int, L11: float, L12: float, L21: float, L22: float,
-              lam: float, dt: float, psi: float, kicks: np.ndarray) -> None:
-    """Turn unit axis ``axes[g]`` over ``dt`` by Jeffery's equation with the in-plane gradient
-    ``L`` (1/s) frozen, then (``psi > 0``) by a rotary-diffusion kick ``sqrt(2 D_r dt)
-    (I - p p^T) kicks[g]``, ``D_r = psi |D'| / 6``, and renormalise.
+def turn_axis(axes: np.ndarray, g: int, L: np.ndarray, lam: float, dt: float, psi: float,
+              xi_x: float, xi_y: float, xi_z: float) -> None:
+    """Turn unit axis ``axes[g]`` over ``dt`` by Jeffery's equation with the gradient ``L``
+    (3x3, 1/s, ``L[a, b] = d v_a / d x_b``) frozen, then (``psi > 0``) by a rotary-diffusion
+    kick ``sqrt(2 D_r dt) (I - p p^T) xi``, ``D_r = psi |D'| / 6``, ``xi`` standard normal,
+    and renormalise.
 
-    ``dp/dt = M p - (p.M p) p`` with ``M = W + lam D`` is solved by ``exp(M t) p / |...|``;
-    M acts on (x, y) only and ``N = M - tr(M)/2 I`` has ``N^2 = -det(N) I``, so
-    ``exp(M dt) = exp(tr(M) dt / 2) (even I + odd N dt)`` with ``even, odd = cosh(r),
-    sinh(r)/r`` (or ``cos, sin`` when ``det N > 0``), ``r = sqrt(|det N|) dt``.
+    ``dp/dt = M p - (p.M p) p`` with ``M = W + lam D`` is solved by ``exp(M t) p / |...|``:
+    the action of the exponential is its Taylor series, applied in pieces of
+    ``|M dt|_F <= 1/2`` and summed until a term is below 1e-17 of the axis.
     """
-    shear = 0.5 * (L12 + L21)
-    spin = 0.5 * (L12 - L21)
-    m11, m22 = lam * L11 * dt, lam * L22 * dt
-    m12, m21 = (spin + lam * shear) * dt, (-spin + lam * shear) * dt
-    half_trace = 0.5 * (m11 + m22)
-    n11, n22 = m11 - half_trace, m22 - half_trace
-    q = -(n11 * n22 - m12 * m21)
-    root = math.sqrt(abs(q))
-    if root < 1e-4:  # series of cosh/cos and sinh/sin: the next terms are below 1e-17
-        even, odd = 1.0 + 0.5 * q, 1.0 + q / 6.0
-    elif q > 0.0:
-        even, odd = math.cosh(root), math.sinh(root) / root
-    else:
-        even, odd = math.cos(root), math.sin(root) / root
-    growth = math.exp(half_trace)
+    grow, shrink = 0.5 * (1.0 + lam) * dt, 0.5 * (1.0 - lam) * dt
+    m00, m11, m22 = lam * L[0, 0] * dt, lam * L[1, 1] * dt, lam * L[2, 2] * dt
+    m01, m10 = grow * L[0, 1] - shrink * L[1, 0], grow * L[1, 0] - shrink * L[0, 1]
+    m02, m20 = grow * L[0, 2] - shrink * L[2, 0], grow * L[2, 0] - shrink * L[0, 2]
+    m12, m21 = grow * L[1, 2] - shrink * L[2, 1], grow * L[2, 1] - shrink * L[1, 2]
+    size = math.sqrt(m00 * m00 + m11 * m11 + m22 * m22 + m01 * m01 + m10 * m10 + m02 * m02
+                     + m20 * m20 + m12 * m12 + m21 * m21)
+    pieces = max(1, int(math.ceil(2.0 * size)))
+    scale = 1.0 / pieces
     px, py, pz = axes[g, 0], axes[g, 1], axes[g, 2]
-    tx = growth * (even * px + odd * (n11 * px + m12 * py))
-    ty = growth * (even * py + odd * (m21 * px + n22 * py))
-    norm = math.sqrt(tx * tx + ty * ty + pz * pz)
-    px, py, pz = tx / norm, ty / norm, pz / norm
+    for _ in range(pieces):
+        tx, ty, tz = px, py, pz
+        for k in range(1, 40):
+            factor = scale / k
+            tx, ty, tz = (factor * (m00 * tx + m01 * ty + m02 * tz),
+                          factor * (m10 * tx + m11 * ty + m12 * tz),
+                          factor * (m20 * tx + m21 * ty + m22 * tz))
+            px, py, pz = px + tx, py + ty, pz + tz
+            if abs(tx) + abs(ty) + abs(tz) < 1e-17:
+                break
+        norm = math.sqrt(px * px + py * py + pz * pz)
+        px, py, pz = px / norm, py / norm, pz / norm
     if psi > 0.0:
-        third = (L11 + L22) / 3.0
-        deviator = math.sqrt((L11 - third) ** 2 + (L22 - third) ** 2 + third * third
-                             + 2.0 * shear * shear)
-        scale = math.sqrt(2.0 * psi * deviator / 6.0 * dt)
-        kx, ky, kz = scale * kicks[g, 0], scale * kicks[g, 1], scale * kicks[g, 2]
+        third = (L[0, 0] + L[1, 1] + L[2, 2]) / 3.0
+        deviator = math.sqrt(
+            (L[0, 0] - third) ** 2 + (L[1, 1] - third) ** 2 + (L[2, 2] - third) ** 2
+            + 0.5 * ((L[0, 1] + L[1, 0]) ** 2 + (L[0, 2] + L[2, 0]) ** 2
+                     + (L[1, 2] + L[2, 1]) ** 2))
+        kick = math.sqrt(2.0 * psi * deviator / 6.0 * dt)
+        kx, ky, kz = kick * xi_x, kick * xi_y, kick * xi_z
         along = kx * px + ky * py + kz * pz
         px, py, pz = px + kx - along * px, py + ky - along * py, pz + kz - along * pz
         norm = math.sqrt(px * px + py * py + pz * pz)
@@ -142,43 +147,113 @@ def turn_axis(axes: np.ndarray, g: int, L11: float, L12: float, L21: float, L22:
 @jit
 def turn_axes(axes: np.ndarray, gradient: np.ndarray, lam: float, dt: float, psi: float,
               kicks: np.ndarray) -> None:
-    """:func:`turn_axis` for every grain, in place; ``gradient`` is ``(n, 4)``
-    ``(L11, L12, L21, L22)``."""
+    """:func:`turn_axis` for every grain, in place; ``gradient`` is ``(n, 3, 3)``, ``kicks``
+    ``(n, 3)`` standard normals (read when psi > 0)."""
     for g in range(axes.shape[0]):
-        turn_axis(axes, g, gradient[g, 0], gradient[g, 1], gradient[g, 2], gradient[g, 3],
-                  lam, dt, psi, kicks)
+        if psi > 0.0:
+            turn_axis(axes, g, gradient[g], lam, dt, psi, kicks[g, 0], kicks[g, 1], kicks[g, 2])
+        else:
+            turn_axis(axes, g, gradient[g], lam, dt, 0.0, 0.0, 0.0, 0.0)
 
 
 @jit
-def advance_grains(x: np.ndarray, y: np.ndarray, axes: np.ndarray, values: np.ndarray,
-                   grid: np.ndarray, bounds: np.ndarray, dt: float, turn: bool, lam: float,
-                   psi: float, kicks: np.ndarray, exited: np.ndarray) -> int:
-    """Move every grain one substep ``dt`` (s) in place; return how many left the bottom.
+def _flow_at(values: np.ndarray, grid: np.ndarray, axisymmetric: bool, x: float, y: float,
+             z: float, sample: np.ndarray, L: np.ndarray) -> tuple[float, float, float]:
+    """Velocity ``(u_x, v, u_z)`` (mm/s) at ``(x, y, z)`` and its gradient into ``L`` (3x3).
+
+    Planar: ``values`` holds ``u, v, L11, L12, L21, L22`` and z plays no part.
+    Axisymmetric (swirl-free, the axis at x = z = 0): ``values`` holds ``u_r, v, du_r/dr,
+    du_r/dy, dv/dr, dv/dy, u_r/r`` on the meridional grid; with ``c, s = x/r, z/r`` the
+    Cartesian gradient is ``Q L_cyl Q^T``, ``Q = [e_r, e_y, e_theta]``.
+    """
+    if not axisymmetric:
+        _sample(values, grid[0], grid[1], grid[2], grid[3], x, y, sample)
+        L[0, 0], L[0, 1], L[1, 0], L[1, 1] = sample[2], sample[3], sample[4], sample[5]
+        return sample[0], sample[1], 0.0
+    r = math.sqrt(x * x + z * z)
+    c, s = (x / r, z / r) if r > 0.0 else (1.0, 0.0)
+    _sample(values, grid[0], grid[1], grid[2], grid[3], r, y, sample)
+    a11, a12, a21, a22, a33 = sample[2], sample[3], sample[4], sample[5], sample[6]
+    L[0, 0], L[0, 1], L[0, 2] = c * c * a11 + s * s * a33, c * a12, c * s * (a11 - a33)
+    L[1, 0], L[1, 1], L[1, 2] = c * a21, a22, s * a21
+    L[2, 0], L[2, 1], L[2, 2] = c * s * (a11 - a33), s * a12, s * s * a11 + c * c * a33
+    return sample[0] * c, sample[1], sample[0] * s
+
+
+@jit
+def _seed(seed: int) -> None:
+    # Inside a compiled kernel np.random is numba's own generator (no Generator objects
+    # there); the caller seeds it from its seeded numpy Generator, so runs repeat.
+    np.random.seed(seed)  # noqa: NPY002
+
+
+@jit
+def advance_grains(x: np.ndarray, y: np.ndarray, z: np.ndarray, axes: np.ndarray,
+                   values: np.ndarray, grid: np.ndarray, bounds: np.ndarray,
+                   axisymmetric: bool, durations: np.ndarray, max_strain: float,
+                   max_move: float, turn: bool,
+                   lam: float, psi: float, seed: int, exited: np.ndarray,
+                   tally: np.ndarray) -> int:
+    """Move every grain for ``durations[g]`` seconds in place; return how many left the bottom.
+
+    Each grain takes its own steps, short enough that ``|L|_F dt <= max_strain`` and
+    ``|u| dt <= max_move`` (mm) at the step's start (the velocity changes by about that
+    fraction over a step, and no step jumps over a grid cell unseen): the midpoint
+    rule for the position, :func:`turn_axis` with the midpoint's gradient for the axis.  A
+    grain that passes ``y_exit`` stops there: ``exited[g]`` is set and ``durations[g]`` keeps
+    the time it has left (the caller puts it back at the entry row and moves it on); every
+    other grain ends with ``durations[g] = 0``.
 
     Args:
-        x, y: ``(n,)`` positions, mm (field coordinates).
-        axes: ``(n, 3)`` unit axes, turned when ``turn`` (:func:`turn_axis`, gradient at the
-            midpoint).
-        values: ``(ny, nx, 6)`` ``u, v, L11, L12, L21, L22`` on the grid.
-        grid: ``(x0, y0, dx, dy)`` of the grid, mm.
-        bounds: ``(x_min, x_max, y_enter, y_exit)``, mm: x is clamped to the walls, y held
-            at the entry row; a grain below ``y_exit`` is marked in ``exited``.
-        kicks: ``(n, 3)`` standard normals for the rotary diffusion (read when psi > 0).
+        x, y, z: ``(n,)`` positions, mm (the beam along z; planar flow ignores z).
+        axes: ``(n, 3)`` unit axes, turned when ``turn``.
+        values: the grid's channels (:func:`_flow_at`); grid: ``(x0, y0, dx, dy)``, mm.
+        bounds: ``(x_min, x_max, y_enter, y_exit)``, mm: x is clamped to the walls (in a
+            cylinder ``sqrt(x^2 + z^2) <= x_max``), y held at the entry row.
+        seed: seeds the standard normals of the rotary diffusion (read when psi > 0).
         exited: ``(n,)`` bool, set here.
+        tally: ``(1,)`` int64, the steps taken are added to it.
     """
-    x0, y0, dx, dy = grid[0], grid[1], grid[2], grid[3]
+    if psi > 0.0:
+        _seed(seed)
     sample = np.empty(values.shape[2])
+    L = np.zeros((3, 3))
     count = 0
     for g in range(x.size):
-        _sample(values, x0, y0, dx, dy, x[g], y[g], sample)
-        xm = x[g] + 0.5 * dt * sample[0]
-        ym = y[g] + 0.5 * dt * sample[1]
-        _sample(values, x0, y0, dx, dy, xm, ym, sample)
-        x[g] = min(max(x[g] + dt * sample[0], bounds[0]), bounds[1])
-        y[g] = max(y[g] + dt * sample[1], bounds[2])
-        if turn:
-            turn_axis(axes, g, sample[2], sample[3], sample[4], sample[5], lam, dt, psi, kicks)
-        exited[g] = y[g] > bounds[3]
-        if exited[g]:
-            count += 1
+        left = durations[g]
+        exited[g] = False
+        while left > 0.0:
+            ux, vy, uz = _flow_at(values, grid, axisymmetric, x[g], y[g], z[g], sample, L)
+            strain = math.sqrt(np.sum(L * L))
+            speed = math.sqrt(ux * ux + vy * vy + uz * uz)
+            dt = left
+            if strain * dt > max_strain:
+                dt = max_strain / strain
+            if speed * dt > max_move:
+                dt = max_move / speed
+            ux, vy, uz = _flow_at(values, grid, axisymmetric, x[g] + 0.5 * dt * ux,
+                                  y[g] + 0.5 * dt * vy, z[g] + 0.5 * dt * uz, sample, L)
+            x[g] += dt * ux
+            y[g] = max(y[g] + dt * vy, bounds[2])
+            if axisymmetric:
+                z[g] += dt * uz
+                r = math.sqrt(x[g] * x[g] + z[g] * z[g])
+                if r > bounds[1]:
+                    x[g] *= bounds[1] / r
+                    z[g] *= bounds[1] / r
+            else:
+                x[g] = min(max(x[g], bounds[0]), bounds[1])
+            if turn:
+                if psi > 0.0:
+                    xi = np.random.standard_normal(3)  # noqa: NPY002 (see _seed)
+                    turn_axis(axes, g, L, lam, dt, psi, xi[0], xi[1], xi[2])
+                else:
+                    turn_axis(axes, g, L, lam, dt, 0.0, 0.0, 0.0, 0.0)
+            left -= dt
+            tally[0] += 1
+            if y[g] > bounds[3]:
+                exited[g] = True
+                count += 1
+                break
+        durations[g] = max(left, 0.0)
     return count

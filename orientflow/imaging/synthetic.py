@@ -12,10 +12,14 @@ grains whose positions and axes are known exactly:
   axes.
 * **Motion**: grains are advected through a known steady velocity field (an analytic hopper
   scene, interpolated bilinearly from its grid, or any ``(u, v, L)`` function of position) by
-  the midpoint rule, with substeps short enough that the velocity changes by less than
-  ``MAX_STEP_STRAIN`` per substep.  Grains leaving through the bottom re-enter at the top, at
-  a position drawn in proportion to the inflow there, so the count is constant and the
-  number density stays uniform (the fields are incompressible).
+  the midpoint rule, each grain with its own steps, short enough that the velocity changes
+  by at most ``MAX_STEP_STRAIN`` over a step and no step is longer than a grid spacing (so
+  the few fast grains above an outlet take many steps and the slow bulk one per frame).
+  Grains leaving through the bottom re-enter at the top at that moment, at a position drawn
+  in proportion to the inflow there, so the count is constant and the number density stays
+  uniform (the fields are incompressible).  An axisymmetric scene (a silo) is a cylinder:
+  grains fill it in 3D, the beam crosses it, the image spans its diameter, and tensors of
+  the scene (inlet, A fields) are read in the local (r, y, theta) frame.
 * **Axes** either turn by Jeffery's equation for the grain's shape,
   ``dp/dt = W p + lam (D p - (p.D p) p)`` (solved exactly for the velocity gradient frozen
   at the substep's midpoint: ``p <- exp((W + lam D) dt) p / |...|``), optionally with
@@ -73,8 +77,9 @@ DEFAULT_ATTENUATION_PER_MM = 0.05
 DEFAULT_INCIDENT_COUNTS = 2000.0
 DEFAULT_SUPERSAMPLE = 2
 DEFAULT_CELL_PX = 32
-# A substep is short enough that |L| dt <= this (Frobenius norm of the in-plane gradient):
-# the midpoint rule's error per substep is then ~(|L| dt)^3 / 6 ~ 2e-5 of the displacement.
+# Each grain's step is short enough that |L| dt <= this (Frobenius norm of the gradient
+# where it is) and that it moves at most one grid spacing: the midpoint rule's error per
+# step is then ~(|L| dt)^3 / 6 ~ 2e-4 of the displacement.
 MAX_STEP_STRAIN = 0.1
 # The warm-up before the first frame only has to bring grains to a plausible state, so it
 # takes longer steps.
@@ -266,13 +271,13 @@ def jeffery_step(axes: np.ndarray, gradient: np.ndarray, lam: float, dt: float,
     """Turn unit axes by Jeffery's equation over ``dt`` with a frozen in-plane gradient.
 
     ``dp/dt = M p - (p.M p) p``, ``M = W + lam D``, has the exact solution
-    ``exp(M t) p0 / |exp(M t) p0|``; in planar flow M acts on (x, y) only, and the 2x2
-    exponential is closed-form (:func:`orientflow.imaging._splat.turn_axis`, the kernel the
-    sequences use).
+    ``exp(M t) p0 / |exp(M t) p0|`` (:func:`orientflow.imaging._splat.turn_axis`, the
+    kernel the sequences use: the exponential's action by its Taylor series, to round-off).
 
     Args:
         axes: ``(n, 3)`` unit axes.
-        gradient: ``(n, 2, 2)`` in-plane ``L[a, b] = d v_a / d x_b``, 1/s.
+        gradient: ``(n, 3, 3)`` ``L[a, b] = d v_a / d x_b`` (1/s), or its in-plane block
+            ``(n, 2, 2)`` in planar flow.
         lam: the tumbling parameter (Jeffery's for an ellipsoid: :func:`jeffery_lambda`).
         dt: time step, s.
         rotary_diffusion_psi: psi of an isotropic rotary diffusion ``D_r = psi |D'| / 6``:
@@ -287,9 +292,11 @@ def jeffery_step(axes: np.ndarray, gradient: np.ndarray, lam: float, dt: float,
     from orientflow.imaging import _splat
 
     turned = np.array(axes, dtype=float, order="C")
+    gradient = np.asarray(gradient, float)
+    full = np.zeros((turned.shape[0], 3, 3))
+    full[:, :gradient.shape[1], :gradient.shape[2]] = gradient
     kicks = _kicks(turned.shape[0], rotary_diffusion_psi, rng)
-    _splat.turn_axes(turned, np.ascontiguousarray(np.reshape(gradient, (-1, 4)), float),
-                     float(lam), float(dt), float(rotary_diffusion_psi), kicks)
+    _splat.turn_axes(turned, full, float(lam), float(dt), float(rotary_diffusion_psi), kicks)
     return turned
 
 
@@ -339,21 +346,26 @@ class _Grid:
 def _velocity_grid(velocity: Scene | VelocityFunction,
                    domain_mm: tuple[float, float, float, float] | None,
                    spacing_mm: float) -> tuple[_Grid, str, dict[str, Any]]:
-    """u, v, L11, L12, L21, L22 on a grid, a name and the field's provenance."""
+    """u, v, L11, L12, L21, L22 (and for an axisymmetric scene the hoop rate u/r: x is then
+    the radius) on a grid, a name and the field's provenance."""
     if isinstance(velocity, Scene):
-        if velocity.geometry != "planar":
-            raise ConfigError(f"velocity: scene {velocity.name!r} is {velocity.geometry}; the "
-                              "synthetic radiographs support planar scenes only")
+        axisymmetric = velocity.geometry == "axisymmetric"
+        if axisymmetric and abs(velocity.x[0]) > 1e-9 * velocity.dx:
+            raise ConfigError(f"velocity: axisymmetric scene {velocity.name!r} must start on the "
+                              f"axis (x[0] = 0), but starts at r = {velocity.x[0]:.4g} mm")
         if velocity.grad_exact is not None:
-            L = velocity.grad_exact[..., :2, :2]
+            L = velocity.grad_exact
         else:
-            L = np.empty((*velocity.u.shape, 2, 2))
+            L = np.zeros((*velocity.u.shape, 3, 3))
             for a, component in enumerate((velocity.u, velocity.v)):
                 L[..., a, 1], L[..., a, 0] = np.gradient(component, velocity.y, velocity.x)
-        values = np.concatenate([velocity.u[..., None], velocity.v[..., None],
-                                 L.reshape(*L.shape[:2], 4)], axis=-1)
+            if axisymmetric:  # the hoop rate u/r, du/dr on the axis
+                radius = np.where(velocity.x > 0, velocity.x, 1.0)
+                L[..., 2, 2] = np.where(velocity.x > 0, velocity.u / radius, L[..., 0, 0])
+        channels = [velocity.u, velocity.v, L[..., 0, 0], L[..., 0, 1], L[..., 1, 0],
+                    L[..., 1, 1]] + ([L[..., 2, 2]] if axisymmetric else [])
         grid = _Grid(float(velocity.x[0]), float(velocity.y[0]), velocity.dx, velocity.dy,
-                     values)
+                     np.stack(channels, axis=-1))
         return grid, velocity.name, dict(velocity.provenance)
     if not callable(velocity):
         raise ConfigError("velocity must be an orientflow Scene or a function (x_mm, y_mm) -> "
@@ -592,34 +604,94 @@ def static_patch_frames(
 # Sequences
 
 
-@dataclass
 class _Flow:
-    """The grains' domain and the steps that move them."""
+    """Where the grains live and how they move: a planar domain ``x_range x [y_enter,
+    y_exit]``, or (``axisymmetric``) a cylinder of radius ``x_range[1]`` about the vertical
+    axis ``x = z = 0`` with the beam along z.  Positions are ``(x, y, z)`` in mm (z is
+    unused in planar flow); the grid's x is then the radius ``sqrt(x^2 + z^2)``.
+    """
 
-    grid: _Grid
-    x_range: tuple[float, float]
-    y_enter: float
-    y_exit: float
-    entry_x: np.ndarray  # (k,) points of the entry row
-    entry_cdf: np.ndarray  # (k,) cumulative inflow there, 0 .. 1
+    def __init__(self, grid: _Grid, y_enter: float, axisymmetric: bool) -> None:
+        from orientflow.imaging import _splat
 
-    def velocity(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return self.grid(x, y)
+        self._splat = _splat
+        self.grid, self.y_enter, self.axisymmetric = grid, y_enter, axisymmetric
+        x0, x1, _, self.y_exit = grid.extent
+        self.x_range = (-x1, x1) if axisymmetric else (x0, x1)
+        self.values = np.ascontiguousarray(grid.values)
+        self.geometry = np.array([grid.x0, grid.y0, grid.dx, grid.dy])
+        # The inflow through the entry row per unit of x (planar) or of r (times r: a ring).
+        self.entry_x = np.linspace(x0, x1, 4 * grid.values.shape[1] + 1)
+        inflow = np.clip(grid(self.entry_x, np.full_like(self.entry_x, y_enter))[:, 1], 0.0,
+                         None) * (self.entry_x if axisymmetric else 1.0)
+        if not np.any(inflow > 0):
+            raise ConfigError(f"the velocity field has no downward flow at the entry row y = "
+                              f"{y_enter:.4g} mm, so no grain can enter")
+        cdf = np.concatenate([[0.0], np.cumsum(0.5 * (inflow[1:] + inflow[:-1]))])
+        self.entry_cdf = cdf / cdf[-1]
+        weight = self.entry_x if axisymmetric else np.ones_like(self.entry_x)
+        self.inflow_speed = float(np.sum(inflow) / np.sum(weight))
 
-    def entry_positions(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """x of ``n`` grains entering, drawn in proportion to the inflow ``v(x, y_enter)``."""
-        return np.interp(rng.uniform(0.0, 1.0, n), self.entry_cdf, self.entry_x)
+    @property
+    def area_mm2(self) -> float:
+        """The domain's horizontal cross-section (mm^2, axisymmetric) or width (mm)."""
+        half = self.x_range[1]
+        return float(np.pi * half**2) if self.axisymmetric else self.x_range[1] - self.x_range[0]
 
+    def radial(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The grid's x of positions: x, or the radius in a cylinder."""
+        return np.hypot(x, z) if self.axisymmetric else x
 
-def _make_flow(grid: _Grid, y_enter: float) -> _Flow:
-    x0, x1, _, y1 = grid.extent
-    entry_x = np.linspace(x0, x1, 4 * grid.values.shape[1] + 1)
-    inflow = np.clip(grid(entry_x, np.full_like(entry_x, y_enter))[:, 1], 0.0, None)
-    if not np.any(inflow > 0):
-        raise ConfigError(f"the velocity field has no downward flow at the entry row y = "
-                          f"{y_enter:.4g} mm, so no grain can enter")
-    cdf = np.concatenate([[0.0], np.cumsum(0.5 * (inflow[1:] + inflow[:-1]))])
-    return _Flow(grid, (x0, x1), y_enter, y1, entry_x, cdf / cdf[-1])
+    def local_frames(self, x: np.ndarray, z: np.ndarray) -> np.ndarray | None:
+        """``(n, 3, 3)`` columns ``e_r, e_y, e_theta`` in (x, y, z) in a cylinder, else None:
+        tensors on the grid are in the (r, y, theta) frame there."""
+        if not self.axisymmetric:
+            return None
+        r = np.hypot(x, z)
+        c = np.where(r > 0, x / np.where(r > 0, r, 1.0), 1.0)
+        s = np.where(r > 0, z / np.where(r > 0, r, 1.0), 0.0)
+        frames = np.zeros((x.size, 3, 3))
+        frames[:, 0, 0], frames[:, 2, 0] = c, s
+        frames[:, 1, 1] = 1.0
+        frames[:, 0, 2], frames[:, 2, 2] = -s, c
+        return frames
+
+    def place(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        """Uniform positions in the domain (the steady density of an incompressible flow)."""
+        y = rng.uniform(self.y_enter, self.y_exit, n)
+        if not self.axisymmetric:
+            return rng.uniform(*self.x_range, n), y, np.zeros(n)
+        r = self.x_range[1] * np.sqrt(rng.uniform(0.0, 1.0, n))
+        angle = rng.uniform(0.0, 2.0 * np.pi, n)
+        return r * np.cos(angle), y, r * np.sin(angle)
+
+    def enter(self, out: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+              rng: np.random.Generator) -> None:
+        """Put grains ``out`` back on the entry row, drawn in proportion to the inflow."""
+        r = np.interp(rng.uniform(0.0, 1.0, out.size), self.entry_cdf, self.entry_x)
+        if self.axisymmetric:
+            angle = rng.uniform(0.0, 2.0 * np.pi, out.size)
+            x[out], z[out] = r * np.cos(angle), r * np.sin(angle)
+        else:
+            x[out] = r
+        y[out] = self.y_enter
+
+    def step(self, x: np.ndarray, y: np.ndarray, z: np.ndarray, axes: np.ndarray,
+             durations: np.ndarray, max_strain: float, turn: bool, lam: float, psi: float,
+             seed: int, exited: np.ndarray, tally: np.ndarray) -> int:
+        """Move every grain for its duration (compiled, :func:`~orientflow.imaging._splat.
+        advance_grains`); returns how many left the bottom."""
+        bounds = np.array([*self.x_range, self.y_enter, self.y_exit])
+        return self._splat.advance_grains(x, y, z, axes, self.values, self.geometry, bounds,
+                                          self.axisymmetric, durations, max_strain,
+                                          min(self.grid.dx, self.grid.dy), turn, lam, psi,
+                                          seed, exited, tally)
+
+    def mid_plane_velocity(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """u, v in the plane z = 0 (in a cylinder: the meridional plane, u = u_r sign(x))."""
+        values = self.grid(np.abs(x) if self.axisymmetric else x, y)
+        u = values[:, 0] * (np.sign(x) if self.axisymmetric else 1.0)
+        return u, values[:, 1]
 
 
 def synthesize(
@@ -644,8 +716,9 @@ def synthesize(
     row.  Before the first frame the grains flow for ``warmup_s`` seconds.
 
     Args:
-        velocity: an orientflow planar :class:`~orientflow.scenes.scene.Scene` (u, v and its
-            exact gradient, or finite differences of u, v, interpolated bilinearly), or a
+        velocity: an orientflow :class:`~orientflow.scenes.scene.Scene` (u, v and its
+            exact gradient, or finite differences of u, v, interpolated bilinearly; planar,
+            or axisymmetric with x the radius from the axis at x = 0), or a
             function ``(x_mm, y_mm) -> (u, v, L)`` (mm/s, ``L[..., a, b] = d v_a / d x_b``
             1/s, in-plane block at least) evaluated once on a grid of the pixel spacing over
             ``domain_mm``; x to the right, y downward, in the field's own coordinates.
@@ -658,13 +731,15 @@ def synthesize(
         seed: seed of every random draw (positions, axes, re-entry, counts).
         orientation: ``"jeffery"`` (axes turned by Jeffery's equation), or the second moment
             of the axes: a ``(3, 3)`` tensor, a field ``(ny, nx, 3, 3)`` on the scene's grid,
-            or a function ``(x_mm, y_mm) -> (..., 3, 3)`` in the field's coordinates.
+            or a function ``(x_mm, y_mm) -> (..., 3, 3)`` in the field's coordinates (in a
+            silo all of them in the local (r, y, theta) frame).
         cell_px: truth cell size, pixels.
         incident_counts: expected counts without grains, a number or a ``(rows, cols)`` array.
         attenuation_per_mm: mu, 1/mm.
         supersample: sub-pixels per pixel side over which intensity is averaged.
         origin_mm: field coordinates (mm) of the centre of pixel (0, 0); default: the image
-            centred across the domain with its bottom edge on the domain's bottom.
+            centred across the domain (in a silo: on the axis, x from -R to R) with its
+            bottom edge on the domain's bottom.
         domain_mm: ``(x_min, x_max, y_min, y_max)``, required for a velocity function.
         entry_orientation: with ``"jeffery"``, the second moment of entering (and initial)
             grains: ``"inlet"`` (the scene's inlet tensors ``A_inlet``, per column; isotropic
@@ -695,7 +770,10 @@ def synthesize(
     r_g = (a - b) / (a + b)
     lam = jeffery_lambda(r_g) if lam is None else float(lam)
     grid, field_name, field_provenance = _velocity_grid(velocity, domain_mm, pixel)
+    axisymmetric = isinstance(velocity, Scene) and velocity.geometry == "axisymmetric"
     x0, x1, y0, y1 = grid.extent
+    if axisymmetric:
+        x0 = -x1  # the image sees the cylinder from -R to R
     rows, cols = shape
     if origin_mm is None:
         origin_mm = (0.5 * (x0 + x1) - 0.5 * (cols - 1) * pixel, y1 - (rows - 0.5) * pixel)
@@ -710,7 +788,7 @@ def synthesize(
             f"{image[1]:.4g} mm and y {image[2]:.4g} to {image[3]:.4g} mm, outside the velocity "
             f"field's domain (x {x0:.4g} to {x1:.4g}, y {y0:.4g} to {y1:.4g} mm); choose a "
             "smaller pixel_size_mm or shape, or another origin_mm")
-    flow = _make_flow(grid, max(y0, image[2] - max(a, b)))
+    flow = _Flow(grid, max(y0, image[2] - max(a, b)), axisymmetric)
 
     streams = np.random.SeedSequence(seed).spawn(4)
     rng_place, rng_axes, rng_enter, rng_counts = (np.random.default_rng(s) for s in streams)
@@ -718,63 +796,56 @@ def synthesize(
     if jeffery and orientation != "jeffery":
         raise ConfigError(f"orientation must be 'jeffery', a tensor, a field or a function, "
                           f"got {orientation!r}")
+    _kicks(0, rotary_diffusion_psi, rng_axes)  # checks psi
     if jeffery:
-        entry_roots = _entry_roots(entry_orientation, velocity, grid, flow)
-        orientation_grid = None
+        entry_roots = _entry_roots(entry_orientation, velocity)
     else:
         orientation_grid = _orientation_grid(orientation, grid, 4.0 * pixel)  # type: ignore[arg-type]
 
-    # Initial state: uniform in the domain (the steady density of an incompressible flow).
-    x = rng_place.uniform(*flow.x_range, n_grains)
-    y = rng_place.uniform(flow.y_enter, flow.y_exit, n_grains)
+    def axes_of(x: np.ndarray, y: np.ndarray, z: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Axes ``C z / |C z|`` with the roots C of the entry or the given field, turned from
+        the (r, y, theta) frame into (x, y, z) in a cylinder."""
+        radial = flow.radial(x, z)
+        roots = (entry_roots(radial) if jeffery
+                 else orientation_grid(radial, y).reshape(-1, 3, 3))
+        axes = _unit(np.einsum("nij,nj->ni", roots, normals))
+        frames = flow.local_frames(x, z)
+        return axes if frames is None else np.einsum("nij,nj->ni", frames, axes)
+
+    x, y, z = flow.place(n_grains, rng_place)
     normals = rng_axes.standard_normal((n_grains, 3))
-
-    def axes_from_field(x: np.ndarray, y: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        assert orientation_grid is not None
-        roots = orientation_grid(x, y).reshape(-1, 3, 3)
-        return _unit(np.einsum("nij,nj->ni", roots, normals))
-
-    axes = (_unit(np.einsum("nij,nj->ni", entry_roots(x), normals)) if jeffery
-            else axes_from_field(x, y, normals))
-    _kicks(0, rotary_diffusion_psi, rng_axes)  # checks psi
-
-    from orientflow.imaging import _splat
-
-    values = np.ascontiguousarray(grid.values)
-    grid_geometry = np.array([grid.x0, grid.y0, grid.dx, grid.dy])
-    bounds = np.array([*flow.x_range, flow.y_enter, flow.y_exit])
+    axes = axes_of(x, y, z, normals)
     exited = np.zeros(n_grains, bool)
 
-    def advance(x, y, axes, normals, dt, steps):
-        entered = 0
-        for _ in range(steps):
-            kicks = _kicks(n_grains, rotary_diffusion_psi if jeffery else 0.0, rng_axes)
-            if _splat.advance_grains(x, y, axes, values, grid_geometry, bounds, dt, jeffery,
-                                     lam, float(rotary_diffusion_psi), kicks, exited):
-                out = np.flatnonzero(exited)
-                entered += out.size
-                x[out] = flow.entry_positions(out.size, rng_enter)
-                inflow = np.clip(flow.velocity(x[out], np.full(out.size, flow.y_enter))[:, 1],
-                                 0.0, None)
-                y[out] = flow.y_enter + rng_enter.uniform(0.0, 1.0, out.size) * inflow * dt
-                normals[out] = rng_enter.standard_normal((out.size, 3))
-                if jeffery:
-                    axes[out] = _unit(np.einsum("nij,nj->ni", entry_roots(x[out]), normals[out]))
-        if not jeffery:
-            axes[:] = axes_from_field(x, y, normals)
-        return x, y, axes, entered
+    tally = np.zeros(1, np.int64)
 
-    strain_rate = float(np.max(np.linalg.norm(grid.values[..., 2:], axis=-1)))
-    inflow_speed = float(np.mean(flow.velocity(flow.entry_x, np.full_like(
-        flow.entry_x, flow.y_enter))[:, 1]))
+    def advance(axes: np.ndarray, duration: float, max_strain: float) -> tuple[np.ndarray, int]:
+        """Every grain flows for ``duration`` s; those leaving re-enter and flow on."""
+        durations = np.full(n_grains, duration)
+        entered = 0
+        while True:
+            seed = int(rng_axes.integers(2**31)) if jeffery and rotary_diffusion_psi > 0 else 0
+            if not flow.step(x, y, z, axes, durations, max_strain, jeffery, lam,
+                             float(rotary_diffusion_psi), seed, exited, tally):
+                break
+            out = np.flatnonzero(exited)
+            entered += out.size
+            flow.enter(out, x, y, z, rng_enter)
+            normals[out] = rng_enter.standard_normal((out.size, 3))
+            if jeffery:
+                axes[out] = axes_of(x[out], y[out], z[out], normals[out])
+        if not jeffery:
+            axes = np.ascontiguousarray(axes_of(x, y, z, normals))
+        return axes, entered
+
     if warmup_s is None:
-        warmup_s = (flow.y_exit - flow.y_enter) / max(inflow_speed, 1e-12)
-    warmup_steps = max(1, int(math.ceil(warmup_s * strain_rate / WARMUP_STEP_STRAIN)))
+        warmup_s = (flow.y_exit - flow.y_enter) / max(flow.inflow_speed, 1e-12)
     clock.lap("setup")
     if warmup_s > 0:
-        x, y, axes, _ = advance(x, y, axes, normals, warmup_s / warmup_steps, warmup_steps)
+        axes, _ = advance(axes, warmup_s, WARMUP_STEP_STRAIN)
     clock.lap("warmup")
-    frame_steps = max(1, int(math.ceil(strain_rate / fps / MAX_STEP_STRAIN)))
+    warmup_steps = int(tally[0])
+    tally[0] = 0
 
     renderer = _Renderer(shape, pixel, a, b, _positive("attenuation_per_mm", attenuation_per_mm),
                          _open_beam(incident_counts, shape), _check_supersample(supersample))
@@ -786,8 +857,7 @@ def synthesize(
     in_image = []
     for k in range(n_frames):
         if k:
-            x, y, axes, entered = advance(x, y, axes, normals, 1.0 / fps / frame_steps,
-                                          frame_steps)
+            axes, entered = advance(axes, 1.0 / fps, MAX_STEP_STRAIN)
             re_entered += entered
             clock.lap("advance")
         col, row = (x - origin_x) / pixel, (y - origin_y) / pixel
@@ -820,12 +890,17 @@ def synthesize(
         "pixel_size_mm": pixel, "fps_hz": fps, "depth_mm": float(depth_mm),
         "origin_mm": [origin_x, origin_y], "domain_mm": [x0, x1, y0, y1],
         "entry_y_mm": flow.y_enter, "exit_y_mm": flow.y_exit,
-        "grains_per_mm2": n_grains / ((x1 - x0) * (flow.y_exit - flow.y_enter)),
+        "geometry": "axisymmetric" if axisymmetric else "planar",
+        "grains_per_mm2": n_grains / (flow.area_mm2 * (flow.y_exit - flow.y_enter))
+        if not axisymmetric else None,
+        "grains_per_mm3": n_grains / (flow.area_mm2 * (flow.y_exit - flow.y_enter))
+        if axisymmetric else None,
         "attenuation_per_mm": float(attenuation_per_mm),
         "incident_counts": (float(incident_counts) if np.ndim(incident_counts) == 0
                             else "array"),
-        "supersample": int(supersample), "cell_px": cell_px, "substeps_per_frame": frame_steps,
-        "warmup_s": float(warmup_s), "warmup_steps": warmup_steps,
+        "supersample": int(supersample), "cell_px": cell_px,
+        "steps_per_grain_frame": int(tally[0]) / (n_grains * max(n_frames - 1, 1)),
+        "warmup_s": float(warmup_s), "warmup_steps_per_grain": warmup_steps / n_grains,
         "re_entered_during_frames": re_entered, "grains_in_image": in_image,
         "overlap": "grains may overlap (a radiograph integrates through the depth)",
     }
@@ -837,9 +912,10 @@ def synthesize(
 _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 
-def _entry_roots(entry_orientation: str | np.ndarray, velocity: Scene | VelocityFunction,
-                 grid: _Grid, flow: _Flow) -> Callable[[np.ndarray], np.ndarray]:
-    """ACG roots ``(n, 3, 3)`` of entering grains at their x."""
+def _entry_roots(entry_orientation: str | np.ndarray,
+                 velocity: Scene | VelocityFunction) -> Callable[[np.ndarray], np.ndarray]:
+    """ACG roots ``(n, 3, 3)`` of entering grains at their grid x (the radius in a cylinder,
+    the roots then in the (r, y, theta) frame)."""
     if isinstance(entry_orientation, str):
         if entry_orientation != "inlet":
             raise ConfigError(f"entry_orientation must be 'inlet' or a (3, 3) tensor, got "
@@ -866,9 +942,9 @@ def _truth(sums: np.ndarray, counts: np.ndarray, ny: int, nx: int, cell_px: int,
     x_mm = ((np.arange(nx) + 0.5) * cell_px - 0.5) * pixel
     y_mm = ((np.arange(ny) + 0.5) * cell_px - 0.5) * pixel
     X, Y = np.meshgrid(x_mm + origin_x, y_mm + origin_y)
-    values = flow.velocity(X.ravel(), Y.ravel())
-    return RadiographTruth(x_mm=x_mm, y_mm=y_mm, u_mm_s=values[:, 0].reshape(ny, nx),
-                           v_mm_s=values[:, 1].reshape(ny, nx), A=A.reshape(ny, nx, 3, 3),
+    u, v = flow.mid_plane_velocity(X.ravel(), Y.ravel())
+    return RadiographTruth(x_mm=x_mm, y_mm=y_mm, u_mm_s=u.reshape(ny, nx),
+                           v_mm_s=v.reshape(ny, nx), A=A.reshape(ny, nx, 3, 3),
                            grains_per_cell=counts.reshape(ny, nx).astype(np.int64),
                            cell_px=cell_px)
 
