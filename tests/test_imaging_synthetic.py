@@ -319,3 +319,34 @@ def test_a_silo_fills_its_cylinder_and_its_shadow_density_follows_the_chord():
     np.testing.assert_allclose(truth.v_mm_s, truth.v_mm_s[:, ::-1], atol=1e-12)
     assert sequence.provenance["geometry"] == "axisymmetric"
     np.testing.assert_allclose(np.trace(truth.A, axis1=-2, axis2=-1), 1.0, atol=1e-12)
+
+
+def test_a_velocity_function_works_like_a_scene_of_the_same_field():
+    # Uniform downward flow: grains only translate, v dt per frame, and the truth's velocity
+    # is the function's.
+    def plug(x, y):
+        return np.zeros_like(x), np.full_like(x, 4.0), np.zeros((*np.shape(x), 2, 2))
+
+    sequence = synthetic.synthesize(
+        plug, domain_mm=(0.0, 40.0, 0.0, 40.0), grain="lentil", n_grains=400, n_frames=2,
+        shape=(32, 32), pixel_size_mm=1.0, fps_hz=4.0, depth_mm=5.0, seed=0, cell_px=16,
+        orientation=np.diag([0.2, 0.2, 0.6]))
+    np.testing.assert_allclose(sequence.truth.v_mm_s, 4.0)
+    np.testing.assert_allclose(sequence.truth.u_mm_s, 0.0)
+    # One pixel per frame downward: the second frame's expected pattern is the first's
+    # shifted by a row (away from the top rows, where new grains come in).  The mean of a
+    # row of 32 Poisson counts of mean m scatters by sqrt(m / 32); 4 sigma of a difference.
+    first, second = sequence.frames
+    rows_now, rows_before = second[8:].mean(axis=1), first[7:-1].mean(axis=1)
+    sigma = np.sqrt(2 * rows_before / 32)
+    assert np.all(np.abs(rows_now - rows_before) < 4 * sigma)
+    # ... and not shifted by nothing (the pattern moved).
+    assert np.mean(np.abs(second[8:].mean(axis=1) - first[8:].mean(axis=1)) > 4 * sigma) > 0.3
+
+    def broken(x, y):
+        return np.full_like(x, np.nan), np.ones_like(x), np.zeros((*np.shape(x), 2, 2))
+
+    with pytest.raises(ConfigError, match="non-finite"):
+        synthetic.synthesize(broken, domain_mm=(0.0, 40.0, 0.0, 40.0), grain="rice",
+                             n_grains=10, n_frames=1, shape=(16, 16), pixel_size_mm=1.0,
+                             fps_hz=4.0, depth_mm=5.0, seed=0, cell_px=8)

@@ -382,6 +382,10 @@ def _velocity_grid(velocity: Scene | VelocityFunction,
     values = np.concatenate([np.broadcast_to(u, X.shape)[..., None],
                              np.broadcast_to(v, X.shape)[..., None],
                              np.broadcast_to(L, (*X.shape, 2, 2)).reshape(ny, nx, 4)], axis=-1)
+    if not np.all(np.isfinite(values)):
+        raise ConfigError(f"velocity function {getattr(velocity, '__name__', '')!r} returned "
+                          f"{np.count_nonzero(~np.isfinite(values))} non-finite values of u, v "
+                          f"or L over domain_mm {tuple(domain_mm)}")
     grid = _Grid(x_min, y_min, (x_max - x_min) / (nx - 1), (y_max - y_min) / (ny - 1), values)
     return grid, getattr(velocity, "__name__", "function"), {}
 
