@@ -260,6 +260,10 @@ def test_inputs_are_checked_with_one_clear_sentence():
                              depth_mm=10.0, seed=0)
     with pytest.raises(ConfigError, match="grain must be one of"):
         synthetic.grain_semi_axes("barley")
+    with pytest.raises(ConfigError, match="orientation='jeffery' only"):
+        _small_sequence(0, orientation=np.eye(3) / 3, rotary_diffusion_psi=0.5)
+    with pytest.raises(ConfigError, match="positive semi-definite"):
+        _small_sequence(0, orientation=np.diag([1.2, -0.1, -0.1]))
 
 
 def test_the_compiled_substep_is_the_midpoint_rule_on_the_bilinear_field():
@@ -350,3 +354,30 @@ def test_a_velocity_function_works_like_a_scene_of_the_same_field():
         synthetic.synthesize(broken, domain_mm=(0.0, 40.0, 0.0, 40.0), grain="rice",
                              n_grains=10, n_frames=1, shape=(16, 16), pixel_size_mm=1.0,
                              fps_hz=4.0, depth_mm=5.0, seed=0, cell_px=8)
+
+
+def test_the_cylinders_cartesian_gradient_is_the_derivative_of_its_velocity():
+    from orientflow.imaging import _splat
+
+    # A meridional field whose channels are all bilinear in (r, y), so that the grid's
+    # interpolation is exact: u_r = (a + b y) r, v = c + d r + e y + f r y.
+    a, b, c, d, e, f = 0.3, -0.02, 5.0, 0.4, 0.1, 0.03
+    r, y = np.meshgrid(np.linspace(0.0, 30.0, 16), np.linspace(0.0, 50.0, 26))
+    values = np.stack([(a + b * y) * r, c + d * r + e * y + f * r * y, a + b * y, b * r,
+                       d + f * y, e + f * r, a + b * y], axis=-1)
+    geometry = np.array([0.0, 0.0, 2.0, 2.0])
+    sample, L, scratch = np.empty(7), np.zeros((3, 3)), np.zeros((3, 3))
+    h = 1e-5
+    for point in ([12.0, 40.0, 7.0], [-5.0, 44.0, -9.0], [3.0, 30.0, -14.0]):
+        point = np.array(point)
+        _splat._flow_at(values, geometry, True, *point, sample, L)
+        numeric = np.empty((3, 3))
+        for column in range(3):
+            step = np.zeros(3)
+            step[column] = h
+            ahead = _splat._flow_at(values, geometry, True, *(point + step), sample, scratch)
+            behind = _splat._flow_at(values, geometry, True, *(point - step), sample, scratch)
+            numeric[:, column] = (np.array(ahead) - np.array(behind)) / (2 * h)
+        # Central differences of a smooth field away from the axis: truncation ~h^2 times
+        # third derivatives (< 1e-9 here), round-off ~1e-16 |u| / h ~ 1e-10.
+        np.testing.assert_allclose(L, numeric, atol=1e-7)

@@ -801,6 +801,9 @@ def synthesize(
         raise ConfigError(f"orientation must be 'jeffery', a tensor, a field or a function, "
                           f"got {orientation!r}")
     _kicks(0, rotary_diffusion_psi, rng_axes)  # checks psi
+    if rotary_diffusion_psi > 0 and not jeffery:
+        raise ConfigError("rotary_diffusion_psi applies to orientation='jeffery' only; axes "
+                          "drawn from a given A already have its spread")
     if jeffery:
         entry_roots = _entry_roots(entry_orientation, velocity)
     else:
