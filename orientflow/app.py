@@ -84,9 +84,10 @@ if not OmegaConf.has_resolver("orientflow_label"):
 
 # The file that claims a run (or sweep) directory for one run; created exclusively, so two
 # runs started together into one directory cannot both have it.
-CLAIM_NAME = ".orientflow-claim"
+CLAIM_NAME = artifacts.CLAIM_NAME
 # What a directory holding a run (or an older run without a claim) contains.
-_RUN_TRACES = (CLAIM_NAME, artifacts.RESULT_NAME, ".hydra", "orientflow.log", "multirun.yaml")
+_RUN_TRACES = (CLAIM_NAME, artifacts.RESULT_NAME, artifacts.FAILURE_NAME, ".hydra",
+               "orientflow.log", "multirun.yaml")
 
 
 def claim_directory(directory: str | Path, what: str = "run") -> Path:
@@ -165,8 +166,22 @@ def _draw_run_figure(figure: RunFigure, output_dir: Path, dpi: int,
     try:
         figures.draw_run_figure(figure, path, dpi)
     except Exception as error:  # a figure never costs the run its result; the log keeps why
-        context.warnings.append(f"figure {path.name} failed: {error!r}")
-        log.exception("figure %s failed", path.name)
+        _figure_failed(path, error, context)
+
+
+def _figure_failed(path: Path, error: Exception, context: RunContext) -> None:
+    """A figure that failed is a warning: one line for a file that could not be written
+    (disk full, read-only; the partial file removed), the traceback in the log otherwise."""
+    if isinstance(error, OSError):
+        context.warnings.append(f"figure {path.name} failed: "
+                                f"{artifacts.write_error(path, error)}")
+        try:
+            path.unlink(missing_ok=True)
+        except OSError:
+            pass
+        return
+    context.warnings.append(f"figure {path.name} failed: {error!r}")
+    log.exception("figure %s failed", path.name)
 
 
 def _write_plots(records: list[SceneRecord], plots: list[str], output_dir: Path, dpi: int,
@@ -183,8 +198,7 @@ def _write_plots(records: list[SceneRecord], plots: list[str], output_dir: Path,
                                        dpi=dpi):
                     written.append(path.name)
             except Exception as error:  # a figure never costs the run its result
-                context.warnings.append(f"figure {path.name} failed: {error!r}")
-                log.exception("figure %s failed", path.name)
+                _figure_failed(path, error, context)
     return written
 
 
@@ -206,6 +220,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
                         f"{artifacts.RESULT_NAME}; choose a new directory") from None
     context = RunContext(output_dir=output_dir, choices=dict(choices or {}),
                          representation=str(cfg.get("score", {}).get("representation", "T")))
+    result_path = output_dir / artifacts.RESULT_NAME
     # The code and host as the run starts: a long run must not record a commit made while it
     # ran (the writer's own environment() is for results written outside a run).
     record = RunRecord(status=artifacts.STATUS_FAILED, metadata={
@@ -215,6 +230,19 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         "scene_label": _scene_label(cfg.get("scene")),
         **{f"choice_{group}": value for group, value in context.choices.items()},
     })
+
+    def checkpoint(fit: Any, law: Any) -> None:
+        # The fit is written before anything that runs after it (docs/artifacts.md); a
+        # failure later keeps it in the failed result too.
+        record.fit, record.law = fit, law
+        record.status = artifacts.STATUS_CHECKPOINT
+        record.warnings = list(context.warnings)
+        record.timings = {**context.timings, "total_s": time.perf_counter() - started}
+        artifacts.write_result(result_path, record)
+        record.status = artifacts.STATUS_FAILED
+        log.info("fit written to %s", result_path)
+
+    context.on_checkpoint = checkpoint
     try:
         job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
         record.config_yaml = OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
@@ -223,7 +251,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         outcome = run_workflow(cfg, context)
         record.scenes, record.law, record.fit = outcome.scenes, outcome.law, outcome.fit
         for file_name, text in outcome.files.items():
-            (output_dir / file_name).write_text(text)
+            artifacts.write_bytes_atomically(output_dir / file_name, text.encode())
         dpi = int(cfg.output.get("dpi", 120))
         if plots or outcome.figures:
             start = time.perf_counter()
@@ -247,9 +275,9 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         record.timings = {**context.timings, "total_s": time.perf_counter() - started}
         record.warnings = context.warnings
         try:
-            artifacts.write_result(output_dir / artifacts.RESULT_NAME, record)
-        except OSError as write_error:  # keep the original error the one reported
-            log.error("could not record the failure in result.h5: %s", write_error)
+            artifacts.write_result(result_path, record)
+        except artifacts.ResultWriteError as write_error:  # the original error is reported
+            _record_unwritable(output_dir, record, write_error)
         if interrupted:
             raise RunInterrupted(f"orientflow: {record.error}") from None
         if isinstance(error, USER_ERRORS):
@@ -259,9 +287,27 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         log.warning(message)
     record.warnings = context.warnings
     record.timings = {**context.timings, "total_s": time.perf_counter() - started}
-    path = artifacts.write_result(output_dir / artifacts.RESULT_NAME, record)
+    try:
+        path = artifacts.write_result(result_path, record)
+    except artifacts.ResultWriteError as write_error:
+        record.status, record.error = artifacts.STATUS_FAILED, str(write_error)
+        record.error_type = type(write_error).__name__
+        _record_unwritable(output_dir, record, write_error)
+        raise RunFailed(f"orientflow: {write_error}") from None
     log.info("wrote %s", path)
     return path
+
+
+def _record_unwritable(output_dir: Path, record: RunRecord,
+                       write_error: artifacts.ResultWriteError) -> None:
+    """``result.h5`` cannot be written: log why and leave the minimal failure record
+    (:func:`orientflow.artifacts.write_failure_record`) where it can go."""
+    log.error("%s", write_error)
+    where = artifacts.write_failure_record(output_dir, {
+        "error": record.error, "error_type": record.error_type,
+        "write_error": str(write_error), "path": str(write_error.path),
+        "errno": write_error.errno, "has_fit": record.fit is not None})
+    log.error("failure recorded in %s", where)
 
 
 def _choices(choices: Mapping[str, Any]) -> dict[str, str]:
@@ -341,6 +387,9 @@ def _validate_printed_config(arguments: list[str]) -> None:
 def main() -> None:
     """Console entry point ``orientflow`` (and ``python -m orientflow``)."""
     arguments = sys.argv[1:]
+    # A log file that cannot be written (disk full) must not print a traceback per message;
+    # the console handler still shows every message.
+    logging.raiseExceptions = False
     try:
         check_override_keys(arguments)
     except ConfigError as error:

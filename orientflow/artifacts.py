@@ -9,6 +9,7 @@ written only at the output level asked for (``scalars`` < ``maps`` < ``fields``)
 from __future__ import annotations
 
 import dataclasses
+import errno as errno_module
 import json
 import os
 import platform
@@ -38,7 +39,11 @@ RESULT_NAME = "result.h5"
 STATUS_COMPLETED, STATUS_FAILED = "completed", "failed"
 # Stopped by the user (Ctrl-C): what was done so far (e.g. a fit's history) is kept.
 STATUS_INTERRUPTED = "interrupted"
-STATUSES = (STATUS_COMPLETED, STATUS_FAILED, STATUS_INTERRUPTED)
+# Written right after a fit, before what runs after it (uncertainty, checks, solves,
+# figures): the fit is safe; a final write replaces it with one of the statuses above.  A
+# run that still says "checkpoint" is running or was killed after its fit.
+STATUS_CHECKPOINT = "checkpoint"
+STATUSES = (STATUS_COMPLETED, STATUS_FAILED, STATUS_INTERRUPTED, STATUS_CHECKPOINT)
 # Longest file-name stem made from a name (most file systems allow 255 bytes per name).
 MAX_STEM = 80
 
@@ -131,34 +136,89 @@ def environment() -> dict[str, str | bool]:
     return out
 
 
-def _attr_value(value: Any) -> Any:
-    """A value HDF5 can hold as an attribute: numbers, strings, bools; anything else as JSON."""
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value)
-    if isinstance(value, str):
+# Attributes hold 64-bit integers; a larger one (a provenance's 10**30) is stored as text.
+_INT64 = (-2**63, 2**63 - 1)
+# Deepest nesting of lists and dicts written as JSON; deeper values are stored as their repr.
+MAX_JSON_DEPTH = 64
+
+
+def hdf5_text(text: str) -> str:
+    """``text`` as HDF5 can store it: a NUL (HDF5 strings end at one) becomes ``\\x00`` and a
+    character UTF-8 cannot encode (a lone surrogate, from a file name in a foreign encoding)
+    its ``\\udcxx`` escape.  Valid text is unchanged."""
+    text = text.replace("\x00", "\\x00")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        text = text.encode("utf-8", "backslashreplace").decode("utf-8")
+    return text
+
+
+def _jsonable(value: Any, depth: int = 0) -> Any:
+    """``value`` as plain JSON types (dict with string keys, list, str, int, float, bool,
+    None), so that ``json.dumps`` cannot fail and ``json.loads`` gives it back."""
+    if depth > MAX_JSON_DEPTH:
+        return repr(value)[:200]
+    if value is None or isinstance(value, (bool, str, int, float)):
         return value
-    if value is None:
-        return "null"
-    return json.dumps(value, default=_json_default)
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
     if isinstance(value, np.generic):
-        return value.item()
+        return _jsonable(value.item(), depth + 1)
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist(), depth + 1)
+    if isinstance(value, Mapping):
+        return {k if isinstance(k, str) else str(_jsonable(k, depth + 1)):
+                _jsonable(v, depth + 1) for k, v in value.items()}
+    if isinstance(value, (list, tuple, set, frozenset)):
+        items = sorted(value, key=repr) if isinstance(value, (set, frozenset)) else value
+        return [_jsonable(v, depth + 1) for v in items]
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return dataclasses.asdict(value)
+        return _jsonable(dataclasses.asdict(value), depth + 1)
     return str(value)
 
 
+def to_json(value: Any) -> str:
+    """``value`` as a JSON string that HDF5 can hold and ``json.loads`` reads back: ASCII
+    only (NULs and surrogates are ``\\u`` escapes), non-JSON objects as their ``str``."""
+    return json.dumps(_jsonable(value))
+
+
+def _attr_value(value: Any) -> Any:
+    """A value HDF5 can hold as an attribute: numbers, strings, bools; anything else as JSON.
+
+    Never fails: text is made HDF5-safe (:func:`hdf5_text`), integers beyond 64 bits become
+    their decimal text, and lists, dicts, None and other objects become JSON
+    (:func:`to_json`)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        number = int(value)
+        return number if _INT64[0] <= number <= _INT64[1] else str(number)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, str):
+        return hdf5_text(value)
+    if value is None:
+        return "null"
+    return to_json(value)
+
+
+def _attr_name(key: Any, taken: Mapping[str, Any]) -> str:
+    """An attribute name for ``key``: HDF5-safe text, ``"(empty)"`` for an empty key, and a
+    ``#n`` suffix where sanitising made two keys equal."""
+    name = hdf5_text(str(key)) or "(empty)"
+    base, count = name, 1
+    while name in taken:
+        count += 1
+        name = f"{base}#{count}"
+    return name
+
+
 def _set_attrs(node: Any, values: Mapping[str, Any]) -> None:
+    written: dict[str, Any] = {}
     for key, value in values.items():
-        node.attrs[str(key)] = _attr_value(value)
+        name = _attr_name(key, written)
+        written[name] = value
+        node.attrs[name] = _attr_value(value)
 
 
 def _dataset(group: Any, name: str, data: np.ndarray, unit: str = "",
@@ -193,7 +253,7 @@ def _write_scene(group: Any, record: SceneRecord, level: str) -> None:
     })
     provenance = group.create_group("provenance")
     _set_attrs(provenance, scene.provenance)
-    provenance.attrs["json"] = json.dumps(scene.provenance, default=_json_default)
+    provenance.attrs["json"] = to_json(scene.provenance)
     if scene.grain:
         _set_attrs(group.create_group("grain"), scene.grain)
     _set_attrs(group.create_group("timings"), record.timings)
@@ -293,54 +353,191 @@ def _write_fit_checks(group: Any, fit_result: FitResult) -> None:
             _dataset(node, name, np.asarray(values, dtype=float))
 
 
-def write_result(path: str | Path, record: RunRecord) -> Path:
-    """Write ``record`` to ``path`` atomically and return the path.
+class ResultWriteError(ArtifactError):
+    """A run's file could not be written (disk full, file too large, read-only file system,
+    permission denied); the message names the path and the cause.
 
-    The file is written under a temporary name in the same directory and renamed over
-    ``path`` only when complete, so a crash never leaves a file that looks finished.
+    Attributes:
+        path: the file that was being written.
+        errno: the operating system's error number (``errno.ENOSPC``, ...), or None.
+    """
 
-    Args:
-        path: the result file (conventionally ``<run dir>/result.h5``).
-        record: what to write; ``record.output_level`` decides whether maps and fields go in.
+    def __init__(self, message: str, path: Path, errno_code: int | None) -> None:
+        super().__init__(message)
+        self.path = path
+        self.errno = errno_code
+
+
+def write_error(path: str | Path, error: OSError) -> ResultWriteError:
+    """The :class:`ResultWriteError` of an ``OSError`` raised writing ``path``: one sentence
+    naming the path and the cause (``"No space left on device (ENOSPC)"``)."""
+    code = error.errno
+    cause = error.strerror or str(error) or type(error).__name__
+    if code is not None and code in errno_module.errorcode:
+        cause = f"{cause} ({errno_module.errorcode[code]})"
+    return ResultWriteError(f"cannot write {str(path)!r}: {cause}", Path(path), code)
+
+
+def write_bytes_atomically(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same directory
+    (``.<name>.<pid>.partial``) renamed over ``path`` when complete and synced.
+
+    Raises:
+        ResultWriteError: the write failed (ENOSPC, EFBIG, EROFS, EACCES, ...); nothing is
+            left at ``path`` that was not there before, and the temporary file is removed
+            where the file system still allows it.
+    """
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        handle = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(handle, view):]
+            os.fsync(handle)
+        finally:
+            os.close(handle)
+        os.replace(temporary, path)
+    except OSError as error:
+        try:
+            temporary.unlink(missing_ok=True)
+        except OSError:  # a read-only file system: nothing more can be done
+            pass
+        raise write_error(path, error) from None
+    return path
+
+
+def result_image(record: RunRecord) -> bytes:
+    """The bytes of the ``result.h5`` of ``record``, built in memory.
+
+    HDF5 never writes to disk here: a write that fails inside HDF5 (disk full) leaves its
+    file in a state whose later flushes fail again as every object is closed, and h5py
+    then crashes at exit (issue 24: a cascade of errno 27/28 tracebacks, then a segmentation
+    fault).  Building the image in memory and writing it with plain system calls
+    (:func:`write_bytes_atomically`) turns a failed write into one ``OSError``.
     """
     import h5py
 
     if record.output_level not in OUTPUT_LEVELS:
         raise ValueError(f"output level must be one of {OUTPUT_LEVELS}, "
                          f"got {record.output_level!r}")
+    # The core driver without a backing store: the name only labels the file in messages.
+    with h5py.File(f"in-memory {RESULT_NAME}", "w", driver="core",
+                   backing_store=False) as h5:
+        _set_attrs(h5, {
+            "schema": SCHEMA, "schema_version": SCHEMA_VERSION, "status": record.status,
+            "error": record.error, "error_type": record.error_type,
+            "written_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "output_level": record.output_level, "config_yaml": record.config_yaml,
+            "argv": list(sys.argv), "plots": record.plots, "warnings": record.warnings,
+            "scene_names": [r.scene.name for r in record.scenes],
+        })
+        _set_attrs(h5, environment())
+        _set_attrs(h5, record.metadata)
+        _set_attrs(h5.create_group("timings"), record.timings)
+        if record.law is not None:
+            law = h5.create_group("law")
+            _set_attrs(law, _law_attrs(record.law))
+            _set_attrs(law.create_group("parameters"), record.law.values)
+        scenes = h5.create_group("scenes")
+        for index, scene_record in enumerate(record.scenes):
+            # "/" would nest groups; the exact name is the group's "name" attribute.
+            key = f"{index:02d}_{safe_stem(scene_record.scene.name)}"
+            group = scenes.create_group(key)
+            _write_scene(group, scene_record, record.output_level)
+        if record.fit is not None:
+            _write_fit(h5.create_group("fit"), record.fit)
+        h5.flush()
+        return bytes(h5.id.get_file_image())
+
+
+def write_result(path: str | Path, record: RunRecord) -> Path:
+    """Write ``record`` to ``path`` atomically and return the path.
+
+    The file is built in memory (:func:`result_image`), written under a temporary name in
+    the same directory and renamed over ``path`` only when complete, so a crash or a full
+    disk never leaves a file that looks finished.
+
+    Args:
+        path: the result file (conventionally ``<run dir>/result.h5``).
+        record: what to write; ``record.output_level`` decides whether maps and fields go in.
+
+    Raises:
+        ResultWriteError: the file could not be written (the message names path and cause).
+    """
     path = Path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    remove_partial_files(path)
+    image = result_image(record)
     try:
-        with h5py.File(temporary, "w") as h5:
-            _set_attrs(h5, {
-                "schema": SCHEMA, "schema_version": SCHEMA_VERSION, "status": record.status,
-                "error": record.error, "error_type": record.error_type,
-                "written_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                "output_level": record.output_level, "config_yaml": record.config_yaml,
-                "argv": list(sys.argv), "plots": record.plots, "warnings": record.warnings,
-                "scene_names": [r.scene.name for r in record.scenes],
-            })
-            _set_attrs(h5, environment())
-            _set_attrs(h5, record.metadata)
-            _set_attrs(h5.create_group("timings"), record.timings)
-            if record.law is not None:
-                law = h5.create_group("law")
-                _set_attrs(law, _law_attrs(record.law))
-                _set_attrs(law.create_group("parameters"), record.law.values)
-            scenes = h5.create_group("scenes")
-            for index, scene_record in enumerate(record.scenes):
-                # "/" would nest groups; the exact name is the group's "name" attribute.
-                key = f"{index:02d}_{safe_stem(scene_record.scene.name)}"
-                group = scenes.create_group(key)
-                _write_scene(group, scene_record, record.output_level)
-            if record.fit is not None:
-                _write_fit(h5.create_group("fit"), record.fit)
-        os.replace(temporary, path)
-    finally:
-        if temporary.exists():
-            temporary.unlink()
-    return path
+        remove_partial_files(path)
+    except OSError:  # a read-only directory: the write below says so
+        pass
+    return write_bytes_atomically(path, image)
+
+
+# A run that could not write its result.h5 leaves this small JSON record instead (status,
+# error, error_type, path, cause, written_utc); orientflow-compare lists the run as failed.
+FAILURE_NAME = "failure.json"
+# The file that claims a run directory (created by the app before anything else); a
+# failure record that cannot be a file of its own is appended to it as one line.
+CLAIM_NAME = ".orientflow-claim"
+FAILURE_LINE = "failure "
+
+
+def write_failure_record(directory: str | Path, record: Mapping[str, Any]) -> str:
+    """Leave a minimal record of a failed run where it can be written: ``failure.json`` in
+    ``directory``, else one ``failure {json}`` line appended to the directory's claim file
+    (an existing file can often still grow when no new file can be made), else stderr.
+
+    Returns:
+        Where it went: the path written, or ``"stderr"``.
+    """
+    directory = Path(directory)
+    entry = {"status": STATUS_FAILED,
+             "written_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+             **{str(k): v for k, v in record.items()}}
+    text = to_json(entry)
+    try:
+        return str(write_bytes_atomically(directory / FAILURE_NAME, text.encode() + b"\n"))
+    except ResultWriteError:
+        pass
+    claim = directory / CLAIM_NAME
+    try:
+        if claim.is_file():
+            with open(claim, "a") as handle:
+                handle.write(f"{FAILURE_LINE}{text}\n")
+                handle.flush()
+                os.fsync(handle.fileno())
+            return str(claim)
+    except OSError:
+        pass
+    print(f"orientflow: failure record (could not be written in {str(directory)!r}): {text}",
+          file=sys.stderr)
+    return "stderr"
+
+
+def read_failure_record(directory: str | Path) -> dict[str, Any] | None:
+    """The failure record :func:`write_failure_record` left in ``directory``, or None."""
+    directory = Path(directory)
+    texts = []
+    try:
+        texts.append((directory / FAILURE_NAME).read_text())
+    except (OSError, UnicodeDecodeError):
+        pass
+    try:
+        lines = (directory / CLAIM_NAME).read_text().splitlines()
+        texts += [line[len(FAILURE_LINE):] for line in reversed(lines)
+                  if line.startswith(FAILURE_LINE)]
+    except (OSError, UnicodeDecodeError):
+        pass
+    for text in texts:
+        try:
+            entry = json.loads(text)
+        except (json.JSONDecodeError, RecursionError):
+            continue
+        if isinstance(entry, dict):
+            return entry
+    return None
 
 
 def remove_partial_files(path: str | Path) -> list[Path]:

@@ -34,7 +34,13 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary_isolated
+from orientflow.artifacts import (
+    RESULT_NAME,
+    STATUS_CHECKPOINT,
+    ArtifactError,
+    read_failure_record,
+    read_summary_isolated,
+)
 from orientflow.experiment.config import CHOICE_GROUPS
 from orientflow.naming import parse_overrides, short_keys
 
@@ -163,14 +169,27 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
     its scenes were loaded, is incomplete or cannot be read."""
     base = _blank_row(run)
     result = run / RESULT_NAME
+    # A run that could not write its result.h5 (disk full, read-only) left a failure record.
+    failure = read_failure_record(run)
     if not result.exists():
         choices = _hydra_choices(run)
         config = _read_yaml(run / ".hydra" / "config.yaml")
+        status, error = "incomplete", "no result.h5 (still running, or stopped before the end)"
+        if failure is not None:
+            status, error = "failed", str(failure.get("error") or failure.get("write_error"))
         return [{**base, **choices, "config": config if isinstance(config, dict) else {},
-                 "status": "incomplete",
-                 "error": "no result.h5 (still running, or stopped before the end)"}]
+                 "status": status, "error": error}]
     try:
-        return _rows_of_summary(base, read_summary_isolated(result))
+        rows = _rows_of_summary(base, read_summary_isolated(result))
+        for row in rows:
+            if row["status"] != STATUS_CHECKPOINT:
+                continue
+            # Written after the fit; the run then failed to write more, or has not ended.
+            row["status"], row["error"] = (
+                ("failed", str(failure.get("error"))) if failure is not None else
+                ("incomplete", "stopped after its fit (the fit is in result.h5; still "
+                 "running, or killed)"))
+        return rows
     except (ArtifactError, OSError, KeyError, ValueError, TypeError, AttributeError) as error:
         # One damaged or hand-edited file (e.g. a non-numeric score) costs its own row only.
         reason = str(error) if isinstance(error, ArtifactError) else (
@@ -181,7 +200,7 @@ def rows_of_run(run: Path) -> list[dict[str, Any]]:
 
 def _rows_of_summary(base: dict[str, Any], summary: dict[str, Any]) -> list[dict[str, Any]]:
     attrs = summary["attrs"]
-    if attrs.get("status") not in STATUSES:
+    if attrs.get("status") not in (*STATUSES, STATUS_CHECKPOINT):
         raise ValueError(f"status {attrs.get('status')!r} is not one of {STATUSES}")
     base.update(law=attrs.get("choice_law", ""), scheme=attrs.get("choice_scheme", ""),
                 optimizer=attrs.get("choice_optimizer", ""),

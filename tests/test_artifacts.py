@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
+import json
+import os
 import re
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -153,3 +157,147 @@ def test_read_arrays_finds_scenes_by_name_or_index(tmp_path, measured_scene_reco
     np.testing.assert_array_equal(by_name["zeta_model"], by_index["zeta_model"])
     with pytest.raises(ArtifactError, match="has no scene 'nope'"):
         artifacts.read_arrays(path, "nope")
+
+
+# -- issue 24: hostile metadata, failed writes, the checkpoint after a fit ------------------
+HOSTILE_PROVENANCE = {"source": "a\x00b", "file": "caf\udce9.npz", "": "empty key",
+                      "big": 10**30, "nested": {"deep": [1, 10**30, "x\x00"]}, "n": 3}
+
+
+def test_hostile_metadata_is_written_and_every_value_read_back(tmp_path,
+                                                               measured_scene_record):
+    scene = dataclasses.replace(measured_scene_record.scene, provenance=HOSTILE_PROVENANCE,
+                                grain={"material": "\udcff", "": 1})
+    record = _record(dataclasses.replace(measured_scene_record, scene=scene), "scalars")
+    record.metadata.update({"choice_law": "nad\x00ler", "huge": -(10**40)})
+    summary = artifacts.read_summary(artifacts.write_result(tmp_path / "result.h5", record))
+    # The provenance's JSON keeps every value exactly (NULs and surrogates as escapes).
+    assert summary["scenes"][0]["provenance"] == HOSTILE_PROVENANCE
+    assert summary["attrs"]["choice_law"] == "nad\\x00ler"
+    assert summary["attrs"]["huge"] == str(-(10**40))
+    assert summary["scenes"][0]["grain"] == {"material": "\\udcff", "(empty)": 1}
+    with h5py.File(tmp_path / "result.h5") as h5:
+        attrs = h5["scenes/00_small_hopper/provenance"].attrs
+        assert attrs["big"] == str(10**30) and attrs["(empty)"] == "empty key"
+
+
+def test_json_attributes_round_trip_whatever_they_hold():
+    value = {(1, 2): {3, 1}, "a": np.arange(3), "b": [np.float32(0.5), None, "\x00"]}
+    assert json.loads(artifacts.to_json(value)) == {"[1, 2]": [1, 3], "a": [0, 1, 2],
+                                                    "b": [0.5, None, "\x00"]}
+    assert artifacts.to_json(value).isascii()
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EACCES])
+def test_a_failed_write_is_one_error_naming_path_and_cause(tmp_path, monkeypatch,
+                                                           measured_scene_record, code):
+    def refuse(handle, data):
+        raise OSError(code, os.strerror(code))
+
+    monkeypatch.setattr(artifacts.os, "write", refuse)
+    with pytest.raises(artifacts.ResultWriteError) as caught:
+        artifacts.write_result(tmp_path / "result.h5", _record(measured_scene_record, "maps"))
+    assert str(caught.value) == (f"cannot write {str(tmp_path / 'result.h5')!r}: "
+                                 f"{os.strerror(code)} ({errno.errorcode[code]})")
+    assert caught.value.errno == code and list(tmp_path.iterdir()) == []
+
+
+def test_the_failure_record_goes_where_it_can(tmp_path, monkeypatch, capsys):
+    entry = {"error": "cannot write 'x': No space left on device (ENOSPC)"}
+    written = artifacts.write_failure_record(tmp_path, entry)
+    assert written == str(tmp_path / artifacts.FAILURE_NAME)
+    assert artifacts.read_failure_record(tmp_path)["error"] == entry["error"]
+    (tmp_path / artifacts.FAILURE_NAME).unlink()
+
+    def no_new_file(path, data):
+        raise artifacts.write_error(path, OSError(errno.ENOSPC, "No space left on device"))
+
+    monkeypatch.setattr(artifacts, "write_bytes_atomically", no_new_file)
+    (tmp_path / artifacts.CLAIM_NAME).write_text("pid 1 started now\n")
+    assert artifacts.write_failure_record(tmp_path, entry) == str(tmp_path /
+                                                                  artifacts.CLAIM_NAME)
+    record = artifacts.read_failure_record(tmp_path)
+    assert record["status"] == "failed" and record["error"] == entry["error"]
+    (tmp_path / artifacts.CLAIM_NAME).unlink()
+    assert artifacts.write_failure_record(tmp_path, entry) == "stderr"
+    assert "No space left on device" in capsys.readouterr().err
+    assert artifacts.read_failure_record(tmp_path) is None
+
+
+def test_a_run_that_cannot_write_its_result_fails_in_one_sentence(tmp_path, monkeypatch):
+    from orientflow import app, compare
+
+    real = artifacts.write_bytes_atomically
+
+    def full_disk(path, data):
+        if Path(path).name == artifacts.RESULT_NAME:
+            raise artifacts.write_error(path, OSError(errno.ENOSPC, "No space left on device"))
+        return real(path, data)
+
+    monkeypatch.setattr(artifacts, "write_bytes_atomically", full_disk)
+    cfg, choices = app.compose_config(["+experiment=quick"])
+    with pytest.raises(app.RunFailed, match=r"cannot write '.*result.h5': No space left on "
+                                            r"device \(ENOSPC\)$"):
+        app.run(cfg, tmp_path, choices)
+    assert not (tmp_path / artifacts.RESULT_NAME).exists()
+    (row,) = compare.rows_of_run(tmp_path)
+    assert row["status"] == "failed" and "No space left on device" in row["error"]
+
+
+@pytest.fixture(scope="module")
+def tiny_fit_config(tmp_path_factory):
+    """A 3-evaluation fit of lam_a on a 16 x 22 hopper measured with its own Nadler
+    solution (about 2 s of CPU; the packaged 78 x 100 scene takes tens of seconds)."""
+    from orientflow import app
+    from orientflow.scenes.io import save_scene
+
+    scene = orientflow.kinematic_hopper(nx=16, ny=22, spacing=8.0, name="tiny_hopper")
+    truth = orientflow.solve(scene, orientflow.Nadler(), "implicit", on_failure="mask")
+    scene = dataclasses.replace(scene, measurement=traceless_form(project_2d(truth.A)))
+    path = save_scene(scene, tmp_path_factory.mktemp("scene") / "tiny_hopper.h5")
+    return app.compose_config(["scene=file", f"scene.names=[{path}]", "law=linear_zeta",
+                               "optimizer=nelder_mead", "optimizer.budget=3",
+                               "fit.free=[lam_a]", "output=minimal"])
+
+
+def test_the_fit_is_written_before_the_checks_and_survives_their_failure(tmp_path,
+                                                                         monkeypatch,
+                                                                         tiny_fit_config):
+    """Issue 21.6: a failure after the fit (here the model-comparison table of the
+    uncertainty report, where the README's fit once died of a ZeroDivisionError) is a
+    warning; the run completes with its fit."""
+    from orientflow import app
+    from orientflow.experiment import run as run_module
+
+    seen = {}
+
+    def broken_rows(entries):
+        seen.update(artifacts.read_summary(tmp_path / artifacts.RESULT_NAME))
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(run_module, "model_rows", broken_rows)
+    cfg, choices = tiny_fit_config
+    summary = artifacts.read_summary(app.run(cfg, tmp_path, choices))
+    # The checkpoint, read while the checks ran: the fit is already safe.
+    assert seen["attrs"]["status"] == artifacts.STATUS_CHECKPOINT
+    assert seen["fit"]["n_evaluations"] == 3
+    assert summary["attrs"]["status"] == "completed" and summary["scenes"][0]["scores"]
+    assert summary["fit"]["best_parameters"] == seen["fit"]["best_parameters"]
+    assert any("checks after the fit failed (ZeroDivisionError: float division by zero)" in w
+               for w in summary["attrs"]["warnings"])
+
+
+def test_a_failure_after_the_fit_keeps_the_fit_in_the_failed_result(tmp_path, monkeypatch,
+                                                                    tiny_fit_config):
+    from orientflow import app
+    from orientflow.experiment.workflows import solve_and_score
+
+    def broken_solve(*args, **kwargs):
+        raise RuntimeError("solve after the fit broke")
+
+    monkeypatch.setattr(solve_and_score, "solve_scenes", broken_solve)
+    cfg, choices = tiny_fit_config
+    with pytest.raises(RuntimeError, match="solve after the fit broke"):
+        app.run(cfg, tmp_path, choices)
+    summary = artifacts.read_summary(tmp_path / artifacts.RESULT_NAME)
+    assert summary["attrs"]["status"] == "failed" and summary["fit"]["n_evaluations"] == 3

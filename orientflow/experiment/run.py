@@ -15,6 +15,7 @@ import logging
 import pkgutil
 import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -22,7 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from orientflow.errors import ConfigError
+from orientflow.errors import ConfigError, FitInterrupted, reason
 from orientflow.experiment.build import build_optimizer, fit_options
 from orientflow.fitting.driver import fit
 from orientflow.fitting.executors import make_executor
@@ -122,6 +123,9 @@ class RunContext:
         timings: run-level seconds; workflows add ``load_s``, ``fit_s``, ``solve_s``.
         warnings: messages recorded in the result and logged.
         representation: the 2D form E_A compares (``cfg.score.representation``).
+        on_checkpoint: what :meth:`checkpoint` calls, ``(fit, law) -> None``; the app sets it
+            to write ``result.h5`` with the fit (status ``checkpoint``), atomically.  None
+            (a workflow run outside the app): nothing is written.
     """
 
     output_dir: Path
@@ -129,6 +133,15 @@ class RunContext:
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     representation: str = "T"
+    on_checkpoint: Callable[[FitResult, Law], None] | None = None
+
+    def checkpoint(self, fit_result: FitResult) -> None:
+        """Save ``fit_result`` (best law, history of every round) now, before anything that
+        runs after the fit: a workflow calls this right after its fit, so that a failure or
+        a kill later never loses the fit.  The fit's own warnings join the run's."""
+        self.warnings.extend(str(w) for w in getattr(fit_result, "warnings", None) or ())
+        if self.on_checkpoint is not None:
+            self.on_checkpoint(fit_result, fit_result.best_law)
 
 
 @dataclass
@@ -274,6 +287,24 @@ def fit_law(cfg: DictConfig, scenes: list[Scene], law: Law,
 def run_checks(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
                solve_options: dict[str, Any], context: RunContext
                ) -> tuple[dict[str, str], list[RunFigure]]:
+    """:func:`check_fit`, whose failure costs the run only its checks: any error but a
+    config error (``checks.profile`` naming a parameter the fit did not free) becomes a
+    warning in ``result.h5`` and the log (with its traceback), and the run goes on with its
+    fit.  Ctrl-C still stops the run."""
+    try:
+        return check_fit(cfg, fit_result, scenes, solve_options, context)
+    except (ConfigError, FitInterrupted):
+        raise
+    except Exception as error:  # the fit is kept whatever the checks do
+        log.exception("the checks after the fit failed")
+        context.warnings.append(f"the uncertainty and checks after the fit failed "
+                                f"({reason(error)}); the fit is kept, without them")
+        return {}, []
+
+
+def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
+              solve_options: dict[str, Any], context: RunContext
+              ) -> tuple[dict[str, str], list[RunFigure]]:
     """What a run does after a fit: log the local uncertainty and its warnings (which go
     into ``result.h5``), run the global checks ``cfg.checks`` asks for (profiles of
     ``checks.profile``, a bootstrap of ``checks.bootstrap`` replicates; stored on

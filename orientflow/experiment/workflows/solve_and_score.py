@@ -45,6 +45,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
         start = time.perf_counter()
         fit = fit_law(cfg, scenes, law, options)
         context.timings["fit_s"] = time.perf_counter() - start
+        context.checkpoint(fit)
         law = fit.best_law
         log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
                  fit.best_value, fit.n_evaluations, law)

@@ -58,6 +58,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
                                    inlet=inlet_fraction, inlet_rounds=inlet_rounds,
                                    **options_of_fit)
     context.timings["fit_s"] = time.perf_counter() - start_time
+    context.checkpoint(comparison.fit)
     tables = comparison.markdown()
     files = {"thesis_tables.md": tables, "thesis_tables.json": json.dumps(
         {"synthetic": comparison.synthetic, "scenes": comparison.scene_names,
