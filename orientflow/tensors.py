@@ -126,7 +126,13 @@ def extreme_eigenvalues(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return eigenvalues[..., 0], eigenvalues[..., -1]
 
 
-def check_realisable(A: np.ndarray, tol: float = 1e-8) -> Realisability:
+# Absolute tolerance of every realisability test of a march (symmetry, trace 1, eigenvalues
+# in [0, 1]); a scene's inlet, accepted at its own storage precision, is repaired to within
+# it when loaded (orientflow.scenes.scene), so the march never refuses what the loader took.
+REALISABILITY_TOLERANCE = 1e-8
+
+
+def check_realisable(A: np.ndarray, tol: float = REALISABILITY_TOLERANCE) -> Realisability:
     """Check symmetry, unit trace and eigenvalues in [0, 1] of ``(..., 3, 3)`` tensors.
 
     Non-finite tensors count as failing.  ``tol`` is the absolute tolerance of every check.

@@ -5,8 +5,10 @@ accepted and sane: no traceback, no hang, nothing accepted that is wrong."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -131,3 +133,174 @@ def test_unknown_keys_are_refused_with_the_valid_keys_listed():
         app.compose_config(["fit.bounds={lam_a:[1,0]}"])
     cfg, _ = app.compose_config(["fit.bounds={lam_a:[0,1]}", "solve.max_courant=2"])
     assert cfg.fit.bounds == {"lam_a": [0, 1]} and cfg.solve.max_courant == 2.0
+
+
+# -- issue 24: classes of hostile input the campaign above did not hold --------------------
+def _soft_link_to_external(f, path):
+    import h5py
+
+    with h5py.File(path.with_name("other.h5"), "w") as other:
+        other["u"] = f["u"][()]
+    del f["u"]
+    f["ext_u"] = h5py.ExternalLink("other.h5", "/u")
+    f["u"] = h5py.SoftLink("/ext_u")
+
+
+def _external_validation(f, path):
+    import h5py
+
+    with h5py.File(path.with_name("other.h5"), "w") as other:
+        other.create_group("val")["u_clean"] = f["u"][()]
+    f["validation"] = h5py.ExternalLink("other.h5", "/val")
+
+
+def _external_inside_validation(f, path):
+    import h5py
+
+    with h5py.File(path.with_name("other.h5"), "w") as other:
+        other["u"] = f["u"][()]
+    f.create_group("validation")["u_clean"] = h5py.ExternalLink("other.h5", "/u")
+
+
+def _soft_link_loop(f, path):
+    import h5py
+
+    del f["u"]
+    f["u"] = h5py.SoftLink("/w")
+    f["w"] = h5py.SoftLink("/u")
+
+
+def _huge_validation(f, path):
+    # 40000 x 30000 doubles declared, nothing stored: a few kB on disk, 9.6 GB if read.
+    f.create_group("validation").create_dataset("big", shape=(40000, 30000), dtype="f8",
+                                                chunks=(1000, 1000), compression="gzip")
+
+
+def _float32(f, path):
+    for key in ("x", "y", "u", "v", "A_inlet", "measurement"):
+        data = f[key][()].astype(np.float32)
+        if key == "x":
+            data = data + np.float32(1000.0)  # coordinates far from 0: float32 steps vary
+        del f[key]
+        f[key] = data
+
+
+def _npy_header_only(name, shape, dtype):
+    """An .npz writer whose member ``name`` declares ``shape`` but holds no data."""
+    import zipfile
+
+    def write(path):
+        fuzz = sys.modules["fuzz_inputs"]
+        variables = fuzz._import_variables()
+        with zipfile.ZipFile(path, "w") as archive:
+            for key, value in variables.items():
+                if key != name:
+                    with archive.open(f"{key}.npy", "w") as member:
+                        np.lib.format.write_array(member, np.asarray(value))
+            with archive.open(f"{name}.npy", "w") as member:
+                np.lib.format.write_array_header_1_0(member, {
+                    "descr": np.lib.format.dtype_to_descr(np.dtype(dtype)),
+                    "fortran_order": False, "shape": shape})
+    return write
+
+
+def issue24_cases():
+    """The hostile classes of issue 24 that reach the scene readers, one input each (and
+    one per format where the class applies to several)."""
+    fuzz = _fuzz_module()
+    Case, h5, with_ = fuzz.Case, fuzz._h5_case, fuzz._with
+
+    def scaled(key, factor):
+        return fuzz._transform(key, lambda a: a * factor)
+
+    def traceless_huge(a):
+        a = a.copy()
+        a[0, 0, 0, 0], a[0, 0, 1, 1] = 1e300, -1e300
+        return a
+
+    cases = [
+        h5("soft link to an external link", _soft_link_to_external),
+        h5("external /validation group", _external_validation),
+        h5("external link inside /validation", _external_inside_validation),
+        h5("soft link loop", _soft_link_loop),
+        h5("/validation of 40000 x 30000", _huge_validation),
+        h5("v stored as booleans", fuzz._transform("v", lambda a: a > 0)),
+        h5("|Q|_F = 7", scaled("measurement", 7.0 / 0.3)),
+        h5("Q in degrees", scaled("measurement", 180.0 / np.pi)),
+        h5("Q11 = 1e300", fuzz._transform("measurement", traceless_huge)),
+        h5("spacing 1e-320", fuzz._transform("x", lambda a: np.arange(a.size) * 1e-320)),
+        h5("v = 1e-310", fuzz._transform("v", lambda a: a * 1e-310)),
+    ]
+    float32 = h5("float32 scene", _float32)
+    cases.append(dataclasses.replace(float32, must_refuse=False))
+    for fmt, writer in (("npz", fuzz._npz_writer), ("mat", fuzz._mat_writer)):
+        suffix = f".{fmt}"
+        cases += [
+            Case(fmt, "v as booleans", writer(with_(v=lambda d: d["v"] > 0)), True, suffix),
+            Case(fmt, "|Q|_F = 7", writer(with_(Q11=lambda d: 5 + d["Q11"])), True, suffix),
+            Case(fmt, "grid of 6 M nodes", writer(with_(
+                x=np.arange(3000.0), y=np.arange(2000.0),
+                u=np.zeros((2000, 3000), np.int8), v=np.ones((2000, 3000), np.int8),
+                Q11=np.zeros((2000, 3000), np.int8), Q12=np.zeros((2000, 3000), np.int8))),
+                 True, suffix),
+            Case(fmt, "name with terminal escapes", writer(with_(
+                name=np.array("\x1b[31mred\x1b[0m\nline"))), False, suffix),
+            Case(fmt, "float32 arrays", writer(lambda d: {
+                k: np.asarray(v, np.float32) + (np.float32(1000) if k == "x" else 0)
+                for k, v in d.items()}), False, suffix),
+        ]
+    cases.append(Case("npz", "int8 u of 40000 x 30000 (header)",
+                      _npy_header_only("u", (40000, 30000), np.int8), True, ".npz"))
+    return cases
+
+
+ISSUE24_COUNTS: dict[str, int] = {}
+
+
+@pytest.mark.slow
+def test_issue24_classes_are_refused_clearly_or_accepted_sane(tmp_path):
+    fuzz = _fuzz_module()
+    cases = issue24_cases()
+    outcomes = [fuzz.run_case(case, tmp_path) for case in cases]
+    outcomes += [fuzz.run_case(case, tmp_path, cli=True) for case in cases[::2]]
+    bad = [f"{o.outcome}: {o.source} {o.case.label}: {o.detail}" for o in outcomes
+           if o.outcome in fuzz.BAD]
+    assert bad == []
+    ISSUE24_COUNTS.update({outcome: sum(o.outcome == outcome for o in outcomes)
+                           for outcome in fuzz.OUTCOMES})
+    print(f"issue 24 classes: {len(outcomes)} inputs, {ISSUE24_COUNTS}")
+    refusals = {o.case.label: o.detail for o in outcomes if not o.cli and o.case.format
+                in ("scene.h5", "npz")}
+    assert "through an external link" in refusals["soft link to an external link"]
+    assert "at most 1" in refusals["|Q|_F = 7"] and "degrees" in refusals["|Q|_F = 7"]
+    assert "booleans" in refusals["v stored as booleans"]
+    assert "more than the 4000000" in refusals["grid of 6 M nodes"]
+    assert "more than the 36000000" in refusals["int8 u of 40000 x 30000 (header)"]
+    accepted = [o for o in outcomes if not o.case.must_refuse]
+    assert accepted and all(o.outcome == "accepted_sane" for o in accepted)
+
+
+def test_convert_refuses_its_source_and_foreign_suffixes(tmp_path, capsys):
+    from orientflow.scenes import listing, save_scene
+
+    fuzz = _fuzz_module()
+    source = save_scene(fuzz.base_scene(), tmp_path / "keep.h5")
+    before = source.read_bytes()
+    (tmp_path / "link.h5").symlink_to(source)
+    os.link(source, tmp_path / "hard.h5")
+    npz = tmp_path / "keep.npz"
+    fuzz._npz_writer()(npz)
+    npz_bytes = npz.read_bytes()
+    options = ["--r-g", "0.6", "--convention", "long_axis"]
+    for arguments in (["keep.h5", "keep.h5"], ["keep.h5", "link.h5"], ["keep.h5", "hard.h5"],
+                      ["keep.npz", "keep.npz", *options], ["keep.npz", "out.npz", *options],
+                      ["keep.npz", "out.mat", *options]):
+        paths = [str(tmp_path / a) if a.startswith(("keep", "link", "hard", "out")) else a
+                 for a in arguments]
+        assert listing.main(["convert", *paths]) == 2
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        assert "overwrite its source" in line or "must end in .h5 or .hdf5" in line
+    assert source.read_bytes() == before and npz.read_bytes() == npz_bytes
+    assert not (tmp_path / "out.npz").exists() and not (tmp_path / "out.mat").exists()
+    assert listing.main(["convert", str(npz), str(tmp_path / "out.h5"), *options]) == 0
+    assert of.load_scene(tmp_path / "out.h5").name == "keep"

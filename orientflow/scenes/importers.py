@@ -30,7 +30,7 @@ from orientflow.projections import (
     lift,
     to_symmetry_axis,
 )
-from orientflow.scenes.scene import Scene, SceneError
+from orientflow.scenes.scene import MAX_NODES, Scene, SceneError, printable_name
 
 log = logging.getLogger(__name__)
 
@@ -65,17 +65,47 @@ READER_ERRORS = (OSError, ValueError, TypeError, KeyError, IndexError, EOFError,
 # Largest uncompressed size of an .npz archive's members read, bytes (a zip bomb of a few
 # kilobytes would otherwise decompress to gigabytes).
 MAX_ARCHIVE_BYTES = 2 * 1024**3
+# Most values one variable of a file may hold, checked from its header before it is read:
+# a 3 x 3 tensor on each of the MAX_NODES nodes (an int8 array of 40000 x 30000 would
+# otherwise be read, then converted to 9.6 GB of floats).
+MAX_VARIABLE_VALUES = 9 * MAX_NODES
 
 
-def _real_array(value: Any, name: str, where: str) -> np.ndarray:
-    """``value`` as a float array, or a SceneError naming the variable."""
+def _check_variable_size(name: str, shape: tuple[int, ...], where: str) -> None:
+    size = int(np.prod(shape, dtype=np.int64)) if len(shape) else 1
+    if size > MAX_VARIABLE_VALUES:
+        raise SceneError(f"{where}: variable {name!r} holds {size} values (shape "
+                         f"{tuple(int(k) for k in shape)}), more than the "
+                         f"{MAX_VARIABLE_VALUES} orientflow reads (at most {MAX_NODES} nodes)",
+                         field=name)
+
+
+def _npy_shape(zipped: zipfile.ZipFile, member: str) -> tuple[int, ...]:
+    """The shape of an .npz member from its .npy header, without reading its data."""
+    with zipped.open(member) as handle:
+        version = np.lib.format.read_magic(handle)
+        if version == (1, 0):
+            shape, _, _ = np.lib.format.read_array_header_1_0(handle)
+        elif version == (2, 0):
+            shape, _, _ = np.lib.format.read_array_header_2_0(handle)
+        else:
+            raise ValueError(f"unsupported .npy format version {version}")
+    return tuple(shape)
+
+
+def _real_array(value: Any, name: str, where: str, allow_bool: bool = False) -> np.ndarray:
+    """``value`` as a float array (float32 kept as it is, so the scene's checks use its
+    precision), or a SceneError naming the variable; booleans only where ``allow_bool``."""
     array = np.asarray(value)
     if array.dtype.kind == "c":
         raise SceneError(f"{where}: {name} must be real, got complex values", field=name)
+    if array.dtype.kind == "b" and not allow_bool:
+        raise SceneError(f"{where}: {name} must be numbers, got booleans (True/False)",
+                         field=name)
     if array.dtype.kind not in "fiub":
         raise SceneError(f"{where}: {name} must be a numeric array, got dtype {array.dtype}",
                          field=name)
-    return array.astype(float)
+    return array if array.dtype.kind == "f" else array.astype(float)
 
 
 def from_arrays(
@@ -154,13 +184,17 @@ def from_arrays(
         if value not in allowed:
             raise SceneError(f"{where}: {option} must be one of {allowed}, got {value!r}",
                              field=option)
+    if int(np.prod(np.shape(u), dtype=np.int64)) > MAX_NODES:  # before any conversion
+        raise SceneError(f"{where}: u has {int(np.prod(np.shape(u), dtype=np.int64))} nodes "
+                         f"(shape {np.shape(u)}), more than the {MAX_NODES} orientflow solves",
+                         field="u")
     fields: dict[str, np.ndarray] = {}
     given: dict[str, np.ndarray | None] = {"u": u, "v": v, "Q11": Q11, "Q12": Q12,
                                            "measurement_valid": measurement_valid}
     for key, data in given.items():
         if data is None:
             continue
-        array = _real_array(data, key, where)
+        array = _real_array(data, key, where, allow_bool=key == "measurement_valid")
         if array.ndim != 2:
             raise SceneError(f"{where}: {key} must be a 2-D array, got shape {array.shape}",
                              field=key)
@@ -280,6 +314,9 @@ def _from_variables(variables: dict[str, Any], source: str, mapping: Any,
                 raise SceneError(f"{where}: variable {names[key]!r} ({key}) must be text, got "
                                  f"{text.dtype} of shape {text.shape}", field=key)
             found[key] = str(text)
+    if "name" in found:
+        # A name reaches logs, tables and terminals: no escape codes, no newlines.
+        found["name"] = printable_name(found["name"])
     if "window" in found and "window" not in options and "window_matlab" not in options:
         window = _real_array(found.pop("window"), names["window"], where).ravel()
         if window.size != 4 or not np.isfinite(window).all() or np.any(window != np.round(window)):
@@ -294,7 +331,7 @@ def _from_variables(variables: dict[str, Any], source: str, mapping: Any,
             raise SceneError(f"{where}: {key} is neither a variable of the file nor given as "
                              f"an option ({key}=... in Python, --{key.replace('_', '-')} on "
                              "the command line)", field=key)
-    arguments.setdefault("name", Path(source).stem)
+    arguments.setdefault("name", printable_name(Path(source).stem))
     provenance = dict(arguments.pop("provenance", {}) or {})
     provenance.setdefault("imported_from", source)
     accepted = inspect.signature(from_arrays).parameters
@@ -324,7 +361,7 @@ def from_mat(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
     ``[row_first row_last col_first col_last]``.  Options are those of :func:`from_arrays`
     (``convention`` and ``r_g`` are required unless the file holds them).
     """
-    from scipy.io import loadmat
+    from scipy.io import loadmat, whosmat
     from scipy.io.matlab import MatReadError
 
     mapping = read_mapping(mapping)
@@ -332,10 +369,20 @@ def from_mat(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
     if not Path(path).is_file():
         raise SceneError(f"{where} does not exist or is not a file")
     try:
+        headers = whosmat(path)
+    except (*READER_ERRORS, MatReadError) as error:
+        raise SceneError(f"{where} cannot be read as a MATLAB file ({reason(error)})") from None
+    for name, shape, _ in headers:
+        _check_variable_size(name, shape, where)
+    # scipy reads MATLAB's logical arrays as uint8: keep them booleans, which are refused
+    # where numbers are meant (v stored as true/false is not 1 mm/s).
+    logical = {name for name, _, kind in headers if kind == "logical"}
+    try:
         variables = loadmat(path, squeeze_me=True)
     except (*READER_ERRORS, MatReadError) as error:
         raise SceneError(f"{where} cannot be read as a MATLAB file ({reason(error)})") from None
-    variables = {k: v for k, v in variables.items() if not k.startswith("__")}
+    variables = {k: np.asarray(v, dtype=bool) if k in logical else v
+                 for k, v in variables.items() if not k.startswith("__")}
     return _from_variables(variables, os.fspath(path), mapping, True, dict(options))
 
 
@@ -364,6 +411,10 @@ def from_npz(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
             if total > MAX_ARCHIVE_BYTES:
                 raise SceneError(f"{where}: the archive's variables add up to {total} bytes "
                                  f"uncompressed, more than the {MAX_ARCHIVE_BYTES} read")
+            members = set(zipped.namelist())
+            for key in archive.files:
+                member = f"{key}.npy" if f"{key}.npy" in members else key
+                _check_variable_size(key, _npy_shape(zipped, member), where)
             for key in archive.files:
                 variables[key] = archive[key]
     except SceneError:

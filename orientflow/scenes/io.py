@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import reason
-from orientflow.scenes.scene import Scene, SceneError
+from orientflow.scenes.scene import MAX_NODES, Scene, SceneError, check_name
 
 FORMAT = "orientflow-scene"
 # 2: the optional group /validation (arrays for validation only); 3: the attribute
@@ -104,14 +104,9 @@ def _text(value: Any) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
 
-# Largest grid a scene file may declare (nodes, ny * nx), checked from the dataset shapes
-# before any data is read, so a small file cannot make the reader allocate gigabytes.
-MAX_NODES = 4_000_000
 # HDF5 filters a scene file may use (deflate, shuffle, fletcher32, szip, nbit, scale-offset,
 # lzf): all built into HDF5/h5py.  Any other filter would make HDF5 load a plugin library.
 SAFE_FILTERS = frozenset({1, 2, 3, 4, 5, 6, 32000})
-# Longest scene name accepted; names label tables and (sanitised) file names.
-MAX_NAME_LENGTH = 200
 
 
 def _expected_shapes(nx: int, ny: int) -> dict[str, tuple[int, ...]]:
@@ -120,20 +115,57 @@ def _expected_shapes(nx: int, ny: int) -> dict[str, tuple[int, ...]]:
             "measurement_valid": (ny, nx)}
 
 
-def _self_contained(f: Any, key: str, where: str) -> Any:
-    """The dataset ``/key`` of the open file ``f``, refused unless its data lives in the
-    file itself: no external link, no external raw storage, no virtual dataset, no filter
-    that would load a plugin."""
+# Soft links followed in a row before a path is refused (a loop of soft links never ends).
+MAX_SOFT_LINKS = 8
+
+
+def _local_object(f: Any, key: str, where: str) -> Any:
+    """The object at ``/key`` of the open file ``f``, reached through hard links and soft
+    links within the file only: every component of the path, and of every soft link's
+    target, is resolved by its link type before it is opened, so an external link at any
+    depth (an external group, a soft link to an external link) is refused, not followed."""
     import h5py
 
-    link = f.get(key, getlink=True)
-    if isinstance(link, h5py.ExternalLink):
-        raise SceneError(f"{where}: '/{key}' is an external link to {link.filename!r}; a "
-                         "scene file must hold its data itself", field=key)
-    if not isinstance(link, (h5py.HardLink, h5py.SoftLink)):
-        raise SceneError(f"{where}: '/{key}' is a {type(link).__name__}; a scene file must "
-                         "hold its data itself", field=key)
-    item = f[key]
+    def walk(path: str, hops: int) -> Any:
+        node = f["/"]
+        names = [part for part in path.split("/") if part]
+        for index, name in enumerate(names):
+            link = node.get(name, getlink=True)
+            if link is None:
+                raise SceneError(f"{where}: '/{key}' is missing ('{path}' does not exist)",
+                                 field=key)
+            if isinstance(link, h5py.ExternalLink):
+                how = "is" if hops == 0 and index == len(names) - 1 else "is reached through"
+                raise SceneError(f"{where}: '/{key}' {how} an external link to "
+                                 f"{link.filename!r}; a scene file must hold its data itself",
+                                 field=key)
+            if isinstance(link, h5py.SoftLink):
+                if hops >= MAX_SOFT_LINKS:
+                    raise SceneError(f"{where}: '/{key}' is reached through more than "
+                                     f"{MAX_SOFT_LINKS} soft links (a loop?)", field=key)
+                target = link.path if link.path.startswith("/") else \
+                    f"{node.name.rstrip('/')}/{link.path}"
+                node = walk(target, hops + 1)
+            elif isinstance(link, h5py.HardLink):
+                node = node[name]
+            else:
+                raise SceneError(f"{where}: '/{key}' is a {type(link).__name__}; a scene file "
+                                 "must hold its data itself", field=key)
+            if not isinstance(node, (h5py.Group, h5py.Dataset)):
+                raise SceneError(f"{where}: '/{key}' is a {type(node).__name__}, not a group "
+                                 "or dataset", field=key)
+        return node
+
+    return walk(key, 0)
+
+
+def _self_contained(f: Any, key: str, where: str) -> Any:
+    """The dataset ``/key`` of the open file ``f``, refused unless its data lives in the
+    file itself: no external link at any depth (:func:`_local_object`), no external raw
+    storage, no virtual dataset, no filter that would load a plugin."""
+    import h5py
+
+    item = _local_object(f, key, where)
     if not isinstance(item, h5py.Dataset):
         raise SceneError(f"{where}: '/{key}' must be a dataset, found a "
                          f"{'group' if isinstance(item, h5py.Group) else type(item).__name__}",
@@ -154,10 +186,33 @@ def _self_contained(f: Any, key: str, where: str) -> Any:
     return item
 
 
+def _has(f: Any, key: str) -> bool:
+    """Whether the file has a link named ``key`` at its root, without following it (``key in
+    f`` would open an external link's file to see whether its target exists)."""
+    return f.get(key, getlink=True) is not None
+
+
+# A validation array holds at most this many values per node (a 3 x 3 tensor).
+MAX_VALIDATION_VALUES_PER_NODE = 9
+
+
+def _check_validation_shape(shape: tuple[int, ...], nx: int, ny: int, what: str) -> None:
+    """A validation array has leading shape ``(ny, nx)`` or ``(nx,)`` and at most
+    ``MAX_VALIDATION_VALUES_PER_NODE`` values per node, checked before it is read."""
+    for lead in ((ny, nx), (nx,)):
+        if tuple(shape[:len(lead)]) == lead:
+            per_node = int(np.prod(shape[len(lead):], dtype=np.int64))
+            if per_node <= MAX_VALIDATION_VALUES_PER_NODE:
+                return
+    raise SceneError(f"{what} must have leading shape ({ny}, {nx}) (per node) or ({nx},) "
+                     f"(per column) with at most {MAX_VALIDATION_VALUES_PER_NODE} values per "
+                     f"node, got shape {tuple(shape)}", field="validation")
+
+
 def _read_dataset(f: Any, key: str, where: str, shape: tuple[int, ...] | None) -> np.ndarray:
     item = _self_contained(f, key, where)
     units = item.attrs.get("units")
-    if units is not None and _text(units) != UNITS[key]:
+    if units is not None and key in UNITS and _text(units) != UNITS[key]:
         raise SceneError(f"{where}: dataset '/{key}' has units {_text(units)!r}, "
                          f"expected {UNITS[key]!r}", field=key)
     if item.dtype.kind not in "fiub":
@@ -251,7 +306,7 @@ def _read_contents(f: Any, where: str) -> tuple[dict[str, Any], dict[str, Any]]:
             raise SceneError(f"{where}: format_version {int(number.ravel()[0])} is newer than "
                              f"this orientflow reads ({FORMAT_VERSION}); upgrade orientflow")
     for key in REQUIRED_DATASETS:
-        if key not in f:
+        if not _has(f, key):
             raise SceneError(f"{where}: required dataset '/{key}' is missing "
                              f"(required: {', '.join('/' + k for k in REQUIRED_DATASETS)})")
     x_item, y_item = (_self_contained(f, key, where) for key in ("x", "y"))
@@ -266,7 +321,7 @@ def _read_contents(f: Any, where: str) -> tuple[dict[str, Any], dict[str, Any]]:
     shapes = _expected_shapes(nx, ny)
     arrays: dict[str, np.ndarray | None] = {}
     for key in REQUIRED_DATASETS + OPTIONAL_DATASETS:
-        arrays[key] = _read_dataset(f, key, where, shapes.get(key)) if key in f else None
+        arrays[key] = _read_dataset(f, key, where, shapes.get(key)) if _has(f, key) else None
     attributes = {key: _attribute(f, key, where)
                   for key in ("r_g", "name", "measurement_convention", "grain", "provenance",
                               "geometry")}
@@ -274,11 +329,14 @@ def _read_contents(f: Any, where: str) -> tuple[dict[str, Any], dict[str, Any]]:
     import h5py
 
     validation = {}
-    if "validation" in f:
-        if not isinstance(f["validation"], h5py.Group):
+    if _has(f, "validation"):
+        group = _local_object(f, "validation", where)
+        if not isinstance(group, h5py.Group):
             raise SceneError(f"{where}: '/validation' must be a group of datasets")
-        for key in f["validation"]:
-            validation[key] = _read_dataset(f, f"validation/{key}", where, None)
+        for key in group:
+            item = _self_contained(f, f"validation/{key}", where)
+            _check_validation_shape(item.shape, nx, ny, f"{where}: dataset '/validation/{key}'")
+            validation[key] = _read_dataset(f, f"validation/{key}", where, item.shape)
     attributes["validation"] = validation
     return arrays, attributes
 
@@ -304,9 +362,7 @@ def _scene_from_contents(arrays: dict[str, Any], attributes: dict[str, Any], pat
             raise SceneError(f"{where}: attribute '{key}' must be a JSON object")
     name = attributes["name"]
     name = path.stem if name is None else _string_attribute(name, "name", where)
-    if not name.isprintable() or not 0 < len(name) <= MAX_NAME_LENGTH:
-        raise SceneError(f"{where}: attribute 'name' must be printable text of 1 to "
-                         f"{MAX_NAME_LENGTH} characters, got {name!r:.80}", field="name")
+    check_name(name, f"{where}: attribute 'name': ")
     convention = attributes["measurement_convention"]
     convention = ("symmetry_axis" if convention is None
                   else _string_attribute(convention, "measurement_convention", where))

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,6 +28,7 @@ from orientflow.scenes.io import (
     describe,
     load_scene,
     load_scene_isolated,
+    read_scene,
     save_scene,
 )
 from orientflow.scenes.scene import Scene, SceneError
@@ -47,6 +50,48 @@ def _summary(scene: Scene) -> str:
     if lift:
         lines.append(f"  inlet lifted from the measurement: {lift}")
     return "\n".join(lines)
+
+
+# What ``convert`` writes: an HDF5 scene file (docs/scene-format.md), under its suffix.
+CONVERT_SUFFIXES = (".h5", ".hdf5")
+
+
+def _check_destination(source: str, destination: str) -> None:
+    """Refuse a destination that is not named as a scene file, or that is the source itself
+    (the same path, or the same file through a symlink or a hard link)."""
+    if Path(destination).suffix.lower() not in CONVERT_SUFFIXES:
+        raise SceneError(f"convert writes HDF5 scene files: the destination {destination!r} "
+                         f"must end in {' or '.join(CONVERT_SUFFIXES)}")
+    same = Path(source).resolve() == Path(destination).resolve()
+    try:
+        same = same or os.path.samefile(source, destination)
+    except OSError:  # the destination does not exist yet (or the source does not)
+        pass
+    if same:
+        raise SceneError(f"convert would overwrite its source {source!r} with "
+                         f"{destination!r}; choose another destination")
+
+
+def _write_checked(scene: Scene, destination: Path) -> Path:
+    """Write ``scene`` to ``destination`` only if the file reads back as a scene: written
+    beside it under a temporary name, read with the scene reader, then renamed."""
+    temporary = destination.with_name(f".{destination.name}.{os.getpid()}.convert.h5")
+    try:
+        save_scene(scene, temporary)
+        read_scene(temporary)
+        os.replace(temporary, destination)
+    except OSError as error:
+        raise SceneError(f"cannot write {str(destination)!r} "
+                         f"({error.strerror or error})") from None
+    except SceneError as error:
+        raise SceneError(f"the converted scene would not load, so {str(destination)!r} "
+                         f"was not written: {error}") from None
+    finally:
+        try:
+            temporary.unlink(missing_ok=True)
+        except OSError:
+            pass
+    return destination
 
 
 def _import_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -139,12 +184,9 @@ def main(argv: list[str] | None = None) -> int:
             print(_summary(load_scene_isolated(args.path, **_import_options(args))))
             print("  ok")
         elif args.command == "convert":
+            _check_destination(args.source, args.destination)
             scene = load_scene_isolated(args.source, **_import_options(args))
-            try:
-                path = save_scene(scene, args.destination)
-            except OSError as error:
-                raise SceneError(f"cannot write {args.destination!r} "
-                                 f"({error.strerror or error})") from None
+            path = _write_checked(scene, Path(args.destination))
             print(_summary(scene))
             print(f"  wrote {path}")
     except OrientflowError as error:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -12,17 +13,78 @@ from orientflow.errors import SceneError
 from orientflow.gradients import DEFAULT_GRADIENT, estimate_noise, make_estimator
 from orientflow.kinematics import Kinematics
 from orientflow.projections import MEASUREMENT_CONVENTIONS
+from orientflow.tensors import REALISABILITY_TOLERANCE
 
 # The thesis's analysis window: rows 5..110 and columns 25..55, 1-based inclusive (MATLAB),
 # stored 0-based half-open as (row_start, row_stop, col_start, col_stop).
 THESIS_WINDOW = (4, 110, 24, 55)
 
 
-# Tolerances of the tensor checks: absolute, loose enough for data stored in float32.
+# Tolerances of the tensor checks, absolute: at least these, and PRECISION_ULPS units of
+# the precision the data were stored in (float32: 7.6e-6; :func:`stored_tolerance`).  An
+# inlet accepted within them is repaired to within the march's own test
+# (orientflow.tensors.REALISABILITY_TOLERANCE), so the march never masks what was accepted.
 SYMMETRY_TOLERANCE = 1e-6
 TRACE_TOLERANCE = 1e-6
 # Eigenvalues of A_inlet must lie in [-tol, 1 + tol] (docs/scene-format.md: in [0, 1]).
 EIGENVALUE_TOLERANCE = 1e-6
+PRECISION_ULPS = 64
+# Largest grid a scene may have (nodes, ny * nx), in every format; file readers check it from
+# the stored shapes before reading any data, so a small file cannot make them allocate
+# gigabytes.
+MAX_NODES = 4_000_000
+# Longest scene name accepted; names label tables, logs and (sanitised) file names.
+MAX_NAME_LENGTH = 200
+# Measured Q: |Q|_F = sqrt(2 (Q11^2 + Q12^2)) is the 2D eigenvalue gap, in [0, 1]; noise can
+# push single nodes above 1 (the packaged scenes' sigma of 0.02 reaches 1.04), so a node is
+# refused only above MAX_MEASUREMENT_NORM, where its noise would exceed the whole range of
+# the signal, and a field whose median is above 1 + MEDIAN_NORM_EXCESS is scaled wrong.
+MAX_MEASUREMENT_NORM = 2.0
+MEDIAN_NORM_EXCESS = 0.1
+# Grid spacings (mm) and the largest speed (mm/s) a march can take: beyond these the
+# characteristic's h u / v and the scheme's rates under- or overflow (a spacing of 1e-320 or
+# v = 1e-310 once gave an IndexError deep in the march).  Both are far outside any granular
+# flow in mm and mm/s, so a value outside is a unit mistake.
+SPACING_RANGE_MM = (1e-6, 1e6)
+SPEED_RANGE_MM_S = (1e-9, 1e9)
+
+
+def stored_tolerance(dtype: Any, floor: float) -> float:
+    """The absolute tolerance of a check on values stored as ``dtype``: ``floor``, or
+    ``PRECISION_ULPS`` units of the dtype's precision if that is larger (float32: 7.6e-6,
+    float16: 0.06)."""
+    dtype = np.dtype(dtype)
+    if dtype.kind != "f":
+        return floor
+    return max(floor, PRECISION_ULPS * float(np.finfo(dtype).eps))
+
+
+def check_name(name: Any, where: str) -> str:
+    """A scene name: printable text (no terminal escape codes, no newlines) of 1 to
+    ``MAX_NAME_LENGTH`` characters."""
+    if not isinstance(name, str) or not name.isprintable() or not 0 < len(name) <= \
+            MAX_NAME_LENGTH:
+        raise SceneError(f"{where}name must be printable text of 1 to {MAX_NAME_LENGTH} "
+                         f"characters, got {name!r:.80}", field="name",
+                         detail=f"must be printable text of 1 to {MAX_NAME_LENGTH} characters")
+    return name
+
+
+def printable_name(text: str, default: str = "imported") -> str:
+    """``text`` made a valid scene name: non-printable characters (terminal escape codes,
+    newlines) replaced by their backslash escapes, cut to ``MAX_NAME_LENGTH``."""
+    cleaned = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+    return cleaned[:MAX_NAME_LENGTH] or default
+
+
+def _nearest_realisable(A: np.ndarray) -> np.ndarray:
+    """Symmetric trace-1 tensors ``(n, 3, 3)`` with eigenvalues clipped into [0, 1]: the
+    repair of tensors accepted within a stored precision's tolerance."""
+    sym = 0.5 * (A + np.swapaxes(A, -1, -2))
+    values, vectors = np.linalg.eigh(sym)
+    values = np.clip(values, 0.0, 1.0)
+    values /= values.sum(axis=-1, keepdims=True)
+    return np.einsum("...ij,...j,...kj->...ik", vectors, values, vectors)
 # Downward velocity below -max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS *
 # noise level) is upward flow, which a march from the top row down cannot represent; smaller
 # negative values are noise in a stagnant zone and are handled by the solver's stagnation
@@ -36,11 +98,21 @@ UPWARD_FLOW_NOISE_SIGMAS = 5.0
 GEOMETRIES = ("planar", "axisymmetric")
 
 
+def _numpy_json(value: Any) -> Any:
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
 def _fail(where: str, name: str, detail: str) -> SceneError:
     return SceneError(f"{where}{name} {detail}", field=name, detail=detail)
 
 
-def _uniform_spacing(coords: np.ndarray, name: str, where: str) -> float:
+def _uniform_spacing(coords: np.ndarray, name: str, where: str,
+                     stored: Any = np.float64) -> float:
+    """The spacing of strictly increasing, uniform coordinates (mm); steps may differ by
+    1e-6 of the spacing, or by the precision the coordinates were stored in (``stored``: a
+    float32 grid is uniform to about 1e-7 of its largest coordinate)."""
     if coords.ndim != 1 or coords.size < 3:
         raise _fail(where, name, f"must be a 1-D array of at least 3 node coordinates, "
                                  f"got shape {coords.shape}")
@@ -52,7 +124,14 @@ def _uniform_spacing(coords: np.ndarray, name: str, where: str) -> float:
         raise _fail(where, name, "must be strictly increasing (monotonic), but decreases or "
                                  f"repeats after node {int(np.argmax(steps <= 0))}")
     spacing = float(steps.mean())
-    if np.abs(steps - spacing).max() > 1e-6 * spacing:
+    if not SPACING_RANGE_MM[0] <= spacing <= SPACING_RANGE_MM[1]:
+        raise _fail(where, name, f"has a spacing of {spacing:.3g} mm, outside the "
+                                 f"{SPACING_RANGE_MM[0]:g} to {SPACING_RANGE_MM[1]:g} mm a "
+                                 "march can take; are the coordinates in mm?")
+    slack = 1e-6 * spacing
+    if np.dtype(stored).kind == "f" and np.dtype(stored).itemsize < 8:
+        slack = max(slack, 4 * float(np.finfo(stored).eps) * float(np.abs(coords).max()))
+    if np.abs(steps - spacing).max() > slack:
         raise _fail(where, name, f"must be uniformly spaced (steps range "
                                  f"{steps.min():.6g} to {steps.max():.6g} mm)")
     return spacing
@@ -125,24 +204,40 @@ class Scene:
 
     def __post_init__(self) -> None:
         where = f"scene {self.name!r}: "
-        self.x = np.asarray(self.x, dtype=float)
-        self.y = np.asarray(self.y, dtype=float)
-        self.dx = _uniform_spacing(self.x, "x", where)
-        self.dy = _uniform_spacing(self.y, "y", where)
+        check_name(self.name, where)
+        for key in ("grain", "provenance"):
+            self._check_metadata(key)
+        x_stored, y_stored = (self._stored_dtype(key, value)
+                              for key, value in (("x", self.x), ("y", self.y)))
+        self.x = self._array("x", self.x, np.shape(self.x))
+        self.y = self._array("y", self.y, np.shape(self.y))
+        self.dx = _uniform_spacing(self.x, "x", where, x_stored)
+        self.dy = _uniform_spacing(self.y, "y", where, y_stored)
+        if x_stored.itemsize < 8 or y_stored.itemsize < 8:
+            # Uniform within its stored precision: the march assumes exact spacing.
+            self.x = self.x[0] + self.dx * np.arange(self.x.size)
+            self.y = self.y[0] + self.dy * np.arange(self.y.size)
         self._check_geometry(where)
         shape = (self.y.size, self.x.size)
+        if shape[0] * shape[1] > MAX_NODES:
+            raise _fail(where, "v", f"is on a grid of {shape[1]} x {shape[0]} nodes, more "
+                                    f"than the {MAX_NODES} orientflow solves")
         self.u = self._array("u", self.u, shape)
         self.v = self._array("v", self.v, shape)
+        self._check_speeds(where)
         self.velocity_noise = estimate_noise(self.u, self.v)
+        inlet_stored = self._stored_dtype("A_inlet", self.A_inlet)
         self.A_inlet = self._array("A_inlet", self.A_inlet, (self.x.size, 3, 3))
-        self._check_tensors("A_inlet", self.A_inlet, trace=1.0)
-        self._check_realisable("A_inlet", self.A_inlet)
+        self._check_tensors("A_inlet", self.A_inlet, trace=1.0, stored=inlet_stored)
+        self.A_inlet = self._check_realisable("A_inlet", self.A_inlet, stored=inlet_stored)
         self._check_flow()
         if self.grad_exact is not None:
             self.grad_exact = self._array("grad_exact", self.grad_exact, (*shape, 3, 3))
         if self.measurement is not None:
+            measured_stored = self._stored_dtype("measurement", self.measurement)
             self.measurement = self._array("measurement", self.measurement, (*shape, 2, 2))
-            self._check_tensors("measurement", self.measurement, trace=0.0)
+            self._check_tensors("measurement", self.measurement, trace=0.0,
+                                stored=measured_stored)
         if self.measurement_valid is not None:
             if self.measurement is None:
                 raise _fail(where, "measurement_valid", "is given but the scene has no "
@@ -154,6 +249,8 @@ class Scene:
             if mask.dtype.kind != "b" and not np.isin(mask, (0, 1)).all():
                 raise _fail(where, "measurement_valid", "must hold only 0/1 or False/True")
             self.measurement_valid = mask.astype(bool)
+        if self.measurement is not None:
+            self._check_measurement_norm(where)
         if self.measurement_convention not in MEASUREMENT_CONVENTIONS:
             raise _fail(where, "measurement_convention",
                         f"must be one of {MEASUREMENT_CONVENTIONS}, got "
@@ -177,7 +274,8 @@ class Scene:
                                              f"0-based half-open) lies outside the "
                                              f"{shape[0]} x {shape[1]} grid")
             self.window = (r0, r1, c0, c1)
-        self.validation = {str(k): self._array(f"validation/{k}", v, np.shape(v))
+        self.validation = {str(k): self._array(f"validation/{k}", v, np.shape(v),
+                                               allow_bool=True)
                            for k, v in (self.validation or {}).items()}
         self._kinematics: dict[tuple, Kinematics] = {}
 
@@ -198,8 +296,64 @@ class Scene:
         """The columns' distance from the axis ``(nx,)``, mm; None in planar geometry."""
         return self.x if self.geometry == "axisymmetric" else None
 
-    def _array(self, name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    def _stored_dtype(self, name: str, value: Any) -> np.dtype:
+        """The dtype ``value`` was given in (float32 data gets tolerances of its precision)."""
+        dtype = getattr(value, "dtype", None)
+        return np.dtype(dtype) if dtype is not None else np.dtype(np.float64)
+
+    def _check_metadata(self, key: str) -> None:
+        """``grain`` and ``provenance`` are dicts that JSON can hold (numpy values allowed):
+        refused here, before any solve, rather than when the result is written."""
+        value = getattr(self, key)
+        if not isinstance(value, dict):
+            raise _fail(f"scene {self.name!r}: ", key, f"must be a dict, got "
+                                                       f"{type(value).__name__}")
+        try:
+            json.dumps(value, default=_numpy_json)
+        except (TypeError, ValueError, RecursionError) as error:
+            raise _fail(f"scene {self.name!r}: ", key, f"must hold only JSON values (text, "
+                                                       f"numbers, lists, dicts): {error}"
+                        ) from None
+
+    def _check_speeds(self, where: str) -> None:
+        """The largest speed at most, and the largest downward speed (the march's step is
+        ``h u / v``) at least, what ``SPEED_RANGE_MM_S`` allows; no downward flow at all is
+        :meth:`_check_flow`'s to refuse."""
+        largest = float(max(np.abs(self.u).max(), np.abs(self.v).max()))
+        downward = float(self.v.max())
+        for what, speed in (("largest", largest), ("largest downward", downward)):
+            if 0.0 < speed and not SPEED_RANGE_MM_S[0] <= speed <= SPEED_RANGE_MM_S[1]:
+                raise _fail(where, "v", f"has a {what} speed of {speed:.3g} mm/s, outside the "
+                                        f"{SPEED_RANGE_MM_S[0]:g} to {SPEED_RANGE_MM_S[1]:g} "
+                                        "mm/s a march can take; is the velocity in mm/s?")
+
+    def _check_measurement_norm(self, where: str) -> None:
+        """|Q|_F of the measured nodes at most ``MAX_MEASUREMENT_NORM`` (noise), and a median
+        at most ``1 + MEDIAN_NORM_EXCESS``: above, Q is scaled (degrees, percent, a tensor
+        not divided by its trace)."""
+        assert self.measurement is not None
+        norm = np.sqrt(2.0) * np.hypot(self.measurement[..., 0, 0], self.measurement[..., 0, 1])
+        measured = np.ones(norm.shape, dtype=bool) if self.measurement_valid is None \
+            else self.measurement_valid
+        if not measured.any():
+            return
+        norm = np.where(measured, norm, 0.0)
+        worst = np.unravel_index(int(np.argmax(norm)), norm.shape)
+        largest, median = float(norm[worst]), float(np.median(norm[measured]))
+        if largest > MAX_MEASUREMENT_NORM or median > 1.0 + MEDIAN_NORM_EXCESS:
+            raise _fail(where, "measurement",
+                        f"must have |Q|_F = sqrt(2 (Q11^2 + Q12^2)) at most 1 (the 2D "
+                        f"eigenvalue gap; noise may reach a little above), but it reaches "
+                        f"{largest:.4g} at (row, column) {tuple(int(k) for k in worst)} with a "
+                        f"median of {median:.4g}; Q looks scaled (angles in degrees, a "
+                        "percentage, or a tensor not divided by its trace?): divide it by the "
+                        "scale")
+
+    def _array(self, name: str, value: Any, shape: tuple[int, ...],
+               allow_bool: bool = False) -> np.ndarray:
         where = f"scene {self.name!r}: "
+        if not allow_bool and np.asarray(value).dtype.kind == "b":
+            raise _fail(where, name, "must be numbers, got booleans (True/False)")
         try:
             array = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as error:
@@ -214,35 +368,51 @@ class Scene:
                                      f"at index {tuple(int(k) for k in first)}")
         return array
 
-    def _check_tensors(self, name: str, tensors: np.ndarray, trace: float) -> None:
+    def _check_tensors(self, name: str, tensors: np.ndarray, trace: float,
+                       stored: Any = np.float64) -> None:
         where = f"scene {self.name!r}: "
+        symmetry_tolerance = stored_tolerance(stored, SYMMETRY_TOLERANCE)
+        trace_tolerance = stored_tolerance(stored, TRACE_TOLERANCE)
         asymmetry = np.abs(tensors - np.swapaxes(tensors, -1, -2)).max(axis=(-1, -2))
-        if asymmetry.max() > SYMMETRY_TOLERANCE:
+        if asymmetry.max() > symmetry_tolerance:
             node = np.unravel_index(int(np.argmax(asymmetry)), asymmetry.shape)
             raise _fail(where, name, f"must hold symmetric tensors, but "
-                                     f"{int((asymmetry > SYMMETRY_TOLERANCE).sum())} are not "
+                                     f"{int((asymmetry > symmetry_tolerance).sum())} are not "
                                      f"(largest |T - T^T| entry {asymmetry.max():.3g} at node "
                                      f"{tuple(int(k) for k in node)})")
         trace_error = np.abs(np.trace(tensors, axis1=-2, axis2=-1) - trace)
-        if trace_error.max() > TRACE_TOLERANCE:
+        if trace_error.max() > trace_tolerance:
             node = np.unravel_index(int(np.argmax(trace_error)), trace_error.shape)
             what = "trace 1" if trace == 1.0 else "trace 0 (Q11 = -Q22)"
             raise _fail(where, name, f"must hold tensors of {what}, but "
-                                     f"{int((trace_error > TRACE_TOLERANCE).sum())} do not "
+                                     f"{int((trace_error > trace_tolerance).sum())} do not "
                                      f"(largest error {trace_error.max():.3g} at node "
                                      f"{tuple(int(k) for k in node)})")
 
-    def _check_realisable(self, name: str, tensors: np.ndarray) -> None:
-        """Eigenvalues of the (symmetric, trace-1) orientation tensors in [0, 1]."""
+    def _check_realisable(self, name: str, tensors: np.ndarray, stored: Any = np.float64
+                          ) -> np.ndarray:
+        """Eigenvalues of the (symmetric, trace-1) orientation tensors in [0, 1], within the
+        tolerance of their stored precision.  Returns the tensors, those accepted but beyond
+        the march's ``REALISABILITY_TOLERANCE`` repaired in a copy (symmetrised, eigenvalues
+        clipped, trace normalised: changes within the stored precision)."""
+        tolerance = stored_tolerance(stored, EIGENVALUE_TOLERANCE)
         eigenvalues = np.linalg.eigvalsh(0.5 * (tensors + np.swapaxes(tensors, -1, -2)))
         smallest, largest = eigenvalues[..., 0], eigenvalues[..., -1]
-        failing = (smallest < -EIGENVALUE_TOLERANCE) | (largest > 1.0 + EIGENVALUE_TOLERANCE)
+        failing = (smallest < -tolerance) | (largest > 1.0 + tolerance)
         if failing.any():
             node = int(np.argmax(failing))
             raise _fail(f"scene {self.name!r}: ", name,
                         f"must hold realisable orientation tensors (eigenvalues in [0, 1]), "
                         f"but {int(failing.sum())} do not (eigenvalues "
                         f"{np.round(eigenvalues[node], 6).tolist()} at node {node})")
+        loose = ((smallest < -REALISABILITY_TOLERANCE) | (largest > 1 + REALISABILITY_TOLERANCE)
+                 | (np.abs(np.trace(tensors, axis1=-2, axis2=-1) - 1.0) > REALISABILITY_TOLERANCE)
+                 | (np.abs(tensors - np.swapaxes(tensors, -1, -2)).max(axis=(-1, -2))
+                    > REALISABILITY_TOLERANCE))
+        if loose.any():
+            tensors = tensors.copy()
+            tensors[loose] = _nearest_realisable(tensors[loose])
+        return tensors
 
     def _check_flow(self) -> None:
         where = f"scene {self.name!r}: "

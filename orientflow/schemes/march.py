@@ -22,7 +22,7 @@ from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.semi_lagrangian import SemiLagrangian, departure_points, midpoint_guess
 from orientflow.schemes.spaces import PreparedRow, RowCoefficients, Space, choose_space
 from orientflow.solution import Diagnostics, Solution
-from orientflow.tensors import Realisability, check_realisable
+from orientflow.tensors import REALISABILITY_TOLERANCE, Realisability, check_realisable
 
 SCHEMES: dict[str, type[Scheme[Any]]] = {
     cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
@@ -30,8 +30,6 @@ SCHEMES: dict[str, type[Scheme[Any]]] = {
 }
 
 
-# Tolerance of the per-step realisability test (as orientflow.tensors.check_realisable).
-REALISABILITY_TOLERANCE = 1e-8
 
 
 class _FailurePolicy:
@@ -488,7 +486,7 @@ def finish(setup: Setup, states: np.ndarray, march_seconds: float,
         kernels.planar_unpack(states.reshape(-1, 4), A.reshape(-1, 3, 3))
         if setup.check:
             failing, trace_error, smallest, largest = kernels.planar_realisability(
-                states[valid], 1e-8)
+                states[valid], REALISABILITY_TOLERANCE)
             diagnostics.realisability = Realisability(
                 n_nodes=int(failing.size), n_failing=int(failing.sum()), max_asymmetry=0.0,
                 max_trace_error=float(trace_error), min_eigenvalue=float(smallest),
