@@ -354,3 +354,52 @@ def test_scene_format_doc_examples_run(tmp_path, monkeypatch):
     scene = load_scene(tmp_path / "my_scene.h5")
     assert scene.name == "my_rice_run" and scene.window == (2, 55, 5, 35)
     assert json.loads(json.dumps(scene.provenance))["inlet_lift"]["n_non_realisable"] == 0
+
+
+def test_a_float32_scene_is_accepted_and_marched_like_its_float64_original(tmp_path):
+    """Issue 24: a float32 inlet is within the loader's tolerance but not within the march's
+    1e-8 (5851 of 6000 nodes were masked); float32 coordinates far from 0 are uniform only
+    to their precision.  Accepted, repaired to within the march's tolerance, solved alike."""
+    scene = of.kinematic_hopper(nx=16, ny=22, spacing=4.0, name="f64")
+    path = tmp_path / "f32.h5"
+    save_scene(scene, path)
+    with h5py.File(path, "r+") as f:
+        for key in ("x", "y", "u", "v", "A_inlet"):
+            data = f[key][()].astype(np.float32) + np.float32(1000.0 if key == "x" else 0.0)
+            del f[key]
+            f[key] = data
+    single = read_scene(path)
+    assert not of.check_realisable(scene.A_inlet.astype(np.float32), tol=1e-8).ok
+    assert of.check_realisable(single.A_inlet, tol=1e-8).ok
+    np.testing.assert_array_equal(np.diff(single.x, 2), 0.0 * np.diff(single.x, 2))
+    double, simple = (of.solve(s, of.Nadler(), on_failure="mask") for s in (scene, single))
+    assert simple.diagnostics.n_masked == double.diagnostics.n_masked
+    # float32 data: agreement to a few float32 roundings of order-1 values, not bit for bit.
+    np.testing.assert_allclose(simple.A, double.A, atol=1e-5)
+
+
+def test_scene_checks_name_the_unit_mistake():
+    x, y, u, v, q11, q12 = field_arrays()
+    for change, message in (
+            ({"Q11": 7 * q11 + 3}, r"\|Q\|_F .* at most 1 .* degrees"),
+            ({"v": v > 0}, "v must be numbers, got booleans"),
+            ({"x": x * 1e-320}, "spacing of .* mm, outside .* are the coordinates in mm"),
+            ({"v": v * 1e-310, "u": u * 1e-310}, "is the velocity in mm/s")):
+        arrays = {"x": x, "y": y, "u": u, "v": v, "Q11": q11, "Q12": q12} | change
+        with pytest.raises(SceneError, match=message):
+            from_arrays(**arrays, r_g=0.5, convention="long_axis")
+    with pytest.raises(SceneError, match="more than the 4000000 orientflow solves"):
+        from_arrays(x, y, np.broadcast_to(0.0, (2001, 2000)), v, q11, q12, r_g=0.5,
+                    convention="long_axis")
+
+
+def test_metadata_that_cannot_be_written_is_refused_at_load():
+    scene = of.kinematic_hopper(nx=9, ny=12, spacing=3.0, outlet_width=6.0)
+    import dataclasses
+
+    with pytest.raises(SceneError, match="provenance must hold only JSON values"):
+        dataclasses.replace(scene, provenance={"when": object()})
+    with pytest.raises(SceneError, match="grain must be a dict"):
+        dataclasses.replace(scene, grain=["rice"])
+    # What a file can hold is fine, whatever its text: NULs, surrogates, empty keys, big ints.
+    dataclasses.replace(scene, provenance={"": "a\x00b", "big": 10**30, "s": "\udcff"})

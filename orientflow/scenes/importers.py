@@ -30,7 +30,13 @@ from orientflow.projections import (
     lift,
     to_symmetry_axis,
 )
-from orientflow.scenes.scene import MAX_NODES, Scene, SceneError, printable_name
+from orientflow.scenes.scene import (
+    MAX_NODES,
+    Scene,
+    SceneError,
+    check_measurement_norm,
+    printable_name,
+)
 
 log = logging.getLogger(__name__)
 
@@ -226,6 +232,8 @@ def from_arrays(
         Q12_values = np.where(holes, 0.0, Q12_values)
     Q = np.stack([np.stack([Q11_values, Q12_values], axis=-1),
                   np.stack([Q12_values, -Q11_values], axis=-1)], axis=-2)
+    # Before the lift, which would otherwise report a scaled Q as clipped noise.
+    check_measurement_norm(Q, measured, f"{where}: ")
 
     r_g_array = np.asarray(r_g)
     if r_g_array.size != 1 or r_g_array.dtype.kind not in "fiu":

@@ -137,6 +137,27 @@ def _uniform_spacing(coords: np.ndarray, name: str, where: str,
     return spacing
 
 
+def check_measurement_norm(Q: np.ndarray, valid: np.ndarray | None, where: str) -> None:
+    """Measured ``Q`` ``(ny, nx, 2, 2)``: |Q|_F of the measured nodes (``valid``, None: all)
+    at most ``MAX_MEASUREMENT_NORM`` (noise), and their median at most
+    ``1 + MEDIAN_NORM_EXCESS``; above, Q is scaled (degrees, percent, a tensor not divided
+    by its trace) and refused with that hint."""
+    norm = np.sqrt(2.0) * np.hypot(Q[..., 0, 0], Q[..., 0, 1])
+    measured = np.ones(norm.shape, dtype=bool) if valid is None else np.asarray(valid, bool)
+    if not measured.any():
+        return
+    norm = np.where(measured, norm, 0.0)
+    worst = np.unravel_index(int(np.argmax(norm)), norm.shape)
+    largest, median = float(norm[worst]), float(np.median(norm[measured]))
+    if largest > MAX_MEASUREMENT_NORM or median > 1.0 + MEDIAN_NORM_EXCESS:
+        raise _fail(where, "measurement",
+                    f"must have |Q|_F = sqrt(2 (Q11^2 + Q12^2)) at most 1 (the 2D eigenvalue "
+                    f"gap; noise may reach a little above), but it reaches {largest:.4g} at "
+                    f"(row, column) {tuple(int(k) for k in worst)} with a median of "
+                    f"{median:.4g}; Q looks scaled (angles in degrees, a percentage, or a "
+                    "tensor not divided by its trace?): divide it by the scale")
+
+
 @dataclass(eq=False)
 class Scene:
     """Everything one solve needs, and what one score compares against.
@@ -250,7 +271,7 @@ class Scene:
                 raise _fail(where, "measurement_valid", "must hold only 0/1 or False/True")
             self.measurement_valid = mask.astype(bool)
         if self.measurement is not None:
-            self._check_measurement_norm(where)
+            check_measurement_norm(self.measurement, self.measurement_valid, where)
         if self.measurement_convention not in MEASUREMENT_CONVENTIONS:
             raise _fail(where, "measurement_convention",
                         f"must be one of {MEASUREMENT_CONVENTIONS}, got "
@@ -326,28 +347,6 @@ class Scene:
                 raise _fail(where, "v", f"has a {what} speed of {speed:.3g} mm/s, outside the "
                                         f"{SPEED_RANGE_MM_S[0]:g} to {SPEED_RANGE_MM_S[1]:g} "
                                         "mm/s a march can take; is the velocity in mm/s?")
-
-    def _check_measurement_norm(self, where: str) -> None:
-        """|Q|_F of the measured nodes at most ``MAX_MEASUREMENT_NORM`` (noise), and a median
-        at most ``1 + MEDIAN_NORM_EXCESS``: above, Q is scaled (degrees, percent, a tensor
-        not divided by its trace)."""
-        assert self.measurement is not None
-        norm = np.sqrt(2.0) * np.hypot(self.measurement[..., 0, 0], self.measurement[..., 0, 1])
-        measured = np.ones(norm.shape, dtype=bool) if self.measurement_valid is None \
-            else self.measurement_valid
-        if not measured.any():
-            return
-        norm = np.where(measured, norm, 0.0)
-        worst = np.unravel_index(int(np.argmax(norm)), norm.shape)
-        largest, median = float(norm[worst]), float(np.median(norm[measured]))
-        if largest > MAX_MEASUREMENT_NORM or median > 1.0 + MEDIAN_NORM_EXCESS:
-            raise _fail(where, "measurement",
-                        f"must have |Q|_F = sqrt(2 (Q11^2 + Q12^2)) at most 1 (the 2D "
-                        f"eigenvalue gap; noise may reach a little above), but it reaches "
-                        f"{largest:.4g} at (row, column) {tuple(int(k) for k in worst)} with a "
-                        f"median of {median:.4g}; Q looks scaled (angles in degrees, a "
-                        "percentage, or a tensor not divided by its trace?): divide it by the "
-                        "scale")
 
     def _array(self, name: str, value: Any, shape: tuple[int, ...],
                allow_bool: bool = False) -> np.ndarray:
