@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from orientflow.fitting.results import FitResult
     from orientflow.laws.base import Law
 from orientflow.projections import ordering_2d, principal_angle, project_2d
+from orientflow.scenes.io import hdf5_image, write_atomically
 
 SCHEMA = "orientflow.result"
 SCHEMA_VERSION = 1
@@ -380,76 +381,52 @@ def write_error(path: str | Path, error: OSError) -> ResultWriteError:
 
 def write_bytes_atomically(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same directory
-    (``.<name>.<pid>.partial``) renamed over ``path`` when complete and synced.
+    (``.<name>.<pid>.partial``) renamed over ``path`` when complete and synced
+    (:func:`orientflow.scenes.io.write_atomically`).
 
     Raises:
         ResultWriteError: the write failed (ENOSPC, EFBIG, EROFS, EACCES, ...); nothing is
-            left at ``path`` that was not there before, and the temporary file is removed
-            where the file system still allows it.
+            left at ``path`` that was not there before.
     """
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.partial")
     try:
-        handle = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
-        try:
-            view = memoryview(data)
-            while view:
-                view = view[os.write(handle, view):]
-            os.fsync(handle)
-        finally:
-            os.close(handle)
-        os.replace(temporary, path)
+        return write_atomically(path, data)
     except OSError as error:
-        try:
-            temporary.unlink(missing_ok=True)
-        except OSError:  # a read-only file system: nothing more can be done
-            pass
         raise write_error(path, error) from None
-    return path
 
 
 def result_image(record: RunRecord) -> bytes:
-    """The bytes of the ``result.h5`` of ``record``, built in memory.
-
-    HDF5 never writes to disk here: a write that fails inside HDF5 (disk full) leaves its
-    file in a state whose later flushes fail again as every object is closed, and h5py
-    then crashes at exit (issue 24: a cascade of errno 27/28 tracebacks, then a segmentation
-    fault).  Building the image in memory and writing it with plain system calls
-    (:func:`write_bytes_atomically`) turns a failed write into one ``OSError``.
-    """
-    import h5py
-
+    """The bytes of the ``result.h5`` of ``record``, built in memory
+    (:func:`orientflow.scenes.io.hdf5_image`: a full disk never reaches HDF5)."""
     if record.output_level not in OUTPUT_LEVELS:
         raise ValueError(f"output level must be one of {OUTPUT_LEVELS}, "
                          f"got {record.output_level!r}")
-    # The core driver without a backing store: the name only labels the file in messages.
-    with h5py.File(f"in-memory {RESULT_NAME}", "w", driver="core",
-                   backing_store=False) as h5:
-        _set_attrs(h5, {
-            "schema": SCHEMA, "schema_version": SCHEMA_VERSION, "status": record.status,
-            "error": record.error, "error_type": record.error_type,
-            "written_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "output_level": record.output_level, "config_yaml": record.config_yaml,
-            "argv": list(sys.argv), "plots": record.plots, "warnings": record.warnings,
-            "scene_names": [r.scene.name for r in record.scenes],
-        })
-        _set_attrs(h5, environment())
-        _set_attrs(h5, record.metadata)
-        _set_attrs(h5.create_group("timings"), record.timings)
-        if record.law is not None:
-            law = h5.create_group("law")
-            _set_attrs(law, _law_attrs(record.law))
-            _set_attrs(law.create_group("parameters"), record.law.values)
-        scenes = h5.create_group("scenes")
-        for index, scene_record in enumerate(record.scenes):
-            # "/" would nest groups; the exact name is the group's "name" attribute.
-            key = f"{index:02d}_{safe_stem(scene_record.scene.name)}"
-            group = scenes.create_group(key)
-            _write_scene(group, scene_record, record.output_level)
-        if record.fit is not None:
-            _write_fit(h5.create_group("fit"), record.fit)
-        h5.flush()
-        return bytes(h5.id.get_file_image())
+    return hdf5_image(lambda h5: _fill_result(h5, record))
+
+
+def _fill_result(h5: Any, record: RunRecord) -> None:
+    _set_attrs(h5, {
+        "schema": SCHEMA, "schema_version": SCHEMA_VERSION, "status": record.status,
+        "error": record.error, "error_type": record.error_type,
+        "written_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "output_level": record.output_level, "config_yaml": record.config_yaml,
+        "argv": list(sys.argv), "plots": record.plots, "warnings": record.warnings,
+        "scene_names": [r.scene.name for r in record.scenes],
+    })
+    _set_attrs(h5, environment())
+    _set_attrs(h5, record.metadata)
+    _set_attrs(h5.create_group("timings"), record.timings)
+    if record.law is not None:
+        law = h5.create_group("law")
+        _set_attrs(law, _law_attrs(record.law))
+        _set_attrs(law.create_group("parameters"), record.law.values)
+    scenes = h5.create_group("scenes")
+    for index, scene_record in enumerate(record.scenes):
+        # "/" would nest groups; the exact name is the group's "name" attribute.
+        key = f"{index:02d}_{safe_stem(scene_record.scene.name)}"
+        group = scenes.create_group(key)
+        _write_scene(group, scene_record, record.output_level)
+    if record.fit is not None:
+        _write_fit(h5.create_group("fit"), record.fit)
 
 
 def write_result(path: str | Path, record: RunRecord) -> Path:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -43,8 +43,55 @@ def _jsonable(value: Any) -> Any:
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
+def write_atomically(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through ``.<name>.<pid>.partial`` in the same directory,
+    synced and renamed over ``path`` when complete (permissions of a normal new file).
+
+    Raises:
+        OSError: the write failed (ENOSPC, EFBIG, EROFS, EACCES, ...); ``path`` is unchanged
+            and the partial file is removed where the file system still allows it.
+    """
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        handle = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(handle, view):]
+            os.fsync(handle)
+        finally:
+            os.close(handle)
+        os.replace(temporary, path)
+    except BaseException:
+        try:
+            temporary.unlink(missing_ok=True)
+        except OSError:  # a read-only file system: nothing more can be done
+            pass
+        raise
+    return path
+
+
+def hdf5_image(fill: Callable[[Any], None]) -> bytes:
+    """The bytes of an HDF5 file that ``fill(h5)`` writes, built in memory.
+
+    HDF5 never writes to disk here: a write that fails inside HDF5 (a full disk) leaves the
+    file's metadata cache dirty, every object closed later fails to flush it again, and h5py
+    crashed at exit (issue 24: errno 27/28 tracebacks, then a segmentation fault).  Written
+    with :func:`write_atomically`, a failed write is one ``OSError``.
+    """
+    import h5py
+
+    # The core driver without a backing store: the name only labels the file in messages.
+    with h5py.File("in-memory file", "w", driver="core", backing_store=False) as h5:
+        fill(h5)
+        h5.flush()
+        return bytes(h5.id.get_file_image())
+
+
 def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
-    """Write ``scene`` to an HDF5 scene file, atomically (a temporary file renamed at the end).
+    """Write ``scene`` to an HDF5 scene file, atomically (built in memory, written to a
+    temporary file renamed at the end; :func:`hdf5_image`, :func:`write_atomically`).
 
     Arrays are stored as float64 exactly as in the scene; ``grain`` and ``provenance`` as
     JSON strings (tuples come back as lists).  Loading the file gives an equal scene.
@@ -55,49 +102,40 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
 
     Returns:
         The path written.
-    """
-    import h5py
 
+    Raises:
+        OSError: the file could not be written (nothing is left at ``path``).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(handle)
-    try:
-        with h5py.File(temporary, "w") as f:
-            f.attrs["format"] = FORMAT
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["name"] = scene.name
-            f.attrs["r_g"] = scene.r_g
-            f.attrs["geometry"] = scene.geometry
-            f.attrs["measurement_convention"] = scene.measurement_convention
-            f.attrs["grain"] = json.dumps(scene.grain, default=_jsonable)
-            f.attrs["provenance"] = json.dumps(scene.provenance, default=_jsonable)
-            arrays = {"x": scene.x, "y": scene.y, "u": scene.u, "v": scene.v,
-                      "A_inlet": scene.A_inlet, "grad_exact": scene.grad_exact,
-                      "measurement": scene.measurement,
-                      "measurement_valid": scene.measurement_valid,
-                      "window": None if scene.window is None else np.array(scene.window)}
-            for key, array in arrays.items():
-                if array is None:
-                    continue
-                compress = {"compression": "gzip", "shuffle": True} if array.size > 64 else {}
-                dataset = f.create_dataset(key, data=array, **compress)
-                dataset.attrs["units"] = UNITS[key]
-            if scene.validation:
-                group = f.create_group("validation")
-                group.attrs["notice"] = ("for validation only: never used by a solve or a "
-                                         "score")
-                for key, array in scene.validation.items():
-                    group.create_dataset(key, data=array, compression="gzip", shuffle=True)
-        # mkstemp creates the file private (0600); give it the permissions of a normal file.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-    return path
+
+    def fill(f: Any) -> None:
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["name"] = scene.name
+        f.attrs["r_g"] = scene.r_g
+        f.attrs["geometry"] = scene.geometry
+        f.attrs["measurement_convention"] = scene.measurement_convention
+        f.attrs["grain"] = json.dumps(scene.grain, default=_jsonable)
+        f.attrs["provenance"] = json.dumps(scene.provenance, default=_jsonable)
+        arrays = {"x": scene.x, "y": scene.y, "u": scene.u, "v": scene.v,
+                  "A_inlet": scene.A_inlet, "grad_exact": scene.grad_exact,
+                  "measurement": scene.measurement,
+                  "measurement_valid": scene.measurement_valid,
+                  "window": None if scene.window is None else np.array(scene.window)}
+        for key, array in arrays.items():
+            if array is None:
+                continue
+            compress = {"compression": "gzip", "shuffle": True} if array.size > 64 else {}
+            dataset = f.create_dataset(key, data=array, **compress)
+            dataset.attrs["units"] = UNITS[key]
+        if scene.validation:
+            group = f.create_group("validation")
+            group.attrs["notice"] = "for validation only: never used by a solve or a score"
+            for key, array in scene.validation.items():
+                group.create_dataset(key, data=array, compression="gzip", shuffle=True)
+
+    return write_atomically(path, hdf5_image(fill))
 
 
 def _text(value: Any) -> str:
