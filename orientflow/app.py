@@ -90,6 +90,21 @@ _RUN_TRACES = (CLAIM_NAME, artifacts.RESULT_NAME, artifacts.FAILURE_NAME, ".hydr
                "orientflow.log", "multirun.yaml")
 
 
+# Free space a run directory must have when it is claimed: Hydra's own files and the log are
+# written before the run starts, where a full disk would end in Hydra's traceback; the
+# result and the figures are written later, and a failure there is recorded (artifacts).
+MIN_FREE_BYTES = 1024**2
+
+
+def _check_free_space(directory: Path) -> None:
+    stats = os.statvfs(directory)
+    free = stats.f_bavail * stats.f_frsize
+    if free < MIN_FREE_BYTES:
+        raise ConfigError(f"output directory {str(directory)!r} has {free // 1024} kB free, "
+                          f"less than the {MIN_FREE_BYTES // 1024**2} MB a run needs; free "
+                          "space or set hydra.run.dir (or hydra.sweep.dir) to another place")
+
+
 def claim_directory(directory: str | Path, what: str = "run") -> Path:
     """Create ``directory`` if needed and claim it for this process.
 
@@ -101,6 +116,7 @@ def claim_directory(directory: str | Path, what: str = "run") -> Path:
     key = "hydra.run.dir" if what == "run" else "hydra.sweep.dir"
     try:
         directory.mkdir(parents=True, exist_ok=True)
+        _check_free_space(directory)
         traces = [name for name in _RUN_TRACES if (directory / name).exists()]
         if traces:
             raise ConfigError(f"{what} directory {str(directory)!r} already holds another "
@@ -113,9 +129,14 @@ def claim_directory(directory: str | Path, what: str = "run") -> Path:
         raise ConfigError(f"output directory {str(directory)!r} is not writable "
                           f"({error.strerror or error}); set hydra.run.dir (or "
                           "hydra.sweep.dir) to a writable place") from None
-    with os.fdopen(handle, "w") as claim:
-        claim.write(f"pid {os.getpid()} started "
-                    f"{datetime.now(timezone.utc).isoformat(timespec='seconds')}\n")
+    try:
+        with os.fdopen(handle, "w") as claim:
+            claim.write(f"pid {os.getpid()} started "
+                        f"{datetime.now(timezone.utc).isoformat(timespec='seconds')}\n")
+    except OSError as error:  # a full disk: the claim exists but cannot say whose it is
+        raise ConfigError(f"output directory {str(directory)!r} is not writable "
+                          f"({error.strerror or error}); free space or set hydra.run.dir "
+                          "(or hydra.sweep.dir) to another place") from None
     return directory
 
 
