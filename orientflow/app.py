@@ -259,8 +259,10 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         record.status = artifacts.STATUS_CHECKPOINT
         record.warnings = list(context.warnings)
         record.timings = {**context.timings, "total_s": time.perf_counter() - started}
-        artifacts.write_result(result_path, record)
-        record.status = artifacts.STATUS_FAILED
+        try:
+            artifacts.write_result(result_path, record)
+        finally:  # until the run ends, what is recorded on failure is a failure
+            record.status = artifacts.STATUS_FAILED
         log.info("fit written to %s", result_path)
 
     context.on_checkpoint = checkpoint

@@ -301,3 +301,21 @@ def test_a_failure_after_the_fit_keeps_the_fit_in_the_failed_result(tmp_path, mo
         app.run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(tmp_path / artifacts.RESULT_NAME)
     assert summary["attrs"]["status"] == "failed" and summary["fit"]["n_evaluations"] == 3
+
+
+def test_a_directory_made_read_only_after_the_fit_fails_in_one_sentence(
+        tmp_path, monkeypatch, capsys, tiny_fit_config):
+    """EROFS from the checkpoint on: no file can be written, so the failure record goes to
+    stderr and the run ends with one sentence (RunFailed, exit status 1 from the CLI)."""
+    from orientflow import app
+
+    def read_only(path, data):
+        raise artifacts.write_error(path, OSError(errno.EROFS, "Read-only file system"))
+
+    monkeypatch.setattr(artifacts, "write_bytes_atomically", read_only)
+    cfg, choices = tiny_fit_config
+    with pytest.raises(app.RunFailed, match=r"^orientflow: cannot write '.*result.h5': "
+                                            r"Read-only file system \(EROFS\)$"):
+        app.run(cfg, tmp_path, choices)
+    assert "failure record (could not be written in" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

@@ -85,6 +85,8 @@ def _nearest_realisable(A: np.ndarray) -> np.ndarray:
     values = np.clip(values, 0.0, 1.0)
     values /= values.sum(axis=-1, keepdims=True)
     return np.einsum("...ij,...j,...kj->...ik", vectors, values, vectors)
+
+
 # Downward velocity below -max(UPWARD_FLOW_TOLERANCE * max(v), UPWARD_FLOW_NOISE_SIGMAS *
 # noise level) is upward flow, which a march from the top row down cannot represent; smaller
 # negative values are noise in a stagnant zone and are handled by the solver's stagnation
