@@ -138,8 +138,7 @@ class RunContext:
     def checkpoint(self, fit_result: FitResult) -> None:
         """Save ``fit_result`` (best law, history of every round) now, before anything that
         runs after the fit: a workflow calls this right after its fit, so that a failure or
-        a kill later never loses the fit.  The fit's own warnings join the run's."""
-        self.warnings.extend(str(w) for w in getattr(fit_result, "warnings", None) or ())
+        a kill later never loses the fit."""
         if self.on_checkpoint is not None:
             self.on_checkpoint(fit_result, fit_result.best_law)
 
