@@ -139,6 +139,9 @@ def environment() -> dict[str, str | bool]:
 
 # Attributes hold 64-bit integers; a larger one (a provenance's 10**30) is stored as text.
 _INT64 = (-2**63, 2**63 - 1)
+# Longest numeric array stored as an attribute (32 kB of int64; HDF5 refuses an attribute
+# message over 64 kB); longer ones are stored as JSON text.
+MAX_ARRAY_ATTRIBUTE = 4096
 # Deepest nesting of lists and dicts written as JSON; deeper values are stored as their repr.
 MAX_JSON_DEPTH = 64
 
@@ -264,7 +267,11 @@ def _write_scene(group: Any, record: SceneRecord, level: str) -> None:
     diagnostics = group.create_group("diagnostics")
     _set_attrs(diagnostics, solution.diagnostics.scalars())
     _set_attrs(diagnostics, {f"law_{k}": v for k, v in record.law_range.items()})
-    diagnostics.attrs["failed_rows"] = np.asarray(solution.diagnostics.failed_rows, dtype=int)
+    failed_rows = np.asarray(solution.diagnostics.failed_rows, dtype=int)
+    # A numeric attribute must fit one 64 kB object-header message; a longer list is JSON
+    # text (a string lives in the heap), which read_summary gives back as the same list.
+    diagnostics.attrs["failed_rows"] = (failed_rows if failed_rows.size <= MAX_ARRAY_ATTRIBUTE
+                                        else to_json(failed_rows))
     if record.scores is not None:
         _set_attrs(group.create_group("scores"), record.scores.scalars())
     if level == "scalars":

@@ -319,3 +319,13 @@ def test_a_directory_made_read_only_after_the_fit_fails_in_one_sentence(
         app.run(cfg, tmp_path, choices)
     assert "failure record (could not be written in" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_long_list_of_failed_rows_is_written(tmp_path, measured_scene_record):
+    """HDF5 refuses a numeric attribute over 64 kB: 10000 failed rows go in as JSON text."""
+    solution = dataclasses.replace(measured_scene_record.solution)
+    solution.diagnostics = dataclasses.replace(solution.diagnostics,
+                                               failed_rows=list(range(10000)))
+    record = _record(dataclasses.replace(measured_scene_record, solution=solution), "scalars")
+    summary = artifacts.read_summary(artifacts.write_result(tmp_path / "result.h5", record))
+    assert summary["scenes"][0]["diagnostics"]["failed_rows"] == list(range(10000))

@@ -7,6 +7,7 @@ what is wrong.  Nothing is half-loaded.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 from collections.abc import Callable
@@ -72,6 +73,9 @@ def write_atomically(path: str | os.PathLike, data: bytes) -> Path:
     return path
 
 
+_IMAGES = itertools.count()
+
+
 def hdf5_image(fill: Callable[[Any], None]) -> bytes:
     """The bytes of an HDF5 file that ``fill(h5)`` writes, built in memory.
 
@@ -82,8 +86,10 @@ def hdf5_image(fill: Callable[[Any], None]) -> bytes:
     """
     import h5py
 
-    # The core driver without a backing store: the name only labels the file in messages.
-    with h5py.File("in-memory file", "w", driver="core", backing_store=False) as h5:
+    # The core driver without a backing store: the name only labels the file, but HDF5
+    # refuses to create a file under a name it holds open, so each image has its own.
+    name = f"in-memory file {os.getpid()}.{next(_IMAGES)}"
+    with h5py.File(name, "w", driver="core", backing_store=False) as h5:
         fill(h5)
         h5.flush()
         return bytes(h5.id.get_file_image())
