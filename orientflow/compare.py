@@ -6,7 +6,9 @@ run overrode on the command line (``law.lam_a``, ``scheme.x_order``, ...: what d
 between the runs of a sweep), Err, E_A, solve time, fitted parameters and status.  A run
 directory is any directory holding ``result.h5`` or a Hydra ``.hydra/`` folder; one with
 ``.hydra/`` but no ``result.h5`` is listed as ``incomplete`` (still running, or killed), one
-whose result cannot be read as ``unreadable``, and a failed run as ``failed`` with its error.
+whose result cannot be read as ``unreadable``, and a failed run as ``failed`` with its error
+(also one that could not write its ``result.h5`` and left ``failure.json`` instead); a
+result still at its post-fit checkpoint is ``incomplete`` unless such a record says it failed.
 Nothing under the paths makes it crash.
 
 A row is a plain dict.  Its table columns are :data:`COLUMNS` (headers :data:`HEADERS`) plus
