@@ -329,3 +329,15 @@ def test_a_long_list_of_failed_rows_is_written(tmp_path, measured_scene_record):
     record = _record(dataclasses.replace(measured_scene_record, solution=solution), "scalars")
     summary = artifacts.read_summary(artifacts.write_result(tmp_path / "result.h5", record))
     assert summary["scenes"][0]["diagnostics"]["failed_rows"] == list(range(10000))
+
+
+def test_compare_lists_a_checkpoint_as_incomplete_or_failed(tmp_path):
+    from orientflow import compare
+
+    record = RunRecord(status=artifacts.STATUS_CHECKPOINT, law=orientflow.Nadler())
+    artifacts.write_result(tmp_path / artifacts.RESULT_NAME, record)
+    (row,) = compare.rows_of_run(tmp_path)
+    assert row["status"] == "incomplete" and "stopped after its fit" in row["error"]
+    artifacts.write_failure_record(tmp_path, {"error": "cannot write 'r': disk full"})
+    (row,) = compare.rows_of_run(tmp_path)
+    assert row["status"] == "failed" and row["error"] == "cannot write 'r': disk full"
