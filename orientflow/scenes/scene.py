@@ -37,9 +37,10 @@ MAX_NODES = 4_000_000
 MAX_NAME_LENGTH = 200
 # Measured Q: |Q|_F = sqrt(2 (Q11^2 + Q12^2)) is the 2D eigenvalue gap, in [0, 1]; noise can
 # push single nodes above 1 (the packaged scenes' sigma of 0.02 reaches 1.04), so a node is
-# refused only above MAX_MEASUREMENT_NORM, where its noise would exceed the whole range of
-# the signal, and a field whose median is above 1 + MEDIAN_NORM_EXCESS is scaled wrong.
-MAX_MEASUREMENT_NORM = 2.0
+# refused only above MAX_MEASUREMENT_NORM: 1 + 5 sqrt(2) sigma for a noise sigma of 0.28 per
+# component, far noisier than any usable measurement.  A field whose median is above
+# 1 + MEDIAN_NORM_EXCESS is scaled wrong whatever its noise (noise moves the median little).
+MAX_MEASUREMENT_NORM = 3.0
 MEDIAN_NORM_EXCESS = 0.1
 # Grid spacings (mm) and the largest speed (mm/s) a march can take: beyond these the
 # characteristic's h u / v and the scheme's rates under- or overflow (a spacing of 1e-320 or
