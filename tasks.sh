@@ -7,7 +7,8 @@ VENV=.venv
 # Optional extras the tests use: the submitit launcher (README "On a cluster") and pandas
 # (orientflow.compare.load_runs(..., as_frame=True)).
 # dask: the tests run the uncertainty checks on a Dask local cluster (docs/fitting.md).
-EXTRAS="test,submitit,pandas,dask"
+# imaging: orientflow-measure's velocimetry and TIFF reading (docs/imaging.md).
+EXTRAS="test,submitit,pandas,dask,imaging"
 PLUGIN=plugins/orientflow-saturating-law
 STAMP="$VENV/.orientflow-installed"
 

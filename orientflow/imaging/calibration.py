@@ -1,0 +1,133 @@
+"""The magnitude calibration of the spectral |Q|, from synthetic radiographs of known order.
+
+The spectral tensor's angle is unbiased but its magnitude is not the grains' order: it
+depends on the grain's shape and size in pixels, on how many grains overlap along the beam
+and on the photon noise.  :func:`calibrate` renders static patches
+(:func:`orientflow.imaging.synthetic.static_patch_frames`) whose grains have a known second
+moment ``A = s e e^T + (1 - s) I / 3`` (``e`` in the image plane, so the 2D order of the
+projection, eq. 4.1, is exactly ``s``), measures the population spectral ``|Q|`` at each
+``s`` and tabulates the map.  Its accuracy is measured on fresh seeds, per patch with
+``frames`` frames averaged, and stored with it.
+
+:func:`calibrate_for` matches a stack: the same grain, pixel size, depth and patch size, the
+grain count that gives the stack's median attenuation, and the stack's open-beam counts.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from orientflow.imaging.orientation import Calibration, FrameAverage, PatchGrid, spectral_q
+from orientflow.imaging.stack import ImagingError, attenuation
+
+ORDERS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+
+
+def order_tensor(order: float) -> np.ndarray:
+    """``s e e^T + (1 - s) I / 3`` with ``e`` horizontal in the image: 2D order ``s``."""
+    A = np.eye(3) * (1.0 - order) / 3.0
+    A[0, 0] += order
+    return A
+
+
+def _render(order: float, *, grain: str, n_grains: int, patches: int, patch_px: int,
+            pixel_size_mm: float, depth_mm: float, n_frames: int, seed: int,
+            incident_counts: float) -> np.ndarray:
+    from orientflow.imaging.synthetic import static_patch_frames
+
+    shape = (patches * patch_px, patches * patch_px)
+    frames, open_beam = static_patch_frames(
+        order_tensor(order), grain=grain, n_grains=n_grains, shape=shape,
+        pixel_size_mm=pixel_size_mm, depth_mm=depth_mm, seed=seed, n_frames=n_frames,
+        incident_counts=incident_counts)
+    return attenuation(frames, open_beam)
+
+
+def _patch_q(absorbed: np.ndarray, patch_px: int, k_min_cycles: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    grid = PatchGrid.covering(absorbed.shape[1:], patch_px, patch_px)
+    return spectral_q(absorbed, grid, k_min_cycles=k_min_cycles)
+
+
+def calibrate(*, grain: str, pixel_size_mm: float, depth_mm: float, n_grains: int,
+              patch_px: int = 64, k_min_cycles: float = 2.0, incident_counts: float = 1e4,
+              orders: tuple[float, ...] = ORDERS, patches: int = 4, n_frames: int = 8,
+              accuracy_frames: int = 10, seed: int = 0) -> Calibration:
+    """The calibration for one grain, pixel size, depth and density.
+
+    Args:
+        grain: orientflow grain name.
+        pixel_size_mm, depth_mm: as in the measurement, mm.
+        n_grains: grains in a ``patches * patch_px`` square image (the density).
+        patch_px, k_min_cycles: as in the measurement.
+        incident_counts: open-beam counts per pixel (the photon noise).
+        orders: the 2D orders ``s`` tabulated.
+        patches, n_frames: the rendered image is ``patches x patches`` patches, ``n_frames``
+            independent frames per order (the table's population estimate).
+        accuracy_frames: frames averaged per patch when the accuracy is measured.
+        seed: random seed (the accuracy uses ``seed + 1000`` and up).
+
+    Returns:
+        A :class:`Calibration` with its conditions and measured accuracy (rms and largest
+        error of the calibrated ``|Q|`` per patch, per order).
+    """
+    common: dict[str, Any] = {
+        "grain": grain, "n_grains": n_grains, "patches": patches, "patch_px": patch_px,
+        "pixel_size_mm": pixel_size_mm, "depth_mm": depth_mm, "incident_counts": incident_counts}
+    spectral = []
+    for index, order in enumerate(orders):
+        Q11, Q12 = _patch_q(_render(order, n_frames=n_frames, seed=seed + index, **common),
+                            patch_px, k_min_cycles)
+        spectral.append(float(np.sqrt(2.0) * np.hypot(Q11.mean(), Q12.mean())))
+    spectral_table = np.maximum.accumulate(np.asarray(spectral))
+    if np.any(np.diff(spectral_table) <= 0):
+        raise ImagingError(f"the spectral |Q| of {grain} at {pixel_size_mm} mm/px does not grow "
+                           f"with the grains' order ({np.round(spectral, 3).tolist()}); the "
+                           "grains are too small or too crowded for these patches")
+    table = Calibration(tuple(float(s) for s in spectral_table), tuple(orders))
+    errors: dict[str, Any] = {}
+    worst = 0.0
+    squares = []
+    for index, order in enumerate(orders):
+        Q11, Q12 = _patch_q(_render(order, n_frames=accuracy_frames,
+                                    seed=seed + 1000 + index, **common), patch_px, k_min_cycles)
+        average = FrameAverage.of(Q11, Q12)
+        calibrated = table.order_of(average.debiased_magnitude())
+        error = calibrated - order
+        errors[f"{order:g}"] = {"bias": round(float(error.mean()), 4),
+                                "rms": round(float(np.sqrt(np.mean(error**2))), 4)}
+        worst = max(worst, float(np.abs(error).max()))
+        squares.append(error.ravel() ** 2)
+    accuracy = {"frames_averaged": accuracy_frames, "patches_per_order": patches**2,
+                "rms": round(float(np.sqrt(np.mean(np.concatenate(squares)))), 4),
+                "max_abs": round(worst, 4), "per_order": errors}
+    conditions = {**common, "k_min_cycles": k_min_cycles, "orders": list(orders),
+                  "frames_per_order": n_frames, "seed": seed,
+                  "A": "s e e^T + (1 - s) I/3, e in the image plane"}
+    return Calibration(table.spectral, table.order, conditions, accuracy)
+
+
+def calibrate_for(frames: np.ndarray, *, grain: str, pixel_size_mm: float, depth_mm: float,
+                  patch_px: int = 64, k_min_cycles: float = 2.0, seed: int = 0,
+                  flat: np.ndarray | None = None) -> Calibration:
+    """A calibration matched to a stack ``(frames, rows, cols)``: the grain count that gives
+    its median attenuation (found by one probe render, attenuation being linear in the
+    count) and its median open-beam counts."""
+    frames = np.asarray(frames, dtype=np.float32)
+    open_beam = frames.max(axis=0) if flat is None else np.asarray(flat, dtype=np.float32)
+    incident = float(np.median(open_beam))
+    target = float(np.median(attenuation(frames[: min(len(frames), 5)], open_beam)))
+    if not target > 0:
+        raise ImagingError("the stack shows no attenuation, so no grain density can be matched "
+                           "for the calibration")
+    patches, probe = 4, 500
+    absorbed = _render(0.0, grain=grain, n_grains=probe, patches=patches, patch_px=patch_px,
+                       pixel_size_mm=pixel_size_mm, depth_mm=depth_mm, n_frames=1,
+                       seed=seed + 5000, incident_counts=incident)
+    per_grain = float(np.mean(absorbed)) / probe
+    n_grains = max(1, int(round(target / per_grain)))
+    return calibrate(grain=grain, pixel_size_mm=pixel_size_mm, depth_mm=depth_mm,
+                     n_grains=n_grains, patch_px=patch_px, k_min_cycles=k_min_cycles,
+                     incident_counts=incident, patches=patches, seed=seed)
