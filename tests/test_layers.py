@@ -1,6 +1,7 @@
 """The package's layers: every module imports only from its own layer or below.
 
-numerics (1) <- fitting (2) <- experiment (3) <- interfaces (4).  Imports are read with
+numerics (1) <- imaging (1.5) <- fitting (2) <- experiment (3) <- interfaces (4); imaging
+(radiographs to scenes) may import numerics only.  Imports are read with
 ``ast`` from the source, all of them: at module level, inside functions and classes, and
 under ``if TYPE_CHECKING:``.  The package facade ``orientflow`` (``orientflow/__init__.py``)
 re-exports from the layers, so it counts as the top layer: no module below the interfaces
@@ -18,14 +19,15 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "orientflow"
 FACADE = "orientflow"
-NUMERICS, FITTING, EXPERIMENT, INTERFACES = 1, 2, 3, 4
-LAYER_NAMES = {NUMERICS: "numerics", FITTING: "fitting", EXPERIMENT: "experiment",
-               INTERFACES: "interfaces"}
+NUMERICS, IMAGING, FITTING, EXPERIMENT, INTERFACES = 1, 1.5, 2, 3, 4
+LAYER_NAMES = {NUMERICS: "numerics", IMAGING: "imaging", FITTING: "fitting",
+               EXPERIMENT: "experiment", INTERFACES: "interfaces"}
 # Module (or package) -> layer; a module belongs to the longest prefix that names it.
 LAYERS = {
     **{f"orientflow.{name}": NUMERICS for name in (
         "errors", "isolation", "version", "tensors", "projections", "gradients", "kinematics",
         "solution", "scores", "reference", "homogeneous", "laws", "schemes", "scenes")},
+    "orientflow.imaging": IMAGING,
     "orientflow.optimizers": FITTING,
     "orientflow.fitting": FITTING,
     "orientflow.experiment": EXPERIMENT,
@@ -44,7 +46,7 @@ def module_name(path: Path, root: Path = PACKAGE) -> str:
     return ".".join(parts)
 
 
-def layer_of(module: str) -> int | None:
+def layer_of(module: str) -> float | None:
     """The layer of ``module`` (None: a module no layer claims)."""
     if module == FACADE:
         return LAYERS[FACADE]
@@ -150,6 +152,11 @@ def test_every_layer_has_modules_and_every_module_a_layer():
     ("orientflow.scenes.generate", "def f():\n    from orientflow import __version__\n",
      "orientflow"),
     ("orientflow.fitting.objective", "import orientflow\n", "orientflow"),
+    # imaging sits below fitting, above numerics
+    ("orientflow.imaging.measure", "from orientflow.fitting.driver import fit\n",
+     "orientflow.fitting.driver"),
+    ("orientflow.scenes.io", "from orientflow.imaging.stack import read_stack\n",
+     "orientflow.imaging.stack"),
 ])
 def test_the_checker_catches_a_synthetic_back_edge(module, source, imported):
     (violation,) = check_module(source, module)

@@ -98,12 +98,12 @@ def _interpolate(field_values: np.ndarray, rows: np.ndarray, cols: np.ndarray,
 
 
 def _proposed_inlet(valid: np.ndarray, flowing: np.ndarray, open_nodes: np.ndarray) -> int:
-    share = (valid & flowing).sum(axis=1) / np.maximum(open_nodes.sum(axis=1), 1)
+    share = (valid & flowing & open_nodes).sum(axis=1) / np.maximum(open_nodes.sum(axis=1), 1)
     good = np.flatnonzero((share >= 0.8) & (open_nodes.sum(axis=1) >= 3))
     if good.size == 0:
         raise ImagingError("no patch row has grains measured and flowing across 80 % of the "
-                           "open width, so no inlet row can be proposed; check the masks or "
-                           "give --inlet-row")
+                           "width away from walls, so no inlet row can be proposed; check the "
+                           "masks or give --inlet-row")
     return int(good[0])
 
 
@@ -235,8 +235,8 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     upward = v < 0
     v = np.where(upward, 0.0, v)
 
-    flowing = v > max(3.0 * noise_mm_s, 1e-3 * float(v.max(initial=0.0)))
-    open_nodes = ~centre_in_wall
+    flowing = v > max(noise_mm_s, 1e-3 * float(v.max(initial=0.0)))
+    open_nodes = ~(centre_in_wall | near_wall)
     first = (settings.inlet_row if settings.inlet_row is not None
              else _proposed_inlet(valid, flowing, open_nodes))
     if not 0 <= first <= valid.shape[0] - 3:

@@ -7,10 +7,11 @@ this module adds:
 
 - **Validation from the data's own distribution.**  On raw radiographs the correlation
   peak-to-peak ratio sits near 1, so a fixed signal-to-noise threshold (OpenPIV's 1.05 or
-  1.3) flags almost everything.  A vector is flagged when its signal-to-noise is far in the
-  lower tail of the pair's own distribution or when it departs from the median of its
-  neighbours by far more than is typical for the pair (the normalised median test), both
-  cut at ``median +- k * 1.4826 * MAD`` of the pair's values.
+  1.3) flags almost everything.  A vector is flagged when its signal-to-noise (the last
+  pass's peak-to-mean ratio, judged in logs) is far in the lower tail of the pair's own
+  distribution, or when it departs from the median of its neighbours by far more than is
+  typical for the pair (the normalised median test, never below the classic 2), both cut
+  at ``median +- k * 1.4826 * MAD`` of the pair's values.
 - **Outlier replacement** by the mean of valid neighbours, repeated until filled.
 - **Ensemble averaging** over frame pairs of the validated vectors, with their scatter: the
   noise of the mean per node.
@@ -139,7 +140,9 @@ def median_residual(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 def validate(u: np.ndarray, v: np.ndarray, sig2noise: np.ndarray, piv: PIVSettings
              ) -> tuple[np.ndarray, dict[str, float]]:
     """Vectors that pass both tests, ``(n_rows, n_cols)`` bool, and the thresholds used."""
-    s2n_cut = _robust_cut(sig2noise[sig2noise > 0], piv.sig2noise_k, "lower")
+    # The peak-to-mean ratio spreads over decades: its distribution is judged in logs.
+    positive = sig2noise[sig2noise > 0]
+    s2n_cut = float(np.exp(_robust_cut(np.log(positive), piv.sig2noise_k, "lower")))
     residual = median_residual(u, v)
     # Below 2 (the classic threshold of the normalised median test) a vector is never
     # flagged: on a clean field the residuals' spread is tiny and its tail would cut valid
@@ -177,7 +180,7 @@ def pair_displacement(frame_a: np.ndarray, frame_b: np.ndarray, piv: PIVSettings
     OpenPIV's passes (``first_pass``, then ``multipass_img_deform``) run with its own
     validation switched off; a last pass of the smallest window on both images deformed
     symmetrically by the field so far gives the residual displacement and the
-    signal-to-noise (peak to second peak) that OpenPIV's multipass does not return.
+    signal-to-noise (peak to mean) that OpenPIV's multipass does not return.
     """
     windef = _openpiv()
     settings = _windef_settings(windef, piv)
@@ -189,19 +192,29 @@ def pair_displacement(frame_a: np.ndarray, frame_b: np.ndarray, piv: PIVSettings
     contrast = contrast if contrast > 0 else 1.0
     a, b = (a - level) / contrast, (b - level) / contrast
     x, y, u, v, _ = windef.first_pass(a, b, settings)
-    u, v = np.ma.masked_array(u, mask=False), np.ma.masked_array(v, mask=False)
     for iteration in range(1, len(piv.windows)):
-        x, y, u, v, _, _ = windef.multipass_img_deform(a, b, iteration, x, y, u, v, settings)
+        # A window without a correlation peak comes back NaN; the next pass's predictor
+        # must be finite everywhere, so such vectors take their neighbours' mean.
+        u, v = _finite(u, v)
+        x, y, u, v, _, _ = windef.multipass_img_deform(
+            a, b, iteration, x, y, np.ma.masked_array(u, mask=False),
+            np.ma.masked_array(v, mask=False), settings)
     rows_px, cols_px = np.asarray(y, dtype=float)[:, 0], np.asarray(x, dtype=float)[0, :]
     u = np.ma.filled(u, np.nan).astype(float)
     v = np.ma.filled(v, np.nan).astype(float)
     # OpenPIV's windef gives v positive towards increasing rows (down) before any
     # coordinate transform: the scene's convention already.
-    du, dv, sig2noise = _checking_pass(a, b, rows_px, cols_px, np.nan_to_num(u),
-                                       np.nan_to_num(v), piv)
+    du, dv, sig2noise = _checking_pass(a, b, rows_px, cols_px, *_finite(u, v), piv)
     u, v = u + du, v + dv
     valid, thresholds = validate(u, v, sig2noise, piv)
     return PairField(rows_px, cols_px, u, v, sig2noise, valid), thresholds
+
+
+def _finite(u: Any, v: Any) -> tuple[np.ndarray, np.ndarray]:
+    u = np.ma.filled(u, np.nan).astype(float)
+    v = np.ma.filled(v, np.nan).astype(float)
+    finite = np.isfinite(u) & np.isfinite(v)
+    return replace_outliers(u, finite), replace_outliers(v, finite)
 
 
 def _checking_pass(a: np.ndarray, b: np.ndarray, rows_px: np.ndarray, cols_px: np.ndarray,
@@ -225,7 +238,7 @@ def _checking_pass(a: np.ndarray, b: np.ndarray, rows_px: np.ndarray, cols_px: n
                                               order=3, mode="nearest")
     du, dv, sig2noise = extended_search_area_piv(
         a_back, b_forward, window_size=window, overlap=overlap, search_area_size=window,
-        sig2noise_method="peak2peak", width=2, subpixel_method="gaussian",
+        sig2noise_method="peak2mean", width=2, subpixel_method="gaussian",
         correlation_method="circular", use_vectorized=True)
     shape = tuple(get_field_shape(a.shape, window, overlap))
     return (np.reshape(du, shape).astype(float), np.reshape(dv, shape).astype(float),
