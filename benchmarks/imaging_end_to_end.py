@@ -1,0 +1,209 @@
+"""Synthetic radiographs -> orientflow.imaging.measure -> a fitted law, against known truth.
+
+A sequence the tests never use (another hopper: outlet 15 mm; 20,000 rice grains; seed 11;
+512 x 512 px at 0.25 mm, 100 frames at 100 Hz; Jeffery's equation with rotary diffusion
+psi = 0.5, so the true law is lam = Jeffery's lambda, psi = 0.5 at every node) is rendered
+by orientflow.imaging.synthetic, measured (calibration matched to the stack, then
+orientation and velocity) and compared with its truth (orientflow.imaging.accuracy).  Then:
+
+- the **noise floor**: E_A of the true law on the same scene with the truth's Q in place of
+  the measured one (the model's own error: quadratic closure, lift, grid);
+- the true law's E_A on the measured scene, at its true parameters and fitted (lam_b and
+  psi_c of LinearZeta free, from lam_b = psi_c = 1, Nelder-Mead);
+- the CPU time of measuring the stack (orientation and velocity, the calibration apart),
+  pinned to one core when run under ``taskset -c 0``, with the machine's load.
+
+    nice taskset -c 0 .venv/bin/python benchmarks/imaging_end_to_end.py      # ~3-5 min
+    .venv/bin/python benchmarks/imaging_end_to_end.py --quick                 # CI size, no fit
+Markdown to stdout and benchmarks/out/imaging_end_to_end.md, figure imaging_end_to_end.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+from _common import OUT, header, markdown_table, publish, quick_argument
+
+from orientflow.fitting.driver import fit
+from orientflow.imaging import synthetic
+from orientflow.imaging.accuracy import accuracy, truth_on_nodes
+from orientflow.imaging.calibration import calibrate_for
+from orientflow.imaging.measure import measure
+from orientflow.laws import LinearZeta
+from orientflow.optimizers import NelderMead
+from orientflow.projections import from_symmetry_axis, traceless_form
+from orientflow.scenes.hopper import kinematic_hopper
+from orientflow.scenes.importers import from_arrays
+from orientflow.schemes import solve
+from orientflow.scores import score
+
+FULL = {"grain": "rice", "n_grains": 20000, "n_frames": 100, "shape": (512, 512),
+        "pixel_size_mm": 0.25, "fps_hz": 100.0, "depth_mm": 15.0, "seed": 11, "cell_px": 16,
+        "rotary_diffusion_psi": 0.5}
+QUICK = {"grain": "rice", "n_grains": 3000, "n_frames": 10, "shape": (256, 256),
+         "pixel_size_mm": 0.5, "fps_hz": 50.0, "depth_mm": 10.0, "seed": 11, "cell_px": 16,
+         "rotary_diffusion_psi": 0.5}
+
+
+def true_law(r_g: float, psi: float) -> LinearZeta:
+    """Jeffery's lambda and a constant psi as a LinearZeta law (lam_a = lam_b, psi_a = psi_b
+    = 0)."""
+    lam_over_r = synthetic.jeffery_lambda(r_g) / r_g
+    return LinearZeta(lam_a=lam_over_r, lam_b=lam_over_r, psi_a=0.0, psi_b=0.0, psi_c=psi)
+
+
+def truth_scene(measured, truth):
+    """The measured scene with the truth's Q (spectral convention) in place of the
+    measurement: what a perfect orientation measurement would give on this grid."""
+    scene = measured.scene
+    A2D = truth_on_nodes(measured, truth).A2D
+    known = np.isfinite(A2D).all(axis=(-2, -1))
+    Q = from_symmetry_axis(traceless_form(np.where(known[..., None, None], A2D, 0.5 * np.eye(2))),
+                           scene.r_g, "spectral")
+    valid = (np.ones(scene.shape, bool) if scene.measurement_valid is None
+             else np.asarray(scene.measurement_valid, bool)) & known
+    return from_arrays(scene.x, scene.y, scene.u, scene.v, Q[..., 0, 0], Q[..., 0, 1],
+                       scene.r_g, convention="spectral", name="truth_q", window=scene.window,
+                       measurement_valid=valid, A_inlet=scene.A_inlet)
+
+
+def e_a(scene, law) -> float:
+    return float(score(solve(scene, law), scene).e_a)
+
+
+def figure(measured, truth, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from orientflow.projections import ordering_2d, principal_angle, to_symmetry_axis, visual_form
+
+    scene = measured.scene
+    on_nodes = truth_on_nodes(measured, truth)
+    T = visual_form(to_symmetry_axis(scene.measurement, scene.r_g, "spectral"))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    extent = (scene.x[0], scene.x[-1], scene.y[-1], scene.y[0])
+    speed = np.hypot(scene.v, scene.u)
+    image = axes[0].imshow(speed - np.hypot(on_nodes.u_mm_s, on_nodes.v_mm_s), extent=extent,
+                           cmap="RdBu_r")
+    axes[0].set_title("measured - true speed, mm/s")
+    fig.colorbar(image, ax=axes[0])
+    axes[1].quiver(scene.x, scene.y, np.cos(principal_angle(on_nodes.A2D)),
+                   np.sin(principal_angle(on_nodes.A2D)), color="k", pivot="mid",
+                   headwidth=0, headlength=0, headaxislength=0, label="truth")
+    axes[1].quiver(scene.x, scene.y, np.cos(principal_angle(T)), np.sin(principal_angle(T)),
+                   color="r", pivot="mid", headwidth=0, headlength=0, headaxislength=0,
+                   alpha=0.7, label="measured")
+    axes[1].invert_yaxis()
+    axes[1].set_aspect("equal")
+    axes[1].legend(loc="lower right", fontsize=8)
+    axes[1].set_title("symmetry axes (black: truth, red: measured)")
+    valid = (np.ones(scene.shape, bool) if scene.measurement_valid is None
+             else np.asarray(scene.measurement_valid, bool))
+    axes[2].scatter(ordering_2d(on_nodes.A2D)[valid], ordering_2d(T)[valid], s=6)
+    axes[2].plot([0, 1], [0, 1], "k--", lw=1)
+    axes[2].set_xlabel("true 2D order")
+    axes[2].set_ylabel("calibrated |Q|")
+    axes[2].set_title("calibrated |Q| against the truth")
+    for axis in axes[:2]:
+        axis.set_xlabel("x, mm")
+        axis.set_ylabel("y, mm (down)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    quick_argument(parser)  # CI size (256 x 256, 3,000 grains, 10 frames), no fit
+    parser.add_argument("--budget", type=int, default=60, help="fit evaluations")
+    args = parser.parse_args()
+    options = QUICK if args.quick else FULL
+    psi = float(options["rotary_diffusion_psi"])
+    hopper = kinematic_hopper(width=130.0, outlet_width=15.0, nx=78, ny=100)
+
+    start = time.process_time()
+    sequence = synthetic.synthesize(hopper, **options)
+    synth_cpu = time.process_time() - start
+    print(f"synthesised {sequence.frames.shape} in {synth_cpu:.1f} s CPU", file=sys.stderr)
+    pixel, fps = options["pixel_size_mm"], options["fps_hz"]
+
+    start = time.process_time()
+    calibration = calibrate_for(sequence.frames, grain="rice", pixel_size_mm=pixel,
+                                depth_mm=options["depth_mm"], flat=sequence.open_beam)
+    calibration_cpu = time.process_time() - start
+    load_before = os.getloadavg()[0]
+    start, wall = time.process_time(), time.perf_counter()
+    measured = measure(sequence.frames, pixel_size_mm=pixel, fps_hz=fps, grain="rice",
+                       flat=sequence.open_beam, calibration=calibration, name="measured")
+    measure_cpu, measure_wall = time.process_time() - start, time.perf_counter() - wall
+    load_after = os.getloadavg()[0]
+    errors = accuracy(measured, sequence.truth)
+    print(json.dumps(errors), file=sys.stderr)
+
+    law = true_law(measured.scene.r_g, psi)
+    floor = e_a(truth_scene(measured, sequence.truth), law)
+    at_truth = e_a(measured.scene, law)
+    fitted_row = ["(not run with --quick)"] * 3
+    fitted_value = float("nan")
+    if not args.quick:
+        start_law = LinearZeta(**{**law.values, "lam_b": 1.0, "psi_c": 1.0})
+        result = fit([measured.scene], start_law, NelderMead(budget=args.budget), objective="e_a",
+                     free=["lam_b", "psi_c"], uncertainty=False, progress_interval_s=None,
+                     solve_options={"on_failure": "mask"})
+        fitted_value = float(result.best_value)
+        best = result.best_law.values
+        fitted_row = [f"{best['lam_b'] * measured.scene.r_g:.3f}", f"{best['psi_c']:.3f}",
+                      f"{100 * fitted_value:.2f} %"]
+
+    lines = header("nice taskset -c 0 .venv/bin/python benchmarks/imaging_end_to_end.py"
+                   + (" --quick" if args.quick else ""))
+    provenance = measured.scene.provenance
+    lines += [f"Sequence: {options['shape'][0]} x {options['shape'][1]} px at {pixel} mm, "
+              f"{options['n_frames']} frames at {fps:g} Hz, {options['n_grains']} rice grains, "
+              f"hopper 130 mm wide with a 15 mm outlet, seed {options['seed']}, Jeffery + "
+              f"rotary diffusion psi = {psi}; synthesised in {synth_cpu:.1f} s CPU.", "",
+              f"Measuring (orientation + velocity): **{measure_cpu:.1f} s CPU** "
+              f"({measure_wall:.1f} s wall; orientation "
+              f"{measured.timings_s['orientation']:.1f} s, velocity "
+              f"{measured.timings_s['velocity']:.1f} s; frame gaps "
+              f"{provenance['velocity']['frame_gaps']}); load average {load_before:.1f} before, "
+              f"{load_after:.1f} after.  Calibration (matched to the stack): "
+              f"{calibration_cpu:.1f} s CPU, accuracy per patch rms "
+              f"{calibration.accuracy['rms']} over {calibration.accuracy['frames_averaged']} "
+              "frames.", ""]
+    lines.append(markdown_table(
+        ["quantity", "measured", "target"],
+        [["velocity rms error / max speed (flowing nodes in the window)",
+          f"{100 * errors['velocity_rms_over_max_speed']:.1f} % "
+          f"({errors['velocity_nodes']} nodes, max {errors['max_speed_mm_s']:.0f} mm/s)",
+          "<= 10 %"],
+         ["mean axial-angle error where the true order > 0.2",
+          f"{errors['angle_mean_abs_rad']:.3f} rad ({errors['angle_nodes']} nodes)",
+          "<= 0.15 rad"],
+         ["calibrated \\|Q\\| - true order: mean / mean abs / rms",
+          f"{errors['order_mean_error']:+.3f} / {errors['order_mean_abs_error']:.3f} / "
+          f"{errors['order_rms_error']:.3f} ({errors['order_nodes']} nodes, true mean "
+          f"{errors['true_order_mean']:.2f})", "mean abs <= 0.1"],
+         ["E_A, true law, truth's Q (noise floor)", f"{100 * floor:.2f} %", ""],
+         ["E_A, true law at true parameters, measured Q", f"{100 * at_truth:.2f} %",
+          "<= floor + 2 pp"],
+         ["E_A, true law fitted to the measured scene", fitted_row[2], "<= floor + 2 pp"],
+         ["recovered lam (true " f"{synthetic.jeffery_lambda(measured.scene.r_g):.3f})",
+          fitted_row[0], ""],
+         ["recovered psi (true " f"{psi})", fitted_row[1], ""]]))
+    OUT.mkdir(parents=True, exist_ok=True)
+    name = "imaging_end_to_end" + ("_quick" if args.quick else "")
+    figure(measured, sequence.truth, OUT / f"{name}.png")
+    publish("\n".join(lines) + "\n", f"{name}.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
