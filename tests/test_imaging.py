@@ -45,6 +45,21 @@ def test_white_noise_reads_isotropic_once_components_are_averaged_and_debiased()
     assert average.debiased_magnitude().mean() < 0.01
 
 
+def test_noise_of_the_mean_covers_identical_and_independent_frames():
+    rng = np.random.default_rng(2)
+    one_view = rng.normal(scale=0.1, size=(1, 200))
+    frozen = FrameAverage.of(np.repeat(one_view, 10, axis=0), np.zeros((10, 200)))
+    moving = FrameAverage.of(rng.normal(scale=0.1, size=(10, 200)), np.zeros((10, 200)))
+    frame_noise = 2 * 0.1**2  # 2 (var Q11 + var Q12) of one frame
+    # Identical frames: the scatter is 0 and the mean keeps a whole frame's noise.
+    np.testing.assert_allclose(frozen.mean_square_error(frame_noise), frame_noise)
+    # Independent frames: frame_noise / n at best; the scatter of 10 frames is itself noisy
+    # (+-47 % per node) and the clip at frame_noise / n lifts the median (measured 1.5x).
+    median = np.median(moving.mean_square_error(frame_noise))
+    assert frame_noise / 10 <= median < 2 * frame_noise / 10
+    assert np.all(frozen.mean_square_error() == 0)  # what the scatter alone would claim
+
+
 def test_patch_grid_centres_and_errors():
     grid = PatchGrid.covering((100, 120), 32, 16, roi=(4, 100, 8, 120))
     rows, cols = grid.centres_px()
@@ -192,9 +207,9 @@ def test_end_to_end_errors_on_a_ci_sized_sequence(ci_sequence, ci_measurement):
     from orientflow.imaging.accuracy import accuracy
 
     errors = accuracy(ci_measurement, ci_sequence.truth)
-    # Measured on this sequence (10 frames): velocity 0.031 of the max speed, angle 0.136 rad,
-    # calibrated |Q| mean absolute error 0.155 (biased +0.09: the slow upper rows barely
-    # change over 10 frames, so their noise neither averages out nor is seen in the scatter).
+    # Measured on this sequence (10 frames): velocity 0.03 of the max speed, angle 0.13 rad,
+    # calibrated |Q| mean absolute error 0.16 (bias +0.05: the slow upper rows barely change
+    # over 10 frames, so their noise does not average out).
     # The bounds leave room for other BLAS/FFT round-off, not for a broken method (a 90-degree
     # convention slip gives an angle error near pi/2, a missing calibration |Q| error 0.21).
     assert errors["velocity_rms_over_max_speed"] < 0.06

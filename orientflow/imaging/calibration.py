@@ -76,17 +76,20 @@ def calibrate(*, grain: str, pixel_size_mm: float, depth_mm: float, n_grains: in
     common: dict[str, Any] = {
         "grain": grain, "n_grains": n_grains, "patches": patches, "patch_px": patch_px,
         "pixel_size_mm": pixel_size_mm, "depth_mm": depth_mm, "incident_counts": incident_counts}
-    spectral = []
+    spectral, frame_noise = [], []
     for index, order in enumerate(orders):
         Q11, Q12 = _patch_q(_render(order, n_frames=n_frames, seed=seed + index, **common),
                             patch_px, k_min_cycles)
         spectral.append(float(np.sqrt(2.0) * np.hypot(Q11.mean(), Q12.mean())))
+        # Every patch of every frame is an independent view of the same order.
+        frame_noise.append(float(2.0 * (Q11.var() + Q12.var())))
     spectral_table = np.maximum.accumulate(np.asarray(spectral))
     if np.any(np.diff(spectral_table) <= 0):
         raise ImagingError(f"the spectral |Q| of {grain} at {pixel_size_mm} mm/px does not grow "
                            f"with the grains' order ({np.round(spectral, 3).tolist()}); the "
                            "grains are too small or too crowded for these patches")
-    table = Calibration(tuple(float(s) for s in spectral_table), tuple(orders))
+    table = Calibration(tuple(float(s) for s in spectral_table), tuple(orders),
+                        frame_noise=tuple(frame_noise))
     errors: dict[str, Any] = {}
     worst = 0.0
     squares = []
@@ -94,7 +97,8 @@ def calibrate(*, grain: str, pixel_size_mm: float, depth_mm: float, n_grains: in
         Q11, Q12 = _patch_q(_render(order, n_frames=accuracy_frames,
                                     seed=seed + 1000 + index, **common), patch_px, k_min_cycles)
         average = FrameAverage.of(Q11, Q12)
-        calibrated = table.order_of(average.debiased_magnitude())
+        calibrated = table.order_of(
+            average.debiased_magnitude(table.frame_noise_at(average.magnitude)))
         error = calibrated - order
         errors[f"{order:g}"] = {"bias": round(float(error.mean()), 4),
                                 "rms": round(float(np.sqrt(np.mean(error**2))), 4)}
@@ -106,7 +110,7 @@ def calibrate(*, grain: str, pixel_size_mm: float, depth_mm: float, n_grains: in
     conditions = {**common, "k_min_cycles": k_min_cycles, "orders": list(orders),
                   "frames_per_order": n_frames, "seed": seed,
                   "A": "s e e^T + (1 - s) I/3, e in the image plane"}
-    return Calibration(table.spectral, table.order, conditions, accuracy)
+    return Calibration(table.spectral, table.order, conditions, accuracy, table.frame_noise)
 
 
 def calibrate_for(frames: np.ndarray, *, grain: str, pixel_size_mm: float, depth_mm: float,

@@ -268,6 +268,8 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
                              "order"} if calibration is None else
                             {"calibrated": True, "spectral": list(calibration.spectral),
                              "order": list(calibration.order),
+                             "frame_noise": (list(calibration.frame_noise)
+                                             if calibration.frame_noise else None),
                              "conditions": calibration.conditions,
                              "accuracy": calibration.accuracy}),
         },

@@ -160,14 +160,37 @@ class FrameAverage:
         return SQRT2 * np.hypot(self.Q11, self.Q12)
 
     @property
-    def standard_error(self) -> np.ndarray:
-        """The noise of ``|Q|_F`` of the means, ``sqrt(2 (s11^2 + s12^2) / n)``."""
-        return np.sqrt(2.0 * (self.scatter11**2 + self.scatter12**2) / self.n_frames)
+    def scatter(self) -> np.ndarray:
+        """The mean square scatter of Q over frames in ``|Q|_F`` units,
+        ``2 (s11^2 + s12^2)``."""
+        return 2.0 * (self.scatter11**2 + self.scatter12**2)
 
-    def debiased_magnitude(self) -> np.ndarray:
-        """``|Q|_F`` with the noise's mean square taken out: a noisy isotropic patch reads
-        about 0, not the noise level."""
-        return np.sqrt(np.maximum(self.magnitude**2 - self.standard_error**2, 0.0))
+    @property
+    def standard_error(self) -> np.ndarray:
+        """The noise of ``|Q|_F`` of the means if frames are independent,
+        ``sqrt(2 (s11^2 + s12^2) / n)``."""
+        return np.sqrt(self.scatter / self.n_frames)
+
+    def mean_square_error(self, frame_noise: np.ndarray | None = None) -> np.ndarray:
+        """The mean square noise of the means (``|Q|_F`` units), ``(n_rows, n_cols)``.
+
+        Without ``frame_noise`` the frames are taken as independent (``scatter / n``).  With
+        it (the mean square noise of one frame's Q, from a calibration) frames may be
+        correlated, as in slowly flowing regions where grains barely move between frames:
+        for equally correlated frames the scatter over frames is ``frame_noise (1 - rho)``
+        and the mean's noise ``frame_noise (1 + (n - 1) rho) / n``, so the mean's noise is
+        ``frame_noise - scatter (n - 1) / n``, between ``frame_noise / n`` (independent
+        frames) and ``frame_noise`` (identical frames).
+        """
+        if frame_noise is None:
+            return self.scatter / self.n_frames
+        n = self.n_frames
+        return np.clip(frame_noise - self.scatter * (n - 1) / n, frame_noise / n, frame_noise)
+
+    def debiased_magnitude(self, frame_noise: np.ndarray | None = None) -> np.ndarray:
+        """``|Q|_F`` with the noise's mean square taken out (see :meth:`mean_square_error`):
+        a noisy isotropic patch reads about 0, not the noise level."""
+        return np.sqrt(np.maximum(self.magnitude**2 - self.mean_square_error(frame_noise), 0.0))
 
 
 @dataclass(frozen=True)
@@ -183,13 +206,23 @@ class Calibration:
     order: tuple[float, ...]
     conditions: dict[str, Any] = field(default_factory=dict)
     accuracy: dict[str, Any] = field(default_factory=dict)
+    frame_noise: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         spectral, order = np.asarray(self.spectral), np.asarray(self.order)
         if (spectral.shape != order.shape or spectral.size < 2
-                or np.any(np.diff(spectral) <= 0) or np.any(np.diff(order) < 0)):
+                or np.any(np.diff(spectral) <= 0) or np.any(np.diff(order) < 0)
+                or (self.frame_noise is not None and len(self.frame_noise) != spectral.size)):
             raise ImagingError("a calibration needs at least two points with spectral |Q| "
-                               "increasing and order not decreasing")
+                               "increasing and order not decreasing (and one frame noise "
+                               "per point, if any)")
+
+    def frame_noise_at(self, spectral_magnitude: np.ndarray) -> np.ndarray | None:
+        """One frame's mean square noise of Q (``|Q|_F`` units) at a spectral ``|Q|_F``, or
+        None if the calibration has none."""
+        if self.frame_noise is None:
+            return None
+        return np.interp(spectral_magnitude, self.spectral, self.frame_noise)
 
     def order_of(self, spectral_magnitude: np.ndarray) -> np.ndarray:
         """The grains' order for a debiased spectral ``|Q|_F``, same shape, in [0, 1]."""
@@ -199,7 +232,7 @@ class Calibration:
         """Calibrated ``(Q11, Q12)`` (spectral convention): the mean's direction with the
         calibrated magnitude."""
         magnitude = average.magnitude
-        target = self.order_of(average.debiased_magnitude())
+        target = self.order_of(average.debiased_magnitude(self.frame_noise_at(magnitude)))
         with np.errstate(invalid="ignore", divide="ignore"):
             scale = np.where(magnitude > 0, target / magnitude, 0.0)
         return average.Q11 * scale, average.Q12 * scale
@@ -211,8 +244,10 @@ class Calibration:
     def from_json(cls, text: str, where: str = "calibration") -> Calibration:
         try:
             data = json.loads(text)
+            noise = data.get("frame_noise")
             return cls(tuple(data["spectral"]), tuple(data["order"]),
-                       dict(data.get("conditions", {})), dict(data.get("accuracy", {})))
+                       dict(data.get("conditions", {})), dict(data.get("accuracy", {})),
+                       None if noise is None else tuple(noise))
         except (ValueError, KeyError, TypeError):
             raise ImagingError(f"{where}: not a calibration (JSON with increasing 'spectral' "
                                "and 'order' lists)") from None
