@@ -57,7 +57,7 @@ def test_noise_of_the_mean_covers_identical_and_independent_frames():
     # (+-47 % per node) and the clip at frame_noise / n lifts the median (measured 1.5x).
     median = np.median(moving.mean_square_error(frame_noise))
     assert frame_noise / 10 <= median < 2 * frame_noise / 10
-    assert np.all(frozen.mean_square_error() == 0)  # what the scatter alone would claim
+    assert np.all(frozen.mean_square_error() < 1e-30)  # the scatter alone: 0 (round-off)
 
 
 def test_patch_grid_centres_and_errors():
