@@ -6,8 +6,9 @@ psi = 0.5, so the true law is lam = Jeffery's lambda, psi = 0.5 at every node) i
 by orientflow.imaging.synthetic, measured (calibration matched to the stack, then
 orientation and velocity) and compared with its truth (orientflow.imaging.accuracy).  Then:
 
-- the **noise floor**: E_A of the true law on the same scene with the truth's Q in place of
-  the measured one (the model's own error: quadratic closure, lift, grid);
+- the **noise floor**: E_A of the true law on the same grid and window with the truth in
+  place of every measurement (velocity, Q, the inlet's 3D tensors): the model's own error
+  (quadratic closure, grid, the truth's sampling);
 - the true law's E_A on the measured scene, at its true parameters and fitted (lam_b and
   psi_c of LinearZeta free, from lam_b = psi_c = 1, Nelder-Mead);
 - the CPU time of measuring the stack (orientation and velocity, the calibration apart),
@@ -58,18 +59,21 @@ def true_law(r_g: float, psi: float) -> LinearZeta:
 
 
 def truth_scene(measured, truth):
-    """The measured scene with the truth's Q (spectral convention) in place of the
-    measurement: what a perfect orientation measurement would give on this grid."""
+    """The measured scene's grid and window with the truth everywhere: the true velocity,
+    the truth's Q (spectral convention) as the measurement and the truth's 3D tensors as the
+    inlet.  The true law's E_A on it is the floor no measurement can beat (the model's own
+    error on this grid: quadratic closure, discretisation, the truth's sampling)."""
     scene = measured.scene
-    A2D = truth_on_nodes(measured, truth).A2D
-    known = np.isfinite(A2D).all(axis=(-2, -1))
-    Q = from_symmetry_axis(traceless_form(np.where(known[..., None, None], A2D, 0.5 * np.eye(2))),
-                           scene.r_g, "spectral")
+    on_nodes = truth_on_nodes(measured, truth)
+    known = np.isfinite(on_nodes.A).all(axis=(-2, -1))
+    A2D = np.where(known[..., None, None], on_nodes.A2D, 0.5 * np.eye(2))
+    Q = from_symmetry_axis(traceless_form(A2D), scene.r_g, "spectral")
     valid = (np.ones(scene.shape, bool) if scene.measurement_valid is None
              else np.asarray(scene.measurement_valid, bool)) & known
-    return from_arrays(scene.x, scene.y, scene.u, scene.v, Q[..., 0, 0], Q[..., 0, 1],
-                       scene.r_g, convention="spectral", name="truth_q", window=scene.window,
-                       measurement_valid=valid, A_inlet=scene.A_inlet)
+    inlet = np.where(known[0, :, None, None], on_nodes.A[0], scene.A_inlet)
+    return from_arrays(scene.x, scene.y, on_nodes.u_mm_s, on_nodes.v_mm_s, Q[..., 0, 0],
+                       Q[..., 0, 1], scene.r_g, convention="spectral", name="truth",
+                       window=scene.window, measurement_valid=valid, A_inlet=inlet)
 
 
 def e_a(scene, law) -> float:
@@ -191,7 +195,7 @@ def main() -> int:
           f"{errors['order_mean_error']:+.3f} / {errors['order_mean_abs_error']:.3f} / "
           f"{errors['order_rms_error']:.3f} ({errors['order_nodes']} nodes, true mean "
           f"{errors['true_order_mean']:.2f})", "mean abs <= 0.1"],
-         ["E_A, true law, truth's Q (noise floor)", f"{100 * floor:.2f} %", ""],
+         ["E_A, true law on the truth (noise floor)", f"{100 * floor:.2f} %", ""],
          ["E_A, true law at true parameters, measured Q", f"{100 * at_truth:.2f} %",
           "<= floor + 2 pp"],
          ["E_A, true law fitted to the measured scene", fitted_row[2], "<= floor + 2 pp"],

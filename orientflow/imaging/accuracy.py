@@ -42,10 +42,12 @@ ORDERED = 0.2
 
 @dataclass(frozen=True)
 class TruthOnNodes:
-    """The truth on a measured scene's nodes, all ``(ny, nx)`` (A2D ``(ny, nx, 2, 2)``)."""
+    """The truth on a measured scene's nodes, all ``(ny, nx)`` (``A`` ``(ny, nx, 3, 3)``, its
+    projection ``A2D`` ``(ny, nx, 2, 2)``; NaN where no grain was seen)."""
 
     u_mm_s: np.ndarray
     v_mm_s: np.ndarray
+    A: np.ndarray
     A2D: np.ndarray
     grains: np.ndarray
 
@@ -81,7 +83,7 @@ def truth_on_nodes(measurement: Any, truth: Any) -> TruthOnNodes:
                                   indexing="ij"), axis=-1)
     u = RegularGridInterpolator((truth.y_mm, truth.x_mm), truth.u_mm_s)(points)
     v = RegularGridInterpolator((truth.y_mm, truth.x_mm), truth.v_mm_s)(points)
-    return TruthOnNodes(u[rows], v[rows], project_2d(A)[rows], count_sum[rows])
+    return TruthOnNodes(u[rows], v[rows], A[rows], project_2d(A)[rows], count_sum[rows])
 
 
 def accuracy(measurement: Any, truth: Any) -> dict[str, float]:

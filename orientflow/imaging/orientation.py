@@ -29,6 +29,7 @@ import scipy.fft
 from orientflow.imaging.stack import ImagingError
 
 SQRT2 = float(np.sqrt(2.0))
+MIN_ORDER = 1e-3  # calibrated |Q| floor: keeps a noisy node's direction
 
 
 @dataclass(frozen=True)
@@ -233,6 +234,9 @@ class Calibration:
         calibrated magnitude."""
         magnitude = average.magnitude
         target = self.order_of(average.debiased_magnitude(self.frame_noise_at(magnitude)))
+        # Where the noise swallows the order the direction is still the best guess: kept, at
+        # a magnitude too small to matter (a zero tensor would have no angle at all).
+        target = np.maximum(target, MIN_ORDER)
         with np.errstate(invalid="ignore", divide="ignore"):
             scale = np.where(magnitude > 0, target / magnitude, 0.0)
         return average.Q11 * scale, average.Q12 * scale
