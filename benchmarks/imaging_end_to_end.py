@@ -179,9 +179,12 @@ def main() -> int:
               f"{measured.timings_s['velocity']:.1f} s; frame gaps "
               f"{provenance['velocity']['frame_gaps']}); load average {load_before:.1f} before, "
               f"{load_after:.1f} after.  Calibration (matched to the stack): "
-              f"{calibration_cpu:.1f} s CPU, accuracy per patch rms "
-              f"{calibration.accuracy['rms']} over {calibration.accuracy['frames_averaged']} "
-              "frames.", ""]
+              f"{calibration_cpu:.1f} s CPU for {calibration.conditions['n_grains']} grains "
+              f"per {calibration.conditions['patches']} x {calibration.conditions['patches']} "
+              f"patches; spectral |Q| {' / '.join(f'{v:.3f}' for v in calibration.spectral)} "
+              f"at orders {' / '.join(f'{v:g}' for v in calibration.order)}; accuracy per "
+              f"patch rms {calibration.accuracy['rms']} (largest {calibration.accuracy['max_abs']})"
+              f" over {calibration.accuracy['frames_averaged']} frames.", ""]
     lines.append(markdown_table(
         ["quantity", "measured", "target"],
         [["velocity rms error / max speed (flowing nodes in the window)",

@@ -13,7 +13,8 @@ with the truth stored beside the frames:
   order exceeds 0.2;
 - **|Q|**: the mean and rms of ``|Q_measured|_F - order_true`` over measured nodes.
 
-The truth of a patch is the grain-count-weighted mean of the truth cells it covers, so the
+The truth of a patch is the mean of the truth cells it covers, weighted by their grain
+counts and by the squared Hann window the spectrum applies (averaged over each cell), so the
 patch grid must be aligned with the truth's cells (``step``, ``size`` and the patch origin
 multiples of ``cell_px``).
 """
@@ -68,12 +69,17 @@ def truth_on_nodes(measurement: Any, truth: Any) -> TruthOnNodes:
     count_sum = np.zeros((n_rows, n_cols))
     r_first = grid.row0 // cell + np.arange(n_rows) * (grid.step // cell)
     c_first = grid.col0 // cell + np.arange(n_cols) * (grid.step // cell)
+    # Cells weighted as the spectrum weights the patch's pixels: by the squared Hann window.
+    hann = np.hanning(grid.size + 2)[1:-1] ** 2
+    cell_weight = hann.reshape(per, cell).mean(axis=1)
+    cell_weight = cell_weight / cell_weight.max()
     for dr in range(per):
         for dc in range(per):
             rr = np.clip(r_first + dr, 0, counts.shape[0] - 1)
             cc = np.clip(c_first + dc, 0, counts.shape[1] - 1)
-            A_sum += weighted[rr[:, None], cc[None, :]]
-            count_sum += counts[rr[:, None], cc[None, :]]
+            weight = cell_weight[dr] * cell_weight[dc]
+            A_sum += weight * weighted[rr[:, None], cc[None, :]]
+            count_sum += weight * counts[rr[:, None], cc[None, :]]
     with np.errstate(invalid="ignore", divide="ignore"):
         A = A_sum / count_sum[..., None, None]
     pixel = float(measurement.scene.provenance["pixel_size_mm"])
