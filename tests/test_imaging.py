@@ -207,14 +207,14 @@ def test_end_to_end_errors_on_a_ci_sized_sequence(ci_sequence, ci_measurement):
     from orientflow.imaging.accuracy import accuracy
 
     errors = accuracy(ci_measurement, ci_sequence.truth)
-    # Measured on this sequence (10 frames): velocity 0.03 of the max speed, angle 0.13 rad,
-    # calibrated |Q| mean absolute error 0.16 (bias +0.05: the slow upper rows barely change
-    # over 10 frames, so their noise does not average out).
-    # The bounds leave room for other BLAS/FFT round-off, not for a broken method (a 90-degree
-    # convention slip gives an angle error near pi/2, a missing calibration |Q| error 0.21).
+    # Measured on this sequence (10 frames): velocity 0.032 of the max speed, angle
+    # 0.093 rad, calibrated |Q| mean absolute error 0.124 (bias -0.02; few frames of slow
+    # rows barely differ, so their noise does not average out).  The bounds leave room for
+    # other BLAS/FFT round-off and seeds' luck, not for a broken method (a 90-degree
+    # convention slip gives an angle error near pi/2, no calibration a |Q| error near 0.2).
     assert errors["velocity_rms_over_max_speed"] < 0.06
-    assert errors["angle_mean_abs_rad"] < 0.2
-    assert errors["order_mean_abs_error"] < 0.2
+    assert errors["angle_mean_abs_rad"] < 0.15
+    assert errors["order_mean_abs_error"] < 0.18
     assert errors["angle_nodes"] > 100 and errors["velocity_nodes"] > 50
 
 

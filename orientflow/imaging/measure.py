@@ -81,7 +81,7 @@ class Measurement:
 
     scene: Scene
     orientation: FrameAverage
-    velocity: EnsembleField | None
+    velocity: EnsembleField
     grid: PatchGrid
     first_row: int
     timings_s: dict[str, float]
@@ -147,7 +147,7 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
             roi: tuple[int, int, int, int] | None = None, wall_mask: np.ndarray | None = None,
             piv_frames: np.ndarray | None = None, calibration: Calibration | None = None,
             settings: MeasureSettings | None = None, name: str = "measured",
-            source: dict[str, Any] | None = None, velocity: bool = True) -> Measurement:
+            source: dict[str, Any] | None = None) -> Measurement:
     """Orientation and velocity of a radiograph stack as one scene.
 
     Args:
@@ -165,9 +165,6 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
             magnitude (recorded as uncalibrated).
         settings: patches, PIV and masks (default :class:`MeasureSettings`).
         name, source: the scene's name and what to record about the input.
-        velocity: False skips velocimetry (u = 0, v = 1 mm/s placeholders are NOT written:
-            the function then raises; kept for orientation-only use through
-            :func:`measure_orientation`).
 
     Returns:
         :class:`Measurement`; its ``scene`` has ``measurement_convention="spectral"``.
@@ -211,23 +208,15 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     valid = ~(centre_in_wall | near_wall | empty)
 
     clock = time.process_time()
-    u = np.zeros(valid.shape)
-    v = np.zeros(valid.shape)
-    noise_mm_s = 0.0
-    ensemble = None
-    if velocity:
-        piv_source = absorbed if piv_frames is None else attenuation(piv_frames)
-        r0, r1, c0, c1 = roi if roi is not None else (0, shape[0], 0, shape[1])
-        ensemble = measure_velocity(piv_source[:, r0:r1, c0:c1], settings.piv,
-                                    settings.frame_gap)
-        to_mm_s = pixel_size_mm * fps_hz
-        u = to_mm_s * _interpolate(ensemble.u, ensemble.rows_px + r0, ensemble.cols_px + c0,
-                                   rows_px, cols_px)
-        v = to_mm_s * _interpolate(ensemble.v, ensemble.rows_px + r0, ensemble.cols_px + c0,
-                                   rows_px, cols_px)
-        error = to_mm_s * _interpolate(ensemble.standard_error, ensemble.rows_px + r0,
-                                       ensemble.cols_px + c0, rows_px, cols_px)
-        noise_mm_s = float(np.median(error[valid])) if valid.any() else 0.0
+    piv_source = absorbed if piv_frames is None else attenuation(piv_frames)
+    r0, r1, c0, c1 = roi if roi is not None else (0, shape[0], 0, shape[1])
+    ensemble = measure_velocity(piv_source[:, r0:r1, c0:c1], settings.piv, settings.frame_gap)
+    to_mm_s = pixel_size_mm * fps_hz
+    piv_rows, piv_cols = ensemble.rows_px + r0, ensemble.cols_px + c0
+    u = to_mm_s * _interpolate(ensemble.u, piv_rows, piv_cols, rows_px, cols_px)
+    v = to_mm_s * _interpolate(ensemble.v, piv_rows, piv_cols, rows_px, cols_px)
+    error = to_mm_s * _interpolate(ensemble.standard_error, piv_rows, piv_cols, rows_px, cols_px)
+    noise_mm_s = float(np.median(error[valid])) if valid.any() else 0.0
     timings["velocity"] = time.process_time() - clock
     still = centre_in_wall | empty
     u[still], v[still] = 0.0, 0.0
@@ -273,10 +262,9 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
                              "conditions": calibration.conditions,
                              "accuracy": calibration.accuracy}),
         },
-        "velocity": ({"method": "OpenPIV windef multipass, own validation, ensemble mean",
-                      **ensemble.report, "noise_mm_s": noise_mm_s,
-                      "upward_nodes_clipped": int(upward.sum())} if ensemble is not None
-                     else None),
+        "velocity": {"method": "OpenPIV windef multipass, own validation, ensemble mean",
+                     **ensemble.report, "noise_mm_s": noise_mm_s,
+                     "upward_nodes_clipped": int(upward.sum())},
         "masks": {"wall_nodes": int(centre_in_wall.sum()), "near_wall_nodes":
                   int((near_wall & ~centre_in_wall).sum()), "empty_nodes": int(empty.sum()),
                   "wall_coverage_max": settings.wall_coverage,
