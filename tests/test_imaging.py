@@ -224,6 +224,8 @@ def test_scene_records_its_provenance_and_proposes_inlet_and_window(ci_measureme
     provenance = scene.provenance
     assert provenance["orientation"]["calibration"]["calibrated"] is True
     assert provenance["orientation"]["patch_px"] == 64
+    noise = np.array(provenance["orientation"]["standard_error_of_Q"])
+    assert noise.shape == scene.shape and np.all(noise > 0)
     assert provenance["velocity"]["frame_gaps"][0] == 1
     assert len(provenance["velocity"]["frame_gaps"]) > 1  # slow top, fast bottom
     assert provenance["velocity"]["noise_mm_s"] > 0

@@ -195,6 +195,9 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     orientation = FrameAverage.of(Q11_frames, Q12_frames)
     Q11, Q12 = (calibration.apply(orientation) if calibration is not None
                 else (orientation.Q11, orientation.Q12))
+    # The noise of the frame-averaged |Q| per node (spectral units), as the debiasing used it.
+    noise_of_Q = np.sqrt(orientation.mean_square_error(
+        None if calibration is None else calibration.frame_noise_at(orientation.magnitude)))
     timings["orientation"] = time.process_time() - clock
 
     walls = np.zeros(shape, dtype=bool) if wall_mask is None else np.asarray(wall_mask) != 0
@@ -251,8 +254,9 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
             "patch_px": settings.patch_px, "step_px": settings.step_px,
             "k_min_cycles_per_patch": settings.k_min_cycles, "frames_averaged":
                 orientation.n_frames,
-            "median_standard_error_of_Q": float(np.median(orientation.standard_error[valid]))
+            "median_standard_error_of_Q": float(np.median(noise_of_Q[valid]))
             if valid.any() else None,
+            "standard_error_of_Q": np.round(noise_of_Q[first:], 4).tolist(),
             "calibration": ({"calibrated": False, "note": "raw spectral |Q|, not the grains' "
                              "order"} if calibration is None else
                             {"calibrated": True, "spectral": list(calibration.spectral),
