@@ -208,7 +208,7 @@ def test_end_to_end_errors_on_a_ci_sized_sequence(ci_sequence, ci_measurement):
 
     errors = accuracy(ci_measurement, ci_sequence.truth)
     # Measured on this sequence (10 frames): velocity 0.032 of the max speed, angle
-    # 0.093 rad, calibrated |Q| mean absolute error 0.124 (bias -0.02; few frames of slow
+    # 0.093 rad, calibrated |Q| mean absolute error 0.111 (bias +0.015; few frames of slow
     # rows barely differ, so their noise does not average out).  The bounds leave room for
     # other BLAS/FFT round-off and seeds' luck, not for a broken method (a 90-degree
     # convention slip gives an angle error near pi/2, no calibration a |Q| error near 0.2).

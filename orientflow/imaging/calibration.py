@@ -97,8 +97,7 @@ def calibrate(*, grain: str, pixel_size_mm: float, depth_mm: float, n_grains: in
         Q11, Q12 = _patch_q(_render(order, n_frames=accuracy_frames,
                                     seed=seed + 1000 + index, **common), patch_px, k_min_cycles)
         average = FrameAverage.of(Q11, Q12)
-        calibrated = table.order_of(
-            average.debiased_magnitude(table.frame_noise_at(average.magnitude)))
+        calibrated = table.order_of(average.debiased_magnitude())
         error = calibrated - order
         errors[f"{order:g}"] = {"bias": round(float(error.mean()), 4),
                                 "rms": round(float(np.sqrt(np.mean(error**2))), 4)}

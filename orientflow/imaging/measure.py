@@ -195,9 +195,9 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     orientation = FrameAverage.of(Q11_frames, Q12_frames)
     Q11, Q12 = (calibration.apply(orientation) if calibration is not None
                 else (orientation.Q11, orientation.Q12))
-    # The noise of the frame-averaged |Q| per node (spectral units), as the debiasing used it.
-    noise_of_Q = np.sqrt(orientation.mean_square_error(
-        None if calibration is None else calibration.frame_noise_at(orientation.magnitude)))
+    # The noise of the frame-averaged |Q| per node (spectral units), as the debiasing uses it
+    # (frames taken as independent).
+    noise_of_Q = orientation.standard_error
     timings["orientation"] = time.process_time() - clock
 
     walls = np.zeros(shape, dtype=bool) if wall_mask is None else np.asarray(wall_mask) != 0

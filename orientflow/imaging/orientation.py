@@ -233,7 +233,10 @@ class Calibration:
         """Calibrated ``(Q11, Q12)`` (spectral convention): the mean's direction with the
         calibrated magnitude."""
         magnitude = average.magnitude
-        target = self.order_of(average.debiased_magnitude(self.frame_noise_at(magnitude)))
+        # Debiased as if frames were independent: the correction for correlated frames
+        # (mean_square_error with frame_noise) over-corrects on the synthetic hopper
+        # (benchmarks/imaging_end_to_end.py: mean |error| 0.132 against 0.110, docs/imaging.md).
+        target = self.order_of(average.debiased_magnitude())
         # Where the noise swallows the order the direction is still the best guess: kept, at
         # a magnitude too small to matter (a zero tensor would have no angle at all).
         target = np.maximum(target, MIN_ORDER)
