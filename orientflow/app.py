@@ -25,6 +25,7 @@ import time
 import traceback
 from collections.abc import Mapping
 from datetime import datetime, timezone
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -36,10 +37,11 @@ from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
-from orientflow import artifacts, figures, naming  # noqa: F401  (naming: the run-name resolvers)
+from orientflow import artifacts, figures, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord
 from orientflow.errors import ConfigError, FitInterrupted, OrientflowError
 from orientflow.experiment import config as schema
+from orientflow.experiment.build import check_config
 from orientflow.experiment.config import CHOICE_GROUPS
 from orientflow.experiment.run import RunContext, RunFigure, SceneRecord, run_workflow
 
@@ -62,7 +64,7 @@ class RunInterrupted(CompactHydraException):
 # OSError from a library included) is a bug and keeps its traceback (the run is still
 # recorded as failed first).
 USER_ERRORS: tuple[type[BaseException], ...] = (OrientflowError,)
-EXIT_INTERRUPTED = 130  # the shell's status for a process ended by SIGINT
+EXIT_INTERRUPTED = lifetime.EXIT_INTERRUPTED
 
 
 def _scene_label(scene_cfg: Any) -> str:
@@ -89,6 +91,23 @@ CLAIM_NAME = ".orientflow-claim"
 _RUN_TRACES = (CLAIM_NAME, artifacts.RESULT_NAME, ".hydra", "orientflow.log", "multirun.yaml")
 
 
+# System directories a run never writes into (nor below the first group).
+_SYSTEM_TREES = ("/bin", "/boot", "/dev", "/etc", "/lib", "/lib32", "/lib64", "/proc", "/sbin",
+                 "/sys", "/usr")
+_SYSTEM_DIRECTORIES = ("/", "/home", "/media", "/mnt", "/opt", "/root", "/run", "/srv", "/tmp",
+                       "/var", "/var/tmp")
+
+
+def _refuse_system_directory(directory: Path, key: str) -> None:
+    """Refuse a run directory that is, or lies in, a system directory (``hydra.run.dir=/``)."""
+    resolved = directory.expanduser().resolve()
+    text = resolved.as_posix()
+    if text in _SYSTEM_DIRECTORIES or text == Path.home().resolve().as_posix() or any(
+            text == tree or text.startswith(tree + "/") for tree in _SYSTEM_TREES):
+        raise ConfigError(f"{key}={str(directory)!r} is a system directory; choose a "
+                          "directory of its own for the run, e.g. outputs/my-run")
+
+
 def claim_directory(directory: str | Path, what: str = "run") -> Path:
     """Create ``directory`` if needed and claim it for this process.
 
@@ -98,12 +117,19 @@ def claim_directory(directory: str | Path, what: str = "run") -> Path:
     """
     directory = Path(directory)
     key = "hydra.run.dir" if what == "run" else "hydra.sweep.dir"
+    _refuse_system_directory(directory, key)
     try:
         directory.mkdir(parents=True, exist_ok=True)
         traces = [name for name in _RUN_TRACES if (directory / name).exists()]
         if traces:
             raise ConfigError(f"{what} directory {str(directory)!r} already holds another "
                               f"run ({', '.join(traces)}); choose a new {key} or remove it")
+        others = sorted(entry.name for entry in directory.iterdir())
+        if others:  # not a run's: a run writes into a directory of its own, never among files
+            raise ConfigError(f"{what} directory {str(directory)!r} is not empty (it holds "
+                              f"{', '.join(repr(n) for n in others[:3])}"
+                              f"{', ...' if len(others) > 3 else ''}); choose a new or "
+                              f"empty {key}")
         handle = os.open(directory / CLAIM_NAME, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
     except FileExistsError:
         raise ConfigError(f"{what} directory {str(directory)!r} was claimed by another run "
@@ -147,8 +173,9 @@ class OutputDirectoryCheck(Callback):
 
 
 def validate(cfg: DictConfig) -> tuple[str, list[str]]:
-    """Check a composed config as a run will use it (:func:`orientflow.experiment.config.validate`,
-    and the figure names of ``output.plots``); returns the output level and the figures.
+    """Check a composed config's values (:func:`orientflow.experiment.config.validate`, and the
+    figure names of ``output.plots``); returns the output level and the figures.  A run also
+    builds its objects before it starts (:func:`orientflow.experiment.build.check_config`).
 
     Raises:
         ConfigError: naming the key.
@@ -219,6 +246,9 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
         record.config_yaml = OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
         level, plots = validate(cfg)
+        # Every object the run builds is built once before any work (loading, solving), so a
+        # bad value fails now, recorded, instead of after minutes of work.
+        check_config(cfg)
         record.output_level = level
         outcome = run_workflow(cfg, context)
         record.scenes, record.law, record.fit = outcome.scenes, outcome.law, outcome.fit
@@ -308,10 +338,80 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
             option = rest.split(".", 1)[0]
             if option not in schema.valid_keys(section):
                 raise ConfigError(schema.unknown_key_message(section, option))
+        if section in _BUILT_GROUPS and rest and not override.startswith(("~", "+")):
+            _check_group_key(overrides, section, rest.split(".", 1)[0])
+
+
+# Groups whose option is an object built from its _target_: a key of theirs must be one of
+# the chosen option's (Hydra would answer "use +law.lam_a", which the law then refuses).
+_BUILT_GROUPS = ("law", "scheme", "gradient", "optimizer")
+
+
+def _group_choices(overrides: list[str] | tuple[str, ...], group: str) -> list[str]:
+    """The options of ``group`` the overrides choose (several in a sweep), else the
+    experiment preset's, else conf/config.yaml's default."""
+    chosen: list[str] = []
+    experiment = None
+    for override in overrides:
+        name, _, value = override.lstrip("+").partition("=")
+        if name == group and value:
+            chosen = [v.strip() for v in value.split(",") if v.strip()]
+        elif name == "experiment" and value:
+            experiment = value
+    if chosen:
+        return chosen
+    files = [f"experiment/{experiment}.yaml"] if experiment else []
+    for name in [*files, "config.yaml"]:
+        defaults = _conf_yaml(name).get("defaults", []) if _conf_yaml(name) else []
+        for entry in defaults:
+            if isinstance(entry, dict):
+                for entry_key, value in entry.items():
+                    if str(entry_key).removeprefix("override ").lstrip("/") == group:
+                        return [str(value)]
+    return []
+
+
+def _conf_yaml(name: str) -> dict[str, Any]:
+    """A YAML of the package's config tree as a plain mapping ({} when it is not there)."""
+    path = resources.files("orientflow.conf").joinpath(name)
+    if not path.is_file():
+        return {}
+    loaded = OmegaConf.to_container(OmegaConf.create(path.read_text()))
+    return {str(k): v for k, v in loaded.items()} if isinstance(loaded, dict) else {}
+
+
+def _check_group_key(overrides: list[str] | tuple[str, ...], group: str, key: str) -> None:
+    """Refuse ``group.key=...`` when the chosen option of ``group`` has no ``key``, saying
+    which keys it has and which options have ``key``.  An option from outside the package
+    (a plugin's) is left to Hydra."""
+    for choice in _group_choices(overrides, group):
+        options = _conf_yaml(f"{group}/{choice}.yaml")
+        if not options or key in options:
+            continue
+        keys = [k for k in options if not str(k).startswith("_") and k != "name"]
+        having = sorted(Path(entry.name).stem for entry in
+                        resources.files("orientflow.conf").joinpath(group).iterdir()
+                        if entry.name.endswith(".yaml")
+                        and key in _conf_yaml(f"{group}/{entry.name}"))
+        raise ConfigError(
+            f"{group}={choice} has no key {key!r}; "
+            + (f"its keys are {', '.join(map(str, keys))}" if keys else "it takes no keys")
+            + (f"; {key} is a key of {', '.join(f'{group}={h}' for h in having)}"
+               if having else ""))
+
+
+def _watch_if_worker() -> None:
+    """In a worker process of the ``orientflow`` command (a job of a joblib or submitit
+    sweep, which runs in a process the launcher started), end when the launcher is gone:
+    a killed sweep leaves no job running and writing results."""
+    main_pid = os.environ.get(lifetime.MAIN_PID_VARIABLE)
+    if main_pid and main_pid != str(os.getpid()):
+        lifetime.watch_parent()
 
 
 @hydra.main(version_base="1.3", config_path="pkg://orientflow.conf", config_name="config")
 def _hydra_app(cfg: DictConfig) -> float:
+    _watch_if_worker()
     hydra_cfg = HydraConfig.get()
     try:
         path = run(cfg, hydra_cfg.runtime.output_dir, _choices(hydra_cfg.runtime.choices))
@@ -338,9 +438,13 @@ def _validate_printed_config(arguments: list[str]) -> None:
     compose_config(overrides)
 
 
+@lifetime.command("orientflow")
 def main() -> None:
     """Console entry point ``orientflow`` (and ``python -m orientflow``)."""
     arguments = sys.argv[1:]
+    # Workers of a sweep (hydra/launcher=joblib, submitit's local jobs) inherit this and
+    # watch their parent (_watch_if_worker).
+    os.environ[lifetime.MAIN_PID_VARIABLE] = str(os.getpid())
     try:
         check_override_keys(arguments)
     except ConfigError as error:
@@ -352,12 +456,6 @@ def main() -> None:
             _validate_printed_config(arguments)
     except ConfigError as error:
         print(f"orientflow: {error}", file=sys.stderr)
-        raise SystemExit(1) from None
-    except KeyboardInterrupt:  # Ctrl-C before a run started (a run records it itself)
-        print("orientflow: interrupted by the user (Ctrl-C)", file=sys.stderr)
-        raise SystemExit(EXIT_INTERRUPTED) from None
-    except BrokenPipeError:  # output piped into a reader that stopped, e.g. `--help | head`
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         raise SystemExit(1) from None
 
 

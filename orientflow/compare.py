@@ -36,6 +36,7 @@ from typing import Any
 
 from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary_isolated
 from orientflow.experiment.config import CHOICE_GROUPS
+from orientflow.lifetime import command
 from orientflow.naming import parse_overrides, short_keys
 
 COLUMNS = ("run", "scene", "geometry", "law", "scheme", "optimizer", "err", "e_a_percent",
@@ -620,6 +621,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@command("orientflow-compare")
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point; returns the exit status (0, or 2 for bad arguments)."""
     args = build_parser().parse_args(argv)

@@ -17,6 +17,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from orientflow.lifetime import command
+
 _FILES: dict[str, str] = {
     "pyproject.toml": '''\
 [build-system]
@@ -178,6 +180,7 @@ def write(name: str, directory: str | Path) -> list[Path]:
     return written
 
 
+@command("orientflow-law")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="orientflow-law", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)

@@ -6,7 +6,7 @@ import re
 
 import numpy as np
 import pytest
-from hydra.errors import ConfigCompositionException, MissingConfigException
+from hydra.errors import MissingConfigException
 
 import orientflow
 from orientflow import artifacts
@@ -180,7 +180,9 @@ def test_solver_failure_under_raise_is_a_failed_run(tmp_path):
 def test_unknown_law_and_unknown_key_are_config_errors():
     with pytest.raises(MissingConfigException, match="Could not find 'law/nope'"):
         compose_config(["law=nope"])
-    with pytest.raises(ConfigCompositionException, match="lam_z"):
+    # Not Hydra's "use +law.lam_z": the chosen law's keys (issue 27's hint).
+    with pytest.raises(ConfigError, match="law=linear_zeta has no key 'lam_z'; its keys are "
+                                          "lam_a, lam_b, psi_a, psi_b, psi_c"):
         compose_config(["law=linear_zeta", "law.lam_z=1"])
 
 

@@ -24,8 +24,9 @@ LAYER_NAMES = {NUMERICS: "numerics", FITTING: "fitting", EXPERIMENT: "experiment
 # Module (or package) -> layer; a module belongs to the longest prefix that names it.
 LAYERS = {
     **{f"orientflow.{name}": NUMERICS for name in (
-        "errors", "isolation", "version", "tensors", "projections", "gradients", "kinematics",
-        "solution", "scores", "reference", "homogeneous", "laws", "schemes", "scenes")},
+        "errors", "isolation", "lifetime", "version", "tensors", "projections", "gradients",
+        "kinematics", "solution", "scores", "reference", "homogeneous", "laws", "schemes",
+        "scenes")},
     "orientflow.optimizers": FITTING,
     "orientflow.fitting": FITTING,
     "orientflow.experiment": EXPERIMENT,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
 from typing import Any
 
 import hydra
@@ -21,7 +22,8 @@ from orientflow.fitting.inlet import prepare_inlets
 from orientflow.gradients import GradientEstimator
 from orientflow.laws.base import Law
 from orientflow.optimizers.base import Optimizer
-from orientflow.scenes.io import load_scene_isolated
+from orientflow.scenes.importers import OPTIONAL_VARIABLES, VARIABLES
+from orientflow.scenes.io import MAX_NODES, load_scene_isolated
 from orientflow.scenes.scene import Scene, SceneError
 from orientflow.schemes.base import Scheme
 
@@ -71,6 +73,10 @@ def _call_target(node: DictConfig, group: str, base: type, example: str, *,
     if isinstance(built_by, type):
         if not issubclass(built_by, base):
             raise ConfigError(f"{group}._target_ {target} is not a subclass of {kind}")
+        if inspect.isabstract(built_by):
+            missing = ", ".join(sorted(getattr(built_by, "__abstractmethods__", ())))
+            raise ConfigError(f"{group}._target_ {target} is abstract (it leaves {missing} "
+                              f"to its subclasses); choose a concrete one, e.g. {example}")
     elif not (factory and callable(built_by) and _returns(built_by, base)):
         raise ConfigError(f"{group}._target_ {target} is not a subclass of {kind}"
                           + (f" nor a function annotated to return a {base.__name__}"
@@ -97,7 +103,14 @@ def _call_target(node: DictConfig, group: str, base: type, example: str, *,
     if unknown and accepted is not None:
         raise ConfigError(f"{group} {target}: unknown parameter(s) {unknown}; it takes "
                           f"{', '.join(sorted(accepted))}")
-    built = built_by(**parameters)
+    try:
+        built = built_by(**parameters)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError, OverflowError, MemoryError) as error:
+        # The constructor refused one of the values it was given (they were bound to its
+        # signature above): the user's input, told in one line with the constructor's reason.
+        raise ConfigError(f"{group} {target}: {error}") from None
     if not isinstance(built, base):  # a factory that lied about its return type
         raise ConfigError(f"{group}._target_ {target} returned a {type(built).__name__}, "
                           f"not a {kind}")
@@ -152,10 +165,19 @@ def build_scheme(scheme_cfg: DictConfig) -> Scheme:
     return scheme
 
 
+# Widths of the velocity smoothing, in grid nodes: wider smooths away every scene there is
+# (the packaged grids are 39-78 nodes across) and a Gaussian's kernel grows with it, so
+# gradient.sigma_nodes=1e6 would allocate and convolve for hours.
+MAX_SMOOTHING_NODES = {"sigma_nodes": 100.0, "window": 201.0}
+# Optimizer seeds: numpy's and nevergrad's generators take 0 .. 2**32 - 1.
+MAX_SEED = 2**32 - 1
+
+
 def build_gradient(gradient_cfg: DictConfig) -> GradientEstimator:
     """The velocity-gradient estimator of ``cfg.gradient`` (an
     :class:`~orientflow.gradients.GradientEstimator`); its switches (``divergence_free``,
-    ``twicing``) must be booleans, its other parameters numbers."""
+    ``twicing``) must be booleans, its other parameters numbers, its smoothing widths at
+    most :data:`MAX_SMOOTHING_NODES`."""
     if isinstance(gradient_cfg, DictConfig):
         for item, value in gradient_cfg.items():
             key = str(item)
@@ -164,13 +186,21 @@ def build_gradient(gradient_cfg: DictConfig) -> GradientEstimator:
                     raise ConfigError(f"gradient.{key} must be true or false, got {value!r}")
             elif not key.startswith("_"):
                 _check_number(value, f"gradient.{key}")
+                if key in MAX_SMOOTHING_NODES and value > MAX_SMOOTHING_NODES[key]:
+                    raise ConfigError(f"gradient.{key} must be at most "
+                                      f"{MAX_SMOOTHING_NODES[key]:g} grid nodes, got {value!r}")
     estimator: GradientEstimator = _call_target(gradient_cfg, "gradient", GradientEstimator,
                                                 "orientflow.gradients.Auto")
     return estimator
 
 
 def build_optimizer(optimizer_cfg: DictConfig) -> Optimizer:
-    """The optimizer of ``cfg.optimizer`` (an :class:`~orientflow.optimizers.Optimizer`)."""
+    """The optimizer of ``cfg.optimizer`` (an :class:`~orientflow.optimizers.Optimizer`);
+    its ``seed`` must be an integer in [0, 2**32 - 1]."""
+    seed = optimizer_cfg.get("seed") if isinstance(optimizer_cfg, DictConfig) else None
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)
+                             or not 0 <= seed <= MAX_SEED):
+        raise ConfigError(f"optimizer.seed must be an integer in [0, {MAX_SEED}], got {seed!r}")
     optimizer: Optimizer = _call_target(optimizer_cfg, "optimizer", Optimizer,
                                         "orientflow.optimizers.CMA")
     return optimizer
@@ -194,7 +224,11 @@ def load_scenes(scene_cfg: DictConfig) -> list[Scene]:
     Raises:
         ConfigError: neither is given, or a name is unknown or a file unreadable.
     """
+    if not isinstance(scene_cfg, DictConfig):
+        raise ConfigError("scene is not set: choose one, e.g. scene=rice_10mm, or scene=file "
+                          "scene.names=[/data/run.h5]")
     if "generator" in scene_cfg and scene_cfg.generator is not None:
+        _check_generator(scene_cfg.generator)
         return [_call_target(scene_cfg.generator, "scene.generator", Scene,
                              "orientflow.kinematic_hopper", factory=True)]
     if OmegaConf.is_missing(scene_cfg, "names"):
@@ -205,18 +239,129 @@ def load_scenes(scene_cfg: DictConfig) -> list[Scene]:
         names = [names]
     if len(names) == 0:
         raise ConfigError("scene.names is empty: give at least one scene")
+    mapping = _scene_mapping(scene_cfg)
     scenes = []
     for name in names:
+        # A mapping renames the variables of .mat and .npz files only.
+        options: dict[str, Any] = ({"mapping": mapping} if mapping and _imports(str(name))
+                                   else {})
         try:
             # Files from elsewhere are read in a child process: a hostile one cannot hang
             # or crash the run.
-            scenes.append(load_scene_isolated(str(name)))
+            scenes.append(load_scene_isolated(str(name), **options))
         except SceneError as error:
-            raise ConfigError(f"scene {str(name)!r} cannot be loaded: {error}") from None
+            message = str(error)
+            if error.field in IMPORTED_VARIABLES and "; map names with" in message:
+                # The importer's hint is the library's (mapping={...}); the app's is a key.
+                message = (message.split("; map names with", 1)[0]
+                           + f"; map names with scene.mapping.{error.field}=<variable name>")
+            raise ConfigError(f"scene {str(name)!r} cannot be loaded: {message}") from None
     seen = [s.name for s in scenes]
     if len(set(seen)) != len(seen):
         raise ConfigError(f"scene.names loads the same scene twice ({seen}); give each once")
     return scenes
+
+
+def _imports(name: str) -> bool:
+    return name.lower().endswith((".mat", ".npz"))
+
+
+def _scene_mapping(scene_cfg: DictConfig) -> dict[str, str]:
+    """``scene.mapping``: orientflow variable name -> the name in a .mat/.npz file (null:
+    the same name).
+
+    Raises:
+        ConfigError: an unknown orientflow name or a name that is not text.
+    """
+    node = scene_cfg.get("mapping")
+    if node is None:
+        return {}
+    if not isinstance(node, DictConfig):
+        raise ConfigError(f"scene.mapping must map orientflow names to the file's variable "
+                          f"names, e.g. scene.mapping.u=vel_x, got {node!r}")
+    mapping = {}
+    for item, value in node.items():
+        key = str(item)
+        if key not in IMPORTED_VARIABLES:
+            raise ConfigError(f"scene.mapping.{key} is not an orientflow variable; the "
+                              f"names are {', '.join(IMPORTED_VARIABLES)}")
+        if value is None:
+            continue
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"scene.mapping.{key} must be the file's variable name, got "
+                              f"{value!r}")
+        mapping[key] = value
+    return mapping
+
+
+IMPORTED_VARIABLES = VARIABLES + OPTIONAL_VARIABLES
+
+
+# Lengths (mm) and speeds (mm/s) of the analytic generators, which must be positive.
+POSITIVE_GENERATOR_KEYS = ("width", "outlet_width", "B", "spacing", "height_above_outlet",
+                           "height_above_orifice", "radius", "orifice_radius", "outlet_radius",
+                           "mean_velocity", "half_angle_deg")
+
+
+def _check_generator(generator_cfg: DictConfig) -> None:
+    """Refuse a generator's values before anything is allocated: a value where the generator
+    takes a number (its default is one) must be a finite number, a length or speed positive
+    (:data:`POSITIVE_GENERATOR_KEYS`), and the grid (``nx``, ``ny``) integers >= 3 with at
+    most ``MAX_NODES`` nodes, the limit of the scene files orientflow reads."""
+    if not isinstance(generator_cfg, DictConfig):
+        return
+    generator = _locate(generator_cfg.get("_target_"), "scene.generator._target_")
+    if not _returns(generator, Scene):  # refused by _call_target, with the reason
+        return
+    try:
+        defaults = {name: parameter.default for name, parameter
+                    in inspect.signature(generator).parameters.items()}
+    except (TypeError, ValueError):
+        defaults = {}
+    for item, value in generator_cfg.items():
+        key = str(item)
+        default = defaults.get(key)
+        numeric = isinstance(default, (int, float)) and not isinstance(default, bool)
+        if key.startswith("_") or not (numeric or key in POSITIVE_GENERATOR_KEYS):
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                not math.isfinite(value)):
+            raise ConfigError(f"scene.generator.{key} must be a finite number, got {value!r}")
+        if key in POSITIVE_GENERATOR_KEYS and not value > 0:
+            raise ConfigError(f"scene.generator.{key} must be > 0, got {value!r}")
+    sizes = {key: generator_cfg.get(key, defaults.get(key)) for key in ("nx", "ny")}
+    for key, value in sizes.items():
+        if value is not None and not (isinstance(value, int) and value >= 3):
+            raise ConfigError(f"scene.generator.{key} must be an integer >= 3 (grid nodes), "
+                              f"got {value!r}")
+    if None not in sizes.values() and sizes["nx"] * sizes["ny"] > MAX_NODES:
+        raise ConfigError(f"scene.generator's grid of {sizes['nx']} x {sizes['ny']} nodes is "
+                          f"more than the {MAX_NODES} orientflow handles")
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Build what a run builds from its config before the run starts: the law, the scheme,
+    the solve options (gradient estimator included), the optimizer when one is chosen, and
+    the scene node's shape (a generator's target and grid; names are loaded by the run).
+
+    Raises:
+        ConfigError: the first problem, naming the key.
+    """
+    for group in ("scene", "law", "scheme"):
+        if not isinstance(cfg.get(group), DictConfig):
+            raise ConfigError(f"{group} is not set (was it removed with ~{group}?); choose "
+                              f"one, e.g. {group}={_EXAMPLE_CHOICES[group]}")
+    scene_cfg = cfg.scene
+    if scene_cfg.get("generator") is not None:
+        _check_generator(scene_cfg.generator)
+    build_law(cfg.law)
+    solve_options(cfg, build_scheme(cfg.scheme))
+    optimizer_cfg = cfg.get("optimizer")
+    if isinstance(optimizer_cfg, DictConfig) and optimizer_cfg.get("_target_"):
+        build_optimizer(optimizer_cfg)
+
+
+_EXAMPLE_CHOICES = {"scene": "rice_10mm", "law": "nadler", "scheme": "semi_lagrangian"}
 
 
 def fit_options(cfg: DictConfig) -> dict[str, Any]:

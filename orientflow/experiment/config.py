@@ -1,5 +1,5 @@
-"""The typed config: schemas of the app's ``solve``, ``fit``, ``output`` and ``checks``
-sections, the config groups and the output levels.
+"""The typed config: schemas of the app's ``solve``, ``inlet``, ``score``, ``fit``, ``output``
+and ``checks`` sections, the config groups and the output levels.
 
 The dataclasses below are registered in Hydra's ConfigStore as ``orientflow_schema`` and
 sit first in ``conf/config.yaml``'s defaults list, so everything merged on top of them (the
@@ -29,6 +29,10 @@ from orientflow.errors import ConfigError
 CHOICE_GROUPS = ("scene", "law", "scheme", "gradient", "optimizer", "output")
 # What result.h5 holds (docs/artifacts.md): scalars only, + 2D maps, + 3D fields.
 OUTPUT_LEVELS = ("scalars", "maps", "fields")
+
+# The largest solve.substeps (see SolveConfig.check).
+MAX_SUBSTEPS = 1024
+INLET_FRACTION_WORDS = ("fit", "keep")
 
 # OmegaConf reads these annotations at run time; keep them in typing's spelling
 # (``Optional[...]``), which it understands on every supported Python.
@@ -77,7 +81,9 @@ class SolveConfig:
 
     def check(self) -> None:
         """Ranges and choices of the values (types were checked by the schema)."""
-        _number("solve", "substeps", self.substeps, low=1, integer=True)
+        # Each substep is a march over every row: beyond this a run takes hours, not more
+        # accuracy (the schemes converge at 1-16 substeps, docs/numerics.md).
+        _number("solve", "substeps", self.substeps, low=1, high=MAX_SUBSTEPS, integer=True)
         # Stagnant below v_min * max(v): a fraction of the largest downward velocity.
         _number("solve", "v_min", self.v_min, low=0.0, high=1.0, high_open=True)
         _choice("solve", "on_failure", self.on_failure, ("raise", "mask"))
@@ -86,15 +92,53 @@ class SolveConfig:
         if self.velocity_noise is not None:
             _number("solve", "velocity_noise", self.velocity_noise, low=0.0)
         _choice("solve", "space", self.space, ("auto", "planar", "general"))
-        _number("solve", "stagnant_noise", self.stagnant_noise, low=0.0)
-        if self.velocity_noise is not None:
-            _number("solve", "velocity_noise", self.velocity_noise, low=0.0)
         _number("solve", "divergence_bound", self.divergence_bound, low=0.0, low_open=True)
         if self.max_courant is not None:
             _number("solve", "max_courant", self.max_courant, low=0.0, low_open=True)
-        _number("solve", "stagnant_noise", self.stagnant_noise, low=0.0)
-        if self.velocity_noise is not None:
-            _number("solve", "velocity_noise", self.velocity_noise, low=0.0)
+
+
+@dataclass
+class InletConfig:
+    """``inlet.*``: the out-of-plane fraction f of the scenes' lifted inlets (docs/lifts.md).
+
+    ``fraction`` is ``"fit"`` (estimated per scene for the run's law), ``"keep"`` (the scene
+    file's own) or a number in [0, 1]; ``objective`` is what the estimate minimises;
+    ``rounds`` is the thesis workflow's number of fits in a row.
+    """
+
+    # A word or a number: typed loosely (OmegaConf has no union of str and float); check()
+    # validates it.
+    fraction: Any = "fit"
+    objective: str = "e_a"
+    rounds: int = 1
+
+    def check(self) -> None:
+        """Ranges and choices of the values (types were checked by the schema)."""
+        value = self.fraction
+        if isinstance(value, str):
+            if value not in INLET_FRACTION_WORDS:
+                raise ConfigError(f"inlet.fraction must be 'fit', 'keep' or a number in "
+                                  f"[0, 1], got {value!r}")
+        else:
+            try:
+                _number("inlet", "fraction", value, low=0.0, high=1.0)
+            except ConfigError:
+                raise ConfigError(f"inlet.fraction must be 'fit', 'keep' or a number in "
+                                  f"[0, 1], got {value!r}") from None
+        _choice("inlet", "objective", self.objective, ("e_a", "err"))
+        _number("inlet", "rounds", self.rounds, low=1, high=100, integer=True)
+
+
+@dataclass
+class ScoreConfig:
+    """``score.*``: which 2D form E_A compares, the trace-1 ``"T"`` or the traceless ``"Q"``
+    (docs/lifts.md)."""
+
+    representation: str = "T"
+
+    def check(self) -> None:
+        """The choice of the value."""
+        _choice("score", "representation", self.representation, ("T", "Q"))
 
 
 @dataclass
@@ -195,12 +239,13 @@ class ChecksConfig:
 
 
 # The sections with a schema: name in the config -> dataclass.
-SECTIONS: dict[str, type] = {"solve": SolveConfig, "fit": FitConfig, "output": OutputConfig,
+SECTIONS: dict[str, type] = {"solve": SolveConfig, "inlet": InletConfig,
+                             "score": ScoreConfig, "fit": FitConfig, "output": OutputConfig,
                              "checks": ChecksConfig}
 
 
 def valid_keys(section: str) -> list[str]:
-    """The keys ``section`` (``"solve"``, ``"fit"`` or ``"output"``) accepts."""
+    """The keys ``section`` (one of :data:`SECTIONS`) accepts."""
     return [f.name for f in dataclasses.fields(SECTIONS[section])]
 
 
@@ -211,7 +256,7 @@ def unknown_key_message(section: str, key: str) -> str:
 
 
 def validate(cfg: Any) -> dict[str, Any]:
-    """Check the ``solve``, ``fit`` and ``output`` sections of a composed config.
+    """Check the sections of :data:`SECTIONS` of a composed config.
 
     Args:
         cfg: the composed job config (an OmegaConf ``DictConfig`` or a plain mapping).
@@ -225,6 +270,8 @@ def validate(cfg: Any) -> dict[str, Any]:
     """
     from omegaconf import DictConfig, OmegaConf
 
+    if isinstance(cfg, DictConfig):
+        check_resolvable(cfg)
     checked: dict[str, Any] = {}
     for section, schema in SECTIONS.items():
         node = cfg.get(section) if hasattr(cfg, "get") else None
@@ -242,6 +289,34 @@ def validate(cfg: Any) -> dict[str, Any]:
         values.check()
         checked[section] = values
     return checked
+
+
+def check_resolvable(cfg: Any) -> None:
+    """Resolve every interpolation of the job config (not ``hydra``), refusing one that
+    cannot be: an unset environment variable (``${oc.env:UNSET}``), a missing key, a loop.
+
+    Raises:
+        ConfigError: naming the key and the reason.
+    """
+    from omegaconf import DictConfig, OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    for key in cfg:
+        if key == "hydra":
+            continue
+        try:
+            node = cfg._get_node(key)
+            if isinstance(node, DictConfig) or OmegaConf.is_list(node):
+                OmegaConf.to_container(node, resolve=True)
+            else:
+                cfg[key]  # noqa: B018  (resolves the value)
+        except OmegaConfBaseException as error:
+            where = getattr(error, "full_key", None) or str(key)
+            reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+            raise ConfigError(f"{where} cannot be resolved: {reason}") from None
+        except RecursionError:
+            raise ConfigError(f"{key} cannot be resolved: its interpolations refer to "
+                              "themselves") from None
 
 
 def register() -> None:

@@ -12,13 +12,21 @@ how many workers.
   started with ``dask scheduler`` / ``dask worker``, ``dask-jobqueue`` on SLURM, ...) or, with
   no address, a ``LocalCluster`` of ``num_workers`` single-threaded processes.  Needs the
   optional extra: ``pip install orientflow[dask]``.
+
+The workers this module starts die with the process that started them, also when it is
+killed with SIGKILL or SIGTERM: the processes watch their parent
+(:func:`orientflow.lifetime.watch_parent`), and a local Dask cluster's worker processes
+watch theirs already (Dask's own; ``tests/test_orphans.py`` checks both).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
+
+from orientflow.lifetime import init_worker
 
 EXECUTORS = ("serial", "processes", "dask")
 
@@ -67,13 +75,20 @@ class ProcessExecutor(Executor):
         self.pool: ProcessPoolExecutor | None = None
 
     def __enter__(self) -> ProcessExecutor:
-        self.pool = ProcessPoolExecutor(self.num_workers)
+        self.pool = ProcessPoolExecutor(self.num_workers, initializer=init_worker,
+                                        initargs=(os.getpid(),))
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self.pool is not None:
-            self.pool.shutdown(cancel_futures=True)
-            self.pool = None
+        if self.pool is None:
+            return
+        if exc and exc[0] is not None:
+            # Ctrl-C or a failed job: end the running jobs now rather than wait for them
+            # (ProcessPoolExecutor cannot cancel a running job; _processes holds its workers).
+            for process in list((getattr(self.pool, "_processes", None) or {}).values()):
+                process.terminate()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        self.pool = None
 
     def map(self, function: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
         if self.pool is None:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 import os
 import signal
-import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from orientflow.fitting.results import (
 )
 from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws.base import Law
+from orientflow.lifetime import watch_parent
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import SolverError, solve
 from orientflow.solution import Diagnostics, Solution
@@ -57,19 +57,6 @@ class _SceneTask:
 
 
 _WORKER_TASK: _SceneTask | None = None
-# How often a worker checks that the process that started it is still alive, s.
-PARENT_POLL_S = 0.2
-
-
-def _exit_when_orphaned(parent_pid: int) -> None:
-    """Runs in a worker's daemon thread: end the worker as soon as its parent is gone.
-
-    A parent killed with SIGKILL cannot stop its workers, and they would otherwise wait for
-    work forever; the kernel re-parents an orphan, so ``getppid()`` changes.
-    """
-    while os.getppid() == parent_pid:
-        time.sleep(PARENT_POLL_S)
-    os._exit(1)
 
 
 def _init_worker(task: _SceneTask, parent_pid: int | None = None) -> None:
@@ -78,9 +65,8 @@ def _init_worker(task: _SceneTask, parent_pid: int | None = None) -> None:
     # Ctrl-C reaches the whole process group; the parent alone handles it (it stops the fit
     # and ends the workers), so workers print no traceback of their own.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if parent_pid is not None:
-        threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True,
-                         name="orientflow-parent-watch").start()
+    if parent_pid is not None:  # a parent killed with SIGKILL cannot end its workers
+        watch_parent(parent_pid)
 
 
 def _influencing_rows(scene: Scene) -> int:

@@ -27,6 +27,7 @@ from orientflow.laws.inputs import (
     check_declared,
     guarded_tensor,
 )
+from orientflow.lifetime import law_time_limit_s, time_limit
 
 
 @dataclass(frozen=True)
@@ -91,9 +92,11 @@ class Law(ABC):
     depends_on_flow: ClassVar[bool] = False
     declared_inputs: ClassVar[frozenset[str]] = frozenset({"r_g"})
     _legacy: ClassVar[bool] = False
+    _plugin: ClassVar[bool] = False  # defined outside orientflow: its calls have a time limit
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
+        cls._plugin = not cls.__module__.startswith("orientflow.")
         if cls.inputs is not None:
             if "depends_on_A" in cls.__dict__:
                 raise TypeError(f"law {cls.__name__} sets both inputs and depends_on_A; "
@@ -175,6 +178,13 @@ class Law(ABC):
 
     def __call__(self, r_g: float, A: np.ndarray | None, flow: FlowRow | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
+        if self._plugin:  # a law from outside orientflow may hang (orientflow.lifetime)
+            with time_limit(law_time_limit_s(), f"law {self.name}"):
+                return self._call(r_g, A, flow)
+        return self._call(r_g, A, flow)
+
+    def _call(self, r_g: float, A: np.ndarray | None, flow: FlowRow | None
+              ) -> tuple[np.ndarray, np.ndarray]:
         if self._legacy:
             if not self.depends_on_A:
                 shape = () if A is None else np.shape(A)[:-2]

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import OrientflowError
+from orientflow.lifetime import command
 from orientflow.scenes.io import (
     ALL_PACKAGED_SCENES,
     describe,
@@ -100,6 +101,7 @@ def _add_import_arguments(parser: argparse.ArgumentParser) -> None:
                        help="axisymmetric: x is the radius of a swirl-free silo or hopper")
 
 
+@command("orientflow-scenes")
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``orientflow-scenes``; returns the exit status."""
     parser = argparse.ArgumentParser(

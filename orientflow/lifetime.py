@@ -1,0 +1,154 @@
+"""How long the processes and calls of a run may live: workers end with their parent, and a
+plugin law's call ends within a time limit.
+
+**Workers die with their parent.**  A parent killed with SIGKILL (or SIGTERM, whose default
+action ends the process without running any cleanup) cannot stop its workers; they would
+wait for work, or finish theirs and write results, for ever.  :func:`watch_parent` starts a
+daemon thread in a worker that ends the worker (``os._exit``) as soon as its parent is gone:
+the kernel re-parents an orphan, so ``os.getppid()`` changes.  Every pool orientflow starts
+calls it in each worker (the fit's pool, the checks' process and local Dask workers, the
+workers of a ``hydra/launcher=joblib`` sweep); ``tests/test_orphans.py`` kills each parent.
+
+**A command ends quietly.**  :func:`command` wraps the ``main`` of every console command:
+Ctrl-C ends it with one line and exit status 130 (the shell's for SIGINT), and output piped
+into a reader that stopped (``orientflow-scenes list | head``) ends it without a
+``BrokenPipeError`` traceback.
+
+**A plugin law's call has a time limit.**  A law from a plugin may loop or wait for ever; a
+call of it that does not return within :func:`law_time_limit_s` seconds raises
+:class:`LawTimeLimit` naming the law, which fails the run (a fit does not take it for a
+rejected candidate).  The limit is a ``SIGALRM`` timer, so it acts in a process's main
+thread: the run's own process and the fit's and the checks' process workers, whose tasks run
+in their main thread.  Where a law is called from another thread (a Dask worker's task
+threads) it is not enforced.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
+
+from orientflow.errors import OrientflowError
+
+# How often a worker checks that the process that started it is still alive, s.
+PARENT_POLL_S = 0.2
+# A process started by the `orientflow` command records its pid here; a process that finds
+# a pid other than its own is a worker of that run (a joblib or submitit sweep job) and
+# watches its parent (orientflow.app).
+MAIN_PID_VARIABLE = "ORIENTFLOW_MAIN_PID"
+# Seconds one call of a plugin law may take (one row of a march: milliseconds); the
+# environment variable, inherited by every worker, overrides it.
+LAW_TIME_LIMIT_VARIABLE = "ORIENTFLOW_LAW_TIME_LIMIT_S"
+DEFAULT_LAW_TIME_LIMIT_S = 60.0
+EXIT_INTERRUPTED = 130  # the shell's status for a process ended by SIGINT
+_WATCHED: set[int] = set()  # parents this process already watches
+
+
+def _exit_when_orphaned(parent_pid: int) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def watch_parent(parent_pid: int | None = None) -> None:
+    """End this process as soon as ``parent_pid`` (default: the current parent) is no longer
+    its parent.  Call it once in a worker; a worker whose parent is already gone ends now.
+    """
+    parent_pid = os.getppid() if parent_pid is None else int(parent_pid)
+    if os.getppid() != parent_pid:  # orphaned before it could start watching
+        os._exit(1)
+    if parent_pid in _WATCHED:  # a reused worker (joblib runs many jobs in one)
+        return
+    _WATCHED.add(parent_pid)
+    threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True,
+                     name="orientflow-parent-watch").start()
+
+
+def init_worker(parent_pid: int) -> None:
+    """Initialiser of a local process pool's workers: ignore Ctrl-C (the parent handles it
+    and ends its workers; a worker prints no traceback of its own) and watch the parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    watch_parent(parent_pid)
+
+
+Main = TypeVar("Main", bound=Callable[..., Any])
+
+
+def command(name: str) -> Callable[[Main], Main]:
+    """Decorate a console command's ``main``: Ctrl-C prints ``"<name>: interrupted by the
+    user (Ctrl-C)"`` and exits 130; a closed stdout (a pipe whose reader stopped) exits 1
+    without a traceback.  What ``main`` returns is returned."""
+    def decorate(main: Main) -> Main:
+        @functools.wraps(main)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            try:
+                result = main(*args, **kwargs)
+                sys.stdout.flush()  # a broken pipe shows here, not at interpreter exit
+                return result
+            except KeyboardInterrupt:
+                print(f"{name}: interrupted by the user (Ctrl-C)", file=sys.stderr)
+                raise SystemExit(EXIT_INTERRUPTED) from None
+            except BrokenPipeError:
+                # Python flushes stdout again at exit; point it at /dev/null so that flush
+                # cannot fail a second time.
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+                raise SystemExit(1) from None
+        return wrapper  # type: ignore[return-value]
+    return decorate
+
+
+class LawTimeLimit(OrientflowError, RuntimeError):
+    """A plugin law's call did not return within the time limit."""
+
+
+def law_time_limit_s() -> float:
+    """The time limit of one plugin-law call, s (``ORIENTFLOW_LAW_TIME_LIMIT_S``, default 60)."""
+    text = os.environ.get(LAW_TIME_LIMIT_VARIABLE, "")
+    try:
+        value = float(text) if text else DEFAULT_LAW_TIME_LIMIT_S
+    except ValueError:
+        value = DEFAULT_LAW_TIME_LIMIT_S
+    return value if math.isfinite(value) and value > 0 else DEFAULT_LAW_TIME_LIMIT_S
+
+
+class _Expired(BaseException):
+    """Raised by the alarm inside the law's code; a BaseException so that the law's own
+    ``except Exception`` cannot swallow it."""
+
+
+def _raise_expired(signum: int, frame: object) -> None:
+    raise _Expired
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float, what: str) -> Iterator[None]:
+    """Raise :class:`LawTimeLimit` (``"<what> did not return within <seconds> s"``) if the
+    body runs longer than ``seconds``.  Acts only in the main thread with no other alarm
+    set; elsewhere the body runs without a limit.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGALRM)
+    if previous not in (signal.SIG_DFL, signal.SIG_IGN, None) or signal.getitimer(
+            signal.ITIMER_REAL)[0] > 0:
+        yield  # someone else's alarm (or an enclosing limit) is in charge
+        return
+    signal.signal(signal.SIGALRM, _raise_expired)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    except _Expired:
+        raise LawTimeLimit(f"{what} did not return within {seconds:g} s (set "
+                           f"{LAW_TIME_LIMIT_VARIABLE} to allow longer)") from None
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
