@@ -37,8 +37,16 @@ def test_packaged_silo_contents(name):
 def test_regenerating_a_silo_gives_the_shipped_file():
     name = "silo_lentil_15mm"
     shipped, fresh = of.load_scene(name), packaged_silo(name)
-    for key in ("x", "y", "u", "v", "A_inlet", "measurement"):
-        np.testing.assert_array_equal(getattr(fresh, key), getattr(shipped, key), err_msg=key)
+    # Not bit for bit: the generator evaluates exp, sqrt and trigonometric functions whose
+    # last bits differ between libm builds (u differed by 1.8e-15 mm/s in 131 of 4641 nodes
+    # on another machine).  Geometry, velocity and inlet are analytic: 1e-12 is a thousand
+    # times such rounding.  The measurement holds a Newton-solved truth, which a change in
+    # the last bit of its input can move by up to the solver's tolerance (~1e-9; as in
+    # test_scenes_packaged.py), far below the noise of 2e-2 it carries.
+    for key in ("x", "y", "u", "v", "A_inlet"):
+        np.testing.assert_allclose(getattr(fresh, key), getattr(shipped, key), rtol=0,
+                                   atol=1e-12, err_msg=key)
+    np.testing.assert_allclose(fresh.measurement, shipped.measurement, rtol=0, atol=1e-6)
     assert fresh.geometry == shipped.geometry and fresh.window == shipped.window
 
 
