@@ -28,7 +28,8 @@ TESTS = Path(__file__).resolve().parent
 
 # override(s) -> the sentence the user reads (a regular expression)
 REFUSED_ON_COMPOSING = {
-    "inlet.fraction=abc": r"inlet.fraction must be 'fit', 'keep' or a number in \[0, 1\], got 'abc'",
+    "inlet.fraction=abc": r"inlet.fraction must be 'fit', 'keep' or a number in \[0, 1\], "
+                          r"got 'abc'",
     "inlet.fraction=2": r"inlet.fraction must be .* got 2$",
     "inlet.fraction=nan": r"inlet.fraction must be .* got nan",
     "inlet.fraction=[1]": r"inlet.fraction must be .* got \[1\]",
