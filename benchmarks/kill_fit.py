@@ -133,18 +133,26 @@ def main() -> None:
             rows.append(row)
             print(f"kill {k}: {row}", flush=True)
         sweeps = concurrent_sweeps(Path(scratch))
+    text, bad = summarise(rows, sweeps)
+    print(text)
+    raise SystemExit(1 if bad else 0)
+
+
+def summarise(rows: list[dict[str, object]], sweeps: dict[str, object]) -> tuple[str, bool]:
+    """The report of ``kill_once`` rows and a ``concurrent_sweeps`` outcome, and whether
+    anything went wrong (an orphan, a result that looks complete, a failed compare, a lost
+    result).  tests/test_reliability_cli.py calls it on the quick run's own rows."""
     orphans = sum(r["orphans"] for r in rows)
     complete_looking = sum(bool(r["result_h5"]) for r in rows)
     compare_failures = sum(r["compare_exit"] != 0 for r in rows)
-    print(f"\n{kills} SIGKILLs of a fit with 2 workers: {orphans} orphaned processes, "
-          f"{complete_looking} results that look complete, orientflow-compare exit != 0 "
-          f"{compare_failures} times")
-    print(f"two identical multiruns into one sweep directory: exit codes "
-          f"{sweeps['exit_codes']}, {sweeps['results_on_disk']} results on disk for "
-          f"{sweeps['results_expected']} reported, {sweeps['lost']} lost; refusal: "
-          f"{sweeps['refusals']}")
-    bad = orphans or complete_looking or compare_failures or sweeps["lost"]
-    raise SystemExit(1 if bad else 0)
+    text = (f"\n{len(rows)} SIGKILLs of a fit with 2 workers: {orphans} orphaned processes, "
+            f"{complete_looking} results that look complete, orientflow-compare exit != 0 "
+            f"{compare_failures} times\n"
+            f"two identical multiruns into one sweep directory: exit codes "
+            f"{sweeps['exit_codes']}, {sweeps['results_on_disk']} results on disk for "
+            f"{sweeps['results_expected']} reported, {sweeps['lost']} lost; refusal: "
+            f"{sweeps['refusals']}")
+    return text, bool(orphans or complete_looking or compare_failures or sweeps["lost"])
 
 
 if __name__ == "__main__":

@@ -222,6 +222,8 @@ def app_demo(directory: Path, quick: bool, started: float) -> list[dict]:
               for a in (APP_LEVELS[1:2] if quick else APP_LEVELS[1:]) for seed in seeds]
     cases.append(("additive 1 %, negative v in the corners", 0.01,
                   negative_corners(clean, 0.01, SEED + 1)))
+    if quick:  # one command-line run shows the path works (tests/test_noisy_velocity_app.py
+        cases = cases[1:2]  # checks the clean and corner cases through the app)
     rows = []
     for label, level, sc in cases:
         path = directory / f"{sc.name}.h5"

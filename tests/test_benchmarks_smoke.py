@@ -17,7 +17,12 @@ from pathlib import Path
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-SCRIPTS = sorted(p.name for p in BENCHMARKS.glob("*.py") if not p.name.startswith("_"))
+# Scripts whose whole quick run another test runs already (in-process, asserting on what it
+# finds): running them here as well would spend their CPU twice.
+COVERED = {"kill_fit.py": "tests/test_reliability_cli.py (kill_once, concurrent_sweeps, "
+                          "summarise)"}
+SCRIPTS = sorted(p.name for p in BENCHMARKS.glob("*.py")
+                 if not p.name.startswith("_") and p.name not in COVERED)
 # Arguments besides --quick; "{tmp}" becomes the test's temporary directory.
 EXTRA = {"work_precision.py": ["--out", "{tmp}/wp"], "stress_matrix.py": ["--out", "{tmp}/sm"],
          "noise_ladder.py": ["--out", "{tmp}/nl"]}
@@ -26,13 +31,14 @@ SMOKE_FLAG = {"axisymmetric.py": "smoke"}
 # Quick runs of more than about 1.5 s of CPU (measured, docs/testing.md): marked slow, so only
 # `bash tasks.sh test` runs them.
 SLOW = {"axisymmetric.py", "core_speed.py", "first_result.py", "fit_speed.py",
-        "fit_uncertainty.py", "fuzz_inputs.py", "kill_fit.py", "law_curves.py", "law_speed.py",
+        "fit_uncertainty.py", "fuzz_inputs.py", "law_curves.py", "law_speed.py",
         "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
         "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py", "work_precision.py"}
 
 
 def test_slow_list_names_only_benchmarks():
     assert SLOW <= set(SCRIPTS) and set(EXTRA) | set(SMOKE_FLAG) <= set(SCRIPTS)
+    assert all((BENCHMARKS / name).is_file() for name in COVERED)
 
 
 @pytest.mark.parametrize("script", [pytest.param(s, marks=pytest.mark.slow) if s in SLOW

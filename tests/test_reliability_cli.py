@@ -31,9 +31,19 @@ def _orientflow(args, cwd, env=None, timeout=300):
                           text=True, timeout=timeout, env=env)
 
 
+@pytest.fixture(scope="module")
+def kill_campaign(tmp_path_factory):
+    """benchmarks/kill_fit.py's quick run (one kill, one pair of sweeps), run here once:
+    tests/test_benchmarks_smoke.py leaves that script to these tests."""
+    module = _kill_module()
+    row = module.kill_once(tmp_path_factory.mktemp("kill"), extra_delay_s=1.0)
+    sweeps = module.concurrent_sweeps(tmp_path_factory.mktemp("sweeps"))
+    return module, row, sweeps
+
+
 @pytest.mark.slow
-def test_sigkill_of_a_fit_with_two_workers_leaves_no_orphan_and_no_result(tmp_path):
-    row = _kill_module().kill_once(tmp_path, extra_delay_s=1.0)
+def test_sigkill_of_a_fit_with_two_workers_leaves_no_orphan_and_no_result(kill_campaign):
+    _, row, _ = kill_campaign
     assert row["workers"] == 2
     assert row["orphans"] == 0
     assert row["result_h5"] is False
@@ -41,12 +51,19 @@ def test_sigkill_of_a_fit_with_two_workers_leaves_no_orphan_and_no_result(tmp_pa
 
 
 @pytest.mark.slow
-def test_two_identical_sweeps_into_one_directory_lose_no_result(tmp_path):
-    outcome = _kill_module().concurrent_sweeps(tmp_path)
+def test_two_identical_sweeps_into_one_directory_lose_no_result(kill_campaign):
+    _, _, outcome = kill_campaign
     assert sorted(outcome["exit_codes"]) == [0, 1]
     assert outcome["lost"] == 0 and outcome["results_on_disk"] == 4
     assert "already holds another run" in outcome["refusals"][0] or \
         "claimed by another run" in outcome["refusals"][0]
+
+
+@pytest.mark.slow
+def test_the_kill_benchmark_reports_what_it_found(kill_campaign):
+    module, row, sweeps = kill_campaign
+    text, bad = module.summarise([row], sweeps)
+    assert not bad and "1 SIGKILLs of a fit with 2 workers: 0 orphaned processes" in text
 
 
 @pytest.mark.slow
