@@ -45,8 +45,9 @@ def random_A():
 
 def pytest_addoption(parser):
     parser.addoption("--cpu-durations", type=int, default=None, metavar="N",
-                     help="list the N tests that took the most CPU time (0: all), with "
-                          "the CPU sum of the tests that ran and of those marked slow")
+                     help="list the N tests (and test files) that took the most CPU time "
+                          "(0: all), with the CPU sum of the tests that ran and of those "
+                          "marked slow")
 
 
 def _cpu_seconds() -> float:
@@ -78,6 +79,12 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     terminalreporter.section("CPU time per test (setup + call + teardown, with subprocesses)")
     for nodeid, (seconds, slow) in ranked[:count or None]:
         terminalreporter.write_line(f"{seconds:7.2f}s {'slow ' if slow else '     '}{nodeid}")
+    by_file: dict[str, float] = {}
+    for nodeid, (seconds, _) in _CPU.items():
+        by_file[nodeid.split("::", 1)[0]] = by_file.get(nodeid.split("::", 1)[0], 0.0) + seconds
+    terminalreporter.section("CPU time per test file")
+    for path, seconds in sorted(by_file.items(), key=lambda kv: -kv[1])[:count or None]:
+        terminalreporter.write_line(f"{seconds:7.2f}s {path}")
     total = sum(s for s, _ in _CPU.values())
     slow = sum(s for s, marked in _CPU.values() if marked)
     terminalreporter.write_line(f"total {total:.1f} s of CPU in {len(_CPU)} tests; marked "
