@@ -200,3 +200,17 @@ def test_a_listing_piped_into_head_prints_no_traceback():
         assert reader.readline().startswith(b"Packaged scenes")
     _, error = listing.communicate(timeout=60)
     assert listing.returncode == 1 and error.decode() == "", error.decode()
+
+
+def test_an_inlet_fraction_estimated_at_its_bound_is_a_warning(monkeypatch, caplog):
+    from orientflow.fitting import inlet
+
+    scene = orientflow.load_scene("rice_10mm")
+    for fraction, warned in ((1.0, True), (0.4, False)):
+        monkeypatch.setattr(inlet, "estimate_fraction", lambda *a, f=fraction, **k:
+                            inlet.FractionEstimate(fraction=f, value=0.1, n_solves=3,
+                                                   objective="e_a", representation="T"))
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="orientflow.fitting.inlet"):
+            inlet.prepare_inlets([scene], orientflow.laws.Nadler(), {}, "fit")
+        assert ("estimated at its upper bound 1 for Nadler" in caplog.text) is warned

@@ -175,6 +175,13 @@ def prepare_inlets(scenes: list[Scene], law: Law, solve_options: dict[str, Any],
             log.info("%s: inlet out-of-plane fraction f = %.3f estimated for %s (%s %.4g, "
                      "%d solves)", scene.name, estimate.fraction, law.name, objective,
                      estimate.value, estimate.n_solves)
+            if estimate.fraction >= 1.0 - FRACTION_TOLERANCE:
+                # f = 1 is the extreme (a minor in-plane eigenvalue of 0): the estimate
+                # stopped at its bound, so the best fraction may lie beyond what a lift can be.
+                log.warning("%s: the inlet fraction f was estimated at its upper bound 1 for "
+                            "%s: the measured inlet and this law disagree (try another law, "
+                            "or set inlet.fraction to a value you know)", scene.name,
+                            law.name)
         else:
             try:
                 value = float(fraction)
