@@ -127,8 +127,9 @@ def test_a_run_writes_nothing_outside_its_run_directory(tmp_path):
 def test_hostile_overrides_fail_before_anything_is_written(tmp_path):
     victim = tmp_path / "victim"
     cases = {
+        # One per path of the command: the key check before Hydra (with or without "+",
+        # one code path; test_fuzz.py composes both) and the callback's value check.
         "solve.substep=2": "solve.substep is not an option; solve takes substeps, v_min",
-        "+solve.substep=2": "solve.substep is not an option",
         "solve.v_min=-1": "solve.v_min must be >= 0, got -1.0",
     }
     for override, message in cases.items():
