@@ -25,8 +25,9 @@ LAYER_NAMES = {NUMERICS: "numerics", IMAGING: "imaging", FITTING: "fitting",
 # Module (or package) -> layer; a module belongs to the longest prefix that names it.
 LAYERS = {
     **{f"orientflow.{name}": NUMERICS for name in (
-        "errors", "isolation", "version", "tensors", "projections", "gradients", "kinematics",
-        "solution", "scores", "reference", "homogeneous", "laws", "schemes", "scenes")},
+        "errors", "isolation", "lifetime", "version", "tensors", "projections", "gradients",
+        "kinematics", "solution", "scores", "reference", "homogeneous", "laws", "schemes",
+        "scenes")},
     "orientflow.imaging": IMAGING,
     "orientflow.optimizers": FITTING,
     "orientflow.fitting": FITTING,
