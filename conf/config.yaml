@@ -57,10 +57,11 @@ fit:
   constraints: none       # thesis eq. 3.20: "none", "penalty" or "hard"
   constraint_weight: 1.0
   failure_penalty: null
-  # "fixed": the inlets chosen before the fit (inlet.fraction, for the start law), f
-  # re-estimated for the fitted law after it; "profile": f re-estimated per scene for every
-  # candidate law (a joint fit of f and the law; ~12x the solves)
-  inlet_fraction: fixed
+  # "fit": each lifted inlet's out-of-plane fraction f is a parameter of the fit (one per
+  # scene, in [0, 1], started from inlet.fraction's choice), fitted jointly with the law;
+  # "fixed": the inlets chosen before the fit held, f re-estimated for the fitted law after
+  # it; "profile": f re-estimated per scene for every candidate law (~12x the solves)
+  inlet_fraction: fit
   progress_interval_s: 10.0   # s between progress lines in the log
   uncertainty: true       # local uncertainty at the optimum (docs/fitting.md)
 

@@ -116,7 +116,7 @@ class FitConfig:
     failure_penalty: Optional[float] = None
     progress_interval_s: Optional[float] = 10.0
     # "fixed" or "profile": the inlets' out-of-plane fraction per candidate law (docs/lifts.md)
-    inlet_fraction: str = "fixed"
+    inlet_fraction: str = "fit"
     uncertainty: bool = True
 
     def check(self) -> None:
@@ -138,7 +138,7 @@ class FitConfig:
                 if not pair[0] < pair[1]:
                     raise ConfigError(f"fit.bounds.{name} must have lower < upper, got {pair}")
         _choice("fit", "constraints", self.constraints, ("none", "penalty", "hard"))
-        _choice("fit", "inlet_fraction", self.inlet_fraction, ("fixed", "profile"))
+        _choice("fit", "inlet_fraction", self.inlet_fraction, ("fit", "fixed", "profile"))
         _number("fit", "constraint_weight", self.constraint_weight, low=0.0)
         if self.failure_penalty is not None:
             _number("fit", "failure_penalty", self.failure_penalty, low=0.0, low_open=True)

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -22,6 +23,8 @@ from orientflow.scenes.scene import Scene
 OBJECTIVES = ("err", "e_a")
 REDUCTIONS = ("mean", "sum")
 CONSTRAINTS = ("none", "penalty", "hard")
+INLET_FRACTIONS = ("fit", "fixed", "profile")
+log = logging.getLogger(__name__)
 
 
 def _check_options(scenes: list[Scene], law: Law, objective: str, reduce: str,
@@ -49,9 +52,26 @@ def _check_options(scenes: list[Scene], law: Law, objective: str, reduce: str,
     if representation not in REPRESENTATIONS:
         raise ConfigError(f"fit representation must be one of {sorted(REPRESENTATIONS)}, got "
                          f"{representation!r}")
-    if inlet_fraction not in ("fixed", "profile"):
-        raise ConfigError(f"fit inlet_fraction must be 'fixed' or 'profile', got "
+    if inlet_fraction not in INLET_FRACTIONS:
+        raise ConfigError(f"fit inlet_fraction must be one of {INLET_FRACTIONS}, got "
                          f"{inlet_fraction!r}")
+
+
+# An inlet fraction this close to 0 or 1 is reported as at its bound.
+FRACTION_AT_BOUND = 1e-3
+
+
+def _json_ready(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays turned into Python numbers and lists."""
+    if isinstance(value, dict):
+        return {str(key): _json_ready(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(item) for item in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 def _fit_box(law: Law, free: list[str], bounds: dict[str, Sequence[float]] | None
@@ -95,7 +115,7 @@ def fit(
     failure_penalty: float | None = None,
     progress_interval_s: float | None = 10.0,
     representation: str = "T",
-    inlet_fraction: str = "fixed",
+    inlet_fraction: str = "fit",
     uncertainty: bool = True,
 ) -> FitResult:
     """Fit ``law``'s parameters to the measurements of ``scenes``, starting from ``law``.
@@ -134,13 +154,17 @@ def fit(
         progress_interval_s: log a progress line (evaluations, best value, failures, elapsed)
             at most this often; None: only at the end.
         representation: the 2D form E_A compares, ``"T"`` (trace-1) or ``"Q"`` (traceless).
-        inlet_fraction: ``"fixed"`` (each scene's inlet as given) or ``"profile"`` (the
-            out-of-plane fraction of every round-trip-lifted inlet is re-estimated for each
-            candidate law, :func:`orientflow.fitting.inlet.estimate_fraction`: a joint fit of f and
-            the law, about 12 solves per scene and evaluation).
+        inlet_fraction: the out-of-plane fraction f of every round-trip-lifted inlet
+            (:mod:`orientflow.fitting.inlet`): ``"fit"`` (a parameter of the fit, one per
+            scene in [0, 1], started from the scene's own lift and fitted jointly with the
+            law; named ``f_inlet[<scene>]``), ``"fixed"`` (each scene's inlet as given) or
+            ``"profile"`` (re-estimated for each candidate law by
+            :func:`orientflow.fitting.inlet.estimate_fraction`, about 12 solves per scene and
+            evaluation).
         uncertainty: after the fit, compute the local uncertainty at the best point
             (:func:`orientflow.fitting.uncertainty.local_uncertainty`: Jacobian of the residuals,
-            covariance, standard errors, flat directions); logged, in ``result.uncertainty``.
+            covariance, standard errors, flat directions; the fitted inlet fractions are
+            parameters there too); logged, in ``result.uncertainty``.
 
     Returns:
         The :class:`FitResult`, with the full history.
@@ -182,7 +206,10 @@ def fit(
                       progress_interval_s=progress_interval_s,
                       representation=representation,
                       inlet_fraction=inlet_fraction) as fit_objective:
-        x0 = law.vector()[fit_objective.free_index]
+        x0 = fit_objective.start_vector()
+        n_fractions = x0.size - lower.size
+        lower = np.concatenate([lower, np.zeros(n_fractions)])
+        upper = np.concatenate([upper, np.ones(n_fractions)])
         try:
             result = optimizer.optimize(fit_objective, x0, lower, upper)
         except KeyboardInterrupt:
@@ -193,19 +220,35 @@ def fit(
         history = fit_objective.history()
         n_evaluations = int(history["objective"].size)
         local = None
+        failed_checks: list[str] = []
+        best = int(np.argmin(history["objective"])) if n_evaluations else 0
         if uncertainty and not interrupted and n_evaluations:
             from orientflow.fitting.uncertainty import local_uncertainty
 
+            best_z = np.concatenate([
+                history["parameters"][best][fit_objective.free_index],
+                history["inlet_fraction"][best][fit_objective.fraction_scenes]])
             try:
-                local = local_uncertainty(fit_objective, history["parameters"][int(np.argmin(
-                    history["objective"]))][fit_objective.free_index], lower, upper)
+                local = local_uncertainty(fit_objective, best_z, lower, upper)
             except KeyboardInterrupt:
                 interrupted = True
                 fit_objective.abandon()
+            except Exception as error:  # the fit is kept whatever the check does
+                log.exception("fit: the local uncertainty failed")
+                failed_checks.append(f"local uncertainty failed: {error!r}")
     if interrupted and n_evaluations == 0:
         raise FitInterrupted("fit interrupted by the user (Ctrl-C) before any evaluation "
                              "completed")
-    best = int(np.argmin(history["objective"]))
+    fractions = {scenes[index].name: float(history["inlet_fraction"][best][index])
+                 for index in fit_objective.fraction_scenes}
+    warnings = [f"the inlet fraction of scene {name!r} was fitted at its bound f = {f:g}: "
+                "the inlet's out-of-plane share is at its physical limit, which often means "
+                "the law does not fit this scene" for name, f in fractions.items()
+                if min(f, 1.0 - f) < FRACTION_AT_BOUND]
+    warnings += list(result.report.get("warnings", [])) if result is not None else []
+    warnings += failed_checks
+    for warning in warnings:
+        log.warning("fit: %s", warning)
     fit_result = FitResult(
         best_law=law.with_vector(history["parameters"][best]),
         best_value=float(history["objective"][best]), history=history,
@@ -217,6 +260,9 @@ def fit(
         start_value=float(history["objective"][0]),
         stop_reason="interrupted" if interrupted or result is None else result.stop_reason,
         failures=fit_objective.failures, uncertainty=local,
+        inlet_fraction=inlet_fraction, inlet_fractions=fractions,
+        optimizer_report=_json_ready(result.report) if result is not None else {},
+        n_solves=fit_objective.n_solves, warnings=warnings,
     )
     if interrupted:
         raise FitInterrupted(f"fit interrupted by the user (Ctrl-C) after {n_evaluations} "

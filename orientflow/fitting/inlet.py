@@ -184,3 +184,18 @@ def prepare_inlets(scenes: list[Scene], law: Law, solve_options: dict[str, Any],
             new = relift(scene, value)
         out.append(new)
     return out
+
+
+def lifted_fraction(scene: Scene) -> float:
+    """The out-of-plane fraction f of ``scene``'s round-trip-lifted inlet (in [0, 1])."""
+    lift = scene.provenance.get("inlet_lift") or {}
+    if lift.get("method") != "round_trip" or "fraction" not in lift:
+        raise ValueError(f"scene {scene.name!r} has no round-trip-lifted inlet with a fraction")
+    return float(np.clip(float(lift["fraction"]), 0.0, 1.0))
+
+
+def with_fractions(scenes: list[Scene], fractions: dict[str, float]) -> list[Scene]:
+    """``scenes`` with the inlet of each scene named in ``fractions`` lifted again with its
+    fraction (e.g. a fit's ``inlet_fractions``); the others as they are."""
+    return [relift(scene, fractions[scene.name]) if scene.name in fractions else scene
+            for scene in scenes]

@@ -11,14 +11,16 @@ processes; results are collected in order, so histories do not depend on the wor
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import signal
 import threading
 import time
+from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -42,6 +44,16 @@ log = logging.getLogger(__name__)
 # Largest possible value per scored node: Err adds |d_theta|/(2 pi) <= 1/4 (axial wrap) and
 # |d_zeta| <= 1; E_A of realisable 2D trace-1 tensors is <= sqrt(2) / (1/sqrt(2)) = 2.
 WORST_PER_NODE = {"err": 1.25, "e_a": 2.0}
+# The residual of a failed scene, per entry (times 1 + severity): its two per node then cost
+# more than the worst a solve can give (Err: 0.25^2 + 1^2; E_A: a norm of at most 2).
+FAILED_RESIDUAL = {"err": 1.0, "e_a": 2.0}
+# Solves remembered, in evaluations' worth: enough for a Jacobian and the steps after it.
+SOLVE_MEMORY = 4
+
+
+def fraction_name(scene: Scene) -> str:
+    """``f_inlet[<scene name>]``: the name of ``scene``'s inlet fraction in a fit."""
+    return f"f_inlet[{scene.name}]"
 
 
 # -- evaluating one (law, scene) pair; module level so worker processes can run it ----------
@@ -116,16 +128,44 @@ def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
     return cut, options
 
 
-def _evaluate_scene(task: _SceneTask, law: Law, index: int
-                    ) -> tuple[float, int, str, float, float]:
-    """``(value, status, message, severity, seconds)`` of ``law`` on scene ``index``.
+class Outcome(NamedTuple):
+    """What evaluating one law on one scene gives.
 
     ``severity`` in [0, 1] grades a failure (the share of non-realisable nodes; 1 for a
     failed march or a non-finite score) so that the penalty leads an optimizer out of a
-    failing region.  Never raises for a failure of the model; a programming error still
-    raises.
+    failing region.  ``residuals``: the per-node residual map ``(ny, nx, 2)`` behind the
+    objective (:meth:`orientflow.scores.Scores.residuals`, NaN off the scored nodes), when
+    asked for and the evaluation succeeded; else None.
     """
+
+    value: float
+    status: int
+    message: str
+    severity: float
+    seconds: float
+    residuals: np.ndarray | None = None
+
+
+# One solve of a fit: (law, scene index, inlet fraction or None to keep the scene's inlet).
+Pair = tuple[Law, int, float | None]
+
+
+def _scene_of(task: _SceneTask, index: int, fraction: float | None) -> Scene:
+    """Scene ``index`` of ``task``, its inlet lifted again with ``fraction`` if given."""
     scene = task.scenes[index]
+    if fraction is None:
+        return scene
+    from orientflow.fitting.inlet import relift
+
+    return relift(scene, fraction)
+
+
+def _evaluate_scene(task: _SceneTask, law: Law, index: int, fraction: float | None = None,
+                    residuals: bool = False) -> Outcome:
+    """The :class:`Outcome` of ``law`` on scene ``index`` (inlet lifted with ``fraction``
+    if given).  Never raises for a failure of the model; a programming error still raises.
+    """
+    scene = _scene_of(task, index, fraction)
     start = time.perf_counter()
     if task.inlet_fraction == "profile":
         from orientflow.fitting.inlet import estimate_fraction, has_lifted_inlet, relift
@@ -141,58 +181,67 @@ def _evaluate_scene(task: _SceneTask, law: Law, index: int
             solution = solve(scene, law, **task.solve_options[index])
     except (SolverError, FloatingPointError, np.linalg.LinAlgError) as error:
         solution = error
-    return _outcome(task, index, solution, time.perf_counter() - start)
+    return _outcome(task, scene, index, solution, time.perf_counter() - start, residuals)
 
 
-def _outcome(task: _SceneTask, index: int, solution: Solution | Exception, seconds: float
-             ) -> tuple[float, int, str, float, float]:
-    """The :func:`_evaluate_scene` tuple of a solve's result (or the error that stopped it)
-    that took ``seconds``; scores it."""
+def _outcome(task: _SceneTask, scene: Scene, index: int, solution: Solution | Exception,
+             seconds: float, residuals: bool = False) -> Outcome:
+    """The :class:`Outcome` of a solve of ``scene`` (scene ``index`` of ``task``, or it
+    re-lifted) that took ``seconds``, or of the error that stopped it; scores it."""
     from orientflow.scores import score
 
-    scene = task.scenes[index]
     if isinstance(solution, Exception):
-        return np.nan, SOLVER_FAILED, str(solution), 1.0, seconds
+        return Outcome(np.nan, SOLVER_FAILED, str(solution), 1.0, seconds)
     realisability = solution.diagnostics.realisability
     if realisability is None:
         raise ValueError("a fit solves with check=True: the solution has no realisability "
                          "check")
     if not realisability.ok:
-        return (np.nan, NON_REALISABLE, str(realisability),
-                realisability.n_failing / max(realisability.n_nodes, 1), seconds)
+        return Outcome(np.nan, NON_REALISABLE, str(realisability),
+                       realisability.n_failing / max(realisability.n_nodes, 1), seconds)
     start = time.perf_counter()
     with np.errstate(all="ignore"):
-        value = getattr(score(solution, scene, task.representation), task.objective)
+        scores = score(solution, scene, task.representation)
+        value = getattr(scores, task.objective)
     seconds += time.perf_counter() - start
     if not np.isfinite(value):
-        return np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0, seconds
-    return float(value), OK, "", 0.0, seconds
+        return Outcome(np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0, seconds)
+    residual_map = None
+    if residuals and scores is not None:
+        residual_map = np.full((*scene.shape, 2), np.nan)
+        residual_map[scores.scored] = scores.residuals(task.objective)
+    return Outcome(float(value), OK, "", 0.0, seconds, residual_map)
 
 
-def _evaluate_tasks(task: _SceneTask, pairs: list[tuple[Law, int]]
-                    ) -> list[tuple[float, int, str, float, float]]:
-    """:func:`_evaluate_scene` of every ``(law, scene index)`` pair, the solves marched
-    together by :func:`~orientflow.schemes.batch.solve_batch` (bit-identical to separate
-    solves; it batches what its scheme and grids allow and solves the rest one by one), with
-    the compiled kernels where the scheme has them: a fit's many solves repay loading them."""
+def _evaluate_tasks(task: _SceneTask, pairs: list[Pair], residuals: bool = False
+                    ) -> list[Outcome]:
+    """The :class:`Outcome` of every ``(law, scene index, fraction)`` pair, the solves
+    marched together by :func:`~orientflow.schemes.batch.solve_batch` (bit-identical to
+    separate solves; it batches what its scheme and grids allow and solves the rest one by
+    one), with the compiled kernels where the scheme has them: a fit's many solves repay
+    loading them."""
     from orientflow.schemes.batch import solve_batch
 
     if not pairs:
         return []
     if task.inlet_fraction == "profile":
         # Each candidate law re-lifts its scenes' inlets first: nothing to march together.
-        return [_evaluate_scene(task, law, index) for law, index in pairs]
+        return [_evaluate_scene(task, law, index, fraction, residuals)
+                for law, index, fraction in pairs]
     start = time.perf_counter()
+    scenes = [_scene_of(task, index, fraction) for _, index, fraction in pairs]
     try:
         with np.errstate(all="ignore"):
-            solutions = solve_batch([(task.scenes[index], law, task.solve_options[index])
-                                     for law, index in pairs], compiled=True)
+            solutions = solve_batch([(scene, law, task.solve_options[index]) for scene,
+                                     (law, index, _) in zip(scenes, pairs, strict=True)],
+                                    compiled=True)
     except (FloatingPointError, np.linalg.LinAlgError):
-        return [_evaluate_scene(task, law, index) for law, index in pairs]
+        return [_evaluate_scene(task, law, index, fraction, residuals)
+                for law, index, fraction in pairs]
     # Solve time is shared out evenly: the batch marched its problems together.
     seconds = (time.perf_counter() - start) / len(pairs)
-    return [_outcome(task, index, solution, seconds)
-            for (_, index), solution in zip(pairs, solutions, strict=True)]
+    return [_outcome(task, scene, index, solution, seconds, residuals)
+            for scene, (_, index, _), solution in zip(scenes, pairs, solutions, strict=True)]
 
 
 def _worker_task() -> _SceneTask:
@@ -202,22 +251,37 @@ def _worker_task() -> _SceneTask:
     return _WORKER_TASK
 
 
-def _worker_evaluate_tasks(pairs: list[tuple[Law, int]]
-                           ) -> list[tuple[float, int, str, float, float]]:
-    return _evaluate_tasks(_worker_task(), pairs)
+def _worker_evaluate_tasks(job: tuple[list[Pair], bool]) -> list[Outcome]:
+    pairs, residuals = job
+    return _evaluate_tasks(_worker_task(), pairs, residuals)
 
 
-def _worker_call(args: tuple[Any, Law, int]) -> Any:
-    function, law, index = args
-    return function(_worker_task(), law, index)
+def _with_fraction(task: _SceneTask, index: int, fraction: float | None) -> _SceneTask:
+    """``task`` with scene ``index``'s inlet lifted again with ``fraction`` (if given)."""
+    if fraction is None:
+        return task
+    scenes = list(task.scenes)
+    scenes[index] = _scene_of(task, index, fraction)
+    return dataclasses.replace(task, scenes=scenes)
+
+
+def _worker_call(args: tuple[Any, Law, int, float | None]) -> Any:
+    function, law, index, fraction = args
+    return function(_with_fraction(_worker_task(), index, fraction), law, index)
 
 
 class FitObjective:
     """The objective of a fit as a function of the free parameters, with its history.
 
-    Built by :func:`~orientflow.fitting.driver.fit`; callable as ``f(z) -> float`` and
-    ``evaluate_batch(Z) -> values`` for ``Z`` of shape ``(k, n_free)``.  Use as a context
-    manager to own the worker pool.
+    Built by :func:`~orientflow.fitting.driver.fit`; callable as ``f(z) -> float``,
+    ``evaluate_batch(Z) -> values`` and ``evaluate_residuals(Z) -> (values, residuals)``
+    for ``Z`` of shape ``(k, n_free)``.  Use as a context manager to own the worker pool.
+
+    The free vector ``z`` is the law's free parameters and, with ``inlet_fraction="fit"``,
+    one inlet fraction f per round-trip-lifted scene after them (``free_names`` in order,
+    the fractions named ``f_inlet[<scene>]``).  A solve depends on the law and on its own
+    scene's f only, so solves are remembered by (law, scene, f): a step in one scene's f
+    re-solves that scene alone.
     """
 
     def __init__(self, scenes: list[Scene], law: Law, free: list[str], *, objective: str,
@@ -225,6 +289,8 @@ class FitObjective:
                  constraint_weight: float, failure_penalty: float | None,
                  num_workers: int, progress_interval_s: float | None,
                  representation: str = "T", inlet_fraction: str = "fixed") -> None:
+        from orientflow.fitting.inlet import has_lifted_inlet, lifted_fraction
+
         self.scenes, self.law, self.objective, self.reduce = scenes, law, objective, reduce
         self.names = list(law.parameters)
         self.free_index = np.array([self.names.index(name) for name in free], dtype=int)
@@ -232,7 +298,18 @@ class FitObjective:
         self.constraints, self.constraint_weight = constraints, float(constraint_weight)
         self.task = _SceneTask(scenes, solve_options, objective, representation,
                                inlet_fraction)
+        # The scenes whose inlet fraction is a parameter, and every scene's fraction when
+        # it is held (NaN: a given 3D inlet, or re-estimated per candidate by "profile").
+        self.fraction_scenes = ([index for index, scene in enumerate(scenes)
+                                 if has_lifted_inlet(scene)]
+                                if inlet_fraction == "fit" else [])
+        self.held_fractions = np.array([
+            lifted_fraction(scene) if inlet_fraction == "fixed" and has_lifted_inlet(scene)
+            else np.nan for scene in scenes])
+        self.free_names = [self.names[i] for i in self.free_index] + [
+            fraction_name(scenes[index]) for index in self.fraction_scenes]
         self.r_g_values = sorted({scene.r_g for scene in scenes})
+        self.scored_masks: list[np.ndarray] = []
         self.worst = np.array([self._worst_value(scene, options)
                                for scene, options in zip(scenes, solve_options, strict=True)])
         self.failure_values = (self.worst * 2.0 if failure_penalty is None
@@ -241,17 +318,32 @@ class FitObjective:
         self.progress_interval_s = progress_interval_s
         self.pool: ProcessPoolExecutor | None = None
         self.rows: dict[str, list] = {key: [] for key in (
-            "parameters", "objective", "per_scene", "scene_status", "status", "time_s",
-            "constraint_violation")}
+            "parameters", "inlet_fraction", "objective", "per_scene", "scene_status",
+            "status", "time_s", "constraint_violation")}
         self.failures: list[str] = []
         self.n_failures = 0
+        self.n_solves = 0
+        self._solved: OrderedDict[tuple, Outcome] = OrderedDict()
         self.start = time.perf_counter()
         self._last_progress = self.start
 
+    @property
+    def n_law(self) -> int:
+        """How many entries of the free vector are the law's (the rest are fractions)."""
+        return int(self.free_index.size)
+
+    def start_vector(self) -> np.ndarray:
+        """The free vector at the start: the law's values and each fitted scene's current
+        inlet fraction, ``(n_free,)``."""
+        from orientflow.fitting.inlet import lifted_fraction
+
+        return np.concatenate([self.base[self.free_index],
+                               [lifted_fraction(self.scenes[index])
+                                for index in self.fraction_scenes]])
+
     def _worst_value(self, scene: Scene, solve_options: dict[str, Any]) -> float:
-        """The largest value the objective can take on ``scene`` (a realisable solution)."""
-        if self.objective == "e_a":
-            return WORST_PER_NODE["e_a"]
+        """The largest value the objective can take on ``scene`` (a realisable solution);
+        records the nodes it can score in ``scored_masks``."""
         from orientflow.scores import score
 
         # Score an isotropic field to let the scores module count the nodes it would score.
@@ -262,15 +354,28 @@ class FitObjective:
         scores = score(solution, scene)
         if scores is None:  # _check_options refuses a scene without a measurement
             raise ValueError(f"scene {scene.name!r} has no measurement to fit against")
+        self.scored_masks.append(scores.scored)
+        if self.objective == "e_a":
+            return WORST_PER_NODE["e_a"]
         return WORST_PER_NODE["err"] * scores.n_nodes
 
     def _aggregate(self, values: np.ndarray) -> float:
         return float(values.mean() if self.reduce == "mean" else values.sum())
 
     def full_vector(self, z: np.ndarray) -> np.ndarray:
+        """All of the law's parameters ``(n_par,)`` at the free vector ``z`` (its fractions,
+        if any, are not the law's)."""
         x = self.base.copy()
-        x[self.free_index] = z
+        x[self.free_index] = np.asarray(z)[:self.n_law]
         return x
+
+    def fractions(self, z: np.ndarray) -> list[float | None]:
+        """Each scene's inlet fraction at ``z``: the fitted ones from ``z``, None for a scene
+        that keeps its inlet."""
+        out: list[float | None] = [None] * len(self.scenes)
+        for k, index in enumerate(self.fraction_scenes):
+            out[index] = float(np.clip(z[self.n_law + k], 0.0, 1.0))
+        return out
 
     def __enter__(self) -> FitObjective:
         if self.num_workers > 1:
@@ -303,21 +408,72 @@ class FitObjective:
 
     def map_scenes(self, function: Any, Z: np.ndarray) -> list[list[Any]]:
         """``function(task, law, index)`` for every scene of every free-parameter vector in
-        ``Z`` ``(k, n_free)``, through the worker pool when there is one; ``[k][scene]`` in
-        order.  Not recorded in the history (for diagnostics such as the Jacobian of
-        :mod:`orientflow.fitting.uncertainty`); ``function`` must be a module-level function."""
+        ``Z`` ``(k, n_free)`` (each scene's inlet lifted with its fraction from ``z``), through
+        the worker pool when there is one; ``[k][scene]`` in order.  Not recorded in the
+        history (for diagnostics such as the Jacobian of the local uncertainty);
+        ``function`` must be a module-level function."""
         n_scenes = len(self.scenes)
-        tasks = [(function, self.law.with_vector(self.full_vector(z)), index)
-                 for z in np.atleast_2d(Z) for index in range(n_scenes)]
+        tasks = [(function, self.law.with_vector(self.full_vector(z)), index, fraction)
+                 for z in np.atleast_2d(Z)
+                 for index, fraction in enumerate(self.fractions(z))]
         if self.pool is not None:
             outcomes = list(self.pool.map(_worker_call, tasks, chunksize=max(
                 1, len(tasks) // (4 * self.num_workers))))
         else:
-            outcomes = [function(self.task, law, index) for _, law, index in tasks]
+            outcomes = [function(_with_fraction(self.task, index, fraction), law, index)
+                        for _, law, index, fraction in tasks]
         return [outcomes[k:k + n_scenes] for k in range(0, len(outcomes), n_scenes)]
+
+    def _solve_pairs(self, pairs: list[Pair], residuals: bool) -> list[Outcome]:
+        """The outcomes of ``pairs``, solving only those not remembered (in one batch, through
+        the pool when there is one)."""
+        keys = [(law.vector().tobytes(), index, fraction) for law, index, fraction in pairs]
+        todo: dict[tuple, Pair] = {}
+        for key, pair in zip(keys, pairs, strict=True):
+            known = self._solved.get(key)
+            if (known is None or (residuals and known.status == OK
+                                  and known.residuals is None)) and key not in todo:
+                todo[key] = pair
+        new = list(todo.values())
+        if self.pool is not None and new:
+            # One batched march per chunk; a few chunks per worker balance the load.
+            size = max(1, -(-len(new) // (2 * self.num_workers)))
+            chunks = [(new[k:k + size], residuals) for k in range(0, len(new), size)]
+            solved = [outcome for chunk in self.pool.map(_worker_evaluate_tasks, chunks)
+                      for outcome in chunk]
+        else:
+            solved = _evaluate_tasks(self.task, new, residuals)
+        self.n_solves += len(new)
+        for key, outcome in zip(todo, solved, strict=True):
+            self._solved[key] = outcome
+        outcomes = []
+        for key in keys:
+            outcome = self._solved[key]
+            self._solved.move_to_end(key)
+            # A remembered solve costs nothing now: charge its time once.
+            outcomes.append(outcome if key in todo else outcome._replace(seconds=0.0))
+            todo.pop(key, None)
+        while len(self._solved) > SOLVE_MEMORY * len(self.scenes) * (len(self.free_names) + 2):
+            self._solved.popitem(last=False)
+        return outcomes
 
     def evaluate_batch(self, Z: np.ndarray) -> np.ndarray:
         """Objective values ``(k,)`` of the free-parameter vectors ``Z`` ``(k, n_free)``."""
+        return self._evaluate(np.atleast_2d(Z), residuals=False)[0]
+
+    def evaluate_residuals(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Objective values ``(k,)`` and residual vectors ``(k, m)`` of ``Z`` ``(k, n_free)``.
+
+        The residuals are those of :meth:`orientflow.scores.Scores.residuals` on every scene's
+        scorable nodes, in scene order (a node the solve leaves unscored contributes 0); for
+        E_A a scene's are divided by the square root of its node count, so that each scene
+        weighs as in its mean.  A failed scene's residuals are all ``(1 + severity) *
+        FAILED_RESIDUAL[objective]``, more than any solve can give, and a penalty (eq. 3.20,
+        a law's own term) adds one residual, the square root of its value.
+        """
+        return self._evaluate(np.atleast_2d(Z), residuals=True)
+
+    def _evaluate(self, Z: np.ndarray, residuals: bool) -> tuple[np.ndarray, np.ndarray]:
         n_scenes = len(self.scenes)
         laws: list[Law | None] = []
         violations = np.zeros(len(Z))
@@ -333,49 +489,83 @@ class FitObjective:
             if self.constraints != "none":
                 violations[k] = law.eq320_violation(self.r_g_values)
             laws.append(None if self.constraints == "hard" and violations[k] > 0 else law)
-        tasks = [(law, index) for law in laws if law is not None for index in range(n_scenes)]
-        if self.pool is not None:
-            # One batched march per chunk; a few chunks per worker balance the load.
-            size = max(1, -(-len(tasks) // (2 * self.num_workers)))
-            chunks = [tasks[k:k + size] for k in range(0, len(tasks), size)]
-            outcomes = [outcome for chunk in self.pool.map(_worker_evaluate_tasks, chunks)
-                        for outcome in chunk]
-        else:
-            outcomes = _evaluate_tasks(self.task, tasks)
+        fractions = [self.fractions(z) for z in Z]
+        pairs = [(law, index, fractions[k][index]) for k, law in enumerate(laws)
+                 if law is not None for index in range(n_scenes)]
+        outcomes = self._solve_pairs(pairs, residuals)
         outcomes.reverse()
         values = np.empty(len(Z))
+        vectors = []
         for k, candidate in enumerate(laws):
             per_scene = np.full(n_scenes, np.nan)
             scene_status = np.zeros(n_scenes, dtype=int)
             severity = np.zeros(n_scenes)
             seconds = 0.0
             messages = []
+            maps: list[np.ndarray | None] = [None] * n_scenes
             if candidate is None:
                 scene_status[:] = LAW_REJECTED if rejected[k] else CONSTRAINT_VIOLATED
                 messages.append(rejected[k] or f"eq. 3.20 violated by {violations[k]:.3g}")
             else:
                 for index in range(n_scenes):
-                    value, status, message, severity[index], elapsed = outcomes.pop()
-                    per_scene[index], scene_status[index] = value, status
-                    seconds += elapsed
-                    if status != OK:
+                    outcome = outcomes.pop()
+                    per_scene[index], scene_status[index] = outcome.value, outcome.status
+                    severity[index], maps[index] = outcome.severity, outcome.residuals
+                    seconds += outcome.seconds
+                    if outcome.status != OK:
                         messages.append(f"scene {self.scenes[index].name!r}: "
-                                        f"{STATUS_NAMES[status]}: {message}")
+                                        f"{STATUS_NAMES[outcome.status]}: {outcome.message}")
             failed = scene_status != OK
             charged = np.where(failed, self.failure_values * (1.0 + severity), per_scene)
             values[k] = self._aggregate(charged)
+            penalty = 0.0
             if self.constraints != "none":
-                values[k] += self.constraint_weight * violations[k] * self._aggregate(self.worst)
+                penalty += self.constraint_weight * violations[k] * self._aggregate(self.worst)
             if candidate is not None:
-                values[k] += candidate.penalty()  # the law's own term, e.g. a spline's smoothness
-            self._record(self.full_vector(Z[k]), values[k], per_scene, scene_status, seconds,
-                         violations[k], messages)
+                penalty += candidate.penalty()  # the law's own term, e.g. a spline's smoothness
+            values[k] += penalty
+            if residuals:
+                vectors.append(self._residual_vector(maps, failed, severity, penalty))
+            used = np.array([self.held_fractions[index] if f is None else f
+                             for index, f in enumerate(fractions[k])])
+            self._record(self.full_vector(Z[k]), used, values[k], per_scene, scene_status,
+                         seconds, violations[k], messages)
         self._progress()
-        return values
+        return values, np.array(vectors)
 
-    def _record(self, x, value, per_scene, scene_status, seconds, violation, messages) -> None:
+    def residual_difference(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``a - b`` of residual vectors ``(..., m)``; Err's angle entries (every other one,
+        the penalty entry at the end excepted) modulo the axial period, 1/2 in units of
+        2 pi, so that a difference never jumps across the wrap."""
+        difference = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+        if self.objective == "err":
+            angles = difference[..., :-1:2]
+            difference[..., :-1:2] = angles - np.round(2.0 * angles) / 2.0
+        return difference
+
+    def _residual_vector(self, maps: list[np.ndarray | None], failed: np.ndarray,
+                         severity: np.ndarray, penalty: float) -> np.ndarray:
+        """One candidate's residual vector (see :meth:`evaluate_residuals`)."""
+        parts = []
+        for index, mask in enumerate(self.scored_masks):
+            n = 2 * int(mask.sum())
+            residual_map = maps[index]
+            if failed[index] or residual_map is None:
+                parts.append(np.full(n, (1.0 + severity[index])
+                                     * FAILED_RESIDUAL[self.objective]))
+                continue
+            part = np.nan_to_num(residual_map[mask].ravel(), nan=0.0)
+            if self.objective == "e_a":
+                part = part / np.sqrt(max(n // 2, 1))
+            parts.append(part)
+        parts.append(np.array([np.sqrt(max(penalty, 0.0))]))
+        return np.concatenate(parts)
+
+    def _record(self, x, fractions, value, per_scene, scene_status, seconds, violation,
+                messages) -> None:
         status = int(scene_status[scene_status != OK][0]) if (scene_status != OK).any() else OK
-        for key, item in (("parameters", x), ("objective", value), ("per_scene", per_scene),
+        for key, item in (("parameters", x), ("inlet_fraction", fractions),
+                          ("objective", value), ("per_scene", per_scene),
                           ("scene_status", scene_status), ("status", status),
                           ("time_s", seconds), ("constraint_violation", violation)):
             self.rows[key].append(item)
@@ -411,6 +601,8 @@ class FitObjective:
         history = {
             "parameters": np.array(rows["parameters"], dtype=float).reshape(-1, n_par),
             "objective": np.array(rows["objective"], dtype=float),
+            "inlet_fraction": np.array(rows["inlet_fraction"], dtype=float).reshape(
+                -1, n_scenes),
             "per_scene": np.array(rows["per_scene"], dtype=float).reshape(-1, n_scenes),
             "scene_status": np.array(rows["scene_status"], dtype=int).reshape(-1, n_scenes),
             "status": np.array(rows["status"], dtype=int),

@@ -50,6 +50,13 @@ class FitResult:
         status_names: meaning of the status codes in the history.
         uncertainty: the local uncertainty at the best point (None: not computed).
         profiles, bootstrap: the global checks run after the fit, if any.
+        inlet_fraction: how the inlets' out-of-plane fractions were treated (``"fit"``,
+            ``"fixed"``, ``"profile"``); ``inlet_fractions``: the fitted ones by scene name
+            (their standard errors are in ``uncertainty``, as ``f_inlet[<scene>]``).
+        optimizer_report: what the optimizer reports beyond ``stop_reason`` (least squares:
+            iterations, Jacobian evaluations, termination, local fits, distinct minima).
+        n_solves: scene solves made (remembered solves are not repeated).
+        warnings: what a user must know about the fit (e.g. a fraction at its bound).
     """
 
     best_law: Law
@@ -74,6 +81,11 @@ class FitResult:
     # The global checks run after the fit (orientflow.fitting.uncertainty): profiles, bootstrap.
     profiles: list[Profile] = field(default_factory=list)
     bootstrap: Bootstrap | None = None
+    inlet_fraction: str = "fixed"
+    inlet_fractions: dict[str, float] = field(default_factory=dict)
+    optimizer_report: dict[str, Any] = field(default_factory=dict)
+    n_solves: int = 0
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def best_parameters(self) -> dict[str, float]:
@@ -89,6 +101,8 @@ class FitResult:
             self.stop_reason,
         }
         out.update({f"fit_{name}": value for name, value in self.best_law.values.items()})
+        out.update({f"fit_inlet_fraction[{name}]": value
+                    for name, value in self.inlet_fractions.items()})
         return out
 
 

@@ -415,7 +415,7 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
     """
     start = time.perf_counter()
     objective = fit_objective.objective
-    names = [fit_objective.names[i] for i in fit_objective.free_index]
+    names = list(fit_objective.free_names)
     z = np.asarray(z, dtype=float)
     p = z.size
     result = LocalUncertainty(parameter_names=names, estimate=z.copy(), objective=objective,

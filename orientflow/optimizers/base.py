@@ -11,6 +11,12 @@ Candidates are evaluated in batches: an objective with an ``evaluate_batch(X) ->
 method (``X`` of shape ``(k, n)``) receives whole batches, which it may evaluate in parallel;
 any other callable is called once per point.  Batches are what the algorithm asks for, never
 sized by the number of workers, so results do not depend on how many processes evaluate them.
+
+An optimizer that works on the residuals behind the objective (least squares) says so with
+``needs_residuals = True``; its objective must then also offer
+``evaluate_residuals(X) -> (values, residuals)`` (``residuals`` of shape ``(k, m)``), and may
+offer ``residual_difference(a, b)`` for a difference of residual vectors that is not
+``a - b`` (an angle modulo its period).
 """
 
 from __future__ import annotations
@@ -37,12 +43,15 @@ class OptimizationResult:
             ``"value"`` ``(n_eval,)`` its objective.
         stop_reason: why the optimizer stopped ("budget", "time limit", "tolerance", or the
             underlying library's message).
+        report: what else the optimizer reports (JSON-ready; e.g. iterations, Jacobian
+            evaluations, the minima a global phase found).
     """
 
     best_x: np.ndarray
     best_value: float
     history: dict[str, np.ndarray]
     stop_reason: str = ""
+    report: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_evaluations(self) -> int:
@@ -77,10 +86,9 @@ class Evaluations:
     def remaining(self) -> int:
         return self.budget - len(self.values)
 
-    def batch(self, X: np.ndarray) -> np.ndarray:
-        """Evaluate the rows of ``X`` ``(k, n)`` in order; raises :class:`StopOptimization`
-        instead of starting when nothing of the budget or time is left.  A batch larger than
-        the remaining budget is cut to it (the caller sees fewer values than rows)."""
+    def _admit(self, X: np.ndarray) -> np.ndarray:
+        """``X`` as a ``(k, n)`` array cut to the remaining budget; raises
+        :class:`StopOptimization` when nothing of the budget or time is left."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if self.remaining <= 0:
             self.stop_reason = self.stop_reason or "budget"
@@ -88,12 +96,9 @@ class Evaluations:
         if self.time_limit_s is not None and time.perf_counter() - self.start > self.time_limit_s:
             self.stop_reason = self.stop_reason or "time limit"
             raise StopOptimization(self.stop_reason)
-        X = X[: self.remaining]
-        batch_evaluate = getattr(self.objective, "evaluate_batch", None)
-        if batch_evaluate is not None:
-            values = np.asarray(batch_evaluate(X), dtype=float).reshape(len(X))
-        else:
-            values = np.array([float(self.objective(x)) for x in X])
+        return X[: self.remaining]
+
+    def _keep(self, X: np.ndarray, values: np.ndarray) -> np.ndarray:
         # A non-finite value would poison comparisons; objectives should penalise, not NaN.
         values = np.where(np.isfinite(values), values, np.finfo(float).max)
         for x, value in zip(X, values, strict=True):
@@ -103,16 +108,42 @@ class Evaluations:
                 self.best_x, self.best_value = x.copy(), float(value)
         return values
 
+    def batch(self, X: np.ndarray) -> np.ndarray:
+        """Evaluate the rows of ``X`` ``(k, n)`` in order; raises :class:`StopOptimization`
+        instead of starting when nothing of the budget or time is left.  A batch larger than
+        the remaining budget is cut to it (the caller sees fewer values than rows)."""
+        X = self._admit(X)
+        batch_evaluate = getattr(self.objective, "evaluate_batch", None)
+        if batch_evaluate is not None:
+            values = np.asarray(batch_evaluate(X), dtype=float).reshape(len(X))
+        else:
+            values = np.array([float(self.objective(x)) for x in X])
+        return self._keep(X, values)
+
+    def residuals(self, X: np.ndarray) -> np.ndarray:
+        """The residual vectors ``(k, m)`` of the rows of ``X`` ``(k, n)``, each evaluation
+        recorded with its objective value as by :meth:`batch` (and cut to the budget alike)."""
+        X = self._admit(X)
+        values, residuals = self.objective.evaluate_residuals(X)  # type: ignore[attr-defined]
+        self._keep(X, np.asarray(values, dtype=float).reshape(len(X)))
+        return np.asarray(residuals, dtype=float).reshape(len(X), -1)
+
+    def difference(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``a - b`` of residual vectors as the objective defines it."""
+        difference = getattr(self.objective, "residual_difference", None)
+        return np.asarray(a) - np.asarray(b) if difference is None else difference(a, b)
+
     def one(self, x: np.ndarray) -> float:
         """Evaluate one point (see :meth:`batch`)."""
         return float(self.batch(np.asarray(x, dtype=float)[None, :])[0])
 
-    def result(self, stop_reason: str = "") -> OptimizationResult:
+    def result(self, stop_reason: str = "", report: dict[str, Any] | None = None
+               ) -> OptimizationResult:
         n = self.best_x.shape[0]
         return OptimizationResult(
             best_x=self.best_x.copy(), best_value=float(self.best_value),
             history={"x": np.array(self.points).reshape(-1, n), "value": np.array(self.values)},
-            stop_reason=self.stop_reason or stop_reason,
+            stop_reason=self.stop_reason or stop_reason, report=dict(report or {}),
         )
 
 
@@ -173,7 +204,10 @@ class Optimizer(ABC):
       which may raise :class:`StopOptimization` when the budget or time limit is used up:
       let it escape), and returns why it stopped;
     * optionally ``__init__`` with its own keyword options (passing the common ones to
-      ``super().__init__``) and :meth:`options` returning them too, for the artifacts.
+      ``super().__init__``) and :meth:`options` returning them too, for the artifacts;
+    * optionally ``needs_residuals = True`` to work on residual vectors
+      (``evaluations.residuals(X)``, see the module docstring), and anything it wants to
+      report beyond the stop reason in ``self.report`` (a dict, reset before each run).
 
     :meth:`optimize` checks the problem, keeps the history and returns the best evaluated
     point; a subclass does not override it.
@@ -190,6 +224,7 @@ class Optimizer(ABC):
     """
 
     name: ClassVar[str] = ""
+    needs_residuals: ClassVar[bool] = False
 
     def __init__(self, budget: int = 300, time_limit_s: float | None = None, tol: float = 1e-4,
                  xtol: float = 1e-4, seed: int = 0, name: str | None = None) -> None:
@@ -207,6 +242,7 @@ class Optimizer(ABC):
         self.budget = int(budget)
         self.time_limit_s = None if time_limit_s is None else float(time_limit_s)
         self.tol, self.xtol, self.seed = float(tol), float(xtol), int(seed)
+        self.report: dict[str, Any] = {}
 
     def optimize(self, objective: Callable[[np.ndarray], float], x0: np.ndarray,
                  lower: np.ndarray, upper: np.ndarray) -> OptimizationResult:
@@ -222,12 +258,16 @@ class Optimizer(ABC):
             The :class:`OptimizationResult` with the best evaluated point.
         """
         x0, lower, upper = check_problem(x0, lower, upper)
+        if self.needs_residuals and not hasattr(objective, "evaluate_residuals"):
+            raise ConfigError(f"optimizer {self.name} fits residuals, and this objective has "
+                             "no evaluate_residuals method")
         evaluations = Evaluations(objective, self.budget, self.time_limit_s, x0.size)
+        self.report = {}
         try:
             reason = self._run(evaluations, x0, lower, upper)
         except StopOptimization:
             reason = evaluations.stop_reason
-        return evaluations.result(reason)
+        return evaluations.result(reason, self.report)
 
     @abstractmethod
     def _run(self, evaluations: Evaluations, x0: np.ndarray, lower: np.ndarray,

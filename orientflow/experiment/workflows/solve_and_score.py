@@ -23,6 +23,7 @@ from orientflow.experiment.run import (
     run_checks,
     solve_scenes,
 )
+from orientflow.fitting.inlet import with_fractions
 
 log = logging.getLogger("orientflow")
 
@@ -48,8 +49,11 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
         law = fit.best_law
         log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
                  fit.best_value, fit.n_evaluations, law)
+        context.warnings.extend(fit.warnings)
         outcome.files, outcome.figures = run_checks(cfg, fit, scenes, options, context)
-        scenes = prepare_from_config(cfg, scenes, law, options)
+        # Fitted inlet fractions are kept; held ones are re-chosen for the fitted law.
+        scenes = (with_fractions(scenes, fit.inlet_fractions) if fit.inlet_fractions
+                  else prepare_from_config(cfg, scenes, law, options))
         if cfg.output.get("plots"):
             outcome.figures.insert(0, convergence_figure(fit, scenes))
         outcome.law, outcome.fit = law, fit

@@ -1,0 +1,165 @@
+"""Least squares: the optimizer on analytic residuals, and joint fits of a law with the inlet
+fractions on small twins (seconds)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import orientflow
+from orientflow.errors import ConfigError
+from orientflow.fitting.driver import fit
+from orientflow.fitting.inlet import relift
+from orientflow.laws import LinearZeta
+from orientflow.optimizers import LeastSquares, NelderMead
+from orientflow.projections import project_2d, traceless_form
+
+CENTER = np.array([0.7, -1.3, 2.1])
+WEIGHTS = np.array([1.0, 10.0, 0.1])
+LOWER, UPPER = np.full(3, -5.0), np.full(3, 5.0)
+
+
+class Residuals:
+    """Residuals of a shifted quadratic (and a nonlinear term), with their objective."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def vector(self, x: np.ndarray) -> np.ndarray:
+        d = x - CENTER
+        return np.concatenate([np.sqrt(WEIGHTS) * d, [0.3 * d[0] * d[1]]])
+
+    def evaluate_residuals(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.calls += len(X)
+        R = np.array([self.vector(x) for x in X])
+        return (R ** 2).sum(axis=1), R
+
+    def evaluate_batch(self, X: np.ndarray) -> np.ndarray:
+        return self.evaluate_residuals(X)[0]
+
+    def __call__(self, x: np.ndarray) -> float:
+        return float(self.evaluate_batch(x[None, :])[0])
+
+
+def test_least_squares_finds_the_minimum_and_reports_its_work():
+    objective = Residuals()
+    optimizer = LeastSquares(budget=200, tol=1e-12, xtol=1e-12, gtol=1e-12)
+    result = optimizer.optimize(objective, np.zeros(3), LOWER, UPPER)
+    # Forward differences of step 1e-3 of the range: the minimum (a zero residual) is
+    # reached to far better than the step, since J's error multiplies a vanishing residual.
+    np.testing.assert_allclose(result.best_x, CENTER, atol=1e-6)
+    assert result.stop_reason == "tolerance"
+    report = result.report
+    assert report["termination"].startswith("tolerance (")
+    assert 1 <= report["jacobian_evaluations"] == report["iterations"] < 30
+    # Every residual evaluation went through the record: history == calls.
+    assert result.n_evaluations == objective.calls <= 200
+    assert len(report["minima"]) == 1
+
+
+def test_least_squares_holds_the_bounds():
+    upper = np.array([5.0, 5.0, 1.0])
+    result = LeastSquares(budget=200, tol=1e-12, xtol=1e-12).optimize(
+        Residuals(), np.zeros(3), LOWER, upper)
+    assert np.all(result.history["x"] <= upper) and np.all(result.history["x"] >= LOWER)
+    assert result.best_x[2] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_least_squares_budget_stops_it():
+    result = LeastSquares(budget=9, tol=0.0, xtol=0.0, gtol=1e-15).optimize(
+        Residuals(), np.zeros(3), LOWER, UPPER)
+    assert result.n_evaluations <= 9
+    assert result.stop_reason == "budget"
+
+
+def test_least_squares_needs_residuals():
+    with pytest.raises(ConfigError, match="evaluate_residuals"):
+        LeastSquares().optimize(lambda x: float(np.sum(x ** 2)), np.zeros(2), LOWER[:2],
+                                UPPER[:2])
+
+
+class TwoMinima(Residuals):
+    """A residual with two minima, x0 = -2 (objective 0.25) and x0 = +2 (objective 0)."""
+
+    def vector(self, x: np.ndarray) -> np.ndarray:
+        return np.array([(x[0] ** 2 - 4.0) / 4.0 + 0.0 * x[1], 0.5 * (x[0] < 0), x[1]])
+
+
+def test_global_phase_reports_distinct_minima_and_warns_about_the_start():
+    optimizer = LeastSquares(budget=1000, starts=4, refine=5, seed=1)
+    result = optimizer.optimize(TwoMinima(), np.array([-1.0, 0.5]), np.array([-3.0, -1.0]),
+                                np.array([3.0, 1.0]))
+    minima = result.report["minima"]
+    assert len(minima) == 2
+    assert minima[0]["x"][0] == pytest.approx(2.0, abs=1e-3)
+    assert minima[1]["x"][0] == pytest.approx(-2.0, abs=1e-3)
+    assert result.best_x[0] == pytest.approx(2.0, abs=1e-3)
+    assert any("local minimum" in w for w in result.report["warnings"])
+
+
+# -- joint fits with the inlet fractions, on small twins ---------------------------------
+TRUTH = LinearZeta(lam_a=0.9, lam_b=0.5, psi_a=0.4, psi_b=0.8, psi_c=0.3)
+TRUE_FRACTION, START_FRACTION = 0.3, 0.9
+
+
+def lifted_twin(r_g: float, name: str) -> orientflow.Scene:
+    """A 10 x 14 hopper whose measurement is TRUTH's implicit solution from an inlet lifted
+    with f = TRUE_FRACTION, returned with its inlet lifted with f = START_FRACTION (as a
+    start law's estimate far from the truth might leave it)."""
+    scene = orientflow.kinematic_hopper(nx=10, ny=14, spacing=14.6, r_g=r_g, name=name,
+                                        window=None)
+    measured = np.zeros((*scene.shape, 2, 2))
+    measured[0] = traceless_form(project_2d(scene.A_inlet))
+    scene.measurement = measured
+    truth = relift(scene, TRUE_FRACTION)
+    truth.measurement = traceless_form(project_2d(orientflow.solve(truth, TRUTH,
+                                                                   "implicit").A))
+    return relift(truth, START_FRACTION)
+
+
+@pytest.fixture(scope="module")
+def twins():
+    return [lifted_twin(0.634, "rice"), lifted_twin(-0.475, "lentil")]
+
+
+def _fit(twins, inlet_fraction):
+    start = LinearZeta(**{**TRUTH.values, "lam_a": 0.6, "psi_c": 0.6})
+    return fit(twins, start, LeastSquares(budget=150), free=["lam_a", "psi_c"],
+               solve_options={"scheme": "implicit"},
+               inlet_fraction=inlet_fraction, progress_interval_s=None, uncertainty=False)
+
+
+def test_joint_fit_recovers_law_and_inlet_fractions(twins):
+    result = _fit(twins, "fit")
+    # Noise-free twins of the model itself: the truth is a zero of the residuals, and
+    # Gauss-Newton converges to it to about the forward-difference accuracy times the
+    # (vanishing) residual; 1e-4 leaves room for the tolerances' early stop.
+    assert result.best_law.values["lam_a"] == pytest.approx(0.9, abs=1e-4)
+    assert result.best_law.values["psi_c"] == pytest.approx(0.3, abs=1e-4)
+    assert result.inlet_fractions == pytest.approx({"rice": TRUE_FRACTION,
+                                                    "lentil": TRUE_FRACTION}, abs=1e-4)
+    assert result.best_value < 1e-3 * result.start_value
+    history = result.history
+    assert history["inlet_fraction"].shape == (result.n_evaluations, 2)
+    np.testing.assert_allclose(history["inlet_fraction"][0], START_FRACTION)
+    # A step in one scene's f re-solves that scene only: fewer solves than 2 per evaluation.
+    assert result.n_solves < 2 * result.n_evaluations
+    assert result.optimizer_report["jacobian_evaluations"] >= 1
+
+
+def test_holding_the_start_fraction_misses_the_truth(twins):
+    # The same fit with the inlets held at the start's f = 0.9 lands away from the truth:
+    # this is what the joint fit above fixes (the test fails if fractions are held).
+    held = _fit(twins, "fixed")
+    error = max(abs(held.best_law.values["lam_a"] - 0.9), abs(held.best_law.values["psi_c"]
+                                                              - 0.3))
+    assert error > 0.02
+    assert held.inlet_fractions == {}
+
+
+def test_nelder_mead_fits_the_fractions_too(twins):
+    result = fit(twins, TRUTH, NelderMead(budget=3), free=["lam_a"],
+                 solve_options={"scheme": "implicit"}, progress_interval_s=None,
+                 uncertainty=False)
+    assert set(result.inlet_fractions) == {"rice", "lentil"}
+    assert result.history["inlet_fraction"].shape == (3, 2)
