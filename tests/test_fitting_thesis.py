@@ -118,7 +118,7 @@ def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
 
 
 def test_fitting_scene_solves_the_kept_rows_exactly_as_the_full_scene():
-    from orientflow.fitting.objective import fitting_scene
+    from orientflow.fitting.window import fitting_scene
 
     scene = orientflow.load_scene("rice_10mm")
     law = LinearZeta()

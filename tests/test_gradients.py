@@ -141,7 +141,7 @@ def test_kinematics_are_computed_once_per_scene_and_estimator(hopper, monkeypatc
 
 
 def test_fitting_scene_carries_the_full_scenes_smoothed_field(hopper):
-    from orientflow.fitting.objective import fitting_scene
+    from orientflow.fitting.window import fitting_scene
 
     noisy = add_velocity_noise(hopper, absolute=0.01, seed=8)
     options = {"gradient": "auto", "v_min": 1e-3}

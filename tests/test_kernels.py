@@ -186,7 +186,8 @@ def test_compiled_realisability_check_agrees_with_the_numpy_check(random_A):
 
 
 def test_a_fit_evaluation_batch_equals_one_evaluation_at_a_time():
-    from orientflow.fitting.objective import FitObjective, fitting_scene
+    from orientflow.fitting.objective import FitObjective
+    from orientflow.fitting.window import fitting_scene
 
     options = {"scheme": "explicit", "on_failure": "raise", "check": True}
     scenes = [of.load_scene("rice_10mm"), of.load_scene("lentil_10mm")]

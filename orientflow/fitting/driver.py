@@ -11,8 +11,9 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import ConfigError, FitInterrupted
-from orientflow.fitting.objective import FitObjective, fitting_scene
+from orientflow.fitting.objective import FitObjective
 from orientflow.fitting.results import FitResult
+from orientflow.fitting.window import fitting_scene
 from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws.base import Law
 from orientflow.optimizers import OPTIMIZERS
@@ -194,7 +195,7 @@ def fit(
         n_evaluations = int(history["objective"].size)
         local = None
         if uncertainty and not interrupted and n_evaluations:
-            from orientflow.fitting.uncertainty import local_uncertainty
+            from orientflow.fitting.uncertainty.local import local_uncertainty
 
             try:
                 local = local_uncertainty(fit_objective, history["parameters"][int(np.argmin(

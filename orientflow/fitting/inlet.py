@@ -106,7 +106,7 @@ def estimate_fraction(scene: Scene, law: Law, solve_options: dict[str, Any] | No
     """
     from scipy.optimize import minimize_scalar
 
-    from orientflow.fitting.objective import fitting_scene
+    from orientflow.fitting.window import fitting_scene
     from orientflow.schemes.march import SolverError, solve
     from orientflow.scores import score
 

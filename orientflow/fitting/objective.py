@@ -1,7 +1,7 @@
 """The objective of a fit (:class:`FitObjective`) and the worker pool that evaluates it.
 
 Everything that does not depend on the parameters is prepared once per scene: the cut to the
-rows that can reach the analysis window (:func:`fitting_scene`), the kinematics (cached on the
+rows that can reach the analysis window (``window.fitting_scene``), the kinematics (cached on the
 scene), the scored-node count and the failure penalty.  An evaluation that fails on a scene
 (solver failure, non-finite score, non-realisable A, a law that rejects the parameters) gets a
 finite penalty for that scene, is counted, logged and recorded in the history, and never stops
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from orientflow.fitting.results import (
+from orientflow.fitting.status import (
     CONSTRAINT_VIOLATED,
     LAW_REJECTED,
     NON_FINITE,
@@ -31,7 +31,6 @@ from orientflow.fitting.results import (
     SOLVER_FAILED,
     STATUS_NAMES,
 )
-from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import SolverError, solve
@@ -81,39 +80,6 @@ def _init_worker(task: _SceneTask, parent_pid: int | None = None) -> None:
     if parent_pid is not None:
         threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True,
                          name="orientflow-parent-watch").start()
-
-
-def _influencing_rows(scene: Scene) -> int:
-    """Rows ``0 .. r1 - 1`` can change the scores: the window's rows and all above it (the
-    march goes downward, so nothing below the window reaches it)."""
-    return scene.window[1] if scene.window is not None else scene.shape[0]
-
-
-def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
-                                                                        dict[str, Any]]:
-    """The part of ``scene`` a fit needs, and the solve options that solve it identically.
-
-    The rows below the analysis window cannot reach it, so they are cut off once, here.  So
-    that the kept rows solve exactly as in the full scene, the cut scene carries the full
-    scene's kinematics (velocity gradient, smoothed velocity and noise level, as the gradient
-    estimator of ``solve_options`` makes them from all rows, or exact; see
-    :meth:`~orientflow.scenes.scene.Scene.top_rows`), and ``v_min`` is rescaled to the full
-    scene's largest velocity.
-    """
-    rows = _influencing_rows(scene)
-    if rows >= scene.shape[0]:
-        return scene, dict(solve_options)
-    exact = bool(solve_options.get("exact_gradient", False))
-    gradient = solve_options.get("gradient", DEFAULT_GRADIENT)
-    cut = scene.top_rows(rows, exact=exact, gradient=gradient)
-    whole = scene.kinematics(exact=exact, gradient=gradient)
-    options = dict(solve_options)
-    cut_v = cut.kinematics(exact=exact, gradient=gradient).v
-    options["v_min"] = (float(solve_options.get("v_min", 1e-3))
-                        * float(np.max(scene.v if whole.v is None else whole.v))
-                        / float(np.max(cut_v if whole.v is not None and cut_v is not None
-                                       else cut.v)))
-    return cut, options
 
 
 def _evaluate_scene(task: _SceneTask, law: Law, index: int

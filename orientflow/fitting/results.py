@@ -9,17 +9,27 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+# The history's status codes are part of a FitResult's meaning: re-exported from here.
+from orientflow.fitting.status import (
+    CONSTRAINT_VIOLATED,
+    LAW_REJECTED,
+    NON_FINITE,
+    NON_REALISABLE,
+    OK,
+    SOLVER_FAILED,
+    STATUS_NAMES,
+)
 from orientflow.laws.base import Law
 
 if TYPE_CHECKING:
-    from orientflow.fitting.uncertainty import Bootstrap, LocalUncertainty, Profile
+    from orientflow.fitting.uncertainty.bootstrap import Bootstrap
+    from orientflow.fitting.uncertainty.local import LocalUncertainty
+    from orientflow.fitting.uncertainty.profiles import Profile
+
+__all__ = ["CONSTRAINT_VIOLATED", "LAW_REJECTED", "NON_FINITE", "NON_REALISABLE", "OK",
+           "SOLVER_FAILED", "STATUS_NAMES", "FitResult", "markdown_row", "parameter_cells"]
 
 
-# Per-scene evaluation status, stored in the history ("status" holds the first non-zero one).
-OK, SOLVER_FAILED, NON_FINITE, NON_REALISABLE, CONSTRAINT_VIOLATED, LAW_REJECTED = range(6)
-STATUS_NAMES = {OK: "ok", SOLVER_FAILED: "solver failed", NON_FINITE: "non-finite score",
-                NON_REALISABLE: "non-realisable A", CONSTRAINT_VIOLATED: "eq. 3.20 violated",
-                LAW_REJECTED: "law rejected the parameters"}
 
 
 @dataclass
@@ -90,7 +100,6 @@ class FitResult:
         }
         out.update({f"fit_{name}": value for name, value in self.best_law.values.items()})
         return out
-
 
 
 def markdown_row(title: str, cells: Sequence[str]) -> str:

@@ -1,10 +1,10 @@
-"""How well a fit determines a law's parameters, and whether a richer law earns its keep.
+"""Local uncertainty (after every fit, :func:`local_uncertainty`).
 
-Local (after every fit, :func:`local_uncertainty`): the per-node residuals behind the
-objective (:meth:`orientflow.scores.Scores.residuals`: two per node, the angle and ordering
-differences of Err, or the two components of the tensor difference of E_A), their Jacobian
-at the optimum by central differences (step from the measured noise of the residuals, all
-perturbed laws solved as one batch through the fit's worker pool), and from it
+The per-node residuals behind the objective (:mod:`orientflow.fitting.residuals`: two per
+node, the angle and ordering differences of Err, or the two components of the tensor
+difference of E_A), their Jacobian at the optimum by central differences (step from the
+measured noise of the residuals, all perturbed laws solved as one batch through the fit's
+worker pool), and from it
 
 * the singular directions of the whitened Jacobian: which combinations of the parameters the
   data determine and which are flat, named as combinations of the law's parameters, with the
@@ -20,17 +20,10 @@ perturbed laws solved as one batch through the fit's worker pool), and from it
   within a bandwidth estimated from the residuals' spatial correlation (a Bartlett-kernel,
   Conley-type estimate), because neighbouring nodes of a measured field are not independent.
   Standard errors, confidence intervals and correlations come from this covariance.
-
-Global (:func:`profile`, :func:`parametric_bootstrap`): the objective minimised over the
-other parameters on a grid of one, and refits on replicates of the measurement noise; both
-are independent jobs run by an :mod:`orientflow.fitting.executors` executor.  :func:`model_table`
-compares laws fitted to the same scenes by an information criterion on the residuals.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import logging
 import math
 import time
 from collections.abc import Sequence
@@ -39,61 +32,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from orientflow.laws.base import Law
-from orientflow.projections import wrap_axial
-from orientflow.scenes.scene import Scene
+from orientflow.fitting.residuals import RESIDUAL_KINDS, residual_difference, scene_residual_map
 
 if TYPE_CHECKING:
-    from orientflow.fitting.executors import Executor
-    from orientflow.fitting.objective import FitObjective, _SceneTask
-    from orientflow.fitting.results import FitResult
-    from orientflow.optimizers.base import Optimizer
+    from orientflow.fitting.objective import FitObjective
 
-log = logging.getLogger(__name__)
-
-# The two residuals per node of each objective (Scores.residuals).
-RESIDUAL_KINDS = {"err": ("angle / (2 pi)", "ordering"),
-                  "e_a": ("(D11 - D22) / sqrt(2) / |T|", "sqrt(2) D12 / |T|")}
 # Variance of the estimator over that of least squares, for Gaussian residuals (reported).
 EFFICIENCY_FACTOR = {"err": math.pi / 2.0, "e_a": 4.0 / math.pi}
 FLAT_RTOL = 1e-4          # singular value / largest below this: a flat direction
 COMPONENT_TOL = 1e-3      # |coefficient| below this is left out of a direction's name
 MAX_BANDWIDTH = 10        # nodes, cap of the automatic correlation bandwidth
 NOISE_PROBE_STEP = 1e-4   # relative step of the noise probe (ECnoise-style difference table)
-
-
-# -- residuals of one (law, scene); module level so the fit's worker processes can run it --
-def scene_residual_map(task: _SceneTask, law: Law, index: int) -> np.ndarray | None:
-    """Residual map ``(ny, nx, 2)`` of ``law`` on scene ``index`` of a fit's task (NaN off
-    the scored nodes), or None when the solve fails or leaves the realisable set."""
-    from orientflow.schemes.march import SolverError, solve
-    from orientflow.scores import score
-
-    scene = task.scenes[index]
-    try:
-        with np.errstate(all="ignore"):
-            solution = solve(scene, law, **task.solve_options[index])
-    except (SolverError, FloatingPointError, np.linalg.LinAlgError):
-        return None
-    realisability = solution.diagnostics.realisability
-    if realisability is not None and not realisability.ok:
-        return None
-    with np.errstate(all="ignore"):
-        scores = score(solution, scene)
-    if scores is None:  # a fit's scenes have measurements
-        return None
-    out = np.full((*scene.shape, 2), np.nan)
-    out[scores.scored] = scores.residuals(task.objective)
-    return out
-
-
-def _difference(objective: str, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a - b`` of residual arrays ``(..., 2)``; Err's angle part modulo the axial period."""
-    d = a - b
-    if objective == "err":
-        d = d.copy()
-        d[..., 0] = wrap_axial(2.0 * np.pi * d[..., 0]) / (2.0 * np.pi)
-    return d
 
 
 def _noise_level(values: np.ndarray) -> float:
@@ -274,7 +223,7 @@ class LocalUncertainty:
 
     def table_markdown(self) -> str:
         """Parameter table: estimate, s.e., interval, and the correlation matrix."""
-        z = _z(self.level)
+        z = normal_quantile(self.level)
         lines = [f"| parameter | estimate | s.e. | {100 * self.level:.0f} % interval "
                  "(estimate -+ " f"{z:.2f} s.e.) | s.e. Gauss-Newton |", "|---|---|---|---|---|"]
         gn = np.sqrt(np.clip(np.diag(self.covariance_gauss_newton), 0, None))
@@ -347,7 +296,8 @@ class LocalUncertainty:
                 "correlation": self.correlation, "interval": self.interval}
 
 
-def _z(level: float) -> float:
+def normal_quantile(level: float) -> float:
+    """The two-sided standard normal quantile of ``level`` (1.96 for 0.95)."""
     from scipy.stats import norm
 
     return float(norm.ppf(0.5 + level / 2.0))
@@ -441,8 +391,8 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
     center = probe_maps[center_index]
     masks = [np.all([np.isfinite(row[s]).all(-1) for row in probe_maps], axis=0)
              for s in range(len(center))]
-    flat_probe = np.array([np.concatenate([_difference(objective, row[s][masks[s]],
-                                                       center[s][masks[s]]).ravel()
+    flat_probe = np.array([np.concatenate([residual_difference(objective, row[s][masks[s]],
+                                                               center[s][masks[s]]).ravel()
                                            for s in range(len(center))]) for row in probe_maps])
     noise = max(_noise_level(flat_probe), np.finfo(float).eps)
     result.noise = noise
@@ -478,10 +428,10 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
             a, b = jac_maps[2 * j][s][masks[s]], jac_maps[2 * j + 1][s][masks[s]]
             c = center[s][masks[s]]
             if sign[j] == 0:
-                d = _difference(objective, a, b) / (2 * step[j])
+                d = residual_difference(objective, a, b) / (2 * step[j])
             else:
-                d = (4 * _difference(objective, a, c) - _difference(objective, b, c)) / (
-                    2 * sign[j] * step[j])
+                d = (4 * residual_difference(objective, a, c)
+                     - residual_difference(objective, b, c)) / (2 * sign[j] * step[j])
             columns.append(d)
         jac.append(np.stack(columns, axis=-1))
     residuals = [center[s][masks[s]] for s in range(n_scenes)]
@@ -605,7 +555,7 @@ def _statistics(result: LocalUncertainty, fit_objective: FitObjective, center: l
     correlation[involved, :] = np.nan
     correlation[:, involved] = np.nan
     result.correlation = correlation
-    z = _z(result.level)
+    z = normal_quantile(result.level)
     result.interval = np.stack([result.estimate - z * se, result.estimate + z * se], axis=-1)
 
     # Gaussian residual log-likelihood, per-kind MLE variance, scaled to n_effective.
@@ -619,429 +569,3 @@ def _statistics(result: LocalUncertainty, fit_objective: FitObjective, center: l
     result.aic = -2.0 * log_likelihood + 2.0 * k
     result.bic = -2.0 * log_likelihood + k * math.log(result.n_effective)
 
-
-# -- profiles and bootstrap: independent refits through an executor -------------------------
-@dataclass
-class RefitSpec:
-    """One independent refit: what :func:`refit` needs (picklable for any executor)."""
-
-    scenes: list[Scene]
-    law: Law
-    optimizer: Optimizer
-    free: list[str]
-    fit_options: dict[str, Any]
-    uncertainty: bool = False
-    replicate: dict[str, Any] | None = None  # {"seed": [..], "sigma": [..], "model_Q": [..]}
-
-
-def replicate_scenes(scenes: Sequence[Scene], model_Q: Sequence[np.ndarray],
-                     sigma: Sequence[float], seed: Sequence[int]) -> list[Scene]:
-    """The scenes with measurement ``model_Q + noise``: independent Gaussian noise of sd
-    ``sigma[s]`` on Q11 and Q12 (Q22 = -Q11), from ``numpy.random.default_rng(seed)``, as the
-    packaged scenes' generator adds it."""
-    rng = np.random.default_rng(list(seed))
-    out = []
-    for scene, Q, sd in zip(scenes, model_Q, sigma, strict=True):
-        noise = sd * rng.standard_normal((*scene.shape, 2))
-        measurement = np.array(Q, dtype=float, copy=True)
-        measurement[..., 0, 0] += noise[..., 0]
-        measurement[..., 1, 1] -= noise[..., 0]
-        measurement[..., 0, 1] += noise[..., 1]
-        measurement[..., 1, 0] += noise[..., 1]
-        out.append(dataclasses.replace(scene, measurement=measurement))
-    return out
-
-
-def refit(spec: RefitSpec) -> dict[str, Any]:
-    """Run one refit; returns plain arrays (the full parameter vector, objective, counts,
-    and with ``spec.uncertainty`` the free parameters' standard errors)."""
-    from orientflow.fitting.driver import fit
-
-    scenes = spec.scenes
-    if spec.replicate is not None:
-        scenes = replicate_scenes(scenes, spec.replicate["model_Q"], spec.replicate["sigma"],
-                                  spec.replicate["seed"])
-    options = {**spec.fit_options, "num_workers": 1, "progress_interval_s": None}
-    result = fit(scenes, spec.law, spec.optimizer, free=spec.free,
-                 uncertainty=spec.uncertainty, **options)
-    out = {"parameters": result.best_law.vector(), "objective": result.best_value,
-           "n_evaluations": result.n_evaluations, "n_failures": result.n_failures,
-           "wall_time_s": result.wall_time_s}
-    if spec.uncertainty:
-        u = result.uncertainty
-        out["standard_errors"] = (u.standard_errors if u is not None and u.ok
-                                  else np.full(len(spec.free), np.nan))
-    return out
-
-
-def _fit_options(fit: FitResult, extra: dict[str, Any] | None) -> dict[str, Any]:
-    """The options that define a fit's objective (so refits minimise the same thing)."""
-    options = {"objective": fit.objective, "reduce": fit.reduce,
-               "constraints": fit.constraints}
-    options.update(extra or {})
-    return options
-
-
-@dataclass
-class Profile:
-    """Profile of the objective along one parameter.
-
-    Attributes:
-        parameter: the profiled parameter; ``values`` ``(n,)`` its grid.
-        objective: ``(n,)`` the objective minimised over the other free parameters.
-        others: ``(n, n_parameters)`` the minimising full parameter vectors.
-        best_value: the fit's objective; ``threshold``: the rise of the objective that
-            bounds the profile interval at ``level`` (calibrated by the local covariance:
-            ``z^2 cov_jj / (2 (H^-1)_jj)``; NaN without a local uncertainty);
-            ``interval``: the grid's range where ``objective - best_value <= threshold``.
-        n_evaluations, wall_time_s: cost of all its refits.
-    """
-
-    parameter: str
-    values: np.ndarray
-    objective: np.ndarray
-    others: np.ndarray
-    best_value: float
-    threshold: float = float("nan")
-    interval: tuple[float, float] = (float("nan"), float("nan"))
-    level: float = 0.95
-    n_evaluations: int = 0
-    wall_time_s: float = 0.0
-
-
-def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
-            optimizer: Optimizer, values: np.ndarray | None = None, points: int = 9,
-            width: float = 3.0, executor: Executor | None = None,
-            fit_options: dict[str, Any] | None = None) -> Profile:
-    """Profile likelihood of ``parameter``: on a grid of its values, the objective minimised
-    over the fit's other free parameters (each point an independent refit, warm-started at
-    the local linear prediction of the others).
-
-    Args:
-        fit_result: the :class:`~orientflow.fitting.FitResult` (its best law, free
-            parameters, objective and local uncertainty).
-        scenes: the scenes it was fitted to.
-        parameter: one of its free parameters.
-        optimizer: minimises the others at each point (e.g. ``NelderMead(budget=200)``).
-        values: the grid; default ``points`` values over ``estimate -+ width * s.e.``
-            (``-+ width * 0.1 * max(|estimate|, 1)`` when the s.e. is unbounded or missing).
-        executor: an :mod:`orientflow.fitting.executors` executor (default: in this process).
-        fit_options: extra keyword arguments of :func:`orientflow.fitting.fit`
-            (``solve_options``, ``bounds``, ...).
-    """
-    from orientflow.fitting.executors import SerialExecutor
-
-    start = time.perf_counter()
-    free = list(fit_result.free_parameters)
-    if parameter not in free:
-        raise ValueError(f"profile parameter {parameter!r} is not a free parameter of the fit "
-                         f"({free})")
-    if len(free) < 2:
-        raise ValueError("a profile minimises over the other free parameters, and this fit "
-                         f"has only {free}: its profile is the objective itself")
-    law = fit_result.best_law
-    names = list(law.parameters)
-    j_free = free.index(parameter)
-    j = names.index(parameter)
-    estimate = law.vector()
-    local = fit_result.uncertainty
-    se = local.standard_errors[j_free] if local is not None and local.ok else math.nan
-    if values is None:
-        half = width * (se if np.isfinite(se) else 0.1 * max(abs(estimate[j]), 1.0))
-        values = estimate[j] + np.linspace(-half, half, points)
-    values = np.asarray(values, dtype=float)
-    lower, upper = law.bounds()
-    others = [n for n in free if n != parameter]
-    index_others = [names.index(n) for n in others]
-    # Warm start: x_others(t) = x_hat_others + slope (t - t_hat), slope from the Fisher
-    # information on the free parameters (exact along a flat direction).
-    slope = np.zeros(len(others))
-    if local is not None and local.ok and others:
-        fisher = (local.jacobian.T @ local.jacobian)
-        o = [free.index(n) for n in others]
-        slope = -np.linalg.lstsq(fisher[np.ix_(o, o)], fisher[o, j_free], rcond=None)[0]
-    specs = []
-    for t in values:
-        x = estimate.copy()
-        x[j] = t
-        x[index_others] = np.clip(estimate[index_others] + slope * (t - estimate[j]),
-                                  lower[index_others], upper[index_others])
-        specs.append(RefitSpec(list(scenes), law.with_vector(x), optimizer, others,
-                               _fit_options(fit_result, fit_options)))
-    executor = executor or SerialExecutor()
-    outcomes = executor.map(refit, specs)
-    result = Profile(parameter=parameter, values=values,
-                     objective=np.array([o["objective"] for o in outcomes]),
-                     others=np.array([o["parameters"] for o in outcomes]),
-                     best_value=float(fit_result.best_value),
-                     level=local.level if local is not None else 0.95,
-                     n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)))
-    if local is not None and local.ok and np.isfinite(se):
-        # Near the optimum the profile rises as (t - t_hat)^2 / (2 (H^-1)_jj); the interval
-        # at the level is t_hat -+ z se, so the threshold is z^2 se^2 / (2 (H^-1)_jj).
-        H_inv_jj = float(local.hessian_inverse[j_free, j_free])
-        if H_inv_jj > 0:
-            result.threshold = _z(result.level) ** 2 * se ** 2 / (2.0 * H_inv_jj)
-            inside = values[result.objective - result.best_value <= result.threshold]
-            if inside.size:
-                result.interval = (float(inside.min()), float(inside.max()))
-    result.wall_time_s = time.perf_counter() - start
-    return result
-
-
-def model_Q(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any] | None = None
-            ) -> list[np.ndarray]:
-    """The measurement ``law`` predicts on each scene: Q ``(ny, nx, 2, 2)`` in the scene's
-    stored convention (what a noise-free measurement would have held)."""
-    from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
-    from orientflow.schemes.march import solve
-
-    options = {**(solve_options or {}), "on_failure": "mask"}
-    out = []
-    for scene in scenes:
-        A = solve(scene, law, **options).A
-        out.append(from_symmetry_axis(traceless_form(project_2d(A)), scene.r_g,
-                                      scene.measurement_convention))
-    return out
-
-
-def noise_sigma(scenes: Sequence[Scene], predicted: Sequence[np.ndarray]) -> list[float]:
-    """Per scene, the sd of the measurement noise on Q11 and Q12: the declared one
-    (``provenance["noise"]`` of kind ``"gaussian"``) or else the root mean square of
-    ``measurement - predicted`` over the window's measured nodes (which includes any model
-    error, so replicates are then noisier than the measurement noise alone)."""
-    out = []
-    for scene, Q in zip(scenes, predicted, strict=True):
-        declared = (scene.provenance or {}).get("noise") or {}
-        if declared.get("kind") == "gaussian" and declared.get("sigma") is not None:
-            out.append(float(declared["sigma"]))
-            continue
-        mask = scene.window_mask()
-        if scene.measurement_valid is not None:
-            mask &= scene.measurement_valid
-        d = (scene.measurement - Q)[mask]
-        d = d[np.isfinite(d).all(axis=(-1, -2))]
-        out.append(float(np.sqrt(np.mean(d[:, 0, 0] ** 2 + d[:, 0, 1] ** 2) / 2.0)))
-    return out
-
-
-@dataclass
-class Bootstrap:
-    """A seeded parametric bootstrap: refits on replicates ``model(generating law) + noise``.
-
-    Attributes:
-        parameter_names: the free parameters; ``generating`` ``(p,)`` their values in the
-            law that generated the replicates (the fit's estimate by default).
-        estimates: ``(B, p)`` refitted values; ``objective`` ``(B,)``; ``standard_errors``
-            ``(B, p)`` each refit's local s.e. (NaN when not computed).
-        sigma: noise sd per scene; ``seed``: replicate k uses ``default_rng([seed, k])``.
-        level: of the intervals; ``coverage`` ``(p,)``: share of refits whose
-            ``estimate -+ z se`` interval holds the generating value (NaN without s.e.).
-        n_evaluations, wall_time_s, executor: cost and where it ran.
-    """
-
-    parameter_names: list[str]
-    generating: np.ndarray
-    estimates: np.ndarray
-    objective: np.ndarray
-    standard_errors: np.ndarray
-    sigma: list[float]
-    seed: int
-    level: float = 0.95
-    n_evaluations: int = 0
-    wall_time_s: float = 0.0
-    executor: str = ""
-
-    @property
-    def mean(self) -> np.ndarray:
-        return self.estimates.mean(axis=0)
-
-    @property
-    def sd(self) -> np.ndarray:
-        return self.estimates.std(axis=0, ddof=1)
-
-    @property
-    def percentile_interval(self) -> np.ndarray:
-        """``(p, 2)`` the central ``level`` interval of the refitted values."""
-        tail = 50.0 * (1.0 - self.level)
-        return np.percentile(self.estimates, [tail, 100.0 - tail], axis=0).T
-
-    @property
-    def coverage(self) -> np.ndarray:
-        z = _z(self.level)
-        with np.errstate(invalid="ignore"):
-            inside = np.abs(self.estimates - self.generating) <= z * self.standard_errors
-        known = np.isfinite(self.standard_errors)
-        return np.where(known.any(axis=0), (inside & known).sum(0) / np.maximum(
-            known.sum(0), 1), np.nan)
-
-    def table_markdown(self, local: LocalUncertainty | None = None) -> str:
-        """Bootstrap summary per parameter, beside the local s.e. when given."""
-        lines = [f"| parameter | generating | bootstrap mean | bias | bootstrap sd | median "
-                 f"local s.e. | local s.e. of the fit | {100 * self.level:.0f} % percentile "
-                 f"interval | coverage of local {100 * self.level:.0f} % intervals |",
-                 "|---|---|---|---|---|---|---|---|---|"]
-        median_se = np.nanmedian(self.standard_errors, axis=0) if np.isfinite(
-            self.standard_errors).any() else np.full(len(self.parameter_names), np.nan)
-        interval, coverage = self.percentile_interval, self.coverage
-        for j, name in enumerate(self.parameter_names):
-            own = local.standard_errors[j] if local is not None and local.ok else math.nan
-            lines.append(f"| {name} | {self.generating[j]:.5g} | {self.mean[j]:.5g} | "
-                         f"{self.mean[j] - self.generating[j]:.2g} | {self.sd[j]:.3g} | "
-                         f"{median_se[j]:.3g} | {own:.3g} | [{interval[j, 0]:.4g}, "
-                         f"{interval[j, 1]:.4g}] | {coverage[j]:.2f} |")
-        return "\n".join(lines) + "\n"
-
-
-def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
-                         optimizer: Optimizer,
-                         n_replicates: int = 50, seed: int = 0,
-                         generating: Law | None = None,
-                         sigma: Sequence[float] | None = None,
-                         standard_errors: bool = True, executor: Executor | None = None,
-                         fit_options: dict[str, Any] | None = None,
-                         level: float = 0.95) -> Bootstrap:
-    """Refit on ``n_replicates`` replicates of the measurement noise (seeded).
-
-    Replicate k's measurement on every scene is the prediction of ``generating`` (default:
-    the fitted law) plus Gaussian noise of sd ``sigma`` (default :func:`noise_sigma`) from
-    ``numpy.random.default_rng([seed, k])``; each is refitted from ``generating`` with
-    ``optimizer`` and the fit's objective and free parameters.  The refits are independent
-    jobs of ``executor``, so the numbers do not depend on where they run.
-
-    Args:
-        fit_result, scenes: the fit and its scenes.
-        optimizer: refits with this (e.g. the fit's own optimizer).
-        standard_errors: compute each refit's local s.e. too (for coverage).
-        fit_options: extra keyword arguments of :func:`orientflow.fitting.fit`
-            (``solve_options``, ``bounds``, ...).
-    """
-    from orientflow.fitting.executors import SerialExecutor
-
-    start = time.perf_counter()
-    law = generating or fit_result.best_law
-    options = _fit_options(fit_result, fit_options)
-    predicted = model_Q(scenes, law, options.get("solve_options"))
-    sigma = list(sigma) if sigma is not None else noise_sigma(scenes, predicted)
-    free = list(fit_result.free_parameters)
-    specs = [RefitSpec(list(scenes), law, optimizer, free, options, standard_errors,
-                       {"seed": [int(seed), k], "sigma": sigma, "model_Q": predicted})
-             for k in range(int(n_replicates))]
-    executor = executor or SerialExecutor()
-    outcomes = executor.map(refit, specs)
-    names = list(law.parameters)
-    index = [names.index(n) for n in free]
-    return Bootstrap(
-        parameter_names=free, generating=law.vector()[index],
-        estimates=np.array([o["parameters"][index] for o in outcomes]),
-        objective=np.array([o["objective"] for o in outcomes]),
-        standard_errors=np.array([o.get("standard_errors", np.full(len(free), np.nan))
-                                  for o in outcomes]),
-        sigma=sigma, seed=int(seed), level=level,
-        n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)),
-        wall_time_s=time.perf_counter() - start, executor=executor.describe())
-
-
-# -- model comparison ---------------------------------------------------------------------
-MODEL_COLUMNS = ("law", "scenes", "objective", "value", "n_free", "rank", "n_residuals",
-                 "n_effective", "log_likelihood", "aic", "bic", "delta_aic", "delta_bic")
-
-
-def model_rows(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Rows of the model comparison from ``{"law", "scenes", "objective", "value",
-    "n_free", **LocalUncertainty.scalars()}`` dicts; ``delta_aic``/``delta_bic`` against
-    the best law among those fitted to the same scenes with the same objective."""
-    rows = []
-    for entry in entries:
-        row = {key: entry.get(key, math.nan) for key in MODEL_COLUMNS}
-        row["_raw"] = entry.get("log_likelihood_independent", math.nan)
-        rows.append(row)
-    groups: dict[tuple, list[dict[str, Any]]] = {}
-    for row in rows:
-        groups.setdefault((row["scenes"], row["objective"]), []).append(row)
-    for group in groups.values():
-        # One effective sample for the whole group (its most correlated member's), so that
-        # every law is judged on the same footing.
-        ratio = min(r["n_effective"] / r["n_residuals"] for r in group)
-        for r in group:
-            k = r["rank"] + 2
-            r["n_effective"] = ratio * r["n_residuals"]
-            r["log_likelihood"] = ratio * r.pop("_raw")
-            r["aic"] = -2.0 * r["log_likelihood"] + 2.0 * k
-            r["bic"] = -2.0 * r["log_likelihood"] + k * math.log(r["n_effective"])
-        for criterion in ("aic", "bic"):
-            known = [r[criterion] for r in group if np.isfinite(r[criterion])]
-            best = min(known) if known else math.nan
-            for r in group:
-                r[f"delta_{criterion}"] = r[criterion] - best
-    return sorted(rows, key=lambda r: (r["scenes"], r["objective"], r["aic"]))
-
-
-def model_entry(fit_result: FitResult) -> dict[str, Any]:
-    """The model-comparison entry of a :class:`~orientflow.fitting.FitResult`."""
-    u = fit_result.uncertainty
-    return {**(u.scalars() if u is not None else {}),
-            "law": fit_result.best_law.name, "scenes": ",".join(fit_result.scene_names),
-            "objective": f"{fit_result.reduce} {fit_result.objective}",
-            "value": fit_result.best_value, "n_free": len(fit_result.free_parameters)}
-
-
-def models_markdown(rows: Sequence[dict[str, Any]]) -> str:
-    """The model-comparison table as Markdown (numbers to 4 significant digits)."""
-    head = ("| law | scenes | objective | value | free | determined | residuals | "
-            "effective | log-lik. | AIC | BIC | dAIC | dBIC |")
-    lines = [head, "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-
-    def cell(value: Any) -> str:
-        if isinstance(value, float):
-            return "" if not np.isfinite(value) else f"{value:.4g}"
-        return str(value)
-
-    for row in rows:
-        lines.append("| " + " | ".join(cell(row[c]) for c in MODEL_COLUMNS) + " |")
-    return "\n".join(lines) + "\n"
-
-
-MODEL_NOTE = (
-    "Log-likelihood: Gaussian residuals with one maximum-likelihood variance per residual "
-    "kind, at the fitted parameters (which minimise the objective, not the squared "
-    "residuals), multiplied by n_effective / n_residuals because neighbouring nodes are "
-    "correlated (n_effective divides the residual count by the variance inflation of their "
-    "spatial correlation, summed with a Bartlett kernel over the estimated bandwidth). "
-    "AIC = -2 logL + 2 k, BIC = -2 logL + k ln(n_effective), k = determined combinations + "
-    "2 variances; flat directions cost nothing because they fit nothing.  Rows of the same "
-    "scenes and objective share one effective sample (the smallest n_effective / n_residuals "
-    "among them); compare only within such a group.  dAIC > 10 is strong evidence against a "
-    "law; with model error far above the noise (lift, closure) prefer the bootstrap and "
-    "held-out scenes to any criterion.")
-
-
-# -- twin experiments ----------------------------------------------------------------------
-def twin_scenes(truth: Law, cases: Sequence[tuple[str, float, float]], *, noise: float = 0.02,
-                seed: int = 0, nx: int = 16, ny: int = 24, spacing: float = 8.6,
-                solve_options: dict[str, Any] | None = None) -> list[Scene]:
-    """Coarse analytic hoppers measured from ``truth`` plus declared Gaussian noise: scenes
-    whose generating parameters are known, for checking what a fit recovers.
-
-    Args:
-        truth: the law that makes the measurement (solved with ``solve_options``, default
-            the ``solve`` default scheme, on the same grid: no discretisation mismatch).
-        cases: ``(name, r_g, outlet_width_mm)`` per scene.
-        noise: sd of the noise on Q11 and Q12 (Q22 = -Q11), as the packaged scenes'.
-        seed: the noise is :func:`replicate_scenes` with ``seed = [seed, 0]``.
-        nx, ny, spacing: the grid (nodes, mm); the whole grid is scored.
-
-    Returns:
-        One scene per case, its provenance holding ``truth`` and ``noise``.
-    """
-    from orientflow.scenes.hopper import kinematic_hopper
-
-    scenes = [kinematic_hopper(nx=nx, ny=ny, spacing=spacing, r_g=r_g, outlet_width=width,
-                               name=name) for name, r_g, width in cases]
-    predicted = model_Q(scenes, truth, solve_options)
-    noisy = replicate_scenes(scenes, predicted, [noise] * len(scenes), [seed, 0])
-    for scene in noisy:
-        scene.provenance = {**scene.provenance, "synthetic": True,
-                            "truth": {"law": truth.name, "parameters": dict(truth.values)},
-                            "noise": {"kind": "gaussian", "sigma": noise, "seed": seed}}
-    return noisy
