@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import ConfigError, FitInterrupted
-from orientflow.fitting.objective import FitObjective, fitting_scene
+from orientflow.fitting.objective import FitObjective
 from orientflow.fitting.results import FitResult
+from orientflow.fitting.window import fitting_scene
 from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws.base import Law
 from orientflow.optimizers import OPTIMIZERS
@@ -223,7 +224,7 @@ def fit(
         failed_checks: list[str] = []
         best = int(np.argmin(history["objective"])) if n_evaluations else 0
         if uncertainty and not interrupted and n_evaluations:
-            from orientflow.fitting.uncertainty import local_uncertainty
+            from orientflow.fitting.uncertainty.local import local_uncertainty
 
             best_z = np.concatenate([
                 history["parameters"][best][fit_objective.free_index],
