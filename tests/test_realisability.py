@@ -13,13 +13,16 @@ from hypothesis import strategies as st
 
 import orientflow as of
 from orientflow.homogeneous import homogeneous
+from orientflow.schemes import kernels
 from orientflow.schemes.semi_lagrangian import (
     departure_points,
-    general_exponential,
+    exponential,
+    general_operator,
     interpolate_limited,
     midpoint_guess,
-    planar_exponential,
+    planar_operator,
     planar_psd_fraction,
+    react,
 )
 from orientflow.schemes.spaces import GeneralSpace, PlanarSpace
 
@@ -97,40 +100,57 @@ def test_psd_fraction_is_the_largest_feasible_blend(seed, n):
 
 
 @SETTINGS
-@given(seed=st.integers(0, 2**32 - 1), scale=st.floats(1e-6, 30.0))
-def test_planar_exponential_is_exp_of_the_in_plane_block(seed, scale):
+@given(seed=st.integers(0, 2**32 - 1), scale=st.floats(1e-6, 1e3), size=st.sampled_from([4, 6]))
+def test_exponential_is_expm_up_to_a_scalar(seed, scale, size):
     rng = np.random.default_rng(seed)
-    lam, d11, d12, d22, w = rng.normal(size=5)
-    t = scale
-    e11, e12, e21, e22, in_plane, out_of_plane = planar_exponential(
-        np.array([0.5 * lam * (d11 - d22) * t]), np.array([(lam * d12 + w) * t]),
-        np.array([(lam * d12 - w) * t]), np.array([0.5 * lam * (d11 + d22) * t]))
-    M = np.array([[lam * d11, lam * d12 + w], [lam * d12 - w, lam * d22]]) * t
-    if np.abs(M).max() > 30:  # scipy's expm would overflow; the scaled form does not
-        assert np.all(np.isfinite([e11, e12, e21, e22, in_plane, out_of_plane]))
-        return
-    exact = scipy.linalg.expm(M)
-    E = np.sqrt(in_plane[0]) * np.array([[e11[0], e12[0]], [e21[0], e22[0]]])
-    # Equal up to one positive scalar, the one that scales the 33 entry from 1.
-    scalar = np.sqrt(out_of_plane[0])
-    np.testing.assert_allclose(E / scalar, exact, rtol=1e-10, atol=1e-12 * np.abs(exact).max())
+    # One batch mixing tiny and large norms: each matrix takes its own squarings.
+    X = rng.normal(size=(3, size, size)) * np.array([scale, 1e-6, 1.0])[:, None, None]
+    E = exponential(X)
+    assert np.all(np.isfinite(E))
+    for k in range(3):
+        if np.abs(X[k]).sum(axis=1).max() > 50:  # scipy's expm would overflow
+            continue
+        exact = scipy.linalg.expm(X[k])
+        where = np.unravel_index(np.abs(exact).argmax(), exact.shape)
+        np.testing.assert_allclose(E[k] * (exact[where] / E[k][where]), exact, rtol=1e-9,
+                                   atol=1e-11 * np.abs(exact).max())
 
 
 @SETTINGS
-@given(seed=st.integers(0, 2**32 - 1), scale=st.floats(1e-6, 1e3))
-def test_general_exponential_is_expm_up_to_a_scalar(seed, scale):
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 20), aligned=st.floats(0, 1),
+       log_t=st.floats(-6, 12), lam=st.floats(-5, 5), psi=st.floats(0, 10))
+def test_reaction_step_of_realisable_states_is_realisable(seed, n, aligned, log_t, lam, psi):
+    """Any velocity gradient (with hoop rate), any step length up to 1e12 s, any lam and
+    psi >= 0: the exact step maps realisable states to realisable ones, planar and general,
+    and (planar) the compiled step agrees."""
     rng = np.random.default_rng(seed)
-    X = rng.normal(size=(3, 3, 3)) * scale
-    E = general_exponential(X)
-    assert np.all(np.isfinite(E))
-    for k in range(3):
-        if np.abs(X[k]).sum(axis=1).max() > 50:
-            continue
-        exact = scipy.linalg.expm(X[k])
-        ratio = exact[np.unravel_index(np.abs(exact).argmax(), (3, 3))] / E[k][
-            np.unravel_index(np.abs(exact).argmax(), (3, 3))]
-        np.testing.assert_allclose(E[k] * ratio, exact, rtol=1e-9,
-                                   atol=1e-11 * np.abs(exact).max())
+    s = _planar_states(rng, n, aligned)
+    t = 10.0**log_t * rng.uniform(0.5, 1.0, n)
+    gradient_t = rng.normal(size=(5, n)) * t
+    dev_t = np.abs(rng.normal(size=n)) * t
+    propagator = np.moveaxis(exponential(planar_operator(gradient_t, lam, psi * dev_t)), 0, -1)
+    values = react(s.copy(), propagator, True, True)
+    assert _min_eigenvalue(PLANAR, values) >= -ROUND_OFF
+    # Before the final clamp the computed step is already realisable to round-off (the
+    # exact one is): at most -6e-12 measured over random gradients and step lengths.
+    unclamped = react(s.copy(), propagator, True, False)
+    assert _min_eigenvalue(PLANAR, unclamped) >= -1e-10
+    np.testing.assert_allclose(unclamped, values, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(values[0] + values[2] + values[3], 1.0, atol=1e-13)
+    if kernels.enabled():
+        from orientflow.schemes.kernels_semi_lagrangian import react as compiled_react
+
+        work = np.empty((6, 4, 4))
+        ours = np.array([compiled_react(*s[:, k], lam, psi, *gradient_t[:, k], dev_t[k], work)
+                         for k in range(n)]).T
+        assert _min_eigenvalue(PLANAR, ours) >= -ROUND_OFF
+    L = rng.normal(size=(n, 3, 3)) * t[:, None, None]
+    D = 0.5 * (L + np.swapaxes(L, -1, -2))
+    general = GENERAL.pack(PLANAR.unpack(s.T)).T
+    propagator = np.moveaxis(exponential(general_operator(L - D + lam * D, psi * dev_t)), 0,
+                             -1)
+    values_3d = react(general, propagator, False, True)
+    assert _min_eigenvalue(GENERAL, values_3d) >= -ROUND_OFF
 
 
 def test_departure_points_follow_uniform_and_sheared_flow():

@@ -25,15 +25,20 @@ from orientflow.schemes.kernels_shared import departure_feet, flowing_at, interp
 
 L11, L12, L21, L22, U, V, L33 = range(7)
 THRESHOLD, DX, H, BOUND = range(4)
-ISO = 1.0 / 3.0
-LOG_2 = math.log(2.0)
+# semi_lagrangian.exponential's constants, written here because the kernel cache is keyed on
+# this file's text (tests/test_semi_lagrangian_step.py checks they agree): the norm after
+# scaling, the cap on squarings, 1/k! of the Taylor polynomial.
+EXPONENTIAL_NORM = 0.25
+MAX_SQUARINGS = 1100
+TAYLOR_3, TAYLOR_4, TAYLOR_5, TAYLOR_6, TAYLOR_7, TAYLOR_8, TAYLOR_9, TAYLOR_10, TAYLOR_11, \
+    TAYLOR_12 = (1.0 / math.factorial(k) for k in range(3, 13))
 
 
 @jit
 def row_coefficients(fields, scalars, p, i, j, f):
-    """``(flowing, u/v, t, t (d11 - d22)/2, t d12, t w, t ((d11 + d22)/2 - d33), |D'| t)`` of
-    node ``j`` at fraction ``f`` of interval ``i`` (``t = h / (2 v)``; zeros where stagnant;
-    ``d33`` the hoop rate of axisymmetric flow, see ``semi_lagrangian.planar_exponential``)."""
+    """``(flowing, u/v, t, t d11, t d12, t d22, t d33, t w, |D'| t)`` of node ``j`` at
+    fraction ``f`` of interval ``i`` (``t = h / (2 v)``; zeros where stagnant; ``d33`` the
+    hoop rate of axisymmetric flow, see ``semi_lagrangian.planar_operator``)."""
     flowing = flowing_at(fields, V, scalars[p, THRESHOLD], p, i, j, f)
     inv_v = 1.0 / interpolated(fields, V, p, i, j, f) if flowing else 0.0
     u_v = interpolated(fields, U, p, i, j, f) * inv_v
@@ -49,51 +54,101 @@ def row_coefficients(fields, scalars, p, i, j, f):
     squared = (d11 * d11 + d12 * d12 + d12 * d12 + d22 * d22 + d33 * d33
                - trace * trace / 3.0)
     dev_t = math.sqrt(max(squared, 0.0)) * t
-    return (flowing, u_v, t, 0.5 * (d11 - d22) * t, d12 * t, w * t,
-            (0.5 * (d11 + d22) - d33) * t, dev_t)
+    return flowing, u_v, t, d11 * t, d12 * t, d22 * t, d33 * t, w * t, dev_t
 
 
 @jit
-def react(s0, s1, s2, s3, lam, psi, n11, g12, gw, gp, dev_t):
-    """Half a reaction step of one node (see ``semi_lagrangian.react``): 4 floats."""
-    a, m12, m21, pp = lam * n11, lam * g12 + gw, lam * g12 - gw, lam * gp
-    q = a * a + m12 * m21
-    r = math.sqrt(abs(q))
-    safe_r = max(r, 1e-300)
-    if q >= 0.0:
-        # tanh r and log cosh r from one expm1: e^{-2r} - 1 (accurate for small r too).
-        decay = math.expm1(-2.0 * safe_r)
-        diagonal = 1.0
-        slope = -decay / (2.0 + decay) / safe_r
-        log_ratio = 2.0 * (pp + (r + math.log1p(1.0 + decay) - LOG_2))
-    else:
-        diagonal = math.cos(r)
-        slope = math.sin(safe_r) / safe_r
-        log_ratio = 2.0 * (pp + 0.0)
-    # exp(min(x, 0)) is exactly 1 for x >= 0: only one of the two factors needs an exp.
-    if log_ratio <= 0.0:
-        in_plane, out_of_plane = math.exp(log_ratio), 1.0
-    else:
-        in_plane, out_of_plane = 1.0, math.exp(-log_ratio)
-    e11, e12 = diagonal + slope * a, slope * m12
-    e21, e22 = slope * m21, diagonal - slope * a
-    c00, c01, c02 = e11 * e11 * in_plane, 2.0 * e11 * e12 * in_plane, e12 * e12 * in_plane
-    c10, c11 = e11 * e21 * in_plane, (e11 * e22 + e12 * e21) * in_plane
-    c12 = e12 * e22 * in_plane
-    c20, c21, c22 = e21 * e21 * in_plane, 2.0 * e21 * e22 * in_plane, e22 * e22 * in_plane
-    c33 = out_of_plane
-    f = math.exp(-0.5 * psi * dev_t)
-    g = 1.0 - f
-    b0 = (c00 * f) * s0 + (c01 * f) * s1 + (c02 * f) * s2 + g * (c00 * ISO + c02 * ISO)
-    b1 = (c10 * f) * s0 + (c11 * f) * s1 + (c12 * f) * s2 + g * (c10 * ISO + c12 * ISO)
-    b2 = (c20 * f) * s0 + (c21 * f) * s1 + (c22 * f) * s2 + g * (c20 * ISO + c22 * ISO)
-    b3 = (c33 * f) * s3 + g * (c33 * ISO)
+def _product(a, b, out):
+    """``out = a @ b`` for 4x4 arrays."""
+    for r in range(4):
+        for c in range(4):
+            total = 0.0
+            for k in range(4):
+                total += a[r, k] * b[k, c]
+            out[r, c] = total
+
+
+@jit
+def propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work):
+    """``exp(t K)`` of one node up to a positive scalar into ``work[0]`` (``work``
+    ``(6, 4, 4)``): ``semi_lagrangian.planar_operator`` and ``exponential``."""
+    K, Y2, Y3, Y4, low, high = work[0], work[1], work[2], work[3], work[4], work[5]
+    m11, m22, m33 = lam * td11, lam * td22, lam * td33
+    m12, m21 = lam * td12 + tw, lam * td12 - tw
+    c = psi * dev_t
+    third = c / 3.0
+    for r in range(4):
+        for k in range(4):
+            K[r, k] = 0.0
+    K[0, 0], K[0, 1], K[0, 2], K[0, 3] = 2.0 * m11 - c + third, 2.0 * m12, third, third
+    K[1, 0], K[1, 1], K[1, 2] = m21, m11 + m22 - c, m12
+    K[2, 0], K[2, 1], K[2, 2], K[2, 3] = third, 2.0 * m21, 2.0 * m22 - c + third, third
+    K[3, 0], K[3, 2], K[3, 3] = third, third, 2.0 * m33 - c + third
+    mean = (K[0, 0] + K[1, 1] + K[2, 2] + K[3, 3]) / 4.0
+    for r in range(4):
+        K[r, r] -= mean
+    norm = 0.0
+    for r in range(4):
+        norm = max(norm, abs(K[r, 0]) + abs(K[r, 1]) + abs(K[r, 2]) + abs(K[r, 3]))
+    squarings = 0
+    if norm > EXPONENTIAL_NORM:  # False for NaN, which then propagates
+        squarings = min(int(math.ceil(math.log2(norm / EXPONENTIAL_NORM))), MAX_SQUARINGS)
+    scale = 2.0 ** -squarings
+    for r in range(4):
+        for k in range(4):
+            K[r, k] *= scale
+    Y = K
+    _product(Y, Y, Y2)
+    _product(Y2, Y, Y3)
+    _product(Y2, Y2, Y4)
+    for r in range(4):
+        for k in range(4):
+            high[r, k] = (TAYLOR_9 * Y[r, k] + TAYLOR_10 * Y2[r, k] + TAYLOR_11 * Y3[r, k]
+                          + TAYLOR_12 * Y4[r, k])
+        high[r, r] += TAYLOR_8
+    _product(Y4, high, low)
+    for r in range(4):
+        for k in range(4):
+            high[r, k] = (TAYLOR_5 * Y[r, k] + TAYLOR_6 * Y2[r, k] + TAYLOR_7 * Y3[r, k]
+                          + low[r, k])
+        high[r, r] += TAYLOR_4
+    _product(Y4, high, low)
+    # The polynomial into Y2's place (Y is K, work[0], which receives the result).
+    for r in range(4):
+        for k in range(4):
+            Y2[r, k] = Y[r, k] + 0.5 * Y2[r, k] + TAYLOR_3 * Y3[r, k] + low[r, k]
+        Y2[r, r] += 1.0
+    for _ in range(squarings):
+        _product(Y2, Y2, Y3)
+        largest = 0.0
+        for r in range(4):
+            for k in range(4):
+                largest = max(largest, abs(Y3[r, k]))
+        for r in range(4):
+            for k in range(4):
+                Y2[r, k] = Y3[r, k] / largest
+    for r in range(4):
+        for k in range(4):
+            K[r, k] = Y2[r, k]
+
+
+@jit
+def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
+    """Half a reaction step of one node (``semi_lagrangian.react``): 4 floats."""
+    propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work)
+    P = work[0]
+    b0 = P[0, 0] * s0 + P[0, 1] * s1 + P[0, 2] * s2 + P[0, 3] * s3
+    b1 = P[1, 0] * s0 + P[1, 1] * s1 + P[1, 2] * s2 + P[1, 3] * s3
+    b2 = P[2, 0] * s0 + P[2, 1] * s1 + P[2, 2] * s2 + P[2, 3] * s3
+    b3 = P[3, 0] * s0 + P[3, 1] * s1 + P[3, 2] * s2 + P[3, 3] * s3
+    if psi >= 0.0:  # semi_lagrangian.planar_clamp
+        b0, b2, b3 = max(b0, 0.0), max(b2, 0.0), max(b3, 0.0)
+        bound = math.sqrt(b0 * b2)
+        b1 = min(max(b1, -bound), bound)
     trace = b0 + b2 + b3
     if not trace > 0.0:
         return np.nan, np.nan, np.nan, np.nan
-    scale = f / trace
-    shift = g * ISO
-    return b0 * scale + shift, b1 * scale, b2 * scale + shift, b3 * scale + shift
+    return b0 / trace, b1 / trace, b2 / trace, b3 / trace
 
 
 @jit
@@ -147,15 +202,17 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
     n_problems, nx = old.shape[0], old.shape[1]
     reacted = np.empty((4, nx))
     u_v_sum = np.empty(nx)
+    work = np.empty((6, 4, 4))
     for p in range(n_problems):
         if not active[p]:
             new[p] = old[p]
             continue
         for j in range(nx):
-            _, _, _, n11, g12, gw, gp, dev_t = row_coefficients(fields, scalars, p, i, j,
-                                                                f_old)
+            _, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
+                fields, scalars, p, i, j, f_old)
             r0, r1, r2, r3 = react(old[p, j, 0], old[p, j, 1], old[p, j, 2], old[p, j, 3],
-                                   lam[p, j], psi[p, j], n11, g12, gw, gp, dev_t)
+                                   lam[p, j], psi[p, j], td11, td12, td22, td33, tw, dev_t,
+                                   work)
             reacted[0, j], reacted[1, j], reacted[2, j], reacted[3, j] = r0, r1, r2, r3
         feet = carry[p, 2]  # kept for the landing stage's dependence test
         departure_feet(fields, scalars[p, THRESHOLD], scalars[p, H] / scalars[p, DX], p, i,
@@ -223,14 +280,15 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
     ``SemiLagrangian.step``; for a constant law these are the constants exactly)."""
     n_problems, nx = old.shape[0], old.shape[1]
     u_v_sum = np.empty(nx)
+    work = np.empty((6, 4, 4))
     bad = 0
     for p in range(n_problems):
         if not active[p]:
             new[p] = start[p]
             continue
         for j in range(nx):
-            flowing, _, _, n11, g12, gw, gp, dev_t = row_coefficients(fields, scalars, p, i,
-                                                                       j, f_new)
+            flowing, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
+                fields, scalars, p, i, j, f_new)
             if flowing:
                 psi_first = carry[p, 1, j]
                 psi_second = 2.0 * psi[p, j] - psi_first
@@ -238,7 +296,8 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
                     psi_second = max(psi_second, 0.0)
                 r0, r1, r2, r3 = react(old[p, j, 0], old[p, j, 1], old[p, j, 2],
                                        old[p, j, 3], 2.0 * lam[p, j] - carry[p, 0, j],
-                                       psi_second, n11, g12, gw, gp, dev_t)
+                                       psi_second, td11, td12, td22, td33, tw, dev_t,
+                                       work)
                 new[p, j, 0], new[p, j, 1], new[p, j, 2], new[p, j, 3] = r0, r1, r2, r3
             else:
                 for c in range(4):

@@ -14,34 +14,29 @@ the characteristics and the node-local model:
    semi-definite (:func:`interpolate_limited`);
 3. half a reaction step at every node of the new row, with its coefficients.
 
-The reaction step is the exact flow, for frozen coefficients, of the linearised model
-(``A = B / tr B``, ``dB/dt = M B + B M^T + c tr(B) I``, ``M = W + lam D``,
-``c = psi |D'| / 3``), Strang-split into its two parts, each solved exactly:
+The reaction step is the exact flow, for frozen coefficients, of the whole model: with
+``A = B / tr B`` eq. 2.12 is linear in the unnormalised B,
+``dB/dt = M B + B M^T - c (B - tr(B) I/3)``, ``M = W + lam D``, ``c = psi |D'|`` (``D``
+includes the hoop rate ``L33 = u/r`` of axisymmetric flow), so one step is
+``B -> exp(t K) B`` with ``K`` the ``m x m`` matrix of that map on packed states
+(:func:`planar_operator`, :func:`general_operator`) and then ``A = B / tr B``.  The
+exponential (:func:`exponential`) is computed per node by scaling and squaring, each matrix
+with its own number of squarings and rescaled as it goes, so it is accurate (to about
+1e-14) and finite for any ``|D'| t``: a long step at a slow node lands on the local steady
+state (the dominant eigenvector of K), not on ``I/3`` as a step split into relaxation and
+congruence would.  For a law that does not depend on A the exponentials are computed once
+per row, vectorised over all rows (:meth:`SemiLagrangian.prepare`).
 
-- relaxation ``dB/dt = c tr(B) I``, which in A reads ``A -> I/3 + f (A - I/3)``,
-  ``f = exp(-psi |D'| t/2)`` over ``t/2``;
-- the congruence ``B -> E B E^T``, ``E = exp(t M)``, then ``A = B / tr B``;
-- the relaxation over ``t/2`` again.
-
-On packed states the congruence is a linear map ``C`` (``m x m`` per node), so a whole
-reaction step is ``s -> f (C' s + c0) / tr(C' s + c0) + (1 - f) iso`` with ``C' = f C`` and
-``c0 = (1 - f) C iso``: for a law that does not depend on A these are computed once per row,
-vectorised over all rows (:meth:`SemiLagrangian.prepare`).  In the planar space ``E`` is the
-exponential of the 2x2 in-plane block of ``t M`` in closed form and the scalar
-``exp(t lam D33)`` of its 33 entry (``D33`` the hoop rate of axisymmetric flow, 0 in planar
-flow), the two combined up to a common positive factor (:func:`planar_exponential`); the
-general space uses a batched scaling-and-squaring 3x3 exponential
-(:func:`general_exponential`).
-
-**Realisable by construction.**  Each piece maps realisable tensors (symmetric, trace 1,
-eigenvalues in [0, 1]) to realisable ones: the relaxation is a convex combination of A and I/3
-when ``psi >= 0``; a congruence keeps B positive semi-definite and the normalisation restores
-trace 1; linear interpolation is a convex combination of the row's tensors, and the limited
-cubic value is positive semi-definite by the choice of the limiter, with trace 1 because the
-interpolation weights sum to 1.  No step size restriction enters: the departure point may be
-anywhere on the row, and every exponential is exact (and overflow-free) for any ``t``.  A law
-with ``psi < 0`` makes the model itself leave the realisable set (the relaxation extrapolates
-away from I/3); the scheme returns what the model gives and the driver's failure policy
+**Realisable by construction.**  The exact step keeps B positive semi-definite for
+``psi >= 0`` (``K`` generates a congruence plus the positive map ``c tr(B) I/3``), and the
+normalisation gives trace 1; the computed step misses the cone by round-off at most (an
+aligned state's zero eigenvalue), which a final clamp of B onto the cone removes
+(:func:`planar_clamp`, :func:`general_clamp`).  Linear interpolation is a convex combination
+of the row's tensors, and the limited cubic value is positive semi-definite by the choice of
+the limiter, with trace 1 because the interpolation weights sum to 1.  No step size
+restriction enters: the departure point may be anywhere on the row.  A law with ``psi < 0``
+makes the model itself leave the realisable set; the scheme does not clamp there, returns
+what the model gives and the driver's failure policy
 (:func:`orientflow.schemes.march.solve`) flags the non-realisable nodes.
 
 **Accuracy.**  Second order in y (Strang splitting, midpoint departure points); the cubic
@@ -235,141 +230,140 @@ def interpolate_limited(s: np.ndarray, xi: np.ndarray, planar: bool) -> np.ndarr
 
 
 # -- reaction -------------------------------------------------------------------------------
-def planar_exponential(n11, m12, m21, p
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                  np.ndarray]:
-    """``exp(t M)`` of the planar ``M = W + lam D`` up to a positive scalar per node.
+# The reaction step is exp(t K) of the linear model on B, computed by scaling and squaring
+# with a degree-12 Taylor polynomial of t K / 2^s, row-sum norm at most 1/4 (truncation
+# below 1e-17 relative), evaluated by Paterson-Stockmeyer in five products.
+EXPONENTIAL_NORM = 0.25
+MAX_SQUARINGS = 1100  # enough for any finite norm below the largest float
+_TAYLOR = [1.0 / np.prod(np.arange(1.0, k + 1.0)) for k in range(13)]
 
-    Arguments are entries of ``t M``: ``n11 = t lam (d11 - d22)/2``, ``m12 = t (lam d12 + w)``,
-    ``m21 = t (lam d12 - w)``, ``p = t lam ((d11 + d22)/2 - d33)`` (``t M_2 = (p + t lam d33) I
-    + N``, N traceless), any shape ``(...)``.  With ``q = -det N = r^2`` (or ``-r^2``):
-    ``exp(t M_2) = e^{p + t lam d33} (cosh r I + sinh(r)/r N)`` (or ``cos``, ``sin``), and
-    ``exp(t M33) = e^{t lam d33}``, so up to the common factor ``e^{t lam d33}`` the 33 entry
-    is 1 and the in-plane block carries ``e^p``.  The hyperbolic form is divided by
-    ``cosh r`` and the remaining scalar ``e^p cosh r`` is split between the in-plane block and
-    the 33 entry so that neither factor exceeds 1: nothing overflows for any t.
 
-    Returns:
-        ``(e11, e12, e21, e22, in_plane, out_of_plane)``: the in-plane matrix up to the factor
-        ``sqrt(in_plane)``, and the squared factors of the in-plane block and of the 33 entry
-        of ``E B E^T``.
+def planar_operator(gradient_t: np.ndarray, lam, relax_t) -> np.ndarray:
+    """``t K`` of the linear model on planar packed ``B = (B11, B12, B22, B33)``, ``(..., 4, 4)``.
+
+    ``dB/dt = M B + B M^T - c (B - tr(B) I / 3)`` with ``M = W + lam D``, ``c = psi |D'|``:
+    its solution gives ``A = B / tr B`` of eq. 2.12 exactly for frozen ``(L, lam, psi)``.
+
+    Args:
+        gradient_t: ``(5, ...)`` rows ``t d11, t d12, t d22, t d33, t w`` (``d33`` the hoop
+            rate of axisymmetric flow, 0 in planar flow; ``w = W12``).
+        lam: ``(...)`` or scalar.
+        relax_t: ``psi |D'| t`` ``(...)`` or scalar.
     """
-    q = n11 * n11 + m12 * m21
-    r = np.sqrt(np.abs(q))
-    hyperbolic = q >= 0.0
-    safe_r = np.maximum(r, 1e-300)  # tanh(r)/r and sin(r)/r are exactly 1 in floating point
-    diagonal = np.where(hyperbolic, 1.0, np.cos(r))
-    slope = np.where(hyperbolic, np.tanh(safe_r), np.sin(safe_r)) / safe_r
-    # 2 log(e^p cosh r), with log cosh r = r + log1p(e^{-2r}) - log 2 (finite for every r).
-    log_ratio = 2.0 * (p + np.where(hyperbolic, r + np.log1p(np.exp(-2.0 * r)) - np.log(2.0),
-                                    0.0))
-    in_plane = np.exp(np.minimum(log_ratio, 0.0))
-    out_of_plane = np.exp(np.minimum(-log_ratio, 0.0))
-    return (diagonal + slope * n11, slope * m12, slope * m21, diagonal - slope * n11,
-            in_plane, out_of_plane)
+    d11, d12, d22, d33, w = gradient_t
+    m11, m22, m33 = lam * d11, lam * d22, lam * d33
+    m12, m21 = lam * d12 + w, lam * d12 - w
+    c = np.broadcast_to(relax_t, np.shape(m11))
+    third = c / 3.0
+    K = np.zeros((*np.shape(m11), 4, 4))
+    K[..., 0, 0], K[..., 0, 1], K[..., 0, 2], K[..., 0, 3] = 2.0 * m11 - c + third, \
+        2.0 * m12, third, third
+    K[..., 1, 0], K[..., 1, 1], K[..., 1, 2] = m21, m11 + m22 - c, m12
+    K[..., 2, 0], K[..., 2, 1], K[..., 2, 2], K[..., 2, 3] = third, 2.0 * m21, \
+        2.0 * m22 - c + third, third
+    K[..., 3, 0], K[..., 3, 2], K[..., 3, 3] = third, third, 2.0 * m33 - c + third
+    return K
 
 
-def planar_congruence_matrix(e11, e12, e21, e22, in_plane, out_of_plane) -> np.ndarray:
-    """The linear map ``A -> E A E^T`` on planar packed states, ``(..., 4, 4)``.
+def general_operator(M_t: np.ndarray, relax_t) -> np.ndarray:
+    """:func:`planar_operator` on general packed states: ``(..., 6, 6)`` from ``t M``
+    ``(..., 3, 3)`` and ``psi |D'| t`` ``(...)``."""
+    images = np.einsum("...ab,kbc->...kac", M_t, _GENERAL_BASIS)
+    images = images + np.swapaxes(images, -1, -2)
+    K = np.swapaxes(GeneralSpace().pack(images), -1, -2)
+    c = np.broadcast_to(relax_t, M_t.shape[:-2])[..., None, None]
+    trace = GeneralSpace.isotropic * 3.0  # tr B = trace . s, and tr(B) I = s-vector of I
+    return K + c * (np.multiply.outer(trace, trace) / 3.0 - np.eye(6))
 
-    From the output of :func:`planar_exponential` (arrays of shape ``(...)``).
+
+def squarings_needed(norm: np.ndarray) -> np.ndarray:
+    """Squarings ``s`` that bring a row-sum norm to at most :data:`EXPONENTIAL_NORM`."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        needed = np.ceil(np.log2(norm / EXPONENTIAL_NORM))
+    return np.clip(np.nan_to_num(needed, nan=0.0), 0, MAX_SQUARINGS).astype(np.intp)
+
+
+def exponential(X: np.ndarray) -> np.ndarray:
+    """``exp(X)`` of matrices ``(..., m, m)`` up to a positive scalar per matrix.
+
+    The mean of the diagonal is taken out first (a scalar factor), then each matrix is
+    scaled by its own ``2^-s`` to row-sum norm <= 1/4, its degree-12 Taylor polynomial
+    evaluated, and squared ``s`` times, rescaled by its largest entry after each squaring so
+    that nothing overflows or underflows for any norm.  One shared ``s`` would be wrong:
+    a matrix squared more often than it needs loses its small entries to round-off.
     """
-    C = np.zeros((*np.shape(e11), 4, 4))
-    C[..., 0, 0], C[..., 0, 1], C[..., 0, 2] = e11 * e11, 2.0 * e11 * e12, e12 * e12
-    C[..., 1, 0], C[..., 1, 1], C[..., 1, 2] = e11 * e21, e11 * e22 + e12 * e21, e12 * e22
-    C[..., 2, 0], C[..., 2, 1], C[..., 2, 2] = e21 * e21, 2.0 * e21 * e22, e22 * e22
-    C[..., :3, :3] *= np.asarray(in_plane)[..., None, None]
-    C[..., 3, 3] = out_of_plane
-    return C
+    m = X.shape[-1]
+    shape = X.shape
+    X = X.reshape(-1, m, m)
+    identity = np.eye(m)
+    X = X - (np.trace(X, axis1=-2, axis2=-1) / m)[:, None, None] * identity
+    squarings = squarings_needed(np.abs(X).sum(axis=-1).max(axis=-1))
+    Y = X * np.exp2(-squarings.astype(float))[:, None, None]
+    Y2 = Y @ Y
+    Y3 = Y2 @ Y
+    Y4 = Y2 @ Y2
+    c = _TAYLOR
+    low = identity + Y + c[2] * Y2 + c[3] * Y3
+    middle = c[4] * identity + c[5] * Y + c[6] * Y2 + c[7] * Y3
+    high = c[8] * identity + c[9] * Y + c[10] * Y2 + c[11] * Y3 + c[12] * Y4
+    E = low + Y4 @ (middle + Y4 @ high)
+    for k in range(int(squarings.max(initial=0))):
+        more = np.flatnonzero(squarings > k)
+        squared = E[more] @ E[more]
+        squared /= np.abs(squared).max(axis=(-1, -2), keepdims=True)
+        E[more] = squared
+    return E.reshape(shape)
 
 
-def planar_react(s: np.ndarray, e11, e12, e21, e22, in_plane, out_of_plane, factor
-                 ) -> np.ndarray:
-    """One reaction step on component-major planar states ``s`` ``(4, nx)``, applied directly.
+def planar_clamp(B: np.ndarray, where: np.ndarray | bool) -> np.ndarray:
+    """Component-major planar ``B`` ``(4, k)`` moved onto the positive semi-definite cone
+    where ``where`` (``(k,)`` or a bool), in place.
 
-    The same map as :func:`react` with the matrix of :func:`planar_congruence_matrix` and
-    :func:`reaction_map`, written out per component (cheaper when the map is used once, as
-    for a law that depends on A): relaxation by ``factor``, ``B = E A E^T`` from the output
-    of :func:`planar_exponential`, ``A = B / tr B``, relaxation by ``factor``.
+    The exact step keeps B positive semi-definite for ``psi >= 0``; its computed value can
+    leave an aligned state's zero eigenvalue at minus round-off, which this removes (the
+    diagonal raised to >= 0, ``|B12|`` to at most ``sqrt(B11 B22)``).  For ``psi < 0`` the
+    model itself leaves the cone and ``where`` is False there, so the driver sees it.
     """
-    iso = PlanarSpace.isotropic[:, None]
-    a, b, c, e = iso + factor * (s - iso)
-    x, y = e11 * a + e12 * b, e11 * b + e12 * c  # first row of E A
-    z, w = e21 * a + e22 * b, e21 * b + e22 * c  # second row of E A
-    B = np.empty_like(s)
-    np.multiply(x * e11 + y * e12, in_plane, out=B[0])
-    np.multiply(x * e21 + y * e22, in_plane, out=B[1])
-    np.multiply(z * e21 + w * e22, in_plane, out=B[2])
-    np.multiply(e, out_of_plane, out=B[3])
-    trace = B[0] + B[2] + B[3]
-    if not trace.min() > 0.0:
-        trace = np.where(trace > 0.0, trace, np.nan)
-    B *= factor / trace
-    B += (1.0 - factor) * iso
+    b11, b22, b33 = (np.maximum(B[k], 0.0) for k in (0, 2, 3))
+    bound = np.sqrt(b11 * b22)
+    clamped = (b11, np.clip(B[1], -bound, bound), b22, b33)
+    for k in range(4):
+        B[k] = np.where(where, clamped[k], B[k])
     return B
 
 
-def general_exponential(X: np.ndarray) -> np.ndarray:
-    """``exp(X)`` of matrices ``(..., 3, 3)`` up to a positive scalar per matrix.
-
-    Scaling and squaring: a degree-12 Taylor polynomial of ``X / 2^s`` (row-sum norm <= 1/4),
-    squared ``s`` times, each matrix rescaled by its largest entry after every squaring so
-    that nothing overflows however large ``X`` is.  ``s`` is the largest any matrix needs.
-    """
-    norm = np.abs(X).sum(axis=-1).max(axis=-1)
-    largest = float(norm.max(initial=0.0))
-    squarings = int(np.clip(np.ceil(np.log2(largest / 0.25)), 0, 1100)) if largest > 0 else 0
-    Y = X / 2.0**squarings
-    E = np.broadcast_to(np.eye(3), X.shape).copy()
-    term = E.copy()
-    for k in range(1, 13):
-        term = term @ Y / k
-        E += term
-    for _ in range(squarings):
-        E = E @ E
-        E /= np.abs(E).max(axis=(-1, -2), keepdims=True)
-    return E
+def general_clamp(B: np.ndarray, where: np.ndarray | bool) -> np.ndarray:
+    """:func:`planar_clamp` for component-major general ``B`` ``(6, k)``: negative
+    eigenvalues (of nodes where ``where``) raised to 0."""
+    wanted = np.broadcast_to(where, B.shape[1:]) & np.isfinite(B).all(axis=0)
+    nodes = np.flatnonzero(wanted)
+    if nodes.size == 0:
+        return B
+    nodes = nodes[general_outside_cone(B[:, nodes])]
+    if nodes.size:
+        tensors = np.einsum("kn,kab->nab", B[:, nodes], _GENERAL_BASIS)
+        values, vectors = np.linalg.eigh(tensors)
+        fixed = np.einsum("nak,nk,nbk->nab", vectors, np.maximum(values, 0.0), vectors)
+        B[:, nodes] = GeneralSpace().pack(fixed).T
+    return B
 
 
-def general_congruence_matrix(E: np.ndarray) -> np.ndarray:
-    """The linear map ``A -> E A E^T`` on general packed states, ``(..., 6, 6)``."""
-    images = np.einsum("...ab,kbc,...dc->...kad", E, _GENERAL_BASIS, E)
-    return np.swapaxes(GeneralSpace().pack(images), -1, -2)
-
-
-def reaction_map(C: np.ndarray, factor: np.ndarray, isotropic: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fold the two relaxations into the congruence ``C`` ``(..., m, m)``.
-
-    ``factor`` f ``(...)`` is the relaxation factor of half the reaction time.
-
-    Returns:
-        ``(C', c0, shift)``: ``C' = f C`` ``(..., m, m)``, ``c0 = (1 - f) C iso`` and
-        ``shift = (1 - f) iso`` ``(..., m)``, with the nodes among the leading axes
-        (:func:`react` wants them last).
-    """
-    f = np.asarray(factor)
-    scaled = C * f[..., None, None]
-    offset = (1.0 - f)[..., None] * (C @ isotropic)
-    shift = (1.0 - f)[..., None] * isotropic
-    return scaled, offset, shift
-
-
-def react(s: np.ndarray, scaled: np.ndarray, offset: np.ndarray, factor: np.ndarray,
-          shift: np.ndarray, trace_rows: tuple[int, int, int]) -> np.ndarray:
-    """One reaction step on component-major states ``s`` ``(m, nx)``.
-
-    ``s -> f B / tr B + shift`` with ``B = scaled s + offset``; ``scaled`` ``(m, m, nx)``,
-    ``offset`` and ``shift`` ``(m, nx)``, ``factor`` f ``(nx,)`` (see :func:`reaction_map`).
-    A non-positive ``tr B`` (possible only outside the realisable set) gives NaN.
-    """
-    B = np.einsum("ijn,jn->in", scaled, s)
-    B += offset
+def react(s: np.ndarray, propagator: np.ndarray, planar: bool, realisable: np.ndarray | bool
+          ) -> np.ndarray:
+    """One reaction step on component-major states ``s`` ``(m, nx)``: ``B = P s`` with the
+    propagator ``P`` ``(m, m, nx)`` (:func:`exponential` of the operator), moved onto the
+    cone where ``realisable`` (``psi >= 0``, ``(nx,)`` or a bool), then ``A = B / tr B``.
+    A non-positive ``tr B`` (possible only outside the realisable set) gives NaN."""
+    B = np.einsum("ijn,jn->in", propagator, s)
+    if planar:
+        planar_clamp(B, realisable)
+    else:
+        general_clamp(B, realisable)
+    trace_rows = PLANAR_TRACE if planar else GENERAL_TRACE
     trace = B[trace_rows[0]] + B[trace_rows[1]] + B[trace_rows[2]]
     if not trace.min() > 0.0:
         trace = np.where(trace > 0.0, trace, np.nan)
-    B *= factor / trace
-    B += shift
+    B /= trace
     return B
 
 
@@ -383,34 +377,21 @@ class CharacteristicRow(RowData):
         midpoint: first guess of the departure midpoint, fractional index ``(..., nx)``.
         t: half-step time ``h / (2 v)`` ``(..., nx)``, s (0 at stagnant nodes).
         dev_t: ``|D'| t`` ``(..., nx)``.
-        scaled, offset, factor, shift: the whole half-step reaction of an A-independent law
-            (:func:`reaction_map`), component-major: ``(..., m, m, nx)``, ``(..., m, nx)``,
-            ``(..., nx)``, ``(..., m, nx)``; None for a law that depends on A.
+        propagator: for a law that does not depend on A, the half step's ``exp(t K)``
+            (:func:`exponential`), component-major ``(..., m, m, nx)``; else None.
         gradient_t: for a law that depends on A, what :meth:`SemiLagrangian._reaction`
-            needs of ``t L``: planar ``(..., 4, nx)`` rows ``t (d11 - d22)/2``, ``t d12``,
-            ``t w``, ``t ((d11 + d22)/2 - d33)``; general ``t W`` and ``t D``
-            ``(..., nx, 3, 3)`` each.
+            needs of ``t L``: planar ``(..., 5, nx)`` rows ``t d11, t d12, t d22, t d33,
+            t w`` (:func:`planar_operator`); general ``t D`` ``(..., nx, 3, 3)`` with
+            ``spin_t = t W``.
     """
 
     u_v: np.ndarray
     midpoint: np.ndarray
     t: np.ndarray
     dev_t: np.ndarray
-    scaled: np.ndarray | None = None
-    offset: np.ndarray | None = None
-    factor: np.ndarray | None = None
-    shift: np.ndarray | None = None
+    propagator: np.ndarray | None = None
     gradient_t: np.ndarray | None = None
     spin_t: np.ndarray | None = None
-
-    def reaction(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-        """``(scaled, offset, factor, shift)`` of an A-independent law's half-step reaction
-        (the arguments of :func:`react`), or None for a law that depends on A."""
-        if self.scaled is None or self.offset is None or self.factor is None:
-            return None
-        if self.shift is None:
-            return None
-        return self.scaled, self.offset, self.factor, self.shift
 
 
 def _per_node(value, shape: tuple[int, ...]) -> np.ndarray:
@@ -453,29 +434,20 @@ class SemiLagrangian(StatelessScheme):
         constant = problem.constant_parameters
         if planar:
             rates = PlanarRates.of(L)
-            d11, d12, d22, d33, w = rates.d11, rates.d12, rates.d22, rates.d33, rates.w
-            # The in-plane scale relative to the 33 entry: exp(t lam D33) on A33 (docstring
-            # of planar_exponential).
-            gradient_t = np.stack([0.5 * (d11 - d22) * t, d12 * t, w * t,
-                                   (0.5 * (d11 + d22) - d33) * t], axis=-2)
+            gradient_t = np.stack([rates.d11 * t, rates.d12 * t, rates.d22 * t,
+                                   rates.d33 * t, rates.w * t], axis=-2)
             if constant is None:
                 return CharacteristicRow(**common, gradient_t=gradient_t)
             lam, psi = constant
-            n11, g12, gw, p = (gradient_t[..., k, :] for k in range(4))
-            C = planar_congruence_matrix(*planar_exponential(lam * n11, lam * g12 + gw,
-                                                             lam * g12 - gw, lam * p))
+            K = planar_operator(np.moveaxis(gradient_t, -2, 0), lam, psi * dev_t)
         else:
             spin_t = (L - D) * t[..., None, None]
             strain_t = D * t[..., None, None]
             if constant is None:
                 return CharacteristicRow(**common, gradient_t=strain_t, spin_t=spin_t)
             lam, psi = constant
-            C = general_congruence_matrix(general_exponential(spin_t + lam * strain_t))
-        factor = np.exp(-0.5 * psi * dev_t)
-        scaled, offset, shift = reaction_map(C, factor, problem.space.isotropic)
-        return CharacteristicRow(**common, scaled=_nodes_last(scaled, -3),
-                                 offset=_nodes_last(offset, -2), factor=factor,
-                                 shift=_nodes_last(shift, -2))
+            K = general_operator(spin_t + lam * strain_t, psi * dev_t)
+        return CharacteristicRow(**common, propagator=_nodes_last(exponential(K), -3))
 
     def compiled_step(self) -> tuple[Any, ...] | None:
         from orientflow.schemes import kernels
@@ -493,12 +465,12 @@ class SemiLagrangian(StatelessScheme):
         planar = isinstance(problem.space, PlanarSpace)
         xi = departure_points(old_row.u_v, new_row.u_v, new_row.midpoint, h / problem.dx)
         s = np.ascontiguousarray(s_old.T)
-        old_reaction, new_reaction = old_row.reaction(), new_row.reaction()
-        if old_reaction is not None and new_reaction is not None:
-            trace_rows = PLANAR_TRACE if planar else GENERAL_TRACE
-            s = react(s, *old_reaction, trace_rows)
+        if old_row.propagator is not None and new_row.propagator is not None:
+            constant = problem.constant_parameters
+            realisable = constant is not None and constant[1] >= 0.0
+            s = react(s, old_row.propagator, planar, realisable)
             s = interpolate_limited(s, xi, planar)
-            s = react(s, *new_reaction, trace_rows)
+            s = react(s, new_row.propagator, planar, realisable)
         else:
             lam, psi = (_per_node(value, xi.shape) for value in problem.parameters(s_old))
             s = self._react_depending_on_A(problem, s, old_row, planar, lam, psi)
@@ -521,15 +493,11 @@ class SemiLagrangian(StatelessScheme):
     def _react_depending_on_A(problem: RowProblem, s: np.ndarray, row: CharacteristicRow,
                               planar: bool, lam: np.ndarray, psi: np.ndarray) -> np.ndarray:
         """A reaction step on states ``s`` ``(m, nx)`` with per-node ``lam, psi`` ``(nx,)``."""
-        factor = np.exp(-0.5 * psi * row.dev_t)
         if row.gradient_t is None:
             raise ValueError("the row was prepared for a law that does not depend on A")
         if planar:
-            n11, g12, gw, p = row.gradient_t
-            lam_g12 = lam * g12
-            return planar_react(s, *planar_exponential(lam * n11, lam_g12 + gw, lam_g12 - gw,
-                                                       lam * p), factor)
-        C = general_congruence_matrix(general_exponential(row.spin_t
-                                                          + lam[:, None, None] * row.gradient_t))
-        scaled, offset, shift = reaction_map(C, factor, problem.space.isotropic)
-        return react(s, _nodes_last(scaled, -3), offset.T, factor, shift.T, GENERAL_TRACE)
+            K = planar_operator(row.gradient_t, lam, psi * row.dev_t)
+        else:
+            K = general_operator(row.spin_t + lam[:, None, None] * row.gradient_t,
+                                 psi * row.dev_t)
+        return react(s, _nodes_last(exponential(K), -3), planar, psi >= 0.0)
