@@ -57,6 +57,19 @@ def test_thesis_comparison_tables_are_consistent():
     assert scalars["improvement_percent_mean"] == comparison.improvement_percent.mean()
 
 
+def test_every_round_is_kept_in_the_history():
+    scenes = [synthetic_twin(0.634, "rice_coarse"), synthetic_twin(-0.475, "lentil_coarse")]
+    comparison = thesis_comparison(scenes, LinearZeta(), NelderMead(budget=4), inlet_rounds=2,
+                                   progress_interval_s=None, uncertainty=False)
+    fit, first = comparison.fit, comparison.earlier_rounds[0]
+    np.testing.assert_array_equal(fit.history["round"], [0] * 4 + [1] * 4)
+    assert fit.n_evaluations == 8 == fit.history["objective"].size
+    np.testing.assert_array_equal(fit.history["objective"][:4], first.history["objective"])
+    # Round 2 starts from round 1's best law.
+    np.testing.assert_array_equal(fit.history["parameters"][4], first.best_law.vector())
+    assert "4 + 4 evaluations" in comparison.markdown()
+
+
 @pytest.mark.slow
 def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
     from orientflow.app import compose_config, run

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import inspect
 import logging
 import time
 from collections.abc import Sequence
@@ -229,8 +230,13 @@ def fit(
             best_z = np.concatenate([
                 history["parameters"][best][fit_objective.free_index],
                 history["inlet_fraction"][best][fit_objective.fraction_scenes]])
+            # A least-squares fit's estimator is least squares on the residuals, when the
+            # local uncertainty can be told so.
+            estimator = ({"estimator": "least_squares"} if optimizer.needs_residuals and
+                         "estimator" in inspect.signature(local_uncertainty).parameters
+                         else {})
             try:
-                local = local_uncertainty(fit_objective, best_z, lower, upper)
+                local = local_uncertainty(fit_objective, best_z, lower, upper, **estimator)
             except KeyboardInterrupt:
                 interrupted = True
                 fit_objective.abandon()

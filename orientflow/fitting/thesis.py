@@ -4,6 +4,7 @@ cases, score the fitted law per case, and tabulate like Tables 4.1-4.3
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -11,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from orientflow.fitting.driver import fit
-from orientflow.fitting.inlet import prepare_inlets
+from orientflow.fitting.inlet import prepare_inlets, with_fractions
 from orientflow.fitting.results import FitResult, markdown_row, parameter_cells
 from orientflow.laws.base import Law
 from orientflow.laws.linear_zeta import LinearZeta
@@ -112,7 +113,8 @@ class ThesisComparison:
             + (f"{len(self.earlier_rounds) + 1} rounds with the inlets' f re-estimated "
                f"before each, {sum(r.n_evaluations for r in self.earlier_rounds)} + "
                if self.earlier_rounds else "")
-            + f"{fit.n_evaluations} evaluations, {fit.n_failures} "
+            + f"{fit.n_evaluations - sum(r.n_evaluations for r in self.earlier_rounds)} "
+            f"evaluations, {fit.n_failures} "
             f"penalised, stopped by {fit.stop_reason or 'budget'}, "
             f"{fit.wall_time_s + sum(r.wall_time_s for r in self.earlier_rounds):.0f} s)",
             "",
@@ -123,6 +125,9 @@ class ThesisComparison:
             markdown_row(f"fitted ({label})", [
                 *parameter_cells(fit.best_law.values, names), f"{violation['fitted']:.3g}"]),
             *self._truth_row(names),
+            *(["", "Inlet fractions f fitted with the law: "
+               + ", ".join(f"{name} {f:.3f}" for name, f in fit.inlet_fractions.items())]
+              if fit.inlet_fractions else []),
             "",
             f"**E_A per case on {label}** (like thesis Table 4.2; eq. 4.5 over the analysis "
             f"window, representation {self.fitted[0].representation}: "
@@ -150,6 +155,18 @@ class ThesisComparison:
                "say nothing about real rice or lentils." if self.synthetic else ""),
         ]
         return "\n".join(lines) + "\n"
+
+
+def joined_history(rounds: Sequence[FitResult]) -> dict[str, np.ndarray]:
+    """The histories of fits in a row as one, in evaluation order, with ``"round"``
+    ``(n_eval,)`` saying which fit (0, 1, ...) made each row and ``"best_objective"``
+    the running minimum over all of them."""
+    keys = [key for key in rounds[0].history if key != "best_objective"]
+    history = {key: np.concatenate([r.history[key] for r in rounds]) for key in keys}
+    history["round"] = np.concatenate([np.full(r.n_evaluations, k)
+                                       for k, r in enumerate(rounds)])
+    history["best_objective"] = np.minimum.accumulate(history["objective"])
+    return history
 
 
 def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any],
@@ -194,8 +211,10 @@ def thesis_comparison(
             scene for each law scored, and for the start law before the fit), ``"keep"`` or
             a number.
         inlet_rounds: fits in a row, each from the previous best law with the inlets' f
-            re-estimated for it (1: one fit with the start law's f).  The start point of
-            every round is counted in its own history; the returned fit is the last round's.
+            re-estimated for it (1: one fit; with ``inlet_fraction="fit"``, the default of
+            the fit, the fractions are fitted with the law and one round is enough).  The
+            returned fit is the last round's, its history that of every round in order
+            (:func:`joined_history`, ``"round"`` says which).
         **fit_options: passed to :func:`~orientflow.fitting.driver.fit` (objective, reduce,
             num_workers, representation, ...).
 
@@ -212,16 +231,25 @@ def thesis_comparison(
     start_scores = _score_all(scenes, start, options, representation, inlet)
     fit_scenes = prepare_inlets(scenes, start, options, inlet,
                                 representation=representation)
-    result = fit(fit_scenes, start, optimizer, solve_options=options, **fit_options)
-    earlier = []
+    rounds = [fit(fit_scenes, start, optimizer, solve_options=options, **fit_options)]
     for _ in range(int(inlet_rounds) - 1):
-        earlier.append(result)
         # Alternate: the inlets' f for the law found so far, then fit again from it.
-        fit_scenes = prepare_inlets(scenes, result.best_law, options, inlet,
+        fit_scenes = prepare_inlets(scenes, rounds[-1].best_law, options, inlet,
                                     representation=representation)
-        result = fit(fit_scenes, result.best_law, optimizer, solve_options=options,
-                     **fit_options)
-    fitted = _score_all(scenes, result.best_law, options, representation, inlet)
+        rounds.append(fit(fit_scenes, rounds[-1].best_law, optimizer, solve_options=options,
+                          **fit_options))
+    result = rounds[-1]
+    if len(rounds) > 1:
+        result = dataclasses.replace(result, history=joined_history(rounds),
+                                     n_evaluations=sum(r.n_evaluations for r in rounds))
+    earlier = rounds[:-1]
+    if result.inlet_fractions:
+        # The fit's own inlet fractions, not a new estimate, score the fitted law.
+        fit_scenes = with_fractions(fit_scenes, result.inlet_fractions)
+        fitted = _score_all(with_fractions(scenes, result.inlet_fractions), result.best_law,
+                            options, representation, "keep")
+    else:
+        fitted = _score_all(scenes, result.best_law, options, representation, inlet)
     return ThesisComparison(
         scene_names=[scene.name for scene in scenes],
         synthetic=all(bool(scene.provenance.get("synthetic")) for scene in scenes),

@@ -26,7 +26,7 @@ from orientflow.experiment.run import (
     run_checks,
     solve_scenes,
 )
-from orientflow.fitting.inlet import prepare_inlets
+from orientflow.fitting.inlet import prepare_inlets, with_fractions
 from orientflow.fitting.thesis import thesis_comparison
 
 log = logging.getLogger("orientflow")
@@ -62,6 +62,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     files = {"thesis_tables.md": tables, "thesis_tables.json": json.dumps(
         {"synthetic": comparison.synthetic, "scenes": comparison.scene_names,
          **comparison.scalars()}, indent=1)}
+    context.warnings.extend(comparison.fit.warnings)
     figures: list[RunFigure] = [convergence_figure(comparison.fit, scenes)]
     # The checks refit on the scenes (and inlets) of the fit's last round.
     checked_files, checked_figures = run_checks(cfg, comparison.fit, comparison.fit_scenes,
@@ -74,8 +75,11 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
                                     f"< 1, psi > 0) by {value:.3g} on these scenes")
     log.info("thesis tables:\n%s", tables)
     start_time = time.perf_counter()
-    scenes = prepare_inlets(scenes, comparison.fit.best_law, options, inlet_fraction,
-                            representation=options_of_fit["representation"])
+    if comparison.fit.inlet_fractions:
+        scenes = with_fractions(scenes, comparison.fit.inlet_fractions)
+    else:
+        scenes = prepare_inlets(scenes, comparison.fit.best_law, options, inlet_fraction,
+                                representation=options_of_fit["representation"])
     records = solve_scenes(scenes, comparison.fit.best_law, options, context)
     context.timings["solve_s"] = time.perf_counter() - start_time
     return RunOutcome(scenes=records, law=comparison.fit.best_law, fit=comparison.fit,
