@@ -232,9 +232,9 @@ def fit(
                 history["inlet_fraction"][best][fit_objective.fraction_scenes]])
             # A least-squares fit's estimator is least squares on the residuals, when the
             # local uncertainty can be told so.
-            estimator = ({"estimator": "least_squares"} if optimizer.needs_residuals and
-                         "estimator" in inspect.signature(local_uncertainty).parameters
-                         else {})
+            told = "estimator" in inspect.signature(local_uncertainty).parameters
+            estimator: dict[str, Any] = ({"estimator": "least_squares"}
+                                         if optimizer.needs_residuals and told else {})
             try:
                 local = local_uncertainty(fit_objective, best_z, lower, upper, **estimator)
             except KeyboardInterrupt:
