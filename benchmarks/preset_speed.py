@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/preset_speed.py --baseline /work/wt/speed-base [--repeats 3]
     .venv/bin/python benchmarks/preset_speed.py --quick   # smoke: budget 3, this checkout only
 
-Runs ``orientflow +experiment=thesis`` (Nelder-Mead, budget 300, 2 workers, as a user runs
+Runs ``orientflow +experiment=thesis`` (each checkout's own preset, as a user runs
 it) from this checkout and from ``--baseline`` (a git worktree of the older commit; its
 package is put first on ``PYTHONPATH``, with this venv's interpreter; give it
 ``orientflow/conf`` as a link to its ``conf/``, or the editable install serves this

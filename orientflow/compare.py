@@ -39,14 +39,17 @@ from orientflow.experiment.config import CHOICE_GROUPS
 from orientflow.naming import parse_overrides, short_keys
 
 COLUMNS = ("run", "scene", "geometry", "law", "scheme", "optimizer", "err", "e_a_percent",
-           "solve_s", "non_realisable", "masked", "parameters", "status", "error")
+           "solve_s", "non_realisable", "masked", "parameters", "inlet_f", "inlet_f_se",
+           "status", "error")
 HEADERS = {"run": "run", "scene": "scene", "geometry": "geometry", "law": "law",
            "scheme": "scheme",
            "optimizer": "optimizer", "err": "Err", "e_a_percent": "E_A (%)",
            "solve_s": "solve (s)", "non_realisable": "non-realisable", "masked": "masked",
-           "parameters": "fitted parameters", "status": "status",
+           "parameters": "fitted parameters", "inlet_f": "inlet f",
+           "inlet_f_se": "inlet f s.e.", "status": "status",
            "error": "error"}
-NUMERIC = ("err", "e_a_percent", "solve_s", "non_realisable", "masked")
+NUMERIC = ("err", "e_a_percent", "solve_s", "non_realisable", "masked", "inlet_f",
+           "inlet_f_se")
 STATUSES = ("completed", "failed", "interrupted", "incomplete", "unreadable")
 # Columns after which the swept keys are shown (what was run, then what was swept).
 SWEPT_AFTER = "optimizer"
@@ -74,6 +77,10 @@ SCENE_VALUES: dict[str, Callable[[dict[str, Any]], Any]] = {
     "masked": lambda scene: float(
         (scene.get("diagnostics") or {}).get("n_invalid", math.nan)
         - (scene.get("diagnostics") or {}).get("n_stagnant", math.nan)),
+    # The out-of-plane fraction f of a lifted inlet as the scene was solved (a fit's
+    # estimate when the fit fitted it); NaN for a given 3D inlet.
+    "inlet_f": lambda scene: float(((scene.get("provenance") or {}).get("inlet_lift")
+                                    or {}).get("fraction", math.nan)),
 }
 
 
@@ -155,6 +162,7 @@ def _blank_row(run: Path) -> dict[str, Any]:
                            "overrides": _overrides(run), "config": {}, "choices": {},
                            "swept": ()}
     row.update({column: math.nan for column in SCENE_VALUES})
+    row["inlet_f_se"] = math.nan
     return row
 
 
@@ -201,6 +209,9 @@ def _rows_of_summary(base: dict[str, Any], summary: dict[str, Any]) -> list[dict
                "geometry": str(scene.get("geometry", "planar")),
                "synthetic": bool(scene.get("synthetic", False))}
         row.update({column: value(scene) for column, value in SCENE_VALUES.items()})
+        # The standard error of a fitted inlet fraction (the fit's local uncertainty).
+        row["inlet_f_se"] = float(((summary["fit"] or {}).get(
+            "inlet_fraction_standard_errors") or {}).get(row["scene"], math.nan))
         if row["status"] == "completed" and not scene.get("scores"):
             row["error"] = "no measurement: solved, not scored"
         rows.append(row)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import ConfigError, FitInterrupted
-from orientflow.fitting.objective import FitObjective
+from orientflow.fitting.objective import FitObjective, fraction_name
 from orientflow.fitting.results import FitResult
 from orientflow.fitting.window import fitting_scene
 from orientflow.gradients import DEFAULT_GRADIENT
@@ -248,6 +248,11 @@ def fit(
                              "completed")
     fractions = {scenes[index].name: float(history["inlet_fraction"][best][index])
                  for index in fit_objective.fraction_scenes}
+    fraction_se = {}
+    if local is not None and local.ok:
+        errors = dict(zip(local.parameter_names, local.standard_errors, strict=True))
+        fraction_se = {scenes[index].name: float(errors[fraction_name(scenes[index])])
+                       for index in fit_objective.fraction_scenes}
     warnings = [f"the inlet fraction of scene {name!r} was fitted at its bound f = {f:g}: "
                 "the inlet's out-of-plane share is at its physical limit, which often means "
                 "the law does not fit this scene" for name, f in fractions.items()
@@ -268,6 +273,7 @@ def fit(
         stop_reason="interrupted" if interrupted or result is None else result.stop_reason,
         failures=fit_objective.failures, uncertainty=local,
         inlet_fraction=inlet_fraction, inlet_fractions=fractions,
+        inlet_fraction_standard_errors=fraction_se,
         optimizer_report=_json_ready(result.report) if result is not None else {},
         n_solves=fit_objective.n_solves, warnings=warnings,
     )

@@ -62,7 +62,8 @@ class FitResult:
         profiles, bootstrap: the global checks run after the fit, if any.
         inlet_fraction: how the inlets' out-of-plane fractions were treated (``"fit"``,
             ``"fixed"``, ``"profile"``); ``inlet_fractions``: the fitted ones by scene name
-            (their standard errors are in ``uncertainty``, as ``f_inlet[<scene>]``).
+            (their standard errors are in ``uncertainty``, as ``f_inlet[<scene>]``, and in
+            ``inlet_fraction_standard_errors`` by scene name).
         optimizer_report: what the optimizer reports beyond ``stop_reason`` (least squares:
             iterations, Jacobian evaluations, termination, local fits, distinct minima).
         n_solves: scene solves made (remembered solves are not repeated).
@@ -93,6 +94,7 @@ class FitResult:
     bootstrap: Bootstrap | None = None
     inlet_fraction: str = "fixed"
     inlet_fractions: dict[str, float] = field(default_factory=dict)
+    inlet_fraction_standard_errors: dict[str, float] = field(default_factory=dict)
     optimizer_report: dict[str, Any] = field(default_factory=dict)
     n_solves: int = 0
     warnings: list[str] = field(default_factory=list)

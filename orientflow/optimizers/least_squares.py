@@ -114,8 +114,6 @@ class LeastSquares(Optimizer):
 
         def residuals(x: np.ndarray) -> np.ndarray:
             r = evaluations.residuals(x[None, :])
-            if len(r) == 0:
-                raise StopOptimization("budget")
             counts["fun"] += 1
             last["x"], last["r"] = x.copy(), r[0]
             return r[0]
@@ -126,7 +124,8 @@ class LeastSquares(Optimizer):
             step = self.diff_step * box.scale
             step = np.where(x + step <= upper, step, -step)
             perturbed = evaluations.residuals(x[None, :] + np.diag(step))
-            if len(perturbed) < x.size:
+            if len(perturbed) < x.size:  # the budget cut the batch: no Jacobian from it
+                evaluations.stop_reason = "budget"
                 raise StopOptimization("budget")
             counts["jac"] += 1
             return (evaluations.difference(perturbed, center[None, :]) / step[:, None]).T
