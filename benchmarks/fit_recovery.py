@@ -9,12 +9,16 @@ sigma 0.02 on Q11 and Q12).  Every fit runs with the default settings (scheme, o
 Err, inlet fractions fitted) from three starts: the law's default start and two seeded
 points between it and the truth's neighbourhood.  Per optimizer (Nelder-Mead, CMA, least
 squares): the largest parameter error against the truth, the fit's Err against the truth's
-(the truth law with its own inlet fractions fitted), evaluations and CPU (this process,
-pinned to one core).
+(the truth law with its inlets' f estimated for it, as the app scores a law), evaluations
+and CPU (this process, pinned to one core).
 
     .venv/bin/python benchmarks/fit_recovery.py            # the table and fit_recovery.png
     .venv/bin/python benchmarks/fit_recovery.py --reduced  # linear-zeta and Nadler, 1 start
     .venv/bin/python benchmarks/fit_recovery.py --quick    # smoke run (numbers mean nothing)
+    .venv/bin/python benchmarks/fit_recovery.py --write-twins DIR   # DIR/rice.npz, lentil.npz
+
+``--write-twins`` writes the noise-free linear-zeta twins on the thesis grid (78 x 119 nodes,
+its analysis window; no 3D inlet) that docs/fitting.md fits through the app.
 """
 
 from __future__ import annotations
@@ -104,7 +108,17 @@ def main() -> None:
     parser.add_argument("--reduced", action="store_true",
                         help="linear-zeta and Nadler truths, one start")
     parser.add_argument("--starts", type=int, default=3)
+    parser.add_argument("--write-twins", type=Path, metavar="DIR",
+                        help="write the thesis-grid linear-zeta twins to DIR and stop")
     args = parser.parse_args()
+    if args.write_twins is not None:
+        args.write_twins.mkdir(parents=True, exist_ok=True)
+        for name, r_g in (("rice", RICE_R_G), ("lentil", LENTIL_R_G)):
+            arrays = analytic_twin(TRUTHS[0][1], r_g)
+            arrays.pop("A_truth")
+            np.savez(args.write_twins / f"{name}.npz", **arrays)
+            print(f"wrote {args.write_twins / name}.npz")
+        return
     truths, n_starts, noises, optimizers = TRUTHS, args.starts, (0.0, NOISE_SIGMA), OPTIMIZERS
     if args.reduced:
         truths = [TRUTHS[0], TRUTHS[3]]
@@ -122,9 +136,10 @@ def main() -> None:
                 case = Path(directory) / f"{label}_{noise}"
                 case.mkdir()
                 scenes = twins(truth, noise, case)
-                # The truth's own Err, its inlet fractions fitted (a law with one point).
+                # The truth's own Err, its inlets' f estimated for it as the app does (the
+                # first evaluation of a fit from the truth is the truth).
                 if law_class is type(truth):
-                    reference, _ = run_fit(scenes, truth, LeastSquares(budget=60), options)
+                    reference, _ = run_fit(scenes, truth, NelderMead(budget=1), options)
                     truth_err = reference.best_value
                 else:
                     truth_err = float("nan")

@@ -163,3 +163,17 @@ def test_nelder_mead_fits_the_fractions_too(twins):
                  uncertainty=False)
     assert set(result.inlet_fractions) == {"rice", "lentil"}
     assert result.history["inlet_fraction"].shape == (3, 2)
+
+
+def test_compare_rows_show_the_inlet_fraction_and_its_standard_error():
+    from orientflow.compare import COLUMNS, _rows_of_summary
+
+    summary = {"attrs": {"status": "completed"},
+               "fit": {"best_parameters": {"lam_a": 0.9},
+                       "inlet_fraction_standard_errors": {"rice": 0.004}},
+               "scenes": [{"name": "rice", "provenance": {"inlet_lift": {"fraction": 0.31}}},
+                          {"name": "given", "provenance": {}}]}
+    rows = _rows_of_summary({}, summary)
+    assert {"inlet_f", "inlet_f_se"} <= set(COLUMNS)
+    assert (rows[0]["inlet_f"], rows[0]["inlet_f_se"]) == (0.31, 0.004)
+    assert np.isnan(rows[1]["inlet_f"]) and np.isnan(rows[1]["inlet_f_se"])

@@ -228,9 +228,10 @@ def thesis_comparison(
     options = dict(solve_options or {})
     representation = fit_options.get("representation", "T")
     nadler = _score_all(scenes, Nadler(), options, representation, inlet)
-    start_scores = _score_all(scenes, start, options, representation, inlet)
     fit_scenes = prepare_inlets(scenes, start, options, inlet,
                                 representation=representation)
+    # The start law is scored with the inlets chosen for it, the fit's start.
+    start_scores = _score_all(fit_scenes, start, options, representation, "keep")
     rounds = [fit(fit_scenes, start, optimizer, solve_options=options, **fit_options)]
     for _ in range(int(inlet_rounds) - 1):
         # Alternate: the inlets' f for the law found so far, then fit again from it.
