@@ -434,8 +434,10 @@ class FitObjective:
         scorable nodes, in scene order (a node the solve leaves unscored contributes 0); for
         E_A a scene's are divided by the square root of its node count, so that each scene
         weighs as in its mean.  A failed scene's residuals are all ``(1 + severity) *
-        FAILED_RESIDUAL[objective]``, more than any solve can give, and a penalty (eq. 3.20,
-        a law's own term) adds one residual, the square root of its value.
+        FAILED_RESIDUAL[objective]``, more than any solve can give.  One last residual holds
+        the penalties: its square is a law's own term (e.g. a spline's smoothness) plus, with
+        ``constraints``, ``(constraint_weight * violation)^2`` times the sum of squares of a
+        candidate failing everywhere (a smooth penalty for eq. 3.20).
         """
         return self._evaluate(np.atleast_2d(Z), residuals=True)
 
@@ -484,14 +486,13 @@ class FitObjective:
             failed = scene_status != OK
             charged = np.where(failed, self.failure_values * (1.0 + severity), per_scene)
             values[k] = self._aggregate(charged)
-            penalty = 0.0
-            if self.constraints != "none":
-                penalty += self.constraint_weight * violations[k] * self._aggregate(self.worst)
-            if candidate is not None:
-                penalty += candidate.penalty()  # the law's own term, e.g. a spline's smoothness
-            values[k] += penalty
+            own = candidate.penalty() if candidate is not None else 0.0  # e.g. smoothness
+            constraint = (self.constraint_weight * violations[k] * self._aggregate(self.worst)
+                          if self.constraints != "none" else 0.0)
+            values[k] += constraint + own
             if residuals:
-                vectors.append(self._residual_vector(maps, failed, severity, penalty))
+                vectors.append(self._residual_vector(maps, failed, severity,
+                                                     violations[k], own))
             used = np.array([self.held_fractions[index] if f is None else f
                              for index, f in enumerate(fractions[k])])
             self._record(self.full_vector(Z[k]), used, values[k], per_scene, scene_status,
@@ -513,11 +514,14 @@ class FitObjective:
                                a[..., -1:] - b[..., -1:]], axis=-1)
 
     def _residual_vector(self, maps: list[np.ndarray | None], failed: np.ndarray,
-                         severity: np.ndarray, penalty: float) -> np.ndarray:
+                         severity: np.ndarray, violation: float, own: float) -> np.ndarray:
         """One candidate's residual vector (see :meth:`evaluate_residuals`)."""
         parts = []
+        worst_cost = 0.0  # sum of squares of a candidate that fails on every scene
         for index, mask in enumerate(self.scored_masks):
             n = 2 * int(mask.sum())
+            worst_cost += n * FAILED_RESIDUAL[self.objective] ** 2 / (
+                max(n // 2, 1) if self.objective == "e_a" else 1)
             residual_map = maps[index]
             if failed[index] or residual_map is None:
                 parts.append(np.full(n, (1.0 + severity[index])
@@ -527,7 +531,12 @@ class FitObjective:
             if self.objective == "e_a":
                 part = part / np.sqrt(max(n // 2, 1))
             parts.append(part)
-        parts.append(np.array([np.sqrt(max(penalty, 0.0))]))
+        # eq. 3.20 as a smooth penalty: a residual proportional to the violation, scaled so
+        # that a violation of 1 / constraint_weight costs the worst fit (as in the objective,
+        # where the penalty is linear: a kink least squares cannot slide along).
+        constraint = (np.sqrt(worst_cost) * self.constraint_weight * violation
+                      if self.constraints != "none" else 0.0)
+        parts.append(np.array([np.sqrt(constraint ** 2 + max(own, 0.0))]))
         return np.concatenate(parts)
 
     def _record(self, x, fractions, value, per_scene, scene_status, seconds, violation,
