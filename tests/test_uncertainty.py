@@ -267,3 +267,117 @@ def test_app_fit_records_uncertainty_checks_and_compare_models(tmp_path, capsys)
     assert compare_main(["--models", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "| LinearZeta | rice_10mm | mean err |" in out and "AIC" in out
+
+
+# -- honest at the edges ------------------------------------------------------------------
+THREE = ["lam_a", "lam_b", "psi_c"]  # determined by one grain (no flat direction)
+
+
+class EdgedLinearZeta(LinearZeta):
+    """LinearZeta whose model fails to solve for psi_c below ``EDGE`` (psi made strongly
+    negative drives A out of the realisable set): a fit resting on the edge of the region
+    where the model solves, as Nelder-Mead fits that lean on the failure penalty do."""
+
+    EDGE = TRUTH.psi_c - 1e-6  # within one difference step (about 7e-6 here)
+
+    def compute(self, x):
+        lam, psi = super().compute(x)
+        return lam, (psi - 50.0 if self.values["psi_c"] < self.EDGE else psi)
+
+
+def test_local_uncertainty_at_the_edge_of_the_solvable_region(rice):
+    # The README's thesis fit stopped where one difference step fails to solve; the local
+    # uncertainty then gave up (n_residuals 0) and the model table divided by it.
+    edged = EdgedLinearZeta(**TRUTH.values)
+    z = TRUTH.vector()[[0, 1, 4]]
+    local = fit(rice, edged, Replay(z), free=THREE, solve_options=SOLVE,
+                progress_interval_s=None).uncertainty
+    assert local.ok, local.message
+    assert local.solve_edge == ["psi_c"] and list(local.failing_side) == [0, 0, -1]
+    assert any("edge of the region where the model solves" in w for w in local.warnings())
+    # One-sided second-order differences on the solvable side: the same s.e. as the plain
+    # law's central ones, to the O(h^2) difference error (h ~ 7e-6; 2 % is generous).
+    plain = fit(rice, TRUTH, Replay(z), free=THREE, solve_options=SOLVE,
+                progress_interval_s=None).uncertainty
+    np.testing.assert_allclose(local.standard_errors, plain.standard_errors, rtol=0.02)
+    (row,) = uncertainty.model_rows([uncertainty.model_entry(fit(
+        rice, edged, Replay(z), free=THREE, solve_options=SOLVE, progress_interval_s=None))])
+    assert row["n_residuals"] == plain.n_residuals and np.isfinite(row["aic"])
+
+
+def test_a_failed_local_uncertainty_leaves_the_model_row_blank(rice):
+    result = fit(rice, TRUTH, Replay(TRUTH.vector()[[0, 1, 4]]), free=THREE,
+                 solve_options=SOLVE, progress_interval_s=None, uncertainty=False)
+    from orientflow.fitting.uncertainty.local import LocalUncertainty
+
+    result.uncertainty = LocalUncertainty(THREE, TRUTH.vector()[[0, 1, 4]], "err", ok=False,
+                                          message="forced")
+    (row,) = uncertainty.model_rows([uncertainty.model_entry(result)])
+    assert np.isnan(row["n_residuals"]) and np.isnan(row["aic"])
+
+
+def test_a_stalled_fit_flags_its_standard_errors(rice):
+    def local_at(z):
+        return fit(rice, TRUTH, Replay(z), free=THREE, objective="e_a", solve_options=SOLVE,
+                   progress_interval_s=None).uncertainty
+
+    # The noisy data's minimum is over a standard error from the truth; two steps to the
+    # minimum of the local model (E_A is smooth) land next to it.
+    at = local_at(TRUTH.vector()[[0, 1, 4]])
+    for _ in range(2):
+        at = local_at(at.estimate + at.newton_step)
+    assert at.distance_to_minimum < 0.3
+    assert at.standard_errors_valid and "NOT VALID" not in at.summary()
+    far = local_at(at.estimate + [3 * at.standard_errors[0], 0.0, 0.0])
+    assert far.distance_to_minimum > 1.5 and not far.standard_errors_valid
+    assert "NOT VALID" in far.summary() and "NOT VALID" in far.table_markdown()
+    assert any("NOT VALID" in w for w in far.warnings())
+    assert far.scalars()["standard_errors_valid"] is False
+
+
+def test_intervals_stop_at_the_eq320_boundary():
+    # Rice's lam at zeta = 0 is r_g lam_b: a truth with lam_b just inside 1 / r_g lies on
+    # the eq. 3.20 edge, and its 95 % interval in lam_b would reach beyond it.
+    r_g = RICE[1]
+    edge = LinearZeta(**{**TRUTH.values, "lam_b": 0.999 / r_g})
+    scenes = uncertainty.twin_scenes(edge, [RICE], noise=0.02, seed=4, solve_options=SOLVE)
+    z = edge.vector()[[0, 1, 4]]
+    local = fit(scenes, edge, Replay(z), free=THREE, constraints="penalty",
+                solve_options=SOLVE, progress_interval_s=None).uncertainty
+    assert local.ok and local.eq320_violation == 0 and local.at_constraint
+    assert local.clipped == {"lam_b": "eq. 3.20"}
+    upper = local.interval[1, 1]
+    # Bisection to 2^-40 of the half-width: the boundary 1 / r_g to well under 1e-6.
+    assert upper == pytest.approx(1.0 / r_g, abs=1e-6)
+    assert upper < local.estimate[1] + 1.96 * local.standard_errors[1]
+    assert any("forbids" in w for w in local.warnings())
+    assert any("eq. 3.20 boundary" in w for w in local.warnings())
+    # The constraint's outward gradient is along +lam_b (d violation / d lam_b = r_g), and
+    # the Newton step of a constrained fit stops at the boundary, not beyond it (linearised
+    # there: exact for a law linear in lam_b, up to rounding).
+    assert local.constraint_gradient[1] == pytest.approx(r_g, rel=1e-6)
+    np.testing.assert_allclose(local.constraint_gradient[[0, 2]], 0.0)
+    stepped = LinearZeta(**{**edge.values,
+                            **dict(zip(THREE, z + local.newton_step, strict=True))})
+    assert stepped.eq320_violation([r_g]) < 1e-9
+
+
+def test_profile_interval_from_its_own_minimum_and_its_flags():
+    from orientflow.fitting.uncertainty.profiles import Profile
+
+    values = np.linspace(-1.0, 1.0, 9)
+    # A parabola with minimum 0 at 0.25, while the fit claims 0.5 at 0: not at the minimum.
+    profile = Profile("psi_c", values, (values - 0.25) ** 2, np.zeros((9, 3)), best_value=0.5)
+    profile.locate(0.2)
+    assert profile.minimum == 0.0 and profile.minimum_at == 0.25 and profile.below_fit
+    # The parabola crosses 0.2 between grid points 0 and -0.25 (0.0625, 0.25) and between
+    # 0.5 and 0.75: linear interpolation puts the ends 0.1375 / 0.1875 of a spacing out.
+    share = (0.2 - 0.0625) / (0.25 - 0.0625)
+    assert profile.interval == pytest.approx((-0.25 * share, 0.5 + 0.25 * share), abs=1e-12)
+    assert not profile.open_lower and not profile.open_upper
+    assert any("below the fit's value" in w for w in profile.warnings())
+    wide = Profile("psi_c", values, 0.01 * values ** 2, np.zeros((9, 3)), best_value=0.0)
+    wide.locate(0.25)
+    assert wide.interval == (-1.0, 1.0) and wide.open_lower and wide.open_upper
+    assert not wide.below_fit
+    assert any("runs to the lower and upper end" in w for w in wide.warnings())

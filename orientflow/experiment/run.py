@@ -335,6 +335,7 @@ def run_checks(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
                                     executor=executor, fit_options=refit_options)
                             for name in profiled]
                 fit_result.profiles = profiles
+                context.warnings.extend(w for p in profiles for w in p.warnings())
                 parts += ["## Profiles\n", "| parameter | profile interval | threshold | "
                           "evaluations | wall s |", "|---|---|---|---|---|"]
                 parts += [f"| {p.parameter} | [{p.interval[0]:.4g}, {p.interval[1]:.4g}] | "

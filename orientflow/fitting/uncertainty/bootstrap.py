@@ -5,7 +5,7 @@ replicates of the measurement noise."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -24,6 +24,9 @@ class Bootstrap:
         sigma: noise sd per scene; ``seed``: replicate k uses ``default_rng([seed, k])``.
         level: of the intervals; ``coverage`` ``(p,)``: share of refits whose
             ``estimate -+ z se`` interval holds the generating value (NaN without s.e.).
+        stalled: ``(B,)`` refits whose local uncertainty found them stopped short of the
+            minimum (their s.e. are not valid; they still count in ``coverage``, since a
+            user would have seen those intervals).
         n_evaluations, wall_time_s, executor: cost and where it ran.
     """
 
@@ -38,6 +41,7 @@ class Bootstrap:
     n_evaluations: int = 0
     wall_time_s: float = 0.0
     executor: str = ""
+    stalled: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     @property
     def mean(self) -> np.ndarray:
@@ -72,9 +76,15 @@ class Bootstrap:
             self.standard_errors).any() else np.full(len(self.parameter_names), np.nan)
         interval, coverage = self.percentile_interval, self.coverage
         for j, name in enumerate(self.parameter_names):
-            own = local.standard_errors[j] if local is not None and local.ok else math.nan
+            own = (local.standard_errors[local.parameter_names.index(name)]
+                   if local is not None and local.ok and name in local.parameter_names
+                   else math.nan)
             lines.append(f"| {name} | {self.generating[j]:.5g} | {self.mean[j]:.5g} | "
                          f"{self.mean[j] - self.generating[j]:.2g} | {self.sd[j]:.3g} | "
                          f"{median_se[j]:.3g} | {own:.3g} | [{interval[j, 0]:.4g}, "
                          f"{interval[j, 1]:.4g}] | {coverage[j]:.2f} |")
+        if self.stalled.any():
+            lines += ["", f"{int(self.stalled.sum())} of {len(self.stalled)} refits stopped "
+                      "short of the minimum of their local model (their s.e. are flagged not "
+                      "valid)."]
         return "\n".join(lines) + "\n"

@@ -43,6 +43,10 @@ FLAT_RTOL = 1e-4          # singular value / largest below this: a flat directio
 COMPONENT_TOL = 1e-3      # |coefficient| below this is left out of a direction's name
 MAX_BANDWIDTH = 10        # nodes, cap of the automatic correlation bandwidth
 NOISE_PROBE_STEP = 1e-4   # relative step of the noise probe (ECnoise-style difference table)
+# Distance (standard errors) from the minimum of the local model beyond which the fit stopped
+# short: the covariance describes a minimum the fit did not reach.
+STALL_DISTANCE = 1.0
+BOUNDARY_BISECTIONS = 40  # halvings locating the eq. 3.20 boundary along a parameter
 
 
 def _noise_level(values: np.ndarray) -> float:
@@ -132,13 +136,28 @@ class LocalUncertainty:
             inverse expected Hessian of the objective (objective units).
         standard_errors: ``(p,)`` from ``covariance``, ``inf`` for a parameter involved in
             a flat direction; ``correlation`` ``(p, p)`` (NaN for those).
-        level, interval: confidence level and ``(p, 2)`` intervals ``estimate -+ z se``.
+        level, interval: confidence level and ``(p, 2)`` intervals ``estimate -+ z se``,
+            clipped to the fit bounds and to thesis eq. 3.20 (``clipped``: parameter name ->
+            ``"bound"`` or ``"eq. 3.20"`` where an end was moved).
         at_bound: names of parameters within one step of a bound (the local analysis does
             not hold for them).
+        failing_side: ``(p,)`` +1 (-1) where the model fails to solve one difference step
+            above (below) the estimate, 0 elsewhere: the fit ended at the edge of the region
+            where the model solves; that parameter is differenced on the other side, and
+            ``solve_edge`` names it.
+        eq320_violation: :meth:`~orientflow.laws.Law.eq320_violation` of the fitted law on
+            the fit's shape ratios (0: it satisfies eq. 3.20); ``at_constraint``: True when
+            the fitted law lies beyond the eq. 3.20 boundary, within one step of it, or an
+            interval crosses it; ``constraint_gradient`` ``(p,)``: the outward gradient of
+            the violation on the boundary (at the estimate, where the Newton step crosses
+            it, or at the nearest crossing of an interval; zeros when not at it).
         newton_step: ``(p,)`` the step ``-H^-1 g`` (g: the objective's gradient from the
-            same Jacobian) to the minimum of the local model; ``distance_to_minimum`` its
-            length in standard errors (Mahalanobis, ``covariance``): about 0 at a minimum,
-            above 1 when the optimizer stopped short (warned).
+            same Jacobian) to the minimum of the local model, restricted to the feasible side
+            of the active bounds (and of eq. 3.20 when the fit was constrained), so that a fit
+            resting on a constraint is not taken for a stalled one; ``distance_to_minimum``
+            its length in standard errors (Mahalanobis, ``covariance``): about 0 at a minimum,
+            above 1 when the optimizer stopped short (warned, and the standard errors are
+            then flagged as not valid: ``standard_errors_valid``).
         log_likelihood: Gaussian residual log-likelihood (MLE variance per kind) scaled by
             ``n_effective / n_residuals`` (``log_likelihood_independent``: unscaled);
             ``aic``, ``bic`` from it with ``rank + 2`` parameters (the determined
@@ -177,6 +196,11 @@ class LocalUncertainty:
     level: float = 0.95
     interval: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     at_bound: list[str] = field(default_factory=list)
+    failing_side: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    clipped: dict[str, str] = field(default_factory=dict)
+    eq320_violation: float = 0.0
+    at_constraint: bool = False
+    constraint_gradient: np.ndarray = field(default_factory=lambda: np.zeros(0))
     newton_step: np.ndarray = field(default_factory=lambda: np.zeros(0))
     distance_to_minimum: float = float("nan")
     log_likelihood: float = float("nan")
@@ -187,6 +211,19 @@ class LocalUncertainty:
     @property
     def flat(self) -> bool:
         return bool(self.flat_directions)
+
+    @property
+    def solve_edge(self) -> list[str]:
+        """Parameters with a side on which the model fails to solve within one step."""
+        return [n for n, side in zip(self.parameter_names, self.failing_side, strict=False)
+                if side]
+
+    @property
+    def standard_errors_valid(self) -> bool:
+        """False when the fit stopped more than ``STALL_DISTANCE`` standard errors from the
+        minimum of its local model: the covariance then describes a point the fit did not
+        reach, and its standard errors, intervals and correlations must not be used."""
+        return self.ok and not self.distance_to_minimum > STALL_DISTANCE
 
     def direction_names(self) -> list[str]:
         """Every singular direction named, strongest first, with its standard error."""
@@ -210,27 +247,53 @@ class LocalUncertainty:
                        f"{direction['singular_value']:.2g} of the largest); hold one of "
                        f"{', '.join(others)}, e.g. fit.free=[{','.join(free)}], or fit "
                        "scenes that tell them apart")
-        if self.distance_to_minimum > 1.0:
+        if not self.standard_errors_valid:
             step = ", ".join(f"{n} {d:+.3g}" for n, d in zip(self.parameter_names,
                                                                self.newton_step, strict=True))
             out.append(f"the fit stopped {self.distance_to_minimum:.1f} standard errors from "
                        f"the minimum of its local model (Newton step {step}): the optimizer "
-                       "probably stopped short; refit from there or with a smaller optimizer.tol")
+                       "probably stopped short, and the standard errors and intervals are NOT "
+                       "VALID (they describe a minimum the fit did not reach); refit from "
+                       "there or with a smaller optimizer.tol")
         if self.at_bound:
             out.append(f"parameters {self.at_bound} ended at a fit bound: their standard "
                        "errors assume an interior optimum and do not hold there")
+        if self.solve_edge:
+            sides = ", ".join(f"{n} {'above' if side > 0 else 'below'}" for n, side in zip(
+                self.parameter_names, self.failing_side, strict=True) if side)
+            out.append(f"the fit ended at the edge of the region where the model solves (one "
+                       f"step {sides} fails): the minimum there is shaped by the failure "
+                       "penalty, and the standard errors assume an interior optimum")
+        if self.eq320_violation > 0:
+            out.append(f"the fitted law violates thesis eq. 3.20 by {self.eq320_violation:.3g} "
+                       "(in units of lam and psi) on these scenes' shape ratios")
+        elif self.at_constraint:
+            out.append("the fitted law lies at or near (within its intervals) the thesis eq. "
+                       "3.20 boundary: the standard errors assume an interior optimum and "
+                       "describe a spread that the boundary cuts off")
+        crossing = sorted(n for n, why in self.clipped.items() if "eq. 3.20" in why)
+        if crossing:
+            out.append(f"the {100 * self.level:.0f} % intervals of {crossing} reach into the "
+                       "region thesis eq. 3.20 forbids; they are clipped at its boundary")
         return out
 
     def table_markdown(self) -> str:
         """Parameter table: estimate, s.e., interval, and the correlation matrix."""
         z = normal_quantile(self.level)
-        lines = [f"| parameter | estimate | s.e. | {100 * self.level:.0f} % interval "
-                 "(estimate -+ " f"{z:.2f} s.e.) | s.e. Gauss-Newton |", "|---|---|---|---|---|"]
+        lines = []
+        if not self.standard_errors_valid:
+            lines += [f"**Standard errors NOT VALID: the fit stopped "
+                      f"{self.distance_to_minimum:.1f} standard errors from the minimum of its "
+                      "local model.**", ""]
+        lines += [f"| parameter | estimate | s.e. | {100 * self.level:.0f} % interval "
+                  "(estimate -+ " f"{z:.2f} s.e.) | s.e. Gauss-Newton |", "|---|---|---|---|---|"]
         gn = np.sqrt(np.clip(np.diag(self.covariance_gauss_newton), 0, None))
         for j, name in enumerate(self.parameter_names):
             se = self.standard_errors[j]
             interval = ("unbounded (flat)" if not np.isfinite(se) else
                         f"[{self.interval[j, 0]:.4g}, {self.interval[j, 1]:.4g}]")
+            if name in self.clipped:
+                interval += f" (clipped at {self.clipped[name]})"
             lines.append(f"| {name} | {self.estimate[j]:.5g} | {se:.3g} | {interval} | "
                          f"{gn[j] if np.isfinite(se) else math.inf:.3g} |")
         lines += ["", "| correlation | " + " | ".join(self.parameter_names) + " |",
@@ -246,6 +309,9 @@ class LocalUncertainty:
             return f"local uncertainty not computed: {self.message}"
         se = ", ".join(f"{n} {e:.5g} +- {s:.2g}" for n, e, s in zip(
             self.parameter_names, self.estimate, self.standard_errors, strict=True))
+        if not self.standard_errors_valid:
+            se += (f" (NOT VALID: the fit stopped {self.distance_to_minimum:.1f} standard "
+                   "errors from the minimum of its local model)")
         lines = [f"local uncertainty ({self.objective}, {self.n_nodes} nodes, "
                  f"{self.n_effective:.0f} effective residuals of {self.n_residuals}, "
                  f"correlation bandwidth {self.bandwidth_nodes} nodes): {se}",
@@ -273,7 +339,10 @@ class LocalUncertainty:
             "flat_rtol": self.flat_rtol, "rank": self.rank, "flat": self.flat,
             "flat_directions": [d["name"] for d in self.flat_directions],
             "suggest_fix": self.suggest_fix, "alternatives": self.alternatives,
-            "level": self.level, "at_bound": self.at_bound,
+            "level": self.level, "at_bound": self.at_bound, "solve_edge": self.solve_edge,
+            "clipped": [f"{name}: {why}" for name, why in self.clipped.items()],
+            "eq320_violation": self.eq320_violation, "at_constraint": self.at_constraint,
+            "standard_errors_valid": self.standard_errors_valid,
             "distance_to_minimum": self.distance_to_minimum,
             "condition_number": self.condition_number,
             "log_likelihood": self.log_likelihood, "aic": self.aic, "bic": self.bic,
@@ -292,6 +361,8 @@ class LocalUncertainty:
                 "covariance_gauss_newton": self.covariance_gauss_newton,
                 "covariance": self.covariance, "hessian_inverse": self.hessian_inverse,
                 "newton_step": self.newton_step,
+                "constraint_gradient": self.constraint_gradient,
+                "failing_side": self.failing_side,
                 "standard_errors": self.standard_errors,
                 "correlation": self.correlation, "interval": self.interval}
 
@@ -365,7 +436,10 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
     """
     start = time.perf_counter()
     objective = fit_objective.objective
-    names = [fit_objective.names[i] for i in fit_objective.free_index]
+    # The fit's free vector may hold more than the law's parameters (e.g. inlet fractions,
+    # named in its free_names); the law's free ones come first.
+    names = list(getattr(fit_objective, "free_names", None)
+                 or [fit_objective.names[i] for i in fit_objective.free_index])
     z = np.asarray(z, dtype=float)
     p = z.size
     result = LocalUncertainty(parameter_names=names, estimate=z.copy(), objective=objective,
@@ -373,22 +447,28 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
                               flat_rtol=flat_rtol)
     typical = np.maximum(np.abs(z), 1.0)
 
-    # Noise probe: 7 points along a fixed random direction, one batch.
+    # Noise probe: 7 points along a fixed random direction, one batch; one-sided when a bound
+    # or a failing solve lies within reach on one side (a fit often ends at the edge of the
+    # region where the model solves: the failure penalty is a wall the optimizer leans on).
     direction = np.random.default_rng(20261214).standard_normal(p)
     direction *= typical / np.linalg.norm(direction)
-    offsets = np.arange(-3, 4) if np.all(z + 3 * NOISE_PROBE_STEP * np.abs(direction) <= upper) \
-        and np.all(z - 3 * NOISE_PROBE_STEP * np.abs(direction) >= lower) else np.arange(0, 7)
-    probe = z[None, :] + NOISE_PROBE_STEP * offsets[:, None] * direction[None, :]
-    probe = np.clip(probe, lower, upper)
-    center_index = int(np.flatnonzero(offsets == 0)[0])
-    probe_maps = fit_objective.map_scenes(scene_residual_map, probe)
-    result.n_evaluations = len(probe)
-    if any(m is None for row in probe_maps for m in row):
+    reach = 3 * NOISE_PROBE_STEP * np.abs(direction)
+    candidates = [np.arange(0, 7), -np.arange(0, 7)]
+    if np.all(z + reach <= upper) and np.all(z - reach >= lower):
+        candidates.insert(0, np.arange(-3, 4))
+    for offsets in candidates:
+        probe = np.clip(z[None, :] + NOISE_PROBE_STEP * offsets[:, None] * direction[None, :],
+                        lower, upper)
+        probe_maps = fit_objective.map_scenes(scene_residual_map, probe)
+        result.n_evaluations += len(probe)
+        if not any(m is None for row in probe_maps for m in row):
+            break
+    else:
         result.ok, result.message = False, ("the model fails to solve at or next to the best "
-                                            "point")
+                                            "point, on both sides")
         result.wall_time_s = time.perf_counter() - start
         return result
-    center = probe_maps[center_index]
+    center = probe_maps[int(np.flatnonzero(offsets == 0)[0])]
     masks = [np.all([np.isfinite(row[s]).all(-1) for row in probe_maps], axis=0)
              for s in range(len(center))]
     flat_probe = np.array([np.concatenate([residual_difference(objective, row[s][masks[s]],
@@ -399,22 +479,34 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
     # Central differences: error ~ noise / h + h^2 r''' / 6; with dimensionless residuals and
     # parameters of order one (r''' ~ 1) the best step is about noise^(1/3).
     step = np.clip(noise ** (1.0 / 3.0), 1e-6, 1e-2) * typical
+    result.step = step
     plus_ok = z + step <= upper
     minus_ok = z - step >= lower
     sign = np.where(plus_ok & minus_ok, 0, np.where(plus_ok, 1, -1))  # 0: central
-    points = []
-    for j in range(p):
-        e = np.zeros(p)
-        e[j] = step[j]
+    jac_maps = _difference_maps(fit_objective, z, step, sign, range(p))
+    result.n_evaluations += 2 * p
+    # Where a side fails to solve, difference one-sidedly on the other (as at a bound).
+    failing = [j for j in range(p) if any(m is None for k in (2 * j, 2 * j + 1)
+                                          for m in jac_maps[k])]
+    result.failing_side = np.zeros(p, dtype=int)
+    for j in failing:
         if sign[j] == 0:
-            points += [z + e, z - e]
-        else:  # one-sided, second order: (-3 f0 + 4 f1 - f2) / (2 h)
-            points += [z + sign[j] * e, z + 2 * sign[j] * e]
-    jac_maps = fit_objective.map_scenes(scene_residual_map, np.array(points))
-    result.n_evaluations += len(points)
-    result.step = step
-    if any(m is None for row in jac_maps for m in row):
-        result.ok, result.message = False, "the model fails to solve next to the best point"
+            result.failing_side[j] = 1 if any(m is None for m in jac_maps[2 * j]) else -1
+        else:
+            result.failing_side[j] = sign[j]
+        other = -result.failing_side[j]
+        sign[j] = other if (plus_ok[j] if other > 0 else minus_ok[j]) else 2  # 2: no side
+    retry = [j for j in failing if sign[j] != 2]
+    if retry:
+        redone = _difference_maps(fit_objective, z, step, sign, retry)
+        result.n_evaluations += 2 * len(retry)
+        for k, j in enumerate(retry):
+            jac_maps[2 * j], jac_maps[2 * j + 1] = redone[2 * k], redone[2 * k + 1]
+    stuck = [names[j] for j in range(p)
+             if sign[j] == 2 or any(m is None for k in (2 * j, 2 * j + 1) for m in jac_maps[k])]
+    if stuck:
+        result.ok, result.message = False, (f"the model fails to solve next to the best point "
+                                            f"on both sides of {stuck}")
         result.wall_time_s = time.perf_counter() - start
         return result
     masks = [masks[s] & np.all([np.isfinite(row[s]).all(-1) for row in jac_maps], axis=0)
@@ -438,8 +530,152 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
     _statistics(result, fit_objective, center, masks, residuals, jac, bandwidth)
     result.at_bound = [names[j] for j in range(p)
                        if z[j] - lower[j] < step[j] or upper[j] - z[j] < step[j]]
+    _edges(result, fit_objective, z, lower, upper)
     result.wall_time_s = time.perf_counter() - start
     return result
+
+
+def _difference_maps(fit_objective: FitObjective, z: np.ndarray, step: np.ndarray,
+                     sign: np.ndarray, columns: Sequence[int]) -> list[list[Any]]:
+    """Residual maps ``[2 k + i][scene]`` of the two difference points of each parameter
+    ``columns[k]``: ``z + step e_j`` and ``z - step e_j`` (``sign`` 0, central), or
+    ``z + sign step e_j`` and ``z + 2 sign step e_j`` (one-sided, second order), one batch."""
+    points = []
+    for j in columns:
+        e = np.zeros(z.size)
+        e[j] = step[j]
+        if sign[j] == 0:
+            points += [z + e, z - e]
+        else:  # one-sided, second order: (-3 f0 + 4 f1 - f2) / (2 h)
+            points += [z + sign[j] * e, z + 2 * sign[j] * e]
+    return fit_objective.map_scenes(scene_residual_map, np.array(points))
+
+
+def _violation(fit_objective: FitObjective, x: np.ndarray) -> float:
+    """Thesis eq. 3.20 violation of the law at the free vector ``x`` ``(p,)`` on the fit's
+    shape ratios (inf when the law rejects the parameters)."""
+    try:
+        law = fit_objective.law.with_vector(fit_objective.full_vector(x))
+    except ValueError:
+        return math.inf
+    return law.eq320_violation(fit_objective.r_g_values)
+
+
+def _outward_gradient(fit_objective: FitObjective, x: np.ndarray, step: np.ndarray,
+                      lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The gradient ``(p,)`` of the eq. 3.20 violation at ``x`` on the boundary (differenced
+    towards the side where it grows: it is a hinge, 0 on the admissible side), and whether
+    the boundary lies within one ``step`` of ``x`` along some parameter."""
+    p = x.size
+    v0 = _violation(fit_objective, x)
+    gradient = np.zeros(p)
+    near = v0 > 0
+    for j in range(p):
+        e = np.zeros(p)
+        e[j] = step[j]
+        up = _violation(fit_objective, np.minimum(x + e, upper))
+        down = _violation(fit_objective, np.maximum(x - e, lower))
+        near |= up > 0 or down > 0
+        if not (np.isfinite(up) and np.isfinite(down)):
+            continue
+        if v0 > 0 and up > 0 and down > 0:
+            gradient[j] = (up - down) / (2.0 * step[j])
+        elif up > v0 or down > v0:
+            gradient[j] = (up - v0) / step[j] if up >= down else -(down - v0) / step[j]
+    return gradient, bool(near)
+
+
+def _to_boundary(fit_objective: FitObjective, inside: np.ndarray, outside: np.ndarray
+                 ) -> np.ndarray:
+    """The point on the segment from an admissible ``inside`` to a violating ``outside``
+    where the eq. 3.20 violation starts, by bisection (to ``2^-BOUNDARY_BISECTIONS`` of the
+    segment), on the admissible side."""
+    inside, outside = inside.copy(), outside.copy()
+    for _ in range(BOUNDARY_BISECTIONS):
+        middle = 0.5 * (inside + outside)
+        if _violation(fit_objective, middle) > 0:
+            outside = middle
+        else:
+            inside = middle
+    return inside
+
+
+def _edges(result: LocalUncertainty, fit_objective: FitObjective, z: np.ndarray,
+           lower: np.ndarray, upper: np.ndarray) -> None:
+    """Take the fit bounds and thesis eq. 3.20 into account in ``result`` (filled by
+    :func:`_statistics`): the intervals clipped to the bounds and to the eq. 3.20 boundary
+    (located by bisection along each parameter); whether the boundary is within a step or
+    within an interval of the estimate, and its outward gradient there; the Newton step
+    restricted to the admissible side of the active bounds, of the sides where the model
+    fails to solve, and (for a constrained fit) of eq. 3.20, and its distance in standard
+    errors."""
+    p = z.size
+    step = result.step
+    v0 = _violation(fit_objective, z)
+    result.eq320_violation = v0
+
+    interval = result.interval.copy()
+    crossings = []  # (distance in s.e., boundary point) along a parameter
+    for j, name in enumerate(result.parameter_names):
+        reasons = []
+        if interval[j, 0] < lower[j] or interval[j, 1] > upper[j]:
+            interval[j] = np.clip(interval[j], lower[j], upper[j])
+            reasons.append("bound")
+        for side in (0, 1):
+            x = z.copy()
+            x[j] = interval[j, side]
+            if v0 > 0 or not np.isfinite(x[j]) or _violation(fit_objective, x) == 0:
+                continue
+            boundary = _to_boundary(fit_objective, z, x)
+            interval[j, side] = boundary[j]
+            crossings.append((abs(boundary[j] - z[j]) / result.standard_errors[j], boundary))
+            if "eq. 3.20" not in reasons:
+                reasons.append("eq. 3.20")
+        if reasons:
+            result.clipped[name] = " and ".join(reasons)
+    result.interval = interval
+
+    # Where the boundary is: at the estimate (within a step), across the Newton step, or
+    # across an interval (the nearest crossing).
+    gradient, near = _outward_gradient(fit_objective, z, step, lower, upper)
+    delta = result.newton_step
+    limit = -v0
+    if not near and v0 == 0 and np.isfinite(delta).all() and _violation(
+            fit_objective, z + delta) > 0:
+        crossing = _to_boundary(fit_objective, z, z + delta)
+        gradient = _outward_gradient(fit_objective, crossing, step, lower, upper)[0]
+        limit = float(gradient @ (crossing - z))  # linearised at the crossing
+    elif not near and crossings:
+        gradient = _outward_gradient(fit_objective, min(crossings, key=lambda c: c[0])[1],
+                                     step, lower, upper)[0]
+    result.at_constraint = bool(near or crossings or v0 > 0)
+    result.constraint_gradient = gradient if result.at_constraint else np.zeros(p)
+
+    # The minimum of the local model subject to the constraints it would cross
+    # (linearised: rows of A delta <= b taken as equalities, one pass of the active set).
+    rows, limits = [], []
+    for j in range(p):
+        if upper[j] - z[j] < step[j] and delta[j] > 0:
+            rows.append(np.eye(p)[j])
+            limits.append(upper[j] - z[j])
+        if z[j] - lower[j] < step[j] and delta[j] < 0:
+            rows.append(-np.eye(p)[j])
+            limits.append(z[j] - lower[j])
+        if result.failing_side[j] * delta[j] > 0:  # towards a side that fails to solve
+            rows.append(result.failing_side[j] * np.eye(p)[j])
+            limits.append(0.0)
+    if (fit_objective.constraints != "none" and np.isfinite(v0) and np.any(gradient)
+            and gradient @ delta > limit):
+        rows.append(gradient)
+        limits.append(limit)
+    if rows and result.rank:
+        A, b = np.array(rows), np.array(limits)
+        H_inv = result.hessian_inverse
+        multipliers = np.linalg.lstsq(A @ H_inv @ A.T, A @ delta - b, rcond=None)[0]
+        result.newton_step = delta - H_inv @ A.T @ multipliers
+        precision = np.linalg.pinv(result.covariance, hermitian=True)
+        result.distance_to_minimum = float(np.sqrt(max(
+            result.newton_step @ precision @ result.newton_step, 0.0)))
 
 
 def _statistics(result: LocalUncertainty, fit_objective: FitObjective, center: list[np.ndarray],

@@ -32,7 +32,9 @@ def model_rows(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     for group in groups.values():
         # One effective sample for the whole group (its most correlated member's), so that
         # every law is judged on the same footing.
-        ratio = min(r["n_effective"] / r["n_residuals"] for r in group)
+        ratios = [r["n_effective"] / r["n_residuals"] for r in group
+                  if np.isfinite(r["n_effective"]) and r["n_residuals"] > 0]
+        ratio = min(ratios) if ratios else math.nan
         for r in group:
             k = r["rank"] + 2
             r["n_effective"] = ratio * r["n_residuals"]
@@ -50,7 +52,8 @@ def model_rows(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 def model_entry(fit_result: FitResult) -> dict[str, Any]:
     """The model-comparison entry of a :class:`~orientflow.fitting.FitResult`."""
     u = fit_result.uncertainty
-    return {**(u.scalars() if u is not None else {}),
+    # A local uncertainty that could not be computed has no residual statistics to compare.
+    return {**(u.scalars() if u is not None and u.ok else {}),
             "law": fit_result.best_law.name, "scenes": ",".join(fit_result.scene_names),
             "objective": f"{fit_result.reduce} {fit_result.objective}",
             "value": fit_result.best_value, "n_free": len(fit_result.free_parameters)}

@@ -63,8 +63,11 @@ def refit(spec: RefitSpec) -> dict[str, Any]:
            "wall_time_s": result.wall_time_s}
     if spec.uncertainty:
         u = result.uncertainty
-        out["standard_errors"] = (u.standard_errors if u is not None and u.ok
-                                  else np.full(len(spec.free), np.nan))
+        # By name: the refit's free vector may hold more than the law's parameters.
+        out["standard_errors"] = (
+            np.array([u.standard_errors[u.parameter_names.index(n)] for n in spec.free])
+            if u is not None and u.ok else np.full(len(spec.free), np.nan))
+        out["stalled"] = u is not None and u.ok and not u.standard_errors_valid
     return out
 
 
@@ -72,6 +75,10 @@ def refit_options(fit: FitResult, extra: dict[str, Any] | None) -> dict[str, Any
     """The options that define a fit's objective (so refits minimise the same thing)."""
     options = {"objective": fit.objective, "reduce": fit.reduce,
                "constraints": fit.constraints}
+    # How the inlet fractions were treated, where the FitResult records it.
+    inlet_fraction = getattr(fit, "inlet_fraction", None)
+    if inlet_fraction is not None:
+        options["inlet_fraction"] = inlet_fraction
     options.update(extra or {})
     return options
 
@@ -99,7 +106,8 @@ def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
     from orientflow.fitting.executors import SerialExecutor
 
     start = time.perf_counter()
-    free = list(fit_result.free_parameters)
+    # The law's free parameters (a refit frees any non-law ones, e.g. inlet fractions, itself).
+    free = [n for n in fit_result.free_parameters if n in fit_result.best_law.parameters]
     if parameter not in free:
         raise ValueError(f"profile parameter {parameter!r} is not a free parameter of the fit "
                          f"({free})")
@@ -108,25 +116,32 @@ def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
                          f"has only {free}: its profile is the objective itself")
     law = fit_result.best_law
     names = list(law.parameters)
-    j_free = free.index(parameter)
     j = names.index(parameter)
     estimate = law.vector()
     local = fit_result.uncertainty
-    se = local.standard_errors[j_free] if local is not None and local.ok else math.nan
+    if local is not None and not local.ok:
+        local = None
+    # The local uncertainty's free vector may hold more than the law's parameters (e.g.
+    # inlet fractions): index it by name.
+    local_names = local.parameter_names if local is not None else []
+    j_free = local_names.index(parameter) if local is not None else -1
+    se = local.standard_errors[j_free] if local is not None else math.nan
     if values is None:
         half = width * (se if np.isfinite(se) else 0.1 * max(abs(estimate[j]), 1.0))
         values = estimate[j] + np.linspace(-half, half, points)
-    values = np.asarray(values, dtype=float)
+    values = np.sort(np.asarray(values, dtype=float))
     lower, upper = law.bounds()
     others = [n for n in free if n != parameter]
     index_others = [names.index(n) for n in others]
     # Warm start: x_others(t) = x_hat_others + slope (t - t_hat), slope from the Fisher
     # information on the free parameters (exact along a flat direction).
     slope = np.zeros(len(others))
-    if local is not None and local.ok and others:
+    if local is not None and others:
+        # Regress on every other entry of the local free vector, then keep the law's.
         fisher = (local.jacobian.T @ local.jacobian)
-        o = [free.index(n) for n in others]
-        slope = -np.linalg.lstsq(fisher[np.ix_(o, o)], fisher[o, j_free], rcond=None)[0]
+        o = [k for k in range(len(local_names)) if k != j_free]
+        full_slope = -np.linalg.lstsq(fisher[np.ix_(o, o)], fisher[o, j_free], rcond=None)[0]
+        slope = full_slope[[[local_names[k] for k in o].index(n) for n in others]]
     specs = []
     for t in values:
         x = estimate.copy()
@@ -143,15 +158,14 @@ def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
                      best_value=float(fit_result.best_value),
                      level=local.level if local is not None else 0.95,
                      n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)))
-    if local is not None and local.ok and np.isfinite(se):
+    threshold = math.nan
+    if local is not None and np.isfinite(se):
         # Near the optimum the profile rises as (t - t_hat)^2 / (2 (H^-1)_jj); the interval
         # at the level is t_hat -+ z se, so the threshold is z^2 se^2 / (2 (H^-1)_jj).
         H_inv_jj = float(local.hessian_inverse[j_free, j_free])
         if H_inv_jj > 0:
-            result.threshold = normal_quantile(result.level) ** 2 * se ** 2 / (2.0 * H_inv_jj)
-            inside = values[result.objective - result.best_value <= result.threshold]
-            if inside.size:
-                result.interval = (float(inside.min()), float(inside.max()))
+            threshold = normal_quantile(result.level) ** 2 * se ** 2 / (2.0 * H_inv_jj)
+    result.locate(threshold)
     result.wall_time_s = time.perf_counter() - start
     return result
 
@@ -186,7 +200,8 @@ def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
     options = refit_options(fit_result, fit_options)
     predicted = model_Q(scenes, law, options.get("solve_options"))
     sigma = list(sigma) if sigma is not None else noise_sigma(scenes, predicted)
-    free = list(fit_result.free_parameters)
+    # The law's free parameters (a refit frees any non-law ones, e.g. inlet fractions, itself).
+    free = [n for n in fit_result.free_parameters if n in fit_result.best_law.parameters]
     specs = [RefitSpec(list(scenes), law, optimizer, free, options, standard_errors,
                        {"seed": [int(seed), k], "sigma": sigma, "model_Q": predicted})
              for k in range(int(n_replicates))]
@@ -200,6 +215,7 @@ def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
         objective=np.array([o["objective"] for o in outcomes]),
         standard_errors=np.array([o.get("standard_errors", np.full(len(free), np.nan))
                                   for o in outcomes]),
+        stalled=np.array([bool(o.get("stalled", False)) for o in outcomes]),
         sigma=sigma, seed=int(seed), level=level,
         n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)),
         wall_time_s=time.perf_counter() - start, executor=executor.describe())
