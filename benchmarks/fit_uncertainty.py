@@ -3,16 +3,19 @@
 Four twin scenes like thesis Table 4.2's (rice and lentil r_g, 10 and 15 mm outlets; coarse
 16 x 24 analytic hoppers at 8.6 mm measured from a linear-zeta truth plus Gaussian noise of
 sd 0.02 on Q11 and Q12, orientflow.fitting.uncertainty.twin_scenes) are fitted jointly (all five
-parameters, mean Err, Nelder-Mead from thesis Table 4.1).  Then a seeded parametric
-bootstrap from the truth: ``--replicates`` replicates of the noise, each refitted from the
-truth with its own local uncertainty, and the share of replicates whose
-``estimate -+ z se`` interval holds the truth, per parameter, at 68 % and 95 %; the spread
-of the refits against the median local s.e. (sandwich and Gauss-Newton).
+parameters, mean Err, ``--optimizer`` from ``--start``: ``default``, the law's defaults =
+thesis Table 4.1, as a user starts; or ``truth``).  Then a seeded parametric bootstrap of the
+truth: ``--replicates`` replicates of the noise, each refitted from the same start with its
+own local uncertainty, and the share of replicates whose ``estimate -+ z se`` interval holds
+the truth, per parameter, at 68 % and 95 % (over all refits, as a user would see them, and
+over those whose s.e. the local analysis did not flag NOT VALID), the largest
+``|estimate - truth| / se``, and the spread of the refits against the median local s.e.
 
 ``--identical`` instead runs a small bootstrap with local processes and with a Dask local
 cluster (and in this process) and says whether the numbers agree bit for bit.
 
     nice .venv/bin/python benchmarks/fit_uncertainty.py --replicates 50 --workers 1
+    nice .venv/bin/python benchmarks/fit_uncertainty.py --optimizer least_squares --budget 200
     nice .venv/bin/python benchmarks/fit_uncertainty.py --identical
     .venv/bin/python benchmarks/fit_uncertainty.py --replicates 2 --budget 20   # smoke
 
@@ -40,7 +43,7 @@ from orientflow.fitting import uncertainty  # noqa: E402
 from orientflow.fitting.driver import fit  # noqa: E402
 from orientflow.fitting.executors import DaskExecutor, ProcessExecutor, SerialExecutor  # noqa: E402
 from orientflow.laws import LinearZeta  # noqa: E402
-from orientflow.optimizers import NelderMead  # noqa: E402
+from orientflow.optimizers import OPTIMIZERS, NelderMead, Optimizer  # noqa: E402
 
 TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
 CASES = [("rice_10mm_twin", 0.634, 10.0), ("rice_15mm_twin", 0.634, 15.0),
@@ -50,42 +53,56 @@ OUT = Path(__file__).resolve().parent / "out"
 SOLVE = {"scheme": "crank_nicolson_linear"}
 
 
+def make_optimizer(args: argparse.Namespace) -> Optimizer:
+    """``args.optimizer`` with ``args.budget`` (and Nelder-Mead's ``args.initial_step``)."""
+    options = {"initial_step": args.initial_step} if args.optimizer == "nelder_mead" else {}
+    return OPTIMIZERS[args.optimizer](budget=args.budget, **options)
+
+
 def coverage(args: argparse.Namespace) -> None:
     scenes = uncertainty.twin_scenes(TRUTH, CASES, noise=0.02, seed=1, solve_options=SOLVE,
                                      nx=args.nx, ny=args.ny, spacing=args.spacing)
+    start_law = TRUTH if args.start == "truth" else LinearZeta()
+    start_name = "the truth" if args.start == "truth" else "the law's defaults (Table 4.1)"
     start = time.perf_counter()
-    result = fit(scenes, LinearZeta(), NelderMead(budget=args.budget), solve_options=SOLVE,
+    result = fit(scenes, start_law, make_optimizer(args), solve_options=SOLVE,
                  progress_interval_s=None)
     fit_s = time.perf_counter() - start
     local = result.uncertainty
     print(f"{stamp()}; {machine()}\n")
-    print(f"Twins: {args.nx} x {args.ny} nodes at {args.spacing} mm.  "
-          f"Joint fit from Table 4.1: {result.n_evaluations} evaluations, {fit_s:.0f} s, "
+    print(f"Twins: {args.nx} x {args.ny} nodes at {args.spacing} mm.  Joint fit "
+          f"({args.optimizer}, budget {args.budget}) from {start_name}: "
+          f"{result.n_evaluations} evaluations, {fit_s:.0f} s, stop: {result.stop_reason}, "
           f"objective {result.best_value:.4g}; local uncertainty {local.n_evaluations} "
           f"law evaluations, {local.wall_time_s:.1f} s.\n")
     print(local.table_markdown())
     print("\n".join(f"- {d}" for d in local.direction_names()) + "\n")
+    print("\n".join(f"**{w}**" for w in local.warnings()) + "\n")
     executor = (ProcessExecutor(args.workers) if args.workers > 1 else SerialExecutor())
     with executor:
         boot = uncertainty.parametric_bootstrap(
-            result, scenes, optimizer=NelderMead(budget=args.budget,
-                                                 initial_step=args.initial_step),
-            n_replicates=args.replicates, seed=args.seed, generating=TRUTH,
-            executor=executor, fit_options={"solve_options": SOLVE})
-    z68 = 1.0
+            result, scenes, optimizer=make_optimizer(args), n_replicates=args.replicates,
+            seed=args.seed, generating=TRUTH, start=start_law, executor=executor,
+            fit_options={"solve_options": SOLVE})
     se = boot.standard_errors
-    inside68 = (np.abs(boot.estimates - boot.generating) <= z68 * se).mean(axis=0)
-    gn = []
-    print(f"Bootstrap from the truth: {args.replicates} replicates (seed {args.seed}), "
-          f"{boot.n_evaluations} evaluations, {boot.wall_time_s:.0f} s on {boot.executor}.\n")
+    valid = ~boot.stalled
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z_scores = np.abs(boot.estimates - boot.generating) / se
+    print(f"Bootstrap of the truth, refits from {start_name}: {args.replicates} replicates "
+          f"(seed {args.seed}), {boot.n_evaluations} evaluations, {boot.wall_time_s:.0f} s on "
+          f"{boot.executor}; {int(boot.stalled.sum())} refits stopped short (s.e. flagged "
+          "NOT VALID).\n")
     print(boot.table_markdown(local))
     print("| parameter | coverage 68 % (nominal 0.68) | coverage 95 % (nominal 0.95) | "
-          "bootstrap sd / median s.e. |")
-    print("|---|---|---|---|")
+          "coverage 95 %, valid s.e. only | largest abs(z) | bootstrap sd / median s.e. |")
+    print("|---|---|---|---|---|---|")
     for j, name in enumerate(boot.parameter_names):
         ratio = boot.sd[j] / np.median(se[:, j])
-        gn.append(ratio)
-        print(f"| {name} | {inside68[j]:.2f} | {boot.coverage[j]:.2f} | {ratio:.2f} |")
+        inside68 = np.mean(z_scores[:, j] <= 1.0)
+        inside95 = np.mean(z_scores[:, j] <= 1.96)
+        valid95 = np.mean(z_scores[valid, j] <= 1.96) if valid.any() else np.nan
+        print(f"| {name} | {inside68:.2f} | {inside95:.2f} | {valid95:.2f} "
+              f"({int(valid.sum())} refits) | {np.nanmax(z_scores[:, j]):.1f} | {ratio:.2f} |")
     n = args.replicates
     print(f"\nWith {n} replicates a true coverage of 0.95 is seen as {0.95:.2f} +- "
           f"{np.sqrt(0.95 * 0.05 / n):.2f} (binomial sd), 0.68 as +- "
@@ -96,8 +113,8 @@ def coverage(args: argparse.Namespace) -> None:
         + "; bootstrap sd: " + ", ".join(f"{s:.3g}" for s in boot.sd))
     OUT.mkdir(exist_ok=True)
     figures.plot_bootstrap_pairs(boot, OUT / "coverage_pairs.png", local, TRUTH.vector(),
-                                     title=f"{n} refits of the four twins (truth +, local "
-                                           f"95 % ellipse of the fit red)")
+                                 title=f"{n} refits of the four twins from {args.start} "
+                                       "(truth +, local 95 % ellipse of the fit red)")
     print(f"\nPairs plot: {OUT / 'coverage_pairs.png'}")
 
 
@@ -133,7 +150,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--replicates", type=int, default=50)
     parser.add_argument("--budget", type=int, default=400,
-                        help="Nelder-Mead evaluations per fit (default 400)")
+                        help="optimizer evaluations per fit (default 400)")
+    parser.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default="nelder_mead",
+                        help="optimizer of the fit and the refits (default nelder_mead)")
+    parser.add_argument("--start", choices=("default", "truth"), default="default",
+                        help="start of the fit and the refits: the law's defaults (Table "
+                             "4.1, as a user starts; default) or the truth")
     parser.add_argument("--workers", type=int, default=1,
                         help="local processes for the refits (default 1)")
     parser.add_argument("--seed", type=int, default=0)

@@ -173,7 +173,7 @@ def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
 def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
                          optimizer: Optimizer,
                          n_replicates: int = 50, seed: int = 0,
-                         generating: Law | None = None,
+                         generating: Law | None = None, start: Law | None = None,
                          sigma: Sequence[float] | None = None,
                          standard_errors: bool = True, executor: Executor | None = None,
                          fit_options: dict[str, Any] | None = None,
@@ -182,8 +182,10 @@ def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
 
     Replicate k's measurement on every scene is the prediction of ``generating`` (default:
     the fitted law) plus Gaussian noise of sd ``sigma`` (default :func:`noise_sigma`) from
-    ``numpy.random.default_rng([seed, k])``; each is refitted from ``generating`` with
-    ``optimizer`` and the fit's objective and free parameters.  The refits are independent
+    ``numpy.random.default_rng([seed, k])``; each is refitted from ``start`` (default
+    ``generating``) with ``optimizer`` and the fit's objective and free parameters.  Starting
+    at the generating law measures the spread of the minima; starting where a user would
+    (the law's defaults) measures what a user gets, stalls included.  The refits are independent
     jobs of ``executor``, so the numbers do not depend on where they run.
 
     Args:
@@ -195,14 +197,14 @@ def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
     """
     from orientflow.fitting.executors import SerialExecutor
 
-    start = time.perf_counter()
+    began = time.perf_counter()
     law = generating or fit_result.best_law
     options = refit_options(fit_result, fit_options)
     predicted = model_Q(scenes, law, options.get("solve_options"))
     sigma = list(sigma) if sigma is not None else noise_sigma(scenes, predicted)
     # The law's free parameters (a refit frees any non-law ones, e.g. inlet fractions, itself).
     free = [n for n in fit_result.free_parameters if n in fit_result.best_law.parameters]
-    specs = [RefitSpec(list(scenes), law, optimizer, free, options, standard_errors,
+    specs = [RefitSpec(list(scenes), start or law, optimizer, free, options, standard_errors,
                        {"seed": [int(seed), k], "sigma": sigma, "model_Q": predicted})
              for k in range(int(n_replicates))]
     executor = executor or SerialExecutor()
@@ -218,4 +220,4 @@ def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
         stalled=np.array([bool(o.get("stalled", False)) for o in outcomes]),
         sigma=sigma, seed=int(seed), level=level,
         n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)),
-        wall_time_s=time.perf_counter() - start, executor=executor.describe())
+        wall_time_s=time.perf_counter() - began, executor=executor.describe())
