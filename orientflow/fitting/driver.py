@@ -190,7 +190,9 @@ def fit(
         raise ConfigError(f"fit free must name some of law {law.name}'s parameters "
                          f"{list(law.parameters)}, got {free}")
     lower, upper = _fit_box(law, free, bounds)
-    options = {**(solve_options or {}), "on_failure": "raise", "check": True}
+    # Compiled kernels for every solve of the fit, the single ones (local uncertainty,
+    # profile) included: a fit's many solves repay loading them.
+    options = {"compiled": True, **(solve_options or {}), "on_failure": "raise", "check": True}
     prepared = [fitting_scene(scene, options) for scene in scenes]
     fit_scenes = [cut for cut, _ in prepared]
     for cut, scene_options in prepared:
