@@ -177,3 +177,15 @@ def test_compare_rows_show_the_inlet_fraction_and_its_standard_error():
     assert {"inlet_f", "inlet_f_se"} <= set(COLUMNS)
     assert (rows[0]["inlet_f"], rows[0]["inlet_f_se"]) == (0.31, 0.004)
     assert np.isnan(rows[1]["inlet_f"]) and np.isnan(rows[1]["inlet_f_se"])
+
+
+def test_exploration_runs_first_and_counts_against_the_budget():
+    objective = Residuals()
+    result = LeastSquares(budget=200, explore=30, seed=2, tol=1e-12, xtol=1e-12).optimize(
+        objective, np.zeros(3), LOWER, UPPER)
+    assert result.report["explore"]["evaluations"] == 30
+    assert result.n_evaluations == objective.calls <= 200
+    # The local fit starts from the exploration's best point and still reaches the minimum.
+    np.testing.assert_allclose(result.report["local_fits"][0]["start"],
+                               result.report["explore"]["best"])
+    np.testing.assert_allclose(result.best_x, CENTER, atol=1e-6)

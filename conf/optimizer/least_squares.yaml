@@ -13,3 +13,4 @@ diff_step: 1.0e-3    # forward-difference step, fraction of each parameter's ran
 starts: 0            # global phase: Latin-hypercube starts in the bounds (0: none)
 refine: 1            # local fits from the best this many of the start and the starts
 distinct: 0.02       # end points further apart than this fraction of a range are distinct
+explore: 0           # evaluations of a CMA-ES exploration before the local fit (0: none)

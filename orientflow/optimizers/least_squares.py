@@ -38,12 +38,18 @@ class LeastSquares(Optimizer):
     distinct minima (apart by more than ``distinct`` of a range in some parameter).  When
     the fit from the start point ends above the best minimum, a warning says so.
 
+    Exploration (``explore > 0``): a short CMA-ES run of that many evaluations from the start
+    (nevergrad, seeded; see :class:`~orientflow.optimizers.CMA`) comes first and the local fit
+    starts from its best point, for starts far from the answer whose nearest minimum is
+    local.
+
     Args:
         gtol: gradient tolerance (scipy's ``gtol``).
         diff_step: forward-difference step, a fraction of each parameter's range.
         starts: Latin-hypercube points of the global phase (0: a local fit from the start).
         refine: local fits from the best this many of the start and the starts.
         distinct: end points further apart than this fraction of a range are distinct.
+        explore: evaluations of the CMA-ES exploration before the local fits (0: none).
         budget, time_limit_s, seed: see :class:`Optimizer` (seed: the Latin hypercube's);
             ``tol`` is scipy's ``ftol`` (relative reduction of the cost) and ``xtol`` its
             ``xtol`` (step relative to the point).
@@ -58,8 +64,12 @@ class LeastSquares(Optimizer):
     needs_residuals = True
 
     def __init__(self, gtol: float = 1e-8, diff_step: float = 1e-3, starts: int = 0,
-                 refine: int = 1, distinct: float = 0.02, **options: Any) -> None:
+                 refine: int = 1, distinct: float = 0.02, explore: int = 0,
+                 **options: Any) -> None:
         super().__init__(**options)
+        if int(explore) < 0:
+            raise ConfigError(f"least_squares explore must be >= 0 evaluations, got {explore!r}")
+        self.explore = int(explore)
         if not float(gtol) >= 0:
             raise ConfigError(f"least_squares gtol must be >= 0, got {gtol!r}")
         if not 0 < float(diff_step) < 0.5:
@@ -78,13 +88,16 @@ class LeastSquares(Optimizer):
 
     def options(self) -> dict:
         return {**super().options(), "gtol": self.gtol, "diff_step": self.diff_step,
-                "starts": self.starts, "refine": self.refine, "distinct": self.distinct}
+                "starts": self.starts, "refine": self.refine, "distinct": self.distinct,
+                "explore": self.explore}
 
     def _run(self, evaluations: Evaluations, x0, lower, upper) -> str:
         box = Box(x0, lower, upper)
         self.report.update(iterations=0, jacobian_evaluations=0, local_fits=[], minima=[],
                            warnings=[])
         starts = [x0]
+        if self.explore:
+            starts = [self._explore(evaluations, x0, lower, upper)]
         if self.starts:
             unit = qmc.LatinHypercube(d=x0.size, seed=self.seed).random(self.starts)
             finite = np.isfinite(lower) & np.isfinite(upper)
@@ -103,6 +116,25 @@ class LeastSquares(Optimizer):
         best = min(fits, key=lambda run: run["objective"])
         self.report["termination"] = best["termination"]
         return "tolerance" if best["converged"] else best["termination"]
+
+    def _explore(self, evaluations: Evaluations, x0: np.ndarray, lower: np.ndarray,
+                 upper: np.ndarray) -> np.ndarray:
+        """A short CMA-ES run of ``explore`` evaluations (of the budget) from ``x0``; returns
+        its best point, where the local fit starts (``x0`` if CMA found nothing better)."""
+        from orientflow.optimizers.cma import CMA
+
+        budget = min(self.explore, evaluations.remaining)
+        phase = Evaluations(evaluations.objective, budget, evaluations.time_limit_s, x0.size)
+        try:
+            CMA(budget=budget, tol=0.0, xtol=0.0, seed=self.seed)._run(phase, x0, lower, upper)
+        except StopOptimization:
+            pass
+        # The phase's evaluations count against the fit's budget and are in its record.
+        evaluations._keep(np.array(phase.points).reshape(-1, x0.size), np.array(phase.values))
+        self.report["explore"] = {"evaluations": len(phase.values),
+                                  "best": phase.best_x.tolist(),
+                                  "objective": float(phase.best_value)}
+        return phase.best_x.copy() if np.isfinite(phase.best_value) else x0
 
     def _local(self, evaluations: Evaluations, start: np.ndarray, lower: np.ndarray,
                upper: np.ndarray, box: Box) -> None:
