@@ -3,32 +3,37 @@
 # 15 mm): score the Nadler law, fit the linear-zeta law jointly from its Table 4.1 values
 # (mean Err over the scenes), score the fitted law per scene, and write thesis_tables.md
 # (shaped like Tables 4.1-4.3) and convergence.png into the run directory.
-# Run: orientflow +experiment=thesis        (see docs/fitting.md for what it costs)
+# Run: orientflow +experiment=thesis        (a few minutes on 2 cores; see docs/fitting.md)
 defaults:
   - override /scene: thesis
   - override /law: linear_zeta
-  - override /optimizer: least_squares
+  - override /optimizer: nelder_mead
   - override /output: minimal
 
 workflow: thesis
 
-# Least squares from Table 4.1, stopping by its tolerances (the budget is a safety net).
+# Still Nelder-Mead on Err: on these scenes (whose truth is not a linear-zeta law) least
+# squares from Table 4.1 ends at a mean Err of 340-490 where Nelder-Mead reaches about 150
+# (docs/fitting.md, "The thesis preset"), so the preset keeps the estimator that minimises Err.
 optimizer:
-  budget: 400
+  budget: 150
 
-# Each scene's inlet out-of-plane fraction f is a parameter of the fit (fit.inlet_fraction:
-# fit), started from its estimate for the start law: one round.  docs/lifts.md.
+# The inlets' out-of-plane fraction f is estimated per scene for the start law, the law is
+# fitted with f held, f is estimated again for the fitted law and the fit goes on from there
+# (two rounds of 150 evaluations, both kept in fit/history with a "round" column);
+# docs/lifts.md.
 inlet:
   fraction: fit
-  rounds: 1
+  rounds: 2
 
 fit:
   objective: err
   reduce: mean
   num_workers: 2
-  inlet_fraction: fit
-  # Thesis eq. 3.20 (0 < lam sign(r_g) < 1, psi > 0) as a penalty, which keeps the search
-  # from Table 4.1 out of psi < 0, where the march fails.  fit.constraints=none reproduces
-  # the thesis's unconstrained search.
+  inlet_fraction: fixed
+  # Thesis eq. 3.20 (0 < lam sign(r_g) < 1, psi > 0) as a penalty, which keeps Nelder-Mead
+  # from Table 4.1 out of psi < 0, where the march fails (measured on the generator-1
+  # scenes, docs/benchmarks.md, Fitting).  fit.constraints=none reproduces the thesis's
+  # unconstrained search.
   constraints: penalty
   progress_interval_s: 10.0
