@@ -3,7 +3,7 @@
 # 15 mm): score the Nadler law, fit the linear-zeta law jointly from its Table 4.1 values
 # (mean Err over the scenes), score the fitted law per scene, and write thesis_tables.md
 # (shaped like Tables 4.1-4.3) and convergence.png into the run directory.
-# Run: orientflow +experiment=thesis        (a few minutes on 2 cores; see docs/benchmarks.md)
+# Run: orientflow +experiment=thesis        (a few minutes on 2 cores; see docs/fitting.md)
 defaults:
   - override /scene: thesis
   - override /law: linear_zeta
@@ -12,12 +12,16 @@ defaults:
 
 workflow: thesis
 
+# Still Nelder-Mead on Err: on these scenes (whose truth is not a linear-zeta law) least
+# squares from Table 4.1 ends at a mean Err of 340-490 where Nelder-Mead reaches about 150
+# (docs/fitting.md, "The thesis preset"), so the preset keeps the estimator that minimises Err.
 optimizer:
   budget: 150
 
 # The inlets' out-of-plane fraction f is estimated per scene for the start law, the law is
-# fitted, f is estimated again for the fitted law and the fit goes on from there (two rounds
-# of 150 evaluations); docs/lifts.md.
+# fitted with f held, f is estimated again for the fitted law and the fit goes on from there
+# (two rounds of 150 evaluations, both kept in fit/history with a "round" column);
+# docs/lifts.md.
 inlet:
   fraction: fit
   rounds: 2
@@ -26,9 +30,10 @@ fit:
   objective: err
   reduce: mean
   num_workers: 2
+  inlet_fraction: fixed
   # Thesis eq. 3.20 (0 < lam sign(r_g) < 1, psi > 0) as a penalty, which keeps Nelder-Mead
   # from Table 4.1 out of psi < 0, where the march fails (measured on the generator-1
   # scenes, docs/benchmarks.md, Fitting).  fit.constraints=none reproduces the thesis's
-  # unconstrained search.  Results on the current scenes: README, "Fitting a law".
+  # unconstrained search.
   constraints: penalty
   progress_interval_s: 10.0

@@ -9,17 +9,27 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+# The history's status codes are part of a FitResult's meaning: re-exported from here.
+from orientflow.fitting.status import (
+    CONSTRAINT_VIOLATED,
+    LAW_REJECTED,
+    NON_FINITE,
+    NON_REALISABLE,
+    OK,
+    SOLVER_FAILED,
+    STATUS_NAMES,
+)
 from orientflow.laws.base import Law
 
 if TYPE_CHECKING:
-    from orientflow.fitting.uncertainty import Bootstrap, LocalUncertainty, Profile
+    from orientflow.fitting.uncertainty.bootstrap import Bootstrap
+    from orientflow.fitting.uncertainty.local import LocalUncertainty
+    from orientflow.fitting.uncertainty.profiles import Profile
+
+__all__ = ["CONSTRAINT_VIOLATED", "LAW_REJECTED", "NON_FINITE", "NON_REALISABLE", "OK",
+           "SOLVER_FAILED", "STATUS_NAMES", "FitResult", "markdown_row", "parameter_cells"]
 
 
-# Per-scene evaluation status, stored in the history ("status" holds the first non-zero one).
-OK, SOLVER_FAILED, NON_FINITE, NON_REALISABLE, CONSTRAINT_VIOLATED, LAW_REJECTED = range(6)
-STATUS_NAMES = {OK: "ok", SOLVER_FAILED: "solver failed", NON_FINITE: "non-finite score",
-                NON_REALISABLE: "non-realisable A", CONSTRAINT_VIOLATED: "eq. 3.20 violated",
-                LAW_REJECTED: "law rejected the parameters"}
 
 
 @dataclass
@@ -50,6 +60,14 @@ class FitResult:
         status_names: meaning of the status codes in the history.
         uncertainty: the local uncertainty at the best point (None: not computed).
         profiles, bootstrap: the global checks run after the fit, if any.
+        inlet_fraction: how the inlets' out-of-plane fractions were treated (``"fit"``,
+            ``"fixed"``, ``"profile"``); ``inlet_fractions``: the fitted ones by scene name
+            (their standard errors are in ``uncertainty``, as ``f_inlet[<scene>]``, and in
+            ``inlet_fraction_standard_errors`` by scene name).
+        optimizer_report: what the optimizer reports beyond ``stop_reason`` (least squares:
+            iterations, Jacobian evaluations, termination, local fits, distinct minima).
+        n_solves: scene solves made (remembered solves are not repeated).
+        warnings: what a user must know about the fit (e.g. a fraction at its bound).
     """
 
     best_law: Law
@@ -74,6 +92,12 @@ class FitResult:
     # The global checks run after the fit (orientflow.fitting.uncertainty): profiles, bootstrap.
     profiles: list[Profile] = field(default_factory=list)
     bootstrap: Bootstrap | None = None
+    inlet_fraction: str = "fixed"
+    inlet_fractions: dict[str, float] = field(default_factory=dict)
+    inlet_fraction_standard_errors: dict[str, float] = field(default_factory=dict)
+    optimizer_report: dict[str, Any] = field(default_factory=dict)
+    n_solves: int = 0
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def best_parameters(self) -> dict[str, float]:
@@ -89,8 +113,9 @@ class FitResult:
             self.stop_reason,
         }
         out.update({f"fit_{name}": value for name, value in self.best_law.values.items()})
+        out.update({f"fit_inlet_fraction[{name}]": value
+                    for name, value in self.inlet_fractions.items()})
         return out
-
 
 
 def markdown_row(title: str, cells: Sequence[str]) -> str:
