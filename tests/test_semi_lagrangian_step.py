@@ -15,6 +15,7 @@ import scipy.linalg
 
 import orientflow as of
 from orientflow.kinematics import PlanarRates
+from orientflow.reference import reference_solution
 from orientflow.schemes import kernels
 from orientflow.schemes import semi_lagrangian as sl
 from orientflow.schemes.spaces import GeneralSpace, PlanarSpace
@@ -133,3 +134,68 @@ def test_long_steps_reach_the_local_steady_state():
         step = _numpy_step(A0, L, lam, psi, t, planar=True)
         np.testing.assert_allclose(step, np.broadcast_to(steady, step.shape), atol=1e-10)
     assert ordering(steady) > 0.6
+
+
+def test_feet_beyond_the_row_extrapolate_linearly_and_stay_realisable():
+    """A characteristic entering through a side edge has its foot beyond the row: the value
+    there is the linear extrapolation of the end nodes (exact for linear data; the end
+    node's value alone is not consistent), limited towards the end node to stay
+    realisable."""
+    x = np.arange(6.0)
+    A = np.zeros((6, 3, 3))
+    A[:, 0, 0], A[:, 1, 1], A[:, 2, 2] = 0.5 + 0.02 * x, 0.3 - 0.01 * x, 0.2 - 0.01 * x
+    A[:, 0, 1] = A[:, 1, 0] = 0.01 * x
+    s = PLANAR.pack(A).T
+    xi = np.array([-0.7, -0.2, 5.4, 6.0])
+    values = sl.interpolate_limited(s, xi, planar=True)
+    expected = s[:, :1] + xi * (s[:, 1] - s[:, 0])[:, None]
+    np.testing.assert_allclose(values, expected, rtol=0, atol=1e-14)
+    # Far beyond an aligned end the linear value leaves the cone: the blend stays inside.
+    aligned = np.zeros((6, 3, 3))
+    aligned[:, 0, 0] = 1.0 - 0.1 * x
+    aligned[:, 1, 1] = 0.1 * x
+    s = PLANAR.pack(aligned).T
+    values = sl.interpolate_limited(s, np.array([-3.0, -0.5]), planar=True)
+    assert PLANAR.eigenvalue_range(np.ascontiguousarray(values.T))[0].min() >= -1e-12
+
+
+def test_max_error_converges_on_every_column_of_a_window_with_inflow_edges():
+    """A window 78 mm wide of a 130 mm hopper: u points into it at both side edges.  On
+    every column, the max error over the nodes that the window's own inlet determines
+    (the reference's trusted nodes: streamlines that stay in the window) falls at least at
+    first order over two refinements.  (Nodes fed through the side edges depend on the
+    inlet outside the window, which no scheme is given.)"""
+    geometry = {"width": 130.0, "outlet_width": 12.0, "B": 2.2, "height_above_outlet": 40.0,
+                "window": None}
+    nx, ny, spacing = 14, 11, 6.0
+    law = of.Nadler()
+    coarse = of.kinematic_hopper(nx=nx, ny=ny, spacing=spacing, **geometry)
+    assert coarse.u[-1, 0] > 0 > coarse.u[-1, -1]  # inflow at both sides
+    reference = reference_solution(coarse, law, nodes=np.ones(coarse.shape, bool),
+                                   cache_dir=False)
+    errors = []
+    for r in (1, 2, 4):
+        scene = of.kinematic_hopper(nx=(nx - 1) * r + 1, ny=(ny - 1) * r + 1,
+                                    spacing=spacing / r, **geometry)
+        solution = of.solve(scene, law, "semi_lagrangian", exact_gradient=True)
+        trusted = reference.computed & solution.valid[::r, ::r]
+        error = np.linalg.norm(solution.A[::r, ::r] - reference.A, axis=(-1, -2))
+        errors.append(np.where(trusted, error, 0.0).max(axis=0))
+    columns = reference.computed[1:].any(axis=0)  # a trusted node below the inlet row
+    assert columns[[1, 2, -3, -2]].all()
+    order = np.log2(errors[0][columns] / errors[2][columns]) / 2.0
+    # Measured 1.41 (the columns next to the edges) to 2.9 (interior).
+    assert order.min() >= 1.0, order
+
+
+@pytest.mark.skipif(not kernels.enabled(), reason="numba absent or disabled")
+def test_compiled_step_extrapolates_at_inflow_edges_as_the_numpy_step():
+    scene = of.kinematic_hopper(width=130.0, outlet_width=12.0, B=2.2, height_above_outlet=40.0,
+                                window=None, nx=27, ny=21, spacing=3.0)
+    for law in (of.Nadler(), of.LinearZeta()):
+        with kernels.forced(True):
+            compiled = of.solve(scene, law, "semi_lagrangian", exact_gradient=True)
+        with kernels.forced(False):
+            numpy_path = of.solve(scene, law, "semi_lagrangian", exact_gradient=True)
+        # The same arithmetic up to the order of sums (as tests/test_kernels.py).
+        assert np.abs(compiled.A - numpy_path.A).max() <= 1e-12

@@ -196,8 +196,9 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
                      active, invalid, failed, counts):
     """Stage 1: react the start row ``old`` ``(P, nx, 4)`` for half a step with its own
     coefficients (``lam, psi`` ``(P, nx)`` at ``old``), then write into ``new`` the limited
-    cubic values at the departure points of the landing row's nodes, and into ``carry``
-    ``(P, 3, nx)`` lam and psi interpolated linearly there and the departure points.
+    cubic values at the departure points of the landing row's nodes (limited linear
+    extrapolation beyond the row's ends), and into ``carry`` ``(P, 3, nx)`` lam and psi
+    interpolated linearly there and the departure points, both clamped to the row.
     Returns 0."""
     n_problems, nx = old.shape[0], old.shape[1]
     reacted = np.empty((4, nx))
@@ -214,11 +215,12 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
                                    lam[p, j], psi[p, j], td11, td12, td22, td33, tw, dev_t,
                                    work)
             reacted[0, j], reacted[1, j], reacted[2, j], reacted[3, j] = r0, r1, r2, r3
-        feet = carry[p, 2]  # kept for the landing stage's dependence test
+        feet = carry[p, 2]  # clamped to the row, for the landing stage's dependence test
         departure_feet(fields, scalars[p, THRESHOLD], scalars[p, H] / scalars[p, DX], p, i,
-                       f_old, f_new, feet, u_v_sum)
+                       f_old, f_new, feet, u_v_sum, False)
         for j in range(nx):
             _interpolate(reacted, feet[j], nx, new, p, j)
+            feet[j] = min(max(feet[j], 0.0), nx - 1.0)
             # The first half's (lam, psi) at the departure point, for the second half.
             left = min(int(feet[j]), nx - 2)
             alpha = feet[j] - left
@@ -230,7 +232,18 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
 @jit
 def _interpolate(s, xi, nx, out, p, j):
     """Limited cubic value of the component-major row ``s`` ``(4, nx)`` at ``xi`` into
-    ``out[p, j]`` (``semi_lagrangian.interpolate_limited``, planar)."""
+    ``out[p, j]``; beyond the row's ends the limited linear extrapolation
+    (``semi_lagrangian.interpolate_limited``, planar)."""
+    if xi < 0.0 or xi > nx - 1.0:
+        end = 0 if xi < 0.0 else nx - 1
+        left = 0 if xi < 0.0 else nx - 2
+        alpha = xi - left
+        l0 = s[0, left] + alpha * (s[0, left + 1] - s[0, left])
+        l1 = s[1, left] + alpha * (s[1, left + 1] - s[1, left])
+        l2 = s[2, left] + alpha * (s[2, left + 1] - s[2, left])
+        l3 = s[3, left] + alpha * (s[3, left + 1] - s[3, left])
+        _blend(s[0, end], s[1, end], s[2, end], s[3, end], l0, l1, l2, l3, out, p, j)
+        return
     if nx < 4:
         left = min(int(xi), nx - 2)
         alpha = xi - left
@@ -250,20 +263,27 @@ def _interpolate(s, xi, nx, out, p, j):
     c1 = w0 * s[1, first] + w1 * s[1, first + 1] + w2 * s[1, first + 2] + w3 * s[1, first + 3]
     c2 = w0 * s[2, first] + w1 * s[2, first + 1] + w2 * s[2, first + 2] + w3 * s[2, first + 3]
     c3 = w0 * s[3, first] + w1 * s[3, first + 1] + w2 * s[3, first + 2] + w3 * s[3, first + 3]
-    if not _outside_cone(c0, c1, c2, c3):
-        out[p, j, 0], out[p, j, 1], out[p, j, 2], out[p, j, 3] = c0, c1, c2, c3
-        return
     left = min(int(xi), nx - 2)
     alpha = xi - left
     l0 = s[0, left] + alpha * (s[0, left + 1] - s[0, left])
     l1 = s[1, left] + alpha * (s[1, left + 1] - s[1, left])
     l2 = s[2, left] + alpha * (s[2, left + 1] - s[2, left])
     l3 = s[3, left] + alpha * (s[3, left + 1] - s[3, left])
-    theta = _psd_fraction(l0, l1, l2, l3, c0, c1, c2, c3)
-    out[p, j, 0] = l0 + theta * (c0 - l0)
-    out[p, j, 1] = l1 + theta * (c1 - l1)
-    out[p, j, 2] = l2 + theta * (c2 - l2)
-    out[p, j, 3] = l3 + theta * (c3 - l3)
+    _blend(l0, l1, l2, l3, c0, c1, c2, c3, out, p, j)
+
+
+@jit
+def _blend(l0, l1, l2, l3, h0, h1, h2, h3, out, p, j):
+    """``low + theta (high - low)`` into ``out[p, j]`` with the largest positive
+    semi-definite ``theta`` in [0, 1] (``semi_lagrangian._limited``; ``low`` realisable)."""
+    if not _outside_cone(h0, h1, h2, h3):
+        out[p, j, 0], out[p, j, 1], out[p, j, 2], out[p, j, 3] = h0, h1, h2, h3
+        return
+    theta = _psd_fraction(l0, l1, l2, l3, h0, h1, h2, h3)
+    out[p, j, 0] = l0 + theta * (h0 - l0)
+    out[p, j, 1] = l1 + theta * (h1 - l1)
+    out[p, j, 2] = l2 + theta * (h2 - l2)
+    out[p, j, 3] = l3 + theta * (h3 - l3)
 
 
 @jit

@@ -90,10 +90,11 @@ def u_over_v(fields, threshold, p, i, j, f):
 
 
 @jit
-def departure_feet(fields, threshold, courant, p, i, f_old, f_new, feet, u_v_sum):
+def departure_feet(fields, threshold, courant, p, i, f_old, f_new, feet, u_v_sum, clamp):
     """Fill ``feet`` ``(nx,)`` with the departure points (fractional node indices) of the
     landing row's nodes on the start row: ``semi_lagrangian.departure_points`` (midpoint
-    rule, one correction, clamped).  ``u_v_sum`` ``(nx,)`` is work space."""
+    rule, one correction; the feet clamped to the row if ``clamp``).  ``u_v_sum`` ``(nx,)``
+    is work space."""
     nx = feet.shape[0]
     for j in range(nx):
         u_v_sum[j] = u_over_v(fields, threshold, p, i, j, f_old)
@@ -106,7 +107,9 @@ def departure_feet(fields, threshold, courant, p, i, f_old, f_new, feet, u_v_sum
         left = min(int(guess), nx - 2)
         low = u_v_sum[left]
         u_v_mid = low + (guess - left) * (u_v_sum[left + 1] - low)
-        feet[j] = min(max(j - (0.5 * courant) * u_v_mid, 0.0), nx - 1.0)
+        feet[j] = j - (0.5 * courant) * u_v_mid
+        if clamp:
+            feet[j] = min(max(feet[j], 0.0), nx - 1.0)
 
 
 @jit
@@ -151,7 +154,7 @@ def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
             break
     if any_invalid and not have_feet:
         departure_feet(fields, threshold, scalars[p, 2] / scalars[p, 1], p, i, f_old, f_new,
-                       feet, u_v_sum)
+                       feet, u_v_sum, True)
     marked = np.empty(nx, dtype=np.bool_)
     for j in range(nx):
         dependent = False

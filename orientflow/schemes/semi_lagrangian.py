@@ -9,9 +9,11 @@ the characteristics and the node-local model:
    start row, with that row's coefficients (:func:`react`);
 2. *advection*: node ``x_j`` of the new row takes the value at its departure point
    ``x_j - delta_j`` on the start row (:func:`departure_points`: ``delta`` by the midpoint
-   rule from ``u/v`` of both rows, clamped to the row), by four-point (cubic Lagrange)
-   interpolation limited towards linear interpolation just enough to stay positive
-   semi-definite (:func:`interpolate_limited`);
+   rule from ``u/v`` of both rows), by four-point (cubic Lagrange) interpolation limited
+   towards linear interpolation just enough to stay positive semi-definite; a foot beyond
+   an end of the row (inflow through a side edge of the window) takes the linear
+   extrapolation of the row's two end nodes, limited towards the end node in the same way
+   (:func:`interpolate_limited`);
 3. half a reaction step at every node of the new row, with its coefficients.
 
 The reaction step is the exact flow, for frozen coefficients, of the whole model: with
@@ -79,36 +81,40 @@ _GENERAL_BASIS = GeneralSpace().unpack(np.eye(6))  # (6, 3, 3): A = sum_k s_k ba
 # -- advection ------------------------------------------------------------------------------
 def linear_at(values: np.ndarray, xi: np.ndarray) -> np.ndarray:
     """Linear interpolation of ``values`` ``(..., n)`` along its last axis at fractional node
-    indices ``xi`` ``(k,)`` in ``[0, n - 1]``; shape ``(..., k)``."""
-    left = np.minimum(xi.astype(np.intp), values.shape[-1] - 2)
+    indices ``xi`` ``(k,)``, extrapolation from the end intervals beyond ``[0, n - 1]``;
+    shape ``(..., k)``."""
+    left = np.clip(xi.astype(np.intp), 0, values.shape[-1] - 2)
     alpha = xi - left
     low = values[..., left]
     return low + alpha * (values[..., left + 1] - low)
 
 
 def departure_points(u_v_old: np.ndarray, u_v_new: np.ndarray, midpoint_guess: np.ndarray,
-                     courant: float) -> np.ndarray:
+                     courant: float, clamp: bool = True) -> np.ndarray:
     """Departure points of the new row's nodes on the start row, as fractional node indices.
 
     The characteristic through node ``j`` of the new row has ``dx/dy = u/v``; its foot on
     the start row, ``h`` above, is ``x_j - delta_j`` with ``delta_j = h (u/v)(x_j - delta_j/2,
     y + h/2)``: the midpoint rule, with one correction of the first guess of the midpoint,
     ``x_j - (h/2) (u/v)(x_j, y + h)``.  ``u/v`` at the half row is the mean of both rows,
-    linear in x.  Feet (and midpoints) outside the row are clamped to its end nodes.
+    linear in x (midpoints outside the row take the end node's value).
 
     Args:
         u_v_old, u_v_new: ``u / v`` on the start and end rows ``(nx,)``, 0 at stagnant nodes.
         midpoint_guess: ``(nx,)`` fractional index of the first guess of the midpoint,
             clamped to ``[0, nx - 1]`` (:func:`midpoint_guess`).
         courant: ``h / dx``.
+        clamp: clamp the feet to the row (the nearest node of a foot is then a node); else
+            a foot may lie beyond an end of the row, where the side boundary is an inflow
+            boundary (:func:`interpolate_limited` extrapolates there).
 
     Returns:
-        ``(nx,)`` fractional indices in ``[0, nx - 1]``.
+        ``(nx,)`` fractional indices, in ``[0, nx - 1]`` if ``clamp``.
     """
     nx = u_v_new.shape[0]
     u_v_mid = linear_at(u_v_old + u_v_new, midpoint_guess)
     foot = np.arange(nx) - (0.5 * courant) * u_v_mid
-    return np.minimum(np.maximum(foot, 0.0), nx - 1.0)
+    return np.minimum(np.maximum(foot, 0.0), nx - 1.0) if clamp else foot
 
 
 def midpoint_guess(u_v: np.ndarray, courant: float) -> np.ndarray:
@@ -206,27 +212,45 @@ def general_psd_fraction(low: np.ndarray, high: np.ndarray, iterations: int = 40
 def interpolate_limited(s: np.ndarray, xi: np.ndarray, planar: bool) -> np.ndarray:
     """Values of a row's component-major states ``s`` ``(m, nx)`` at fractional indices ``xi``.
 
-    Cubic Lagrange interpolation, blended per node towards linear interpolation by the least
-    amount that keeps the tensor positive semi-definite: ``lin + theta (cubic - lin)`` with
-    the largest such ``theta`` in [0, 1] (rows of fewer than 4 nodes: linear).  If the row's
-    tensors are realisable, so is every value returned.  Shape ``(m, k)``.
+    Inside the row: cubic Lagrange interpolation, blended per node towards linear
+    interpolation by the least amount that keeps the tensor positive semi-definite:
+    ``lin + theta (cubic - lin)`` with the largest such ``theta`` in [0, 1] (rows of fewer
+    than 4 nodes: linear).  Beyond an end of the row (the foot of a characteristic that
+    entered through an inflow side edge): linear extrapolation from the two end nodes,
+    blended towards the end node's value in the same way.  Linear extrapolation is
+    consistent (the end node's value alone is not, and its error does not shrink under
+    refinement); the blend keeps it realisable.  If the row's tensors are realisable, so is
+    every value returned.  Shape ``(m, k)``.
     """
     n = s.shape[1]
+    beyond = np.flatnonzero((xi < 0.0) | (xi > n - 1.0))
+    if beyond.size:
+        xi_beyond = xi[beyond]
+        xi = np.minimum(np.maximum(xi, 0.0), n - 1.0)
     if n < 4:
-        return linear_at(s, xi)
-    first, weights = cubic_stencils(xi, n)
-    cubic = (weights[0] * s[:, first] + weights[1] * s[:, first + 1]
-             + weights[2] * s[:, first + 2] + weights[3] * s[:, first + 3])
-    outside = planar_outside_cone(cubic) if planar else general_outside_cone(cubic)
-    if not outside.any():
-        return cubic
-    nodes = np.flatnonzero(outside)
-    linear = linear_at(s, xi[nodes])
-    limited = cubic[:, nodes]
-    theta = (planar_psd_fraction(linear, limited) if planar
-             else general_psd_fraction(linear, limited))
-    cubic[:, nodes] = linear + theta * (limited - linear)
-    return cubic
+        values = linear_at(s, xi)
+    else:
+        first, weights = cubic_stencils(xi, n)
+        values = (weights[0] * s[:, first] + weights[1] * s[:, first + 1]
+                  + weights[2] * s[:, first + 2] + weights[3] * s[:, first + 3])
+        outside = planar_outside_cone(values) if planar else general_outside_cone(values)
+        if outside.any():
+            nodes = np.flatnonzero(outside)
+            values[:, nodes] = _limited(linear_at(s, xi[nodes]), values[:, nodes], planar)
+    if beyond.size:
+        # xi was clamped to the row: the end node of each foot beyond it is xi itself.
+        ends = s[:, xi[beyond].astype(np.intp)]
+        values[:, beyond] = _limited(ends, linear_at(s, xi_beyond), planar)
+    return values
+
+
+def _limited(low: np.ndarray, high: np.ndarray, planar: bool) -> np.ndarray:
+    """``low + theta (high - low)`` with the largest ``theta`` in [0, 1] that is positive
+    semi-definite (``low`` realisable); component-major ``(m, k)``."""
+    inside = ~(planar_outside_cone(high) if planar else general_outside_cone(high))
+    theta = (planar_psd_fraction(low, high) if planar else general_psd_fraction(low, high))
+    theta = np.where(inside, 1.0, theta)
+    return low + theta[None, :] * (high - low)
 
 
 # -- reaction -------------------------------------------------------------------------------
@@ -463,7 +487,8 @@ class SemiLagrangian(StatelessScheme):
         # The driver hands each step what prepare returned for its rows.
         old_row, new_row = cast(CharacteristicRow, old.data), cast(CharacteristicRow, new.data)
         planar = isinstance(problem.space, PlanarSpace)
-        xi = departure_points(old_row.u_v, new_row.u_v, new_row.midpoint, h / problem.dx)
+        xi = departure_points(old_row.u_v, new_row.u_v, new_row.midpoint, h / problem.dx,
+                              clamp=False)
         s = np.ascontiguousarray(s_old.T)
         if old_row.propagator is not None and new_row.propagator is not None:
             constant = problem.constant_parameters
@@ -481,12 +506,13 @@ class SemiLagrangian(StatelessScheme):
             # point; psi is kept >= 0 where both values are (never leaving the cone).
             lam_mid, psi_mid = (_per_node(value, xi.shape)
                                 for value in problem.parameters(np.ascontiguousarray(s.T)))
-            psi_first = linear_at(psi, xi)
+            on_row = np.minimum(np.maximum(xi, 0.0), xi.shape[0] - 1.0)
+            psi_first = linear_at(psi, on_row)
             psi_second = 2.0 * psi_mid - psi_first
             psi_second = np.where((psi_mid >= 0.0) & (psi_first >= 0.0),
                                   np.maximum(psi_second, 0.0), psi_second)
             s = self._react_depending_on_A(problem, s, new_row, planar,
-                                           2.0 * lam_mid - linear_at(lam, xi), psi_second)
+                                           2.0 * lam_mid - linear_at(lam, on_row), psi_second)
         return StepResult(np.ascontiguousarray(s.T)), None
 
     @staticmethod
