@@ -233,16 +233,165 @@ def summarise(results: dict, args) -> str:
     return "\n".join(lines) + "\n"
 
 
+# One process's timing of the solves of one tree: the tree's orientflow first on the path.
+_TIMING_PROGRAM = """
+import json, sys, time
+sys.path[:0] = [sys.argv[1], sys.argv[2]]
+import orientflow as of
+from orientflow.schemes import kernels
+from _common import LAWS, scene
+law, compiled, repeats = LAWS[sys.argv[3]](), sys.argv[4] == "1", int(sys.argv[5])
+sc = scene("rice", 10.0)
+times = []
+with kernels.forced(compiled):
+    of.solve(sc, law, "semi_lagrangian", on_failure="mask")  # warm-up (and kernel load)
+    for _ in range(repeats):
+        cpu, wall = time.process_time(), time.perf_counter()
+        of.solve(sc, law, "semi_lagrangian", on_failure="mask")
+        times.append((time.process_time() - cpu, time.perf_counter() - wall))
+print(json.dumps({"file": of.__file__, "times": times}))
+"""
+
+
+def step_cost(baseline: str, laws, rounds: int, repeats: int, started) -> list[dict]:
+    """``semi_lagrangian`` on rice 10 mm, this tree against ``baseline`` (a directory holding
+    another version's ``orientflow`` package, e.g. from ``git archive``): ``rounds`` rounds,
+    each one process per tree in turn (interleaved) timing ``repeats`` solves after a
+    warm-up; medians of the CPU and wall time per solve over all rounds."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    trees = {"this tree": str(here.parent), "baseline": str(Path(baseline).resolve())}
+    rows = []
+    for law_name in laws:
+        for compiled in (False, True):
+            times: dict[str, list] = {label: [] for label in trees}
+            for _ in range(rounds):
+                for label, tree in trees.items():
+                    output = subprocess.run(
+                        [sys.executable, "-c", _TIMING_PROGRAM, tree, str(here), law_name,
+                         "1" if compiled else "0", str(repeats)],
+                        capture_output=True, text=True, check=True).stdout
+                    record = json.loads(output.splitlines()[-1])
+                    if not record["file"].startswith(tree):
+                        raise RuntimeError(f"{label}: imported {record['file']}, not {tree}")
+                    times[label] += record["times"]
+            cpu = {label: float(np.median([t[0] for t in value]))
+                   for label, value in times.items()}
+            wall = {label: float(np.median([t[1] for t in value]))
+                    for label, value in times.items()}
+            rows.append({"law": law_name, "path": "compiled" if compiled else "numpy",
+                         "solves": len(times["this tree"]),
+                         "cpu_ms": {k: 1e3 * v for k, v in cpu.items()},
+                         "wall_ms": {k: 1e3 * v for k, v in wall.items()},
+                         "cpu_ratio": cpu["this tree"] / cpu["baseline"],
+                         "wall_ratio": wall["this tree"] / wall["baseline"]})
+            _progress(f"step cost {law_name} {rows[-1]['path']}: CPU ratio "
+                      f"{rows[-1]['cpu_ratio']:.2f}", started)
+    return rows
+
+
+def edges(levels: int, started) -> list[dict]:
+    """Max error per column on a window with inflow side edges, under refinement.
+
+    The window: 78 columns at 1 mm (77 mm of the 130 mm hopper, outlet 12 mm, B 2.2 mm; u
+    points into it at both sides), 60 rows, refined ``levels - 1`` times by 2.  Two truths:
+    the window's own reference (only the nodes whose streamline stays in the window, which
+    the window's inlet determines), and the reference of the same hopper 60 columns wider,
+    compared on the window's edge columns (nodes fed through the side edges, which depend on
+    inlet data outside the window).  Errors are taken at the coarse grid's nodes, every 4th
+    row; semi_lagrangian and crank_nicolson_linear, exact velocity gradients."""
+    nx, ny, spacing, margin = 78, 60, 1.0, 30
+    geometry = {"width": 130.0, "outlet_width": 12.0, "B": 2.2, "window": None}
+    law = of.Nadler()
+    window = of.kinematic_hopper(nx=nx, ny=ny, spacing=spacing, **geometry)
+    wide = of.kinematic_hopper(nx=nx + 2 * margin, ny=ny, spacing=spacing, **geometry)
+    rows_ = np.zeros(window.shape, bool)
+    rows_[::4] = True
+    own = reference_solution(window, law, nodes=rows_, cache_dir=OUT / "reference")
+    edge_columns = np.array([0, 1, 2, nx - 3, nx - 2, nx - 1])
+    wide_nodes = np.zeros(wide.shape, bool)
+    wide_nodes[::4, margin + edge_columns] = True
+    full = reference_solution(wide, law, nodes=wide_nodes, cache_dir=OUT / "reference")
+    full_A = full.A[:, margin + edge_columns]
+    full_ok = full.computed[:, margin + edge_columns]
+    out = []
+    for scheme in ("semi_lagrangian", "crank_nicolson_linear"):
+        for k in range(levels):
+            r = 2**k
+            sc = of.kinematic_hopper(nx=(nx - 1) * r + 1, ny=(ny - 1) * r + 1,
+                                     spacing=spacing / r, **geometry)
+            solution = of.solve(sc, law, scheme, exact_gradient=True, on_failure="mask")
+            A, valid = solution.A[::r, ::r], solution.valid[::r, ::r]
+            trusted = own.computed & valid
+            error = np.where(trusted, np.linalg.norm(A - own.A, axis=(-2, -1)), 0.0)
+            columns = own.computed[1:].any(axis=0)
+            edge_error = np.where(full_ok & valid[:, edge_columns],
+                                  np.linalg.norm(A[:, edge_columns] - full_A, axis=(-2, -1)),
+                                  0.0)
+            out.append({"scheme": scheme, "refinement": r,
+                        "own_column_max": error.max(axis=0)[columns].tolist(),
+                        "own_columns": np.flatnonzero(columns).tolist(),
+                        "full_edge_max": edge_error.max(axis=0).tolist()})
+            _progress(f"edges {scheme} x{r}", started)
+    return out
+
+
+def edges_summary(rows: list[dict]) -> str:
+    lines = ["| scheme | refinement | window's truth: max error, column 1 / 2 / worst column "
+             "| order (worst over columns) | hopper's truth: max error, edge column 0 / 1 |",
+             "|---|---|---|---|---|"]
+    previous: dict[str, np.ndarray] = {}
+    for row in rows:
+        own = np.array(row["own_column_max"])
+        order = ""
+        if row["scheme"] in previous:
+            order = f"{np.log2(previous[row['scheme']] / own).min():.2f}"
+        previous[row["scheme"]] = own
+        lines.append(f"| {row['scheme']} | x{row['refinement']} | {own[0]:.2e} / {own[1]:.2e} "
+                     f"/ {own.max():.2e} | {order} | {row['full_edge_max'][0]:.2e} / "
+                     f"{row['full_edge_max'][1]:.2e} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=21)
     quick_argument(parser)
     parser.add_argument("--out", default=str(OUT / "semi_lagrangian"))
+    parser.add_argument("--baseline", default=None,
+                        help="only time this tree's step against the orientflow package in "
+                             "this directory (e.g. `git archive <commit> orientflow | tar -x "
+                             "-C DIR`), interleaved processes")
+    parser.add_argument("--rounds", type=int, default=7,
+                        help="with --baseline: interleaved rounds of processes")
+    parser.add_argument("--edges", action="store_true",
+                        help="only the inflow-edge convergence study")
     args = parser.parse_args()
     if args.quick:
         args.repeats = 3
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.edges:
+        rows = edges(2 if args.quick else 4, time.perf_counter())
+        (out / "edges.json").write_text(json.dumps(rows, indent=1))
+        print(edges_summary(rows))
+        return
+    if args.baseline:
+        started = time.perf_counter()
+        laws = ["nadler"] if args.quick else list(LAWS)
+        rows = step_cost(args.baseline, laws, 2 if args.quick else args.rounds,
+                         args.repeats, started)
+        (out / "step_cost.json").write_text(json.dumps({"machine": machine(), "date": stamp(),
+                                                        "rows": rows}, indent=1))
+        print(markdown_table(
+            ["law", "path", "solves per tree", "CPU ms (this / baseline)",
+             "wall ms (this / baseline)", "CPU ratio", "wall ratio"],
+            [[r["law"], r["path"], r["solves"],
+              f"{r['cpu_ms']['this tree']:.1f} / {r['cpu_ms']['baseline']:.1f}",
+              f"{r['wall_ms']['this tree']:.1f} / {r['wall_ms']['baseline']:.1f}",
+              f"{r['cpu_ratio']:.2f}", f"{r['wall_ratio']:.2f}"] for r in rows]))
+        return
     started = time.perf_counter()
     laws = ["nadler"] if args.quick else list(LAWS)
     results = {"machine": machine(), "date": stamp()}

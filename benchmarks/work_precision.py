@@ -84,8 +84,8 @@ def default_label() -> str:
 DEFAULTS = [("implicit", 1), (default_label(), 1)]
 
 
-def runs(quick: bool, grids: list[float] | None = None, substeps: list[int] | None = None
-         ) -> list[tuple]:
+def runs(quick: bool, grids: list[float] | None = None, substeps: list[int] | None = None,
+         schemes: list[str] | None = None) -> list[tuple]:
     grids = grids or ([4.0] if quick else GRIDS)
     substeps = substeps or ([1] if quick else SUBSTEPS)
     scenes = SCENES[:1] if quick else SCENES
@@ -94,6 +94,8 @@ def runs(quick: bool, grids: list[float] | None = None, substeps: list[int] | No
         for law in LAWS:
             for grid in grids:
                 for label, name, options in variants():
+                    if schemes and label not in schemes:
+                        continue
                     for sub in substeps:
                         if name == "implicit_fsolve" and not (
                                 grid in FSOLVE_GRIDS or (grid == 1.0 and sub == 1)):
@@ -123,6 +125,8 @@ def main() -> None:
                         help=f"coarsening factors of the thesis grid (default {GRIDS})")
     parser.add_argument("--substeps", type=int, nargs="+",
                         help=f"substeps per row (default {SUBSTEPS})")
+    parser.add_argument("--schemes", nargs="+",
+                        help="only these scheme labels (default: every variant)")
     parser.add_argument("--from-results", action="store_true",
                         help="redraw the figure and summary from OUT/results.json")
     args = parser.parse_args()
@@ -137,7 +141,7 @@ def main() -> None:
         print(summary)
         return
 
-    plan = runs(args.quick, args.grids, args.substeps)
+    plan = runs(args.quick, args.grids, args.substeps, args.schemes)
     groups: dict[tuple, list[tuple]] = {}
     for entry in plan:
         groups.setdefault(entry[:4], []).append(entry)
@@ -264,7 +268,9 @@ def summarise(results: list[dict], args, meta: dict) -> str:
                        f" --fsolve-repeats {args.fsolve_repeats}",
                        f" --grids {' '.join(f'{g:g}' for g in args.grids)}" if args.grids else "",
                        f" --substeps {' '.join(map(str, args.substeps))}" if args.substeps
-                       else "", f" --out {args.out}" if args.out != str(OUT / "work_precision")
+                       else "",
+                       f" --schemes {' '.join(args.schemes)}" if args.schemes else "",
+                       f" --out {args.out}" if args.out != str(OUT / "work_precision")
                        else ""])
     lines = [f"Command: `taskset -c 0 .venv/bin/python benchmarks/work_precision.py{options}`  ",
              f"Machine: {meta['machine']}  ", f"Date: {meta['date']}", ""]
