@@ -354,6 +354,45 @@ def edges_summary(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def splitting(grids, substeps, started) -> list[dict]:
+    """Strang splitting (the scheme) against Lie splitting (advect, then one full reaction
+    step with the new row's coefficients): mean and max error against the reference on the
+    thesis window, rice and lentil 10 mm, Nadler, numpy path."""
+    from orientflow.schemes import kernels
+    from orientflow.schemes import semi_lagrangian as sl
+
+    class Lie(sl.SemiLagrangian):
+        name = "semi_lagrangian/lie"
+
+        def step(self, problem, s_old, old, new, h, state):
+            planar = isinstance(problem.space, sl.PlanarSpace)
+            xi = sl.departure_points(old.data.u_v, new.data.u_v, new.data.midpoint,
+                                     h / problem.dx, clamp=False)
+            s = sl.interpolate_limited(np.ascontiguousarray(s_old.T), xi, planar)
+            propagator = new.data.propagator  # exp(t K) over half the step: square it
+            s = sl.react(s, np.einsum("ijn,jkn->ikn", propagator, propagator), planar, True)
+            return sl.StepResult(np.ascontiguousarray(s.T)), None
+
+    rows = []
+    law = LAWS["nadler"]()
+    for grain in ("rice", "lentil"):
+        for grid in grids:
+            sc = scene(grain, 10.0, grid)
+            window = physical_window(sc)
+            ref = _reference(sc, "nadler", window)
+            for scheme in (sl.SemiLagrangian(), Lie()):
+                for k in substeps:
+                    with kernels.forced(False):
+                        solution = of.solve(sc, law, scheme, substeps=k, on_failure="mask")
+                    error = solution_error(solution.A, solution.valid, ref, window)
+                    rows.append({"scene": f"{grain} 10 mm", "grid": grid,
+                                 "scheme": scheme.name, "substeps": k,
+                                 "mean_error": error.mean_frobenius,
+                                 "max_error": error.max_frobenius})
+            _progress(f"splitting {grain} x{grid:g}", started)
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=21)
@@ -365,6 +404,8 @@ def main() -> None:
                              "-C DIR`), interleaved processes")
     parser.add_argument("--rounds", type=int, default=7,
                         help="with --baseline: interleaved rounds of processes")
+    parser.add_argument("--splitting", action="store_true",
+                        help="only Strang against Lie splitting of the step")
     parser.add_argument("--edges", action="store_true",
                         help="only the inflow-edge convergence study")
     args = parser.parse_args()
@@ -372,6 +413,15 @@ def main() -> None:
         args.repeats = 3
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.splitting:
+        rows = splitting([4.0] if args.quick else [1.0, 0.5], [1] if args.quick else [1, 2, 4],
+                         time.perf_counter())
+        (out / "splitting.json").write_text(json.dumps(rows, indent=1))
+        print(markdown_table(["scene", "grid", "scheme", "substeps", "mean err", "max err"],
+                             [[r["scene"], f"x{r['grid']:g}", r["scheme"], r["substeps"],
+                               f"{r['mean_error']:.2e}", f"{r['max_error']:.2e}"]
+                              for r in rows]))
+        return
     if args.edges:
         rows = edges(2 if args.quick else 4, time.perf_counter())
         (out / "edges.json").write_text(json.dumps(rows, indent=1))

@@ -163,29 +163,31 @@ def test_max_error_converges_on_every_column_of_a_window_with_inflow_edges():
     """A window 78 mm wide of a 130 mm hopper: u points into it at both side edges.  On
     every column, the max error over the nodes that the window's own inlet determines
     (the reference's trusted nodes: streamlines that stay in the window) falls at least at
-    first order over two refinements.  (Nodes fed through the side edges depend on the
-    inlet outside the window, which no scheme is given.)"""
-    geometry = {"width": 130.0, "outlet_width": 12.0, "B": 2.2, "height_above_outlet": 40.0,
-                "window": None}
-    nx, ny, spacing = 14, 11, 6.0
+    first order at each of two refinements.  (Nodes fed through the side edges depend on the
+    inlet outside the window, which no scheme is given; benchmarks/semi_lagrangian.py
+    --edges measures both.)"""
+    geometry = {"width": 130.0, "outlet_width": 12.0, "B": 2.2, "window": None}
+    nx, ny, spacing = 27, 21, 3.0
     law = of.Nadler()
     coarse = of.kinematic_hopper(nx=nx, ny=ny, spacing=spacing, **geometry)
-    assert coarse.u[-1, 0] > 0 > coarse.u[-1, -1]  # inflow at both sides
+    assert coarse.u[ny // 2, 0] > 0 > coarse.u[ny // 2, -1]  # inflow at both sides
     reference = reference_solution(coarse, law, nodes=np.ones(coarse.shape, bool),
                                    cache_dir=False)
     errors = []
     for r in (1, 2, 4):
         scene = of.kinematic_hopper(nx=(nx - 1) * r + 1, ny=(ny - 1) * r + 1,
                                     spacing=spacing / r, **geometry)
-        solution = of.solve(scene, law, "semi_lagrangian", exact_gradient=True)
+        solution = of.solve(scene, law, "semi_lagrangian", exact_gradient=True,
+                            on_failure="mask")
         trusted = reference.computed & solution.valid[::r, ::r]
         error = np.linalg.norm(solution.A[::r, ::r] - reference.A, axis=(-1, -2))
         errors.append(np.where(trusted, error, 0.0).max(axis=0))
     columns = reference.computed[1:].any(axis=0)  # a trusted node below the inlet row
     assert columns[[1, 2, -3, -2]].all()
-    order = np.log2(errors[0][columns] / errors[2][columns]) / 2.0
-    # Measured 1.41 (the columns next to the edges) to 2.9 (interior).
-    assert order.min() >= 1.0, order
+    errors_ = np.array(errors)[:, columns]
+    orders = np.log2(errors_[:-1] / errors_[1:])
+    # Measured: worst over the columns 1.35 and 1.75 (the columns next to the edges).
+    assert orders.min() >= 1.0, orders
 
 
 @pytest.mark.skipif(not kernels.enabled(), reason="numba absent or disabled")
