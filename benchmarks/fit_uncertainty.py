@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import machine, stamp  # noqa: E402
+from _common import OUT, machine, stamp  # noqa: E402
 
 from orientflow import figures  # noqa: E402
 from orientflow.fitting import uncertainty  # noqa: E402
@@ -48,7 +48,6 @@ from orientflow.optimizers import OPTIMIZERS, NelderMead, Optimizer  # noqa: E40
 TRUTH = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
 CASES = [("rice_10mm_twin", 0.634, 10.0), ("rice_15mm_twin", 0.634, 15.0),
          ("lentil_10mm_twin", -0.475, 10.0), ("lentil_15mm_twin", -0.475, 15.0)]
-OUT = Path(__file__).resolve().parent / "out"
 # The app's default scheme family without Newton iterations: the cheapest exact-twin set-up.
 SOLVE = {"scheme": "crank_nicolson_linear"}
 

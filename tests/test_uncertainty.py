@@ -290,8 +290,9 @@ def test_local_uncertainty_at_the_edge_of_the_solvable_region(rice):
     # uncertainty then gave up (n_residuals 0) and the model table divided by it.
     edged = EdgedLinearZeta(**TRUTH.values)
     z = TRUTH.vector()[[0, 1, 4]]
-    local = fit(rice, edged, Replay(z), free=THREE, solve_options=SOLVE,
-                progress_interval_s=None).uncertainty
+    result = fit(rice, edged, Replay(z), free=THREE, solve_options=SOLVE,
+                 progress_interval_s=None)
+    local = result.uncertainty
     assert local.ok, local.message
     assert local.solve_edge == ["psi_c"] and list(local.failing_side) == [0, 0, -1]
     assert any("edge of the region where the model solves" in w for w in local.warnings())
@@ -300,8 +301,7 @@ def test_local_uncertainty_at_the_edge_of_the_solvable_region(rice):
     plain = fit(rice, TRUTH, Replay(z), free=THREE, solve_options=SOLVE,
                 progress_interval_s=None).uncertainty
     np.testing.assert_allclose(local.standard_errors, plain.standard_errors, rtol=0.02)
-    (row,) = uncertainty.model_rows([uncertainty.model_entry(fit(
-        rice, edged, Replay(z), free=THREE, solve_options=SOLVE, progress_interval_s=None))])
+    (row,) = uncertainty.model_rows([uncertainty.model_entry(result)])
     assert row["n_residuals"] == plain.n_residuals and np.isfinite(row["aic"])
 
 
@@ -351,6 +351,7 @@ def test_intervals_stop_at_the_eq320_boundary():
     assert upper == pytest.approx(1.0 / r_g, abs=1e-6)
     assert upper < local.estimate[1] + 1.96 * local.standard_errors[1]
     assert any("forbids" in w for w in local.warnings())
+    assert "intervals clipped: lam_b (at eq. 3.20)" in local.summary()
     assert any("eq. 3.20 boundary" in w for w in local.warnings())
     # The constraint's outward gradient is along +lam_b (d violation / d lam_b = r_g), and
     # the Newton step of a constrained fit stops at the boundary, not beyond it (linearised

@@ -319,6 +319,9 @@ class LocalUncertainty:
                  f"condition number {self.condition_number:.3g}; weakest determined: "
                  + (self.direction_names()[self.rank - 1] if self.rank else "none")]
         lines += [f"flat: {d['name']}" for d in self.flat_directions]
+        if self.clipped:
+            lines.append("intervals clipped: " + ", ".join(
+                f"{name} (at {why})" for name, why in self.clipped.items()))
         return "\n".join(lines)
 
     @property
