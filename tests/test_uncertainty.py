@@ -87,6 +87,7 @@ def test_one_grain_flat_direction_is_found_named_and_fixed(rice, objective, capl
     assert "psi_a + psi_b - 0.634 psi_c is flat" in warning
     assert "fit.free=[lam_a,lam_b,psi_b,psi_c]" in warning
     assert np.isinf(local.standard_errors[2:]).all()
+    assert not local.clipped  # flat ones are unbounded, not clipped at the bounds
     assert np.isfinite(local.standard_errors[:2]).all()
     # Holding the suggested parameter removes the flat direction.
     held = fit(rice, TRUTH, Replay(TRUTH.vector()[[0, 1, 3, 4]]), objective=objective,

@@ -620,6 +620,8 @@ def _edges(result: LocalUncertainty, fit_objective: FitObjective, z: np.ndarray,
     interval = result.interval.copy()
     crossings = []  # (distance in s.e., boundary point) along a parameter
     for j, name in enumerate(result.parameter_names):
+        if not np.isfinite(result.standard_errors[j]):
+            continue  # in a flat direction: unbounded, and reported as flat
         reasons = []
         if interval[j, 0] < lower[j] or interval[j, 1] > upper[j]:
             interval[j] = np.clip(interval[j], lower[j], upper[j])
