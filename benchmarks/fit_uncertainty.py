@@ -84,24 +84,32 @@ def coverage(args: argparse.Namespace) -> None:
             seed=args.seed, generating=TRUTH, start=start_law, executor=executor,
             fit_options={"solve_options": SOLVE})
     se = boot.standard_errors
-    valid = ~boot.stalled
+    known = np.isfinite(se).all(axis=1)  # refits whose local uncertainty was computed
+    valid = known & ~boot.stalled
     with np.errstate(invalid="ignore", divide="ignore"):
         z_scores = np.abs(boot.estimates - boot.generating) / se
     print(f"Bootstrap of the truth, refits from {start_name}: {args.replicates} replicates "
           f"(seed {args.seed}), {boot.n_evaluations} evaluations, {boot.wall_time_s:.0f} s on "
-          f"{boot.executor}; {int(boot.stalled.sum())} refits stopped short (s.e. flagged "
-          "NOT VALID).\n")
+          f"{boot.executor}; local uncertainty computed for {int(known.sum())} refits, of "
+          f"which {int(boot.stalled.sum())} stopped short (s.e. flagged NOT VALID).\n")
+    for k, message in enumerate(boot.uncertainty_messages):
+        if message:
+            print(f"- refit {k}: no local uncertainty: {message}")
     print(boot.table_markdown(local))
+    print(f"Coverage over the {int(known.sum())} refits with a local uncertainty, and over "
+          f"the {int(valid.sum())} of them whose s.e. are not flagged:\n")
     print("| parameter | coverage 68 % (nominal 0.68) | coverage 95 % (nominal 0.95) | "
-          "coverage 95 %, valid s.e. only | largest abs(z) | bootstrap sd / median s.e. |")
+          "coverage 95 %, unflagged s.e. only | largest abs(z) | bootstrap sd / median s.e. |")
     print("|---|---|---|---|---|---|")
+
+    def share(rows: np.ndarray, z: float, j: int) -> float:
+        return float(np.mean(z_scores[rows, j] <= z)) if rows.any() else float("nan")
+
     for j, name in enumerate(boot.parameter_names):
-        ratio = boot.sd[j] / np.median(se[:, j])
-        inside68 = np.mean(z_scores[:, j] <= 1.0)
-        inside95 = np.mean(z_scores[:, j] <= 1.96)
-        valid95 = np.mean(z_scores[valid, j] <= 1.96) if valid.any() else np.nan
-        print(f"| {name} | {inside68:.2f} | {inside95:.2f} | {valid95:.2f} "
-              f"({int(valid.sum())} refits) | {np.nanmax(z_scores[:, j]):.1f} | {ratio:.2f} |")
+        ratio = boot.sd[j] / np.median(se[known, j]) if known.any() else float("nan")
+        largest = np.max(z_scores[known, j]) if known.any() else float("nan")
+        print(f"| {name} | {share(known, 1.0, j):.2f} | {share(known, 1.96, j):.2f} | "
+              f"{share(valid, 1.96, j):.2f} | {largest:.1f} | {ratio:.2f} |")
     n = args.replicates
     print(f"\nWith {n} replicates a true coverage of 0.95 is seen as {0.95:.2f} +- "
           f"{np.sqrt(0.95 * 0.05 / n):.2f} (binomial sd), 0.68 as +- "

@@ -26,7 +26,9 @@ class Bootstrap:
             ``estimate -+ z se`` interval holds the generating value (NaN without s.e.).
         stalled: ``(B,)`` refits whose local uncertainty found them stopped short of the
             minimum (their s.e. are not valid; they still count in ``coverage``, since a
-            user would have seen those intervals).
+            user would have seen those intervals); ``uncertainty_messages``: per refit, why
+            its local uncertainty could not be computed ("" where it was; those refits have
+            NaN s.e. and are left out of ``coverage``).
         n_evaluations, wall_time_s, executor: cost and where it ran.
     """
 
@@ -42,6 +44,7 @@ class Bootstrap:
     wall_time_s: float = 0.0
     executor: str = ""
     stalled: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    uncertainty_messages: list[str] = field(default_factory=list)
 
     @property
     def mean(self) -> np.ndarray:

@@ -68,6 +68,7 @@ def refit(spec: RefitSpec) -> dict[str, Any]:
             np.array([u.standard_errors[u.parameter_names.index(n)] for n in spec.free])
             if u is not None and u.ok else np.full(len(spec.free), np.nan))
         out["stalled"] = u is not None and u.ok and not u.standard_errors_valid
+        out["uncertainty_message"] = u.message if u is not None and not u.ok else ""
     return out
 
 
@@ -218,6 +219,7 @@ def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
         standard_errors=np.array([o.get("standard_errors", np.full(len(free), np.nan))
                                   for o in outcomes]),
         stalled=np.array([bool(o.get("stalled", False)) for o in outcomes]),
+        uncertainty_messages=[str(o.get("uncertainty_message", "")) for o in outcomes],
         sigma=sigma, seed=int(seed), level=level,
         n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)),
         wall_time_s=time.perf_counter() - began, executor=executor.describe())
