@@ -8,8 +8,10 @@ import pytest
 
 import orientflow
 from orientflow.errors import ConfigError
+from orientflow.fitting import uncertainty
 from orientflow.fitting.driver import fit
 from orientflow.fitting.inlet import relift
+from orientflow.fitting.uncertainty.replicates import replicate_scenes
 from orientflow.laws import LinearZeta
 from orientflow.optimizers import LeastSquares, NelderMead
 from orientflow.projections import project_2d, traceless_form
@@ -189,3 +191,50 @@ def test_exploration_runs_first_and_counts_against_the_budget():
     np.testing.assert_allclose(result.report["local_fits"][0]["start"],
                                result.report["explore"]["best"])
     np.testing.assert_allclose(result.best_x, CENTER, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def noisy_twins(twins):
+    # Declared noise of sd 0.005 on Q11 and Q12.  Noise-free twins would not do: their
+    # residuals are the fit's own error, so the standard errors shrink with it and a fit
+    # stopping anywhere short of the exact zero is some standard errors from it.
+    return replicate_scenes(twins, [scene.measurement for scene in twins], [0.005, 0.005],
+                            [5, 0])
+
+
+@pytest.fixture(scope="module")
+def joint_least_squares(noisy_twins):
+    start = LinearZeta(**{**TRUTH.values, "lam_a": 0.6, "psi_c": 0.6})
+    return fit(noisy_twins, start, LeastSquares(budget=150), free=["lam_a", "psi_c"],
+               solve_options={"scheme": "implicit"}, inlet_fraction="fit",
+               progress_interval_s=None)
+
+
+def test_least_squares_fit_is_judged_by_its_own_estimator(joint_least_squares):
+    local = joint_least_squares.uncertainty
+    assert local.ok and local.estimator == "least_squares"
+    assert local.scalars()["estimator"] == "least_squares"
+    assert "least_squares estimator" in local.summary()
+    assert local.parameter_names == ["lam_a", "psi_c", "f_inlet[rice]", "f_inlet[lentil]"]
+    assert set(joint_least_squares.inlet_fraction_standard_errors) == {"rice", "lentil"}
+    # The Gauss-Newton step from the fit is below one standard error: measured 0.43 here,
+    # all of it from the driver keeping the history's lowest-Err point rather than the
+    # least-squares end (from which it is 0.002).  Judged by Err's L1 estimator the same fit
+    # was flagged stopped short (1.25 standard errors).
+    assert local.standard_errors_valid
+    assert local.distance_to_minimum < 0.75
+    assert np.all(np.isfinite(local.standard_errors)) and np.all(local.standard_errors > 0)
+
+
+def test_bootstrap_of_a_joint_fit_is_not_ragged(joint_least_squares, noisy_twins):
+    # The local uncertainty has p + S entries (law and fractions), the bootstrap the law's p.
+    boot = uncertainty.parametric_bootstrap(
+        joint_least_squares, noisy_twins, optimizer=LeastSquares(budget=60), n_replicates=2,
+        fit_options={"solve_options": {"scheme": "implicit"}})
+    assert boot.parameter_names == joint_least_squares.free_parameters == ["lam_a", "psi_c"]
+    assert boot.estimates.shape == boot.standard_errors.shape == (2, 2)
+    assert np.isfinite(boot.standard_errors).all() and not boot.stalled.any()
+    # Replicates come from the fitted law with its fitted fractions (the scenes' inlets are
+    # lifted with f = 0.9, the fit's ~0.3): the refits land within a few s.e. of it.
+    se = joint_least_squares.uncertainty.standard_errors[:2]
+    assert np.all(np.abs(boot.estimates - boot.generating) < 5 * se)

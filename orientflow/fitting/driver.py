@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import inspect
 import logging
 import time
 from collections.abc import Sequence
@@ -232,13 +231,11 @@ def fit(
             best_z = np.concatenate([
                 history["parameters"][best][fit_objective.free_index],
                 history["inlet_fraction"][best][fit_objective.fraction_scenes]])
-            # A least-squares fit's estimator is least squares on the residuals, when the
-            # local uncertainty can be told so.
-            told = "estimator" in inspect.signature(local_uncertainty).parameters
-            estimator: dict[str, Any] = ({"estimator": "least_squares"}
-                                         if optimizer.needs_residuals and told else {})
+            # An optimizer on the residual vector fits by least squares: its estimator's.
+            estimator = "least_squares" if optimizer.needs_residuals else "objective"
             try:
-                local = local_uncertainty(fit_objective, best_z, lower, upper, **estimator)
+                local = local_uncertainty(fit_objective, best_z, lower, upper,
+                                          estimator=estimator)
             except KeyboardInterrupt:
                 interrupted = True
                 fit_objective.abandon()

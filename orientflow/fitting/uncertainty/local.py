@@ -20,6 +20,13 @@ worker pool), and from it
   within a bandwidth estimated from the residuals' spatial correlation (a Bartlett-kernel,
   Conley-type estimate), because neighbouring nodes of a measured field are not independent.
   Standard errors, confidence intervals and correlations come from this covariance.
+
+For a least-squares fit (``estimator="least_squares"``) the estimator is that fit's: the
+minimiser of half the (per-scene weighted) sum of squares of the same residuals.  Its
+sandwich has the Gauss-Newton bread ``H = J^T J`` and ``B`` from the gradient terms
+``J_k^T r_k`` summed within the same bandwidth, and the Newton step is ``-H^-1 J^T r``: the
+Gauss-Newton step, so a converged least-squares fit is judged against its own minimum, not
+against Err's L1 one.
 """
 
 from __future__ import annotations
@@ -47,6 +54,9 @@ NOISE_PROBE_STEP = 1e-4   # relative step of the noise probe (ECnoise-style diff
 # short: the covariance describes a minimum the fit did not reach.
 STALL_DISTANCE = 1.0
 BOUNDARY_BISECTIONS = 40  # halvings locating the eq. 3.20 boundary along a parameter
+# "objective": the fit's objective (Err's L1, E_A's norms); "least_squares": least squares on
+# the same residuals (optimizer=least_squares).
+ESTIMATORS = ("objective", "least_squares")
 
 
 def _noise_level(values: np.ndarray) -> float:
@@ -112,6 +122,9 @@ class LocalUncertainty:
         parameter_names: the free parameters, in the order of every array here.
         estimate: their fitted values ``(p,)``.
         objective: ``"err"`` or ``"e_a"``; ``residual_kinds`` names the two residuals.
+        estimator: whose covariance and Newton step these are: ``"objective"`` (the
+            minimiser of ``objective``) or ``"least_squares"`` (of the residuals' sum of
+            squares, as a least-squares fit minimises).
         ok: False when the residuals could not be computed (``message`` says why).
         n_nodes, n_residuals: scored nodes used (on all scenes) and residuals (2 per node).
         n_effective: residuals counted as independent after the spatial correlation,
@@ -133,7 +146,9 @@ class LocalUncertainty:
         covariance_gauss_newton, covariance: ``(p, p)``, the least-squares covariance and
             the fitted estimator's (sandwich); flat directions are excluded (pseudo-inverse
             on the determined subspace).  ``hessian_inverse``: the sandwich's bread, the
-            inverse expected Hessian of the objective (objective units).
+            inverse expected Hessian of the objective (objective units; for the
+            least-squares estimator ``(sum_s w_s J_s^T J_s)^-1``, units of half the sum of
+            squares).
         standard_errors: ``(p,)`` from ``covariance``, ``inf`` for a parameter involved in
             a flat direction; ``correlation`` ``(p, p)`` (NaN for those).
         level, interval: confidence level and ``(p, 2)`` intervals ``estimate -+ z se``,
@@ -151,13 +166,14 @@ class LocalUncertainty:
             interval crosses it; ``constraint_gradient`` ``(p,)``: the outward gradient of
             the violation on the boundary (at the estimate, where the Newton step crosses
             it, or at the nearest crossing of an interval; zeros when not at it).
-        newton_step: ``(p,)`` the step ``-H^-1 g`` (g: the objective's gradient from the
-            same Jacobian) to the minimum of the local model, restricted to the feasible side
-            of the active bounds (and of eq. 3.20 when the fit was constrained), so that a fit
-            resting on a constraint is not taken for a stalled one; ``distance_to_minimum``
-            its length in standard errors (Mahalanobis, ``covariance``): about 0 at a minimum,
-            above 1 when the optimizer stopped short (warned, and the standard errors are
-            then flagged as not valid: ``standard_errors_valid``).
+        newton_step: ``(p,)`` the step ``-H^-1 g`` (g: the estimator's gradient from the
+            same Jacobian, ``J^T r`` for least squares) to the minimum of the local model,
+            restricted to the feasible side of the active bounds (and of eq. 3.20 when the
+            fit was constrained), so that a fit resting on a constraint is not taken for a
+            stalled one; ``distance_to_minimum`` its length in standard errors
+            (Mahalanobis, ``covariance``): about 0 at a minimum, above 1 when the optimizer
+            stopped short (warned, and the standard errors are then flagged as not valid:
+            ``standard_errors_valid``).
         log_likelihood: Gaussian residual log-likelihood (MLE variance per kind) scaled by
             ``n_effective / n_residuals`` (``log_likelihood_independent``: unscaled);
             ``aic``, ``bic`` from it with ``rank + 2`` parameters (the determined
@@ -167,6 +183,7 @@ class LocalUncertainty:
     parameter_names: list[str]
     estimate: np.ndarray
     objective: str
+    estimator: str = "objective"
     ok: bool = True
     message: str = ""
     residual_kinds: tuple[str, str] = ("", "")
@@ -312,7 +329,8 @@ class LocalUncertainty:
         if not self.standard_errors_valid:
             se += (f" (NOT VALID: the fit stopped {self.distance_to_minimum:.1f} standard "
                    "errors from the minimum of its local model)")
-        lines = [f"local uncertainty ({self.objective}, {self.n_nodes} nodes, "
+        lines = [f"local uncertainty ({self.objective}, {self.estimator} estimator, "
+                 f"{self.n_nodes} nodes, "
                  f"{self.n_effective:.0f} effective residuals of {self.n_residuals}, "
                  f"correlation bandwidth {self.bandwidth_nodes} nodes): {se}",
                  f"determined combinations: {self.rank} of {len(self.parameter_names)}; "
@@ -333,6 +351,7 @@ class LocalUncertainty:
         """Attributes for ``result.h5`` (``/fit/uncertainty``)."""
         return {
             "ok": self.ok, "message": self.message, "objective": self.objective,
+            "estimator": self.estimator,
             "parameter_names": self.parameter_names, "residual_kinds": list(
                 self.residual_kinds), "n_nodes": self.n_nodes,
             "n_residuals": self.n_residuals, "n_effective": self.n_effective,
@@ -417,8 +436,8 @@ def _hac_sum(g_map: np.ndarray, bandwidth: int) -> np.ndarray:
 
 def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndarray,
                       upper: np.ndarray, *, flat_rtol: float = FLAT_RTOL,
-                      bandwidth: int | None = None, level: float = 0.95
-                      ) -> LocalUncertainty:
+                      bandwidth: int | None = None, level: float = 0.95,
+                      estimator: str = "objective") -> LocalUncertainty:
     """The local uncertainty of a fit at its best free-parameter vector ``z`` ``(p,)``.
 
     Args:
@@ -432,22 +451,26 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
             None estimates it: the first lag where the residual correlation along rows and
             columns drops below ``max(0.1, 2 / sqrt(n_nodes))``, at most 10.
         level: confidence level of the intervals.
+        estimator: ``"objective"``: the covariance and Newton step of the minimiser of the
+            fit's objective (Err, E_A); ``"least_squares"``: of the residuals' sum of
+            squares, for a fit made with ``optimizer=least_squares``.
 
     Returns:
         The :class:`LocalUncertainty` (``ok`` False, with a message, when the residuals
         cannot be computed at or next to the best point).
     """
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"local_uncertainty estimator must be one of {ESTIMATORS}, got "
+                         f"{estimator!r}")
     start = time.perf_counter()
     objective = fit_objective.objective
-    # The fit's free vector may hold more than the law's parameters (e.g. inlet fractions,
-    # named in its free_names); the law's free ones come first.
-    names = list(getattr(fit_objective, "free_names", None)
-                 or [fit_objective.names[i] for i in fit_objective.free_index])
+    # The fit's free vector: the law's free parameters, then any inlet fractions.
+    names = list(fit_objective.free_names)
     z = np.asarray(z, dtype=float)
     p = z.size
     result = LocalUncertainty(parameter_names=names, estimate=z.copy(), objective=objective,
-                              residual_kinds=RESIDUAL_KINDS[objective], level=level,
-                              flat_rtol=flat_rtol)
+                              estimator=estimator, residual_kinds=RESIDUAL_KINDS[objective],
+                              level=level, flat_rtol=flat_rtol)
     typical = np.maximum(np.abs(z), 1.0)
 
     # Noise probe: 7 points along a fixed random direction, one batch; one-sided when a bound
@@ -474,6 +497,11 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
     center = probe_maps[int(np.flatnonzero(offsets == 0)[0])]
     masks = [np.all([np.isfinite(row[s]).all(-1) for row in probe_maps], axis=0)
              for s in range(len(center))]
+    if estimator == "least_squares":
+        # The nodes a least-squares fit's residual vector holds (FitObjective.scored_masks),
+        # so that the estimator is the one the fit minimised.
+        masks = [mask & scored for mask, scored in zip(masks, fit_objective.scored_masks,
+                                                        strict=True)]
     flat_probe = np.array([np.concatenate([residual_difference(objective, row[s][masks[s]],
                                                                center[s][masks[s]]).ravel()
                                            for s in range(len(center))]) for row in probe_maps])
@@ -728,7 +756,9 @@ def _statistics(result: LocalUncertainty, fit_objective: FitObjective, center: l
     fisher = Jw.T @ Jw
     result.covariance_gauss_newton = restricted_inverse(fisher)
 
-    # Sandwich for the estimator used.  Objective = sum_i w_i rho(r_i) with per-scene weights.
+    # Sandwich for the estimator used.  Objective = sum_i w_i rho(r_i) with per-scene weights
+    # (a least-squares fit's residual vector weighs its scenes the same way, up to a common
+    # factor that cancels here).
     weights = np.array([fit_objective._aggregate(np.eye(n_scenes)[s]) for s in range(n_scenes)])
     if objective == "e_a":
         weights = weights / np.array([len(r) for r in residuals])
@@ -737,7 +767,11 @@ def _statistics(result: LocalUncertainty, fit_objective: FitObjective, center: l
     g: np.ndarray
     for s in range(n_scenes):
         r, J = residuals[s], jac[s]
-        if objective == "err":
+        if result.estimator == "least_squares":
+            # rho = |r|^2 / 2: Gauss-Newton Hessian J^T J, gradient J^T r.
+            H += weights[s] * np.einsum("nkp,nkq->pq", J, J)
+            g = np.einsum("nk,nkp->np", r, J)
+        elif objective == "err":
             # E d/dtheta |r| = 2 f(0) J J^T: Gaussian kernel density of each kind at zero.
             for k in range(2):
                 spread = min(np.std(r[:, k]), np.subtract(*np.percentile(r[:, k], [75, 25]))

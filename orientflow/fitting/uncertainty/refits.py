@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from orientflow.fitting.inlet import with_fractions
 from orientflow.fitting.uncertainty.bootstrap import Bootstrap
 from orientflow.fitting.uncertainty.local import normal_quantile
 from orientflow.fitting.uncertainty.profiles import Profile
@@ -75,11 +76,7 @@ def refit(spec: RefitSpec) -> dict[str, Any]:
 def refit_options(fit: FitResult, extra: dict[str, Any] | None) -> dict[str, Any]:
     """The options that define a fit's objective (so refits minimise the same thing)."""
     options = {"objective": fit.objective, "reduce": fit.reduce,
-               "constraints": fit.constraints}
-    # How the inlet fractions were treated, where the FitResult records it.
-    inlet_fraction = getattr(fit, "inlet_fraction", None)
-    if inlet_fraction is not None:
-        options["inlet_fraction"] = inlet_fraction
+               "constraints": fit.constraints, "inlet_fraction": fit.inlet_fraction}
     options.update(extra or {})
     return options
 
@@ -160,7 +157,9 @@ def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
                      level=local.level if local is not None else 0.95,
                      n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)))
     threshold = math.nan
-    if local is not None and np.isfinite(se):
+    # The profile's values are the fit's objective; a least-squares estimator's Hessian is
+    # that of the sum of squares, in other units, so it cannot calibrate them.
+    if local is not None and local.estimator == "objective" and np.isfinite(se):
         # Near the optimum the profile rises as (t - t_hat)^2 / (2 (H^-1)_jj); the interval
         # at the level is t_hat -+ z se, so the threshold is z^2 se^2 / (2 (H^-1)_jj).
         H_inv_jj = float(local.hessian_inverse[j_free, j_free])
@@ -182,12 +181,13 @@ def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
     """Refit on ``n_replicates`` replicates of the measurement noise (seeded).
 
     Replicate k's measurement on every scene is the prediction of ``generating`` (default:
-    the fitted law) plus Gaussian noise of sd ``sigma`` (default :func:`noise_sigma`) from
-    ``numpy.random.default_rng([seed, k])``; each is refitted from ``start`` (default
-    ``generating``) with ``optimizer`` and the fit's objective and free parameters.  Starting
-    at the generating law measures the spread of the minima; starting where a user would
-    (the law's defaults) measures what a user gets, stalls included.  The refits are independent
-    jobs of ``executor``, so the numbers do not depend on where they run.
+    the fitted law, with the fit's fitted inlet fractions if any) plus Gaussian noise of sd
+    ``sigma`` (default :func:`noise_sigma`) from ``numpy.random.default_rng([seed, k])``;
+    each is refitted from ``start`` (default ``generating``) with ``optimizer`` and the fit's
+    objective and free parameters.  Starting at the generating law measures the spread of
+    the minima; starting where a user would (the law's defaults) measures what a user gets,
+    stalls included.  The refits are independent jobs of ``executor``, so the numbers do not
+    depend on where they run.
 
     Args:
         fit_result, scenes: the fit and its scenes.
@@ -201,7 +201,9 @@ def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
     began = time.perf_counter()
     law = generating or fit_result.best_law
     options = refit_options(fit_result, fit_options)
-    predicted = model_Q(scenes, law, options.get("solve_options"))
+    # The fitted model predicts with its fitted inlet fractions (the refits fit their own).
+    predicted = model_Q(with_fractions(list(scenes), fit_result.inlet_fractions), law,
+                        options.get("solve_options"))
     sigma = list(sigma) if sigma is not None else noise_sigma(scenes, predicted)
     # The law's free parameters (a refit frees any non-law ones, e.g. inlet fractions, itself).
     free = [n for n in fit_result.free_parameters if n in fit_result.best_law.parameters]
