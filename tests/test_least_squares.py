@@ -235,6 +235,8 @@ def test_bootstrap_of_a_joint_fit_is_not_ragged(joint_least_squares, noisy_twins
     assert boot.estimates.shape == boot.standard_errors.shape == (2, 2)
     assert np.isfinite(boot.standard_errors).all() and not boot.stalled.any()
     # Replicates come from the fitted law with its fitted fractions (the scenes' inlets are
-    # lifted with f = 0.9, the fit's ~0.3): the refits land within a few s.e. of it.
+    # lifted with f = 0.9, the fit's ~0.3), so the noise estimated from the measurement is
+    # the declared 0.005 (measured 0.0052, 0.0051; from the scenes' inlets 0.022, 0.019).
+    assert boot.sigma == pytest.approx([0.005, 0.005], rel=0.1)
     se = joint_least_squares.uncertainty.standard_errors[:2]
     assert np.all(np.abs(boot.estimates - boot.generating) < 5 * se)
