@@ -78,15 +78,21 @@ def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
          "output=minimal", f"hydra.run.dir={run_dir}"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)
-    deadline = time.time() + 120
-    while time.time() < deadline:  # wait for the first evaluations to be recorded
-        log = run_dir / "orientflow.log"
-        if log.exists() and "fitting LinearZeta" in log.read_text():
-            break
-        time.sleep(0.1)
-    time.sleep(4.0)
-    os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
-    _, err = process.communicate(timeout=120)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:  # wait for the first evaluations to be recorded
+            log = run_dir / "orientflow.log"
+            if log.exists() and "fitting LinearZeta" in log.read_text():
+                break
+            time.sleep(0.1)
+        time.sleep(4.0)
+        os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        _, err = process.communicate(timeout=120)
+    finally:
+        # A fit that missed the signal runs for its whole budget: never leave it behind.
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.communicate()
     assert process.returncode == 130
     assert "Traceback" not in err
     assert "fit interrupted by the user (Ctrl-C)" in err.strip().splitlines()[-1]
