@@ -260,7 +260,8 @@ def test_app_fit_records_uncertainty_checks_and_compare_models(tmp_path, capsys)
     import h5py
 
     with h5py.File(path) as h5:
-        assert h5["fit/uncertainty/covariance"].shape == (3, 3)
+        # Three law parameters and the scene's inlet fraction, fitted with them.
+        assert h5["fit/uncertainty/covariance"].shape == (4, 4)
         assert h5["fit/profiles/psi_a/objective"].shape == (2,)
         assert h5["fit/bootstrap/estimates"].shape == (2, 3)
     for name in ("uncertainty.md", "profiles.png", "bootstrap_pairs.png"):
