@@ -52,7 +52,10 @@ def main() -> None:
         window = physical_window(sc)
         reference = reference_solution(sc, law, nodes=window, cache_dir=OUT / "reference")
         for name, substeps, options in RUNS[:2] if args.quick else RUNS:
-            solution = of.solve(sc, law, name, substeps=substeps, **options)
+            settings = {k: v for k, v in options.items() if k == "x_order"}  # the scheme's
+            solution = of.solve(sc, law, of.schemes.make_scheme(name, **settings),
+                                substeps=substeps, exact_gradient=options.get("exact_gradient",
+                                                                              False))
             error = solution_error(solution.A, solution.valid, reference, window)
             frobenius = np.linalg.norm(solution.A - reference.A, axis=(-2, -1))
             trusted = reference.computed & solution.valid & window

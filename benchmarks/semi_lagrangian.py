@@ -51,9 +51,10 @@ from stress_matrix import noisy
 
 import orientflow as of
 from orientflow.reference import reference_solution, solution_error
+from orientflow.schemes import make_scheme
 
-SCHEMES = {"semi_lagrangian": ("semi_lagrangian", {}),
-           "crank_nicolson_linear/x4": ("crank_nicolson_linear", {"x_order": 4})}
+SCHEMES = {"semi_lagrangian": make_scheme("semi_lagrangian"),
+           "crank_nicolson_linear/x4": make_scheme("crank_nicolson_linear", x_order=4)}
 GRIDS = [4.0, 2.0, 1.0, 0.5]
 NOISE = [0.005, 0.01, 0.02]
 
@@ -73,8 +74,8 @@ def accuracy(scenes, laws, started) -> list[dict]:
         window = physical_window(sc)
         for law_name in laws:
             ref = _reference(sc, law_name, window)
-            for label, (name, options) in SCHEMES.items():
-                solution = of.solve(sc, LAWS[law_name](), name, on_failure="mask", **options)
+            for label, name in SCHEMES.items():
+                solution = of.solve(sc, LAWS[law_name](), name, on_failure="mask")
                 error = solution_error(solution.A, solution.valid, ref, window)
                 rows.append({"scene": f"{grain} {width:g} mm", "law": law_name,
                              "scheme": label, "mean_error": error.mean_frobenius,
@@ -89,9 +90,8 @@ def speed(laws, repeats, started) -> list[dict]:
     rows = []
     for law_name in laws:
         law = LAWS[law_name]()
-        timings = interleaved({label: partial(of.solve, sc, law, name, on_failure="mask",
-                                              **options)
-                               for label, (name, options) in SCHEMES.items()}, repeats)
+        timings = interleaved({label: partial(of.solve, sc, law, name, on_failure="mask")
+                               for label, name in SCHEMES.items()}, repeats)
         for label, timing in timings.items():
             rows.append({"law": law_name, "scheme": label, "repeats": timing.repeats,
                          "wall_median_ms": 1e3 * timing.wall_median,
@@ -109,10 +109,10 @@ def convergence(laws, grids, substeps, started) -> list[dict]:
             sc = scene("rice", 10.0, grid)
             window = physical_window(sc)
             ref = _reference(sc, law_name, window)
-            for label, (name, options) in SCHEMES.items():
+            for label, name in SCHEMES.items():
                 for exact in (False, True):
                     solution = of.solve(sc, law, name, exact_gradient=exact,
-                                        on_failure="mask", **options)
+                                        on_failure="mask")
                     error = solution_error(solution.A, solution.valid, ref, window)
                     rows.append({"kind": "grid", "law": law_name, "scheme": label,
                                  "grid": grid, "exact_gradient": exact,
@@ -120,11 +120,11 @@ def convergence(laws, grids, substeps, started) -> list[dict]:
                                  "max_error": error.max_frobenius})
             _progress(f"grid x{grid:g} {law_name}", started)
         sc = scene("rice", 10.0, grids[-2] if len(grids) > 1 else grids[0])
-        for label, (name, options) in SCHEMES.items():
-            fine = of.solve(sc, law, name, substeps=64, on_failure="mask", **options).A
+        for label, name in SCHEMES.items():
+            fine = of.solve(sc, law, name, substeps=64, on_failure="mask").A
             window = physical_window(sc)
             for k in substeps:
-                A = of.solve(sc, law, name, substeps=k, on_failure="mask", **options).A
+                A = of.solve(sc, law, name, substeps=k, on_failure="mask").A
                 gap = np.linalg.norm(A - fine, axis=(-2, -1))[window]
                 rows.append({"kind": "substeps", "law": law_name, "scheme": label,
                              "substeps": k, "mean_error": float(gap.mean()),
@@ -140,11 +140,11 @@ def noise(levels, started) -> list[dict]:
     ref = _reference(clean, "nadler", window)
     for level in levels:
         sc = noisy(clean, additive=level)
-        for (label, (name, options)), raw in itertools.product(SCHEMES.items(), (True, False)):
+        for (label, name), raw in itertools.product(SCHEMES.items(), (True, False)):
             # raw: plain differences of the noisy velocity, no below-noise stagnation; else
             # the defaults (gradient estimator "auto", stagnant below the noise level).
             extra = {"gradient": None, "stagnant_noise": 0.0} if raw else {}
-            solution = of.solve(sc, of.Nadler(), name, on_failure="mask", **options, **extra)
+            solution = of.solve(sc, of.Nadler(), name, on_failure="mask", **extra)
             d = solution.diagnostics
             error = solution_error(solution.A, solution.valid, ref, window)
             rows.append({"noise": level, "scheme": label, "velocity": "raw" if raw else "auto",

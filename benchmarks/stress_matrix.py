@@ -145,12 +145,13 @@ def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference) -> 
     """One solve of the scheme ``label`` (a SCHEMES name, or ``name/x4`` for x_order=4)."""
     row = {"scheme": label, "on_failure": policy}
     scheme, _, variant = label.partition("/")
-    options = {"x4": {"x_order": 4},
-               # The raw velocity: no gradient smoothing, no below-noise stagnation.
-               "raw": {"gradient": None, "stagnant_noise": 0.0}}.get(variant, {})
+    settings = {"x4": {"x_order": 4}}.get(variant, {})  # the scheme's
+    # The raw velocity: no gradient smoothing, no below-noise stagnation.
+    options = {"raw": {"gradient": None, "stagnant_noise": 0.0}}.get(variant, {})
     start = time.perf_counter()
     try:
-        solution = of.solve(sc, law, scheme, on_failure=policy, **options)
+        solution = of.solve(sc, law, of.schemes.make_scheme(scheme, **settings),
+                            on_failure=policy, **options)
     except of.SolverError as error:
         row.update(status="SolverError", message=str(error))
         return row

@@ -160,7 +160,8 @@ def main() -> None:
             row = {"scene": f"{grain} {width:g} mm", "law": law_name, "grid": grid,
                    "nx": sc.shape[1], "ny": sc.shape[0], "scheme": label, "substeps": sub}
             rows[label, sub] = row
-            run = partial(of.solve, sc, law, name, substeps=sub, on_failure="raise", **options)
+            run = partial(of.solve, sc, law, of.schemes.make_scheme(name, **options),
+                          substeps=sub, on_failure="raise")
             try:  # the warm-up call; a scheme that stops is reported, not timed
                 run()
             except of.SolverError as error:

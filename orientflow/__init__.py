@@ -14,14 +14,15 @@ from orientflow.homogeneous import homogeneous, homogeneous_linearised, homogene
 from orientflow.laws import Law, LinearZeta, Nadler
 from orientflow.scenes import Scene, SceneError, kinematic_hopper, load_scene, save_scene
 from orientflow.scenes.silo import conical_hopper, kinematic_silo
-from orientflow.schemes import SCHEMES, SolverError, solve
+from orientflow.schemes import SCHEMES, SolveOptions, SolverError, solve
 from orientflow.scores import Scores, score, score_many
 from orientflow.solution import Solution
 from orientflow.tensors import check_realisable, rate, zeta
 from orientflow.version import __version__  # noqa: F401  (orientflow.__version__)
 
 __all__ = ["SCHEMES", "Law", "LinearZeta", "Nadler", "Scene", "SceneError", "Scores", "Solution",
-           "SolverError", "check_realisable", "kinematic_hopper", "load_scene", "rate",
+           "SolveOptions", "SolverError",
+           "check_realisable", "kinematic_hopper", "load_scene", "rate",
            "save_scene", "score", "score_many", "solve", "zeta",
            "homogeneous", "homogeneous_linearised", "homogeneous_steady_state", "conical_hopper",
            "kinematic_silo"]

@@ -14,6 +14,10 @@ raise these.
 
 from __future__ import annotations
 
+import math
+import numbers
+from typing import Any
+
 
 class OrientflowError(Exception):
     """A problem a user can fix; the message is one sentence naming the input."""
@@ -69,3 +73,29 @@ def reason(error: BaseException) -> str:
     its text (``"OSError: Unable to open file"``)."""
     text = str(error).splitlines()[0] if str(error).strip() else ""
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
+def check_number(name: str, value: Any, *, low: float | None = None,
+                 high: float | None = None, low_open: bool = False, high_open: bool = False,
+                 integer: bool = False) -> None:
+    """Refuse ``value`` (the option ``name``) unless it is a finite number in the range.
+
+    Raises:
+        ConfigError: one sentence naming ``name``, the rule and the value.
+    """
+    kind = numbers.Integral if integer else numbers.Real
+    if isinstance(value, bool) or not isinstance(value, kind) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite {'integer' if integer else 'number'}, "
+                          f"got {value!r}")
+    number = float(value)
+    if low is not None and (number <= low if low_open else number < low):
+        raise ConfigError(f"{name} must be {'>' if low_open else '>='} {low:g}, got {value!r}")
+    if high is not None and (number >= high if high_open else number > high):
+        raise ConfigError(f"{name} must be {'<' if high_open else '<='} {high:g}, "
+                          f"got {value!r}")
+
+
+def check_choice(name: str, value: object, choices: tuple[object, ...]) -> None:
+    """Refuse ``value`` (the option ``name``) unless it is one of ``choices``."""
+    if value not in choices:
+        raise ConfigError(f"{name} must be one of {list(choices)}, got {value!r}")

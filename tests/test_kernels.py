@@ -51,8 +51,9 @@ def _compiled_solve(*args, **options):
 def test_compiled_step_agrees_with_the_numpy_path(name, options, substeps):
     scene = _scene()
     for law in _laws():
-        compiled = _compiled_solve(scene, law, name, substeps=substeps, **options)
-        reference = _numpy_solve(scene, law, name, substeps=substeps, **options)
+        scheme = of.schemes.make_scheme(name, **options)
+        compiled = _compiled_solve(scene, law, scheme, substeps=substeps)
+        reference = _numpy_solve(scene, law, scheme, substeps=substeps)
         assert np.abs(compiled.A - reference.A).max() <= 1e-12, law
         assert np.array_equal(compiled.valid, reference.valid)
         ours, theirs = compiled.diagnostics, reference.diagnostics
@@ -71,9 +72,9 @@ def test_compiled_failure_policy_matches_the_numpy_path():
 
     scene = _advection_scene()
     with pytest.raises(of.SolverError) as compiled_error:
-        _compiled_solve(scene, of.Nadler(), "explicit")
+        _compiled_solve(scene, of.Nadler(), "explicit", on_failure="raise")
     with pytest.raises(of.SolverError) as numpy_error:
-        _numpy_solve(scene, of.Nadler(), "explicit")
+        _numpy_solve(scene, of.Nadler(), "explicit", on_failure="raise")
     assert str(compiled_error.value) == str(numpy_error.value)
     compiled = _compiled_solve(scene, of.Nadler(), "explicit", on_failure="mask")
     reference = _numpy_solve(scene, of.Nadler(), "explicit", on_failure="mask")
@@ -102,8 +103,9 @@ def test_a_batched_march_is_bit_identical_to_separate_solves(use_kernels, name, 
     problems += [(scenes[0], law) for law in _laws()]
     problems += [(scenes[1], of.Nadler(), {"v_min": 0.05})]
     with kernels.forced(use_kernels):
-        batched = solve_batch(problems, name, **options)
-        separate = [of.solve(p[0], p[1], name, **options, **(p[2] if len(p) > 2 else {}))
+        scheme = of.schemes.make_scheme(name, **options)
+        batched = solve_batch(problems, scheme)
+        separate = [of.solve(p[0], p[1], scheme, **(p[2] if len(p) > 2 else {}))
                     for p in problems]
     for ours, theirs in zip(batched, separate, strict=True):
         _assert_identical(ours, theirs)

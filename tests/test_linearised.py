@@ -10,6 +10,7 @@ import pytest
 import orientflow as of
 from orientflow.reference import reference_solution, solution_error
 from orientflow.schemes.linearised import (
+    CrankNicolsonLinear,
     LinearisedState,
     LinearisedTheta,
     planar_growth_bound,
@@ -144,7 +145,7 @@ def test_fourth_order_x_stencil_beats_the_second_order_one_against_the_reference
 
 
 def _solved(scene, order):
-    solution = of.solve(scene, of.Nadler(), "crank_nicolson_linear", x_order=order)
+    solution = of.solve(scene, of.Nadler(), CrankNicolsonLinear(x_order=order))
     return solution.A, solution.valid
 
 
@@ -158,14 +159,15 @@ def test_linearised_schemes_stay_realisable_above_the_outlet():
         for name, options in (("implicit_linear", {}), ("crank_nicolson_linear", {}),
                               ("crank_nicolson_linear", {"x_order": 4})):
             for substeps in (1, 2):
-                solution = of.solve(scene, law, name, substeps=substeps, **options)
+                solution = of.solve(scene, law, of.schemes.make_scheme(name, **options),
+                                    substeps=substeps)
                 assert solution.diagnostics.realisability.ok, (law, name, options, substeps)
                 assert solution.valid[-1].sum() > 10
 
 
 def test_bad_options_are_refused():
     with pytest.raises(ValueError, match="x_order must be 2 or 4"):
-        of.solve(_coarse_hopper(), of.Nadler(), "crank_nicolson_linear", x_order=6)
+        of.solve(_coarse_hopper(), of.Nadler(), CrankNicolsonLinear(x_order=6))
 
 
 def test_implicit_linear_matches_newton_backward_euler_to_second_order_for_nadler():

@@ -7,12 +7,13 @@ from orientflow import (
     LinearZeta,
     Nadler,
     Scene,
+    SolveOptions,
     SolverError,
     homogeneous,
     kinematic_hopper,
     solve,
 )
-from orientflow.schemes import SCHEMES
+from orientflow.schemes import SCHEMES, make_scheme
 from orientflow.schemes.march import _Rows
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import PlanarSpace
@@ -88,8 +89,8 @@ def test_explicit_and_implicit_agree_within_their_first_order_error():
 def test_fsolve_baseline_agrees_with_banded_newton_to_solver_tolerance():
     scene = small_hopper(4.0)  # 11 x 7 nodes: fsolve's dense Jacobian is slow
     for law in (Nadler(), LinearZeta()):
-        newton = solve(scene, law, "implicit", tol=1e-12)
-        baseline = solve(scene, law, "implicit_fsolve", tol=1e-12)
+        newton = solve(scene, law, make_scheme("implicit", tol=1e-12))
+        baseline = solve(scene, law, make_scheme("implicit_fsolve", tol=1e-12))
         assert baseline.diagnostics.newton_failures == 0
         assert np.abs(newton.A - baseline.A).max() < 1e-9
 
@@ -149,7 +150,7 @@ def test_a_diverging_explicit_march_names_its_row_and_column():
     # stops the march.
     with pytest.raises(SolverError, match=r"row (\d+) to row \d+ .* at column \d+ of scene "
                                           r"'ftcs_unstable'") as failure:
-        solve(_advection_scene(), Nadler(), "explicit")
+        solve(_advection_scene(), Nadler(), "explicit", on_failure="raise")
     assert "non-realisable" in str(failure.value) and "eigenvalues in [-" in str(failure.value)
 
 
@@ -251,6 +252,19 @@ def test_unknown_scheme_and_options_are_named():
         solve(scene, Nadler(), substeps=0)
 
 
+def test_an_unknown_solve_option_is_refused_in_one_sentence():
+    """A misspelt option used to be handed to the scheme and ignored (substeps stayed 1)."""
+    with pytest.raises(ValueError, match=r"^'substepz' is not a solve option; SolveOptions "
+                                         r"takes substeps, [^\n]*$"):
+        solve(small_hopper(4.0), Nadler(), "semi_lagrangian", substepz=4)
+    with pytest.raises(ValueError, match="'x_order' is not a solve option"):
+        solve(small_hopper(4.0), Nadler(), "crank_nicolson_linear", x_order=4)
+    with pytest.raises(ValueError, match=r"^solve.v_min must be < 1, got 2.0$"):
+        SolveOptions(v_min=2.0)
+    with pytest.raises(ValueError, match=r"^solve.gradient must be one of"):
+        SolveOptions(gradient="gausian")
+
+
 def _simple_shear_scene(A0: np.ndarray, gamma_dot: float = 0.5, v0: float = 2.0) -> Scene:
     """u = gamma_dot y, v = v0 (so L12 = du/dy = gamma_dot, no x-dependence) with a uniform
     inlet: the steady field depends on y only and is the homogeneous simple-shear solution
@@ -287,8 +301,8 @@ def test_general_space_newton_agrees_with_fsolve_in_3d(random_A):
     A0 = random_A(np.random.default_rng(9))
     scene = _simple_shear_scene(A0)
     for law in (Nadler(), LinearZeta()):
-        newton = solve(scene, law, "implicit", tol=1e-12)
-        baseline = solve(scene, law, "implicit_fsolve", tol=1e-12)
+        newton = solve(scene, law, make_scheme("implicit", tol=1e-12))
+        baseline = solve(scene, law, make_scheme("implicit_fsolve", tol=1e-12))
         assert newton.diagnostics.space == "general"
         assert np.abs(newton.A - baseline.A).max() < 1e-10
         assert np.abs(newton.A[-1, :, 0, 2]).max() > 1e-3  # out-of-plane shear is carried
@@ -311,7 +325,7 @@ def test_courant_limit_is_a_failure_under_the_failure_policy():
     free = solve(scene, law, "explicit")
     limit = 0.5 * free.diagnostics.max_courant
     with pytest.raises(SolverError, match=r"Courant number .* at row \d+, column \d+ "):
-        solve(scene, law, "explicit", max_courant=limit)
+        solve(scene, law, "explicit", max_courant=limit, on_failure="raise")
     masked = solve(scene, law, "explicit", max_courant=limit, on_failure="mask")
     beyond = masked.valid != free.valid
     assert beyond.any() and not masked.valid[beyond].any()

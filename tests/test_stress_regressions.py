@@ -139,8 +139,8 @@ def test_crank_nicolson_linear_falls_back_even_where_the_model_is_not_realisable
     Crank-Nicolson fallback test let the march diverge at rows 112-114; with the fallback
     on any negative eigenvalue it finishes."""
     law = of.LinearZeta(lam_a=5.0, lam_b=5.0, psi_a=-5.0, psi_b=-5.0, psi_c=-5.0)
-    solution = of.solve(of.kinematic_hopper(), law, "crank_nicolson_linear", x_order=x_order,
-                        on_failure="mask")
+    solution = of.solve(of.kinematic_hopper(), law, of.schemes.make_scheme(
+        "crank_nicolson_linear", x_order=x_order), on_failure="mask")
     assert solution.diagnostics.diverged_nodes == 0
     assert np.isfinite(solution.A).all()
     # The fallback ran on most steps: more solves than steps.
@@ -148,4 +148,5 @@ def test_crank_nicolson_linear_falls_back_even_where_the_model_is_not_realisable
     # The model's own non-realisable tensors are masked, and named under "raise".
     assert solution.diagnostics.non_realisable_nodes > 0 and solution.diagnostics.realisability.ok
     with pytest.raises(of.SolverError, match=r"psi = -[\d.]+ < 0 there"):
-        of.solve(of.kinematic_hopper(), law, "crank_nicolson_linear", x_order=x_order)
+        of.solve(of.kinematic_hopper(), law, of.schemes.make_scheme(
+            "crank_nicolson_linear", x_order=x_order), on_failure="raise")

@@ -19,13 +19,14 @@ from omegaconf import DictConfig, OmegaConf
 from orientflow.errors import ConfigError
 from orientflow.experiment import config as schema
 from orientflow.fitting.inlet import prepare_inlets
-from orientflow.gradients import GradientEstimator
+from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator
 from orientflow.laws.base import Law
 from orientflow.optimizers.base import Optimizer
 from orientflow.scenes.importers import OPTIONAL_VARIABLES, VARIABLES
 from orientflow.scenes.io import MAX_NODES, load_scene_isolated
 from orientflow.scenes.scene import Scene, SceneError
 from orientflow.schemes.base import Scheme
+from orientflow.schemes.options import NAMES as SOLVE_OPTION_NAMES
 
 
 def _locate(target: Any, key: str) -> Any:
@@ -207,14 +208,19 @@ def build_optimizer(optimizer_cfg: DictConfig) -> Optimizer:
 
 
 def solve_options(cfg: DictConfig, scheme: Scheme) -> dict[str, Any]:
-    """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` (checked by
-    :class:`orientflow.experiment.config.SolveConfig`) plus the scheme and the gradient estimator
-    (``cfg.gradient``)."""
+    """Keyword arguments of :func:`orientflow.solve`: the scheme and the fields of
+    ``cfg.solve`` (checked by :class:`orientflow.schemes.options.SolveOptions`), the
+    gradient estimator from the ``gradient`` group (``cfg.gradient``)."""
     checked = schema.validate(cfg)["solve"]
-    options = {"scheme": scheme, **dataclasses.asdict(checked)}
     if cfg.get("gradient") is not None:
-        options["gradient"] = build_gradient(cfg.gradient)
-    return options
+        if checked.gradient != DEFAULT_GRADIENT:
+            raise ConfigError("solve.gradient is set by the gradient group: use "
+                              f"gradient={checked.gradient} instead of solve.gradient")
+        checked = dataclasses.replace(checked, gradient=build_gradient(cfg.gradient))
+    options = {name: getattr(checked, name) for name in SOLVE_OPTION_NAMES}
+    if options["compiled"] is None:  # unset: a fit (which asks for the kernels) decides
+        del options["compiled"]
+    return {"scheme": scheme, **options}
 
 
 def load_scenes(scene_cfg: DictConfig) -> list[Scene]:

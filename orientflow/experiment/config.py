@@ -17,11 +17,11 @@ arguments, ``fit`` keys to :func:`orientflow.fitting.driver.fit`.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any, Optional
 
-from orientflow.errors import ConfigError
+from orientflow.errors import ConfigError, check_choice, check_number
+from orientflow.schemes.options import SolveOptions
 
 # The config groups a run chooses an option of (``orientflow law=linear_zeta ...``), in the
 # order of conf/config.yaml's defaults; the app records the choices, orientflow-compare
@@ -30,8 +30,6 @@ CHOICE_GROUPS = ("scene", "law", "scheme", "gradient", "optimizer", "output")
 # What result.h5 holds (docs/artifacts.md): scalars only, + 2D maps, + 3D fields.
 OUTPUT_LEVELS = ("scalars", "maps", "fields")
 
-# The largest solve.substeps (see SolveConfig.check).
-MAX_SUBSTEPS = 1024
 INLET_FRACTION_WORDS = ("fit", "keep")
 
 # OmegaConf reads these annotations at run time; keep them in typing's spelling
@@ -39,62 +37,13 @@ INLET_FRACTION_WORDS = ("fit", "keep")
 # ruff: noqa: UP007, UP045
 
 
-def _number(section: str, key: str, value: Any, *, low: float | None = None,
-            high: float | None = None, low_open: bool = False, high_open: bool = False,
-            integer: bool = False) -> None:
+def _number(section: str, key: str, value: Any, **rule: Any) -> None:
     """Refuse ``value`` unless it is a finite number (an integer if asked) in the range."""
-    name = f"{section}.{key}"
-    kinds = (int,) if integer else (int, float)
-    if isinstance(value, bool) or not isinstance(value, kinds) or not math.isfinite(value):
-        raise ConfigError(f"{name} must be a finite {'integer' if integer else 'number'}, "
-                          f"got {value!r}")
-    if low is not None and (value <= low if low_open else value < low):
-        raise ConfigError(f"{name} must be {'>' if low_open else '>='} {low:g}, got {value!r}")
-    if high is not None and (value >= high if high_open else value > high):
-        raise ConfigError(f"{name} must be {'<' if high_open else '<='} {high:g}, "
-                          f"got {value!r}")
+    check_number(f"{section}.{key}", value, **rule)
 
 
 def _choice(section: str, key: str, value: Any, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ConfigError(f"{section}.{key} must be one of {list(choices)}, got {value!r}")
-
-
-@dataclass
-class SolveConfig:
-    """``solve.*``: options of :func:`orientflow.solve` shared by every scheme.
-
-    Add a key with one line here (type and default); :func:`orientflow.solve` receives it.
-    """
-
-    substeps: int = 1
-    v_min: float = 1.0e-3
-    on_failure: str = "mask"
-    exact_gradient: bool = False
-    # Stagnant below this many times the estimated velocity noise (0: off); a known noise
-    # level of u, v in mm/s (None: estimated).
-    stagnant_noise: float = 1.0
-    velocity_noise: Optional[float] = None
-    space: str = "auto"
-    divergence_bound: float = 10.0
-    max_courant: Optional[float] = None
-
-    def check(self) -> None:
-        """Ranges and choices of the values (types were checked by the schema)."""
-        # Each substep is a march over every row: beyond this a run takes hours, not more
-        # accuracy (the schemes converge at 1-16 substeps, docs/numerics.md).
-        _number("solve", "substeps", self.substeps, low=1, high=MAX_SUBSTEPS, integer=True)
-        # Stagnant below v_min * max(v): a fraction of the largest downward velocity.
-        _number("solve", "v_min", self.v_min, low=0.0, high=1.0, high_open=True)
-        _choice("solve", "on_failure", self.on_failure, ("raise", "mask"))
-        # Stagnant below stagnant_noise times the velocity noise level (mm/s, or estimated).
-        _number("solve", "stagnant_noise", self.stagnant_noise, low=0.0)
-        if self.velocity_noise is not None:
-            _number("solve", "velocity_noise", self.velocity_noise, low=0.0)
-        _choice("solve", "space", self.space, ("auto", "planar", "general"))
-        _number("solve", "divergence_bound", self.divergence_bound, low=0.0, low_open=True)
-        if self.max_courant is not None:
-            _number("solve", "max_courant", self.max_courant, low=0.0, low_open=True)
+    check_choice(f"{section}.{key}", value, choices)
 
 
 @dataclass
@@ -238,8 +187,9 @@ class ChecksConfig:
             _number("checks", "budget", self.budget, low=1, integer=True)
 
 
-# The sections with a schema: name in the config -> dataclass.
-SECTIONS: dict[str, type] = {"solve": SolveConfig, "inlet": InletConfig,
+# The sections with a schema: name in the config -> dataclass.  ``solve`` is the numerics'
+# SolveOptions itself (it validates in __post_init__).
+SECTIONS: dict[str, type] = {"solve": SolveOptions, "inlet": InletConfig,
                              "score": ScoreConfig, "fit": FitConfig, "output": OutputConfig,
                              "checks": ChecksConfig}
 
@@ -286,7 +236,9 @@ def validate(cfg: Any) -> dict[str, Any]:
             if key not in names:
                 raise ConfigError(unknown_key_message(section, str(key)))
         values = schema(**node)
-        values.check()
+        check = getattr(values, "check", None)
+        if callable(check):  # SolveOptions checks itself (its ``check`` is an option)
+            check()
         checked[section] = values
     return checked
 
@@ -322,9 +274,17 @@ def check_resolvable(cfg: Any) -> None:
 def register() -> None:
     """Store the schema in Hydra's ConfigStore as ``orientflow_schema`` (idempotent)."""
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    def node(schema: type) -> Any:
+        # OmegaConf makes a frozen dataclass's node read-only, which would refuse the YAML
+        # and the overrides merged on top of it; the instance is frozen, not the schema.
+        structured = OmegaConf.structured(schema)
+        OmegaConf.set_readonly(structured, False)
+        return structured
 
     ConfigStore.instance().store(name="orientflow_schema", node={
-        section: schema for section, schema in SECTIONS.items()})
+        section: node(schema) for section, schema in SECTIONS.items()})
 
 
 register()

@@ -37,14 +37,12 @@ from orientflow.schemes.march import (
     solve,
     step_policy,
 )
+from orientflow.schemes.options import SolveOptions
 from orientflow.schemes.problem import flow_row
 from orientflow.schemes.spaces import PlanarSpace, RowCoefficients
 from orientflow.solution import Solution
 
 Problem = tuple[Scene, Law] | tuple[Scene, Law, dict[str, Any]]
-# Keyword arguments of orientflow.solve that are not the scheme's.
-_SOLVE_KEYS = ("substeps", "v_min", "on_failure", "exact_gradient", "gradient", "stagnant_noise",
-               "velocity_noise", "space", "divergence_bound", "max_courant", "check")
 
 
 def has_compiled_step(stepper: Scheme) -> bool:
@@ -60,19 +58,21 @@ def use_compiled(stepper: Scheme, work: int, space: str = "auto",
             and kernels.wanted(work, compiled))
 
 
-def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None, *,
-                compiled: bool | None = None, **options: Any) -> list[Solution | SolverError]:
-    """Solve every ``(scene, law[, options])`` problem with ``scheme``.
+def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,
+                options: SolveOptions | None = None, **overrides: Any
+                ) -> list[Solution | SolverError]:
+    """Solve every ``(scene, law[, own])`` problem with ``scheme`` and ``options``.
 
     Args:
-        problems: the problems; a problem's own options (keyword arguments of
-            :func:`orientflow.solve`, ``scheme`` and its options included) override
-            ``options``.
+        problems: the problems; a problem's ``own`` mapping overrides, for that problem,
+            fields of ``options`` and (key ``"scheme"``) the scheme.
         scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all (None:
             the default of :func:`orientflow.solve`).
-        compiled: True or False: use the compiled kernels (where the scheme has them) or
-            not; None: by :func:`orientflow.schemes.kernels.wanted` on each group's size.
-        **options: keyword arguments of :func:`orientflow.solve` for every problem.
+        options: the :class:`SolveOptions` of every problem (None: the defaults);
+            ``compiled`` True or False uses the compiled kernels (where the scheme has them)
+            or not, None decides by :func:`orientflow.schemes.kernels.wanted` on each
+            group's size.
+        **overrides: fields of ``options`` to replace.
 
     Returns:
         One entry per problem, in order: its :class:`Solution`, or the :class:`SolverError`
@@ -80,21 +80,22 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,
     """
     if scheme is None:
         scheme = inspect.signature(solve).parameters["scheme"].default
+    shared = SolveOptions.of(options, **overrides)
+    compiled = shared.compiled
     results: list[Solution | SolverError | None] = [None] * len(problems)
     groups: dict[tuple, list[tuple[int, Setup]]] = {}
     steppers: dict[tuple, Scheme] = {}
     for index, problem in enumerate(problems):
         scene, law = problem[0], problem[1]
-        own = {**options, **(problem[2] if len(problem) > 2 else {})}
-        name = own.pop("scheme", scheme)
-        own.pop("compiled", None)
-        solve_options = {k: own.pop(k) for k in _SOLVE_KEYS if k in own}
-        stepper = make_scheme(name, **own)
+        own = dict(problem[2]) if len(problem) > 2 else {}
+        stepper = make_scheme(own.pop("scheme", scheme))
+        own.pop("compiled", None)  # one decision for the whole batch
+        solve_options = SolveOptions.of(shared, **own)
         # Steppers of one class and settings are interchangeable: march them together.
         key = (type(stepper), repr(sorted(stepper.options().items())))
         stepper = steppers.setdefault(key, stepper)
         try:
-            setup = set_up(scene, law, stepper, **solve_options)
+            setup = set_up(scene, law, stepper, solve_options)
         except SolverError as error:
             results[index] = error
             continue

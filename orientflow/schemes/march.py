@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -9,7 +10,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from orientflow.errors import ConfigError, SolverError
-from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator, max_speed
+from orientflow.gradients import max_speed
 from orientflow.kinematics import Kinematics
 from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
@@ -18,6 +19,7 @@ from orientflow.schemes.explicit import Explicit, Heun
 from orientflow.schemes.fsolve import ImplicitFsolve
 from orientflow.schemes.implicit import CrankNicolson, Implicit
 from orientflow.schemes.linearised import CrankNicolsonLinear, ImplicitLinear
+from orientflow.schemes.options import SolveOptions
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.semi_lagrangian import SemiLagrangian, departure_points, midpoint_guess
 from orientflow.schemes.spaces import PreparedRow, RowCoefficients, Space, choose_space
@@ -199,89 +201,40 @@ class _Rows:
                 for k in range(self.substeps + 1)]
 
 
-def solve(
-    scene: Scene,
-    law: Law,
-    scheme: str | Scheme[Any] = "semi_lagrangian",
-    *,
-    substeps: int = 1,
-    v_min: float = 1e-3,
-    on_failure: str = "raise",
-    exact_gradient: bool = False,
-    gradient: str | GradientEstimator | None = DEFAULT_GRADIENT,
-    stagnant_noise: float = 1.0,
-    velocity_noise: float | None = None,
-    space: str = "auto",
-    divergence_bound: float = 10.0,
-    max_courant: float | None = None,
-    check: bool = True,
-    compiled: bool | None = None,
-    **scheme_options: Any,
-) -> Solution:
+def solve(scene: Scene, law: Law, scheme: str | Scheme[Any] = "semi_lagrangian",
+          options: SolveOptions | None = None, **overrides: Any) -> Solution:
     """March the steady orientation field of ``scene`` under ``law`` from the inlet row down.
 
     Args:
         scene: the input (grid, velocity, grain, inlet row).
         law: parameter law giving ``(lam, psi)``.
-        scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance; the default
+        scheme: a name in ``SCHEMES`` (with its default settings) or a :class:`Scheme`
+            instance (its settings, e.g. ``CrankNicolsonLinear(x_order=4)``); the default
             ``"semi_lagrangian"`` returns realisable tensors for any velocity field.
-        substeps: steps per grid row; coefficients are interpolated linearly between rows.
-        v_min: nodes with ``v <= max(v_min * max(v), stagnant_noise * noise level)`` are
-            stagnant: never divided by, held at the value of the row above, and marked
-            invalid (excluded from scores).  ``v`` is the velocity the march uses (after the
-            gradient estimator's smoothing).
-        on_failure: ``"raise"`` stops with :class:`SolverError` naming the row and column;
-            ``"mask"`` holds the failed nodes at the value above, marks them invalid and
-            goes on.  Either way no non-finite value is returned.
-        exact_gradient: use the scene's exact velocity gradient (and raw ``u, v``) instead
-            of estimating them.
-        gradient: the velocity-gradient estimator (a name in
-            :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance; None is plain
-            finite differences).  Its smoothed ``u, v`` are also the ones the march advects
-            with and divides by.  The default ``"auto"`` smooths only noisy fields.
-        stagnant_noise: nodes whose downward velocity is below this many times the noise
-            level of ``u, v`` are stagnant: there the speed, or its downward part, is not
-            known from the data.  0 disables the rule.
-        velocity_noise: the noise level of ``u, v`` (standard deviation per component,
-            mm/s); None uses the scene's estimate (``scene.velocity_noise``).
-        space: ``"auto"`` (planar when possible), ``"planar"`` or ``"general"``.
-        divergence_bound: a component of A beyond this magnitude counts as divergence.
-        max_courant: if set, a flowing node whose Courant number ``|u/v| h/dx`` (h the
-            step, ``dy / substeps``) exceeds it is a failure under ``on_failure``: raise
-            naming its row and column, or mark it invalid.  None (default) checks nothing:
-            the damping of the psi term keeps the explicit schemes stable beyond their
-            advective limit on many scenes, so the limit is the user's choice.
-        check: compute the realisability check of the result (a few ms).
-        compiled: march with the scheme's compiled kernels (True), with its numpy ``step``
-            (False), or as ``ORIENTFLOW_NUMBA`` says (None; default ``auto``: compiled for
-            marches big enough to repay loading them, see
-            :mod:`orientflow.schemes.kernels`).  Both agree to round-off.
-        **scheme_options: passed to the scheme (e.g. ``tol``, ``max_iterations``).
+        options: how to march (:class:`~orientflow.schemes.options.SolveOptions`; None: the
+            defaults).
+        **overrides: fields of ``options`` to replace (``substeps=4``); anything that is not
+            a field is refused.
 
     Returns:
         The :class:`Solution`, A of shape ``(ny, nx, 3, 3)``.
+
+    Raises:
+        ConfigError: an unknown or invalid option, or an unknown scheme.
+        SolverError: ``on_failure="raise"`` and a step failed.
     """
-    if on_failure not in ("raise", "mask"):
-        raise ConfigError(f"on_failure must be 'raise' or 'mask', got {on_failure!r}")
-    if int(substeps) < 1:
-        raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
-    substeps = int(substeps)
-    if not (isinstance(stagnant_noise, (int, float)) and stagnant_noise >= 0):
-        raise ConfigError(f"stagnant_noise must be a number >= 0, got {stagnant_noise!r}")
-    stepper = make_scheme(scheme, **scheme_options)
-    options: dict[str, Any] = dict(
-        substeps=substeps, v_min=v_min, on_failure=on_failure, exact_gradient=exact_gradient,
-        gradient=gradient, stagnant_noise=stagnant_noise, velocity_noise=velocity_noise,
-        space=space, divergence_bound=divergence_bound, max_courant=max_courant, check=check)
+    options = SolveOptions.of(options, **overrides)
+    stepper = make_scheme(scheme)
     from orientflow.schemes import batch
 
-    work = scene.shape[0] * scene.shape[1] * substeps
-    if batch.use_compiled(stepper, work, space, compiled):
-        (outcome,) = batch.solve_batch([(scene, law)], stepper, compiled=True, **options)
+    work = scene.shape[0] * scene.shape[1] * options.substeps
+    if batch.use_compiled(stepper, work, options.space, options.compiled):
+        (outcome,) = batch.solve_batch([(scene, law)], stepper,
+                                       dataclasses.replace(options, compiled=True))
         if isinstance(outcome, SolverError):
             raise outcome
         return outcome
-    return march_numpy(set_up(scene, law, stepper, **options))
+    return march_numpy(set_up(scene, law, stepper, options))
 
 
 @dataclass
@@ -297,7 +250,7 @@ class Setup:
         v_threshold: speed (mm/s) at or below which a node is stagnant.
         stagnant, failed: ``(ny, nx)`` masks (failed: marked so far).
         diagnostics: filled while marching; policy: the per-step failure tests.
-        h: step in y, mm; substeps, on_failure, divergence_bound, check: the options.
+        h: step in y, mm; options: the solve's options.
     """
 
     scene: Scene
@@ -315,23 +268,35 @@ class Setup:
     diagnostics: Diagnostics
     policy: _FailurePolicy
     h: float
-    substeps: int
-    on_failure: str
-    divergence_bound: float
-    check: bool
+    options: SolveOptions
+
+    @property
+    def substeps(self) -> int:
+        return self.options.substeps
+
+    @property
+    def on_failure(self) -> str:
+        return self.options.on_failure
+
+    @property
+    def divergence_bound(self) -> float:
+        return float(self.options.divergence_bound)
+
+    @property
+    def check(self) -> bool:
+        return bool(self.options.check)
 
 
-def set_up(scene: Scene, law: Law, stepper: Scheme[Any], *, substeps: int = 1, v_min: float = 1e-3,
-           on_failure: str = "raise", exact_gradient: bool = False,
-           gradient: str | GradientEstimator | None = DEFAULT_GRADIENT,
-           stagnant_noise: float = 1.0, velocity_noise: float | None = None,
-           space: str = "auto", divergence_bound: float = 10.0,
-           max_courant: float | None = None, check: bool = True) -> Setup:
-    """Prepare one solve (see :func:`solve` for the arguments, validated there).
+def set_up(scene: Scene, law: Law, stepper: Scheme[Any], options: SolveOptions) -> Setup:
+    """Prepare one solve (see :func:`solve` and :class:`SolveOptions`).
 
     Raises:
         SolverError: ``on_failure="raise"`` and a node exceeds ``max_courant``.
     """
+    substeps, v_min, on_failure = options.substeps, options.v_min, options.on_failure
+    max_courant, space = options.max_courant, options.space
+    velocity_noise, stagnant_noise = options.velocity_noise, options.stagnant_noise
+    exact_gradient, gradient = options.exact_gradient, options.gradient
     kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
     # The velocity the march transports with: the estimator's smoothed field, so that the
     # advection, the 1/v and the gradient describe one field.
@@ -370,7 +335,7 @@ def set_up(scene: Scene, law: Law, stepper: Scheme[Any], *, substeps: int = 1, v
                             diagnostics)
     return Setup(scene, law, stepper, kinematics, u, v, state_space, problem,
                  problem.constant_parameters, v_threshold, stagnant, failed, diagnostics,
-                 policy, h, substeps, on_failure, float(divergence_bound), bool(check))
+                 policy, h, options)
 
 
 def march_numpy(setup: Setup) -> Solution:
