@@ -55,12 +55,15 @@ def run_solve(sc: of.Scene, law: of.Law, scheme: str = "semi_lagrangian",
 
 def run_batch(problems: list[tuple[of.Scene, of.Law]], scheme: str, **options: Any) -> Any:
     """Solve ``problems`` together through the batch driver of the checked-out code."""
-    from orientflow.schemes import batch
+    try:
+        from orientflow.schemes.batch import solve_batch  # before issue 23
+    except ImportError:
+        from orientflow.schemes.march import solve_batch
 
     solve_options = getattr(of, "SolveOptions", None)
     if solve_options is None:
-        return batch.solve_batch(problems, scheme, **options)
-    return batch.solve_batch(problems, _scheme(scheme), solve_options(**options))
+        return solve_batch(problems, scheme, **options)
+    return solve_batch(problems, _scheme(scheme), solve_options(**options))
 
 
 def _digest(data: bytes) -> str:

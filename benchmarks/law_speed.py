@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -22,19 +21,6 @@ import _common  # noqa: E402
 
 import orientflow as of  # noqa: E402
 from orientflow.laws import FlowType, LinearZeta, Nadler, Spline  # noqa: E402
-from orientflow.tensors import zeta  # noqa: E402
-
-
-class OldLinearZeta(LinearZeta):
-    """LinearZeta on the old contract (depends_on_A, evaluate(r_g, A)): the code path before
-    declared inputs, so the table shows what LawInputs costs."""
-
-    inputs = None
-    depends_on_A = True
-
-    def evaluate(self, r_g, A):
-        # LinearZeta's own formula, given the two inputs it reads as plain attributes.
-        return LinearZeta.compute(self, SimpleNamespace(r_g=r_g, zeta=zeta(A)))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -52,7 +38,6 @@ def main(argv: list[str] | None = None) -> None:
     label, options = _common.default_scheme()
     compiled = {"auto": None, "on": True, "off": False}[args.compiled]
     laws = {"nadler": Nadler(), "linear_zeta": LinearZeta(),
-            "linear_zeta (old contract)": OldLinearZeta(),
             "flow_type": FlowType(lam_b=0.5, lam_f=0.3, psi_f=0.2),
             "spline": Spline(lam0=2.0, psi3=0.3)}
     functions = {name: (lambda law=law: of.solve(scene, law, on_failure="mask",

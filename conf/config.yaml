@@ -16,7 +16,7 @@ defaults:
 # scene.  Another workflow is a module of orientflow.experiment.workflows, picked by its name.
 workflow: solve_and_score
 
-# Options of orientflow.solve shared by every scheme (see its docstring).
+# orientflow.SolveOptions, shared by every scheme (orientflow/schemes/options.py).
 solve:
   substeps: 1
   v_min: 1.0e-3
@@ -33,6 +33,10 @@ solve:
   divergence_bound: 10.0
   # A Courant number |u/v| dy/(substeps dx) above this is a failure (null: no limit).
   max_courant: null
+  check: true             # the realisability check of each result (a few ms)
+  # Compiled kernels (true/false); null: a fit uses them, a single solve as ORIENTFLOW_NUMBA says.
+  compiled: null
+  # (solve.gradient is set by the gradient group: gradient=NAME.)
 
 # Scores: E_A compares the 2D trace-1 forms "T" (default; bounded, every node weighs about
 # the same) or the traceless forms "Q" (outliers near isotropic nodes); docs/lifts.md.

@@ -24,13 +24,12 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
 
-if TYPE_CHECKING:  # the scene layer imports this module; only type hints go the other way
-    from orientflow.scenes.scene import Scene
+from orientflow.derivatives import derivative_matrix
 
 # The tensor product of two fourth differences: it annihilates every field that is cubic in
 # x or in y, so on a smooth field it leaves only h^8 f_xxxxyyyy and the noise (a coarse
@@ -84,9 +83,12 @@ def piv_noise(
             v * (1.0 + multiplicative * e_v) + scale * n_v)
 
 
-def add_velocity_noise(scene: Scene, *, absolute: float = 0.005, multiplicative: float = 0.0,
-                       seed: int = 0, name: str | None = None) -> Scene:
+def add_velocity_noise(scene: Any, *, absolute: float = 0.005, multiplicative: float = 0.0,
+                       seed: int = 0, name: str | None = None) -> Any:
     """A copy of ``scene`` whose ``u, v`` carry the noise of :func:`piv_noise`.
+
+    ``scene`` is a :class:`~orientflow.scenes.scene.Scene` (typed ``Any``: scenes are a
+    layer above the velocity fields, and this module must not import them).
 
     The copy has no exact gradient (it would no longer be exact) and records the noise in
     ``provenance["velocity_noise"]`` (model, levels, seed); the clean scene stays the
@@ -449,8 +451,6 @@ def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float, dy: floa
     """
     from scipy import sparse
 
-    from orientflow.kinematics import derivative_matrix
-
     ny, nx = u.shape
     weights = None
     Dx_row = derivative_matrix(nx, dx)
@@ -474,8 +474,6 @@ def _project_half(u: np.ndarray, v: np.ndarray, dx: float, dy: float, radius: np
     """:func:`divergence_free_projection` of a field mirrored across the axis, on the half
     ``radius >= 0`` (``radius[0] == 0``) of an odd ``u`` and even ``v``."""
     from scipy import sparse
-
-    from orientflow.kinematics import derivative_matrix
 
     ny, nx = u.shape
     Dx_row = derivative_matrix(nx, dx).tolil()

@@ -1,10 +1,7 @@
 """Velocity gradients of a gridded velocity field, and the velocity the march uses.
 
-Derivatives are second-order finite differences: central inside, one-sided at the first and
-last node (thesis eqs. 3.10-3.12 with the erratum in docs/model.md section 9: the forward
-formula is ``(-3 f_j + 4 f_{j+1} - f_{j+2}) / (2 dx)`` and the spacing is the spacing of the
-axis differentiated).  The same three stencils build the matrix the implicit schemes use, so
-the field and the march differentiate alike.  A gradient estimator
+Derivatives are the second-order finite differences of :mod:`orientflow.derivatives`.  A
+gradient estimator
 (:mod:`orientflow.gradients`) may smooth ``u, v`` first; the kinematics then hold the smoothed
 field too, and the march advects with and divides by that same field.
 
@@ -21,56 +18,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
-from scipy import sparse
 
+from orientflow.derivatives import derivative
+from orientflow.gradients import GradientEstimator, estimate_noise, make_estimator
 from orientflow.tensors import deviatoric_norm, skew, sym
-
-if TYPE_CHECKING:
-    from orientflow.gradients import GradientEstimator
-
-# Weights of f_{j-1}, f_j, f_{j+1} (interior), f_j, f_{j+1}, f_{j+2} (first node) and
-# f_{j-2}, f_{j-1}, f_j (last node), all to be divided by the spacing.
-CENTRAL = np.array([-0.5, 0.0, 0.5])
-FORWARD = np.array([-1.5, 2.0, -0.5])
-BACKWARD = np.array([0.5, -2.0, 1.5])
-
-
-def derivative(values: np.ndarray, spacing: float, axis: int = -1) -> np.ndarray:
-    """Second-order derivative of ``values`` along ``axis`` on a uniform grid.
-
-    Args:
-        values: samples, any shape, at least 3 along ``axis``.
-        spacing: node spacing along ``axis`` (mm, giving 1/mm times the unit of values).
-        axis: the axis differentiated.
-
-    Returns:
-        The derivative, same shape as ``values``.
-    """
-    f = np.moveaxis(np.asarray(values, dtype=float), axis, -1)
-    if f.shape[-1] < 3:
-        raise ValueError(f"a derivative needs at least 3 nodes along the axis, got {f.shape[-1]}")
-    out = np.empty_like(f)
-    out[..., 1:-1] = CENTRAL[0] * f[..., :-2] + CENTRAL[2] * f[..., 2:]
-    out[..., 0] = FORWARD @ np.moveaxis(f[..., :3], -1, 0)
-    out[..., -1] = BACKWARD @ np.moveaxis(f[..., -3:], -1, 0)
-    return np.moveaxis(out / spacing, -1, axis)
-
-
-def derivative_matrix(n: int, spacing: float) -> sparse.csr_matrix:
-    """The ``(n, n)`` sparse matrix of :func:`derivative` along one axis of ``n`` nodes."""
-    rows: list[ArrayLike] = [np.repeat(np.arange(1, n - 1), 2), [0, 0, 0], [n - 1, n - 1, n - 1]]
-    cols: list[ArrayLike] = [np.column_stack([np.arange(0, n - 2), np.arange(2, n)]).ravel(),
-                             [0, 1, 2], [n - 3, n - 2, n - 1]]
-    vals: list[ArrayLike] = [np.tile(CENTRAL[[0, 2]], n - 2), FORWARD, BACKWARD]
-    matrix = sparse.coo_matrix(
-        (np.concatenate(vals) / spacing, (np.concatenate(rows), np.concatenate(cols))),
-        shape=(n, n),
-    )
-    return matrix.tocsr()
 
 
 def hoop_rate(u: np.ndarray, du_dr: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -175,8 +128,6 @@ class Kinematics:
         ``radius == 0`` is the axis: the field is mirrored across it (``u`` odd, ``v``
         even), smoothed and differentiated on the mirrored grid, and cut back.
         """
-        from orientflow.gradients import estimate_noise, make_estimator
-
         if noise_level is None:
             noise_level = estimate_noise(u, v)
         u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)

@@ -12,9 +12,9 @@ class FixedLaw(Law):
     """Constant ``(lam, psi)``: the law of the exact results (Jeffery orbits, linearisation)."""
 
     parameters = {"lam": Parameter(0.5, -1.0, 1.0), "psi": Parameter(0.0, 0.0, 10.0)}
-    depends_on_A = False
+    inputs = ("r_g",)
 
-    def evaluate(self, r_g, A):
+    def compute(self, x):
         return np.asarray(self.values["lam"]), np.asarray(self.values["psi"])
 
 

@@ -9,9 +9,10 @@ import pytest
 from scipy import sparse
 
 import orientflow as of
+from orientflow.derivatives import derivative, derivative_matrix
 from orientflow.gradients import _project, add_velocity_noise, divergence_free_projection
 from orientflow.homogeneous import homogeneous_linearised
-from orientflow.kinematics import Kinematics, derivative, derivative_matrix
+from orientflow.kinematics import Kinematics
 from orientflow.reference import reference_solution, solution_error
 from orientflow.scenes import read_scene, save_scene
 from orientflow.scenes.scene import Scene, SceneError

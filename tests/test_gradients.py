@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import orientflow as of
+from orientflow.derivatives import derivative
 from orientflow.gradients import (
     GRADIENT_ESTIMATORS,
     Auto,
@@ -19,7 +20,7 @@ from orientflow.gradients import (
     max_speed,
     piv_noise,
 )
-from orientflow.kinematics import Kinematics, derivative
+from orientflow.kinematics import Kinematics
 
 
 @pytest.fixture(scope="module")

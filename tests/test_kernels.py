@@ -13,7 +13,7 @@ import pytest
 
 import orientflow as of
 from orientflow.schemes import kernels
-from orientflow.schemes.batch import solve_batch
+from orientflow.schemes.march import solve_batch
 
 needs_numba = pytest.mark.skipif(not kernels.enabled(), reason="numba absent or disabled")
 
@@ -143,7 +143,7 @@ def test_with_numba_disabled_everything_runs_on_the_numpy_path(tmp_path):
         import numpy as np
         import orientflow as of
         from orientflow.schemes import kernels
-        from orientflow.schemes.batch import solve_batch
+        from orientflow.schemes.march import solve_batch
         assert not kernels.enabled()
         scene = of.kinematic_hopper(nx=20, ny=25, spacing=6.9)
         for name in of.SCHEMES:
@@ -177,7 +177,7 @@ def test_compiled_realisability_check_agrees_with_the_numpy_check(random_A):
     A[:50] = 0.5 * (A[:50] + np.swapaxes(A[:50], -1, -2))
     A[7, 0, 0] = np.nan
     states = PlanarSpace().pack(A)
-    from orientflow.schemes.kernels_shared import planar_realisability
+    from orientflow.schemes.kernels.shared import planar_realisability
 
     failing, trace_error, smallest, largest = planar_realisability(states, 1e-8)
     reference = check_realisable(PlanarSpace().unpack(states))
@@ -218,12 +218,12 @@ def test_kernel_cache_is_keyed_on_every_kernel_source(tmp_path, monkeypatch):
     for source in kernels._kernel_sources():
         copies.append(tmp_path / source.name)
         copies[-1].write_bytes(source.read_bytes())
-    assert any(copy.name == "kernels_shared.py" for copy in copies)
+    assert any(copy.name == "shared.py" for copy in copies)
     monkeypatch.setattr(kernels, "_kernel_sources", lambda: copies)
     folder = kernels.cache_directory()
     assert os.path.dirname(folder) == str(tmp_path / "cache")
     assert os.path.basename(folder).startswith("orientflow-")
-    helper = tmp_path / "kernels_shared.py"
+    helper = tmp_path / "shared.py"
     helper.write_bytes(helper.read_bytes() + b"\n# an edited helper\n")
     assert kernels.cache_directory() != folder
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from orientflow import kinematic_hopper
-from orientflow.kinematics import BACKWARD, FORWARD, Kinematics, derivative, derivative_matrix
+from orientflow.derivatives import BACKWARD, FORWARD, derivative, derivative_matrix
+from orientflow.kinematics import Kinematics
 
 
 def test_edge_stencils_are_exact_on_quadratics():

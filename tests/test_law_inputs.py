@@ -10,10 +10,9 @@ import pytest
 
 import orientflow
 from orientflow.errors import ConfigError
-from orientflow.laws import INPUTS, FlowRow, Law, LinearZeta, Nadler, Parameter
+from orientflow.laws import INPUTS, FlowRow, Law
 from orientflow.laws.inputs import UndeclaredInputError
 from orientflow.scenes.hopper import kinematic_hopper
-from orientflow.tensors import zeta
 
 SCHEMES = [("semi_lagrangian", False), ("semi_lagrangian", True), ("implicit", False),
            ("crank_nicolson", False)]
@@ -125,77 +124,3 @@ def test_a_flow_law_evaluated_without_kinematics_says_so():
     with pytest.raises(UndeclaredInputError, match="'flow_type' but this evaluation has no "
                                                    "kinematics"):
         FlowType()(0.6, np.eye(3) / 3)
-
-
-# -- the old contract --------------------------------------------------------------------
-class OldNadler(Law):
-    """Nadler as the old code wrote it (depends_on_A = False, evaluate(r_g, A))."""
-
-    parameters = {}
-    depends_on_A = False
-
-    def evaluate(self, r_g, A):
-        lam = 2.0 / np.pi * np.arctan(5.5 * r_g)
-        psi = 0.85 * np.exp(-4.0 * r_g**2)
-        return np.asarray(lam), np.asarray(psi)
-
-
-class OldLinearZeta(Law):
-    """LinearZeta as the old code wrote it."""
-
-    parameters = LinearZeta.parameters
-    depends_on_A = True
-
-    def evaluate(self, r_g, A):
-        ordering = zeta(A)
-        v = self.values
-        lam = (v["lam_a"] - v["lam_b"]) * r_g * ordering
-        lam += v["lam_b"] * r_g
-        psi = (v["psi_a"] - v["psi_b"]) * abs(r_g) * ordering
-        psi += v["psi_b"] * abs(r_g) + v["psi_c"]
-        return lam, psi
-
-
-class OldSaturatingZeta(Law):
-    """The example plugin's law as the old code wrote it."""
-
-    parameters = {"lam_a": Parameter(1.83, 0.0, 10.0), "lam_b": Parameter(0.0, -5.0, 5.0),
-                  "psi_a": Parameter(0.85, 1e-3, 5.0), "psi_r": Parameter(4.0, 0.0, 20.0),
-                  "psi_b": Parameter(0.0, -0.99, 5.0)}
-    depends_on_A = True
-
-    def evaluate(self, r_g, A):
-        v = self.values
-        disorder = (1.0 - zeta(A)) ** 2
-        lam = np.tanh(r_g * (v["lam_a"] + v["lam_b"] * disorder))
-        psi = v["psi_a"] * np.exp(-v["psi_r"] * r_g**2) * (1.0 + v["psi_b"] * disorder)
-        return lam, psi
-
-
-def _pairs():
-    pairs = [(Nadler(), OldNadler()), (LinearZeta(), OldLinearZeta())]
-    try:
-        from orientflow_saturating_law import SaturatingZeta
-    except ImportError:  # the plugin is installed by tasks.sh setup
-        return pairs
-    return pairs + [(SaturatingZeta(lam_b=0.5, psi_b=0.3),
-                     OldSaturatingZeta(lam_b=0.5, psi_b=0.3))]
-
-
-@pytest.mark.parametrize("scheme, compiled", SCHEMES)
-def test_shipped_laws_are_bit_identical_to_the_old_contract(scene, scheme, compiled):
-    for new, old in _pairs():
-        assert new.depends_on_A == old.depends_on_A
-        a = orientflow.solve(scene, new, scheme, exact_gradient=True, on_failure="mask",
-                             compiled=compiled).A
-        b = orientflow.solve(scene, old, scheme, exact_gradient=True, on_failure="mask",
-                             compiled=compiled).A
-        assert np.array_equal(a, b, equal_nan=True), (new.name, scheme, compiled)
-
-
-def test_old_contract_reading_A_without_saying_so_fails_loudly(scene):
-    class Forgot(OldLinearZeta):
-        depends_on_A = False
-
-    with pytest.raises(UndeclaredInputError, match="reads A but says depends_on_A = False"):
-        orientflow.solve(scene, Forgot(), exact_gradient=True)

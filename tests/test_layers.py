@@ -22,12 +22,27 @@ FACADE = "orientflow"
 NUMERICS, IMAGING, FITTING, EXPERIMENT, INTERFACES = 1, 1.5, 2, 3, 4
 LAYER_NAMES = {NUMERICS: "numerics", IMAGING: "imaging", FITTING: "fitting",
                EXPERIMENT: "experiment", INTERFACES: "interfaces"}
+# The numerics' own sub-layers, bottom up (each imports only its own or lower ones):
+# foundations, tensors and projections, velocity fields (noise, estimators, derivative
+# matrices, Kinematics), scenes as plain data and their files, laws, the march (schemes and
+# the Solution it returns), what is computed from solutions (scores, references), and the
+# synthetic scene generation on top (it calls the solver).
+NUMERICS_SUBLAYERS = {
+    1.0: ("errors", "isolation", "lifetime", "version"),
+    1.05: ("tensors", "projections"),
+    1.1: ("derivatives", "gradients", "kinematics"),
+    1.15: ("scenes",),
+    1.2: ("laws",),
+    1.25: ("schemes", "solution"),
+    1.3: ("scores", "reference", "homogeneous"),
+    1.35: ("scenes.generate", "scenes.generate_axisymmetric", "scenes.truth"),
+}
+SUBLAYER_NAMES = {1.0: "foundations", 1.05: "tensors", 1.1: "velocity", 1.15: "scenes",
+                  1.2: "laws", 1.25: "schemes", 1.3: "scores", 1.35: "synthetic scenes"}
 # Module (or package) -> layer; a module belongs to the longest prefix that names it.
 LAYERS = {
-    **{f"orientflow.{name}": NUMERICS for name in (
-        "errors", "isolation", "lifetime", "version", "tensors", "projections", "gradients",
-        "kinematics", "solution", "scores", "reference", "homogeneous", "laws", "schemes",
-        "scenes")},
+    **{f"orientflow.{name}": sublayer for sublayer, names in NUMERICS_SUBLAYERS.items()
+       for name in names},
     "orientflow.imaging": IMAGING,
     "orientflow.optimizers": FITTING,
     "orientflow.fitting": FITTING,
@@ -37,6 +52,13 @@ LAYERS = {
         "law_template")},
     FACADE: INTERFACES,
 }
+
+
+def layer_name(layer: float) -> str:
+    """``numerics/velocity`` for a numerics sub-layer, else the layer's name."""
+    if layer in SUBLAYER_NAMES:
+        return f"numerics/{SUBLAYER_NAMES[layer]}"
+    return LAYER_NAMES[layer]
 
 
 def module_name(path: Path, root: Path = PACKAGE) -> str:
@@ -106,15 +128,15 @@ def check_module(source: str, module: str, *, is_package: bool = False,
     found = []
     for line, target in imported_modules(source, module, is_package=is_package, root=root):
         if target == FACADE and own <= FITTING:
-            found.append(Violation(module, line, target, f"a {LAYER_NAMES[own]} module imports "
+            found.append(Violation(module, line, target, f"a {layer_name(own)} module imports "
                                    "the package facade; import the defining module"))
             continue
         theirs = layer_of(target)
         if theirs is None:
             found.append(Violation(module, line, target, "no layer claims the imported module"))
         elif theirs > own:
-            found.append(Violation(module, line, target, f"{LAYER_NAMES[own]} imports "
-                                   f"{LAYER_NAMES[theirs]}, a higher layer"))
+            found.append(Violation(module, line, target, f"{layer_name(own)} imports "
+                                   f"{layer_name(theirs)}, a higher layer"))
     return found
 
 
@@ -133,7 +155,8 @@ def test_every_module_imports_only_its_own_layer_or_below():
 def test_every_layer_has_modules_and_every_module_a_layer():
     names = [module_name(path) for path in _modules()]
     assert all(layer_of(name) is not None for name in names)
-    assert {layer_of(name) for name in names} == set(LAYER_NAMES)
+    assert {layer_of(name) for name in names} == set(LAYER_NAMES) - {NUMERICS} | set(
+        SUBLAYER_NAMES)
 
 
 # -- the checker itself catches what it is for ----------------------------------------------
@@ -158,6 +181,14 @@ def test_every_layer_has_modules_and_every_module_a_layer():
      "orientflow.fitting.driver"),
     ("orientflow.scenes.io", "from orientflow.imaging.stack import read_stack\n",
      "orientflow.imaging.stack"),
+    # inside the numerics: a scene computing with the march, the velocity layer typing a
+    # scene, a scene reading a law; the synthetic generators may call the solver
+    ("orientflow.scenes.scene", "def f():\n    from orientflow.schemes.march import solve\n",
+     "orientflow.schemes.march"),
+    ("orientflow.gradients", "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+     "    from orientflow.scenes.scene import Scene\n", "orientflow.scenes.scene"),
+    ("orientflow.scenes.hopper", "from orientflow.laws.nadler import Nadler\n",
+     "orientflow.laws.nadler"),
 ])
 def test_the_checker_catches_a_synthetic_back_edge(module, source, imported):
     (violation,) = check_module(source, module)
@@ -171,3 +202,5 @@ def test_the_checker_accepts_downward_and_same_layer_imports():
     assert check_module("import orientflow\nfrom orientflow import solve\n",
                         "orientflow.compare") == []
     assert check_module("", "orientflow.unclaimed")[0].reason.startswith("no layer")
+    assert check_module("from orientflow.schemes.march import solve\n",
+                        "orientflow.scenes.generate") == []

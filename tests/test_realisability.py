@@ -143,7 +143,7 @@ def test_reaction_step_of_realisable_states_is_realisable(seed, n, aligned, log_
     np.testing.assert_allclose(unclamped, values, rtol=0, atol=1e-10)
     np.testing.assert_allclose(values[0] + values[2] + values[3], 1.0, atol=1e-13)
     if kernels.enabled():
-        from orientflow.schemes.kernels_semi_lagrangian import react as compiled_react
+        from orientflow.schemes.kernels.semi_lagrangian import react as compiled_react
 
         work = np.empty((6, 4, 4))
         ours = np.array([compiled_react(*s[:, k], lam, psi, *gradient_t[:, k], dev_t[k], work)

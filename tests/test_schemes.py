@@ -14,7 +14,7 @@ from orientflow import (
     solve,
 )
 from orientflow.schemes import SCHEMES, make_scheme
-from orientflow.schemes.march import _Rows
+from orientflow.schemes.numpy_march import _Rows
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import PlanarSpace
 
@@ -309,11 +309,11 @@ def test_general_space_newton_agrees_with_fsolve_in_3d(random_A):
 
 
 def test_preparing_rows_in_chunks_changes_nothing(monkeypatch):
-    from orientflow.schemes import march
+    from orientflow.schemes import numpy_march
 
     scene = small_hopper(2.0)  # 13 rows
     whole = solve(scene, LinearZeta(), "implicit")
-    monkeypatch.setattr(march, "_CHUNK_ROWS", 5)
+    monkeypatch.setattr(numpy_march, "_CHUNK_ROWS", 5)
     chunked = solve(scene, LinearZeta(), "implicit")
     np.testing.assert_array_equal(whole.A, chunked.A)
     assert whole.diagnostics.newton_iterations == chunked.diagnostics.newton_iterations

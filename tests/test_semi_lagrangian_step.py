@@ -98,7 +98,7 @@ def test_one_reaction_step_is_exact_at_any_step_length(flow):
 
 @pytest.mark.skipif(not kernels.enabled(), reason="numba absent or disabled")
 def test_compiled_reaction_step_is_the_numpy_step():
-    from orientflow.schemes import kernels_semi_lagrangian as compiled
+    from orientflow.schemes.kernels import semi_lagrangian as compiled
 
     assert compiled.EXPONENTIAL_NORM == sl.EXPONENTIAL_NORM
     assert compiled.MAX_SQUARINGS == sl.MAX_SQUARINGS

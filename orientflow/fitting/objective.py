@@ -168,11 +168,11 @@ def _outcome(task: _SceneTask, scene: Scene, index: int, solution: Solution | Ex
 def _evaluate_tasks(task: _SceneTask, pairs: list[Pair], residuals: bool = False
                     ) -> list[Outcome]:
     """The :class:`Outcome` of every ``(law, scene index, fraction)`` pair, the solves
-    marched together by :func:`~orientflow.schemes.batch.solve_batch` (bit-identical to
+    marched together by :func:`~orientflow.schemes.march.solve_batch` (bit-identical to
     separate solves; it batches what its scheme and grids allow and solves the rest one by
     one), with the compiled kernels where the scheme has them: a fit's many solves repay
     loading them."""
-    from orientflow.schemes.batch import solve_batch
+    from orientflow.schemes.march import solve_batch
 
     if not pairs:
         return []

@@ -25,7 +25,6 @@ from orientflow.laws.inputs import (
     FlowRow,
     LawInputs,
     check_declared,
-    guarded_tensor,
 )
 from orientflow.lifetime import law_time_limit_s, time_limit
 
@@ -78,20 +77,14 @@ class Law(ABC):
     The constructor takes the parameters as keyword arguments, so ``MyLaw(alpha=0.3)`` and
     a Hydra config ``{_target_: ..., alpha: 0.3}`` both work; read them as
     ``self.values["alpha"]`` or ``self.alpha``.
-
-    The old contract (``depends_on_A`` and ``evaluate(r_g, A)``, no ``inputs``) still
-    works: ``depends_on_A = True`` reads ``("r_g", "A")``; ``depends_on_A = False`` reads
-    ``r_g`` only, and such a law that touches ``A`` fails at its first evaluation with a
-    message saying what to declare (it used to see the isotropic tensor without a word).
     """
 
     parameters: ClassVar[dict[str, Parameter]] = {}
     inputs: ClassVar[tuple[str, ...] | None] = None
-    # Derived from ``inputs`` for laws of the current contract (do not set both).
+    # Derived from ``inputs`` (do not set them).
     depends_on_A: ClassVar[bool] = False
     depends_on_flow: ClassVar[bool] = False
     declared_inputs: ClassVar[frozenset[str]] = frozenset({"r_g"})
-    _legacy: ClassVar[bool] = False
     _plugin: ClassVar[bool] = False  # defined outside orientflow: its calls have a time limit
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
@@ -104,14 +97,6 @@ class Law(ABC):
             cls.declared_inputs = check_declared(cls.__name__, cls.inputs)
             cls.depends_on_A = bool(cls.declared_inputs & ORIENTATION_INPUTS)
             cls.depends_on_flow = bool(cls.declared_inputs & FLOW_INPUTS)
-            cls._legacy = False
-        elif cls.evaluate is not Law.evaluate:
-            cls._legacy = True
-            # Concrete: the old contract implements evaluate (assigned before ABC counts the
-            # abstract methods, so such a law can be instantiated).
-            cls.compute = _legacy_compute  # type: ignore[method-assign]
-            cls.declared_inputs = frozenset({"r_g", "A"} if cls.depends_on_A else {"r_g"})
-            cls.depends_on_flow = False
 
     def __init__(self, **values: float) -> None:
         unknown = set(values) - set(self.parameters)
@@ -172,7 +157,7 @@ class Law(ABC):
         for a law that reads no orientation) and the row's kinematics ``flow``.
 
         Both outputs broadcast over A's leading axes; a law of r_g alone may return scalars.
-        Laws of the current contract implement :meth:`compute` instead of this.
+        A law implements :meth:`compute`; this builds its inputs.
         """
         return self.compute(LawInputs(self.name, self.declared_inputs, r_g, A, flow))
 
@@ -185,11 +170,6 @@ class Law(ABC):
 
     def _call(self, r_g: float, A: np.ndarray | None, flow: FlowRow | None
               ) -> tuple[np.ndarray, np.ndarray]:
-        if self._legacy:
-            if not self.depends_on_A:
-                shape = () if A is None else np.shape(A)[:-2]
-                A = guarded_tensor(self.name, shape)
-            return self.evaluate(r_g, A)
         return self.evaluate(r_g, A, flow)
 
     def eq320_violation(self, r_g_values: Sequence[float]) -> float:
@@ -216,11 +196,6 @@ class Law(ABC):
     def __repr__(self) -> str:
         inner = ", ".join(f"{k}={v:.6g}" for k, v in self.values.items())
         return f"{self.name}({inner})"
-
-
-def _legacy_compute(self: Law, x: LawInputs) -> tuple[np.ndarray, np.ndarray]:
-    """:meth:`Law.compute` of a law of the old contract: its ``evaluate(r_g, A)``."""
-    return self.evaluate(x.r_g, x.A if self.depends_on_A else None)
 
 
 def eq320_excess(lam: np.ndarray, psi: np.ndarray, r_g: float) -> np.ndarray:

@@ -145,26 +145,3 @@ class LawInputs:
         trace = a11 + a22
         spread = np.sqrt((a11 - a22) ** 2 + 4.0 * a12**2)
         return np.where(trace > 0.0, spread / np.where(trace > 0.0, trace, 1.0), 0.0)
-
-
-def guarded_tensor(law_name: str, shape: tuple[int, ...] = ()) -> np.ndarray:
-    """Isotropic tensors ``(*shape, 3, 3)`` that raise on any use: what a law of the old
-    contract that says ``depends_on_A = False`` is evaluated at, so that one reading A fails
-    at its first evaluation instead of silently seeing the isotropic tensor."""
-    guarded = np.broadcast_to(ISOTROPIC, (*shape, 3, 3)).copy().view(_Guarded)
-    guarded.law_name = law_name
-    return guarded
-
-
-class _Guarded(np.ndarray):
-    law_name = "?"
-
-    def _fail(self, *args, **kwargs):
-        raise UndeclaredInputError(
-            f"law {self.law_name} reads A but says depends_on_A = False (the old contract, "
-            "under which it would silently see the isotropic tensor); declare the inputs it "
-            "reads, e.g. inputs = ('r_g', 'zeta'), or set depends_on_A = True "
-            "(see orientflow.laws.Law)")
-
-    __getitem__ = __array_ufunc__ = __array_function__ = __float__ = __array__ = _fail
-    __iter__ = __len__ = _fail

@@ -34,11 +34,16 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.gradients import piv_noise
 from orientflow.laws.base import Law
 from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
 from orientflow.scenes.hopper import RICE_R_G, inlet_orientation, kinematic_hopper
+from orientflow.scenes.importers import from_arrays
+from orientflow.scenes.io import save_scene
 from orientflow.scenes.scene import THESIS_WINDOW, Scene, SceneError
 from orientflow.scenes.truth import SceneTruth
+from orientflow.schemes.march import solve
+from orientflow.version import __version__
 
 GENERATOR_VERSION = 2
 NOISE_SIGMA = 0.02
@@ -172,16 +177,12 @@ def synthesize(
     the 3D truth are kept in ``validation``; ``grad_exact`` is set only when the velocity is
     clean (an exact gradient of a noisy field does not exist).
     """
-    from orientflow.gradients import piv_noise
-    from orientflow.scenes.importers import from_arrays
-    from orientflow.schemes.march import solve
-
     if inlet_from not in ("measurement", "truth"):
         raise ValueError(f"inlet_from must be 'measurement' or 'truth', got {inlet_from!r}")
     name = name or f"{grain.key}_{outlet_width:g}mm"
     clean = hopper_scene(grain, outlet_width, 1, name, wall_friction)
     fine = hopper_scene(grain, outlet_width, refinement, None, wall_friction)
-    solution = solve(fine, truth, truth_scheme, exact_gradient=True)
+    solution = solve(fine, truth, truth_scheme, exact_gradient=True, on_failure="raise")
     A_truth = solution.A[::refinement, ::refinement]
     Q = from_symmetry_axis(traceless_form(project_2d(A_truth)), grain.r_g, convention)
     rng = np.random.default_rng(seed)
@@ -289,8 +290,6 @@ def analytic_twin(truth: Law, r_g: float = RICE_R_G, *, refinement: int = TRUTH_
         ``A_truth`` ``(ny, nx, 3, 3)`` is for validation only (drop it before saving to
         mimic a measurement).
     """
-    from orientflow.schemes.march import solve
-
     coarse = kinematic_hopper(r_g=r_g, **hopper_options)
     nx, ny = coarse.shape[1], coarse.shape[0]
     spacing = coarse.dx
@@ -299,7 +298,8 @@ def analytic_twin(truth: Law, r_g: float = RICE_R_G, *, refinement: int = TRUTH_
     fine = kinematic_hopper(r_g=r_g, nx=(nx - 1) * refinement + 1,
                             ny=(ny - 1) * refinement + 1, spacing=spacing / refinement,
                             window=None, **options)
-    A = solve(fine, truth, truth_scheme, exact_gradient=True).A[::refinement, ::refinement]
+    A = solve(fine, truth, truth_scheme, exact_gradient=True,
+              on_failure="raise").A[::refinement, ::refinement]
     Q = traceless_form(project_2d(A))
     arrays = {"x": coarse.x, "y": coarse.y, "u": coarse.u, "v": coarse.v,
               "Q11": Q[..., 0, 0], "Q12": Q[..., 0, 1], "r_g": np.array(r_g),
@@ -313,8 +313,6 @@ def synthetic_provenance(clean: Scene, generator: str, version: int) -> dict[str
     """The head of a synthetic scene's provenance: the analytic scene ``clean``'s (without
     its inlet entries, which the truth's replace), marked SYNTHETIC, and the generator
     (``module.function``, version ``version``) that made it."""
-    from orientflow.version import __version__
-
     provenance = {key: value for key, value in clean.provenance.items()
                   if not key.startswith("inlet_")}
     provenance.update({
@@ -344,8 +342,6 @@ def write_packaged(make: Callable[[str], Scene], names: Iterable[str], descripti
     """The command that rewrites packaged scene files: ``make(name)`` for every name given
     on the command line (default all of ``names``), into ``--out`` (default
     orientflow/data/), one ``<name>.h5`` each."""
-    from orientflow.scenes.io import save_scene
-
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--out", type=Path, default=Path(__file__).parents[1] / "data")
     parser.add_argument("names", nargs="*", default=list(names))

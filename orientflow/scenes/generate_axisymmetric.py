@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from orientflow.gradients import max_speed, piv_noise
 from orientflow.laws.base import Law
 from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
 from orientflow.scenes.generate import (
@@ -44,8 +45,10 @@ from orientflow.scenes.generate import (
     truth_law,
     write_packaged,
 )
+from orientflow.scenes.importers import from_arrays
 from orientflow.scenes.scene import Scene
 from orientflow.scenes.silo import SILO_WINDOW, kinematic_silo
+from orientflow.schemes.march import solve
 
 GENERATOR_VERSION = 1
 TRUTH_SCHEME = "crank_nicolson"
@@ -90,14 +93,10 @@ def synthesize_silo(grain: Grain, orifice_diameter: float, *, truth: Law, seed: 
     ``numpy.random.default_rng([seed, 1])``; ``velocity_noise_mm_s = 0`` keeps the clean
     velocity and its exact gradient.
     """
-    from orientflow.gradients import max_speed, piv_noise
-    from orientflow.scenes.importers import from_arrays
-    from orientflow.schemes.march import solve
-
     name = name or f"silo_{grain.key}_{orifice_diameter:g}mm"
     clean = silo_scene(grain, orifice_diameter, 1, name)
     fine = silo_scene(grain, orifice_diameter, TRUTH_REFINEMENT)
-    solution = solve(fine, truth, TRUTH_SCHEME, exact_gradient=True)
+    solution = solve(fine, truth, TRUTH_SCHEME, exact_gradient=True, on_failure="raise")
     A_truth = solution.A[::TRUTH_REFINEMENT, ::TRUTH_REFINEMENT]
     Q = from_symmetry_axis(traceless_form(project_2d(A_truth)), grain.r_g, convention)
     noise = noise_sigma * np.random.default_rng(seed).standard_normal((*clean.shape, 2))

@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import reason
+from orientflow.isolation import run_isolated
+from orientflow.scenes import importers
 from orientflow.scenes.scene import MAX_NODES, Scene, SceneError, check_name
 
 FORMAT = "orientflow-scene"
@@ -463,8 +465,6 @@ def load_scene(name_or_path: str | os.PathLike, **import_options: Any) -> Scene:
     text = os.fspath(name_or_path)
     suffix = Path(text).suffix.lower()
     if suffix in (".mat", ".npz"):
-        from orientflow.scenes import importers
-
         reader = importers.from_mat if suffix == ".mat" else importers.from_npz
         return reader(text, **import_options)
     if import_options:
@@ -490,8 +490,6 @@ def load_scene_isolated(name_or_path: str | os.PathLike, timeout_s: float | None
     (the app and ``orientflow-scenes`` read files this way): a hostile file that makes the
     HDF5 or MATLAB reader hang or crash becomes a :class:`SceneError`.
     """
-    from orientflow.isolation import run_isolated
-
     if os.fspath(name_or_path) in PACKAGED_SCENES:
         return load_scene(name_or_path, **import_options)
     return run_isolated(load_scene, name_or_path, timeout_s=timeout_s or LOAD_TIMEOUT_S,

@@ -24,6 +24,7 @@ import numpy as np
 
 from orientflow.errors import OrientflowError
 from orientflow.lifetime import command
+from orientflow.scenes.importers import read_mapping
 from orientflow.scenes.io import (
     ALL_PACKAGED_SCENES,
     describe,
@@ -99,8 +100,6 @@ def _import_options(args: argparse.Namespace) -> dict[str, Any]:
     options: dict[str, Any] = {}
     mapping: dict[str, str] = {}
     if args.mapping:
-        from orientflow.scenes.importers import read_mapping
-
         mapping.update(read_mapping(args.mapping))
     for item in args.map or []:
         key, sep, value = item.partition("=")

@@ -27,7 +27,7 @@ class BandedRowSolver:
 
     Args:
         dx_matrix: ``(nx, nx)`` sparse matrix of d/dx (1/mm), e.g.
-            :func:`orientflow.kinematics.derivative_matrix`.
+            :func:`orientflow.derivatives.derivative_matrix`.
         m: unknowns per node (the state space's ``m``).
 
     Attributes:

@@ -19,6 +19,7 @@ from typing import Any, ClassVar, Generic, TypeVar
 
 import numpy as np
 
+from orientflow.schemes import kernels
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import PreparedRow, RowCoefficients, RowData
 
@@ -51,7 +52,7 @@ class Scheme(ABC, Generic[StateT]):
     or ``Scheme[YourState]`` and set or implement:
 
     - ``name``: the name ``scheme=...`` selects it by (add the class to
-      :data:`orientflow.schemes.march.SCHEMES`); ``order`` (in y) and ``implicit``.
+      :data:`orientflow.schemes.registry.SCHEMES`); ``order`` (in y) and ``implicit``.
     - :meth:`step` ``(problem, s_old, old, new, h, state) -> (StepResult, state)``: the new
       state ``(nx, m)`` of the row ``new`` from ``s_old`` on the row ``old``, ``h`` mm above.
       ``old`` and ``new`` are :class:`~orientflow.schemes.spaces.PreparedRow` pairs
@@ -65,7 +66,7 @@ class Scheme(ABC, Generic[StateT]):
       remembers.  The driver passes each step's returned state to the next step.
     - optionally :meth:`restart` (what to keep when the next step starts on re-prepared row
       data), :meth:`prepare` (per-row data other than the state space's), :meth:`options`
-      (settings recorded in artifacts) and :meth:`compiled_step` (compiled kernels).
+      (settings recorded in artifacts); :attr:`kernel` names compiled code, if any.
 
     The constructor takes the scheme's options as keyword arguments (``scheme.<option>=...``).
     """
@@ -73,6 +74,9 @@ class Scheme(ABC, Generic[StateT]):
     name: ClassVar[str] = ""
     order: ClassVar[int] = 1
     implicit: ClassVar[bool] = False
+    # The module of orientflow.schemes.kernels with this scheme's compiled step on the planar
+    # space (its STAGES and FUSED), or None: the driver then marches with ``step``.
+    kernel: ClassVar[str | None] = None
 
     def __init_subclass__(cls, **class_attributes: Any) -> None:
         """``class Implicit(Theta, name="implicit", order=1, theta=1.0)`` sets those class
@@ -114,17 +118,13 @@ class Scheme(ABC, Generic[StateT]):
         """The scheme's settings, for artifacts."""
         return {}
 
-    def compiled_step(self) -> tuple[Any, ...] | None:
-        """The compiled batch step of this scheme on the planar space, or None: then the
-        driver marches with ``step``.
-
-        A tuple of stage kernels with the signature of
-        :func:`orientflow.schemes.kernels_explicit.explicit_step` (the last stage returns the
-        count of diverged problems, the others 0); the driver evaluates a law that depends on
-        A before each stage at that stage's input states.  See
-        :mod:`orientflow.schemes.kernels`.
-        """
-        return None
+    def compiled_step(self) -> kernels.CompiledStep | None:
+        """The compiled batch step named by :attr:`kernel`, or None (no kernel, numba absent
+        or switched off): then the driver marches with ``step``.  See
+        :mod:`orientflow.schemes.kernels`."""
+        if self.kernel is None or not kernels.enabled():
+            return None
+        return kernels.load(self.kernel)
 
 
 class StatelessScheme(Scheme[None]):

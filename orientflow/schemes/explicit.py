@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from orientflow.schemes.base import StatelessScheme, StepResult
@@ -19,19 +17,11 @@ class Explicit(StatelessScheme):
 
     name = "explicit"
     order = 1
+    kernel = "explicit"
 
     def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
              new: PreparedRow, h: float, state: None) -> tuple[StepResult, None]:
         return StepResult(s_old + h * problem.G(s_old, *old)), None
-
-    def compiled_step(self) -> tuple[Any, ...] | None:
-        from orientflow.schemes import kernels
-
-        if not kernels.enabled():
-            return None
-        from orientflow.schemes.kernels_explicit import explicit_step
-
-        return (explicit_step,)
 
 
 class Heun(StatelessScheme):

@@ -39,8 +39,9 @@ from typing import ClassVar
 import numpy as np
 from scipy import sparse
 
+from orientflow.derivatives import derivative_matrix
 from orientflow.errors import ConfigError, SceneError
-from orientflow.kinematics import PlanarRates, derivative_matrix
+from orientflow.kinematics import PlanarRates
 from orientflow.schemes.banded import BandedRowSolver
 from orientflow.schemes.base import Scheme, StepResult
 from orientflow.schemes.problem import Parameters, RowProblem
@@ -54,7 +55,7 @@ def x_derivative_matrix(n: int, spacing: float, order: int) -> sparse.csr_matrix
     """``(n, n)`` matrix of d/dx on ``n`` nodes spaced ``spacing`` mm, order 2 or 4.
 
     Order 4 uses the five-point central stencil where it fits (nodes 2 .. n-3) and the
-    second-order stencils of :func:`orientflow.kinematics.derivative_matrix` elsewhere.
+    second-order stencils of :func:`orientflow.derivatives.derivative_matrix` elsewhere.
     """
     second = derivative_matrix(n, spacing)
     if order == 2:

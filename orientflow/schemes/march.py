@@ -1,207 +1,43 @@
-"""The driver: march a scheme from the inlet row down, and own masks and failure policy."""
+"""The driver of the march: :func:`solve_batch` solves many problems, :func:`solve` one.
+
+:func:`solve_batch` prepares every ``(scene, law)`` problem
+(:func:`~orientflow.schemes.numpy_march.set_up`), then marches the problems whose scheme
+names compiled code (``Scheme.kernel``) on the planar space and that share ``(ny, nx,
+substeps)`` together in one compiled march
+(:func:`~orientflow.schemes.compiled_march.march_compiled`), and every other problem alone
+with the scheme's numpy step (:func:`~orientflow.schemes.numpy_march.march_numpy`).  Each
+problem's nodes see exactly the arithmetic of a separate solve, so a batch is bit-identical
+to separate solves (tested).  :func:`solve` is the batch driver on one problem.  The failure
+policy is :mod:`orientflow.schemes.policy`, the options :mod:`orientflow.schemes.options`.
+"""
 
 from __future__ import annotations
 
-import dataclasses
-import time
-from dataclasses import dataclass
-from typing import Any, TypeVar
+from collections.abc import Sequence
+from typing import Any
 
-import numpy as np
-
-from orientflow.errors import ConfigError, SolverError
-from orientflow.gradients import max_speed
-from orientflow.kinematics import Kinematics
+from orientflow.errors import SolverError
 from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
+from orientflow.schemes import kernels
 from orientflow.schemes.base import Scheme
-from orientflow.schemes.explicit import Explicit, Heun
-from orientflow.schemes.fsolve import ImplicitFsolve
-from orientflow.schemes.implicit import CrankNicolson, Implicit
-from orientflow.schemes.linearised import CrankNicolsonLinear, ImplicitLinear
+from orientflow.schemes.compiled_march import march_compiled
+from orientflow.schemes.numpy_march import Setup, march_numpy, set_up
 from orientflow.schemes.options import SolveOptions
-from orientflow.schemes.problem import RowProblem
-from orientflow.schemes.semi_lagrangian import SemiLagrangian, departure_points, midpoint_guess
-from orientflow.schemes.spaces import PreparedRow, RowCoefficients, Space, choose_space
-from orientflow.solution import Diagnostics, Solution
-from orientflow.tensors import REALISABILITY_TOLERANCE, Realisability, check_realisable
+from orientflow.schemes.registry import make_scheme
+from orientflow.schemes.spaces import PlanarSpace
+from orientflow.solution import Solution
 
-SCHEMES: dict[str, type[Scheme[Any]]] = {
-    cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
-                              ImplicitLinear, CrankNicolsonLinear, SemiLagrangian)
-}
+Problem = tuple[Scene, Law] | tuple[Scene, Law, dict[str, Any]]
+DEFAULT_SCHEME = "semi_lagrangian"
 
 
+def has_compiled_step(stepper: Scheme) -> bool:
+    """Whether ``stepper``'s class names compiled code (asking imports nothing)."""
+    return type(stepper).kernel is not None
 
 
-class _FailurePolicy:
-    """The two per-step tests of :func:`solve` beyond divergence, under ``on_failure``.
-
-    - A flowing node whose new state is not realisable (eigenvalue outside [0, 1], trace not
-      1, to ``REALISABILITY_TOLERANCE``) is a failure: ``"raise"`` stops naming the row and
-      column; ``"mask"`` holds it at the value above, marks it invalid and counts it.
-    - Dependence: a flowing node whose departure point ``x_j - h u_j / v_j`` on the row above
-      is nearest to an invalid node (failed, itself dependent, or stagnant) is marked
-      invalid and counted, under either policy (it is not a failure of the step: its value
-      is the march's, computed from data that cannot be trusted).  The nearest node is the
-      one the characteristic through the node comes from, so the mark follows the
-      characteristics downstream, as far as they carry the untrusted value, and does not
-      spread sideways with the width of a scheme's stencil.
-    """
-
-    def __init__(self, on_failure: str, scheme: str, scene: str, substeps: int,
-                 problem: RowProblem, diagnostics: Diagnostics) -> None:
-        self.raise_ = on_failure == "raise"
-        self.scheme, self.scene, self.substeps = scheme, scene, substeps
-        self.problem, self.diagnostics = problem, diagnostics
-        self.columns = np.arange(problem.nx)
-
-    def non_realisable(self, s_new: np.ndarray, s_old: np.ndarray, flowing: np.ndarray,
-                       row: int, substep: int = 0, inherited: np.ndarray | None = None
-                       ) -> np.ndarray:
-        """``(nx,)`` flowing nodes of ``s_new`` that are not realisable, held at ``s_old``.
-
-        Nodes in ``inherited`` (already marked dependent) are held too but counted as
-        dependent: they carry a failure from upstream (e.g. a non-realisable inlet node).
-        """
-        outside = self.problem.space.non_realisable(s_new, REALISABILITY_TOLERANCE) & flowing
-        if not outside.any():
-            return outside
-        if inherited is not None and not self.raise_:
-            s_new[outside & inherited] = s_old[outside & inherited]
-            outside &= ~inherited
-            if not outside.any():
-                return outside
-        column = int(np.argmax(outside))
-        smallest, largest = self.problem.space.eigenvalue_range(s_new[column:column + 1])
-        what = (f"{int(outside.sum())} node(s) not realisable, first at column {column} "
-                f"(eigenvalues in [{smallest[0]:.3g}, {largest[0]:.3g}])")
-        psi = np.broadcast_to(self.problem.parameters(s_old)[1], outside.shape)[column]
-        why = (f"; the law gives psi = {psi:.3g} < 0 there, which drives the model itself "
-               "out of the realisable set" if psi < 0 else "")
-        if self.raise_:
-            where = ("the inlet row" if row == 0 else
-                     f"stepping from row {row - 1} to row {row} (substep {substep + 1} of "
-                     f"{self.substeps})")
-            # The realisable scheme helps only where the law keeps psi >= 0; below that the
-            # law itself leaves the realisable set.
-            remedy = ("a law with psi >= 0 (thesis eq. 3.20) or " if psi < 0 else
-                      "scheme='semi_lagrangian' (realisable by construction for psi >= 0) or "
-                      if self.scheme != "semi_lagrangian" else "")
-            raise SolverError(
-                f"scheme {self.scheme!r} returned a non-realisable tensor {where} at column "
-                f"{column} of scene {self.scene!r}: {what}{why}; use {remedy}"
-                "on_failure='mask'")
-        self.diagnostics.non_realisable_nodes += int(outside.sum())
-        if row not in self.diagnostics.failed_rows:
-            self.diagnostics.failed_rows.append(row)
-        if s_new is not s_old:
-            s_new[outside] = s_old[outside]
-        return outside
-
-    def dependent(self, invalid_old: np.ndarray, row_old: RowCoefficients,
-                  row_new: RowCoefficients, h: float, candidates: np.ndarray) -> np.ndarray:
-        """``(nx,)`` candidate nodes whose departure point is nearest an invalid old node."""
-        if not invalid_old.any():
-            return np.zeros_like(candidates)
-        courant = h / self.problem.dx
-        u_v_new = row_new.u * row_new.inv_v
-        foot = departure_points(row_old.u * row_old.inv_v, u_v_new,
-                                midpoint_guess(u_v_new, courant), courant)
-        nearest = np.rint(foot).astype(np.intp)
-        dependent = invalid_old[nearest] & candidates
-        self.diagnostics.dependent_nodes += int(dependent.sum())
-        return dependent
-
-
-def make_scheme(scheme: str | Scheme[Any], **options: Any) -> Scheme[Any]:
-    """A scheme instance from its name (see ``SCHEMES``) and options, or the instance itself."""
-    if isinstance(scheme, Scheme):
-        return scheme
-    if scheme not in SCHEMES:
-        raise ConfigError(f"unknown scheme {scheme!r}; choose one of {sorted(SCHEMES)}")
-    return SCHEMES[scheme](**options)
-
-
-_Batch = TypeVar("_Batch")
-
-
-def _take(batch: _Batch, index: int) -> _Batch:
-    """The entry ``index`` of a dataclass whose array fields share leading axes."""
-    # Filled through __dict__: a frozen dataclass's __init__ costs more than the views.
-    entry = object.__new__(type(batch))
-    entry.__dict__.update({name: value[index] if isinstance(value, np.ndarray) else value
-                           for name, value in batch.__dict__.items()})
-    return entry
-
-
-# Grid rows whose coefficients are prepared together (the thesis grid's 119 in one go).
-_CHUNK_ROWS = 128
-
-
-class _Rows:
-    """Row coefficients at the grid rows and at fractional positions between them.
-
-    Coefficients are prepared vectorised: once for all grid rows, or, with substeps, once
-    per grid row for all of its fractional positions (L, u, v interpolated linearly in y).
-    """
-
-    def __init__(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, v_threshold: float,
-                 problem: RowProblem, substeps: int, scheme: Scheme[Any] | None = None,
-                 h: float = 0.0) -> None:
-        self.L, self.u, self.v, self.v_threshold = L, u, v, v_threshold
-        self.problem, self.substeps = problem, substeps
-        self.scheme, self.h = scheme, h
-        self._last: PreparedRow | None = None
-        self._last_index = -1
-        self._chunk: PreparedRow | None = None
-        self._chunk_rows = range(0)
-
-    def _prepare(self, L: np.ndarray, u: np.ndarray, v: np.ndarray, flowing: np.ndarray
-                 ) -> PreparedRow:
-        inv_v = np.where(flowing, 1.0 / np.where(flowing, v, 1.0), 0.0)
-        row = RowCoefficients(L=L, u=u, inv_v=inv_v, flowing=flowing)
-        data = (self.problem.prepare(row) if self.scheme is None
-                else self.scheme.prepare(self.problem, row, self.h))
-        return PreparedRow(row, data)
-
-    def _grid_row(self, i: int) -> PreparedRow:
-        # Grid rows are prepared in chunks: vectorised, with memory bounded on large grids.
-        if i not in self._chunk_rows:
-            self._chunk_rows = range(i, min(i + _CHUNK_ROWS, self.v.shape[0]))
-            rows = slice(self._chunk_rows.start, self._chunk_rows.stop)
-            self._chunk = self._prepare(self.L[rows], self.u[rows], self.v[rows],
-                                        self.v[rows] > self.v_threshold)
-        assert self._chunk is not None
-        row, prepared = self._chunk
-        k = i - self._chunk_rows.start
-        return PreparedRow(_take(row, k), _take(prepared, k))
-
-    def steps(self, i: int) -> list[PreparedRow]:
-        """``substeps + 1`` prepared rows from grid row ``i`` to row ``i + 1``."""
-        if self.substeps == 1:
-            first = (self._last if self._last is not None and self._last_index == i
-                     else self._grid_row(i))
-            pairs = [first, self._grid_row(i + 1)]
-            self._last, self._last_index = pairs[-1], i + 1
-            return pairs
-        f = np.linspace(0.0, 1.0, self.substeps + 1)
-        L = (1.0 - f)[:, None, None, None] * self.L[i] + f[:, None, None, None] * self.L[i + 1]
-        u = (1.0 - f)[:, None] * self.u[i] + f[:, None] * self.u[i + 1]
-        v = (1.0 - f)[:, None] * self.v[i] + f[:, None] * self.v[i + 1]
-        # Exact end points, so a grid row's coefficients do not depend on the substep count.
-        L[0], L[-1], u[0], u[-1], v[0], v[-1] = (self.L[i], self.L[i + 1], self.u[i],
-                                                 self.u[i + 1], self.v[i], self.v[i + 1])
-        # A node stagnant at either end row is held through the whole interval, so it keeps
-        # exactly the value of the row above (never stepped with a tiny interpolated v).
-        flowing = v > self.v_threshold
-        flowing[1:-1] &= flowing[0] & flowing[-1]
-        row, prepared = self._prepare(L, u, v, flowing)
-        return [PreparedRow(_take(row, k), _take(prepared, k))
-                for k in range(self.substeps + 1)]
-
-
-def solve(scene: Scene, law: Law, scheme: str | Scheme[Any] = "semi_lagrangian",
+def solve(scene: Scene, law: Law, scheme: str | Scheme[Any] = DEFAULT_SCHEME,
           options: SolveOptions | None = None, **overrides: Any) -> Solution:
     """March the steady orientation field of ``scene`` under ``law`` from the inlet row down.
 
@@ -223,242 +59,82 @@ def solve(scene: Scene, law: Law, scheme: str | Scheme[Any] = "semi_lagrangian",
         ConfigError: an unknown or invalid option, or an unknown scheme.
         SolverError: ``on_failure="raise"`` and a step failed.
     """
-    options = SolveOptions.of(options, **overrides)
-    stepper = make_scheme(scheme)
-    from orientflow.schemes import batch
-
-    work = scene.shape[0] * scene.shape[1] * options.substeps
-    if batch.use_compiled(stepper, work, options.space, options.compiled):
-        (outcome,) = batch.solve_batch([(scene, law)], stepper,
-                                       dataclasses.replace(options, compiled=True))
-        if isinstance(outcome, SolverError):
-            raise outcome
-        return outcome
-    return march_numpy(set_up(scene, law, stepper, options))
+    (outcome,) = solve_batch([(scene, law)], scheme, options, **overrides)
+    if isinstance(outcome, SolverError):
+        raise outcome
+    return outcome
 
 
-@dataclass
-class Setup:
-    """What a solve prepares before marching (shared by the numpy and compiled paths).
+def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,
+                options: SolveOptions | None = None, **overrides: Any
+                ) -> list[Solution | SolverError]:
+    """Solve every ``(scene, law[, own])`` problem with ``scheme`` and ``options``.
 
-    Attributes:
-        scene, law, stepper: the inputs.
-        kinematics: the velocity gradients; u, v: the velocity the march uses ``(ny, nx)``
-            (the gradient estimator's smoothed field), mm/s.
-        space: the state space; problem: the row equations.
-        constant_parameters: ``(lam, psi)`` of a law that does not depend on A, else None.
-        v_threshold: speed (mm/s) at or below which a node is stagnant.
-        stagnant, failed: ``(ny, nx)`` masks (failed: marked so far).
-        diagnostics: filled while marching; policy: the per-step failure tests.
-        h: step in y, mm; options: the solve's options.
+    Args:
+        problems: the problems; a problem's ``own`` mapping overrides, for that problem,
+            fields of ``options`` and (key ``"scheme"``) the scheme.
+        scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all (None:
+            the default of :func:`orientflow.solve`).
+        options: the :class:`SolveOptions` of every problem (None: the defaults);
+            ``compiled`` True or False uses the compiled kernels (where the scheme has them)
+            or not, None decides by :func:`orientflow.schemes.kernels.wanted` on each
+            group's size.
+        **overrides: fields of ``options`` to replace.
+
+    Returns:
+        One entry per problem, in order: its :class:`Solution`, or the :class:`SolverError`
+        that stopped it (``on_failure="raise"``); a failing problem never stops the others.
     """
-
-    scene: Scene
-    law: Law
-    stepper: Scheme[Any]
-    kinematics: Kinematics
-    u: np.ndarray
-    v: np.ndarray
-    space: Space
-    problem: RowProblem
-    constant_parameters: tuple[float, float] | None
-    v_threshold: float
-    stagnant: np.ndarray
-    failed: np.ndarray
-    diagnostics: Diagnostics
-    policy: _FailurePolicy
-    h: float
-    options: SolveOptions
-
-    @property
-    def substeps(self) -> int:
-        return self.options.substeps
-
-    @property
-    def on_failure(self) -> str:
-        return self.options.on_failure
-
-    @property
-    def divergence_bound(self) -> float:
-        return float(self.options.divergence_bound)
-
-    @property
-    def check(self) -> bool:
-        return bool(self.options.check)
-
-
-def set_up(scene: Scene, law: Law, stepper: Scheme[Any], options: SolveOptions) -> Setup:
-    """Prepare one solve (see :func:`solve` and :class:`SolveOptions`).
-
-    Raises:
-        SolverError: ``on_failure="raise"`` and a node exceeds ``max_courant``.
-    """
-    substeps, v_min, on_failure = options.substeps, options.v_min, options.on_failure
-    max_courant, space = options.max_courant, options.space
-    velocity_noise, stagnant_noise = options.velocity_noise, options.stagnant_noise
-    exact_gradient, gradient = options.exact_gradient, options.gradient
-    kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
-    # The velocity the march transports with: the estimator's smoothed field, so that the
-    # advection, the 1/v and the gradient describe one field.
-    u = scene.u if kinematics.u is None else kinematics.u
-    v = scene.v if kinematics.v is None else kinematics.v
-    noise = kinematics.noise_level if velocity_noise is None else float(velocity_noise)
-    state_space = choose_space(kinematics, scene.A_inlet, space)
-    ny, nx = scene.shape
-    problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx, L=kinematics.L)
-    v_threshold = max(v_min * float(np.max(v)), stagnant_noise * noise)
-    stagnant = v <= v_threshold
-    failed = np.zeros((ny, nx), dtype=bool)
-    diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
-                              space="planar" if state_space.m == 4 else "general")
-    diagnostics.gradient = dict(kinematics.settings)
-    diagnostics.velocity_noise_mm_s = noise
-    diagnostics.velocity_noise_fraction = noise / max(max_speed(scene.u, scene.v),
-                                                      np.finfo(float).tiny)
-    diagnostics.stagnant_threshold_mm_s = v_threshold
-    diagnostics.n_stagnant_below_noise = int(np.count_nonzero(
-        stagnant & (v > v_min * float(np.max(v)))))
-    h = scene.dy / substeps
-    courant = np.abs(u) / np.where(stagnant, np.inf, v) * h / scene.dx
-    diagnostics.max_courant = float(courant.max(initial=0.0))
-    if max_courant is not None and diagnostics.max_courant > max_courant:
-        beyond = courant > max_courant
-        row, column = (int(k) for k in np.argwhere(beyond)[0])
-        if on_failure == "raise":
-            raise SolverError(
-                f"scheme {stepper.name!r} on scene {scene.name!r}: the Courant number "
-                f"{courant[row, column]:.3g} at row {row}, column {column} exceeds "
-                f"max_courant={max_courant:g} ({int(beyond.sum())} node(s)); use more "
-                "substeps, an implicit scheme, or on_failure='mask'")
-        failed |= beyond
-    policy = _FailurePolicy(on_failure, stepper.name, scene.name, substeps, problem,
-                            diagnostics)
-    return Setup(scene, law, stepper, kinematics, u, v, state_space, problem,
-                 problem.constant_parameters, v_threshold, stagnant, failed, diagnostics,
-                 policy, h, options)
+    if scheme is None:
+        scheme = DEFAULT_SCHEME
+    shared = SolveOptions.of(options, **overrides)
+    compiled = shared.compiled
+    results: list[Solution | SolverError | None] = [None] * len(problems)
+    groups: dict[tuple, list[tuple[int, Setup]]] = {}
+    steppers: dict[tuple, Scheme] = {}
+    for index, problem in enumerate(problems):
+        scene, law = problem[0], problem[1]
+        own = dict(problem[2]) if len(problem) > 2 else {}
+        stepper = make_scheme(own.pop("scheme", scheme))
+        own.pop("compiled", None)  # one decision for the whole batch
+        solve_options = SolveOptions.of(shared, **own)
+        # Steppers of one class and settings are interchangeable: march them together.
+        key = (type(stepper), repr(sorted(stepper.options().items())))
+        stepper = steppers.setdefault(key, stepper)
+        try:
+            setup = set_up(scene, law, stepper, solve_options)
+        except SolverError as error:
+            results[index] = error
+            continue
+        if not has_compiled_step(stepper) or not isinstance(setup.space, PlanarSpace):
+            results[index] = _solve_one(setup)
+            continue
+        # Laws that do not depend on A march apart, in the fused compiled loop: the same
+        # kernels inlined there round differently in the last bit than called stepwise.
+        constant = setup.constant_parameters is not None
+        groups.setdefault((key, scene.shape, setup.substeps, constant), []).append(
+            (index, setup))
+    for (_, shape, substeps, _), members in groups.items():
+        stepper = members[0][1].stepper
+        work = len(members) * shape[0] * shape[1] * substeps
+        kernel = stepper.compiled_step() if kernels.wanted(work, compiled) else None
+        if kernel is None:
+            for index, setup in members:
+                results[index] = _solve_one(setup)
+            continue
+        outcomes = march_compiled([setup for _, setup in members], kernel)
+        for (index, _), outcome in zip(members, outcomes, strict=True):
+            results[index] = outcome
+    solved: list[Solution | SolverError] = []
+    for index, result in enumerate(results):
+        if result is None:
+            raise RuntimeError(f"solve_batch: problem {index} was not solved")
+        solved.append(result)
+    return solved
 
 
-def march_numpy(setup: Setup) -> Solution:
-    """March one prepared solve row by row with the scheme's numpy ``step``."""
-    scene, stepper, substeps = setup.scene, setup.stepper, setup.substeps
-    state_space, problem, diagnostics, h = setup.space, setup.problem, setup.diagnostics, setup.h
-    ny, nx = scene.shape
-    start = time.perf_counter()
-    rows = _Rows(setup.kinematics.L, setup.u, setup.v, setup.v_threshold, problem, substeps,
-                 stepper, h)
-    states = np.empty((ny, nx, state_space.m))
-    s = state_space.pack(scene.A_inlet)
-    states[0] = s
-    invalid = inlet_policy(setup, s)
-    state = stepper.init(problem, h)
-    for i in range(ny - 1):
-        steps = rows.steps(i)
-        if substeps > 1 and i > 0:
-            state = stepper.restart(problem, h, state)  # the interval's rows are new data
-        for k in range(substeps):
-            old, new = steps[k], steps[k + 1]
-            flowing = new.coefficients.flowing
-            problem.set_row(i, k / substeps)
-            result, state = stepper.step(problem, s, old, new, h, state)
-            diagnostics.newton_iterations += result.iterations
-            diagnostics.newton_iterations_max = max(diagnostics.newton_iterations_max,
-                                                    result.iterations)
-            s_new = result.s
-            if not flowing.all():
-                np.copyto(s_new, s, where=~flowing[:, None])
-            s, invalid = step_policy(setup, i, k, s, s_new, flowing, invalid,
-                                     old.coefficients, new.coefficients, result.converged,
-                                     result.message, result.column)
-        invalid = row_policy(setup, i, invalid)
-        states[i + 1] = s
-    return finish(setup, states, time.perf_counter() - start)
-
-
-def inlet_policy(setup: Setup, s: np.ndarray) -> np.ndarray:
-    """Inlet nodes that are not realisable (e.g. the thesis lift's A33 < 0) fall under the
-    policy like any other (raise naming the column, or marked with what they feed); returns
-    the invalid nodes ``(nx,)`` of the inlet state, which the first step starts from."""
-    setup.failed[0] |= setup.policy.non_realisable(s, s, flowing=~setup.stagnant[0], row=0)
-    return setup.failed[0] | setup.stagnant[0]
-
-
-def step_policy(setup: Setup, i: int, k: int, s: np.ndarray, s_new: np.ndarray,
-                flowing: np.ndarray, invalid: np.ndarray, row_old: RowCoefficients,
-                row_new: RowCoefficients, converged: bool = True, message: str = "",
-                column: int = -1) -> tuple[np.ndarray, np.ndarray]:
-    """The failure policy after one step from grid row ``i`` (substep ``k``): ``(s_new,
-    invalid)`` with diverged nodes held (or raised), non-realisable nodes held (or raised),
-    and the invalid nodes of the new state: failed, dependent (their characteristic comes
-    from an invalid node of ``invalid``) or not flowing."""
-    diagnostics, policy, h = setup.diagnostics, setup.policy, setup.h
-    divergence_bound, nx = setup.divergence_bound, s.shape[0]
-    largest = float(np.abs(s_new).max())
-    # NaN fails the comparison, so only a suspect row pays for the per-node check.
-    failed_here = np.zeros(nx, dtype=bool)
-    if not (converged and largest <= divergence_bound):
-        bad = ~np.all(np.isfinite(s_new), axis=1) | (
-            np.abs(np.nan_to_num(s_new, nan=np.inf)).max(axis=1) > divergence_bound)
-        if bad.any():
-            column = int(np.argmax(bad))
-            what = (f"values diverged (non-finite or beyond {divergence_bound:g}) at "
-                    f"{int(bad.sum())} node(s), first at column {column}")
-        else:
-            what = f"{message}, worst at column {column}"
-        if setup.on_failure == "raise":
-            raise SolverError(
-                f"scheme {setup.stepper.name!r} failed stepping from row {i} to row "
-                f"{i + 1} (substep {k + 1} of {setup.substeps}) at column {column} of scene "
-                f"{setup.scene.name!r}: {what}; try scheme='semi_lagrangian', more "
-                "substeps, or on_failure='mask'")
-        diagnostics.newton_failures += int(not converged)
-        diagnostics.diverged_nodes += int(bad.sum())
-        if i + 1 not in diagnostics.failed_rows:
-            diagnostics.failed_rows.append(i + 1)
-        hold = bad if converged else np.ones(nx, dtype=bool)
-        s_new[hold] = s[hold]
-        failed_here = hold & flowing
-    dependent = policy.dependent(invalid, row_old, row_new, h, flowing & ~failed_here)
-    failed_here |= policy.non_realisable(s_new, s, flowing & ~failed_here, row=i + 1,
-                                         substep=k, inherited=dependent)
-    failed_here |= dependent
-    return s_new, failed_here | ~flowing
-
-
-def row_policy(setup: Setup, i: int, invalid: np.ndarray) -> np.ndarray:
-    """Mark the invalid flowing nodes of grid row ``i + 1`` failed; returns the invalid
-    nodes the next step starts from (those marked before the march feed too)."""
-    failed = setup.failed
-    failed[i + 1] |= invalid & ~setup.stagnant[i + 1]
-    return invalid | failed[i + 1]
-
-
-def finish(setup: Setup, states: np.ndarray, march_seconds: float,
-           compiled: bool = False) -> Solution:
-    """The :class:`Solution` of a march: A from the packed ``states`` ``(ny, nx, m)``, masks,
-    counts and (with ``check``) the realisability of the valid nodes.
-
-    ``compiled``: unpack and check planar states with the compiled kernels (same checks).
-    """
-    diagnostics = setup.diagnostics
-    diagnostics.wall_time_s = march_seconds
-    valid = ~setup.stagnant & ~setup.failed
-    diagnostics.n_stagnant = int(setup.stagnant.sum())
-    diagnostics.n_invalid = int((~valid).sum())
-    if compiled:
-        from orientflow.schemes import kernels_shared as kernels
-
-        A = np.empty((*states.shape[:-1], 3, 3))
-        kernels.planar_unpack(states.reshape(-1, 4), A.reshape(-1, 3, 3))
-        if setup.check:
-            failing, trace_error, smallest, largest = kernels.planar_realisability(
-                states[valid], REALISABILITY_TOLERANCE)
-            diagnostics.realisability = Realisability(
-                n_nodes=int(failing.size), n_failing=int(failing.sum()), max_asymmetry=0.0,
-                max_trace_error=float(trace_error), min_eigenvalue=float(smallest),
-                max_eigenvalue=float(largest), failing=failing)
-    else:
-        A = setup.space.unpack(states)
-        if setup.check:
-            diagnostics.realisability = check_realisable(A[valid])
-    return Solution(A=A, valid=valid, stagnant=setup.stagnant, diagnostics=diagnostics,
-                    scene_name=setup.scene.name, law=repr(setup.law), scheme=setup.stepper.name)
+def _solve_one(setup: Setup) -> Solution | SolverError:
+    try:
+        return march_numpy(setup)
+    except SolverError as error:
+        return error

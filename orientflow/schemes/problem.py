@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from orientflow.kinematics import derivative, derivative_matrix
+from orientflow.derivatives import derivative, derivative_matrix
 from orientflow.laws.base import Law
 from orientflow.laws.inputs import FlowRow
 from orientflow.schemes.banded import BandedRowSolver, Factors
@@ -61,7 +61,7 @@ class RowProblem:
             self.flow = FlowRow.from_gradient(L)
             self.set_row(0, 0.0)
         elif not law.depends_on_A:
-            lam, psi = law(r_g, None if not law._legacy else space.unpack(space.isotropic))
+            lam, psi = law(r_g, None)
             self._constant_parameters = (float(lam), float(psi))
         dx_matrix = derivative_matrix(nx, dx)
         self._dense_dx = dx_matrix.toarray() if nx <= _DENSE_DERIVATIVE_MAX_NODES else None

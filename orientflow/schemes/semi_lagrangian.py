@@ -8,7 +8,8 @@ the characteristics and the node-local model:
 1. half a *reaction step* (y-length ``h/2``, time ``t = h / (2 v)``) at every node of the
    start row, with that row's coefficients (:func:`react`);
 2. *advection*: node ``x_j`` of the new row takes the value at its departure point
-   ``x_j - delta_j`` on the start row (:func:`departure_points`: ``delta`` by the midpoint
+   ``x_j - delta_j`` on the start row
+   (:func:`~orientflow.schemes.characteristics.departure_points`: ``delta`` by the midpoint
    rule from ``u/v`` of both rows), by four-point (cubic Lagrange) interpolation limited
    towards linear interpolation just enough to stay positive semi-definite; a foot beyond
    an end of the row (inflow through a side edge of the window) takes the linear
@@ -56,12 +57,13 @@ operation is one numpy call over a row.  Every function below is a pure function
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import cast
 
 import numpy as np
 
 from orientflow.kinematics import PlanarRates
 from orientflow.schemes.base import StatelessScheme, StepResult
+from orientflow.schemes.characteristics import departure_points, linear_at, midpoint_guess
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import (
     GeneralSpace,
@@ -79,51 +81,6 @@ _GENERAL_BASIS = GeneralSpace().unpack(np.eye(6))  # (6, 3, 3): A = sum_k s_k ba
 
 
 # -- advection ------------------------------------------------------------------------------
-def linear_at(values: np.ndarray, xi: np.ndarray) -> np.ndarray:
-    """Linear interpolation of ``values`` ``(..., n)`` along its last axis at fractional node
-    indices ``xi`` ``(k,)``, extrapolation from the end intervals beyond ``[0, n - 1]``;
-    shape ``(..., k)``."""
-    left = np.clip(xi.astype(np.intp), 0, values.shape[-1] - 2)
-    alpha = xi - left
-    low = values[..., left]
-    return low + alpha * (values[..., left + 1] - low)
-
-
-def departure_points(u_v_old: np.ndarray, u_v_new: np.ndarray, midpoint_guess: np.ndarray,
-                     courant: float, clamp: bool = True) -> np.ndarray:
-    """Departure points of the new row's nodes on the start row, as fractional node indices.
-
-    The characteristic through node ``j`` of the new row has ``dx/dy = u/v``; its foot on
-    the start row, ``h`` above, is ``x_j - delta_j`` with ``delta_j = h (u/v)(x_j - delta_j/2,
-    y + h/2)``: the midpoint rule, with one correction of the first guess of the midpoint,
-    ``x_j - (h/2) (u/v)(x_j, y + h)``.  ``u/v`` at the half row is the mean of both rows,
-    linear in x (midpoints outside the row take the end node's value).
-
-    Args:
-        u_v_old, u_v_new: ``u / v`` on the start and end rows ``(nx,)``, 0 at stagnant nodes.
-        midpoint_guess: ``(nx,)`` fractional index of the first guess of the midpoint,
-            clamped to ``[0, nx - 1]`` (:func:`midpoint_guess`).
-        courant: ``h / dx``.
-        clamp: clamp the feet to the row (the nearest node of a foot is then a node); else
-            a foot may lie beyond an end of the row, where the side boundary is an inflow
-            boundary (:func:`interpolate_limited` extrapolates there).
-
-    Returns:
-        ``(nx,)`` fractional indices, in ``[0, nx - 1]`` if ``clamp``.
-    """
-    nx = u_v_new.shape[0]
-    u_v_mid = linear_at(u_v_old + u_v_new, midpoint_guess)
-    foot = np.arange(nx) - (0.5 * courant) * u_v_mid
-    return np.minimum(np.maximum(foot, 0.0), nx - 1.0) if clamp else foot
-
-
-def midpoint_guess(u_v: np.ndarray, courant: float) -> np.ndarray:
-    """``x_j - (h/2) (u/v)_j`` as a fractional index clamped to the row; ``u_v`` ``(..., nx)``.
-    """
-    nx = u_v.shape[-1]
-    return np.minimum(np.maximum(np.arange(nx) - (0.5 * courant) * u_v, 0.0), nx - 1.0)
-
-
 def cubic_stencils(xi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Four-point Lagrange stencils at fractional indices ``xi`` ``(k,)`` on ``n >= 4`` nodes.
 
@@ -439,6 +396,7 @@ class SemiLagrangian(StatelessScheme):
 
     name = "semi_lagrangian"
     order = 2
+    kernel = "semi_lagrangian"
 
     def options(self) -> dict[str, str]:
         return {"interpolation": "cubic Lagrange limited towards linear (positive "
@@ -472,15 +430,6 @@ class SemiLagrangian(StatelessScheme):
             lam, psi = constant
             K = general_operator(spin_t + lam * strain_t, psi * dev_t)
         return CharacteristicRow(**common, propagator=_nodes_last(exponential(K), -3))
-
-    def compiled_step(self) -> tuple[Any, ...] | None:
-        from orientflow.schemes import kernels
-
-        if not kernels.enabled():
-            return None
-        from orientflow.schemes.kernels_semi_lagrangian import react_and_advect, react_and_land
-
-        return (react_and_advect, react_and_land)
 
     def step(self, problem: RowProblem, s_old: np.ndarray, old: PreparedRow,
              new: PreparedRow, h: float, state: None) -> tuple[StepResult, None]:

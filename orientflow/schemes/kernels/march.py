@@ -3,22 +3,15 @@
 With constant ``(lam, psi)`` nothing needs Python between steps, so the row loop runs
 compiled too (:func:`march_rows`); it stops at the first step where a problem diverged and
 hands that step back to the driver's failure policy
-(:func:`orientflow.schemes.batch.march_compiled`), which then resumes it.
+(:func:`orientflow.schemes.compiled_march.march_compiled`), which then resumes it.
 """
 
 from __future__ import annotations
 
 from orientflow.schemes.kernels import jit
-from orientflow.schemes.kernels_explicit import explicit_step
-from orientflow.schemes.kernels_semi_lagrangian import react_and_advect, react_and_land
-
-EXPLICIT, SEMI_LAGRANGIAN = 0, 1
-_SCHEMES = {(explicit_step,): EXPLICIT, (react_and_advect, react_and_land): SEMI_LAGRANGIAN}
-
-
-def fused(kernel: tuple) -> int | None:
-    """The :func:`march_rows` scheme code of a compiled step's stages, or None."""
-    return _SCHEMES.get(tuple(kernel))
+from orientflow.schemes.kernels.explicit import FUSED as EXPLICIT
+from orientflow.schemes.kernels.explicit import explicit_step
+from orientflow.schemes.kernels.semi_lagrangian import react_and_advect, react_and_land
 
 
 @jit

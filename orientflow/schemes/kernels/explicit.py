@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from orientflow.schemes.kernels import jit
-from orientflow.schemes.kernels_shared import (
+from orientflow.schemes.kernels.shared import (
     flowing_at,
     interpolated,
     land,
@@ -20,7 +20,7 @@ from orientflow.schemes.kernels_shared import (
     x_derivative,
 )
 
-# Rows of the stacked per-problem fields (see orientflow.schemes.batch.Stack).
+# Rows of the stacked per-problem fields (see orientflow.schemes.compiled_march.march_compiled).
 L11, L12, L21, L22, U, V, L33 = range(7)
 # Columns of the per-problem scalars.
 THRESHOLD, DX, H, BOUND = range(4)
@@ -86,3 +86,9 @@ def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, 
                 counts, feet, u_v_sum, False):
             bad += 1
     return bad
+
+
+# What the driver marches with (orientflow.schemes.kernels.load): the stages, and this
+# scheme's code in the whole-march loop (orientflow.schemes.kernels.march.march_rows).
+STAGES = (explicit_step,)
+FUSED = 0

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from orientflow.schemes.kernels import jit
-from orientflow.schemes.kernels_shared import departure_feet, flowing_at, interpolated, land
+from orientflow.schemes.kernels.shared import departure_feet, flowing_at, interpolated, land
 
 L11, L12, L21, L22, U, V, L33 = range(7)
 THRESHOLD, DX, H, BOUND = range(4)
@@ -326,3 +326,9 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
                 counts, carry[p, 2], u_v_sum, True):
             bad += 1
     return bad
+
+
+# What the driver marches with (orientflow.schemes.kernels.load): the stages, and this
+# scheme's code in the whole-march loop (orientflow.schemes.kernels.march.march_rows).
+STAGES = (react_and_advect, react_and_land)
+FUSED = 1

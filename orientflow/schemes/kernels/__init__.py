@@ -1,10 +1,13 @@
 """Optional compiled (numba) row kernels of the march, with the numpy schemes as fallback.
 
-A scheme that has a compiled kernel offers it through ``Scheme.compiled_step()``; the
-driver (:mod:`orientflow.schemes.march`) then marches with it and otherwise with the scheme's
-numpy ``step``, which stays the reference the kernels are tested against (agreement to 1e-12).
-Laws stay numpy: the driver evaluates a law and hands its ``(lam, psi)`` per node to the
-kernel, so plugin laws work unchanged.
+A scheme that has compiled code names its module here (``Scheme.kernel``, e.g.
+``"semi_lagrangian"`` for :mod:`orientflow.schemes.kernels.semi_lagrangian`); that module
+declares ``STAGES`` (its stage kernels) and ``FUSED`` (its code in the whole-march loop of
+:mod:`orientflow.schemes.kernels.march`), and :func:`load` hands them to the driver
+(:mod:`orientflow.schemes.march`) as a :class:`CompiledStep`.  The driver then marches with
+it and otherwise with the scheme's numpy ``step``, which stays the reference the kernels are
+tested against (agreement to 1e-12).  Laws stay numpy: the driver evaluates a law and hands
+its ``(lam, psi)`` per node to the kernel, so plugin laws work unchanged.
 
 Kernels are compiled with ``numba.njit(cache=True)`` on first use and cached on disk, so
 only the first run on a machine pays the compile time; a later process still pays about
@@ -31,9 +34,11 @@ Planar state ``s = (A11, A12, A22, A33)``; per-node velocity gradient components
 from __future__ import annotations
 
 import hashlib
+import importlib
 import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 DISABLE_VARIABLE = "ORIENTFLOW_DISABLE_NUMBA"
@@ -53,7 +58,7 @@ _plain = False  # set when the kernels were defined as plain Python (numba absen
 
 
 def _kernel_sources() -> list[Path]:
-    return sorted(Path(__file__).parent.glob("kernels*.py"))
+    return sorted(Path(__file__).parent.glob("*.py"))
 
 
 def cache_directory() -> str:
@@ -142,3 +147,28 @@ def jit(function: Callable) -> Callable:
         function.py_func = function  # type: ignore[attr-defined]
         return function
     return numba.njit(cache=True, nogil=True, error_model="numpy")(function)
+
+
+@dataclass(frozen=True)
+class CompiledStep:
+    """A scheme's compiled step on the planar space.
+
+    Attributes:
+        stages: the stage kernels, each with the signature of
+            :func:`orientflow.schemes.kernels.explicit.explicit_step` (the last stage returns
+            the count of diverged problems, the others 0); the driver evaluates a law that
+            depends on A before each stage at that stage's input states.
+        fused: the scheme's code in :func:`orientflow.schemes.kernels.march.march_rows` (the
+            whole march in one call, for laws that do not depend on A), or None.
+    """
+
+    stages: tuple[Callable, ...]
+    fused: int | None
+
+
+def load(name: str) -> CompiledStep:
+    """The compiled step of the kernel module ``name`` (its ``STAGES`` and ``FUSED``)."""
+    # Imported by name, on demand: a kernel module imports numba (about 0.5 s of CPU), which
+    # a process that never marches compiled should not pay.
+    module = importlib.import_module(f"{__name__}.{name}")
+    return CompiledStep(tuple(module.STAGES), getattr(module, "FUSED", None))

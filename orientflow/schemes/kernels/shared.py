@@ -48,7 +48,7 @@ def planar_gradient(L11, L12, L21, L22, L33):
 @jit
 def x_derivative(f, j, nx, dx):
     """Second-order ``df/dx`` at column ``j`` of a row ``f`` (nx,): central inside, the
-    one-sided stencils of :func:`orientflow.kinematics.derivative` at the edges."""
+    one-sided stencils of :func:`orientflow.derivatives.derivative` at the edges."""
     if j == 0:
         return (-1.5 * f[0] + 2.0 * f[1] - 0.5 * f[2]) / dx
     if j == nx - 1:
@@ -124,8 +124,8 @@ def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
     nodes whose departure point is nearest an invalid node of ``invalid[p]`` (the start
     state's), counts them in ``counts[p, 0]``, updates ``invalid[p]``
     to the new state's and, on the last substep (``last``), marks the row's invalid flowing
-    nodes in ``failed[p, i + 1]`` (:func:`orientflow.schemes.march.step_policy` and
-    ``row_policy``).  ``feet`` ``(nx,)``: the departure points if ``have_feet`` (a
+    nodes in ``failed[p, i + 1]`` (:meth:`orientflow.schemes.policy.FailurePolicy.step` and
+    ``FailurePolicy.row``).  ``feet`` ``(nx,)``: the departure points if ``have_feet`` (a
     semi-Lagrangian step has them), else work space for them, as ``u_v_sum``.
     """
     nx = new.shape[1]

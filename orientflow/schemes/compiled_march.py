@@ -1,136 +1,30 @@
-"""Batched marches: many (scene, law) problems of one grid shape marched together.
+"""The compiled march: prepared problems of one grid shape marched together.
 
-:func:`solve_batch` solves a list of problems with one scheme.  Problems whose scheme has a
-compiled step (:mod:`orientflow.schemes.kernels`) on the planar space and that share
-``(ny, nx, substeps)`` are stacked along a leading batch axis and marched in one row loop:
-one kernel call per step for all of them, and one law call per step for each group of
-problems that share a law object (a fit evaluation's scenes; their ``r_g`` is passed as a
-column); problems whose law does not depend on A march in one compiled call altogether.
-Everything else is solved one problem at a time with the numpy path.  Either way
-each problem's nodes see exactly the arithmetic of a separate :func:`~orientflow.solve`, so
-the results are bit-identical to separate solves (tested).
+:func:`march_compiled` stacks the problems (:class:`~orientflow.schemes.numpy_march.Setup`)
+along a leading batch axis and marches them in one row loop with a scheme's compiled step
+(:class:`~orientflow.schemes.kernels.CompiledStep`): one kernel call per stage for all of
+them, and one law call per stage for each group of problems that share a law object (a fit
+evaluation's scenes; their ``r_g`` is passed as a column); problems whose law does not
+depend on A march in one compiled call altogether (:mod:`orientflow.schemes.kernels.march`).
+A row a kernel flags goes through the same failure policy as the numpy march
+(:class:`~orientflow.schemes.policy.FailurePolicy`).
 """
 
 from __future__ import annotations
 
-import inspect
 import time
-from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
+from orientflow.errors import SolverError
 from orientflow.laws.base import Law
 from orientflow.laws.inputs import FlowRow
-from orientflow.scenes.scene import Scene
-from orientflow.schemes import kernels
-from orientflow.schemes.base import Scheme
-from orientflow.schemes.march import (
-    Setup,
-    SolverError,
-    finish,
-    inlet_policy,
-    make_scheme,
-    march_numpy,
-    row_policy,
-    set_up,
-    solve,
-    step_policy,
-)
-from orientflow.schemes.options import SolveOptions
+from orientflow.schemes.kernels import CompiledStep
+from orientflow.schemes.numpy_march import Setup, finish
 from orientflow.schemes.problem import flow_row
-from orientflow.schemes.spaces import PlanarSpace, RowCoefficients
+from orientflow.schemes.spaces import RowCoefficients
 from orientflow.solution import Solution
-
-Problem = tuple[Scene, Law] | tuple[Scene, Law, dict[str, Any]]
-
-
-def has_compiled_step(stepper: Scheme) -> bool:
-    """Whether ``stepper``'s class offers a compiled step (asking imports nothing)."""
-    return type(stepper).compiled_step is not Scheme.compiled_step
-
-
-def use_compiled(stepper: Scheme, work: int, space: str = "auto",
-                 compiled: bool | None = None) -> bool:
-    """Whether a march of ``work`` node-steps with ``stepper`` takes the compiled path
-    (:func:`orientflow.schemes.kernels.wanted`; planar space only)."""
-    return (space != "general" and has_compiled_step(stepper)
-            and kernels.wanted(work, compiled))
-
-
-def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,
-                options: SolveOptions | None = None, **overrides: Any
-                ) -> list[Solution | SolverError]:
-    """Solve every ``(scene, law[, own])`` problem with ``scheme`` and ``options``.
-
-    Args:
-        problems: the problems; a problem's ``own`` mapping overrides, for that problem,
-            fields of ``options`` and (key ``"scheme"``) the scheme.
-        scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all (None:
-            the default of :func:`orientflow.solve`).
-        options: the :class:`SolveOptions` of every problem (None: the defaults);
-            ``compiled`` True or False uses the compiled kernels (where the scheme has them)
-            or not, None decides by :func:`orientflow.schemes.kernels.wanted` on each
-            group's size.
-        **overrides: fields of ``options`` to replace.
-
-    Returns:
-        One entry per problem, in order: its :class:`Solution`, or the :class:`SolverError`
-        that stopped it (``on_failure="raise"``); a failing problem never stops the others.
-    """
-    if scheme is None:
-        scheme = inspect.signature(solve).parameters["scheme"].default
-    shared = SolveOptions.of(options, **overrides)
-    compiled = shared.compiled
-    results: list[Solution | SolverError | None] = [None] * len(problems)
-    groups: dict[tuple, list[tuple[int, Setup]]] = {}
-    steppers: dict[tuple, Scheme] = {}
-    for index, problem in enumerate(problems):
-        scene, law = problem[0], problem[1]
-        own = dict(problem[2]) if len(problem) > 2 else {}
-        stepper = make_scheme(own.pop("scheme", scheme))
-        own.pop("compiled", None)  # one decision for the whole batch
-        solve_options = SolveOptions.of(shared, **own)
-        # Steppers of one class and settings are interchangeable: march them together.
-        key = (type(stepper), repr(sorted(stepper.options().items())))
-        stepper = steppers.setdefault(key, stepper)
-        try:
-            setup = set_up(scene, law, stepper, solve_options)
-        except SolverError as error:
-            results[index] = error
-            continue
-        if not has_compiled_step(stepper) or not isinstance(setup.space, PlanarSpace):
-            results[index] = _solve_one(setup)
-            continue
-        # Laws that do not depend on A march apart, in the fused compiled loop: the same
-        # kernels inlined there round differently in the last bit than called stepwise.
-        constant = setup.constant_parameters is not None
-        groups.setdefault((key, scene.shape, setup.substeps, constant), []).append(
-            (index, setup))
-    for (_, shape, substeps, _), members in groups.items():
-        stepper = members[0][1].stepper
-        work = len(members) * shape[0] * shape[1] * substeps
-        kernel = stepper.compiled_step() if kernels.wanted(work, compiled) else None
-        if kernel is None:
-            for index, setup in members:
-                results[index] = _solve_one(setup)
-            continue
-        outcomes = march_compiled([setup for _, setup in members], kernel)
-        for (index, _), outcome in zip(members, outcomes, strict=True):
-            results[index] = outcome
-    solved: list[Solution | SolverError] = []
-    for index, result in enumerate(results):
-        if result is None:
-            raise RuntimeError(f"solve_batch: problem {index} was not solved")
-        solved.append(result)
-    return solved
-
-
-def _solve_one(setup: Setup) -> Solution | SolverError:
-    try:
-        return march_numpy(setup)
-    except SolverError as error:
-        return error
 
 
 def _law_groups(setups: list[Setup]) -> list[tuple[Law, np.ndarray, Any]]:
@@ -166,10 +60,10 @@ def _evaluate(law: Law, r_g: Any, A: np.ndarray, shape: tuple[int, int],
         return None
 
 
-def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
+def march_compiled(setups: list[Setup], kernel: CompiledStep
                    ) -> list[Solution | SolverError]:
     """March prepared problems of one grid shape and substep count together with the stage
-    kernels ``kernel`` (see :meth:`orientflow.schemes.base.Scheme.compiled_step`)."""
+    step ``kernel`` (see :meth:`orientflow.schemes.base.Scheme.compiled_step`)."""
     start = time.perf_counter()
     n_problems = len(setups)
     ny, nx = setups[0].scene.shape
@@ -195,20 +89,22 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
         fields[p, 6] = L[..., 2, 2]  # the hoop rate of axisymmetric flow (0 in planar)
         scalars[p] = (setup.v_threshold, setup.scene.dx, setup.h, setup.divergence_bound)
         states[p, 0] = space.pack(setup.scene.A_inlet)
-        setup.failed = failed[p]
+        setup.policy.failed = failed[p]
         if setup.constant_parameters is not None:
             lam[p], psi[p] = setup.constant_parameters
         try:
-            invalid[p] = inlet_policy(setup, states[p, 0])
+            invalid[p] = setup.policy.inlet(states[p, 0])
         except SolverError as error:
             errors[p], active[p] = error, False
     dependent = _law_groups(setups)
     fractions = np.linspace(0.0, 1.0, substeps + 1)
     old = states[:, 0].copy()
     stage_in, stage_out = np.empty((n_problems, nx, 4)), np.empty((n_problems, nx, 4))
-    from orientflow.schemes import kernels_march
+    # Imported here, as every kernel module: it imports numba (about 0.5 s of CPU), which a
+    # process that never marches compiled does not pay.
+    from orientflow.schemes.kernels import march as kernels_march
 
-    scheme_code = kernels_march.fused(kernel)
+    scheme_code = kernel.fused
     policy = (fractions, active, invalid, counts, errors)
     if not dependent and scheme_code is not None:
         i, k = 0, 0
@@ -229,7 +125,7 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
         for i in range(ny - 1):
             for k in range(substeps):
                 state = old
-                for stage, step in enumerate(kernel):
+                for stage, step in enumerate(kernel.stages):
                     for law, members, r_g in dependent:
                         _parameters(law, members, r_g, setups, state, tensors, lam, psi, nx,
                                     i, fractions[k])
@@ -238,7 +134,7 @@ def march_compiled(setups: list[Setup], kernel: tuple[Callable, ...]
                                k == substeps - 1, fields, scalars, lam, psi, carry, active,
                                invalid, failed, counts)
                     state = out
-                    if stage == len(kernel) - 1 and bad:
+                    if stage == len(kernel.stages) - 1 and bad:
                         _failures(setups, i, k, old, state, *policy)
                 old[:] = state
             states[:, i + 1] = old
@@ -255,7 +151,7 @@ def _parameters(law, members, r_g, setups, old, tensors, lam, psi, nx, i: int = 
     """Fill ``lam, psi`` rows of ``members`` from the law at their states ``old``
     (``tensors``: a ``(P, nx, 3, 3)`` buffer) and, for a law that reads the kinematics, at
     fraction ``fraction`` of the interval below grid row ``i``."""
-    from orientflow.schemes.kernels_shared import planar_unpack
+    from orientflow.schemes.kernels.shared import planar_unpack  # numba: see march_compiled
 
     planar_unpack(old.reshape(-1, 4), tensors.reshape(-1, 3, 3))
     A = tensors if members.size == len(setups) else tensors[members]
@@ -291,7 +187,7 @@ def _row(setup: Setup, i: int, f: float) -> RowCoefficients:
 
 
 def _failures(setups, i, k, old, new, fractions, active, invalid, counts, errors) -> None:
-    """The Python failure policy (:func:`orientflow.schemes.march.step_policy`) for every
+    """The Python failure policy (:meth:`orientflow.schemes.policy.FailurePolicy.step`) for every
     problem whose new row the kernels handed back (``counts[:, 1]``: diverged or not
     realisable)."""
     substeps = fractions.size - 1
@@ -301,11 +197,11 @@ def _failures(setups, i, k, old, new, fractions, active, invalid, counts, errors
         row_old = _row(setup, i, fractions[k])
         row_new = _row(setup, i, fractions[k + 1])
         try:
-            new[p], invalid[p] = step_policy(setup, i, k, old[p], new[p].copy(),
-                                             row_new.flowing, invalid[p].copy(), row_old,
-                                             row_new)
+            new[p], invalid[p] = setup.policy.step(i, k, old[p], new[p].copy(),
+                                                   row_new.flowing, invalid[p].copy(),
+                                                   row_old, row_new)
             if k == substeps - 1:
-                invalid[p] = row_policy(setup, i, invalid[p])
+                invalid[p] = setup.policy.row(i, invalid[p])
         except SolverError as error:
             errors[p] = error
             active[p] = False

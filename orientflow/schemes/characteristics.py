@@ -1,0 +1,60 @@
+"""Characteristics of the steady march: where a node of the new row comes from.
+
+The steady model is transported along the characteristics ``dx/dy = u/v``.  The departure
+point of a node of the new row on the start row (its *foot*) is what the semi-Lagrangian
+scheme interpolates at (:mod:`orientflow.schemes.semi_lagrangian`) and what the driver's
+failure policy follows downstream (:mod:`orientflow.schemes.policy`: a node whose foot is
+nearest an invalid node is marked dependent).  One computation serves both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+# -- advection ------------------------------------------------------------------------------
+def linear_at(values: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``values`` ``(..., n)`` along its last axis at fractional node
+    indices ``xi`` ``(k,)``, extrapolation from the end intervals beyond ``[0, n - 1]``;
+    shape ``(..., k)``."""
+    left = np.clip(xi.astype(np.intp), 0, values.shape[-1] - 2)
+    alpha = xi - left
+    low = values[..., left]
+    return low + alpha * (values[..., left + 1] - low)
+
+
+def departure_points(u_v_old: np.ndarray, u_v_new: np.ndarray, midpoint_guess: np.ndarray,
+                     courant: float, clamp: bool = True) -> np.ndarray:
+    """Departure points of the new row's nodes on the start row, as fractional node indices.
+
+    The characteristic through node ``j`` of the new row has ``dx/dy = u/v``; its foot on
+    the start row, ``h`` above, is ``x_j - delta_j`` with ``delta_j = h (u/v)(x_j - delta_j/2,
+    y + h/2)``: the midpoint rule, with one correction of the first guess of the midpoint,
+    ``x_j - (h/2) (u/v)(x_j, y + h)``.  ``u/v`` at the half row is the mean of both rows,
+    linear in x (midpoints outside the row take the end node's value).
+
+    Args:
+        u_v_old, u_v_new: ``u / v`` on the start and end rows ``(nx,)``, 0 at stagnant nodes.
+        midpoint_guess: ``(nx,)`` fractional index of the first guess of the midpoint,
+            clamped to ``[0, nx - 1]`` (:func:`midpoint_guess`).
+        courant: ``h / dx``.
+        clamp: clamp the feet to the row (the nearest node of a foot is then a node); else
+            a foot may lie beyond an end of the row, where the side boundary is an inflow
+            boundary (:func:`interpolate_limited` extrapolates there).
+
+    Returns:
+        ``(nx,)`` fractional indices, in ``[0, nx - 1]`` if ``clamp``.
+    """
+    nx = u_v_new.shape[0]
+    u_v_mid = linear_at(u_v_old + u_v_new, midpoint_guess)
+    foot = np.arange(nx) - (0.5 * courant) * u_v_mid
+    return np.minimum(np.maximum(foot, 0.0), nx - 1.0) if clamp else foot
+
+
+def midpoint_guess(u_v: np.ndarray, courant: float) -> np.ndarray:
+    """``x_j - (h/2) (u/v)_j`` as a fractional index clamped to the row; ``u_v`` ``(..., nx)``.
+    """
+    nx = u_v.shape[-1]
+    return np.minimum(np.maximum(np.arange(nx) - (0.5 * courant) * u_v, 0.0), nx - 1.0)
+
+
