@@ -13,7 +13,7 @@ import pytest
 
 import orientflow as of
 from orientflow.schemes import kernels
-from orientflow.schemes.batch import solve_batch
+from orientflow.schemes.march import solve_batch
 
 needs_numba = pytest.mark.skipif(not kernels.enabled(), reason="numba absent or disabled")
 
@@ -51,8 +51,9 @@ def _compiled_solve(*args, **options):
 def test_compiled_step_agrees_with_the_numpy_path(name, options, substeps):
     scene = _scene()
     for law in _laws():
-        compiled = _compiled_solve(scene, law, name, substeps=substeps, **options)
-        reference = _numpy_solve(scene, law, name, substeps=substeps, **options)
+        scheme = of.schemes.make_scheme(name, **options)
+        compiled = _compiled_solve(scene, law, scheme, substeps=substeps)
+        reference = _numpy_solve(scene, law, scheme, substeps=substeps)
         assert np.abs(compiled.A - reference.A).max() <= 1e-12, law
         assert np.array_equal(compiled.valid, reference.valid)
         ours, theirs = compiled.diagnostics, reference.diagnostics
@@ -71,9 +72,9 @@ def test_compiled_failure_policy_matches_the_numpy_path():
 
     scene = _advection_scene()
     with pytest.raises(of.SolverError) as compiled_error:
-        _compiled_solve(scene, of.Nadler(), "explicit")
+        _compiled_solve(scene, of.Nadler(), "explicit", on_failure="raise")
     with pytest.raises(of.SolverError) as numpy_error:
-        _numpy_solve(scene, of.Nadler(), "explicit")
+        _numpy_solve(scene, of.Nadler(), "explicit", on_failure="raise")
     assert str(compiled_error.value) == str(numpy_error.value)
     compiled = _compiled_solve(scene, of.Nadler(), "explicit", on_failure="mask")
     reference = _numpy_solve(scene, of.Nadler(), "explicit", on_failure="mask")
@@ -102,8 +103,9 @@ def test_a_batched_march_is_bit_identical_to_separate_solves(use_kernels, name, 
     problems += [(scenes[0], law) for law in _laws()]
     problems += [(scenes[1], of.Nadler(), {"v_min": 0.05})]
     with kernels.forced(use_kernels):
-        batched = solve_batch(problems, name, **options)
-        separate = [of.solve(p[0], p[1], name, **options, **(p[2] if len(p) > 2 else {}))
+        scheme = of.schemes.make_scheme(name, **options)
+        batched = solve_batch(problems, scheme)
+        separate = [of.solve(p[0], p[1], scheme, **(p[2] if len(p) > 2 else {}))
                     for p in problems]
     for ours, theirs in zip(batched, separate, strict=True):
         _assert_identical(ours, theirs)
@@ -141,7 +143,7 @@ def test_with_numba_disabled_everything_runs_on_the_numpy_path(tmp_path):
         import numpy as np
         import orientflow as of
         from orientflow.schemes import kernels
-        from orientflow.schemes.batch import solve_batch
+        from orientflow.schemes.march import solve_batch
         assert not kernels.enabled()
         scene = of.kinematic_hopper(nx=20, ny=25, spacing=6.9)
         for name in of.SCHEMES:
@@ -175,7 +177,7 @@ def test_compiled_realisability_check_agrees_with_the_numpy_check(random_A):
     A[:50] = 0.5 * (A[:50] + np.swapaxes(A[:50], -1, -2))
     A[7, 0, 0] = np.nan
     states = PlanarSpace().pack(A)
-    from orientflow.schemes.kernels_shared import planar_realisability
+    from orientflow.schemes.kernels.shared import planar_realisability
 
     failing, trace_error, smallest, largest = planar_realisability(states, 1e-8)
     reference = check_realisable(PlanarSpace().unpack(states))
@@ -216,12 +218,12 @@ def test_kernel_cache_is_keyed_on_every_kernel_source(tmp_path, monkeypatch):
     for source in kernels._kernel_sources():
         copies.append(tmp_path / source.name)
         copies[-1].write_bytes(source.read_bytes())
-    assert any(copy.name == "kernels_shared.py" for copy in copies)
+    assert any(copy.name == "shared.py" for copy in copies)
     monkeypatch.setattr(kernels, "_kernel_sources", lambda: copies)
     folder = kernels.cache_directory()
     assert os.path.dirname(folder) == str(tmp_path / "cache")
     assert os.path.basename(folder).startswith("orientflow-")
-    helper = tmp_path / "kernels_shared.py"
+    helper = tmp_path / "shared.py"
     helper.write_bytes(helper.read_bytes() + b"\n# an edited helper\n")
     assert kernels.cache_directory() != folder
 
