@@ -299,8 +299,11 @@ def edges(levels: int, started) -> list[dict]:
     the window's own reference (only the nodes whose streamline stays in the window, which
     the window's inlet determines), and the reference of the same hopper 60 columns wider,
     compared on the window's edge columns (nodes fed through the side edges, which depend on
-    inlet data outside the window).  Errors are taken at the coarse grid's nodes, every 4th
-    row; semi_lagrangian and crank_nicolson_linear, exact velocity gradients."""
+    inlet data outside the window).  And self-convergence on every column: the max over
+    rows of ``|A_r - A_2r|`` between successive refinements (the edge columns included: it
+    converges where the scheme's own continuum limit with its edge closure exists, whatever
+    flows in from outside).  Errors are taken at the coarse grid's nodes, every 4th row;
+    semi_lagrangian and crank_nicolson_linear, exact velocity gradients."""
     nx, ny, spacing, margin = 78, 60, 1.0, 30
     geometry = {"width": 130.0, "outlet_width": 12.0, "B": 2.2, "window": None}
     law = of.Nadler()
@@ -317,6 +320,7 @@ def edges(levels: int, started) -> list[dict]:
     full_ok = full.computed[:, margin + edge_columns]
     out = []
     for scheme in ("semi_lagrangian", "crank_nicolson_linear"):
+        previous = None
         for k in range(levels):
             r = 2**k
             sc = of.kinematic_hopper(nx=(nx - 1) * r + 1, ny=(ny - 1) * r + 1,
@@ -329,28 +333,51 @@ def edges(levels: int, started) -> list[dict]:
             edge_error = np.where(full_ok & valid[:, edge_columns],
                                   np.linalg.norm(A[:, edge_columns] - full_A, axis=(-2, -1)),
                                   0.0)
+            coarse = (A[::4], valid[::4])
+            change = None
+            if previous is not None:
+                both = coarse[1] & previous[1]
+                change = np.where(both, np.linalg.norm(coarse[0] - previous[0],
+                                                       axis=(-2, -1)), 0.0).max(axis=0)
+            previous = coarse
             out.append({"scheme": scheme, "refinement": r,
                         "own_column_max": error.max(axis=0)[columns].tolist(),
                         "own_columns": np.flatnonzero(columns).tolist(),
-                        "full_edge_max": edge_error.max(axis=0).tolist()})
+                        "full_edge_max": edge_error.max(axis=0).tolist(),
+                        "self_change_max": None if change is None else change.tolist()})
             _progress(f"edges {scheme} x{r}", started)
     return out
 
 
 def edges_summary(rows: list[dict]) -> str:
     lines = ["| scheme | refinement | window's truth: max error, column 1 / 2 / worst column "
-             "| order (worst over columns) | hopper's truth: max error, edge column 0 / 1 |",
-             "|---|---|---|---|---|"]
+             "| order (worst over columns) | hopper's truth: max error, edge column 0 / 1 "
+             "| self-convergence: max change, column 0 / last / worst column | its order "
+             "(column 0 / last / worst over columns) |",
+             "|---|---|---|---|---|---|---|"]
     previous: dict[str, np.ndarray] = {}
+    previous_change: dict[str, np.ndarray] = {}
     for row in rows:
         own = np.array(row["own_column_max"])
         order = ""
         if row["scheme"] in previous:
             order = f"{np.log2(previous[row['scheme']] / own).min():.2f}"
         previous[row["scheme"]] = own
+        change_cell, change_order = "", ""
+        if row.get("self_change_max") is not None:
+            change = np.array(row["self_change_max"])
+            change_cell = f"{change[0]:.2e} / {change[-1]:.2e} / {change.max():.2e}"
+            if row["scheme"] in previous_change:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    rates = np.log2(previous_change[row["scheme"]] / change)
+                rates = rates[np.isfinite(rates)]
+                change_order = (f"{np.log2(previous_change[row['scheme']][0] / change[0]):.2f}"
+                                f" / {np.log2(previous_change[row['scheme']][-1] / change[-1]):.2f}"
+                                f" / {rates.min():.2f}")
+            previous_change[row["scheme"]] = change
         lines.append(f"| {row['scheme']} | x{row['refinement']} | {own[0]:.2e} / {own[1]:.2e} "
                      f"/ {own.max():.2e} | {order} | {row['full_edge_max'][0]:.2e} / "
-                     f"{row['full_edge_max'][1]:.2e} |")
+                     f"{row['full_edge_max'][1]:.2e} | {change_cell} | {change_order} |")
     return "\n".join(lines)
 
 

@@ -99,6 +99,37 @@ def test_global_phase_reports_distinct_minima_and_warns_about_the_start():
     assert any("local minimum" in w for w in result.report["warnings"])
 
 
+
+class MedianAndMean(Residuals):
+    """Residuals x - 1 (three times) and x + 2 whose objective is their L1 norm, as Err's:
+    the objective's minimum is the median, x = 1 (value 3); the sum of squares' is the
+    mean, x = 0.25 (value 4.5)."""
+
+    def vector(self, x: np.ndarray) -> np.ndarray:
+        return np.array([x[0] - 1.0, x[0] - 1.0, x[0] - 1.0, x[0] + 2.0])
+
+    def evaluate_residuals(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.calls += len(X)
+        R = np.array([self.vector(x) for x in X])
+        return np.abs(R).sum(axis=1), R
+
+
+def test_least_squares_returns_its_own_minimum_not_the_lowest_objective():
+    # From the objective's minimum, least squares moves to the sum of squares' and returns
+    # that point with its own (higher) objective: the best by the function it minimised.
+    result = LeastSquares(budget=100).optimize(MedianAndMean(), np.array([1.0]),
+                                               np.array([-5.0]), np.array([5.0]))
+    assert result.best_x[0] == pytest.approx(0.25, abs=1e-5)
+    assert result.best_value == pytest.approx(4.5, abs=1e-4)
+    assert result.history["value"].min() == pytest.approx(3.0)  # the start, not returned
+    assert result.best_index == int(np.nanargmin(result.history["cost"]))
+    assert result.report["local_fits"][0]["cost"] == pytest.approx(0.5 * 6.75, abs=1e-6)
+    # Nelder-Mead on the same objective keeps the lowest objective value.
+    nelder = NelderMead(budget=60).optimize(MedianAndMean(), np.array([1.0]),
+                                            np.array([-5.0]), np.array([5.0]))
+    assert nelder.best_value == pytest.approx(3.0, abs=1e-3)
+
+
 # -- joint fits with the inlet fractions, on small twins ---------------------------------
 TRUTH = LinearZeta(lam_a=0.9, lam_b=0.5, psi_a=0.4, psi_b=0.8, psi_c=0.3)
 TRUE_FRACTION, START_FRACTION = 0.3, 0.9
@@ -129,6 +160,56 @@ def _fit(twins, inlet_fraction):
     return fit(twins, start, LeastSquares(budget=150), free=["lam_a", "psi_c"],
                solve_options={"scheme": "implicit"},
                inlet_fraction=inlet_fraction, progress_interval_s=None, uncertainty=False)
+
+
+
+def test_scored_masks_hold_every_node_a_solve_scores(twins):
+    # The residual vector holds the nodes of FitObjective.scored_masks; a node Err scores
+    # but the mask lacks would be invisible to least squares.  The mask once came from a
+    # threshold on the raw velocity and missed 14 slow nodes of this twin's 128 that every
+    # solve scores (the march thresholds its smoothed velocity).
+    from orientflow.fitting.objective import FitObjective
+    from orientflow.scores import score
+
+    scene = twins[0]
+    options = {"scheme": "implicit", "on_failure": "raise", "check": True}
+    objective = FitObjective([scene], TRUTH, ["lam_a"], objective="err", reduce="mean",
+                             solve_options=[options], constraints="none",
+                             constraint_weight=1.0, failure_penalty=None, num_workers=1,
+                             progress_interval_s=None)
+    mask = objective.scored_masks[0]
+    for law in (TRUTH, LinearZeta()):
+        solution = orientflow.solve(scene, law, **options)
+        scored = score(solution, scene).scored
+        assert not (scored & ~mask).any()
+        # What the mask holds beyond them are nodes fed from a stagnant one (the march marks
+        # them invalid whatever the law): they add a zero residual.
+        assert not (mask & ~scored & (solution.valid | solution.stagnant)).any()
+
+
+
+def test_each_active_part_of_eq320_is_its_own_residual(twins):
+    # lam > 1 and psi < 0 at once (both active at zeta = 1 for rice): two residuals, so the
+    # linearised constraints hold both; their maximum alone hid one of them.
+    from orientflow.fitting.objective import FitObjective
+
+    options = {"scheme": "implicit", "on_failure": "raise", "check": True}
+    negative_psi = LinearZeta(**{**TRUTH.values, "psi_a": -1.0})
+    objective = FitObjective(twins[:1], negative_psi, ["lam_a"], objective="err",
+                             reduce="mean", solve_options=[options], constraints="penalty",
+                             constraint_weight=2.0, failure_penalty=None, num_workers=1,
+                             progress_interval_s=None)
+    both = LinearZeta(**{**negative_psi.values, "lam_a": 2.0})
+    excesses = both.eq320_excesses(objective.r_g_values)
+    assert (excesses[:, 0] > 0).any() and (excesses[:, 1] > 0).any()
+    assert both.eq320_violation(objective.r_g_values) == pytest.approx(
+        excesses.sum(axis=1).max())
+    tail = objective.n_constraint_residuals
+    assert tail == excesses.size
+    _, vectors = objective.evaluate_residuals(np.array([[2.0]]))
+    worst_cost = 2 * objective.scored_masks[0].sum()  # Err: two residuals of 1 per node
+    np.testing.assert_allclose(vectors[0, -tail - 1:-1],
+                               np.sqrt(worst_cost) * 2.0 * excesses.ravel(), rtol=1e-12)
 
 
 def test_joint_fit_recovers_law_and_inlet_fractions(twins):

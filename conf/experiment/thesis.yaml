@@ -12,9 +12,11 @@ defaults:
 
 workflow: thesis
 
-# Still Nelder-Mead on Err: on these scenes (whose truth is not a linear-zeta law) least
-# squares from Table 4.1 ends at a mean Err of 340-490 where Nelder-Mead reaches about 150
-# (docs/fitting.md, "The thesis preset"), so the preset keeps the estimator that minimises Err.
+# Still Nelder-Mead on Err: on these scenes least squares from Table 4.1 stops by tolerance
+# in a worse local minimum, a corner of eq. 3.20's edges (mean Err 293, data sum of squares
+# 155, where Nelder-Mead's point has 145 and 54: both estimators rank them alike; started
+# there, least squares stays), so the preset keeps the optimizer that finds the better
+# corner (docs/fitting.md, "Why least squares ends above Nelder-Mead here").
 optimizer:
   budget: 150
 

@@ -100,6 +100,19 @@ def _fit_box(law: Law, free: list[str], bounds: dict[str, Sequence[float]] | Non
     return np.array(lower), np.array(upper)
 
 
+def _best_row(history: dict[str, np.ndarray], result: Any, n_evaluations: int) -> int:
+    """The history row the fit returns: the optimizer's best (the lowest objective value,
+    or for least squares the lowest sum of squared residuals, the function it minimised),
+    else (interrupted, or the optimizer's record does not line up with the history) the
+    lowest objective value."""
+    if not n_evaluations:
+        return 0
+    index = getattr(result, "best_index", -1) if result is not None else -1
+    if 0 <= index < n_evaluations and result.history["value"].size == n_evaluations:
+        return int(index)
+    return int(np.argmin(history["objective"]))
+
+
 def fit(
     scenes: Sequence[Scene],
     law: Law,
@@ -224,7 +237,7 @@ def fit(
         n_evaluations = int(history["objective"].size)
         local = None
         failed_checks: list[str] = []
-        best = int(np.argmin(history["objective"])) if n_evaluations else 0
+        best = _best_row(history, result, n_evaluations)
         if uncertainty and not interrupted and n_evaluations:
             from orientflow.fitting.uncertainty.local import local_uncertainty
 

@@ -35,7 +35,7 @@ from orientflow.fitting.status import (
 from orientflow.laws.base import Law
 from orientflow.lifetime import watch_parent
 from orientflow.scenes.scene import Scene
-from orientflow.schemes.march import SolverError, solve
+from orientflow.schemes.march import SolverError, solve, stagnant_nodes
 from orientflow.solution import Diagnostics, Solution
 
 log = logging.getLogger(__name__)
@@ -261,6 +261,10 @@ class FitObjective:
         self.free_names = [self.names[i] for i in self.free_index] + [
             fraction_name(scenes[index]) for index in self.fraction_scenes]
         self.r_g_values = sorted({scene.r_g for scene in scenes})
+        # The residual vector's tail: one entry per part of eq. 3.20 and sample (with
+        # constraints), then the law's own penalty.
+        self.n_constraint_residuals = (law.eq320_excesses(self.r_g_values).size
+                                       if constraints != "none" else 0)
         self.scored_masks: list[np.ndarray] = []
         self.worst = np.array([self._worst_value(scene, options)
                                for scene, options in zip(scenes, solve_options, strict=True)])
@@ -298,9 +302,11 @@ class FitObjective:
         records the nodes it can score in ``scored_masks``."""
         from orientflow.scores import score
 
-        # Score an isotropic field to let the scores module count the nodes it would score.
-        v_min = float(solve_options.get("v_min", 1e-3))
-        flowing = scene.v > v_min * float(np.max(scene.v))
+        # Score an isotropic field on the nodes a solve marks valid, to let the scores module
+        # count the nodes it would score.  Valid is what the march decides (its smoothed
+        # velocity and noise threshold; a fit's failed node fails the evaluation), not a
+        # threshold on the raw velocity: that one dropped slow nodes every solve scores.
+        flowing = ~stagnant_nodes(scene, **solve_options)
         A = np.broadcast_to(np.eye(3) / 3.0, (*scene.shape, 3, 3)).copy()
         solution = Solution(A=A, valid=flowing, stagnant=~flowing, diagnostics=Diagnostics())
         scores = score(solution, scene)
@@ -420,10 +426,12 @@ class FitObjective:
         scorable nodes, in scene order (a node the solve leaves unscored contributes 0); for
         E_A a scene's are divided by the square root of its node count, so that each scene
         weighs as in its mean.  A failed scene's residuals are all ``(1 + severity) *
-        FAILED_RESIDUAL[objective]``, more than any solve can give.  One last residual holds
-        the penalties: its square is a law's own term (e.g. a spline's smoothness) plus, with
-        ``constraints``, ``(constraint_weight * violation)^2`` times the sum of squares of a
-        candidate failing everywhere (a smooth penalty for eq. 3.20).
+        FAILED_RESIDUAL[objective]``, more than any solve can give.  Then, with
+        ``constraints``, ``n_constraint_residuals`` residuals: each part of eq. 3.20 on each
+        sample (:meth:`~orientflow.laws.base.Law.eq320_excesses`) times ``constraint_weight``
+        and the square root of the sum of squares of a candidate failing everywhere (a
+        smooth penalty); last, one residual whose square is the law's own penalty (e.g. a
+        spline's smoothness).
         """
         return self._evaluate(np.atleast_2d(Z), residuals=True)
 
@@ -431,6 +439,7 @@ class FitObjective:
         n_scenes = len(self.scenes)
         laws: list[Law | None] = []
         violations = np.zeros(len(Z))
+        excesses = np.zeros((len(Z), self.n_constraint_residuals))
         rejected: list[str] = []
         for k, z in enumerate(Z):
             try:
@@ -441,7 +450,10 @@ class FitObjective:
                 continue
             rejected.append("")
             if self.constraints != "none":
-                violations[k] = law.eq320_violation(self.r_g_values)
+                parts = law.eq320_excesses(self.r_g_values)
+                # eq320_violation's value, from the parts computed once.
+                violations[k] = float(parts.sum(axis=1).max(initial=0.0))
+                excesses[k] = parts.ravel()
             laws.append(None if self.constraints == "hard" and violations[k] > 0 else law)
         fractions = [self.fractions(z) for z in Z]
         pairs = [(law, index, fractions[k][index]) for k, law in enumerate(laws)
@@ -478,7 +490,7 @@ class FitObjective:
             values[k] += constraint + own
             if residuals:
                 vectors.append(self._residual_vector(maps, failed, severity,
-                                                     violations[k], own))
+                                                     excesses[k], own))
             used = np.array([self.held_fractions[index] if f is None else f
                              for index, f in enumerate(fractions[k])])
             self._record(self.full_vector(Z[k]), used, values[k], per_scene, scene_status,
@@ -490,18 +502,21 @@ class FitObjective:
         """``a - b`` of residual vectors ``(..., m)`` (:meth:`evaluate_residuals`), each
         node's pair as :func:`~orientflow.fitting.residuals.residual_difference` takes it
         (Err's angle modulo the axial period, so a difference never jumps across the wrap);
-        the penalty entry at the end plainly."""
+        the penalty entries at the end plainly."""
         from orientflow.fitting.residuals import residual_difference
 
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        pairs = residual_difference(self.objective, a[..., :-1].reshape(*a.shape[:-1], -1, 2),
-                                    b[..., :-1].reshape(*b.shape[:-1], -1, 2))
+        tail = self.n_constraint_residuals + 1
+        pairs = residual_difference(self.objective,
+                                    a[..., :-tail].reshape(*a.shape[:-1], -1, 2),
+                                    b[..., :-tail].reshape(*b.shape[:-1], -1, 2))
         return np.concatenate([pairs.reshape(*pairs.shape[:-2], -1),
-                               a[..., -1:] - b[..., -1:]], axis=-1)
+                               a[..., -tail:] - b[..., -tail:]], axis=-1)
 
     def _residual_vector(self, maps: list[np.ndarray | None], failed: np.ndarray,
-                         severity: np.ndarray, violation: float, own: float) -> np.ndarray:
-        """One candidate's residual vector (see :meth:`evaluate_residuals`)."""
+                         severity: np.ndarray, excesses: np.ndarray, own: float) -> np.ndarray:
+        """One candidate's residual vector (see :meth:`evaluate_residuals`); ``excesses``:
+        its eq. 3.20 parts (:meth:`~orientflow.laws.base.Law.eq320_excesses`, flattened)."""
         parts = []
         worst_cost = 0.0  # sum of squares of a candidate that fails on every scene
         for index, mask in enumerate(self.scored_masks):
@@ -517,12 +532,15 @@ class FitObjective:
             if self.objective == "e_a":
                 part = part / np.sqrt(max(n // 2, 1))
             parts.append(part)
-        # eq. 3.20 as a smooth penalty: a residual proportional to the violation, scaled so
-        # that a violation of 1 / constraint_weight costs the worst fit (as in the objective,
-        # where the penalty is linear: a kink least squares cannot slide along).
-        constraint = (np.sqrt(worst_cost) * self.constraint_weight * violation
-                      if self.constraints != "none" else 0.0)
-        parts.append(np.array([np.sqrt(constraint ** 2 + max(own, 0.0))]))
+        # eq. 3.20 as smooth penalties: one residual per part of the constraint and sample,
+        # proportional to how far it is exceeded, scaled so that an excess of
+        # 1 / constraint_weight costs the worst fit.  One residual per part, not their
+        # maximum: where two parts are active at once (lam at 1 and psi at 0), the
+        # linearised residuals hold both and a step slides along their edge; a single
+        # maximum holds one, the step crosses the other and the trust region shrinks.
+        parts.append(np.sqrt(worst_cost) * self.constraint_weight * np.minimum(
+            excesses, np.finfo(float).max / 1e10))
+        parts.append(np.array([np.sqrt(max(own, 0.0))]))
         return np.concatenate(parts)
 
     def _record(self, x, fractions, value, per_scene, scene_status, seconds, violation,

@@ -201,17 +201,30 @@ class Law(ABC):
         largest :func:`eq320_excess` (0 when the law satisfies eq. 3.20 everywhere), in units
         of lam and psi.
         """
+        excesses = self.eq320_excesses(r_g_values)
+        return float(excesses.sum(axis=1).max(initial=0.0))
+
+    def eq320_excesses(self, r_g_values: Sequence[float]) -> np.ndarray:
+        """Each part of eq. 3.20 separately, on the samples of :meth:`eq320_violation`:
+        ``(len(r_g_values), 3, n_samples)``, how far ``lam sign(r_g)`` lies above 1, ``psi``
+        below 0 and ``lam sign(r_g)`` below 0 (``|lam|`` above 1, ``psi`` below 0 and 0 for
+        r_g = 0), in units of lam and psi; inf where the law gives NaN.  A least-squares fit
+        takes them as residuals, one per active constraint, so that a step can slide along
+        the edge of two of them (their maximum hides which one is active)."""
         samples = _EQ320_SAMPLES
         flow = _EQ320_FLOW if self.depends_on_flow else None
         # A law of the kinematics is checked on every pair of orientation and flow samples.
         shape = (len(samples),) if flow is None else (len(samples), _EQ320_FLOW.strain_rate.size)
-        worst = 0.0
+        out = []
         for r_g in r_g_values:
             lam, psi = self(float(r_g), samples if flow is None else samples[:, None], flow)
-            excess = eq320_excess(np.broadcast_to(np.asarray(lam, dtype=float), shape),
-                                  np.broadcast_to(np.asarray(psi, dtype=float), shape), r_g)
-            worst = max(worst, float(np.nan_to_num(excess, nan=np.inf).max()))
-        return worst
+            lam = np.broadcast_to(np.asarray(lam, dtype=float), shape)
+            psi = np.broadcast_to(np.asarray(psi, dtype=float), shape)
+            signed = lam * np.sign(r_g) if r_g != 0 else np.abs(lam)
+            parts = np.stack([np.maximum(signed - 1.0, 0.0), np.maximum(-psi, 0.0),
+                              np.maximum(-signed, 0.0) if r_g != 0 else np.zeros(shape)])
+            out.append(np.nan_to_num(parts, nan=np.inf).reshape(3, -1))
+        return np.array(out).reshape(len(out), 3, int(np.prod(shape)))
 
     def __repr__(self) -> str:
         inner = ", ".join(f"{k}={v:.6g}" for k, v in self.values.items())

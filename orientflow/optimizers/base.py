@@ -45,6 +45,10 @@ class OptimizationResult:
             underlying library's message).
         report: what else the optimizer reports (JSON-ready; e.g. iterations, Jacobian
             evaluations, the minima a global phase found).
+        best_index: the row of ``history`` that is ``best_x``: the lowest objective value,
+            or for an optimizer that minimises another function of the evaluations (least
+            squares: the sum of squared residuals, ``Optimizer.best_by = "cost"``) its
+            lowest; -1 when nothing was evaluated.
     """
 
     best_x: np.ndarray
@@ -52,6 +56,7 @@ class OptimizationResult:
     history: dict[str, np.ndarray]
     stop_reason: str = ""
     report: dict[str, Any] = field(default_factory=dict)
+    best_index: int = -1
 
     @property
     def n_evaluations(self) -> int:
@@ -70,6 +75,9 @@ class Evaluations:
         budget: maximum number of evaluations.
         time_limit_s: no new batch starts after this many seconds (None: no limit).
         n: dimension of x.
+
+    ``costs`` holds, per evaluation, half the sum of squared residuals where the residuals
+    were asked for (:meth:`residuals`), NaN elsewhere.
     """
 
     def __init__(self, objective: Callable[[np.ndarray], float], budget: int,
@@ -77,6 +85,7 @@ class Evaluations:
         self.objective, self.budget, self.time_limit_s = objective, int(budget), time_limit_s
         self.points: list[np.ndarray] = []
         self.values: list[float] = []
+        self.costs: list[float] = []
         self.best_x = np.full(n, np.nan)
         self.best_value = np.inf
         self.start = time.perf_counter()
@@ -98,12 +107,15 @@ class Evaluations:
             raise StopOptimization(self.stop_reason)
         return X[: self.remaining]
 
-    def _keep(self, X: np.ndarray, values: np.ndarray) -> np.ndarray:
+    def _keep(self, X: np.ndarray, values: np.ndarray, costs: np.ndarray | None = None
+              ) -> np.ndarray:
         # A non-finite value would poison comparisons; objectives should penalise, not NaN.
         values = np.where(np.isfinite(values), values, np.finfo(float).max)
-        for x, value in zip(X, values, strict=True):
+        costs = np.full(len(values), np.nan) if costs is None else costs
+        for x, value, cost in zip(X, values, costs, strict=True):
             self.points.append(x.copy())
             self.values.append(float(value))
+            self.costs.append(float(cost))
             if value < self.best_value:
                 self.best_x, self.best_value = x.copy(), float(value)
         return values
@@ -125,8 +137,11 @@ class Evaluations:
         recorded with its objective value as by :meth:`batch` (and cut to the budget alike)."""
         X = self._admit(X)
         values, residuals = self.objective.evaluate_residuals(X)  # type: ignore[attr-defined]
-        self._keep(X, np.asarray(values, dtype=float).reshape(len(X)))
-        return np.asarray(residuals, dtype=float).reshape(len(X), -1)
+        residuals = np.asarray(residuals, dtype=float).reshape(len(X), -1)
+        costs = 0.5 * np.sum(residuals ** 2, axis=1)
+        self._keep(X, np.asarray(values, dtype=float).reshape(len(X)),
+                   np.where(np.isfinite(costs), costs, np.finfo(float).max))
+        return residuals
 
     def difference(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """``a - b`` of residual vectors as the objective defines it."""
@@ -137,13 +152,28 @@ class Evaluations:
         """Evaluate one point (see :meth:`batch`)."""
         return float(self.batch(np.asarray(x, dtype=float)[None, :])[0])
 
-    def result(self, stop_reason: str = "", report: dict[str, Any] | None = None
-               ) -> OptimizationResult:
+    def best_index(self, best_by: str = "value") -> int:
+        """The evaluation with the lowest objective value (``best_by="value"``) or the
+        lowest cost among those with residuals (``"cost"``; the lowest value when none has
+        them); -1 when nothing was evaluated."""
+        if not self.values:
+            return -1
+        costs = np.array(self.costs)
+        if best_by == "cost" and np.isfinite(costs).any():
+            return int(np.nanargmin(costs))
+        return int(np.argmin(self.values))
+
+    def result(self, stop_reason: str = "", report: dict[str, Any] | None = None,
+               best_by: str = "value") -> OptimizationResult:
         n = self.best_x.shape[0]
+        best = self.best_index(best_by)
         return OptimizationResult(
-            best_x=self.best_x.copy(), best_value=float(self.best_value),
-            history={"x": np.array(self.points).reshape(-1, n), "value": np.array(self.values)},
+            best_x=self.points[best].copy() if best >= 0 else self.best_x.copy(),
+            best_value=float(self.values[best]) if best >= 0 else float(self.best_value),
+            history={"x": np.array(self.points).reshape(-1, n), "value": np.array(self.values),
+                     "cost": np.array(self.costs)},
             stop_reason=self.stop_reason or stop_reason, report=dict(report or {}),
+            best_index=best,
         )
 
 
@@ -210,7 +240,7 @@ class Optimizer(ABC):
       report beyond the stop reason in ``self.report`` (a dict, reset before each run).
 
     :meth:`optimize` checks the problem, keeps the history and returns the best evaluated
-    point; a subclass does not override it.
+    point (by ``best_by``); a subclass does not override it.
 
     Args:
         budget: maximum number of objective evaluations (the start point counts).
@@ -225,6 +255,9 @@ class Optimizer(ABC):
 
     name: ClassVar[str] = ""
     needs_residuals: ClassVar[bool] = False
+    # Which evaluation is the result: the lowest objective value, or ("cost") the lowest
+    # half sum of squared residuals, for an optimizer that minimises that instead.
+    best_by: ClassVar[str] = "value"
 
     def __init__(self, budget: int = 300, time_limit_s: float | None = None, tol: float = 1e-4,
                  xtol: float = 1e-4, seed: int = 0, name: str | None = None) -> None:
@@ -267,7 +300,7 @@ class Optimizer(ABC):
             reason = self._run(evaluations, x0, lower, upper)
         except StopOptimization:
             reason = evaluations.stop_reason
-        return evaluations.result(reason, self.report)
+        return evaluations.result(reason, self.report, self.best_by)
 
     @abstractmethod
     def _run(self, evaluations: Evaluations, x0: np.ndarray, lower: np.ndarray,

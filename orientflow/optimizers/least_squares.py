@@ -54,14 +54,23 @@ class LeastSquares(Optimizer):
             ``tol`` is scipy's ``ftol`` (relative reduction of the cost) and ``xtol`` its
             ``xtol`` (step relative to the point).
 
+    The result is the evaluated point with the lowest sum of squares (``best_by =
+    "cost"``), the function minimised; its Err is reported beside it, and a Nelder-Mead fit
+    of the same data may end at a lower Err (a different estimator).
+
     Report (``self.report``): ``iterations`` and ``jacobian_evaluations`` summed over the
     local fits, ``termination`` (the test that stopped the best one, or what stopped it),
-    ``local_fits`` (start, end, objective, iterations, termination of each) and ``minima``
-    (distinct end points, best first), ``warnings``.
+    ``local_fits`` (start, end, objective and ``cost`` = half the sum of squares there,
+    iterations, termination of each) and ``minima`` (distinct end points, lowest cost
+    first), ``warnings``.
     """
 
     name = "least_squares"
     needs_residuals = True
+    # The result is the evaluation with the lowest sum of squares, the function minimised,
+    # not the lowest Err (often a Jacobian's perturbed point, or one the trust region
+    # rejected): the point the estimator and its local uncertainty are about.
+    best_by = "cost"
 
     def __init__(self, gtol: float = 1e-8, diff_step: float = 1e-3, starts: int = 0,
                  refine: int = 1, distinct: float = 0.02, explore: int = 0,
@@ -113,7 +122,7 @@ class LeastSquares(Optimizer):
         finally:
             self._summarise(box, x0)
         fits = self.report["local_fits"]
-        best = min(fits, key=lambda run: run["objective"])
+        best = min(fits, key=lambda run: run["cost"])
         self.report["termination"] = best["termination"]
         return "tolerance" if best["converged"] else best["termination"]
 
@@ -176,10 +185,13 @@ class LeastSquares(Optimizer):
             raise
         finally:
             values = np.array(evaluations.values[first:])
+            costs = np.array(evaluations.costs[first:])
             points = np.array(evaluations.points[first:]).reshape(-1, start.size)
-            best = int(np.argmin(values)) if values.size else -1
-            record.update(end=(points[best] if values.size else start).tolist(),
-                          objective=float(values[best]) if values.size else float("inf"),
+            # The fit's end: its lowest sum of squares, the function it minimises.
+            best = int(np.nanargmin(costs)) if np.isfinite(costs).any() else -1
+            record.update(end=(points[best] if best >= 0 else start).tolist(),
+                          objective=float(values[best]) if best >= 0 else float("inf"),
+                          cost=float(costs[best]) if best >= 0 else float("inf"),
                           iterations=counts["jac"], jacobian_evaluations=counts["jac"],
                           residual_evaluations=counts["fun"],
                           evaluations=int(values.size))
@@ -192,7 +204,7 @@ class LeastSquares(Optimizer):
     def _summarise(self, box: Box, x0: np.ndarray) -> None:
         """Group the local fits' end points into distinct minima; warn when the fit from
         the start point is not the best one."""
-        fits = sorted(self.report["local_fits"], key=lambda run: run["objective"])
+        fits = sorted(self.report["local_fits"], key=lambda run: run["cost"])
         minima: list[dict[str, Any]] = []
         for run in fits:
             end = np.array(run["end"])
@@ -202,18 +214,20 @@ class LeastSquares(Optimizer):
                     minimum["count"] += 1
                     break
             else:
-                minima.append({"x": run["end"], "objective": run["objective"], "count": 1})
+                minima.append({"x": run["end"], "objective": run["objective"],
+                               "cost": run["cost"], "count": 1})
         self.report["minima"] = minima
         if len(minima) > 1:
-            log.info("least_squares: %d local fits found %d distinct minima, objective %s",
-                     len(fits), len(minima),
-                     ", ".join(f"{m['objective']:.6g}" for m in minima))
+            log.info("least_squares: %d local fits found %d distinct minima, cost %s",
+                     len(fits), len(minima), ", ".join(f"{m['cost']:.6g}" for m in minima))
         from_start = [run for run in self.report["local_fits"]
                       if np.array_equal(np.array(run["start"]), x0)]
-        if from_start and minima and from_start[0]["objective"] > minima[0]["objective"] * (
+        if from_start and minima and from_start[0]["cost"] > minima[0]["cost"] * (
                 1.0 + max(self.tol, 1e-9)) + 1e-12:
-            warning = (f"the local fit from the start point ended in a local minimum "
-                       f"(objective {from_start[0]['objective']:.6g}) above the best of "
-                       f"{len(minima)} distinct minima found ({minima[0]['objective']:.6g})")
+            warning = (f"the local fit from the start point ended in a local minimum (sum of "
+                       f"squares / 2 {from_start[0]['cost']:.6g}, objective "
+                       f"{from_start[0]['objective']:.6g}) above the best of {len(minima)} "
+                       f"distinct minima found ({minima[0]['cost']:.6g}, objective "
+                       f"{minima[0]['objective']:.6g})")
             self.report["warnings"].append(warning)
             log.warning("least_squares: %s", warning)

@@ -321,6 +321,30 @@ class Setup:
     check: bool
 
 
+def _march_velocity(scene: Scene, kinematics: Any, v_min: float, stagnant_noise: float,
+                    velocity_noise: float | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(u, v, v_threshold)``: the velocity the march transports with (the estimator's
+    smoothed field, so that the advection, the 1/v and the gradient describe one field) and
+    the speed (mm/s) at or below which a node is stagnant."""
+    u = scene.u if kinematics.u is None else kinematics.u
+    v = scene.v if kinematics.v is None else kinematics.v
+    noise = kinematics.noise_level if velocity_noise is None else float(velocity_noise)
+    return u, v, max(v_min * float(np.max(v)), stagnant_noise * noise)
+
+
+def stagnant_nodes(scene: Scene, *, v_min: float = 1e-3, exact_gradient: bool = False,
+                   gradient: str | GradientEstimator | None = DEFAULT_GRADIENT,
+                   stagnant_noise: float = 1.0, velocity_noise: float | None = None,
+                   **other_options: Any) -> np.ndarray:
+    """The nodes ``(ny, nx)`` a solve of ``scene`` with these :func:`solve` options marks
+    stagnant (not solved, invalid); they do not depend on the law.  Other options are
+    accepted and ignored, so a solve's whole option dict can be passed."""
+    kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
+    _, v, v_threshold = _march_velocity(scene, kinematics, v_min, stagnant_noise,
+                                        velocity_noise)
+    return np.asarray(v <= v_threshold)
+
+
 def set_up(scene: Scene, law: Law, stepper: Scheme[Any], *, substeps: int = 1, v_min: float = 1e-3,
            on_failure: str = "raise", exact_gradient: bool = False,
            gradient: str | GradientEstimator | None = DEFAULT_GRADIENT,
@@ -333,15 +357,12 @@ def set_up(scene: Scene, law: Law, stepper: Scheme[Any], *, substeps: int = 1, v
         SolverError: ``on_failure="raise"`` and a node exceeds ``max_courant``.
     """
     kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
-    # The velocity the march transports with: the estimator's smoothed field, so that the
-    # advection, the 1/v and the gradient describe one field.
-    u = scene.u if kinematics.u is None else kinematics.u
-    v = scene.v if kinematics.v is None else kinematics.v
+    u, v, v_threshold = _march_velocity(scene, kinematics, v_min, stagnant_noise,
+                                        velocity_noise)
     noise = kinematics.noise_level if velocity_noise is None else float(velocity_noise)
     state_space = choose_space(kinematics, scene.A_inlet, space)
     ny, nx = scene.shape
     problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx, L=kinematics.L)
-    v_threshold = max(v_min * float(np.max(v)), stagnant_noise * noise)
     stagnant = v <= v_threshold
     failed = np.zeros((ny, nx), dtype=bool)
     diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
