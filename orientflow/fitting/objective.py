@@ -46,6 +46,9 @@ WORST_PER_NODE = {"err": 1.25, "e_a": 2.0}
 # The residual of a failed scene, per entry (times 1 + severity): its two per node then cost
 # more than the worst a solve can give (Err: 0.25^2 + 1^2; E_A: a norm of at most 2).
 FAILED_RESIDUAL = {"err": 1.0, "e_a": 2.0}
+# A law giving NaN has an infinite eq. 3.20 excess; its residual is capped here (in units
+# of lam and psi, far beyond any bounded law's) so that the sum of squares stays finite.
+MAX_CONSTRAINT_EXCESS = 1e3
 # Solves remembered, in evaluations' worth: enough for a Jacobian and the steps after it.
 SOLVE_MEMORY = 4
 
@@ -539,7 +542,7 @@ class FitObjective:
         # linearised residuals hold both and a step slides along their edge; a single
         # maximum holds one, the step crosses the other and the trust region shrinks.
         parts.append(np.sqrt(worst_cost) * self.constraint_weight * np.minimum(
-            excesses, np.finfo(float).max / 1e10))
+            excesses, MAX_CONSTRAINT_EXCESS))
         parts.append(np.array([np.sqrt(max(own, 0.0))]))
         return np.concatenate(parts)
 
