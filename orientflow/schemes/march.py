@@ -16,13 +16,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from orientflow.errors import SolverError
 from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
 from orientflow.schemes import kernels
 from orientflow.schemes.base import Scheme
 from orientflow.schemes.compiled_march import march_compiled
-from orientflow.schemes.numpy_march import Setup, march_numpy, set_up
+from orientflow.schemes.numpy_march import Setup, march_numpy, march_velocity, set_up
 from orientflow.schemes.options import SolveOptions
 from orientflow.schemes.registry import make_scheme
 from orientflow.schemes.spaces import PlanarSpace
@@ -63,6 +65,18 @@ def solve(scene: Scene, law: Law, scheme: str | Scheme[Any] = DEFAULT_SCHEME,
     if isinstance(outcome, SolverError):
         raise outcome
     return outcome
+
+
+def stagnant_nodes(scene: Scene, options: SolveOptions | None = None, **overrides: Any
+                   ) -> np.ndarray:
+    """The nodes ``(ny, nx)`` that a solve of ``scene`` with these options marks stagnant
+    (not solved, invalid); they do not depend on the law or the scheme, so a problem's
+    ``"scheme"`` key among ``overrides`` is ignored."""
+    overrides.pop("scheme", None)
+    chosen = SolveOptions.of(options, **overrides)
+    kinematics = scene.kinematics(exact=chosen.exact_gradient, gradient=chosen.gradient)
+    _, v, v_threshold = march_velocity(scene, kinematics, chosen)
+    return np.asarray(v <= v_threshold)
 
 
 def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,

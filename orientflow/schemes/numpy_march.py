@@ -159,6 +159,18 @@ class Setup:
         return bool(self.options.check)
 
 
+def march_velocity(scene: Scene, kinematics: Kinematics, options: SolveOptions
+                   ) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(u, v, v_threshold)``: the velocity ``(ny, nx)`` in mm/s the march transports with
+    (the estimator's smoothed field, so that the advection, the 1/v and the gradient
+    describe one field) and the speed (mm/s) at or below which a node is stagnant."""
+    u = scene.u if kinematics.u is None else kinematics.u
+    v = scene.v if kinematics.v is None else kinematics.v
+    noise = (kinematics.noise_level if options.velocity_noise is None
+             else float(options.velocity_noise))
+    return u, v, max(options.v_min * float(np.max(v)), options.stagnant_noise * noise)
+
+
 def set_up(scene: Scene, law: Law, stepper: Scheme[Any], options: SolveOptions) -> Setup:
     """Prepare one solve (see :func:`solve` and :class:`SolveOptions`).
 
@@ -167,18 +179,14 @@ def set_up(scene: Scene, law: Law, stepper: Scheme[Any], options: SolveOptions) 
     """
     substeps, v_min, on_failure = options.substeps, options.v_min, options.on_failure
     max_courant, space = options.max_courant, options.space
-    velocity_noise, stagnant_noise = options.velocity_noise, options.stagnant_noise
+    velocity_noise = options.velocity_noise
     exact_gradient, gradient = options.exact_gradient, options.gradient
     kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
-    # The velocity the march transports with: the estimator's smoothed field, so that the
-    # advection, the 1/v and the gradient describe one field.
-    u = scene.u if kinematics.u is None else kinematics.u
-    v = scene.v if kinematics.v is None else kinematics.v
+    u, v, v_threshold = march_velocity(scene, kinematics, options)
     noise = kinematics.noise_level if velocity_noise is None else float(velocity_noise)
     state_space = choose_space(kinematics, scene.A_inlet, space)
     ny, nx = scene.shape
     problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx, L=kinematics.L)
-    v_threshold = max(v_min * float(np.max(v)), stagnant_noise * noise)
     stagnant = v <= v_threshold
     failed = np.zeros((ny, nx), dtype=bool)
     diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
