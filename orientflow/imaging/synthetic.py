@@ -55,38 +55,64 @@ photon counting, motion blur within an exposure, the hopper's walls (the open be
 from __future__ import annotations
 
 import json
-import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import special
 
 from orientflow.errors import ConfigError
-from orientflow.scenes.generate import GRAINS
+from orientflow.imaging.flow import (
+    OrientationFunction,
+    VelocityFunction,
+    _Flow,
+    _orientation_grid,
+    _velocity_grid,
+)
+from orientflow.imaging.grains import (
+    _kicks,
+    _unit,
+    acg_roots,
+    acg_second_moment,
+    grain_semi_axes,
+    jeffery_lambda,
+    jeffery_step,
+    projected_thickness,
+    sample_axes,
+    shadow_ellipses,
+)
+from orientflow.imaging.render import (
+    DEFAULT_ATTENUATION_PER_MM,
+    DEFAULT_CELL_PX,
+    DEFAULT_INCIDENT_COUNTS,
+    DEFAULT_SUPERSAMPLE,
+    MAX_STEP_STRAIN,
+    WARMUP_STEP_STRAIN,
+    _check_shape,
+    _check_supersample,
+    _Clock,
+    _open_beam,
+    _positive,
+    _Renderer,
+    render_frames,
+    static_patch_frames,
+)
 from orientflow.scenes.scene import Scene
 from orientflow.version import __version__
 
-GENERATOR_VERSION = 1
-# A free choice, not a measured property of rice: a 1.5 mm grain then absorbs about 7 % of
-# the beam, a layer of ~10 mm of grains about 40 %.
-DEFAULT_ATTENUATION_PER_MM = 0.05
-DEFAULT_INCIDENT_COUNTS = 2000.0
-DEFAULT_SUPERSAMPLE = 2
-DEFAULT_CELL_PX = 32
-# Each grain's step is short enough that |L| dt <= this (Frobenius norm of the gradient
-# where it is) and that it moves at most one grid spacing: the midpoint rule's error per
-# step is then ~(|L| dt)^3 / 6 ~ 2e-4 of the displacement.
-MAX_STEP_STRAIN = 0.1
-# The warm-up before the first frame only has to bring grains to a plausible state, so it
-# takes longer steps.
-WARMUP_STEP_STRAIN = 0.5
+# The generator's public names live in its job modules (grains, render, flow); they are
+# re-exported here so that orientflow.imaging.synthetic stays the one place to import from.
+__all__ = [
+    "DEFAULT_ATTENUATION_PER_MM", "DEFAULT_CELL_PX", "DEFAULT_INCIDENT_COUNTS",
+    "DEFAULT_SUPERSAMPLE", "GENERATOR_VERSION", "MAX_STEP_STRAIN", "WARMUP_STEP_STRAIN",
+    "OrientationFunction", "RadiographSequence", "RadiographTruth", "VelocityFunction",
+    "acg_roots", "acg_second_moment", "grain_semi_axes", "jeffery_lambda", "jeffery_step",
+    "load", "projected_thickness", "render_frames", "sample_axes", "save", "sequence_paths",
+    "shadow_ellipses", "static_patch_frames", "synthesize",
+]
 
-VelocityFunction = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
-OrientationFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
+GENERATOR_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -140,562 +166,7 @@ class RadiographSequence:
 
 
 # ---------------------------------------------------------------------------------------------
-# Grains, shadows and the projected thickness
-
-
-def grain_semi_axes(grain: str) -> tuple[float, float]:
-    """``(a, b)``: the semi-axis along the symmetry axis and the other one, mm."""
-    if grain not in GRAINS:
-        raise ConfigError(f"grain must be one of {sorted(GRAINS)}, got {grain!r}")
-    return 0.5 * GRAINS[grain].axis_mm, 0.5 * GRAINS[grain].diameter_mm
-
-
-def jeffery_lambda(r_g: float) -> float:
-    """Jeffery's ``lam = (r_e^2 - 1)/(r_e^2 + 1)`` of an ellipsoid of aspect ratio ``r_e``,
-    written with the shape ratio ``r_g = (r_e - 1)/(r_e + 1)``: ``2 r_g / (1 + r_g^2)``."""
-    return 2.0 * r_g / (1.0 + r_g * r_g)
-
-
-def shadow_ellipses(axes: np.ndarray, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
-    """Shadow ellipses and central thicknesses of ellipsoids with unit symmetry axes ``axes``.
-
-    Args:
-        axes: ``(n, 3)`` unit symmetry axes (index 2 along the beam).
-        a, b: semi-axis along the symmetry axis and the other one (any length unit).
-
-    Returns:
-        ``(S, t_max)``: ``S`` ``(n, 2, 2)``, the top-left block of ``Sigma = b^2 I + (a^2 -
-        b^2) p p^T`` (the shadow is ``d^T S^-1 d <= 1``), and ``t_max`` ``(n,)``, the
-        thickness through the centre, ``2 a b^2 / sqrt(det S)``.
-    """
-    in_plane = axes[:, :2]
-    S = (a * a - b * b) * in_plane[:, :, None] * in_plane[:, None, :]
-    S[:, 0, 0] += b * b
-    S[:, 1, 1] += b * b
-    det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
-    return S, 2.0 * a * b * b / np.sqrt(det)
-
-
-def projected_thickness(axis: np.ndarray, a: float, b: float,
-                        offsets: np.ndarray) -> np.ndarray:
-    """Chord length along the beam (z) through an ellipsoid at in-plane ``offsets``.
-
-    Args:
-        axis: ``(3,)`` unit symmetry axis.
-        a, b: semi-axes (along the symmetry axis, across), same unit as ``offsets``.
-        offsets: ``(..., 2)`` in-plane offsets ``d`` from the centre.
-
-    Returns:
-        ``(...)`` thickness ``t_max sqrt(1 - d^T S^-1 d)``, 0 outside the shadow.
-    """
-    S, t_max = shadow_ellipses(np.asarray(axis, float).reshape(1, 3), a, b)
-    q = np.einsum("...i,ij,...j->...", offsets, np.linalg.inv(S[0]), offsets)
-    return t_max[0] * np.sqrt(np.clip(1.0 - q, 0.0, None))
-
-
-# ---------------------------------------------------------------------------------------------
-# Axes with a given second moment: the angular central Gaussian
-
-
-def acg_second_moment(scales: np.ndarray) -> np.ndarray:
-    """Diagonal second moment ``<p_i^2>`` of ``p = x / |x|``, ``x ~ N(0, diag(scales))``.
-
-    ``<p_i^2> = int_0^inf s_i (1 + 2u s_i)^-3/2 prod_(j != i) (1 + 2u s_j)^-1/2 du`` (from
-    ``1/|x|^2 = int_0^inf exp(-u |x|^2) du``) ``= R_D(1/s_j, 1/s_k, 1/s_i) / (3 sqrt(s_i s_j
-    s_k))`` with Carlson's symmetric integral ``R_D``.
-
-    Args:
-        scales: ``(..., 3)`` positive variances.
-
-    Returns:
-        ``(..., 3)``, summing to 1.
-    """
-    inverse = 1.0 / scales
-    root = np.sqrt(np.prod(scales, axis=-1))
-    moments = [special.elliprd(inverse[..., (i + 1) % 3], inverse[..., (i + 2) % 3],
-                               inverse[..., i]) for i in range(3)]
-    return np.stack(moments, axis=-1) / (3.0 * root[..., None])
-
-
-def acg_roots(A: np.ndarray, tolerance: float = 1e-10, max_iterations: int = 500) -> np.ndarray:
-    """Roots ``C`` (symmetric) such that ``C z / |C z|``, ``z ~ N(0, I)``, has second moment A.
-
-    The eigenvalues ``s`` of ``Sigma = C^2`` solve ``acg_second_moment(s) = eig(A)`` (same
-    eigenvectors); the fixed point ``s <- s eig(A) / acg_second_moment(s)`` finds them
-    (eigenvalues of A are floored at 1e-9 so perfect alignment stays finite).
-
-    Args:
-        A: ``(..., 3, 3)`` symmetric, trace 1, positive semi-definite.
-
-    Returns:
-        ``(..., 3, 3)``.
-    """
-    A = np.asarray(A, float)
-    if not np.all(np.isfinite(A)):
-        raise ConfigError(f"orientation tensors A must be finite, got "
-                          f"{np.count_nonzero(~np.isfinite(A))} non-finite entries")
-    eigenvalues, vectors = np.linalg.eigh(A)
-    if np.any(eigenvalues < -1e-6) or np.any(np.abs(eigenvalues.sum(-1) - 1.0) > 1e-6):
-        raise ConfigError("orientation tensors A must be positive semi-definite with trace 1 "
-                          f"(eigenvalues found from {eigenvalues.min():.3g} to "
-                          f"{eigenvalues.max():.3g})")
-    target = np.clip(eigenvalues, 1e-9, None)
-    target /= target.sum(-1, keepdims=True)
-    scales = target.copy()
-    for _ in range(max_iterations):
-        moments = acg_second_moment(scales)
-        if np.max(np.abs(moments - target) / target) < tolerance:
-            break
-        scales = scales * target / moments
-        scales /= scales.max(-1, keepdims=True)
-    return np.einsum("...ij,...j,...kj->...ik", vectors, np.sqrt(scales), vectors)
-
-
-def _unit(vectors: np.ndarray) -> np.ndarray:
-    return vectors / np.linalg.norm(vectors, axis=-1, keepdims=True)
-
-
-def sample_axes(A: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """``(n, 3)`` unit axes drawn independently with second moment ``A`` ``(3, 3)``."""
-    root = acg_roots(A)
-    return _unit(rng.standard_normal((n, 3)) @ root)
-
-
-# ---------------------------------------------------------------------------------------------
-# Jeffery's equation
-
-
-def jeffery_step(axes: np.ndarray, gradient: np.ndarray, lam: float, dt: float,
-                 rotary_diffusion_psi: float = 0.0,
-                 rng: np.random.Generator | None = None) -> np.ndarray:
-    """Turn unit axes by Jeffery's equation over ``dt`` with a frozen in-plane gradient.
-
-    ``dp/dt = M p - (p.M p) p``, ``M = W + lam D``, has the exact solution
-    ``exp(M t) p0 / |exp(M t) p0|`` (:func:`orientflow.imaging._splat.turn_axis`, the
-    kernel the sequences use: the exponential's action by its Taylor series, to round-off).
-
-    Args:
-        axes: ``(n, 3)`` unit axes.
-        gradient: ``(n, 3, 3)`` ``L[a, b] = d v_a / d x_b`` (1/s), or its in-plane block
-            ``(n, 2, 2)`` in planar flow.
-        lam: the tumbling parameter (Jeffery's for an ellipsoid: :func:`jeffery_lambda`).
-        dt: time step, s.
-        rotary_diffusion_psi: psi of an isotropic rotary diffusion ``D_r = psi |D'| / 6``:
-            after the deterministic turn, ``p <- (p + sqrt(2 D_r dt) (I - p p^T) xi) / |...|``
-            (``xi`` standard normal), so ``<p p^T>`` relaxes to ``I/3`` at rate
-            ``psi |D'|``, the psi term of the continuum model.
-        rng: the generator for ``xi`` (required when ``rotary_diffusion_psi > 0``).
-
-    Returns:
-        ``(n, 3)`` the new unit axes.
-    """
-    from orientflow.imaging import _splat
-
-    turned = np.array(axes, dtype=float, order="C")
-    gradient = np.asarray(gradient, float)
-    full = np.zeros((turned.shape[0], 3, 3))
-    full[:, :gradient.shape[1], :gradient.shape[2]] = gradient
-    kicks = _kicks(turned.shape[0], rotary_diffusion_psi, rng)
-    _splat.turn_axes(turned, full, float(lam), float(dt), float(rotary_diffusion_psi), kicks)
-    return turned
-
-
-def _kicks(n: int, psi: float, rng: np.random.Generator | None) -> np.ndarray:
-    """Standard normals ``(n, 3)`` for the rotary diffusion, or an empty array without it."""
-    if psi < 0:
-        raise ConfigError(f"rotary_diffusion_psi must be >= 0, got {psi!r}")
-    if psi == 0:
-        return np.empty((0, 3))
-    if rng is None:
-        raise ValueError("jeffery_step: rotary diffusion needs an rng")
-    return rng.standard_normal((n, 3))
-
-
-# ---------------------------------------------------------------------------------------------
-# Fields on a uniform grid
-
-
-@dataclass
-class _Grid:
-    """Channels ``(ny, nx, k)`` on a uniform grid, interpolated bilinearly (clamped)."""
-
-    x0: float
-    y0: float
-    dx: float
-    dy: float
-    values: np.ndarray
-
-    @property
-    def extent(self) -> tuple[float, float, float, float]:
-        ny, nx = self.values.shape[:2]
-        return (self.x0, self.x0 + (nx - 1) * self.dx, self.y0, self.y0 + (ny - 1) * self.dy)
-
-    def __call__(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        ny, nx = self.values.shape[:2]
-        fx = np.clip((x - self.x0) / self.dx, 0.0, nx - 1.0)
-        fy = np.clip((y - self.y0) / self.dy, 0.0, ny - 1.0)
-        i = np.minimum(fx.astype(np.intp), nx - 2)
-        j = np.minimum(fy.astype(np.intp), ny - 2)
-        wx = (fx - i)[:, None]
-        wy = (fy - j)[:, None]
-        v = self.values
-        return ((1.0 - wy) * ((1.0 - wx) * v[j, i] + wx * v[j, i + 1])
-                + wy * ((1.0 - wx) * v[j + 1, i] + wx * v[j + 1, i + 1]))
-
-
-def _velocity_grid(velocity: Scene | VelocityFunction,
-                   domain_mm: tuple[float, float, float, float] | None,
-                   spacing_mm: float) -> tuple[_Grid, str, dict[str, Any]]:
-    """u, v, L11, L12, L21, L22 (and for an axisymmetric scene the hoop rate u/r: x is then
-    the radius) on a grid, a name and the field's provenance."""
-    if isinstance(velocity, Scene):
-        axisymmetric = velocity.geometry == "axisymmetric"
-        if axisymmetric and abs(velocity.x[0]) > 1e-9 * velocity.dx:
-            raise ConfigError(f"velocity: axisymmetric scene {velocity.name!r} must start on the "
-                              f"axis (x[0] = 0), but starts at r = {velocity.x[0]:.4g} mm")
-        if velocity.grad_exact is not None:
-            L = velocity.grad_exact
-        else:
-            L = np.zeros((*velocity.u.shape, 3, 3))
-            for a, component in enumerate((velocity.u, velocity.v)):
-                L[..., a, 1], L[..., a, 0] = np.gradient(component, velocity.y, velocity.x)
-            if axisymmetric:  # the hoop rate u/r, du/dr on the axis
-                radius = np.where(velocity.x > 0, velocity.x, 1.0)
-                L[..., 2, 2] = np.where(velocity.x > 0, velocity.u / radius, L[..., 0, 0])
-        channels = [velocity.u, velocity.v, L[..., 0, 0], L[..., 0, 1], L[..., 1, 0],
-                    L[..., 1, 1]] + ([L[..., 2, 2]] if axisymmetric else [])
-        grid = _Grid(float(velocity.x[0]), float(velocity.y[0]), velocity.dx, velocity.dy,
-                     np.stack(channels, axis=-1))
-        return grid, velocity.name, dict(velocity.provenance)
-    if not callable(velocity):
-        raise ConfigError("velocity must be an orientflow Scene or a function (x_mm, y_mm) -> "
-                          f"(u, v, L), got {type(velocity).__name__}")
-    if domain_mm is None:
-        raise ConfigError("domain_mm (x_min, x_max, y_min, y_max) is required when velocity "
-                          "is a function")
-    x_min, x_max, y_min, y_max = (float(value) for value in domain_mm)
-    nx = max(3, int(math.ceil((x_max - x_min) / spacing_mm)) + 1)
-    ny = max(3, int(math.ceil((y_max - y_min) / spacing_mm)) + 1)
-    X, Y = np.meshgrid(np.linspace(x_min, x_max, nx), np.linspace(y_min, y_max, ny))
-    u, v, L = velocity(X, Y)
-    L = np.asarray(L, float)[..., :2, :2]
-    values = np.concatenate([np.broadcast_to(u, X.shape)[..., None],
-                             np.broadcast_to(v, X.shape)[..., None],
-                             np.broadcast_to(L, (*X.shape, 2, 2)).reshape(ny, nx, 4)], axis=-1)
-    if not np.all(np.isfinite(values)):
-        raise ConfigError(f"velocity function {getattr(velocity, '__name__', '')!r} returned "
-                          f"{np.count_nonzero(~np.isfinite(values))} non-finite values of u, v "
-                          f"or L over domain_mm {tuple(domain_mm)}")
-    grid = _Grid(x_min, y_min, (x_max - x_min) / (nx - 1), (y_max - y_min) / (ny - 1), values)
-    return grid, getattr(velocity, "__name__", "function"), {}
-
-
-def _orientation_grid(orientation: np.ndarray | OrientationFunction, velocity_grid: _Grid,
-                      spacing_mm: float) -> _Grid:
-    """The ACG roots (9 channels) of a constant, gridded or functional A field."""
-    x0, x1, y0, y1 = velocity_grid.extent
-    if callable(orientation):
-        nx = max(3, int(math.ceil((x1 - x0) / spacing_mm)) + 1)
-        ny = max(3, int(math.ceil((y1 - y0) / spacing_mm)) + 1)
-        X, Y = np.meshgrid(np.linspace(x0, x1, nx), np.linspace(y0, y1, ny))
-        A = np.asarray(orientation(X, Y), float)
-        if A.shape != (ny, nx, 3, 3):
-            raise ConfigError(f"orientation(x_mm, y_mm) must return (..., 3, 3) tensors of the "
-                              f"points' shape {X.shape}, got shape {A.shape}")
-        return _Grid(x0, y0, (x1 - x0) / (nx - 1), (y1 - y0) / (ny - 1),
-                     acg_roots(A).reshape(ny, nx, 9))
-    A = np.asarray(orientation, float)
-    shape = velocity_grid.values.shape[:2]
-    if A.shape == (3, 3):
-        A = np.broadcast_to(A, (*shape, 3, 3))
-    if A.shape != (*shape, 3, 3):
-        raise ConfigError(f"orientation must be 'jeffery', a (3, 3) tensor, a field of shape "
-                          f"{(*shape, 3, 3)} on the velocity grid or a function, got shape "
-                          f"{A.shape}")
-    return _Grid(velocity_grid.x0, velocity_grid.y0, velocity_grid.dx, velocity_grid.dy,
-                 acg_roots(A).reshape(*shape, 9))
-
-
-# ---------------------------------------------------------------------------------------------
-# Rendering
-
-
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise ConfigError(f"{name} must be a positive number, got {value!r}")
-    return value
-
-
-def _open_beam(incident_counts: float | np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    beam = np.asarray(incident_counts, float)
-    if beam.ndim == 0:
-        beam = np.full(shape, _positive("incident_counts", float(beam)))
-    if beam.shape != shape or not np.all(np.isfinite(beam)) or np.any(beam <= 0):
-        raise ConfigError(f"incident_counts must be a positive number or a positive "
-                          f"{shape} array, got shape {beam.shape}")
-    return beam
-
-
-class _Clock:
-    """CPU seconds (``time.process_time``) per phase, added into ``totals`` if given."""
-
-    def __init__(self, totals: dict[str, float] | None) -> None:
-        self.totals = totals
-        self.last = time.process_time()
-
-    def lap(self, phase: str) -> None:
-        now = time.process_time()
-        if self.totals is not None:
-            self.totals[phase] = self.totals.get(phase, 0.0) + now - self.last
-        self.last = now
-
-
-@dataclass
-class _Renderer:
-    """Turns grain centres (pixels) and axes into expected counts and Poisson frames."""
-
-    shape: tuple[int, int]
-    pixel_size_mm: float
-    a_mm: float
-    b_mm: float
-    attenuation_per_mm: float
-    open_beam: np.ndarray
-    supersample: int
-
-    def __post_init__(self) -> None:
-        from orientflow.imaging import _splat
-
-        self._splat = _splat
-        rows, cols = self.shape
-        s = self.supersample
-        self._fine = np.zeros((rows * s, cols * s))
-        self._transmitted = np.empty(self.shape)
-
-    def attenuation(self, col: np.ndarray, row: np.ndarray, axes: np.ndarray) -> np.ndarray:
-        """The summed ``mu t`` on the fine (sub-pixel) grid, ``(rows * s, cols * s)``."""
-        s = self.supersample
-        fine_pixel = self.pixel_size_mm / s
-        S, t_max = shadow_ellipses(axes, self.a_mm / fine_pixel, self.b_mm / fine_pixel)
-        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
-        # Sub-pixel k of pixel c is centred at c - 1/2 + (k + 1/2)/s pixels.
-        self._fine[:] = 0.0
-        self._splat.splat_shadows(
-            self._fine, (col + 0.5) * s - 0.5, (row + 0.5) * s - 0.5, S[:, 1, 1] / det,
-            -S[:, 0, 1] / det, S[:, 0, 0] / det, np.sqrt(S[:, 1, 1]),
-            self.attenuation_per_mm * fine_pixel * t_max)
-        return self._fine
-
-    def expected(self, col: np.ndarray, row: np.ndarray, axes: np.ndarray) -> np.ndarray:
-        """Expected counts ``(rows, cols)``."""
-        self._splat.transmit(self.attenuation(col, row, axes), self.supersample,
-                             self._transmitted)
-        return self.open_beam * self._transmitted
-
-    def frame(self, col: np.ndarray, row: np.ndarray, axes: np.ndarray,
-              rng: np.random.Generator, clock: _Clock | None = None) -> np.ndarray:
-        """Poisson counts ``(rows, cols)`` float32; ``clock`` times the splat, the
-        transmission and the counts."""
-        clock = clock or _Clock(None)
-        attenuation = self.attenuation(col, row, axes)
-        clock.lap("splat")
-        self._splat.transmit(attenuation, self.supersample, self._transmitted)
-        expected = self.open_beam * self._transmitted
-        clock.lap("transmit")
-        counts = rng.poisson(expected).astype(np.float32)
-        clock.lap("counts")
-        return counts
-
-
-def _check_shape(shape: tuple[int, int]) -> tuple[int, int]:
-    if len(shape) != 2 or min(int(n) for n in shape) < 8:
-        raise ConfigError(f"shape must be (rows, cols) of at least 8 pixels each, got {shape}")
-    return int(shape[0]), int(shape[1])
-
-
-def _check_supersample(supersample: int) -> int:
-    if int(supersample) != supersample or not 1 <= supersample <= 8:
-        raise ConfigError(f"supersample must be an integer from 1 to 8, got {supersample!r}")
-    return int(supersample)
-
-
-def render_frames(
-    col: np.ndarray, row: np.ndarray, axes: np.ndarray, *, grain: str,
-    shape: tuple[int, int], pixel_size_mm: float, seed: int, n_frames: int = 1,
-    incident_counts: float | np.ndarray = DEFAULT_INCIDENT_COUNTS,
-    attenuation_per_mm: float = DEFAULT_ATTENUATION_PER_MM,
-    supersample: int = DEFAULT_SUPERSAMPLE,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Radiographs of grains at given places: the expected counts and Poisson frames of them.
-
-    Args:
-        col, row: ``(n,)`` grain centres in pixels (pixel ``(r, c)`` is centred at ``(c, r)``).
-        axes: ``(n, 3)`` unit symmetry axes (index 2 along the beam).
-        grain, shape, pixel_size_mm, incident_counts, attenuation_per_mm, supersample: as
-            :func:`static_patch_frames`.
-        seed: seed of the counts.
-        n_frames: independent Poisson frames of the same expected counts.
-
-    Returns:
-        ``(frames, expected)``: ``(n_frames, rows, cols)`` float32 counts and the
-        ``(rows, cols)`` expected counts ``incident_counts * mean(exp(-sum mu t))``.
-    """
-    shape = _check_shape(shape)
-    pixel = _positive("pixel_size_mm", pixel_size_mm)
-    a, b = grain_semi_axes(grain)
-    renderer = _Renderer(shape, pixel, a, b, _positive("attenuation_per_mm", attenuation_per_mm),
-                         _open_beam(incident_counts, shape), _check_supersample(supersample))
-    axes = _unit(np.asarray(axes, float).reshape(-1, 3))
-    expected = renderer.expected(np.asarray(col, float).ravel(), np.asarray(row, float).ravel(),
-                                 axes).copy()
-    rng = np.random.default_rng(seed)
-    frames = rng.poisson(expected, size=(int(n_frames), *shape)).astype(np.float32)
-    return frames, expected
-
-
-def static_patch_frames(
-    A: np.ndarray, *, grain: str, n_grains: int, shape: tuple[int, int],
-    pixel_size_mm: float, depth_mm: float, seed: int, n_frames: int = 1,
-    incident_counts: float | np.ndarray = DEFAULT_INCIDENT_COUNTS,
-    attenuation_per_mm: float = DEFAULT_ATTENUATION_PER_MM,
-    supersample: int = DEFAULT_SUPERSAMPLE,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Radiographs of grains at random positions with axes of second moment ``A``.
-
-    For calibrating an orientation measurement against the true order: every frame is an
-    independent draw of ``n_grains`` grain centres, uniform over the image and a margin of
-    one grain half-length around it (so the edges are covered like the middle), with axes
-    drawn from the angular central Gaussian of second moment ``A`` (:func:`acg_roots`).
-    Grains may overlap.
-
-    Args:
-        A: ``(3, 3)`` second moment of the symmetry axes (index 2 along the beam).
-        grain: orientflow grain name.
-        n_grains: grains per frame (counted over the image and its margin).
-        shape: ``(rows, cols)``.
-        pixel_size_mm: mm per pixel.
-        depth_mm: the cell's depth along the beam (recorded for the caller; a parallel beam
-            sees only the number of grains per area).
-        seed: seed of the generator (positions, axes and counts).
-        n_frames: number of independent frames.
-        incident_counts: expected counts without grains, a number or a ``(rows, cols)`` array.
-        attenuation_per_mm: the grains' attenuation coefficient mu, 1/mm.
-        supersample: sub-pixels per pixel side over which intensity is averaged.
-
-    Returns:
-        ``(frames, open_beam)``: ``(n_frames, rows, cols)`` float32 counts and the
-        ``(rows, cols)`` expected counts without grains.
-    """
-    shape = _check_shape(shape)
-    pixel = _positive("pixel_size_mm", pixel_size_mm)
-    _positive("depth_mm", depth_mm)
-    a, b = grain_semi_axes(grain)
-    rng = np.random.default_rng(seed)
-    renderer = _Renderer(shape, pixel, a, b, _positive("attenuation_per_mm", attenuation_per_mm),
-                         _open_beam(incident_counts, shape), _check_supersample(supersample))
-    root = acg_roots(A)
-    margin = max(a, b) / pixel
-    frames = np.empty((int(n_frames), *shape), np.float32)
-    for k in range(int(n_frames)):
-        col = rng.uniform(-0.5 - margin, shape[1] - 0.5 + margin, int(n_grains))
-        row = rng.uniform(-0.5 - margin, shape[0] - 0.5 + margin, int(n_grains))
-        axes = _unit(rng.standard_normal((int(n_grains), 3)) @ root)
-        frames[k] = renderer.frame(col, row, axes, rng)
-    return frames, renderer.open_beam
-
-
-# ---------------------------------------------------------------------------------------------
 # Sequences
-
-
-class _Flow:
-    """Where the grains live and how they move: a planar domain ``x_range x [y_enter,
-    y_exit]``, or (``axisymmetric``) a cylinder of radius ``x_range[1]`` about the vertical
-    axis ``x = z = 0`` with the beam along z.  Positions are ``(x, y, z)`` in mm (z is
-    unused in planar flow); the grid's x is then the radius ``sqrt(x^2 + z^2)``.
-    """
-
-    def __init__(self, grid: _Grid, y_enter: float, axisymmetric: bool) -> None:
-        from orientflow.imaging import _splat
-
-        self._splat = _splat
-        self.grid, self.y_enter, self.axisymmetric = grid, y_enter, axisymmetric
-        x0, x1, _, self.y_exit = grid.extent
-        self.x_range = (-x1, x1) if axisymmetric else (x0, x1)
-        self.values = np.ascontiguousarray(grid.values)
-        self.geometry = np.array([grid.x0, grid.y0, grid.dx, grid.dy])
-        # The inflow through the entry row per unit of x (planar) or of r (times r: a ring).
-        self.entry_x = np.linspace(x0, x1, 4 * grid.values.shape[1] + 1)
-        inflow = np.clip(grid(self.entry_x, np.full_like(self.entry_x, y_enter))[:, 1], 0.0,
-                         None) * (self.entry_x if axisymmetric else 1.0)
-        if not np.any(inflow > 0):
-            raise ConfigError(f"the velocity field has no downward flow at the entry row y = "
-                              f"{y_enter:.4g} mm, so no grain can enter")
-        cdf = np.concatenate([[0.0], np.cumsum(0.5 * (inflow[1:] + inflow[:-1]))])
-        self.entry_cdf = cdf / cdf[-1]
-        weight = self.entry_x if axisymmetric else np.ones_like(self.entry_x)
-        self.inflow_speed = float(np.sum(inflow) / np.sum(weight))
-
-    @property
-    def area_mm2(self) -> float:
-        """The domain's horizontal cross-section (mm^2, axisymmetric) or width (mm)."""
-        half = self.x_range[1]
-        return float(np.pi * half**2) if self.axisymmetric else self.x_range[1] - self.x_range[0]
-
-    def radial(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """The grid's x of positions: x, or the radius in a cylinder."""
-        return np.hypot(x, z) if self.axisymmetric else x
-
-    def local_frames(self, x: np.ndarray, z: np.ndarray) -> np.ndarray | None:
-        """``(n, 3, 3)`` columns ``e_r, e_y, e_theta`` in (x, y, z) in a cylinder, else None:
-        tensors on the grid are in the (r, y, theta) frame there."""
-        if not self.axisymmetric:
-            return None
-        r = np.hypot(x, z)
-        c = np.where(r > 0, x / np.where(r > 0, r, 1.0), 1.0)
-        s = np.where(r > 0, z / np.where(r > 0, r, 1.0), 0.0)
-        frames = np.zeros((x.size, 3, 3))
-        frames[:, 0, 0], frames[:, 2, 0] = c, s
-        frames[:, 1, 1] = 1.0
-        frames[:, 0, 2], frames[:, 2, 2] = -s, c
-        return frames
-
-    def place(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-        """Uniform positions in the domain (the steady density of an incompressible flow)."""
-        y = rng.uniform(self.y_enter, self.y_exit, n)
-        if not self.axisymmetric:
-            return rng.uniform(*self.x_range, n), y, np.zeros(n)
-        r = self.x_range[1] * np.sqrt(rng.uniform(0.0, 1.0, n))
-        angle = rng.uniform(0.0, 2.0 * np.pi, n)
-        return r * np.cos(angle), y, r * np.sin(angle)
-
-    def enter(self, out: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
-              rng: np.random.Generator) -> None:
-        """Put grains ``out`` back on the entry row, drawn in proportion to the inflow."""
-        r = np.interp(rng.uniform(0.0, 1.0, out.size), self.entry_cdf, self.entry_x)
-        if self.axisymmetric:
-            angle = rng.uniform(0.0, 2.0 * np.pi, out.size)
-            x[out], z[out] = r * np.cos(angle), r * np.sin(angle)
-        else:
-            x[out] = r
-        y[out] = self.y_enter
-
-    def step(self, x: np.ndarray, y: np.ndarray, z: np.ndarray, axes: np.ndarray,
-             durations: np.ndarray, max_strain: float, turn: bool, lam: float, psi: float,
-             seed: int, exited: np.ndarray, tally: np.ndarray) -> int:
-        """Move every grain for its duration (compiled, :func:`~orientflow.imaging._splat.
-        advance_grains`); returns how many left the bottom."""
-        bounds = np.array([*self.x_range, self.y_enter, self.y_exit])
-        return self._splat.advance_grains(x, y, z, axes, self.values, self.geometry, bounds,
-                                          self.axisymmetric, durations, max_strain,
-                                          min(self.grid.dx, self.grid.dy), turn, lam, psi,
-                                          seed, exited, tally)
-
-    def mid_plane_velocity(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """u, v in the plane z = 0 (in a cylinder: the meridional plane, u = u_r sign(x))."""
-        values = self.grid(np.abs(x) if self.axisymmetric else x, y)
-        u = values[:, 0] * (np.sign(x) if self.axisymmetric else 1.0)
-        return u, values[:, 1]
 
 
 def synthesize(
