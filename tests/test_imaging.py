@@ -108,6 +108,46 @@ def test_stack_formats_read_alike(tmp_path):
                                   np.rot90(frames, k=1, axes=(2, 1)))
 
 
+def _norpix_seq(path, frames, *, version, header_size, image_format=100, allocated=None,
+                padding=16):
+    """A Norpix StreamPix .seq written from the format's published header layout: the
+    header, then per frame the pixels, an 8-byte time stamp and padding."""
+    n_frames, rows, cols = frames.shape
+    image_bytes = frames[0].nbytes
+    true_size = image_bytes + 8 + padding
+    header = bytearray(header_size)
+    header[0:4] = (0xFEED).to_bytes(4, "little")
+    header[4:28] = "Norpix seq".encode("utf-16-le").ljust(24, b"\0")
+    header[28:36] = np.array([version, header_size], "<i4").tobytes()
+    header[548:584] = np.array([cols, rows, 8 * frames.itemsize, 8 * frames.itemsize,
+                                image_bytes, image_format,
+                                n_frames if allocated is None else allocated, 0, true_size],
+                               "<u4").tobytes()
+    header[584:592] = np.array([100.0], "<f8").tobytes()
+    with open(path, "wb") as handle:
+        handle.write(bytes(header))
+        for index, frame in enumerate(frames):
+            handle.write(frame.astype(frame.dtype.newbyteorder("<")).tobytes())
+            handle.write(np.array([1_700_000_000 + index, 0], "<u4").tobytes())
+            handle.write(bytes(padding))
+
+
+def test_norpix_seq_reads_back_exactly(tmp_path):
+    rng = np.random.default_rng(1)
+    frames16 = rng.integers(0, 65536, size=(3, 12, 10)).astype(np.uint16)
+    _norpix_seq(tmp_path / "v5.seq", frames16, version=5, header_size=8192)
+    read = read_stack(tmp_path / "v5.seq")  # no .log needed
+    assert read.dtype == np.float32 and read.shape == (3, 12, 10)
+    np.testing.assert_array_equal(read, frames16)
+    # 8-bit, the old 1024-byte header, and a recording stopped before its allocated frames.
+    frames8 = rng.integers(0, 256, size=(2, 7, 9)).astype(np.uint8)
+    _norpix_seq(tmp_path / "v3.seq", frames8, version=3, header_size=1024, allocated=50)
+    np.testing.assert_array_equal(read_stack(tmp_path / "v3.seq"), frames8)
+    _norpix_seq(tmp_path / "rgb.seq", frames8, version=3, header_size=1024, image_format=200)
+    with pytest.raises(ImagingError, match="only monochrome"):
+        read_stack(tmp_path / "rgb.seq")
+
+
 def test_stack_errors_are_one_sentence(tmp_path):
     with pytest.raises(ImagingError, match="no such file"):
         read_stack(tmp_path / "missing.npy")

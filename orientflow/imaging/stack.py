@@ -12,6 +12,16 @@ left edge.  Three file formats are read:
   entry per frame) and ``detector.rotate`` (quarter turns clockwise to apply).  This layout
   is the one PynamiX's reader assumes; it was checked against that reader's source only, not
   against a file from the detector.  Old plain-text logs are refused.
+- ``.seq`` from Norpix StreamPix (recognised by its magic number ``0xFEED``, no ``.log``
+  needed): a header of ``header_size`` bytes (1024, or 8192 from version 5), then one block
+  of ``true_image_size`` bytes per frame, each starting with the frame's pixels (monochrome,
+  8 or 16 bits little-endian, rows of ``width`` pixels) and ending with its time stamp and
+  padding.  The header is little-endian: magic (uint32 at byte 0), name (24 bytes), version
+  (int32 at 28), header size (int32 at 32), description (512 bytes), then from byte 548
+  width, height, bit depth, real bit depth, image size in bytes, image format (100 is
+  monochrome), allocated frames, origin, true image size (uint32 each) and the frame rate
+  (float64 at 584).  Written from the format's published layout; the tests build such a
+  file and read it back, none was from a camera.
 """
 
 from __future__ import annotations
@@ -40,11 +50,45 @@ def _as_stack(array: np.ndarray, where: str) -> np.ndarray:
     return array
 
 
+NORPIX_MAGIC = 0xFEED
+NORPIX_MONOCHROME = 100
+
+
+def _read_norpix(path: Path) -> np.ndarray:
+    """The frames of a Norpix StreamPix ``.seq`` (layout in the module docstring)."""
+    header = np.fromfile(path, dtype=np.uint8, count=592)
+    if header.size < 592:
+        raise ImagingError(f"{path}: too short for a Norpix .seq header")
+    version, header_size = (int(v) for v in header[28:36].view("<i4"))
+    (width, height, bit_depth, bit_depth_real, image_bytes, image_format, allocated, _origin,
+     true_size) = (int(v) for v in header[548:584].view("<u4"))
+    if image_format != NORPIX_MONOCHROME or bit_depth_real not in (8, 16):
+        raise ImagingError(f"{path}: a Norpix .seq of image format {image_format} at "
+                           f"{bit_depth_real} bits per pixel; only monochrome (format 100) "
+                           "8- or 16-bit images are read")
+    dtype = np.dtype("<u2" if bit_depth_real == 16 else "u1")
+    if (width <= 0 or height <= 0 or image_bytes != width * height * dtype.itemsize
+            or true_size < image_bytes or header_size < 592):
+        raise ImagingError(f"{path}: inconsistent Norpix header (version {version}, "
+                           f"{width} x {height} px, {image_bytes} bytes per image, "
+                           f"{true_size} per frame, header {header_size} bytes)")
+    n_frames = min(allocated, (path.stat().st_size - header_size) // true_size)
+    if n_frames < 1:
+        raise ImagingError(f"{path}: a Norpix .seq with no complete frame")
+    blocks = np.memmap(path, dtype=np.uint8, mode="r", offset=header_size,
+                       shape=(n_frames, true_size))
+    return blocks[:, :image_bytes].copy().view(dtype).reshape(n_frames, height, width)
+
+
 def _read_seq(path: Path) -> np.ndarray:
+    with open(path, "rb") as handle:
+        magic = handle.read(4)
+    if len(magic) == 4 and int.from_bytes(magic, "little") == NORPIX_MAGIC:
+        return _read_norpix(path)
     log_path = path.with_suffix(".log")
     if not log_path.is_file():
         raise ImagingError(f"{path}: a DynamiX .seq needs its .log beside it ({log_path.name} "
-                           "is missing)")
+                           "is missing), and it is not a Norpix .seq (no 0xFEED header)")
     try:
         log = json.loads(log_path.read_text())
         detector = log["detector"]
