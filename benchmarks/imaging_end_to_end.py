@@ -34,7 +34,7 @@ from orientflow.fitting.driver import fit
 from orientflow.imaging import synthetic
 from orientflow.imaging.accuracy import accuracy, truth_on_nodes
 from orientflow.imaging.calibration import calibrate_for
-from orientflow.imaging.measure import measure
+from orientflow.imaging.measure import MeasureSettings, measure
 from orientflow.laws import LinearZeta
 from orientflow.optimizers import NelderMead
 from orientflow.projections import from_symmetry_axis, traceless_form
@@ -43,12 +43,18 @@ from orientflow.scenes.importers import from_arrays
 from orientflow.schemes import solve
 from orientflow.scores import score
 
-FULL = {"grain": "rice", "n_grains": 20000, "n_frames": 100, "shape": (512, 512),
-        "pixel_size_mm": 0.25, "fps_hz": 100.0, "depth_mm": 15.0, "seed": 11, "cell_px": 16,
+# The full sequence (seed 23, this hopper) was not used to develop the method: the flow
+# scale and the patch size were chosen on seed 11's sequence (20,000 grains in the
+# 130 mm / 15 mm hopper at B = 2, 10 mm/s).
+FULL = {"grain": "rice", "n_grains": 24000, "n_frames": 100, "shape": (512, 512),
+        "pixel_size_mm": 0.25, "fps_hz": 100.0, "depth_mm": 15.0, "seed": 23, "cell_px": 16,
         "rotary_diffusion_psi": 0.5}
+FULL_HOPPER = {"width": 140.0, "outlet_width": 20.0, "B": 2.5, "nx": 84, "ny": 100,
+               "mean_velocity": 8.0}
 QUICK = {"grain": "rice", "n_grains": 3000, "n_frames": 10, "shape": (256, 256),
          "pixel_size_mm": 0.5, "fps_hz": 50.0, "depth_mm": 10.0, "seed": 11, "cell_px": 16,
          "rotary_diffusion_psi": 0.5}
+QUICK_HOPPER = {"width": 130.0, "outlet_width": 15.0, "nx": 78, "ny": 100}
 
 
 def true_law(r_g: float, psi: float) -> LinearZeta:
@@ -127,25 +133,48 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     quick_argument(parser)  # CI size (256 x 256, 3,000 grains, 10 frames), no fit
     parser.add_argument("--budget", type=int, default=60, help="fit evaluations")
+    parser.add_argument("--patch", type=int, default=MeasureSettings().patch_px,
+                        help="orientation patch, px")
+    parser.add_argument("--orientation", choices=("jeffery", "model"), default="jeffery",
+                        help="grains turned by Jeffery's equation with rotary diffusion, or "
+                        "sampled from the true law's own solution A on the hopper (the floor "
+                        "then holds no closure error)")
+    parser.add_argument("--no-fit", action="store_true", help="skip the fit")
+    parser.add_argument("--sequence", help="load the sequence from this stem if it exists, "
+                        "else synthesise and save it there")
     args = parser.parse_args()
     options = QUICK if args.quick else FULL
     psi = float(options["rotary_diffusion_psi"])
-    hopper = kinematic_hopper(width=130.0, outlet_width=15.0, nx=78, ny=100)
+    hopper_options = QUICK_HOPPER if args.quick else FULL_HOPPER
+    hopper = kinematic_hopper(**hopper_options)  # type: ignore[arg-type]
 
     start = time.process_time()
-    sequence = synthetic.synthesize(hopper, **options)
+    if args.sequence and synthetic.sequence_paths(args.sequence)[0].exists():
+        sequence = synthetic.load(args.sequence)
+    else:
+        if args.orientation == "model":
+            model_A = solve(hopper, true_law(hopper.r_g, psi)).A
+            options = {key: value for key, value in options.items()
+                       if key != "rotary_diffusion_psi"}
+            sequence = synthetic.synthesize(hopper, orientation=model_A, **options)
+        else:
+            sequence = synthetic.synthesize(hopper, **options)
+        if args.sequence:
+            synthetic.save(sequence, args.sequence)
     synth_cpu = time.process_time() - start
     print(f"synthesised {sequence.frames.shape} in {synth_cpu:.1f} s CPU", file=sys.stderr)
     pixel, fps = options["pixel_size_mm"], options["fps_hz"]
 
     start = time.process_time()
     calibration = calibrate_for(sequence.frames, grain="rice", pixel_size_mm=pixel,
-                                depth_mm=options["depth_mm"], flat=sequence.open_beam)
+                                depth_mm=options["depth_mm"], flat=sequence.open_beam,
+                                patch_px=args.patch, fps_hz=fps)
     calibration_cpu = time.process_time() - start
     load_before = os.getloadavg()[0]
     start, wall = time.process_time(), time.perf_counter()
     measured = measure(sequence.frames, pixel_size_mm=pixel, fps_hz=fps, grain="rice",
-                       flat=sequence.open_beam, calibration=calibration, name="measured")
+                       flat=sequence.open_beam, calibration=calibration, name="measured",
+                       settings=MeasureSettings(patch_px=args.patch))
     measure_cpu, measure_wall = time.process_time() - start, time.perf_counter() - wall
     load_after = os.getloadavg()[0]
     errors = accuracy(measured, sequence.truth)
@@ -156,7 +185,7 @@ def main() -> int:
     at_truth = e_a(measured.scene, law)
     fitted_row = ["(not run with --quick)"] * 3
     fitted_value = float("nan")
-    if not args.quick:
+    if not (args.quick or args.no_fit):
         start_law = LinearZeta(**{**law.values, "lam_b": 1.0, "psi_c": 1.0})
         result = fit([measured.scene], start_law, NelderMead(budget=args.budget), objective="e_a",
                      free=["lam_b", "psi_c"], uncertainty=False, progress_interval_s=None,
@@ -167,12 +196,17 @@ def main() -> int:
                       f"{100 * fitted_value:.2f} %"]
 
     lines = header("nice taskset -c 0 .venv/bin/python benchmarks/imaging_end_to_end.py"
-                   + (" --quick" if args.quick else ""))
+                   + (" --quick" if args.quick else "")
+                   + (f" --patch {args.patch}" if args.patch != MeasureSettings().patch_px
+                      else "") + (" --orientation model" if args.orientation == "model" else "")
+                   + (" --no-fit" if args.no_fit else ""))
     provenance = measured.scene.provenance
     lines += [f"Sequence: {options['shape'][0]} x {options['shape'][1]} px at {pixel} mm, "
               f"{options['n_frames']} frames at {fps:g} Hz, {options['n_grains']} rice grains, "
-              f"hopper 130 mm wide with a 15 mm outlet, seed {options['seed']}, Jeffery + "
-              f"rotary diffusion psi = {psi}; synthesised in {synth_cpu:.1f} s CPU.", "",
+              f"kinematic hopper {hopper_options}, seed {options['seed']}, "
+              + (f"Jeffery + rotary diffusion psi = {psi}" if args.orientation == "jeffery"
+                 else f"axes sampled from the true law's solution (lam Jeffery's, psi = {psi})")
+              + f"; synthesised in {synth_cpu:.1f} s CPU.", "",
               f"Measuring (orientation + velocity): **{measure_cpu:.1f} s CPU** "
               f"({measure_wall:.1f} s wall; orientation "
               f"{measured.timings_s['orientation']:.1f} s, velocity "
@@ -181,7 +215,9 @@ def main() -> int:
               f"{load_after:.1f} after.  Calibration (matched to the stack): "
               f"{calibration_cpu:.1f} s CPU for {calibration.conditions['n_grains']} grains "
               f"per {calibration.conditions['patches']} x {calibration.conditions['patches']} "
-              f"patches; spectral |Q| {' / '.join(f'{v:.3f}' for v in calibration.spectral)} "
+              f"patches of {args.patch} px; flow scale {calibration.scale:.3f} "
+              f"({calibration.accuracy.get('flow')}); spectral |Q| "
+              f"{' / '.join(f'{v:.3f}' for v in calibration.spectral)} "
               f"at orders {' / '.join(f'{v:g}' for v in calibration.order)}; accuracy per "
               f"patch rms {calibration.accuracy['rms']} (largest {calibration.accuracy['max_abs']})"
               f" over {calibration.accuracy['frames_averaged']} frames.", ""]
@@ -206,7 +242,9 @@ def main() -> int:
           fitted_row[0], ""],
          ["recovered psi (true " f"{psi})", fitted_row[1], ""]]))
     OUT.mkdir(parents=True, exist_ok=True)
-    name = "imaging_end_to_end" + ("_quick" if args.quick else "")
+    name = ("imaging_end_to_end" + ("_quick" if args.quick else "")
+            + (f"_patch{args.patch}" if args.patch != MeasureSettings().patch_px else "")
+            + ("_model" if args.orientation == "model" else ""))
     figure(measured, sequence.truth, OUT / f"{name}.png")
     publish("\n".join(lines) + "\n", f"{name}.md")
     return 0

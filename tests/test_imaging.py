@@ -87,6 +87,28 @@ def test_calibration_maps_monotonically_and_round_trips_as_json():
         Calibration((0.2, 0.1), (0.0, 1.0))
     with pytest.raises(ImagingError, match="not a calibration"):
         Calibration.from_json("{}")
+    scaled = Calibration((0.0, 0.2, 0.45), (0.0, 0.5, 1.0), scale=0.8)
+    np.testing.assert_allclose(scaled.order_of(np.array([0.1, 0.9])), [0.2, 0.8])
+    assert Calibration.from_json(scaled.to_json()).scale == 0.8
+    with pytest.raises(ImagingError, match="scale"):
+        Calibration((0.0, 1.0), (0.0, 1.0), scale=0.0)
+
+
+def test_flow_scale_is_fitted_on_its_own_training_flow():
+    from orientflow.imaging.calibration import calibrate, flow_scale
+
+    # A small static table and a 5-frame training flow (about 1 s of CPU together); the
+    # full-size numbers are in docs/imaging.md.
+    table = calibrate(grain="rice", pixel_size_mm=0.5, depth_mm=10.0, n_grains=700,
+                      patches=3, n_frames=2, accuracy_frames=2, orders=(0.0, 0.5, 1.0))
+    scaled = flow_scale(table, fps_hz=50.0, shape=(192, 192), n_frames=5)
+    flow = scaled.accuracy["flow"]
+    # Flowing rice reads a little more ordered than the static renders at the same second
+    # moment (benchmarks: scales 0.86-0.89); a wrong truth grid or density would be far off.
+    assert 0.6 < scaled.scale < 1.2 and flow["nodes"] >= 49
+    assert flow["mean_abs"] < 0.2
+    assert scaled.conditions["flow_training"]["n_grains"] > 0
+    assert scaled.spectral == table.spectral
 
 
 def test_stack_formats_read_alike(tmp_path):

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
+from orientflow.imaging.orientation import PatchGrid
 from orientflow.imaging.stack import ImagingError
 from orientflow.projections import (
     ordering_2d,
@@ -53,14 +54,13 @@ class TruthOnNodes:
     grains: np.ndarray
 
 
-def truth_on_nodes(measurement: Any, truth: Any) -> TruthOnNodes:
-    """The truth (a :class:`~orientflow.imaging.synthetic.RadiographTruth`) on the nodes
-    of ``measurement`` (a :class:`~orientflow.imaging.measure.Measurement`)."""
-    grid, cell = measurement.grid, int(truth.cell_px)
+def truth_on_grid(grid: PatchGrid, pixel_size_mm: float, truth: Any) -> TruthOnNodes:
+    """The truth (a :class:`~orientflow.imaging.synthetic.RadiographTruth`) on every patch of
+    ``grid`` (``(n_rows, n_cols)`` fields; pixel size in mm)."""
+    cell = int(truth.cell_px)
     if grid.step % cell or grid.size % cell or grid.row0 % cell or grid.col0 % cell:
         raise ImagingError(f"patches (size {grid.size}, step {grid.step}, origin {grid.row0}, "
                            f"{grid.col0} px) are not aligned with the truth's {cell}-px cells")
-    rows = slice(measurement.first_row, None)
     counts = np.nan_to_num(truth.grains_per_cell.astype(float))
     weighted = np.nan_to_num(truth.A) * counts[..., None, None]
     per = grid.size // cell
@@ -82,14 +82,23 @@ def truth_on_nodes(measurement: Any, truth: Any) -> TruthOnNodes:
             count_sum += weight * counts[rr[:, None], cc[None, :]]
     with np.errstate(invalid="ignore", divide="ignore"):
         A = A_sum / count_sum[..., None, None]
-    pixel = float(measurement.scene.provenance["pixel_size_mm"])
     rows_px, cols_px = grid.centres_px()
-    points = np.stack(np.meshgrid(np.clip(rows_px * pixel, truth.y_mm[0], truth.y_mm[-1]),
-                                  np.clip(cols_px * pixel, truth.x_mm[0], truth.x_mm[-1]),
-                                  indexing="ij"), axis=-1)
+    points = np.stack(np.meshgrid(
+        np.clip(rows_px * pixel_size_mm, truth.y_mm[0], truth.y_mm[-1]),
+        np.clip(cols_px * pixel_size_mm, truth.x_mm[0], truth.x_mm[-1]), indexing="ij"), axis=-1)
     u = RegularGridInterpolator((truth.y_mm, truth.x_mm), truth.u_mm_s)(points)
     v = RegularGridInterpolator((truth.y_mm, truth.x_mm), truth.v_mm_s)(points)
-    return TruthOnNodes(u[rows], v[rows], A[rows], project_2d(A)[rows], count_sum[rows])
+    return TruthOnNodes(u, v, A, project_2d(A), count_sum)
+
+
+def truth_on_nodes(measurement: Any, truth: Any) -> TruthOnNodes:
+    """The truth (a :class:`~orientflow.imaging.synthetic.RadiographTruth`) on the nodes
+    of ``measurement`` (a :class:`~orientflow.imaging.measure.Measurement`)."""
+    on_grid = truth_on_grid(measurement.grid, float(measurement.scene.provenance["pixel_size_mm"]),
+                            truth)
+    rows = slice(measurement.first_row, None)
+    return TruthOnNodes(on_grid.u_mm_s[rows], on_grid.v_mm_s[rows], on_grid.A[rows],
+                        on_grid.A2D[rows], on_grid.grains[rows])
 
 
 def accuracy(measurement: Any, truth: Any) -> dict[str, float]:

@@ -114,10 +114,14 @@ def calibrate(*, grain: str, pixel_size_mm: float, depth_mm: float, n_grains: in
 
 def calibrate_for(frames: np.ndarray, *, grain: str, pixel_size_mm: float, depth_mm: float,
                   patch_px: int = 64, k_min_cycles: float = 2.0, seed: int = 0,
-                  flat: np.ndarray | None = None) -> Calibration:
+                  flat: np.ndarray | None = None, fps_hz: float | None = None,
+                  rotary_diffusion_psi: float = 1.0) -> Calibration:
     """A calibration matched to a stack ``(frames, rows, cols)``: the grain count that gives
     its median attenuation (found by one probe render, attenuation being linear in the
-    count) and its median open-beam counts."""
+    count) and its median open-beam counts.  With ``fps_hz`` (the stack's frame rate) the
+    static table is corrected to flowing grains (:func:`flow_scale`, a training flow of as
+    many frames as the stack, on an image of at least 256 px and 4 patches a side, with
+    rotary diffusion ``rotary_diffusion_psi``)."""
     frames = np.asarray(frames, dtype=np.float32)
     open_beam = frames.max(axis=0) if flat is None else np.asarray(flat, dtype=np.float32)
     incident = float(np.median(open_beam))
@@ -131,6 +135,114 @@ def calibrate_for(frames: np.ndarray, *, grain: str, pixel_size_mm: float, depth
                        seed=seed + 5000, incident_counts=incident)
     per_grain = float(np.mean(absorbed)) / probe
     n_grains = max(1, int(round(target / per_grain)))
-    return calibrate(grain=grain, pixel_size_mm=pixel_size_mm, depth_mm=depth_mm,
-                     n_grains=n_grains, patch_px=patch_px, k_min_cycles=k_min_cycles,
-                     incident_counts=incident, patches=patches, seed=seed)
+    table = calibrate(grain=grain, pixel_size_mm=pixel_size_mm, depth_mm=depth_mm,
+                      n_grains=n_grains, patch_px=patch_px, k_min_cycles=k_min_cycles,
+                      incident_counts=incident, patches=patches, seed=seed)
+    if fps_hz is None:
+        return table
+    side = max(256, 16 * int(np.ceil(4 * patch_px / 16)))
+    return flow_scale(table, fps_hz=fps_hz, shape=(side, side), n_frames=len(frames),
+                      rotary_diffusion_psi=rotary_diffusion_psi, seed=seed + 7000)
+
+
+def grains_per_mm2(calibration: Calibration, grain: str) -> float:
+    """The grain density of a calibration's static renders, grains per mm^2 of image:
+    ``static_patch_frames`` spreads them over the image and a margin of a grain half-length
+    on each side."""
+    from orientflow.imaging.synthetic import grain_semi_axes
+
+    conditions = calibration.conditions
+    side = conditions["patches"] * conditions["patch_px"] * conditions["pixel_size_mm"]
+    margin = max(grain_semi_axes(grain))
+    return float(conditions["n_grains"]) / (side + 2.0 * margin) ** 2
+
+
+def flow_scale(calibration: Calibration, *, fps_hz: float, shape: tuple[int, int] = (256, 256),
+               n_frames: int = 40, rotary_diffusion_psi: float = 1.0, seed: int = 0,
+               step_px: int = 16) -> Calibration:
+    """The static table corrected to flowing grains by one scale factor.
+
+    The spectral ``|Q|`` is not a function of the second moment A alone: it depends on the
+    whole distribution of the axes (grains tilted out of the image plane project short and
+    weigh differently in the spectrum than in A), and grains turned by a flow are
+    distributed differently from the static renders' angular central Gaussian at the same A.
+    So a training sequence of grains flowing through a kinematic hopper (Jeffery's equation
+    with rotary diffusion ``rotary_diffusion_psi``) is rendered under the calibration's
+    conditions (grain, pixel size, density, open-beam counts, patch size) at the stack's
+    frame rate, measured like a stack, and the scale ``c = sum(true order) / sum(static
+    table's order)`` over its nodes (a ratio of sums: zero-mean noise in the measured order
+    does not bias it, unlike a least-squares slope) multiplies the table's order.  The
+    training flow is not the stack being measured: it is another sequence with its own
+    seed, geometry and psi.
+
+    Args:
+        calibration: the static table (:func:`calibrate`).
+        fps_hz: the stack's frame rate (how far grains move between frames).
+        shape: the training images ``(rows, cols)``, px.
+        n_frames: training frames.
+        rotary_diffusion_psi: the training flow's rotary diffusion.
+        seed: the training sequence's seed.
+        step_px: node spacing of the training measurement (a multiple of the truth's 16-px
+            cells, like the patch size).
+
+    Returns:
+        The calibration with ``scale`` set and the training recorded in ``conditions``
+        (``flow_training``) and ``accuracy`` (``flow``: the mean absolute and rms error of
+        the scaled order on the training nodes).
+    """
+    from orientflow.imaging import synthetic
+    from orientflow.imaging.accuracy import truth_on_grid
+    from orientflow.projections import ordering_2d
+    from orientflow.scenes.hopper import kinematic_hopper
+
+    conditions = calibration.conditions
+    grain, pixel = str(conditions["grain"]), float(conditions["pixel_size_mm"])
+    patch_px, cell_px = int(conditions["patch_px"]), 16
+    a, _ = synthetic.grain_semi_axes(grain)
+    rows, cols = shape
+    spacing = 4.0 * pixel
+    # A hopper a little wider than the image, deep enough for the image and the entry margin.
+    width = 1.1 * cols * pixel
+    nx = int(np.ceil(width / spacing)) + 1
+    ny = int(np.ceil((1.2 * rows * pixel + 2.0 * a) / spacing)) + 1
+    hopper = kinematic_hopper(width=width, outlet_width=0.15 * width, nx=nx, ny=ny,
+                              spacing=spacing, mean_velocity=0.5 * pixel * fps_hz,
+                              window=None, name="calibration_flow")
+    # The domain the grains fill: the grid's width times the image's height and the entry
+    # margin above it (synthesize puts the image's bottom on the domain's bottom).
+    area = (nx - 1) * spacing * (rows * pixel + a)
+    n_grains = max(1, int(round(grains_per_mm2(calibration, grain) * area)))
+    sequence = synthetic.synthesize(
+        hopper, grain=grain, n_grains=n_grains, n_frames=n_frames, shape=shape,
+        pixel_size_mm=pixel, fps_hz=fps_hz, depth_mm=float(conditions["depth_mm"]), seed=seed,
+        cell_px=cell_px, incident_counts=float(conditions["incident_counts"]),
+        rotary_diffusion_psi=rotary_diffusion_psi)
+    absorbed = attenuation(sequence.frames, sequence.open_beam)
+    grid = PatchGrid.covering(shape, patch_px, step_px)
+    Q11, Q12 = spectral_q(absorbed, grid,
+                          k_min_cycles=float(conditions.get("k_min_cycles", 2.0)))
+    static = Calibration(calibration.spectral, calibration.order,
+                         frame_noise=calibration.frame_noise)
+    measured = static.order_of(FrameAverage.of(Q11, Q12).debiased_magnitude())
+    on_grid = truth_on_grid(grid, pixel, sequence.truth)
+    true_order = ordering_2d(on_grid.A2D)
+    material = grid.patches(absorbed.mean(axis=0)).mean(axis=(-2, -1))
+    nodes = (on_grid.grains > 0) & (material > 0.25 * np.median(material))
+    if nodes.sum() < 9 or not measured[nodes].sum() > 0:
+        raise ImagingError("the calibration's training flow has too few measured nodes to "
+                           "fit the flow scale; use a larger training image")
+    scale = float(true_order[nodes].sum() / measured[nodes].sum())
+    error = np.clip(scale * measured[nodes], 0.0, 1.0) - true_order[nodes]
+    training = {"hopper_width_mm": round(width, 3), "outlet_width_mm": round(0.15 * width, 3),
+                "shape": list(shape), "frames": n_frames, "fps_hz": fps_hz,
+                "n_grains": n_grains, "rotary_diffusion_psi": rotary_diffusion_psi,
+                "seed": seed, "patch_px": patch_px, "step_px": step_px,
+                "nodes": int(nodes.sum())}
+    accuracy = {**calibration.accuracy,
+                "flow": {"scale": round(scale, 4),
+                         "mean_abs": round(float(np.abs(error).mean()), 4),
+                         "rms": round(float(np.sqrt(np.mean(error**2))), 4),
+                         "nodes": int(nodes.sum())}}
+    return Calibration(calibration.spectral, calibration.order,
+                       {**conditions, "flow_training": training}, accuracy,
+                       calibration.frame_noise, scale)

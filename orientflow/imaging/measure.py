@@ -260,7 +260,7 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
             "calibration": ({"calibrated": False, "note": "raw spectral |Q|, not the grains' "
                              "order"} if calibration is None else
                             {"calibrated": True, "spectral": list(calibration.spectral),
-                             "order": list(calibration.order),
+                             "order": list(calibration.order), "scale": calibration.scale,
                              "frame_noise": (list(calibration.frame_noise)
                                              if calibration.frame_noise else None),
                              "conditions": calibration.conditions,
@@ -328,8 +328,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def _calibration(args: argparse.Namespace, frames: np.ndarray,
-                 settings: MeasureSettings) -> Calibration | None:
+def _calibration(args: argparse.Namespace, frames: np.ndarray, settings: MeasureSettings,
+                 flat: np.ndarray | None = None) -> Calibration | None:
     if args.calibration == "none":
         return None
     if args.calibration == "auto":
@@ -340,7 +340,7 @@ def _calibration(args: argparse.Namespace, frames: np.ndarray,
 
         return calibrate_for(frames, grain=args.grain, pixel_size_mm=args.pixel_size,
                              depth_mm=args.depth, patch_px=settings.patch_px,
-                             k_min_cycles=settings.k_min_cycles)
+                             k_min_cycles=settings.k_min_cycles, flat=flat, fps_hz=args.fps)
     path = Path(args.calibration)
     if not path.is_file():
         raise ImagingError(f"{path}: no such calibration file (or use none or auto)")
@@ -367,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
         dark = read_image(args.dark, shape, "dark") if args.dark else None
         walls = read_image(args.wall_mask, shape, "wall mask") if args.wall_mask else None
         piv_frames = read_stack(args.piv_stack) if args.piv_stack else None
-        calibration = _calibration(args, frames, settings)
+        calibration = _calibration(args, frames, settings, flat)
         output = Path(args.output)
         source = {"stack": os.path.basename(args.stack),
                   "piv_stack": os.path.basename(args.piv_stack) if args.piv_stack else None,

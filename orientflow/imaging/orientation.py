@@ -201,6 +201,8 @@ class Calibration:
     ``spectral`` and ``order`` are increasing tables (linear interpolation between them,
     constant beyond); ``conditions`` records what it was measured for (grain, pixel size,
     depth, patch size, grains) and ``accuracy`` how well it recovers known orders.
+    ``scale`` multiplies the table's order: the correction from static grains to flowing
+    ones (:func:`orientflow.imaging.calibration.flow_scale`; 1 for the static table alone).
     """
 
     spectral: tuple[float, ...]
@@ -208,6 +210,7 @@ class Calibration:
     conditions: dict[str, Any] = field(default_factory=dict)
     accuracy: dict[str, Any] = field(default_factory=dict)
     frame_noise: tuple[float, ...] | None = None
+    scale: float = 1.0
 
     def __post_init__(self) -> None:
         spectral, order = np.asarray(self.spectral), np.asarray(self.order)
@@ -217,6 +220,9 @@ class Calibration:
             raise ImagingError("a calibration needs at least two points with spectral |Q| "
                                "increasing and order not decreasing (and one frame noise "
                                "per point, if any)")
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise ImagingError(f"a calibration's scale must be a positive number, got "
+                               f"{self.scale!r}")
 
     def frame_noise_at(self, spectral_magnitude: np.ndarray) -> np.ndarray | None:
         """One frame's mean square noise of Q (``|Q|_F`` units) at a spectral ``|Q|_F``, or
@@ -227,7 +233,8 @@ class Calibration:
 
     def order_of(self, spectral_magnitude: np.ndarray) -> np.ndarray:
         """The grains' order for a debiased spectral ``|Q|_F``, same shape, in [0, 1]."""
-        return np.clip(np.interp(spectral_magnitude, self.spectral, self.order), 0.0, 1.0)
+        return np.clip(self.scale * np.interp(spectral_magnitude, self.spectral, self.order),
+                       0.0, 1.0)
 
     def apply(self, average: FrameAverage) -> tuple[np.ndarray, np.ndarray]:
         """Calibrated ``(Q11, Q12)`` (spectral convention): the mean's direction with the
@@ -254,7 +261,7 @@ class Calibration:
             noise = data.get("frame_noise")
             return cls(tuple(data["spectral"]), tuple(data["order"]),
                        dict(data.get("conditions", {})), dict(data.get("accuracy", {})),
-                       None if noise is None else tuple(noise))
+                       None if noise is None else tuple(noise), float(data.get("scale", 1.0)))
         except (ValueError, KeyError, TypeError):
             raise ImagingError(f"{where}: not a calibration (JSON with increasing 'spectral' "
                                "and 'order' lists)") from None
