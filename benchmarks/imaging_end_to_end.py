@@ -183,7 +183,7 @@ def main() -> int:
     law = true_law(measured.scene.r_g, psi)
     floor = e_a(truth_scene(measured, sequence.truth), law)
     at_truth = e_a(measured.scene, law)
-    fitted_row = ["(not run with --quick)"] * 3
+    fitted_row = ["(not run: --quick or --no-fit)"] * 3
     fitted_value = float("nan")
     if not (args.quick or args.no_fit):
         start_law = LinearZeta(**{**law.values, "lam_b": 1.0, "psi_c": 1.0})
@@ -196,6 +196,7 @@ def main() -> int:
                       f"{100 * fitted_value:.2f} %"]
 
     lines = header("nice taskset -c 0 .venv/bin/python benchmarks/imaging_end_to_end.py"
+                   + (f" --sequence {args.sequence}" if args.sequence else "")
                    + (" --quick" if args.quick else "")
                    + (f" --patch {args.patch}" if args.patch != MeasureSettings().patch_px
                       else "") + (" --orientation model" if args.orientation == "model" else "")
