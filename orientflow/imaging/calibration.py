@@ -10,7 +10,9 @@ projection, eq. 4.1, is exactly ``s``), measures the population spectral ``|Q|``
 ``frames`` frames averaged, and stored with it.
 
 :func:`calibrate_for` matches a stack: the same grain, pixel size, depth and patch size, the
-grain count that gives the stack's median attenuation, and the stack's open-beam counts.
+grain count that gives the stack's median attenuation, and the stack's open-beam counts;
+given the stack's frame rate it also applies :func:`flow_scale`, the correction of the
+static table to flowing grains, fitted on a training flow (not on the stack).
 """
 
 from __future__ import annotations
@@ -167,11 +169,12 @@ def flow_scale(calibration: Calibration, *, fps_hz: float, shape: tuple[int, int
     weigh differently in the spectrum than in A), and grains turned by a flow are
     distributed differently from the static renders' angular central Gaussian at the same A.
     So a training sequence of grains flowing through a kinematic hopper (Jeffery's equation
-    with rotary diffusion ``rotary_diffusion_psi``) is rendered under the calibration's
-    conditions (grain, pixel size, density, open-beam counts, patch size) at the stack's
-    frame rate, measured like a stack, and the scale ``c = sum(true order) / sum(static
-    table's order)`` over its nodes (a ratio of sums: zero-mean noise in the measured order
-    does not bias it, unlike a least-squares slope) multiplies the table's order.  The
+    with rotary diffusion ``rotary_diffusion_psi``; the bulk moves half a pixel per frame)
+    is rendered under the calibration's conditions (grain, pixel size, density, open-beam
+    counts, patch size) at the stack's frame rate, measured like a stack, and the scale
+    ``c = sum(true order) / sum(static table's order)`` over its nodes (a ratio of sums:
+    zero-mean noise in the measured order does not bias it, unlike a least-squares slope)
+    multiplies the table's order.  The
     training flow is not the stack being measured: it is another sequence with its own
     seed, geometry and psi.
 
