@@ -130,37 +130,46 @@ def main() -> None:
         HOPPER.update(nx=9, ny=12, spacing=15.0)
     options: dict = {}
     rows, points = [], []
+    cases = [(label, truth, law_class, noise) for label, truth, law_class in truths
+             for noise in noises]
     with tempfile.TemporaryDirectory() as directory, one_core():
-        for label, truth, law_class in truths:
-            for noise in noises:
-                case = Path(directory) / f"{label}_{noise}"
-                case.mkdir()
-                scenes = twins(truth, noise, case)
-                # The truth's own Err, its inlets' f estimated for it as the app does (the
-                # first evaluation of a fit from the truth is the truth).
-                if law_class is type(truth):
-                    reference, _ = run_fit(scenes, truth, NelderMead(budget=1), options)
-                    truth_err = reference.best_value
-                else:
-                    truth_err = float("nan")
-                for k, start in enumerate(starts(law_class, truth, n_starts)):
-                    for name, make in optimizers.items():
-                        if name == "cma" and len(start.parameters) < 2:
-                            continue
-                        result, cpu = run_fit(scenes, start, make(), options)
-                        error = (float(np.max(np.abs(result.best_law.vector()
-                                                     - truth.vector())))
-                                 if law_class is type(truth) else float("nan"))
-                        rows.append([label, f"{noise:g}", k, name, f"{error:.3g}",
-                                     f"{result.best_value:.4g}", f"{truth_err:.4g}",
-                                     result.n_evaluations, result.stop_reason, f"{cpu:.1f}"])
-                        points.append((label, noise, name, error, result.best_value,
-                                       truth_err, cpu))
-                        print(" | ".join(str(c) for c in rows[-1]), file=sys.stderr,
-                              flush=True)
+        for done, (label, truth, law_class, noise) in enumerate(cases, start=1):
+            case = Path(directory) / f"{label}_{noise}"
+            case.mkdir()
+            scenes = twins(truth, noise, case)
+            # The truth's own Err, its inlets' f estimated for it as the app does (the first
+            # evaluation of a fit from the truth is the truth).
+            if law_class is type(truth):
+                reference, _ = run_fit(scenes, truth, NelderMead(budget=1), options)
+                truth_err = reference.best_value
+            else:
+                truth_err = float("nan")
+            for k, start in enumerate(starts(law_class, truth, n_starts)):
+                for name, make in optimizers.items():
+                    if name == "cma" and len(start.parameters) < 2:
+                        continue
+                    result, cpu = run_fit(scenes, start, make(), options)
+                    error = (float(np.max(np.abs(result.best_law.vector() - truth.vector())))
+                             if law_class is type(truth) else float("nan"))
+                    rows.append([label, f"{noise:g}", k, name, f"{error:.3g}",
+                                 f"{result.best_value:.4g}", f"{truth_err:.4g}",
+                                 result.n_evaluations, result.stop_reason, f"{cpu:.1f}"])
+                    points.append((label, noise, name, error, result.best_value,
+                                   truth_err, cpu))
+                    print(" | ".join(str(c) for c in rows[-1]), file=sys.stderr,
+                          flush=True)
+            # Published after every case, so that a run stopped early keeps what it did
+            # (and says so).
+            write_outputs(rows, points, done, len(cases))
+
+
+def write_outputs(rows: list, points: list, done: int, total: int) -> None:
+    """The table (fit_recovery.md, marked partial until every case ran) and the figure."""
     command = "benchmarks/fit_recovery.py" + "".join(f" {a}" for a in sys.argv[1:])
+    partial = ([] if done == total else
+               [f"**Partial: {done} of {total} cases (truth x noise) ran.**", ""])
     text = "\n".join([
-        *header(f".venv/bin/python {command}"),
+        *header(f".venv/bin/python {command}"), *partial,
         f"Twins: analytic, {HOPPER['nx']} x {HOPPER['ny']} nodes at {HOPPER['spacing']} mm, "
         "rice and lentil jointly; default scheme and settings; CPU of this process on one "
         "core, the inlet estimate for the start law included.",
