@@ -337,12 +337,25 @@ def test_a_stalled_fit_flags_its_standard_errors(rice):
     assert far.scalars()["standard_errors_valid"] is False
 
 
-def test_intervals_stop_at_the_eq320_boundary():
-    # Rice's lam at zeta = 0 is r_g lam_b: a truth with lam_b just inside 1 / r_g lies on
-    # the eq. 3.20 edge, and its 95 % interval in lam_b would reach beyond it.
-    r_g = RICE[1]
-    edge = LinearZeta(**{**TRUTH.values, "lam_b": 0.999 / r_g})
-    scenes = uncertainty.twin_scenes(edge, [RICE], noise=0.02, seed=4, solve_options=SOLVE)
+# Rice's lam at zeta = 0 is r_g lam_b: a truth with lam_b just inside 1 / r_g lies on the
+# eq. 3.20 edge, and its 95 % interval in lam_b would reach beyond it.
+EDGE = LinearZeta(**{**TRUTH.values, "lam_b": 0.999 / RICE[1]})
+
+
+@pytest.fixture(scope="module")
+def rice_edge():
+    return uncertainty.twin_scenes(EDGE, [RICE], noise=0.02, seed=4, solve_options=SOLVE)
+
+
+class ReplayLeastSquares(Replay):
+    """A replay the fit driver takes for a least-squares fit (its local uncertainty uses the
+    least-squares estimator)."""
+
+    needs_residuals = True
+
+
+def test_intervals_stop_at_the_eq320_boundary(rice_edge):
+    r_g, edge, scenes = RICE[1], EDGE, rice_edge
     z = edge.vector()[[0, 1, 4]]
     local = fit(scenes, edge, Replay(z), free=THREE, constraints="penalty",
                 solve_options=SOLVE, progress_interval_s=None).uncertainty
@@ -363,6 +376,53 @@ def test_intervals_stop_at_the_eq320_boundary():
     stepped = LinearZeta(**{**edge.values,
                             **dict(zip(THREE, z + local.newton_step, strict=True))})
     assert stepped.eq320_violation([r_g]) < 1e-9
+
+
+def beyond_eq320_unflagged(local, law, r_g):
+    """Interval ends (parameter, side) that reach beyond eq. 3.20 with no word about it."""
+    warned = any("violates thesis eq. 3.20" in w for w in local.warnings())
+    out = []
+    for j, name in enumerate(local.parameter_names):
+        for side in (0, 1):
+            end = local.estimate.copy()
+            end[j] = local.interval[j, side]
+            crosses = LinearZeta(**{**law.values, **dict(zip(local.parameter_names, end,
+                                                               strict=True))}
+                                 ).eq320_violation([r_g]) > 0
+            if crosses and not warned and "eq. 3.20" not in local.clipped.get(name, ""):
+                out.append((name, side))
+    return out
+
+
+def test_least_squares_estimator_takes_eq320_as_the_fit_does(rice_edge):
+    r_g, scenes = RICE[1], rice_edge
+    z = EDGE.vector()[[0, 1, 4]]
+
+    def local_at(point):
+        return fit(scenes, EDGE, ReplayLeastSquares(point), free=THREE, constraints="penalty",
+                   solve_options=SOLVE, progress_interval_s=None).uncertainty
+
+    # At the admissible truth the penalty is a one-sided wall: a bound, as for Nelder-Mead.
+    on = local_at(z)
+    assert on.estimator == "least_squares" and not on.constraint_in_estimator
+    assert on.clipped == {"lam_b": "eq. 3.20"}
+    assert on.interval[1, 1] == pytest.approx(1.0 / r_g, abs=1e-6)
+    assert beyond_eq320_unflagged(on, EDGE, r_g) == []
+    # Where a penalty fit rests, beyond the boundary (violation 1e-3), the penalty residual
+    # is smooth and enters the estimator: its Newton step goes back to the boundary (the
+    # penalty is stiff: a violation of 1 / constraint_weight costs a failed fit).
+    beyond_z = z + [0.0, 0.002 / r_g, 0.0]
+    beyond = local_at(beyond_z)
+    assert beyond.eq320_violation == pytest.approx(0.001, rel=1e-6)
+    assert beyond.constraint_in_estimator and beyond.scalars()["constraint_in_estimator"]
+    stepped = LinearZeta(**{**EDGE.values, **dict(zip(THREE, beyond_z + beyond.newton_step,
+                                                      strict=True))})
+    assert stepped.eq320_violation([r_g]) < 0.01 * beyond.eq320_violation
+    assert any("violates thesis eq. 3.20" in w for w in beyond.warnings())
+    assert beyond_eq320_unflagged(beyond, EDGE, r_g) == []
+    # Without the penalty in the estimator the same point would look stalled towards the
+    # boundary by the data alone; with it the stiff direction is tight.
+    assert beyond.standard_errors[1] < on.standard_errors[1]
 
 
 def test_profile_interval_from_its_own_minimum_and_its_flags():

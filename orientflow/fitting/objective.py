@@ -503,11 +503,8 @@ class FitObjective:
                          severity: np.ndarray, violation: float, own: float) -> np.ndarray:
         """One candidate's residual vector (see :meth:`evaluate_residuals`)."""
         parts = []
-        worst_cost = 0.0  # sum of squares of a candidate that fails on every scene
         for index, mask in enumerate(self.scored_masks):
             n = 2 * int(mask.sum())
-            worst_cost += n * FAILED_RESIDUAL[self.objective] ** 2 / (
-                max(n // 2, 1) if self.objective == "e_a" else 1)
             residual_map = maps[index]
             if failed[index] or residual_map is None:
                 parts.append(np.full(n, (1.0 + severity[index])
@@ -517,13 +514,25 @@ class FitObjective:
             if self.objective == "e_a":
                 part = part / np.sqrt(max(n // 2, 1))
             parts.append(part)
-        # eq. 3.20 as a smooth penalty: a residual proportional to the violation, scaled so
-        # that a violation of 1 / constraint_weight costs the worst fit (as in the objective,
-        # where the penalty is linear: a kink least squares cannot slide along).
-        constraint = (np.sqrt(worst_cost) * self.constraint_weight * violation
-                      if self.constraints != "none" else 0.0)
+        constraint = self.constraint_scale * violation
         parts.append(np.array([np.sqrt(constraint ** 2 + max(own, 0.0))]))
         return np.concatenate(parts)
+
+    @property
+    def constraint_scale(self) -> float:
+        """The eq. 3.20 residual of :meth:`evaluate_residuals` per unit of violation (0
+        without ``constraints``): a smooth penalty, a residual proportional to the violation,
+        scaled so that a violation of ``1 / constraint_weight`` costs the sum of squares of
+        a candidate that fails on every scene (as in the objective, where the penalty is
+        linear: a kink least squares cannot slide along)."""
+        if self.constraints == "none":
+            return 0.0
+        worst_cost = 0.0
+        for mask in self.scored_masks:
+            n = 2 * int(mask.sum())
+            worst_cost += n * FAILED_RESIDUAL[self.objective] ** 2 / (
+                max(n // 2, 1) if self.objective == "e_a" else 1)
+        return float(np.sqrt(worst_cost) * self.constraint_weight)
 
     def _record(self, x, fractions, value, per_scene, scene_status, seconds, violation,
                 messages) -> None:

@@ -23,9 +23,12 @@ MAX_BANDWIDTH = 10        # nodes, cap of the automatic correlation bandwidth
 
 def statistics(result: LocalUncertainty, fit_objective: FitObjective, center: list[np.ndarray],
                 masks: list[np.ndarray], residuals: list[np.ndarray], jac: list[np.ndarray],
-                bandwidth: int | None) -> None:
+                bandwidth: int | None,
+                penalty: tuple[float, np.ndarray] | None = None) -> None:
     """Fill the statistics of ``result`` from residuals ``(n_s, 2)`` and Jacobians
-    ``(n_s, 2, p)`` per scene."""
+    ``(n_s, 2, p)`` per scene; ``penalty``: the eq. 3.20 penalty residual of a least-squares
+    fit and its gradient ``(p,)`` (in the fit's residual vector's units), which enters the
+    Hessian and the gradient, not the variance of the gradient (it is not noise)."""
     objective, names = result.objective, result.parameter_names
     p = len(names)
     n_scenes = len(residuals)
@@ -119,13 +122,21 @@ def statistics(result: LocalUncertainty, fit_objective: FitObjective, center: li
     inflation = float(np.prod([1.0 + 2.0 * np.sum(kernel * rho[a, :bandwidth])
                                for a in (0, 1)]))
     result.n_effective = float(m / max(inflation, 1.0))
+    gradient = sum(g_map.sum(axis=(0, 1)) for g_map in g_maps)
+    if penalty is not None:
+        # The residual vector weighs every scene's squares alike and the weights above are
+        # that times a common factor (the mean's 1 / n_scenes): the penalty takes it too.
+        common = fit_objective._aggregate(np.eye(n_scenes)[0])
+        r_penalty, J_penalty = penalty
+        H += common * np.outer(J_penalty, J_penalty)
+        gradient = gradient + common * r_penalty * J_penalty
+        result.constraint_in_estimator = True
     B = sum(hac_sum(g_map, bandwidth) for g_map in g_maps)
     H_inv = restricted_inverse(0.5 * (H + H.T))
     result.hessian_inverse = H_inv
     covariance = H_inv @ B @ H_inv
     result.covariance = 0.5 * (covariance + covariance.T)
 
-    gradient = sum(g_map.sum(axis=(0, 1)) for g_map in g_maps)
     result.newton_step = -H_inv @ gradient
     precision = restricted_inverse(result.covariance) if result.rank else np.zeros((p, p))
     result.distance_to_minimum = float(np.sqrt(max(

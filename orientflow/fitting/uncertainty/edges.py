@@ -69,11 +69,12 @@ def to_boundary(fit_objective: FitObjective, inside: np.ndarray, outside: np.nda
 def apply_edges(result: LocalUncertainty, fit_objective: FitObjective, z: np.ndarray,
            lower: np.ndarray, upper: np.ndarray) -> None:
     """Take the fit bounds and thesis eq. 3.20 into account in ``result`` (filled by
-    :func:`_statistics`): the intervals clipped to the bounds and to the eq. 3.20 boundary
-    (located by bisection along each parameter); whether the boundary is within a step or
-    within an interval of the estimate, and its outward gradient there; the Newton step
-    restricted to the admissible side of the active bounds, of the sides where the model
-    fails to solve, and (for a constrained fit) of eq. 3.20, and its distance in standard
+    :func:`~orientflow.fitting.uncertainty.covariance.statistics`): the intervals clipped
+    to the bounds and to the eq. 3.20 boundary (located by bisection along each parameter);
+    whether the boundary is within a step or within an interval of the estimate, and its
+    outward gradient there; the Newton step restricted to the admissible side of the active
+    bounds, of the sides where the model fails to solve, and (for a constrained fit whose
+    estimator does not hold the penalty) of eq. 3.20, and its distance in standard
     errors."""
     p = z.size
     step = result.step
@@ -92,9 +93,19 @@ def apply_edges(result: LocalUncertainty, fit_objective: FitObjective, z: np.nda
         for side in (0, 1):
             x = z.copy()
             x[j] = interval[j, side]
-            if v0 > 0 or not np.isfinite(x[j]) or violation(fit_objective, x) == 0:
+            if not np.isfinite(x[j]) or violation(fit_objective, x) == 0:
                 continue
-            boundary = to_boundary(fit_objective, z, x)
+            # From the estimate to the boundary; for an estimate beyond it (a penalty fit
+            # rests a little beyond) from the interval's other end if that is admissible.
+            # An interval wholly beyond eq. 3.20 stays, and the warnings say the fitted law
+            # violates it.
+            inside = z
+            if v0 > 0:
+                inside = z.copy()
+                inside[j] = interval[j, 1 - side]
+                if not violation(fit_objective, inside) == 0:
+                    continue
+            boundary = to_boundary(fit_objective, inside, x)
             interval[j, side] = boundary[j]
             crossings.append((abs(boundary[j] - z[j]) / result.standard_errors[j], boundary))
             if "eq. 3.20" not in reasons:
@@ -132,8 +143,10 @@ def apply_edges(result: LocalUncertainty, fit_objective: FitObjective, z: np.nda
         if result.failing_side[j] * delta[j] > 0:  # towards a side that fails to solve
             rows.append(result.failing_side[j] * np.eye(p)[j])
             limits.append(0.0)
-    if (fit_objective.constraints != "none" and np.isfinite(v0) and np.any(gradient)
-            and gradient @ delta > limit):
+    # (A least-squares estimator that holds the penalty residual has its own minimum beyond
+    # the boundary: the penalty is in its Newton step already.)
+    if (fit_objective.constraints != "none" and not result.constraint_in_estimator
+            and np.isfinite(v0) and np.any(gradient) and gradient @ delta > limit):
         rows.append(gradient)
         limits.append(limit)
     if rows and result.rank:

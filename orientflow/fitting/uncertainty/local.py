@@ -42,7 +42,7 @@ import numpy as np
 from orientflow.fitting.residuals import RESIDUAL_KINDS, residual_difference, scene_residual_map
 from orientflow.fitting.uncertainty.covariance import statistics
 from orientflow.fitting.uncertainty.directions import name_direction
-from orientflow.fitting.uncertainty.edges import apply_edges
+from orientflow.fitting.uncertainty.edges import apply_edges, outward_gradient, violation
 from orientflow.fitting.uncertainty.local_result import (
     FLAT_RTOL,
     LocalUncertainty,
@@ -200,7 +200,8 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
             columns.append(d)
         jac.append(np.stack(columns, axis=-1))
     residuals = [center[s][masks[s]] for s in range(n_scenes)]
-    statistics(result, fit_objective, center, masks, residuals, jac, bandwidth)
+    statistics(result, fit_objective, center, masks, residuals, jac, bandwidth,
+               _penalty_residual(fit_objective, z, step, lower, upper, estimator))
     result.at_bound = [names[j] for j in range(p)
                        if z[j] - lower[j] < step[j] or upper[j] - z[j] < step[j]]
     apply_edges(result, fit_objective, z, lower, upper)
@@ -222,3 +223,22 @@ def _difference_maps(fit_objective: FitObjective, z: np.ndarray, step: np.ndarra
         else:  # one-sided, second order: (-3 f0 + 4 f1 - f2) / (2 h)
             points += [z + sign[j] * e, z + 2 * sign[j] * e]
     return fit_objective.map_scenes(scene_residual_map, np.array(points))
+
+
+def _penalty_residual(fit_objective: FitObjective, z: np.ndarray, step: np.ndarray,
+                      lower: np.ndarray, upper: np.ndarray, estimator: str
+                      ) -> tuple[float, np.ndarray] | None:
+    """The eq. 3.20 penalty residual of a least-squares fit at ``z`` and its gradient
+    ``(p,)``, as the fit's residual vector holds it, when it belongs in the estimator: a
+    penalty fit (``constraints=penalty``) whose law lies beyond the boundary, where the
+    residual ``constraint_scale * violation`` is smooth and the fit balances it against the
+    data.  None otherwise: an admissible law sees a one-sided wall, taken as a bound
+    (:func:`~orientflow.fitting.uncertainty.edges.apply_edges`)."""
+    if estimator != "least_squares" or fit_objective.constraints != "penalty":
+        return None
+    v0 = violation(fit_objective, z)
+    if not 0 < v0 < math.inf:
+        return None
+    scale = fit_objective.constraint_scale
+    gradient = outward_gradient(fit_objective, z, step, lower, upper)[0]
+    return scale * v0, scale * gradient

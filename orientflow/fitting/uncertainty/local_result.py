@@ -71,6 +71,11 @@ class LocalUncertainty:
             interval crosses it; ``constraint_gradient`` ``(p,)``: the outward gradient of
             the violation on the boundary (at the estimate, where the Newton step crosses
             it, or at the nearest crossing of an interval; zeros when not at it).
+            ``constraint_in_estimator``: the eq. 3.20 penalty entered the estimator as the
+            fit's residual: a least-squares fit with ``constraints=penalty`` whose law lies
+            beyond the boundary, where its residual ``constraint_scale * violation`` is
+            smooth (on the admissible side the penalty is a one-sided wall, and the
+            boundary is taken as a bound: intervals clipped, the Newton step kept inside).
         newton_step: ``(p,)`` the step ``-H^-1 g`` (g: the estimator's gradient from the
             same Jacobian, ``J^T r`` for least squares) to the minimum of the local model,
             restricted to the feasible side of the active bounds (and of eq. 3.20 when the
@@ -123,6 +128,7 @@ class LocalUncertainty:
     eq320_violation: float = 0.0
     at_constraint: bool = False
     constraint_gradient: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    constraint_in_estimator: bool = False
     newton_step: np.ndarray = field(default_factory=lambda: np.zeros(0))
     distance_to_minimum: float = float("nan")
     log_likelihood: float = float("nan")
@@ -269,6 +275,7 @@ class LocalUncertainty:
             "level": self.level, "at_bound": self.at_bound, "solve_edge": self.solve_edge,
             "clipped": [f"{name}: {why}" for name, why in self.clipped.items()],
             "eq320_violation": self.eq320_violation, "at_constraint": self.at_constraint,
+            "constraint_in_estimator": self.constraint_in_estimator,
             "standard_errors_valid": self.standard_errors_valid,
             "distance_to_minimum": self.distance_to_minimum,
             "condition_number": self.condition_number,
