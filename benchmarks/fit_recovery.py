@@ -14,6 +14,7 @@ and CPU (this process, pinned to one core).
 
     .venv/bin/python benchmarks/fit_recovery.py            # the table and fit_recovery.png
     .venv/bin/python benchmarks/fit_recovery.py --reduced  # linear-zeta and Nadler, 1 start
+    .venv/bin/python benchmarks/fit_recovery.py --budget 150 --truths Spline Nadler  # a part
     .venv/bin/python benchmarks/fit_recovery.py --quick    # smoke run (numbers mean nothing)
     .venv/bin/python benchmarks/fit_recovery.py --write-twins DIR   # DIR/rice.npz, lentil.npz
 
@@ -55,9 +56,13 @@ TRUTHS: list[tuple[str, Law, type[Law]]] = [
                       psi3=0.6), Spline),
     ("Nadler", Nadler(), LinearZeta),
 ]
-OPTIMIZERS = {"nelder_mead": lambda: NelderMead(budget=300),
-              "cma": lambda: CMA(budget=300, seed=0),
-              "least_squares": lambda: LeastSquares(budget=400)}
+
+def optimizers_with(budget: int) -> dict:
+    """The three optimizers, Nelder-Mead and CMA with ``budget`` evaluations (least squares
+    stops by tolerance, capped at 400)."""
+    return {"nelder_mead": lambda: NelderMead(budget=budget),
+            "cma": lambda: CMA(budget=budget, seed=0),
+            "least_squares": lambda: LeastSquares(budget=400)}
 
 
 def twins(truth: Law, noise: float, directory: Path, seed: int = 0) -> list:
@@ -108,6 +113,10 @@ def main() -> None:
     parser.add_argument("--reduced", action="store_true",
                         help="linear-zeta and Nadler truths, one start")
     parser.add_argument("--starts", type=int, default=3)
+    parser.add_argument("--budget", type=int, default=300,
+                        help="evaluations of Nelder-Mead and CMA (default 300)")
+    parser.add_argument("--truths", nargs="+", choices=[t[0] for t in TRUTHS],
+                        help="only these truths (e.g. to split the table over processes)")
     parser.add_argument("--write-twins", type=Path, metavar="DIR",
                         help="write the thesis-grid linear-zeta twins to DIR and stop")
     args = parser.parse_args()
@@ -119,7 +128,10 @@ def main() -> None:
             np.savez(args.write_twins / f"{name}.npz", **arrays)
             print(f"wrote {args.write_twins / name}.npz")
         return
-    truths, n_starts, noises, optimizers = TRUTHS, args.starts, (0.0, NOISE_SIGMA), OPTIMIZERS
+    truths, n_starts, noises = TRUTHS, args.starts, (0.0, NOISE_SIGMA)
+    optimizers = optimizers_with(args.budget)
+    if args.truths:
+        truths = [t for t in TRUTHS if t[0] in args.truths]
     if args.reduced:
         truths = [TRUTHS[0], TRUTHS[3]]
         n_starts = 1
