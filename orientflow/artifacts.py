@@ -341,7 +341,9 @@ def _write_fit_checks(group: Any, fit_result: FitResult) -> None:
             _set_attrs(sub, {"best_value": prof.best_value, "threshold": prof.threshold,
                              "interval": list(prof.interval), "level": prof.level,
                              "n_evaluations": prof.n_evaluations,
-                             "wall_time_s": prof.wall_time_s})
+                             "wall_time_s": prof.wall_time_s, "quantity": prof.quantity,
+                             "noise_variance": prof.noise_variance,
+                             "inflation": prof.inflation})
             for name in ("values", "objective", "others"):
                 _dataset(sub, name, getattr(prof, name))
     boot = fit_result.bootstrap

@@ -444,3 +444,35 @@ def test_profile_interval_from_its_own_minimum_and_its_flags():
     assert wide.interval == (-1.0, 1.0) and wide.open_lower and wide.open_upper
     assert not wide.below_fit
     assert any("runs to the lower and upper end" in w for w in wide.warnings())
+
+
+def test_least_squares_profile_has_an_interval_from_the_sum_of_squares(rice):
+    from scipy.stats import chi2
+
+    from orientflow.optimizers import LeastSquares
+
+    result = fit(rice, TRUTH, ReplayLeastSquares(TRUTH.vector()[[0, 1, 4]]), free=THREE,
+                 solve_options=SOLVE, progress_interval_s=None)
+    local = result.uncertainty
+    assert local.estimator == "least_squares"
+    se = local.standard_errors[0]
+    optimizer = LeastSquares(budget=30)
+    wide = uncertainty.profile(result, rice, "lam_a", optimizer=optimizer, points=3,
+                               width=3.0, fit_options={"solve_options": SOLVE})
+    assert wide.quantity == "sum of squares"
+    # The noise estimate from the lowest sum of squares, the chi-square quantile, and the
+    # sandwich's correction of the parameter's variance (of order 1 on this twin).
+    assert 0.0 < wide.noise_variance < 1e-2 and 0.3 < wide.inflation < 3.0
+    assert wide.threshold == pytest.approx(chi2.ppf(0.95, 1) * wide.noise_variance
+                                           * wide.inflation, rel=1e-12)
+    # Within the grid, around the profile's own minimum, closed at both ends.
+    assert wide.values[0] < wide.interval[0] <= wide.minimum_at <= wide.interval[1] \
+        < wide.values[-1]
+    assert not (wide.open_lower or wide.open_upper)
+    assert wide.minimum == pytest.approx(wide.objective.min())
+    # A grid far narrower than the interval: flagged open at both ends.
+    narrow = uncertainty.profile(result, rice, "lam_a", optimizer=optimizer,
+                                 values=TRUTH.lam_a + 0.1 * se * np.array([-1.0, 1.0]),
+                                 fit_options={"solve_options": SOLVE})
+    assert narrow.open_lower and narrow.open_upper
+    assert any("runs to the lower and upper end" in w for w in narrow.warnings())

@@ -27,6 +27,15 @@ class Profile:
             least that far (the grid is too narrow).
         below_fit: the profile lies below the fit's value by more than a tenth of the
             threshold: the fit is not at the minimum.
+        quantity: what ``objective`` and ``best_value`` are: ``"objective"`` (the fit's
+            objective, e.g. Err) or ``"sum of squares"`` (of a least-squares fit's residual
+            vector, which its refits minimise; ``threshold`` is then ``chi2_1(level)
+            noise_variance inflation``, see
+            :func:`~orientflow.fitting.uncertainty.refits.profile`).
+        noise_variance, inflation: for a sum-of-squares profile, the residuals' variance
+            estimated from the lowest sum of squares, and the local variance of the
+            parameter over the naive least-squares one (spatial correlation, kinds of
+            different variance; 1 without a local uncertainty); NaN otherwise.
         n_evaluations, wall_time_s: cost of all its refits.
     """
 
@@ -45,6 +54,9 @@ class Profile:
     open_lower: bool = False
     open_upper: bool = False
     below_fit: bool = False
+    quantity: str = "objective"
+    noise_variance: float = float("nan")
+    inflation: float = float("nan")
 
     def locate(self, threshold: float) -> None:
         """Set ``threshold`` and, from the profile's own minimum, ``interval``, its open

@@ -20,16 +20,16 @@ import numpy as np
 
 from orientflow.fitting.inlet import with_fractions
 from orientflow.fitting.uncertainty.bootstrap import Bootstrap
-from orientflow.fitting.uncertainty.local import normal_quantile
+from orientflow.fitting.uncertainty.local import LocalUncertainty, normal_quantile
 from orientflow.fitting.uncertainty.profiles import Profile
 from orientflow.fitting.uncertainty.replicates import model_Q, noise_sigma, replicate_scenes
 from orientflow.laws.base import Law
+from orientflow.optimizers.base import Evaluations, Optimizer
 from orientflow.scenes.scene import Scene
 
 if TYPE_CHECKING:
     from orientflow.fitting.executors import Executor
     from orientflow.fitting.results import FitResult
-    from orientflow.optimizers.base import Optimizer
 
 
 @dataclass
@@ -43,6 +43,8 @@ class RefitSpec:
     fit_options: dict[str, Any]
     uncertainty: bool = False
     replicate: dict[str, Any] | None = None  # {"seed": [..], "sigma": [..], "model_Q": [..]}
+    # Also the refit's residual sum of squares (a profile of a least-squares fit).
+    sum_of_squares: bool = False
 
 
 
@@ -57,11 +59,21 @@ def refit(spec: RefitSpec) -> dict[str, Any]:
                                   spec.replicate["seed"])
     options: dict[str, Any] = {**spec.fit_options, "num_workers": 1,
                                "progress_interval_s": None}
-    result = fit(scenes, spec.law, spec.optimizer, free=spec.free,
+    optimizer = _LowestSumOfSquares(spec.optimizer) if spec.sum_of_squares else spec.optimizer
+    result = fit(scenes, spec.law, optimizer, free=spec.free,
                  uncertainty=spec.uncertainty, **options)
     out = {"parameters": result.best_law.vector(), "objective": result.best_value,
            "n_evaluations": result.n_evaluations, "n_failures": result.n_failures,
            "wall_time_s": result.wall_time_s}
+    if spec.sum_of_squares:
+        # What a least-squares refit minimised, at its minimum (the evaluation of lowest Err,
+        # the fit's best, is often a Jacobian's difference point beside it).
+        report = result.optimizer_report
+        x = spec.law.vector()
+        names = list(spec.law.parameters)
+        for name, value in zip(spec.free, report["lowest_sum_of_squares_at"], strict=False):
+            x[names.index(name)] = value
+        out["parameters"], out["sum_of_squares"] = x, float(report["sum_of_squares"])
     if spec.uncertainty:
         u = result.uncertainty
         # By name: the refit's free vector may hold more than the law's parameters.
@@ -71,6 +83,72 @@ def refit(spec: RefitSpec) -> dict[str, Any]:
         out["stalled"] = u is not None and u.ok and not u.standard_errors_valid
         out["uncertainty_message"] = u.message if u is not None and not u.ok else ""
     return out
+
+
+class _LowestSumOfSquares(Optimizer):
+    """Runs a least-squares optimizer and reports, beside its own report, the lowest sum of
+    squares of the residual vectors it evaluated (``sum_of_squares``) and where
+    (``lowest_sum_of_squares_at``, the free vector)."""
+
+    name = "lowest_sum_of_squares"
+    needs_residuals = True
+
+    def __init__(self, inner: Optimizer) -> None:
+        super().__init__(budget=inner.budget, time_limit_s=inner.time_limit_s)
+        self.inner = inner
+
+    def _run(self, evaluations: Evaluations, x0: np.ndarray, lower: np.ndarray,
+             upper: np.ndarray) -> str:
+        lowest: dict[str, Any] = {"sum_of_squares": math.inf, "at": x0}
+        evaluate = evaluations.residuals
+
+        def residuals(X: np.ndarray) -> np.ndarray:
+            R = evaluate(X)
+            for x, r in zip(np.atleast_2d(X), R, strict=False):
+                if float(r @ r) < lowest["sum_of_squares"]:
+                    lowest.update(sum_of_squares=float(r @ r), at=np.array(x, dtype=float))
+            return R
+
+        evaluations.residuals = residuals  # type: ignore[method-assign]
+        self.inner.report = {}
+        try:
+            return self.inner._run(evaluations, x0, lower, upper)
+        finally:
+            self.report = {**self.inner.report, "sum_of_squares": lowest["sum_of_squares"],
+                           "lowest_sum_of_squares_at": lowest["at"].tolist()}
+
+
+class _ResidualProbe(Optimizer):
+    """Evaluates the residual vector at the start once and reports its sum of squares."""
+
+    name = "residual_probe"
+    needs_residuals = True
+
+    def __init__(self) -> None:
+        super().__init__(budget=1)
+
+    def _run(self, evaluations: Evaluations, x0: np.ndarray, lower: np.ndarray,
+             upper: np.ndarray) -> str:
+        r = evaluations.residuals(x0[None, :])[0]
+        # The last entry holds the penalties; the others are the data's residuals.
+        self.report.update(sum_of_squares=float(r @ r), n_residuals=int(r.size - 1))
+        return "probed"
+
+
+def sum_of_squares(scenes: Sequence[Scene], law: Law, fractions: dict[str, float],
+                   free: list[str], fit_options: dict[str, Any]) -> tuple[float, int]:
+    """``(S, m)``: the sum of squares of a least-squares fit's residual vector
+    (:meth:`~orientflow.fitting.FitObjective.evaluate_residuals`, penalties included) for
+    ``law`` on ``scenes`` with the inlet fractions ``fractions`` (by scene name), and the
+    number of data residuals in it.  One solve per scene."""
+    from orientflow.fitting.driver import fit
+
+    options: dict[str, Any] = {**fit_options, "inlet_fraction": "fixed", "num_workers": 1,
+                               "progress_interval_s": None}
+    probe = _ResidualProbe()
+    fit(with_fractions(list(scenes), fractions), law, probe, free=free, uncertainty=False,
+        **options)
+    return float(probe.report["sum_of_squares"]), int(probe.report["n_residuals"])
 
 
 def refit_options(fit: FitResult, extra: dict[str, Any] | None) -> dict[str, Any]:
@@ -147,14 +225,18 @@ def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
         x[index_others] = np.clip(estimate[index_others] + slope * (t - estimate[j]),
                                   lower[index_others], upper[index_others])
         specs.append(RefitSpec(list(scenes), law.with_vector(x), optimizer, others,
-                               refit_options(fit_result, fit_options)))
+                               refit_options(fit_result, fit_options),
+                               sum_of_squares=optimizer.needs_residuals))
     executor = executor or SerialExecutor()
     outcomes = executor.map(refit, specs)
+    level = local.level if local is not None else 0.95
+    if optimizer.needs_residuals:
+        return _least_squares_profile(fit_result, scenes, parameter, values, outcomes, local,
+                                      level, refit_options(fit_result, fit_options), start)
     result = Profile(parameter=parameter, values=values,
                      objective=np.array([o["objective"] for o in outcomes]),
                      others=np.array([o["parameters"] for o in outcomes]),
-                     best_value=float(fit_result.best_value),
-                     level=local.level if local is not None else 0.95,
+                     best_value=float(fit_result.best_value), level=level,
                      n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)))
     threshold = math.nan
     # The profile's values are the fit's objective; a least-squares estimator's Hessian is
@@ -166,6 +248,48 @@ def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
         if H_inv_jj > 0:
             threshold = normal_quantile(result.level) ** 2 * se ** 2 / (2.0 * H_inv_jj)
     result.locate(threshold)
+    result.wall_time_s = time.perf_counter() - start
+    return result
+
+
+def _least_squares_profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str,
+                           values: np.ndarray, outcomes: list[dict[str, Any]],
+                           local: LocalUncertainty | None, level: float,
+                           options: dict[str, Any], start: float) -> Profile:
+    """The profile of a least-squares fit: the residual vector's sum of squares ``S``
+    minimised over the others (what the refits minimised), and its interval where
+    ``S - S_min <= chi2_1(level) s^2 c``.  ``s^2 = S_min / (m - p)`` is the residuals'
+    variance estimated from them (``m`` data residuals, ``p`` free parameters); for
+    independent residuals of one variance ``(S - S_min) / s^2`` is chi-square with one
+    degree of freedom.  ``c`` corrects for what the local uncertainty's sandwich sees and
+    that count does not (spatially correlated residuals, kinds of different variance): the
+    local variance of the parameter over the naive least-squares one ``s^2 (J^T J)^-1_jj``
+    (1 without a valid local uncertainty), so that for a quadratic profile the interval is
+    the local one."""
+    from scipy.stats import chi2
+
+    free = [n for n in fit_result.free_parameters if n in fit_result.best_law.parameters]
+    best_value, m = sum_of_squares(scenes, fit_result.best_law, fit_result.inlet_fractions,
+                                   free, options)
+    result = Profile(parameter=parameter, values=values,
+                     objective=np.array([o["sum_of_squares"] for o in outcomes]),
+                     others=np.array([o["parameters"] for o in outcomes]),
+                     best_value=best_value, level=level, quantity="sum of squares",
+                     n_evaluations=int(sum(o["n_evaluations"] for o in outcomes)) + 1)
+    p = len(local.parameter_names) if local is not None else len(free)
+    minimum = float(np.nanmin(np.append(result.objective, best_value)))
+    result.noise_variance = minimum / max(m - p, 1)
+    result.inflation = 1.0
+    if local is not None and local.estimator == "least_squares":
+        j = local.parameter_names.index(parameter)
+        se = float(local.standard_errors[j])
+        # The estimator's Hessian is the fit's J^T J times the aggregate's weight of one
+        # scene (1 / n_scenes for a mean), in units of half the sum of squares.
+        common = 1.0 / len(scenes) if fit_result.reduce == "mean" else 1.0
+        naive = result.noise_variance * common * float(local.hessian_inverse[j, j])
+        if np.isfinite(se) and naive > 0:
+            result.inflation = se ** 2 / naive
+    result.locate(float(chi2.ppf(level, 1)) * result.noise_variance * result.inflation)
     result.wall_time_s = time.perf_counter() - start
     return result
 
