@@ -316,6 +316,8 @@ def test_a_failed_local_uncertainty_leaves_the_model_row_blank(rice):
                                           message="forced")
     (row,) = uncertainty.model_rows([uncertainty.model_entry(result)])
     assert np.isnan(row["n_residuals"]) and np.isnan(row["aic"])
+    # Its table says why instead of failing (the coverage benchmark printed it).
+    assert result.uncertainty.table_markdown() == "local uncertainty not computed: forced\n"
 
 
 def test_a_stalled_fit_flags_its_standard_errors(rice):

@@ -207,6 +207,8 @@ class LocalUncertainty:
 
     def table_markdown(self) -> str:
         """Parameter table: estimate, s.e., interval, and the correlation matrix."""
+        if not self.ok:
+            return f"local uncertainty not computed: {self.message}\n"
         z = normal_quantile(self.level)
         lines = []
         if not self.standard_errors_valid:
