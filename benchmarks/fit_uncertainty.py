@@ -114,12 +114,15 @@ def coverage(args: argparse.Namespace) -> None:
     print(f"\nWith {n} replicates a true coverage of 0.95 is seen as {0.95:.2f} +- "
           f"{np.sqrt(0.95 * 0.05 / n):.2f} (binomial sd), 0.68 as +- "
           f"{np.sqrt(0.68 * 0.32 / n):.2f}.")
-    gauss_newton = np.sqrt(np.diag(local.covariance_gauss_newton))
-    print("Gauss-Newton (least-squares) s.e. of the fit: " + ", ".join(
-        f"{name} {s:.3g}" for name, s in zip(local.parameter_names, gauss_newton, strict=True))
-        + "; bootstrap sd: " + ", ".join(f"{s:.3g}" for s in boot.sd))
+    if local.ok:
+        gauss_newton = np.sqrt(np.diag(local.covariance_gauss_newton))
+        print("Gauss-Newton (least-squares) s.e. of the fit: " + ", ".join(
+            f"{name} {s:.3g}" for name, s in zip(local.parameter_names, gauss_newton,
+                                                 strict=True))
+            + "; bootstrap sd: " + ", ".join(f"{s:.3g}" for s in boot.sd))
     OUT.mkdir(exist_ok=True)
-    figures.plot_bootstrap_pairs(boot, OUT / "coverage_pairs.png", local, TRUTH.vector(),
+    figures.plot_bootstrap_pairs(boot, OUT / "coverage_pairs.png", local if local.ok else None,
+                                 TRUTH.vector(),
                                  title=f"{n} refits of the four twins from {args.start} "
                                        "(truth +, local 95 % ellipse of the fit red)")
     print(f"\nPairs plot: {OUT / 'coverage_pairs.png'}")
