@@ -15,6 +15,7 @@ and CPU (this process, pinned to one core).
     .venv/bin/python benchmarks/fit_recovery.py            # the table and fit_recovery.png
     .venv/bin/python benchmarks/fit_recovery.py --reduced  # linear-zeta and Nadler, 1 start
     .venv/bin/python benchmarks/fit_recovery.py --budget 150 --truths Spline Nadler  # a part
+    .venv/bin/python benchmarks/fit_recovery.py --combine A/fit_recovery.md B/fit_recovery.md
     .venv/bin/python benchmarks/fit_recovery.py --quick    # smoke run (numbers mean nothing)
     .venv/bin/python benchmarks/fit_recovery.py --write-twins DIR   # DIR/rice.npz, lentil.npz
 
@@ -117,9 +118,15 @@ def main() -> None:
                         help="evaluations of Nelder-Mead and CMA (default 300)")
     parser.add_argument("--truths", nargs="+", choices=[t[0] for t in TRUTHS],
                         help="only these truths (e.g. to split the table over processes)")
+    parser.add_argument("--combine", type=Path, nargs="+", metavar="TABLE",
+                        help="draw the figure and one table from the fit_recovery.md tables "
+                             "of runs of parts (--truths), and stop")
     parser.add_argument("--write-twins", type=Path, metavar="DIR",
                         help="write the thesis-grid linear-zeta twins to DIR and stop")
     args = parser.parse_args()
+    if args.combine:
+        combine(args.combine)
+        return
     if args.write_twins is not None:
         args.write_twins.mkdir(parents=True, exist_ok=True)
         for name, r_g in (("rice", RICE_R_G), ("lentil", LENTIL_R_G)):
@@ -190,6 +197,26 @@ def write_outputs(rows: list, points: list, done: int, total: int) -> None:
                         "fit mean Err", "truth mean Err", "evaluations", "stop", "CPU s"],
                        rows), ""])
     publish(text, "fit_recovery.md")
+    figure(points, OUT / "fit_recovery.png")
+
+
+def combine(tables: list[Path]) -> None:
+    """One table (fit_recovery_combined.md, each part's header kept) and the figure from
+    the tables of runs of parts."""
+    rows, headers = [], []
+    for table in tables:
+        for line in table.read_text().splitlines():
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if len(cells) == 10 and cells[0] not in ("truth", "---"):
+                rows.append(cells)
+            elif line and not line.startswith("|"):
+                headers.append(line)
+    points = [(r[0], float(r[1]), r[3], float(r[4]), float(r[5]), float(r[6]), float(r[9]))
+              for r in rows]
+    text = "\n".join([*headers, "", markdown_table(
+        ["truth", "noise sigma", "start", "optimizer", "max |parameter error|", "fit mean Err",
+         "truth mean Err", "evaluations", "stop", "CPU s"], rows), ""])
+    publish(text, "fit_recovery_combined.md")
     figure(points, OUT / "fit_recovery.png")
 
 
