@@ -59,17 +59,20 @@ def make_optimizer(args: argparse.Namespace) -> Optimizer:
 
 
 def coverage(args: argparse.Namespace) -> None:
-    scenes = uncertainty.twin_scenes(TRUTH, CASES, noise=0.02, seed=1, solve_options=SOLVE,
+    # The twins are made and fitted with one scheme (SOLVE unless --scheme says otherwise).
+    solve = {"scheme": args.scheme} if args.scheme else SOLVE
+    scenes = uncertainty.twin_scenes(TRUTH, CASES, noise=0.02, seed=1, solve_options=solve,
                                      nx=args.nx, ny=args.ny, spacing=args.spacing)
     start_law = TRUTH if args.start == "truth" else LinearZeta()
     start_name = "the truth" if args.start == "truth" else "the law's defaults (Table 4.1)"
     start = time.perf_counter()
-    result = fit(scenes, start_law, make_optimizer(args), solve_options=SOLVE,
+    result = fit(scenes, start_law, make_optimizer(args), solve_options=solve,
                  progress_interval_s=None)
     fit_s = time.perf_counter() - start
     local = result.uncertainty
     print(f"{stamp()}; {machine()}\n")
-    print(f"Twins: {args.nx} x {args.ny} nodes at {args.spacing} mm.  Joint fit "
+    print(f"Twins: {args.nx} x {args.ny} nodes at {args.spacing} mm, scheme "
+          f"{solve['scheme']}.  Joint fit "
           f"({args.optimizer}, budget {args.budget}) from {start_name}: "
           f"{result.n_evaluations} evaluations, {fit_s:.0f} s, stop: {result.stop_reason}, "
           f"objective {result.best_value:.4g}; local uncertainty {local.n_evaluations} "
@@ -82,7 +85,7 @@ def coverage(args: argparse.Namespace) -> None:
         boot = uncertainty.parametric_bootstrap(
             result, scenes, optimizer=make_optimizer(args), n_replicates=args.replicates,
             seed=args.seed, generating=TRUTH, start=start_law, executor=executor,
-            fit_options={"solve_options": SOLVE})
+            fit_options={"solve_options": solve})
     se = boot.standard_errors
     known = np.isfinite(se).all(axis=1)  # refits whose local uncertainty was computed
     valid = known & ~boot.stalled
@@ -169,6 +172,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=1,
                         help="local processes for the refits (default 1)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--scheme", default=None,
+                        help=f"scheme making and fitting the twins (default {SOLVE['scheme']})")
     parser.add_argument("--identical", action="store_true",
                         help="compare executors on a small bootstrap instead")
     parser.add_argument("--nx", type=int, default=16)
