@@ -14,6 +14,8 @@ and CPU (this process, pinned to one core).
 
     .venv/bin/python benchmarks/fit_recovery.py            # the table and fit_recovery.png
     .venv/bin/python benchmarks/fit_recovery.py --reduced  # linear-zeta and Nadler, 1 start
+    .venv/bin/python benchmarks/fit_recovery.py --budget 150 --truths Spline Nadler  # a part
+    .venv/bin/python benchmarks/fit_recovery.py --combine A/fit_recovery.md B/fit_recovery.md
     .venv/bin/python benchmarks/fit_recovery.py --quick    # smoke run (numbers mean nothing)
     .venv/bin/python benchmarks/fit_recovery.py --write-twins DIR   # DIR/rice.npz, lentil.npz
 
@@ -55,9 +57,13 @@ TRUTHS: list[tuple[str, Law, type[Law]]] = [
                       psi3=0.6), Spline),
     ("Nadler", Nadler(), LinearZeta),
 ]
-OPTIMIZERS = {"nelder_mead": lambda: NelderMead(budget=300),
-              "cma": lambda: CMA(budget=300, seed=0),
-              "least_squares": lambda: LeastSquares(budget=400)}
+
+def optimizers_with(budget: int) -> dict:
+    """The three optimizers, Nelder-Mead and CMA with ``budget`` evaluations (least squares
+    stops by tolerance, capped at 400)."""
+    return {"nelder_mead": lambda: NelderMead(budget=budget),
+            "cma": lambda: CMA(budget=budget, seed=0),
+            "least_squares": lambda: LeastSquares(budget=400)}
 
 
 def twins(truth: Law, noise: float, directory: Path, seed: int = 0) -> list:
@@ -108,9 +114,19 @@ def main() -> None:
     parser.add_argument("--reduced", action="store_true",
                         help="linear-zeta and Nadler truths, one start")
     parser.add_argument("--starts", type=int, default=3)
+    parser.add_argument("--budget", type=int, default=300,
+                        help="evaluations of Nelder-Mead and CMA (default 300)")
+    parser.add_argument("--truths", nargs="+", choices=[t[0] for t in TRUTHS],
+                        help="only these truths (e.g. to split the table over processes)")
+    parser.add_argument("--combine", type=Path, nargs="+", metavar="TABLE",
+                        help="draw the figure and one table from the fit_recovery.md tables "
+                             "of runs of parts (--truths), and stop")
     parser.add_argument("--write-twins", type=Path, metavar="DIR",
                         help="write the thesis-grid linear-zeta twins to DIR and stop")
     args = parser.parse_args()
+    if args.combine:
+        combine(args.combine)
+        return
     if args.write_twins is not None:
         args.write_twins.mkdir(parents=True, exist_ok=True)
         for name, r_g in (("rice", RICE_R_G), ("lentil", LENTIL_R_G)):
@@ -119,7 +135,10 @@ def main() -> None:
             np.savez(args.write_twins / f"{name}.npz", **arrays)
             print(f"wrote {args.write_twins / name}.npz")
         return
-    truths, n_starts, noises, optimizers = TRUTHS, args.starts, (0.0, NOISE_SIGMA), OPTIMIZERS
+    truths, n_starts, noises = TRUTHS, args.starts, (0.0, NOISE_SIGMA)
+    optimizers = optimizers_with(args.budget)
+    if args.truths:
+        truths = [t for t in TRUTHS if t[0] in args.truths]
     if args.reduced:
         truths = [TRUTHS[0], TRUTHS[3]]
         n_starts = 1
@@ -130,37 +149,46 @@ def main() -> None:
         HOPPER.update(nx=9, ny=12, spacing=15.0)
     options: dict = {}
     rows, points = [], []
+    cases = [(label, truth, law_class, noise) for label, truth, law_class in truths
+             for noise in noises]
     with tempfile.TemporaryDirectory() as directory, one_core():
-        for label, truth, law_class in truths:
-            for noise in noises:
-                case = Path(directory) / f"{label}_{noise}"
-                case.mkdir()
-                scenes = twins(truth, noise, case)
-                # The truth's own Err, its inlets' f estimated for it as the app does (the
-                # first evaluation of a fit from the truth is the truth).
-                if law_class is type(truth):
-                    reference, _ = run_fit(scenes, truth, NelderMead(budget=1), options)
-                    truth_err = reference.best_value
-                else:
-                    truth_err = float("nan")
-                for k, start in enumerate(starts(law_class, truth, n_starts)):
-                    for name, make in optimizers.items():
-                        if name == "cma" and len(start.parameters) < 2:
-                            continue
-                        result, cpu = run_fit(scenes, start, make(), options)
-                        error = (float(np.max(np.abs(result.best_law.vector()
-                                                     - truth.vector())))
-                                 if law_class is type(truth) else float("nan"))
-                        rows.append([label, f"{noise:g}", k, name, f"{error:.3g}",
-                                     f"{result.best_value:.4g}", f"{truth_err:.4g}",
-                                     result.n_evaluations, result.stop_reason, f"{cpu:.1f}"])
-                        points.append((label, noise, name, error, result.best_value,
-                                       truth_err, cpu))
-                        print(" | ".join(str(c) for c in rows[-1]), file=sys.stderr,
-                              flush=True)
+        for done, (label, truth, law_class, noise) in enumerate(cases, start=1):
+            case = Path(directory) / f"{label}_{noise}"
+            case.mkdir()
+            scenes = twins(truth, noise, case)
+            # The truth's own Err, its inlets' f estimated for it as the app does (the first
+            # evaluation of a fit from the truth is the truth).
+            if law_class is type(truth):
+                reference, _ = run_fit(scenes, truth, NelderMead(budget=1), options)
+                truth_err = reference.best_value
+            else:
+                truth_err = float("nan")
+            for k, start in enumerate(starts(law_class, truth, n_starts)):
+                for name, make in optimizers.items():
+                    if name == "cma" and len(start.parameters) < 2:
+                        continue
+                    result, cpu = run_fit(scenes, start, make(), options)
+                    error = (float(np.max(np.abs(result.best_law.vector() - truth.vector())))
+                             if law_class is type(truth) else float("nan"))
+                    rows.append([label, f"{noise:g}", k, name, f"{error:.3g}",
+                                 f"{result.best_value:.4g}", f"{truth_err:.4g}",
+                                 result.n_evaluations, result.stop_reason, f"{cpu:.1f}"])
+                    points.append((label, noise, name, error, result.best_value,
+                                   truth_err, cpu))
+                    print(" | ".join(str(c) for c in rows[-1]), file=sys.stderr,
+                          flush=True)
+            # Published after every case, so that a run stopped early keeps what it did
+            # (and says so).
+            write_outputs(rows, points, done, len(cases))
+
+
+def write_outputs(rows: list, points: list, done: int, total: int) -> None:
+    """The table (fit_recovery.md, marked partial until every case ran) and the figure."""
     command = "benchmarks/fit_recovery.py" + "".join(f" {a}" for a in sys.argv[1:])
+    partial = ([] if done == total else
+               [f"**Partial: {done} of {total} cases (truth x noise) ran.**", ""])
     text = "\n".join([
-        *header(f".venv/bin/python {command}"),
+        *header(f".venv/bin/python {command}"), *partial,
         f"Twins: analytic, {HOPPER['nx']} x {HOPPER['ny']} nodes at {HOPPER['spacing']} mm, "
         "rice and lentil jointly; default scheme and settings; CPU of this process on one "
         "core, the inlet estimate for the start law included.",
@@ -169,6 +197,26 @@ def main() -> None:
                         "fit mean Err", "truth mean Err", "evaluations", "stop", "CPU s"],
                        rows), ""])
     publish(text, "fit_recovery.md")
+    figure(points, OUT / "fit_recovery.png")
+
+
+def combine(tables: list[Path]) -> None:
+    """One table (fit_recovery_combined.md, each part's header kept) and the figure from
+    the tables of runs of parts."""
+    rows, headers = [], []
+    for table in tables:
+        for line in table.read_text().splitlines():
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if len(cells) == 10 and cells[0] not in ("truth", "---"):
+                rows.append(cells)
+            elif line and not line.startswith("|"):
+                headers.append(line)
+    points = [(r[0], float(r[1]), r[3], float(r[4]), float(r[5]), float(r[6]), float(r[9]))
+              for r in rows]
+    text = "\n".join([*headers, "", markdown_table(
+        ["truth", "noise sigma", "start", "optimizer", "max |parameter error|", "fit mean Err",
+         "truth mean Err", "evaluations", "stop", "CPU s"], rows), ""])
+    publish(text, "fit_recovery_combined.md")
     figure(points, OUT / "fit_recovery.png")
 
 

@@ -521,11 +521,8 @@ class FitObjective:
         """One candidate's residual vector (see :meth:`evaluate_residuals`); ``excesses``:
         its eq. 3.20 parts (:meth:`~orientflow.laws.base.Law.eq320_excesses`, flattened)."""
         parts = []
-        worst_cost = 0.0  # sum of squares of a candidate that fails on every scene
         for index, mask in enumerate(self.scored_masks):
             n = 2 * int(mask.sum())
-            worst_cost += n * FAILED_RESIDUAL[self.objective] ** 2 / (
-                max(n // 2, 1) if self.objective == "e_a" else 1)
             residual_map = maps[index]
             if failed[index] or residual_map is None:
                 parts.append(np.full(n, (1.0 + severity[index])
@@ -536,15 +533,29 @@ class FitObjective:
                 part = part / np.sqrt(max(n // 2, 1))
             parts.append(part)
         # eq. 3.20 as smooth penalties: one residual per part of the constraint and sample,
-        # proportional to how far it is exceeded, scaled so that an excess of
-        # 1 / constraint_weight costs the worst fit.  One residual per part, not their
-        # maximum: where two parts are active at once (lam at 1 and psi at 0), the
-        # linearised residuals hold both and a step slides along their edge; a single
-        # maximum holds one, the step crosses the other and the trust region shrinks.
-        parts.append(np.sqrt(worst_cost) * self.constraint_weight * np.minimum(
-            excesses, MAX_CONSTRAINT_EXCESS))
+        # proportional to how far it is exceeded (scale: constraint_scale).  One residual per
+        # part, not their maximum: where two parts are active at once (lam at 1 and psi at
+        # 0), the linearised residuals hold both and a step slides along their edge; a
+        # single maximum holds one, the step crosses the other and the trust region shrinks.
+        parts.append(self.constraint_scale * np.minimum(excesses, MAX_CONSTRAINT_EXCESS))
         parts.append(np.array([np.sqrt(max(own, 0.0))]))
         return np.concatenate(parts)
+
+    @property
+    def constraint_scale(self) -> float:
+        """The eq. 3.20 residual of :meth:`evaluate_residuals` per unit of violation (0
+        without ``constraints``): a smooth penalty, a residual proportional to the violation,
+        scaled so that a violation of ``1 / constraint_weight`` costs the sum of squares of
+        a candidate that fails on every scene (as in the objective, where the penalty is
+        linear: a kink least squares cannot slide along)."""
+        if self.constraints == "none":
+            return 0.0
+        worst_cost = 0.0
+        for mask in self.scored_masks:
+            n = 2 * int(mask.sum())
+            worst_cost += n * FAILED_RESIDUAL[self.objective] ** 2 / (
+                max(n // 2, 1) if self.objective == "e_a" else 1)
+        return float(np.sqrt(worst_cost) * self.constraint_weight)
 
     def _record(self, x, fractions, value, per_scene, scene_status, seconds, violation,
                 messages) -> None:
