@@ -1,0 +1,149 @@
+"""orientflow's import graph has no circle, and no module of the package is over 600 lines.
+
+The graph is read with ``ast`` from the source: every import of an orientflow module, at
+module level, inside functions and classes, and under ``if TYPE_CHECKING:`` (a
+function-level import hides a circle from Python's import machinery until the function runs,
+it does not remove it).  Relative imports are resolved.  A node is a module, or a package
+(its ``__init__.py``); ``from P import X`` is an edge to ``P.X`` when that is a module,
+else to ``P``.  The package above an imported module is not counted as imported: a package
+``__init__`` that re-exports its submodules for the layers above would otherwise put every
+submodule in a circle with its siblings.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "orientflow"
+MAX_LINES = 600
+
+
+def module_of(path: Path, root: Path = PACKAGE) -> str:
+    """``orientflow.fitting.driver`` of ``<root>/fitting/driver.py``."""
+    parts = list(path.relative_to(root.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _is_module(name: str, root: Path) -> bool:
+    path = root.parent.joinpath(*name.split("."))
+    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
+
+
+def imports_of(source: str, module: str, *, is_package: bool, root: Path = PACKAGE
+               ) -> dict[str, int]:
+    """``{imported orientflow module: first line}`` of every import in ``source``."""
+    top = root.name
+    package = module if is_package else module.rpartition(".")[0]
+    found: dict[str, int] = {}
+    for node in ast.walk(ast.parse(source)):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")
+                anchor = anchor[:len(anchor) - (node.level - 1)]
+                base = ".".join([*anchor, *([base] if base else [])])
+            for alias in node.names:
+                full = f"{base}.{alias.name}"
+                names.append(full if _is_module(full, root) else base)
+        for name in names:
+            if (name == top or name.startswith(top + ".")) and name != module:
+                found.setdefault(name, node.lineno)
+    return found
+
+
+def import_graph(root: Path = PACKAGE) -> dict[str, dict[str, int]]:
+    """``{module: {imported module: line}}`` for every module under ``root``."""
+    graph = {}
+    for path in sorted(root.rglob("*.py")):
+        module = module_of(path, root)
+        graph[module] = imports_of(path.read_text(), module,
+                                   is_package=path.name == "__init__.py", root=root)
+    return graph
+
+
+def find_circle(graph: dict[str, dict[str, int]]) -> list[str] | None:
+    """One import circle ``[a, b, ..., a]`` of ``graph``, or None when it has none."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: finished (no circle through it)
+    path: list[str] = []
+
+    def visit(module: str) -> list[str] | None:
+        state[module] = 1
+        path.append(module)
+        for target in sorted(graph.get(module, {})):
+            if state.get(target) == 1:
+                return [*path[path.index(target):], target]
+            if target not in state:
+                circle = visit(target)
+                if circle:
+                    return circle
+        path.pop()
+        state[module] = 2
+        return None
+
+    for module in sorted(graph):
+        if module not in state:
+            circle = visit(module)
+            if circle:
+                return circle
+    return None
+
+
+def describe(circle: list[str], graph: dict[str, dict[str, int]]) -> str:
+    return " -> ".join(f"{a} (line {graph[a][b]})" for a, b in zip(circle, circle[1:])) \
+        + f" -> {circle[-1]}"
+
+
+def all_circles(graph: dict[str, dict[str, int]]) -> list[str]:
+    """One circle per strongly connected part of ``graph`` (the edge that closes each
+    found circle is removed and the search repeated)."""
+    graph = {module: dict(targets) for module, targets in graph.items()}
+    found = []
+    while (circle := find_circle(graph)) is not None:
+        found.append(describe(circle, graph))
+        del graph[circle[-2]][circle[-1]]
+    return found
+
+
+def test_no_import_circle():
+    circles = all_circles(import_graph())
+    assert not circles, "import circles among orientflow modules:\n" + "\n".join(circles)
+
+
+def test_no_module_over_600_lines():
+    long = {str(path.relative_to(PACKAGE.parent)): n for path in sorted(PACKAGE.rglob("*.py"))
+            if (n := len(path.read_text().splitlines())) > MAX_LINES}
+    assert not long, f"modules over {MAX_LINES} lines (split them by job): {long}"
+
+
+@pytest.fixture
+def tiny_package(tmp_path):
+    """A package ``pkg`` whose ``a`` imports ``b`` in a function and ``b`` imports ``a``."""
+    root = tmp_path / "pkg"
+    (root / "sub").mkdir(parents=True)
+    (root / "__init__.py").write_text("")
+    (root / "sub" / "__init__.py").write_text("from . import c\n")
+    (root / "a.py").write_text("def f():\n    from pkg.sub import b\n")
+    (root / "sub" / "b.py").write_text("from ..a import f\n")
+    (root / "sub" / "c.py").write_text("import pkg.a\n")
+    return root
+
+
+def test_the_graph_counts_function_level_and_relative_imports(tiny_package):
+    graph = import_graph(tiny_package)
+    assert graph["pkg.a"] == {"pkg.sub.b": 2}
+    assert graph["pkg.sub.b"] == {"pkg.a": 1}
+    assert graph["pkg.sub"] == {"pkg.sub.c": 1}
+    assert find_circle(graph) == ["pkg.a", "pkg.sub.b", "pkg.a"]
+
+
+def test_a_graph_without_circle_passes(tiny_package):
+    (tiny_package / "sub" / "b.py").write_text("import numpy\n")
+    assert find_circle(import_graph(tiny_package)) is None
