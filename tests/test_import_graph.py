@@ -97,8 +97,9 @@ def find_circle(graph: dict[str, dict[str, int]]) -> list[str] | None:
 
 
 def describe(circle: list[str], graph: dict[str, dict[str, int]]) -> str:
-    return " -> ".join(f"{a} (line {graph[a][b]})" for a, b in zip(circle, circle[1:])) \
-        + f" -> {circle[-1]}"
+    """``a:12 -> b:40 -> a``: each module with the line that imports the next one."""
+    steps = [f"{a}:{graph[a][b]}" for a, b in zip(circle[:-1], circle[1:], strict=True)]
+    return " -> ".join([*steps, circle[-1]])
 
 
 def all_circles(graph: dict[str, dict[str, int]]) -> list[str]:
