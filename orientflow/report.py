@@ -1,6 +1,6 @@
-"""A one-page HTML report of many runs (the rows of :mod:`orientflow.compare`):
+"""A one-page HTML report of many runs (the rows of :mod:`orientflow.runs`):
 :func:`write_html` writes one self-contained file (tables, the figures of
-:mod:`orientflow.figures` as embedded PNG) to share a sweep; no server, no network.
+:mod:`orientflow.figures.runs` as embedded PNG) to share a sweep; no server, no network.
 ``orientflow-compare ... --html`` calls it.
 """
 
@@ -14,8 +14,26 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from orientflow import compare
-from orientflow.figures import plot_comparison, plot_convergence_files, plot_sweep
+from orientflow.artifacts import RESULT_NAME
+from orientflow.figures.fits import plot_convergence_files
+from orientflow.figures.runs import plot_comparison, plot_sweep
+from orientflow.runs.columns import (
+    COLUMNS,
+    HEADERS,
+    STATUSES,
+    cell_text,
+    columns_of,
+    is_numeric,
+    resolve_column,
+)
+from orientflow.runs.dimensions import (
+    CHOICE_DIMENSIONS,
+    dimensions,
+    scored_rows,
+    shared_context,
+    varying_dimensions,
+)
+from orientflow.runs.tables import display_runs, short_run
 
 
 def _png(draw: Any, *args: Any) -> str | None:
@@ -30,16 +48,16 @@ def _img(data: str, alt: str) -> str:
 
 
 def _table(rows: Sequence[dict[str, Any]]) -> str:
-    columns = compare.columns_of(rows)
-    _, names = compare.display_runs(rows)
-    head = "".join(f"<th>{html.escape(compare.HEADERS.get(c, c))}</th>" for c in columns)
+    columns = columns_of(rows)
+    _, names = display_runs(rows)
+    head = "".join(f"<th>{html.escape(HEADERS.get(c, c))}</th>" for c in columns)
     body = []
     for row, name in zip(rows, names, strict=True):
         cells = []
         for c in columns:
-            text = name if c == "run" else compare._text(row.get(c, ""))
+            text = name if c == "run" else cell_text(row.get(c, ""))
             title = f' title="{html.escape(row["run_path"])}"' if c == "run" else ""
-            kind = ' class="num"' if compare.is_numeric(rows, c) else ""
+            kind = ' class="num"' if is_numeric(rows, c) else ""
             if c == "status":
                 kind = f' class="status {html.escape(text)}"'
             cells.append(f"<td{kind}{title}>{html.escape(text)}</td>")
@@ -69,7 +87,7 @@ def _run_figures(rows: Sequence[dict[str, Any]], limit: int) -> list[tuple[str, 
             continue
         seen.add(row["run_path"])
         for png in sorted(Path(row["run_path"]).glob("*.png")):
-            out.append((f"{compare.short_run(row['run'])}: {png.name}",
+            out.append((f"{short_run(row['run'])}: {png.name}",
                         base64.b64encode(png.read_bytes()).decode("ascii")))
     return out
 
@@ -80,10 +98,10 @@ def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
     """Write a one-page, self-contained HTML report of ``rows`` (no server, no network).
 
     It holds: what the runs are (paths, counts by status, what is swept), the table of
-    :func:`orientflow.compare.to_text`'s columns, E_A per scene per configuration
+    :func:`orientflow.runs.tables.to_text`'s columns, E_A per scene per configuration
     (:func:`plot_comparison`), E_A against each swept key (and solve time against the
     scheme when schemes differ; :func:`plot_sweep`), every ``(metric, key)`` of ``plots``
-    (``orientflow-compare --plot``, names as :func:`orientflow.compare.resolve_column`
+    (``orientflow-compare --plot``, names as :func:`orientflow.runs.columns.resolve_column`
     takes them), the fits' convergence when runs fitted, and the figures of the first
     ``run_figures`` runs.  Every figure is an embedded PNG.
 
@@ -92,16 +110,16 @@ def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
     """
     rows = list(rows)
     sections = []
-    counts = {s: sum(r["status"] == s for r in rows) for s in compare.STATUSES}
-    swept = [c for c in (compare.columns_of(rows) if rows else ()) if c not in compare.COLUMNS]
-    scored = compare.scored_rows(rows, "e_a_percent")
+    counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
+    swept = [c for c in (columns_of(rows) if rows else ()) if c not in COLUMNS]
+    scored = scored_rows(rows, "e_a_percent")
     summary = [f"{len(rows)} rows from {len({r['run_path'] for r in rows})} runs: "
                + ", ".join(f"{n} {s}" for s, n in counts.items() if n)]
-    varying = (compare.varying_dimensions(scored, ["scene", *compare.dimensions(scored)])
+    varying = (varying_dimensions(scored, ["scene", *dimensions(scored)])
                if scored else [])
     if varying:
         summary.append("what differs: " + ", ".join(html.escape(v) for v in varying))
-    fixed = compare.shared_context(scored, [d for d in ["scene", *compare.dimensions(scored)]
+    fixed = shared_context(scored, [d for d in ["scene", *dimensions(scored)]
                                             if d not in varying])
     if fixed:
         summary.append("common to all: " + html.escape(fixed))
@@ -116,25 +134,25 @@ def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
     comparison = _png(plot_comparison, rows)
     if comparison:
         figures.append(("E_A per scene and configuration", comparison))
-    keys = [k for k in (*compare.CHOICE_DIMENSIONS, *swept) if k in varying]
+    keys = [k for k in (*CHOICE_DIMENSIONS, *swept) if k in varying]
     wanted = [("e_a_percent", key) for key in keys]
     if "scheme" in varying:
         wanted.append(("solve_s", "scheme"))
-    columns = compare.columns_of(rows) if rows else compare.COLUMNS
+    columns = columns_of(rows) if rows else COLUMNS
     for metric, key in plots:  # those asked for (--plot), each once
-        spec = (compare.resolve_column(metric, columns), compare.resolve_column(key, columns))
+        spec = (resolve_column(metric, columns), resolve_column(key, columns))
         if spec not in wanted:
             wanted.append(spec)
     for metric, key in wanted:
         data = _png(lambda buffer, m=metric, k=key: plot_sweep(rows, m, k, buffer))
         if data:
-            figures.append((f"{compare.HEADERS.get(metric, metric)} against {key}", data))
+            figures.append((f"{HEADERS.get(metric, metric)} against {key}", data))
     fits = sorted({r["run_path"] for r in rows if r["optimizer"] not in ("", "none")
                    and r["status"] == "completed"})
     if fits:
         buffer = io.BytesIO()
         try:
-            plot_convergence_files([Path(f) / compare.RESULT_NAME for f in fits], buffer,
+            plot_convergence_files([Path(f) / RESULT_NAME for f in fits], buffer,
                                    title="Fit convergence of the runs that fitted")
             figures.append(("fit convergence", base64.b64encode(buffer.getvalue()).decode()))
         except (ValueError, OSError, KeyError) as error:
@@ -149,7 +167,7 @@ def write_html(rows: Sequence[dict[str, Any]], path: str | Path,
                         + "".join(f"<figure>{_img(data, caption)}<figcaption>"
                                   f"{html.escape(caption)}</figcaption></figure>"
                                   for caption, data in per_run) + "</div>")
-    root, _ = compare.display_runs(rows) if rows else ("", [])
+    root, _ = display_runs(rows) if rows else ("", [])
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     title = f"orientflow runs under {html.escape(root or ', '.join(map(str, paths)) or '.')}"
     page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{title}</title>"

@@ -15,6 +15,7 @@ from orientflow.artifacts import RunRecord
 from orientflow.experiment.run import SceneRecord
 from orientflow.fitting.results import FitResult
 from orientflow.projections import project_2d, traceless_form
+from orientflow.runs import read
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +160,7 @@ def test_main_writes_outputs_and_rejects_bad_arguments(runs, tmp_path, capsys):
 
 def _row(**values):
     """A completed, scored row of a synthetic scene with the given values."""
-    row = compare._blank_row(Path("outputs/x"))
+    row = read._blank_row(Path("outputs/x"))
     row.update(status="completed", scene="rice_10mm", law="nadler", scheme="implicit",
                optimizer="none", synthetic=True, e_a_percent=10.0, err=5.0, solve_s=1.0)
     row.update(values)
@@ -249,7 +250,7 @@ def test_columns_show_what_acted_a_fitted_value_and_nothing_for_keys_that_did_no
     for row in rows:
         row.update(status="failed")
     rows[0]["config"] = {}  # unreadable config: the override as written
-    assert compare._setting(rows[0], "optimizer.budget") == "300"
+    assert read._setting(rows[0], "optimizer.budget") == "300"
 
 
 def test_html_holds_every_figure_asked_for_on_the_command(runs, tmp_path, monkeypatch):

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from orientflow import compare, figures
+from orientflow import figures
+from orientflow.runs import read
 
 SCENES = ("rice_10mm", "lentil_10mm", "rice_15mm", "lentil_15mm")
 
@@ -23,7 +24,7 @@ def _rows(n_configurations: int) -> list[dict]:
     for n, (scheme, lam) in enumerate(itertools.islice(itertools.product(schemes, lams),
                                                        n_configurations)):
         for m, scene in enumerate(SCENES):
-            row = compare._blank_row(Path(f"outputs/d/{n}_{m}"))
+            row = read._blank_row(Path(f"outputs/d/{n}_{m}"))
             row.update(status="completed", scene=scene, law="linear_zeta", scheme=scheme,
                        optimizer="none", synthetic=True, e_a_percent=6.0 + 0.01 * n + m,
                        err=180.0 + n, solve_s=0.5 + 0.01 * m, **{"law.lam_a": lam},

@@ -168,7 +168,8 @@ def test_nelder_mead_fits_the_fractions_too(twins):
 
 
 def test_compare_rows_show_the_inlet_fraction_and_its_standard_error():
-    from orientflow.compare import COLUMNS, _rows_of_summary
+    from orientflow.runs.columns import COLUMNS
+    from orientflow.runs.read import _rows_of_summary
 
     summary = {"attrs": {"status": "completed"},
                "fit": {"best_parameters": {"lam_a": 0.9},

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import orientflow
-from orientflow import figures as plots
+from orientflow.figures import scenes as plots
 from orientflow.projections import project_2d, traceless_form
 
 
@@ -72,16 +72,16 @@ def test_error_maps_need_scores(tmp_path, case):
 def _drawn(monkeypatch, kind, scene, solution, scores, tmp_path):
     """The figure ``kind`` draws, before it is closed (and the PNG it writes)."""
     figures = []
-    original = plots._save
+    original = plots.save_png
 
     def keep(plt, fig, path, dpi):
         figures.append(fig)
         fig.savefig(path, dpi=dpi)
         return True
 
-    monkeypatch.setattr(plots, "_save", keep)
+    monkeypatch.setattr(plots, "save_png", keep)
     assert plots.PLOTS[kind](scene, solution, scores, tmp_path / f"{kind}.png", dpi=50)
-    monkeypatch.setattr(plots, "_save", original)
+    monkeypatch.setattr(plots, "save_png", original)
     return figures[0]
 
 
