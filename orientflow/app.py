@@ -304,7 +304,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         outcome = run_workflow(cfg, context)
         record.scenes, record.law, record.fit = outcome.scenes, outcome.law, outcome.fit
         for file_name, text in outcome.files.items():
-            artifacts.write_bytes_atomically(output_dir / file_name, text.encode())
+            artifacts.files.write_bytes_atomically(output_dir / file_name, text.encode())
         dpi = int(cfg.output.get("dpi", 120))
         if plots or outcome.figures:
             start = time.perf_counter()

@@ -17,7 +17,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from orientflow.artifacts import RESULT_NAME, ArtifactError, read_summary_isolated
+from orientflow.artifacts.read import read_summary_isolated
+from orientflow.artifacts.record import RESULT_NAME
+from orientflow.errors import ArtifactError
 from orientflow.fitting.uncertainty.models import MODEL_NOTE, model_rows, models_markdown
 from orientflow.lifetime import command
 from orientflow.runs.columns import (

@@ -14,7 +14,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from orientflow.artifacts import RESULT_NAME
+from orientflow.artifacts.record import RESULT_NAME
 from orientflow.figures.fits import plot_convergence_files
 from orientflow.figures.runs import plot_comparison, plot_sweep
 from orientflow.runs.columns import (

@@ -258,7 +258,7 @@ def test_fitting_what_cannot_be_fitted_fails_clearly(tmp_path):
 def test_result_records_the_commit_the_run_started_from(tmp_path, monkeypatch):
     """A commit made while a long run works must not be recorded as the run's code."""
     current = {"commit": ("a" * 40, False)}
-    monkeypatch.setattr(artifacts, "git_commit", lambda root=None: current["commit"])
+    monkeypatch.setattr(artifacts.record, "git_commit", lambda root=None: current["commit"])
     write_result = artifacts.write_result
 
     def commit_then_write(*args, **kwargs):

@@ -194,7 +194,7 @@ def test_a_failed_write_is_one_error_naming_path_and_cause(tmp_path, monkeypatch
     def refuse(handle, data):
         raise OSError(code, os.strerror(code))
 
-    monkeypatch.setattr(artifacts.os, "write", refuse)
+    monkeypatch.setattr(os, "write", refuse)
     with pytest.raises(artifacts.ResultWriteError) as caught:
         artifacts.write_result(tmp_path / "result.h5", _record(measured_scene_record, "maps"))
     assert str(caught.value) == (f"cannot write {str(tmp_path / 'result.h5')!r}: "
@@ -212,7 +212,7 @@ def test_the_failure_record_goes_where_it_can(tmp_path, monkeypatch, capsys):
     def no_new_file(path, data):
         raise artifacts.write_error(path, OSError(errno.ENOSPC, "No space left on device"))
 
-    monkeypatch.setattr(artifacts, "write_bytes_atomically", no_new_file)
+    monkeypatch.setattr(artifacts.files, "write_bytes_atomically", no_new_file)
     (tmp_path / artifacts.CLAIM_NAME).write_text("pid 1 started now\n")
     assert artifacts.write_failure_record(tmp_path, entry) == str(tmp_path /
                                                                   artifacts.CLAIM_NAME)
@@ -234,7 +234,7 @@ def test_a_run_that_cannot_write_its_result_fails_in_one_sentence(tmp_path, monk
             raise artifacts.write_error(path, OSError(errno.ENOSPC, "No space left on device"))
         return real(path, data)
 
-    monkeypatch.setattr(artifacts, "write_bytes_atomically", full_disk)
+    monkeypatch.setattr(artifacts.files, "write_bytes_atomically", full_disk)
     cfg, choices = app.compose_config(["+experiment=quick"])
     with pytest.raises(app.RunFailed, match=r"cannot write '.*result.h5': No space left on "
                                             r"device \(ENOSPC\)$"):
@@ -312,7 +312,7 @@ def test_a_directory_made_read_only_after_the_fit_fails_in_one_sentence(
     def read_only(path, data):
         raise artifacts.write_error(path, OSError(errno.EROFS, "Read-only file system"))
 
-    monkeypatch.setattr(artifacts, "write_bytes_atomically", read_only)
+    monkeypatch.setattr(artifacts.files, "write_bytes_atomically", read_only)
     cfg, choices = tiny_fit_config
     with pytest.raises(app.RunFailed, match=r"^orientflow: cannot write '.*result.h5': "
                                             r"Read-only file system \(EROFS\)$"):

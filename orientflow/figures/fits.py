@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from orientflow.artifacts.read import read_fit_history
 from orientflow.experiment.run import (
     BootstrapFigure,
     ConvergenceFigure,
@@ -113,8 +114,6 @@ def plot_convergence_files(results: Sequence[str | Path], path: str | Path | io.
                            **options: Any) -> None:
     """:func:`plot_convergence` of the fits in several runs' ``result.h5`` files (e.g. a
     multirun over ``optimizer=nelder_mead,cma``), one line per run, saved to ``path``."""
-    from orientflow.artifacts import read_fit_history
-
     fits: dict[str, Any] = {}
     for result in results:
         label, history = read_fit_history(result)

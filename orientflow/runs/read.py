@@ -32,13 +32,10 @@ from typing import Any
 
 import yaml
 
-from orientflow.artifacts import (
-    RESULT_NAME,
-    STATUS_CHECKPOINT,
-    ArtifactError,
-    read_failure_record,
-    read_summary_isolated,
-)
+from orientflow.artifacts.files import read_failure_record
+from orientflow.artifacts.read import read_summary_isolated
+from orientflow.artifacts.record import RESULT_NAME, STATUS_CHECKPOINT
+from orientflow.errors import ArtifactError
 from orientflow.naming import parse_overrides
 from orientflow.runs.columns import CHOICE_COLUMNS, STATUSES, cell_text, columns_of
 

@@ -1,0 +1,158 @@
+"""Reading ``result.h5`` back: every scalar without loading a dataset (:func:`read_summary`,
+also in a child process with a time limit for files that may be damaged), one scene's maps
+and fields (:func:`read_arrays`) and a fit's history (:func:`read_fit_history`)."""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orientflow.artifacts.hdf5 import read_attrs
+from orientflow.artifacts.record import SCHEMA
+from orientflow.errors import ArtifactError
+from orientflow.isolation import run_isolated
+
+
+def read_summary(path: str | Path) -> dict[str, Any]:
+    """Every scalar of a result file, without loading any dataset.
+
+    Returns:
+        ``{"attrs": root attributes, "timings": {...}, "law": {... "parameters": {...}},
+        "fit": {... "best_parameters": {...}} or None, "scenes": [{attrs, "provenance",
+        "timings", "diagnostics", "scores" (None if not scored)}, ...]}``.
+
+    Raises:
+        ArtifactError: the file is missing, not HDF5, or not an orientflow result.
+    """
+    import h5py
+
+    path = Path(path)
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as error:
+        raise ArtifactError(f"result file {str(path)!r} cannot be read: {error}") from error
+    node = "/"
+    try:
+        with h5:
+            attrs = read_attrs(h5)
+            if attrs.get("schema") != SCHEMA:
+                raise ArtifactError(f"{str(path)!r} is not an orientflow result (no "
+                                    f"schema={SCHEMA!r} attribute)")
+            node = "/timings"
+            summary: dict[str, Any] = {"attrs": attrs, "timings": read_attrs(h5["timings"])}
+            summary["law"] = None
+            if "law" in h5:
+                node = "/law"
+                summary["law"] = {**read_attrs(h5["law"]),
+                                  "parameters": read_attrs(h5["law/parameters"])}
+            summary["fit"] = None
+            if "fit" in h5:
+                node = "/fit"
+                summary["fit"] = {**read_attrs(h5["fit"]),
+                                  "best_parameters": read_attrs(h5["fit/best_parameters"])}
+                if "fit/uncertainty" in h5:
+                    node = "/fit/uncertainty"
+                    summary["fit"]["uncertainty"] = read_attrs(h5["fit/uncertainty"])
+            scenes = []
+            node = "/scenes"
+            for key in sorted(h5["scenes"]):
+                node = f"/scenes/{key}"
+                group = h5["scenes"][key]
+                entry = read_attrs(group)
+                for sub in ("provenance", "timings", "diagnostics", "scores", "grain"):
+                    entry[sub] = read_attrs(group[sub]) if sub in group else None
+                if entry["provenance"] is not None:
+                    # The "json" attribute holds the whole provenance, nested values included.
+                    full = entry["provenance"].get("json", {})
+                    entry["provenance"] = json.loads(full) if isinstance(full, str) else full
+                entry["key"] = key
+                scenes.append(entry)
+            summary["scenes"] = scenes
+    except ArtifactError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, AttributeError, RuntimeError) as error:
+        # A damaged or hand-edited file: h5py and json raise these for missing nodes,
+        # corrupt metadata or undecodable values.
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ArtifactError(f"result file {str(path)!r} is damaged at {node} "
+                            f"({type(error).__name__}: {reason})") from None
+    return summary
+
+
+# Seconds a summary may take to read before the file is declared damaged (reading only
+# attributes takes milliseconds; a hostile file can make HDF5 loop for ever).
+SUMMARY_TIMEOUT_S = 30.0
+
+
+def read_summary_isolated(path: str | Path, timeout_s: float | None = None
+                          ) -> dict[str, Any]:
+    """:func:`read_summary` in a child process with a time limit (default
+    ``SUMMARY_TIMEOUT_S``), for files that may be damaged (``orientflow-compare`` reads
+    every result under a directory this way).
+
+    Raises:
+        ArtifactError: as :func:`read_summary`, or the reader hung or crashed.
+    """
+    return run_isolated(read_summary, path, timeout_s=timeout_s or SUMMARY_TIMEOUT_S,
+                        what=f"result file {str(path)!r}", error=ArtifactError)
+
+
+def read_arrays(path: str | Path, scene: str | int = 0,
+                names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """The maps and fields of one scene of a result file.
+
+    Args:
+        path: the result file.
+        scene: the scene's name or its index in the run.
+        names: datasets to load (e.g. ``["theta_model", "A"]``); None loads all.
+
+    Returns:
+        Dataset name -> array; maps are ``(ny, nx)``, ``A`` is ``(ny, nx, 3, 3)``.
+    """
+    import h5py
+
+    with h5py.File(path, "r") as h5:
+        groups = [h5["scenes"][key] for key in sorted(h5["scenes"])]
+        scene_names = [str(g.attrs["name"]) for g in groups]
+        if isinstance(scene, int):
+            index = scene
+        else:
+            index = scene_names.index(scene) if scene in scene_names else -1
+        if not 0 <= index < len(groups):
+            raise ArtifactError(f"result {str(path)!r} has no scene {scene!r}; it has "
+                                f"{scene_names}")
+        group = groups[index]
+        out: dict[str, np.ndarray] = {}
+        for sub in ("maps", "fields"):
+            if sub in group:
+                for name, dataset in group[sub].items():
+                    if names is None or name in names:
+                        out.setdefault(name, dataset[()])
+    return out
+
+
+def read_fit_history(path: str | Path) -> tuple[str, dict[str, np.ndarray]]:
+    """``(label, history)`` of the fit stored in a run's ``result.h5``.
+
+    The label is ``"<optimizer> (<run>)"``, the run by its job number (``#0``) or time
+    (Hydra's directory names) or its directory name.  Raises ValueError naming the file
+    when it holds no fit.
+    """
+    import h5py
+
+    path = Path(path)
+    with h5py.File(path, "r") as h5:
+        if "fit/history" not in h5:
+            raise ValueError(f"result file {str(path)!r} holds no fit (run without optimizer)")
+        history = {name: h5["fit/history"][name][()] for name in h5["fit/history"]}
+        optimizer = h5["fit"].attrs.get("optimizer_name", "fit")
+    optimizer = optimizer.decode() if isinstance(optimizer, bytes) else str(optimizer)
+    name = path.parent.name
+    job, time = re.match(r"(\d+)_", name), re.match(r"\d\d-\d\d-\d\d(\.\d+)?", name)
+    run = f"#{job.group(1)}" if job else time.group(0) if time else name[:40]
+    return f"{optimizer} ({run})", history
