@@ -44,6 +44,7 @@ from orientflow.experiment import config as schema
 from orientflow.experiment.build import check_config
 from orientflow.experiment.config import CHOICE_GROUPS
 from orientflow.experiment.run import RunContext, RunFigure, SceneRecord, run_workflow
+from orientflow.uncertainty_report import uncertainty_markdown
 
 log = logging.getLogger("orientflow")
 
@@ -303,7 +304,10 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         record.output_level = level
         outcome = run_workflow(cfg, context)
         record.scenes, record.law, record.fit = outcome.scenes, outcome.law, outcome.fit
-        for file_name, text in outcome.files.items():
+        files = dict(outcome.files)
+        if outcome.report is not None:
+            files["uncertainty.md"] = uncertainty_markdown(outcome.report)
+        for file_name, text in files.items():
             artifacts.files.write_bytes_atomically(output_dir / file_name, text.encode())
         dpi = int(cfg.output.get("dpi", 120))
         if plots or outcome.figures:

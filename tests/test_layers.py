@@ -34,7 +34,7 @@ LAYERS = {
     "orientflow.experiment": EXPERIMENT,
     **{f"orientflow.{name}": INTERFACES for name in (
         "app", "__main__", "compare", "artifacts", "figures", "report", "naming",
-        "law_template", "runs")},
+        "law_template", "runs", "uncertainty_report")},
     FACADE: INTERFACES,
 }
 

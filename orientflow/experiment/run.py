@@ -30,13 +30,9 @@ from orientflow.fitting.executors import make_executor
 from orientflow.fitting.homogeneous_start import HomogeneousStart
 from orientflow.fitting.results import FitResult
 from orientflow.fitting.uncertainty import (
-    MODEL_NOTE,
     Bootstrap,
     LocalUncertainty,
     Profile,
-    model_entry,
-    model_rows,
-    models_markdown,
     parametric_bootstrap,
     profile,
 )
@@ -144,6 +140,23 @@ class RunContext:
 
 
 @dataclass
+class UncertaintyReport:
+    """A fit's uncertainty report for the run directory (``uncertainty.md``), formatted by
+    the app (:func:`orientflow.uncertainty_report.uncertainty_markdown`) from the fit's
+    local uncertainty and the global checks stored on it.
+
+    Attributes:
+        fit: the fit (its ``uncertainty``, ``profiles`` and ``bootstrap``).
+        label: what was fitted to what, for the title (``"LinearZeta on rice, lentil"``).
+        replicates: the bootstrap replicates asked for (0: none).
+    """
+
+    fit: FitResult
+    label: str
+    replicates: int = 0
+
+
+@dataclass
 class RunOutcome:
     """What a workflow returns.
 
@@ -152,6 +165,7 @@ class RunOutcome:
         law: the law solved with (the fitted one after a fit).
         fit: the fit result, if the workflow fitted.
         files: text files for the run directory, ``{file name: content}``.
+        report: the fit's uncertainty report, formatted and written by the app.
         figures: run-level figures for the app to draw (the per-scene ones are chosen by
             ``output.plots``).
     """
@@ -160,6 +174,7 @@ class RunOutcome:
     law: Law
     fit: FitResult | None = None
     files: dict[str, str] = field(default_factory=dict)
+    report: UncertaintyReport | None = None
     figures: list[RunFigure] = field(default_factory=list)
 
 
@@ -291,7 +306,7 @@ def fit_law(cfg: DictConfig, scenes: list[Scene], law: Law,
 
 def run_checks(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
                solve_options: dict[str, Any], context: RunContext
-               ) -> tuple[dict[str, str], list[RunFigure]]:
+               ) -> tuple[UncertaintyReport | None, list[RunFigure]]:
     """:func:`check_fit`, whose failure costs the run only its checks: any error but a
     config error (``checks.profile`` naming a parameter the fit did not free) becomes a
     warning in ``result.h5`` and the log (with its traceback), and the run goes on with its
@@ -304,20 +319,21 @@ def run_checks(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
         log.exception("the checks after the fit failed")
         context.warnings.append(f"the uncertainty and checks after the fit failed "
                                 f"({reason(error)}); the fit is kept, without them")
-        return {}, []
+        return None, []
 
 
 def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
               solve_options: dict[str, Any], context: RunContext
-              ) -> tuple[dict[str, str], list[RunFigure]]:
+              ) -> tuple[UncertaintyReport | None, list[RunFigure]]:
     """What a run does after a fit: log the local uncertainty and its warnings (which go
     into ``result.h5``), run the global checks ``cfg.checks`` asks for (profiles of
     ``checks.profile``, a bootstrap of ``checks.bootstrap`` replicates; stored on
     ``fit_result``) through the executor ``checks.executor``.
 
     Returns:
-        ``({"uncertainty.md": text}, figures)``: the report (none without a local
-        uncertainty) and, unless ``checks.figures`` is false, the figures of the checks run.
+        ``(report, figures)``: the request for the fit's ``uncertainty.md`` (None without a
+        local uncertainty; the app formats it) and, unless ``checks.figures`` is false, the
+        figures of the checks run.
 
     Raises:
         ConfigError: ``checks.profile`` names a parameter the fit did not free.
@@ -337,14 +353,6 @@ def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
     figures: list[RunFigure] = []
     label = (f"{fit_result.best_law.name} on {', '.join(fit_result.scene_names)}"
              + synthetic_label(scenes))
-    parts = [f"# Uncertainty of the fit of {label}\n"]
-    if u is not None and u.ok:
-        parts += [f"Local ({u.objective}; {u.n_nodes} nodes, {u.n_residuals} residuals, "
-                  f"{u.n_effective:.0f} effective; correlation bandwidth {u.bandwidth_nodes} "
-                  f"nodes; {u.n_evaluations} law evaluations, {u.wall_time_s:.1f} s):\n",
-                  u.table_markdown(), "Singular directions (strongest first):\n",
-                  *[f"- {line}" for line in u.direction_names()], ""]
-        parts += [f"**{w}**\n" for w in u.warnings()]
     if profiled or replicates:
         unknown = [name for name in profiled if name not in fit_result.free_parameters]
         if unknown:
@@ -372,11 +380,6 @@ def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
                             for name in profiled]
                 fit_result.profiles = profiles
                 context.warnings.extend(w for p in profiles for w in p.warnings())
-                parts += ["## Profiles\n", "| parameter | profile interval | threshold | "
-                          "evaluations | wall s |", "|---|---|---|---|---|"]
-                parts += [f"| {p.parameter} | [{p.interval[0]:.4g}, {p.interval[1]:.4g}] | "
-                          f"{p.threshold:.3g} | {p.n_evaluations} | {p.wall_time_s:.1f} |"
-                          for p in profiles] + [""]
                 if draw:
                     figures.append(ProfilesFigure(profiles, label))
             if replicates:
@@ -386,16 +389,8 @@ def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
                     fit_options=refit_options,
                     standard_errors=bool(checks.get("bootstrap_standard_errors", True)))
                 fit_result.bootstrap = boot
-                parts += [f"## Parametric bootstrap ({replicates} replicates, seed "
-                          f"{boot.seed}, noise sd {', '.join(f'{s:.3g}' for s in boot.sigma)}"
-                          f"; {boot.n_evaluations} evaluations, {boot.wall_time_s:.0f} s on "
-                          f"{boot.executor})\n", boot.table_markdown(u)]
                 if draw:
                     figures.append(BootstrapFigure(boot, u, label))
         context.timings["checks_s"] = time.perf_counter() - start
-    files: dict[str, str] = {}
-    if u is not None:
-        parts += ["## Model comparison entry\n", models_markdown(model_rows(
-            [model_entry(fit_result)])), MODEL_NOTE, ""]
-        files["uncertainty.md"] = "\n".join(parts) + "\n"
-    return files, figures
+    report = UncertaintyReport(fit_result, label, replicates) if u is not None else None
+    return report, figures

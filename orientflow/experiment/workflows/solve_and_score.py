@@ -51,7 +51,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
         log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
                  fit.best_value, fit.n_evaluations, law)
         context.warnings.extend(fit.warnings)
-        outcome.files, outcome.figures = run_checks(cfg, fit, scenes, options, context)
+        outcome.report, outcome.figures = run_checks(cfg, fit, scenes, options, context)
         # Fitted inlet fractions are kept; held ones are re-chosen for the fitted law.
         scenes = (with_fractions(scenes, fit.inlet_fractions) if fit.inlet_fractions
                   else prepare_from_config(cfg, scenes, law, options))

@@ -66,9 +66,8 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     context.warnings.extend(comparison.fit.warnings)
     figures: list[RunFigure] = [convergence_figure(comparison.fit, scenes)]
     # The checks refit on the scenes (and inlets) of the fit's last round.
-    checked_files, checked_figures = run_checks(cfg, comparison.fit, comparison.fit_scenes,
-                                                options, context)
-    files.update(checked_files)
+    report, checked_figures = run_checks(cfg, comparison.fit, comparison.fit_scenes, options,
+                                          context)
     figures += checked_figures
     for name, value in comparison.eq320().items():
         if value > 0:
@@ -84,4 +83,4 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     records = solve_scenes(scenes, comparison.fit.best_law, options, context)
     context.timings["solve_s"] = time.perf_counter() - start_time
     return RunOutcome(scenes=records, law=comparison.fit.best_law, fit=comparison.fit,
-                      files=files, figures=figures)
+                      files=files, report=report, figures=figures)
