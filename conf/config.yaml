@@ -9,8 +9,10 @@ defaults:
   - gradient: auto
   - optimizer: none
   - output: standard
-  - override hydra/job_logging: orientflow
   - _self_
+  # A preset of conf/experiment/ (experiment=thesis), merged after this file: its values win.
+  - experiment: null
+  - override hydra/job_logging: orientflow
 
 # "solve_and_score": fit (only when optimizer has a _target_), then solve and score every
 # scene.  Another workflow is a module of orientflow.experiment.workflows, picked by its name.

@@ -8,10 +8,25 @@ laws, schemes, scenes, scores, reference, homogeneous), fitting (``orientflow.op
 and interfaces (``orientflow.app``, ``compare``, ``artifacts``, ``figures``, ``report``,
 ``naming``, ``law_template``).  This facade re-exports the numerical core; no module below
 the interfaces imports it.
+
+Besides the core it names what the documents use: :func:`fit` and :class:`FitResult` (the
+fitting layer, loaded on first use), the laws, the :class:`Scheme` contract and the
+velocity-gradient estimators.
 """
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from orientflow.gradients import (
+    Auto,
+    FiniteDifference,
+    Gaussian,
+    GradientEstimator,
+    SavitzkyGolay,
+    SmoothingSpline,
+)
 from orientflow.homogeneous import homogeneous, homogeneous_linearised, homogeneous_steady_state
-from orientflow.laws import Law, LinearZeta, Nadler
+from orientflow.laws import FlowType, Law, LawInputs, LinearZeta, Nadler, Parameter, Spline
 from orientflow.scenes import Scene, SceneError, kinematic_hopper, load_scene, save_scene
 from orientflow.scenes.silo import conical_hopper, kinematic_silo
 from orientflow.schemes import SCHEMES, SolverError, solve
@@ -25,3 +40,26 @@ __all__ = ["SCHEMES", "Law", "LinearZeta", "Nadler", "Scene", "SceneError", "Sco
            "save_scene", "score", "score_many", "solve", "zeta",
            "homogeneous", "homogeneous_linearised", "homogeneous_steady_state", "conical_hopper",
            "kinematic_silo"]
+
+# The public names beyond the numerical core: the laws, the scheme contract, the gradient
+# estimators, and the fit (resolved by __getattr__ below).
+from orientflow.schemes.base import Scheme  # noqa: E402
+
+if TYPE_CHECKING:
+    from orientflow.fitting.driver import fit
+    from orientflow.fitting.results import FitResult
+
+__all__ += ["Auto", "FiniteDifference", "FitResult", "FlowType", "Gaussian",
+            "GradientEstimator", "LawInputs", "Parameter", "SavitzkyGolay", "Scheme",
+            "SmoothingSpline", "Spline", "fit"]
+
+# fit and FitResult load the fitting layer (its optimizers import scipy.stats): 0.6 s of CPU
+# on top of the 1.1 s that `import orientflow` takes (/usr/bin/time, median of 3), so they are
+# imported when first used, not with the package.
+_ON_FIRST_USE = {"fit": "orientflow.fitting.driver", "FitResult": "orientflow.fitting.results"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _ON_FIRST_USE:
+        return getattr(importlib.import_module(_ON_FIRST_USE[name]), name)
+    raise AttributeError(f"module 'orientflow' has no attribute {name!r}")

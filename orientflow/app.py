@@ -195,17 +195,18 @@ class OutputDirectoryCheck(Callback):
         self._check(config, str(config.hydra.sweep.dir), "sweep")
 
 
-def validate(cfg: DictConfig) -> tuple[str, list[str]]:
+def validate(cfg: DictConfig) -> schema.RunConfig:
     """Check a composed config's values (:func:`orientflow.experiment.config.validate`, and the
-    figure names of ``output.plots``); returns the output level and the figures.  A run also
-    builds its objects before it starts (:func:`orientflow.experiment.build.check_config`).
+    figure names of ``output.plots``); returns the checked sections, which :func:`run` hands
+    to the workflow.  A run also builds its objects before it starts
+    (:func:`orientflow.experiment.build.check_config`).
 
     Raises:
         ConfigError: naming the key.
     """
-    checked = schema.validate(cfg)["output"]
-    figures.check_plot_names(checked.plots)
-    return checked.level, list(checked.plots)
+    checked = schema.validate(cfg)
+    figures.check_plot_names(checked.output.plots)
+    return checked
 
 
 def _draw_run_figure(figure: RunFigure, output_dir: Path, dpi: int,
@@ -267,8 +268,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     if (output_dir / artifacts.RESULT_NAME).exists():
         raise RunFailed(f"orientflow: {str(output_dir)!r} already holds another run's "
                         f"{artifacts.RESULT_NAME}; choose a new directory") from None
-    context = RunContext(output_dir=output_dir, choices=dict(choices or {}),
-                         representation=str(cfg.get("score", {}).get("representation", "T")))
+    context = RunContext(output_dir=output_dir, choices=dict(choices or {}))
     result_path = output_dir / artifacts.RESULT_NAME
     # The code and host as the run starts: a long run must not record a commit made while it
     # ran (the writer's own environment() is for results written outside a run).
@@ -297,7 +297,9 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     try:
         job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
         record.config_yaml = OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
-        level, plots = validate(cfg)
+        # Validated once here; the workflow reads the typed sections from its context.
+        context.config = validate(cfg)
+        level, plots = context.config.output.level, list(context.config.output.plots)
         # Every object the run builds is built once before any work (loading, solving), so a
         # bad value fails now, recorded, instead of after minutes of work.
         check_config(cfg)
@@ -309,7 +311,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
             files["uncertainty.md"] = uncertainty_markdown(outcome.report)
         for file_name, text in files.items():
             artifacts.files.write_bytes_atomically(output_dir / file_name, text.encode())
-        dpi = int(cfg.output.get("dpi", 120))
+        dpi = context.config.output.dpi
         if plots or outcome.figures:
             start = time.perf_counter()
             for figure in outcome.figures:
@@ -385,6 +387,7 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
     """
     from hydra import compose, initialize_config_module
 
+    overrides = plain_experiment(overrides)
     check_override_keys(overrides)
     with initialize_config_module(config_module="orientflow.conf", version_base="1.3"):
         cfg = compose("config", overrides=list(overrides), return_hydra_config=True)
@@ -393,6 +396,13 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
         del cfg["hydra"]
     validate(cfg)
     return cfg, choices
+
+
+def plain_experiment(overrides: list[str] | tuple[str, ...]) -> list[str]:
+    """``overrides`` with ``+experiment=NAME`` written ``experiment=NAME``: the defaults list
+    names the group (``experiment: null``), so Hydra would refuse to add it a second time;
+    the ``+`` spelling of earlier versions keeps working."""
+    return [o[1:] if o.startswith("+experiment=") else o for o in overrides]
 
 
 def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
@@ -514,7 +524,7 @@ def _validate_printed_config(arguments: list[str]) -> None:
 @lifetime.command("orientflow")
 def main() -> None:
     """Console entry point ``orientflow`` (and ``python -m orientflow``)."""
-    arguments = sys.argv[1:]
+    arguments = sys.argv[1:] = plain_experiment(sys.argv[1:])
     # A log file that cannot be written (disk full) must not print a traceback per message;
     # the console handler still shows every message.
     logging.raiseExceptions = False

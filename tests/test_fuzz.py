@@ -78,9 +78,9 @@ def _value_text(value) -> str:
 def _sane(cfg) -> None:
     """An accepted config builds its solve options and solves a small scene cleanly."""
     checked = config.validate(cfg)
-    solve = checked["solve"]
+    solve = checked.solve
     assert solve.substeps >= 1 and 0.0 <= solve.v_min < 1.0
-    assert checked["fit"].num_workers >= 1 and checked["output"].dpi >= 10
+    assert checked.fit.num_workers >= 1 and checked.output.dpi >= 10
     options = build.solve_options(cfg, build.build_scheme(cfg.scheme))
     scene = of.kinematic_hopper(nx=9, ny=12, spacing=3.0, outlet_width=6.0)
     try:

@@ -175,13 +175,20 @@ MAX_SEED = 2**32 - 1
 
 def build_gradient(gradient_cfg: DictConfig) -> GradientEstimator:
     """The velocity-gradient estimator of ``cfg.gradient`` (an
-    :class:`~orientflow.gradients.GradientEstimator`); its switches (``divergence_free``,
-    ``twicing``) must be booleans, its other parameters numbers, its smoothing widths at
-    most :data:`MAX_SMOOTHING_NODES`."""
+    :class:`~orientflow.gradients.GradientEstimator`); its switches (the estimator's fields
+    whose default is a bool, e.g. ``divergence_free``, ``twicing``) must be booleans, its
+    other parameters numbers, its smoothing widths at most :data:`MAX_SMOOTHING_NODES`."""
     if isinstance(gradient_cfg, DictConfig):
+        target = gradient_cfg.get("_target_")
+        estimator_class = _locate(target, "gradient._target_") if target else None
+        fields = (dataclasses.fields(estimator_class)
+                  if dataclasses.is_dataclass(estimator_class) else ())
+        switches = {f.name for f in fields if isinstance(f.default, bool)}
         for item, value in gradient_cfg.items():
             key = str(item)
-            if key in ("divergence_free", "twicing"):
+            if fields and key not in {f.name for f in fields}:
+                continue  # not a parameter of the estimator: _call_target names the keys
+            if key in switches:
                 if not isinstance(value, bool):
                     raise ConfigError(f"gradient.{key} must be true or false, got {value!r}")
             elif not key.startswith("_"):
@@ -210,7 +217,7 @@ def solve_options(cfg: DictConfig, scheme: Scheme) -> dict[str, Any]:
     """Keyword arguments of :func:`orientflow.solve`: ``cfg.solve`` (checked by
     :class:`orientflow.experiment.config.SolveConfig`) plus the scheme and the gradient estimator
     (``cfg.gradient``)."""
-    checked = schema.validate(cfg)["solve"]
+    checked = schema.validate(cfg).solve
     options = {"scheme": scheme, **dataclasses.asdict(checked)}
     if cfg.get("gradient") is not None:
         options["gradient"] = build_gradient(cfg.gradient)
@@ -364,37 +371,17 @@ def check_config(cfg: DictConfig) -> None:
 _EXAMPLE_CHOICES = {"scene": "rice_10mm", "law": "nadler", "scheme": "semi_lagrangian"}
 
 
-def fit_options(cfg: DictConfig) -> dict[str, Any]:
-    """Keyword arguments of :func:`orientflow.fitting.driver.fit`: ``cfg.fit`` (checked by
-    :class:`orientflow.experiment.config.FitConfig`) and ``cfg.score.representation``."""
-    options = dataclasses.asdict(schema.validate(cfg)["fit"])
-    options.setdefault("representation", str(cfg.get("score", {}).get("representation", "T")))
-    return options
+def fit_options(config: schema.RunConfig) -> dict[str, Any]:
+    """Keyword arguments of :func:`orientflow.fitting.driver.fit`: the run's ``fit`` section
+    and its ``score.representation``."""
+    return {**dataclasses.asdict(config.fit), "representation": config.score.representation}
 
 
-def prepare_from_config(cfg: DictConfig, scenes: list[Scene], law: Law,
+def prepare_from_config(config: schema.RunConfig, scenes: list[Scene], law: Law,
                         solve_options: dict[str, Any]) -> list[Scene]:
-    """:func:`orientflow.fitting.inlet.prepare_inlets` with the run's ``cfg.inlet``
-    (``fraction``, ``objective``) and ``cfg.score.representation``; a config without an
-    ``inlet`` node keeps the scenes'.
-
-    Raises:
-        ValueError: a bad ``inlet.fraction`` or ``inlet.objective``, naming the key.
-    """
-    inlet_cfg = cfg.get("inlet") if hasattr(cfg, "get") else None
-    if not inlet_cfg:
-        return list(scenes)
-    fraction = inlet_cfg.get("fraction", "fit")
-    if isinstance(fraction, str) and fraction not in ("fit", "keep"):
-        raise ValueError(f"inlet.fraction must be 'fit', 'keep' or a number in [0, 1], got "
-                         f"{fraction!r}")
-    if not isinstance(fraction, str) and (isinstance(fraction, bool)
-                                          or not 0.0 <= float(fraction) <= 1.0):
-        raise ValueError(f"inlet.fraction must be 'fit', 'keep' or a number in [0, 1], got "
-                         f"{fraction!r}")
-    objective = str(inlet_cfg.get("objective", "e_a"))
-    if objective not in ("e_a", "err"):
-        raise ValueError(f"inlet.objective must be 'e_a' or 'err', got {objective!r}")
-    score_cfg = cfg.get("score") or {}
-    return prepare_inlets(scenes, law, solve_options, fraction, objective=objective,
-                          representation=str(score_cfg.get("representation", "T")))
+    """:func:`orientflow.fitting.inlet.prepare_inlets` with the run's ``inlet`` section
+    (``fraction``, ``objective``; checked by
+    :class:`~orientflow.experiment.config.InletConfig`) and ``score.representation``."""
+    return prepare_inlets(scenes, law, solve_options, config.inlet.fraction,
+                          objective=config.inlet.objective,
+                          representation=config.score.representation)

@@ -244,6 +244,21 @@ SECTIONS: dict[str, type] = {"solve": SolveConfig, "inlet": InletConfig,
                              "checks": ChecksConfig}
 
 
+@dataclass(frozen=True)
+class RunConfig:
+    """A run's checked sections, as the app hands them to a workflow
+    (:attr:`orientflow.experiment.run.RunContext.config`): one typed value per key, each
+    default stated once, in its section's dataclass (and ``conf/config.yaml``, which
+    ``tests/test_run_config.py`` checks agrees).  Made by :func:`validate`."""
+
+    solve: Any = dataclasses.field(default_factory=lambda: SECTIONS["solve"]())
+    inlet: InletConfig = dataclasses.field(default_factory=InletConfig)
+    score: ScoreConfig = dataclasses.field(default_factory=ScoreConfig)
+    fit: FitConfig = dataclasses.field(default_factory=FitConfig)
+    output: OutputConfig = dataclasses.field(default_factory=OutputConfig)
+    checks: ChecksConfig = dataclasses.field(default_factory=ChecksConfig)
+
+
 def valid_keys(section: str) -> list[str]:
     """The keys ``section`` (one of :data:`SECTIONS`) accepts."""
     return [f.name for f in dataclasses.fields(SECTIONS[section])]
@@ -255,14 +270,14 @@ def unknown_key_message(section: str, key: str) -> str:
             f"{', '.join(valid_keys(section))}")
 
 
-def validate(cfg: Any) -> dict[str, Any]:
+def validate(cfg: Any) -> RunConfig:
     """Check the sections of :data:`SECTIONS` of a composed config.
 
     Args:
         cfg: the composed job config (an OmegaConf ``DictConfig`` or a plain mapping).
 
     Returns:
-        ``{section: dataclass instance}`` of the checked values.
+        The checked sections (a missing section has its defaults).
 
     Raises:
         ConfigError: an unknown key (also one added with ``+``), a value of the wrong type,
@@ -288,7 +303,7 @@ def validate(cfg: Any) -> dict[str, Any]:
         values = schema(**node)
         values.check()
         checked[section] = values
-    return checked
+    return RunConfig(**checked)
 
 
 def check_resolvable(cfg: Any) -> None:

@@ -21,10 +21,11 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from orientflow.errors import ConfigError, FitInterrupted, reason
 from orientflow.experiment.build import build_optimizer, fit_options
+from orientflow.experiment.config import RunConfig
 from orientflow.fitting.driver import fit
 from orientflow.fitting.executors import make_executor
 from orientflow.fitting.homogeneous_start import HomogeneousStart
@@ -118,7 +119,8 @@ class RunContext:
         choices: the config-group options chosen, e.g. ``{"law": "nadler", ...}``.
         timings: run-level seconds; workflows add ``load_s``, ``fit_s``, ``solve_s``.
         warnings: messages recorded in the result and logged.
-        representation: the 2D form E_A compares (``cfg.score.representation``).
+        config: the run's checked config sections (the app validates them once); a
+            workflow reads ``inlet``, ``score``, ``fit`` and ``checks`` from here.
         on_checkpoint: what :meth:`checkpoint` calls, ``(fit, law) -> None``; the app sets it
             to write ``result.h5`` with the fit (status ``checkpoint``), atomically.  None
             (a workflow run outside the app): nothing is written.
@@ -128,7 +130,7 @@ class RunContext:
     choices: dict[str, str] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
-    representation: str = "T"
+    config: RunConfig = field(default_factory=RunConfig)
     on_checkpoint: Callable[[FitResult, Law], None] | None = None
 
     def checkpoint(self, fit_result: FitResult) -> None:
@@ -257,7 +259,7 @@ def solve_scenes(scenes: list[Scene], law: Law, options: dict[str, Any],
         start = time.perf_counter()
         solution = solve(scene, law, **options)
         solved = time.perf_counter()
-        scores = score(solution, scene, context.representation)
+        scores = score(solution, scene, context.config.score.representation)
         record = SceneRecord(scene=scene, solution=solution, scores=scores, timings={
             "solve_s": solved - start, "score_s": time.perf_counter() - solved,
             "march_s": solution.diagnostics.wall_time_s})
@@ -289,9 +291,9 @@ def solve_scenes(scenes: list[Scene], law: Law, options: dict[str, Any],
 
 
 def fit_law(cfg: DictConfig, scenes: list[Scene], law: Law,
-            options: dict[str, Any]) -> FitResult:
+            options: dict[str, Any], config: RunConfig) -> FitResult:
     """Fit ``law`` jointly to ``scenes`` with the optimizer of ``cfg.optimizer``
-    (:func:`orientflow.fitting.driver.fit` with ``cfg.fit``)."""
+    (:func:`orientflow.fitting.driver.fit` with the ``fit`` section of ``config``)."""
     if not any(s.measurement is not None for s in scenes):
         raise ConfigError("optimizer is set but no scene of the run has a measurement to "
                           "fit against")
@@ -301,7 +303,7 @@ def fit_law(cfg: DictConfig, scenes: list[Scene], law: Law,
     optimizer = build_optimizer(cfg.optimizer)
     log.info("fitting %s to %s with %s", law.name, [s.name for s in scenes],
              type(optimizer).__name__)
-    return fit(scenes, law, optimizer, solve_options=options, **fit_options(cfg))
+    return fit(scenes, law, optimizer, solve_options=options, **fit_options(config))
 
 
 def run_checks(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
@@ -342,14 +344,8 @@ def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
     if u is not None:
         log.info("%s", u.summary())
         context.warnings.extend(u.warnings())
-    checks: dict[str, Any] = {}
-    if cfg.get("checks"):
-        container = OmegaConf.to_container(cfg.checks, resolve=True)
-        assert isinstance(container, dict)  # cfg.checks is a mapping (ChecksConfig)
-        checks = {str(key): value for key, value in container.items()}
-    profiled = list(checks.get("profile") or [])
-    replicates = int(checks.get("bootstrap") or 0)
-    draw = bool(checks.get("figures", True))
+    checks, fit_config = context.config.checks, context.config.fit
+    profiled, replicates = list(checks.profile), checks.bootstrap
     figures: list[RunFigure] = []
     label = (f"{fit_result.best_law.name} on {', '.join(fit_result.scene_names)}"
              + synthetic_label(scenes))
@@ -359,37 +355,32 @@ def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
             raise ConfigError(f"checks.profile names {unknown}, which are not free "
                               f"parameters of the fit ({fit_result.free_parameters})")
         optimizer_cfg = cfg.optimizer.copy()
-        if checks.get("budget") is not None:
-            optimizer_cfg.budget = int(checks["budget"])
+        if checks.budget is not None:
+            optimizer_cfg.budget = checks.budget
         optimizer = build_optimizer(optimizer_cfg)
-        fit_cfg = OmegaConf.to_container(cfg.fit, resolve=True)
-        assert isinstance(fit_cfg, dict)
-        refit_options = {"solve_options": solve_options, **{
-            key: fit_cfg[key] for key in ("bounds", "constraint_weight", "failure_penalty")
-            if key in fit_cfg}}
+        refit_options = {"solve_options": solve_options, "bounds": fit_config.bounds,
+                         "constraint_weight": fit_config.constraint_weight,
+                         "failure_penalty": fit_config.failure_penalty}
         start = time.perf_counter()
-        with make_executor(checks.get("executor", "processes"),
-                           int(checks.get("num_workers", 1)),
-                           checks.get("address")) as executor:
+        with make_executor(checks.executor, checks.num_workers, checks.address) as executor:
             log.info("global checks on %s", executor.describe())
             if profiled:
                 profiles = [profile(fit_result, scenes, name, optimizer=optimizer,
-                                    points=int(checks.get("profile_points", 9)),
-                                    width=float(checks.get("profile_width", 3.0)),
+                                    points=checks.profile_points,
+                                    width=checks.profile_width,
                                     executor=executor, fit_options=refit_options)
                             for name in profiled]
                 fit_result.profiles = profiles
                 context.warnings.extend(w for p in profiles for w in p.warnings())
-                if draw:
+                if checks.figures:
                     figures.append(ProfilesFigure(profiles, label))
             if replicates:
                 boot = parametric_bootstrap(
                     fit_result, scenes, optimizer=optimizer, n_replicates=replicates,
-                    seed=int(checks.get("seed", 0)), executor=executor,
-                    fit_options=refit_options,
-                    standard_errors=bool(checks.get("bootstrap_standard_errors", True)))
+                    seed=checks.seed, executor=executor, fit_options=refit_options,
+                    standard_errors=checks.bootstrap_standard_errors)
                 fit_result.bootstrap = boot
-                if draw:
+                if checks.figures:
                     figures.append(BootstrapFigure(boot, u, label))
         context.timings["checks_s"] = time.perf_counter() - start
     report = UncertaintyReport(fit_result, label, replicates) if u is not None else None

@@ -45,7 +45,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     scenes = load_scenes(cfg.scene)
     options = solve_options(cfg, build_scheme(cfg.scheme))
     context.timings["load_s"] = time.perf_counter() - start_time
-    scenes = prepare_from_config(cfg, scenes, start.law, options)
+    scenes = prepare_from_config(context.config, scenes, start.law, options)
     start_time = time.perf_counter()
     records = solve_scenes(scenes, start.law, options, context)
     context.timings["solve_s"] = time.perf_counter() - start_time

@@ -39,12 +39,12 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     options = solve_options(cfg, build_scheme(cfg.scheme))
     context.timings["load_s"] = time.perf_counter() - start
     start = time.perf_counter()
-    scenes = prepare_from_config(cfg, scenes, law, options)
+    scenes = prepare_from_config(context.config, scenes, law, options)
     context.timings["inlet_s"] = time.perf_counter() - start
     outcome = RunOutcome(scenes=[], law=law)
     if cfg.optimizer.get("_target_"):
         start = time.perf_counter()
-        fit = fit_law(cfg, scenes, law, options)
+        fit = fit_law(cfg, scenes, law, options, context.config)
         context.timings["fit_s"] = time.perf_counter() - start
         context.checkpoint(fit)
         law = fit.best_law
@@ -54,7 +54,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
         outcome.report, outcome.figures = run_checks(cfg, fit, scenes, options, context)
         # Fitted inlet fractions are kept; held ones are re-chosen for the fitted law.
         scenes = (with_fractions(scenes, fit.inlet_fractions) if fit.inlet_fractions
-                  else prepare_from_config(cfg, scenes, law, options))
+                  else prepare_from_config(context.config, scenes, law, options))
         if cfg.output.get("plots"):
             outcome.figures.insert(0, convergence_figure(fit, scenes))
         outcome.law, outcome.fit = law, fit

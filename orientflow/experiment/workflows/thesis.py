@@ -50,12 +50,11 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
                           "optimizer=nelder_mead")
     optimizer = build_optimizer(cfg.optimizer)
     context.timings["load_s"] = time.perf_counter() - start_time
-    options_of_fit = fit_options(cfg)
-    inlet_fraction = (cfg.get("inlet") or {}).get("fraction", "keep")
-    inlet_rounds = int((cfg.get("inlet") or {}).get("rounds", 1))
+    options_of_fit = fit_options(context.config)
+    inlet_fraction = context.config.inlet.fraction
     start_time = time.perf_counter()
     comparison = thesis_comparison(scenes, start, optimizer, solve_options=options,
-                                   inlet=inlet_fraction, inlet_rounds=inlet_rounds,
+                                   inlet=inlet_fraction, inlet_rounds=context.config.inlet.rounds,
                                    **options_of_fit)
     context.timings["fit_s"] = time.perf_counter() - start_time
     context.checkpoint(comparison.fit)

@@ -1,0 +1,37 @@
+"""The run's typed config: one default per key, and the checked sections reach the workflows.
+
+Bad values and ``+`` typos of each section are refused in one sentence by
+``tests/test_overrides.py``; here: the YAML and the dataclasses state the same defaults, and
+what the app validated is what a workflow's helpers read.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from orientflow import app
+from orientflow.experiment import build
+from orientflow.experiment.config import InletConfig, RunConfig, ScoreConfig
+from orientflow.experiment.run import RunContext
+
+
+def test_conf_yaml_states_the_dataclasses_defaults():
+    """conf/config.yaml (and the default output group) restate each section's defaults for
+    readers: they must be the dataclasses' own, or a key would have two defaults."""
+    cfg, _ = app.compose_config([])
+    checked = app.validate(cfg)
+    assert isinstance(checked, RunConfig)
+    for section in dataclasses.fields(RunConfig):
+        assert getattr(checked, section.name) == getattr(RunConfig(), section.name), section.name
+
+
+def test_the_checked_sections_are_what_the_workflow_helpers_read(tmp_path):
+    cfg, _ = app.compose_config(["score.representation=Q", "inlet.fraction=0.25",
+                                 "fit.objective=e_a", "checks.seed=7"])
+    checked = app.validate(cfg)
+    assert checked.inlet == InletConfig(fraction=0.25)
+    assert checked.checks.seed == 7
+    options = build.fit_options(checked)
+    assert options["representation"] == "Q" and options["objective"] == "e_a"
+    # A workflow run outside the app gets every section's defaults.
+    assert RunContext(output_dir=tmp_path).config.score == ScoreConfig()
