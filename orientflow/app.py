@@ -39,11 +39,17 @@ from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
 from orientflow import artifacts, figures, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord
-from orientflow.errors import ConfigError, FitInterrupted, OrientflowError
+from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reason
 from orientflow.experiment import config as schema
 from orientflow.experiment.build import check_config
 from orientflow.experiment.config import CHOICE_GROUPS
-from orientflow.experiment.run import RunContext, RunFigure, SceneRecord, run_workflow
+from orientflow.experiment.run import (
+    RunContext,
+    RunFigure,
+    SceneRecord,
+    UncertaintyReport,
+    run_workflow,
+)
 from orientflow.uncertainty_report import uncertainty_markdown
 
 log = logging.getLogger("orientflow")
@@ -209,6 +215,19 @@ def validate(cfg: DictConfig) -> schema.RunConfig:
     return checked
 
 
+def _add_uncertainty_report(files: dict[str, str], report: UncertaintyReport,
+                            context: RunContext) -> None:
+    """Put the fit's ``uncertainty.md`` into ``files``; a failure to format it costs the run
+    that file only (a warning, with its traceback in the log), as the checks it reports on
+    (:func:`orientflow.experiment.run.run_checks`)."""
+    try:
+        files["uncertainty.md"] = uncertainty_markdown(report)
+    except Exception as error:  # the fit and the scenes are kept whatever the report does
+        log.exception("the uncertainty report could not be written")
+        context.warnings.append(f"the uncertainty report after the fit failed "
+                                f"({reason(error)}); the fit is kept, without it")
+
+
 def _draw_run_figure(figure: RunFigure, output_dir: Path, dpi: int,
                      context: RunContext) -> None:
     """Draw a workflow's run-level figure; a failure is a warning, never the run's end."""
@@ -308,7 +327,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         record.scenes, record.law, record.fit = outcome.scenes, outcome.law, outcome.fit
         files = dict(outcome.files)
         if outcome.report is not None:
-            files["uncertainty.md"] = uncertainty_markdown(outcome.report)
+            _add_uncertainty_report(files, outcome.report, context)
         for file_name, text in files.items():
             artifacts.files.write_bytes_atomically(output_dir / file_name, text.encode())
         dpi = context.config.output.dpi

@@ -267,7 +267,7 @@ def test_the_fit_is_written_before_the_checks_and_survives_their_failure(tmp_pat
     uncertainty report, where the README's fit once died of a ZeroDivisionError) is a
     warning; the run completes with its fit."""
     from orientflow import app
-    from orientflow.experiment import run as run_module
+    from orientflow import uncertainty_report as run_module
 
     seen = {}
 
@@ -283,7 +283,7 @@ def test_the_fit_is_written_before_the_checks_and_survives_their_failure(tmp_pat
     assert seen["fit"]["n_evaluations"] == 3
     assert summary["attrs"]["status"] == "completed" and summary["scenes"][0]["scores"]
     assert summary["fit"]["best_parameters"] == seen["fit"]["best_parameters"]
-    assert any("checks after the fit failed (ZeroDivisionError: float division by zero)" in w
+    assert any("report after the fit failed (ZeroDivisionError: float division by zero)" in w
                for w in summary["attrs"]["warnings"])
 
 
