@@ -39,11 +39,18 @@ from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
 from orientflow import artifacts, figures, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord
-from orientflow.errors import ConfigError, FitInterrupted, OrientflowError
+from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reason
 from orientflow.experiment import config as schema
 from orientflow.experiment.build import check_config
 from orientflow.experiment.config import CHOICE_GROUPS
-from orientflow.experiment.run import RunContext, RunFigure, SceneRecord, run_workflow
+from orientflow.experiment.run import (
+    RunContext,
+    RunFigure,
+    SceneRecord,
+    UncertaintyReport,
+    run_workflow,
+)
+from orientflow.uncertainty_report import uncertainty_markdown
 
 log = logging.getLogger("orientflow")
 
@@ -194,17 +201,31 @@ class OutputDirectoryCheck(Callback):
         self._check(config, str(config.hydra.sweep.dir), "sweep")
 
 
-def validate(cfg: DictConfig) -> tuple[str, list[str]]:
+def validate(cfg: DictConfig) -> schema.RunConfig:
     """Check a composed config's values (:func:`orientflow.experiment.config.validate`, and the
-    figure names of ``output.plots``); returns the output level and the figures.  A run also
-    builds its objects before it starts (:func:`orientflow.experiment.build.check_config`).
+    figure names of ``output.plots``); returns the checked sections, which :func:`run` hands
+    to the workflow.  A run also builds its objects before it starts
+    (:func:`orientflow.experiment.build.check_config`).
 
     Raises:
         ConfigError: naming the key.
     """
-    checked = schema.validate(cfg)["output"]
-    figures.check_plot_names(checked.plots)
-    return checked.level, list(checked.plots)
+    checked = schema.validate(cfg)
+    figures.check_plot_names(checked.output.plots)
+    return checked
+
+
+def _add_uncertainty_report(files: dict[str, str], report: UncertaintyReport,
+                            context: RunContext) -> None:
+    """Put the fit's ``uncertainty.md`` into ``files``; a failure to format it costs the run
+    that file only (a warning, with its traceback in the log), as the checks it reports on
+    (:func:`orientflow.experiment.run.run_checks`)."""
+    try:
+        files["uncertainty.md"] = uncertainty_markdown(report)
+    except Exception as error:  # the fit and the scenes are kept whatever the report does
+        log.exception("the uncertainty report could not be written")
+        context.warnings.append(f"the uncertainty report after the fit failed "
+                                f"({reason(error)}); the fit is kept, without it")
 
 
 def _draw_run_figure(figure: RunFigure, output_dir: Path, dpi: int,
@@ -266,8 +287,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     if (output_dir / artifacts.RESULT_NAME).exists():
         raise RunFailed(f"orientflow: {str(output_dir)!r} already holds another run's "
                         f"{artifacts.RESULT_NAME}; choose a new directory") from None
-    context = RunContext(output_dir=output_dir, choices=dict(choices or {}),
-                         representation=str(cfg.get("score", {}).get("representation", "T")))
+    context = RunContext(output_dir=output_dir, choices=dict(choices or {}))
     result_path = output_dir / artifacts.RESULT_NAME
     # The code and host as the run starts: a long run must not record a commit made while it
     # ran (the writer's own environment() is for results written outside a run).
@@ -296,16 +316,21 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     try:
         job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
         record.config_yaml = OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
-        level, plots = validate(cfg)
+        # Validated once here; the workflow reads the typed sections from its context.
+        context.config = validate(cfg)
+        level, plots = context.config.output.level, list(context.config.output.plots)
         # Every object the run builds is built once before any work (loading, solving), so a
         # bad value fails now, recorded, instead of after minutes of work.
         check_config(cfg)
         record.output_level = level
         outcome = run_workflow(cfg, context)
         record.scenes, record.law, record.fit = outcome.scenes, outcome.law, outcome.fit
-        for file_name, text in outcome.files.items():
-            artifacts.write_bytes_atomically(output_dir / file_name, text.encode())
-        dpi = int(cfg.output.get("dpi", 120))
+        files = dict(outcome.files)
+        if outcome.report is not None:
+            _add_uncertainty_report(files, outcome.report, context)
+        for file_name, text in files.items():
+            artifacts.files.write_bytes_atomically(output_dir / file_name, text.encode())
+        dpi = context.config.output.dpi
         if plots or outcome.figures:
             start = time.perf_counter()
             for figure in outcome.figures:
@@ -381,6 +406,7 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
     """
     from hydra import compose, initialize_config_module
 
+    overrides = plain_experiment(overrides)
     check_override_keys(overrides)
     with initialize_config_module(config_module="orientflow.conf", version_base="1.3"):
         cfg = compose("config", overrides=list(overrides), return_hydra_config=True)
@@ -389,6 +415,13 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
         del cfg["hydra"]
     validate(cfg)
     return cfg, choices
+
+
+def plain_experiment(overrides: list[str] | tuple[str, ...]) -> list[str]:
+    """``overrides`` with ``+experiment=NAME`` written ``experiment=NAME``: the defaults list
+    names the group (``experiment: null``), so Hydra would refuse to add it a second time;
+    the ``+`` spelling of earlier versions keeps working."""
+    return [o[1:] if o.startswith("+experiment=") else o for o in overrides]
 
 
 def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
@@ -510,7 +543,7 @@ def _validate_printed_config(arguments: list[str]) -> None:
 @lifetime.command("orientflow")
 def main() -> None:
     """Console entry point ``orientflow`` (and ``python -m orientflow``)."""
-    arguments = sys.argv[1:]
+    arguments = sys.argv[1:] = plain_experiment(sys.argv[1:])
     # A log file that cannot be written (disk full) must not print a traceback per message;
     # the console handler still shows every message.
     logging.raiseExceptions = False

@@ -50,12 +50,11 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
                           "optimizer=nelder_mead")
     optimizer = build_optimizer(cfg.optimizer)
     context.timings["load_s"] = time.perf_counter() - start_time
-    options_of_fit = fit_options(cfg)
-    inlet_fraction = (cfg.get("inlet") or {}).get("fraction", "keep")
-    inlet_rounds = int((cfg.get("inlet") or {}).get("rounds", 1))
+    options_of_fit = fit_options(context.config)
+    inlet_fraction = context.config.inlet.fraction
     start_time = time.perf_counter()
     comparison = thesis_comparison(scenes, start, optimizer, solve_options=options,
-                                   inlet=inlet_fraction, inlet_rounds=inlet_rounds,
+                                   inlet=inlet_fraction, inlet_rounds=context.config.inlet.rounds,
                                    **options_of_fit)
     context.timings["fit_s"] = time.perf_counter() - start_time
     context.checkpoint(comparison.fit)
@@ -66,9 +65,8 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     context.warnings.extend(comparison.fit.warnings)
     figures: list[RunFigure] = [convergence_figure(comparison.fit, scenes)]
     # The checks refit on the scenes (and inlets) of the fit's last round.
-    checked_files, checked_figures = run_checks(cfg, comparison.fit, comparison.fit_scenes,
-                                                options, context)
-    files.update(checked_files)
+    report, checked_figures = run_checks(cfg, comparison.fit, comparison.fit_scenes, options,
+                                          context)
     figures += checked_figures
     for name, value in comparison.eq320().items():
         if value > 0:
@@ -84,4 +82,4 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     records = solve_scenes(scenes, comparison.fit.best_law, options, context)
     context.timings["solve_s"] = time.perf_counter() - start_time
     return RunOutcome(scenes=records, law=comparison.fit.best_law, fit=comparison.fit,
-                      files=files, figures=figures)
+                      files=files, report=report, figures=figures)
