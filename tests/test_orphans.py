@@ -27,9 +27,9 @@ START_TIMEOUT_S = 60.0  # generous: the machine may be loaded
 POOLS = {
     "fit": """
         from concurrent.futures import ProcessPoolExecutor
-        from orientflow.fitting.objective import _init_worker
+        from orientflow.fitting.evaluation import init_worker
         import sleepers
-        pool = ProcessPoolExecutor(2, initializer=_init_worker, initargs=(None, os.getpid()))
+        pool = ProcessPoolExecutor(2, initializer=init_worker, initargs=(None, os.getpid()))
         list(pool.map(sleepers.sleep_job, [600, 600]))
     """,
     "processes": """

@@ -315,12 +315,12 @@ def test_worker_processes_end_when_their_parent_dies():
     import multiprocessing
     import time
 
-    from orientflow.fitting import objective as fitting
+    from orientflow.fitting import evaluation as fitting
 
     def grandchild_pids(connection):
         from concurrent.futures import ProcessPoolExecutor
 
-        pool = ProcessPoolExecutor(2, initializer=fitting._init_worker,
+        pool = ProcessPoolExecutor(2, initializer=fitting.init_worker,
                                    initargs=(None, os.getpid()))
         pids = sorted(set(pool.map(_pid, range(8))))
         connection.send(pids)

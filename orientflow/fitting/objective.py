@@ -1,4 +1,5 @@
-"""The objective of a fit (:class:`FitObjective`) and the worker pool that evaluates it.
+"""The objective of a fit (:class:`FitObjective`) and the worker pool that evaluates it
+(the evaluations themselves: :mod:`orientflow.fitting.evaluation`).
 
 Everything that does not depend on the parameters is prepared once per scene: the cut to the
 rows that can reach the analysis window (``window.fitting_scene``), the kinematics (cached on the
@@ -11,31 +12,34 @@ processes; results are collected in order, so histories do not depend on the wor
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
-import signal
 import time
 from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
+from orientflow.fitting.evaluation import (
+    Outcome,
+    Pair,
+    SceneTask,
+    evaluate_tasks,
+    init_worker,
+    with_fraction,
+    worker_call,
+    worker_evaluate_tasks,
+)
 from orientflow.fitting.status import (
     CONSTRAINT_VIOLATED,
     LAW_REJECTED,
-    NON_FINITE,
-    NON_REALISABLE,
     OK,
-    SOLVER_FAILED,
     STATUS_NAMES,
 )
 from orientflow.laws.base import Law
-from orientflow.lifetime import watch_parent
 from orientflow.scenes.scene import Scene
-from orientflow.schemes.march import SolverError, solve, stagnant_nodes
+from orientflow.schemes.march import stagnant_nodes
 from orientflow.solution import Diagnostics, Solution
 
 log = logging.getLogger(__name__)
@@ -56,173 +60,6 @@ SOLVE_MEMORY = 4
 def fraction_name(scene: Scene) -> str:
     """``f_inlet[<scene name>]``: the name of ``scene``'s inlet fraction in a fit."""
     return f"f_inlet[{scene.name}]"
-
-
-# -- evaluating one (law, scene) pair; module level so worker processes can run it ----------
-@dataclass
-class _SceneTask:
-    scenes: list[Scene]
-    solve_options: list[dict[str, Any]]
-    objective: str
-    representation: str = "T"
-    # "profile": every evaluation re-estimates each lifted scene's inlet fraction for the
-    # candidate law (orientflow.fitting.inlet), so f is fitted jointly with the law.
-    inlet_fraction: str = "fixed"
-
-
-_WORKER_TASK: _SceneTask | None = None
-
-
-def _init_worker(task: _SceneTask, parent_pid: int | None = None) -> None:
-    global _WORKER_TASK
-    _WORKER_TASK = task
-    # Ctrl-C reaches the whole process group; the parent alone handles it (it stops the fit
-    # and ends the workers), so workers print no traceback of their own.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if parent_pid is not None:  # a parent killed with SIGKILL cannot end its workers
-        watch_parent(parent_pid)
-
-
-class Outcome(NamedTuple):
-    """What evaluating one law on one scene gives.
-
-    ``severity`` in [0, 1] grades a failure (the share of non-realisable nodes; 1 for a
-    failed march or a non-finite score) so that the penalty leads an optimizer out of a
-    failing region.  ``residuals``: the per-node residual map ``(ny, nx, 2)`` behind the
-    objective (:meth:`orientflow.scores.Scores.residuals`, NaN off the scored nodes), when
-    asked for and the evaluation succeeded; else None.
-    """
-
-    value: float
-    status: int
-    message: str
-    severity: float
-    seconds: float
-    residuals: np.ndarray | None = None
-
-
-# One solve of a fit: (law, scene index, inlet fraction or None to keep the scene's inlet).
-Pair = tuple[Law, int, float | None]
-
-
-def _scene_of(task: _SceneTask, index: int, fraction: float | None) -> Scene:
-    """Scene ``index`` of ``task``, its inlet lifted again with ``fraction`` if given."""
-    scene = task.scenes[index]
-    if fraction is None:
-        return scene
-    from orientflow.fitting.inlet import relift
-
-    return relift(scene, fraction)
-
-
-def _evaluate_scene(task: _SceneTask, law: Law, index: int, fraction: float | None = None,
-                    residuals: bool = False) -> Outcome:
-    """The :class:`Outcome` of ``law`` on scene ``index`` (inlet lifted with ``fraction``
-    if given).  Never raises for a failure of the model; a programming error still raises.
-    """
-    scene = _scene_of(task, index, fraction)
-    start = time.perf_counter()
-    if task.inlet_fraction == "profile":
-        from orientflow.fitting.inlet import estimate_fraction, has_lifted_inlet, relift
-
-        if has_lifted_inlet(scene):
-            estimate = estimate_fraction(scene, law, task.solve_options[index],
-                                         objective=task.objective,
-                                         representation=task.representation)
-            scene = relift(scene, estimate.fraction)
-    solution: Solution | Exception
-    try:
-        with np.errstate(all="ignore"):
-            solution = solve(scene, law, **task.solve_options[index])
-    except (SolverError, FloatingPointError, np.linalg.LinAlgError) as error:
-        solution = error
-    return _outcome(task, scene, index, solution, time.perf_counter() - start, residuals)
-
-
-def _outcome(task: _SceneTask, scene: Scene, index: int, solution: Solution | Exception,
-             seconds: float, residuals: bool = False) -> Outcome:
-    """The :class:`Outcome` of a solve of ``scene`` (scene ``index`` of ``task``, or it
-    re-lifted) that took ``seconds``, or of the error that stopped it; scores it."""
-    from orientflow.scores import score
-
-    if isinstance(solution, Exception):
-        return Outcome(np.nan, SOLVER_FAILED, str(solution), 1.0, seconds)
-    realisability = solution.diagnostics.realisability
-    if realisability is None:
-        raise ValueError("a fit solves with check=True: the solution has no realisability "
-                         "check")
-    if not realisability.ok:
-        return Outcome(np.nan, NON_REALISABLE, str(realisability),
-                       realisability.n_failing / max(realisability.n_nodes, 1), seconds)
-    start = time.perf_counter()
-    with np.errstate(all="ignore"):
-        scores = score(solution, scene, task.representation)
-        value = getattr(scores, task.objective)
-    seconds += time.perf_counter() - start
-    if not np.isfinite(value):
-        return Outcome(np.nan, NON_FINITE, f"{task.objective} = {value}", 1.0, seconds)
-    residual_map = None
-    if residuals and scores is not None:
-        residual_map = np.full((*scene.shape, 2), np.nan)
-        residual_map[scores.scored] = scores.residuals(task.objective)
-    return Outcome(float(value), OK, "", 0.0, seconds, residual_map)
-
-
-def _evaluate_tasks(task: _SceneTask, pairs: list[Pair], residuals: bool = False
-                    ) -> list[Outcome]:
-    """The :class:`Outcome` of every ``(law, scene index, fraction)`` pair, the solves
-    marched together by :func:`~orientflow.schemes.march.solve_batch` (bit-identical to
-    separate solves; it batches what its scheme and grids allow and solves the rest one by
-    one), with the compiled kernels where the scheme has them: a fit's many solves repay
-    loading them."""
-    from orientflow.schemes.march import solve_batch
-
-    if not pairs:
-        return []
-    if task.inlet_fraction == "profile":
-        # Each candidate law re-lifts its scenes' inlets first: nothing to march together.
-        return [_evaluate_scene(task, law, index, fraction, residuals)
-                for law, index, fraction in pairs]
-    start = time.perf_counter()
-    scenes = [_scene_of(task, index, fraction) for _, index, fraction in pairs]
-    try:
-        with np.errstate(all="ignore"):
-            solutions = solve_batch([(scene, law, task.solve_options[index]) for scene,
-                                     (law, index, _) in zip(scenes, pairs, strict=True)],
-                                    compiled=True)
-    except (FloatingPointError, np.linalg.LinAlgError):
-        return [_evaluate_scene(task, law, index, fraction, residuals)
-                for law, index, fraction in pairs]
-    # Solve time is shared out evenly: the batch marched its problems together.
-    seconds = (time.perf_counter() - start) / len(pairs)
-    return [_outcome(task, scene, index, solution, seconds, residuals)
-            for scene, (_, index, _), solution in zip(scenes, pairs, solutions, strict=True)]
-
-
-def _worker_task() -> _SceneTask:
-    """The task of this worker process (set by :func:`_init_worker`)."""
-    if _WORKER_TASK is None:
-        raise RuntimeError("not a fit's worker process: _init_worker did not run")
-    return _WORKER_TASK
-
-
-def _worker_evaluate_tasks(job: tuple[list[Pair], bool]) -> list[Outcome]:
-    pairs, residuals = job
-    return _evaluate_tasks(_worker_task(), pairs, residuals)
-
-
-def _with_fraction(task: _SceneTask, index: int, fraction: float | None) -> _SceneTask:
-    """``task`` with scene ``index``'s inlet lifted again with ``fraction`` (if given)."""
-    if fraction is None:
-        return task
-    scenes = list(task.scenes)
-    scenes[index] = _scene_of(task, index, fraction)
-    return dataclasses.replace(task, scenes=scenes)
-
-
-def _worker_call(args: tuple[Any, Law, int, float | None]) -> Any:
-    function, law, index, fraction = args
-    return function(_with_fraction(_worker_task(), index, fraction), law, index)
 
 
 class FitObjective:
@@ -251,7 +88,7 @@ class FitObjective:
         self.free_index = np.array([self.names.index(name) for name in free], dtype=int)
         self.base = law.vector()
         self.constraints, self.constraint_weight = constraints, float(constraint_weight)
-        self.task = _SceneTask(scenes, solve_options, objective, representation,
+        self.task = SceneTask(scenes, solve_options, objective, representation,
                                inlet_fraction)
         # The scenes whose inlet fraction is a parameter, and every scene's fraction when
         # it is held (NaN: a given 3D inlet, or re-estimated per candidate by "profile").
@@ -340,7 +177,7 @@ class FitObjective:
 
     def __enter__(self) -> FitObjective:
         if self.num_workers > 1:
-            self.pool = ProcessPoolExecutor(self.num_workers, initializer=_init_worker,
+            self.pool = ProcessPoolExecutor(self.num_workers, initializer=init_worker,
                                             initargs=(self.task, os.getpid()))
         return self
 
@@ -378,10 +215,10 @@ class FitObjective:
                  for z in np.atleast_2d(Z)
                  for index, fraction in enumerate(self.fractions(z))]
         if self.pool is not None:
-            outcomes = list(self.pool.map(_worker_call, tasks, chunksize=max(
+            outcomes = list(self.pool.map(worker_call, tasks, chunksize=max(
                 1, len(tasks) // (4 * self.num_workers))))
         else:
-            outcomes = [function(_with_fraction(self.task, index, fraction), law, index)
+            outcomes = [function(with_fraction(self.task, index, fraction), law, index)
                         for _, law, index, fraction in tasks]
         return [outcomes[k:k + n_scenes] for k in range(0, len(outcomes), n_scenes)]
 
@@ -400,10 +237,10 @@ class FitObjective:
             # One batched march per chunk; a few chunks per worker balance the load.
             size = max(1, -(-len(new) // (2 * self.num_workers)))
             chunks = [(new[k:k + size], residuals) for k in range(0, len(new), size)]
-            solved = [outcome for chunk in self.pool.map(_worker_evaluate_tasks, chunks)
+            solved = [outcome for chunk in self.pool.map(worker_evaluate_tasks, chunks)
                       for outcome in chunk]
         else:
-            solved = _evaluate_tasks(self.task, new, residuals)
+            solved = evaluate_tasks(self.task, new, residuals)
         self.n_solves += len(new)
         for key, outcome in zip(todo, solved, strict=True):
             self._solved[key] = outcome

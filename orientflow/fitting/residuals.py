@@ -20,7 +20,7 @@ from orientflow.scenes.scene import Scene
 
 class ResidualTask(Protocol):
     """What :func:`scene_residual_map` needs of a fit's task (the objective's
-    ``_SceneTask``): its scenes, their solve options, and the objective's name."""
+    ``SceneTask``): its scenes, their solve options, and the objective's name."""
 
     scenes: list[Scene]
     solve_options: list[dict[str, Any]]
