@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from orientflow.closures import Closure, closure_named, closure_rate
 from orientflow.laws.base import Law
-from orientflow.tensors import deviatoric_norm, rate, skew, sym
+from orientflow.odf import SphericalHarmonics
+from orientflow.tensors import ISOTROPIC, deviatoric_norm, skew, sym
 
 # Symmetric basis (A11, A22, A33, A12, A13, A23) of the steady-state operator.
 _SYMMETRIC_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
@@ -43,7 +45,8 @@ def _orientation(A0: np.ndarray) -> np.ndarray:
 
 
 def homogeneous(A0: np.ndarray, L: np.ndarray, law: Law, r_g: float, t: np.ndarray, *,
-                rtol: float = 1e-12, atol: float = 1e-14) -> np.ndarray:
+                rtol: float = 1e-12, atol: float = 1e-14,
+                closure: str | Closure = "quadratic") -> np.ndarray:
     """Integrate ``dA/dt`` (eq. 2.12) for a constant velocity gradient.
 
     Args:
@@ -54,17 +57,20 @@ def homogeneous(A0: np.ndarray, L: np.ndarray, law: Law, r_g: float, t: np.ndarr
         r_g: grain shape ratio.
         t: output times, s, non-decreasing and >= 0.
         rtol, atol: tolerances of the adaptive 8th-order Runge-Kutta integrator (DOP853).
+        closure: the closure of ``A4 : D``, a name in :data:`orientflow.closures.CLOSURES`
+            or a function ``(A, D) -> A4:D``; the thesis's quadratic closure by default.
 
     Returns:
         A at the times t, shape ``(len(t), ..., 3, 3)``.
     """
     A0, L, t = _orientation(A0), _velocity_gradient(L), _times(t)
+    closure_function = closure_named(closure) if isinstance(closure, str) else closure
     batch = A0.shape[:-2]
 
     def rhs(_time: float, flat: np.ndarray) -> np.ndarray:
         A = flat.reshape(*batch, 3, 3)
         lam, psi = law(r_g, A)
-        return rate(A, L, lam, psi).ravel()
+        return closure_rate(A, L, lam, psi, closure_function).ravel()
 
     from scipy.integrate import solve_ivp  # lazily: it costs 0.35 s of import time
 
@@ -145,5 +151,70 @@ def homogeneous_steady_state(L: np.ndarray, lam: float, psi: float) -> np.ndarra
     return B / np.trace(B)
 
 
+def initial_distribution(basis: SphericalHarmonics, A0: np.ndarray | None,
+                         initial: str = "bingham") -> np.ndarray:
+    """Coefficients ``(n,)`` of a distribution with second moment ``A0`` ``(3, 3)``.
+
+    ``A0 = None`` is the isotropic distribution. ``initial='bingham'``: the Bingham
+    (maximum-entropy) distribution with that second moment; ``'quadratic'``: the distribution
+    quadratic in p, ``[1 + 15/2 (A0 - I/3) : p p] / (4 pi)``, which has exactly that second
+    moment but is negative somewhere when A0's smallest eigenvalue is below 0.2.
+    """
+    if A0 is None:
+        return basis.isotropic()
+    A0 = _orientation(A0)
+    if A0.shape != (3, 3):
+        raise ValueError(f"A0 must be one 3x3 orientation tensor, got shape {A0.shape}")
+    if initial == "bingham":
+        return basis.bingham(A0)
+    if initial == "quadratic":
+        p = basis.p
+        density = (1.0 + 7.5 * np.einsum("ij,qi,qj->q", A0 - ISOTROPIC, p, p)) / (4.0 * np.pi)
+        return basis.project(density)
+    raise ValueError(f"initial must be 'bingham' or 'quadratic', got {initial!r}")
+
+
+def odf_solution(L: np.ndarray, lam: float, psi: float, times: np.ndarray, *,
+                 A0: np.ndarray | None = None, degree: int = 32, initial: str = "bingham",
+                 return_distribution: bool = False
+                 ) -> np.ndarray | tuple[np.ndarray, np.ndarray, SphericalHarmonics]:
+    """The closure-free solution: the orientation distribution's equation in a homogeneous flow.
+
+    Solves Jeffery's drift with ``lam`` and isotropic rotary diffusion of strength
+    ``psi |D'| / 6`` (so that the second moment's diffusion term is eq. 2.12's
+    ``-psi |D'| (A - I/3)``) by a Galerkin method in the real spherical harmonics of even
+    degree up to ``degree``, exactly in time (``orientflow.odf``; docs/model.md, section on
+    closures, tabulates its convergence in the degree).
+
+    Args:
+        L: constant velocity gradient ``(3, 3)``, 1/s.
+        lam, psi: the model's parameters (constants).
+        times: output times, s, non-decreasing and >= 0.
+        A0: the initial second moment ``(3, 3)``; None (the default) is isotropy.
+        degree: the largest spherical-harmonic degree (even).
+        initial: how the initial distribution is chosen from A0 (:func:`initial_distribution`).
+        return_distribution: also return the coefficients and the basis.
+
+    Returns:
+        A at the times, ``(len(times), 3, 3)``; with ``return_distribution`` also the
+        coefficients ``(len(times), n)`` and the :class:`~orientflow.odf.SphericalHarmonics`
+        (``basis.evaluate(coefficients, p)`` gives the distribution at unit vectors p).
+    """
+    from scipy.sparse.linalg import expm_multiply
+
+    L, times = _velocity_gradient(L), _times(times)
+    basis = SphericalHarmonics(degree)
+    K = basis.operator(L, float(lam), float(psi))
+    coefficients = np.empty((times.size, basis.size))
+    current, now = initial_distribution(basis, A0, initial), 0.0
+    for k, time in enumerate(times):
+        if time > now:
+            current = expm_multiply(K * (time - now), current)
+            now = float(time)
+        coefficients[k] = current
+    A = basis.second_moment(coefficients)
+    return (A, coefficients, basis) if return_distribution else A
+
+
 __all__ = ["homogeneous", "homogeneous_linearised", "homogeneous_steady_state",
-           "linearised_operator"]
+           "initial_distribution", "linearised_operator", "odf_solution"]

@@ -1,0 +1,245 @@
+"""The orientation distribution itself: a closure-free reference for eq. 2.12.
+
+Grains of orientation p (a unit vector, p and -p the same grain) drift by Jeffery's equation
+``dp/dt = W p + lam [D p - (p.D p) p]`` and diffuse on the sphere with the rotary
+diffusivity ``D_r = psi |D'| / 6``; their distribution psi(p, t) obeys
+
+    d psi / dt = -div_s(psi dp/dt) + D_r lap_s psi.
+
+Its second moment ``A = <p p>`` obeys eq. 2.12 with the exact fourth moment in place of a
+closure (the diffusion term gives ``-6 D_r (A - I/3) = -psi |D'| (A - I/3)``).
+
+:class:`SphericalHarmonics` solves it by a Galerkin method in the real spherical harmonics
+of even degree up to ``degree`` (``(degree + 1)(degree + 2) / 2`` functions, orthonormal on
+the sphere): with ``psi = sum_n c_n Y_n``,
+
+    dc_m/dt = sum_n [ int Y_n (M p).grad_s Y_m dp ] c_n - D_r l_m (l_m + 1) c_m,
+    M = W + lam D,
+
+(the term ``-lam (p.D p) p`` is radial and drops out of the surface gradient). The integrals
+are computed by a product Gauss quadrature exact for the integrands' degree, so the
+truncation to ``degree`` is the method's only approximation: it is the spherical-harmonic
+truncation of the moment hierarchy (the moments of order ``> degree`` are those of the
+truncated distribution). The constant mode does not move, so ``tr A = 1`` exactly. For a
+constant velocity gradient ``c(t) = expm(K t) c0`` exactly.
+
+:func:`jeffery_ensemble` is the exact psi = 0 result for a constant velocity gradient and an
+isotropic start, ``A = <q q>`` with ``q = B p0 / |B p0|``, ``B = expm((W + lam D) t)``.
+Times are in s, velocity gradients in 1/s (``L[a, b] = d v_a / d x_b``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from orientflow.tensors import deviatoric_norm, skew, sym
+
+
+def sphere_quadrature(n_polar: int, n_azimuth: int) -> tuple[np.ndarray, np.ndarray,
+                                                               np.ndarray, np.ndarray]:
+    """A product rule on the unit sphere: Gauss-Legendre in ``cos(theta)``, uniform in phi.
+
+    Exact for polynomials in p of degree ``< min(2 n_polar, n_azimuth)``.
+
+    Returns:
+        ``(p, weights, theta, phi)``: nodes ``(q, 3)``, weights ``(q,)`` summing to 4 pi,
+        and the nodes' polar and azimuthal angles ``(q,)``, radians.
+    """
+    x, w = np.polynomial.legendre.leggauss(n_polar)
+    theta_1d = np.arccos(x)
+    phi_1d = 2.0 * np.pi * np.arange(n_azimuth) / n_azimuth
+    theta, phi = (a.ravel() for a in np.meshgrid(theta_1d, phi_1d, indexing="ij"))
+    weights = np.repeat(w, n_azimuth) * (2.0 * np.pi / n_azimuth)
+    p = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)],
+                 axis=-1)
+    return p, weights, theta, phi
+
+
+def _check_gradient(L: np.ndarray) -> np.ndarray:
+    L = np.asarray(L, dtype=float)
+    if L.shape[-2:] != (3, 3) or not np.all(np.isfinite(L)):
+        raise ValueError(f"L must be finite 3x3 velocity gradients, got shape {L.shape}")
+    return L
+
+
+@dataclass(frozen=True)
+class SphericalHarmonics:
+    """Real spherical harmonics of even degree ``<= degree`` and the Galerkin operators.
+
+    Attributes:
+        degree: the largest degree (even, >= 2).
+        ell: each basis function's degree, ``(n,)``.
+        p, weights: the quadrature's nodes ``(q, 3)`` and weights ``(q,)``.
+        values: the basis at the nodes, ``(q, n)``.
+        gradients: the basis' surface gradients at the nodes, ``(q, n, 3)``.
+    """
+
+    degree: int
+    ell: np.ndarray = field(init=False, repr=False)
+    p: np.ndarray = field(init=False, repr=False)
+    weights: np.ndarray = field(init=False, repr=False)
+    values: np.ndarray = field(init=False, repr=False)
+    gradients: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.degree < 2 or self.degree % 2:
+            raise ValueError(f"degree must be an even integer >= 2, got {self.degree}")
+        from scipy.special import sph_legendre_p
+
+        # Integrands are of degree <= 2 degree + 2 in p.
+        n_polar, n_azimuth = self.degree + 2, 2 * self.degree + 4
+        p, weights, theta, phi = sphere_quadrature(n_polar, n_azimuth)
+        theta_1d, phi_1d = theta[::n_azimuth], phi[:n_azimuth]
+        e_theta = np.stack([np.cos(theta) * np.cos(phi), np.cos(theta) * np.sin(phi),
+                            -np.sin(theta)], axis=-1)
+        e_phi = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=-1)
+        # Real orthonormal harmonics P_lm(theta) g(m phi), g = 1 for m = 0 and sqrt(2) cos,
+        # sqrt(2) sin for m > 0; P_lm normalised so that P_lm e^{i m phi} is orthonormal.
+        # Gauss-Legendre nodes avoid the poles, so 1/sin(theta) is finite.
+        values, gradients, degrees = [], [], []
+        for ell in range(0, self.degree + 1, 2):
+            for m in range(0, ell + 1):
+                legendre, d_legendre = sph_legendre_p(ell, m, theta_1d, diff_n=1)
+                P = np.repeat(legendre, n_azimuth)
+                dP = np.repeat(d_legendre, n_azimuth)
+                trig = ([(np.ones(n_azimuth), np.zeros(n_azimuth))] if m == 0 else
+                        [(np.sqrt(2) * np.cos(m * phi_1d), -np.sqrt(2) * m * np.sin(m * phi_1d)),
+                         (np.sqrt(2) * np.sin(m * phi_1d), np.sqrt(2) * m * np.cos(m * phi_1d))])
+                for g, dg in trig:
+                    g_q, dg_q = np.tile(g, n_polar), np.tile(dg, n_polar)
+                    values.append(P * g_q)
+                    gradients.append((dP * g_q)[:, None] * e_theta
+                                     + (P * dg_q / np.sin(theta))[:, None] * e_phi)
+                    degrees.append(ell)
+        for name, value in (("ell", np.array(degrees)), ("p", p), ("weights", weights),
+                            ("values", np.stack(values, axis=-1)),
+                            ("gradients", np.stack(gradients, axis=1))):
+            object.__setattr__(self, name, value)
+
+    @property
+    def size(self) -> int:
+        """The number of basis functions, ``(degree + 1)(degree + 2) / 2``."""
+        return int(self.ell.size)
+
+    def project(self, density: np.ndarray) -> np.ndarray:
+        """Coefficients ``(..., n)`` of a distribution given by its values ``(..., q)`` at
+        the nodes :attr:`p` (exact for distributions of degree <= :attr:`degree`)."""
+        return np.asarray(density) @ (self.weights[:, None] * self.values)
+
+    def isotropic(self) -> np.ndarray:
+        """Coefficients of the uniform distribution ``1 / (4 pi)``, ``(n,)``."""
+        return self.project(np.full(self.weights.shape, 1.0 / (4.0 * np.pi)))
+
+    def evaluate(self, coefficients: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The distribution at unit vectors ``p`` ``(m, 3)``: shape ``(..., m)``."""
+        from scipy.special import sph_legendre_p
+
+        p = np.asarray(p, dtype=float)
+        theta = np.arccos(np.clip(p[:, 2], -1.0, 1.0))
+        phi = np.arctan2(p[:, 1], p[:, 0])
+        columns = []
+        for ell in range(0, self.degree + 1, 2):
+            for m in range(0, ell + 1):
+                P = sph_legendre_p(ell, m, theta)
+                columns += ([P] if m == 0 else
+                            [np.sqrt(2) * P * np.cos(m * phi), np.sqrt(2) * P * np.sin(m * phi)])
+        return np.asarray(coefficients) @ np.stack(columns)
+
+    @cached_property
+    def _moment_map(self) -> np.ndarray:
+        # (n, 3, 3): A = coefficients @ map; only degrees 0 and 2 contribute.
+        outer = self.p[:, :, None] * self.p[:, None, :]
+        return np.einsum("q,qn,qij->nij", self.weights, self.values, outer)
+
+    def second_moment(self, coefficients: np.ndarray) -> np.ndarray:
+        """``A = <p p>`` of the distributions, ``(..., 3, 3)``."""
+        return np.tensordot(coefficients, self._moment_map, axes=1)
+
+    @cached_property
+    def _drift_parts(self) -> np.ndarray:
+        # (3, 3, n, n): parts[a, b, m, n] = int Y_n p_b d_a Y_m, so that the drift matrix of
+        # M is sum_ab M_ab parts[a, b].
+        weighted = self.weights[:, None] * self.values
+        return np.einsum("qma,qb,qn->abmn", self.gradients, self.p, weighted, optimize=True)
+
+    def drift(self, M: np.ndarray) -> np.ndarray:
+        """The drift's Galerkin matrix for ``dp/dt = M p - (...) p``, ``(n, n)``, 1/s."""
+        weighted = self.weights[:, None] * self.values
+        transport = np.einsum("qma,ab,qb->qm", self.gradients, np.asarray(M, float), self.p)
+        return transport.T @ weighted
+
+    def operator(self, L: np.ndarray, lam: float, psi: float) -> np.ndarray:
+        """The Galerkin matrix K of ``dc/dt = K c`` for a velocity gradient ``(3, 3)``, 1/s."""
+        L = _check_gradient(L)
+        D = sym(L)
+        rotary_diffusivity = psi * float(deviatoric_norm(D)) / 6.0
+        K = self.drift(skew(L) + lam * D)
+        K[np.diag_indices_from(K)] -= rotary_diffusivity * self.ell * (self.ell + 1)
+        return K
+
+    def bingham(self, A0: np.ndarray) -> np.ndarray:
+        """Coefficients of the Bingham distribution ``exp(p.B p) / Z`` whose second moment
+        is ``A0`` ``(3, 3)`` (the maximum-entropy distribution with that second moment),
+        projected onto the basis and normalised: its second moment is A0 to the projection's
+        accuracy (the basis' quadrature does not integrate a sharp Bingham exactly)."""
+        coefficients = self.project(bingham_density(A0, self.p))
+        return coefficients / (coefficients[0] * np.sqrt(4.0 * np.pi))
+
+
+def bingham_density(A0: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The Bingham distribution with second moment ``A0`` ``(3, 3)``, at unit vectors
+    ``p`` ``(q, 3)``; normalised on the sphere. ``A0`` must be positive definite."""
+    from scipy.optimize import least_squares
+
+    A0 = np.asarray(A0, dtype=float)
+    eigenvalues, R = np.linalg.eigh(A0)
+    if eigenvalues[0] <= 1e-6 or abs(eigenvalues.sum() - 1.0) > 1e-6:
+        raise ValueError(f"A0 must be symmetric positive definite with trace 1, got "
+                         f"eigenvalues {eigenvalues}")
+    fine, fine_weights, _, _ = sphere_quadrature(160, 320)
+
+    def moments(kappa: np.ndarray) -> np.ndarray:
+        exponent = fine[:, :2] ** 2 @ kappa
+        density = fine_weights * np.exp(exponent - exponent.max())
+        return (density @ fine[:, :2] ** 2) / density.sum()
+
+    # kappa_3 = 0 (B is defined up to a multiple of I); start from the small-anisotropy limit.
+    start = 7.5 * (eigenvalues[:2] - eigenvalues[2])
+    solution = least_squares(lambda k: moments(k) - eigenvalues[:2], start, xtol=1e-14,
+                             ftol=1e-14, gtol=1e-14)
+    if np.abs(solution.fun).max() > 1e-9:
+        raise ValueError(f"no Bingham distribution found for eigenvalues {eigenvalues}")
+    local = np.asarray(p, dtype=float) @ R
+    exponent = local[:, :2] ** 2 @ solution.x
+    normalisation = fine_weights @ np.exp(fine[:, :2] ** 2 @ solution.x - exponent.max())
+    return np.exp(exponent - exponent.max()) / normalisation
+
+
+def jeffery_ensemble(L: np.ndarray, lam: float, times: np.ndarray, *,
+                     n_polar: int = 200) -> np.ndarray:
+    """The exact second moment of Jeffery grains (psi = 0) from isotropy, ``(len(t), 3, 3)``.
+
+    ``A(t) = <q q>`` over isotropic p0, ``q = B p0 / |B p0|``, ``B = expm((W + lam D) t)``,
+    by the product Gauss rule with ``n_polar`` polar and ``2 n_polar`` azimuthal nodes, its
+    pole on the most compressed direction of B (where the integrand varies fastest; this
+    gains a factor 10 in accuracy). ``tests/test_odf.py`` checks the rule's convergence.
+    """
+    from scipy.linalg import expm
+
+    L = _check_gradient(L)
+    M = skew(L) + lam * sym(L)
+    p0, weights, _, _ = sphere_quadrature(n_polar, 2 * n_polar)
+    out = []
+    for time in np.atleast_1d(np.asarray(times, dtype=float)):
+        B = expm(M * time)
+        directions = np.linalg.eigh(B.T @ B)[1]  # ascending stretch
+        q = p0 @ directions[:, [1, 2, 0]].T @ B.T
+        q /= np.linalg.norm(q, axis=1)[:, None]
+        out.append(np.einsum("q,qi,qj->ij", weights, q, q) / (4.0 * np.pi))
+    return np.array(out)
+
+
+__all__ = ["SphericalHarmonics", "bingham_density", "jeffery_ensemble", "sphere_quadrature"]
