@@ -16,8 +16,8 @@ import numpy as np
 
 from orientflow.closures import Closure, closure_named, closure_rate
 from orientflow.laws.base import Law
-from orientflow.odf import SphericalHarmonics
-from orientflow.tensors import ISOTROPIC, deviatoric_norm, skew, sym
+from orientflow.odf import SphericalHarmonics, start_distribution
+from orientflow.tensors import deviatoric_norm, skew, sym
 
 # Symmetric basis (A11, A22, A33, A12, A13, A23) of the steady-state operator.
 _SYMMETRIC_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
@@ -165,13 +165,7 @@ def initial_distribution(basis: SphericalHarmonics, A0: np.ndarray | None,
     A0 = _orientation(A0)
     if A0.shape != (3, 3):
         raise ValueError(f"A0 must be one 3x3 orientation tensor, got shape {A0.shape}")
-    if initial == "bingham":
-        return basis.bingham(A0)
-    if initial == "quadratic":
-        p = basis.p
-        density = (1.0 + 7.5 * np.einsum("ij,qi,qj->q", A0 - ISOTROPIC, p, p)) / (4.0 * np.pi)
-        return basis.project(density)
-    raise ValueError(f"initial must be 'bingham' or 'quadratic', got {initial!r}")
+    return start_distribution(basis, A0, initial)
 
 
 def odf_solution(L: np.ndarray, lam: float, psi: float, times: np.ndarray, *,

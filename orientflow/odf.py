@@ -30,12 +30,18 @@ Times are in s, velocity gradients in 1/s (``L[a, b] = d v_a / d x_b``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from orientflow.tensors import deviatoric_norm, skew, sym
+from orientflow.tensors import ISOTROPIC, deviatoric_norm, skew, sym
+
+if TYPE_CHECKING:
+    from orientflow.closures import Closure
+    from orientflow.laws.base import Law
 
 
 def sphere_quadrature(n_polar: int, n_azimuth: int) -> tuple[np.ndarray, np.ndarray,
@@ -180,6 +186,19 @@ class SphericalHarmonics:
         K[np.diag_indices_from(K)] -= rotary_diffusivity * self.ell * (self.ell + 1)
         return K
 
+    def rate(self, coefficients: np.ndarray, L: np.ndarray, lam: np.ndarray,
+             psi: np.ndarray) -> np.ndarray:
+        """``dc/dt`` ``(..., n)`` for coefficients ``(..., n)``, velocity gradients
+        ``(..., 3, 3)`` and parameters ``(...)`` (a batch of distributions in its own flow)."""
+        L = _check_gradient(L)
+        D = sym(L)
+        M = skew(L) + np.asarray(lam, dtype=float)[..., None, None] * D
+        rotary_diffusivity = np.asarray(psi, dtype=float) * deviatoric_norm(D) / 6.0
+        drift = np.einsum("...ab,abmn,...n->...m", M, self._drift_parts, coefficients,
+                          optimize=True)
+        return drift - (rotary_diffusivity[..., None] * self.ell * (self.ell + 1)
+                        * coefficients)
+
     def bingham(self, A0: np.ndarray) -> np.ndarray:
         """Coefficients of the Bingham distribution ``exp(p.B p) / Z`` whose second moment
         is ``A0`` ``(3, 3)`` (the maximum-entropy distribution with that second moment),
@@ -187,6 +206,14 @@ class SphericalHarmonics:
         accuracy (the basis' quadrature does not integrate a sharp Bingham exactly)."""
         coefficients = self.project(bingham_density(A0, self.p))
         return coefficients / (coefficients[0] * np.sqrt(4.0 * np.pi))
+
+    def quadratic(self, A0: np.ndarray) -> np.ndarray:
+        """Coefficients of the distribution quadratic in p with second moment ``A0``,
+        ``[1 + 15/2 (A0 - I/3) : p p] / (4 pi)`` (exact; negative somewhere when A0's
+        smallest eigenvalue is below 0.2)."""
+        deviator = np.asarray(A0, dtype=float) - ISOTROPIC
+        density = (1.0 + 7.5 * np.einsum("ij,qi,qj->q", deviator, self.p, self.p))
+        return self.project(density / (4.0 * np.pi))
 
 
 def bingham_density(A0: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -242,4 +269,107 @@ def jeffery_ensemble(L: np.ndarray, lam: float, times: np.ndarray, *,
     return np.array(out)
 
 
-__all__ = ["SphericalHarmonics", "bingham_density", "jeffery_ensemble", "sphere_quadrature"]
+# A steady planar or axisymmetric flow: (x, y) (mm, any broadcasting shapes; y downward)
+# -> (u, v, L): velocities in mm/s and velocity gradients (..., 3, 3) in 1/s.
+VelocityField = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+@dataclass
+class StreamlineMarch:
+    """Each closure's moment equation and the distribution along the same streamlines.
+
+    Attributes:
+        y: the stations, mm, ``(m,)``; x: the streamlines' x there, ``(m, S)``.
+        A: closure name (and ``"odf"``) -> A at the stations ``(m, S, 3, 3)``.
+        slow: ``(S,)``, True where a streamline met ``v < v_min`` (there ``v_min`` was
+            used in ``1/v``, and the result is not the flow's).
+    """
+
+    y: np.ndarray
+    x: np.ndarray
+    A: dict[str, np.ndarray]
+    slow: np.ndarray
+
+
+def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np.ndarray,
+                     law: Law, r_g: float, closures: dict[str, Closure], *,
+                     basis: SphericalHarmonics | None = None, initial: str = "bingham",
+                     v_min: float = 1e-3, rtol: float = 1e-7) -> StreamlineMarch:
+    """March eq. 2.12 with each closure, and the distribution, down streamlines of a flow.
+
+    All share one adaptive integration (DOP853, in y) of ``dx/dy = u / v``,
+    ``dA/dy = rate(A) / v`` and ``dc/dy = (dc/dt) / v``, so each closure and the distribution
+    see the same streamline. The law is evaluated with each state's own A.
+
+    Args:
+        field: the velocity field (:data:`VelocityField`).
+        x0: the streamlines' x at ``y[0]``, ``(S,)``, mm.
+        y: stations, increasing, mm; ``y[0]`` is the start.
+        A0: the start tensors ``(S, 3, 3)`` (positive definite, trace 1).
+        law, r_g: the parameter law and the shape ratio.
+        closures: name -> closure (:mod:`orientflow.closures`).
+        basis: the distribution's basis (None: no distribution is marched).
+        initial: the start distribution from A0 ('bingham' or 'quadratic';
+            :func:`orientflow.homogeneous.initial_distribution`).
+    """
+    from scipy.integrate import solve_ivp
+
+    from orientflow.closures import closure_rate
+    from orientflow.laws.inputs import FlowRow
+
+    x0, y = np.asarray(x0, dtype=float), np.asarray(y, dtype=float)
+    S, names = x0.size, list(closures)
+    n_c = 0 if basis is None else basis.size
+    starts = [x0[:, None]] + [np.asarray(A0, float).reshape(S, 9)] * len(names)
+    if basis is not None:
+        starts.append(np.stack([start_distribution(basis, A, initial) for A in A0]))
+    widths = [1] + [9] * len(names) + ([n_c] if basis is not None else [])
+    offsets = np.cumsum([0] + widths)
+    slow = np.zeros(S, bool)
+
+    def rhs(y_now: float, flat: np.ndarray) -> np.ndarray:
+        state = flat.reshape(S, -1)
+        x = state[:, 0]
+        u, v, L = field(x, np.full(S, y_now))
+        slow[:] |= v < v_min
+        per_y = 1.0 / np.maximum(v, v_min)
+        flow = FlowRow.from_gradient(L)
+        out = [(u * per_y)[:, None]]
+        for k, name in enumerate(names):
+            A = state[:, offsets[k + 1]:offsets[k + 2]].reshape(S, 3, 3)
+            lam, psi = law(r_g, A, flow)
+            out.append((closure_rate(A, L, lam, psi, closures[name])
+                        * per_y[:, None, None]).reshape(S, 9))
+        if basis is not None:
+            c = state[:, offsets[-2]:]
+            lam, psi = law(r_g, basis.second_moment(c), flow)
+            out.append(basis.rate(c, L, np.broadcast_to(lam, (S,)),
+                                  np.broadcast_to(psi, (S,))) * per_y[:, None])
+        return np.concatenate(out, axis=1).ravel()
+
+    solution = solve_ivp(rhs, (float(y[0]), float(y[-1])), np.concatenate(starts, 1).ravel(),
+                         method="DOP853", t_eval=y, rtol=rtol, atol=rtol * 1e-2)
+    if not solution.success:
+        raise RuntimeError(f"streamline_march: the integration failed: {solution.message}")
+    states = solution.y.T.reshape(y.size, S, -1)
+    A = {name: states[:, :, offsets[k + 1]:offsets[k + 2]].reshape(y.size, S, 3, 3)
+         for k, name in enumerate(names)}
+    if basis is not None:
+        A["odf"] = basis.second_moment(states[:, :, offsets[-2]:])
+    return StreamlineMarch(y, states[:, :, 0], A, slow)
+
+
+def start_distribution(basis: SphericalHarmonics, A0: np.ndarray, initial: str) -> np.ndarray:
+    """Coefficients ``(n,)`` of the start distribution with second moment ``A0`` ``(3, 3)``:
+    ``'bingham'`` (:meth:`SphericalHarmonics.bingham`) or ``'quadratic'``
+    (:meth:`SphericalHarmonics.quadratic`)."""
+    if initial == "bingham":
+        return basis.bingham(A0)
+    if initial == "quadratic":
+        return basis.quadratic(A0)
+    raise ValueError(f"initial must be 'bingham' or 'quadratic', got {initial!r}")
+
+
+__all__ = ["SphericalHarmonics", "StreamlineMarch", "VelocityField", "bingham_density",
+           "jeffery_ensemble", "sphere_quadrature", "start_distribution",
+           "streamline_march"]

@@ -32,7 +32,7 @@ SMOKE_FLAG = {"axisymmetric.py": "smoke"}
 # `bash tasks.sh test` runs them.
 SLOW = {"axisymmetric.py", "core_speed.py", "first_result.py", "fit_recovery.py", "fit_speed.py",
         "fit_uncertainty.py", "fuzz_inputs.py", "imaging_end_to_end.py", "imaging_synthetic.py",
-        "law_curves.py", "law_speed.py",
+        "law_curves.py", "law_speed.py", "closures.py",
         "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
         "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py", "work_precision.py"}
 

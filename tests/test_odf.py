@@ -95,3 +95,28 @@ def test_bingham_start_has_the_requested_second_moment():
     np.testing.assert_allclose(np.einsum("q,qi,qj->ij", w * fine, p, p), A0, atol=1e-9)
     with pytest.raises(ValueError, match="positive definite"):
         bingham_density(np.diag([1.0, 0.0, 0.0]), p)
+
+
+def test_streamline_march_in_a_uniform_flow_is_the_homogeneous_solution(fixed_law):
+    # v = 2 mm/s everywhere, u = 0 and a constant L: along a streamline t = y / v, so the
+    # march must reproduce the homogeneous solutions with each closure and the distribution.
+    from orientflow.closures import CLOSURES
+    from orientflow.odf import streamline_march
+
+    L = np.array([[0.3, 0.8, 0.0], [-0.2, -0.3, 0.0], [0.0, 0.0, 0.0]])
+
+    def field(x, y):
+        return np.zeros_like(x), np.full_like(x, 2.0), np.broadcast_to(L, (*x.shape, 3, 3))
+
+    A0 = np.diag([0.5, 0.3, 0.2])
+    law, y = fixed_law(lam=0.8, psi=0.2), np.array([0.0, 1.0, 4.0])
+    march = streamline_march(field, np.array([1.0, 2.0]), y, np.stack([A0, A0]), law, 0.5,
+                             {"ibof": CLOSURES["ibof"]}, basis=SphericalHarmonics(8),
+                             rtol=1e-10)
+    # The tolerance is the integrators' (rtol 1e-10 here, 1e-12 in homogeneous).
+    np.testing.assert_allclose(march.A["ibof"][:, 1], homogeneous(A0, L, law, 0.5, y / 2,
+                                                                  closure="ibof"), atol=1e-8)
+    np.testing.assert_allclose(march.A["odf"][:, 0], odf_solution(L, 0.8, 0.2, y / 2, A0=A0,
+                                                                  degree=8), atol=1e-8)
+    np.testing.assert_allclose(march.x, np.ones((3, 1)) * [1.0, 2.0], atol=0)
+    assert not march.slow.any()

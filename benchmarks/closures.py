@@ -1,0 +1,178 @@
+"""Closures against the closure-free orientation distribution: homogeneous flows and hoppers.
+
+Three markdown tables (docs/model.md, section on closures):
+
+1. the distribution solver's convergence in the spherical-harmonic degree against the exact
+   Jeffery ensemble (psi = 0, from isotropy);
+2. each closure's max |A_closure - A_odf| in homogeneous flows (psi = 0 and psi > 0);
+3. each closure's error against the distribution along streamlines of the packaged scenes
+   and an analytic hopper: the moment equation with each closure and the distribution's
+   equation are marched down the same streamlines (one integration, in y) from the inlet
+   tensor's Bingham distribution, with the linear-zeta law at its default (Table 4.1)
+   parameters. Packaged scenes are traced through their interpolated velocity and velocity
+   gradient (bilinear, of the app's default gradient estimate); the analytic hopper through
+   its exact field.
+
+    nice taskset -c 0 .venv/bin/python benchmarks/closures.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from _common import quick_argument
+
+import orientflow as of
+from orientflow.closures import CLOSURES
+from orientflow.homogeneous import homogeneous, odf_solution
+from orientflow.odf import SphericalHarmonics, jeffery_ensemble, streamline_march
+
+SHEAR = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # du/dy = 1 /s
+# Planar extension at the same |D'| = 0.707 /s as SHEAR, and at twice that.
+EXTENSION = np.diag([0.5, -0.5, 0.0])
+FLOWS = {"shear 1/s, lam 0.9": (SHEAR, 0.9), "extension 0.5/s, lam 0.634": (EXTENSION, 0.634),
+         "extension 1/s, lam 0.634": (2 * EXTENSION, 0.634)}
+TIMES = [0.5, 2.0, 6.0]
+
+
+def convergence_table(degrees: list[int], quick: bool) -> list[str]:
+    rows = ["| flow | degree | functions | t = 0.5 | t = 2 | t = 6 |", "|---|---|---|---|---|---|"]
+    for name, (L, lam) in list(FLOWS.items())[:1 if quick else None]:
+        exact = jeffery_ensemble(L, lam, TIMES, n_polar=400)
+        for degree in degrees:
+            A = odf_solution(L, lam, 0.0, TIMES, degree=degree)
+            errors = np.abs(A - exact).max(axis=(1, 2))
+            rows.append(f"| {name} | {degree} | {(degree + 1) * (degree + 2) // 2} | "
+                        + " | ".join(f"{e:.1e}" for e in errors) + " |")
+    return rows
+
+
+def homogeneous_table(degree: int, fixed_law, quick: bool) -> list[str]:
+    # (flow, psi, end time): the distribution at extension 1/s is resolved to t = 2 only.
+    cases = [(name, 0.0, 6.0) for name in FLOWS]
+    cases[2] = (cases[2][0], 0.0, 2.0)
+    cases += [("shear 1/s, lam 0.9", 0.1, 6.0), ("extension 0.5/s, lam 0.634", 0.1, 6.0)]
+    if quick:
+        cases = cases[:1]
+    header = "| flow | psi | t | " + " | ".join(CLOSURES) + " | odf: degree vs degree - 8 |"
+    rows = [header, "|" + "---|" * (len(CLOSURES) + 4)]
+    for name, psi, end in cases:
+        L, lam = FLOWS[name]
+        t = np.linspace(0.0, end, 25)
+        A_odf = odf_solution(L, lam, psi, t, degree=degree)
+        coarse = odf_solution(L, lam, psi, t, degree=degree - 8)
+        law = fixed_law(lam, psi)
+        errors = [np.abs(homogeneous(of.tensors.ISOTROPIC, L, law, 0.5, t, closure=closure)
+                         - A_odf).max() for closure in CLOSURES]
+        rows.append(f"| {name} | {psi:g} | [0, {end:g}] | "
+                    + " | ".join(f"{e:.3f}" for e in errors)
+                    + f" | {np.abs(A_odf - coarse).max():.1e} |")
+    return rows
+
+
+def scene_field(scene: of.Scene):
+    """Bilinear interpolation of the scene's velocity and velocity gradient (the app's
+    default gradient estimate), clamped to the grid: ``(x, y) -> (u, v, L)``."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    kinematics = scene.kinematics()
+    u = scene.u if kinematics.u is None else kinematics.u
+    v = scene.v if kinematics.v is None else kinematics.v
+    values = np.concatenate([u[..., None], v[..., None], kinematics.L.reshape(*u.shape, 9)],
+                            axis=-1)
+    interpolate = RegularGridInterpolator((scene.y, scene.x), values)
+
+    def field(x, y):
+        points = np.stack([np.clip(y, scene.y[0], scene.y[-1]),
+                           np.clip(x, scene.x[0], scene.x[-1])], axis=-1)
+        out = interpolate(points)
+        return out[..., 0], out[..., 1], out[..., 2:].reshape(*out.shape[:-1], 3, 3)
+
+    return field
+
+
+def analytic_field(scene: of.Scene):
+    from orientflow.reference import _analytic_field  # the exact field of an analytic scene
+
+    return _analytic_field(scene).velocity
+
+
+def hopper_rows(name: str, scene: of.Scene, field, n_lines: int, degrees: tuple[int, int],
+                law: of.Law) -> tuple[list[str], float]:
+    # Streamlines from the central 60 % of the inlet, down to the last row.
+    columns = np.linspace(0.2, 0.8, n_lines) * (scene.x.size - 1)
+    x0 = np.interp(columns, np.arange(scene.x.size), scene.x)
+    A0 = np.stack([np.array([np.interp(x, scene.x, scene.A_inlet[:, i, j]) for i in range(3)
+                             for j in range(3)]).reshape(3, 3) for x in x0])
+    y = scene.y
+    started = time.process_time()
+    fine = streamline_march(field, x0, y, A0, law, scene.r_g, CLOSURES,
+                            basis=SphericalHarmonics(degrees[1]))
+    coarse = streamline_march(field, x0, y, A0, law, scene.r_g, {},
+                              basis=SphericalHarmonics(degrees[0]))
+    cpu = time.process_time() - started
+    reference = fine.A["odf"]
+    odf_change = np.abs(coarse.A["odf"] - reference).max()
+    cells = []
+    for closure in CLOSURES:
+        error = np.abs(fine.A[closure] - reference).max(axis=(-2, -1))  # (m, S)
+        row, line = np.unravel_index(np.argmax(error), error.shape)
+        cells.append(f"{error.mean():.3f} / {error.max():.3f} "
+                     f"(y {y[row]:.0f}, x {fine.x[row, line]:.0f})")
+    slow = int(fine.slow.sum())
+    return ([f"| {name} | {n_lines}{f' ({slow} slow)' if slow else ''} | "
+             + " | ".join(cells) + f" | {odf_change:.1e} |"], cpu)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    quick_argument(parser)  # degrees 8/16, one scene, 3 streamlines
+    parser.add_argument("--lines", type=int, default=9, help="streamlines per scene")
+    args = parser.parse_args(argv)
+    from orientflow.scenes.io import ALL_PACKAGED_SCENES, load_scene
+
+    class FixedLaw(of.Law):
+        """Constant (lam, psi)."""
+
+        parameters = {"lam": of.laws.Parameter(0.5, -1.0, 1.0),
+                      "psi": of.laws.Parameter(0.0, 0.0, 10.0)}
+        inputs = ("r_g",)
+
+        def compute(self, x):
+            return np.asarray(self.values["lam"]), np.asarray(self.values["psi"])
+
+    def fixed_law(lam, psi):
+        return FixedLaw(lam=lam, psi=psi)
+
+    if args.quick:
+        degrees, hopper_degrees, lines = [8, 16], (8, 12), 2
+        scenes = {"analytic hopper": of.kinematic_hopper(ny=30)}
+    else:
+        degrees, hopper_degrees, lines = [8, 16, 24, 32, 40], (16, 24), args.lines
+        scenes = {"analytic hopper": of.kinematic_hopper()}
+        scenes.update({name: load_scene(name) for name in ALL_PACKAGED_SCENES})
+    print("Table 1: max |A_odf - A_exact| (psi 0, from isotropy)\n")
+    print("\n".join(convergence_table(degrees, args.quick)))
+    print(f"\nTable 2: max over t in [0, 6] of |A_closure - A_odf| (degree {degrees[-1]}; "
+          "from isotropy)\n")
+    print("\n".join(homogeneous_table(degrees[-1], fixed_law, args.quick)))
+    law = of.LinearZeta()
+    print(f"\nTable 3: |A_closure - A_odf| along streamlines, mean / max (where, mm), "
+          f"law linear-zeta {law.values}, odf degree {hopper_degrees[1]} from the inlet's "
+          "Bingham distribution\n")
+    print("| scene | streamlines | " + " | ".join(CLOSURES)
+          + f" | odf: degree {hopper_degrees[0]} vs {hopper_degrees[1]} |")
+    print("|" + "---|" * (len(CLOSURES) + 3))
+    cpu_total = 0.0
+    for name, scene in scenes.items():
+        field = analytic_field(scene) if name == "analytic hopper" else scene_field(scene)
+        rows, cpu = hopper_rows(name, scene, field, lines, hopper_degrees, law)
+        print("\n".join(rows), flush=True)
+        cpu_total += cpu
+    print(f"\n(the streamline marches took {cpu_total:.0f} s of CPU)")
+
+
+if __name__ == "__main__":
+    main()
