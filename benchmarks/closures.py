@@ -67,27 +67,43 @@ def homogeneous_table(degree: int, fixed_law, quick: bool) -> list[str]:
         errors = [np.abs(homogeneous(of.tensors.ISOTROPIC, L, law, 0.5, t, closure=closure)
                          - A_odf).max() for closure in CLOSURES]
         rows.append(f"| {name} | {psi:g} | [0, {end:g}] | "
-                    + " | ".join(f"{e:.3f}" for e in errors)
+                    + " | ".join(f"{e:.3f}" if e >= 1e-3 else f"{e:.1e}" for e in errors)
                     + f" | {np.abs(A_odf - coarse).max():.1e} |")
+    return rows
+
+
+def exact_table(fixed_law, quick: bool) -> list[str]:
+    """Each closure against the exact Jeffery ensemble (psi 0), where the distribution
+    solver is not needed (and at extension 1/s, t > 2, not resolved)."""
+    t = np.linspace(0.0, 6.0, 13)[1:]
+    rows = ["| flow | t | " + " | ".join(CLOSURES) + " |", "|" + "---|" * (len(CLOSURES) + 2)]
+    for name, (L, lam) in list(FLOWS.items())[:1 if quick else None]:
+        exact = jeffery_ensemble(L, lam, t, n_polar=400)
+        errors = [np.abs(homogeneous(of.tensors.ISOTROPIC, L, fixed_law(lam, 0.0), 0.5, t,
+                                     closure=closure) - exact).max() for closure in CLOSURES]
+        rows.append(f"| {name} | (0, 6] | "
+                    + " | ".join(f"{e:.3f}" if e >= 1e-3 else f"{e:.1e}" for e in errors)
+                    + " |")
     return rows
 
 
 def scene_field(scene: of.Scene):
     """Bilinear interpolation of the scene's velocity and velocity gradient (the app's
     default gradient estimate), clamped to the grid: ``(x, y) -> (u, v, L)``."""
-    from scipy.interpolate import RegularGridInterpolator
-
     kinematics = scene.kinematics()
     u = scene.u if kinematics.u is None else kinematics.u
     v = scene.v if kinematics.v is None else kinematics.v
     values = np.concatenate([u[..., None], v[..., None], kinematics.L.reshape(*u.shape, 9)],
-                            axis=-1)
-    interpolate = RegularGridInterpolator((scene.y, scene.x), values)
+                            axis=-1)  # (ny, nx, 11)
+    ny, nx = u.shape
 
     def field(x, y):
-        points = np.stack([np.clip(y, scene.y[0], scene.y[-1]),
-                           np.clip(x, scene.x[0], scene.x[-1])], axis=-1)
-        out = interpolate(points)
+        column = np.clip((np.asarray(x) - scene.x[0]) / scene.dx, 0.0, nx - 1.0)
+        row = np.clip((np.asarray(y) - scene.y[0]) / scene.dy, 0.0, ny - 1.0)
+        i, j = np.minimum(row.astype(int), ny - 2), np.minimum(column.astype(int), nx - 2)
+        fy, fx = (row - i)[..., None], (column - j)[..., None]
+        out = ((1 - fy) * ((1 - fx) * values[i, j] + fx * values[i, j + 1])
+               + fy * ((1 - fx) * values[i + 1, j] + fx * values[i + 1, j + 1]))
         return out[..., 0], out[..., 1], out[..., 2:].reshape(*out.shape[:-1], 3, 3)
 
     return field
@@ -129,7 +145,12 @@ def hopper_rows(name: str, scene: of.Scene, field, n_lines: int, degrees: tuple[
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     quick_argument(parser)  # degrees 8/16, one scene, 3 streamlines
-    parser.add_argument("--lines", type=int, default=9, help="streamlines per scene")
+    parser.add_argument("--lines", type=int, default=5, help="streamlines per scene")
+    parser.add_argument("--part", choices=("all", "homogeneous", "hopper"), default="all",
+                        help="which tables (homogeneous: 1 and 2; hopper: 3)")
+    parser.add_argument("--scenes", nargs="*", default=None,
+                        help="table 3's scenes (default: the analytic hopper and every "
+                             "packaged scene)")
     args = parser.parse_args(argv)
     from orientflow.scenes.io import ALL_PACKAGED_SCENES, load_scene
 
@@ -150,14 +171,21 @@ def main(argv: list[str] | None = None) -> None:
         degrees, hopper_degrees, lines = [8, 16], (8, 12), 2
         scenes = {"analytic hopper": of.kinematic_hopper(ny=30)}
     else:
-        degrees, hopper_degrees, lines = [8, 16, 24, 32, 40], (16, 24), args.lines
-        scenes = {"analytic hopper": of.kinematic_hopper()}
-        scenes.update({name: load_scene(name) for name in ALL_PACKAGED_SCENES})
-    print("Table 1: max |A_odf - A_exact| (psi 0, from isotropy)\n")
-    print("\n".join(convergence_table(degrees, args.quick)))
-    print(f"\nTable 2: max over t in [0, 6] of |A_closure - A_odf| (degree {degrees[-1]}; "
-          "from isotropy)\n")
-    print("\n".join(homogeneous_table(degrees[-1], fixed_law, args.quick)))
+        degrees, hopper_degrees, lines = [8, 16, 24, 32, 40], (12, 16), args.lines
+        names = ["analytic hopper", *ALL_PACKAGED_SCENES] if args.scenes is None else args.scenes
+        scenes = {name: of.kinematic_hopper() if name == "analytic hopper" else load_scene(name)
+                  for name in names}
+    if args.part in ("all", "homogeneous"):
+        print("Table 1: max |A_odf - A_exact| (psi 0, from isotropy)\n")
+        print("\n".join(convergence_table(degrees, args.quick)), flush=True)
+        print(f"\nTable 2: max over t of |A_closure - A_odf| (degree {degrees[-1]}; from "
+              "isotropy)\n")
+        print("\n".join(homogeneous_table(degrees[-1], fixed_law, args.quick)), flush=True)
+        print("\nTable 2b: max over t of |A_closure - A_exact|, the exact Jeffery ensemble "
+              "(psi 0, from isotropy)\n")
+        print("\n".join(exact_table(fixed_law, args.quick)), flush=True)
+    if args.part == "homogeneous":
+        return
     law = of.LinearZeta()
     print(f"\nTable 3: |A_closure - A_odf| along streamlines, mean / max (where, mm), "
           f"law linear-zeta {law.values}, odf degree {hopper_degrees[1]} from the inlet's "

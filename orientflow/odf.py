@@ -171,6 +171,13 @@ class SphericalHarmonics:
         weighted = self.weights[:, None] * self.values
         return np.einsum("qma,qb,qn->abmn", self.gradients, self.p, weighted, optimize=True)
 
+    @cached_property
+    def _drift_parts_by_column(self) -> np.ndarray:
+        # (n, 9 n): [n_in, (ab, m)] so that a batch of coefficients multiplies it on the left.
+        return np.ascontiguousarray(
+            self._drift_parts.reshape(9, self.size, self.size).transpose(2, 0, 1)
+            .reshape(self.size, 9 * self.size))
+
     def drift(self, M: np.ndarray) -> np.ndarray:
         """The drift's Galerkin matrix for ``dp/dt = M p - (...) p``, ``(n, n)``, 1/s."""
         weighted = self.weights[:, None] * self.values
@@ -194,8 +201,11 @@ class SphericalHarmonics:
         D = sym(L)
         M = skew(L) + np.asarray(lam, dtype=float)[..., None, None] * D
         rotary_diffusivity = np.asarray(psi, dtype=float) * deviatoric_norm(D) / 6.0
-        drift = np.einsum("...ab,abmn,...n->...m", M, self._drift_parts, coefficients,
-                          optimize=True)
+        n = self.size
+        # (..., n) @ (n, 9 n) -> (..., 9, n), then contract with M over the 9 pairs (a, b).
+        transported = (coefficients @ self._drift_parts_by_column).reshape(
+            *np.shape(coefficients)[:-1], 9, n)
+        drift = np.einsum("...k,...km->...m", M.reshape(*M.shape[:-2], 9), transported)
         return drift - (rotary_diffusivity[..., None] * self.ell * (self.ell + 1)
                         * coefficients)
 

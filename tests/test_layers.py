@@ -26,7 +26,8 @@ LAYER_NAMES = {NUMERICS: "numerics", IMAGING: "imaging", FITTING: "fitting",
 LAYERS = {
     **{f"orientflow.{name}": NUMERICS for name in (
         "errors", "isolation", "lifetime", "version", "tensors", "projections", "gradients",
-        "kinematics", "solution", "scores", "reference", "homogeneous", "laws", "schemes",
+        "kinematics", "solution", "scores", "reference", "homogeneous", "closures", "odf",
+        "laws", "schemes",
         "scenes")},
     "orientflow.imaging": IMAGING,
     "orientflow.optimizers": FITTING,
