@@ -7,6 +7,9 @@ depend on A, the substitution ``A = B / tr(B)`` makes the model linear (docs/mod
 
 so :func:`homogeneous_linearised` gives the exact solution as a matrix exponential and
 :func:`homogeneous_steady_state` the steady state as the operator's dominant eigenvector.
+:func:`homogeneous` takes any closure of ``A4 : D`` (:mod:`orientflow.closures`), and
+:func:`odf_solution` solves the orientation distribution's equation itself, the
+closure-free reference (:mod:`orientflow.odf`; docs/model.md section 11).
 Times are in s and velocity gradients in 1/s (``L[a, b] = d v_a / d x_b``).
 """
 
