@@ -23,18 +23,19 @@ NUMERICS, IMAGING, FITTING, EXPERIMENT, INTERFACES = 1, 1.5, 2, 3, 4
 LAYER_NAMES = {NUMERICS: "numerics", IMAGING: "imaging", FITTING: "fitting",
                EXPERIMENT: "experiment", INTERFACES: "interfaces"}
 # The numerics' own sub-layers, bottom up (each imports only its own or lower ones):
-# foundations, tensors and projections, velocity fields (noise, estimators, derivative
+# foundations, tensors, projections and closures, velocity fields (noise, estimators, derivative
 # matrices, Kinematics), scenes as plain data and their files, laws, the march (schemes and
-# the Solution it returns), what is computed from solutions (scores, references), and the
+# the Solution it returns), what is computed from solutions (scores, references, the
+# closure-free distribution), and the
 # synthetic scene generation on top (it calls the solver).
 NUMERICS_SUBLAYERS = {
     1.0: ("errors", "isolation", "lifetime", "version"),
-    1.05: ("tensors", "projections"),
+    1.05: ("tensors", "projections", "closures"),
     1.1: ("derivatives", "gradients", "kinematics"),
     1.15: ("scenes",),
     1.2: ("laws",),
     1.25: ("schemes", "solution"),
-    1.3: ("scores", "reference", "homogeneous"),
+    1.3: ("scores", "reference", "homogeneous", "odf"),
     1.35: ("scenes.generate", "scenes.generate_axisymmetric", "scenes.truth"),
 }
 SUBLAYER_NAMES = {1.0: "foundations", 1.05: "tensors", 1.1: "velocity", 1.15: "scenes",
