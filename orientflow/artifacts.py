@@ -647,6 +647,9 @@ def read_summary_isolated(path: str | Path, timeout_s: float | None = None
     """
     from orientflow.isolation import run_isolated
 
+    if Path(path).exists() and not Path(path).is_file():
+        # A FIFO blocks its reader until a writer comes; a device never ends: refuse at once.
+        raise ArtifactError(f"result file {str(path)!r} is not a regular file")
     return run_isolated(read_summary, path, timeout_s=timeout_s or SUMMARY_TIMEOUT_S,
                         what=f"result file {str(path)!r}", error=ArtifactError)
 

@@ -304,3 +304,82 @@ def test_convert_refuses_its_source_and_foreign_suffixes(tmp_path, capsys):
     assert not (tmp_path / "out.npz").exists() and not (tmp_path / "out.mat").exists()
     assert listing.main(["convert", str(npz), str(tmp_path / "out.h5"), *options]) == 0
     assert of.load_scene(tmp_path / "out.h5").name == "keep"
+
+
+# -- classes found by the adversarial pass of issue 24 (benchmarks/adversarial.py) ----------
+def _adversarial_module():
+    spec = importlib.util.spec_from_file_location("adversarial",
+                                                  ROOT / "benchmarks" / "adversarial.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["adversarial"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_an_enumeration_is_refused_where_numbers_are_meant(tmp_path):
+    import h5py
+
+    from orientflow.errors import SceneError
+
+    adversarial = _adversarial_module()
+    labels = h5py.enum_dtype({"LOW": 0, "HIGH": 1}, basetype="i1")
+    path = adversarial.write_h5(tmp_path / "s.h5", adversarial.replace(
+        "u", np.zeros((adversarial.NY, adversarial.NX), "i1"), dtype=labels))
+    with pytest.raises(SceneError, match=r"'/u' is an enumeration of the labels "
+                                         r"(HIGH, LOW|LOW, HIGH), not numbers"):
+        of.load_scene(path)
+
+
+def test_an_unused_lift_option_out_of_range_is_still_refused():
+    from orientflow.errors import SceneError
+
+    adversarial = _adversarial_module()
+    for option in ("lift_fraction", "out_of_plane"):  # unused: A_inlet is given
+        with pytest.raises(SceneError, match=rf"{option} must be a number in \[0, 1\], got 2"):
+            _scene_with(adversarial, option, 2)
+
+
+def _scene_with(adversarial, option, value):
+    from orientflow.scenes.importers import from_arrays
+
+    a = adversarial.base_arrays()
+    return from_arrays(a["x"], a["y"], a["u"], a["v"], a["Q11"], a["Q12"], r_g=0.6,
+                       convention="long_axis", A_inlet=a["A_inlet"], **{option: value})
+
+
+def test_a_speed_out_of_range_names_the_component_that_holds_it():
+    from orientflow.errors import SceneError
+
+    adversarial = _adversarial_module()
+    a = adversarial.base_arrays()
+    u = a["u"].copy()
+    u[5, 4] = 1e200
+    with pytest.raises(SceneError, match=r"'u'|u has a largest speed"):
+        of.Scene(x=a["x"], y=a["y"], u=u, v=a["v"], A_inlet=a["A_inlet"], r_g=0.6)
+
+
+@pytest.mark.parametrize("overrides", [
+    "scheme=implicit scheme.tol=-1", "scheme=implicit scheme.max_iterations=0",
+    "scheme=implicit_fsolve scheme.tol=0", "checks.seed=-1"])
+def test_settings_that_would_fail_every_step_or_a_later_check_are_refused(overrides, tmp_path):
+    from orientflow.app import RunFailed, compose_config, run
+
+    with pytest.raises((ConfigError, RunFailed), match=r"tol must be|max_iterations must be|"
+                                                       r"checks.seed must be"):
+        cfg, choices = compose_config(["scene=synthetic_hopper", "scene.generator.nx=8",
+                                       "scene.generator.ny=10", *overrides.split()])
+        run(cfg, tmp_path / "run", choices)
+
+
+def test_a_result_that_is_not_a_regular_file_is_unreadable_at_once(tmp_path):
+    import time
+
+    from orientflow import compare
+
+    run = tmp_path / "run"
+    run.mkdir()
+    os.mkfifo(run / "result.h5")  # opening a FIFO for reading waits for a writer for ever
+    started = time.monotonic()
+    (row,) = compare.rows_of_run(run)
+    assert row["status"] == "unreadable" and "not a regular file" in row["error"]
+    assert time.monotonic() - started < 5.0

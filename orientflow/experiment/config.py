@@ -232,6 +232,8 @@ class ChecksConfig:
         _number("checks", "profile_points", self.profile_points, low=2, integer=True)
         _number("checks", "profile_width", self.profile_width, low=0.0, low_open=True)
         _number("checks", "bootstrap", self.bootstrap, low=0, integer=True)
+        # numpy's generators take seeds in [0, 2^32); the bootstrap would fail after its fit.
+        _number("checks", "seed", self.seed, low=0, high=2**32 - 1, integer=True)
         _choice("checks", "executor", self.executor, ("processes", "serial", "dask"))
         _number("checks", "num_workers", self.num_workers, low=1, high=4096, integer=True)
         if self.budget is not None:

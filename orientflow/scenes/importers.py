@@ -190,6 +190,11 @@ def from_arrays(
         if value not in allowed:
             raise SceneError(f"{where}: {option} must be one of {allowed}, got {value!r}",
                              field=option)
+    for option, share in (("lift_fraction", lift_fraction), ("out_of_plane", out_of_plane)):
+        # Checked even when A_inlet is given (then unused): a wrong option is the user's slip.
+        if not (isinstance(share, (int, float, np.number)) and 0.0 <= float(share) <= 1.0):
+            raise SceneError(f"{where}: {option} must be a number in [0, 1], got {share!r}",
+                             field=option)
     if int(np.prod(np.shape(u), dtype=np.int64)) > MAX_NODES:  # before any conversion
         raise SceneError(f"{where}: u has {int(np.prod(np.shape(u), dtype=np.int64))} nodes "
                          f"(shape {np.shape(u)}), more than the {MAX_NODES} orientflow solves",

@@ -262,6 +262,12 @@ def _read_dataset(f: Any, key: str, where: str, shape: tuple[int, ...] | None) -
     if item.dtype.kind not in "fiub":
         raise SceneError(f"{where}: dataset '/{key}' must be numeric, got dtype "
                          f"{item.dtype}", field=key)
+    import h5py
+
+    labels = h5py.check_enum_dtype(item.dtype)  # None for numbers and for h5py's booleans
+    if labels is not None:
+        raise SceneError(f"{where}: dataset '/{key}' is an enumeration of the labels "
+                         f"{', '.join(map(str, labels))[:80]}, not numbers", field=key)
     if shape is not None and item.shape != shape:
         raise SceneError(f"{where}: dataset '/{key}' must have shape {shape}, got "
                          f"{item.shape}", field=key)

@@ -343,11 +343,13 @@ class Scene:
         """The largest speed at most, and the largest downward speed (the march's step is
         ``h u / v``) at least, what ``SPEED_RANGE_MM_S`` allows; no downward flow at all is
         :meth:`_check_flow`'s to refuse."""
-        largest = float(max(np.abs(self.u).max(), np.abs(self.v).max()))
+        u_largest, v_largest = float(np.abs(self.u).max()), float(np.abs(self.v).max())
+        largest = max(u_largest, v_largest)
         downward = float(self.v.max())
         for what, speed in (("largest", largest), ("largest downward", downward)):
             if 0.0 < speed and not SPEED_RANGE_MM_S[0] <= speed <= SPEED_RANGE_MM_S[1]:
-                raise _fail(where, "v", f"has a {what} speed of {speed:.3g} mm/s, outside the "
+                holder = "u" if what == "largest" and u_largest > v_largest else "v"
+                raise _fail(where, holder, f"has a {what} speed of {speed:.3g} mm/s, outside the "
                                         f"{SPEED_RANGE_MM_S[0]:g} to {SPEED_RANGE_MM_S[1]:g} "
                                         "mm/s a march can take; is the velocity in mm/s?")
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from orientflow.errors import ConfigError
 from orientflow.schemes.base import StatelessScheme, StepResult
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import PreparedRow
@@ -25,6 +26,8 @@ class ImplicitFsolve(StatelessScheme):
     implicit = True
 
     def __init__(self, tol: float = 1e-10) -> None:
+        if not (isinstance(tol, (int, float)) and np.isfinite(tol) and tol > 0):
+            raise ConfigError(f"scheme tol must be a finite number > 0, got {tol!r}")
         self.tol = float(tol)
 
     def options(self) -> dict[str, float]:

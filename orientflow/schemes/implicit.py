@@ -17,6 +17,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from orientflow.errors import ConfigError
 from orientflow.schemes.banded import Factors
 from orientflow.schemes.base import Scheme, StepResult
 from orientflow.schemes.problem import RowProblem
@@ -61,6 +62,13 @@ class Theta(Scheme[NewtonMemory | None]):
     implicit = True
 
     def __init__(self, tol: float = 1e-10, max_iterations: int = 20) -> None:
+        # A tolerance <= 0 or no iteration would fail every step and mask the whole scene.
+        if not (isinstance(tol, (int, float)) and np.isfinite(tol) and tol > 0):
+            raise ConfigError(f"scheme tol must be a finite number > 0, got {tol!r}")
+        if not (isinstance(max_iterations, (int, float)) and np.isfinite(max_iterations)
+                and max_iterations == int(max_iterations) and 1 <= max_iterations <= 10_000):
+            raise ConfigError(f"scheme max_iterations must be an integer in [1, 10000], got "
+                              f"{max_iterations!r}")
         self.tol, self.max_iterations = float(tol), int(max_iterations)
 
     def options(self) -> dict[str, float]:
