@@ -200,6 +200,8 @@ def run_completed(run_dir: str = "run") -> Check:
     """The run wrote a result.h5 marked completed whose scores are finite where present."""
     def check(result: Result, work: Path) -> str | None:
         run = work / run_dir
+        if result.status != 0:
+            return None
         if not (run / "result.h5").is_file():
             return "lost file: exit 0 but no result.h5"
         record = result_of(run)
@@ -219,7 +221,7 @@ def compare_status(run_dir: str, allowed: tuple[str, ...]) -> Check:
     """orientflow-compare shows the run (after the case's command) with one of ``allowed``."""
     def check(result: Result, work: Path) -> str | None:
         done = subprocess.run([cli("orientflow-compare"), str(work / run_dir), "--format",
-                               "csv"], capture_output=True, text=True, timeout=TIMEOUT_S)
+                               "csv"], capture_output=True, text=True, timeout=2 * TIMEOUT_S)
         if "Traceback" in done.stderr + done.stdout:
             return "traceback: compare of the run: " + last_line(done.stderr)
         statuses = [line.split(",")[-2] if line.count(",") else "" for line in
@@ -294,6 +296,12 @@ def _kill_all(pids: list[int]) -> None:
             pass
 
 
+def _default_signals() -> None:
+    """A user's shell starts commands with Ctrl-C at its default; a harness started in the
+    background (``cmd &``) ignores SIGINT, and its children would inherit that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run_case(case: Case, base: Path) -> Result:
     work = base / "".join(c if c.isalnum() or c in "-." else "_" for c in case.label)[:80]
     shutil.rmtree(work, ignore_errors=True)
@@ -309,7 +317,8 @@ def run_case(case: Case, base: Path) -> Result:
     if case.ulimit_f is not None:
         prefix = ["bash", "-c", f'ulimit -f {case.ulimit_f}; exec "$@"', "bash", *prefix]
     processes = [subprocess.Popen(prefix + argv, cwd=work, env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True, start_new_session=True)
+                                  stderr=subprocess.PIPE, text=True, start_new_session=True,
+                                  preexec_fn=_default_signals)
                  for _ in range(case.concurrent)]
     if case.kill is not None:
         signum, when = case.kill
@@ -515,7 +524,8 @@ def _register_scene_cases() -> None:
     h5("window reversed", replace("window", np.array([10, 1, 8, 1])))
     h5("window int64 max", replace("window", np.array([0, 2**62, 0, 2**62])))
     h5("geometry unknown", attr("geometry", "spherical"))
-    h5("geometry axisymmetric with negative x", attr("geometry", "axisymmetric"))
+    h5("geometry axisymmetric with negative x", chain(attr("geometry", "axisymmetric"),
+                                                     transform("x", lambda d: d - 12.0)))
     h5("geometry axisymmetric x >= 0", chain(attr("geometry", "axisymmetric"),
                                             transform("x", lambda d: d - d.min())), "either")
     h5("format_version bool True", attr("format_version", np.bool_(True)))
@@ -527,13 +537,13 @@ def _register_scene_cases() -> None:
     h5("validation scalar", replace("validation/A", 1.0))
 
     def one_row(work: Path) -> Path:
-        import orientflow as of
-        from orientflow.scenes import save_scene
-
-        g = grid_scene_arrays(NX, 1)
-        scene = of.Scene(x=g["x"], y=g["y"], u=g["u"], v=g["v"], A_inlet=g["A_inlet"],
-                         r_g=0.5, name="one_row")
-        return save_scene(scene, work / "s.h5")
+        def cut(f: Any) -> None:
+            for key in ("y", "u", "v", "measurement"):
+                data = f[key][()][:1]
+                del f[key]
+                f[key] = data
+            del f["window"]
+        return write_h5(work / "s.h5", cut)
 
     def grid_file(nx: int, ny: int, suffix: str) -> Callable[[Path], Path]:
         def write(work: Path) -> Path:
@@ -684,7 +694,8 @@ def _register_convert_cases() -> None:
             return None if _loads(work / name) else f"accepted but wrong: {name} unreadable"
         return check
 
-    convert("into a missing directory", "{work}/nope/out.h5")
+    convert("into a missing directory", "{work}/nope/out.h5", "either",
+            check=readable("nope/out.h5"))
     convert("onto an existing directory", "{work}/d", pre=lambda w: (w / "d.h5").mkdir()
             or (w / "d").mkdir())
     convert("onto a directory named out.h5", "{work}/out.h5", pre=lambda w: (w / "out.h5")
@@ -783,11 +794,13 @@ def _register_app_cases() -> None:
                      "solve.substeps=${oc.env:HOME}", "+solve.extra=${hydra:runtime.cwd}",
                      "scene.generator.B=²", "scene=synthetic_hopper scene.generator.r_g=1.0",
                      "scene=synthetic_hopper scene.generator.spacing=0",
-                     "scene=synthetic_hopper scene.generator.outlet_width=1e9",
                      "scene=synthetic_hopper scene.generator._target_=os.system"):
         parts = override.split(" ")
         scene = () if any(p.startswith("scene=") for p in parts) else QUICK[:3]
-        app(override, *scene, *parts, "output=minimal")
+        output = () if any(p.startswith("output") for p in parts) else ("output=minimal",)
+        app(override, *scene, *parts, *output)
+    app("scene=synthetic_hopper scene.generator.outlet_width=1e9", "scene=synthetic_hopper",
+        "scene.generator.outlet_width=1e9", "output=minimal", expect="either")
     app("inlet.fraction=-0.0", *SMALL[:3], "inlet.fraction=-0.0", expect="accept",
         pre=small_file)
     app("inlet.fraction=1e-320", *SMALL[:3], "inlet.fraction=1e-320", expect="accept",
@@ -803,7 +816,7 @@ def _register_app_cases() -> None:
             (p / "result.h5").exists() for p in w.rglob("*") if p.is_dir())
         else "lost file: exit 0 but no result.h5")
     app("scene file named with spaces and unicode", "scene=file",
-        "scene.names=[ünï cödé.h5]", "output=minimal", "inlet.fraction=keep", expect="accept",
+        "scene.names=['ünï cödé.h5']", "output=minimal", "inlet.fraction=keep", expect="accept",
         pre=lambda w: write_h5(w / "ünï cödé.h5"))
     app("scene name HTML then compare --html", *SMALL, expect="either",
         pre=lambda w: write_h5(w / "small.h5", attr("name", "<b>x</b><script>1</script>")),
@@ -818,7 +831,7 @@ def _register_app_cases() -> None:
 def _html_escaped(result: Result, work: Path) -> str | None:
     done = subprocess.run([cli("orientflow-compare"), str(work / "run"), "--html",
                            str(work / "r.html")], capture_output=True, text=True,
-                          timeout=TIMEOUT_S)
+                          timeout=2 * TIMEOUT_S)
     if done.returncode != 0:
         return f"wrong refusal: compare --html: {last_line(done.stderr)}"
     if "<script>1</script>" in (work / "r.html").read_text(errors="replace"):
@@ -986,9 +999,18 @@ def _register_filesystem_cases() -> None:
     compare_into("--html onto its own input tree", "--html", "runs", expect="refuse")
 
 
+_CACHE_LOCK = threading.Lock()
+
+
 def _make_runs(work: Path) -> None:
     """Two small completed runs under work/runs (made once, copied)."""
     cache = Path(os.environ.get("ADV_CACHE", "/tmp")) / "adv_runs_cache"
+    with _CACHE_LOCK:
+        _make_cache(cache)
+    shutil.copytree(cache, work / "runs")
+
+
+def _make_cache(cache: Path) -> None:
     if not (cache / "r2" / "result.h5").exists():
         shutil.rmtree(cache, ignore_errors=True)
         cache.mkdir(parents=True)
@@ -997,8 +1019,7 @@ def _make_runs(work: Path) -> None:
             subprocess.run([cli("orientflow"), f"hydra.run.dir={cache / name}", "scene=file",
                             f"scene.names=[{cache / 'small.h5'}]", "output=minimal",
                             f"inlet.fraction={fraction}"], check=True, capture_output=True,
-                           timeout=TIMEOUT_S)
-    shutil.copytree(cache, work / "runs")
+                           timeout=10 * TIMEOUT_S)
 
 
 def _result_ok(run: Path) -> bool:

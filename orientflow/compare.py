@@ -120,10 +120,10 @@ def _read_yaml(path: Path) -> Any:
     import yaml
 
     try:
-        with open(path) as handle:
+        with open(path, encoding="utf-8") as handle:
             return yaml.safe_load(handle)
-    except (OSError, yaml.YAMLError):
-        return None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError):
+        return None  # a damaged side file costs its own columns, never the table
 
 
 def _hydra_choices(run: Path) -> dict[str, str]:
@@ -691,6 +691,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _check_output(path: str | None) -> None:
+    """Refuse a table or figure path that would overwrite a result or any HDF5 file (e.g.
+    ``--csv runs/r1/result.h5``: a slip of the tab key must not destroy a run)."""
+    if path is None:
+        return
+    target = Path(path)
+    if target.name == RESULT_NAME or (target.is_file() and target.open("rb").read(8)
+                                      == HDF5_SIGNATURE):
+        raise ValueError(f"output {path!r} is a result or HDF5 file; refusing to overwrite "
+                         "it with a table or figure")
+
+
 @command("orientflow-compare")
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point; returns the exit status (0, or 2 for bad arguments)."""
@@ -708,6 +723,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         plots = [_plot_spec(text) for text in args.plot]
+        for output in (args.csv, args.markdown, args.html, args.figure,
+                       *(path for _, _, path in plots)):
+            _check_output(output)
         rows = collect(args.paths)
         rows = filter_rows(rows, args.filter)
         if args.status:

@@ -383,3 +383,59 @@ def test_a_result_that_is_not_a_regular_file_is_unreadable_at_once(tmp_path):
     (row,) = compare.rows_of_run(run)
     assert row["status"] == "unreadable" and "not a regular file" in row["error"]
     assert time.monotonic() - started < 5.0
+
+
+def test_compare_never_writes_a_table_over_a_result(tmp_path, capsys):
+    from orientflow import compare
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "result.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 64)
+    (tmp_path / "scene.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 64)
+    for option, target in (("--csv", run / "result.h5"), ("--markdown", tmp_path / "scene.h5"),
+                           ("--html", tmp_path / "other" / "result.h5")):
+        assert compare.main([str(tmp_path), option, str(target)]) == 2
+        assert "refusing to overwrite" in capsys.readouterr().err
+    assert (run / "result.h5").read_bytes().startswith(b"\x89HDF")
+    assert (tmp_path / "scene.h5").read_bytes().startswith(b"\x89HDF")
+
+
+def test_a_damaged_hydra_file_costs_its_own_columns_not_the_table(tmp_path):
+    from orientflow import compare
+
+    for name, data in (("a", b"\xc7\xff garbage"), ("b", b"[" * 100_000)):
+        (tmp_path / name / ".hydra").mkdir(parents=True)
+        for file in ("overrides.yaml", "hydra.yaml", "config.yaml"):
+            (tmp_path / name / ".hydra" / file).write_bytes(data)
+    rows = compare.collect([tmp_path])
+    assert [row["status"] for row in rows] == ["incomplete", "incomplete"]
+
+
+class _MisbehavingLaw(of.Nadler):
+    """A plugin law (defined outside orientflow) whose output is set by ``mode``."""
+
+    mode = "shape"
+
+    def compute(self, x):
+        lam, psi = super().compute(x)
+        if self.mode == "raise":
+            raise ValueError("my law broke")
+        return {"shape": (np.zeros(7), np.zeros(3)), "none": None,
+                "complex": (lam + 1j, psi), "text": ("lam", "psi")}[self.mode]
+
+
+@pytest.mark.parametrize("mode, message", [
+    ("shape", r"returned lam of shape \(7,\), which does not broadcast"),
+    ("none", r"must return \(lam, psi\), got NoneType"),
+    ("complex", r"returned lam of dtype complex128; it must be real"),
+    ("text", r"returned lam of dtype <U3"),
+    ("raise", r"failed: ValueError: my law broke")])
+def test_a_misbehaving_plugin_law_fails_in_one_sentence_naming_it(mode, message, monkeypatch):
+    from orientflow.errors import SolverError
+
+    monkeypatch.setattr(_MisbehavingLaw, "mode", mode)
+    law = _MisbehavingLaw()
+    law.inputs = ("r_g", "A")
+    scene = of.kinematic_hopper(nx=8, ny=10, window=None)
+    with pytest.raises(SolverError, match=rf"law _MisbehavingLaw (\(a plugin\) )?{message}"):
+        of.solve(scene, law, exact_gradient=True, on_failure="mask")

@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from orientflow.errors import ConfigError
+from orientflow.errors import ConfigError, OrientflowError, SolverError
 from orientflow.laws.inputs import (
     FLOW_INPUTS,
     ORIENTATION_INPUTS,
@@ -180,7 +180,16 @@ class Law(ABC):
                  ) -> tuple[np.ndarray, np.ndarray]:
         if self._plugin:  # a law from outside orientflow may hang (orientflow.lifetime)
             with time_limit(law_time_limit_s(), f"law {self.name}"):
-                return self._call(r_g, A, flow)
+                try:
+                    values = self._call(r_g, A, flow)
+                except (OrientflowError, KeyboardInterrupt):
+                    raise
+                except Exception as error:  # the plugin's bug: name the law, keep the cause
+                    raise SolverError(f"law {self.name} (a plugin) failed: "
+                                      f"{type(error).__name__}: {error}") from error
+            # No tensors and no kinematics: a law of r_g alone, whose values are one number.
+            shape = (np.shape(A)[:-2] if A is not None else () if flow is None else None)
+            return _checked_output(self.name, values, shape)
         return self._call(r_g, A, flow)
 
     def _call(self, r_g: float, A: np.ndarray | None, flow: FlowRow | None
@@ -232,3 +241,29 @@ def eq320_excess(lam: np.ndarray, psi: np.ndarray, r_g: float) -> np.ndarray:
     if r_g != 0:
         excess = excess + np.maximum(-signed, 0.0)
     return np.asarray(excess)
+
+
+def _checked_output(name: str, values: Any, shape: tuple[int, ...] | None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """A plugin law's ``(lam, psi)``: two real arrays that broadcast to the nodes' ``shape``
+    (None: not known, as in a call without tensors); a wrong shape or a complex value would
+    otherwise fail deep in a scheme, or be cast."""
+    if not (isinstance(values, (tuple, list)) and len(values) == 2):
+        raise SolverError(f"law {name} (a plugin) must return (lam, psi), got "
+                          f"{type(values).__name__}")
+    arrays = []
+    for label, value in zip(("lam", "psi"), values, strict=True):
+        array = np.asarray(value)
+        if array.dtype.kind not in "fiu":
+            raise SolverError(f"law {name} (a plugin) returned {label} of dtype {array.dtype}; "
+                              "it must be real numbers")
+        try:
+            fits = (shape is None or (array.size == 1 if shape == () else
+                                      np.broadcast_shapes(array.shape, shape) == shape))
+        except ValueError:
+            fits = False
+        if not fits:
+            raise SolverError(f"law {name} (a plugin) returned {label} of shape "
+                              f"{array.shape}, which does not broadcast to the nodes' {shape}")
+        arrays.append(array)
+    return arrays[0], arrays[1]

@@ -296,8 +296,9 @@ def read_mapping(mapping: dict[str, str] | str | os.PathLike | None) -> dict[str
         path = Path(mapping)
         try:
             table = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as error:
-            raise SceneError(f"mapping file {str(path)!r} cannot be read ({error})") from None
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+            raise SceneError(f"mapping file {str(path)!r} cannot be read as YAML text "
+                             f"({reason(error)})") from None
         if not isinstance(table, dict):
             raise SceneError(f"mapping file {str(path)!r} must hold a mapping of orientflow "
                              "names to variable names, e.g. 'Q11: q_xx'")
