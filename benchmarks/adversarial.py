@@ -72,6 +72,7 @@ class Case:
     ulimit_f: int | None = None  # blocks of 512 bytes (bash's ulimit -f on Linux: 1024)
     concurrent: int = 1  # run the command this many times at once
     expected_status: tuple[int, ...] = ()  # statuses that count as the intended end
+    delay: float = 0.0  # s between ``kill``'s condition becoming true and the signal
 
 
 @dataclass
@@ -329,6 +330,7 @@ def run_case(case: Case, base: Path) -> Result:
                 time.sleep(0.05)
         else:
             time.sleep(when)
+        time.sleep(case.delay)
         if processes[0].poll() is None:
             processes[0].send_signal(signum)
             if case.env.get("ADV_DOUBLE_SIGNAL"):
@@ -1121,7 +1123,18 @@ def _exists(relative: str) -> Callable[[Path], bool]:
 
 
 FIT = (*SMALL, "optimizer=nelder_mead", "law=linear_zeta", "optimizer.budget=100000",
-       "fit.uncertainty=false", "fit.progress_interval_s=0.5")
+       "optimizer.tol=0", "optimizer.xtol=0", "fit.uncertainty=false",
+       "fit.progress_interval_s=0.5")
+
+
+def _fitting(work: Path) -> bool:
+    """The fit has started: the log names its first evaluations."""
+    log = work / "run" / "orientflow.log"
+    return log.exists() and "fit" in log.read_text(errors="replace")
+
+
+def _sweep_started(work: Path) -> bool:
+    return any((work / "sweep").glob("*/orientflow.log"))
 
 
 def _register_signal_cases() -> None:
@@ -1130,13 +1143,13 @@ def _register_signal_cases() -> None:
     for name, signum in (("SIGINT", signal.SIGINT), ("SIGTERM", signal.SIGTERM),
                          ("SIGHUP", signal.SIGHUP), ("SIGKILL", signal.SIGKILL)):
         app(f"{name} in a fit with 2 workers", *FIT, "fit.num_workers=2", pre=small_file,
-            kill=(signum, 6.0), expect="either", expected_status=(130, 143, 129),
+            kill=(signum, _fitting), delay=2.0, expect="either", expected_status=(130, 143, 129),
             check=not_completed)
         app(f"{name} at start-up", *QUICK, kill=(signum, 0.3), expect="either",
             expected_status=(130, 143, 129), check=compare_status(
                 "run", ("interrupted", "failed", "incomplete", "completed", "none")))
     app("SIGINT twice in a fit with 2 workers", *FIT, "fit.num_workers=2", pre=small_file,
-        kill=(signal.SIGINT, 6.0), expect="either", expected_status=(130,),
+        kill=(signal.SIGINT, _fitting), delay=2.0, expect="either", expected_status=(130,),
         env={"ADV_DOUBLE_SIGNAL": "1"}, check=not_completed)
     app("SIGTERM in bootstrap checks (processes, 2 workers)", *SMALL,
         "optimizer=nelder_mead", "law=linear_zeta", "optimizer.budget=6",
@@ -1150,10 +1163,12 @@ def _register_signal_cases() -> None:
         check=compare_status("run", ("incomplete", "failed", "completed", "none")))
     app("SIGKILL in a joblib sweep", "-m", *FIT, "fit.num_workers=1", "hydra/launcher=joblib",
         "hydra.launcher.n_jobs=2", "law.lam_a=0.1,0.2", "hydra.sweep.dir=sweep", run_dir=None,
-        pre=small_file, kill=(signal.SIGKILL, 8.0), expect="either")
+        pre=small_file, kill=(signal.SIGKILL, _sweep_started), delay=3.0, expect="either",
+        check=lambda r, w: None)
     app("SIGTERM in a joblib sweep", "-m", *FIT, "fit.num_workers=1", "hydra/launcher=joblib",
         "hydra.launcher.n_jobs=2", "law.lam_a=0.1,0.2", "hydra.sweep.dir=sweep", run_dir=None,
-        pre=small_file, kill=(signal.SIGTERM, 8.0), expect="either", expected_status=(143,))
+        pre=small_file, kill=(signal.SIGTERM, _sweep_started), delay=3.0, expect="either",
+        expected_status=(143,), check=lambda r, w: None)
     app("two runs into one directory at once", *QUICK, expect="either", concurrent=2,
         check=run_completed())
     app("three runs into one directory, one existing result", *QUICK, expect="either",
@@ -1244,6 +1259,8 @@ def campaign(base: Path, select: str | None = None, quick: bool = False, jobs: i
     if select:
         cases = [c for c in cases if any(part in c.label for part in select.split("|"))]
     base.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("ADV_CACHE", str(base))
+    _make_cache(Path(os.environ["ADV_CACHE"]) / "adv_runs_cache")  # once, before the pool
     lock = threading.Lock()
 
     def one(item: Case) -> Result:

@@ -439,3 +439,37 @@ def test_a_misbehaving_plugin_law_fails_in_one_sentence_naming_it(mode, message,
     scene = of.kinematic_hopper(nx=8, ny=10, window=None)
     with pytest.raises(SolverError, match=rf"law _MisbehavingLaw (\(a plugin\) )?{message}"):
         of.solve(scene, law, exact_gradient=True, on_failure="mask")
+
+
+@pytest.mark.parametrize("frames, message", [
+    (np.zeros((0, 0, 0)), r"non-empty \(frames, rows, cols\) array of numbers"),
+    (np.full((3, 96, 96), np.nan), r"hold 27648 NaN or infinite pixel"),
+    (np.ones((3, 96, 96)), r"constant"),
+    (np.random.default_rng(0).random((3, 96, 96)), r"3 x 3 patches of 64 px"),
+    (np.random.default_rng(0).random((3, 300, 96)), r"holds 8 x 2 first-pass PIV windows")])
+def test_a_stack_orientflow_cannot_measure_is_refused_before_any_work(frames, message):
+    from orientflow.imaging.measure import measure
+    from orientflow.imaging.stack import ImagingError
+
+    with pytest.raises(ImagingError, match=message):
+        measure(frames, pixel_size_mm=0.1, fps_hz=100.0, grain="rice",
+                settings=None if "PIV" not in message else _small_patches())
+
+
+def _small_patches():
+    from orientflow.imaging.measure import MeasureSettings
+
+    return MeasureSettings(patch_px=16, step_px=8)
+
+
+class _UnbuildableLaw(of.Nadler):
+    def __init__(self, **values):
+        raise RuntimeError("cannot build")
+
+
+def test_a_plugin_law_that_cannot_be_built_is_one_sentence():
+    from omegaconf import OmegaConf
+
+    with pytest.raises(ConfigError, match=r"\(a plugin\) failed to build: RuntimeError: "
+                                          r"cannot build"):
+        build.build_law(OmegaConf.create({"_target_": f"{__name__}._UnbuildableLaw"}))

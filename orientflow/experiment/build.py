@@ -111,6 +111,11 @@ def _call_target(node: DictConfig, group: str, base: type, example: str, *,
         # The constructor refused one of the values it was given (they were bound to its
         # signature above): the user's input, told in one line with the constructor's reason.
         raise ConfigError(f"{group} {target}: {error}") from None
+    except Exception as error:
+        if getattr(built_by, "__module__", "").startswith("orientflow."):
+            raise  # orientflow's own constructor: a bug, shown with its traceback
+        raise ConfigError(f"{group} {target} (a plugin) failed to build: "
+                          f"{type(error).__name__}: {error}") from error
     if not isinstance(built, base):  # a factory that lied about its return type
         raise ConfigError(f"{group}._target_ {target} returned a {type(built).__name__}, "
                           f"not a {kind}")

@@ -142,6 +142,9 @@ def tool_versions() -> dict[str, str]:
     return versions
 
 
+MIN_PATCHES = 4  # patch rows and columns a measurement needs (cubic splines: more than 3)
+
+
 def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: str,
             flat: np.ndarray | None = None, dark: np.ndarray | None = None,
             roi: tuple[int, int, int, int] | None = None, wall_mask: np.ndarray | None = None,
@@ -180,6 +183,17 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
                            f"and {fps_hz} Hz")
     frames = np.asarray(frames)
     shape = frames.shape[1:]
+    # Before any arithmetic: empty, non-finite or featureless stacks fail deep in the
+    # spectral and PIV steps otherwise (a reduction of nothing, an unpacking of no peak).
+    if frames.ndim != 3 or frames.size == 0 or frames.dtype.kind not in "fiu":
+        raise ImagingError(f"the radiographs must be a non-empty (frames, rows, cols) array of "
+                           f"numbers, got shape {frames.shape} of {frames.dtype}")
+    if not np.isfinite(frames).all():
+        raise ImagingError(f"the radiographs hold {int((~np.isfinite(frames)).sum())} NaN or "
+                           "infinite pixel(s)")
+    if float(np.ptp(frames)) == 0.0:
+        raise ImagingError("the radiographs are constant (every pixel the same value): "
+                           "nothing to measure")
     for label, image in (("flat", flat), ("dark", dark), ("wall mask", wall_mask)):
         if image is not None and np.shape(image) != shape:
             raise ImagingError(f"the {label} is {np.shape(image)} but the radiographs are "
@@ -191,6 +205,20 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     clock = time.process_time()
     absorbed = attenuation(frames, flat, dark)
     grid = PatchGrid.covering(shape, settings.patch_px, settings.step_px, roi)
+    if min(grid.n_rows, grid.n_cols) < MIN_PATCHES:  # the velocimetry's splines need 4
+        raise ImagingError(f"the region holds {grid.n_rows} x {grid.n_cols} patches of "
+                           f"{settings.patch_px} px (step {settings.step_px}); at least "
+                           f"{MIN_PATCHES} x {MIN_PATCHES} are needed: use a smaller --patch "
+                           "or --step, or a larger region")
+    r0, r1, c0, c1 = roi if roi is not None else (0, shape[0], 0, shape[1])
+    first = settings.piv.windows[0]
+    stride = max(first - int(round(settings.piv.overlap * first)), 1)
+    vectors = [(extent - first) // stride + 1 for extent in (r1 - r0, c1 - c0)]
+    if min(vectors) < MIN_PATCHES:
+        raise ImagingError(f"the region of {r1 - r0} x {c1 - c0} px holds {vectors[0]} x "
+                           f"{vectors[1]} first-pass PIV windows of {first} px; at least "
+                           f"{MIN_PATCHES} x {MIN_PATCHES} are needed: use smaller --windows "
+                           "or a larger region")
     Q11_frames, Q12_frames = spectral_q(absorbed, grid, k_min_cycles=settings.k_min_cycles)
     orientation = FrameAverage.of(Q11_frames, Q12_frames)
     Q11, Q12 = (calibration.apply(orientation) if calibration is not None
