@@ -443,8 +443,8 @@ def test_a_misbehaving_plugin_law_fails_in_one_sentence_naming_it(mode, message,
 
 @pytest.mark.parametrize("frames, message", [
     (np.zeros((0, 0, 0)), r"non-empty \(frames, rows, cols\) array of numbers"),
-    (np.full((3, 96, 96), np.nan), r"hold 27648 NaN or infinite pixel"),
-    (np.ones((3, 96, 96)), r"constant"),
+    (np.full((3, 300, 300), np.nan), r"hold 270000 NaN or infinite pixel"),
+    (np.ones((3, 300, 300)), r"constant"),
     (np.random.default_rng(0).random((3, 96, 96)), r"3 x 3 patches of 64 px"),
     (np.random.default_rng(0).random((3, 300, 96)), r"holds 8 x 2 first-pass PIV windows")])
 def test_a_stack_orientflow_cannot_measure_is_refused_before_any_work(frames, message):
@@ -453,7 +453,7 @@ def test_a_stack_orientflow_cannot_measure_is_refused_before_any_work(frames, me
 
     with pytest.raises(ImagingError, match=message):
         measure(frames, pixel_size_mm=0.1, fps_hz=100.0, grain="rice",
-                settings=None if "PIV" not in message else _small_patches())
+                settings=_small_patches() if frames.shape[1] == 300 else None)
 
 
 def _small_patches():

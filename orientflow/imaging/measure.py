@@ -188,12 +188,6 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     if frames.ndim != 3 or frames.size == 0 or frames.dtype.kind not in "fiu":
         raise ImagingError(f"the radiographs must be a non-empty (frames, rows, cols) array of "
                            f"numbers, got shape {frames.shape} of {frames.dtype}")
-    if not np.isfinite(frames).all():
-        raise ImagingError(f"the radiographs hold {int((~np.isfinite(frames)).sum())} NaN or "
-                           "infinite pixel(s)")
-    if float(np.ptp(frames)) == 0.0:
-        raise ImagingError("the radiographs are constant (every pixel the same value): "
-                           "nothing to measure")
     for label, image in (("flat", flat), ("dark", dark), ("wall mask", wall_mask)):
         if image is not None and np.shape(image) != shape:
             raise ImagingError(f"the {label} is {np.shape(image)} but the radiographs are "
@@ -219,6 +213,12 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
                            f"{vectors[1]} first-pass PIV windows of {first} px; at least "
                            f"{MIN_PATCHES} x {MIN_PATCHES} are needed: use smaller --windows "
                            "or a larger region")
+    if not np.isfinite(frames).all():
+        raise ImagingError(f"the radiographs hold {int((~np.isfinite(frames)).sum())} NaN or "
+                           "infinite pixel(s)")
+    if float(np.ptp(frames)) == 0.0:
+        raise ImagingError("the radiographs are constant (every pixel the same value): "
+                           "nothing to measure")
     Q11_frames, Q12_frames = spectral_q(absorbed, grid, k_min_cycles=settings.k_min_cycles)
     orientation = FrameAverage.of(Q11_frames, Q12_frames)
     Q11, Q12 = (calibration.apply(orientation) if calibration is not None
