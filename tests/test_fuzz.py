@@ -420,6 +420,8 @@ class _MisbehavingLaw(of.Nadler):
         lam, psi = super().compute(x)
         if self.mode == "raise":
             raise ValueError("my law broke")
+        if self.mode == "exit":
+            sys.exit(3)
         return {"shape": (np.zeros(7), np.zeros(3)), "none": None,
                 "complex": (lam + 1j, psi), "text": ("lam", "psi")}[self.mode]
 
@@ -429,7 +431,7 @@ class _MisbehavingLaw(of.Nadler):
     ("none", r"must return \(lam, psi\), got NoneType"),
     ("complex", r"returned lam of dtype complex128; it must be real"),
     ("text", r"returned lam of dtype <U3"),
-    ("raise", r"failed: ValueError: my law broke")])
+    ("raise", r"failed: ValueError: my law broke"), ("exit", r"failed: SystemExit: 3")])
 def test_a_misbehaving_plugin_law_fails_in_one_sentence_naming_it(mode, message, monkeypatch):
     from orientflow.errors import SolverError
 

@@ -184,7 +184,7 @@ class Law(ABC):
                     values = self._call(r_g, A, flow)
                 except (OrientflowError, KeyboardInterrupt):
                     raise
-                except Exception as error:  # the plugin's bug: name the law, keep the cause
+                except (Exception, SystemExit) as error:  # the plugin's bug: name the law
                     raise SolverError(f"law {self.name} (a plugin) failed: "
                                       f"{type(error).__name__}: {error}") from error
             # No tensors and no kinematics: a law of r_g alone, whose values are one number.
