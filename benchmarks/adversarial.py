@@ -20,7 +20,7 @@ laws that misbehave, file-system faults, signals, concurrent runs, ``orientflow-
 damaged runs, ``orientflow-measure``.
 
     nice .venv/bin/python benchmarks/adversarial.py            # every case, ~10 min
-    nice .venv/bin/python benchmarks/adversarial.py --quick    # a handful, < 1 min
+    nice .venv/bin/python benchmarks/adversarial.py --quick    # 4 cases, ~10 s of CPU
     nice .venv/bin/python benchmarks/adversarial.py -k compare # cases whose label matches
 """
 
@@ -1247,8 +1247,7 @@ def all_cases() -> list[Case]:
     return CASES
 
 
-QUICK_LABELS = ("h5 y decreasing", "npz x 0-d", "convert --r-g inf", "app solve.v_min=-1",
-                "compare result.h5 a FIFO")
+QUICK_LABELS = ("h5 y decreasing", "npz x 0-d", "convert --r-g inf", "app solve.v_min=-1")
 
 
 def campaign(base: Path, select: str | None = None, quick: bool = False, jobs: int = 2
@@ -1260,7 +1259,8 @@ def campaign(base: Path, select: str | None = None, quick: bool = False, jobs: i
         cases = [c for c in cases if any(part in c.label for part in select.split("|"))]
     base.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("ADV_CACHE", str(base))
-    _make_cache(Path(os.environ["ADV_CACHE"]) / "adv_runs_cache")  # once, before the pool
+    if any(c.group == "compare" for c in cases):  # once, before the pool
+        _make_cache(Path(os.environ["ADV_CACHE"]) / "adv_runs_cache")
     lock = threading.Lock()
 
     def one(item: Case) -> Result:
@@ -1304,7 +1304,9 @@ def main() -> None:
         return
     import tempfile
 
-    base = Path(args.dir) if args.dir else Path(tempfile.mkdtemp(prefix="orientflow-adv-"))
+    out = os.environ.get("ORIENTFLOW_BENCHMARK_OUT")  # the smoke test's temporary folder
+    base = (Path(args.dir) if args.dir else Path(out) / "adversarial" if out
+            else Path(tempfile.mkdtemp(prefix="orientflow-adv-")))
     os.environ.setdefault("ADV_CACHE", str(base))
     results = campaign(base, args.select, args.quick, args.jobs)
     print()

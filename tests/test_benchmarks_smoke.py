@@ -30,7 +30,8 @@ EXTRA = {"work_precision.py": ["--out", "{tmp}/wp"], "stress_matrix.py": ["--out
 SMOKE_FLAG = {"axisymmetric.py": "smoke"}
 # Quick runs of more than about 1.5 s of CPU (measured, docs/testing.md): marked slow, so only
 # `bash tasks.sh test` runs them.
-SLOW = {"axisymmetric.py", "core_speed.py", "first_result.py", "fit_recovery.py", "fit_speed.py",
+SLOW = {"adversarial.py", "axisymmetric.py", "core_speed.py", "first_result.py",
+        "fit_recovery.py", "fit_speed.py",
         "fit_uncertainty.py", "fuzz_inputs.py", "imaging_end_to_end.py", "imaging_synthetic.py",
         "law_curves.py", "law_speed.py",
         "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
