@@ -10,6 +10,10 @@ and interfaces (``orientflow.app``, ``compare``, ``artifacts``, ``figures``, ``r
 the interfaces imports it.
 """
 
+# First, before the heavy imports: in a console command, Ctrl-C while importing is one line.
+from orientflow import lifetime as _lifetime  # noqa: F401
+
+# isort: split
 from orientflow.homogeneous import homogeneous, homogeneous_linearised, homogeneous_steady_state
 from orientflow.laws import Law, LinearZeta, Nadler
 from orientflow.scenes import Scene, SceneError, kinematic_hopper, load_scene, save_scene

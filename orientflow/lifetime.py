@@ -82,6 +82,26 @@ def init_worker(parent_pid: int) -> None:
 Main = TypeVar("Main", bound=Callable[..., Any])
 
 
+COMMANDS = ("orientflow", "orientflow-compare", "orientflow-scenes", "orientflow-law",
+            "orientflow-measure")
+
+
+def _interrupted_while_importing(signum: int, frame: object) -> None:
+    name = os.path.basename(sys.argv[0]) if sys.argv else "orientflow"
+    print(f"{name}: interrupted by the user (Ctrl-C)", file=sys.stderr)
+    raise SystemExit(EXIT_INTERRUPTED)
+
+
+def quiet_interrupt_while_importing() -> None:
+    """In a console command, make Ctrl-C during the package's imports (numpy, scipy, Hydra:
+    up to a second or more on a loaded machine) end like Ctrl-C later, in one line and exit
+    130, instead of Python's traceback from inside an import.  :func:`command` restores
+    Python's handler when ``main`` starts.  Does nothing for a library user's imports."""
+    if (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+        signal.signal(signal.SIGINT, _interrupted_while_importing)
+
+
 def command(name: str) -> Callable[[Main], Main]:
     """Decorate a console command's ``main``: Ctrl-C prints ``"<name>: interrupted by the
     user (Ctrl-C)"`` and exits 130; a closed stdout (a pipe whose reader stopped) exits 1
@@ -89,6 +109,8 @@ def command(name: str) -> Callable[[Main], Main]:
     def decorate(main: Main) -> Main:
         @functools.wraps(main)
         def wrapper(*args: Any, **kwargs: Any) -> Any:
+            if signal.getsignal(signal.SIGINT) is _interrupted_while_importing:
+                signal.signal(signal.SIGINT, signal.default_int_handler)
             try:
                 result = main(*args, **kwargs)
                 sys.stdout.flush()  # a broken pipe shows here, not at interpreter exit
@@ -152,3 +174,6 @@ def time_limit(seconds: float, what: str) -> Iterator[None]:
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+
+
+quiet_interrupt_while_importing()  # orientflow/__init__.py imports this module first

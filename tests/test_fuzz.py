@@ -475,3 +475,23 @@ def test_a_plugin_law_that_cannot_be_built_is_one_sentence():
     with pytest.raises(ConfigError, match=r"\(a plugin\) failed to build: RuntimeError: "
                                           r"cannot build"):
         build.build_law(OmegaConf.create({"_target_": f"{__name__}._UnbuildableLaw"}))
+
+
+def test_ctrl_c_while_a_command_imports_ends_in_one_line(monkeypatch, capsys):
+    import signal
+
+    from orientflow import lifetime
+
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/orientflow-scenes", "list"])
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        lifetime.quiet_interrupt_while_importing()
+        handler = signal.getsignal(signal.SIGINT)
+        with pytest.raises(SystemExit) as exited:
+            handler(signal.SIGINT, None)
+        assert exited.value.code == 130
+        assert capsys.readouterr().err == "orientflow-scenes: interrupted by the user (Ctrl-C)\n"
+        lifetime.command("x")(lambda: 0)()  # main starts: Python's handler is back
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
