@@ -17,6 +17,10 @@ velocity-gradient estimators.
 import importlib
 from typing import TYPE_CHECKING, Any
 
+# First, before the heavy imports: in a console command, Ctrl-C while importing is one line.
+from orientflow import lifetime as _lifetime  # noqa: F401
+
+# isort: split
 from orientflow.gradients import (
     Auto,
     FiniteDifference,

@@ -304,3 +304,194 @@ def test_convert_refuses_its_source_and_foreign_suffixes(tmp_path, capsys):
     assert not (tmp_path / "out.npz").exists() and not (tmp_path / "out.mat").exists()
     assert listing.main(["convert", str(npz), str(tmp_path / "out.h5"), *options]) == 0
     assert of.load_scene(tmp_path / "out.h5").name == "keep"
+
+
+# -- classes found by the adversarial pass of issue 24 (benchmarks/adversarial.py) ----------
+def _adversarial_module():
+    spec = importlib.util.spec_from_file_location("adversarial",
+                                                  ROOT / "benchmarks" / "adversarial.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["adversarial"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_an_enumeration_is_refused_where_numbers_are_meant(tmp_path):
+    import h5py
+
+    from orientflow.errors import SceneError
+
+    adversarial = _adversarial_module()
+    labels = h5py.enum_dtype({"LOW": 0, "HIGH": 1}, basetype="i1")
+    path = adversarial.write_h5(tmp_path / "s.h5", adversarial.replace(
+        "u", np.zeros((adversarial.NY, adversarial.NX), "i1"), dtype=labels))
+    with pytest.raises(SceneError, match=r"'/u' is an enumeration of the labels "
+                                         r"(HIGH, LOW|LOW, HIGH), not numbers"):
+        of.load_scene(path)
+
+
+def test_an_unused_lift_option_out_of_range_is_still_refused():
+    from orientflow.errors import SceneError
+
+    adversarial = _adversarial_module()
+    for option in ("lift_fraction", "out_of_plane"):  # unused: A_inlet is given
+        with pytest.raises(SceneError, match=rf"{option} must be a number in \[0, 1\], got 2"):
+            _scene_with(adversarial, option, 2)
+
+
+def _scene_with(adversarial, option, value):
+    from orientflow.scenes.importers import from_arrays
+
+    a = adversarial.base_arrays()
+    return from_arrays(a["x"], a["y"], a["u"], a["v"], a["Q11"], a["Q12"], r_g=0.6,
+                       convention="long_axis", A_inlet=a["A_inlet"], **{option: value})
+
+
+def test_a_speed_out_of_range_names_the_component_that_holds_it():
+    from orientflow.errors import SceneError
+
+    adversarial = _adversarial_module()
+    a = adversarial.base_arrays()
+    u = a["u"].copy()
+    u[5, 4] = 1e200
+    with pytest.raises(SceneError, match=r"'u'|u has a largest speed"):
+        of.Scene(x=a["x"], y=a["y"], u=u, v=a["v"], A_inlet=a["A_inlet"], r_g=0.6)
+
+
+@pytest.mark.parametrize("overrides", [
+    "scheme=implicit scheme.tol=-1", "scheme=implicit scheme.max_iterations=0",
+    "scheme=implicit_fsolve scheme.tol=0", "checks.seed=-1"])
+def test_settings_that_would_fail_every_step_or_a_later_check_are_refused(overrides, tmp_path):
+    from orientflow.app import RunFailed, compose_config, run
+
+    with pytest.raises((ConfigError, RunFailed), match=r"tol must be|max_iterations must be|"
+                                                       r"checks.seed must be"):
+        cfg, choices = compose_config(["scene=synthetic_hopper", "scene.generator.nx=8",
+                                       "scene.generator.ny=10", *overrides.split()])
+        run(cfg, tmp_path / "run", choices)
+
+
+def test_a_result_that_is_not_a_regular_file_is_unreadable_at_once(tmp_path):
+    import time
+
+    from orientflow import compare
+
+    run = tmp_path / "run"
+    run.mkdir()
+    os.mkfifo(run / "result.h5")  # opening a FIFO for reading waits for a writer for ever
+    started = time.monotonic()
+    (row,) = compare.rows_of_run(run)
+    assert row["status"] == "unreadable" and "not a regular file" in row["error"]
+    assert time.monotonic() - started < 5.0
+
+
+def test_compare_never_writes_a_table_over_a_result(tmp_path, capsys):
+    from orientflow import compare
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "result.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 64)
+    (tmp_path / "scene.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 64)
+    for option, target in (("--csv", run / "result.h5"), ("--markdown", tmp_path / "scene.h5"),
+                           ("--html", tmp_path / "other" / "result.h5")):
+        assert compare.main([str(tmp_path), option, str(target)]) == 2
+        assert "refusing to overwrite" in capsys.readouterr().err
+    assert (run / "result.h5").read_bytes().startswith(b"\x89HDF")
+    assert (tmp_path / "scene.h5").read_bytes().startswith(b"\x89HDF")
+
+
+def test_a_damaged_hydra_file_costs_its_own_columns_not_the_table(tmp_path):
+    from orientflow import compare
+
+    for name, data in (("a", b"\xc7\xff garbage"), ("b", b"[" * 100_000)):
+        (tmp_path / name / ".hydra").mkdir(parents=True)
+        for file in ("overrides.yaml", "hydra.yaml", "config.yaml"):
+            (tmp_path / name / ".hydra" / file).write_bytes(data)
+    rows = compare.collect([tmp_path])
+    assert [row["status"] for row in rows] == ["incomplete", "incomplete"]
+
+
+class _MisbehavingLaw(of.Nadler):
+    """A plugin law (defined outside orientflow) whose output is set by ``mode``."""
+
+    mode = "shape"
+
+    def compute(self, x):
+        lam, psi = super().compute(x)
+        if self.mode == "raise":
+            raise ValueError("my law broke")
+        if self.mode == "exit":
+            sys.exit(3)
+        return {"shape": (np.zeros(7), np.zeros(3)), "none": None,
+                "complex": (lam + 1j, psi), "text": ("lam", "psi")}[self.mode]
+
+
+@pytest.mark.parametrize("mode, message", [
+    ("shape", r"returned lam of shape \(7,\), which does not broadcast"),
+    ("none", r"must return \(lam, psi\), got NoneType"),
+    ("complex", r"returned lam of dtype complex128; it must be real"),
+    ("text", r"returned lam of dtype <U3"),
+    ("raise", r"failed: ValueError: my law broke"), ("exit", r"failed: SystemExit: 3")])
+def test_a_misbehaving_plugin_law_fails_in_one_sentence_naming_it(mode, message, monkeypatch):
+    from orientflow.errors import SolverError
+
+    monkeypatch.setattr(_MisbehavingLaw, "mode", mode)
+    law = _MisbehavingLaw()
+    law.inputs = ("r_g", "A")
+    scene = of.kinematic_hopper(nx=8, ny=10, window=None)
+    with pytest.raises(SolverError, match=rf"law _MisbehavingLaw (\(a plugin\) )?{message}"):
+        of.solve(scene, law, exact_gradient=True, on_failure="mask")
+
+
+@pytest.mark.parametrize("frames, message", [
+    (np.zeros((0, 0, 0)), r"non-empty \(frames, rows, cols\) array of numbers"),
+    (np.full((3, 300, 300), np.nan), r"hold 270000 NaN or infinite pixel"),
+    (np.ones((3, 300, 300)), r"constant"),
+    (np.random.default_rng(0).random((3, 96, 96)), r"3 x 3 patches of 64 px"),
+    (np.random.default_rng(0).random((3, 300, 96)), r"holds 8 x 2 first-pass PIV windows")])
+def test_a_stack_orientflow_cannot_measure_is_refused_before_any_work(frames, message):
+    from orientflow.imaging.measure import measure
+    from orientflow.imaging.stack import ImagingError
+
+    with pytest.raises(ImagingError, match=message):
+        measure(frames, pixel_size_mm=0.1, fps_hz=100.0, grain="rice",
+                settings=_small_patches() if frames.shape[1] == 300 else None)
+
+
+def _small_patches():
+    from orientflow.imaging.measure import MeasureSettings
+
+    return MeasureSettings(patch_px=16, step_px=8)
+
+
+class _UnbuildableLaw(of.Nadler):
+    def __init__(self, **values):
+        raise RuntimeError("cannot build")
+
+
+def test_a_plugin_law_that_cannot_be_built_is_one_sentence():
+    from omegaconf import OmegaConf
+
+    with pytest.raises(ConfigError, match=r"\(a plugin\) failed to build: RuntimeError: "
+                                          r"cannot build"):
+        build.build_law(OmegaConf.create({"_target_": f"{__name__}._UnbuildableLaw"}))
+
+
+def test_ctrl_c_while_a_command_imports_ends_in_one_line(monkeypatch, capsys):
+    import signal
+
+    from orientflow import lifetime
+
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/orientflow-scenes", "list"])
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        lifetime.quiet_interrupt_while_importing()
+        handler = signal.getsignal(signal.SIGINT)
+        with pytest.raises(SystemExit) as exited:
+            handler(signal.SIGINT, None)
+        assert exited.value.code == 130
+        assert capsys.readouterr().err == "orientflow-scenes: interrupted by the user (Ctrl-C)\n"
+        lifetime.command("x")(lambda: 0)()  # main starts: Python's handler is back
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)

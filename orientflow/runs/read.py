@@ -87,10 +87,10 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
 
 def _read_yaml(path: Path) -> Any:
     try:
-        with open(path) as handle:
+        with open(path, encoding="utf-8") as handle:
             return yaml.safe_load(handle)
-    except (OSError, yaml.YAMLError):
-        return None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError):
+        return None  # a damaged side file costs its own columns, never the table
 
 
 def _hydra_choices(run: Path) -> dict[str, str]:
