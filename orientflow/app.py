@@ -138,8 +138,13 @@ def claim_directory(directory: str | Path, what: str = "run") -> Path:
         ConfigError: the directory already holds a run's files (a result, Hydra's record, a
             log, or another run's claim), or it cannot be written.
     """
-    directory = Path(directory)
     key = "hydra.run.dir" if what == "run" else "hydra.sweep.dir"
+    # A run writes into a directory of its own, never into the one it was started from
+    # (an empty hydra.run.dir would be Path('.')).
+    if not str(directory).strip() or Path(directory).resolve() == Path.cwd().resolve():
+        raise ConfigError(f"{key}={str(directory)!r} is the current directory; choose a "
+                          "directory of its own for the run, e.g. outputs/my-run")
+    directory = Path(directory)
     _refuse_system_directory(directory, key)
     try:
         directory.mkdir(parents=True, exist_ok=True)

@@ -106,6 +106,14 @@ def test_run_directories_that_are_not_a_runs_own_are_refused(tmp_path):
     assert claim_directory(empty) == empty and claim_directory(tmp_path / "new").is_dir()
 
 
+def test_the_current_directory_is_not_a_run_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # empty, so only the current-directory rule can refuse it
+    for directory in ("", " ", ".", str(tmp_path)):
+        with pytest.raises(ConfigError, match="is the current directory"):
+            claim_directory(directory)
+    assert not any(tmp_path.iterdir())
+
+
 def _renamed_npz(path: Path) -> Path:
     x, y = 1.5 * np.arange(8), 1.5 * np.arange(10)
     X, Y = np.meshgrid(x - x.mean(), y)
