@@ -9,6 +9,14 @@ the kernel re-parents an orphan, so ``os.getppid()`` changes.  Every pool orient
 calls it in each worker (the fit's pool, the checks' process and local Dask workers, the
 workers of a ``hydra/launcher=joblib`` sweep); ``tests/test_orphans.py`` kills each parent.
 
+**A Ctrl-C while workers start is not lost.**  A SIGINT that lands while ``os.fork`` runs
+its at-fork hooks (logging releases its locks there, in the parent and in the new child)
+raises KeyboardInterrupt inside the hook, where Python reports "Exception ignored" and drops
+it: the parent went on with its fit as if no Ctrl-C had come, and a child still starting
+printed a traceback.  :func:`start_pool` forks a pool's workers while a handler only notes
+the signal, then raises KeyboardInterrupt in the parent; the children ignore SIGINT from
+their initialiser on (:func:`init_worker`).
+
 **A command ends quietly.**  :func:`command` wraps the ``main`` of every console command:
 Ctrl-C ends it with one line and exit status 130 (the shell's for SIGINT), and output piped
 into a reader that stopped (``orientflow-scenes list | head``) ends it without a
@@ -34,6 +42,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
 from orientflow.errors import OrientflowError
@@ -77,6 +86,35 @@ def init_worker(parent_pid: int) -> None:
     and ends its workers; a worker prints no traceback of its own) and watch the parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     watch_parent(parent_pid)
+
+
+def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
+    """Start the worker processes of ``pool`` now, holding a Ctrl-C back until they are
+    forked (the module's docstring says why), and return ``pool``.
+
+    Under the fork start method a pool forks all its workers at its first submit, so one
+    trivial job starts them; the pool's ``initializer`` should ignore SIGINT
+    (:func:`init_worker`).  Outside the main thread (where no signal handler can be set)
+    the workers are started as they would be without it.
+
+    Raises:
+        KeyboardInterrupt: a SIGINT arrived while the workers were started.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        pool.submit(int)
+        return pool
+    arrived: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: arrived.append(signum))
+    try:
+        pool.submit(int)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if arrived:
+        if callable(previous):
+            previous(signal.SIGINT, None)  # Python's default handler raises KeyboardInterrupt
+        elif previous != signal.SIG_IGN:
+            raise KeyboardInterrupt
+    return pool
 
 
 Main = TypeVar("Main", bound=Callable[..., Any])

@@ -6,14 +6,18 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import h5py
 import pytest
+
+from orientflow.lifetime import init_worker, start_pool
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -75,17 +79,21 @@ def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
          # the compiled kernels a one-scene fit can otherwise converge in under 4 s).
          "optimizer=nelder_mead", "optimizer.budget=100000", "optimizer.tol=0",
          "optimizer.xtol=0", "fit.num_workers=2",
+         # A progress line after every evaluation: the test interrupts once one is recorded.
+         "fit.progress_interval_s=0",
          "output=minimal", f"hydra.run.dir={run_dir}"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)
     try:
-        deadline = time.time() + 120
-        while time.time() < deadline:  # wait for the first evaluations to be recorded
-            log = run_dir / "orientflow.log"
-            if log.exists() and "fitting LinearZeta" in log.read_text():
+        # Wait for the first recorded evaluation, not for a guessed time: on a loaded machine
+        # the workers' first solves took over 4 s, and a Ctrl-C before any evaluation ends
+        # the run without a history.
+        deadline = time.time() + 240
+        log = run_dir / "orientflow.log"
+        while time.time() < deadline and process.poll() is None:
+            if log.exists() and re.search(r"fit: [1-9]\d* evaluations", log.read_text()):
                 break
             time.sleep(0.1)
-        time.sleep(4.0)
         os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
         _, err = process.communicate(timeout=120)
     finally:
@@ -101,6 +109,34 @@ def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
         n = h5["fit/history/objective"].shape[0]
         assert n == h5["fit"].attrs["n_evaluations"]
     assert n >= 1
+
+
+_INTERRUPT_AFTER_NEXT_FORK: list[bool] = []
+
+
+def _interrupt_once_after_fork() -> None:
+    if _INTERRUPT_AFTER_NEXT_FORK:
+        _INTERRUPT_AFTER_NEXT_FORK.clear()
+        signal.raise_signal(signal.SIGINT)  # a Ctrl-C landing inside os.fork's hooks
+
+
+# A fork hook cannot be removed: this one does nothing until a test arms it.
+os.register_at_fork(after_in_parent=_interrupt_once_after_fork)
+
+
+def test_a_ctrl_c_while_a_pool_forks_its_workers_is_not_lost():
+    # Python drops a KeyboardInterrupt raised in an at-fork hook ("Exception ignored"): a
+    # Ctrl-C then was lost and the fit ran on.  start_pool must raise it after the fork.
+    pool = ProcessPoolExecutor(2, initializer=init_worker, initargs=(os.getpid(),))
+    _INTERRUPT_AFTER_NEXT_FORK.append(True)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            start_pool(pool)
+        assert not _INTERRUPT_AFTER_NEXT_FORK  # the hook ran: the pool did fork
+        assert len(pool._processes) == 2
+    finally:
+        _INTERRUPT_AFTER_NEXT_FORK.clear()
+        pool.shutdown(wait=True)
 
 
 def _tree(root: Path) -> set[str]:

@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-from orientflow.lifetime import init_worker
+from orientflow.lifetime import init_worker, start_pool
 
 EXECUTORS = ("serial", "processes", "dask")
 
@@ -75,8 +75,8 @@ class ProcessExecutor(Executor):
         self.pool: ProcessPoolExecutor | None = None
 
     def __enter__(self) -> ProcessExecutor:
-        self.pool = ProcessPoolExecutor(self.num_workers, initializer=init_worker,
-                                        initargs=(os.getpid(),))
+        self.pool = start_pool(ProcessPoolExecutor(self.num_workers, initializer=init_worker,
+                                                   initargs=(os.getpid(),)))
         return self
 
     def __exit__(self, *exc: object) -> None:

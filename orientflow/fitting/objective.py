@@ -33,7 +33,7 @@ from orientflow.fitting.status import (
     STATUS_NAMES,
 )
 from orientflow.laws.base import Law
-from orientflow.lifetime import watch_parent
+from orientflow.lifetime import start_pool, watch_parent
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import SolverError, solve
 from orientflow.solution import Diagnostics, Solution
@@ -331,8 +331,8 @@ class FitObjective:
 
     def __enter__(self) -> FitObjective:
         if self.num_workers > 1:
-            self.pool = ProcessPoolExecutor(self.num_workers, initializer=_init_worker,
-                                            initargs=(self.task, os.getpid()))
+            self.pool = start_pool(ProcessPoolExecutor(
+                self.num_workers, initializer=_init_worker, initargs=(self.task, os.getpid())))
         return self
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
