@@ -37,6 +37,29 @@ def random_A():
     return random_orientation
 
 
+# -- Where the tests of `-n 2 --dist loadfile` run ----------------------------------------
+# loadfile keeps a file on one worker, so that its module fixtures are built once; but a
+# heavy file whose tests share nothing then holds one worker while the other idles (the
+# benchmark smoke runs, about 150 s of CPU, were the suite's critical path).  The tests of
+# these files share no fixture or state beyond the test module, so each test is sent to
+# whichever worker is free.
+INDEPENDENT_TESTS = {"tests/test_benchmarks_smoke.py", "tests/test_app.py"}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_xdist_make_scheduler(config, log):
+    if config.getvalue("dist") != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class FileOrTestScheduling(LoadFileScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            path = nodeid.split("::", 1)[0]
+            return nodeid if path in INDEPENDENT_TESTS else path
+
+    return FileOrTestScheduling(config, log)
+
+
 # -- CPU time per test (`--cpu-durations=N`) ----------------------------------------------
 # pytest's --durations reports wall time, which other processes on a shared machine inflate;
 # CPU time (this process and the subprocesses it waited for: CLI runs, worker pools) is the
@@ -58,17 +81,38 @@ def _cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
+# Measured in the process that runs the test (an xdist worker or the only process) and sent
+# with the teardown report, so the summary works under `-n 2` too (xdist ships
+# user_properties to the controller).
+_START: dict[str, float] = {}
 _CPU: dict[str, tuple[float, bool]] = {}
+_WALL_BY_FILE: dict[str, float] = {}
+_WALL_BY_WORKER: dict[str, float] = {}
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
-    if item.config.getoption("--cpu-durations") is None:
-        yield
-        return
-    start = _cpu_seconds()
+    if item.config.getoption("--cpu-durations") is not None:
+        _START[item.nodeid] = _cpu_seconds()
     yield
-    _CPU[item.nodeid] = (_cpu_seconds() - start, item.get_closest_marker("slow") is not None)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    if call.when == "teardown" and item.nodeid in _START:
+        outcome.get_result().user_properties.append(
+            ("cpu_seconds", _cpu_seconds() - _START.pop(item.nodeid)))
+
+
+def pytest_runtest_logreport(report):
+    path = report.nodeid.split("::", 1)[0]
+    _WALL_BY_FILE[path] = _WALL_BY_FILE.get(path, 0.0) + report.duration
+    worker = getattr(getattr(report, "node", None), "workerinput", {}).get("workerid", "main")
+    _WALL_BY_WORKER[worker] = _WALL_BY_WORKER.get(worker, 0.0) + report.duration
+    for name, value in report.user_properties:
+        if name == "cpu_seconds":
+            _CPU[report.nodeid] = (value, "slow" in report.keywords)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
@@ -82,10 +126,14 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     by_file: dict[str, float] = {}
     for nodeid, (seconds, _) in _CPU.items():
         by_file[nodeid.split("::", 1)[0]] = by_file.get(nodeid.split("::", 1)[0], 0.0) + seconds
-    terminalreporter.section("CPU time per test file")
+    terminalreporter.section("CPU and wall time per test file (wall: setup + call + teardown)")
     for path, seconds in sorted(by_file.items(), key=lambda kv: -kv[1])[:count or None]:
-        terminalreporter.write_line(f"{seconds:7.2f}s {path}")
+        terminalreporter.write_line(f"{seconds:7.2f}s CPU {_WALL_BY_FILE.get(path, 0.0):7.2f}s "
+                                    f"wall {path}")
     total = sum(s for s, _ in _CPU.values())
     slow = sum(s for s, marked in _CPU.values() if marked)
     terminalreporter.write_line(f"total {total:.1f} s of CPU in {len(_CPU)} tests; marked "
                                 f"slow: {slow:.1f} s")
+    # With --dist loadfile a file stays on one worker: the busiest worker is the critical path.
+    terminalreporter.write_line("wall time of tests per worker: " + ", ".join(
+        f"{worker} {seconds:.1f} s" for worker, seconds in sorted(_WALL_BY_WORKER.items())))
