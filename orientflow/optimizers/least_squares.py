@@ -9,7 +9,6 @@ from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.stats import qmc
 
 from orientflow.errors import ConfigError
 from orientflow.optimizers.base import Box, Evaluations, Optimizer, StopOptimization
@@ -99,6 +98,10 @@ class LeastSquares(Optimizer):
         if self.explore:
             starts = [self._explore(evaluations, x0, lower, upper)]
         if self.starts:
+            # Imported here: scipy.stats costs about 0.55 s of CPU on top of the scipy
+            # modules every run imports (20 % of `import orientflow.app`), for multi-starts.
+            from scipy.stats import qmc
+
             unit = qmc.LatinHypercube(d=x0.size, seed=self.seed).random(self.starts)
             finite = np.isfinite(lower) & np.isfinite(upper)
             width = np.where(finite, upper - lower, 0.0)
