@@ -79,8 +79,9 @@ def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
          # the compiled kernels a one-scene fit can otherwise converge in under 4 s).
          "optimizer=nelder_mead", "optimizer.budget=100000", "optimizer.tol=0",
          "optimizer.xtol=0", "fit.num_workers=2",
-         # A progress line after every evaluation: the test interrupts once one is recorded.
-         "fit.progress_interval_s=0",
+         # A progress line after (nearly) every evaluation: the test interrupts once one is
+         # recorded.
+         "fit.progress_interval_s=0.01",
          "output=minimal", f"hydra.run.dir={run_dir}"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)
@@ -94,6 +95,7 @@ def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
             if log.exists() and re.search(r"fit: [1-9]\d* evaluations", log.read_text()):
                 break
             time.sleep(0.1)
+        assert process.poll() is None, f"the fit ended by itself: {process.communicate()[1]}"
         os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
         _, err = process.communicate(timeout=120)
     finally:
