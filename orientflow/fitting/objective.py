@@ -38,6 +38,7 @@ from orientflow.fitting.status import (
     STATUS_NAMES,
 )
 from orientflow.laws.base import Law
+from orientflow.lifetime import start_pool
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import stagnant_nodes
 from orientflow.solution import Diagnostics, Solution
@@ -177,8 +178,8 @@ class FitObjective:
 
     def __enter__(self) -> FitObjective:
         if self.num_workers > 1:
-            self.pool = ProcessPoolExecutor(self.num_workers, initializer=init_worker,
-                                            initargs=(self.task, os.getpid()))
+            self.pool = start_pool(ProcessPoolExecutor(
+                self.num_workers, initializer=init_worker, initargs=(self.task, os.getpid())))
         return self
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
