@@ -9,7 +9,13 @@ import h5py
 import numpy as np
 import pytest
 
-from orientflow.imaging.orientation import Calibration, FrameAverage, PatchGrid, spectral_q
+from orientflow.imaging.orientation import (
+    Calibration,
+    FrameAverage,
+    PatchGrid,
+    neighbour_mean,
+    spectral_q,
+)
 from orientflow.imaging.stack import ImagingError, attenuation, read_stack
 from orientflow.projections import principal_angle, visual_form, wrap_axial
 
@@ -72,6 +78,24 @@ def test_patch_grid_centres_and_errors():
         PatchGrid.covering((64, 64), 64, 16)
     with pytest.raises(ImagingError, match="not inside"):
         PatchGrid.covering((64, 64), 16, 8, roi=(0, 80, 0, 64))
+
+
+def test_neighbour_mean_averages_components_over_valid_nodes_only():
+    rng = np.random.default_rng(0)
+    Q11 = 0.2 + 0.05 * rng.standard_normal((12, 12))
+    Q12 = np.full((12, 12), -0.1)
+    valid = np.ones((12, 12), dtype=bool)
+    valid[:, :2] = False
+    Q11[:, :2] = 9.0  # invalid nodes: neither used nor changed
+    S11, S12 = neighbour_mean(Q11, Q12, valid, 3)
+    np.testing.assert_array_equal(S11[:, :2], 9.0)
+    np.testing.assert_allclose(S12[valid], -0.1)
+    assert S11[4, 4] == pytest.approx(Q11[3:6, 3:6].mean())
+    assert S11[0, 2] == pytest.approx(Q11[0:2, 2:4].mean())  # the corner of the valid nodes
+    assert S11[valid].std() < 0.6 * Q11[valid].std()
+    assert neighbour_mean(Q11, Q12, valid, 1)[0] is Q11
+    with pytest.raises(ImagingError, match="odd"):
+        neighbour_mean(Q11, Q12, valid, 2)
 
 
 def test_calibration_maps_monotonically_and_round_trips_as_json():
@@ -269,7 +293,8 @@ def test_end_to_end_errors_on_a_ci_sized_sequence(ci_sequence, ci_measurement):
     from orientflow.imaging.accuracy import accuracy
 
     errors = accuracy(ci_measurement, ci_sequence.truth)
-    # Measured on this sequence (10 frames): velocity 0.032 of the max speed, angle
+    # Measured on this sequence (10 frames, before the default 3 x 3 averaging of Q over
+    # nodes; not re-measured with it, but it passes): velocity 0.032 of the max speed, angle
     # 0.093 rad, calibrated |Q| mean absolute error 0.111 (bias +0.015; few frames of slow
     # rows barely differ, so their noise does not average out).  The bounds leave room for
     # other BLAS/FFT round-off and seeds' luck, not for a broken method (a 90-degree

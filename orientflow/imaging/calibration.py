@@ -193,6 +193,36 @@ def flow_scale(calibration: Calibration, *, fps_hz: float, shape: tuple[int, int
         (``flow_training``) and ``accuracy`` (``flow``: the mean absolute and rms error of
         the scaled order on the training nodes).
     """
+    average, true_order, nodes, training = flow_training(
+        calibration, fps_hz=fps_hz, shape=shape, n_frames=n_frames,
+        rotary_diffusion_psi=rotary_diffusion_psi, seed=seed, step_px=step_px)
+    static = Calibration(calibration.spectral, calibration.order,
+                         frame_noise=calibration.frame_noise)
+    measured = static.order_of(average.debiased_magnitude())
+    if nodes.sum() < 9 or not measured[nodes].sum() > 0:
+        raise ImagingError("the calibration's training flow has too few measured nodes to "
+                           "fit the flow scale; use a larger training image")
+    scale = float(true_order[nodes].sum() / measured[nodes].sum())
+    error = np.clip(scale * measured[nodes], 0.0, 1.0) - true_order[nodes]
+    accuracy = {**calibration.accuracy,
+                "flow": {"scale": round(scale, 4),
+                         "mean_abs": round(float(np.abs(error).mean()), 4),
+                         "rms": round(float(np.sqrt(np.mean(error**2))), 4),
+                         "nodes": int(nodes.sum())}}
+    return Calibration(calibration.spectral, calibration.order,
+                       {**calibration.conditions, "flow_training": training}, accuracy,
+                       calibration.frame_noise, scale)
+
+
+def flow_training(calibration: Calibration, *, fps_hz: float, shape: tuple[int, int],
+                  n_frames: int, rotary_diffusion_psi: float, seed: int, step_px: int = 16
+                  ) -> tuple[FrameAverage, np.ndarray, np.ndarray, dict[str, Any]]:
+    """The training flow of :func:`flow_scale`, rendered and measured.
+
+    Returns ``(average, true_order, nodes, training)``: the frame-averaged spectral
+    components on the training grid, the truth's 2D order there, the nodes that count
+    (grains in the truth, material in the images) and what the training was.
+    """
     from orientflow.imaging import synthetic
     from orientflow.imaging.accuracy import truth_on_grid
     from orientflow.projections import ordering_2d
@@ -224,28 +254,14 @@ def flow_scale(calibration: Calibration, *, fps_hz: float, shape: tuple[int, int
     grid = PatchGrid.covering(shape, patch_px, step_px)
     Q11, Q12 = spectral_q(absorbed, grid,
                           k_min_cycles=float(conditions.get("k_min_cycles", 2.0)))
-    static = Calibration(calibration.spectral, calibration.order,
-                         frame_noise=calibration.frame_noise)
-    measured = static.order_of(FrameAverage.of(Q11, Q12).debiased_magnitude())
+    average = FrameAverage.of(Q11, Q12)
     on_grid = truth_on_grid(grid, pixel, sequence.truth)
     true_order = ordering_2d(on_grid.A2D)
     material = grid.patches(absorbed.mean(axis=0)).mean(axis=(-2, -1))
     nodes = (on_grid.grains > 0) & (material > 0.25 * np.median(material))
-    if nodes.sum() < 9 or not measured[nodes].sum() > 0:
-        raise ImagingError("the calibration's training flow has too few measured nodes to "
-                           "fit the flow scale; use a larger training image")
-    scale = float(true_order[nodes].sum() / measured[nodes].sum())
-    error = np.clip(scale * measured[nodes], 0.0, 1.0) - true_order[nodes]
     training = {"hopper_width_mm": round(width, 3), "outlet_width_mm": round(0.15 * width, 3),
                 "shape": list(shape), "frames": n_frames, "fps_hz": fps_hz,
                 "n_grains": n_grains, "rotary_diffusion_psi": rotary_diffusion_psi,
                 "seed": seed, "patch_px": patch_px, "step_px": step_px,
                 "nodes": int(nodes.sum())}
-    accuracy = {**calibration.accuracy,
-                "flow": {"scale": round(scale, 4),
-                         "mean_abs": round(float(np.abs(error).mean()), 4),
-                         "rms": round(float(np.sqrt(np.mean(error**2))), 4),
-                         "nodes": int(nodes.sum())}}
-    return Calibration(calibration.spectral, calibration.order,
-                       {**conditions, "flow_training": training}, accuracy,
-                       calibration.frame_noise, scale)
+    return average, true_order, nodes, training

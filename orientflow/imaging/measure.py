@@ -3,7 +3,7 @@
     orientflow-measure STACK --pixel-size MM --fps HZ --grain NAME -o SCENE.h5
         [--flat FILE] [--dark FILE] [--roi R0 R1 C0 C1] [--patch PX] [--step PX]
         [--frame-gap N] [--wall-mask FILE] [--piv-stack FILE] [--depth MM]
-        [--calibration auto|none|FILE.json] [--inlet-row N] [--name NAME]
+        [--calibration auto|none|FILE.json] [--neighbours N] [--inlet-row N] [--name NAME]
 
 The scene's grid is the patch centres of the orientation measurement (spacing ``step`` px);
 the velocity is interpolated onto it from the PIV grid.  Nodes whose patch overlaps a wall
@@ -33,6 +33,7 @@ from orientflow.imaging.orientation import (
     Calibration,
     FrameAverage,
     PatchGrid,
+    neighbour_mean,
     spectral_q,
 )
 from orientflow.imaging.stack import ImagingError, attenuation, read_image, read_stack
@@ -55,7 +56,10 @@ class MeasureSettings:
     ``wall_coverage``: patches with more of their area in the wall mask are not measured;
     ``empty_fraction``: patches whose mean attenuation is below this share of the median
     are empty; ``inlet_row``: the scene's first row as a patch-row index (default: proposed);
-    ``outlet_margin``: rows above the last left out of the proposed window.
+    ``outlet_margin``: rows above the last left out of the proposed window;
+    ``neighbours``: calibrated Q averaged over ``neighbours x neighbours`` valid nodes (1:
+    none; the default 3 trades resolution, a patch ``2 step`` px wider, for a third less
+    scatter; the flow scale is fitted without it, docs/imaging.md).
     """
 
     patch_px: int = 64
@@ -67,6 +71,7 @@ class MeasureSettings:
     empty_fraction: float = 0.25
     inlet_row: int | None = None
     outlet_margin: int = 2
+    neighbours: int = 3
 
 
 @dataclass(frozen=True)
@@ -178,6 +183,9 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     if not (pixel_size_mm > 0 and fps_hz > 0):
         raise ImagingError(f"pixel size and frame rate must be positive, got {pixel_size_mm} mm "
                            f"and {fps_hz} Hz")
+    if settings.neighbours < 1 or settings.neighbours % 2 == 0:
+        raise ImagingError(f"--neighbours must be an odd number of nodes, got "
+                           f"{settings.neighbours}")
     frames = np.asarray(frames)
     shape = frames.shape[1:]
     for label, image in (("flat", flat), ("dark", dark), ("wall mask", wall_mask)):
@@ -209,6 +217,7 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     typical = np.median(material[~centre_in_wall]) if (~centre_in_wall).any() else 0.0
     empty = material < settings.empty_fraction * typical
     valid = ~(centre_in_wall | near_wall | empty)
+    Q11, Q12 = neighbour_mean(Q11, Q12, valid, settings.neighbours)
 
     clock = time.process_time()
     piv_source = absorbed if piv_frames is None else attenuation(piv_frames)
@@ -252,6 +261,7 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
             "method": "spectral structure tensor of -log(I/I_flat), Hann window, "
                       "components averaged over frames",
             "patch_px": settings.patch_px, "step_px": settings.step_px,
+            "neighbours_averaged": settings.neighbours,
             "k_min_cycles_per_patch": settings.k_min_cycles, "frames_averaged":
                 orientation.n_frames,
             "median_standard_error_of_Q": float(np.median(noise_of_Q[valid]))
@@ -308,6 +318,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                         help="node spacing of the scene (default 16)")
     parser.add_argument("--frame-gap", type=int, metavar="N",
                         help="one PIV frame gap everywhere (default: chosen per region)")
+    parser.add_argument("--neighbours", type=int, default=3, metavar="N",
+                        help="average Q over N x N neighbouring nodes (odd; default 3, 1: "
+                             "none); the resolution becomes a patch (N - 1) * step px wider")
     parser.add_argument("--max-gap", type=int, default=16, metavar="N")
     parser.add_argument("--pairs", type=int, default=8, metavar="N",
                         help="frame pairs averaged per frame gap (default 8)")
@@ -325,7 +338,10 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--inlet-row", type=int, metavar="N",
                         help="patch row to use as the inlet (default: proposed)")
     parser.add_argument("--name", help="scene name (default: the output file's stem)")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.neighbours < 1 or args.neighbours % 2 == 0:
+        parser.error(f"--neighbours must be an odd number of nodes, got {args.neighbours}")
+    return args
 
 
 def _calibration(args: argparse.Namespace, frames: np.ndarray, settings: MeasureSettings,
@@ -358,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
                                f"{args.windows!r}") from None
         settings = MeasureSettings(
             patch_px=args.patch, step_px=args.step, frame_gap=args.frame_gap,
-            inlet_row=args.inlet_row,
+            inlet_row=args.inlet_row, neighbours=args.neighbours,
             piv=replace(PIVSettings(), windows=windows, max_gap=args.max_gap,
                         pairs_per_gap=args.pairs))
         frames = read_stack(args.stack)

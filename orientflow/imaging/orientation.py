@@ -265,3 +265,25 @@ class Calibration:
         except (ValueError, KeyError, TypeError):
             raise ImagingError(f"{where}: not a calibration (JSON with increasing 'spectral' "
                                "and 'order' lists)") from None
+
+
+def neighbour_mean(Q11: np.ndarray, Q12: np.ndarray, valid: np.ndarray, size: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Q components averaged over the ``size x size`` valid nodes around each valid node.
+
+    Components, not magnitudes, are averaged (a magnitude average would keep the noise's
+    bias).  Invalid nodes neither contribute nor change; ``size`` 1 returns the inputs.
+    The resolution becomes that of a patch ``(size - 1) * step`` px wider.
+    """
+    if size < 1 or size % 2 == 0:
+        raise ImagingError(f"the neighbourhood must be an odd number of nodes, got {size}")
+    if size == 1:
+        return Q11, Q12
+    from scipy.ndimage import uniform_filter
+
+    weight = np.asarray(valid, dtype=float)
+    count = uniform_filter(weight, size, mode="constant")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        means = [np.where(weight > 0, uniform_filter(Q * weight, size, mode="constant") / count,
+                          Q) for Q in (Q11, Q12)]
+    return means[0], means[1]
