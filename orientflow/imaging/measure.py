@@ -58,8 +58,8 @@ class MeasureSettings:
     are empty; ``inlet_row``: the scene's first row as a patch-row index (default: proposed);
     ``outlet_margin``: rows above the last left out of the proposed window;
     ``neighbours``: calibrated Q averaged over ``neighbours x neighbours`` valid nodes (1:
-    none; the default 3 trades resolution, a patch ``2 step`` px wider, for a third less
-    scatter; the flow scale is fitted without it, docs/imaging.md).
+    none; the default 3 trades resolution, a patch ``2 step`` px wider, for about a quarter
+    less scatter; the flow scale is fitted without it, docs/imaging.md).
     """
 
     patch_px: int = 64
