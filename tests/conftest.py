@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.util
+import re
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -137,3 +143,40 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     # With --dist loadfile a file stays on one worker: the busiest worker is the critical path.
     terminalreporter.write_line("wall time of tests per worker: " + ", ".join(
         f"{worker} {seconds:.1f} s" for worker, seconds in sorted(_WALL_BY_WORKER.items())))
+
+
+# -- numba's cache warmed once, before the workers start -----------------------------------
+# On a fresh clone numba's on-disk cache is empty, and every process that needs a kernel
+# before another has written it compiles it (about 40 s of CPU for the march kernels): both
+# workers and the benchmark and CLI subprocesses they start.  So the controller of an `-n`
+# run first compiles them all once (tests/warm_kernels.py, two processes side by side) when
+# the cache misses one; with the cache warm this costs a look at the cache folder only.
+ROOT = Path(__file__).resolve().parents[1]
+KERNEL_SOURCES = {"schemes": sorted((ROOT / "orientflow/schemes/kernels").glob("*.py")),
+                  "imaging": [ROOT / "orientflow/imaging/_splat.py"]}
+
+
+def _kernels_missing(part: str) -> bool:
+    """Whether numba's cache lacks (or holds a stale index of) a kernel of ``part``."""
+    from orientflow.schemes import kernels
+
+    indexes = {path.name.split("-", 1)[0]: path.stat().st_mtime
+               for path in Path(kernels.cache_directory()).glob("*/*.nbi")}
+    for source in KERNEL_SOURCES[part]:
+        for name in re.findall(r"^@jit\s*\ndef (\w+)", source.read_text(), re.MULTILINE):
+            if indexes.get(f"{source.stem}.{name}", -1.0) < source.stat().st_mtime:
+                return True
+    return False
+
+
+def pytest_sessionstart(session):
+    config = session.config
+    from orientflow.schemes import kernels
+
+    if (hasattr(config, "workerinput") or not config.getoption("numprocesses", None)
+            or kernels.mode() == "never" or importlib.util.find_spec("numba") is None):
+        return
+    started = [subprocess.Popen([sys.executable, str(ROOT / "tests/warm_kernels.py"), part])
+               for part in KERNEL_SOURCES if _kernels_missing(part)]
+    for process in started:
+        process.wait()
