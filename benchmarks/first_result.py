@@ -1,7 +1,7 @@
 """Time to a first result: wall and CPU time of whole ``orientflow`` runs, as a user starts them.
 
     .venv/bin/python benchmarks/first_result.py [--repeats 5] [--baseline /work/wt/speed-base]
-    .venv/bin/python benchmarks/first_result.py --quick     # smoke: one round
+    .venv/bin/python benchmarks/first_result.py --quick     # smoke: one minimal run
 
 Runs ``orientflow output=minimal`` (solve and score, scalars only) and ``orientflow`` (the
 default run: also the maps and the angle figure) in fresh processes, round-robin, and reports
@@ -65,10 +65,13 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     # A fresh directory per invocation: the app will not write into an existing run.
     out = Path(tempfile.mkdtemp(prefix="first_result_", dir=OUT))
+    # --quick: the minimal run only; the default run differs by its figure, which the app's
+    # tests make, and a whole `orientflow` process with matplotlib is most of a quick run.
+    runs = dict(list(RUNS.items())[:1]) if args.quick else RUNS
     timings: dict[tuple[str, str], list[tuple[float, float]]] = {}
     for round_ in range(repeats):
         for code, checkout in checkouts.items():
-            for label, overrides in RUNS.items():
+            for label, overrides in runs.items():
                 directory = out / f"{code.replace(' ', '_')}_{len(overrides)}_{round_}"
                 timings.setdefault((code, label), []).append(run(checkout, overrides,
                                                                  directory))
