@@ -6,8 +6,9 @@ load the compiled kernels from the cache instead of each compiling them (about 4
 for the march kernels, 8 s for the imaging ones, in every process that starts before the
 first has written the cache).  ``PART`` is ``schemes`` (both compiled schemes, each with a
 law that does not depend on A, which takes the fused whole-march loop, and one that does,
-which takes the stage kernels) or ``imaging`` (a tiny synthetic radiograph sequence); the two
-run side by side.  The grids are tiny: only the argument types matter to numba.
+which takes the stage kernels) or ``imaging`` (a tiny synthetic radiograph sequence and a
+Jeffery step of three grains); the two run side by side.  The grids are tiny: only the
+argument types matter to numba.
 """
 
 from __future__ import annotations
@@ -28,8 +29,12 @@ def schemes() -> None:
 
 
 def imaging() -> None:
-    from orientflow.imaging import synthetic
+    import numpy as np
+
+    from orientflow.imaging import grains, synthetic
     from orientflow.scenes.hopper import kinematic_hopper
+
+    grains.jeffery_step(np.eye(3), np.zeros((3, 2, 2)), 0.5, 0.1)  # turn_axes
 
     synthetic.synthesize(kinematic_hopper(nx=20, ny=26), grain="rice", n_grains=50,
                          n_frames=2, shape=(32, 32), pixel_size_mm=0.5, fps_hz=50.0,
