@@ -46,7 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_LABEL, DEFAULT_SCHEME = default_scheme()
 
 
-def per_evaluation(scenes, make_optimizer, n: int, num_workers: int
+def per_evaluation(scenes, make_optimizer, n: int, num_workers: int, uncertainty: bool = True
                    ) -> tuple[float, float, float, int, int]:
     """``(marginal s per evaluation, fixed s, marginal CPU s per evaluation, evaluations,
     failures)`` of a fit (the CPU time is this process's: meaningful for one worker).
@@ -59,7 +59,8 @@ def per_evaluation(scenes, make_optimizer, n: int, num_workers: int
     for budget in (1, n):
         measure(lambda budget=budget: fit(
             scenes, LinearZeta(), make_optimizer(budget), num_workers=num_workers,
-            solve_options=DEFAULT_SCHEME, progress_interval_s=None), timing)
+            solve_options=DEFAULT_SCHEME, progress_interval_s=None,
+            uncertainty=uncertainty), timing)
         walls.append(timing.result.wall_time_s)
     marginal = (walls[1] - walls[0]) / (n - 1)
     return (marginal, walls[0] - marginal, (timing.cpu[1] - timing.cpu[0]) / (n - 1),
@@ -98,13 +99,17 @@ def main() -> None:
     for scene in scenes:
         scene.kinematics()
     n = args.evaluations
+    # --quick: no local uncertainty after each fit (its finite differences cost more solves
+    # than a quick fit's two evaluations; benchmarks/fit_uncertainty.py runs that path).
+    uncertainty = not args.quick
     rows = []
     # Pin the in-process timings to one core (Linux); the pool rows use the machine.
     pin = hasattr(os, "sched_setaffinity")
     with one_core():
         for label, subset in (("1 scene (rice_10mm)", scenes[:1]),
                               (f"{len(scenes)} scenes (joint)", scenes)):
-            timing = per_evaluation(subset, lambda budget: NelderMead(budget=budget), n, 1)
+            timing = per_evaluation(subset, lambda budget: NelderMead(budget=budget), n, 1,
+                                    uncertainty)
             rows.append((label, "nelder_mead", "1 (one core)" if pin else "1", *timing))
             print(f"{label}: {timing[0]:.3f} s per evaluation", file=sys.stderr)
     pooled = {"nelder_mead": lambda budget: NelderMead(budget=budget),
@@ -112,7 +117,7 @@ def main() -> None:
     if args.quick:  # one pool row: starting worker processes is most of a quick run
         pooled.pop("cma")
     for name, make in pooled.items():
-        timing = per_evaluation(scenes, make, n, 2)
+        timing = per_evaluation(scenes, make, n, 2, uncertainty)
         rows.append((f"{len(scenes)} scenes (joint)", name, "2 processes", *timing))
         print(f"{len(scenes)} scenes, {name}, 2 workers: {timing[0]:.3f} s", file=sys.stderr)
 

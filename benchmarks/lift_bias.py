@@ -123,8 +123,9 @@ def part_b(solve_options: dict, smoke: bool, budget: int, workers: int) -> str:
         scenes = [scene.subgrid(slice(0, None, 3), slice(0, None, 3)) for scene in scenes]
     truth = SceneTruth()
     start_law = SceneTruth(**{**truth.values, **START})
+    # No local uncertainty after the fits: the tables report the estimates only.
     fit_options = {"solve_options": solve_options, "free": FREE, "num_workers": workers,
-                   "objective": "err", "progress_interval_s": 30.0}
+                   "objective": "err", "progress_interval_s": 30.0, "uncertainty": False}
     rows = []
     for label, method, options in LIFTS:
         if method == "round_trip" and options not in ("estimate",) and options["fraction"] in (
