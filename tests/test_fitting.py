@@ -26,9 +26,11 @@ RICE_R_G, LENTIL_R_G = 0.634, -0.475
 
 
 def twin_scene(r_g: float, name: str, noise: float = 0.0, seed: int = 0,
-               scheme: str = "semi_lagrangian") -> orientflow.Scene:
+               scheme: str = "semi_lagrangian", grid: tuple[int, int, float] = (16, 24, 8.6)
+               ) -> orientflow.Scene:
     """A coarse hopper measured (as Q, symmetry-axis convention) from TRUTH's solution."""
-    scene = orientflow.kinematic_hopper(nx=16, ny=24, spacing=8.6, r_g=r_g, name=name)
+    nx, ny, spacing = grid
+    scene = orientflow.kinematic_hopper(nx=nx, ny=ny, spacing=spacing, r_g=r_g, name=name)
     Q = traceless_form(project_2d(orientflow.solve(scene, TRUTH, scheme).A))
     if noise:
         rng = np.random.default_rng(seed)
@@ -87,13 +89,16 @@ class _Replay(NelderMead):
 def test_nelder_mead_joint_fit_recovers_all_five_parameters():
     # Two shape ratios make psi_a, psi_b, psi_c identifiable (thesis Table 4.1 is one
     # parameter set fitted jointly to rice and lentils).  Nelder-Mead's path depends on the
-    # scheme: with the implicit scheme (this twin's original) it reaches the truth within
-    # 300 evaluations; with semi_lagrangian it stops on its tolerance at Err 0.54 (the
-    # objective falls monotonically from there to 0 at the truth: a collapsed simplex).
-    rice, lentil = (twin_scene(r_g, name, scheme="implicit")
+    # scheme: with the implicit scheme on 16 x 24 nodes it reaches the truth within 0.03
+    # after 260-280 evaluations; with semi_lagrangian it stops on its tolerance at Err 0.54
+    # (the objective falls monotonically from there to 0 at the truth: a collapsed simplex).
+    # Here crank_nicolson_linear on 10 x 14 nodes at 14.6 mm (about the same hopper, a third
+    # of the CPU): measured within 0.04 of the truth after 150 evaluations, 0.004 after 200.
+    grid = (10, 14, 14.6)
+    rice, lentil = (twin_scene(r_g, name, scheme="crank_nicolson_linear", grid=grid)
                     for r_g, name in ((RICE_R_G, "rice"), (LENTIL_R_G, "lentil")))
-    result = fit([rice, lentil], LinearZeta(), NelderMead(budget=300),
-                 solve_options={"scheme": "implicit"}, progress_interval_s=None)
+    result = fit([rice, lentil], LinearZeta(), NelderMead(budget=220),
+                 solve_options={"scheme": "crank_nicolson_linear"}, progress_interval_s=None)
     assert result.n_failures == 0 or result.best_value < 0.5
     np.testing.assert_allclose(result.best_law.vector(), TRUTH.vector(), atol=0.03)
     assert result.best_value < 0.01 * result.start_value
@@ -102,10 +107,13 @@ def test_nelder_mead_joint_fit_recovers_all_five_parameters():
 
 
 @pytest.mark.slow
-def test_cma_single_scene_recovers_what_is_identifiable(rice):
-    # Exploratory runs (seeds 0-3) were within 0.022 of the truth after 640 evaluations
-    # and within 3e-4 after 800; 0.05 leaves room for other seeds and platforms.
-    result = fit([rice], LinearZeta(), CMA(budget=640, seed=0), progress_interval_s=None)
+def test_cma_single_scene_recovers_what_is_identifiable():
+    # On 16 x 24 nodes, exploratory runs (seeds 0-3) were within 0.022 of the truth after
+    # 640 evaluations and within 3e-4 after 800.  Here 10 x 14 nodes at 14.6 mm (about the
+    # same hopper, half the CPU per solve): seed 0 was within 0.014 after 400 evaluations and
+    # 0.0011 after 500; 0.05 leaves room for other platforms.
+    rice = twin_scene(RICE_R_G, "rice", grid=(10, 14, 14.6))
+    result = fit([rice], LinearZeta(), CMA(budget=500, seed=0), progress_interval_s=None)
     recovered = identifiable(result.best_law.vector(), RICE_R_G)
     np.testing.assert_allclose(recovered, identifiable(TRUTH.vector(), RICE_R_G), atol=0.05)
     assert result.best_value < 0.01 * result.start_value
@@ -125,8 +133,12 @@ def test_noisy_measurement_recovers_the_law_within_band():
     # The end-point parameters (lam_a at zeta = 1, lam_b at zeta = 0) are extrapolations
     # and move along an anti-correlated valley (by up to ~0.4 at noise 0.03, seen in
     # exploratory runs); they are only checked to stay within 0.5.
-    scene = twin_scene(RICE_R_G, "rice_noisy", noise=0.02, seed=1)
-    result = fit([scene], LinearZeta(), NelderMead(budget=300), progress_interval_s=None)
+    # crank_nicolson_linear (the twin's and the fit's): half the CPU of semi_lagrangian's
+    # solves on this grid; the noise and its sample (384 nodes) are what the band is about.
+    cn = {"scheme": "crank_nicolson_linear"}
+    scene = twin_scene(RICE_R_G, "rice_noisy", noise=0.02, seed=1, scheme=cn["scheme"])
+    result = fit([scene], LinearZeta(), NelderMead(budget=300), solve_options=cn,
+                 progress_interval_s=None)
     zetas = np.linspace(0.3, 0.6, 7)
     deviation = law_curves(result.best_law, RICE_R_G, zetas) - law_curves(TRUTH, RICE_R_G,
                                                                            zetas)
@@ -135,7 +147,7 @@ def test_noisy_measurement_recovers_the_law_within_band():
                                                                            RICE_R_G)
     assert np.abs(error).max() < 0.5
     # The fit explains the data down to the noise floor (Err at the truth), not below it.
-    truth_value = fit([scene], TRUTH, _Replay(TRUTH.vector()[None]),
+    truth_value = fit([scene], TRUTH, _Replay(TRUTH.vector()[None]), solve_options=cn,
                       progress_interval_s=None).best_value
     assert 0.9 * truth_value < result.best_value <= truth_value
 

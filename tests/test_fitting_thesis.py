@@ -18,7 +18,9 @@ TRUTH = {"lam_a": 0.6, "lam_b": 1.2, "psi_a": -0.5, "psi_b": -1.0, "psi_c": 1.1}
 
 
 def synthetic_twin(r_g: float, name: str) -> orientflow.Scene:
-    scene = orientflow.kinematic_hopper(nx=16, ny=24, spacing=8.6, r_g=r_g, name=name)
+    # 10 x 14 nodes at 14.6 mm: the tables' bookkeeping is the claim, not the fit's accuracy,
+    # and a solve costs about half that of 16 x 24 nodes at 8.6 mm.
+    scene = orientflow.kinematic_hopper(nx=10, ny=14, spacing=14.6, r_g=r_g, name=name)
     scene.measurement = traceless_form(project_2d(orientflow.solve(scene,
                                                                    LinearZeta(**TRUTH)).A))
     scene.provenance["truth"] = {"law": "LinearZeta", "parameters": TRUTH}

@@ -68,15 +68,17 @@ def test_a_three_value_sweep_names_each_value_in_dirs_rows_and_labels(lam_a_swee
 
 
 @pytest.mark.slow
-def test_compare_command_line_draws_a_sweep_and_writes_the_report(lam_a_sweep, tmp_path):
+def test_compare_command_line_draws_a_sweep_and_writes_the_report(lam_a_sweep, tmp_path,
+                                                                   capsys):
+    # The command's main(argv) in this process: its arguments and output are the claim, not
+    # a new interpreter (tests/test_app_cli.py runs the console scripts themselves).
     out = tmp_path / "e_a.png"
-    done = subprocess.run([sys.executable, "-m", "orientflow.compare", str(lam_a_sweep),
-                           "--sort", "lam_a", "--plot", f"e_a:law.lam_a:{out}",
-                           "--html", str(tmp_path / "r.html")],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
+    status = compare.main([str(lam_a_sweep), "--sort", "lam_a", "--plot",
+                           f"e_a:law.lam_a:{out}", "--html", str(tmp_path / "r.html")])
+    stderr = capsys.readouterr().err
+    assert status == 0, stderr
     assert out.stat().st_size > 5_000 and (tmp_path / "r.html").stat().st_size > 20_000
-    assert "3 completed" in done.stderr
+    assert "3 completed" in stderr
 
 
 @pytest.mark.slow
