@@ -133,12 +133,8 @@ def test_noisy_measurement_recovers_the_law_within_band():
     # The end-point parameters (lam_a at zeta = 1, lam_b at zeta = 0) are extrapolations
     # and move along an anti-correlated valley (by up to ~0.4 at noise 0.03, seen in
     # exploratory runs); they are only checked to stay within 0.5.
-    # crank_nicolson_linear (the twin's and the fit's): half the CPU of semi_lagrangian's
-    # solves on this grid; the noise and its sample (384 nodes) are what the band is about.
-    cn = {"scheme": "crank_nicolson_linear"}
-    scene = twin_scene(RICE_R_G, "rice_noisy", noise=0.02, seed=1, scheme=cn["scheme"])
-    result = fit([scene], LinearZeta(), NelderMead(budget=300), solve_options=cn,
-                 progress_interval_s=None)
+    scene = twin_scene(RICE_R_G, "rice_noisy", noise=0.02, seed=1)
+    result = fit([scene], LinearZeta(), NelderMead(budget=300), progress_interval_s=None)
     zetas = np.linspace(0.3, 0.6, 7)
     deviation = law_curves(result.best_law, RICE_R_G, zetas) - law_curves(TRUTH, RICE_R_G,
                                                                            zetas)
@@ -147,7 +143,7 @@ def test_noisy_measurement_recovers_the_law_within_band():
                                                                            RICE_R_G)
     assert np.abs(error).max() < 0.5
     # The fit explains the data down to the noise floor (Err at the truth), not below it.
-    truth_value = fit([scene], TRUTH, _Replay(TRUTH.vector()[None]), solve_options=cn,
+    truth_value = fit([scene], TRUTH, _Replay(TRUTH.vector()[None]),
                       progress_interval_s=None).best_value
     assert 0.9 * truth_value < result.best_value <= truth_value
 
