@@ -107,13 +107,10 @@ def test_nelder_mead_joint_fit_recovers_all_five_parameters():
 
 
 @pytest.mark.slow
-def test_cma_single_scene_recovers_what_is_identifiable():
-    # On 16 x 24 nodes, exploratory runs (seeds 0-3) were within 0.022 of the truth after
-    # 640 evaluations and within 3e-4 after 800.  Here 10 x 14 nodes at 14.6 mm (about the
-    # same hopper, half the CPU per solve): seed 0 was within 0.014 after 400 evaluations and
-    # 0.0011 after 500; 0.05 leaves room for other platforms.
-    rice = twin_scene(RICE_R_G, "rice", grid=(10, 14, 14.6))
-    result = fit([rice], LinearZeta(), CMA(budget=500, seed=0), progress_interval_s=None)
+def test_cma_single_scene_recovers_what_is_identifiable(rice):
+    # Exploratory runs (seeds 0-3) were within 0.022 of the truth after 640 evaluations
+    # and within 3e-4 after 800; 0.05 leaves room for other seeds and platforms.
+    result = fit([rice], LinearZeta(), CMA(budget=640, seed=0), progress_interval_s=None)
     recovered = identifiable(result.best_law.vector(), RICE_R_G)
     np.testing.assert_allclose(recovered, identifiable(TRUTH.vector(), RICE_R_G), atol=0.05)
     assert result.best_value < 0.01 * result.start_value
