@@ -26,9 +26,11 @@ RICE_R_G, LENTIL_R_G = 0.634, -0.475
 
 
 def twin_scene(r_g: float, name: str, noise: float = 0.0, seed: int = 0,
-               scheme: str = "semi_lagrangian") -> orientflow.Scene:
+               scheme: str = "semi_lagrangian", grid: tuple[int, int, float] = (16, 24, 8.6)
+               ) -> orientflow.Scene:
     """A coarse hopper measured (as Q, symmetry-axis convention) from TRUTH's solution."""
-    scene = orientflow.kinematic_hopper(nx=16, ny=24, spacing=8.6, r_g=r_g, name=name)
+    nx, ny, spacing = grid
+    scene = orientflow.kinematic_hopper(nx=nx, ny=ny, spacing=spacing, r_g=r_g, name=name)
     Q = traceless_form(project_2d(orientflow.solve(scene, TRUTH, scheme).A))
     if noise:
         rng = np.random.default_rng(seed)
@@ -87,13 +89,16 @@ class _Replay(NelderMead):
 def test_nelder_mead_joint_fit_recovers_all_five_parameters():
     # Two shape ratios make psi_a, psi_b, psi_c identifiable (thesis Table 4.1 is one
     # parameter set fitted jointly to rice and lentils).  Nelder-Mead's path depends on the
-    # scheme: with the implicit scheme (this twin's original) it reaches the truth within
-    # 300 evaluations; with semi_lagrangian it stops on its tolerance at Err 0.54 (the
-    # objective falls monotonically from there to 0 at the truth: a collapsed simplex).
-    rice, lentil = (twin_scene(r_g, name, scheme="implicit")
+    # scheme: with the implicit scheme on 16 x 24 nodes it reaches the truth within 0.03
+    # after 260-280 evaluations; with semi_lagrangian it stops on its tolerance at Err 0.54
+    # (the objective falls monotonically from there to 0 at the truth: a collapsed simplex).
+    # Here crank_nicolson_linear on 10 x 14 nodes at 14.6 mm (about the same hopper, a third
+    # of the CPU): measured within 0.04 of the truth after 150 evaluations, 0.004 after 200.
+    grid = (10, 14, 14.6)
+    rice, lentil = (twin_scene(r_g, name, scheme="crank_nicolson_linear", grid=grid)
                     for r_g, name in ((RICE_R_G, "rice"), (LENTIL_R_G, "lentil")))
-    result = fit([rice, lentil], LinearZeta(), NelderMead(budget=300),
-                 solve_options={"scheme": "implicit"}, progress_interval_s=None)
+    result = fit([rice, lentil], LinearZeta(), NelderMead(budget=220),
+                 solve_options={"scheme": "crank_nicolson_linear"}, progress_interval_s=None)
     assert result.n_failures == 0 or result.best_value < 0.5
     np.testing.assert_allclose(result.best_law.vector(), TRUTH.vector(), atol=0.03)
     assert result.best_value < 0.01 * result.start_value
