@@ -79,7 +79,9 @@ def test_override_run_writes_fields_and_reports_the_eq_3_20_violation(tmp_path):
 
 @pytest.mark.slow
 def test_multi_scene_run_records_every_scene(tmp_path):
-    cfg, choices = compose_config(["scene=thesis", "output=minimal"])
+    # inlet.fraction=keep: estimating each scene's inlet (a dozen solves each) is tested on
+    # the default run above.
+    cfg, choices = compose_config(["scene=thesis", "output=minimal", "inlet.fraction=keep"])
     path = run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(path)
     names = [s["name"] for s in summary["scenes"]]

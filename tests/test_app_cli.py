@@ -1,6 +1,11 @@
-"""The real command line in a temporary directory: default run, override run, a 4-job
-multirun on the joblib launcher, the plugin law by name, bad input, and orientflow-compare
-over all of their outputs.  The commands run once (module fixture); each test checks one."""
+"""The command line in a temporary directory: default run, override run, a 4-job multirun on
+the joblib launcher, the plugin law by name, bad input, and orientflow-compare over all of
+their outputs.  The commands run once (module fixture); each test checks one.
+
+Most commands call ``main`` in this process (tests/inprocess.py: same arguments, exit status
+and output, without an interpreter start and the imports per command); real processes stay
+where only they show it: the module form ``python -m orientflow``, the joblib sweep (its
+workers are processes the launcher starts) and two console-script runs started together."""
 
 from __future__ import annotations
 
@@ -11,9 +16,12 @@ import sys
 from pathlib import Path
 
 import h5py
+import inprocess
 import pytest
 
-# Every test reads the outputs of ten orientflow processes (about 30 s of CPU).
+from orientflow import compare
+
+# Every test reads the outputs of ten orientflow runs (four of them processes).
 pytestmark = pytest.mark.slow
 
 BIN = Path(sys.executable).parent
@@ -33,17 +41,27 @@ COMMANDS = {
 }
 
 
-def _command(name):
-    if name == "plugin":  # the module form must work as well as the console script
-        return [sys.executable, "-m", "orientflow"]
+# A guard against a hung command, not a time limit: under load (the suite's two workers, other
+# jobs on the machine) the joblib sweep, whose workers each import orientflow and load the
+# compiled kernels, took over 120 s of wall time, and a timeout here fails the whole module.
+TIMEOUT_S = 900
+
+
+def _console_script():
     executable = BIN / "orientflow"
     assert executable.exists(), f"{executable} missing: run `bash tasks.sh setup`"
     return [str(executable)]
 
 
 def _orientflow(args, cwd, name=""):
-    return subprocess.run([*_command(name), *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=120)
+    if name == "plugin":  # the module form must work as well as the console script
+        command = [sys.executable, "-m", "orientflow"]
+    elif name == "multirun":
+        command = _console_script()
+    else:
+        return inprocess.orientflow(args, cwd)
+    return subprocess.run([*command, *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=TIMEOUT_S)
 
 
 @pytest.fixture(scope="module")
@@ -58,10 +76,10 @@ def workspace(tmp_path_factory):
         after = set((cwd / "outputs").rglob("result.h5")) if (cwd / "outputs").exists() else set()
         done[name] = (result, sorted(after - before))
     # Two runs started together must not share a directory.
-    together = [subprocess.Popen([*_command(""), "+experiment=quick"], cwd=cwd,
+    together = [subprocess.Popen([*_console_script(), "+experiment=quick"], cwd=cwd,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
                 for _ in range(2)]
-    done["together"] = [p.wait(timeout=120) for p in together]
+    done["together"] = [p.wait(timeout=TIMEOUT_S) for p in together]
     return cwd, done
 
 
@@ -155,13 +173,15 @@ def test_unwritable_output_directory_fails_clearly(workspace):
     assert paths == []
 
 
-def test_compare_lists_every_run_with_its_status(workspace):
+def test_compare_lists_every_run_with_its_status(workspace, monkeypatch, capsys):
     cwd, _ = workspace
     (cwd / "outputs" / "killed" / ".hydra").mkdir(parents=True)
-    result = subprocess.run([str(BIN / "orientflow-compare"), "outputs", "--csv", "runs.csv",
-                             "--markdown", "runs.md", "--figure", "runs.png"], cwd=cwd,
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, result.stderr
+    monkeypatch.chdir(cwd)
+    # The entry point of orientflow-compare, in this process (tests/test_reliability_cli.py's
+    # kill test runs the console script).
+    assert compare.main(["outputs", "--csv", "runs.csv", "--markdown", "runs.md",
+                         "--figure", "runs.png"]) == 0
+    result = capsys.readouterr()
     with open(cwd / "runs.csv") as handle:
         rows = list(csv.DictReader(handle))
     table = sorted((r["scene"], r["law"], r["scheme"], r["status"]) for r in rows)
@@ -187,7 +207,7 @@ def test_compare_lists_every_run_with_its_status(workspace):
     assert e_a == sorted(e_a) and rows[: len(completed)] == completed
     assert "| rice_10mm | planar | saturating_zeta |" in (cwd / "runs.md").read_text()
     assert (cwd / "runs.png").stat().st_size > 10_000
-    assert "9 completed, 2 failed, 1 incomplete" in result.stderr
+    assert "9 completed, 2 failed, 1 incomplete" in result.err
 
 
 def test_runs_started_together_get_their_own_directories(workspace):

@@ -3,10 +3,7 @@ orientflow-compare's geometry column, and a fit on a silo."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
+import inprocess
 import numpy as np
 import pytest
 
@@ -52,10 +49,12 @@ def test_regenerating_a_silo_gives_the_shipped_file():
 
 @pytest.mark.slow
 def test_multirun_over_both_geometries_and_compare_lists_them(tmp_path):
-    result = subprocess.run(
-        [str(Path(sys.executable).parent / "orientflow"), "-m",
-         "scene=rice_10mm,silo_rice_10mm", "law=nadler,linear_zeta", "output=minimal"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    # The command's main in this process (tests/inprocess.py; tests/test_app_cli.py runs
+    # the console script): Hydra's basic launcher runs the four jobs here too.
+    # inlet.fraction=keep: the inlet's estimation (a dozen solves a job) is not what is tested.
+    result = inprocess.orientflow(["-m", "scene=rice_10mm,silo_rice_10mm",
+                                   "law=nadler,linear_zeta", "output=minimal",
+                                   "inlet.fraction=keep"], tmp_path)
     assert result.returncode == 0, result.stderr
     rows = compare.collect([tmp_path / "outputs"])
     assert sorted((r["scene"], r["geometry"], r["law"]) for r in rows) == [

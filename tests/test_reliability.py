@@ -300,7 +300,8 @@ def test_ctrl_c_in_a_fit_keeps_the_history_so_far(tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_one_bad_result_costs_its_own_row_only(tmp_path, capsys):
     for name in ("good", "bad"):
-        cfg, choices = compose_config(["output=minimal"])
+        # inlet.fraction=keep: the inlet's estimation (a dozen solves) is not what is tested.
+        cfg, choices = compose_config(["output=minimal", "inlet.fraction=keep"])
         run(cfg, tmp_path / name, choices)
     with h5py.File(tmp_path / "bad" / "result.h5", "a") as h5:
         h5["scenes/00_rice_10mm/scores"].attrs["err"] = "not a number"

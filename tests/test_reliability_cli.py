@@ -15,6 +15,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import h5py
+import inprocess
 import pytest
 
 from orientflow.lifetime import init_worker, start_pool
@@ -169,6 +170,8 @@ def test_a_run_writes_nothing_outside_its_run_directory(tmp_path):
 
 @pytest.mark.slow
 def test_hostile_overrides_fail_before_anything_is_written(tmp_path):
+    # The command's main in this process (tests/inprocess.py): what is tested is its exit
+    # status and message and what it writes, not the process.
     victim = tmp_path / "victim"
     cases = {
         # One per path of the command: the key check before Hydra (with or without "+",
@@ -177,22 +180,23 @@ def test_hostile_overrides_fail_before_anything_is_written(tmp_path):
         "solve.v_min=-1": "solve.v_min must be >= 0, got -1.0",
     }
     for override, message in cases.items():
-        result = _orientflow([override, "hydra.run.dir=run"], tmp_path)
+        result = inprocess.orientflow([override, "hydra.run.dir=run"], tmp_path)
         assert result.returncode == 1
         assert result.stderr.strip().splitlines() == [f"orientflow: {message}"] or \
             result.stderr.strip().splitlines()[-1].startswith(f"orientflow: {message}")
         assert not (tmp_path / "run").exists()
-    result = _orientflow(["--cfg", "job", "solve.v_min=-1"], tmp_path)
+    result = inprocess.orientflow(["--cfg", "job", "solve.v_min=-1"], tmp_path)
     assert result.returncode == 1 and "solve.v_min must be >= 0" in result.stderr
-    result = _orientflow(["law._target_=builtins.open", f"+law.file={victim}", "+law.mode=w",
-                          "output=minimal", "hydra.run.dir=run2"], tmp_path)
+    result = inprocess.orientflow(["law._target_=builtins.open", f"+law.file={victim}",
+                                   "+law.mode=w", "output=minimal", "hydra.run.dir=run2"],
+                                  tmp_path)
     assert result.returncode == 1 and not victim.exists()
     assert "is not a subclass of orientflow.laws.base.Law" in result.stderr
     assert "Traceback" not in result.stderr
     # A reused run directory is refused and its result is kept.
-    first = _orientflow(["+experiment=quick", "hydra.run.dir=again"], tmp_path)
+    first = inprocess.orientflow(["+experiment=quick", "hydra.run.dir=again"], tmp_path)
     assert first.returncode == 0
     kept = (tmp_path / "again" / "result.h5").read_bytes()
-    second = _orientflow(["+experiment=quick", "hydra.run.dir=again"], tmp_path)
+    second = inprocess.orientflow(["+experiment=quick", "hydra.run.dir=again"], tmp_path)
     assert second.returncode == 1 and "already holds another run" in second.stderr
     assert (tmp_path / "again" / "result.h5").read_bytes() == kept

@@ -93,23 +93,30 @@ def test_packaged_inlet_is_lifted_realisable_and_projects_back_to_the_measured_r
     assert "round_trip lift" in text and "wall layer" in text
 
 
+# Every scheme on one scene of each grain (the 12 and 15 mm outlets of a grain change the
+# widths of one generator, not the path through a scheme); the other scenes solve with the
+# default scheme and crank_nicolson, the scheme the truth was made with.
+EVERY_SCHEME_ON = ("rice_10mm", "lentil_15mm", "beads_3mm_10mm")
+SCHEMES_ON_THE_OTHERS = ("semi_lagrangian", "crank_nicolson")
+
+
 @pytest.mark.parametrize("name", PACKAGED_SCENES)
 @pytest.mark.slow
 def test_packaged_scene_solves_with_every_scheme(scenes, name):
-    """The clean validation twin (clean velocity, truth inlet) solves with every scheme;
-    the noisy scene, as shipped, solves with every scheme under on_failure="mask" with
-    finite values and a finite score (realisability on noisy fields is the default
-    scheme's business, tests/test_schemes*.py).  On the clean twin the explicit scheme
-    (FTCS, eq. 3.8) diverges at the two columns beyond the rice hopper's walls, where the
-    wall layer's shear meets the slowest flow: masked there, never in the window; the
-    default is on_failure="mask" throughout.
+    """The clean validation twin (clean velocity, truth inlet) solves with every scheme (on
+    one scene per grain, EVERY_SCHEME_ON); the noisy scene, as shipped, solves with every
+    scheme under on_failure="mask" with finite values and a finite score (realisability on
+    noisy fields is the default scheme's business, tests/test_schemes*.py).  On the clean
+    twin the explicit scheme (FTCS, eq. 3.8) diverges at the two columns beyond the rice
+    hopper's walls, where the wall layer's shear meets the slowest flow: masked there, never
+    in the window; the default is on_failure="mask" throughout.
     implicit_fsolve (dense Jacobian, seconds per full solve) runs on a crop of the upper 100
     rows coarsened by 3 in x and y."""
     law = of.LinearZeta()
     # The noisy pass on one rice and one lentil scene keeps the suite fast.
     for noisy in (False, True) if name in ("rice_10mm", "lentil_15mm") else (False,):
         scene = scenes[name] if noisy else gen.validation_scene(scenes[name])
-        for scheme in of.SCHEMES:
+        for scheme in of.SCHEMES if name in EVERY_SCHEME_ON else SCHEMES_ON_THE_OTHERS:
             if scheme == "implicit_fsolve":
                 target = scene.subgrid(slice(0, 100, 3), slice(18, 60, 3))
                 assert target.shape == (34, 14)
