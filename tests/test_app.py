@@ -59,8 +59,10 @@ def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
 
 @pytest.mark.slow
 def test_override_run_writes_fields_and_reports_the_eq_3_20_violation(tmp_path):
+    # inlet.fraction=keep: the inlet's estimation (a dozen Crank-Nicolson solves) is tested
+    # on the default run above.
     cfg, choices = compose_config(["law=linear_zeta", "scheme=crank_nicolson",
-                                   "output=full", "output.plots=[]"])
+                                   "output=full", "output.plots=[]", "inlet.fraction=keep"])
     path = run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(path)
     assert summary["law"]["parameters"] == {"lam_a": 0.17609, "lam_b": 2.1336,
