@@ -69,7 +69,8 @@ def test_multirun_over_both_geometries_and_compare_lists_them(tmp_path):
 def test_fit_on_a_silo_runs_unchanged(tmp_path):
     cfg, choices = compose_config(["scene=silo_rice_15mm", "law=linear_zeta",
                                    "optimizer=nelder_mead", "optimizer.budget=12",
-                                   "fit.free=[lam_a,lam_b]", "output=minimal"])
+                                   "fit.free=[lam_a,lam_b]", "output=minimal",
+                                   "inlet.fraction=keep"])  # as in the multirun above
     path = run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(path)
     assert summary["attrs"]["status"] == "completed"
