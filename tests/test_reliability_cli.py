@@ -155,7 +155,9 @@ def test_a_run_writes_nothing_outside_its_run_directory(tmp_path):
     env = {**os.environ, "HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache"),
            "XDG_CONFIG_HOME": str(home / ".config"), "MPLCONFIGDIR": str(home / "mpl")}
     before_cwd, before_home = _tree(cwd), _tree(home)
-    result = _orientflow(["output=full", "hydra.run.dir=outputs/run"], cwd, env)
+    # inlet.fraction=keep: the inlet's estimation writes nothing and is not what is tested.
+    result = _orientflow(["output=full", "inlet.fraction=keep", "hydra.run.dir=outputs/run"],
+                         cwd, env)
     assert result.returncode == 0, result.stderr
     new = _tree(cwd) - before_cwd
     outside = sorted(p for p in new if p not in ("outputs", "outputs/run")
