@@ -646,10 +646,11 @@ def all_cases(seed: int = 0, byte_count: int = 12) -> list[tuple[Case, bool]]:
 
 def campaign(seed: int = 0, byte_count: int = 12, directory: Path | None = None
              ) -> list[Outcome]:
-    from orientflow import artifacts
+    from orientflow.artifacts import read as result_reader
     from orientflow.scenes import io as scene_io
 
-    artifacts.SUMMARY_TIMEOUT_S = scene_io.LOAD_TIMEOUT_S = READER_TIMEOUT_S
+    # The readers' own time limits, where the readers look them up (their modules).
+    result_reader.SUMMARY_TIMEOUT_S = scene_io.LOAD_TIMEOUT_S = READER_TIMEOUT_S
     with tempfile.TemporaryDirectory() as scratch:
         root = Path(directory or scratch)
         return [run_case(case, root, cli) for case, cli in all_cases(seed, byte_count)]

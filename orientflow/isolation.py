@@ -17,6 +17,9 @@ from typing import Any
 
 from orientflow.errors import OrientflowError
 
+# Seconds a child that has answered may take to exit before it is killed.
+EXIT_GRACE_S = 2.0
+
 
 class _ChildBug(Exception):
     """An unexpected exception in the child; carries its traceback text."""
@@ -72,7 +75,13 @@ def run_isolated(function: Callable[..., Any], *args: Any, timeout_s: float, wha
                         f"{process.exitcode}); the file is damaged") from None
     finally:
         receiver.close()
-        process.join()
+        # Once the answer is in (or the child was killed), the child has nothing left to do
+        # but exit; it can still hang there (a hostile HDF5 file that HDF5 loops on while
+        # closing it at exit), so it gets a moment and is then killed, never waited for.
+        process.join(EXIT_GRACE_S)
+        if process.is_alive():
+            process.kill()
+            process.join()
     if ok:
         return value
     if isinstance(value, _ChildBug):

@@ -14,6 +14,7 @@ import contextlib
 import io
 import logging
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -23,13 +24,18 @@ def orientflow(args: list[str], cwd: str | Path,
                env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     """Run ``orientflow *args`` in this process from ``cwd``; ``env`` replaces the
     environment for the run.  Returns what :func:`subprocess.run` would (returncode,
-    stdout, stderr); the process's cwd, argv, environment and logging are restored."""
+    stdout, stderr); the process's cwd, argv, environment, logging and signal handlers are
+    restored (a command sets its own SIGINT/SIGTERM handling; left behind, an ignored
+    SIGINT is inherited by every later subprocess of the test worker, whose Ctrl-C tests
+    then fail)."""
     from orientflow import app
 
     root = logging.getLogger()
     saved_handlers, saved_level = list(root.handlers), root.level
     saved_raise = logging.raiseExceptions
     saved_argv, saved_cwd, saved_env = sys.argv, os.getcwd(), dict(os.environ)
+    saved_signals = {number: signal.getsignal(number)
+                     for number in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     out, err = io.StringIO(), io.StringIO()
     returncode: int = 0
     try:
@@ -45,6 +51,8 @@ def orientflow(args: list[str], cwd: str | Path,
                 code = stop.code
                 returncode = code if isinstance(code, int) else (0 if code is None else 1)
     finally:
+        for number, handler in saved_signals.items():
+            signal.signal(number, handler)
         sys.argv = saved_argv
         os.chdir(saved_cwd)
         os.environ.clear()

@@ -1,0 +1,36 @@
+"""The isolated reader: an answer comes back even when the child then hangs on its way out."""
+
+from __future__ import annotations
+
+import time
+from multiprocessing import util
+
+import pytest
+
+from orientflow.errors import ArtifactError
+from orientflow.isolation import EXIT_GRACE_S, run_isolated
+
+
+def _answer_then_hang_at_exit() -> str:
+    # A finalizer of the child's exit that never ends, as HDF5 closing a hostile file did.
+    util.Finalize(None, time.sleep, args=(600,), exitpriority=0)
+    return "answer"
+
+
+def _hang() -> str:
+    time.sleep(600)
+    return "never"
+
+
+def test_an_answer_is_returned_when_the_child_hangs_after_it():
+    start = time.monotonic()
+    assert run_isolated(_answer_then_hang_at_exit, timeout_s=30, what="test file",
+                        error=ArtifactError) == "answer"
+    assert time.monotonic() - start < EXIT_GRACE_S + 5
+
+
+def test_a_child_that_does_not_answer_is_stopped_at_the_time_limit():
+    start = time.monotonic()
+    with pytest.raises(ArtifactError, match="could not be read within 0.5 s"):
+        run_isolated(_hang, timeout_s=0.5, what="test file", error=ArtifactError)
+    assert time.monotonic() - start < 5
