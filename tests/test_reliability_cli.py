@@ -71,6 +71,17 @@ def test_the_kill_benchmark_reports_what_it_found(kill_campaign):
     assert not bad and "1 SIGKILLs of a fit with 2 workers: 0 orphaned processes" in text
 
 
+
+@pytest.fixture(autouse=True)
+def _ctrl_c_as_at_a_terminal():
+    """SIGINT handled as Python's default in this process (its subprocesses then start with
+    the default too): an earlier test of the same worker, or the launcher, may have left it
+    ignored, which every subprocess inherits, and Ctrl-C tests need what a terminal gives."""
+    saved = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, saved)
+
 @pytest.mark.slow
 def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
     run_dir = tmp_path / "run"
