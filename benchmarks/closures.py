@@ -27,6 +27,7 @@ from _common import quick_argument
 import orientflow as of
 from orientflow.closures import CLOSURES
 from orientflow.homogeneous import homogeneous, odf_solution
+from orientflow.kinematics import kinematics_of
 from orientflow.odf import SphericalHarmonics, jeffery_ensemble, streamline_march
 
 SHEAR = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # du/dy = 1 /s
@@ -90,7 +91,7 @@ def exact_table(fixed_law, quick: bool) -> list[str]:
 def scene_field(scene: of.Scene):
     """Bilinear interpolation of the scene's velocity and velocity gradient (the app's
     default gradient estimate), clamped to the grid: ``(x, y) -> (u, v, L)``."""
-    kinematics = scene.kinematics()
+    kinematics = kinematics_of(scene)
     u = scene.u if kinematics.u is None else kinematics.u
     v = scene.v if kinematics.v is None else kinematics.v
     values = np.concatenate([u[..., None], v[..., None], kinematics.L.reshape(*u.shape, 9)],

@@ -96,8 +96,6 @@ def main() -> None:
     # --quick: two of the scenes (one per grain), enough to run every row.
     names = THESIS_SCENES[::2] if args.quick else THESIS_SCENES
     scenes = [orientflow.load_scene(name) for name in names]
-    for scene in scenes:
-        scene.kinematics()
     n = args.evaluations
     # --quick: no local uncertainty after each fit (its finite differences cost more solves
     # than a quick fit's two evaluations; benchmarks/fit_uncertainty.py runs that path).

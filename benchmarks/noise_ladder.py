@@ -41,6 +41,7 @@ from omegaconf import OmegaConf
 
 import orientflow as of
 from orientflow.gradients import add_velocity_noise
+from orientflow.kinematics import kinematics_of
 from orientflow.reference import ReferenceError, reference_solution, solution_error
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -126,7 +127,7 @@ def main() -> None:
             sc = noisy(clean, kind, level)
             for est_name, estimator in estimators.items():
                 start = time.perf_counter()
-                kinematics = sc.kinematics(gradient=estimator)
+                kinematics = kinematics_of(sc, gradient=estimator)
                 estimate_s = time.perf_counter() - start
                 for scheme_name, scheme in schemes.items():
                     if scheme_name == "implicit_fsolve" and (

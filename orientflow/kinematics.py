@@ -18,11 +18,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any, Protocol
 
 import numpy as np
 
 from orientflow.derivatives import derivative
-from orientflow.gradients import GradientEstimator, estimate_noise, make_estimator
+from orientflow.errors import SceneError
+from orientflow.gradients import (
+    DEFAULT_GRADIENT,
+    GradientEstimator,
+    estimate_noise,
+    make_estimator,
+)
 from orientflow.tensors import deviatoric_norm, skew, sym
 
 
@@ -149,6 +156,14 @@ class Kinematics:
             u[:, 0] = 0.0  # exactly odd: the smoothed mirror pair cancels to round-off
         return cls(L, u, v, float(noise_level), settings)
 
+    def top_rows(self, rows: int) -> Kinematics:
+        """The rows ``0 .. rows - 1`` of these kinematics (views), noise level and
+        settings kept: what a scene cut to its top rows marches with, so that its rows solve
+        exactly as in the whole scene."""
+        return Kinematics(self.L[:rows], None if self.u is None else self.u[:rows],
+                          None if self.v is None else self.v[:rows], self.noise_level,
+                          dict(self.settings))
+
     @cached_property
     def D(self) -> np.ndarray:
         """Rate of deformation ``sym(L)``, shape ``(ny, nx, 3, 3)``."""
@@ -173,3 +188,46 @@ class Kinematics:
         """
         shear = (self.L[..., 2, :2].any() or self.L[..., :2, 2].any())
         return not bool(shear)
+
+
+class GriddedFlow(Protocol):
+    """What :func:`kinematics_of` reads of a scene (:class:`orientflow.scenes.scene.Scene`
+    has it): the gridded velocity, its spacings and noise level, the exact gradient if
+    known, and the radius of axisymmetric geometry."""
+
+    name: str
+    u: np.ndarray
+    v: np.ndarray
+    dx: float
+    dy: float
+    velocity_noise: float
+    grad_exact: np.ndarray | None
+
+    @property
+    def radius(self) -> np.ndarray | None: ...
+
+
+def kinematics_of(scene: GriddedFlow, exact: bool = False,
+                  gradient: Any = DEFAULT_GRADIENT) -> Kinematics:
+    """The kinematics a solve of ``scene`` marches with, computed (never cached: the caller
+    that solves a scene many times, a fit, computes them once and hands them to every solve
+    as :attr:`orientflow.schemes.options.SolveOptions.kinematics`).
+
+    Args:
+        scene: the gridded flow (a :class:`~orientflow.scenes.scene.Scene`).
+        exact: use ``scene.grad_exact`` and the raw ``u, v`` instead of estimating.
+        gradient: the gradient estimator, a name in
+            :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance (None: plain
+            finite differences); ignored with ``exact``.  The default is
+            :func:`orientflow.solve`'s.
+
+    Raises:
+        SceneError: ``exact`` and the scene has no exact gradient.
+    """
+    if exact:
+        if scene.grad_exact is None:
+            raise SceneError(f"scene {scene.name!r} has no exact velocity gradient")
+        return Kinematics(scene.grad_exact, scene.u, scene.v, scene.velocity_noise,
+                          {"method": "exact"})
+    return Kinematics.from_velocity(scene.u, scene.v, scene.dx, scene.dy, gradient,
+                                    scene.velocity_noise, radius=scene.radius)

@@ -12,7 +12,7 @@ import orientflow as of
 from orientflow.derivatives import derivative, derivative_matrix
 from orientflow.gradients import _project, add_velocity_noise, divergence_free_projection
 from orientflow.homogeneous import homogeneous_linearised
-from orientflow.kinematics import Kinematics
+from orientflow.kinematics import Kinematics, kinematics_of
 from orientflow.reference import reference_solution, solution_error
 from orientflow.scenes import read_scene, save_scene
 from orientflow.scenes.scene import Scene, SceneError
@@ -105,7 +105,7 @@ def test_axis_uses_the_symmetry_condition_and_is_second_order():
         spacing = 1.712 / refinement
         silo = of.kinematic_silo(nx=16 * refinement + 1, ny=30 * refinement + 1,
                                  spacing=spacing, height_above_orifice=30.0, window=None)
-        L = silo.kinematics(gradient=None).L
+        L = kinematics_of(silo, gradient=None).L
         exact = silo.grad_exact
         # On the axis: the hoop rate is du/dr, dv/dr = 0 and du/dy = 0 exactly.
         np.testing.assert_array_equal(L[:, 0, 2, 2], L[:, 0, 0, 0])
@@ -128,7 +128,7 @@ def test_axis_uses_the_symmetry_condition_and_is_second_order():
 
 def test_planar_space_accepts_L33_and_every_scheme_agrees_with_the_general_space():
     silo = of.kinematic_silo(nx=16, ny=40, height_above_orifice=40.0, window=None)
-    assert isinstance(choose_space(silo.kinematics(exact=True), silo.A_inlet), PlanarSpace)
+    assert isinstance(choose_space(kinematics_of(silo, exact=True), silo.A_inlet), PlanarSpace)
     for law in (of.Nadler(), of.LinearZeta()):
         for scheme in SCHEMES:
             substeps = 4 if scheme in ("explicit", "heun") else 1
@@ -152,7 +152,7 @@ def test_uniaxial_extension_on_the_axis_matches_the_exact_solution():
         scene = _extension_scene(ny, rate, v0)
         exact = _extension_exact(scene, rate, v0, float(lam), float(psi))
         # The finite differences of this linear field are exact, hoop rate included.
-        np.testing.assert_allclose(scene.kinematics(gradient=None).L,
+        np.testing.assert_allclose(kinematics_of(scene, gradient=None).L,
                                    np.broadcast_to(np.diag([-0.1, 0.2, -0.1]), (ny, 9, 3, 3)),
                                    atol=1e-14)
         for scheme in ("semi_lagrangian", "crank_nicolson_linear", "implicit"):
@@ -229,7 +229,7 @@ def test_axisymmetric_divergence_free_projection():
     divergence = np.trace(L, axis1=-2, axis2=-1)
     assert np.abs(divergence).max() < 1e-8 * np.abs(L).max()
     # And the estimator path through the scene keeps the field mirror-symmetric.
-    kinematics = noisy.kinematics()
+    kinematics = kinematics_of(noisy)
     assert kinematics.settings.get("divergence_free") == "yes"
     assert np.all(kinematics.u[:, 0] == 0.0)
     np.testing.assert_array_equal(kinematics.L[:, 0, 2, 2], kinematics.L[:, 0, 0, 0])
@@ -239,7 +239,7 @@ def test_a_window_off_the_axis_uses_one_sided_stencils_and_u_over_r():
     silo = of.kinematic_silo(nx=20, ny=30, height_above_orifice=30.0, window=None)
     annulus = silo.subgrid(columns=slice(3, None), name="annulus")
     assert annulus.geometry == "axisymmetric" and annulus.x[0] > 0
-    L = annulus.kinematics(gradient=None).L
+    L = kinematics_of(annulus, gradient=None).L
     np.testing.assert_allclose(L[..., 2, 2], annulus.u / annulus.x)
     np.testing.assert_allclose(L[..., 0, 0], derivative(annulus.u, annulus.dx, axis=1))
     solution = of.solve(annulus, of.Nadler(), "semi_lagrangian", gradient=None)

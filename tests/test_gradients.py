@@ -7,6 +7,7 @@ import pytest
 
 import orientflow as of
 from orientflow.derivatives import derivative
+from orientflow.errors import ConfigError
 from orientflow.gradients import (
     GRADIENT_ESTIMATORS,
     Auto,
@@ -20,7 +21,7 @@ from orientflow.gradients import (
     max_speed,
     piv_noise,
 )
-from orientflow.kinematics import Kinematics
+from orientflow.kinematics import Kinematics, kinematics_of
 
 
 @pytest.fixture(scope="module")
@@ -64,15 +65,15 @@ def test_noise_level_is_recovered_from_the_field(hopper, level):
 
 def test_a_clean_field_has_no_noise_and_auto_leaves_it_alone(hopper):
     assert hopper.velocity_noise / max_speed(hopper.u, hopper.v) < 1e-6
-    auto = hopper.kinematics(gradient="auto")
-    plain = hopper.kinematics(gradient="finite_difference")
+    auto = kinematics_of(hopper, gradient="auto")
+    plain = kinematics_of(hopper, gradient="finite_difference")
     assert auto.settings["chosen"] == "finite_difference"
     np.testing.assert_array_equal(auto.L, plain.L)
     np.testing.assert_array_equal(auto.v, hopper.v)
 
 
 def test_auto_smooths_more_the_noisier_the_field(hopper):
-    sigmas = [add_velocity_noise(hopper, absolute=a, seed=1).kinematics().settings
+    sigmas = [kinematics_of(add_velocity_noise(hopper, absolute=a, seed=1)).settings
               for a in (0.0025, 0.01, 0.05)]
     assert all(s["chosen"] == "gaussian" for s in sigmas)
     widths = [s["sigma_nodes"] for s in sigmas]
@@ -85,8 +86,8 @@ def test_every_smoother_brings_the_noisy_gradient_closer_to_the_exact_one(hopper
     noisy = add_velocity_noise(hopper, absolute=0.01, seed=5)
     inner = (slice(4, -4), slice(4, -4))
     exact = hopper.grad_exact[inner][..., :2, :2]
-    raw = np.abs(noisy.kinematics(gradient="finite_difference").L[inner][..., :2, :2] - exact)
-    smooth = np.abs(noisy.kinematics(gradient=estimator).L[inner][..., :2, :2] - exact)
+    raw = np.abs(kinematics_of(noisy, gradient="finite_difference").L[inner][..., :2, :2] - exact)
+    smooth = np.abs(kinematics_of(noisy, gradient=estimator).L[inner][..., :2, :2] - exact)
     assert np.median(smooth) < 0.5 * np.median(raw)
 
 
@@ -107,7 +108,7 @@ def test_divergence_free_projection_zeroes_the_discrete_divergence(hopper):
     assert np.abs(divergence).max() < 1e-6 * np.abs(before).max()
     # The analytic field is incompressible, so the projection moves the noisy field towards it.
     assert np.linalg.norm(v - hopper.v) < np.linalg.norm(noisy.v - hopper.v)
-    k = noisy.kinematics(gradient=Auto(divergence_free=True))
+    k = kinematics_of(noisy, gradient=Auto(divergence_free=True))
     assert k.settings["divergence_free"] == "yes"
     np.testing.assert_allclose(k.L[..., 0, 0] + k.L[..., 1, 1], 0.0, atol=1e-8)
 
@@ -124,7 +125,7 @@ def test_estimators_by_name_and_their_errors():
         Gaussian(-1.0)
 
 
-def test_kinematics_are_computed_once_per_scene_and_estimator(hopper, monkeypatch):
+def test_a_solve_handed_its_kinematics_computes_none(hopper, monkeypatch):
     noisy = add_velocity_noise(hopper, absolute=0.005, seed=7)
     calls = []
     original = Kinematics.from_velocity.__func__
@@ -134,11 +135,18 @@ def test_kinematics_are_computed_once_per_scene_and_estimator(hopper, monkeypatc
         return original(cls, *args, **kwargs)
 
     monkeypatch.setattr(Kinematics, "from_velocity", classmethod(counting))
-    for _ in range(3):
-        of.solve(noisy, of.Nadler(), "implicit_linear", on_failure="mask")
-    assert len(calls) == 1
-    of.solve(noisy, of.Nadler(), "implicit_linear", on_failure="mask", gradient=Gaussian(1.0))
+    kinematics = kinematics_of(noisy)
+    first = of.solve(noisy, of.Nadler(), "implicit_linear", on_failure="mask")
+    assert len(calls) == 2  # the scene caches nothing: the solve computed them again
+    for _ in range(2):
+        again = of.solve(noisy, of.Nadler(), "implicit_linear", on_failure="mask",
+                         kinematics=kinematics)
+        np.testing.assert_array_equal(again.A, first.A)
     assert len(calls) == 2
+    of.solve(noisy, of.Nadler(), "implicit_linear", on_failure="mask", gradient=Gaussian(1.0))
+    assert len(calls) == 3
+    with pytest.raises(ConfigError, match="solve.kinematics are of a"):
+        of.solve(noisy, of.Nadler(), kinematics=kinematics.top_rows(5))
 
 
 def test_fitting_scene_carries_the_full_scenes_smoothed_field(hopper):
@@ -147,10 +155,10 @@ def test_fitting_scene_carries_the_full_scenes_smoothed_field(hopper):
     noisy = add_velocity_noise(hopper, absolute=0.01, seed=8)
     options = {"gradient": "auto", "v_min": 1e-3}
     cut, cut_options = fitting_scene(noisy, options)
-    full = noisy.kinematics(gradient="auto")
+    full = kinematics_of(noisy, gradient="auto")
     rows = cut.shape[0]
     assert rows < noisy.shape[0]
-    cut_kinematics = cut.kinematics(gradient="auto")
+    cut_kinematics = cut_options["kinematics"]
     np.testing.assert_array_equal(cut_kinematics.v, full.v[:rows])
     np.testing.assert_array_equal(cut_kinematics.L, full.L[:rows])
     assert cut_kinematics.noise_level == noisy.velocity_noise
@@ -165,7 +173,7 @@ def test_nodes_slower_than_the_noise_are_stagnant_and_not_scored(hopper):
     noisy = add_velocity_noise(hopper, absolute=0.01, seed=9)
     solution = of.solve(noisy, of.Nadler(), "implicit_linear", on_failure="mask")
     d = solution.diagnostics
-    smoothed_v = noisy.kinematics().v
+    smoothed_v = kinematics_of(noisy).v
     assert d.stagnant_threshold_mm_s == pytest.approx(noisy.velocity_noise)
     np.testing.assert_array_equal(solution.stagnant, smoothed_v <= d.stagnant_threshold_mm_s)
     assert d.n_stagnant_below_noise > 0

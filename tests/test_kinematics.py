@@ -3,9 +3,13 @@
 import numpy as np
 import pytest
 
-from orientflow import kinematic_hopper
+from orientflow import kinematic_hopper, solve
 from orientflow.derivatives import BACKWARD, FORWARD, derivative, derivative_matrix
-from orientflow.kinematics import Kinematics
+from orientflow.fitting.driver import fit
+from orientflow.kinematics import Kinematics, kinematics_of
+from orientflow.laws import LinearZeta
+from orientflow.optimizers import NelderMead
+from orientflow.projections import project_2d, traceless_form
 
 
 def test_edge_stencils_are_exact_on_quadratics():
@@ -47,7 +51,7 @@ def test_hopper_kinematics_converge_at_second_order_to_the_exact_gradient():
     for h in (2.0, 1.0, 0.5):
         scene = kinematic_hopper(width=40.0, outlet_width=8.0, nx=int(40 / h) + 1,
                                  ny=int(24 / h) + 1, spacing=h, height_above_outlet=16.0)
-        difference = scene.kinematics().L - scene.kinematics(exact=True).L
+        difference = kinematics_of(scene).L - kinematics_of(scene, exact=True).L
         errors.append(np.abs(difference).max())
     orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     print(f"velocity-gradient errors {errors}, orders {orders}")
@@ -55,8 +59,45 @@ def test_hopper_kinematics_converge_at_second_order_to_the_exact_gradient():
     assert np.all((orders > 1.8) & (orders < 2.3))
 
 
-def test_kinematics_are_cached_per_scene():
+def test_a_scene_holds_no_kinematics_they_are_computed_from_it():
     scene = kinematic_hopper(nx=20, ny=30)
-    assert scene.kinematics() is scene.kinematics()
-    assert scene.kinematics(exact=True).L is scene.grad_exact
-    assert not np.shares_memory(scene.kinematics().L, scene.grad_exact)
+    assert not hasattr(scene, "kinematics") and not hasattr(scene, "_kinematics")
+    estimated = kinematics_of(scene)
+    assert estimated is not kinematics_of(scene)  # computed each time, never cached
+    np.testing.assert_array_equal(estimated.L, kinematics_of(scene).L)
+    assert kinematics_of(scene, exact=True).L is scene.grad_exact
+    assert not np.shares_memory(estimated.L, scene.grad_exact)
+    cut = estimated.top_rows(7)
+    assert cut.L.shape == (7, 20, 3, 3) and np.shares_memory(cut.L, estimated.L)
+    assert cut.noise_level == estimated.noise_level and cut.settings == estimated.settings
+
+
+def _counting_from_velocity(monkeypatch) -> list[int]:
+    calls: list[int] = []
+    original = Kinematics.from_velocity.__func__  # type: ignore[attr-defined]
+
+    def counting(cls, *args, **kwargs):
+        calls.append(1)
+        return original(cls, *args, **kwargs)
+
+    monkeypatch.setattr(Kinematics, "from_velocity", classmethod(counting))
+    return calls
+
+
+def test_a_fit_computes_each_scenes_kinematics_once_for_all_its_evaluations(monkeypatch):
+    """The fit hands every solve its scene's kinematics (SolveOptions.kinematics, made once
+    by fitting_scene): however many evaluations the optimizer makes, one estimate per scene,
+    for a cut scene (window above the bottom rows) and a whole one alike."""
+    truth = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
+    scenes = []
+    for name, window in (("cut", (0, 9, 2, 10)), ("whole", None)):
+        scene = kinematic_hopper(nx=12, ny=14, spacing=3.0, height_above_outlet=10.0,
+                                 name=name)
+        scene.measurement = traceless_form(project_2d(solve(scene, truth).A))
+        scene.window = window
+        scenes.append(scene)
+    calls = _counting_from_velocity(monkeypatch)
+    result = fit(scenes, LinearZeta(), NelderMead(budget=8), inlet_fraction="fixed",
+                 progress_interval_s=None, uncertainty=False)
+    assert result.n_evaluations >= 8
+    assert len(calls) == len(scenes)

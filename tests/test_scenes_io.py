@@ -12,6 +12,7 @@ import pytest
 import scipy.io
 
 import orientflow as of
+from orientflow.kinematics import kinematics_of
 from orientflow.projections import principal_angle, project_2d, visual_form
 from orientflow.scenes import SceneError, load_scene, read_scene, save_scene
 from orientflow.scenes.importers import from_arrays, from_mat, from_npz
@@ -79,7 +80,7 @@ def test_round_trip_of_a_minimal_scene_without_optional_parts(tmp_path):
 def test_exact_gradient_survives_the_file_and_is_used_when_asked(tmp_path):
     hopper = of.kinematic_hopper(nx=11, ny=15, spacing=8.0, height_above_outlet=40.0)
     loaded = load_scene(save_scene(hopper, tmp_path / "hopper.h5"))
-    np.testing.assert_array_equal(loaded.kinematics(exact=True).L, hopper.grad_exact)
+    np.testing.assert_array_equal(kinematics_of(loaded, exact=True).L, hopper.grad_exact)
     exact = of.solve(loaded, of.Nadler(), exact_gradient=True)
     differenced = of.solve(loaded, of.Nadler())
     np.testing.assert_array_equal(exact.A, of.solve(hopper, of.Nadler(),

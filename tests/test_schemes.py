@@ -13,6 +13,7 @@ from orientflow import (
     kinematic_hopper,
     solve,
 )
+from orientflow.kinematics import kinematics_of
 from orientflow.schemes import SCHEMES, make_scheme
 from orientflow.schemes.numpy_march import _Rows
 from orientflow.schemes.problem import RowProblem
@@ -173,7 +174,7 @@ def _row_problem(law, h=1.0):
     scene = small_hopper(h)
     space = PlanarSpace()
     problem = RowProblem(space, law, scene.r_g, scene.shape[1], scene.dx)
-    rows = _Rows(scene.kinematics().L, scene.u, scene.v, 1e-3 * scene.v.max(), problem, 1)
+    rows = _Rows(kinematics_of(scene).L, scene.u, scene.v, 1e-3 * scene.v.max(), problem, 1)
     old, new = rows.steps(10)
     s_old = solve(scene, law, "implicit").A[10]
     return problem, space.pack(s_old), old, new, scene.dy

@@ -37,11 +37,12 @@ from orientflow.fitting.uncertainty import (
     parametric_bootstrap,
     profile,
 )
-from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws.base import Law, eq320_excess
 from orientflow.laws.inputs import FlowRow
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import solve
+from orientflow.schemes.numpy_march import solve_kinematics
+from orientflow.schemes.options import SolveOptions
 from orientflow.scores import Scores, score
 from orientflow.solution import Solution
 
@@ -233,15 +234,15 @@ def law_range(law: Law, scene: Scene, solution: Solution,
     """``lam``/``psi`` extremes over the valid nodes and whether they break thesis eq. 3.20
     (:func:`orientflow.laws.base.eq320_excess`: ``0 < lam sign(r_g) < 1``, ``psi > 0``),
     which the thesis's own fit violates.  ``options``: the solve's options (for a law that
-    reads the kinematics, which are the scene's cached ones of the solve's gradient)."""
+    reads the kinematics, computed as the solve computed them)."""
     A = solution.A[solution.valid]
     if A.shape[0] == 0:
         return {}
     flow = None
     if law.depends_on_flow:
-        options = options or {}
-        kinematics = scene.kinematics(exact=options.get("exact_gradient", False),
-                                      gradient=options.get("gradient", DEFAULT_GRADIENT))
+        chosen = SolveOptions.of(None, **{k: v for k, v in (options or {}).items()
+                                          if k != "scheme"})
+        kinematics = solve_kinematics(scene, chosen)
         flow = FlowRow.from_gradient(kinematics.L[solution.valid])
     lam, psi = (np.broadcast_to(v, A.shape[:1]) for v in law(scene.r_g, A, flow))
     out: dict[str, float | bool] = {

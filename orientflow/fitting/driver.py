@@ -15,7 +15,6 @@ from orientflow.errors import ConfigError, FitInterrupted
 from orientflow.fitting.objective import FitObjective, fraction_name
 from orientflow.fitting.results import FitResult
 from orientflow.fitting.window import fitting_scene
-from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws.base import Law
 from orientflow.optimizers import OPTIMIZERS
 from orientflow.optimizers.base import Optimizer
@@ -207,9 +206,6 @@ def fit(
     options = {"compiled": True, **(solve_options or {}), "on_failure": "raise", "check": True}
     prepared = [fitting_scene(scene, options) for scene in scenes]
     fit_scenes = [cut for cut, _ in prepared]
-    for cut, scene_options in prepared:
-        cut.kinematics(exact=scene_options.get("exact_gradient", False),
-                       gradient=scene_options.get("gradient", DEFAULT_GRADIENT))
 
     start = time.perf_counter()
     interrupted = False

@@ -55,10 +55,7 @@ def relift(scene: Scene, fraction: float) -> Scene:
     lifted = lift_round_trip(Q0, fraction)
     provenance = dict(scene.provenance)
     provenance["inlet_lift"] = {**(scene.provenance.get("inlet_lift") or {}), **lifted.report()}
-    new = dataclasses.replace(scene, A_inlet=lifted.A, provenance=provenance)
-    # The kinematics do not depend on the inlet: share the cache.
-    new._kinematics = scene._kinematics
-    return new
+    return dataclasses.replace(scene, A_inlet=lifted.A, provenance=provenance)
 
 
 @dataclasses.dataclass

@@ -7,8 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.scenes.scene import Scene
+from orientflow.schemes.numpy_march import solve_kinematics
+from orientflow.schemes.options import SolveOptions
 
 
 def _influencing_rows(scene: Scene) -> int:
@@ -21,24 +22,23 @@ def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
                                                                         dict[str, Any]]:
     """The part of ``scene`` a fit needs, and the solve options that solve it identically.
 
-    The rows below the analysis window cannot reach it, so they are cut off once, here.  So
-    that the kept rows solve exactly as in the full scene, the cut scene carries the full
-    scene's kinematics (velocity gradient, smoothed velocity and noise level, as the gradient
-    estimator of ``solve_options`` makes them from all rows, or exact; see
-    :meth:`~orientflow.scenes.scene.Scene.top_rows`), and ``v_min`` is rescaled to the full
-    scene's largest velocity.
+    The rows below the analysis window cannot reach it, so they are cut off once, here.
+    The scene's kinematics (velocity gradient, smoothed velocity and noise level, as the
+    gradient estimator of ``solve_options`` makes them from all rows, or exact; or the
+    options' own ``kinematics``) are computed once, here, and handed to every solve in the
+    returned options (``kinematics``), so no evaluation of a fit computes them again; a cut
+    scene gets the whole scene's, cut (:meth:`~orientflow.kinematics.Kinematics.top_rows`),
+    and ``v_min`` rescaled to the whole scene's largest velocity, so that the kept rows solve
+    exactly as in the whole scene.
     """
+    options = dict(solve_options)
+    chosen = SolveOptions.of(None, **{k: v for k, v in options.items() if k != "scheme"})
+    whole = solve_kinematics(scene, chosen)
     rows = _influencing_rows(scene)
     if rows >= scene.shape[0]:
-        return scene, dict(solve_options)
-    exact = bool(solve_options.get("exact_gradient", False))
-    gradient = solve_options.get("gradient", DEFAULT_GRADIENT)
-    cut = scene.top_rows(rows, exact=exact, gradient=gradient)
-    whole = scene.kinematics(exact=exact, gradient=gradient)
-    options = dict(solve_options)
-    cut_v = cut.kinematics(exact=exact, gradient=gradient).v
-    options["v_min"] = (float(solve_options.get("v_min", 1e-3))
-                        * float(np.max(scene.v if whole.v is None else whole.v))
-                        / float(np.max(cut_v if whole.v is not None and cut_v is not None
-                                       else cut.v)))
-    return cut, options
+        return scene, {**options, "kinematics": whole}
+    cut = scene.top_rows(rows)
+    kept = whole.top_rows(rows)
+    v_min = (float(chosen.v_min) * float(np.max(scene.v if whole.v is None else whole.v))
+             / float(np.max(cut.v if kept.v is None else kept.v)))
+    return cut, {**options, "kinematics": kept, "v_min": v_min}

@@ -10,8 +10,7 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import SceneError
-from orientflow.gradients import DEFAULT_GRADIENT, estimate_noise, make_estimator
-from orientflow.kinematics import Kinematics
+from orientflow.gradients import estimate_noise
 from orientflow.projections import MEASUREMENT_CONVENTIONS
 from orientflow.tensors import REALISABILITY_TOLERANCE
 
@@ -301,7 +300,6 @@ class Scene:
         self.validation = {str(k): self._array(f"validation/{k}", v, np.shape(v),
                                                allow_bool=True)
                            for k, v in (self.validation or {}).items()}
-        self._kinematics: dict[tuple, Kinematics] = {}
 
     def _check_geometry(self, where: str) -> None:
         if self.geometry not in GEOMETRIES:
@@ -445,55 +443,21 @@ class Scene:
         """``(ny, nx)``."""
         return self.v.shape
 
-    def kinematics(self, exact: bool = False, gradient: Any = DEFAULT_GRADIENT) -> Kinematics:
-        """Velocity gradients and the velocity the march uses, computed once per scene and
-        estimator, and cached.
+    def top_rows(self, rows: int) -> Scene:
+        """The scene's rows ``0 .. rows - 1`` (its validation arrays, which are the whole
+        scene's, dropped).
 
-        Args:
-            exact: use ``grad_exact`` (and the raw ``u, v``) instead of estimating.
-            gradient: the gradient estimator, a name in
-                :data:`orientflow.gradients.GRADIENT_ESTIMATORS` or an instance (None:
-                plain finite differences); ignored with ``exact``.  The default is
-                :func:`orientflow.solve`'s.
+        A march of the cut scene gives exactly the rows of the march of the whole scene when
+        it is handed the whole scene's kinematics cut the same way
+        (:meth:`orientflow.kinematics.Kinematics.top_rows`, as
+        :attr:`~orientflow.schemes.options.SolveOptions.kinematics`) and ``v_min`` is
+        rescaled to the whole field's largest ``v``: see
+        :func:`orientflow.fitting.window.fitting_scene`, which does both.
         """
-        key = self._kinematics_key(exact, gradient)
-        if key not in self._kinematics:
-            if exact:
-                if self.grad_exact is None:
-                    raise SceneError(f"scene {self.name!r} has no exact velocity gradient")
-                self._kinematics[key] = Kinematics(self.grad_exact, self.u, self.v,
-                                                   self.velocity_noise, {"method": "exact"})
-            else:
-                self._kinematics[key] = Kinematics.from_velocity(
-                    self.u, self.v, self.dx, self.dy, key[1], self.velocity_noise,
-                    radius=self.radius)
-        return self._kinematics[key]
-
-    @staticmethod
-    def _kinematics_key(exact: bool, gradient: Any) -> tuple:
-        return (bool(exact), None if exact else make_estimator(gradient))
-
-    def top_rows(self, rows: int, exact: bool = False,
-                 gradient: Any = DEFAULT_GRADIENT) -> Scene:
-        """The scene's rows ``0 .. rows - 1``, carrying the kinematics of the whole scene.
-
-        The velocity, its gradient and the noise level are estimated on the whole scene
-        (with ``exact`` and ``gradient`` as :meth:`kinematics` takes them) and cut, so a
-        march of the returned scene with the same options gives exactly the rows of the
-        march of the whole scene, provided ``v_min`` is rescaled to the whole field's
-        largest ``v`` (see :func:`orientflow.fitting.fitting_scene`).
-        """
-        whole = self.kinematics(exact=exact, gradient=gradient)
         crop = {name: getattr(self, name)[:rows] for name in (
             "u", "v", "grad_exact", "measurement", "measurement_valid")
             if getattr(self, name, None) is not None}
-        # Validation arrays are the whole scene's: a cut scene carries none.
-        cut = dataclasses.replace(self, y=self.y[:rows], validation={}, **crop)
-        cut._kinematics[self._kinematics_key(exact, gradient)] = Kinematics(
-            whole.L[:rows], None if whole.u is None else whole.u[:rows],
-            None if whole.v is None else whole.v[:rows], whole.noise_level,
-            dict(whole.settings))
-        return cut
+        return dataclasses.replace(self, y=self.y[:rows], validation={}, **crop)
 
     def subgrid(self, rows: slice = slice(None), columns: slice = slice(None),
                 name: str | None = None) -> Scene:

@@ -24,7 +24,13 @@ from orientflow.scenes.scene import Scene
 from orientflow.schemes import kernels
 from orientflow.schemes.base import Scheme
 from orientflow.schemes.compiled_march import march_compiled
-from orientflow.schemes.numpy_march import Setup, march_numpy, march_velocity, set_up
+from orientflow.schemes.numpy_march import (
+    Setup,
+    march_numpy,
+    march_velocity,
+    set_up,
+    solve_kinematics,
+)
 from orientflow.schemes.options import SolveOptions
 from orientflow.schemes.registry import make_scheme
 from orientflow.schemes.spaces import PlanarSpace
@@ -74,8 +80,7 @@ def stagnant_nodes(scene: Scene, options: SolveOptions | None = None, **override
     ``"scheme"`` key among ``overrides`` is ignored."""
     overrides.pop("scheme", None)
     chosen = SolveOptions.of(options, **overrides)
-    kinematics = scene.kinematics(exact=chosen.exact_gradient, gradient=chosen.gradient)
-    _, v, v_threshold = march_velocity(scene, kinematics, chosen)
+    _, v, v_threshold = march_velocity(scene, solve_kinematics(scene, chosen), chosen)
     return np.asarray(v <= v_threshold)
 
 

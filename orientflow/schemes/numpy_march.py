@@ -15,9 +15,9 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from orientflow.errors import SolverError
+from orientflow.errors import ConfigError, SolverError
 from orientflow.gradients import max_speed
-from orientflow.kinematics import Kinematics
+from orientflow.kinematics import Kinematics, kinematics_of
 from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.base import Scheme
@@ -159,6 +159,20 @@ class Setup:
         return bool(self.options.check)
 
 
+def solve_kinematics(scene: Scene, options: SolveOptions) -> Kinematics:
+    """The kinematics a solve of ``scene`` with ``options`` marches with: the options' own
+    (:attr:`SolveOptions.kinematics`, checked to be of the scene's grid), else computed from
+    the scene (:func:`orientflow.kinematics.kinematics_of`)."""
+    given = options.kinematics
+    if given is None:
+        return kinematics_of(scene, exact=options.exact_gradient, gradient=options.gradient)
+    if given.L.shape[:2] != scene.shape:
+        raise ConfigError(f"solve.kinematics are of a {given.L.shape[0]} x "
+                          f"{given.L.shape[1]} grid, but scene {scene.name!r} has "
+                          f"{scene.shape[0]} x {scene.shape[1]} nodes")
+    return given
+
+
 def march_velocity(scene: Scene, kinematics: Kinematics, options: SolveOptions
                    ) -> tuple[np.ndarray, np.ndarray, float]:
     """``(u, v, v_threshold)``: the velocity ``(ny, nx)`` in mm/s the march transports with
@@ -180,8 +194,7 @@ def set_up(scene: Scene, law: Law, stepper: Scheme[Any], options: SolveOptions) 
     substeps, v_min, on_failure = options.substeps, options.v_min, options.on_failure
     max_courant, space = options.max_courant, options.space
     velocity_noise = options.velocity_noise
-    exact_gradient, gradient = options.exact_gradient, options.gradient
-    kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
+    kinematics = solve_kinematics(scene, options)
     u, v, v_threshold = march_velocity(scene, kinematics, options)
     noise = kinematics.noise_level if velocity_noise is None else float(velocity_noise)
     state_space = choose_space(kinematics, scene.A_inlet, space)

@@ -18,6 +18,7 @@ from typing import Any, Optional
 
 from orientflow.errors import ConfigError, check_choice, check_number
 from orientflow.gradients import DEFAULT_GRADIENT, GRADIENT_ESTIMATORS, GradientEstimator
+from orientflow.kinematics import Kinematics
 
 # OmegaConf reads these annotations at run time (the class is the config's schema): keep
 # them in typing's spelling, which it understands on every supported Python.
@@ -54,6 +55,14 @@ class SolveOptions:
             finite differences).  Its smoothed ``u, v`` are also the ones the march advects
             with and divides by.  The default ``"auto"`` smooths only noisy fields.  (In the
             app the ``gradient`` config group sets it.)
+        kinematics: the :class:`~orientflow.kinematics.Kinematics` to march with, of the
+            scene's grid; None (default) computes them from the scene with
+            ``exact_gradient`` and ``gradient``
+            (:func:`orientflow.kinematics.kinematics_of`).  A caller that solves one scene
+            many times (a fit) computes them once and hands them to every solve here; a
+            scene cut to its top rows gets the whole scene's, cut
+            (:func:`orientflow.fitting.window.fitting_scene`).  Never set in a config.
+            Left out of comparisons and the hash (arrays).
         stagnant_noise: nodes whose downward velocity is below this many times the noise
             level of ``u, v`` are stagnant (>= 0; 0 disables the rule).
         velocity_noise: the noise level of ``u, v`` (standard deviation per component,
@@ -76,6 +85,8 @@ class SolveOptions:
     exact_gradient: bool = False
     # A name, a GradientEstimator or None: typed Any for the config schema's sake.
     gradient: Any = DEFAULT_GRADIENT
+    # A Kinematics or None: typed Any for the config schema's sake.
+    kinematics: Any = dataclasses.field(default=None, compare=False)
     stagnant_noise: float = 1.0
     velocity_noise: Optional[float] = None
     space: str = "auto"
@@ -94,6 +105,10 @@ class SolveOptions:
                 or (isinstance(self.gradient, str) and self.gradient in GRADIENT_ESTIMATORS)):
             raise ConfigError(f"solve.gradient must be one of {sorted(GRADIENT_ESTIMATORS)}, "
                               f"a GradientEstimator or None, got {self.gradient!r}")
+        if not (self.kinematics is None or isinstance(self.kinematics, Kinematics)):
+            raise ConfigError(f"solve.kinematics must be a Kinematics (computed from the "
+                              f"scene, never set in a config) or None, got "
+                              f"{self.kinematics!r:.80}")
         check_number("solve.stagnant_noise", self.stagnant_noise, low=0.0)
         if self.velocity_noise is not None:
             check_number("solve.velocity_noise", self.velocity_noise, low=0.0)
