@@ -43,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: E402
 
 import orientflow as of  # noqa: E402
+from orientflow.kinematics import kinematics_of  # noqa: E402
 from orientflow.reference import reference_solution, solution_error  # noqa: E402
 
 SCHEME = "semi_lagrangian"
@@ -134,15 +135,16 @@ def timing(repeats: int, nx: int, ny: int, out: list[str]) -> None:
         for what in ("march (kinematics cached)", "kinematics + march",
                      "kinematics + march, 0.5 % PIV noise"):
             scenes = noisy if "noise" in what else clean
-            # One scene per call (warm-up included): either the same one, whose kinematics
-            # the warm-up call caches, or fresh copies made here, outside the timing.
+            # Each call (warm-up included) either is handed the scene's kinematics, computed
+            # here outside the timing (as a fit does), or computes them itself.
             calls = repeats + 1
-            queues = {key: [dataclasses.replace(scene) for _ in range(calls)]
-                      if what.startswith("kinematics") else [scene] * calls
-                      for key, scene in scenes.items()}
+            given = not what.startswith("kinematics")
+            queues = {key: [(scene, kinematics_of(scene, gradient="auto") if given else None)]
+                      * calls for key, scene in scenes.items()}
 
             def call(queue, law=law):
-                of.solve(queue.pop(), law, SCHEME, gradient="auto")
+                scene, kinematics = queue.pop()
+                of.solve(scene, law, SCHEME, gradient="auto", kinematics=kinematics)
 
             timings = _common.interleaved({key: partial(call, queue)
                                            for key, queue in queues.items()}, repeats)
@@ -236,8 +238,8 @@ def figure(path: Path, law: of.Law) -> None:
 
 
 def packaged(out: list[str]) -> None:
-    from orientflow.scenes.generate import GRAINS
-    from orientflow.scenes.generate_axisymmetric import (
+    from orientflow.synthetic.generate import GRAINS
+    from orientflow.synthetic.generate_axisymmetric import (
         AXISYMMETRIC_SPECS,
         silo_scene,
         synthesize_silo,

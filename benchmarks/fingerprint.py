@@ -163,7 +163,10 @@ def cases(quick: bool) -> Iterator[Case]:
                    lambda law=law, c=compiled: run_batch([(sc, law) for sc in thesis],
                                                          "semi_lagrangian", compiled=c,
                                                          on_failure="mask"), None)
-    from orientflow.scenes import generate
+    try:
+        from orientflow.synthetic import generate
+    except ImportError:  # before the generators left orientflow.scenes
+        from orientflow.scenes import generate  # type: ignore[no-redef]
 
     yield ("analytic twin", lambda: _Arrays(generate.analytic_twin(of.Nadler(), refinement=1)),
            None)

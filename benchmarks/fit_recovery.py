@@ -2,7 +2,7 @@
 
 Twins of known laws (a linear-zeta law far from thesis Table 4.1, a FlowType law, a Spline
 law, and Nadler, fitted by the linear-zeta law), rice and lentil jointly, as a user brings
-them: :func:`orientflow.scenes.generate.analytic_twin` on a coarse kinematic hopper (no 3D
+them: :func:`orientflow.synthetic.generate.analytic_twin` on a coarse kinematic hopper (no 3D
 inlet, finite-difference gradients, the inlet lifted from row 0 with its fraction f estimated
 for the start law as the app does), noise-free and with the packaged scenes' noise (Gaussian,
 sigma 0.02 on Q11 and Q12).  Every fit runs with the default settings (scheme, objective mean
@@ -39,12 +39,12 @@ from orientflow.fitting.inlet import prepare_inlets
 from orientflow.laws import FlowType, LinearZeta, Nadler, Spline
 from orientflow.laws.base import Law
 from orientflow.optimizers import CMA, LeastSquares, NelderMead
-from orientflow.scenes.generate import analytic_twin
 from orientflow.scenes.hopper import RICE_R_G
 from orientflow.scenes.io import load_scene
+from orientflow.synthetic.generate import analytic_twin
 
 LENTIL_R_G = (1.6 - 4.5) / (1.6 + 4.5)
-NOISE_SIGMA = 0.02  # the packaged scenes' (orientflow.scenes.generate.NOISE_SIGMA)
+NOISE_SIGMA = 0.02  # the packaged scenes' (orientflow.synthetic.generate.NOISE_SIGMA)
 # A coarse hopper (about a third of the thesis grid's resolution over its width), all scored.
 HOPPER = {"nx": 27, "ny": 40, "spacing": 5.0, "window": None}
 # (name, truth, the law class fitted): Nadler has no parameters; linear-zeta is fitted to it.

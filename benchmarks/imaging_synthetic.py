@@ -26,7 +26,7 @@ import sys
 from _common import OUT, Timing, header, markdown_table, measure, one_core, publish, quick_argument
 
 from orientflow.imaging import synthetic
-from orientflow.scenes.generate import GRAINS, hopper_scene
+from orientflow.synthetic.generate import GRAINS, hopper_scene
 
 PHASES = ("setup", "warmup", "advance", "splat", "transmit", "counts", "truth")
 

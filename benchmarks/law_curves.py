@@ -25,7 +25,7 @@ import _common  # noqa: E402
 
 import orientflow as of  # noqa: E402
 from orientflow.laws import FlowRow, FlowType, Law, LinearZeta, Nadler, Spline  # noqa: E402
-from orientflow.scenes.truth import SceneTruth  # noqa: E402
+from orientflow.synthetic.truth import SceneTruth  # noqa: E402
 
 LAWS: dict[str, type[Law]] = {"spline": Spline, "linear_zeta": LinearZeta,
                               "flow_type": FlowType}

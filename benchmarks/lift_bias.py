@@ -9,7 +9,7 @@ scaled), the round-trip lift at f = 0, 1/3 (the uniaxial rule, the files' defaul
 the round-trip lift with f estimated per scene for the law (the app's default).
 
 Part B (packaged scenes, with their noise): the joint fit of the truth law's identifiable
-parameters (lam_0, lam_1, psi_0, psi_1 of orientflow.scenes.truth.SceneTruth, psi_q and
+parameters (lam_0, lam_1, psi_0, psi_1 of orientflow.synthetic.truth.SceneTruth, psi_q and
 psi_r held) to the four thesis scenes, from a start away from the truth, once per lift; for
 the round-trip lift with f estimated, f and the law are alternated (f for the start law,
 fit, f for the fitted law, fit again from there).  Reports the recovered parameters, the
@@ -35,9 +35,9 @@ from orientflow.fitting.inlet import estimate_fraction, prepare_inlets, relift
 from orientflow.laws import LinearZeta, Nadler
 from orientflow.optimizers import NelderMead
 from orientflow.projections import to_symmetry_axis
-from orientflow.scenes.generate import analytic_twin
 from orientflow.scenes.importers import from_arrays
-from orientflow.scenes.truth import SceneTruth
+from orientflow.synthetic.generate import analytic_twin
+from orientflow.synthetic.truth import SceneTruth
 
 LINEAR_ZETA_TRUTH = {"lam_a": 1.2, "lam_b": 0.9, "psi_a": 0.05, "psi_b": 0.6, "psi_c": 0.08}
 LIFTS = (("thesis (eq. 3.16)", "thesis", {}),

@@ -3,7 +3,7 @@
 For every packaged scene: the time to load it, the time to regenerate it, the E_A that the
 measurement noise alone causes (noisy against noise-free truth measurement), and E_A / Err of
 the Nadler law, the linear-zeta law at Table 4.1 and the truth law itself
-(orientflow.scenes.truth.SceneTruth), each solved as the app does by default: the app's
+(orientflow.synthetic.truth.SceneTruth), each solved as the app does by default: the app's
 default scheme and gradient estimator on the noisy velocity, the inlet's out-of-plane
 fraction estimated for that law.  The truth law's own E_A is the noise floor (measurement
 noise, velocity noise, lift, grid and scheme).  Prints a markdown table for docs.
@@ -21,7 +21,8 @@ from _common import quick_argument, timed
 
 import orientflow as of
 from orientflow.projections import to_symmetry_axis, visual_form
-from orientflow.scenes import PACKAGED_SCENES, generate
+from orientflow.scenes import PACKAGED_SCENES
+from orientflow.synthetic import generate
 
 
 def noise_only_e_a(name: str, scene: of.Scene) -> float:
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> None:
     from orientflow.app import compose_config
     from orientflow.experiment.build import build_scheme, solve_options
     from orientflow.fitting.inlet import prepare_inlets
-    from orientflow.scenes.truth import SceneTruth
+    from orientflow.synthetic.truth import SceneTruth
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scheme", default=None, help="default: the app's")

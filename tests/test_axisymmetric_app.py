@@ -10,9 +10,9 @@ import pytest
 import orientflow as of
 from orientflow import artifacts, compare
 from orientflow.app import compose_config, run
-from orientflow.scenes.generate_axisymmetric import AXISYMMETRIC_SPECS, packaged_silo
 from orientflow.scenes.io import AXISYMMETRIC_SCENES, describe
 from orientflow.scenes.silo import SILO_WINDOW
+from orientflow.synthetic.generate_axisymmetric import AXISYMMETRIC_SPECS, packaged_silo
 
 
 @pytest.mark.parametrize("name", AXISYMMETRIC_SCENES)
@@ -85,8 +85,8 @@ def test_truth_law_with_the_truth_inlet_reaches_the_noise_floor_of_a_silo():
     hoop rate, march) reproduces the generator's fine-grid truth to its measurement noise."""
     import dataclasses
 
-    from orientflow.scenes.generate import GRAINS
-    from orientflow.scenes.generate_axisymmetric import silo_scene, truth_law
+    from orientflow.synthetic.generate import GRAINS
+    from orientflow.synthetic.generate_axisymmetric import silo_scene, truth_law
 
     packaged = of.load_scene("silo_rice_10mm")
     truth_inlet = dataclasses.replace(packaged, A_inlet=silo_scene(GRAINS["rice"], 10.0).A_inlet)

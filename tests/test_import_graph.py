@@ -3,7 +3,8 @@
 The graph is read with ``ast`` from the source: every import of an orientflow module, at
 module level, inside functions and classes, and under ``if TYPE_CHECKING:`` (a
 function-level import hides a circle from Python's import machinery until the function runs,
-it does not remove it).  Relative imports are resolved.  A node is a module, or a package
+it does not remove it).  Relative imports are resolved (the walk is
+``tests/import_walk.py``, shared with ``tests/test_layers.py``).  A node is a module, or a package
 (its ``__init__.py``); ``from P import X`` is an edge to ``P.X`` when that is a module,
 else to ``P``.  The package above an imported module is not counted as imported: a package
 ``__init__`` that re-exports its submodules for the layers above would otherwise put every
@@ -12,58 +13,30 @@ submodule in a circle with its siblings.
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import pytest
+from import_walk import PACKAGE, imported_modules, module_name, package_modules
 
-PACKAGE = Path(__file__).resolve().parents[1] / "orientflow"
 MAX_LINES = 600
-
-
-def module_of(path: Path, root: Path = PACKAGE) -> str:
-    """``orientflow.fitting.driver`` of ``<root>/fitting/driver.py``."""
-    parts = list(path.relative_to(root.parent).with_suffix("").parts)
-    if parts[-1] == "__init__":
-        parts.pop()
-    return ".".join(parts)
-
-
-def _is_module(name: str, root: Path) -> bool:
-    path = root.parent.joinpath(*name.split("."))
-    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
 
 
 def imports_of(source: str, module: str, *, is_package: bool, root: Path = PACKAGE
                ) -> dict[str, int]:
-    """``{imported orientflow module: first line}`` of every import in ``source``."""
-    top = root.name
-    package = module if is_package else module.rpartition(".")[0]
+    """``{imported module of the package: first line}`` of every import in ``source``
+    (:func:`import_walk.imported_modules`), the module itself left out."""
     found: dict[str, int] = {}
-    for node in ast.walk(ast.parse(source)):
-        names: list[str] = []
-        if isinstance(node, ast.Import):
-            names = [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                anchor = package.split(".")
-                anchor = anchor[:len(anchor) - (node.level - 1)]
-                base = ".".join([*anchor, *([base] if base else [])])
-            for alias in node.names:
-                full = f"{base}.{alias.name}"
-                names.append(full if _is_module(full, root) else base)
-        for name in names:
-            if (name == top or name.startswith(top + ".")) and name != module:
-                found.setdefault(name, node.lineno)
+    for line, name in imported_modules(source, module, is_package=is_package, root=root):
+        if name != module:
+            found.setdefault(name, line)
     return found
 
 
 def import_graph(root: Path = PACKAGE) -> dict[str, dict[str, int]]:
     """``{module: {imported module: line}}`` for every module under ``root``."""
     graph = {}
-    for path in sorted(root.rglob("*.py")):
-        module = module_of(path, root)
+    for path in package_modules(root):
+        module = module_name(path, root)
         graph[module] = imports_of(path.read_text(), module,
                                    is_package=path.name == "__init__.py", root=root)
     return graph
@@ -119,7 +92,7 @@ def test_no_import_circle():
 
 
 def test_no_module_over_600_lines():
-    long = {str(path.relative_to(PACKAGE.parent)): n for path in sorted(PACKAGE.rglob("*.py"))
+    long = {str(path.relative_to(PACKAGE.parent)): n for path in package_modules()
             if (n := len(path.read_text().splitlines())) > MAX_LINES}
     assert not long, f"modules over {MAX_LINES} lines (split them by job): {long}"
 

@@ -1,23 +1,23 @@
 """The package's layers: every module imports only from its own layer or below.
 
 numerics (1) <- imaging (1.5) <- fitting (2) <- experiment (3) <- interfaces (4); imaging
-(radiographs to scenes) may import numerics only.  Imports are read with
-``ast`` from the source, all of them: at module level, inside functions and classes, and
-under ``if TYPE_CHECKING:``.  The package facade ``orientflow`` (``orientflow/__init__.py``)
-re-exports from the layers, so it counts as the top layer: no module below the interfaces
-may import it (``import orientflow``, or ``from orientflow import X`` where X is not a
-submodule).  There is no allow-list.
+(radiographs to scenes) may import numerics only.  Imports are read with ``ast`` from the
+source, all of them: at module level, inside functions and classes, and under ``if
+TYPE_CHECKING:`` (``tests/import_walk.py``, the walk that ``tests/test_import_graph.py``
+uses too).  The package facade ``orientflow`` (``orientflow/__init__.py``) re-exports from
+the layers, so it counts as the top layer: no module below the interfaces may import it
+(``import orientflow``, or ``from orientflow import X`` where X is not a submodule).  There
+is no allow-list.
 """
 
 from __future__ import annotations
 
-import ast
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from import_walk import PACKAGE, imported_modules, module_name, package_modules
 
-PACKAGE = Path(__file__).resolve().parents[1] / "orientflow"
 FACADE = "orientflow"
 NUMERICS, IMAGING, FITTING, EXPERIMENT, INTERFACES = 1, 1.5, 2, 3, 4
 LAYER_NAMES = {NUMERICS: "numerics", IMAGING: "imaging", FITTING: "fitting",
@@ -27,7 +27,8 @@ LAYER_NAMES = {NUMERICS: "numerics", IMAGING: "imaging", FITTING: "fitting",
 # matrices, Kinematics), scenes as plain data and their files, laws, the march (schemes and
 # the Solution it returns), what is computed from solutions (scores, references, the
 # closure-free distribution), and the
-# synthetic scene generation on top (it calls the solver).
+# synthetic scene generation on top (it calls the solver): ``synthetic/``, and
+# ``scenes.truth``, which re-exports its truth law for configs written before it moved.
 NUMERICS_SUBLAYERS = {
     1.0: ("errors", "isolation", "lifetime", "version"),
     1.05: ("tensors", "projections", "closures"),
@@ -36,7 +37,7 @@ NUMERICS_SUBLAYERS = {
     1.2: ("laws",),
     1.25: ("schemes", "solution"),
     1.3: ("scores", "reference", "homogeneous", "odf"),
-    1.35: ("scenes.generate", "scenes.generate_axisymmetric", "scenes.truth"),
+    1.35: ("synthetic", "scenes.truth"),
 }
 SUBLAYER_NAMES = {1.0: "foundations", 1.05: "tensors", 1.1: "velocity", 1.15: "scenes",
                   1.2: "laws", 1.25: "schemes", 1.3: "scores", 1.35: "synthetic scenes"}
@@ -62,14 +63,6 @@ def layer_name(layer: float) -> str:
     return LAYER_NAMES[layer]
 
 
-def module_name(path: Path, root: Path = PACKAGE) -> str:
-    """``orientflow.fitting.driver`` of ``<root>/fitting/driver.py``."""
-    parts = list(path.relative_to(root.parent).with_suffix("").parts)
-    if parts[-1] == "__init__":
-        parts.pop()
-    return ".".join(parts)
-
-
 def layer_of(module: str) -> float | None:
     """The layer of ``module`` (None: a module no layer claims)."""
     if module == FACADE:
@@ -78,35 +71,6 @@ def layer_of(module: str) -> float | None:
                 and (module == prefix or module.startswith(prefix + "."))),
                key=len, default=None)
     return None if best is None else LAYERS[best]
-
-
-def _is_module(name: str, root: Path) -> bool:
-    """Whether ``name`` (dotted, under the package) is a module or package in ``root``."""
-    path = root.parent.joinpath(*name.split("."))
-    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
-
-
-def imported_modules(source: str, module: str, *, is_package: bool = False,
-                     root: Path = PACKAGE) -> list[tuple[int, str]]:
-    """``(line, module)`` of every orientflow module ``source`` (of ``module``) imports,
-    wherever the import statement is.  ``from P import X`` counts as an import of ``P.X``
-    when that is a module, else of ``P`` (the facade, for ``P = orientflow``)."""
-    out = []
-    package = module if is_package else module.rpartition(".")[0]
-    for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.Import):
-            out += [(node.lineno, alias.name) for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                anchor = package.split(".")
-                anchor = anchor[:len(anchor) - (node.level - 1)]
-                base = ".".join([*anchor, *([base] if base else [])])
-            for alias in node.names:
-                full = f"{base}.{alias.name}"
-                out.append((node.lineno, full if _is_module(full, root) else base))
-    return [(line, name) for line, name in out
-            if name == FACADE or name.startswith(FACADE + ".")]
 
 
 @dataclass
@@ -141,20 +105,16 @@ def check_module(source: str, module: str, *, is_package: bool = False,
     return found
 
 
-def _modules() -> list[Path]:
-    return sorted(p for p in PACKAGE.rglob("*.py") if "__pycache__" not in p.parts)
-
-
 def test_every_module_imports_only_its_own_layer_or_below():
     violations = []
-    for path in _modules():
+    for path in package_modules():
         violations += check_module(path.read_text(), module_name(path),
                                    is_package=path.name == "__init__.py")
     assert not violations, "imports against the layers:\n" + "\n".join(map(str, violations))
 
 
 def test_every_layer_has_modules_and_every_module_a_layer():
-    names = [module_name(path) for path in _modules()]
+    names = [module_name(path) for path in package_modules()]
     assert all(layer_of(name) is not None for name in names)
     assert {layer_of(name) for name in names} == set(LAYER_NAMES) - {NUMERICS} | set(
         SUBLAYER_NAMES)
@@ -174,7 +134,7 @@ def test_every_layer_has_modules_and_every_module_a_layer():
      "orientflow.experiment.build"),
     ("orientflow.experiment.run", "from orientflow.app import run\n", "orientflow.app"),
     # the facade, from numerics and from fitting
-    ("orientflow.scenes.generate", "def f():\n    from orientflow import __version__\n",
+    ("orientflow.synthetic.generate", "def f():\n    from orientflow import __version__\n",
      "orientflow"),
     ("orientflow.fitting.objective", "import orientflow\n", "orientflow"),
     # imaging sits below fitting, above numerics
@@ -204,4 +164,4 @@ def test_the_checker_accepts_downward_and_same_layer_imports():
                         "orientflow.compare") == []
     assert check_module("", "orientflow.unclaimed")[0].reason.startswith("no layer")
     assert check_module("from orientflow.schemes.march import solve\n",
-                        "orientflow.scenes.generate") == []
+                        "orientflow.synthetic.generate") == []

@@ -11,7 +11,7 @@ from orientflow import artifacts
 from orientflow.fitting.inlet import estimate_fraction, has_lifted_inlet, relift
 from orientflow.laws import LinearZeta, Nadler
 from orientflow.projections import project_2d, visual_form
-from orientflow.scenes.generate import analytic_twin
+from orientflow.synthetic.generate import analytic_twin
 
 LINEAR_ZETA_TRUTH = {"lam_a": 1.2, "lam_b": 0.9, "psi_a": 0.05, "psi_b": 0.6, "psi_c": 0.08}
 TRUTHS = {"nadler": (Nadler(), ["law=nadler"]),

@@ -17,7 +17,7 @@ from orientflow.projections import (
     visual_form,
 )
 from orientflow.scenes import PACKAGED_SCENES, THESIS_WINDOW, describe, load_scene
-from orientflow.scenes import generate as gen
+from orientflow.synthetic import generate as gen
 
 R_G = {"rice": (6.7 - 1.5) / 8.2, "lentil": (1.6 - 4.5) / 6.1, "beads": 0.2 / 6.0}
 B_MM = {"rice": 2.47, "lentil": 3.19, "beads": 2.97}
@@ -145,7 +145,7 @@ def app_e_a(tmp_path, overrides):
     return artifacts.read_summary(path)["scenes"][0]["scores"]["e_a"]
 
 
-TRUTH_OVERRIDES = ["law=nadler", "law._target_=orientflow.scenes.truth.SceneTruth"]
+TRUTH_OVERRIDES = ["law=nadler", "law._target_=orientflow.synthetic.truth.SceneTruth"]
 
 
 @pytest.mark.parametrize("name", ["rice_10mm", "lentil_10mm"])

@@ -17,7 +17,7 @@ from orientflow.gradients import piv_noise
 from orientflow.optimizers import NelderMead
 from orientflow.projections import project_2d, traceless_form
 from orientflow.scenes.importers import from_arrays
-from orientflow.scenes.truth import SceneTruth
+from orientflow.synthetic.truth import SceneTruth
 
 RICE_R_G, LENTIL_R_G = 0.634, -0.475
 TRUTH = SceneTruth()

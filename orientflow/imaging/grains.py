@@ -7,7 +7,7 @@ import numpy as np
 from scipy import special
 
 from orientflow.errors import ConfigError
-from orientflow.scenes.generate import GRAINS
+from orientflow.synthetic.generate import GRAINS
 
 # ---------------------------------------------------------------------------------------------
 # Grains, shadows and the projected thickness

@@ -39,10 +39,10 @@ from orientflow.imaging.orientation import (
 from orientflow.imaging.stack import ImagingError, attenuation, read_image, read_stack
 from orientflow.imaging.velocity import EnsembleField, PIVSettings, measure_velocity
 from orientflow.projections import lift, to_symmetry_axis
-from orientflow.scenes.generate import GRAINS
 from orientflow.scenes.importers import from_arrays
 from orientflow.scenes.io import save_scene
 from orientflow.scenes.scene import Scene
+from orientflow.synthetic.generate import GRAINS
 from orientflow.version import __version__
 
 

@@ -32,7 +32,7 @@ UNITS = {"x": "mm", "y": "mm", "u": "mm/s", "v": "mm/s", "A_inlet": "1", "grad_e
          "measurement": "1", "measurement_valid": "1", "window": "index"}
 PACKAGED_SCENES = ("rice_10mm", "rice_12mm", "rice_15mm", "lentil_10mm", "lentil_12mm",
                    "lentil_15mm", "beads_3mm_10mm")
-# Axisymmetric silos (orientflow.scenes.generate_axisymmetric), and every packaged name.
+# Axisymmetric silos (orientflow.synthetic.generate_axisymmetric), and every packaged name.
 AXISYMMETRIC_SCENES = ("silo_rice_10mm", "silo_rice_15mm", "silo_lentil_10mm",
                        "silo_lentil_15mm")
 ALL_PACKAGED_SCENES = PACKAGED_SCENES + AXISYMMETRIC_SCENES

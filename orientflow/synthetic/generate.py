@@ -9,7 +9,7 @@ packaged scenes are SYNTHETIC"):
   layer of two grain diameters, 30 % slip), then **PIV-like noise**
   (:func:`orientflow.gradients.piv_noise`, additive, 0.5 % of max |v|, seeded); the clean
   field and its exact gradient are stored apart, in ``validation``;
-* truth: the orientation field of :class:`~orientflow.scenes.truth.SceneTruth`, a nonlinear
+* truth: the orientation field of :class:`~orientflow.synthetic.truth.SceneTruth`, a nonlinear
   law of its own (none of the shipped laws), solved from a known 3D inlet of grains lying
   mostly horizontally, on a twice finer grid with another scheme and the exact gradient of
   the clean field; stored in ``validation`` (``A_truth``, ``A_inlet_truth``);
@@ -20,7 +20,7 @@ packaged scenes are SYNTHETIC"):
 
 No conclusion about real rice or lentils can be drawn from these scenes.
 
-Run ``python -m orientflow.scenes.generate`` to rewrite ``orientflow/data/*.h5``; the tests
+Run ``python -m orientflow.synthetic.generate`` to rewrite ``orientflow/data/*.h5``; the tests
 check that regenerating gives the shipped files.
 """
 
@@ -41,8 +41,8 @@ from orientflow.scenes.hopper import RICE_R_G, inlet_orientation, kinematic_hopp
 from orientflow.scenes.importers import from_arrays
 from orientflow.scenes.io import save_scene
 from orientflow.scenes.scene import THESIS_WINDOW, Scene, SceneError
-from orientflow.scenes.truth import SceneTruth
 from orientflow.schemes.march import solve
+from orientflow.synthetic.truth import SceneTruth
 from orientflow.version import __version__
 
 GENERATOR_VERSION = 2
@@ -56,7 +56,7 @@ WALL_LAYER_GRAINS = 2.0
 WALL_SLIP = 0.3
 TRUTH_SCHEME = "crank_nicolson"
 TRUTH_REFINEMENT = 2
-# The truth is a nonlinear law of its own (orientflow.scenes.truth), none of the shipped
+# The truth is a nonlinear law of its own (orientflow.synthetic.truth), none of the shipped
 # laws, inside the thesis's expectation |lam| < 1, psi > 0 (eq. 3.20).
 TRUTH_PARAMETERS = dict(SceneTruth().values)
 
@@ -194,7 +194,7 @@ def synthesize(
     else:
         u, v = clean.u, clean.v
     held = solution.stagnant[::refinement, ::refinement]
-    provenance = synthetic_provenance(clean, "orientflow.scenes.generate.synthesize",
+    provenance = synthetic_provenance(clean, "orientflow.synthetic.generate.synthesize",
                                       GENERATOR_VERSION)
     provenance.update({
         "B_rule": "B = one volume-equivalent grain diameter (l d^2)^(1/3), rounded to 0.01 mm",
@@ -327,7 +327,7 @@ def synthetic_provenance(clean: Scene, generator: str, version: int) -> dict[str
 
 
 def truth_law() -> Law:
-    """The truth law of the packaged scenes (:class:`~orientflow.scenes.truth.SceneTruth`)."""
+    """The truth law of the packaged scenes (:class:`~orientflow.synthetic.truth.SceneTruth`)."""
     return SceneTruth(**TRUTH_PARAMETERS)
 
 

@@ -1,7 +1,7 @@
 """The packaged SYNTHETIC axisymmetric scenes: flat-bottomed silos with a central orifice.
 
 Each is built like a measurement arrives (the planar scenes' recipe,
-:mod:`orientflow.scenes.generate`), in the r-z half-plane of a swirl-free silo
+:mod:`orientflow.synthetic.generate`), in the r-z half-plane of a swirl-free silo
 (docs/model.md section 10):
 
 * geometry: a cylindrical silo of 130 mm diameter (the thesis hopper's width) with a flat
@@ -26,7 +26,7 @@ Each is built like a measurement arrives (the planar scenes' recipe,
 
 No conclusion about real rice or lentils can be drawn from these scenes.
 
-Run ``python -m orientflow.scenes.generate_axisymmetric`` to rewrite their files in
+Run ``python -m orientflow.synthetic.generate_axisymmetric`` to rewrite their files in
 ``orientflow/data/``; a test checks that regenerating gives the shipped files.
 """
 
@@ -37,7 +37,11 @@ import numpy as np
 from orientflow.gradients import max_speed, piv_noise
 from orientflow.laws.base import Law
 from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
-from orientflow.scenes.generate import (
+from orientflow.scenes.importers import from_arrays
+from orientflow.scenes.scene import Scene
+from orientflow.scenes.silo import SILO_WINDOW, kinematic_silo
+from orientflow.schemes.march import solve
+from orientflow.synthetic.generate import (
     GRAINS,
     NOISE_SIGMA,
     Grain,
@@ -45,10 +49,6 @@ from orientflow.scenes.generate import (
     truth_law,
     write_packaged,
 )
-from orientflow.scenes.importers import from_arrays
-from orientflow.scenes.scene import Scene
-from orientflow.scenes.silo import SILO_WINDOW, kinematic_silo
-from orientflow.schemes.march import solve
 
 GENERATOR_VERSION = 1
 TRUTH_SCHEME = "crank_nicolson"
@@ -107,7 +107,7 @@ def synthesize_silo(grain: Grain, orifice_diameter: float, *, truth: Law, seed: 
         u, v = piv_noise(clean.u, clean.v, absolute=fraction,
                          seed=np.random.default_rng([seed, 1]))
     provenance = synthetic_provenance(
-        clean, "orientflow.scenes.generate_axisymmetric.synthesize_silo", GENERATOR_VERSION)
+        clean, "orientflow.synthetic.generate_axisymmetric.synthesize_silo", GENERATOR_VERSION)
     provenance.update({
         "orifice_diameter_mm": orifice_diameter,
         "B_rule": "B = one volume-equivalent grain diameter (l d^2)^(1/3), rounded to 0.01 mm",
