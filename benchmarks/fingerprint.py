@@ -11,6 +11,9 @@ diagnostic count.  A refactor that promises "all numbers unchanged" compares two
     .venv/bin/python benchmarks/fingerprint.py --out new.json           # after
     .venv/bin/python benchmarks/fingerprint.py --compare base.json new.json
 
+``--shard K/N`` runs every N-th case (N processes share the work; ``--merge PART...`` joins
+their files into ``--out``).
+
 Bit-identical is the right test here (same machine, same libraries, same code path order);
 across machines compare with a tolerance instead.  ``--quick`` runs a handful of cases on
 coarse grids (the smoke test).
@@ -213,13 +216,28 @@ def main() -> None:
     parser.add_argument("--out", default=str(OUT / "fingerprint.json"))
     parser.add_argument("--compare", nargs=2, metavar=("OLD", "NEW"),
                         help="list the differences between two fingerprint files")
+    parser.add_argument("--shard", default="1/1", metavar="K/N",
+                        help="run only every N-th case, starting with the K-th (1-based), so "
+                             "that N processes share the cases; --merge joins their files")
+    parser.add_argument("--merge", nargs="+", metavar="PART",
+                        help="join the files of the shards into --out")
     quick_argument(parser)
     args = parser.parse_args()
     if args.compare:
         sys.exit(1 if compare(*args.compare) else 0)
+    if args.merge:
+        merged: dict[str, dict[str, str]] = {}
+        for part in args.merge:
+            merged.update(json.loads(Path(part).read_text())["cases"])
+        Path(args.out).write_text(json.dumps({"cases": merged}, indent=1, sort_keys=True))
+        print(f"{len(merged)} cases from {len(args.merge)} file(s) -> {args.out}")
+        return
+    shard, shards = (int(k) for k in args.shard.split("/"))
     started = time.perf_counter()
     results: dict[str, dict[str, str]] = {}
-    for label, run, sc in cases(args.quick):
+    for index, (label, run, sc) in enumerate(cases(args.quick)):
+        if index % shards != shard - 1:
+            continue
         try:
             outcome = run()
         except of.SolverError as error:

@@ -27,7 +27,7 @@ from collections.abc import Mapping
 from datetime import datetime, timezone
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import hydra
 import numpy as np
@@ -183,27 +183,48 @@ class OutputDirectoryCheck(Callback):
     run (or sweep) directory, refusing one that holds another run's files.
 
     Hydra turns exceptions of callbacks into warnings, so this one exits the process itself
-    (exit status 1, the reason on stderr, nothing written).
+    (exit status 1, the reason on stderr, nothing written).  A single run's job, which runs
+    next in this process with the same config, takes the checked sections from here
+    (:func:`checked_before`) instead of validating again.
     """
 
+    # (the job's resolved YAML, its checked sections) of the last single run checked.
+    checked: ClassVar[tuple[str, schema.RunConfig] | None] = None
+
     @staticmethod
-    def _check(config: DictConfig, directory: str, what: str) -> None:
+    def _check(config: DictConfig, directory: str, what: str) -> schema.RunConfig:
         try:
-            validate(config)
+            checked = validate(config)
             claim_directory(directory, what)
         except ConfigError as error:
             print(f"orientflow: {error}", file=sys.stderr)
             raise SystemExit(1) from None
+        return checked
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         # The run directory interpolates ${hydra:...}, which needs HydraConfig set; Hydra
         # sets the same config itself right after this callback.
         HydraConfig.instance().set_config(config)
-        self._check(config, str(config.hydra.run.dir), "run")
+        checked = self._check(config, str(config.hydra.run.dir), "run")
+        OutputDirectoryCheck.checked = (job_yaml(config), checked)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         HydraConfig.instance().set_config(config)
         self._check(config, str(config.hydra.sweep.dir), "sweep")
+
+
+def job_yaml(cfg: DictConfig) -> str:
+    """The job's config (``hydra`` left out) as resolved YAML, as a run records it."""
+    job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
+    return OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
+
+
+def checked_before(config_yaml: str) -> schema.RunConfig | None:
+    """The sections :class:`OutputDirectoryCheck` checked for the job whose resolved config
+    is ``config_yaml`` (:func:`job_yaml`), once; None if it checked another config (a
+    sweep's jobs, a run called without Hydra's command line)."""
+    found, OutputDirectoryCheck.checked = OutputDirectoryCheck.checked, None
+    return found[1] if found is not None and found[0] == config_yaml else None
 
 
 def validate(cfg: DictConfig) -> schema.RunConfig:
@@ -319,14 +340,14 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
 
     context.on_checkpoint = checkpoint
     try:
-        job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
-        record.config_yaml = OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
-        # Validated once here; the workflow reads the typed sections from its context.
-        context.config = validate(cfg)
+        record.config_yaml = job_yaml(cfg)
+        # Validated once (by the callback before a single run, else here); the workflow
+        # reads the typed sections from its context.
+        context.config = checked_before(record.config_yaml) or validate(cfg)
         level, plots = context.config.output.level, list(context.config.output.plots)
         # Every object the run builds is built once before any work (loading, solving), so a
         # bad value fails now, recorded, instead of after minutes of work.
-        check_config(cfg)
+        check_config(cfg, context.config)
         record.output_level = level
         outcome = run_workflow(cfg, context)
         record.scenes, record.law, record.fit = outcome.scenes, outcome.law, outcome.fit

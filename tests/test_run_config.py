@@ -35,3 +35,27 @@ def test_the_checked_sections_are_what_the_workflow_helpers_read(tmp_path):
     assert options["representation"] == "Q" and options["objective"] == "e_a"
     # A workflow run outside the app gets every section's defaults.
     assert RunContext(output_dir=tmp_path).config.score == ScoreConfig()
+
+
+def test_a_run_validates_its_config_once(tmp_path, monkeypatch):
+    """The command's pre-flight check (the Hydra callback, before anything is written)
+    validates the config; the run, the objects built before it and the workflow take the
+    checked sections from there instead of validating again."""
+    import inprocess
+
+    from orientflow.experiment import config
+
+    calls = []
+    original = config.validate
+
+    def counting(cfg):
+        calls.append(1)
+        return original(cfg)
+
+    monkeypatch.setattr(config, "validate", counting)
+    result = inprocess.orientflow(["scene=synthetic_hopper", "scene.generator.nx=9",
+                                   "scene.generator.ny=9", "output=minimal",
+                                   "solve.substeps=2"], tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert len(calls) == 1
+    assert "substeps: 2" in next((tmp_path / "outputs").rglob("config.yaml")).read_text()

@@ -27,6 +27,7 @@ from orientflow.scenes.io import MAX_NODES, load_scene_isolated
 from orientflow.scenes.scene import Scene, SceneError
 from orientflow.schemes.base import Scheme
 from orientflow.schemes.options import NAMES as SOLVE_OPTION_NAMES
+from orientflow.schemes.options import SolveOptions
 
 
 def _locate(target: Any, key: str) -> Any:
@@ -219,11 +220,17 @@ def build_optimizer(optimizer_cfg: DictConfig) -> Optimizer:
     return optimizer
 
 
-def solve_options(cfg: DictConfig, scheme: Scheme) -> dict[str, Any]:
-    """Keyword arguments of :func:`orientflow.solve`: the scheme and the fields of
-    ``cfg.solve`` (checked by :class:`orientflow.schemes.options.SolveOptions`), the
-    gradient estimator from the ``gradient`` group (``cfg.gradient``)."""
-    checked = schema.validate(cfg).solve
+def solve_options(cfg: DictConfig, scheme: Scheme, solve: SolveOptions | None = None
+                  ) -> dict[str, Any]:
+    """Keyword arguments of :func:`orientflow.solve`: the scheme and the fields of the
+    checked ``solve`` section, the gradient estimator from the ``gradient`` group
+    (``cfg.gradient``).
+
+    ``solve``: the section as the app checked it (``RunConfig.solve``, validated once per
+    run; a workflow passes ``context.config.solve``); None checks ``cfg.solve`` here (a
+    script without a :class:`~orientflow.experiment.config.RunConfig`).
+    """
+    checked = schema.validate(cfg).solve if solve is None else solve
     if cfg.get("gradient") is not None:
         if checked.gradient != DEFAULT_GRADIENT:
             raise ConfigError("solve.gradient is set by the gradient group: use "
@@ -357,10 +364,11 @@ def _check_generator(generator_cfg: DictConfig) -> None:
                           f"more than the {MAX_NODES} orientflow handles")
 
 
-def check_config(cfg: DictConfig) -> None:
+def check_config(cfg: DictConfig, checked: schema.RunConfig | None = None) -> None:
     """Build what a run builds from its config before the run starts: the law, the scheme,
     the solve options (gradient estimator included), the optimizer when one is chosen, and
     the scene node's shape (a generator's target and grid; names are loaded by the run).
+    ``checked``: the config's sections as the app validated them (None: validated here).
 
     Raises:
         ConfigError: the first problem, naming the key.
@@ -373,7 +381,7 @@ def check_config(cfg: DictConfig) -> None:
     if scene_cfg.get("generator") is not None:
         _check_generator(scene_cfg.generator)
     build_law(cfg.law)
-    solve_options(cfg, build_scheme(cfg.scheme))
+    solve_options(cfg, build_scheme(cfg.scheme), None if checked is None else checked.solve)
     optimizer_cfg = cfg.get("optimizer")
     if isinstance(optimizer_cfg, DictConfig) and optimizer_cfg.get("_target_"):
         build_optimizer(optimizer_cfg)

@@ -43,7 +43,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     log.info("homogeneous start:\n%s", tables)
     start_time = time.perf_counter()
     scenes = load_scenes(cfg.scene)
-    options = solve_options(cfg, build_scheme(cfg.scheme))
+    options = solve_options(cfg, build_scheme(cfg.scheme), context.config.solve)
     context.timings["load_s"] = time.perf_counter() - start_time
     scenes = prepare_from_config(context.config, scenes, start.law, options)
     start_time = time.perf_counter()

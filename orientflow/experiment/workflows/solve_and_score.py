@@ -36,7 +36,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     start = time.perf_counter()
     scenes = load_scenes(cfg.scene)
     law = build_law(cfg.law)
-    options = solve_options(cfg, build_scheme(cfg.scheme))
+    options = solve_options(cfg, build_scheme(cfg.scheme), context.config.solve)
     context.timings["load_s"] = time.perf_counter() - start
     start = time.perf_counter()
     scenes = prepare_from_config(context.config, scenes, law, options)

@@ -44,7 +44,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     start_time = time.perf_counter()
     scenes = load_scenes(cfg.scene)
     start = build_law(cfg.law)
-    options = solve_options(cfg, build_scheme(cfg.scheme))
+    options = solve_options(cfg, build_scheme(cfg.scheme), context.config.solve)
     if not cfg.optimizer.get("_target_"):
         raise ConfigError("the thesis workflow fits a law: choose an optimizer, e.g. "
                           "optimizer=nelder_mead")
