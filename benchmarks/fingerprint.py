@@ -233,6 +233,8 @@ def main() -> None:
         print(f"{len(merged)} cases from {len(args.merge)} file(s) -> {args.out}")
         return
     shard, shards = (int(k) for k in args.shard.split("/"))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     results: dict[str, dict[str, str]] = {}
     for index, (label, run, sc) in enumerate(cases(args.quick)):
@@ -243,10 +245,15 @@ def main() -> None:
         except of.SolverError as error:
             outcome = error
         results[label] = fingerprint_any(outcome, sc)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"cases": results}, indent=1, sort_keys=True))
+        _write(out, results)  # after every case: a run stopped early keeps what it did
+    _write(out, results)
     print(f"{len(results)} cases in {time.perf_counter() - started:.0f} s -> {out}")
+
+
+def _write(out: Path, results: dict[str, dict[str, str]]) -> None:
+    partial = out.with_name(out.name + ".partial")
+    partial.write_text(json.dumps({"cases": results}, indent=1, sort_keys=True))
+    partial.replace(out)
 
 
 if __name__ == "__main__":

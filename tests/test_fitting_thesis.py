@@ -137,11 +137,11 @@ def test_fitting_scene_solves_the_kept_rows_exactly_as_the_full_scene():
 
     scene = orientflow.load_scene("rice_10mm")
     law = LinearZeta()
-    cut, options = fitting_scene(scene, {"v_min": 1e-3})
+    cut, options = fitting_scene(scene, orientflow.SolveOptions(v_min=1e-3))
     rows = scene.window[1]
     assert cut.shape == (rows, scene.shape[1]) and rows < scene.shape[0]
     full = orientflow.solve(scene, law, v_min=1e-3)
-    part = orientflow.solve(cut, law, **options)
+    part = orientflow.solve(cut, law, options=options)
     np.testing.assert_allclose(part.A, full.A[:rows], rtol=0, atol=1e-13)
     np.testing.assert_array_equal(part.valid, full.valid[:rows])
     # The cut's y spacing, recomputed from its coordinates, differs from the full scene's in

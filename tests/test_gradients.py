@@ -153,18 +153,18 @@ def test_fitting_scene_carries_the_full_scenes_smoothed_field(hopper):
     from orientflow.fitting.window import fitting_scene
 
     noisy = add_velocity_noise(hopper, absolute=0.01, seed=8)
-    options = {"gradient": "auto", "v_min": 1e-3}
+    options = of.SolveOptions(gradient="auto", v_min=1e-3, on_failure="mask")
     cut, cut_options = fitting_scene(noisy, options)
     full = kinematics_of(noisy, gradient="auto")
     rows = cut.shape[0]
     assert rows < noisy.shape[0]
-    cut_kinematics = cut_options["kinematics"]
+    cut_kinematics = cut_options.kinematics
     np.testing.assert_array_equal(cut_kinematics.v, full.v[:rows])
     np.testing.assert_array_equal(cut_kinematics.L, full.L[:rows])
     assert cut_kinematics.noise_level == noisy.velocity_noise
     law = of.Nadler()
-    whole = of.solve(noisy, law, "implicit_linear", on_failure="mask", **options)
-    part = of.solve(cut, law, "implicit_linear", on_failure="mask", **cut_options)
+    whole = of.solve(noisy, law, "implicit_linear", options)
+    part = of.solve(cut, law, "implicit_linear", cut_options)
     np.testing.assert_allclose(part.A, whole.A[:rows], atol=1e-12)
     np.testing.assert_array_equal(part.valid, whole.valid[:rows])
 

@@ -191,7 +191,7 @@ def test_a_fit_evaluation_batch_equals_one_evaluation_at_a_time():
     from orientflow.fitting.objective import FitObjective
     from orientflow.fitting.window import fitting_scene
 
-    options = {"scheme": "explicit", "on_failure": "raise", "check": True}
+    options = of.SolveOptions(on_failure="raise", check=True)
     scenes = [of.load_scene("rice_10mm"), of.load_scene("lentil_10mm")]
     prepared = [fitting_scene(scene, options) for scene in scenes]
     law = of.LinearZeta()
@@ -199,7 +199,8 @@ def test_a_fit_evaluation_batch_equals_one_evaluation_at_a_time():
     def objective():
         return FitObjective([cut for cut, _ in prepared], law, list(law.parameters),
                             objective="err", reduce="mean",
-                            solve_options=[o for _, o in prepared], constraints="none",
+                            solve_options=[o for _, o in prepared], scheme="explicit",
+                            constraints="none",
                             constraint_weight=1.0, failure_penalty=None, num_workers=1,
                             progress_interval_s=None)
 

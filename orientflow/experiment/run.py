@@ -42,7 +42,7 @@ from orientflow.laws.inputs import FlowRow
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import solve
 from orientflow.schemes.numpy_march import solve_kinematics
-from orientflow.schemes.options import SolveOptions
+from orientflow.schemes.options import solve_arguments
 from orientflow.scores import Scores, score
 from orientflow.solution import Solution
 
@@ -240,9 +240,7 @@ def law_range(law: Law, scene: Scene, solution: Solution,
         return {}
     flow = None
     if law.depends_on_flow:
-        chosen = SolveOptions.of(None, **{k: v for k, v in (options or {}).items()
-                                          if k != "scheme"})
-        kinematics = solve_kinematics(scene, chosen)
+        kinematics = solve_kinematics(scene, solve_arguments(options)[1])
         flow = FlowRow.from_gradient(kinematics.L[solution.valid])
     lam, psi = (np.broadcast_to(v, A.shape[:1]) for v in law(scene.r_g, A, flow))
     out: dict[str, float | bool] = {

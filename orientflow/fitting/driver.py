@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Sequence
@@ -19,6 +20,7 @@ from orientflow.laws.base import Law
 from orientflow.optimizers import OPTIMIZERS
 from orientflow.optimizers.base import Optimizer
 from orientflow.scenes.scene import Scene
+from orientflow.schemes.options import solve_arguments
 
 OBJECTIVES = ("err", "e_a")
 REDUCTIONS = ("mean", "sum")
@@ -203,7 +205,9 @@ def fit(
     lower, upper = _fit_box(law, free, bounds)
     # Compiled kernels for every solve of the fit, the single ones (local uncertainty,
     # profile) included: a fit's many solves repay loading them.
-    options = {"compiled": True, **(solve_options or {}), "on_failure": "raise", "check": True}
+    scheme, chosen = solve_arguments(solve_options)
+    options = dataclasses.replace(chosen, compiled=True if chosen.compiled is None
+                                  else chosen.compiled, on_failure="raise", check=True)
     prepared = [fitting_scene(scene, options) for scene in scenes]
     fit_scenes = [cut for cut, _ in prepared]
 
@@ -212,6 +216,7 @@ def fit(
     result = None
     with FitObjective(fit_scenes, law, free, objective=objective, reduce=reduce,
                       solve_options=[scene_options for _, scene_options in prepared],
+                      scheme=scheme,
                       constraints=constraints,
                       constraint_weight=constraint_weight, failure_penalty=failure_penalty,
                       num_workers=num_workers,

@@ -24,18 +24,21 @@ from orientflow.laws.base import Law
 from orientflow.lifetime import watch_parent
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import SolverError, solve
+from orientflow.schemes.options import SolveOptions
 from orientflow.solution import Solution
 
 
 @dataclass
 class SceneTask:
     scenes: list[Scene]
-    solve_options: list[dict[str, Any]]
+    solve_options: list[SolveOptions]
     objective: str
     representation: str = "T"
     # "profile": every evaluation re-estimates each lifted scene's inlet fraction for the
     # candidate law (orientflow.fitting.inlet), so f is fitted jointly with the law.
     inlet_fraction: str = "fixed"
+    # The scheme of every solve (a name or a Scheme; None: orientflow.solve's default).
+    scheme: Any = None
 
 
 _WORKER_TASK: SceneTask | None = None
@@ -95,13 +98,13 @@ def evaluate_scene(task: SceneTask, law: Law, index: int, fraction: float | None
 
         if has_lifted_inlet(scene):
             estimate = estimate_fraction(scene, law, task.solve_options[index],
-                                         objective=task.objective,
+                                         scheme=task.scheme, objective=task.objective,
                                          representation=task.representation)
             scene = relift(scene, estimate.fraction)
     solution: Solution | Exception
     try:
         with np.errstate(all="ignore"):
-            solution = solve(scene, law, **task.solve_options[index])
+            solution = solve(scene, law, task.scheme, task.solve_options[index])
     except (SolverError, FloatingPointError, np.linalg.LinAlgError) as error:
         solution = error
     return _outcome(task, scene, index, solution, time.perf_counter() - start, residuals)
@@ -157,7 +160,7 @@ def evaluate_tasks(task: SceneTask, pairs: list[Pair], residuals: bool = False
         with np.errstate(all="ignore"):
             solutions = solve_batch([(scene, law, task.solve_options[index]) for scene,
                                      (law, index, _) in zip(scenes, pairs, strict=True)],
-                                    compiled=True)
+                                    task.scheme, compiled=True)
     except (FloatingPointError, np.linalg.LinAlgError):
         return [evaluate_scene(task, law, index, fraction, residuals)
                 for law, index, fraction in pairs]

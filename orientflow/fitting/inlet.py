@@ -24,6 +24,7 @@ import numpy as np
 from orientflow.laws import Law
 from orientflow.projections import lift_round_trip, to_symmetry_axis
 from orientflow.scenes.scene import Scene
+from orientflow.schemes.options import SolveOptions, solve_arguments
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +82,9 @@ class FractionEstimate:
                 "objective_value": self.value, "n_solves": self.n_solves}
 
 
-def estimate_fraction(scene: Scene, law: Law, solve_options: dict[str, Any] | None = None, *,
+def estimate_fraction(scene: Scene, law: Law,
+                      solve_options: SolveOptions | dict[str, Any] | None = None, *,
+                      scheme: Any = None,
                       objective: str = "e_a", representation: str = "T",
                       tolerance: float = FRACTION_TOLERANCE) -> FractionEstimate:
     """The out-of-plane fraction f of the inlet lift that fits ``scene`` best under ``law``.
@@ -93,7 +96,9 @@ def estimate_fraction(scene: Scene, law: Law, solve_options: dict[str, Any] | No
     Args:
         scene: a scene with a round-trip-lifted inlet (:func:`has_lifted_inlet`).
         law: the law to solve with.
-        solve_options: keyword arguments of :func:`orientflow.solve`.
+        solve_options: a :class:`~orientflow.schemes.options.SolveOptions` or the keyword
+            arguments of :func:`orientflow.solve`.
+        scheme: the scheme when ``solve_options`` names none (None: the default).
         objective: ``"e_a"`` (eq. 4.5) or ``"err"`` (thesis 3.3).
         representation: the 2D form of E_A (``"T"`` or ``"Q"``).
         tolerance: absolute tolerance on f.
@@ -112,7 +117,8 @@ def estimate_fraction(scene: Scene, law: Law, solve_options: dict[str, Any] | No
                          "out-of-plane fraction could be estimated")
     if objective not in ("e_a", "err"):
         raise ValueError(f"objective must be 'e_a' or 'err', got {objective!r}")
-    cut, options = fitting_scene(scene, {**(solve_options or {}), "on_failure": "mask"})
+    scheme, chosen = solve_arguments(solve_options, scheme)
+    cut, options = fitting_scene(scene, dataclasses.replace(chosen, on_failure="mask"))
     values: dict[float, float] = {}
 
     def value(fraction: float) -> float:
@@ -120,8 +126,8 @@ def estimate_fraction(scene: Scene, law: Law, solve_options: dict[str, Any] | No
         try:
             with np.errstate(all="ignore"):
                 trial = relift(cut, fraction)
-                result = getattr(score(solve(trial, law, **options), trial, representation),
-                                 objective)
+                result = getattr(score(solve(trial, law, scheme, options), trial,
+                                       representation), objective)
         except (SolverError, ValueError, FloatingPointError, np.linalg.LinAlgError):
             result = np.inf
         values[fraction] = float(result) if np.isfinite(result) else 1e300

@@ -16,11 +16,13 @@ import logging
 import os
 import time
 from collections import OrderedDict
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
 
+from orientflow.errors import ConfigError
 from orientflow.fitting.evaluation import (
     Outcome,
     Pair,
@@ -41,6 +43,7 @@ from orientflow.laws.base import Law
 from orientflow.lifetime import start_pool
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import stagnant_nodes
+from orientflow.schemes.options import SolveOptions, solve_arguments
 from orientflow.solution import Diagnostics, Solution
 
 log = logging.getLogger(__name__)
@@ -56,6 +59,14 @@ FAILED_RESIDUAL = {"err": 1.0, "e_a": 2.0}
 MAX_CONSTRAINT_EXCESS = 1e3
 # Solves remembered, in evaluations' worth: enough for a Jacobian and the steps after it.
 SOLVE_MEMORY = 4
+
+
+def _one_scheme(arguments: list[tuple[Any, SolveOptions]]) -> tuple[Any, list[SolveOptions]]:
+    """The one scheme of a fit's ``(scheme, options)`` per scene, and the options."""
+    schemes = {repr(scheme) for scheme, _ in arguments}
+    if len(schemes) > 1:
+        raise ConfigError(f"a fit solves every scene with one scheme, got {sorted(schemes)}")
+    return (arguments[0][0] if arguments else None), [options for _, options in arguments]
 
 
 def fraction_name(scene: Scene) -> str:
@@ -78,10 +89,12 @@ class FitObjective:
     """
 
     def __init__(self, scenes: list[Scene], law: Law, free: list[str], *, objective: str,
-                 reduce: str, solve_options: list[dict[str, Any]], constraints: str,
+                 reduce: str, solve_options: Sequence[SolveOptions | Mapping[str, Any]],
+                 constraints: str,
                  constraint_weight: float, failure_penalty: float | None,
                  num_workers: int, progress_interval_s: float | None,
-                 representation: str = "T", inlet_fraction: str = "fixed") -> None:
+                 representation: str = "T", inlet_fraction: str = "fixed",
+                 scheme: Any = None) -> None:
         from orientflow.fitting.inlet import has_lifted_inlet, lifted_fraction
 
         self.scenes, self.law, self.objective, self.reduce = scenes, law, objective, reduce
@@ -89,8 +102,10 @@ class FitObjective:
         self.free_index = np.array([self.names.index(name) for name in free], dtype=int)
         self.base = law.vector()
         self.constraints, self.constraint_weight = constraints, float(constraint_weight)
-        self.task = SceneTask(scenes, solve_options, objective, representation,
-                               inlet_fraction)
+        # Each scene's options typed once (SolveOptions, or solve's keyword arguments).
+        scheme, typed = _one_scheme([solve_arguments(o, scheme) for o in solve_options])
+        self.task = SceneTask(scenes, typed, objective, representation, inlet_fraction,
+                              scheme)
         # The scenes whose inlet fraction is a parameter, and every scene's fraction when
         # it is held (NaN: a given 3D inlet, or re-estimated per candidate by "profile").
         self.fraction_scenes = ([index for index, scene in enumerate(scenes)
@@ -108,7 +123,7 @@ class FitObjective:
                                        if constraints != "none" else 0)
         self.scored_masks: list[np.ndarray] = []
         self.worst = np.array([self._worst_value(scene, options)
-                               for scene, options in zip(scenes, solve_options, strict=True)])
+                               for scene, options in zip(scenes, typed, strict=True)])
         self.failure_values = (self.worst * 2.0 if failure_penalty is None
                                else np.full(len(scenes), float(failure_penalty)))
         self.num_workers = int(num_workers)
@@ -138,7 +153,7 @@ class FitObjective:
                                [lifted_fraction(self.scenes[index])
                                 for index in self.fraction_scenes]])
 
-    def _worst_value(self, scene: Scene, solve_options: dict[str, Any]) -> float:
+    def _worst_value(self, scene: Scene, solve_options: SolveOptions) -> float:
         """The largest value the objective can take on ``scene`` (a realisable solution);
         records the nodes it can score in ``scored_masks``."""
         from orientflow.scores import score
@@ -147,7 +162,7 @@ class FitObjective:
         # count the nodes it would score.  Valid is what the march decides (its smoothed
         # velocity and noise threshold; a fit's failed node fails the evaluation), not a
         # threshold on the raw velocity: that one dropped slow nodes every solve scores.
-        flowing = ~stagnant_nodes(scene, **solve_options)
+        flowing = ~stagnant_nodes(scene, solve_options)
         A = np.broadcast_to(np.eye(3) / 3.0, (*scene.shape, 3, 3)).copy()
         solution = Solution(A=A, valid=flowing, stagnant=~flowing, diagnostics=Diagnostics())
         scores = score(solution, scene)

@@ -16,15 +16,17 @@ import numpy as np
 from orientflow.laws.base import Law
 from orientflow.projections import wrap_axial
 from orientflow.scenes.scene import Scene
+from orientflow.schemes.options import SolveOptions
 
 
 class ResidualTask(Protocol):
     """What :func:`scene_residual_map` needs of a fit's task (the objective's
-    ``SceneTask``): its scenes, their solve options, and the objective's name."""
+    ``SceneTask``): its scenes, their solve options and scheme, and the objective's name."""
 
     scenes: list[Scene]
-    solve_options: list[dict[str, Any]]
+    solve_options: list[SolveOptions]
     objective: str
+    scheme: Any
 
 
 # The two residuals per node of each objective (Scores.residuals).
@@ -42,7 +44,7 @@ def scene_residual_map(task: ResidualTask, law: Law, index: int) -> np.ndarray |
     scene = task.scenes[index]
     try:
         with np.errstate(all="ignore"):
-            solution = solve(scene, law, **task.solve_options[index])
+            solution = solve(scene, law, task.scheme, task.solve_options[index])
     except (SolverError, FloatingPointError, np.linalg.LinAlgError):
         return None
     realisability = solution.diagnostics.realisability

@@ -20,6 +20,7 @@ from orientflow.laws.nadler import Nadler
 from orientflow.optimizers.base import Optimizer
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import solve
+from orientflow.schemes.options import solve_arguments
 from orientflow.scores import Scores, score
 
 THESIS_SCENES = ("rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm")
@@ -178,10 +179,12 @@ def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any],
                             representation=representation)
     # The same (compiled where available) path as the fit's evaluations, so a scene's score
     # here is exactly the one the fit saw.
+    scheme, chosen = solve_arguments(solve_options)
+    options = dataclasses.replace(chosen, compiled=True if chosen.compiled is None
+                                  else chosen.compiled)
     out = []
     for scene in scenes:
-        scores = score(solve(scene, law, **{"compiled": True, **solve_options}), scene,
-                       representation)
+        scores = score(solve(scene, law, scheme, options), scene, representation)
         if scores is None:
             raise ValueError(f"scene {scene.name!r} has no measurement to score against")
         out.append(scores)

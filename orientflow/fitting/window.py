@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+import dataclasses
 
 import numpy as np
 
@@ -18,27 +18,24 @@ def _influencing_rows(scene: Scene) -> int:
     return scene.window[1] if scene.window is not None else scene.shape[0]
 
 
-def fitting_scene(scene: Scene, solve_options: dict[str, Any]) -> tuple[Scene,
-                                                                        dict[str, Any]]:
+def fitting_scene(scene: Scene, options: SolveOptions) -> tuple[Scene, SolveOptions]:
     """The part of ``scene`` a fit needs, and the solve options that solve it identically.
 
     The rows below the analysis window cannot reach it, so they are cut off once, here.
     The scene's kinematics (velocity gradient, smoothed velocity and noise level, as the
-    gradient estimator of ``solve_options`` makes them from all rows, or exact; or the
+    gradient estimator of ``options`` makes them from all rows, or exact; or the
     options' own ``kinematics``) are computed once, here, and handed to every solve in the
     returned options (``kinematics``), so no evaluation of a fit computes them again; a cut
     scene gets the whole scene's, cut (:meth:`~orientflow.kinematics.Kinematics.top_rows`),
     and ``v_min`` rescaled to the whole scene's largest velocity, so that the kept rows solve
     exactly as in the whole scene.
     """
-    options = dict(solve_options)
-    chosen = SolveOptions.of(None, **{k: v for k, v in options.items() if k != "scheme"})
-    whole = solve_kinematics(scene, chosen)
+    whole = solve_kinematics(scene, options)
     rows = _influencing_rows(scene)
     if rows >= scene.shape[0]:
-        return scene, {**options, "kinematics": whole}
+        return scene, dataclasses.replace(options, kinematics=whole)
     cut = scene.top_rows(rows)
     kept = whole.top_rows(rows)
-    v_min = (float(chosen.v_min) * float(np.max(scene.v if whole.v is None else whole.v))
+    v_min = (float(options.v_min) * float(np.max(scene.v if whole.v is None else whole.v))
              / float(np.max(cut.v if kept.v is None else kept.v)))
-    return cut, {**options, "kinematics": kept, "v_min": v_min}
+    return cut, dataclasses.replace(options, kinematics=kept, v_min=v_min)

@@ -36,7 +36,7 @@ from orientflow.schemes.registry import make_scheme
 from orientflow.schemes.spaces import PlanarSpace
 from orientflow.solution import Solution
 
-Problem = tuple[Scene, Law] | tuple[Scene, Law, dict[str, Any]]
+Problem = tuple[Scene, Law] | tuple[Scene, Law, dict[str, Any] | SolveOptions]
 DEFAULT_SCHEME = "semi_lagrangian"
 
 
@@ -91,7 +91,9 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,
 
     Args:
         problems: the problems; a problem's ``own`` mapping overrides, for that problem,
-            fields of ``options`` and (key ``"scheme"``) the scheme.
+            fields of ``options`` and (key ``"scheme"``) the scheme; an ``own``
+            :class:`SolveOptions` replaces ``options`` for that problem (its ``compiled``
+            aside: one decision for the batch).
         scheme: a name in ``SCHEMES`` or a :class:`Scheme` instance, shared by all (None:
             the default of :func:`orientflow.solve`).
         options: the :class:`SolveOptions` of every problem (None: the defaults);
@@ -113,10 +115,14 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,
     steppers: dict[tuple, Scheme] = {}
     for index, problem in enumerate(problems):
         scene, law = problem[0], problem[1]
-        own = dict(problem[2]) if len(problem) > 2 else {}
-        stepper = make_scheme(own.pop("scheme", scheme))
-        own.pop("compiled", None)  # one decision for the whole batch
-        solve_options = SolveOptions.of(shared, **own)
+        own = problem[2] if len(problem) > 2 else {}
+        if isinstance(own, SolveOptions):  # the problem's own options, whole
+            stepper, solve_options = make_scheme(scheme), own
+        else:
+            own = dict(own)
+            stepper = make_scheme(own.pop("scheme", scheme))
+            own.pop("compiled", None)  # one decision for the whole batch
+            solve_options = SolveOptions.of(shared, **own)
         # Steppers of one class and settings are interchangeable: march them together.
         key = (type(stepper), repr(sorted(stepper.options().items())))
         stepper = steppers.setdefault(key, stepper)

@@ -13,6 +13,7 @@ scheme's own settings (``tol``, ``x_order``, ...) live on the scheme instance, n
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -139,3 +140,21 @@ class SolveOptions:
 
 
 NAMES = tuple(field.name for field in dataclasses.fields(SolveOptions))
+
+
+def solve_arguments(arguments: SolveOptions | Mapping[str, Any] | None, scheme: Any = None
+                    ) -> tuple[Any, SolveOptions]:
+    """``(scheme, options)`` of a solve's arguments: a :class:`SolveOptions`, or the keyword
+    arguments of :func:`orientflow.solve` (``scheme`` and option fields, the form a fit and
+    the app are given), or None (the defaults).  ``scheme`` is the scheme when the arguments
+    name none (None: :func:`orientflow.solve`'s default).
+
+    Raises:
+        ConfigError: a keyword that is not an option.
+    """
+    if arguments is None:
+        return scheme, SolveOptions()
+    if isinstance(arguments, SolveOptions):
+        return scheme, arguments
+    keywords = dict(arguments)
+    return keywords.pop("scheme", scheme), SolveOptions.of(None, **keywords)

@@ -12,6 +12,7 @@ import numpy as np
 
 from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
+from orientflow.schemes.options import solve_arguments
 
 
 def replicate_scenes(scenes: Sequence[Scene], model_Q: Sequence[np.ndarray],
@@ -40,10 +41,11 @@ def model_Q(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any] | N
     from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
     from orientflow.schemes.march import solve
 
-    options = {**(solve_options or {}), "on_failure": "mask"}
+    scheme, chosen = solve_arguments(solve_options)
+    options = dataclasses.replace(chosen, on_failure="mask")
     out = []
     for scene in scenes:
-        A = solve(scene, law, **options).A
+        A = solve(scene, law, scheme, options).A
         out.append(from_symmetry_axis(traceless_form(project_2d(A)), scene.r_g,
                                       scene.measurement_convention))
     return out
