@@ -38,7 +38,8 @@ solve:
   check: true             # the realisability check of each result (a few ms)
   # Compiled kernels (true/false); null: a fit uses them, a single solve as ORIENTFLOW_NUMBA says.
   compiled: null
-  # (solve.gradient is set by the gradient group: gradient=NAME.)
+  # (solve.gradient is set by the gradient group: gradient=NAME; solve.kinematics is what
+  # a fit hands its solves, never set here.)
 
 # Scores: E_A compares the 2D trace-1 forms "T" (default; bounded, every node weighs about
 # the same) or the traceless forms "Q" (outliers near isotropic nodes); docs/lifts.md.

@@ -5,11 +5,13 @@ import pytest
 
 from orientflow import kinematic_hopper, solve
 from orientflow.derivatives import BACKWARD, FORWARD, derivative, derivative_matrix
+from orientflow.errors import ConfigError
 from orientflow.fitting.driver import fit
 from orientflow.kinematics import Kinematics, kinematics_of
 from orientflow.laws import LinearZeta
 from orientflow.optimizers import NelderMead
 from orientflow.projections import project_2d, traceless_form
+from orientflow.schemes.options import SolveOptions
 
 
 def test_edge_stencils_are_exact_on_quadratics():
@@ -101,3 +103,14 @@ def test_a_fit_computes_each_scenes_kinematics_once_for_all_its_evaluations(monk
                  progress_interval_s=None, uncertainty=False)
     assert result.n_evaluations >= 8
     assert len(calls) == len(scenes)
+
+
+def test_solve_options_take_kinematics_and_refuse_anything_else():
+    scene = kinematic_hopper(nx=12, ny=14)
+    given = SolveOptions(kinematics=kinematics_of(scene))
+    assert given == SolveOptions()  # arrays are left out of comparisons (and the hash)
+    hash(given)
+    with pytest.raises(ConfigError, match="solve.kinematics must be a Kinematics"):
+        SolveOptions(kinematics="smoothed")
+    with pytest.raises(ConfigError, match="'kinematic' is not a solve option"):
+        SolveOptions.of(None, kinematic=given.kinematics)
