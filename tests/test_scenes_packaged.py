@@ -212,3 +212,14 @@ def test_noisy_truth_gives_the_expected_noise_level():
     zeta_noise = np.abs(ordering_2d(visual_form(noisy.measurement[window]))
                         - ordering_2d(T_true)).mean()
     assert zeta_noise == pytest.approx(sigma * np.sqrt(2.0) * np.sqrt(2 / np.pi), rel=0.1)
+
+
+def test_the_truth_law_keeps_its_old_target_for_earlier_configs():
+    """Configs written before the generators left orientflow.scenes name the truth law
+    there; orientflow.scenes.truth re-exports it."""
+    from orientflow.app import compose_config
+    from orientflow.experiment.build import build_law
+    from orientflow.synthetic.truth import SceneTruth
+
+    cfg, _ = compose_config(["law=nadler", "law._target_=orientflow.scenes.truth.SceneTruth"])
+    assert isinstance(build_law(cfg.law), SceneTruth)
