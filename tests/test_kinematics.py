@@ -1,4 +1,7 @@
-"""Finite-difference kinematics: exact stencils and second-order convergence."""
+"""Kinematics: exact stencils, second-order convergence, and who computes them (a scene
+caches none; a fit computes each scene's once and hands them to every solve)."""
+
+import pickle
 
 import numpy as np
 import pytest
@@ -110,6 +113,10 @@ def test_solve_options_take_kinematics_and_refuse_anything_else():
     given = SolveOptions(kinematics=kinematics_of(scene))
     assert given == SolveOptions()  # arrays are left out of comparisons (and the hash)
     hash(given)
+    # A fit's worker processes get them pickled with the options.
+    carried = pickle.loads(pickle.dumps(given)).kinematics
+    np.testing.assert_array_equal(carried.L, given.kinematics.L)
+    assert carried.settings == given.kinematics.settings
     with pytest.raises(ConfigError, match="solve.kinematics must be a Kinematics"):
         SolveOptions(kinematics="smoothed")
     with pytest.raises(ConfigError, match="'kinematic' is not a solve option"):
