@@ -17,7 +17,7 @@ from orientflow.projections import (
     visual_form,
 )
 from orientflow.scenes import PACKAGED_SCENES, THESIS_WINDOW, describe, load_scene
-from orientflow.scenes import generate as gen
+from orientflow.synthetic import generate as gen
 
 R_G = {"rice": (6.7 - 1.5) / 8.2, "lentil": (1.6 - 4.5) / 6.1, "beads": 0.2 / 6.0}
 B_MM = {"rice": 2.47, "lentil": 3.19, "beads": 2.97}
@@ -145,7 +145,7 @@ def app_e_a(tmp_path, overrides):
     return artifacts.read_summary(path)["scenes"][0]["scores"]["e_a"]
 
 
-TRUTH_OVERRIDES = ["law=nadler", "law._target_=orientflow.scenes.truth.SceneTruth"]
+TRUTH_OVERRIDES = ["law=nadler", "law._target_=orientflow.synthetic.truth.SceneTruth"]
 
 
 @pytest.mark.parametrize("name", ["rice_10mm", "lentil_10mm"])
@@ -212,3 +212,14 @@ def test_noisy_truth_gives_the_expected_noise_level():
     zeta_noise = np.abs(ordering_2d(visual_form(noisy.measurement[window]))
                         - ordering_2d(T_true)).mean()
     assert zeta_noise == pytest.approx(sigma * np.sqrt(2.0) * np.sqrt(2 / np.pi), rel=0.1)
+
+
+def test_the_truth_law_keeps_its_old_target_for_earlier_configs():
+    """Configs written before the generators left orientflow.scenes name the truth law
+    there; orientflow.scenes.truth re-exports it."""
+    from orientflow.app import compose_config
+    from orientflow.experiment.build import build_law
+    from orientflow.synthetic.truth import SceneTruth
+
+    cfg, _ = compose_config(["law=nadler", "law._target_=orientflow.scenes.truth.SceneTruth"])
+    assert isinstance(build_law(cfg.law), SceneTruth)
