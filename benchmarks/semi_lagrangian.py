@@ -52,10 +52,12 @@ from stress_matrix import noisy
 import orientflow as of
 from orientflow.reference import reference_solution, solution_error
 from orientflow.schemes import make_scheme
+from orientflow.schemes.characteristics import departure_points, midpoint_guess
 
 SCHEMES = {"semi_lagrangian": make_scheme("semi_lagrangian"),
            "crank_nicolson_linear/x4": make_scheme("crank_nicolson_linear", x_order=4)}
 GRIDS = [4.0, 2.0, 1.0, 0.5]
+SCHEMES_EDGES = ("semi_lagrangian", "crank_nicolson_linear")
 NOISE = [0.005, 0.01, 0.02]
 
 
@@ -291,7 +293,63 @@ def step_cost(baseline: str, laws, rounds: int, repeats: int, started) -> list[d
     return rows
 
 
-def edges(levels: int, started) -> list[dict]:
+def stagnant_fed(scene, stagnant: np.ndarray) -> np.ndarray:
+    """``(ny, nx)``: the stagnant nodes and every node whose value the march takes, in
+    part, from one: marked downstream along the scheme's own feet (midpoint rule, ``u/v``
+    0 at stagnant nodes, as the march has it), a node being marked when either node of the
+    row interval holding its foot is (the linear bracket; beyond an end of the row, the two
+    end nodes, which the extrapolation reads).  A stagnant node holds the value above it
+    instead of solving the model, so what flows out of a stagnant zone is the march's rule,
+    not the model's solution."""
+    courant = scene.dy / scene.dx
+    u_v = np.where(stagnant, 0.0, scene.u / np.where(stagnant, 1.0, scene.v))
+    fed = stagnant.copy()
+    nx = scene.shape[1]
+    for i in range(1, scene.shape[0]):
+        foot = departure_points(u_v[i - 1], u_v[i], midpoint_guess(u_v[i], courant), courant)
+        left = np.minimum(foot.astype(np.intp), nx - 2)
+        fed[i] |= fed[i - 1, left] | fed[i - 1, left + 1]
+    return fed
+
+
+def corner_characteristic(scene) -> np.ndarray:
+    """``(ny,)``: the column (fractional index) of the characteristic through the left
+    corner where the inlet row meets the side edge, traced down the rows by the midpoint
+    rule on ``u/v`` interpolated linearly along each row."""
+    u_v = scene.u / scene.v
+    columns = np.arange(scene.shape[1])
+    courant = scene.dy / scene.dx
+    position = np.zeros(scene.shape[0])
+    for i in range(1, scene.shape[0]):
+        slope = np.interp(position[i - 1], columns, u_v[i - 1])
+        middle = position[i - 1] + 0.5 * courant * slope
+        position[i] = position[i - 1] + 0.5 * courant * (
+            np.interp(middle, columns, u_v[i - 1]) + np.interp(middle, columns, u_v[i]))
+    return position
+
+
+def _column_changes(previous, current, band: np.ndarray) -> dict:
+    """Per-column max and mean of ``|A_r - A_2r|_F`` over the coarse nodes valid on both
+    grids, over all of them and over those fed by no stagnant node on either grid;
+    ``previous``, ``current`` are ``(A, valid, fed)`` on the coarse grid; and the max over
+    the rows above every stagnant-fed node (where the slow flow beside the outlet does not
+    dominate) inside and outside ``band`` (the corner characteristics' neighbourhood)."""
+    change = np.linalg.norm(current[0] - previous[0], axis=(-2, -1))
+    both = current[1] & previous[1]
+    clean = both & ~current[2] & ~previous[2]
+    counted = np.maximum(clean.sum(axis=0), 1)
+    upper = clean & ~(current[2] | previous[2]).any(axis=1)[:, None]
+    return {"band_change_max": float(np.where(upper & band, change, 0.0).max()),
+            "off_band_change_max": float(np.where(upper & ~band, change, 0.0).max()),
+            "self_change_max": np.where(both, change, 0.0).max(axis=0).tolist(),
+            "clean_change_max": np.where(clean, change, 0.0).max(axis=0).tolist(),
+            "clean_change_row": np.where(clean, change, 0.0).argmax(axis=0).tolist(),
+            "clean_change_mean": (np.where(clean, change, 0.0).sum(axis=0)
+                                  / counted).tolist(),
+            "clean_nodes": clean.sum(axis=0).tolist()}
+
+
+def edges(levels: int, started, v_min: float | None = None) -> list[dict]:
     """Max error per column on a window with inflow side edges, under refinement.
 
     The window: 78 columns at 1 mm (77 mm of the 130 mm hopper, outlet 12 mm, B 2.2 mm; u
@@ -299,13 +357,17 @@ def edges(levels: int, started) -> list[dict]:
     the window's own reference (only the nodes whose streamline stays in the window, which
     the window's inlet determines), and the reference of the same hopper 60 columns wider,
     compared on the window's edge columns (nodes fed through the side edges, which depend on
-    inlet data outside the window).  And self-convergence on every column: the max over
-    rows of ``|A_r - A_2r|`` between successive refinements (the edge columns included: it
-    converges where the scheme's own continuum limit with its edge closure exists, whatever
-    flows in from outside).  Errors are taken at the coarse grid's nodes, every 4th row;
-    semi_lagrangian and crank_nicolson_linear, exact velocity gradients."""
+    inlet data outside the window); both at every 4th row of the coarse grid.  And
+    self-convergence on every column, at every node of the coarse grid: the max and the
+    mean over rows of ``|A_r - A_2r|`` between successive refinements (the edge columns
+    included: it converges where the scheme's own continuum limit with its edge closure
+    exists, whatever flows in from outside), over all valid nodes and over the nodes that
+    no stagnant node feeds (:func:`stagnant_fed`).  semi_lagrangian and
+    crank_nicolson_linear, exact velocity gradients; ``v_min`` (None: the default) sets
+    the stagnation threshold."""
     nx, ny, spacing, margin = 78, 60, 1.0, 30
     geometry = {"width": 130.0, "outlet_width": 12.0, "B": 2.2, "window": None}
+    options = {} if v_min is None else {"v_min": v_min}
     law = of.Nadler()
     window = of.kinematic_hopper(nx=nx, ny=ny, spacing=spacing, **geometry)
     wide = of.kinematic_hopper(nx=nx + 2 * margin, ny=ny, spacing=spacing, **geometry)
@@ -316,68 +378,106 @@ def edges(levels: int, started) -> list[dict]:
     wide_nodes = np.zeros(wide.shape, bool)
     wide_nodes[::4, margin + edge_columns] = True
     full = reference_solution(wide, law, nodes=wide_nodes, cache_dir=OUT / "reference")
-    full_A = full.A[:, margin + edge_columns]
-    full_ok = full.computed[:, margin + edge_columns]
+    full_A = full.A[::4, margin + edge_columns]
+    full_ok = full.computed[::4, margin + edge_columns]
+    own_A, own_ok = own.A[::4], own.computed[::4]
+    columns = own_ok[1:].any(axis=0)
+    # Coarse nodes within 2 columns of a corner's characteristic (both corners: the window
+    # is symmetric), where a kink from the corner would show.
+    corner = corner_characteristic(window)
+    offset = np.arange(nx)[None, :]
+    band = ((np.abs(offset - corner[:, None]) <= 2.0)
+            | (np.abs(offset - (nx - 1 - corner[:, None])) <= 2.0))
     out = []
-    for scheme in ("semi_lagrangian", "crank_nicolson_linear"):
+    for scheme in SCHEMES_EDGES:
         previous = None
         for k in range(levels):
             r = 2**k
             sc = of.kinematic_hopper(nx=(nx - 1) * r + 1, ny=(ny - 1) * r + 1,
                                      spacing=spacing / r, **geometry)
-            solution = of.solve(sc, law, scheme, exact_gradient=True, on_failure="mask")
-            A, valid = solution.A[::r, ::r], solution.valid[::r, ::r]
-            trusted = own.computed & valid
-            error = np.where(trusted, np.linalg.norm(A - own.A, axis=(-2, -1)), 0.0)
-            columns = own.computed[1:].any(axis=0)
+            solution = of.solve(sc, law, scheme, exact_gradient=True, on_failure="mask",
+                                **options)
+            fed = stagnant_fed(sc, solution.stagnant)
+            current = (solution.A[::r, ::r], solution.valid[::r, ::r], fed[::r, ::r])
+            A, valid = current[0][::4], current[1][::4]
+            error = np.where(own_ok & valid, np.linalg.norm(A - own_A, axis=(-2, -1)), 0.0)
             edge_error = np.where(full_ok & valid[:, edge_columns],
                                   np.linalg.norm(A[:, edge_columns] - full_A, axis=(-2, -1)),
                                   0.0)
-            coarse = (A[::4], valid[::4])
-            change = None
-            if previous is not None:
-                both = coarse[1] & previous[1]
-                change = np.where(both, np.linalg.norm(coarse[0] - previous[0],
-                                                       axis=(-2, -1)), 0.0).max(axis=0)
-            previous = coarse
-            out.append({"scheme": scheme, "refinement": r,
-                        "own_column_max": error.max(axis=0)[columns].tolist(),
-                        "own_columns": np.flatnonzero(columns).tolist(),
-                        "full_edge_max": edge_error.max(axis=0).tolist(),
-                        "self_change_max": None if change is None else change.tolist()})
+            row = {"scheme": scheme, "refinement": r, "v_min": v_min,
+                   "own_column_max": error.max(axis=0)[columns].tolist(),
+                   "own_columns": np.flatnonzero(columns).tolist(),
+                   "full_edge_max": edge_error.max(axis=0).tolist(),
+                   "stagnant_fed": int(current[2].sum()),
+                   "stagnant": int(solution.stagnant[::r, ::r].sum()),
+                   "first_fed_row": int(np.flatnonzero(current[2].any(axis=1))[0])
+                   if current[2].any() else None}
+            row.update(_column_changes(previous, current, band) if previous is not None else
+                       {"self_change_max": None})
+            previous = current
+            out.append(row)
             _progress(f"edges {scheme} x{r}", started)
     return out
 
 
+def _orders(before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """log2 of successive changes per column, NaN where a change is 0."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rates = np.log2(before / after)
+    return np.where(np.isfinite(rates), rates, np.nan)
+
+
 def edges_summary(rows: list[dict]) -> str:
-    lines = ["| scheme | refinement | window's truth: max error, column 1 / 2 / worst column "
-             "| order (worst over columns) | hopper's truth: max error, edge column 0 / 1 "
-             "| self-convergence: max change, column 0 / last / worst column | its order "
-             "(column 0 / last / worst over columns) |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["Against the references (every 4th coarse row):", "",
+             "| scheme | refinement | window's truth: max error, column 1 / 2 / worst column "
+             "| order (worst over columns) | hopper's truth: max error, edge column 0 / 1 |",
+             "|---|---|---|---|---|"]
     previous: dict[str, np.ndarray] = {}
-    previous_change: dict[str, np.ndarray] = {}
     for row in rows:
         own = np.array(row["own_column_max"])
         order = ""
         if row["scheme"] in previous:
             order = f"{np.log2(previous[row['scheme']] / own).min():.2f}"
         previous[row["scheme"]] = own
-        change_cell, change_order = "", ""
-        if row.get("self_change_max") is not None:
-            change = np.array(row["self_change_max"])
-            change_cell = f"{change[0]:.2e} / {change[-1]:.2e} / {change.max():.2e}"
-            if row["scheme"] in previous_change:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    rates = np.log2(previous_change[row["scheme"]] / change)
-                rates = rates[np.isfinite(rates)]
-                change_order = (f"{np.log2(previous_change[row['scheme']][0] / change[0]):.2f}"
-                                f" / {np.log2(previous_change[row['scheme']][-1] / change[-1]):.2f}"
-                                f" / {rates.min():.2f}")
-            previous_change[row["scheme"]] = change
         lines.append(f"| {row['scheme']} | x{row['refinement']} | {own[0]:.2e} / {own[1]:.2e} "
                      f"/ {own.max():.2e} | {order} | {row['full_edge_max'][0]:.2e} / "
-                     f"{row['full_edge_max'][1]:.2e} | {change_cell} | {change_order} |")
+                     f"{row['full_edge_max'][1]:.2e} |")
+    lines += ["", "Self-convergence, every coarse node: max over rows of |A_r - A_2r| per "
+              "column (column 0 / last / worst column) and its order (column 0 / last / "
+              "worst over columns); all valid nodes, and the nodes no stagnant node feeds "
+              "(max and mean per column):", "",
+              "| scheme | refinement | all: max change | its order | not stagnant-fed: max "
+              "change | its order | mean change, worst column | its order (worst) | "
+              "flowing stagnant-fed nodes (first row) | above that row: max change within 2 "
+              "columns of a corner's characteristic / elsewhere | its order |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    before: dict[tuple[str, str], np.ndarray] = {}
+    for row in rows:
+        if row.get("self_change_max") is None:
+            continue
+        cells = []
+        for key in ("self_change_max", "clean_change_max", "clean_change_mean"):
+            change = np.array(row[key])
+            worst = f"{change.max():.2e}"
+            cells.append(worst if key == "clean_change_mean" else
+                         f"{change[0]:.2e} / {change[-1]:.2e} / {worst}")
+            if (row["scheme"], key) in before:
+                rates = _orders(before[row["scheme"], key], change)
+                cells.append(f"{np.nanmin(rates):.2f}" if key == "clean_change_mean" else
+                             f"{rates[0]:.2f} / {rates[-1]:.2f} / {np.nanmin(rates):.2f}")
+            else:
+                cells.append("")
+            before[row["scheme"], key] = change
+        band = np.array([row["band_change_max"], row["off_band_change_max"]])
+        band_order = ""
+        if (row["scheme"], "band") in before:
+            band_order = " / ".join(f"{o:.2f}" for o in _orders(before[row["scheme"], "band"],
+                                                                   band))
+        before[row["scheme"], "band"] = band
+        lines.append(f"| {row['scheme']} | x{row['refinement'] // 2}:x{row['refinement']} | "
+                     + " | ".join(cells) + f" | {row['stagnant_fed'] - row['stagnant']} "
+                     f"({row['first_fed_row']}) | {band[0]:.2e} / {band[1]:.2e} | "
+                     f"{band_order} |")
     return "\n".join(lines)
 
 
@@ -435,6 +535,11 @@ def main() -> None:
                         help="only Strang against Lie splitting of the step")
     parser.add_argument("--edges", action="store_true",
                         help="only the inflow-edge convergence study")
+    parser.add_argument("--levels", type=int, default=4,
+                        help="with --edges: grids (the first one and its refinements by 2)")
+    parser.add_argument("--v-min", type=float, default=None,
+                        help="with --edges: the stagnation threshold's v_min (default: "
+                             "the solver's)")
     args = parser.parse_args()
     if args.quick:
         args.repeats = 3
@@ -450,7 +555,7 @@ def main() -> None:
                               for r in rows]))
         return
     if args.edges:
-        rows = edges(2 if args.quick else 4, time.perf_counter())
+        rows = edges(2 if args.quick else args.levels, time.perf_counter(), args.v_min)
         (out / "edges.json").write_text(json.dumps(rows, indent=1))
         print(edges_summary(rows))
         return

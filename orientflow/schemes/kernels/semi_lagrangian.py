@@ -152,6 +152,20 @@ def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
 
 
 @jit
+def _react_node(s0, s1, s2, s3, lam, psi, fields, scalars, p, i, j, f, work, flowing_only):
+    """Half a reaction step (:func:`react`) of the state ``s0..s3`` of node ``j`` of
+    problem ``p`` with the coefficients at fraction ``f`` of interval ``i``: ``(flowing, 4
+    floats)``; with ``flowing_only`` a node that does not flow there is not reacted (its
+    floats are then the state)."""
+    flowing, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
+        fields, scalars, p, i, j, f)
+    if flowing_only and not flowing:
+        return flowing, s0, s1, s2, s3
+    r0, r1, r2, r3 = react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work)
+    return flowing, r0, r1, r2, r3
+
+
+@jit
 def _outside_cone(a, b, c, e):
     half = 0.5 * (a - c)
     return 0.5 * (a + c) < math.sqrt(half * half + b * b) or e < 0.0
@@ -209,11 +223,9 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
             new[p] = old[p]
             continue
         for j in range(nx):
-            _, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
-                fields, scalars, p, i, j, f_old)
-            r0, r1, r2, r3 = react(old[p, j, 0], old[p, j, 1], old[p, j, 2], old[p, j, 3],
-                                   lam[p, j], psi[p, j], td11, td12, td22, td33, tw, dev_t,
-                                   work)
+            _, r0, r1, r2, r3 = _react_node(old[p, j, 0], old[p, j, 1], old[p, j, 2],
+                                            old[p, j, 3], lam[p, j], psi[p, j], fields,
+                                            scalars, p, i, j, f_old, work, False)
             reacted[0, j], reacted[1, j], reacted[2, j], reacted[3, j] = r0, r1, r2, r3
         feet = carry[p, 2]  # clamped to the row, for the landing stage's dependence test
         departure_feet(fields, scalars[p, THRESHOLD], scalars[p, H] / scalars[p, DX], p, i,
@@ -307,17 +319,15 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
             new[p] = start[p]
             continue
         for j in range(nx):
-            flowing, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
-                fields, scalars, p, i, j, f_new)
+            psi_first = carry[p, 1, j]
+            psi_second = 2.0 * psi[p, j] - psi_first
+            if psi[p, j] >= 0.0 and psi_first >= 0.0:
+                psi_second = max(psi_second, 0.0)
+            flowing, r0, r1, r2, r3 = _react_node(
+                old[p, j, 0], old[p, j, 1], old[p, j, 2], old[p, j, 3],
+                2.0 * lam[p, j] - carry[p, 0, j], psi_second, fields, scalars, p, i, j, f_new,
+                work, True)
             if flowing:
-                psi_first = carry[p, 1, j]
-                psi_second = 2.0 * psi[p, j] - psi_first
-                if psi[p, j] >= 0.0 and psi_first >= 0.0:
-                    psi_second = max(psi_second, 0.0)
-                r0, r1, r2, r3 = react(old[p, j, 0], old[p, j, 1], old[p, j, 2],
-                                       old[p, j, 3], 2.0 * lam[p, j] - carry[p, 0, j],
-                                       psi_second, td11, td12, td22, td33, tw, dev_t,
-                                       work)
                 new[p, j, 0], new[p, j, 1], new[p, j, 2], new[p, j, 3] = r0, r1, r2, r3
             else:
                 for c in range(4):
