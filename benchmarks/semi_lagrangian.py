@@ -383,11 +383,13 @@ def edges(levels: int, started, v_min: float | None = None) -> list[dict]:
     own_A, own_ok = own.A[::4], own.computed[::4]
     columns = own_ok[1:].any(axis=0)
     # Coarse nodes within 2 columns of a corner's characteristic (both corners: the window
-    # is symmetric), where a kink from the corner would show.
+    # is symmetric), where a kink from the corner would show, and more than 3 columns from
+    # the side edges (whose closure error is first order anyway).
     corner = corner_characteristic(window)
     offset = np.arange(nx)[None, :]
-    band = ((np.abs(offset - corner[:, None]) <= 2.0)
-            | (np.abs(offset - (nx - 1 - corner[:, None])) <= 2.0))
+    band = (((np.abs(offset - corner[:, None]) <= 2.0)
+             | (np.abs(offset - (nx - 1 - corner[:, None])) <= 2.0))
+            & (offset > 3) & (offset < nx - 4))
     out = []
     for scheme in SCHEMES_EDGES:
         previous = None
@@ -410,6 +412,7 @@ def edges(levels: int, started, v_min: float | None = None) -> list[dict]:
                    "full_edge_max": edge_error.max(axis=0).tolist(),
                    "stagnant_fed": int(current[2].sum()),
                    "stagnant": int(solution.stagnant[::r, ::r].sum()),
+                   "dependent_nodes": solution.diagnostics.dependent_nodes,
                    "first_fed_row": int(np.flatnonzero(current[2].any(axis=1))[0])
                    if current[2].any() else None}
             row.update(_column_changes(previous, current, band) if previous is not None else
@@ -449,7 +452,8 @@ def edges_summary(rows: list[dict]) -> str:
               "| scheme | refinement | all: max change | its order | not stagnant-fed: max "
               "change | its order | mean change, worst column | its order (worst) | "
               "flowing stagnant-fed nodes (first row) | above that row: max change within 2 "
-              "columns of a corner's characteristic / elsewhere | its order |",
+              "columns of a corner's characteristic (4 or more from an edge) / elsewhere | "
+              "its order |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     before: dict[tuple[str, str], np.ndarray] = {}
     for row in rows:

@@ -152,17 +152,21 @@ def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
 
 
 @jit
-def _react_node(s0, s1, s2, s3, lam, psi, fields, scalars, p, i, j, f, work, flowing_only):
-    """Half a reaction step (:func:`react`) of the state ``s0..s3`` of node ``j`` of
-    problem ``p`` with the coefficients at fraction ``f`` of interval ``i``: ``(flowing, 4
-    floats)``; with ``flowing_only`` a node that does not flow there is not reacted (its
-    floats are then the state)."""
-    flowing, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
-        fields, scalars, p, i, j, f)
-    if flowing_only and not flowing:
-        return flowing, s0, s1, s2, s3
-    r0, r1, r2, r3 = react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work)
-    return flowing, r0, r1, r2, r3
+def _react_row(s, lam, psi, fields, scalars, p, i, f, work, flowing_only, out, flowing):
+    """Half a reaction step (:func:`react`) of every node ``j`` of the row ``s`` ``(nx, 4)``
+    of problem ``p``, with ``lam, psi`` ``(nx,)`` and the coefficients at fraction ``f`` of
+    interval ``i``, into ``out`` ``(4, nx)``; whether each node flows there into
+    ``flowing`` ``(nx,)``.  With ``flowing_only`` the nodes that do not flow are not
+    reacted (their ``out`` is left as it was)."""
+    for j in range(s.shape[0]):
+        node_flows, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
+            fields, scalars, p, i, j, f)
+        flowing[j] = node_flows
+        if flowing_only and not node_flows:
+            continue
+        out[0, j], out[1, j], out[2, j], out[3, j] = react(
+            s[j, 0], s[j, 1], s[j, 2], s[j, 3], lam[j], psi[j], td11, td12, td22, td33, tw,
+            dev_t, work)
 
 
 @jit
@@ -216,17 +220,15 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
     Returns 0."""
     n_problems, nx = old.shape[0], old.shape[1]
     reacted = np.empty((4, nx))
+    flowing = np.empty(nx, dtype=np.bool_)
     u_v_sum = np.empty(nx)
     work = np.empty((6, 4, 4))
     for p in range(n_problems):
         if not active[p]:
             new[p] = old[p]
             continue
-        for j in range(nx):
-            _, r0, r1, r2, r3 = _react_node(old[p, j, 0], old[p, j, 1], old[p, j, 2],
-                                            old[p, j, 3], lam[p, j], psi[p, j], fields,
-                                            scalars, p, i, j, f_old, work, False)
-            reacted[0, j], reacted[1, j], reacted[2, j], reacted[3, j] = r0, r1, r2, r3
+        _react_row(old[p], lam[p], psi[p], fields, scalars, p, i, f_old, work, False, reacted,
+                   flowing)
         feet = carry[p, 2]  # clamped to the row, for the landing stage's dependence test
         departure_feet(fields, scalars[p, THRESHOLD], scalars[p, H] / scalars[p, DX], p, i,
                        f_old, f_new, feet, u_v_sum, False)
@@ -311,6 +313,9 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
     this half takes ``2 lam - carry``, and ``2 psi - carry`` kept >= 0 where both are (as
     ``SemiLagrangian.step``; for a constant law these are the constants exactly)."""
     n_problems, nx = old.shape[0], old.shape[1]
+    reacted = np.empty((4, nx))
+    flowing = np.empty(nx, dtype=np.bool_)
+    lam_second, psi_second = np.empty(nx), np.empty(nx)
     u_v_sum = np.empty(nx)
     work = np.empty((6, 4, 4))
     bad = 0
@@ -320,18 +325,15 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
             continue
         for j in range(nx):
             psi_first = carry[p, 1, j]
-            psi_second = 2.0 * psi[p, j] - psi_first
+            lam_second[j] = 2.0 * lam[p, j] - carry[p, 0, j]
+            psi_second[j] = 2.0 * psi[p, j] - psi_first
             if psi[p, j] >= 0.0 and psi_first >= 0.0:
-                psi_second = max(psi_second, 0.0)
-            flowing, r0, r1, r2, r3 = _react_node(
-                old[p, j, 0], old[p, j, 1], old[p, j, 2], old[p, j, 3],
-                2.0 * lam[p, j] - carry[p, 0, j], psi_second, fields, scalars, p, i, j, f_new,
-                work, True)
-            if flowing:
-                new[p, j, 0], new[p, j, 1], new[p, j, 2], new[p, j, 3] = r0, r1, r2, r3
-            else:
-                for c in range(4):
-                    new[p, j, c] = start[p, j, c]
+                psi_second[j] = max(psi_second[j], 0.0)
+        _react_row(old[p], lam_second, psi_second, fields, scalars, p, i, f_new, work, True,
+                   reacted, flowing)
+        for j in range(nx):
+            for c in range(4):
+                new[p, j, c] = reacted[c, j] if flowing[j] else start[p, j, c]
         if land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
                 counts, carry[p, 2], u_v_sum, True):
             bad += 1
