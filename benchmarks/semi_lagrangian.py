@@ -243,7 +243,7 @@ import orientflow as of
 from orientflow.schemes import kernels
 from _common import LAWS, scene
 law, compiled, repeats = LAWS[sys.argv[3]](), sys.argv[4] == "1", int(sys.argv[5])
-sc = scene("rice", 10.0)
+sc = scene("rice", 10.0, float(sys.argv[6]))
 times = []
 with kernels.forced(compiled):
     of.solve(sc, law, "semi_lagrangian", on_failure="mask")  # warm-up (and kernel load)
@@ -255,11 +255,14 @@ print(json.dumps({"file": of.__file__, "times": times}))
 """
 
 
-def step_cost(baseline: str, laws, rounds: int, repeats: int, started) -> list[dict]:
-    """``semi_lagrangian`` on rice 10 mm, this tree against ``baseline`` (a directory holding
-    another version's ``orientflow`` package, e.g. from ``git archive``): ``rounds`` rounds,
-    each one process per tree in turn (interleaved) timing ``repeats`` solves after a
-    warm-up; medians of the CPU and wall time per solve over all rounds."""
+def step_cost(baseline: str, laws, rounds: int, repeats: int, started, coarsening: float = 1.0
+              ) -> list[dict]:
+    """``semi_lagrangian`` on rice 10 mm (the thesis grid coarsened by ``coarsening``; 0.25
+    refines it 4 times, where the step's cost outweighs the solve's set-up), this tree
+    against ``baseline`` (a directory holding another version's ``orientflow`` package,
+    e.g. from ``git archive``): ``rounds`` rounds, each one process per tree in turn
+    (interleaved) timing ``repeats`` solves after a warm-up; medians of the CPU and wall
+    time per solve over all rounds."""
     import subprocess
 
     here = Path(__file__).resolve().parent
@@ -272,7 +275,7 @@ def step_cost(baseline: str, laws, rounds: int, repeats: int, started) -> list[d
                 for label, tree in trees.items():
                     output = subprocess.run(
                         [sys.executable, "-c", _TIMING_PROGRAM, tree, str(here), law_name,
-                         "1" if compiled else "0", str(repeats)],
+                         "1" if compiled else "0", str(repeats), str(coarsening)],
                         capture_output=True, text=True, check=True).stdout
                     record = json.loads(output.splitlines()[-1])
                     if not record["file"].startswith(tree):
@@ -535,6 +538,9 @@ def main() -> None:
                              "-C DIR`), interleaved processes")
     parser.add_argument("--rounds", type=int, default=7,
                         help="with --baseline: interleaved rounds of processes")
+    parser.add_argument("--coarsening", type=float, default=1.0,
+                        help="with --baseline: the thesis grid coarsened by this (0.25: "
+                             "refined 4 times)")
     parser.add_argument("--splitting", action="store_true",
                         help="only Strang against Lie splitting of the step")
     parser.add_argument("--edges", action="store_true",
@@ -567,7 +573,7 @@ def main() -> None:
         started = time.perf_counter()
         laws = ["nadler"] if args.quick else list(LAWS)
         rows = step_cost(args.baseline, laws, 2 if args.quick else args.rounds,
-                         args.repeats, started)
+                         args.repeats, started, args.coarsening)
         (out / "step_cost.json").write_text(json.dumps({"machine": machine(), "date": stamp(),
                                                         "rows": rows}, indent=1))
         print(markdown_table(
