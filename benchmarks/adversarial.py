@@ -50,6 +50,8 @@ BENCHMARKS = Path(__file__).resolve().parent
 ROOT = BENCHMARKS.parent
 BIN = Path(sys.executable).parent
 TIMEOUT_S = 60.0
+# The limits scale with the machine's load (--load-scale; 1 on an idle machine).
+LOAD_SCALE = 1.0
 ORPHAN_GRACE_S = 5.0
 OUTCOMES = ("refused", "accepted", "traceback", "crash", "hang", "orphan", "lost file",
             "accepted but wrong", "wrong refusal")
@@ -323,7 +325,7 @@ def run_case(case: Case, base: Path) -> Result:
                  for _ in range(case.concurrent)]
     if case.kill is not None:
         signum, when = case.kill
-        deadline = time.monotonic() + TIMEOUT_S
+        deadline = time.monotonic() + TIMEOUT_S * LOAD_SCALE
         if callable(when):
             while not when(work) and time.monotonic() < deadline \
                     and processes[0].poll() is None:
@@ -338,12 +340,15 @@ def run_case(case: Case, base: Path) -> Result:
                 if processes[0].poll() is None:
                     processes[0].send_signal(signum)
     outputs = []
-    hung = False
+    hung = held = False
     for process in processes:
         try:
-            outputs.append(process.communicate(timeout=TIMEOUT_S))
+            outputs.append(process.communicate(timeout=TIMEOUT_S * LOAD_SCALE))
         except subprocess.TimeoutExpired:
-            hung = True
+            # The command itself may have ended while a descendant still holds its output
+            # open: that is an orphan, not a hang of the command.
+            held = held or process.poll() is not None
+            hung = hung or process.poll() is None
             os.killpg(process.pid, signal.SIGKILL)
             outputs.append(process.communicate())
     statuses = [p.returncode for p in processes]
@@ -360,7 +365,10 @@ def run_case(case: Case, base: Path) -> Result:
     result = Result(case, "", "", statuses[0], stdout, stderr)
     signalled = case.kill[0] if case.kill else None
     if hung:
-        result.outcome, result.detail = "hang", f"no exit within {TIMEOUT_S:g} s"
+        result.outcome, result.detail = "hang", f"no exit within {TIMEOUT_S * LOAD_SCALE:g} s"
+    elif held:
+        result.outcome, result.detail = "orphan", "the command ended but a process it " \
+            f"started held its output open {TIMEOUT_S * LOAD_SCALE:g} s"
     elif orphans:
         result.outcome, result.detail = "orphan", f"{len(orphans)} process(es) alive " \
                                                   f"{ORPHAN_GRACE_S:g} s after the end"
@@ -1073,7 +1081,8 @@ def _register_compare_cases() -> None:
     damaged("result.h5 a directory", lambda r: ((r / "result.h5").unlink(),
                                                 (r / "result.h5").mkdir()), allowed=not_done)
     damaged("result.h5 a dangling symlink", symlink_to("/nonexistent/x.h5"), allowed=not_done)
-    damaged("result.h5 symlink to the other run's", symlink_to("../r2/result.h5"))
+    damaged("result.h5 symlink to the other run's", symlink_to("../r2/result.h5"),
+            allowed=not_done)
     damaged(".hydra/overrides.yaml garbage", lambda r: ((r / ".hydra").mkdir(exist_ok=True),
                                                         (r / ".hydra/overrides.yaml")
                                                         .write_bytes(os.urandom(200))))
@@ -1250,13 +1259,15 @@ def all_cases() -> list[Case]:
 QUICK_LABELS = ("h5 y decreasing", "npz x 0-d", "convert --r-g inf", "app solve.v_min=-1")
 
 
-def campaign(base: Path, select: str | None = None, quick: bool = False, jobs: int = 2
-             ) -> list[Result]:
+def campaign(base: Path, select: str | None = None, quick: bool = False, jobs: int = 2,
+             exclude: tuple[str, ...] = ()) -> list[Result]:
     cases = all_cases()
     if quick:
         cases = [c for c in cases if c.label in QUICK_LABELS]
     if select:
         cases = [c for c in cases if any(part in c.label for part in select.split("|"))]
+    for skip in exclude:
+        cases = [c for c in cases if not any(part in c.label for part in skip.split("|"))]
     base.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("ADV_CACHE", str(base))
     if any(c.group == "compare" for c in cases):  # once, before the pool
@@ -1293,7 +1304,13 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("-k", dest="select", help="only cases whose label contains this "
                                                   "(several: A|B)")
+    parser.add_argument("-x", dest="exclude", action="append", default=[],
+                        help="leave out cases whose label contains this (several: A|B; "
+                             "repeatable)")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--load-scale", type=float, default=None,
+                        help="multiply the 60 s limits by this (default: the load average "
+                             "per core, between 1 and 4)")
     parser.add_argument("--dir", default=None, help="working directory (default: a temp one)")
     parser.add_argument("--list", action="store_true", help="list the cases and exit")
     args = parser.parse_args()
@@ -1304,11 +1321,15 @@ def main() -> None:
         return
     import tempfile
 
+    global LOAD_SCALE
+    LOAD_SCALE = args.load_scale if args.load_scale else min(4.0, max(
+        1.0, os.getloadavg()[0] / (os.cpu_count() or 1)))
+    print(f"time limits: {TIMEOUT_S * LOAD_SCALE:g} s per case", flush=True)
     out = os.environ.get("ORIENTFLOW_BENCHMARK_OUT")  # the smoke test's temporary folder
     base = (Path(args.dir) if args.dir else Path(out) / "adversarial" if out
             else Path(tempfile.mkdtemp(prefix="orientflow-adv-")))
     os.environ.setdefault("ADV_CACHE", str(base))
-    results = campaign(base, args.select, args.quick, args.jobs)
+    results = campaign(base, args.select, args.quick, args.jobs, tuple(args.exclude))
     print()
     print(table(results))
     bad = [r for r in results if r.outcome in BAD]

@@ -512,8 +512,8 @@ def _watch_if_worker() -> None:
     sweep, which runs in a process the launcher started), end when the launcher is gone:
     a killed sweep leaves no job running and writing results."""
     main_pid = os.environ.get(lifetime.MAIN_PID_VARIABLE)
-    if main_pid and main_pid != str(os.getpid()):
-        lifetime.watch_parent()
+    if main_pid and main_pid.isdigit() and main_pid != str(os.getpid()):
+        lifetime.watch_main(int(main_pid))
 
 
 @hydra.main(version_base="1.3", config_path="pkg://orientflow.conf", config_name="config")

@@ -6,16 +6,22 @@ variable-length string whose heap record is corrupt was found to hang h5py insid
 no Python signal reaches it).  :func:`run_isolated` runs the reader in a forked child with a
 time limit: an answer comes back as usual, an exception of the reader is re-raised, and a
 child that hangs or dies becomes the caller's one-line error.  A fork costs about 10 ms.
+
+A Ctrl-C is the caller's: the child ignores SIGINT, the fork is made with Ctrl-C held back
+(a SIGINT inside os.fork's hooks was dropped by Python, see orientflow.lifetime), and an
+interrupted caller kills the child at once.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import signal
 import traceback
 from collections.abc import Callable
 from typing import Any
 
 from orientflow.errors import OrientflowError
+from orientflow.lifetime import ctrl_c_held
 
 # Seconds a child that has answered may take to exit before it is killed.
 EXIT_GRACE_S = 2.0
@@ -27,6 +33,7 @@ class _ChildBug(Exception):
 
 def _child(connection: Any, function: Callable[..., Any], args: tuple,
            kwargs: dict[str, Any]) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the caller handles Ctrl-C and kills us
     try:
         connection.send((True, function(*args, **kwargs)))
     except OrientflowError as error:
@@ -60,9 +67,12 @@ def run_isolated(function: Callable[..., Any], *args: Any, timeout_s: float, wha
     context = multiprocessing.get_context("fork")
     receiver, sender = context.Pipe(duplex=False)
     process = context.Process(target=_child, args=(sender, function, args, kwargs))
-    process.start()
-    sender.close()
     try:
+        try:
+            with ctrl_c_held():
+                process.start()
+        finally:
+            sender.close()
         if not receiver.poll(timeout_s):
             process.kill()
             raise error(f"{what} could not be read within {timeout_s:g} s (damaged or hostile "
@@ -73,15 +83,20 @@ def run_isolated(function: Callable[..., Any], *args: Any, timeout_s: float, wha
             process.join()
             raise error(f"{what} could not be read: the reader died (exit code "
                         f"{process.exitcode}); the file is damaged") from None
+    except BaseException:  # Ctrl-C (or the errors above): the child is not waited for
+        if process.pid is not None:
+            process.kill()
+        raise
     finally:
         receiver.close()
         # Once the answer is in (or the child was killed), the child has nothing left to do
         # but exit; it can still hang there (a hostile HDF5 file that HDF5 loops on while
         # closing it at exit), so it gets a moment and is then killed, never waited for.
-        process.join(EXIT_GRACE_S)
-        if process.is_alive():
-            process.kill()
-            process.join()
+        if process.pid is not None:
+            process.join(EXIT_GRACE_S)
+            if process.is_alive():
+                process.kill()
+                process.join()
     if ok:
         return value
     if isinstance(value, _ChildBug):

@@ -81,6 +81,45 @@ def watch_parent(parent_pid: int | None = None) -> None:
                      name="orientflow-parent-watch").start()
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, owned by another user
+        return True
+    return True
+
+
+def _exit_when_gone(pid: int) -> None:
+    while _alive(pid):
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def watch_main(main_pid: int) -> None:
+    """In a job of a sweep (a process a launcher started for the ``orientflow`` command
+    ``main_pid``), end this process as soon as that command is gone.
+
+    A job may start after its command died: a SIGTERM to a joblib sweep whose jobs were
+    still starting left both jobs fitting for minutes, because a job that watched "its
+    parent" then watched the process that had adopted it.  So the job watches the command
+    by pid: as its parent where it is the parent (a joblib or submitit local job), else by
+    polling whether the pid still exists; a job whose command is already gone ends now.
+    """
+    main_pid = int(main_pid)
+    if os.getppid() == main_pid:
+        watch_parent(main_pid)
+        return
+    if not _alive(main_pid):
+        os._exit(1)
+    if main_pid in _WATCHED:
+        return
+    _WATCHED.add(main_pid)
+    threading.Thread(target=_exit_when_gone, args=(main_pid,), daemon=True,
+                     name="orientflow-main-watch").start()
+
+
 def init_worker(parent_pid: int) -> None:
     """Initialiser of a local process pool's workers: ignore Ctrl-C (the parent handles it
     and ends its workers; a worker prints no traceback of its own) and watch the parent."""
@@ -88,25 +127,22 @@ def init_worker(parent_pid: int) -> None:
     watch_parent(parent_pid)
 
 
-def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
-    """Start the worker processes of ``pool`` now, holding a Ctrl-C back until they are
-    forked (the module's docstring says why), and return ``pool``.
-
-    Under the fork start method a pool forks all its workers at its first submit, so one
-    trivial job starts them; the pool's ``initializer`` should ignore SIGINT
-    (:func:`init_worker`).  Outside the main thread (where no signal handler can be set)
-    the workers are started as they would be without it.
+@contextlib.contextmanager
+def ctrl_c_held() -> Iterator[None]:
+    """Run the body (a fork) with Ctrl-C held back, then raise the KeyboardInterrupt of a
+    SIGINT that arrived meanwhile (the module's docstring says why).  Outside the main
+    thread, where no signal handler can be set, the body runs as it is.
 
     Raises:
-        KeyboardInterrupt: a SIGINT arrived while the workers were started.
+        KeyboardInterrupt: a SIGINT arrived while the body ran (unless SIGINT was ignored).
     """
     if threading.current_thread() is not threading.main_thread():
-        pool.submit(int)
-        return pool
+        yield
+        return
     arrived: list[int] = []
     previous = signal.signal(signal.SIGINT, lambda signum, frame: arrived.append(signum))
     try:
-        pool.submit(int)
+        yield
     finally:
         signal.signal(signal.SIGINT, previous)
     if arrived:
@@ -114,6 +150,21 @@ def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
             previous(signal.SIGINT, None)  # Python's default handler raises KeyboardInterrupt
         elif previous != signal.SIG_IGN:
             raise KeyboardInterrupt
+
+
+def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
+    """Start the worker processes of ``pool`` now, holding a Ctrl-C back until they are
+    forked (:func:`ctrl_c_held`), and return ``pool``.
+
+    Under the fork start method a pool forks all its workers at its first submit, so one
+    trivial job starts them; the pool's ``initializer`` should ignore SIGINT
+    (:func:`init_worker`).
+
+    Raises:
+        KeyboardInterrupt: a SIGINT arrived while the workers were started.
+    """
+    with ctrl_c_held():
+        pool.submit(int)
     return pool
 
 

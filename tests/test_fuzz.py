@@ -385,6 +385,20 @@ def test_a_result_that_is_not_a_regular_file_is_unreadable_at_once(tmp_path):
     assert time.monotonic() - started < 5.0
 
 
+def test_a_result_that_is_a_symbolic_link_is_not_followed(tmp_path):
+    from orientflow import compare
+
+    for name in ("r1", "r2"):
+        (tmp_path / name / ".hydra").mkdir(parents=True)
+    (tmp_path / "r2" / "result.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 64)
+    (tmp_path / "r2" / ".hydra" / "overrides.yaml").write_text("- law=linear_zeta\n")
+    (tmp_path / "r1" / "result.h5").symlink_to("../r2/result.h5")  # another run's data
+    (tmp_path / "r1" / ".hydra" / "overrides.yaml").symlink_to("../../r2/.hydra/overrides.yaml")
+    (row,) = compare.rows_of_run(tmp_path / "r1")
+    assert row["status"] == "unreadable" and "symbolic link" in row["error"]
+    assert row["overrides"] == []
+
+
 def test_compare_never_writes_a_table_over_a_result(tmp_path, capsys):
     from orientflow import compare
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from orientflow.lifetime import watch_main
+
 TESTS = Path(__file__).resolve().parent
 GRACE_S = 5.0  # the issue's limit: no worker alive this long after the parent died
 START_TIMEOUT_S = 60.0  # generous: the machine may be loaded
@@ -109,3 +111,47 @@ def test_workers_die_with_their_parent(case, number, tmp_path):
     for pid in survivors:  # leave nothing behind, then fail
         os.kill(pid, signal.SIGKILL)
     assert not survivors, f"{case} workers {survivors} outlived their parent by {GRACE_S} s"
+
+
+def _job_watching(main_pid: int) -> int:
+    """Fork a "sweep job" (a child of this process, not of ``main_pid``) that watches the
+    command ``main_pid`` and would otherwise sleep 60 s; its pid."""
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover  (the child)
+        try:
+            watch_main(main_pid)
+            time.sleep(60)
+        finally:
+            os._exit(0)
+    return pid
+
+
+def _exit_status_within(pid: int, seconds: float) -> int | None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status)
+        time.sleep(0.05)
+    os.kill(pid, signal.SIGKILL)
+    os.waitpid(pid, 0)
+    return None
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="forks")
+def test_a_sweep_job_ends_when_its_command_is_gone_even_if_it_started_after():
+    # A SIGTERM to a joblib sweep whose jobs were still starting left both jobs fitting for
+    # minutes: each watched "its parent", by then the process that had adopted it.
+    command = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        job = _job_watching(command.pid)  # the command alive, not the job's parent
+        time.sleep(0.3)
+        assert os.waitpid(job, os.WNOHANG) == (0, 0)  # watching, still running
+        command.kill()
+        command.wait()
+        assert _exit_status_within(job, GRACE_S) == 1  # watch_main's exit, not the sleep's
+        late = _job_watching(command.pid)  # starts after the command died
+        assert _exit_status_within(late, GRACE_S) == 1
+    finally:
+        command.kill()
+        command.wait()

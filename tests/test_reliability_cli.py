@@ -17,6 +17,7 @@ from pathlib import Path
 import h5py
 import inprocess
 import pytest
+from fork_interrupt import interrupt_at_next_fork
 
 from orientflow.lifetime import init_worker, start_pool
 
@@ -125,31 +126,15 @@ def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
     assert n >= 1
 
 
-_INTERRUPT_AFTER_NEXT_FORK: list[bool] = []
-
-
-def _interrupt_once_after_fork() -> None:
-    if _INTERRUPT_AFTER_NEXT_FORK:
-        _INTERRUPT_AFTER_NEXT_FORK.clear()
-        signal.raise_signal(signal.SIGINT)  # a Ctrl-C landing inside os.fork's hooks
-
-
-# A fork hook cannot be removed: this one does nothing until a test arms it.
-os.register_at_fork(after_in_parent=_interrupt_once_after_fork)
-
-
 def test_a_ctrl_c_while_a_pool_forks_its_workers_is_not_lost():
     # Python drops a KeyboardInterrupt raised in an at-fork hook ("Exception ignored"): a
     # Ctrl-C then was lost and the fit ran on.  start_pool must raise it after the fork.
     pool = ProcessPoolExecutor(2, initializer=init_worker, initargs=(os.getpid(),))
-    _INTERRUPT_AFTER_NEXT_FORK.append(True)
     try:
-        with pytest.raises(KeyboardInterrupt):
+        with pytest.raises(KeyboardInterrupt), interrupt_at_next_fork():
             start_pool(pool)
-        assert not _INTERRUPT_AFTER_NEXT_FORK  # the hook ran: the pool did fork
         assert len(pool._processes) == 2
     finally:
-        _INTERRUPT_AFTER_NEXT_FORK.clear()
         pool.shutdown(wait=True)
 
 

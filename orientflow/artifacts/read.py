@@ -5,6 +5,7 @@ and fields (:func:`read_arrays`) and a fit's history (:func:`read_fit_history`).
 from __future__ import annotations
 
 import json
+import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -96,8 +97,14 @@ def read_summary_isolated(path: str | Path, timeout_s: float | None = None
     every result under a directory this way).
 
     Raises:
-        ArtifactError: as :func:`read_summary`, or the reader hung or crashed.
+        ArtifactError: as :func:`read_summary`, or the reader hung or crashed, or ``path``
+            is a symbolic link or not a regular file.
     """
+    if Path(path).is_symlink():
+        # A link would show another run's (or any file's) data as this run's: not followed.
+        raise ArtifactError(f"result file {str(path)!r} is a symbolic link (to "
+                            f"{os.readlink(path)!r}); links are not followed: a run's "
+                            f"result.h5 is its own file")
     if Path(path).exists() and not Path(path).is_file():
         # A FIFO blocks its reader until a writer comes; a device never ends: refuse at once.
         raise ArtifactError(f"result file {str(path)!r} is not a regular file")

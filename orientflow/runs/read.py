@@ -86,6 +86,8 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def _read_yaml(path: Path) -> Any:
+    if path.is_symlink():
+        return None  # another run's file would describe this run: not followed
     try:
         with open(path, encoding="utf-8") as handle:
             return yaml.safe_load(handle)
