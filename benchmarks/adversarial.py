@@ -59,6 +59,14 @@ BAD = OUTCOMES[2:]
 Check = Callable[["Result", Path], "str | None"]
 
 
+_SESSION = 2  # cases registered from now on belong to this pass (3: the third session's)
+# Root without CAP_DAC_OVERRIDE, CAP_DAC_READ_SEARCH and CAP_FOWNER is held to a file's
+# permission bits like any owner (the interpreter lives under /root, mode 700, which an
+# unprivileged user such as nobody cannot reach).
+WITHOUT_OVERRIDE = ["setpriv", "--bounding-set", "-dac_override,-dac_read_search,-fowner",
+                    "--inh-caps", "-dac_override,-dac_read_search,-fowner"]
+
+
 @dataclass
 class Case:
     """One adversarial case: ``setup(work)`` prepares files and returns the command line;
@@ -69,12 +77,17 @@ class Case:
     setup: Callable[[Path], list[str]]
     expect: str = "refuse"
     check: Check | None = None
-    kill: tuple[int, Callable[[Path], bool] | float] | None = None  # (signal, when)
+    # (signal, or a fault ``fault(work)`` to inject; when: a condition or seconds)
+    kill: tuple[Any, Callable[[Path], bool] | float] | None = None
     env: dict[str, str] = field(default_factory=dict)
     ulimit_f: int | None = None  # blocks of 512 bytes (bash's ulimit -f on Linux: 1024)
     concurrent: int = 1  # run the command this many times at once
     expected_status: tuple[int, ...] = ()  # statuses that count as the intended end
     delay: float = 0.0  # s between ``kill``'s condition becoming true and the signal
+    # Run the command without the capabilities that let root ignore file permissions, so
+    # that read-only directories and unreadable files refuse it as they would a user.
+    unprivileged: bool = False
+    session: int = field(default_factory=lambda: _SESSION)  # the pass that added the case
 
 
 @dataclass
@@ -317,8 +330,13 @@ def run_case(case: Case, base: Path) -> Result:
     env = dict(os.environ, ADV_CASE=token, PYTHONPATH=str(work), HYDRA_FULL_ERROR="0",
                COLUMNS="200", **case.env)
     prefix: list[str] = []  # the harness runs under nice; its children inherit it
+    if case.unprivileged:
+        prefix = list(WITHOUT_OVERRIDE)
     if case.ulimit_f is not None:
         prefix = ["bash", "-c", f'ulimit -f {case.ulimit_f}; exec "$@"', "bash", *prefix]
+    if case.env.get("ADV_ULIMIT_N"):
+        prefix = ["bash", "-c", f'ulimit -n {case.env["ADV_ULIMIT_N"]}; exec "$@"', "bash",
+                  *prefix]
     processes = [subprocess.Popen(prefix + argv, cwd=work, env=env, stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True, start_new_session=True,
                                   preexec_fn=_default_signals)
@@ -333,7 +351,9 @@ def run_case(case: Case, base: Path) -> Result:
         else:
             time.sleep(when)
         time.sleep(case.delay)
-        if processes[0].poll() is None:
+        if callable(signum):  # a fault injected while the command runs, not a signal
+            signum(work)
+        elif processes[0].poll() is None:
             processes[0].send_signal(signum)
             if case.env.get("ADV_DOUBLE_SIGNAL"):
                 time.sleep(0.3)
@@ -363,7 +383,7 @@ def run_case(case: Case, base: Path) -> Result:
         time.sleep(0.25)
     _kill_all(orphans)
     result = Result(case, "", "", statuses[0], stdout, stderr)
-    signalled = case.kill[0] if case.kill else None
+    signalled = case.kill[0] if case.kill and not callable(case.kill[0]) else None
     if hung:
         result.outcome, result.detail = "hang", f"no exit within {TIMEOUT_S * LOAD_SCALE:g} s"
     elif held:
@@ -402,6 +422,9 @@ def run_case(case: Case, base: Path) -> Result:
             result.detail = last_line(stderr if not accepted else stdout)
     if result.outcome not in BAD:
         shutil.rmtree(work, ignore_errors=True)
+    else:  # kept for a look: the command's output beside its files
+        (work / "ADV_OUTPUT.txt").write_text(f"argv: {argv}\nstatus: {statuses}\n"
+                                             f"--- stdout\n{stdout}\n--- stderr\n{stderr}")
     return result
 
 
@@ -1246,12 +1269,525 @@ def _register_measure_cases() -> None:
     measure("constant frames", npy(np.ones((4, 96, 96), np.float32)), expect="either")
 
 
+# == the third session's fresh pass (issue 24): new cases of the same kinds ================
+PLUGIN3 = textwrap.dedent('''
+    import numpy as np
+    from orientflow.laws import Nadler
+
+    class Float32Law(Nadler):
+        def compute(self, x):
+            lam, psi = super().compute(x)
+            return lam.astype(np.float32), psi.astype(np.float32)
+
+    class ListLaw(Nadler):
+        def compute(self, x):
+            lam, psi = super().compute(x)
+            return list(lam), psi
+
+    class ScalarPsiLaw(Nadler):
+        def compute(self, x):
+            lam, psi = super().compute(x)
+            return lam, np.float64(1.0)
+
+    class MutatingLaw(Nadler):
+        inputs = ("r_g", "A")
+
+        def compute(self, x):
+            lam, psi = super().compute(x)
+            if x.A.flags.writeable:
+                x.A[...] = np.nan  # the march's own tensors, if it handed them out
+            return lam, psi
+
+    class MaskedLaw(Nadler):
+        def compute(self, x):
+            lam, psi = super().compute(x)
+            return np.ma.masked_all(lam.shape), psi
+
+    class MemoryLaw(Nadler):
+        def compute(self, x):
+            raise MemoryError
+
+    class RecursionLaw(Nadler):
+        def compute(self, x):
+            return self.compute(x)
+
+    class ChattyLaw(Nadler):
+        def compute(self, x):
+            print("x" * 100_000)
+            return super().compute(x)
+
+    class GeneratorLaw(Nadler):
+        def compute(self, x):
+            lam, psi = super().compute(x)
+            return (v for v in (lam, psi))
+''')
+
+
+def _chmod(relative: str, mode: int) -> Callable[[Path], None]:
+    return lambda work: os.chmod(work / relative, mode)
+
+
+def _read_only_run_dir(work: Path) -> None:
+    """Make the run directory read-only while the run is in its fit."""
+    for path in [work / "run", *(work / "run").rglob("*")]:
+        if path.is_dir():
+            os.chmod(path, 0o555)
+
+
+def _all_completed(count: int, pattern: str) -> Check:
+    def check(result: Result, work: Path) -> str | None:
+        found = [p.parent for p in work.glob(pattern)]
+        done = [p for p in found if _result_ok(p)]
+        statuses = [s for s in (result.status,) if s is not None]
+        if statuses and statuses[0] == 0 and len(done) < count:
+            return f"lost file: {len(done)} completed result(s), {count} expected"
+        return None
+    return check
+
+
+def _unchanged(relative: str, content: bytes) -> Check:
+    def check(result: Result, work: Path) -> str | None:
+        path = work / relative
+        if not path.exists() or path.read_bytes() != content:
+            return f"lost file: {relative} was changed or removed"
+        return None
+    return check
+
+
+def _rows_hold(*needles: str) -> Check:
+    """compare's output names every needle (a run the table must not drop silently)."""
+    def check(result: Result, work: Path) -> str | None:
+        if result.status != 0:
+            return None
+        missing = [n for n in needles if n not in result.stdout]
+        return f"lost file: the table does not list {missing}" if missing else None
+    return check
+
+
+def _register_fresh_scene_cases() -> None:
+    a = base_arrays()
+    h5("u longdouble", transform("u", lambda d: d.astype(np.longdouble)), "either")
+    h5("x int8 coordinates", transform("x", lambda d: (np.arange(d.size) * 3).astype("i1")),
+       "either")
+    h5("y float32 with one node off by its ulp", transform("y", lambda d: np.nextafter(
+        d.astype(np.float32), np.float32(1e9), where=np.arange(d.size) == 5,
+        out=d.astype(np.float32).copy())), "either")
+    h5("measurement shape (ny, nx, 3)", transform("measurement", lambda d: np.zeros(
+        (*d.shape[:2], 3))))
+    h5("measurement int64 zeros", transform("measurement", lambda d: np.zeros(d.shape, "i8")),
+       "either")
+    h5("r_g a string '0.6'", attr("r_g", "0.6"))
+    h5("r_g negative -0.6", attr("r_g", -0.6), "either")
+    h5("r_g exactly 1", attr("r_g", 1.0))
+    h5("r_g NaN", attr("r_g", np.nan))
+    h5("measurement_convention 'sideways'", attr("measurement_convention", "sideways"))
+    h5("A_inlet shape (nx, 2, 2)", transform("A_inlet", lambda d: d[:, :2, :2].copy()))
+    h5("A_inlet NaN at one node", _set("A_inlet", (2, 0, 0), np.nan))
+    h5("name bytes not UTF-8", attr("name", np.bytes_(b"\xff\xfe")), "either")
+    h5("name an array of strings", attr("name", np.array([b"a", b"b"])), "either")
+    h5("v a hard link to u", lambda f: (f.__delitem__("v"), f.__setitem__("v", f["u"])),
+       "either")
+    h5("u an internal soft link to v", lambda f: (f.__delitem__("u"), f.__setitem__(
+        "u", __import__("h5py").SoftLink("/v"))), "either")
+    h5("10000 extra root attributes", lambda f: [f.attrs.__setitem__(f"junk{k}", k)
+                                                  for k in range(10000)], "either", solve=False)
+    h5("window floats", replace("window", np.array([1.5, 10.0, 1.0, 8.0])))
+    h5("x shape (1, nx)", transform("x", lambda d: d[None, :]), "either")
+    h5("format 'orientflow-scene-v2'", attr("format", "orientflow-scene-v2"))
+    h5("geometry as bytes b'planar'", attr("geometry", np.bytes_(b"planar")), "either")
+    h5("validation with a wrong leading shape", replace("validation/A", np.zeros((3, 3))))
+
+    def userblock(work: Path) -> Path:
+        import h5py
+
+        from orientflow.scenes import save_scene
+
+        plain = save_scene(base_scene(), work / "plain.h5")
+        with h5py.File(plain, "r") as source, h5py.File(work / "s.h5", "w",
+                                                        userblock_size=512) as f:
+            for key in source:
+                source.copy(key, f)
+            for key, value in source.attrs.items():
+                f.attrs[key] = value
+        (work / "plain.h5").unlink()
+        return work / "s.h5"
+
+    scene_check("h5 a 512-byte user block before the HDF5 data", userblock, "either")
+    npz("u an object array (pickle)", u=np.array([object()] * (NY * NX)).reshape(NY, NX))
+    npz("u longdouble", "either", u=a["u"].astype(np.longdouble))
+    npz("Fortran-ordered arrays", "either", u=np.asfortranarray(a["u"]),
+        v=np.asfortranarray(a["v"]))
+    npz("r_g a string '0.6'", "either", r_g="0.6")
+    npz("name bytes not UTF-8", "either", name=np.bytes_(b"\xff\xfe"))
+    npz("no A_inlet (lifted)", "either", drop=("A_inlet",))
+    npz("Q all zero (isotropic measurement)", "either", Q11=np.zeros((NY, NX)),
+        Q12=np.zeros((NY, NX)))
+
+    def trailing_garbage(work: Path) -> Path:
+        path = write_npz(work / "s.npz")
+        with open(path, "ab") as handle:
+            handle.write(os.urandom(3000))
+        return path
+
+    def member_path(work: Path) -> Path:
+        import zipfile
+
+        path = write_npz(work / "s.npz")
+        with zipfile.ZipFile(path, "a") as z:
+            z.writestr("../../escape.npy", b"not an array")
+        return path
+
+    scene_check("npz 3 kB of garbage after the archive", trailing_garbage, "either")
+    scene_check("npz a member named ../../escape.npy", member_path, "either")
+
+    def mat_v4(work: Path) -> Path:
+        import scipy.io
+
+        arrays = {k: v for k, v in base_arrays().items() if k != "A_inlet"}
+        arrays.update({"r_g": 0.6})
+        scipy.io.savemat(work / "s.mat", arrays, format="4")
+        return work / "s.mat"
+
+    def mat_compressed(work: Path) -> Path:
+        import scipy.io
+
+        arrays = dict(base_arrays(), r_g=0.6, convention="long_axis", name="z")
+        scipy.io.savemat(work / "s.mat", arrays, do_compression=True)
+        return work / "s.mat"
+
+    scene_check("mat version 4 file", mat_v4, "either")
+    scene_check("mat compressed", mat_compressed, "accept")
+    mat("x a column vector", "either", x=a["x"][:, None])
+    mat("name a cell array", "either", name=np.array(["a", "b"], dtype=object))
+    mat("u logical", u=np.ones((NY, NX), bool))
+    mat("u complex", u=a["u"] + 1j)
+
+    def unreadable(suffix: str) -> Callable[[Path], list[str]]:
+        def setup(work: Path) -> list[str]:
+            writer = {".h5": lambda p: write_h5(p), ".npz": lambda p: write_npz(p),
+                      ".mat": lambda p: write_mat(p)}[suffix]
+            path = writer(work / f"s{suffix}")
+            os.chmod(path, 0)
+            return [cli("orientflow-scenes"), "check", str(path)]
+        return setup
+
+    for suffix in (".h5", ".npz", ".mat"):
+        CASES.append(Case(f"scene {suffix[1:]}", f"{suffix[1:]} unreadable file (mode 000)",
+                          unreadable(suffix), unprivileged=True))
+
+    def unsearchable(work: Path) -> list[str]:
+        path = write_h5(work / "d" / "s.h5") if (work / "d").mkdir() is None else work
+        os.chmod(work / "d", 0o600)
+        return [cli("orientflow-scenes"), "check", str(path)]
+
+    CASES.append(Case("scene h5", "h5 in a directory that cannot be searched (mode 600)",
+                      unsearchable, unprivileged=True))
+    CASES.append(Case("scenes", "scenes check a directory", lambda w: [
+        cli("orientflow-scenes"), "check", str(w)]))
+    CASES.append(Case("scenes", "scenes check /dev/zero", lambda w: [
+        cli("orientflow-scenes"), "check", "/dev/zero"]))
+
+
+def _register_fresh_convert_cases() -> None:
+    def conv(label: str, source: Callable[[Path], Path], destination: str,
+             expect: str = "refuse", *extra: str, **options: Any) -> None:
+        def setup(work: Path) -> list[str]:
+            return [cli("orientflow-scenes"), "convert", str(source(work)),
+                    destination.format(work=work), *extra]
+        CASES.append(Case("convert", f"convert {label}", setup, expect, **options))
+
+    def victim_link(work: Path) -> Path:
+        (work / "victim.h5").write_bytes(b"keep me")
+        (work / "out.h5").symlink_to("victim.h5")
+        return write_npz(work / "in.npz")
+
+    npz_in = lambda w: write_npz(w / "in.npz")  # noqa: E731
+    conv("mat with --r-g -0.5", lambda w: write_mat(w / "in.mat"), "{work}/out.h5", "either",
+         "--r-g", "-0.5", check=lambda r, w: None if r.status != 0 or _loads(w / "out.h5")
+         else "accepted but wrong: out.h5 unreadable")
+    conv("onto a symlink to another file", victim_link, "{work}/out.h5", "either",
+         check=_unchanged("victim.h5", b"keep me"))
+    conv("destination with a trailing slash", npz_in, "{work}/out.h5/")
+    conv("source a directory", lambda w: (w / "d.npz").mkdir() or w / "d.npz", "{work}/o.h5")
+    conv("source an empty .npz file", lambda w: (w / "e.npz").write_bytes(b"") or w / "e.npz",
+         "{work}/o.h5")
+    conv("--window negative start", npz_in, "{work}/o.h5", "refuse", "--window", "-3", "5",
+         "0", "4")
+    conv("--name with escape codes", npz_in, "{work}/o.h5", "either", "--name",
+         "\x1b[31mred\x1b[0m", check=lambda r, w: None if r.status != 0 or "\x1b" not in
+         str(__import__("orientflow").load_scene(w / "o.h5").name)
+         else "accepted but wrong: escape codes kept in the scene name")
+    conv("source unreadable (mode 000)", lambda w: (lambda p: (os.chmod(p, 0), p)[1])(
+        write_npz(w / "in.npz")), "{work}/o.h5", unprivileged=True)
+    conv("into a read-only directory", lambda w: (lambda p: (
+        (w / "ro").mkdir(), os.chmod(w / "ro", 0o555), p)[2])(write_npz(w / "in.npz")),
+        "{work}/ro/o.h5", unprivileged=True)
+    conv("onto a read-only existing file", lambda w: (lambda p: (
+        (w / "o.h5").write_bytes(b"old"), os.chmod(w / "o.h5", 0o444), p)[2])(
+        write_npz(w / "in.npz")), "{work}/o.h5", "either", unprivileged=True,
+        check=lambda r, w: None if r.status == 0 or (w / "o.h5").read_bytes() == b"old"
+        else "lost file: the refused convert changed o.h5")
+
+
+def _register_fresh_app_cases() -> None:
+    for override in ("solve.substeps=1025", "solve.substeps=0.5", "solve.v_min=[1,2]",
+                     "scheme=nonexistent", "law._target_=math.sqrt", "law._target_=''",
+                     "optimizer._target_=orientflow.optimizers.base.Optimizer",
+                     "gradient._target_=os.getcwd", "output.plots=[nope]", "+foo=bar",
+                     "experiment=nonexistent", "scene=synthetic_hopper scene.generator.nx=3",
+                     "optimizer=nelder_mead law=linear_zeta fit.bounds={lam_a:[1,0]}",
+                     "scene=synthetic_hopper scene.generator.spacing=nan",
+                     "scene=synthetic_hopper scene.generator.B=-1"):
+        parts = override.split(" ")
+        scene = () if any(p.startswith("scene=") for p in parts) else QUICK[:3]
+        output = () if any(p.startswith("output") for p in parts) else ("output=minimal",)
+        app(override, *scene, *parts, *output, expect="either" if "nx=3" in override
+            else "refuse")
+    app("fit.free=[lam_a,lam_a]", *SMALL, "optimizer=nelder_mead", "law=linear_zeta",
+        "fit.free=[lam_a,lam_a]", "optimizer.budget=4", "fit.uncertainty=false",
+        pre=small_file)
+    app("law=nadler law._target_ of linear_zeta", *QUICK, "law=nadler",
+        "law._target_=orientflow.laws.linear_zeta.LinearZeta", expect="either")
+    app("optimizer.budget=1", *SMALL, "optimizer=nelder_mead", "law=linear_zeta",
+        "optimizer.budget=1", "fit.uncertainty=false", pre=small_file, expect="either")
+    app("hydra.job.chdir=true", *QUICK, "hydra.job.chdir=true", expect="accept")
+    app("score.representation=Q inlet.fraction=0", *SMALL[:3], "score.representation=Q",
+        "inlet.fraction=0", pre=small_file, expect="accept")
+    app("hydra.run.dir=/dev/null", *QUICK, "hydra.run.dir=/dev/null", run_dir=None)
+    app("hydra.run.dir=/tmp", *QUICK, "hydra.run.dir=/tmp", run_dir=None)
+    app("hydra.verbose=true", *QUICK, "hydra.verbose=true", expect="accept")
+    app("three runs at once, default run directories", *QUICK, run_dir=None, concurrent=3,
+        expect="either", check=_all_completed(3, "outputs/**/result.h5"))
+
+    def plugin3(label: str, target: str, expect: str = "either", **options: Any) -> None:
+        def pre(work: Path) -> None:
+            (work / "advlaws3.py").write_text(PLUGIN3)
+            small_file(work)
+        app(f"plugin law {label}", *SMALL, f"law._target_=advlaws3.{target}", expect=expect,
+            pre=pre, **options)
+
+    plugin3("returns float32", "Float32Law")
+    plugin3("returns lam as a list", "ListLaw")
+    plugin3("returns a scalar psi", "ScalarPsiLaw")
+    plugin3("writes NaN into its inputs", "MutatingLaw")
+    plugin3("returns a fully masked lam", "MaskedLaw", "refuse")
+    plugin3("raises MemoryError", "MemoryLaw", "refuse")
+    plugin3("recurses for ever", "RecursionLaw", "refuse")
+    plugin3("prints 100 kB per call", "ChattyLaw")
+    plugin3("returns a generator", "GeneratorLaw", "refuse")
+
+    # run directories and the process's limits
+    app("run dir a symlink to a non-empty directory", *QUICK, run_dir="link",
+        pre=lambda w: ((w / "full").mkdir(), (w / "full" / "keep.txt").write_text("keep"),
+                       (w / "link").symlink_to("full")),
+        check=_unchanged("full/keep.txt", b"keep"))
+    app("run dir a dangling symlink", *QUICK, run_dir="dangling", expect="either",
+        pre=lambda w: (w / "dangling").symlink_to("nowhere/at/all"))
+    app("run dir name with a newline", *QUICK, run_dir="a\nb", expect="either")
+    app("run dir path of 5000 characters", *QUICK, run_dir="/".join(["d" * 200] * 25))
+    app("run dir holding result.h5 as a directory", *QUICK,
+        pre=lambda w: (w / "run" / "result.h5").mkdir(parents=True))
+    app("ulimit -n 24 (few file descriptors)", *QUICK, expect="either",
+        env={"ADV_ULIMIT_N": "24"})
+    # permissions (root without its override capabilities)
+    app("run dir's parent read-only", *QUICK, run_dir="ro/run", unprivileged=True,
+        pre=lambda w: ((w / "ro").mkdir(), os.chmod(w / "ro", 0o555)))
+    app("run dir exists, empty, read-only", *QUICK, unprivileged=True,
+        pre=lambda w: ((w / "run").mkdir(), os.chmod(w / "run", 0o555)))
+    app("scene file unreadable (mode 000)", *SMALL, unprivileged=True,
+        pre=lambda w: os.chmod(small_file(w), 0))
+    app("working directory read-only, default run dir", *QUICK, run_dir=None,
+        unprivileged=True, pre=lambda w: os.chmod(w, 0o555))
+    app("HOME and MPLCONFIGDIR read-only", *QUICK[:3], "output=standard", expect="accept",
+        unprivileged=True, env={"HOME": "/proc", "MPLCONFIGDIR": "/proc/mpl"})
+    app("NUMBA_CACHE_DIR read-only", *QUICK, expect="accept", unprivileged=True,
+        env={"NUMBA_CACHE_DIR": "/proc/numba"})
+    app("run dir made read-only during a fit", *SMALL, "optimizer=nelder_mead",
+        "law=linear_zeta", "optimizer.budget=30", "fit.uncertainty=false",
+        "fit.progress_interval_s=0.5", pre=small_file, unprivileged=True,
+        kill=(_read_only_run_dir, _fitting), delay=0.5, expect="either",
+        check=compare_status("run", ("failed", "interrupted", "incomplete", "checkpoint",
+                                     "none")))
+    app("sweep dir's parent read-only", "-m", *QUICK, "solve.substeps=1,2",
+        "hydra.sweep.dir=ro/sweep", run_dir=None, unprivileged=True,
+        pre=lambda w: ((w / "ro").mkdir(), os.chmod(w / "ro", 0o555)))
+
+
+def _register_fresh_signal_cases() -> None:
+    app("SIGINT while the inlet fraction is estimated", "scene=file", "scene.names=[small.h5]",
+        "output=minimal", pre=small_file, kill=(signal.SIGINT, _exists("run/orientflow.log")),
+        delay=0.5, expect="either", expected_status=(130,), check=compare_status(
+            "run", ("interrupted", "failed", "incomplete", "completed", "none")))
+    app("SIGTERM while figures are drawn (output=full)", *QUICK[:3], "output=full",
+        kill=(signal.SIGTERM, _exists("run/orientflow.log")), delay=1.5, expect="either",
+        expected_status=(143,), check=compare_status(
+            "run", ("interrupted", "failed", "incomplete", "completed", "none")))
+    app("SIGQUIT in a fit with 2 workers", *FIT, "fit.num_workers=2", pre=small_file,
+        kill=(signal.SIGQUIT, _fitting), delay=1.0, expect="either",
+        expected_status=(131,), check=lambda r, w: None)
+    app("SIGUSR1 at start-up", *QUICK, kill=(signal.SIGUSR1, 0.5), expect="either",
+        expected_status=(138,), check=lambda r, w: None)
+    app("SIGTERM in Dask bootstrap checks", *SMALL, "optimizer=nelder_mead",
+        "law=linear_zeta", "optimizer.budget=6", "fit.uncertainty=false",
+        "checks.bootstrap=50", "checks.executor=dask", "checks.num_workers=1",
+        "checks.bootstrap_standard_errors=false", pre=small_file,
+        kill=(signal.SIGTERM, _exists("run/orientflow.log")), delay=2.0, expect="either",
+        expected_status=(143,), check=lambda r, w: None)
+    app("SIGKILL in a fit's local uncertainty", *SMALL, "optimizer=nelder_mead",
+        "law=linear_zeta", "optimizer.budget=8", "fit.num_workers=2", pre=small_file,
+        kill=(signal.SIGKILL, _fitting), delay=2.0, expect="either",
+        check=compare_status("run", ("incomplete", "failed", "completed", "checkpoint")))
+    app("SIGINT in a basic-launcher sweep", "-m", *FIT, "fit.num_workers=1",
+        "law.lam_a=0.1,0.2", "hydra.sweep.dir=sweep", run_dir=None, pre=small_file,
+        kill=(signal.SIGINT, _sweep_started), delay=1.0, expect="either",
+        expected_status=(130,), check=lambda r, w: None)
+    app("SIGTERM in a joblib sweep before its jobs start", "-m", *FIT, "fit.num_workers=1",
+        "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "law.lam_a=0.1,0.2",
+        "hydra.sweep.dir=sweep", run_dir=None, pre=small_file,
+        kill=(signal.SIGTERM, _exists("sweep")), expect="either",
+        expected_status=(143,), check=lambda r, w: None)
+    app("two joblib sweeps into one sweep dir at once", "-m", *QUICK,
+        "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "solve.substeps=1,2",
+        "hydra.sweep.dir=sweep", run_dir=None, concurrent=2, expect="either",
+        check=_all_completed(2, "sweep/*/result.h5"))
+    CASES.append(Case("compare", "compare --html SIGINT", lambda w: (
+        [_make_runs(w), [shutil.copytree(w / "runs", w / "runs" / f"c{k}") for k in range(6)],
+         [cli("orientflow-compare"), str(w / "runs"), "--html", str(w / "r.html")]][-1]),
+        "either", kill=(signal.SIGINT, 1.5), expected_status=(130,)))
+    CASES.append(Case("measure", "measure SIGINT", lambda w: [
+        cli("orientflow-measure"), str(_noise_stack(w)), "--pixel-size", "0.1", "--fps", "100",
+        "--grain", "rice", "-o", str(w / "o.h5")], "either", kill=(signal.SIGINT, 2.0),
+        expected_status=(130,)))
+
+
+def _noise_stack(work: Path, frames: Any = None) -> Path:
+    frames = np.random.default_rng(3).random((6, 160, 160)).astype(np.float32) \
+        if frames is None else frames
+    np.save(work / "s.npy", frames)
+    return work / "s.npy"
+
+
+def _register_fresh_compare_cases() -> None:
+    def broken(label: str, damage: Callable[[Path], None], expect: str = "either",
+               check: Check | None = None, **options: Any) -> None:
+        def setup(work: Path) -> list[str]:
+            _make_runs(work)
+            damage(work / "runs")
+            return [cli("orientflow-compare"), str(work / "runs"), "--format", "csv"]
+        CASES.append(Case("compare", f"compare {label}", setup, expect,
+                          check=check or _rows_hold("r2"), **options))
+
+    def scenes_dataset(runs: Path) -> None:
+        _edit_result(runs / "r1", lambda f: (f.__delitem__("scenes"),
+                                             f.create_dataset("scenes", data=[1, 2])))
+
+    def many_scenes(runs: Path) -> None:
+        _edit_result(runs / "r1", lambda f: [f["scenes"].create_group(f"s{k:05d}")
+                                             for k in range(3000)])
+
+    broken("/scenes a dataset", scenes_dataset)
+    broken("3000 empty scene groups", many_scenes)
+    broken("result.h5 unreadable (mode 000)", lambda r: os.chmod(r / "r1" / "result.h5", 0),
+           unprivileged=True, check=both(_rows_hold("r2"), lambda res, w: None if
+                                          res.status != 0 or "unreadable" in res.stdout else
+                                          "accepted but wrong: no row says unreadable"))
+    broken("a run directory unreadable (mode 000)", lambda r: os.chmod(r / "r1", 0),
+           unprivileged=True, check=_rows_hold("r2"))
+    broken(".hydra unreadable", lambda r: ((r / "r1" / ".hydra").mkdir(exist_ok=True),
+                                          os.chmod(r / "r1" / ".hydra", 0)),
+           unprivileged=True)
+    broken("failure.json unreadable, no result", lambda r: (
+        (r / "r1" / "result.h5").unlink(), (r / "r1" / "failure.json").write_text("{}"),
+        os.chmod(r / "r1" / "failure.json", 0)), unprivileged=True)
+    broken("2000 empty directories", lambda r: [(r / "empty" / f"d{k}").mkdir(parents=True)
+                                                for k in range(2000)])
+    broken("a run directory named with escape codes", lambda r: (r / "r1").rename(
+        r / "\x1b[2Jr1"), check=both(_rows_hold("r2"), output_lacks("\x1b[2J")))
+    broken("result.h5 a hard link to the other run's", lambda r: (
+        (r / "r1" / "result.h5").unlink(), os.link(r / "r2" / "result.h5",
+                                                   r / "r1" / "result.h5")))
+
+    def compare_args(label: str, *extra: str, expect: str = "refuse",
+                     check: Check | None = None, **options: Any) -> None:
+        def setup(work: Path) -> list[str]:
+            _make_runs(work)
+            return [cli("orientflow-compare"), str(work / "runs"), *extra]
+        CASES.append(Case("compare", f"compare {label}", setup, expect, check=check,
+                          **options))
+
+    compare_args("--filter with glob specials", "--filter", "law=[!", expect="either")
+    compare_args("--sort a text column", "--sort", "scene", expect="either")
+    compare_args("--format json", "--format", "json")
+
+    def read_only(work: Path, name: str, directory: bool) -> str:
+        target = work / name
+        if directory:
+            target.mkdir()
+        else:
+            target.write_text("old")
+        os.chmod(target, 0o555 if directory else 0o444)
+        return str(target / "t.csv" if directory else target)
+
+    CASES.append(Case("compare", "compare one run given twice", lambda w: (
+        _make_runs(w), [cli("orientflow-compare"), str(w / "runs" / "r1"),
+                        str(w / "runs" / "r1")])[1], "either"))
+    CASES.append(Case("compare", "compare --csv into a read-only directory", lambda w: (
+        _make_runs(w), [cli("orientflow-compare"), str(w / "runs"), "--csv",
+                        read_only(w, "ro", True)])[1], unprivileged=True))
+    CASES.append(Case("compare", "compare --html onto a read-only file", lambda w: (
+        _make_runs(w), [cli("orientflow-compare"), str(w / "runs"), "--html",
+                        read_only(w, "t.html", False)])[1], "either", unprivileged=True,
+        check=lambda r, w: None if r.status == 0 or (w / "t.html").read_text() == "old"
+        else "lost file: the refused compare changed t.html"))
+
+
+def _register_fresh_measure_cases() -> None:
+    def meas(label: str, stack: Callable[[Path], Path], *extra: str, expect: str = "refuse",
+             grain: str = "rice") -> None:
+        def setup(work: Path) -> list[str]:
+            return [cli("orientflow-measure"), str(stack(work)), "--pixel-size", "0.1",
+                    "--fps", "100", "--grain", grain, "-o", str(work / "o.h5"), *extra]
+
+        def check(result: Result, work: Path) -> str | None:
+            if result.status == 0 and not _loads(work / "o.h5"):
+                return "accepted but wrong: exit 0 but o.h5 is not a readable scene"
+            return None
+        CASES.append(Case("measure", f"measure {label}", setup, expect, check=check))
+
+    frames = np.random.default_rng(4).random((4, 96, 96))
+    meas("frames with inf", lambda w: _noise_stack(w, np.where(frames > 0.99, np.inf, frames)))
+    meas("uint16 saturated frames", lambda w: _noise_stack(
+        w, np.full((4, 96, 96), 65535, np.uint16)))
+    meas("two frames", lambda w: _noise_stack(w, frames[:2]), expect="either")
+    meas("RGB frames (4, 96, 96, 3)", lambda w: _noise_stack(w, np.repeat(
+        frames[..., None], 3, axis=-1)))
+    meas("a .npy symlink to /dev/zero", lambda w: (w / "s.npy").symlink_to("/dev/zero")
+         or w / "s.npy")
+    meas("negative intensities", lambda w: _noise_stack(w, frames - 2.0))
+    meas("--neighbours 0", lambda w: _noise_stack(w), "--neighbours", "0")
+    meas("--depth -1", lambda w: _noise_stack(w), "--depth", "-1")
+    meas("--name with escape codes", lambda w: _noise_stack(w), "--name", "\x1b]0;x\x07",
+         expect="either")
+
+
+def _register_fresh_cases() -> None:
+    global _SESSION
+    _SESSION = 3
+    try:
+        for register in (_register_fresh_scene_cases, _register_fresh_convert_cases,
+                         _register_fresh_app_cases, _register_fresh_signal_cases,
+                         _register_fresh_compare_cases, _register_fresh_measure_cases):
+            register()
+    finally:
+        _SESSION = 2
+
+
 def all_cases() -> list[Case]:
     if not CASES:
         for register in (_register_scene_cases, _register_convert_cases, _register_app_cases,
                          _register_plugin_cases, _register_filesystem_cases,
                          _register_compare_cases, _register_signal_cases,
-                         _register_measure_cases):
+                         _register_measure_cases, _register_fresh_cases):
             register()
     return CASES
 
@@ -1260,8 +1796,10 @@ QUICK_LABELS = ("h5 y decreasing", "npz x 0-d", "convert --r-g inf", "app solve.
 
 
 def campaign(base: Path, select: str | None = None, quick: bool = False, jobs: int = 2,
-             exclude: tuple[str, ...] = ()) -> list[Result]:
+             exclude: tuple[str, ...] = (), session: int | None = None) -> list[Result]:
     cases = all_cases()
+    if session is not None:
+        cases = [c for c in cases if c.session == session]
     if quick:
         cases = [c for c in cases if c.label in QUICK_LABELS]
     if select:
@@ -1308,6 +1846,9 @@ def main() -> None:
                         help="leave out cases whose label contains this (several: A|B; "
                              "repeatable)")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--session", type=int, default=None,
+                        help="only the cases of one pass (2: the second session's, 3: the "
+                             "third's)")
     parser.add_argument("--load-scale", type=float, default=None,
                         help="multiply the 60 s limits by this (default: the load average "
                              "per core, between 1 and 4)")
@@ -1316,7 +1857,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.list:
         for item in all_cases():
-            print(f"{item.group:<10} {item.label}")
+            print(f"{item.session} {item.group:<10} {item.label}")
         print(len(all_cases()), "cases")
         return
     import tempfile
@@ -1329,7 +1870,8 @@ def main() -> None:
     base = (Path(args.dir) if args.dir else Path(out) / "adversarial" if out
             else Path(tempfile.mkdtemp(prefix="orientflow-adv-")))
     os.environ.setdefault("ADV_CACHE", str(base))
-    results = campaign(base, args.select, args.quick, args.jobs, tuple(args.exclude))
+    results = campaign(base, args.select, args.quick, args.jobs, tuple(args.exclude),
+                       args.session)
     print()
     print(table(results))
     bad = [r for r in results if r.outcome in BAD]

@@ -147,7 +147,12 @@ def claim_directory(directory: str | Path, what: str = "run") -> Path:
     directory = Path(directory)
     _refuse_system_directory(directory, key)
     try:
-        directory.mkdir(parents=True, exist_ok=True)
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:  # a file, or a symbolic link to nothing, holds the name
+            raise ConfigError(f"{what} directory {str(directory)!r} exists and is not a "
+                              f"directory (a file, or a link to nothing); choose a new "
+                              f"{key}") from None
         _check_free_space(directory)
         traces = [name for name in _RUN_TRACES if (directory / name).exists()]
         if traces:
@@ -441,12 +446,24 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
             continue
         key = override.split("=", 1)[0].lstrip("~+").split("@", 1)[0]
         section, _, rest = key.partition(".")
+        if override.startswith("+") and section not in _root_keys():
+            # A key nothing reads (a typo of a section or group): Hydra would add it.
+            raise ConfigError(f"{section!r} is not a key of the config; its keys are "
+                              f"{', '.join(sorted(_root_keys() - {'hydra'}))}")
         if section in schema.SECTIONS and rest:
             option = rest.split(".", 1)[0]
             if option not in schema.valid_keys(section):
                 raise ConfigError(schema.unknown_key_message(section, option))
         if section in _BUILT_GROUPS and rest and not override.startswith(("~", "+")):
             _check_group_key(overrides, section, rest.split(".", 1)[0])
+
+
+def _root_keys() -> set[str]:
+    """The config's top-level keys: its sections, every config group of the package (each
+    a directory of orientflow/conf) and Hydra's."""
+    groups = {entry.name for entry in resources.files("orientflow.conf").iterdir()
+              if entry.is_dir() and not entry.name.startswith(("_", "."))}
+    return {*schema.SECTIONS, *_conf_yaml("config.yaml"), *groups} - {"defaults"} | {"hydra"}
 
 
 # Groups whose option is an object built from its _target_: a key of theirs must be one of

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
+import stat
 from typing import Any
 
 
@@ -73,6 +75,20 @@ def reason(error: BaseException) -> str:
     its text (``"OSError: Unable to open file"``)."""
     text = str(error).splitlines()[0] if str(error).strip() else ""
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
+def require_file(path: Any, where: str, error: type[OrientflowError]) -> None:
+    """Raise ``error`` (``"<where> does not exist or is not a file"``, or that it cannot be
+    reached, e.g. through a directory this process may not search) unless ``path`` is a
+    regular file."""
+    try:
+        regular = stat.S_ISREG(os.stat(path).st_mode)
+    except FileNotFoundError:
+        regular = False
+    except OSError as cause:  # EACCES on the way, ENAMETOOLONG, ELOOP, ...
+        raise error(f"{where} cannot be reached ({cause.strerror or reason(cause)})") from None
+    if not regular:
+        raise error(f"{where} does not exist or is not a file")
 
 
 def check_number(name: str, value: Any, *, low: float | None = None,

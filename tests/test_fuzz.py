@@ -437,14 +437,15 @@ class _MisbehavingLaw(of.Nadler):
         if self.mode == "exit":
             sys.exit(3)
         return {"shape": (np.zeros(7), np.zeros(3)), "none": None,
-                "complex": (lam + 1j, psi), "text": ("lam", "psi")}[self.mode]
+                "complex": (lam + 1j, psi), "text": ("lam", "psi"),
+                "masked": (np.ma.masked_all(np.shape(lam)), psi)}[self.mode]
 
 
 @pytest.mark.parametrize("mode, message", [
     ("shape", r"returned lam of shape \(7,\), which does not broadcast"),
     ("none", r"must return \(lam, psi\), got NoneType"),
     ("complex", r"returned lam of dtype complex128; it must be real"),
-    ("text", r"returned lam of dtype <U3"),
+    ("text", r"returned lam of dtype <U3"), ("masked", r"returned lam with masked values"),
     ("raise", r"failed: ValueError: my law broke"), ("exit", r"failed: SystemExit: 3")])
 def test_a_misbehaving_plugin_law_fails_in_one_sentence_naming_it(mode, message, monkeypatch):
     from orientflow.errors import SolverError
@@ -509,3 +510,37 @@ def test_ctrl_c_while_a_command_imports_ends_in_one_line(monkeypatch, capsys):
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+# -- classes found by the third session's fresh pass (benchmarks/adversarial.py --session 3)
+@pytest.mark.parametrize("suffix", [".h5", ".npz", ".mat"])
+def test_a_scene_path_that_cannot_be_reached_is_one_sentence(suffix, tmp_path):
+    # pathlib's is_file() raises for EACCES (a directory on the way that cannot be searched,
+    # found as an unprivileged user) and ENAMETOOLONG (tested here: root ignores EACCES).
+    from orientflow.errors import SceneError
+
+    with pytest.raises(SceneError, match=r"cannot be reached \(File name too long\)"):
+        of.load_scene(tmp_path / ("n" * 5000 + suffix))
+
+
+def test_a_top_level_key_nothing_reads_is_refused():
+    with pytest.raises(ConfigError, match=r"'foo' is not a key of the config; its keys are "
+                                          r"checks, experiment, fit, "):
+        app.check_override_keys(["+foo=bar"])
+    app.check_override_keys(["+experiment=quick", "++solve.v_min=1e-3"])  # keys it reads
+
+
+def test_a_gradient_target_that_is_no_estimator_is_refused_by_its_type():
+    from omegaconf import OmegaConf
+
+    node = OmegaConf.create({"_target_": "os.getcwd", "divergence_free": True})
+    with pytest.raises(ConfigError, match=r"os.getcwd is not a subclass of "
+                                          r"orientflow.gradients.GradientEstimator"):
+        build.build_gradient(node)
+
+
+def test_a_run_directory_that_is_a_link_to_nothing_is_named_as_such(tmp_path):
+    (tmp_path / "dangling").symlink_to("nowhere/at/all")
+    with pytest.raises(ConfigError, match=r"exists and is not a directory \(a file, or a link "
+                                          r"to nothing\)"):
+        app.claim_directory(tmp_path / "dangling")

@@ -190,7 +190,11 @@ def build_gradient(gradient_cfg: DictConfig) -> GradientEstimator:
         fields = (dataclasses.fields(estimator_class)
                   if dataclasses.is_dataclass(estimator_class) else ())
         switches = {f.name for f in fields if isinstance(f.default, bool)}
-        for item, value in gradient_cfg.items():
+        # A target that is no estimator is refused by its type (_call_target), not by the
+        # values of the keys it cannot take.
+        checked = target is None or (isinstance(estimator_class, type)
+                                     and issubclass(estimator_class, GradientEstimator))
+        for item, value in gradient_cfg.items() if checked else ():
             key = str(item)
             if fields and key not in {f.name for f in fields}:
                 continue  # not a parameter of the estimator: _call_target names the keys

@@ -241,6 +241,9 @@ def _checked_output(name: str, values: Any, shape: tuple[int, ...] | None
                           f"{type(values).__name__}")
     arrays = []
     for label, value in zip(("lam", "psi"), values, strict=True):
+        if np.ma.is_masked(value):  # np.asarray would take the masked nodes' undefined data
+            raise SolverError(f"law {name} (a plugin) returned {label} with masked values; "
+                              "it must be numbers at every node")
         array = np.asarray(value)
         if array.dtype.kind not in "fiu":
             raise SolverError(f"law {name} (a plugin) returned {label} of dtype {array.dtype}; "

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from orientflow.errors import OrientflowError, reason
+from orientflow.errors import OrientflowError, reason, require_file
 from orientflow.projections import (
     DEFAULT_LIFT,
     MEASUREMENT_CONVENTIONS,
@@ -380,8 +380,7 @@ def from_mat(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
 
     mapping = read_mapping(mapping)
     where = f"scene file {os.fspath(path)!r}"
-    if not Path(path).is_file():
-        raise SceneError(f"{where} does not exist or is not a file")
+    require_file(path, where, SceneError)
     try:
         headers = whosmat(path)
     except (*READER_ERRORS, MatReadError) as error:
@@ -409,8 +408,7 @@ def from_npz(path: str | os.PathLike, mapping: dict[str, str] | str | None = Non
     """
     mapping = read_mapping(mapping)
     where = f"scene file {os.fspath(path)!r}"
-    if not Path(path).is_file():
-        raise SceneError(f"{where} does not exist or is not a file")
+    require_file(path, where, SceneError)
     variables = {}
     key = ""
     try:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from orientflow.errors import reason
+from orientflow.errors import reason, require_file
 from orientflow.isolation import run_isolated
 from orientflow.scenes import importers
 from orientflow.scenes.scene import MAX_NODES, Scene, SceneError, check_name
@@ -322,8 +322,7 @@ def read_scene(path: str | os.PathLike) -> Scene:
 
     path = Path(path)
     where = f"scene file {str(path)!r}"
-    if not path.is_file():
-        raise SceneError(f"{where} does not exist or is not a file")
+    require_file(path, where, SceneError)
     try:
         f = h5py.File(path, "r")
     except OSError as error:
