@@ -1687,12 +1687,13 @@ def _register_fresh_compare_cases() -> None:
 
     broken("/scenes a dataset", scenes_dataset)
     broken("3000 empty scene groups", many_scenes)
+    says_unreadable = both(_rows_hold("r2"), lambda res, w: None if res.status != 0 or
+                           "unreadable" in res.stdout else
+                           "lost file: no row says the run r1 is unreadable")
     broken("result.h5 unreadable (mode 000)", lambda r: os.chmod(r / "r1" / "result.h5", 0),
-           unprivileged=True, check=both(_rows_hold("r2"), lambda res, w: None if
-                                          res.status != 0 or "unreadable" in res.stdout else
-                                          "accepted but wrong: no row says unreadable"))
+           unprivileged=True, check=says_unreadable)
     broken("a run directory unreadable (mode 000)", lambda r: os.chmod(r / "r1", 0),
-           unprivileged=True, check=_rows_hold("r2"))
+           unprivileged=True, check=says_unreadable)
     broken(".hydra unreadable", lambda r: ((r / "r1" / ".hydra").mkdir(exist_ok=True),
                                           os.chmod(r / "r1" / ".hydra", 0)),
            unprivileged=True)

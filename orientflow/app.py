@@ -446,7 +446,7 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
             continue
         key = override.split("=", 1)[0].lstrip("~+").split("@", 1)[0]
         section, _, rest = key.partition(".")
-        if override.startswith("+") and section not in _root_keys():
+        if override.startswith("+") and section.split("/", 1)[0] not in _root_keys():
             # A key nothing reads (a typo of a section or group): Hydra would add it.
             raise ConfigError(f"{section!r} is not a key of the config; its keys are "
                               f"{', '.join(sorted(_root_keys() - {'hydra'}))}")

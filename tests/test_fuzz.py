@@ -294,14 +294,15 @@ def test_convert_refuses_its_source_and_foreign_suffixes(tmp_path, capsys):
     options = ["--r-g", "0.6", "--convention", "long_axis"]
     for arguments in (["keep.h5", "keep.h5"], ["keep.h5", "link.h5"], ["keep.h5", "hard.h5"],
                       ["keep.npz", "keep.npz", *options], ["keep.npz", "out.npz", *options],
-                      ["keep.npz", "out.mat", *options]):
-        paths = [str(tmp_path / a) if a.startswith(("keep", "link", "hard", "out")) else a
+                      ["keep.npz", "out.mat", *options], ["keep.npz", "out.h5/", *options]):
+        paths = [f"{tmp_path}/{a}" if a.startswith(("keep", "link", "hard", "out")) else a
                  for a in arguments]
         assert listing.main(["convert", *paths]) == 2
         (line,) = capsys.readouterr().err.strip().splitlines()
-        assert "overwrite its source" in line or "must end in .h5 or .hdf5" in line
+        assert "overwrite its source" in line or "must end in .h5 or .hdf5" in line or \
+            "names a directory" in line
     assert source.read_bytes() == before and npz.read_bytes() == npz_bytes
-    assert not (tmp_path / "out.npz").exists() and not (tmp_path / "out.mat").exists()
+    assert not any((tmp_path / name).exists() for name in ("out.npz", "out.mat", "out.h5"))
     assert listing.main(["convert", str(npz), str(tmp_path / "out.h5"), *options]) == 0
     assert of.load_scene(tmp_path / "out.h5").name == "keep"
 
@@ -544,3 +545,19 @@ def test_a_run_directory_that_is_a_link_to_nothing_is_named_as_such(tmp_path):
     with pytest.raises(ConfigError, match=r"exists and is not a directory \(a file, or a link "
                                           r"to nothing\)"):
         app.claim_directory(tmp_path / "dangling")
+
+
+def test_compare_lists_a_run_it_cannot_read_and_escapes_terminal_codes(tmp_path):
+    # As an unprivileged user a run directory of mode 000 vanished from the table and an
+    # unreadable .hydra was a traceback; os.listdir fails the same way for a name too long.
+    from orientflow import compare
+
+    (row,) = compare.rows_of_run(tmp_path / ("n" * 5000))
+    assert row["status"] == "unreadable" and "cannot be read (File name too long)" in \
+        row["error"]
+    run = tmp_path / "\x1b[2Jrun"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "overrides.yaml").write_text('- "law.name=\\e]0;x\\a"\n')  # ESC, BEL
+    (row,) = compare.rows_of_run(run)
+    assert "\x1b" not in row["run"] and "\\x1b[2Jrun" in row["run"]
+    assert row["overrides"] and not any("\x1b" in o or "\x07" in o for o in row["overrides"])

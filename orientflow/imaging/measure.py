@@ -17,6 +17,7 @@ and exit with status 2.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -369,6 +370,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.neighbours < 1 or args.neighbours % 2 == 0:
         parser.error(f"--neighbours must be an odd number of nodes, got {args.neighbours}")
+    if args.depth is not None and not (math.isfinite(args.depth) and args.depth > 0):
+        parser.error(f"--depth must be a positive number of mm, got {args.depth:g}")
     return args
 
 

@@ -38,6 +38,7 @@ from orientflow.artifacts.record import RESULT_NAME, STATUS_CHECKPOINT
 from orientflow.errors import ArtifactError
 from orientflow.naming import parse_overrides
 from orientflow.runs.columns import CHOICE_COLUMNS, STATUSES, cell_text, columns_of
+from orientflow.scenes.scene import escaped
 
 
 def _score(name: str, factor: float = 1.0) -> Callable[[dict[str, Any]], float]:
@@ -78,7 +79,9 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
         if path.is_file():
             runs.add(path.parent)
             continue
-        for directory, subdirectories, files in os.walk(path):
+        # A directory that cannot be listed is kept (as an unreadable row), never dropped.
+        for directory, subdirectories, files in os.walk(
+                path, onerror=lambda error: runs.add(Path(error.filename))):
             if RESULT_NAME in files or ".hydra" in subdirectories:
                 runs.add(Path(directory))
             subdirectories[:] = [d for d in subdirectories if not d.startswith(".")]
@@ -86,9 +89,9 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def _read_yaml(path: Path) -> Any:
-    if path.is_symlink():
-        return None  # another run's file would describe this run: not followed
     try:
+        if path.is_symlink():
+            return None  # another run's file would describe this run: not followed
         with open(path, encoding="utf-8") as handle:
             return yaml.safe_load(handle)
     except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError):
@@ -147,8 +150,28 @@ def _blank_row(run: Path) -> dict[str, Any]:
 
 def rows_of_run(run: Path) -> list[dict[str, Any]]:
     """The rows of one run directory: one per scene, or one for a run that failed before
-    its scenes were loaded, is incomplete or cannot be read."""
+    its scenes were loaded, is incomplete or cannot be read.  Text read from the run's files
+    or its directory's name is made safe for a terminal (escape codes as backslash escapes);
+    ``run_path`` stays the directory's path."""
+    return [{key: _printable(value) if key != "run_path" else value
+             for key, value in row.items()} for row in _rows_of_run(run)]
+
+
+def _printable(value: Any) -> Any:
+    if isinstance(value, str):
+        return escaped(value)
+    if isinstance(value, list):
+        return [_printable(item) for item in value]
+    return value
+
+
+def _rows_of_run(run: Path) -> list[dict[str, Any]]:
     base = _blank_row(run)
+    try:
+        os.listdir(run)
+    except OSError as cause:  # e.g. no permission: one row says so, the table goes on
+        return [{**base, "status": "unreadable", "error": f"run directory {str(run)!r} "
+                 f"cannot be read ({cause.strerror or cause}); runs inside it are not listed"}]
     result = run / RESULT_NAME
     # A run that could not write its result.h5 (disk full, read-only) left a failure record.
     failure = read_failure_record(run)

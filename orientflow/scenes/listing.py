@@ -61,6 +61,9 @@ CONVERT_SUFFIXES = (".h5", ".hdf5")
 def _check_destination(source: str, destination: str) -> None:
     """Refuse a destination that is not named as a scene file, or that is the source itself
     (the same path, or the same file through a symlink or a hard link)."""
+    if destination.endswith(("/", os.sep)):  # Path() would drop the slash: out.h5/ -> out.h5
+        raise SceneError(f"convert writes a file: the destination {destination!r} names a "
+                         "directory")
     if Path(destination).suffix.lower() not in CONVERT_SUFFIXES:
         raise SceneError(f"convert writes HDF5 scene files: the destination {destination!r} "
                          f"must end in {' or '.join(CONVERT_SUFFIXES)}")

@@ -74,8 +74,13 @@ def check_name(name: Any, where: str) -> str:
 def printable_name(text: str, default: str = "imported") -> str:
     """``text`` made a valid scene name: non-printable characters (terminal escape codes,
     newlines) replaced by their backslash escapes, cut to ``MAX_NAME_LENGTH``."""
-    cleaned = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
-    return cleaned[:MAX_NAME_LENGTH] or default
+    return escaped(text)[:MAX_NAME_LENGTH] or default
+
+
+def escaped(text: str) -> str:
+    """``text`` with its non-printable characters (terminal escape codes, newlines) replaced
+    by their backslash escapes, safe to print on a terminal."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
 def _nearest_realisable(A: np.ndarray) -> np.ndarray:
