@@ -14,13 +14,13 @@ fitting layer, loaded on first use), the laws, the :class:`Scheme` contract and 
 velocity-gradient estimators.
 """
 
-import importlib
-from typing import TYPE_CHECKING, Any
-
-# First, before the heavy imports: in a console command, Ctrl-C while importing is one line.
+# First, before any other import: in a console command, Ctrl-C while importing is one line.
 from orientflow import lifetime as _lifetime  # noqa: F401
 
 # isort: split
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from orientflow.gradients import (
     Auto,
     FiniteDifference,

@@ -33,19 +33,48 @@ threads) it is not enforced.
 
 from __future__ import annotations
 
-import contextlib
-import functools
-import math
 import os
 import signal
 import sys
-import threading
-import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
-from typing import Any, TypeVar
 
-from orientflow.errors import OrientflowError
+EXIT_INTERRUPTED = 130  # the shell's status for a process ended by SIGINT
+COMMANDS = ("orientflow", "orientflow-compare", "orientflow-scenes", "orientflow-law",
+            "orientflow-measure")
+
+
+def _interrupted_while_importing(signum: int, frame: object) -> None:
+    name = os.path.basename(sys.argv[0]) if sys.argv else "orientflow"
+    print(f"{name}: interrupted by the user (Ctrl-C)", file=sys.stderr)
+    raise SystemExit(EXIT_INTERRUPTED)
+
+
+def quiet_interrupt_while_importing() -> None:
+    """In a console command, make Ctrl-C during the package's imports (numpy, scipy, Hydra:
+    up to a second or more on a loaded machine) end like Ctrl-C later, in one line and exit
+    130, instead of Python's traceback from inside an import.  :func:`command` restores
+    Python's handler when ``main`` starts.  Does nothing for a library user's imports."""
+    if (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+        signal.signal(signal.SIGINT, _interrupted_while_importing)
+
+
+# orientflow/__init__.py imports this module first, and this runs before the module's other
+# imports: those took up to 0.5 s on a loaded machine (concurrent.futures alone 0.3 s),
+# during which a Ctrl-C was still Python's traceback.
+quiet_interrupt_while_importing()
+
+import contextlib  # noqa: E402  (after the handler above, on purpose)
+import functools  # noqa: E402
+import math  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable, Iterator  # noqa: E402
+from typing import TYPE_CHECKING, Any, TypeVar  # noqa: E402
+
+from orientflow.errors import OrientflowError  # noqa: E402
+
+if TYPE_CHECKING:
+    from concurrent.futures import ProcessPoolExecutor
 
 # How often a worker checks that the process that started it is still alive, s.
 PARENT_POLL_S = 0.2
@@ -57,7 +86,6 @@ MAIN_PID_VARIABLE = "ORIENTFLOW_MAIN_PID"
 # environment variable, inherited by every worker, overrides it.
 LAW_TIME_LIMIT_VARIABLE = "ORIENTFLOW_LAW_TIME_LIMIT_S"
 DEFAULT_LAW_TIME_LIMIT_S = 60.0
-EXIT_INTERRUPTED = 130  # the shell's status for a process ended by SIGINT
 _WATCHED: set[int] = set()  # parents this process already watches
 
 
@@ -171,26 +199,6 @@ def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
 Main = TypeVar("Main", bound=Callable[..., Any])
 
 
-COMMANDS = ("orientflow", "orientflow-compare", "orientflow-scenes", "orientflow-law",
-            "orientflow-measure")
-
-
-def _interrupted_while_importing(signum: int, frame: object) -> None:
-    name = os.path.basename(sys.argv[0]) if sys.argv else "orientflow"
-    print(f"{name}: interrupted by the user (Ctrl-C)", file=sys.stderr)
-    raise SystemExit(EXIT_INTERRUPTED)
-
-
-def quiet_interrupt_while_importing() -> None:
-    """In a console command, make Ctrl-C during the package's imports (numpy, scipy, Hydra:
-    up to a second or more on a loaded machine) end like Ctrl-C later, in one line and exit
-    130, instead of Python's traceback from inside an import.  :func:`command` restores
-    Python's handler when ``main`` starts.  Does nothing for a library user's imports."""
-    if (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS
-            and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
-        signal.signal(signal.SIGINT, _interrupted_while_importing)
-
-
 def command(name: str) -> Callable[[Main], Main]:
     """Decorate a console command's ``main``: Ctrl-C prints ``"<name>: interrupted by the
     user (Ctrl-C)"`` and exits 130; a closed stdout (a pipe whose reader stopped) exits 1
@@ -264,5 +272,3 @@ def time_limit(seconds: float, what: str) -> Iterator[None]:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
 
-
-quiet_interrupt_while_importing()  # orientflow/__init__.py imports this module first

@@ -361,12 +361,14 @@ def test_a_speed_out_of_range_names_the_component_that_holds_it():
 
 @pytest.mark.parametrize("overrides", [
     "scheme=implicit scheme.tol=-1", "scheme=implicit scheme.max_iterations=0",
-    "scheme=implicit_fsolve scheme.tol=0", "checks.seed=-1"])
+    "scheme=implicit_fsolve scheme.tol=0", "checks.seed=-1",
+    "law=linear_zeta fit.free=[lam_a,lam_a]"])
 def test_settings_that_would_fail_every_step_or_a_later_check_are_refused(overrides, tmp_path):
     from orientflow.app import RunFailed, compose_config, run
 
     with pytest.raises((ConfigError, RunFailed), match=r"tol must be|max_iterations must be|"
-                                                       r"checks.seed must be"):
+                                                       r"checks.seed must be|"
+                                                       r"fit.free names lam_a more than once"):
         cfg, choices = compose_config(["scene=synthetic_hopper", "scene.generator.nx=8",
                                        "scene.generator.ny=10", *overrides.split()])
         run(cfg, tmp_path / "run", choices)

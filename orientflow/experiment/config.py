@@ -119,6 +119,9 @@ class FitConfig:
         _number("fit", "num_workers", self.num_workers, low=1, high=256, integer=True)
         if self.free is not None and len(self.free) == 0:
             raise ConfigError("fit.free must name at least one parameter, or be null (all)")
+        if self.free is not None and len(set(self.free)) < len(self.free):
+            repeated = sorted({name for name in self.free if self.free.count(name) > 1})
+            raise ConfigError(f"fit.free names {', '.join(repeated)} more than once")
         if self.bounds is not None:
             if not isinstance(self.bounds, dict):
                 raise ConfigError(f"fit.bounds must map parameter names to [lower, upper], "
