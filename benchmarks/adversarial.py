@@ -1641,6 +1641,11 @@ def _register_fresh_signal_cases() -> None:
         "law.lam_a=0.1,0.2", "hydra.sweep.dir=sweep", run_dir=None, pre=small_file,
         kill=(signal.SIGINT, _sweep_started), delay=1.0, expect="either",
         expected_status=(130,), check=lambda r, w: None)
+    app("SIGTERM in a joblib sweep as its first job starts", "-m", *FIT, "fit.num_workers=1",
+        "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "law.lam_a=0.1,0.2",
+        "hydra.sweep.dir=sweep", run_dir=None, pre=small_file,
+        kill=(signal.SIGTERM, _sweep_started), expect="either",
+        expected_status=(143,), check=lambda r, w: None)
     app("SIGTERM in a joblib sweep before its jobs start", "-m", *FIT, "fit.num_workers=1",
         "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "law.lam_a=0.1,0.2",
         "hydra.sweep.dir=sweep", run_dir=None, pre=small_file,

@@ -563,3 +563,14 @@ def test_compare_lists_a_run_it_cannot_read_and_escapes_terminal_codes(tmp_path)
     (row,) = compare.rows_of_run(run)
     assert "\x1b" not in row["run"] and "\\x1b[2Jrun" in row["run"]
     assert row["overrides"] and not any("\x1b" in o or "\x07" in o for o in row["overrides"])
+
+
+@pytest.mark.parametrize("depth", ["-1", "nan", "0"])
+def test_an_unused_measure_option_out_of_range_is_still_refused(depth, capsys):
+    from orientflow.imaging import measure
+
+    with pytest.raises(SystemExit) as exit_info:  # --depth is used by --calibration auto only
+        measure._parse(["s.npy", "--pixel-size", "0.1", "--fps", "100", "--grain", "rice",
+                        "-o", "o.h5", "--depth", depth])
+    assert exit_info.value.code == 2
+    assert "--depth must be a positive number of mm" in capsys.readouterr().err
