@@ -27,6 +27,7 @@ damaged runs, ``orientflow-measure``.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import shutil
@@ -313,9 +314,10 @@ def _kill_all(pids: list[int]) -> None:
 
 
 def _default_signals() -> None:
-    """A user's shell starts commands with Ctrl-C at its default; a harness started in the
-    background (``cmd &``) ignores SIGINT, and its children would inherit that."""
+    """A user's shell starts commands with Ctrl-C (and SIGQUIT) at their defaults; a harness
+    started in the background (``cmd &``) ignores both, and its children would inherit that."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGQUIT, signal.SIG_DFL)
 
 
 def run_case(case: Case, base: Path) -> Result:
@@ -1077,9 +1079,9 @@ def _register_compare_cases() -> None:
                 return None
             if "r2" not in result.stdout:
                 return "lost file: the healthy run r2 is missing from the table"
-            row = [line for line in result.stdout.splitlines() if "/r1" in line or
-                   line.startswith("r1")]
-            if any("completed" in line for line in row) and "completed" not in allowed:
+            table = list(csv.DictReader(result.stdout.splitlines()))
+            row = [r.get("status", "") for r in table if r.get("run", "").endswith("r1")]
+            if "completed" in row and "completed" not in allowed:  # the status column only
                 return "accepted but wrong: the damaged run shows as completed"
             return None
         CASES.append(Case("compare", f"compare {label}", setup, expect, check=check))

@@ -400,6 +400,10 @@ def test_a_result_that_is_a_symbolic_link_is_not_followed(tmp_path):
     (row,) = compare.rows_of_run(tmp_path / "r1")
     assert row["status"] == "unreadable" and "symbolic link" in row["error"]
     assert row["overrides"] == []
+    (tmp_path / "r3").mkdir()
+    (tmp_path / "r3" / "result.h5").symlink_to("/nonexistent/result.h5")  # was "incomplete"
+    (row,) = compare.rows_of_run(tmp_path / "r3")
+    assert row["status"] == "unreadable" and "symbolic link" in row["error"]
 
 
 def test_compare_never_writes_a_table_over_a_result(tmp_path, capsys):

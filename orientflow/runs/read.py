@@ -175,7 +175,7 @@ def _rows_of_run(run: Path) -> list[dict[str, Any]]:
     result = run / RESULT_NAME
     # A run that could not write its result.h5 (disk full, read-only) left a failure record.
     failure = read_failure_record(run)
-    if not result.exists():
+    if not os.path.lexists(result):  # a link (even to nothing) is read, and refused, below
         choices = _hydra_choices(run)
         config = _read_yaml(run / ".hydra" / "config.yaml")
         status, error = "incomplete", "no result.h5 (still running, or stopped before the end)"
