@@ -110,6 +110,16 @@ def watch_parent(parent_pid: int | None = None) -> None:
 
 
 def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs.  A zombie (dead, not yet reaped: a parent that reads the
+    command's output before it waits, as ``subprocess.run(capture_output=True)`` does, reaps
+    only once every process holding that output has ended) counts as dead."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as handle:
+            return handle.read().rsplit(b")", 1)[1].split()[0] not in (b"Z", b"X")
+    except FileNotFoundError:
+        return False
+    except (OSError, IndexError):
+        pass  # no /proc (macOS): ask the kernel, which cannot tell a zombie
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -147,11 +147,12 @@ def test_a_sweep_job_ends_when_its_command_is_gone_even_if_it_started_after():
         job = _job_watching(command.pid)  # the command alive, not the job's parent
         time.sleep(0.3)
         assert os.waitpid(job, os.WNOHANG) == (0, 0)  # watching, still running
-        command.kill()
-        command.wait()
+        command.kill()  # and not reaped yet: a zombie, as under subprocess.run(capture_output)
         assert _exit_status_within(job, GRACE_S) == 1  # watch_main's exit, not the sleep's
         late = _job_watching(command.pid)  # starts after the command died
         assert _exit_status_within(late, GRACE_S) == 1
+        command.wait()
+        assert _exit_status_within(_job_watching(command.pid), GRACE_S) == 1  # reaped too
     finally:
         command.kill()
         command.wait()
