@@ -404,6 +404,11 @@ def test_a_result_that_is_a_symbolic_link_is_not_followed(tmp_path):
     (tmp_path / "r3" / "result.h5").symlink_to("/nonexistent/result.h5")  # was "incomplete"
     (row,) = compare.rows_of_run(tmp_path / "r3")
     assert row["status"] == "unreadable" and "symbolic link" in row["error"]
+    (tmp_path / "r2" / "failure.json").write_text('{"error": "r2 failed"}')
+    (tmp_path / "r4").mkdir()
+    (tmp_path / "r4" / "failure.json").symlink_to("../r2/failure.json")
+    (row,) = compare.rows_of_run(tmp_path / "r4")
+    assert "r2 failed" not in row["error"]
 
 
 def test_compare_never_writes_a_table_over_a_result(tmp_path, capsys):

@@ -107,7 +107,8 @@ def read_failure_record(directory: str | Path) -> dict[str, Any] | None:
     directory = Path(directory)
     texts = []
     try:
-        texts.append((directory / FAILURE_NAME).read_text())
+        if not os.path.islink(directory / FAILURE_NAME):  # another run's record: not followed
+            texts.append((directory / FAILURE_NAME).read_text())
     except (OSError, UnicodeDecodeError):
         pass
     try:
