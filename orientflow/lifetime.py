@@ -33,19 +33,48 @@ threads) it is not enforced.
 
 from __future__ import annotations
 
-import contextlib
-import functools
-import math
 import os
 import signal
 import sys
-import threading
-import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
-from typing import Any, TypeVar
 
-from orientflow.errors import OrientflowError
+EXIT_INTERRUPTED = 130  # the shell's status for a process ended by SIGINT
+COMMANDS = ("orientflow", "orientflow-compare", "orientflow-scenes", "orientflow-law",
+            "orientflow-measure")
+
+
+def _interrupted_while_importing(signum: int, frame: object) -> None:
+    name = os.path.basename(sys.argv[0]) if sys.argv else "orientflow"
+    print(f"{name}: interrupted by the user (Ctrl-C)", file=sys.stderr)
+    raise SystemExit(EXIT_INTERRUPTED)
+
+
+def quiet_interrupt_while_importing() -> None:
+    """In a console command, make Ctrl-C during the package's imports (numpy, scipy, Hydra:
+    up to a second or more on a loaded machine) end like Ctrl-C later, in one line and exit
+    130, instead of Python's traceback from inside an import.  :func:`command` restores
+    Python's handler when ``main`` starts.  Does nothing for a library user's imports."""
+    if (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+        signal.signal(signal.SIGINT, _interrupted_while_importing)
+
+
+# orientflow/__init__.py imports this module first, and this runs before the module's other
+# imports: those took up to 0.5 s on a loaded machine (concurrent.futures alone 0.3 s),
+# during which a Ctrl-C was still Python's traceback.
+quiet_interrupt_while_importing()
+
+import contextlib  # noqa: E402  (after the handler above, on purpose)
+import functools  # noqa: E402
+import math  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable, Iterator  # noqa: E402
+from typing import TYPE_CHECKING, Any, TypeVar  # noqa: E402
+
+from orientflow.errors import OrientflowError  # noqa: E402
+
+if TYPE_CHECKING:
+    from concurrent.futures import ProcessPoolExecutor
 
 # How often a worker checks that the process that started it is still alive, s.
 PARENT_POLL_S = 0.2
@@ -57,7 +86,6 @@ MAIN_PID_VARIABLE = "ORIENTFLOW_MAIN_PID"
 # environment variable, inherited by every worker, overrides it.
 LAW_TIME_LIMIT_VARIABLE = "ORIENTFLOW_LAW_TIME_LIMIT_S"
 DEFAULT_LAW_TIME_LIMIT_S = 60.0
-EXIT_INTERRUPTED = 130  # the shell's status for a process ended by SIGINT
 _WATCHED: set[int] = set()  # parents this process already watches
 
 
@@ -81,6 +109,55 @@ def watch_parent(parent_pid: int | None = None) -> None:
                      name="orientflow-parent-watch").start()
 
 
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs.  A zombie (dead, not yet reaped: a parent that reads the
+    command's output before it waits, as ``subprocess.run(capture_output=True)`` does, reaps
+    only once every process holding that output has ended) counts as dead."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as handle:
+            return handle.read().rsplit(b")", 1)[1].split()[0] not in (b"Z", b"X")
+    except FileNotFoundError:
+        return False
+    except (OSError, IndexError):
+        pass  # no /proc (macOS): ask the kernel, which cannot tell a zombie
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, owned by another user
+        return True
+    return True
+
+
+def _exit_when_gone(pid: int) -> None:
+    while _alive(pid):
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def watch_main(main_pid: int) -> None:
+    """In a job of a sweep (a process a launcher started for the ``orientflow`` command
+    ``main_pid``), end this process as soon as that command is gone.
+
+    A job may start after its command died: a SIGTERM to a joblib sweep whose jobs were
+    still starting left both jobs fitting for minutes, because a job that watched "its
+    parent" then watched the process that had adopted it.  So the job watches the command
+    by pid: as its parent where it is the parent (a joblib or submitit local job), else by
+    polling whether the pid still exists; a job whose command is already gone ends now.
+    """
+    main_pid = int(main_pid)
+    if os.getppid() == main_pid:
+        watch_parent(main_pid)
+        return
+    if not _alive(main_pid):
+        os._exit(1)
+    if main_pid in _WATCHED:
+        return
+    _WATCHED.add(main_pid)
+    threading.Thread(target=_exit_when_gone, args=(main_pid,), daemon=True,
+                     name="orientflow-main-watch").start()
+
+
 def init_worker(parent_pid: int) -> None:
     """Initialiser of a local process pool's workers: ignore Ctrl-C (the parent handles it
     and ends its workers; a worker prints no traceback of its own) and watch the parent."""
@@ -88,25 +165,22 @@ def init_worker(parent_pid: int) -> None:
     watch_parent(parent_pid)
 
 
-def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
-    """Start the worker processes of ``pool`` now, holding a Ctrl-C back until they are
-    forked (the module's docstring says why), and return ``pool``.
-
-    Under the fork start method a pool forks all its workers at its first submit, so one
-    trivial job starts them; the pool's ``initializer`` should ignore SIGINT
-    (:func:`init_worker`).  Outside the main thread (where no signal handler can be set)
-    the workers are started as they would be without it.
+@contextlib.contextmanager
+def ctrl_c_held() -> Iterator[None]:
+    """Run the body (a fork) with Ctrl-C held back, then raise the KeyboardInterrupt of a
+    SIGINT that arrived meanwhile (the module's docstring says why).  Outside the main
+    thread, where no signal handler can be set, the body runs as it is.
 
     Raises:
-        KeyboardInterrupt: a SIGINT arrived while the workers were started.
+        KeyboardInterrupt: a SIGINT arrived while the body ran (unless SIGINT was ignored).
     """
     if threading.current_thread() is not threading.main_thread():
-        pool.submit(int)
-        return pool
+        yield
+        return
     arrived: list[int] = []
     previous = signal.signal(signal.SIGINT, lambda signum, frame: arrived.append(signum))
     try:
-        pool.submit(int)
+        yield
     finally:
         signal.signal(signal.SIGINT, previous)
     if arrived:
@@ -114,30 +188,25 @@ def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
             previous(signal.SIGINT, None)  # Python's default handler raises KeyboardInterrupt
         elif previous != signal.SIG_IGN:
             raise KeyboardInterrupt
+
+
+def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
+    """Start the worker processes of ``pool`` now, holding a Ctrl-C back until they are
+    forked (:func:`ctrl_c_held`), and return ``pool``.
+
+    Under the fork start method a pool forks all its workers at its first submit, so one
+    trivial job starts them; the pool's ``initializer`` should ignore SIGINT
+    (:func:`init_worker`).
+
+    Raises:
+        KeyboardInterrupt: a SIGINT arrived while the workers were started.
+    """
+    with ctrl_c_held():
+        pool.submit(int)
     return pool
 
 
 Main = TypeVar("Main", bound=Callable[..., Any])
-
-
-COMMANDS = ("orientflow", "orientflow-compare", "orientflow-scenes", "orientflow-law",
-            "orientflow-measure")
-
-
-def _interrupted_while_importing(signum: int, frame: object) -> None:
-    name = os.path.basename(sys.argv[0]) if sys.argv else "orientflow"
-    print(f"{name}: interrupted by the user (Ctrl-C)", file=sys.stderr)
-    raise SystemExit(EXIT_INTERRUPTED)
-
-
-def quiet_interrupt_while_importing() -> None:
-    """In a console command, make Ctrl-C during the package's imports (numpy, scipy, Hydra:
-    up to a second or more on a loaded machine) end like Ctrl-C later, in one line and exit
-    130, instead of Python's traceback from inside an import.  :func:`command` restores
-    Python's handler when ``main`` starts.  Does nothing for a library user's imports."""
-    if (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS
-            and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
-        signal.signal(signal.SIGINT, _interrupted_while_importing)
 
 
 def command(name: str) -> Callable[[Main], Main]:
@@ -213,5 +282,3 @@ def time_limit(seconds: float, what: str) -> Iterator[None]:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
 
-
-quiet_interrupt_while_importing()  # orientflow/__init__.py imports this module first

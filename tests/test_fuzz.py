@@ -294,14 +294,15 @@ def test_convert_refuses_its_source_and_foreign_suffixes(tmp_path, capsys):
     options = ["--r-g", "0.6", "--convention", "long_axis"]
     for arguments in (["keep.h5", "keep.h5"], ["keep.h5", "link.h5"], ["keep.h5", "hard.h5"],
                       ["keep.npz", "keep.npz", *options], ["keep.npz", "out.npz", *options],
-                      ["keep.npz", "out.mat", *options]):
-        paths = [str(tmp_path / a) if a.startswith(("keep", "link", "hard", "out")) else a
+                      ["keep.npz", "out.mat", *options], ["keep.npz", "out.h5/", *options]):
+        paths = [f"{tmp_path}/{a}" if a.startswith(("keep", "link", "hard", "out")) else a
                  for a in arguments]
         assert listing.main(["convert", *paths]) == 2
         (line,) = capsys.readouterr().err.strip().splitlines()
-        assert "overwrite its source" in line or "must end in .h5 or .hdf5" in line
+        assert "overwrite its source" in line or "must end in .h5 or .hdf5" in line or \
+            "names a directory" in line
     assert source.read_bytes() == before and npz.read_bytes() == npz_bytes
-    assert not (tmp_path / "out.npz").exists() and not (tmp_path / "out.mat").exists()
+    assert not any((tmp_path / name).exists() for name in ("out.npz", "out.mat", "out.h5"))
     assert listing.main(["convert", str(npz), str(tmp_path / "out.h5"), *options]) == 0
     assert of.load_scene(tmp_path / "out.h5").name == "keep"
 
@@ -360,12 +361,14 @@ def test_a_speed_out_of_range_names_the_component_that_holds_it():
 
 @pytest.mark.parametrize("overrides", [
     "scheme=implicit scheme.tol=-1", "scheme=implicit scheme.max_iterations=0",
-    "scheme=implicit_fsolve scheme.tol=0", "checks.seed=-1"])
+    "scheme=implicit_fsolve scheme.tol=0", "checks.seed=-1",
+    "law=linear_zeta fit.free=[lam_a,lam_a]"])
 def test_settings_that_would_fail_every_step_or_a_later_check_are_refused(overrides, tmp_path):
     from orientflow.app import RunFailed, compose_config, run
 
     with pytest.raises((ConfigError, RunFailed), match=r"tol must be|max_iterations must be|"
-                                                       r"checks.seed must be"):
+                                                       r"checks.seed must be|"
+                                                       r"fit.free names lam_a more than once"):
         cfg, choices = compose_config(["scene=synthetic_hopper", "scene.generator.nx=8",
                                        "scene.generator.ny=10", *overrides.split()])
         run(cfg, tmp_path / "run", choices)
@@ -383,6 +386,29 @@ def test_a_result_that_is_not_a_regular_file_is_unreadable_at_once(tmp_path):
     (row,) = compare.rows_of_run(run)
     assert row["status"] == "unreadable" and "not a regular file" in row["error"]
     assert time.monotonic() - started < 5.0
+
+
+def test_a_result_that_is_a_symbolic_link_is_not_followed(tmp_path):
+    from orientflow import compare
+
+    for name in ("r1", "r2"):
+        (tmp_path / name / ".hydra").mkdir(parents=True)
+    (tmp_path / "r2" / "result.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 64)
+    (tmp_path / "r2" / ".hydra" / "overrides.yaml").write_text("- law=linear_zeta\n")
+    (tmp_path / "r1" / "result.h5").symlink_to("../r2/result.h5")  # another run's data
+    (tmp_path / "r1" / ".hydra" / "overrides.yaml").symlink_to("../../r2/.hydra/overrides.yaml")
+    (row,) = compare.rows_of_run(tmp_path / "r1")
+    assert row["status"] == "unreadable" and "symbolic link" in row["error"]
+    assert row["overrides"] == []
+    (tmp_path / "r3").mkdir()
+    (tmp_path / "r3" / "result.h5").symlink_to("/nonexistent/result.h5")  # was "incomplete"
+    (row,) = compare.rows_of_run(tmp_path / "r3")
+    assert row["status"] == "unreadable" and "symbolic link" in row["error"]
+    (tmp_path / "r2" / "failure.json").write_text('{"error": "r2 failed"}')
+    (tmp_path / "r4").mkdir()
+    (tmp_path / "r4" / "failure.json").symlink_to("../r2/failure.json")
+    (row,) = compare.rows_of_run(tmp_path / "r4")
+    assert "r2 failed" not in row["error"]
 
 
 def test_compare_never_writes_a_table_over_a_result(tmp_path, capsys):
@@ -423,14 +449,15 @@ class _MisbehavingLaw(of.Nadler):
         if self.mode == "exit":
             sys.exit(3)
         return {"shape": (np.zeros(7), np.zeros(3)), "none": None,
-                "complex": (lam + 1j, psi), "text": ("lam", "psi")}[self.mode]
+                "complex": (lam + 1j, psi), "text": ("lam", "psi"),
+                "masked": (np.ma.masked_all(np.shape(lam)), psi)}[self.mode]
 
 
 @pytest.mark.parametrize("mode, message", [
     ("shape", r"returned lam of shape \(7,\), which does not broadcast"),
     ("none", r"must return \(lam, psi\), got NoneType"),
     ("complex", r"returned lam of dtype complex128; it must be real"),
-    ("text", r"returned lam of dtype <U3"),
+    ("text", r"returned lam of dtype <U3"), ("masked", r"returned lam with masked values"),
     ("raise", r"failed: ValueError: my law broke"), ("exit", r"failed: SystemExit: 3")])
 def test_a_misbehaving_plugin_law_fails_in_one_sentence_naming_it(mode, message, monkeypatch):
     from orientflow.errors import SolverError
@@ -495,3 +522,64 @@ def test_ctrl_c_while_a_command_imports_ends_in_one_line(monkeypatch, capsys):
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+# -- classes found by the third session's fresh pass (benchmarks/adversarial.py --session 3)
+@pytest.mark.parametrize("suffix", [".h5", ".npz", ".mat"])
+def test_a_scene_path_that_cannot_be_reached_is_one_sentence(suffix, tmp_path):
+    # pathlib's is_file() raises for EACCES (a directory on the way that cannot be searched,
+    # found as an unprivileged user) and ENAMETOOLONG (tested here: root ignores EACCES).
+    from orientflow.errors import SceneError
+
+    with pytest.raises(SceneError, match=r"cannot be reached \(File name too long\)"):
+        of.load_scene(tmp_path / ("n" * 5000 + suffix))
+
+
+def test_a_top_level_key_nothing_reads_is_refused():
+    with pytest.raises(ConfigError, match=r"'foo' is not a key of the config; its keys are "
+                                          r"checks, experiment, fit, "):
+        app.check_override_keys(["+foo=bar"])
+    app.check_override_keys(["+experiment=quick", "++solve.v_min=1e-3"])  # keys it reads
+
+
+def test_a_gradient_target_that_is_no_estimator_is_refused_by_its_type():
+    from omegaconf import OmegaConf
+
+    node = OmegaConf.create({"_target_": "os.getcwd", "divergence_free": True})
+    with pytest.raises(ConfigError, match=r"os.getcwd is not a subclass of "
+                                          r"orientflow.gradients.GradientEstimator"):
+        build.build_gradient(node)
+
+
+def test_a_run_directory_that_is_a_link_to_nothing_is_named_as_such(tmp_path):
+    (tmp_path / "dangling").symlink_to("nowhere/at/all")
+    with pytest.raises(ConfigError, match=r"exists and is not a directory \(a file, or a link "
+                                          r"to nothing\)"):
+        app.claim_directory(tmp_path / "dangling")
+
+
+def test_compare_lists_a_run_it_cannot_read_and_escapes_terminal_codes(tmp_path):
+    # As an unprivileged user a run directory of mode 000 vanished from the table and an
+    # unreadable .hydra was a traceback; os.listdir fails the same way for a name too long.
+    from orientflow import compare
+
+    (row,) = compare.rows_of_run(tmp_path / ("n" * 5000))
+    assert row["status"] == "unreadable" and "cannot be read (File name too long)" in \
+        row["error"]
+    run = tmp_path / "\x1b[2Jrun"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "overrides.yaml").write_text('- "law.name=\\e]0;x\\a"\n')  # ESC, BEL
+    (row,) = compare.rows_of_run(run)
+    assert "\x1b" not in row["run"] and "\\x1b[2Jrun" in row["run"]
+    assert row["overrides"] and not any("\x1b" in o or "\x07" in o for o in row["overrides"])
+
+
+@pytest.mark.parametrize("depth", ["-1", "nan", "0"])
+def test_an_unused_measure_option_out_of_range_is_still_refused(depth, capsys):
+    from orientflow.imaging import measure
+
+    with pytest.raises(SystemExit) as exit_info:  # --depth is used by --calibration auto only
+        measure._parse(["s.npy", "--pixel-size", "0.1", "--fps", "100", "--grain", "rice",
+                        "-o", "o.h5", "--depth", depth])
+    assert exit_info.value.code == 2
+    assert "--depth must be a positive number of mm" in capsys.readouterr().err
