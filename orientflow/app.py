@@ -25,7 +25,6 @@ import time
 import traceback
 from collections.abc import Mapping
 from datetime import datetime, timezone
-from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -43,6 +42,7 @@ from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reas
 from orientflow.experiment import config as schema
 from orientflow.experiment.build import check_config
 from orientflow.experiment.config import CHOICE_GROUPS
+from orientflow.experiment.overrides import check_override_keys, plain_experiment
 from orientflow.experiment.run import (
     RunContext,
     RunFigure,
@@ -446,103 +446,6 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
         del cfg["hydra"]
     validate(cfg)
     return cfg, choices
-
-
-def plain_experiment(overrides: list[str] | tuple[str, ...]) -> list[str]:
-    """``overrides`` with ``+experiment=NAME`` written ``experiment=NAME``: the defaults list
-    names the group (``experiment: null``), so Hydra would refuse to add it a second time;
-    the ``+`` spelling of earlier versions keeps working."""
-    return [o[1:] if o.startswith("+experiment=") else o for o in overrides]
-
-
-def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
-    """Refuse command-line overrides of ``solve``/``fit``/``output`` keys that do not exist
-    (with or without ``+``), before Hydra would suggest adding them.
-
-    Raises:
-        ConfigError: naming the key and listing the section's valid keys.
-    """
-    for override in overrides:
-        if override.startswith("-") or ("=" not in override and not override.startswith("~")):
-            continue
-        key = override.split("=", 1)[0].lstrip("~+").split("@", 1)[0]
-        section, _, rest = key.partition(".")
-        if override.startswith("+") and section.split("/", 1)[0] not in _root_keys():
-            # A key nothing reads (a typo of a section or group): Hydra would add it.
-            raise ConfigError(f"{section!r} is not a key of the config; its keys are "
-                              f"{', '.join(sorted(_root_keys() - {'hydra'}))}")
-        if section in schema.SECTIONS and rest:
-            option = rest.split(".", 1)[0]
-            if option not in schema.valid_keys(section):
-                raise ConfigError(schema.unknown_key_message(section, option))
-        if section in _BUILT_GROUPS and rest and not override.startswith(("~", "+")):
-            _check_group_key(overrides, section, rest.split(".", 1)[0])
-
-
-def _root_keys() -> set[str]:
-    """The config's top-level keys: its sections, every config group of the package (each
-    a directory of orientflow/conf) and Hydra's."""
-    groups = {entry.name for entry in resources.files("orientflow.conf").iterdir()
-              if entry.is_dir() and not entry.name.startswith(("_", "."))}
-    return {*schema.SECTIONS, *_conf_yaml("config.yaml"), *groups} - {"defaults"} | {"hydra"}
-
-
-# Groups whose option is an object built from its _target_: a key of theirs must be one of
-# the chosen option's (Hydra would answer "use +law.lam_a", which the law then refuses).
-_BUILT_GROUPS = ("law", "scheme", "gradient", "optimizer")
-
-
-def _group_choices(overrides: list[str] | tuple[str, ...], group: str) -> list[str]:
-    """The options of ``group`` the overrides choose (several in a sweep), else the
-    experiment preset's, else conf/config.yaml's default."""
-    chosen: list[str] = []
-    experiment = None
-    for override in overrides:
-        name, _, value = override.lstrip("+").partition("=")
-        if name == group and value:
-            chosen = [v.strip() for v in value.split(",") if v.strip()]
-        elif name == "experiment" and value:
-            experiment = value
-    if chosen:
-        return chosen
-    files = [f"experiment/{experiment}.yaml"] if experiment else []
-    for name in [*files, "config.yaml"]:
-        defaults = _conf_yaml(name).get("defaults", []) if _conf_yaml(name) else []
-        for entry in defaults:
-            if isinstance(entry, dict):
-                for entry_key, value in entry.items():
-                    if str(entry_key).removeprefix("override ").lstrip("/") == group:
-                        return [str(value)]
-    return []
-
-
-def _conf_yaml(name: str) -> dict[str, Any]:
-    """A YAML of the package's config tree as a plain mapping ({} when it is not there)."""
-    path = resources.files("orientflow.conf").joinpath(name)
-    if not path.is_file():
-        return {}
-    loaded = OmegaConf.to_container(OmegaConf.create(path.read_text()))
-    return {str(k): v for k, v in loaded.items()} if isinstance(loaded, dict) else {}
-
-
-def _check_group_key(overrides: list[str] | tuple[str, ...], group: str, key: str) -> None:
-    """Refuse ``group.key=...`` when the chosen option of ``group`` has no ``key``, saying
-    which keys it has and which options have ``key``.  An option from outside the package
-    (a plugin's) is left to Hydra."""
-    for choice in _group_choices(overrides, group):
-        options = _conf_yaml(f"{group}/{choice}.yaml")
-        if not options or key in options:
-            continue
-        keys = [k for k in options if not str(k).startswith("_") and k != "name"]
-        having = sorted(Path(entry.name).stem for entry in
-                        resources.files("orientflow.conf").joinpath(group).iterdir()
-                        if entry.name.endswith(".yaml")
-                        and key in _conf_yaml(f"{group}/{entry.name}"))
-        raise ConfigError(
-            f"{group}={choice} has no key {key!r}; "
-            + (f"its keys are {', '.join(map(str, keys))}" if keys else "it takes no keys")
-            + (f"; {key} is a key of {', '.join(f'{group}={h}' for h in having)}"
-               if having else ""))
 
 
 def _watch_if_worker() -> None:
