@@ -211,7 +211,8 @@ def app_demo(directory: Path, quick: bool, started: float) -> list[dict]:
     from orientflow import artifacts
 
     directory.mkdir(parents=True, exist_ok=True)
-    clean = of.kinematic_hopper(name="hopper_clean")
+    # --quick: the ladder's coarse rice scene, whose reference main() has cached already.
+    clean = scene("rice", 10.0, 2.0) if quick else of.kinematic_hopper(name="hopper_clean")
     window = physical_window(clean)
     reference = reference_solution(clean, of.Nadler(), nodes=window,
                                    cache_dir=OUT / "reference")

@@ -67,10 +67,10 @@ def _reference(sc, law_name, window):
     return reference_solution(sc, LAWS[law_name](), nodes=window, cache_dir=OUT / "reference")
 
 
-def accuracy(scenes, laws, started) -> list[dict]:
+def accuracy(scenes, laws, started, coarsening: float = 1.0) -> list[dict]:
     rows = []
     for grain, width in scenes:
-        sc = scene(grain, width)
+        sc = scene(grain, width, coarsening)
         window = physical_window(sc)
         for law_name in laws:
             ref = _reference(sc, law_name, window)
@@ -85,8 +85,8 @@ def accuracy(scenes, laws, started) -> list[dict]:
     return rows
 
 
-def speed(laws, repeats, started) -> list[dict]:
-    sc = scene("rice", 10.0)
+def speed(laws, repeats, started, coarsening: float = 1.0) -> list[dict]:
+    sc = scene("rice", 10.0, coarsening)
     rows = []
     for law_name in laws:
         law = LAWS[law_name]()
@@ -133,9 +133,9 @@ def convergence(laws, grids, substeps, started) -> list[dict]:
     return rows
 
 
-def noise(levels, started) -> list[dict]:
+def noise(levels, started, coarsening: float = 1.0) -> list[dict]:
     rows = []
-    clean = scene("rice", 10.0)
+    clean = scene("rice", 10.0, coarsening)
     window = physical_window(clean)
     ref = _reference(clean, "nadler", window)
     for level in levels:
@@ -472,11 +472,13 @@ def main() -> None:
     started = time.perf_counter()
     laws = ["nadler"] if args.quick else list(LAWS)
     results = {"machine": machine(), "date": stamp()}
-    results["speed"] = speed(laws, args.repeats, started)
-    results["accuracy"] = accuracy(SCENES[:1] if args.quick else SCENES, laws, started)
+    # --quick: the x2 grid, whose reference the convergence ladder needs too (one build).
+    grid = 2.0 if args.quick else 1.0
+    results["speed"] = speed(laws, args.repeats, started, grid)
+    results["accuracy"] = accuracy(SCENES[:1] if args.quick else SCENES, laws, started, grid)
     results["convergence"] = convergence(laws, [4.0, 2.0] if args.quick else GRIDS,
                                          [1, 2] if args.quick else [1, 2, 4, 8], started)
-    results["noise"] = noise(NOISE[:1] if args.quick else NOISE, started)
+    results["noise"] = noise(NOISE[:1] if args.quick else NOISE, started, grid)
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
     summary = summarise(results, args)
     (out / "summary.md").write_text(summary)

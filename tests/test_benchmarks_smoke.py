@@ -5,15 +5,28 @@ The numbers of a quick run mean nothing.  Each run gets its own temporary output
 overwrites results in ``benchmarks/out/``.  A new benchmark needs a ``--quick`` mode
 (``_common.quick_argument``; an entry in ``EXTRA`` if it needs more arguments) and, if its
 quick run takes more than about 1.5 s of CPU, an entry in ``SLOW``.
+
+Most scripts run inside the test process (``runpy``, as ``python SCRIPT --quick`` would run
+them): a subprocess costs an interpreter start and the imports of orientflow, scipy, hydra
+and matplotlib, about 2 s of CPU, which for most quick runs is the larger part.  The scripts
+in ``OWN_PROCESS`` keep a process of their own, because what they do to their process
+must not reach the test worker's.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 import os
+import runpy
+import signal
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -36,21 +49,86 @@ SLOW = {"adversarial.py", "axisymmetric.py", "core_speed.py", "first_result.py",
         "fingerprint.py", "law_curves.py", "law_speed.py", "closures.py",
         "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
         "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py", "work_precision.py"}
+# Scripts run as a process of their own, and why: pinning to one core (``_common.one_core``)
+# would pin the test worker's thread too, a signal handler or an environment variable set
+# at module level would outlive the run, and worker pools are forked from the whole worker.
+OWN_PROCESS = {"adversarial.py": "signal handlers, threads, ADV_CACHE in os.environ",
+               "fuzz_inputs.py": "SIGALRM time limits",
+               "fit_recovery.py": "one_core", "fit_speed.py": "one_core, a pool of 2 processes",
+               "imaging_synthetic.py": "one_core"}
 
 
 def test_slow_list_names_only_benchmarks():
     assert SLOW <= set(SCRIPTS) and set(EXTRA) | set(SMOKE_FLAG) <= set(SCRIPTS)
+    assert set(OWN_PROCESS) <= set(SCRIPTS)
     assert all((BENCHMARKS / name).is_file() for name in COVERED)
+
+
+def run_in_process(path: Path, argv: list[str]) -> tuple[int, str, str]:
+    """``(exit status, stdout, stderr)`` of ``python PATH *argv`` run in this process.
+
+    The caller sets the working directory and the environment (``monkeypatch``); this puts
+    back what a script may change besides: ``sys.argv``, ``sys.path``, ``os.environ``, the benchmark
+    modules it imported (``_common`` reads ``ORIENTFLOW_BENCHMARK_OUT`` on import, so each
+    run imports it afresh), warning filters, numpy's error state, matplotlib's settings and
+    open figures, the root logger's handlers and the handlers of the usual signals.
+    """
+    import matplotlib
+
+    modules, saved_argv, saved_path = set(sys.modules), sys.argv, list(sys.path)
+    saved_environment = dict(os.environ)
+    root = logging.getLogger()
+    saved_handlers, saved_level = list(root.handlers), root.level
+    saved_signals = {number: signal.getsignal(number)
+                     for number in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP,
+                                    signal.SIGALRM)}
+    out, err = io.StringIO(), io.StringIO()
+    status = 0
+    try:
+        sys.argv = [str(path), *argv]
+        sys.path.insert(0, str(path.parent))
+        with (contextlib.redirect_stdout(out), contextlib.redirect_stderr(err),
+              warnings.catch_warnings(), np.errstate(), matplotlib.rc_context()):
+            try:
+                runpy.run_path(str(path), run_name="__main__")
+            except SystemExit as stop:
+                code = stop.code
+                status = code if isinstance(code, int) else (0 if code is None else 1)
+            finally:
+                if "matplotlib.pyplot" in sys.modules:
+                    sys.modules["matplotlib.pyplot"].close("all")
+    finally:
+        sys.argv, sys.path[:] = saved_argv, saved_path
+        if os.environ != saved_environment:
+            os.environ.clear()
+            os.environ.update(saved_environment)
+        for name in set(sys.modules) - modules:
+            if str(getattr(sys.modules[name], "__file__", None) or "").startswith(
+                    str(path.parent)):
+                del sys.modules[name]
+        for number, handler in saved_signals.items():
+            signal.signal(number, handler)
+        for handler in root.handlers:
+            if handler not in saved_handlers:
+                handler.close()
+        root.handlers[:] = saved_handlers
+        root.setLevel(saved_level)
+    return status, out.getvalue(), err.getvalue()
 
 
 @pytest.mark.parametrize("script", [pytest.param(s, marks=pytest.mark.slow) if s in SLOW
                                     else s for s in SCRIPTS])
-def test_benchmark_runs_with_tiny_arguments(script, tmp_path):
-    extra = [a.replace("{tmp}", str(tmp_path)) for a in EXTRA.get(script, [])]
-    flag = SMOKE_FLAG.get(script, "--quick")
-    environment = {**os.environ, "ORIENTFLOW_BENCHMARK_OUT": str(tmp_path / "out")}
-    done = subprocess.run([sys.executable, str(BENCHMARKS / script), flag, *extra],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=600,
-                          env=environment)
-    assert done.returncode == 0, f"{script} {flag} failed:\n{done.stderr[-4000:]}"
-    assert done.stdout.strip(), f"{script} {flag} printed nothing"
+def test_benchmark_runs_with_tiny_arguments(script, tmp_path, monkeypatch):
+    argv = [SMOKE_FLAG.get(script, "--quick"),
+            *(a.replace("{tmp}", str(tmp_path)) for a in EXTRA.get(script, []))]
+    monkeypatch.setenv("ORIENTFLOW_BENCHMARK_OUT", str(tmp_path / "out"))
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.chdir(tmp_path)
+    if script in OWN_PROCESS:
+        done = subprocess.run([sys.executable, str(BENCHMARKS / script), *argv],
+                              capture_output=True, text=True, timeout=600)
+        status, stdout, stderr = done.returncode, done.stdout, done.stderr
+    else:
+        status, stdout, stderr = run_in_process(BENCHMARKS / script, argv)
+    assert status == 0, f"{script} {argv[0]} failed:\n{stderr[-4000:]}"
+    assert stdout.strip(), f"{script} {argv[0]} printed nothing"
