@@ -75,7 +75,8 @@ def homogeneous_table(degree: int, fixed_law, quick: bool) -> list[str]:
 def exact_table(fixed_law, quick: bool) -> list[str]:
     """Each closure against the exact Jeffery ensemble (psi 0), where the distribution
     solver is not needed (and at extension 1/s, t > 2, not resolved)."""
-    t = np.linspace(0.0, 6.0, 13)[1:]
+    # --quick: t = 2, 4, 6 (the exact ensemble's cost grows with the number of times).
+    t = np.linspace(0.0, 6.0, 4 if quick else 13)[1:]
     rows = ["| flow | t | " + " | ".join(CLOSURES) + " |", "|" + "---|" * (len(CLOSURES) + 2)]
     for name, (L, lam) in list(FLOWS.items())[:1 if quick else None]:
         exact = jeffery_ensemble(L, lam, t, n_polar=400)

@@ -61,7 +61,9 @@ def make_optimizer(args: argparse.Namespace) -> Optimizer:
 def coverage(args: argparse.Namespace) -> None:
     # The twins are made and fitted with one scheme (SOLVE unless --scheme says otherwise).
     solve = {"scheme": args.scheme} if args.scheme else SOLVE
-    scenes = uncertainty.twin_scenes(TRUTH, CASES, noise=0.02, seed=1, solve_options=solve,
+    # --quick: one twin per grain (two shape ratios keep all five parameters in play).
+    cases = CASES[::2] if args.quick else CASES
+    scenes = uncertainty.twin_scenes(TRUTH, cases, noise=0.02, seed=1, solve_options=solve,
                                      nx=args.nx, ny=args.ny, spacing=args.spacing)
     start_law = TRUTH if args.start == "truth" else LinearZeta()
     start_name = "the truth" if args.start == "truth" else "the law's defaults (Table 4.1)"
@@ -182,10 +184,11 @@ def main() -> None:
     parser.add_argument("--initial-step", type=float, default=0.02,
                         help="Nelder-Mead initial step of the refits (fraction of range)")
     parser.add_argument("--quick", action="store_true",
-                        help="smoke run: 2 replicates of 20 evaluations (numbers mean nothing)")
+                        help="smoke run: 2 of the twins, 2 replicates of 10 evaluations "
+                             "(numbers mean nothing)")
     args = parser.parse_args()
     if args.quick:
-        args.replicates, args.budget = 2, 20
+        args.replicates, args.budget = 2, 10
     if args.identical:
         args.replicates = min(args.replicates, 6)
         args.budget = min(args.budget, 60)

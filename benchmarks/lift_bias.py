@@ -79,7 +79,7 @@ def with_lift(scene: of.Scene, method: str, options: dict) -> of.Scene:
 
 
 def part_a(solve_options: dict, smoke: bool) -> str:
-    grid = {"nx": 27, "ny": 40, "spacing": 1.712 * 77 / 26} if smoke else {}
+    grid = {"nx": 14, "ny": 21, "spacing": 1.712 * 77 / 13} if smoke else {}
     rows = []
     for grain, r_g in (("rice", 0.634), ("lentil", -0.475)):
         for law in (Nadler(), LinearZeta(**LINEAR_ZETA_TRUTH)):
@@ -116,11 +116,11 @@ def part_a(solve_options: dict, smoke: bool) -> str:
 
 def part_b(solve_options: dict, smoke: bool, budget: int, workers: int) -> str:
     names = ("rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm")
-    if smoke:  # one scene per grain, every third node
+    if smoke:  # one scene per grain, every fifth node (16 x 24: the fits run, cheaply)
         names = names[::2]
     scenes = [of.load_scene(name) for name in names]
     if smoke:
-        scenes = [scene.subgrid(slice(0, None, 3), slice(0, None, 3)) for scene in scenes]
+        scenes = [scene.subgrid(slice(0, None, 5), slice(0, None, 5)) for scene in scenes]
     truth = SceneTruth()
     start_law = SceneTruth(**{**truth.values, **START})
     # No local uncertainty after the fits: the tables report the estimates only.
