@@ -3,6 +3,7 @@ under noise (CPU and wall time, interleaved repeats, medians, ratios within one 
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import resource
@@ -226,6 +227,14 @@ def quick_argument(parser) -> None:
 def default_scheme() -> tuple[str, dict]:
     """The app's default scheme as ``conf/`` sets it: ``(label, solve options)`` with the
     options ``{"scheme": name, **scheme options}`` (benchmarks follow the default)."""
+    label, options = _composed_default_scheme()
+    return label, dict(options)
+
+
+@functools.cache
+def _composed_default_scheme() -> tuple[str, dict]:
+    # Composing the app's config costs about a second of CPU (Hydra), and conf/ does not
+    # change within a run: compose it once per process.
     from orientflow.app import compose_config
     from orientflow.experiment.build import build_scheme
 

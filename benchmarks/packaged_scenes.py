@@ -67,8 +67,10 @@ def main(argv: list[str] | None = None) -> None:
         _, load_time, scene = timed(lambda name=name: of.load_scene(name), repeats=5)
         _, generate_time, _ = timed(lambda name=name: generate.packaged(name), repeats=1)
         e_a, err = [], []
+        # --quick: the laws on every third node (the inlet estimates are most of the run).
+        solved = scene.subgrid(slice(0, None, 3), slice(0, None, 3)) if args.quick else scene
         for law in laws.values():
-            prepared = prepare_inlets([scene], law, options, "fit")[0]
+            prepared = prepare_inlets([solved], law, options, "fit")[0]
             scores = of.score(of.solve(prepared, law, **options), prepared)
             fraction = prepared.provenance["inlet_lift"]["fraction"]
             e_a.append(f"{100 * scores.e_a:.2f} % ({fraction:.2f})")

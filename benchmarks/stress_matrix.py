@@ -22,7 +22,7 @@ Usage:
 
     taskset -c 0 .venv/bin/python benchmarks/stress_matrix.py [--quick] [--schemes NAME ...]
 
-``--quick`` is the smoke mode: four cases on the x4-coarsened grid.
+``--quick`` is the smoke mode: two cases on the x4-coarsened grid.
 
 Writes ``benchmarks/out/stress_matrix/{results.json, summary.md}`` and prints the summary.
 """
@@ -180,7 +180,8 @@ def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference) -> 
     return row
 
 
-QUICK = ("base", "additive noise 2.0%", "multiplicative noise 10%", "law lz_lower")
+# --quick: a noisy field and a law at its bounds (each scheme twice, with implicit_fsolve).
+QUICK = ("additive noise 2.0%", "law lz_lower")
 
 
 def main() -> None:

@@ -130,6 +130,8 @@ def main() -> None:
     parser.add_argument("--from-results", action="store_true",
                         help="redraw the figure and summary from OUT/results.json")
     args = parser.parse_args()
+    if args.quick:  # one timed solve per variant (after the warm-up call)
+        args.repeats, args.fsolve_repeats = 1, 1
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.from_results:
