@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Sequence
@@ -15,11 +16,11 @@ from orientflow.errors import ConfigError, FitInterrupted
 from orientflow.fitting.objective import FitObjective, fraction_name
 from orientflow.fitting.results import FitResult
 from orientflow.fitting.window import fitting_scene
-from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws.base import Law
 from orientflow.optimizers import OPTIMIZERS
 from orientflow.optimizers.base import Optimizer
 from orientflow.scenes.scene import Scene
+from orientflow.schemes.options import solve_arguments
 
 OBJECTIVES = ("err", "e_a")
 REDUCTIONS = ("mean", "sum")
@@ -204,18 +205,18 @@ def fit(
     lower, upper = _fit_box(law, free, bounds)
     # Compiled kernels for every solve of the fit, the single ones (local uncertainty,
     # profile) included: a fit's many solves repay loading them.
-    options = {"compiled": True, **(solve_options or {}), "on_failure": "raise", "check": True}
+    scheme, chosen = solve_arguments(solve_options)
+    options = dataclasses.replace(chosen, compiled=True if chosen.compiled is None
+                                  else chosen.compiled, on_failure="raise", check=True)
     prepared = [fitting_scene(scene, options) for scene in scenes]
     fit_scenes = [cut for cut, _ in prepared]
-    for cut, scene_options in prepared:
-        cut.kinematics(exact=scene_options.get("exact_gradient", False),
-                       gradient=scene_options.get("gradient", DEFAULT_GRADIENT))
 
     start = time.perf_counter()
     interrupted = False
     result = None
     with FitObjective(fit_scenes, law, free, objective=objective, reduce=reduce,
                       solve_options=[scene_options for _, scene_options in prepared],
+                      scheme=scheme,
                       constraints=constraints,
                       constraint_weight=constraint_weight, failure_penalty=failure_penalty,
                       num_workers=num_workers,

@@ -13,11 +13,13 @@ scheme's own settings (``tol``, ``x_order``, ...) live on the scheme instance, n
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Optional
 
 from orientflow.errors import ConfigError, check_choice, check_number
 from orientflow.gradients import DEFAULT_GRADIENT, GRADIENT_ESTIMATORS, GradientEstimator
+from orientflow.kinematics import Kinematics
 
 # OmegaConf reads these annotations at run time (the class is the config's schema): keep
 # them in typing's spelling, which it understands on every supported Python.
@@ -54,6 +56,14 @@ class SolveOptions:
             finite differences).  Its smoothed ``u, v`` are also the ones the march advects
             with and divides by.  The default ``"auto"`` smooths only noisy fields.  (In the
             app the ``gradient`` config group sets it.)
+        kinematics: the :class:`~orientflow.kinematics.Kinematics` to march with, of the
+            scene's grid; None (default) computes them from the scene with
+            ``exact_gradient`` and ``gradient``
+            (:func:`orientflow.kinematics.kinematics_of`).  A caller that solves one scene
+            many times (a fit) computes them once and hands them to every solve here; a
+            scene cut to its top rows gets the whole scene's, cut
+            (:func:`orientflow.fitting.window.fitting_scene`).  Never set in a config.
+            Left out of comparisons and the hash (arrays).
         stagnant_noise: nodes whose downward velocity is below this many times the noise
             level of ``u, v`` are stagnant (>= 0; 0 disables the rule).
         velocity_noise: the noise level of ``u, v`` (standard deviation per component,
@@ -76,6 +86,8 @@ class SolveOptions:
     exact_gradient: bool = False
     # A name, a GradientEstimator or None: typed Any for the config schema's sake.
     gradient: Any = DEFAULT_GRADIENT
+    # A Kinematics or None: typed Any for the config schema's sake.
+    kinematics: Any = dataclasses.field(default=None, compare=False)
     stagnant_noise: float = 1.0
     velocity_noise: Optional[float] = None
     space: str = "auto"
@@ -94,6 +106,10 @@ class SolveOptions:
                 or (isinstance(self.gradient, str) and self.gradient in GRADIENT_ESTIMATORS)):
             raise ConfigError(f"solve.gradient must be one of {sorted(GRADIENT_ESTIMATORS)}, "
                               f"a GradientEstimator or None, got {self.gradient!r}")
+        if not (self.kinematics is None or isinstance(self.kinematics, Kinematics)):
+            raise ConfigError(f"solve.kinematics must be a Kinematics (computed from the "
+                              f"scene, never set in a config) or None, got "
+                              f"{self.kinematics!r:.80}")
         check_number("solve.stagnant_noise", self.stagnant_noise, low=0.0)
         if self.velocity_noise is not None:
             check_number("solve.velocity_noise", self.velocity_noise, low=0.0)
@@ -124,3 +140,21 @@ class SolveOptions:
 
 
 NAMES = tuple(field.name for field in dataclasses.fields(SolveOptions))
+
+
+def solve_arguments(arguments: SolveOptions | Mapping[str, Any] | None, scheme: Any = None
+                    ) -> tuple[Any, SolveOptions]:
+    """``(scheme, options)`` of a solve's arguments: a :class:`SolveOptions`, or the keyword
+    arguments of :func:`orientflow.solve` (``scheme`` and option fields, the form a fit and
+    the app are given), or None (the defaults).  ``scheme`` is the scheme when the arguments
+    name none (None: :func:`orientflow.solve`'s default).
+
+    Raises:
+        ConfigError: a keyword that is not an option.
+    """
+    if arguments is None:
+        return scheme, SolveOptions()
+    if isinstance(arguments, SolveOptions):
+        return scheme, arguments
+    keywords = dict(arguments)
+    return keywords.pop("scheme", scheme), SolveOptions.of(None, **keywords)
