@@ -130,7 +130,7 @@ class FitConfig:
                     _number("fit", f"bounds.{name}", value)
                 if not pair[0] < pair[1]:
                     raise ConfigError(f"fit.bounds.{name} must have lower < upper, got {pair}")
-        _choice("fit", "constraints", self.constraints, ("none", "penalty", "hard"))
+        _choice("fit", "constraints", self.constraints, ("none", "penalty", "hard", "feasible"))
         _choice("fit", "inlet_fraction", self.inlet_fraction, ("fit", "fixed", "profile"))
         _number("fit", "constraint_weight", self.constraint_weight, low=0.0)
         if self.failure_penalty is not None:

@@ -12,8 +12,10 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import ConfigError, FitInterrupted
+from orientflow.fitting.feasible import MappedObjective, feasible_map
 from orientflow.fitting.objective import FitObjective, fraction_name
 from orientflow.fitting.results import FitResult
+from orientflow.fitting.status import OK
 from orientflow.fitting.window import fitting_scene
 from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws.base import Law
@@ -23,7 +25,7 @@ from orientflow.scenes.scene import Scene
 
 OBJECTIVES = ("err", "e_a")
 REDUCTIONS = ("mean", "sum")
-CONSTRAINTS = ("none", "penalty", "hard")
+CONSTRAINTS = ("none", "penalty", "hard", "feasible")
 INLET_FRACTIONS = ("fit", "fixed", "profile")
 log = logging.getLogger(__name__)
 
@@ -113,6 +115,22 @@ def _best_row(history: dict[str, np.ndarray], result: Any, n_evaluations: int) -
     return int(np.argmin(history["objective"]))
 
 
+def _plateau_warnings(history: dict[str, np.ndarray], best: int, scenes: list[Scene],
+                      optimizer_name: str) -> list[str]:
+    """A warning when the fit's result fails to solve on some scene: its objective is then
+    the failure penalty, not a fit of that scene, and an optimizer started there sees a
+    plateau (least squares: a zero gradient, so it stops "by tolerance" at once)."""
+    if not history["objective"].size or history["status"][best] == OK:
+        return []
+    failed = [scenes[index].name for index in np.flatnonzero(history["scene_status"][best] != OK)]
+    solved = int(np.sum(history["status"] == OK))
+    return [f"the fit's result fails to solve on scene(s) {failed}: its objective is the "
+            f"failure penalty, not a fit ({solved} of {history['status'].size} evaluations "
+            f"solved every scene); {optimizer_name} stopped on a failure plateau. Start from "
+            f"a law that solves, or search more widely (optimizer.starts or "
+            f"optimizer.explore of least_squares, or optimizer=cma)"]
+
+
 def fit(
     scenes: Sequence[Scene],
     law: Law,
@@ -157,7 +175,11 @@ def fit(
             objective value, so a weight of 1 charges a violation of 0.1 in lam a tenth of
             the worst fit); ``"hard"`` makes eq. 3.20 a bound: a violating candidate is not
             solved and costs the failure penalty plus the graded penalty, so the search can
-            find its way back.
+            find its way back; ``"feasible"`` (the linear-zeta law only)
+            searches a box mapped onto the laws that satisfy eq. 3.20
+            (:mod:`orientflow.fitting.feasible`), so no candidate leaves it, with the
+            penalty's residuals kept for the uncertainty at the edge; the start is moved
+            onto the nearest edge first.
         constraint_weight: see ``constraints``.
         failure_penalty: P, the objective value charged per failed scene, times
             ``1 + severity`` (severity: the share of non-realisable nodes, or 1 for a solver
@@ -216,7 +238,9 @@ def fit(
     result = None
     with FitObjective(fit_scenes, law, free, objective=objective, reduce=reduce,
                       solve_options=[scene_options for _, scene_options in prepared],
-                      constraints=constraints,
+                      # A feasible fit's candidates satisfy eq. 3.20; the penalty's
+                      # residuals tell the uncertainty where its edge is.
+                      constraints="penalty" if constraints == "feasible" else constraints,
                       constraint_weight=constraint_weight, failure_penalty=failure_penalty,
                       num_workers=num_workers,
                       progress_interval_s=progress_interval_s,
@@ -226,8 +250,19 @@ def fit(
         n_fractions = x0.size - lower.size
         lower = np.concatenate([lower, np.zeros(n_fractions)])
         upper = np.concatenate([upper, np.ones(n_fractions)])
+        # What the optimizer searches: the free vector, or with "feasible" its map's box.
+        searched: Any = fit_objective
+        u0, u_lower, u_upper = x0, lower, upper
+        if constraints == "feasible":
+            n_law = fit_objective.n_law
+            mapping = feasible_map(law, free, fit_objective.r_g_values, lower[:n_law],
+                                   upper[:n_law])
+            searched = MappedObjective(fit_objective, mapping, n_law)
+            u0 = np.concatenate([mapping.from_law(x0[:n_law]), x0[n_law:]])
+            u_lower = np.concatenate([mapping.lower, lower[n_law:]])
+            u_upper = np.concatenate([mapping.upper, upper[n_law:]])
         try:
-            result = optimizer.optimize(fit_objective, x0, lower, upper)
+            result = optimizer.optimize(searched, u0, u_lower, u_upper)
         except KeyboardInterrupt:
             # Ctrl-C: keep what was evaluated; the workers are ended, not waited for.
             interrupted = True
@@ -269,6 +304,7 @@ def fit(
                 "the inlet's out-of-plane share is at its physical limit, which often means "
                 "the law does not fit this scene" for name, f in fractions.items()
                 if min(f, 1.0 - f) < FRACTION_AT_BOUND]
+    warnings += _plateau_warnings(history, best, scenes, optimizer.name)
     warnings += list(result.report.get("warnings", [])) if result is not None else []
     warnings += failed_checks
     for warning in warnings:

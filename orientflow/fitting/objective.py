@@ -370,14 +370,29 @@ class FitObjective:
             if self.objective == "e_a":
                 part = part / np.sqrt(max(n // 2, 1))
             parts.append(part)
+        parts.append(self._penalty_tail(excesses, own))
+        return np.concatenate(parts)
+
+    def _penalty_tail(self, excesses: np.ndarray, own: float) -> np.ndarray:
+        """The residual vector's tail ``(n_constraint_residuals + 1,)`` from a law's eq. 3.20
+        parts (flattened) and its own penalty."""
         # eq. 3.20 as smooth penalties: one residual per part of the constraint and sample,
         # proportional to how far it is exceeded (scale: constraint_scale).  One residual per
         # part, not their maximum: where two parts are active at once (lam at 1 and psi at
         # 0), the linearised residuals hold both and a step slides along their edge; a
         # single maximum holds one, the step crosses the other and the trust region shrinks.
-        parts.append(self.constraint_scale * np.minimum(excesses, MAX_CONSTRAINT_EXCESS))
-        parts.append(np.array([np.sqrt(max(own, 0.0))]))
-        return np.concatenate(parts)
+        return np.concatenate([
+            self.constraint_scale * np.minimum(excesses, MAX_CONSTRAINT_EXCESS),
+            [np.sqrt(max(own, 0.0))]])
+
+    def penalty_residuals(self, z: np.ndarray) -> np.ndarray:
+        """The penalty entries at the end of :meth:`evaluate_residuals`' vector at the free
+        vector ``z``, ``(n_constraint_residuals + 1,)`` (no solve; the local uncertainty
+        takes them from here, so that it holds the penalties exactly as the fit does)."""
+        law = self.law.with_vector(self.full_vector(z))
+        excesses = (law.eq320_excesses(self.r_g_values).ravel() if self.constraints != "none"
+                    else np.zeros(0))
+        return self._penalty_tail(excesses, law.penalty())
 
     @property
     def constraint_scale(self) -> float:

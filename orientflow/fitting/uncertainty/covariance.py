@@ -24,11 +24,12 @@ MAX_BANDWIDTH = 10        # nodes, cap of the automatic correlation bandwidth
 def statistics(result: LocalUncertainty, fit_objective: FitObjective, center: list[np.ndarray],
                 masks: list[np.ndarray], residuals: list[np.ndarray], jac: list[np.ndarray],
                 bandwidth: int | None,
-                penalty: tuple[float, np.ndarray] | None = None) -> None:
+                penalty: tuple[np.ndarray, np.ndarray, bool] | None = None) -> None:
     """Fill the statistics of ``result`` from residuals ``(n_s, 2)`` and Jacobians
-    ``(n_s, 2, p)`` per scene; ``penalty``: the eq. 3.20 penalty residual of a least-squares
-    fit and its gradient ``(p,)`` (in the fit's residual vector's units), which enters the
-    Hessian and the gradient, not the variance of the gradient (it is not noise)."""
+    ``(n_s, 2, p)`` per scene; ``penalty``: the fit's penalty residuals that belong in the
+    estimator ``(q,)`` (in the fit's residual vector's units), their Jacobian ``(q, p)`` and
+    whether eq. 3.20 is among them (``local._penalty_terms``), which enter the Hessian and
+    the gradient, not the variance of the gradient (they are not noise)."""
     objective, names = result.objective, result.parameter_names
     p = len(names)
     n_scenes = len(residuals)
@@ -124,13 +125,16 @@ def statistics(result: LocalUncertainty, fit_objective: FitObjective, center: li
     result.n_effective = float(m / max(inflation, 1.0))
     gradient = sum(g_map.sum(axis=(0, 1)) for g_map in g_maps)
     if penalty is not None:
-        # The residual vector weighs every scene's squares alike and the weights above are
-        # that times a common factor (the mean's 1 / n_scenes): the penalty takes it too.
-        common = fit_objective._aggregate(np.eye(n_scenes)[0])
-        r_penalty, J_penalty = penalty
-        H += common * np.outer(J_penalty, J_penalty)
-        gradient = gradient + common * r_penalty * J_penalty
-        result.constraint_in_estimator = True
+        # Least squares: the residual vector weighs every scene's squares alike and the
+        # weights above are that times a common factor (the mean's 1 / n_scenes): the
+        # penalties take it too.  The objective adds the law's own penalty r^2 itself:
+        # Gauss-Newton Hessian 2 J^T J, gradient 2 J^T r.
+        factor = (fit_objective._aggregate(np.eye(n_scenes)[0])
+                  if result.estimator == "least_squares" else 2.0)
+        r_penalty, J_penalty, has_constraint = penalty
+        H += factor * J_penalty.T @ J_penalty
+        gradient = gradient + factor * J_penalty.T @ r_penalty
+        result.constraint_in_estimator = has_constraint
     B = sum(hac_sum(g_map, bandwidth) for g_map in g_maps)
     H_inv = restricted_inverse(0.5 * (H + H.T))
     result.hessian_inverse = H_inv

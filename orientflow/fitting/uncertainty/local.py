@@ -42,7 +42,7 @@ import numpy as np
 from orientflow.fitting.residuals import RESIDUAL_KINDS, residual_difference, scene_residual_map
 from orientflow.fitting.uncertainty.covariance import statistics
 from orientflow.fitting.uncertainty.directions import name_direction
-from orientflow.fitting.uncertainty.edges import apply_edges, outward_gradient, violation
+from orientflow.fitting.uncertainty.edges import apply_edges
 from orientflow.fitting.uncertainty.local_result import (
     FLAT_RTOL,
     LocalUncertainty,
@@ -201,7 +201,7 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
         jac.append(np.stack(columns, axis=-1))
     residuals = [center[s][masks[s]] for s in range(n_scenes)]
     statistics(result, fit_objective, center, masks, residuals, jac, bandwidth,
-               _penalty_residual(fit_objective, z, step, lower, upper, estimator))
+               _penalty_terms(fit_objective, z, step, lower, upper, estimator))
     result.at_bound = [names[j] for j in range(p)
                        if z[j] - lower[j] < step[j] or upper[j] - z[j] < step[j]]
     apply_edges(result, fit_objective, z, lower, upper)
@@ -225,20 +225,39 @@ def _difference_maps(fit_objective: FitObjective, z: np.ndarray, step: np.ndarra
     return fit_objective.map_scenes(scene_residual_map, np.array(points))
 
 
-def _penalty_residual(fit_objective: FitObjective, z: np.ndarray, step: np.ndarray,
-                      lower: np.ndarray, upper: np.ndarray, estimator: str
-                      ) -> tuple[float, np.ndarray] | None:
-    """The eq. 3.20 penalty residual of a least-squares fit at ``z`` and its gradient
-    ``(p,)``, as the fit's residual vector holds it, when it belongs in the estimator: a
-    penalty fit (``constraints=penalty``) whose law lies beyond the boundary, where the
-    residual ``constraint_scale * violation`` is smooth and the fit balances it against the
-    data.  None otherwise: an admissible law sees a one-sided wall, taken as a bound
-    (:func:`~orientflow.fitting.uncertainty.edges.apply_edges`)."""
-    if estimator != "least_squares" or fit_objective.constraints != "penalty":
+def _penalty_terms(fit_objective: FitObjective, z: np.ndarray, step: np.ndarray,
+                   lower: np.ndarray, upper: np.ndarray, estimator: str
+                   ) -> tuple[np.ndarray, np.ndarray, bool] | None:
+    """The penalty residuals that belong in the estimator at ``z``, ``(q,)``, their
+    Jacobian ``(q, p)``, and whether an eq. 3.20 residual is among them; None if none does.
+
+    They are the fit's own (:meth:`FitObjective.penalty_residuals`, one per part of eq. 3.20
+    and sample, then the law's own penalty, e.g. a spline's smoothness): for a least-squares
+    fit every entry that is positive at ``z`` (a penalty fit at rest beyond eq. 3.20's
+    boundary balances it against the data); for the objective's estimator only the law's
+    own penalty (the objective charges eq. 3.20 linearly, a kink).  An eq. 3.20 entry that
+    is 0 at ``z`` is a one-sided wall, taken as a bound
+    (:func:`~orientflow.fitting.uncertainty.edges.apply_edges`).  No solve: each entry is
+    differenced centrally with the Jacobian's steps, one-sidedly where the other side is
+    0 (the hinge) or beyond a bound."""
+    r0 = fit_objective.penalty_residuals(z)
+    keep = r0 > 0
+    if estimator != "least_squares":
+        keep[:-1] = False
+    if not keep.any():
         return None
-    v0 = violation(fit_objective, z)
-    if not 0 < v0 < math.inf:
-        return None
-    scale = fit_objective.constraint_scale
-    gradient = outward_gradient(fit_objective, z, step, lower, upper)[0]
-    return scale * v0, scale * gradient
+    p = z.size
+    jacobian = np.zeros((r0.size, p))
+    for j in range(p):
+        e = np.zeros(p)
+        e[j] = step[j]
+        up_z, down_z = np.minimum(z + e, upper), np.maximum(z - e, lower)
+        up, down = fit_objective.penalty_residuals(up_z), fit_objective.penalty_residuals(down_z)
+        h_up, h_down = up_z[j] - z[j], z[j] - down_z[j]
+        forward = (up - r0) / h_up if h_up > 0 else np.zeros_like(r0)
+        backward = (r0 - down) / h_down if h_down > 0 else forward
+        forward = forward if h_up > 0 else backward
+        central = (up - down) / max(h_up + h_down, np.finfo(float).tiny)
+        jacobian[:, j] = np.where((up > 0) & (down > 0) & (h_up > 0) & (h_down > 0), central,
+                                  np.where(up > 0, forward, backward))
+    return r0[keep], jacobian[keep], bool(keep[:-1].any())

@@ -72,10 +72,12 @@ class LocalUncertainty:
             the violation on the boundary (at the estimate, where the Newton step crosses
             it, or at the nearest crossing of an interval; zeros when not at it).
             ``constraint_in_estimator``: the eq. 3.20 penalty entered the estimator as the
-            fit's residual: a least-squares fit with ``constraints=penalty`` whose law lies
-            beyond the boundary, where its residual ``constraint_scale * violation`` is
-            smooth (on the admissible side the penalty is a one-sided wall, and the
-            boundary is taken as a bound: intervals clipped, the Newton step kept inside).
+            fit's residuals: a least-squares fit with ``constraints=penalty`` whose law lies
+            beyond the boundary, where its residuals (``constraint_scale`` times each part
+            of eq. 3.20 on each sample, as in the fit's residual vector) are smooth (on the
+            admissible side the penalty is a one-sided wall, and the boundary is taken as a
+            bound: intervals clipped, the Newton step kept inside).  A law's own penalty
+            (a spline's smoothness) enters both estimators wherever it is positive.
         newton_step: ``(p,)`` the step ``-H^-1 g`` (g: the estimator's gradient from the
             same Jacobian, ``J^T r`` for least squares) to the minimum of the local model,
             restricted to the feasible side of the active bounds (and of eq. 3.20 when the

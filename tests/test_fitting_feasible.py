@@ -1,0 +1,126 @@
+"""Fitting inside eq. 3.20 by construction (``constraints="feasible"``) and the warning of
+a fit that ends on a failure plateau."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import orientflow
+from orientflow.errors import ConfigError
+from orientflow.fitting.driver import fit
+from orientflow.fitting.feasible import feasible_map
+from orientflow.fitting.objective import FitObjective
+from orientflow.fitting.results import OK
+from orientflow.fitting.uncertainty.local import _penalty_terms
+from orientflow.laws import FlowType, LinearZeta, Spline
+from orientflow.optimizers import LeastSquares, NelderMead
+from orientflow.projections import project_2d, traceless_form
+
+RICE_R_G, LENTIL_R_G = 0.634, -0.475
+NAMES = list(LinearZeta.parameters)
+# psi < 0 everywhere with large lam: the march fails on every scene (tests/test_fitting.py).
+FAILING = LinearZeta(lam_a=4.0, lam_b=4.0, psi_a=-4.0, psi_b=-4.0, psi_c=-1.0)
+
+
+@pytest.fixture(scope="module")
+def rice():
+    truth = LinearZeta(lam_a=0.6, lam_b=1.2, psi_a=-0.5, psi_b=-1.0, psi_c=1.1)
+    scene = orientflow.kinematic_hopper(nx=12, ny=16, spacing=11.5, r_g=RICE_R_G, name="rice")
+    scene.measurement = traceless_form(project_2d(orientflow.solve(scene, truth).A))
+    return scene
+
+
+@pytest.mark.parametrize("free", [NAMES, ["lam_a", "psi_a", "psi_b"], ["psi_a", "psi_c"]])
+def test_every_point_of_the_box_is_a_law_inside_eq320(free):
+    # Start inside eq. 3.20 so that the held parameters do not violate it themselves.
+    start = LinearZeta(lam_a=0.5, lam_b=1.0, psi_a=0.2, psi_b=-0.3, psi_c=0.4)
+    index = [NAMES.index(name) for name in free]
+    lower, upper = (bound[index] for bound in LinearZeta.bounds())
+    mapping = feasible_map(start, free, [RICE_R_G, LENTIL_R_G], lower, upper)
+    unit = np.random.default_rng(0).random((500, len(free)))
+    U = mapping.lower + unit * (mapping.upper - mapping.lower)
+    X = mapping.to_law(U)
+    for u, x in zip(U, X, strict=True):
+        vector = start.vector()
+        vector[index] = x
+        law = start.with_vector(vector)
+        # Exactly on the set up to the rounding of psi_c = g + s (a few ulps of 5).
+        assert law.eq320_violation([RICE_R_G, LENTIL_R_G]) <= 1e-12
+        assert np.all((lower <= x) & (x <= upper))
+        # One to one where psi_c is neither clipped at its bound nor pressed onto its floor
+        # (there psi_c - g = softness * exp(-10) still resolves c to about 1e-9).
+        position = free.index("psi_c") if "psi_c" in free else None
+        if position is None or (abs(vector[4]) < 4.9 and u[position] - mapping.floor(
+                vector[2], vector[3]) > -10 * mapping.softness):
+            np.testing.assert_allclose(mapping.from_law(x), u, rtol=0, atol=1e-8)
+
+
+def test_a_start_outside_eq320_starts_on_its_nearest_edge():
+    table_41 = LinearZeta()  # lam_b |r_g| = 1.35 for rice
+    lower, upper = LinearZeta.bounds()
+    mapping = feasible_map(table_41, NAMES, [RICE_R_G, LENTIL_R_G], lower, upper)
+    moved = mapping.to_law(mapping.from_law(table_41.vector()))[0]
+    np.testing.assert_allclose(moved, [0.17609, 1 / RICE_R_G, -1.1723, -1.4416, 1.3951])
+
+
+def test_feasible_fits_only_laws_inside_eq320_and_warns_on_a_failure_plateau(rice):
+    result = fit([rice], FAILING, NelderMead(budget=8), constraints="feasible",
+                 progress_interval_s=None, uncertainty=False)
+    assert result.constraints == "feasible"
+    assert np.all(result.history["constraint_violation"] <= 1e-12)
+    assert np.all(result.history["status"] == OK)  # psi >= 0: the march solves
+    assert not any("failure plateau" in warning for warning in result.warnings)
+    # Without the map least squares from there sees only failures: a zero Jacobian, a stop
+    # "by tolerance" at once, and a warning that says what happened.
+    plateau = fit([rice], FAILING, LeastSquares(budget=20), progress_interval_s=None,
+                  uncertainty=False)
+    assert np.all(plateau.history["status"] != OK)
+    assert any("failure plateau" in warning and "'rice'" in warning
+               for warning in plateau.warnings)
+
+
+def test_feasible_needs_a_law_with_a_map(rice):
+    with pytest.raises(ConfigError, match="linear_zeta"):
+        fit([rice], FlowType(), NelderMead(budget=2), constraints="feasible",
+            progress_interval_s=None, uncertainty=False)
+
+
+def test_the_uncertainty_holds_the_fits_own_penalty_residuals(rice):
+    # A rough spline: its smoothness penalty enters both estimators as the fit's residual
+    # sqrt(penalty) with its gradient (no solve needed: the penalties are the law's).
+    rough = Spline(smoothness=0.5)
+    vector = rough.vector() + 0.3 * np.sin(np.arange(rough.vector().size))
+    rough = rough.with_vector(np.clip(vector, *Spline.bounds()))
+    objective = FitObjective([rice], rough, list(rough.parameters), objective="err",
+                             reduce="mean", solve_options=[{}], constraints="penalty",
+                             constraint_weight=1.0, failure_penalty=None, num_workers=1,
+                             progress_interval_s=None)
+    z = rough.vector()
+    lower, upper = Spline.bounds()
+    step = np.full(z.size, 1e-6)
+    for estimator in ("objective", "least_squares"):
+        r, jacobian, constraint = _penalty_terms(objective, z, step, lower, upper, estimator)
+        assert not constraint and r == pytest.approx([np.sqrt(rough.penalty())], rel=1e-12)
+        # d sqrt(P) = dP / (2 sqrt(P)), P quadratic in the knots: exact to the step's order.
+        for j in (0, 3, z.size - 1):
+            e = np.zeros(z.size)
+            e[j] = 1e-4
+            slope = (rough.with_vector(z + e).penalty() - rough.with_vector(z - e).penalty()
+                     ) / 2e-4 / (2 * np.sqrt(rough.penalty()))
+            assert jacobian[0, j] == pytest.approx(slope, rel=1e-4, abs=1e-9)
+    # Beyond eq. 3.20 a least-squares fit's per-part residuals enter as the fit has them.
+    beyond = LinearZeta(lam_a=0.5, lam_b=1.0 / RICE_R_G + 0.01, psi_a=0.2, psi_b=0.2, psi_c=0.3)
+    objective = FitObjective([rice], beyond, NAMES, objective="err", reduce="mean",
+                             solve_options=[{}], constraints="penalty", constraint_weight=1.0,
+                             failure_penalty=None, num_workers=1, progress_interval_s=None)
+    lower, upper = LinearZeta.bounds()
+    r, jacobian, constraint = _penalty_terms(objective, beyond.vector(), np.full(5, 1e-6),
+                                             lower, upper, "least_squares")
+    tail = objective.penalty_residuals(beyond.vector())
+    assert constraint and np.array_equal(r, tail[tail > 0])
+    # Each active part is lam_b |r_g| - 1 on a sample with zeta < 1: slope (1 - zeta) |r_g|.
+    assert np.all(jacobian[:, 1] > 0)
+    np.testing.assert_allclose(jacobian[:, [2, 3, 4]], 0.0, atol=1e-6)
+    assert _penalty_terms(objective, beyond.vector(), np.full(5, 1e-6), lower, upper,
+                          "objective") is None
