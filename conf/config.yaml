@@ -60,7 +60,7 @@ fit:
   num_workers: 1          # processes solving a batch's scenes in parallel
   free: null              # parameters to fit (null: all), e.g. [lam_a, lam_b]
   bounds: null            # narrower bounds, e.g. {lam_a: [0, 1]}
-  constraints: none       # thesis eq. 3.20: "none", "penalty" or "hard"
+  constraints: none       # thesis eq. 3.20: "none", "penalty", "hard" or "feasible"
   constraint_weight: 1.0
   failure_penalty: null
   # "fit": each lifted inlet's out-of-plane fraction f is a parameter of the fit (one per

@@ -80,10 +80,13 @@ def test_feasible_fits_only_laws_inside_eq320_and_warns_on_a_failure_plateau(ric
                for warning in plateau.warnings)
 
 
-def test_feasible_needs_a_law_with_a_map(rice):
+def test_feasible_is_a_penalty_for_a_law_without_a_map(rice):
+    result = fit([rice], FlowType(), NelderMead(budget=2), constraints="feasible",
+                 progress_interval_s=None, uncertainty=False)
+    assert result.constraints == "penalty"
+    assert any("no map onto eq. 3.20" in warning for warning in result.warnings)
     with pytest.raises(ConfigError, match="linear_zeta"):
-        fit([rice], FlowType(), NelderMead(budget=2), constraints="feasible",
-            progress_interval_s=None, uncertainty=False)
+        feasible_map(FlowType(), list(FlowType.parameters), [RICE_R_G], *FlowType.bounds())
 
 
 def test_the_uncertainty_holds_the_fits_own_penalty_residuals(rice):

@@ -97,8 +97,12 @@ def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
         assert history["objective"].shape == (3,)
         assert history["parameters"].shape == (3, 5)
         assert history["per_scene"].shape == (3, 4)
-        # The start point (Table 4.1) is evaluated first.
-        np.testing.assert_allclose(history["parameters"][0], LinearZeta().vector())
+        # The start point is evaluated first: Table 4.1 moved onto eq. 3.20's edge (its
+        # lam_b |r_g| is 1.35 for rice), as the preset searches inside eq. 3.20.
+        start = LinearZeta().vector()
+        start[1] = 1.0 / orientflow.load_scene("rice_10mm").r_g  # the largest |r_g|
+        np.testing.assert_allclose(history["parameters"][0], start)
+        assert h5["fit"].attrs["constraints"] == "feasible"
 
 
 @pytest.mark.slow

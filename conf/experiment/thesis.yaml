@@ -3,39 +3,38 @@
 # 15 mm): score the Nadler law, fit the linear-zeta law jointly from its Table 4.1 values
 # (mean Err over the scenes), score the fitted law per scene, and write thesis_tables.md
 # (shaped like Tables 4.1-4.3) and convergence.png into the run directory.
-# Run: orientflow +experiment=thesis        (a few minutes on 2 cores; see docs/fitting.md)
+# Run: orientflow +experiment=thesis        (a minute or two on 2 cores; see docs/fitting.md)
 defaults:
   - override /scene: thesis
   - override /law: linear_zeta
-  - override /optimizer: nelder_mead
+  - override /optimizer: least_squares
   - override /output: minimal
 
 workflow: thesis
 
-# Still Nelder-Mead on Err: on these scenes least squares from Table 4.1 stops by tolerance
-# in a worse local minimum, a corner of eq. 3.20's edges (mean Err 293, data sum of squares
-# 155, where Nelder-Mead's point has 145 and 54: both estimators rank them alike; started
-# there, least squares stays), so the preset keeps the optimizer that finds the better
-# corner (docs/fitting.md, "Why least squares ends above Nelder-Mead here").
+# Least squares on the residual vector, stopping by tolerance.  Its search stays inside
+# eq. 3.20 (fit.constraints=feasible below), and a short seeded CMA-ES exploration of that
+# set comes first (explore): from Table 4.1 the nearest minimum is a worse one, psi = 0 for
+# rice (docs/fitting.md, "The thesis preset").  The budget is a cap, not the stop.
 optimizer:
-  budget: 150
+  budget: 400
+  explore: 60
 
-# The inlets' out-of-plane fraction f is estimated per scene for the start law, the law is
-# fitted with f held, f is estimated again for the fitted law and the fit goes on from there
-# (two rounds of 150 evaluations, both kept in fit/history with a "round" column);
-# docs/lifts.md.
+# The inlets' out-of-plane fraction f: estimated per scene for the start law, then fitted
+# jointly with the law, one per scene (fit.inlet_fraction=fit; docs/lifts.md).
 inlet:
   fraction: fit
-  rounds: 2
+  rounds: 1
 
 fit:
   objective: err
   reduce: mean
   num_workers: 2
-  inlet_fraction: fixed
-  # Thesis eq. 3.20 (0 < lam sign(r_g) < 1, psi > 0) as a penalty, which keeps Nelder-Mead
-  # from Table 4.1 out of psi < 0, where the march fails (measured on the generator-1
-  # scenes, docs/benchmarks.md, Fitting).  fit.constraints=none reproduces the thesis's
-  # unconstrained search.
-  constraints: penalty
+  inlet_fraction: fit
+  # Thesis eq. 3.20 (0 <= lam sign(r_g) <= 1, psi >= 0) by construction: the optimizer
+  # searches a box mapped onto the linear-zeta laws that satisfy it on the scenes' r_g,
+  # so no candidate has psi < 0, where the march fails (for a law without such a map,
+  # law=spline or flow_type, it is a penalty; fit.constraints=none: the thesis's
+  # unconstrained search).
+  constraints: feasible
   progress_interval_s: 10.0

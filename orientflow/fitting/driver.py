@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import ConfigError, FitInterrupted
-from orientflow.fitting.feasible import MappedObjective, feasible_map
+from orientflow.fitting.feasible import MappedObjective, feasible_map, has_feasible_map
 from orientflow.fitting.objective import FitObjective, fraction_name
 from orientflow.fitting.results import FitResult
 from orientflow.fitting.status import OK
@@ -175,8 +175,8 @@ def fit(
             objective value, so a weight of 1 charges a violation of 0.1 in lam a tenth of
             the worst fit); ``"hard"`` makes eq. 3.20 a bound: a violating candidate is not
             solved and costs the failure penalty plus the graded penalty, so the search can
-            find its way back; ``"feasible"`` (the linear-zeta law only)
-            searches a box mapped onto the laws that satisfy eq. 3.20
+            find its way back; ``"feasible"`` (the linear-zeta law; for another law
+            ``"penalty"``, with a warning) searches a box mapped onto the laws that satisfy eq. 3.20
             (:mod:`orientflow.fitting.feasible`), so no candidate leaves it, with the
             penalty's residuals kept for the uncertainty at the edge; the start is moved
             onto the nearest edge first.
@@ -224,6 +224,12 @@ def fit(
         raise ConfigError(f"fit free must name some of law {law.name}'s parameters "
                          f"{list(law.parameters)}, got {free}")
     lower, upper = _fit_box(law, free, bounds)
+    early_warnings = []
+    if constraints == "feasible" and not has_feasible_map(law):
+        # A preset's setting must serve every law it is run with (law=spline, flow_type).
+        early_warnings.append(f"fit constraints=feasible: law {law.name} has no map onto "
+                              "eq. 3.20 (linear_zeta has one); eq. 3.20 is a penalty instead")
+        constraints = "penalty"
     # Compiled kernels for every solve of the fit, the single ones (local uncertainty,
     # profile) included: a fit's many solves repay loading them.
     options = {"compiled": True, **(solve_options or {}), "on_failure": "raise", "check": True}
@@ -304,6 +310,7 @@ def fit(
                 "the inlet's out-of-plane share is at its physical limit, which often means "
                 "the law does not fit this scene" for name, f in fractions.items()
                 if min(f, 1.0 - f) < FRACTION_AT_BOUND]
+    warnings = early_warnings + warnings
     warnings += _plateau_warnings(history, best, scenes, optimizer.name)
     warnings += list(result.report.get("warnings", [])) if result is not None else []
     warnings += failed_checks

@@ -107,6 +107,11 @@ class FeasibleMap:
         return u
 
 
+def has_feasible_map(law: Law) -> bool:
+    """Whether :func:`feasible_map` has a map for ``law``."""
+    return isinstance(law, LinearZeta)
+
+
 def feasible_map(law: Law, free: Sequence[str], r_g_values: Sequence[float],
                  lower: np.ndarray, upper: np.ndarray) -> FeasibleMap:
     """The :class:`FeasibleMap` of ``law`` (the start; its values hold the parameters not
@@ -117,7 +122,7 @@ def feasible_map(law: Law, free: Sequence[str], r_g_values: Sequence[float],
         ConfigError: the law has no map, or the box leaves no lam_a, lam_b that satisfy
             eq. 3.20.
     """
-    if not isinstance(law, LinearZeta):
+    if not has_feasible_map(law):
         raise ConfigError(f"fit constraints=feasible maps the parameters of the linear_zeta "
                           f"law onto eq. 3.20; law {law.name} has no such map (use "
                           f"constraints=penalty)")
