@@ -89,41 +89,48 @@ def test_feasible_is_a_penalty_for_a_law_without_a_map(rice):
         feasible_map(FlowType(), list(FlowType.parameters), [RICE_R_G], *FlowType.bounds())
 
 
-def test_the_uncertainty_holds_the_fits_own_penalty_residuals(rice):
-    # A rough spline: its smoothness penalty enters both estimators as the fit's residual
-    # sqrt(penalty) with its gradient (no solve needed: the penalties are the law's).
+def test_the_uncertainty_holds_the_fits_own_penalties(rice):
+    # A rough spline: its smoothness penalty P (quadratic in the knots) enters both
+    # estimators with its exact Hessian and gradient (no solve: the penalties are the law's).
     rough = Spline(smoothness=0.5)
     vector = rough.vector() + 0.3 * np.sin(np.arange(rough.vector().size))
-    rough = rough.with_vector(np.clip(vector, *Spline.bounds()))
+    low, high = Spline.bounds()
+    rough = rough.with_vector(np.clip(vector, low + 0.05, high - 0.05))  # room to difference
     objective = FitObjective([rice], rough, list(rough.parameters), objective="err",
                              reduce="mean", solve_options=[{}], constraints="penalty",
                              constraint_weight=1.0, failure_penalty=None, num_workers=1,
                              progress_interval_s=None)
     z = rough.vector()
     lower, upper = Spline.bounds()
-    step = np.full(z.size, 1e-6)
-    for estimator in ("objective", "least_squares"):
-        r, jacobian, constraint = _penalty_terms(objective, z, step, lower, upper, estimator)
-        assert not constraint and r == pytest.approx([np.sqrt(rough.penalty())], rel=1e-12)
-        # d sqrt(P) = dP / (2 sqrt(P)), P quadratic in the knots: exact to the step's order.
-        for j in (0, 3, z.size - 1):
-            e = np.zeros(z.size)
-            e[j] = 1e-4
-            slope = (rough.with_vector(z + e).penalty() - rough.with_vector(z - e).penalty()
-                     ) / 2e-4 / (2 * np.sqrt(rough.penalty()))
-            assert jacobian[0, j] == pytest.approx(slope, rel=1e-4, abs=1e-9)
-    # Beyond eq. 3.20 a least-squares fit's per-part residuals enter as the fit has them.
+    hessian, gradient, constraint = _penalty_terms(objective, z, np.full(z.size, 1e-6),
+                                                   lower, upper, "objective")
+    assert not constraint
+
+    def penalty(x):
+        return rough.with_vector(x).penalty()
+
+    # Central differences of a quadratic are exact up to rounding (step 0.01 of a knot).
+    for i, j in ((0, 0), (0, 1), (3, 5), (z.size - 1, z.size - 2)):
+        e_i, e_j = 0.01 * np.eye(z.size)[i], 0.01 * np.eye(z.size)[j]
+        exact = (penalty(z + e_i + e_j) - penalty(z + e_i - e_j) - penalty(z - e_i + e_j)
+                 + penalty(z - e_i - e_j)) / (4e-4)
+        assert hessian[i, j] == pytest.approx(exact, rel=1e-6, abs=1e-9)
+        assert gradient[i] == pytest.approx((penalty(z + e_i) - penalty(z - e_i)) / 0.02,
+                                            rel=1e-6, abs=1e-9)
+    # Least squares holds sqrt(P) as a residual: half the cost's P, one scene's weight 1.
+    squares = _penalty_terms(objective, z, np.full(z.size, 1e-6), lower, upper,
+                             "least_squares")
+    np.testing.assert_allclose(squares[0], 0.5 * hessian, rtol=1e-12)
+    # Beyond eq. 3.20 a least-squares fit's per-part residuals enter as the fit has them;
+    # the objective's estimator takes eq. 3.20 as a bound (and LinearZeta has no P).
     beyond = LinearZeta(lam_a=0.5, lam_b=1.0 / RICE_R_G + 0.01, psi_a=0.2, psi_b=0.2, psi_c=0.3)
     objective = FitObjective([rice], beyond, NAMES, objective="err", reduce="mean",
                              solve_options=[{}], constraints="penalty", constraint_weight=1.0,
                              failure_penalty=None, num_workers=1, progress_interval_s=None)
     lower, upper = LinearZeta.bounds()
-    r, jacobian, constraint = _penalty_terms(objective, beyond.vector(), np.full(5, 1e-6),
-                                             lower, upper, "least_squares")
-    tail = objective.penalty_residuals(beyond.vector())
-    assert constraint and np.array_equal(r, tail[tail > 0])
-    # Each active part is lam_b |r_g| - 1 on a sample with zeta < 1: slope (1 - zeta) |r_g|.
-    assert np.all(jacobian[:, 1] > 0)
-    np.testing.assert_allclose(jacobian[:, [2, 3, 4]], 0.0, atol=1e-6)
-    assert _penalty_terms(objective, beyond.vector(), np.full(5, 1e-6), lower, upper,
-                          "objective") is None
+    step = np.full(5, 1e-6)
+    hessian, gradient, constraint = _penalty_terms(objective, beyond.vector(), step, lower,
+                                                   upper, "least_squares")
+    assert constraint and hessian[1, 1] > 0 and gradient[1] > 0  # back towards lam_b edge
+    np.testing.assert_allclose(hessian[2:, :], 0.0, atol=1e-6)  # psi: not active
+    assert _penalty_terms(objective, beyond.vector(), step, lower, upper, "objective") is None

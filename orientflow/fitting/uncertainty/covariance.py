@@ -26,10 +26,10 @@ def statistics(result: LocalUncertainty, fit_objective: FitObjective, center: li
                 bandwidth: int | None,
                 penalty: tuple[np.ndarray, np.ndarray, bool] | None = None) -> None:
     """Fill the statistics of ``result`` from residuals ``(n_s, 2)`` and Jacobians
-    ``(n_s, 2, p)`` per scene; ``penalty``: the fit's penalty residuals that belong in the
-    estimator ``(q,)`` (in the fit's residual vector's units), their Jacobian ``(q, p)`` and
-    whether eq. 3.20 is among them (``local._penalty_terms``), which enter the Hessian and
-    the gradient, not the variance of the gradient (they are not noise)."""
+    ``(n_s, 2, p)`` per scene; ``penalty``: what the fit's penalties add to the estimator's
+    Hessian ``(p, p)`` and gradient ``(p,)``, and whether eq. 3.20 is among them
+    (``local._penalty_terms``): the Hessian and the gradient only, not the variance of the
+    gradient (they are not noise)."""
     objective, names = result.objective, result.parameter_names
     p = len(names)
     n_scenes = len(residuals)
@@ -125,15 +125,10 @@ def statistics(result: LocalUncertainty, fit_objective: FitObjective, center: li
     result.n_effective = float(m / max(inflation, 1.0))
     gradient = sum(g_map.sum(axis=(0, 1)) for g_map in g_maps)
     if penalty is not None:
-        # Least squares: the residual vector weighs every scene's squares alike and the
-        # weights above are that times a common factor (the mean's 1 / n_scenes): the
-        # penalties take it too.  The objective adds the law's own penalty r^2 itself:
-        # Gauss-Newton Hessian 2 J^T J, gradient 2 J^T r.
-        factor = (fit_objective._aggregate(np.eye(n_scenes)[0])
-                  if result.estimator == "least_squares" else 2.0)
-        r_penalty, J_penalty, has_constraint = penalty
-        H += factor * J_penalty.T @ J_penalty
-        gradient = gradient + factor * J_penalty.T @ r_penalty
+        # Already in the units of H and the gradient (local._penalty_terms).
+        H_penalty, g_penalty, has_constraint = penalty
+        H += H_penalty
+        gradient = gradient + g_penalty
         result.constraint_in_estimator = has_constraint
     B = sum(hac_sum(g_map, bandwidth) for g_map in g_maps)
     H_inv = restricted_inverse(0.5 * (H + H.T))

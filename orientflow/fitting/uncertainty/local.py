@@ -228,36 +228,80 @@ def _difference_maps(fit_objective: FitObjective, z: np.ndarray, step: np.ndarra
 def _penalty_terms(fit_objective: FitObjective, z: np.ndarray, step: np.ndarray,
                    lower: np.ndarray, upper: np.ndarray, estimator: str
                    ) -> tuple[np.ndarray, np.ndarray, bool] | None:
-    """The penalty residuals that belong in the estimator at ``z``, ``(q,)``, their
-    Jacobian ``(q, p)``, and whether an eq. 3.20 residual is among them; None if none does.
+    """What the fit's penalties add to the estimator's Hessian ``(p, p)`` and gradient
+    ``(p,)`` at ``z`` (in the units :func:`~orientflow.fitting.uncertainty.covariance.
+    statistics` builds them in), and whether eq. 3.20 is among them; None if nothing.
 
-    They are the fit's own (:meth:`FitObjective.penalty_residuals`, one per part of eq. 3.20
-    and sample, then the law's own penalty, e.g. a spline's smoothness): for a least-squares
-    fit every entry that is positive at ``z`` (a penalty fit at rest beyond eq. 3.20's
-    boundary balances it against the data); for the objective's estimator only the law's
-    own penalty (the objective charges eq. 3.20 linearly, a kink).  An eq. 3.20 entry that
-    is 0 at ``z`` is a one-sided wall, taken as a bound
-    (:func:`~orientflow.fitting.uncertainty.edges.apply_edges`).  No solve: each entry is
-    differenced centrally with the Jacobian's steps, one-sidedly where the other side is
-    0 (the hinge) or beyond a bound."""
-    r0 = fit_objective.penalty_residuals(z)
-    keep = r0 > 0
-    if estimator != "least_squares":
-        keep[:-1] = False
-    if not keep.any():
-        return None
+    - eq. 3.20 (least squares only): the fit's own residuals
+      (:meth:`FitObjective.penalty_residuals`, one per part and sample) that are positive
+      at ``z`` (a penalty fit at rest beyond the boundary balances them against the data),
+      Gauss-Newton ``J^T J`` and ``J^T r``, differenced centrally with the Jacobian's steps
+      (one-sidedly where the other side is 0, the hinge, or beyond a bound).  An entry that
+      is 0 at ``z`` is a one-sided wall, taken as a bound
+      (:func:`~orientflow.fitting.uncertainty.edges.apply_edges`); the objective charges
+      eq. 3.20 linearly, a kink, and its estimator takes it as a bound too.
+    - the law's own penalty P (a spline's smoothness), in both estimators: its Hessian and
+      gradient by forward differences pointing into the box (exact for a quadratic P, as a
+      spline's is), since P = r^2 with ``r = sqrt(P)`` has a rank-one Gauss-Newton Hessian
+      and none at P = 0.  The objective adds P; least squares half of it (its residual
+      vector holds ``sqrt(P)``), times the factor its data terms carry.
+    No solve: the penalties are the law's."""
     p = z.size
-    jacobian = np.zeros((r0.size, p))
-    for j in range(p):
-        e = np.zeros(p)
-        e[j] = step[j]
-        up_z, down_z = np.minimum(z + e, upper), np.maximum(z - e, lower)
-        up, down = fit_objective.penalty_residuals(up_z), fit_objective.penalty_residuals(down_z)
-        h_up, h_down = up_z[j] - z[j], z[j] - down_z[j]
-        forward = (up - r0) / h_up if h_up > 0 else np.zeros_like(r0)
-        backward = (r0 - down) / h_down if h_down > 0 else forward
-        forward = forward if h_up > 0 else backward
-        central = (up - down) / max(h_up + h_down, np.finfo(float).tiny)
-        jacobian[:, j] = np.where((up > 0) & (down > 0) & (h_up > 0) & (h_down > 0), central,
-                                  np.where(up > 0, forward, backward))
-    return r0[keep], jacobian[keep], bool(keep[:-1].any())
+    n_scenes = len(fit_objective.scenes)
+    common = fit_objective._aggregate(np.eye(n_scenes)[0])
+    hessian, gradient = np.zeros((p, p)), np.zeros(p)
+    has_constraint = False
+    r0 = fit_objective.penalty_residuals(z)[:-1]
+    keep = r0 > 0
+    if estimator == "least_squares" and keep.any():
+        jacobian = np.zeros((r0.size, p))
+        for j in range(p):
+            e = np.zeros(p)
+            e[j] = step[j]
+            up_z, down_z = np.minimum(z + e, upper), np.maximum(z - e, lower)
+            up = fit_objective.penalty_residuals(up_z)[:-1]
+            down = fit_objective.penalty_residuals(down_z)[:-1]
+            h_up, h_down = up_z[j] - z[j], z[j] - down_z[j]
+            forward = (up - r0) / h_up if h_up > 0 else (r0 - down) / h_down
+            backward = (r0 - down) / h_down if h_down > 0 else forward
+            central = (up - down) / (h_up + h_down)
+            jacobian[:, j] = np.where((up > 0) & (down > 0) & (h_up > 0) & (h_down > 0),
+                                      central, np.where(up > 0, forward, backward))
+        hessian += common * jacobian[keep].T @ jacobian[keep]
+        gradient += common * jacobian[keep].T @ r0[keep]
+        has_constraint = True
+    own_hessian, own_gradient = _own_penalty_derivatives(fit_objective, z, lower, upper)
+    if own_hessian is not None:
+        factor = 0.5 * common if estimator == "least_squares" else 1.0
+        hessian += factor * own_hessian
+        gradient += factor * own_gradient
+    if not has_constraint and own_hessian is None:
+        return None
+    return hessian, gradient, has_constraint
+
+
+def _own_penalty_derivatives(fit_objective: FitObjective, z: np.ndarray, lower: np.ndarray,
+                             upper: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """Hessian ``(p, p)`` and gradient ``(p,)`` of the law's own penalty at ``z`` by forward
+    differences of 1e-3 of each range, pointing into the box (exact for a quadratic
+    penalty up to rounding); None and zeros when the penalty is 0 around ``z``."""
+    def penalty(x: np.ndarray) -> float:
+        return fit_objective.law.with_vector(fit_objective.full_vector(x)).penalty()
+
+    p = z.size
+    width = upper - lower
+    h = 1e-3 * np.where(np.isfinite(width), width, np.maximum(np.abs(z), 1.0))
+    h = np.where(z + 2 * h <= upper, h, -h)  # the stencil reaches z + 2 h
+    shifted = [z + h[j] * np.eye(p)[j] for j in range(p)]
+    p0 = penalty(z)
+    single = np.array([penalty(x) for x in shifted])
+    double = np.empty((p, p))
+    for i in range(p):
+        for j in range(i, p):
+            double[i, j] = double[j, i] = penalty(shifted[i] + h[j] * np.eye(p)[j])
+    if p0 == 0 and not single.any() and not double.any():
+        return None, np.zeros(p)
+    hessian = (double - single[:, None] - single[None, :] + p0) / np.outer(h, h)
+    # f(z + h e_j) = f + g_j h + H_jj h^2 / 2 for a quadratic: the gradient without its bias.
+    gradient = (single - p0) / h - 0.5 * np.diag(hessian) * h
+    return 0.5 * (hessian + hessian.T), gradient
