@@ -7,18 +7,16 @@
 defaults:
   - override /scene: thesis
   - override /law: linear_zeta
-  - override /optimizer: least_squares
+  - override /optimizer: least_squares_global
   - override /output: minimal
 
 workflow: thesis
 
-# Least squares on the residual vector, stopping by tolerance.  Its search stays inside
-# eq. 3.20 (fit.constraints=feasible below), and a short seeded CMA-ES exploration of that
-# set comes first (explore): from Table 4.1 the nearest minimum is a worse one, psi = 0 for
-# rice (docs/fitting.md, "The thesis preset").  The budget is a cap, not the stop.
-optimizer:
-  budget: 400
-  explore: 60
+# Least squares on the residual vector, stopping by tolerance (the budget, 400, is a cap).
+# Its search stays inside eq. 3.20 (fit.constraints=feasible below), and a short seeded
+# CMA-ES exploration of that set comes first (least_squares_global: explore 60): from
+# Table 4.1 the nearest minimum is a worse one, psi = 0 for rice (docs/fitting.md, "The
+# thesis preset").  optimizer=nelder_mead (or cma) still works with the preset.
 
 # The inlets' out-of-plane fraction f: estimated per scene for the start law, then fitted
 # jointly with the law, one per scene (fit.inlet_fraction=fit; docs/lifts.md).
