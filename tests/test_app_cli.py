@@ -28,12 +28,16 @@ BIN = Path(sys.executable).parent
 RUN_DIR = re.compile(r"^\d{2}-\d{2}-\d{2}\.\d{6}_(?P<scene>[^_]+_\d+mm)_(?P<law>.+)_"
                      r"(?P<scheme>semi_lagrangian|crank_nicolson)$")
 
+# inlet.fraction=keep where the inlet's estimate is not what a test checks (the default run
+# keeps it): the estimate is about a dozen solves per run and half of the multirun's CPU.
 COMMANDS = {
     "default": [],
-    "override": ["law=linear_zeta", "scheme=crank_nicolson", "output=minimal"],
+    "override": ["law=linear_zeta", "scheme=crank_nicolson", "output=minimal",
+                 "inlet.fraction=keep"],
     "multirun": ["-m", "scene=rice_10mm,lentil_10mm", "law=nadler,linear_zeta",
-                 "output=minimal", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"],
-    "plugin": ["law=saturating_zeta", "output=minimal"],
+                 "output=minimal", "inlet.fraction=keep", "hydra/launcher=joblib",
+                 "hydra.launcher.n_jobs=2"],
+    "plugin": ["law=saturating_zeta", "output=minimal", "inlet.fraction=keep"],
     "out_of_bounds": ["law=linear_zeta", "law.lam_a=99", "output=minimal"],
     "unknown_law": ["law=no_such_law"],
     "unreadable_scene": ["scene=file", "scene.names=[broken.h5]", "output=minimal"],
@@ -108,7 +112,8 @@ def test_override_run_lands_in_its_own_directory(workspace):
     result, (path,) = done["override"]
     assert result.returncode == 0, result.stderr
     # Named by what differs: the choices, then the other overrides in short form.
-    assert path.parent.name.endswith("_rice_10mm_linear_zeta_crank_nicolson_output=minimal")
+    assert path.parent.name.endswith(
+        "_rice_10mm_linear_zeta_crank_nicolson_output=minimal+fraction=keep")
     assert path.parent != done["default"][1][0].parent
 
 
@@ -119,9 +124,11 @@ def test_multirun_puts_four_jobs_in_one_sweep_directory(workspace):
     assert "Joblib" in result.stdout + result.stderr
     assert len({p.parent.parent for p in paths}) == 1
     assert paths[0].parent.parent.name.endswith(
-        "_multirun_scene=rice_10mm,lentil_10mm+law=nadler,linear_zeta+output=minimal")
+        "_multirun_scene=rice_10mm,lentil_10mm+law=nadler,linear_zeta+output=minimal"
+        "+fraction=keep")
     assert sorted(p.parent.name for p in paths) == [
-        f"{k}_{scene}_{law}_semi_lagrangian_output=minimal" for k, (scene, law) in enumerate(
+        f"{k}_{scene}_{law}_semi_lagrangian_output=minimal+fraction=keep"
+        for k, (scene, law) in enumerate(
             [("rice_10mm", "nadler"), ("rice_10mm", "linear_zeta"),
              ("lentil_10mm", "nadler"), ("lentil_10mm", "linear_zeta")])]
     assert all(_status(p)[0] == "completed" for p in paths)

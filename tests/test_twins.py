@@ -75,8 +75,12 @@ def test_noisy_joint_fit_on_the_packaged_scenes_recovers_the_truth_within_band(o
                                                "lentil_15mm")]
     start = SceneTruth(lam_0=2.2, psi_0=0.13)
     prepared = prepare_inlets(scenes, start, options, "fit")
+    # uncertainty=False: nothing here asserts the local uncertainty (tests/test_uncertainty.py
+    # does), and over the two law parameters and four inlet fractions it cost about as many
+    # solves as the fit (it runs after the fit, so the fit and its result are unchanged).
     result = fit(prepared, start, NelderMead(budget=40), free=["lam_0", "psi_0"],
-                 objective="e_a", solve_options=options, progress_interval_s=None)
+                 objective="e_a", solve_options=options, progress_interval_s=None,
+                 uncertainty=False)
     law = result.best_law
     zetas = np.linspace(0.3, 0.8, 6)
     for r_g in (RICE_R_G, LENTIL_R_G):
