@@ -109,9 +109,11 @@ def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
 
     results = []
     for name in ("nelder_mead", "cma"):
+        # inlet.fraction=keep: the inlet's estimate (a dozen solves before and after a fit)
+        # is not what is checked, here and below.
         cfg, choices = compose_config([f"optimizer={name}", "optimizer.budget=3",
                                        "law=linear_zeta", "scene=rice_10mm", "output=minimal",
-                                       "fit.uncertainty=false"])
+                                       "fit.uncertainty=false", "inlet.fraction=keep"])
         results.append(run(cfg, tmp_path / name, choices))
         label, history = read_fit_history(results[-1])
         assert label == f"{name} ({name})"
@@ -124,7 +126,7 @@ def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
     assert not (tmp_path / "nelder_mead" / "convergence.png").exists()
     cfg, choices = compose_config(["optimizer=nelder_mead", "optimizer.budget=2",
                                    "law=linear_zeta", "scene=rice_10mm", "output=standard",
-                                   "fit.uncertainty=false"])
+                                   "fit.uncertainty=false", "inlet.fraction=keep"])
     run(cfg, tmp_path / "with_plots", choices)
     assert (tmp_path / "with_plots" / "convergence.png").stat().st_size > 5000
     figure = tmp_path / "convergence.png"

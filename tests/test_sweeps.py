@@ -1,6 +1,12 @@
 """Sweeps through the real command line: run names, compare rows and figure labels say what
 differs; swept optimizers take common overrides; docs/running.md's cluster section runs (the
-submitit launcher's local flavour) and its SLURM command composes."""
+submitit launcher's local flavour) and its SLURM command composes.
+
+The command's ``main`` runs in this process (tests/inprocess.py) where its arguments, exit
+status and output are the claim: Hydra's basic launcher runs a sweep's jobs in the calling
+process anyway.  The submitit sweep stays a process (its launcher starts a process per job),
+as does tab completion (bash calls the console script).  ``inlet.fraction=keep`` where the
+inlet's estimate (about a dozen solves a run) is not what is checked."""
 
 from __future__ import annotations
 
@@ -11,6 +17,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import inprocess
 import pytest
 
 from orientflow import compare, report
@@ -27,20 +34,29 @@ def _orientflow(args: list[str], cwd: Path, timeout: float = 240) -> subprocess.
     return done
 
 
+def _orientflow_here(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    done = inprocess.orientflow(args, cwd, env={**os.environ, "HYDRA_FULL_ERROR": "1"})
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done
+
+
 @pytest.fixture(scope="module")
 def lam_a_sweep(tmp_path_factory):
     """``-m law=linear_zeta law.lam_a=0.1,0.5,1.0`` run in a fresh directory."""
     cwd = tmp_path_factory.mktemp("sweep")
-    _orientflow(["-m", "law=linear_zeta", "law.lam_a=0.1,0.5,1.0", "output=minimal"], cwd)
+    _orientflow_here(["-m", "law=linear_zeta", "law.lam_a=0.1,0.5,1.0", "output=minimal",
+                      "inlet.fraction=keep"], cwd)
     return cwd
 
 
 @pytest.mark.slow
 def test_a_three_value_sweep_names_each_value_in_dirs_rows_and_labels(lam_a_sweep, tmp_path):
     (sweep,) = (lam_a_sweep / "outputs").glob("*/*")
-    assert sweep.name.endswith("_multirun_law=linear_zeta+lam_a=0.1,0.5,1.0+output=minimal")
+    assert sweep.name.endswith(
+        "_multirun_law=linear_zeta+lam_a=0.1,0.5,1.0+output=minimal+fraction=keep")
     jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
     assert jobs == [f"{n}_rice_10mm_linear_zeta_semi_lagrangian_lam_a={v}+output=minimal"
+                    "+fraction=keep"
                     for n, v in enumerate(["0.1", "0.5", "1.0"])]
 
     rows = compare.sort_rows(compare.collect([lam_a_sweep]), "law.lam_a")
@@ -83,7 +99,7 @@ def test_compare_command_line_draws_a_sweep_and_writes_the_report(lam_a_sweep, t
 
 @pytest.mark.slow
 def test_swept_optimizers_take_the_common_keys(tmp_path):
-    _orientflow(["-m", "optimizer=nelder_mead,cma", "optimizer.budget=4", "law=linear_zeta",
+    _orientflow_here(["-m", "optimizer=nelder_mead,cma", "optimizer.budget=4", "law=linear_zeta",
                  "fit.free=[lam_a,lam_b]", "output=minimal", "inlet.fraction=keep",
                  "fit.uncertainty=false"], tmp_path)  # the keys are the claim, not the fit
     rows = compare.sort_rows(compare.collect([tmp_path]), "optimizer")
@@ -113,7 +129,7 @@ def test_readme_cluster_section_runs_with_submitit_local(tmp_path):
     slurm = [c for c in commands if "submitit_slurm" in c]
     assert len(local) == 1 and len(slurm) == 1, commands
     args = shlex.split(local[0])[1:]
-    _orientflow([*args, "output=minimal"], tmp_path)
+    _orientflow([*args, "output=minimal", "inlet.fraction=keep"], tmp_path)
     (sweep,) = (tmp_path / "outputs").glob("*/*_multirun*")
     assert (sweep / ".submitit").is_dir()
     rows = compare.collect([sweep])
@@ -121,7 +137,7 @@ def test_readme_cluster_section_runs_with_submitit_local(tmp_path):
     # SLURM is not here: check that the command's launcher keys exist (compose, no submit).
     slurm_args = [a.replace("<partition>", "debug") for a in shlex.split(slurm[0])[1:]
                   if a != "-m" and not re.fullmatch(r"[\w.]+=[^=]*,[^=]*", a)]
-    done = _orientflow([*slurm_args, "--cfg", "hydra"], tmp_path)
+    done = _orientflow_here([*slurm_args, "--cfg", "hydra"], tmp_path)
     assert "partition: debug" in done.stdout and "timeout_min: 30" in done.stdout
 
 

@@ -251,7 +251,10 @@ def test_app_fit_records_uncertainty_checks_and_compare_models(tmp_path, capsys)
     cfg, choices = compose_config([
         "law=linear_zeta", "optimizer=nelder_mead", "optimizer.budget=6",
         "fit.free=[psi_a,psi_b,psi_c]", "checks.profile=[psi_a]", "checks.profile_points=2",
-        "checks.bootstrap=2", "checks.bootstrap_standard_errors=false"])
+        "checks.bootstrap=2", "checks.bootstrap_standard_errors=false",
+        # The file's inlet as the start (the fit still fits its fraction, the fourth
+        # parameter below): the estimate before the fit is not what is checked here.
+        "inlet.fraction=keep"])
     path = run(cfg, tmp_path / "run", choices)
     summary = artifacts.read_summary(path)
     local = summary["fit"]["uncertainty"]
