@@ -78,10 +78,12 @@ def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
 
     # One round of the preset's two (inlet.rounds), so the first evaluation is the start,
     # and the files' inlets (inlet.fraction=keep) to keep the test fast; the estimate of
-    # the inlets' f is tested in tests/test_lifts.py and tests/test_twins.py.
+    # the inlets' f is tested in tests/test_lifts.py and tests/test_twins.py.  No local
+    # uncertainty (five parameters on four scenes, more solves than the three evaluations):
+    # its tables are tests/test_uncertainty.py's, and none is asserted here.
     cfg, choices = compose_config(["+experiment=thesis", "optimizer.budget=3",
                                    "fit.num_workers=1", "inlet.rounds=1",
-                                   "inlet.fraction=keep"])
+                                   "inlet.fraction=keep", "fit.uncertainty=false"])
     assert cfg.workflow == "thesis" and cfg.inlet.rounds == 1 and list(cfg.scene.names) == [
         "rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm"]
     path = run(cfg, tmp_path, choices)
