@@ -78,10 +78,12 @@ def test_thesis_preset_runs_and_writes_its_tables(tmp_path):
 
     # One round of the preset's two (inlet.rounds), so the first evaluation is the start,
     # and the files' inlets (inlet.fraction=keep) to keep the test fast; the estimate of
-    # the inlets' f is tested in tests/test_lifts.py and tests/test_twins.py.
+    # the inlets' f is tested in tests/test_lifts.py and tests/test_twins.py.  No local
+    # uncertainty (five parameters on four scenes, more solves than the three evaluations):
+    # its tables are tests/test_uncertainty.py's, and none is asserted here.
     cfg, choices = compose_config(["+experiment=thesis", "optimizer.budget=3",
                                    "fit.num_workers=1", "inlet.rounds=1",
-                                   "inlet.fraction=keep"])
+                                   "inlet.fraction=keep", "fit.uncertainty=false"])
     assert cfg.workflow == "thesis" and cfg.inlet.rounds == 1 and list(cfg.scene.names) == [
         "rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm"]
     path = run(cfg, tmp_path, choices)
@@ -113,9 +115,11 @@ def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
 
     results = []
     for name in ("nelder_mead", "cma"):
+        # inlet.fraction=keep: the inlet's estimate (a dozen solves before and after a fit)
+        # is not what is checked, here and below.
         cfg, choices = compose_config([f"optimizer={name}", "optimizer.budget=3",
                                        "law=linear_zeta", "scene=rice_10mm", "output=minimal",
-                                       "fit.uncertainty=false"])
+                                       "fit.uncertainty=false", "inlet.fraction=keep"])
         results.append(run(cfg, tmp_path / name, choices))
         label, history = read_fit_history(results[-1])
         assert label == f"{name} ({name})"
@@ -128,7 +132,7 @@ def test_fits_through_the_app_and_their_convergence_plot(tmp_path):
     assert not (tmp_path / "nelder_mead" / "convergence.png").exists()
     cfg, choices = compose_config(["optimizer=nelder_mead", "optimizer.budget=2",
                                    "law=linear_zeta", "scene=rice_10mm", "output=standard",
-                                   "fit.uncertainty=false"])
+                                   "fit.uncertainty=false", "inlet.fraction=keep"])
     run(cfg, tmp_path / "with_plots", choices)
     assert (tmp_path / "with_plots" / "convergence.png").stat().st_size > 5000
     figure = tmp_path / "convergence.png"
