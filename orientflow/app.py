@@ -37,7 +37,7 @@ from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
-from orientflow import artifacts, figures, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
+from orientflow import artifacts, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord
 from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reason
 from orientflow.experiment import config as schema
@@ -50,7 +50,7 @@ from orientflow.experiment.run import (
     UncertaintyReport,
     run_workflow,
 )
-from orientflow.uncertainty_report import uncertainty_markdown
+from orientflow.figures import scenes as scene_figures
 
 log = logging.getLogger("orientflow")
 
@@ -216,7 +216,7 @@ def validate(cfg: DictConfig) -> schema.RunConfig:
         ConfigError: naming the key.
     """
     checked = schema.validate(cfg)
-    figures.check_plot_names(checked.output.plots)
+    scene_figures.check_plot_names(checked.output.plots)
     return checked
 
 
@@ -225,6 +225,10 @@ def _add_uncertainty_report(files: dict[str, str], report: UncertaintyReport,
     """Put the fit's ``uncertainty.md`` into ``files``; a failure to format it costs the run
     that file only (a warning, with its traceback in the log), as the checks it reports on
     (:func:`orientflow.experiment.run.run_checks`)."""
+    # Imported here, as the fit figures below: they bring the fitting layer's uncertainty
+    # modules, which a run without a fit need not load (docs/speed.md).
+    from orientflow.uncertainty_report import uncertainty_markdown
+
     try:
         files["uncertainty.md"] = uncertainty_markdown(report)
     except Exception as error:  # the fit and the scenes are kept whatever the report does
@@ -236,9 +240,11 @@ def _add_uncertainty_report(files: dict[str, str], report: UncertaintyReport,
 def _draw_run_figure(figure: RunFigure, output_dir: Path, dpi: int,
                      context: RunContext) -> None:
     """Draw a workflow's run-level figure; a failure is a warning, never the run's end."""
+    from orientflow.figures.fits import draw_run_figure
+
     path = output_dir / figure.file_name
     try:
-        figures.draw_run_figure(figure, path, dpi)
+        draw_run_figure(figure, path, dpi)
     except Exception as error:  # a figure never costs the run its result; the log keeps why
         _figure_failed(path, error, context)
 
@@ -268,7 +274,7 @@ def _write_plots(records: list[SceneRecord], plots: list[str], output_dir: Path,
             # A scene's name comes from its file: never a path, only a sanitised stem.
             path = output_dir / f"{artifacts.safe_stem(record.scene.name)}_{kind}.png"
             try:
-                if figures.PLOTS[kind](record.scene, record.solution, record.scores, path,
+                if scene_figures.PLOTS[kind](record.scene, record.solution, record.scores, path,
                                        dpi=dpi):
                     written.append(path.name)
             except Exception as error:  # a figure never costs the run its result

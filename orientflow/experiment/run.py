@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from omegaconf import DictConfig
@@ -26,17 +26,6 @@ from omegaconf import DictConfig
 from orientflow.errors import ConfigError, FitInterrupted, reason
 from orientflow.experiment.build import build_optimizer, fit_options
 from orientflow.experiment.config import RunConfig
-from orientflow.fitting.driver import fit
-from orientflow.fitting.executors import make_executor
-from orientflow.fitting.homogeneous_start import HomogeneousStart
-from orientflow.fitting.results import FitResult
-from orientflow.fitting.uncertainty import (
-    Bootstrap,
-    LocalUncertainty,
-    Profile,
-    parametric_bootstrap,
-    profile,
-)
 from orientflow.gradients import DEFAULT_GRADIENT
 from orientflow.laws.base import Law, eq320_excess
 from orientflow.laws.inputs import FlowRow
@@ -44,6 +33,14 @@ from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import solve
 from orientflow.scores import Scores, score
 from orientflow.solution import Solution
+
+if TYPE_CHECKING:
+    # The fitting layer is imported where a fit runs (fit_law, check_fit): with its
+    # optimizers it brings scipy.optimize, about 0.2 s of CPU that a run without a fit need
+    # not pay (docs/speed.md).
+    from orientflow.fitting.homogeneous_start import HomogeneousStart
+    from orientflow.fitting.results import FitResult
+    from orientflow.fitting.uncertainty import Bootstrap, LocalUncertainty, Profile
 
 log = logging.getLogger("orientflow")
 
@@ -300,6 +297,8 @@ def fit_law(cfg: DictConfig, scenes: list[Scene], law: Law,
     if not law.parameters:
         raise ConfigError(f"law {law.name} has no free parameters to fit; choose another law "
                           "or optimizer=none")
+    from orientflow.fitting.driver import fit
+
     optimizer = build_optimizer(cfg.optimizer)
     log.info("fitting %s to %s with %s", law.name, [s.name for s in scenes],
              type(optimizer).__name__)
@@ -340,6 +339,9 @@ def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
     Raises:
         ConfigError: ``checks.profile`` names a parameter the fit did not free.
     """
+    from orientflow.fitting.executors import make_executor
+    from orientflow.fitting.uncertainty import parametric_bootstrap, profile
+
     u = fit_result.uncertainty
     if u is not None:
         log.info("%s", u.summary())

@@ -13,25 +13,30 @@ This package re-exports the public names for users and the app; modules of orien
 import the submodule.
 """
 
-from orientflow.figures.fits import (
-    OBJECTIVE_NAMES,
-    draw_run_figure,
-    objective_label,
-    plot_bootstrap_pairs,
-    plot_convergence,
-    plot_convergence_files,
-    plot_homogeneous_start,
-    plot_profiles,
-)
-from orientflow.figures.runs import (
-    SweepPlot,
-    comparison_figure,
-    distinct_colours,
-    plot_comparison,
-    plot_sweep,
-    sweep_figure,
-    sweep_file_name,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from orientflow.figures.fits import (
+        OBJECTIVE_NAMES,
+        draw_run_figure,
+        objective_label,
+        plot_bootstrap_pairs,
+        plot_convergence,
+        plot_convergence_files,
+        plot_homogeneous_start,
+        plot_profiles,
+    )
+    from orientflow.figures.runs import (
+        SweepPlot,
+        comparison_figure,
+        distinct_colours,
+        plot_comparison,
+        plot_sweep,
+        sweep_figure,
+        sweep_file_name,
+    )
+
 from orientflow.figures.scenes import (
     PLOTS,
     check_plot_names,
@@ -53,3 +58,20 @@ __all__ = ["LINE_COLOURS", "OBJECTIVE_NAMES", "OKABE_ITO", "PLOTS", "SweepPlot",
            "plot_convergence", "plot_convergence_files", "plot_errors", "plot_glyphs",
            "plot_homogeneous_start", "plot_ordering", "plot_profiles", "plot_sweep",
            "pyplot", "sweep_figure", "sweep_file_name"]
+
+# The fit and many-run figures load on first use: they import the fitting layer's
+# uncertainty modules and the run table, which a run without a fit (or a scene map) need
+# not pay (docs/speed.md).
+_ON_FIRST_USE = {**dict.fromkeys(("OBJECTIVE_NAMES", "draw_run_figure", "objective_label",
+                                  "plot_bootstrap_pairs", "plot_convergence",
+                                  "plot_convergence_files", "plot_homogeneous_start",
+                                  "plot_profiles"), "orientflow.figures.fits"),
+                 **dict.fromkeys(("SweepPlot", "comparison_figure", "distinct_colours",
+                                  "plot_comparison", "plot_sweep", "sweep_figure",
+                                  "sweep_file_name"), "orientflow.figures.runs")}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _ON_FIRST_USE:
+        return getattr(importlib.import_module(_ON_FIRST_USE[name]), name)
+    raise AttributeError(f"module 'orientflow.figures' has no attribute {name!r}")

@@ -16,7 +16,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline, PchipInterpolator
 
 from orientflow.errors import ConfigError
 from orientflow.laws.base import Law, Parameter
@@ -56,6 +55,10 @@ class Spline(Law):
         if not (np.isfinite(smoothness) and smoothness >= 0):
             raise ConfigError(f"law Spline: smoothness must be a number >= 0, got "
                               f"{smoothness!r}")
+        # Imported here: scipy.interpolate pulls in scipy.optimize and more, about 0.25 s of
+        # CPU that a run with another law need not pay (docs/speed.md).
+        from scipy.interpolate import CubicSpline, PchipInterpolator
+
         self.smoothness, self.shape = float(smoothness), shape
         knots = np.asarray(KNOTS)
         self.lam_knots = np.array([self.values[f"lam{k}"] for k in range(len(KNOTS))])

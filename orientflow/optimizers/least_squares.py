@@ -8,7 +8,6 @@ import logging
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from orientflow.errors import ConfigError
 from orientflow.optimizers.base import Box, Evaluations, Optimizer, StopOptimization
@@ -152,6 +151,10 @@ class LeastSquares(Optimizer):
                upper: np.ndarray, box: Box) -> None:
         """One trust-region fit from ``start``; appends its record to the report (also when
         the budget or time limit stops it, then re-raising)."""
+        # Imported here: scipy.optimize costs about 0.2 s of CPU, which a run that does not
+        # fit need not pay (docs/speed.md).
+        from scipy.optimize import least_squares
+
         last: dict[str, np.ndarray] = {}
         counts = {"fun": 0, "jac": 0}
         first = len(evaluations.values)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize
 
 from orientflow.errors import ConfigError
 from orientflow.optimizers.base import Box, Evaluations, Optimizer
@@ -39,6 +38,10 @@ class NelderMead(Optimizer):
                 "adaptive": self.adaptive}
 
     def _run(self, evaluations: Evaluations, x0, lower, upper) -> str:
+        # Imported here: scipy.optimize costs about 0.2 s of CPU, which a run that does not
+        # fit need not pay (docs/speed.md).
+        from scipy.optimize import minimize
+
         box = Box(x0, lower, upper)
         z_lower, z_upper = box.z_bounds
         n = x0.size
