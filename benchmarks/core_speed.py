@@ -82,12 +82,73 @@ def compile_cost() -> dict[str, float]:
     return result
 
 
+LOAD_SCRIPT = """
+import os, sys, time
+start = time.process_time()
+import orientflow as of
+from orientflow.schemes import kernels
+scene = of.kinematic_hopper()
+law = getattr(of, sys.argv[1])()
+imported = time.process_time()
+for _ in range(int(sys.argv[3])):
+    of.solve(scene, law, on_failure="mask", compiled=sys.argv[2] == "compiled")
+print(imported - start, time.process_time() - imported, "numba" in sys.modules)
+"""
+
+
+def load_cost(rounds: int) -> list[str]:
+    """What a single solve would pay for the kernels: fresh processes (the numba cache warm),
+    alternating, each importing orientflow and then solving the thesis grid 1 or 11 times on
+    the numpy path or compiled; medians of the solve phase's CPU seconds.  The one-solve
+    difference is the load (numba's import and the kernels of one scheme) net of the march
+    it saves; the slopes give the saving per solve, so their ratio is the break-even."""
+    # Compile (or check) the kernels first, so the timed processes only load them.
+    subprocess.run([sys.executable, "-c", LOAD_SCRIPT, "Nadler", "compiled", "1"], check=True,
+                   capture_output=True)
+    lines = []
+    for law in ("Nadler", "LinearZeta"):
+        cases = [(path, n) for path in ("numpy", "compiled") for n in (1, 11)]
+        seconds: dict[tuple[str, int], list[float]] = {case: [] for case in cases}
+        for _ in range(rounds):
+            for path, n in cases:
+                done = subprocess.run([sys.executable, "-c", LOAD_SCRIPT, law, path, str(n)],
+                                      check=True, capture_output=True, text=True)
+                seconds[(path, n)].append(float(done.stdout.split()[1]))
+        median = {case: float(np.median(values)) for case, values in seconds.items()}
+        numpy_slope = (median[("numpy", 11)] - median[("numpy", 1)]) / 10
+        compiled_slope = (median[("compiled", 11)] - median[("compiled", 1)]) / 10
+        load = median[("compiled", 1)] - compiled_slope  # the first compiled solve's extra
+        saving = numpy_slope - compiled_slope
+        lines.append(
+            f"- {law}: one solve {1e3 * median[('numpy', 1)]:.0f} ms numpy, "
+            f"{1e3 * median[('compiled', 1)]:.0f} ms compiled (numba import and kernel load "
+            f"included); per further solve {1e3 * numpy_slope:.1f} ms numpy, "
+            f"{1e3 * compiled_slope:.1f} ms compiled; load {load:.2f} s, repaid after "
+            f"{load / saving:.1f} thesis-grid solves ({load / saving * scene_work():.0f} "
+            f"node-steps); {rounds} alternating processes per case, CPU medians")
+    return lines
+
+
+def scene_work() -> int:
+    """Node-steps of one solve of ``kinematic_hopper()`` (nodes per row x steps)."""
+    ny, nx = of.kinematic_hopper().shape
+    return nx * (ny - 1)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=30, help="timed solves per variant")
     parser.add_argument("--fsolve-repeats", type=int, default=3, help="timed fsolve solves")
+    parser.add_argument("--load", type=int, metavar="ROUNDS",
+                        help="only measure the kernel-load cost of single solves, in ROUNDS "
+                             "alternating fresh processes per case")
     quick_argument(parser)
     args = parser.parse_args()
+    if args.load:
+        print(f"Command: `.venv/bin/python benchmarks/core_speed.py --load {args.load}`  ")
+        print(f"Machine: {machine()}  \nDate: {stamp()}\n")
+        print("\n".join(load_cost(args.load)))
+        return
     if args.quick:
         args.repeats, args.fsolve_repeats = 2, 1
     scene = (of.kinematic_hopper(nx=20, ny=25, spacing=6.9) if args.quick

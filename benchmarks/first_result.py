@@ -3,10 +3,13 @@
     .venv/bin/python benchmarks/first_result.py [--repeats 5] [--baseline /work/wt/speed-base]
     .venv/bin/python benchmarks/first_result.py --quick     # smoke: one minimal run
 
-Runs ``orientflow output=minimal`` (solve and score, scalars only) and ``orientflow`` (the
-default run: also the maps and the angle figure) in fresh processes, round-robin, and reports
-the medians of wall time and of CPU time (``RUSAGE_CHILDREN``: interpreter start, imports,
-solve, scoring, figure, writing).  ``--baseline`` adds the same runs of an older checkout
+Runs ``orientflow output=minimal`` (solve and score, scalars only), the same with
+``inlet.fraction=keep`` (without the inlet-fraction estimate) and ``orientflow`` (the default
+run: also the maps and the angle figure) in fresh processes, round-robin with the yardstick
+(a process that only imports hydra, omegaconf, numpy and h5py), and reports the medians of
+wall time and of CPU time (``RUSAGE_CHILDREN``: interpreter start, imports, solve, scoring,
+figure, writing) and each run's CPU median over the yardstick's.  Pin it to one core
+(``taskset -c 0``): the children inherit it.  ``--baseline`` adds the same runs of an older checkout
 (its package first on ``PYTHONPATH``, this venv's interpreter, and its ``orientflow/conf``
 linked to its ``conf/``, as for ``preset_speed.py``).  Also lists which heavy
 packages a minimal run imports.
@@ -25,9 +28,14 @@ from pathlib import Path
 from _common import OUT, header, markdown_table, quick_argument, run_child
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNS = {"orientflow output=minimal": ["output=minimal"], "orientflow (default run)": []}
+RUNS = {"orientflow output=minimal": ["output=minimal"],
+        "orientflow output=minimal inlet.fraction=keep": ["output=minimal",
+                                                          "inlet.fraction=keep"],
+        "orientflow (default run)": []}
+YARDSTICK = "import hydra, omegaconf, numpy, h5py"
 HEAVY = ("matplotlib.pyplot", "nevergrad", "numba", "scipy.sparse", "scipy.linalg",
-         "scipy.optimize", "h5py", "hydra")
+         "scipy.ndimage", "scipy.special", "scipy.interpolate", "scipy.optimize", "h5py",
+         "hydra")
 
 
 def run(checkout: Path, overrides: list[str], out: Path) -> tuple[float, float]:
@@ -35,6 +43,12 @@ def run(checkout: Path, overrides: list[str], out: Path) -> tuple[float, float]:
     command = [sys.executable, "-m", "orientflow", *overrides, f"hydra.run.dir={out}"]
     wall, cpu, _ = run_child(command, cwd=out.parent, check=True, capture_output=True,
                              env={**os.environ, "PYTHONPATH": str(checkout)})
+    return wall, cpu
+
+
+def yardstick(out: Path) -> tuple[float, float]:
+    """``(wall s, CPU s)`` of a process that imports only what any run of the app needs."""
+    wall, cpu, _ = run_child([sys.executable, "-c", YARDSTICK], cwd=out, check=True)
     return wall, cpu
 
 
@@ -70,18 +84,22 @@ def main() -> None:
     runs = dict(list(RUNS.items())[:1]) if args.quick else RUNS
     timings: dict[tuple[str, str], list[tuple[float, float]]] = {}
     for round_ in range(repeats):
+        timings.setdefault(("yardstick", YARDSTICK), []).append(yardstick(out))
         for code, checkout in checkouts.items():
             for label, overrides in runs.items():
                 directory = out / f"{code.replace(' ', '_')}_{len(overrides)}_{round_}"
                 timings.setdefault((code, label), []).append(run(checkout, overrides,
                                                                  directory))
+    reference = statistics.median(c for _, c in timings[("yardstick", YARDSTICK)])
     rows = [[code, label, f"{statistics.median(w for w, _ in values):.2f}",
-             f"{statistics.median(c for _, c in values):.2f}", len(values)]
+             f"{statistics.median(c for _, c in values):.2f}",
+             f"{statistics.median(c for _, c in values) / reference:.2f}", len(values)]
             for (code, label), values in timings.items()]
     heavy = imported_by_minimal_run(out / "imports")
     command = f".venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}"
     print("\n".join(header(command)))
-    print(markdown_table(["code", "run", "wall median s", "CPU median s", "runs"], rows))
+    print(markdown_table(["code", "run", "wall median s", "CPU median s",
+                          "CPU / yardstick", "runs"], rows))
     print(f"\nHeavy packages a minimal run imports: {', '.join(heavy) or 'none'} "
           f"(of {', '.join(HEAVY)}).")
 

@@ -35,7 +35,8 @@ SLOW = {"adversarial.py", "axisymmetric.py", "core_speed.py", "first_result.py",
         "fit_uncertainty.py", "fuzz_inputs.py", "imaging_end_to_end.py", "imaging_synthetic.py",
         "fingerprint.py", "law_curves.py", "law_speed.py", "closures.py",
         "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
-        "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py", "work_precision.py"}
+        "regression.py", "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py",
+        "work_precision.py"}
 
 
 def test_slow_list_names_only_benchmarks():
