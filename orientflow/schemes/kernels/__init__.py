@@ -46,10 +46,11 @@ CACHE_VARIABLE = "NUMBA_CACHE_DIR"
 MODE_VARIABLE = "ORIENTFLOW_NUMBA"
 MODES = ("auto", "always", "never")
 # In "auto" mode a march uses the kernels when it has at least this many node-steps (nodes
-# per row x steps x problems): loading numba and the cached kernels costs about 0.5 s of CPU
-# once per process, which a march repays at about 2.6 us per node-step (measured on the
-# semi-Lagrangian scheme, docs/benchmarks.md), i.e. from about 20 thesis-grid solves on.
-AUTO_MIN_WORK = 200_000
+# per row x steps x problems): importing numba and loading the cached kernels costs 0.8-0.9 s
+# of CPU once per process, which the default scheme's compiled march repays after about 70 000
+# node-steps with Nadler's law (about 8 thesis-grid solves) and 30 000 with linear-zeta
+# (`benchmarks/core_speed.py --load 3`, docs/speed.md): a single solve stays on numpy.
+AUTO_MIN_WORK = 70_000
 
 _numba = None
 _checked = False
