@@ -74,6 +74,10 @@ class LeastSquares(Optimizer):
                  refine: int = 1, distinct: float = 0.02, explore: int = 0,
                  **options: Any) -> None:
         super().__init__(**options)
+        # scipy.optimize is imported by the constructor, not with the module: it costs about
+        # 0.2 s of CPU, which a run that does not fit need not pay (docs/speed.md), and an
+        # import inside the search would count against its time limit.
+        import scipy.optimize  # noqa: F401
         if int(explore) < 0:
             raise ConfigError(f"least_squares explore must be >= 0 evaluations, got {explore!r}")
         self.explore = int(explore)
@@ -151,8 +155,7 @@ class LeastSquares(Optimizer):
                upper: np.ndarray, box: Box) -> None:
         """One trust-region fit from ``start``; appends its record to the report (also when
         the budget or time limit stops it, then re-raising)."""
-        # Imported here: scipy.optimize costs about 0.2 s of CPU, which a run that does not
-        # fit need not pay (docs/speed.md).
+        # (imported by __init__, so the time limit does not pay for it)
         from scipy.optimize import least_squares
 
         last: dict[str, np.ndarray] = {}

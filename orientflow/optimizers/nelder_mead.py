@@ -28,6 +28,10 @@ class NelderMead(Optimizer):
 
     def __init__(self, initial_step: float = 0.05, adaptive: bool = False, **options) -> None:
         super().__init__(**options)
+        # scipy.optimize is imported by the constructor, not with the module: it costs about
+        # 0.2 s of CPU, which a run that does not fit need not pay (docs/speed.md), and an
+        # import inside the search would count against its time limit.
+        import scipy.optimize  # noqa: F401
         if not 0 < float(initial_step) <= 1:
             raise ConfigError(f"nelder_mead initial_step must be in (0, 1] (a fraction of each "
                              f"parameter's range), got {initial_step!r}")
@@ -38,8 +42,7 @@ class NelderMead(Optimizer):
                 "adaptive": self.adaptive}
 
     def _run(self, evaluations: Evaluations, x0, lower, upper) -> str:
-        # Imported here: scipy.optimize costs about 0.2 s of CPU, which a run that does not
-        # fit need not pay (docs/speed.md).
+        # (imported by __init__, so the time limit does not pay for it)
         from scipy.optimize import minimize
 
         box = Box(x0, lower, upper)
