@@ -48,7 +48,8 @@ SLOW = {"adversarial.py", "axisymmetric.py", "core_speed.py", "first_result.py",
         "fit_uncertainty.py", "fuzz_inputs.py", "imaging_end_to_end.py", "imaging_synthetic.py",
         "fingerprint.py", "law_curves.py", "law_speed.py", "closures.py",
         "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
-        "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py", "work_precision.py"}
+        "regression.py", "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py",
+        "work_precision.py"}
 # Scripts run as a process of their own, and why: pinning to one core (``_common.one_core``)
 # would pin the test worker's thread too, a signal handler or an environment variable set
 # at module level would outlive the run, and worker pools are forked from the whole worker.
