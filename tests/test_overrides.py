@@ -89,6 +89,11 @@ def test_a_key_of_the_chosen_option_passes_the_hint_check():
     check_override_keys(["-m", "law=linear_zeta,flow_type", "law.lam_a=0.1,0.5"])
     with pytest.raises(ConfigError, match="law=nadler has no key 'lam_a'"):
         check_override_keys(["-m", "law=linear_zeta,nadler", "law.lam_a=0.1,0.5"])
+    # least_squares_global takes least_squares' keys through its defaults list.
+    check_override_keys(["+experiment=thesis", "optimizer.budget=5"])
+    check_override_keys(["optimizer=least_squares_global", "optimizer.explore=4"])
+    with pytest.raises(ConfigError, match="has no key 'budgt'; its keys are budget"):
+        check_override_keys(["optimizer=least_squares_global", "optimizer.budgt=5"])
 
 
 def test_run_directories_that_are_not_a_runs_own_are_refused(tmp_path):

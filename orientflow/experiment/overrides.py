@@ -96,16 +96,28 @@ def _check_group_key(overrides: list[str] | tuple[str, ...], group: str, key: st
     which keys it has and which options have ``key``.  An option from outside the package
     (a plugin's) is left to Hydra."""
     for choice in _group_choices(overrides, group):
-        options = _conf_yaml(f"{group}/{choice}.yaml")
+        options = _option_keys(group, choice)
         if not options or key in options:
             continue
-        keys = [k for k in options if not str(k).startswith("_") and k != "name"]
+        keys = [k for k in options if not str(k).startswith("_") and k not in ("name", "defaults")]
         having = sorted(Path(entry.name).stem for entry in
                         resources.files("orientflow.conf").joinpath(group).iterdir()
                         if entry.name.endswith(".yaml")
-                        and key in _conf_yaml(f"{group}/{entry.name}"))
+                        and key in _option_keys(group, Path(entry.name).stem))
         raise ConfigError(
             f"{group}={choice} has no key {key!r}; "
             + (f"its keys are {', '.join(map(str, keys))}" if keys else "it takes no keys")
             + (f"; {key} is a key of {', '.join(f'{group}={h}' for h in having)}"
                if having else ""))
+
+
+def _option_keys(group: str, choice: str) -> dict[str, Any]:
+    """The keys of option ``choice`` of ``group`` with those it takes from other options of
+    the same group through its defaults list (``least_squares_global`` extends
+    ``least_squares``)."""
+    options = _conf_yaml(f"{group}/{choice}.yaml")
+    merged: dict[str, Any] = {}
+    for entry in options.get("defaults", []) or []:
+        if isinstance(entry, str) and entry != "_self_" and entry != choice:
+            merged.update(_option_keys(group, entry))
+    return {**merged, **options}
