@@ -397,10 +397,13 @@ def fit_options(config: schema.RunConfig) -> dict[str, Any]:
 
 
 def prepare_from_config(config: schema.RunConfig, scenes: list[Scene], law: Law,
-                        solve_options: dict[str, Any]) -> list[Scene]:
+                        solve_options: list[dict[str, Any]]) -> list[Scene]:
     """:func:`orientflow.fitting.inlet.prepare_inlets` with the run's ``inlet`` section
     (``fraction``, ``objective``; checked by
-    :class:`~orientflow.experiment.config.InletConfig`) and ``score.representation``."""
-    return prepare_inlets(scenes, law, solve_options, config.inlet.fraction,
-                          objective=config.inlet.objective,
-                          representation=config.score.representation)
+    :class:`~orientflow.experiment.config.InletConfig`) and ``score.representation``, each
+    scene with its own solve options (``solve_options``, one per scene: with its kinematics,
+    :func:`orientflow.experiment.run.with_kinematics`)."""
+    return [prepare_inlets([scene], law, options, config.inlet.fraction,
+                           objective=config.inlet.objective,
+                           representation=config.score.representation)[0]
+            for scene, options in zip(scenes, solve_options, strict=True)]

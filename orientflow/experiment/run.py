@@ -15,7 +15,7 @@ import logging
 import pkgutil
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -250,19 +250,44 @@ def law_range(law: Law, scene: Scene, solution: Solution,
     return out
 
 
-def solve_scenes(scenes: list[Scene], law: Law, options: dict[str, Any],
+def with_kinematics(scenes: list[Scene], options: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each scene's solve options: ``options`` with the scene's kinematics (``kinematics``,
+    as a solve with ``options`` makes them: exact, or by its gradient estimator), computed
+    once per run, here.  The inlet estimate, the fit (which cuts them to the rows it solves,
+    :func:`orientflow.fitting.window.fitting_scene`), the final solve and the law-range
+    check of a scene all take these, so none computes the kinematics again.  A scene's
+    inlet may change in the run (:func:`orientflow.fitting.inlet.prepare_inlets`); its
+    velocity, and so its kinematics, do not."""
+    typed = solve_arguments(options)[1]
+    return [{**options, "kinematics": solve_kinematics(scene, typed)} for scene in scenes]
+
+
+def each_scene(options: Mapping[str, Any] | Sequence[Mapping[str, Any]], n_scenes: int
+               ) -> list[dict[str, Any]]:
+    """One dict of solve options per scene: ``options`` itself a list of them
+    (:func:`with_kinematics`), or one dict shared by all."""
+    if isinstance(options, Mapping):
+        return [dict(options)] * n_scenes
+    if len(options) != n_scenes:
+        raise ValueError(f"{len(options)} solve options for {n_scenes} scenes")
+    return [dict(o) for o in options]
+
+
+def solve_scenes(scenes: list[Scene], law: Law,
+                 options: Mapping[str, Any] | Sequence[Mapping[str, Any]],
                  context: RunContext) -> list[SceneRecord]:
-    """Solve and score every scene with ``law``; per-scene timings in each record."""
+    """Solve and score every scene with ``law`` and its solve options (``options``: one per
+    scene, or one for all); per-scene timings in each record."""
     records = []
-    for scene in scenes:
+    for scene, scene_options in zip(scenes, each_scene(options, len(scenes)), strict=True):
         start = time.perf_counter()
-        solution = solve(scene, law, **options)
+        solution = solve(scene, law, **scene_options)
         solved = time.perf_counter()
         scores = score(solution, scene, context.config.score.representation)
         record = SceneRecord(scene=scene, solution=solution, scores=scores, timings={
             "solve_s": solved - start, "score_s": time.perf_counter() - solved,
             "march_s": solution.diagnostics.wall_time_s})
-        record.law_range = law_range(law, scene, solution, options)
+        record.law_range = law_range(law, scene, solution, scene_options)
         diagnostics = solution.diagnostics
         # Masked nodes outside the analysis window that only follow a stagnant node (the
         # walls of a measured field) are expected and change no score: logged, not warned.
@@ -290,9 +315,12 @@ def solve_scenes(scenes: list[Scene], law: Law, options: dict[str, Any],
 
 
 def fit_law(cfg: DictConfig, scenes: list[Scene], law: Law,
-            options: dict[str, Any], config: RunConfig) -> FitResult:
+            options: Mapping[str, Any] | Sequence[Mapping[str, Any]],
+            config: RunConfig) -> FitResult:
     """Fit ``law`` jointly to ``scenes`` with the optimizer of ``cfg.optimizer``
-    (:func:`orientflow.fitting.driver.fit` with the ``fit`` section of ``config``)."""
+    (:func:`orientflow.fitting.driver.fit` with the ``fit`` section of ``config``).
+    ``options``: the solve options, one per scene (with their kinematics,
+    :func:`with_kinematics`) or one for all."""
     if not any(s.measurement is not None for s in scenes):
         raise ConfigError("optimizer is set but no scene of the run has a measurement to "
                           "fit against")
@@ -302,7 +330,12 @@ def fit_law(cfg: DictConfig, scenes: list[Scene], law: Law,
     optimizer = build_optimizer(cfg.optimizer)
     log.info("fitting %s to %s with %s", law.name, [s.name for s in scenes],
              type(optimizer).__name__)
-    return fit(scenes, law, optimizer, solve_options=options, **fit_options(config))
+    per_scene = each_scene(options, len(scenes))
+    shared = {key: value for key, value in per_scene[0].items() if key != "kinematics"}
+    kinematics = [o["kinematics"] for o in per_scene if o.get("kinematics") is not None]
+    return fit(scenes, law, optimizer, solve_options=shared,
+               kinematics=kinematics if len(kinematics) == len(scenes) else None,
+               **fit_options(config))
 
 
 def run_checks(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],

@@ -16,6 +16,7 @@ from orientflow.errors import ConfigError, FitInterrupted
 from orientflow.fitting.objective import FitObjective, fraction_name
 from orientflow.fitting.results import FitResult
 from orientflow.fitting.window import fitting_scene
+from orientflow.kinematics import Kinematics
 from orientflow.laws.base import Law
 from orientflow.optimizers import OPTIMIZERS
 from orientflow.optimizers.base import Optimizer
@@ -122,6 +123,7 @@ def fit(
     objective: str = "err",
     reduce: str = "mean",
     solve_options: dict[str, Any] | None = None,
+    kinematics: Sequence[Kinematics] | None = None,
     num_workers: int = 1,
     free: Sequence[str] | None = None,
     bounds: dict[str, Sequence[float]] | None = None,
@@ -149,6 +151,8 @@ def fit(
             ``on_failure="raise"`` and ``check=True``: a failed step or a non-realisable
             node there fails the evaluation (a masked node would drop out of the score and
             so lower it); what happens below the window cannot reach it and is not solved.
+        kinematics: each scene's kinematics, as ``solve_options`` make them, computed once
+            by a caller that has them (the app); None: computed here, once per scene.
         num_workers: processes solving the scenes of a batch in parallel (1: in-process).
         free: the parameters to fit (default all); the others are held at ``law``'s values.
         bounds: ``{name: (lower, upper)}`` narrowing the law's bounds for the fit.
@@ -208,7 +212,11 @@ def fit(
     scheme, chosen = solve_arguments(solve_options)
     options = dataclasses.replace(chosen, compiled=True if chosen.compiled is None
                                   else chosen.compiled, on_failure="raise", check=True)
-    prepared = [fitting_scene(scene, options) for scene in scenes]
+    given: list[Kinematics | None] = ([None] * len(scenes) if kinematics is None
+                                      else list(kinematics))
+    prepared = [fitting_scene(scene, options if known is None
+                              else dataclasses.replace(options, kinematics=known))
+                for scene, known in zip(scenes, given, strict=True)]
     fit_scenes = [cut for cut, _ in prepared]
 
     start = time.perf_counter()

@@ -22,6 +22,7 @@ from orientflow.experiment.run import (
     RunContext,
     RunOutcome,
     solve_scenes,
+    with_kinematics,
 )
 from orientflow.fitting.homogeneous_start import homogeneous_start
 
@@ -43,7 +44,8 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     log.info("homogeneous start:\n%s", tables)
     start_time = time.perf_counter()
     scenes = load_scenes(cfg.scene)
-    options = solve_options(cfg, build_scheme(cfg.scheme), context.config.solve)
+    options = with_kinematics(scenes, solve_options(cfg, build_scheme(cfg.scheme),
+                                                    context.config.solve))
     context.timings["load_s"] = time.perf_counter() - start_time
     scenes = prepare_from_config(context.config, scenes, start.law, options)
     start_time = time.perf_counter()

@@ -22,6 +22,7 @@ from orientflow.experiment.run import (
     fit_law,
     run_checks,
     solve_scenes,
+    with_kinematics,
 )
 from orientflow.fitting.inlet import with_fractions
 
@@ -36,7 +37,10 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     start = time.perf_counter()
     scenes = load_scenes(cfg.scene)
     law = build_law(cfg.law)
-    options = solve_options(cfg, build_scheme(cfg.scheme), context.config.solve)
+    run_options = solve_options(cfg, build_scheme(cfg.scheme), context.config.solve)
+    # Each scene's kinematics once, for all its solves below (the checks' refits excepted:
+    # they take the run's options, and each refit makes its own).
+    options = with_kinematics(scenes, run_options)
     context.timings["load_s"] = time.perf_counter() - start
     start = time.perf_counter()
     scenes = prepare_from_config(context.config, scenes, law, options)
@@ -51,7 +55,7 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
         log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
                  fit.best_value, fit.n_evaluations, law)
         context.warnings.extend(fit.warnings)
-        outcome.report, outcome.figures = run_checks(cfg, fit, scenes, options, context)
+        outcome.report, outcome.figures = run_checks(cfg, fit, scenes, run_options, context)
         # Fitted inlet fractions are kept; held ones are re-chosen for the fitted law.
         scenes = (with_fractions(scenes, fit.inlet_fractions) if fit.inlet_fractions
                   else prepare_from_config(context.config, scenes, law, options))
