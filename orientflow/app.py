@@ -221,8 +221,9 @@ def job_yaml(cfg: DictConfig) -> str:
 
 def checked_before(config_yaml: str) -> schema.RunConfig | None:
     """The sections :class:`OutputDirectoryCheck` checked for the job whose resolved config
-    is ``config_yaml`` (:func:`job_yaml`), once; None if it checked another config (a
-    sweep's jobs, a run called without Hydra's command line)."""
+    is ``config_yaml`` (:func:`job_yaml`), or :func:`compose_config` for the config it
+    returned, once; None if it checked another config (a sweep's jobs, a config changed or
+    built without either)."""
     found, OutputDirectoryCheck.checked = OutputDirectoryCheck.checked, None
     return found[1] if found is not None and found[0] == config_yaml else None
 
@@ -439,7 +440,8 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
     choices = _choices(cfg.hydra.runtime.choices)
     with open_dict(cfg):
         del cfg["hydra"]
-    validate(cfg)
+    # Checked once: run() of this config takes the sections from here (checked_before).
+    OutputDirectoryCheck.checked = (job_yaml(cfg), validate(cfg))
     return cfg, choices
 
 

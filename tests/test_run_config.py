@@ -59,3 +59,28 @@ def test_a_run_validates_its_config_once(tmp_path, monkeypatch):
     assert result.returncode == 0, result.stderr
     assert len(calls) == 1
     assert "substeps: 2" in next((tmp_path / "outputs").rglob("config.yaml")).read_text()
+
+
+def test_compose_config_then_run_validates_once(tmp_path, monkeypatch):
+    """The path of tests and notebooks: compose_config checks the config, and run() of that
+    config takes the checked sections instead of validating again; a config changed after
+    composing is validated again."""
+    from orientflow.experiment import config
+
+    calls = []
+    original = config.validate
+
+    def counting(cfg):
+        calls.append(1)
+        return original(cfg)
+
+    monkeypatch.setattr(config, "validate", counting)
+    overrides = ["scene=synthetic_hopper", "scene.generator.nx=9", "scene.generator.ny=9",
+                 "output=minimal"]
+    cfg, choices = app.compose_config(overrides)
+    app.run(cfg, tmp_path / "composed", choices)
+    assert len(calls) == 1
+    cfg, choices = app.compose_config(overrides)
+    cfg.solve.substeps = 2
+    app.run(cfg, tmp_path / "changed", choices)
+    assert len(calls) == 3
