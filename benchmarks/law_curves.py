@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> None:
     _common.quick_argument(parser)
     args = parser.parse_args(argv)
     if args.quick:
-        args.out = "law_curves.png"
+        args.out = str(_common.OUT / "law_curves.png")  # never the docs figure, nor the cwd
     laws: dict[str, Law] = {"Nadler": Nadler()}
     truth = of.load_scene("rice_10mm").provenance["truth"]
     laws["truth of the synthetic scenes (SceneTruth)"] = SceneTruth(**truth["parameters"])
