@@ -41,7 +41,7 @@ def test_a_run_computes_each_scene_kinematics_once(tmp_path, monkeypatch):
     cfg, _ = app.compose_config(["scene=file", f"scene.names=[{path}]", "law=flow_type",
                                  "optimizer=nelder_mead", "optimizer.budget=3",
                                  "fit.uncertainty=false", "inlet.fraction=fit",
-                                 "solve.compiled=false", "output=minimal"])
+                                 "output=minimal"])
     outcome = solve_and_score.run(cfg, RunContext(output_dir=tmp_path,
                                                   config=app.validate(cfg)))
     assert outcome.fit is not None and outcome.scenes[0].law_range
