@@ -7,6 +7,8 @@ defaults:
   - law: nadler
   - scheme: semi_lagrangian
   - gradient: auto
+  # The closure of A4:D in eq. 2.12 (sets solve.closure): quadratic, hybrid, ibof, orf.
+  - closure: quadratic
   - optimizer: none
   - output: standard
   - _self_
@@ -38,7 +40,8 @@ solve:
   check: true             # the realisability check of each result (a few ms)
   # Compiled kernels (true/false); null: a fit uses them, a single solve as ORIENTFLOW_NUMBA says.
   compiled: null
-  # (solve.gradient is set by the gradient group: gradient=NAME.)
+  # (solve.gradient is set by the gradient group: gradient=NAME; solve.closure by the
+  # closure group: closure=NAME.)
 
 # Scores: E_A compares the 2D trace-1 forms "T" (default; bounded, every node weighs about
 # the same) or the traceless forms "Q" (outliers near isotropic nodes); docs/lifts.md.

@@ -159,6 +159,10 @@ def orf(A: np.ndarray, D: np.ndarray) -> np.ndarray:
 CLOSURES: dict[str, Closure] = {
     "quadratic": quadratic, "linear": linear, "hybrid": hybrid, "ibof": ibof, "orf": orf,
 }
+# The closures a solve may use (``SolveOptions.closure``, the ``closure`` config group).  The
+# linear closure is left out: it leaves the realisable set in strong extension (its A is off
+# the exact ensemble's by up to 3.05 from isotropy, docs/model.md section 11).
+MARCH_CLOSURES = ("quadratic", "hybrid", "ibof", "orf")
 
 
 def closure_named(name: str) -> Closure:
@@ -190,8 +194,20 @@ def closure_rate(A: np.ndarray, L: np.ndarray, lam: np.ndarray | float,
         return base
     D = sym(np.asarray(L, dtype=float))
     lam = np.asarray(lam, dtype=float)[..., None, None]
-    return base + 2.0 * lam * (quadratic(A, D) - closure(A, D))
+    return base + lam * closure_correction(A, D, closure)
 
 
-__all__ = ["CLOSURES", "Closure", "closure_named", "closure_rate", "fourth_moment", "hybrid",
+def closure_correction(A: np.ndarray, D: np.ndarray, closure: Closure) -> np.ndarray:
+    """``2 [(A:D) A - closure(A, D)]``: what eq. 2.12's bracket ``D A + A D - 2 A4:D``
+    gains when ``closure`` replaces the quadratic closure (the rate gains lam times it).
+
+    Shapes ``(..., 3, 3)`` (broadcasting), D in 1/s, the result in 1/s; linear in D.  Its
+    trace is 0 for a closure that keeps ``A4_iikl = A_kl`` (all of :data:`CLOSURES`), so
+    the trace of A stays 1.
+    """
+    return 2.0 * (quadratic(A, D) - closure(A, D))
+
+
+__all__ = ["CLOSURES", "MARCH_CLOSURES", "Closure", "closure_correction", "closure_named",
+           "closure_rate", "fourth_moment", "hybrid",
            "ibof", "linear", "orf", "quadratic"]

@@ -16,6 +16,7 @@ class Diagnostics:
     Attributes:
         wall_time_s: time spent marching, s.
         scheme, substeps, space: what was run ("planar" carries 4 components, "general" 6).
+        closure: the closure of ``A4 : D`` the model used (``SolveOptions.closure``).
         newton_iterations: nonlinear iterations summed over all steps (fsolve: evaluations).
         newton_iterations_max: the most any one step needed.
         newton_failures: steps whose nonlinear solve did not converge.
@@ -44,6 +45,7 @@ class Diagnostics:
 
     wall_time_s: float = 0.0
     scheme: str = ""
+    closure: str = "quadratic"
     substeps: int = 1
     space: str = ""
     newton_iterations: int = 0

@@ -49,3 +49,93 @@ def test_closure_rate_is_eq_2_12_for_the_quadratic_closure(random_A):
     np.testing.assert_allclose(np.trace(ibof_rate, axis1=-2, axis2=-1), 0, atol=1e-9)
     with pytest.raises(ValueError, match="unknown closure"):
         closure_named("cubic")
+
+
+# -- closures in the schemes --------------------------------------------------------------
+LINEAR_FLOW_L = np.array([[0.05, 0.1, 0.0], [-0.02, -0.05, 0.0], [0.0, 0.0, 0.0]])
+
+
+def _linear_flow_scene(A0: np.ndarray):
+    """A linear velocity field (constant gradient) with a uniform inlet ``A0``: every node
+    holds the homogeneous solution for its grain's travel time from the inlet."""
+    import orientflow as of
+
+    nx, ny = 41, 21
+    x, y = np.arange(nx) * 1.0, np.linspace(0.0, 20.0, ny)
+    X, Y = np.meshgrid(x, y)
+    u = 0.05 * (X - 20.0) + 0.1 * Y
+    v = 3.5 - 0.02 * (X - 20.0) - 0.05 * Y
+    return of.Scene(x=x, y=y, u=u, v=v, r_g=0.5, A_inlet=np.broadcast_to(A0, (nx, 3, 3)),
+                    name="linear_flow", grad_exact=np.broadcast_to(LINEAR_FLOW_L,
+                                                                   (ny, nx, 3, 3)))
+
+
+def _travel_time(x0: float, y0: float) -> float:
+    import scipy.integrate
+
+    def back(t, p):
+        return -np.array([0.05 * (p[0] - 20.0) + 0.1 * p[1],
+                          3.5 - 0.02 * (p[0] - 20.0) - 0.05 * p[1]])
+
+    solution = scipy.integrate.solve_ivp(back, (0.0, 100.0), [x0, y0],
+                                         events=lambda t, p: p[1], rtol=1e-12, atol=1e-12)
+    return float(solution.t_events[0][0])
+
+
+# Errors at one substep against the closed homogeneous solution (measured 1.4e-5 to 3.2e-3
+# for IBOF, whose effect on A here is 0.093): first-order schemes within 4e-3, second-order
+# ones within 1e-4, and halving the step divides the error by about 2**order.
+@pytest.mark.parametrize("scheme", ["semi_lagrangian", "explicit", "heun", "implicit",
+                                    "crank_nicolson", "implicit_linear",
+                                    "crank_nicolson_linear"])
+def test_every_scheme_marches_the_closed_model_at_its_order(scheme, fixed_law):
+    import orientflow as of
+    from orientflow.homogeneous import homogeneous
+    from orientflow.schemes.registry import make_scheme
+
+    A0 = np.array([[0.5, 0.1, 0.0], [0.1, 0.3, 0.0], [0.0, 0.0, 0.2]])
+    scene, law, column = _linear_flow_scene(A0), fixed_law(lam=0.9, psi=0.05), 30
+    exact = homogeneous(A0, LINEAR_FLOW_L, law, 0.5,
+                        np.array([0.0, _travel_time(30.0, 20.0)]), closure="ibof")[-1]
+    errors = [np.abs(of.solve(scene, law, scheme, substeps=k, exact_gradient=True,
+                              closure="ibof", compiled=False).A[-1, column] - exact).max()
+              for k in (1, 2)]
+    order = make_scheme(scheme).order
+    assert errors[0] < (4e-3 if order == 1 else 1e-4), errors
+    assert np.log2(errors[0] / errors[1]) > order - 0.2, errors
+
+
+def test_closed_general_space_and_compiled_request_take_the_numpy_closed_march(fixed_law):
+    import orientflow as of
+    from orientflow.homogeneous import homogeneous
+
+    # An out-of-plane inlet: the general space (6 components).
+    A0 = np.array([[0.5, 0.1, 0.05], [0.1, 0.3, 0.0], [0.05, 0.0, 0.2]])
+    scene, law = _linear_flow_scene(A0), fixed_law(lam=0.9, psi=0.05)
+    exact = homogeneous(A0, LINEAR_FLOW_L, law, 0.5,
+                        np.array([0.0, _travel_time(30.0, 20.0)]), closure="hybrid")[-1]
+    for scheme in ("semi_lagrangian", "crank_nicolson"):
+        solution = of.solve(scene, law, scheme, exact_gradient=True, closure="hybrid")
+        assert solution.diagnostics.space == "general"
+        assert solution.diagnostics.closure == "hybrid"
+        # Measured 1.8e-5 and 4.6e-5 at one substep.
+        assert np.abs(solution.A[-1, 30] - exact).max() < 1e-4
+    planar = _linear_flow_scene(np.diag([0.5, 0.3, 0.2]))
+    # compiled=True is "compiled where a kernel exists": the closed march is numpy's.
+    compiled, numpy_march = (of.solve(planar, law, exact_gradient=True, closure="ibof",
+                                      compiled=flag).A for flag in (True, False))
+    np.testing.assert_array_equal(compiled, numpy_march)
+
+
+def test_the_quadratic_closure_is_the_quadratic_space_itself_and_names_are_checked():
+    from orientflow.errors import ConfigError
+    from orientflow.schemes.closure_space import ClosedPlanarSpace, with_closure
+    from orientflow.schemes.options import SolveOptions
+    from orientflow.schemes.spaces import PlanarSpace
+
+    space = PlanarSpace()
+    assert with_closure(space, "quadratic") is space
+    assert isinstance(with_closure(space, "orf"), ClosedPlanarSpace)
+    assert isinstance(with_closure(space, "orf"), PlanarSpace)
+    with pytest.raises(ConfigError, match=r"solve.closure must be one of \['quadratic'"):
+        SolveOptions(closure="linear")

@@ -49,11 +49,12 @@ def test_a_three_value_sweep_names_each_value_in_dirs_rows_and_labels(lam_a_swee
     assert len({r["e_a_percent"] for r in rows}) == 3  # three different runs, not one
     for row, value in zip(rows, ["0.1", "0.5", "1.0"], strict=True):
         assert f"lam_a={value}" in row["run"]
-    assert compare.columns_of(rows)[6] == "law.lam_a"
+    columns = compare.columns_of(rows)
+    assert columns[columns.index("optimizer") + 1] == "law.lam_a"  # swept keys follow it
     text = compare.to_text(rows).splitlines()
-    assert text[1].split()[:7] == ["run", "scene", "geometry", "law", "scheme", "optimizer",
-                                   "law.lam_a"]
-    assert [line.split()[6] for line in text[3:]] == ["0.1", "0.5", "1"]
+    assert text[1].split()[:8] == ["run", "scene", "geometry", "law", "scheme", "closure",
+                                   "optimizer", "law.lam_a"]
+    assert [line.split()[7] for line in text[3:]] == ["0.1", "0.5", "1"]
     assert [len(compare.filter_rows(rows, [f"lam_a={v}"])) for v in ("0.1", "0.5", "1")] == [
         1, 1, 1]
 

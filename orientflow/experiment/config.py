@@ -26,7 +26,7 @@ from orientflow.schemes.options import SolveOptions
 # The config groups a run chooses an option of (``orientflow law=linear_zeta ...``), in the
 # order of conf/config.yaml's defaults; the app records the choices, orientflow-compare
 # tabulates them.
-CHOICE_GROUPS = ("scene", "law", "scheme", "gradient", "optimizer", "output")
+CHOICE_GROUPS = ("scene", "law", "scheme", "closure", "gradient", "optimizer", "output")
 # What result.h5 holds (docs/artifacts.md): scalars only, + 2D maps, + 3D fields.
 OUTPUT_LEVELS = ("scalars", "maps", "fields")
 

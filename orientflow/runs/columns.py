@@ -17,11 +17,11 @@ from typing import Any
 from orientflow.experiment.config import CHOICE_GROUPS
 from orientflow.naming import short_keys
 
-COLUMNS = ("run", "scene", "geometry", "law", "scheme", "optimizer", "err", "e_a_percent",
-           "solve_s", "non_realisable", "masked", "parameters", "inlet_f", "inlet_f_se",
-           "status", "error")
+COLUMNS = ("run", "scene", "geometry", "law", "scheme", "closure", "optimizer", "err",
+           "e_a_percent", "solve_s", "non_realisable", "masked", "parameters", "inlet_f",
+           "inlet_f_se", "status", "error")
 HEADERS = {"run": "run", "scene": "scene", "geometry": "geometry", "law": "law",
-           "scheme": "scheme",
+           "scheme": "scheme", "closure": "closure",
            "optimizer": "optimizer", "err": "Err", "e_a_percent": "E_A (%)",
            "solve_s": "solve (s)", "non_realisable": "non-realisable", "masked": "masked",
            "parameters": "fitted parameters", "inlet_f": "inlet f",

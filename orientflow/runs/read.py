@@ -133,7 +133,7 @@ def _run_label(run: Path) -> str:
 
 def _blank_row(run: Path) -> dict[str, Any]:
     row: dict[str, Any] = {"run": _run_label(run), "scene": "", "geometry": "", "law": "",
-                           "scheme": "",
+                           "scheme": "", "closure": "",
                            "optimizer": "", "parameters": "", "status": "", "error": "",
                            "synthetic": False, "run_path": str(run.resolve()),
                            "overrides": _overrides(run), "config": {}, "choices": {},
@@ -187,6 +187,9 @@ def _rows_of_summary(base: dict[str, Any], summary: dict[str, Any]) -> list[dict
                 config=_config(attrs.get("config_yaml")),
                 choices={k[len("choice_"):]: v for k, v in attrs.items()
                          if k.startswith("choice_")})
+    # A run from before closures were a choice used the quadratic one.
+    base["closure"] = str(attrs.get("choice_closure")
+                          or _lookup(base["config"], "solve.closure") or "quadratic")
     if summary["fit"] is not None:
         best = summary["fit"]["best_parameters"]
         base["parameters"] = _format_parameters(best)
@@ -200,7 +203,10 @@ def _rows_of_summary(base: dict[str, Any], summary: dict[str, Any]) -> list[dict
         row = {**base, "scene": scene.get("name", ""),
                # Results written before scenes had a geometry are planar.
                "geometry": str(scene.get("geometry", "planar")),
-               "synthetic": bool(scene.get("synthetic", False))}
+               "synthetic": bool(scene.get("synthetic", False)),
+               # The closure the scene was marched with (its diagnostics), else the run's.
+               "closure": str((scene.get("diagnostics") or {}).get("closure",
+                                                                    base["closure"]))}
         row.update({column: value(scene) for column, value in SCENE_VALUES.items()})
         # The standard error of a fitted inlet fraction (the fit's local uncertainty).
         row["inlet_f_se"] = float(((summary["fit"] or {}).get(

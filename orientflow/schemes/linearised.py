@@ -44,6 +44,7 @@ from orientflow.errors import ConfigError, SceneError
 from orientflow.kinematics import PlanarRates
 from orientflow.schemes.banded import BandedRowSolver
 from orientflow.schemes.base import Scheme, StepResult
+from orientflow.schemes.closure_space import closed, frozen_operator
 from orientflow.schemes.problem import Parameters, RowProblem
 from orientflow.schemes.spaces import PlanarSpace, PreparedRow, RowCoefficients
 from orientflow.tensors import deviatoric_norm, sym
@@ -166,13 +167,22 @@ class LinearisedTheta(Scheme[LinearisedState]):
                                planar=isinstance(space, PlanarSpace))
 
     def _operator(self, state: LinearisedState, problem: RowProblem, row: RowCoefficients,
-                  lam: Parameters, psi: Parameters) -> np.ndarray:
-        """``inv_v Op`` as node blocks ``(nx, m, m)`` (output, input component), 1/mm."""
+                  lam: Parameters, psi: Parameters, frozen: np.ndarray | None = None
+                  ) -> np.ndarray:
+        """``inv_v Op`` as node blocks ``(nx, m, m)`` (output, input component), 1/mm;
+        with another closure than the quadratic one, its term frozen at the states
+        ``frozen`` ``(nx, m)`` joins Op
+        (:func:`~orientflow.schemes.closure_space.frozen_operator`)."""
         if state.planar:
             blocks = planar_operator(row.L, np.asarray(lam, float), np.asarray(psi, float))
             blocks *= row.inv_v[:, None, None]
-            return blocks
-        return self._generic_operator(state, problem, row, lam, psi)
+        else:
+            blocks = self._generic_operator(state, problem, row, lam, psi)
+        closed_space = closed(problem.space)
+        if closed_space is not None and frozen is not None:
+            blocks += (frozen_operator(closed_space, frozen, sym(row.L), lam)
+                       * row.inv_v[:, None, None])
+        return blocks
 
     @staticmethod
     def _generic_operator(state: LinearisedState, problem: RowProblem, row: RowCoefficients,
@@ -262,9 +272,15 @@ class LinearisedTheta(Scheme[LinearisedState]):
             lam, psi = problem.parameters(s_old + 0.5 * h * problem.G(s_old, *old))
         else:
             lam, psi = problem.parameters(s_old)
-        constant = np.ndim(lam) == 0 and np.ndim(psi) == 0
+        # Another closure's term is frozen at the state the law is (section 11 of
+        # docs/model.md): the operator then depends on the step, nothing is reused.
+        frozen = None
+        if closed(problem.space) is not None:
+            frozen = (s_old if self.theta == 1.0
+                      else s_old + 0.5 * h * problem.G(s_old, *old))
+        constant = np.ndim(lam) == 0 and np.ndim(psi) == 0 and frozen is None
         key = (float(lam), float(psi)) if constant else None
-        operator_new = self._operator(state, problem, row_new, lam, psi)
+        operator_new = self._operator(state, problem, row_new, lam, psi, frozen)
         solves = 1
         if self.theta == 1.0:
             s, info = self._backward_euler_step(state, s_old, row_new, h, operator_new, lam,
@@ -273,7 +289,7 @@ class LinearisedTheta(Scheme[LinearisedState]):
             # The start row is the row the last step landed on: reuse its operator.
             remembered = state.end_operator
             operator_old = (remembered[1] if remembered is not None and remembered[0] == key
-                            else self._operator(state, problem, row_old, lam, psi))
+                            else self._operator(state, problem, row_old, lam, psi, frozen))
             s, info = self._theta_step(state, s_old, row_old, row_new, h, operator_old,
                                        operator_new)
             if info != 0 or not self._realisable(state, problem, s):

@@ -120,7 +120,9 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,
         except SolverError as error:
             results[index] = error
             continue
-        if not has_compiled_step(stepper) or not isinstance(setup.space, PlanarSpace):
+        # The kernels are the quadratic closure's: another closure marches with numpy.
+        if (not has_compiled_step(stepper) or not isinstance(setup.space, PlanarSpace)
+                or solve_options.closure != "quadratic"):
             results[index] = _solve_one(setup)
             continue
         # Laws that do not depend on A march apart, in the fused compiled loop: the same

@@ -21,6 +21,7 @@ from orientflow.kinematics import Kinematics
 from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.base import Scheme
+from orientflow.schemes.closure_space import with_closure
 from orientflow.schemes.options import SolveOptions
 from orientflow.schemes.policy import FailurePolicy
 from orientflow.schemes.problem import RowProblem
@@ -184,12 +185,12 @@ def set_up(scene: Scene, law: Law, stepper: Scheme[Any], options: SolveOptions) 
     kinematics = scene.kinematics(exact=exact_gradient, gradient=gradient)
     u, v, v_threshold = march_velocity(scene, kinematics, options)
     noise = kinematics.noise_level if velocity_noise is None else float(velocity_noise)
-    state_space = choose_space(kinematics, scene.A_inlet, space)
+    state_space = with_closure(choose_space(kinematics, scene.A_inlet, space), options.closure)
     ny, nx = scene.shape
     problem = RowProblem(state_space, law, scene.r_g, nx, scene.dx, L=kinematics.L)
     stagnant = v <= v_threshold
     failed = np.zeros((ny, nx), dtype=bool)
-    diagnostics = Diagnostics(scheme=stepper.name, substeps=substeps,
+    diagnostics = Diagnostics(scheme=stepper.name, closure=options.closure, substeps=substeps,
                               space="planar" if state_space.m == 4 else "general")
     diagnostics.gradient = dict(kinematics.settings)
     diagnostics.velocity_noise_mm_s = noise

@@ -16,6 +16,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Optional
 
+from orientflow.closures import MARCH_CLOSURES
 from orientflow.errors import ConfigError, check_choice, check_number
 from orientflow.gradients import DEFAULT_GRADIENT, GRADIENT_ESTIMATORS, GradientEstimator
 
@@ -67,7 +68,14 @@ class SolveOptions:
         check: compute the realisability check of the result (a few ms).
         compiled: march with the scheme's compiled kernels (True), its numpy ``step``
             (False), or as ``ORIENTFLOW_NUMBA`` says (None; see
-            :mod:`orientflow.schemes.kernels`).  Both agree to round-off.
+            :mod:`orientflow.schemes.kernels`).  Both agree to round-off.  ``True`` means
+            compiled where a kernel exists: the general space and a closure other than
+            ``"quadratic"`` have none and march with numpy.
+        closure: the closure of ``A4 : D`` in eq. 2.12, one of
+            :data:`orientflow.closures.MARCH_CLOSURES`: ``"quadratic"`` (the thesis's, the
+            default), ``"hybrid"``, ``"ibof"``, ``"orf"``.  It is part of the model: what
+            each scheme guarantees with each closure is in docs/model.md section 11.  (In
+            the app the ``closure`` config group sets it.)
     """
 
     substeps: int = 1
@@ -83,6 +91,7 @@ class SolveOptions:
     max_courant: Optional[float] = None
     check: bool = True
     compiled: Optional[bool] = None
+    closure: str = "quadratic"
 
     def __post_init__(self) -> None:
         check_number("solve.substeps", self.substeps, low=1, high=MAX_SUBSTEPS, integer=True)
@@ -103,6 +112,7 @@ class SolveOptions:
             check_number("solve.max_courant", self.max_courant, low=0.0, low_open=True)
         check_choice("solve.check", self.check, (False, True))
         check_choice("solve.compiled", self.compiled, (None, False, True))
+        check_choice("solve.closure", self.closure, MARCH_CLOSURES)
 
     @classmethod
     def of(cls, options: SolveOptions | None = None, **overrides: Any) -> SolveOptions:

@@ -64,6 +64,7 @@ import numpy as np
 from orientflow.kinematics import PlanarRates
 from orientflow.schemes.base import StatelessScheme, StepResult
 from orientflow.schemes.characteristics import departure_points, linear_at, midpoint_guess
+from orientflow.schemes.closure_space import closed, frozen_operator, planar_strain
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import (
     GeneralSpace,
@@ -413,7 +414,8 @@ class SemiLagrangian(StatelessScheme):
         dev_t = deviatoric_norm(D) * t
         common = {"u_v": u_v, "midpoint": midpoint_guess(u_v, h / problem.dx), "t": t,
                   "dev_t": dev_t}
-        constant = problem.constant_parameters
+        # With another closure the reaction depends on A (section 11 of docs/model.md).
+        constant = None if closed(problem.space) else problem.constant_parameters
         if planar:
             rates = PlanarRates.of(L)
             gradient_t = np.stack([rates.d11 * t, rates.d12 * t, rates.d22 * t,
@@ -467,7 +469,15 @@ class SemiLagrangian(StatelessScheme):
     @staticmethod
     def _react_depending_on_A(problem: RowProblem, s: np.ndarray, row: CharacteristicRow,
                               planar: bool, lam: np.ndarray, psi: np.ndarray) -> np.ndarray:
-        """A reaction step on states ``s`` ``(m, nx)`` with per-node ``lam, psi`` ``(nx,)``."""
+        """A reaction step on states ``s`` ``(m, nx)`` with per-node ``lam, psi`` ``(nx,)``.
+
+        With a closure other than the quadratic one the step is the exact flow of the
+        B-form operator plus the closure's term frozen at a state
+        (:func:`~orientflow.schemes.closure_space.frozen_operator`): first at the start
+        state, then, from the start again, at the mean of the start and that prediction
+        (second order, as a midpoint rule).  That operator does not keep B in the cone, so
+        no clamp hides a state the closure made non-realisable: the failure policy sees it.
+        """
         if row.gradient_t is None:
             raise ValueError("the row was prepared for a law that does not depend on A")
         if planar:
@@ -475,4 +485,13 @@ class SemiLagrangian(StatelessScheme):
         else:
             K = general_operator(row.spin_t + lam[:, None, None] * row.gradient_t,
                                  psi * row.dev_t)
-        return react(s, _nodes_last(exponential(K), -3), planar, psi >= 0.0)
+        closed_space = closed(problem.space)
+        if closed_space is None:
+            return react(s, _nodes_last(exponential(K), -3), planar, psi >= 0.0)
+        strain_t = (planar_strain(*row.gradient_t[:4]) if planar else row.gradient_t)
+
+        def frozen_at(at: np.ndarray) -> np.ndarray:
+            closed_K = K + frozen_operator(closed_space, at.T, strain_t, lam)
+            return react(s, _nodes_last(exponential(closed_K), -3), planar, False)
+
+        return frozen_at(0.5 * (s + frozen_at(s)))
