@@ -11,7 +11,9 @@ Three markdown tables (docs/model.md, section on closures):
    tensor's Bingham distribution, with the linear-zeta law at its default (Table 4.1)
    parameters. Packaged scenes are traced through their interpolated velocity and velocity
    gradient (bilinear, of the app's default gradient estimate); the analytic hopper through
-   its exact field.
+   its exact field;
+4. every scheme with each closure (``SolveOptions.closure``) on a linear flow, against the
+   closed homogeneous solution: the error at 1, 2, 4 substeps and the observed order.
 
     nice taskset -c 0 .venv/bin/python benchmarks/closures.py [--quick]
 """
@@ -28,6 +30,7 @@ import orientflow as of
 from orientflow.closures import CLOSURES
 from orientflow.homogeneous import homogeneous, odf_solution
 from orientflow.odf import SphericalHarmonics, jeffery_ensemble, streamline_march
+from orientflow.schemes.numpy_march import march_velocity
 
 SHEAR = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # du/dy = 1 /s
 # Planar extension at the same |D'| = 0.707 /s as SHEAR, and at twice that.
@@ -123,31 +126,77 @@ def hopper_rows(name: str, scene: of.Scene, field, n_lines: int, degrees: tuple[
     A0 = np.stack([np.array([np.interp(x, scene.x, scene.A_inlet[:, i, j]) for i in range(3)
                              for j in range(3)]).reshape(3, 3) for x in x0])
     y = scene.y
+    # Streamlines stop where the march's nodes are stagnant (the same threshold).
+    stop = march_velocity(scene, scene.kinematics(), of.SolveOptions())[2]
     started = time.process_time()
     fine = streamline_march(field, x0, y, A0, law, scene.r_g, CLOSURES,
-                            basis=SphericalHarmonics(degrees[1]))
+                            basis=SphericalHarmonics(degrees[1]), v_min=stop)
     coarse = streamline_march(field, x0, y, A0, law, scene.r_g, {},
-                              basis=SphericalHarmonics(degrees[0]))
+                              basis=SphericalHarmonics(degrees[0]), v_min=stop)
     cpu = time.process_time() - started
     reference = fine.A["odf"]
-    odf_change = np.abs(coarse.A["odf"] - reference).max()
+    flowing = ~fine.stopped  # (m, S): stations before a streamline stopped
+    odf_change = np.abs(coarse.A["odf"] - reference).max(axis=(-2, -1))[flowing].max()
     cells = []
     for closure in CLOSURES:
-        error = np.abs(fine.A[closure] - reference).max(axis=(-2, -1))  # (m, S)
-        row, line = np.unravel_index(np.argmax(error), error.shape)
-        cells.append(f"{error.mean():.3f} / {error.max():.3f} "
+        error = np.where(flowing, np.abs(fine.A[closure] - reference).max(axis=(-2, -1)),
+                         np.nan)  # (m, S)
+        row, line = np.unravel_index(np.nanargmax(error), error.shape)
+        cells.append(f"{np.nanmean(error):.3f} / {np.nanmax(error):.3f} "
                      f"(y {y[row]:.0f}, x {fine.x[row, line]:.0f})")
     slow = int(fine.slow.sum())
-    return ([f"| {name} | {n_lines}{f' ({slow} slow)' if slow else ''} | "
+    return ([f"| {name} | {n_lines}{f' ({slow} stop)' if slow else ''} | "
              + " | ".join(cells) + f" | {odf_change:.1e} |"], cpu)
+
+
+LINEAR_FLOW_L = np.array([[0.05, 0.1, 0.0], [-0.02, -0.05, 0.0], [0.0, 0.0, 0.0]])
+
+
+def _linear_flow_velocity(x, y):
+    return 0.05 * (x - 20.0) + 0.1 * y, 3.5 - 0.02 * (x - 20.0) - 0.05 * y
+
+
+def scheme_table(law, quick: bool) -> list[str]:
+    """Each scheme with each closure on a linear flow (constant L, uniform planar inlet),
+    against the closed homogeneous solution at the end of one streamline: the error at 1,
+    2 and 4 substeps and the observed order."""
+    from scipy.integrate import solve_ivp
+
+    nx, ny = 41, 21
+    x, y = np.arange(nx) * 1.0, np.linspace(0.0, 20.0, ny)
+    u, v = _linear_flow_velocity(*np.meshgrid(x, y))
+    A0 = np.array([[0.5, 0.1, 0.0], [0.1, 0.3, 0.0], [0.0, 0.0, 0.2]])
+    scene = of.Scene(x=x, y=y, u=u, v=v, r_g=0.5, A_inlet=np.broadcast_to(A0, (nx, 3, 3)),
+                     name="linear_flow", grad_exact=np.broadcast_to(LINEAR_FLOW_L,
+                                                                    (ny, nx, 3, 3)))
+    column = 30
+    back = solve_ivp(lambda t, p: -np.array(_linear_flow_velocity(*p)), (0.0, 100.0),
+                     [x[column], y[-1]], events=lambda t, p: p[1], rtol=1e-12, atol=1e-12)
+    times = np.array([0.0, back.t_events[0][0]])
+    closures = ["quadratic", "ibof"] if quick else ["quadratic", "hybrid", "ibof", "orf"]
+    schemes = ["semi_lagrangian", "crank_nicolson"] if quick else list(of.SCHEMES)
+    rows = ["| closure | effect on A | scheme | error, 1 / 2 / 4 substeps | order |",
+            "|---|---|---|---|---|"]
+    for closure in closures:
+        exact = homogeneous(A0, LINEAR_FLOW_L, law, 0.5, times, closure=closure)[-1]
+        effect = np.abs(exact - homogeneous(A0, LINEAR_FLOW_L, law, 0.5, times)[-1]).max()
+        for scheme in schemes:
+            errors = [np.abs(of.solve(scene, law, scheme, substeps=k, exact_gradient=True,
+                                      closure=closure, compiled=False).A[-1, column]
+                             - exact).max() for k in (1, 2, 4)]
+            rows.append(f"| {closure} | {effect:.3f} | {scheme} | "
+                        + " / ".join(f"{e:.1e}" for e in errors)
+                        + f" | {np.log2(errors[1] / errors[2]):.2f} |")
+    return rows
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     quick_argument(parser)  # degrees 8/16, one scene, 3 streamlines
     parser.add_argument("--lines", type=int, default=5, help="streamlines per scene")
-    parser.add_argument("--part", choices=("all", "homogeneous", "hopper"), default="all",
-                        help="which tables (homogeneous: 1 and 2; hopper: 3)")
+    parser.add_argument("--part", choices=("all", "homogeneous", "schemes", "hopper"),
+                        default="all",
+                        help="which tables (homogeneous: 1 and 2; schemes: 4; hopper: 3)")
     parser.add_argument("--scenes", nargs="*", default=None,
                         help="table 3's scenes (default: the analytic hopper and every "
                              "packaged scene)")
@@ -184,7 +233,11 @@ def main(argv: list[str] | None = None) -> None:
         print("\nTable 2b: max over t of |A_closure - A_exact|, the exact Jeffery ensemble "
               "(psi 0, from isotropy)\n")
         print("\n".join(exact_table(fixed_law, args.quick)), flush=True)
-    if args.part == "homogeneous":
+    if args.part in ("all", "schemes"):
+        print("\nTable 4: the schemes with each closure on a linear flow (lam 0.9, psi 0.05, "
+              "r_g 0.5), max |A - A_exact| at the end of one streamline\n")
+        print("\n".join(scheme_table(fixed_law(0.9, 0.05), args.quick)), flush=True)
+    if args.part in ("homogeneous", "schemes"):
         return
     law = of.LinearZeta()
     print(f"\nTable 3: |A_closure - A_odf| along streamlines, mean / max (where, mm), "

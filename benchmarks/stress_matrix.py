@@ -141,7 +141,8 @@ def law_of(case: Case) -> of.Law:
     return of.LinearZeta(**LAW_AT_BOUNDS[case.law])
 
 
-def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference) -> dict:
+def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference,
+        closure: str = "quadratic") -> dict:
     """One solve of the scheme ``label`` (a SCHEMES name, or ``name/x4`` for x_order=4)."""
     row = {"scheme": label, "on_failure": policy}
     scheme, _, variant = label.partition("/")
@@ -151,7 +152,7 @@ def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference) -> 
     start = time.perf_counter()
     try:
         solution = of.solve(sc, law, of.schemes.make_scheme(scheme, **settings),
-                            on_failure=policy, **options)
+                            on_failure=policy, closure=closure, **options)
     except of.SolverError as error:
         row.update(status="SolverError", message=str(error))
         return row
@@ -189,6 +190,11 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true",
                         help=f"smoke mode: cases {QUICK} on the x4-coarsened grid")
     parser.add_argument("--schemes", nargs="+", help="only these schemes (labels)")
+    parser.add_argument("--cases", nargs="+", help="only these cases (names)")
+    parser.add_argument("--closure", default="quadratic",
+                        help="the closure of every solve (SolveOptions.closure); another "
+                             "than quadratic has no streamline reference (it is the "
+                             "quadratic model's), so the error columns stay empty")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -198,11 +204,14 @@ def main() -> None:
     if args.quick:
         all_cases = [dataclasses.replace(c, coarsening=4.0) for c in all_cases
                      if c.name in QUICK]
+    if args.cases:
+        all_cases = [c for c in all_cases if c.name in args.cases]
     for k, case in enumerate(all_cases, 1):
         sc, mask, clean = build(case)
         law = law_of(case)
         # Noisy scenes are scored against the clean field's reference.
-        reference = reference_solution(clean, law, nodes=mask, cache_dir=OUT / "reference")
+        reference = (reference_solution(clean, law, nodes=mask, cache_dir=OUT / "reference")
+                     if args.closure == "quadratic" else None)
         schemes = [s for s in of.SCHEMES if s != "implicit_fsolve" or case.coarsening >= 4]
         if "crank_nicolson_linear" in of.SCHEMES:
             schemes.append("crank_nicolson_linear/x4")
@@ -211,7 +220,8 @@ def main() -> None:
             schemes = [s for s in schemes if s in args.schemes]
         for scheme_name in schemes:
             for policy in ("raise", "mask"):
-                row = {"case": case.name, **run(sc, law, scheme_name, policy, mask, reference)}
+                row = {"case": case.name, **run(sc, law, scheme_name, policy, mask, reference,
+                                                args.closure)}
                 if reference is not None:
                     row["reference_nodes"] = int(reference.computed.sum())
                     row["reference_excluded_stagnant"] = int(reference.excluded_stagnant.sum())
@@ -234,7 +244,11 @@ def _fmt(value, spec: str) -> str:
 def summarise(results: list[dict], args=None) -> str:
     options = "".join([" --quick" if args is not None and args.quick else "",
                        f" --schemes {' '.join(args.schemes)}" if args is not None
-                       and args.schemes else ""])
+                       and args.schemes else "",
+                       f" --cases {' '.join(repr(c) for c in args.cases)}"
+                       if args is not None and getattr(args, "cases", None) else "",
+                       f" --closure {args.closure}" if args is not None
+                       and getattr(args, "closure", "quadratic") != "quadratic" else ""])
     lines = [f"Command: `taskset -c 0 .venv/bin/python benchmarks/stress_matrix.py{options}`  ",
              f"Machine: {machine()}  ", f"Date: {stamp()}", ""]
     non_finite = sum(r.get("non_finite", 0) for r in results)

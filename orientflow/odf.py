@@ -291,14 +291,19 @@ class StreamlineMarch:
     Attributes:
         y: the stations, mm, ``(m,)``; x: the streamlines' x there, ``(m, S)``.
         A: closure name (and ``"odf"``) -> A at the stations ``(m, S, 3, 3)``.
-        slow: ``(S,)``, True where a streamline met ``v < v_min`` (there ``v_min`` was
-            used in ``1/v``, and the result is not the flow's).
+        stopped: ``(m, S)``, True from the first station where the streamline's speed
+            ``v`` was below ``v_min`` on (there it was held: its values are not the flow's).
+        slow: ``(S,)``, the streamlines that stopped somewhere.
     """
 
     y: np.ndarray
     x: np.ndarray
     A: dict[str, np.ndarray]
-    slow: np.ndarray
+    stopped: np.ndarray
+
+    @property
+    def slow(self) -> np.ndarray:
+        return np.asarray(self.stopped.any(axis=0))
 
 
 def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np.ndarray,
@@ -309,7 +314,11 @@ def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np
 
     All share one adaptive integration (DOP853, in y) of ``dx/dy = u / v``,
     ``dA/dy = rate(A) / v`` and ``dc/dy = (dc/dt) / v``, so each closure and the distribution
-    see the same streamline. The law is evaluated with each state's own A.
+    see the same streamline. The law is evaluated with each state's own A.  A streamline
+    is held where its speed ``v`` is below ``v_min`` (mm/s; pass the march's stagnation
+    threshold): in y the equations' stiffness grows like ``1/v``, and the slow flow above a
+    silo's flat bottom otherwise stalls the integration (``StreamlineMarch.stopped`` marks
+    those stations).
 
     Args:
         field: the velocity field (:data:`VelocityField`).
@@ -335,14 +344,13 @@ def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np
         starts.append(np.stack([start_distribution(basis, A, initial) for A in A0]))
     widths = [1] + [9] * len(names) + ([n_c] if basis is not None else [])
     offsets = np.cumsum([0] + widths)
-    slow = np.zeros(S, bool)
 
     def rhs(y_now: float, flat: np.ndarray) -> np.ndarray:
         state = flat.reshape(S, -1)
         x = state[:, 0]
         u, v, L = field(x, np.full(S, y_now))
-        slow[:] |= v < v_min
-        per_y = 1.0 / np.maximum(v, v_min)
+        moving = v >= v_min
+        per_y = np.where(moving, 1.0 / np.where(moving, v, 1.0), 0.0)
         flow = FlowRow.from_gradient(L)
         out = [(u * per_y)[:, None]]
         for k, name in enumerate(names):
@@ -362,11 +370,14 @@ def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np
     if not solution.success:
         raise RuntimeError(f"streamline_march: the integration failed: {solution.message}")
     states = solution.y.T.reshape(y.size, S, -1)
+    speeds = np.stack([field(states[k, :, 0], np.full(S, y_k))[1]
+                       for k, y_k in enumerate(y)])
+    stopped = np.logical_or.accumulate(speeds < v_min, axis=0)
     A = {name: states[:, :, offsets[k + 1]:offsets[k + 2]].reshape(y.size, S, 3, 3)
          for k, name in enumerate(names)}
     if basis is not None:
         A["odf"] = basis.second_moment(states[:, :, offsets[-2]:])
-    return StreamlineMarch(y, states[:, :, 0], A, slow)
+    return StreamlineMarch(y, states[:, :, 0], A, stopped)
 
 
 def start_distribution(basis: SphericalHarmonics, A0: np.ndarray, initial: str) -> np.ndarray:
