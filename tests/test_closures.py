@@ -139,3 +139,33 @@ def test_the_quadratic_closure_is_the_quadratic_space_itself_and_names_are_check
     assert isinstance(with_closure(space, "orf"), PlanarSpace)
     with pytest.raises(ConfigError, match=r"solve.closure must be one of \['quadratic'"):
         SolveOptions(closure="linear")
+
+
+def test_the_closure_group_sets_the_solve_option_and_compare_labels_runs_by_it():
+    from pathlib import Path
+
+    from orientflow import app
+    from orientflow.experiment.build import solve_options
+    from orientflow.runs.dimensions import describe, dimensions, varying_dimensions
+    from orientflow.runs.read import _blank_row, _rows_of_summary
+
+    cfg, choices = app.compose_config(["closure=ibof"])
+    assert cfg.solve.closure == "ibof" and choices["closure"] == "ibof"
+    assert app.compose_config([])[0].solve.closure == "quadratic"
+    assert solve_options(cfg, None)["closure"] == "ibof"
+    rows = []
+    for closure in ("quadratic", "hybrid", "ibof"):
+        summary = {"attrs": {"status": "completed", "choice_closure": closure,
+                             "choice_law": "nadler", "choice_scheme": "semi_lagrangian"},
+                   "fit": None, "scenes": [{"name": "rice_10mm",
+                                            "diagnostics": {"closure": closure}}]}
+        rows += _rows_of_summary(_blank_row(Path(closure)), summary)
+    assert [row["closure"] for row in rows] == ["quadratic", "hybrid", "ibof"]
+    varying = varying_dimensions(rows, dimensions(rows))
+    assert varying == ["closure"]
+    assert [describe(row, varying) for row in rows] == [
+        "closure=quadratic", "closure=hybrid", "closure=ibof"]
+    # A result from before closures were a choice used the quadratic closure.
+    old = _rows_of_summary(_blank_row(Path("old")), {"attrs": {"status": "completed"},
+                                                     "fit": None, "scenes": [{}]})
+    assert old[0]["closure"] == "quadratic"

@@ -19,6 +19,10 @@ pole (see ``LinearisedTheta._shift``); Crank-Nicolson, which is not L-stable, re
 that produced a non-realisable tensor with that backward-Euler step (rows just above the
 outlet, where h times the decay rates is large).
 
+With a closure other than the quadratic one (``SolveOptions.closure``) the B form is not
+linear; the closure's term, frozen at the same predicted state as a law's parameters below,
+joins the operator (docs/model.md section 11).
+
 For a law that depends on A, (lam, psi) are frozen per node at a predicted state for the
 step: the start state for theta = 1 (first order, like backward Euler), the forward-Euler
 midpoint ``A_old + h/2 G(A_old)`` for theta = 1/2 (keeping second order).  This is a
@@ -268,16 +272,15 @@ class LinearisedTheta(Scheme[LinearisedState]):
              new: PreparedRow, h: float, state: LinearisedState
              ) -> tuple[StepResult, LinearisedState]:
         row_old, row_new = old.coefficients, new.coefficients
-        if problem.law.depends_on_A and self.theta != 1.0:
-            lam, psi = problem.parameters(s_old + 0.5 * h * problem.G(s_old, *old))
-        else:
-            lam, psi = problem.parameters(s_old)
-        # Another closure's term is frozen at the state the law is (section 11 of
-        # docs/model.md): the operator then depends on the step, nothing is reused.
-        frozen = None
-        if closed(problem.space) is not None:
-            frozen = (s_old if self.theta == 1.0
-                      else s_old + 0.5 * h * problem.G(s_old, *old))
+        # A law that depends on A, and another closure's term (section 11 of
+        # docs/model.md), are frozen at the start (backward Euler) or at the forward-Euler
+        # midpoint (Crank-Nicolson); with a closure the operator depends on the step.
+        closure_frozen = closed(problem.space) is not None
+        predicted = s_old
+        if self.theta != 1.0 and (problem.law.depends_on_A or closure_frozen):
+            predicted = s_old + 0.5 * h * problem.G(s_old, *old)
+        lam, psi = problem.parameters(predicted if problem.law.depends_on_A else s_old)
+        frozen = predicted if closure_frozen else None
         constant = np.ndim(lam) == 0 and np.ndim(psi) == 0 and frozen is None
         key = (float(lam), float(psi)) if constant else None
         operator_new = self._operator(state, problem, row_new, lam, psi, frozen)

@@ -42,6 +42,11 @@ makes the model itself leave the realisable set; the scheme does not clamp there
 what the model gives and the driver's failure policy
 (:func:`orientflow.schemes.march.solve`) flags the non-realisable nodes.
 
+**Another closure** (``SolveOptions.closure`` other than ``"quadratic"``): the B form is
+no longer linear; each half reaction step is the exact flow of the operator with the
+closure's term frozen at a midpoint state (:meth:`SemiLagrangian._react_depending_on_A`),
+second order, not realisable by construction, and not clamped (docs/model.md section 11).
+
 **Accuracy.**  Second order in y (Strang splitting, midpoint departure points); the cubic
 interpolation is fourth order in x wherever the limiter is inactive, which on smooth
 realisable fields is everywhere away from perfectly aligned states (the one-sided stencils at
