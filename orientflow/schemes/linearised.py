@@ -19,6 +19,10 @@ pole (see ``LinearisedTheta._shift``); Crank-Nicolson, which is not L-stable, re
 that produced a non-realisable tensor with that backward-Euler step (rows just above the
 outlet, where h times the decay rates is large).
 
+With a closure other than the quadratic one (``SolveOptions.closure``) the B form is not
+linear; the closure's term, frozen at the same predicted state as a law's parameters below,
+joins the operator (docs/model.md section 11).
+
 For a law that depends on A, (lam, psi) are frozen per node at a predicted state for the
 step: the start state for theta = 1 (first order, like backward Euler), the forward-Euler
 midpoint ``A_old + h/2 G(A_old)`` for theta = 1/2 (keeping second order).  This is a
@@ -44,6 +48,7 @@ from orientflow.errors import ConfigError, SceneError
 from orientflow.kinematics import PlanarRates
 from orientflow.schemes.banded import BandedRowSolver
 from orientflow.schemes.base import Scheme, StepResult
+from orientflow.schemes.closure_space import closed, frozen_operator
 from orientflow.schemes.problem import Parameters, RowProblem
 from orientflow.schemes.spaces import PlanarSpace, PreparedRow, RowCoefficients
 from orientflow.tensors import deviatoric_norm, sym
@@ -166,13 +171,22 @@ class LinearisedTheta(Scheme[LinearisedState]):
                                planar=isinstance(space, PlanarSpace))
 
     def _operator(self, state: LinearisedState, problem: RowProblem, row: RowCoefficients,
-                  lam: Parameters, psi: Parameters) -> np.ndarray:
-        """``inv_v Op`` as node blocks ``(nx, m, m)`` (output, input component), 1/mm."""
+                  lam: Parameters, psi: Parameters, frozen: np.ndarray | None = None
+                  ) -> np.ndarray:
+        """``inv_v Op`` as node blocks ``(nx, m, m)`` (output, input component), 1/mm;
+        with another closure than the quadratic one, its term frozen at the states
+        ``frozen`` ``(nx, m)`` joins Op
+        (:func:`~orientflow.schemes.closure_space.frozen_operator`)."""
         if state.planar:
             blocks = planar_operator(row.L, np.asarray(lam, float), np.asarray(psi, float))
             blocks *= row.inv_v[:, None, None]
-            return blocks
-        return self._generic_operator(state, problem, row, lam, psi)
+        else:
+            blocks = self._generic_operator(state, problem, row, lam, psi)
+        closed_space = closed(problem.space)
+        if closed_space is not None and frozen is not None:
+            blocks += (frozen_operator(closed_space, frozen, sym(row.L), lam)
+                       * row.inv_v[:, None, None])
+        return blocks
 
     @staticmethod
     def _generic_operator(state: LinearisedState, problem: RowProblem, row: RowCoefficients,
@@ -258,13 +272,18 @@ class LinearisedTheta(Scheme[LinearisedState]):
              new: PreparedRow, h: float, state: LinearisedState
              ) -> tuple[StepResult, LinearisedState]:
         row_old, row_new = old.coefficients, new.coefficients
-        if problem.law.depends_on_A and self.theta != 1.0:
-            lam, psi = problem.parameters(s_old + 0.5 * h * problem.G(s_old, *old))
-        else:
-            lam, psi = problem.parameters(s_old)
-        constant = np.ndim(lam) == 0 and np.ndim(psi) == 0
+        # A law that depends on A, and another closure's term (section 11 of
+        # docs/model.md), are frozen at the start (backward Euler) or at the forward-Euler
+        # midpoint (Crank-Nicolson); with a closure the operator depends on the step.
+        closure_frozen = closed(problem.space) is not None
+        predicted = s_old
+        if self.theta != 1.0 and (problem.law.depends_on_A or closure_frozen):
+            predicted = s_old + 0.5 * h * problem.G(s_old, *old)
+        lam, psi = problem.parameters(predicted if problem.law.depends_on_A else s_old)
+        frozen = predicted if closure_frozen else None
+        constant = np.ndim(lam) == 0 and np.ndim(psi) == 0 and frozen is None
         key = (float(lam), float(psi)) if constant else None
-        operator_new = self._operator(state, problem, row_new, lam, psi)
+        operator_new = self._operator(state, problem, row_new, lam, psi, frozen)
         solves = 1
         if self.theta == 1.0:
             s, info = self._backward_euler_step(state, s_old, row_new, h, operator_new, lam,
@@ -273,7 +292,7 @@ class LinearisedTheta(Scheme[LinearisedState]):
             # The start row is the row the last step landed on: reuse its operator.
             remembered = state.end_operator
             operator_old = (remembered[1] if remembered is not None and remembered[0] == key
-                            else self._operator(state, problem, row_old, lam, psi))
+                            else self._operator(state, problem, row_old, lam, psi, frozen))
             s, info = self._theta_step(state, s_old, row_old, row_new, h, operator_old,
                                        operator_new)
             if info != 0 or not self._realisable(state, problem, s):
