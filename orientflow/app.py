@@ -452,7 +452,9 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
     with open_dict(cfg):
         del cfg["hydra"]
     # Checked once: run() of this config takes the sections from here (checked_before).
-    OutputDirectoryCheck.checked = (job_yaml(cfg), validate(cfg))
+    # validate first: it turns a bad interpolation into one sentence, job_yaml would raise.
+    checked = validate(cfg)
+    OutputDirectoryCheck.checked = (job_yaml(cfg), checked)
     return cfg, choices
 
 
