@@ -129,7 +129,7 @@ def hopper_rows(name: str, scene: of.Scene, field, n_lines: int, degrees: tuple[
                              for j in range(3)]).reshape(3, 3) for x in x0])
     y = scene.y
     # Streamlines stop where the march's nodes are stagnant (the same threshold).
-    stop = march_velocity(scene, scene.kinematics(), of.SolveOptions())[2]
+    stop = march_velocity(scene, kinematics_of(scene), of.SolveOptions())[2]
     started = time.process_time()
     fine = streamline_march(field, x0, y, A0, law, scene.r_g, CLOSURES,
                             basis=SphericalHarmonics(degrees[1]), v_min=stop)

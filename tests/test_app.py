@@ -18,7 +18,8 @@ from orientflow.experiment.run import workflow_names
 def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
     cfg, choices = compose_config()
     assert choices == {"scene": "rice_10mm", "law": "nadler", "scheme": "semi_lagrangian",
-                       "gradient": "auto", "optimizer": "none", "output": "standard"}
+                       "gradient": "auto", "optimizer": "none", "output": "standard",
+                       "closure": "quadratic"}
     path = run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(path)
     assert summary["attrs"]["status"] == "completed"

@@ -537,7 +537,7 @@ def test_a_scene_path_that_cannot_be_reached_is_one_sentence(suffix, tmp_path):
 
 def test_a_top_level_key_nothing_reads_is_refused():
     with pytest.raises(ConfigError, match=r"'foo' is not a key of the config; its keys are "
-                                          r"checks, experiment, fit, "):
+                                          r"checks, closure, experiment, fit, "):
         app.check_override_keys(["+foo=bar"])
     app.check_override_keys(["+experiment=quick", "++solve.v_min=1e-3"])  # keys it reads
 
