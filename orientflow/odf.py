@@ -37,10 +37,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from orientflow.closures import Closure, closure_rate
+from orientflow.laws.inputs import FlowRow
 from orientflow.tensors import ISOTROPIC, deviatoric_norm, skew, sym
 
 if TYPE_CHECKING:
-    from orientflow.closures import Closure
     from orientflow.laws.base import Law
 
 
@@ -332,9 +333,6 @@ def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np
             :func:`orientflow.homogeneous.initial_distribution`).
     """
     from scipy.integrate import solve_ivp
-
-    from orientflow.closures import closure_rate
-    from orientflow.laws.inputs import FlowRow
 
     x0, y = np.asarray(x0, dtype=float), np.asarray(y, dtype=float)
     S, names = x0.size, list(closures)

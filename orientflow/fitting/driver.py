@@ -24,6 +24,7 @@ from orientflow.optimizers import OPTIMIZERS
 from orientflow.optimizers.base import Optimizer
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.options import solve_arguments
+from orientflow.scores import REPRESENTATIONS
 
 OBJECTIVES = ("err", "e_a")
 REDUCTIONS = ("mean", "sum")
@@ -52,8 +53,6 @@ def _check_options(scenes: list[Scene], law: Law, objective: str, reduce: str,
         raise ConfigError(f"fit constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if int(num_workers) < 1:
         raise ConfigError(f"fit num_workers must be a positive integer, got {num_workers!r}")
-    from orientflow.scores import REPRESENTATIONS
-
     if representation not in REPRESENTATIONS:
         raise ConfigError(f"fit representation must be one of {sorted(REPRESENTATIONS)}, got "
                          f"{representation!r}")

@@ -14,6 +14,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from orientflow.fitting.inlet import estimate_fraction, has_lifted_inlet, relift
 from orientflow.fitting.status import (
     NON_FINITE,
     NON_REALISABLE,
@@ -23,8 +24,9 @@ from orientflow.fitting.status import (
 from orientflow.laws.base import Law
 from orientflow.lifetime import watch_parent
 from orientflow.scenes.scene import Scene
-from orientflow.schemes.march import SolverError, solve
+from orientflow.schemes.march import SolverError, solve, solve_batch
 from orientflow.schemes.options import SolveOptions
+from orientflow.scores import score
 from orientflow.solution import Solution
 
 
@@ -81,8 +83,6 @@ def _scene_of(task: SceneTask, index: int, fraction: float | None) -> Scene:
     scene = task.scenes[index]
     if fraction is None:
         return scene
-    from orientflow.fitting.inlet import relift
-
     return relift(scene, fraction)
 
 
@@ -94,8 +94,6 @@ def evaluate_scene(task: SceneTask, law: Law, index: int, fraction: float | None
     scene = _scene_of(task, index, fraction)
     start = time.perf_counter()
     if task.inlet_fraction == "profile":
-        from orientflow.fitting.inlet import estimate_fraction, has_lifted_inlet, relift
-
         if has_lifted_inlet(scene):
             estimate = estimate_fraction(scene, law, task.solve_options[index],
                                          scheme=task.scheme, objective=task.objective,
@@ -114,8 +112,6 @@ def _outcome(task: SceneTask, scene: Scene, index: int, solution: Solution | Exc
              seconds: float, residuals: bool = False) -> Outcome:
     """The :class:`Outcome` of a solve of ``scene`` (scene ``index`` of ``task``, or it
     re-lifted) that took ``seconds``, or of the error that stopped it; scores it."""
-    from orientflow.scores import score
-
     if isinstance(solution, Exception):
         return Outcome(np.nan, SOLVER_FAILED, str(solution), 1.0, seconds)
     realisability = solution.diagnostics.realisability
@@ -146,8 +142,6 @@ def evaluate_tasks(task: SceneTask, pairs: list[Pair], residuals: bool = False
     separate solves; it batches what its scheme and grids allow and solves the rest one by
     one), with the compiled kernels where the scheme has them: a fit's many solves repay
     loading them."""
-    from orientflow.schemes.march import solve_batch
-
     if not pairs:
         return []
     if task.inlet_fraction == "profile":

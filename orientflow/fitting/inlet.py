@@ -21,10 +21,13 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.fitting.window import fitting_scene
 from orientflow.laws import Law
 from orientflow.projections import lift_round_trip, to_symmetry_axis
 from orientflow.scenes.scene import Scene
+from orientflow.schemes.march import SolverError, solve
 from orientflow.schemes.options import SolveOptions, solve_arguments
+from orientflow.scores import score
 
 log = logging.getLogger(__name__)
 
@@ -107,10 +110,6 @@ def estimate_fraction(scene: Scene, law: Law,
         The :class:`FractionEstimate`.
     """
     from scipy.optimize import minimize_scalar
-
-    from orientflow.fitting.window import fitting_scene
-    from orientflow.schemes.march import SolverError, solve
-    from orientflow.scores import score
 
     if not has_lifted_inlet(scene):
         raise ValueError(f"scene {scene.name!r} has no round-trip-lifted inlet whose "

@@ -33,6 +33,8 @@ from orientflow.fitting.evaluation import (
     worker_call,
     worker_evaluate_tasks,
 )
+from orientflow.fitting.inlet import has_lifted_inlet, lifted_fraction
+from orientflow.fitting.residuals import residual_difference
 from orientflow.fitting.status import (
     CONSTRAINT_VIOLATED,
     LAW_REJECTED,
@@ -44,6 +46,7 @@ from orientflow.lifetime import start_pool
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import stagnant_nodes
 from orientflow.schemes.options import SolveOptions, solve_arguments
+from orientflow.scores import score
 from orientflow.solution import Diagnostics, Solution
 
 log = logging.getLogger(__name__)
@@ -95,8 +98,6 @@ class FitObjective:
                  num_workers: int, progress_interval_s: float | None,
                  representation: str = "T", inlet_fraction: str = "fixed",
                  scheme: Any = None) -> None:
-        from orientflow.fitting.inlet import has_lifted_inlet, lifted_fraction
-
         self.scenes, self.law, self.objective, self.reduce = scenes, law, objective, reduce
         self.names = list(law.parameters)
         self.free_index = np.array([self.names.index(name) for name in free], dtype=int)
@@ -147,8 +148,6 @@ class FitObjective:
     def start_vector(self) -> np.ndarray:
         """The free vector at the start: the law's values and each fitted scene's current
         inlet fraction, ``(n_free,)``."""
-        from orientflow.fitting.inlet import lifted_fraction
-
         return np.concatenate([self.base[self.free_index],
                                [lifted_fraction(self.scenes[index])
                                 for index in self.fraction_scenes]])
@@ -156,8 +155,6 @@ class FitObjective:
     def _worst_value(self, scene: Scene, solve_options: SolveOptions) -> float:
         """The largest value the objective can take on ``scene`` (a realisable solution);
         records the nodes it can score in ``scored_masks``."""
-        from orientflow.scores import score
-
         # Score an isotropic field on the nodes a solve marks valid, to let the scores module
         # count the nodes it would score.  Valid is what the march decides (its smoothed
         # velocity and noise threshold; a fit's failed node fails the evaluation), not a
@@ -359,8 +356,6 @@ class FitObjective:
         node's pair as :func:`~orientflow.fitting.residuals.residual_difference` takes it
         (Err's angle modulo the axial period, so a difference never jumps across the wrap);
         the penalty entries at the end plainly."""
-        from orientflow.fitting.residuals import residual_difference
-
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
         tail = self.n_constraint_residuals + 1
         pairs = residual_difference(self.objective,

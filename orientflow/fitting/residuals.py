@@ -16,7 +16,9 @@ import numpy as np
 from orientflow.laws.base import Law
 from orientflow.projections import wrap_axial
 from orientflow.scenes.scene import Scene
+from orientflow.schemes.march import SolverError, solve
 from orientflow.schemes.options import SolveOptions
+from orientflow.scores import score
 
 
 class ResidualTask(Protocol):
@@ -38,9 +40,6 @@ RESIDUAL_KINDS = {"err": ("angle / (2 pi)", "ordering"),
 def scene_residual_map(task: ResidualTask, law: Law, index: int) -> np.ndarray | None:
     """Residual map ``(ny, nx, 2)`` of ``law`` on scene ``index`` of a fit's task (NaN off
     the scored nodes), or None when the solve fails or leaves the realisable set."""
-    from orientflow.schemes.march import SolverError, solve
-    from orientflow.scores import score
-
     scene = task.scenes[index]
     try:
         with np.errstate(all="ignore"):

@@ -18,6 +18,7 @@ from orientflow.laws.base import Law
 from orientflow.laws.linear_zeta import LinearZeta
 from orientflow.laws.nadler import Nadler
 from orientflow.optimizers.base import Optimizer
+from orientflow.scenes.io import load_scene
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import solve
 from orientflow.schemes.options import solve_arguments
@@ -224,8 +225,6 @@ def thesis_comparison(
     Returns:
         The :class:`ThesisComparison`; ``.markdown()`` gives the tables.
     """
-    from orientflow.scenes.io import load_scene
-
     scenes = [load_scene(name) for name in THESIS_SCENES] if scenes is None else list(scenes)
     start = LinearZeta() if start is None else start
     options = dict(solve_options or {})

@@ -21,8 +21,13 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.imaging import synthetic
+from orientflow.imaging.accuracy import truth_on_grid
 from orientflow.imaging.orientation import Calibration, FrameAverage, PatchGrid, spectral_q
 from orientflow.imaging.stack import ImagingError, attenuation
+from orientflow.imaging.synthetic import grain_semi_axes, static_patch_frames
+from orientflow.projections import ordering_2d
+from orientflow.scenes.hopper import kinematic_hopper
 
 ORDERS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 
@@ -37,8 +42,6 @@ def order_tensor(order: float) -> np.ndarray:
 def _render(order: float, *, grain: str, n_grains: int, patches: int, patch_px: int,
             pixel_size_mm: float, depth_mm: float, n_frames: int, seed: int,
             incident_counts: float) -> np.ndarray:
-    from orientflow.imaging.synthetic import static_patch_frames
-
     shape = (patches * patch_px, patches * patch_px)
     frames, open_beam = static_patch_frames(
         order_tensor(order), grain=grain, n_grains=n_grains, shape=shape,
@@ -151,8 +154,6 @@ def grains_per_mm2(calibration: Calibration, grain: str) -> float:
     """The grain density of a calibration's static renders, grains per mm^2 of image:
     ``static_patch_frames`` spreads them over the image and a margin of a grain half-length
     on each side."""
-    from orientflow.imaging.synthetic import grain_semi_axes
-
     conditions = calibration.conditions
     side = conditions["patches"] * conditions["patch_px"] * conditions["pixel_size_mm"]
     margin = max(grain_semi_axes(grain))
@@ -223,11 +224,6 @@ def flow_training(calibration: Calibration, *, fps_hz: float, shape: tuple[int, 
     components on the training grid, the truth's 2D order there, the nodes that count
     (grains in the truth, material in the images) and what the training was.
     """
-    from orientflow.imaging import synthetic
-    from orientflow.imaging.accuracy import truth_on_grid
-    from orientflow.projections import ordering_2d
-    from orientflow.scenes.hopper import kinematic_hopper
-
     conditions = calibration.conditions
     grain, pixel = str(conditions["grain"]), float(conditions["pixel_size_mm"])
     patch_px, cell_px = int(conditions["patch_px"]), 16

@@ -30,6 +30,7 @@ import scipy
 from scipy.interpolate import RegularGridInterpolator
 
 from orientflow.errors import OrientflowError
+from orientflow.imaging.calibration import calibrate_for
 from orientflow.imaging.orientation import (
     Calibration,
     FrameAverage,
@@ -383,8 +384,6 @@ def _calibration(args: argparse.Namespace, frames: np.ndarray, settings: Measure
         if args.depth is None:
             raise ImagingError("--calibration auto needs --depth (the hopper's depth along "
                                "the beam, mm)")
-        from orientflow.imaging.calibration import calibrate_for
-
         return calibrate_for(frames, grain=args.grain, pixel_size_mm=args.pixel_size,
                              depth_mm=args.depth, patch_px=settings.patch_px,
                              k_min_cycles=settings.k_min_cycles, flat=flat, fps_hz=args.fps)

@@ -11,6 +11,7 @@ import numpy as np
 
 from orientflow.errors import ConfigError
 from orientflow.optimizers.base import Box, Evaluations, Optimizer, StopOptimization
+from orientflow.optimizers.cma import CMA
 
 log = logging.getLogger(__name__)
 
@@ -136,8 +137,6 @@ class LeastSquares(Optimizer):
                  upper: np.ndarray) -> np.ndarray:
         """A short CMA-ES run of ``explore`` evaluations (of the budget) from ``x0``; returns
         its best point, where the local fit starts (``x0`` if CMA found nothing better)."""
-        from orientflow.optimizers.cma import CMA
-
         budget = min(self.explore, evaluations.remaining)
         phase = Evaluations(evaluations.objective, budget, evaluations.time_limit_s, x0.size)
         try:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from orientflow.fitting.executors import SerialExecutor
 from orientflow.fitting.inlet import with_fractions
 from orientflow.fitting.uncertainty.bootstrap import Bootstrap
 from orientflow.fitting.uncertainty.local import LocalUncertainty, normal_quantile
@@ -179,8 +180,6 @@ def profile(fit_result: FitResult, scenes: Sequence[Scene], parameter: str, *,
         fit_options: extra keyword arguments of :func:`orientflow.fitting.fit`
             (``solve_options``, ``bounds``, ...).
     """
-    from orientflow.fitting.executors import SerialExecutor
-
     start = time.perf_counter()
     # The law's free parameters (a refit frees any non-law ones, e.g. inlet fractions, itself).
     free = [n for n in fit_result.free_parameters if n in fit_result.best_law.parameters]
@@ -320,8 +319,6 @@ def parametric_bootstrap(fit_result: FitResult, scenes: Sequence[Scene], *,
         fit_options: extra keyword arguments of :func:`orientflow.fitting.fit`
             (``solve_options``, ``bounds``, ...).
     """
-    from orientflow.fitting.executors import SerialExecutor
-
     began = time.perf_counter()
     law = generating or fit_result.best_law
     options = refit_options(fit_result, fit_options)

@@ -11,7 +11,9 @@ from typing import Any
 import numpy as np
 
 from orientflow.laws.base import Law
+from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
 from orientflow.scenes.scene import Scene
+from orientflow.schemes.march import solve
 from orientflow.schemes.options import solve_arguments
 
 
@@ -38,9 +40,6 @@ def model_Q(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any] | N
             ) -> list[np.ndarray]:
     """The measurement ``law`` predicts on each scene: Q ``(ny, nx, 2, 2)`` in the scene's
     stored convention (what a noise-free measurement would have held)."""
-    from orientflow.projections import from_symmetry_axis, project_2d, traceless_form
-    from orientflow.schemes.march import solve
-
     scheme, chosen = solve_arguments(solve_options)
     options = dataclasses.replace(chosen, on_failure="mask")
     out = []

@@ -8,6 +8,7 @@ from typing import Any
 
 from orientflow.fitting.uncertainty.replicates import model_Q, replicate_scenes
 from orientflow.laws.base import Law
+from orientflow.scenes.hopper import kinematic_hopper
 from orientflow.scenes.scene import Scene
 
 
@@ -28,8 +29,6 @@ def twin_scenes(truth: Law, cases: Sequence[tuple[str, float, float]], *, noise:
     Returns:
         One scene per case, its provenance holding ``truth`` and ``noise``.
     """
-    from orientflow.scenes.hopper import kinematic_hopper
-
     scenes = [kinematic_hopper(nx=nx, ny=ny, spacing=spacing, r_g=r_g, outlet_width=width,
                                name=name) for name, r_g, width in cases]
     predicted = model_Q(scenes, truth, solve_options)
