@@ -267,6 +267,7 @@ def _add_uncertainty_report(files: dict[str, str], report: UncertaintyReport,
 def _draw_run_figure(figure: RunFigure, output_dir: Path, dpi: int,
                      context: RunContext) -> None:
     """Draw a workflow's run-level figure; a failure is a warning, never the run's end."""
+    # Imported on use: about 0.09 s of CPU on top of the app's (tests/test_lazy_imports.py).
     from orientflow.figures.fits import draw_run_figure
 
     path = output_dir / figure.file_name

@@ -26,6 +26,7 @@ from omegaconf import DictConfig
 from orientflow.errors import ConfigError, FitInterrupted, reason
 from orientflow.experiment.build import build_optimizer, fit_options
 from orientflow.experiment.config import RunConfig
+from orientflow.fitting.executors import make_executor
 from orientflow.laws.base import Law, eq320_excess
 from orientflow.laws.inputs import FlowRow
 from orientflow.scenes.scene import Scene
@@ -324,6 +325,8 @@ def fit_law(cfg: DictConfig, scenes: list[Scene], law: Law,
     if not law.parameters:
         raise ConfigError(f"law {law.name} has no free parameters to fit; choose another law "
                           "or optimizer=none")
+    # Imported on use: the fit driver costs about 0.08 s of CPU on top of the app's import
+    # (tests/test_lazy_imports.py keeps it out of a run without a fit).
     from orientflow.fitting.driver import fit
 
     optimizer = build_optimizer(cfg.optimizer)
@@ -371,7 +374,8 @@ def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
     Raises:
         ConfigError: ``checks.profile`` names a parameter the fit did not free.
     """
-    from orientflow.fitting.executors import make_executor
+    # Imported on use: the uncertainty modules cost about 0.09 s of CPU on top of the app's
+    # import (tests/test_lazy_imports.py keeps them out of a run without checks).
     from orientflow.fitting.uncertainty import parametric_bootstrap, profile
 
     u = fit_result.uncertainty

@@ -17,6 +17,7 @@ from orientflow.fitting.feasible import MappedObjective, feasible_map, has_feasi
 from orientflow.fitting.objective import FitObjective, fraction_name
 from orientflow.fitting.results import FitResult
 from orientflow.fitting.status import OK
+from orientflow.fitting.uncertainty.local import local_uncertainty
 from orientflow.fitting.window import fitting_scene
 from orientflow.kinematics import Kinematics
 from orientflow.laws.base import Law
@@ -288,8 +289,6 @@ def fit(
         failed_checks: list[str] = []
         best = _best_row(history, result, n_evaluations)
         if uncertainty and not interrupted and n_evaluations:
-            from orientflow.fitting.uncertainty.local import local_uncertainty
-
             best_z = np.concatenate([
                 history["parameters"][best][fit_objective.free_index],
                 history["inlet_fraction"][best][fit_objective.fraction_scenes]])

@@ -132,6 +132,7 @@ class _Flow:
     """
 
     def __init__(self, grid: _Grid, y_enter: float, axisymmetric: bool) -> None:
+        # Imported on use: importing _splat loads numba (about 0.6 s of CPU).
         from orientflow.imaging import _splat
 
         self._splat = _splat

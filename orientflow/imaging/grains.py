@@ -159,6 +159,7 @@ def jeffery_step(axes: np.ndarray, gradient: np.ndarray, lam: float, dt: float,
     Returns:
         ``(n, 3)`` the new unit axes.
     """
+    # Imported on use: importing _splat loads numba (about 0.6 s of CPU).
     from orientflow.imaging import _splat
 
     turned = np.array(axes, dtype=float, order="C")

@@ -72,6 +72,7 @@ class _Renderer:
     supersample: int
 
     def __post_init__(self) -> None:
+        # Imported on use: importing _splat loads numba (about 0.6 s of CPU).
         from orientflow.imaging import _splat
 
         self._splat = _splat

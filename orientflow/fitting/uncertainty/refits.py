@@ -18,7 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from orientflow.fitting.executors import SerialExecutor
+# The module, not its `fit`: the fit driver imports the local uncertainty, whose package's
+# __init__ imports this module, so `fit` is not yet defined when the driver is imported first.
+from orientflow.fitting import driver
+from orientflow.fitting.executors import Executor, SerialExecutor
 from orientflow.fitting.inlet import with_fractions
 from orientflow.fitting.uncertainty.bootstrap import Bootstrap
 from orientflow.fitting.uncertainty.local import LocalUncertainty, normal_quantile
@@ -29,7 +32,6 @@ from orientflow.optimizers.base import Evaluations, Optimizer
 from orientflow.scenes.scene import Scene
 
 if TYPE_CHECKING:
-    from orientflow.fitting.executors import Executor
     from orientflow.fitting.results import FitResult
 
 
@@ -52,8 +54,6 @@ class RefitSpec:
 def refit(spec: RefitSpec) -> dict[str, Any]:
     """Run one refit; returns plain arrays (the full parameter vector, objective, counts,
     and with ``spec.uncertainty`` the free parameters' standard errors)."""
-    from orientflow.fitting.driver import fit
-
     scenes = spec.scenes
     if spec.replicate is not None:
         scenes = replicate_scenes(scenes, spec.replicate["model_Q"], spec.replicate["sigma"],
@@ -61,7 +61,7 @@ def refit(spec: RefitSpec) -> dict[str, Any]:
     options: dict[str, Any] = {**spec.fit_options, "num_workers": 1,
                                "progress_interval_s": None}
     optimizer = _LowestSumOfSquares(spec.optimizer) if spec.sum_of_squares else spec.optimizer
-    result = fit(scenes, spec.law, optimizer, free=spec.free,
+    result = driver.fit(scenes, spec.law, optimizer, free=spec.free,
                  uncertainty=spec.uncertainty, **options)
     out = {"parameters": result.best_law.vector(), "objective": result.best_value,
            "n_evaluations": result.n_evaluations, "n_failures": result.n_failures,
@@ -142,12 +142,10 @@ def sum_of_squares(scenes: Sequence[Scene], law: Law, fractions: dict[str, float
     (:meth:`~orientflow.fitting.FitObjective.evaluate_residuals`, penalties included) for
     ``law`` on ``scenes`` with the inlet fractions ``fractions`` (by scene name), and the
     number of data residuals in it.  One solve per scene."""
-    from orientflow.fitting.driver import fit
-
     options: dict[str, Any] = {**fit_options, "inlet_fraction": "fixed", "num_workers": 1,
                                "progress_interval_s": None}
     probe = _ResidualProbe()
-    fit(with_fractions(list(scenes), fractions), law, probe, free=free, uncertainty=False,
+    driver.fit(with_fractions(list(scenes), fractions), law, probe, free=free, uncertainty=False,
         **options)
     return float(probe.report["sum_of_squares"]), int(probe.report["n_residuals"])
 
