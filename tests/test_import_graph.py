@@ -9,16 +9,21 @@ it does not remove it).  Relative imports are resolved (the walk is
 else to ``P``.  The package above an imported module is not counted as imported: a package
 ``__init__`` that re-exports its submodules for the layers above would otherwise put every
 submodule in a circle with its siblings.
+
+An import of an orientflow module inside a function is kept only where importing it at the
+top costs measurably, and a comment on its line or just above says what (docs/architecture.md).
 """
 
 from __future__ import annotations
 
+import ast
 from pathlib import Path
 
 import pytest
 from import_walk import PACKAGE, imported_modules, module_name, package_modules
 
 MAX_LINES = 600
+COMMENT_REACH = 2  # lines above a function-level import where its reason may stand
 
 
 def imports_of(source: str, module: str, *, is_package: bool, root: Path = PACKAGE
@@ -86,9 +91,48 @@ def all_circles(graph: dict[str, dict[str, int]]) -> list[str]:
     return found
 
 
+def uncommented_function_imports(root: Path = PACKAGE) -> list[str]:
+    """``path:line`` of every import of a module of ``root``'s package inside a function
+    (methods and nested functions included) with no comment on its own lines (an import
+    holds no string, so any ``#`` there is one) and no comment line among the
+    ``COMMENT_REACH`` lines above it."""
+    top = root.name
+    found = []
+    for path in package_modules(root):
+        source = path.read_text()
+        lines = source.splitlines()
+        pending: list[tuple[ast.AST, bool]] = [(ast.parse(source), False)]  # (node, in a function)
+        while pending:
+            node, in_function = pending.pop()
+            in_function = in_function or isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)
+            pending += [(child, in_function) for child in ast.iter_child_nodes(node)]
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [top if node.level else node.module or ""]
+            else:
+                continue
+            if not in_function or not any(name == top or name.startswith(top + ".")
+                                          for name in names):
+                continue
+            first, last = node.lineno, node.end_lineno or node.lineno
+            above = lines[max(first - 1 - COMMENT_REACH, 0):first - 1]
+            if not (any("#" in line for line in lines[first - 1:last])
+                    or any(line.lstrip().startswith("#") for line in above)):
+                found.append(f"{path.relative_to(root.parent)}:{first}")
+    return sorted(found)
+
+
 def test_no_import_circle():
     circles = all_circles(import_graph())
     assert not circles, "import circles among orientflow modules:\n" + "\n".join(circles)
+
+
+def test_every_function_level_import_says_why():
+    bare = uncommented_function_imports()
+    assert not bare, ("imports of orientflow modules inside functions with no comment saying "
+                      "what importing them at the top would cost (move them to the top, or "
+                      "measure and say): " + ", ".join(bare))
 
 
 def test_no_module_over_600_lines():
@@ -121,3 +165,13 @@ def test_the_graph_counts_function_level_and_relative_imports(tiny_package):
 def test_a_graph_without_circle_passes(tiny_package):
     (tiny_package / "sub" / "b.py").write_text("import numpy\n")
     assert find_circle(import_graph(tiny_package)) is None
+
+
+def test_a_function_level_import_needs_a_comment(tiny_package):
+    assert uncommented_function_imports(tiny_package) == ["pkg/a.py:2"]
+    (tiny_package / "a.py").write_text("def f():\n    # costs 1 s\n\n"
+                                        "    from .sub import b\n")
+    assert uncommented_function_imports(tiny_package) == []
+    (tiny_package / "a.py").write_text("# far above\n\n\n\ndef f():\n"
+                                        "    import pkg.sub.b\n    import numpy\n")
+    assert uncommented_function_imports(tiny_package) == ["pkg/a.py:6"]
