@@ -17,6 +17,7 @@ from orientflow.fitting.feasible import MappedObjective, feasible_map, has_feasi
 from orientflow.fitting.objective import FitObjective, fraction_name
 from orientflow.fitting.results import FitResult
 from orientflow.fitting.status import OK
+from orientflow.fitting.uncertainty.local import local_uncertainty
 from orientflow.fitting.window import fitting_scene
 from orientflow.kinematics import Kinematics
 from orientflow.laws.base import Law
@@ -24,6 +25,7 @@ from orientflow.optimizers import OPTIMIZERS
 from orientflow.optimizers.base import Optimizer
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.options import solve_arguments
+from orientflow.scores import REPRESENTATIONS
 
 OBJECTIVES = ("err", "e_a")
 REDUCTIONS = ("mean", "sum")
@@ -52,8 +54,6 @@ def _check_options(scenes: list[Scene], law: Law, objective: str, reduce: str,
         raise ConfigError(f"fit constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if int(num_workers) < 1:
         raise ConfigError(f"fit num_workers must be a positive integer, got {num_workers!r}")
-    from orientflow.scores import REPRESENTATIONS
-
     if representation not in REPRESENTATIONS:
         raise ConfigError(f"fit representation must be one of {sorted(REPRESENTATIONS)}, got "
                          f"{representation!r}")
@@ -289,8 +289,6 @@ def fit(
         failed_checks: list[str] = []
         best = _best_row(history, result, n_evaluations)
         if uncertainty and not interrupted and n_evaluations:
-            from orientflow.fitting.uncertainty.local import local_uncertainty
-
             best_z = np.concatenate([
                 history["parameters"][best][fit_objective.free_index],
                 history["inlet_fraction"][best][fit_objective.fraction_scenes]])
