@@ -60,9 +60,10 @@ def test_time_limit_stops_early(cls):
         time.sleep(0.01)
         return shifted_quadratic(x)
 
+    # Built before the clock starts: the limit is the search's, not the library's import.
+    optimizer = cls(budget=10_000, time_limit_s=0.2, tol=0.0, xtol=0.0)
     start = time.perf_counter()
-    result = cls(budget=10_000, time_limit_s=0.2, tol=0.0, xtol=0.0).optimize(
-        slow, np.zeros(3), LOWER, UPPER)
+    result = optimizer.optimize(slow, np.zeros(3), LOWER, UPPER)
     assert result.stop_reason == "time limit"
     assert time.perf_counter() - start < 1.0
     assert 5 < result.n_evaluations < 60

@@ -37,12 +37,16 @@ class CMA(Optimizer):
             raise ConfigError(f"cma popsize must be at least 2, got {popsize!r}")
         self.scale, self.elitist = float(scale), bool(elitist)
         self.popsize = None if popsize is None else int(popsize)
+        # nevergrad is imported by the constructor, not with the module (only CMA fits need
+        # it) and not inside the search, where its import would count against the time limit.
+        import nevergrad  # noqa: F401
 
     def options(self) -> dict:
         return {**super().options(), "scale": self.scale, "popsize": self.popsize,
                 "elitist": self.elitist}
 
     def _run(self, evaluations: Evaluations, x0, lower, upper) -> str:
+        # (imported by __init__, so the time limit does not pay for it)
         import nevergrad as ng
 
         if x0.size < 2:
