@@ -37,15 +37,11 @@ def test_the_checked_sections_are_what_the_workflow_helpers_read(tmp_path):
     assert RunContext(output_dir=tmp_path).config.score == ScoreConfig()
 
 
-def test_a_run_validates_its_config_once(tmp_path, monkeypatch):
-    """The command's pre-flight check (the Hydra callback, before anything is written)
-    validates the config; the run, the objects built before it and the workflow take the
-    checked sections from there instead of validating again."""
-    import inprocess
-
+def _count_validations(monkeypatch) -> list[int]:
+    """A list that gains an entry each time the config is validated."""
     from orientflow.experiment import config
 
-    calls = []
+    calls: list[int] = []
     original = config.validate
 
     def counting(cfg):
@@ -53,6 +49,16 @@ def test_a_run_validates_its_config_once(tmp_path, monkeypatch):
         return original(cfg)
 
     monkeypatch.setattr(config, "validate", counting)
+    return calls
+
+
+def test_a_run_validates_its_config_once(tmp_path, monkeypatch):
+    """The command's pre-flight check (the Hydra callback, before anything is written)
+    validates the config; the run, the objects built before it and the workflow take the
+    checked sections from there instead of validating again."""
+    import inprocess
+
+    calls = _count_validations(monkeypatch)
     result = inprocess.orientflow(["scene=synthetic_hopper", "scene.generator.nx=9",
                                    "scene.generator.ny=9", "output=minimal",
                                    "solve.substeps=2"], tmp_path)
@@ -65,16 +71,7 @@ def test_compose_config_then_run_validates_once(tmp_path, monkeypatch):
     """The path of tests and notebooks: compose_config checks the config, and run() of that
     config takes the checked sections instead of validating again; a config changed after
     composing is validated again."""
-    from orientflow.experiment import config
-
-    calls = []
-    original = config.validate
-
-    def counting(cfg):
-        calls.append(1)
-        return original(cfg)
-
-    monkeypatch.setattr(config, "validate", counting)
+    calls = _count_validations(monkeypatch)
     overrides = ["scene=synthetic_hopper", "scene.generator.nx=9", "scene.generator.ny=9",
                  "output=minimal"]
     cfg, choices = app.compose_config(overrides)
