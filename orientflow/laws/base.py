@@ -181,6 +181,22 @@ class Law(ABC):
               ) -> tuple[np.ndarray, np.ndarray]:
         return self.evaluate(r_g, A, flow)
 
+    def compiled_form(self) -> tuple[str, np.ndarray] | None:
+        """The law as data the compiled kernels evaluate per node, or None (the default):
+        ``(kind, parameters)``, a kind name of
+        :data:`orientflow.schemes.kernels.laws.KINDS` and its parameters ``(K,)``, so a
+        march on the compiled path calls no Python for it between rows.  A law that
+        offers one reproduces :meth:`compute` to round-off (tested); a law without one
+        (every plugin law) is evaluated with numpy between the kernels' stages."""
+        return None
+
+    def _computes_as(self, owner: type[Law]) -> bool:
+        """Whether this law computes as ``owner`` does: a subclass that overrides how the
+        law is evaluated must not inherit ``owner``'s compiled form."""
+        cls = type(self)
+        return (cls.compute is owner.compute and cls.evaluate is Law.evaluate
+                and cls._call is Law._call and cls.__call__ is Law.__call__)
+
     def eq320_violation(self, r_g_values: Sequence[float]) -> float:
         """How far the law is from thesis eq. 3.20 on the shape ratios ``r_g_values``.
 

@@ -47,3 +47,10 @@ class FlowType(Law):
         lam = np.tanh(r_g * (v["lam_a"] + v["lam_b"] * (1.0 - x.zeta) + v["lam_f"] * xi))
         psi = v["psi_a"] * np.exp(-v["psi_r"] * r_g**2) * (1.0 + v["psi_f"] * xi)
         return lam, psi
+
+    def compiled_form(self) -> tuple[str, np.ndarray] | None:
+        """``("flow_type", [lam_a, lam_b, lam_f, psi_a, psi_r, psi_f])`` (see
+        :meth:`Law.compiled_form`)."""
+        if not self._computes_as(FlowType):
+            return None
+        return "flow_type", self.vector()

@@ -35,3 +35,10 @@ class LinearZeta(Law):
         psi = (v["psi_a"] - v["psi_b"]) * abs(r_g) * ordering
         psi += v["psi_b"] * abs(r_g) + v["psi_c"]
         return lam, psi
+
+    def compiled_form(self) -> tuple[str, np.ndarray] | None:
+        """``("linear_zeta", [lam_a, lam_b, psi_a, psi_b, psi_c])`` (see
+        :meth:`Law.compiled_form`)."""
+        if not self._computes_as(LinearZeta):
+            return None
+        return "linear_zeta", self.vector()

@@ -92,3 +92,13 @@ class Spline(Law):
         """``(lam, psi)`` over the nodes of ``x`` (zeta's shape)."""
         f, g = self.curves(x.zeta)
         return x.r_g * f, g
+
+    def compiled_form(self) -> tuple[str, np.ndarray] | None:
+        """``("piecewise_cubic", [n_knots, knots, f's coefficients, g's coefficients])``:
+        the two curves' local cubics ``(4, n_knots - 1)`` (scipy's ``PPoly`` layout, highest
+        power first), flattened row-major (see :meth:`Law.compiled_form`)."""
+        if not self._computes_as(Spline) or type(self).curves is not Spline.curves:
+            return None
+        knots = np.asarray(self._f.x, dtype=float)
+        return "piecewise_cubic", np.concatenate([[knots.size], knots, np.ravel(self._f.c),
+                                                  np.ravel(self._g.c)])

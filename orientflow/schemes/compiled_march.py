@@ -3,9 +3,12 @@
 :func:`march_compiled` stacks the problems (:class:`~orientflow.schemes.numpy_march.Setup`)
 along a leading batch axis and marches them in one row loop with a scheme's compiled step
 (:class:`~orientflow.schemes.kernels.CompiledStep`): one kernel call per stage for all of
-them, and one law call per stage for each group of problems that share a law object (a fit
-evaluation's scenes; their ``r_g`` is passed as a column); problems whose law does not
-depend on A march in one compiled call altogether (:mod:`orientflow.schemes.kernels.march`).
+them.  A law that depends on A is evaluated before each stage: in its compiled form
+(:meth:`orientflow.laws.base.Law.compiled_form`, every shipped law) inside the kernels
+(:mod:`orientflow.schemes.kernels.laws`), else with numpy, one law call per stage for each
+group of problems that share a law object (a fit evaluation's scenes; their ``r_g`` is
+passed as a column).  Problems whose laws need no Python (constant or compiled) march in
+one compiled call altogether (:mod:`orientflow.schemes.kernels.march`).
 A row a kernel flags goes through the same failure policy as the numpy march
 (:class:`~orientflow.schemes.policy.FailurePolicy`).
 """
@@ -27,12 +30,60 @@ from orientflow.schemes.spaces import RowCoefficients
 from orientflow.solution import Solution
 
 
-def _law_groups(setups: list[Setup]) -> list[tuple[Law, np.ndarray, Any]]:
-    """Problems whose law depends on A, grouped by law object: ``(law, indices, r_g)`` with
-    ``r_g`` a float when the group shares it, else a ``(G, 1)`` column."""
+def fused_law(setup: Setup) -> bool:
+    """Whether ``setup``'s law needs no Python between the kernels' steps: it does not
+    depend on A (its ``(lam, psi)`` are constants) or it offers a compiled form
+    (:meth:`orientflow.laws.base.Law.compiled_form`)."""
+    return setup.constant_parameters is not None or setup.law.compiled_form() is not None
+
+
+def _compiled_laws(setups: list[Setup], kinds: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Mark in ``kinds`` ``(P,)`` the code of every A-dependent law's compiled form
+    (:mod:`orientflow.schemes.kernels.laws`) and return ``(parameters (P, K), flow (P, 3,
+    ny, nx))`` for the kernels, or None when no law has one."""
+    # Imported here: a kernel module imports numba (see march_compiled).
+    from orientflow.schemes.kernels import laws as kernel_laws
+
+    forms: dict[int, tuple[str, np.ndarray] | None] = {}
+    rows: dict[int, np.ndarray] = {}
+    for p, setup in enumerate(setups):
+        if setup.constant_parameters is not None:
+            continue
+        if id(setup.law) not in forms:  # a fit evaluation's scenes share their law
+            forms[id(setup.law)] = setup.law.compiled_form()
+        form = forms[id(setup.law)]
+        if form is None:
+            continue
+        kind, values = form
+        if kind not in kernel_laws.KINDS:
+            raise ValueError(f"law {setup.law.name}: compiled form {kind!r} is none of "
+                             f"{sorted(kernel_laws.KINDS)}")
+        kinds[p] = kernel_laws.KINDS[kind]
+        rows[p] = np.concatenate([[setup.scene.r_g], np.asarray(values, dtype=float)])
+    if not rows:
+        return None
+    parameters = np.zeros((len(setups), max(row.size for row in rows.values())))
+    for p, row in rows.items():
+        parameters[p, :row.size] = row
+    reading = [p for p in rows if kinds[p] in kernel_laws.READS_FLOW]
+    ny, nx = setups[0].scene.shape
+    # Only a law that reads the kinematics touches these (a placeholder otherwise).
+    flow = np.zeros((len(setups), 3, ny, nx) if reading else (len(setups), 3, 1, 1))
+    for p in reading:
+        inputs = setups[p].problem.flow
+        assert inputs is not None  # RowProblem computes them for a law that reads them
+        flow[p] = inputs.strain_rate, inputs.vorticity, inputs.flow_type
+    return parameters, flow
+
+
+def _law_groups(setups: list[Setup], kinds: np.ndarray) -> list[tuple[Law, np.ndarray, Any]]:
+    """Problems whose law depends on A and has no compiled form (``kinds`` 0), grouped by
+    law object: ``(law, indices, r_g)`` with ``r_g`` a float when the group shares it, else
+    a ``(G, 1)`` column."""
     groups: dict[int, list[int]] = {}
     for p, setup in enumerate(setups):
-        if setup.constant_parameters is None:
+        if setup.constant_parameters is None and kinds[p] == 0:
             groups.setdefault(id(setup.law), []).append(p)
     out = []
     for members in groups.values():
@@ -96,13 +147,19 @@ def march_compiled(setups: list[Setup], kernel: CompiledStep
             invalid[p] = setup.policy.inlet(states[p, 0])
         except SolverError as error:
             errors[p], active[p] = error, False
-    dependent = _law_groups(setups)
+    # Imported here, as every kernel module: it imports numba (about 0.5 s of CPU), which a
+    # process that never marches compiled does not pay.
+    from orientflow.schemes.kernels import laws as kernel_laws
+    from orientflow.schemes.kernels import march as kernels_march
+
+    kinds = np.zeros(n_problems, dtype=np.int64)  # kernel_laws.CONSTANT unless marked
+    compiled_laws = _compiled_laws(setups, kinds)
+    law_parameters, flow = compiled_laws or (np.zeros((n_problems, 1)),
+                                             np.zeros((n_problems, 3, 1, 1)))
+    dependent = _law_groups(setups, kinds)
     fractions = np.linspace(0.0, 1.0, substeps + 1)
     old = states[:, 0].copy()
     stage_in, stage_out = np.empty((n_problems, nx, 4)), np.empty((n_problems, nx, 4))
-    # Imported here, as every kernel module: it imports numba (about 0.5 s of CPU), which a
-    # process that never marches compiled does not pay.
-    from orientflow.schemes.kernels import march as kernels_march
 
     scheme_code = kernel.fused
     policy = (fractions, active, invalid, counts, errors)
@@ -111,7 +168,8 @@ def march_compiled(setups: list[Setup], kernel: CompiledStep
         while i < ny - 1:
             i, k, landed = kernels_march.march_rows(
                 scheme_code, states, old, stage_in, stage_out, i, k, substeps, fractions,
-                fields, scalars, lam, psi, carry, active, invalid, failed, counts)
+                fields, scalars, lam, psi, carry, active, invalid, failed, counts, kinds,
+                law_parameters, flow)
             if landed < 0:
                 break
             candidate = stage_in if landed == 0 else stage_out
@@ -126,6 +184,9 @@ def march_compiled(setups: list[Setup], kernel: CompiledStep
             for k in range(substeps):
                 state = old
                 for stage, step in enumerate(kernel.stages):
+                    if compiled_laws is not None:
+                        kernel_laws.evaluate_rows(kinds, law_parameters, flow, state, i,
+                                                  fractions[k], lam, psi, active)
                     for law, members, r_g in dependent:
                         _parameters(law, members, r_g, setups, state, tensors, lam, psi, nx,
                                     i, fractions[k])

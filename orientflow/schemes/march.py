@@ -23,7 +23,7 @@ from orientflow.laws.base import Law
 from orientflow.scenes.scene import Scene
 from orientflow.schemes import kernels
 from orientflow.schemes.base import Scheme
-from orientflow.schemes.compiled_march import march_compiled
+from orientflow.schemes.compiled_march import fused_law, march_compiled
 from orientflow.schemes.numpy_march import (
     Setup,
     march_numpy,
@@ -136,10 +136,10 @@ def solve_batch(problems: Sequence[Problem], scheme: str | Scheme | None = None,
                 or solve_options.closure != "quadratic"):
             results[index] = _solve_one(setup)
             continue
-        # Laws that do not depend on A march apart, in the fused compiled loop: the same
-        # kernels inlined there round differently in the last bit than called stepwise.
-        constant = setup.constant_parameters is not None
-        groups.setdefault((key, scene.shape, setup.substeps, constant), []).append(
+        # Laws that need no Python (constant, or compiled) march apart, in the fused
+        # compiled loop: the same kernels inlined there round differently in the last bit
+        # than called stepwise.
+        groups.setdefault((key, scene.shape, setup.substeps, fused_law(setup)), []).append(
             (index, setup))
     for (_, shape, substeps, _), members in groups.items():
         stepper = members[0][1].stepper
