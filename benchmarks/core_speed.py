@@ -3,6 +3,7 @@
 Regenerates the "Core speed" table of docs/benchmarks.md:
 
     taskset -c 1 .venv/bin/python benchmarks/core_speed.py [--repeats 30] [--fsolve-repeats 3]
+    taskset -c 0 .venv/bin/python benchmarks/core_speed.py --laws [--repeats 15]  # docs/speed.md
     .venv/bin/python benchmarks/core_speed.py --quick      # smoke run, tiny grid
 
 Every row is one ``orientflow.solve`` on ``orientflow.kinematic_hopper()`` (planar,
@@ -129,10 +130,79 @@ def load_cost(rounds: int) -> list[str]:
     return lines
 
 
+def law_variants(scene: of.Scene) -> dict[str, dict[str, object]]:
+    """The shipped laws, each solved by the default scheme compiled and on the numpy path,
+    and by the yardstick: the explicit scheme on the numpy path (a naive march)."""
+    label, options = default_scheme()
+    options = dict(options)
+    default = make_scheme(options.pop("scheme"), **options)
+    laws = {"Nadler": of.Nadler(), "LinearZeta": of.LinearZeta(),
+            "FlowType": of.FlowType(lam_b=0.5, lam_f=0.3, psi_f=0.2),
+            "Spline": of.Spline(lam0=2.0, lam2=1.1, psi3=0.3)}
+    variants: dict[str, dict[str, object]] = {}
+    for name, law in laws.items():
+        variants[name] = {
+            f"{label} compiled": path(lambda law=law: of.solve(scene, law, default,
+                                                               on_failure="mask"), True),
+            f"{label} [numpy]": path(lambda law=law: of.solve(scene, law, default,
+                                                              on_failure="mask"), False),
+            "explicit [numpy] (yardstick)": path(lambda law=law: of.solve(
+                scene, law, "explicit", on_failure="mask"), False)}
+    return variants
+
+
+def law_ratios(scene: of.Scene, repeats: int) -> tuple[list[list], list[str]]:
+    """Every law's variants (:func:`law_variants`) interleaved in one process: table rows
+    and the ratios of CPU-time medians (wall beside): compiled / yardstick, and each law's
+    compiled march over Nadler's."""
+    variants = law_variants(scene)
+    functions = {f"{law}: {label}": function for law, group in variants.items()
+                 for label, function in group.items()}
+    timings = interleaved(functions, repeats)  # type: ignore[arg-type]
+    rows, lines = [], []
+    compiled_label = next(iter(variants["Nadler"]))
+    for law, group in variants.items():
+        labels = [f"{law}: {label}" for label in group]
+        compiled, numpy_path, yardstick = (timings[label] for label in labels)
+        for label in labels:
+            timing = timings[label]
+            rows.append([law, label.split(": ", 1)[1], f"{1e3 * timing.cpu_median:.2f}",
+                         f"{1e3 * timing.wall_median:.2f}", timing.repeats])
+        cpu, wall = ratio(compiled, yardstick)
+        over_nadler = ratio(compiled, timings[f"Nadler: {compiled_label}"])
+        difference = np.abs(compiled.result.A - numpy_path.result.A)
+        lines.append(f"- {law}: compiled / yardstick {cpu:.3f} (CPU), {wall:.3f} (wall); "
+                     f"compiled / Nadler compiled {over_nadler[0]:.2f} (CPU), "
+                     f"{over_nadler[1]:.2f} (wall); max |A compiled - A numpy| "
+                     f"{np.nanmax(difference):.1e}")
+    return rows, lines
+
+
 def scene_work() -> int:
     """Node-steps of one solve of ``kinematic_hopper()`` (nodes per row x steps)."""
     ny, nx = of.kinematic_hopper().shape
     return nx * (ny - 1)
+
+
+def print_law_ratios(args: argparse.Namespace) -> None:
+    """The ``--laws`` table (see :func:`law_ratios`)."""
+    repeats = 2 if args.quick else args.repeats
+    scene = (of.kinematic_hopper(nx=20, ny=25, spacing=6.9) if args.quick
+             else of.kinematic_hopper())
+    rows, lines = law_ratios(scene, repeats)
+    ny, nx = scene.shape
+    affinity = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    pinning = f"taskset -c {','.join(map(str, affinity))} " if len(affinity) == 1 else ""
+    print(f"Command: `{pinning}.venv/bin/python benchmarks/core_speed.py --laws "
+          + ("--quick" if args.quick else f"--repeats {repeats}") + "`  ")
+    print(f"Machine: {machine()}  \nDate: {stamp()}\n")
+    print(f"One `orientflow.solve` on `kinematic_hopper()` ({nx} x {ny} nodes, planar, "
+          "check=True, on_failure='mask') per call, every variant of every law in the same "
+          "interleaved rounds; ms per solve.\n")
+    print(markdown_table(["law", "variant", "CPU median ms", "wall median ms", "repeats"],
+                         rows))
+    print()
+    print("\n".join(lines))
 
 
 def main() -> None:
@@ -142,8 +212,14 @@ def main() -> None:
     parser.add_argument("--load", type=int, metavar="ROUNDS",
                         help="only measure the kernel-load cost of single solves, in ROUNDS "
                              "alternating fresh processes per case")
+    parser.add_argument("--laws", action="store_true",
+                        help="only the shipped laws: the default scheme compiled and numpy "
+                             "against the naive explicit numpy march, in one process")
     quick_argument(parser)
     args = parser.parse_args()
+    if args.laws:
+        print_law_ratios(args)
+        return
     if args.load:
         print(f"Command: `.venv/bin/python benchmarks/core_speed.py --load {args.load}`  ")
         print(f"Machine: {machine()}  \nDate: {stamp()}\n")

@@ -10,6 +10,8 @@ solve is one LAPACK banded factorisation, O(nx) (:mod:`orientflow.schemes.banded
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from orientflow.derivatives import derivative, derivative_matrix
@@ -63,10 +65,22 @@ class RowProblem:
         elif not law.depends_on_A:
             lam, psi = law(r_g, None)
             self._constant_parameters = (float(lam), float(psi))
-        dx_matrix = derivative_matrix(nx, dx)
-        self._dense_dx = dx_matrix.toarray() if nx <= _DENSE_DERIVATIVE_MAX_NODES else None
-        # The row systems of the implicit schemes: m unknowns per node, coupled through Dx.
-        self.banded = BandedRowSolver(dx_matrix, self.m)
+
+    # Built on first use: a compiled march needs neither (about 1 ms of a thesis-grid solve's
+    # set-up, benchmarks/core_speed.py), an explicit numpy march no banded solver.
+    @cached_property
+    def _dx_matrix(self):
+        return derivative_matrix(self.nx, self.dx)
+
+    @cached_property
+    def _dense_dx(self) -> np.ndarray | None:
+        return self._dx_matrix.toarray() if self.nx <= _DENSE_DERIVATIVE_MAX_NODES else None
+
+    @cached_property
+    def banded(self) -> BandedRowSolver:
+        """The row systems of the implicit schemes: m unknowns per node, coupled through
+        Dx."""
+        return BandedRowSolver(self._dx_matrix, self.m)
 
     # -- the model ---------------------------------------------------------------------
     def set_row(self, i: int, fraction: float = 0.0) -> None:
