@@ -6,8 +6,10 @@ declares ``STAGES`` (its stage kernels) and ``FUSED`` (its code in the whole-mar
 :mod:`orientflow.schemes.kernels.march`), and :func:`load` hands them to the driver
 (:mod:`orientflow.schemes.march`) as a :class:`CompiledStep`.  The driver then marches with
 it and otherwise with the scheme's numpy ``step``, which stays the reference the kernels are
-tested against (agreement to 1e-12).  Laws stay numpy: the driver evaluates a law and hands
-its ``(lam, psi)`` per node to the kernel, so plugin laws work unchanged.
+tested against (agreement to 1e-12).  A shipped law that depends on A is evaluated inside
+the kernels from its compiled form (:mod:`orientflow.schemes.kernels.laws`); any other law
+(a plugin) stays numpy: the driver evaluates it and hands its ``(lam, psi)`` per node to the
+kernel, so plugin laws work unchanged.
 
 Kernels are compiled with ``numba.njit(cache=True)`` on first use and cached on disk, so
 only the first run on a machine pays the compile time; a later process still pays about

@@ -37,41 +37,15 @@ ISO = 1.0 / 3.0
 
 
 @jit
-def planar_zeta(s0, s1, s2, s3):
-    """``zeta = sqrt(3/2) |A - I/3|_F`` of a planar state (:func:`orientflow.tensors.zeta`,
-    its terms in the same order)."""
-    d0, d2, d3 = s0 - ISO, s2 - ISO, s3 - ISO
-    return math.sqrt(1.5 * (d0 * d0 + s1 * s1 + s1 * s1 + d2 * d2 + d3 * d3))
-
-
-@jit
-def _piecewise_cubic(form, first, n_knots, offset, x):
-    """A piecewise cubic at ``x`` (clamped to its knots): knots ``form[first:first +
-    n_knots]``, coefficients ``(4, n_knots - 1)`` row-major from ``form[offset]``, highest
-    power first, in the local variable ``x - knot`` (scipy's ``PPoly``, summed as it does:
-    lowest power first)."""
-    if x != x:  # NaN in, NaN out (as np.clip and PPoly)
-        return x
-    x = min(max(x, form[first]), form[first + n_knots - 1])
-    intervals = n_knots - 1
-    k = 0
-    while k < intervals - 1 and x >= form[first + k + 1]:
-        k += 1
-    s = x - form[first + k]
-    value, power = 0.0, 1.0
-    for order in range(4):
-        value = value + form[offset + (3 - order) * intervals + k] * power
-        power *= s
-    return value
-
-
-@jit
 def law_at(kind, form, s0, s1, s2, s3, strain, spin, xi):
     """``(lam, psi)`` of the law of code ``kind`` with parameters ``form`` (``r_g`` first)
     at one node's planar state and kinematic inputs (``|D'|``, ``|W|`` in 1/s, the flow type
-    ``xi``)."""
+    ``xi``).  (One function, its helpers written out: each jitted function adds about 0.4 s
+    to a cold cache's compile.)"""
     r_g = form[R_G]
-    zeta = planar_zeta(s0, s1, s2, s3)
+    # zeta = sqrt(3/2) |A - I/3|_F, the terms in tensors.zeta's order.
+    d0, d2, d3 = s0 - ISO, s2 - ISO, s3 - ISO
+    zeta = math.sqrt(1.5 * (d0 * d0 + s1 * s1 + s1 * s1 + d2 * d2 + d3 * d3))
     if kind == LINEAR_ZETA:  # laws.linear_zeta.LinearZeta.compute
         lam_a, lam_b, psi_a, psi_b, psi_c = form[1], form[2], form[3], form[4], form[5]
         lam = (lam_a - lam_b) * r_g * zeta + lam_b * r_g
@@ -84,23 +58,31 @@ def law_at(kind, form, s0, s1, s2, s3, strain, spin, xi):
         psi = psi_a * math.exp(-psi_r * r_g**2) * (1.0 + psi_f * xi)
         return lam, psi
     if kind == PIECEWISE_CUBIC:  # laws.spline.Spline.compute: lam = r_g f(zeta), psi = g(zeta)
+        # form[1] knots from form[2], then f's and g's coefficients, each (4, knots - 1)
+        # row-major, highest power first, in the local variable zeta - knot (scipy's PPoly,
+        # summed as it does: lowest power first); zeta clamped to the knots; NaN stays NaN.
+        if zeta != zeta:
+            return zeta, zeta
         n_knots = int(form[1])
-        size = 4 * (n_knots - 1)
-        f = _piecewise_cubic(form, 2, n_knots, 2 + n_knots, zeta)
-        g = _piecewise_cubic(form, 2, n_knots, 2 + n_knots + size, zeta)
+        intervals = n_knots - 1
+        x = min(max(zeta, form[2]), form[1 + n_knots])
+        k = 0
+        while k < intervals - 1 and x >= form[3 + k]:
+            k += 1
+        local = x - form[2 + k]
+        f, g = 0.0, 0.0
+        for curve in range(2):
+            offset = 2 + n_knots + curve * 4 * intervals
+            value, power = 0.0, 1.0
+            for order in range(4):
+                value = value + form[offset + (3 - order) * intervals + k] * power
+                power *= local
+            if curve == 0:
+                f = value
+            else:
+                g = value
         return r_g * f, g
     return math.nan, math.nan  # an unknown code: the march's tests then stop the problem
-
-
-@jit
-def _flow_at(flow, c, p, i, j, f):
-    """Input ``c`` of ``flow[p]`` at node ``j``, fraction ``f`` of interval ``i``, linear in
-    y as :func:`orientflow.schemes.problem.flow_row`."""
-    if f == 0.0 or i + 1 >= flow.shape[2]:
-        return flow[p, c, i, j]
-    if f == 1.0:
-        return flow[p, c, i + 1, j]
-    return (1.0 - f) * flow[p, c, i, j] + f * flow[p, c, i + 1, j]
 
 
 @jit
@@ -114,11 +96,18 @@ def evaluate_rows(kinds, parameters, flow, states, i, f, lam, psi, active):
             continue
         reads_flow = kind == FLOW_TYPE
         form = parameters[p]
+        # Linear in y as orientflow.schemes.problem.flow_row: exact on the grid rows.
+        at_row = f == 0.0 or i + 1 >= flow.shape[2]
         for j in range(states.shape[1]):
             strain, spin, xi = 0.0, 0.0, 0.0
-            if reads_flow:
-                strain = _flow_at(flow, STRAIN, p, i, j, f)
-                spin = _flow_at(flow, SPIN, p, i, j, f)
-                xi = _flow_at(flow, XI, p, i, j, f)
+            if reads_flow and at_row:
+                strain, spin, xi = flow[p, STRAIN, i, j], flow[p, SPIN, i, j], flow[p, XI, i, j]
+            elif reads_flow and f == 1.0:
+                strain, spin = flow[p, STRAIN, i + 1, j], flow[p, SPIN, i + 1, j]
+                xi = flow[p, XI, i + 1, j]
+            elif reads_flow:
+                strain = (1.0 - f) * flow[p, STRAIN, i, j] + f * flow[p, STRAIN, i + 1, j]
+                spin = (1.0 - f) * flow[p, SPIN, i, j] + f * flow[p, SPIN, i + 1, j]
+                xi = (1.0 - f) * flow[p, XI, i, j] + f * flow[p, XI, i + 1, j]
             lam[p, j], psi[p, j] = law_at(kind, form, states[p, j, 0], states[p, j, 1],
                                           states[p, j, 2], states[p, j, 3], strain, spin, xi)
