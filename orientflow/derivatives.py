@@ -9,9 +9,13 @@ gradient estimators use, so the field and the march differentiate alike.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import sparse
+
+if TYPE_CHECKING:
+    from scipy import sparse
 
 # Weights of f_{j-1}, f_j, f_{j+1} (interior), f_j, f_{j+1}, f_{j+2} (first node) and
 # f_{j-2}, f_{j-1}, f_j (last node), all to be divided by the spacing.
@@ -41,14 +45,28 @@ def derivative(values: np.ndarray, spacing: float, axis: int = -1) -> np.ndarray
     return np.moveaxis(out / spacing, -1, axis)
 
 
-def derivative_matrix(n: int, spacing: float) -> sparse.csr_matrix:
-    """The ``(n, n)`` sparse matrix of :func:`derivative` along one axis of ``n`` nodes."""
+def _matrix_entries(n: int, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(values, rows, columns)`` of the nonzero entries of :func:`derivative`'s matrix."""
     rows: list[ArrayLike] = [np.repeat(np.arange(1, n - 1), 2), [0, 0, 0], [n - 1, n - 1, n - 1]]
     cols: list[ArrayLike] = [np.column_stack([np.arange(0, n - 2), np.arange(2, n)]).ravel(),
                              [0, 1, 2], [n - 3, n - 2, n - 1]]
     vals: list[ArrayLike] = [np.tile(CENTRAL[[0, 2]], n - 2), FORWARD, BACKWARD]
-    matrix = sparse.coo_matrix(
-        (np.concatenate(vals) / spacing, (np.concatenate(rows), np.concatenate(cols))),
-        shape=(n, n),
-    )
-    return matrix.tocsr()
+    return np.concatenate(vals) / spacing, np.concatenate(rows), np.concatenate(cols)
+
+
+def derivative_array(n: int, spacing: float) -> np.ndarray:
+    """The ``(n, n)`` dense matrix of :func:`derivative` along one axis of ``n`` nodes
+    (the entries of :func:`derivative_matrix`, without importing scipy.sparse)."""
+    values, rows, cols = _matrix_entries(n, spacing)
+    matrix = np.zeros((n, n))
+    matrix[rows, cols] = values
+    return matrix
+
+
+def derivative_matrix(n: int, spacing: float) -> sparse.csr_matrix:
+    """The ``(n, n)`` sparse matrix of :func:`derivative` along one axis of ``n`` nodes."""
+    # scipy.sparse is imported on use: about 0.3 s of CPU that a default run does not need.
+    from scipy import sparse
+
+    values, rows, cols = _matrix_entries(n, spacing)
+    return sparse.coo_matrix((values, (rows, cols)), shape=(n, n)).tocsr()

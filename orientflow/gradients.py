@@ -24,12 +24,12 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
+from statistics import NormalDist
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
-from orientflow.derivatives import derivative_matrix
+from orientflow.divergence import divergence_free_projection
 
 # The tensor product of two fourth differences: it annihilates every field that is cubic in
 # x or in y, so on a smooth field it leaves only h^8 f_xxxxyyyy and the noise (a coarse
@@ -132,19 +132,59 @@ def estimate_noise(u: np.ndarray, v: np.ndarray, quantile: float = 0.9) -> float
         The estimated noise standard deviation per component, mm/s (0 for a clean field up
         to its smoothness).
     """
-    from scipy.special import ndtri
-
     if not 0.0 < quantile < 1.0:
         raise ValueError(f"quantile must be in (0, 1), got {quantile!r}")
     u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
     mask, norm = _NOISE_MASKS[0] if min(u.shape) >= 5 else _NOISE_MASKS[1]
-    edge = mask.shape[0] // 2
-    inner = (slice(edge, -edge), slice(edge, -edge))
-    residuals = [ndimage.correlate(f, mask, mode="nearest")[inner] for f in (u, v)]
+    residuals = [_correlate_inner(f, mask) for f in (u, v)]
     absolute = np.abs(np.concatenate([r.ravel() for r in residuals]))
-    # The quantile q of |N(0, 1)| converts that quantile of |noise| into a standard deviation.
-    to_sigma = float(ndtri(0.5 + 0.5 * quantile))
+    # The quantile q of |N(0, 1)| converts that quantile of |noise| into a standard deviation
+    # (the standard library's inverse normal CDF: within a few ulps of scipy's ndtri).
+    to_sigma = NormalDist().inv_cdf(0.5 + 0.5 * quantile)
     return float(np.quantile(absolute, quantile) / to_sigma / norm)
+
+
+def _correlate_inner(field: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The correlation of ``field`` ``(ny, nx)`` with the square ``mask`` ``(k, k)`` at the
+    nodes the whole mask fits around: ``(ny - k + 1, nx - k + 1)``.
+
+    numpy, not scipy.ndimage (whose import costs a first result about 0.3 s of CPU,
+    docs/speed.md); the terms are summed in ndimage's order (the mask row by row).
+    """
+    ny, nx = field.shape
+    size = mask.shape[0]
+    out = np.zeros((ny - size + 1, nx - size + 1))
+    for row in range(size):
+        for column in range(size):
+            out += field[row:row + ny - size + 1, column:column + nx - size + 1] * mask[row, column]
+    return out
+
+
+def _gaussian_1d(field: np.ndarray, sigma: float, axis: int, truncate: float = 4.0
+                 ) -> np.ndarray:
+    """``field`` smoothed along ``axis`` by a Gaussian of ``sigma`` nodes cut at ``truncate``
+    sigma, the edges continued by their nearest node: ``scipy.ndimage.gaussian_filter1d``
+    with ``mode="nearest"``, with the same weights summed in the same order (the centre,
+    then the symmetric pairs from the outermost in), in numpy."""
+    radius = int(truncate * sigma + 0.5)
+    offsets = np.arange(-radius, radius + 1)
+    weights = np.exp(-0.5 / (sigma * sigma) * offsets**2)
+    weights = weights / weights.sum()
+    lines = np.moveaxis(field, axis, -1)
+    n = lines.shape[-1]
+    padded = np.concatenate([np.repeat(lines[..., :1], radius, axis=-1), lines,
+                             np.repeat(lines[..., -1:], radius, axis=-1)], axis=-1)
+    out = padded[..., radius:radius + n] * weights[radius]
+    for offset in range(radius, 0, -1):
+        out += (padded[..., radius - offset:radius - offset + n]
+                + padded[..., radius + offset:radius + offset + n]) * weights[radius - offset]
+    return np.moveaxis(out, -1, axis)
+
+
+def _gaussian_2d(field: np.ndarray, sigma: float) -> np.ndarray:
+    """``scipy.ndimage.gaussian_filter(field, sigma, mode="nearest", truncate=4.0)`` of a
+    2D field: along axis 0, then axis 1."""
+    return _gaussian_1d(_gaussian_1d(field, sigma, 0), sigma, 1)
 
 
 # -- gradient estimators ------------------------------------------------------------------
@@ -263,10 +303,9 @@ def gaussian_smooth(field: np.ndarray, sigma_nodes: float, twicing: bool = False
     # Twicing's second pass is a Gaussian of sqrt(2) sigma: pad for the wider one.
     width = int(math.ceil(4.0 * sigma_nodes * (math.sqrt(2.0) if twicing else 1.0)))
     padded = _pad_odd(field, width)
-    smoothed = ndimage.gaussian_filter(padded, sigma_nodes, mode="nearest", truncate=4.0)
+    smoothed = _gaussian_2d(padded, sigma_nodes)
     if twicing:
-        smoothed = 2.0 * smoothed - ndimage.gaussian_filter(smoothed, sigma_nodes,
-                                                            mode="nearest", truncate=4.0)
+        smoothed = 2.0 * smoothed - _gaussian_2d(smoothed, sigma_nodes)
     pad_y = (padded.shape[0] - field.shape[0]) // 2
     pad_x = (padded.shape[1] - field.shape[1]) // 2
     return smoothed[pad_y:pad_y + field.shape[0], pad_x:pad_x + field.shape[1]]
@@ -423,94 +462,6 @@ class Auto(GradientEstimator):
             u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
             return u, v, {"method": self.name, **settings, "divergence_free": "no"}
         return super().smooth(u, v, dx, dy, noise, radius)
-
-
-def divergence_free_projection(u: np.ndarray, v: np.ndarray, dx: float, dy: float,
-                               radius: np.ndarray | None = None
-                               ) -> tuple[np.ndarray, np.ndarray]:
-    """The nearest ``(u, v)`` (least squares over all nodes) with zero discrete divergence.
-
-    The divergence is ``G [u; v] = Dx u + Dy v`` with the finite differences of
-    :mod:`orientflow.kinematics`, plus the hoop term ``u / r`` (``Dx u`` on the axis) in
-    axisymmetric flow; the projection is ``w - G^T (G G^T)^+ G w``, solved with one
-    sparse factorisation (a tiny Tikhonov shift makes ``G G^T`` definite).
-
-    A field mirrored across the axis (``radius`` symmetric about a middle column at 0, as
-    :class:`orientflow.kinematics.Kinematics` builds it) is projected on its half from the
-    axis, with the symmetry (``u`` odd, ``v`` even) in the axis stencil and the mirrored
-    grid's node multiplicities as least-squares weights, and mirrored back: the same
-    projection at a quarter of the cost of the sparse solve.
-
-    Args:
-        u, v: ``(ny, nx)``, mm/s; dx, dy: spacings, mm.
-        radius: None (planar) or the signed distance of the columns from the axis
-            ``(nx,)``, mm (axisymmetric).
-
-    Returns:
-        The projected ``(u, v)``.
-    """
-    from scipy import sparse
-
-    ny, nx = u.shape
-    weights = None
-    Dx_row = derivative_matrix(nx, dx)
-    if radius is not None:
-        radius = np.asarray(radius, dtype=float)
-        middle = nx // 2
-        if nx % 2 == 1 and radius[middle] == 0.0 and np.allclose(radius, -radius[::-1]):
-            u_half, v_half = _project_half(0.5 * (u[:, middle:] - u[:, middle::-1]),
-                                           0.5 * (v[:, middle:] + v[:, middle::-1]), dx, dy,
-                                           radius[middle:])
-            return (np.concatenate([-u_half[:, :0:-1], u_half], axis=1),
-                    np.concatenate([v_half[:, :0:-1], v_half], axis=1))
-        axis = radius == 0.0
-        hoop = sparse.diags(np.where(axis, 0.0, 1.0 / np.where(axis, 1.0, radius)))
-        Dx_row = (Dx_row + hoop + sparse.diags(axis.astype(float)) @ Dx_row).tocsr()
-    return _project(u, v, Dx_row, derivative_matrix(ny, dy), weights)
-
-
-def _project_half(u: np.ndarray, v: np.ndarray, dx: float, dy: float, radius: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`divergence_free_projection` of a field mirrored across the axis, on the half
-    ``radius >= 0`` (``radius[0] == 0``) of an odd ``u`` and even ``v``."""
-    from scipy import sparse
-
-    ny, nx = u.shape
-    Dx_row = derivative_matrix(nx, dx).tolil()
-    # On the axis: du/dr = (u_1 - u_{-1}) / (2 dx) = u_1 / dx for odd u, and u/r -> du/dr.
-    Dx_row[0, :] = 0.0
-    Dx_row[0, 1] = 2.0 / dx
-    hoop = np.zeros(nx)
-    hoop[1:] = 1.0 / radius[1:]
-    Dx_row = (Dx_row.tocsr() + sparse.diags(hoop)).tocsr()
-    # Each off-axis column stands for two columns of the mirrored field; u on the axis is 0
-    # by symmetry and is not moved (infinite weight).
-    on_axis = np.arange(nx) == 0
-    weights = np.concatenate([np.tile(np.where(on_axis, np.inf, 2.0), ny),
-                              np.tile(np.where(on_axis, 1.0, 2.0), ny)])
-    return _project(u, v, Dx_row, derivative_matrix(ny, dy), weights)
-
-
-def _project(u: np.ndarray, v: np.ndarray, Dx_row, Dy_column, weights: np.ndarray | None
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted least-squares projection of ``(u, v)`` on ``G w = 0``: minimise
-    ``sum weights (w - w0)^2`` (an infinite weight holds a value); ``Dx_row`` ``(nx, nx)`` and
-    ``Dy_column`` ``(ny, ny)`` sparse."""
-    from scipy import sparse
-    from scipy.sparse.linalg import spsolve
-
-    ny, nx = u.shape
-    Dx = sparse.kron(sparse.identity(ny), Dx_row)
-    Dy = sparse.kron(Dy_column, sparse.identity(nx))
-    G = sparse.hstack([Dx, Dy]).tocsr()
-    w = np.concatenate([u.ravel(), v.ravel()])
-    inverse = sparse.identity(2 * ny * nx) if weights is None else sparse.diags(1.0 / weights)
-    scaled = G @ inverse
-    normal = (scaled @ G.T).tocsc()
-    shift = 1e-12 * normal.diagonal().mean()
-    p = spsolve(normal + shift * sparse.identity(normal.shape[0], format="csc"), G @ w)
-    w = w - scaled.T @ p
-    return w[: ny * nx].reshape(ny, nx), w[ny * nx:].reshape(ny, nx)
 
 
 GRADIENT_ESTIMATORS: dict[str, type[GradientEstimator]] = {

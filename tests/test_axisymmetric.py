@@ -10,7 +10,8 @@ from scipy import sparse
 
 import orientflow as of
 from orientflow.derivatives import derivative, derivative_matrix
-from orientflow.gradients import _project, add_velocity_noise, divergence_free_projection
+from orientflow.divergence import _project
+from orientflow.gradients import add_velocity_noise, divergence_free_projection
 from orientflow.homogeneous import homogeneous_linearised
 from orientflow.kinematics import Kinematics, kinematics_of
 from orientflow.reference import reference_solution, solution_error

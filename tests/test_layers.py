@@ -32,7 +32,7 @@ LAYER_NAMES = {NUMERICS: "numerics", IMAGING: "imaging", FITTING: "fitting",
 NUMERICS_SUBLAYERS = {
     1.0: ("errors", "isolation", "lifetime", "version"),
     1.05: ("tensors", "projections", "closures"),
-    1.1: ("derivatives", "gradients", "kinematics"),
+    1.1: ("derivatives", "divergence", "gradients", "kinematics"),
     1.15: ("scenes",),
     1.2: ("laws",),
     1.25: ("schemes", "solution"),

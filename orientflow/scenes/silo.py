@@ -15,7 +15,6 @@ Velocities and all their derivatives are analytic, so each scene carries its exa
 from __future__ import annotations
 
 import numpy as np
-from scipy import special
 
 from orientflow.scenes.hopper import RICE_R_G, analytic_scene
 from orientflow.scenes.scene import Scene
@@ -30,6 +29,10 @@ AXISYMMETRIC_INLET = (0.45, 0.10, 0.45)
 
 def _silo_modes(radius: float, B: float, z_min: float) -> np.ndarray:
     """Wave numbers ``k_n = j_{1,n} / R`` (1/mm) whose weight ``exp(-B k^2 z_min)`` matters."""
+    # scipy.special on use (in the three functions that evaluate Bessel functions): its
+    # import costs a run that never builds a silo about 0.3 s of CPU (docs/speed.md).
+    from scipy import special
+
     k_needed = np.sqrt(39.0 / (B * max(z_min, 1e-9)))  # exp(-39) ~ 1e-17
     n_max = int(np.clip(np.ceil(k_needed * radius / np.pi) + 2, 8, 20000))
     return special.jn_zeros(1, n_max) / radius
@@ -37,6 +40,8 @@ def _silo_modes(radius: float, B: float, z_min: float) -> np.ndarray:
 
 def _j1_over_x(x: np.ndarray) -> np.ndarray:
     """``J1(x) / x``, 1/2 at x = 0."""
+    from scipy import special
+
     small = np.abs(x) < 1e-8
     return np.where(small, 0.5 - x * x / 16.0, special.j1(x) / np.where(small, 1.0, x))
 
@@ -68,6 +73,8 @@ def silo_velocity(
         (``y = -z``): ``L11 = du/dr``, ``L12 = du/dy``, ``L21 = dv/dr``, ``L22 = dv/dy``,
         ``L33 = u/r`` (its limit ``du/dr`` on the axis).
     """
+    from scipy import special
+
     r, z = np.broadcast_arrays(np.asarray(r, float), np.asarray(z, float))
     k = _silo_modes(radius, B, float(z.min()))
     weight = (2.0 * mean_velocity * special.j1(k * orifice_radius)

@@ -14,9 +14,9 @@ and the linearised ones (:mod:`orientflow.schemes.linearised`) share this class.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-from scipy import sparse
-from scipy.linalg.lapack import dgbsv, dgbtrf, dgbtrs
 
 # LU factors of one row matrix: (LAPACK's band LU, pivots, info).
 Factors = tuple[np.ndarray, np.ndarray, int]
@@ -26,8 +26,8 @@ class BandedRowSolver:
     """Solves ``(blockdiag(blocks) + diag(coupling) Dx (x) I_m) x = rhs`` for one row.
 
     Args:
-        dx_matrix: ``(nx, nx)`` sparse matrix of d/dx (1/mm), e.g.
-            :func:`orientflow.derivatives.derivative_matrix`.
+        dx_matrix: ``(nx, nx)`` matrix of d/dx (1/mm), sparse (e.g.
+            :func:`orientflow.derivatives.derivative_matrix`) or dense.
         m: unknowns per node (the state space's ``m``).
 
     Attributes:
@@ -36,10 +36,21 @@ class BandedRowSolver:
         nx, m, n_unknowns: nodes, unknowns per node and ``nx m``.
     """
 
-    def __init__(self, dx_matrix: sparse.spmatrix, m: int) -> None:
-        coo = sparse.coo_matrix(dx_matrix)
-        nx = int(coo.shape[0])
-        reach = int(np.abs(coo.row - coo.col).max())
+    def __init__(self, dx_matrix: Any, m: int) -> None:
+        # LAPACK's banded routines through scipy, imported by the first implicit solve:
+        # scipy.linalg costs about 0.3 s of CPU that a semi-Lagrangian run does not need.
+        from scipy.linalg.lapack import dgbsv, dgbtrf, dgbtrs
+
+        self._dgbsv, self._dgbtrf, self._dgbtrs = dgbsv, dgbtrf, dgbtrs
+        if hasattr(dx_matrix, "tocoo"):  # scipy sparse
+            coo = dx_matrix.tocoo()
+            row, col, data = coo.row, coo.col, coo.data
+        else:
+            dense = np.asarray(dx_matrix, dtype=float)
+            row, col = np.nonzero(dense)
+            data = dense[row, col]
+        nx = int(dx_matrix.shape[0])
+        reach = int(np.abs(row - col).max())
         self.m, self.nx = m, nx
         self.kl = self.ku = max(reach * m, m - 1)
         self.n_unknowns = n = nx * m
@@ -49,16 +60,16 @@ class BandedRowSolver:
         self._block_flat = ((offset + (j * m + p) - (j * m + q)) * n + j * m + q).ravel()
         # Dx's own diagonal (nonzero at the one-sided edge stencils) shares slots with the
         # blocks' diagonals, so it is added to them; the rest of Dx is assigned.
-        on_diagonal = coo.row == coo.col
+        on_diagonal = row == col
         self._dx_diagonal = np.zeros(nx)
-        self._dx_diagonal[coo.row[on_diagonal]] = coo.data[on_diagonal]
+        self._dx_diagonal[row[on_diagonal]] = data[on_diagonal]
         self._diagonal_flat = offset * n + np.arange(n)
         k = np.arange(m)
-        rows = coo.row[~on_diagonal][:, None] * m + k
-        cols = coo.col[~on_diagonal][:, None] * m + k
+        rows = row[~on_diagonal][:, None] * m + k
+        cols = col[~on_diagonal][:, None] * m + k
         self._off_flat = ((offset + rows - cols) * n + cols).ravel()
-        self._off_rows = coo.row[~on_diagonal]
-        self._off_values = coo.data[~on_diagonal]
+        self._off_rows = row[~on_diagonal]
+        self._off_values = data[~on_diagonal]
 
     def band(self, blocks: np.ndarray, coupling: np.ndarray) -> np.ndarray:
         """LAPACK band storage ``(2 kl + ku + 1, nx m)`` of the row matrix; ``blocks``
@@ -72,7 +83,7 @@ class BandedRowSolver:
 
     def factorize(self, blocks: np.ndarray, coupling: np.ndarray) -> Factors:
         """LU factors of the row matrix, for :meth:`solve_factorized`."""
-        lu, pivots, info = dgbtrf(self.band(blocks, coupling), self.kl, self.ku,
+        lu, pivots, info = self._dgbtrf(self.band(blocks, coupling), self.kl, self.ku,
                                   overwrite_ab=True)
         return lu, pivots, int(info)
 
@@ -80,14 +91,14 @@ class BandedRowSolver:
                             ) -> tuple[Factors, np.ndarray]:
         """:meth:`factorize` and :meth:`solve_factorized` in one LAPACK call (dgbsv): the
         factors and the solution ``(nx, m)`` (meaningless where the factors' info != 0)."""
-        lu, pivots, x, info = dgbsv(self.kl, self.ku, self.band(blocks, coupling),
+        lu, pivots, x, info = self._dgbsv(self.kl, self.ku, self.band(blocks, coupling),
                                     rhs.reshape(-1), overwrite_ab=True)
         return (lu, pivots, int(info)), x.reshape(self.nx, self.m)
 
     def solve_factorized(self, factors: Factors, rhs: np.ndarray) -> np.ndarray:
         """Solve with the factors of :meth:`factorize`; rhs and result ``(nx, m)``."""
         lu, pivots, _ = factors
-        x, _ = dgbtrs(lu, self.kl, self.ku, rhs.reshape(-1), pivots)
+        x, _ = self._dgbtrs(lu, self.kl, self.ku, rhs.reshape(-1), pivots)
         return x.reshape(self.nx, self.m)
 
     def solve(self, blocks: np.ndarray, coupling: np.ndarray, rhs: np.ndarray

@@ -38,10 +38,9 @@ The velocity gradient still comes from the scene's kinematics.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-from scipy import sparse
 
 from orientflow.derivatives import derivative_matrix
 from orientflow.errors import ConfigError, SceneError
@@ -52,6 +51,9 @@ from orientflow.schemes.closure_space import closed, frozen_operator
 from orientflow.schemes.problem import Parameters, RowProblem
 from orientflow.schemes.spaces import PlanarSpace, PreparedRow, RowCoefficients
 from orientflow.tensors import deviatoric_norm, sym
+
+if TYPE_CHECKING:
+    from scipy import sparse
 
 FOURTH_ORDER_CENTRAL = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
 
@@ -71,6 +73,9 @@ def x_derivative_matrix(n: int, spacing: float, order: int) -> sparse.csr_matrix
         raise SceneError(f"the scene is {n} nodes wide, too narrow for x_order=4 (needs at "
                          "least 5 columns); use the second-order stencil (scheme.x_order=2)",
                          field="x")
+    # scipy.sparse on use, as derivative_matrix imports it: not on a default run's path.
+    from scipy import sparse
+
     interior = np.arange(2, n - 2)
     offsets = np.array([-2, -1, 1, 2])
     rows = np.repeat(interior, 4)

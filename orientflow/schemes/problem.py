@@ -10,9 +10,11 @@ solve is one LAPACK banded factorisation, O(nx) (:mod:`orientflow.schemes.banded
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
-from orientflow.derivatives import derivative, derivative_matrix
+from orientflow.derivatives import derivative, derivative_array, derivative_matrix
 from orientflow.laws.base import Law
 from orientflow.laws.inputs import FlowRow
 from orientflow.schemes.banded import BandedRowSolver, Factors
@@ -63,10 +65,16 @@ class RowProblem:
         elif not law.depends_on_A:
             lam, psi = law(r_g, None)
             self._constant_parameters = (float(lam), float(psi))
-        dx_matrix = derivative_matrix(nx, dx)
-        self._dense_dx = dx_matrix.toarray() if nx <= _DENSE_DERIVATIVE_MAX_NODES else None
-        # The row systems of the implicit schemes: m unknowns per node, coupled through Dx.
-        self.banded = BandedRowSolver(dx_matrix, self.m)
+        self._dense_dx = (derivative_array(nx, dx) if nx <= _DENSE_DERIVATIVE_MAX_NODES
+                          else None)
+
+    @cached_property
+    def banded(self) -> BandedRowSolver:
+        """The row systems of the implicit schemes: m unknowns per node, coupled through Dx
+        (built on first use: it loads scipy's LAPACK, about 0.3 s of CPU, and an explicit
+        or semi-Lagrangian march never solves one)."""
+        return BandedRowSolver(self._dense_dx if self._dense_dx is not None
+                               else derivative_matrix(self.nx, self.dx), self.m)
 
     # -- the model ---------------------------------------------------------------------
     def set_row(self, i: int, fraction: float = 0.0) -> None:
