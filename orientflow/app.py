@@ -17,13 +17,14 @@ before anything is written, and a claimed or used one is refused.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import sys
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, ClassVar
@@ -42,7 +43,11 @@ from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reas
 from orientflow.experiment import config as schema
 from orientflow.experiment.build import check_config
 from orientflow.experiment.config import CHOICE_GROUPS
-from orientflow.experiment.overrides import check_override_keys, plain_experiment
+from orientflow.experiment.overrides import (
+    check_override_keys,
+    plain_experiment,
+    sets_no_run_mode,
+)
 from orientflow.experiment.run import (
     RunContext,
     RunFigure,
@@ -490,6 +495,33 @@ def _hydra_app(cfg: DictConfig) -> float:
     return float(np.mean(values)) if values else math.nan
 
 
+@contextlib.contextmanager
+def _run_mode_without_composing() -> Iterator[None]:
+    """Within: Hydra reads the run mode without composing the whole config for it.
+
+    Hydra 1.3 composes the config twice for a run: once only to read ``hydra.mode``
+    (``Hydra.get_mode``), once to run; the first costs a run about 0.3 s of CPU
+    (docs/speed.md).  When no config Hydra can see and no override sets ``hydra.mode``
+    (:func:`orientflow.experiment.overrides.sets_no_run_mode`), the answer is None, as that
+    compose would return, and Hydra takes the mode from the command line (``-m`` or not).
+    """
+    from hydra._internal.hydra import Hydra
+
+    composing = Hydra.get_mode
+
+    def get_mode(self: Hydra, config_name: str | None, overrides: list[str]) -> Any:
+        search_path = [e.path for e in self.config_loader.get_search_path().get_path()]
+        if sets_no_run_mode(search_path, overrides):
+            return None
+        return composing(self, config_name, overrides)
+
+    Hydra.get_mode = get_mode  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        Hydra.get_mode = composing  # type: ignore[method-assign]
+
+
 def _validate_printed_config(arguments: list[str]) -> None:
     """After ``--cfg``/``-c`` printed the config: check it as a run would (ranges, choices),
     so that ``--cfg job`` does not pass a config a run would refuse."""
@@ -513,7 +545,8 @@ def main() -> None:
         print(f"orientflow: {error}", file=sys.stderr)
         raise SystemExit(1) from None
     try:
-        _hydra_app()
+        with _run_mode_without_composing():
+            _hydra_app()
         if any(a in ("--cfg", "-c") or a.startswith("--cfg=") for a in arguments):
             _validate_printed_config(arguments)
     except ConfigError as error:

@@ -4,6 +4,8 @@ top-level keys, and keys of the chosen option of a config group built from its `
 
 from __future__ import annotations
 
+import re
+from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -121,3 +123,46 @@ def _option_keys(group: str, choice: str) -> dict[str, Any]:
         if isinstance(entry, str) and entry != "_self_" and entry != choice:
             merged.update(_option_keys(group, entry))
     return {**merged, **options}
+
+
+# An override or a config line that could set Hydra's run mode (``hydra.mode``), and the
+# overrides that bring configs from elsewhere (a group under hydra/, another search path).
+_MODE_KEYS = ("hydra.mode", "hydra/", "hydra.searchpath")
+_MODE_LINE = re.compile(r"^\s*mode\s*:", re.MULTILINE)
+# Hydra's own configs (hydra-core 1.3) set no run mode; the ``mode: w`` of its debug
+# logging file handler is a file mode.
+_HYDRA_OWN = "pkg://hydra.conf"
+
+
+def sets_no_run_mode(search_path: list[str], overrides: list[str] | tuple[str, ...]) -> bool:
+    """True when neither ``overrides`` nor a YAML file of a config source on ``search_path``
+    (as Hydra lists them: ``pkg://`` packages) can set ``hydra.mode``: then the run mode is
+    Hydra's default, known without composing the config.  False when unsure: an override
+    of a ``hydra`` key named above, a source that is not a package (``--config-dir``'s
+    ``file://`` directory is not searched), a YAML line that sets a key ``mode``."""
+    for override in overrides:
+        key = override.lstrip("~+").split("=", 1)[0]
+        if key.startswith(_MODE_KEYS):
+            return False
+    for source in search_path:
+        if source == _HYDRA_OWN or source == "structured://":
+            continue  # Hydra's own, and the schemas of the ConfigStore (no run mode)
+        scheme, _, package = source.partition("://")
+        if scheme != "pkg":
+            return False
+        try:
+            if any(_MODE_LINE.search(text) for text in
+                   _yaml_texts(resources.files(package.replace("/", ".")))):
+                return False
+        except (ImportError, OSError, UnicodeDecodeError):
+            return False
+    return True
+
+
+def _yaml_texts(root: Any) -> Iterator[str]:
+    """The text of every ``.yaml`` file in the tree of the package resource ``root``."""
+    for entry in root.iterdir():
+        if entry.is_dir():
+            yield from _yaml_texts(entry)
+        elif entry.name.endswith(".yaml"):
+            yield entry.read_text()
