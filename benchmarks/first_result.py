@@ -12,7 +12,9 @@ figure, writing) and each run's CPU median over the yardstick's.  Pin it to one 
 (``taskset -c 0``): the children inherit it.  ``--baseline`` adds the same runs of an older checkout
 (its package first on ``PYTHONPATH``, this venv's interpreter, and its ``orientflow/conf``
 linked to its ``conf/``, as for ``preset_speed.py``).  Also lists which heavy
-packages a minimal run imports.
+packages a minimal run imports, and times the default run's figure phase in its own
+process (CPU and wall of the app's plotting, matplotlib's import included: the maps and the
+angle figure of ``output.plots``).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ RUNS = {"orientflow output=minimal": ["output=minimal"],
                                                           "inlet.fraction=keep"],
         "orientflow (default run)": []}
 YARDSTICK = "import hydra, omegaconf, numpy, h5py"
-HEAVY = ("matplotlib.pyplot", "nevergrad", "numba", "scipy.sparse", "scipy.linalg",
+HEAVY = ("matplotlib.pyplot", "nevergrad", "numba", "scipy", "scipy.sparse", "scipy.linalg",
          "scipy.ndimage", "scipy.special", "scipy.interpolate", "scipy.optimize", "h5py",
          "hydra")
 
@@ -66,6 +68,32 @@ def imported_by_minimal_run(out: Path) -> list[str]:
     return done.stdout.split()
 
 
+def figure_phase(out: Path) -> tuple[float, float]:
+    """``(wall s, CPU s)`` of the default run's figure phase (the app's ``_write_plots``, with
+    matplotlib's import), in a fresh process that runs the default config."""
+    script = (
+        "import time\n"
+        "from orientflow import app\n"
+        "spent = [0.0, 0.0]\n"
+        "draw = app._write_plots\n"
+        "def timed(*args, **kwargs):\n"
+        "    wall, cpu = time.perf_counter(), time.process_time()\n"
+        "    try:\n"
+        "        return draw(*args, **kwargs)\n"
+        "    finally:\n"
+        "        spent[0] += time.perf_counter() - wall\n"
+        "        spent[1] += time.process_time() - cpu\n"
+        "app._write_plots = timed\n"
+        "cfg, choices = app.compose_config([])\n"
+        f"app.run(cfg, {str(out)!r}, choices)\n"
+        "print(spent[0], spent[1])\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=True, cwd=out.parent, env={**os.environ,
+                                                           "PYTHONPATH": str(ROOT)})
+    wall, cpu = (float(word) for word in done.stdout.split()[-2:])
+    return wall, cpu
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
@@ -96,12 +124,18 @@ def main() -> None:
              f"{statistics.median(c for _, c in values) / reference:.2f}", len(values)]
             for (code, label), values in timings.items()]
     heavy = imported_by_minimal_run(out / "imports")
+    figures = ([] if args.quick else
+               [figure_phase(out / f"figures_{round_}") for round_ in range(repeats)])
     command = f".venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}"
     print("\n".join(header(command)))
     print(markdown_table(["code", "run", "wall median s", "CPU median s",
                           "CPU / yardstick", "runs"], rows))
     print(f"\nHeavy packages a minimal run imports: {', '.join(heavy) or 'none'} "
           f"(of {', '.join(HEAVY)}).")
+    if figures:
+        print(f"The default run's figure phase (matplotlib's import included), median of "
+              f"{len(figures)} processes: {statistics.median(c for _, c in figures):.2f} s CPU, "
+              f"{statistics.median(w for w, _ in figures):.2f} s wall.")
 
 
 if __name__ == "__main__":
