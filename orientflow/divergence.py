@@ -16,8 +16,9 @@ import numpy as np
 
 from orientflow.derivatives import derivative_array
 
-# The normal equations are singular (a constant-free mode of the divergence): a Tikhonov
-# shift of this much of their mean diagonal makes them definite, as a sparse solve did.
+# The normal equations G G^T are singular (G^T has a null vector, a multiplier no
+# divergence reaches): a Tikhonov shift of this much of their mean diagonal makes them
+# definite, as it did for the sparse solve this replaced.
 SHIFT = 1e-12
 
 
