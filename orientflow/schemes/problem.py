@@ -14,7 +14,7 @@ from functools import cached_property
 
 import numpy as np
 
-from orientflow.derivatives import derivative, derivative_matrix
+from orientflow.derivatives import derivative, derivative_array, derivative_matrix
 from orientflow.laws.base import Law
 from orientflow.laws.inputs import FlowRow
 from orientflow.schemes.banded import BandedRowSolver, Factors
@@ -65,22 +65,16 @@ class RowProblem:
         elif not law.depends_on_A:
             lam, psi = law(r_g, None)
             self._constant_parameters = (float(lam), float(psi))
-
-    # Built on first use: a compiled march needs neither (about 1 ms of a thesis-grid solve's
-    # set-up, benchmarks/core_speed.py), an explicit numpy march no banded solver.
-    @cached_property
-    def _dx_matrix(self):
-        return derivative_matrix(self.nx, self.dx)
-
-    @cached_property
-    def _dense_dx(self) -> np.ndarray | None:
-        return self._dx_matrix.toarray() if self.nx <= _DENSE_DERIVATIVE_MAX_NODES else None
+        self._dense_dx = (derivative_array(nx, dx) if nx <= _DENSE_DERIVATIVE_MAX_NODES
+                          else None)
 
     @cached_property
     def banded(self) -> BandedRowSolver:
-        """The row systems of the implicit schemes: m unknowns per node, coupled through
-        Dx."""
-        return BandedRowSolver(self._dx_matrix, self.m)
+        """The row systems of the implicit schemes: m unknowns per node, coupled through Dx
+        (built on first use: it loads scipy's LAPACK, about 0.3 s of CPU, and an explicit
+        or semi-Lagrangian march never solves one)."""
+        return BandedRowSolver(self._dense_dx if self._dense_dx is not None
+                               else derivative_matrix(self.nx, self.dx), self.m)
 
     # -- the model ---------------------------------------------------------------------
     def set_row(self, i: int, fraction: float = 0.0) -> None:
