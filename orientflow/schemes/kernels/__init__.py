@@ -162,7 +162,7 @@ class CompiledStep:
             the count of diverged problems, the others 0); the driver evaluates a law that
             depends on A before each stage at that stage's input states.
         fused: the scheme's code in :func:`orientflow.schemes.kernels.march.march_rows` (the
-            whole march in one call, for laws that do not depend on A), or None.
+            whole march in one call, for laws that need no Python: constant or compiled), or None.
     """
 
     stages: tuple[Callable, ...]
