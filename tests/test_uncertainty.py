@@ -481,3 +481,31 @@ def test_least_squares_profile_has_an_interval_from_the_sum_of_squares(rice):
                                  fit_options={"solve_options": SOLVE})
     assert narrow.open_lower and narrow.open_upper
     assert any("runs to the lower and upper end" in w for w in narrow.warnings())
+
+
+def test_residual_maps_are_the_single_solves_bit_for_bit(rice):
+    """The local uncertainty's Jacobian solves march as one batch (and reuse the fit's
+    remembered solves); each map must be exactly what a single solve of that law gives, so
+    batching cannot change a standard error."""
+    from orientflow.fitting.objective import FitObjective
+    from orientflow.schemes.march import solve
+    from orientflow.scores import score
+
+    law = TRUTH
+    with FitObjective(rice, law, list(law.parameters), objective="err", reduce="mean",
+                      solve_options=[SOLVE], constraints="none", constraint_weight=1.0,
+                      failure_penalty=None, num_workers=1,
+                      progress_interval_s=None) as objective:
+        z = objective.start_vector()
+        points = np.array([z, z + 1e-3, z - 2e-3])
+        objective.evaluate_residuals(points[:1])  # as least squares does: remembered
+        maps = objective.residual_maps(points)
+        for k, point in enumerate(points):
+            scene = rice[0]
+            solution = solve(scene, law.with_vector(objective.full_vector(point)),
+                             **SOLVE, compiled=True)
+            scores = score(solution, scene)
+            expected = np.full((*scene.shape, 2), np.nan)
+            expected[scores.scored] = scores.residuals("err")
+            np.testing.assert_array_equal(maps[k][0], expected)
+        assert objective.n_solves == len(points)

@@ -6,9 +6,9 @@ side of a fit's pool.  Module level, so that worker processes can run it;
 
 from __future__ import annotations
 
-import dataclasses
 import signal
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -78,12 +78,30 @@ class Outcome(NamedTuple):
 Pair = tuple[Law, int, float | None]
 
 
+# Scenes re-lifted lately, by (id of the scene, fraction): (the scene, the re-lifted one).
+# A Jacobian solves each scene with one fraction for every law column, and a new Scene
+# checks all of its arrays (about 7 ms for a thesis scene, as much as a fifth of a solve).
+_RELIFTED: OrderedDict[tuple[int, float], tuple[Scene, Scene]] = OrderedDict()
+RELIFTED_MEMORY = 64
+
+
 def _scene_of(task: SceneTask, index: int, fraction: float | None) -> Scene:
-    """Scene ``index`` of ``task``, its inlet lifted again with ``fraction`` if given."""
+    """Scene ``index`` of ``task``, its inlet lifted again with ``fraction`` if given (a
+    re-lifted scene is remembered: solves only read a scene)."""
     scene = task.scenes[index]
     if fraction is None:
         return scene
-    return relift(scene, fraction)
+    key = (id(scene), float(fraction))
+    known = _RELIFTED.get(key)
+    # The scene itself is kept with its key, so a recycled id cannot match another scene.
+    if known is not None and known[0] is scene:
+        _RELIFTED.move_to_end(key)
+        return known[1]
+    relifted = relift(scene, fraction)
+    _RELIFTED[key] = (scene, relifted)
+    while len(_RELIFTED) > RELIFTED_MEMORY:
+        _RELIFTED.popitem(last=False)
+    return relifted
 
 
 def evaluate_scene(task: SceneTask, law: Law, index: int, fraction: float | None = None,
@@ -174,17 +192,3 @@ def _worker_task() -> SceneTask:
 def worker_evaluate_tasks(job: tuple[list[Pair], bool]) -> list[Outcome]:
     pairs, residuals = job
     return evaluate_tasks(_worker_task(), pairs, residuals)
-
-
-def with_fraction(task: SceneTask, index: int, fraction: float | None) -> SceneTask:
-    """``task`` with scene ``index``'s inlet lifted again with ``fraction`` (if given)."""
-    if fraction is None:
-        return task
-    scenes = list(task.scenes)
-    scenes[index] = _scene_of(task, index, fraction)
-    return dataclasses.replace(task, scenes=scenes)
-
-
-def worker_call(args: tuple[Any, Law, int, float | None]) -> Any:
-    function, law, index, fraction = args
-    return function(with_fraction(_worker_task(), index, fraction), law, index)

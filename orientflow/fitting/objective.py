@@ -29,8 +29,6 @@ from orientflow.fitting.evaluation import (
     SceneTask,
     evaluate_tasks,
     init_worker,
-    with_fraction,
-    worker_call,
     worker_evaluate_tasks,
 )
 from orientflow.fitting.inlet import has_lifted_inlet, lifted_fraction
@@ -217,23 +215,19 @@ class FitObjective:
     def __call__(self, z: np.ndarray) -> float:
         return float(self.evaluate_batch(np.asarray(z, dtype=float)[None, :])[0])
 
-    def map_scenes(self, function: Any, Z: np.ndarray) -> list[list[Any]]:
-        """``function(task, law, index)`` for every scene of every free-parameter vector in
-        ``Z`` ``(k, n_free)`` (each scene's inlet lifted with its fraction from ``z``), through
-        the worker pool when there is one; ``[k][scene]`` in order.  Not recorded in the
-        history (for diagnostics such as the Jacobian of the local uncertainty);
-        ``function`` must be a module-level function."""
+    def residual_maps(self, Z: np.ndarray) -> list[list[Any]]:
+        """Residual maps ``[k][scene]`` ``(ny, nx, 2)`` (NaN off the scored nodes; None where
+        the solve fails, leaves the realisable set or scores non-finite) of the free vectors
+        ``Z`` ``(k, n_free)``, each scene's inlet lifted with its fraction from ``z``.  All
+        solves march as one batch (through the pool when there is one), and a solve the
+        fit made is remembered, not repeated.  Not recorded in the history (for diagnostics
+        such as the Jacobian of the local uncertainty)."""
         n_scenes = len(self.scenes)
-        tasks = [(function, self.law.with_vector(self.full_vector(z)), index, fraction)
-                 for z in np.atleast_2d(Z)
-                 for index, fraction in enumerate(self.fractions(z))]
-        if self.pool is not None:
-            outcomes = list(self.pool.map(worker_call, tasks, chunksize=max(
-                1, len(tasks) // (4 * self.num_workers))))
-        else:
-            outcomes = [function(with_fraction(self.task, index, fraction), law, index)
-                        for _, law, index, fraction in tasks]
-        return [outcomes[k:k + n_scenes] for k in range(0, len(outcomes), n_scenes)]
+        pairs = [(self.law.with_vector(self.full_vector(z)), index, fraction)
+                 for z in np.atleast_2d(Z) for index, fraction in enumerate(self.fractions(z))]
+        outcomes = self._solve_pairs(pairs, residuals=True)
+        maps = [outcome.residuals if outcome.status == OK else None for outcome in outcomes]
+        return [maps[k:k + n_scenes] for k in range(0, len(maps), n_scenes)]
 
     def _solve_pairs(self, pairs: list[Pair], residuals: bool) -> list[Outcome]:
         """The outcomes of ``pairs``, solving only those not remembered (in one batch, through

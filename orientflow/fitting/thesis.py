@@ -178,11 +178,9 @@ def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any],
     (:func:`orientflow.fitting.inlet.prepare_inlets` with ``inlet_fraction``)."""
     scenes = prepare_inlets(list(scenes), law, solve_options, inlet_fraction,
                             representation=representation)
-    # The same (compiled where available) path as the fit's evaluations, so a scene's score
-    # here is exactly the one the fit saw.
-    scheme, chosen = solve_arguments(solve_options)
-    options = dataclasses.replace(chosen, compiled=True if chosen.compiled is None
-                                  else chosen.compiled)
+    # The same (compiled where available, thesis_comparison's default) path as the fit's
+    # evaluations, so a scene's score here is exactly the one the fit saw.
+    scheme, options = solve_arguments(solve_options)
     out = []
     for scene in scenes:
         scores = score(solve(scene, law, scheme, options), scene, representation)
@@ -228,6 +226,11 @@ def thesis_comparison(
     scenes = [load_scene(name) for name in THESIS_SCENES] if scenes is None else list(scenes)
     start = LinearZeta() if start is None else start
     options = dict(solve_options or {})
+    # The workflow's single solves (the inlets' estimates for Nadler and the start law, about
+    # 90 solves, and the scores) use the compiled kernels the fit loads anyway: a linear-zeta
+    # solve of a thesis scene costs about a third of numpy's (docs/fitting.md).
+    if options.get("compiled") is None:
+        options["compiled"] = True
     representation = fit_options.get("representation", "T")
     nadler = _score_all(scenes, Nadler(), options, representation, inlet)
     fit_scenes = prepare_inlets(scenes, start, options, inlet,

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from orientflow.fitting.residuals import RESIDUAL_KINDS, residual_difference, scene_residual_map
+from orientflow.fitting.residuals import RESIDUAL_KINDS, residual_difference
 from orientflow.fitting.uncertainty.covariance import statistics
 from orientflow.fitting.uncertainty.directions import name_direction
 from orientflow.fitting.uncertainty.edges import apply_edges
@@ -127,7 +127,7 @@ def local_uncertainty(fit_objective: FitObjective, z: np.ndarray, lower: np.ndar
     for offsets in candidates:
         probe = np.clip(z[None, :] + NOISE_PROBE_STEP * offsets[:, None] * direction[None, :],
                         lower, upper)
-        probe_maps = fit_objective.map_scenes(scene_residual_map, probe)
+        probe_maps = fit_objective.residual_maps(probe)
         result.n_evaluations += len(probe)
         if not any(m is None for row in probe_maps for m in row):
             break
@@ -222,7 +222,7 @@ def _difference_maps(fit_objective: FitObjective, z: np.ndarray, step: np.ndarra
             points += [z + e, z - e]
         else:  # one-sided, second order: (-3 f0 + 4 f1 - f2) / (2 h)
             points += [z + sign[j] * e, z + 2 * sign[j] * e]
-    return fit_objective.map_scenes(scene_residual_map, np.array(points))
+    return fit_objective.residual_maps(np.array(points))
 
 
 def _penalty_terms(fit_objective: FitObjective, z: np.ndarray, step: np.ndarray,
