@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/preset_speed.py --baseline /work/wt/speed-base [--repeats 3]
     .venv/bin/python benchmarks/preset_speed.py --quick   # smoke: budget 3, this checkout only
+    .venv/bin/python benchmarks/preset_speed.py --seeds 0 1 2  # this preset per exploration seed
 
 Runs ``orientflow +experiment=thesis`` (each checkout's own preset, as a user runs
 it) from this checkout and from ``--baseline`` (a git worktree of the older commit; its
@@ -13,11 +14,17 @@ their ratios.  Both run on the *same* scene files: the baseline's packaged thesi
 copied to a temporary directory and given as ``scene=file`` (with the preset's label), so a
 regenerated scene set cannot change the comparison.  Extra Hydra overrides for this
 checkout's runs (e.g. a scheme not yet the default) go after ``--``.
+
+``--seeds S ...``: this checkout's preset once per exploration seed (``optimizer.seed=S``),
+one after the other, and a table of what each found (stop, evaluations, mean Err, the
+fitted law and inlet fractions, CPU), from each run's ``result.h5``: how much the preset's
+answer rests on its seeded exploration.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import statistics
@@ -46,10 +53,47 @@ def run_preset(checkout: Path, scenes: list[Path], out: Path, overrides: list[st
     return wall, cpu, tables
 
 
+def fitted(out: Path) -> dict:
+    """What the preset run in ``out`` found, from its ``result.h5``."""
+    import h5py
+
+    with h5py.File(out / "result.h5", "r") as result:
+        attributes = result["fit"].attrs
+        return {"stop": str(attributes["stop_reason"]),
+                "evaluations": int(attributes["n_evaluations"]),
+                "err": float(attributes["best_value"]),
+                "law": {name: float(value)
+                        for name, value in result["fit/best_parameters"].attrs.items()},
+                "fractions": json.loads(attributes["inlet_fractions"]),
+                "termination": json.loads(attributes["optimizer_report"]).get("termination")}
+
+
+def seed_table(seeds: list[int], scenes: list[Path], root: Path, overrides: list[str]
+               ) -> str:
+    """This checkout's preset once per exploration seed: a Markdown table of the results."""
+    rows = []
+    for seed in seeds:
+        out = root / f"seed_{seed}"
+        wall, cpu, _ = run_preset(ROOT, scenes, out, [f"optimizer.seed={seed}", *overrides])
+        found = fitted(out)
+        print(f"seed {seed}: wall {wall:.1f} s, CPU {cpu:.1f} s, {found}", file=sys.stderr,
+              flush=True)
+        law = ", ".join(f"{value:.4g}" for value in found["law"].values())
+        fractions = ", ".join(f"{value:.3f}" for value in found["fractions"].values())
+        rows.append([seed, f"{found['stop']} ({found['termination']})",
+                     found["evaluations"], f"{found['err']:.3f}", law, fractions,
+                     f"{cpu:.1f}"])
+    names = ", ".join(found["law"])
+    return markdown_table(["seed", "stop", "evaluations", "mean Err", names, "inlet f",
+                           "CPU s"], rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", type=Path, help="checkout of the older commit")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seeds", type=int, nargs="+",
+                        help="run this checkout's preset once per exploration seed instead")
     quick_argument(parser)
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for this checkout")
     args = parser.parse_args()
@@ -74,6 +118,12 @@ def main() -> None:
         for name in THESIS_SCENES:
             scenes.append(root / f"{name}.h5")
             shutil.copy(scene_source / f"{name}.h5", scenes[-1])
+        if args.seeds:
+            command = " ".join(sys.argv[1:])
+            print("\n".join(header(f".venv/bin/python benchmarks/preset_speed.py {command}")))
+            print(seed_table(args.seeds[:1] if args.quick else args.seeds, scenes, root,
+                             [*args.overrides, *extra]))
+            return
         for round_ in range(repeats):
             for name, (checkout, overrides) in checkouts.items():
                 out = root / f"{name.replace(' ', '_')}_{round_}"
