@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/preset_speed.py --baseline /work/wt/speed-base [--repeats 3]
     .venv/bin/python benchmarks/preset_speed.py --quick   # smoke: budget 3, this checkout only
     .venv/bin/python benchmarks/preset_speed.py --seeds 0 1 2  # this preset per exploration seed
+    .venv/bin/python benchmarks/preset_speed.py --profile  # where this preset's CPU goes
 
 Runs ``orientflow +experiment=thesis`` (each checkout's own preset, as a user runs
 it) from this checkout and from ``--baseline`` (a git worktree of the older commit; its
@@ -19,6 +20,10 @@ checkout's runs (e.g. a scheme not yet the default) go after ``--``.
 one after the other, and a table of what each found (stop, evaluations, mean Err, the
 fitted law and inlet fractions, CPU), from each run's ``result.h5``: how much the preset's
 answer rests on its seeded exploration.
+
+``--profile``: this checkout's preset once, in one process (``fit.num_workers=1``) under
+cProfile with a CPU clock (``time.process_time``), and the CPU of its phases (cumulative
+time of the functions in ``PHASES``; cProfile's own overhead inflates Python-heavy phases).
 """
 
 from __future__ import annotations
@@ -36,13 +41,44 @@ from _common import OUT, header, markdown_table, quick_argument, run_child
 
 ROOT = Path(__file__).resolve().parents[1]
 THESIS_SCENES = ("rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm")
+# The preset's phases, as (label, file, function) of the function whose cumulative time is it.
+PHASES = [
+    ("whole run", "orientflow/app.py", "main"),
+    ("thesis_comparison (scores, inlet estimates, fit)", "fitting/thesis.py",
+     "thesis_comparison"),
+    ("inlet estimates (Nadler, start law)", "fitting/inlet.py", "prepare_inlets"),
+    ("fit (search and local uncertainty)", "fitting/driver.py", "fit"),
+    ("exploration (CMA-ES)", "optimizers/least_squares.py", "_explore"),
+    ("  of it: the CMA-ES constructor (imports nevergrad)", "optimizers/cma.py", "__init__"),
+    ("local least squares", "optimizers/least_squares.py", "_local"),
+    ("  of it: Jacobians", "optimizers/least_squares.py", "jacobian"),
+    ("local uncertainty", "uncertainty/local.py", "local_uncertainty"),
+    ("  of it: its solves", "fitting/objective.py", "residual_maps"),
+    ("  of it: its statistics", "uncertainty/covariance.py", "statistics"),
+    ("every batch of solves (march)", "schemes/march.py", "solve_batch"),
+    ("every single solve", "schemes/march.py", "solve"),
+    ("re-lifting inlets", "fitting/inlet.py", "relift"),
+    ("scoring", "orientflow/scores.py", "score"),
+]
+# Runs orientflow's main under cProfile with a CPU clock; argv: the stats file, then the app's.
+PROFILED = """import cProfile, runpy, sys, time
+out = sys.argv.pop(1)
+profile = cProfile.Profile(time.process_time)
+try:
+    profile.runcall(runpy.run_module, "orientflow", run_name="__main__", alter_sys=True)
+except SystemExit:
+    pass
+profile.dump_stats(out)
+"""
 
 
-def run_preset(checkout: Path, scenes: list[Path], out: Path, overrides: list[str]
-               ) -> tuple[float, float, str]:
-    """``(wall s, CPU s, tables)`` of one preset run of ``checkout`` into ``out``."""
+def run_preset(checkout: Path, scenes: list[Path], out: Path, overrides: list[str],
+               profile: Path | None = None) -> tuple[float, float, str]:
+    """``(wall s, CPU s, tables)`` of one preset run of ``checkout`` into ``out`` (under
+    cProfile into ``profile`` if given)."""
     names = "[" + ",".join(str(p) for p in scenes) + "]"
-    command = [sys.executable, "-m", "orientflow", "+experiment=thesis", "scene=file",
+    start = ["-m", "orientflow"] if profile is None else ["-c", PROFILED, str(profile)]
+    command = [sys.executable, *start, "+experiment=thesis", "scene=file",
                f"scene.names={names}", "+scene.label=thesis", f"hydra.run.dir={out}",
                *overrides]
     wall, cpu, done = run_child(command, cwd=out.parent, capture_output=True, text=True,
@@ -88,12 +124,27 @@ def seed_table(seeds: list[int], scenes: list[Path], root: Path, overrides: list
                            "CPU s"], rows)
 
 
+def phase_table(profile: Path) -> str:
+    """CPU s of each of ``PHASES`` in the cProfile stats ``profile``."""
+    import pstats
+
+    stats = pstats.Stats(str(profile)).stats  # type: ignore[attr-defined]
+    rows = []
+    for label, path, function in PHASES:
+        seconds = sum(entry[3] for (file, _, name), entry in stats.items()
+                      if name == function and file.endswith(path))
+        rows.append([label, f"{seconds:.1f}"])
+    return markdown_table(["phase", "CPU s (profiled)"], rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", type=Path, help="checkout of the older commit")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seeds", type=int, nargs="+",
                         help="run this checkout's preset once per exploration seed instead")
+    parser.add_argument("--profile", action="store_true",
+                        help="profile this checkout's preset in one process instead")
     quick_argument(parser)
     parser.add_argument("overrides", nargs="*", help="Hydra overrides for this checkout")
     args = parser.parse_args()
@@ -118,6 +169,16 @@ def main() -> None:
         for name in THESIS_SCENES:
             scenes.append(root / f"{name}.h5")
             shutil.copy(scene_source / f"{name}.h5", scenes[-1])
+        if args.profile:
+            out, stats = root / "profiled", root / "preset.prof"
+            wall, cpu, _ = run_preset(ROOT, scenes, out, ["fit.num_workers=1",
+                                                          *args.overrides, *extra], stats)
+            command = " ".join(sys.argv[1:])
+            print("\n".join(header(f".venv/bin/python benchmarks/preset_speed.py {command}")))
+            print(f"one process, profiled: wall {wall:.1f} s, CPU {cpu:.1f} s; "
+                  f"{fitted(out)}\n")
+            print(phase_table(stats))
+            return
         if args.seeds:
             command = " ".join(sys.argv[1:])
             print("\n".join(header(f".venv/bin/python benchmarks/preset_speed.py {command}")))
