@@ -184,3 +184,18 @@ def test_the_checks_refit_on_the_scenes_and_inlets_of_the_last_round():
     np.testing.assert_allclose(mean_err(comparison.fit_scenes), comparison.fit.best_value,
                                rtol=1e-12)
     assert abs(mean_err(scenes) - comparison.fit.best_value) > 1e-3 * comparison.fit.best_value
+
+
+def test_a_fit_above_nadler_is_flagged_as_a_local_minimum():
+    """A fitted law scoring worse than Nadler (no parameters) on the same scenes gets a
+    warning naming both values; at or below Nadler's, none."""
+    from types import SimpleNamespace
+
+    from orientflow.fitting.thesis import above_nadler
+
+    nadler = [SimpleNamespace(err=200.0), SimpleNamespace(err=260.0)]
+    worse = [SimpleNamespace(err=500.0), SimpleNamespace(err=655.0)]
+    warning = above_nadler(worse, nadler, "err", "mean")
+    assert warning is not None and "577.5" in warning and "230" in warning
+    assert above_nadler(nadler, nadler, "err", "sum") is None
+    assert above_nadler([SimpleNamespace(err=100.0)] * 2, nadler, "err", "mean") is None

@@ -5,6 +5,7 @@ cases, score the fitted law per case, and tabulate like Tables 4.1-4.3
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +26,8 @@ from orientflow.schemes.options import solve_arguments
 from orientflow.scores import Scores, score
 
 THESIS_SCENES = ("rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm")
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -190,6 +193,22 @@ def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any],
     return out
 
 
+def above_nadler(fitted: Sequence[Any], nadler: Sequence[Any], objective: str, reduce: str
+                 ) -> str | None:
+    """A warning when the fitted law's objective over the scenes (``fitted``, ``nadler``:
+    per-scene :class:`~orientflow.scores.Scores`, or anything with the objective's
+    attribute) is above Nadler's, a law with no parameters; else None."""
+    combine = np.mean if reduce == "mean" else np.sum
+    value = float(combine([getattr(scores, objective) for scores in fitted]))
+    reference = float(combine([getattr(scores, objective) for scores in nadler]))
+    if not value > reference:
+        return None
+    return (f"the fitted law's {reduce} {objective} ({value:.4g}) is above Nadler's "
+            f"({reference:.4g}), a law with no parameters: the fit most likely ended in a "
+            "local minimum; search more widely (optimizer.explore, optimizer.starts with "
+            "optimizer.refine, another optimizer.seed) and compare the minima")
+
+
 def thesis_comparison(
     scenes: Sequence[Scene] | None = None,
     start: Law | None = None,
@@ -256,6 +275,12 @@ def thesis_comparison(
                             options, representation, "keep")
     else:
         fitted = _score_all(scenes, result.best_law, options, representation, inlet)
+    # A seeded exploration can miss the basin (docs/fitting.md, "The thesis preset": with
+    # seed 1 the preset ends at 2.5 times Nadler's mean Err): say so beside the tables.
+    warning = above_nadler(fitted, nadler, result.objective, result.reduce)
+    if warning is not None:
+        log.warning("thesis: %s", warning)
+        result = dataclasses.replace(result, warnings=[*result.warnings, warning])
     return ThesisComparison(
         scene_names=[scene.name for scene in scenes],
         synthetic=all(bool(scene.provenance.get("synthetic")) for scene in scenes),
