@@ -16,7 +16,10 @@ workflow: thesis
 # Its search stays inside eq. 3.20 (fit.constraints=feasible below), and a short seeded
 # CMA-ES exploration of that set comes first (least_squares_global: explore 60): from
 # Table 4.1 the nearest minimum is a worse one, psi = 0 for rice (docs/fitting.md, "The
-# thesis preset").  optimizer=nelder_mead (or cma) still works with the preset.
+# thesis preset").  The answer rests on the exploration's seed: seeds 0 and 2 reach mean
+# Err 132.6, seed 1 a corner at 577.8 (the workflow then warns that the fit is above
+# Nadler's); compare optimizer.seed=0,1,2 before quoting a fit.  optimizer=nelder_mead (or
+# cma) still works with the preset.
 
 # The inlets' out-of-plane fraction f: estimated per scene for the start law, then fitted
 # jointly with the law, one per scene (fit.inlet_fraction=fit; docs/lifts.md).
