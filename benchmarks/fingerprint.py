@@ -10,6 +10,12 @@ diagnostic count.  A refactor that promises "all numbers unchanged" compares two
     .venv/bin/python benchmarks/fingerprint.py --out base.json          # before
     .venv/bin/python benchmarks/fingerprint.py --out new.json           # after
     .venv/bin/python benchmarks/fingerprint.py --compare base.json new.json
+    .venv/bin/python benchmarks/fingerprint.py --table base.json new.json   # what moved
+
+``--table`` prints, for every case whose counts differ, the invalid and dependent nodes and
+the scores (scored nodes, E_A and Err in the T representation) before and after, as a
+markdown table: a change that is meant to move numbers (a new dependence rule) is measured
+with it.
 
 ``--shard K/N`` runs every N-th case (N processes share the work; ``--merge PART...`` joins
 their files into ``--out``).
@@ -22,9 +28,11 @@ coarse grids (the smoke test).
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import hashlib
 import json
+import re
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -211,11 +219,54 @@ def compare(old_path: str, new_path: str) -> int:
     return differences
 
 
+def _counts_and_scores(entry: dict[str, str]) -> tuple[tuple, dict[str, float]] | None:
+    """``(n_invalid, dependent_nodes)`` and the T scores of a case's entry (None: no counts,
+    e.g. a solve that raised)."""
+    if "counts" not in entry:
+        return None
+    counts = ast.literal_eval(entry["counts"])
+    scores: dict[str, float] = {}
+    if "score_T" in entry:
+        # nan and inf are not literals: scores of an unscored case read as NaN.
+        text = re.sub(r"\b-?(nan|inf)\b", "None", entry["score_T"])
+        scores = {k: float("nan") if v is None else v for k, v in ast.literal_eval(text)
+                  if isinstance(v, (int, float)) or v is None}
+    return (counts[0], counts[4]), scores
+
+
+def table(old_path: str, new_path: str) -> str:
+    """Markdown table of every case (and batch entry) whose counts differ: invalid and
+    dependent nodes, E_A and Err, old -> new."""
+    old, new = (json.loads(Path(p).read_text())["cases"] for p in (old_path, new_path))
+    rows = []
+    for label in sorted(set(old) & set(new)):
+        for prefix in sorted({k[:-len("counts")] for k in new[label] if k.endswith("counts")}):
+            before, after = (_counts_and_scores({k[len(prefix):]: v for k, v in case.items()
+                                                 if k.startswith(prefix)})
+                             for case in (old[label], new[label]))
+            if before is None or after is None or before[0] == after[0]:
+                continue
+            cells = [f"{label}{' #' + prefix[:-1] if prefix else ''}",
+                     f"{before[0][0]} -> {after[0][0]}", f"{before[0][1]} -> {after[0][1]}"]
+            for key, scale in (("n_nodes", 1), ("e_a", 100.0), ("err", 1.0)):
+                if key in before[1] and key in after[1]:
+                    cells.append(f"{scale * before[1][key]:.4g} -> {scale * after[1][key]:.4g}")
+                else:
+                    cells.append("")
+            rows.append("| " + " | ".join(cells) + " |")
+    head = ["| case | invalid nodes | dependent nodes | scored nodes | E_A % (T) | Err (T) |",
+            "|---|---|---|---|---|---|"]
+    return "\n".join(head + rows + ["", f"{len(rows)} of {len(set(old) & set(new))} cases "
+                                        "changed their counts"])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=str(OUT / "fingerprint.json"))
     parser.add_argument("--compare", nargs=2, metavar=("OLD", "NEW"),
                         help="list the differences between two fingerprint files")
+    parser.add_argument("--table", nargs=2, metavar=("OLD", "NEW"),
+                        help="the counts and scores that moved between two fingerprint files")
     parser.add_argument("--shard", default="1/1", metavar="K/N",
                         help="run only every N-th case, starting with the K-th (1-based), so "
                              "that N processes share the cases; --merge joins their files")
@@ -225,6 +276,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.compare:
         sys.exit(1 if compare(*args.compare) else 0)
+    if args.table:
+        print(table(*args.table))
+        return
     if args.merge:
         merged: dict[str, dict[str, str]] = {}
         for part in args.merge:

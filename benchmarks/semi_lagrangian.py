@@ -345,6 +345,7 @@ def _column_changes(previous, current, band: np.ndarray) -> dict:
     return {"band_change_max": float(np.where(upper & band, change, 0.0).max()),
             "off_band_change_max": float(np.where(upper & ~band, change, 0.0).max()),
             "self_change_max": np.where(both, change, 0.0).max(axis=0).tolist(),
+            "self_change_row": np.where(both, change, 0.0).argmax(axis=0).tolist(),
             "clean_change_max": np.where(clean, change, 0.0).max(axis=0).tolist(),
             "clean_change_row": np.where(clean, change, 0.0).argmax(axis=0).tolist(),
             "clean_change_mean": (np.where(clean, change, 0.0).sum(axis=0)

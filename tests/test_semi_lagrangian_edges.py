@@ -8,7 +8,10 @@ node's value alone (constant extrapolation) misses that by the whole advection a
 edge (0.19 here), although it self-converges, to its own wrong limit.  And on a hopper
 window with inflow at both edges and no stagnant node, every column self-converges at
 first order under refinement; a one-sided quadratic extrapolation is exact for more data
-but unstable there (order -0.59: its changes grow under refinement).
+but unstable there (order -0.59: its changes grow under refinement).  Beside a dead zone
+whose characteristics leave it at a shallow angle, the failure policy marks the nodes that
+take more than 1 % of their value from the zone (docs/model.md section 3.2), numpy and
+compiled alike.
 """
 
 from __future__ import annotations
@@ -77,3 +80,54 @@ def test_every_column_self_converges_at_first_order_with_inflow_edges():
                         for rough, fine in zip(coarse[:-1], coarse[1:], strict=True)])
     orders = np.log2(changes[0] / changes[1])
     assert orders.min() >= 0.9, orders
+
+
+def _shares_along_feet(u_v: np.ndarray, stagnant: np.ndarray, courant: float) -> np.ndarray:
+    """The untrusted share of every node, node by node: 1 at stagnant nodes; a flowing node
+    takes the linear interpolation of the row above's shares at its midpoint-rule foot
+    (``u/v`` 0 at stagnant nodes, as the march has it; no foot leaves this row)."""
+    ny, nx = u_v.shape
+    share = stagnant.astype(float)
+    for i in range(1, ny):
+        for j in np.flatnonzero(~stagnant[i]):
+            guess = min(max(j - 0.5 * courant * u_v[i, j], 0.0), nx - 1.0)
+            left = min(int(guess), nx - 2)
+            mean = u_v[i - 1] + u_v[i]
+            foot = j - 0.5 * courant * (mean[left] + (guess - left) * (mean[left + 1]
+                                                                      - mean[left]))
+            assert 0.0 <= foot <= nx - 1.0
+            low = min(int(foot), nx - 2)
+            share[i, j] = share[i - 1, low] + (foot - low) * (share[i - 1, low + 1]
+                                                              - share[i - 1, low])
+    return share
+
+
+@pytest.mark.parametrize("compiled", PATHS)
+def test_nodes_fed_by_a_stagnant_zone_at_a_shallow_angle_are_dependent(compiled):
+    """A dead zone beside a flow that leaves it at a shallow angle (one column per 3 rows):
+    no foot is ever nearest a stagnant node, but each flowing node beside the zone takes a
+    quarter of its value from it at every step, and its neighbours downstream take that on.
+    A node is dependent exactly where more than 1 % of its value comes from the zone
+    (shares computed here node by node), which marks every node on a characteristic out
+    of the zone and does not spread sideways with the stencil: the columns far from the
+    zone stay valid.  The numpy and compiled paths mark the same nodes."""
+    nx, ny = 16, 14
+    v = np.full((ny, nx), 2.0)
+    v[:, :3] = 0.0  # the dead zone: stagnant, held at the value above
+    u = np.full((ny, nx), 2.0 / 3.0)
+    inlet = np.tile(np.diag([0.5, 0.3, 0.2]), (nx, 1, 1))
+    scene = of.Scene(x=np.arange(nx, dtype=float), y=np.arange(ny, dtype=float), u=u, v=v,
+                     r_g=0.5, A_inlet=inlet, name="dead_zone")
+    with kernels.forced(compiled):
+        solution = of.solve(scene, of.Nadler(), "semi_lagrangian", on_failure="raise",
+                            gradient=None, stagnant_noise=0.0)
+    assert solution.stagnant[:, :3].all() and not solution.stagnant[:, 3:].any()
+    share = _shares_along_feet(np.where(solution.stagnant, 0.0, u / np.maximum(v, 1e-300)),
+                               solution.stagnant, courant=1.0)
+    dependent = ~solution.valid & ~solution.stagnant
+    np.testing.assert_array_equal(dependent, (share > 0.01) & ~solution.stagnant)
+    assert solution.diagnostics.dependent_nodes == dependent.sum()
+    # Every node whose characteristic (one column per 3 rows) comes out of the zone.
+    rows, columns = np.indices((ny, nx))
+    assert dependent[(columns >= 3) & (columns <= 2 + rows / 3.0)].all()
+    assert solution.valid[:, 11:].all()

@@ -3,13 +3,21 @@
 The steady model is transported along the characteristics ``dx/dy = u/v``.  The departure
 point of a node of the new row on the start row (its *foot*) is what the semi-Lagrangian
 scheme interpolates at (:mod:`orientflow.schemes.semi_lagrangian`) and what the driver's
-failure policy follows downstream (:mod:`orientflow.schemes.policy`: a node whose foot is
-nearest an invalid node is marked dependent).  One computation serves both.
+failure policy follows downstream (:mod:`orientflow.schemes.policy`: the untrusted share of
+a node is that of its foot, :func:`carried_share`; a node whose share exceeds
+:data:`DEPENDENCE_SHARE` is marked dependent).  One computation serves both.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+# A flowing node is dependent (invalid) when more than this share of its value comes from
+# untrusted nodes (failed or stagnant) along the characteristics.  Measured on an analytic
+# hopper with inflow side edges (docs/model.md section 3.2): a share of 0.5 (the old
+# nearest-node rule, which rounds the share to 0 or 1 at every step) leaves nodes fed by the
+# dead zones valid and their max error does not converge; 0.01 converges on every column.
+DEPENDENCE_SHARE = 0.01
 
 
 # -- advection ------------------------------------------------------------------------------
@@ -49,6 +57,24 @@ def departure_points(u_v_old: np.ndarray, u_v_new: np.ndarray, midpoint_guess: n
     u_v_mid = linear_at(u_v_old + u_v_new, midpoint_guess)
     foot = np.arange(nx) - (0.5 * courant) * u_v_mid
     return np.minimum(np.maximum(foot, 0.0), nx - 1.0) if clamp else foot
+
+
+def carried_share(share: np.ndarray, foot: np.ndarray) -> np.ndarray:
+    """The untrusted share ``(k,)`` at departure points ``foot`` ``(k,)`` (fractional node
+    indices, not clamped) of a row whose nodes have the shares ``share`` ``(nx,)``, ``nx >= 2``.
+
+    Inside the row: linear interpolation (the share of the foot's value that the two nodes
+    around it give, weighted as linear interpolation weights them).  Beyond an end of the
+    row (a characteristic entering through a side edge): the larger share of the two end
+    nodes, which the extrapolation reads (its weights are not a convex combination).
+    """
+    nx = share.shape[0]
+    carried = linear_at(share, np.minimum(np.maximum(foot, 0.0), nx - 1.0))
+    before, after = foot < 0.0, foot > nx - 1.0
+    if before.any() or after.any():
+        carried[before] = max(share[0], share[1])
+        carried[after] = max(share[nx - 2], share[nx - 1])
+    return carried
 
 
 def midpoint_guess(u_v: np.ndarray, courant: float) -> np.ndarray:

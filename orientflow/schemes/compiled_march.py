@@ -75,7 +75,7 @@ def march_compiled(setups: list[Setup], kernel: CompiledStep
     lam = np.empty((n_problems, nx))
     psi = np.empty((n_problems, nx))
     carry = np.zeros((n_problems, 3, nx))  # what a stage hands the next (the kernels say)
-    invalid = np.zeros((n_problems, nx), dtype=bool)
+    invalid = np.zeros((n_problems, nx))  # untrusted shares (FailurePolicy.step)
     # The problems' failed masks live in one stack the kernels mark (the setups see views).
     failed = np.stack([setup.failed for setup in setups])
     counts = np.zeros((n_problems, 2), dtype=np.int64)  # dependent nodes, handed back

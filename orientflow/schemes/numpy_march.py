@@ -243,7 +243,7 @@ def march_numpy(setup: Setup) -> Solution:
     states = np.empty((ny, nx, state_space.m))
     s = state_space.pack(scene.A_inlet)
     states[0] = s
-    invalid = setup.policy.inlet(s)
+    share = setup.policy.inlet(s)  # untrusted shares (FailurePolicy.step)
     state = stepper.init(problem, h)
     for i in range(ny - 1):
         steps = rows.steps(i)
@@ -260,10 +260,10 @@ def march_numpy(setup: Setup) -> Solution:
             s_new = result.s
             if not flowing.all():
                 np.copyto(s_new, s, where=~flowing[:, None])
-            s, invalid = setup.policy.step(i, k, s, s_new, flowing, invalid,
-                                           old.coefficients, new.coefficients,
-                                           result.converged, result.message, result.column)
-        invalid = setup.policy.row(i, invalid)
+            s, share = setup.policy.step(i, k, s, s_new, flowing, share,
+                                         old.coefficients, new.coefficients,
+                                         result.converged, result.message, result.column)
+        share = setup.policy.row(i, share)
         states[i + 1] = s
     return finish(setup, states, time.perf_counter() - start)
 

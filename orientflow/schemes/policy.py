@@ -7,13 +7,20 @@ Under ``on_failure`` (:class:`~orientflow.schemes.options.SolveOptions`), after 
   column; ``"mask"`` holds it at the value above, marks it invalid and counts it.
 - A flowing node whose new state is not realisable (eigenvalue outside [0, 1], trace not
   1, to ``REALISABILITY_TOLERANCE``) is a failure in the same way.
-- Dependence: a flowing node whose departure point ``x_j - h u_j / v_j`` on the row above
-  is nearest to an invalid node (failed, itself dependent, or stagnant) is marked invalid
-  and counted, under either policy (it is not a failure of the step: its value is the
-  march's, computed from data that cannot be trusted).  The nearest node is the one the
-  characteristic through the node comes from (:mod:`orientflow.schemes.characteristics`),
-  so the mark follows the characteristics downstream, as far as they carry the untrusted
-  value, and does not spread sideways with the width of a scheme's stencil.
+- Dependence: every node carries the share of its value that comes from untrusted nodes
+  (failed or stagnant nodes have share 1): a flowing node takes the share at its departure
+  point ``x_j - h u_j / v_j`` on the row above, interpolated linearly between the two nodes
+  around it (:func:`~orientflow.schemes.characteristics.carried_share`).  A node whose
+  share exceeds :data:`~orientflow.schemes.characteristics.DEPENDENCE_SHARE` (1 %) is
+  marked invalid and counted, under either policy (it is not a failure of the step: its
+  value is the march's, computed from data that cannot be trusted).  The share follows the
+  characteristics downstream and accumulates where a characteristic runs along an untrusted
+  zone for many steps, taking a little of it at each (beside a dead zone); it spreads
+  sideways only as linear interpolation diffuses (a width of about ``sqrt(rows)`` nodes),
+  not with the width of a scheme's stencil.  (Rounding the share to 0 or 1 at each step,
+  the rule "the node nearest the foot is invalid", misses the accumulation; marking a node
+  whenever either node around its foot is invalid swallows a third or more of a packaged
+  scene: docs/model.md section 3.2.)
 
 The numpy march and the compiled march (which hands a suspect row back) both call it, so
 both apply the same rules with the same messages.
@@ -24,7 +31,12 @@ from __future__ import annotations
 import numpy as np
 
 from orientflow.errors import SolverError
-from orientflow.schemes.characteristics import departure_points, midpoint_guess
+from orientflow.schemes.characteristics import (
+    DEPENDENCE_SHARE,
+    carried_share,
+    departure_points,
+    midpoint_guess,
+)
 from orientflow.schemes.options import SolveOptions
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import RowCoefficients
@@ -51,18 +63,21 @@ class FailurePolicy:
         self.stagnant, self.failed = stagnant, failed
 
     def non_realisable(self, s_new: np.ndarray, s_old: np.ndarray, flowing: np.ndarray,
-                       row: int, substep: int = 0, inherited: np.ndarray | None = None
-                       ) -> np.ndarray:
+                       row: int, substep: int = 0, inherited: np.ndarray | None = None,
+                       held: np.ndarray | None = None) -> np.ndarray:
         """``(nx,)`` flowing nodes of ``s_new`` that are not realisable, held at ``s_old``.
 
         Nodes in ``inherited`` (already marked dependent) are held too but counted as
-        dependent: they carry a failure from upstream (e.g. a non-realisable inlet node).
+        dependent: they carry a failure from upstream (e.g. a non-realisable inlet node);
+        they are marked in ``held`` ``(nx,)`` if given.
         """
         outside = self.problem.space.non_realisable(s_new, REALISABILITY_TOLERANCE) & flowing
         if not outside.any():
             return outside
         if inherited is not None and not self.raise_:
             s_new[outside & inherited] = s_old[outside & inherited]
+            if held is not None:
+                held |= outside & inherited
             outside &= ~inherited
             if not outside.any():
                 return outside
@@ -93,36 +108,36 @@ class FailurePolicy:
             s_new[outside] = s_old[outside]
         return outside
 
-    def dependent(self, invalid_old: np.ndarray, row_old: RowCoefficients,
-                  row_new: RowCoefficients, h: float, candidates: np.ndarray) -> np.ndarray:
-        """``(nx,)`` candidate nodes whose departure point is nearest an invalid old node."""
-        if not invalid_old.any():
-            return np.zeros_like(candidates)
+    def carried(self, share_old: np.ndarray, row_old: RowCoefficients,
+                row_new: RowCoefficients, h: float) -> np.ndarray:
+        """``(nx,)`` untrusted shares at the departure points of the new row's nodes, from
+        the start state's shares ``share_old`` ``(nx,)``."""
+        if not share_old.any():
+            return np.zeros_like(share_old)
         courant = h / self.problem.dx
         u_v_new = row_new.u * row_new.inv_v
         foot = departure_points(row_old.u * row_old.inv_v, u_v_new,
-                                midpoint_guess(u_v_new, courant), courant)
-        nearest = np.rint(foot).astype(np.intp)
-        dependent = invalid_old[nearest] & candidates
-        self.diagnostics.dependent_nodes += int(dependent.sum())
-        return dependent
+                                midpoint_guess(u_v_new, courant), courant, clamp=False)
+        return carried_share(share_old, foot)
 
     def inlet(self, s: np.ndarray) -> np.ndarray:
         """Inlet nodes that are not realisable (e.g. the thesis lift's A33 < 0) fall under the
         policy like any other (raise naming the column, or marked with what they feed);
-        returns the invalid nodes ``(nx,)`` of the inlet state, which the first step starts
-        from."""
+        returns the untrusted shares ``(nx,)`` of the inlet state (1 at its invalid nodes,
+        else 0), which the first step starts from."""
         self.failed[0] |= self.non_realisable(s, s, flowing=~self.stagnant[0], row=0)
-        return self.failed[0] | self.stagnant[0]
+        return (self.failed[0] | self.stagnant[0]).astype(float)
 
     def step(self, i: int, k: int, s: np.ndarray, s_new: np.ndarray, flowing: np.ndarray,
-             invalid: np.ndarray, row_old: RowCoefficients, row_new: RowCoefficients,
+             share: np.ndarray, row_old: RowCoefficients, row_new: RowCoefficients,
              converged: bool = True, message: str = "", column: int = -1
              ) -> tuple[np.ndarray, np.ndarray]:
         """The policy after one step from grid row ``i`` (substep ``k``): ``(s_new,
-        invalid)`` with diverged nodes held (or raised), non-realisable nodes held (or
-        raised), and the invalid nodes of the new state: failed, dependent (their
-        characteristic comes from an invalid node of ``invalid``) or not flowing."""
+        share_new)`` with diverged nodes held (or raised), non-realisable nodes held (or
+        raised), and the untrusted shares ``(nx,)`` of the new state: 1 where failed, held or
+        not flowing, else the share carried from ``share`` (the start state's) along the
+        characteristics; the nodes whose share exceeds ``DEPENDENCE_SHARE`` are dependent
+        (counted here, marked failed by :meth:`row`)."""
         diagnostics, divergence_bound, nx = self.diagnostics, self.divergence_bound, s.shape[0]
         largest = float(np.abs(s_new).max())
         # NaN fails the comparison, so only a suspect row pays for the per-node check.
@@ -149,14 +164,18 @@ class FailurePolicy:
             hold = bad if converged else np.ones(nx, dtype=bool)
             s_new[hold] = s[hold]
             failed_here = hold & flowing
-        dependent = self.dependent(invalid, row_old, row_new, self.h, flowing & ~failed_here)
+        share_new = self.carried(share, row_old, row_new, self.h)
+        dependent = (share_new > DEPENDENCE_SHARE) & flowing & ~failed_here
+        self.diagnostics.dependent_nodes += int(dependent.sum())
+        held = np.zeros(nx, dtype=bool)  # dependent and not realisable: held, share 1
         failed_here |= self.non_realisable(s_new, s, flowing & ~failed_here, row=i + 1,
-                                           substep=k, inherited=dependent)
-        failed_here |= dependent
-        return s_new, failed_here | ~flowing
+                                           substep=k, inherited=dependent, held=held)
+        return s_new, np.where(failed_here | held | ~flowing, 1.0, share_new)
 
-    def row(self, i: int, invalid: np.ndarray) -> np.ndarray:
-        """Mark the invalid flowing nodes of grid row ``i + 1`` failed; returns the invalid
-        nodes the next step starts from (those marked before the march feed too)."""
-        self.failed[i + 1] |= invalid & ~self.stagnant[i + 1]
-        return invalid | self.failed[i + 1]
+    def row(self, i: int, share: np.ndarray) -> np.ndarray:
+        """Mark the dependent flowing nodes of grid row ``i + 1`` (untrusted ``share``
+        ``(nx,)`` above ``DEPENDENCE_SHARE``) failed; returns the shares the next step
+        starts from (1 at the nodes marked failed before, which feed too)."""
+        share = np.where(self.failed[i + 1], 1.0, share)
+        self.failed[i + 1] |= (share > DEPENDENCE_SHARE) & ~self.stagnant[i + 1]
+        return share

@@ -216,7 +216,7 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
     coefficients (``lam, psi`` ``(P, nx)`` at ``old``), then write into ``new`` the limited
     cubic values at the departure points of the landing row's nodes (limited linear
     extrapolation beyond the row's ends), and into ``carry`` ``(P, 3, nx)`` lam and psi
-    interpolated linearly there and the departure points, both clamped to the row.
+    interpolated linearly there (clamped to the row) and the departure points.
     Returns 0."""
     n_problems, nx = old.shape[0], old.shape[1]
     reacted = np.empty((4, nx))
@@ -229,15 +229,15 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
             continue
         _react_row(old[p], lam[p], psi[p], fields, scalars, p, i, f_old, work, False, reacted,
                    flowing)
-        feet = carry[p, 2]  # clamped to the row, for the landing stage's dependence test
+        feet = carry[p, 2]  # for the landing stage's dependence test
         departure_feet(fields, scalars[p, THRESHOLD], scalars[p, H] / scalars[p, DX], p, i,
                        f_old, f_new, feet, u_v_sum, False)
         for j in range(nx):
             _interpolate(reacted, feet[j], nx, new, p, j)
-            feet[j] = min(max(feet[j], 0.0), nx - 1.0)
+            on_row = min(max(feet[j], 0.0), nx - 1.0)
             # The first half's (lam, psi) at the departure point, for the second half.
-            left = min(int(feet[j]), nx - 2)
-            alpha = feet[j] - left
+            left = min(int(on_row), nx - 2)
+            alpha = on_row - left
             carry[p, 0, j] = lam[p, left] + alpha * (lam[p, left + 1] - lam[p, left])
             carry[p, 1, j] = psi[p, left] + alpha * (psi[p, left + 1] - psi[p, left])
     return 0

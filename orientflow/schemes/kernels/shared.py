@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from orientflow.schemes.characteristics import DEPENDENCE_SHARE
 from orientflow.schemes.kernels import jit
 
 # -- planar model pieces shared by the kernels (inlined by numba) ---------------------------
@@ -120,12 +121,14 @@ def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
 
     Returns True when the row needs the Python failure policy (a value non-finite or beyond
     the divergence bound, or a flowing node not realisable to 1e-8): then nothing is marked
-    and ``counts[p, 1]`` is set to 1 (the driver resets it).  Otherwise marks the flowing
-    nodes whose departure point is nearest an invalid node of ``invalid[p]`` (the start
-    state's), counts them in ``counts[p, 0]``, updates ``invalid[p]``
-    to the new state's and, on the last substep (``last``), marks the row's invalid flowing
-    nodes in ``failed[p, i + 1]`` (:meth:`orientflow.schemes.policy.FailurePolicy.step` and
-    ``FailurePolicy.row``).  ``feet`` ``(nx,)``: the departure points if ``have_feet`` (a
+    and ``counts[p, 1]`` is set to 1 (the driver resets it).  Otherwise ``invalid[p]``
+    ``(nx,)``, the untrusted shares of the start state, becomes the new state's: each
+    flowing node takes the share at its departure point (``characteristics.carried_share``)
+    and is dependent, counted in ``counts[p, 0]``, when that exceeds ``DEPENDENCE_SHARE``;
+    a node not flowing has share 1.  On the last substep (``last``) the dependent flowing
+    nodes are marked in ``failed[p, i + 1]`` and the nodes marked there before get share 1
+    (:meth:`orientflow.schemes.policy.FailurePolicy.step` and ``FailurePolicy.row``).
+    ``feet`` ``(nx,)``: the departure points, not clamped, if ``have_feet`` (a
     semi-Lagrangian step has them), else work space for them, as ``u_v_sum``.
     """
     nx = new.shape[1]
@@ -147,30 +150,46 @@ def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
                     or abs(a + c_ + e - 1.0) > tol):
                 counts[p, 1] = 1
                 return True
-    any_invalid = False
+    any_untrusted = False
     for j in range(nx):
-        if invalid[p, j]:
-            any_invalid = True
+        if invalid[p, j] > 0.0:
+            any_untrusted = True
             break
-    if any_invalid and not have_feet:
+    if any_untrusted and not have_feet:
         departure_feet(fields, threshold, scalars[p, 2] / scalars[p, 1], p, i, f_old, f_new,
-                       feet, u_v_sum, True)
-    marked = np.empty(nx, dtype=np.bool_)
+                       feet, u_v_sum, False)
+    carried = u_v_sum  # the feet are computed: its space holds the new shares
     for j in range(nx):
-        dependent = False
-        if any_invalid and flowing[j]:
-            dependent = invalid[p, int(np.rint(feet[j]))]
-        if dependent:
-            counts[p, 0] += 1
-        marked[j] = dependent or not flowing[j]
+        share = 1.0
+        if flowing[j]:
+            share = 0.0
+            if any_untrusted:
+                share = carried_share(invalid[p], feet[j], nx)
+                if share > DEPENDENCE_SHARE:
+                    counts[p, 0] += 1
+        carried[j] = share
     # On the last substep f_new is 1: the landing row's flowing nodes are the grid row's.
     for j in range(nx):
-        invalid[p, j] = marked[j]
+        share = carried[j]
         if last:
-            if invalid[p, j] and flowing[j]:
+            if failed[p, i + 1, j]:
+                share = 1.0
+            elif flowing[j] and share > DEPENDENCE_SHARE:
                 failed[p, i + 1, j] = True
-            invalid[p, j] = invalid[p, j] or failed[p, i + 1, j]
+        invalid[p, j] = share
     return False
+
+
+@jit
+def carried_share(share, foot, nx):
+    """``characteristics.carried_share`` of one foot (fractional index, not clamped) on a
+    row of shares ``share`` ``(nx,)``."""
+    if foot < 0.0:
+        return max(share[0], share[1])
+    if foot > nx - 1.0:
+        return max(share[nx - 2], share[nx - 1])
+    left = min(int(foot), nx - 2)
+    return share[left] + (foot - left) * (share[left + 1] - share[left])
 
 
 @jit
