@@ -397,6 +397,7 @@ def edges(levels: int, started, v_min: float | None = None) -> list[dict]:
     out = []
     for scheme in SCHEMES_EDGES:
         previous = None
+        grids: list[tuple[np.ndarray, np.ndarray]] = []  # coarse-grid (A, valid) per level
         for k in range(levels):
             r = 2**k
             sc = of.kinematic_hopper(nx=(nx - 1) * r + 1, ny=(ny - 1) * r + 1,
@@ -422,8 +423,18 @@ def edges(levels: int, started, v_min: float | None = None) -> list[dict]:
             row.update(_column_changes(previous, current, band) if previous is not None else
                        {"self_change_max": None})
             previous = current
+            grids.append(current[:2])
             out.append(row)
             _progress(f"edges {scheme} x{r}", started)
+        # The same nodes on every grid: those valid on all of them (the valid set shrinks
+        # under refinement towards the dead zones' characteristics; a node valid on one
+        # pair of grids only would compare different node sets from pair to pair).
+        common = np.logical_and.reduce([valid for _, valid in grids])
+        for row, coarse, fine in zip(out[-levels + 1:], grids[:-1], grids[1:], strict=True):
+            change = np.where(common, np.linalg.norm(fine[0] - coarse[0], axis=(-2, -1)),
+                              0.0)
+            row["common_change_max"] = change.max(axis=0).tolist()
+            row["common_nodes"] = int(common.sum())
     return out
 
 
@@ -451,20 +462,22 @@ def edges_summary(rows: list[dict]) -> str:
                      f"{row['full_edge_max'][1]:.2e} |")
     lines += ["", "Self-convergence, every coarse node: max over rows of |A_r - A_2r| per "
               "column (column 0 / last / worst column) and its order (column 0 / last / "
-              "worst over columns); all valid nodes, and the nodes no stagnant node feeds "
-              "(max and mean per column):", "",
-              "| scheme | refinement | all: max change | its order | not stagnant-fed: max "
+              "worst over columns); all valid nodes, the nodes valid on every grid, and the "
+              "nodes no stagnant node feeds (max and mean per column):", "",
+              "| scheme | refinement | all: max change | its order | valid on every grid: max "
+              "change | its order | not stagnant-fed: max "
               "change | its order | mean change, worst column | its order (worst) | "
-              "flowing stagnant-fed nodes (first row) | above that row: max change within 2 "
-              "columns of a corner's characteristic (4 or more from an edge) / elsewhere | "
-              "its order |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "flowing stagnant-fed nodes (first row) | dependent nodes (fine grid) | above "
+              "that row: max change within 2 columns of a corner's characteristic (4 or more "
+              "from an edge) / elsewhere | its order |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     before: dict[tuple[str, str], np.ndarray] = {}
     for row in rows:
         if row.get("self_change_max") is None:
             continue
         cells = []
-        for key in ("self_change_max", "clean_change_max", "clean_change_mean"):
+        for key in ("self_change_max", "common_change_max", "clean_change_max",
+                    "clean_change_mean"):
             change = np.array(row[key])
             worst = f"{change.max():.2e}"
             cells.append(worst if key == "clean_change_mean" else
@@ -484,7 +497,8 @@ def edges_summary(rows: list[dict]) -> str:
         before[row["scheme"], "band"] = band
         lines.append(f"| {row['scheme']} | x{row['refinement'] // 2}:x{row['refinement']} | "
                      + " | ".join(cells) + f" | {row['stagnant_fed'] - row['stagnant']} "
-                     f"({row['first_fed_row']}) | {band[0]:.2e} / {band[1]:.2e} | "
+                     f"({row['first_fed_row']}) | {row['dependent_nodes']} | {band[0]:.2e} / "
+                     f"{band[1]:.2e} | "
                      f"{band_order} |")
     return "\n".join(lines)
 

@@ -10,7 +10,7 @@ window with inflow at both edges and no stagnant node, every column self-converg
 first order under refinement; a one-sided quadratic extrapolation is exact for more data
 but unstable there (order -0.59: its changes grow under refinement).  Beside a dead zone
 whose characteristics leave it at a shallow angle, the failure policy marks the nodes that
-take more than 1 % of their value from the zone (docs/model.md section 3.2), numpy and
+take more than 5 % of their value from the zone (docs/model.md section 3.2), numpy and
 compiled alike.
 """
 
@@ -107,7 +107,7 @@ def test_nodes_fed_by_a_stagnant_zone_at_a_shallow_angle_are_dependent(compiled)
     """A dead zone beside a flow that leaves it at a shallow angle (one column per 3 rows):
     no foot is ever nearest a stagnant node, but each flowing node beside the zone takes a
     quarter of its value from it at every step, and its neighbours downstream take that on.
-    A node is dependent exactly where more than 1 % of its value comes from the zone
+    A node is dependent exactly where more than 5 % of its value comes from the zone
     (shares computed here node by node), which marks every node on a characteristic out
     of the zone and does not spread sideways with the stencil: the columns far from the
     zone stay valid.  The numpy and compiled paths mark the same nodes."""
@@ -125,7 +125,8 @@ def test_nodes_fed_by_a_stagnant_zone_at_a_shallow_angle_are_dependent(compiled)
     share = _shares_along_feet(np.where(solution.stagnant, 0.0, u / np.maximum(v, 1e-300)),
                                solution.stagnant, courant=1.0)
     dependent = ~solution.valid & ~solution.stagnant
-    np.testing.assert_array_equal(dependent, (share > 0.01) & ~solution.stagnant)
+    np.testing.assert_array_equal(dependent,
+                                  (share > kernels.DEPENDENCE_SHARE) & ~solution.stagnant)
     assert solution.diagnostics.dependent_nodes == dependent.sum()
     # Every node whose characteristic (one column per 3 rows) comes out of the zone.
     rows, columns = np.indices((ny, nx))

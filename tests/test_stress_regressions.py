@@ -86,13 +86,18 @@ def test_linearised_schemes_finish_on_twenty_percent_noise(scheme):
     diagnostics = solution.diagnostics
     if scheme == "crank_nicolson_linear":
         assert 0 < diagnostics.non_realisable_nodes < 20
-        assert (~solution.valid & ~solution.stagnant).sum() < 0.02 * solution.valid.sum()
+        # With what depends on them and on the stagnant nodes: 832 flowing nodes beside
+        # 7018 valid ones (more than 5 % of their value from invalid ones; the nearest-node
+        # rule before marked 149; docs/model.md section 3.2).
+        assert (~solution.valid & ~solution.stagnant).sum() < 0.15 * solution.valid.sum()
     else:
-        # Nothing fails; the few invalid flowing nodes are those whose characteristic
-        # comes from a stagnant node (noise makes some edge nodes stagnant).
+        # Nothing fails; the invalid flowing nodes are those that take more than 5 % of
+        # their value from stagnant nodes (noise makes some edge nodes stagnant): 436
+        # beside 7414 valid nodes (the nearest-node rule before marked 40; docs/model.md
+        # section 3.2).
         assert diagnostics.failed_rows == [] and diagnostics.non_realisable_nodes == 0
         assert (~solution.valid & ~solution.stagnant).sum() == diagnostics.dependent_nodes
-        assert diagnostics.dependent_nodes < 0.01 * solution.valid.sum()
+        assert diagnostics.dependent_nodes < 0.1 * solution.valid.sum()
     assert np.isfinite(solution.A).all()
     assert diagnostics.realisability.ok
     trace = np.trace(solution.A, axis1=-2, axis2=-1)[solution.valid]

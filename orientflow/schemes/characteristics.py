@@ -5,19 +5,13 @@ point of a node of the new row on the start row (its *foot*) is what the semi-La
 scheme interpolates at (:mod:`orientflow.schemes.semi_lagrangian`) and what the driver's
 failure policy follows downstream (:mod:`orientflow.schemes.policy`: the untrusted share of
 a node is that of its foot, :func:`carried_share`; a node whose share exceeds
-:data:`DEPENDENCE_SHARE` is marked dependent).  One computation serves both.
+:data:`~orientflow.schemes.kernels.DEPENDENCE_SHARE` is marked dependent).  One computation
+serves both.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-# A flowing node is dependent (invalid) when more than this share of its value comes from
-# untrusted nodes (failed or stagnant) along the characteristics.  Measured on an analytic
-# hopper with inflow side edges (docs/model.md section 3.2): a share of 0.5 (the old
-# nearest-node rule, which rounds the share to 0 or 1 at every step) leaves nodes fed by the
-# dead zones valid and their max error does not converge; 0.01 converges on every column.
-DEPENDENCE_SHARE = 0.01
 
 
 # -- advection ------------------------------------------------------------------------------

@@ -11,7 +11,7 @@ Under ``on_failure`` (:class:`~orientflow.schemes.options.SolveOptions`), after 
   (failed or stagnant nodes have share 1): a flowing node takes the share at its departure
   point ``x_j - h u_j / v_j`` on the row above, interpolated linearly between the two nodes
   around it (:func:`~orientflow.schemes.characteristics.carried_share`).  A node whose
-  share exceeds :data:`~orientflow.schemes.characteristics.DEPENDENCE_SHARE` (1 %) is
+  share exceeds :data:`~orientflow.schemes.kernels.DEPENDENCE_SHARE` is
   marked invalid and counted, under either policy (it is not a failure of the step: its
   value is the march's, computed from data that cannot be trusted).  The share follows the
   characteristics downstream and accumulates where a characteristic runs along an untrusted
@@ -31,12 +31,8 @@ from __future__ import annotations
 import numpy as np
 
 from orientflow.errors import SolverError
-from orientflow.schemes.characteristics import (
-    DEPENDENCE_SHARE,
-    carried_share,
-    departure_points,
-    midpoint_guess,
-)
+from orientflow.schemes.characteristics import carried_share, departure_points, midpoint_guess
+from orientflow.schemes.kernels import DEPENDENCE_SHARE
 from orientflow.schemes.options import SolveOptions
 from orientflow.schemes.problem import RowProblem
 from orientflow.schemes.spaces import RowCoefficients

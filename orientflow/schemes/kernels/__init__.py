@@ -51,6 +51,17 @@ MODES = ("auto", "always", "never")
 # node-steps with Nadler's law (about 8 thesis-grid solves) and 30 000 with linear-zeta
 # (`benchmarks/core_speed.py --load 3`, docs/speed.md): a single solve stays on numpy.
 AUTO_MIN_WORK = 70_000
+# The failure policy's dependence threshold (:mod:`orientflow.schemes.policy`): a flowing
+# node is dependent (invalid) when more than this share of its value comes from untrusted
+# nodes (failed or stagnant) along the characteristics.  Measured on an analytic hopper with
+# inflow side edges (docs/model.md section 3.2), max error per column on the nodes valid on
+# every grid: 0.5 (the nearest-node rule rounds the share to 0 or 1 at every step) and 0.25
+# leave nodes fed by the dead zones valid whose max error does not converge; at 0.1
+# Crank-Nicolson's first refinement falls to order 0.87; 0.05 and below converge on every
+# column with both schemes.  It lives here, in a kernel source, because the compiled
+# kernels' cache key (:func:`cache_directory`) hashes only these files and ``land``
+# compiles it in as a constant.
+DEPENDENCE_SHARE = 0.05
 
 _numba = None
 _checked = False

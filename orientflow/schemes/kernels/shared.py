@@ -10,8 +10,7 @@ import math
 
 import numpy as np
 
-from orientflow.schemes.characteristics import DEPENDENCE_SHARE
-from orientflow.schemes.kernels import jit
+from orientflow.schemes.kernels import DEPENDENCE_SHARE, jit
 
 # -- planar model pieces shared by the kernels (inlined by numba) ---------------------------
 ISO = 1.0 / 3.0
