@@ -118,8 +118,13 @@ def test_stagnant_corners_and_outlet_rows_are_masked_not_nan():
         assert np.array_equal(stagnant, scene.v <= 1e-3 * scene.v.max())
         assert solution.diagnostics.n_stagnant == stagnant.sum() == 172
         assert stagnant[-1, 0] and stagnant[-1, -1] and not stagnant[-1, 13]
-        assert np.array_equal(solution.valid, ~stagnant)
-        assert solution.diagnostics.n_invalid == 172
+        # Invalid: the stagnant nodes and the flowing ones that take more than 5 % of their
+        # value from them (docs/model.md section 3.2; counted at every substep); nothing
+        # failed.
+        dependent = ~solution.valid & ~stagnant
+        assert solution.diagnostics.dependent_nodes >= dependent.sum() > 0
+        assert solution.diagnostics.failed_rows == []
+        assert solution.diagnostics.n_invalid == 172 + dependent.sum()
         # Policy: a stagnant node holds the value of the node above it.
         rows, cols = np.nonzero(stagnant)
         np.testing.assert_array_equal(solution.A[rows, cols], solution.A[rows - 1, cols])

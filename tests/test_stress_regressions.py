@@ -32,7 +32,8 @@ def test_backward_euler_newton_restarts_from_the_start_row_above_the_outlet(r_g)
     solution = of.solve(scene, of.Nadler(), "implicit", on_failure="raise")
     assert solution.diagnostics.failed_rows == []
     assert solution.diagnostics.realisability.ok
-    assert solution.valid[-1].sum() == (~solution.stagnant[-1]).sum()
+    # No node failed: the only invalid flowing nodes are those the dead zones feed.
+    assert (~solution.valid & ~solution.stagnant).sum() == solution.diagnostics.dependent_nodes
 
 
 def test_crank_nicolson_newton_stops_clearly_where_no_step_exists():
@@ -51,7 +52,10 @@ def test_crank_nicolson_newton_stops_clearly_where_no_step_exists():
     masked = of.solve(scene, of.Nadler(), "crank_nicolson", on_failure="mask")
     assert np.isfinite(masked.A).all()
     assert set(masked.diagnostics.failed_rows) <= {117, 118}
-    assert masked.valid[:117].sum() == (~masked.stagnant[:117]).sum()
+    # Above the failures only the nodes the dead zones feed are invalid, as with any scheme
+    # (the dependence rule follows the velocity field's characteristics, not the scheme).
+    reference = of.solve(scene, of.Nadler(), on_failure="raise")
+    np.testing.assert_array_equal(masked.valid[:117], reference.valid[:117])
 
 
 @pytest.mark.parametrize("scheme", sorted(of.SCHEMES))
