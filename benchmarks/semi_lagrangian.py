@@ -365,7 +365,9 @@ def edges(levels: int, started, v_min: float | None = None) -> list[dict]:
     self-convergence on every column, at every node of the coarse grid: the max and the
     mean over rows of ``|A_r - A_2r|`` between successive refinements (the edge columns
     included: it converges where the scheme's own continuum limit with its edge closure
-    exists, whatever flows in from outside), over all valid nodes and over the nodes that
+    exists, whatever flows in from outside), over all valid nodes of each pair of grids, over
+    the nodes valid on every grid (the valid set narrows under refinement towards the dead
+    zones' characteristics, so only these compare like with like) and over the nodes that
     no stagnant node feeds (:func:`stagnant_fed`).  semi_lagrangian and
     crank_nicolson_linear, exact velocity gradients; ``v_min`` (None: the default) sets
     the stagnation threshold."""
