@@ -89,6 +89,12 @@ class Case:
     # that read-only directories and unreadable files refuse it as they would a user.
     unprivileged: bool = False
     session: int = field(default_factory=lambda: _SESSION)  # the pass that added the case
+    # A small tmpfs mounted at work/mnt before ``setup`` (mount options, e.g. "size=16k" or
+    # "ro,size=16k"): a real ENOSPC or EROFS, not the EFBIG of ``ulimit -f``.
+    tmpfs: str | None = None
+    # "full": the command's stdout is /dev/full; "closed": fd 1 is closed.
+    stdout_to: str | None = None
+    timeout_s: float = TIMEOUT_S  # the limit before the load scaling (a hang past it)
 
 
 @dataclass
@@ -324,10 +330,30 @@ def run_case(case: Case, base: Path) -> Result:
     work = base / "".join(c if c.isalnum() or c in "-." else "_" for c in case.label)[:80]
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
+    if case.tmpfs is not None:
+        (work / "mnt").mkdir()
+        options = case.tmpfs.replace("ro,", "")  # mounted writable, made read-only after setup
+        mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs",
+                                  str(work / "mnt")], capture_output=True, text=True)
+        if mounted.returncode != 0:
+            return Result(case, "traceback", f"harness: cannot mount a tmpfs: "
+                                             f"{mounted.stderr.strip()}")
+    try:
+        return _run_mounted(case, work)
+    finally:
+        if case.tmpfs is not None:
+            subprocess.run(["umount", "-l", str(work / "mnt")], capture_output=True)
+            if not any(work.iterdir()) or not (work / "ADV_OUTPUT.txt").exists():
+                shutil.rmtree(work, ignore_errors=True)
+
+
+def _run_mounted(case: Case, work: Path) -> Result:
     try:
         argv = case.setup(work)
     except Exception as error:  # the harness's own failure: report it, never hide it
         return Result(case, "traceback", f"harness setup failed: {error!r}")
+    if case.tmpfs is not None and case.tmpfs.startswith("ro,"):
+        subprocess.run(["mount", "-o", "remount,ro", str(work / "mnt")], check=True)
     token = uuid.uuid4().hex
     env = dict(os.environ, ADV_CASE=token, PYTHONPATH=str(work), HYDRA_FULL_ERROR="0",
                COLUMNS="200", **case.env)
@@ -336,6 +362,10 @@ def run_case(case: Case, base: Path) -> Result:
         prefix = list(WITHOUT_OVERRIDE)
     if case.ulimit_f is not None:
         prefix = ["bash", "-c", f'ulimit -f {case.ulimit_f}; exec "$@"', "bash", *prefix]
+    if case.stdout_to == "full":
+        prefix = ["bash", "-c", 'exec "$@" >/dev/full', "bash", *prefix]
+    elif case.stdout_to == "closed":
+        prefix = ["bash", "-c", 'exec "$@" >&-', "bash", *prefix]
     if case.env.get("ADV_ULIMIT_N"):
         prefix = ["bash", "-c", f'ulimit -n {case.env["ADV_ULIMIT_N"]}; exec "$@"', "bash",
                   *prefix]
@@ -345,7 +375,7 @@ def run_case(case: Case, base: Path) -> Result:
                  for _ in range(case.concurrent)]
     if case.kill is not None:
         signum, when = case.kill
-        deadline = time.monotonic() + TIMEOUT_S * LOAD_SCALE
+        deadline = time.monotonic() + case.timeout_s * LOAD_SCALE
         if callable(when):
             while not when(work) and time.monotonic() < deadline \
                     and processes[0].poll() is None:
@@ -354,7 +384,13 @@ def run_case(case: Case, base: Path) -> Result:
             time.sleep(when)
         time.sleep(case.delay)
         if callable(signum):  # a fault injected while the command runs, not a signal
-            signum(work)
+            try:
+                signum(work)
+            except Exception as error:  # the harness's own failure: report it
+                for process in processes:
+                    os.killpg(process.pid, signal.SIGKILL)
+                    process.communicate()
+                return Result(case, "traceback", f"harness fault failed: {error!r}")
         elif processes[0].poll() is None:
             processes[0].send_signal(signum)
             if case.env.get("ADV_DOUBLE_SIGNAL"):
@@ -365,7 +401,7 @@ def run_case(case: Case, base: Path) -> Result:
     hung = held = False
     for process in processes:
         try:
-            outputs.append(process.communicate(timeout=TIMEOUT_S * LOAD_SCALE))
+            outputs.append(process.communicate(timeout=case.timeout_s * LOAD_SCALE))
         except subprocess.TimeoutExpired:
             # The command itself may have ended while a descendant still holds its output
             # open: that is an orphan, not a hang of the command.
@@ -387,10 +423,10 @@ def run_case(case: Case, base: Path) -> Result:
     result = Result(case, "", "", statuses[0], stdout, stderr)
     signalled = case.kill[0] if case.kill and not callable(case.kill[0]) else None
     if hung:
-        result.outcome, result.detail = "hang", f"no exit within {TIMEOUT_S * LOAD_SCALE:g} s"
+        result.outcome, result.detail = "hang", f"no exit within {case.timeout_s * LOAD_SCALE:g} s"
     elif held:
         result.outcome, result.detail = "orphan", "the command ended but a process it " \
-            f"started held its output open {TIMEOUT_S * LOAD_SCALE:g} s"
+            f"started held its output open {case.timeout_s * LOAD_SCALE:g} s"
     elif orphans:
         result.outcome, result.detail = "orphan", f"{len(orphans)} process(es) alive " \
                                                   f"{ORPHAN_GRACE_S:g} s after the end"
@@ -1790,12 +1826,839 @@ def _register_fresh_cases() -> None:
         _SESSION = 2
 
 
+# == the fourth session's fresh pass (issue 24): new cases of the same kinds ===============
+PLUGIN4 = textwrap.dedent('''
+    import signal, time
+    import numpy as np
+    from orientflow.laws import Nadler
+
+    class SwallowingLaw(Nadler):
+        def compute(self, x):
+            while True:  # swallows whatever interrupts it, the time limit's alarm too
+                try:
+                    time.sleep(3600)
+                except BaseException:
+                    pass
+
+    class AlarmIgnoringLaw(Nadler):
+        def compute(self, x):
+            signal.signal(signal.SIGALRM, signal.SIG_IGN)
+            time.sleep(3600)
+            return super().compute(x)
+
+    class ReadOnlyLaw(Nadler):
+        def compute(self, x):
+            lam, psi = super().compute(x)
+            lam, psi = np.array(lam), np.array(psi)
+            lam.flags.writeable = psi.flags.writeable = False
+            return lam, psi
+
+    class TupleOfThreeLaw(Nadler):
+        def compute(self, x):
+            lam, psi = super().compute(x)
+            return lam, psi, psi
+
+    class SubnormalLaw(Nadler):
+        def compute(self, x):
+            lam, psi = super().compute(x)
+            return lam * 0 + 1e-310, psi * 0 + 1e-310
+''')
+
+_FIFO_OPEN_S = 30.0  # a reader blocked on a FIFO never returns: this is a hang
+
+
+def _fifo(name: str) -> Callable[[Path], Path]:
+    def make(work: Path) -> Path:
+        os.mkfifo(work / name)
+        return work / name
+    return make
+
+
+def _good_stack(work: Path, name: str = "s.npy") -> Path:
+    """Frames a user could measure: an anisotropic texture moving down 2 px per frame."""
+    from scipy.ndimage import gaussian_filter
+
+    big = gaussian_filter(np.random.default_rng(5).random((400, 160)), (1.0, 3.0))
+    frames = np.stack([big[200 - 2 * k:328 - 2 * k, 16:144] for k in range(10)])
+    frames = 0.5 + 2.0 * (frames - frames.mean())
+    np.save(work / name, frames.astype(np.float32))
+    return work / name
+
+
+MEASURE_FAST = ("--patch", "32", "--step", "16", "--windows", "32,16")
+
+
+def _fill(mount: Path) -> None:
+    """Fill a tmpfs while a command writes into it (the disk becomes full mid-run)."""
+    try:
+        with open(mount / "filler", "wb") as handle:
+            while True:
+                handle.write(b"\0" * 4096)
+                handle.flush()
+    except OSError:
+        pass
+
+
+def _no_partial(name: str) -> Check:
+    """A refused command left no damaged file under ``name``."""
+    def check(result: Result, work: Path) -> str | None:
+        path = work / name
+        if result.status != 0 and path.exists() and path.is_file() and path.stat().st_size \
+                and not _loads(path):
+            return f"lost file: a partial {name} was left"
+        if result.status == 0 and not _loads(path):
+            return f"accepted but wrong: exit 0 but {name} is not a readable scene"
+        return None
+    return check
+
+
+def _register_session4_writing_cases() -> None:
+    not_done = ("failed", "interrupted", "incomplete", "none")
+    for size, output in (("16k", "minimal"), ("96k", "standard"), ("400k", "full")):
+        app(f"run dir on a {size} tmpfs (output={output})", *QUICK[:3], f"output={output}",
+            run_dir="mnt/run", tmpfs=f"size={size}", expect="either",
+            check=compare_status("mnt/run", ("completed", *not_done)))
+    app("fit's run dir on a 48k tmpfs", *SMALL, "optimizer=nelder_mead", "law=linear_zeta",
+        "optimizer.budget=4", "fit.uncertainty=false", pre=small_file, run_dir="mnt/run",
+        tmpfs="size=48k", expect="either",
+        check=compare_status("mnt/run", ("completed", *not_done)))
+    app("sweep dir on a 32k tmpfs", "-m", *QUICK, "solve.substeps=1,2",
+        "hydra.sweep.dir=mnt/sweep", run_dir=None, tmpfs="size=32k", expect="either",
+        check=compare_status("mnt/sweep", ("completed", *not_done)))
+    app("joblib sweep dir on a 32k tmpfs", "-m", *QUICK, "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2", "solve.substeps=1,2", "hydra.sweep.dir=mnt/sweep",
+        run_dir=None, tmpfs="size=32k", expect="either",
+        check=compare_status("mnt/sweep", ("completed", *not_done)))
+    app("run dir on a tmpfs of 3 inodes", *QUICK, run_dir="mnt/run",
+        tmpfs="size=1m,nr_inodes=3", expect="either",
+        check=compare_status("mnt/run", ("completed", *not_done)))
+    app("run dir on a read-only file system", *QUICK, run_dir="mnt/run", tmpfs="ro,size=64k")
+    app("run dir exists on a read-only file system", *QUICK, run_dir="mnt/run",
+        tmpfs="ro,size=64k", pre=lambda w: (w / "mnt" / "run").mkdir())
+    # A fault is no signal: the fit must end by itself (FIT's budget would run for ever).
+    short_fit = (*SMALL, "optimizer=nelder_mead", "law=linear_zeta", "optimizer.budget=30",
+                 "fit.uncertainty=false", "fit.progress_interval_s=0.5")
+    app("file system filled during a fit", *short_fit, pre=small_file, run_dir="mnt/run",
+        tmpfs="size=1m", kill=(lambda w: _fill(w / "mnt"), _exists("mnt/run/orientflow.log")),
+        delay=2.0, expect="either", timeout_s=90.0,
+        check=compare_status("mnt/run", not_done))
+    app("TMPDIR on a full 4k tmpfs", *QUICK[:3], "output=standard", tmpfs="size=4k",
+        env={"TMPDIR": "mnt"}, pre=lambda w: _fill(w / "mnt"), expect="either")
+    app("ulimit -f 200 with output=full", *QUICK[:3], "output=full", ulimit_f=200,
+        expect="either", check=compare_status("run", ("completed", *not_done)))
+
+    def conv(label: str, destination: str, expect: str = "refuse", check: Check | None = None,
+             **options: Any) -> None:
+        def setup(work: Path) -> list[str]:
+            return [cli("orientflow-scenes"), "convert", str(write_npz(work / "in.npz")),
+                    destination.format(work=work)]
+        CASES.append(Case("convert", f"convert {label}", setup, expect,
+                          check=check or _no_partial(destination.replace("{work}/", "")),
+                          **options))
+
+    conv("onto an 8k tmpfs", "{work}/mnt/o.h5", tmpfs="size=8k")
+    conv("onto a read-only file system", "{work}/mnt/o.h5", tmpfs="ro,size=64k")
+
+    def compare_out(label: str, *extra: str, expect: str = "refuse", **options: Any) -> None:
+        def setup(work: Path) -> list[str]:
+            _make_runs(work)
+            return [cli("orientflow-compare"), str(work / "runs"), *extra]
+        CASES.append(Case("compare", f"compare {label}", setup, expect, **options))
+
+    compare_out("--html onto an 8k tmpfs", "--html", "mnt/r.html", tmpfs="size=8k")
+    compare_out("--csv onto a read-only file system", "--csv", "mnt/t.csv",
+                tmpfs="ro,size=64k")
+    compare_out("--figure into a read-only directory", "--figure", "ro/f.png",
+                unprivileged=True, pre=None) if False else None
+    CASES.append(Case("compare", "compare --figure into a read-only directory", lambda w: (
+        _make_runs(w), (w / "ro").mkdir(), os.chmod(w / "ro", 0o555),
+        [cli("orientflow-compare"), str(w / "runs"), "--figure", str(w / "ro" / "f.png")])[-1],
+        unprivileged=True))
+    CASES.append(Case("compare", "compare --plot with its default name in a read-only cwd",
+                      lambda w: (_make_runs(w), os.chmod(w, 0o555),
+                                 [cli("orientflow-compare"), str(w / "runs"), "--plot",
+                                  "e_a:inlet.fraction"])[-1], unprivileged=True))
+
+    def measure_out(label: str, output: str, expect: str = "refuse", **options: Any) -> None:
+        def setup(work: Path) -> list[str]:
+            pre = options.pop("pre_setup", None)
+            if pre:
+                pre(work)
+            return [cli("orientflow-measure"), str(_good_stack(work)), "--pixel-size", "0.1",
+                    "--fps", "100", "--grain", "rice", "-o", output.format(work=work),
+                    *MEASURE_FAST]
+        CASES.append(Case("measure", f"measure {label}", setup, expect,
+                          check=_no_partial(output.replace("{work}/", "")), **options))
+
+    measure_out("-o onto an 8k tmpfs", "{work}/mnt/o.h5", tmpfs="size=8k")
+    measure_out("-o onto a read-only file system", "{work}/mnt/o.h5", tmpfs="ro,size=64k")
+    measure_out("-o with ulimit -f 1", "{work}/o.h5", ulimit_f=1)
+    CASES.append(Case("measure", "measure -o into a read-only directory", lambda w: (
+        (w / "ro").mkdir(), os.chmod(w / "ro", 0o555),
+        [cli("orientflow-measure"), str(_good_stack(w)), "--pixel-size", "0.1", "--fps", "100",
+         "--grain", "rice", "-o", str(w / "ro" / "o.h5"), *MEASURE_FAST])[-1],
+        unprivileged=True))
+    CASES.append(Case("measure", "measure -o onto a read-only existing file", lambda w: (
+        (w / "o.h5").write_bytes(b"old"), os.chmod(w / "o.h5", 0o444),
+        [cli("orientflow-measure"), str(_good_stack(w)), "--pixel-size", "0.1", "--fps", "100",
+         "--grain", "rice", "-o", str(w / "o.h5"), *MEASURE_FAST])[-1], "either",
+        unprivileged=True, check=lambda r, w: None if r.status == 0 or
+        (w / "o.h5").read_bytes() == b"old" else "lost file: the refused measure changed o.h5"))
+
+    def law_new(label: str, name: str, directory: str, expect: str = "refuse",
+                pre: Callable[[Path], None] | None = None, **options: Any) -> None:
+        def setup(work: Path) -> list[str]:
+            if pre:
+                pre(work)
+            return [cli("orientflow-law"), "new", name, directory.format(work=work)]
+
+        def check(result: Result, work: Path) -> str | None:
+            root = Path(directory.format(work=work))
+            if result.status == 0 and not (root / "pyproject.toml").is_file():
+                return "lost file: exit 0 but no pyproject.toml"
+            return None
+        CASES.append(Case("law", f"law new {label}", setup, expect, check=check, **options))
+
+    law_new("onto a 4k tmpfs", "mylaw", "{work}/mnt/pkg", tmpfs="size=4k")
+    law_new("onto a read-only file system", "mylaw", "{work}/mnt/pkg", tmpfs="ro,size=64k")
+    law_new("with ulimit -f 0", "mylaw", "{work}/pkg", ulimit_f=0)
+    law_new("into a read-only directory", "mylaw", "{work}/ro/pkg", unprivileged=True,
+            pre=lambda w: ((w / "ro").mkdir(), os.chmod(w / "ro", 0o555)))
+    law_new("DIR an existing file", "mylaw", "{work}/afile",
+            pre=lambda w: (w / "afile").write_text("keep"))
+    law_new("DIR a dangling symlink", "mylaw", "{work}/dangling", "either",
+            pre=lambda w: (w / "dangling").symlink_to("nowhere/at/all"))
+    law_new("DIR of 5000 characters", "mylaw", "{work}/" + "/".join(["d" * 200] * 25))
+    law_new("NAME starting with a digit", "1law", "{work}/pkg")
+    law_new("NAME with escape codes", "\x1b[2Jlaw", "{work}/pkg")
+    law_new("NAME os (a standard module's name)", "os", "{work}/pkg", "either")
+    law_new("NAME of 300 letters", "a" * 300, "{work}/pkg", "either")
+    law_new("two at once into one directory", "mylaw", "{work}/pkg", "either", concurrent=2)
+
+    def bad_meta(label: str, expect: str = "either", **changes: Any) -> None:
+        npz(label, expect, **changes)
+
+    bad_meta("name a lone surrogate", name=np.str_("a\ud800b"))
+    mat("name with a bell and a backspace", "either", name="a\x07b\x08c")
+    h5("name with an embedded NUL (fixed-length bytes)", attr("name", np.bytes_(b"a\0b")),
+       "either")
+    h5("name empty", attr("name", ""), "either")
+    h5("provenance a float array", attr("provenance", np.arange(3.0)), "either")
+    h5("grain an integer", attr("grain", 7), "either")
+    h5("grain JSON of a 10^30 integer", attr("grain", '{"n": ' + "1" + "0" * 30 + "}"),
+       "either")
+
+    def odd_name(work: Path) -> None:
+        write_h5(work / os.fsdecode(b"\xff.h5"))
+    app("scene file named with a non-UTF-8 byte", "scene=file",
+        "scene.names=[" + os.fsdecode(b"\xff.h5") + "]", "output=minimal",
+        "inlet.fraction=keep", pre=odd_name, expect="either")
+    app("run dir named with a non-UTF-8 byte", *QUICK, run_dir=os.fsdecode(b"r\xffun"),
+        expect="either", check=compare_status(os.fsdecode(b"r\xffun"),
+                                              ("completed", *not_done)))
+    app("hydra.job.name with a non-UTF-8 byte", *QUICK,
+        "hydra.job.name=" + os.fsdecode(b"j\xffob"), expect="either")
+    CASES.append(Case("convert", "convert --name with a non-UTF-8 byte", lambda w: [
+        cli("orientflow-scenes"), "convert", str(write_npz(w / "in.npz")), str(w / "o.h5"),
+        "--name", os.fsdecode(b"n\xffame")], "either", check=_no_partial("o.h5")))
+    CASES.append(Case("convert", "convert --name of 100 kB", lambda w: [
+        cli("orientflow-scenes"), "convert", str(write_npz(w / "in.npz")), str(w / "o.h5"),
+        "--name", "n" * 100_000], "either", check=_no_partial("o.h5")))
+    CASES.append(Case("measure", "measure --name with a non-UTF-8 byte", lambda w: [
+        cli("orientflow-measure"), str(_good_stack(w)), "--pixel-size", "0.1", "--fps", "100",
+        "--grain", "rice", "-o", str(w / "o.h5"), "--name", os.fsdecode(b"n\xffame"),
+        *MEASURE_FAST], "either", check=_no_partial("o.h5")))
+    for value in ("0.000001", "-5", "nan", "1e400"):
+        def pre(work: Path) -> None:
+            (work / "advlaws4.py").write_text(PLUGIN4)
+            small_file(work)
+        app(f"ORIENTFLOW_LAW_TIME_LIMIT_S={value} with a plugin law", *SMALL,
+            "law._target_=advlaws4.ReadOnlyLaw", pre=pre, expect="either",
+            env={"ORIENTFLOW_LAW_TIME_LIMIT_S": value})
+    app("ORIENTFLOW_MAIN_PID=1 in the environment", *QUICK, expect="accept",
+        env={"ORIENTFLOW_MAIN_PID": "1"})
+    app("ORIENTFLOW_NUMBA=banana", *QUICK, expect="either", env={"ORIENTFLOW_NUMBA": "banana"})
+
+
+def _external(key: str, target_file: str = "other.h5", target: str = "/u"
+              ) -> Callable[[Any], None]:
+    """Make ``key`` an external link into a copy of the scene (``target_file``)."""
+    def edit(f: Any) -> None:
+        import h5py
+
+        other = Path(f.filename).parent / target_file
+        if not other.exists():
+            save = __import__("orientflow.scenes", fromlist=["save_scene"]).save_scene
+            save(base_scene(), other)
+            with h5py.File(other, "a") as g:
+                g.require_group("validation")
+                g["validation"]["A"] = np.zeros((NY, NX, 3, 3))
+        if key in f:
+            del f[key]
+        f[key] = h5py.ExternalLink(target_file, target)
+    return edit
+
+
+def _register_session4_link_cases() -> None:
+    import h5py
+
+    def group_link(f: Any) -> None:
+        f.require_group("validation")["A"] = h5py.ExternalLink("other.h5", "/validation/A")
+    h5("/validation/A an external link (depth 2)", lambda f: (_external("junk")(f),
+                                                              group_link(f)))
+
+    def deep(f: Any) -> None:
+        _external("junk")(f)
+        del f["junk"]
+        f.require_group("validation/sub/deep")["A"] = h5py.ExternalLink("other.h5", "/u")
+    h5("/validation/sub/deep/A an external link (depth 4)", deep, "either")
+    h5("/validation a soft link to / (a cycle)",
+       lambda f: f.__setitem__("validation", h5py.SoftLink("/")), "either")
+    h5("/validation/loop a hard link to /validation (a cycle)", lambda f: (
+        f.require_group("validation"), f["validation"].__setitem__("loop", f["validation"])),
+       "either")
+
+    def chain_to_external(f: Any) -> None:
+        _external("ext_v", target="/v")(f)
+        f["mid"] = h5py.SoftLink("/ext_v")
+        del f["u"]
+        f["u"] = h5py.SoftLink("/mid")
+    h5("u a soft link to a soft link to an external link", chain_to_external)
+
+    def soft_cycle(f: Any) -> None:
+        del f["measurement"]
+        f["a"] = h5py.SoftLink("/b")
+        f["b"] = h5py.SoftLink("/a")
+        f["measurement"] = h5py.SoftLink("/a")
+    h5("measurement a soft-link cycle", soft_cycle)
+
+    def virtual(same_file: bool) -> Callable[[Any], None]:
+        def edit(f: Any) -> None:
+            shape = f["u"].shape
+            source = "." if same_file else "other.h5"
+            if not same_file:
+                _external("junk")(f)
+                del f["junk"]
+            layout = h5py.VirtualLayout(shape=shape, dtype="f8")
+            layout[...] = h5py.VirtualSource(source, "v", shape=shape)
+            del f["u"]
+            f.create_virtual_dataset("u", layout, fillvalue=0.0)
+        return edit
+    h5("u a virtual dataset over another file", virtual(False))
+    h5("u a virtual dataset over the file's own v", virtual(True))
+
+    def external_storage(f: Any) -> None:
+        data = f["u"][()]
+        raw = Path(f.filename).parent / "u.raw"
+        raw.write_bytes(data.astype("<f8").tobytes())
+        del f["u"]
+        f.create_dataset("u", shape=data.shape, dtype="<f8",
+                         external=[(str(raw), 0, data.nbytes)])
+    h5("u stored in an external raw file", external_storage)
+
+    def reference(f: Any) -> None:
+        refs = np.full(f["u"].shape, f["v"].ref, dtype=h5py.ref_dtype)
+        del f["u"]
+        f.create_dataset("u", data=refs, dtype=h5py.ref_dtype)
+    h5("u a dataset of object references", reference)
+    h5("u a committed datatype", lambda f: (f.__delitem__("u"), f.__setitem__(
+        "u", np.dtype("f8"))))
+    h5("A_inlet an external link to the file itself", lambda f: (
+        f.__setitem__("A_copy", f["A_inlet"]), f.__delitem__("A_inlet"),
+        f.__setitem__("A_inlet", h5py.ExternalLink(Path(f.filename).name, "/A_copy"))))
+    h5("an unused external link at the root", _external("junk"), "either")
+    app("scene file a symlink to the scene", "scene=file", "scene.names=[link.h5]",
+        "output=minimal", "inlet.fraction=keep", expect="either",
+        pre=lambda w: (small_file(w), (w / "link.h5").symlink_to("small.h5")))
+
+    def compare_damaged(label: str, damage: Callable[[Path], None]) -> None:
+        def setup(work: Path) -> list[str]:
+            _make_runs(work)
+            damage(work / "runs")
+            return [cli("orientflow-compare"), str(work / "runs"), "--format", "csv"]
+
+        def check(result: Result, work: Path) -> str | None:
+            if result.status != 0:
+                return None
+            if "r2" not in result.stdout:
+                return "lost file: the healthy run r2 is missing from the table"
+            rows = list(csv.DictReader(result.stdout.splitlines()))
+            r1 = [r for r in rows if r.get("run", "").rstrip("/").endswith("r1")]
+            if any(r.get("status") == "completed" for r in r1):
+                return "accepted but wrong: r1's linked values shown as a completed run"
+            return None
+        CASES.append(Case("compare", f"compare {label}", setup, "either", check=check))
+
+    def linked_scenes(runs: Path) -> None:
+        _edit_result(runs / "r1", lambda f: (f.__delitem__("scenes"), f.__setitem__(
+            "scenes", h5py.ExternalLink("../r2/result.h5", "/scenes"))))
+
+    def linked_scores(runs: Path) -> None:
+        def edit(f: Any) -> None:
+            with h5py.File(runs / "r2" / "result.h5", "r") as g:
+                name = next(iter(g["scenes"]))
+            group = f["scenes"][next(iter(f["scenes"]))]
+            del group["scores"]
+            group["scores"] = h5py.ExternalLink("../r2/result.h5", f"/scenes/{name}/scores")
+        _edit_result(runs / "r1", edit)
+
+    def soft_scene(runs: Path) -> None:
+        def edit(f: Any) -> None:
+            name = next(iter(f["scenes"]))
+            f["scenes"]["copy"] = h5py.SoftLink(f"/scenes/{name}")
+        _edit_result(runs / "r1", edit)
+    compare_damaged("result.h5 /scenes an external link to the other run", linked_scenes)
+    compare_damaged("result.h5 scores an external link", linked_scores)
+    CASES.append(Case("compare", "compare result.h5 a scene group soft-linked twice",
+                      lambda w: (_make_runs(w), soft_scene(w / "runs"),
+                                 [cli("orientflow-compare"), str(w / "runs"), "--format",
+                                  "csv"])[-1], "either", check=_rows_hold("r2")))
+
+
+def _register_session4_orphan_cases() -> None:
+    checks = (*SMALL, "optimizer=nelder_mead", "law=linear_zeta", "optimizer.budget=6",
+              "fit.uncertainty=false")
+    started = _exists("run/orientflow.log")
+
+    def ended_by(signum: int, label: str, *overrides: str, when: Any = started,
+                 delay: float = 3.0, **options: Any) -> None:
+        app(label, *overrides, pre=small_file, kill=(signum, when), delay=delay,
+            expect="either", expected_status=(128 + signum,), check=lambda r, w: None,
+            run_dir=options.pop("run_dir", "run"), **options)
+
+    ended_by(signal.SIGKILL, "SIGKILL in profile checks (processes, 2 workers)", *checks,
+             "checks.profile=[lam_a]", "checks.profile_points=40", "checks.num_workers=2")
+    ended_by(signal.SIGTERM, "SIGTERM in Dask profile checks (local cluster, 2 workers)",
+             *checks, "checks.profile=[lam_a]", "checks.profile_points=40",
+             "checks.executor=dask", "checks.num_workers=2", delay=5.0)
+    ended_by(signal.SIGKILL, "SIGKILL in Dask bootstrap checks", *checks,
+             "checks.bootstrap=50", "checks.executor=dask", "checks.num_workers=2",
+             "checks.bootstrap_standard_errors=false", delay=5.0)
+    ended_by(signal.SIGHUP, "SIGHUP in bootstrap checks (processes, 2 workers)", *checks,
+             "checks.bootstrap=50", "checks.num_workers=2",
+             "checks.bootstrap_standard_errors=false")
+    ended_by(signal.SIGKILL, "SIGKILL in a basic-launcher sweep of 2-worker fits", "-m", *FIT,
+             "fit.num_workers=2", "law.lam_a=0.1,0.2", "hydra.sweep.dir=sweep",
+             when=_sweep_started, run_dir=None)
+    ended_by(signal.SIGTERM, "SIGTERM in a joblib sweep of 2-worker fits", "-m", *FIT,
+             "fit.num_workers=2", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+             "law.lam_a=0.1,0.2", "hydra.sweep.dir=sweep", when=_sweep_started, run_dir=None)
+    ended_by(signal.SIGINT, "SIGINT in a joblib sweep", "-m", *FIT, "fit.num_workers=1",
+             "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "law.lam_a=0.1,0.2",
+             "hydra.sweep.dir=sweep", when=_sweep_started, run_dir=None)
+    ended_by(signal.SIGHUP, "SIGHUP in a joblib sweep", "-m", *FIT, "fit.num_workers=1",
+             "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "law.lam_a=0.1,0.2",
+             "hydra.sweep.dir=sweep", when=_sweep_started, run_dir=None)
+    ended_by(signal.SIGKILL, "SIGKILL in a 2-worker fit profiling the inlet fraction", *FIT,
+             "fit.num_workers=2", "fit.inlet_fraction=profile", "inlet.fraction=fit",
+             when=_fitting)
+    ended_by(signal.SIGTERM, "SIGTERM in a fit whose checks use 2 processes", *checks,
+             "checks.bootstrap=50", "checks.num_workers=2", "fit.num_workers=2",
+             "checks.bootstrap_standard_errors=false", delay=1.0)
+
+
+def _register_session4_convert_cases() -> None:
+    def conv(label: str, source: Callable[[Path], Path], destination: str,
+             expect: str = "refuse", *extra: str, check: Check | None = None,
+             **options: Any) -> None:
+        def setup(work: Path) -> list[str]:
+            return [cli("orientflow-scenes"), "convert", str(source(work)),
+                    destination.format(work=work), *extra]
+        out = destination.replace("{work}/", "")
+        CASES.append(Case("convert", f"convert {label}", setup, expect,
+                          check=check or _no_partial(out), **options))
+
+    npz_in = lambda w: write_npz(w / "in.npz")  # noqa: E731
+    h5_in = lambda w: write_h5(w / "in.h5")  # noqa: E731
+
+    def same(name: str) -> Check:
+        def check(result: Result, work: Path) -> str | None:
+            return None if _loads(work / name) or name.endswith(".npz") and np.load(
+                work / name).files else f"lost file: the source {name} was damaged"
+        return check
+
+    conv("onto its source through d/..", lambda w: ((w / "d").mkdir(), npz_in(w))[1],
+         "{work}/d/../in.npz", check=same("in.npz"))
+    conv("an .h5 source onto itself through a symlinked directory", lambda w: (
+        (w / "here").symlink_to("."), h5_in(w))[1], "{work}/here/in.h5", "either",
+         check=same("in.h5"))
+    conv("an .h5 source onto a hard link of it", lambda w: (
+        h5_in(w), os.link(w / "in.h5", w / "link.h5"))[0], "{work}/link.h5", "either",
+         check=same("in.h5"))
+    conv("an .h5 source to another .h5", h5_in, "{work}/o.h5", "either")
+    conv("--map u=v --map v=u (swapped)", npz_in, "{work}/o.h5", "either", "--map", "u=v",
+         "--map", "v=u")
+    conv("--map u=Q11 (one variable twice)", npz_in, "{work}/o.h5", "either", "--map", "u=Q11")
+    conv("--window beyond the grid", npz_in, "{work}/o.h5", "refuse", "--window", "0", "100",
+         "0", "100")
+    conv("--window-matlab 1 1 1 1 (one node)", npz_in, "{work}/o.h5", "refuse",
+         "--window-matlab", "1", "1", "1", "1")
+    conv("--lift-fraction nan", npz_in, "{work}/o.h5", "refuse", "--lift-fraction", "nan")
+    conv("--out-of-plane -1", npz_in, "{work}/o.h5", "refuse", "--out-of-plane", "-1")
+    conv("--out-of-plane nan", npz_in, "{work}/o.h5", "refuse", "--out-of-plane", "nan")
+    conv("--layout xy on a (ny, nx) file", npz_in, "{work}/o.h5", "refuse", "--layout", "xy")
+    conv("--y-axis up", npz_in, "{work}/o.h5", "either", "--y-axis", "up")
+    conv("--convention spectral", npz_in, "{work}/o.h5", "either", "--convention", "spectral")
+    conv("--geometry axisymmetric", npz_in, "{work}/o.h5", "either", "--geometry",
+         "axisymmetric")
+    conv("--missing mask without a missing value", npz_in, "{work}/o.h5", "accept",
+         "--missing", "mask")
+    conv("destination a FIFO named o.h5", lambda w: (npz_in(w), _fifo("o.h5")(w))[0],
+         "{work}/o.h5", "refuse", check=lambda r, w: None, timeout_s=_FIFO_OPEN_S)
+    conv("source a FIFO named in.mat", _fifo("in.mat"), "{work}/o.h5", "refuse",
+         timeout_s=_FIFO_OPEN_S)
+    conv("--mapping a FIFO", lambda w: (_fifo("m.yaml")(w), npz_in(w))[1], "{work}/o.h5",
+         "refuse", "--mapping", "m.yaml", timeout_s=_FIFO_OPEN_S)
+
+
+def _scale_measurement(factor: float, index: Any = ...) -> Callable[[Any], None]:
+    def change(d: np.ndarray) -> np.ndarray:
+        d = d.astype(float)
+        d[index] = d[index] * factor
+        return d
+    return transform("measurement", change)
+
+
+def _tensor_inlet(change: Callable[[np.ndarray], np.ndarray]) -> Callable[[Any], None]:
+    return transform("A_inlet", lambda d: change(d.astype(float)))
+
+
+def _big_compressed(key: str, shape: tuple[int, ...], dtype: str = "f8"
+                    ) -> Callable[[Any], None]:
+    def edit(f: Any) -> None:
+        if key in f:
+            del f[key]
+        f.create_dataset(key, shape=shape, dtype=dtype, chunks=True, compression="gzip",
+                         fillvalue=1)
+    return edit
+
+
+def _register_session4_range_cases() -> None:
+    a = base_arrays()
+    T = np.eye(2) / 2
+    h5("measurement |Q| 1.05 at one node", lambda f: _scale_measurement(
+        1.0, (3, 3))(f) or f["measurement"].__setitem__(
+        (3, 3), T + 1.05 * np.array([[1, 0], [0, -1]]) / np.sqrt(2)), "either")
+    h5("measurement Q scaled by 3 everywhere", lambda f: f["measurement"].__setitem__(
+        ..., T + 3 * (f["measurement"][()] - T)))
+    npz("Q in percent", Q11=100 * a["Q11"], Q12=100 * a["Q12"])
+    mat("Q12 1e300 at one node", Q12=np.where(np.arange(NX)[None, :] * np.ones((NY, 1)) == 4,
+                                              1e300, a["Q12"]))
+    h5("A_inlet trace 2", _tensor_inlet(lambda d: 2 * d))
+    h5("A_inlet not symmetric", _tensor_inlet(lambda d: d + np.array(
+        [[0, 0.2, 0], [0, 0, 0], [0, 0, 0]])))
+    h5("A_inlet a negative eigenvalue", _tensor_inlet(lambda d: d * 0 + np.diag(
+        [1.2, 0.1, -0.3])))
+    h5("A_inlet all zero", _tensor_inlet(lambda d: d * 0))
+    h5("v 1e300 everywhere", transform("v", lambda d: d * 0 + 1e300))
+    h5("u 1e154 at one node (its square overflows)", _set("u", (5, 4), 1e154))
+    h5("v 1e-300 everywhere (speeds below any noise)", transform("v", lambda d: d * 1e-300),
+       "either")
+    h5("spacing 1e-200 mm", chain(transform("x", lambda d: d * 1e-200),
+                                  transform("y", lambda d: d * 1e-200)))
+    h5("x offset 1e300 mm", transform("x", lambda d: d + 1e300))
+    h5("grid 2001 x 2001 compressed (over 4 M nodes)", chain(
+        _big_compressed("u", (2001, 2001)), _big_compressed("v", (2001, 2001)),
+        replace("x", np.arange(2001) * 3.0), replace("y", np.arange(2001) * 3.0)))
+    h5("measurement_valid 50000 x 50000 compressed", _big_compressed(
+        "measurement_valid", (50000, 50000), "u1"))
+    h5("window a dataset of 10 M values", _big_compressed("window", (10_000_000,), "i8"))
+    h5("r_g 0.9999999", attr("r_g", 0.9999999), "either")
+    h5("y spacing 10 x the x spacing", transform("y", lambda d: d * 10), "either")
+    h5("v upward everywhere", transform("v", lambda d: -np.abs(d)), "either")
+    h5("validation/A with trace 5", replace("validation/A", np.broadcast_to(
+        np.eye(3) * 5 / 3, (NY, NX, 3, 3)).copy()), "either")
+
+    def npz_compressed_big(work: Path) -> Path:
+        big = np.zeros((2001, 2001))
+        arrays = dict(base_arrays(), r_g=0.6, convention="long_axis", name="big",
+                      x=np.arange(2001) * 3.0, y=np.arange(2001) * 3.0, u=big, v=big + 1,
+                      Q11=big, Q12=big)
+        np.savez_compressed(work / "s.npz", **arrays)
+        return work / "s.npz"
+    scene_check("npz grid 2001 x 2001 compressed", npz_compressed_big)
+
+    def mat_compressed_big(work: Path) -> Path:
+        import scipy.io
+
+        big = np.zeros((2001, 2001))
+        scipy.io.savemat(work / "s.mat", dict(
+            base_arrays(), r_g=0.6, x=np.arange(2001) * 3.0, y=np.arange(2001) * 3.0, u=big,
+            v=big + 1, Q11=big, Q12=big), do_compression=True)
+        return work / "s.mat"
+    scene_check("mat grid 2001 x 2001 compressed", mat_compressed_big)
+    npz("float32 everywhere", "either", **{k: np.asarray(v, np.float32)
+                                           for k, v in a.items()})
+    mat("single precision everywhere", "either", **{k: np.asarray(v, np.float32)
+                                                    for k, v in a.items()})
+
+
+def _register_session4_override_cases() -> None:
+    fit = (*SMALL, "optimizer=nelder_mead", "law=linear_zeta", "optimizer.budget=2",
+           "fit.uncertainty=false")
+    for override in ("solve.substeps=true", "law=linear_zeta law.lam_a=true",
+                     "inlet.fraction=true", "optimizer=nelder_mead optimizer.budget=true",
+                     "fit.num_workers=3.5", "closure=nope", "solve.closure=nope",
+                     "solve.compiled=maybe", "output.level=nope", "output.dpi=0",
+                     "solve.v_min=${oc.env:PATH}", "solve.v_min=${oc.create:{a:1}}",
+                     "hydra.run.dir=${oc.env:ADV_UNSET_VARIABLE}", "++foo=1", "~solve",
+                     "law=null", "law=linear_zeta law.lam_a=choice(0.1,0.2)",
+                     "gradient=savitzky_golay gradient.window=1000001",
+                     "gradient=savitzky_golay gradient.order=50",
+                     "scene=synthetic_hopper scene.generator.nx=2001 scene.generator.ny=2001",
+                     "experiment=quick experiment=thesis", "--config-name nope"):
+        parts = override.split(" ")
+        scene = () if any(p.startswith("scene=") for p in parts) else QUICK[:3]
+        output = () if any(p.startswith("output") for p in parts) else ("output=minimal",)
+        app(override, *scene, *parts, *output)
+    for override in ("fit.free=[]", "fit.bounds={nope:[0,1]}", "fit.bounds={lam_a:[0,1,2]}",
+                     "fit.constraints=maybe", "fit.objective=nope", "fit.reduce=median",
+                     "fit.constraint_weight=-1", "fit.failure_penalty=nan",
+                     "fit.inlet_fraction=sometimes", "checks.profile=[nope]",
+                     "checks.budget=-1", "checks.bootstrap=1000000000",
+                     "checks.profile=[lam_a] checks.profile_points=100000000"):
+        app(override, *fit, *override.split(" "), pre=small_file, timeout_s=90.0)
+    app("fit.bounds={lam_a:[-100,100]} (wider than the law's)", *fit,
+        "fit.bounds={lam_a:[-100,100]}", pre=small_file, expect="either")
+    app("checks.address of a port nobody listens on", *fit, "checks.bootstrap=2",
+        "checks.executor=dask", "checks.address=tcp://127.0.0.1:9",
+        "checks.bootstrap_standard_errors=false", pre=small_file, timeout_s=90.0)
+    app("output=standard output.dpi=100000", *QUICK[:3], "output=standard", "output.dpi=100000",
+        timeout_s=90.0)
+    app("hydra.run.dir=. (the working directory, holding a scene)", *SMALL, "hydra.run.dir=.",
+        pre=small_file, run_dir=None, check=_unchanged("small.h5", b"") if False else None)
+    app("hydra.run.dir=..", *QUICK, "hydra.run.dir=..", run_dir=None)
+    app("hydra.sweep.dir=/ in a sweep", "-m", *QUICK, "solve.substeps=1,2",
+        "hydra.sweep.dir=/", run_dir=None)
+    app("hydra.sweep.subdir=/etc in a sweep", "-m", *QUICK, "solve.substeps=1,2",
+        "hydra.sweep.dir=sweep", "hydra.sweep.subdir=/etc", run_dir=None)
+    app("hydra.output_subdir=null", *QUICK, "hydra.output_subdir=null", expect="either",
+        check=compare_status("run", ("completed",)))
+    app("-m solve.substeps=1,1 (the same job twice)", "-m", *QUICK, "solve.substeps=1,1",
+        "hydra.sweep.dir=sweep", run_dir=None, expect="either",
+        check=_all_completed(2, "sweep/*/result.h5"))
+    app("-m law.lam_a=interval(0,1)", "-m", *QUICK, "law=linear_zeta",
+        "law.lam_a=interval(0,1)", "hydra.sweep.dir=sweep", run_dir=None)
+    app("solve.substeps given twice", *QUICK, "solve.substeps=2", "solve.substeps=3",
+        expect="either")
+    app("solve.v_min=${solve.substeps} (an interpolation to another key)", *QUICK,
+        "solve.v_min=${solve.substeps}", expect="either")
+    app("--cfg job --resolve with an unset variable", *QUICK,
+        "solve.v_min=${oc.env:ADV_UNSET_VARIABLE}", "--cfg", "job", "--resolve")
+    app("--info", *QUICK, "--info", run_dir=None, expect="either", check=lambda r, w: None)
+    app("--config-dir /nonexistent", *QUICK, "--config-dir", "/nonexistent", expect="either")
+
+
+def _register_session4_hang_cases() -> None:
+    for suffix in (".h5", ".npz"):
+        CASES.append(Case("scenes", f"scenes check a FIFO named s{suffix}", lambda w, s=suffix: [
+            cli("orientflow-scenes"), "check", str(_fifo(f"s{s}")(w))],
+            timeout_s=_FIFO_OPEN_S))
+    app("scene file a FIFO", "scene=file", "scene.names=[fifo.h5]", "output=minimal",
+        "inlet.fraction=keep", pre=lambda w: _fifo("fifo.h5")(w), timeout_s=_FIFO_OPEN_S)
+
+    def meas(label: str, *extra: str, stack: Callable[[Path], Path] = _good_stack,
+             pre: Callable[[Path], None] | None = None, expect: str = "refuse",
+             **options: Any) -> None:
+        def setup(work: Path) -> list[str]:
+            if pre:
+                pre(work)
+            return [cli("orientflow-measure"), str(stack(work)), "--pixel-size", "0.1",
+                    "--fps", "100", "--grain", "rice", "-o", str(work / "o.h5"),
+                    *MEASURE_FAST, *extra]
+        CASES.append(Case("measure", f"measure {label}", setup, expect,
+                          check=_no_partial("o.h5"), **options))
+
+    meas("stack a FIFO named s.npy", stack=_fifo("s.npy"), timeout_s=_FIFO_OPEN_S)
+    meas("--calibration a FIFO", "--calibration", "c.json", pre=lambda w: _fifo("c.json")(w),
+         timeout_s=_FIFO_OPEN_S)
+    meas("--flat a FIFO", "--flat", "f.npy", pre=lambda w: _fifo("f.npy")(w),
+         timeout_s=_FIFO_OPEN_S)
+
+    def fifo_in_run(label: str, relative: str, drop_result: bool = False) -> None:
+        def setup(work: Path) -> list[str]:
+            _make_runs(work)
+            run = work / "runs" / "r1"
+            if drop_result:
+                (run / "result.h5").unlink()
+            target = run / relative
+            target.parent.mkdir(exist_ok=True)
+            if target.exists():
+                target.unlink()
+            os.mkfifo(target)
+            return [cli("orientflow-compare"), str(work / "runs"), "--format", "csv"]
+        CASES.append(Case("compare", f"compare {label}", setup, "either",
+                          check=_rows_hold("r2"), timeout_s=_FIFO_OPEN_S))
+
+    fifo_in_run(".hydra/overrides.yaml a FIFO", ".hydra/overrides.yaml")
+    fifo_in_run(".hydra/config.yaml a FIFO", ".hydra/config.yaml")
+    fifo_in_run("failure.json a FIFO, no result", "failure.json", drop_result=True)
+    fifo_in_run("claim file a FIFO, no result", ".orientflow-claim", drop_result=True)
+
+    def plugin4(label: str, target: str, expect: str = "refuse", **options: Any) -> None:
+        def pre(work: Path) -> None:
+            (work / "advlaws4.py").write_text(PLUGIN4)
+            small_file(work)
+        app(f"plugin law {label}", *SMALL, f"law._target_=advlaws4.{target}", expect=expect,
+            pre=pre, **options)
+
+    plugin4("swallows the time limit's alarm (limit 2 s)", "SwallowingLaw",
+            env={"ORIENTFLOW_LAW_TIME_LIMIT_S": "2"})
+    plugin4("ignores SIGALRM (limit 2 s)", "AlarmIgnoringLaw",
+            env={"ORIENTFLOW_LAW_TIME_LIMIT_S": "2"})
+    plugin4("returns read-only arrays", "ReadOnlyLaw", "either")
+    plugin4("returns three values", "TupleOfThreeLaw")
+    plugin4("returns subnormal lam and psi", "SubnormalLaw", "either")
+
+
+def _register_session4_signal_cases() -> None:
+    def signalled(group: str, label: str, argv: Callable[[Path], list[str]], signum: int,
+                  when: Any, **options: Any) -> None:
+        CASES.append(Case(group, label, argv, "either", kill=(signum, when),
+                          expected_status=(128 + signum,), **options))
+
+    signalled("law", "law new SIGINT", lambda w: [cli("orientflow-law"), "new", "mylaw",
+                                                   str(w / "pkg")], signal.SIGINT, 0.3)
+    signalled("scenes", "scenes list SIGINT", lambda w: [cli("orientflow-scenes"), "list"],
+              signal.SIGINT, 0.6)
+    signalled("convert", "convert SIGTERM", lambda w: [
+        cli("orientflow-scenes"), "convert", str(write_npz(w / "in.npz")), str(w / "o.h5")],
+        signal.SIGTERM, 0.8, check=_no_partial("o.h5"))
+    signalled("scenes", "scenes check SIGINT (.npz)", lambda w: [
+        cli("orientflow-scenes"), "check", str(write_npz(w / "s.npz"))], signal.SIGINT, 0.8)
+    measure = lambda w: [cli("orientflow-measure"), str(_good_stack(w)),  # noqa: E731
+                         "--pixel-size", "0.1", "--fps", "100", "--grain", "rice", "-o",
+                         str(w / "o.h5"), *MEASURE_FAST]
+    for name, signum in (("SIGTERM", signal.SIGTERM), ("SIGHUP", signal.SIGHUP),
+                         ("SIGKILL", signal.SIGKILL)):
+        signalled("measure", f"measure {name} while measuring", measure, signum, 3.0,
+                  check=_no_partial("o.h5"))
+    runs = lambda *extra: lambda w: (_make_runs(w), [  # noqa: E731
+        cli("orientflow-compare"), str(w / "runs"), *extra])[-1]
+    signalled("compare", "compare --figure SIGTERM", runs("--figure", "f.png"),
+              signal.SIGTERM, 1.5)
+    signalled("compare", "compare --models SIGINT", runs("--models"), signal.SIGINT, 1.0)
+    signalled("app", "app --cfg job SIGINT", lambda w: [cli("orientflow"), *QUICK, "--cfg",
+                                                        "job"], signal.SIGINT, 0.8)
+    signalled("app", "app --help SIGINT", lambda w: [cli("orientflow"), "--help"],
+              signal.SIGINT, 0.6)
+    app("SIGINT while figures are drawn (output=full)", *QUICK[:3], "output=full",
+        kill=(signal.SIGINT, _exists("run/orientflow.log")), delay=1.5, expect="either",
+        expected_status=(130,), check=compare_status(
+            "run", ("interrupted", "failed", "incomplete", "completed", "none")))
+
+    # stdout a full device or closed, and a reader that stops
+    for where in ("full", "closed"):
+        CASES.append(Case("compare", f"compare stdout {where}", runs(), "either",
+                          stdout_to=where))
+        CASES.append(Case("scenes", f"scenes list stdout {where}", lambda w: [
+            cli("orientflow-scenes"), "list"], "either", stdout_to=where))
+        CASES.append(Case("scenes", f"scenes check stdout {where}", lambda w: [
+            cli("orientflow-scenes"), "check", str(write_h5(w / "s.h5"))], "either",
+            stdout_to=where))
+        CASES.append(Case("law", f"law new stdout {where}", lambda w: [
+            cli("orientflow-law"), "new", "mylaw", str(w / "pkg")], "either",
+            stdout_to=where))
+        CASES.append(Case("measure", f"measure stdout {where}", measure, "either",
+                          stdout_to=where, check=_no_partial("o.h5")))
+        app(f"stdout {where}", *QUICK, expect="either", stdout_to=where,
+            check=compare_status("run", ("completed", "failed")))
+        app(f"--cfg job stdout {where}", *QUICK, "--cfg", "job", run_dir=None,
+            expect="either", stdout_to=where, check=lambda r, w: None)
+    CASES.append(Case("compare", "compare into a pipe closed after 1 byte", lambda w: (
+        _make_runs(w), ["bash", "-c", f"'{cli('orientflow-compare')}' '{w / 'runs'}' "
+                        "| head -c 1 >/dev/null; exit ${PIPESTATUS[0]}"])[-1], "either"))
+
+
+def _register_session4_entry_cases() -> None:
+    def scenes(label: str, *argv: str, expect: str = "refuse",
+               pre: Callable[[Path], None] | None = None) -> None:
+        def setup(work: Path) -> list[str]:
+            if pre:
+                pre(work)
+            return [cli("orientflow-scenes"), *[a.format(work=work) for a in argv]]
+        CASES.append(Case("scenes", f"scenes {label}", setup, expect))
+
+    scenes("with no subcommand")
+    scenes("list --bogus", "list", "--bogus")
+    scenes("check with two paths", "check", "{work}/s.h5", "{work}/s.h5",
+           pre=lambda w: write_h5(w / "s.h5"))
+    scenes("check --r-g 0.5 on an .h5 file", "check", "{work}/s.h5", "--r-g", "0.5",
+           expect="either", pre=lambda w: write_h5(w / "s.h5"))
+    scenes("check a path with a newline", "check", "{work}/a\nb.h5", expect="either",
+           pre=lambda w: write_h5(w / "a\nb.h5"))
+    scenes("check /proc/self/environ", "check", "/proc/self/environ")
+
+    def meas(label: str, *extra: str, expect: str = "refuse",
+             pre: Callable[[Path], None] | None = None,
+             base: tuple[str, ...] = ("--pixel-size", "0.1", "--fps", "100")) -> None:
+        def setup(work: Path) -> list[str]:
+            if pre:
+                pre(work)
+            return [cli("orientflow-measure"), str(_good_stack(work)), *base, "--grain",
+                    "rice", "-o", str(work / "o.h5"), *MEASURE_FAST, *extra]
+        CASES.append(Case("measure", f"measure {label}", setup, expect,
+                          check=_no_partial("o.h5")))
+
+    meas("a good stack (the baseline)", expect="accept")
+    for label, extra in (("--windows 1,1", ("--windows", "1,1")),
+                         ("--windows 0", ("--windows", "0")),
+                         ("--windows a,b", ("--windows", "a,b")),
+                         ("--windows 100000", ("--windows", "100000")),
+                         ("--neighbours 2 (even)", ("--neighbours", "2")),
+                         ("--neighbours 1000001", ("--neighbours", "1000001")),
+                         ("--inlet-row 10000", ("--inlet-row", "10000")),
+                         ("--inlet-row -1", ("--inlet-row", "-1")),
+                         ("--frame-gap 100000", ("--frame-gap", "100000")),
+                         ("--pairs 0", ("--pairs", "0")), ("--max-gap 0", ("--max-gap", "0")),
+                         ("--roi 0 0 0 0", ("--roi", "0", "0", "0", "0")),
+                         ("--calibration auto --depth nan", ("--calibration", "auto",
+                                                             "--depth", "nan"))):
+        meas(label, *extra)
+    meas("--pixel-size 1e300", base=("--pixel-size", "1e300", "--fps", "100"))
+    meas("--pixel-size -1", base=("--pixel-size", "-1", "--fps", "100"))
+    meas("--fps 1e-300", base=("--pixel-size", "0.1", "--fps", "1e-300"))
+    meas("--flat all zeros", "--flat", "f.npy",
+         pre=lambda w: np.save(w / "f.npy", np.zeros((128, 128), np.float32)))
+    meas("--dark brighter than the frames", "--dark", "d.npy",
+         pre=lambda w: np.save(w / "d.npy", np.full((128, 128), 5.0, np.float32)))
+    meas("--wall-mask all walls", "--wall-mask", "m.npy",
+         pre=lambda w: np.save(w / "m.npy", np.ones((128, 128), np.uint8)))
+    meas("--wall-mask of another shape", "--wall-mask", "m.npy",
+         pre=lambda w: np.save(w / "m.npy", np.zeros((50, 70), np.uint8)))
+    meas("--piv-stack of another shape", "--piv-stack", "p.npy",
+         pre=lambda w: np.save(w / "p.npy", np.zeros((10, 64, 64), np.float32)))
+    meas("--calibration JSON with NaN values", "--calibration", "c.json",
+         pre=lambda w: (w / "c.json").write_text('{"scale": NaN, "a": NaN}'))
+    meas("--calibration JSON a list", "--calibration", "c.json",
+         pre=lambda w: (w / "c.json").write_text("[1, 2, 3]"))
+    CASES.append(Case("measure", "measure a .seq without its .log", lambda w: (
+        (w / "s.seq").write_bytes(os.urandom(8192)),
+        [cli("orientflow-measure"), str(w / "s.seq"), "--pixel-size", "0.1", "--fps", "100",
+         "--grain", "rice", "-o", str(w / "o.h5")])[-1]))
+
+
+def _register_session4_cases() -> None:
+    global _SESSION
+    _SESSION = 4
+    try:
+        for register in (_register_session4_writing_cases, _register_session4_link_cases,
+                         _register_session4_orphan_cases, _register_session4_convert_cases,
+                         _register_session4_range_cases, _register_session4_override_cases,
+                         _register_session4_hang_cases, _register_session4_signal_cases,
+                         _register_session4_entry_cases):
+            register()
+    finally:
+        _SESSION = 2
+
+
 def all_cases() -> list[Case]:
     if not CASES:
         for register in (_register_scene_cases, _register_convert_cases, _register_app_cases,
                          _register_plugin_cases, _register_filesystem_cases,
                          _register_compare_cases, _register_signal_cases,
-                         _register_measure_cases, _register_fresh_cases):
+                         _register_measure_cases, _register_fresh_cases,
+                         _register_session4_cases):
             register()
     return CASES
 
@@ -1804,8 +2667,9 @@ QUICK_LABELS = ("h5 y decreasing", "npz x 0-d", "convert --r-g inf", "app solve.
 
 
 def campaign(base: Path, select: str | None = None, quick: bool = False, jobs: int = 2,
-             exclude: tuple[str, ...] = (), session: int | None = None) -> list[Result]:
-    cases = all_cases()
+             exclude: tuple[str, ...] = (), session: int | None = None,
+             done: set[str] = frozenset()) -> list[Result]:  # type: ignore[assignment]
+    cases = [c for c in all_cases() if c.label not in done]
     if session is not None:
         cases = [c for c in cases if c.session == session]
     if quick:
@@ -1831,6 +2695,24 @@ def campaign(base: Path, select: str | None = None, quick: bool = False, jobs: i
 
     with ThreadPoolExecutor(jobs) as pool:
         return list(pool.map(one, cases))
+
+
+def logged_results(log: Path) -> list[Result]:
+    """The outcomes a log of this script printed (one line per case), as results."""
+    import re
+
+    labels = sorted(((c.label, c) for c in all_cases()), key=lambda item: -len(item[0]))
+    pattern = re.compile(r"^(?:BAD )?\s*(" + "|".join(OUTCOMES[::-1]) + r")\s+[\d.]+s (.*)$")
+    results = []
+    for line in log.read_text(errors="replace").splitlines():
+        match = pattern.match(line)
+        if match:
+            for label, item in labels:
+                if match.group(2).startswith(label + ":"):
+                    results.append(Result(item, match.group(1),
+                                          match.group(2)[len(label) + 2:]))
+                    break
+    return results
 
 
 def table(results: list[Result]) -> str:
@@ -1862,7 +2744,17 @@ def main() -> None:
                              "per core, between 1 and 4)")
     parser.add_argument("--dir", default=None, help="working directory (default: a temp one)")
     parser.add_argument("--list", action="store_true", help="list the cases and exit")
+    parser.add_argument("--resume", metavar="LOG", default=None,
+                        help="leave out the cases whose outcome a log of this script holds "
+                             "(an interrupted pass); --table LOG... prints their counts")
+    parser.add_argument("--table", nargs="+", metavar="LOG", default=None,
+                        help="print the table of the outcomes in these logs and exit")
     args = parser.parse_args()
+    if args.table:
+        logged = [r for log in args.table for r in logged_results(Path(log))]
+        print(table(logged))
+        print(f"\n{len(logged)} cases, {sum(r.outcome in BAD for r in logged)} bad")
+        return
     if args.list:
         for item in all_cases():
             print(f"{item.session} {item.group:<10} {item.label}")
@@ -1878,8 +2770,9 @@ def main() -> None:
     base = (Path(args.dir) if args.dir else Path(out) / "adversarial" if out
             else Path(tempfile.mkdtemp(prefix="orientflow-adv-")))
     os.environ.setdefault("ADV_CACHE", str(base))
+    done = {r.case.label for r in logged_results(Path(args.resume))} if args.resume else set()
     results = campaign(base, args.select, args.quick, args.jobs, tuple(args.exclude),
-                       args.session)
+                       args.session, done)
     print()
     print(table(results))
     bad = [r for r in results if r.outcome in BAD]

@@ -103,14 +103,20 @@ _RUN_TRACES = (CLAIM_NAME, artifacts.RESULT_NAME, artifacts.FAILURE_NAME, ".hydr
 # written before the run starts, where a full disk would end in Hydra's traceback; the
 # result and the figures are written later, and a failure there is recorded (artifacts).
 MIN_FREE_BYTES = 1024**2
+# Files (inodes) likewise: a file system out of inodes refuses to create the log file.
+MIN_FREE_FILES = 64
 
 
 def _check_free_space(directory: Path) -> None:
     stats = os.statvfs(directory)
     free = stats.f_bavail * stats.f_frsize
-    if free < MIN_FREE_BYTES:
-        raise ConfigError(f"output directory {str(directory)!r} has {free // 1024} kB free, "
-                          f"less than the {MIN_FREE_BYTES // 1024**2} MB a run needs; free "
+    # f_files == 0: the file system sets no limit on the number of files (btrfs, NFS).
+    files = stats.f_favail if stats.f_files else MIN_FREE_FILES
+    if free < MIN_FREE_BYTES or files < MIN_FREE_FILES:
+        what = (f"{free // 1024} kB free, less than the {MIN_FREE_BYTES // 1024**2} MB"
+                if free < MIN_FREE_BYTES else
+                f"room for {files} more files, fewer than the {MIN_FREE_FILES}")
+        raise ConfigError(f"output directory {str(directory)!r} has {what} a run needs; free "
                           "space or set hydra.run.dir (or hydra.sweep.dir) to another place")
 
 

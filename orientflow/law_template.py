@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import keyword
+import os
 import re
 import subprocess
 import sys
@@ -161,6 +162,27 @@ def names(name: str) -> dict[str, str]:
             "cls": "".join(part.capitalize() for part in name.split("_"))}
 
 
+class PackageNotWritten(OSError):
+    """The package could not be written (a full disk, a read-only place, a name too long)."""
+
+
+def _remove(written: list[Path], root: Path, existed: bool) -> None:
+    """Remove the files a failed :func:`write` made, and the directories left empty (``root``
+    itself only if this call created it)."""
+    for target in written:
+        try:
+            target.unlink(missing_ok=True)
+        except OSError:  # a read-only file system: nothing more can be done
+            pass
+    # os.walk ignores what it cannot list (a path too long, a directory it may not read)
+    for directory, _, _ in sorted(os.walk(root), key=lambda item: -len(item[0])):
+        if directory != str(root) or not existed:
+            try:
+                os.rmdir(directory)  # only if empty: another call's files stay
+            except OSError:
+                pass
+
+
 def write(name: str, directory: str | Path) -> list[Path]:
     """Write the package for law ``name`` into ``directory`` (created; must not hold files).
 
@@ -169,14 +191,31 @@ def write(name: str, directory: str | Path) -> list[Path]:
     """
     spell = names(name)
     root = Path(directory)
-    if root.exists() and any(root.iterdir()):
-        raise FileExistsError(f"{root} is not empty; choose a new directory")
-    written = []
-    for path, text in _FILES.items():
-        target = root / path.format(**spell)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(text.format(**spell))
-        written.append(target)
+    written: list[Path] = []
+    existed = True
+    try:
+        existed = root.is_dir()
+        if root.is_symlink() and not root.exists() or root.exists() and not root.is_dir():
+            raise FileExistsError(f"{root} exists and is not a directory (a file, or a link "
+                                  "to nothing); choose a new directory")
+        if root.is_dir() and any(root.iterdir()):
+            raise FileExistsError(f"{root} is not empty; choose a new directory")
+        for path, text in _FILES.items():
+            target = root / path.format(**spell)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            # Exclusive: two calls into one directory at once cannot mix their files.
+            with open(target, "x") as handle:
+                written.append(target)
+                handle.write(text.format(**spell))
+    except BaseException as error:
+        _remove(written, root, existed)  # a package missing files would look complete
+        if isinstance(error, FileExistsError) and error.filename is not None:
+            raise FileExistsError(f"{root} is being written by another call at the same "
+                                  "time; choose a new directory") from None
+        if isinstance(error, OSError) and not isinstance(error, FileExistsError):
+            raise PackageNotWritten(f"cannot write the package into {str(root)!r} "
+                                    f"({error.strerror or error})") from None
+        raise
     return written
 
 
@@ -192,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         written = write(args.name, args.directory)
-    except (ValueError, FileExistsError) as error:
+    except (ValueError, OSError) as error:
         print(f"orientflow-law: {error}", file=sys.stderr)
         return 2
     print(f"wrote {len(written)} files under {args.directory}")

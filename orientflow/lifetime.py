@@ -58,10 +58,27 @@ def quiet_interrupt_while_importing() -> None:
         signal.signal(signal.SIGINT, _interrupted_while_importing)
 
 
+def _standard_streams_open() -> None:
+    """In a console command started with a standard stream closed (``orientflow >&-``),
+    point that descriptor at /dev/null: the next file opened would take its number, and
+    what a library writes to stdout or stderr would land in it (a result file, a log)."""
+    if not (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS):
+        return
+    for descriptor in (0, 1, 2):
+        try:
+            os.fstat(descriptor)
+        except OSError:
+            opened = os.open(os.devnull, os.O_RDWR)
+            if opened != descriptor:
+                os.dup2(opened, descriptor)
+                os.close(opened)
+
+
 # orientflow/__init__.py imports this module first, and this runs before the module's other
 # imports: those took up to 0.5 s on a loaded machine (concurrent.futures alone 0.3 s),
 # during which a Ctrl-C was still Python's traceback.
 quiet_interrupt_while_importing()
+_standard_streams_open()
 
 import contextlib  # noqa: E402  (after the handler above, on purpose)
 import functools  # noqa: E402
@@ -209,6 +226,51 @@ def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
 Main = TypeVar("Main", bound=Callable[..., Any])
 
 
+class _OutputFailed(Exception):
+    """Writing to stdout failed (not a broken pipe): a full device, a failing disk."""
+
+    def __init__(self, cause: OSError) -> None:
+        super().__init__(cause.strerror or str(cause))
+
+
+class _GuardedStdout:
+    """stdout whose write errors are told apart from every other file's (a library's
+    OSError on a result file keeps its own message)."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as error:
+            raise _OutputFailed(error) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as error:
+            raise _OutputFailed(error) from None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null: Python flushes it again at exit, which must not fail (and
+    print "Exception ignored") a second time."""
+    if sys.__stdout__ is None:
+        return
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.__stdout__.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def command(name: str) -> Callable[[Main], Main]:
     """Decorate a console command's ``main``: Ctrl-C prints ``"<name>: interrupted by the
     user (Ctrl-C)"`` and exits 130; a closed stdout (a pipe whose reader stopped) exits 1
@@ -218,18 +280,28 @@ def command(name: str) -> Callable[[Main], Main]:
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             if signal.getsignal(signal.SIGINT) is _interrupted_while_importing:
                 signal.signal(signal.SIGINT, signal.default_int_handler)
+            stdout = sys.stdout
+            if stdout is not None:  # None: started with stdout closed (print does nothing)
+                sys.stdout = _GuardedStdout(stdout)
             try:
                 result = main(*args, **kwargs)
-                sys.stdout.flush()  # a broken pipe shows here, not at interpreter exit
+                if sys.stdout is not None:
+                    sys.stdout.flush()  # a broken pipe shows here, not at interpreter exit
                 return result
             except KeyboardInterrupt:
                 print(f"{name}: interrupted by the user (Ctrl-C)", file=sys.stderr)
                 raise SystemExit(EXIT_INTERRUPTED) from None
             except BrokenPipeError:
-                # Python flushes stdout again at exit; point it at /dev/null so that flush
-                # cannot fail a second time.
-                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+                _silence_stdout()
                 raise SystemExit(1) from None
+            except _OutputFailed as error:  # stdout is a full device (>/dev/full)
+                print(f"{name}: cannot write to its standard output ({error})",
+                      file=sys.stderr)
+                _silence_stdout()
+                raise SystemExit(1) from None
+            finally:
+                if isinstance(sys.stdout, _GuardedStdout):
+                    sys.stdout = stdout
         return wrapper  # type: ignore[return-value]
     return decorate
 

@@ -583,3 +583,62 @@ def test_an_unused_measure_option_out_of_range_is_still_refused(depth, capsys):
                         "-o", "o.h5", "--depth", depth])
     assert exit_info.value.code == 2
     assert "--depth must be a positive number of mm" in capsys.readouterr().err
+
+
+# -- classes found by the fourth session's fresh pass (benchmarks/adversarial.py --session 4)
+def test_law_new_refuses_what_it_cannot_write_in_one_sentence_and_leaves_nothing(
+        tmp_path, capsys):
+    # A file, a link to nothing, a name too long for the file system: tracebacks before.
+    from orientflow import law_template
+
+    (tmp_path / "afile").write_text("keep")
+    (tmp_path / "dangling").symlink_to("nowhere")
+    for name, directory, message in (
+            ("mylaw", "afile", "exists and is not a directory"),
+            ("mylaw", "dangling", "exists and is not a directory"),
+            ("a" * 300, "pkg", "cannot write the package into"),
+            ("mylaw", "/".join(["d" * 200] * 25), "cannot write the package into")):
+        assert law_template.main(["new", name, str(tmp_path / directory)]) == 2
+        assert message in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "dangling"]
+    assert (tmp_path / "afile").read_text() == "keep"
+
+
+def test_a_command_whose_stdout_fails_or_is_closed_ends_in_one_sentence(monkeypatch, capsys):
+    # >/dev/full was an OSError traceback in every command; >&- an AttributeError at the end.
+    import errno
+
+    from orientflow import lifetime
+
+    class Full:
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def flush(self):
+            pass
+
+    @lifetime.command("orientflow-x")
+    def main():
+        print("a table")
+        return 0
+
+    monkeypatch.setattr(sys, "stdout", None)
+    assert main() == 0
+    monkeypatch.setattr(sys, "stdout", Full())
+    monkeypatch.setattr(lifetime, "_silence_stdout", lambda: None)
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    assert exit_info.value.code == 1
+    assert "orientflow-x: cannot write to its standard output (No space left on device)" in \
+        capsys.readouterr().err
+    assert isinstance(sys.stdout, Full)  # restored
+
+
+def test_a_run_directory_out_of_inodes_is_refused_before_hydra_writes(monkeypatch, tmp_path):
+    # A tmpfs with room for 3 files: Hydra's log handler failed with a traceback.
+    stats = os.statvfs(tmp_path)
+    fields = {name: getattr(stats, name) for name in dir(stats) if name.startswith("f_")}
+    fields.update(f_files=100, f_favail=1, f_ffree=1)
+    monkeypatch.setattr(app.os, "statvfs", lambda path: type("S", (), fields)())
+    with pytest.raises(ConfigError, match=r"room for 1 more files, fewer than the 64"):
+        app.claim_directory(tmp_path / "run")
