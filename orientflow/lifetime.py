@@ -344,13 +344,17 @@ def time_limit(seconds: float, what: str) -> Iterator[None]:
         yield  # someone else's alarm (or an enclosing limit) is in charge
         return
     signal.signal(signal.SIGALRM, _raise_expired)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    # The alarm may come at any bytecode from setitimer on (at once, for a tiny limit), also
+    # after the body returned and before it is disarmed: all of it lies inside the try.
     try:
-        yield
+        try:
+            signal.setitimer(signal.ITIMER_REAL, seconds)
+            yield
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
     except _Expired:
         raise LawTimeLimit(f"{what} did not return within {seconds:g} s (set "
                            f"{LAW_TIME_LIMIT_VARIABLE} to allow longer)") from None
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
 

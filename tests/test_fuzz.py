@@ -642,3 +642,24 @@ def test_a_run_directory_out_of_inodes_is_refused_before_hydra_writes(monkeypatc
     monkeypatch.setattr(app.os, "statvfs", lambda path: type("S", (), fields)())
     with pytest.raises(ConfigError, match=r"room for 1 more files, fewer than the 64"):
         app.claim_directory(tmp_path / "run")
+
+
+def test_a_law_time_limit_that_expires_at_once_is_still_one_sentence():
+    # ORIENTFLOW_LAW_TIME_LIMIT_S=0.000001: the alarm came before the limit's try block and
+    # its internal exception escaped as a traceback.
+    import time
+
+    from orientflow import lifetime
+
+    for _ in range(50):
+        with pytest.raises(lifetime.LawTimeLimit, match="did not return within 1e-06 s"):
+            with lifetime.time_limit(1e-6, "law X"):
+                time.sleep(0.002)
+
+
+def test_an_unknown_numba_mode_is_a_config_error(monkeypatch):
+    from orientflow.schemes import kernels
+
+    monkeypatch.setenv("ORIENTFLOW_NUMBA", "banana")
+    with pytest.raises(ConfigError, match="ORIENTFLOW_NUMBA must be one of"):
+        kernels.mode()

@@ -41,6 +41,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from orientflow.errors import ConfigError
+
 DISABLE_VARIABLE = "ORIENTFLOW_DISABLE_NUMBA"
 CACHE_VARIABLE = "NUMBA_CACHE_DIR"
 MODE_VARIABLE = "ORIENTFLOW_NUMBA"
@@ -101,7 +103,7 @@ def mode() -> str:
                "false": "never", "off": "never"}
     value = aliases.get(value, value)
     if value not in MODES:
-        raise ValueError(f"{MODE_VARIABLE} must be one of {MODES} (or 1/0), got {value!r}")
+        raise ConfigError(f"{MODE_VARIABLE} must be one of {MODES} (or 1/0), got {value!r}")
     return value
 
 
