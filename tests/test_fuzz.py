@@ -663,3 +663,31 @@ def test_an_unknown_numba_mode_is_a_config_error(monkeypatch):
     monkeypatch.setenv("ORIENTFLOW_NUMBA", "banana")
     with pytest.raises(ConfigError, match="ORIENTFLOW_NUMBA must be one of"):
         kernels.mode()
+
+
+def test_compare_follows_no_link_inside_a_result(tmp_path):
+    # /scenes an external link to another run's result, or a scene's scores one: compare
+    # showed the other run's values as this run's, completed.
+    import h5py
+
+    from orientflow.artifacts import read
+    from orientflow.artifacts.record import SCHEMA
+    from orientflow.errors import ArtifactError
+
+    with h5py.File(tmp_path / "other.h5", "w") as other:
+        other.create_group("scenes/s0/scores").attrs["e_a"] = 0.1
+    for where, link in (("scenes", h5py.ExternalLink("other.h5", "/scenes")),
+                        ("scenes/s0/scores", h5py.ExternalLink("other.h5", "/scenes/s0/scores")),
+                        ("scenes/s0/scores", h5py.SoftLink("/elsewhere"))):
+        with h5py.File(tmp_path / "result.h5", "w") as f:
+            f.attrs["schema"] = SCHEMA
+            f.create_group("timings")
+            f.create_group("scenes/s0").attrs["name"] = "s0"
+            f.create_group("elsewhere").attrs["e_a"] = 0.2
+            if where in f:
+                del f[where]
+            f[where] = link
+        kind = "external" if isinstance(link, h5py.ExternalLink) else "soft"
+        with pytest.raises(ArtifactError, match=f"{kind} link at '/{where}'.*links are not "
+                                                "followed"):
+            read.read_summary(tmp_path / "result.h5")

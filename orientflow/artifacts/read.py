@@ -45,28 +45,31 @@ def read_summary(path: str | Path) -> dict[str, Any]:
                 raise ArtifactError(f"{str(path)!r} is not an orientflow result (no "
                                     f"schema={SCHEMA!r} attribute)")
             node = "/timings"
-            summary: dict[str, Any] = {"attrs": attrs, "timings": read_attrs(h5["timings"])}
+            summary: dict[str, Any] = {"attrs": attrs,
+                                       "timings": read_attrs(_local(h5, "timings", path))}
             summary["law"] = None
-            if "law" in h5:
+            if _has(h5, "law", path):
                 node = "/law"
-                summary["law"] = {**read_attrs(h5["law"]),
-                                  "parameters": read_attrs(h5["law/parameters"])}
+                summary["law"] = {**read_attrs(_local(h5, "law", path)),
+                                  "parameters": read_attrs(_local(h5, "law/parameters", path))}
             summary["fit"] = None
-            if "fit" in h5:
+            if _has(h5, "fit", path):
                 node = "/fit"
-                summary["fit"] = {**read_attrs(h5["fit"]),
-                                  "best_parameters": read_attrs(h5["fit/best_parameters"])}
-                if "fit/uncertainty" in h5:
+                summary["fit"] = {**read_attrs(_local(h5, "fit", path)), "best_parameters":
+                                  read_attrs(_local(h5, "fit/best_parameters", path))}
+                if _has(h5, "fit/uncertainty", path):
                     node = "/fit/uncertainty"
-                    summary["fit"]["uncertainty"] = read_attrs(h5["fit/uncertainty"])
+                    summary["fit"]["uncertainty"] = read_attrs(
+                        _local(h5, "fit/uncertainty", path))
             scenes = []
             node = "/scenes"
-            for key in sorted(h5["scenes"]):
+            for key in sorted(_local(h5, "scenes", path)):
                 node = f"/scenes/{key}"
-                group = h5["scenes"][key]
+                group = _local(h5, f"scenes/{key}", path)
                 entry = read_attrs(group)
                 for sub in ("provenance", "timings", "diagnostics", "scores", "grain"):
-                    entry[sub] = read_attrs(group[sub]) if sub in group else None
+                    entry[sub] = read_attrs(_local(group, sub, path)) \
+                        if _has(group, sub, path) else None
                 if entry["provenance"] is not None:
                     # The "json" attribute holds the whole provenance, nested values included.
                     full = entry["provenance"].get("json", {})
@@ -83,6 +86,39 @@ def read_summary(path: str | Path) -> dict[str, Any]:
         raise ArtifactError(f"result file {str(path)!r} is damaged at {node} "
                             f"({type(error).__name__}: {reason})") from None
     return summary
+
+
+def _local(group: Any, relative: str, path: Path) -> Any:
+    """The object at ``relative`` below ``group``, reached through hard links only: a result
+    is written with hard links, and a soft or external link (at any depth) would show
+    another file's (or another scene's) values as this run's, so it is refused unread."""
+    import h5py
+
+    node = group
+    for name in relative.split("/"):
+        link = node.get(name, getlink=True)
+        if link is None:
+            raise KeyError(f"'{node.name.rstrip('/')}/{name}' does not exist")
+        if not isinstance(link, h5py.HardLink):
+            target = f"{link.filename}:{link.path}" if isinstance(link, h5py.ExternalLink) \
+                else getattr(link, "path", "")
+            kind = {h5py.ExternalLink: "an external link", h5py.SoftLink: "a soft link"}.get(
+                type(link), f"a {type(link).__name__}")
+            raise ArtifactError(f"result file {str(path)!r} holds {kind} at "
+                                f"'{node.name.rstrip('/')}/{name}' "
+                                f"(to {target!r}); links are not followed: a run's result "
+                                "holds its own values")
+        node = node[name]
+    return node
+
+
+def _has(group: Any, relative: str, path: Path) -> bool:
+    """Whether ``relative`` exists below ``group`` (``in`` would follow a link to see)."""
+    try:
+        _local(group, relative, path)
+    except KeyError:
+        return False
+    return True
 
 
 # Seconds a summary may take to read before the file is declared damaged (reading only
