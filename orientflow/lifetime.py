@@ -33,8 +33,11 @@ threads) it is not enforced.
 
 from __future__ import annotations
 
+# The builtin core of the signal module: no file to find or load before the handler below
+# is installed (``import signal`` alone, a module of the standard library, took part of the
+# window in which Ctrl-C was Python's traceback).
+import _signal
 import os
-import signal
 import sys
 
 EXIT_INTERRUPTED = 130  # the shell's status for a process ended by SIGINT
@@ -54,8 +57,8 @@ def quiet_interrupt_while_importing() -> None:
     130, instead of Python's traceback from inside an import.  :func:`command` restores
     Python's handler when ``main`` starts.  Does nothing for a library user's imports."""
     if (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS
-            and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
-        signal.signal(signal.SIGINT, _interrupted_while_importing)
+            and _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler):
+        _signal.signal(_signal.SIGINT, _interrupted_while_importing)
 
 
 def _standard_streams_open() -> None:
@@ -83,6 +86,7 @@ _standard_streams_open()
 import contextlib  # noqa: E402  (after the handler above, on purpose)
 import functools  # noqa: E402
 import math  # noqa: E402
+import signal  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable, Iterator  # noqa: E402
