@@ -35,6 +35,7 @@ from hydra.errors import CompactHydraException
 from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
 
 from orientflow import artifacts, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord
@@ -212,16 +213,26 @@ class OutputDirectoryCheck(Callback):
             raise SystemExit(1) from None
         return checked
 
+    @staticmethod
+    def _directory(config: DictConfig, key: str) -> str:
+        """``hydra.<key>.dir`` resolved, or one sentence and exit 1 (an unset variable)."""
+        try:
+            return str(config.hydra[key].dir)
+        except OmegaConfBaseException as error:
+            reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+            print(f"orientflow: hydra.{key}.dir cannot be resolved: {reason}", file=sys.stderr)
+            raise SystemExit(1) from None
+
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         # The run directory interpolates ${hydra:...}, which needs HydraConfig set; Hydra
         # sets the same config itself right after this callback.
         HydraConfig.instance().set_config(config)
-        checked = self._check(config, str(config.hydra.run.dir), "run")
+        checked = self._check(config, self._directory(config, "run"), "run")
         OutputDirectoryCheck.checked = (job_yaml(config), checked)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         HydraConfig.instance().set_config(config)
-        self._check(config, str(config.hydra.sweep.dir), "sweep")
+        self._check(config, self._directory(config, "sweep"), "sweep")
 
 
 def job_yaml(cfg: DictConfig) -> str:

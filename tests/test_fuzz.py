@@ -691,3 +691,33 @@ def test_compare_follows_no_link_inside_a_result(tmp_path):
         with pytest.raises(ArtifactError, match=f"{kind} link at '/{where}'.*links are not "
                                                 "followed"):
             read.read_summary(tmp_path / "result.h5")
+
+
+def test_removing_a_section_or_emptying_a_group_is_refused_in_one_sentence():
+    # ~solve ran on the schema's defaults without a word; law=null was Hydra's ValueError.
+    from orientflow.experiment.overrides import check_override_keys
+
+    with pytest.raises(ConfigError, match=r"~solve would remove solve, which every run reads"):
+        check_override_keys(["~solve"])
+    with pytest.raises(ConfigError, match=r"law=null: the config group law needs an option; "
+                                          r"its options are .*nadler"):
+        check_override_keys(["law=null"])
+    check_override_keys(["~fit.free", "+experiment=thesis", "law=nadler"])
+
+
+def test_a_run_directory_that_cannot_be_resolved_is_one_sentence(capsys):
+    from omegaconf import OmegaConf
+
+    config = OmegaConf.create({"hydra": {"run": {"dir": "${oc.env:ADV_SURELY_UNSET}"}}})
+    with pytest.raises(SystemExit) as exit_info:
+        app.OutputDirectoryCheck._directory(config, "run")
+    assert exit_info.value.code == 1
+    assert "hydra.run.dir cannot be resolved: " in capsys.readouterr().err
+
+
+def test_a_mapping_file_that_is_a_fifo_is_refused_at_once(tmp_path):
+    from orientflow.scenes.importers import read_mapping
+
+    os.mkfifo(tmp_path / "m.yaml")  # reading it would wait for a writer for ever
+    with pytest.raises(OrientflowError, match="does not exist or is not a file"):
+        read_mapping(tmp_path / "m.yaml")

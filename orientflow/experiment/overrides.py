@@ -33,6 +33,16 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
             continue
         key = override.split("=", 1)[0].lstrip("~+").split("@", 1)[0]
         section, _, rest = key.partition(".")
+        if not rest and section in _root_keys() - {"hydra"}:
+            if override.startswith("~") and section != "experiment":
+                # Hydra would drop the section and the run go on with defaults, silently.
+                raise ConfigError(f"{override} would remove {section}, which every run "
+                                  f"reads; set its keys (e.g. {section}.KEY=VALUE) or choose "
+                                  "another option instead")
+            value = override.split("=", 1)[1].strip() if "=" in override else ""
+            if value in ("null", "~", "") and section in _groups():
+                raise ConfigError(f"{override}: the config group {section} needs an option; "
+                                  f"its options are {', '.join(_options(section))}")
         if override.startswith("+") and section.split("/", 1)[0] not in _root_keys():
             # A key nothing reads (a typo of a section or group): Hydra would add it.
             raise ConfigError(f"{section!r} is not a key of the config; its keys are "
@@ -45,12 +55,22 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
             _check_group_key(overrides, section, rest.split(".", 1)[0])
 
 
+def _groups() -> set[str]:
+    """The package's config groups (each a directory of orientflow/conf)."""
+    return {entry.name for entry in resources.files("orientflow.conf").iterdir()
+            if entry.is_dir() and not entry.name.startswith(("_", "."))}
+
+
+def _options(group: str) -> list[str]:
+    return sorted(entry.name.removesuffix(".yaml")
+                  for entry in resources.files("orientflow.conf").joinpath(group).iterdir()
+                  if entry.name.endswith(".yaml"))
+
+
 def _root_keys() -> set[str]:
-    """The config's top-level keys: its sections, every config group of the package (each
-    a directory of orientflow/conf) and Hydra's."""
-    groups = {entry.name for entry in resources.files("orientflow.conf").iterdir()
-              if entry.is_dir() and not entry.name.startswith(("_", "."))}
-    return {*schema.SECTIONS, *_conf_yaml("config.yaml"), *groups} - {"defaults"} | {"hydra"}
+    """The config's top-level keys: its sections, every config group of the package and
+    Hydra's."""
+    return {*schema.SECTIONS, *_conf_yaml("config.yaml"), *_groups()} - {"defaults"} | {"hydra"}
 
 
 # Groups whose option is an object built from its _target_: a key of theirs must be one of

@@ -294,6 +294,8 @@ def read_mapping(mapping: dict[str, str] | str | os.PathLike | None) -> dict[str
         import yaml
 
         path = Path(mapping)
+        # A FIFO or a device would block its reader (or never end): regular files only.
+        require_file(path, f"mapping file {str(path)!r}", SceneError)
         try:
             table = yaml.safe_load(path.read_text())
         except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
