@@ -721,3 +721,13 @@ def test_a_mapping_file_that_is_a_fifo_is_refused_at_once(tmp_path):
     os.mkfifo(tmp_path / "m.yaml")  # reading it would wait for a writer for ever
     with pytest.raises(OrientflowError, match="does not exist or is not a file"):
         read_mapping(tmp_path / "m.yaml")
+
+
+def test_the_thesis_workflow_refuses_a_scene_without_a_measurement_before_fitting(tmp_path):
+    # It fitted for minutes, then a ValueError traceback when the fits were scored.
+    cfg, choices = app.compose_config(["scene=synthetic_hopper", "scene.generator.nx=12",
+                                       "scene.generator.ny=16", "experiment=thesis",
+                                       "output=minimal", "inlet.fraction=keep"])
+    with pytest.raises(app.RunFailed, match=r"thesis workflow fits and scores against "
+                                            r"measurements; scene\(s\) .* have none"):
+        app.run(cfg, tmp_path, choices)

@@ -48,6 +48,10 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
     if not cfg.optimizer.get("_target_"):
         raise ConfigError("the thesis workflow fits a law: choose an optimizer, e.g. "
                           "optimizer=nelder_mead")
+    unmeasured = [scene.name for scene in scenes if scene.measurement is None]
+    if unmeasured:  # found before the fits, not when their results are scored
+        raise ConfigError(f"the thesis workflow fits and scores against measurements; scene(s) "
+                          f"{unmeasured} have none (choose measured scenes, e.g. scene=thesis)")
     optimizer = build_optimizer(cfg.optimizer)
     context.timings["load_s"] = time.perf_counter() - start_time
     options_of_fit = fit_options(context.config)
