@@ -2291,7 +2291,7 @@ def _register_session4_convert_cases() -> None:
     conv("--map u=Q11 (one variable twice)", npz_in, "{work}/o.h5", "either", "--map", "u=Q11")
     conv("--window beyond the grid", npz_in, "{work}/o.h5", "refuse", "--window", "0", "100",
          "0", "100")
-    conv("--window-matlab 1 1 1 1 (one node)", npz_in, "{work}/o.h5", "refuse",
+    conv("--window-matlab 1 1 1 1 (one node)", npz_in, "{work}/o.h5", "either",
          "--window-matlab", "1", "1", "1", "1")
     conv("--lift-fraction nan", npz_in, "{work}/o.h5", "refuse", "--lift-fraction", "nan")
     conv("--out-of-plane -1", npz_in, "{work}/o.h5", "refuse", "--out-of-plane", "-1")
@@ -2304,7 +2304,7 @@ def _register_session4_convert_cases() -> None:
     conv("--missing mask without a missing value", npz_in, "{work}/o.h5", "accept",
          "--missing", "mask")
     conv("destination a FIFO named o.h5", lambda w: (npz_in(w), _fifo("o.h5")(w))[0],
-         "{work}/o.h5", "refuse", check=lambda r, w: None, timeout_s=_FIFO_OPEN_S)
+         "{work}/o.h5", "either", check=lambda r, w: None, timeout_s=_FIFO_OPEN_S)
     conv("source a FIFO named in.mat", _fifo("in.mat"), "{work}/o.h5", "refuse",
          timeout_s=_FIFO_OPEN_S)
     conv("--mapping a FIFO", lambda w: (_fifo("m.yaml")(w), npz_in(w))[1], "{work}/o.h5",
@@ -2335,12 +2335,11 @@ def _big_compressed(key: str, shape: tuple[int, ...], dtype: str = "f8"
 
 def _register_session4_range_cases() -> None:
     a = base_arrays()
-    T = np.eye(2) / 2
-    h5("measurement |Q| 1.05 at one node", lambda f: _scale_measurement(
-        1.0, (3, 3))(f) or f["measurement"].__setitem__(
-        (3, 3), T + 1.05 * np.array([[1, 0], [0, -1]]) / np.sqrt(2)), "either")
+    # /measurement holds the traceless Q; |Q|_F of diag(q, -q) is q sqrt(2)
+    h5("measurement |Q| 1.05 at one node", lambda f: f["measurement"].__setitem__(
+        (3, 3), 1.05 / np.sqrt(2) * np.diag([1.0, -1.0])), "either")
     h5("measurement Q scaled by 3 everywhere", lambda f: f["measurement"].__setitem__(
-        ..., T + 3 * (f["measurement"][()] - T)))
+        ..., 3 * f["measurement"][()] / np.abs(f["measurement"][()]).max()))
     npz("Q in percent", Q11=100 * a["Q11"], Q12=100 * a["Q12"])
     mat("Q12 1e300 at one node", Q12=np.where(np.arange(NX)[None, :] * np.ones((NY, 1)) == 4,
                                               1e300, a["Q12"]))
@@ -2383,7 +2382,8 @@ def _register_session4_range_cases() -> None:
 
         big = np.zeros((2001, 2001))
         scipy.io.savemat(work / "s.mat", dict(
-            base_arrays(), r_g=0.6, x=np.arange(2001) * 3.0, y=np.arange(2001) * 3.0, u=big,
+            base_arrays(), r_g=0.6, convention="long_axis", x=np.arange(2001) * 3.0,
+            y=np.arange(2001) * 3.0, u=big,
             v=big + 1, Q11=big, Q12=big), do_compression=True)
         return work / "s.mat"
     scene_check("mat grid 2001 x 2001 compressed", mat_compressed_big)

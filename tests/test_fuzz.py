@@ -731,3 +731,13 @@ def test_the_thesis_workflow_refuses_a_scene_without_a_measurement_before_fittin
     with pytest.raises(app.RunFailed, match=r"thesis workflow fits and scores against "
                                             r"measurements; scene\(s\) .* have none"):
         app.run(cfg, tmp_path, choices)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("checks.bootstrap=1000000000", r"checks.bootstrap must be .*<= 100000"),
+    ("checks.profile_points=100000000", r"checks.profile_points must be .*<= 1001")])
+def test_checks_that_would_never_end_are_refused_on_composing(override, message):
+    # Each replicate or profile point is a refit: 1e9 of them ran until the case's limit.
+    with pytest.raises(ConfigError, match=message):
+        config.ChecksConfig(**{override.split("=")[0].split(".")[1]:
+                               int(override.split("=")[1])}).check()

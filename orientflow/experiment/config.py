@@ -162,6 +162,10 @@ class OutputConfig:
         _number("output", "dpi", self.dpi, low=10, high=1200, integer=True)
 
 
+MAX_PROFILE_POINTS = 1001
+MAX_BOOTSTRAP = 100_000
+
+
 @dataclass
 class ChecksConfig:
     """``checks.*``: the global checks after a fit (:func:`orientflow.experiment.run.run_checks`,
@@ -181,9 +185,13 @@ class ChecksConfig:
 
     def check(self) -> None:
         """Ranges and choices of the values (types were checked by the schema)."""
-        _number("checks", "profile_points", self.profile_points, low=2, integer=True)
+        # Upper limits: each point and each replicate is a refit (seconds to minutes), so
+        # more than these would not end in any sensible time (1e9 replicates ran for ever).
+        _number("checks", "profile_points", self.profile_points, low=2,
+                high=MAX_PROFILE_POINTS, integer=True)
         _number("checks", "profile_width", self.profile_width, low=0.0, low_open=True)
-        _number("checks", "bootstrap", self.bootstrap, low=0, integer=True)
+        _number("checks", "bootstrap", self.bootstrap, low=0, high=MAX_BOOTSTRAP,
+                integer=True)
         # numpy's generators take seeds in [0, 2^32); the bootstrap would fail after its fit.
         _number("checks", "seed", self.seed, low=0, high=2**32 - 1, integer=True)
         _choice("checks", "executor", self.executor, ("processes", "serial", "dask"))
