@@ -741,3 +741,21 @@ def test_checks_that_would_never_end_are_refused_on_composing(override, message)
     with pytest.raises(ConfigError, match=message):
         config.ChecksConfig(**{override.split("=")[0].split(".")[1]:
                                int(override.split("=")[1])}).check()
+
+
+def test_a_dask_scheduler_that_does_not_answer_is_one_sentence(monkeypatch):
+    # checks.address of a port nobody listens on: a 30 s wait, then a traceback in the log.
+    import types
+
+    from orientflow.fitting import executors
+
+    def refuse(address):
+        raise OSError(f"Timed out trying to connect to {address} after 30 s")
+
+    fake = types.ModuleType("distributed")  # no import of Dask (seconds of CPU)
+    fake.Client, fake.LocalCluster = refuse, None
+    monkeypatch.setitem(sys.modules, "distributed", fake)
+    with pytest.raises(OrientflowError, match=r"no Dask scheduler answers at checks.address="
+                                              r"'tcp://127.0.0.1:9' \(Timed out"):
+        with executors.DaskExecutor("tcp://127.0.0.1:9"):
+            pass

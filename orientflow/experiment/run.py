@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from omegaconf import DictConfig
 
-from orientflow.errors import ConfigError, FitInterrupted, reason
+from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reason
 from orientflow.experiment.build import build_optimizer, fit_options
 from orientflow.experiment.config import RunConfig
 from orientflow.fitting.executors import make_executor
@@ -352,7 +352,10 @@ def run_checks(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
     except (ConfigError, FitInterrupted):
         raise
     except Exception as error:  # the fit is kept whatever the checks do
-        log.exception("the checks after the fit failed")
+        if isinstance(error, OrientflowError):  # its message is the whole story
+            log.warning("the checks after the fit failed: %s", error)
+        else:
+            log.exception("the checks after the fit failed")
         context.warnings.append(f"the uncertainty and checks after the fit failed "
                                 f"({reason(error)}); the fit is kept, without them")
         return None, []

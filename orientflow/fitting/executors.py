@@ -26,6 +26,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+from orientflow.errors import OrientflowError
 from orientflow.lifetime import init_worker, start_pool
 
 EXECUTORS = ("serial", "processes", "dask")
@@ -102,6 +103,10 @@ class ProcessExecutor(Executor):
         return list(self.pool.map(function, items))
 
 
+class ExecutorUnavailable(OrientflowError, RuntimeError):
+    """The executor cannot start (a Dask scheduler address that does not answer)."""
+
+
 class DaskExecutor(Executor):
     """A Dask ``distributed`` cluster.
 
@@ -135,7 +140,11 @@ class DaskExecutor(Executor):
                                         processes=True, dashboard_address=None)
             self.client = Client(self.cluster)
         else:
-            self.client = Client(self.address)
+            try:
+                self.client = Client(self.address)
+            except OSError as error:  # no scheduler there: the user's address, not a bug
+                raise ExecutorUnavailable(f"no Dask scheduler answers at checks.address="
+                                          f"{self.address!r} ({error})") from None
             self.num_workers = len(self.client.scheduler_info().get("workers", {})) or 1
         return self
 
