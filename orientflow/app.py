@@ -530,8 +530,12 @@ def main() -> None:
         print(f"orientflow: {error}", file=sys.stderr)
         raise SystemExit(1) from None
     try:
+        printing = any(a in ("--cfg", "-c") or a.startswith("--cfg=") for a in arguments)
+        if printing and "--resolve" in arguments:
+            # Hydra would resolve while printing, and an unresolvable value is its traceback.
+            _validate_printed_config(arguments)
         _hydra_app()
-        if any(a in ("--cfg", "-c") or a.startswith("--cfg=") for a in arguments):
+        if printing:
             _validate_printed_config(arguments)
     except ConfigError as error:
         print(f"orientflow: {error}", file=sys.stderr)

@@ -759,3 +759,21 @@ def test_a_dask_scheduler_that_does_not_answer_is_one_sentence(monkeypatch):
                                               r"'tcp://127.0.0.1:9' \(Timed out"):
         with executors.DaskExecutor("tcp://127.0.0.1:9"):
             pass
+
+
+def test_hydra_errors_a_command_line_would_meet_are_refused_before_hydra(monkeypatch, capsys):
+    # Both were Hydra's tracebacks: an interval for the basic sweeper, and --cfg --resolve
+    # of a value that cannot be resolved (printed before orientflow could check it).
+    from orientflow.experiment.overrides import check_override_keys
+
+    with pytest.raises(ConfigError, match=r"the default sweeper cannot sample an interval"):
+        check_override_keys(["-m", "law=linear_zeta", "law.lam_a=interval(0,1)"])
+    check_override_keys(["-m", "hydra/sweeper=optuna", "law=linear_zeta",
+                         "law.lam_a=interval(0,1)"])
+    monkeypatch.setattr(app, "_hydra_app", lambda: pytest.fail("Hydra ran"))
+    monkeypatch.setattr(sys, "argv", ["orientflow", "solve.v_min=${oc.env:ADV_SURELY_UNSET}",
+                                      "--cfg", "job", "--resolve"])
+    with pytest.raises(SystemExit) as exit_info:
+        app.main()
+    assert exit_info.value.code == 1
+    assert "solve.v_min cannot be resolved" in capsys.readouterr().err

@@ -28,9 +28,16 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
     Raises:
         ConfigError: naming the key and listing the section's valid keys.
     """
+    basic_sweep = any(o in ("-m", "--multirun") for o in overrides) and not any(
+        o.startswith(("hydra/sweeper=", "override hydra/sweeper=")) for o in overrides)
     for override in overrides:
         if override.startswith("-") or ("=" not in override and not override.startswith("~")):
             continue
+        if basic_sweep and override.split("=", 1)[1].lstrip().startswith("interval("):
+            # Hydra's basic sweeper raises (with a traceback) on a range it cannot list.
+            raise ConfigError(f"{override}: the default sweeper cannot sample an interval; "
+                              "give values (0.1,0.5,1.0) or range(start,stop,step), or "
+                              "choose a sweeper that samples (hydra/sweeper=...)")
         key = override.split("=", 1)[0].lstrip("~+").split("@", 1)[0]
         section, _, rest = key.partition(".")
         if not rest and section in _root_keys() - {"hydra"}:
