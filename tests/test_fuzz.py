@@ -777,3 +777,19 @@ def test_hydra_errors_a_command_line_would_meet_are_refused_before_hydra(monkeyp
         app.main()
     assert exit_info.value.code == 1
     assert "solve.v_min cannot be resolved" in capsys.readouterr().err
+
+
+def test_compare_reads_no_side_file_that_is_a_fifo(tmp_path):
+    # .hydra/overrides.yaml, failure.json or the claim a FIFO: compare waited for a writer.
+    import time
+
+    from orientflow import compare
+
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    for name in (".hydra/overrides.yaml", ".hydra/config.yaml", ".hydra/hydra.yaml",
+                 "failure.json", ".orientflow-claim"):
+        os.mkfifo(run / name)
+    started = time.monotonic()
+    (row,) = compare.rows_of_run(run)
+    assert row["overrides"] == [] and time.monotonic() - started < 5.0

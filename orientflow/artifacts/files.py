@@ -8,6 +8,7 @@ from __future__ import annotations
 import errno as errno_module
 import json
 import os
+import stat
 import sys
 from collections.abc import Mapping
 from datetime import datetime, timezone
@@ -107,11 +108,14 @@ def read_failure_record(directory: str | Path) -> dict[str, Any] | None:
     directory = Path(directory)
     texts = []
     try:
-        if not os.path.islink(directory / FAILURE_NAME):  # another run's record: not followed
+        # A link (another run's record) is not followed; a FIFO would block the reader.
+        if stat.S_ISREG(os.lstat(directory / FAILURE_NAME).st_mode):
             texts.append((directory / FAILURE_NAME).read_text())
     except (OSError, UnicodeDecodeError):
         pass
     try:
+        if not stat.S_ISREG(os.lstat(directory / CLAIM_NAME).st_mode):
+            raise OSError("not a regular file")
         lines = (directory / CLAIM_NAME).read_text().splitlines()
         texts += [line[len(FAILURE_LINE):] for line in reversed(lines)
                   if line.startswith(FAILURE_LINE)]

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -90,8 +91,10 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
 
 def _read_yaml(path: Path) -> Any:
     try:
-        if path.is_symlink():
-            return None  # another run's file would describe this run: not followed
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            # A link (another run's file would describe this run) is not followed; a FIFO
+            # or a device would block the reader or never end.
+            return None
         with open(path, encoding="utf-8") as handle:
             return yaml.safe_load(handle)
     except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError):
