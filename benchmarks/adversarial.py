@@ -2530,7 +2530,7 @@ def _register_session4_signal_cases() -> None:
                          "--pixel-size", "0.1", "--fps", "100", "--grain", "rice", "-o",
                          str(w / "o.h5"), *MEASURE_FAST]
     for name, signum in (("SIGTERM", signal.SIGTERM), ("SIGHUP", signal.SIGHUP),
-                         ("SIGKILL", signal.SIGKILL)):
+                         ("SIGKILL", signal.SIGKILL), ("SIGINT", signal.SIGINT)):
         signalled("measure", f"measure {name} while measuring", measure, signum, 3.0,
                   check=_no_partial("o.h5"))
     runs = lambda *extra: lambda w: (_make_runs(w), [  # noqa: E731
@@ -2747,6 +2747,9 @@ def main() -> None:
     parser.add_argument("--resume", metavar="LOG", default=None,
                         help="leave out the cases whose outcome a log of this script holds "
                              "(an interrupted pass); --table LOG... prints their counts")
+    parser.add_argument("--only", metavar="LOG", default=None,
+                        help="only the cases whose outcome a log of this script holds (the "
+                             "part of a pass to run again)")
     parser.add_argument("--table", nargs="+", metavar="LOG", default=None,
                         help="print the table of the outcomes in these logs and exit")
     args = parser.parse_args()
@@ -2771,6 +2774,9 @@ def main() -> None:
             else Path(tempfile.mkdtemp(prefix="orientflow-adv-")))
     os.environ.setdefault("ADV_CACHE", str(base))
     done = {r.case.label for r in logged_results(Path(args.resume))} if args.resume else set()
+    if args.only:
+        wanted = {r.case.label for r in logged_results(Path(args.only))}
+        done |= {c.label for c in all_cases() if c.label not in wanted}
     results = campaign(base, args.select, args.quick, args.jobs, tuple(args.exclude),
                        args.session, done)
     print()

@@ -230,35 +230,35 @@ def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
 Main = TypeVar("Main", bound=Callable[..., Any])
 
 
-class _OutputFailed(Exception):
-    """Writing to stdout failed (not a broken pipe): a full device, a failing disk."""
-
-    def __init__(self, cause: OSError) -> None:
-        super().__init__(cause.strerror or str(cause))
-
-
 class _GuardedStdout:
-    """stdout whose write errors are told apart from every other file's (a library's
-    OSError on a result file keeps its own message)."""
+    """stdout that survives a device that cannot take its output (``>/dev/full``): the
+    first failed write is kept in ``failed`` and what follows is dropped, so the command
+    finishes its work (a run its result, compare its files) and only then ends with one
+    sentence and exit status 1.  A broken pipe still raises (:func:`command` ends the
+    command quietly then, as a reader that stopped wants)."""
 
     def __init__(self, stream: Any) -> None:
         self._stream = stream
+        self.failed: OSError | None = None
 
     def write(self, text: str) -> int:
-        try:
-            return self._stream.write(text)
-        except BrokenPipeError:
-            raise
-        except OSError as error:
-            raise _OutputFailed(error) from None
+        if self.failed is None:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                raise
+            except OSError as error:
+                self.failed = error
+        return len(text)
 
     def flush(self) -> None:
-        try:
-            self._stream.flush()
-        except BrokenPipeError:
-            raise
-        except OSError as error:
-            raise _OutputFailed(error) from None
+        if self.failed is None:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                raise
+            except OSError as error:
+                self.failed = error
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._stream, name)
@@ -285,27 +285,27 @@ def command(name: str) -> Callable[[Main], Main]:
             if signal.getsignal(signal.SIGINT) is _interrupted_while_importing:
                 signal.signal(signal.SIGINT, signal.default_int_handler)
             stdout = sys.stdout
-            if stdout is not None:  # None: started with stdout closed (print does nothing)
-                sys.stdout = _GuardedStdout(stdout)
+            # None: started with stdout closed; its descriptor is /dev/null by now.
+            guarded = _GuardedStdout(stdout if stdout is not None else open(os.devnull, "w"))
+            sys.stdout = guarded
             try:
                 result = main(*args, **kwargs)
-                if sys.stdout is not None:
-                    sys.stdout.flush()  # a broken pipe shows here, not at interpreter exit
-                return result
+                guarded.flush()  # a broken pipe shows here, not at interpreter exit
             except KeyboardInterrupt:
                 print(f"{name}: interrupted by the user (Ctrl-C)", file=sys.stderr)
                 raise SystemExit(EXIT_INTERRUPTED) from None
             except BrokenPipeError:
                 _silence_stdout()
                 raise SystemExit(1) from None
-            except _OutputFailed as error:  # stdout is a full device (>/dev/full)
-                print(f"{name}: cannot write to its standard output ({error})",
-                      file=sys.stderr)
-                _silence_stdout()
-                raise SystemExit(1) from None
             finally:
-                if isinstance(sys.stdout, _GuardedStdout):
+                if sys.stdout is guarded:
                     sys.stdout = stdout
+            if guarded.failed is not None:  # stdout is a full device (>/dev/full)
+                print(f"{name}: cannot write to its standard output "
+                      f"({guarded.failed.strerror or guarded.failed})", file=sys.stderr)
+                _silence_stdout()
+                raise SystemExit(1)
+            return result
         return wrapper  # type: ignore[return-value]
     return decorate
 

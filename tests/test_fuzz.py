@@ -605,7 +605,7 @@ def test_law_new_refuses_what_it_cannot_write_in_one_sentence_and_leaves_nothing
 
 
 def test_a_command_whose_stdout_fails_or_is_closed_ends_in_one_sentence(monkeypatch, capsys):
-    # >/dev/full was an OSError traceback in every command; >&- an AttributeError at the end.
+    # >/dev/full was an OSError traceback in every command; >&- an AttributeError.
     import errno
 
     from orientflow import lifetime
@@ -622,16 +622,22 @@ def test_a_command_whose_stdout_fails_or_is_closed_ends_in_one_sentence(monkeypa
         print("a table")
         return 0
 
+    @lifetime.command("orientflow-y")
+    def writes_itself():  # as compare does, and Hydra's --cfg, which caught the error
+        sys.stdout.write("a table\n")
+        return 0
+
     monkeypatch.setattr(sys, "stdout", None)
-    assert main() == 0
-    monkeypatch.setattr(sys, "stdout", Full())
+    assert main() == 0 and writes_itself() == 0
     monkeypatch.setattr(lifetime, "_silence_stdout", lambda: None)
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    assert exit_info.value.code == 1
-    assert "orientflow-x: cannot write to its standard output (No space left on device)" in \
-        capsys.readouterr().err
-    assert isinstance(sys.stdout, Full)  # restored
+    for command in (main, writes_itself):
+        monkeypatch.setattr(sys, "stdout", Full())
+        with pytest.raises(SystemExit) as exit_info:
+            command()
+        assert exit_info.value.code == 1
+        assert "cannot write to its standard output (No space left on device)" in \
+            capsys.readouterr().err
+        assert isinstance(sys.stdout, Full)  # restored
 
 
 def test_a_run_directory_out_of_inodes_is_refused_before_hydra_writes(monkeypatch, tmp_path):

@@ -192,7 +192,8 @@ def test_ctrl_c_in_a_command_exits_130_with_one_line(capsys):
 
 
 @pytest.mark.parametrize("module", ["orientflow.app", "orientflow.compare",
-                                    "orientflow.scenes.listing", "orientflow.law_template"])
+                                    "orientflow.scenes.listing", "orientflow.law_template",
+                                    "orientflow.imaging.measure"])
 def test_every_command_is_wrapped(module):
     main = __import__(module, fromlist=["main"]).main
     assert main.__wrapped__ is not None  # lifetime.command's functools.wraps

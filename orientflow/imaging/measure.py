@@ -40,6 +40,7 @@ from orientflow.imaging.orientation import (
 )
 from orientflow.imaging.stack import ImagingError, attenuation, read_image, read_stack
 from orientflow.imaging.velocity import EnsembleField, PIVSettings, measure_velocity
+from orientflow.lifetime import command
 from orientflow.projections import lift, to_symmetry_axis
 from orientflow.scenes.importers import from_arrays
 from orientflow.scenes.io import save_scene
@@ -393,6 +394,7 @@ def _calibration(args: argparse.Namespace, frames: np.ndarray, settings: Measure
     return Calibration.from_json(path.read_text(), str(path))
 
 
+@command("orientflow-measure")
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``orientflow-measure``; returns the exit status."""
     args = _parse(argv)
