@@ -799,3 +799,25 @@ def test_compare_reads_no_side_file_that_is_a_fifo(tmp_path):
     started = time.monotonic()
     (row,) = compare.rows_of_run(run)
     assert row["overrides"] == [] and time.monotonic() - started < 5.0
+
+
+@pytest.mark.parametrize("windows, neighbours, message", [
+    ((1, 1), 3, r"--windows must be PIV windows of at least 8 px"),
+    ((0,), 3, r"--windows must be PIV windows of at least 8 px"),
+    ((32, 64), 3, r"each no larger than the one before, got \[32, 64\]"),
+    ((32, 16), 1000001, r"--neighbours 1000001 is more than the region's")])
+def test_measure_settings_openpiv_or_the_grid_cannot_take_are_refused(windows, neighbours,
+                                                                        message):
+    # OpenPIV's ValueErrors (an unpacking, "overlap has to be smaller") were tracebacks; an
+    # average over a million neighbours was accepted.
+    from dataclasses import replace
+
+    from orientflow.imaging import measure
+    from orientflow.imaging.stack import ImagingError
+    from orientflow.imaging.velocity import PIVSettings
+
+    settings = measure.MeasureSettings(patch_px=32, step_px=16, neighbours=neighbours,
+                                       piv=replace(PIVSettings(), windows=windows))
+    with pytest.raises(ImagingError, match=message):
+        measure.measure(np.random.default_rng(0).random((3, 128, 128)), pixel_size_mm=0.1,
+                        fps_hz=100.0, grain="rice", settings=settings)

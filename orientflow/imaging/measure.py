@@ -48,6 +48,9 @@ from orientflow.scenes.scene import Scene
 from orientflow.synthetic.generate import GRAINS
 from orientflow.version import __version__
 
+# The smallest PIV interrogation window, px (a correlation peak needs a few pixels around it).
+MIN_PIV_WINDOW_PX = 8
+
 
 @dataclass(frozen=True)
 class MeasureSettings:
@@ -215,6 +218,16 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
                            f"{settings.patch_px} px (step {settings.step_px}); at least "
                            f"{MIN_PATCHES} x {MIN_PATCHES} are needed: use a smaller --patch "
                            "or --step, or a larger region")
+    if settings.neighbours > min(grid.n_rows, grid.n_cols):
+        raise ImagingError(f"--neighbours {settings.neighbours} is more than the region's "
+                           f"{grid.n_rows} x {grid.n_cols} nodes: the average would span the "
+                           "whole scene; use 1 (none), 3 or 5")
+    windows = settings.piv.windows
+    if not windows or min(windows) < MIN_PIV_WINDOW_PX or any(
+            later > earlier for earlier, later in zip(windows[:-1], windows[1:], strict=True)):
+        # OpenPIV fails deep inside (an unpacking, "overlap has to be smaller") otherwise.
+        raise ImagingError(f"--windows must be PIV windows of at least {MIN_PIV_WINDOW_PX} px, "
+                           f"each no larger than the one before, got {list(windows)}")
     r0, r1, c0, c1 = roi if roi is not None else (0, shape[0], 0, shape[1])
     first = settings.piv.windows[0]
     stride = max(first - int(round(settings.piv.overlap * first)), 1)
