@@ -805,7 +805,8 @@ def test_compare_reads_no_side_file_that_is_a_fifo(tmp_path):
     ((1, 1), 3, r"--windows must be PIV windows of at least 8 px"),
     ((0,), 3, r"--windows must be PIV windows of at least 8 px"),
     ((32, 64), 3, r"each no larger than the one before, got \[32, 64\]"),
-    ((32, 16), 1000001, r"--neighbours 1000001 is more than the region's")])
+    ((32, 16), 1000001, r"--neighbours 1000001 is more than the region's"),
+    ((32, 16), 3, r"constant after the dark and flat correction")])  # a dark of 5 counts
 def test_measure_settings_openpiv_or_the_grid_cannot_take_are_refused(windows, neighbours,
                                                                         message):
     # OpenPIV's ValueErrors (an unpacking, "overlap has to be smaller") were tracebacks; an
@@ -818,6 +819,21 @@ def test_measure_settings_openpiv_or_the_grid_cannot_take_are_refused(windows, n
 
     settings = measure.MeasureSettings(patch_px=32, step_px=16, neighbours=neighbours,
                                        piv=replace(PIVSettings(), windows=windows))
+    dark = np.full((128, 128), 5.0) if "dark" in message else None
     with pytest.raises(ImagingError, match=message):
         measure.measure(np.random.default_rng(0).random((3, 128, 128)), pixel_size_mm=0.1,
-                        fps_hz=100.0, grain="rice", settings=settings)
+                        fps_hz=100.0, grain="rice", settings=settings, dark=dark)
+
+
+def test_measure_refuses_a_zero_gap_and_a_calibration_that_is_not_an_object(capsys):
+    # --max-gap 0 ran as 1 without a word; a JSON list was an AttributeError traceback.
+    from orientflow.imaging import measure
+    from orientflow.imaging.orientation import Calibration
+    from orientflow.imaging.stack import ImagingError
+
+    with pytest.raises(SystemExit):
+        measure._parse(["s.npy", "--pixel-size", "0.1", "--fps", "100", "--grain", "rice",
+                        "-o", "o.h5", "--max-gap", "0"])
+    assert "--max-gap must be a positive number of frames, got 0" in capsys.readouterr().err
+    with pytest.raises(ImagingError, match="not a calibration"):
+        Calibration.from_json("[1, 2, 3]")

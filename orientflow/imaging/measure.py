@@ -243,6 +243,9 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     if float(np.ptp(frames)) == 0.0:
         raise ImagingError("the radiographs are constant (every pixel the same value): "
                            "nothing to measure")
+    if float(np.ptp(absorbed)) == 0.0:  # OpenPIV fails on it with an unpacking error
+        raise ImagingError("the radiographs are constant after the dark and flat correction "
+                           "(is the dark image brighter than the frames, or the flat darker?)")
     Q11_frames, Q12_frames = spectral_q(absorbed, grid, k_min_cycles=settings.k_min_cycles)
     orientation = FrameAverage.of(Q11_frames, Q12_frames)
     Q11, Q12 = (calibration.apply(orientation) if calibration is not None
@@ -385,6 +388,10 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.neighbours < 1 or args.neighbours % 2 == 0:
         parser.error(f"--neighbours must be an odd number of nodes, got {args.neighbours}")
+    for option, value in (("--max-gap", args.max_gap), ("--pairs", args.pairs),
+                          ("--frame-gap", args.frame_gap)):
+        if value is not None and value < 1:  # --max-gap 0 was used as 1 without a word
+            parser.error(f"{option} must be a positive number of frames, got {value}")
     if args.depth is not None and not (math.isfinite(args.depth) and args.depth > 0):
         parser.error(f"--depth must be a positive number of mm, got {args.depth:g}")
     return args

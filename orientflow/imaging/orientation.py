@@ -262,7 +262,7 @@ class Calibration:
             return cls(tuple(data["spectral"]), tuple(data["order"]),
                        dict(data.get("conditions", {})), dict(data.get("accuracy", {})),
                        None if noise is None else tuple(noise), float(data.get("scale", 1.0)))
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, AttributeError):  # AttributeError: not {...}
             raise ImagingError(f"{where}: not a calibration (JSON with increasing 'spectral' "
                                "and 'order' lists)") from None
 
