@@ -2422,7 +2422,8 @@ def _register_session4_override_cases() -> None:
         "fit.bounds={lam_a:[-100,100]}", pre=small_file, expect="either")
     app("checks.address of a port nobody listens on", *fit, "checks.bootstrap=2",
         "checks.executor=dask", "checks.address=tcp://127.0.0.1:9",
-        "checks.bootstrap_standard_errors=false", pre=small_file, timeout_s=90.0)
+        "checks.bootstrap_standard_errors=false", pre=small_file, timeout_s=90.0,
+        expect="either")  # by design the fit is kept, the checks' failure a warning
     app("output=standard output.dpi=100000", *QUICK[:3], "output=standard", "output.dpi=100000",
         timeout_s=90.0)
     app("hydra.run.dir=. (the working directory, holding a scene)", *SMALL, "hydra.run.dir=.",
@@ -2579,7 +2580,7 @@ def _register_session4_entry_cases() -> None:
             return [cli("orientflow-scenes"), *[a.format(work=work) for a in argv]]
         CASES.append(Case("scenes", f"scenes {label}", setup, expect))
 
-    scenes("with no subcommand")
+    scenes("with no subcommand", expect="either")  # the listing is its default
     scenes("list --bogus", "list", "--bogus")
     scenes("check with two paths", "check", "{work}/s.h5", "{work}/s.h5",
            pre=lambda w: write_h5(w / "s.h5"))
