@@ -41,12 +41,14 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
         key = override.split("=", 1)[0].lstrip("~+").split("@", 1)[0]
         section, _, rest = key.partition(".")
         if not rest and section in _root_keys() - {"hydra"}:
-            if override.startswith("~") and section != "experiment":
+            # (~scene, ~law, ~scheme: refused by build.check_config, with a failed record)
+            if override.startswith("~") and section not in ("experiment", "scene", "law",
+                                                            "scheme"):
                 # Hydra would drop the section and the run go on with defaults, silently.
                 raise ConfigError(f"{override} would remove {section}, which every run "
                                   f"reads; set its keys (e.g. {section}.KEY=VALUE) or choose "
                                   "another option instead")
-            value = override.split("=", 1)[1].strip() if "=" in override else ""
+            value = override.split("=", 1)[1].strip() if "=" in override else None
             if value in ("null", "~", "") and section in _groups():
                 raise ConfigError(f"{override}: the config group {section} needs an option; "
                                   f"its options are {', '.join(_options(section))}")
