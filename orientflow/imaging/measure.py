@@ -40,12 +40,16 @@ from orientflow.imaging.orientation import (
 )
 from orientflow.imaging.stack import ImagingError, attenuation, read_image, read_stack
 from orientflow.imaging.velocity import EnsembleField, PIVSettings, measure_velocity
+from orientflow.lifetime import command
 from orientflow.projections import lift, to_symmetry_axis
 from orientflow.scenes.importers import from_arrays
 from orientflow.scenes.io import save_scene
 from orientflow.scenes.scene import Scene
 from orientflow.synthetic.generate import GRAINS
 from orientflow.version import __version__
+
+# The smallest PIV interrogation window, px (a correlation peak needs a few pixels around it).
+MIN_PIV_WINDOW_PX = 8
 
 
 @dataclass(frozen=True)
@@ -214,6 +218,16 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
                            f"{settings.patch_px} px (step {settings.step_px}); at least "
                            f"{MIN_PATCHES} x {MIN_PATCHES} are needed: use a smaller --patch "
                            "or --step, or a larger region")
+    if settings.neighbours > min(grid.n_rows, grid.n_cols):
+        raise ImagingError(f"--neighbours {settings.neighbours} is more than the region's "
+                           f"{grid.n_rows} x {grid.n_cols} nodes: the average would span the "
+                           "whole scene; use 1 (none), 3 or 5")
+    windows = settings.piv.windows
+    if not windows or min(windows) < MIN_PIV_WINDOW_PX or any(
+            later > earlier for earlier, later in zip(windows[:-1], windows[1:], strict=True)):
+        # OpenPIV fails deep inside (an unpacking, "overlap has to be smaller") otherwise.
+        raise ImagingError(f"--windows must be PIV windows of at least {MIN_PIV_WINDOW_PX} px, "
+                           f"each no larger than the one before, got {list(windows)}")
     r0, r1, c0, c1 = roi if roi is not None else (0, shape[0], 0, shape[1])
     first = settings.piv.windows[0]
     stride = max(first - int(round(settings.piv.overlap * first)), 1)
@@ -229,6 +243,9 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
     if float(np.ptp(frames)) == 0.0:
         raise ImagingError("the radiographs are constant (every pixel the same value): "
                            "nothing to measure")
+    if float(np.ptp(absorbed)) == 0.0:  # OpenPIV fails on it with an unpacking error
+        raise ImagingError("the radiographs are constant after the dark and flat correction "
+                           "(is the dark image brighter than the frames, or the flat darker?)")
     Q11_frames, Q12_frames = spectral_q(absorbed, grid, k_min_cycles=settings.k_min_cycles)
     orientation = FrameAverage.of(Q11_frames, Q12_frames)
     Q11, Q12 = (calibration.apply(orientation) if calibration is not None
@@ -371,6 +388,10 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.neighbours < 1 or args.neighbours % 2 == 0:
         parser.error(f"--neighbours must be an odd number of nodes, got {args.neighbours}")
+    for option, value in (("--max-gap", args.max_gap), ("--pairs", args.pairs),
+                          ("--frame-gap", args.frame_gap)):
+        if value is not None and value < 1:  # --max-gap 0 was used as 1 without a word
+            parser.error(f"{option} must be a positive number of frames, got {value}")
     if args.depth is not None and not (math.isfinite(args.depth) and args.depth > 0):
         parser.error(f"--depth must be a positive number of mm, got {args.depth:g}")
     return args
@@ -393,6 +414,7 @@ def _calibration(args: argparse.Namespace, frames: np.ndarray, settings: Measure
     return Calibration.from_json(path.read_text(), str(path))
 
 
+@command("orientflow-measure")
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``orientflow-measure``; returns the exit status."""
     args = _parse(argv)
