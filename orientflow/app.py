@@ -36,6 +36,7 @@ from hydra.errors import CompactHydraException
 from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
 
 from orientflow import artifacts, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord
@@ -108,14 +109,20 @@ _RUN_TRACES = (CLAIM_NAME, artifacts.RESULT_NAME, artifacts.FAILURE_NAME, ".hydr
 # written before the run starts, where a full disk would end in Hydra's traceback; the
 # result and the figures are written later, and a failure there is recorded (artifacts).
 MIN_FREE_BYTES = 1024**2
+# Files (inodes) likewise: a file system out of inodes refuses to create the log file.
+MIN_FREE_FILES = 64
 
 
 def _check_free_space(directory: Path) -> None:
     stats = os.statvfs(directory)
     free = stats.f_bavail * stats.f_frsize
-    if free < MIN_FREE_BYTES:
-        raise ConfigError(f"output directory {str(directory)!r} has {free // 1024} kB free, "
-                          f"less than the {MIN_FREE_BYTES // 1024**2} MB a run needs; free "
+    # f_files == 0: the file system sets no limit on the number of files (btrfs, NFS).
+    files = stats.f_favail if stats.f_files else MIN_FREE_FILES
+    if free < MIN_FREE_BYTES or files < MIN_FREE_FILES:
+        what = (f"{free // 1024} kB free, less than the {MIN_FREE_BYTES // 1024**2} MB"
+                if free < MIN_FREE_BYTES else
+                f"room for {files} more files, fewer than the {MIN_FREE_FILES}")
+        raise ConfigError(f"output directory {str(directory)!r} has {what} a run needs; free "
                           "space or set hydra.run.dir (or hydra.sweep.dir) to another place")
 
 
@@ -211,16 +218,26 @@ class OutputDirectoryCheck(Callback):
             raise SystemExit(1) from None
         return checked
 
+    @staticmethod
+    def _directory(config: DictConfig, key: str) -> str:
+        """``hydra.<key>.dir`` resolved, or one sentence and exit 1 (an unset variable)."""
+        try:
+            return str(config.hydra[key].dir)
+        except OmegaConfBaseException as error:
+            reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+            print(f"orientflow: hydra.{key}.dir cannot be resolved: {reason}", file=sys.stderr)
+            raise SystemExit(1) from None
+
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         # The run directory interpolates ${hydra:...}, which needs HydraConfig set; Hydra
         # sets the same config itself right after this callback.
         HydraConfig.instance().set_config(config)
-        checked = self._check(config, str(config.hydra.run.dir), "run")
+        checked = self._check(config, self._directory(config, "run"), "run")
         OutputDirectoryCheck.checked = (job_yaml(config), checked)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         HydraConfig.instance().set_config(config)
-        self._check(config, str(config.hydra.sweep.dir), "sweep")
+        self._check(config, self._directory(config, "sweep"), "sweep")
 
 
 def job_yaml(cfg: DictConfig) -> str:
@@ -545,9 +562,13 @@ def main() -> None:
         print(f"orientflow: {error}", file=sys.stderr)
         raise SystemExit(1) from None
     try:
+        printing = any(a in ("--cfg", "-c") or a.startswith("--cfg=") for a in arguments)
+        if printing and "--resolve" in arguments:
+            # Hydra would resolve while printing, and an unresolvable value is its traceback.
+            _validate_printed_config(arguments)
         with _run_mode_without_composing():
             _hydra_app()
-        if any(a in ("--cfg", "-c") or a.startswith("--cfg=") for a in arguments):
+        if printing:
             _validate_printed_config(arguments)
     except ConfigError as error:
         print(f"orientflow: {error}", file=sys.stderr)
