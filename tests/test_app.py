@@ -43,7 +43,9 @@ def test_default_run_scores_rice_10mm_with_nadler_like_a_direct_solve(tmp_path):
                               direct_scene)
     assert scene["scores"]["err"] == pytest.approx(direct.err, rel=1e-12)
     assert scene["scores"]["e_a"] == pytest.approx(direct.e_a, rel=1e-12)
-    assert scene["scores"]["n_nodes"] == direct.n_nodes == 3286
+    # 3286 window nodes less the 31 that take over 5 % of their value from the dead zones
+    # beside the outlet (the dependence rule, docs/model.md section 3.2).
+    assert scene["scores"]["n_nodes"] == direct.n_nodes == 3255
     assert scene["diagnostics"]["scheme"] == "semi_lagrangian"
     assert scene["diagnostics"]["non_realisable_nodes"] == 0
     assert scene["diagnostics"]["newton_failures"] == 0

@@ -108,8 +108,9 @@ def test_packaged_scene_solves_with_every_scheme(scenes, name):
     scheme under on_failure="mask" with finite values and a finite score (realisability on
     noisy fields is the default scheme's business, tests/test_schemes*.py).  On the clean
     twin the explicit scheme (FTCS, eq. 3.8) diverges at the two columns beyond the rice
-    hopper's walls, where the wall layer's shear meets the slowest flow: masked there, never
-    in the window; the default is on_failure="mask" throughout.
+    hopper's walls, where the wall layer's shear meets the slowest flow: masked there, and
+    the nodes depending on them below, a few of which lie in the window's bottom rows; the
+    default is on_failure="mask" throughout.
     implicit_fsolve (dense Jacobian, seconds per full solve) runs on a crop of the upper 100
     rows coarsened by 3 in x and y."""
     law = of.LinearZeta()
@@ -130,7 +131,14 @@ def test_packaged_scene_solves_with_every_scheme(scenes, name):
             if not noisy:
                 assert solution.diagnostics.newton_failures == 0
                 failed = ~solution.valid & ~solution.stagnant
-                assert not (failed & target.window_mask()).any(), scheme
+                lost = int((failed & target.window_mask()).sum())
+                # The nodes explicit and Heun lose beyond the rice hopper's walls taint the
+                # characteristics below them (the dependence rule, docs/model.md section
+                # 3.2): measured 10 and 8 of the window's 3286 nodes, in its bottom rows.
+                if scheme in ("explicit", "heun"):
+                    assert lost <= 0.005 * target.window_mask().sum(), (scheme, lost)
+                else:
+                    assert lost == 0, (scheme, lost)
                 # Heun masks a few non-realisable tensors just above the outlet (below the
                 # window); every other scheme but explicit fails nowhere.
                 assert scheme in ("explicit", "heun") or not solution.diagnostics.failed_rows
