@@ -27,6 +27,7 @@ from orientflow.fitting.window import fitting_scene
 from orientflow.laws import Law
 from orientflow.projections import lift_round_trip, to_symmetry_axis
 from orientflow.scenes.scene import Scene
+from orientflow.schemes import kernels
 from orientflow.schemes.march import SolverError, solve
 from orientflow.schemes.options import SolveOptions, solve_arguments
 from orientflow.scores import score
@@ -118,6 +119,11 @@ def estimate_fraction(scene: Scene, law: Law,
         raise ValueError(f"objective must be 'e_a' or 'err', got {objective!r}")
     scheme, chosen = solve_arguments(solve_options, scheme)
     cut, options = fitting_scene(scene, dataclasses.replace(chosen, on_failure="mask"))
+    if options.compiled is None and kernels.loaded():
+        # `compiled=auto` keeps a single solve of a cut scene on numpy (below the kernels'
+        # break-even), but once numba is loaded a compiled solve costs about a tenth of a
+        # numpy one (docs/speed.md); a process that has not loaded it stays scipy-free.
+        options = dataclasses.replace(options, compiled=True)
     values: dict[float, float] = {}
 
     def value(fraction: float) -> float:

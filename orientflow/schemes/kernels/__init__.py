@@ -126,6 +126,12 @@ def enabled() -> bool:
     return mode() != "never" and not _plain and _load_numba() is not None
 
 
+def loaded() -> bool:
+    """Whether this process has already imported numba for the kernels (so that marching
+    compiled costs no import; imports nothing)."""
+    return _checked and _numba is not None and not _plain and mode() != "never"
+
+
 def wanted(work: int, requested: bool | None = None) -> bool:
     """Whether a march of ``work`` node-steps uses the kernels: ``requested`` True or False
     decides (unless the mode is never), None leaves it to the mode (``auto``: from
