@@ -121,7 +121,10 @@ def analytic_field(scene: of.Scene):
 
 
 def hopper_rows(name: str, scene: of.Scene, field, n_lines: int, degrees: tuple[int, int],
-                law: of.Law) -> tuple[list[str], float]:
+                law: of.Law, fixed_step: float = 0.1) -> tuple[list[str], float]:
+    """One row of Table 3; ``fixed_step`` (mm) is ORF's Runge-Kutta step (ORF is not
+    smooth: :data:`orientflow.odf.NOT_SMOOTH`; 0.1 mm agrees with the adaptive march to about
+    1e-5 in A on rice_10mm, where that one finishes)."""
     # Streamlines from the central 60 % of the inlet, down to the last row.
     columns = np.linspace(0.2, 0.8, n_lines) * (scene.x.size - 1)
     x0 = np.interp(columns, np.arange(scene.x.size), scene.x)
@@ -132,7 +135,8 @@ def hopper_rows(name: str, scene: of.Scene, field, n_lines: int, degrees: tuple[
     stop = march_velocity(scene, kinematics_of(scene), of.SolveOptions())[2]
     started = time.process_time()
     fine = streamline_march(field, x0, y, A0, law, scene.r_g, CLOSURES,
-                            basis=SphericalHarmonics(degrees[1]), v_min=stop)
+                            basis=SphericalHarmonics(degrees[1]), v_min=stop,
+                            fixed_step=fixed_step)
     coarse = streamline_march(field, x0, y, A0, law, scene.r_g, {},
                               basis=SphericalHarmonics(degrees[0]), v_min=stop)
     cpu = time.process_time() - started
@@ -251,7 +255,9 @@ def main(argv: list[str] | None = None) -> None:
     cpu_total = 0.0
     for name, scene in scenes.items():
         field = analytic_field(scene) if name == "analytic hopper" else scene_field(scene)
-        rows, cpu = hopper_rows(name, scene, field, lines, hopper_degrees, law)
+        # --quick: ORF's fixed step 1 mm (the quick hopper's rows are 7 mm apart).
+        rows, cpu = hopper_rows(name, scene, field, lines, hopper_degrees, law,
+                                fixed_step=1.0 if args.quick else 0.1)
         print("\n".join(rows), flush=True)
         cpu_total += cpu
     print(f"\n(the streamline marches took {cpu_total:.0f} s of CPU)")

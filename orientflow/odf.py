@@ -32,7 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, partial
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -307,19 +307,30 @@ class StreamlineMarch:
         return np.asarray(self.stopped.any(axis=0))
 
 
+# Closures whose rate is not smooth in A: ORF's A4 is a fit in A's sorted eigenvalues and
+# jumps where two of them cross (docs/model.md section 11), which a silo's axisymmetric
+# outlet flow keeps doing; an adaptive step collapses there (chatters across the jump), so
+# these are marched by fixed steps instead.
+NOT_SMOOTH = frozenset({"orf"})
+
+
 def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np.ndarray,
                      law: Law, r_g: float, closures: dict[str, Closure], *,
                      basis: SphericalHarmonics | None = None, initial: str = "bingham",
-                     v_min: float = 1e-3, rtol: float = 1e-7) -> StreamlineMarch:
+                     v_min: float = 1e-3, rtol: float = 1e-7,
+                     fixed_step: float = 0.1) -> StreamlineMarch:
     """March eq. 2.12 with each closure, and the distribution, down streamlines of a flow.
 
-    All share one adaptive integration (DOP853, in y) of ``dx/dy = u / v``,
-    ``dA/dy = rate(A) / v`` and ``dc/dy = (dc/dt) / v``, so each closure and the distribution
-    see the same streamline. The law is evaluated with each state's own A.  A streamline
-    is held where its speed ``v`` is below ``v_min`` (mm/s; pass the march's stagnation
-    threshold): in y the equations' stiffness grows like ``1/v``, and the slow flow above a
-    silo's flat bottom otherwise stalls the integration (``StreamlineMarch.stopped`` marks
-    those stations).
+    The smooth closures and the distribution share one adaptive integration (DOP853, in y)
+    of ``dx/dy = u / v``, ``dA/dy = rate(A) / v`` and ``dc/dy = (dc/dt) / v``, so each sees
+    the same streamline. A closure in :data:`NOT_SMOOTH` (ORF) is marched with its own
+    streamline by the classical fourth-order Runge-Kutta method in fixed steps of at most
+    ``fixed_step`` mm (its rate jumps where two eigenvalues of A cross, and an adaptive step
+    collapses there); that streamline is the shared one to the Runge-Kutta error. The law
+    is evaluated with each state's own A.  A streamline is held where its speed ``v`` is
+    below ``v_min`` (mm/s; pass the march's stagnation threshold): in y the equations'
+    stiffness grows like ``1/v``, and the slow flow above a silo's flat bottom otherwise
+    stalls the integration (``StreamlineMarch.stopped`` marks those stations).
 
     Args:
         field: the velocity field (:data:`VelocityField`).
@@ -331,11 +342,13 @@ def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np
         basis: the distribution's basis (None: no distribution is marched).
         initial: the start distribution from A0 ('bingham' or 'quadratic';
             :func:`orientflow.homogeneous.initial_distribution`).
+        fixed_step: the largest fixed step in y (mm) of the :data:`NOT_SMOOTH` closures.
     """
     from scipy.integrate import solve_ivp
 
     x0, y = np.asarray(x0, dtype=float), np.asarray(y, dtype=float)
-    S, names = x0.size, list(closures)
+    S = x0.size
+    names = [name for name in closures if name not in NOT_SMOOTH]
     n_c = 0 if basis is None else basis.size
     starts = [x0[:, None]] + [np.asarray(A0, float).reshape(S, 9)] * len(names)
     if basis is not None:
@@ -343,39 +356,80 @@ def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np
     widths = [1] + [9] * len(names) + ([n_c] if basis is not None else [])
     offsets = np.cumsum([0] + widths)
 
-    def rhs(y_now: float, flat: np.ndarray) -> np.ndarray:
-        state = flat.reshape(S, -1)
+    def closure_rates(y_now: float, state: np.ndarray, marched: list[str],
+                      distribution: bool) -> list[np.ndarray]:
+        """``[dx/dy (S, 1), dA/dy (S, 9) per closure marched, (dc/dy (S, n_c))]`` at the
+        states ``(S, 1 + 9 len(marched) (+ n_c))``."""
         x = state[:, 0]
         u, v, L = field(x, np.full(S, y_now))
         moving = v >= v_min
         per_y = np.where(moving, 1.0 / np.where(moving, v, 1.0), 0.0)
         flow = FlowRow.from_gradient(L)
         out = [(u * per_y)[:, None]]
-        for k, name in enumerate(names):
-            A = state[:, offsets[k + 1]:offsets[k + 2]].reshape(S, 3, 3)
+        for k, name in enumerate(marched):
+            A = state[:, 1 + 9 * k:10 + 9 * k].reshape(S, 3, 3)
             lam, psi = law(r_g, A, flow)
             out.append((closure_rate(A, L, lam, psi, closures[name])
                         * per_y[:, None, None]).reshape(S, 9))
-        if basis is not None:
+        if distribution and basis is not None:
             c = state[:, offsets[-2]:]
             lam, psi = law(r_g, basis.second_moment(c), flow)
             out.append(basis.rate(c, L, np.broadcast_to(lam, (S,)),
                                   np.broadcast_to(psi, (S,))) * per_y[:, None])
-        return np.concatenate(out, axis=1).ravel()
+        return out
+
+    def rhs(y_now: float, flat: np.ndarray) -> np.ndarray:
+        return np.concatenate(closure_rates(y_now, flat.reshape(S, -1), names,
+                                             basis is not None), axis=1).ravel()
 
     solution = solve_ivp(rhs, (float(y[0]), float(y[-1])), np.concatenate(starts, 1).ravel(),
                          method="DOP853", t_eval=y, rtol=rtol, atol=rtol * 1e-2)
     if not solution.success:
         raise RuntimeError(f"streamline_march: the integration failed: {solution.message}")
     states = solution.y.T.reshape(y.size, S, -1)
+    shared = {name: states[:, :, offsets[k + 1]:offsets[k + 2]].reshape(y.size, S, 3, 3)
+              for k, name in enumerate(names)}
+    A = {}
+    for name in closures:
+        if name in shared:
+            A[name] = shared[name]
+            continue
+        stepped = _runge_kutta_stations(partial(_joined, closure_rates, [name]),
+                                        np.concatenate(starts[:2], axis=1), y, fixed_step)
+        A[name] = stepped[:, :, 1:].reshape(y.size, S, 3, 3)
     speeds = np.stack([field(states[k, :, 0], np.full(S, y_k))[1]
                        for k, y_k in enumerate(y)])
     stopped = np.logical_or.accumulate(speeds < v_min, axis=0)
-    A = {name: states[:, :, offsets[k + 1]:offsets[k + 2]].reshape(y.size, S, 3, 3)
-         for k, name in enumerate(names)}
     if basis is not None:
         A["odf"] = basis.second_moment(states[:, :, offsets[-2]:])
     return StreamlineMarch(y, states[:, :, 0], A, stopped)
+
+
+def _joined(rates: Callable[..., list[np.ndarray]], marched: list[str], y_now: float,
+            state: np.ndarray) -> np.ndarray:
+    """The closure rates of ``marched`` (no distribution) as one ``(S, 1 + 9 k)`` array."""
+    return np.concatenate(rates(y_now, state, marched, False), axis=1)
+
+
+def _runge_kutta_stations(rate: Callable[[float, np.ndarray], np.ndarray], start: np.ndarray,
+                          y: np.ndarray, largest_step: float) -> np.ndarray:
+    """The classical fourth-order Runge-Kutta march of ``ds/dy = rate(y, s)`` from ``start``
+    at ``y[0]``, each interval between stations cut into equal steps of at most
+    ``largest_step``; the states at the stations ``(len(y), *start.shape)``."""
+    states = [start]
+    s = start
+    for y_from, y_to in zip(y[:-1], y[1:], strict=True):
+        n = max(1, int(np.ceil((y_to - y_from) / largest_step)))
+        h = (y_to - y_from) / n
+        for k in range(n):
+            y_now = y_from + k * h
+            k1 = rate(y_now, s)
+            k2 = rate(y_now + 0.5 * h, s + 0.5 * h * k1)
+            k3 = rate(y_now + 0.5 * h, s + 0.5 * h * k2)
+            k4 = rate(y_now + h, s + h * k3)
+            s = s + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        states.append(s)
+    return np.stack(states)
 
 
 def start_distribution(basis: SphericalHarmonics, A0: np.ndarray, initial: str) -> np.ndarray:
@@ -390,5 +444,5 @@ def start_distribution(basis: SphericalHarmonics, A0: np.ndarray, initial: str) 
 
 
 __all__ = ["SphericalHarmonics", "StreamlineMarch", "VelocityField", "bingham_density",
-           "jeffery_ensemble", "sphere_quadrature", "start_distribution",
+           "NOT_SMOOTH", "jeffery_ensemble", "sphere_quadrature", "start_distribution",
            "streamline_march"]

@@ -111,11 +111,16 @@ def test_streamline_march_in_a_uniform_flow_is_the_homogeneous_solution(fixed_la
     A0 = np.diag([0.5, 0.3, 0.2])
     law, y = fixed_law(lam=0.8, psi=0.2), np.array([0.0, 1.0, 4.0])
     march = streamline_march(field, np.array([1.0, 2.0]), y, np.stack([A0, A0]), law, 0.5,
-                             {"ibof": CLOSURES["ibof"]}, basis=SphericalHarmonics(8),
-                             rtol=1e-10)
+                             {"ibof": CLOSURES["ibof"], "orf": CLOSURES["orf"]},
+                             basis=SphericalHarmonics(8), rtol=1e-10)
     # The tolerance is the integrators' (rtol 1e-10 here, 1e-12 in homogeneous).
     np.testing.assert_allclose(march.A["ibof"][:, 1], homogeneous(A0, L, law, 0.5, y / 2,
                                                                   closure="ibof"), atol=1e-8)
+    # ORF (not smooth) is marched by fixed Runge-Kutta steps of 0.1 mm = 0.05 s here; a step
+    # across a crossing of two eigenvalues of A, where ORF's rate jumps (by ~1e-3 /s), is
+    # first order: an error of about 0.05 s x 1e-3 /s (7e-6 measured).
+    np.testing.assert_allclose(march.A["orf"][:, 1], homogeneous(A0, L, law, 0.5, y / 2,
+                                                                 closure="orf"), atol=3e-5)
     np.testing.assert_allclose(march.A["odf"][:, 0], odf_solution(L, 0.8, 0.2, y / 2, A0=A0,
                                                                   degree=8), atol=1e-8)
     np.testing.assert_allclose(march.x, np.ones((3, 1)) * [1.0, 2.0], atol=0)
