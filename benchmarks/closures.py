@@ -196,13 +196,42 @@ def scheme_table(law, quick: bool) -> list[str]:
     return rows
 
 
+def cost_table(rounds: int) -> list[str]:
+    """CPU of one semi-Lagrangian solve of rice_10mm (linear-zeta at Table 4.1) per closure,
+    compiled (quadratic only: the kernels have no other closure) and numpy, interleaved
+    rounds after a warm-up, medians; the ratio to the numpy quadratic solve."""
+    import statistics
+
+    from orientflow.scenes.io import load_scene
+
+    scene, law = load_scene("rice_10mm"), of.LinearZeta()
+    configs = [("quadratic", True), ("quadratic", False), ("hybrid", False), ("ibof", False)]
+    cpu: dict[tuple[str, bool], list[float]] = {config: [] for config in configs}
+    for closure, compiled in configs:  # warm-up: the kernels' load, first-call caches
+        of.solve(scene, law, "semi_lagrangian", closure=closure, compiled=compiled)
+    for _ in range(rounds):
+        for closure, compiled in configs:
+            started = time.process_time()
+            of.solve(scene, law, "semi_lagrangian", closure=closure, compiled=compiled)
+            cpu[(closure, compiled)].append(time.process_time() - started)
+    base = statistics.median(cpu[("quadratic", False)])
+    rows = ["| closure | march | CPU (s) | / numpy quadratic |", "|---|---|---|---|"]
+    for (closure, compiled), times in cpu.items():
+        median = statistics.median(times)
+        rows.append(f"| {closure} | {'compiled' if compiled else 'numpy'} | {median:.3f} | "
+                    f"{median / base:.2f} |")
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     quick_argument(parser)  # degrees 8/16, one scene, 3 streamlines
     parser.add_argument("--lines", type=int, default=5, help="streamlines per scene")
-    parser.add_argument("--part", choices=("all", "homogeneous", "schemes", "hopper"),
+    parser.add_argument("--part", choices=("all", "homogeneous", "schemes", "hopper", "cost"),
                         default="all",
-                        help="which tables (homogeneous: 1 and 2; schemes: 4; hopper: 3)")
+                        help="which tables (homogeneous: 1 and 2; schemes: 4; hopper: 3; "
+                             "cost: a closed solve's CPU, not part of all)")
+    parser.add_argument("--rounds", type=int, default=3, help="--part cost: rounds")
     parser.add_argument("--scenes", nargs="*", default=None,
                         help="table 3's scenes (default: the analytic hopper and every "
                              "packaged scene)")
@@ -222,6 +251,11 @@ def main(argv: list[str] | None = None) -> None:
     def fixed_law(lam, psi):
         return FixedLaw(lam=lam, psi=psi)
 
+    if args.part == "cost":
+        print("Solve cost: rice_10mm, linear-zeta, semi_lagrangian, median CPU of "
+              f"{args.rounds} interleaved rounds\n")
+        print("\n".join(cost_table(args.rounds)))
+        return
     if args.quick:
         degrees, hopper_degrees, lines = [8, 16], (8, 12), 2
         scenes = {"analytic hopper": of.kinematic_hopper(ny=30)}
