@@ -5,6 +5,7 @@ cases, score the fitted law per case, and tabulate like Tables 4.1-4.3
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +26,8 @@ from orientflow.schemes.options import solve_arguments
 from orientflow.scores import Scores, score
 
 THESIS_SCENES = ("rice_10mm", "rice_15mm", "lentil_10mm", "lentil_15mm")
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -178,11 +181,9 @@ def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any],
     (:func:`orientflow.fitting.inlet.prepare_inlets` with ``inlet_fraction``)."""
     scenes = prepare_inlets(list(scenes), law, solve_options, inlet_fraction,
                             representation=representation)
-    # The same (compiled where available) path as the fit's evaluations, so a scene's score
-    # here is exactly the one the fit saw.
-    scheme, chosen = solve_arguments(solve_options)
-    options = dataclasses.replace(chosen, compiled=True if chosen.compiled is None
-                                  else chosen.compiled)
+    # The same (compiled where available, thesis_comparison's default) path as the fit's
+    # evaluations, so a scene's score here is exactly the one the fit saw.
+    scheme, options = solve_arguments(solve_options)
     out = []
     for scene in scenes:
         scores = score(solve(scene, law, scheme, options), scene, representation)
@@ -190,6 +191,22 @@ def _score_all(scenes: Sequence[Scene], law: Law, solve_options: dict[str, Any],
             raise ValueError(f"scene {scene.name!r} has no measurement to score against")
         out.append(scores)
     return out
+
+
+def above_nadler(fitted: Sequence[Any], nadler: Sequence[Any], objective: str, reduce: str
+                 ) -> str | None:
+    """A warning when the fitted law's objective over the scenes (``fitted``, ``nadler``:
+    per-scene :class:`~orientflow.scores.Scores`, or anything with the objective's
+    attribute) is above Nadler's, a law with no parameters; else None."""
+    combine = np.mean if reduce == "mean" else np.sum
+    value = float(combine([getattr(scores, objective) for scores in fitted]))
+    reference = float(combine([getattr(scores, objective) for scores in nadler]))
+    if not value > reference:
+        return None
+    return (f"the fitted law's {reduce} {objective} ({value:.4g}) is above Nadler's "
+            f"({reference:.4g}), a law with no parameters: the fit most likely ended in a "
+            "local minimum; search more widely (optimizer.explore, optimizer.starts with "
+            "optimizer.refine, another optimizer.seed) and compare the minima")
 
 
 def thesis_comparison(
@@ -228,6 +245,11 @@ def thesis_comparison(
     scenes = [load_scene(name) for name in THESIS_SCENES] if scenes is None else list(scenes)
     start = LinearZeta() if start is None else start
     options = dict(solve_options or {})
+    # The workflow's single solves (the inlets' estimates for Nadler and the start law, about
+    # 90 solves, and the scores) use the compiled kernels the fit loads anyway: a linear-zeta
+    # solve of a thesis scene costs about a third of numpy's (docs/fitting.md).
+    if options.get("compiled") is None:
+        options["compiled"] = True
     representation = fit_options.get("representation", "T")
     nadler = _score_all(scenes, Nadler(), options, representation, inlet)
     fit_scenes = prepare_inlets(scenes, start, options, inlet,
@@ -253,6 +275,12 @@ def thesis_comparison(
                             options, representation, "keep")
     else:
         fitted = _score_all(scenes, result.best_law, options, representation, inlet)
+    # A seeded exploration can miss the basin (docs/fitting.md, "The thesis preset": with
+    # seed 1 the preset ends at 2.5 times Nadler's mean Err): say so beside the tables.
+    warning = above_nadler(fitted, nadler, result.objective, result.reduce)
+    if warning is not None:
+        log.warning("thesis: %s", warning)
+        result = dataclasses.replace(result, warnings=[*result.warnings, warning])
     return ThesisComparison(
         scene_names=[scene.name for scene in scenes],
         synthetic=all(bool(scene.provenance.get("synthetic")) for scene in scenes),
