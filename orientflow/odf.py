@@ -350,7 +350,8 @@ def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np
     S = x0.size
     names = [name for name in closures if name not in NOT_SMOOTH]
     n_c = 0 if basis is None else basis.size
-    starts = [x0[:, None]] + [np.asarray(A0, float).reshape(S, 9)] * len(names)
+    A0_rows = np.asarray(A0, float).reshape(S, 9)
+    starts = [x0[:, None]] + [A0_rows] * len(names)
     if basis is not None:
         starts.append(np.stack([start_distribution(basis, A, initial) for A in A0]))
     widths = [1] + [9] * len(names) + ([n_c] if basis is not None else [])
@@ -395,7 +396,8 @@ def streamline_march(field: VelocityField, x0: np.ndarray, y: np.ndarray, A0: np
             A[name] = shared[name]
             continue
         stepped = _runge_kutta_stations(partial(_joined, closure_rates, [name]),
-                                        np.concatenate(starts[:2], axis=1), y, fixed_step)
+                                        np.concatenate([x0[:, None], A0_rows], axis=1), y,
+                                        fixed_step)
         A[name] = stepped[:, :, 1:].reshape(y.size, S, 3, 3)
     speeds = np.stack([field(states[k, :, 0], np.full(S, y_k))[1]
                        for k, y_k in enumerate(y)])

@@ -121,6 +121,9 @@ def test_streamline_march_in_a_uniform_flow_is_the_homogeneous_solution(fixed_la
     # first order: an error of about 0.05 s x 1e-3 /s (7e-6 measured).
     np.testing.assert_allclose(march.A["orf"][:, 1], homogeneous(A0, L, law, 0.5, y / 2,
                                                                  closure="orf"), atol=3e-5)
+    alone = streamline_march(field, np.array([2.0]), y, A0[None], law, 0.5,
+                             {"orf": CLOSURES["orf"]})  # no closure in the shared march
+    np.testing.assert_allclose(alone.A["orf"][:, 0], march.A["orf"][:, 1], atol=1e-12)
     np.testing.assert_allclose(march.A["odf"][:, 0], odf_solution(L, 0.8, 0.2, y / 2, A0=A0,
                                                                   degree=8), atol=1e-8)
     np.testing.assert_allclose(march.x, np.ones((3, 1)) * [1.0, 2.0], atol=0)
