@@ -583,3 +583,257 @@ def test_an_unused_measure_option_out_of_range_is_still_refused(depth, capsys):
                         "-o", "o.h5", "--depth", depth])
     assert exit_info.value.code == 2
     assert "--depth must be a positive number of mm" in capsys.readouterr().err
+
+
+# -- classes found by the fourth session's fresh pass (benchmarks/adversarial.py --session 4)
+def test_law_new_refuses_what_it_cannot_write_in_one_sentence_and_leaves_nothing(
+        tmp_path, capsys):
+    # A file, a link to nothing, a name too long for the file system: tracebacks before.
+    from orientflow import law_template
+
+    (tmp_path / "afile").write_text("keep")
+    (tmp_path / "dangling").symlink_to("nowhere")
+    for name, directory, message in (
+            ("mylaw", "afile", "exists and is not a directory"),
+            ("mylaw", "dangling", "exists and is not a directory"),
+            ("a" * 300, "pkg", "cannot write the package into"),
+            ("mylaw", "/".join(["d" * 200] * 25), "cannot write the package into")):
+        assert law_template.main(["new", name, str(tmp_path / directory)]) == 2
+        assert message in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "dangling"]
+    assert (tmp_path / "afile").read_text() == "keep"
+
+
+def test_a_command_whose_stdout_fails_or_is_closed_ends_in_one_sentence(monkeypatch, capsys):
+    # >/dev/full was an OSError traceback in every command; >&- an AttributeError.
+    import errno
+
+    from orientflow import lifetime
+
+    class Full:
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def flush(self):
+            pass
+
+    @lifetime.command("orientflow-x")
+    def main():
+        print("a table")
+        return 0
+
+    @lifetime.command("orientflow-y")
+    def writes_itself():  # as compare does, and Hydra's --cfg, which caught the error
+        sys.stdout.write("a table\n")
+        return 0
+
+    monkeypatch.setattr(sys, "stdout", None)
+    assert main() == 0 and writes_itself() == 0
+    monkeypatch.setattr(lifetime, "_silence_stdout", lambda: None)
+    for command in (main, writes_itself):
+        monkeypatch.setattr(sys, "stdout", Full())
+        with pytest.raises(SystemExit) as exit_info:
+            command()
+        assert exit_info.value.code == 1
+        assert "cannot write to its standard output (No space left on device)" in \
+            capsys.readouterr().err
+        assert isinstance(sys.stdout, Full)  # restored
+
+
+def test_a_run_directory_out_of_inodes_is_refused_before_hydra_writes(monkeypatch, tmp_path):
+    # A tmpfs with room for 3 files: Hydra's log handler failed with a traceback.
+    stats = os.statvfs(tmp_path)
+    fields = {name: getattr(stats, name) for name in dir(stats) if name.startswith("f_")}
+    fields.update(f_files=100, f_favail=1, f_ffree=1)
+    monkeypatch.setattr(app.os, "statvfs", lambda path: type("S", (), fields)())
+    with pytest.raises(ConfigError, match=r"room for 1 more files, fewer than the 64"):
+        app.claim_directory(tmp_path / "run")
+
+
+def test_a_law_time_limit_that_expires_at_once_is_still_one_sentence():
+    # ORIENTFLOW_LAW_TIME_LIMIT_S=0.000001: the alarm came before the limit's try block and
+    # its internal exception escaped as a traceback.
+    import time
+
+    from orientflow import lifetime
+
+    for _ in range(50):
+        with pytest.raises(lifetime.LawTimeLimit, match="did not return within 1e-06 s"):
+            with lifetime.time_limit(1e-6, "law X"):
+                time.sleep(0.002)
+
+
+def test_an_unknown_numba_mode_is_a_config_error(monkeypatch):
+    from orientflow.schemes import kernels
+
+    monkeypatch.setenv("ORIENTFLOW_NUMBA", "banana")
+    with pytest.raises(ConfigError, match="ORIENTFLOW_NUMBA must be one of"):
+        kernels.mode()
+
+
+def test_compare_follows_no_link_inside_a_result(tmp_path):
+    # /scenes an external link to another run's result, or a scene's scores one: compare
+    # showed the other run's values as this run's, completed.
+    import h5py
+
+    from orientflow.artifacts import read
+    from orientflow.artifacts.record import SCHEMA
+    from orientflow.errors import ArtifactError
+
+    with h5py.File(tmp_path / "other.h5", "w") as other:
+        other.create_group("scenes/s0/scores").attrs["e_a"] = 0.1
+    for where, link in (("scenes", h5py.ExternalLink("other.h5", "/scenes")),
+                        ("scenes/s0/scores", h5py.ExternalLink("other.h5", "/scenes/s0/scores")),
+                        ("scenes/s0/scores", h5py.SoftLink("/elsewhere"))):
+        with h5py.File(tmp_path / "result.h5", "w") as f:
+            f.attrs["schema"] = SCHEMA
+            f.create_group("timings")
+            f.create_group("scenes/s0").attrs["name"] = "s0"
+            f.create_group("elsewhere").attrs["e_a"] = 0.2
+            if where in f:
+                del f[where]
+            f[where] = link
+        kind = "external" if isinstance(link, h5py.ExternalLink) else "soft"
+        with pytest.raises(ArtifactError, match=f"{kind} link at '/{where}'.*links are not "
+                                                "followed"):
+            read.read_summary(tmp_path / "result.h5")
+
+
+def test_removing_a_section_or_emptying_a_group_is_refused_in_one_sentence():
+    # ~solve ran on the schema's defaults without a word; law=null was Hydra's ValueError.
+    from orientflow.experiment.overrides import check_override_keys
+
+    with pytest.raises(ConfigError, match=r"~solve would remove solve, which every run reads"):
+        check_override_keys(["~solve"])
+    with pytest.raises(ConfigError, match=r"law=null: the config group law needs an option; "
+                                          r"its options are .*nadler"):
+        check_override_keys(["law=null"])
+    check_override_keys(["~fit.free", "+experiment=thesis", "law=nadler"])
+
+
+def test_a_run_directory_that_cannot_be_resolved_is_one_sentence(capsys):
+    from omegaconf import OmegaConf
+
+    config = OmegaConf.create({"hydra": {"run": {"dir": "${oc.env:ADV_SURELY_UNSET}"}}})
+    with pytest.raises(SystemExit) as exit_info:
+        app.OutputDirectoryCheck._directory(config, "run")
+    assert exit_info.value.code == 1
+    assert "hydra.run.dir cannot be resolved: " in capsys.readouterr().err
+
+
+def test_a_mapping_file_that_is_a_fifo_is_refused_at_once(tmp_path):
+    from orientflow.scenes.importers import read_mapping
+
+    os.mkfifo(tmp_path / "m.yaml")  # reading it would wait for a writer for ever
+    with pytest.raises(OrientflowError, match="does not exist or is not a file"):
+        read_mapping(tmp_path / "m.yaml")
+
+
+def test_the_thesis_workflow_refuses_a_scene_without_a_measurement_before_fitting(tmp_path):
+    # It fitted for minutes, then a ValueError traceback when the fits were scored.
+    cfg, choices = app.compose_config(["scene=synthetic_hopper", "scene.generator.nx=12",
+                                       "scene.generator.ny=16", "experiment=thesis",
+                                       "output=minimal", "inlet.fraction=keep"])
+    with pytest.raises(app.RunFailed, match=r"thesis workflow fits and scores against "
+                                            r"measurements; scene\(s\) .* have none"):
+        app.run(cfg, tmp_path, choices)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("checks.bootstrap=1000000000", r"checks.bootstrap must be .*<= 100000"),
+    ("checks.profile_points=100000000", r"checks.profile_points must be .*<= 1001")])
+def test_checks_that_would_never_end_are_refused_on_composing(override, message):
+    # Each replicate or profile point is a refit: 1e9 of them ran until the case's limit.
+    with pytest.raises(ConfigError, match=message):
+        config.ChecksConfig(**{override.split("=")[0].split(".")[1]:
+                               int(override.split("=")[1])}).check()
+
+
+def test_a_dask_scheduler_that_does_not_answer_is_one_sentence(monkeypatch):
+    # checks.address of a port nobody listens on: a 30 s wait, then a traceback in the log.
+    import types
+
+    from orientflow.fitting import executors
+
+    def refuse(address):
+        raise OSError(f"Timed out trying to connect to {address} after 30 s")
+
+    fake = types.ModuleType("distributed")  # no import of Dask (seconds of CPU)
+    fake.Client, fake.LocalCluster = refuse, None
+    monkeypatch.setitem(sys.modules, "distributed", fake)
+    with pytest.raises(OrientflowError, match=r"no Dask scheduler answers at checks.address="
+                                              r"'tcp://127.0.0.1:9' \(Timed out"):
+        with executors.DaskExecutor("tcp://127.0.0.1:9"):
+            pass
+
+
+def test_hydra_errors_a_command_line_would_meet_are_refused_before_hydra(monkeypatch, capsys):
+    # Both were Hydra's tracebacks: an interval for the basic sweeper, and --cfg --resolve
+    # of a value that cannot be resolved (printed before orientflow could check it).
+    from orientflow.experiment.overrides import check_override_keys
+
+    with pytest.raises(ConfigError, match=r"the default sweeper cannot sample an interval"):
+        check_override_keys(["-m", "law=linear_zeta", "law.lam_a=interval(0,1)"])
+    check_override_keys(["-m", "hydra/sweeper=optuna", "law=linear_zeta",
+                         "law.lam_a=interval(0,1)"])
+    monkeypatch.setattr(app, "_hydra_app", lambda: pytest.fail("Hydra ran"))
+    monkeypatch.setattr(sys, "argv", ["orientflow", "solve.v_min=${oc.env:ADV_SURELY_UNSET}",
+                                      "--cfg", "job", "--resolve"])
+    with pytest.raises(SystemExit) as exit_info:
+        app.main()
+    assert exit_info.value.code == 1
+    assert "solve.v_min cannot be resolved" in capsys.readouterr().err
+
+
+def test_compare_reads_no_side_file_that_is_a_fifo(tmp_path):
+    # .hydra/overrides.yaml, failure.json or the claim a FIFO: compare waited for a writer.
+    import time
+
+    from orientflow import compare
+
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    for name in (".hydra/overrides.yaml", ".hydra/config.yaml", ".hydra/hydra.yaml",
+                 "failure.json", ".orientflow-claim"):
+        os.mkfifo(run / name)
+    started = time.monotonic()
+    (row,) = compare.rows_of_run(run)
+    assert row["overrides"] == [] and time.monotonic() - started < 5.0
+
+
+@pytest.mark.parametrize("windows, neighbours, message", [
+    ((1, 1), 3, r"--windows must be PIV windows of at least 8 px"),
+    ((0,), 3, r"--windows must be PIV windows of at least 8 px"),
+    ((32, 64), 3, r"each no larger than the one before, got \[32, 64\]"),
+    ((32, 16), 1000001, r"--neighbours 1000001 is more than the region's"),
+    ((32, 16), 3, r"constant after the dark and flat correction")])  # a dark of 5 counts
+def test_measure_settings_openpiv_or_the_grid_cannot_take_are_refused(windows, neighbours,
+                                                                        message):
+    # OpenPIV's ValueErrors (an unpacking, "overlap has to be smaller") were tracebacks; an
+    # average over a million neighbours was accepted.
+    from dataclasses import replace
+
+    from orientflow.imaging import measure
+    from orientflow.imaging.stack import ImagingError
+    from orientflow.imaging.velocity import PIVSettings
+
+    settings = measure.MeasureSettings(patch_px=32, step_px=16, neighbours=neighbours,
+                                       piv=replace(PIVSettings(), windows=windows))
+    dark = np.full((128, 128), 5.0) if "dark" in message else None
+    with pytest.raises(ImagingError, match=message):
+        measure.measure(np.random.default_rng(0).random((3, 128, 128)), pixel_size_mm=0.1,
+                        fps_hz=100.0, grain="rice", settings=settings, dark=dark)
+
+
+def test_measure_refuses_a_zero_gap_and_a_calibration_that_is_not_an_object(capsys):
+    # --max-gap 0 ran as 1 without a word; a JSON list was an AttributeError traceback.
+    from orientflow.imaging import measure
+    from orientflow.imaging.orientation import Calibration
+    from orientflow.imaging.stack import ImagingError
+
+    with pytest.raises(SystemExit):
+        measure._parse(["s.npy", "--pixel-size", "0.1", "--fps", "100", "--grain", "rice",
+                        "-o", "o.h5", "--max-gap", "0"])
+    assert "--max-gap must be a positive number of frames, got 0" in capsys.readouterr().err
+    with pytest.raises(ImagingError, match="not a calibration"):
+        Calibration.from_json("[1, 2, 3]")
