@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import re
 
 import numpy as np
@@ -136,14 +137,18 @@ def test_every_law_and_scheme_yaml_builds():
     from orientflow.conf import __file__ as conf_init
 
     root = Path(conf_init).parent
-    for yaml in sorted((root / "law").glob("*.yaml")):
-        cfg, _ = compose_config([f"law={yaml.stem}"])
-        assert isinstance(build_law(cfg.law), orientflow.Law)
+    laws, schemes = ([yaml.stem for yaml in sorted((root / group).glob("*.yaml"))]
+                     for group in ("law", "scheme"))
     built = set()
-    for yaml in sorted((root / "scheme").glob("*.yaml")):
-        cfg, _ = compose_config([f"scheme={yaml.stem}"])
+    # A law and a scheme per composed config (a compose costs about 0.3 s of CPU): each yaml
+    # of both groups is composed and built once.
+    for law, scheme in itertools.zip_longest(laws, schemes):
+        cfg, choices = compose_config([f"{group}={name}" for group, name in
+                                       (("law", law), ("scheme", scheme)) if name])
+        assert choices["law"] == (law or "nadler")
+        assert isinstance(build_law(cfg.law), orientflow.Law)
         built.add(build_scheme(cfg.scheme).name)
-    assert built == set(orientflow.SCHEMES)
+    assert laws and built == set(orientflow.SCHEMES)
 
 
 def _failed(tmp_path, overrides, expected):

@@ -40,7 +40,10 @@ def test_homogeneous_start_fits_the_data_and_reports_its_values():
 def test_homogeneous_start_workflow_through_the_app(tmp_path):
     from orientflow.app import compose_config, run
 
-    cfg, choices = compose_config(["+experiment=homogeneous_start", "scene=rice_10mm"])
+    # solve.compiled=true: the run's single solves take the compiled march, not auto
+    # mode's numpy one; the workflow's tables and figure are the claim.
+    cfg, choices = compose_config(["+experiment=homogeneous_start", "scene=rice_10mm",
+                                   "solve.compiled=true"])
     assert cfg.workflow == "homogeneous_start"
     run(cfg, tmp_path, choices)
     scalars = json.loads((tmp_path / "homogeneous_start.json").read_text())

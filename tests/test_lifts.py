@@ -34,7 +34,9 @@ def twin_file(request, tmp_path_factory):
 def run_app(overrides, directory):
     from orientflow.app import compose_config, run
 
-    cfg, choices = compose_config(overrides)
+    # solve.compiled=true: the inlet estimate's single solves take the compiled march, not
+    # auto mode's numpy one (the same scheme and model, to rounding: tests/test_kernels.py).
+    cfg, choices = compose_config([*overrides, "solve.compiled=true"])
     return artifacts.read_summary(run(cfg, directory, choices))["scenes"][0]
 
 

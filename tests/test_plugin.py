@@ -19,8 +19,10 @@ def test_plugin_is_installed():
 
 
 def test_plugin_law_runs_by_name_and_keeps_the_thesis_range(tmp_path):
+    # solve.compiled=true: the inlet estimate's single solves take the compiled march (auto
+    # mode's numpy one cost most of the run); the plugin law is called alike on both paths.
     cfg, choices = compose_config(["law=saturating_zeta", "law.lam_b=1.0", "law.psi_b=0.5",
-                                   "output=minimal"])
+                                   "output=minimal", "solve.compiled=true"])
     law = build_law(cfg.law)
     assert type(law).__name__ == "SaturatingZeta" and law.lam_b == 1.0
     assert isinstance(law, orientflow.Law) and law.depends_on_A

@@ -132,8 +132,10 @@ def test_app_logs_and_records_the_masked_nodes(tmp_path, caplog):
     from orientflow import artifacts, compare
     from orientflow.app import compose_config, run
 
+    # solve.compiled=true: the inlet estimate's single solves take the compiled march, whose
+    # rows pass the same realisability policy (auto mode's numpy march cost most of the run).
     cfg, choices = compose_config(["law=linear_zeta", "law.psi_a=-5", "law.psi_b=-5",
-                                   "law.psi_c=-5", "output=minimal"])
+                                   "law.psi_c=-5", "output=minimal", "solve.compiled=true"])
     with caplog.at_level("INFO"):
         path = run(cfg, tmp_path, choices)
     summary = artifacts.read_summary(path)

@@ -140,7 +140,10 @@ def app_e_a(tmp_path, overrides):
     from orientflow import artifacts
     from orientflow.app import compose_config, run
 
-    cfg, choices = compose_config(["output=minimal", *overrides])
+    # solve.compiled=true: the inlet estimate's dozen single solves per run take the compiled
+    # march, not the numpy one that auto mode picks for a single solve (three quarters of
+    # the test's CPU); the same model and scheme, to rounding (tests/test_kernels.py).
+    cfg, choices = compose_config(["output=minimal", "solve.compiled=true", *overrides])
     path = run(cfg, tmp_path / "_".join(overrides).replace("/", "_"), choices)
     return artifacts.read_summary(path)["scenes"][0]["scores"]["e_a"]
 
@@ -152,8 +155,9 @@ TRUTH_OVERRIDES = ["law=nadler", "law._target_=orientflow.synthetic.truth.SceneT
 @pytest.mark.slow
 def test_every_shipped_law_scores_clearly_above_the_noise_floor(tmp_path, name):
     """Through the app with its defaults (scheme, gradients, inlet fraction estimated per
-    law): the truth law's E_A is the noise floor; the shipped laws at their defaults
-    (Nadler; linear-zeta at Table 4.1) miss the truth by clearly more."""
+    law; the compiled march, app_e_a): the truth law's E_A is the noise floor; the shipped
+    laws at their defaults (Nadler; linear-zeta at Table 4.1) miss the truth by clearly
+    more."""
     floor = app_e_a(tmp_path, [f"scene={name}", *TRUTH_OVERRIDES])
     nadler = app_e_a(tmp_path, [f"scene={name}", "law=nadler"])
     linear_zeta = app_e_a(tmp_path, [f"scene={name}", "law=linear_zeta"])
