@@ -141,8 +141,8 @@ def app_e_a(tmp_path, overrides):
     from orientflow.app import compose_config, run
 
     # solve.compiled=true: the inlet estimate's dozen single solves per run take the compiled
-    # march, not the numpy one that auto mode picks for a single solve (three quarters of
-    # the test's CPU); the same model and scheme, to rounding (tests/test_kernels.py).
+    # march, not the numpy one that auto mode picks for a single solve (most of the test's
+    # CPU); the same model and scheme, to rounding (tests/test_kernels.py).
     cfg, choices = compose_config(["output=minimal", "solve.compiled=true", *overrides])
     path = run(cfg, tmp_path / "_".join(overrides).replace("/", "_"), choices)
     return artifacts.read_summary(path)["scenes"][0]["scores"]["e_a"]

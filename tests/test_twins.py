@@ -74,9 +74,10 @@ def test_noisy_joint_fit_on_the_packaged_scenes_recovers_the_truth_within_band(o
     scenes = [of.load_scene(name) for name in ("rice_10mm", "rice_15mm", "lentil_10mm",
                                                "lentil_15mm")]
     # The compiled march for every solve: the inlet estimates' single solves (about 13 per
-    # scene and law, two laws) ran on the numpy path in auto mode and were two thirds of the
-    # test's CPU; the fit's batches were compiled already.  The kernels march the same model
-    # (tests/test_kernels.py compares the two paths); the fit's best value moved by 1e-17.
+    # scene and law, two laws) and the truth's four ran on the numpy path in auto mode, 25 of
+    # the test's 31 s of CPU; the fit's batches were compiled already.  The kernels march
+    # the same model (tests/test_kernels.py compares the two paths): the fit's best value
+    # moved by 1e-17 and the law's deviations not at all.
     options = {**options, "compiled": True}
     start = SceneTruth(lam_0=2.2, psi_0=0.13)
     prepared = prepare_inlets(scenes, start, options, "fit")
