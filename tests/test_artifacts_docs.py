@@ -30,11 +30,9 @@ def _documented() -> tuple[set[str], str]:
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     directory = tmp_path_factory.mktemp("full_run")
-    # solve.compiled=true: the inlet estimates' single solves (before and after the fit)
-    # take the compiled march, not auto mode's numpy one; the files written are the same.
     cfg, choices = app.compose_config(["law=linear_zeta", "optimizer=nelder_mead",
                                        "optimizer.budget=3", "fit.free=[lam_a]",
-                                       "output=full", "output.dpi=40", "solve.compiled=true"])
+                                       "output=full", "output.dpi=40"])
     app.run(cfg, directory, choices)
     return directory
 

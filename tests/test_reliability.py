@@ -70,30 +70,23 @@ def test_a_failed_figure_keeps_its_traceback_in_the_log(tmp_path, monkeypatch, c
 
 
 # -- names never used as paths ---------------------------------------------------------------
-NAMES_LIKE_PATHS = ["/abs/dir/evil", "../../x", "a/../../b"]
-
-
+@pytest.mark.parametrize("name", ["/abs/dir/evil", "../../x", "a/../../b"])
 @pytest.mark.slow
-def test_a_scene_name_never_chooses_where_files_go(tmp_path):
-    # The three names in one run of three scene files (a run of its own per name cost a
-    # config compose, a run and its figures each; the names are handled scene by scene).
-    scene_files = [tmp_path / "input" / f"scene{k}.h5" for k in range(len(NAMES_LIKE_PATHS))]
-    for name, scene_file in zip(NAMES_LIKE_PATHS, scene_files, strict=True):
-        save_scene(small_scene(name), scene_file)
+def test_a_scene_name_never_chooses_where_files_go(tmp_path, name):
+    scene_file = tmp_path / "input" / "scene.h5"
+    save_scene(small_scene(name), scene_file)
     run_dir = tmp_path / "deep" / "run"
-    cfg, choices = compose_config(["scene=file",
-                                   f"scene.names=[{','.join(map(str, scene_files))}]",
+    cfg, choices = compose_config(["scene=file", f"scene.names=[{scene_file}]",
                                    "output=standard", "output.plots=[angles,errors]"])
     summary = artifacts.read_summary(run(cfg, run_dir, choices))
-    assert [scene["name"] for scene in summary["scenes"]] == NAMES_LIKE_PATHS
+    assert summary["scenes"][0]["name"] == name
     written = {p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file()}
     outside = {p for p in written if not str(p).startswith(("deep/run/", "input/"))}
     assert outside == set()
     figures = sorted(p.name for p in run_dir.glob("*.png"))
-    assert len(figures) == 2 * len(NAMES_LIKE_PATHS) and all("/" not in f for f in figures)
-    for name in NAMES_LIKE_PATHS:
-        assert artifacts.safe_stem(name).count("/") == 0 and not artifacts.safe_stem(
-            name).startswith(".")
+    assert len(figures) == 2 and all("/" not in f for f in figures)
+    assert artifacts.safe_stem(name).count("/") == 0 and not artifacts.safe_stem(
+        name).startswith(".")
     assert artifacts.safe_stem("/abs/dir/evil") == "_abs_dir_evil"
 
 

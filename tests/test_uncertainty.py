@@ -202,15 +202,11 @@ def test_bootstrap_is_the_same_bit_for_bit_on_every_executor(rice, serial_bootst
 def test_bootstrap_on_a_dask_local_cluster_is_identical(rice, serial_bootstrap):
     pytest.importorskip("distributed")
     serial = serial_bootstrap
-    # One worker: a local cluster's scheduler, nanny and worker processes are the claim;
-    # replicates spread over two workers in any order are the ProcessExecutor test's (the
-    # executors share the map contract); each Dask worker is a process that imports
-    # orientflow and marches its replicates, and a second one doubled that start-up.
-    with DaskExecutor(num_workers=1) as executor:
+    with DaskExecutor(num_workers=2) as executor:
         dask = bootstrap(rice, executor)
     np.testing.assert_array_equal(dask.estimates, serial.estimates)
     np.testing.assert_array_equal(dask.standard_errors, serial.standard_errors)
-    assert dask.executor.startswith("dask (local cluster, 1 workers")
+    assert dask.executor.startswith("dask (local cluster, 2 workers")
 
 
 @pytest.mark.slow
@@ -256,9 +252,6 @@ def test_app_fit_records_uncertainty_checks_and_compare_models(tmp_path, capsys)
         "law=linear_zeta", "optimizer=nelder_mead", "optimizer.budget=6",
         "fit.free=[psi_a,psi_b,psi_c]", "checks.profile=[psi_a]", "checks.profile_points=2",
         "checks.bootstrap=2", "checks.bootstrap_standard_errors=false",
-        # The compiled march for the fit's, checks' and final single solves (auto mode
-        # takes numpy for those): the records are the claim, not the numpy path.
-        "solve.compiled=true",
         # The file's inlet as the start (the fit still fits its fraction, the fourth
         # parameter below): the estimate before the fit is not what is checked here.
         "inlet.fraction=keep"])
