@@ -27,6 +27,8 @@ THESIS_SPACING = 1.712
 # named by ORIENTFLOW_BENCHMARK_OUT (the smoke test's temporary one, so that a --quick run
 # never overwrites real results).
 OUT = Path(os.environ.get("ORIENTFLOW_BENCHMARK_OUT") or Path(__file__).resolve().parent / "out")
+# Set to 0 to keep one_core() from pinning (the smoke test does).
+PIN_VARIABLE = "ORIENTFLOW_BENCHMARK_PIN"
 
 # The thesis window (rows 5..110, columns 25..55, 1-based) as a physical region, so that
 # every grid of a resolution ladder scores the same part of the hopper: X is the offset from
@@ -205,8 +207,11 @@ def ratio(slow: Timing, fast: Timing) -> tuple[float, float]:
 
 @contextmanager
 def one_core():
-    """Pin this process to one core (its highest allowed one) inside the block, on Linux."""
-    if not hasattr(os, "sched_setaffinity"):
+    """Pin this process to one core (its highest allowed one) inside the block, on Linux;
+    not when ``ORIENTFLOW_BENCHMARK_PIN`` is ``0`` (the smoke runs of
+    tests/test_benchmarks_smoke.py: their times mean nothing, and pinned they held both test
+    workers on the same core, or pinned the test worker running them in-process)."""
+    if not hasattr(os, "sched_setaffinity") or os.environ.get(PIN_VARIABLE) == "0":
         yield
         return
     affinity = os.sched_getaffinity(0)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import io
 import json
 import os
@@ -99,7 +100,13 @@ NX, NY = 9, 12
 
 
 def base_arrays(seed: int = 0) -> dict[str, np.ndarray]:
-    """A small analytic hopper (9 x 12 nodes) with a smooth made-up measurement."""
+    """A small analytic hopper (9 x 12 nodes) with a smooth made-up measurement (fresh
+    copies of arrays made once per seed: every case starts from them)."""
+    return {key: value.copy() for key, value in _base_arrays(seed).items()}
+
+
+@functools.cache
+def _base_arrays(seed: int) -> dict[str, np.ndarray]:
     import orientflow as of
 
     scene = of.kinematic_hopper(nx=NX, ny=NY, spacing=3.0, outlet_width=6.0)
@@ -125,9 +132,7 @@ def _h5_case(label: str, edit: Callable[[Any, Path], None]) -> Case:
     def write(path: Path) -> None:
         import h5py
 
-        from orientflow.scenes import save_scene
-
-        save_scene(base_scene(), path)
+        _valid_scene_file(path)
         with h5py.File(path, "a") as f:
             edit(f, path)
     return Case("scene.h5", label, write, True, ".h5")
@@ -303,10 +308,23 @@ def scene_h5_cases() -> list[Case]:
     return [_h5_case(label, edit) for label, edit in edits.items()]
 
 
+# The valid files the cases of a format start from, written once per process and then
+# copied (writing them afresh for every case was a third of a campaign's CPU time).
+_VALID_FILES: dict[str, bytes] = {}
+
+
+def _copy_of_valid(kind: str, path: Path, write: Callable[[Path], None]) -> None:
+    if kind not in _VALID_FILES:
+        write(path)
+        _VALID_FILES[kind] = path.read_bytes()
+    else:
+        path.write_bytes(_VALID_FILES[kind])
+
+
 def _valid_scene_file(path: Path) -> None:
     from orientflow.scenes import save_scene
 
-    save_scene(base_scene(), path)
+    _copy_of_valid("scene", path, lambda target: save_scene(base_scene(), target))
 
 
 def byte_cases(fmt: str, suffix: str, write_valid: Callable[[Path], None], rng: np.random.Generator,
@@ -456,6 +474,10 @@ def import_cases(fmt: str) -> list[Case]:
 
 # -- results ---------------------------------------------------------------------------------
 def _valid_result(path: Path) -> None:
+    _copy_of_valid("result", path, _write_valid_result)
+
+
+def _write_valid_result(path: Path) -> None:
     import orientflow as of
     from orientflow import artifacts
     from orientflow.experiment.run import SceneRecord

@@ -36,8 +36,10 @@ from pathlib import Path
 
 BIN = Path(sys.executable).parent
 ORPHAN_WAIT_S = 2.0
+# inlet.fraction=keep: the scene's own inlet, so the workers fit from the start (the inlet
+# estimate before the fit is not what is killed; it cost the tests' quick run ~5 s of CPU).
 FIT = ["scene=rice_10mm", "law=linear_zeta", "optimizer=cma", "optimizer.budget=100000",
-       "fit.num_workers=2", "output=minimal"]
+       "fit.num_workers=2", "inlet.fraction=keep", "output=minimal"]
 
 
 def _state_and_parent(pid: int | str) -> tuple[str, int] | None:

@@ -6,6 +6,7 @@ import importlib.util
 import re
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -147,13 +148,16 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
 
 # -- numba's cache warmed once, before the workers start -----------------------------------
 # On a fresh clone numba's on-disk cache is empty, and every process that needs a kernel
-# before another has written it compiles it (about 40 s of CPU for the march kernels): both
+# before another has written it compiles it (about 25 s of CPU for the march kernels): both
 # workers and the benchmark and CLI subprocesses they start.  So the controller of an `-n`
-# run first compiles them all once (tests/warm_kernels.py, two processes side by side) when
-# the cache misses one; with the cache warm this costs a look at the cache folder only.
+# run first compiles them all once (tests/warm_kernels.py) when the cache misses one, in two
+# processes side by side: the explicit stage kernels then the imaging ones, and the
+# semi-Lagrangian stage kernels then the whole-march loop that calls both schemes' (it waits
+# for the explicit ones).  With the cache warm this costs a look at the cache folder only.
 ROOT = Path(__file__).resolve().parents[1]
 KERNEL_SOURCES = {"schemes": sorted((ROOT / "orientflow/schemes/kernels").glob("*.py")),
                   "imaging": [ROOT / "orientflow/imaging/_splat.py"]}
+WARM_UP = {"schemes": (["explicit"], ["semi_lagrangian", "march"]), "imaging": (["imaging"], [])}
 
 
 def _kernels_missing(part: str) -> bool:
@@ -176,7 +180,14 @@ def pytest_sessionstart(session):
     if (hasattr(config, "workerinput") or not config.getoption("numprocesses", None)
             or kernels.mode() == "never" or importlib.util.find_spec("numba") is None):
         return
-    started = [subprocess.Popen([sys.executable, str(ROOT / "tests/warm_kernels.py"), part])
-               for part in KERNEL_SOURCES if _kernels_missing(part)]
-    for process in started:
-        process.wait()
+    first: list[str] = []
+    second: list[str] = []
+    for part, (one, other) in WARM_UP.items():
+        if _kernels_missing(part):
+            first, second = first + one, second + other
+    with tempfile.TemporaryDirectory() as markers:
+        started = [subprocess.Popen([sys.executable, str(ROOT / "tests/warm_kernels.py"),
+                                     "--markers", markers, *parts])
+                   for parts in (first, second) if parts]
+        for process in started:
+            process.wait()

@@ -33,7 +33,8 @@ BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 # Scripts whose whole quick run another test runs already (in-process, asserting on what it
 # finds): running them here as well would spend their CPU twice.
 COVERED = {"kill_fit.py": "tests/test_reliability_cli.py (kill_once, concurrent_sweeps, "
-                          "summarise)"}
+                          "summarise)",
+           "fuzz_inputs.py": "tests/test_fuzz.py (campaign with more byte cases, table)"}
 SCRIPTS = sorted(p.name for p in BENCHMARKS.glob("*.py")
                  if not p.name.startswith("_") and p.name not in COVERED)
 # Arguments besides --quick; "{tmp}" becomes the test's temporary directory.
@@ -45,18 +46,16 @@ SMOKE_FLAG = {"axisymmetric.py": "smoke"}
 # `bash tasks.sh test` runs them.
 SLOW = {"adversarial.py", "axisymmetric.py", "core_speed.py", "first_result.py",
         "fit_recovery.py", "fit_speed.py",
-        "fit_uncertainty.py", "fuzz_inputs.py", "imaging_end_to_end.py", "imaging_synthetic.py",
+        "fit_uncertainty.py", "imaging_end_to_end.py", "imaging_synthetic.py",
         "fingerprint.py", "law_curves.py", "law_speed.py", "closures.py",
         "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
         "regression.py", "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py",
         "work_precision.py"}
-# Scripts run as a process of their own, and why: pinning to one core (``_common.one_core``)
-# would pin the test worker's thread too, a signal handler or an environment variable set
-# at module level would outlive the run, and worker pools are forked from the whole worker.
+# Scripts run as a process of their own, and why: a signal handler or an environment
+# variable set at module level would outlive the run, and worker pools are forked from the
+# whole worker.  (``_common.one_core`` does not pin a smoke run: ORIENTFLOW_BENCHMARK_PIN=0.)
 OWN_PROCESS = {"adversarial.py": "signal handlers, threads, ADV_CACHE in os.environ",
-               "fuzz_inputs.py": "SIGALRM time limits",
-               "fit_recovery.py": "one_core", "fit_speed.py": "one_core, a pool of 2 processes",
-               "imaging_synthetic.py": "one_core"}
+               "fit_speed.py": "a pool of 2 processes"}
 
 
 def test_slow_list_names_only_benchmarks():
@@ -124,6 +123,7 @@ def test_benchmark_runs_with_tiny_arguments(script, tmp_path, monkeypatch):
             *(a.replace("{tmp}", str(tmp_path)) for a in EXTRA.get(script, []))]
     monkeypatch.setenv("ORIENTFLOW_BENCHMARK_OUT", str(tmp_path / "out"))
     monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.setenv("ORIENTFLOW_BENCHMARK_PIN", "0")  # quick times mean nothing
     monkeypatch.chdir(tmp_path)
     if script in OWN_PROCESS:
         done = subprocess.run([sys.executable, str(BENCHMARKS / script), *argv],

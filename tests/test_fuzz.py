@@ -52,6 +52,9 @@ def test_corrupt_and_hostile_files_are_refused_clearly_or_accepted_sane(tmp_path
     assert "virtual dataset" in refusals["u virtual dataset"]
     assert "eigenvalues in [0, 1]" in refusals["A_inlet not positive semi-definite"]
     assert "format_version' must be a positive integer" in refusals["format_version 'one'"]
+    # The benchmark's table (tests/test_benchmarks_smoke.py leaves fuzz_inputs.py to this
+    # test, whose campaign is its --quick run with more byte cases).
+    assert f"| **all** | {len(outcomes)} | " in fuzz.table(outcomes)
 
 
 # -- hypothesis over the app's typed sections ----------------------------------------------
@@ -429,9 +432,15 @@ def test_compare_never_writes_a_table_over_a_result(tmp_path, capsys):
 def test_a_damaged_hydra_file_costs_its_own_columns_not_the_table(tmp_path):
     from orientflow import compare
 
-    for name, data in (("a", b"\xc7\xff garbage"), ("b", b"[" * 100_000)):
+    # Run a: every side file undecodable; run b: one nested past the recursion limit
+    # (yaml's RecursionError costs ~2 s to raise, and all three files go through the same
+    # reader, runs.read._read_yaml; run a shows each caller copes with the None it returns).
+    for name, files in (("a", dict.fromkeys(("overrides.yaml", "hydra.yaml", "config.yaml"),
+                                            b"\xc7\xff garbage")),
+                        ("b", {"overrides.yaml": b"[" * 100_000, "hydra.yaml": b"x: [",
+                               "config.yaml": b"{"})):
         (tmp_path / name / ".hydra").mkdir(parents=True)
-        for file in ("overrides.yaml", "hydra.yaml", "config.yaml"):
+        for file, data in files.items():
             (tmp_path / name / ".hydra" / file).write_bytes(data)
     rows = compare.collect([tmp_path])
     assert [row["status"] for row in rows] == ["incomplete", "incomplete"]

@@ -95,6 +95,9 @@ def test_ctrl_c_ends_a_fit_with_a_short_message_and_the_history(tmp_path):
          # A progress line after (nearly) every evaluation: the test interrupts once one is
          # recorded.
          "fit.progress_interval_s=0.01",
+         # The scene's own inlet: the estimate of f before the fit (12 solves) is not what
+         # is tested, and the fit's workers burn CPU while it runs.
+         "inlet.fraction=keep",
          "output=minimal", f"hydra.run.dir={run_dir}"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)

@@ -12,6 +12,7 @@ import numpy as np
 
 from orientflow.schemes.kernels import jit
 from orientflow.schemes.kernels.shared import (
+    copy_states,
     flowing_at,
     interpolated,
     land,
@@ -53,7 +54,7 @@ def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, 
     bad = 0
     for p in range(n_problems):
         if not active[p]:
-            new[p] = old[p]
+            copy_states(new, old, p)
             continue
         dx, h = scalars[p, DX], scalars[p, H]
         for j in range(nx):

@@ -12,6 +12,7 @@ from orientflow.schemes.kernels import jit
 from orientflow.schemes.kernels.explicit import FUSED as EXPLICIT
 from orientflow.schemes.kernels.explicit import explicit_step
 from orientflow.schemes.kernels.semi_lagrangian import react_and_advect, react_and_land
+from orientflow.schemes.kernels.shared import copy_states
 
 
 @jit
@@ -52,6 +53,8 @@ def march_rows(scheme, states, old, first, second, i0, k0, substeps, fractions, 
                 landed = 1
             if bad:
                 return i, k, landed
-            old[:] = first if landed == 0 else second
-        states[:, i + 1] = old
+            for p in range(old.shape[0]):  # not old[:] = ...: see copy_states
+                copy_states(old, first if landed == 0 else second, p)
+        for p in range(old.shape[0]):
+            copy_states(states[:, i + 1], old, p)
     return ny - 1, 0, -1

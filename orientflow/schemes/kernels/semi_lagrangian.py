@@ -21,7 +21,13 @@ import math
 import numpy as np
 
 from orientflow.schemes.kernels import jit
-from orientflow.schemes.kernels.shared import departure_feet, flowing_at, interpolated, land
+from orientflow.schemes.kernels.shared import (
+    copy_states,
+    departure_feet,
+    flowing_at,
+    interpolated,
+    land,
+)
 
 L11, L12, L21, L22, U, V, L33 = range(7)
 THRESHOLD, DX, H, BOUND = range(4)
@@ -225,7 +231,7 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
     work = np.empty((6, 4, 4))
     for p in range(n_problems):
         if not active[p]:
-            new[p] = old[p]
+            copy_states(new, old, p)
             continue
         _react_row(old[p], lam[p], psi[p], fields, scalars, p, i, f_old, work, False, reacted,
                    flowing)
@@ -321,7 +327,7 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
     bad = 0
     for p in range(n_problems):
         if not active[p]:
-            new[p] = start[p]
+            copy_states(new, start, p)
             continue
         for j in range(nx):
             psi_first = carry[p, 1, j]

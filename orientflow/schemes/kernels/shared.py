@@ -206,3 +206,14 @@ def planar_realisability(states, tol):
         max_trace_error = max(max_trace_error, trace_error)
         smallest, largest = min(smallest, low), max(largest, high)
     return failing, max_trace_error, smallest, largest
+
+
+@jit
+def copy_states(new, old, p):
+    """``new[p] = old[p]`` for states ``(P, nx, 4)``, element by element: numba compiles a
+    slice assignment with its shape-mismatch message, whose string formatting cost about 5 s
+    of compile time in each process that compiled the march kernels first (the tests'
+    cold-cache warm-up, a user's first compiled run); the shapes here always agree."""
+    for j in range(old.shape[1]):
+        for c in range(old.shape[2]):
+            new[p, j, c] = old[p, j, c]
