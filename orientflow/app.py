@@ -17,13 +17,14 @@ before anything is written, and a claimed or used one is refused.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import sys
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, ClassVar
@@ -35,6 +36,7 @@ from hydra.errors import CompactHydraException
 from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
 
 from orientflow import artifacts, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord
@@ -42,7 +44,11 @@ from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reas
 from orientflow.experiment import config as schema
 from orientflow.experiment.build import check_config
 from orientflow.experiment.config import CHOICE_GROUPS
-from orientflow.experiment.overrides import check_override_keys, plain_experiment
+from orientflow.experiment.overrides import (
+    check_override_keys,
+    plain_experiment,
+    sets_no_run_mode,
+)
 from orientflow.experiment.run import (
     RunContext,
     RunFigure,
@@ -103,14 +109,20 @@ _RUN_TRACES = (CLAIM_NAME, artifacts.RESULT_NAME, artifacts.FAILURE_NAME, ".hydr
 # written before the run starts, where a full disk would end in Hydra's traceback; the
 # result and the figures are written later, and a failure there is recorded (artifacts).
 MIN_FREE_BYTES = 1024**2
+# Files (inodes) likewise: a file system out of inodes refuses to create the log file.
+MIN_FREE_FILES = 64
 
 
 def _check_free_space(directory: Path) -> None:
     stats = os.statvfs(directory)
     free = stats.f_bavail * stats.f_frsize
-    if free < MIN_FREE_BYTES:
-        raise ConfigError(f"output directory {str(directory)!r} has {free // 1024} kB free, "
-                          f"less than the {MIN_FREE_BYTES // 1024**2} MB a run needs; free "
+    # f_files == 0: the file system sets no limit on the number of files (btrfs, NFS).
+    files = stats.f_favail if stats.f_files else MIN_FREE_FILES
+    if free < MIN_FREE_BYTES or files < MIN_FREE_FILES:
+        what = (f"{free // 1024} kB free, less than the {MIN_FREE_BYTES // 1024**2} MB"
+                if free < MIN_FREE_BYTES else
+                f"room for {files} more files, fewer than the {MIN_FREE_FILES}")
+        raise ConfigError(f"output directory {str(directory)!r} has {what} a run needs; free "
                           "space or set hydra.run.dir (or hydra.sweep.dir) to another place")
 
 
@@ -206,16 +218,26 @@ class OutputDirectoryCheck(Callback):
             raise SystemExit(1) from None
         return checked
 
+    @staticmethod
+    def _directory(config: DictConfig, key: str) -> str:
+        """``hydra.<key>.dir`` resolved, or one sentence and exit 1 (an unset variable)."""
+        try:
+            return str(config.hydra[key].dir)
+        except OmegaConfBaseException as error:
+            reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+            print(f"orientflow: hydra.{key}.dir cannot be resolved: {reason}", file=sys.stderr)
+            raise SystemExit(1) from None
+
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         # The run directory interpolates ${hydra:...}, which needs HydraConfig set; Hydra
         # sets the same config itself right after this callback.
         HydraConfig.instance().set_config(config)
-        checked = self._check(config, str(config.hydra.run.dir), "run")
+        checked = self._check(config, self._directory(config, "run"), "run")
         OutputDirectoryCheck.checked = (job_yaml(config), checked)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         HydraConfig.instance().set_config(config)
-        self._check(config, str(config.hydra.sweep.dir), "sweep")
+        self._check(config, self._directory(config, "sweep"), "sweep")
 
 
 def job_yaml(cfg: DictConfig) -> str:
@@ -490,6 +512,33 @@ def _hydra_app(cfg: DictConfig) -> float:
     return float(np.mean(values)) if values else math.nan
 
 
+@contextlib.contextmanager
+def _run_mode_without_composing() -> Iterator[None]:
+    """Within: Hydra reads the run mode without composing the whole config for it.
+
+    Hydra 1.3 composes the config twice for a run: once only to read ``hydra.mode``
+    (``Hydra.get_mode``), once to run; the first costs a run about 0.3 s of CPU
+    (docs/speed.md).  When no config Hydra can see and no override sets ``hydra.mode``
+    (:func:`orientflow.experiment.overrides.sets_no_run_mode`), the answer is None, as that
+    compose would return, and Hydra takes the mode from the command line (``-m`` or not).
+    """
+    from hydra._internal.hydra import Hydra
+
+    composing = Hydra.get_mode
+
+    def get_mode(self: Hydra, config_name: str | None, overrides: list[str]) -> Any:
+        search_path = [e.path for e in self.config_loader.get_search_path().get_path()]
+        if sets_no_run_mode(search_path, overrides):
+            return None
+        return composing(self, config_name, overrides)
+
+    Hydra.get_mode = get_mode  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        Hydra.get_mode = composing  # type: ignore[method-assign]
+
+
 def _validate_printed_config(arguments: list[str]) -> None:
     """After ``--cfg``/``-c`` printed the config: check it as a run would (ranges, choices),
     so that ``--cfg job`` does not pass a config a run would refuse."""
@@ -513,8 +562,13 @@ def main() -> None:
         print(f"orientflow: {error}", file=sys.stderr)
         raise SystemExit(1) from None
     try:
-        _hydra_app()
-        if any(a in ("--cfg", "-c") or a.startswith("--cfg=") for a in arguments):
+        printing = any(a in ("--cfg", "-c") or a.startswith("--cfg=") for a in arguments)
+        if printing and "--resolve" in arguments:
+            # Hydra would resolve while printing, and an unresolvable value is its traceback.
+            _validate_printed_config(arguments)
+        with _run_mode_without_composing():
+            _hydra_app()
+        if printing:
             _validate_printed_config(arguments)
     except ConfigError as error:
         print(f"orientflow: {error}", file=sys.stderr)

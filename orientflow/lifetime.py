@@ -33,8 +33,11 @@ threads) it is not enforced.
 
 from __future__ import annotations
 
+# The builtin core of the signal module: no file to find or load before the handler below
+# is installed (``import signal`` alone, a module of the standard library, took part of the
+# window in which Ctrl-C was Python's traceback).
+import _signal
 import os
-import signal
 import sys
 
 EXIT_INTERRUPTED = 130  # the shell's status for a process ended by SIGINT
@@ -54,18 +57,36 @@ def quiet_interrupt_while_importing() -> None:
     130, instead of Python's traceback from inside an import.  :func:`command` restores
     Python's handler when ``main`` starts.  Does nothing for a library user's imports."""
     if (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS
-            and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
-        signal.signal(signal.SIGINT, _interrupted_while_importing)
+            and _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler):
+        _signal.signal(_signal.SIGINT, _interrupted_while_importing)
+
+
+def _standard_streams_open() -> None:
+    """In a console command started with a standard stream closed (``orientflow >&-``),
+    point that descriptor at /dev/null: the next file opened would take its number, and
+    what a library writes to stdout or stderr would land in it (a result file, a log)."""
+    if not (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS):
+        return
+    for descriptor in (0, 1, 2):
+        try:
+            os.fstat(descriptor)
+        except OSError:
+            opened = os.open(os.devnull, os.O_RDWR)
+            if opened != descriptor:
+                os.dup2(opened, descriptor)
+                os.close(opened)
 
 
 # orientflow/__init__.py imports this module first, and this runs before the module's other
 # imports: those took up to 0.5 s on a loaded machine (concurrent.futures alone 0.3 s),
 # during which a Ctrl-C was still Python's traceback.
 quiet_interrupt_while_importing()
+_standard_streams_open()
 
 import contextlib  # noqa: E402  (after the handler above, on purpose)
 import functools  # noqa: E402
 import math  # noqa: E402
+import signal  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable, Iterator  # noqa: E402
@@ -209,6 +230,51 @@ def start_pool(pool: ProcessPoolExecutor) -> ProcessPoolExecutor:
 Main = TypeVar("Main", bound=Callable[..., Any])
 
 
+class _GuardedStdout:
+    """stdout that survives a device that cannot take its output (``>/dev/full``): the
+    first failed write is kept in ``failed`` and what follows is dropped, so the command
+    finishes its work (a run its result, compare its files) and only then ends with one
+    sentence and exit status 1.  A broken pipe still raises (:func:`command` ends the
+    command quietly then, as a reader that stopped wants)."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+        self.failed: OSError | None = None
+
+    def write(self, text: str) -> int:
+        if self.failed is None:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                raise
+            except OSError as error:
+                self.failed = error
+        return len(text)
+
+    def flush(self) -> None:
+        if self.failed is None:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                raise
+            except OSError as error:
+                self.failed = error
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null: Python flushes it again at exit, which must not fail (and
+    print "Exception ignored") a second time."""
+    if sys.__stdout__ is None:
+        return
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.__stdout__.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def command(name: str) -> Callable[[Main], Main]:
     """Decorate a console command's ``main``: Ctrl-C prints ``"<name>: interrupted by the
     user (Ctrl-C)"`` and exits 130; a closed stdout (a pipe whose reader stopped) exits 1
@@ -218,18 +284,28 @@ def command(name: str) -> Callable[[Main], Main]:
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             if signal.getsignal(signal.SIGINT) is _interrupted_while_importing:
                 signal.signal(signal.SIGINT, signal.default_int_handler)
+            stdout = sys.stdout
+            # None: started with stdout closed; its descriptor is /dev/null by now.
+            guarded = _GuardedStdout(stdout if stdout is not None else open(os.devnull, "w"))
+            sys.stdout = guarded
             try:
                 result = main(*args, **kwargs)
-                sys.stdout.flush()  # a broken pipe shows here, not at interpreter exit
-                return result
+                guarded.flush()  # a broken pipe shows here, not at interpreter exit
             except KeyboardInterrupt:
                 print(f"{name}: interrupted by the user (Ctrl-C)", file=sys.stderr)
                 raise SystemExit(EXIT_INTERRUPTED) from None
             except BrokenPipeError:
-                # Python flushes stdout again at exit; point it at /dev/null so that flush
-                # cannot fail a second time.
-                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+                _silence_stdout()
                 raise SystemExit(1) from None
+            finally:
+                if sys.stdout is guarded:
+                    sys.stdout = stdout
+            if guarded.failed is not None:  # stdout is a full device (>/dev/full)
+                print(f"{name}: cannot write to its standard output "
+                      f"({guarded.failed.strerror or guarded.failed})", file=sys.stderr)
+                _silence_stdout()
+                raise SystemExit(1)
+            return result
         return wrapper  # type: ignore[return-value]
     return decorate
 
@@ -272,13 +348,17 @@ def time_limit(seconds: float, what: str) -> Iterator[None]:
         yield  # someone else's alarm (or an enclosing limit) is in charge
         return
     signal.signal(signal.SIGALRM, _raise_expired)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    # The alarm may come at any bytecode from setitimer on (at once, for a tiny limit), also
+    # after the body returned and before it is disarmed: all of it lies inside the try.
     try:
-        yield
+        try:
+            signal.setitimer(signal.ITIMER_REAL, seconds)
+            yield
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
     except _Expired:
         raise LawTimeLimit(f"{what} did not return within {seconds:g} s (set "
                            f"{LAW_TIME_LIMIT_VARIABLE} to allow longer)") from None
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
 

@@ -32,7 +32,8 @@ def test_backward_euler_newton_restarts_from_the_start_row_above_the_outlet(r_g)
     solution = of.solve(scene, of.Nadler(), "implicit", on_failure="raise")
     assert solution.diagnostics.failed_rows == []
     assert solution.diagnostics.realisability.ok
-    assert solution.valid[-1].sum() == (~solution.stagnant[-1]).sum()
+    # No node failed: the only invalid flowing nodes are those the dead zones feed.
+    assert (~solution.valid & ~solution.stagnant).sum() == solution.diagnostics.dependent_nodes
 
 
 def test_crank_nicolson_newton_stops_clearly_where_no_step_exists():
@@ -51,7 +52,10 @@ def test_crank_nicolson_newton_stops_clearly_where_no_step_exists():
     masked = of.solve(scene, of.Nadler(), "crank_nicolson", on_failure="mask")
     assert np.isfinite(masked.A).all()
     assert set(masked.diagnostics.failed_rows) <= {117, 118}
-    assert masked.valid[:117].sum() == (~masked.stagnant[:117]).sum()
+    # Above the failures only the nodes the dead zones feed are invalid, as with any scheme
+    # (the dependence rule follows the velocity field's characteristics, not the scheme).
+    reference = of.solve(scene, of.Nadler(), on_failure="raise")
+    np.testing.assert_array_equal(masked.valid[:117], reference.valid[:117])
 
 
 @pytest.mark.parametrize("scheme", sorted(of.SCHEMES))
@@ -86,13 +90,18 @@ def test_linearised_schemes_finish_on_twenty_percent_noise(scheme):
     diagnostics = solution.diagnostics
     if scheme == "crank_nicolson_linear":
         assert 0 < diagnostics.non_realisable_nodes < 20
-        assert (~solution.valid & ~solution.stagnant).sum() < 0.02 * solution.valid.sum()
+        # With what depends on them and on the stagnant nodes: 832 flowing nodes beside
+        # 7018 valid ones (more than 5 % of their value from invalid ones; the nearest-node
+        # rule before marked 149; docs/model.md section 3.2).
+        assert (~solution.valid & ~solution.stagnant).sum() < 0.15 * solution.valid.sum()
     else:
-        # Nothing fails; the few invalid flowing nodes are those whose characteristic
-        # comes from a stagnant node (noise makes some edge nodes stagnant).
+        # Nothing fails; the invalid flowing nodes are those that take more than 5 % of
+        # their value from stagnant nodes (noise makes some edge nodes stagnant): 436
+        # beside 7414 valid nodes (the nearest-node rule before marked 40; docs/model.md
+        # section 3.2).
         assert diagnostics.failed_rows == [] and diagnostics.non_realisable_nodes == 0
         assert (~solution.valid & ~solution.stagnant).sum() == diagnostics.dependent_nodes
-        assert diagnostics.dependent_nodes < 0.01 * solution.valid.sum()
+        assert diagnostics.dependent_nodes < 0.1 * solution.valid.sum()
     assert np.isfinite(solution.A).all()
     assert diagnostics.realisability.ok
     trace = np.trace(solution.A, axis1=-2, axis2=-1)[solution.valid]

@@ -4,6 +4,8 @@ top-level keys, and keys of the chosen option of a config group built from its `
 
 from __future__ import annotations
 
+import re
+from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -28,11 +30,30 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
     Raises:
         ConfigError: naming the key and listing the section's valid keys.
     """
+    basic_sweep = any(o in ("-m", "--multirun") for o in overrides) and not any(
+        o.startswith(("hydra/sweeper=", "override hydra/sweeper=")) for o in overrides)
     for override in overrides:
         if override.startswith("-") or ("=" not in override and not override.startswith("~")):
             continue
+        if basic_sweep and override.partition("=")[2].lstrip().startswith("interval("):
+            # Hydra's basic sweeper raises (with a traceback) on a range it cannot list.
+            raise ConfigError(f"{override}: the default sweeper cannot sample an interval; "
+                              "give values (0.1,0.5,1.0) or range(start,stop,step), or "
+                              "choose a sweeper that samples (hydra/sweeper=...)")
         key = override.split("=", 1)[0].lstrip("~+").split("@", 1)[0]
         section, _, rest = key.partition(".")
+        if not rest and section in _root_keys() - {"hydra"}:
+            # (~scene, ~law, ~scheme: refused by build.check_config, with a failed record)
+            if override.startswith("~") and section not in ("experiment", "scene", "law",
+                                                            "scheme"):
+                # Hydra would drop the section and the run go on with defaults, silently.
+                raise ConfigError(f"{override} would remove {section}, which every run "
+                                  f"reads; set its keys (e.g. {section}.KEY=VALUE) or choose "
+                                  "another option instead")
+            value = override.split("=", 1)[1].strip() if "=" in override else None
+            if value in ("null", "~", "") and section in _groups():
+                raise ConfigError(f"{override}: the config group {section} needs an option; "
+                                  f"its options are {', '.join(_options(section))}")
         if override.startswith("+") and section.split("/", 1)[0] not in _root_keys():
             # A key nothing reads (a typo of a section or group): Hydra would add it.
             raise ConfigError(f"{section!r} is not a key of the config; its keys are "
@@ -45,12 +66,22 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
             _check_group_key(overrides, section, rest.split(".", 1)[0])
 
 
+def _groups() -> set[str]:
+    """The package's config groups (each a directory of orientflow/conf)."""
+    return {entry.name for entry in resources.files("orientflow.conf").iterdir()
+            if entry.is_dir() and not entry.name.startswith(("_", "."))}
+
+
+def _options(group: str) -> list[str]:
+    return sorted(entry.name.removesuffix(".yaml")
+                  for entry in resources.files("orientflow.conf").joinpath(group).iterdir()
+                  if entry.name.endswith(".yaml"))
+
+
 def _root_keys() -> set[str]:
-    """The config's top-level keys: its sections, every config group of the package (each
-    a directory of orientflow/conf) and Hydra's."""
-    groups = {entry.name for entry in resources.files("orientflow.conf").iterdir()
-              if entry.is_dir() and not entry.name.startswith(("_", "."))}
-    return {*schema.SECTIONS, *_conf_yaml("config.yaml"), *groups} - {"defaults"} | {"hydra"}
+    """The config's top-level keys: its sections, every config group of the package and
+    Hydra's."""
+    return {*schema.SECTIONS, *_conf_yaml("config.yaml"), *_groups()} - {"defaults"} | {"hydra"}
 
 
 # Groups whose option is an object built from its _target_: a key of theirs must be one of
@@ -121,3 +152,46 @@ def _option_keys(group: str, choice: str) -> dict[str, Any]:
         if isinstance(entry, str) and entry != "_self_" and entry != choice:
             merged.update(_option_keys(group, entry))
     return {**merged, **options}
+
+
+# An override or a config line that could set Hydra's run mode (``hydra.mode``), and the
+# overrides that bring configs from elsewhere (a group under hydra/, another search path).
+_MODE_KEYS = ("hydra.mode", "hydra/", "hydra.searchpath")
+_MODE_LINE = re.compile(r"^\s*mode\s*:", re.MULTILINE)
+# Hydra's own configs (hydra-core 1.3) set no run mode; the ``mode: w`` of its debug
+# logging file handler is a file mode.
+_HYDRA_OWN = "pkg://hydra.conf"
+
+
+def sets_no_run_mode(search_path: list[str], overrides: list[str] | tuple[str, ...]) -> bool:
+    """True when neither ``overrides`` nor a YAML file of a config source on ``search_path``
+    (as Hydra lists them: ``pkg://`` packages) can set ``hydra.mode``: then the run mode is
+    Hydra's default, known without composing the config.  False when unsure: an override
+    of a ``hydra`` key named above, a source that is not a package (``--config-dir``'s
+    ``file://`` directory is not searched), a YAML line that sets a key ``mode``."""
+    for override in overrides:
+        key = override.lstrip("~+").split("=", 1)[0]
+        if key.startswith(_MODE_KEYS):
+            return False
+    for source in search_path:
+        if source == _HYDRA_OWN or source == "structured://":
+            continue  # Hydra's own, and the schemas of the ConfigStore (no run mode)
+        scheme, _, package = source.partition("://")
+        if scheme != "pkg":
+            return False
+        try:
+            if any(_MODE_LINE.search(text) for text in
+                   _yaml_texts(resources.files(package.replace("/", ".")))):
+                return False
+        except (ImportError, OSError, UnicodeDecodeError):
+            return False
+    return True
+
+
+def _yaml_texts(root: Any) -> Iterator[str]:
+    """The text of every ``.yaml`` file in the tree of the package resource ``root``."""
+    for entry in root.iterdir():
+        if entry.is_dir():
+            yield from _yaml_texts(entry)
+        elif entry.name.endswith(".yaml"):
+            yield entry.read_text()

@@ -6,8 +6,10 @@ declares ``STAGES`` (its stage kernels) and ``FUSED`` (its code in the whole-mar
 :mod:`orientflow.schemes.kernels.march`), and :func:`load` hands them to the driver
 (:mod:`orientflow.schemes.march`) as a :class:`CompiledStep`.  The driver then marches with
 it and otherwise with the scheme's numpy ``step``, which stays the reference the kernels are
-tested against (agreement to 1e-12).  Laws stay numpy: the driver evaluates a law and hands
-its ``(lam, psi)`` per node to the kernel, so plugin laws work unchanged.
+tested against (agreement to 1e-12).  A shipped law that depends on A is evaluated inside
+the kernels from its compiled form (:mod:`orientflow.schemes.kernels.laws`); any other law
+(a plugin) stays numpy: the driver evaluates it and hands its ``(lam, psi)`` per node to the
+kernel, so plugin laws work unchanged.
 
 Kernels are compiled with ``numba.njit(cache=True)`` on first use and cached on disk, so
 only the first run on a machine pays the compile time; a later process still pays about
@@ -41,6 +43,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from orientflow.errors import ConfigError
+
 DISABLE_VARIABLE = "ORIENTFLOW_DISABLE_NUMBA"
 CACHE_VARIABLE = "NUMBA_CACHE_DIR"
 MODE_VARIABLE = "ORIENTFLOW_NUMBA"
@@ -51,6 +55,17 @@ MODES = ("auto", "always", "never")
 # node-steps with Nadler's law (about 8 thesis-grid solves) and 30 000 with linear-zeta
 # (`benchmarks/core_speed.py --load 3`, docs/speed.md): a single solve stays on numpy.
 AUTO_MIN_WORK = 70_000
+# The failure policy's dependence threshold (:mod:`orientflow.schemes.policy`): a flowing
+# node is dependent (invalid) when more than this share of its value comes from untrusted
+# nodes (failed or stagnant) along the characteristics.  Measured on an analytic hopper with
+# inflow side edges (docs/model.md section 3.2), max error per column on the nodes valid on
+# every grid: 0.5 (the nearest-node rule rounds the share to 0 or 1 at every step) and 0.25
+# leave nodes fed by the dead zones valid whose max error does not converge; at 0.1
+# Crank-Nicolson's first refinement falls to order 0.87; 0.05 and below converge on every
+# column with both schemes.  It lives here, in a kernel source, because the compiled
+# kernels' cache key (:func:`cache_directory`) hashes only these files and ``land``
+# compiles it in as a constant.
+DEPENDENCE_SHARE = 0.05
 
 _numba = None
 _checked = False
@@ -101,7 +116,7 @@ def mode() -> str:
                "false": "never", "off": "never"}
     value = aliases.get(value, value)
     if value not in MODES:
-        raise ValueError(f"{MODE_VARIABLE} must be one of {MODES} (or 1/0), got {value!r}")
+        raise ConfigError(f"{MODE_VARIABLE} must be one of {MODES} (or 1/0), got {value!r}")
     return value
 
 
@@ -109,6 +124,12 @@ def enabled() -> bool:
     """True when compiled kernels can be used: numba importable and the mode not never
     (imports numba)."""
     return mode() != "never" and not _plain and _load_numba() is not None
+
+
+def loaded() -> bool:
+    """Whether this process has already imported numba for the kernels (so that marching
+    compiled costs no import; imports nothing)."""
+    return _checked and _numba is not None and not _plain and mode() != "never"
 
 
 def wanted(work: int, requested: bool | None = None) -> bool:
@@ -160,7 +181,7 @@ class CompiledStep:
             the count of diverged problems, the others 0); the driver evaluates a law that
             depends on A before each stage at that stage's input states.
         fused: the scheme's code in :func:`orientflow.schemes.kernels.march.march_rows` (the
-            whole march in one call, for laws that do not depend on A), or None.
+            whole march in one call, for laws that need no Python: constant or compiled), or None.
     """
 
     stages: tuple[Callable, ...]
