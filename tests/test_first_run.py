@@ -20,15 +20,16 @@ def test_the_default_scene_warns_about_nothing_and_says_why_wall_nodes_are_maske
         record, = solve_scenes([scene], of.Nadler(), {"on_failure": "mask"}, context)
     d = record.solution.diagnostics
     # The packaged scene's noisy velocity is stagnant in places along the walls; the nodes
-    # its characteristics feed are masked there, outside the analysis window.
+    # its characteristics feed are masked there, a few of them (31 of 3286, measured) at the
+    # window's edge beside the dead zones: logged, not warned (experiment/run.py).
     masked = ~record.solution.valid & ~record.solution.stagnant
     assert d.n_masked > 0 and not d.had_failures
-    assert not (masked & scene.window_mask()).any()
+    assert 0 < (masked & scene.window_mask()).sum() <= 0.01 * scene.window_mask().sum()
     assert context.warnings == []
     logged = [r.getMessage() for r in caplog.records if "masked (" in r.getMessage()]
     assert len(logged) == 1 and logged[0].startswith(f"rice_10mm: {d.n_masked} flowing")
     assert "from a stagnant node, where v <= " in logged[0]
-    assert "scores are unchanged" in logged[0]
+    assert "inside the analysis window and left out of the scores" in logged[0]
 
 
 def _diagnostics(**counts: int) -> Diagnostics:

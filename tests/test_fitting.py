@@ -7,6 +7,7 @@ scored) whose measurement is the implicit solution of a linear-zeta law with par
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -190,7 +191,11 @@ def test_eq320_constraint_as_penalty_and_as_bound(rice):
     hard = fit([rice], LinearZeta(), _Replay(points), constraints="hard",
                progress_interval_s=None)
     violation = 2.1336 * RICE_R_G - 1
-    worst = 1.25 * orientflow.score(orientflow.solve(rice, TRUTH), rice).n_nodes
+    # The penalty's scale counts the window's nodes that are not stagnant, the nodes the
+    # dependence rule masks in a solve included (FitObjective's worst value).
+    solution = orientflow.solve(rice, TRUTH)
+    flowing = dataclasses.replace(solution, valid=~solution.stagnant)
+    worst = 1.25 * orientflow.score(flowing, rice).n_nodes
     assert penalised.history["objective"][0] == pytest.approx(
         free.history["objective"][0] + violation * worst)
     assert penalised.history["objective"][1] == free.history["objective"][1]

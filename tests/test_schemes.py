@@ -329,7 +329,10 @@ def test_courant_limit_is_a_failure_under_the_failure_policy():
     scene = kinematic_hopper()
     law = Nadler()
     free = solve(scene, law, "explicit")
-    limit = 0.5 * free.diagnostics.max_courant
+    # The largest Courant numbers lie beside the dead zones, on nodes the dependence rule
+    # already masks (docs/model.md section 3.2): half of the maximum flags none of the valid
+    # nodes, 0.3 of it flags 16 (measured).
+    limit = 0.3 * free.diagnostics.max_courant
     with pytest.raises(SolverError, match=r"Courant number .* at row \d+, column \d+ "):
         solve(scene, law, "explicit", max_courant=limit, on_failure="raise")
     masked = solve(scene, law, "explicit", max_courant=limit, on_failure="mask")
@@ -337,5 +340,6 @@ def test_courant_limit_is_a_failure_under_the_failure_policy():
     assert beyond.any() and not masked.valid[beyond].any()
     assert np.array_equal(masked.A, free.A)  # only flagged: the march itself is unchanged
     # Substeps shrink the step and so the Courant number by the same factor.
-    halved = solve(scene, law, "explicit", substeps=2, max_courant=limit * 1.01)
-    assert halved.diagnostics.max_courant == pytest.approx(limit, rel=1e-12)
+    half = 0.5 * free.diagnostics.max_courant
+    halved = solve(scene, law, "explicit", substeps=2, max_courant=half * 1.01)
+    assert halved.diagnostics.max_courant == pytest.approx(half, rel=1e-12)

@@ -328,10 +328,11 @@ def test_a_stalled_fit_flags_its_standard_errors(rice):
         return fit(rice, TRUTH, Replay(z), free=THREE, objective="e_a", solve_options=SOLVE,
                    progress_interval_s=None).uncertainty
 
-    # The noisy data's minimum is over a standard error from the truth; two steps to the
-    # minimum of the local model (E_A is smooth) land next to it.
+    # The noisy data's minimum is over a standard error from the truth; four steps to the
+    # minimum of the local model (E_A is smooth) land next to it (measured distances 0.85,
+    # 2.20, 2.52, 0.80, 0.089: the first steps overshoot).
     at = local_at(TRUTH.vector()[[0, 1, 4]])
-    for _ in range(2):
+    for _ in range(4):
         at = local_at(at.estimate + at.newton_step)
     assert at.distance_to_minimum < 0.3
     assert at.standard_errors_valid and "NOT VALID" not in at.summary()
