@@ -51,6 +51,25 @@ def random_A():
 # these files share no fixture or state beyond the test module, so each test is sent to
 # whichever worker is free.
 INDEPENDENT_TESTS = {"tests/test_benchmarks_smoke.py", "tests/test_app.py"}
+# The files of most CPU, most first (docs/testing.md, measured on fresh clones): handed out
+# first, so that the run does not end with one worker in a long file while the other idles;
+# the many small units (other files, then the independent tests one by one) fill in after.
+# xdist would otherwise order files by their number of tests, which put the few long tests
+# of test_uncertainty.py and test_twins.py last.
+HEAVY_FIRST = ("tests/test_uncertainty.py", "tests/test_fuzz.py", "tests/test_reliability_cli.py",
+               "tests/test_scenes_packaged.py", "tests/test_app_cli.py", "tests/test_sweeps.py",
+               "tests/test_fitting.py", "tests/test_reliability.py", "tests/test_orphans.py",
+               "tests/test_twins.py", "tests/test_fitting_thesis.py", "tests/test_lifts.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    def rank(item) -> int:
+        path = item.nodeid.split("::", 1)[0]
+        if path in HEAVY_FIRST:
+            return HEAVY_FIRST.index(path)
+        return len(HEAVY_FIRST) + (path in INDEPENDENT_TESTS)
+
+    items.sort(key=rank)  # stable: a file's tests keep their order
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -58,6 +77,9 @@ def pytest_xdist_make_scheduler(config, log):
     if config.getvalue("dist") != "loadfile":
         return None
     from xdist.scheduler import LoadFileScheduling
+
+    # The order of the collection (pytest_collection_modifyitems above), not xdist's.
+    config.option.loadscopereorder = False
 
     class FileOrTestScheduling(LoadFileScheduling):
         def _split_scope(self, nodeid: str) -> str:
