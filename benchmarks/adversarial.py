@@ -1101,26 +1101,36 @@ def _result_ok(run: Path) -> bool:
 
 
 # -- compare on damaged runs ---------------------------------------------------------------
+_NOT_COMPLETED = ("unreadable", "failed", "incomplete", "interrupted")
+
+
+def _compare_damaged(label: str, damage: Callable[[Path], None], expect: str = "either",
+                     allowed: tuple[str, ...] = ("completed", *_NOT_COMPLETED),
+                     wrong: str = "the damaged run shows as completed") -> None:
+    """A compare case: two runs r1 and r2, ``damage(runs folder)`` breaks r1; compare must
+    keep r2 in its table and show r1 completed only where ``allowed`` says so."""
+    def setup(work: Path) -> list[str]:
+        _make_runs(work)
+        damage(work / "runs")
+        return [cli("orientflow-compare"), str(work / "runs"), "--format", "csv"]
+
+    def check(result: Result, work: Path) -> str | None:
+        if result.status != 0:
+            return None
+        if "r2" not in result.stdout:
+            return "lost file: the healthy run r2 is missing from the table"
+        rows = list(csv.DictReader(result.stdout.splitlines()))
+        r1 = [r.get("status", "") for r in rows if r.get("run", "").rstrip("/").endswith("r1")]
+        if "completed" in r1 and "completed" not in allowed:  # the status column only
+            return f"accepted but wrong: {wrong}"
+        return None
+    CASES.append(Case("compare", f"compare {label}", setup, expect, check=check))
+
+
 def _register_compare_cases() -> None:
     def damaged(label: str, damage: Callable[[Path], None], expect: str = "either",
-                allowed: tuple[str, ...] = ("completed", "unreadable", "failed", "incomplete",
-                                            "interrupted")) -> None:
-        def setup(work: Path) -> list[str]:
-            _make_runs(work)
-            damage(work / "runs" / "r1")
-            return [cli("orientflow-compare"), str(work / "runs"), "--format", "csv"]
-
-        def check(result: Result, work: Path) -> str | None:
-            if result.status != 0:
-                return None
-            if "r2" not in result.stdout:
-                return "lost file: the healthy run r2 is missing from the table"
-            table = list(csv.DictReader(result.stdout.splitlines()))
-            row = [r.get("status", "") for r in table if r.get("run", "").endswith("r1")]
-            if "completed" in row and "completed" not in allowed:  # the status column only
-                return "accepted but wrong: the damaged run shows as completed"
-            return None
-        CASES.append(Case("compare", f"compare {label}", setup, expect, check=check))
+                allowed: tuple[str, ...] = ("completed", *_NOT_COMPLETED)) -> None:
+        _compare_damaged(label, lambda runs: damage(runs / "r1"), expect, allowed)
 
     def fifo(run: Path) -> None:
         (run / "result.h5").unlink()
@@ -1132,7 +1142,7 @@ def _register_compare_cases() -> None:
             (run / "result.h5").symlink_to(target)
         return damage
 
-    not_done = ("unreadable", "failed", "incomplete", "interrupted")
+    not_done = _NOT_COMPLETED
     damaged("result.h5 zero bytes", lambda r: (r / "result.h5").write_bytes(b""),
             allowed=not_done)
     damaged("result.h5 a FIFO", fifo, allowed=not_done)
@@ -2172,22 +2182,8 @@ def _register_session4_link_cases() -> None:
         pre=lambda w: (small_file(w), (w / "link.h5").symlink_to("small.h5")))
 
     def compare_damaged(label: str, damage: Callable[[Path], None]) -> None:
-        def setup(work: Path) -> list[str]:
-            _make_runs(work)
-            damage(work / "runs")
-            return [cli("orientflow-compare"), str(work / "runs"), "--format", "csv"]
-
-        def check(result: Result, work: Path) -> str | None:
-            if result.status != 0:
-                return None
-            if "r2" not in result.stdout:
-                return "lost file: the healthy run r2 is missing from the table"
-            rows = list(csv.DictReader(result.stdout.splitlines()))
-            r1 = [r for r in rows if r.get("run", "").rstrip("/").endswith("r1")]
-            if any(r.get("status") == "completed" for r in r1):
-                return "accepted but wrong: r1's linked values shown as a completed run"
-            return None
-        CASES.append(Case("compare", f"compare {label}", setup, "either", check=check))
+        _compare_damaged(label, damage, allowed=_NOT_COMPLETED,
+                         wrong="r1's linked values shown as a completed run")
 
     def linked_scenes(runs: Path) -> None:
         _edit_result(runs / "r1", lambda f: (f.__delitem__("scenes"), f.__setitem__(
