@@ -2078,12 +2078,13 @@ def _register_session4_writing_cases() -> None:
         cli("orientflow-measure"), str(_good_stack(w)), "--pixel-size", "0.1", "--fps", "100",
         "--grain", "rice", "-o", str(w / "o.h5"), "--name", os.fsdecode(b"n\xffame"),
         *MEASURE_FAST], "either", check=_no_partial("o.h5")))
-    for value in ("0.000001", "-5", "nan", "1e400"):
+    for value, expect in (("0.000001", "either"), ("-5", "refuse"), ("nan", "refuse"),
+                          ("1e400", "refuse")):
         def pre(work: Path) -> None:
             (work / "advlaws4.py").write_text(PLUGIN4)
             small_file(work)
         app(f"ORIENTFLOW_LAW_TIME_LIMIT_S={value} with a plugin law", *SMALL,
-            "law._target_=advlaws4.ReadOnlyLaw", pre=pre, expect="either",
+            "law._target_=advlaws4.ReadOnlyLaw", pre=pre, expect=expect,
             env={"ORIENTFLOW_LAW_TIME_LIMIT_S": value})
     app("ORIENTFLOW_MAIN_PID=1 in the environment", *QUICK, expect="accept",
         env={"ORIENTFLOW_MAIN_PID": "1"})

@@ -374,6 +374,18 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         log.info("fit written to %s", result_path)
 
     context.on_checkpoint = checkpoint
+
+    def hard_stop(message: str) -> None:
+        # A plugin law defeated its time limit and the process is about to end
+        # (orientflow.lifetime's watchdog): record the run as failed, with the fit so far.
+        record.status, record.error, record.error_type = (
+            artifacts.STATUS_FAILED, message, lifetime.LawTimeLimit.__name__)
+        record.timings = {**context.timings, "total_s": time.perf_counter() - started}
+        try:
+            artifacts.write_result(result_path, record)
+        except artifacts.ResultWriteError as write_error:
+            _record_unwritable(output_dir, record, write_error)
+
     try:
         record.config_yaml = job_yaml(cfg)
         # Validated once (by the callback before a single run, else here); the workflow
@@ -384,7 +396,8 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         # bad value fails now, recorded, instead of after minutes of work.
         check_config(cfg, context.config)
         record.output_level = level
-        outcome = run_workflow(cfg, context)
+        with lifetime.on_hard_stop(hard_stop):
+            outcome = run_workflow(cfg, context)
         record.scenes, record.law, record.fit = outcome.scenes, outcome.law, outcome.fit
         files = dict(outcome.files)
         if outcome.report is not None:

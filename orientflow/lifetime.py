@@ -28,7 +28,10 @@ call of it that does not return within :func:`law_time_limit_s` seconds raises
 rejected candidate).  The limit is a ``SIGALRM`` timer, so it acts in a process's main
 thread: the run's own process and the fit's and the checks' process workers, whose tasks run
 in their main thread.  Where a law is called from another thread (a Dask worker's task
-threads) it is not enforced.
+threads) it is not enforced.  A law is code running in the process, so it can defeat the
+alarm (catch ``BaseException`` around its wait, or set SIGALRM to be ignored): a watchdog
+thread then ends the process :data:`WATCHDOG_GRACE_S` after the limit, once the hooks
+registered with :func:`on_hard_stop` (the run's failure record) have had their say.
 """
 
 from __future__ import annotations
@@ -92,7 +95,7 @@ import time  # noqa: E402
 from collections.abc import Callable, Iterator  # noqa: E402
 from typing import TYPE_CHECKING, Any, TypeVar  # noqa: E402
 
-from orientflow.errors import OrientflowError  # noqa: E402
+from orientflow.errors import ConfigError, OrientflowError  # noqa: E402
 
 if TYPE_CHECKING:
     from concurrent.futures import ProcessPoolExecutor
@@ -314,14 +317,141 @@ class LawTimeLimit(OrientflowError, RuntimeError):
     """A plugin law's call did not return within the time limit."""
 
 
+# The longest limit: setitimer takes at most about 3e8 s (a C long of microseconds on
+# 32 bits; larger values overflow), and a law's call of a day is already a hang.
+MAX_LAW_TIME_LIMIT_S = 86400.0
+
+
 def law_time_limit_s() -> float:
-    """The time limit of one plugin-law call, s (``ORIENTFLOW_LAW_TIME_LIMIT_S``, default 60)."""
-    text = os.environ.get(LAW_TIME_LIMIT_VARIABLE, "")
+    """The time limit of one plugin-law call, s (``ORIENTFLOW_LAW_TIME_LIMIT_S``, default 60).
+
+    Raises:
+        ConfigError: the variable is set but not a number of seconds in (0, 86400].
+    """
+    text = os.environ.get(LAW_TIME_LIMIT_VARIABLE, "").strip()
+    if not text:
+        return DEFAULT_LAW_TIME_LIMIT_S
     try:
-        value = float(text) if text else DEFAULT_LAW_TIME_LIMIT_S
+        value = float(text)
     except ValueError:
-        value = DEFAULT_LAW_TIME_LIMIT_S
-    return value if math.isfinite(value) and value > 0 else DEFAULT_LAW_TIME_LIMIT_S
+        value = math.nan
+    if not (math.isfinite(value) and 0 < value <= MAX_LAW_TIME_LIMIT_S):
+        raise ConfigError(f"{LAW_TIME_LIMIT_VARIABLE} must be a number of seconds above 0 and "
+                          f"at most {MAX_LAW_TIME_LIMIT_S:g}, got {text[:40]!r}")
+    return value
+
+
+# After a law's limit expired and the alarm did not end its call, how long the watchdog
+# waits before it ends the process, s; and how long the hooks may take to record why.
+WATCHDOG_GRACE_S = 5.0
+HOOK_LIMIT_S = 10.0
+EXIT_LAW_HUNG = 1
+_HARD_STOP_HOOKS: list[Callable[[str], None]] = []
+
+
+@contextlib.contextmanager
+def on_hard_stop(hook: Callable[[str], None]) -> Iterator[None]:
+    """Within: if the watchdog must end this process (a plugin law defeated its time limit),
+    ``hook(message)`` runs first, in the watchdog's thread, for at most
+    :data:`HOOK_LIMIT_S` (the run writes its failure record there).  A forked worker does
+    not inherit the hooks: its parent records the run."""
+    _HARD_STOP_HOOKS.append(hook)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(ValueError):
+            _HARD_STOP_HOOKS.remove(hook)
+
+
+def _end_process(message: str) -> None:
+    """The watchdog's last act: run the hooks (each within its limit), say why on stderr,
+    and end the process without unwinding the stuck main thread."""
+    hooks = list(_HARD_STOP_HOOKS)
+    for hook in hooks:
+        worker = threading.Thread(target=hook, args=(message,), daemon=True,
+                                  name="orientflow-hard-stop-hook")
+        worker.start()
+        worker.join(HOOK_LIMIT_S)
+    name = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "orientflow"
+    with contextlib.suppress(Exception):  # stderr may be closed or full: end all the same
+        print(f"{name}: {'run failed: ' if hooks else ''}{message}", file=sys.stderr,
+              flush=True)
+    os._exit(EXIT_LAW_HUNG)
+
+
+class _Watchdog:
+    """One daemon thread per process that ends it (:func:`_end_process`) when an armed
+    deadline passes before :meth:`disarm`.  A plugin law is called once per march row, so
+    arming and disarming wake the thread only when it would otherwise sleep past the new
+    deadline (it re-checks at the deadline it slept for)."""
+
+    def __init__(self) -> None:
+        self.condition = threading.Condition()
+        self.deadline: float | None = None
+        self.waiting_until: float | None = None  # what the thread sleeps for (None: ever)
+        self.message = ""
+        threading.Thread(target=self._watch, daemon=True, name="orientflow-law-watchdog"
+                         ).start()
+
+    def arm(self, deadline: float, message: str) -> None:
+        with self.condition:
+            self.deadline, self.message = deadline, message
+            if self.waiting_until is None or deadline < self.waiting_until:
+                self.condition.notify()
+
+    def disarm(self) -> None:
+        with self.condition:
+            self.deadline = None
+
+    def _watch(self) -> None:
+        with self.condition:
+            while self.deadline is None or time.monotonic() < self.deadline:
+                self.waiting_until = self.deadline
+                self.condition.wait(None if self.deadline is None
+                                    else max(0.0, self.deadline - time.monotonic()))
+            message = self.message
+        _end_process(message)
+
+
+_WATCHDOG: tuple[int, _Watchdog] | None = None  # (the pid it watches in, the watchdog)
+
+
+def _watchdog() -> _Watchdog:
+    global _WATCHDOG
+    if _WATCHDOG is None or _WATCHDOG[0] != os.getpid():  # a forked child has no thread
+        _WATCHDOG = (os.getpid(), _Watchdog())
+    return _WATCHDOG[1]
+
+
+def _forget_in_child() -> None:
+    global _WATCHDOG
+    _WATCHDOG = None
+    _HARD_STOP_HOOKS.clear()
+
+
+os.register_at_fork(after_in_child=_forget_in_child)
+
+
+class WorkerLost(OrientflowError, RuntimeError):
+    """A worker process of a pool ended abruptly (the watchdog ended it, or the system did)."""
+
+
+@contextlib.contextmanager
+def worker_loss(what: str) -> Iterator[None]:
+    """Within: a pool whose worker process ended abruptly (``BrokenProcessPool``) raises
+    :class:`WorkerLost`, one sentence naming ``what`` the workers did, instead of the pool's
+    traceback.  The worker's own last words (the watchdog's sentence) are on stderr above."""
+    try:
+        yield
+    except Exception as error:
+        # Loaded by then (the pool's own module); not at this module's start-up, which must
+        # stay short (the Ctrl-C window above).
+        from concurrent.futures.process import BrokenProcessPool
+        if not isinstance(error, BrokenProcessPool):
+            raise
+        raise WorkerLost(f"a worker process ended abruptly while {what} (a plugin law that "
+                         f"defeats its time limit is ended by its watchdog; else the system "
+                         f"ended it, e.g. out of memory)") from None
 
 
 class _Expired(BaseException):
@@ -348,14 +478,20 @@ def time_limit(seconds: float, what: str) -> Iterator[None]:
         yield  # someone else's alarm (or an enclosing limit) is in charge
         return
     signal.signal(signal.SIGALRM, _raise_expired)
+    watchdog = _watchdog()
     # The alarm may come at any bytecode from setitimer on (at once, for a tiny limit), also
     # after the body returned and before it is disarmed: all of it lies inside the try.
     try:
         try:
+            watchdog.arm(time.monotonic() + seconds + WATCHDOG_GRACE_S,
+                         f"{what} did not return within {seconds:g} s and did not stop when "
+                         f"its time limit expired (it catches or ignores the alarm); ended "
+                         f"{WATCHDOG_GRACE_S:g} s later")
             signal.setitimer(signal.ITIMER_REAL, seconds)
             yield
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0)
+            watchdog.disarm()
     except _Expired:
         raise LawTimeLimit(f"{what} did not return within {seconds:g} s (set "
                            f"{LAW_TIME_LIMIT_VARIABLE} to allow longer)") from None

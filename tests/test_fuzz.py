@@ -846,3 +846,53 @@ def test_measure_refuses_a_zero_gap_and_a_calibration_that_is_not_an_object(caps
     assert "--max-gap must be a positive number of frames, got 0" in capsys.readouterr().err
     with pytest.raises(ImagingError, match="not a calibration"):
         Calibration.from_json("[1, 2, 3]")
+
+
+# -- the fifth session's adversarial pass (issue 24; benchmarks/adversarial.py --session 5) --
+@pytest.mark.parametrize("value", ["-5", "nan", "1e400", "0", "abc", "1e9"])
+def test_a_law_time_limit_out_of_range_is_refused_not_replaced(monkeypatch, value):
+    # -5, nan and 1e400 fell back to the 60 s default without a word.
+    from orientflow import lifetime
+
+    monkeypatch.setenv(lifetime.LAW_TIME_LIMIT_VARIABLE, value)
+    with pytest.raises(ConfigError, match="ORIENTFLOW_LAW_TIME_LIMIT_S must be a number of "
+                                          "seconds above 0"):
+        lifetime.law_time_limit_s()
+    monkeypatch.setenv(lifetime.LAW_TIME_LIMIT_VARIABLE, " 2.5 ")
+    assert lifetime.law_time_limit_s() == 2.5
+
+
+def test_a_law_that_defeats_its_time_limit_is_ended_by_the_watchdog(monkeypatch):
+    # A law catching BaseException around its sleep (or ignoring SIGALRM) ran for ever: the
+    # alarm is a signal in the law's own process.  The watchdog thread records and ends the
+    # process; here os._exit only notes it, so that the test's process lives on.
+    import threading
+
+    from orientflow import lifetime
+
+    ended, said = threading.Event(), []
+    monkeypatch.setattr(lifetime, "_WATCHDOG", None)  # this test's watchdog ends with it
+    monkeypatch.setattr(lifetime, "WATCHDOG_GRACE_S", 0.05)
+    monkeypatch.setattr(lifetime.os, "_exit", lambda status: ended.set())
+    with lifetime.on_hard_stop(said.append), lifetime.time_limit(0.05, "law Stubborn"):
+        while True:
+            try:
+                if ended.wait(0.01):
+                    break
+            except BaseException:  # noqa: S110  (the stubborn law's own swallowing)
+                pass
+    assert said and said[0].startswith("law Stubborn did not return within 0.05 s and did "
+                                       "not stop when its time limit expired")
+    assert not lifetime._HARD_STOP_HOOKS
+
+
+def test_a_worker_that_ends_abruptly_is_one_sentence():
+    # The watchdog ending a fit's worker broke the pool: BrokenProcessPool's traceback.
+    import os
+
+    from orientflow import lifetime
+    from orientflow.fitting.executors import ProcessExecutor
+
+    with pytest.raises(lifetime.WorkerLost, match="a worker process ended abruptly while "
+                                                  "running _exit"):
+        ProcessExecutor(1).map(os._exit, [3])

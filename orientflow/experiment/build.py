@@ -21,6 +21,7 @@ from orientflow.experiment import config as schema
 from orientflow.fitting.inlet import prepare_inlets
 from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator
 from orientflow.laws.base import Law
+from orientflow.lifetime import law_time_limit_s
 from orientflow.optimizers.base import Optimizer
 from orientflow.scenes.importers import OPTIONAL_VARIABLES, VARIABLES
 from orientflow.scenes.io import MAX_NODES, load_scene_isolated
@@ -163,6 +164,8 @@ def build_law(law_cfg: DictConfig) -> Law:
             the target is not a :class:`~orientflow.laws.Law`.
     """
     law: Law = _build(law_cfg, "law", Law, "orientflow.laws.Nadler")
+    if law._plugin:  # its calls have a time limit: a bad ORIENTFLOW_LAW_TIME_LIMIT_S fails now
+        law_time_limit_s()
     return law
 
 

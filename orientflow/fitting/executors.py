@@ -27,7 +27,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 from orientflow.errors import OrientflowError
-from orientflow.lifetime import init_worker, start_pool
+from orientflow.lifetime import init_worker, start_pool, worker_loss
 
 EXECUTORS = ("serial", "processes", "dask")
 
@@ -100,7 +100,8 @@ class ProcessExecutor(Executor):
     def _map(self, function: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
         if self.pool is None:
             raise RuntimeError("the process pool was not started")
-        return list(self.pool.map(function, items))
+        with worker_loss(f"running {getattr(function, '__name__', 'a job')}"):
+            return list(self.pool.map(function, items))
 
 
 class ExecutorUnavailable(OrientflowError, RuntimeError):

@@ -40,7 +40,7 @@ from orientflow.fitting.status import (
     STATUS_NAMES,
 )
 from orientflow.laws.base import Law
-from orientflow.lifetime import start_pool
+from orientflow.lifetime import start_pool, worker_loss
 from orientflow.scenes.scene import Scene
 from orientflow.schemes.march import stagnant_nodes
 from orientflow.schemes.options import SolveOptions, solve_arguments
@@ -244,8 +244,9 @@ class FitObjective:
             # One batched march per chunk; a few chunks per worker balance the load.
             size = max(1, -(-len(new) // (2 * self.num_workers)))
             chunks = [(new[k:k + size], residuals) for k in range(0, len(new), size)]
-            solved = [outcome for chunk in self.pool.map(worker_evaluate_tasks, chunks)
-                      for outcome in chunk]
+            with worker_loss(f"evaluating law {self.law.name}"):
+                solved = [outcome for chunk in self.pool.map(worker_evaluate_tasks, chunks)
+                          for outcome in chunk]
         else:
             solved = evaluate_tasks(self.task, new, residuals)
         self.n_solves += len(new)
