@@ -366,6 +366,14 @@ def _run_mounted(case: Case, work: Path) -> Result:
         prefix = ["bash", "-c", 'exec "$@" >/dev/full', "bash", *prefix]
     elif case.stdout_to == "closed":
         prefix = ["bash", "-c", 'exec "$@" >&-', "bash", *prefix]
+    if case.env.get("ADV_UNSET"):
+        env.pop(case.env["ADV_UNSET"], None)
+    if case.env.get("ADV_ULIMIT_V"):  # KiB of address space
+        prefix = ["bash", "-c", f'ulimit -v {case.env["ADV_ULIMIT_V"]}; exec "$@"', "bash",
+                  *prefix]
+    if case.env.get("ADV_CWD_GONE"):  # the working directory removed under the command
+        prefix = ["bash", "-c", 'mkdir gone && cd gone && rmdir ../gone && exec "$@"', "bash",
+                  *prefix]
     if case.env.get("ADV_ULIMIT_N"):
         prefix = ["bash", "-c", f'ulimit -n {case.env["ADV_ULIMIT_N"]}; exec "$@"', "bash",
                   *prefix]
@@ -2650,13 +2658,426 @@ def _register_session4_cases() -> None:
         _SESSION = 2
 
 
+# == the fifth session's fresh pass (issue 24): new classes, as a hostile user and a broken
+# machine would bring them =====================================================================
+def _island(key: str, rows: slice = slice(4, 7), cols: slice = slice(3, 6)
+            ) -> Callable[[Any], None]:
+    """NaN in a block of ``key`` inside the window (an island a PIV or radiograph left)."""
+    def change(d: np.ndarray) -> np.ndarray:
+        d = d.astype(float)
+        d[rows, cols] = np.nan
+        return d
+    return transform(key, change)
+
+
+def _as_dtype(key: str, dtype: str) -> Callable[[Any], None]:
+    return transform(key, lambda d: d.astype(dtype))
+
+
+def _scores_finite_or_refused(run_dir: str = "run") -> Check:
+    return run_completed(run_dir)
+
+
+def _register_session5_scene_cases() -> None:
+    h5("NaN island in the measurement", _island("measurement"), "either")
+    h5("NaN island in u", _island("u"), "either")
+    h5("NaN island in v", _island("v"), "either")
+    h5("measurement NaN in a whole column", _island("measurement", slice(None), slice(4, 5)),
+       "either")
+    h5("measurement NaN everywhere", _island("measurement", slice(None), slice(None)), "either")
+    h5("measurement NaN on the inlet row only", _island("measurement", slice(0, 2),
+                                                        slice(None)), "either")
+    for key, dtype in (("u", "float16"), ("v", "int32"), ("x", "int64"), ("y", "float32"),
+                       ("measurement", "float16"), ("A_inlet", "float16"), ("u", "uint8"),
+                       ("measurement", "int8"), ("u", ">f8"), ("v", "float32"),
+                       ("A_inlet", "float32")):
+        h5(f"{key} as {dtype} (mixed dtypes)", _as_dtype(key, dtype), "either")
+    h5("window as floats", replace("window", np.array([1.5, 10.0, 1.0, 8.0])))
+    h5("window rows reversed (10, 1)", replace("window", np.array([10, 1, 8, 1])))
+    h5("window starting at -5", replace("window", np.array([-5, 10, 1, 8])))
+    h5("window of two values", replace("window", np.array([1, 10])))
+    h5("window of 2**62", replace("window", np.array([1, 2**62, 1, 8])))
+    h5("r_g -0.5", attr("r_g", -0.5))
+    h5("r_g 1e308", attr("r_g", 1e308), "either")
+    h5("r_g as the text '0.6'", attr("r_g", "0.6"), "either")
+    h5("r_g as an array", attr("r_g", np.array([0.6, 0.7])))
+    h5("format_version 2**62", attr("format_version", 2**62))
+    h5("format_version -1", attr("format_version", -1))
+    h5("format_version 2.5", attr("format_version", 2.5))
+    h5("name of 100 kB", attr("name", "n" * 100_000), "either")
+    h5("name with a right-to-left override", attr("name", "abc\u202edcba"), "either")
+    h5("name '/'", attr("name", "/"), "either")
+    h5("name '..'", attr("name", ".."), "either")
+    h5("geometry in capitals", attr("geometry", "AXISYMMETRIC"), "either")
+    h5("measurement_convention in capitals", attr("measurement_convention", "LONG_AXIS"),
+       "either")
+    h5("grain JSON of 1 MB", attr("grain", json.dumps({"note": "g" * 1_000_000})), "either")
+    h5("provenance a JSON list", attr("provenance", "[1, 2, 3]"), "either")
+    h5("x with a NaN", _set("x", 3, np.nan))
+    h5("x with +inf", _set("x", 8, np.inf))
+    h5("an unknown dataset of a million values", replace("junk", np.zeros(1_000_000)),
+       "either")
+    npz("NaN island in Q11", "either", Q11=np.where(
+        np.add.outer(np.arange(NY), np.arange(NX)) % 7 == 3, np.nan, 0.1))
+    npz("Q12 a masked (NaN) column", "either",
+        Q12=np.where(np.arange(NX)[None, :] == 4, np.nan, np.zeros((NY, NX))))
+    npz("u as int16", "either", u=np.zeros((NY, NX), np.int16))
+    npz("x as float16", "either", x=np.linspace(0, 24, NX).astype(np.float16))
+    npz("r_g as the text '0.6'", "either", r_g="0.6")
+    npz("r_g negative", r_g=-0.6)
+    npz("name as bytes", "either", name=np.bytes_(b"bytes\xffname"))
+    npz("a pickled object member", "either", junk=np.array([{"a": 1}], dtype=object))
+    mat("NaN island in Q11", "either", Q11=np.where(
+        np.add.outer(np.arange(NY), np.arange(NX)) % 5 == 1, np.nan, 0.1))
+    mat("u as int8", "either", u=np.zeros((NY, NX), np.int8))
+    mat("r_g a 2 x 2 matrix", r_g=np.full((2, 2), 0.6))
+    mat("x stored as a column (9 x 1)", "either", x=np.linspace(0, 24, NX)[:, None])
+
+
+def _register_session5_app_cases() -> None:
+    # -- Hydra multirun edge cases ----------------------------------------------------
+    def sweep(label: str, *overrides: str, expect: str = "either", count: int = 0,
+              **options: Any) -> None:
+        app(label, "-m", *QUICK, "hydra.sweep.dir=sweep", *overrides, run_dir=None,
+            expect=expect, check=options.pop("check", _all_completed(count, "sweep/*/result.h5")),
+            **options)
+
+    sweep("-m the same value twice", "scene.generator.B=2,2", count=2)
+    sweep("-m every job into one subdir", "scene.generator.B=2,3", "hydra.sweep.subdir=same",
+          check=_all_completed(1, "sweep/same/result.h5"))
+    sweep("-m range(2,4)", "scene.generator.B=range(2,4)", count=2)
+    sweep("-m range with a zero step", "scene.generator.B=range(2,3,0)", expect="refuse")
+    sweep("-m an empty choice()", "scene.generator.B=choice()", expect="refuse")
+    sweep("-m glob(*) on a number", "scene.generator.B=glob(*)", expect="refuse")
+    sweep("-m joblib n_jobs=0", "hydra/launcher=joblib", "hydra.launcher.n_jobs=0",
+          "scene.generator.B=2,3", count=2)
+    sweep("-m joblib n_jobs=-1", "hydra/launcher=joblib", "hydra.launcher.n_jobs=-1",
+          "scene.generator.B=2,3", count=2)
+    sweep("-m nothing to sweep", count=1)
+    sweep("-m hydra.sweep.dir a regular file", "scene.generator.B=2,3", expect="refuse",
+          pre=lambda w: (w / "sweep").write_text("not a directory"))
+    app("hydra.mode=MULTIRUN without -m", *QUICK, "hydra.mode=MULTIRUN",
+        "hydra.sweep.dir=sweep", "scene.generator.B=2,3", run_dir=None, expect="either",
+        check=_all_completed(2, "sweep/*/result.h5"))
+    app("hydra.job.chdir=true with a relative scene file", *SMALL, "hydra.job.chdir=true",
+        pre=small_file, expect="either")
+    app("hydra/job_logging=disabled", *QUICK, "hydra/job_logging=disabled", expect="either")
+    app("hydra/hydra_logging=disabled", *QUICK, "hydra/hydra_logging=disabled",
+        expect="either")
+    app("hydra.output_subdir=.hydra2", *QUICK, "hydra.output_subdir=.hydra2", expect="either")
+    app("hydra.run.dir empty", *QUICK, "hydra.run.dir=", run_dir=None)
+    app("hydra.job.name=../../x", *QUICK, "hydra.job.name=../../x", expect="either")
+    app("+hydra.foo=1", *QUICK, "+hydra.foo=1", expect="either")
+    app("hydra.run.dir an existing regular file", *QUICK, run_dir="afile",
+        pre=lambda w: (w / "afile").write_text("keep me"),
+        check=_unchanged("afile", b"keep me"))
+    app("hydra.run.dir under a regular file", *QUICK, run_dir="afile/sub",
+        pre=lambda w: (w / "afile").write_text("keep me"),
+        check=_unchanged("afile", b"keep me"))
+    # -- overrides ----------------------------------------------------------------------
+    app("solve.substeps=1024 (the limit)", *QUICK, "solve.substeps=1024", expect="either")
+    app("output.dpi=1 with figures", *QUICK[:-1], "output=standard", "output.dpi=1",
+        expect="either")
+    app("output.plots=[nonexistent]", *QUICK, "output.plots=[nonexistent]")
+    app("scene.names=[] (a file scene of no files)", "scene=file", "scene.names=[]",
+        "output=minimal")
+    app("the same scene file twice", "scene=file", "scene.names=[small.h5,small.h5]",
+        "output=minimal", "inlet.fraction=keep", pre=small_file, expect="either")
+    app("law.lam_a=1e-320 (subnormal)", *QUICK, "law=linear_zeta", "law.lam_a=1e-320",
+        expect="either")
+    app("optimizer.budget=0", *SMALL, "law=linear_zeta", "optimizer=nelder_mead",
+        "optimizer.budget=0", pre=small_file)
+    app("optimizer.budget=1 (one evaluation)", *SMALL, "law=linear_zeta", "optimizer=nelder_mead",
+        "optimizer.budget=1", "fit.uncertainty=false", pre=small_file, expect="either")
+    app("fit.free naming lam_a twice", *SMALL, "law=linear_zeta", "optimizer=nelder_mead",
+        "fit.free=[lam_a,lam_a]", pre=small_file)
+    app("fit.bounds lower above upper", *SMALL, "law=linear_zeta", "optimizer=nelder_mead",
+        "+fit.bounds={lam_a:[1,0]}", pre=small_file)
+    app("fit.bounds with NaN", *SMALL, "law=linear_zeta", "optimizer=nelder_mead",
+        "+fit.bounds={lam_a:[nan,1]}", pre=small_file)
+    app("score.representation=t (lower case)", *QUICK, "score.representation=t",
+        expect="either")
+    app("solve.v_min=1e-320", *QUICK, "solve.v_min=1e-320", expect="either")
+    app("closure=orf on the quick scene", *QUICK, "closure=orf", expect="either")
+    # -- the machine's environment ----------------------------------------------------
+    unicode_name = "\u00e9t\u00e9_\u65e5\u672c"
+
+    def named(work: Path) -> None:
+        write_h5(work / "small.h5", attr("name", unicode_name))
+
+    for label, env in (("LC_ALL=C", {"LC_ALL": "C", "LANG": "C"}),
+                       ("PYTHONIOENCODING=ascii", {"PYTHONIOENCODING": "ascii"}),
+                       ("LC_ALL=tr_TR.UTF-8", {"LC_ALL": "tr_TR.UTF-8"}),
+                       ("PYTHONUTF8=0 LANG=en_US.ISO-8859-1",
+                        {"PYTHONUTF8": "0", "LANG": "en_US.ISO-8859-1", "LC_ALL": ""})):
+        app(f"{label} with a non-ASCII scene name", *SMALL, pre=named, expect="either",
+            env=env)
+        CASES.append(Case("compare", f"compare {label} over a non-ASCII scene name",
+                          lambda w, e=env: (named(w), subprocess.run(
+                              [cli("orientflow"), f"hydra.run.dir={w / 'runs' / 'r1'}", *SMALL],
+                              cwd=w, capture_output=True, env={**os.environ, **e}),
+                              [cli("orientflow-compare"), str(w / "runs")])[-1], "either",
+                          env=env, check=_rows_hold("r1")))
+    app("HOME a missing directory", *QUICK, expect="accept", env={"HOME": "/nonexistent/home"})
+    app("HOME unset", *QUICK, expect="accept", env={"ADV_UNSET": "HOME"})
+    app("HOME a regular file", *QUICK, expect="accept",
+        pre=lambda w: (w / "home").write_text("x"), env={"HOME": "home"})
+    app("MPLCONFIGDIR a regular file, figures drawn", *QUICK[:-1], "output=standard",
+        expect="accept", pre=lambda w: (w / "mpl").write_text("x"), env={"MPLCONFIGDIR": "mpl"})
+    app("TMPDIR a missing directory", *QUICK, expect="accept", env={"TMPDIR": "/nonexistent"})
+    app("TZ garbage", *QUICK, expect="accept", env={"TZ": "Nowhere/Garbage+99"})
+    app("NUMBA_DISABLE_JIT=1 in a fit", *FIT[:-5], "optimizer.budget=4",
+        "fit.uncertainty=false", pre=small_file, expect="either",
+        env={"NUMBA_DISABLE_JIT": "1"})
+    app("NUMBA_NUM_THREADS=1000", *QUICK, expect="either", env={"NUMBA_NUM_THREADS": "1000"})
+    app("OMP_NUM_THREADS=0", *QUICK, expect="either", env={"OMP_NUM_THREADS": "0"})
+    app("ulimit -v 1 GB (address space)", *QUICK, expect="either",
+        env={"ADV_ULIMIT_V": "1000000"})
+    app("ulimit -n 14 (very few descriptors)", *QUICK, expect="either",
+        env={"ADV_ULIMIT_N": "14"})
+    app("cwd deleted before the run", *QUICK, expect="either",
+        env={"ADV_CWD_GONE": "1"})
+
+
+def _register_session5_sweep_cases() -> None:
+    started = _sweep_started
+    no_running = compare_status("sweep", ("completed", *_NOT_COMPLETED, "none"))
+
+    def interrupted(label: str, signum: int, *overrides: str, **options: Any) -> None:
+        app(label, "-m", *QUICK, "hydra.sweep.dir=sweep", "scene.generator.B=2,3,4",
+            *overrides, run_dir=None, kill=(signum, started), expect="either",
+            expected_status=(128 + signum,), check=no_running, **options)
+
+    interrupted("SIGINT in a basic sweep", signal.SIGINT)
+    interrupted("SIGKILL in a basic sweep", signal.SIGKILL)
+    interrupted("SIGTERM in a joblib sweep of quick runs", signal.SIGTERM,
+                "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+    interrupted("SIGINT twice in a basic sweep", signal.SIGINT,
+                env={"ADV_DOUBLE_SIGNAL": "1"})
+    interrupted("SIGHUP in a basic sweep", signal.SIGHUP)
+
+    def resweep(work: Path) -> None:
+        subprocess.run([cli("orientflow"), "-m", *QUICK, "hydra.sweep.dir=sweep",
+                        "scene.generator.B=2"], cwd=work, capture_output=True)
+    app("a sweep into a finished sweep's directory", "-m", *QUICK, "hydra.sweep.dir=sweep",
+        "scene.generator.B=5,6", run_dir=None, pre=resweep, expect="either",
+        check=_all_completed(1, "sweep/*/result.h5"))
+    # -- concurrent runs into one place ---------------------------------------------------
+    app("3 runs into one directory at once", *QUICK, concurrent=3, expect="either",
+        check=lambda r, w: run_completed()(Result(r.case, "", "", 0), w))
+    CASES.append(Case("convert", "convert 2 at once into one destination", lambda w: (
+        write_npz(w / "in.npz"), [cli("orientflow-scenes"), "convert", str(w / "in.npz"),
+                                  str(w / "o.h5")])[-1], "either", concurrent=2,
+                      check=lambda r, w: None if _loads(w / "o.h5") or not (
+                          w / "o.h5").exists() else "lost file: o.h5 damaged"))
+    CASES.append(Case("law", "law new 2 at once into one directory", lambda w: [
+        cli("orientflow-law"), "new", "twin", str(w / "pkg")], "either", concurrent=2,
+                      check=_package_compiles("pkg")))
+    CASES.append(Case("compare", "compare --html 2 at once into one file", lambda w: (
+        _make_runs(w), [cli("orientflow-compare"), str(w / "runs"), "--html",
+                        str(w / "t.html")])[-1], "either", concurrent=2,
+                      check=lambda r, w: None if not (w / "t.html").exists() or "r2" in (
+                          w / "t.html").read_text(errors="replace")
+                      else "lost file: t.html lacks r2"))
+    CASES.append(Case("measure", "measure 2 at once into one -o", lambda w: [
+        cli("orientflow-measure"), str(_good_stack(w)), "--pixel-size", "0.1", "--fps",
+        "100", "--grain", "rice", "-o", str(w / "o.h5"), *MEASURE_FAST], "either",
+        concurrent=2, check=lambda r, w: None if _loads(w / "o.h5") or not (
+            w / "o.h5").exists() else "lost file: o.h5 damaged"))
+
+
+def _package_compiles(directory: str) -> Check:
+    def check(result: Result, work: Path) -> str | None:
+        import py_compile
+
+        for path in (work / directory).rglob("*.py"):
+            try:
+                py_compile.compile(str(path), doraise=True)
+            except py_compile.PyCompileError as error:
+                return f"accepted but wrong: {path.name} does not compile: {error.msg[:100]}"
+        return None
+    return check
+
+
+def _many_runs(count: int, broken: int) -> Callable[[Path], None]:
+    """``count`` copies of a completed run under work/runs, ``broken`` of them damaged in
+    turn: truncated, empty, a directory named result.h5, garbage, a claim only."""
+    def make(work: Path) -> None:
+        _make_runs(work)
+        runs = work / "runs"
+        source = (runs / "r1" / "result.h5").read_bytes()
+        for k in range(count):
+            (runs / f"c{k:03d}").mkdir()
+            target = runs / f"c{k:03d}" / "result.h5"
+            kind = k % 5 if k < broken else -1
+            if kind == 0:
+                target.write_bytes(source[:len(source) // 3])
+            elif kind == 1:
+                target.write_bytes(b"")
+            elif kind == 2:
+                target.mkdir()
+            elif kind == 3:
+                target.write_bytes(os.urandom(len(source)))
+            elif kind == 4:
+                (target.parent / ".orientflow-claim").write_text("1")
+            else:
+                target.write_bytes(source)
+    return make
+
+
+def _rows_counted(minimum: int) -> Check:
+    def check(result: Result, work: Path) -> str | None:
+        if result.status != 0:
+            return None
+        rows = list(csv.DictReader(result.stdout.splitlines()))
+        completed = sum(r.get("status") == "completed" for r in rows)
+        if len(rows) < minimum:
+            return f"lost file: {len(rows)} rows, at least {minimum} expected"
+        if completed > minimum - 18:  # the 20 damaged copies must not show as completed
+            return f"accepted but wrong: {completed} completed rows"
+        return None
+    return check
+
+
+def _register_session5_compare_cases() -> None:
+    def many(label: str, *extra: str, count: int = 300, broken: int = 20,
+             check: Check | None = None) -> None:
+        CASES.append(Case("compare", f"compare {label}", lambda w: (
+            _many_runs(count, broken)(w), [cli("orientflow-compare"), str(w / "runs"),
+                                           *extra])[-1], "either", check=check))
+
+    many("over 300 runs, 20 broken (csv)", "--format", "csv", check=_rows_counted(302))
+    many("--html over 300 runs, 20 broken", "--html", "t.html")
+    many("--figure over 120 runs, 20 broken", "--figure", "f.png", count=120)
+
+    def empty_dirs(runs: Path) -> None:
+        for k in range(2000):
+            (runs / f"empty{k:04d}").mkdir()
+
+    def deep(runs: Path) -> None:
+        path = runs
+        for k in range(40):
+            path = path / f"d{k}"
+        path.mkdir(parents=True)
+        shutil.copytree(runs / "r1", path / "deep_run")
+
+    def loop(runs: Path) -> None:
+        (runs / "loop").symlink_to("..")
+
+    def partials(runs: Path) -> None:
+        for k in range(300):
+            (runs / "r1" / f"result.h5.tmp{k}").write_bytes(b"\0" * 64)
+
+    def future(runs: Path) -> None:
+        os.utime(runs / "r1" / "result.h5", (4102444800, 4102444800))  # 2100
+        os.utime(runs / "r2" / "result.h5", (0, 0))
+
+    def skewed_start(runs: Path) -> None:
+        _edit_result(runs / "r1", attr("started_utc", "9999-99-99T99:99:99"))
+
+    for label, damage in (("2000 empty directories beside 2 runs", empty_dirs),
+                          ("a run 40 directories deep", deep),
+                          ("a symbolic-link loop among the runs", loop),
+                          ("300 partial files in a run", partials),
+                          ("result mtimes in 2100 and 1970", future),
+                          ("a started time that is no time", skewed_start)):
+        _compare_damaged(label, damage)
+    for columns in ("0", "abc", "100000"):
+        CASES.append(Case("compare", f"compare COLUMNS={columns}", lambda w: (
+            _make_runs(w), [cli("orientflow-compare"), str(w / "runs")])[-1], "either",
+            env={"COLUMNS": columns}, check=_rows_hold("r1", "r2")))
+
+
+def _register_session5_law_cases() -> None:
+    for name in ("class", "None", "\u00fcber", "_", "__init__", "nadler", "a b", "x",
+                 "Law", "lambda", "con", "print"):
+        CASES.append(Case("law", f"law new named {name!r}", lambda w, n=name: [
+            cli("orientflow-law"), "new", n, str(w / "pkg")], "either",
+            check=_package_compiles("pkg")))
+
+
+def _register_session5_measure_cases() -> None:
+    def meas(label: str, frames: Callable[[], Any] | None, *extra: str,
+             expect: str = "either", pre: Callable[[Path], None] | None = None) -> None:
+        def setup(work: Path) -> list[str]:
+            stack = _good_stack(work)
+            if frames is not None:
+                np.save(stack, frames())
+            if pre:
+                pre(work)
+            return [cli("orientflow-measure"), str(stack), "--pixel-size", "0.1", "--fps",
+                    "100", "--grain", "rice", "-o", str(work / "o.h5"), *MEASURE_FAST, *extra]
+        CASES.append(Case("measure", f"measure {label}", setup, expect,
+                          check=_no_partial("o.h5")))
+
+    rng = np.random.default_rng(3)
+    good = lambda: np.load(_good_stack(Path(os.environ.get("ADV_CACHE", "/tmp"))))  # noqa: E731
+
+    def edited(change: Callable[[np.ndarray], Any]) -> Callable[[], Any]:
+        return lambda: change(good().astype(np.float64))
+
+    def nan_island(f: np.ndarray) -> np.ndarray:
+        f[:, 40:60, 40:60] = np.nan
+        return f
+
+    def nan_column(f: np.ndarray) -> np.ndarray:
+        f[:, :, 70] = np.nan
+        return f
+
+    def inf_pixel(f: np.ndarray) -> np.ndarray:
+        f[3, 10, 10] = np.inf
+        return f
+
+    meas("a 2-D stack (one image)", lambda: rng.random((128, 128)), expect="refuse")
+    meas("a 4-D stack", lambda: rng.random((2, 3, 128, 128)), expect="refuse")
+    meas("a stack of a single frame", lambda: rng.random((1, 128, 128)), expect="refuse")
+    meas("frames of 7 x 7 px", lambda: rng.random((4, 7, 7)), expect="refuse")
+    meas("a NaN island in the frames", edited(nan_island))
+    meas("a masked (NaN) column in the frames", edited(nan_column))
+    meas("an infinite pixel", edited(inf_pixel))
+    meas("frames as int64 near 2**62", edited(lambda f: (f * 2**60).astype(np.int64)))
+    meas("complex frames", edited(lambda f: f + 1j * f), expect="refuse")
+    meas("boolean frames", edited(lambda f: f > 0.5))
+    meas("float16 frames", edited(lambda f: f.astype(np.float16)))
+    meas("an object (pickled) stack", lambda: np.array([1, "a"], dtype=object),
+         expect="refuse")
+    meas("--piv-stack with NaN columns", None, "--piv-stack", "p.npy",
+         pre=lambda w: np.save(w / "p.npy", nan_column(np.load(w / "s.npy").astype(float))))
+    meas("--flat with a NaN column", None, "--flat", "f.npy",
+         pre=lambda w: np.save(w / "f.npy", np.where(np.arange(128) == 9, np.nan,
+                                                     np.ones((128, 128)))))
+    meas("--wall-mask of 0.5 values", None, "--wall-mask", "m.npy",
+         pre=lambda w: np.save(w / "m.npy", np.full((128, 128), 0.5)))
+    meas("--wall-mask with NaN", None, "--wall-mask", "m.npy",
+         pre=lambda w: np.save(w / "m.npy", np.where(np.arange(128) < 20, np.nan,
+                                                     np.zeros((128, 128)))))
+    meas("--dark complex", None, "--dark", "d.npy", expect="refuse",
+         pre=lambda w: np.save(w / "d.npy", np.zeros((128, 128), complex)))
+    meas("--roi of 100000 px", None, "--roi", "0", "100000", "0", "100000")
+    meas("--roi stop before start (100 10)", None, "--roi", "100", "10", "100", "10",
+         expect="refuse")
+    meas("--name of 100 kB", None, "--name", "n" * 100_000)
+
+
+def _register_session5_cases() -> None:
+    global _SESSION
+    _SESSION = 5
+    try:
+        for register in (_register_session5_scene_cases, _register_session5_app_cases,
+                         _register_session5_sweep_cases, _register_session5_compare_cases,
+                         _register_session5_law_cases, _register_session5_measure_cases):
+            register()
+    finally:
+        _SESSION = 2
+
+
 def all_cases() -> list[Case]:
     if not CASES:
         for register in (_register_scene_cases, _register_convert_cases, _register_app_cases,
                          _register_plugin_cases, _register_filesystem_cases,
                          _register_compare_cases, _register_signal_cases,
                          _register_measure_cases, _register_fresh_cases,
-                         _register_session4_cases):
+                         _register_session4_cases, _register_session5_cases):
             register()
     return CASES
 

@@ -287,6 +287,12 @@ def command(name: str) -> Callable[[Main], Main]:
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             if signal.getsignal(signal.SIGINT) is _interrupted_while_importing:
                 signal.signal(signal.SIGINT, signal.default_int_handler)
+            try:
+                os.getcwd()
+            except FileNotFoundError:  # removed under the shell: Hydra's traceback else
+                print(f"{name}: the working directory no longer exists (it was removed); "
+                      f"change to an existing one", file=sys.stderr)
+                raise SystemExit(1) from None
             stdout = sys.stdout
             # None: started with stdout closed; its descriptor is /dev/null by now.
             guarded = _GuardedStdout(stdout if stdout is not None else open(os.devnull, "w"))

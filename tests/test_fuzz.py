@@ -896,3 +896,32 @@ def test_a_worker_that_ends_abruptly_is_one_sentence():
     with pytest.raises(lifetime.WorkerLost, match="a worker process ended abruptly while "
                                                   "running _exit"):
         ProcessExecutor(1).map(os._exit, [3])
+
+
+def test_a_command_in_a_removed_working_directory_is_one_sentence(monkeypatch, capsys):
+    # cwd removed under the shell: Hydra's os.getcwd() FileNotFoundError traceback.
+    from orientflow import lifetime
+
+    def gone() -> str:
+        raise FileNotFoundError(2, "No such file or directory")
+
+    monkeypatch.setattr(lifetime.os, "getcwd", gone)
+    with pytest.raises(SystemExit) as exit_info:
+        lifetime.command("orientflow")(lambda: 0)()
+    assert exit_info.value.code == 1
+    assert "the working directory no longer exists" in capsys.readouterr().err
+
+
+def test_compare_lists_claimed_runs_and_result_directories(tmp_path):
+    # Among 300 runs, a result.h5 that is a directory and a run with only its claim were
+    # left out of the table (silently); a sweep's claimed directory is not a run.
+    from orientflow.runs.read import find_runs
+
+    (tmp_path / "sweep" / "0" / ".hydra").mkdir(parents=True)
+    for claimed in ("sweep", "stopped"):
+        (tmp_path / claimed).mkdir(exist_ok=True)
+        (tmp_path / claimed / ".orientflow-claim").write_text("pid 1\n")
+    (tmp_path / "dir_result" / "result.h5").mkdir(parents=True)
+    (tmp_path / "failed").mkdir()
+    (tmp_path / "failed" / "failure.json").write_text("{}")
+    assert [p.name for p in find_runs([tmp_path])] == ["dir_result", "failed", "stopped", "0"]

@@ -33,7 +33,7 @@ from typing import Any
 
 import yaml
 
-from orientflow.artifacts.files import read_failure_record
+from orientflow.artifacts.files import CLAIM_NAME, FAILURE_NAME, read_failure_record
 from orientflow.artifacts.read import read_summary_isolated
 from orientflow.artifacts.record import RESULT_NAME, STATUS_CHECKPOINT
 from orientflow.errors import ArtifactError
@@ -74,6 +74,7 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
         FileNotFoundError: a path does not exist.
     """
     runs: set[Path] = set()
+    claimed: set[Path] = set()  # only a claim: a run stopped early, or a sweep's directory
     for path in map(Path, paths):
         if not path.exists():
             raise FileNotFoundError(f"path {str(path)!r} does not exist")
@@ -83,9 +84,18 @@ def find_runs(paths: Iterable[str | Path]) -> list[Path]:
         # A directory that cannot be listed is kept (as an unreadable row), never dropped.
         for directory, subdirectories, files in os.walk(
                 path, onerror=lambda error: runs.add(Path(error.filename))):
-            if RESULT_NAME in files or ".hydra" in subdirectories:
+            # A run is also a directory it left a failure record in (no Hydra files:
+            # hydra.output_subdir=null), and one whose result.h5 is not a file: each is a
+            # row (failed, unreadable), never left out.
+            if {RESULT_NAME, FAILURE_NAME} & {*files, *subdirectories} \
+                    or ".hydra" in subdirectories:
                 runs.add(Path(directory))
+            elif CLAIM_NAME in files and "multirun.yaml" not in files:
+                claimed.add(Path(directory))
             subdirectories[:] = [d for d in subdirectories if not d.startswith(".")]
+    # A claimed directory holding runs is a sweep's; one without is a run that stopped
+    # before Hydra wrote its files (an incomplete row).
+    runs |= {d for d in claimed if not any(d in run.parents for run in runs)}
     return sorted(runs)
 
 
