@@ -3146,6 +3146,35 @@ def table(results: list[Result]) -> str:
     return "\n".join(lines)
 
 
+def startup_window(delays: list[float], tries: int, command: str = "orientflow-scenes"
+                   ) -> str:
+    """How a Ctrl-C at ``delays`` s after ``command list`` starts ends, ``tries`` times each
+    (interleaved): "signal" (killed before Python's handler exists: no output, status
+    130), "one line" (orientflow's sentence), "traceback" (Python's, from its start-up
+    before orientflow's handler), "finished" (the command ended first).  A table."""
+    outcomes: dict[float, Counter] = {delay: Counter() for delay in delays}
+    for _ in range(tries):
+        for delay in delays:
+            process = subprocess.Popen([cli(command), "list"], stdout=subprocess.DEVNULL,
+                                       stderr=subprocess.PIPE, text=True,
+                                       preexec_fn=_default_signals)
+            time.sleep(delay)
+            process.send_signal(signal.SIGINT)
+            _, stderr = process.communicate(timeout=TIMEOUT_S)
+            outcomes[delay][
+                "traceback" if "Traceback" in stderr else
+                "one line" if "interrupted by the user" in stderr else
+                "signal" if process.returncode in (-signal.SIGINT, 130) and not stderr.strip()
+                else "finished" if process.returncode == 0 else f"exit {process.returncode}"
+            ] += 1
+    lines = ["| delay after start | " + " | ".join(f"{d:g} s" for d in delays) + " |",
+             "|---|" + "---|" * len(delays),
+             "| outcomes | " + " | ".join(", ".join(f"{k} {v}" for k, v in
+                                                  sorted(outcomes[d].items()))
+                                        for d in delays) + " |"]
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
@@ -3171,7 +3200,15 @@ def main() -> None:
                              "part of a pass to run again)")
     parser.add_argument("--table", nargs="+", metavar="LOG", default=None,
                         help="print the table of the outcomes in these logs and exit")
+    parser.add_argument("--startup-window", type=int, metavar="TRIES", default=None,
+                        help="send Ctrl-C to `orientflow-scenes list` at fixed delays after "
+                             "it starts, TRIES times each, and print how each ended")
     args = parser.parse_args()
+    if args.startup_window:
+        print(f"load average {os.getloadavg()[0]:.1f}")
+        print(startup_window([0.01, 0.03, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5, 1.0],
+                             args.startup_window))
+        return
     if args.table:
         logged = [r for log in args.table for r in logged_results(Path(log))]
         print(table(logged))

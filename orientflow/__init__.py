@@ -15,6 +15,23 @@ velocity-gradient estimators.
 """
 
 # First, before any other import: in a console command, Ctrl-C while importing is one line.
+# Set here with builtins only, before even lifetime.py is found and loaded (a Ctrl-C while
+# that happened was Python's traceback); lifetime takes over at once (its docstring).
+# ruff: noqa: E402  (every import below comes after this handler, on purpose)
+import _signal
+import sys as _sys
+
+
+def _interrupted_while_importing(signum: int, frame: object) -> None:
+    name = _sys.argv[0].rpartition("/")[2] if _sys.argv else "orientflow"
+    print(f"{name}: interrupted by the user (Ctrl-C)", file=_sys.stderr)
+    raise SystemExit(130)
+
+
+if (_sys.argv and _sys.argv[0].rpartition("/")[2].startswith("orientflow")
+        and _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler):
+    _signal.signal(_signal.SIGINT, _interrupted_while_importing)
+
 from orientflow import lifetime as _lifetime  # noqa: F401
 
 # isort: split

@@ -59,9 +59,17 @@ def quiet_interrupt_while_importing() -> None:
     up to a second or more on a loaded machine) end like Ctrl-C later, in one line and exit
     130, instead of Python's traceback from inside an import.  :func:`command` restores
     Python's handler when ``main`` starts.  Does nothing for a library user's imports."""
-    if (sys.argv and os.path.basename(sys.argv[0]) in COMMANDS
-            and _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler):
+    # The package's __init__ set its own copy of this handler already (before this module
+    # was found and loaded) for any program named orientflow*: this one, which command()
+    # knows, replaces it in a command, Python's own in anything else.
+    early = getattr(sys.modules.get("orientflow"), "_interrupted_while_importing", None)
+    current = _signal.getsignal(_signal.SIGINT)
+    if current is not _signal.default_int_handler and (early is None or current is not early):
+        return  # a handler of the program's own
+    if sys.argv and os.path.basename(sys.argv[0]) in COMMANDS:
         _signal.signal(_signal.SIGINT, _interrupted_while_importing)
+    elif current is early:
+        _signal.signal(_signal.SIGINT, _signal.default_int_handler)
 
 
 def _standard_streams_open() -> None:

@@ -925,3 +925,25 @@ def test_compare_lists_claimed_runs_and_result_directories(tmp_path):
     (tmp_path / "failed").mkdir()
     (tmp_path / "failed" / "failure.json").write_text("{}")
     assert [p.name for p in find_runs([tmp_path])] == ["dir_result", "failed", "stopped", "0"]
+
+
+def test_the_package_sets_the_start_up_ctrl_c_handler_before_loading_lifetime(monkeypatch):
+    # Ctrl-C while lifetime.py itself was found and loaded was Python's traceback (0.25 s
+    # after start at load 28): orientflow/__init__.py sets a handler first; lifetime hands a
+    # command its own and any other program named orientflow* Python's default again.
+    import signal
+
+    import orientflow
+    from orientflow import lifetime
+
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        for program, expected in (("/venv/bin/orientflow-scenes",
+                                   lifetime._interrupted_while_importing),
+                                  ("orientflow_analysis.py", signal.default_int_handler)):
+            monkeypatch.setattr(sys, "argv", [program])
+            signal.signal(signal.SIGINT, orientflow._interrupted_while_importing)
+            lifetime.quiet_interrupt_while_importing()
+            assert signal.getsignal(signal.SIGINT) is expected
+    finally:
+        signal.signal(signal.SIGINT, previous)
