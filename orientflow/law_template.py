@@ -11,6 +11,7 @@ your configured package index, as for any package).
 from __future__ import annotations
 
 import argparse
+import importlib.resources
 import keyword
 import os
 import re
@@ -157,6 +158,14 @@ def names(name: str) -> dict[str, str]:
         raise ValueError(f"law name {name!r} must be lower-case letters, digits and "
                          "underscores, starting with a letter (it is the config name: "
                          "orientflow law=NAME)")
+    # law=nadler would then name two configs, orientflow's and the plugin's, and which one
+    # a run takes depends on the search path's order.
+    builtin = sorted(path.name.removesuffix(".yaml") for path in
+                     (importlib.resources.files("orientflow.conf") / "law").iterdir()
+                     if path.name.endswith(".yaml"))
+    if name in builtin:
+        raise ValueError(f"law name {name!r} is one of orientflow's own laws "
+                         f"({', '.join(builtin)}); choose another name")
     return {"name": name, "dash": name.replace("_", "-"),
             "package": f"orientflow_{name}_law",
             "cls": "".join(part.capitalize() for part in name.split("_"))}

@@ -302,6 +302,11 @@ def command(name: str) -> Callable[[Main], Main]:
                       f"change to an existing one", file=sys.stderr)
                 raise SystemExit(1) from None
             stdout = sys.stdout
+            # A terminal or pipe of a narrower encoding (PYTHONIOENCODING=ascii, LC_ALL=C on
+            # an old Python) gets backslash escapes for what it cannot take, as stderr does,
+            # instead of a UnicodeEncodeError traceback (a scene name of another alphabet).
+            with contextlib.suppress(AttributeError, ValueError, OSError):
+                stdout.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
             # None: started with stdout closed; its descriptor is /dev/null by now.
             guarded = _GuardedStdout(stdout if stdout is not None else open(os.devnull, "w"))
             sys.stdout = guarded

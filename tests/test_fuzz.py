@@ -947,3 +947,27 @@ def test_the_package_sets_the_start_up_ctrl_c_handler_before_loading_lifetime(mo
             assert signal.getsignal(signal.SIGINT) is expected
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_a_narrow_stdout_encoding_gets_escapes_not_a_traceback(monkeypatch, capsys):
+    # PYTHONIOENCODING=ascii: compare over a scene named in another alphabet was a
+    # UnicodeEncodeError traceback.
+    import io
+
+    from orientflow import lifetime
+
+    raw = io.BytesIO()
+    narrow = io.TextIOWrapper(raw, encoding="ascii")
+    monkeypatch.setattr(sys, "stdout", narrow)
+    lifetime.command("orientflow-compare")(lambda: print("\u00e9t\u00e9_\u65e5\u672c"))()
+    narrow.flush()
+    assert raw.getvalue() == b"\\xe9t\\xe9_\\u65e5\\u672c\n"
+
+
+def test_law_new_refuses_the_name_of_a_law_of_orientflow():
+    # `orientflow-law new nadler` wrote a plugin whose law=nadler collided with the builtin.
+    from orientflow import law_template
+
+    with pytest.raises(ValueError, match="'nadler' is one of orientflow's own laws"):
+        law_template.names("nadler")
+    assert law_template.names("nadler_variant")["cls"] == "NadlerVariant"
