@@ -2697,7 +2697,7 @@ def _register_session5_scene_cases() -> None:
     h5("window starting at -5", replace("window", np.array([-5, 10, 1, 8])))
     h5("window of two values", replace("window", np.array([1, 10])))
     h5("window of 2**62", replace("window", np.array([1, 2**62, 1, 8])))
-    h5("r_g -0.5", attr("r_g", -0.5))
+    h5("r_g -0.5", attr("r_g", -0.5), "either")  # an oblate grain: r_g lies in (-1, 1)
     h5("r_g 1e308", attr("r_g", 1e308), "either")
     h5("r_g as the text '0.6'", attr("r_g", "0.6"), "either")
     h5("r_g as an array", attr("r_g", np.array([0.6, 0.7])))
@@ -2724,7 +2724,7 @@ def _register_session5_scene_cases() -> None:
     npz("u as int16", "either", u=np.zeros((NY, NX), np.int16))
     npz("x as float16", "either", x=np.linspace(0, 24, NX).astype(np.float16))
     npz("r_g as the text '0.6'", "either", r_g="0.6")
-    npz("r_g negative", r_g=-0.6)
+    npz("r_g negative", "either", r_g=-0.6)
     npz("name as bytes", "either", name=np.bytes_(b"bytes\xffname"))
     npz("a pickled object member", "either", junk=np.array([{"a": 1}], dtype=object))
     mat("NaN island in Q11", "either", Q11=np.where(

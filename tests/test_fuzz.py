@@ -971,3 +971,19 @@ def test_law_new_refuses_the_name_of_a_law_of_orientflow():
     with pytest.raises(ValueError, match="'nadler' is one of orientflow's own laws"):
         law_template.names("nadler")
     assert law_template.names("nadler_variant")["cls"] == "NadlerVariant"
+
+
+@pytest.mark.parametrize("override, message", [
+    ("scene.generator.B=range(2,3,0)", "range\\(\\) arg 3 must not be zero"),
+    ("scene.generator.B=glob(*)", "scene.generator.B is not one"),
+    ("law=glob(zz*)", "gives no value to sweep over"),
+    ("scene.generator.B=range(0,1000000000)", "more than 100,000 values"),
+    ("hydra.launcher.n_jobs=0", "joblib needs a number of jobs other than 0")])
+def test_sweeps_that_end_in_a_traceback_or_no_job_are_refused(override, message):
+    # range(2,3,0) and joblib's n_jobs=0 were ValueError tracebacks; glob(*) of a value
+    # launched 0 jobs and exited 0.
+    from orientflow.experiment.overrides import check_override_keys
+
+    with pytest.raises(ConfigError, match=message):
+        check_override_keys(["-m", override])
+    check_override_keys(["-m", "scene.generator.B=range(2,4)", "law=glob(n*)"])

@@ -4,6 +4,7 @@ top-level keys, and keys of the chosen option of a config group built from its `
 
 from __future__ import annotations
 
+import itertools
 import re
 from collections.abc import Iterator
 from importlib import resources
@@ -30,11 +31,14 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
     Raises:
         ConfigError: naming the key and listing the section's valid keys.
     """
-    basic_sweep = any(o in ("-m", "--multirun") for o in overrides) and not any(
-        o.startswith(("hydra/sweeper=", "override hydra/sweeper=")) for o in overrides)
+    basic_sweep = any(o in ("-m", "--multirun", "hydra.mode=MULTIRUN") for o in overrides) \
+        and not any(o.startswith(("hydra/sweeper=", "override hydra/sweeper="))
+                    for o in overrides)
     for override in overrides:
         if override.startswith("-") or ("=" not in override and not override.startswith("~")):
             continue
+        if basic_sweep:
+            _check_sweep(override)
         if basic_sweep and override.partition("=")[2].lstrip().startswith("interval("):
             # Hydra's basic sweeper raises (with a traceback) on a range it cannot list.
             raise ConfigError(f"{override}: the default sweeper cannot sample an interval; "
@@ -64,6 +68,48 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
                 raise ConfigError(schema.unknown_key_message(section, option))
         if section in _BUILT_GROUPS and rest and not override.startswith(("~", "+")):
             _check_group_key(overrides, section, rest.split(".", 1)[0])
+
+
+# Jobs one basic sweep may launch: range(0, 10**9) was listed for ever before its first job.
+MAX_SWEEP_JOBS = 100_000
+
+
+def _check_sweep(override: str) -> None:
+    """Refuse a sweep the basic sweeper would end in a traceback or with no job: a range of
+    step 0, a glob() matching no option (or of a key that is not a config group), more than
+    :data:`MAX_SWEEP_JOBS` values, and ``hydra.launcher.n_jobs=0`` (joblib's ValueError)."""
+    key, _, value = override.partition("=")
+    if key.lstrip("+") == "hydra.launcher.n_jobs" and value.strip() == "0":
+        raise ConfigError(f"{override}: joblib needs a number of jobs other than 0 (-1: one "
+                          "per core)")
+    if not value.lstrip().startswith(("range(", "glob(", "choice(")):
+        return
+    # Hydra's own parser (loaded by then: the app runs under Hydra).
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import Glob
+    from hydra.errors import HydraException
+
+    try:
+        parsed = OverridesParser.create().parse_override(override)
+        pattern = parsed.value()
+        if isinstance(pattern, Glob):
+            group = key.lstrip("+~")
+            if group not in _groups():
+                raise ConfigError(f"{override}: glob() selects options of a config group, "
+                                  f"and {group} is not one ({', '.join(sorted(_groups()))})")
+            count = len(pattern.filter(_options(group)))
+        else:
+            count = sum(1 for _ in itertools.islice(parsed.sweep_iterator(),
+                                                     MAX_SWEEP_JOBS + 1))
+    except ConfigError:
+        raise
+    except (ValueError, HydraException) as error:
+        raise ConfigError(f"{override}: {error}") from None
+    if count == 0:
+        raise ConfigError(f"{override} gives no value to sweep over")
+    if count > MAX_SWEEP_JOBS:
+        raise ConfigError(f"{override} gives more than {MAX_SWEEP_JOBS:,} values; sweep "
+                          "fewer at a time")
 
 
 def _groups() -> set[str]:
