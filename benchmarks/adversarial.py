@@ -2760,13 +2760,16 @@ def _register_session5_app_cases() -> None:
         "hydra.sweep.dir=sweep", "scene.generator.B=2,3", run_dir=None, expect="either",
         check=_all_completed(2, "sweep/*/result.h5"))
     app("hydra.job.chdir=true with a relative scene file", *SMALL, "hydra.job.chdir=true",
-        pre=small_file, expect="either")
+        pre=small_file, expect="either", check=lambda r, w: "wrong refusal: the scene file " \
+        "exists" if "does not exist" in r.stderr else run_completed()(r, w))
     app("hydra/job_logging=disabled", *QUICK, "hydra/job_logging=disabled", expect="either")
     app("hydra/hydra_logging=disabled", *QUICK, "hydra/hydra_logging=disabled",
         expect="either")
     app("hydra.output_subdir=.hydra2", *QUICK, "hydra.output_subdir=.hydra2", expect="either")
     app("hydra.run.dir empty", *QUICK, "hydra.run.dir=", run_dir=None)
-    app("hydra.job.name=../../x", *QUICK, "hydra.job.name=../../x", expect="either")
+    app("hydra.job.name=../../x", *QUICK, "hydra.job.name=../../adv5_escaped", expect="either",
+        check=lambda r, w: "lost file: the log was written outside the run, two directories " \
+        "up" if (w.parent / "adv5_escaped.log").exists() else None)
     app("+hydra.foo=1", *QUICK, "+hydra.foo=1", expect="either")
     app("hydra.run.dir an existing regular file", *QUICK, run_dir="afile",
         pre=lambda w: (w / "afile").write_text("keep me"),

@@ -987,3 +987,15 @@ def test_sweeps_that_end_in_a_traceback_or_no_job_are_refused(override, message)
     with pytest.raises(ConfigError, match=message):
         check_override_keys(["-m", override])
     check_override_keys(["-m", "scene.generator.B=range(2,4)", "law=glob(n*)"])
+
+
+@pytest.mark.parametrize("override", ["hydra.job.name=../../x", "hydra.job.name=..",
+                                      "hydra.job.chdir=true"])
+def test_hydra_job_settings_that_leave_the_run_directory_are_refused(override):
+    # hydra.job.name=../../x wrote x.log two directories above the run; with
+    # hydra.job.chdir=true a relative scene path that exists was "does not exist".
+    from orientflow.experiment.overrides import check_override_keys
+
+    with pytest.raises(ConfigError, match="job name names the run's log file|leave hydra.job"):
+        check_override_keys([override])
+    check_override_keys(["hydra.job.name=my_job", "hydra.job.chdir=false"])

@@ -39,6 +39,7 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
             continue
         if basic_sweep:
             _check_sweep(override)
+        _check_hydra_job(override)
         if basic_sweep and override.partition("=")[2].lstrip().startswith("interval("):
             # Hydra's basic sweeper raises (with a traceback) on a range it cannot list.
             raise ConfigError(f"{override}: the default sweeper cannot sample an interval; "
@@ -68,6 +69,22 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
                 raise ConfigError(schema.unknown_key_message(section, option))
         if section in _BUILT_GROUPS and rest and not override.startswith(("~", "+")):
             _check_group_key(overrides, section, rest.split(".", 1)[0])
+
+
+def _check_hydra_job(override: str) -> None:
+    """Refuse ``hydra.job`` settings that take a run out of its directory: a job name with a
+    path in it (``hydra.job.name=../../x`` wrote the log ``x.log`` two directories above the
+    run) and ``hydra.job.chdir=true`` (the run then reads a relative scene path from its own
+    new directory, where it is not, and says the file does not exist)."""
+    key, _, value = override.partition("=")
+    key, value = key.lstrip("+"), value.strip()
+    if key == "hydra.job.name" and (re.search(r"[/\\\x00]", value) or value in (".", "..")):
+        raise ConfigError(f"{override}: the job name names the run's log file; give a name "
+                          "without a path (letters, digits, ._-)")
+    if key == "hydra.job.chdir" and value.lower() in ("true", "yes", "on", "1"):
+        raise ConfigError(f"{override}: orientflow writes into the run directory without "
+                          "changing into it, and reads relative scene paths from where it "
+                          "was started; leave hydra.job.chdir false")
 
 
 # Jobs one basic sweep may launch: range(0, 10**9) was listed for ever before its first job.
