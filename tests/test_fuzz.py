@@ -989,13 +989,27 @@ def test_sweeps_that_end_in_a_traceback_or_no_job_are_refused(override, message)
     check_override_keys(["-m", "scene.generator.B=range(2,4)", "law=glob(n*)"])
 
 
-@pytest.mark.parametrize("override", ["hydra.job.name=../../x", "hydra.job.name=..",
-                                      "hydra.job.chdir=true"])
-def test_hydra_job_settings_that_leave_the_run_directory_are_refused(override):
-    # hydra.job.name=../../x wrote x.log two directories above the run; with
-    # hydra.job.chdir=true a relative scene path that exists was "does not exist".
+@pytest.mark.parametrize("override", ["hydra.job.name=../../x", "hydra.job.name=.."])
+def test_a_job_name_with_a_path_is_refused(override):
+    # hydra.job.name=../../x wrote x.log two directories above the run.
     from orientflow.experiment.overrides import check_override_keys
 
-    with pytest.raises(ConfigError, match="job name names the run's log file|leave hydra.job"):
+    with pytest.raises(ConfigError, match="the job name names the run's log file"):
         check_override_keys([override])
-    check_override_keys(["hydra.job.name=my_job", "hydra.job.chdir=false"])
+    check_override_keys(["hydra.job.name=my_job"])
+
+
+def test_a_relative_scene_path_is_read_from_where_the_command_started(monkeypatch, tmp_path):
+    # hydra.job.chdir=true: the run moved into its directory and "small.h5", which exists
+    # where the command started, was "does not exist".
+    from hydra.core.hydra_config import HydraConfig
+
+    from orientflow.experiment import build
+
+    (tmp_path / "small.h5").write_bytes(b"")
+    (tmp_path / "run").mkdir()
+    monkeypatch.chdir(tmp_path / "run")
+    monkeypatch.setattr(HydraConfig, "get", staticmethod(
+        lambda: type("C", (), {"runtime": type("R", (), {"cwd": str(tmp_path)})})()))
+    assert build._from_start_directory("small.h5") == str(tmp_path / "small.h5")
+    assert build._from_start_directory("rice_10mm") == "rice_10mm"

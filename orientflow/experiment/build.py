@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import os
 from typing import Any
 
 import hydra
@@ -156,6 +157,24 @@ def _build(group_cfg: DictConfig, group: str, base: type, example: str) -> Any:
     return _call_target(group_cfg, group, base, example, numbers_only=True)
 
 
+def _from_start_directory(name: str) -> str:
+    """A relative scene path from the directory the command started in: with
+    ``hydra.job.chdir=true`` the run moved into its own directory first, and a file that
+    exists was "does not exist".  A packaged name or an absolute path is returned as is."""
+    if os.path.isabs(name):
+        return name
+    # Hydra is loaded wherever a run has a HydraConfig; without one (compose API) there
+    # was no change of directory.
+    from hydra.core.hydra_config import HydraConfig
+
+    try:
+        start = str(HydraConfig.get().runtime.cwd)
+    except ValueError:
+        return name
+    candidate = os.path.join(start, name)
+    return candidate if start != os.getcwd() and os.path.exists(candidate) else name
+
+
 def build_law(law_cfg: DictConfig) -> Law:
     """The law of ``cfg.law``: ``_target_`` is its class, the other keys its parameters.
 
@@ -280,7 +299,7 @@ def load_scenes(scene_cfg: DictConfig) -> list[Scene]:
         try:
             # Files from elsewhere are read in a child process: a hostile one cannot hang
             # or crash the run.
-            scenes.append(load_scene_isolated(str(name), **options))
+            scenes.append(load_scene_isolated(_from_start_directory(str(name)), **options))
         except SceneError as error:
             message = str(error)
             if error.field in IMPORTED_VARIABLES and "; map names with" in message:

@@ -72,19 +72,13 @@ def check_override_keys(overrides: list[str] | tuple[str, ...]) -> None:
 
 
 def _check_hydra_job(override: str) -> None:
-    """Refuse ``hydra.job`` settings that take a run out of its directory: a job name with a
-    path in it (``hydra.job.name=../../x`` wrote the log ``x.log`` two directories above the
-    run) and ``hydra.job.chdir=true`` (the run then reads a relative scene path from its own
-    new directory, where it is not, and says the file does not exist)."""
+    """Refuse a ``hydra.job.name`` with a path in it: it names the run's log file, and
+    ``hydra.job.name=../../x`` wrote ``x.log`` two directories above the run."""
     key, _, value = override.partition("=")
     key, value = key.lstrip("+"), value.strip()
     if key == "hydra.job.name" and (re.search(r"[/\\\x00]", value) or value in (".", "..")):
         raise ConfigError(f"{override}: the job name names the run's log file; give a name "
                           "without a path (letters, digits, ._-)")
-    if key == "hydra.job.chdir" and value.lower() in ("true", "yes", "on", "1"):
-        raise ConfigError(f"{override}: orientflow writes into the run directory without "
-                          "changing into it, and reads relative scene paths from where it "
-                          "was started; leave hydra.job.chdir false")
 
 
 # Jobs one basic sweep may launch: range(0, 10**9) was listed for ever before its first job.
