@@ -3153,8 +3153,11 @@ def startup_window(delays: list[float], tries: int, command: str = "orientflow-s
                    ) -> str:
     """How a Ctrl-C at ``delays`` s after ``command list`` starts ends, ``tries`` times each
     (interleaved): "signal" (killed before Python's handler exists: no output, status
-    130), "one line" (orientflow's sentence), "traceback" (Python's, from its start-up
-    before orientflow's handler), "finished" (the command ended first).  A table."""
+    130), "one line" (orientflow's sentence), "traceback in site" (Python's, raised while
+    the ``site`` module reads the environment's ``.pth`` files), "traceback before
+    orientflow" (in the console script's import, before orientflow's first line runs),
+    "traceback in orientflow" (in orientflow's code before its handler), "finished" (the
+    command ended first).  A table."""
     outcomes: dict[float, Counter] = {delay: Counter() for delay in delays}
     for _ in range(tries):
         for delay in delays:
@@ -3164,8 +3167,12 @@ def startup_window(delays: list[float], tries: int, command: str = "orientflow-s
             time.sleep(delay)
             process.send_signal(signal.SIGINT)
             _, stderr = process.communicate(timeout=TIMEOUT_S)
+            frames = [line for line in stderr.splitlines() if line.strip().startswith("File")]
             outcomes[delay][
-                "traceback" if "Traceback" in stderr else
+                "traceback in site" if "Traceback" in stderr and "<frozen site>" in stderr else
+                "traceback in orientflow" if "Traceback" in stderr and any(
+                    f"{os.sep}orientflow{os.sep}" in line for line in frames) else
+                "traceback before orientflow" if "Traceback" in stderr else
                 "one line" if "interrupted by the user" in stderr else
                 "signal" if process.returncode in (-signal.SIGINT, 130) and not stderr.strip()
                 else "finished" if process.returncode == 0 else f"exit {process.returncode}"
