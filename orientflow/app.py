@@ -375,12 +375,9 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
 
     context.on_checkpoint = checkpoint
 
-    def hard_stop(message: str) -> None:
-        # A plugin law defeated its time limit and the process is about to end
-        # (orientflow.lifetime's watchdog): record the run as failed, with the fit so far.
+    def hard_stop(message: str) -> None:  # a plugin law defeated its time limit (lifetime)
         record.status, record.error, record.error_type = (
             artifacts.STATUS_FAILED, message, lifetime.LawTimeLimit.__name__)
-        record.timings = {**context.timings, "total_s": time.perf_counter() - started}
         try:
             artifacts.write_result(result_path, record)
         except artifacts.ResultWriteError as write_error:
