@@ -355,8 +355,8 @@ def _run_mounted(case: Case, work: Path) -> Result:
     if case.tmpfs is not None and case.tmpfs.startswith("ro,"):
         subprocess.run(["mount", "-o", "remount,ro", str(work / "mnt")], check=True)
     token = uuid.uuid4().hex
-    env = dict(os.environ, ADV_CASE=token, PYTHONPATH=str(work), HYDRA_FULL_ERROR="0",
-               COLUMNS="200", **case.env)
+    env = {**os.environ, "ADV_CASE": token, "PYTHONPATH": str(work), "HYDRA_FULL_ERROR": "0",
+           "COLUMNS": "200", **case.env}
     prefix: list[str] = []  # the harness runs under nice; its children inherit it
     if case.unprivileged:
         prefix = list(WITHOUT_OVERRIDE)
