@@ -1013,3 +1013,24 @@ def test_a_relative_scene_path_is_read_from_where_the_command_started(monkeypatc
         lambda: type("C", (), {"runtime": type("R", (), {"cwd": str(tmp_path)})})()))
     assert build._from_start_directory("small.h5") == str(tmp_path / "small.h5")
     assert build._from_start_directory("rice_10mm") == "rice_10mm"
+
+
+@pytest.mark.parametrize("where", ["flat", "piv_frames"])
+def test_measure_refuses_a_nan_column_in_the_flat_or_the_piv_images(where):
+    # A NaN column of --flat or --piv-stack passed the frames' check and reached OpenPIV:
+    # "too many values to unpack" traceback.
+    from dataclasses import replace
+
+    from orientflow.imaging import measure
+    from orientflow.imaging.stack import ImagingError
+    from orientflow.imaging.velocity import PIVSettings
+
+    settings = measure.MeasureSettings(patch_px=32, step_px=16,
+                                       piv=replace(PIVSettings(), windows=(32, 16)))
+    frames = np.random.default_rng(0).random((3, 128, 128)) + 0.5
+    bad = (np.ones((128, 128)) if where == "flat" else frames.copy())
+    bad[..., 9] = np.nan
+    label = "flat" if where == "flat" else "PIV images"
+    with pytest.raises(ImagingError, match=f"the {label} hold 128|the {label} hold 384"):
+        measure.measure(frames, pixel_size_mm=0.1, fps_hz=100.0, grain="rice",
+                        settings=settings, **{where: bad})

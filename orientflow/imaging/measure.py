@@ -237,9 +237,12 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
                            f"{vectors[1]} first-pass PIV windows of {first} px; at least "
                            f"{MIN_PATCHES} x {MIN_PATCHES} are needed: use smaller --windows "
                            "or a larger region")
-    if not np.isfinite(frames).all():
-        raise ImagingError(f"the radiographs hold {int((~np.isfinite(frames)).sum())} NaN or "
-                           "infinite pixel(s)")
+    for label, images in (("radiographs", frames), ("flat", flat), ("dark", dark),
+                          ("PIV images", piv_frames), ("corrected radiographs", absorbed)):
+        # A NaN column of a flat or of the PIV images reached OpenPIV (an unpacking error).
+        bad = 0 if images is None else int(np.size(images) - np.isfinite(images).sum())
+        if bad:
+            raise ImagingError(f"the {label} hold {bad} NaN or infinite pixel(s)")
     if float(np.ptp(frames)) == 0.0:
         raise ImagingError("the radiographs are constant (every pixel the same value): "
                            "nothing to measure")
