@@ -1031,6 +1031,6 @@ def test_measure_refuses_a_nan_column_in_the_flat_or_the_piv_images(where):
     bad = (np.ones((128, 128)) if where == "flat" else frames.copy())
     bad[..., 9] = np.nan
     label = "flat" if where == "flat" else "PIV images"
-    with pytest.raises(ImagingError, match=f"the {label} hold 128|the {label} hold 384"):
+    with pytest.raises(ImagingError, match=f"the {label} holds? (128|384) NaN or infinite"):
         measure.measure(frames, pixel_size_mm=0.1, fps_hz=100.0, grain="rice",
                         settings=settings, **{where: bad})

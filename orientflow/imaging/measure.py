@@ -242,7 +242,8 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
         # A NaN column of a flat or of the PIV images reached OpenPIV (an unpacking error).
         bad = 0 if images is None else int(np.size(images) - np.isfinite(images).sum())
         if bad:
-            raise ImagingError(f"the {label} hold {bad} NaN or infinite pixel(s)")
+            verb = "holds" if label in ("flat", "dark") else "hold"
+            raise ImagingError(f"the {label} {verb} {bad} NaN or infinite pixel(s)")
     if float(np.ptp(frames)) == 0.0:
         raise ImagingError("the radiographs are constant (every pixel the same value): "
                            "nothing to measure")
