@@ -27,10 +27,15 @@ from orientflow.fitting.window import fitting_scene
 from orientflow.laws import Law
 from orientflow.projections import lift_round_trip, to_symmetry_axis
 from orientflow.scenes.scene import Scene
-from orientflow.schemes import kernels
-from orientflow.schemes.march import SolverError, solve
+from orientflow.schemes import inlet_batch, kernels
+from orientflow.schemes.inlet_batch import InletBatch
+from orientflow.schemes.march import DEFAULT_SCHEME, SolverError, solve
+from orientflow.schemes.numpy_march import set_up
 from orientflow.schemes.options import SolveOptions, solve_arguments
+from orientflow.schemes.registry import make_scheme
+from orientflow.schemes.spaces import choose_space
 from orientflow.scores import score
+from orientflow.tensors import check_realisable
 
 log = logging.getLogger(__name__)
 
@@ -56,13 +61,33 @@ def relift(scene: Scene, fraction: float) -> Scene:
         A new scene sharing every array but ``A_inlet``; ``provenance["inlet_lift"]`` holds
         the new lift's report.
     """
-    if scene.measurement is None:
-        raise ValueError(f"scene {scene.name!r} has no measurement to lift its inlet from")
-    Q0 = to_symmetry_axis(scene.measurement[0], scene.r_g, scene.measurement_convention)
-    lifted = lift_round_trip(Q0, fraction)
+    lifted = lift_round_trip(_measured_inlet(scene), fraction)
     provenance = dict(scene.provenance)
     provenance["inlet_lift"] = {**(scene.provenance.get("inlet_lift") or {}), **lifted.report()}
     return dataclasses.replace(scene, A_inlet=lifted.A, provenance=provenance)
+
+
+def _measured_inlet(scene: Scene) -> np.ndarray:
+    """The measured first row of ``scene`` as 2D tensors about the symmetry axis."""
+    if scene.measurement is None:
+        raise ValueError(f"scene {scene.name!r} has no measurement to lift its inlet from")
+    return to_symmetry_axis(scene.measurement[0], scene.r_g, scene.measurement_convention)
+
+
+def _lifted_inlets(scene: Scene, fractions: list[float]) -> np.ndarray:
+    """The inlet rows ``(k, nx, 3, 3)`` that :func:`relift` gives ``scene`` for each of
+    ``fractions``, without making a scene of each (a scene checks its fields when made:
+    about as costly as a numpy march of a few rows)."""
+    measured = _measured_inlet(scene)
+    inlets = []
+    for fraction in fractions:
+        A = lift_round_trip(measured, fraction).A
+        # A scene repairs an inlet that is realisable only within its stored precision;
+        # the lift's are realisable to round-off, but if not, take the scene's repair.
+        if check_realisable(A).n_failing:
+            A = relift(scene, fraction).A_inlet
+        inlets.append(A)
+    return np.stack(inlets)
 
 
 @dataclasses.dataclass
@@ -74,6 +99,7 @@ class FractionEstimate:
         value: the objective there.
         n_solves: solves spent.
         objective: ``"e_a"`` or ``"err"``; ``representation``: the 2D form of E_A.
+        method: how f was searched.
     """
 
     fraction: float
@@ -81,10 +107,11 @@ class FractionEstimate:
     n_solves: int
     objective: str
     representation: str
+    method: str = "bounded scalar search (Brent) on [0, 1]"
 
     def report(self) -> dict[str, Any]:
         return {"fraction_estimated_by": f"{self.objective} ({self.representation}) of the "
-                                         "run's law, bounded scalar search on [0, 1]",
+                                         f"run's law, {self.method}",
                 "objective_value": self.value, "n_solves": self.n_solves}
 
 
@@ -95,9 +122,15 @@ def estimate_fraction(scene: Scene, law: Law,
                       tolerance: float = FRACTION_TOLERANCE) -> FractionEstimate:
     """The out-of-plane fraction f of the inlet lift that fits ``scene`` best under ``law``.
 
-    Minimises ``objective`` of the solution against the measurement over f in [0, 1] by a
-    bounded scalar search (Brent), on the rows that can reach the analysis window only.  A
-    solve that fails costs the worst value, so the search moves away from it.
+    Minimises ``objective`` of the solution against the measurement over f in [0, 1], on
+    the rows that can reach the analysis window only.  Where the trial solves run on the
+    numpy path and :func:`orientflow.schemes.inlet_batch.supports` the problem (the default
+    semi-Lagrangian scheme with a law that does not depend on A), the trial inlets are
+    marched together (:class:`~orientflow.schemes.inlet_batch.InletBatch`) and searched
+    on grids (:func:`grid_search`); otherwise one solve at a time by a bounded scalar
+    search (Brent, :func:`bounded_search`).  Either way the estimate is the best fraction
+    evaluated, to ``tolerance``.  A solve that fails costs the worst value, so the search
+    moves away from it.
 
     Args:
         scene: a scene with a round-trip-lifted inlet (:func:`has_lifted_inlet`).
@@ -138,14 +171,117 @@ def estimate_fraction(scene: Scene, law: Law,
         values[fraction] = float(result) if np.isfinite(result) else 1e300
         return values[fraction]
 
-    bounded_search(value, 0.0, 1.0, tolerance)
-    # The bounded search never evaluates the end points; they are the physical extremes
-    # (no out-of-plane share, or a minor in-plane eigenvalue of 0), so try them too.
-    for end in (0.0, 1.0):
-        value(end)
+    batch = _batch(cut, law, scheme, options)
+    if batch is None:
+        method = "bounded scalar search (Brent) on [0, 1]"
+        bounded_search(value, 0.0, 1.0, tolerance)
+        # The bounded search never evaluates the end points; they are the physical extremes
+        # (no out-of-plane share, or a minor in-plane eigenvalue of 0), so try them too.
+        for end in (0.0, 1.0):
+            value(end)
+    else:
+        method = "grid search on [0, 1], inlets marched together"
+
+        def many(fractions: list[float]) -> list[float]:
+            try:
+                with np.errstate(all="ignore"):
+                    solutions = batch.march(_lifted_inlets(cut, fractions))
+                    # A score reads the measurement and the window, not the inlet.
+                    results = [getattr(score(solution, cut, representation), objective)
+                               for solution in solutions]
+            except (SolverError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+                # One trial spoilt the batch: each alone, so that only it costs the worst.
+                return [value(fraction) for fraction in fractions]
+            for fraction, result in zip(fractions, results, strict=True):
+                values[fraction] = float(result) if np.isfinite(result) else 1e300
+            return [values[fraction] for fraction in fractions]
+
+        grid_search(many, tolerance)
     best = min(values, key=values.__getitem__)
     return FractionEstimate(fraction=best, value=values[best], n_solves=len(values),
-                            objective=objective, representation=representation)
+                            objective=objective, representation=representation,
+                            method=method)
+
+
+def _batch(cut: Scene, law: Law, scheme: Any, options: SolveOptions) -> InletBatch | None:
+    """The batch that marches the trial inlets of ``cut`` together, or None where the trial
+    solves would not run on the numpy path (``compiled``, or the kernels' ``auto`` rule)
+    or the batch march does not support the problem."""
+    ny, nx = cut.shape
+    if options.compiled or kernels.wanted(ny * nx * options.substeps, options.compiled):
+        return None
+    stepper = make_scheme(DEFAULT_SCHEME if scheme is None else scheme)
+    try:
+        # The trials' realisability is what matters, not the report of a check per solve.
+        setup = set_up(cut, law, stepper, dataclasses.replace(options, check=False))
+    except SolverError:
+        return None
+    # Every trial inlet must lie in the prepared state space (planar or general): the lift
+    # changes the out-of-plane share only, but the extremes are asked.
+    spaces = {type(choose_space(setup.kinematics, A, options.space))
+              for A in _lifted_inlets(cut, [0.0, 1.0])}
+    if not inlet_batch.supports(setup) or spaces != {type(setup.space)}:
+        return None
+    return InletBatch(setup)
+
+
+# The grid search's grids: a coarse one over [0, 1] (its end points included: they are the
+# physical extremes, no out-of-plane share or a minor in-plane eigenvalue of 0), then fine
+# ones of spacing tolerance / 2 around the best point so far.
+COARSE_POINTS = 11
+FINE_POINTS = 21
+
+
+def grid_search(evaluate: Callable[[list[float]], list[float]], tolerance: float,
+                max_rounds: int = 20) -> float:
+    """The minimiser on [0, 1], to ``tolerance``, of a function evaluated a list of points
+    at a time (``evaluate(points) -> values``, in order).
+
+    A coarse grid of ``COARSE_POINTS`` over [0, 1]; then a grid of ``FINE_POINTS`` of
+    spacing ``tolerance / 2`` centred on the vertex of the parabola through the best coarse
+    point and its neighbours, moved on to the best point while that lies at an edge of
+    what was evaluated, until the best point's neighbours are one fine spacing away (or it
+    is an end of [0, 1]).  For a unimodal function the minimiser then lies within one fine
+    spacing of the best point; points are never evaluated twice.
+    """
+    known: dict[float, float] = {}
+
+    def run(points: np.ndarray) -> None:
+        new = [float(x) for x in np.unique(np.clip(points, 0.0, 1.0)) if float(x) not in known]
+        if new:
+            known.update(zip(new, evaluate(new), strict=True))
+
+    run(np.linspace(0.0, 1.0, COARSE_POINTS))
+    step = 0.5 * tolerance
+    offsets = step * (np.arange(FINE_POINTS) - (FINE_POINTS - 1) // 2)
+    centre = _vertex(known)
+    for _ in range(max_rounds):
+        run(centre + offsets)
+        points = sorted(known)
+        j = min(range(len(points)), key=lambda index: known[points[index]])
+        x = points[j]
+        close = step * (1.0 + 1e-9)
+        left = x == 0.0 or (j > 0 and x - points[j - 1] <= close)
+        right = x == 1.0 or (j + 1 < len(points) and points[j + 1] - x <= close)
+        if left and right:
+            return x
+        centre = x
+    return min(known, key=known.__getitem__)
+
+
+def _vertex(known: dict[float, float]) -> float:
+    """The vertex of the parabola through the best of the ``known`` points and its two
+    neighbours, kept between them (the best point itself at an end of [0, 1])."""
+    points = sorted(known)
+    j = min(range(len(points)), key=lambda index: known[points[index]])
+    if j == 0 or j == len(points) - 1:
+        return points[j]
+    (a, fa), (b, fb), (c, fc) = ((x, known[x]) for x in points[j - 1:j + 2])
+    numerator = (b - a) ** 2 * (fb - fc) - (b - c) ** 2 * (fb - fa)
+    denominator = (b - a) * (fb - fc) - (b - c) * (fb - fa)
+    if not (denominator != 0.0 and math.isfinite(numerator / denominator)):
+        return b
+    return min(max(b - 0.5 * numerator / denominator, a), c)
 
 
 # The golden section's fraction of an interval, and the relative resolution of a double.
