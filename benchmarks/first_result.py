@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/first_result.py [--repeats 5] [--baseline /work/wt/speed-base]
     .venv/bin/python benchmarks/first_result.py --quick     # smoke: one minimal run
+    .venv/bin/python benchmarks/first_result.py --estimates # the inlet estimate's two searches
 
 Runs ``orientflow output=minimal`` (solve and score, scalars only), the same with
 ``inlet.fraction=keep`` (without the inlet-fraction estimate) and ``orientflow`` (the default
@@ -15,6 +16,13 @@ linked to its ``conf/``, as for ``preset_speed.py``).  Also lists which heavy
 packages a minimal run imports, and times the default run's figure phase in its own
 process (CPU and wall of the app's plotting, matplotlib's import included: the maps and the
 angle figure of ``output.plots``).
+
+``--estimates`` compares, instead, the inlet-fraction estimate's two searches on every
+packaged scene with the default run's law (Nadler) in this process: the grid search on the
+batched numpy march that a default run takes, and Brent's bounded search of one solve at a
+time (``fitting.inlet.bounded_search``, what a default run did before): the fractions, the
+objective, the CPU time of each, and the default run's scores (Err, E_A of the whole scene)
+with each fraction.
 """
 
 from __future__ import annotations
@@ -94,12 +102,110 @@ def figure_phase(out: Path) -> tuple[float, float]:
     return wall, cpu
 
 
+def estimates(quick: bool) -> None:
+    """The table of ``--estimates`` (see the module docstring)."""
+    import time
+
+    import orientflow as of
+    from orientflow.fitting import inlet
+    from orientflow.scenes.io import ALL_PACKAGED_SCENES
+
+    law = of.Nadler()
+    names = [name for name in ALL_PACKAGED_SCENES
+             if inlet.has_lifted_inlet(of.load_scene(name))][:1 if quick else None]
+    batched = inlet._batch
+    rows, worst = [], [0.0, 0.0, 0.0, 0.0]
+    for index, name in enumerate(names):
+        scene = of.load_scene(name)
+        found = {}
+        # Alternating which search goes first, so that neither always finds warm caches.
+        for search in ("grid", "brent")[::1 if index % 2 == 0 else -1]:
+            # Brent's search is the estimate's path wherever the batch does not apply.
+            inlet._batch = batched if search == "grid" else (lambda *args: None)
+            cpu = time.process_time()
+            estimate = inlet.estimate_fraction(scene, law, {})
+            cpu = time.process_time() - cpu
+            scores = of.score(of.solve(inlet.relift(scene, estimate.fraction), law), scene)
+            found[search] = (estimate, cpu, scores)
+        inlet._batch = batched
+        (grid, grid_cpu, grid_scores), (brent, brent_cpu, brent_scores) = (
+            found["grid"], found["brent"])
+        changes = [abs(grid.fraction - brent.fraction),
+                   abs(grid.value - brent.value) / brent.value,
+                   abs(grid_scores.err - brent_scores.err) / brent_scores.err,
+                   abs(grid_scores.e_a - brent_scores.e_a) / brent_scores.e_a]
+        worst = [max(w, c) for w, c in zip(worst, changes, strict=True)]
+        rows.append([name, f"{brent.fraction:.5f}", brent.n_solves, f"{brent_cpu:.2f}",
+                     f"{grid.fraction:.5f}", grid.n_solves, f"{grid_cpu:.2f}",
+                     f"{brent_cpu / grid_cpu:.2f}", f"{changes[0]:.1e}", f"{changes[1]:.1e}",
+                     f"{changes[2]:.1e}", f"{changes[3]:.1e}"])
+    command = f".venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}"
+    print("\n".join(header(command)))
+    print(markdown_table(["scene", "Brent f", "solves", "CPU s", "grid f", "inlets",
+                          "CPU s", "Brent / grid CPU", "|df|", "objective rel.",
+                          "run's Err rel.", "run's E_A rel."], rows))
+    print(f"\nLargest |df| {worst[0]:.1e} (tolerance {inlet.FRACTION_TOLERANCE:g}); "
+          f"objective {worst[1]:.1e}, the run's Err {worst[2]:.1e} and E_A {worst[3]:.1e} "
+          "relative.")
+
+
+PHASES = ("imports of the yardstick", "import orientflow.app", "compose (once)", "load scenes",
+          "kinematics", "inlet estimate", "final solve and scores", "rest of the run")
+PHASE_SCRIPT = """
+import time
+start = time.process_time()
+import hydra, omegaconf, numpy, h5py
+yardstick = time.process_time()
+from orientflow import app
+from orientflow.experiment.workflows import solve_and_score as workflow
+imported = time.process_time()
+spent = dict.fromkeys(("load_scenes", "with_kinematics", "prepare_from_config",
+                       "solve_scenes"), 0.0)
+def timed(name):
+    function = getattr(workflow, name)
+    def call(*args, **kwargs):
+        cpu = time.process_time()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            spent[name] += time.process_time() - cpu
+    setattr(workflow, name, call)
+for name in spent:
+    timed(name)
+cfg, choices = app.compose_config(["output=minimal"])
+composed = time.process_time()
+app.run(cfg, OUT, choices)
+done = time.process_time()
+inner = sum(spent.values())
+print(start, yardstick - start, imported - yardstick, composed - imported,
+      *spent.values(), done - composed - inner)
+"""
+
+
+def phases(out: Path) -> list[float]:
+    """CPU seconds of each of ``PHASES`` of one ``output=minimal`` run through the app's API
+    (``compose_config`` and ``run``, as the tests call it) in a fresh process; the first
+    value also holds the interpreter's start (``process_time`` at the script's first line).
+    """
+    script = PHASE_SCRIPT.replace("OUT", repr(str(out)))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=True, cwd=out.parent, env={**os.environ,
+                                                           "PYTHONPATH": str(ROOT)})
+    values = [float(word) for word in done.stdout.split()[-9:]]
+    return [values[0] + values[1], *values[2:]]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--baseline", type=Path, help="checkout of an older commit")
+    parser.add_argument("--estimates", action="store_true",
+                        help="compare the inlet estimate's grid and bounded searches")
     quick_argument(parser)
     args = parser.parse_args()
+    if args.estimates:
+        estimates(args.quick)
+        return
     repeats = 1 if args.quick else args.repeats
     checkouts = {"this checkout": ROOT}
     if args.baseline is not None and not args.quick:
@@ -126,12 +232,21 @@ def main() -> None:
     heavy = imported_by_minimal_run(out / "imports")
     figures = ([] if args.quick else
                [figure_phase(out / f"figures_{round_}") for round_ in range(repeats)])
+    phase_runs = ([] if args.quick else
+                  [phases(out / f"phases_{round_}") for round_ in range(repeats)])
     command = f".venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}"
     print("\n".join(header(command)))
     print(markdown_table(["code", "run", "wall median s", "CPU median s",
                           "CPU / yardstick", "runs"], rows))
     print(f"\nHeavy packages a minimal run imports: {', '.join(heavy) or 'none'} "
           f"(of {', '.join(HEAVY)}).")
+    if phase_runs:
+        medians = [statistics.median(run[k] for run in phase_runs) for k in range(len(PHASES))]
+        print(f"\nPhases of `output=minimal` through the app's API (compose_config + run, no "
+              f"Hydra job set-up), CPU s, medians of {len(phase_runs)} processes:\n")
+        print(markdown_table(["phase", "CPU s"], [[name, f"{value:.2f}"] for name, value
+                                                  in zip(PHASES, medians, strict=True)]
+                             + [["total", f"{sum(medians):.2f}"]]))
     if figures:
         print(f"The default run's figure phase (matplotlib's import included), median of "
               f"{len(figures)} processes: {statistics.median(c for _, c in figures):.2f} s CPU, "
