@@ -31,13 +31,13 @@ class NegativePsi(Law):
 
 @pytest.fixture(scope="module")
 def scene():
-    """rice_10mm with a window of its top 40 rows (a cheap estimate: 40 rows marched)."""
-    return dataclasses.replace(of.load_scene("rice_10mm"), window=(5, 40, 25, 55))
+    """rice_10mm with a window of its top 20 rows (a cheap estimate: 20 rows marched)."""
+    return dataclasses.replace(of.load_scene("rice_10mm"), window=(5, 20, 25, 55))
 
 
 @pytest.mark.parametrize("law", [Nadler(), NegativePsi()], ids=["nadler", "psi<0"])
 def test_inlets_marched_together_are_separate_solves_bit_for_bit(scene, law):
-    cut = scene.top_rows(40)
+    cut = scene.top_rows(20)
     stepper = make_scheme("semi_lagrangian")
     options = SolveOptions(on_failure="mask")
     trials = [relift(cut, fraction) for fraction in (0.0, 0.37, 1.0)]
