@@ -248,7 +248,7 @@ def main() -> None:
                                                   in zip(PHASES, medians, strict=True)]
                              + [["total", f"{sum(medians):.2f}"]]))
     if figures:
-        print(f"The default run's figure phase (matplotlib's import included), median of "
+        print(f"\nThe default run's figure phase (matplotlib's import included), median of "
               f"{len(figures)} processes: {statistics.median(c for _, c in figures):.2f} s CPU, "
               f"{statistics.median(w for w, _ in figures):.2f} s wall.")
 
