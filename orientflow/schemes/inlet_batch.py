@@ -40,7 +40,7 @@ from orientflow.schemes.semi_lagrangian import (
     planar_outside_cone,
     react,
 )
-from orientflow.schemes.spaces import PlanarSpace
+from orientflow.schemes.spaces import PlanarSpace, RowCoefficients
 from orientflow.solution import Solution
 from orientflow.tensors import REALISABILITY_TOLERANCE
 
@@ -167,8 +167,8 @@ def _interpolate_limited(s: np.ndarray, xi: np.ndarray, planar: bool) -> np.ndar
 
 
 def _policy_step(members: list[Setup], i: int, s_old: np.ndarray, s_new: np.ndarray,
-                 flowing: np.ndarray, shares: np.ndarray, row_old, row_new, courant: float
-                 ) -> np.ndarray:
+                 flowing: np.ndarray, shares: np.ndarray, row_old: RowCoefficients,
+                 row_new: RowCoefficients, courant: float) -> np.ndarray:
     """:meth:`FailurePolicy.step` of every inlet (states ``(k, nx, m)``, shares ``(k,
     nx)``): batched while no inlet has a failing node on this row, else each inlet's own
     policy (the same rules, counts and messages as separate solves).  Returns the shares."""
