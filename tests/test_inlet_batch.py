@@ -73,10 +73,13 @@ def test_grid_search_finds_the_minimiser_to_the_tolerance(minimiser):
 
 def test_batched_estimate_agrees_with_the_bounded_search(scene, monkeypatch):
     law = Nadler()
-    batched = estimate_fraction(scene, law, {})
+    # compiled=False: the numpy path even where an earlier test loaded numba (with the
+    # kernels loaded the estimate's solves are compiled, and Brent's search is taken).
+    numpy_path = {"compiled": False}
+    batched = estimate_fraction(scene, law, numpy_path)
     assert batched.method.startswith("grid search")
     monkeypatch.setattr(inlet, "_batch", lambda *args: None)
-    brent = estimate_fraction(scene, law, {})
+    brent = estimate_fraction(scene, law, numpy_path)
     assert brent.method.startswith("bounded scalar search")
     # Both are the best fraction they evaluated, each within its tolerance of the minimiser.
     assert abs(batched.fraction - brent.fraction) <= FRACTION_TOLERANCE
