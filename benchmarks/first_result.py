@@ -147,6 +147,43 @@ def estimates(quick: bool) -> None:
     print(f"\nLargest |df| {worst[0]:.1e} (tolerance {inlet.FRACTION_TOLERANCE:g}); "
           f"objective {worst[1]:.1e}, the run's Err {worst[2]:.1e} and E_A {worst[3]:.1e} "
           "relative.")
+    print(f"\nk inlets of {names[0]}'s estimate (its window's rows) marched as one numpy march "
+          "(`InletBatch`, prepared once per march) against k numpy solves, CPU s:\n")
+    print(markdown_table(["k", "one march", "k solves", "ratio"],
+                         batch_costs(of.load_scene(names[0]), law, (1, 3) if quick
+                                     else (1, 11, 21, 41))))
+
+
+def batch_costs(scene, law, sizes: tuple[int, ...]) -> list[list]:
+    """Rows of ``--estimates``'s second table: the CPU of one batched march of k inlets
+    against k separate numpy solves, on the cut scene the estimate marches."""
+    import time
+
+    import numpy as np
+
+    from orientflow.fitting.inlet import relift
+    from orientflow.fitting.window import fitting_scene
+    from orientflow.schemes.inlet_batch import InletBatch
+    from orientflow.schemes.numpy_march import march_numpy, set_up
+    from orientflow.schemes.options import SolveOptions
+    from orientflow.schemes.registry import make_scheme
+
+    cut, options = fitting_scene(scene, SolveOptions(on_failure="mask"))
+    stepper = make_scheme("semi_lagrangian")
+    march_numpy(set_up(relift(cut, 0.5), law, stepper, options))  # first use, not timed
+    rows = []
+    for k in sizes:
+        trials = [relift(cut, fraction) for fraction in np.linspace(0.0, 1.0, k)]
+        cpu = time.process_time()
+        InletBatch(set_up(trials[0], law, stepper, options)).march(
+            np.stack([trial.A_inlet for trial in trials]))
+        batched = time.process_time() - cpu
+        cpu = time.process_time()
+        for trial in trials:
+            march_numpy(set_up(trial, law, stepper, options))
+        alone = time.process_time() - cpu
+        rows.append([k, f"{batched:.3f}", f"{alone:.3f}", f"{alone / batched:.1f}"])
+    return rows
 
 
 PHASES = ("imports of the yardstick", "import orientflow.app", "compose (once)", "load scenes",
