@@ -9,7 +9,7 @@ import pytest
 import orientflow
 from orientflow.errors import ConfigError
 from orientflow.fitting.driver import fit
-from orientflow.fitting.feasible import feasible_map
+from orientflow.fitting.feasible import feasible_map, held_outside
 from orientflow.fitting.objective import FitObjective
 from orientflow.fitting.results import OK
 from orientflow.fitting.uncertainty.local import _penalty_terms
@@ -134,3 +134,31 @@ def test_the_uncertainty_holds_the_fits_own_penalties(rice):
     assert constraint and hessian[1, 1] > 0 and gradient[1] > 0  # back towards lam_b edge
     np.testing.assert_allclose(hessian[2:, :], 0.0, atol=1e-6)  # psi: not active
     assert _penalty_terms(objective, beyond.vector(), step, lower, upper, "objective") is None
+
+
+def test_held_parameters_outside_eq320_are_named_with_the_penalty_they_force(rice):
+    # `fit.free=[psi_c]` from Table 4.1: the held lam_b (|r_g| lam_b = 1.35 on rice) breaks
+    # eq. 3.20 for every candidate, so every objective value carries the same penalty (a
+    # thesis-scene fit read 1925.6 as its Err where its scenes' mean Err was 475.6).
+    table_41 = LinearZeta()
+    r_g = [RICE_R_G, LENTIL_R_G]
+    phrases, forced = held_outside(table_41, ["psi_c"], r_g)
+    assert len(phrases) == 1 and phrases[0].startswith("lam_b = 2.1336 gives lam sign(r_g) 1.353")
+    # The forced violation is what the objective records at any point of the map's box.
+    on_floor = table_41.with_vector(np.array([0.17609, 2.1336, -1.1723, -1.4416, 0.914]))
+    assert on_floor.eq320_violation(r_g) == pytest.approx(forced, abs=1e-12)
+    # Free parameters that can satisfy eq. 3.20 force nothing.
+    assert held_outside(table_41, NAMES, r_g) == ([], 0.0)
+    assert held_outside(table_41, ["lam_b", "psi_c"], r_g) == ([], 0.0)
+    sunk = LinearZeta(lam_a=0.5, lam_b=1.0, psi_b=-3.0, psi_c=1.0)  # psi -0.902 at zeta 0
+    phrases, forced = held_outside(sunk, ["lam_a", "lam_b", "psi_a"], r_g)
+    assert phrases == ["psi_b = -3 with psi_c = 1 gives psi -0.902 at zeta 0, below 0"]
+    assert forced == pytest.approx(0.902)
+    result = fit([rice], table_41, NelderMead(budget=2), free=["psi_c"], constraints="feasible",
+                 progress_interval_s=None, uncertainty=False)
+    warning, = (w for w in result.warnings if "moves only the free parameters" in w)
+    history = result.history
+    assert np.all(history["status"] == OK)
+    penalty = history["objective"] - history["per_scene"][:, 0]  # one scene: its Err
+    np.testing.assert_allclose(penalty, penalty[0], rtol=1e-12)  # the same for every candidate
+    assert f"penalty of {penalty[0]:.6g}" in warning

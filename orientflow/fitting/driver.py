@@ -13,7 +13,12 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import ConfigError, FitInterrupted
-from orientflow.fitting.feasible import MappedObjective, feasible_map, has_feasible_map
+from orientflow.fitting.feasible import (
+    MappedObjective,
+    feasible_map,
+    has_feasible_map,
+    held_outside_warning,
+)
 from orientflow.fitting.objective import FitObjective, fraction_name
 from orientflow.fitting.results import FitResult
 from orientflow.fitting.status import OK
@@ -273,6 +278,10 @@ def fit(
             mapping = feasible_map(law, free, fit_objective.r_g_values, lower[:n_law],
                                    upper[:n_law])
             searched = MappedObjective(fit_objective, mapping, n_law)
+            held = held_outside_warning(  # the map cannot move a held parameter inside
+                law, free, fit_objective.r_g_values,
+                fit_objective.constraint_weight * fit_objective._aggregate(fit_objective.worst))
+            early_warnings += [held] if held else []
             u0 = np.concatenate([mapping.from_law(x0[:n_law]), x0[n_law:]])
             u_lower = np.concatenate([mapping.lower, lower[n_law:]])
             u_upper = np.concatenate([mapping.upper, upper[n_law:]])

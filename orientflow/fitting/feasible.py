@@ -148,6 +148,58 @@ def feasible_map(law: Law, free: Sequence[str], r_g_values: Sequence[float],
                        np.array(upper, dtype=float), abs_r_g, SOFTNESS)
 
 
+def held_outside(law: Law, free: Sequence[str], r_g_values: Sequence[float]
+                 ) -> tuple[list[str], float]:
+    """What of eq. 3.20 the parameters of ``law`` not in ``free`` break whatever the free
+    ones are (the map moves only free parameters): one phrase per such part, and the
+    violation they force (:meth:`~orientflow.laws.base.Law.eq320_violation`'s units; 0
+    and no phrase when the free parameters can satisfy eq. 3.20).
+
+    At zeta 1 (``x = a``) and zeta 0 (``x = b``) eq. 3.20 reads ``0 <= lam_x |r_g| <= 1``
+    and ``psi_x |r_g| + psi_c >= 0``; a held ``lam_x``, or a held pair ``psi_x``, psi_c,
+    that breaks them on some ``|r_g|`` breaks them for every candidate.  Between zeta 0 and
+    1 the summed excess is convex, so these ends bound it."""
+    values = law.values
+    abs_r_g = np.unique(np.abs(np.asarray(r_g_values, dtype=float)))
+    abs_r_g = abs_r_g[abs_r_g > 0]  # r_g = 0: lam is 0 and psi psi_c, see feasible_map
+    held = set(law.parameters) - set(free)
+    phrases: list[str] = []
+    forced = 0.0
+    for x in ("a", "b"):
+        excess = np.zeros(abs_r_g.size)
+        if f"lam_{x}" in held:
+            signed = values[f"lam_{x}"] * abs_r_g
+            excess += np.maximum(signed - 1.0, 0.0) + np.maximum(-signed, 0.0)
+            if np.any(signed > 1.0) or np.any(signed < 0.0):
+                worst = float(signed.max() if signed.max() > 1.0 else signed.min())
+                phrases.append(f"lam_{x} = {values[f'lam_{x}']:.6g} gives lam sign(r_g) "
+                               f"{worst:.4g} at zeta {1 if x == 'a' else 0}, outside [0, 1]")
+        if {f"psi_{x}", "psi_c"} <= held:
+            psi = values[f"psi_{x}"] * abs_r_g + values["psi_c"]
+            excess += np.maximum(-psi, 0.0)
+            if np.any(psi < 0.0):
+                phrases.append(f"psi_{x} = {values[f'psi_{x}']:.6g} with psi_c = "
+                               f"{values['psi_c']:.6g} gives psi {float(psi.min()):.4g} at "
+                               f"zeta {1 if x == 'a' else 0}, below 0")
+        forced = max(forced, float(excess.max(initial=0.0)))
+    return phrases, forced
+
+
+def held_outside_warning(law: Law, free: Sequence[str], r_g_values: Sequence[float],
+                         penalty_per_violation: float) -> str | None:
+    """The fit's warning when its held parameters put every candidate outside eq. 3.20
+    (:func:`held_outside`), or None.  ``penalty_per_violation``: what the objective adds per
+    unit of violation (constraint weight times the aggregated worst value)."""
+    phrases, forced = held_outside(law, free, r_g_values)
+    if not phrases:
+        return None
+    return (f"fit constraints=feasible moves only the free parameters, and the held "
+            f"{'; '.join(phrases)}: every candidate violates eq. 3.20 by {forced:.4g}, so "
+            f"every objective value (the fit's best err included) is its {law.name} scores' "
+            f"aggregate plus a penalty of {penalty_per_violation * forced:.6g}; free those "
+            f"parameters or hold them inside eq. 3.20")
+
+
 class MappedObjective:
     """A :class:`~orientflow.fitting.objective.FitObjective` seen through a
     :class:`FeasibleMap`: its first ``n_law`` coordinates are ``u``, the rest (inlet
