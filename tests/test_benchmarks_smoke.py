@@ -50,7 +50,7 @@ SLOW = {"adversarial.py", "axisymmetric.py", "core_speed.py", "first_result.py",
         "fingerprint.py", "law_curves.py", "law_speed.py", "closures.py",
         "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
         "regression.py", "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py",
-        "work_precision.py"}
+        "work_precision.py", "step_exactness.py"}
 # Scripts run as a process of their own, and why: a signal handler or an environment
 # variable set at module level would outlive the run, and worker pools are forked from the
 # whole worker.  (``_common.one_core`` does not pin a smoke run: ORIENTFLOW_BENCHMARK_PIN=0.)
