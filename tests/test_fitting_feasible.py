@@ -154,6 +154,8 @@ def test_held_parameters_outside_eq320_are_named_with_the_penalty_they_force(ric
     phrases, forced = held_outside(sunk, ["lam_a", "lam_b", "psi_a"], r_g)
     assert phrases == ["psi_b = -3 with psi_c = 1 gives psi -0.902 at zeta 0, below 0"]
     assert forced == pytest.approx(0.902)
+    # A sphere (r_g = 0) has psi = psi_c: a held psi_c < 0 breaks eq. 3.20 there.
+    assert held_outside(LinearZeta(psi_c=-0.1), ["lam_a"], [0.0])[1] == pytest.approx(0.1)
     result = fit([rice], table_41, NelderMead(budget=2), free=["psi_c"], constraints="feasible",
                  progress_interval_s=None, uncertainty=False)
     warning, = (w for w in result.warnings if "moves only the free parameters" in w)

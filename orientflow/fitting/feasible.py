@@ -160,8 +160,8 @@ def held_outside(law: Law, free: Sequence[str], r_g_values: Sequence[float]
     that breaks them on some ``|r_g|`` breaks them for every candidate.  Between zeta 0 and
     1 the summed excess is convex, so these ends bound it."""
     values = law.values
+    # r_g = 0 gives lam 0 (inside) and psi = psi_c, which a held psi_c can break.
     abs_r_g = np.unique(np.abs(np.asarray(r_g_values, dtype=float)))
-    abs_r_g = abs_r_g[abs_r_g > 0]  # r_g = 0: lam is 0 and psi psi_c, see feasible_map
     held = set(law.parameters) - set(free)
     phrases: list[str] = []
     forced = 0.0
@@ -195,8 +195,8 @@ def held_outside_warning(law: Law, free: Sequence[str], r_g_values: Sequence[flo
         return None
     return (f"fit constraints=feasible moves only the free parameters, and the held "
             f"{'; '.join(phrases)}: every candidate violates eq. 3.20 by {forced:.4g}, so "
-            f"every objective value (the fit's best err included) is its {law.name} scores' "
-            f"aggregate plus a penalty of {penalty_per_violation * forced:.6g}; free those "
+            f"every objective value (the fit's best err included) is the scenes' aggregated "
+            f"score plus a penalty of {penalty_per_violation * forced:.6g}; free those "
             f"parameters or hold them inside eq. 3.20")
 
 
