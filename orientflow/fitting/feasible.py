@@ -18,6 +18,10 @@ r_g exactly when it holds at zeta 0 and 1 on each ``|r_g|``:
   and the slack ``s = psi_c - g >= 0``.  ``g`` is piecewise linear (kinks where psi_a or
   psi_b is 0, or where they swap as the smaller): the map is continuous, and smooth
   between the kinks.
+
+The map moves only the free parameters: held ones that break eq. 3.20 by themselves (a
+held lam outside its interval, a held psi_x and psi_c giving psi < 0) put every candidate
+outside it, and the fit says so (:func:`held_outside_warning`).
 """
 
 from __future__ import annotations
