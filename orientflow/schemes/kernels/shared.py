@@ -7,6 +7,7 @@ Importing this module imports numba (see :mod:`orientflow.schemes.kernels`, whic
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -56,7 +57,24 @@ def x_derivative(f, j, nx, dx):
     return (-0.5 * f[j - 1] + 0.5 * f[j + 1]) / dx
 
 
-@jit
+def _compiled_once(signature: str) -> Callable[[Callable], Callable]:
+    """:func:`jit` with one signature, compiled (or loaded from the cache) when defined: the
+    kernels pass a field index that is a module constant, which numba types as a literal and
+    would compile a helper for once per index: seven times in every process that compiles
+    the kernels, about 3 s of CPU more than one compile (docs/testing.md).  A literal index
+    converts to the signature's int64; the machine code is the same (bit-identical A)."""
+
+    def compiled(function: Callable) -> Callable:
+        kernel = jit(function)
+        if hasattr(kernel, "disable_compile"):  # numba's dispatcher (not a plain function)
+            kernel.compile(signature)  # type: ignore[attr-defined]
+            kernel.disable_compile()
+        return kernel
+
+    return compiled
+
+
+@_compiled_once("float64(float64[:, :, :, ::1], int64, int64, int64, int64, float64)")
 def interpolated(fields, c, p, i, j, f):
     """``fields[p, c, i, j]`` interpolated linearly toward row ``i + 1`` by the fraction ``f``;
     exact at ``f = 0`` and ``f = 1`` (so a grid row does not depend on the substep count)."""
