@@ -4,8 +4,9 @@ their outputs.  The commands run once (module fixture); each test checks one.
 
 Most commands call ``main`` in this process (tests/inprocess.py: same arguments, exit status
 and output, without an interpreter start and the imports per command); real processes stay
-where only they show it: the module form ``python -m orientflow``, the joblib sweep (its
-workers are processes the launcher starts) and two console-script runs started together."""
+where only they show it: the joblib sweep (its workers are processes the launcher starts)
+and two runs started together, one of them the console script and the other the module form
+``python -m orientflow``."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ import pytest
 
 from orientflow import compare
 
-# Every test reads the outputs of ten orientflow runs (four of them processes).
+# Every test reads the outputs of ten orientflow runs (three of them processes).
 pytestmark = pytest.mark.slow
 
 BIN = Path(sys.executable).parent
@@ -58,14 +59,10 @@ def _console_script():
 
 
 def _orientflow(args, cwd, name=""):
-    if name == "plugin":  # the module form must work as well as the console script
-        command = [sys.executable, "-m", "orientflow"]
-    elif name == "multirun":
-        command = _console_script()
-    else:
+    if name != "multirun":
         return inprocess.orientflow(args, cwd)
-    return subprocess.run([*command, *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=TIMEOUT_S)
+    return subprocess.run([*_console_script(), *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=TIMEOUT_S)
 
 
 @pytest.fixture(scope="module")
@@ -79,10 +76,12 @@ def workspace(tmp_path_factory):
         result = _orientflow(args, cwd, name)
         after = set((cwd / "outputs").rglob("result.h5")) if (cwd / "outputs").exists() else set()
         done[name] = (result, sorted(after - before))
-    # Two runs started together must not share a directory.
-    together = [subprocess.Popen([*_console_script(), "+experiment=quick"], cwd=cwd,
+    # Two runs started together must not share a directory; the second is the module form,
+    # which must work as well as the console script (each a process: an interpreter start
+    # and the imports, about 2.5 s of CPU, so the module form has no run of its own).
+    together = [subprocess.Popen([*command, "+experiment=quick"], cwd=cwd,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-                for _ in range(2)]
+                for command in (_console_script(), [sys.executable, "-m", "orientflow"])]
     done["together"] = [p.wait(timeout=TIMEOUT_S) for p in together]
     return cwd, done
 

@@ -62,7 +62,7 @@ def _compiled_once(signature: str) -> Callable[[Callable], Callable]:
     kernels pass a field index that is a module constant, which numba types as a literal and
     would compile a helper for once per index: seven times in every process that compiles
     the kernels, about 3 s of CPU more than one compile (docs/testing.md).  A literal index
-    converts to the signature's int64; the machine code is the same (bit-identical A)."""
+    converts to the signature's int64; the arithmetic is the same (A bit-identical)."""
 
     def compiled(function: Callable) -> Callable:
         kernel = jit(function)
