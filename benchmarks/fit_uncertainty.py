@@ -125,6 +125,11 @@ def coverage(args: argparse.Namespace) -> None:
             f"{name} {s:.3g}" for name, s in zip(local.parameter_names, gauss_newton,
                                                  strict=True))
             + "; bootstrap sd: " + ", ".join(f"{s:.3g}" for s in boot.sd))
+    if args.quick:
+        # The 5 x 5 pairs plot was about 40 % of the quick run's CPU (cProfile); the function
+        # is drawn by tests/test_run_figures.py and by the app's checks (tests/test_uncertainty.py).
+        print("\nPairs plot: not drawn with --quick")
+        return
     OUT.mkdir(exist_ok=True)
     figures.plot_bootstrap_pairs(boot, OUT / "coverage_pairs.png", local if local.ok else None,
                                  TRUTH.vector(),
@@ -184,8 +189,8 @@ def main() -> None:
     parser.add_argument("--initial-step", type=float, default=0.02,
                         help="Nelder-Mead initial step of the refits (fraction of range)")
     parser.add_argument("--quick", action="store_true",
-                        help="smoke run: 2 of the twins, 2 replicates of 10 evaluations "
-                             "(numbers mean nothing)")
+                        help="smoke run: 2 of the twins, 2 replicates of 10 evaluations, "
+                             "no pairs plot (numbers mean nothing)")
     args = parser.parse_args()
     if args.quick:
         args.replicates, args.budget = 2, 10

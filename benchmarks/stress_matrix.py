@@ -22,7 +22,7 @@ Usage:
 
     taskset -c 0 .venv/bin/python benchmarks/stress_matrix.py [--quick] [--schemes NAME ...]
 
-``--quick`` is the smoke mode: two cases on the x4-coarsened grid.
+``--quick`` is the smoke mode: two cases on the x4-coarsened grid (``QUICK``).
 
 Writes ``benchmarks/out/stress_matrix/{results.json, summary.md}`` and prints the summary.
 """
@@ -181,8 +181,11 @@ def run(sc: of.Scene, law: of.Law, label: str, policy: str, mask, reference,
     return row
 
 
-# --quick: a noisy field and a law at its bounds (each scheme twice, with implicit_fsolve).
+# --quick: a noisy field and a law at its bounds (each scheme twice); implicit_fsolve on the
+# noisy field only: at the law's bounds its root search took 1121 iterations in one step,
+# about 2.7 s of the quick run's 10 s of CPU.
 QUICK = ("additive noise 2.0%", "law lz_lower")
+QUICK_FSOLVE = ("additive noise 2.0%",)
 
 
 def main() -> None:
@@ -213,7 +216,8 @@ def main() -> None:
         # Noisy scenes are scored against the clean field's reference.
         reference = (reference_solution(clean, law, nodes=mask, cache_dir=OUT / "reference")
                      if args.closure == "quadratic" else None)
-        schemes = [s for s in of.SCHEMES if s != "implicit_fsolve" or case.coarsening >= 4]
+        schemes = [s for s in of.SCHEMES if s != "implicit_fsolve" or (
+            case.coarsening >= 4 and (not args.quick or case.name in QUICK_FSOLVE))]
         if "crank_nicolson_linear" in of.SCHEMES:
             schemes.append("crank_nicolson_linear/x4")
         schemes.append("semi_lagrangian/raw")
