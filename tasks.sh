@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set-up and everyday tasks; needs only python3.
-# Usage: bash tasks.sh {setup|run|test|fast|figures|readme} [args]
+# Usage: bash tasks.sh {setup|run|test|fast|figures|readme|regression} [args]
 set -euo pipefail
 cd "$(dirname "$0")"
 VENV=.venv
@@ -57,5 +57,10 @@ case "${1:-}" in
   figures) shift; setup; "$VENV/bin/python" docs/make_figures.py "$@" ;;
   # Every command of the README and docs/running.md, fits to the end (docs/readme_commands.py --help).
   readme) shift; setup; "$VENV/bin/python" docs/readme_commands.py "$@" ;;
-  *) echo "usage: bash tasks.sh {setup|run|test|fast|figures|readme} [args]" >&2; exit 2 ;;
+  # Before a release: every scheme's numpy path against an older commit, alternating processes
+  # pinned to one core; exit status 1 if one is slower (docs/speed.md "Regression guard").
+  regression)
+    shift; setup; commit="${1:?usage: bash tasks.sh regression COMMIT [regression.py options]}"
+    shift; taskset -c 0 nice "$VENV/bin/python" benchmarks/regression.py --commit "$commit" "$@" ;;
+  *) echo "usage: bash tasks.sh {setup|run|test|fast|figures|readme|regression} [args]" >&2; exit 2 ;;
 esac

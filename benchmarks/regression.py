@@ -1,18 +1,27 @@
 """Regression guard: the core schemes' numpy paths, this checkout against a named older commit.
 
     taskset -c 0 nice .venv/bin/python benchmarks/regression.py --commit 3800a1c [--rounds 6]
-    .venv/bin/python benchmarks/regression.py --quick     # smoke: this checkout, tiny grid
+    taskset -c 0 nice .venv/bin/python benchmarks/regression.py --baseline /tmp/reg_3800a1c
+    .venv/bin/python benchmarks/regression.py --quick     # smoke: tiny grid, one round
 
-Checks the older commit out into a temporary git worktree (``git worktree add --detach``,
-removed afterwards), then alternates fresh processes of the two checkouts (this, older,
-this, older, ...; each process imports its own package first on ``sys.path``, with this
-venv's interpreter and ``ORIENTFLOW_DISABLE_NUMBA=1``, so every scheme runs its numpy step).
-Each process solves ``kinematic_hopper()`` (the thesis grid, planar, ``on_failure='mask'``)
-with every core scheme and both shipped laws, one solve of each per round after a warm-up,
-and reports the median CPU time (``process_time``) per case; the table gives the median over
-processes and the ratio this / older.  A ratio above ``--limit`` (default 1.10) is flagged
-and makes the exit status 1, so the guard can run before a release.  Pin it to one core
-(``taskset -c 0``): the children inherit it.
+Before a release: ``bash tasks.sh regression <commit>`` (the first command, docs/speed.md).
+
+``--commit`` exports the older commit with ``git archive`` into a temporary directory
+(removed afterwards; the repository is not touched); ``--baseline`` names a checkout that is
+already there (an export or a worktree).  Then fresh processes of the two checkouts alternate,
+the order swapped every round (this, older; older, this; ...), so that a slow phase of the
+machine hits both alike.  Each process imports its own package first on ``sys.path``, with
+this venv's interpreter and ``ORIENTFLOW_DISABLE_NUMBA=1``, so every scheme runs its numpy
+step; it solves ``kinematic_hopper()`` (the thesis grid, planar, ``on_failure='mask'``) with
+every core scheme and both shipped laws, ``--repeats`` solves of each after a warm-up, and
+reports each case's median CPU (``process_time``) and wall time.
+
+The table gives, per case, the medians over processes, the ratio this / older of the CPU
+medians, and its spread: half the range of the per-round ratios (round ``r``'s process of
+this checkout against round ``r``'s of the older one).  A case is flagged when its ratio is
+above 1 by more than its spread *and* above ``--limit`` (default 1.05); a flagged case makes
+the exit status 1.  Pin it to one core (``taskset -c 0``): the children inherit it.  With
+``--quick`` the older checkout is this one again (one process each), so the comparison runs.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCHEMES = ("explicit", "heun", "implicit", "crank_nicolson", "implicit_linear",
            "crank_nicolson_linear", "semi_lagrangian")
 LAWS = ("Nadler", "LinearZeta")
+DEFAULT_LIMIT = 1.05
 
 # Run by each process with its checkout first on sys.path; uses only the API that every
 # commit since the kernels (issue 14) has: orientflow.solve(scene, law, name, on_failure=).
@@ -42,21 +52,25 @@ quick, repeats = {quick!r}, {repeats!r}
 scene = of.kinematic_hopper(nx=20, ny=25, spacing=6.9) if quick else of.kinematic_hopper()
 cases = [(law, name) for law in {laws!r} for name in {schemes!r}
          if name in of.SCHEMES]
-times = {{f"{{law}} {{name}}": [] for law, name in cases}}
+cpu = {{f"{{law}} {{name}}": [] for law, name in cases}}
+wall = {{key: [] for key in cpu}}
 for round_ in range(repeats + 1):  # round 0 warms up (first-call costs, caches)
     for law, name in cases:
-        start = time.process_time()
+        start_cpu, start = time.process_time(), time.perf_counter()
         of.solve(scene, getattr(of, law)(), name, on_failure="mask")
         if round_:
-            times[f"{{law}} {{name}}"].append(time.process_time() - start)
+            wall[f"{{law}} {{name}}"].append(time.perf_counter() - start)
+            cpu[f"{{law}} {{name}}"].append(time.process_time() - start_cpu)
 print(json.dumps({{"file": of.__file__,
-                  "cpu": {{k: statistics.median(v) for k, v in times.items()}}}}))
+                  "cpu": {{k: statistics.median(v) for k, v in cpu.items()}},
+                  "wall": {{k: statistics.median(v) for k, v in wall.items()}}}}))
 """
 
 
 def measure(checkout: Path, quick: bool, repeats: int, laws: tuple[str, ...],
-            schemes: tuple[str, ...]) -> dict[str, float]:
-    """Median CPU seconds per ``"law scheme"`` of one fresh process of ``checkout``."""
+            schemes: tuple[str, ...]) -> dict[str, dict[str, float]]:
+    """``{"cpu": {case: s}, "wall": {case: s}}``: the medians per ``"law scheme"`` of one
+    fresh process of ``checkout``."""
     script = CHILD.format(quick=quick, repeats=repeats, laws=laws, schemes=schemes)
     environment = {**os.environ, "PYTHONPATH": str(checkout), "ORIENTFLOW_DISABLE_NUMBA": "1"}
     # cwd: a directory holding no orientflow package, so PYTHONPATH decides which one runs.
@@ -67,72 +81,98 @@ def measure(checkout: Path, quick: bool, repeats: int, laws: tuple[str, ...],
     out = json.loads(done.stdout.strip().splitlines()[-1])
     if not Path(out["file"]).resolve().is_relative_to(checkout.resolve()):
         raise RuntimeError(f"{checkout}: the process imported {out['file']} instead")
-    return out["cpu"]
+    return {"cpu": out["cpu"], "wall": out["wall"]}
 
 
-def worktree(commit: str, directory: Path) -> Path:
-    """A detached git worktree of ``commit`` in ``directory`` (its configs linked where the
-    package looks for them, as the editable install does)."""
+def export(commit: str, directory: Path) -> Path:
+    """The tree of ``commit`` (``git archive``) unpacked into ``directory / "baseline"``."""
     path = directory / "baseline"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "--quiet",
-                    str(path), commit], check=True)
+    path.mkdir()
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit],
+                             capture_output=True, check=False)
+    if archive.returncode != 0:
+        raise SystemExit(f"--commit {commit}: git archive failed: "
+                         f"{archive.stderr.decode(errors='replace').strip()}")
+    subprocess.run(["tar", "-x", "-C", str(path)], input=archive.stdout, check=True)
     return path
+
+
+def compare(this: list[dict[str, dict[str, float]]], older: list[dict[str, dict[str, float]]],
+            limit: float) -> tuple[list[list[str]], list[str]]:
+    """The table's rows and the flagged cases, from the processes of both checkouts (round
+    ``r`` of one paired with round ``r`` of the other)."""
+    rows, flagged = [], []
+    for case in this[0]["cpu"]:
+        def median(runs, kind, key=case):
+            return statistics.median(run[kind][key] for run in runs)
+        row = [case, f"{1e3 * median(this, 'cpu'):.1f}", f"{1e3 * median(this, 'wall'):.1f}"]
+        if older and case in older[0]["cpu"]:
+            ratio = median(this, "cpu") / median(older, "cpu")
+            pairs = [a["cpu"][case] / b["cpu"][case] for a, b in zip(this, older, strict=True)]
+            spread = (max(pairs) - min(pairs)) / 2
+            slower = ratio - 1 > spread and ratio > limit
+            row += [f"{1e3 * median(older, 'cpu'):.1f}", f"{1e3 * median(older, 'wall'):.1f}",
+                    f"{ratio:.3f}", f"{spread:.3f}",
+                    f"{median(this, 'wall') / median(older, 'wall'):.3f}",
+                    "**slower**" if slower else ""]
+            if slower:
+                flagged.append(f"{case} ({ratio:.2f} +- {spread:.2f})")
+        rows.append(row)
+    return rows, flagged
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--commit", help="the older commit (hash, tag or branch)")
+    older_source = parser.add_mutually_exclusive_group()
+    older_source.add_argument("--commit", help="the older commit (hash, tag or branch), "
+                              "exported with git archive")
+    older_source.add_argument("--baseline", type=Path,
+                              help="a checkout of the older commit that exists already")
     parser.add_argument("--rounds", type=int, default=6, help="processes per checkout")
     parser.add_argument("--repeats", type=int, default=5, help="solves per case and process")
-    parser.add_argument("--limit", type=float, default=1.10,
-                        help="flag a case whose ratio this / older exceeds this")
+    parser.add_argument("--limit", type=float, default=DEFAULT_LIMIT,
+                        help="flag a case whose ratio this / older exceeds this and its spread")
     parser.add_argument("--schemes", nargs="*", default=list(SCHEMES))
+    parser.add_argument("--laws", nargs="*", default=list(LAWS), choices=LAWS)
     quick_argument(parser)
     args = parser.parse_args()
+    if args.baseline is not None and not (args.baseline / "orientflow").is_dir():
+        parser.error(f"--baseline {args.baseline}: no orientflow package in it")
     rounds, repeats = (1, 1) if args.quick else (args.rounds, args.repeats)
-    # --quick: one process, one law, two schemes on a tiny grid (the smoke test's budget).
+    # --quick: one process each, one law, two schemes on a tiny grid (the smoke test's budget).
     laws, schemes = (LAWS[:1], ("implicit", "semi_lagrangian")) if args.quick else (
-        LAWS, tuple(args.schemes))
+        tuple(args.laws), tuple(args.schemes))
+    name = "this checkout (again)" if args.quick else args.commit or str(args.baseline)
     with tempfile.TemporaryDirectory(prefix="regression_") as directory:
-        checkouts = {"this checkout": ROOT}
-        if args.commit and not args.quick:
-            checkouts["older"] = worktree(args.commit, Path(directory))
-        try:
-            results: dict[str, list[dict[str, float]]] = {name: [] for name in checkouts}
-            for round_ in range(rounds):
-                for name, checkout in checkouts.items():
-                    results[name].append(measure(checkout, args.quick, repeats, laws,
-                                                 schemes))
-                print(f"round {round_ + 1}/{rounds} done", file=sys.stderr, flush=True)
-        finally:
-            if "older" in checkouts:
-                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
-                                str(checkouts["older"])], check=False)
-    medians = {name: {case: statistics.median(r[case] for r in runs if case in r)
-                      for case in runs[0]} for name, runs in results.items()}
-    this = medians["this checkout"]
-    older = medians.get("older", {})
-    rows, flagged = [], []
-    for case, seconds in this.items():
-        row = [case, f"{1e3 * seconds:.1f}"]
-        if case in older:
-            ratio = seconds / older[case]
-            row += [f"{1e3 * older[case]:.1f}", f"{ratio:.3f}"]
-            if ratio > args.limit:
-                flagged.append(f"{case} ({ratio:.2f})")
-        rows.append(row)
+        checkouts = {"this": ROOT}
+        if args.quick:
+            checkouts["older"] = ROOT
+        elif args.commit:
+            checkouts["older"] = export(args.commit, Path(directory))
+        elif args.baseline is not None:
+            checkouts["older"] = args.baseline.resolve()
+        results: dict[str, list[dict[str, dict[str, float]]]] = {key: [] for key in checkouts}
+        for round_ in range(rounds):
+            order = list(checkouts) if round_ % 2 == 0 else list(reversed(checkouts))
+            for key in order:
+                results[key].append(measure(checkouts[key], args.quick, repeats, laws,
+                                            schemes))
+            print(f"round {round_ + 1}/{rounds} done", file=sys.stderr, flush=True)
+    rows, flagged = compare(results["this"], results.get("older", []), args.limit)
     affinity = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     pinning = f"taskset -c {affinity[0]} " if len(affinity) == 1 else ""
     command = f"{pinning}.venv/bin/python benchmarks/regression.py {' '.join(sys.argv[1:])}"
-    print("\n".join(header(command, f"; older commit {args.commit}" if older else "")))
-    columns = ["case (numpy path)", "this CPU median ms"]
+    older = "older" in results
+    print("\n".join(header(command, f"; older: {name}" if older else "")))
+    columns = ["case (numpy path)", "this CPU ms", "this wall ms"]
     if older:
-        columns += [f"{args.commit} CPU median ms", "this / older"]
+        columns += ["older CPU ms", "older wall ms", "this / older (CPU)", "spread",
+                    "this / older (wall)", ""]
     print(markdown_table(columns, rows))
     print(f"\n{rounds} alternating processes per checkout, {repeats} solves per case and "
-          "process (medians of medians).")
+          "process (medians of medians); spread: half the range of the per-round CPU ratios.")
     if flagged:
-        print(f"\nSlower than {args.commit} by more than {args.limit:.2f}x: "
+        print(f"\nSlower than {name} by more than the spread and {args.limit:.2f}x: "
               + ", ".join(flagged))
         raise SystemExit(1)
 

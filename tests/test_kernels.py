@@ -127,6 +127,7 @@ def test_the_auto_mode_compiles_only_marches_that_repay_it(monkeypatch):
     monkeypatch.setattr(kernels, "_override", None)
     monkeypatch.setenv(kernels.MODE_VARIABLE, "auto")
     monkeypatch.delenv(kernels.DISABLE_VARIABLE, raising=False)
+    monkeypatch.setattr(kernels, "loaded", lambda: False)  # a process without numba yet
     assert not kernels.wanted(78 * 119)
     assert kernels.wanted(78 * 119, requested=True) == kernels.enabled()
     assert kernels.wanted(kernels.AUTO_MIN_WORK) == kernels.enabled()

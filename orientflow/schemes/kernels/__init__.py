@@ -13,13 +13,15 @@ kernel, so plugin laws work unchanged.
 
 Kernels are compiled with ``numba.njit(cache=True)`` on first use and cached on disk, so
 only the first run on a machine pays the compile time; a later process still pays about
-0.5 s of CPU to import numba and load them.  The cache lives in a folder named after a hash
+1 s of CPU to import numba, set numba itself up (its first cache load imports scipy.linalg,
+among others) and load them.  The cache lives in a folder named after a hash
 of the kernel sources (:func:`cache_directory`): numba checks only the timestamp of the file
 that defines a kernel, so a kernel calling a changed helper in another kernel module would
 otherwise load stale machine code.  Which path a march takes
 (:func:`wanted`): ``ORIENTFLOW_NUMBA=auto`` (default) compiles marches big enough to repay
-that (``AUTO_MIN_WORK``; a fit asks for the kernels, a single thesis-grid solve does not),
-``always`` or ``never``; ``solve(..., compiled=True/False)`` decides per call.
+that (``AUTO_MIN_WORK``; a fit asks for the kernels, a single thesis-grid solve does not) and,
+once a process has loaded numba, every march; ``always`` or ``never``;
+``solve(..., compiled=True/False)`` decides per call.
 ``ORIENTFLOW_DISABLE_NUMBA=1`` (any value but ``""`` and ``"0"``) forces the numpy path, as
 does numba being absent.
 
@@ -50,9 +52,10 @@ CACHE_VARIABLE = "NUMBA_CACHE_DIR"
 MODE_VARIABLE = "ORIENTFLOW_NUMBA"
 MODES = ("auto", "always", "never")
 # In "auto" mode a march uses the kernels when it has at least this many node-steps (nodes
-# per row x steps x problems): importing numba and loading the cached kernels costs 0.8-0.9 s
-# of CPU once per process, which the default scheme's compiled march repays after about 70 000
-# node-steps with Nadler's law (about 8 thesis-grid solves) and 30 000 with linear-zeta
+# per row x steps x problems): importing numba, its own set-up and loading the cached kernels
+# cost 1.1-1.25 s of CPU once per process, which the default scheme's compiled march repaid
+# after 38 000 node-steps with linear-zeta and 109 000 with Nadler's law (4 and 12 thesis-grid
+# solves) at a load of 30 on 2 cores, 30 000 and 70 000 at a load of 15-20
 # (`benchmarks/core_speed.py --load 3`, docs/speed.md): a single solve stays on numpy.
 AUTO_MIN_WORK = 70_000
 # The failure policy's dependence threshold (:mod:`orientflow.schemes.policy`): a flowing
@@ -135,11 +138,16 @@ def loaded() -> bool:
 def wanted(work: int, requested: bool | None = None) -> bool:
     """Whether a march of ``work`` node-steps uses the kernels: ``requested`` True or False
     decides (unless the mode is never), None leaves it to the mode (``auto``: from
-    ``AUTO_MIN_WORK`` node-steps on).  Imports numba only when the answer may be yes."""
+    ``AUTO_MIN_WORK`` node-steps on, or whatever its size once this process has loaded
+    numba).  Imports numba only when the answer may be yes."""
     chosen = mode()
     if chosen == "never" or requested is False:
         return False
-    if requested or chosen == "always" or work >= AUTO_MIN_WORK:
+    # Once numba is loaded (a compiled march ran: only then does a process import it) its
+    # fixed costs are paid, and a compiled single solve costs 0.03-0.24x a numpy one even on
+    # a 20 x 25 grid, a law without a compiled form's first stage-kernel load included
+    # (`benchmarks/kernel_load.py`, docs/speed.md): every later march of the process pays.
+    if requested or chosen == "always" or work >= AUTO_MIN_WORK or loaded():
         return enabled()
     return False
 
