@@ -19,7 +19,9 @@ def linear_at(values: np.ndarray, xi: np.ndarray) -> np.ndarray:
     """Linear interpolation of ``values`` ``(..., n)`` along its last axis at fractional node
     indices ``xi`` ``(k,)``, extrapolation from the end intervals beyond ``[0, n - 1]``;
     shape ``(..., k)``."""
-    left = np.clip(xi.astype(np.intp), 0, values.shape[-1] - 2)
+    # minimum/maximum, not np.clip: the same indices, and np.clip's checks of integer bounds
+    # cost about as much as the rest of this function on a row of the thesis grid.
+    left = np.minimum(np.maximum(xi.astype(np.intp), 0), values.shape[-1] - 2)
     alpha = xi - left
     low = values[..., left]
     return low + alpha * (values[..., left + 1] - low)
@@ -63,9 +65,10 @@ def carried_share(share: np.ndarray, foot: np.ndarray) -> np.ndarray:
     nodes, which the extrapolation reads (its weights are not a convex combination).
     """
     nx = share.shape[0]
-    carried = linear_at(share, np.minimum(np.maximum(foot, 0.0), nx - 1.0))
-    before, after = foot < 0.0, foot > nx - 1.0
-    if before.any() or after.any():
+    clamped = np.minimum(np.maximum(foot, 0.0), nx - 1.0)
+    carried = linear_at(share, clamped)
+    if (clamped != foot).any():  # one test per row for the usual case: no foot beyond an end
+        before, after = foot < 0.0, foot > nx - 1.0
         carried[before] = max(share[0], share[1])
         carried[after] = max(share[nx - 2], share[nx - 1])
     return carried

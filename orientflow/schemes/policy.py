@@ -136,8 +136,10 @@ class FailurePolicy:
         (counted here, marked failed by :meth:`row`)."""
         diagnostics, divergence_bound, nx = self.diagnostics, self.divergence_bound, s.shape[0]
         largest = float(np.abs(s_new).max())
-        # NaN fails the comparison, so only a suspect row pays for the per-node check.
-        failed_here = np.zeros(nx, dtype=bool)
+        # NaN fails the comparison, so only a suspect row pays for the per-node check (and
+        # the usual row none of the masks of failures: a row costs tens of numpy calls, each
+        # about a microsecond on the thesis grid, which is what this march is made of).
+        failed_here = None
         if not (converged and largest <= divergence_bound):
             bad = ~np.all(np.isfinite(s_new), axis=1) | (
                 np.abs(np.nan_to_num(s_new, nan=np.inf)).max(axis=1) > divergence_bound)
@@ -161,12 +163,17 @@ class FailurePolicy:
             s_new[hold] = s[hold]
             failed_here = hold & flowing
         share_new = self.carried(share, row_old, row_new, self.h)
-        dependent = (share_new > DEPENDENCE_SHARE) & flowing & ~failed_here
+        candidates = flowing if failed_here is None else flowing & ~failed_here
+        dependent = (share_new > DEPENDENCE_SHARE) & candidates
         self.diagnostics.dependent_nodes += int(dependent.sum())
         held = np.zeros(nx, dtype=bool)  # dependent and not realisable: held, share 1
-        failed_here |= self.non_realisable(s_new, s, flowing & ~failed_here, row=i + 1,
-                                           substep=k, inherited=dependent, held=held)
-        return s_new, np.where(failed_here | held | ~flowing, 1.0, share_new)
+        untrusted = self.non_realisable(s_new, s, candidates, row=i + 1, substep=k,
+                                        inherited=dependent, held=held)
+        if failed_here is not None:
+            untrusted |= failed_here
+        untrusted |= held
+        untrusted |= ~flowing
+        return s_new, np.where(untrusted, 1.0, share_new)
 
     def row(self, i: int, share: np.ndarray) -> np.ndarray:
         """Mark the dependent flowing nodes of grid row ``i + 1`` (untrusted ``share``
