@@ -144,8 +144,9 @@ def wanted(work: int, requested: bool | None = None) -> bool:
     if chosen == "never" or requested is False:
         return False
     # Once numba is loaded (a compiled march ran: only then does a process import it) its
-    # fixed costs are paid, and a compiled single solve costs 0.03-0.24x a numpy one even on
-    # a 20 x 25 grid, a law without a compiled form's first stage-kernel load included
+    # fixed costs (import and set-up, about 0.9 s of CPU) are paid, and a compiled single
+    # solve costs 0.05-0.8x a numpy one on the thesis grid and on a 20 x 25 grid; a law
+    # without a compiled form pays its stage kernels' first load once, 17-44 ms
     # (`benchmarks/kernel_load.py`, docs/speed.md): every later march of the process pays.
     if requested or chosen == "always" or work >= AUTO_MIN_WORK or loaded():
         return enabled()
