@@ -846,3 +846,191 @@ def test_measure_refuses_a_zero_gap_and_a_calibration_that_is_not_an_object(caps
     assert "--max-gap must be a positive number of frames, got 0" in capsys.readouterr().err
     with pytest.raises(ImagingError, match="not a calibration"):
         Calibration.from_json("[1, 2, 3]")
+
+
+# -- the fifth session's adversarial pass (issue 24; benchmarks/adversarial.py --session 5) --
+@pytest.mark.parametrize("value", ["-5", "nan", "1e400", "0", "abc", "1e9"])
+def test_a_law_time_limit_out_of_range_is_refused_not_replaced(monkeypatch, value):
+    # -5, nan and 1e400 fell back to the 60 s default without a word.
+    from orientflow import lifetime
+
+    monkeypatch.setenv(lifetime.LAW_TIME_LIMIT_VARIABLE, value)
+    with pytest.raises(ConfigError, match="ORIENTFLOW_LAW_TIME_LIMIT_S must be a number of "
+                                          "seconds above 0"):
+        lifetime.law_time_limit_s()
+    monkeypatch.setenv(lifetime.LAW_TIME_LIMIT_VARIABLE, " 2.5 ")
+    assert lifetime.law_time_limit_s() == 2.5
+
+
+def test_a_law_that_defeats_its_time_limit_is_ended_by_the_watchdog(monkeypatch):
+    # A law catching BaseException around its sleep (or ignoring SIGALRM) ran for ever: the
+    # alarm is a signal in the law's own process.  The watchdog thread records and ends the
+    # process; here os._exit only notes it, so that the test's process lives on.
+    import threading
+
+    from orientflow import lifetime
+
+    ended, said = threading.Event(), []
+    monkeypatch.setattr(lifetime, "_WATCHDOG", None)  # this test's watchdog ends with it
+    monkeypatch.setattr(lifetime, "WATCHDOG_GRACE_S", 0.05)
+    monkeypatch.setattr(lifetime.os, "_exit", lambda status: ended.set())
+    with lifetime.on_hard_stop(said.append), lifetime.time_limit(0.05, "law Stubborn"):
+        while True:
+            try:
+                if ended.wait(0.01):
+                    break
+            except BaseException:  # noqa: S110  (the stubborn law's own swallowing)
+                pass
+    assert said and said[0].startswith("law Stubborn did not return within 0.05 s and did "
+                                       "not stop when its time limit expired")
+    assert not lifetime._HARD_STOP_HOOKS
+
+
+def test_a_worker_that_ends_abruptly_is_one_sentence():
+    # The watchdog ending a fit's worker broke the pool: BrokenProcessPool's traceback.
+    import os
+
+    from orientflow import lifetime
+    from orientflow.fitting.executors import ProcessExecutor
+
+    with pytest.raises(lifetime.WorkerLost, match="a worker process ended abruptly while "
+                                                  "running _exit"):
+        ProcessExecutor(1).map(os._exit, [3])
+
+
+def test_a_command_in_a_removed_working_directory_is_one_sentence(monkeypatch, capsys):
+    # cwd removed under the shell: Hydra's os.getcwd() FileNotFoundError traceback.
+    from orientflow import lifetime
+
+    def gone() -> str:
+        raise FileNotFoundError(2, "No such file or directory")
+
+    monkeypatch.setattr(lifetime.os, "getcwd", gone)
+    with pytest.raises(SystemExit) as exit_info:
+        lifetime.command("orientflow")(lambda: 0)()
+    assert exit_info.value.code == 1
+    assert "the working directory no longer exists" in capsys.readouterr().err
+
+
+def test_compare_lists_claimed_runs_and_result_directories(tmp_path):
+    # Among 300 runs, a result.h5 that is a directory and a run with only its claim were
+    # left out of the table (silently); a sweep's claimed directory is not a run.
+    from orientflow.runs.read import find_runs
+
+    (tmp_path / "sweep" / "0" / ".hydra").mkdir(parents=True)
+    for claimed in ("sweep", "stopped"):
+        (tmp_path / claimed).mkdir(exist_ok=True)
+        (tmp_path / claimed / ".orientflow-claim").write_text("pid 1\n")
+    (tmp_path / "dir_result" / "result.h5").mkdir(parents=True)
+    (tmp_path / "failed").mkdir()
+    (tmp_path / "failed" / "failure.json").write_text("{}")
+    assert [p.name for p in find_runs([tmp_path])] == ["dir_result", "failed", "stopped", "0"]
+
+
+def test_the_package_sets_the_start_up_ctrl_c_handler_before_loading_lifetime(monkeypatch):
+    # Ctrl-C while lifetime.py itself was found and loaded was Python's traceback (0.25 s
+    # after start at load 28): orientflow/__init__.py sets a handler first; lifetime hands a
+    # command its own and any other program named orientflow* Python's default again.
+    import signal
+
+    import orientflow
+    from orientflow import lifetime
+
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        for program, expected in (("/venv/bin/orientflow-scenes",
+                                   lifetime._interrupted_while_importing),
+                                  ("orientflow_analysis.py", signal.default_int_handler)):
+            monkeypatch.setattr(sys, "argv", [program])
+            signal.signal(signal.SIGINT, orientflow._interrupted_while_importing)
+            lifetime.quiet_interrupt_while_importing()
+            assert signal.getsignal(signal.SIGINT) is expected
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def test_a_narrow_stdout_encoding_gets_escapes_not_a_traceback(monkeypatch, capsys):
+    # PYTHONIOENCODING=ascii: compare over a scene named in another alphabet was a
+    # UnicodeEncodeError traceback.
+    import io
+
+    from orientflow import lifetime
+
+    raw = io.BytesIO()
+    narrow = io.TextIOWrapper(raw, encoding="ascii")
+    monkeypatch.setattr(sys, "stdout", narrow)
+    lifetime.command("orientflow-compare")(lambda: print("\u00e9t\u00e9_\u65e5\u672c"))()
+    narrow.flush()
+    assert raw.getvalue() == b"\\xe9t\\xe9_\\u65e5\\u672c\n"
+
+
+def test_law_new_refuses_the_name_of_a_law_of_orientflow():
+    # `orientflow-law new nadler` wrote a plugin whose law=nadler collided with the builtin.
+    from orientflow import law_template
+
+    with pytest.raises(ValueError, match="'nadler' is one of orientflow's own laws"):
+        law_template.names("nadler")
+    assert law_template.names("nadler_variant")["cls"] == "NadlerVariant"
+
+
+@pytest.mark.parametrize("override, message", [
+    ("scene.generator.B=range(2,3,0)", "range\\(\\) arg 3 must not be zero"),
+    ("scene.generator.B=glob(*)", "scene.generator.B is not one"),
+    ("law=glob(zz*)", "gives no value to sweep over"),
+    ("scene.generator.B=range(0,1000000000)", "more than 100,000 values"),
+    ("hydra.launcher.n_jobs=0", "joblib needs a number of jobs other than 0")])
+def test_sweeps_that_end_in_a_traceback_or_no_job_are_refused(override, message):
+    # range(2,3,0) and joblib's n_jobs=0 were ValueError tracebacks; glob(*) of a value
+    # launched 0 jobs and exited 0.
+    from orientflow.experiment.overrides import check_override_keys
+
+    with pytest.raises(ConfigError, match=message):
+        check_override_keys(["-m", override])
+    check_override_keys(["-m", "scene.generator.B=range(2,4)", "law=glob(n*)"])
+
+
+@pytest.mark.parametrize("override", ["hydra.job.name=../../x", "hydra.job.name=.."])
+def test_a_job_name_with_a_path_is_refused(override):
+    # hydra.job.name=../../x wrote x.log two directories above the run.
+    from orientflow.experiment.overrides import check_override_keys
+
+    with pytest.raises(ConfigError, match="the job name names the run's log file"):
+        check_override_keys([override])
+    check_override_keys(["hydra.job.name=my_job"])
+
+
+def test_a_relative_scene_path_is_read_from_where_the_command_started(monkeypatch, tmp_path):
+    # hydra.job.chdir=true: the run moved into its directory and "small.h5", which exists
+    # where the command started, was "does not exist".
+    from hydra.core.hydra_config import HydraConfig
+
+    from orientflow.experiment import build
+
+    (tmp_path / "small.h5").write_bytes(b"")
+    (tmp_path / "run").mkdir()
+    monkeypatch.chdir(tmp_path / "run")
+    monkeypatch.setattr(HydraConfig, "get", staticmethod(
+        lambda: type("C", (), {"runtime": type("R", (), {"cwd": str(tmp_path)})})()))
+    assert build._from_start_directory("small.h5") == str(tmp_path / "small.h5")
+    assert build._from_start_directory("rice_10mm") == "rice_10mm"
+
+
+@pytest.mark.parametrize("where", ["flat", "piv_frames"])
+def test_measure_refuses_a_nan_column_in_the_flat_or_the_piv_images(where):
+    # A NaN column of --flat or --piv-stack passed the frames' check and reached OpenPIV:
+    # "too many values to unpack" traceback.
+    from dataclasses import replace
+
+    from orientflow.imaging import measure
+    from orientflow.imaging.stack import ImagingError
+    from orientflow.imaging.velocity import PIVSettings
+
+    settings = measure.MeasureSettings(patch_px=32, step_px=16,
+                                       piv=replace(PIVSettings(), windows=(32, 16)))
+    frames = np.random.default_rng(0).random((3, 128, 128)) + 0.5
+    bad = (np.ones((128, 128)) if where == "flat" else frames.copy())
+    bad[..., 9] = np.nan
+    label = "flat" if where == "flat" else "PIV images"
+    with pytest.raises(ImagingError, match=f"the {label} holds? (128|384) NaN or infinite"):
+        measure.measure(frames, pixel_size_mm=0.1, fps_hz=100.0, grain="rice",
+                        settings=settings, **{where: bad})

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import os
 from typing import Any
 
 import hydra
@@ -21,6 +22,7 @@ from orientflow.experiment import config as schema
 from orientflow.fitting.inlet import prepare_inlets
 from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator
 from orientflow.laws.base import Law
+from orientflow.lifetime import law_time_limit_s
 from orientflow.optimizers.base import Optimizer
 from orientflow.scenes.importers import OPTIONAL_VARIABLES, VARIABLES
 from orientflow.scenes.io import MAX_NODES, load_scene_isolated
@@ -155,6 +157,24 @@ def _build(group_cfg: DictConfig, group: str, base: type, example: str) -> Any:
     return _call_target(group_cfg, group, base, example, numbers_only=True)
 
 
+def _from_start_directory(name: str) -> str:
+    """A relative scene path from the directory the command started in: with
+    ``hydra.job.chdir=true`` the run moved into its own directory first, and a file that
+    exists was "does not exist".  A packaged name or an absolute path is returned as is."""
+    if os.path.isabs(name):
+        return name
+    # Hydra is loaded wherever a run has a HydraConfig; without one (compose API) there
+    # was no change of directory.
+    from hydra.core.hydra_config import HydraConfig
+
+    try:
+        start = str(HydraConfig.get().runtime.cwd)
+    except ValueError:
+        return name
+    candidate = os.path.join(start, name)
+    return candidate if start != os.getcwd() and os.path.exists(candidate) else name
+
+
 def build_law(law_cfg: DictConfig) -> Law:
     """The law of ``cfg.law``: ``_target_`` is its class, the other keys its parameters.
 
@@ -163,6 +183,8 @@ def build_law(law_cfg: DictConfig) -> Law:
             the target is not a :class:`~orientflow.laws.Law`.
     """
     law: Law = _build(law_cfg, "law", Law, "orientflow.laws.Nadler")
+    if law._plugin:  # its calls have a time limit: a bad ORIENTFLOW_LAW_TIME_LIMIT_S fails now
+        law_time_limit_s()
     return law
 
 
@@ -277,7 +299,7 @@ def load_scenes(scene_cfg: DictConfig) -> list[Scene]:
         try:
             # Files from elsewhere are read in a child process: a hostile one cannot hang
             # or crash the run.
-            scenes.append(load_scene_isolated(str(name), **options))
+            scenes.append(load_scene_isolated(_from_start_directory(str(name)), **options))
         except SceneError as error:
             message = str(error)
             if error.field in IMPORTED_VARIABLES and "; map names with" in message:
