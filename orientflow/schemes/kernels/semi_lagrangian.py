@@ -38,6 +38,11 @@ EXPONENTIAL_NORM = 0.25
 MAX_SQUARINGS = 1100
 TAYLOR_3, TAYLOR_4, TAYLOR_5, TAYLOR_6, TAYLOR_7, TAYLOR_8, TAYLOR_9, TAYLOR_10, TAYLOR_11, \
     TAYLOR_12 = (1.0 / math.factorial(k) for k in range(3, 13))
+# The Taylor series of the action exp(t K) s (:func:`react`) for row-sum norms up to
+# ACTION_NORM, summed until the bound norm^k / k! of the next term is below ACTION_TAIL
+# (for norm <= 1 the whole tail is at most twice that, relative to the start |s| <= 1).
+ACTION_NORM = 1.0
+ACTION_TAIL = 2.0 ** -54
 
 
 @jit
@@ -140,13 +145,48 @@ def propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work):
 
 @jit
 def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
-    """Half a reaction step of one node (``semi_lagrangian.react``): 4 floats."""
-    propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work)
-    P = work[0]
-    b0 = P[0, 0] * s0 + P[0, 1] * s1 + P[0, 2] * s2 + P[0, 3] * s3
-    b1 = P[1, 0] * s0 + P[1, 1] * s1 + P[1, 2] * s2 + P[1, 3] * s3
-    b2 = P[2, 0] * s0 + P[2, 1] * s1 + P[2, 2] * s2 + P[2, 3] * s3
-    b3 = P[3, 0] * s0 + P[3, 1] * s1 + P[3, 2] * s2 + P[3, 3] * s3
+    """Half a reaction step of one node (``semi_lagrangian.react``): 4 floats.
+
+    ``exp(t K) s`` up to a positive scalar: where the row-sum norm of ``t K`` (its diagonal
+    mean taken out, as :func:`propagator`) is at most ``ACTION_NORM``, as the Taylor series
+    of the action on ``s``, summed until the next term's bound ``norm^k / k!`` is below
+    round-off (``ACTION_TAIL``): 7 matrix-vector products at the thesis grid's median norm
+    (0.02) instead of the 4x4 exponential's 5 matrix products; beyond, by the exponential
+    (:func:`propagator`, scaling and squaring).  Both are exact to round-off."""
+    m11, m22, m33 = lam * td11, lam * td22, lam * td33
+    m12, m21 = lam * td12 + tw, lam * td12 - tw
+    c = psi * dev_t
+    third = c / 3.0
+    # t K of semi_lagrangian.planar_operator (K[1, 3] = K[3, 1] = 0), diagonal mean out.
+    k00, k11 = 2.0 * m11 - c + third, m11 + m22 - c
+    k22, k33 = 2.0 * m22 - c + third, 2.0 * m33 - c + third
+    mean = (k00 + k11 + k22 + k33) / 4.0
+    k00, k11, k22, k33 = k00 - mean, k11 - mean, k22 - mean, k33 - mean
+    k01, k12, k10, k21 = 2.0 * m12, m12, m21, 2.0 * m21
+    norm = max(abs(k00) + abs(k01) + 2.0 * abs(third), abs(k10) + abs(k11) + abs(k12),
+               abs(k21) + abs(k22) + 2.0 * abs(third), 2.0 * abs(third) + abs(k33))
+    if norm <= ACTION_NORM:  # False for NaN: the exponential then propagates it
+        b0, b1, b2, b3 = s0, s1, s2, s3
+        v0, v1, v2, v3 = s0, s1, s2, s3
+        bound = 1.0
+        k = 1.0
+        while bound > ACTION_TAIL:
+            scale = 1.0 / k
+            v0, v1, v2, v3 = (
+                (k00 * v0 + k01 * v1 + third * (v2 + v3)) * scale,
+                (k10 * v0 + k11 * v1 + k12 * v2) * scale,
+                (k21 * v1 + k22 * v2 + third * (v0 + v3)) * scale,
+                (third * (v0 + v2) + k33 * v3) * scale)
+            b0, b1, b2, b3 = b0 + v0, b1 + v1, b2 + v2, b3 + v3
+            bound *= norm * scale
+            k += 1.0
+    else:
+        propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work)
+        P = work[0]
+        b0 = P[0, 0] * s0 + P[0, 1] * s1 + P[0, 2] * s2 + P[0, 3] * s3
+        b1 = P[1, 0] * s0 + P[1, 1] * s1 + P[1, 2] * s2 + P[1, 3] * s3
+        b2 = P[2, 0] * s0 + P[2, 1] * s1 + P[2, 2] * s2 + P[2, 3] * s3
+        b3 = P[3, 0] * s0 + P[3, 1] * s1 + P[3, 2] * s2 + P[3, 3] * s3
     if psi >= 0.0:  # semi_lagrangian.planar_clamp
         b0, b2, b3 = max(b0, 0.0), max(b2, 0.0), max(b3, 0.0)
         bound = math.sqrt(b0 * b2)
