@@ -39,10 +39,12 @@ MAX_SQUARINGS = 1100
 TAYLOR_3, TAYLOR_4, TAYLOR_5, TAYLOR_6, TAYLOR_7, TAYLOR_8, TAYLOR_9, TAYLOR_10, TAYLOR_11, \
     TAYLOR_12 = (1.0 / math.factorial(k) for k in range(3, 13))
 # The Taylor series of the action exp(t K) s (:func:`react`) for row-sum norms up to
-# ACTION_NORM, summed until the bound norm^k / k! of the next term is below ACTION_TAIL
-# (for norm <= 1 the whole tail is at most twice that, relative to the start |s| <= 1).
+# ACTION_NORM, its terms up to the first whose bound norm^k / k! is below ACTION_TAIL left
+# out (for norm <= 1 the tail is at most twice that, relative to the start's |s| <= 1: the
+# round-off of the sum); INVERSES[k] = 1 / k, enough of them for norm 1 (19 terms).
 ACTION_NORM = 1.0
-ACTION_TAIL = 2.0 ** -54
+ACTION_TAIL = 2.0 ** -53
+INVERSES = tuple(1.0 / max(k, 1) for k in range(24))
 
 
 @jit
@@ -166,20 +168,20 @@ def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
     norm = max(abs(k00) + abs(k01) + 2.0 * abs(third), abs(k10) + abs(k11) + abs(k12),
                abs(k21) + abs(k22) + 2.0 * abs(third), 2.0 * abs(third) + abs(k33))
     if norm <= ACTION_NORM:  # False for NaN: the exponential then propagates it
-        b0, b1, b2, b3 = s0, s1, s2, s3
-        v0, v1, v2, v3 = s0, s1, s2, s3
-        bound = 1.0
-        k = 1.0
+        # The first term left out, degree, is the first whose bound norm^k / k! is below
+        # round-off; the sum of the terms before it by Horner's rule.
+        degree, bound = 0, 1.0
         while bound > ACTION_TAIL:
-            scale = 1.0 / k
-            v0, v1, v2, v3 = (
-                (k00 * v0 + k01 * v1 + third * (v2 + v3)) * scale,
-                (k10 * v0 + k11 * v1 + k12 * v2) * scale,
-                (k21 * v1 + k22 * v2 + third * (v0 + v3)) * scale,
-                (third * (v0 + v2) + k33 * v3) * scale)
-            b0, b1, b2, b3 = b0 + v0, b1 + v1, b2 + v2, b3 + v3
-            bound *= norm * scale
-            k += 1.0
+            degree += 1
+            bound *= norm * INVERSES[degree]
+        b0, b1, b2, b3 = s0, s1, s2, s3
+        for k in range(degree - 1, 0, -1):
+            scale = INVERSES[k]
+            b0, b1, b2, b3 = (
+                s0 + (k00 * b0 + k01 * b1 + third * (b2 + b3)) * scale,
+                s1 + (k10 * b0 + k11 * b1 + k12 * b2) * scale,
+                s2 + (k21 * b1 + k22 * b2 + third * (b0 + b3)) * scale,
+                s3 + (third * (b0 + b2) + k33 * b3) * scale)
     else:
         propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work)
         P = work[0]
