@@ -115,12 +115,19 @@ def march_compiled(setups: list[Setup], kernel: CompiledStep
                    ) -> list[Solution | SolverError]:
     """March prepared problems of one grid shape and substep count together with the stage
     step ``kernel`` (see :meth:`orientflow.schemes.base.Scheme.compiled_step`)."""
+    # Imported here, as every kernel module: it imports numba (about 0.5 s of CPU), which a
+    # process that never marches compiled does not pay.
+    from orientflow.schemes.kernels import laws as kernel_laws
+    from orientflow.schemes.kernels import march as kernels_march
+    from orientflow.schemes.kernels.semi_lagrangian import fill_grid_rows
+    from orientflow.schemes.kernels.shared import GRID, GRID_ROWS
+
     start = time.perf_counter()
     n_problems = len(setups)
     ny, nx = setups[0].scene.shape
     substeps = setups[0].substeps
     space = setups[0].space
-    fields = np.empty((n_problems, 7, ny, nx))
+    fields = np.empty((n_problems, GRID + GRID_ROWS, ny, nx))
     scalars = np.empty((n_problems, 4))
     states = np.empty((n_problems, ny, nx, 4))
     lam = np.empty((n_problems, nx))
@@ -147,10 +154,7 @@ def march_compiled(setups: list[Setup], kernel: CompiledStep
             invalid[p] = setup.policy.inlet(states[p, 0])
         except SolverError as error:
             errors[p], active[p] = error, False
-    # Imported here, as every kernel module: it imports numba (about 0.5 s of CPU), which a
-    # process that never marches compiled does not pay.
-    from orientflow.schemes.kernels import laws as kernel_laws
-    from orientflow.schemes.kernels import march as kernels_march
+    fill_grid_rows(fields, scalars)
 
     kinds = np.zeros(n_problems, dtype=np.int64)  # kernel_laws.CONSTANT unless marked
     compiled_laws = _compiled_laws(setups, kinds)

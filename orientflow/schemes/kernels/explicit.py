@@ -38,7 +38,7 @@ def explicit_step(start, old, new, i, f_old, f_new, last, fields, scalars, lam, 
         new: out, states ``(P, nx, 4)`` at fraction ``f_new``.
         i: grid row the step starts from (the interval ``i .. i + 1``).
         f_old, f_new: fractions of the interval at the step's start and end.
-        fields: ``(P, 7, ny, nx)``: L11, L12, L21, L22 (1/s), u, v (mm/s), L33 (1/s) of each
+        fields: ``(P, 16, ny, nx)``: L11, L12, L21, L22 (1/s), u, v (mm/s), L33 (1/s) of each
             problem.
         scalars: ``(P, 4)``: v threshold (mm/s), dx (mm), step h (mm), divergence bound.
         lam, psi: ``(P, nx)`` law parameters at the start states.

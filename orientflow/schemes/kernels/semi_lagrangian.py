@@ -22,6 +22,7 @@ import numpy as np
 
 from orientflow.schemes.kernels import jit
 from orientflow.schemes.kernels.shared import (
+    GRID,
     copy_states,
     departure_feet,
     flowing_at,
@@ -51,7 +52,22 @@ INVERSES = tuple(1.0 / max(k, 1) for k in range(24))
 def row_coefficients(fields, scalars, p, i, j, f):
     """``(flowing, u/v, t, t d11, t d12, t d22, t d33, t w, |D'| t)`` of node ``j`` at
     fraction ``f`` of interval ``i`` (``t = h / (2 v)``; zeros where stagnant; ``d33`` the
-    hoop rate of axisymmetric flow, see ``semi_lagrangian.planar_operator``)."""
+    hoop rate of axisymmetric flow, see ``semi_lagrangian.planar_operator``).  On a grid row
+    (``f`` 0 or 1) read from ``fields``' rows from ``GRID`` on (:func:`fill_grid_rows`): each
+    grid row is a step's landing row and the next step's start row."""
+    if f == 0.0 or f == 1.0:
+        row = i if f == 0.0 else i + 1
+        return (fields[p, GRID, row, j] > 0.0, fields[p, GRID + 1, row, j],
+                fields[p, GRID + 2, row, j], fields[p, GRID + 3, row, j],
+                fields[p, GRID + 4, row, j], fields[p, GRID + 5, row, j],
+                fields[p, GRID + 6, row, j], fields[p, GRID + 7, row, j],
+                fields[p, GRID + 8, row, j])
+    return _coefficients_at(fields, scalars, p, i, j, f)
+
+
+@jit
+def _coefficients_at(fields, scalars, p, i, j, f):
+    """:func:`row_coefficients` computed from the velocity fields."""
     flowing = flowing_at(fields, V, scalars[p, THRESHOLD], p, i, j, f)
     inv_v = 1.0 / interpolated(fields, V, p, i, j, f) if flowing else 0.0
     u_v = interpolated(fields, U, p, i, j, f) * inv_v
@@ -68,6 +84,23 @@ def row_coefficients(fields, scalars, p, i, j, f):
                - trace * trace / 3.0)
     dev_t = math.sqrt(max(squared, 0.0)) * t
     return flowing, u_v, t, d11 * t, d12 * t, d22 * t, d33 * t, w * t, dev_t
+
+
+@jit
+def fill_grid_rows(fields, scalars):
+    """Fill ``fields[:, GRID:]`` ``(P, GRID_ROWS, ny, nx)`` with :func:`row_coefficients`
+    on every grid row (flowing as 1.0 or 0.0), from the velocity fields ``fields[:, :GRID]``
+    and ``scalars``; before a march."""
+    for p in range(fields.shape[0]):
+        for i in range(fields.shape[2]):
+            for j in range(fields.shape[3]):
+                flowing, u_v, t, td11, td12, td22, td33, tw, dev_t = _coefficients_at(
+                    fields, scalars, p, i, j, 0.0)
+                fields[p, GRID, i, j] = 1.0 if flowing else 0.0
+                fields[p, GRID + 1, i, j], fields[p, GRID + 2, i, j] = u_v, t
+                fields[p, GRID + 3, i, j], fields[p, GRID + 4, i, j] = td11, td12
+                fields[p, GRID + 5, i, j], fields[p, GRID + 6, i, j] = td22, td33
+                fields[p, GRID + 7, i, j], fields[p, GRID + 8, i, j] = tw, dev_t
 
 
 @jit

@@ -14,6 +14,12 @@ from orientflow.schemes.kernels import DEPENDENCE_SHARE, jit
 
 # -- planar model pieces shared by the kernels (inlined by numba) ---------------------------
 ISO = 1.0 / 3.0
+# The stacked per-problem fields (orientflow.schemes.compiled_march.march_compiled): rows
+# L11, L12, L21, L22 (1/s), u, v (mm/s), L33 (1/s), then from GRID on the semi-Lagrangian
+# coefficients on every grid row (kernels.semi_lagrangian.fill_grid_rows), GRID_ROWS of them:
+# flowing (1.0 or 0.0), u/v, t = h / (2 v), t d11, t d12, t d22, t d33, t w, |D'| t.
+GRID, GRID_ROWS = 7, 9
+U_V = GRID + 1
 
 
 @jit
@@ -83,7 +89,12 @@ def flowing_at(fields, v, threshold, p, i, j, f):
 @jit
 def u_over_v(fields, threshold, p, i, j, f):
     """``u / v`` (fields rows 4 and 5) of node ``j`` at fraction ``f`` of interval ``i``; 0
-    where stagnant."""
+    where stagnant.  On a grid row (``f`` 0 or 1) read from row ``U_V`` of ``fields``, the
+    same value computed once (:func:`orientflow.schemes.kernels.semi_lagrangian.fill_grid_rows`)."""
+    if f == 0.0:
+        return fields[p, U_V, i, j]
+    if f == 1.0:
+        return fields[p, U_V, i + 1, j]
     if not flowing_at(fields, 5, threshold, p, i, j, f):
         return 0.0
     return interpolated(fields, 4, p, i, j, f) * (1.0 / interpolated(fields, 5, p, i, j, f))
