@@ -151,14 +151,15 @@ def law_variants(scene: of.Scene) -> dict[str, dict[str, object]]:
     return variants
 
 
-def law_ratios(scene: of.Scene, repeats: int) -> tuple[list[list], list[str]]:
+def law_ratios(scene: of.Scene, repeats: int, warm_up: bool = True
+               ) -> tuple[list[list], list[str]]:
     """Every law's variants (:func:`law_variants`) interleaved in one process: table rows
     and the ratios of CPU-time medians (wall beside): compiled / yardstick, and each law's
     compiled march over Nadler's."""
     variants = law_variants(scene)
     functions = {f"{law}: {label}": function for law, group in variants.items()
                  for label, function in group.items()}
-    timings = interleaved(functions, repeats)  # type: ignore[arg-type]
+    timings = interleaved(functions, repeats, warm_up)  # type: ignore[arg-type]
     rows, lines = [], []
     compiled_label = next(iter(variants["Nadler"]))
     for law, group in variants.items():
@@ -186,10 +187,12 @@ def scene_work() -> int:
 
 def print_law_ratios(args: argparse.Namespace) -> None:
     """The ``--laws`` table (see :func:`law_ratios`)."""
-    repeats = 2 if args.quick else args.repeats
+    # The quick run (the smoke test) times one untimed-before call of each variant: its
+    # numbers mean nothing, it only shows every variant runs.
+    repeats = 1 if args.quick else args.repeats
     scene = (of.kinematic_hopper(nx=20, ny=25, spacing=6.9) if args.quick
              else of.kinematic_hopper())
-    rows, lines = law_ratios(scene, repeats)
+    rows, lines = law_ratios(scene, repeats, warm_up=not args.quick)
     ny, nx = scene.shape
     affinity = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     pinning = f"taskset -c {','.join(map(str, affinity))} " if len(affinity) == 1 else ""

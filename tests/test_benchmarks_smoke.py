@@ -133,3 +133,18 @@ def test_benchmark_runs_with_tiny_arguments(script, tmp_path, monkeypatch):
         status, stdout, stderr = run_in_process(BENCHMARKS / script, argv)
     assert status == 0, f"{script} {argv[0]} failed:\n{stderr[-4000:]}"
     assert stdout.strip(), f"{script} {argv[0]} printed nothing"
+
+
+@pytest.mark.slow
+def test_core_speed_laws_table_runs_quick(tmp_path, monkeypatch):
+    """``core_speed.py --laws --quick``: docs/speed.md's compiled-laws table (every shipped
+    law compiled, on numpy and against the yardstick), which the plain quick run of the
+    script does not reach.  Slow, as that run: 2.4 s of CPU alone (numba's load included),
+    1.3 s in a process that has loaded the kernels (one call per variant)."""
+    monkeypatch.setenv("ORIENTFLOW_BENCHMARK_OUT", str(tmp_path / "out"))
+    monkeypatch.setenv("ORIENTFLOW_BENCHMARK_PIN", "0")
+    monkeypatch.chdir(tmp_path)
+    status, stdout, stderr = run_in_process(BENCHMARKS / "core_speed.py", ["--laws", "--quick"])
+    assert status == 0, stderr[-4000:]
+    assert all(f"- {law}: compiled / yardstick" in stdout
+               for law in ("Nadler", "LinearZeta", "FlowType", "Spline")), stdout
