@@ -119,6 +119,8 @@ def march_compiled(setups: list[Setup], kernel: CompiledStep
     # process that never marches compiled does not pay.
     from orientflow.schemes.kernels import laws as kernel_laws
     from orientflow.schemes.kernels import march as kernels_march
+
+    # (Kernel modules too: numba, as above.)
     from orientflow.schemes.kernels.semi_lagrangian import fill_grid_rows
     from orientflow.schemes.kernels.shared import GRID, GRID_ROWS
 
