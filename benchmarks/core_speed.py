@@ -4,6 +4,7 @@ Regenerates the "Core speed" table of docs/benchmarks.md:
 
     taskset -c 1 .venv/bin/python benchmarks/core_speed.py [--repeats 30] [--fsolve-repeats 3]
     taskset -c 0 .venv/bin/python benchmarks/core_speed.py --laws [--repeats 15]  # docs/speed.md
+    taskset -c 0 .venv/bin/python benchmarks/core_speed.py --phases [--repeats 30]  # the same
     .venv/bin/python benchmarks/core_speed.py --quick      # smoke run, tiny grid
 
 Every row is one ``orientflow.solve`` on ``orientflow.kinematic_hopper()`` (planar,
@@ -28,6 +29,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -208,6 +210,45 @@ def print_law_ratios(args: argparse.Namespace) -> None:
     print("\n".join(lines))
 
 
+def phase_split(scene: of.Scene, repeats: int) -> list[str]:
+    """CPU per compiled Nadler solve of ``scene`` (default scheme) and of its phases: the
+    set-up (``numpy_march.set_up``), the one ``march_rows`` call and ``finish``, summed by
+    timers put around those functions for ``repeats`` solves after a warm-up solve."""
+    from orientflow.schemes import compiled_march, march
+    from orientflow.schemes.kernels import march as kernels_march
+
+    spent: dict[str, float] = {}
+    targets = [(march, "set_up"), (kernels_march, "march_rows"), (compiled_march, "finish")]
+    originals = [getattr(module, name) for module, name in targets]
+
+    def timed(name, function):
+        def call(*args, **kwargs):
+            start = time.process_time()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                spent[name] = spent.get(name, 0.0) + time.process_time() - start
+        return call
+
+    for (module, name), original in zip(targets, originals, strict=True):
+        setattr(module, name, timed(name, original))
+    try:
+        with kernels.forced(True):
+            of.solve(scene, of.Nadler(), on_failure="mask")
+            spent.clear()
+            start = time.process_time()
+            for _ in range(repeats):
+                of.solve(scene, of.Nadler(), on_failure="mask")
+            total = time.process_time() - start
+    finally:
+        for (module, name), original in zip(targets, originals, strict=True):
+            setattr(module, name, original)
+    parts = ", ".join(f"{name} {1e3 * spent.get(name, 0.0) / repeats:.2f}"
+                      for _, name in targets)
+    return [f"- Nadler compiled, CPU ms per solve ({repeats} solves): {1e3 * total / repeats:.2f}"
+            f" in all; {parts}"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=30, help="timed solves per variant")
@@ -218,10 +259,21 @@ def main() -> None:
     parser.add_argument("--laws", action="store_true",
                         help="only the shipped laws: the default scheme compiled and numpy "
                              "against the naive explicit numpy march, in one process")
+    parser.add_argument("--phases", action="store_true",
+                        help="only where a compiled Nadler solve spends its CPU (set-up, "
+                             "march_rows, finish)")
     quick_argument(parser)
     args = parser.parse_args()
     if args.laws:
         print_law_ratios(args)
+        return
+    if args.phases:
+        scene = (of.kinematic_hopper(nx=20, ny=25, spacing=6.9) if args.quick
+                 else of.kinematic_hopper())
+        repeats = 2 if args.quick else args.repeats
+        print(f"Command: `.venv/bin/python benchmarks/core_speed.py --phases --repeats "
+              f"{repeats}`  \nMachine: {machine()}  \nDate: {stamp()}\n")
+        print("\n".join(phase_split(scene, repeats)))
         return
     if args.load:
         print(f"Command: `.venv/bin/python benchmarks/core_speed.py --load {args.load}`  ")
