@@ -140,7 +140,7 @@ def test_core_speed_laws_table_runs_quick(tmp_path, monkeypatch):
     """``core_speed.py --laws --quick``: docs/speed.md's compiled-laws table (every shipped
     law compiled, on numpy and against the yardstick), which the plain quick run of the
     script does not reach.  Slow, as that run: 2.4 s of CPU alone (numba's load included),
-    1.3 s in a process that has loaded the kernels (one call per variant)."""
+    0.6 s after the plain quick run in the same process (one call per variant)."""
     monkeypatch.setenv("ORIENTFLOW_BENCHMARK_OUT", str(tmp_path / "out"))
     monkeypatch.setenv("ORIENTFLOW_BENCHMARK_PIN", "0")
     monkeypatch.chdir(tmp_path)
