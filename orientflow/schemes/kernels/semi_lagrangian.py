@@ -22,6 +22,7 @@ import numpy as np
 
 from orientflow.schemes.kernels import jit
 from orientflow.schemes.kernels.shared import (
+    GRID,
     copy_states,
     departure_feet,
     flowing_at,
@@ -38,13 +39,35 @@ EXPONENTIAL_NORM = 0.25
 MAX_SQUARINGS = 1100
 TAYLOR_3, TAYLOR_4, TAYLOR_5, TAYLOR_6, TAYLOR_7, TAYLOR_8, TAYLOR_9, TAYLOR_10, TAYLOR_11, \
     TAYLOR_12 = (1.0 / math.factorial(k) for k in range(3, 13))
+# The Taylor series of the action exp(t K) s (:func:`react`) for row-sum norms up to
+# ACTION_NORM, its terms up to the first whose bound norm^k / k! is below ACTION_TAIL left
+# out (for norm <= 1 the tail is at most twice that, relative to the start's |s| <= 1: the
+# round-off of the sum); INVERSES[k] = 1 / k, enough of them for norm 1 (19 terms).
+ACTION_NORM = 1.0
+ACTION_TAIL = 2.0 ** -53
+INVERSES = tuple(1.0 / max(k, 1) for k in range(24))
 
 
 @jit
 def row_coefficients(fields, scalars, p, i, j, f):
     """``(flowing, u/v, t, t d11, t d12, t d22, t d33, t w, |D'| t)`` of node ``j`` at
     fraction ``f`` of interval ``i`` (``t = h / (2 v)``; zeros where stagnant; ``d33`` the
-    hoop rate of axisymmetric flow, see ``semi_lagrangian.planar_operator``)."""
+    hoop rate of axisymmetric flow, see ``semi_lagrangian.planar_operator``).  On a grid row
+    (``f`` 0 or 1) read from ``fields``' rows from ``GRID`` on (:func:`fill_grid_rows`): each
+    grid row is a step's landing row and the next step's start row."""
+    if f == 0.0 or f == 1.0:
+        row = i if f == 0.0 else i + 1
+        return (fields[p, GRID, row, j] > 0.0, fields[p, GRID + 1, row, j],
+                fields[p, GRID + 2, row, j], fields[p, GRID + 3, row, j],
+                fields[p, GRID + 4, row, j], fields[p, GRID + 5, row, j],
+                fields[p, GRID + 6, row, j], fields[p, GRID + 7, row, j],
+                fields[p, GRID + 8, row, j])
+    return _coefficients_at(fields, scalars, p, i, j, f)
+
+
+@jit
+def _coefficients_at(fields, scalars, p, i, j, f):
+    """:func:`row_coefficients` computed from the velocity fields."""
     flowing = flowing_at(fields, V, scalars[p, THRESHOLD], p, i, j, f)
     inv_v = 1.0 / interpolated(fields, V, p, i, j, f) if flowing else 0.0
     u_v = interpolated(fields, U, p, i, j, f) * inv_v
@@ -61,6 +84,23 @@ def row_coefficients(fields, scalars, p, i, j, f):
                - trace * trace / 3.0)
     dev_t = math.sqrt(max(squared, 0.0)) * t
     return flowing, u_v, t, d11 * t, d12 * t, d22 * t, d33 * t, w * t, dev_t
+
+
+@jit
+def fill_grid_rows(fields, scalars):
+    """Fill ``fields[:, GRID:]`` ``(P, GRID_ROWS, ny, nx)`` with :func:`row_coefficients`
+    on every grid row (flowing as 1.0 or 0.0), from the velocity fields ``fields[:, :GRID]``
+    and ``scalars``; before a march."""
+    for p in range(fields.shape[0]):
+        for i in range(fields.shape[2]):
+            for j in range(fields.shape[3]):
+                flowing, u_v, t, td11, td12, td22, td33, tw, dev_t = _coefficients_at(
+                    fields, scalars, p, i, j, 0.0)
+                fields[p, GRID, i, j] = 1.0 if flowing else 0.0
+                fields[p, GRID + 1, i, j], fields[p, GRID + 2, i, j] = u_v, t
+                fields[p, GRID + 3, i, j], fields[p, GRID + 4, i, j] = td11, td12
+                fields[p, GRID + 5, i, j], fields[p, GRID + 6, i, j] = td22, td33
+                fields[p, GRID + 7, i, j], fields[p, GRID + 8, i, j] = tw, dev_t
 
 
 @jit
@@ -140,13 +180,48 @@ def propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work):
 
 @jit
 def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
-    """Half a reaction step of one node (``semi_lagrangian.react``): 4 floats."""
-    propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work)
-    P = work[0]
-    b0 = P[0, 0] * s0 + P[0, 1] * s1 + P[0, 2] * s2 + P[0, 3] * s3
-    b1 = P[1, 0] * s0 + P[1, 1] * s1 + P[1, 2] * s2 + P[1, 3] * s3
-    b2 = P[2, 0] * s0 + P[2, 1] * s1 + P[2, 2] * s2 + P[2, 3] * s3
-    b3 = P[3, 0] * s0 + P[3, 1] * s1 + P[3, 2] * s2 + P[3, 3] * s3
+    """Half a reaction step of one node (``semi_lagrangian.react``): 4 floats.
+
+    ``exp(t K) s`` up to a positive scalar: where the row-sum norm of ``t K`` (its diagonal
+    mean taken out, as :func:`propagator`) is at most ``ACTION_NORM``, as the Taylor series
+    of the action on ``s``, summed until the next term's bound ``norm^k / k!`` is below
+    round-off (``ACTION_TAIL``): 7 matrix-vector products at the thesis grid's median norm
+    (0.02) instead of the 4x4 exponential's 5 matrix products; beyond, by the exponential
+    (:func:`propagator`, scaling and squaring).  Both are exact to round-off."""
+    m11, m22, m33 = lam * td11, lam * td22, lam * td33
+    m12, m21 = lam * td12 + tw, lam * td12 - tw
+    c = psi * dev_t
+    third = c / 3.0
+    # t K of semi_lagrangian.planar_operator (K[1, 3] = K[3, 1] = 0), diagonal mean out.
+    k00, k11 = 2.0 * m11 - c + third, m11 + m22 - c
+    k22, k33 = 2.0 * m22 - c + third, 2.0 * m33 - c + third
+    mean = (k00 + k11 + k22 + k33) / 4.0
+    k00, k11, k22, k33 = k00 - mean, k11 - mean, k22 - mean, k33 - mean
+    k01, k12, k10, k21 = 2.0 * m12, m12, m21, 2.0 * m21
+    norm = max(abs(k00) + abs(k01) + 2.0 * abs(third), abs(k10) + abs(k11) + abs(k12),
+               abs(k21) + abs(k22) + 2.0 * abs(third), 2.0 * abs(third) + abs(k33))
+    if norm <= ACTION_NORM:  # False for NaN: the exponential then propagates it
+        # The first term left out, degree, is the first whose bound norm^k / k! is below
+        # round-off; the sum of the terms before it by Horner's rule.
+        degree, bound = 0, 1.0
+        while bound > ACTION_TAIL:
+            degree += 1
+            bound *= norm * INVERSES[degree]
+        b0, b1, b2, b3 = s0, s1, s2, s3
+        for k in range(degree - 1, 0, -1):
+            scale = INVERSES[k]
+            b0, b1, b2, b3 = (
+                s0 + (k00 * b0 + k01 * b1 + third * (b2 + b3)) * scale,
+                s1 + (k10 * b0 + k11 * b1 + k12 * b2) * scale,
+                s2 + (k21 * b1 + k22 * b2 + third * (b0 + b3)) * scale,
+                s3 + (third * (b0 + b2) + k33 * b3) * scale)
+    else:
+        propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work)
+        P = work[0]
+        b0 = P[0, 0] * s0 + P[0, 1] * s1 + P[0, 2] * s2 + P[0, 3] * s3
+        b1 = P[1, 0] * s0 + P[1, 1] * s1 + P[1, 2] * s2 + P[1, 3] * s3
+        b2 = P[2, 0] * s0 + P[2, 1] * s1 + P[2, 2] * s2 + P[2, 3] * s3
+        b3 = P[3, 0] * s0 + P[3, 1] * s1 + P[3, 2] * s2 + P[3, 3] * s3
     if psi >= 0.0:  # semi_lagrangian.planar_clamp
         b0, b2, b3 = max(b0, 0.0), max(b2, 0.0), max(b3, 0.0)
         bound = math.sqrt(b0 * b2)
