@@ -299,3 +299,48 @@ def test_law_rejecting_parameters_is_a_counted_failure(rice):
     result = fit([rice], Picky(), _Replay(points), progress_interval_s=None)
     assert list(result.history["status"]) == [OK, LAW_REJECTED]
     assert "not allowed" in result.failures[0]
+
+
+class _ExponentialResiduals:
+    """Residuals of a two-term curve fit with a known minimum (no solve): a cheap stand-in
+    for the fit's residual vector, with a curved landscape a stale Jacobian can mislead."""
+
+    truth = np.array([1.3, 2.1, 0.4, 3.3])
+
+    def __init__(self) -> None:
+        self.t = np.linspace(0.0, 1.0, 200)
+
+    def _curve(self, x: np.ndarray) -> np.ndarray:
+        return x[0] * np.exp(-x[1] * self.t) + x[2] * np.sin(x[3] * self.t)
+
+    def evaluate_residuals(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        R = np.array([self._curve(x) - self._curve(self.truth) for x in X])
+        return np.abs(R).sum(axis=1), R
+
+    def evaluate_batch(self, X: np.ndarray) -> np.ndarray:
+        return self.evaluate_residuals(X)[0]
+
+    def __call__(self, x: np.ndarray) -> float:
+        return float(self.evaluate_batch(x[None, :])[0])
+
+
+def test_broyden_updates_reach_the_minimum_and_confirm_it_with_a_fresh_jacobian():
+    """Rank-one updates between finite-difference Jacobians (the thesis preset's
+    ``optimizer.broyden``) reach the same minimum as finite differences alone, count their
+    updates, and end with a confirming fit whose Jacobians are all finite differences."""
+    from orientflow.optimizers import LeastSquares
+
+    x0, lower, upper = np.array([0.5, 1.0, 1.0, 2.0]), np.zeros(4), np.full(4, 5.0)
+    plain = LeastSquares(budget=400).optimize(_ExponentialResiduals(), x0, lower, upper)
+    updated = LeastSquares(budget=400, broyden=4).optimize(_ExponentialResiduals(), x0,
+                                                           lower, upper)
+    for result in (plain, updated):
+        assert result.stop_reason == "tolerance"
+        # Noise-free residuals of a well-determined curve: the minimum to 1e-6.
+        np.testing.assert_allclose(result.best_x, _ExponentialResiduals.truth, atol=1e-6)
+    local = updated.report["local_fits"][0]
+    assert local["broyden_updates"] > 0 and local["confirmations"] == 1
+    assert plain.report["local_fits"][0]["broyden_updates"] == 0
+    assert updated.n_evaluations < plain.n_evaluations  # 35 against 40 when written
+    with pytest.raises(ValueError, match="broyden must be >= 0"):
+        LeastSquares(broyden=-1)

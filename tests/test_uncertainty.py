@@ -510,3 +510,30 @@ def test_residual_maps_are_the_single_solves_bit_for_bit(rice):
             expected[scores.scored] = scores.residuals("err")
             np.testing.assert_array_equal(maps[k][0], expected)
         assert objective.n_solves == len(points)
+
+
+def test_hac_sum_by_window_sums_is_the_sum_over_lags():
+    """The correlation-robust middle of the sandwich, computed from window sums, equals the
+    Bartlett-weighted sum over every 2D lag written out (the form it replaced), to rounding:
+    both add the same products, so 1e-12 relative is rounding of sums of ~1e4 terms."""
+    from orientflow.fitting.uncertainty.covariance import hac_sum
+
+    def over_lags(g_map: np.ndarray, bandwidth: int) -> np.ndarray:
+        ny, nx, p = g_map.shape
+        one = 1.0 - np.abs(np.arange(-bandwidth, bandwidth + 1)) / (bandwidth + 1.0)
+        total = np.zeros((p, p))
+        for dy in range(-bandwidth, bandwidth + 1):
+            for dx in range(-bandwidth, bandwidth + 1):
+                a = g_map[max(dy, 0):ny + min(dy, 0), max(dx, 0):nx + min(dx, 0)]
+                b = g_map[max(-dy, 0):ny + min(-dy, 0), max(-dx, 0):nx + min(-dx, 0)]
+                total += one[dy + bandwidth] * one[dx + bandwidth] * np.einsum(
+                    "yxi,yxj->ij", a, b)
+        return 0.5 * (total + total.T)
+
+    rng = np.random.default_rng(7)
+    for shape, bandwidth in [((5, 7, 3), 0), ((9, 6, 2), 3), ((30, 40, 4), 10)]:
+        g_map = rng.standard_normal(shape)
+        g_map[rng.random(shape[:2]) < 0.3] = 0.0  # unscored nodes
+        expected = over_lags(g_map, bandwidth)
+        np.testing.assert_allclose(hac_sum(g_map, bandwidth), expected, rtol=1e-12,
+                                   atol=1e-12 * np.abs(expected).max())

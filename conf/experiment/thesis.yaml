@@ -27,6 +27,12 @@ inlet:
   fraction: fit
   rounds: 1
 
+# Between finite-difference Jacobians (9 columns, 24 scene solves each), 3 Broyden rank-one
+# updates (no solve); a fit that converges on an updated Jacobian is confirmed with finite
+# differences (docs/fitting.md, "The thesis preset").
+optimizer:
+  broyden: 3
+
 fit:
   objective: err
   reduce: mean

@@ -14,3 +14,4 @@ starts: 0            # global phase: Latin-hypercube starts in the bounds (0: no
 refine: 1            # local fits from the best this many of the start and the starts
 distinct: 0.02       # end points further apart than this fraction of a range are distinct
 explore: 0           # evaluations of a CMA-ES exploration before the local fit (0: none)
+broyden: 0           # rank-one Jacobian updates between finite-difference ones (0: none)

@@ -31,6 +31,12 @@ class LeastSquares(Optimizer):
     Jacobian march together.  It stops when the gradient, the step or the relative
     reduction of the cost falls below its tolerance.
 
+    Rank-one updates (``broyden > 0``): between two finite-difference Jacobians, up to
+    ``broyden`` Jacobians are Broyden's update of the last one along the step just taken
+    (in the box's scaled coordinates), which costs no solve.  A fit that converges on an
+    updated Jacobian is confirmed: scipy runs once more from its end with finite
+    differences only, so the test that stops it is always taken on a fresh Jacobian.
+
     Global phase (``starts > 0``): the start point and ``starts`` Latin-hypercube points in
     the box (parameters with an infinite bound stay at the start) are evaluated as one batch,
     local fits run from the best ``refine`` of them, and the end points are grouped into
@@ -49,6 +55,7 @@ class LeastSquares(Optimizer):
         refine: local fits from the best this many of the start and the starts.
         distinct: end points further apart than this fraction of a range are distinct.
         explore: evaluations of the CMA-ES exploration before the local fits (0: none).
+        broyden: rank-one Jacobian updates between finite-difference ones (0: none).
         budget, time_limit_s, seed: see :class:`Optimizer` (seed: the Latin hypercube's);
             ``tol`` is scipy's ``ftol`` (relative reduction of the cost) and ``xtol`` its
             ``xtol`` (step relative to the point).
@@ -57,10 +64,11 @@ class LeastSquares(Optimizer):
     "cost"``), the function minimised; its Err is reported beside it, and a Nelder-Mead fit
     of the same data may end at a lower Err (a different estimator).
 
-    Report (``self.report``): ``iterations`` and ``jacobian_evaluations`` summed over the
-    local fits, ``termination`` (the test that stopped the best one, or what stopped it),
-    ``local_fits`` (start, end, objective and ``cost`` = half the sum of squares there,
-    iterations, termination of each) and ``minima`` (distinct end points, lowest cost
+    Report (``self.report``): ``iterations`` and ``jacobian_evaluations`` (the finite-
+    difference ones) summed over the local fits, ``termination`` (the test that stopped the
+    best one, or what stopped it), ``local_fits`` (start, end, objective and ``cost`` = half
+    the sum of squares there, iterations, Broyden updates, confirmations, termination of
+    each) and ``minima`` (distinct end points, lowest cost
     first), ``warnings``.
     """
 
@@ -73,7 +81,7 @@ class LeastSquares(Optimizer):
 
     def __init__(self, gtol: float = 1e-8, diff_step: float = 1e-3, starts: int = 0,
                  refine: int = 1, distinct: float = 0.02, explore: int = 0,
-                 **options: Any) -> None:
+                 broyden: int = 0, **options: Any) -> None:
         super().__init__(**options)
         # scipy.optimize is imported by the constructor, not with the module: it costs about
         # 0.2 s of CPU, which a run that does not fit need not pay (docs/speed.md), and an
@@ -82,6 +90,10 @@ class LeastSquares(Optimizer):
         if int(explore) < 0:
             raise ConfigError(f"least_squares explore must be >= 0 evaluations, got {explore!r}")
         self.explore = int(explore)
+        if int(broyden) < 0:
+            raise ConfigError(f"least_squares broyden must be >= 0 (rank-one updates between "
+                             f"finite-difference Jacobians), got {broyden!r}")
+        self.broyden = int(broyden)
         if not float(gtol) >= 0:
             raise ConfigError(f"least_squares gtol must be >= 0, got {gtol!r}")
         if not 0 < float(diff_step) < 0.5:
@@ -101,7 +113,7 @@ class LeastSquares(Optimizer):
     def options(self) -> dict:
         return {**super().options(), "gtol": self.gtol, "diff_step": self.diff_step,
                 "starts": self.starts, "refine": self.refine, "distinct": self.distinct,
-                "explore": self.explore}
+                "explore": self.explore, "broyden": self.broyden}
 
     def _run(self, evaluations: Evaluations, x0, lower, upper) -> str:
         box = Box(x0, lower, upper)
@@ -158,7 +170,7 @@ class LeastSquares(Optimizer):
         from scipy.optimize import least_squares
 
         last: dict[str, np.ndarray] = {}
-        counts = {"fun": 0, "jac": 0}
+        counts = {"fun": 0, "jac": 0, "broyden": 0, "confirmations": 0}
         first = len(evaluations.values)
 
         def residuals(x: np.ndarray) -> np.ndarray:
@@ -167,9 +179,25 @@ class LeastSquares(Optimizer):
             last["x"], last["r"] = x.copy(), r[0]
             return r[0]
 
+        # The last Jacobian and where it was taken, for the rank-one updates.
+        known: dict[str, Any] = {"updates": 0, "broyden": self.broyden > 0}
+
         def jacobian(x: np.ndarray) -> np.ndarray:
             center = last["r"] if "x" in last and np.array_equal(last["x"], x) \
                 else residuals(x)
+            if known["broyden"] and "J" in known and known["updates"] < self.broyden:
+                # Broyden's rank-one update in the box's scaled coordinates: the smallest
+                # change of the last Jacobian (in units of each range) that maps the step
+                # onto the residuals' change along it.  No solve.
+                scaled = (x - known["x"]) / box.scale
+                if scaled @ scaled > 0:
+                    change = evaluations.difference(center, known["r"])
+                    update = change - known["J"] @ (x - known["x"])
+                    known["J"] = known["J"] + np.outer(update, scaled / box.scale) / (
+                        scaled @ scaled)
+                    known.update(x=x.copy(), r=center.copy(), updates=known["updates"] + 1)
+                    counts["broyden"] += 1
+                    return known["J"]
             step = self.diff_step * box.scale
             step = np.where(x + step <= upper, step, -step)
             perturbed = evaluations.residuals(x[None, :] + np.diag(step))
@@ -177,7 +205,9 @@ class LeastSquares(Optimizer):
                 evaluations.stop_reason = "budget"
                 raise StopOptimization("budget")
             counts["jac"] += 1
-            return (evaluations.difference(perturbed, center[None, :]) / step[:, None]).T
+            known.update(J=(evaluations.difference(perturbed, center[None, :])
+                            / step[:, None]).T, x=x.copy(), r=center.copy(), updates=0)
+            return known["J"]
 
         record: dict[str, Any] = {"start": start.tolist()}
         try:
@@ -185,6 +215,16 @@ class LeastSquares(Optimizer):
                                   method="trf", x_scale=box.scale, ftol=self.tol or None,
                                   xtol=self.xtol or None, gtol=self.gtol or None,
                                   max_nfev=10 * self.budget)
+            if found.status in CONVERGED and known["updates"] > 0:
+                # Converged on an updated Jacobian, which may be stale: a small gradient or
+                # step can be its error.  Confirm from the end with finite differences only.
+                known.update(broyden=False, updates=0)
+                counts["confirmations"] += 1
+                found = least_squares(residuals, found.x, jac=jacobian,
+                                      bounds=(lower, upper), method="trf",
+                                      x_scale=box.scale, ftol=self.tol or None,
+                                      xtol=self.xtol or None, gtol=self.gtol or None,
+                                      max_nfev=10 * self.budget)
             converged = found.status in CONVERGED
             record.update(termination=(f"tolerance ({CONVERGED[found.status]})" if converged
                                        else str(found.message)), converged=converged)
@@ -200,13 +240,16 @@ class LeastSquares(Optimizer):
             record.update(end=(points[best] if best >= 0 else start).tolist(),
                           objective=float(values[best]) if best >= 0 else float("inf"),
                           cost=float(costs[best]) if best >= 0 else float("inf"),
-                          iterations=counts["jac"], jacobian_evaluations=counts["jac"],
+                          iterations=counts["jac"] + counts["broyden"],
+                          jacobian_evaluations=counts["jac"],
+                          broyden_updates=counts["broyden"],
+                          confirmations=counts["confirmations"],
                           residual_evaluations=counts["fun"],
                           evaluations=int(values.size))
             record.setdefault("termination", "interrupted")
             record.setdefault("converged", False)
             self.report["local_fits"].append(record)
-            self.report["iterations"] += counts["jac"]
+            self.report["iterations"] += counts["jac"] + counts["broyden"]
             self.report["jacobian_evaluations"] += counts["jac"]
 
     def _summarise(self, box: Box, x0: np.ndarray) -> None:

@@ -183,22 +183,21 @@ def autocorrelation(maps: list[np.ndarray], max_lag: int) -> np.ndarray:
     return out
 
 
-def kernel_weights(bandwidth: int) -> np.ndarray:
-    """Product Bartlett kernel over 2D lags ``(2b + 1, 2b + 1)`` (positive semi-definite)."""
-    lags = np.arange(-bandwidth, bandwidth + 1)
-    one = 1.0 - np.abs(lags) / (bandwidth + 1.0)
-    return one[:, None] * one[None, :]
-
-
 def hac_sum(g_map: np.ndarray, bandwidth: int) -> np.ndarray:
     """``sum_{i, j} K(i - j) g_i g_j^T`` of a map of score contributions ``(ny, nx, p)``
-    (zero off the scored nodes) with the product Bartlett kernel of ``bandwidth``."""
-    weights = kernel_weights(bandwidth)
+    (zero off the scored nodes) with the product Bartlett kernel of ``bandwidth``.
+
+    The Bartlett weight of a lag, ``(1 - |d| / w)`` with ``w = bandwidth + 1``, is the share
+    of the ``w`` windows of ``w`` nodes that hold two nodes ``d`` apart, so the sum is
+    ``sum_c G_c G_c^T / w^2`` over the sums ``G_c`` of ``g`` in every ``w x w`` window that
+    meets the map: one pass over the map instead of one per lag (same sum, to rounding)."""
+    w = int(bandwidth) + 1
     ny, nx, p = g_map.shape
-    total = np.zeros((p, p))
-    for dy in range(-bandwidth, bandwidth + 1):
-        for dx in range(-bandwidth, bandwidth + 1):
-            a = g_map[max(dy, 0):ny + min(dy, 0), max(dx, 0):nx + min(dx, 0)]
-            b = g_map[max(-dy, 0):ny + min(-dy, 0), max(-dx, 0):nx + min(-dx, 0)]
-            total += weights[dy + bandwidth, dx + bandwidth] * np.einsum("yxi,yxj->ij", a, b)
+    # Window sums from cumulative sums, the map padded by w - 1 zeros on every side.
+    padded = np.zeros((ny + 2 * w - 1, nx + 2 * w - 1, p))
+    padded[w:w + ny, w:w + nx] = g_map
+    cumulative = padded.cumsum(axis=0).cumsum(axis=1)
+    windows = (cumulative[w:, w:] - cumulative[:-w, w:] - cumulative[w:, :-w]
+               + cumulative[:-w, :-w]).reshape(-1, p)
+    total = windows.T @ windows / w ** 2
     return 0.5 * (total + total.T)
