@@ -13,25 +13,26 @@ defaults:
 workflow: thesis
 
 # Least squares on the residual vector, stopping by tolerance (the budget, 400, is a cap).
-# Its search stays inside eq. 3.20 (fit.constraints=feasible below), and a short seeded
-# CMA-ES exploration of that set comes first (least_squares_global: explore 60): from
-# Table 4.1 the nearest minimum is a worse one, psi = 0 for rice (docs/fitting.md, "The
-# thesis preset").  The answer rests on the exploration's seed: seeds 0 and 2 reach mean
-# Err 132.6, seed 1 a corner at 577.8 (the workflow then warns that the fit is above
-# Nadler's); compare optimizer.seed=0,1,2 before quoting a fit.  optimizer=nelder_mead (or
-# cma) still works with the preset.
+# Its search stays inside eq. 3.20 (fit.constraints=feasible below).  From Table 4.1 the
+# nearest minimum is a worse one (psi = 0 for rice), so a global phase comes first: 24
+# seeded Latin-hypercube points of the search box, evaluated as one batch, and the local
+# fit from the best (starts 24, refine 1; no CMA-ES exploration, explore 0).  Between
+# finite-difference Jacobians (9 columns), 3 Broyden rank-one updates, which cost no solve;
+# a fit that converges on an updated Jacobian is confirmed with finite differences.
+# Seeds 0, 1, 2 reach mean Err 131.9, 132.2 and 139.6 (a second minimum); none a corner
+# (docs/fitting.md, "The thesis preset").  Compare optimizer.seed=0,1,2 before quoting a
+# fit.  optimizer=nelder_mead (or cma) still works with the preset.
+optimizer:
+  explore: 0
+  starts: 24
+  refine: 1
+  broyden: 3
 
 # The inlets' out-of-plane fraction f: estimated per scene for the start law, then fitted
 # jointly with the law, one per scene (fit.inlet_fraction=fit; docs/lifts.md).
 inlet:
   fraction: fit
   rounds: 1
-
-# Between finite-difference Jacobians (9 columns, 24 scene solves each), 3 Broyden rank-one
-# updates (no solve); a fit that converges on an updated Jacobian is confirmed with finite
-# differences (docs/fitting.md, "The thesis preset").
-optimizer:
-  broyden: 3
 
 fit:
   objective: err
