@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/preset_speed.py --baseline /work/wt/speed-base [--repeats 3]
     .venv/bin/python benchmarks/preset_speed.py --quick   # smoke: budget 3, this checkout only
-    .venv/bin/python benchmarks/preset_speed.py --seeds 0 1 2  # this preset per exploration seed
+    .venv/bin/python benchmarks/preset_speed.py --seeds 0 1 2  # this preset per global-phase seed
     .venv/bin/python benchmarks/preset_speed.py --profile  # where this preset's CPU goes
 
 Runs ``orientflow +experiment=thesis`` (each checkout's own preset, as a user runs
@@ -16,10 +16,10 @@ copied to a temporary directory and given as ``scene=file`` (with the preset's l
 regenerated scene set cannot change the comparison.  Extra Hydra overrides for this
 checkout's runs (e.g. a scheme not yet the default) go after ``--``.
 
-``--seeds S ...``: this checkout's preset once per exploration seed (``optimizer.seed=S``),
+``--seeds S ...``: this checkout's preset once per global-phase seed (``optimizer.seed=S``),
 one after the other, and a table of what each found (stop, evaluations, mean Err, the
 fitted law and inlet fractions, CPU), from each run's ``result.h5``: how much the preset's
-answer rests on its seeded exploration.
+answer rests on its seeded global phase (Latin hypercube or exploration).
 
 ``--profile``: this checkout's preset once, in one process (``fit.num_workers=1``) under
 cProfile with a CPU clock (``time.process_time``), and the CPU of its phases (cumulative
@@ -48,7 +48,9 @@ PHASES = [
      "thesis_comparison"),
     ("inlet estimates (Nadler, start law)", "fitting/inlet.py", "prepare_inlets"),
     ("fit (search and local uncertainty)", "fitting/driver.py", "fit"),
-    ("exploration (CMA-ES)", "optimizers/least_squares.py", "_explore"),
+    ("global phase: the Latin hypercube's batch", "optimizers/base.py", "batch"),
+    ("exploration (CMA-ES, optimizer.explore > 0)", "optimizers/least_squares.py",
+     "_explore"),
     ("  of it: the CMA-ES constructor (imports nevergrad)", "optimizers/cma.py", "__init__"),
     ("local least squares", "optimizers/least_squares.py", "_local"),
     ("  of it: Jacobians", "optimizers/least_squares.py", "jacobian"),
@@ -106,7 +108,7 @@ def fitted(out: Path) -> dict:
 
 def seed_table(seeds: list[int], scenes: list[Path], root: Path, overrides: list[str]
                ) -> str:
-    """This checkout's preset once per exploration seed: a Markdown table of the results."""
+    """This checkout's preset once per global-phase seed: a Markdown table of the results."""
     rows = []
     for seed in seeds:
         out = root / f"seed_{seed}"
@@ -142,7 +144,7 @@ def main() -> None:
     parser.add_argument("--baseline", type=Path, help="checkout of the older commit")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seeds", type=int, nargs="+",
-                        help="run this checkout's preset once per exploration seed instead")
+                        help="run this checkout's preset once per global-phase seed instead")
     parser.add_argument("--profile", action="store_true",
                         help="profile this checkout's preset in one process instead")
     quick_argument(parser)

@@ -275,8 +275,9 @@ def thesis_comparison(
                             options, representation, "keep")
     else:
         fitted = _score_all(scenes, result.best_law, options, representation, inlet)
-    # A seeded exploration can miss the basin (docs/fitting.md, "The thesis preset": with
-    # seed 1 the preset ends at 2.5 times Nadler's mean Err): say so beside the tables.
+    # A seeded global phase can miss the basin (docs/fitting.md, "The thesis preset": the
+    # fourth session's CMA-ES exploration with seed 1 ended at 2.5 times Nadler's mean
+    # Err): say so beside the tables.
     warning = above_nadler(fitted, nadler, result.objective, result.reduce)
     if warning is not None:
         log.warning("thesis: %s", warning)
