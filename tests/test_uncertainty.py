@@ -202,10 +202,14 @@ def test_bootstrap_is_the_same_bit_for_bit_on_every_executor(rice, serial_bootst
 def test_bootstrap_on_a_dask_local_cluster_is_identical(rice, serial_bootstrap):
     pytest.importorskip("distributed")
     serial = serial_bootstrap
+    # Two replicates, one per worker: replicate k's noise comes from its own seed [seed, k]
+    # whatever the count, so they are the serial run's first two, bit for bit; a third only
+    # queued behind them on a worker (about 2.5 s of CPU on no other path).
     with DaskExecutor(num_workers=2) as executor:
-        dask = bootstrap(rice, executor)
-    np.testing.assert_array_equal(dask.estimates, serial.estimates)
-    np.testing.assert_array_equal(dask.standard_errors, serial.standard_errors)
+        dask = bootstrap(rice, executor, replicates=2)
+    np.testing.assert_array_equal(dask.estimates, serial.estimates[:2])
+    np.testing.assert_array_equal(dask.standard_errors, serial.standard_errors[:2])
+    np.testing.assert_array_equal(dask.objective, serial.objective[:2])
     assert dask.executor.startswith("dask (local cluster, 2 workers")
 
 
