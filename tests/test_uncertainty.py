@@ -171,7 +171,10 @@ def test_profile_is_flat_exactly_along_the_flat_direction():
         uncertainty.profile(result, scenes, "nope", optimizer=optimizer)
 
 
-def bootstrap(scenes, executor, replicates=3):
+def bootstrap(scenes, executor, replicates=2):
+    # Two replicates, as many as the workers of the pool or cluster below: enough to see the
+    # results come back in order and differ (asserted); a third only queued behind them on
+    # a worker (about 2 s of CPU per executor, on no other path).
     base = fit(scenes, TRUTH, Replay(TRUTH.vector()[:2]), free=["lam_a", "lam_b"],
                objective="e_a", solve_options=SOLVE, progress_interval_s=None)
     return uncertainty.parametric_bootstrap(
@@ -195,21 +198,18 @@ def test_bootstrap_is_the_same_bit_for_bit_on_every_executor(rice, serial_bootst
         np.testing.assert_array_equal(other.standard_errors, serial.standard_errors)
         np.testing.assert_array_equal(other.objective, serial.objective)
     assert serial.sigma == [0.02]  # the declared noise of the twin's provenance
-    assert len(np.unique(serial.estimates[:, 0])) == 3  # replicates differ
+    assert len(np.unique(serial.estimates[:, 0])) == 2  # replicates differ
 
 
 @pytest.mark.slow
 def test_bootstrap_on_a_dask_local_cluster_is_identical(rice, serial_bootstrap):
     pytest.importorskip("distributed")
     serial = serial_bootstrap
-    # Two replicates, one per worker: replicate k's noise comes from its own seed [seed, k]
-    # whatever the count, so they are the serial run's first two, bit for bit; a third only
-    # queued behind them on a worker (about 2.5 s of CPU on no other path).
     with DaskExecutor(num_workers=2) as executor:
-        dask = bootstrap(rice, executor, replicates=2)
-    np.testing.assert_array_equal(dask.estimates, serial.estimates[:2])
-    np.testing.assert_array_equal(dask.standard_errors, serial.standard_errors[:2])
-    np.testing.assert_array_equal(dask.objective, serial.objective[:2])
+        dask = bootstrap(rice, executor)
+    np.testing.assert_array_equal(dask.estimates, serial.estimates)
+    np.testing.assert_array_equal(dask.standard_errors, serial.standard_errors)
+    np.testing.assert_array_equal(dask.objective, serial.objective)
     assert dask.executor.startswith("dask (local cluster, 2 workers")
 
 
