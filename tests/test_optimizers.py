@@ -61,12 +61,21 @@ def test_time_limit_stops_early(cls):
         return shifted_quadratic(x)
 
     # Built before the clock starts: the limit is the search's, not the library's import.
+    # And one tiny search first: nevergrad's first CMA search sets itself up (seconds on a
+    # loaded machine, 3.2-3.7 s seen at load 11), which the limit checked before each
+    # batch cannot cut short; the claim is the limit, not that set-up.
+    cls(budget=2).optimize(shifted_quadratic, np.zeros(3), LOWER, UPPER)
     optimizer = cls(budget=10_000, time_limit_s=0.2, tol=0.0, xtol=0.0)
     start = time.perf_counter()
     result = optimizer.optimize(slow, np.zeros(3), LOWER, UPPER)
+    elapsed = time.perf_counter() - start
     assert result.stop_reason == "time limit"
-    assert time.perf_counter() - start < 1.0
-    assert 5 < result.n_evaluations < 60
+    # Not before the limit (a limit read in other units would stop at once) and soon after
+    # it.  No lower bound on the evaluations: on a loaded machine the limit can pass before
+    # CMA's first batch (0 evaluations, seen at load 25); each one sleeps 10 ms, so the
+    # elapsed time bounds their count.
+    assert 0.2 < elapsed < 1.0
+    assert result.n_evaluations <= elapsed / 0.01 and result.n_evaluations < 60
 
 
 def test_tolerance_stops_nelder_mead_before_budget():
