@@ -20,8 +20,9 @@ The table gives, per case, the medians over processes, the ratio this / older of
 medians, and its spread: half the range of the per-round ratios (round ``r``'s process of
 this checkout against round ``r``'s of the older one).  A case is flagged when its ratio is
 above 1 by more than its spread *and* above ``--limit`` (default 1.05); a flagged case makes
-the exit status 1.  Pin it to one core (``taskset -c 0``): the children inherit it.  With
-``--quick`` the older checkout is this one again (one process each), so the comparison runs.
+the exit status 1 (not with ``--quick``, whose one round measures nothing).  Pin it to one
+core (``taskset -c 0``): the children inherit it.  With ``--quick`` the older checkout is this
+one again (one process each), so the comparison runs.
 """
 
 from __future__ import annotations
@@ -174,7 +175,10 @@ def main() -> None:
     if flagged:
         print(f"\nSlower than {name} by more than the spread and {args.limit:.2f}x: "
               + ", ".join(flagged))
-        raise SystemExit(1)
+        # One tiny round against itself has no spread, so --quick flags noise on a loaded
+        # machine; it checks that the comparison runs, and only a real comparison fails.
+        if not args.quick:
+            raise SystemExit(1)
 
 
 if __name__ == "__main__":
