@@ -15,17 +15,19 @@ workflow: thesis
 # Least squares on the residual vector, stopping by tolerance (the budget, 400, is a cap).
 # Its search stays inside eq. 3.20 (fit.constraints=feasible below).  From Table 4.1 the
 # nearest minimum is a worse one (psi = 0 for rice), so a global phase comes first: 24
-# seeded Latin-hypercube points of the search box, evaluated as one batch, and the local
-# fit from the best (starts 24, refine 1; no CMA-ES exploration, explore 0).  Between
-# finite-difference Jacobians (9 columns), 3 Broyden rank-one updates, which cost no solve;
-# a fit that converges on an updated Jacobian is confirmed with finite differences.
-# Seeds 0, 1, 2 reach mean Err 131.9, 132.2 and 139.6 (a second minimum); none a corner
-# (docs/fitting.md, "The thesis preset").  Compare optimizer.seed=0,1,2 before quoting a
-# fit.  optimizer=nelder_mead (or cma) still works with the preset.
+# seeded Latin-hypercube points of the search box, evaluated as one batch, and local fits
+# from the best two distinct ones (starts 24, refine 2; no CMA-ES exploration, explore 0).
+# From the best one alone, seed 0 ends in a local minimum at mean Err 177.3 on the
+# packaged scenes.  Between finite-difference Jacobians (9 columns), 3 Broyden rank-one
+# updates, which cost no solve; a fit that converges on an updated Jacobian is confirmed
+# with finite differences.  On the packaged scenes seeds 0, 1, 2 reach mean Err 131.7,
+# 131.6 and 139.5 (a second minimum, psi_b 0.32); none a corner (docs/fitting.md, "The
+# thesis preset").  Compare optimizer.seed=0,1,2 before quoting a fit.
+# optimizer=nelder_mead (or cma) still works with the preset.
 optimizer:
   explore: 0
   starts: 24
-  refine: 1
+  refine: 2
   broyden: 3
 
 # The inlets' out-of-plane fraction f: estimated per scene for the start law, then fitted
