@@ -34,10 +34,7 @@ from orientflow.schemes.policy import FailurePolicy
 from orientflow.schemes.semi_lagrangian import (
     CharacteristicRow,
     SemiLagrangian,
-    _limited,
-    cubic_stencils,
-    general_outside_cone,
-    planar_outside_cone,
+    interpolate_limited,
     react,
 )
 from orientflow.schemes.spaces import PlanarSpace, RowCoefficients
@@ -105,7 +102,7 @@ class InletBatch:
                                   clamp=False)
             s = np.ascontiguousarray(np.moveaxis(states[:, i], -1, 0))
             s = _react(s, old_row.propagator, planar, realisable)
-            s = _interpolate_limited(s, xi, planar)
+            s = interpolate_limited(s, xi, planar)
             s = _react(s, new_row.propagator, planar, realisable)
             s_new = np.ascontiguousarray(np.moveaxis(s, 0, -1))  # (k, nx, m)
             s_old = states[:, i]
@@ -136,34 +133,6 @@ def _react(s: np.ndarray, propagator: np.ndarray, planar: bool, realisable: bool
     m, k, nx = s.shape
     tiled = np.broadcast_to(propagator[:, :, None, :], (m, m, k, nx)).reshape(m, m, k * nx)
     return react(s.reshape(m, k * nx), tiled, planar, realisable).reshape(m, k, nx)
-
-
-def _interpolate_limited(s: np.ndarray, xi: np.ndarray, planar: bool) -> np.ndarray:
-    """:func:`~orientflow.schemes.semi_lagrangian.interpolate_limited` of states ``(m, k,
-    n)`` (k rows) at the fractional indices ``xi`` ``(nx,)`` shared by the rows; ``(m, k,
-    nx)``, each row as that function gives it."""
-    m, k, n = s.shape
-    outside_cone = planar_outside_cone if planar else general_outside_cone
-    beyond = np.flatnonzero((xi < 0.0) | (xi > n - 1.0))
-    if beyond.size:
-        xi_beyond = xi[beyond]
-        xi = np.minimum(np.maximum(xi, 0.0), n - 1.0)
-    if n < 4:
-        values = linear_at(s, xi)
-    else:
-        first, weights = cubic_stencils(xi, n)
-        values = (weights[0] * s[:, :, first] + weights[1] * s[:, :, first + 1]
-                  + weights[2] * s[:, :, first + 2] + weights[3] * s[:, :, first + 3])
-        flat = values.reshape(m, -1)
-        outside = np.flatnonzero(outside_cone(flat))
-        if outside.size:
-            linear = linear_at(s, xi).reshape(m, -1)
-            flat[:, outside] = _limited(linear[:, outside], flat[:, outside], planar)
-    if beyond.size:
-        ends = s[:, :, xi[beyond].astype(np.intp)].reshape(m, -1)
-        extrapolated = linear_at(s, xi_beyond).reshape(m, -1)
-        values[:, :, beyond] = _limited(ends, extrapolated, planar).reshape(m, k, -1)
-    return values
 
 
 def _policy_step(members: list[Setup], i: int, s_old: np.ndarray, s_new: np.ndarray,

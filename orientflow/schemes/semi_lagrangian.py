@@ -183,9 +183,10 @@ def interpolate_limited(s: np.ndarray, xi: np.ndarray, planar: bool) -> np.ndarr
     blended towards the end node's value in the same way.  Linear extrapolation is
     consistent (the end node's value alone is not, and its error does not shrink under
     refinement); the blend keeps it realisable.  If the row's tensors are realisable, so is
-    every value returned.  Shape ``(m, k)``.
+    every value returned.  Shape ``(m, k)``.  States of several rows that share the
+    indices, ``(m, b, nx)`` (a batch of inlets), give ``(m, b, k)``, each row as alone.
     """
-    n = s.shape[1]
+    m, n = s.shape[0], s.shape[-1]
     beyond = np.flatnonzero((xi < 0.0) | (xi > n - 1.0))
     if beyond.size:
         xi_beyond = xi[beyond]
@@ -194,16 +195,20 @@ def interpolate_limited(s: np.ndarray, xi: np.ndarray, planar: bool) -> np.ndarr
         values = linear_at(s, xi)
     else:
         first, weights = cubic_stencils(xi, n)
-        values = (weights[0] * s[:, first] + weights[1] * s[:, first + 1]
-                  + weights[2] * s[:, first + 2] + weights[3] * s[:, first + 3])
-        outside = planar_outside_cone(values) if planar else general_outside_cone(values)
+        values = (weights[0] * s[..., first] + weights[1] * s[..., first + 1]
+                  + weights[2] * s[..., first + 2] + weights[3] * s[..., first + 3])
+        flat = values.reshape(m, -1)  # a view: the limiter writes through it
+        outside = planar_outside_cone(flat) if planar else general_outside_cone(flat)
         if outside.any():
             nodes = np.flatnonzero(outside)
-            values[:, nodes] = _limited(linear_at(s, xi[nodes]), values[:, nodes], planar)
+            linear = linear_at(s, xi).reshape(m, -1)[:, nodes]
+            flat[:, nodes] = _limited(linear, flat[:, nodes], planar)
     if beyond.size:
         # xi was clamped to the row: the end node of each foot beyond it is xi itself.
-        ends = s[:, xi[beyond].astype(np.intp)]
-        values[:, beyond] = _limited(ends, linear_at(s, xi_beyond), planar)
+        ends = s[..., xi[beyond].astype(np.intp)]
+        extrapolated = linear_at(s, xi_beyond)
+        values[..., beyond] = _limited(ends.reshape(m, -1), extrapolated.reshape(m, -1),
+                                       planar).reshape(ends.shape)
     return values
 
 
