@@ -1953,8 +1953,11 @@ def _register_session4_writing_cases() -> None:
     app("run dir on a read-only file system", *QUICK, run_dir="mnt/run", tmpfs="ro,size=64k")
     app("run dir exists on a read-only file system", *QUICK, run_dir="mnt/run",
         tmpfs="ro,size=64k", pre=lambda w: (w / "mnt" / "run").mkdir())
-    # A fault is no signal: the fit must end by itself (FIT's budget would run for ever).
-    short_fit = (*SMALL, "optimizer=nelder_mead", "law=linear_zeta", "optimizer.budget=30",
+    # A fault is no signal: the fit must end by itself (FIT's budget would run for ever).  It
+    # runs for its time limit (no tolerance stops it), so that the disk fills during the fit
+    # at any load: a fit of 30 evaluations ended in 0.7 s, before the fill, at load 2.
+    short_fit = (*SMALL, "optimizer=nelder_mead", "law=linear_zeta", "optimizer.budget=100000",
+                 "optimizer.time_limit_s=8", "optimizer.tol=1e-300", "optimizer.xtol=1e-300",
                  "fit.uncertainty=false", "fit.progress_interval_s=0.5")
     app("file system filled during a fit", *short_fit, pre=small_file, run_dir="mnt/run",
         tmpfs="size=1m", kill=(lambda w: _fill(w / "mnt"), _exists("mnt/run/orientflow.log")),
