@@ -1832,16 +1832,22 @@ def _register_fresh_measure_cases() -> None:
          expect="either")
 
 
-def _register_fresh_cases() -> None:
+def _register_pass(session: int, *registers: Callable[[], None]) -> None:
+    """Register the cases of ``registers`` as pass ``session``'s (later ones are the
+    second's again)."""
     global _SESSION
-    _SESSION = 3
+    _SESSION = session
     try:
-        for register in (_register_fresh_scene_cases, _register_fresh_convert_cases,
-                         _register_fresh_app_cases, _register_fresh_signal_cases,
-                         _register_fresh_compare_cases, _register_fresh_measure_cases):
+        for register in registers:
             register()
     finally:
         _SESSION = 2
+
+
+def _register_fresh_cases() -> None:
+    _register_pass(3, _register_fresh_scene_cases, _register_fresh_convert_cases,
+                   _register_fresh_app_cases, _register_fresh_signal_cases,
+                   _register_fresh_compare_cases, _register_fresh_measure_cases)
 
 
 # == the fourth session's fresh pass (issue 24): new cases of the same kinds ===============
@@ -2648,17 +2654,11 @@ def _register_session4_entry_cases() -> None:
 
 
 def _register_session4_cases() -> None:
-    global _SESSION
-    _SESSION = 4
-    try:
-        for register in (_register_session4_writing_cases, _register_session4_link_cases,
-                         _register_session4_orphan_cases, _register_session4_convert_cases,
-                         _register_session4_range_cases, _register_session4_override_cases,
-                         _register_session4_hang_cases, _register_session4_signal_cases,
-                         _register_session4_entry_cases):
-            register()
-    finally:
-        _SESSION = 2
+    _register_pass(4, _register_session4_writing_cases, _register_session4_link_cases,
+                   _register_session4_orphan_cases, _register_session4_convert_cases,
+                   _register_session4_range_cases, _register_session4_override_cases,
+                   _register_session4_hang_cases, _register_session4_signal_cases,
+                   _register_session4_entry_cases)
 
 
 # == the fifth session's fresh pass (issue 24): new classes, as a hostile user and a broken
@@ -3066,15 +3066,9 @@ def _register_session5_measure_cases() -> None:
 
 
 def _register_session5_cases() -> None:
-    global _SESSION
-    _SESSION = 5
-    try:
-        for register in (_register_session5_scene_cases, _register_session5_app_cases,
-                         _register_session5_sweep_cases, _register_session5_compare_cases,
-                         _register_session5_law_cases, _register_session5_measure_cases):
-            register()
-    finally:
-        _SESSION = 2
+    _register_pass(5, _register_session5_scene_cases, _register_session5_app_cases,
+                   _register_session5_sweep_cases, _register_session5_compare_cases,
+                   _register_session5_law_cases, _register_session5_measure_cases)
 
 
 def all_cases() -> list[Case]:
