@@ -152,11 +152,6 @@ def estimate_fraction(scene: Scene, law: Law,
         raise ValueError(f"objective must be 'e_a' or 'err', got {objective!r}")
     scheme, chosen = solve_arguments(solve_options, scheme)
     cut, options = fitting_scene(scene, dataclasses.replace(chosen, on_failure="mask"))
-    if options.compiled is None and kernels.loaded():
-        # `compiled=auto` keeps a single solve of a cut scene on numpy (below the kernels'
-        # break-even), but once numba is loaded a compiled solve costs about a tenth of a
-        # numpy one (docs/speed.md); a process that has not loaded it stays scipy-free.
-        options = dataclasses.replace(options, compiled=True)
     values: dict[float, float] = {}
 
     def value(fraction: float) -> float:
