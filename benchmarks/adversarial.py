@@ -999,14 +999,21 @@ PLUGIN = textwrap.dedent('''
 ''')
 
 
+def plugin_law(module: str, source: str, label: str, target: str, expect: str,
+               extra: tuple = (), **options: Any) -> None:
+    """An app case whose law is ``module.target``, a plugin written from ``source`` into the
+    case's directory beside the small scene."""
+    def pre(work: Path) -> None:
+        (work / f"{module}.py").write_text(source)
+        small_file(work)
+    app(f"plugin law {label}", *SMALL, f"law._target_={module}.{target}", *extra,
+        expect=expect, pre=pre, **options)
+
+
 def _register_plugin_cases() -> None:
     def plugin(label: str, target: str, expect: str = "refuse", extra: tuple = (),
                **options: Any) -> None:
-        def pre(work: Path) -> None:
-            (work / "advlaws.py").write_text(PLUGIN)
-            small_file(work)
-        app(f"plugin law {label}", *SMALL, f"law._target_=advlaws.{target}", *extra,
-            expect=expect, pre=pre, **options)
+        plugin_law("advlaws", PLUGIN, label, target, expect, extra, **options)
 
     plugin("returns NaN lam", "NaNLaw")
     plugin("returns the wrong shape", "ShapeLaw")
@@ -1616,11 +1623,7 @@ def _register_fresh_app_cases() -> None:
         expect="either", check=_all_completed(3, "outputs/**/result.h5"))
 
     def plugin3(label: str, target: str, expect: str = "either", **options: Any) -> None:
-        def pre(work: Path) -> None:
-            (work / "advlaws3.py").write_text(PLUGIN3)
-            small_file(work)
-        app(f"plugin law {label}", *SMALL, f"law._target_=advlaws3.{target}", expect=expect,
-            pre=pre, **options)
+        plugin_law("advlaws3", PLUGIN3, label, target, expect, **options)
 
     plugin3("returns float32", "Float32Law")
     plugin3("returns lam as a list", "ListLaw")
@@ -2511,11 +2514,7 @@ def _register_session4_hang_cases() -> None:
     fifo_in_run("claim file a FIFO, no result", ".orientflow-claim", drop_result=True)
 
     def plugin4(label: str, target: str, expect: str = "refuse", **options: Any) -> None:
-        def pre(work: Path) -> None:
-            (work / "advlaws4.py").write_text(PLUGIN4)
-            small_file(work)
-        app(f"plugin law {label}", *SMALL, f"law._target_=advlaws4.{target}", expect=expect,
-            pre=pre, **options)
+        plugin_law("advlaws4", PLUGIN4, label, target, expect, **options)
 
     plugin4("swallows the time limit's alarm (limit 2 s)", "SwallowingLaw",
             env={"ORIENTFLOW_LAW_TIME_LIMIT_S": "2"})
