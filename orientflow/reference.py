@@ -358,7 +358,9 @@ _ARRAYS = ("A", "computed", "requested", "excluded_stagnant", "excluded_streamli
 
 def _save(path: Path, reference: Reference) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(path.name + ".tmp.npz")
+    # A name of this process's own: two processes that compute the same reference at once
+    # (the test suite's two workers share one cache folder) must not write into one file.
+    temporary = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
     np.savez_compressed(temporary, rtol=reference.rtol, atol=reference.atol,
                         info=json.dumps(reference.info),
                         **{name: getattr(reference, name) for name in _ARRAYS})

@@ -116,11 +116,31 @@ def run_in_process(path: Path, argv: list[str]) -> tuple[int, str, str]:
     return status, out.getvalue(), err.getvalue()
 
 
+@pytest.fixture(scope="session")
+def shared_references(tmp_path_factory) -> Path:
+    """One folder of streamline references (``orientflow.reference``'s disk cache) for every
+    smoke run of the session, on both xdist workers.  Five quick runs ask for the same
+    reference of rice_10mm (``error_budget``, ``semi_lagrangian``, ``stress_matrix``,
+    ``work_precision``; another is shared by ``noise_ladder`` and ``semi_lagrangian``), about
+    1.5 s of CPU each: the first run computes it, the others read it.  Each benchmark reads
+    and writes ``OUT/reference``; the cache key is the scene, the law, the nodes and the
+    tolerances, so a run reads only a reference it would have computed identically.
+    ``tests/test_reference.py`` tests the computation and the cache themselves."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the session's folder, above each worker's own
+    folder = root / "benchmark-references"
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
 @pytest.mark.parametrize("script", [pytest.param(s, marks=pytest.mark.slow) if s in SLOW
                                     else s for s in SCRIPTS])
-def test_benchmark_runs_with_tiny_arguments(script, tmp_path, monkeypatch):
+def test_benchmark_runs_with_tiny_arguments(script, tmp_path, monkeypatch, shared_references):
     argv = [SMOKE_FLAG.get(script, "--quick"),
             *(a.replace("{tmp}", str(tmp_path)) for a in EXTRA.get(script, []))]
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "reference").symlink_to(shared_references, target_is_directory=True)
     monkeypatch.setenv("ORIENTFLOW_BENCHMARK_OUT", str(tmp_path / "out"))
     monkeypatch.setenv("MPLBACKEND", "Agg")
     monkeypatch.setenv("ORIENTFLOW_BENCHMARK_PIN", "0")  # quick times mean nothing
