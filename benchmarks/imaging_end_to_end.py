@@ -35,6 +35,7 @@ from orientflow.imaging import synthetic
 from orientflow.imaging.accuracy import accuracy, truth_on_nodes
 from orientflow.imaging.calibration import calibrate_for
 from orientflow.imaging.measure import MeasureSettings, measure
+from orientflow.imaging.velocity import PIVSettings
 from orientflow.laws import LinearZeta
 from orientflow.optimizers import NelderMead
 from orientflow.projections import from_symmetry_axis, traceless_form
@@ -171,10 +172,13 @@ def main() -> int:
                                 patch_px=args.patch, fps_hz=fps)
     calibration_cpu = time.process_time() - start
     load_before = os.getloadavg()[0]
+    # --quick: four frame pairs per gap (tests/test_imaging.py's CI-sized measurement), not
+    # eight: the velocimetry was most of the quick run's CPU.
+    piv = PIVSettings(pairs_per_gap=4) if args.quick else PIVSettings()
     start, wall = time.process_time(), time.perf_counter()
     measured = measure(sequence.frames, pixel_size_mm=pixel, fps_hz=fps, grain="rice",
                        flat=sequence.open_beam, calibration=calibration, name="measured",
-                       settings=MeasureSettings(patch_px=args.patch))
+                       settings=MeasureSettings(patch_px=args.patch, piv=piv))
     measure_cpu, measure_wall = time.process_time() - start, time.perf_counter() - wall
     load_after = os.getloadavg()[0]
     errors = accuracy(measured, sequence.truth)
