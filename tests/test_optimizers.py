@@ -20,9 +20,13 @@ LOWER, UPPER = np.full(3, -5.0), np.full(3, 5.0)
 MINIMUM = np.array([0.7, -1.3, 2.1])
 
 
-@pytest.mark.parametrize("optimizer", [NelderMead(budget=600, tol=1e-12, xtol=1e-8),
-                                       CMA(budget=900, tol=1e-12, xtol=1e-8, seed=3)])
-def test_finds_minimum_of_quadratic(optimizer):
+# (class, options): built in the test, not when the module is collected -- CMA's constructor
+# imports nevergrad, about 2 s of CPU that every xdist worker paid while collecting.
+@pytest.mark.parametrize(("cls", "options"), [
+    (NelderMead, {"budget": 600, "tol": 1e-12, "xtol": 1e-8}),
+    (CMA, {"budget": 900, "tol": 1e-12, "xtol": 1e-8, "seed": 3})], ids=["NelderMead", "CMA"])
+def test_finds_minimum_of_quadratic(cls, options):
+    optimizer = cls(**options)
     result = optimizer.optimize(shifted_quadratic, np.zeros(3), LOWER, UPPER)
     assert np.abs(result.best_x - MINIMUM).max() < 1e-3
     assert result.best_value < 1e-6
