@@ -91,7 +91,8 @@ def main() -> None:
     if args.quick:
         args.evaluations, args.no_preset = 2, True
 
-    import nevergrad  # noqa: F401  (imported once here, not inside a timing)
+    if not args.quick:  # --quick has no CMA row: nevergrad's import was 2 s of its CPU
+        import nevergrad  # noqa: F401  (imported once here, not inside a timing)
 
     # --quick: two of the scenes (one per grain), enough to run every row.
     names = THESIS_SCENES[::2] if args.quick else THESIS_SCENES
