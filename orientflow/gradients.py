@@ -141,7 +141,44 @@ def estimate_noise(u: np.ndarray, v: np.ndarray, quantile: float = 0.9) -> float
     # The quantile q of |N(0, 1)| converts that quantile of |noise| into a standard deviation
     # (the standard library's inverse normal CDF: 3 ulps from scipy's ndtri at q = 0.9).
     to_sigma = NormalDist().inv_cdf(0.5 + 0.5 * quantile)
-    return float(np.quantile(absolute, quantile) / to_sigma / norm)
+    return linear_quantile(absolute, quantile) / to_sigma / norm
+
+
+# np.quantile and np.median call np.unique or np.ma.isMaskedArray, which import numpy.ma on
+# first use: 18 ms of CPU (interleaved fresh processes after the yardstick's imports, load 6),
+# a tenth of what orientflow's own imports cost, in a run that has no other use for it.  The
+# two below take the same order statistics with np.partition and combine them with the same
+# float operations as numpy 2's linear method and mean (tests/test_lazy_imports.py compares
+# them bit for bit).
+def linear_quantile(values: np.ndarray, q: float) -> float:
+    """``np.quantile(values, q)`` (the default, linear method) of the values of an array,
+    to the last bit; NaN if any value is NaN.  ``q`` in [0, 1]; at least one value."""
+    values = np.asarray(values, dtype=float).ravel()
+    last = values.size - 1
+    position = last * float(q)  # numpy's virtual index (n - 1) q
+    # numpy takes the largest value (index -1) for both neighbours at and above the end.
+    below = math.floor(position) if position < last else -1
+    above = below + 1 if position < last else -1
+    ordered = np.partition(values, sorted({below % values.size, above % values.size, last}))
+    if np.isnan(ordered[last]):
+        return math.nan
+    low, high = ordered[below], ordered[above]
+    weight = position - below
+    step = high - low
+    # numpy's _lerp: from the nearer neighbour, so that a weight of 1 gives high exactly.
+    return float(high - step * (1.0 - weight) if weight >= 0.5 else low + step * weight)
+
+
+def median(values: np.ndarray) -> float:
+    """``np.median(values)`` of the values of an array, to the last bit; NaN if any value is
+    NaN.  At least one value."""
+    values = np.asarray(values, dtype=float).ravel()
+    half = values.size // 2
+    middle = [half - 1, half] if values.size % 2 == 0 else [half]
+    ordered = np.partition(values, [*middle, values.size - 1])
+    if np.isnan(ordered[-1]):
+        return math.nan
+    return float(ordered[middle[0]:middle[-1] + 1].mean())
 
 
 def _correlate_inner(field: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -15,12 +15,16 @@ Times are in s and velocity gradients in 1/s (``L[a, b] = d v_a / d x_b``).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from orientflow.closures import Closure, closure_named, closure_rate
 from orientflow.laws.base import Law
-from orientflow.odf import SphericalHarmonics, start_distribution
 from orientflow.tensors import deviatoric_norm, skew, sym
+
+if TYPE_CHECKING:
+    from orientflow.odf import SphericalHarmonics
 
 # Symmetric basis (A11, A22, A33, A12, A13, A23) of the steady-state operator.
 _SYMMETRIC_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
@@ -168,6 +172,10 @@ def initial_distribution(basis: SphericalHarmonics, A0: np.ndarray | None,
     A0 = _orientation(A0)
     if A0.shape != (3, 3):
         raise ValueError(f"A0 must be one 3x3 orientation tensor, got shape {A0.shape}")
+    # The closure-free moments are loaded on use: importing orientflow.odf (its dataclasses)
+    # with the package costs 3 ms of CPU that no solve needs.
+    from orientflow.odf import start_distribution
+
     return start_distribution(basis, A0, initial)
 
 
@@ -198,6 +206,9 @@ def odf_solution(L: np.ndarray, lam: float, psi: float, times: np.ndarray, *,
         (``basis.evaluate(coefficients, p)`` gives the distribution at unit vectors p).
     """
     from scipy.sparse.linalg import expm_multiply
+
+    # Loaded on use, as in initial_distribution.
+    from orientflow.odf import SphericalHarmonics
 
     L, times = _velocity_gradient(L), _times(times)
     basis = SphericalHarmonics(degree)

@@ -14,7 +14,6 @@ interrupted caller kills the child at once.
 
 from __future__ import annotations
 
-import multiprocessing
 import signal
 import traceback
 from collections.abc import Callable
@@ -60,6 +59,10 @@ def run_isolated(function: Callable[..., Any], *args: Any, timeout_s: float, wha
         OrientflowError: re-raised from the reader.
         RuntimeError: the reader had a bug; the message holds the child's traceback.
     """
+    # Imported here: multiprocessing costs about 2.5 ms of CPU, and a run that reads only
+    # packaged files never forks a reader.
+    import multiprocessing
+
     if multiprocessing.current_process().daemon:
         # A daemonic worker (e.g. of a multiprocessing pool) may not start children: read
         # in-process there; such workers only read files their parent already vetted.

@@ -12,7 +12,7 @@ import dataclasses
 import inspect
 import math
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
@@ -23,13 +23,15 @@ from orientflow.fitting.inlet import prepare_inlets
 from orientflow.gradients import DEFAULT_GRADIENT, GradientEstimator
 from orientflow.laws.base import Law
 from orientflow.lifetime import law_time_limit_s
-from orientflow.optimizers.base import Optimizer
 from orientflow.scenes.importers import OPTIONAL_VARIABLES, VARIABLES
 from orientflow.scenes.io import MAX_NODES, load_scene_isolated
 from orientflow.scenes.scene import Scene, SceneError
 from orientflow.schemes.base import Scheme
 from orientflow.schemes.options import NAMES as SOLVE_OPTION_NAMES
 from orientflow.schemes.options import SolveOptions
+
+if TYPE_CHECKING:
+    from orientflow.optimizers.base import Optimizer
 
 
 def _locate(target: Any, key: str) -> Any:
@@ -241,6 +243,10 @@ def build_optimizer(optimizer_cfg: DictConfig) -> Optimizer:
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)
                              or not 0 <= seed <= MAX_SEED):
         raise ConfigError(f"optimizer.seed must be an integer in [0, {MAX_SEED}], got {seed!r}")
+    # Imported on use: the optimizers package (three optimizers, their dataclasses) costs
+    # about 4 ms of CPU that a run without a fit does not need.
+    from orientflow.optimizers.base import Optimizer
+
     optimizer: Optimizer = _call_target(optimizer_cfg, "optimizer", Optimizer,
                                         "orientflow.optimizers.CMA")
     return optimizer

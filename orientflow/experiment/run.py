@@ -26,7 +26,6 @@ from omegaconf import DictConfig
 from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reason
 from orientflow.experiment.build import build_optimizer, fit_options
 from orientflow.experiment.config import RunConfig
-from orientflow.fitting.executors import make_executor
 from orientflow.laws.base import Law, eq320_excess
 from orientflow.laws.inputs import FlowRow
 from orientflow.scenes.scene import Scene
@@ -381,7 +380,9 @@ def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
         ConfigError: ``checks.profile`` names a parameter the fit did not free.
     """
     # Imported on use: the uncertainty modules cost about 0.09 s of CPU on top of the app's
-    # import (tests/test_lazy_imports.py keeps them out of a run without checks).
+    # import, the executors (multiprocessing, concurrent.futures) 13 ms
+    # (tests/test_lazy_imports.py keeps them out of a run without checks).
+    from orientflow.fitting.executors import make_executor
     from orientflow.fitting.uncertainty import parametric_bootstrap, profile
 
     u = fit_result.uncertainty

@@ -242,7 +242,8 @@ def grid_search(evaluate: Callable[[list[float]], list[float]], tolerance: float
     known: dict[float, float] = {}
 
     def run(points: np.ndarray) -> None:
-        new = [float(x) for x in np.unique(np.clip(points, 0.0, 1.0)) if float(x) not in known]
+        # sorted(set()), not np.unique: that imports numpy.ma (18 ms, docs/speed.md).
+        new = [x for x in sorted({float(x) for x in np.clip(points, 0.0, 1.0)}) if x not in known]
         if new:
             known.update(zip(new, evaluate(new), strict=True))
 

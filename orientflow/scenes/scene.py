@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import SceneError
-from orientflow.gradients import estimate_noise
+from orientflow.gradients import estimate_noise, median
 from orientflow.projections import MEASUREMENT_CONVENTIONS
 from orientflow.tensors import REALISABILITY_TOLERANCE
 
@@ -155,13 +155,13 @@ def check_measurement_norm(Q: np.ndarray, valid: np.ndarray | None, where: str) 
         return
     norm = np.where(measured, norm, 0.0)
     worst = np.unravel_index(int(np.argmax(norm)), norm.shape)
-    largest, median = float(norm[worst]), float(np.median(norm[measured]))
-    if largest > MAX_MEASUREMENT_NORM or median > 1.0 + MEDIAN_NORM_EXCESS:
+    largest, middle = float(norm[worst]), median(norm[measured])
+    if largest > MAX_MEASUREMENT_NORM or middle > 1.0 + MEDIAN_NORM_EXCESS:
         raise _fail(where, "measurement",
                     f"must have |Q|_F = sqrt(2 (Q11^2 + Q12^2)) at most 1 (the 2D eigenvalue "
                     f"gap; noise may reach a little above), but it reaches {largest:.4g} at "
                     f"(row, column) {tuple(int(k) for k in worst)} with a median of "
-                    f"{median:.4g}; Q looks scaled (angles in degrees, a percentage, or a "
+                    f"{middle:.4g}; Q looks scaled (angles in degrees, a percentage, or a "
                     "tensor not divided by its trace?): divide it by the scale")
 
 

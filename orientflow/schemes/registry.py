@@ -1,21 +1,52 @@
-"""The shipped schemes by name, and a scheme from its name."""
+"""The shipped schemes by name, and a scheme from its name.
+
+``SCHEMES`` maps each name to its class and imports a scheme's module when the scheme is
+first asked for: a run marches with one scheme, and importing all five scheme modules with
+the package cost about 5 ms of CPU (``-X importtime``, after the yardstick's imports) for
+the three a default run never uses.
+"""
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 from orientflow.errors import ConfigError
 from orientflow.schemes.base import Scheme
-from orientflow.schemes.explicit import Explicit, Heun
-from orientflow.schemes.fsolve import ImplicitFsolve
-from orientflow.schemes.implicit import CrankNicolson, Implicit
-from orientflow.schemes.linearised import CrankNicolsonLinear, ImplicitLinear
-from orientflow.schemes.semi_lagrangian import SemiLagrangian
 
-SCHEMES: dict[str, type[Scheme[Any]]] = {
-    cls.name: cls for cls in (Explicit, Heun, Implicit, CrankNicolson, ImplicitFsolve,
-                              ImplicitLinear, CrankNicolsonLinear, SemiLagrangian)
-}
+# name -> (module under orientflow.schemes, class); each class's ``name`` is its key here
+# (tests/test_lazy_imports.py checks it).
+_WHERE = {"explicit": ("explicit", "Explicit"), "heun": ("explicit", "Heun"),
+          "implicit": ("implicit", "Implicit"),
+          "crank_nicolson": ("implicit", "CrankNicolson"),
+          "implicit_fsolve": ("fsolve", "ImplicitFsolve"),
+          "implicit_linear": ("linearised", "ImplicitLinear"),
+          "crank_nicolson_linear": ("linearised", "CrankNicolsonLinear"),
+          "semi_lagrangian": ("semi_lagrangian", "SemiLagrangian")}
+
+
+class _Schemes(Mapping[str, "type[Scheme[Any]]"]):
+    """The read-only table ``{name: scheme class}``; a class's module is imported on its
+    first lookup."""
+
+    def __getitem__(self, name: str) -> type[Scheme[Any]]:
+        module, cls = _WHERE[name]
+        found: type[Scheme[Any]] = getattr(
+            importlib.import_module(f"orientflow.schemes.{module}"), cls)
+        return found
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(_WHERE)
+
+    def __len__(self) -> int:
+        return len(_WHERE)
+
+    def __repr__(self) -> str:
+        return f"SCHEMES({', '.join(_WHERE)})"
+
+
+SCHEMES: Mapping[str, type[Scheme[Any]]] = _Schemes()
 
 
 def make_scheme(scheme: str | Scheme[Any], **settings: Any) -> Scheme[Any]:
