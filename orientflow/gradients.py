@@ -24,7 +24,6 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
-from statistics import NormalDist
 from typing import Any
 
 import numpy as np
@@ -140,8 +139,22 @@ def estimate_noise(u: np.ndarray, v: np.ndarray, quantile: float = 0.9) -> float
     absolute = np.abs(np.concatenate([r.ravel() for r in residuals]))
     # The quantile q of |N(0, 1)| converts that quantile of |noise| into a standard deviation
     # (the standard library's inverse normal CDF: 3 ulps from scipy's ndtri at q = 0.9).
-    to_sigma = NormalDist().inv_cdf(0.5 + 0.5 * quantile)
+    to_sigma = ABSOLUTE_NORMAL_QUANTILES.get(quantile) or _absolute_normal_quantile(quantile)
     return linear_quantile(absolute, quantile) / to_sigma / norm
+
+
+# The quantiles of |N(0, 1)| that the package's noise estimates use (q = 0.9 and the
+# measurement check's 0.5), as statistics.NormalDist gives them (tests/test_lazy_imports.py
+# checks they are its values): importing statistics costs 3.3 ms of CPU with fractions
+# (fresh processes after the yardstick's imports), for two constants.
+ABSOLUTE_NORMAL_QUANTILES = {0.9: 1.6448536269514715, 0.5: 0.6744897501960817}
+
+
+def _absolute_normal_quantile(q: float) -> float:
+    """The quantile ``q`` of ``|N(0, 1)|``: ``NormalDist().inv_cdf(0.5 + q / 2)``."""
+    from statistics import NormalDist
+
+    return NormalDist().inv_cdf(0.5 + 0.5 * q)
 
 
 # np.quantile and np.median call np.unique or np.ma.isMaskedArray, which import numpy.ma on

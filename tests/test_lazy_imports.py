@@ -20,7 +20,12 @@ import sys
 import numpy as np
 import pytest
 
-from orientflow.gradients import linear_quantile, median
+from orientflow.gradients import (
+    ABSOLUTE_NORMAL_QUANTILES,
+    _absolute_normal_quantile,
+    linear_quantile,
+    median,
+)
 from orientflow.schemes.registry import _WHERE, SCHEMES
 
 LOADED_ON_USE = ("scipy", "matplotlib", "numba", "nevergrad", "orientflow.fitting.driver",
@@ -29,12 +34,12 @@ LOADED_ON_USE = ("scipy", "matplotlib", "numba", "nevergrad", "orientflow.fittin
                  "orientflow.fitting.executors", "multiprocessing", "concurrent.futures",
                  "orientflow.odf", "orientflow.schemes.implicit",
                  "orientflow.schemes.linearised", "orientflow.schemes.explicit",
-                 "orientflow.schemes.fsolve", "numpy.typing")
+                 "orientflow.schemes.fsolve", "numpy.typing", "statistics")
 # What a default run's gradient, march and inlet estimate used to import from scipy, and
 # what its noise estimate, measurement check and inlet grid used to import from numpy.
 NOT_ON_A_DEFAULT_RUN = ("scipy.ndimage", "scipy.special", "scipy.sparse", "scipy.linalg",
                         "scipy.optimize", "numpy.ma", "orientflow.optimizers",
-                        "multiprocessing", "orientflow.schemes.implicit")
+                        "multiprocessing", "orientflow.schemes.implicit", "statistics")
 
 
 def test_importing_the_app_or_a_minimal_run_loads_no_scipy_fitting_plotting_or_compiling(
@@ -83,3 +88,8 @@ def test_quantile_and_median_are_numpys_to_the_last_bit(size):
             for q in (0.0, 0.1, 0.5, 0.9, 0.999, 1.0, *rng.random(5)):
                 assert np.array_equal(linear_quantile(values, q), np.quantile(values, q),
                                       equal_nan=True), q
+
+
+def test_the_precomputed_normal_quantiles_are_the_standard_librarys():
+    for q, value in ABSOLUTE_NORMAL_QUANTILES.items():
+        assert value == _absolute_normal_quantile(q)
