@@ -27,7 +27,7 @@ import traceback
 from collections.abc import Iterator, Mapping
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import hydra
 import numpy as np
@@ -49,14 +49,11 @@ from orientflow.experiment.overrides import (
     plain_experiment,
     sets_no_run_mode,
 )
-from orientflow.experiment.run import (
-    RunContext,
-    RunFigure,
-    SceneRecord,
-    UncertaintyReport,
-    run_workflow,
-)
+from orientflow.experiment.run import RunContext, SceneRecord, run_workflow
 from orientflow.figures import scenes as scene_figures
+
+if TYPE_CHECKING:  # loaded with a fit (orientflow/experiment/requests.py)
+    from orientflow.experiment.requests import RunFigure, UncertaintyReport
 
 log = logging.getLogger("orientflow")
 

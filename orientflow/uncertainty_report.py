@@ -1,11 +1,11 @@
 """The ``uncertainty.md`` of a fit: its local uncertainty, the profiles and the parametric
 bootstrap of the global checks (when they ran), and its model-comparison entry, as
-Markdown.  A workflow returns an :class:`~orientflow.experiment.run.UncertaintyReport`; the
+Markdown.  A workflow returns an :class:`~orientflow.experiment.requests.UncertaintyReport`; the
 app formats it here and writes the file."""
 
 from __future__ import annotations
 
-from orientflow.experiment.run import UncertaintyReport
+from orientflow.experiment.requests import UncertaintyReport
 from orientflow.fitting.uncertainty.models import (
     MODEL_NOTE,
     model_entry,

@@ -5,7 +5,8 @@ A run's first result costs its imports (docs/speed.md): scipy (any submodule bri
 0.3 s of CPU of scipy's own set-up; scipy.optimize and scipy.interpolate more), the fitting
 layer and its uncertainty modules, matplotlib, numba and nevergrad are loaded where they
 are used; so are the optimizers, the executors (multiprocessing, concurrent.futures), the
-schemes a run does not march with and the closure-free moments (``orientflow.odf``), and
+schemes a run does not march with, the closure-free moments (``orientflow.odf``), the
+figure and report requests of a fit (``orientflow.experiment.requests``) and statistics, and
 numpy.ma, which np.quantile, np.median and np.unique import on first use, is not loaded at
 all.  One fresh interpreter (imports are process-wide, so an in-process check would see
 what earlier tests loaded).
@@ -34,12 +35,14 @@ LOADED_ON_USE = ("scipy", "matplotlib", "numba", "nevergrad", "orientflow.fittin
                  "orientflow.fitting.executors", "multiprocessing", "concurrent.futures",
                  "orientflow.odf", "orientflow.schemes.implicit",
                  "orientflow.schemes.linearised", "orientflow.schemes.explicit",
-                 "orientflow.schemes.fsolve", "numpy.typing", "statistics")
+                 "orientflow.schemes.fsolve", "numpy.typing", "statistics",
+                 "orientflow.experiment.requests")
 # What a default run's gradient, march and inlet estimate used to import from scipy, and
 # what its noise estimate, measurement check and inlet grid used to import from numpy.
 NOT_ON_A_DEFAULT_RUN = ("scipy.ndimage", "scipy.special", "scipy.sparse", "scipy.linalg",
                         "scipy.optimize", "numpy.ma", "orientflow.optimizers",
-                        "multiprocessing", "orientflow.schemes.implicit", "statistics")
+                        "multiprocessing", "orientflow.schemes.implicit", "statistics",
+                        "orientflow.experiment.requests")
 
 
 def test_importing_the_app_or_a_minimal_run_loads_no_scipy_fitting_plotting_or_compiling(

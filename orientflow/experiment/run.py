@@ -39,9 +39,8 @@ if TYPE_CHECKING:
     # The fitting layer is imported where a fit runs (fit_law, check_fit): with its
     # optimizers it brings scipy.optimize, about 0.2 s of CPU that a run without a fit need
     # not pay (docs/speed.md).
-    from orientflow.fitting.homogeneous_start import HomogeneousStart
+    from orientflow.experiment.requests import ConvergenceFigure, RunFigure, UncertaintyReport
     from orientflow.fitting.results import FitResult
-    from orientflow.fitting.uncertainty import Bootstrap, LocalUncertainty, Profile
 
 log = logging.getLogger("orientflow")
 
@@ -66,46 +65,6 @@ class SceneRecord:
     scores: Scores | None = None
     timings: dict[str, float] = field(default_factory=dict)
     law_range: dict[str, float | bool] = field(default_factory=dict)
-
-
-# -- figures a workflow asks the app to draw (orientflow.figures draws each kind) ------------
-@dataclass
-class ConvergenceFigure:
-    """Best objective against evaluations of ``fit``, titled ``title``."""
-
-    fit: FitResult
-    title: str
-    file_name: str = "convergence.png"
-
-
-@dataclass
-class ProfilesFigure:
-    """One panel per profile likelihood."""
-
-    profiles: list[Profile]
-    title: str
-    file_name: str = "profiles.png"
-
-
-@dataclass
-class BootstrapFigure:
-    """Pairs plot of the bootstrap refits, with the local ellipse of ``local``."""
-
-    bootstrap: Bootstrap
-    local: LocalUncertainty | None
-    title: str
-    file_name: str = "bootstrap_pairs.png"
-
-
-@dataclass
-class HomogeneousStartFigure:
-    """The start law fitted to homogeneous steady states (like thesis Figs. 3.3, 3.4)."""
-
-    start: HomogeneousStart
-    file_name: str = "homogeneous_start.png"
-
-
-RunFigure = ConvergenceFigure | ProfilesFigure | BootstrapFigure | HomogeneousStartFigure
 
 
 @dataclass
@@ -137,23 +96,6 @@ class RunContext:
         a kill later never loses the fit."""
         if self.on_checkpoint is not None:
             self.on_checkpoint(fit_result, fit_result.best_law)
-
-
-@dataclass
-class UncertaintyReport:
-    """A fit's uncertainty report for the run directory (``uncertainty.md``), formatted by
-    the app (:func:`orientflow.uncertainty_report.uncertainty_markdown`) from the fit's
-    local uncertainty and the global checks stored on it.
-
-    Attributes:
-        fit: the fit (its ``uncertainty``, ``profiles`` and ``bootstrap``).
-        label: what was fitted to what, for the title (``"LinearZeta on rice, lentil"``).
-        replicates: the bootstrap replicates asked for (0: none).
-    """
-
-    fit: FitResult
-    label: str
-    replicates: int = 0
 
 
 @dataclass
@@ -221,6 +163,9 @@ def synthetic_label(scenes: list[Scene]) -> str:
 
 def convergence_figure(fit_result: FitResult, scenes: list[Scene]) -> ConvergenceFigure:
     """The convergence figure of a fit to ``scenes``."""
+    # The requests are loaded with a fit (their dataclasses cost 4 ms of CPU, requests.py).
+    from orientflow.experiment.requests import ConvergenceFigure
+
     return ConvergenceFigure(fit_result, f"Fit of {fit_result.best_law.name}"
                              + synthetic_label(scenes)
                              + f"\n{', '.join(fit_result.scene_names)}")
@@ -379,10 +324,12 @@ def check_fit(cfg: DictConfig, fit_result: FitResult, scenes: list[Scene],
     Raises:
         ConfigError: ``checks.profile`` names a parameter the fit did not free.
     """
-    # Imported on use: the uncertainty modules cost about 0.09 s of CPU on top of the app's
-    # import, the executors (multiprocessing, concurrent.futures) 13 ms
-    # (tests/test_lazy_imports.py keeps them out of a run without checks).
+    # Imported on use, out of a run without checks (tests/test_lazy_imports.py): the requests
+    # cost 4 ms of CPU, the executors (multiprocessing, concurrent.futures) 13 ms,
+    from orientflow.experiment.requests import BootstrapFigure, ProfilesFigure, UncertaintyReport
     from orientflow.fitting.executors import make_executor
+
+    # and the uncertainty modules about 0.09 s on top of the app's import.
     from orientflow.fitting.uncertainty import parametric_bootstrap, profile
 
     u = fit_result.uncertainty

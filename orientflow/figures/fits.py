@@ -1,4 +1,4 @@
-"""The figures of a fit, drawn from the :data:`~orientflow.experiment.run.RunFigure` a
+"""The figures of a fit, drawn from the :data:`~orientflow.experiment.requests.RunFigure` a
 workflow returns (:func:`draw_run_figure`): its convergence (:func:`plot_convergence`), the
 profiles and bootstrap pairs of its uncertainty checks, and the homogeneous start (like
 thesis Figs. 3.3, 3.4)."""
@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from orientflow.artifacts.read import read_fit_history
-from orientflow.experiment.run import (
+from orientflow.experiment.requests import (
     BootstrapFigure,
     ConvergenceFigure,
     HomogeneousStartFigure,

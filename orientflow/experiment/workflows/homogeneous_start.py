@@ -17,8 +17,8 @@ from orientflow.experiment.build import (
     prepare_from_config,
     solve_options,
 )
+from orientflow.experiment.requests import HomogeneousStartFigure
 from orientflow.experiment.run import (
-    HomogeneousStartFigure,
     RunContext,
     RunOutcome,
     solve_scenes,

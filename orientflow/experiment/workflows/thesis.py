@@ -18,9 +18,9 @@ from orientflow.experiment.build import (
     load_scenes,
     solve_options,
 )
+from orientflow.experiment.requests import RunFigure
 from orientflow.experiment.run import (
     RunContext,
-    RunFigure,
     RunOutcome,
     convergence_figure,
     run_checks,
