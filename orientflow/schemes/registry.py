@@ -2,8 +2,8 @@
 
 ``SCHEMES`` maps each name to its class and imports a scheme's module when the scheme is
 first asked for: a run marches with one scheme, and importing all five scheme modules with
-the package cost about 5 ms of CPU (``-X importtime``, after the yardstick's imports) for
-the three a default run never uses.
+the package cost 5-6 ms of CPU for the four a default run never uses (importing them
+after the app, 5 fresh processes, one core).
 """
 
 from __future__ import annotations
