@@ -350,8 +350,9 @@ def fit(
     )
     if interrupted:
         raise FitInterrupted(f"fit interrupted by the user (Ctrl-C) after {n_evaluations} "
-                             f"evaluations (best {reduce} {objective} "
-                             f"{fit_result.best_value:.6g}); the history so far is kept",
+                             f"evaluations (best "
+                             f"{fit_objective.value_label(fit_result.best_value)}); the "
+                             "history so far is kept",
                              partial=fit_result)
     return fit_result
 

@@ -443,9 +443,18 @@ class FitObjective:
             self._last_progress = now
             objective = np.array(self.rows["objective"])
             best = objective.min() if objective.size else np.nan
-            log.info("fit: %d evaluations, best %s %s %.6g, %d failures, %.1f s elapsed",
-                     objective.size, self.reduce, self.objective, best, self.n_failures,
+            log.info("fit: %d evaluations, best %s, %d failures, %.1f s elapsed",
+                     objective.size, self.value_label(best), self.n_failures,
                      now - self.start)
+
+    def value_label(self, value: float) -> str:
+        """``value`` of this objective named for the log, e.g. ``"mean err 131.7"``; with
+        eq. 3.20 penalties on, the name says they are included (a candidate outside the
+        constraints reads as a larger Err otherwise)."""
+        name = f"{self.reduce} {self.objective}"
+        if self.constraints != "none":
+            name += " with the eq. 3.20 penalty"
+        return f"{name} {value:.6g}"
 
     def history(self) -> dict[str, np.ndarray]:
         n_par, n_scenes = len(self.names), len(self.scenes)

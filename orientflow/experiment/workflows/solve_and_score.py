@@ -52,8 +52,9 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
         context.timings["fit_s"] = time.perf_counter() - start
         context.checkpoint(fit)
         law = fit.best_law
-        log.info("fit: best %s = %.6g after %d evaluations: %r", cfg.fit.objective,
-                 fit.best_value, fit.n_evaluations, law)
+        penalty = " with the eq. 3.20 penalty" if fit.constraints != "none" else ""
+        log.info("fit: best %s%s = %.6g after %d evaluations: %r", cfg.fit.objective,
+                 penalty, fit.best_value, fit.n_evaluations, law)
         context.warnings.extend(fit.warnings)
         outcome.report, outcome.figures = run_checks(cfg, fit, scenes, run_options, context)
         # Fitted inlet fractions are kept; held ones are re-chosen for the fitted law.
