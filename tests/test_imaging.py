@@ -78,6 +78,8 @@ def test_patch_grid_centres_and_errors():
         PatchGrid.covering((64, 64), 64, 16)
     with pytest.raises(ImagingError, match="not inside"):
         PatchGrid.covering((64, 64), 16, 8, roi=(0, 80, 0, 64))
+    with pytest.raises(ImagingError, match="start .* less than its stop"):  # R0, R1 swapped
+        PatchGrid.covering((64, 64), 16, 8, roi=(60, 0, 0, 64))
 
 
 def test_neighbour_mean_averages_components_over_valid_nodes_only():
@@ -360,3 +362,15 @@ def test_command_errors_are_one_line(tmp_path, capsys):
     status = main([str(tmp_path / "stack.npy"), "--pixel-size", "0.5", "--fps", "50",
                    "--grain", "rice", "-o", str(tmp_path / "o.h5"), "--calibration", "auto"])
     assert status == 2 and "--depth" in capsys.readouterr().err
+    # Refused before any measuring: a name no scene may have, a wall mask with a NaN pixel.
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(tmp_path / "stack.npy"), "--pixel-size", "0.5", "--fps", "50", "--grain",
+              "rice", "-o", str(tmp_path / "o.h5"), "--name", "x" * 100_000])
+    assert exit_info.value.code == 2 and "--name" in capsys.readouterr().err
+    walls = np.zeros((40, 40))
+    walls[3, 4] = np.nan
+    np.save(tmp_path / "walls.npy", walls)
+    status = main([str(tmp_path / "stack.npy"), "--pixel-size", "0.5", "--fps", "50",
+                   "--grain", "rice", "-o", str(tmp_path / "o.h5"), "--patch", "8", "--step",
+                   "4", "--windows", "8", "--wall-mask", str(tmp_path / "walls.npy")])
+    assert status == 2 and "wall mask holds 1 NaN" in capsys.readouterr().err

@@ -29,7 +29,7 @@ import numpy as np
 import scipy
 from scipy.interpolate import RegularGridInterpolator
 
-from orientflow.errors import OrientflowError
+from orientflow.errors import OrientflowError, SceneError
 from orientflow.imaging.calibration import calibrate_for
 from orientflow.imaging.orientation import (
     Calibration,
@@ -44,7 +44,7 @@ from orientflow.lifetime import command
 from orientflow.projections import lift, to_symmetry_axis
 from orientflow.scenes.importers import from_arrays
 from orientflow.scenes.io import save_scene
-from orientflow.scenes.scene import Scene
+from orientflow.scenes.scene import Scene, check_name
 from orientflow.synthetic.generate import GRAINS
 from orientflow.version import __version__
 
@@ -238,11 +238,13 @@ def measure(frames: np.ndarray, *, pixel_size_mm: float, fps_hz: float, grain: s
                            f"{MIN_PATCHES} x {MIN_PATCHES} are needed: use smaller --windows "
                            "or a larger region")
     for label, images in (("radiographs", frames), ("flat", flat), ("dark", dark),
-                          ("PIV images", piv_frames), ("corrected radiographs", absorbed)):
+                          ("wall mask", wall_mask), ("PIV images", piv_frames),
+                          ("corrected radiographs", absorbed)):
         # A NaN column of a flat or of the PIV images reached OpenPIV (an unpacking error).
         bad = 0 if images is None else int(np.size(images) - np.isfinite(images).sum())
         if bad:
-            verb = "holds" if label in ("flat", "dark") else "hold"
+            # A NaN wall-mask pixel is neither wall nor hopper: refused, not taken as wall.
+            verb = "holds" if label in ("flat", "dark", "wall mask") else "hold"
             raise ImagingError(f"the {label} {verb} {bad} NaN or infinite pixel(s)")
     if float(np.ptp(frames)) == 0.0:
         raise ImagingError("the radiographs are constant (every pixel the same value): "
@@ -398,6 +400,11 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
             parser.error(f"{option} must be a positive number of frames, got {value}")
     if args.depth is not None and not (math.isfinite(args.depth) and args.depth > 0):
         parser.error(f"--depth must be a positive number of mm, got {args.depth:g}")
+    if args.name is not None:
+        try:  # before the measurement, not after it (a whole stack's work)
+            check_name(args.name, "--name: scene ")
+        except SceneError as error:
+            parser.error(str(error))
     return args
 
 

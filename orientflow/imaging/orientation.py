@@ -54,6 +54,9 @@ class PatchGrid:
         """The patches that fit in ``roi = (row_start, row_stop, col_start, col_stop)``
         (0-based, stop excluded; default the whole ``(rows, cols)`` image)."""
         r0, r1, c0, c1 = roi if roi is not None else (0, shape[0], 0, shape[1])
+        if r0 >= r1 or c0 >= c1:
+            raise ImagingError(f"region of interest {roi} is empty: each start (R0, C0) must "
+                               "be less than its stop (R1, C1)")
         if not (0 <= r0 < r1 <= shape[0] and 0 <= c0 < c1 <= shape[1]):
             raise ImagingError(f"region of interest {roi} is not inside the {shape[0]} x "
                                f"{shape[1]} image")
