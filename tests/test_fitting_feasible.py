@@ -135,9 +135,10 @@ def test_the_uncertainty_holds_the_fits_own_penalties(rice):
     np.testing.assert_allclose(hessian[2:, :], 0.0, atol=1e-6)  # psi: not active
     assert _penalty_terms(objective, beyond.vector(), step, lower, upper, "objective") is None
     # The log names a penalised value as such, not as the scenes' Err.
-    assert objective.value_label(1450.0) == "mean err with the eq. 3.20 penalty 1450"
+    assert objective.value_label(1450.0, 0.4) == "mean err with the eq. 3.20 penalty 1450"
+    assert objective.value_label(131.7, 0.0) == "mean err 131.7"
     objective.constraints = "none"
-    assert objective.value_label(131.7) == "mean err 131.7"
+    assert objective.value_label(131.7, 0.4) == "mean err 131.7"
 
 
 def test_held_parameters_outside_eq320_are_named_with_the_penalty_they_force(rice):

@@ -349,10 +349,10 @@ def fit(
         n_solves=fit_objective.n_solves, warnings=warnings,
     )
     if interrupted:
+        best_label = fit_objective.value_label(fit_result.best_value,
+                                               fit_result.best_violation)
         raise FitInterrupted(f"fit interrupted by the user (Ctrl-C) after {n_evaluations} "
-                             f"evaluations (best "
-                             f"{fit_objective.value_label(fit_result.best_value)}); the "
-                             "history so far is kept",
+                             f"evaluations (best {best_label}); the history so far is kept",
                              partial=fit_result)
     return fit_result
 

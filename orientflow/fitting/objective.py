@@ -442,17 +442,19 @@ class FitObjective:
                      and now - self._last_progress >= self.progress_interval_s):
             self._last_progress = now
             objective = np.array(self.rows["objective"])
-            best = objective.min() if objective.size else np.nan
+            n = min(objective.size, len(self.rows["constraint_violation"]))
+            best = int(np.argmin(objective[:n])) if n else -1
+            label = (self.value_label(objective[best], self.rows["constraint_violation"][best])
+                     if n else "none yet")
             log.info("fit: %d evaluations, best %s, %d failures, %.1f s elapsed",
-                     objective.size, self.value_label(best), self.n_failures,
-                     now - self.start)
+                     objective.size, label, self.n_failures, now - self.start)
 
-    def value_label(self, value: float) -> str:
-        """``value`` of this objective named for the log, e.g. ``"mean err 131.7"``; with
-        eq. 3.20 penalties on, the name says they are included (a candidate outside the
-        constraints reads as a larger Err otherwise)."""
+    def value_label(self, value: float, violation: float) -> str:
+        """An objective ``value`` named for the log, e.g. ``"mean err 131.7"``; when the
+        candidate's eq. 3.20 ``violation`` was penalised, the name says the penalty is in it
+        (else a candidate outside the constraints reads as a larger Err)."""
         name = f"{self.reduce} {self.objective}"
-        if self.constraints != "none":
+        if self.constraints != "none" and violation > 0:
             name += " with the eq. 3.20 penalty"
         return f"{name} {value:.6g}"
 

@@ -103,6 +103,15 @@ class FitResult:
     def best_parameters(self) -> dict[str, float]:
         return dict(self.best_law.values)
 
+    @property
+    def best_violation(self) -> float:
+        """The eq. 3.20 violation of the best evaluation (0: inside, or not recorded), so
+        that its ``best_value`` can be read as penalised or not."""
+        objective = np.asarray(self.history.get("objective", ()))
+        rows = np.flatnonzero(objective == self.best_value)
+        violation = np.asarray(self.history.get("constraint_violation", ()))
+        return float(violation[rows[0]]) if rows.size and rows[0] < violation.size else 0.0
+
     def scalars(self) -> dict[str, float | int | str]:
         """Flat summary for the run's scalars: ``fit_<name>`` for every fitted parameter."""
         out: dict[str, float | int | str] = {

@@ -52,7 +52,8 @@ def run(cfg: DictConfig, context: RunContext) -> RunOutcome:
         context.timings["fit_s"] = time.perf_counter() - start
         context.checkpoint(fit)
         law = fit.best_law
-        penalty = " with the eq. 3.20 penalty" if fit.constraints != "none" else ""
+        penalty = (" with the eq. 3.20 penalty"
+                   if fit.constraints != "none" and fit.best_violation > 0 else "")
         log.info("fit: best %s%s = %.6g after %d evaluations: %r", cfg.fit.objective,
                  penalty, fit.best_value, fit.n_evaluations, law)
         context.warnings.extend(fit.warnings)
