@@ -19,7 +19,8 @@ checkout's runs (e.g. a scheme not yet the default) go after ``--``.
 ``--seeds S ...``: this checkout's preset once per global-phase seed (``optimizer.seed=S``),
 one after the other, and a table of what each found (stop, evaluations, mean Err, the
 fitted law and inlet fractions, CPU), from each run's ``result.h5``: how much the preset's
-answer rests on its seeded global phase (Latin hypercube or exploration).
+answer rests on its seeded global phase (Latin hypercube or exploration).  ``--seeds`` and
+``--profile`` run on this checkout's own packaged scenes, even with ``--baseline``.
 
 ``--profile``: this checkout's preset once, in one process (``fit.num_workers=1``) under
 cProfile with a CPU clock (``time.process_time``), and the CPU of its phases (cumulative
@@ -156,7 +157,10 @@ def main() -> None:
                      "(ln -s ../conf orientflow/conf) so the baseline runs its own configs")
     if args.baseline is not None and not args.quick:
         checkouts["baseline"] = (args.baseline.resolve(), [])
-    scene_source = (args.baseline or ROOT).resolve() / "orientflow" / "data"
+    # --seeds and --profile measure this checkout alone: on its own packaged scenes (a preset
+    # tuned on the baseline's scene files fell into another minimum on these).
+    alone = bool(args.seeds or args.profile)
+    scene_source = (ROOT if alone else args.baseline or ROOT).resolve() / "orientflow" / "data"
     # --quick: the smallest preset run that still fits (as tests/test_fitting_thesis.py).
     extra = (["optimizer.budget=3", "fit.num_workers=1", "inlet.rounds=1",
               "inlet.fraction=keep", "fit.uncertainty=false"] if args.quick else [])
