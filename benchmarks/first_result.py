@@ -17,12 +17,15 @@ packages a minimal run imports, and times the default run's figure phase in its 
 process (CPU and wall of the app's plotting, matplotlib's import included: the maps and the
 angle figure of ``output.plots``).
 
-``--estimates`` compares, instead, the inlet-fraction estimate's two searches on every
-packaged scene with the default run's law (Nadler) in this process: the grid search on the
-batched numpy march that a default run takes, and Brent's bounded search of one solve at a
-time (``fitting.inlet.bounded_search``, what a default run did before): the fractions, the
-objective, the CPU time of each, and the default run's scores (Err, E_A of the whole scene)
-with each fraction.
+``--estimates`` compares, instead, the inlet-fraction estimate's searches on every packaged
+scene with the default run's law (Nadler) in this process: the batched one a default run
+takes (the minimum of the solutions' Chebyshev interpolant in f, from one batched numpy
+march; the grid search on batched marches where the interpolant is refused), the grid
+search where it is refused (forced here everywhere; the 13 marched inlets then seed the
+grid search, which before took 32 inlets in 2 marches), and
+Brent's bounded search of one solve at a time (``fitting.inlet.bounded_search``): the
+fractions, the objective, the CPU time of each, and the default run's scores (Err, E_A of
+the whole scene) with each fraction, against Brent's.
 """
 
 from __future__ import annotations
@@ -107,51 +110,62 @@ def estimates(quick: bool) -> None:
     import time
 
     import orientflow as of
-    from orientflow.fitting import inlet
+    from orientflow.fitting import inlet, inlet_polynomial
     from orientflow.scenes.io import ALL_PACKAGED_SCENES
 
     law = of.Nadler()
     names = [name for name in ALL_PACKAGED_SCENES
              if inlet.has_lifted_inlet(of.load_scene(name))][:1 if quick else None]
-    batched = inlet._batch
-    rows, worst = [], [0.0, 0.0, 0.0, 0.0]
+    batched, accepted = inlet._batch, inlet_polynomial.ACCEPTED_SHARE
+    searches = ("interpolant", "grid", "brent")
+    rows, worst = [], {search: [0.0, 0.0, 0.0, 0.0] for search in searches[:2]}
     for index, name in enumerate(names):
         scene = of.load_scene(name)
         found = {}
-        # Alternating which search goes first, so that neither always finds warm caches.
-        for search in ("grid", "brent")[::1 if index % 2 == 0 else -1]:
-            # Brent's search is the estimate's path wherever the batch does not apply.
-            inlet._batch = batched if search == "grid" else (lambda *args: None)
+        # Rotating which search goes first, so that none always finds warm caches.
+        for search in searches[index % 3:] + searches[:index % 3]:
+            # Brent's search is the estimate's path wherever the batch does not apply; the
+            # grid search, wherever the interpolant is refused.
+            inlet._batch = batched if search != "brent" else (lambda *args: None)
+            inlet_polynomial.ACCEPTED_SHARE = accepted if search == "interpolant" else -1.0
             cpu = time.process_time()
             estimate = inlet.estimate_fraction(scene, law, {})
             cpu = time.process_time() - cpu
             scores = of.score(of.solve(inlet.relift(scene, estimate.fraction), law), scene)
             found[search] = (estimate, cpu, scores)
-        inlet._batch = batched
-        (grid, grid_cpu, grid_scores), (brent, brent_cpu, brent_scores) = (
-            found["grid"], found["brent"])
-        changes = [abs(grid.fraction - brent.fraction),
-                   abs(grid.value - brent.value) / brent.value,
-                   abs(grid_scores.err - brent_scores.err) / brent_scores.err,
-                   abs(grid_scores.e_a - brent_scores.e_a) / brent_scores.e_a]
-        worst = [max(w, c) for w, c in zip(worst, changes, strict=True)]
-        rows.append([name, f"{brent.fraction:.5f}", brent.n_solves, f"{brent_cpu:.2f}",
-                     f"{grid.fraction:.5f}", grid.n_solves, f"{grid_cpu:.2f}",
-                     f"{brent_cpu / grid_cpu:.2f}", f"{changes[0]:.1e}", f"{changes[1]:.1e}",
-                     f"{changes[2]:.1e}", f"{changes[3]:.1e}"])
+        inlet._batch, inlet_polynomial.ACCEPTED_SHARE = batched, accepted
+        brent, brent_cpu, brent_scores = found["brent"]
+        row = [name, f"{brent.fraction:.5f}", brent.n_solves, f"{brent_cpu:.2f}"]
+        for search in searches[:2]:
+            estimate, cpu, scores = found[search]
+            changes = [abs(estimate.fraction - brent.fraction),
+                       (estimate.value - brent.value) / brent.value,
+                       abs(scores.err - brent_scores.err) / brent_scores.err,
+                       (scores.e_a - brent_scores.e_a) / brent_scores.e_a]
+            worst[search] = [max(w, abs(c)) for w, c in zip(worst[search], changes,
+                                                            strict=True)]
+            row += [f"{estimate.fraction:.5f}", estimate.n_solves, f"{cpu:.2f}",
+                    f"{changes[0]:.1e}", f"{changes[1]:.1e}", f"{changes[2]:.1e}",
+                    f"{changes[3]:.1e}"]
+        rows.append(row)
     command = f".venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}"
     print("\n".join(header(command)))
-    print(markdown_table(["scene", "Brent f", "solves", "CPU s", "grid f", "inlets",
-                          "CPU s", "Brent / grid CPU", "|df|", "objective rel.",
-                          "run's Err rel.", "run's E_A rel."], rows))
-    print(f"\nLargest |df| {worst[0]:.1e} (tolerance {inlet.FRACTION_TOLERANCE:g}); "
-          f"objective {worst[1]:.1e}, the run's Err {worst[2]:.1e} and E_A {worst[3]:.1e} "
-          "relative.")
+    columns = ["f", "inlets", "CPU s", "|df|", "objective rel.", "run's Err rel.",
+               "run's E_A rel."]
+    print(markdown_table(["scene", "Brent f", "solves", "CPU s",
+                          *(f"interpolant {c}" for c in columns),
+                          *(f"grid {c}" for c in columns)], rows))
+    print("\n(Relative changes against Brent's: signed for the objective and E_A, negative "
+          "where the estimate found a lower one.)")
+    for search, (df, value, err, e_a) in worst.items():
+        print(f"\n{search}: largest |df| {df:.1e} (tolerance {inlet.FRACTION_TOLERANCE:g}); "
+              f"objective {value:.1e}, the run's Err {err:.1e} and E_A {e_a:.1e} relative "
+              "(largest absolute).")
     print(f"\nk inlets of {names[0]}'s estimate (its window's rows) marched as one numpy march "
           "(`InletBatch`, prepared once per march) against k numpy solves, CPU s:\n")
     print(markdown_table(["k", "one march", "k solves", "ratio"],
                          batch_costs(of.load_scene(names[0]), law, (1, 3) if quick
-                                     else (1, 11, 21, 41))))
+                                     else (1, 13, 21, 41))))
 
 
 def batch_costs(scene, law, sizes: tuple[int, ...]) -> list[list]:

@@ -157,7 +157,7 @@ def score(solution: Solution, scene: Scene,
         raise ValueError(f"solution of shape {solution.A.shape[:2]} does not fit scene "
                          f"{scene.name!r} of shape {scene.shape}")
     convention = scene.measurement_convention
-    T_measured = visual_form(to_symmetry_axis(scene.measurement, scene.r_g, convention))
+    T_measured = measured_form(scene)
     T_model = project_2d(solution.A)
     scored = scene.window_mask() & solution.valid
     if scene.measurement_valid is not None:
@@ -167,26 +167,17 @@ def score(solution: Solution, scene: Scene,
         raise SceneError(f"no node of scene {scene.name!r} is left to score: the analysis "
                          "window holds no valid, measured node")
 
-    theta_model, theta_measured = principal_angle(T_model), principal_angle(T_measured)
-    zeta_model, zeta_measured = ordering_2d(T_model), ordering_2d(T_measured)
-    theta_term = np.abs(wrap_axial(theta_model - theta_measured)) / (2.0 * np.pi)
-    zeta_term = np.abs(zeta_model - zeta_measured)
-    difference = T_measured - T_model
-    if representation == "T":
-        # |T_exp|_F >= 1/sqrt(2) for any trace-1 2x2 tensor, so the ratio is always defined.
-        scale = np.linalg.norm(T_measured, axis=(-2, -1))
-    else:
-        # |Q_exp - Q_model| = sqrt(2) |T_exp - T_model| and |Q_exp|_F = the measured ordering;
-        # an exactly isotropic measured node has no relative error (inf, left in: it is the
-        # defect of this form, visible in the score).
-        scale = zeta_measured / np.sqrt(2.0)
+    terms = _NodeTerms(T_model, T_measured, representation)
+    theta_model, theta_measured = terms.theta_model, terms.theta_measured
+    zeta_model, zeta_measured = terms.zeta_model, terms.zeta_measured
+    theta_term, zeta_term, relative = terms.theta_term, terms.zeta_term, terms.relative
     # The difference of two trace-1 tensors is traceless, so its two components below have
     # the Frobenius norm of the whole: the residual's norm is the node's relative error.
+    difference = terms.difference
     with np.errstate(divide="ignore", invalid="ignore"):
         e_a_residual = np.stack([(difference[..., 0, 0] - difference[..., 1, 1]) / np.sqrt(2.0),
-                                 np.sqrt(2.0) * difference[..., 0, 1]], axis=-1) / scale[
+                                 np.sqrt(2.0) * difference[..., 0, 1]], axis=-1) / terms.scale[
                                      ..., None]
-        relative = np.linalg.norm(difference, axis=(-2, -1)) / scale
     err_map = np.where(scored, theta_term + zeta_term, np.nan)
     e_a_map = np.where(scored, relative, np.nan)
     err_theta, err_zeta = float(theta_term[scored].sum()), float(zeta_term[scored].sum())
@@ -199,6 +190,91 @@ def score(solution: Solution, scene: Scene,
         scored=scored, scene_name=scene.name, e_a_residual=e_a_residual,
     )
 
+
+def measured_form(scene: Scene) -> np.ndarray:
+    """The 2D trace-1 form of ``scene.measurement`` in the symmetry-axis convention (eq. 4.2),
+    ``(ny, nx, 2, 2)``: the measured side of every score."""
+    if scene.measurement is None:
+        raise ValueError(f"scene {scene.name!r} has no measurement to score against")
+    return visual_form(to_symmetry_axis(scene.measurement, scene.r_g,
+                                        scene.measurement_convention))
+
+
+class _NodeTerms:
+    """The per-node terms of Err and E_A of model forms ``T_model`` against measured forms
+    ``T_measured`` (2D trace-1, ``(..., 2, 2)``, broadcast against each other): the angles,
+    orderings, Err's two terms, E_A's difference and its scale (by ``representation``), and
+    E_A's relative error.  One place for the arithmetic of :func:`score` and
+    :class:`NodeObjective`."""
+
+    def __init__(self, T_model: np.ndarray, T_measured: np.ndarray, representation: str,
+                 need_angles: bool = True) -> None:
+        self.zeta_model, self.zeta_measured = ordering_2d(T_model), ordering_2d(T_measured)
+        if need_angles:
+            self.theta_model = principal_angle(T_model)
+            self.theta_measured = principal_angle(T_measured)
+            self.theta_term = (np.abs(wrap_axial(self.theta_model - self.theta_measured))
+                               / (2.0 * np.pi))
+            self.zeta_term = np.abs(self.zeta_model - self.zeta_measured)
+        self.difference = T_measured - T_model
+        if representation == "T":
+            # |T_exp|_F >= 1/sqrt(2) for any trace-1 2x2 tensor, so the ratio is always
+            # defined.
+            self.scale = np.linalg.norm(T_measured, axis=(-2, -1))
+        else:
+            # |Q_exp - Q_model| = sqrt(2) |T_exp - T_model| and |Q_exp|_F = the measured
+            # ordering; an exactly isotropic measured node has no relative error (inf, left
+            # in: it is the defect of this form, visible in the score).
+            self.scale = self.zeta_measured / np.sqrt(2.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.relative = np.linalg.norm(self.difference, axis=(-2, -1)) / self.scale
+
+
+class NodeObjective:
+    """Err or E_A of many model forms on one fixed set of a scene's nodes, at once.
+
+    For a search over something that changes the solution but not which nodes are scored
+    (the inlet fraction's estimate): the measured side is taken once, and :meth:`values`
+    gives the objective of a stack of model forms, equal to :func:`score`'s to round-off.
+
+    Args:
+        scene: the scene with its measurement.
+        nodes: boolean ``(ny, nx)`` mask of the scored nodes (as :func:`score` makes it).
+        objective: ``"e_a"`` or ``"err"``.
+        representation: the 2D form of E_A (``"T"`` or ``"Q"``).
+    """
+
+    def __init__(self, scene: Scene, nodes: np.ndarray, objective: str,
+                 representation: str = DEFAULT_REPRESENTATION) -> None:
+        if objective not in ("e_a", "err"):
+            raise ValueError(f"objective must be 'e_a' or 'err', got {objective!r}")
+        if representation not in REPRESENTATIONS:
+            raise ValueError(f"score representation must be one of {sorted(REPRESENTATIONS)}, "
+                             f"got {representation!r}")
+        self.nodes, self.objective, self.representation = nodes, objective, representation
+        self.T_measured = measured_form(scene)[nodes]
+        self.measured = components(self.T_measured)
+        self.scale = _NodeTerms(self.T_measured, self.T_measured, representation,
+                                need_angles=False).scale
+
+    def values(self, forms: np.ndarray) -> np.ndarray:
+        """The objective of model forms ``(..., n, 3)`` (:func:`components`) on the ``n``
+        nodes of ``nodes`` (row-major order), ``(...)``."""
+        if self.objective == "e_a":
+            # |D|_F of a symmetric 2x2 D from its three components: the node's relative
+            # error as score() computes it, up to the order of the sum (round-off).
+            d11, d12, d22 = np.moveaxis(self.measured - forms, -1, 0)
+            return (np.sqrt(d11 * d11 + 2.0 * (d12 * d12) + d22 * d22)
+                    / self.scale).mean(axis=-1)
+        T_model = np.stack([forms[..., 0], forms[..., 1], forms[..., 1], forms[..., 2]],
+                           axis=-1).reshape(*forms.shape[:-1], 2, 2)
+        terms = _NodeTerms(T_model, self.T_measured, self.representation)
+        return terms.theta_term.sum(axis=-1) + terms.zeta_term.sum(axis=-1)
+
+
+def components(T: np.ndarray) -> np.ndarray:
+    """``(T11, T12, T22)`` of symmetric 2D tensors ``(..., 2, 2)``, ``(..., 3)``."""
+    return np.stack([T[..., 0, 0], T[..., 0, 1], T[..., 1, 1]], axis=-1)
 
 @dataclass
 class ManyScores:

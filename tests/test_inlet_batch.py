@@ -1,5 +1,6 @@
 """The inlet-fraction estimate's batched path: several inlets marched as one numpy march
-(bit for bit as separate solves) and the grid search on it (to the estimate's tolerance)."""
+(bit for bit as separate solves), the minimum of the solutions' interpolant in f on it, and
+the grid search where the interpolant is refused (each to the estimate's tolerance)."""
 
 from __future__ import annotations
 
@@ -9,13 +10,15 @@ import numpy as np
 import pytest
 
 import orientflow as of
-from orientflow.fitting import inlet
+from orientflow.fitting import inlet, inlet_polynomial
 from orientflow.fitting.inlet import FRACTION_TOLERANCE, estimate_fraction, grid_search, relift
 from orientflow.laws import Law, Nadler, Parameter
+from orientflow.projections import project_2d
 from orientflow.schemes.inlet_batch import InletBatch, supports
 from orientflow.schemes.numpy_march import march_numpy, set_up
 from orientflow.schemes.options import SolveOptions
 from orientflow.schemes.registry import make_scheme
+from orientflow.scores import NodeObjective, components
 
 
 class NegativePsi(Law):
@@ -76,11 +79,54 @@ def test_batched_estimate_agrees_with_the_bounded_search(scene, monkeypatch):
     # compiled=False: the numpy path even where an earlier test loaded numba (with the
     # kernels loaded the estimate's solves are compiled, and Brent's search is taken).
     numpy_path = {"compiled": False}
-    batched = estimate_fraction(scene, law, numpy_path)
-    assert batched.method.startswith("grid search")
+    interpolated = estimate_fraction(scene, law, numpy_path)
+    assert interpolated.method.startswith("minimum of the Chebyshev interpolant")
+    assert interpolated.n_solves == inlet_polynomial.DEGREE + 1
+    # Every interpolant refused (as if its error estimate were too large): marched grids.
+    monkeypatch.setattr(inlet_polynomial, "ACCEPTED_SHARE", -1.0)
+    gridded = estimate_fraction(scene, law, numpy_path)
+    assert gridded.method.startswith("grid search")
     monkeypatch.setattr(inlet, "_batch", lambda *args: None)
     brent = estimate_fraction(scene, law, numpy_path)
     assert brent.method.startswith("bounded scalar search")
-    # Both are the best fraction they evaluated, each within its tolerance of the minimiser.
-    assert abs(batched.fraction - brent.fraction) <= FRACTION_TOLERANCE
-    assert batched.value <= brent.value * (1.0 + 1e-5)
+    # Each is within its tolerance of the minimiser; the grid's and the interpolant's are
+    # within a fine spacing (tolerance / 2) of it.
+    assert abs(interpolated.fraction - brent.fraction) <= FRACTION_TOLERANCE
+    assert abs(interpolated.fraction - gridded.fraction) <= 0.5 * FRACTION_TOLERANCE
+    # The objective is flat at its minimum: 1e-5 relative is far more than the change
+    # within the tolerance (docs/speed.md: at most 2e-6 on the packaged scenes).
+    assert interpolated.value <= brent.value * (1.0 + 1e-5)
+    assert interpolated.value <= gridded.value * (1.0 + 1e-5)
+    # The interpolant's value is the objective's at its fraction, to the interpolation's
+    # error (far below 1e-6 relative here).
+    solved = of.score(of.solve(relift(scene, interpolated.fraction), law, compiled=False),
+                      scene)
+    assert interpolated.value == pytest.approx(solved.e_a, rel=1e-6)
+
+
+def test_the_chebyshev_interpolant_reproduces_polynomials_of_its_degree():
+    points = inlet_polynomial.lobatto_points(6)
+    assert points[0] == 0.0 and points[-1] == 1.0 and np.all(np.diff(points) > 0)
+    cubic = (points - 0.3) ** 3 - 0.2 * points
+    sextic = np.stack([cubic, points ** 6], axis=-1)
+    coefficients = inlet_polynomial.chebyshev_coefficients(sextic)
+    x = np.linspace(0.0, 1.0, 17)
+    values = inlet_polynomial.chebyshev_basis(x, 6) @ coefficients
+    # Exact but for the transform's round-off (entries of order 1).
+    np.testing.assert_allclose(values, np.stack([(x - 0.3) ** 3 - 0.2 * x, x ** 6], axis=-1),
+                               rtol=0, atol=1e-14)
+    np.testing.assert_allclose(coefficients[4:, 0], 0.0, atol=1e-15)
+
+
+def test_node_objective_is_the_score_to_round_off(scene):
+    cut = scene.top_rows(20)
+    solution = of.solve(relift(cut, 0.4), Nadler(), compiled=False)
+    nodes = cut.window_mask() & solution.valid
+    forms = components(project_2d(solution.A[nodes]))
+    for representation in ("T", "Q"):
+        scores = of.score(solution, cut, representation)
+        assert scores.n_nodes == nodes.sum()
+        for objective in ("e_a", "err"):
+            value = NodeObjective(cut, nodes, objective, representation).values(forms[None])
+            # The same terms; only E_A's Frobenius norm sums in another order.
+            assert value[0] == pytest.approx(getattr(scores, objective), rel=1e-13)

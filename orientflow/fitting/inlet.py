@@ -23,9 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from orientflow.fitting.inlet_polynomial import interpolated_minimum, lobatto_points
 from orientflow.fitting.window import fitting_scene
 from orientflow.laws import Law
-from orientflow.projections import lift_round_trip, to_symmetry_axis
+from orientflow.projections import lift_round_trip, project_2d, to_symmetry_axis
 from orientflow.scenes.scene import Scene
 from orientflow.schemes import inlet_batch, kernels
 from orientflow.schemes.inlet_batch import InletBatch
@@ -34,7 +35,7 @@ from orientflow.schemes.numpy_march import set_up
 from orientflow.schemes.options import SolveOptions, solve_arguments
 from orientflow.schemes.registry import make_scheme
 from orientflow.schemes.spaces import choose_space
-from orientflow.scores import score
+from orientflow.scores import NodeObjective, components, score
 from orientflow.tensors import check_realisable
 
 log = logging.getLogger(__name__)
@@ -175,6 +176,10 @@ def estimate_fraction(scene: Scene, law: Law,
         for end in (0.0, 1.0):
             value(end)
     else:
+        interpolated = _interpolated_estimate(cut, batch, objective, representation,
+                                              tolerance, values)
+        if interpolated is not None:
+            return interpolated
         method = "grid search on [0, 1], inlets marched together"
 
         def many(fractions: list[float]) -> list[float]:
@@ -191,7 +196,7 @@ def estimate_fraction(scene: Scene, law: Law,
                 values[fraction] = float(result) if np.isfinite(result) else 1e300
             return [values[fraction] for fraction in fractions]
 
-        grid_search(many, tolerance)
+        grid_search(many, tolerance, known=dict(values))
     best = min(values, key=values.__getitem__)
     return FractionEstimate(fraction=best, value=values[best], n_solves=len(values),
                             objective=objective, representation=representation,
@@ -220,6 +225,51 @@ def _batch(cut: Scene, law: Law, scheme: Any, options: SolveOptions) -> InletBat
     return InletBatch(setup)
 
 
+
+def _interpolated_estimate(cut: Scene, batch: InletBatch, objective: str,
+                           representation: str, tolerance: float,
+                           values: dict[float, float]) -> FractionEstimate | None:
+    """The estimate of :func:`~orientflow.fitting.inlet_polynomial.interpolated_minimum`:
+    the inlets at the Lobatto points of [0, 1] marched together once, the solutions' 2D
+    forms at the scored nodes interpolated in f, the objective minimised on the
+    interpolant.  None where that does not apply: a march raised, the inlets' solutions
+    differ in their valid nodes (a failure acted on some), a form is not finite, or the
+    interpolant's error estimate exceeds a quarter of ``tolerance``; ``values`` then holds
+    the objective at the points marched, for the grid search that follows."""
+    points = [float(x) for x in lobatto_points()]
+    try:
+        with np.errstate(all="ignore"):
+            solutions = batch.march(_lifted_inlets(cut, points))
+    except (SolverError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+        return None
+    valid = solutions[0].valid
+    nodes = cut.window_mask() & valid
+    if cut.measurement_valid is not None:
+        nodes &= cut.measurement_valid
+    if not nodes.any() or any(not np.array_equal(s.valid, valid) for s in solutions[1:]):
+        return None
+    with np.errstate(all="ignore"):
+        forms = np.stack([components(project_2d(solution.A[nodes]))
+                           for solution in solutions])
+        if not np.isfinite(forms).all():
+            return None
+        measure = NodeObjective(cut, nodes, objective, representation)
+        marched = measure.values(forms)
+        values.update({x: float(v) if np.isfinite(v) else 1e300
+                       for x, v in zip(points, marched, strict=True)})
+        found = interpolated_minimum(forms, measure.values, tolerance)
+    if not (found.accepted and np.isfinite(found.value)):
+        log.debug("%s: the inlet fraction's interpolant was not accepted (f %.5f, %.5f "
+                  "without its top modes); searching on grids", cut.name, found.fraction,
+                  found.shorter_fraction)
+        return None
+    return FractionEstimate(
+        fraction=found.fraction, value=found.value, n_solves=len(points),
+        objective=objective, representation=representation,
+        method=f"minimum of the Chebyshev interpolant in f of {len(points)} inlets at the "
+               "Lobatto points of [0, 1], marched together")
+
+
 # The grid search's grids: a coarse one over [0, 1] (its end points included: they are the
 # physical extremes, no out-of-plane share or a minor in-plane eigenvalue of 0), then fine
 # ones of spacing tolerance / 2 around the best point so far.
@@ -228,7 +278,7 @@ FINE_POINTS = 21
 
 
 def grid_search(evaluate: Callable[[list[float]], list[float]], tolerance: float,
-                max_rounds: int = 20) -> float:
+                max_rounds: int = 20, known: dict[float, float] | None = None) -> float:
     """The minimiser on [0, 1], to ``tolerance``, of a function evaluated a list of points
     at a time (``evaluate(points) -> values``, in order).
 
@@ -237,9 +287,10 @@ def grid_search(evaluate: Callable[[list[float]], list[float]], tolerance: float
     point and its neighbours, moved on to the best point while that lies at an edge of
     what was evaluated, until the best point's neighbours are one fine spacing away (or it
     is an end of [0, 1]).  For a unimodal function the minimiser then lies within one fine
-    spacing of the best point; points are never evaluated twice.
+    spacing of the best point; points are never evaluated twice.  ``known``: values already
+    evaluated (point -> value), taken as evaluated points.
     """
-    known: dict[float, float] = {}
+    known = dict(known or {})
 
     def run(points: np.ndarray) -> None:
         new = [float(x) for x in np.unique(np.clip(points, 0.0, 1.0)) if float(x) not in known]
