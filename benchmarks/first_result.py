@@ -12,7 +12,8 @@ wall time and of CPU time (``RUSAGE_CHILDREN``: interpreter start, imports, solv
 figure, writing) and each run's CPU median over the yardstick's.  Pin it to one core
 (``taskset -c 0``): the children inherit it.  ``--baseline`` adds the same runs of an older checkout
 (its package first on ``PYTHONPATH``, this venv's interpreter, and its ``orientflow/conf``
-linked to its ``conf/``, as for ``preset_speed.py``).  Also lists which heavy
+linked to its ``conf/``, as for ``preset_speed.py``), and its phase table beside this
+checkout's, the processes alternating.  Also lists which heavy
 packages a minimal run imports, and times the default run's figure phase in its own
 process (CPU and wall of the app's plotting, matplotlib's import included: the maps and the
 angle figure of ``output.plots``).
@@ -233,15 +234,16 @@ print(start, yardstick - start, imported - yardstick, composed - imported,
 """
 
 
-def phases(out: Path) -> list[float]:
-    """CPU seconds of each of ``PHASES`` of one ``output=minimal`` run through the app's API
-    (``compose_config`` and ``run``, as the tests call it) in a fresh process; the first
-    value also holds the interpreter's start (``process_time`` at the script's first line).
+def phases(out: Path, checkout: Path = ROOT) -> list[float]:
+    """CPU seconds of each of ``PHASES`` of one ``output=minimal`` run of ``checkout`` through
+    the app's API (``compose_config`` and ``run``, as the tests call it) in a fresh process;
+    the first value also holds the interpreter's start (``process_time`` at the script's
+    first line).
     """
     script = PHASE_SCRIPT.replace("OUT", repr(str(out)))
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           check=True, cwd=out.parent, env={**os.environ,
-                                                           "PYTHONPATH": str(ROOT)})
+                                                           "PYTHONPATH": str(checkout)})
     values = [float(word) for word in done.stdout.split()[-9:]]
     return [values[0] + values[1], *values[2:]]
 
@@ -283,21 +285,29 @@ def main() -> None:
     heavy = imported_by_minimal_run(out / "imports")
     figures = ([] if args.quick else
                [figure_phase(out / f"figures_{round_}") for round_ in range(repeats)])
-    phase_runs = ([] if args.quick else
-                  [phases(out / f"phases_{round_}") for round_ in range(repeats)])
+    # Each checkout's phases, alternating: round by round, one process of each.
+    phase_runs: dict[str, list[list[float]]] = {code: [] for code in checkouts}
+    for round_ in range(0 if args.quick else repeats):
+        for code, checkout in checkouts.items():
+            phase_runs[code].append(phases(out / f"phases_{code.replace(' ', '_')}_{round_}",
+                                           checkout))
     command = f".venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}"
     print("\n".join(header(command)))
     print(markdown_table(["code", "run", "wall median s", "CPU median s",
                           "CPU / yardstick", "runs"], rows))
     print(f"\nHeavy packages a minimal run imports: {', '.join(heavy) or 'none'} "
           f"(of {', '.join(HEAVY)}).")
-    if phase_runs:
-        medians = [statistics.median(run[k] for run in phase_runs) for k in range(len(PHASES))]
+    if not args.quick:
+        medians = {code: [statistics.median(run[k] for run in runs_) for k in range(len(PHASES))]
+                   for code, runs_ in phase_runs.items()}
         print(f"\nPhases of `output=minimal` through the app's API (compose_config + run, no "
-              f"Hydra job set-up), CPU s, medians of {len(phase_runs)} processes:\n")
-        print(markdown_table(["phase", "CPU s"], [[name, f"{value:.2f}"] for name, value
-                                                  in zip(PHASES, medians, strict=True)]
-                             + [["total", f"{sum(medians):.2f}"]]))
+              f"Hydra job set-up), CPU s, medians of {repeats} processes per checkout "
+              "(alternating):\n")
+        print(markdown_table(["phase", *(f"{code} CPU s" for code in medians)],
+                             [[name, *(f"{values[k]:.2f}" for values in medians.values())]
+                              for k, name in enumerate(PHASES)]
+                             + [["total", *(f"{sum(values):.2f}"
+                                            for values in medians.values())]]))
     if figures:
         print(f"\nThe default run's figure phase (matplotlib's import included), median of "
               f"{len(figures)} processes: {statistics.median(c for _, c in figures):.2f} s CPU, "
