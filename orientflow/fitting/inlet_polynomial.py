@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orientflow.fitting.scalar_search import bounded_search
+
 # The interpolant's degree: inlets marched are DEGREE + 1.
 DEGREE = 12
 # Modes dropped for the interpolant's error estimate, and the share of the tolerance on f
@@ -64,25 +66,29 @@ def chebyshev_basis(x: np.ndarray, degree: int) -> np.ndarray:
     return basis
 
 
-def minimise_on_grids(objective: Callable[[np.ndarray], np.ndarray], resolution: float,
-                      first_points: int = 65, refine_points: int = 21) -> tuple[float, float]:
+def minimise_cheap(objective: Callable[[np.ndarray], np.ndarray], resolution: float,
+                   grid_points: int = 33) -> tuple[float, float]:
     """``(x, objective(x))``: the minimiser on [0, 1] of a cheap function evaluated many
     points at a time (``objective(points (p,)) -> (p,)``), to ``resolution`` in x.
 
-    A grid of ``first_points`` over [0, 1], then grids of ``refine_points`` over the two
-    spacings around the best point so far, until the spacing is below ``resolution``.
+    A grid of ``grid_points`` over [0, 1] in one call, then Brent's bounded search
+    (:func:`~orientflow.fitting.scalar_search.bounded_search`) over the two spacings
+    around the best grid point; the better of the two points.
     """
-    points = np.linspace(0.0, 1.0, first_points)
-    spacing = 1.0 / (first_points - 1)
-    while True:
-        values = objective(points)
-        best = int(np.argmin(values))
-        x, value = float(points[best]), float(values[best])
-        if spacing <= resolution:
-            return x, value
-        low, high = max(x - spacing, 0.0), min(x + spacing, 1.0)
-        points = np.linspace(low, high, refine_points)
-        spacing = (high - low) / (refine_points - 1)
+    points = np.linspace(0.0, 1.0, grid_points)
+    values = objective(points)
+    best = int(np.argmin(values))
+    x, value = float(points[best]), float(values[best])
+    spacing = 1.0 / (grid_points - 1)
+    found: dict[float, float] = {}
+
+    def one(point: float) -> float:
+        found[point] = float(objective(np.array([point]))[0])
+        return found[point]
+
+    bounded_search(one, max(x - spacing, 0.0), min(x + spacing, 1.0), resolution)
+    refined = min(found, key=found.__getitem__)
+    return (refined, found[refined]) if found[refined] < value else (x, value)
 
 
 @dataclass
@@ -121,7 +127,7 @@ def interpolated_minimum(forms: np.ndarray, objective: Callable[[np.ndarray], np
             return objective(np.tensordot(basis, coefficients[:modes], axes=(1, 0)))
         return evaluate
 
-    fraction, value = minimise_on_grids(on_series(degree + 1), 0.01 * tolerance)
-    shorter, _ = minimise_on_grids(on_series(degree + 1 - DROPPED_MODES), 0.01 * tolerance)
+    fraction, value = minimise_cheap(on_series(degree + 1), 0.01 * tolerance)
+    shorter, _ = minimise_cheap(on_series(degree + 1 - DROPPED_MODES), 0.01 * tolerance)
     return Interpolated(fraction=fraction, value=value, shorter_fraction=shorter,
                         accepted=abs(fraction - shorter) <= ACCEPTED_SHARE * tolerance)
