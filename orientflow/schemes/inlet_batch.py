@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from orientflow.schemes.characteristics import departure_points, linear_at, midpoint_guess
+from orientflow.schemes.characteristics import departure_points, linear_at
 from orientflow.schemes.closure_space import closed
 from orientflow.schemes.kernels import DEPENDENCE_SHARE
 from orientflow.schemes.numpy_march import Setup, _Rows, finish
@@ -109,7 +109,7 @@ class InletBatch:
             if not flowing.all():
                 np.copyto(s_new, s_old, where=~flowing[None, :, None])
             shares = _policy_step(members, i, s_old, s_new, flowing, shares,
-                                  old.coefficients, new.coefficients, courant)
+                                  old.coefficients, new.coefficients, xi)
             # FailurePolicy.row of every inlet.
             shares = np.where(failed[:, i + 1], 1.0, shares)
             failed[:, i + 1] |= (shares > DEPENDENCE_SHARE) & ~setup.stagnant[i + 1]
@@ -137,10 +137,13 @@ def _react(s: np.ndarray, propagator: np.ndarray, planar: bool, realisable: bool
 
 def _policy_step(members: list[Setup], i: int, s_old: np.ndarray, s_new: np.ndarray,
                  flowing: np.ndarray, shares: np.ndarray, row_old: RowCoefficients,
-                 row_new: RowCoefficients, courant: float) -> np.ndarray:
+                 row_new: RowCoefficients, foot: np.ndarray) -> np.ndarray:
     """:meth:`FailurePolicy.step` of every inlet (states ``(k, nx, m)``, shares ``(k,
     nx)``): batched while no inlet has a failing node on this row, else each inlet's own
-    policy (the same rules, counts and messages as separate solves).  Returns the shares."""
+    policy (the same rules, counts and messages as separate solves).  ``foot``: the row's
+    departure points, unclamped; the policy's own are the same (``u * inv_v`` is the
+    scheme's ``u_v``, its midpoint guess the scheme's), computed once.  Returns the
+    shares."""
     k, nx, m = s_new.shape
     policy = members[0].policy
     flat = s_new.reshape(k * nx, m)
@@ -155,9 +158,6 @@ def _policy_step(members: list[Setup], i: int, s_old: np.ndarray, s_new: np.ndar
         return shares
     # FailurePolicy.carried and carried_share, on the batch's shares.
     if shares.any():
-        u_v_new = row_new.u * row_new.inv_v
-        foot = departure_points(row_old.u * row_old.inv_v, u_v_new,
-                                midpoint_guess(u_v_new, courant), courant, clamp=False)
         carried = linear_at(shares, np.minimum(np.maximum(foot, 0.0), nx - 1.0))
         before, after = foot < 0.0, foot > nx - 1.0
         if before.any() or after.any():
