@@ -26,7 +26,8 @@ search where it is refused (forced here everywhere; the 13 marched inlets then s
 grid search, which before took 32 inlets in 2 marches), and
 Brent's bounded search of one solve at a time (``fitting.inlet.bounded_search``): the
 fractions, the objective, the CPU time of each, and the default run's scores (Err, E_A of
-the whole scene) with each fraction, against Brent's.
+the whole scene) with each fraction, against Brent's; and the objective's minimiser by brute
+force (the best of 121 inlets 5e-5 apart around the interpolant's estimate, marched).
 """
 
 from __future__ import annotations
@@ -136,7 +137,9 @@ def estimates(quick: bool) -> None:
             found[search] = (estimate, cpu, scores)
         inlet._batch, inlet_polynomial.ACCEPTED_SHARE = batched, accepted
         brent, brent_cpu, brent_scores = found["brent"]
-        row = [name, f"{brent.fraction:.5f}", brent.n_solves, f"{brent_cpu:.2f}"]
+        closest = marched_minimiser(scene, law, found["interpolant"][0].fraction)
+        row = [name, f"{closest:.5f}", f"{found['interpolant'][0].fraction - closest:.1e}",
+               f"{brent.fraction:.5f}", brent.n_solves, f"{brent_cpu:.2f}"]
         for search in searches[:2]:
             estimate, cpu, scores = found[search]
             changes = [abs(estimate.fraction - brent.fraction),
@@ -153,20 +156,84 @@ def estimates(quick: bool) -> None:
     print("\n".join(header(command)))
     columns = ["f", "inlets", "CPU s", "|df|", "objective rel.", "run's Err rel.",
                "run's E_A rel."]
-    print(markdown_table(["scene", "Brent f", "solves", "CPU s",
+    print(markdown_table(["scene", "marched minimiser", "interpolant f - it", "Brent f",
+                          "solves", "CPU s",
                           *(f"interpolant {c}" for c in columns),
                           *(f"grid {c}" for c in columns)], rows))
-    print("\n(Relative changes against Brent's: signed for the objective and E_A, negative "
-          "where the estimate found a lower one.)")
+    print("\n(Marched minimiser: the best of 121 inlets 5e-5 apart around the interpolant's f, "
+          "marched together and scored. Relative changes against Brent's: signed for the "
+          "objective and E_A, negative where the estimate found a lower one.)")
     for search, (df, value, err, e_a) in worst.items():
         print(f"\n{search}: largest |df| {df:.1e} (tolerance {inlet.FRACTION_TOLERANCE:g}); "
               f"objective {value:.1e}, the run's Err {err:.1e} and E_A {e_a:.1e} relative "
               "(largest absolute).")
+    convergence = [interpolation_errors(of.load_scene(name), law, 11 if quick else 101)
+                   for name in (names[:1] if quick else ["rice_10mm", "silo_rice_15mm"])]
+    print("\nThe largest error at any node valid for every f of A(f)'s interpolant through the "
+          f"Lobatto points of [0, 1], by degree (against {11 if quick else 101} inlets over "
+          "[0, 1], marched; 'affine': the line through f = 0 and 1):\n")
+    print(markdown_table(["scene", "affine", *(f"degree {d}" for d in INTERPOLATION_DEGREES)],
+                         convergence))
     print(f"\nk inlets of {names[0]}'s estimate (its window's rows) marched as one numpy march "
           "(`InletBatch`, prepared once per march) against k numpy solves, CPU s:\n")
     print(markdown_table(["k", "one march", "k solves", "ratio"],
                          batch_costs(of.load_scene(names[0]), law, (1, 3) if quick
                                      else (1, 13, 21, 41))))
+
+
+INTERPOLATION_DEGREES = (2, 4, 6, 8, 10, 12)
+
+
+def interpolation_errors(scene, law, dense: int = 101) -> list:
+    """A row of ``--estimates``'s convergence table: the scene's name, then the largest
+    error in A at the nodes valid for every f of the line through f = 0 and 1 and of the
+    Chebyshev interpolant through the Lobatto points of each of ``INTERPOLATION_DEGREES``,
+    against ``dense`` inlets over [0, 1], on the rows the estimate marches."""
+    import numpy as np
+
+    from orientflow.fitting import inlet, inlet_polynomial
+    from orientflow.fitting.window import fitting_scene
+    from orientflow.schemes.options import SolveOptions
+
+    cut, options = fitting_scene(scene, SolveOptions(on_failure="mask"))
+    batch = inlet._batch(cut, law, None, options)
+
+    def marched(points):
+        solutions = batch.march(inlet._lifted_inlets(cut, [float(f) for f in points]))
+        return (np.stack([solution.A for solution in solutions]),
+                np.logical_and.reduce([solution.valid for solution in solutions]))
+
+    fractions = np.linspace(0.0, 1.0, dense)
+    truth, valid = marched(fractions)
+    line = truth[0] + fractions[:, None, None, None, None] * (truth[-1] - truth[0])
+    row = [scene.name, f"{np.abs(line - truth)[:, valid].max():.1e}"]
+    for degree in INTERPOLATION_DEGREES:
+        A, valid_here = marched(inlet_polynomial.lobatto_points(degree))
+        coefficients = inlet_polynomial.chebyshev_coefficients(A)
+        basis = inlet_polynomial.chebyshev_basis(fractions, degree)
+        interpolated = np.tensordot(basis, coefficients, axes=(1, 0))
+        row.append(f"{np.abs(interpolated - truth)[:, valid & valid_here].max():.1e}")
+    return row
+
+
+def marched_minimiser(scene, law, centre: float, half_width: float = 3e-3,
+                      points: int = 121) -> float:
+    """The best of ``points`` inlet fractions over ``centre +- half_width`` (in [0, 1]),
+    marched together on the rows the estimate marches and scored like its objective (E_A):
+    the objective's minimiser to ``2 half_width / (points - 1)``, by brute force."""
+    import numpy as np
+
+    from orientflow.fitting import inlet
+    from orientflow.fitting.window import fitting_scene
+    from orientflow.schemes.options import SolveOptions
+    from orientflow.scores import score
+
+    cut, options = fitting_scene(scene, SolveOptions(on_failure="mask"))
+    batch = inlet._batch(cut, law, None, options)
+    fractions = np.clip(np.linspace(centre - half_width, centre + half_width, points), 0, 1)
+    solutions = batch.march(inlet._lifted_inlets(cut, [float(f) for f in fractions]))
+    values = [score(solution, cut).e_a for solution in solutions]
+    return float(fractions[int(np.argmin(values))])
 
 
 def batch_costs(scene, law, sizes: tuple[int, ...]) -> list[list]:
