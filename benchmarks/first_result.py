@@ -12,17 +12,22 @@ wall time and of CPU time (``RUSAGE_CHILDREN``: interpreter start, imports, solv
 figure, writing) and each run's CPU median over the yardstick's.  Pin it to one core
 (``taskset -c 0``): the children inherit it.  ``--baseline`` adds the same runs of an older checkout
 (its package first on ``PYTHONPATH``, this venv's interpreter, and its ``orientflow/conf``
-linked to its ``conf/``, as for ``preset_speed.py``).  Also lists which heavy
+linked to its ``conf/``, as for ``preset_speed.py``), and its phase table beside this
+checkout's, the processes alternating.  Also lists which heavy
 packages a minimal run imports, and times the default run's figure phase in its own
 process (CPU and wall of the app's plotting, matplotlib's import included: the maps and the
 angle figure of ``output.plots``).
 
-``--estimates`` compares, instead, the inlet-fraction estimate's two searches on every
-packaged scene with the default run's law (Nadler) in this process: the grid search on the
-batched numpy march that a default run takes, and Brent's bounded search of one solve at a
-time (``fitting.inlet.bounded_search``, what a default run did before): the fractions, the
-objective, the CPU time of each, and the default run's scores (Err, E_A of the whole scene)
-with each fraction.
+``--estimates`` compares, instead, the inlet-fraction estimate's searches on every packaged
+scene with the default run's law (Nadler) in this process: the batched one a default run
+takes (the minimum of the solutions' Chebyshev interpolant in f, from one batched numpy
+march; the grid search on batched marches where the interpolant is refused), the grid
+search where it is refused (forced here everywhere; the 13 marched inlets then seed the
+grid search, which before took 32 inlets in 2 marches), and
+Brent's bounded search of one solve at a time (``fitting.inlet.bounded_search``): the
+fractions, the objective, the CPU time of each, and the default run's scores (Err, E_A of
+the whole scene) with each fraction, against Brent's; and the objective's minimiser by brute
+force (the best of 121 inlets 5e-5 apart around the interpolant's estimate, marched).
 """
 
 from __future__ import annotations
@@ -107,51 +112,128 @@ def estimates(quick: bool) -> None:
     import time
 
     import orientflow as of
-    from orientflow.fitting import inlet
+    from orientflow.fitting import inlet, inlet_polynomial
     from orientflow.scenes.io import ALL_PACKAGED_SCENES
 
     law = of.Nadler()
     names = [name for name in ALL_PACKAGED_SCENES
              if inlet.has_lifted_inlet(of.load_scene(name))][:1 if quick else None]
-    batched = inlet._batch
-    rows, worst = [], [0.0, 0.0, 0.0, 0.0]
+    batched, accepted = inlet._batch, inlet_polynomial.ACCEPTED_SHARE
+    searches = ("interpolant", "grid", "brent")
+    rows, worst = [], {search: [0.0, 0.0, 0.0, 0.0] for search in searches[:2]}
     for index, name in enumerate(names):
         scene = of.load_scene(name)
         found = {}
-        # Alternating which search goes first, so that neither always finds warm caches.
-        for search in ("grid", "brent")[::1 if index % 2 == 0 else -1]:
-            # Brent's search is the estimate's path wherever the batch does not apply.
-            inlet._batch = batched if search == "grid" else (lambda *args: None)
+        # Rotating which search goes first, so that none always finds warm caches.
+        for search in searches[index % 3:] + searches[:index % 3]:
+            # Brent's search is the estimate's path wherever the batch does not apply; the
+            # grid search, wherever the interpolant is refused.
+            inlet._batch = batched if search != "brent" else (lambda *args: None)
+            inlet_polynomial.ACCEPTED_SHARE = accepted if search == "interpolant" else -1.0
             cpu = time.process_time()
             estimate = inlet.estimate_fraction(scene, law, {})
             cpu = time.process_time() - cpu
             scores = of.score(of.solve(inlet.relift(scene, estimate.fraction), law), scene)
             found[search] = (estimate, cpu, scores)
-        inlet._batch = batched
-        (grid, grid_cpu, grid_scores), (brent, brent_cpu, brent_scores) = (
-            found["grid"], found["brent"])
-        changes = [abs(grid.fraction - brent.fraction),
-                   abs(grid.value - brent.value) / brent.value,
-                   abs(grid_scores.err - brent_scores.err) / brent_scores.err,
-                   abs(grid_scores.e_a - brent_scores.e_a) / brent_scores.e_a]
-        worst = [max(w, c) for w, c in zip(worst, changes, strict=True)]
-        rows.append([name, f"{brent.fraction:.5f}", brent.n_solves, f"{brent_cpu:.2f}",
-                     f"{grid.fraction:.5f}", grid.n_solves, f"{grid_cpu:.2f}",
-                     f"{brent_cpu / grid_cpu:.2f}", f"{changes[0]:.1e}", f"{changes[1]:.1e}",
-                     f"{changes[2]:.1e}", f"{changes[3]:.1e}"])
+        inlet._batch, inlet_polynomial.ACCEPTED_SHARE = batched, accepted
+        brent, brent_cpu, brent_scores = found["brent"]
+        closest = marched_minimiser(scene, law, found["interpolant"][0].fraction)
+        row = [name, f"{closest:.5f}", f"{found['interpolant'][0].fraction - closest:.1e}",
+               f"{brent.fraction:.5f}", brent.n_solves, f"{brent_cpu:.2f}"]
+        for search in searches[:2]:
+            estimate, cpu, scores = found[search]
+            changes = [abs(estimate.fraction - brent.fraction),
+                       (estimate.value - brent.value) / brent.value,
+                       abs(scores.err - brent_scores.err) / brent_scores.err,
+                       (scores.e_a - brent_scores.e_a) / brent_scores.e_a]
+            worst[search] = [max(w, abs(c)) for w, c in zip(worst[search], changes,
+                                                            strict=True)]
+            row += [f"{estimate.fraction:.5f}", estimate.n_solves, f"{cpu:.2f}",
+                    f"{changes[0]:.1e}", f"{changes[1]:.1e}", f"{changes[2]:.1e}",
+                    f"{changes[3]:.1e}"]
+        rows.append(row)
     command = f".venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}"
     print("\n".join(header(command)))
-    print(markdown_table(["scene", "Brent f", "solves", "CPU s", "grid f", "inlets",
-                          "CPU s", "Brent / grid CPU", "|df|", "objective rel.",
-                          "run's Err rel.", "run's E_A rel."], rows))
-    print(f"\nLargest |df| {worst[0]:.1e} (tolerance {inlet.FRACTION_TOLERANCE:g}); "
-          f"objective {worst[1]:.1e}, the run's Err {worst[2]:.1e} and E_A {worst[3]:.1e} "
-          "relative.")
+    columns = ["f", "inlets", "CPU s", "|df|", "objective rel.", "run's Err rel.",
+               "run's E_A rel."]
+    print(markdown_table(["scene", "marched minimiser", "interpolant f - it", "Brent f",
+                          "solves", "CPU s",
+                          *(f"interpolant {c}" for c in columns),
+                          *(f"grid {c}" for c in columns)], rows))
+    print("\n(Marched minimiser: the best of 121 inlets 5e-5 apart around the interpolant's f, "
+          "marched together and scored. Relative changes against Brent's: signed for the "
+          "objective and E_A, negative where the estimate found a lower one.)")
+    for search, (df, value, err, e_a) in worst.items():
+        print(f"\n{search}: largest |df| {df:.1e} (tolerance {inlet.FRACTION_TOLERANCE:g}); "
+              f"objective {value:.1e}, the run's Err {err:.1e} and E_A {e_a:.1e} relative "
+              "(largest absolute).")
+    convergence = [interpolation_errors(of.load_scene(name), law, 11 if quick else 101)
+                   for name in (names[:1] if quick else ["rice_10mm", "silo_rice_15mm"])]
+    print("\nThe largest error at any node valid for every f of A(f)'s interpolant through the "
+          f"Lobatto points of [0, 1], by degree (against {11 if quick else 101} inlets over "
+          "[0, 1], marched; 'affine': the line through f = 0 and 1):\n")
+    print(markdown_table(["scene", "affine", *(f"degree {d}" for d in INTERPOLATION_DEGREES)],
+                         convergence))
     print(f"\nk inlets of {names[0]}'s estimate (its window's rows) marched as one numpy march "
           "(`InletBatch`, prepared once per march) against k numpy solves, CPU s:\n")
     print(markdown_table(["k", "one march", "k solves", "ratio"],
                          batch_costs(of.load_scene(names[0]), law, (1, 3) if quick
-                                     else (1, 11, 21, 41))))
+                                     else (1, 13, 21, 41))))
+
+
+INTERPOLATION_DEGREES = (2, 4, 6, 8, 10, 12)
+
+
+def interpolation_errors(scene, law, dense: int = 101) -> list:
+    """A row of ``--estimates``'s convergence table: the scene's name, then the largest
+    error in A at the nodes valid for every f of the line through f = 0 and 1 and of the
+    Chebyshev interpolant through the Lobatto points of each of ``INTERPOLATION_DEGREES``,
+    against ``dense`` inlets over [0, 1], on the rows the estimate marches."""
+    import numpy as np
+
+    from orientflow.fitting import inlet, inlet_polynomial
+    from orientflow.fitting.window import fitting_scene
+    from orientflow.schemes.options import SolveOptions
+
+    cut, options = fitting_scene(scene, SolveOptions(on_failure="mask"))
+    batch = inlet._batch(cut, law, None, options)
+
+    def marched(points):
+        solutions = batch.march(inlet._lifted_inlets(cut, [float(f) for f in points]))
+        return (np.stack([solution.A for solution in solutions]),
+                np.logical_and.reduce([solution.valid for solution in solutions]))
+
+    fractions = np.linspace(0.0, 1.0, dense)
+    truth, valid = marched(fractions)
+    line = truth[0] + fractions[:, None, None, None, None] * (truth[-1] - truth[0])
+    row = [scene.name, f"{np.abs(line - truth)[:, valid].max():.1e}"]
+    for degree in INTERPOLATION_DEGREES:
+        A, valid_here = marched(inlet_polynomial.lobatto_points(degree))
+        coefficients = inlet_polynomial.chebyshev_coefficients(A)
+        basis = inlet_polynomial.chebyshev_basis(fractions, degree)
+        interpolated = np.tensordot(basis, coefficients, axes=(1, 0))
+        row.append(f"{np.abs(interpolated - truth)[:, valid & valid_here].max():.1e}")
+    return row
+
+
+def marched_minimiser(scene, law, centre: float, half_width: float = 3e-3,
+                      points: int = 121) -> float:
+    """The best of ``points`` inlet fractions over ``centre +- half_width`` (in [0, 1]),
+    marched together on the rows the estimate marches and scored like its objective (E_A):
+    the objective's minimiser to ``2 half_width / (points - 1)``, by brute force."""
+    import numpy as np
+
+    from orientflow.fitting import inlet
+    from orientflow.fitting.window import fitting_scene
+    from orientflow.schemes.options import SolveOptions
+    from orientflow.scores import score
+
+    cut, options = fitting_scene(scene, SolveOptions(on_failure="mask"))
+    batch = inlet._batch(cut, law, None, options)
+    fractions = np.clip(np.linspace(centre - half_width, centre + half_width, points), 0, 1)
+    solutions = batch.march(inlet._lifted_inlets(cut, [float(f) for f in fractions]))
+    values = [score(solution, cut).e_a for solution in solutions]
+    return float(fractions[int(np.argmin(values))])
 
 
 def batch_costs(scene, law, sizes: tuple[int, ...]) -> list[list]:
@@ -219,15 +301,16 @@ print(start, yardstick - start, imported - yardstick, composed - imported,
 """
 
 
-def phases(out: Path) -> list[float]:
-    """CPU seconds of each of ``PHASES`` of one ``output=minimal`` run through the app's API
-    (``compose_config`` and ``run``, as the tests call it) in a fresh process; the first
-    value also holds the interpreter's start (``process_time`` at the script's first line).
+def phases(out: Path, checkout: Path = ROOT) -> list[float]:
+    """CPU seconds of each of ``PHASES`` of one ``output=minimal`` run of ``checkout`` through
+    the app's API (``compose_config`` and ``run``, as the tests call it) in a fresh process;
+    the first value also holds the interpreter's start (``process_time`` at the script's
+    first line).
     """
     script = PHASE_SCRIPT.replace("OUT", repr(str(out)))
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           check=True, cwd=out.parent, env={**os.environ,
-                                                           "PYTHONPATH": str(ROOT)})
+                                                           "PYTHONPATH": str(checkout)})
     values = [float(word) for word in done.stdout.split()[-9:]]
     return [values[0] + values[1], *values[2:]]
 
@@ -269,21 +352,29 @@ def main() -> None:
     heavy = imported_by_minimal_run(out / "imports")
     figures = ([] if args.quick else
                [figure_phase(out / f"figures_{round_}") for round_ in range(repeats)])
-    phase_runs = ([] if args.quick else
-                  [phases(out / f"phases_{round_}") for round_ in range(repeats)])
+    # Each checkout's phases, alternating: round by round, one process of each.
+    phase_runs: dict[str, list[list[float]]] = {code: [] for code in checkouts}
+    for round_ in range(0 if args.quick else repeats):
+        for code, checkout in checkouts.items():
+            phase_runs[code].append(phases(out / f"phases_{code.replace(' ', '_')}_{round_}",
+                                           checkout))
     command = f".venv/bin/python benchmarks/first_result.py {' '.join(sys.argv[1:])}"
     print("\n".join(header(command)))
     print(markdown_table(["code", "run", "wall median s", "CPU median s",
                           "CPU / yardstick", "runs"], rows))
     print(f"\nHeavy packages a minimal run imports: {', '.join(heavy) or 'none'} "
           f"(of {', '.join(HEAVY)}).")
-    if phase_runs:
-        medians = [statistics.median(run[k] for run in phase_runs) for k in range(len(PHASES))]
+    if not args.quick:
+        medians = {code: [statistics.median(run[k] for run in runs_) for k in range(len(PHASES))]
+                   for code, runs_ in phase_runs.items()}
         print(f"\nPhases of `output=minimal` through the app's API (compose_config + run, no "
-              f"Hydra job set-up), CPU s, medians of {len(phase_runs)} processes:\n")
-        print(markdown_table(["phase", "CPU s"], [[name, f"{value:.2f}"] for name, value
-                                                  in zip(PHASES, medians, strict=True)]
-                             + [["total", f"{sum(medians):.2f}"]]))
+              f"Hydra job set-up), CPU s, medians of {repeats} processes per checkout "
+              "(alternating):\n")
+        print(markdown_table(["phase", *(f"{code} CPU s" for code in medians)],
+                             [[name, *(f"{values[k]:.2f}" for values in medians.values())]
+                              for k, name in enumerate(PHASES)]
+                             + [["total", *(f"{sum(values):.2f}"
+                                            for values in medians.values())]]))
     if figures:
         print(f"\nThe default run's figure phase (matplotlib's import included), median of "
               f"{len(figures)} processes: {statistics.median(c for _, c in figures):.2f} s CPU, "
