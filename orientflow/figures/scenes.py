@@ -26,12 +26,13 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import ConfigError
+from orientflow.figures import layout
 from orientflow.figures.style import (
     MEASUREMENT_COLOUR,
     MODEL_COLOUR,
-    PANEL_WIDTH_IN,
-    pyplot,
+    agg_figure,
     save_png,
+    unhinted_text,
 )
 from orientflow.projections import (
     ordering_2d,
@@ -169,31 +170,53 @@ def _map_panel(ax: Any, scene: Scene, values: np.ndarray, mask: np.ndarray, titl
     colours = matplotlib.colormaps[cmap].with_extremes(bad=not_solved_colour(cmap)[0])
     image = ax.imshow(np.ma.masked_where(~mask, values), extent=_extent(scene),
                       cmap=colours, vmin=vmin, vmax=vmax, interpolation="nearest")
-    ax.set_title(title, fontsize=10)
+    # y=1.0: a title at a fixed height (the layout leaves room for it), not matplotlib's
+    # automatic one, which measures the ticks again.
+    ax.set_title(title, fontsize=10, y=1.0)
     _decorate(ax, scene)
     return image
 
 
-def _figure(scene: Scene, n_panels: int, what: str, bar: float = 1.3,
+def _figure(n_panels: int, n_bars: int, dpi: int) -> tuple[Any, list[Any], list[Any]]:
+    """``(figure, panel axes, colour-bar axes)``: an Agg figure at ``dpi`` with
+    ``n_panels`` map axes and ``n_bars`` colour-bar axes, placed later by :func:`_finish`."""
+    fig = agg_figure(8.0, 6.0, dpi)
+    axes = [fig.add_axes((0.0, 0.0, 1.0, 1.0)) for _ in range(n_panels)]
+    bars = [fig.add_axes((0.0, 0.0, 1.0, 1.0), label="<colorbar>") for _ in range(n_bars)]
+    return fig, axes, bars
+
+
+def _finish(fig: Any, axes: Sequence[Any], bars: Sequence[Any], scene: Scene, what: str,
             solution: Solution | None = None, caption: str = "",
-            extra_handles: Sequence[Any] = ()) -> tuple[Any, Any, Any]:
-    """A row of ``n_panels`` map axes sized to the grid; on top the scene, ``what``, the law
-    and the scheme; below the legend (window, outlet, ``extra_handles``) and ``caption``."""
-    plt = pyplot()
-    ny, nx = scene.shape
-    height = PANEL_WIDTH_IN * (ny * scene.dy) / (nx * scene.dx) + 1.3
-    width = PANEL_WIDTH_IN * n_panels + bar
-    fig, axes = plt.subplots(1, n_panels, figsize=(width, height), squeeze=False,
-                             constrained_layout=True)
-    characters = int(width * 11)
-    fig.suptitle(_title(scene, what, solution, width=characters), fontsize=10)
+            extra_handles: Sequence[Any] = (), bar_per_panel: bool = False) -> None:
+    """Lay the figure out around its filled panels (:mod:`orientflow.figures.layout`): on
+    top the scene, ``what``, the law and the scheme; below the legend (window, outlet,
+    ``extra_handles``) with ``caption`` as its title, wrapped to the figure's width.
+    Without a colour bar per panel, the panels after the first show no y labels."""
+    if not bar_per_panel:
+        # Side by side with nothing between them, the panels share the first one's y axis
+        # labels (the same rows of the same scene).
+        for ax in axes[1:]:
+            ax.tick_params(axis="y", labelleft=False)
+            ax.set_ylabel("")
+    row = layout.row_layout(fig, axes, bars, bar_per_panel=bar_per_panel)
+    characters = row.characters(what, 10)
+    title = "\n".join(textwrap.fill(line, characters) for line in
+                      _title(scene, what, solution, width=characters).split("\n"))
+    fig.suptitle(title, fontsize=10)
     handles = [*extra_handles, *_legend_handles(scene)]
     # The caption is the legend's title: one block under the maps, nothing over the data.
-    title = "\n".join(textwrap.wrap(caption, characters + 10)) if caption else None
-    legend = fig.legend(handles=handles, loc="outside lower center", ncols=len(handles),
-                        fontsize=8, frameon=False, title=title, title_fontsize=8)
+    legend_title = (textwrap.fill(caption, row.characters(caption, 8)) if caption else None)
+    for columns in range(len(handles), 0, -1):
+        legend = fig.legend(handles=handles, loc="lower center", ncols=columns, fontsize=8,
+                            frameon=False, title=legend_title, title_fontsize=8,
+                            borderaxespad=0.0)
+        wide = legend.get_window_extent(row.measure.renderer).width / fig.dpi
+        if columns == 1 or wide <= row.width - 2 * layout.EDGE_IN:
+            break
+        legend.remove()
     legend.get_title().set_color("0.25")
-    return plt, fig, axes
+    layout.place(fig, row, fig._suptitle, legend)
 
 
 def measured_tensor(scene: Scene) -> np.ndarray | None:
@@ -210,6 +233,7 @@ def _measured_mask(scene: Scene) -> np.ndarray:
     return np.ones(scene.shape, dtype=bool) if measured is None else np.asarray(measured, bool)
 
 
+@unhinted_text
 def plot_angles(scene: Scene, solution: Solution, scores: Scores | None, path: str | Path, *,
                 dpi: int = 120) -> bool:
     """Principal-angle maps, measurement (if any) and model side by side, in degrees.
@@ -225,16 +249,16 @@ def plot_angles(scene: Scene, solution: Solution, scores: Scores | None, path: s
     if T_measured is not None:
         panels.insert(0, ("measurement", np.degrees(principal_angle(T_measured)),
                           _measured_mask(scene)))
-    plt, fig, axes = _figure(scene, len(panels), "principal angle of the symmetry axis "
-                             f"({not_solved_colour('twilight_shifted')[1]}: not solved)",
-                             solution=solution,
-                             caption=convention(scene))
-    for ax, (what, theta, mask) in zip(axes[0], panels, strict=True):
+    fig, axes, bars = _figure(len(panels), 1, dpi)
+    for ax, (what, theta, mask) in zip(axes, panels, strict=True):
         image = _map_panel(ax, scene, theta, mask, what, "twilight_shifted", -90.0, 90.0)
-    bar = fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8,
+    bar = fig.colorbar(image, cax=bars[0],
                        label="symmetry-axis angle theta (deg; + turns x towards y, down)")
     bar.set_ticks(np.arange(-90, 91, 30))
-    return save_png(plt, fig, path, dpi)
+    _finish(fig, axes, bars, scene, "principal angle of the symmetry axis "
+            f"({not_solved_colour('twilight_shifted')[1]}: not solved)", solution=solution,
+            caption=convention(scene))
+    return save_png(None, fig, path, dpi)
 
 
 def _ellipses(T: np.ndarray, centres: np.ndarray, scale: float,
@@ -266,6 +290,7 @@ def _ordinal(n: int) -> str:
     return f"{n}{suffix}"
 
 
+@unhinted_text
 def plot_glyphs(scene: Scene, solution: Solution, scores: Scores | None, path: str | Path, *,
                 dpi: int = 120, max_columns: int = 26) -> bool:
     """Oval glyphs of the 2D tensors: measurement and model side by side (filled), and an
@@ -303,11 +328,8 @@ def plot_glyphs(scene: Scene, solution: Solution, scores: Scores | None, path: s
                                     False)]))
         handles.append(Line2D([], [], color=MEASUREMENT_COLOUR, linewidth=1.5,
                               label="measurement (filled alone, outlined in the overlay)"))
-    plt, fig, axes = _figure(
-        scene, len(panels), f"2D tensor ovals of {n_nodes} nodes: semi-axes along the "
-        "eigenvectors, proportional to the eigenvalues", bar=0.3, solution=solution,
-        caption=convention(scene), extra_handles=handles)
-    for ax, (what, layers) in zip(axes[0], panels, strict=True):
+    fig, axes, _ = _figure(len(panels), 0, dpi)
+    for ax, (what, layers) in zip(axes, panels, strict=True):
         for (polygons, _), colour, filled in layers:
             if filled:
                 ax.add_collection(PolyCollection(list(polygons), facecolors=colour,
@@ -316,11 +338,15 @@ def plot_glyphs(scene: Scene, solution: Solution, scores: Scores | None, path: s
                 ax.add_collection(PolyCollection(list(polygons), facecolors="none",
                                                  edgecolors=colour, linewidths=1.1))
         ax.set_xlim(scene.x[0] - scene.dx, scene.x[-1] + scene.dx)
-        ax.set_title(f"{what}\n({layers[0][0][1]})", fontsize=9)
+        ax.set_title(f"{what}\n({layers[0][0][1]})", fontsize=9, y=1.0)
         _decorate(ax, scene)
-    return save_png(plt, fig, path, dpi)
+    _finish(fig, axes, [], scene, f"2D tensor ovals of {n_nodes} nodes: semi-axes along the "
+            "eigenvectors, proportional to the eigenvalues", solution=solution,
+            caption=convention(scene), extra_handles=handles)
+    return save_png(None, fig, path, dpi)
 
 
+@unhinted_text
 def plot_errors(scene: Scene, solution: Solution, scores: Scores | None, path: str | Path, *,
                 dpi: int = 120) -> bool:
     """Per-node maps of Err's term ``|d_theta|/(2 pi) + |d_zeta|`` and of E_A's term (%).
@@ -332,22 +358,22 @@ def plot_errors(scene: Scene, solution: Solution, scores: Scores | None, path: s
     scored = np.asarray(scores.scored, dtype=bool)
     err = np.nan_to_num(np.asarray(scores.err_map, dtype=float))
     e_a = 100.0 * np.nan_to_num(np.asarray(scores.e_a_map, dtype=float))
-    plt, fig, axes = _figure(scene, 2, "model against measurement per node (grey: not "
-                             "scored)", bar=2.4, solution=solution,
-                             caption="Err (thesis eq. 3.3) sums its term over the scored "
-                             "nodes; E_A (eq. 4.5) is the mean of its term. "
-                             + convention(scene))
-    image = _map_panel(axes[0, 0], scene, err, scored, f"Err term (sum {scores.err:.4g})",
+    fig, axes, bars = _figure(2, 2, dpi)
+    image = _map_panel(axes[0], scene, err, scored, f"Err term (sum {scores.err:.4g})",
                        "viridis", 0.0, float(max(err[scored].max(initial=0.0), 1e-12)))
-    fig.colorbar(image, ax=axes[0, 0], shrink=0.8,
-                 label="|dtheta|/(2 pi) + |dzeta| (dimensionless)")
-    image = _map_panel(axes[0, 1], scene, e_a, scored,
+    fig.colorbar(image, cax=bars[0], label="|dtheta|/(2 pi) + |dzeta| (dimensionless)")
+    image = _map_panel(axes[1], scene, e_a, scored,
                        f"E_A term (mean {100 * scores.e_a:.2f} %)", "magma", 0.0,
                        float(max(e_a[scored].max(initial=0.0), 1e-12)))
-    fig.colorbar(image, ax=axes[0, 1], shrink=0.8, label="|T_exp - T_model|_F / |T_exp|_F (%)")
-    return save_png(plt, fig, path, dpi)
+    fig.colorbar(image, cax=bars[1], label="|T_exp - T_model|_F / |T_exp|_F (%)")
+    _finish(fig, axes, bars, scene, "model against measurement per node (grey: not scored)",
+            solution=solution, caption="Err (thesis eq. 3.3) sums its term over the scored "
+            "nodes; E_A (eq. 4.5) is the mean of its term. " + convention(scene),
+            bar_per_panel=True)
+    return save_png(None, fig, path, dpi)
 
 
+@unhinted_text
 def plot_ordering(scene: Scene, solution: Solution, scores: Scores | None, path: str | Path, *,
                   dpi: int = 120) -> bool:
     """2D ordering maps (eigenvalue gap, 0 isotropic .. 1 aligned), measurement and model."""
@@ -356,14 +382,14 @@ def plot_ordering(scene: Scene, solution: Solution, scores: Scores | None, path:
     if T_measured is not None:
         panels.insert(0, ("measurement", ordering_2d(T_measured),
                           _measured_mask(scene)))
-    plt, fig, axes = _figure(scene, len(panels), f"2D ordering "
-                             f"({not_solved_colour('cividis')[1]}: not solved)",
-                             solution=solution, caption=convention(scene))
-    for ax, (what, values, mask) in zip(axes[0], panels, strict=True):
+    fig, axes, bars = _figure(len(panels), 1, dpi)
+    for ax, (what, values, mask) in zip(axes, panels, strict=True):
         image = _map_panel(ax, scene, values, mask, what, "cividis", 0.0, 1.0)
-    fig.colorbar(image, ax=axes[0].tolist(), shrink=0.8,
+    fig.colorbar(image, cax=bars[0],
                  label="2D ordering zeta (eigenvalue gap; 0 isotropic, 1 aligned)")
-    return save_png(plt, fig, path, dpi)
+    _finish(fig, axes, bars, scene, f"2D ordering ({not_solved_colour('cividis')[1]}: not "
+            "solved)", solution=solution, caption=convention(scene))
+    return save_png(None, fig, path, dpi)
 
 
 PLOTS = {"angles": plot_angles, "glyphs": plot_glyphs, "errors": plot_errors,
