@@ -76,9 +76,10 @@ def imported_by_minimal_run(out: Path) -> list[str]:
     return done.stdout.split()
 
 
-def figure_phase(out: Path) -> tuple[float, float]:
+def figure_phase(out: Path, checkout: Path = ROOT) -> tuple[float, float]:
     """``(wall s, CPU s)`` of the default run's figure phase (the app's ``_write_plots``, with
-    matplotlib's import), in a fresh process that runs the default config."""
+    matplotlib's import), in a fresh process that runs the default config of ``checkout``
+    (its package first on ``PYTHONPATH``, as for ``--baseline``)."""
     script = (
         "import time\n"
         "from orientflow import app\n"
@@ -97,7 +98,7 @@ def figure_phase(out: Path) -> tuple[float, float]:
         "print(spent[0], spent[1])\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           check=True, cwd=out.parent, env={**os.environ,
-                                                           "PYTHONPATH": str(ROOT)})
+                                                           "PYTHONPATH": str(checkout)})
     wall, cpu = (float(word) for word in done.stdout.split()[-2:])
     return wall, cpu
 

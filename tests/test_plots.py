@@ -129,3 +129,27 @@ def test_lentil_angles_state_the_symmetry_axis_convention(case):
     oblate = dataclasses.replace(scene, r_g=-0.48)
     assert "disc normal (short axis)" in plots.convention(oblate)
     assert "long axis" in plots.convention(scene)
+
+
+@pytest.mark.parametrize(("nx", "ny"), [(90, 6), (6, 90)])
+def test_the_layout_keeps_every_text_on_the_canvas_and_off_the_other_axes(monkeypatch,
+                                                                         tmp_path, nx, ny):
+    # A scene 15 times wider than tall and one 15 times taller than wide: the extremes the
+    # layout's panel bounds are for (a hopper's maps are 1.5, a silo's 3 times taller).
+    scene = orientflow.kinematic_hopper(nx=nx, ny=ny, spacing=2.0, name="extreme")
+    solution = orientflow.solve(scene, orientflow.Nadler(), on_failure="mask")
+    fig = _drawn(monkeypatch, "angles", scene, solution, None, tmp_path)
+    renderer = fig.canvas.get_renderer()
+    canvas = fig.bbox
+    boxes = {ax.get_label() or f"panel {i}": ax.get_tightbbox(renderer)
+             for i, ax in enumerate(fig.axes)}
+    boxes["title"] = fig._suptitle.get_window_extent(renderer)
+    boxes["legend"] = fig.legends[0].get_window_extent(renderer)
+    for name, box in boxes.items():
+        # One pixel of slack: extents are rounded to pixels when drawn.
+        assert (box.x0 >= canvas.x0 - 1 and box.y0 >= canvas.y0 - 1
+                and box.x1 <= canvas.x1 + 1 and box.y1 <= canvas.y1 + 1), (name, box, canvas)
+    names = sorted(boxes)
+    for i, first in enumerate(names):
+        for second in names[i + 1:]:
+            assert not boxes[first].overlaps(boxes[second]), (first, second)

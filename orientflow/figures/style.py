@@ -116,8 +116,8 @@ def pyplot(line_colours: bool = True) -> Any:
     return plt
 
 
-# zlib's level 3 instead of Pillow's default 6: a map figure's PNG is written in 0.6x the
-# CPU for 1.09x the bytes (docs/speed.md).
+# zlib's level 3 instead of Pillow's default 6: a map figure's PNG is written in 0.63x the
+# CPU for 1.04x the bytes (docs/speed.md).
 PNG_COMPRESS_LEVEL = 3
 
 
