@@ -119,6 +119,9 @@ class _Panel:
     overhang: float  # half the widest x tick label, past the panel's right edge
     y_label_at: float  # the y label's and x label's distance from the panel, inches
     x_label_at: float
+    x: float = 0.0     # the panel's left edge and its bar's from the figure's, inches
+    bar_x: float = 0.0
+    bar_label_at: float = 0.0
 
 
 def _label_gap(label: Any) -> float:
@@ -159,8 +162,9 @@ class RowLayout:
     panels: list[_Panel]
     panel_size: tuple[float, float]
     bar_height: float
-    bar_right: list[tuple[float, float]]
     shared_bar: Any | None
+    shared_bar_x: float
+    shared_bar_label_at: float
     measure: Measure
 
     def characters(self, sample: str, size: float) -> int:
@@ -193,21 +197,31 @@ def row_layout(fig: Any, axes: Sequence[Any], bars: Sequence[Any], *,
     measure = Measure(fig)
     panels = [_panel(measure, ax, width) for ax in axes]
     bar_right = [_fit_bar_label(measure, bar, bar_height) for bar in bars]
-    total = EDGE_IN
+    # One walk from left to right: each panel's y labels, the panel (centred in its slot),
+    # its bar or the overhang of its last x tick label, the spacing to the next panel.
+    x = EDGE_IN
     for index, panel in enumerate(panels):
-        total += panel.left + panel.slot
+        if index:
+            x += SPACING_IN
+        x += panel.left
+        panel.x = x + 0.5 * (panel.slot - width)
+        x += panel.slot
         if bar_per_panel and bars:
-            panel.bar = bars[index]
-            total += max(BAR_GAP_IN, panel.overhang) + BAR_WIDTH_IN + bar_right[index][0]
+            panel.bar, panel.bar_label_at = bars[index], bar_right[index][1]
+            panel.bar_x = x + max(BAR_GAP_IN, panel.overhang)
+            x = panel.bar_x + BAR_WIDTH_IN + bar_right[index][0]
         else:
-            total += panel.overhang
-        total += SPACING_IN if index < len(panels) - 1 else 0.0
+            x += panel.overhang
     shared = bars[0] if bars and not bar_per_panel else None
+    shared_x = shared_label_at = 0.0
     if shared is not None:
-        total += max(BAR_GAP_IN - panels[-1].overhang, 0.0) + BAR_WIDTH_IN + bar_right[0][0]
-    total += EDGE_IN
+        shared_x = x + max(BAR_GAP_IN - panels[-1].overhang, 0.0)
+        shared_label_at = bar_right[0][1]
+        x = shared_x + BAR_WIDTH_IN + bar_right[0][0]
+    total = x + EDGE_IN
     fig.set_size_inches(total, provisional[1])
-    return RowLayout(total, panels, (width, height), bar_height, bar_right, shared, measure)
+    return RowLayout(total, panels, (width, height), bar_height, shared, shared_x,
+                     shared_label_at, measure)
 
 
 def place(fig: Any, row: RowLayout, title: Any | None, legend: Any | None) -> None:
@@ -234,27 +248,18 @@ def place(fig: Any, row: RowLayout, title: Any | None, legend: Any | None) -> No
     def rect(left: float, low: float, w: float, h: float) -> list[float]:
         return [left / row.width, low / total, w / row.width, h / total]
 
-    x = EDGE_IN
     panel_low = bottom + 0.5 * (row_height - height)
     bar_low = bottom + 0.5 * (row_height - row.bar_height)
-    for index, panel in enumerate(row.panels):
-        x += panel.left
-        panel.ax.set_position(rect(x + 0.5 * (panel.slot - width), panel_low, width, height))
+    for panel in row.panels:
+        panel.ax.set_position(rect(panel.x, panel_low, width, height))
         panel.ax.yaxis.set_label_coords(-panel.y_label_at / width, 0.5)
         panel.ax.xaxis.set_label_coords(0.5, -panel.x_label_at / height)
-        x += panel.slot
         if panel.bar is not None:
-            x += max(BAR_GAP_IN, panel.overhang)
-            _place_bar(panel.bar, rect(x, bar_low, BAR_WIDTH_IN, row.bar_height),
-                       row.bar_right[index][1])
-            x += BAR_WIDTH_IN + row.bar_right[index][0]
-        else:
-            x += panel.overhang
-        x += SPACING_IN
+            _place_bar(panel.bar, rect(panel.bar_x, bar_low, BAR_WIDTH_IN, row.bar_height),
+                       panel.bar_label_at)
     if row.shared_bar is not None:
-        x += max(BAR_GAP_IN - row.panels[-1].overhang, 0.0) - SPACING_IN
-        _place_bar(row.shared_bar, rect(x, bar_low, BAR_WIDTH_IN, row.bar_height),
-                   row.bar_right[0][1])
+        _place_bar(row.shared_bar, rect(row.shared_bar_x, bar_low, BAR_WIDTH_IN,
+                                        row.bar_height), row.shared_bar_label_at)
     if title is not None:
         title.set_position((0.5, 1.0 - EDGE_IN / total))
         title.set_verticalalignment("top")

@@ -203,7 +203,7 @@ def _finish(fig: Any, axes: Sequence[Any], bars: Sequence[Any], scene: Scene, wh
     characters = row.characters(what, 10)
     title = "\n".join(textwrap.fill(line, characters) for line in
                       _title(scene, what, solution, width=characters).split("\n"))
-    fig.suptitle(title, fontsize=10)
+    suptitle = fig.suptitle(title, fontsize=10)
     handles = [*extra_handles, *_legend_handles(scene)]
     # The caption is the legend's title: one block under the maps, nothing over the data.
     legend_title = (textwrap.fill(caption, row.characters(caption, 8)) if caption else None)
@@ -216,7 +216,7 @@ def _finish(fig: Any, axes: Sequence[Any], bars: Sequence[Any], scene: Scene, wh
             break
         legend.remove()
     legend.get_title().set_color("0.25")
-    layout.place(fig, row, fig._suptitle, legend)
+    layout.place(fig, row, suptitle, legend)
 
 
 def measured_tensor(scene: Scene) -> np.ndarray | None:
