@@ -134,10 +134,16 @@ def _panel(measure: Measure, ax: Any, width: float) -> _Panel:
     x_label_at = _tick_space("x") + x_tick_height + _label_gap(ax.xaxis.label)
     label_width, label_height = measure.text(ax.xaxis.label)
     title_width, title_height = measure.text(ax.title)
-    return _Panel(ax, None, y_label_at + measure.text(ax.yaxis.label)[0],
+    # Annotations near an edge (the outlet's label on the axis of a silo) may reach past it.
+    box = ax.get_window_extent(measure.renderer)
+    notes = [text.get_window_extent(measure.renderer) for text in ax.texts
+             if text.get_visible() and text.get_text()]
+    left_note = max((box.x0 - note.x0 for note in notes), default=0.0) / measure.dpi
+    right_note = max((note.x1 - box.x1 for note in notes), default=0.0) / measure.dpi
+    return _Panel(ax, None, max(y_label_at + measure.text(ax.yaxis.label)[0], left_note),
                   max(width, title_width, label_width), x_label_at + label_height,
-                  title_height + _rc("axes.titlepad") * POINT_IN, 0.5 * x_tick_width,
-                  y_label_at, x_label_at)
+                  title_height + _rc("axes.titlepad") * POINT_IN,
+                  max(0.5 * x_tick_width, right_note), y_label_at, x_label_at)
 
 
 def _fit_bar_label(measure: Measure, bar: Any, height: float) -> tuple[float, float]:
