@@ -7,7 +7,10 @@
   workflow returns);
 * :mod:`~orientflow.figures.runs`: many runs (``orientflow-compare``): E_A per scene and
   configuration, a metric against a swept key;
-* :mod:`~orientflow.figures.style`: the backend, the palette and saving, shared by all.
+* :mod:`~orientflow.figures.layout`: the layout of the scene maps (margins from measured
+  text extents, no constrained layout);
+* :mod:`~orientflow.figures.style`: the backend (matplotlib imported without its help-text
+  tables), the palette and saving, shared by all.
 
 This package re-exports the public names for users and the app; modules of orientflow
 import the submodule.
