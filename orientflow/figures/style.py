@@ -84,7 +84,7 @@ def unhinted_text(draw: Callable[P, R]) -> Callable[P, R]:
     extents and its drawing alike.
 
     matplotlib 3.11 renders text glyph by glyph: a map figure's 500 glyphs are most of its
-    drawing, and hinting each costs 30 % of that (docs/speed.md); at the figures' 120 dpi
+    drawing, and hinting each costs 26-31 % of that (docs/speed.md); at the figures' 120 dpi
     unhinted text looks the same.
     """
 
