@@ -41,6 +41,7 @@ from omegaconf.errors import OmegaConfBaseException
 from orientflow import artifacts, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord
 from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reason
+from orientflow.experiment import compose_cache
 from orientflow.experiment import config as schema
 from orientflow.experiment.build import check_config
 from orientflow.experiment.config import CHOICE_GROUPS
@@ -342,6 +343,12 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     :class:`RunInterrupted`.  A directory that already holds a ``result.h5`` is refused
     (:class:`RunFailed`, nothing written): it belongs to another run.
     """
+    return _run(cfg, output_dir, choices)[0]
+
+
+def _run(cfg: DictConfig, output_dir: str | Path,
+         choices: dict[str, str] | None) -> tuple[Path, RunRecord]:
+    """:func:`run`, which also returns the record it wrote to ``result.h5``."""
     started = time.perf_counter()
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -444,7 +451,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         _record_unwritable(output_dir, record, write_error)
         raise RunFailed(f"orientflow: {write_error}") from None
     log.info("wrote %s", path)
-    return path
+    return path, record
 
 
 def _record_unwritable(output_dir: Path, record: RunRecord,
@@ -505,7 +512,7 @@ def _hydra_app(cfg: DictConfig) -> float:
     _watch_if_worker()
     hydra_cfg = HydraConfig.get()
     try:
-        path = run(cfg, hydra_cfg.runtime.output_dir, _choices(hydra_cfg.runtime.choices))
+        record = _run(cfg, hydra_cfg.runtime.output_dir, _choices(hydra_cfg.runtime.choices))[1]
     except RunInterrupted as error:
         log.error("%s", str(error).removeprefix("orientflow: "))
         raise SystemExit(EXIT_INTERRUPTED) from None  # Ctrl-C ends a sweep too
@@ -516,9 +523,9 @@ def _hydra_app(cfg: DictConfig) -> float:
             # Hydra reports the failure (exit status 1) when the sweep ends.
             raise SystemExit(1) from None
         raise
-    summary = artifacts.read_summary(path)
-    values = [s["scores"]["err"] for s in summary["scenes"] if s.get("scores")]
-    # The return value is what Hydra's sweepers (e.g. Optuna) minimise: the mean Err.
+    # The return value is what Hydra's sweepers (e.g. Optuna) minimise: the mean Err (of
+    # the record written; result.h5 stores these floats as they are).
+    values = [scene.scores.err for scene in record.scenes if scene.scores is not None]
     return float(np.mean(values)) if values else math.nan
 
 
@@ -576,7 +583,7 @@ def main() -> None:
         if printing and "--resolve" in arguments:
             # Hydra would resolve while printing, and an unresolvable value is its traceback.
             _validate_printed_config(arguments)
-        with _run_mode_without_composing():
+        with _run_mode_without_composing(), compose_cache.cached_composition():
             _hydra_app()
         if printing:
             _validate_printed_config(arguments)

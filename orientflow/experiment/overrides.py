@@ -11,8 +11,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from omegaconf import OmegaConf
-
 from orientflow.errors import ConfigError
 from orientflow.experiment import config as schema
 
@@ -172,10 +170,14 @@ def _group_choices(overrides: list[str] | tuple[str, ...], group: str) -> list[s
 
 def _conf_yaml(name: str) -> dict[str, Any]:
     """A YAML of the package's config tree as a plain mapping ({} when it is not there)."""
+    import yaml  # (OmegaConf's own YAML reader, loaded with it)
+
     path = resources.files("orientflow.conf").joinpath(name)
     if not path.is_file():
         return {}
-    loaded = OmegaConf.to_container(OmegaConf.create(path.read_text()))
+    # Plain YAML, not OmegaConf nodes: only keys and defaults entries are read here, and
+    # libyaml's reader (where PyYAML has it) costs a fraction of building the nodes.
+    loaded = yaml.load(path.read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     return {str(k): v for k, v in loaded.items()} if isinstance(loaded, dict) else {}
 
 
