@@ -486,7 +486,8 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
 
     overrides = plain_experiment(overrides)
     check_override_keys(overrides)
-    with initialize_config_module(config_module="orientflow.conf", version_base="1.3"):
+    with compose_cache.cached_composition(), initialize_config_module(
+            config_module="orientflow.conf", version_base="1.3"):
         cfg = compose("config", overrides=list(overrides), return_hydra_config=True)
     choices = _choices(cfg.hydra.runtime.choices)
     with open_dict(cfg):

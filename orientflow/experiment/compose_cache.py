@@ -206,25 +206,27 @@ def _compose(loader: Any, directory: Path, config_name: str | None, overrides: l
 
     loader.ensure_main_config_source_available()
     parsed_overrides = OverridesParser.create().parse_overrides(overrides=overrides)
-    caching_repo = CachingConfigRepository(loader.repository)
+    # Hydra composes in a deep copy of the repository (CachingConfigRepository, which a
+    # search path override re-initialises); a cached composition only reads the sources.
+    repo = loader.repository
     skip_missing = run_mode == RunMode.MULTIRUN
     key = None
     if not any(o.get_key_element() == "hydra.searchpath" for o in parsed_overrides):
         try:
             # Which overrides choose group options (the defaults list) and which set values
             # (applied below, on every run), as Hydra's own Overrides tells them apart.
-            config_overrides = Overrides(caching_repo, parsed_overrides).config_overrides
+            config_overrides = Overrides(repo, parsed_overrides).config_overrides
         except Exception:  # Hydra raises it again below, as its own error
             config_overrides = None
         if config_overrides is not None:
             values = {id(o) for o in config_overrides}
             groups = [str(o.input_line) for o in parsed_overrides
                       if not o.is_sweep_override() and id(o) not in values]
-            key = composition_key(_sources(caching_repo), config_name, groups, skip_missing)
+            key = composition_key(_sources(repo), config_name, groups, skip_missing)
     found = read(directory, key) if key is not None else None
-    base_sources = _sources(caching_repo)
     if found is None:
-        loader._process_config_searchpath(config_name, parsed_overrides, caching_repo)
+        repo = CachingConfigRepository(loader.repository)
+        loader._process_config_searchpath(config_name, parsed_overrides, repo)
     if validate_sweep_overrides:
         loader.validate_sweep_overrides_legal(overrides=parsed_overrides, run_mode=run_mode,
                                               from_shell=from_shell)
@@ -232,16 +234,16 @@ def _compose(loader: Any, directory: Path, config_name: str | None, overrides: l
         cfg, known_choices = found
         assert config_overrides is not None  # (the key was made from them)
     else:
-        defaults_list = create_defaults_list(repo=caching_repo, config_name=config_name,
+        defaults_list = create_defaults_list(repo=repo, config_name=config_name,
                                              overrides_list=parsed_overrides,
                                              prepend_hydra=True, skip_missing=skip_missing)
         config_overrides = defaults_list.config_overrides
         known_choices = defaults_list.overrides.known_choices
         cfg = loader._compose_config_from_defaults_list(defaults=defaults_list.defaults,
-                                                        repo=caching_repo)
+                                                        repo=repo)
         # A primary config that extends the search path (hydra.searchpath) brings sources
         # the key did not hash: not cached.
-        if key is not None and _sources(caching_repo) == base_sources:
+        if key is not None and _sources(repo) == _sources(loader.repository):
             write(directory, key, snapshot(cfg, known_choices))
 
     # From here on as Hydra: the command line's values, then the run's own record.
@@ -264,7 +266,7 @@ def _compose(loader: Any, directory: Path, config_name: str | None, overrides: l
     cfg.hydra.runtime.cwd = os.getcwd()
     cfg.hydra.runtime.config_sources = [
         ConfigSourceInfo(path=x.path, schema=x.scheme(), provider=x.provider)
-        for x in caching_repo.get_sources()]
+        for x in repo.get_sources()]
     if "name" not in cfg.hydra.job:
         cfg.hydra.job.name = JobRuntime().get("name")
     cfg.hydra.job.override_dirname = get_overrides_dirname(
