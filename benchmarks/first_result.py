@@ -38,21 +38,32 @@ from pathlib import Path
 from _common import OUT, header, markdown_table, quick_argument, run_child
 
 ROOT = Path(__file__).resolve().parents[1]
+COLD = "orientflow output=minimal, compose cache empty"
 RUNS = {"orientflow output=minimal": ["output=minimal"],
         "orientflow output=minimal inlet.fraction=keep": ["output=minimal",
                                                           "inlet.fraction=keep"],
-        "orientflow (default run)": []}
+        "orientflow (default run)": [],
+        # Each run with a compose cache of its own, empty (the others share one, filled
+        # before the first round): what a first run, or one after a config change, costs.
+        COLD: ["output=minimal"]}
 YARDSTICK = "import hydra, omegaconf, numpy, h5py"
 HEAVY = ("matplotlib.pyplot", "nevergrad", "numba", "scipy", "scipy.sparse", "scipy.linalg",
          "scipy.ndimage", "scipy.special", "scipy.interpolate", "scipy.optimize", "h5py",
          "hydra")
 
 
-def run(checkout: Path, overrides: list[str], out: Path) -> tuple[float, float]:
-    """``(wall s, CPU s)`` of one ``python -m orientflow`` run of ``checkout``."""
+def cache_environment(out: Path) -> dict[str, str]:
+    """The environment that points a child's compose cache at this invocation's own."""
+    return {"ORIENTFLOW_COMPOSE_CACHE": str(out.parent / "compose_cache")}
+
+
+def run(checkout: Path, overrides: list[str], out: Path, cache: Path) -> tuple[float, float]:
+    """``(wall s, CPU s)`` of one ``python -m orientflow`` run of ``checkout``, with its
+    composed configs cached in ``cache`` (``orientflow.experiment.compose_cache``)."""
     command = [sys.executable, "-m", "orientflow", *overrides, f"hydra.run.dir={out}"]
     wall, cpu, _ = run_child(command, cwd=out.parent, check=True, capture_output=True,
-                             env={**os.environ, "PYTHONPATH": str(checkout)})
+                             env={**os.environ, "PYTHONPATH": str(checkout),
+                                  "ORIENTFLOW_COMPOSE_CACHE": str(cache)})
     return wall, cpu
 
 
@@ -72,7 +83,8 @@ def imported_by_minimal_run(out: Path) -> list[str]:
         f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           check=True, cwd=out.parent, env={**os.environ,
-                                                           "PYTHONPATH": str(ROOT)})
+                                                           "PYTHONPATH": str(ROOT),
+                                                           **cache_environment(out)})
     return done.stdout.split()
 
 
@@ -97,7 +109,8 @@ def figure_phase(out: Path) -> tuple[float, float]:
         "print(spent[0], spent[1])\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           check=True, cwd=out.parent, env={**os.environ,
-                                                           "PYTHONPATH": str(ROOT)})
+                                                           "PYTHONPATH": str(ROOT),
+                                                           **cache_environment(out)})
     wall, cpu = (float(word) for word in done.stdout.split()[-2:])
     return wall, cpu
 
@@ -227,7 +240,8 @@ def phases(out: Path) -> list[float]:
     script = PHASE_SCRIPT.replace("OUT", repr(str(out)))
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           check=True, cwd=out.parent, env={**os.environ,
-                                                           "PYTHONPATH": str(ROOT)})
+                                                           "PYTHONPATH": str(ROOT),
+                                                           **cache_environment(out)})
     values = [float(word) for word in done.stdout.split()[-9:]]
     return [values[0] + values[1], *values[2:]]
 
@@ -254,13 +268,21 @@ def main() -> None:
     # tests make, and a whole `orientflow` process with matplotlib is most of a quick run.
     runs = dict(list(RUNS.items())[:1]) if args.quick else RUNS
     timings: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    cache = out / "compose_cache"
+    for checkout in checkouts.values() if not args.quick else ():  # the rounds' compositions
+        for overrides in {tuple(o) for o in runs.values()}:
+            subprocess.run([sys.executable, "-m", "orientflow", "--cfg", "job", *overrides],
+                           cwd=out, check=True, capture_output=True,
+                           env={**os.environ, "PYTHONPATH": str(checkout),
+                                "ORIENTFLOW_COMPOSE_CACHE": str(cache)})
     for round_ in range(repeats):
         timings.setdefault(("yardstick", YARDSTICK), []).append(yardstick(out))
         for code, checkout in checkouts.items():
             for label, overrides in runs.items():
                 directory = out / f"{code.replace(' ', '_')}_{len(overrides)}_{round_}"
-                timings.setdefault((code, label), []).append(run(checkout, overrides,
-                                                                 directory))
+                own = directory.with_name(f"{directory.name}_cache")
+                timings.setdefault((code, label), []).append(
+                    run(checkout, overrides, directory, own if label == COLD else cache))
     reference = statistics.median(c for _, c in timings[("yardstick", YARDSTICK)])
     rows = [[code, label, f"{statistics.median(w for w, _ in values):.2f}",
              f"{statistics.median(c for _, c in values):.2f}",

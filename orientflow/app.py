@@ -206,8 +206,8 @@ class OutputDirectoryCheck(Callback):
     (:func:`checked_before`) instead of validating again.
     """
 
-    # (the job's resolved YAML, its checked sections) of the last single run checked.
-    checked: ClassVar[tuple[str, schema.RunConfig] | None] = None
+    # (the job's resolved config, its checked sections) of the last single run checked.
+    checked: ClassVar[tuple[dict[str, Any], schema.RunConfig] | None] = None
 
     @staticmethod
     def _check(config: DictConfig, directory: str, what: str) -> schema.RunConfig:
@@ -234,26 +234,20 @@ class OutputDirectoryCheck(Callback):
         # sets the same config itself right after this callback.
         HydraConfig.instance().set_config(config)
         checked = self._check(config, self._directory(config, "run"), "run")
-        OutputDirectoryCheck.checked = (job_yaml(config), checked)
+        OutputDirectoryCheck.checked = (schema.job_container(config), checked)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         HydraConfig.instance().set_config(config)
         self._check(config, self._directory(config, "sweep"), "sweep")
 
 
-def job_yaml(cfg: DictConfig) -> str:
-    """The job's config (``hydra`` left out) as resolved YAML, as a run records it."""
-    job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
-    return OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
-
-
-def checked_before(config_yaml: str) -> schema.RunConfig | None:
+def checked_before(container: dict[str, Any]) -> schema.RunConfig | None:
     """The sections :class:`OutputDirectoryCheck` checked for the job whose resolved config
-    is ``config_yaml`` (:func:`job_yaml`), or :func:`compose_config` for the config it
-    returned, once; None if it checked another config (a sweep's jobs, a config changed or
-    built without either)."""
+    is ``container`` (:func:`orientflow.experiment.config.job_container`), or
+    :func:`compose_config` for the config it returned, once; None if it checked another
+    config (a sweep's jobs, a config changed or built without either)."""
     found, OutputDirectoryCheck.checked = OutputDirectoryCheck.checked, None
-    return found[1] if found is not None and found[0] == config_yaml else None
+    return found[1] if found is not None and found[0] == container else None
 
 
 def validate(cfg: DictConfig) -> schema.RunConfig:
@@ -391,10 +385,11 @@ def _run(cfg: DictConfig, output_dir: str | Path,
             _record_unwritable(output_dir, record, write_error)
 
     try:
-        record.config_yaml = job_yaml(cfg)
+        container = schema.job_container(cfg)
+        record.config_yaml = schema.job_yaml(container)
         # Validated once (by the callback before a single run, else here); the workflow
         # reads the typed sections from its context.
-        context.config = checked_before(record.config_yaml) or validate(cfg)
+        context.config = checked_before(container) or validate(cfg)
         level, plots = context.config.output.level, list(context.config.output.plots)
         # Every object the run builds is built once before any work (loading, solving), so a
         # bad value fails now, recorded, instead of after minutes of work.
@@ -493,9 +488,9 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
     with open_dict(cfg):
         del cfg["hydra"]
     # Checked once: run() of this config takes the sections from here (checked_before).
-    # validate first: it turns a bad interpolation into one sentence, job_yaml would raise.
+    # validate first: it turns a bad interpolation into one sentence, job_container raises.
     checked = validate(cfg)
-    OutputDirectoryCheck.checked = (job_yaml(cfg), checked)
+    OutputDirectoryCheck.checked = (schema.job_container(cfg), checked)
     return cfg, choices
 
 

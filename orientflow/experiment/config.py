@@ -271,6 +271,26 @@ def validate(cfg: Any) -> RunConfig:
     return RunConfig(**checked)
 
 
+def job_container(cfg: Any) -> dict[str, Any]:
+    """The job's config (``hydra`` left out) of a composed ``cfg``, resolved, as plain dicts
+    and lists."""
+    from omegaconf import OmegaConf
+
+    return {str(key): OmegaConf.to_container(value, resolve=True, enum_to_str=True)
+            if OmegaConf.is_config(value) else value
+            for key, value in cfg.items() if key != "hydra"}
+
+
+def job_yaml(container: dict[str, Any]) -> str:
+    """A :func:`job_container` as YAML, as a run records it: ``OmegaConf.to_yaml``'s form,
+    without building the nodes again."""
+    import yaml  # (OmegaConf's YAML library, loaded with it)
+    from omegaconf._utils import get_omega_conf_dumper
+
+    return str(yaml.dump(container, default_flow_style=False, allow_unicode=True,
+                         sort_keys=False, Dumper=get_omega_conf_dumper()))
+
+
 def check_resolvable(cfg: Any) -> None:
     """Resolve every interpolation of the job config (not ``hydra``), refusing one that
     cannot be: an unset environment variable (``${oc.env:UNSET}``), a missing key, a loop.
