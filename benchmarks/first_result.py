@@ -278,8 +278,8 @@ def main() -> None:
     for round_ in range(repeats):
         timings.setdefault(("yardstick", YARDSTICK), []).append(yardstick(out))
         for code, checkout in checkouts.items():
-            for label, overrides in runs.items():
-                directory = out / f"{code.replace(' ', '_')}_{len(overrides)}_{round_}"
+            for index, (label, overrides) in enumerate(runs.items()):
+                directory = out / f"{code.replace(' ', '_')}_{index}_{round_}"
                 own = directory.with_name(f"{directory.name}_cache")
                 timings.setdefault((code, label), []).append(
                     run(checkout, overrides, directory, own if label == COLD else cache))

@@ -230,14 +230,15 @@ class OutputDirectoryCheck(Callback):
             raise SystemExit(1) from None
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        # The run directory interpolates ${hydra:...}, which needs HydraConfig set; Hydra
-        # sets the same config itself right after this callback.
-        HydraConfig.instance().set_config(config)
+        # The run directory interpolates ${hydra:...}, which reads HydraConfig's config;
+        # Hydra sets it (a read-only copy of the hydra node) right after this callback, so
+        # until then the config itself does, uncopied.
+        HydraConfig.instance().cfg = config  # type: ignore[assignment]
         checked = self._check(config, self._directory(config, "run"), "run")
         OutputDirectoryCheck.checked = (schema.job_container(config), checked)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        HydraConfig.instance().set_config(config)
+        HydraConfig.instance().set_config(config)  # (the sweeper reads it from here on)
         self._check(config, self._directory(config, "sweep"), "sweep")
 
 

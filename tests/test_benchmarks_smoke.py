@@ -47,6 +47,7 @@ SMOKE_FLAG = {"axisymmetric.py": "smoke"}
 SLOW = {"adversarial.py", "axisymmetric.py", "core_speed.py", "first_result.py",
         "fit_recovery.py", "fit_speed.py",
         "fit_uncertainty.py", "imaging_end_to_end.py", "imaging_synthetic.py", "kernel_load.py",
+        "hydra_phases.py",
         "fingerprint.py", "law_curves.py", "law_speed.py", "closures.py",
         "lift_bias.py", "noise_ladder.py", "packaged_scenes.py", "preset_speed.py",
         "regression.py", "semi_lagrangian.py", "stress_matrix.py", "uncertainty_example.py",
