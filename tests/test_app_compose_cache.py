@@ -142,3 +142,15 @@ def test_the_cache_can_be_turned_off(cache, package, monkeypatch):
     assert compose_cache.cache_directory() is None
     assert _compose(package.name, []).value == 1
     assert not cache.exists()
+
+
+def test_the_job_yaml_is_omegaconfs(cache):
+    # The record's config_yaml, dumped from plain containers, is the text OmegaConf gives
+    # for a tree built from the job's nodes (as the app wrote it before): interpolations,
+    # lists and a preset's values included.
+    from orientflow.app import compose_config
+
+    cfg, _ = compose_config(["experiment=thesis", "+scene.extra=${law.lam_a}",
+                             "fit.free=[lam_a,psi_b]"])
+    nodes = OmegaConf.create({key: value for key, value in cfg.items() if key != "hydra"})
+    assert _schema.job_yaml(_schema.job_container(cfg)) == OmegaConf.to_yaml(nodes, resolve=True)
