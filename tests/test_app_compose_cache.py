@@ -154,3 +154,13 @@ def test_the_job_yaml_is_omegaconfs(cache):
                              "fit.free=[lam_a,psi_b]"])
     nodes = OmegaConf.create({key: value for key, value in cfg.items() if key != "hydra"})
     assert _schema.job_yaml(_schema.job_container(cfg)) == OmegaConf.to_yaml(nodes, resolve=True)
+
+
+def test_an_entry_others_may_write_is_not_unpickled(tmp_path):
+    entry = tmp_path / "key.pickle"
+    entry.write_bytes(compose_cache.snapshot(OmegaConf.create({"a": 1}), {"part": "one"}))
+    entry.chmod(0o600)
+    found = compose_cache.read(tmp_path, "key")
+    assert found is not None and found[0].a == 1 and found[1] == {"part": "one"}
+    entry.chmod(0o666)  # a pickle runs code: another user's, or one anyone may write, is not read
+    assert compose_cache.read(tmp_path, "key") is None

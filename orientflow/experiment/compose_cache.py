@@ -1,32 +1,36 @@
-"""A disk cache of the configs Hydra composes for the ``orientflow`` command.
+"""A disk cache of the configs Hydra composes for the ``orientflow`` command and
+:func:`orientflow.app.compose_config`.
 
-Composing the config costs a run about 0.3 s of CPU (docs/speed.md): 15 YAML files parsed,
-the defaults tree built, a few hundred OmegaConf nodes created and merged.  Its result
-depends only on what the key below covers, so the command keeps it: a run whose key was
-composed before unpickles it (a few ms) instead.
+Hydra 1.3 composes a config in two parts: the defaults list and its merge (15 YAML files
+parsed, the defaults tree built, a few hundred OmegaConf nodes created and merged: about
+0.3 s of CPU, docs/speed.md), which depend only on the config sources and on the overrides
+that choose group options; then the command line's values applied on top, and the run's
+record (``hydra.overrides``, ``hydra.runtime``, ``hydra.job``).  :func:`_compose` is Hydra's
+``ConfigLoaderImpl._load_configuration_impl`` step for step, with the first part unpickled
+from the cache (a few ms) when its key is there; the second part runs as Hydra's own code
+on every composition, so ``law.lam_a=0.5``, ``hydra.run.dir=...`` and a sweep's jobs share
+an entry.
 
-The key covers everything the composed config is made of:
+The key covers everything the first part is made of:
 
-- the command line: config name, overrides (Hydra's ones too), run mode;
-- every config source on the search path: the names and contents of every file of each
-  ``pkg://`` source (``orientflow.conf``, ``hydra.conf``, a plugin's) and the whole of
-  Hydra's ConfigStore (``structured://``: the typed schema of
-  :mod:`orientflow.experiment.config`, Hydra's own, its plugins');
-- what Hydra writes into the config as it composes: the working directory, the job name,
-  the version base, and the versions of Python, Hydra, OmegaConf and orientflow.
+- the names and contents of every file of each ``pkg://`` config source (``orientflow.conf``,
+  ``hydra.conf``, a plugin's);
+- the whole of Hydra's ConfigStore (``structured://``: the typed schema of
+  :mod:`orientflow.experiment.config`, Hydra's own configs, its plugins'), pickled;
+- the overrides that choose group options (as typed), the config name, the run mode, the
+  version base and the versions of Python, Hydra, OmegaConf and orientflow.
 
 Nothing is cached where that is not enough: a search path with another kind of source
-(``--config-dir``'s ``file://`` directory, which could be any tree) or a
-``hydra.searchpath`` override.  The environment variables ``hydra.job.env_copy`` copies are
-stored with the entry and compared on reading.  A cached config's resolver cache is empty,
-so ``${now:...}`` is the time of the run that reads it.
+(``--config-dir``'s ``file://`` directory, which could be any tree), a ``hydra.searchpath``
+override, or a primary config that extends the search path.  A cached config's resolver
+cache is empty, so ``${now:...}`` is the time of the run that reads it.
 
 The cache lives in ``$XDG_CACHE_HOME/orientflow/compose`` (``~/.cache/orientflow/compose``);
 ``ORIENTFLOW_COMPOSE_CACHE=0`` turns it off, another value names the directory.  Entries are
 written to a temporary file and renamed, so parallel runs (a sweep's jobs, runs started
-together) read whole entries or none; an entry that cannot be read is composed again; a
-cache that cannot be written costs nothing but the time.  At most :data:`MAX_ENTRIES` are
-kept (the oldest are removed).
+together) read whole entries or none; an entry that cannot be read, or is not this user's
+own file (entries are pickles), is composed again; a cache that cannot be written costs
+nothing but the time.  At most :data:`MAX_ENTRIES` are kept (the oldest are removed).
 """
 
 from __future__ import annotations
@@ -132,6 +136,8 @@ def read(directory: Path, key: str) -> tuple[Any, dict[str, Any]] | None:
 
     try:
         with open(directory / f"{key}.pickle", "rb") as handle:
+            if not _own_file(os.fstat(handle.fileno())):
+                return None
             entry = pickle.load(handle)
         config, choices = entry["config"], dict(entry["choices"])
     except Exception:  # missing, partial from another version, corrupt: compose again
@@ -140,6 +146,14 @@ def read(directory: Path, key: str) -> tuple[Any, dict[str, Any]] | None:
         return None
     OmegaConf.clear_cache(config)
     return config, choices
+
+
+def _own_file(stats: os.stat_result) -> bool:
+    """Whether an entry may be unpickled: a pickle runs code, so only a file of this user
+    that nobody else may write (a cache directory another user can write into, say
+    ``ORIENTFLOW_COMPOSE_CACHE=/tmp/shared``, is then read as empty)."""
+    owner = getattr(os, "getuid", None)
+    return (owner is None or stats.st_uid == owner()) and not stats.st_mode & 0o022
 
 
 def snapshot(config: Any, choices: dict[str, Any]) -> bytes:
@@ -158,7 +172,7 @@ def snapshot(config: Any, choices: dict[str, Any]) -> bytes:
 def write(directory: Path, key: str, data: bytes) -> None:
     """Store ``data`` (:func:`snapshot`) under ``key``, atomically; failures are ignored."""
     try:
-        directory.mkdir(parents=True, exist_ok=True)
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
         handle, temporary = tempfile.mkstemp(dir=directory, prefix=f".{key[:16]}-",
                                              suffix=".tmp")
         try:
