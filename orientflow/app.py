@@ -207,7 +207,7 @@ class OutputDirectoryCheck(Callback):
     """
 
     # (the job's resolved config, its checked sections) of the last single run checked.
-    checked: ClassVar[tuple[dict[str, Any], schema.RunConfig] | None] = None
+    checked: ClassVar[tuple[dict[Any, Any], schema.RunConfig] | None] = None
 
     @staticmethod
     def _check(config: DictConfig, directory: str, what: str) -> schema.RunConfig:
@@ -242,7 +242,7 @@ class OutputDirectoryCheck(Callback):
         self._check(config, self._directory(config, "sweep"), "sweep")
 
 
-def checked_before(container: dict[str, Any]) -> schema.RunConfig | None:
+def checked_before(container: dict[Any, Any]) -> schema.RunConfig | None:
     """The sections :class:`OutputDirectoryCheck` checked for the job whose resolved config
     is ``container`` (:func:`orientflow.experiment.config.job_container`), or
     :func:`compose_config` for the config it returned, once; None if it checked another

@@ -46,6 +46,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from orientflow.version import __version__
+
 CACHE_VARIABLE = "ORIENTFLOW_COMPOSE_CACHE"
 MAX_ENTRIES = 256
 # A pkg:// source with more files than this is not a config tree worth hashing each run.
@@ -117,8 +119,6 @@ def composition_key(sources: list[tuple[str, str]], config_name: str | None,
     import hydra
     import omegaconf
     from hydra import version
-
-    from orientflow.version import __version__
 
     digest = hashlib.sha256()
     digest.update(repr((sys.version, hydra.__version__, omegaconf.__version__, __version__,

@@ -271,17 +271,17 @@ def validate(cfg: Any) -> RunConfig:
     return RunConfig(**checked)
 
 
-def job_container(cfg: Any) -> dict[str, Any]:
+def job_container(cfg: Any) -> dict[Any, Any]:
     """The job's config (``hydra`` left out) of a composed ``cfg``, resolved, as plain dicts
     and lists."""
     from omegaconf import OmegaConf
 
-    return {str(key): OmegaConf.to_container(value, resolve=True, enum_to_str=True)
+    return {key: OmegaConf.to_container(value, resolve=True, enum_to_str=True)
             if OmegaConf.is_config(value) else value
             for key, value in cfg.items() if key != "hydra"}
 
 
-def job_yaml(container: dict[str, Any]) -> str:
+def job_yaml(container: dict[Any, Any]) -> str:
     """A :func:`job_container` as YAML, as a run records it: ``OmegaConf.to_yaml``'s form,
     without building the nodes again."""
     import yaml  # (OmegaConf's YAML library, loaded with it)
