@@ -2,11 +2,12 @@
 its axis labels, a colour bar for the row or one per panel (or none), and a legend under
 the row, sized from the panels' data aspect ratio and the measured extents of their texts.
 
-matplotlib's constrained layout finds such margins by laying out every text of the figure,
-then the figure is drawn again: 40 % of a map figure's drawing (docs/speed.md).  Here the
-margins are the sums of what sits beside each panel (tick marks, tick labels, axis labels,
-the bar and its labels), each text measured once with the renderer's font metrics (the
-same metrics the drawing uses, which it keeps cached), so nothing is laid out twice.
+matplotlib's constrained layout finds such margins by laying out every artist of the
+figure (ticks made, every text measured, twice), then the figure is drawn: 40 % of a map
+figure's drawing (docs/speed.md).  Here the margins are the sums of what sits beside each
+panel (tick marks, tick labels, axis labels, the bar and its labels), each text measured
+once with the renderer's font metrics (the ones the drawing uses), before any tick is
+made.
 
 Sizes are in inches; text sizes in points (1/72 inch).
 """
