@@ -27,7 +27,7 @@ import traceback
 from collections.abc import Iterator, Mapping
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import hydra
 import numpy as np
@@ -41,6 +41,7 @@ from omegaconf.errors import OmegaConfBaseException
 from orientflow import artifacts, lifetime, naming  # noqa: F401  (naming: the run-name resolvers)
 from orientflow.artifacts import RunRecord
 from orientflow.errors import ConfigError, FitInterrupted, OrientflowError, reason
+from orientflow.experiment import compose_cache
 from orientflow.experiment import config as schema
 from orientflow.experiment.build import check_config
 from orientflow.experiment.config import CHOICE_GROUPS
@@ -49,14 +50,11 @@ from orientflow.experiment.overrides import (
     plain_experiment,
     sets_no_run_mode,
 )
-from orientflow.experiment.run import (
-    RunContext,
-    RunFigure,
-    SceneRecord,
-    UncertaintyReport,
-    run_workflow,
-)
+from orientflow.experiment.run import RunContext, SceneRecord, run_workflow
 from orientflow.figures import scenes as scene_figures
+
+if TYPE_CHECKING:  # loaded with a fit (orientflow/experiment/requests.py)
+    from orientflow.experiment.requests import RunFigure, UncertaintyReport
 
 log = logging.getLogger("orientflow")
 
@@ -205,8 +203,8 @@ class OutputDirectoryCheck(Callback):
     (:func:`checked_before`) instead of validating again.
     """
 
-    # (the job's resolved YAML, its checked sections) of the last single run checked.
-    checked: ClassVar[tuple[str, schema.RunConfig] | None] = None
+    # (the job's resolved config, its checked sections) of the last single run checked.
+    checked: ClassVar[tuple[dict[Any, Any], schema.RunConfig] | None] = None
 
     @staticmethod
     def _check(config: DictConfig, directory: str, what: str) -> schema.RunConfig:
@@ -229,30 +227,25 @@ class OutputDirectoryCheck(Callback):
             raise SystemExit(1) from None
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        # The run directory interpolates ${hydra:...}, which needs HydraConfig set; Hydra
-        # sets the same config itself right after this callback.
-        HydraConfig.instance().set_config(config)
+        # The run directory interpolates ${hydra:...}, which reads HydraConfig's config;
+        # Hydra sets it (a read-only copy of the hydra node) right after this callback, so
+        # until then the config itself does, uncopied.
+        HydraConfig.instance().cfg = config  # type: ignore[assignment]
         checked = self._check(config, self._directory(config, "run"), "run")
-        OutputDirectoryCheck.checked = (job_yaml(config), checked)
+        OutputDirectoryCheck.checked = (schema.job_container(config), checked)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        HydraConfig.instance().set_config(config)
+        HydraConfig.instance().set_config(config)  # (the sweeper reads it from here on)
         self._check(config, self._directory(config, "sweep"), "sweep")
 
 
-def job_yaml(cfg: DictConfig) -> str:
-    """The job's config (``hydra`` left out) as resolved YAML, as a run records it."""
-    job_cfg = {key: value for key, value in cfg.items() if key != "hydra"}
-    return OmegaConf.to_yaml(OmegaConf.create(job_cfg), resolve=True)
-
-
-def checked_before(config_yaml: str) -> schema.RunConfig | None:
+def checked_before(container: dict[Any, Any]) -> schema.RunConfig | None:
     """The sections :class:`OutputDirectoryCheck` checked for the job whose resolved config
-    is ``config_yaml`` (:func:`job_yaml`), or :func:`compose_config` for the config it
-    returned, once; None if it checked another config (a sweep's jobs, a config changed or
-    built without either)."""
+    is ``container`` (:func:`orientflow.experiment.config.job_container`), or
+    :func:`compose_config` for the config it returned, once; None if it checked another
+    config (a sweep's jobs, a config changed or built without either)."""
     found, OutputDirectoryCheck.checked = OutputDirectoryCheck.checked, None
-    return found[1] if found is not None and found[0] == config_yaml else None
+    return found[1] if found is not None and found[0] == container else None
 
 
 def validate(cfg: DictConfig) -> schema.RunConfig:
@@ -342,6 +335,12 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
     :class:`RunInterrupted`.  A directory that already holds a ``result.h5`` is refused
     (:class:`RunFailed`, nothing written): it belongs to another run.
     """
+    return _run(cfg, output_dir, choices)[0]
+
+
+def _run(cfg: DictConfig, output_dir: str | Path,
+         choices: dict[str, str] | None) -> tuple[Path, RunRecord]:
+    """:func:`run`, which also returns the record it wrote to ``result.h5``."""
     started = time.perf_counter()
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -384,10 +383,11 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
             _record_unwritable(output_dir, record, write_error)
 
     try:
-        record.config_yaml = job_yaml(cfg)
+        container = schema.job_container(cfg)
+        record.config_yaml = schema.job_yaml(container)
         # Validated once (by the callback before a single run, else here); the workflow
         # reads the typed sections from its context.
-        context.config = checked_before(record.config_yaml) or validate(cfg)
+        context.config = checked_before(container) or validate(cfg)
         level, plots = context.config.output.level, list(context.config.output.plots)
         # Every object the run builds is built once before any work (loading, solving), so a
         # bad value fails now, recorded, instead of after minutes of work.
@@ -444,7 +444,7 @@ def run(cfg: DictConfig, output_dir: str | Path, choices: dict[str, str] | None 
         _record_unwritable(output_dir, record, write_error)
         raise RunFailed(f"orientflow: {write_error}") from None
     log.info("wrote %s", path)
-    return path
+    return path, record
 
 
 def _record_unwritable(output_dir: Path, record: RunRecord,
@@ -479,15 +479,16 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> tuple[DictCon
 
     overrides = plain_experiment(overrides)
     check_override_keys(overrides)
-    with initialize_config_module(config_module="orientflow.conf", version_base="1.3"):
+    with compose_cache.cached_composition(), initialize_config_module(
+            config_module="orientflow.conf", version_base="1.3"):
         cfg = compose("config", overrides=list(overrides), return_hydra_config=True)
     choices = _choices(cfg.hydra.runtime.choices)
     with open_dict(cfg):
         del cfg["hydra"]
     # Checked once: run() of this config takes the sections from here (checked_before).
-    # validate first: it turns a bad interpolation into one sentence, job_yaml would raise.
+    # validate first: it turns a bad interpolation into one sentence, job_container raises.
     checked = validate(cfg)
-    OutputDirectoryCheck.checked = (job_yaml(cfg), checked)
+    OutputDirectoryCheck.checked = (schema.job_container(cfg), checked)
     return cfg, choices
 
 
@@ -505,7 +506,7 @@ def _hydra_app(cfg: DictConfig) -> float:
     _watch_if_worker()
     hydra_cfg = HydraConfig.get()
     try:
-        path = run(cfg, hydra_cfg.runtime.output_dir, _choices(hydra_cfg.runtime.choices))
+        record = _run(cfg, hydra_cfg.runtime.output_dir, _choices(hydra_cfg.runtime.choices))[1]
     except RunInterrupted as error:
         log.error("%s", str(error).removeprefix("orientflow: "))
         raise SystemExit(EXIT_INTERRUPTED) from None  # Ctrl-C ends a sweep too
@@ -516,9 +517,9 @@ def _hydra_app(cfg: DictConfig) -> float:
             # Hydra reports the failure (exit status 1) when the sweep ends.
             raise SystemExit(1) from None
         raise
-    summary = artifacts.read_summary(path)
-    values = [s["scores"]["err"] for s in summary["scenes"] if s.get("scores")]
-    # The return value is what Hydra's sweepers (e.g. Optuna) minimise: the mean Err.
+    # The return value is what Hydra's sweepers (e.g. Optuna) minimise: the mean Err (of
+    # the record written; result.h5 stores these floats as they are).
+    values = [scene.scores.err for scene in record.scenes if scene.scores is not None]
     return float(np.mean(values)) if values else math.nan
 
 
@@ -576,7 +577,7 @@ def main() -> None:
         if printing and "--resolve" in arguments:
             # Hydra would resolve while printing, and an unresolvable value is its traceback.
             _validate_printed_config(arguments)
-        with _run_mode_without_composing():
+        with _run_mode_without_composing(), compose_cache.cached_composition():
             _hydra_app()
         if printing:
             _validate_printed_config(arguments)
