@@ -138,6 +138,10 @@ def test_what_the_key_covers(cache, package):
 
 
 def test_the_cache_can_be_turned_off(cache, package, monkeypatch):
+    monkeypatch.delenv(compose_cache.CACHE_VARIABLE)
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative")  # not a place: never the cwd
+    monkeypatch.setenv("HOME", "relative")
+    assert compose_cache.cache_directory() is None
     monkeypatch.setenv(compose_cache.CACHE_VARIABLE, "0")
     assert compose_cache.cache_directory() is None
     assert _compose(package.name, []).value == 1

@@ -55,14 +55,17 @@ MAX_SOURCE_FILES = 2000
 
 
 def cache_directory() -> Path | None:
-    """Where composed configs are cached; None when ``ORIENTFLOW_COMPOSE_CACHE=0``."""
+    """Where composed configs are cached; None when ``ORIENTFLOW_COMPOSE_CACHE=0``, or when
+    neither it nor ``XDG_CACHE_HOME`` nor the home directory gives an absolute path (a
+    relative one would put the cache in the directory a run starts from)."""
     chosen = os.environ.get(CACHE_VARIABLE, "")
     if chosen.strip().lower() in ("0", "off", "false", "no"):
         return None
     if chosen:
         return Path(chosen).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
-    return Path(base) / "orientflow" / "compose"
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    base = Path(xdg if os.path.isabs(xdg) else os.path.expanduser("~/.cache"))
+    return base / "orientflow" / "compose" if base.is_absolute() else None
 
 
 def _tree_digest(root: Any, digest: Any, budget: list[int]) -> bool:
