@@ -12,6 +12,7 @@ import pytest
 import orientflow as of
 from orientflow.fitting import inlet, inlet_polynomial
 from orientflow.fitting.inlet import FRACTION_TOLERANCE, estimate_fraction, grid_search, relift
+from orientflow.fitting.window import fitting_scene
 from orientflow.laws import Law, Nadler, Parameter
 from orientflow.projections import project_2d
 from orientflow.schemes.inlet_batch import InletBatch, supports
@@ -130,3 +131,19 @@ def test_node_objective_is_the_score_to_round_off(scene):
             value = NodeObjective(cut, nodes, objective, representation).values(forms[None])
             # The same terms; only E_A's Frobenius norm sums in another order.
             assert value[0] == pytest.approx(getattr(scores, objective), rel=1e-13)
+
+
+def test_inlets_whose_failures_differ_are_not_interpolated(scene):
+    # psi < 0 leaves the realisable set, and which nodes the policy marks depends on f:
+    # the interpolant needs the same valid nodes for every inlet, so it is refused (and the
+    # estimate searches on grids, not run here for the suite's time).  8 rows are enough:
+    # the inlets' invalid nodes there number 33 to 546.
+    short = dataclasses.replace(scene, window=(3, 8, 25, 55))
+    cut, options = fitting_scene(short, SolveOptions(on_failure="mask", compiled=False))
+    batch = inlet._batch(cut, NegativePsi(), None, options)
+    assert batch is not None
+    values: dict[float, float] = {}
+    assert inlet._interpolated_estimate(cut, batch, "e_a", "T", FRACTION_TOLERANCE,
+                                        values) is None
+    # The marched inlets' values are kept for the grid search.
+    assert sorted(values) == list(inlet_polynomial.lobatto_points())
