@@ -37,6 +37,7 @@ from orientflow.schemes.options import SolveOptions, solve_arguments
 from orientflow.schemes.registry import make_scheme
 from orientflow.schemes.spaces import choose_space
 from orientflow.scores import NodeObjective, components, score
+from orientflow.solution import Solution
 from orientflow.tensors import check_realisable
 
 log = logging.getLogger(__name__)
@@ -187,15 +188,12 @@ def estimate_fraction(scene: Scene, law: Law,
             try:
                 with np.errstate(all="ignore"):
                     solutions = batch.march(_lifted_inlets(cut, fractions))
-                    # A score reads the measurement and the window, not the inlet.
-                    results = [getattr(score(solution, cut, representation), objective)
-                               for solution in solutions]
+                    results = _objectives(solutions, cut, objective, representation)
             except (SolverError, ValueError, FloatingPointError, np.linalg.LinAlgError):
                 # One trial spoilt the batch: each alone, so that only it costs the worst.
                 return [value(fraction) for fraction in fractions]
-            for fraction, result in zip(fractions, results, strict=True):
-                values[fraction] = float(result) if np.isfinite(result) else 1e300
-            return [values[fraction] for fraction in fractions]
+            values.update(zip(fractions, results, strict=True))
+            return results
 
         grid_search(many, tolerance, known=dict(values))
     best = min(values, key=values.__getitem__)
@@ -247,13 +245,16 @@ def _interpolated_estimate(cut: Scene, batch: InletBatch, objective: str,
     nodes = cut.window_mask() & valid
     if cut.measurement_valid is not None:
         nodes &= cut.measurement_valid
-    if not nodes.any() or any(not np.array_equal(s.valid, valid) for s in solutions[1:]):
-        return None
     with np.errstate(all="ignore"):
         forms = np.stack([components(project_2d(solution.A[nodes]))
-                           for solution in solutions])
-        if not np.isfinite(forms).all():
-            return None
+                          for solution in solutions])
+    if (not nodes.any() or any(not np.array_equal(s.valid, valid) for s in solutions[1:])
+            or not np.isfinite(forms).all()):
+        with np.errstate(all="ignore"):
+            values.update(zip(points, _objectives(solutions, cut, objective, representation),
+                              strict=True))
+        return None
+    with np.errstate(all="ignore"):
         measure = NodeObjective(cut, nodes, objective, representation)
         marched = measure.values(forms)
         values.update({x: float(v) if np.isfinite(v) else 1e300
@@ -269,6 +270,21 @@ def _interpolated_estimate(cut: Scene, batch: InletBatch, objective: str,
         objective=objective, representation=representation,
         method=f"minimum of the Chebyshev interpolant in f of {len(points)} inlets at the "
                "Lobatto points of [0, 1], marched together")
+
+
+def _objectives(solutions: list[Solution], cut: Scene, objective: str,
+                representation: str) -> list[float]:
+    """``objective`` of each of ``solutions`` against ``cut`` (:func:`score`; a score reads
+    the measurement and the window, not the inlet), the worst value (1e300) where it is
+    not finite or cannot be scored (no valid node left in the window)."""
+    results = []
+    for solution in solutions:
+        try:
+            result = float(getattr(score(solution, cut, representation), objective))
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+            result = np.inf
+        results.append(result if np.isfinite(result) else 1e300)
+    return results
 
 
 # The grid search's grids: a coarse one over [0, 1] (its end points included: they are the
