@@ -166,6 +166,6 @@ def _policy_step(members: list[Setup], i: int, s_old: np.ndarray, s_new: np.ndar
     else:
         carried = np.zeros_like(shares)
     dependent = (carried > DEPENDENCE_SHARE) & flowing
-    for b, member in enumerate(members):
-        member.diagnostics.dependent_nodes += int(dependent[b].sum())
+    for member, count in zip(members, dependent.sum(axis=1).tolist(), strict=True):
+        member.diagnostics.dependent_nodes += count
     return np.where(~flowing, 1.0, carried)
