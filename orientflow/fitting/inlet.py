@@ -129,11 +129,14 @@ def estimate_fraction(scene: Scene, law: Law,
     the rows that can reach the analysis window only.  Where the trial solves run on the
     numpy path and :func:`orientflow.schemes.inlet_batch.supports` the problem (the default
     semi-Lagrangian scheme with a law that does not depend on A), the trial inlets are
-    marched together (:class:`~orientflow.schemes.inlet_batch.InletBatch`) and searched
-    on grids (:func:`grid_search`); otherwise one solve at a time by a bounded scalar
-    search (Brent, :func:`bounded_search`).  Either way the estimate is the best fraction
-    evaluated, to ``tolerance``.  A solve that fails costs the worst value, so the search
-    moves away from it.
+    marched together (:class:`~orientflow.schemes.inlet_batch.InletBatch`): first those
+    at the 13 Lobatto points of [0, 1], and the estimate is the minimiser of the objective
+    on the Chebyshev interpolant in f of their solutions (:func:`_interpolated_estimate`,
+    :mod:`orientflow.fitting.inlet_polynomial`) where its error estimate accepts it; else
+    a search on grids (:func:`grid_search`) seeded with those 13.  Otherwise one solve at
+    a time by a bounded scalar search (Brent, :func:`bounded_search`).  The searches'
+    estimate is the best fraction evaluated; each is within ``tolerance``.  A solve that
+    fails costs the worst value, so the search moves away from it.
 
     Args:
         scene: a scene with a round-trip-lifted inlet (:func:`has_lifted_inlet`).
@@ -222,7 +225,6 @@ def _batch(cut: Scene, law: Law, scheme: Any, options: SolveOptions) -> InletBat
     if not inlet_batch.supports(setup) or spaces != {type(setup.space)}:
         return None
     return InletBatch(setup)
-
 
 
 def _interpolated_estimate(cut: Scene, batch: InletBatch, objective: str,
