@@ -335,7 +335,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--baseline", type=Path, help="checkout of an older commit")
     parser.add_argument("--estimates", action="store_true",
-                        help="compare the inlet estimate's grid and bounded searches")
+                        help="compare the inlet estimate's searches (interpolant, grids, Brent)")
     quick_argument(parser)
     args = parser.parse_args()
     if args.estimates:
