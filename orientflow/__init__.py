@@ -47,7 +47,7 @@ from orientflow.gradients import (
     SmoothingSpline,
 )
 from orientflow.homogeneous import homogeneous, homogeneous_linearised, homogeneous_steady_state
-from orientflow.laws import FlowType, Law, LawInputs, LinearZeta, Nadler, Parameter, Spline
+from orientflow.laws import Law, LawInputs, Nadler, Parameter
 from orientflow.scenes import Scene, SceneError, kinematic_hopper, load_scene, save_scene
 from orientflow.scenes.silo import conical_hopper, kinematic_silo
 from orientflow.schemes import SCHEMES, SolveOptions, SolverError, solve
@@ -70,6 +70,7 @@ from orientflow.schemes.base import Scheme  # noqa: E402
 if TYPE_CHECKING:
     from orientflow.fitting.driver import fit
     from orientflow.fitting.results import FitResult
+    from orientflow.laws import FlowType, LinearZeta, Spline
 
 __all__ += ["Auto", "FiniteDifference", "FitResult", "FlowType", "Gaussian",
             "GradientEstimator", "LawInputs", "Parameter", "SavitzkyGolay", "Scheme",
@@ -77,8 +78,11 @@ __all__ += ["Auto", "FiniteDifference", "FitResult", "FlowType", "Gaussian",
 
 # fit and FitResult load the fitting layer (its optimizers import scipy.stats): 0.6 s of CPU
 # on top of the 1.1 s that `import orientflow` takes (/usr/bin/time, median of 3), so they are
-# imported when first used, not with the package.
-_ON_FIRST_USE = {"fit": "orientflow.fitting.driver", "FitResult": "orientflow.fitting.results"}
+# imported when first used, not with the package; so are the laws a run may not use
+# (orientflow/laws/__init__.py).
+_ON_FIRST_USE = {"fit": "orientflow.fitting.driver", "FitResult": "orientflow.fitting.results",
+                 "FlowType": "orientflow.laws", "LinearZeta": "orientflow.laws",
+                 "Spline": "orientflow.laws"}
 
 
 def __getattr__(name: str) -> Any:

@@ -6,7 +6,8 @@ A run's first result costs its imports (docs/speed.md): scipy (any submodule bri
 layer and its uncertainty modules, matplotlib, numba and nevergrad are loaded where they
 are used; so are the optimizers, the executors (multiprocessing, concurrent.futures), the
 schemes a run does not march with, the closure-free moments (``orientflow.odf``), the
-figure and report requests of a fit (``orientflow.experiment.requests``) and statistics, and
+figure and report requests of a fit (``orientflow.experiment.requests``), the laws other
+than Nadler's and statistics, and
 numpy.ma, which np.quantile, np.median and np.unique import on first use, is not loaded at
 all.  One fresh interpreter (imports are process-wide, so an in-process check would see
 what earlier tests loaded).
@@ -21,6 +22,7 @@ import sys
 import numpy as np
 import pytest
 
+from orientflow import laws
 from orientflow.gradients import (
     ABSOLUTE_NORMAL_QUANTILES,
     _absolute_normal_quantile,
@@ -36,13 +38,14 @@ LOADED_ON_USE = ("scipy", "matplotlib", "numba", "nevergrad", "orientflow.fittin
                  "orientflow.odf", "orientflow.schemes.implicit",
                  "orientflow.schemes.linearised", "orientflow.schemes.explicit",
                  "orientflow.schemes.fsolve", "numpy.typing", "statistics",
-                 "orientflow.experiment.requests")
+                 "orientflow.experiment.requests", "orientflow.laws.linear_zeta",
+                 "orientflow.laws.flow_type", "orientflow.laws.spline")
 # What a default run's gradient, march and inlet estimate used to import from scipy, and
 # what its noise estimate, measurement check and inlet grid used to import from numpy.
 NOT_ON_A_DEFAULT_RUN = ("scipy.ndimage", "scipy.special", "scipy.sparse", "scipy.linalg",
                         "scipy.optimize", "numpy.ma", "orientflow.optimizers",
                         "multiprocessing", "orientflow.schemes.implicit", "statistics",
-                        "orientflow.experiment.requests")
+                        "orientflow.experiment.requests", "orientflow.laws.linear_zeta")
 
 
 def test_importing_the_app_or_a_minimal_run_loads_no_scipy_fitting_plotting_or_compiling(
@@ -96,3 +99,11 @@ def test_quantile_and_median_are_numpys_to_the_last_bit(size):
 def test_the_precomputed_normal_quantiles_are_the_standard_librarys():
     for q, value in ABSOLUTE_NORMAL_QUANTILES.items():
         assert value == _absolute_normal_quantile(q)
+
+
+def test_the_laws_loaded_on_first_use_are_the_classes_of_their_modules():
+    for name, module in laws.ON_FIRST_USE.items():
+        cls = getattr(laws, name)
+        assert (cls.__name__, cls.__module__) == (name, module)
+    with pytest.raises(AttributeError):
+        laws.NoSuchLaw  # noqa: B018
