@@ -6,8 +6,8 @@ A run's first result costs its imports (docs/speed.md): scipy (any submodule bri
 layer and its uncertainty modules, matplotlib, numba and nevergrad are loaded where they
 are used; so are the optimizers, the executors (multiprocessing, concurrent.futures), the
 schemes a run does not march with, the closure-free moments (``orientflow.odf``), the
-figure and report requests of a fit (``orientflow.experiment.requests``), the laws other
-than Nadler's and statistics, and
+figure and report requests of a fit (``orientflow.experiment.requests``), the figures'
+layout, the laws other than Nadler's and statistics, and
 numpy.ma, which np.quantile, np.median and np.unique import on first use, is not loaded at
 all.  One fresh interpreter (imports are process-wide, so an in-process check would see
 what earlier tests loaded).
@@ -39,7 +39,8 @@ LOADED_ON_USE = ("scipy", "matplotlib", "numba", "nevergrad", "orientflow.fittin
                  "orientflow.schemes.linearised", "orientflow.schemes.explicit",
                  "orientflow.schemes.fsolve", "numpy.typing", "statistics",
                  "orientflow.experiment.requests", "orientflow.laws.linear_zeta",
-                 "orientflow.laws.flow_type", "orientflow.laws.spline")
+                 "orientflow.laws.flow_type", "orientflow.laws.spline",
+                 "orientflow.figures.layout")
 # What a default run's gradient, march and inlet estimate used to import from scipy, and
 # what its noise estimate, measurement check and inlet grid used to import from numpy.
 NOT_ON_A_DEFAULT_RUN = ("scipy.ndimage", "scipy.special", "scipy.sparse", "scipy.linalg",

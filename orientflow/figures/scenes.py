@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 
 from orientflow.errors import ConfigError
-from orientflow.figures import layout
 from orientflow.figures.style import (
     MEASUREMENT_COLOUR,
     MODEL_COLOUR,
@@ -199,6 +198,10 @@ def _finish(fig: Any, axes: Sequence[Any], bars: Sequence[Any], scene: Scene, wh
         for ax in axes[1:]:
             ax.tick_params(axis="y", labelleft=False)
             ax.set_ylabel("")
+    # Imported where a figure is drawn: the app imports this module for check_plot_names in
+    # every run, and layout's dataclasses cost about 8 ms of CPU a minimal run never uses.
+    from orientflow.figures import layout
+
     row = layout.row_layout(fig, axes, bars, bar_per_panel=bar_per_panel)
     characters = row.characters(what, 10)
     title = "\n".join(textwrap.fill(line, characters) for line in
