@@ -153,6 +153,7 @@ def test_a_run_writes_nothing_outside_its_run_directory(tmp_path):
     (cwd / "existing.txt").write_text("untouched")
     env = {**os.environ, "HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache"),
            "XDG_CONFIG_HOME": str(home / ".config"), "MPLCONFIGDIR": str(home / "mpl")}
+    env.pop("ORIENTFLOW_COMPOSE_CACHE", None)  # its default place is part of the claim
     before_cwd, before_home = _tree(cwd), _tree(home)
     # inlet.fraction=keep: the inlet's estimation writes nothing and is not what is tested.
     result = _orientflow(["output=full", "inlet.fraction=keep", "hydra.run.dir=outputs/run"],
@@ -164,8 +165,12 @@ def test_a_run_writes_nothing_outside_its_run_directory(tmp_path):
     assert outside == []
     assert {"outputs/run/result.h5", "outputs/run/orientflow.log",
             "outputs/run/rice_10mm_angles.png"} <= new
-    # Only matplotlib's font cache, in the cache directory it was given, may appear.
-    assert all(p.startswith("mpl") for p in _tree(home) - before_home)
+    # Only matplotlib's font cache and the composed-config cache, each in the directory it
+    # was given (MPLCONFIGDIR, XDG_CACHE_HOME), may appear.
+    written = _tree(home) - before_home
+    allowed = ("mpl", ".cache/orientflow/compose/")
+    assert all(p.startswith(allowed) or allowed[1].startswith(p + "/") for p in written), written
+    assert any(p.startswith(".cache/orientflow/compose/") for p in written)
     assert (cwd / "existing.txt").read_text() == "untouched"
 
 

@@ -53,15 +53,18 @@ def import_matplotlib() -> None:
     import matplotlib.artist
 
     artist, set_doc = matplotlib.artist, "_update_set_signature_and_docstring"
-    full_kwdoc, full_set_doc = artist.kwdoc, artist.Artist.__dict__.get(set_doc)
-    artist.kwdoc = _short_kwdoc
+    # Both hooks are matplotlib's internals: a release without one imports in full.
+    full_kwdoc, full_set_doc = getattr(artist, "kwdoc", None), artist.Artist.__dict__.get(set_doc)
+    if full_kwdoc is not None:
+        artist.kwdoc = _short_kwdoc
     if full_set_doc is not None:
         setattr(artist.Artist, set_doc, classmethod(_short_set_doc))
     try:
         import matplotlib.backends.backend_agg
         import matplotlib.figure  # noqa: F401
     finally:
-        artist.kwdoc = full_kwdoc
+        if full_kwdoc is not None:
+            artist.kwdoc = full_kwdoc
         if full_set_doc is not None:
             setattr(artist.Artist, set_doc, full_set_doc)
 
