@@ -91,19 +91,22 @@ def git_commit(root: str | Path | None = None) -> tuple[str, bool | None]:
     repository's commit.
     """
     where = Path(root) if root is not None else Path(__file__).resolve().parents[2]
+    if not (where / ".git").exists():  # not the top of a work tree: no git process needed
+        return "unknown", None
     try:
-        top = subprocess.run(["git", "-C", str(where), "rev-parse", "--show-toplevel"],
-                             check=True, capture_output=True, text=True, timeout=5).stdout
-        if Path(top.strip()).resolve() != where.resolve():
-            return "unknown", None
-        commit = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"], check=True,
-                                capture_output=True, text=True, timeout=5).stdout.strip()
-        status = subprocess.run(["git", "-C", str(where), "status", "--porcelain",
-                                 "--untracked-files=no"], check=True, capture_output=True,
-                                text=True, timeout=10).stdout
+        # One process for both (a run records this as it starts): the header gives the
+        # commit, every other line is a changed tracked file.
+        status = subprocess.run(["git", "-C", str(where), "status", "--porcelain=v2",
+                                 "--branch", "--untracked-files=no"], check=True,
+                                capture_output=True, text=True, timeout=10).stdout
     except (OSError, subprocess.SubprocessError):
         return "unknown", None
-    return commit, bool(status.strip())
+    lines = status.splitlines()
+    commit = next((line.split()[2] for line in lines if line.startswith("# branch.oid ")),
+                  "(initial)")
+    if commit == "(initial)":
+        return "unknown", None
+    return commit, any(not line.startswith("#") for line in lines)
 
 
 def environment() -> dict[str, str | bool]:

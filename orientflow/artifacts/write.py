@@ -170,7 +170,8 @@ def _fill_result(h5: Any, record: RunRecord) -> None:
         "argv": list(sys.argv), "plots": record.plots, "warnings": record.warnings,
         "scene_names": [r.scene.name for r in record.scenes],
     })
-    set_attrs(h5, environment())
+    if "git_commit" not in record.metadata:  # a run's record has the environment it began in
+        set_attrs(h5, environment())
     set_attrs(h5, record.metadata)
     set_attrs(h5.create_group("timings"), record.timings)
     if record.law is not None:
