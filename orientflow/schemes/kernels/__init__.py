@@ -171,13 +171,23 @@ def jit(function: Callable) -> Callable:
     Compilation happens lazily, at the first call, so importing orientflow costs nothing; the
     plain-Python function is kept as ``.py_func`` either way.
     """
+    return _define(function, inline=False)
+
+
+def inlined(function: Callable) -> Callable:
+    """:func:`jit`, and inlined into every jitted caller (numba's ``inline="always"``)."""
+    return _define(function, inline=True)
+
+
+def _define(function: Callable, inline: bool) -> Callable:
     global _plain
     numba = None if mode() == "never" else _load_numba()
     if numba is None:  # kernels defined without numba stay unused in this process
         _plain = True
         function.py_func = function  # type: ignore[attr-defined]
         return function
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(function)
+    return numba.njit(cache=True, nogil=True, error_model="numpy",
+                      inline="always" if inline else "never")(function)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from orientflow.schemes.kernels import jit
+from orientflow.schemes.kernels import inlined, jit
 from orientflow.schemes.kernels.shared import (
     GRID,
     copy_states,
@@ -48,7 +48,7 @@ ACTION_TAIL = 2.0 ** -53
 INVERSES = tuple(1.0 / max(k, 1) for k in range(24))
 
 
-@jit
+@inlined
 def row_coefficients(fields, scalars, p, i, j, f):
     """``(flowing, u/v, t, t d11, t d12, t d22, t d33, t w, |D'| t)`` of node ``j`` at
     fraction ``f`` of interval ``i`` (``t = h / (2 v)``; zeros where stagnant; ``d33`` the
@@ -68,15 +68,20 @@ def row_coefficients(fields, scalars, p, i, j, f):
 @jit
 def _coefficients_at(fields, scalars, p, i, j, f):
     """:func:`row_coefficients` computed from the velocity fields."""
-    flowing = flowing_at(fields, V, scalars[p, THRESHOLD], p, i, j, f)
-    inv_v = 1.0 / interpolated(fields, V, p, i, j, f) if flowing else 0.0
-    u_v = interpolated(fields, U, p, i, j, f) * inv_v
-    t = (0.5 * scalars[p, H]) * inv_v
-    d11 = interpolated(fields, L11, p, i, j, f)
-    d22 = interpolated(fields, L22, p, i, j, f)
-    l12 = interpolated(fields, L12, p, i, j, f)
-    l21 = interpolated(fields, L21, p, i, j, f)
-    d33 = interpolated(fields, L33, p, i, j, f)
+    return _coefficients_of(
+        flowing_at(fields, V, scalars[p, THRESHOLD], p, i, j, f),
+        interpolated(fields, V, p, i, j, f), interpolated(fields, U, p, i, j, f),
+        interpolated(fields, L11, p, i, j, f), interpolated(fields, L12, p, i, j, f),
+        interpolated(fields, L21, p, i, j, f), interpolated(fields, L22, p, i, j, f),
+        interpolated(fields, L33, p, i, j, f), scalars[p, H])
+
+
+@jit
+def _coefficients_of(flowing, v, u, d11, l12, l21, d22, d33, h):
+    """:func:`row_coefficients` of one node from its velocity ``u, v`` and gradient."""
+    inv_v = 1.0 / v if flowing else 0.0
+    u_v = u * inv_v
+    t = (0.5 * h) * inv_v
     d12 = 0.5 * (l12 + l21)
     w = 0.5 * (l12 - l21)
     trace = d11 + d22 + d33
@@ -92,10 +97,14 @@ def fill_grid_rows(fields, scalars):
     on every grid row (flowing as 1.0 or 0.0), from the velocity fields ``fields[:, :GRID]``
     and ``scalars``; before a march."""
     for p in range(fields.shape[0]):
+        threshold, h = scalars[p, THRESHOLD], scalars[p, H]
         for i in range(fields.shape[2]):
             for j in range(fields.shape[3]):
-                flowing, u_v, t, td11, td12, td22, td33, tw, dev_t = _coefficients_at(
-                    fields, scalars, p, i, j, 0.0)
+                v = fields[p, V, i, j]
+                flowing, u_v, t, td11, td12, td22, td33, tw, dev_t = _coefficients_of(
+                    v > threshold, v, fields[p, U, i, j], fields[p, L11, i, j],
+                    fields[p, L12, i, j], fields[p, L21, i, j], fields[p, L22, i, j],
+                    fields[p, L33, i, j], h)
                 fields[p, GRID, i, j] = 1.0 if flowing else 0.0
                 fields[p, GRID + 1, i, j], fields[p, GRID + 2, i, j] = u_v, t
                 fields[p, GRID + 3, i, j], fields[p, GRID + 4, i, j] = td11, td12
@@ -178,21 +187,16 @@ def propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work):
             K[r, k] = Y2[r, k]
 
 
-@jit
-def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
-    """Half a reaction step of one node (``semi_lagrangian.react``): 4 floats.
-
-    ``exp(t K) s`` up to a positive scalar: where the row-sum norm of ``t K`` (its diagonal
-    mean taken out, as :func:`propagator`) is at most ``ACTION_NORM``, as the Taylor series
-    of the action on ``s``, summed until the next term's bound ``norm^k / k!`` is below
-    round-off (``ACTION_TAIL``): 7 matrix-vector products at the thesis grid's median norm
-    (0.02) instead of the 4x4 exponential's 5 matrix products; beyond, by the exponential
-    (:func:`propagator`, scaling and squaring).  Both are exact to round-off."""
+@inlined
+def _operator(lam, psi, td11, td12, td22, td33, tw, dev_t):
+    """``t K`` of one node (``semi_lagrangian.planar_operator``; ``K[1, 3] = K[3, 1] = 0``)
+    with its diagonal mean taken out, as :func:`propagator`: its distinct entries ``(k00,
+    k01, k10, k11, k12, k21, k22, k33, third)`` (``third``: ``K[0, 2], K[0, 3], K[2, 0],
+    K[2, 3], K[3, 0], K[3, 2]``) and its row-sum norm."""
     m11, m22, m33 = lam * td11, lam * td22, lam * td33
     m12, m21 = lam * td12 + tw, lam * td12 - tw
     c = psi * dev_t
     third = c / 3.0
-    # t K of semi_lagrangian.planar_operator (K[1, 3] = K[3, 1] = 0), diagonal mean out.
     k00, k11 = 2.0 * m11 - c + third, m11 + m22 - c
     k22, k33 = 2.0 * m22 - c + third, 2.0 * m33 - c + third
     mean = (k00 + k11 + k22 + k33) / 4.0
@@ -200,29 +204,51 @@ def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
     k01, k12, k10, k21 = 2.0 * m12, m12, m21, 2.0 * m21
     norm = max(abs(k00) + abs(k01) + 2.0 * abs(third), abs(k10) + abs(k11) + abs(k12),
                abs(k21) + abs(k22) + 2.0 * abs(third), 2.0 * abs(third) + abs(k33))
-    if norm <= ACTION_NORM:  # False for NaN: the exponential then propagates it
-        # The first term left out, degree, is the first whose bound norm^k / k! is below
-        # round-off; the sum of the terms before it by Horner's rule.
-        degree, bound = 0, 1.0
-        while bound > ACTION_TAIL:
-            degree += 1
-            bound *= norm * INVERSES[degree]
-        b0, b1, b2, b3 = s0, s1, s2, s3
-        for k in range(degree - 1, 0, -1):
-            scale = INVERSES[k]
-            b0, b1, b2, b3 = (
-                s0 + (k00 * b0 + k01 * b1 + third * (b2 + b3)) * scale,
-                s1 + (k10 * b0 + k11 * b1 + k12 * b2) * scale,
-                s2 + (k21 * b1 + k22 * b2 + third * (b0 + b3)) * scale,
-                s3 + (third * (b0 + b2) + k33 * b3) * scale)
-    else:
-        propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work)
-        P = work[0]
-        b0 = P[0, 0] * s0 + P[0, 1] * s1 + P[0, 2] * s2 + P[0, 3] * s3
-        b1 = P[1, 0] * s0 + P[1, 1] * s1 + P[1, 2] * s2 + P[1, 3] * s3
-        b2 = P[2, 0] * s0 + P[2, 1] * s1 + P[2, 2] * s2 + P[2, 3] * s3
-        b3 = P[3, 0] * s0 + P[3, 1] * s1 + P[3, 2] * s2 + P[3, 3] * s3
-    if psi >= 0.0:  # semi_lagrangian.planar_clamp
+    return k00, k01, k10, k11, k12, k21, k22, k33, third, norm
+
+
+@inlined
+def _degree(norm):
+    """The Taylor action's degree for a ``t K`` of row-sum norm ``norm``: the first term
+    left out is the first whose bound ``norm^k / k!`` is below round-off
+    (``ACTION_TAIL``); 0 beyond ``ACTION_NORM`` (and for NaN), where the exponential
+    (:func:`propagator`) is used instead."""
+    if not norm <= ACTION_NORM:
+        return 0
+    degree, bound = 0, 1.0
+    while bound > ACTION_TAIL:
+        degree += 1
+        bound *= norm * INVERSES[degree]
+    return degree
+
+
+@inlined
+def _horner(s0, s1, s2, s3, b0, b1, b2, b3, k00, k01, k10, k11, k12, k21, k22, k33, third,
+            scale):
+    """One Horner step of the Taylor action: ``s + scale t K b`` (4 floats)."""
+    return (s0 + (k00 * b0 + k01 * b1 + third * (b2 + b3)) * scale,
+            s1 + (k10 * b0 + k11 * b1 + k12 * b2) * scale,
+            s2 + (k21 * b1 + k22 * b2 + third * (b0 + b3)) * scale,
+            s3 + (third * (b0 + b2) + k33 * b3) * scale)
+
+
+@jit
+def _exponential_action(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
+    """``exp(t K) s`` up to a positive scalar by the exponential (:func:`propagator`)."""
+    propagator(lam, psi, td11, td12, td22, td33, tw, dev_t, work)
+    P = work[0]
+    return (P[0, 0] * s0 + P[0, 1] * s1 + P[0, 2] * s2 + P[0, 3] * s3,
+            P[1, 0] * s0 + P[1, 1] * s1 + P[1, 2] * s2 + P[1, 3] * s3,
+            P[2, 0] * s0 + P[2, 1] * s1 + P[2, 2] * s2 + P[2, 3] * s3,
+            P[3, 0] * s0 + P[3, 1] * s1 + P[3, 2] * s2 + P[3, 3] * s3)
+
+
+@inlined
+def _normalised(b0, b1, b2, b3, psi):
+    """``B / tr B`` of a reacted node ``B``, first clamped to the positive semi-definite
+    cone where ``psi >= 0`` (``semi_lagrangian.planar_clamp``); NaN where the trace is not
+    positive."""
+    if psi >= 0.0:
         b0, b2, b3 = max(b0, 0.0), max(b2, 0.0), max(b3, 0.0)
         bound = math.sqrt(b0 * b2)
         b1 = min(max(b1, -bound), bound)
@@ -233,24 +259,103 @@ def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
 
 
 @jit
-def _react_row(s, lam, psi, fields, scalars, p, i, f, work, flowing_only, out, flowing):
-    """Half a reaction step (:func:`react`) of every node ``j`` of the row ``s`` ``(nx, 4)``
-    of problem ``p``, with ``lam, psi`` ``(nx,)`` and the coefficients at fraction ``f`` of
-    interval ``i``, into ``out`` ``(4, nx)``; whether each node flows there into
-    ``flowing`` ``(nx,)``.  With ``flowing_only`` the nodes that do not flow are not
-    reacted (their ``out`` is left as it was)."""
-    for j in range(s.shape[0]):
-        node_flows, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
-            fields, scalars, p, i, j, f)
-        flowing[j] = node_flows
-        if flowing_only and not node_flows:
-            continue
-        out[0, j], out[1, j], out[2, j], out[3, j] = react(
-            s[j, 0], s[j, 1], s[j, 2], s[j, 3], lam[j], psi[j], td11, td12, td22, td33, tw,
-            dev_t, work)
+def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
+    """Half a reaction step of one node (``semi_lagrangian.react``): 4 floats.
+
+    ``exp(t K) s`` up to a positive scalar: where the row-sum norm of ``t K`` (its diagonal
+    mean taken out, :func:`_operator`) is at most ``ACTION_NORM``, as the Taylor series of
+    the action on ``s`` to :func:`_degree`, summed by Horner's rule: 7 matrix-vector
+    products at the thesis grid's median norm (0.02) instead of the 4x4 exponential's 5
+    matrix products; beyond, by the exponential (:func:`propagator`, scaling and
+    squaring).  Both are exact to round-off.  :func:`_react_row` computes the same for a
+    row, bit for bit."""
+    k00, k01, k10, k11, k12, k21, k22, k33, third, norm = _operator(
+        lam, psi, td11, td12, td22, td33, tw, dev_t)
+    degree = _degree(norm)
+    if degree == 0:
+        b0, b1, b2, b3 = _exponential_action(s0, s1, s2, s3, lam, psi, td11, td12, td22,
+                                             td33, tw, dev_t, work)
+    else:
+        b0, b1, b2, b3 = s0, s1, s2, s3
+        for k in range(degree - 1, 0, -1):
+            b0, b1, b2, b3 = _horner(s0, s1, s2, s3, b0, b1, b2, b3, k00, k01, k10, k11, k12,
+                                     k21, k22, k33, third, INVERSES[k])
+    return _normalised(b0, b1, b2, b3, psi)
 
 
 @jit
+def _react_row(s, lam, psi, fields, scalars, p, i, f, work, flowing_only, out, flowing,
+               operator, start, ints):
+    """Half a reaction step (:func:`react`, bit for bit) of every node ``j`` of the row
+    ``s`` ``(nx, 4)`` of problem ``p``, with ``lam, psi`` ``(nx,)`` and the coefficients at
+    fraction ``f`` of interval ``i``, into ``out`` ``(4, nx)``; whether each node flows
+    there into ``flowing`` ``(nx,)``.  With ``flowing_only`` the nodes that do not flow are
+    not reacted (their ``out`` is left as it was).  ``operator`` ``(9, nx)``, ``start``
+    ``(4, nx)`` and ``ints`` ``(4, max(nx, 32))`` (int64) are work space.
+
+    Each node's Horner sum is a chain of dependent steps, so node by node the processor
+    waits on each step (4-5x the march's arithmetic, measured); here the sums advance
+    together, step ``k`` over the nodes whose degree exceeds ``k`` (the nodes sorted by
+    degree, largest first), which are independent, in the same order of operations per
+    node."""
+    nx = s.shape[0]
+    degrees, order, first, cursor = ints[0], ints[1], ints[2], ints[3]
+    most = 0
+    for j in range(nx):
+        node_flows, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
+            fields, scalars, p, i, j, f)
+        flowing[j] = node_flows
+        degrees[j] = -1  # not reacted
+        for c in range(4):
+            start[c, j] = s[j, c]
+        if flowing_only and not node_flows:
+            for c in range(9):
+                operator[c, j] = 0.0
+            continue
+        s0, s1, s2, s3 = s[j, 0], s[j, 1], s[j, 2], s[j, 3]
+        k00, k01, k10, k11, k12, k21, k22, k33, third, norm = _operator(
+            lam[j], psi[j], td11, td12, td22, td33, tw, dev_t)
+        degree = _degree(norm)
+        if degree == 0:
+            s0, s1, s2, s3 = _exponential_action(s0, s1, s2, s3, lam[j], psi[j], td11,
+                                                 td12, td22, td33, tw, dev_t, work)
+        operator[0, j], operator[1, j], operator[2, j], operator[3, j] = k00, k01, k10, k11
+        operator[4, j], operator[5, j], operator[6, j] = k12, k21, k22
+        operator[7, j], operator[8, j] = k33, third
+        out[0, j], out[1, j], out[2, j], out[3, j] = s0, s1, s2, s3
+        degrees[j] = degree
+        most = max(most, degree)
+    # The nodes by degree, largest first, into order (a counting sort on the bucket most -
+    # degree; the nodes not reacted, degree -1, last); first[b]: where bucket b starts, so
+    # the first first[most - k] nodes of order are those whose degree exceeds k.
+    for b in range(most + 3):
+        first[b] = 0
+    for j in range(nx):
+        first[most - degrees[j] + 1] += 1
+    for b in range(1, most + 3):
+        first[b] += first[b - 1]
+    for b in range(most + 2):
+        cursor[b] = first[b]
+    for j in range(nx):
+        b = most - degrees[j]
+        order[cursor[b]] = j
+        cursor[b] += 1
+    for k in range(most - 1, 0, -1):
+        scale = INVERSES[k]
+        for n in range(first[most - k]):
+            j = order[n]
+            out[0, j], out[1, j], out[2, j], out[3, j] = _horner(
+                start[0, j], start[1, j], start[2, j], start[3, j], out[0, j], out[1, j],
+                out[2, j], out[3, j], operator[0, j], operator[1, j], operator[2, j],
+                operator[3, j], operator[4, j], operator[5, j], operator[6, j],
+                operator[7, j], operator[8, j], scale)
+    for j in range(nx):
+        if degrees[j] >= 0:
+            out[0, j], out[1, j], out[2, j], out[3, j] = _normalised(
+                out[0, j], out[1, j], out[2, j], out[3, j], psi[j])
+
+
+@inlined
 def _outside_cone(a, b, c, e):
     half = 0.5 * (a - c)
     return 0.5 * (a + c) < math.sqrt(half * half + b * b) or e < 0.0
@@ -304,12 +409,14 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
     flowing = np.empty(nx, dtype=np.bool_)
     u_v_sum = np.empty(nx)
     work = np.empty((6, 4, 4))
+    operator, start_row = np.empty((9, nx)), np.empty((4, nx))
+    ints = np.empty((4, max(nx, 32)), np.int64)
     for p in range(n_problems):
         if not active[p]:
             copy_states(new, old, p)
             continue
         _react_row(old[p], lam[p], psi[p], fields, scalars, p, i, f_old, work, False, reacted,
-                   flowing)
+                   flowing, operator, start_row, ints)
         feet = carry[p, 2]  # for the landing stage's dependence test
         departure_feet(fields, scalars[p, THRESHOLD], scalars[p, H] / scalars[p, DX], p, i,
                        f_old, f_new, feet, u_v_sum, False)
@@ -324,7 +431,7 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
     return 0
 
 
-@jit
+@inlined
 def _interpolate(s, xi, nx, out, p, j):
     """Limited cubic value of the component-major row ``s`` ``(4, nx)`` at ``xi`` into
     ``out[p, j]``; beyond the row's ends the limited linear extrapolation
@@ -367,7 +474,7 @@ def _interpolate(s, xi, nx, out, p, j):
     _blend(l0, l1, l2, l3, c0, c1, c2, c3, out, p, j)
 
 
-@jit
+@inlined
 def _blend(l0, l1, l2, l3, h0, h1, h2, h3, out, p, j):
     """``low + theta (high - low)`` into ``out[p, j]`` with the largest positive
     semi-definite ``theta`` in [0, 1] (``semi_lagrangian._limited``; ``low`` realisable)."""
@@ -399,6 +506,8 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
     lam_second, psi_second = np.empty(nx), np.empty(nx)
     u_v_sum = np.empty(nx)
     work = np.empty((6, 4, 4))
+    operator, start_row = np.empty((9, nx)), np.empty((4, nx))
+    ints = np.empty((4, max(nx, 32)), np.int64)
     bad = 0
     for p in range(n_problems):
         if not active[p]:
@@ -411,7 +520,7 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
             if psi[p, j] >= 0.0 and psi_first >= 0.0:
                 psi_second[j] = max(psi_second[j], 0.0)
         _react_row(old[p], lam_second, psi_second, fields, scalars, p, i, f_new, work, True,
-                   reacted, flowing)
+                   reacted, flowing, operator, start_row, ints)
         for j in range(nx):
             for c in range(4):
                 new[p, j, c] = reacted[c, j] if flowing[j] else start[p, j, c]

@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from orientflow.schemes.kernels import DEPENDENCE_SHARE, jit
+from orientflow.schemes.kernels import DEPENDENCE_SHARE, inlined, jit
 
 # -- planar model pieces shared by the kernels (inlined by numba) ---------------------------
 ISO = 1.0 / 3.0
@@ -91,7 +91,7 @@ def interpolated(fields, c, p, i, j, f):
     return (1.0 - f) * fields[p, c, i, j] + f * fields[p, c, i + 1, j]
 
 
-@jit
+@inlined
 def flowing_at(fields, v, threshold, p, i, j, f):
     """Whether node ``j`` flows at fraction ``f`` between rows ``i`` and ``i + 1``: its
     interpolated v (``fields[p, v]``) exceeds ``threshold``, and inside an interval both end
@@ -104,7 +104,7 @@ def flowing_at(fields, v, threshold, p, i, j, f):
             and (1.0 - f) * fields[p, v, i, j] + f * fields[p, v, i + 1, j] > threshold)
 
 
-@jit
+@inlined
 def u_over_v(fields, threshold, p, i, j, f):
     """``u / v`` (fields rows 4 and 5) of node ``j`` at fraction ``f`` of interval ``i``; 0
     where stagnant.  On a grid row (``f`` 0 or 1) read from row ``U_V`` of ``fields``, the
@@ -208,7 +208,7 @@ def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
     return False
 
 
-@jit
+@inlined
 def carried_share(share, foot, nx):
     """``characteristics.carried_share`` of one foot (fractional index, not clamped) on a
     row of shares ``share`` ``(nx,)``."""
