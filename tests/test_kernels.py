@@ -180,7 +180,8 @@ def test_compiled_realisability_check_agrees_with_the_numpy_check(random_A):
     states = PlanarSpace().pack(A)
     from orientflow.schemes.kernels.shared import planar_realisability
 
-    failing, trace_error, smallest, largest = planar_realisability(states, 1e-8)
+    failing, trace_error, smallest, largest = planar_realisability(
+        states, np.ones(len(states), dtype=bool), 1e-8)
     reference = check_realisable(PlanarSpace().unpack(states))
     assert np.array_equal(failing, reference.failing)
     assert trace_error == pytest.approx(reference.max_trace_error, abs=1e-15)

@@ -289,7 +289,7 @@ def finish(setup: Setup, states: np.ndarray, march_seconds: float,
         kernels.planar_unpack(states.reshape(-1, 4), A.reshape(-1, 3, 3))
         if setup.check:
             failing, trace_error, smallest, largest = kernels.planar_realisability(
-                states[valid], REALISABILITY_TOLERANCE)
+                states.reshape(-1, 4), valid.reshape(-1), REALISABILITY_TOLERANCE)
             diagnostics.realisability = Realisability(
                 n_nodes=int(failing.size), n_failing=int(failing.sum()), max_asymmetry=0.0,
                 max_trace_error=float(trace_error), min_eigenvalue=float(smallest),

@@ -65,8 +65,14 @@ class RowProblem:
         elif not law.depends_on_A:
             lam, psi = law(r_g, None)
             self._constant_parameters = (float(lam), float(psi))
-        self._dense_dx = (derivative_array(nx, dx) if nx <= _DENSE_DERIVATIVE_MAX_NODES
-                          else None)
+
+    @cached_property
+    def _dense_dx(self) -> np.ndarray | None:
+        """The dense x-derivative matrix on rows of up to ``_DENSE_DERIVATIVE_MAX_NODES``
+        nodes, else None (built on first use: a compiled march never asks, 0.2 ms of a
+        0.007 s compiled solve on the thesis grid)."""
+        return (derivative_array(self.nx, self.dx) if self.nx <= _DENSE_DERIVATIVE_MAX_NODES
+                else None)
 
     @cached_property
     def banded(self) -> BandedRowSolver:

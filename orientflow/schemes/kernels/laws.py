@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 
-from orientflow.schemes.kernels import jit
+from orientflow.schemes.kernels import inlined, jit
 
 CONSTANT, LINEAR_ZETA, FLOW_TYPE, PIECEWISE_CUBIC = range(4)
 # Law.compiled_form's kind names -> the codes the kernels branch on.
@@ -36,12 +36,13 @@ STRAIN, SPIN, XI = range(3)  # rows of the flow inputs: |D'|, |W| (1/s), the flo
 ISO = 1.0 / 3.0
 
 
-@jit
+@inlined
 def law_at(kind, form, s0, s1, s2, s3, strain, spin, xi):
     """``(lam, psi)`` of the law of code ``kind`` with parameters ``form`` (``r_g`` first)
     at one node's planar state and kinematic inputs (``|D'|``, ``|W|`` in 1/s, the flow type
     ``xi``).  (One function, its helpers written out: each jitted function adds about 0.4 s
-    to a cold cache's compile.)"""
+    to a cold cache's compile.  Inlined: called per node with ``form``, an array, it paid a
+    call and reference counting per node.)"""
     r_g = form[R_G]
     # zeta = sqrt(3/2) |A - I/3|_F, the terms in tensors.zeta's order.
     d0, d2, d3 = s0 - ISO, s2 - ISO, s3 - ISO

@@ -232,15 +232,21 @@ def planar_unpack(states, out):
 
 
 @jit
-def planar_realisability(states, tol):
-    """The checks of :func:`orientflow.tensors.check_realisable` on planar states ``(n, 4)``
-    (symmetric by construction): ``(failing (n,), max |tr - 1|, min and max eigenvalue)``.
-    Non-finite states fail and count as isotropic in the extremes, as there."""
-    n = states.shape[0]
-    failing = np.zeros(n, dtype=np.bool_)
+def planar_realisability(states, valid, tol):
+    """The checks of :func:`orientflow.tensors.check_realisable` on the planar states
+    ``(n, 4)`` (symmetric by construction) where ``valid`` ``(n,)``, in order:
+    ``(failing (count of valid,), max |tr - 1|, min and max eigenvalue)``.  Non-finite
+    states fail and count as isotropic in the extremes, as there.  (The mask is read here:
+    ``states[valid]`` in numpy cost more than the checks, 0.23 against 0.18 ms on the
+    thesis grid.)"""
+    failing = np.zeros(np.count_nonzero(valid), dtype=np.bool_)
     max_trace_error, smallest, largest = 0.0, np.inf, -np.inf
-    for k in range(n):
-        s0, s1, s2, s3 = states[k, 0], states[k, 1], states[k, 2], states[k, 3]
+    k = -1
+    for n in range(states.shape[0]):
+        if not valid[n]:
+            continue
+        k += 1
+        s0, s1, s2, s3 = states[n, 0], states[n, 1], states[n, 2], states[n, 3]
         if not (np.isfinite(s0) and np.isfinite(s1) and np.isfinite(s2) and np.isfinite(s3)):
             failing[k] = True
             s0, s1, s2, s3 = ISO, 0.0, ISO, ISO
