@@ -284,13 +284,13 @@ def react(s0, s1, s2, s3, lam, psi, td11, td12, td22, td33, tw, dev_t, work):
 
 
 @jit
-def _react_row(s, lam, psi, fields, scalars, p, i, f, work, flowing_only, out, flowing,
-               operator, start, ints):
+def _react_row(s, lam, psi, fields, scalars, p, i, f, work, out, flowing, operator, start,
+               ints):
     """Half a reaction step (:func:`react`, bit for bit) of every node ``j`` of the row
     ``s`` ``(nx, 4)`` of problem ``p``, with ``lam, psi`` ``(nx,)`` and the coefficients at
     fraction ``f`` of interval ``i``, into ``out`` ``(4, nx)``; whether each node flows
-    there into ``flowing`` ``(nx,)``.  With ``flowing_only`` the nodes that do not flow are
-    not reacted (their ``out`` is left as it was).  ``operator`` ``(9, nx)``, ``start``
+    there into ``flowing`` ``(nx,)``.  A node that does not flow has zero coefficients
+    (``t = 0``), so its step only normalises it.  ``operator`` ``(9, nx)``, ``start``
     ``(4, nx)`` and ``ints`` ``(4, max(nx, 32))`` (int64) are work space.
 
     Each node's Horner sum is a chain of dependent steps, so node by node the processor
@@ -305,14 +305,8 @@ def _react_row(s, lam, psi, fields, scalars, p, i, f, work, flowing_only, out, f
         node_flows, _, _, td11, td12, td22, td33, tw, dev_t = row_coefficients(
             fields, scalars, p, i, j, f)
         flowing[j] = node_flows
-        degrees[j] = -1  # not reacted
-        for c in range(4):
-            start[c, j] = s[j, c]
-        if flowing_only and not node_flows:
-            for c in range(9):
-                operator[c, j] = 0.0
-            continue
         s0, s1, s2, s3 = s[j, 0], s[j, 1], s[j, 2], s[j, 3]
+        start[0, j], start[1, j], start[2, j], start[3, j] = s0, s1, s2, s3
         k00, k01, k10, k11, k12, k21, k22, k33, third, norm = _operator(
             lam[j], psi[j], td11, td12, td22, td33, tw, dev_t)
         degree = _degree(norm)
@@ -325,16 +319,16 @@ def _react_row(s, lam, psi, fields, scalars, p, i, f, work, flowing_only, out, f
         out[0, j], out[1, j], out[2, j], out[3, j] = s0, s1, s2, s3
         degrees[j] = degree
         most = max(most, degree)
-    # The nodes by degree, largest first, into order (a counting sort on the bucket most -
-    # degree; the nodes not reacted, degree -1, last); first[b]: where bucket b starts, so
-    # the first first[most - k] nodes of order are those whose degree exceeds k.
-    for b in range(most + 3):
+    # The nodes by degree, largest first, into order: a counting sort on the bucket most -
+    # degree; first[b] is where bucket b starts, so the first first[most - k] nodes of
+    # order are those whose degree exceeds k.
+    for b in range(most + 2):
         first[b] = 0
     for j in range(nx):
         first[most - degrees[j] + 1] += 1
-    for b in range(1, most + 3):
+    for b in range(1, most + 2):
         first[b] += first[b - 1]
-    for b in range(most + 2):
+    for b in range(most + 1):
         cursor[b] = first[b]
     for j in range(nx):
         b = most - degrees[j]
@@ -350,9 +344,8 @@ def _react_row(s, lam, psi, fields, scalars, p, i, f, work, flowing_only, out, f
                 operator[3, j], operator[4, j], operator[5, j], operator[6, j],
                 operator[7, j], operator[8, j], scale)
     for j in range(nx):
-        if degrees[j] >= 0:
-            out[0, j], out[1, j], out[2, j], out[3, j] = _normalised(
-                out[0, j], out[1, j], out[2, j], out[3, j], psi[j])
+        out[0, j], out[1, j], out[2, j], out[3, j] = _normalised(
+            out[0, j], out[1, j], out[2, j], out[3, j], psi[j])
 
 
 @inlined
@@ -415,7 +408,7 @@ def react_and_advect(start, old, new, i, f_old, f_new, last, fields, scalars, la
         if not active[p]:
             copy_states(new, old, p)
             continue
-        _react_row(old[p], lam[p], psi[p], fields, scalars, p, i, f_old, work, False, reacted,
+        _react_row(old[p], lam[p], psi[p], fields, scalars, p, i, f_old, work, reacted,
                    flowing, operator, start_row, ints)
         feet = carry[p, 2]  # for the landing stage's dependence test
         departure_feet(fields, scalars[p, THRESHOLD], scalars[p, H] / scalars[p, DX], p, i,
@@ -519,7 +512,8 @@ def react_and_land(start, old, new, i, f_old, f_new, last, fields, scalars, lam,
             psi_second[j] = 2.0 * psi[p, j] - psi_first
             if psi[p, j] >= 0.0 and psi_first >= 0.0:
                 psi_second[j] = max(psi_second[j], 0.0)
-        _react_row(old[p], lam_second, psi_second, fields, scalars, p, i, f_new, work, True,
+        # (A node not flowing on the landing row is reacted too, and keeps start below.)
+        _react_row(old[p], lam_second, psi_second, fields, scalars, p, i, f_new, work,
                    reacted, flowing, operator, start_row, ints)
         for j in range(nx):
             for c in range(4):
