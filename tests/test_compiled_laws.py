@@ -126,3 +126,38 @@ def test_a_compiled_march_calls_no_law_python_and_agrees_with_numpy(scheme, monk
         assert np.array_equal(ours.valid, theirs.valid)
     reference = of.solve(scene, _OwnCompute(), scheme, compiled=False)
     assert np.abs(own.A - reference.A).max() <= 1e-12
+
+
+@needs_numba
+def test_the_row_reaction_is_the_node_reaction_bit_for_bit():
+    """kernels.semi_lagrangian._react_row sums a row's Taylor actions together (nodes sorted
+    by degree); every node must get exactly the bits of the one-node react, also where the
+    norm calls for the exponential and where the node does not flow."""
+    from orientflow.schemes.kernels import semi_lagrangian as compiled
+    from orientflow.schemes.kernels.shared import GRID, GRID_ROWS
+
+    rng = np.random.default_rng(11)
+    nx = 40
+    s = _planar_states(nx - 3, rng)
+    fields = np.zeros((1, GRID + GRID_ROWS, 2, nx))
+    # Coefficients (t d11, t d12, t d22, t d33, t w, |D'| t) from tiny to beyond the action's
+    # norm (the exponential), and three nodes that do not flow (zero coefficients).
+    scale = 10.0 ** rng.uniform(-4.0, 0.7, nx)
+    fields[0, GRID + 3:GRID + 9, 0] = rng.normal(size=(6, nx)) * scale
+    fields[0, GRID + 8, 0] = np.abs(fields[0, GRID + 8, 0])
+    fields[0, GRID, 0] = 1.0
+    fields[0, GRID:, 0, :3] = 0.0
+    lam, psi = rng.uniform(-1.0, 1.0, nx), rng.uniform(0.0, 1.0, nx)
+    psi[5] = -0.2  # no clamp where psi < 0
+    out, flowing = np.empty((4, nx)), np.empty(nx, dtype=bool)
+    work = np.empty((6, 4, 4))
+    compiled._react_row(s, lam, psi, fields, np.zeros((1, 4)), 0, 0, 0.0, work, out, flowing,
+                        np.empty((9, nx)), np.empty((4, nx)), np.empty((4, max(nx, 32)), np.int64))
+    degrees = set()
+    for j in range(nx):
+        t = fields[0, GRID + 3:GRID + 9, 0, j]
+        degrees.add(compiled._degree(compiled._operator(lam[j], psi[j], *t)[-1]))
+        node = compiled.react(*s[j], lam[j], psi[j], *t, work)
+        assert np.array_equal(out[:, j], node, equal_nan=True), j
+    assert list(flowing) == [False] * 3 + [True] * (nx - 3)
+    assert 0 in degrees and len(degrees) > 5  # the exponential and many degrees were met
