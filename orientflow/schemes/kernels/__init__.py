@@ -175,7 +175,10 @@ def jit(function: Callable) -> Callable:
 
 
 def inlined(function: Callable) -> Callable:
-    """:func:`jit`, and inlined into every jitted caller (numba's ``inline="always"``)."""
+    """:func:`jit`, and inlined into every jitted caller (numba's ``inline="always"``): for
+    the per-node helpers of the kernels' loops, which numba otherwise leaves as calls that
+    pay, per node, the call and a reference-count increment and decrement for every array
+    argument (docs/speed.md, "Compiled laws")."""
     return _define(function, inline=True)
 
 
