@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from orientflow.schemes.kernels import DEPENDENCE_SHARE, jit
+from orientflow.schemes.kernels import DEPENDENCE_SHARE, inlined, jit
 
 # -- planar model pieces shared by the kernels (inlined by numba) ---------------------------
 ISO = 1.0 / 3.0
@@ -91,7 +91,7 @@ def interpolated(fields, c, p, i, j, f):
     return (1.0 - f) * fields[p, c, i, j] + f * fields[p, c, i + 1, j]
 
 
-@jit
+@inlined
 def flowing_at(fields, v, threshold, p, i, j, f):
     """Whether node ``j`` flows at fraction ``f`` between rows ``i`` and ``i + 1``: its
     interpolated v (``fields[p, v]``) exceeds ``threshold``, and inside an interval both end
@@ -104,7 +104,7 @@ def flowing_at(fields, v, threshold, p, i, j, f):
             and (1.0 - f) * fields[p, v, i, j] + f * fields[p, v, i + 1, j] > threshold)
 
 
-@jit
+@inlined
 def u_over_v(fields, threshold, p, i, j, f):
     """``u / v`` (fields rows 4 and 5) of node ``j`` at fraction ``f`` of interval ``i``; 0
     where stagnant.  On a grid row (``f`` 0 or 1) read from row ``U_V`` of ``fields``, the
@@ -208,7 +208,7 @@ def land(start, new, p, i, f_old, f_new, last, fields, scalars, invalid, failed,
     return False
 
 
-@jit
+@inlined
 def carried_share(share, foot, nx):
     """``characteristics.carried_share`` of one foot (fractional index, not clamped) on a
     row of shares ``share`` ``(nx,)``."""
@@ -232,15 +232,21 @@ def planar_unpack(states, out):
 
 
 @jit
-def planar_realisability(states, tol):
-    """The checks of :func:`orientflow.tensors.check_realisable` on planar states ``(n, 4)``
-    (symmetric by construction): ``(failing (n,), max |tr - 1|, min and max eigenvalue)``.
-    Non-finite states fail and count as isotropic in the extremes, as there."""
-    n = states.shape[0]
-    failing = np.zeros(n, dtype=np.bool_)
+def planar_realisability(states, valid, tol):
+    """The checks of :func:`orientflow.tensors.check_realisable` on the planar states
+    ``(n, 4)`` (symmetric by construction) where ``valid`` ``(n,)``, in order:
+    ``(failing (count of valid,), max |tr - 1|, min and max eigenvalue)``.  Non-finite
+    states fail and count as isotropic in the extremes, as there.  (The mask is read here:
+    ``states[valid]`` in numpy cost more than the checks, 0.23 against 0.18 ms on the
+    thesis grid.)"""
+    failing = np.zeros(np.count_nonzero(valid), dtype=np.bool_)
     max_trace_error, smallest, largest = 0.0, np.inf, -np.inf
-    for k in range(n):
-        s0, s1, s2, s3 = states[k, 0], states[k, 1], states[k, 2], states[k, 3]
+    k = -1
+    for n in range(states.shape[0]):
+        if not valid[n]:
+            continue
+        k += 1
+        s0, s1, s2, s3 = states[n, 0], states[n, 1], states[n, 2], states[n, 3]
         if not (np.isfinite(s0) and np.isfinite(s1) and np.isfinite(s2) and np.isfinite(s3)):
             failing[k] = True
             s0, s1, s2, s3 = ISO, 0.0, ISO, ISO
