@@ -168,7 +168,7 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
         f"{worker} {seconds:.1f} s" for worker, seconds in sorted(_WALL_BY_WORKER.items())))
 
 
-# -- numba's cache warmed once, before any test runs ---------------------------------------
+# -- numba's cache warmed once, before the workers start -----------------------------------
 # On a fresh clone numba's on-disk cache is empty, and every process that needs a kernel
 # before another has written it compiles it (about 25 s of CPU for the march kernels): both
 # workers and the benchmark and CLI subprocesses they start.  So the controller of an `-n`
@@ -195,15 +195,6 @@ def _kernels_missing(part: str) -> bool:
     return False
 
 
-# The warm-up runs while the workers start and collect the suite (each worker imports every
-# test module, several seconds of CPU): the two warm-up processes do not end together, and
-# the core the first one frees collects instead of idling.  No test is handed out before the
-# warm-up ends (pytest_xdist_node_collection_finished below), and collecting compiles no
-# kernel (no test module imports a module of @jit functions when it is collected).
-_WARMING: list[subprocess.Popen] = []
-_MARKERS: list[tempfile.TemporaryDirectory] = []
-
-
 def pytest_sessionstart(session):
     config = session.config
     from orientflow.schemes import kernels
@@ -216,29 +207,9 @@ def pytest_sessionstart(session):
     for part, (one, other) in WARM_UP.items():
         if _kernels_missing(part):
             first, second = first + one, second + other
-    markers = tempfile.TemporaryDirectory()
-    _MARKERS.append(markers)
-    _WARMING.extend(subprocess.Popen([sys.executable, str(ROOT / "tests/warm_kernels.py"),
-                                      "--markers", markers.name, *parts])
-                    for parts in (first, second) if parts)
-
-
-def _warm_up_done(stop: bool = False) -> None:
-    """Wait for the warm-up processes (or, ``stop``, end them: no test will run)."""
-    while _WARMING:
-        process = _WARMING.pop()
-        if stop:
-            process.terminate()  # numba writes a cache file whole (a temporary, renamed)
-        process.wait()
-    while _MARKERS:
-        _MARKERS.pop().cleanup()
-
-
-@pytest.hookimpl(optionalhook=True)
-def pytest_xdist_node_collection_finished(node, ids):
-    # Called in the controller before it hands out any test (xdist's DSession).
-    _warm_up_done()
-
-
-def pytest_sessionfinish(session):
-    _warm_up_done(stop=True)  # still running only if the session ended before any test
+    with tempfile.TemporaryDirectory() as markers:
+        started = [subprocess.Popen([sys.executable, str(ROOT / "tests/warm_kernels.py"),
+                                     "--markers", markers, *parts])
+                   for parts in (first, second) if parts]
+        for process in started:
+            process.wait()

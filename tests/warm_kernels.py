@@ -1,12 +1,11 @@
 """Compile the numba kernels into numba's on-disk cache: ``python tests/warm_kernels.py
 [--markers DIR] PART...``.
 
-Run by ``tests/conftest.py`` once per ``-n`` session, while the xdist workers start and
-collect and before any test runs, when the cache misses a kernel (a fresh clone): the
-workers and the processes they start then load the compiled kernels from the cache instead
-of each compiling them (about 25 s of CPU for the march kernels, 8 s for the imaging ones,
-in every process that starts before the first has written the cache).  The parts, in the
-order of ``PARTS``:
+Run by ``tests/conftest.py`` once per ``-n`` session, before the xdist workers start, when
+the cache misses a kernel (a fresh clone): the workers and the processes they start then
+load the compiled kernels from the cache instead of each compiling them (about 25 s of CPU
+for the march kernels, 8 s for the imaging ones, in every process that starts before the
+first has written the cache).  The parts, in the order of ``PARTS``:
 
 - ``explicit``, ``semi_lagrangian``: each scheme's stage kernels (a law that depends on A
   and has no compiled form, as a plugin law, marches with them);
