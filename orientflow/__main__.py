@@ -1,6 +1,6 @@
 """``python -m orientflow``: the Hydra experiment app (same as the ``orientflow`` command)."""
 
-from orientflow.app import main
+from orientflow.app import command
 
 if __name__ == "__main__":
-    main()
+    command()

@@ -586,5 +586,12 @@ def main() -> None:
         raise SystemExit(1) from None
 
 
-if __name__ == "__main__":
+def command() -> None:
+    """The ``orientflow`` console script and ``python -m orientflow``: :func:`main`, then
+    the process ends without the interpreter's teardown (a run's last 0.09 s of CPU)."""
     main()
+    lifetime.exit_without_teardown(0)
+
+
+if __name__ == "__main__":
+    command()

@@ -332,6 +332,31 @@ def command(name: str) -> Callable[[Main], Main]:
     return decorate
 
 
+def exit_without_teardown(status: int = 0) -> None:
+    """End a console command that finished: what a normal exit does, less the
+    interpreter's teardown.
+
+    Python's exit frees every module and object one by one, about 0.09 s of CPU after an
+    ``orientflow output=minimal`` run (docs/speed.md), for memory the operating system takes
+    back at once.  This runs the ``atexit`` handlers (logging's flush and close among them),
+    flushes the standard streams and ends the process with ``status``.  With any thread but
+    the main one still alive (a pool's manager thread, a watchdog), whose shutdown hooks
+    only the interpreter's own exit runs, it leaves the exit to the interpreter instead.
+    """
+    if threading.active_count() > 1:
+        raise SystemExit(status)
+    import atexit  # (standard library) only here: nothing else needs it
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):  # a closed or broken stream: what exit would report
+            status = status or 120
+    os._exit(status)
+
+
 class LawTimeLimit(OrientflowError, RuntimeError):
     """A plugin law's call did not return within the time limit."""
 

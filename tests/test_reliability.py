@@ -8,6 +8,7 @@ import re
 import sys
 import types
 import zipfile
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -354,3 +355,34 @@ def _alive(pid: int) -> bool:
             return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def test_a_finished_command_ends_without_teardown_but_with_its_exit_handlers(tmp_path):
+    # The console command skips the interpreter's teardown (lifetime.exit_without_teardown):
+    # its atexit handlers still run, its buffered output still arrives, its status is kept;
+    # a thread still alive leaves the exit to the interpreter, which waits for it.
+    import subprocess
+    import sys
+
+    script = (
+        "import atexit, sys, threading, time\n"
+        "from orientflow import lifetime\n"
+        "atexit.register(lambda: open(sys.argv[1], 'w').write('handled'))\n"
+        "class Freed:\n"
+        "    def __init__(self, path):\n"
+        "        self.path, self.open = path, open\n"
+        "    def __del__(self):\n"
+        "        self.open(self.path, 'w').close()\n"
+        "kept = Freed(sys.argv[1] + '.freed')\n"
+        "if sys.argv[2] == 'thread':\n"
+        "    threading.Thread(target=lambda: (time.sleep(0.3), print('joined'))).start()\n"
+        "print('buffered', end='')\n"
+        "lifetime.exit_without_teardown(3)\n")
+    for mode, printed in (("alone", "buffered"), ("thread", "bufferedjoined\n")):
+        marker = tmp_path / f"{mode}.txt"
+        done = subprocess.run([sys.executable, "-c", script, str(marker), mode],
+                              capture_output=True, text=True, timeout=60)
+        assert (done.returncode, done.stdout) == (3, printed), done.stderr
+        assert marker.read_text() == "handled"
+        # Only the interpreter's teardown frees the module's objects (one by one).
+        assert Path(f"{marker}.freed").exists() == (mode == "thread")
