@@ -27,6 +27,11 @@ THESIS_SPACING = 1.712
 # named by ORIENTFLOW_BENCHMARK_OUT (the smoke test's temporary one, so that a --quick run
 # never overwrites real results).
 OUT = Path(os.environ.get("ORIENTFLOW_BENCHMARK_OUT") or Path(__file__).resolve().parent / "out")
+# For timed children: the environment as in a user's shell.  With PYTHONDONTWRITEBYTECODE
+# set (as in some development shells) every process compiles every orientflow module again
+# (an editable install has no .pyc until a run writes them): about 0.2 s of a minimal run.
+USER_ENVIRONMENT = {key: value for key, value in os.environ.items()
+                    if key != "PYTHONDONTWRITEBYTECODE"}
 # Set to 0 to keep one_core() from pinning (the smoke test does).
 PIN_VARIABLE = "ORIENTFLOW_BENCHMARK_PIN"
 

@@ -33,14 +33,13 @@ force (the best of 121 inlets 5e-5 apart around the interpolant's estimate, marc
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-from _common import OUT, header, markdown_table, quick_argument, run_child
+from _common import OUT, USER_ENVIRONMENT, header, markdown_table, quick_argument, run_child
 
 ROOT = Path(__file__).resolve().parents[1]
 COLD = "orientflow output=minimal, compose cache empty"
@@ -67,7 +66,7 @@ def run(checkout: Path, overrides: list[str], out: Path, cache: Path) -> tuple[f
     composed configs cached in ``cache`` (``orientflow.experiment.compose_cache``)."""
     command = [sys.executable, "-m", "orientflow", *overrides, f"hydra.run.dir={out}"]
     wall, cpu, _ = run_child(command, cwd=out.parent, check=True, capture_output=True,
-                             env={**os.environ, "PYTHONPATH": str(checkout),
+                             env={**USER_ENVIRONMENT, "PYTHONPATH": str(checkout),
                                   "ORIENTFLOW_COMPOSE_CACHE": str(cache)})
     return wall, cpu
 
@@ -87,7 +86,7 @@ def imported_by_minimal_run(out: Path) -> list[str]:
         f"run(cfg, {str(out)!r}, choices)\n"
         f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          check=True, cwd=out.parent, env={**os.environ,
+                          check=True, cwd=out.parent, env={**USER_ENVIRONMENT,
                                                            "PYTHONPATH": str(ROOT),
                                                            **cache_environment(out)})
     return done.stdout.split()
@@ -114,7 +113,7 @@ def figure_phase(out: Path, checkout: Path = ROOT) -> tuple[float, float]:
         f"app.run(cfg, {str(out)!r}, choices)\n"
         "print(spent[0], spent[1])\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          check=True, cwd=out.parent, env={**os.environ,
+                          check=True, cwd=out.parent, env={**USER_ENVIRONMENT,
                                                            "PYTHONPATH": str(checkout),
                                                            **cache_environment(out)})
     wall, cpu = (float(word) for word in done.stdout.split()[-2:])
@@ -323,7 +322,7 @@ def phases(out: Path, checkout: Path = ROOT) -> list[float]:
     """
     script = PHASE_SCRIPT.replace("OUT", repr(str(out)))
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          check=True, cwd=out.parent, env={**os.environ,
+                          check=True, cwd=out.parent, env={**USER_ENVIRONMENT,
                                                            "PYTHONPATH": str(checkout),
                                                            **cache_environment(out)})
     values = [float(word) for word in done.stdout.split()[-9:]]
@@ -357,7 +356,7 @@ def main() -> None:
         for overrides in {tuple(o) for o in runs.values()}:
             subprocess.run([sys.executable, "-m", "orientflow", "--cfg", "job", *overrides],
                            cwd=out, check=True, capture_output=True,
-                           env={**os.environ, "PYTHONPATH": str(checkout),
+                           env={**USER_ENVIRONMENT, "PYTHONPATH": str(checkout),
                                 "ORIENTFLOW_COMPOSE_CACHE": str(cache)})
     for round_ in range(repeats):
         timings.setdefault(("yardstick", YARDSTICK), []).append(yardstick(out))

@@ -17,14 +17,13 @@ costs), with an empty cache of its own (a first run, or one after a config chang
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-from _common import OUT, header, markdown_table, quick_argument
+from _common import OUT, USER_ENVIRONMENT, header, markdown_table, quick_argument
 
 ROOT = Path(__file__).resolve().parents[1]
 OVERRIDES = ["output=minimal"]
@@ -82,7 +81,7 @@ def one_process(checkout: Path, out: Path, cache: Path) -> list[float]:
     """CPU seconds of each of :data:`PHASES` in one fresh process of ``checkout``."""
     done = subprocess.run([sys.executable, "-c", SCRIPT, *OVERRIDES, f"hydra.run.dir={out}"],
                           capture_output=True, text=True, check=True, cwd=out.parent,
-                          env={**os.environ, "PYTHONPATH": str(checkout),
+                          env={**USER_ENVIRONMENT, "PYTHONPATH": str(checkout),
                                "ORIENTFLOW_COMPOSE_CACHE": str(cache)})
     return [float(word) for word in done.stdout.split()[-len(PHASES):]]
 
