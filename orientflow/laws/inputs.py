@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orientflow.errors import ConfigError
-from orientflow.tensors import ISOTROPIC, deviatoric_norm, skew, sym, zeta
+from orientflow.tensors import ISOTROPIC, zeta
 
 # name -> what it is (shown in error messages and in docs/laws.md).
 INPUTS: dict[str, str] = {
@@ -64,10 +64,25 @@ class FlowRow:
 
     @classmethod
     def from_gradient(cls, L: np.ndarray) -> FlowRow:
-        """From velocity gradients ``L`` ``(..., 3, 3)`` in 1/s (docs/model.md section 1)."""
-        D, W = sym(L), skew(L)
-        strain = deviatoric_norm(D)
-        spin = np.sqrt(np.einsum("...ab,...ab->...", W, W))
+        """From velocity gradients ``L`` ``(..., 3, 3)`` in 1/s (docs/model.md section 1):
+        ``|D'|``, ``|W|`` (Frobenius norms) and the flow type ``(|D'| - |W|) / (|D'| + |W|)``.
+
+        Summed over the components (each pair of off-diagonal entries once) rather than
+        through ``sym``/``skew`` arrays: the same quantities to round-off, without six
+        ``(..., 3, 3)`` temporaries (a thesis-size field: about 0.3 against 2 ms of a
+        compiled solve's 7-10 ms).
+        """
+        L = np.asarray(L, dtype=float)
+        diagonal = [L[..., a, a] for a in range(3)]
+        trace = diagonal[0] + diagonal[1] + diagonal[2]
+        squares = diagonal[0] ** 2 + diagonal[1] ** 2 + diagonal[2] ** 2 - trace**2 / 3.0
+        rotation = np.zeros_like(trace)
+        for a, b in ((0, 1), (0, 2), (1, 2)):
+            upper, lower = L[..., a, b], L[..., b, a]
+            squares = squares + 0.5 * (upper + lower) ** 2  # 2 D_ab^2
+            rotation = rotation + 0.5 * (upper - lower) ** 2  # 2 W_ab^2
+        strain = np.sqrt(np.maximum(squares, 0.0))
+        spin = np.sqrt(rotation)
         total = strain + spin
         flow_type = np.where(total > 0.0, (strain - spin) / np.where(total > 0.0, total, 1.0),
                              0.0)
