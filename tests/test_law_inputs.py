@@ -87,6 +87,23 @@ def test_flow_type_of_the_elementary_flows():
     np.testing.assert_allclose(flow.vorticity, [g / np.sqrt(2), 0.0, g * np.sqrt(2), 0.0])
 
 
+def test_flow_inputs_of_general_gradients_are_the_norms_of_their_parts():
+    # The component sums of FlowRow.from_gradient against |D'| and |W| of sym and skew,
+    # on 3D gradients of every scale (axisymmetric flows fill the third row and column).
+    from orientflow.tensors import deviatoric_norm, skew, sym
+
+    rng = np.random.default_rng(7)
+    L = rng.normal(size=(500, 3, 3)) * rng.lognormal(sigma=3.0, size=(500, 1, 1))
+    flow = FlowRow.from_gradient(L.reshape(20, 25, 3, 3))
+    strain = deviatoric_norm(sym(L))
+    spin = np.sqrt(np.einsum("...ab,...ab->...", skew(L), skew(L)))
+    np.testing.assert_allclose(flow.strain_rate.ravel(), strain, rtol=1e-14, atol=0.0)
+    np.testing.assert_allclose(flow.vorticity.ravel(), spin, rtol=1e-14, atol=0.0)
+    # In [-1, 1]: a few ulps of 1.
+    np.testing.assert_allclose(flow.flow_type.ravel(), (strain - spin) / (strain + spin),
+                               rtol=0.0, atol=1e-14)
+
+
 def test_an_undeclared_read_fails_at_the_first_evaluation_naming_the_input(scene):
     class ForgotZeta(Law):
         inputs = ("r_g",)
