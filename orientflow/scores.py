@@ -159,10 +159,7 @@ def score(solution: Solution, scene: Scene,
     convention = scene.measurement_convention
     T_measured = measured_form(scene)
     T_model = project_2d(solution.A)
-    scored = scene.window_mask() & solution.valid
-    if scene.measurement_valid is not None:
-        scored &= scene.measurement_valid
-    scored &= np.isfinite(T_model).all(axis=(-1, -2))
+    scored = scored_nodes(scene, solution.valid) & np.isfinite(T_model).all(axis=(-1, -2))
     if not scored.any():
         raise SceneError(f"no node of scene {scene.name!r} is left to score: the analysis "
                          "window holds no valid, measured node")
@@ -189,6 +186,16 @@ def score(solution: Solution, scene: Scene,
         theta_measured=theta_measured, zeta_model=zeta_model, zeta_measured=zeta_measured,
         scored=scored, scene_name=scene.name, e_a_residual=e_a_residual,
     )
+
+
+def scored_nodes(scene: Scene, valid: np.ndarray) -> np.ndarray:
+    """The nodes a score counts, boolean ``(ny, nx)``: inside the analysis window, ``valid``
+    in the solution and, where the scene has a ``measurement_valid`` mask, measured
+    (:func:`score` also leaves out a model form that is not finite)."""
+    nodes = scene.window_mask() & valid
+    if scene.measurement_valid is not None:
+        nodes &= scene.measurement_valid
+    return nodes
 
 
 def measured_form(scene: Scene) -> np.ndarray:
@@ -275,6 +282,7 @@ class NodeObjective:
 def components(T: np.ndarray) -> np.ndarray:
     """``(T11, T12, T22)`` of symmetric 2D tensors ``(..., 2, 2)``, ``(..., 3)``."""
     return np.stack([T[..., 0, 0], T[..., 0, 1], T[..., 1, 1]], axis=-1)
+
 
 @dataclass
 class ManyScores:

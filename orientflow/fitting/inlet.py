@@ -36,7 +36,7 @@ from orientflow.schemes.numpy_march import set_up
 from orientflow.schemes.options import SolveOptions, solve_arguments
 from orientflow.schemes.registry import make_scheme
 from orientflow.schemes.spaces import choose_space
-from orientflow.scores import NodeObjective, components, score
+from orientflow.scores import NodeObjective, components, score, scored_nodes
 from orientflow.solution import Solution
 from orientflow.tensors import check_realisable
 
@@ -44,6 +44,8 @@ log = logging.getLogger(__name__)
 
 # Tolerance of the bounded scalar search on f (absolute, in units of f).
 FRACTION_TOLERANCE = 2e-3
+# The objective of a trial that failed or could not be scored.
+WORST = 1e300
 
 
 def has_lifted_inlet(scene: Scene) -> bool:
@@ -169,7 +171,7 @@ def estimate_fraction(scene: Scene, law: Law,
                                        representation), objective)
         except (SolverError, ValueError, FloatingPointError, np.linalg.LinAlgError):
             result = np.inf
-        values[fraction] = float(result) if np.isfinite(result) else 1e300
+        values[fraction] = _finite_or_worst(result)
         return values[fraction]
 
     batch = _batch(cut, law, scheme, options)
@@ -244,9 +246,7 @@ def _interpolated_estimate(cut: Scene, batch: InletBatch, objective: str,
     except (SolverError, ValueError, FloatingPointError, np.linalg.LinAlgError):
         return None
     valid = solutions[0].valid
-    nodes = cut.window_mask() & valid
-    if cut.measurement_valid is not None:
-        nodes &= cut.measurement_valid
+    nodes = scored_nodes(cut, valid)
     with np.errstate(all="ignore"):
         forms = np.stack([components(project_2d(solution.A[nodes]))
                           for solution in solutions])
@@ -259,8 +259,7 @@ def _interpolated_estimate(cut: Scene, batch: InletBatch, objective: str,
     with np.errstate(all="ignore"):
         measure = NodeObjective(cut, nodes, objective, representation)
         marched = measure.values(forms)
-        values.update({x: float(v) if np.isfinite(v) else 1e300
-                       for x, v in zip(points, marched, strict=True)})
+        values.update({x: _finite_or_worst(v) for x, v in zip(points, marched, strict=True)})
         found = interpolated_minimum(forms, measure.values, tolerance)
     if not (found.accepted and np.isfinite(found.value)):
         log.debug("%s: the inlet fraction's interpolant was not accepted (f %.5f, %.5f "
@@ -277,7 +276,7 @@ def _interpolated_estimate(cut: Scene, batch: InletBatch, objective: str,
 def _objectives(solutions: list[Solution], cut: Scene, objective: str,
                 representation: str) -> list[float]:
     """``objective`` of each of ``solutions`` against ``cut`` (:func:`score`; a score reads
-    the measurement and the window, not the inlet), the worst value (1e300) where it is
+    the measurement and the window, not the inlet), the worst value (:data:`WORST`) where it is
     not finite or cannot be scored (no valid node left in the window)."""
     results = []
     for solution in solutions:
@@ -285,8 +284,14 @@ def _objectives(solutions: list[Solution], cut: Scene, objective: str,
             result = float(getattr(score(solution, cut, representation), objective))
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             result = np.inf
-        results.append(result if np.isfinite(result) else 1e300)
+        results.append(_finite_or_worst(result))
     return results
+
+
+def _finite_or_worst(value: float) -> float:
+    """``value``, or the worst value :data:`WORST` where it is not finite (a failed or
+    unscorable trial), so that a search moves away from it."""
+    return float(value) if np.isfinite(value) else WORST
 
 
 # The grid search's grids: a coarse one over [0, 1] (its end points included: they are the
