@@ -32,6 +32,20 @@ OUT = Path(os.environ.get("ORIENTFLOW_BENCHMARK_OUT") or Path(__file__).resolve(
 # (an editable install has no .pyc until a run writes them): about 0.2 s of a minimal run.
 USER_ENVIRONMENT = {key: value for key, value in os.environ.items()
                     if key != "PYTHONDONTWRITEBYTECODE"}
+# Child-script code that times functions in place: timed(owner, name, label) replaces
+# owner.name by a wrapper adding its CPU s (time.process_time) to spent[label]; the script
+# defines `spent` (label -> 0.0) and imports time first.
+CPU_TIMER = """
+def timed(owner, name, label):
+    function = getattr(owner, name)
+    def call(*args, **kwargs):
+        cpu = time.process_time()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            spent[label] += time.process_time() - cpu
+    setattr(owner, name, call)
+"""
 # Set to 0 to keep one_core() from pinning (the smoke test does).
 PIN_VARIABLE = "ORIENTFLOW_BENCHMARK_PIN"
 

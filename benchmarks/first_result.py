@@ -39,7 +39,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _common import OUT, USER_ENVIRONMENT, header, markdown_table, quick_argument, run_child
+from _common import (
+    CPU_TIMER,
+    OUT,
+    USER_ENVIRONMENT,
+    header,
+    markdown_table,
+    quick_argument,
+    run_child,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 COLD = "orientflow output=minimal, compose cache empty"
@@ -293,17 +301,9 @@ from orientflow.experiment.workflows import solve_and_score as workflow
 imported = time.process_time()
 spent = dict.fromkeys(("load_scenes", "with_kinematics", "prepare_from_config",
                        "solve_scenes"), 0.0)
-def timed(name):
-    function = getattr(workflow, name)
-    def call(*args, **kwargs):
-        cpu = time.process_time()
-        try:
-            return function(*args, **kwargs)
-        finally:
-            spent[name] += time.process_time() - cpu
-    setattr(workflow, name, call)
+""" + CPU_TIMER + """
 for name in spent:
-    timed(name)
+    timed(workflow, name, name)
 cfg, choices = app.compose_config(["output=minimal"])
 composed = time.process_time()
 app.run(cfg, OUT, choices)

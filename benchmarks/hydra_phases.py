@@ -23,7 +23,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _common import OUT, USER_ENVIRONMENT, header, markdown_table, quick_argument
+from _common import CPU_TIMER, OUT, USER_ENVIRONMENT, header, markdown_table, quick_argument
 
 ROOT = Path(__file__).resolve().parents[1]
 OVERRIDES = ["output=minimal"]
@@ -49,15 +49,7 @@ from orientflow import app
 imported = time.process_time()
 import hydra._internal.hydra as hydra_core
 spent = dict.fromkeys(("compose", "run_job", "callback", "workflow", "task", "read"), 0.0)
-def timed(owner, name, label):
-    function = getattr(owner, name)
-    def call(*args, **kwargs):
-        cpu = time.process_time()
-        try:
-            return function(*args, **kwargs)
-        finally:
-            spent[label] += time.process_time() - cpu
-    setattr(owner, name, call)
+""" + CPU_TIMER + """
 timed(hydra_core.Hydra, "compose_config", "compose")
 timed(hydra_core, "run_job", "run_job")
 timed(app.OutputDirectoryCheck, "on_run_start", "callback")
